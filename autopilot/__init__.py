@@ -1,0 +1,1 @@
+"""The flight controller: inner attitude loops, outer P/PI loops, trajectories and designs."""

@@ -1,0 +1,173 @@
+"""The inner attitude loop at 1 kHz: one interface, two implementations.
+
+Both follow the control law (7), u_k = M x_{d,k} - [K, I] z^_k: state feedback on the
+estimated attitude and compensation of the estimated actuator fault d^. They differ in the
+estimator: the LMI design's constant-gain observer (6) (`ObserverStateFeedback`), or an
+extended Kalman filter (`autopilot.ekf_lqr.EkfLqr`).
+
+Each step reads the measured angles from a sensor sample (layout `sitl.signals`) and writes
+the three torques into a caller-owned array, so the 1 kHz path allocates nothing.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel
+from sitl.signals import S_ANGLES
+
+
+@dataclass(frozen=True)
+class LinearInnerLoop:
+    """An inner loop as a discrete linear system from (y, a_d) to u, for cascade analysis.
+
+    With the controller state s (the estimate z^ of the observer),
+
+        s_{k+1} = Phi s_k + Gam_y y_k + Gam_r a_d,k
+        u_k     = -H_u s_k + D_y y_k + D_r a_d,k
+
+    y: measured angles [rad]; a_d: angle set-points [rad]; u: torques [N m].
+    """
+
+    Phi: np.ndarray
+    Gam_y: np.ndarray
+    Gam_r: np.ndarray
+    H_u: np.ndarray
+    D_y: np.ndarray
+    D_r: np.ndarray
+
+
+def setpoint_matrix(K: np.ndarray, prefilter: bool) -> np.ndarray:
+    """The matrix that maps the angle set-points (phi_d, theta_d, psi_d) to torques in (7).
+
+    Parameters
+    ----------
+    K : ndarray, shape (3, 6)
+        State-feedback gain.
+    prefilter : bool
+        False: the paper's plain selector M (identity on the angle entries), which leaves a
+        steady-state angle gain of about 1/K_angle for the outer loops to absorb.
+        True: the exact pre-filter M* = K[:, (0, 2, 4)], unit steady-state angle gain.
+    """
+    return K[:, ANGLE_INDEX].copy() if prefilter else np.eye(3)
+
+
+class InnerLoop(abc.ABC):
+    """Interface of an inner attitude loop stepped at Ts."""
+
+    name: str = "inner"
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Return to the initial estimate (hover, no fault)."""
+
+    @abc.abstractmethod
+    def step(self, sample: np.ndarray, angle_sp: np.ndarray, thrust: float, torque_out: np.ndarray) -> None:
+        """Run one step of the control law (7) and its estimator.
+
+        Parameters
+        ----------
+        sample : ndarray
+            Sensor sample, layout `sitl.signals.SENSOR_FIELDS`; the angles are read [rad].
+        angle_sp : ndarray, shape (3,)
+            Angle set-points (phi~_d, theta~_d, psi~_d) of eq. (10) [rad].
+        thrust : float
+            Commanded total thrust F~_t [N] (for the gyroscopic term of the estimator).
+        torque_out : ndarray, shape (3,)
+            Written with (tau_phi, tau_theta, tau_psi) [N m].
+        """
+
+    @abc.abstractmethod
+    def linearization(self) -> LinearInnerLoop:
+        """The loop linearised at hover, for the cascade stability check."""
+
+    @property
+    @abc.abstractmethod
+    def estimate(self) -> np.ndarray:
+        """The current estimate z^ = [x^ (6); d^ (3)] (a copy)."""
+
+    @property
+    @abc.abstractmethod
+    def K(self) -> np.ndarray:
+        """State-feedback gain (3x6)."""
+
+
+@numba.njit(cache=True)
+def _observer_feedback_step(z, sample, angle_sp, K, H, A_e, B_e, M, u_out, innov, znew):
+    # u = M a_d - K x^ - d^   (eq. 7)
+    for i in range(3):
+        acc = -z[6 + i]
+        for j in range(3):
+            acc += M[i, j] * angle_sp[j]
+        for j in range(6):
+            acc -= K[i, j] * z[j]
+        u_out[i] = acc
+    # innovation y - C_e z^ (C selects the angles)
+    innov[0] = sample[S_ANGLES] - z[0]
+    innov[1] = sample[S_ANGLES + 1] - z[2]
+    innov[2] = sample[S_ANGLES + 2] - z[4]
+    # z^+ = A~_e z^ + B~_e u + H_e (y - C_e z^)   (eq. 6)
+    for i in range(9):
+        acc = 0.0
+        for j in range(9):
+            acc += A_e[i, j] * z[j]
+        for j in range(3):
+            acc += B_e[i, j] * u_out[j] + H[i, j] * innov[j]
+        znew[i] = acc
+    for i in range(9):
+        z[i] = znew[i]
+
+
+class ObserverStateFeedback(InnerLoop):
+    """Observer-based state feedback with fault estimation, eqs. (6) and (7).
+
+    Parameters
+    ----------
+    K : ndarray, shape (3, 6)
+        State-feedback gain [N m/rad, N m s/rad].
+    H_e : ndarray, shape (9, 3)
+        Observer gain [H_i; H_f].
+    model : AttitudeModel
+        Nominal model (A~_e, B~_e, C_e) at the inner-loop sampling time.
+    prefilter : bool
+        Use the exact pre-filter M* instead of the paper's selector M (see `setpoint_matrix`).
+    name : str
+        Label in reports.
+    """
+
+    def __init__(self, K: np.ndarray, H_e: np.ndarray, model: AttitudeModel,
+                 prefilter: bool = False, name: str = "lmi"):
+        self._K = np.ascontiguousarray(K, dtype=float)
+        self.H_e = np.ascontiguousarray(H_e, dtype=float)
+        self.model = model
+        self.name = name
+        self.M = setpoint_matrix(self._K, prefilter)
+        self._z = np.zeros(9)
+        self._innov = np.zeros(3)
+        self._znew = np.zeros(9)
+
+    def reset(self) -> None:
+        self._z[:] = 0.0
+
+    def step(self, sample, angle_sp, thrust, torque_out):
+        _observer_feedback_step(self._z, sample, angle_sp, self._K, self.H_e,
+                                self.model.A_e, self.model.B_e, self.M,
+                                torque_out, self._innov, self._znew)
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._z.copy()
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K
+
+    def linearization(self) -> LinearInnerLoop:
+        m = self.model
+        K_e = np.hstack([self._K, np.eye(3)])
+        Phi = m.A_e - self.H_e @ m.C_e - m.B_e @ K_e
+        return LinearInnerLoop(Phi=Phi, Gam_y=self.H_e.copy(), Gam_r=m.B_e @ self.M,
+                               H_u=K_e, D_y=np.zeros((3, 3)), D_r=self.M.copy())

@@ -1,0 +1,1 @@
+"""Ground-station tools: the paper reproduction, scenario runs, tuning, sweeps and plots."""

@@ -1,0 +1,1 @@
+"""The plant: the paper's nonlinear quadrotor, its rotors, actuator faults and sensors."""
