@@ -1,0 +1,131 @@
+"""The cascade of Figure 2 as one pure object: planner -> PI position -> P velocity ->
+set-point conversion (10) -> inner loop (7) at 1 kHz.
+
+`FlightController.step(sample)` takes the sensor sample of step k and returns the actuator
+command that answers it. It owns no clock and no transport: the in-process runner and the
+flight-controller process call the same object, so both fly the same trajectory to the bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot.inner_loop import InnerLoop
+from autopilot.outer_loop import OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from sitl.params import TABLE2, QuadrotorParams
+from sitl.signals import COMMAND_FIELDS, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
+
+SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
+"""Internal set-points the controller exposes for logs: angles [rad], position reference [m],
+velocity set-point of the PI loop [m/s]."""
+
+
+class ReferenceTable:
+    """A trajectory sampled on the outer-loop grid t0 + j T_o, held at its last value.
+
+    Sampling a planner at 100 Hz inside the loop would cost more than the loop itself, so
+    the reference is tabulated once when a trajectory is set.
+    """
+
+    def __init__(self, trajectory, t0: float, t_end: float, T_o: float):
+        n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
+        times = t0 + T_o * np.arange(n)
+        P, _V, _A = trajectory.sample_grid(times)
+        self.t0, self.T_o = t0, T_o
+        self.positions = [tuple(float(c) for c in row) for row in P]
+
+    def position(self, t: float) -> tuple[float, float, float]:
+        j = int(round((t - self.t0) / self.T_o))
+        j = min(max(j, 0), len(self.positions) - 1)
+        return self.positions[j]
+
+
+class FlightController:
+    """Outer loops every `outer_every` steps, inner loop every step.
+
+    Parameters
+    ----------
+    inner : InnerLoop
+        The attitude loop (LMI observer-based feedback or EKF-LQR).
+    gains : OuterGains
+        k_p1, k_p2, k_i2 of eqs. (11) and (12).
+    trajectory : object, optional
+        Planner with `sample_grid(times) -> (P, V, A)` and `t_end` [s]; without one the
+        vehicle holds the origin.
+    params : QuadrotorParams
+        m and g for eq. (10).
+    Ts : float
+        Inner-loop step [s].
+    outer_every : int
+        Inner steps per outer step (T_o = outer_every Ts = 10 ms in the paper).
+    """
+
+    def __init__(self, inner: InnerLoop, gains: OuterGains, trajectory=None,
+                 params: QuadrotorParams = TABLE2, Ts: float = 1e-3, outer_every: int = 10):
+        self.inner = inner
+        self.params = params
+        self.Ts = Ts
+        self.outer_every = outer_every
+        self.T_o = outer_every * Ts
+        self.command = np.zeros(len(COMMAND_FIELDS))
+        self._torque = self.command[1:4]
+        self.setpoints = np.zeros(len(SETPOINT_FIELDS))
+        self._angle_sp = self.setpoints[0:3]
+        self._k = 0
+        self._reference = None
+        self._hold = (0.0, 0.0, 0.0)
+        self.set_gains(gains)
+        if trajectory is not None:
+            self.set_trajectory(trajectory, 0.0)
+
+    def set_gains(self, gains: OuterGains) -> None:
+        """Replace the outer gains; the position integrator starts from zero."""
+        self.gains = gains
+        self._position_pi = PositionPI(gains.k_p2, gains.k_i2, self.T_o)
+
+    def set_trajectory(self, trajectory, t_now: float) -> None:
+        """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
+        t_end = max(float(trajectory.t_end), t_now)
+        self._reference = ReferenceTable(trajectory, t_now, t_end, self.T_o)
+
+    def hold(self, position) -> None:
+        """Drop the trajectory and hold a position [m]."""
+        self._reference = None
+        self._hold = tuple(float(c) for c in position)
+
+    def reset(self) -> None:
+        self._k = 0
+        self.inner.reset()
+        self._position_pi.reset()
+        self.command[:] = 0.0
+        self.setpoints[:] = 0.0
+
+    def step(self, sample: np.ndarray) -> np.ndarray:
+        """Command answering one sensor sample (layout `sitl.signals.SENSOR_FIELDS`).
+
+        Returns
+        -------
+        command : ndarray (4,)
+            (F_t [N], tau_phi, tau_theta, tau_psi [N m]); the controller's own array,
+            overwritten by the next step.
+        """
+        if self._k % self.outer_every == 0:
+            self._outer(sample)
+        self._k += 1
+        self.inner.step(sample, self._angle_sp, self.command[0], self._torque)
+        return self.command
+
+    def _outer(self, sample: np.ndarray) -> None:
+        t = sample[0]
+        p_d = self._hold if self._reference is None else self._reference.position(t)
+        p = (sample[S_X], sample[S_Y], sample[S_Z])
+        v = (sample[S_VX], sample[S_VY], sample[S_VZ])
+        v_d = self._position_pi.update(p_d, p)
+        u1, u2, u3 = velocity_p(self.gains.k_p1, v_d, v)
+        thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, self.params.m, self.params.g)
+        self.command[0] = thrust
+        sp = self.setpoints
+        sp[0], sp[1], sp[2] = phi_d, theta_d, psi_d
+        sp[3], sp[4], sp[5] = p_d
+        sp[6], sp[7], sp[8] = v_d

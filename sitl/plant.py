@@ -1,0 +1,253 @@
+"""The nonlinear quadrotor of the paper, eqs. (1)-(3), stepped by forward Euler at Ts.
+
+State (layout `sitl.signals.STATE_FIELDS`, paper frame, z up):
+position [m], velocity [m/s], ZYX Euler angles [rad], Euler angle rates [rad/s].
+
+Faults are additive deviations of the total thrust and the three torques acting on the
+plant, switched on at a time (the paper's actuator faults). The rotors enter only through
+the gyroscopic term omega_d = Omega_1 + Omega_3 - Omega_2 - Omega_4, computed either from the
+wrench acting on the plant (faults included: the paper says the thrust fault reaches the
+attitude through omega_d) or from the commands alone. With `rotor_limits` the commanded
+wrench is first realised by rotor speeds saturated to [0, omega_max] and per-rotor
+efficiencies (the everyday flight mode); without it the command acts as given (the paper's
+reproduction mode, whose faults no real rotor could produce).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from sitl.params import TABLE2, QuadrotorParams
+from sitl.rotors import rotor_speeds, wrench_from_rotor_speeds
+from sitl.signals import SENSOR_FIELDS, STATE_FIELDS
+
+DEFAULT_ANGLE_NOISE_VAR = math.pi / 9 * 1e-4
+"""Variance of the Gaussian noise on each measured angle [rad^2] (paper, scenario 1)."""
+
+OMEGA_D_SOURCES = ("acting", "command")
+
+
+@dataclass(frozen=True)
+class ActuatorFault:
+    """Additive actuator fault from time t_on on (the paper's fault model).
+
+    Attributes
+    ----------
+    t_on : float
+        Switching time [s] (simulation time).
+    d_thrust : float
+        Deviation of the total thrust F_t [N].
+    d_tau_phi, d_tau_theta, d_tau_psi : float
+        Deviations of the torques of eq. (1) [N m].
+    """
+
+    t_on: float = math.inf
+    d_thrust: float = 0.0
+    d_tau_phi: float = 0.0
+    d_tau_theta: float = 0.0
+    d_tau_psi: float = 0.0
+
+    def scaled(self, factor: float) -> "ActuatorFault":
+        """The same fault with every component multiplied by factor (Figure 9's sweep)."""
+        return ActuatorFault(self.t_on, factor * self.d_thrust, factor * self.d_tau_phi,
+                             factor * self.d_tau_theta, factor * self.d_tau_psi)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.t_on, self.d_thrust, self.d_tau_phi, self.d_tau_theta, self.d_tau_psi])
+
+
+NO_FAULT = ActuatorFault()
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """How the plant is simulated.
+
+    Attributes
+    ----------
+    Ts : float
+        Step [s]; the paper's ODE1 at 1 ms.
+    omega_d_source : {"acting", "command"}
+        Rotor speeds for the gyroscopic term: from the wrench acting on the plant (faults
+        included) or from the commanded wrench alone. Every report says which.
+    rotor_limits : bool
+        Realise the commanded wrench with rotor speeds saturated to [0, omega_max].
+    omega_max : float
+        Upper rotor speed [rad/s] (inf: unlimited, the paper's reproduction).
+    angle_noise_var : float
+        Variance of the noise on each measured angle [rad^2].
+    position_noise_var, velocity_noise_var : float
+        Variances of the noise on the measured position [m^2] and velocity [m^2/s^2].
+    """
+
+    Ts: float = 1e-3
+    omega_d_source: str = "acting"
+    rotor_limits: bool = False
+    omega_max: float = math.inf
+    angle_noise_var: float = DEFAULT_ANGLE_NOISE_VAR
+    position_noise_var: float = 0.0
+    velocity_noise_var: float = 0.0
+
+    def __post_init__(self):
+        if self.omega_d_source not in OMEGA_D_SOURCES:
+            raise ValueError(f"omega_d_source must be one of {OMEGA_D_SOURCES}, not {self.omega_d_source!r}")
+        if not self.Ts > 0:
+            raise ValueError("Ts must be positive")
+
+
+# Indices of the kernel's configuration vector.
+_CFG_TS, _CFG_OMEGA_MAX, _CFG_ROTOR_LIMITS, _CFG_OMEGA_D_ACTING = range(4)
+
+
+@numba.njit(cache=True)
+def dynamics(x, wrench, omega_d, p, xdot):
+    """Eqs. (1) and (2) (accelerations): xdot = f(x, wrench, omega_d).
+
+    Parameters
+    ----------
+    x : ndarray (12,)
+        State, layout STATE_FIELDS.
+    wrench : ndarray (4,)
+        Acting (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
+    omega_d : float
+        Gyroscopic rotor speed sum [rad/s].
+    p : ndarray (9,)
+        `QuadrotorParams.as_array()`.
+    xdot : ndarray (12,)
+        Written with the state derivative.
+    """
+    l, J_R, I_x, I_y, I_z, m, g = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    phi, theta, psi = x[6], x[7], x[8]
+    phi_dot, theta_dot, psi_dot = x[9], x[10], x[11]
+    F = wrench[0]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    ctheta, stheta = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    xdot[0] = x[3]
+    xdot[1] = x[4]
+    xdot[2] = x[5]
+    xdot[3] = (cphi * stheta * cpsi + sphi * spsi) * F / m
+    xdot[4] = (cphi * stheta * spsi - sphi * cpsi) * F / m
+    xdot[5] = cphi * ctheta * F / m - g
+    xdot[6] = phi_dot
+    xdot[7] = theta_dot
+    xdot[8] = psi_dot
+    xdot[9] = theta_dot * psi_dot * (I_y - I_z) / I_x - J_R / I_x * theta_dot * omega_d + l / I_x * wrench[1]
+    xdot[10] = phi_dot * psi_dot * (I_z - I_x) / I_y + J_R / I_y * phi_dot * omega_d + l / I_y * wrench[2]
+    xdot[11] = phi_dot * theta_dot * (I_x - I_y) / I_z + l / I_z * wrench[3]
+
+
+@numba.njit(cache=True)
+def _plant_step(x, command, fault, efficiency, t, p, cfg, omega, wrench, xdot):
+    b, d = p[8], p[7]
+    omega_max = cfg[_CFG_OMEGA_MAX]
+    omega_d_cmd = rotor_speeds(command[0], command[1], command[2], command[3], b, d, omega_max, omega)
+    if cfg[_CFG_ROTOR_LIMITS] != 0.0:
+        for i in range(4):
+            omega[i] *= math.sqrt(efficiency[i])
+        wrench_from_rotor_speeds(omega, b, d, wrench)
+    else:
+        for i in range(4):
+            wrench[i] = command[i]
+    if t >= fault[0]:
+        for i in range(4):
+            wrench[i] += fault[1 + i]
+    if cfg[_CFG_OMEGA_D_ACTING] != 0.0:
+        omega_d = rotor_speeds(wrench[0], wrench[1], wrench[2], wrench[3], b, d, omega_max, omega)
+    else:
+        omega_d = omega_d_cmd
+    dynamics(x, wrench, omega_d, p, xdot)
+    Ts = cfg[_CFG_TS]
+    for i in range(12):
+        x[i] += Ts * xdot[i]
+    return omega_d
+
+
+@numba.njit(cache=True)
+def _measure(x, t, noise, row, sigma, out):
+    out[0] = t
+    out[1] = x[6] + sigma[0] * noise[row, 0]
+    out[2] = x[7] + sigma[0] * noise[row, 1]
+    out[3] = x[8] + sigma[0] * noise[row, 2]
+    for i in range(3):
+        out[4 + i] = x[i] + sigma[1] * noise[row, 3 + i]
+        out[7 + i] = x[3 + i] + sigma[2] * noise[row, 6 + i]
+
+
+class Plant:
+    """The simulated quadrotor, stepped at Ts.
+
+    One step is: `measure(sample)` (the noisy sensor sample of step k), then
+    `step(command)` (apply the command answering step k, integrate to k+1). Time is k Ts,
+    never accumulated, so it is exact at every step.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+    config : PlantConfig
+    fault : ActuatorFault
+    seed : int
+        Seed of the sensor noise; the same seed gives the same noise, bit for bit.
+    initial_state : array_like (12,), optional
+        Default: at rest at the origin.
+    """
+
+    NOISE_BLOCK = 1024
+    """Steps of noise drawn at once (the stream does not depend on it)."""
+
+    def __init__(self, params: QuadrotorParams = TABLE2, config: PlantConfig = PlantConfig(),
+                 fault: ActuatorFault = NO_FAULT, seed: int = 0, initial_state=None):
+        self.params = params
+        self.config = config
+        self._p = params.as_array()
+        self._cfg = np.array([config.Ts, config.omega_max, float(config.rotor_limits),
+                              float(config.omega_d_source == "acting")])
+        self._sigma = np.sqrt([config.angle_noise_var, config.position_noise_var,
+                               config.velocity_noise_var])
+        self._rng = np.random.Generator(np.random.PCG64(seed))
+        self._noise = np.empty((0, 9))
+        self._noise_row = 0
+        self.state = np.zeros(len(STATE_FIELDS)) if initial_state is None else np.array(initial_state, dtype=float)
+        self.k = 0
+        self.omega = np.zeros(4)
+        """Rotor speeds of the last step [rad/s] (of the acting wrench when omega_d_source is 'acting')."""
+        self.wrench = np.zeros(4)
+        """Wrench that acted in the last step (F_t [N], torques [N m]), faults included."""
+        self.omega_d = 0.0
+        """Gyroscopic speed sum of the last step [rad/s]."""
+        self.efficiency = np.ones(4)
+        """Per-rotor thrust efficiency in [0, 1] (motor faults; effective with rotor_limits)."""
+        self._fault = fault.as_array()
+        self.fault = fault
+        self._xdot = np.zeros(12)
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the current step [s]."""
+        return self.k * self.config.Ts
+
+    def set_fault(self, fault: ActuatorFault) -> None:
+        """Replace the additive actuator fault (takes effect from fault.t_on)."""
+        self.fault = fault
+        self._fault[:] = fault.as_array()
+
+    def measure(self, sample_out: np.ndarray) -> None:
+        """Write the sensor sample of the current step (layout SENSOR_FIELDS)."""
+        if self._noise_row >= len(self._noise):
+            self._noise = self._rng.standard_normal((self.NOISE_BLOCK, 9))
+            self._noise_row = 0
+        _measure(self.state, self.t, self._noise, self._noise_row, self._sigma, sample_out)
+        self._noise_row += 1
+
+    def step(self, command: np.ndarray) -> None:
+        """Apply the command (F_t [N], tau_phi, tau_theta, tau_psi [N m]) and integrate one Ts."""
+        self.omega_d = _plant_step(self.state, command, self._fault, self.efficiency, self.t,
+                                   self._p, self._cfg, self.omega, self.wrench, self._xdot)
+        self.k += 1
+
+    def new_sample(self) -> np.ndarray:
+        """An array of the sensor-sample layout, for callers to reuse."""
+        return np.zeros(len(SENSOR_FIELDS))

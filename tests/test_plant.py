@@ -1,0 +1,155 @@
+"""The plant against closed forms: eqs. (1)-(4), Euler steps, faults and noise."""
+import math
+
+import numpy as np
+import pytest
+
+from sitl.params import TABLE2
+from sitl.plant import DEFAULT_ANGLE_NOISE_VAR, ActuatorFault, Plant, PlantConfig
+from sitl.rotors import mix, wrench_from_rotor_speeds
+from sitl.signals import X_PHI_DOT, X_PSI_DOT, X_THETA_DOT, X_VZ, X_Z
+
+HOVER = np.array([TABLE2.hover_thrust, 0.0, 0.0, 0.0])
+QUIET = PlantConfig(angle_noise_var=0.0)
+
+
+def fly(plant, command, n):
+    sample = plant.new_sample()
+    for _ in range(n):
+        plant.measure(sample)
+        plant.step(command)
+    return sample
+
+
+def test_hover_rotor_speed_is_table2_value():
+    assert TABLE2.hover_rotor_speed == pytest.approx(math.sqrt(0.5 * 9.81 / (4 * 2.92e-6)))
+    assert TABLE2.hover_rotor_speed == pytest.approx(648.0, abs=0.5)
+
+
+def test_hover_rotor_speeds_hold_altitude():
+    # Through the saturating rotors: the hover command realises m g exactly.
+    plant = Plant(config=PlantConfig(angle_noise_var=0.0, rotor_limits=True, omega_max=1000.0))
+    fly(plant, HOVER, 5000)
+    np.testing.assert_allclose(plant.omega, TABLE2.hover_rotor_speed, rtol=1e-12)
+    assert plant.wrench[0] == pytest.approx(TABLE2.hover_thrust, rel=1e-12)
+    assert abs(plant.state[X_Z]) < 1e-9
+    assert abs(plant.state[X_VZ]) < 1e-9
+
+
+def test_free_fall_accelerates_at_g():
+    plant = Plant(config=QUIET)
+    n = 1000
+    fly(plant, np.zeros(4), n)
+    t = n * 1e-3
+    assert plant.state[X_VZ] == pytest.approx(-TABLE2.g * t, rel=1e-12)
+    # Forward Euler: z_n = -g Ts^2 n (n - 1) / 2.
+    assert plant.state[X_Z] == pytest.approx(-TABLE2.g * 1e-6 * n * (n - 1) / 2, rel=1e-12)
+
+
+def test_rates_stay_constant_without_torque():
+    # With I_x = I_y and I3 = 0, a pure roll rate and a pure yaw rate do not couple;
+    # omega_d is zero at hover, so no gyroscopic torque either.
+    x0 = np.zeros(12)
+    x0[X_PHI_DOT] = 0.7
+    plant = Plant(config=QUIET, initial_state=x0)
+    fly(plant, HOVER, 1000)
+    assert plant.state[X_PHI_DOT] == 0.7
+    assert plant.state[6] == pytest.approx(0.7 * 1.0, rel=1e-12)
+    x0 = np.zeros(12)
+    x0[X_PSI_DOT] = -2.0
+    plant = Plant(config=QUIET, initial_state=x0)
+    fly(plant, HOVER, 1000)
+    assert plant.state[X_PSI_DOT] == -2.0
+    assert plant.state[X_THETA_DOT] == 0.0
+
+
+def test_torque_gives_angular_acceleration_l_over_I():
+    plant = Plant(config=QUIET)
+    fly(plant, np.array([TABLE2.hover_thrust, 0.01, 0.0, 0.0]), 1)
+    assert plant.state[X_PHI_DOT] == pytest.approx(1e-3 * TABLE2.l / TABLE2.I_x * 0.01, rel=1e-12)
+
+
+def test_gyroscopic_term_couples_pitch_rate_into_roll():
+    # eq. (1): phi_dd = -(J_R/I_x) theta_dot omega_d with omega_d from an unbalanced yaw torque.
+    x0 = np.zeros(12)
+    x0[X_THETA_DOT] = 1.0
+    plant = Plant(config=QUIET, initial_state=x0)
+    command = np.array([TABLE2.hover_thrust, 0.0, 0.0, 0.002])
+    fly(plant, command, 1)
+    _, omega_d = mix(command, TABLE2.b, TABLE2.d)
+    assert omega_d > 0
+    assert plant.omega_d == pytest.approx(omega_d, rel=1e-12)
+    assert plant.state[X_PHI_DOT] == pytest.approx(-1e-3 * TABLE2.J_R / TABLE2.I_x * omega_d, rel=1e-12)
+
+
+@pytest.mark.parametrize("wrench", [[4.905, 0.0, 0.0, 0.0], [5.5, 0.1, -0.2, 0.003], [3.0, -0.3, 0.25, -0.004]])
+def test_mixing_inverts_eq3_inside_limits(wrench):
+    omega, _ = mix(np.array(wrench), TABLE2.b, TABLE2.d)
+    assert np.all(omega > 0)
+    back = np.zeros(4)
+    wrench_from_rotor_speeds(omega, TABLE2.b, TABLE2.d, back)
+    np.testing.assert_allclose(back, wrench, rtol=1e-12, atol=1e-15)
+
+
+def test_mixing_saturates():
+    omega, _ = mix(np.array([50.0, 0.0, 0.0, 0.0]), TABLE2.b, TABLE2.d, omega_max=1000.0)
+    np.testing.assert_array_equal(omega, 1000.0)
+    omega, omega_d = mix(np.array([1.0, 0.0, 0.0, -0.05]), TABLE2.b, TABLE2.d)
+    assert omega[0] == 0.0 and omega[2] == 0.0 and omega[1] > 0
+    assert omega_d == pytest.approx(-2 * omega[1])
+
+
+def test_fault_switches_on_at_its_time():
+    fault = ActuatorFault(t_on=0.5, d_thrust=-1.0)
+    plant = Plant(config=QUIET, fault=fault)
+    fly(plant, HOVER, 500)
+    assert plant.state[X_VZ] == 0.0
+    fly(plant, HOVER, 1)
+    assert plant.wrench[0] == pytest.approx(TABLE2.hover_thrust - 1.0)
+    assert plant.state[X_VZ] == pytest.approx(-1e-3 * 1.0 / TABLE2.m, rel=1e-12)
+
+
+def test_omega_d_source_command_ignores_fault():
+    fault = ActuatorFault(t_on=0.0, d_tau_psi=-0.002)
+    acting = Plant(config=QUIET, fault=fault)
+    command = Plant(config=PlantConfig(angle_noise_var=0.0, omega_d_source="command"), fault=fault)
+    fly(acting, HOVER, 1)
+    fly(command, HOVER, 1)
+    assert command.omega_d == 0.0
+    assert acting.omega_d < -10.0
+
+
+def test_noise_variance_and_reproducibility():
+    a, b = Plant(seed=7), Plant(seed=7)
+    n = 20000
+    sa, sb = a.new_sample(), b.new_sample()
+    angles = np.empty((n, 3))
+    for k in range(n):
+        a.measure(sa)
+        b.measure(sb)
+        assert np.array_equal(sa, sb)
+        angles[k] = sa[1:4]
+    var = angles.var(axis=0)
+    # Sample variance of 20,000 draws: relative standard error sqrt(2/n) = 1 %.
+    np.testing.assert_allclose(var, DEFAULT_ANGLE_NOISE_VAR, rtol=0.05)
+    c = Plant(seed=8)
+    sc = c.new_sample()
+    c.measure(sc)
+    assert not np.array_equal(sc[1:4], angles[0])
+
+
+def test_noise_stream_does_not_depend_on_block_size():
+    a, b = Plant(seed=3), Plant(seed=3)
+    b.NOISE_BLOCK = 7
+    sa, sb = a.new_sample(), b.new_sample()
+    for _ in range(100):
+        a.measure(sa)
+        b.measure(sb)
+        assert np.array_equal(sa, sb)
+
+
+def test_bad_config_is_refused():
+    with pytest.raises(ValueError):
+        PlantConfig(omega_d_source="rotors")
+    with pytest.raises(ValueError):
+        PlantConfig(Ts=0.0)
