@@ -1,0 +1,791 @@
+"""Reference trajectories of Section 3.4: Bernstein point-to-point segments and the lemniscate.
+
+Two kinds of segment are chained by a piecewise :class:`Trajectory`:
+
+* :class:`BernsteinSegment` -- eqs. (15)-(18): on ``[t0, t1]`` each coordinate is
+  ``g . b(t)`` with the Bernstein basis of degree ``n_b`` (9 in the paper) in
+  ``tau = (t - t0) / (t1 - t0)``. :meth:`BernsteinSegment.point_to_point` applies the paper's
+  coefficient choice (first five coefficients ``p0``, last five ``p1``), which makes velocity,
+  acceleration, jerk and snap vanish at both ends, so consecutive segments join C3 (in fact C4).
+* :class:`LemniscateSegment` -- eq. (19): the lemniscate of Bernoulli of half-width ``n_a`` at
+  constant altitude, with curve parameter ``s = w (t - t0)`` (the paper has ``w = 1`` rad/s).
+
+Frame and units: the paper's inertial frame, z up; positions [m], times [s], velocities [m/s],
+accelerations [m/s^2], jerk [m/s^3].
+
+Notes on the printed equations
+------------------------------
+* Eq. (15) prints ``j in {1, ..., n_b}``; the basis vector (16) runs from ``b_{i,0}``, so the
+  index set is ``{0, ..., n_b}`` (``n_b + 1`` coefficients, as in (17)).
+* Eq. (19) starts at ``(x_c + n_a, y_c)`` with velocity ``(0, n_a w)`` and acceleration
+  ``(-3 n_a w^2, 0)``: flown as printed after a hover it is a step in the velocity reference.
+  :class:`LemniscateSegment` keeps the printed form by default; its optional ``ramp`` blends the
+  angular rate smoothly from 0 to ``w`` (and back at the end) with the same degree-9 5/5
+  Bernstein profile, which makes the junctions C3. This is an addition, not in the paper.
+"""
+from __future__ import annotations
+
+import abc
+import bisect
+import math
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "PAPER_DEGREE",
+    "Segment",
+    "BernsteinSegment",
+    "LemniscateSegment",
+    "Trajectory",
+    "bernstein_basis",
+    "midpoint_speed_factor",
+]
+
+#: Degree ``n_b`` of the Bernstein polynomials used in the paper (Section 3.4).
+PAPER_DEGREE = 9
+
+
+# ---------------------------------------------------------------------------------------------
+# Bernstein machinery
+# ---------------------------------------------------------------------------------------------
+def bernstein_basis(n: int, tau: np.ndarray, sig: np.ndarray | None = None) -> np.ndarray:
+    """Bernstein basis of degree ``n``, eq. (15), evaluated at many points.
+
+    Parameters
+    ----------
+    n : int
+        Degree (``n >= 0``).
+    tau : array_like, shape (N,)
+        Normalised time ``(t - t_{i-1}) / (t_i - t_{i-1})`` [-].
+    sig : array_like, shape (N,), optional
+        ``(t_i - t) / (t_i - t_{i-1})``; defaults to ``1 - tau``. Passing it computed from ``t_i``
+        (as eq. (15) writes it) avoids the cancellation of ``1 - tau`` near ``tau = 1``.
+
+    Returns
+    -------
+    ndarray, shape (N, n + 1)
+        ``B[k, j] = C(n, j) tau_k^j sig_k^(n - j)``. All terms are non-negative on [0, 1], so the
+        sum ``B @ g`` has no cancellation; at ``tau = 0`` and ``tau = 1`` it is exactly the first
+        and last coefficient.
+    """
+    tau = np.asarray(tau, dtype=float)
+    sig = 1.0 - tau if sig is None else np.asarray(sig, dtype=float)
+    j = np.arange(n + 1)
+    binom = np.array([math.comb(n, k) for k in range(n + 1)], dtype=float)
+    return binom * tau[:, None] ** j * sig[:, None] ** (n - j)
+
+
+def _derivative_coefficients(coeffs: np.ndarray, duration: float) -> list[np.ndarray]:
+    """Coefficients of all time derivatives of a Bernstein polynomial.
+
+    The k-th derivative of ``sum_j g_j B_{n,j}(tau)`` with ``tau = (t - t0)/T`` is
+    ``n!/(n-k)! / T^k * sum_j (Delta^k g)_j B_{n-k,j}(tau)`` (forward differences ``Delta``).
+
+    Returns
+    -------
+    list of ndarray
+        Entry ``k`` (``k = 0..n``) has shape ``(n + 1 - k, dim)``.
+    """
+    n = coeffs.shape[0] - 1
+    out = []
+    for k in range(n + 1):
+        scale = math.perm(n, k) / duration**k
+        out.append(scale * np.diff(coeffs, n=k, axis=0))
+    return out
+
+
+def _eval_bernstein(dcoef: list[np.ndarray], tau: np.ndarray, sig: np.ndarray,
+                    order: int) -> np.ndarray:
+    """Evaluate value and derivatives ``0..order`` from precomputed derivative coefficients.
+
+    Returns an array of shape ``(order + 1, N, dim)``; derivatives above the degree are zero.
+    """
+    n = len(dcoef) - 1
+    dim = dcoef[0].shape[1]
+    out = np.zeros((order + 1, tau.shape[0], dim))
+    for k in range(min(order, n) + 1):
+        out[k] = bernstein_basis(n - k, tau, sig) @ dcoef[k]
+    return out
+
+
+def midpoint_speed_factor(degree: int = PAPER_DEGREE) -> float:
+    """Peak-speed factor of a point-to-point segment with the half/half coefficient rule.
+
+    For odd ``n`` and the first ``(n+1)/2`` coefficients ``p0``, the rest ``p1``, the speed is
+    largest at the midpoint, where it equals ``factor * |p1 - p0| / (t1 - t0)`` with
+    ``factor = n C(n-1, (n-1)/2) / 2^(n-1)`` (``9 * 70 / 256 = 2.4609...`` for ``n = 9``). Use it
+    to choose segment durations that respect a speed limit (the paper's remark after (18)).
+
+    Parameters
+    ----------
+    degree : int
+        Odd degree ``n``.
+
+    Returns
+    -------
+    float
+        The factor [-].
+    """
+    if degree < 1 or degree % 2 == 0:
+        raise ValueError("the half/half rule needs an odd degree >= 1")
+    m = (degree - 1) // 2
+    return degree * math.comb(degree - 1, m) / 2.0 ** (degree - 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Segments
+# ---------------------------------------------------------------------------------------------
+class Segment(abc.ABC):
+    """A smooth reference on a closed time interval ``[t0, t1]``.
+
+    Subclasses implement :meth:`derivatives`. Outside ``[t0, t1]`` a segment extrapolates its own
+    formula; clamping and holding is the job of :class:`Trajectory`.
+    """
+
+    t0: float
+    t1: float
+
+    @property
+    def duration(self) -> float:
+        """Length of the interval ``t1 - t0`` [s]."""
+        return self.t1 - self.t0
+
+    @abc.abstractmethod
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        """Position and its time derivatives up to ``order``.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (N,)
+            Times [s].
+        order : int
+            Highest derivative (0 position, 1 velocity, 2 acceleration, 3 jerk, ...).
+
+        Returns
+        -------
+        ndarray, shape (order + 1, N, 3)
+            ``out[k]`` is the k-th derivative [m/s^k]; N = 1 for a scalar ``t``.
+        """
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position [m], velocity [m/s] and acceleration [m/s^2] at ``t`` [s], each shape (3,)."""
+        d = self.derivatives(t, 2)
+        return d[0, 0].copy(), d[1, 0].copy(), d[2, 0].copy()
+
+    @property
+    def start_point(self) -> np.ndarray:
+        """Position at ``t0`` [m], shape (3,)."""
+        return self.derivatives(self.t0, 0)[0, 0]
+
+    @property
+    def end_point(self) -> np.ndarray:
+        """Position at ``t1`` [m], shape (3,)."""
+        return self.derivatives(self.t1, 0)[0, 0]
+
+
+class BernsteinSegment(Segment):
+    """Bernstein polynomial segment, eqs. (15)-(18).
+
+    On ``t in [t0, t1]``, with ``tau = (t - t0)/(t1 - t0)`` and ``sig = (t1 - t)/(t1 - t0)``,
+
+        p(t) = sum_{j=0}^{n} g_j C(n, j) tau^j sig^(n-j)
+
+    per coordinate (eq. (18): ``x_d = g_x . b``, and likewise y and z). Derivatives use the
+    Bernstein derivative formula: the k-th derivative has coefficients
+    ``n!/(n-k)! Delta^k g / (t1 - t0)^k`` on the basis of degree ``n - k``.
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Interval ``[t_{i-1}, t_i]`` [s], ``t1 > t0``.
+    coeffs : array_like, shape (n + 1, 3)
+        Coefficient matrix; column s in {x, y, z} is the vector ``g_{i,s}`` of eq. (17) [m].
+        Any degree ``n >= 0`` is accepted; the paper uses ``n = 9``.
+
+    See Also
+    --------
+    BernsteinSegment.point_to_point : the paper's 5/5 coefficient rule.
+    """
+
+    def __init__(self, t0: float, t1: float, coeffs: np.ndarray):
+        t0 = float(t0)
+        t1 = float(t1)
+        if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
+            raise ValueError(f"need finite t1 > t0, got t0={t0}, t1={t1}")
+        g = np.array(coeffs, dtype=float)
+        if g.ndim != 2 or g.shape[1] != 3 or g.shape[0] < 1:
+            raise ValueError(f"coeffs must have shape (n+1, 3), got {g.shape}")
+        if not np.all(np.isfinite(g)):
+            raise ValueError("coeffs must be finite")
+        self.t0 = t0
+        self.t1 = t1
+        self.coeffs = g
+        self.coeffs.setflags(write=False)
+        self._dcoef = _derivative_coefficients(g, t1 - t0)
+
+    @property
+    def degree(self) -> int:
+        """Polynomial degree ``n_b``."""
+        return self.coeffs.shape[0] - 1
+
+    @classmethod
+    def point_to_point(cls, t0: float, t1: float, p0: Sequence[float], p1: Sequence[float],
+                       degree: int = PAPER_DEGREE) -> "BernsteinSegment":
+        """Rest-to-rest segment from ``p0`` to ``p1`` with the paper's coefficient choice.
+
+        The first ``(n+1)/2`` coefficients equal ``p0`` and the last ``(n+1)/2`` equal ``p1``
+        (five and five for ``n = 9``). Since the k-th derivative at ``tau = 0`` (``tau = 1``)
+        depends only on ``g_0..g_k`` (``g_{n-k}..g_n``), derivatives 1 to ``(n-1)/2`` vanish at
+        both ends (velocity, acceleration, jerk and snap for ``n = 9``), so consecutive segments
+        are C3-continuous at the knots as eq. (18) requires.
+
+        Parameters
+        ----------
+        t0, t1 : float
+            Start and end time [s].
+        p0, p1 : array_like, shape (3,)
+            Start and end point [m].
+        degree : int
+            Odd degree ``n_b`` (default 9).
+
+        Returns
+        -------
+        BernsteinSegment
+        """
+        if degree < 1 or degree % 2 == 0:
+            raise ValueError("the half/half coefficient rule needs an odd degree >= 1")
+        p0 = _as_point(p0, "p0")
+        p1 = _as_point(p1, "p1")
+        half = (degree + 1) // 2
+        g = np.vstack([np.tile(p0, (half, 1)), np.tile(p1, (half, 1))])
+        return cls(t0, t1, g)
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        """Position and time derivatives up to ``order``, eqs. (15)-(18).
+
+        Parameters
+        ----------
+        t : float or array_like, shape (N,)
+            Times [s]; outside ``[t0, t1]`` the polynomial is extrapolated.
+        order : int
+            Highest derivative.
+
+        Returns
+        -------
+        ndarray, shape (order + 1, N, 3)
+            ``out[k]`` in [m/s^k].
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        T = self.t1 - self.t0
+        tau = (t - self.t0) / T
+        sig = (self.t1 - t) / T
+        return _eval_bernstein(self._dcoef, tau, sig, int(order))
+
+    @property
+    def start_point(self) -> np.ndarray:
+        """Position at ``t0`` [m]: exactly the first coefficient row."""
+        return self.coeffs[0].copy()
+
+    @property
+    def end_point(self) -> np.ndarray:
+        """Position at ``t1`` [m]: exactly the last coefficient row."""
+        return self.coeffs[-1].copy()
+
+    def __repr__(self) -> str:
+        return (f"BernsteinSegment(t0={self.t0}, t1={self.t1}, degree={self.degree}, "
+                f"start={self.coeffs[0].tolist()}, end={self.coeffs[-1].tolist()})")
+
+
+# Phase profile for the optional lemniscate ramp: H(u) = int_0^u h, where h is the degree-9 5/5
+# smooth step (h = 0 -> 1 with four vanishing derivatives at each end). Integrating Bernstein
+# polynomials, int_0^u B_{9,j} = (1/10) sum_{k>j} B_{10,k}(u), gives H's degree-10 coefficients
+# (k - 5)/10 for k >= 6, 0 otherwise; H(1) = 1/2.
+_RAMP_H = np.array([0, 0, 0, 0, 0, 0, 1, 2, 3, 4, 5], dtype=float)[:, None] / 10.0
+_RAMP_DCOEF = _derivative_coefficients(_RAMP_H, 1.0)
+
+
+def _ramp_profile(u: np.ndarray) -> np.ndarray:
+    """``H(u), h(u), h'(u), h''(u)`` for ``u`` in [0, 1]; shape (4, N)."""
+    return _eval_bernstein(_RAMP_DCOEF, u, 1.0 - u, 3)[:, :, 0]
+
+
+class LemniscateSegment(Segment):
+    """Lemniscate of Bernoulli at constant altitude, eq. (19).
+
+    With the curve parameter ``s(t)``,
+
+        x = x_c + n_a cos(s) / (1 + sin^2 s)
+        y = y_c + n_a sin(s) cos(s) / (1 + sin^2 s)
+        z = z_c
+
+    and ``s = w (t - t0)`` (the printed eq. (19) is ``w = 1`` rad/s, ``x_c = y_c = 0``). The
+    curve starts at ``(x_c + n_a, y_c)``, crosses the centre at ``s = pi/2 (mod pi)`` and has
+    period ``2 pi / |w|`` [s]. Derivatives up to third order are analytic (quotient rule on
+    ``N = f D`` with ``D = 1 + sin^2 s``, then the chain rule in ``s(t)``).
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Interval [s], ``t1 > t0``.
+    half_width : float
+        ``n_a`` [m], > 0.
+    center : array_like, shape (2,)
+        ``(x_c, y_c)`` [m].
+    altitude : float
+        Constant ``z`` [m] (z up).
+    rate : float
+        Angular rate ``w`` [rad/s], non-zero; negative flies the curve the other way.
+    ramp : float
+        Optional blend time ``T_r`` [s] (default 0, the paper's form). If positive, the rate
+        ``ds/dt`` rises from 0 to ``w`` over ``[t0, t0 + T_r]`` and falls back to 0 over
+        ``[t1 - T_r, t1]`` along the degree-9 5/5 Bernstein smooth step, so velocity,
+        acceleration and jerk are zero at both ends. The total phase is then
+        ``w (t1 - t0 - T_r)``. Requires ``2 T_r <= t1 - t0``.
+    """
+
+    def __init__(self, t0: float, t1: float, half_width: float,
+                 center: Sequence[float] = (0.0, 0.0), altitude: float = 0.0,
+                 rate: float = 1.0, ramp: float = 0.0):
+        t0 = float(t0)
+        t1 = float(t1)
+        if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
+            raise ValueError(f"need finite t1 > t0, got t0={t0}, t1={t1}")
+        if not (np.isfinite(half_width) and half_width > 0):
+            raise ValueError("half_width must be positive")
+        if not (np.isfinite(rate) and rate != 0.0):
+            raise ValueError("rate must be finite and non-zero")
+        ramp = float(ramp)
+        if not (ramp >= 0.0 and 2.0 * ramp <= (t1 - t0) * (1 + 1e-12)):
+            raise ValueError("ramp must satisfy 0 <= 2 ramp <= t1 - t0")
+        c = np.asarray(center, dtype=float).reshape(-1)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            raise ValueError("center must be a finite 2-vector (x_c, y_c)")
+        self.t0 = t0
+        self.t1 = t1
+        self.half_width = float(half_width)
+        self.center = c
+        self.altitude = float(altitude)
+        self.rate = float(rate)
+        self.ramp = ramp
+
+    @classmethod
+    def whole_periods(cls, t0: float, half_width: float, periods: float = 1.0,
+                      center: Sequence[float] = (0.0, 0.0), altitude: float = 0.0,
+                      rate: float = 1.0, ramp: float = 0.0) -> "LemniscateSegment":
+        """Segment flying ``periods`` times around the curve (phase ``2 pi periods``).
+
+        The duration is ``2 pi periods / |w| + T_r`` [s]; the segment ends where it starts.
+        """
+        if not periods > 0:
+            raise ValueError("periods must be positive")
+        duration = 2.0 * math.pi * periods / abs(rate) + ramp
+        return cls(t0, t0 + duration, half_width, center, altitude, rate, ramp)
+
+    @property
+    def period(self) -> float:
+        """Period of the curve at the full rate, ``2 pi / |w|`` [s]."""
+        return 2.0 * math.pi / abs(self.rate)
+
+    def phase(self, t: float | np.ndarray) -> np.ndarray:
+        """Curve parameter ``s`` and its time derivatives.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (N,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray, shape (4, N)
+            ``s`` [rad], ``ds/dt`` [rad/s], ``d2s/dt2`` [rad/s^2], ``d3s/dt3`` [rad/s^3].
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        w = self.rate
+        tau = t - self.t0
+        out = np.zeros((4, t.shape[0]))
+        out[0] = w * tau
+        out[1] = w
+        Tr = self.ramp
+        if Tr > 0.0:
+            D = self.duration
+            out[0] -= 0.5 * w * Tr
+            m_in = tau < Tr
+            if np.any(m_in):
+                u = tau[m_in] / Tr
+                H = _ramp_profile(u)
+                out[0, m_in] = w * Tr * H[0]
+                out[1, m_in] = w * H[1]
+                out[2, m_in] = w * H[2] / Tr
+                out[3, m_in] = w * H[3] / Tr**2
+            m_out = (tau > D - Tr) & ~m_in
+            if np.any(m_out):
+                u = (self.t1 - t[m_out]) / Tr
+                H = _ramp_profile(u)
+                out[0, m_out] = w * (D - Tr) - w * Tr * H[0]
+                out[1, m_out] = w * H[1]
+                out[2, m_out] = -w * H[2] / Tr
+                out[3, m_out] = w * H[3] / Tr**2
+        return out
+
+    @staticmethod
+    def shape_derivatives(s: np.ndarray) -> np.ndarray:
+        """Unit lemniscate ``(cos s, sin s cos s) / (1 + sin^2 s)`` and its s-derivatives.
+
+        Parameters
+        ----------
+        s : array_like, shape (N,)
+            Curve parameter [rad].
+
+        Returns
+        -------
+        ndarray, shape (4, N, 2)
+            ``out[k, :, 0]`` = d^k x / ds^k and ``out[k, :, 1]`` = d^k y / ds^k for half-width 1.
+
+        Notes
+        -----
+        With ``D = 1 + sin^2 s = (3 - cos 2s)/2`` and ``f = N / D``, Leibniz on ``N = f D`` gives
+        ``f' = (N' - f D')/D``, ``f'' = (N'' - 2 f' D' - f D'')/D`` and
+        ``f''' = (N''' - 3 f'' D' - 3 f' D'' - f D''')/D``, with ``D' = sin 2s``,
+        ``D'' = 2 cos 2s``, ``D''' = -4 sin 2s``; ``N_x = cos s`` and ``N_y = sin(2s)/2``.
+        """
+        s = np.asarray(s, dtype=float)
+        c, sn = np.cos(s), np.sin(s)
+        c2, s2 = np.cos(2 * s), np.sin(2 * s)
+        D = 1.0 + sn * sn
+        D1, D2, D3 = s2, 2.0 * c2, -4.0 * s2
+        out = np.empty((4,) + s.shape + (2,))
+        for col, N in ((0, (c, -sn, -c, sn)), (1, (0.5 * s2, c2, -2.0 * s2, -4.0 * c2))):
+            f0 = N[0] / D
+            f1 = (N[1] - f0 * D1) / D
+            f2 = (N[2] - 2.0 * f1 * D1 - f0 * D2) / D
+            f3 = (N[3] - 3.0 * f2 * D1 - 3.0 * f1 * D2 - f0 * D3) / D
+            out[0, ..., col] = f0
+            out[1, ..., col] = f1
+            out[2, ..., col] = f2
+            out[3, ..., col] = f3
+        return out
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        """Position and time derivatives up to ``order`` (at most 3), eq. (19).
+
+        Parameters
+        ----------
+        t : float or array_like, shape (N,)
+            Times [s]; outside ``[t0, t1]`` the formulas are extrapolated.
+        order : int
+            Highest derivative, 0 to 3.
+
+        Returns
+        -------
+        ndarray, shape (order + 1, N, 3)
+            ``out[k]`` in [m/s^k]; the z column is the constant altitude and zeros.
+        """
+        order = int(order)
+        if not 0 <= order <= 3:
+            raise ValueError("LemniscateSegment provides derivatives up to order 3")
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        ph = self.phase(t)
+        f = self.shape_derivatives(ph[0])
+        s1, s2, s3 = ph[1][:, None], ph[2][:, None], ph[3][:, None]
+        out = np.zeros((order + 1, t.shape[0], 3))
+        a = self.half_width
+        out[0, :, :2] = self.center + a * f[0]
+        out[0, :, 2] = self.altitude
+        # Chain rule (Faa di Bruno) for x(s(t)).
+        if order >= 1:
+            out[1, :, :2] = a * f[1] * s1
+        if order >= 2:
+            out[2, :, :2] = a * (f[2] * s1**2 + f[1] * s2)
+        if order >= 3:
+            out[3, :, :2] = a * (f[3] * s1**3 + 3.0 * f[2] * s1 * s2 + f[1] * s3)
+        return out
+
+    def __repr__(self) -> str:
+        return (f"LemniscateSegment(t0={self.t0}, t1={self.t1}, half_width={self.half_width}, "
+                f"center={self.center.tolist()}, altitude={self.altitude}, rate={self.rate}, "
+                f"ramp={self.ramp})")
+
+
+# ---------------------------------------------------------------------------------------------
+# Piecewise trajectory
+# ---------------------------------------------------------------------------------------------
+def _as_point(p, name: str) -> np.ndarray:
+    p = np.asarray(p, dtype=float).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be a finite 3-vector [m]")
+    return p
+
+
+class Trajectory:
+    """Segments chained in time, with holds before, between and after them.
+
+    * ``t < t0`` of the first segment: hold the first segment's start point.
+    * inside a segment ``[t0_i, t1_i)``: the segment's formula.
+    * in a gap ``[t1_i, t0_{i+1})`` and after the last segment: hold the end point of the
+      previous segment.
+
+    Holds have zero velocity, acceleration and jerk. Sampling is right-continuous: at a knot the
+    later piece is used (``side="left"`` in :meth:`evaluate` gives the left limit).
+
+    Parameters
+    ----------
+    segments : iterable of Segment, optional
+        In time order, non-overlapping (``t0_{i+1} >= t1_i``).
+    """
+
+    def __init__(self, segments: Iterable[Segment] = ()):
+        self._segments: list[Segment] = []
+        for seg in segments:
+            self.append(seg)
+
+    # -- construction -------------------------------------------------------------------------
+    def append(self, segment: Segment) -> "Trajectory":
+        """Append a segment that starts at or after the current end; returns ``self``."""
+        if not isinstance(segment, Segment):
+            raise TypeError("segment must be a Segment")
+        if self._segments and segment.t0 < self._segments[-1].t1:
+            raise ValueError(f"segment starts at {segment.t0} s, before the current end "
+                             f"{self._segments[-1].t1} s")
+        self._segments.append(segment)
+        self._rebuild()
+        return self
+
+    @classmethod
+    def from_waypoints(cls, times: Sequence[float], points: np.ndarray,
+                       degree: int = PAPER_DEGREE) -> "Trajectory":
+        """Rest-to-rest Bernstein segments between consecutive waypoints, eqs. (15)-(18).
+
+        Parameters
+        ----------
+        times : array_like, shape (M,)
+            Strictly increasing knot times ``t_0 < t_1 < ... < t_{M-1}`` [s], ``M >= 2``.
+        points : array_like, shape (M, 3)
+            Waypoints [m]; segment i goes from ``points[i]`` to ``points[i+1]`` on
+            ``[times[i], times[i+1]]`` with the 5/5 coefficient rule.
+        degree : int
+            Odd Bernstein degree (default 9).
+
+        Returns
+        -------
+        Trajectory
+        """
+        t = np.asarray(times, dtype=float).reshape(-1)
+        P = np.asarray(points, dtype=float)
+        if t.shape[0] < 2 or P.shape != (t.shape[0], 3):
+            raise ValueError("need M >= 2 times and points of shape (M, 3)")
+        if not np.all(np.diff(t) > 0):
+            raise ValueError("times must be strictly increasing")
+        return cls(BernsteinSegment.point_to_point(t[i], t[i + 1], P[i], P[i + 1], degree)
+                   for i in range(t.shape[0] - 1))
+
+    def append_point_to_point(self, t1: float, p1: Sequence[float], t0: float | None = None,
+                              degree: int = PAPER_DEGREE) -> "Trajectory":
+        """Append a 5/5 Bernstein segment from the current end point to ``p1``.
+
+        Parameters
+        ----------
+        t1 : float
+            Arrival time [s].
+        p1 : array_like, shape (3,)
+            Target point [m].
+        t0 : float, optional
+            Departure time [s]; defaults to the current end time (no gap).
+        degree : int
+            Odd degree (default 9).
+        """
+        if not self._segments:
+            raise ValueError("empty trajectory: use from_waypoints or append a segment first")
+        t0 = self.t_end if t0 is None else float(t0)
+        return self.append(BernsteinSegment.point_to_point(t0, t1, self.end_point, p1, degree))
+
+    def append_lemniscate(self, half_width: float, periods: float | None = 1.0,
+                          duration: float | None = None, rate: float = 1.0,
+                          t0: float | None = None, center: Sequence[float] | None = None,
+                          altitude: float | None = None, ramp: float = 0.0) -> "Trajectory":
+        """Append a lemniscate segment, eq. (19).
+
+        Parameters
+        ----------
+        half_width : float
+            ``n_a`` [m].
+        periods : float, optional
+            Number of turns around the curve; duration ``2 pi periods / |w| + T_r``. Ignored if
+            ``duration`` is given.
+        duration : float, optional
+            Segment duration [s] (overrides ``periods``).
+        rate : float
+            ``w`` [rad/s] (1 in the paper).
+        t0 : float, optional
+            Start time [s]; defaults to the current end time.
+        center : array_like, shape (2,), optional
+            ``(x_c, y_c)`` [m]. By default chosen so the curve starts at the current end point,
+            ``center = end_point[:2] - (n_a, 0)``. An explicit centre whose start point differs
+            from the current end makes a position step in the reference.
+        altitude : float, optional
+            ``z`` [m]; defaults to the current end point's altitude.
+        ramp : float
+            Rate blend time ``T_r`` [s], see :class:`LemniscateSegment` (0: as printed).
+        """
+        if self._segments:
+            end = self.end_point
+            t0 = self.t_end if t0 is None else float(t0)
+        else:
+            if center is None or altitude is None or t0 is None:
+                raise ValueError("on an empty trajectory give t0, center and altitude")
+            end = None
+        if center is None:
+            center = end[:2] - np.array([half_width, 0.0])
+        if altitude is None:
+            altitude = float(end[2])
+        if duration is None:
+            if periods is None:
+                raise ValueError("give periods or duration")
+            seg = LemniscateSegment.whole_periods(t0, half_width, periods, center, altitude,
+                                                  rate, ramp)
+        else:
+            seg = LemniscateSegment(t0, t0 + float(duration), half_width, center, altitude,
+                                    rate, ramp)
+        return self.append(seg)
+
+    def _rebuild(self) -> None:
+        segs = self._segments
+        self._starts = np.array([s.t0 for s in segs])
+        self._ends = np.array([s.t1 for s in segs])
+        self._start_list = self._starts.tolist()
+        self._start_points = np.array([s.start_point for s in segs])
+        self._end_points = np.array([s.end_point for s in segs])
+
+    # -- properties ---------------------------------------------------------------------------
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        """The segments in time order."""
+        return tuple(self._segments)
+
+    def _require(self) -> None:
+        if not self._segments:
+            raise ValueError("the trajectory has no segments")
+
+    @property
+    def t_start(self) -> float:
+        """Start time of the first segment [s]."""
+        self._require()
+        return float(self._starts[0])
+
+    @property
+    def t_end(self) -> float:
+        """End time of the last segment [s]; after it the trajectory holds its last point."""
+        self._require()
+        return float(self._ends[-1])
+
+    @property
+    def duration(self) -> float:
+        """``t_end - t_start`` [s], gaps included."""
+        return self.t_end - self.t_start
+
+    @property
+    def knots(self) -> np.ndarray:
+        """Sorted distinct segment boundary times [s], shape (K,)."""
+        self._require()
+        return np.unique(np.concatenate([self._starts, self._ends]))
+
+    @property
+    def start_point(self) -> np.ndarray:
+        """Position held before the first segment [m], shape (3,)."""
+        self._require()
+        return self._start_points[0].copy()
+
+    @property
+    def end_point(self) -> np.ndarray:
+        """Position held after the last segment [m], shape (3,)."""
+        self._require()
+        return self._end_points[-1].copy()
+
+    # -- sampling -----------------------------------------------------------------------------
+    def evaluate(self, times: float | np.ndarray, order: int = 2,
+                 side: str = "right") -> np.ndarray:
+        """Position and time derivatives up to ``order`` on a grid (vectorised).
+
+        Parameters
+        ----------
+        times : float or array_like, shape (N,)
+            Times [s], any order; times outside the segments give holds.
+        order : int
+            Highest derivative (3 is the highest every segment type provides).
+        side : {"right", "left"}
+            ``"right"`` (the default, what :meth:`sample` uses): at a knot, the piece that starts
+            there. ``"left"``: the left limit, the piece that ends there.
+
+        Returns
+        -------
+        ndarray, shape (order + 1, N, 3)
+            ``out[k]`` in [m/s^k].
+        """
+        self._require()
+        if side not in ("right", "left"):
+            raise ValueError("side must be 'right' or 'left'")
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        if t.ndim != 1:
+            raise ValueError("times must be a scalar or 1-D")
+        order = int(order)
+        out = np.zeros((order + 1, t.shape[0], 3))
+        idx = np.searchsorted(self._starts, t, side=side) - 1
+        safe = np.maximum(idx, 0)
+        if side == "right":
+            inside = (idx >= 0) & (t < self._ends[safe])
+        else:
+            inside = (idx >= 0) & (t <= self._ends[safe])
+        # Holds: before the first segment the first start point, otherwise the previous end.
+        out[0] = np.where((idx < 0)[:, None], self._start_points[0], self._end_points[safe])
+        for k in np.unique(idx[inside]):
+            m = inside & (idx == k)
+            out[:, m] = self._segments[k].derivatives(t[m], order)
+        return out
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference at one time.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        p, v, a : ndarray, each shape (3,)
+            Position [m], velocity [m/s], acceleration [m/s^2].
+        """
+        self._require()
+        t = float(t)
+        k = bisect.bisect_right(self._start_list, t) - 1
+        if k < 0:
+            return self._start_points[0].copy(), np.zeros(3), np.zeros(3)
+        seg = self._segments[k]
+        if t >= seg.t1:
+            return self._end_points[k].copy(), np.zeros(3), np.zeros(3)
+        return seg.sample(t)
+
+    def sample_grid(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference on a time grid (vectorised; e.g. the 10 ms outer-loop grid).
+
+        Parameters
+        ----------
+        times : array_like, shape (N,)
+            Times [s].
+
+        Returns
+        -------
+        P, V, A : ndarray, each shape (N, 3)
+            Positions [m], velocities [m/s], accelerations [m/s^2]; row i equals
+            ``sample(times[i])``.
+        """
+        d = self.evaluate(times, 2)
+        return d[0], d[1], d[2]
+
+    def __len__(self) -> int:
+        return len(self._segments)
+
+    def __repr__(self) -> str:
+        if not self._segments:
+            return "Trajectory([])"
+        return f"Trajectory({len(self._segments)} segments, {self.t_start} s .. {self.t_end} s)"
