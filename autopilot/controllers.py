@@ -1,0 +1,40 @@
+"""Build an inner loop by name: "lmi" (the paper's design) or "ekf_lqr" (the baseline)."""
+from __future__ import annotations
+
+import math
+
+from autopilot.attitude_model import AttitudeModel
+from autopilot.inner_loop import InnerLoop, ObserverStateFeedback
+
+INNER_LOOPS = ("lmi", "ekf_lqr")
+
+
+def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, prefilter: bool = False,
+                    design=None, **options) -> InnerLoop:
+    """An inner loop ready to fly.
+
+    Parameters
+    ----------
+    kind : {"lmi", "ekf_lqr"}
+        "lmi": observer-based state feedback with the gains of the LMI design (loaded from
+        the shipped cache, `autopilot.lmi_design.default_design`, unless `design` is given).
+        "ekf_lqr": EKF with fault estimation and the LQR gain (`autopilot.ekf_lqr.EkfLqr`).
+    angle_noise_var : float
+        Variance of the angle noise [rad^2]; the EKF's R (the LMI gains are fixed offline).
+    prefilter : bool
+        Exact pre-filter M* instead of the paper's selector M.
+    design : LmiDesign, optional
+    **options
+        Passed to `EkfLqr` (q_x, q_d, sigma_omega, omega_d_source, weights via K, ...).
+    """
+    kind = kind.replace("-", "_")
+    if kind == "lmi":
+        if design is None:
+            from autopilot.lmi_design import default_design
+            design = default_design()
+        model = AttitudeModel.from_params(design.spec.Ts, design.spec.params)
+        return ObserverStateFeedback(design.K, design.H_e, model, prefilter=prefilter, name="lmi")
+    if kind == "ekf_lqr":
+        from autopilot.ekf_lqr import EkfLqr
+        return EkfLqr(noise_variance=angle_noise_var, prefilter=prefilter, **options)
+    raise ValueError(f"inner loop must be one of {INNER_LOOPS}, not {kind!r}")
