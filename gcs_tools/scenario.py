@@ -95,9 +95,14 @@ class Scenario:
         return PAPER_GAINS[self.paper_gains[controller]]
 
     def flight_controller(self, controller: str = "lmi", gains: OuterGains | None = None,
-                          **inner_options) -> FlightController:
-        """The cascade for `controller` ("lmi" or "ekf_lqr") flying this scenario."""
-        inner = make_inner_loop(controller, angle_noise_var=self.angle_noise_var, **inner_options)
+                          inner=None, **inner_options) -> FlightController:
+        """The cascade for `controller` ("lmi" or "ekf_lqr") flying this scenario.
+
+        `gains` default to the paper's for this controller; `inner` to a new inner loop of
+        the controller built with `inner_options` (see `make_inner_loop`).
+        """
+        if inner is None:
+            inner = make_inner_loop(controller, angle_noise_var=self.angle_noise_var, **inner_options)
         gains = gains or self.gains(controller)
         return FlightController(inner, gains, self.trajectory())
 

@@ -1,0 +1,195 @@
+"""`gcs`: ground-station commands for the in-process simulator.
+
+    gcs paper [--out DIR] [--json]      reproduce Section 4: Table 3, plots, fault sweep
+    gcs sweep [--scenario S]            the fault sweep of Figure 9
+    gcs fly SCENARIO [--controller C]   one flight, its Table 3 row and plots
+    gcs tune SCENARIO --controller C    Nelder-Mead on (13)+(14) for the outer gains
+    gcs cascade SCENARIO                cascade stability of gain sets against the inner designs
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from autopilot.cascade import check_cascade
+from autopilot.controllers import make_inner_loop
+from autopilot.outer_loop import PAPER_GAINS, OuterGains
+
+
+def _progress(quiet_stdout: bool):
+    stream = sys.stderr if quiet_stdout else sys.stdout
+    return lambda line: print(line, file=stream, flush=True)
+
+
+def _gains(args, scenario, controller) -> OuterGains:
+    if args.gains:
+        return OuterGains(*args.gains)
+    if args.preset:
+        return PAPER_GAINS[args.preset]
+    return scenario.gains(controller)
+
+
+def cmd_paper(args) -> int:
+    from gcs_tools.paper import format_report, json_tables, run_paper
+    progress = _progress(args.json)
+    t0 = time.perf_counter()
+    run = run_paper(None if args.no_plots else Path(args.out), omega_d_source=args.omega_d,
+                    tune_budget=args.budget, sweep=not args.no_sweep, progress=progress)
+    if args.json:
+        print(json.dumps(json_tables(run), indent=1))
+    else:
+        print(format_report(run))
+        print(f"gcs paper done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from gcs_tools import plots
+    from gcs_tools.scenario import load_scenario
+    from gcs_tools.sweep import fault_sweep
+    scenario = load_scenario(args.scenario)
+    results = {}
+    for controller in args.controller:
+        gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
+        print(f"sweep {scenario.name}/{controller} with gains {gains.as_tuple()}")
+        results[controller] = fault_sweep(scenario, controller, gains, omega_d_source=args.omega_d)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = plots.plot_sweep(results, out / f"fault_sweep_{scenario.name}.png",
+                            f"Fault sweep, {scenario.name} (omega_d: {args.omega_d})")
+    print(f"plot: {path}")
+    return 0
+
+
+def _retuned(scenario, controller, args) -> OuterGains:
+    from gcs_tools.paper import inner_key
+    from gcs_tools.tuning import TuningSpec, load_or_tune
+    spec = TuningSpec(scenario.name, controller, gamma=scenario.gamma, omega_d_source=args.omega_d)
+    factory = lambda: make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)  # noqa: E731
+    return load_or_tune(scenario, spec, factory, inner_key(controller, scenario.angle_noise_var)).gains
+
+
+def cmd_fly(args) -> int:
+    from gcs_tools import plots
+    from gcs_tools.metrics import table3
+    from gcs_tools.scenario import load_scenario
+    from gcs_tools.simulate import simulate
+    scenario = load_scenario(args.scenario)
+    logs = {}
+    for controller in args.controller:
+        gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
+        fc = scenario.flight_controller(controller, gains=gains)
+        report = check_cascade(fc.inner.linearization(), fc.inner.K, gains)
+        print(f"{controller}: gains {gains.as_tuple()}; {report.describe()}")
+        t0 = time.perf_counter()
+        log = simulate(scenario.plant(seed=args.seed, with_fault=not args.no_fault, omega_d_source=args.omega_d),
+                       fc, scenario.n_steps())
+        dt = time.perf_counter() - t0
+        row = table3(log, scenario.trajectory())
+        print(f"{controller}: {json.dumps(row)}  ({scenario.duration / dt:.0f}x real time)")
+        logs[controller] = log
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    traj = scenario.trajectory()
+    title = f"{scenario.name}{'' if args.no_fault else ' with fault'} (omega_d: {args.omega_d})"
+    for fn, suffix in ((plots.plot_positions, "positions"), (plots.plot_path_3d, "path3d")):
+        print(f"plot: {fn(logs, traj, out / f'{scenario.name}_{suffix}.png', title)}")
+    print(f"plot: {plots.plot_attitude(logs, out / f'{scenario.name}_attitude.png', title)}")
+    print(f"plot: {plots.plot_inputs(logs, out / f'{scenario.name}_inputs.png', title)}")
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from gcs_tools.paper import inner_key
+    from gcs_tools.scenario import load_scenario
+    from gcs_tools.tuning import TuningSpec, tune
+    scenario = load_scenario(args.scenario)
+    controller = args.controller[0]
+    start = tuple(args.start) if args.start else TuningSpec(scenario.name, controller).start
+    spec = TuningSpec(scenario.name, controller, start=start, max_evaluations=args.budget,
+                      with_fault=args.with_fault, variant=args.variant,
+                      gamma=scenario.gamma if args.gamma is None else args.gamma, omega_d_source=args.omega_d)
+    factory = lambda: make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)  # noqa: E731
+    result = tune(scenario, spec, factory)
+    print(f"best gains k_p1={result.gains.k_p1:.4f} k_p2={result.gains.k_p2:.4f} k_i2={result.gains.k_i2:.4f} "
+          f"J={result.cost:.6g} after {result.evaluations} flights in {result.seconds:.1f} s "
+          f"(inner design {inner_key(controller, scenario.angle_noise_var)})")
+    return 0
+
+
+def cmd_cascade(args) -> int:
+    from gcs_tools.scenario import load_scenario
+    scenario = load_scenario(args.scenario)
+    unstable = 0
+    for controller in args.controller:
+        inner = make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)
+        sets = {"given": _gains(args, scenario, controller)} if (args.gains or args.preset) else dict(PAPER_GAINS)
+        for name, gains in sets.items():
+            report = check_cascade(inner.linearization(), inner.K, gains)
+            unstable += not report.stable
+            print(f"{controller:7s} {name:26s} {gains.as_tuple()}: {report.describe()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gcs", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, scenario=True):
+        if scenario:
+            p.add_argument("scenario", nargs="?", default="surveillance")
+        p.add_argument("--controller", nargs="+", default=["lmi", "ekf_lqr"], choices=["lmi", "ekf_lqr"])
+        p.add_argument("--gains", nargs=3, type=float, metavar=("K_P1", "K_P2", "K_I2"))
+        p.add_argument("--preset", choices=sorted(PAPER_GAINS), help="one of the paper's published gain sets")
+        p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting",
+                       help="gyroscopic term from the wrench acting on the plant (faults included) or from the commands")
+        p.add_argument("--out", default="out", help="folder for the PNG plots")
+
+    p = sub.add_parser("paper", help="reproduce the paper's Table 3, figures and fault sweep")
+    p.add_argument("--out", default="out/paper")
+    p.add_argument("--json", action="store_true", help="print only the tables as JSON")
+    p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting")
+    p.add_argument("--budget", type=int, default=60, help="Nelder-Mead flights per retuning (if not cached)")
+    p.add_argument("--no-sweep", action="store_true")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("sweep", help="fault sweep of Figure 9")
+    common(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("fly", help="fly one scenario in process")
+    common(p)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-fault", action="store_true")
+    p.set_defaults(func=cmd_fly)
+
+    p = sub.add_parser("tune", help="tune the outer gains (Nelder-Mead on (13)+(14))")
+    common(p)
+    p.add_argument("--start", nargs=3, type=float)
+    p.add_argument("--budget", type=int, default=60)
+    p.add_argument("--with-fault", action="store_true")
+    p.add_argument("--variant", choices=["paper", "position"], default="paper")
+    p.add_argument("--gamma", type=float)
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("cascade", help="cascade stability of gain sets")
+    common(p)
+    p.set_defaults(func=cmd_cascade)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"gcs: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""PNG plots of flights, like the paper's Figures 4, 5, 7, 8, 9 and 11.
+
+Each function takes flight logs by controller name and writes one PNG; nothing is shown on
+screen (the Agg backend), so the plots work on a machine without a display.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gcs_tools.metrics import position_reference  # noqa: E402
+
+LABELS = {"lmi": "LMI-based", "ekf_lqr": "EKF-based LQR"}
+
+
+def _columns(logs: dict):
+    return [(name, log) for name, log in logs.items()]
+
+
+def plot_positions(logs: dict, trajectory, path: Path, title: str) -> Path:
+    """Figure 7: x, y, z against the reference, one column per controller."""
+    cols = _columns(logs)
+    fig, axes = plt.subplots(3, len(cols), figsize=(6 * len(cols), 7), sharex=True, squeeze=False)
+    for j, (name, log) in enumerate(cols):
+        ref = position_reference(log, trajectory)
+        for i, axis in enumerate("xyz"):
+            ax = axes[i, j]
+            ax.plot(log.t, ref[:, i], "k--", lw=1, label=f"{axis}_d")
+            ax.plot(log.t, log.state[:, i], lw=1.2, label=axis)
+            ax.set_ylabel(f"{axis} [m]")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+        axes[0, j].set_title(LABELS.get(name, name) + (" (diverged)" if log.diverged else ""))
+        axes[-1, j].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_attitude(logs: dict, path: Path, title: str, rate_bound: float = 12 * np.pi) -> Path:
+    """Figure 4: angles and angular rates (with the polytope's rate bound)."""
+    cols = _columns(logs)
+    fig, axes = plt.subplots(2, len(cols), figsize=(6 * len(cols), 6), sharex=True, squeeze=False)
+    names = ("phi", "theta", "psi")
+    for j, (name, log) in enumerate(cols):
+        for i, n in enumerate(names):
+            axes[0, j].plot(log.t, log.state[:, 6 + i], lw=1, label=n)
+            axes[1, j].plot(log.t, log.state[:, 9 + i], lw=1, label=f"{n}_dot")
+        for b in (rate_bound, -rate_bound):
+            axes[1, j].axhline(b, color="r", ls=":", lw=1)
+        axes[0, j].set_ylabel("angle [rad]")
+        axes[1, j].set_ylabel("rate [rad/s]")
+        axes[0, j].set_title(LABELS.get(name, name))
+        axes[1, j].set_xlabel("t [s]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_inputs(logs: dict, path: Path, title: str) -> Path:
+    """Figure 5: commanded thrust and torques."""
+    cols = _columns(logs)
+    fig, axes = plt.subplots(2, len(cols), figsize=(6 * len(cols), 6), sharex=True, squeeze=False)
+    for j, (name, log) in enumerate(cols):
+        axes[0, j].plot(log.t, log.command[:, 0], lw=1, label="F_t")
+        for i, n in enumerate(("tau_phi", "tau_theta", "tau_psi")):
+            axes[1, j].plot(log.t, log.command[:, 1 + i], lw=1, label=n)
+        axes[0, j].set_ylabel("thrust [N]")
+        axes[1, j].set_ylabel("torque [N m]")
+        axes[0, j].set_title(LABELS.get(name, name))
+        axes[1, j].set_xlabel("t [s]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_path_3d(logs: dict, trajectory, path: Path, title: str) -> Path:
+    """Figure 8 (and 11): the path in 3-D against the reference."""
+    cols = _columns(logs)
+    fig = plt.figure(figsize=(6 * len(cols), 5))
+    for j, (name, log) in enumerate(cols):
+        ax = fig.add_subplot(1, len(cols), j + 1, projection="3d")
+        ref = position_reference(log, trajectory)
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1, label="reference")
+        ax.plot(log.state[:, 0], log.state[:, 1], log.state[:, 2], lw=1.2, label="flown")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_title(LABELS.get(name, name))
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_sweep(points_by_controller: dict, path: Path, title: str) -> Path:
+    """Figure 9: largest rate-bound violation after the fault against the fault scale."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name, points in points_by_controller.items():
+        s = np.array([100 * p.scale for p in points])
+        v = np.array([p.max_violation for p in points])
+        d = np.array([p.diverged for p in points])
+        line, = ax.plot(s, v, "o-", label=LABELS.get(name, name))
+        if d.any():
+            ax.plot(s[d], v[d], "x", color=line.get_color(), ms=10, mew=2, label=f"{LABELS.get(name, name)}: diverged")
+    ax.set_xlabel("fault magnitude [% of the scenario's fault]")
+    ax.set_ylabel("max violation of the rate bound [rad/s]")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,74 @@
+"""Fault sweep of Figure 9: scale every fault component together from 0 to 100 %.
+
+For each scale the scenario is flown in process; the report gives the largest excess of the
+Euler rates over the polytope's bound after the fault switches on, and whether (and when)
+the flight diverged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs_tools.metrics import max_rate_violation, table3
+from gcs_tools.scenario import Scenario
+from gcs_tools.simulate import simulate
+
+
+@dataclass
+class SweepPoint:
+    """One flight of the sweep.
+
+    Attributes
+    ----------
+    scale : float
+        Fault scale in [0, 1].
+    max_violation : float
+        Largest rate excess over the bound after the fault [rad/s].
+    max_rate : float
+        Largest |Euler rate| after the fault [rad/s].
+    max_error : float
+        Largest position error over the flight [m].
+    diverged : bool
+    divergence : str
+    """
+
+    scale: float
+    max_violation: float
+    max_rate: float
+    max_error: float
+    diverged: bool
+    divergence: str
+
+
+def fault_sweep(scenario: Scenario, controller: str, gains, scales=None, rate_bound: float = 12 * np.pi,
+                seed: int = 0, inner_factory=None, progress=print, **plant_overrides) -> list[SweepPoint]:
+    """Fly the scenario once per fault scale (default 0, 5, ..., 100 %).
+
+    Parameters
+    ----------
+    inner_factory : callable, optional
+        Returns a fresh inner loop; default: `make_inner_loop(controller)`.
+    **plant_overrides
+        PlantConfig fields, e.g. omega_d_source.
+    """
+    scales = np.linspace(0.0, 1.0, 21) if scales is None else np.asarray(scales, dtype=float)
+    traj = scenario.trajectory()
+    points = []
+    for i, scale in enumerate(scales):
+        inner = inner_factory() if inner_factory else None
+        fc = scenario.flight_controller(controller, gains=gains, inner=inner)
+        log = simulate(scenario.plant(seed=seed, fault_scale=float(scale), **plant_overrides), fc,
+                       scenario.n_steps())
+        t_on = scenario.fault.t_on
+        after = log.t >= t_on
+        max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0
+        row = table3(log, traj)
+        point = SweepPoint(float(scale), max_rate_violation(log, rate_bound, t_on), max_rate,
+                           max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence)
+        points.append(point)
+        status = f"diverged ({log.divergence})" if log.diverged else "bounded"
+        progress(f"  sweep {controller} [{i + 1:2d}/{len(scales)}] fault {100 * scale:5.1f} %: "
+                 f"max rate {max_rate:9.2f} rad/s, violation {point.max_violation:9.2f} rad/s, "
+                 f"max error {point.max_error:9.3f} m, {status}")
+    return points

@@ -1,0 +1,172 @@
+"""Outer-gain tuning by the paper's procedure (Figure 3): Nelder-Mead on the cost (13)+(14).
+
+Each cost evaluation flies the scenario in process. A gain set whose linearised cascade is
+unstable against the inner design is not flown: it gets a large cost at once, which keeps
+the simplex out of the region where flights would diverge slowly and waste time.
+Tuned gains are cached on disk, keyed by everything that determines them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.optimize
+
+from autopilot.cascade import check_cascade
+from autopilot.outer_loop import OuterGains
+from gcs_tools.metrics import cost_J
+from gcs_tools.scenario import Scenario
+from gcs_tools.simulate import simulate
+
+UNSTABLE_COST = 1e6
+"""Cost of a gain set that is not flown (unstable cascade) or that diverged."""
+
+TUNED_DIR = Path(__file__).with_name("tuned")
+"""Shipped cache of tuned gains (committed, so `gcs paper` need not re-tune)."""
+USER_CACHE = Path.home() / ".cache" / "quadpilot" / "tuned"
+
+DEFAULT_START = OuterGains(k_p1=20.0, k_p2=2.0, k_i2=0.5)
+"""Common start for both controllers: its cascade is stable with either inner design."""
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    """What a tuning run depends on (all of it goes into the cache key).
+
+    Attributes
+    ----------
+    scenario : str
+    controller : {"lmi", "ekf_lqr"}
+    start : tuple
+        (k_p1, k_p2, k_i2) to start the simplex from.
+    max_evaluations : int
+        Budget of flights.
+    with_fault : bool
+        Tune on the faulty flight (the paper tunes fault-free first).
+    variant : {"paper", "position"}
+        Cost (13) as written, or the position-error-only variant.
+    gamma : float
+        Weight of the rate-bound penalty (14).
+    seed : int
+        Noise seed of the tuning flights.
+    omega_d_source : {"acting", "command"}
+        How the plant computes the gyroscopic term in the tuning flights.
+    """
+
+    scenario: str
+    controller: str
+    start: tuple = DEFAULT_START.as_tuple()
+    max_evaluations: int = 60
+    with_fault: bool = False
+    variant: str = "paper"
+    gamma: float = 0.0
+    seed: int = 0
+    omega_d_source: str = "acting"
+
+    def key(self, inner_key: str, scenario_hash: str) -> str:
+        blob = json.dumps([asdict(self), inner_key, scenario_hash], sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+@dataclass
+class TuningResult:
+    """Outcome of a tuning run."""
+
+    gains: OuterGains
+    cost: float
+    evaluations: int
+    seconds: float
+    history: list
+
+    def to_json(self) -> dict:
+        return {"gains": self.gains.as_tuple(), "cost": self.cost, "evaluations": self.evaluations,
+                "seconds": self.seconds, "history": self.history}
+
+    @classmethod
+    def from_json(cls, raw: dict) -> "TuningResult":
+        return cls(OuterGains(*raw["gains"]), raw["cost"], raw["evaluations"], raw["seconds"], raw["history"])
+
+
+def flight_cost(scenario: Scenario, controller: str, gains: OuterGains, spec: TuningSpec,
+                inner_factory) -> float:
+    """Cost (13)+(14) of one flight with these gains (UNSTABLE_COST if not flyable)."""
+    inner = inner_factory()
+    report = check_cascade(inner.linearization(), inner.K, gains)
+    if not report.stable:
+        return UNSTABLE_COST
+    fc = scenario.flight_controller(controller, gains=gains)
+    fc.inner = inner
+    plant = scenario.plant(seed=spec.seed, with_fault=spec.with_fault, omega_d_source=spec.omega_d_source)
+    log = simulate(plant, fc, scenario.n_steps())
+    if log.diverged:
+        return UNSTABLE_COST
+    J = cost_J(log, scenario.trajectory(), gamma=spec.gamma, variant=spec.variant)
+    return J if math.isfinite(J) else UNSTABLE_COST
+
+
+def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) -> TuningResult:
+    """Nelder-Mead over (k_p1, k_p2, k_i2) from spec.start with a budget of flights.
+
+    Parameters
+    ----------
+    inner_factory : callable
+        Returns a fresh inner loop of the controller to tune for (one per flight).
+    progress : callable
+        Receives a line per evaluation.
+    """
+    history = []
+    t0 = time.perf_counter()
+
+    def objective(k):
+        gains = OuterGains(*map(float, k))
+        J = flight_cost(scenario, spec.controller, gains, spec, inner_factory)
+        history.append([*gains.as_tuple(), J])
+        best = min(h[3] for h in history)
+        progress(f"  tune {spec.scenario}/{spec.controller} [{len(history):3d}/{spec.max_evaluations}] "
+                 f"k_p1={k[0]:8.4f} k_p2={k[1]:8.4f} k_i2={k[2]:8.4f}  J={J:.6g}  best={best:.6g}")
+        return J
+
+    res = scipy.optimize.minimize(objective, np.array(spec.start, dtype=float), method="Nelder-Mead",
+                                  options={"maxfev": spec.max_evaluations, "xatol": 1e-3, "fatol": 1e-6,
+                                           "initial_simplex": _initial_simplex(spec.start)})
+    best = min(history, key=lambda h: h[3])
+    return TuningResult(OuterGains(*best[:3]), best[3], len(history), time.perf_counter() - t0, history)
+
+
+def _initial_simplex(start) -> np.ndarray:
+    # 25 % steps: scipy's default 5 % is too timid for gains that may need to change severalfold.
+    x0 = np.array(start, dtype=float)
+    simplex = [x0]
+    for i in range(3):
+        x = x0.copy()
+        x[i] *= 1.25
+        simplex.append(x)
+    return np.array(simplex)
+
+
+def scenario_hash(scenario: Scenario) -> str:
+    blob = json.dumps([scenario.name, scenario.duration, scenario.start, scenario.segments,
+                       asdict(scenario.fault), scenario.angle_noise_var], sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def load_or_tune(scenario: Scenario, spec: TuningSpec, inner_factory, inner_key: str,
+                 progress=print) -> TuningResult:
+    """Tuned gains from the shipped or user cache, or tune and store them in the user cache."""
+    key = spec.key(inner_key, scenario_hash(scenario))
+    name = f"{spec.scenario}_{spec.controller}_{key}.json"
+    for folder in (TUNED_DIR, USER_CACHE):
+        path = folder / name
+        if path.exists():
+            return TuningResult.from_json(json.loads(path.read_text()))
+    progress(f"tuning outer gains for {spec.scenario}/{spec.controller} "
+             f"({spec.max_evaluations} flights from {spec.start}; cached afterwards as {name})")
+    result = tune(scenario, spec, inner_factory, progress)
+    USER_CACHE.mkdir(parents=True, exist_ok=True)
+    (USER_CACHE / name).write_text(json.dumps({"spec": asdict(spec), **result.to_json()}, indent=1))
+    return result
