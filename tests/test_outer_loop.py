@@ -1,0 +1,105 @@
+"""Outer loops (10)-(12) against hand calculations, and the flight controller's timing."""
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.attitude_model import AttitudeModel
+from autopilot.flight_controller import FlightController
+from autopilot.inner_loop import InnerLoop, LinearInnerLoop
+from autopilot.outer_loop import PAPER_GAINS, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from sitl.params import TABLE2
+
+
+def test_position_pi_trapezoid_accumulates():
+    pi = PositionPI(k_p2=2.0, k_i2=3.0, T_o=0.01)
+    # Constant error 1: I_0 = 0.005 (e_-1 = 0), then +0.01 per step.
+    v = pi.update((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert v[0] == pytest.approx(2.0 + 3.0 * 0.005)
+    for k in range(1, 100):
+        v = pi.update((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert pi.integral[0] == pytest.approx(0.005 + 0.01 * 99)
+    assert v[0] == pytest.approx(2.0 + 3.0 * (0.005 + 0.99))
+    assert v[1] == 0.0 and v[2] == 0.0
+
+
+def test_position_pi_integral_of_ramp_is_exact():
+    # The trapezoid rule integrates a linear error exactly: e = t -> I = t^2 / 2.
+    pi = PositionPI(k_p2=0.0, k_i2=1.0, T_o=0.01)
+    for k in range(201):
+        v = pi.update((0.01 * k, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert v[0] == pytest.approx(2.0 ** 2 / 2, rel=1e-12)
+
+
+def test_velocity_p_and_setpoint_conversion():
+    u = velocity_p(4.0, (1.0, -0.5, 0.25), (0.5, 0.0, 0.0))
+    assert u == pytest.approx((2.0, -2.0, 1.0))
+    thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(*u, TABLE2.m, TABLE2.g)
+    assert thrust == pytest.approx(TABLE2.m * (1.0 + TABLE2.g))
+    # eq. (10): phi_d = -u2 / (u3 + g), theta_d = u1 / (u3 + g)
+    assert phi_d == pytest.approx(2.0 / (1.0 + TABLE2.g))
+    assert theta_d == pytest.approx(2.0 / (1.0 + TABLE2.g))
+    assert psi_d == 0.0
+
+
+def test_setpoint_conversion_guards_free_fall_command():
+    thrust, phi_d, _, _ = setpoints_from_virtual(0.0, 1.0, -2 * TABLE2.g, TABLE2.m, TABLE2.g)
+    assert thrust > 0 and math.isfinite(phi_d)
+
+
+def test_gains_refuse_nan():
+    with pytest.raises(ValueError):
+        OuterGains(float("nan"), 1.0, 1.0)
+    assert PAPER_GAINS["lmi_surveillance"].as_tuple() == (18.7167, 10.9001, 4.1586)
+
+
+class _RecordingInner(InnerLoop):
+    """Zero-torque inner loop that records what the cascade hands it."""
+
+    def __init__(self):
+        self.calls = []
+
+    def reset(self):
+        self.calls.clear()
+
+    def step(self, sample, angle_sp, thrust, torque_out):
+        self.calls.append((sample[0], tuple(angle_sp), thrust))
+        torque_out[:] = 0.0
+
+    def linearization(self):
+        z = np.zeros((1, 1))
+        return LinearInnerLoop(z, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((3, 1)), np.zeros((3, 3)), np.zeros((3, 3)))
+
+    @property
+    def estimate(self):
+        return np.zeros(9)
+
+    @property
+    def K(self):
+        return np.zeros((3, 6))
+
+
+def test_outer_loop_runs_every_tenth_step_and_holds():
+    inner = _RecordingInner()
+    fc = FlightController(inner, OuterGains(1.0, 1.0, 0.0))
+    fc.hold((0.0, 1.0, 0.0))
+    sample = np.zeros(10)
+    thrusts = []
+    for k in range(25):
+        sample[0] = k * 1e-3
+        sample[5] = 0.001 * k  # y moves: the outer output changes only at k = 0, 10, 20
+        thrusts.append(fc.step(sample).copy())
+        assert fc.command[1:4].tolist() == [0.0, 0.0, 0.0]
+    phis = [c[1][0] for c in inner.calls]
+    assert len(set(phis[0:10])) == 1 and len(set(phis[10:20])) == 1
+    assert phis[0] != phis[10] != phis[20]
+    # At k = 0: e_y = 1, v_d = 1, u2 = 1, phi_d = -1 / g.
+    assert phis[0] == pytest.approx(-1.0 / TABLE2.g)
+    assert fc.setpoints[4] == 1.0
+
+
+def test_step_allocates_nothing_visible():
+    inner = _RecordingInner()
+    fc = FlightController(inner, OuterGains(1.0, 1.0, 0.0))
+    sample = np.zeros(10)
+    assert fc.step(sample) is fc.step(sample)
