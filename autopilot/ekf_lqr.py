@@ -1,0 +1,587 @@
+"""EKF-based LQR inner loop: the paper's baseline (section 3.2, method.md section 8).
+
+An extended Kalman filter estimates the attitude state and the actuator fault,
+z = [x (6); d (3)], from the measured angles; the LQR gain of `autopilot.lqr` feeds the
+estimate back through the same control law as the LMI design, eq. (7):
+
+    u_k = M a_{d,k} - K x^_{k|k} - d^_{k|k}.
+
+Filter model (method.md section 8)
+----------------------------------
+Prediction, the Euler step of the nonlinear attitude dynamics of eq. (1) with the integrator
+fault model d_{k+1} = d_k (zeta = 1):
+
+    f(z, u) = [x + Ts f_c(x, u + d, omega_d); d]
+    f_c     = [phi_dot,
+               I1 theta_dot psi_dot - (J_R/I_x) theta_dot omega_d + (l/I_x)(tau_phi + d_phi),
+               theta_dot,
+               I2 phi_dot psi_dot   + (J_R/I_y) phi_dot omega_d   + (l/I_y)(tau_theta + d_theta),
+               psi_dot,
+               I3 phi_dot theta_dot                               + (l/I_z)(tau_psi + d_psi)]
+
+omega_d is computed by eq. (4) (`sitl.rotors.rotor_speeds`) from the commanded thrust and
+torques u_k ("command", the default), from the thrust and u_k + d^ (the estimate of the torques
+acting on the plant, "acting"), or set to 0 ("zero"). It depends on u, not on z, so the
+Jacobian treats it as an input:
+
+    F = df/dz = [[I6 + Ts J_x, Ts B_c], [0, I3]]
+
+with the non-zero entries of J_x = d f_c / d x (besides the three kinematic ones)
+d phi_dd/d theta_dot = I1 psi_dot - (J_R/I_x) omega_d,  d phi_dd/d psi_dot = I1 theta_dot,
+d theta_dd/d phi_dot = I2 psi_dot + (J_R/I_y) omega_d,  d theta_dd/d psi_dot = I2 phi_dot,
+d psi_dd/d phi_dot = I3 theta_dot,                     d psi_dd/d theta_dot = I3 phi_dot.
+
+Measurement y = C_e z + v with C_e = [C, 0] (the three angles), R = sigma_v^2 I3; process noise
+Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p(x) G_p(x)^T, q_d I3), G_p of eq. (5).
+
+Order of one step: update with y_k, control u_k from the filtered estimate z^_{k|k}, predict
+z^_{k+1|k} = f(z^_{k|k}, u_k) and P_{k+1|k} = F P_{k|k} F^T + Q(z^_{k|k}).
+
+Implementation
+--------------
+The filter object is filterpy's `ExtendedKalmanFilter` (subclassed as `AttitudeEkf` to predict
+with f); its arrays x, P, F, Q, R, K, y, S, SI, x_post, P_post are views into one buffer that a
+numba kernel updates in place, so the 1 kHz path calls filterpy's own methods never and
+allocates nothing. filterpy's update()/predict() allocate a dozen arrays and invert S with
+scipy, about 70 us a step; the kernel does the same arithmetic (Joseph-form covariance update
+included) in about 1.6 us, 0.4 us of it numba's call overhead. `EkfLqr(backend="filterpy")` runs filterpy's own update() and
+predict() instead, as the reference the tests compare the kernel with.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import scipy.linalg
+from filterpy.kalman import ExtendedKalmanFilter
+
+from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel, N_U, N_X, N_Y
+from autopilot.inner_loop import InnerLoop, LinearInnerLoop, setpoint_matrix
+from autopilot.lqr import LqrWeights, design_lqr
+from sitl.params import TABLE2, QuadrotorParams
+from sitl.rotors import rotor_speeds
+from sitl.signals import S_ANGLES
+
+N_Z = N_X + N_U
+"""Filter states z = [x; d]."""
+
+DEFAULT_NOISE_VARIANCE = math.pi / 9 * 1e-4
+"""sigma_v^2, variance of each measured angle's noise [rad^2] (the paper's scenario 1)."""
+DEFAULT_Q_X = 1e-9
+"""q_x, process noise variance per step on each attitude state [rad^2, rad^2/s^2]; see EkfLqr."""
+DEFAULT_Q_D = 1e-4
+"""q_d, random-walk variance per step of each fault component [(N m)^2]; see EkfLqr."""
+DEFAULT_SIGMA_OMEGA = 1.0
+"""sigma_omega, standard deviation of the gyroscopic speed omega_d in Q [rad/s] (as section 6)."""
+
+OMEGA_D_SOURCES = ("command", "acting", "zero")
+
+# --- layout of the constant vector `cst` read by the kernels -------------------------------
+_C_K = 0            # K, 3x6, row-major
+_C_M = 18           # M, 3x3
+_C_R = 27           # R, 3x3
+_C_TS = 36
+_C_I1, _C_I2, _C_I3 = 37, 38, 39
+_C_JRX, _C_JRY = 40, 41          # J_R/I_x, J_R/I_y [1/s... per rad/s]
+_C_LX, _C_LY, _C_LZ = 42, 43, 44  # l/I_x, l/I_y, l/I_z [1/(kg m)]
+_C_B, _C_D = 45, 46
+_C_OMEGA_MAX = 47
+_C_QX, _C_QD, _C_SIG2 = 48, 49, 50
+_C_SOURCE = 51     # 0 command, 1 acting, 2 zero
+_N_CST = 52
+
+# --- layout of the state buffer `buf` (filterpy's arrays are views into it) -----------------
+_B_Z = 0            # z^_{k+1|k} (prior), ekf.x
+_B_ZP = 9           # z^_{k|k} (posterior), ekf.x_post
+_B_P = 18           # P_{k+1|k}, ekf.P
+_B_PP = 99          # P_{k|k}, ekf.P_post
+_B_F = 180          # Jacobian of the last prediction, ekf.F
+_B_Q = 261          # Q of the last prediction, ekf.Q
+_B_L = 342          # Kalman gain 9x3, ekf.K
+_B_NU = 369         # innovation, ekf.y
+_B_S = 372          # innovation covariance, ekf.S
+_B_SI = 381         # its inverse, ekf.SI
+_B_W1 = 390         # 9x9 scratch
+_B_W2 = 471         # 9x9 scratch
+_B_ROT = 552        # rotor speeds of the last prediction [rad/s]
+_B_OMEGA_D = 556    # omega_d of the last prediction [rad/s]
+_N_BUF = 557
+
+
+@numba.njit(cache=True)
+def _omega_d(thrust, u, d_hat, cst, rot):
+    """omega_d for the prediction [rad/s], by the configured source (see module docstring)."""
+    src = cst[_C_SOURCE]
+    if src == 2.0:
+        return 0.0
+    if src == 1.0:
+        return rotor_speeds(thrust, u[0] + d_hat[0], u[1] + d_hat[1], u[2] + d_hat[2],
+                            cst[_C_B], cst[_C_D], cst[_C_OMEGA_MAX], rot)
+    return rotor_speeds(thrust, u[0], u[1], u[2], cst[_C_B], cst[_C_D], cst[_C_OMEGA_MAX], rot)
+
+
+@numba.njit(cache=True)
+def _predict_state(z, u, omega_d, cst, out):
+    """out = f(z, u): Euler step of eq. (1) with the fault integrator (out may not alias z)."""
+    Ts = cst[_C_TS]
+    phi_dot, theta_dot, psi_dot = z[1], z[3], z[5]
+    out[0] = z[0] + Ts * phi_dot
+    out[1] = z[1] + Ts * (cst[_C_I1] * theta_dot * psi_dot - cst[_C_JRX] * theta_dot * omega_d
+                          + cst[_C_LX] * (u[0] + z[6]))
+    out[2] = z[2] + Ts * theta_dot
+    out[3] = z[3] + Ts * (cst[_C_I2] * phi_dot * psi_dot + cst[_C_JRY] * phi_dot * omega_d
+                          + cst[_C_LY] * (u[1] + z[7]))
+    out[4] = z[4] + Ts * psi_dot
+    out[5] = z[5] + Ts * (cst[_C_I3] * phi_dot * theta_dot + cst[_C_LZ] * (u[2] + z[8]))
+    out[6] = z[6]
+    out[7] = z[7]
+    out[8] = z[8]
+
+
+@numba.njit(cache=True)
+def _jacobian(z, omega_d, cst, F):
+    """F = df/dz at z for a given omega_d (method.md section 8), written into F (9x9)."""
+    Ts = cst[_C_TS]
+    phi_dot, theta_dot, psi_dot = z[1], z[3], z[5]
+    for i in range(9):
+        for j in range(9):
+            F[i, j] = 0.0
+        F[i, i] = 1.0
+    F[0, 1] = Ts
+    F[2, 3] = Ts
+    F[4, 5] = Ts
+    F[1, 3] = Ts * (cst[_C_I1] * psi_dot - cst[_C_JRX] * omega_d)
+    F[1, 5] = Ts * cst[_C_I1] * theta_dot
+    F[3, 1] = Ts * (cst[_C_I2] * psi_dot + cst[_C_JRY] * omega_d)
+    F[3, 5] = Ts * cst[_C_I2] * phi_dot
+    F[5, 1] = Ts * cst[_C_I3] * theta_dot
+    F[5, 3] = Ts * cst[_C_I3] * phi_dot
+    F[1, 6] = Ts * cst[_C_LX]
+    F[3, 7] = Ts * cst[_C_LY]
+    F[5, 8] = Ts * cst[_C_LZ]
+
+
+@numba.njit(cache=True)
+def _process_noise(z, cst, Q):
+    """Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p G_p^T, q_d I3), G_p of eq. (5)."""
+    Ts = cst[_C_TS]
+    for i in range(9):
+        for j in range(9):
+            Q[i, j] = 0.0
+    for i in range(6):
+        Q[i, i] = cst[_C_QX]
+    for i in range(6, 9):
+        Q[i, i] = cst[_C_QD]
+    g1 = -Ts * cst[_C_JRX] * z[3]   # G_p[1] = -Ts (J_R/I_x) theta_dot
+    g3 = Ts * cst[_C_JRY] * z[1]    # G_p[3] =  Ts (J_R/I_y) phi_dot
+    s2 = cst[_C_SIG2]
+    Q[1, 1] += s2 * g1 * g1
+    Q[1, 3] += s2 * g1 * g3
+    Q[3, 1] += s2 * g1 * g3
+    Q[3, 3] += s2 * g3 * g3
+
+
+@numba.njit(cache=True)
+def _control(zp, angle_sp, cst, u_out):
+    """Control law (7): u = M a_d - K x^ - d^ [N m]."""
+    for i in range(3):
+        acc = -zp[6 + i]
+        for j in range(3):
+            acc += cst[_C_M + 3 * i + j] * angle_sp[j]
+        for j in range(6):
+            acc -= cst[_C_K + 6 * i + j] * zp[j]
+        u_out[i] = acc
+
+
+@numba.njit(cache=True)
+def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
+    """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place)."""
+    z = buf[_B_Z:_B_Z + 9]
+    zp = buf[_B_ZP:_B_ZP + 9]
+    P = buf[_B_P:_B_P + 81].reshape((9, 9))
+    Pp = buf[_B_PP:_B_PP + 81].reshape((9, 9))
+    F = buf[_B_F:_B_F + 81].reshape((9, 9))
+    Q = buf[_B_Q:_B_Q + 81].reshape((9, 9))
+    L = buf[_B_L:_B_L + 27].reshape((9, 3))
+    nu = buf[_B_NU:_B_NU + 3]
+    S = buf[_B_S:_B_S + 9].reshape((3, 3))
+    SI = buf[_B_SI:_B_SI + 9].reshape((3, 3))
+    W1 = buf[_B_W1:_B_W1 + 81].reshape((9, 9))
+    W2 = buf[_B_W2:_B_W2 + 81].reshape((9, 9))
+    rot = buf[_B_ROT:_B_ROT + 4]
+
+    # --- update: C_e picks the angle states (0, 2, 4), so H P and P H^T are index selections
+    nu[0] = sample[S_ANGLES] - z[0]
+    nu[1] = sample[S_ANGLES + 1] - z[2]
+    nu[2] = sample[S_ANGLES + 2] - z[4]
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = P[2 * i, 2 * j] + cst[_C_R + 3 * i + j]
+    # explicit 3x3 inverse by cofactors: S = C P C^T + R is symmetric positive definite and
+    # well conditioned (R > 0), and this is far cheaper than a LAPACK call
+    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
+    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
+    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
+    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+    inv_det = 1.0 / det
+    SI[0, 0] = c00 * inv_det
+    SI[1, 0] = c01 * inv_det
+    SI[2, 0] = c02 * inv_det
+    SI[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) * inv_det
+    SI[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) * inv_det
+    SI[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) * inv_det
+    SI[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) * inv_det
+    SI[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) * inv_det
+    SI[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) * inv_det
+    # L = P C^T S^-1, z^_{k|k} = z^_{k|k-1} + L nu
+    for i in range(9):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += P[i, 2 * m] * SI[m, j]
+            L[i, j] = acc
+    for i in range(9):
+        zp[i] = z[i] + L[i, 0] * nu[0] + L[i, 1] * nu[1] + L[i, 2] * nu[2]
+    # Joseph form, as filterpy: P+ = (I - L C) P (I - L C)^T + L R L^T
+    # W1 = (I - L C) P = P - L (C P)
+    for i in range(9):
+        for j in range(9):
+            W1[i, j] = P[i, j] - (L[i, 0] * P[0, j] + L[i, 1] * P[2, j] + L[i, 2] * P[4, j])
+    # W2 = L R
+    for i in range(9):
+        for j in range(3):
+            W2[i, j] = (L[i, 0] * cst[_C_R + j] + L[i, 1] * cst[_C_R + 3 + j]
+                        + L[i, 2] * cst[_C_R + 6 + j])
+    # P+ = W1 - (W1 C^T) L^T + (L R) L^T
+    for i in range(9):
+        for j in range(9):
+            Pp[i, j] = (W1[i, j]
+                        - (W1[i, 0] * L[j, 0] + W1[i, 2] * L[j, 1] + W1[i, 4] * L[j, 2])
+                        + (W2[i, 0] * L[j, 0] + W2[i, 1] * L[j, 1] + W2[i, 2] * L[j, 2]))
+
+    # --- control law (7) from the filtered estimate
+    _control(zp, angle_sp, cst, u_out)
+
+    # --- prediction to k+1 with u_k
+    omega_d = _omega_d(thrust, u_out, zp[6:9], cst, rot)
+    buf[_B_OMEGA_D] = omega_d
+    _predict_state(zp, u_out, omega_d, cst, z)
+    _jacobian(zp, omega_d, cst, F)
+    _process_noise(zp, cst, Q)
+    # P = F P+ F^T + Q; W1 = F P+
+    for i in range(9):
+        for j in range(9):
+            acc = 0.0
+            for m in range(9):
+                acc += F[i, m] * Pp[m, j]
+            W1[i, j] = acc
+    for i in range(9):
+        for j in range(9):
+            acc = Q[i, j]
+            for m in range(9):
+                acc += W1[i, m] * F[j, m]
+            P[i, j] = acc
+
+
+class AttitudeEkf(ExtendedKalmanFilter):
+    """filterpy's EKF on z = [x; d] whose prediction is the nonlinear f of the module docstring.
+
+    `predict(u)` takes u = (torques u_k (3,) [N m], omega_d [rad/s]); set `F` and `Q` at the
+    posterior estimate before calling it (`EkfLqr` does). Used as the container of the filter's
+    arrays by the numba path, and run with its own update()/predict() by the reference path.
+
+    Parameters
+    ----------
+    cst : ndarray
+        The kernels' constant vector (built by `EkfLqr`).
+    """
+
+    def __init__(self, cst: np.ndarray):
+        super().__init__(dim_x=N_Z, dim_z=N_Y, dim_u=N_U)
+        self._cst = cst
+        self._znext = np.zeros(N_Z)
+
+    def predict_x(self, u=0):
+        torques, omega_d = u
+        _predict_state(self.x[:, 0], np.asarray(torques, dtype=float), float(omega_d), self._cst,
+                       self._znext)
+        self.x = self._znext.reshape(N_Z, 1).copy()
+
+
+def steady_state_kalman(model: AttitudeModel, Q: np.ndarray, R: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state Kalman filter of the hover model (A~_e, C_e) of eq. (6).
+
+    Parameters
+    ----------
+    model : AttitudeModel
+    Q : ndarray, shape (9, 9)
+        Process noise covariance (at hover G_p = 0: blockdiag(q_x I6, q_d I3)).
+    R : ndarray, shape (3, 3)
+        Measurement noise covariance [rad^2].
+
+    Returns
+    -------
+    P : ndarray, shape (9, 9)
+        Prior (predicted) covariance, solution of the filter DARE
+        P = A P A^T - A P C^T (C P C^T + R)^-1 C P A^T + Q with A = A~_e, C = C_e.
+    L : ndarray, shape (9, 3)
+        Update gain L = P C^T (C P C^T + R)^-1: z^_{k|k} = z^_{k|k-1} + L (y_k - C_e z^_{k|k-1}).
+    """
+    # the filter DARE is the control DARE of the dual pair (A^T, C^T)
+    P = scipy.linalg.solve_discrete_are(model.A_e.T, model.C_e.T, Q, R)
+    P = 0.5 * (P + P.T)
+    C = model.C_e
+    L = scipy.linalg.solve(C @ P @ C.T + R, C @ P, assume_a="pos").T
+    return P, L
+
+
+class EkfLqr(InnerLoop):
+    """EKF state and fault estimation with LQR feedback, the paper's baseline (section 3.2).
+
+    Parameters
+    ----------
+    K : ndarray, shape (3, 6), optional
+        State-feedback gain; default `design_lqr(LqrWeights(), model)`.
+    model : AttitudeModel, optional
+        Hover model; default `AttitudeModel.from_params(1e-3, params)`. Its Ts is the filter's.
+    params : QuadrotorParams
+        Physical parameters of f (Table 2); must be those the model was built from.
+    q_x : float
+        Process noise variance per step on each of the six attitude states [rad^2 and
+        rad^2/s^2]. Default 1e-9: f is the exact Euler step of eq. (1), so only a token value
+        (it keeps Q > 0 for the DARE); between 1e-10 and 1e-8 it changes no result of the sweep
+        by more than 3 %, while 1e-6 makes the fault estimate about 1.5 times slower.
+    q_d : float
+        Random-walk variance per step of each fault component [(N m)^2]. It sets the filter's
+        bandwidth for the fault, traded against the noise of d^, which u = ... - d^ passes
+        straight to the torques. Default 1e-4, chosen by a sweep over 1e-6 ... 1e-3 on the
+        nonlinear plant at hover (Ts = 1 ms, sigma_v^2 = pi/9 1e-4): a 1 N m fault step is
+        estimated to 90 % in 0.10 s and stays within 5 % after 0.18 s (noise-free); with the
+        noise, the paper's fault (-10 N m pitch, -13 N m yaw) settles within 5 % in 0.18 s with
+        a peak rate of 11 rad/s, and on a fault-free hover d^ has a standard deviation of
+        0.03 N m per axis and the torque noise is 0.1 N m RMS (angles 1.2e-3 rad RMS). Ten
+        times smaller halves the noise but settles in 0.26 s (0.35 s for the paper's fault,
+        peak rate 14 rad/s); ten times larger settles in 0.12-0.15 s at 2-3 times the noise.
+    sigma_omega : float
+        Standard deviation of omega_d in the G_p G_p^T term of Q [rad/s] (1 as in section 6).
+    noise_variance : float
+        sigma_v^2, the angle noise variance the filter assumes [rad^2].
+    omega_d_source : {"command", "acting", "zero"}
+        omega_d of the prediction from the commanded thrust and torques u_k (default, the
+        brief's choice), from the thrust and u_k + d^ (the estimated acting torques), or 0.
+    omega_max : float
+        Rotor speed limit in eq. (4) for omega_d [rad/s]; inf reproduces the paper.
+    prefilter : bool
+        Exact pre-filter M* instead of the paper's selector M (see `setpoint_matrix`).
+    P0 : ndarray, shape (9, 9), optional
+        Initial prior covariance; default the steady-state prior of `steady_state_kalman`, so
+        the filter starts converged at hover and `linearization()` holds from the first step.
+    backend : {"numba", "filterpy"}
+        "numba": the compiled in-place kernel (about 2 us a step). "filterpy": filterpy's
+        own update() and predict() (the reference, tens of us a step).
+    name : str
+        Label in reports.
+    """
+
+    name = "ekf_lqr"
+
+    def __init__(self, K: np.ndarray | None = None, model: AttitudeModel | None = None,
+                 params: QuadrotorParams = TABLE2, *, q_x: float = DEFAULT_Q_X,
+                 q_d: float = DEFAULT_Q_D, sigma_omega: float = DEFAULT_SIGMA_OMEGA,
+                 noise_variance: float = DEFAULT_NOISE_VARIANCE, omega_d_source: str = "command",
+                 omega_max: float = math.inf, prefilter: bool = False,
+                 P0: np.ndarray | None = None, backend: str = "numba", name: str = "ekf_lqr"):
+        if omega_d_source not in OMEGA_D_SOURCES:
+            raise ValueError(f"omega_d_source must be one of {OMEGA_D_SOURCES}, not {omega_d_source!r}")
+        if backend not in ("numba", "filterpy"):
+            raise ValueError(f"backend must be 'numba' or 'filterpy', not {backend!r}")
+        if not (q_x > 0 and q_d > 0 and noise_variance > 0):
+            raise ValueError("q_x, q_d and noise_variance must be positive")
+        self.model = AttitudeModel.from_params(1e-3, params) if model is None else model
+        self.params = params
+        self.name = name
+        self.q_x, self.q_d, self.sigma_omega = float(q_x), float(q_d), float(sigma_omega)
+        self.noise_variance = float(noise_variance)
+        self.omega_d_source = omega_d_source
+        self.backend = backend
+        self._K = np.ascontiguousarray(design_lqr(LqrWeights(), self.model) if K is None else K,
+                                       dtype=float)
+        self.M = setpoint_matrix(self._K, prefilter)
+        self.R = self.noise_variance * np.eye(N_Y)
+        self.Q_hover = np.diag([self.q_x] * N_X + [self.q_d] * N_U)
+        """Q at hover (G_p = 0), the one of the steady-state filter [rad^2, ..., (N m)^2]."""
+        self.P_ss, self.L_ss = steady_state_kalman(self.model, self.Q_hover, self.R)
+
+        p = params
+        cst = np.zeros(_N_CST)
+        cst[_C_K:_C_K + 18] = self._K.ravel()
+        cst[_C_M:_C_M + 9] = self.M.ravel()
+        cst[_C_R:_C_R + 9] = self.R.ravel()
+        cst[_C_TS] = self.model.Ts
+        cst[_C_I1], cst[_C_I2], cst[_C_I3] = p.I1, p.I2, p.I3
+        cst[_C_JRX], cst[_C_JRY] = p.J_R / p.I_x, p.J_R / p.I_y
+        cst[_C_LX], cst[_C_LY], cst[_C_LZ] = p.l / p.I_x, p.l / p.I_y, p.l / p.I_z
+        cst[_C_B], cst[_C_D] = p.b, p.d
+        cst[_C_OMEGA_MAX] = omega_max
+        cst[_C_QX], cst[_C_QD], cst[_C_SIG2] = self.q_x, self.q_d, self.sigma_omega ** 2
+        cst[_C_SOURCE] = float(OMEGA_D_SOURCES.index(omega_d_source))
+        self._cst = cst
+        self._P0 = self.P_ss.copy() if P0 is None else np.array(P0, dtype=float)
+
+        self._buf = np.zeros(_N_BUF)
+        self._u = np.zeros(N_U)
+        self.ekf = AttitudeEkf(cst)
+        """The filterpy filter; its arrays view the kernel's buffer (read them, do not rebind)."""
+        self._bind_views()
+        self.reset()
+
+    # -- filterpy arrays as views of the buffer ---------------------------------------------
+    def _view(self, start: int, shape: tuple[int, ...]) -> np.ndarray:
+        return self._buf[start:start + int(np.prod(shape))].reshape(shape)
+
+    def _bind_views(self) -> None:
+        e = self.ekf
+        e.x = e.x_prior = self._view(_B_Z, (N_Z, 1))
+        e.x_post = self._view(_B_ZP, (N_Z, 1))
+        e.P = e.P_prior = self._view(_B_P, (N_Z, N_Z))
+        e.P_post = self._view(_B_PP, (N_Z, N_Z))
+        e.F = self._view(_B_F, (N_Z, N_Z))
+        e.Q = self._view(_B_Q, (N_Z, N_Z))
+        e.K = self._view(_B_L, (N_Z, N_Y))
+        e.y = self._view(_B_NU, (N_Y, 1))
+        e.S = self._view(_B_S, (N_Y, N_Y))
+        e.SI = self._view(_B_SI, (N_Y, N_Y))
+        e.R = self.R.copy()
+
+    def reset(self) -> None:
+        """Hover, no fault: z^ = 0 and the initial covariance P0."""
+        self._buf[:] = 0.0
+        self.ekf.P[:] = self._P0
+        self.ekf.P_post[:] = self._P0
+        self.ekf.F[:] = np.eye(N_Z)
+        self.ekf.Q[:] = self.Q_hover
+
+    # -- the 1 kHz step --------------------------------------------------------------------
+    def step(self, sample, angle_sp, thrust, torque_out):
+        if self.backend == "numba":
+            _ekf_lqr_step(self._buf, self._cst, sample, angle_sp, float(thrust), torque_out)
+        else:
+            self._step_filterpy(sample, angle_sp, float(thrust), torque_out)
+
+    def _step_filterpy(self, sample, angle_sp, thrust, torque_out):
+        """The same step with filterpy's own update() and predict() (reference, allocates)."""
+        e, C_e = self.ekf, self.model.C_e
+        e.update(np.asarray(sample[S_ANGLES:S_ANGLES + 3], dtype=float).reshape(N_Y, 1),
+                 HJacobian=lambda x: C_e, Hx=lambda x: C_e @ x)
+        zp = e.x[:, 0].copy()
+        _control(zp, np.asarray(angle_sp, dtype=float), self._cst, torque_out)
+        rot = np.zeros(4)
+        omega_d = _omega_d(thrust, torque_out, zp[6:9], self._cst, rot)
+        F = np.zeros((N_Z, N_Z))
+        _jacobian(zp, omega_d, self._cst, F)
+        Q = np.zeros((N_Z, N_Z))
+        _process_noise(zp, self._cst, Q)
+        e.F, e.Q = F, Q
+        e.predict(u=(torque_out.copy(), omega_d))
+        # write filterpy's results into the buffer and view it again, so that both backends
+        # expose the same arrays
+        new = dict(x=e.x, x_post=zp.reshape(N_Z, 1), P=e.P, P_post=e.P_post, F=F, Q=Q, K=e.K,
+                   y=e.y, S=e.S, SI=e.SI)
+        self._bind_views()
+        for key, value in new.items():
+            getattr(e, key)[:] = value
+        self._buf[_B_ROT:_B_ROT + 4] = rot
+        self._buf[_B_OMEGA_D] = omega_d
+
+    # -- inspection ------------------------------------------------------------------------
+    @property
+    def estimate(self) -> np.ndarray:
+        """z^_{k|k} = [x^; d^], the filtered estimate the last control u_k used (a copy).
+
+        Units: [rad, rad/s, rad, rad/s, rad, rad/s, N m, N m, N m]. (The one-step prediction
+        z^_{k+1|k} is `prediction`.)
+        """
+        return self._buf[_B_ZP:_B_ZP + N_Z].copy()
+
+    @property
+    def prediction(self) -> np.ndarray:
+        """z^_{k+1|k}, the prior for the next step (a copy)."""
+        return self._buf[_B_Z:_B_Z + N_Z].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """P_{k|k}, the covariance of `estimate` (a copy)."""
+        return self._view(_B_PP, (N_Z, N_Z)).copy()
+
+    @property
+    def omega_d(self) -> float:
+        """omega_d used by the last prediction [rad/s]."""
+        return float(self._buf[_B_OMEGA_D])
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K
+
+    # -- cascade analysis ------------------------------------------------------------------
+    def linearization(self) -> LinearInnerLoop:
+        """The loop at hover with the steady-state Kalman gain, as a linear system y, a_d -> u.
+
+        Derivation (order update, control, predict; controller state s_k = z^_{k|k-1}). At
+        hover omega_d = 0 and f is linear to first order, f(z, u) = A~_e z + B~_e u. With the
+        steady-state gain L of `steady_state_kalman` and K_e = [K, I3]:
+
+            update   z^_{k|k} = (I - L C_e) s_k + L y_k
+            control  u_k      = M a_d - K_e z^_{k|k}
+                              = -K_e (I - L C_e) s_k - K_e L y_k + M a_d
+            predict  s_{k+1}  = A~_e z^_{k|k} + B~_e u_k
+                              = (A~_e - B~_e K_e) z^_{k|k} + B~_e M a_d
+
+        hence, in the form of `LinearInnerLoop` (u = -H_u s + D_y y + D_r a_d):
+
+            Phi   = (A~_e - B~_e K_e)(I - L C_e)     Gam_y = (A~_e - B~_e K_e) L
+            Gam_r = B~_e M                            H_u   = K_e (I - L C_e)
+            D_y   = -K_e L                            D_r   = M
+
+        The direct feed-through D_y is non-zero because u_k uses y_k. The omitted terms are of
+        second order in the signals: omega_d is first order in tau_psi but only multiplies
+        rates in f, and the covariance's dependence on the state changes the gain only at first
+        order, which multiplies a first-order innovation.
+        """
+        m = self.model
+        K_e = np.hstack([self._K, np.eye(N_U)])
+        I_LC = np.eye(N_Z) - self.L_ss @ m.C_e
+        A_cl = m.A_e - m.B_e @ K_e
+        return LinearInnerLoop(Phi=A_cl @ I_LC, Gam_y=A_cl @ self.L_ss, Gam_r=m.B_e @ self.M,
+                               H_u=K_e @ I_LC, D_y=-K_e @ self.L_ss, D_r=self.M.copy())
+
+
+def _benchmark(n: int = 200_000) -> float:
+    """Cost of one `EkfLqr.step` on a noisy hover [us] (run `python -m autopilot.ekf_lqr`)."""
+    import time
+
+    loop = EkfLqr()
+    rng = np.random.default_rng(0)
+    # a ring of preallocated samples, as a simulation reuses its sample array (the kernel's
+    # cost does not depend on the values)
+    ring = [np.zeros(10) for _ in range(1024)]
+    for s in ring:
+        s[S_ANGLES:S_ANGLES + 3] = math.sqrt(DEFAULT_NOISE_VARIANCE) * rng.standard_normal(3)
+    sp = np.zeros(3)
+    u = np.zeros(3)
+    thrust = TABLE2.hover_thrust
+    for k in range(1000):  # compile and warm up
+        loop.step(ring[k & 1023], sp, thrust, u)
+    best = math.inf
+    for _rep in range(5):
+        loop.reset()
+        t0 = time.perf_counter()
+        for k in range(n):
+            loop.step(ring[k & 1023], sp, thrust, u)
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
+
+
+if __name__ == "__main__":
+    print(f"EkfLqr.step: {_benchmark():.2f} us/step (best of 5, noisy hover)")
