@@ -44,8 +44,9 @@ with f); its arrays x, P, F, Q, R, K, y, S, SI, x_post, P_post are views into on
 numba kernel updates in place, so the 1 kHz path calls filterpy's own methods never and
 allocates nothing. filterpy's update()/predict() allocate a dozen arrays and invert S with
 scipy, about 70 us a step; the kernel does the same arithmetic (Joseph-form covariance update
-included) in about 1.6 us, 0.4 us of it numba's call overhead. `EkfLqr(backend="filterpy")` runs filterpy's own update() and
-predict() instead, as the reference the tests compare the kernel with.
+included) in about 1.6 us, 0.4 us of it numba's call overhead (`python -m autopilot.ekf_lqr`).
+`EkfLqr(backend="filterpy")` runs filterpy's own update() and predict() instead, as the
+reference the tests compare the kernel with.
 """
 from __future__ import annotations
 
