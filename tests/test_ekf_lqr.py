@@ -162,10 +162,15 @@ def test_noise_free_linear_hover_fault_estimate_and_angles_converge(prefilter, o
         assert np.max(err) < 0.05
 
 
-def test_noisy_nonlinear_hover_fault_estimate_converges_within_tenths():
-    # Euler integration of eq. (1) with omega_d of eq. (4) from the commands, angle noise of
-    # the paper's variance, and the paper's fault sizes on pitch and yaw at 0.5 s
-    loop = EkfLqr()
+@pytest.mark.parametrize("omega_d_source", ["command", "acting"])
+def test_noisy_nonlinear_hover_fault_estimate_converges_within_tenths(omega_d_source):
+    # Euler integration of eq. (1) with angle noise of the paper's variance and the paper's
+    # fault (-6 N, -10 N m pitch, -13 N m yaw) at 0.5 s; omega_d of eq. (4) from the commands,
+    # or from the acting wrench (faults included), with the filter told the same source. (With
+    # the sources mismatched, the compensated fault makes the two omega_d differ by thousands
+    # of rad/s: d^ goes wrong and the rates reach hundreds of rad/s within a second.)
+    loop = EkfLqr(omega_d_source=omega_d_source)
+    thrust_fault = -6.0
     rng = np.random.default_rng(5)
     sigma = math.sqrt(DEFAULT_NOISE_VARIANCE)
     fault = np.array([0.0, -10.0, -13.0])
@@ -177,7 +182,11 @@ def test_noisy_nonlinear_hover_fault_estimate_converges_within_tenths():
     for k in range(n):
         loop.step(_sample(z[[0, 2, 4]] + sigma * rng.standard_normal(3)), np.zeros(3), HOVER, u)
         z[6:] = fault if k >= k_fault else 0.0
-        _, omega_d = mix(np.array([HOVER, *u]), TABLE2.b, TABLE2.d)
+        if omega_d_source == "command":
+            wrench = np.array([HOVER, *u])
+        else:
+            wrench = np.array([HOVER + (thrust_fault if k >= k_fault else 0.0), *(u + z[6:])])
+        _, omega_d = mix(wrench, TABLE2.b, TABLE2.d)
         z = _f_eq1(z, u, omega_d)
         D[k], rates[k] = loop.estimate[6:], z[[1, 3, 5]]
     # before the fault: d^ is zero up to its noise, a few hundredths of a N m
