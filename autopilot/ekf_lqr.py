@@ -364,7 +364,7 @@ class EkfLqr(InnerLoop):
         a peak rate of 11 rad/s, and on a fault-free hover d^ has a standard deviation of
         0.03 N m per axis and the torque noise is 0.1 N m RMS (angles 1.2e-3 rad RMS). Ten
         times smaller halves the noise but settles in 0.26 s (0.35 s for the paper's fault,
-        peak rate 14 rad/s); ten times larger settles in 0.12-0.15 s at 2-3 times the noise.
+        peak rate 14 rad/s); ten times larger settles in 0.12 s at 2-3 times the noise.
     sigma_omega : float
         Standard deviation of omega_d in the G_p G_p^T term of Q [rad/s] (1 as in section 6).
     noise_variance : float
