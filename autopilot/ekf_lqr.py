@@ -359,13 +359,13 @@ class EkfLqr(InnerLoop):
         bandwidth for the fault, traded against the noise of d^, which u = ... - d^ passes
         straight to the torques. Default 1e-4, chosen by a sweep over 1e-6 ... 1e-3 on the
         nonlinear plant at hover (Ts = 1 ms, sigma_v^2 = pi/9 1e-4, omega_d from the commands
-        in plant and filter): a 1 N m fault step is
-        estimated to 90 % in 0.10 s and stays within 5 % after 0.18 s (noise-free); with the
-        noise, the paper's fault (-10 N m pitch, -13 N m yaw) settles within 5 % in 0.18 s with
-        a peak rate of 11 rad/s, and on a fault-free hover d^ has a standard deviation of
-        0.03 N m per axis and the torque noise is 0.1 N m RMS (angles 1.2e-3 rad RMS). Ten
-        times smaller cuts the noise to a third but settles in 0.26 s (0.35 s for the paper's fault,
-        peak rate 14 rad/s); ten times larger settles in 0.12 s at 2-3 times the noise.
+        in plant and filter): a 1 N m fault step is estimated to 90 % in 0.10 s and stays
+        within 5 % after 0.18 s (noise-free); with the noise, the paper's fault (-10 N m pitch,
+        -13 N m yaw) settles within 5 % in 0.18 s with a peak rate of 11 rad/s, and on a fault-
+        free hover d^ has a standard deviation of 0.03 N m per axis and the torque noise is 0.1
+        N m RMS (angles 1.2e-3 rad RMS). Ten times smaller cuts the noise to a third but
+        settles in 0.26 s (0.35 s for the paper's fault, peak rate 14 rad/s); ten times larger
+        settles in 0.12 s at 2-3 times the noise.
     sigma_omega : float
         Standard deviation of omega_d in the G_p G_p^T term of Q [rad/s] (1 as in section 6).
     noise_variance : float
