@@ -9,8 +9,8 @@ from autopilot.inner_loop import InnerLoop, ObserverStateFeedback
 INNER_LOOPS = ("lmi", "ekf_lqr")
 
 
-def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, prefilter: bool = False,
-                    design=None, **options) -> InnerLoop:
+def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, omega_d_source: str = "acting",
+                    prefilter: bool = False, design=None, **options) -> InnerLoop:
     """An inner loop ready to fly.
 
     Parameters
@@ -21,6 +21,11 @@ def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, pref
         "ekf_lqr": EKF with fault estimation and the LQR gain (`autopilot.ekf_lqr.EkfLqr`).
     angle_noise_var : float
         Variance of the angle noise [rad^2]; the EKF's R (the LMI gains are fixed offline).
+    omega_d_source : {"acting", "command"}
+        How the plant computes the gyroscopic term. The EKF's prediction models it the same
+        way ("acting": from u + d^, its estimate of the acting torques); a filter whose
+        model disagrees with the plant here diverges under the paper's faults. The LMI
+        observer treats omega_d as noise and ignores this.
     prefilter : bool
         Exact pre-filter M* instead of the paper's selector M.
     design : LmiDesign, optional
@@ -36,5 +41,5 @@ def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, pref
         return ObserverStateFeedback(design.K, design.H_e, model, prefilter=prefilter, name="lmi")
     if kind == "ekf_lqr":
         from autopilot.ekf_lqr import EkfLqr
-        return EkfLqr(noise_variance=angle_noise_var, prefilter=prefilter, **options)
+        return EkfLqr(noise_variance=angle_noise_var, omega_d_source=omega_d_source, prefilter=prefilter, **options)
     raise ValueError(f"inner loop must be one of {INNER_LOOPS}, not {kind!r}")

@@ -21,7 +21,7 @@ STABLE_GAINS = OuterGains(20.0, 2.0, 0.5)
 
 
 def flight_seconds(scenario, controller: str) -> float:
-    fc = scenario.flight_controller(controller, gains=STABLE_GAINS)
+    fc = scenario.flight_controller(controller, gains=STABLE_GAINS, omega_d_source="acting")
     plant = scenario.plant(seed=0)
     t0 = time.perf_counter()
     log = simulate(plant, fc, scenario.n_steps())

@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 from autopilot.cascade import check_cascade
-from autopilot.controllers import make_inner_loop
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
 
 
@@ -55,7 +54,8 @@ def cmd_sweep(args) -> int:
     for controller in args.controller:
         gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
         print(f"sweep {scenario.name}/{controller} with gains {gains.as_tuple()}")
-        results[controller] = fault_sweep(scenario, controller, gains, omega_d_source=args.omega_d)
+        results[controller] = fault_sweep(scenario, controller, gains, omega_d_source=args.omega_d,
+                                          inner_factory=scenario.inner_factory(controller, args.omega_d))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = plots.plot_sweep(results, out / f"fault_sweep_{scenario.name}.png",
@@ -68,8 +68,8 @@ def _retuned(scenario, controller, args) -> OuterGains:
     from gcs_tools.paper import inner_key
     from gcs_tools.tuning import TuningSpec, load_or_tune
     spec = TuningSpec(scenario.name, controller, gamma=scenario.gamma, omega_d_source=args.omega_d)
-    factory = lambda: make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)  # noqa: E731
-    return load_or_tune(scenario, spec, factory, inner_key(controller, scenario.angle_noise_var)).gains
+    factory = scenario.inner_factory(controller, args.omega_d)
+    return load_or_tune(scenario, spec, factory, inner_key(factory())).gains
 
 
 def cmd_fly(args) -> int:
@@ -81,7 +81,7 @@ def cmd_fly(args) -> int:
     logs = {}
     for controller in args.controller:
         gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
-        fc = scenario.flight_controller(controller, gains=gains)
+        fc = scenario.flight_controller(controller, gains=gains, omega_d_source=args.omega_d)
         report = check_cascade(fc.inner.linearization(), fc.inner.K, gains)
         print(f"{controller}: gains {gains.as_tuple()}; {report.describe()}")
         t0 = time.perf_counter()
@@ -112,11 +112,11 @@ def cmd_tune(args) -> int:
     spec = TuningSpec(scenario.name, controller, start=start, max_evaluations=args.budget,
                       with_fault=args.with_fault, variant=args.variant,
                       gamma=scenario.gamma if args.gamma is None else args.gamma, omega_d_source=args.omega_d)
-    factory = lambda: make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)  # noqa: E731
+    factory = scenario.inner_factory(controller, args.omega_d)
     result = tune(scenario, spec, factory)
     print(f"best gains k_p1={result.gains.k_p1:.4f} k_p2={result.gains.k_p2:.4f} k_i2={result.gains.k_i2:.4f} "
           f"J={result.cost:.6g} after {result.evaluations} flights in {result.seconds:.1f} s "
-          f"(inner design {inner_key(controller, scenario.angle_noise_var)})")
+          f"(inner design {inner_key(factory())})")
     return 0
 
 
@@ -125,7 +125,7 @@ def cmd_cascade(args) -> int:
     scenario = load_scenario(args.scenario)
     unstable = 0
     for controller in args.controller:
-        inner = make_inner_loop(controller, angle_noise_var=scenario.angle_noise_var)
+        inner = scenario.inner_factory(controller, args.omega_d)()
         sets = {"given": _gains(args, scenario, controller)} if (args.gains or args.preset) else dict(PAPER_GAINS)
         for name, gains in sets.items():
             report = check_cascade(inner.linearization(), inner.K, gains)

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.cascade import check_cascade
-from autopilot.controllers import make_inner_loop
 from autopilot.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
@@ -48,12 +47,12 @@ class PaperRun:
     notes: list = field(default_factory=list)
 
 
-def inner_key(controller: str, angle_noise_var: float) -> str:
+def inner_key(inner) -> str:
     """Cache key of an inner loop's design: what the tuned gains depend on."""
-    if controller == "lmi":
+    if inner.name == "lmi":
         from autopilot.lmi_design import default_design
         return "lmi-" + default_design().spec.key()
-    ekf = make_inner_loop("ekf_lqr", angle_noise_var=angle_noise_var)
+    ekf = inner
     blob = json.dumps([ekf.K.round(12).tolist(), ekf.q_x, ekf.q_d, ekf.sigma_omega,
                        ekf.noise_variance, ekf.omega_d_source])
     return "ekf-" + hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -71,13 +70,13 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
             scenario = load_scenario(name)
             traj = scenario.trajectory()
             for controller in CONTROLLERS:
-                factory = _factory(controller, scenario.angle_noise_var)
+                factory = scenario.inner_factory(controller, omega_d_source)
                 if gain_set == "paper_gains":
                     gains = scenario.gains(controller)
                 else:
                     spec = TuningSpec(name, controller, max_evaluations=tune_budget, gamma=scenario.gamma,
                                       omega_d_source=omega_d_source)
-                    gains = load_or_tune(scenario, spec, factory, inner_key(controller, scenario.angle_noise_var),
+                    gains = load_or_tune(scenario, spec, factory, inner_key(factory()),
                                          progress).gains
                 run.gains.setdefault(gain_set, {}).setdefault(name, {})[controller] = gains.as_tuple()
                 inner = factory()
@@ -104,7 +103,7 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
         for controller in CONTROLLERS:
             gains = run.gains["retuned_gains"]["surveillance"][controller]
             run.sweep[controller] = fault_sweep(scenario, controller, OuterGains(*gains),
-                                                inner_factory=_factory(controller, scenario.angle_noise_var),
+                                                inner_factory=scenario.inner_factory(controller, omega_d_source),
                                                 progress=progress, omega_d_source=omega_d_source)
     if out_dir is not None:
         out_dir = Path(out_dir)
@@ -121,10 +120,6 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
             run.plots.append(plots.plot_sweep(run.sweep, out_dir / "fault_sweep.png",
                                               f"Fault sweep, surveillance, retuned gains (omega_d: {omega_d_source})"))
     return run
-
-
-def _factory(controller: str, angle_noise_var: float):
-    return lambda: make_inner_loop(controller, angle_noise_var=angle_noise_var)
 
 
 def _fmt_gains(gains) -> str:

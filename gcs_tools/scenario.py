@@ -94,15 +94,22 @@ class Scenario:
         """The paper's outer gains for a controller in this scenario."""
         return PAPER_GAINS[self.paper_gains[controller]]
 
+    def inner_factory(self, controller: str, omega_d_source: str = "acting", **inner_options):
+        """A callable returning a fresh inner loop of `controller` for this scenario's noise."""
+        def make():
+            return make_inner_loop(controller, angle_noise_var=self.angle_noise_var,
+                                   omega_d_source=omega_d_source, **inner_options)
+        return make
+
     def flight_controller(self, controller: str = "lmi", gains: OuterGains | None = None,
-                          inner=None, **inner_options) -> FlightController:
+                          inner=None, omega_d_source: str = "acting", **inner_options) -> FlightController:
         """The cascade for `controller` ("lmi" or "ekf_lqr") flying this scenario.
 
         `gains` default to the paper's for this controller; `inner` to a new inner loop of
-        the controller built with `inner_options` (see `make_inner_loop`).
+        the controller (see `make_inner_loop`) whose model of omega_d matches the plant's.
         """
         if inner is None:
-            inner = make_inner_loop(controller, angle_noise_var=self.angle_noise_var, **inner_options)
+            inner = self.inner_factory(controller, omega_d_source, **inner_options)()
         gains = gains or self.gains(controller)
         return FlightController(inner, gains, self.trajectory())
 

@@ -48,16 +48,17 @@ def fault_sweep(scenario: Scenario, controller: str, gains, scales=None, rate_bo
     Parameters
     ----------
     inner_factory : callable, optional
-        Returns a fresh inner loop; default: `make_inner_loop(controller)`.
+        Returns a fresh inner loop; default: the scenario's, modelling omega_d like the plant.
     **plant_overrides
         PlantConfig fields, e.g. omega_d_source.
     """
     scales = np.linspace(0.0, 1.0, 21) if scales is None else np.asarray(scales, dtype=float)
+    if inner_factory is None:
+        inner_factory = scenario.inner_factory(controller, plant_overrides.get("omega_d_source", "acting"))
     traj = scenario.trajectory()
     points = []
     for i, scale in enumerate(scales):
-        inner = inner_factory() if inner_factory else None
-        fc = scenario.flight_controller(controller, gains=gains, inner=inner)
+        fc = scenario.flight_controller(controller, gains=gains, inner=inner_factory())
         log = simulate(scenario.plant(seed=seed, fault_scale=float(scale), **plant_overrides), fc,
                        scenario.n_steps())
         t_on = scenario.fault.t_on
