@@ -99,7 +99,7 @@ def flight_cost(scenario: Scenario, controller: str, gains: OuterGains, spec: Tu
     report = check_cascade(inner.linearization(), inner.K, gains)
     if not report.stable:
         return UNSTABLE_COST
-    fc = scenario.flight_controller(controller, gains=gains)
+    fc = scenario.flight_controller(controller, gains=gains, inner=inner)
     fc.inner = inner
     plant = scenario.plant(seed=spec.seed, with_fault=spec.with_fault, omega_d_source=spec.omega_d_source)
     log = simulate(plant, fc, scenario.n_steps())
