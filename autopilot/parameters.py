@@ -1,0 +1,281 @@
+"""The one parameter registry of the vehicle: name, type, default, range, unit, description.
+
+Every tunable of the MAVLink vehicle is declared once in :data:`PARAMETERS`; the parameter
+protocol, the commander and the shells read values from a :class:`ParameterRegistry` built on
+it. Names follow PX4 where PX4 has the same parameter (``MAV_SYS_ID``, ``COM_DL_LOSS_T``,
+``NAV_DLL_ACT``, ``MIS_TAKEOFF_ALT``, ...) and start with ``QP_`` where the meaning is
+quadpilot's own. Names are at most 16 characters (MAVLink's ``param_id``), enforced.
+
+Types: ``REAL32`` values are stored rounded to float32, so the value a client reads back is
+exactly the value the vehicle uses; ``INT32`` values are integers (sent PX4-style, bytewise in
+the float field of PARAM_VALUE).
+
+Parameter files
+---------------
+:meth:`ParameterRegistry.save` writes MAVProxy's format, one ``NAME VALUE`` per line with ``#``
+comments. :meth:`ParameterRegistry.load` reads that format and also QGroundControl's
+tab-separated ``sysid compid NAME VALUE type`` lines, so a file saved by either tool loads.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Callable, Iterable
+
+from autopilot.outer_loop import PAPER_GAINS
+
+__all__ = ["ParamSpec", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
+           "NAME_MAX_LEN", "float32"]
+
+NAME_MAX_LEN = 16
+"""Longest parameter name MAVLink can carry (param_id is char[16])."""
+
+REAL32 = "REAL32"
+INT32 = "INT32"
+
+
+def float32(value: float) -> float:
+    """``value`` rounded to the nearest float32 (what PARAM_VALUE.param_value can carry)."""
+    return struct.unpack("<f", struct.pack("<f", value))[0]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one parameter.
+
+    Attributes
+    ----------
+    name : str
+        At most 16 characters, upper case.
+    default, min, max : float
+        Default and inclusive range, in `unit`.
+    unit : str
+        SI unit or "" (enumerations, counts).
+    description : str
+        One line, with the meaning of enumeration values.
+    type : {"REAL32", "INT32"}
+    """
+
+    name: str
+    default: float
+    min: float
+    max: float
+    unit: str
+    description: str
+    type: str = REAL32
+
+    def __post_init__(self):
+        if not self.name or len(self.name) > NAME_MAX_LEN:
+            raise ValueError(f"parameter name {self.name!r} must have 1 to {NAME_MAX_LEN} characters")
+        if self.type not in (REAL32, INT32):
+            raise ValueError(f"{self.name}: type must be REAL32 or INT32")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+
+class SetStatus(Enum):
+    OK = "ok"
+    UNKNOWN = "unknown parameter"
+    NOT_FINITE = "value is not finite"
+    OUT_OF_RANGE = "value out of range"
+    NOT_INTEGER = "integer parameter given a fractional value"
+
+
+@dataclass(frozen=True)
+class SetResult:
+    """Outcome of :meth:`ParameterRegistry.set`.
+
+    Attributes
+    ----------
+    status : SetStatus
+    value : float or None
+        The parameter's value after the call (the old value when refused; None if unknown).
+    message : str
+        Human-readable reason, for STATUSTEXT.
+    """
+
+    status: SetStatus
+    value: float | None
+    message: str
+
+    @property
+    def ok(self) -> bool:
+        return self.status is SetStatus.OK
+
+
+_EKF = PAPER_GAINS["ekf_lqr_surveillance"]
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("MAV_SYS_ID", 1, 1, 255, "", "MAVLink system id of the vehicle (applied at restart)", INT32),
+    ParamSpec("SYS_AUTOSTART", 4001, 0, 9_999_999, "", "Airframe id shown to ground stations (4001: generic quadcopter)", INT32),
+    ParamSpec("QP_CTRL", 0, 0, 1, "", "Inner loop: 0 LMI observer-based feedback, 1 EKF-LQR (applied when arming)", INT32),
+    ParamSpec("QP_PREFILTER", 1, 0, 1, "", "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when arming)", INT32),
+    ParamSpec("QP_GAINS", 0, 0, 1, "", "Outer gains: 0 the paper's for the chosen controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)", INT32),
+    ParamSpec("QP_VEL_P", _EKF.k_p1, 0.0, 100.0, "1/s", "Velocity P gain k_p1 of eq. (11), with QP_GAINS = 1"),
+    ParamSpec("QP_POS_P", _EKF.k_p2, 0.0, 100.0, "1/s", "Position P gain k_p2 of eq. (12), with QP_GAINS = 1"),
+    ParamSpec("QP_POS_I", _EKF.k_i2, 0.0, 100.0, "1/s^2", "Position I gain k_i2 of eq. (12), with QP_GAINS = 1"),
+    ParamSpec("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s", "Peak horizontal speed of mission and reposition segments"),
+    ParamSpec("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments"),
+    ParamSpec("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments"),
+    ParamSpec("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent"),
+    ParamSpec("MPC_TKO_SPEED", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of a take-off"),
+    ParamSpec("QP_SEG_T_MIN", 1.0, 0.1, 60.0, "s", "Shortest duration of a Bernstein segment"),
+    ParamSpec("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m", "Take-off altitude above home when a command gives none"),
+    ParamSpec("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint"),
+    ParamSpec("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m", "Farthest horizontal distance of a mission item or target from home"),
+    ParamSpec("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m", "Highest altitude above home of a mission item or target"),
+    ParamSpec("RTL_RETURN_ALT", 10.0, 0.0, 500.0, "m", "Lowest altitude above home for the return leg of RTL"),
+    ParamSpec("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "Disarm this long after landing (0: never automatically)"),
+    ParamSpec("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "Disarm when armed on the ground this long without taking off (0: never)"),
+    ParamSpec("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "GCS heartbeat loss timeout (both simulation and wall-clock time)"),
+    ParamSpec("NAV_DLL_ACT", 2, 0, 3, "", "Action on GCS link loss in flight: 0 none, 1 hold, 2 return, 3 land", INT32),
+    ParamSpec("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-point stream loss timeout (both clocks)"),
+    ParamSpec("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32),
+    ParamSpec("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s", "Sensor-sample loss timeout (simulation time); then land"),
+    ParamSpec("SYS_FAILURE_EN", 1, 0, 1, "", "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32),
+    ParamSpec("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)"),
+    ParamSpec("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)"),
+    ParamSpec("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m", "Altitude (AMSL) of the local origin, the ground level"),
+    ParamSpec("QP_SIM_SPEED", 1.0, 0.05, 100.0, "", "Simulation speed factor (1 real time), read by the SITL shell at start"),
+)
+"""Every parameter of the vehicle, in the order PARAM_REQUEST_LIST streams them."""
+
+
+class ParameterRegistry:
+    """Parameter values with range checks.
+
+    Parameters
+    ----------
+    specs : iterable of ParamSpec
+        Declarations (default :data:`PARAMETERS`); names must be unique.
+    overrides : dict, optional
+        Initial values replacing defaults (range-checked).
+    """
+
+    def __init__(self, specs: Iterable[ParamSpec] = PARAMETERS, overrides: dict | None = None):
+        self._specs = tuple(specs)
+        self._index = {}
+        for i, s in enumerate(self._specs):
+            if s.name in self._index:
+                raise ValueError(f"duplicate parameter {s.name}")
+            self._index[s.name] = i
+        self._values = [self._coerce(s, s.default) for s in self._specs]
+        self._listeners: list[Callable[[str, float], None]] = []
+        for name, value in (overrides or {}).items():
+            result = self.set(name, value)
+            if not result.ok:
+                raise ValueError(f"{name}: {result.message}")
+
+    # -- lookup -------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self._specs)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._index
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self._specs)
+
+    def spec(self, name: str) -> ParamSpec:
+        return self._specs[self._index[name]]
+
+    def index_of(self, name: str) -> int:
+        """Position of `name` in the list (PARAM_VALUE.param_index); KeyError if unknown."""
+        return self._index[name]
+
+    def by_index(self, index: int) -> ParamSpec:
+        return self._specs[index]
+
+    def get(self, name: str) -> float:
+        """Current value (a float; an integer value for INT32). KeyError if unknown."""
+        return self._values[self._index[name]]
+
+    def __getitem__(self, name: str) -> float:
+        return self.get(name)
+
+    def get_int(self, name: str) -> int:
+        return int(self.get(name))
+
+    # -- change -------------------------------------------------------------------------------
+    def on_change(self, listener: Callable[[str, float], None]) -> None:
+        """Call ``listener(name, value)`` after every accepted change."""
+        self._listeners.append(listener)
+
+    @staticmethod
+    def _coerce(spec: ParamSpec, value: float) -> float:
+        return float(int(value)) if spec.type == INT32 else float32(float(value))
+
+    def set(self, name: str, value: float) -> SetResult:
+        """Set a parameter, refusing unknown names, non-finite and out-of-range values.
+
+        Returns
+        -------
+        SetResult
+            ``ok`` with the stored value (REAL32 rounded to float32), or the refusal with the
+            unchanged value.
+        """
+        if name not in self._index:
+            return SetResult(SetStatus.UNKNOWN, None, f"unknown parameter {name}")
+        i = self._index[name]
+        spec = self._specs[i]
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            return SetResult(SetStatus.NOT_FINITE, self._values[i], f"{name}: not a number")
+        if not math.isfinite(value):
+            return SetResult(SetStatus.NOT_FINITE, self._values[i], f"{name}: value is not finite")
+        if spec.type == INT32 and value != round(value):
+            return SetResult(SetStatus.NOT_INTEGER, self._values[i], f"{name}: integer expected, got {value}")
+        # Compare after float32 rounding so a client that sends back the value it read (itself
+        # rounded) is never refused at a range end.
+        coerced = self._coerce(spec, value)
+        lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
+        if not (lo <= coerced <= hi):
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
+        self._values[i] = coerced
+        for listener in self._listeners:
+            listener(name, coerced)
+        return SetResult(SetStatus.OK, coerced, f"{name} = {coerced:g}")
+
+    def reset(self) -> None:
+        """All parameters back to their defaults."""
+        for s in self._specs:
+            self.set(s.name, s.default)
+
+    # -- files --------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> None:
+        """Write every parameter as MAVProxy's ``NAME VALUE`` lines (``#`` comments)."""
+        lines = ["# quadpilot parameters: NAME VALUE (MAVProxy format)"]
+        for s, v in zip(self._specs, self._values):
+            text = str(int(v)) if s.type == INT32 else repr(v)
+            lines.append(f"{s.name:<16} {text}")
+        Path(path).write_text("\n".join(lines) + "\n")
+
+    def load(self, path: str | Path) -> list[SetResult]:
+        """Apply a parameter file (MAVProxy ``NAME VALUE`` or QGC tab-separated lines).
+
+        Every line is tried; the results of the refused ones are returned (empty: all set).
+        Lines that are neither format raise ValueError before anything is changed.
+        """
+        entries = []
+        for number, raw in enumerate(Path(path).read_text().splitlines(), 1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            fields = line.replace(",", " ").split()
+            if len(fields) == 2:
+                name, text = fields
+            elif len(fields) == 5:  # QGC: sysid compid name value type
+                name, text = fields[2], fields[3]
+            else:
+                raise ValueError(f"{path}:{number}: expected 'NAME VALUE' or QGC's 5 columns: {raw!r}")
+            try:
+                entries.append((name, float(text)))
+            except ValueError:
+                raise ValueError(f"{path}:{number}: {text!r} is not a number") from None
+        return [r for r in (self.set(n, v) for n, v in entries) if not r.ok]

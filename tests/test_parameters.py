@@ -1,0 +1,71 @@
+"""Parameter registry: names, ranges, float32 storage, files."""
+import math
+
+import pytest
+
+from autopilot.parameters import PARAMETERS, ParameterRegistry, ParamSpec, SetStatus, float32
+
+
+def test_every_declared_name_fits_mavlink_and_defaults_are_in_range():
+    names = [s.name for s in PARAMETERS]
+    assert len(names) == len(set(names))
+    assert all(1 <= len(n) <= 16 for n in names)
+    for required in ("MAV_SYS_ID", "QP_CTRL", "QP_VEL_P", "QP_POS_P", "QP_POS_I", "MPC_XY_CRUISE",
+                     "COM_DL_LOSS_T", "COM_OF_LOSS_T", "NAV_DLL_ACT", "QP_HOME_LAT", "QP_HOME_LON",
+                     "QP_HOME_ALT", "QP_SIM_SPEED", "MIS_TAKEOFF_ALT"):
+        assert required in names
+
+
+def test_long_names_are_rejected():
+    with pytest.raises(ValueError):
+        ParamSpec("THIS_NAME_IS_TOO_LONG", 1.0, 0.0, 2.0, "", "x")
+
+
+def test_set_checks_range_finiteness_and_type():
+    reg = ParameterRegistry()
+    r = reg.set("COM_DL_LOSS_T", 5.5)
+    assert r.ok and reg["COM_DL_LOSS_T"] == 5.5
+    r = reg.set("COM_DL_LOSS_T", 0.5)
+    assert r.status is SetStatus.OUT_OF_RANGE and r.value == 5.5 and reg["COM_DL_LOSS_T"] == 5.5
+    assert reg.set("COM_DL_LOSS_T", math.nan).status is SetStatus.NOT_FINITE
+    assert reg.set("NAV_DLL_ACT", 1.5).status is SetStatus.NOT_INTEGER
+    assert reg.set("NO_SUCH_PARAM", 1.0).status is SetStatus.UNKNOWN
+    assert reg.set("NAV_DLL_ACT", 3).ok and reg.get_int("NAV_DLL_ACT") == 3
+
+
+def test_real32_values_are_stored_as_float32():
+    reg = ParameterRegistry()
+    r = reg.set("QP_HOME_LAT", 47.123456789)
+    assert r.ok and reg["QP_HOME_LAT"] == float32(47.123456789) != 47.123456789
+    # The rounded value sent back by a client is accepted at the range end.
+    assert reg.set("QP_HOME_LAT", float32(90.0)).ok
+
+
+def test_listeners_see_accepted_changes_only():
+    reg = ParameterRegistry()
+    seen = []
+    reg.on_change(lambda n, v: seen.append((n, v)))
+    reg.set("MPC_XY_CRUISE", 3.0)
+    reg.set("MPC_XY_CRUISE", 300.0)
+    assert seen == [("MPC_XY_CRUISE", 3.0)]
+
+
+def test_save_and_load_round_trip_and_qgc_format(tmp_path):
+    reg = ParameterRegistry()
+    reg.set("MPC_XY_CRUISE", 3.25)
+    reg.set("NAV_DLL_ACT", 3)
+    path = tmp_path / "p.parm"
+    reg.save(path)
+    other = ParameterRegistry()
+    assert other.load(path) == []
+    assert other["MPC_XY_CRUISE"] == 3.25 and other.get_int("NAV_DLL_ACT") == 3
+    qgc = tmp_path / "q.params"
+    qgc.write_text("# Onboard parameters\n# Vehicle-Id Component-Id Name Value Type\n"
+                   "1\t1\tCOM_OF_LOSS_T\t2.5\t9\n1\t1\tNAV_DLL_ACT\t9\t6\n")
+    refused = other.load(qgc)
+    assert other["COM_OF_LOSS_T"] == 2.5
+    assert len(refused) == 1 and refused[0].status is SetStatus.OUT_OF_RANGE
+    bad = tmp_path / "bad.parm"
+    bad.write_text("JUST_A_NAME\n")
+    with pytest.raises(ValueError):
+        other.load(bad)
