@@ -1,0 +1,18 @@
+"""Pure MAVLink protocol core: message building and protocol state machines.
+
+No sockets, no clock, no `pymavlink.mavutil`: messages are objects of the pymavlink common
+dialect (`pymavlink.dialects.v20.common`), times are passed in (simulation time ``t_sim`` and
+wall-clock time ``t_wall``, both [s]). The shell in `autopilot.mavlink_endpoint` packs and
+moves them; the commander in `autopilot.vehicle` owns the state they describe.
+
+Modules
+-------
+dialect
+    The dialect, PX4 custom-mode numbering, COMMAND_ACK / STATUSTEXT builders, link timers.
+params
+    Parameter protocol over `autopilot.parameters.ParameterRegistry`.
+mission
+    Mission items (validation, frames), upload/download state machine.
+telemetry
+    Per-message rates in simulation time (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE).
+"""

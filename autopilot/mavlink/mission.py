@@ -1,0 +1,335 @@
+"""Mission items and the mission transfer protocol (upload, download, clear, set current).
+
+Items are stored as the integer form of MISSION_ITEM_INT (global frames: degrees x 1e7 in x/y;
+MAV_FRAME_LOCAL_NED: metres x 1e4 in x/y, z in metres), whichever message brought them
+(the deprecated float MISSION_ITEM is converted), so a download returns what was uploaded.
+Each item is validated when it arrives; the first invalid one ends the upload with the
+MISSION_ACK result that names the offending field, and the vehicle's mission is unchanged.
+
+Upload is atomic: :class:`MissionTransfer` hands a complete item list to its owner only after
+the last item was accepted (``on_complete``). Per-item timeout and retries follow PX4
+(re-request after 250 ms, at most 5 retries, then the transfer is cancelled); a timeout counts
+only when it has passed in both simulation and wall-clock time (:class:`LinkTimer`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from autopilot.frames import GeodeticOrigin, ned_to_enu
+from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, LinkTimer, mavlink2, statustext
+
+__all__ = ["MissionItem", "validate_item", "MissionTransfer", "ItemError", "GLOBAL_FRAMES",
+           "RELATIVE_ALT_FRAMES", "SUPPORTED_COMMANDS", "MAX_ITEMS"]
+
+M = mavlink2
+MAX_ITEMS = 500
+RETRY_TIMEOUT = 0.25
+"""Re-request an item after this long without it [s] (both clocks)."""
+MAX_RETRIES = 5
+
+GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,
+                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+NAV_POSITION_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LAND,
+                         M.MAV_CMD_NAV_TAKEOFF)
+SUPPORTED_COMMANDS = NAV_POSITION_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_CHANGE_SPEED,
+                                              QP_CMD_LEMNISCATE)
+NAV_COMMANDS = NAV_POSITION_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, QP_CMD_LEMNISCATE)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item in MISSION_ITEM_INT form.
+
+    Attributes
+    ----------
+    seq, frame, command, autocontinue : int
+    param1, param2, param3, param4 : float
+        Command parameters, units as the MAVLink command defines them.
+    x, y : int
+        Global frames: latitude, longitude [deg x 1e7]; MAV_FRAME_LOCAL_NED: north, east
+        [m x 1e4].
+    z : float
+        Altitude [m] (AMSL or above home, by frame) or down [m] in MAV_FRAME_LOCAL_NED.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+
+    @property
+    def is_nav(self) -> bool:
+        """True for items the navigator flies (and reports with MISSION_ITEM_REACHED)."""
+        return self.command in NAV_COMMANDS
+
+    @property
+    def has_position(self) -> bool:
+        """False when x and y say "here" (0/0 for take-off, land, loiter)."""
+        return self.command in NAV_POSITION_COMMANDS and not (self.x == 0 and self.y == 0
+                                                              and self.command != M.MAV_CMD_NAV_WAYPOINT)
+
+    def position(self, origin: GeodeticOrigin, home_alt: float) -> tuple[float, float, float]:
+        """Target in the core frame (x East, y North, z Up) [m].
+
+        Parameters
+        ----------
+        origin : GeodeticOrigin
+            The local origin (ground level).
+        home_alt : float
+            Altitude of home [m AMSL], the reference of relative-altitude frames.
+        """
+        if self.frame == M.MAV_FRAME_LOCAL_NED:
+            return ned_to_enu(self.x * 1e-4, self.y * 1e-4, self.z)
+        alt = self.z + home_alt if self.frame in RELATIVE_ALT_FRAMES else self.z
+        return origin.to_local(self.x * 1e-7, self.y * 1e-7, alt)
+
+    def to_int_message(self, target_system: int, target_component: int, current: int):
+        return M.MAVLink_mission_item_int_message(
+            target_system, target_component, self.seq, self.frame, self.command, current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
+            self.z, M.MAV_MISSION_TYPE_MISSION)
+
+    def to_float_message(self, target_system: int, target_component: int, current: int):
+        scale = 1e-4 if self.frame == M.MAV_FRAME_LOCAL_NED else 1e-7
+        return M.MAVLink_mission_item_message(
+            target_system, target_component, self.seq, self.frame, self.command, current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            self.x * scale, self.y * scale, self.z, M.MAV_MISSION_TYPE_MISSION)
+
+
+class ItemError(Exception):
+    """An item refused at upload; `result` is the MAV_MISSION_RESULT to send."""
+
+    def __init__(self, result: int, reason: str):
+        super().__init__(reason)
+        self.result = result
+        self.reason = reason
+
+
+def item_from_message(msg) -> MissionItem:
+    """MissionItem from MISSION_ITEM_INT or MISSION_ITEM (floats converted to integers).
+
+    Raises ItemError for non-finite or out-of-range x / y in the float form.
+    """
+    if msg.get_type() == "MISSION_ITEM_INT":
+        x, y = int(msg.x), int(msg.y)
+    else:
+        scale = 1e4 if msg.frame == M.MAV_FRAME_LOCAL_NED else 1e7
+        if not math.isfinite(msg.x):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: x not finite")
+        if not math.isfinite(msg.y):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"item {msg.seq}: y not finite")
+        if abs(msg.x * scale) >= 2**31 or abs(msg.y * scale) >= 2**31:
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: x/y out of range")
+        x, y = int(round(msg.x * scale)), int(round(msg.y * scale))
+    return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), int(msg.autocontinue),
+                       float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+                       x, y, float(msg.z))
+
+
+def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
+                  max_distance: float, max_altitude: float) -> None:
+    """Refuse an item the vehicle cannot fly, with the MAV_MISSION_RESULT naming the field.
+
+    Parameters
+    ----------
+    item : MissionItem
+    origin : GeodeticOrigin
+    home_alt : float
+        Home altitude [m AMSL].
+    max_distance : float
+        Largest horizontal distance from the origin [m] (MIS_DIST_MAX).
+    max_altitude : float
+        Highest altitude above the ground [m] (QP_ALT_MAX).
+
+    Raises
+    ------
+    ItemError
+    """
+    c, s = item.command, item.seq
+    if c not in SUPPORTED_COMMANDS:
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"item {s}: command {c} unsupported")
+    p1, p2, p3, p4 = item.param1, item.param2, item.param3, item.param4
+    if c == M.MAV_CMD_DO_CHANGE_SPEED:
+        if not (math.isfinite(p1) and int(p1) in (0, 1, 2, 3)):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: speed type {p1}")
+        if not (math.isfinite(p2) and (p2 == -1 or 0.0 < p2 <= 20.0)):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: speed {p2} m/s")
+        return
+    if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return
+    if c == QP_CMD_LEMNISCATE:
+        if not (math.isfinite(p1) and 0.1 <= p1 <= 100.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: half-width {p1} m")
+        if not (math.isfinite(p2) and 0.0 < p2 <= 100.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: turns {p2}")
+        if not (math.isfinite(p3) and abs(p3) <= 5.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM3, f"item {s}: rate {p3} rad/s")
+        if not (math.isfinite(p4) and 0.0 <= p4 <= 60.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM4, f"item {s}: ramp {p4} s")
+        return
+    # Positional NAV items.
+    if item.frame not in GLOBAL_FRAMES + (M.MAV_FRAME_LOCAL_NED,):
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {s}: frame {item.frame} unsupported")
+    if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
+        if not (math.isfinite(p1) and 0.0 <= p1 <= 3600.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: hold time {p1} s")
+    if c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(p2) and p2 < 0.0:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: acceptance radius {p2} m")
+    if item.frame in GLOBAL_FRAMES:
+        if not -900_000_000 <= item.x <= 900_000_000:
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {s}: latitude {item.x * 1e-7} deg")
+        if not -1_800_000_000 <= item.y <= 1_800_000_000:
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"item {s}: longitude {item.y * 1e-7} deg")
+    if not math.isfinite(item.z):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"item {s}: altitude not finite")
+    if item.frame == M.MAV_FRAME_LOCAL_NED or item.has_position:
+        x, y, z = item.position(origin, home_alt)
+        if math.hypot(x, y) > max_distance:
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X,
+                            f"item {s}: {math.hypot(x, y):.0f} m from home > {max_distance:.0f}")
+    else:  # "here": only the altitude matters
+        z = (item.z + home_alt if item.frame in RELATIVE_ALT_FRAMES else item.z) - origin.alt_m
+    if c != M.MAV_CMD_NAV_LAND and not (0.0 <= z <= max_altitude):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"item {s}: altitude {z:.1f} m above ground")
+
+
+class MissionTransfer:
+    """Upload and download state machine for the mission (mission_type MISSION only).
+
+    Parameters
+    ----------
+    validate : callable
+        ``validate(item)`` raising ItemError for an item the vehicle refuses.
+    on_complete : callable
+        ``on_complete(items)`` with the complete list after a successful upload (or [] for a
+        count of 0 or MISSION_CLEAR_ALL). Called before the final MISSION_ACK is returned.
+    current : callable
+        ``current()`` -> index of the current item (for the download's `current` flag).
+    """
+
+    def __init__(self, validate: Callable, on_complete: Callable, current: Callable[[], int]):
+        self.validate = validate
+        self.on_complete = on_complete
+        self.current = current
+        self.items: tuple[MissionItem, ...] = ()
+        self._upload: list[MissionItem] | None = None
+        self._count = 0
+        self._partner = (0, 0)
+        self._link = 0
+        self._use_int = True
+        self._timer = LinkTimer()
+        self._retries = 0
+        self.cancelled_uploads = 0
+
+    @property
+    def uploading(self) -> bool:
+        return self._upload is not None
+
+    def _ack(self, partner, result: int, mission_type: int = M.MAV_MISSION_TYPE_MISSION):
+        return M.MAVLink_mission_ack_message(partner[0], partner[1], result, mission_type)
+
+    def _request(self, seq: int):
+        if self._use_int:
+            return M.MAVLink_mission_request_int_message(*self._partner, seq, M.MAV_MISSION_TYPE_MISSION)
+        return M.MAVLink_mission_request_message(*self._partner, seq, M.MAV_MISSION_TYPE_MISSION)
+
+    def set_items(self, items) -> None:
+        self.items = tuple(items)
+
+    def handle(self, msg, t_sim: float, t_wall: float, link: int = 0) -> list | None:
+        """Replies to a mission message, or None if `msg` is not one this class handles."""
+        t = msg.get_type()
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        mission_type = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
+        if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL") and \
+                mission_type != M.MAV_MISSION_TYPE_MISSION:
+            # Fence and rally are not supported: say so instead of pretending to store them.
+            return [self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mission_type)]
+        if t == "MISSION_COUNT":
+            if self.uploading and partner != self._partner:
+                return [self._ack(partner, M.MAV_MISSION_DENIED)]
+            if msg.count == 0:
+                self._upload = None
+                self.items = ()
+                self.on_complete([])
+                return [self._ack(partner, M.MAV_MISSION_ACCEPTED)]
+            if msg.count > MAX_ITEMS:
+                return [self._ack(partner, M.MAV_MISSION_NO_SPACE)]
+            self._upload, self._count, self._partner, self._link = [], int(msg.count), partner, link
+            self._use_int = True
+            self._retries = 0
+            self._timer.mark(t_sim, t_wall)
+            return [self._request(0)]
+        if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if not self.uploading or partner != self._partner:
+                return []
+            if mission_type != M.MAV_MISSION_TYPE_MISSION:
+                return []
+            if t == "MISSION_ITEM":
+                self._use_int = False  # answer a legacy client in its own dialect
+            expected = len(self._upload)
+            if msg.seq != expected:
+                # Duplicate or out of order: ask again for the one we need.
+                self._timer.mark(t_sim, t_wall)
+                return [self._request(expected)]
+            try:
+                item = item_from_message(msg)
+                self.validate(item)
+            except ItemError as err:
+                self._upload = None
+                return [self._ack(partner, err.result),
+                        statustext(M.MAV_SEVERITY_WARNING, f"mission refused: {err.reason}")]
+            self._upload.append(item)
+            self._retries = 0
+            self._timer.mark(t_sim, t_wall)
+            if len(self._upload) < self._count:
+                return [self._request(len(self._upload))]
+            items = tuple(self._upload)
+            self._upload = None
+            self.items = items
+            self.on_complete(list(items))
+            return [self._ack(partner, M.MAV_MISSION_ACCEPTED)]
+        if t == "MISSION_REQUEST_LIST":
+            return [M.MAVLink_mission_count_message(partner[0], partner[1], len(self.items),
+                                                    M.MAV_MISSION_TYPE_MISSION)]
+        if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if mission_type != M.MAV_MISSION_TYPE_MISSION:
+                return [self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mission_type)]
+            if not 0 <= msg.seq < len(self.items):
+                return [self._ack(partner, M.MAV_MISSION_INVALID_SEQUENCE)]
+            item = self.items[msg.seq]
+            cur = int(msg.seq == self.current())
+            if t == "MISSION_REQUEST_INT":
+                return [item.to_int_message(partner[0], partner[1], cur)]
+            return [item.to_float_message(partner[0], partner[1], cur)]
+        if t == "MISSION_CLEAR_ALL":
+            self._upload = None
+            self.items = ()
+            self.on_complete([])
+            return [self._ack(partner, M.MAV_MISSION_ACCEPTED)]
+        if t == "MISSION_ACK":
+            return []  # end of a download; nothing to answer
+        return None
+
+    def poll(self, t_sim: float, t_wall: float) -> list:
+        """Retries of a stalled upload: [(link, message)]."""
+        if not self.uploading or not self._timer.expired(t_sim, t_wall, RETRY_TIMEOUT):
+            return []
+        self._timer.mark(t_sim, t_wall)
+        if self._retries >= MAX_RETRIES:
+            self._upload = None
+            self.cancelled_uploads += 1
+            return [(self._link, self._ack(self._partner, M.MAV_MISSION_OPERATION_CANCELLED))]
+        self._retries += 1
+        return [(self._link, self._request(len(self._upload)))]

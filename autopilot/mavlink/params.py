@@ -1,0 +1,88 @@
+"""The MAVLink parameter protocol over the parameter registry.
+
+* PARAM_REQUEST_LIST: every PARAM_VALUE, with param_count and param_index, in registry order.
+* PARAM_REQUEST_READ: by name (param_index = -1) or by index; unknown ones are not answered
+  (the protocol has no error reply for a read; the client times out, as with PX4).
+* PARAM_SET: always answered with the parameter's current PARAM_VALUE, also when the value
+  was refused (out of range, not finite, wrong type); the reason goes out as STATUSTEXT. An
+  unknown name is answered with STATUSTEXT only (there is no value to send).
+
+INT32 values travel PX4-style, bytewise in the float field (MAV_PROTOCOL_CAPABILITY_PARAM_
+ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION); REAL32 as the float itself.
+"""
+from __future__ import annotations
+
+import math
+import struct
+
+from autopilot.mavlink.dialect import mavlink2, statustext
+from autopilot.parameters import INT32, ParameterRegistry
+
+__all__ = ["ParamProtocol", "encode_value", "decode_value", "param_type_of"]
+
+
+def param_type_of(spec_type: str) -> int:
+    return mavlink2.MAV_PARAM_TYPE_INT32 if spec_type == INT32 else mavlink2.MAV_PARAM_TYPE_REAL32
+
+
+def encode_value(value: float, spec_type: str) -> float:
+    """The float to put in param_value: INT32 bytewise, REAL32 as is."""
+    if spec_type == INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_value(raw: float, param_type: int) -> float:
+    """Value of a PARAM_SET's float field given its param_type (bytewise for integer types)."""
+    if param_type in (mavlink2.MAV_PARAM_TYPE_INT32, mavlink2.MAV_PARAM_TYPE_UINT32,
+                      mavlink2.MAV_PARAM_TYPE_INT16, mavlink2.MAV_PARAM_TYPE_UINT16,
+                      mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_UINT8):
+        if not math.isfinite(raw) and raw == raw:
+            return raw
+        fmt = "<I" if param_type == mavlink2.MAV_PARAM_TYPE_UINT32 else "<i"
+        return float(struct.unpack(fmt, struct.pack("<f", raw))[0])
+    return float(raw)
+
+
+def _name(param_id) -> str:
+    if isinstance(param_id, bytes):
+        param_id = param_id.decode("ascii", "replace")
+    return param_id.split("\x00", 1)[0].strip()
+
+
+class ParamProtocol:
+    """Answers the parameter messages from a registry."""
+
+    def __init__(self, registry: ParameterRegistry):
+        self.registry = registry
+
+    def value_message(self, index: int) -> mavlink2.MAVLink_param_value_message:
+        spec = self.registry.by_index(index)
+        value = self.registry.get(spec.name)
+        return mavlink2.MAVLink_param_value_message(
+            spec.name.encode("ascii"), encode_value(value, spec.type), param_type_of(spec.type),
+            len(self.registry), index)
+
+    def handle(self, msg) -> list | None:
+        """Replies to a parameter message, or None if `msg` is not one."""
+        t = msg.get_type()
+        if t == "PARAM_REQUEST_LIST":
+            return [self.value_message(i) for i in range(len(self.registry))]
+        if t == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                if msg.param_index < len(self.registry):
+                    return [self.value_message(msg.param_index)]
+                return []
+            name = _name(msg.param_id)
+            return [self.value_message(self.registry.index_of(name))] if name in self.registry else []
+        if t == "PARAM_SET":
+            name = _name(msg.param_id)
+            if name not in self.registry:
+                return [statustext(mavlink2.MAV_SEVERITY_WARNING, f"param set: unknown {name}")]
+            spec = self.registry.spec(name)
+            result = self.registry.set(name, decode_value(msg.param_value, msg.param_type))
+            replies = [self.value_message(self.registry.index_of(name))]
+            if not result.ok:
+                replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING, f"param refused: {result.message}"))
+            return replies
+        return None

@@ -1,0 +1,212 @@
+"""In-process SITL: plant + ground + MAVLink vehicle + endpoint in one process, no Zenoh.
+
+``python -m sitl.standalone`` runs the vehicle like PX4 SITL does (GCS link to
+127.0.0.1:14550, API link to 127.0.0.1:14540), paced to ``--speed`` on the wall clock
+(1.0 = real time). Incoming MAVLink is applied at step boundaries, every ``--poll-ms`` of
+simulation time (10 ms: the outer-loop period).
+
+:class:`Simulation` is the socket-free part (plant, ground, vehicle stepped together) that
+tests and scenario tools drive directly; :class:`StandaloneServer` adds the endpoint and the
+pacing. Both keep the :class:`~autopilot.vehicle.Vehicle` usable from any other loop (the
+flight-controller process hosts the same object).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+
+import numpy as np
+
+from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint, parse_udp_target
+from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle import Vehicle
+from sitl.ground import ground_contact
+from sitl.plant import Plant, PlantConfig
+
+__all__ = ["Simulation", "StandaloneServer", "main"]
+
+DEFAULT_OMEGA_MAX = 1000.0
+"""Rotor speed limit of MAVLink flights [rad/s]: thrust-to-weight about 2.4 with Table 2
+(hover at 648 rad/s), so motor faults act through saturation as on a real vehicle."""
+
+
+class Simulation:
+    """Plant, ground contact and vehicle stepped together at Ts (no transport, no clock).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    plant : Plant
+    """
+
+    def __init__(self, vehicle: Vehicle, plant: Plant):
+        self.vehicle = vehicle
+        self.plant = plant
+        self.sample = plant.new_sample()
+        self.applied_faults = []
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the next step [s]."""
+        return self.plant.t
+
+    def run_steps(self, n: int) -> None:
+        """n steps of Ts: measure, vehicle.step, plant.step, ground contact."""
+        plant, vehicle, sample, state = self.plant, self.vehicle, self.sample, self.plant.state
+        for _ in range(n):
+            plant.measure(sample)
+            plant.step(vehicle.step(sample))
+            if state[2] <= 0.0:
+                ground_contact(state)
+
+    def apply_faults(self) -> None:
+        """Forward the vehicle's fault requests to the plant."""
+        for req in self.vehicle.take_fault_requests():
+            if req.kind == "efficiency":
+                self.plant.efficiency[:] = req.efficiency
+            elif req.kind == "additive":
+                self.plant.set_fault(req.additive)
+            self.applied_faults.append((self.t, req))
+
+    def poll(self, t_wall: float) -> list:
+        self.apply_faults()
+        out = self.vehicle.poll(self.t, t_wall)
+        self.apply_faults()
+        return out
+
+    def handle(self, msg, t_wall: float, link: int = 0) -> list:
+        replies = self.vehicle.handle(msg, self.t, t_wall, link)
+        self.apply_faults()
+        return replies
+
+
+def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool = True,
+                    omega_max: float = DEFAULT_OMEGA_MAX, seed: int = 0, **plant_config) -> Simulation:
+    """A vehicle on the ground at the origin with the plant it can fault.
+
+    ``rotor_limits=False`` is the paper's reproduction mode: commands act as given, so the
+    paper's large additive faults can be flown, and motor-efficiency faults are UNSUPPORTED.
+    """
+    config = PlantConfig(rotor_limits=rotor_limits, omega_max=omega_max if rotor_limits else math.inf,
+                         **plant_config)
+    caps = ("motor_efficiency", "additive") if rotor_limits else ("additive",)
+    vehicle = Vehicle(params, capabilities=caps)
+    return Simulation(vehicle, Plant(config=config, seed=seed))
+
+
+class StandaloneServer:
+    """Simulation + MAVLink endpoint, paced to a speed factor.
+
+    Parameters
+    ----------
+    sim : Simulation
+    endpoint : MavlinkEndpoint
+    speed : float
+        Simulation seconds per wall-clock second (inf: as fast as possible).
+    poll_ms : int
+        Simulation time between step boundaries where MAVLink is handled [ms].
+    """
+
+    def __init__(self, sim: Simulation, endpoint: MavlinkEndpoint, speed: float = 1.0, poll_ms: int = 10):
+        self.sim = sim
+        self.endpoint = endpoint
+        self.speed = speed
+        self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / sim.plant.config.Ts)))
+        self.running = True
+        self.late_s = 0.0
+
+    def run(self, duration: float | None = None) -> None:
+        """Run until `duration` [s of simulation time] or stop()."""
+        sim, ep = self.sim, self.endpoint
+        wall0 = time.monotonic()
+        t0 = sim.t
+        while self.running and (duration is None or sim.t - t0 < duration):
+            sim.run_steps(self.steps_per_poll)
+            now = time.monotonic()
+            for link, msg in ep.poll():
+                for reply in sim.handle(msg, now, link):
+                    ep.send(link, reply)
+            ep.send_all(sim.poll(now))
+            if math.isfinite(self.speed):
+                target = wall0 + (sim.t - t0) / self.speed
+                delay = target - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    self.late_s = -delay
+
+    def stop(self, *_args) -> None:
+        self.running = False
+
+
+def _parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m sitl.standalone", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--speed", type=float, default=None,
+                    help="speed factor (1 real time; 0 as fast as possible); default QP_SIM_SPEED")
+    ap.add_argument("--controller", choices=("lmi", "ekf_lqr", "ekf-lqr"), default=None,
+                    help="inner loop (sets QP_CTRL)")
+    ap.add_argument("--gcs", default="127.0.0.1:14550", help="GCS link target host:port ('' to disable)")
+    ap.add_argument("--api", default="127.0.0.1:14540", help="API link target host:port ('' to disable)")
+    ap.add_argument("--bind", default="127.0.0.1", help="local address of the UDP links")
+    ap.add_argument("--tcp", type=int, default=None, help="also serve MAVLink over TCP on this port")
+    ap.add_argument("--params", default=None, help="parameter file to load (MAVProxy or QGC format)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter")
+    ap.add_argument("--no-rotor-limits", action="store_true",
+                    help="paper mode: no rotor saturation (large additive faults; no motor faults)")
+    ap.add_argument("--omega-max", type=float, default=DEFAULT_OMEGA_MAX, help="rotor speed limit [rad/s]")
+    ap.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this much simulation time [s]")
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = _parse_args(argv)
+    params = ParameterRegistry()
+    if args.params:
+        for r in params.load(args.params):
+            print(f"standalone: parameter refused: {r.message}", file=sys.stderr)
+    for item in args.param:
+        name, _, value = item.partition("=")
+        r = params.set(name.strip(), float(value))
+        if not r.ok:
+            print(f"standalone: {r.message}", file=sys.stderr)
+            return 2
+    if args.controller:
+        params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
+    speed = params["QP_SIM_SPEED"] if args.speed is None else args.speed
+    speed = math.inf if speed == 0 else speed
+    links = []
+    if args.gcs:
+        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
+    if args.api:
+        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
+    if args.tcp is not None:
+        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+    sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
+                          seed=args.seed)
+    endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid)
+    server = StandaloneServer(sim, endpoint, speed=speed)
+    signal.signal(signal.SIGTERM, server.stop)
+    signal.signal(signal.SIGINT, server.stop)
+    names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
+                                               else f"on {c.local[0]}:{c.local[1]}") for c in links)
+    ctrl = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
+    print(f"quadpilot standalone: sysid {sim.vehicle.sysid}, controller {ctrl}, speed {speed:g}, "
+          f"links: {names}", flush=True)
+    if sim.vehicle._controller_error:
+        print(f"standalone: warning: {sim.vehicle._controller_error} (arming will be refused)", flush=True)
+    try:
+        server.run(args.duration)
+    finally:
+        endpoint.close()
+        st = endpoint.stats
+        print(f"quadpilot standalone: stopped at t = {sim.t:.3f} s; received {st.received}, sent {st.sent}, "
+              f"bad {st.bad_packets}, mavlink1 dropped {st.mavlink1_dropped}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

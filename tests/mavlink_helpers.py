@@ -1,0 +1,97 @@
+"""Helpers for the MAVLink tests: messages as a ground station would send them, and a driver
+for the socket-free simulation."""
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot.parameters import ParameterRegistry
+from sitl.standalone import make_simulation
+
+M = mavlink2
+
+
+class Gcs:
+    """Packs messages with a GCS's ids and parses them back, as the endpoint would."""
+
+    def __init__(self, sysid: int = 255, compid: int = 190):
+        self.tx = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx = M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def wire(self, msg):
+        buf = msg.pack(self.tx)
+        self.tx.seq = (self.tx.seq + 1) % 256
+        return self.rx.parse_buffer(buf)[0]
+
+
+class Driver:
+    """Socket-free flight: the simulation stepped in 10 ms chunks with a fake wall clock that
+    runs `speed` times slower than simulation time."""
+
+    def __init__(self, params: dict | None = None, speed: float = 10.0, **sim_kwargs):
+        overrides = {"QP_CTRL": 1}
+        overrides.update(params or {})
+        self.sim = make_simulation(ParameterRegistry(overrides=overrides), **sim_kwargs)
+        self.vehicle = self.sim.vehicle
+        self.gcs = Gcs()
+        self.speed = speed
+        self.out = []        # every outgoing message (replies and telemetry)
+        self.wall_offset = 0.0
+
+    @property
+    def t(self) -> float:
+        return self.sim.t
+
+    @property
+    def t_wall(self) -> float:
+        return self.sim.t / self.speed + self.wall_offset
+
+    def send(self, msg):
+        replies = self.sim.handle(self.gcs.wire(msg), self.t_wall)
+        self.out.extend(replies)
+        return replies
+
+    def command(self, cmd, *params, **kw):
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+
+    def run(self, seconds: float, heartbeat: bool = True):
+        """Advance `seconds` of simulation time, polling every 10 ms (GCS heartbeat at 1 Hz
+        wall-clock if `heartbeat`)."""
+        n = int(round(seconds / 0.01))
+        for i in range(n):
+            self.sim.run_steps(10)
+            if heartbeat and int(self.t_wall * 1000) % 1000 < int(1000 * 0.01 / self.speed) + 1:
+                self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+            self.out.extend(m for _link, m in self.sim.poll(self.t_wall))
+
+    def run_until(self, predicate, timeout: float, heartbeat: bool = True) -> float:
+        t0 = self.t
+        while self.t - t0 < timeout:
+            self.run(0.1, heartbeat)
+            if predicate():
+                return self.t - t0
+        raise AssertionError(f"condition not met within {timeout} s of simulation time (t = {self.t:.2f})")
+
+    def of_type(self, name):
+        return [m for m in self.out if m.get_type() == name]
+
+    def texts(self):
+        return [m.text for m in self.of_type("STATUSTEXT")]
+
+
+def item_int(seq, lat_deg, lon_deg, rel_alt, command=M.MAV_CMD_NAV_WAYPOINT, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+             p1=0.0, p2=0.0, p3=0.0, p4=math.nan):
+    return M.MAVLink_mission_item_int_message(1, 1, seq, frame, command, 0, 1, p1, p2, p3, p4,
+                                              int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), rel_alt, 0)
+
+
+def upload(driver: Driver, items) -> list:
+    """Upload `items` through the mission protocol; returns every reply in order."""
+    replies = driver.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    out = list(replies)
+    while replies and replies[0].get_type() == "MISSION_REQUEST_INT":
+        replies = driver.send(items[replies[0].seq])
+        out.extend(replies)
+    return out
