@@ -1,0 +1,121 @@
+"""Start the in-process SITL server as a real process on free loopback ports, and a pymavlink
+ground station that talks to it over real UDP sockets."""
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil is imported: MAVLink 2 only
+
+from pymavlink import mavutil  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+M = mavutil.mavlink
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def standalone(*extra, speed: float = 5.0, gcs_port: int | None = None, api_port: int | None = None,
+               controller: str = "ekf_lqr"):
+    """Run `python -m sitl.standalone`; yields (process, gcs_port, api_port). Always killed."""
+    gcs_port = gcs_port or free_port()
+    api_port = api_port or free_port()
+    cmd = [sys.executable, "-m", "sitl.standalone", "--speed", str(speed), "--controller", controller,
+           "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+    log = open(REPO / ".pytest_cache" / f"standalone_{gcs_port}.log", "w") if (REPO / ".pytest_cache").exists() \
+        else subprocess.DEVNULL
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield proc, gcs_port, api_port
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        if log is not subprocess.DEVNULL:
+            log.close()
+
+
+class GroundStation:
+    """A pymavlink GCS on udpin:127.0.0.1:port that heartbeats at 1 Hz while it waits."""
+
+    def __init__(self, port: int, sysid: int = 255, compid: int = 190):
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
+                                               source_component=compid, dialect="common")
+        self.mav = self.conn.mav
+        self._last_hb = 0.0
+        self.heartbeat = True
+        self.log = []   # every message received, in order
+
+    def close(self):
+        self.conn.close()
+
+    def _beat(self):
+        now = time.monotonic()
+        if self.heartbeat and now - self._last_hb >= 1.0 and self.conn.mav is not None:
+            self._last_hb = now
+            with contextlib.suppress(OSError):
+                self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def recv(self, types=None, condition=None, timeout: float = 10.0):
+        """Next message of `types` satisfying `condition`; raises TimeoutError (never None)."""
+        if isinstance(types, str):
+            types = [types]
+        deadline = time.monotonic() + timeout
+        while True:
+            self._beat()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no {types} within {timeout} s")
+            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.2))
+            if m is None:
+                continue
+            self.log.append(m)
+            if types is not None and m.get_type() not in types:
+                continue
+            if condition is not None and not condition(m):
+                continue
+            return m
+
+    def connect(self, timeout: float = 30.0):
+        hb = self.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout)
+        self.conn.target_system, self.conn.target_component = hb.get_srcSystem(), 1
+        return hb
+
+    def command(self, cmd, *params, timeout: float = 5.0):
+        """COMMAND_LONG and its COMMAND_ACK (raises TimeoutError if none)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(self.conn.target_system, 1, cmd, 0, *p)
+        return self.recv("COMMAND_ACK", lambda m: m.command == cmd, timeout)
+
+    def command_int(self, cmd, frame, p1, p2, p3, p4, x, y, z, timeout: float = 5.0):
+        self.mav.command_int_send(self.conn.target_system, 1, frame, cmd, 0, 0, p1, p2, p3, p4, x, y, z)
+        return self.recv("COMMAND_ACK", lambda m: m.command == cmd, timeout)
+
+    def set_mode(self, main, sub=0):
+        return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def upload(self, items, timeout: float = 10.0):
+        """Mission upload; returns the MISSION_ACK."""
+        self.mav.mission_count_send(self.conn.target_system, 1, len(items), 0)
+        while True:
+            m = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], timeout=timeout)
+            if m.get_type() == "MISSION_ACK":
+                return m
+            it = items[m.seq]
+            self.mav.send(it)
+
+    def armed(self, hb) -> bool:
+        return bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
