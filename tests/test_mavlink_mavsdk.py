@@ -1,0 +1,104 @@
+"""MAVSDK-Python (3.x, asyncio API with its bundled mavsdk_server) against the SITL server over
+real UDP: health and armable, a mission through the Mission plugin, in_air, and take-off and
+landing through Action."""
+import asyncio
+import math
+import socket
+import warnings
+
+import pytest
+
+from sitl_process import free_port, standalone
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")  # the package's notice that 4.x is a different binding
+    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk import System
+    from mavsdk.mission import MissionItem, MissionPlan
+
+HOME = (47.397742, 8.545594)
+
+
+def _offset(e_m, n_m):
+    return (HOME[0] + n_m / 111_200.0, HOME[1] + e_m / (111_200.0 * math.cos(math.radians(HOME[0]))))
+
+
+async def _first(aiter, predicate, timeout):
+    async def scan():
+        async for x in aiter:
+            if predicate(x):
+                return x
+    return await asyncio.wait_for(scan(), timeout)
+
+
+async def _connect(api_port):
+    drone = System(port=free_port(socket.SOCK_STREAM))  # gRPC port of its own mavsdk_server
+    await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
+    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    return drone
+
+
+def _item(e, n, alt):
+    lat, lon = _offset(e, n)
+    return MissionItem(lat, lon, alt, 2.0, False, math.nan, math.nan, MissionItem.CameraAction.NONE,
+                       math.nan, math.nan, 0.6, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+
+async def _mission_flight(api_port):
+    drone = await _connect(api_port)
+    try:
+        health = await _first(drone.telemetry.health(),
+                              lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, 30)
+        assert health.is_local_position_ok and health.is_gyrometer_calibration_ok
+        plan = MissionPlan([_item(0, 0, 3.0), _item(5, 0, 3.0), _item(5, 5, 4.0), _item(0, 4, 3.0)])
+        await drone.mission.set_return_to_launch_after_mission(False)
+        await drone.mission.upload_mission(plan)
+        downloaded = await drone.mission.download_mission()
+        assert len(downloaded.mission_items) == 4
+        assert downloaded.mission_items[1].latitude_deg == pytest.approx(plan.mission_items[1].latitude_deg, abs=1e-7)
+        assert not await _first(drone.telemetry.in_air(), lambda x: True, 10)
+        await drone.action.arm()
+        await drone.mission.start_mission()
+        await _first(drone.telemetry.in_air(), lambda x: x, 20)
+        progress = await _first(drone.mission.mission_progress(), lambda p: p.current == p.total, 60)
+        assert progress.total == 4
+        assert await drone.mission.is_mission_finished()
+        pos = await _first(drone.telemetry.position(), lambda p: True, 5)
+        lat, lon = _offset(0, 4)
+        assert pos.latitude_deg == pytest.approx(lat, abs=1e-5) and pos.relative_altitude_m == pytest.approx(3.0, abs=0.5)
+        await drone.action.land()
+        await _first(drone.telemetry.in_air(), lambda x: not x, 60)
+        await _first(drone.telemetry.armed(), lambda a: not a, 30)
+    finally:
+        del drone
+
+
+async def _action_flight(api_port):
+    drone = await _connect(api_port)
+    try:
+        await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_home_position_ok, 30)
+        await drone.action.set_takeoff_altitude(3.5)
+        assert await drone.action.get_takeoff_altitude() == pytest.approx(3.5)
+        await drone.action.arm()
+        await drone.action.takeoff()
+        await _first(drone.telemetry.in_air(), lambda x: x, 20)
+        pos = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 3.3, 30)
+        assert pos.relative_altitude_m < 3.8
+        mode = await _first(drone.telemetry.flight_mode(), lambda m: m.name == "HOLD", 20)
+        assert mode.name == "HOLD"
+        await drone.action.land()
+        await _first(drone.telemetry.landed_state(), lambda s: s.name == "LANDING", 10)
+        await _first(drone.telemetry.in_air(), lambda x: not x, 60)
+        await _first(drone.telemetry.armed(), lambda a: not a, 30)
+    finally:
+        del drone
+
+
+def test_mavsdk_mission_plugin_flight():
+    with standalone(speed=5.0) as (_proc, _gcs, api_port):
+        asyncio.run(_mission_flight(api_port))
+
+
+def test_mavsdk_action_takeoff_and_land():
+    with standalone(speed=5.0) as (_proc, _gcs, api_port):
+        asyncio.run(_action_flight(api_port))
