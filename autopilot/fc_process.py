@@ -1,0 +1,324 @@
+"""The autopilot process: the flight controller of `autopilot.flight_controller` behind Zenoh.
+
+It answers every sensor sample (`sitl/sample`) with the command of the same step
+(`fc/command`): the inner loop on every sample, the outer loops on every 10th, exactly as
+the in-process runner does, so a lockstep run reproduces it to the bit. Here it flies the
+scenario given on the command line (missions and MAVLink come later).
+
+Frames are matched by their step counter: the expected step is answered and the next one
+expected; a repeat of the step just answered (the plant retransmits in lockstep) gets the
+same command again without stepping the controller; older ones are dropped; a jump ahead
+(samples lost in real time) is counted as missing and answered.
+
+Liveness (wall clock, about the other process): in a real-time run, no sample for
+`sample_timeout` seconds puts the controller in FAILSAFE, reported on `fc/status`; samples
+coming back end it. The plant's liveliness token vanishing (the process died) is a FAILSAFE
+in any clock, and the process exits 3. In lockstep a silent plant is waiting or paused,
+not lost: the controller only says, every `wait_report` seconds, that it waits.
+
+Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 interrupted,
+2 usage, 1 error.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import signal
+import sys
+import time
+
+import numpy as np
+
+from sitl import transport, wire
+from sitl.wire import Clock, Source, State
+
+EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+TICK_LOCKSTEP = 0.05
+"""Wall seconds between liveness checks in lockstep [s]."""
+TICK_REALTIME = 0.01
+"""Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM."""
+
+
+class FcShell:
+    """Answers sensor samples with commands of a `FlightController`.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    keys : wire.Keys
+    controller : FlightController
+    sample_timeout : float
+        Real time: wall seconds without a sample before FAILSAFE [s].
+    wait_report : float
+        Wall seconds between "waiting" reports [s].
+    out : callable
+        Where report lines go (default: print to stdout).
+    """
+
+    def __init__(self, session, keys: wire.Keys, controller, sample_timeout: float = 0.2,
+                 wait_report: float = 3.0, out=None):
+        self.session = session
+        self.keys = keys
+        self.fc = controller
+        self.sample_timeout = sample_timeout
+        self.wait_report = wait_report
+        self.out = out or (lambda line: print(line, flush=True))
+        self.state = State.STARTING
+        self.run_id = 0
+        self.clock = Clock.UNKNOWN
+        self.expected = 0
+        self.missing = 0
+        self.stale = 0
+        self.repeats = 0
+        self.foreign = 0
+        self.bad = wire.BadMessages()
+        self.plant_alive = False
+        self.exit_code = None
+        self._last_answer = b""
+        self._seen_expected = 0
+        self._progress_wall = time.perf_counter()
+        self._reported_wait = 0.0
+        self._last_status = 0.0
+        self._failsafe_since = None
+
+        self.pub_command = transport.control_publisher(session, keys.command)
+        self.pub_status = transport.data_publisher(session, keys.fc_status)
+        self.inbox = transport.Inbox(session, keys.sample)
+        self.inbox.forward(keys.plant_status)
+        self.inbox.watch_liveliness(keys.plant_alive)
+        self.token = session.liveliness().declare_token(keys.fc_alive)
+
+    def say(self, line: str) -> None:
+        self.out(line)
+
+    def publish_status(self, state: State | None = None, text: str = "") -> None:
+        if state is not None:
+            self.state = state
+        t = self.expected * self.fc.Ts
+        self.pub_status.put(wire.encode_status(wire.Status(
+            Source.FC, self.state, self.run_id, self.expected, t, self.clock, 0.0, 0, self.missing,
+            self.bad.total, self.repeats, 0, text)))
+        self._last_status = time.perf_counter()
+
+    # ----------------------------------------------------------------- main loop
+
+    def run(self) -> int:
+        self.inbox.start_ticker(TICK_LOCKSTEP)
+        self.publish_status(State.STARTING, "waiting for a plant")
+        recv = self.inbox.recv
+        put = self.pub_command.put
+        step = self.fc.step
+        run_k = wire.HEADER_RUN_K.unpack_from
+        head = wire.HEADER.pack
+        version, kind, command_type = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE), int(wire.MsgType.COMMAND)
+        size = wire.SAMPLE_SIZE
+        sample = np.zeros(wire.N_SENSOR)
+        sample_bytes = memoryview(sample).cast("B")
+        gc.collect()
+        gc.freeze()
+        try:
+            while self.exit_code is None:
+                run_id, expected, last = self.run_id, self.expected, self._last_answer
+                while True:
+                    buf = recv().payload.to_bytes()
+                    if len(buf) == size and buf[1] == kind and buf[0] == version:
+                        run, k = run_k(buf, 4)
+                        if run != run_id or run_id == 0:
+                            self.foreign += 1
+                        elif k == expected:
+                            sample_bytes[:] = memoryview(buf)[16:]
+                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
+                            put(last)
+                            expected = k + 1
+                        elif k == expected - 1:
+                            put(last)
+                            self.repeats += 1
+                        elif k < expected:
+                            self.stale += 1
+                        else:
+                            self.missing += k - expected
+                            sample_bytes[:] = memoryview(buf)[16:]
+                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
+                            put(last)
+                            expected = k + 1
+                        continue
+                    self.expected, self._last_answer = expected, last
+                    self._other(buf)
+                    break
+        except Interrupted as e:
+            self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
+            self.say(f"interrupted ({e}) at step {self.expected}")
+            return EXIT_INTERRUPTED
+        return self.exit_code
+
+    # ----------------------------------------------------------------- everything else
+
+    def _other(self, buf) -> None:
+        try:
+            kind = wire.message_type(buf)
+            if kind == wire.MsgType.WAKE:
+                what = wire.decode_wake(buf)
+                if what == wire.WAKE_TICK:
+                    self._tick()
+                elif what == wire.WAKE_PEER_ALIVE:
+                    self.plant_alive = True
+                elif what == wire.WAKE_PEER_LOST:
+                    self._plant_lost()
+            elif kind == wire.MsgType.STATUS:
+                self._plant_status(wire.decode_status(buf))
+            elif kind == wire.MsgType.SAMPLE:
+                wire.decode_sample(buf)  # the fast path refused it: say why
+                raise wire.WireError("content", "SAMPLE refused")
+            else:
+                raise wire.WireError("type", f"{kind.name} does not belong on {self.keys.sample}")
+        except wire.WireError as e:
+            line = self.bad.note(self.keys.sample, e)
+            if line:
+                self.say(line)
+
+    def _plant_status(self, st: wire.Status) -> None:
+        if st.source != Source.PLANT:
+            return
+        if st.state == State.HANDSHAKE:
+            if self.run_id == 0:
+                self.run_id, self.clock = st.run, st.clock
+                self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
+                self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {st.n_steps} steps)")
+                self._progress_wall = time.perf_counter()
+            if st.run == self.run_id:
+                self.publish_status(State.READY, f"ready for run {st.run:08x}")
+            return
+        if st.run != self.run_id or self.run_id == 0:
+            return
+        if st.state == State.DONE:
+            self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
+            self.say(f"plant done: {st.text}")
+            self.exit_code = EXIT_DONE
+        elif st.state in (State.STOPPED, State.ERROR):
+            self._failsafe(f"plant {st.state.name.lower()}: {st.text}")
+            self.exit_code = EXIT_PLANT_LOST
+
+    def _plant_lost(self) -> None:
+        self.plant_alive = False
+        if self.run_id == 0 or self.exit_code is not None:
+            return
+        self._failsafe(f"plant lost (its liveliness token vanished) at step {self.expected}")
+        self.exit_code = EXIT_PLANT_LOST
+
+    def _failsafe(self, why: str) -> None:
+        if self.state != State.FAILSAFE:
+            self._failsafe_since = time.perf_counter()
+            self.say(f"FAILSAFE: {why}")
+        self.publish_status(State.FAILSAFE, why)
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        if self.expected != self._seen_expected:
+            self._seen_expected = self.expected
+            self._progress_wall = now
+            if self.state == State.FAILSAFE:
+                text = f"sensor samples back at step {self.expected} after {now - self._failsafe_since:.3f} s"
+                self.say(text)
+                self.publish_status(State.RUNNING, text)
+            elif self.state != State.RUNNING:
+                self.publish_status(State.RUNNING)
+        elif self.run_id and self.state in (State.RUNNING, State.READY):
+            silent = now - self._progress_wall
+            if self.clock == Clock.REALTIME and self.state == State.RUNNING and silent > self.sample_timeout:
+                self._failsafe(f"no sensor sample for {silent:.3f} s (timeout {self.sample_timeout:g} s) "
+                               f"after step {self.expected - 1}")
+                return
+            if silent >= self.wait_report and now - self._reported_wait >= self.wait_report:
+                self._reported_wait = now
+                self.say(f"no sensor sample for {silent:.1f} s after step {self.expected - 1} "
+                         f"({self.clock.name.lower()}: the plant is waiting or paused)")
+        if now - self._last_status >= 0.5 and self.state in (State.RUNNING, State.FAILSAFE, State.READY):
+            self.publish_status(text=self._status_text())
+
+    def _status_text(self) -> str:
+        return (f"answered {self.expected}, repeats {self.repeats}, missing {self.missing}, "
+                f"stale {self.stale}, bad {self.bad.total}")
+
+    def close(self) -> None:
+        self.inbox.close()
+        self.token.undeclare()
+
+
+def warm_up(make_controller, Ts: float = 1e-3) -> None:
+    """Step a throwaway controller, so that loading the compiled kernels (a few hundred ms)
+    does not fall inside the flight."""
+    twin = make_controller()
+    sample = np.zeros(wire.N_SENSOR)
+    for k in range(2 * twin.outer_every):
+        sample[0] = k * Ts
+        twin.step(sample)
+
+
+# --------------------------------------------------------------------------- command line
+
+CONTROLLERS = ("lmi", "ekf-lqr")
+
+
+def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the autopilot (shared by `autopilot` and `sitl up`)."""
+    g = parser.add_argument_group("autopilot")
+    g.add_argument("--controller", choices=CONTROLLERS + ("ekf_lqr",), default="lmi",
+                   help="inner loop: the paper's LMI observer-based feedback or the EKF-LQR baseline (default lmi)")
+    g.add_argument("--sample-timeout", type=float, default=0.2, metavar="S",
+                   help="real time: FAILSAFE after S wall seconds without a sensor sample (default 0.2)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="autopilot", description="The autopilot half of the split SITL: "
+                                "answers each sensor sample with an actuator command over Zenoh.")
+    p.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    add_fc_arguments(p)
+    p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+                   help="say it waits every S wall seconds (default 3)")
+    p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU")
+    transport.add_zenoh_arguments(p)
+    return p
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.cpu is not None:
+        transport.pin_to_cpu(args.cpu)
+    from gcs_tools.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    name = args.controller.replace("-", "_")
+    controller = scenario.flight_controller(name)
+    warm_up(lambda: scenario.flight_controller(name))
+    keys = wire.Keys(args.vehicle)
+    endpoints = transport.endpoints_from_args(args, transport.fc_endpoints(args.port))
+    conf = transport.make_config(endpoints, args.zenoh_config)
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        with transport.open_session(conf) as session:
+            shell = FcShell(session, keys, controller, sample_timeout=args.sample_timeout,
+                            wait_report=args.wait_report)
+            print(f"autopilot: scenario {args.scenario}, controller {args.controller}, vehicle {args.vehicle}, "
+                  f"connecting to {', '.join(endpoints.connect) or '(config file)'}"
+                  + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
+            try:
+                return shell.run()
+            finally:
+                shell.close()
+    except Interrupted as e:
+        print(f"autopilot: interrupted ({e}) before the flight", flush=True)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

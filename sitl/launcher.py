@@ -1,0 +1,293 @@
+"""`sitl`: start the split SITL with one command (like ArduPilot's sim_vehicle.py).
+
+    sitl up                         # plant + autopilot, free-running real time
+    sitl up --speed 10              # lockstep paced to 10x real time
+    sitl up --lockstep              # lockstep, as fast as possible
+    sitl up --controller ekf-lqr --scenario lemniscate
+    sitl plant --lockstep           # the plant alone (run `autopilot` elsewhere)
+
+`sitl up` starts `sitl plant` and `autopilot` as two processes, forwards their output with
+a `[plant]` / `[autopilot]` prefix, and stops both when either exits or on Ctrl-C: the
+survivor gets `--grace` seconds to finish by itself (the autopilot reports its failsafe when
+the plant dies), then SIGINT, then SIGTERM, then SIGKILL. The children run in their own
+process groups (a Ctrl-C reaches the launcher, which forwards it once) and die with the
+launcher (PR_SET_PDEATHSIG), so no orphan survives it, even a SIGKILLed launcher.
+
+Exit status: 0 both finished the flight; 1 a process failed (exited non-zero or was killed;
+the last line names it and how); 2 usage; 130 interrupted (Ctrl-C / SIGTERM).
+
+CPU pinning (`--pin`, default on in lockstep on a machine with 2+ CPUs): both processes run
+on one CPU. A lockstep step is a round trip plant -> autopilot -> plant, so its rate is set by
+wake-up latency, not by computation. Measured on the 2-core development machine (zenoh 1.10.2,
+~100-byte payloads): with the processes on different cores a round trip costs ~120-200 us (the
+cross-core wake-up dominates); on the same core, with FIFO channels, express publishers and
+the low-latency transport, ~35-40 us. Busy-polling instead of blocking would keep both
+cores hot and starve Zenoh's own threads (tails of 100+ ms), so the processes block and
+share one core. In free-running real time the 1 ms deadline is far above either figure, so
+there the processes are left to the scheduler, which can move them away from a busy core.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from sitl import transport
+
+PINNING = __doc__[__doc__.index("CPU pinning"):]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """preexec_fn of the children: SIGTERM when the launcher dies; own process group."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+    os.setpgid(0, 0)
+
+
+def describe_exit(code: int) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"was killed by {name} (signal {-code})"
+    return "exited normally (0)" if code == 0 else f"exited with status {code}"
+
+
+class Child:
+    """One supervised process with its output forwarded line by line."""
+
+    def __init__(self, name: str, argv: list[str], out, env=None):
+        self.name = name
+        self.argv = argv
+        self.out = out
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent,
+                                     bufsize=1, text=True, errors="replace")
+        self.exited_at = None
+        self._reader = None
+
+    def start_forwarding(self) -> None:
+        def pump():
+            for line in self.proc.stdout:
+                self.out(f"[{self.name}] {line.rstrip()}")
+        self._reader = threading.Thread(target=pump, name=f"out-{self.name}", daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def poll(self):
+        code = self.proc.poll()
+        if code is not None and self.exited_at is None:
+            self.exited_at = time.monotonic()
+        return code
+
+    def signal(self, sig) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.kill(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, grace: float) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL, `grace` seconds apart, until it exits."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.poll() is not None:
+                break
+            self.signal(sig)
+            try:
+                self.proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                continue
+        self.proc.wait()
+        self.poll()
+
+    def finish_output(self) -> None:
+        if self._reader is not None:
+            self._reader.join(timeout=2.0)
+
+
+def supervise(children: list[Child], grace: float, out) -> int:
+    """Wait for the first exit, give the others `grace` s, stop them; return the exit status."""
+    interrupted = []
+
+    def on_signal(signum, _frame):
+        interrupted.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t_start = time.monotonic()
+    try:
+        first = None
+        while first is None and not interrupted:
+            for c in children:
+                if c.poll() is not None:
+                    first = c
+                    break
+            else:
+                time.sleep(0.02)
+        if interrupted:
+            name = signal.Signals(interrupted[0]).name
+            out(f"[sitl] {name}: stopping {', '.join(c.name for c in children)}")
+            for c in children:
+                c.signal(signal.SIGINT)
+            for c in children:
+                c.stop(grace)
+        else:
+            others = [c for c in children if c is not first]
+            if first.proc.returncode != 0:
+                out(f"[sitl] {first.name} {describe_exit(first.proc.returncode)} after "
+                    f"{first.exited_at - t_start:.1f} s; giving {', '.join(c.name for c in others)} "
+                    f"{grace:g} s to stop")
+            deadline = time.monotonic() + grace
+            while time.monotonic() < deadline and any(c.poll() is None for c in others) and not interrupted:
+                time.sleep(0.02)
+            for c in others:
+                if c.poll() is None:
+                    out(f"[sitl] stopping {c.name} (pid {c.pid})")
+                    c.stop(grace)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        for c in children:
+            if c.poll() is None:
+                c.stop(grace)
+            c.finish_output()
+    if interrupted:
+        out(f"[sitl] interrupted; {'; '.join(f'{c.name} {describe_exit(c.proc.returncode)}' for c in children)}")
+        return EXIT_INTERRUPTED
+    order = sorted(children, key=lambda c: c.exited_at)
+    failed = [c for c in order if c.proc.returncode != 0]
+    if not failed:
+        out("[sitl] flight complete: " + "; ".join(f"{c.name} {describe_exit(0)}" for c in children))
+        return EXIT_OK
+    culprit = failed[0]
+    rest = "; ".join(f"{c.name} then {describe_exit(c.proc.returncode)}" for c in order if c is not culprit)
+    out(f"[sitl] FAILED: {culprit.name} {describe_exit(culprit.proc.returncode)}"
+        + (f" after {culprit.exited_at - t_start:.1f} s" if culprit.exited_at else "") + (f"; {rest}" if rest else ""))
+    return EXIT_FAILED
+
+
+# --------------------------------------------------------------------------- command line
+
+def build_parser() -> argparse.ArgumentParser:
+    from autopilot.fc_process import add_fc_arguments
+    from sitl.plant_process import add_plant_arguments
+
+    p = argparse.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
+                                "processes over Zenoh.")
+    sub = p.add_subparsers(dest="command", required=True)
+    up = sub.add_parser("up", help="start the plant and the autopilot (real time unless --speed/--lockstep)",
+                        description="Start `sitl plant` and `autopilot`; stop both when either exits or on Ctrl-C.")
+    up.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    add_plant_arguments(up)
+    add_fc_arguments(up)
+    up.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+                    help="the processes say what they wait for every S wall seconds (default 3)")
+    pin = up.add_mutually_exclusive_group()
+    pin.add_argument("--pin", dest="pin", action="store_true", default=None,
+                     help="run both processes on one CPU (default in lockstep; see `sitl --help`)")
+    pin.add_argument("--no-pin", dest="pin", action="store_false", help="leave the processes to the scheduler")
+    up.add_argument("--cpu", type=int, default=None, help="the CPU to pin both to (implies --pin; default: the last one)")
+    up.add_argument("--grace", type=float, default=2.0, metavar="S",
+                    help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
+    g = up.add_argument_group("zenoh")
+    g.add_argument("--vehicle", default="quad0", help="vehicle name: keys under quadpilot/<vehicle>/")
+    g.add_argument("--port", type=int, default=transport.DEFAULT_PORT,
+                   help=f"loopback base port: plant on it, autopilot on port+1 (default {transport.DEFAULT_PORT})")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="a Zenoh JSON5 config file of your own, passed to both processes")
+    sub.add_parser("plant", help="run the plant alone (see `sitl plant --help`)", add_help=False)
+    p.epilog = PINNING
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    up.epilog = PINNING
+    up.formatter_class = argparse.RawDescriptionHelpFormatter
+    return p
+
+
+def child_commands(args) -> tuple[list[str], list[str], int | None]:
+    """argv of the plant and of the autopilot for `sitl up`, and the CPU they share (or None)."""
+    lockstep = args.lockstep or args.speed is not None
+    pin = args.pin if args.pin is not None else (args.cpu is not None or (lockstep and len(transport.allowed_cpus()) >= 2))
+    cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
+    common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--port", str(args.port),
+              "--wait-report", str(args.wait_report)]
+    if args.zenoh_config:
+        common += ["--zenoh-config", args.zenoh_config]
+    if cpu is not None:
+        common += ["--cpu", str(cpu)]
+    plant = [sys.executable, "-m", "sitl.plant_process"] + common + [
+        "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--retransmit", str(args.retransmit),
+        "--truth-every", str(args.truth_every)]
+    if args.duration is not None:
+        plant += ["--duration", str(args.duration)]
+    if args.no_fault:
+        plant.append("--no-fault")
+    if args.speed is not None:
+        plant += ["--speed", str(args.speed)]
+    elif args.lockstep:
+        plant.append("--lockstep")
+    if args.await_truth:
+        plant.append("--await-truth")
+    if args.log:
+        plant += ["--log", args.log]
+    fc = [sys.executable, "-m", "autopilot.fc_process"] + common + [
+        "--controller", args.controller, "--sample-timeout", str(args.sample_timeout)]
+    return plant, fc, cpu
+
+
+def up(args, out=None) -> int:
+    out = out or (lambda line: print(line, flush=True))
+    plant_argv, fc_argv, cpu = child_commands(args)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    lockstep = args.lockstep or args.speed is not None
+    clock = ("lockstep, as fast as possible" if args.speed is None else f"lockstep at {args.speed:g}x") \
+        if lockstep else "real time"
+    out(f"[sitl] {clock}; scenario {args.scenario}, controller {args.controller}; vehicle {args.vehicle}, "
+        f"port {args.port}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
+    children = []
+    try:
+        # Spawn both before any thread starts (preexec_fn and threads do not mix).
+        children.append(Child("plant", plant_argv, out, env))
+        children.append(Child("autopilot", fc_argv, out, env))
+    except BaseException:
+        for c in children:
+            c.stop(0.5)
+        raise
+    for c in children:
+        c.start_forwarding()
+    out(f"[sitl] plant pid {children[0].pid}, autopilot pid {children[1].pid}")
+    return supervise(children, args.grace, out)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["plant"]:
+        from sitl.plant_process import main as plant_main
+        return plant_main(argv[1:])
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:
+        return EXIT_USAGE if e.code else EXIT_OK
+    if args.command == "up":
+        return up(args)
+    parser.error(f"unknown command {args.command}")
+    return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,741 @@
+"""The plant process: the simulated quadrotor of `sitl.plant` behind Zenoh.
+
+Each 1 ms step k it publishes the sensor sample of step k (`sitl/sample`) and applies the
+command that answers it (`fc/command`). Two clocks:
+
+lockstep
+    step k+1 happens only after the command answering step k arrived: as fast as possible,
+    or paced to a speed factor (1 = real time, 10 = ten times faster). The trajectory is
+    the in-process runner's (`gcs_tools.simulate.simulate`) to the bit, whatever the pacing,
+    the machine load or a pause of either process. A sample left unanswered for
+    `retransmit` seconds is sent again (the controller answers a repeat with the command it
+    already computed); the plant says it is waiting every `wait_report` seconds.
+real time
+    steps on the wall clock; applies the latest command it has, counts the commands that
+    came after their step's deadline (late) and the steps whose command did not come in time
+    (missing). A controller silent for longer than `hold_time` gets its last command held,
+    then the thrust cut (all four command entries zero) until it speaks again.
+
+Faults (`sitl/fault`) act from their t_on (simulation time), or from the next step when
+marked immediate. Ground truth goes out on `sitl/truth` in blocks of `truth_every` rows.
+
+Start: a handshake (the plant offers a run id until the controller echoes it in a READY
+status), because Zenoh 1.x drops puts made in the first ~0.6 s of a session. End: a DONE
+status, held until the controller acknowledges it (at most 1 s).
+
+Exit status: 0 done, 4 diverged, 130 interrupted (SIGINT/SIGTERM), 2 usage, 1 error.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
+from sitl import transport, wire
+from sitl.plant import ActuatorFault, Plant
+from sitl.signals import STATE_FIELDS
+from sitl.wire import Clock, Source, State
+
+EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
+
+N_STATE = len(STATE_FIELDS)
+_F8 = np.dtype("<f8")
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM: stop, say so, write the log."""
+
+
+@dataclass(frozen=True)
+class PlantRunConfig:
+    """How the plant process runs (wall-clock parameters are about the other process).
+
+    Attributes
+    ----------
+    n_steps : int
+        Steps to fly.
+    clock : Clock
+        LOCKSTEP or REALTIME.
+    speed : float
+        Lockstep pacing factor (0: as fast as possible). Real time is 1.
+    hold_time : float
+        Real time: wall seconds a silent controller's last command is held before the
+        thrust is cut [s].
+    wait_report : float
+        Wall seconds between "still waiting" reports [s].
+    retransmit : float
+        Lockstep: wall seconds before an unanswered sample is sent again [s].
+    truth_every : int
+        Rows per ground-truth message.
+    await_truth : bool
+        Start only once something subscribes to the ground truth (loggers, tests).
+    status_every : float
+        Wall seconds between RUNNING status messages [s].
+    """
+
+    n_steps: int
+    clock: Clock = Clock.REALTIME
+    speed: float = 1.0
+    hold_time: float = 0.1
+    wait_report: float = 3.0
+    retransmit: float = 0.25
+    truth_every: int = 100
+    await_truth: bool = False
+    status_every: float = 0.5
+
+    def __post_init__(self):
+        if self.clock not in (Clock.LOCKSTEP, Clock.REALTIME):
+            raise ValueError("clock must be LOCKSTEP or REALTIME")
+        if self.speed < 0 or not math.isfinite(self.speed):
+            raise ValueError("speed must be >= 0 (0: as fast as possible)")
+        if not 1 <= self.truth_every <= wire.TRUTH_MAX_ROWS:
+            raise ValueError(f"truth_every must be in [1, {wire.TRUTH_MAX_ROWS}]")
+
+
+# --------------------------------------------------------------------------- recording
+
+# Columns of a recorder block: the TRUTH_FIELDS first (so a block slice is a TRUTH message),
+# then the sample and the command of the step.
+_SAMPLE_COL = wire.N_TRUTH
+_COMMAND_COL = _SAMPLE_COL + wire.N_SENSOR
+_N_COLS = _COMMAND_COL + wire.N_COMMAND
+
+
+@numba.njit(cache=True)
+def _record(i, t, sample, command, wrench, omega_d, state_after, block):
+    """Row i of the block gets the step's time, sample, command, acting wrench and omega_d;
+    row i+1 the state after the step (the state of the next step, before its command acts).
+
+    Returns 1 if that next state left the bounds, 2 if it is not finite (the in-process
+    runner's test, applied one step earlier because the state is known one step earlier)."""
+    block[i, 0] = t
+    for j in range(4):
+        block[i, 13 + j] = wrench[j]
+    block[i, 17] = omega_d
+    for j in range(10):
+        block[i, 18 + j] = sample[j]
+    for j in range(4):
+        block[i, 28 + j] = command[j]
+    for j in range(12):
+        block[i + 1, 1 + j] = state_after[j]
+    for j in range(12):
+        if not np.isfinite(state_after[j]):
+            return 2
+    for j in range(3):
+        if abs(state_after[j]) > DIVERGENCE_POSITION or abs(state_after[9 + j]) > DIVERGENCE_RATE:
+            return 1
+    return 0
+
+
+def _bounds_status(state) -> int:
+    if not np.all(np.isfinite(state)):
+        return 2
+    if np.any(np.abs(state[0:3]) > DIVERGENCE_POSITION) or np.any(np.abs(state[9:12]) > DIVERGENCE_RATE):
+        return 1
+    return 0
+
+
+class FlightRecorder:
+    """Blocks of rows: the ground truth (`wire.TRUTH_FIELDS`), then the sample and the
+    command of each step. One compiled call per step, after the plant stepped; the block
+    has one spare row that carries the next state over to the next block. Keeps every block
+    only when a log is wanted (a real-time run may be long).
+    """
+
+    def __init__(self, block: int, keep: bool, initial_state):
+        self.block = block
+        self.keep = keep
+        self.rows = np.zeros((block + 1, _N_COLS))
+        self.rows[0, 1:13] = initial_state
+        self.k0 = 0
+        self.n = 0
+        self._kept = []
+
+    def record(self, t, sample, command, wrench, omega_d, state_after) -> int:
+        """Record the step just taken; returns the bounds status of the state after it."""
+        status = _record(self.n, t, sample, command, wrench, omega_d, state_after, self.rows)
+        self.n += 1
+        return status
+
+    @property
+    def full(self) -> bool:
+        return self.n == self.block
+
+    def take(self) -> tuple[int, np.ndarray]:
+        """(k0, truth rows) of the completed rows; starts the next block."""
+        k0, n = self.k0, self.n
+        truth = np.ascontiguousarray(self.rows[:n, :wire.N_TRUTH])
+        if self.keep:
+            self._kept.append(self.rows[:n].copy())
+        self.rows[0, 1:13] = self.rows[n, 1:13]
+        self.k0 += n
+        self.n = 0
+        return k0, truth
+
+    def arrays(self) -> dict:
+        """The whole flight, in `gcs_tools.simulate.FlightLog` names."""
+        rows = np.concatenate(self._kept) if self._kept else np.zeros((0, _N_COLS))
+        return dict(t=rows[:, 0].copy(), state=rows[:, 1:13].copy(),
+                    sample=rows[:, _SAMPLE_COL:_COMMAND_COL].copy(),
+                    command=rows[:, _COMMAND_COL:_N_COLS].copy(),
+                    wrench=rows[:, 13:17].copy(), omega_d=rows[:, 17].copy())
+
+
+def warm_up(plant: Plant, block: int) -> None:
+    """Run the compiled kernels once on throwaway copies, so that loading them (a few hundred
+    ms) does not fall inside the flight; the plant itself is not touched."""
+    twin = Plant(plant.params, plant.config, plant.fault, seed=0, initial_state=plant.state)
+    sample = twin.new_sample()
+    twin.measure(sample)
+    command = np.frombuffer(np.array([plant.params.hover_thrust, 0.0, 0.0, 0.0]).tobytes(), "<f8")
+    twin.step(command)  # read-only, as decoded from the wire
+    twin.step(command.copy())
+    msg = bytearray(wire.SAMPLE_SIZE)
+    view = np.frombuffer(msg, _F8, wire.N_SENSOR, wire.HEADER_SIZE)  # as the shell measures
+    twin.measure(view)
+    rec = FlightRecorder(block, keep=False, initial_state=twin.state)
+    rec.record(0.0, view, command, twin.wrench, twin.omega_d, twin.state)
+    rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
+
+
+# --------------------------------------------------------------------------- the shell
+
+class PlantShell:
+    """Steps a `Plant` against a flight controller on the other side of Zenoh.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    keys : wire.Keys
+    plant : Plant
+    config : PlantRunConfig
+    log_path : str, optional
+        Write the flight (arrays of `FlightLog`, plus run figures) to this .npz file.
+    out : callable
+        Where report lines go (default: print to stdout).
+    """
+
+    def __init__(self, session, keys: wire.Keys, plant: Plant, config: PlantRunConfig,
+                 log_path: str | None = None, out=None):
+        self.session = session
+        self.keys = keys
+        self.plant = plant
+        self.cfg = config
+        self.log_path = log_path
+        self.out = out or (lambda line: print(line, flush=True))
+        self.run_id = int.from_bytes(os.urandom(4), "little") or 1
+        self.lockstep = config.clock == Clock.LOCKSTEP
+        self.state = State.STARTING
+        self.bad = wire.BadMessages()
+        self.late = self.missing = self.retransmits = self.stale = self.overruns = 0
+        self.fc_alive = False
+        self.fc_seen = False
+        self.fc_done = False
+        self.fc_ready = False
+        self.fc_state = None
+        self._pending_eff = []  # (t_on, efficiencies), sorted by t_on
+        self._wait_k = -1
+        self._wait_since = 0.0
+        self._wait_reported = 0.0
+        self._last_status = 0.0
+        self._sample_msg = b""
+        self._retx_this_step = 0
+        self._stop_status = 0
+        self._k = 0
+        self.wall_run = 0.0
+        self.steps_done = 0
+        self.divergence = ""
+
+        self.pub_sample = transport.control_publisher(session, keys.sample, block=self.lockstep)
+        self.pub_truth = transport.data_publisher(session, keys.truth)
+        self.pub_status = transport.data_publisher(session, keys.plant_status)
+        # Inbox first, forwarders after: a controller that hears our handshake has our
+        # command subscription declared already (declarations travel in order).
+        self.inbox = transport.Inbox(session, keys.command)
+        self.inbox.forward(keys.fault)
+        self.inbox.forward(keys.fc_status)
+        self.inbox.watch_liveliness(keys.fc_alive)
+        self.token = session.liveliness().declare_token(keys.plant_alive)
+        self.recorder = FlightRecorder(config.truth_every, keep=log_path is not None,
+                                       initial_state=plant.state)
+
+    # ----------------------------------------------------------------- reporting
+
+    def say(self, line: str) -> None:
+        self.out(line)
+
+    def publish_status(self, state: State | None = None, text: str = "") -> None:
+        if state is not None:
+            self.state = state
+        self.pub_status.put(wire.encode_status(wire.Status(
+            Source.PLANT, self.state, self.run_id, self._k, self._k * self.plant.config.Ts,
+            self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
+            self.bad.total, self.retransmits, self.cfg.n_steps, text)))
+        self._last_status = time.perf_counter()
+
+    # ----------------------------------------------------------------- messages other than commands
+
+    def _other(self, buf) -> None:
+        """Everything in the inbox that is not the awaited command."""
+        try:
+            kind = wire.message_type(buf)
+            if kind == wire.MsgType.WAKE:
+                what = wire.decode_wake(buf)
+                if what == wire.WAKE_TICK:
+                    self._tick()
+                elif what == wire.WAKE_PEER_ALIVE:
+                    self.fc_alive = self.fc_seen = True
+                elif what == wire.WAKE_PEER_LOST:
+                    if self.fc_alive:
+                        self.say(f"autopilot gone (its liveliness token vanished) at step {self._k}")
+                    self.fc_alive = False
+            elif kind == wire.MsgType.STATUS:
+                self._fc_status(wire.decode_status(buf))
+            elif kind == wire.MsgType.FAULT:
+                run, fault = wire.decode_fault(buf)
+                if run in (0, self.run_id):
+                    self.apply_fault(fault)
+            elif kind == wire.MsgType.COMMAND:
+                wire.decode_command(buf)  # validates; a command for another step
+                self.stale += 1
+            else:
+                raise wire.WireError("type", f"{kind.name} does not belong on the plant's inbox")
+        except wire.WireError as e:
+            line = self.bad.note(self.keys.command + " (inbox)", e)
+            if line:
+                self.say(line)
+
+    def _fc_status(self, st: wire.Status) -> None:
+        if st.source != Source.FC:
+            return
+        self.fc_seen = True
+        if st.state == State.READY and st.run == self.run_id:
+            self.fc_ready = True
+        elif st.state == State.DONE and st.run == self.run_id:
+            self.fc_done = True
+        if st.state != self.fc_state and st.state in (State.FAILSAFE, State.ERROR, State.STOPPED):
+            self.say(f"autopilot reports {st.state.name}: {st.text}")
+        self.fc_state = st.state
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        if self.state == State.RUNNING and self.lockstep:
+            if self._wait_k != self._k:
+                self._wait_k, self._wait_since, self._wait_reported = self._k, now, now
+                self._retx_this_step = 0
+            else:
+                waited = now - self._wait_since
+                if waited >= self.cfg.retransmit * (1 + self._retx_this_step):
+                    self.pub_sample.put(self._retransmit_bytes())
+                    self.retransmits += 1
+                    self._retx_this_step += 1
+                if now - self._wait_reported >= self.cfg.wait_report:
+                    self._wait_reported = now
+                    who = "alive" if self.fc_alive else "gone"
+                    text = (f"lockstep: waiting {waited:.1f} s for the command answering step "
+                            f"{self._k} (t = {self._k * self.plant.config.Ts:.3f} s); autopilot {who}")
+                    self.say(text)
+                    self.publish_status(State.WAITING, text)
+                    self.state = State.RUNNING
+                    return
+        if now - self._last_status >= self.cfg.status_every and self.state in (State.RUNNING, State.THRUST_CUT):
+            self.publish_status()
+
+    def _retransmit_bytes(self) -> bytes:
+        b = bytearray(self._sample_msg)
+        b[2:4] = wire.SAMPLE_RETRANSMIT.to_bytes(2, "little")
+        return bytes(b)
+
+    def apply_fault(self, fault: wire.FaultCommand) -> None:
+        """Set the additive fault (replacing the previous one) and schedule efficiencies."""
+        t_now = self.plant.t
+        t_on = t_now if fault.immediate else fault.t_on
+        self.plant.set_fault(ActuatorFault(t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi))
+        if fault.efficiency is not None:
+            self._pending_eff.append((t_on, tuple(fault.efficiency)))
+            self._pending_eff.sort(key=lambda p: p[0])
+        late = "" if fault.immediate or t_on >= t_now else f" (arrived late, at t = {t_now:.3f} s: acting now)"
+        self.say(f"fault: dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
+                 f"{fault.d_tau_psi:g}) N m"
+                 + (f", efficiency = {fault.efficiency}" if fault.efficiency is not None else "")
+                 + f" from t = {max(t_on, t_now) if fault.immediate else t_on:.3f} s{late}")
+
+    def _efficiencies_due(self) -> None:
+        t = self.plant.t
+        while self._pending_eff and self._pending_eff[0][0] <= t:
+            _t_on, eff = self._pending_eff.pop(0)
+            self.plant.efficiency[:] = eff
+
+    # ----------------------------------------------------------------- handshake
+
+    def handshake(self) -> None:
+        """Offer the run until the controller echoes it (and, if asked, a truth subscriber is there)."""
+        self.inbox.start_ticker(0.05)
+        start = last_offer = last_report = time.perf_counter()
+        self.publish_status(State.HANDSHAKE, "offering a run")
+        while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status)):
+            buf = self.inbox.recv().payload.to_bytes()
+            if len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND:
+                continue  # a controller answering an earlier run
+            self._other(buf)
+            now = time.perf_counter()
+            if now - last_offer >= 0.1:
+                last_offer = now
+                self.publish_status(State.HANDSHAKE, "offering a run")
+            if now - last_report >= self.cfg.wait_report:
+                last_report = now
+                self.say(f"waiting {now - start:.0f} s for the autopilot"
+                         + (" and a ground-truth subscriber" if self.cfg.await_truth else ""))
+        self.say(f"autopilot ready after {time.perf_counter() - start:.2f} s; "
+                 f"run {self.run_id:08x}, {self._describe_clock()}, {self.cfg.n_steps} steps")
+
+    def _describe_clock(self) -> str:
+        if not self.lockstep:
+            return "real time (free-running)"
+        return "lockstep, as fast as possible" if self.cfg.speed == 0 else f"lockstep at {self.cfg.speed:g}x"
+
+    # ----------------------------------------------------------------- the loops
+
+    def run(self) -> int:
+        """Handshake, fly, report; returns the exit status."""
+        code = EXIT_DONE
+        try:
+            self.handshake()
+            self.publish_status(State.RUNNING)
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+            try:
+                if self.lockstep:
+                    self._fly_lockstep()
+                else:
+                    self._fly_realtime()
+            finally:
+                gc.enable()
+            if self.divergence:
+                code = EXIT_DIVERGED
+                self.say(f"flight diverged: {self.divergence}")
+            self._finish(State.DONE, self._summary())
+        except Interrupted as e:
+            code = EXIT_INTERRUPTED
+            self._flush_truth()
+            self._finish(State.STOPPED, f"interrupted ({e}) at step {self._k}", wait_ack=False)
+        if self.log_path:
+            self.write_log()
+        return code
+
+    def _sample_buffer(self):
+        """The SAMPLE message the plant measures into: header, then the sample's floats."""
+        msg = bytearray(wire.encode_sample(self.run_id, 0, np.zeros(wire.N_SENSOR)))
+        return msg, np.frombuffer(msg, _F8, wire.N_SENSOR, wire.HEADER_SIZE)
+
+    def _fly_lockstep(self) -> None:
+        plant, rec, cfg = self.plant, self.recorder, self.cfg
+        Ts = plant.config.Ts
+        msg, sample = self._sample_buffer()
+        set_k = wire.HEADER_K.pack_into
+        state = plant.state
+        recv = self.inbox.recv
+        put = self.pub_sample.put
+        other = self._other
+        record = rec.record
+        run_id = self.run_id
+        run_k = wire.HEADER_RUN_K.unpack_from
+        cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
+        command = np.zeros(wire.N_COMMAND)
+        command_bytes = memoryview(command).cast("B")
+        block = rec.block
+        pace = cfg.speed > 0
+        wall_step = Ts / cfg.speed if pace else 0.0
+        perf = time.perf_counter
+        stop_at = 0 if _bounds_status(state) else -1
+        t_start = perf()
+        t_pace = t_start
+        k = 0
+        for k in range(cfg.n_steps):
+            if self._pending_eff:
+                self._k = k
+                self._efficiencies_due()
+            plant.measure(sample)
+            set_k(msg, 8, k)
+            self._sample_msg = msg
+            self._k = k
+            put(msg)
+            while True:
+                buf = recv().payload.to_bytes()
+                if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
+                    run, kc = run_k(buf, 4)
+                    if kc == k and run == run_id:
+                        break
+                    self.stale += 1
+                    continue
+                other(buf)
+            command_bytes[:] = memoryview(buf)[16:]
+            if pace:
+                t_pace += wall_step
+                lag = t_pace - perf()
+                if lag > 0:
+                    time.sleep(lag)
+                elif lag < -0.05:
+                    t_pace = perf()  # after a pause: no catch-up burst
+            plant.step(command)
+            status = record(k * Ts, sample, command, plant.wrench, plant.omega_d, state)
+            if rec.n == block:
+                self._publish_truth()
+            if k == stop_at:
+                self._diverged(self._stop_status, k)
+                break
+            if status and stop_at < 0:
+                stop_at, self._stop_status = k + 1, status
+        self.steps_done = k + 1 if cfg.n_steps else 0
+        self.wall_run = perf() - t_start
+        self._k = self.steps_done
+        self._flush_truth()
+
+    def _fly_realtime(self) -> None:
+        plant, rec, cfg = self.plant, self.recorder, self.cfg
+        Ts = plant.config.Ts
+        msg, sample = self._sample_buffer()
+        set_k = wire.HEADER_K.pack_into
+        state = plant.state
+        try_recv = self.inbox.try_recv
+        put = self.pub_sample.put
+        other = self._other
+        record = rec.record
+        run_id = self.run_id
+        run_k = wire.HEADER_RUN_K.unpack_from
+        cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
+        perf = time.perf_counter
+        sleep = time.sleep
+        held = np.zeros(wire.N_COMMAND)
+        held_bytes = memoryview(held).cast("B")
+        zero = np.zeros(wire.N_COMMAND)
+        block = rec.block
+        latest_k = -1
+        stop_at = 0 if _bounds_status(state) else -1
+        t_start = perf()
+        t0 = t_start
+        last_heard = t_start
+        cut = False
+        next_tick = t_start + 0.05
+        k = 0
+        for k in range(cfg.n_steps):
+            self._k = k
+            if self._pending_eff:
+                self._efficiencies_due()
+            plant.measure(sample)
+            set_k(msg, 8, k)
+            put(msg)
+            deadline = t0 + (k + 1) * Ts
+            now = perf()
+            if deadline > now:
+                sleep(deadline - now)
+            elif now - deadline > 0.05:
+                self.overruns += 1
+                t0 = now - (k + 1) * Ts  # the plant itself was stalled: no catch-up burst
+            on_time = False
+            while True:
+                m = try_recv()
+                if m is None:
+                    break
+                buf = m.payload.to_bytes()
+                if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
+                    run, kc = run_k(buf, 4)
+                    if run != run_id:
+                        self.stale += 1
+                        continue
+                    last_heard = perf()
+                    if kc == k:
+                        on_time = True
+                    else:
+                        self.late += 1
+                    if kc > latest_k:
+                        latest_k = kc
+                        held_bytes[:] = memoryview(buf)[16:]
+                else:
+                    other(buf)
+            now = perf()
+            if not on_time:
+                self.missing += 1
+            silent = now - last_heard
+            if silent > cfg.hold_time and latest_k < k:
+                command = zero
+                if not cut:
+                    cut = True
+                    text = (f"autopilot silent for {silent:.3f} s (> hold time {cfg.hold_time:g} s): "
+                            f"thrust cut at t = {k * Ts:.3f} s")
+                    self.say(text)
+                    self.publish_status(State.THRUST_CUT, text)
+            else:
+                command = held
+                if cut:
+                    cut = False
+                    text = f"autopilot back at t = {k * Ts:.3f} s: commands applied again"
+                    self.say(text)
+                    self.publish_status(State.RUNNING, text)
+            if now >= next_tick:
+                next_tick = now + 0.05
+                self._tick()
+            plant.step(command)
+            status = record(k * Ts, sample, command, plant.wrench, plant.omega_d, state)
+            if rec.n == block:
+                self._publish_truth()
+            if k == stop_at:
+                self._diverged(self._stop_status, k)
+                break
+            if status and stop_at < 0:
+                stop_at, self._stop_status = k + 1, status
+        self.steps_done = k + 1 if cfg.n_steps else 0
+        self.wall_run = perf() - t_start
+        self._k = self.steps_done
+        self._flush_truth()
+
+    def _diverged(self, status: int, k: int) -> None:
+        why = "non-finite state" if status == 2 else "state left the bounds (|p| > 1e4 m or |rate| > 1e4 rad/s)"
+        self.divergence = f"{why} at t = {k * self.plant.config.Ts:.3f} s"
+
+    def _publish_truth(self) -> None:
+        k0, rows = self.recorder.take()
+        if len(rows):
+            self.pub_truth.put(wire.encode_truth(self.run_id, k0, rows))
+
+    def _flush_truth(self) -> None:
+        if self.recorder.n:
+            self._publish_truth()
+
+    # ----------------------------------------------------------------- the end
+
+    def _summary(self) -> str:
+        Ts = self.plant.config.Ts
+        sim = self.steps_done * Ts
+        rate = self.steps_done / self.wall_run if self.wall_run > 0 else float("nan")
+        text = (f"{self._describe_clock()}: {self.steps_done} steps ({sim:.3f} s simulated) in "
+                f"{self.wall_run:.3f} s wall: {sim / self.wall_run if self.wall_run > 0 else float('nan'):.2f}x "
+                f"real time, {rate:.0f} steps/s")
+        if self.lockstep:
+            text += f"; retransmits {self.retransmits}"
+        else:
+            text += f"; late {self.late}, missing {self.missing}, overruns {self.overruns}"
+        return text + f"; bad messages {self.bad.total}"
+
+    def _finish(self, state: State, text: str, wait_ack: bool = True) -> None:
+        self.say(text)
+        self.publish_status(state, text)
+        if wait_ack and self.fc_alive:
+            end = time.perf_counter() + 1.0
+            while not self.fc_done and time.perf_counter() < end:
+                m = self.inbox.try_recv()
+                if m is None:
+                    time.sleep(0.005)
+                    continue
+                buf = m.payload.to_bytes()
+                if not (len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND):
+                    self._other(buf)
+
+    def write_log(self) -> None:
+        arrays = self.recorder.arrays()
+        np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
+                 wall_s=self.wall_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                 retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
+                 diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
+
+    def close(self) -> None:
+        self.inbox.close()
+        self.token.undeclare()
+
+
+# --------------------------------------------------------------------------- command line
+
+def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the plant (shared by `sitl plant` and `sitl up`)."""
+    g = parser.add_argument_group("plant")
+    g.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    g.add_argument("--duration", type=float, default=None, help="seconds to fly (default: the scenario's)")
+    g.add_argument("--no-fault", action="store_true", help="fly without the scenario's actuator fault")
+    g.add_argument("--lockstep", action="store_true",
+                   help="lockstep, as fast as possible (with --speed: paced lockstep)")
+    g.add_argument("--speed", type=float, default=None, metavar="N",
+                   help="lockstep paced to N times real time (1 = real time)")
+    g.add_argument("--hold-time", type=float, default=0.1, metavar="S",
+                   help="real time: hold a silent autopilot's last command S wall seconds, then cut thrust (default 0.1)")
+    g.add_argument("--retransmit", type=float, default=0.25, metavar="S",
+                   help="lockstep: send a sample again after S wall seconds without answer (default 0.25)")
+    g.add_argument("--truth-every", type=int, default=100, metavar="N",
+                   help="ground-truth rows per message (default 100)")
+    g.add_argument("--await-truth", action="store_true",
+                   help="start only once something subscribes to the ground truth")
+    g.add_argument("--log", default=None, metavar="FILE.npz", help="write the flight's arrays to this file")
+
+
+def clock_from_args(args) -> tuple[Clock, float]:
+    if args.speed is not None:
+        if not args.speed > 0:
+            raise SystemExit("--speed must be positive")
+        return Clock.LOCKSTEP, float(args.speed)
+    if args.lockstep:
+        return Clock.LOCKSTEP, 0.0
+    return Clock.REALTIME, 1.0
+
+
+def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="The plant half of the split SITL: the simulated "
+                                "quadrotor, publishing a sensor sample per 1 ms step over Zenoh.")
+    p.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    add_plant_arguments(p)
+    p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+                   help="say what it waits for every S wall seconds (default 3)")
+    p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU")
+    transport.add_zenoh_arguments(p)
+    return p
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.cpu is not None:
+        transport.pin_to_cpu(args.cpu)
+    from gcs_tools.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
+    warm_up(plant, args.truth_every)
+    Ts = plant.config.Ts
+    n_steps = scenario.n_steps(Ts) if args.duration is None else int(round(args.duration / Ts))
+    clock, speed = clock_from_args(args)
+    cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time,
+                         wait_report=args.wait_report, retransmit=args.retransmit,
+                         truth_every=args.truth_every, await_truth=args.await_truth)
+    keys = wire.Keys(args.vehicle)
+    endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
+    conf = transport.make_config(endpoints, args.zenoh_config)
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        with transport.open_session(conf) as session:
+            shell = PlantShell(session, keys, plant, cfg, log_path=args.log)
+            print(f"plant: scenario {args.scenario}, seed {args.seed}, vehicle {args.vehicle}, "
+                  f"listening on {', '.join(endpoints.listen) or '(config file)'}"
+                  + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
+            try:
+                return shell.run()
+            finally:
+                shell.close()
+    except Interrupted as e:
+        print(f"plant: interrupted ({e}) before the flight", flush=True)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

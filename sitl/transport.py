@@ -1,0 +1,243 @@
+"""Zenoh for the process shells: the one config builder, publishers, and the inbox.
+
+Only the shells (`sitl.plant_process`, `autopilot.fc_process`, the bench and the tests'
+observers) import this module; the core never sees zenoh.
+
+Configuration (`make_config`): peer mode, multicast scouting off, explicit listen/connect
+endpoints, loopback by default, so two processes find each other with nothing else
+installed and tests on different ports cannot hear each other. By default the plant listens
+on tcp/127.0.0.1:<port> and the controller on <port>+1 and connects to the plant; an
+observer (logger, test) connects to both. `--listen/--connect` put the two processes on
+different machines; `--zenoh-config FILE` uses a user's own Zenoh configuration (e.g. to go
+through a router they run): the file is authoritative and only endpoints given explicitly are
+added to it.
+
+Low latency: unless a user's file is given, the unicast transport runs in Zenoh's
+low-latency mode (no batching, QoS off; both ends must agree, so the processes and the
+observers all use this builder), control publishers are `express` with blocking congestion
+control, and the hot-path subscribers use FIFO channels the main thread blocks on.
+
+The inbox: a shell's main thread blocks in `Inbox.recv()` on one FIFO channel (the key it
+lives on: samples for the controller, commands for the plant). Its other inputs (status,
+faults, liveliness of the other process) and a periodic tick are put into that same channel
+as session-local messages, so the shell is one single-threaded loop with receive timeouts,
+and the hot path pays nothing for them (a Python callback per message costs about 20 % of the
+round-trip rate; a FIFO channel does not).
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+from dataclasses import dataclass
+
+import zenoh
+
+from sitl import wire
+
+DEFAULT_PORT = 7450
+"""Plant listens here, the controller on DEFAULT_PORT + 1 (loopback)."""
+DEFAULT_HOST = "127.0.0.1"
+INBOX_CAPACITY = 1024
+"""FIFO depth of an inbox. A full FIFO blocks Zenoh's receive thread, so it is far deeper
+than the one or two messages in flight in lockstep."""
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where a process listens and what it connects to (Zenoh locators, e.g. tcp/host:port)."""
+
+    listen: tuple = ()
+    connect: tuple = ()
+
+
+def plant_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
+    return Endpoints(listen=(f"tcp/{host}:{port}",))
+
+
+def fc_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
+    return Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(f"tcp/{host}:{port}",))
+
+
+def observer_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
+    """An observer (logger, test) connects to both processes and listens on nothing."""
+    return Endpoints(connect=(f"tcp/{host}:{port}", f"tcp/{host}:{port + 1}"))
+
+
+def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = None,
+                low_latency: bool = True) -> zenoh.Config:
+    """The Zenoh configuration of every quadpilot session.
+
+    Parameters
+    ----------
+    endpoints : Endpoints
+        Listen and connect locators. With a config file, only non-empty ones are set.
+    config_file : str, optional
+        A user's Zenoh config (JSON5); it decides mode, scouting and transport.
+    low_latency : bool
+        Zenoh's low-latency unicast transport (QoS off); ignored with a config file.
+    """
+    if config_file:
+        conf = zenoh.Config.from_file(config_file)
+        if endpoints.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
+        if endpoints.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+        return conf
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+    if low_latency:
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+        conf.insert_json5("transport/unicast/qos/enabled", "false")
+    return conf
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """Open a session; use it as a context manager (`with open_session(conf) as session:`)."""
+    return zenoh.open(conf)
+
+
+def control_publisher(session: zenoh.Session, key: str, block: bool = True) -> zenoh.Publisher:
+    """Publisher for the 1 kHz path: express (no batching), reliable; blocking congestion
+    control in lockstep (nothing may be lost), dropping in real time (a stalled peer must
+    not stall the sender)."""
+    cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+    return session.declare_publisher(key, express=True, congestion_control=cc,
+                                     reliability=zenoh.Reliability.RELIABLE)
+
+
+def data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Publisher for status and ground truth: reliable, blocking, batched."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE)
+
+
+def fifo_subscriber(session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
+    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+
+
+class Inbox:
+    """One FIFO channel a shell's main thread blocks on, fed by its hot key and by
+    session-local copies of everything else it listens to.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    key : str
+        The hot key (received straight from the FIFO, no Python in between).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
+        self.session = session
+        self.key = key
+        self._sub = fifo_subscriber(session, key, capacity)
+        self._local = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL,
+                                                congestion_control=zenoh.CongestionControl.BLOCK)
+        self._extra = []
+        self._stop = threading.Event()
+        self._ticker = None
+        self.tick_period = None
+        """Wall seconds between ticks; may be changed while the ticker runs."""
+        self.recv = self._sub.recv
+        """Block until the next message; returns a zenoh.Sample (payload, key_expr)."""
+        self.try_recv = self._sub.try_recv
+        """The next message if one is waiting, else None."""
+
+    def forward(self, key: str) -> None:
+        """Also deliver the messages of `key` (re-put locally on the inbox key)."""
+        local = self._local
+
+        def on_sample(sample):
+            if not self._stop.is_set():
+                try:
+                    local.put(sample.payload.to_bytes())
+                except zenoh.ZError:  # the session is closing
+                    pass
+
+        self._extra.append(self.session.declare_subscriber(key, on_sample))
+
+    def watch_liveliness(self, key: str) -> None:
+        """Deliver WAKE(PEER_ALIVE / PEER_LOST) when the token `key` appears / disappears."""
+        local = self._local
+        alive, lost = wire.encode_wake(wire.WAKE_PEER_ALIVE), wire.encode_wake(wire.WAKE_PEER_LOST)
+
+        def on_change(sample):
+            if not self._stop.is_set():
+                try:
+                    local.put(alive if sample.kind == zenoh.SampleKind.PUT else lost)
+                except zenoh.ZError:
+                    pass
+
+        self._extra.append(self.session.liveliness().declare_subscriber(key, on_change, history=True))
+
+    def start_ticker(self, period: float) -> None:
+        """Deliver WAKE(TICK) every `period` seconds of wall time (receive timeouts)."""
+        tick = wire.encode_wake(wire.WAKE_TICK)
+        local = self._local
+        self.tick_period = period
+
+        def run():
+            while not self._stop.wait(self.tick_period):
+                try:
+                    local.put(tick)
+                except zenoh.ZError:  # the session is closing
+                    return
+
+        self._ticker = threading.Thread(target=run, name="inbox-ticker", daemon=True)
+        self._ticker.start()
+
+    def wake(self, what: int = wire.WAKE_TICK) -> None:
+        self._local.put(wire.encode_wake(what))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=1.0)
+        for sub in self._extra:
+            sub.undeclare()
+        self._extra.clear()
+
+
+# --------------------------------------------------------------------------- CPU pinning
+
+def allowed_cpus() -> list[int]:
+    return sorted(os.sched_getaffinity(0))
+
+
+def default_cpu() -> int:
+    """The CPU both processes share when pinned: the last one this process may run on."""
+    return allowed_cpus()[-1]
+
+
+def pin_to_cpu(cpu: int) -> None:
+    """Run this process (and the threads it starts later, Zenoh's included) on one CPU.
+
+    Call before opening the session, so that Zenoh's runtime threads inherit it.
+    """
+    os.sched_setaffinity(0, {int(cpu)})
+
+
+def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
+    """The Zenoh options shared by the `sitl` and `autopilot` commands."""
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--vehicle", default="quad0", help="vehicle name: keys live under quadpilot/<vehicle>/ (default quad0)")
+    g.add_argument("--port", type=int, default=default_port,
+                   help=f"loopback base port: plant listens on it, the autopilot on port+1 (default {default_port})")
+    g.add_argument("--listen", action="append", default=None, metavar="LOCATOR",
+                   help="listen on this Zenoh locator instead of the loopback default (repeatable), e.g. tcp/0.0.0.0:7450")
+    g.add_argument("--connect", action="append", default=None, metavar="LOCATOR",
+                   help="connect to this Zenoh locator instead of the loopback default (repeatable), e.g. tcp/10.0.0.2:7450")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
+                        "scouting and transport, --listen/--connect are added to it")
+
+
+def endpoints_from_args(args, defaults: Endpoints) -> Endpoints:
+    """The endpoints a command line asks for; with a config file, none unless explicit."""
+    if args.zenoh_config:
+        return Endpoints(tuple(args.listen or ()), tuple(args.connect or ()))
+    return Endpoints(tuple(args.listen) if args.listen is not None else defaults.listen,
+                     tuple(args.connect) if args.connect is not None else defaults.connect)

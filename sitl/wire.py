@@ -1,0 +1,494 @@
+"""The wire contract between the plant process and the flight-controller process.
+
+One module for every message that crosses between the two halves of the split SITL, its
+binary encoding, and every Zenoh key expression it travels on. Pure: no zenoh, no sockets,
+no clock. Both shells (`sitl.plant_process`, `autopilot.fc_process`), the launcher, the tools
+and the tests import it; nothing else defines a key or a byte layout.
+
+Encoding
+--------
+Little-endian, fixed layouts packed with `struct`; every float is an IEEE float64, so the
+bits the plant computes are the bits the controller reads (the split run reproduces the
+in-process run to the bit). Every message starts with the same 16-byte header
+
+    offset  size  field
+    0       1     version   WIRE_VERSION (a different one is dropped)
+    1       1     type      MsgType
+    2       2     flags     per type (below)
+    4       4     run       run id of the plant run the message belongs to (0: none yet / any)
+    8       8     k         step counter (meaning per type)
+
+so the float64 payload that follows starts 8-byte aligned. Sizes are exact: a message whose
+length is not the one its type (and, for the variable types, its own counts) implies is
+dropped. Decoders raise `WireError` (a ValueError with a `reason`); the shells catch it,
+count it with `BadMessages`, report each kind once, and carry on.
+
+Messages (type, size in bytes, k, payload)
+-------------------------------------------
+SAMPLE   96   step k of the plant   the sensor sample of step k, layout
+                                    `sitl.signals.SENSOR_FIELDS` (t [s] first, then angles
+                                    [rad], position [m], velocity [m/s]); flag RETRANSMIT
+COMMAND  48   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
+FAULT    88   0                     t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
+                                    [-]; flags IMMEDIATE (t_on ignored: from the next step),
+                                    EFFICIENCY (apply the efficiencies too)
+TRUTH    24+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
+                                    `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
+                                    faults included) and omega_d of steps k0 .. k0+n-1
+STATUS   58+len    sender's step    t [s], speed (f64), source, state, clock (u8 each), 1
+                                    spare byte, late, missing, dropped, retransmits, n_steps
+                                    (u32 each), text length (u16), UTF-8 text
+WAKE     16   0                     local only (never leaves a session): wakes a shell that
+                                    blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
+
+Key expressions (under ``quadpilot/<vehicle>``; one publisher each)
+--------------------------------------------------------------------
+=====================  ==========================  =====================================
+key                    publisher                   subscribers
+=====================  ==========================  =====================================
+sitl/sample            plant                       flight controller, loggers
+fc/command             flight controller           plant
+sitl/fault             tools, tests                plant
+sitl/truth             plant                       loggers, tests
+sitl/status            plant                       flight controller, launcher, tools
+fc/status              flight controller           plant, tools
+alive/sitl, alive/fc   liveliness tokens of the    the other process (a killed process
+                       two processes               loses its token at once)
+=====================  ==========================  =====================================
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+
+WIRE_VERSION = 1
+"""Version byte of every message; bump it when any layout below changes."""
+
+ROOT = "quadpilot"
+"""First chunk of every key expression."""
+
+HEADER = struct.Struct("<BBHIQ")
+"""version, type, flags, run, k (16 bytes)."""
+HEADER_SIZE = HEADER.size
+HEADER_RUN_K = struct.Struct("<IQ")
+"""run and k, at offset 4 of the header (for the 1 kHz paths)."""
+HEADER_K = struct.Struct("<Q")
+"""k, at offset 8 of the header."""
+
+
+class MsgType(IntEnum):
+    SAMPLE = 1
+    COMMAND = 2
+    FAULT = 3
+    TRUTH = 4
+    STATUS = 5
+    WAKE = 6
+
+
+# Flags, per message type.
+SAMPLE_RETRANSMIT = 1
+"""The plant sent this sample again (lockstep: no answer came within the retransmit period)."""
+FAULT_IMMEDIATE = 1
+"""Apply the fault from the plant's next step on; t_on is ignored."""
+FAULT_EFFICIENCY = 2
+"""Set the per-rotor efficiencies as well (effective with rotor limits)."""
+WAKE_TICK = 0
+WAKE_PEER_ALIVE = 1
+WAKE_PEER_LOST = 2
+
+N_SENSOR = len(SENSOR_FIELDS)
+N_COMMAND = len(COMMAND_FIELDS)
+SAMPLE_SIZE = HEADER_SIZE + 8 * N_SENSOR
+COMMAND_SIZE = HEADER_SIZE + 8 * N_COMMAND
+_FAULT_BODY = struct.Struct("<9d")
+FAULT_SIZE = HEADER_SIZE + _FAULT_BODY.size
+WAKE_SIZE = HEADER_SIZE
+
+TRUTH_FIELDS = ("t",) + STATE_FIELDS + ("F_t", "tau_phi", "tau_theta", "tau_psi", "omega_d")
+"""Columns of a ground-truth row: time [s], state (STATE_FIELDS), acting wrench [N, N m]
+(faults included), gyroscopic rotor speed sum [rad/s]."""
+N_TRUTH = len(TRUTH_FIELDS)
+_TRUTH_COUNTS = struct.Struct("<II")
+TRUTH_MAX_ROWS = 4096
+"""Most rows in one ground-truth message (the plant sends far fewer)."""
+
+_STATUS_BODY = struct.Struct("<ddBBBBIIIIIH")
+STATUS_MIN_SIZE = HEADER_SIZE + _STATUS_BODY.size
+STATUS_MAX_TEXT = 1024
+"""Longest status text [bytes of UTF-8]; longer texts are cut."""
+
+
+class Source(IntEnum):
+    """Which process sent a status."""
+
+    PLANT = 1
+    FC = 2
+
+
+class State(IntEnum):
+    """Process states carried by STATUS messages.
+
+    STARTING   session open, not yet in contact with the other process
+    HANDSHAKE  plant: offering a run, waiting for the controller to accept it
+    READY      controller: accepted the run (echoes its run id), waiting for samples
+    RUNNING    stepping
+    WAITING    plant, lockstep: no command for the current step for a while
+    FAILSAFE   controller: sensor samples missing (real time) or the plant is gone
+    THRUST_CUT plant, real time: the controller was silent longer than the hold time
+    DONE       the run completed
+    STOPPED    interrupted (Ctrl-C, SIGTERM)
+    ERROR      failed; the text says why
+    """
+
+    STARTING = 1
+    HANDSHAKE = 2
+    READY = 3
+    RUNNING = 4
+    WAITING = 5
+    FAILSAFE = 6
+    THRUST_CUT = 7
+    DONE = 8
+    STOPPED = 9
+    ERROR = 10
+
+
+class Clock(IntEnum):
+    """How the plant steps: after each command (lockstep) or on the wall clock."""
+
+    UNKNOWN = 0
+    LOCKSTEP = 1
+    REALTIME = 2
+
+
+class WireError(ValueError):
+    """A message that does not follow this contract.
+
+    Attributes
+    ----------
+    reason : str
+        "version", "size", "type" or "content": what counting and reporting key on.
+    """
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------- keys
+
+_FORBIDDEN_IN_VEHICLE = set("/*$?#@ ")
+
+
+def check_vehicle(vehicle: str) -> str:
+    """Return the vehicle name if it can be one chunk of a key expression, else raise."""
+    if not vehicle or _FORBIDDEN_IN_VEHICLE & set(vehicle):
+        raise ValueError(f"vehicle name {vehicle!r} must be non-empty and free of '/*$?#@' and spaces")
+    return vehicle
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Every key expression of one vehicle (see the module docstring for who publishes).
+
+    Attributes
+    ----------
+    vehicle : str
+        The vehicle's name, one key chunk.
+    """
+
+    vehicle: str = "quad0"
+
+    def __post_init__(self):
+        check_vehicle(self.vehicle)
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.vehicle}"
+
+    @property
+    def sample(self) -> str:
+        return f"{self.prefix}/sitl/sample"
+
+    @property
+    def command(self) -> str:
+        return f"{self.prefix}/fc/command"
+
+    @property
+    def fault(self) -> str:
+        return f"{self.prefix}/sitl/fault"
+
+    @property
+    def truth(self) -> str:
+        return f"{self.prefix}/sitl/truth"
+
+    @property
+    def plant_status(self) -> str:
+        return f"{self.prefix}/sitl/status"
+
+    @property
+    def fc_status(self) -> str:
+        return f"{self.prefix}/fc/status"
+
+    @property
+    def plant_alive(self) -> str:
+        return f"{self.prefix}/alive/sitl"
+
+    @property
+    def fc_alive(self) -> str:
+        return f"{self.prefix}/alive/fc"
+
+    @property
+    def everything(self) -> str:
+        """Matches every key of this vehicle (for loggers)."""
+        return f"{self.prefix}/**"
+
+    def all(self) -> dict[str, str]:
+        """Name -> key expression, for listings and tests."""
+        names = ("sample", "command", "fault", "truth", "plant_status", "fc_status",
+                 "plant_alive", "fc_alive")
+        return {name: getattr(self, name) for name in names}
+
+
+# --------------------------------------------------------------------------- header
+
+def message_type(buf) -> MsgType:
+    """Check the version and the header and return the type; raise WireError otherwise."""
+    n = len(buf)
+    if n < HEADER_SIZE:
+        raise WireError("size", f"{n} bytes is shorter than the {HEADER_SIZE}-byte header")
+    if buf[0] != WIRE_VERSION:
+        raise WireError("version", f"wire version {buf[0]}, expected {WIRE_VERSION}")
+    try:
+        return MsgType(buf[1])
+    except ValueError:
+        raise WireError("type", f"unknown message type {buf[1]}") from None
+
+
+def _expect(buf, msg_type: MsgType, size: int | None = None) -> tuple[int, int, int]:
+    got = message_type(buf)
+    if got != msg_type:
+        raise WireError("type", f"expected a {msg_type.name} message, got {got.name}")
+    if size is not None and len(buf) != size:
+        raise WireError("size", f"{msg_type.name} of {len(buf)} bytes, expected {size}")
+    _v, _t, flags, run, k = HEADER.unpack_from(buf)
+    return flags, run, k
+
+
+# --------------------------------------------------------------------------- sample / command
+
+_SAMPLE_HEAD = HEADER.pack(WIRE_VERSION, MsgType.SAMPLE, 0, 0, 0)[:2]
+_COMMAND_HEAD = HEADER.pack(WIRE_VERSION, MsgType.COMMAND, 0, 0, 0)[:2]
+_TAIL = struct.Struct("<HIQ")
+
+
+def encode_sample(run: int, k: int, sample: np.ndarray, flags: int = 0) -> bytes:
+    """SAMPLE of step k: `sample` is a float64 array of the SENSOR_FIELDS layout."""
+    body = sample.tobytes()
+    if len(body) != 8 * N_SENSOR:
+        raise ValueError(f"a sensor sample has {N_SENSOR} float64 values")
+    return _SAMPLE_HEAD + _TAIL.pack(flags, run, k) + body
+
+
+def decode_sample(buf) -> tuple[int, int, int, np.ndarray]:
+    """(run, k, flags, sample) of a SAMPLE; `sample` is a read-only float64 view of buf."""
+    flags, run, k = _expect(buf, MsgType.SAMPLE, SAMPLE_SIZE)
+    return run, k, flags, np.frombuffer(buf, dtype="<f8", count=N_SENSOR, offset=HEADER_SIZE)
+
+
+def encode_command(run: int, k: int, command: np.ndarray) -> bytes:
+    """COMMAND answering step k: (F_t, tau_phi, tau_theta, tau_psi) float64."""
+    body = command.tobytes()
+    if len(body) != 8 * N_COMMAND:
+        raise ValueError(f"an actuator command has {N_COMMAND} float64 values")
+    return _COMMAND_HEAD + _TAIL.pack(0, run, k) + body
+
+
+def decode_command(buf) -> tuple[int, int, np.ndarray]:
+    """(run, k answered, command) of a COMMAND; `command` is a read-only view of buf."""
+    _flags, run, k = _expect(buf, MsgType.COMMAND, COMMAND_SIZE)
+    return run, k, np.frombuffer(buf, dtype="<f8", count=N_COMMAND, offset=HEADER_SIZE)
+
+
+# --------------------------------------------------------------------------- fault
+
+@dataclass(frozen=True)
+class FaultCommand:
+    """A fault for the plant to apply (`sitl.plant.ActuatorFault` plus rotor efficiencies).
+
+    Attributes
+    ----------
+    t_on : float
+        Simulation time from which the additive fault acts [s] (ignored if immediate).
+    d_thrust, d_tau_phi, d_tau_theta, d_tau_psi : float
+        Additive deviations of F_t [N] and of the torques [N m].
+    immediate : bool
+        Act from the plant's next step on, whatever its time.
+    efficiency : tuple of 4 floats or None
+        Per-rotor thrust efficiencies in [0, 1] to set from t_on on (None: leave them).
+    """
+
+    t_on: float = float("inf")
+    d_thrust: float = 0.0
+    d_tau_phi: float = 0.0
+    d_tau_theta: float = 0.0
+    d_tau_psi: float = 0.0
+    immediate: bool = False
+    efficiency: tuple | None = None
+
+
+def encode_fault(fault: FaultCommand, run: int = 0) -> bytes:
+    """FAULT message; run 0 addresses whatever run the plant is in."""
+    flags = (FAULT_IMMEDIATE if fault.immediate else 0) | (FAULT_EFFICIENCY if fault.efficiency is not None else 0)
+    eff = tuple(fault.efficiency) if fault.efficiency is not None else (1.0, 1.0, 1.0, 1.0)
+    if len(eff) != 4:
+        raise ValueError("efficiency needs four values, one per rotor")
+    return HEADER.pack(WIRE_VERSION, MsgType.FAULT, flags, run, 0) + _FAULT_BODY.pack(
+        fault.t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi, *eff)
+
+
+def decode_fault(buf) -> tuple[int, FaultCommand]:
+    """(run, fault) of a FAULT message."""
+    flags, run, _k = _expect(buf, MsgType.FAULT, FAULT_SIZE)
+    v = _FAULT_BODY.unpack_from(buf, HEADER_SIZE)
+    eff = tuple(v[5:9]) if flags & FAULT_EFFICIENCY else None
+    return run, FaultCommand(v[0], v[1], v[2], v[3], v[4], bool(flags & FAULT_IMMEDIATE), eff)
+
+
+# --------------------------------------------------------------------------- truth
+
+def encode_truth(run: int, k0: int, rows: np.ndarray) -> bytes:
+    """TRUTH of steps k0 .. k0+n-1; rows is (n, N_TRUTH) float64 (TRUTH_FIELDS)."""
+    rows = np.ascontiguousarray(rows, dtype="<f8")
+    if rows.ndim != 2 or rows.shape[1] != N_TRUTH or rows.shape[0] > TRUTH_MAX_ROWS:
+        raise ValueError(f"truth rows must be (n <= {TRUTH_MAX_ROWS}, {N_TRUTH})")
+    return (HEADER.pack(WIRE_VERSION, MsgType.TRUTH, 0, run, k0)
+            + _TRUTH_COUNTS.pack(rows.shape[0], N_TRUTH) + rows.tobytes())
+
+
+def decode_truth(buf) -> tuple[int, int, np.ndarray]:
+    """(run, k0, rows) of a TRUTH message; rows is a read-only (n, N_TRUTH) view."""
+    _flags, run, k0 = _expect(buf, MsgType.TRUTH)
+    head = HEADER_SIZE + _TRUTH_COUNTS.size
+    if len(buf) < head:
+        raise WireError("size", f"TRUTH of {len(buf)} bytes is shorter than its {head}-byte head")
+    n, cols = _TRUTH_COUNTS.unpack_from(buf, HEADER_SIZE)
+    if cols != N_TRUTH or n > TRUTH_MAX_ROWS:
+        raise WireError("content", f"TRUTH with {n} rows of {cols} columns, expected at most "
+                                   f"{TRUTH_MAX_ROWS} of {N_TRUTH}")
+    if len(buf) != head + 8 * n * cols:
+        raise WireError("size", f"TRUTH of {len(buf)} bytes, expected {head + 8 * n * cols} for {n} rows")
+    return run, k0, np.frombuffer(buf, dtype="<f8", count=n * cols, offset=head).reshape(n, cols)
+
+
+# --------------------------------------------------------------------------- status
+
+@dataclass(frozen=True)
+class Status:
+    """What a process says about itself (STATUS message).
+
+    Attributes
+    ----------
+    source : Source
+    state : State
+    run : int
+        The plant run the sender belongs to (0: none yet).
+    k : int
+        The sender's current step.
+    t : float
+        Simulation time of that step [s].
+    clock : Clock
+    speed : float
+        Plant: the pacing speed factor of a lockstep run (0: as fast as possible; 1 in real time).
+    late, missing : int
+        Plant: commands that came after their step's deadline, steps whose command did not
+        come in time (real time). Controller: samples skipped (gaps in k).
+    dropped : int
+        Messages dropped for not following this contract.
+    retransmits : int
+        Plant, lockstep: samples sent again.
+    n_steps : int
+        Plant: steps of the run (0: unknown).
+    text : str
+        Human-readable detail (why a failsafe, what the plant waits for).
+    """
+
+    source: Source
+    state: State
+    run: int = 0
+    k: int = 0
+    t: float = 0.0
+    clock: Clock = Clock.UNKNOWN
+    speed: float = 0.0
+    late: int = 0
+    missing: int = 0
+    dropped: int = 0
+    retransmits: int = 0
+    n_steps: int = 0
+    text: str = ""
+
+
+def encode_status(s: Status) -> bytes:
+    text = s.text.encode("utf-8", "replace")[:STATUS_MAX_TEXT]
+    return (HEADER.pack(WIRE_VERSION, MsgType.STATUS, 0, s.run, s.k)
+            + _STATUS_BODY.pack(s.t, s.speed, int(s.source), int(s.state), int(s.clock), 0,
+                                s.late, s.missing, s.dropped, s.retransmits, s.n_steps, len(text))
+            + text)
+
+
+def decode_status(buf) -> Status:
+    _flags, run, k = _expect(buf, MsgType.STATUS)
+    if len(buf) < STATUS_MIN_SIZE:
+        raise WireError("size", f"STATUS of {len(buf)} bytes is shorter than {STATUS_MIN_SIZE}")
+    (t, speed, source, state, clock, _spare, late, missing, dropped, retransmits, n_steps,
+     n_text) = _STATUS_BODY.unpack_from(buf, HEADER_SIZE)
+    if len(buf) != STATUS_MIN_SIZE + n_text or n_text > STATUS_MAX_TEXT:
+        raise WireError("size", f"STATUS of {len(buf)} bytes, expected {STATUS_MIN_SIZE + n_text}")
+    try:
+        src, st, clk = Source(source), State(state), Clock(clock)
+    except ValueError as e:
+        raise WireError("content", f"STATUS with {e}") from None
+    text = bytes(buf[STATUS_MIN_SIZE:]).decode("utf-8", "replace")
+    return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text)
+
+
+# --------------------------------------------------------------------------- wake
+
+def encode_wake(what: int = WAKE_TICK) -> bytes:
+    """WAKE (local only): a tick, or a liveliness change of the other process."""
+    return HEADER.pack(WIRE_VERSION, MsgType.WAKE, what, 0, 0)
+
+
+def decode_wake(buf) -> int:
+    flags, _run, _k = _expect(buf, MsgType.WAKE, WAKE_SIZE)
+    return flags
+
+
+# --------------------------------------------------------------------------- bad messages
+
+class BadMessages:
+    """Count messages dropped for breaking the contract; say so once per (key, reason).
+
+    Pure bookkeeping: `note` returns the line to report the first time a kind of bad
+    message shows up on a key, None afterwards; the shell prints it and carries on.
+    """
+
+    def __init__(self):
+        self.counts: dict[tuple[str, str], int] = {}
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def note(self, key: str, error: WireError) -> str | None:
+        kind = (key, error.reason)
+        n = self.counts.get(kind, 0) + 1
+        self.counts[kind] = n
+        if n == 1:
+            return (f"dropped a bad message on {key} ({error.reason}: {error}); "
+                    f"further ones of this kind are counted, not reported")
+        return None
