@@ -1065,6 +1065,8 @@ class Vehicle:
             if msg is None:
                 return U, "", []
             return A, "", [msg]
+        if cmd == M.MAV_CMD_GET_HOME_POSITION:  # deprecated, still sent by MAVProxy
+            return A, "", [self._home_position()]
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return A, "", [self._autopilot_version()]
         if cmd == M.MAV_CMD_INJECT_FAILURE:
