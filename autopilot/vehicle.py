@@ -1102,7 +1102,7 @@ class Vehicle:
         self.motor_failure = any(e < 1.0 for e in current)
         self._fault_requests.append(FaultRequest("efficiency", efficiency=self._efficiency))
         which = "all motors" if instance == 0 else f"motor {instance}"
-        return A, f"Failure injected: {which} efficiency {eff:.2f}", []
+        return A, f"Failure: {which} efficiency {eff:.2f} at t={t:.3f} s", []
 
     def _additive_fault(self, p, t):
         A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
