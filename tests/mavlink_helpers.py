@@ -38,6 +38,7 @@ class Driver:
         self.speed = speed
         self.out = []        # every outgoing message (replies and telemetry)
         self.wall_offset = 0.0
+        self._last_hb = -1e9
 
     @property
     def t(self) -> float:
@@ -57,12 +58,13 @@ class Driver:
         return self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
 
     def run(self, seconds: float, heartbeat: bool = True):
-        """Advance `seconds` of simulation time, polling every 10 ms (GCS heartbeat at 1 Hz
-        wall-clock if `heartbeat`)."""
+        """Advance `seconds` of simulation time, polling every 10 ms (a GCS heartbeat every
+        second of wall-clock time if `heartbeat`)."""
         n = int(round(seconds / 0.01))
         for i in range(n):
             self.sim.run_steps(10)
-            if heartbeat and int(self.t_wall * 1000) % 1000 < int(1000 * 0.01 / self.speed) + 1:
+            if heartbeat and self.t_wall - self._last_hb >= 1.0:
+                self._last_hb = self.t_wall
                 self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
             self.out.extend(m for _link, m in self.sim.poll(self.t_wall))
 
@@ -94,4 +96,5 @@ def upload(driver: Driver, items) -> list:
     while replies and replies[0].get_type() == "MISSION_REQUEST_INT":
         replies = driver.send(items[replies[0].seq])
         out.extend(replies)
-    return out
+    # The MISSION_ACK last (a refusal's STATUSTEXT follows it on the wire).
+    return [m for m in out if m.get_type() != "STATUSTEXT"]
