@@ -117,15 +117,26 @@ class MavlinkEndpoint:
         return sock.getsockname()
 
     # -- receive ------------------------------------------------------------------------------
-    def _parse(self, parser, data: bytes) -> list:
+    @staticmethod
+    def _reset(parser) -> None:
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+
+    def _parse(self, parser, data: bytes, datagram: bool = False) -> list:
+        """Messages in `data`; with `datagram`, bytes left over at the end (a truncated packet,
+        or garbage that looked like a packet start) are dropped, since a MAVLink packet never
+        spans UDP datagrams: the next datagram then parses from a clean state."""
         out = []
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # a parser bug on hostile input must not stop the vehicle
             self.stats.bad_packets += 1
-            parser.buf = bytearray()
-            parser.buf_index = 0
+            self._reset(parser)
             return out
+        if datagram and parser.buf_len() > 0:
+            self.stats.bad_packets += 1
+            self._reset(parser)
         for m in msgs:
             if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
                 self.stats.bad_packets += 1
@@ -149,7 +160,7 @@ class MavlinkEndpoint:
                     break
                 except OSError:  # e.g. ICMP port unreachable reported on a later recv
                     break
-                out.extend((i, m) for m in self._parse(self._udp_parsers[i], data))
+                out.extend((i, m) for m in self._parse(self._udp_parsers[i], data, datagram=True))
         for i, listen in self._tcp_listen.items():
             while True:
                 try:

@@ -1,0 +1,75 @@
+"""The endpoint on real loopback sockets: UDP both ways, TCP server, garbage and MAVLink 1."""
+import random
+import socket
+import time
+
+from pymavlink.dialects.v10 import common as mavlink1
+from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint
+from sitl_process import free_port
+
+M = mavlink2
+
+
+def _wait(ep, n=1, timeout=2.0):
+    got, deadline = [], time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < deadline:
+        got += ep.poll()
+        time.sleep(0.005)
+    return got
+
+
+def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
+    gcs_port = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(2.0)
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7)
+    try:
+        assert ep.local_address(0)[0] == "127.0.0.1"  # loopback by default
+        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        data, addr = gcs.recvfrom(1024)
+        parser = M.MAVLink(None)
+        msg = parser.parse_buffer(data)[0]
+        assert data[0] == 0xFD and msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 7
+        # The GCS answers to the address the packet came from; garbage and MAVLink 1 too.
+        tx2 = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        tx1 = mavlink1.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.sendto(random.Random(1).randbytes(300) + b"\xfd\x09", addr)  # ends like a packet start
+        gcs.sendto(mavlink1.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx1), addr)
+        good = M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx2)
+        corrupt = bytearray(good)
+        corrupt[-1] ^= 0xFF  # bad CRC
+        gcs.sendto(bytes(corrupt), addr)
+        gcs.sendto(good, addr)
+        got = _wait(ep, 1)
+        assert [m.get_type() for _l, m in got] == ["HEARTBEAT"]
+        assert ep.stats.mavlink1_dropped == 1 and ep.stats.bad_packets >= 2
+    finally:
+        ep.close()
+        gcs.close()
+
+
+def test_tcp_server_serves_every_client():
+    port = free_port(socket.SOCK_STREAM)
+    ep = MavlinkEndpoint([LinkConfig("tcp", "tcp", local=("127.0.0.1", port))])
+    clients = [socket.create_connection(("127.0.0.1", port), timeout=2.0) for _ in range(2)]
+    try:
+        tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        clients[0].sendall(M.MAVLink_param_request_list_message(1, 1).pack(tx))
+        got = _wait(ep, 1)
+        assert got and got[0][1].get_type() == "PARAM_REQUEST_LIST"
+        ep.send(0, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        for c in clients:
+            msg = M.MAVLink(None).parse_buffer(c.recv(1024))[0]
+            assert msg.get_type() == "HEARTBEAT"
+        clients[1].close()  # a client leaving is dropped, the others stay
+        time.sleep(0.05)
+        ep.poll()
+        ep.send(0, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        assert M.MAVLink(None).parse_buffer(clients[0].recv(1024))[0].get_type() == "HEARTBEAT"
+    finally:
+        ep.close()
+        for c in clients:
+            c.close()
