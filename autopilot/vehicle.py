@@ -986,7 +986,9 @@ class Vehicle:
                 z = self.home[2] + self.params["MIS_TAKEOFF_ALT"]
             elif not math.isfinite(alt):
                 return D, "takeoff altitude not finite", []
-            else:
+            elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                z = alt + self.home[2]
+            else:  # COMMAND_LONG: AMSL, as PX4 reads param7
                 z = alt - self.origin.alt_m
             if not (0.5 <= z - self.home[2] <= self.params["QP_ALT_MAX"]):
                 return D, f"takeoff altitude {z - self.home[2]:.1f} m out of range", []
@@ -1045,7 +1047,8 @@ class Vehicle:
                 if target is None or not all(math.isfinite(c) for c in p[4:7]):
                     return D, f"home refused: {why or 'position missing'}", []
                 self.home = target
-            return A, "", [self._home_position()]
+            self._outbox.append((None, self._home_position()))  # on change, to every link
+            return A, "", []
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             if not (math.isfinite(p[1]) and (p[1] == -1 or 0 < p[1] <= MAX_TARGET_SPEED)) or int(p[0]) not in (0, 1, 2, 3):
                 return D, "speed out of range", []

@@ -320,3 +320,25 @@ def test_attitude_and_position_telemetry_signs_through_the_vehicle():
     assert gp.lon * 1e-7 == pytest.approx(lon, abs=3e-6) and gp.relative_alt == pytest.approx(3000, abs=100)
     att = d.of_type("ATTITUDE")[-1]
     assert att.yaw == pytest.approx(math.pi / 2, abs=0.05)  # nose East
+
+
+def test_offboard_global_int_target_and_set_home():
+    d = Driver(speed=2.0)
+    _hover(d)
+    o = d.vehicle.origin
+    lat, lon, _ = o.to_global(-2.0, 3.0, 0.0)
+    tgt = M.MAVLink_set_position_target_global_int_message(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                                           0b110111111000, int(round(lat * 1e7)),
+                                                           int(round(lon * 1e7)), 4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    d.send(tgt)
+    assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+    for _ in range(80):
+        d.send(tgt)
+        d.run(0.1)
+    assert d.vehicle.position == pytest.approx((-2.0, 3.0, 4.0), abs=0.1)
+    # DO_SET_HOME to the current position: HOME_POSITION follows, RTL returns there.
+    assert d.command(M.MAV_CMD_DO_SET_HOME, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.run(0.05)
+    home = d.of_type("HOME_POSITION")[-1]
+    assert home.x == pytest.approx(3.0, abs=0.1) and home.y == pytest.approx(-2.0, abs=0.1)  # NED
+    assert d.command(M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 95.0, 0.0, 488.0)[0].result == M.MAV_RESULT_DENIED
