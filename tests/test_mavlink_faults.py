@@ -73,6 +73,7 @@ def test_paper_additive_fault_at_22s_matches_in_process_run():
     before = flight[:, 0] < 22.0
     assert np.abs(flight[before, 1] - 5.0).max() < 0.03
     dip = 5.0 - flight[:, 1].min()
+    print(f"paper fault: dip {dip:.3f} m, |udp - in-process| max {np.abs(flight[:, 1] - z_ref).max():.4f} m")
     assert dip > 0.5  # the fault changes the flight ...
     assert np.abs(flight[:, 1] - z_ref).max() < 0.05 * dip + 0.01  # ... as the core predicts
     assert abs(flight[:, 1].min() - z_ref.min()) < 0.03
@@ -102,6 +103,7 @@ def test_motor_fault_matches_in_process_run_and_unsupported_are_nacked():
     ref = _reference(3.0, t_takeoff, t_fault + 6.05, ("motor", t_fault, 0.6))
     z_ref = np.interp(flight[:, 0], ref[:, 0], ref[:, 3])
     dip = 3.0 - flight[:, 1].min()
+    print(f"motor fault: dip {dip:.3f} m, |udp - in-process| max {np.abs(flight[:, 1] - z_ref).max():.4f} m")
     assert dip > 0.08
     assert np.abs(flight[:, 1] - z_ref).max() < 0.2 * dip
     assert abs(flight[:, 1].min() - z_ref.min()) < 0.15 * dip
