@@ -16,8 +16,8 @@ coming back end it. The plant's liveliness token vanishing (the process died) is
 in any clock, and the process exits 3. In lockstep a silent plant is waiting or paused,
 not lost: the controller only says, every `wait_report` seconds, that it waits.
 
-Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 interrupted,
-2 usage, 1 error.
+Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 interrupted
+(SIGINT/SIGTERM, or the plant was), 2 usage, 1 error.
 """
 from __future__ import annotations
 
@@ -121,6 +121,7 @@ class FcShell:
         sample_bytes = memoryview(sample).cast("B")
         gc.collect()
         gc.freeze()
+        gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
         try:
             while self.exit_code is None:
                 run_id, expected, last = self.run_id, self.expected, self._last_answer
@@ -154,6 +155,8 @@ class FcShell:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
             self.say(f"interrupted ({e}) at step {self.expected}")
             return EXIT_INTERRUPTED
+        finally:
+            gc.enable()
         return self.exit_code
 
     # ----------------------------------------------------------------- everything else
@@ -199,8 +202,12 @@ class FcShell:
             self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
             self.say(f"plant done: {st.text}")
             self.exit_code = EXIT_DONE
-        elif st.state in (State.STOPPED, State.ERROR):
-            self._failsafe(f"plant {st.state.name.lower()}: {st.text}")
+        elif st.state == State.STOPPED:
+            self.publish_status(State.STOPPED, f"plant stopped: {st.text}")
+            self.say(f"plant stopped: {st.text}")
+            self.exit_code = EXIT_INTERRUPTED
+        elif st.state == State.ERROR:
+            self._failsafe(f"plant error: {st.text}")
             self.exit_code = EXIT_PLANT_LOST
 
     def _plant_lost(self) -> None:

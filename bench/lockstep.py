@@ -164,21 +164,25 @@ def main() -> None:
         return pong(args.port, args.cpu, args.vehicle)
 
     pin = not args.no_pin
-    cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
-    where = f"both pinned to CPU {cpu}" if pin else "left to the scheduler"
+    where = (f"both pinned to CPU {args.cpu}" if args.cpu is not None else
+             "both pinned to the idlest CPU of each round") if pin else "left to the scheduler"
     print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     pp_rates, split_rates = [], []
     for r in range(args.repeat):
+        cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
         pp = run_pingpong(args.steps, cpu)
         sp, rtf = run_split(args.steps, pin, cpu, args.scenario, args.controller)
         pp_rates.append(pp)
         split_rates.append(sp)
-        print(f"round {r + 1}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us); split lockstep "
+        where_r = f" (CPU {cpu})" if pin else ""
+        print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us); split lockstep "
               f"{sp:8.0f} steps/s ({1e6 / sp:5.1f} us), {rtf:5.1f}x real time; ratio {sp / pp:.3f}")
     pp, sp = statistics.median(pp_rates), statistics.median(split_rates)
+    paired = statistics.median(s / p for s, p in zip(split_rates, pp_rates))
     print(f"median ping-pong: {pp:.0f} round trips/s")
     print(f"median split lockstep: {sp:.0f} steps/s")
+    print(f"median of the per-round ratios: {paired:.3f}")
     print(f"real-time factor (split lockstep): {sp * 1e-3:.1f}x")
     print(f"lockstep/pingpong ratio: {sp / pp:.3f}")
 

@@ -382,7 +382,7 @@ class PlantShell:
         self.inbox.start_ticker(0.05)
         start = last_offer = last_report = time.perf_counter()
         self.publish_status(State.HANDSHAKE, "offering a run")
-        while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status)):
+        while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status.matching)):
             buf = self.inbox.recv().payload.to_bytes()
             if len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND:
                 continue  # a controller answering an earlier run
@@ -442,62 +442,67 @@ class PlantShell:
         plant, rec, cfg = self.plant, self.recorder, self.cfg
         Ts = plant.config.Ts
         msg, sample = self._sample_buffer()
+        self._sample_msg = msg
         set_k = wire.HEADER_K.pack_into
-        state = plant.state
+        state, wrench = plant.state, plant.wrench
         recv = self.inbox.recv
         put = self.pub_sample.put
         other = self._other
-        record = rec.record
+        record, rows, block = _record, rec.rows, rec.block
         run_id = self.run_id
         run_k = wire.HEADER_RUN_K.unpack_from
         cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
         command = np.zeros(wire.N_COMMAND)
         command_bytes = memoryview(command).cast("B")
-        block = rec.block
         pace = cfg.speed > 0
         wall_step = Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
         stop_at = 0 if _bounds_status(state) else -1
         t_start = perf()
         t_pace = t_start
-        k = 0
-        for k in range(cfg.n_steps):
-            if self._pending_eff:
+        k = n = 0
+        try:
+            for k in range(cfg.n_steps):
+                if self._pending_eff:
+                    self._k = k
+                    self._efficiencies_due()
+                plant.measure(sample)
+                set_k(msg, 8, k)
                 self._k = k
-                self._efficiencies_due()
-            plant.measure(sample)
-            set_k(msg, 8, k)
-            self._sample_msg = msg
-            self._k = k
-            put(msg)
-            while True:
-                buf = recv().payload.to_bytes()
-                if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
-                    run, kc = run_k(buf, 4)
-                    if kc == k and run == run_id:
-                        break
-                    self.stale += 1
-                    continue
-                other(buf)
-            command_bytes[:] = memoryview(buf)[16:]
-            if pace:
-                t_pace += wall_step
-                lag = t_pace - perf()
-                if lag > 0:
-                    time.sleep(lag)
-                elif lag < -0.05:
-                    t_pace = perf()  # after a pause: no catch-up burst
-            plant.step(command)
-            status = record(k * Ts, sample, command, plant.wrench, plant.omega_d, state)
-            if rec.n == block:
-                self._publish_truth()
-            if k == stop_at:
-                self._diverged(self._stop_status, k)
-                break
-            if status and stop_at < 0:
-                stop_at, self._stop_status = k + 1, status
-        self.steps_done = k + 1 if cfg.n_steps else 0
-        self.wall_run = perf() - t_start
+                put(msg)
+                while True:
+                    buf = recv().payload.to_bytes()
+                    if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
+                        run, kc = run_k(buf, 4)
+                        if kc == k and run == run_id:
+                            break
+                        self.stale += 1
+                        continue
+                    other(buf)
+                command_bytes[:] = memoryview(buf)[16:]
+                if pace:
+                    t_pace += wall_step
+                    lag = t_pace - perf()
+                    if lag > 0:
+                        time.sleep(lag)
+                    elif lag < -0.05:
+                        t_pace = perf()  # after a pause: no catch-up burst
+                plant.step(command)
+                status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
+                n += 1
+                if n == block:
+                    rec.n, n = n, 0
+                    self._publish_truth()
+                if k == stop_at:
+                    self._diverged(self._stop_status, k)
+                    break
+                if status and stop_at < 0:
+                    stop_at, self._stop_status = k + 1, status
+        finally:
+            if n:
+                rec.n = n
+            self.steps_done = k + 1 if cfg.n_steps else 0
+            self.wall_run = perf() - t_start
         self._k = self.steps_done
         self._flush_truth()
 
@@ -505,12 +510,13 @@ class PlantShell:
         plant, rec, cfg = self.plant, self.recorder, self.cfg
         Ts = plant.config.Ts
         msg, sample = self._sample_buffer()
+        self._sample_msg = msg
         set_k = wire.HEADER_K.pack_into
-        state = plant.state
+        state, wrench = plant.state, plant.wrench
         try_recv = self.inbox.try_recv
         put = self.pub_sample.put
         other = self._other
-        record = rec.record
+        record, rows, block = _record, rec.rows, rec.block
         run_id = self.run_id
         run_k = wire.HEADER_RUN_K.unpack_from
         cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
@@ -519,7 +525,6 @@ class PlantShell:
         held = np.zeros(wire.N_COMMAND)
         held_bytes = memoryview(held).cast("B")
         zero = np.zeros(wire.N_COMMAND)
-        block = rec.block
         latest_k = -1
         stop_at = 0 if _bounds_status(state) else -1
         t_start = perf()
@@ -527,75 +532,81 @@ class PlantShell:
         last_heard = t_start
         cut = False
         next_tick = t_start + 0.05
-        k = 0
-        for k in range(cfg.n_steps):
-            self._k = k
-            if self._pending_eff:
-                self._efficiencies_due()
-            plant.measure(sample)
-            set_k(msg, 8, k)
-            put(msg)
-            deadline = t0 + (k + 1) * Ts
-            now = perf()
-            if deadline > now:
-                sleep(deadline - now)
-            elif now - deadline > 0.05:
-                self.overruns += 1
-                t0 = now - (k + 1) * Ts  # the plant itself was stalled: no catch-up burst
-            on_time = False
-            while True:
-                m = try_recv()
-                if m is None:
-                    break
-                buf = m.payload.to_bytes()
-                if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
-                    run, kc = run_k(buf, 4)
-                    if run != run_id:
-                        self.stale += 1
-                        continue
-                    last_heard = perf()
-                    if kc == k:
-                        on_time = True
+        k = n = 0
+        try:
+            for k in range(cfg.n_steps):
+                self._k = k
+                if self._pending_eff:
+                    self._efficiencies_due()
+                plant.measure(sample)
+                set_k(msg, 8, k)
+                put(msg)
+                deadline = t0 + (k + 1) * Ts
+                now = perf()
+                if deadline > now:
+                    sleep(deadline - now)
+                elif now - deadline > 0.05:
+                    self.overruns += 1
+                    t0 = now - (k + 1) * Ts  # the plant itself was stalled: no catch-up burst
+                on_time = False
+                while True:
+                    m = try_recv()
+                    if m is None:
+                        break
+                    buf = m.payload.to_bytes()
+                    if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
+                        run, kc = run_k(buf, 4)
+                        if run != run_id:
+                            self.stale += 1
+                            continue
+                        last_heard = perf()
+                        if kc == k:
+                            on_time = True
+                        else:
+                            self.late += 1
+                        if kc > latest_k:
+                            latest_k = kc
+                            held_bytes[:] = memoryview(buf)[16:]
                     else:
-                        self.late += 1
-                    if kc > latest_k:
-                        latest_k = kc
-                        held_bytes[:] = memoryview(buf)[16:]
+                        other(buf)
+                now = perf()
+                if not on_time:
+                    self.missing += 1
+                silent = now - last_heard
+                if silent > cfg.hold_time and latest_k < k:
+                    command = zero
+                    if not cut:
+                        cut = True
+                        text = (f"autopilot silent for {silent:.3f} s (> hold time {cfg.hold_time:g} s): "
+                                f"thrust cut at t = {k * Ts:.3f} s")
+                        self.say(text)
+                        self.publish_status(State.THRUST_CUT, text)
                 else:
-                    other(buf)
-            now = perf()
-            if not on_time:
-                self.missing += 1
-            silent = now - last_heard
-            if silent > cfg.hold_time and latest_k < k:
-                command = zero
-                if not cut:
-                    cut = True
-                    text = (f"autopilot silent for {silent:.3f} s (> hold time {cfg.hold_time:g} s): "
-                            f"thrust cut at t = {k * Ts:.3f} s")
-                    self.say(text)
-                    self.publish_status(State.THRUST_CUT, text)
-            else:
-                command = held
-                if cut:
-                    cut = False
-                    text = f"autopilot back at t = {k * Ts:.3f} s: commands applied again"
-                    self.say(text)
-                    self.publish_status(State.RUNNING, text)
-            if now >= next_tick:
-                next_tick = now + 0.05
-                self._tick()
-            plant.step(command)
-            status = record(k * Ts, sample, command, plant.wrench, plant.omega_d, state)
-            if rec.n == block:
-                self._publish_truth()
-            if k == stop_at:
-                self._diverged(self._stop_status, k)
-                break
-            if status and stop_at < 0:
-                stop_at, self._stop_status = k + 1, status
-        self.steps_done = k + 1 if cfg.n_steps else 0
-        self.wall_run = perf() - t_start
+                    command = held
+                    if cut:
+                        cut = False
+                        text = f"autopilot back at t = {k * Ts:.3f} s: commands applied again"
+                        self.say(text)
+                        self.publish_status(State.RUNNING, text)
+                if now >= next_tick:
+                    next_tick = now + 0.05
+                    self._tick()
+                plant.step(command)
+                status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
+                n += 1
+                if n == block:
+                    rec.n, n = n, 0
+                    self._publish_truth()
+                if k == stop_at:
+                    self._diverged(self._stop_status, k)
+                    break
+                if status and stop_at < 0:
+                    stop_at, self._stop_status = k + 1, status
+        finally:
+            if n:
+                rec.n = n
+            self.steps_done = k + 1 if cfg.n_steps else 0
+            self.wall_run = perf() - t_start
         self._k = self.steps_done
         self._flush_truth()
 

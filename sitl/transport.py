@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+import time
 from dataclasses import dataclass
 
 import zenoh
@@ -89,6 +90,9 @@ def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = No
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+    # Retry a refused connection soon (the other process is starting): the default first
+    # retry after 1 s, then 2, 4, ... would add seconds to every start.
+    conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 1.5}')
     if low_latency:
         conf.insert_json5("transport/unicast/lowlatency", "true")
         conf.insert_json5("transport/unicast/qos/enabled", "false")
@@ -207,9 +211,31 @@ def allowed_cpus() -> list[int]:
     return sorted(os.sched_getaffinity(0))
 
 
-def default_cpu() -> int:
-    """The CPU both processes share when pinned: the last one this process may run on."""
-    return allowed_cpus()[-1]
+def _cpu_idle_ticks() -> dict[int, int]:
+    ticks = {}
+    with open("/proc/stat") as f:
+        for line in f:
+            name, *fields = line.split()
+            if name.startswith("cpu") and name != "cpu":
+                ticks[int(name[3:])] = int(fields[3]) + int(fields[4])  # idle + iowait
+    return ticks
+
+
+def default_cpu(sample_s: float = 0.1) -> int:
+    """The CPU both processes share when pinned: the idlest one this process may run on over
+    `sample_s` seconds (on a shared machine the others' load decides), else the last one."""
+    cpus = allowed_cpus()
+    try:
+        a = _cpu_idle_ticks()
+        time.sleep(sample_s)
+        b = _cpu_idle_ticks()
+        idle = {c: b[c] - a[c] for c in cpus if c in a and c in b}
+    except (OSError, ValueError, IndexError):
+        idle = {}
+    if not idle:
+        return cpus[-1]
+    best = max(idle.values())
+    return max(c for c, v in idle.items() if v == best)
 
 
 def pin_to_cpu(cpu: int) -> None:

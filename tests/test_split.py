@@ -1,0 +1,539 @@
+"""The split SITL: plant and autopilot as two processes over real Zenoh sessions on loopback.
+
+Every test starts real processes (`sitl up`, `sitl plant`, `autopilot`) on ports the OS
+hands out, under a vehicle name of its own, so tests can run in parallel; an observer
+session in the test process watches the status and ground-truth keys and publishes faults
+and garbage. No mocks. Every process a test starts is killed in the fixture's cleanup.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from gcs_tools.scenario import load_scenario
+from gcs_tools.simulate import simulate
+from sitl import transport, wire
+from sitl.plant import ActuatorFault
+from sitl.wire import Clock, FaultCommand, Source, State
+
+PY = sys.executable
+FIELDS = ("t", "state", "sample", "command", "wrench", "omega_d")
+START_TIMEOUT = 120.0
+"""Seconds a process may take to come up (an LMI design missing from the cache is solved first)."""
+
+
+# --------------------------------------------------------------------------- helpers
+
+def free_port_pair() -> int:
+    """A port p with p and p+1 free on loopback, from the OS's ephemeral range."""
+    for _ in range(200):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            p = s.getsockname()[1]
+        if p >= 65000:
+            continue
+        with socket.socket() as s2:
+            try:
+                s2.bind(("127.0.0.1", p + 1))
+            except OSError:
+                continue
+        return p
+    raise RuntimeError("no free port pair")
+
+
+@functools.lru_cache(maxsize=None)
+def reference(scenario: str, controller: str, n_steps: int, seed: int = 0, fault: ActuatorFault | None = None):
+    """The in-process run the split run must reproduce."""
+    s = load_scenario(scenario)
+    plant = s.plant(seed=seed)
+    if fault is not None:
+        plant.set_fault(fault)
+    return simulate(plant, s.flight_controller(controller.replace("-", "_")), n_steps)
+
+
+def assert_bit_identical(log, flight):
+    for name in FIELDS:
+        a, b = np.asarray(getattr(log, name)), np.asarray(flight[name])
+        assert a.shape == b.shape, name
+        assert np.array_equal(a, b), name
+        assert np.array_equal(a.view(np.uint64), b.view(np.uint64)), name
+
+
+class Launched:
+    """A process started by a test, its output collected with arrival times."""
+
+    def __init__(self, argv, env=None):
+        self.argv = argv
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True, env=env, errors="replace")
+        self.lines: list[tuple[float, str]] = []
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._pump, daemon=True)
+        self._reader.start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            with self._lock:
+                self.lines.append((time.monotonic(), line.rstrip("\n")))
+
+    @property
+    def output(self) -> str:
+        with self._lock:
+            return "\n".join(line for _, line in self.lines)
+
+    def wait_line(self, pattern: str, timeout: float) -> tuple[float, re.Match]:
+        rx = re.compile(pattern)
+        end = time.monotonic() + timeout
+        seen = 0
+        while time.monotonic() < end:
+            with self._lock:
+                new = self.lines[seen:]
+                seen = len(self.lines)
+            for t, line in new:
+                m = rx.search(line)
+                if m:
+                    return t, m
+            if self.proc.poll() is not None and seen == len(self.lines):
+                self._reader.join(timeout=1.0)
+                with self._lock:
+                    if seen == len(self.lines):
+                        break
+            time.sleep(0.01)
+        raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n{self.output}")
+
+    def child_pids(self) -> dict[str, int]:
+        _, m = self.wait_line(r"\[sitl\] plant pid (\d+), autopilot pid (\d+)", START_TIMEOUT)
+        return {"plant": int(m.group(1)), "autopilot": int(m.group(2))}
+
+    def wait(self, timeout: float) -> int:
+        code = self.proc.wait(timeout=timeout)
+        self._reader.join(timeout=2.0)
+        return code
+
+    def kill_all(self):
+        pids = []
+        for _, line in list(self.lines):
+            m = re.search(r"\[sitl\] plant pid (\d+), autopilot pid (\d+)", line)
+            if m:
+                pids += [int(m.group(1)), int(m.group(2))]
+        for pid in [self.proc.pid] + pids:
+            for sig in (signal.SIGCONT, signal.SIGKILL):
+                try:
+                    os.kill(pid, sig)
+                except (ProcessLookupError, PermissionError):
+                    pass
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+class Observer:
+    """A Zenoh session of the test: records statuses and ground truth, sends faults."""
+
+    def __init__(self, port: int, vehicle: str):
+        self.keys = wire.Keys(vehicle)
+        self.session = transport.open_session(transport.make_config(transport.observer_endpoints(port)))
+        self.truth: list[tuple[float, int, np.ndarray]] = []
+        self.status: list[tuple[float, wire.Status]] = []
+        self.errors: list[str] = []
+        self._subs = [
+            self.session.declare_subscriber(self.keys.truth, self._on_truth),
+            self.session.declare_subscriber(self.keys.plant_status, self._on_status),
+            self.session.declare_subscriber(self.keys.fc_status, self._on_status),
+        ]
+        self.fault_pub = self.session.declare_publisher(self.keys.fault)
+
+    def _on_truth(self, sample):
+        try:
+            _run, k0, rows = wire.decode_truth(sample.payload.to_bytes())
+            self.truth.append((time.monotonic(), k0, rows.copy()))
+        except wire.WireError as e:
+            self.errors.append(str(e))
+
+    def _on_status(self, sample):
+        try:
+            self.status.append((time.monotonic(), wire.decode_status(sample.payload.to_bytes())))
+        except wire.WireError as e:
+            self.errors.append(str(e))
+
+    def wait_status(self, source: Source, state: State, timeout: float, after: float = 0.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for t, st in list(self.status):
+                if t >= after and st.source == source and st.state == state:
+                    return t, st
+            time.sleep(0.002)
+        raise AssertionError(f"no {source.name} {state.name} status within {timeout} s; got "
+                             f"{[(s.source.name, s.state.name) for _, s in self.status][-10:]}")
+
+    def wait_sim_time(self, t_sim: float, timeout: float) -> float:
+        """Wait until the ground truth has reached simulation time t_sim; return the wall time."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.truth and self.truth[-1][2][-1, 0] >= t_sim:
+                return time.monotonic()
+            time.sleep(0.002)
+        raise AssertionError(f"the ground truth did not reach t = {t_sim} s within {timeout} s")
+
+    def last_truth_k(self) -> int:
+        _, k0, rows = self.truth[-1]
+        return k0 + len(rows) - 1
+
+    def truth_rows(self) -> np.ndarray:
+        parts = sorted(self.truth, key=lambda x: x[1])
+        k = 0
+        for _, k0, rows in parts:
+            assert k0 == k, "ground-truth blocks must be contiguous"
+            k += len(rows)
+        return np.concatenate([rows for _, _, rows in parts]) if parts else np.zeros((0, wire.N_TRUTH))
+
+    def send_fault(self, fault: FaultCommand):
+        self.fault_pub.put(wire.encode_fault(fault))
+
+    def close(self):
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def spawn():
+    started = []
+
+    def start(args, env=None) -> Launched:
+        p = Launched(args, env)
+        started.append(p)
+        return p
+
+    try:
+        yield start
+    finally:
+        for p in started:
+            p.kill_all()
+
+
+@pytest.fixture
+def observe():
+    observers = []
+
+    def start(port, vehicle) -> Observer:
+        o = Observer(port, vehicle)
+        observers.append(o)
+        return o
+
+    try:
+        yield start
+    finally:
+        for o in observers:
+            o.close()
+
+
+@pytest.fixture
+def site(tmp_path):
+    """A fresh port pair and vehicle name per test."""
+    port = free_port_pair()
+    return dict(port=port, vehicle=f"t{port}", log=str(tmp_path / "flight.npz"), tmp=tmp_path)
+
+
+def sitl_up(site, *extra, scenario="surveillance", controller="lmi"):
+    return [PY, "-m", "sitl.launcher", "up", "--scenario", scenario, "--controller", controller,
+            "--port", str(site["port"]), "--vehicle", site["vehicle"], "--log", site["log"], *extra]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def designs_cached():
+    """Build the controllers once here, so that a design missing from the cache is solved
+    (and cached) before any process needs it."""
+    s = load_scenario("surveillance")
+    for controller in ("lmi", "ekf_lqr"):
+        s.flight_controller(controller)
+
+
+# --------------------------------------------------------------------------- lockstep = in-process
+
+@pytest.mark.parametrize("scenario, controller", [("surveillance", "lmi"), ("lemniscate", "ekf-lqr")])
+def test_split_lockstep_flight_is_bit_identical_to_in_process(spawn, observe, site, scenario, controller):
+    """10 s of flight, split over Zenoh in lockstep: the plant's trajectory, the samples, the
+    commands and the acting wrench are the in-process runner's, bit for bit; so is the
+    ground truth the plant publishes."""
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--lockstep", "--duration", "10", "--await-truth",
+                       scenario=scenario, controller=controller))
+    assert up.wait(START_TIMEOUT + 60) == 0, up.output
+    flight = np.load(site["log"])
+    log = reference(scenario, controller, 10000)
+    assert not log.diverged
+    assert int(flight["steps"]) == 10000
+    assert_bit_identical(log, flight)
+    truth = obs.truth_rows()
+    assert truth.shape == (10000, wire.N_TRUTH)
+    assert np.array_equal(truth[:, 0], log.t)
+    assert np.array_equal(truth[:, 1:13], log.state)
+    assert np.array_equal(truth[:, 13:17], log.wrench)
+    assert np.array_equal(truth[:, 17], log.omega_d)
+    assert "flight complete" in up.output
+
+
+def test_pausing_either_process_changes_nothing(spawn, observe, site):
+    """SIGSTOP the plant for 1 s, then the autopilot for 1 s, during a lockstep run: the
+    trajectory is still the in-process one (the plant retransmits the unanswered sample,
+    the autopilot answers repeats without stepping again)."""
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--speed", "4", "--duration", "6", "--await-truth", "--truth-every", "10"))
+    pids = up.child_pids()
+    paused = []
+    for name, t_sim in (("plant", 1.0), ("autopilot", 3.0)):
+        obs.wait_sim_time(t_sim, START_TIMEOUT)
+        k_before = obs.last_truth_k()
+        os.kill(pids[name], signal.SIGSTOP)
+        t0 = time.monotonic()
+        time.sleep(1.0)
+        k_paused = obs.last_truth_k()
+        os.kill(pids[name], signal.SIGCONT)
+        paused.append((name, k_before, k_paused, time.monotonic() - t0))
+    assert up.wait(60) == 0, up.output
+    for name, k_before, k_paused, dt in paused:
+        assert dt >= 1.0
+        assert 0 < k_before < 6000
+        assert k_paused - k_before <= 200, f"{name} paused but the flight went on"  # 4000 steps if not
+    flight = np.load(site["log"])
+    assert_bit_identical(reference("surveillance", "lmi", 6000), flight)
+    assert int(flight["retransmits"]) >= 2  # the autopilot's pause: a sample every 0.25 s
+
+
+def test_speed_factors_1_and_5_and_unpaced_give_identical_trajectories(spawn, site):
+    logs = {}
+    for speed in ("1", "5", None):
+        log_path = str(site["tmp"] / f"speed{speed}.npz")
+        args = ["--speed", speed] if speed else ["--lockstep"]
+        up = spawn(sitl_up(dict(site, log=log_path), *args, "--duration", "1.5"))
+        assert up.wait(START_TIMEOUT + 30) == 0, up.output
+        logs[speed] = np.load(log_path)
+    ref = reference("surveillance", "lmi", 1500)
+    for speed, flight in logs.items():
+        assert_bit_identical(ref, flight)
+    # Paced runs take their nominal wall time (and not much more); unpaced is faster.
+    assert 1.5 <= float(logs["1"]["wall_s"]) < 2.25
+    assert 0.3 <= float(logs["5"]["wall_s"]) < 0.75
+    assert float(logs[None]["wall_s"]) < float(logs["5"]["wall_s"])
+    assert int(logs["1"]["clock"]) == Clock.LOCKSTEP and float(logs["1"]["speed"]) == 1.0
+
+
+# --------------------------------------------------------------------------- liveness
+
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_killing_the_plant_puts_the_autopilot_in_failsafe_within_half_a_second(spawn, observe, site, clock):
+    obs = observe(site["port"], site["vehicle"])
+    args = ["--duration", "30", "--await-truth"] + (["--speed", "1"] if clock == "lockstep" else [])
+    up = spawn(sitl_up(site, *args))
+    pids = up.child_pids()
+    obs.wait_sim_time(1.0, START_TIMEOUT)
+    obs.wait_status(Source.FC, State.RUNNING, 5.0)
+    t_kill = time.monotonic()
+    os.kill(pids["plant"], signal.SIGKILL)
+    t_fs, st = obs.wait_status(Source.FC, State.FAILSAFE, 5.0, after=t_kill)
+    assert t_fs - t_kill < 0.5, f"failsafe reported {t_fs - t_kill:.3f} s after the kill"
+    assert "plant" in st.text
+    code = up.wait(30)
+    assert code == 1
+    assert re.search(r"\[sitl\] FAILED: plant was killed by SIGKILL \(signal 9\)", up.output), up.output
+    assert "autopilot then exited with status 3" in up.output
+    assert "FAILSAFE" in up.output
+
+
+def test_a_silent_plant_in_real_time_is_a_failsafe_that_ends_when_samples_return(spawn, observe, site):
+    """SIGSTOP the plant (real time): no sample for the timeout (0.2 s) is a FAILSAFE, reported
+    well within 0.5 s; when the plant continues, the autopilot says the samples are back."""
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--duration", "30", "--await-truth"))
+    pids = up.child_pids()
+    obs.wait_sim_time(1.0, START_TIMEOUT)
+    t_stop = time.monotonic()
+    os.kill(pids["plant"], signal.SIGSTOP)
+    try:
+        t_fs, st = obs.wait_status(Source.FC, State.FAILSAFE, 5.0, after=t_stop)
+        time.sleep(max(0.0, 0.8 - (time.monotonic() - t_stop)))
+    finally:
+        os.kill(pids["plant"], signal.SIGCONT)
+    assert 0.2 <= t_fs - t_stop < 0.5, f"failsafe after {t_fs - t_stop:.3f} s"
+    assert "no sensor sample" in st.text
+    t_back, st = obs.wait_status(Source.FC, State.RUNNING, 5.0, after=t_fs)
+    assert "back" in st.text
+    up.proc.send_signal(signal.SIGINT)
+    assert up.wait(30) == 130
+
+
+def test_killing_the_autopilot_in_lockstep_stops_the_plant(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--speed", "1", "--duration", "30", "--await-truth", "--truth-every", "10",
+                       "--wait-report", "0.5", "--grace", "1"))
+    pids = up.child_pids()
+    obs.wait_sim_time(1.0, START_TIMEOUT)
+    t_kill = time.monotonic()
+    os.kill(pids["autopilot"], signal.SIGKILL)
+    time.sleep(0.3)
+    k_frozen = obs.last_truth_k()
+    _, st = obs.wait_status(Source.PLANT, State.WAITING, 3.0, after=t_kill)
+    waiting_for = int(re.search(r"answering step (\d+)", st.text).group(1))
+    assert k_frozen < waiting_for <= k_frozen + 10 and "autopilot gone" in st.text
+    time.sleep(0.5)
+    assert obs.last_truth_k() == k_frozen  # not a step more
+    assert up.wait(30) == 1
+    assert "[sitl] FAILED: autopilot was killed by SIGKILL (signal 9)" in up.output
+    assert "lockstep: waiting" in up.output
+
+
+def test_killing_the_autopilot_in_real_time_cuts_the_thrust(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--duration", "30", "--await-truth", "--truth-every", "10", "--hold-time", "0.1",
+                       "--grace", "1.5"))
+    pids = up.child_pids()
+    obs.wait_sim_time(1.0, START_TIMEOUT)
+    t_kill = time.monotonic()
+    os.kill(pids["autopilot"], signal.SIGKILL)
+    t_cut, st = obs.wait_status(Source.PLANT, State.THRUST_CUT, 3.0, after=t_kill)
+    assert t_cut - t_kill < 0.5
+    obs.wait_sim_time(st.t + 0.5, 5.0)  # the plant keeps stepping, unpowered
+    rows = obs.truth_rows()
+    after = rows[rows[:, 0] >= st.t]
+    assert len(after) >= 400
+    assert np.all(after[:, 13:17] == 0.0)  # no thrust, no torque (the fault acts from 22 s)
+    before = rows[(rows[:, 0] > 0.5) & (rows[:, 0] < st.t - 0.2)]
+    assert np.all(before[:, 13] > 1.0)  # it was flying
+    assert up.wait(30) == 1
+    assert "[sitl] FAILED: autopilot was killed by SIGKILL (signal 9)" in up.output
+    assert "thrust cut" in up.output
+
+
+# --------------------------------------------------------------------------- messages
+
+def test_bad_messages_are_dropped_counted_and_reported_once(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--speed", "4", "--duration", "3", "--await-truth"))
+    obs.wait_sim_time(0.2, START_TIMEOUT)
+    keys = obs.keys
+    good_cmd = wire.encode_command(1, 0, np.zeros(4))
+    good_sample = wire.encode_sample(1, 0, np.zeros(10))
+    for _ in range(5):
+        obs.session.put(keys.command, bytes([9]) + good_cmd[1:])  # wrong version
+        obs.session.put(keys.command, good_cmd[:-1])  # wrong size
+        obs.session.put(keys.sample, bytes([0]) + good_sample[1:])
+        obs.session.put(keys.sample, good_sample + b"\0")
+        obs.session.put(keys.fault, b"garbage")
+    assert up.wait(60) == 0, up.output
+    flight = np.load(site["log"])
+    assert_bit_identical(reference("surveillance", "lmi", 3000), flight)
+    assert int(flight["bad_messages"]) >= 15  # 5 x (version, size) on the command key, 5 faults
+    out = up.output
+    for who, key, reason in (("plant", keys.command, "version"), ("plant", keys.command, "size"),
+                             ("autopilot", keys.sample, "version"), ("autopilot", keys.sample, "size")):
+        lines = [x for x in out.splitlines() if x.startswith(f"[{who}] dropped a bad message on {key}")
+                 and f"({reason}:" in x]
+        assert len(lines) == 1, (who, reason, out)
+    fc_done = [st for _, st in obs.status if st.source == Source.FC and st.state == State.DONE]
+    assert fc_done and fc_done[-1].dropped >= 10
+
+
+def test_a_fault_for_a_given_time_acts_then_exactly(spawn, observe, site):
+    """A fault sent during a lockstep run for t_on = 2 s gives the in-process flight whose
+    plant had that fault from the start."""
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--speed", "4", "--duration", "4", "--await-truth"))
+    obs.wait_sim_time(0.1, START_TIMEOUT)
+    fault = FaultCommand(t_on=2.0, d_thrust=-1.0, d_tau_phi=0.02, d_tau_theta=-0.03, d_tau_psi=0.01)
+    obs.send_fault(fault)
+    assert up.wait(60) == 0, up.output
+    ref = reference("surveillance", "lmi", 4000, fault=ActuatorFault(2.0, -1.0, 0.02, -0.03, 0.01))
+    assert_bit_identical(ref, np.load(site["log"]))
+    assert re.search(r"\[plant\] fault: dF_t = -1 N.* from t = 2\.000 s$", up.output, re.M), up.output
+
+
+def test_an_immediate_fault_acts_from_the_next_step(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--duration", "1.6", "--await-truth"))
+    obs.wait_sim_time(0.8, START_TIMEOUT)
+    obs.send_fault(FaultCommand(d_thrust=2.0, d_tau_psi=0.01, immediate=True))
+    assert up.wait(60) == 0, up.output
+    _, m = up.wait_line(r"\[plant\] fault: dF_t = 2 N.* from t = (\d+\.\d+) s", 1.0)
+    flight = np.load(site["log"])
+    t, wrench, command = flight["t"], flight["wrench"], flight["command"]
+    j = int(np.argmax(t >= float(m.group(1)) - 1e-9))
+    assert 0.8 <= t[j] < 1.6
+    assert np.array_equal(wrench[:j], command[:j])  # rotor limits off: the command acts as given
+    d = np.array([2.0, 0.0, 0.0, 0.01])
+    assert np.array_equal(wrench[j:], command[j:] + d)
+
+
+# --------------------------------------------------------------------------- launcher and halves
+
+def test_ctrl_c_stops_both_and_the_launcher_returns_130(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--duration", "60", "--await-truth"))
+    pids = up.child_pids()
+    obs.wait_sim_time(0.5, START_TIMEOUT)
+    up.proc.send_signal(signal.SIGINT)
+    assert up.wait(20) == 130
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert "[sitl] SIGINT: stopping plant, autopilot" in up.output
+    assert re.search(r"\[sitl\] interrupted; plant exited with status 130; autopilot exited with status 130", up.output)
+
+
+def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
+    obs = observe(site["port"], site["vehicle"])
+    up = spawn(sitl_up(site, "--duration", "60", "--await-truth"))
+    pids = up.child_pids()
+    obs.wait_sim_time(0.5, START_TIMEOUT)
+    os.kill(up.proc.pid, signal.SIGKILL)
+    up.wait(10)
+    end = time.monotonic() + 5.0
+    alive = dict(pids)
+    while alive and time.monotonic() < end:
+        for name, pid in list(alive.items()):
+            try:
+                os.kill(pid, 0)
+                with open(f"/proc/{pid}/stat") as f:
+                    if f.read().split(")")[1].split()[0] == "Z":
+                        alive.pop(name)  # exited, not yet reaped
+            except (ProcessLookupError, FileNotFoundError):
+                alive.pop(name)
+        time.sleep(0.05)
+    assert not alive, f"orphans: {alive}"
+
+
+def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(spawn, site):
+    """`sitl plant` and `autopilot` started separately, as on two machines: the plant from a
+    Zenoh config file of the user's, the autopilot with explicit --listen/--connect."""
+    port = site["port"]
+    conf = site["tmp"] / "plant.json5"
+    conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
+                    f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
+                    '  transport: { unicast: { lowlatency: true, qos: { enabled: false } } } }\n')
+    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--lockstep", "--duration", "1", "--vehicle", site["vehicle"],
+                   "--zenoh-config", str(conf), "--log", site["log"]])
+    fc = spawn([PY, "-m", "autopilot.fc_process", "--vehicle", site["vehicle"],
+                "--connect", f"tcp/127.0.0.1:{port}", "--listen", f"tcp/127.0.0.1:{port + 1}"])
+    assert plant.wait(START_TIMEOUT) == 0, plant.output
+    assert fc.wait(30) == 0, fc.output
+    assert_bit_identical(reference("surveillance", "lmi", 1000), np.load(site["log"]))
+    assert "plant done" in fc.output
+
+
+def test_launcher_usage_errors_exit_2():
+    out = subprocess.run([PY, "-m", "sitl.launcher", "up", "--speed"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    out = subprocess.run([PY, "-m", "sitl.launcher", "fly"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2

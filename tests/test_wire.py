@@ -1,0 +1,184 @@
+"""The wire contract: layouts, bit-exact round trips, keys, and what happens to bad messages."""
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from sitl import wire
+from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS
+from sitl.wire import Clock, FaultCommand, Keys, MsgType, Source, State, Status, WireError
+
+# Values whose bits a text or float32 encoding would lose.
+AWKWARD = [0.1, -0.0, 5e-324, 1.7976931348623157e308, math.pi, -1 / 3, math.inf, -math.inf, 2.0 ** -1074 * 3, 1e-300]
+
+
+def bits(a):
+    return np.asarray(a, dtype="<f8").view("<u8")
+
+
+def test_sizes_are_the_documented_ones():
+    assert wire.HEADER_SIZE == 16
+    assert wire.SAMPLE_SIZE == 16 + 8 * len(SENSOR_FIELDS) == 96
+    assert wire.COMMAND_SIZE == 16 + 8 * len(COMMAND_FIELDS) == 48
+    assert wire.FAULT_SIZE == 88
+    assert wire.STATUS_MIN_SIZE == 58
+    assert wire.N_TRUTH == 18
+    assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 24 + 3 * 144
+
+
+def test_header_layout():
+    buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
+    version, kind, flags, run, k = struct.unpack_from("<BBHIQ", buf)
+    assert (version, kind, flags, run, k) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012)
+    assert wire.HEADER_RUN_K.unpack_from(buf, 4) == (0xDEADBEEF, 123456789012)
+
+
+def test_sample_round_trip_is_bit_exact():
+    x = np.array(AWKWARD)
+    buf = wire.encode_sample(7, 42, x)
+    run, k, flags, y = wire.decode_sample(buf)
+    assert (run, k, flags) == (7, 42, 0)
+    assert np.array_equal(bits(x), bits(y))
+    nan = np.frombuffer(struct.pack("<Q", 0x7FF8_0000_DEAD_BEEF), "<f8")  # a NaN payload
+    x[3] = nan[0]
+    assert np.array_equal(bits(wire.decode_sample(wire.encode_sample(7, 42, x))[3]), bits(x))
+
+
+def test_command_round_trip_is_bit_exact():
+    c = np.array([4.905, -0.0, 5e-324, -1 / 3])
+    run, k, y = wire.decode_command(wire.encode_command(3, 99, c))
+    assert (run, k) == (3, 99)
+    assert np.array_equal(bits(c), bits(y))
+
+
+def test_encoders_refuse_wrong_layouts():
+    with pytest.raises(ValueError):
+        wire.encode_sample(1, 0, np.zeros(9))
+    with pytest.raises(ValueError):
+        wire.encode_command(1, 0, np.zeros(5))
+    with pytest.raises(ValueError):
+        wire.encode_truth(1, 0, np.zeros((2, 17)))
+    with pytest.raises(ValueError):
+        wire.encode_fault(FaultCommand(efficiency=(1.0, 1.0)))
+
+
+def test_fault_round_trip():
+    f = FaultCommand(22.0, -6.0, 0.0, -10.0, -13.0)
+    run, g = wire.decode_fault(wire.encode_fault(f))
+    assert run == 0 and g == f
+    f = FaultCommand(d_thrust=1.5, immediate=True, efficiency=(1.0, 0.5, 1.0, 0.25))
+    run, g = wire.decode_fault(wire.encode_fault(f, run=9))
+    assert run == 9 and g == f and g.immediate and g.efficiency == (1.0, 0.5, 1.0, 0.25)
+
+
+def test_truth_round_trip_is_bit_exact():
+    rows = np.random.default_rng(1).standard_normal((100, 18)) * 1e3
+    rows[5, 3] = -0.0
+    rows[7, 9] = 5e-324
+    run, k0, back = wire.decode_truth(wire.encode_truth(11, 5000, rows))
+    assert (run, k0) == (11, 5000)
+    assert back.shape == (100, 18)
+    assert np.array_equal(bits(rows), bits(back))
+    assert wire.decode_truth(wire.encode_truth(1, 0, np.zeros((0, 18))))[2].shape == (0, 18)
+
+
+def test_status_round_trip():
+    s = Status(Source.PLANT, State.WAITING, run=5, k=1234, t=1.234, clock=Clock.LOCKSTEP, speed=2.5,
+               late=1, missing=2, dropped=3, retransmits=4, n_steps=10000, text="waiting for step 1234 ✈")
+    assert wire.decode_status(wire.encode_status(s)) == s
+    long = Status(Source.FC, State.FAILSAFE, text="x" * 5000)
+    assert len(wire.decode_status(wire.encode_status(long)).text) == wire.STATUS_MAX_TEXT
+
+
+def test_wake_round_trip():
+    for what in (wire.WAKE_TICK, wire.WAKE_PEER_ALIVE, wire.WAKE_PEER_LOST):
+        assert wire.decode_wake(wire.encode_wake(what)) == what
+
+
+@pytest.mark.parametrize("mangle, reason", [
+    (lambda b: bytes([wire.WIRE_VERSION + 1]) + b[1:], "version"),
+    (lambda b: bytes([0]) + b[1:], "version"),
+    (lambda b: b[:-1], "size"),
+    (lambda b: b + b"\0", "size"),
+    (lambda b: b[:10], "size"),
+    (lambda b: b"", "size"),
+    (lambda b: b[:1] + bytes([200]) + b[2:], "type"),
+    (lambda b: b[:1] + bytes([MsgType.COMMAND]) + b[2:], "type"),
+])
+def test_bad_samples_raise_wire_error_with_a_reason(mangle, reason):
+    good = wire.encode_sample(1, 2, np.zeros(10))
+    with pytest.raises(WireError) as e:
+        wire.decode_sample(mangle(good))
+    assert e.value.reason == reason
+    assert isinstance(e.value, ValueError)
+
+
+def test_bad_variable_length_messages():
+    truth = wire.encode_truth(1, 0, np.zeros((4, 18)))
+    with pytest.raises(WireError, match="expected") as e:
+        wire.decode_truth(truth[:-8])
+    assert e.value.reason == "size"
+    lying = truth[:16] + struct.pack("<II", 5, 18) + truth[24:]
+    with pytest.raises(WireError):
+        wire.decode_truth(lying)
+    wrong_cols = truth[:16] + struct.pack("<II", 4, 17) + truth[24:]
+    with pytest.raises(WireError) as e:
+        wire.decode_truth(wrong_cols)
+    assert e.value.reason == "content"
+    status = wire.encode_status(Status(Source.FC, State.READY, text="hello"))
+    with pytest.raises(WireError):
+        wire.decode_status(status[:-1])
+    bad_state = bytearray(status)
+    bad_state[16 + 16 + 1] = 99  # the state byte
+    with pytest.raises(WireError) as e:
+        wire.decode_status(bytes(bad_state))
+    assert e.value.reason == "content"
+    with pytest.raises(WireError):
+        wire.decode_fault(wire.encode_fault(FaultCommand())[:-8])
+
+
+def test_bad_messages_are_counted_and_reported_once_per_kind():
+    bad = wire.BadMessages()
+    v = WireError("version", "wire version 9")
+    s = WireError("size", "95 bytes")
+    first = bad.note("quadpilot/q/fc/command", v)
+    assert first is not None and "quadpilot/q/fc/command" in first and "version" in first
+    assert bad.note("quadpilot/q/fc/command", v) is None
+    assert bad.note("quadpilot/q/fc/command", v) is None
+    assert bad.note("quadpilot/q/fc/command", s) is not None
+    assert bad.note("quadpilot/q/sitl/sample", v) is not None
+    assert bad.total == 5
+    assert bad.counts[("quadpilot/q/fc/command", "version")] == 3
+
+
+def test_keys_live_under_the_vehicle_prefix():
+    keys = Keys("alpha")
+    names = keys.all()
+    assert names == {
+        "sample": "quadpilot/alpha/sitl/sample",
+        "command": "quadpilot/alpha/fc/command",
+        "fault": "quadpilot/alpha/sitl/fault",
+        "truth": "quadpilot/alpha/sitl/truth",
+        "plant_status": "quadpilot/alpha/sitl/status",
+        "fc_status": "quadpilot/alpha/fc/status",
+        "plant_alive": "quadpilot/alpha/alive/sitl",
+        "fc_alive": "quadpilot/alpha/alive/fc",
+    }
+    assert len(set(names.values())) == len(names)
+    assert all(k.startswith(keys.prefix + "/") for k in names.values())
+    assert keys.everything == "quadpilot/alpha/**"
+    assert Keys().prefix == "quadpilot/quad0"
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "a*", "$x", "a b", "q?", "#1", "@v"])
+def test_vehicle_names_that_would_break_key_expressions_are_refused(name):
+    with pytest.raises(ValueError):
+        Keys(name)
+
+
+def test_message_type_peeks_without_decoding():
+    assert wire.message_type(wire.encode_command(1, 2, np.zeros(4))) == MsgType.COMMAND
+    assert wire.message_type(wire.encode_wake()) == MsgType.WAKE
+    with pytest.raises(WireError):
+        wire.message_type(b"\x01")
