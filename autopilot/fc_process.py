@@ -126,7 +126,8 @@ class FcShell:
             while self.exit_code is None:
                 run_id, expected, last = self.run_id, self.expected, self._last_answer
                 while True:
-                    buf = recv().payload.to_bytes()
+                    m = recv()
+                    buf = m.payload.to_bytes()
                     if len(buf) == size and buf[1] == kind and buf[0] == version:
                         run, k = run_k(buf, 4)
                         if run != run_id or run_id == 0:
@@ -149,7 +150,7 @@ class FcShell:
                             expected = k + 1
                         continue
                     self.expected, self._last_answer = expected, last
-                    self._other(buf)
+                    self._other(buf, m)
                     break
         except Interrupted as e:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
@@ -161,7 +162,7 @@ class FcShell:
 
     # ----------------------------------------------------------------- everything else
 
-    def _other(self, buf) -> None:
+    def _other(self, buf, msg) -> None:
         try:
             kind = wire.message_type(buf)
             if kind == wire.MsgType.WAKE:
@@ -180,7 +181,7 @@ class FcShell:
             else:
                 raise wire.WireError("type", f"{kind.name} does not belong on {self.keys.sample}")
         except wire.WireError as e:
-            line = self.bad.note(self.keys.sample, e)
+            line = self.bad.note(self.inbox.origin(msg), e)
             if line:
                 self.say(line)
 
@@ -292,8 +293,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_interrupted = []
+
+
 def _raise_interrupted(signum, _frame):
-    raise Interrupted(signal.Signals(signum).name)
+    """The first SIGINT/SIGTERM stops the flight; later ones are ignored, so that the
+    shutdown (status, log) completes (a launcher escalates to SIGKILL if it must)."""
+    if not _interrupted:
+        _interrupted.append(signum)
+        raise Interrupted(signal.Signals(signum).name)
 
 
 def main(argv=None) -> int:

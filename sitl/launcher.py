@@ -104,21 +104,28 @@ class Child:
                 pass
 
     def stop(self, grace: float) -> None:
-        """SIGINT, then SIGTERM, then SIGKILL, `grace` seconds apart, until it exits."""
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if self.poll() is not None:
-                break
-            self.signal(sig)
-            try:
-                self.proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                continue
-        self.proc.wait()
-        self.poll()
+        stop_all([self], grace)
 
     def finish_output(self) -> None:
         if self._reader is not None:
             self._reader.join(timeout=2.0)
+
+
+def stop_all(children: list[Child], grace: float) -> None:
+    """SIGINT, then SIGTERM, then SIGKILL to the children still running, `grace` seconds
+    apart, until all have exited."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        running = [c for c in children if c.poll() is None]
+        if not running:
+            break
+        for c in running:
+            c.signal(sig)
+        end = time.monotonic() + grace
+        while time.monotonic() < end and any(c.poll() is None for c in running):
+            time.sleep(0.01)
+    for c in children:
+        c.proc.wait()
+        c.poll()
 
 
 def supervise(children: list[Child], grace: float, out) -> int:
@@ -142,10 +149,7 @@ def supervise(children: list[Child], grace: float, out) -> int:
         if interrupted:
             name = signal.Signals(interrupted[0]).name
             out(f"[sitl] {name}: stopping {', '.join(c.name for c in children)}")
-            for c in children:
-                c.signal(signal.SIGINT)
-            for c in children:
-                c.stop(grace)
+            stop_all(children, grace)
         else:
             others = [c for c in children if c is not first]
             if first.proc.returncode != 0:
@@ -155,16 +159,15 @@ def supervise(children: list[Child], grace: float, out) -> int:
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.poll() is None for c in others) and not interrupted:
                 time.sleep(0.02)
-            for c in others:
-                if c.poll() is None:
-                    out(f"[sitl] stopping {c.name} (pid {c.pid})")
-                    c.stop(grace)
+            running = [c for c in others if c.poll() is None]
+            for c in running:
+                out(f"[sitl] stopping {c.name} (pid {c.pid})")
+            stop_all(running, grace)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        stop_all(children, grace)
         for c in children:
-            if c.poll() is None:
-                c.stop(grace)
             c.finish_output()
     if interrupted:
         out(f"[sitl] interrupted; {'; '.join(f'{c.name} {describe_exit(c.proc.returncode)}' for c in children)}")

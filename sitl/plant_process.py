@@ -284,8 +284,8 @@ class PlantShell:
 
     # ----------------------------------------------------------------- messages other than commands
 
-    def _other(self, buf) -> None:
-        """Everything in the inbox that is not the awaited command."""
+    def _other(self, buf, msg) -> None:
+        """Everything in the inbox that is not the awaited command (msg: the zenoh sample)."""
         try:
             kind = wire.message_type(buf)
             if kind == wire.MsgType.WAKE:
@@ -304,13 +304,15 @@ class PlantShell:
                 run, fault = wire.decode_fault(buf)
                 if run in (0, self.run_id):
                     self.apply_fault(fault)
+                else:
+                    self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
             elif kind == wire.MsgType.COMMAND:
                 wire.decode_command(buf)  # validates; a command for another step
                 self.stale += 1
             else:
                 raise wire.WireError("type", f"{kind.name} does not belong on the plant's inbox")
         except wire.WireError as e:
-            line = self.bad.note(self.keys.command + " (inbox)", e)
+            line = self.bad.note(self.inbox.origin(msg), e)
             if line:
                 self.say(line)
 
@@ -383,10 +385,11 @@ class PlantShell:
         start = last_offer = last_report = time.perf_counter()
         self.publish_status(State.HANDSHAKE, "offering a run")
         while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status.matching)):
-            buf = self.inbox.recv().payload.to_bytes()
+            msg = self.inbox.recv()
+            buf = msg.payload.to_bytes()
             if len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND:
                 continue  # a controller answering an earlier run
-            self._other(buf)
+            self._other(buf, msg)
             now = time.perf_counter()
             if now - last_offer >= 0.1:
                 last_offer = now
@@ -471,14 +474,15 @@ class PlantShell:
                 self._k = k
                 put(msg)
                 while True:
-                    buf = recv().payload.to_bytes()
+                    m = recv()
+                    buf = m.payload.to_bytes()
                     if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
                         run, kc = run_k(buf, 4)
                         if kc == k and run == run_id:
                             break
                         self.stale += 1
                         continue
-                    other(buf)
+                    other(buf, m)
                 command_bytes[:] = memoryview(buf)[16:]
                 if pace:
                     t_pace += wall_step
@@ -568,7 +572,7 @@ class PlantShell:
                             latest_k = kc
                             held_bytes[:] = memoryview(buf)[16:]
                     else:
-                        other(buf)
+                        other(buf, m)
                 now = perf()
                 if not on_time:
                     self.missing += 1
@@ -650,7 +654,7 @@ class PlantShell:
                     continue
                 buf = m.payload.to_bytes()
                 if not (len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND):
-                    self._other(buf)
+                    self._other(buf, m)
 
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
@@ -709,8 +713,15 @@ def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
     return p
 
 
+_interrupted = []
+
+
 def _raise_interrupted(signum, _frame):
-    raise Interrupted(signal.Signals(signum).name)
+    """The first SIGINT/SIGTERM stops the flight; later ones are ignored, so that the
+    shutdown (status, log) completes (a launcher escalates to SIGKILL if it must)."""
+    if not _interrupted:
+        _interrupted.append(signum)
+        raise Interrupted(signal.Signals(signum).name)
 
 
 def main(argv=None) -> int:

@@ -151,13 +151,15 @@ class Inbox:
         """The next message if one is waiting, else None."""
 
     def forward(self, key: str) -> None:
-        """Also deliver the messages of `key` (re-put locally on the inbox key)."""
+        """Also deliver the messages of `key` (re-put locally on the inbox key, with the
+        origin key as attachment: see `origin`)."""
         local = self._local
+        origin = key.encode()
 
         def on_sample(sample):
             if not self._stop.is_set():
                 try:
-                    local.put(sample.payload.to_bytes())
+                    local.put(sample.payload.to_bytes(), attachment=origin)
                 except zenoh.ZError:  # the session is closing
                     pass
 
@@ -192,6 +194,12 @@ class Inbox:
 
         self._ticker = threading.Thread(target=run, name="inbox-ticker", daemon=True)
         self._ticker.start()
+
+    @staticmethod
+    def origin(sample) -> str:
+        """The key a message received from the inbox was published on."""
+        att = sample.attachment
+        return att.to_bytes().decode() if att is not None else str(sample.key_expr)
 
     def wake(self, what: int = wire.WAKE_TICK) -> None:
         self._local.put(wire.encode_wake(what))
