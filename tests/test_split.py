@@ -438,7 +438,7 @@ def test_bad_messages_are_dropped_counted_and_reported_once(spawn, observe, site
     assert int(flight["bad_messages"]) >= 15  # 5 x (version, size) on the command key, 5 faults
     out = up.output
     for who, key, reason in (("plant", keys.command, "version"), ("plant", keys.command, "size"),
-                             ("plant", keys.fault, "version"),
+                             ("plant", keys.fault, "size"),
                              ("autopilot", keys.sample, "version"), ("autopilot", keys.sample, "size")):
         lines = [x for x in out.splitlines() if x.startswith(f"[{who}] dropped a bad message on {key}")
                  and f"({reason}:" in x]
