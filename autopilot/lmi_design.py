@@ -52,6 +52,9 @@ Findings worth knowing:
   adapted; method.md sec. 6 step 4 read literally) needed 85 steps (42 s) from the default
   start and stalled at 0.098 from the minimum-gain H0 of r = 0.09; minimising the radius
   change t in one solve per step (`_disk_step`) needs 8 and 55 steps.
+- The per-axis structure costs nothing: structure="full" (45 free gains) converges from
+  the same start to an essentially per-axis solution (cross-axis entries below 5e-4,
+  noise objective 1 % lower, 24 steps, 37 s).
 - Clarabel's equilibration breaks the noise-stage SDP (NumericalError); it is switched off
   there, and round-off entries of the whitened data are zeroed (`_clean`).
 - zeta = 1 lies outside the disk (|1 - 0.9| = 0.1 > r): it is the exogenous fault mode
