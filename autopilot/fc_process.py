@@ -310,7 +310,11 @@ def main(argv=None) -> int:
         transport.pin_to_cpu(args.cpu)
     from gcs_tools.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    try:
+        scenario = load_scenario(args.scenario)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        print(f"autopilot: {e}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
     name = args.controller.replace("-", "_")
     controller = scenario.flight_controller(name)
     warm_up(lambda: scenario.flight_controller(name))

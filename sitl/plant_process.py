@@ -730,7 +730,11 @@ def main(argv=None) -> int:
         transport.pin_to_cpu(args.cpu)
     from gcs_tools.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    try:
+        scenario = load_scenario(args.scenario)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        print(f"plant: {e}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
     plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
     warm_up(plant, args.truth_every)
     Ts = plant.config.Ts
