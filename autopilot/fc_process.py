@@ -85,6 +85,7 @@ class FcShell:
         self._reported_wait = 0.0
         self._last_status = 0.0
         self._failsafe_since = None
+        self._cpu_start = time.process_time()
 
         self.pub_command = transport.control_publisher(session, keys.command)
         self.pub_status = transport.data_publisher(session, keys.fc_status)
@@ -194,14 +195,16 @@ class FcShell:
                 self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
                 self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {st.n_steps} steps)")
                 self._progress_wall = time.perf_counter()
+                self._cpu_start = time.process_time()
             if st.run == self.run_id:
                 self.publish_status(State.READY, f"ready for run {st.run:08x}")
             return
         if st.run != self.run_id or self.run_id == 0:
             return
         if st.state == State.DONE:
+            cpu = (time.process_time() - self._cpu_start) / max(self.expected, 1)
             self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
-            self.say(f"plant done: {st.text}")
+            self.say(f"plant done: {st.text}; autopilot CPU {cpu * 1e6:.1f} us/step")
             self.exit_code = EXIT_DONE
         elif st.state == State.STOPPED:
             self.publish_status(State.STOPPED, f"plant stopped: {st.text}")

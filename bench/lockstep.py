@@ -12,6 +12,10 @@ transport, express publishers, FIFO inboxes) and the same CPU placement:
 2. the split lockstep flight: `sitl up --lockstep` of the scenario for the same number of
    steps, timed by the plant from its first sample to its last command.
 
+Both also report the CPU time of the two processes (all threads) per round trip or step:
+on one CPU shared by nobody else the rate is its inverse, so the CPU ratio is the rate ratio
+the machine would show without other users' load.
+
 Rounds alternate so that load from other users of the machine hits both alike; the medians
 are reported. The last line is `lockstep/pingpong ratio: X`, the split step rate over the
 ping-pong round-trip rate (1.0 would mean the plant and the controller cost nothing).
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import socket
 import statistics
 import subprocess
@@ -73,6 +78,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
         while inbox.try_recv() is not None:
             pass
         recv, put = inbox.recv, pub.put
+        cpu0 = time.process_time()
         t0 = time.perf_counter()
         for k in range(1, n + 1):
             put(wire.encode_sample(1, k, sample))
@@ -81,9 +87,10 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
                 if buf[1] == wire.MsgType.COMMAND:
                     break
         dt = time.perf_counter() - t0
+        cpu = time.process_time() - cpu0
         put(wire.encode_wake())  # tells pong to stop
         inbox.close()
-        print(f"pingpong {n} {dt:.6f}", flush=True)
+        print(f"pingpong {n} {dt:.6f} {cpu:.6f}", flush=True)
 
 
 def pong(port: int, cpu: int | None, vehicle: str) -> None:
@@ -96,40 +103,49 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
         inbox = transport.Inbox(session, keys.sample)
         command = np.zeros(wire.N_COMMAND)
         recv, put = inbox.recv, pub.put
+        n, cpu0 = 0, None
         while True:
             buf = recv().payload.to_bytes()
             if buf[1] == wire.MsgType.SAMPLE:
                 _v, _t, _f, run, k = wire.HEADER.unpack_from(buf)
                 put(wire.encode_command(run, k, command))
+                if run == 1:
+                    if cpu0 is None:
+                        cpu0 = time.process_time()
+                    n += 1
             elif buf[1] == wire.MsgType.WAKE:
                 break
+        cpu = time.process_time() - cpu0 if cpu0 is not None else 0.0
         inbox.close()
+        print(f"pong {n} {cpu:.6f}", flush=True)
 
 
-def run_pingpong(n: int, cpu: int | None) -> float:
-    """Round trips per second of a fresh ping-pong pair."""
+def run_pingpong(n: int, cpu: int | None) -> tuple[float, float]:
+    """(round trips per second, CPU seconds of both processes per round trip) of a fresh pair."""
     port = free_port_pair()
     vehicle = f"pp{port}"
     cpu_args = ["--cpu", str(cpu)] if cpu is not None else []
     pong_p = subprocess.Popen([sys.executable, HERE, "--role", "pong", "--port", str(port),
-                               "--vehicle", vehicle] + cpu_args)
+                               "--vehicle", vehicle] + cpu_args, stdout=subprocess.PIPE, text=True)
     try:
         out = subprocess.run([sys.executable, HERE, "--role", "ping", "--port", str(port), "--n", str(n),
                               "--vehicle", vehicle] + cpu_args, capture_output=True, text=True, timeout=300)
-        pong_p.wait(timeout=10)
+        pong_out, _ = pong_p.communicate(timeout=10)
     finally:
         if pong_p.poll() is None:
             pong_p.kill()
             pong_p.wait()
     line = [x for x in out.stdout.splitlines() if x.startswith("pingpong ")]
-    if not line:
+    pong_line = [x for x in pong_out.splitlines() if x.startswith("pong ")]
+    if not line or not pong_line:
         raise RuntimeError(f"ping-pong failed: {out.stdout}\n{out.stderr}")
-    _, count, dt = line[-1].split()
-    return int(count) / float(dt)
+    _, count, dt, cpu_ping = line[-1].split()
+    _, n_pong, cpu_pong = pong_line[-1].split()
+    return int(count) / float(dt), float(cpu_ping) / int(count) + float(cpu_pong) / max(int(n_pong), 1)
 
 
 def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str) -> tuple[float, float]:
-    """(steps per second, real-time factor) of a split lockstep flight."""
+    """(steps per second, CPU seconds of both processes per step) of a split lockstep flight."""
     port = free_port_pair()
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "flight.npz")
@@ -142,7 +158,10 @@ def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller:
             raise RuntimeError(f"split flight failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
         d = np.load(log)
         rate = int(d["steps"]) / float(d["wall_s"])
-    return rate, rate * 1e-3
+        plant_cpu = float(d["cpu_s"]) / int(d["steps"])
+    m = re.search(r"autopilot CPU ([0-9.]+) us/step", out.stdout)
+    fc_cpu = float(m.group(1)) * 1e-6 if m else float("nan")
+    return rate, plant_cpu + fc_cpu
 
 
 def main() -> None:
@@ -168,21 +187,28 @@ def main() -> None:
              "both pinned to the idlest CPU of each round") if pin else "left to the scheduler"
     print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
-    pp_rates, split_rates = [], []
+    pp_rates, split_rates, pp_cpus, split_cpus = [], [], [], []
     for r in range(args.repeat):
         cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
-        pp = run_pingpong(args.steps, cpu)
-        sp, rtf = run_split(args.steps, pin, cpu, args.scenario, args.controller)
+        pp, pp_cpu = run_pingpong(args.steps, cpu)
+        sp, sp_cpu = run_split(args.steps, pin, cpu, args.scenario, args.controller)
         pp_rates.append(pp)
         split_rates.append(sp)
+        pp_cpus.append(pp_cpu)
+        split_cpus.append(sp_cpu)
         where_r = f" (CPU {cpu})" if pin else ""
-        print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us); split lockstep "
-              f"{sp:8.0f} steps/s ({1e6 / sp:5.1f} us), {rtf:5.1f}x real time; ratio {sp / pp:.3f}")
+        print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us, CPU {pp_cpu * 1e6:5.1f} us); "
+              f"split lockstep {sp:8.0f} steps/s ({1e6 / sp:5.1f} us, CPU {sp_cpu * 1e6:5.1f} us), "
+              f"{sp * 1e-3:5.1f}x real time; ratio {sp / pp:.3f}")
     pp, sp = statistics.median(pp_rates), statistics.median(split_rates)
     paired = statistics.median(s / p for s, p in zip(split_rates, pp_rates))
+    pp_cpu, sp_cpu = statistics.median(pp_cpus), statistics.median(split_cpus)
     print(f"median ping-pong: {pp:.0f} round trips/s")
     print(f"median split lockstep: {sp:.0f} steps/s")
     print(f"median of the per-round ratios: {paired:.3f}")
+    print(f"CPU per round trip / step (both processes, all threads): ping-pong {pp_cpu * 1e6:.1f} us, "
+          f"split {sp_cpu * 1e6:.1f} us; their ratio {pp_cpu / sp_cpu:.3f} (what the rate ratio tends to on "
+          f"one otherwise idle core; insensitive to others' load)")
     print(f"real-time factor (split lockstep): {sp * 1e-3:.1f}x")
     print(f"lockstep/pingpong ratio: {sp / pp:.3f}")
 

@@ -252,6 +252,8 @@ class PlantShell:
         self._stop_status = 0
         self._k = 0
         self.wall_run = 0.0
+        self.cpu_run = 0.0
+        """CPU time of this process (all its threads, Zenoh's included) during the flight [s]."""
         self.steps_done = 0
         self.divergence = ""
 
@@ -461,6 +463,7 @@ class PlantShell:
         wall_step = Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
         stop_at = 0 if _bounds_status(state) else -1
+        cpu_start = time.process_time()
         t_start = perf()
         t_pace = t_start
         k = n = 0
@@ -507,6 +510,7 @@ class PlantShell:
                 rec.n = n
             self.steps_done = k + 1 if cfg.n_steps else 0
             self.wall_run = perf() - t_start
+            self.cpu_run = time.process_time() - cpu_start
         self._k = self.steps_done
         self._flush_truth()
 
@@ -531,6 +535,7 @@ class PlantShell:
         zero = np.zeros(wire.N_COMMAND)
         latest_k = -1
         stop_at = 0 if _bounds_status(state) else -1
+        cpu_start = time.process_time()
         t_start = perf()
         t0 = t_start
         last_heard = t_start
@@ -611,6 +616,7 @@ class PlantShell:
                 rec.n = n
             self.steps_done = k + 1 if cfg.n_steps else 0
             self.wall_run = perf() - t_start
+            self.cpu_run = time.process_time() - cpu_start
         self._k = self.steps_done
         self._flush_truth()
 
@@ -640,7 +646,8 @@ class PlantShell:
             text += f"; retransmits {self.retransmits}"
         else:
             text += f"; late {self.late}, missing {self.missing}, overruns {self.overruns}"
-        return text + f"; bad messages {self.bad.total}"
+        cpu = f"; plant CPU {self.cpu_run / self.steps_done * 1e6:.1f} us/step" if self.steps_done else ""
+        return text + f"; bad messages {self.bad.total}" + cpu
 
     def _finish(self, state: State, text: str, wait_ack: bool = True) -> None:
         self.say(text)
@@ -659,7 +666,7 @@ class PlantShell:
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
         np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
-                 wall_s=self.wall_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                 wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
                  retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
                  diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
 
