@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
