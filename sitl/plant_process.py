@@ -371,7 +371,7 @@ class PlantShell:
         self.say(f"fault: dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
                  f"{fault.d_tau_psi:g}) N m"
                  + (f", efficiency = {fault.efficiency}" if fault.efficiency is not None else "")
-                 + f" from t = {max(t_on, t_now) if fault.immediate else t_on:.3f} s{late}")
+                 + f" from t = {t_on:.3f} s{late}")
 
     def _efficiencies_due(self) -> None:
         t = self.plant.t
