@@ -28,8 +28,9 @@ from autopilot.outer_loop import OuterGains
 from sitl.params import TABLE2, QuadrotorParams
 
 MARGINAL_DECAY_RATE = 0.05
-"""Slowest decay rate [1/s] below which a stable cascade is called marginal (time constant
-over 20 s: slower than any of the paper's flights)."""
+"""Slowest decay rate [1/s] below which a stable cascade with an oscillatory slow mode is
+called marginal (time constant over 20 s: slower than any of the paper's flights). A slow
+real mode is only the PI integrator with a small k_i2, which settles without oscillating."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,8 @@ class CascadeReport:
         max |lambda| of the outer-period map.
     slowest_decay_rate : float
         min over eigenvalues of -ln|lambda| / T_o [1/s]; negative when unstable.
+    slowest_is_oscillatory : bool
+        Whether the slowest mode is a complex pair.
     verdict : {"stable", "marginal", "unstable"}
     K_angle : tuple of float
         Angle entries of K for roll and pitch [N m/rad].
@@ -51,6 +54,7 @@ class CascadeReport:
 
     spectral_radius: float
     slowest_decay_rate: float
+    slowest_is_oscillatory: bool
     verdict: str
     K_angle: tuple
     rule_of_thumb_bound: float
@@ -67,7 +71,9 @@ class CascadeReport:
         if self.verdict == "unstable":
             text += " -- these outer gains do not fit this inner loop: retune them"
         elif self.verdict == "marginal":
-            text += " -- barely stable: expect slow divergence-like oscillation"
+            text += " -- barely stable: expect a slowly decaying oscillation"
+        elif self.slowest_decay_rate < MARGINAL_DECAY_RATE:
+            text += f" (slow real integrator mode, time constant {1 / self.slowest_decay_rate:.0f} s)"
         return text
 
 
@@ -145,17 +151,20 @@ def check_cascade(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains,
     model = model or AttitudeModel.from_params(params=params)
     O, S = cascade_matrices(inner, K, gains, model, params, outer_every)
     period = np.linalg.matrix_power(S, outer_every) @ O
-    lam = np.abs(np.linalg.eigvals(period))
+    eig = np.linalg.eigvals(period)
+    lam = np.abs(eig)
     rho = float(lam.max())
     T_o = outer_every * model.Ts
     with np.errstate(divide="ignore"):
         decay = -np.log(np.maximum(lam, 1e-300)) / T_o
-    slowest = float(decay.min())
+    i = int(np.argmin(decay))
+    slowest = float(decay[i])
+    oscillatory = bool(abs(eig[i].imag) > 1e-9)
     if rho >= 1.0:
         verdict = "unstable"
-    elif slowest < MARGINAL_DECAY_RATE:
+    elif slowest < MARGINAL_DECAY_RATE and oscillatory:
         verdict = "marginal"
     else:
         verdict = "stable"
     bound = gains.k_p1 * gains.k_p2 / gains.k_i2 if gains.k_i2 != 0 else math.inf
-    return CascadeReport(rho, slowest, verdict, (float(K[0, 0]), float(K[1, 2])), bound)
+    return CascadeReport(rho, slowest, oscillatory, verdict, (float(K[0, 0]), float(K[1, 2])), bound)

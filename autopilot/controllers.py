@@ -17,7 +17,7 @@ def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, omeg
     ----------
     kind : {"lmi", "ekf_lqr"}
         "lmi": observer-based state feedback with the gains of the LMI design (loaded from
-        the shipped cache, `autopilot.lmi_design.default_design`, unless `design` is given).
+        the shipped cache, `autopilot.lmi_design.flight_design`, unless `design` is given).
         "ekf_lqr": EKF with fault estimation and the LQR gain (`autopilot.ekf_lqr.EkfLqr`).
     angle_noise_var : float
         Variance of the angle noise [rad^2]; the EKF's R (the LMI gains are fixed offline).
@@ -35,10 +35,11 @@ def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, omeg
     kind = kind.replace("-", "_")
     if kind == "lmi":
         if design is None:
-            from autopilot.lmi_design import default_design
-            design = default_design()
+            from autopilot.lmi_design import flight_design
+            design = flight_design()
         model = AttitudeModel.from_params(design.spec.Ts, design.spec.params)
-        return ObserverStateFeedback(design.K, design.H_e, model, prefilter=prefilter, name="lmi")
+        return ObserverStateFeedback(design.K, design.H_e, model, prefilter=prefilter, name="lmi",
+                                     design_key=design.spec.key())
     if kind == "ekf_lqr":
         from autopilot.ekf_lqr import EkfLqr
         return EkfLqr(noise_variance=angle_noise_var, omega_d_source=omega_d_source, prefilter=prefilter, **options)

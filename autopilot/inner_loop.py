@@ -136,14 +136,17 @@ class ObserverStateFeedback(InnerLoop):
         Use the exact pre-filter M* instead of the paper's selector M (see `setpoint_matrix`).
     name : str
         Label in reports.
+    design_key : str
+        Cache key of the design the gains come from (what tuned outer gains depend on).
     """
 
     def __init__(self, K: np.ndarray, H_e: np.ndarray, model: AttitudeModel,
-                 prefilter: bool = False, name: str = "lmi"):
+                 prefilter: bool = False, name: str = "lmi", design_key: str = ""):
         self._K = np.ascontiguousarray(K, dtype=float)
         self.H_e = np.ascontiguousarray(H_e, dtype=float)
         self.model = model
         self.name = name
+        self.design_key = design_key
         self.M = setpoint_matrix(self._K, prefilter)
         self._z = np.zeros(9)
         self._innov = np.zeros(3)

@@ -1225,5 +1225,19 @@ def load_or_design(spec: LmiDesignSpec = LmiDesignSpec(),
 
 
 def default_design() -> LmiDesign:
-    """The design of the default spec, loaded from the committed file."""
+    """The design of the default spec (method.md's reference point), from the committed file."""
     return load_or_design(LmiDesignSpec())
+
+
+FLIGHT_SPEC = LmiDesignSpec(alpha=0.8, r=0.2, r_start_K=0.19, r_start_H=0.18)
+"""The design that flies: the disk (0.8, 0.2) instead of (0.9, 0.097). The paper leaves its
+two tuning scalars unstated; method.md's best radius for alpha = 0.8 is 0.195. The wider
+disk lets the observer estimate the fault about four times faster (H_f 3.8 against 0.91),
+which is what the paper's large faults need: with (0.9, 0.097) the fault transient alone
+moves the surveillance flight by 0.6-1.0 m, with (0.8, 0.2) by about 0.4 m (same outer
+tuning procedure)."""
+
+
+def flight_design() -> LmiDesign:
+    """The design of FLIGHT_SPEC, loaded from the committed file."""
+    return load_or_design(FLIGHT_SPEC)

@@ -110,7 +110,7 @@ def default_inner_loop_factory(kind: str, prefilter: bool):
     from autopilot.controllers import make_inner_loop
     if kind == "lmi":
         from autopilot import lmi_design
-        spec = lmi_design.LmiDesignSpec()
+        spec = lmi_design.FLIGHT_SPEC
         if not (lmi_design.design_path(spec, lmi_design.DESIGN_DIR).exists()
                 or lmi_design.design_path(spec, lmi_design.USER_CACHE_DIR).exists()):
             raise RuntimeError("LMI design not cached")

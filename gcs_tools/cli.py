@@ -65,11 +65,8 @@ def cmd_sweep(args) -> int:
 
 
 def _retuned(scenario, controller, args) -> OuterGains:
-    from gcs_tools.paper import inner_key
-    from gcs_tools.tuning import TuningSpec, load_or_tune
-    spec = TuningSpec(scenario.name, controller, gamma=scenario.gamma, omega_d_source=args.omega_d)
-    factory = scenario.inner_factory(controller, args.omega_d)
-    return load_or_tune(scenario, spec, factory, inner_key(factory())).gains
+    from gcs_tools.paper import retuned_gains
+    return retuned_gains(scenario, controller, omega_d_source=args.omega_d)
 
 
 def cmd_fly(args) -> int:
@@ -110,7 +107,7 @@ def cmd_tune(args) -> int:
     controller = args.controller[0]
     start = tuple(args.start) if args.start else TuningSpec(scenario.name, controller).start
     spec = TuningSpec(scenario.name, controller, start=start, max_evaluations=args.budget,
-                      with_fault=args.with_fault, variant=args.variant,
+                      with_fault=not args.fault_free, variant=args.variant,
                       gamma=scenario.gamma if args.gamma is None else args.gamma, omega_d_source=args.omega_d)
     factory = scenario.inner_factory(controller, args.omega_d)
     result = tune(scenario, spec, factory)
@@ -152,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/paper")
     p.add_argument("--json", action="store_true", help="print only the tables as JSON")
     p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting")
-    p.add_argument("--budget", type=int, default=60, help="Nelder-Mead flights per retuning (if not cached)")
+    p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per retuning (if not cached)")
     p.add_argument("--no-sweep", action="store_true")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_paper)
@@ -170,9 +167,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tune", help="tune the outer gains (Nelder-Mead on (13)+(14))")
     common(p)
     p.add_argument("--start", nargs=3, type=float)
-    p.add_argument("--budget", type=int, default=60)
-    p.add_argument("--with-fault", action="store_true")
-    p.add_argument("--variant", choices=["paper", "position"], default="paper")
+    p.add_argument("--budget", type=int, default=80)
+    p.add_argument("--fault-free", action="store_true", help="tune on the flight without the fault")
+    p.add_argument("--variant", choices=["paper", "position"], default="position",
+                   help="cost (13) as written, or its position-error form (default)")
     p.add_argument("--gamma", type=float)
     p.set_defaults(func=cmd_tune)
 

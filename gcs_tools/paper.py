@@ -32,7 +32,31 @@ from gcs_tools.sweep import fault_sweep
 from gcs_tools.tuning import TuningSpec, load_or_tune
 
 CONTROLLERS = ("lmi", "ekf_lqr")
-GAIN_SETS = ("paper_gains", "retuned_gains")
+GAIN_SETS = {
+    # name: how the outer gains are found (None: the paper's published ones).
+    "paper_gains": None,
+    # The reproduction's retuning: Nelder-Mead on the position-error form of (13) plus the
+    # penalty (14), on the flight with the fault (the paper: "it is possible to include
+    # certain fault scenarios in the simulation model used for this optimization").
+    "retuned_gains": {"variant": "position", "with_fault": True},
+    # The same fault-free (the paper's first step): shows how each design copes with a fault
+    # its outer gains were not tuned for.
+    "retuned_fault_free": {"variant": "position", "with_fault": False},
+    # (13) as written, fault-free. With the selector M, a_d is about K_angle times the angle
+    # it produces, so (13) penalises every tilt about K_angle^2 times and prefers not to track.
+    "retuned_cost13": {"variant": "paper", "with_fault": False},
+}
+JSON_GAIN_SETS = ("paper_gains", "retuned_gains")
+TUNE_BUDGET = 80
+
+
+def retuned_gains(scenario, controller: str, gain_set: str = "retuned_gains", omega_d_source: str = "acting",
+                  budget: int = TUNE_BUDGET, progress=print) -> OuterGains:
+    """The outer gains of a retuned gain set, from the cache or tuned now (see GAIN_SETS)."""
+    factory = scenario.inner_factory(controller, omega_d_source)
+    spec = TuningSpec(scenario.name, controller, max_evaluations=budget, gamma=scenario.gamma,
+                      omega_d_source=omega_d_source, **GAIN_SETS[gain_set])
+    return load_or_tune(scenario, spec, factory, inner_key(factory()), progress).gains
 
 
 @dataclass
@@ -50,34 +74,30 @@ class PaperRun:
 def inner_key(inner) -> str:
     """Cache key of an inner loop's design: what the tuned gains depend on."""
     if inner.name == "lmi":
-        from autopilot.lmi_design import default_design
-        return "lmi-" + default_design().spec.key()
+        return "lmi-" + inner.design_key
     ekf = inner
     blob = json.dumps([ekf.K.round(12).tolist(), ekf.q_x, ekf.q_d, ekf.sigma_omega,
                        ekf.noise_variance, ekf.omega_d_source])
     return "ekf-" + hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_budget: int = 60,
+def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_budget: int = TUNE_BUDGET,
               sweep: bool = True, progress=print) -> PaperRun:
     """Fly the reproduction; see the module docstring."""
     run = PaperRun()
     run.notes.append(f"omega_d (gyroscopic term) computed from the {omega_d_source} wrench in every flight")
     logs_for_plots = {}
-    for gain_set in GAIN_SETS:
+    for gain_set, how in GAIN_SETS.items():
         table = run.tables.setdefault(gain_set, {})
         for name in PAPER_SCENARIOS:
             scenario = load_scenario(name)
             traj = scenario.trajectory()
             for controller in CONTROLLERS:
                 factory = scenario.inner_factory(controller, omega_d_source)
-                if gain_set == "paper_gains":
+                if how is None:
                     gains = scenario.gains(controller)
                 else:
-                    spec = TuningSpec(name, controller, max_evaluations=tune_budget, gamma=scenario.gamma,
-                                      omega_d_source=omega_d_source)
-                    gains = load_or_tune(scenario, spec, factory, inner_key(factory()),
-                                         progress).gains
+                    gains = retuned_gains(scenario, controller, gain_set, omega_d_source, tune_budget, progress)
                 run.gains.setdefault(gain_set, {}).setdefault(name, {})[controller] = gains.as_tuple()
                 inner = factory()
                 report = check_cascade(inner.linearization(), inner.K, gains)
@@ -96,7 +116,7 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
                     progress(f"  {gain_set:13s} {key:19s} {controller:7s} gains {_fmt_gains(gains)}: "
                              f"max|e| = ({row['max_e_x']:.3f}, {row['max_e_y']:.3f}, {row['max_e_z']:.3f}) m, "
                              f"{status} ({time.perf_counter() - t0:.2f} s)")
-                    if with_fault:
+                    if with_fault and gain_set in JSON_GAIN_SETS:
                         logs_for_plots.setdefault((gain_set, name), {})[controller] = log
     if sweep:
         scenario = load_scenario("surveillance")
@@ -129,10 +149,14 @@ def _fmt_gains(gains) -> str:
 def format_report(run: PaperRun) -> str:
     """Table 3 side by side with the paper's numbers, cascade verdicts, sweep and notes."""
     lines = []
-    for gain_set in GAIN_SETS:
+    for gain_set, how in GAIN_SETS.items():
         lines.append("")
         lines.append(f"=== Table 3 with {gain_set.replace('_', ' ')} "
                      "(each cell: ours LMI | ours EKF-LQR   [paper LMI | paper EKF-LQR]) ===")
+        if how is not None:
+            lines.append(f"  tuned: Nelder-Mead, {TUNE_BUDGET} flights from {TuningSpec('', '').start}, "
+                         f"cost {'(13) as written' if how['variant'] == 'paper' else 'position error of (13)'}"
+                         f" + (14), {'with' if how['with_fault'] else 'without'} the fault")
         for name in PAPER_SCENARIOS:
             paper = load_scenario(name).paper_table3
             for controller in CONTROLLERS:
@@ -183,7 +207,8 @@ def _first_divergence(points) -> str:
 def json_tables(run: PaperRun) -> dict:
     """{"paper_gains": T, "retuned_gains": T} with T[flight][controller] = Table 3 row (m)."""
     out = {}
-    for gain_set, table in run.tables.items():
+    for gain_set in JSON_GAIN_SETS:
+        table = run.tables[gain_set]
         out[gain_set] = {flight: {c: {k: row[k] for k in (*TABLE3_COLUMNS, "diverged")} for c, row in rows.items()}
                          for flight, rows in table.items()}
     return out

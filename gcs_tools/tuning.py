@@ -61,9 +61,9 @@ class TuningSpec:
     scenario: str
     controller: str
     start: tuple = DEFAULT_START.as_tuple()
-    max_evaluations: int = 60
-    with_fault: bool = False
-    variant: str = "paper"
+    max_evaluations: int = 80
+    with_fault: bool = True
+    variant: str = "position"
     gamma: float = 0.0
     seed: int = 0
     omega_d_source: str = "acting"
@@ -112,6 +112,11 @@ def flight_cost(scenario: Scenario, controller: str, gains: OuterGains, spec: Tu
 def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) -> TuningResult:
     """Nelder-Mead over (k_p1, k_p2, k_i2) from spec.start with a budget of flights.
 
+    The simplex moves in log(k): gains stay positive, and a step scales a gain rather than
+    adding to it, so one simplex reaches gains several times the start (with the paper's
+    plain selector M the velocity gain must be about K_angle times larger than with a
+    unit-gain inner loop).
+
     Parameters
     ----------
     inner_factory : callable
@@ -122,7 +127,8 @@ def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) ->
     history = []
     t0 = time.perf_counter()
 
-    def objective(k):
+    def objective(log_k):
+        k = np.exp(log_k)
         gains = OuterGains(*map(float, k))
         J = flight_cost(scenario, spec.controller, gains, spec, inner_factory)
         history.append([*gains.as_tuple(), J])
@@ -131,22 +137,18 @@ def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) ->
                  f"k_p1={k[0]:8.4f} k_p2={k[1]:8.4f} k_i2={k[2]:8.4f}  J={J:.6g}  best={best:.6g}")
         return J
 
-    res = scipy.optimize.minimize(objective, np.array(spec.start, dtype=float), method="Nelder-Mead",
-                                  options={"maxfev": spec.max_evaluations, "xatol": 1e-3, "fatol": 1e-6,
-                                           "initial_simplex": _initial_simplex(spec.start)})
+    scipy.optimize.minimize(objective, np.log(spec.start), method="Nelder-Mead",
+                            options={"maxfev": spec.max_evaluations, "xatol": 1e-3, "fatol": 1e-9,
+                                     "initial_simplex": _initial_simplex(spec.start)})
     best = min(history, key=lambda h: h[3])
     return TuningResult(OuterGains(*best[:3]), best[3], len(history), time.perf_counter() - t0, history)
 
 
 def _initial_simplex(start) -> np.ndarray:
-    # 25 % steps: scipy's default 5 % is too timid for gains that may need to change severalfold.
-    x0 = np.array(start, dtype=float)
-    simplex = [x0]
-    for i in range(3):
-        x = x0.copy()
-        x[i] *= 1.25
-        simplex.append(x)
-    return np.array(simplex)
+    # Each gain doubled in turn: scipy's default 5 % steps are too timid for gains that may
+    # need to change severalfold.
+    x0 = np.log(np.array(start, dtype=float))
+    return np.array([x0] + [x0 + np.log(2.0) * np.eye(3)[i] for i in range(3)])
 
 
 def scenario_hash(scenario: Scenario) -> str:

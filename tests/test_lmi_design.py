@@ -84,6 +84,23 @@ def test_shipped_certificate_holds_at_all_vertices(design):
     assert not rep.zeta_in_disk and "exogenous" in rep.zeta_note
 
 
+def test_flight_design_certificate_holds_at_all_vertices():
+    # The design that flies (disk (0.8, 0.2)), checked the same way in plain numpy.
+    flight = L.flight_design()
+    spec = L.FLIGHT_SPEC
+    assert flight.spec == spec and spec.alpha == 0.8 and spec.r == 0.2
+    rep = L.verify_certificate(flight)
+    assert rep.ok, str(rep)
+    assert np.all(rep.residual_min_eig > 0) and np.all(rep.vertex_eig_dist < spec.r)
+    assert rep.grid_eig_dist.max() < spec.r and rep.max_abs_eig < 1.0
+    for v in rate_vertices(BOUND):
+        M = L.closed_loop_matrix(flight.K, flight.H_e, v, spec) - spec.alpha * np.eye(15)
+        res = spec.r ** 2 * flight.P - M.T @ flight.P @ M
+        assert np.linalg.eigvalsh(0.5 * (res + res.T))[0] > 0
+    # The wider disk buys a faster fault estimate than the reference design's.
+    assert flight.H_e[6, 0] > 3 * L.default_design().H_e[6, 0]
+
+
 def test_certificate_residual_recomputed_by_hand(design):
     # the LMI residual r^2 P - M^T P M from scratch, with P as stored
     P = design.P
