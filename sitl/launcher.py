@@ -252,8 +252,20 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
     return plant, fc, cpu
 
 
+def _line_printer():
+    """A print for whole lines from several threads (one write per line, under a lock)."""
+    lock = threading.Lock()
+
+    def out(line: str) -> None:
+        with lock:
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+    return out
+
+
 def up(args, out=None) -> int:
-    out = out or (lambda line: print(line, flush=True))
+    out = out or _line_printer()
     plant_argv, fc_argv, cpu = child_commands(args)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     lockstep = args.lockstep or args.speed is not None

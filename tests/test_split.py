@@ -152,7 +152,7 @@ class Observer:
             self.session.declare_subscriber(self.keys.plant_status, self._on_status),
             self.session.declare_subscriber(self.keys.fc_status, self._on_status),
         ]
-        self.fault_pub = self.session.declare_publisher(self.keys.fault)
+        self._pubs = []
 
     def _on_truth(self, sample):
         try:
@@ -198,11 +198,21 @@ class Observer:
             k += len(rows)
         return np.concatenate([rows for _, _, rows in parts]) if parts else np.zeros((0, wire.N_TRUTH))
 
+    def publisher(self, key: str, timeout: float = 10.0):
+        """A publisher on key, once a subscriber of the processes is reachable through it."""
+        pub = self.session.declare_publisher(key)
+        end = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            assert time.monotonic() < end, f"nothing subscribes to {key} within {timeout} s"
+            time.sleep(0.01)
+        self._pubs.append(pub)
+        return pub
+
     def send_fault(self, fault: FaultCommand):
-        self.fault_pub.put(wire.encode_fault(fault))
+        self.publisher(self.keys.fault).put(wire.encode_fault(fault))
 
     def close(self):
-        for s in self._subs:
+        for s in self._subs + self._pubs:
             s.undeclare()
         self.session.close()
 
@@ -423,14 +433,15 @@ def test_bad_messages_are_dropped_counted_and_reported_once(spawn, observe, site
     up = spawn(sitl_up(site, "--speed", "4", "--duration", "3", "--await-truth"))
     obs.wait_sim_time(0.2, START_TIMEOUT)
     keys = obs.keys
+    to_plant, to_fc, to_fault = obs.publisher(keys.command), obs.publisher(keys.sample), obs.publisher(keys.fault)
     good_cmd = wire.encode_command(1, 0, np.zeros(4))
     good_sample = wire.encode_sample(1, 0, np.zeros(10))
     for _ in range(5):
-        obs.session.put(keys.command, bytes([9]) + good_cmd[1:])  # wrong version
-        obs.session.put(keys.command, good_cmd[:-1])  # wrong size
-        obs.session.put(keys.sample, bytes([0]) + good_sample[1:])
-        obs.session.put(keys.sample, good_sample + b"\0")
-        obs.session.put(keys.fault, b"garbage")
+        to_plant.put(bytes([9]) + good_cmd[1:])  # wrong version
+        to_plant.put(good_cmd[:-1])  # wrong size
+        to_fc.put(bytes([0]) + good_sample[1:])
+        to_fc.put(good_sample + b"\0")
+        to_fault.put(b"garbage")
     assert up.wait(60) == 0, up.output
     flight = np.load(site["log"])
     assert_bit_identical(reference("surveillance", "lmi", 3000), flight)
