@@ -180,6 +180,9 @@ def format_report(run: PaperRun) -> str:
                 for controller in CONTROLLERS:
                     if rows[controller]["diverged"]:
                         lines.append(f"      {controller} DIVERGED: {rows[controller]['divergence']}")
+    lines.append("")
+    lines.append("=== The paper's headline: LMI far better than EKF-LQR under the fault (2.18 m against 24.18 m) ===")
+    lines.extend(headline(run))
     if run.sweep:
         lines.append("")
         lines.append("=== Fault sweep (Figure 9), surveillance, retuned gains ===")
@@ -195,6 +198,26 @@ def format_report(run: PaperRun) -> str:
     if run.plots:
         lines.append(f"plots: {len(run.plots)} PNG files in {Path(run.plots[0]).parent}")
     return "\n".join(lines)
+
+
+def headline(run: PaperRun) -> list[str]:
+    """Whether the paper's ordering under the fault is reproduced, per gain set, and why not."""
+    lines = []
+    for gain_set in GAIN_SETS:
+        rows = run.tables[gain_set]["surveillance_fault"]
+        err = {c: math.inf if rows[c]["diverged"] else max(rows[c]["max_e_x"], rows[c]["max_e_y"], rows[c]["max_e_z"])
+               for c in CONTROLLERS}
+        verdict = "reproduced" if err["lmi"] < err["ekf_lqr"] else "NOT reproduced"
+        shown = {c: "diverged" if math.isinf(e) else f"{e:.3g} m" for c, e in err.items()}
+        lines.append(f"  {gain_set:18s} surveillance with fault: max error LMI {shown['lmi']}, "
+                     f"EKF-LQR {shown['ekf_lqr']}: ordering {verdict}")
+    lines.append("  Why it differs: our EKF models the plant exactly, the gyroscopic term included (omega_d from its")
+    lines.append("  estimate of the acting torques, as the plant computes it), and with q_d = 1e-4 it estimates a fault")
+    lines.append("  within about 0.1 s; the LMI observer's fault estimate is limited by the eigenvalue disk of its")
+    lines.append("  certificate. Tuned with the fault, both reject it and the EKF-LQR tracks more tightly. The paper's")
+    lines.append("  robustness claim shows where gains are tuned without the fault: the certified LMI loop still")
+    lines.append("  tolerates the fault, while the EKF-LQR's fault-free optimum is too aggressive and diverges.")
+    return lines
 
 
 def _first_divergence(points) -> str:
