@@ -96,29 +96,31 @@ class InnerLoop(abc.ABC):
 
 
 @numba.njit(cache=True)
-def _observer_feedback_step(z, sample, angle_sp, K, H, A_e, B_e, M, u_out, innov, znew):
+def _observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
+    """Eqs. (7) then (6). obs = [A~_e | B~_e | H_e] (9x15), law = [K | M] (3x9): two packed
+    arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic."""
     # u = M a_d - K x^ - d^   (eq. 7)
     for i in range(3):
         acc = -z[6 + i]
         for j in range(3):
-            acc += M[i, j] * angle_sp[j]
+            acc += law[i, 6 + j] * angle_sp[j]
         for j in range(6):
-            acc -= K[i, j] * z[j]
+            acc -= law[i, j] * z[j]
         u_out[i] = acc
     # innovation y - C_e z^ (C selects the angles)
-    innov[0] = sample[S_ANGLES] - z[0]
-    innov[1] = sample[S_ANGLES + 1] - z[2]
-    innov[2] = sample[S_ANGLES + 2] - z[4]
+    work[0] = sample[S_ANGLES] - z[0]
+    work[1] = sample[S_ANGLES + 1] - z[2]
+    work[2] = sample[S_ANGLES + 2] - z[4]
     # z^+ = A~_e z^ + B~_e u + H_e (y - C_e z^)   (eq. 6)
     for i in range(9):
         acc = 0.0
         for j in range(9):
-            acc += A_e[i, j] * z[j]
+            acc += obs[i, j] * z[j]
         for j in range(3):
-            acc += B_e[i, j] * u_out[j] + H[i, j] * innov[j]
-        znew[i] = acc
+            acc += obs[i, 9 + j] * u_out[j] + obs[i, 12 + j] * work[j]
+        work[3 + i] = acc
     for i in range(9):
-        z[i] = znew[i]
+        z[i] = work[3 + i]
 
 
 class ObserverStateFeedback(InnerLoop):
@@ -148,17 +150,16 @@ class ObserverStateFeedback(InnerLoop):
         self.name = name
         self.design_key = design_key
         self.M = setpoint_matrix(self._K, prefilter)
+        self._obs = np.hstack([model.A_e, model.B_e, self.H_e])
+        self._law = np.hstack([self._K, self.M])
         self._z = np.zeros(9)
-        self._innov = np.zeros(3)
-        self._znew = np.zeros(9)
+        self._work = np.zeros(12)
 
     def reset(self) -> None:
         self._z[:] = 0.0
 
     def step(self, sample, angle_sp, thrust, torque_out):
-        _observer_feedback_step(self._z, sample, angle_sp, self._K, self.H_e,
-                                self.model.A_e, self.model.B_e, self.M,
-                                torque_out, self._innov, self._znew)
+        _observer_feedback_step(self._z, sample, angle_sp, self._obs, self._law, torque_out, self._work)
 
     @property
     def estimate(self) -> np.ndarray:

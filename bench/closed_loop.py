@@ -12,16 +12,14 @@ from __future__ import annotations
 import argparse
 import time
 
-from autopilot.outer_loop import OuterGains
+from gcs_tools.paper import retuned_gains
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
 
-STABLE_GAINS = OuterGains(20.0, 2.0, 0.5)
-"""A gain set whose cascade is stable with both inner loops (the tuning start)."""
-
 
 def flight_seconds(scenario, controller: str) -> float:
-    fc = scenario.flight_controller(controller, gains=STABLE_GAINS, omega_d_source="acting")
+    """Wall time of one flight with the shipped retuned gains and the scenario's fault."""
+    fc = scenario.flight_controller(controller, gains=retuned_gains(scenario, controller))
     plant = scenario.plant(seed=0)
     t0 = time.perf_counter()
     log = simulate(plant, fc, scenario.n_steps())

@@ -98,8 +98,16 @@ class PlantConfig:
             raise ValueError("Ts must be positive")
 
 
-# Indices of the kernel's configuration vector.
-_CFG_TS, _CFG_OMEGA_MAX, _CFG_ROTOR_LIMITS, _CFG_OMEGA_D_ACTING = range(4)
+# Layout of the kernel's constant vector: Table 2 parameters, then the configuration.
+_K_PARAMS = 9
+_K_TS, _K_OMEGA_MAX, _K_ROTOR_LIMITS, _K_OMEGA_D_ACTING = range(_K_PARAMS, _K_PARAMS + 4)
+# Layout of the kernel's input vector: the fault [t_on, dF, dtau_phi, dtau_theta, dtau_psi],
+# then the four rotor efficiencies.
+_I_FAULT, _I_EFFICIENCY = 0, 5
+# Layout of the kernel's output vector: rotor speeds, acting wrench, state derivative.
+_O_OMEGA, _O_WRENCH, _O_XDOT = 0, 4, 8
+# One vector each keeps the 1 kHz call to six arguments: numba's dispatch costs ~50 ns a
+# argument, as much as the arithmetic of a step.
 
 
 @numba.njit(cache=True)
@@ -114,8 +122,8 @@ def dynamics(x, wrench, omega_d, p, xdot):
         Acting (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
     omega_d : float
         Gyroscopic rotor speed sum [rad/s].
-    p : ndarray (9,)
-        `QuadrotorParams.as_array()`.
+    p : ndarray (>= 9,)
+        `QuadrotorParams.as_array()` first.
     xdot : ndarray (12,)
         Written with the state derivative.
     """
@@ -141,26 +149,30 @@ def dynamics(x, wrench, omega_d, p, xdot):
 
 
 @numba.njit(cache=True)
-def _plant_step(x, command, fault, efficiency, t, p, cfg, omega, wrench, xdot):
-    b, d = p[8], p[7]
-    omega_max = cfg[_CFG_OMEGA_MAX]
+def _plant_step(x, command, k, consts, inputs, out):
+    """One Euler step of Ts from step k; returns omega_d. See the layouts above."""
+    b, d = consts[8], consts[7]
+    omega_max = consts[_K_OMEGA_MAX]
+    omega = out[_O_OMEGA:_O_OMEGA + 4]
+    wrench = out[_O_WRENCH:_O_WRENCH + 4]
     omega_d_cmd = rotor_speeds(command[0], command[1], command[2], command[3], b, d, omega_max, omega)
-    if cfg[_CFG_ROTOR_LIMITS] != 0.0:
+    if consts[_K_ROTOR_LIMITS] != 0.0:
         for i in range(4):
-            omega[i] *= math.sqrt(efficiency[i])
+            omega[i] *= math.sqrt(inputs[_I_EFFICIENCY + i])
         wrench_from_rotor_speeds(omega, b, d, wrench)
     else:
         for i in range(4):
             wrench[i] = command[i]
-    if t >= fault[0]:
+    Ts = consts[_K_TS]
+    if k * Ts >= inputs[_I_FAULT]:
         for i in range(4):
-            wrench[i] += fault[1 + i]
-    if cfg[_CFG_OMEGA_D_ACTING] != 0.0:
+            wrench[i] += inputs[_I_FAULT + 1 + i]
+    if consts[_K_OMEGA_D_ACTING] != 0.0:
         omega_d = rotor_speeds(wrench[0], wrench[1], wrench[2], wrench[3], b, d, omega_max, omega)
     else:
         omega_d = omega_d_cmd
-    dynamics(x, wrench, omega_d, p, xdot)
-    Ts = cfg[_CFG_TS]
+    xdot = out[_O_XDOT:_O_XDOT + 12]
+    dynamics(x, wrench, omega_d, consts, xdot)
     for i in range(12):
         x[i] += Ts * xdot[i]
     return omega_d
@@ -202,9 +214,8 @@ class Plant:
                  fault: ActuatorFault = NO_FAULT, seed: int = 0, initial_state=None):
         self.params = params
         self.config = config
-        self._p = params.as_array()
-        self._cfg = np.array([config.Ts, config.omega_max, float(config.rotor_limits),
-                              float(config.omega_d_source == "acting")])
+        self._consts = np.concatenate([params.as_array(), [config.Ts, config.omega_max,
+                                       float(config.rotor_limits), float(config.omega_d_source == "acting")]])
         self._sigma = np.sqrt([config.angle_noise_var, config.position_noise_var,
                                config.velocity_noise_var])
         self._rng = np.random.Generator(np.random.PCG64(seed))
@@ -212,17 +223,18 @@ class Plant:
         self._noise_row = 0
         self.state = np.zeros(len(STATE_FIELDS)) if initial_state is None else np.array(initial_state, dtype=float)
         self.k = 0
-        self.omega = np.zeros(4)
+        self._out = np.zeros(20)
+        self.omega = self._out[_O_OMEGA:_O_OMEGA + 4]
         """Rotor speeds of the last step [rad/s] (of the acting wrench when omega_d_source is 'acting')."""
-        self.wrench = np.zeros(4)
+        self.wrench = self._out[_O_WRENCH:_O_WRENCH + 4]
         """Wrench that acted in the last step (F_t [N], torques [N m]), faults included."""
         self.omega_d = 0.0
         """Gyroscopic speed sum of the last step [rad/s]."""
-        self.efficiency = np.ones(4)
-        """Per-rotor thrust efficiency in [0, 1] (motor faults; effective with rotor_limits)."""
-        self._fault = fault.as_array()
+        self._inputs = np.concatenate([fault.as_array(), np.ones(4)])
+        self.efficiency = self._inputs[_I_EFFICIENCY:_I_EFFICIENCY + 4]
+        """Per-rotor thrust efficiency in [0, 1] (motor faults; effective with rotor_limits).
+        Set it in place (`plant.efficiency[:] = ...`): the kernel reads this buffer."""
         self.fault = fault
-        self._xdot = np.zeros(12)
 
     @property
     def t(self) -> float:
@@ -232,7 +244,7 @@ class Plant:
     def set_fault(self, fault: ActuatorFault) -> None:
         """Replace the additive actuator fault (takes effect from fault.t_on)."""
         self.fault = fault
-        self._fault[:] = fault.as_array()
+        self._inputs[_I_FAULT:_I_FAULT + 5] = fault.as_array()
 
     def measure(self, sample_out: np.ndarray) -> None:
         """Write the sensor sample of the current step (layout SENSOR_FIELDS)."""
@@ -244,8 +256,7 @@ class Plant:
 
     def step(self, command: np.ndarray) -> None:
         """Apply the command (F_t [N], tau_phi, tau_theta, tau_psi [N m]) and integrate one Ts."""
-        self.omega_d = _plant_step(self.state, command, self._fault, self.efficiency, self.t,
-                                   self._p, self._cfg, self.omega, self.wrench, self._xdot)
+        self.omega_d = _plant_step(self.state, command, self.k, self._consts, self._inputs, self._out)
         self.k += 1
 
     def new_sample(self) -> np.ndarray:
