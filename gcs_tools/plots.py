@@ -18,82 +18,62 @@ from gcs_tools.metrics import position_reference  # noqa: E402
 LABELS = {"lmi": "LMI-based", "ekf_lqr": "EKF-based LQR"}
 
 
-def _columns(logs: dict):
-    return [(name, log) for name, log in logs.items()]
+def _grid(logs: dict, rows: int, path: Path, title: str, draw, height: float = 3.0) -> Path:
+    """A rows x controllers grid; draw(axes_column, name, log) fills one column."""
+    cols = list(logs.items())
+    fig, axes = plt.subplots(rows, len(cols), figsize=(6 * len(cols), height * rows), sharex=True, squeeze=False)
+    for j, (name, log) in enumerate(cols):
+        draw(axes[:, j], name, log)
+        axes[0, j].set_title(LABELS.get(name, name) + (" (diverged)" if log.diverged else ""))
+        axes[-1, j].set_xlabel("t [s]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_positions(logs: dict, trajectory, path: Path, title: str) -> Path:
     """Figure 7: x, y, z against the reference, one column per controller."""
-    cols = _columns(logs)
-    fig, axes = plt.subplots(3, len(cols), figsize=(6 * len(cols), 7), sharex=True, squeeze=False)
-    for j, (name, log) in enumerate(cols):
+    def draw(axes, name, log):
         ref = position_reference(log, trajectory)
         for i, axis in enumerate("xyz"):
-            ax = axes[i, j]
-            ax.plot(log.t, ref[:, i], "k--", lw=1, label=f"{axis}_d")
-            ax.plot(log.t, log.state[:, i], lw=1.2, label=axis)
-            ax.set_ylabel(f"{axis} [m]")
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-        axes[0, j].set_title(LABELS.get(name, name) + (" (diverged)" if log.diverged else ""))
-        axes[-1, j].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+            axes[i].plot(log.t, ref[:, i], "k--", lw=1, label=f"{axis}_d")
+            axes[i].plot(log.t, log.state[:, i], lw=1.2, label=axis)
+            axes[i].set_ylabel(f"{axis} [m]")
+    return _grid(logs, 3, path, title, draw, height=2.4)
 
 
 def plot_attitude(logs: dict, path: Path, title: str, rate_bound: float = 12 * np.pi) -> Path:
     """Figure 4: angles and angular rates (with the polytope's rate bound)."""
-    cols = _columns(logs)
-    fig, axes = plt.subplots(2, len(cols), figsize=(6 * len(cols), 6), sharex=True, squeeze=False)
-    names = ("phi", "theta", "psi")
-    for j, (name, log) in enumerate(cols):
-        for i, n in enumerate(names):
-            axes[0, j].plot(log.t, log.state[:, 6 + i], lw=1, label=n)
-            axes[1, j].plot(log.t, log.state[:, 9 + i], lw=1, label=f"{n}_dot")
+    def draw(axes, name, log):
+        for i, n in enumerate(("phi", "theta", "psi")):
+            axes[0].plot(log.t, log.state[:, 6 + i], lw=1, label=n)
+            axes[1].plot(log.t, log.state[:, 9 + i], lw=1, label=f"{n}_dot")
         for b in (rate_bound, -rate_bound):
-            axes[1, j].axhline(b, color="r", ls=":", lw=1)
-        axes[0, j].set_ylabel("angle [rad]")
-        axes[1, j].set_ylabel("rate [rad/s]")
-        axes[0, j].set_title(LABELS.get(name, name))
-        axes[1, j].set_xlabel("t [s]")
-        for ax in axes[:, j]:
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+            axes[1].axhline(b, color="r", ls=":", lw=1)
+        axes[0].set_ylabel("angle [rad]")
+        axes[1].set_ylabel("rate [rad/s]")
+    return _grid(logs, 2, path, title, draw)
 
 
 def plot_inputs(logs: dict, path: Path, title: str) -> Path:
     """Figure 5: commanded thrust and torques."""
-    cols = _columns(logs)
-    fig, axes = plt.subplots(2, len(cols), figsize=(6 * len(cols), 6), sharex=True, squeeze=False)
-    for j, (name, log) in enumerate(cols):
-        axes[0, j].plot(log.t, log.command[:, 0], lw=1, label="F_t")
+    def draw(axes, name, log):
+        axes[0].plot(log.t, log.command[:, 0], lw=1, label="F_t")
         for i, n in enumerate(("tau_phi", "tau_theta", "tau_psi")):
-            axes[1, j].plot(log.t, log.command[:, 1 + i], lw=1, label=n)
-        axes[0, j].set_ylabel("thrust [N]")
-        axes[1, j].set_ylabel("torque [N m]")
-        axes[0, j].set_title(LABELS.get(name, name))
-        axes[1, j].set_xlabel("t [s]")
-        for ax in axes[:, j]:
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+            axes[1].plot(log.t, log.command[:, 1 + i], lw=1, label=n)
+        axes[0].set_ylabel("thrust [N]")
+        axes[1].set_ylabel("torque [N m]")
+    return _grid(logs, 2, path, title, draw)
 
 
 def plot_path_3d(logs: dict, trajectory, path: Path, title: str) -> Path:
     """Figure 8 (and 11): the path in 3-D against the reference."""
-    cols = _columns(logs)
+    cols = list(logs.items())
     fig = plt.figure(figsize=(6 * len(cols), 5))
     for j, (name, log) in enumerate(cols):
         ax = fig.add_subplot(1, len(cols), j + 1, projection="3d")
