@@ -49,7 +49,8 @@ class CascadeReport:
     K_angle : tuple of float
         Angle entries of K for roll and pitch [N m/rad].
     rule_of_thumb_bound : float
-        k_p1 k_p2 / k_i2 [N m/rad-equivalent]: the x/y loops need K_angle below it.
+        k_p1 k_p2 / k_i2: with the plain selector M the x/y loops need K_angle below it
+        (NaN with the pre-filter, where it does not apply).
     """
 
     spectral_radius: float
@@ -66,8 +67,9 @@ class CascadeReport:
     def describe(self) -> str:
         k = max(self.K_angle)
         text = (f"cascade {self.verdict}: spectral radius {self.spectral_radius:.6f} per T_o, "
-                f"slowest decay {self.slowest_decay_rate:+.4f} 1/s; "
-                f"K_angle {k:.2f} vs k_p1 k_p2/k_i2 = {self.rule_of_thumb_bound:.2f}")
+                f"slowest decay {self.slowest_decay_rate:+.4f} 1/s")
+        if not math.isnan(self.rule_of_thumb_bound):
+            text += f"; K_angle {k:.2f} vs k_p1 k_p2/k_i2 = {self.rule_of_thumb_bound:.2f}"
         if self.verdict == "unstable":
             text += " -- these outer gains do not fit this inner loop: retune them"
         elif self.verdict == "marginal":
@@ -166,5 +168,7 @@ def check_cascade(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains,
         verdict = "marginal"
     else:
         verdict = "stable"
-    bound = gains.k_p1 * gains.k_p2 / gains.k_i2 if gains.k_i2 != 0 else math.inf
+    # The rule of thumb is about the plain selector M; with the pre-filter it does not apply.
+    plain = np.allclose(inner.D_r, np.eye(3))
+    bound = (gains.k_p1 * gains.k_p2 / gains.k_i2 if gains.k_i2 != 0 else math.inf) if plain else math.nan
     return CascadeReport(rho, slowest, oscillatory, verdict, (float(K[0, 0]), float(K[1, 2])), bound)

@@ -40,6 +40,7 @@ from autopilot.mavlink.dialect import (QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE,
 from autopilot.mavlink.mission import ItemError, MissionItem, MissionTransfer, validate_item
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.telemetry import TelemetryScheduler
+from autopilot.cascade import check_cascade
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.parameters import ParameterRegistry
 from autopilot.trajectories import BernsteinSegment, Trajectory, midpoint_speed_factor
@@ -271,6 +272,13 @@ class Vehicle:
             inner = self.inner_loop_factory(kind, prefilter)
         except Exception as err:  # the reason goes to the pre-arm report
             self._controller_error = f"controller {kind} unavailable: {err}"
+            return False
+        # The cascade check runs before every flight: outer gains that do not fit the inner
+        # loop (the paper's published gains with the plain selector M, say) refuse to arm.
+        report = check_cascade(inner.linearization(), inner.K, gains)
+        if not report.stable:
+            # STATUSTEXT holds 50 characters: the short reason goes first.
+            self._controller_error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
         self._fc = FlightController(inner, gains)
         self._fc_key = key
