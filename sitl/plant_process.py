@@ -19,6 +19,17 @@ real time
 Faults (`sitl/fault`) act from their t_on (simulation time), or from the next step when
 marked immediate. Ground truth goes out on `sitl/truth` in blocks of `truth_every` rows.
 
+Two things to fly:
+
+scenario (``--scenario NAME``)
+    the scenario's plant (initial state, fault, no ground), for its duration: the paper's
+    flights, bit-identical with the in-process runner in lockstep.
+vehicle (the default)
+    the MAVLink vehicle's plant, as `sitl.standalone` builds it: on the ground at rest at the
+    origin, flat ground (`sitl.ground`) applied after every step, rotor limits at
+    ``--omega-max`` (1000 rad/s, so motor faults act; ``--no-rotor-limits`` is the paper's
+    plant mode), running until stopped (or for ``--duration``).
+
 Start: a handshake (the plant offers a run id until the controller echoes it in a READY
 status), because Zenoh 1.x drops puts made in the first ~0.6 s of a session. End: a DONE
 status, held until the controller acknowledges it (at most 1 s).
@@ -29,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import itertools
 import math
 import os
 import signal
@@ -41,13 +53,17 @@ import numpy as np
 
 from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
 from sitl import transport, wire
-from sitl.plant import ActuatorFault, Plant
+from sitl.ground import ground_contact
+from sitl.plant import ActuatorFault, Plant, PlantConfig
 from sitl.signals import STATE_FIELDS
 from sitl.wire import Clock, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
 N_STATE = len(STATE_FIELDS)
+VEHICLE_OMEGA_MAX = 1000.0
+"""Rotor speed limit in vehicle mode [rad/s]: `sitl.standalone.DEFAULT_OMEGA_MAX` (not imported:
+that module pulls in the vehicle and its sockets)."""
 _F8 = np.dtype("<f8")
 
 
@@ -61,8 +77,8 @@ class PlantRunConfig:
 
     Attributes
     ----------
-    n_steps : int
-        Steps to fly.
+    n_steps : int or None
+        Steps to fly (None: until stopped).
     clock : Clock
         LOCKSTEP or REALTIME.
     speed : float
@@ -80,9 +96,13 @@ class PlantRunConfig:
         Start only once something subscribes to the ground truth (loggers, tests).
     status_every : float
         Wall seconds between RUNNING status messages [s].
+    ground : bool
+        Apply `sitl.ground.ground_contact` after every step (vehicle mode).
+    mode : str
+        What the plant flies, for the handshake text (`wire.PLANT_OFFER`).
     """
 
-    n_steps: int
+    n_steps: int | None
     clock: Clock = Clock.REALTIME
     speed: float = 1.0
     hold_time: float = 0.1
@@ -91,6 +111,8 @@ class PlantRunConfig:
     truth_every: int = 100
     await_truth: bool = False
     status_every: float = 0.5
+    ground: bool = False
+    mode: str = ""
 
     def __post_init__(self):
         if self.clock not in (Clock.LOCKSTEP, Clock.REALTIME):
@@ -281,7 +303,7 @@ class PlantShell:
         self.pub_status.put(wire.encode_status(wire.Status(
             Source.PLANT, self.state, self.run_id, self._k, self._k * self.plant.config.Ts,
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
-            self.bad.total, self.retransmits, self.cfg.n_steps, text)))
+            self.bad.total, self.retransmits, self.cfg.n_steps or 0, text)))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -363,15 +385,21 @@ class PlantShell:
         """Set the additive fault (replacing the previous one) and schedule efficiencies."""
         t_now = self.plant.t
         t_on = t_now if fault.immediate else fault.t_on
-        self.plant.set_fault(ActuatorFault(t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi))
+        if fault.additive:
+            self.plant.set_fault(ActuatorFault(t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta,
+                                               fault.d_tau_psi))
         if fault.efficiency is not None:
             self._pending_eff.append((t_on, tuple(fault.efficiency)))
             self._pending_eff.sort(key=lambda p: p[0])
+            # Due already: from the step about to be integrated (the one the additive part
+            # acts from too), not one later.
+            self._efficiencies_due()
         late = "" if fault.immediate or t_on >= t_now else f" (arrived late, at t = {t_now:.3f} s: acting now)"
-        self.say(f"fault: dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
-                 f"{fault.d_tau_psi:g}) N m"
-                 + (f", efficiency = {fault.efficiency}" if fault.efficiency is not None else "")
-                 + f" from t = {t_on:.3f} s{late}")
+        what = [f"dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
+                f"{fault.d_tau_psi:g}) N m"] if fault.additive else []
+        if fault.efficiency is not None:
+            what.append(f"efficiency = {fault.efficiency}")
+        self.say(f"fault: {', '.join(what) or 'nothing'} from t = {t_on:.3f} s{late}")
 
     def _efficiencies_due(self) -> None:
         t = self.plant.t
@@ -385,7 +413,8 @@ class PlantShell:
         """Offer the run until the controller echoes it (and, if asked, a truth subscriber is there)."""
         self.inbox.start_ticker(0.05)
         start = last_offer = last_report = time.perf_counter()
-        self.publish_status(State.HANDSHAKE, "offering a run")
+        offer = wire.PLANT_OFFER + (f": {self.cfg.mode}" if self.cfg.mode else "")
+        self.publish_status(State.HANDSHAKE, offer)
         while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status.matching)):
             msg = self.inbox.recv()
             buf = msg.payload.to_bytes()
@@ -395,13 +424,14 @@ class PlantShell:
             now = time.perf_counter()
             if now - last_offer >= 0.1:
                 last_offer = now
-                self.publish_status(State.HANDSHAKE, "offering a run")
+                self.publish_status(State.HANDSHAKE, offer)
             if now - last_report >= self.cfg.wait_report:
                 last_report = now
                 self.say(f"waiting {now - start:.0f} s for the autopilot"
                          + (" and a ground-truth subscriber" if self.cfg.await_truth else ""))
         self.say(f"autopilot ready after {time.perf_counter() - start:.2f} s; "
-                 f"run {self.run_id:08x}, {self._describe_clock()}, {self.cfg.n_steps} steps")
+                 f"run {self.run_id:08x}, {self._describe_clock()}, "
+                 + (f"{self.cfg.n_steps} steps" if self.cfg.n_steps is not None else "until stopped"))
 
     def _describe_clock(self) -> str:
         if not self.lockstep:
@@ -459,6 +489,7 @@ class PlantShell:
         cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
         command = np.zeros(wire.N_COMMAND)
         command_bytes = memoryview(command).cast("B")
+        ground = cfg.ground
         pace = cfg.speed > 0
         wall_step = Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
@@ -468,7 +499,7 @@ class PlantShell:
         t_pace = t_start
         k = n = 0
         try:
-            for k in range(cfg.n_steps):
+            for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
                 if self._pending_eff:
                     self._k = k
                     self._efficiencies_due()
@@ -495,6 +526,8 @@ class PlantShell:
                     elif lag < -0.05:
                         t_pace = perf()  # after a pause: no catch-up burst
                 plant.step(command)
+                if ground and state[2] <= 0.0:
+                    ground_contact(state)
                 status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
                 n += 1
                 if n == block:
@@ -508,7 +541,7 @@ class PlantShell:
         finally:
             if n:
                 rec.n = n
-            self.steps_done = k + 1 if cfg.n_steps else 0
+            self.steps_done = k + 1 if cfg.n_steps != 0 else 0
             self.wall_run = perf() - t_start
             self.cpu_run = time.process_time() - cpu_start
         self._k = self.steps_done
@@ -530,6 +563,7 @@ class PlantShell:
         cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
         perf = time.perf_counter
         sleep = time.sleep
+        ground = cfg.ground
         held = np.zeros(wire.N_COMMAND)
         held_bytes = memoryview(held).cast("B")
         zero = np.zeros(wire.N_COMMAND)
@@ -543,7 +577,7 @@ class PlantShell:
         next_tick = t_start + 0.05
         k = n = 0
         try:
-            for k in range(cfg.n_steps):
+            for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
                 self._k = k
                 if self._pending_eff:
                     self._efficiencies_due()
@@ -601,6 +635,8 @@ class PlantShell:
                     next_tick = now + 0.05
                     self._tick()
                 plant.step(command)
+                if ground and state[2] <= 0.0:
+                    ground_contact(state)
                 status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
                 n += 1
                 if n == block:
@@ -614,7 +650,7 @@ class PlantShell:
         finally:
             if n:
                 rec.n = n
-            self.steps_done = k + 1 if cfg.n_steps else 0
+            self.steps_done = k + 1 if cfg.n_steps != 0 else 0
             self.wall_run = perf() - t_start
             self.cpu_run = time.process_time() - cpu_start
         self._k = self.steps_done
@@ -681,8 +717,13 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the plant (shared by `sitl plant` and `sitl up`)."""
     g = parser.add_argument_group("plant")
     g.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
-    g.add_argument("--duration", type=float, default=None, help="seconds to fly (default: the scenario's)")
+    g.add_argument("--duration", type=float, default=None,
+                   help="seconds to fly (default: the scenario's; vehicle mode: until stopped)")
     g.add_argument("--no-fault", action="store_true", help="fly without the scenario's actuator fault")
+    g.add_argument("--no-rotor-limits", action="store_true",
+                   help="vehicle mode: the paper's plant (no rotor saturation: large additive faults, no motor faults)")
+    g.add_argument("--omega-max", type=float, default=VEHICLE_OMEGA_MAX, metavar="RAD_S",
+                   help=f"vehicle mode: rotor speed limit [rad/s] (default {VEHICLE_OMEGA_MAX:g})")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
     g.add_argument("--speed", type=float, default=None, metavar="N",
@@ -698,6 +739,13 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--log", default=None, metavar="FILE.npz", help="write the flight's arrays to this file")
 
 
+def vehicle_plant(seed: int = 0, rotor_limits: bool = True, omega_max: float = VEHICLE_OMEGA_MAX) -> Plant:
+    """The plant of the MAVLink vehicle, as `sitl.standalone.make_simulation` builds it: at rest
+    on the ground at the origin, no fault, rotor limits unless the paper's mode."""
+    config = PlantConfig(rotor_limits=rotor_limits, omega_max=omega_max if rotor_limits else math.inf)
+    return Plant(config=config, seed=seed)
+
+
 def clock_from_args(args) -> tuple[Clock, float]:
     if args.speed is not None:
         if not args.speed > 0:
@@ -711,7 +759,8 @@ def clock_from_args(args) -> tuple[Clock, float]:
 def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description="The plant half of the split SITL: the simulated "
                                 "quadrotor, publishing a sensor sample per 1 ms step over Zenoh.")
-    p.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    p.add_argument("--scenario", default=None,
+                   help="fly this scenario (name or file); default: vehicle mode (on the ground, for the MAVLink vehicle)")
     add_plant_arguments(p)
     p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
                    help="say what it waits for every S wall seconds (default 3)")
@@ -735,21 +784,31 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
-    from gcs_tools.scenario import load_scenario
+    if args.scenario is not None:
+        from gcs_tools.scenario import load_scenario
 
-    try:
-        scenario = load_scenario(args.scenario)
-    except (FileNotFoundError, ValueError, KeyError) as e:
-        print(f"plant: {e}", file=sys.stderr, flush=True)
-        return EXIT_USAGE
-    plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
+        try:
+            scenario = load_scenario(args.scenario)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            print(f"plant: {e}", file=sys.stderr, flush=True)
+            return EXIT_USAGE
+        plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
+        n_steps = scenario.n_steps(plant.config.Ts)
+        mode, what = wire.PLANT_SCENARIO + args.scenario, f"scenario {args.scenario}"
+    else:
+        plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max)
+        n_steps = None
+        limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else wire.PLANT_NO_ROTOR_LIMITS
+        mode, what = f"vehicle, {limits}", f"vehicle mode ({limits}, ground at z = 0)"
     warm_up(plant, args.truth_every)
     Ts = plant.config.Ts
-    n_steps = scenario.n_steps(Ts) if args.duration is None else int(round(args.duration / Ts))
+    if args.duration is not None:
+        n_steps = int(round(args.duration / Ts))
     clock, speed = clock_from_args(args)
     cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time,
                          wait_report=args.wait_report, retransmit=args.retransmit,
-                         truth_every=args.truth_every, await_truth=args.await_truth)
+                         truth_every=args.truth_every, await_truth=args.await_truth,
+                         ground=args.scenario is None, mode=mode)
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
@@ -758,7 +817,7 @@ def main(argv=None) -> int:
     try:
         with transport.open_session(conf) as session:
             shell = PlantShell(session, keys, plant, cfg, log_path=args.log)
-            print(f"plant: scenario {args.scenario}, seed {args.seed}, vehicle {args.vehicle}, "
+            print(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
                   f"listening on {', '.join(endpoints.listen) or '(config file)'}"
                   + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
             try:

@@ -31,7 +31,8 @@ SAMPLE   96   step k of the plant   the sensor sample of step k, layout
 COMMAND  48   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
 FAULT    88   0                     t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
                                     [-]; flags IMMEDIATE (t_on ignored: from the next step),
-                                    EFFICIENCY (apply the efficiencies too)
+                                    EFFICIENCY (apply the efficiencies too), KEEP_ADDITIVE
+                                    (leave the additive fault as it is: efficiencies only)
 TRUTH    24+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
                                     `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
                                     faults included) and omega_d of steps k0 .. k0+n-1
@@ -48,7 +49,9 @@ key                    publisher                   subscribers
 =====================  ==========================  =====================================
 sitl/sample            plant                       flight controller, loggers
 fc/command             flight controller           plant
-sitl/fault             tools, tests                plant
+sitl/fault             flight controller (vehicle  plant
+                       mode: MAVLink fault
+                       commands), tools, tests
 sitl/truth             plant                       loggers, tests
 sitl/status            plant                       flight controller, launcher, tools
 fc/status              flight controller           plant, tools
@@ -97,6 +100,8 @@ FAULT_IMMEDIATE = 1
 """Apply the fault from the plant's next step on; t_on is ignored."""
 FAULT_EFFICIENCY = 2
 """Set the per-rotor efficiencies as well (effective with rotor limits)."""
+FAULT_KEEP_ADDITIVE = 4
+"""Leave the plant's additive fault as it is (with EFFICIENCY: an efficiency-only fault)."""
 WAKE_TICK = 0
 WAKE_PEER_ALIVE = 1
 WAKE_PEER_LOST = 2
@@ -330,6 +335,8 @@ class FaultCommand:
         Act from the plant's next step on, whatever its time.
     efficiency : tuple of 4 floats or None
         Per-rotor thrust efficiencies in [0, 1] to set from t_on on (None: leave them).
+    additive : bool
+        Replace the additive fault with this one (False: leave it, set only the efficiencies).
     """
 
     t_on: float = float("inf")
@@ -339,11 +346,13 @@ class FaultCommand:
     d_tau_psi: float = 0.0
     immediate: bool = False
     efficiency: tuple | None = None
+    additive: bool = True
 
 
 def encode_fault(fault: FaultCommand, run: int = 0) -> bytes:
     """FAULT message; run 0 addresses whatever run the plant is in."""
-    flags = (FAULT_IMMEDIATE if fault.immediate else 0) | (FAULT_EFFICIENCY if fault.efficiency is not None else 0)
+    flags = (FAULT_IMMEDIATE if fault.immediate else 0) | (FAULT_EFFICIENCY if fault.efficiency is not None else 0) \
+        | (0 if fault.additive else FAULT_KEEP_ADDITIVE)
     eff = tuple(fault.efficiency) if fault.efficiency is not None else (1.0, 1.0, 1.0, 1.0)
     if len(eff) != 4:
         raise ValueError("efficiency needs four values, one per rotor")
@@ -356,7 +365,8 @@ def decode_fault(buf) -> tuple[int, FaultCommand]:
     flags, run, _k = _expect(buf, MsgType.FAULT, FAULT_SIZE)
     v = _FAULT_BODY.unpack_from(buf, HEADER_SIZE)
     eff = tuple(v[5:9]) if flags & FAULT_EFFICIENCY else None
-    return run, FaultCommand(v[0], v[1], v[2], v[3], v[4], bool(flags & FAULT_IMMEDIATE), eff)
+    return run, FaultCommand(v[0], v[1], v[2], v[3], v[4], bool(flags & FAULT_IMMEDIATE), eff,
+                             not flags & FAULT_KEEP_ADDITIVE)
 
 
 # --------------------------------------------------------------------------- truth
@@ -430,6 +440,15 @@ class Status:
     retransmits: int = 0
     n_steps: int = 0
     text: str = ""
+
+
+PLANT_OFFER = "offering a run"
+"""The plant's HANDSHAKE status text starts with this; after ": " it names what it flies:
+``vehicle, rotor limits``, ``vehicle, no rotor limits`` or ``scenario NAME``. An autopilot in
+vehicle mode reads the rotor limits from it (motor faults need them) and warns when the plant
+flies a scenario."""
+PLANT_NO_ROTOR_LIMITS = "no rotor limits"
+PLANT_SCENARIO = "scenario "
 
 
 def encode_status(s: Status) -> bytes:

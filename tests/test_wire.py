@@ -182,3 +182,12 @@ def test_message_type_peeks_without_decoding():
     assert wire.message_type(wire.encode_wake()) == MsgType.WAKE
     with pytest.raises(WireError):
         wire.message_type(b"\x01")
+
+
+def test_an_efficiency_only_fault_keeps_the_additive_flag_off():
+    f = FaultCommand(t_on=3.0, efficiency=(1.0, 0.5, 1.0, 1.0), additive=False)
+    buf = wire.encode_fault(f, run=5)
+    assert wire.HEADER.unpack_from(buf)[2] == wire.FAULT_EFFICIENCY | wire.FAULT_KEEP_ADDITIVE
+    run, g = wire.decode_fault(buf)
+    assert run == 5 and g == f and not g.additive
+    assert wire.decode_fault(wire.encode_fault(FaultCommand(d_thrust=1.0)))[1].additive
