@@ -1,9 +1,21 @@
 """The autopilot process: the flight controller of `autopilot.flight_controller` behind Zenoh.
 
 It answers every sensor sample (`sitl/sample`) with the command of the same step
-(`fc/command`): the inner loop on every sample, the outer loops on every 10th, exactly as
-the in-process runner does, so a lockstep run reproduces it to the bit. Here it flies the
-scenario given on the command line (missions and MAVLink come later).
+(`fc/command`). Two modes:
+
+vehicle (the default)
+    a MAVLink vehicle (`autopilot.vehicle.Vehicle`, the commander) with a `MavlinkEndpoint`
+    (UDP to 127.0.0.1:14550 for a GCS and 127.0.0.1:14540 for MAVSDK, loopback by default,
+    optionally a TCP server), as `sitl.standalone` hosts them in one process: each sample is
+    answered with ``Vehicle.step(sample)``; every ``--poll-ms`` of simulation time (10 ms),
+    at the step boundary before the sample of that time is stepped, incoming MAVLink is
+    applied, the replies and due telemetry go out, and the vehicle's fault requests go to
+    the plant as FAULT messages (`sitl/fault`) at the simulation time they name. In lockstep
+    the vehicle therefore answers in simulation time, paused when the plant pauses.
+scenario (``--scenario NAME``)
+    the scenario's flight controller: the inner loop on every sample, the outer loops on
+    every 10th, exactly as the in-process runner does, so a lockstep run reproduces it to
+    the bit.
 
 Frames are matched by their step counter: the expected step is answered and the next one
 expected; a repeat of the step just answered (the plant retransmits in lockstep) gets the
@@ -23,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import signal
 import sys
 import time
@@ -42,6 +55,10 @@ TICK_REALTIME = 0.01
 
 class Interrupted(Exception):
     """SIGINT or SIGTERM."""
+
+
+class UsageError(ValueError):
+    """A bad command-line value (exit 2)."""
 
 
 class FcShell:
@@ -65,6 +82,7 @@ class FcShell:
         self.session = session
         self.keys = keys
         self.fc = controller
+        self.Ts = getattr(controller, "Ts", 1e-3)
         self.sample_timeout = sample_timeout
         self.wait_report = wait_report
         self.out = out or (lambda line: print(line, flush=True))
@@ -100,7 +118,7 @@ class FcShell:
     def publish_status(self, state: State | None = None, text: str = "") -> None:
         if state is not None:
             self.state = state
-        t = self.expected * self.fc.Ts
+        t = self.expected * self.Ts
         self.pub_status.put(wire.encode_status(wire.Status(
             Source.FC, self.state, self.run_id, self.expected, t, self.clock, 0.0, 0, self.missing,
             self.bad.total, self.repeats, 0, text)))
@@ -193,7 +211,9 @@ class FcShell:
             if self.run_id == 0:
                 self.run_id, self.clock = st.run, st.clock
                 self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
-                self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {st.n_steps} steps)")
+                steps = f"{st.n_steps} steps" if st.n_steps else "until stopped"
+                self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {steps})")
+                self._plant_offer(st.text)
                 self._progress_wall = time.perf_counter()
                 self._cpu_start = time.process_time()
             if st.run == self.run_id:
@@ -213,6 +233,9 @@ class FcShell:
         elif st.state == State.ERROR:
             self._failsafe(f"plant error: {st.text}")
             self.exit_code = EXIT_PLANT_LOST
+
+    def _plant_offer(self, text: str) -> None:
+        """The plant's handshake text (what it flies); vehicle mode reads it."""
 
     def _plant_lost(self) -> None:
         self.plant_alive = False
@@ -260,6 +283,139 @@ class FcShell:
         self.token.undeclare()
 
 
+class VehicleShell(FcShell):
+    """Answers sensor samples with a MAVLink `Vehicle`; MAVLink, telemetry and fault requests
+    at step boundaries every `poll_ms` of simulation time.
+
+    The boundary at simulation time t = k Ts comes when sample k arrives, before it is
+    stepped: the vehicle has seen the samples up to k - 1, as `sitl.standalone` polls after
+    stepping k - 1; what the messages change (mode, targets, faults) acts from step k on. The
+    1 kHz path is the scenario mode's plus one integer comparison.
+
+    Parameters
+    ----------
+    session, keys, sample_timeout, wait_report, out
+        As for `FcShell`.
+    vehicle : autopilot.vehicle.Vehicle
+    endpoint : autopilot.mavlink_endpoint.MavlinkEndpoint
+    poll_ms : float
+        Simulation time between step boundaries [ms] (10: the outer-loop period).
+    """
+
+    def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0, **kwargs):
+        super().__init__(session, keys, vehicle, **kwargs)
+        self.vehicle = vehicle
+        self.endpoint = endpoint
+        self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
+        # Express like the commands, so a fault sent at a boundary reaches the plant before the
+        # command of the step it acts from (same session, same link: delivered in order).
+        self.pub_fault = transport.control_publisher(session, keys.fault, block=True)
+        self.faults_sent = 0
+        self.boundaries = 0
+        self.boundary_wall = 0.0
+        """Wall time spent in boundaries [s]."""
+        self._next_boundary = self.steps_per_poll
+
+    def run(self) -> int:
+        self.inbox.start_ticker(TICK_LOCKSTEP)
+        self.publish_status(State.STARTING, "waiting for a plant")
+        recv = self.inbox.recv
+        put = self.pub_command.put
+        step = self.vehicle.step
+        boundary = self._boundary
+        spp, Ts = self.steps_per_poll, self.Ts
+        run_k = wire.HEADER_RUN_K.unpack_from
+        head = wire.HEADER.pack
+        version, kind, command_type = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE), int(wire.MsgType.COMMAND)
+        size = wire.SAMPLE_SIZE
+        sample = np.zeros(wire.N_SENSOR)
+        sample_bytes = memoryview(sample).cast("B")
+        gc.collect()
+        gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
+        try:
+            while self.exit_code is None:
+                run_id, expected, last = self.run_id, self.expected, self._last_answer
+                next_boundary = self._next_boundary
+                while True:
+                    m = recv()
+                    buf = m.payload.to_bytes()
+                    if len(buf) == size and buf[1] == kind and buf[0] == version:
+                        run, k = run_k(buf, 4)
+                        if run != run_id or run_id == 0:
+                            self.foreign += 1
+                        elif k >= expected:
+                            if k > expected:
+                                self.missing += k - expected
+                            if k >= next_boundary:
+                                self.expected = k
+                                boundary(k * Ts)  # the sample buffer still holds step k - 1
+                                next_boundary = (k // spp + 1) * spp
+                            sample_bytes[:] = memoryview(buf)[16:]
+                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
+                            put(last)
+                            expected = k + 1
+                        elif k == expected - 1:
+                            put(last)
+                            self.repeats += 1
+                        else:
+                            self.stale += 1
+                        continue
+                    self.expected, self._last_answer, self._next_boundary = expected, last, next_boundary
+                    self._other(buf, m)
+                    break
+        except Interrupted as e:
+            self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
+            self.say(f"interrupted ({e}) at step {self.expected}")
+            return EXIT_INTERRUPTED
+        return self.exit_code
+
+    def _boundary(self, t: float) -> None:
+        """MAVLink in, replies and telemetry out, fault requests to the plant, at simulation time t."""
+        vehicle, ep = self.vehicle, self.endpoint
+        now = time.monotonic()
+        for link, msg in ep.poll():
+            for reply in vehicle.handle(msg, t, now, link):
+                ep.send(link, reply)
+            self._forward_faults(t)
+        ep.send_all(vehicle.poll(t, now))
+        self._forward_faults(t)
+        self.boundaries += 1
+        self.boundary_wall += time.monotonic() - now
+
+    def _forward_faults(self, t: float) -> None:
+        """The vehicle's fault requests as FAULT messages: an additive fault from the
+        simulation time it names (its "now" is t), efficiencies from t (the additive fault
+        left as it is)."""
+        for req in self.vehicle.take_fault_requests():
+            if req.kind == "additive":
+                a = req.additive
+                fault = wire.FaultCommand(a.t_on, a.d_thrust, a.d_tau_phi, a.d_tau_theta, a.d_tau_psi)
+                what = (f"additive dF_t = {a.d_thrust:g} N, dtau = ({a.d_tau_phi:g}, {a.d_tau_theta:g}, "
+                        f"{a.d_tau_psi:g}) N m from t = {a.t_on:.3f} s")
+            elif req.kind == "efficiency":
+                fault = wire.FaultCommand(t_on=t, efficiency=tuple(req.efficiency), additive=False)
+                what = f"rotor efficiency {tuple(req.efficiency)} from t = {t:.3f} s"
+            else:
+                continue
+            self.pub_fault.put(wire.encode_fault(fault, self.run_id))
+            self.faults_sent += 1
+            self.say(f"fault to the plant: {what}")
+
+    def _plant_offer(self, text: str) -> None:
+        mode = text.partition(": ")[2]
+        if mode.startswith(wire.PLANT_SCENARIO):
+            self.say(f"warning: the plant flies {mode}, not the vehicle's plant (start it without --scenario)")
+        # Motor (efficiency) faults act only through rotor limits.
+        no_limits = wire.PLANT_NO_ROTOR_LIMITS in mode or mode.startswith(wire.PLANT_SCENARIO)
+        self.vehicle.capabilities = frozenset({"additive"} if no_limits else {"additive", "motor_efficiency"})
+
+    def _status_text(self) -> str:
+        st = self.endpoint.stats
+        per = self.boundary_wall / self.boundaries * 1e6 if self.boundaries else 0.0
+        return (super()._status_text() + f"; boundaries {self.boundaries} ({per:.0f} us each), "
+                f"mavlink in {st.received} out {st.sent} bad {st.bad_packets}, faults {self.faults_sent}")
+
+
 def warm_up(make_controller, Ts: float = 1e-3) -> None:
     """Step a throwaway controller, so that loading the compiled kernels (a few hundred ms)
     does not fall inside the flight."""
@@ -278,16 +434,41 @@ CONTROLLERS = ("lmi", "ekf-lqr")
 def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the autopilot (shared by `autopilot` and `sitl up`)."""
     g = parser.add_argument_group("autopilot")
-    g.add_argument("--controller", choices=CONTROLLERS + ("ekf_lqr",), default="lmi",
-                   help="inner loop: the paper's LMI observer-based feedback or the EKF-LQR baseline (default lmi)")
+    g.add_argument("--controller", choices=CONTROLLERS + ("ekf_lqr",), default=None,
+                   help="inner loop: the paper's LMI observer-based feedback or the EKF-LQR baseline "
+                   "(default lmi; vehicle mode: sets QP_CTRL, default its parameter value)")
     g.add_argument("--sample-timeout", type=float, default=0.2, metavar="S",
                    help="real time: FAILSAFE after S wall seconds without a sensor sample (default 0.2)")
+    m = parser.add_argument_group("MAVLink (vehicle mode)")
+    m.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT",
+                   help="GCS link target ('' to disable; default 127.0.0.1:14550)")
+    m.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT",
+                   help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
+    m.add_argument("--bind", default="127.0.0.1", help="local address of the links (default 127.0.0.1)")
+    m.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve MAVLink over TCP on this port")
+    m.add_argument("--params", default=None, metavar="FILE", help="parameter file to load (MAVProxy or QGC format)")
+    m.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
+    m.add_argument("--poll-ms", type=float, default=10.0, metavar="MS",
+                   help="simulation time between the step boundaries where MAVLink is handled (default 10)")
+
+
+def mavlink_argv(args) -> list[str]:
+    """The MAVLink options of `args` as command-line arguments (for `sitl up` to forward)."""
+    out = ["--gcs", args.gcs, "--api", args.api, "--bind", args.bind, "--poll-ms", str(args.poll_ms)]
+    if args.tcp is not None:
+        out += ["--tcp", str(args.tcp)]
+    if args.params:
+        out += ["--params", args.params]
+    for item in args.param:
+        out += ["--param", item]
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="autopilot", description="The autopilot half of the split SITL: "
                                 "answers each sensor sample with an actuator command over Zenoh.")
-    p.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    p.add_argument("--scenario", default=None,
+                   help="fly this scenario (name or file); default: vehicle mode (the MAVLink vehicle)")
     add_fc_arguments(p)
     p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
                    help="say it waits every S wall seconds (default 3)")
@@ -307,20 +488,92 @@ def _raise_interrupted(signum, _frame):
         raise Interrupted(signal.Signals(signum).name)
 
 
+def _vehicle(args):
+    """(Vehicle, MavlinkEndpoint, description) from the command line, as `sitl.standalone` builds them."""
+    from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint, parse_udp_target
+    from autopilot.parameters import ParameterRegistry
+    from autopilot.vehicle import Vehicle
+
+    params = ParameterRegistry()
+    if args.params:
+        for r in params.load(args.params):
+            print(f"autopilot: parameter refused: {r.message}", file=sys.stderr, flush=True)
+    for item in args.param:
+        name, _, value = item.partition("=")
+        try:
+            r = params.set(name.strip(), float(value))
+        except ValueError:
+            raise UsageError(f"--param {item}: NAME=VALUE with a number")
+        if not r.ok:
+            raise UsageError(r.message)
+    if args.controller:
+        params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
+    links = []
+    if args.gcs:
+        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
+    if args.api:
+        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
+    if args.tcp is not None:
+        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+    # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
+    vehicle = Vehicle(params)
+    kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
+    _warm_up_vehicle(kind, bool(params.get_int("QP_PREFILTER")))
+    endpoint = MavlinkEndpoint(links, sysid=vehicle.sysid, compid=vehicle.compid)
+    names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
+                                               else f"on {c.local[0]}:{c.local[1]}") for c in links)
+    text = f"vehicle mode, sysid {vehicle.sysid}, controller {kind}, MAVLink links: {names or 'none'}"
+    if vehicle._controller_error:
+        text += f"; warning: {vehicle._controller_error} (arming will be refused)"
+    return vehicle, endpoint, text
+
+
+def _warm_up_vehicle(kind: str, prefilter: bool) -> None:
+    """Load the compiled kernels of the vehicle's inner loop before the flight (its first arming
+    would otherwise stall a real-time run for a few hundred ms)."""
+    from autopilot.flight_controller import FlightController
+    from autopilot.outer_loop import PAPER_GAINS
+    from autopilot.vehicle import default_inner_loop_factory
+
+    try:
+        warm_up(lambda: FlightController(default_inner_loop_factory(kind, prefilter),
+                                         PAPER_GAINS[f"{kind}_surveillance"]))
+    except Exception:  # noqa: BLE001 - the vehicle reports an unavailable controller itself
+        pass
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
-    from gcs_tools.scenario import load_scenario
+    endpoint = None
+    if args.scenario is None:
+        try:
+            vehicle, endpoint, what = _vehicle(args)
+        except UsageError as e:
+            print(f"autopilot: {e}", file=sys.stderr, flush=True)
+            return EXIT_USAGE
 
-    try:
-        scenario = load_scenario(args.scenario)
-    except (FileNotFoundError, ValueError, KeyError) as e:
-        print(f"autopilot: {e}", file=sys.stderr, flush=True)
-        return EXIT_USAGE
-    name = args.controller.replace("-", "_")
-    controller = scenario.flight_controller(name)
-    warm_up(lambda: scenario.flight_controller(name))
+        def make_shell(session, keys):
+            return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms,
+                                sample_timeout=args.sample_timeout, wait_report=args.wait_report)
+    else:
+        from gcs_tools.scenario import load_scenario
+
+        try:
+            scenario = load_scenario(args.scenario)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            print(f"autopilot: {e}", file=sys.stderr, flush=True)
+            return EXIT_USAGE
+        controller_name = args.controller or "lmi"
+        name = controller_name.replace("-", "_")
+        controller = scenario.flight_controller(name)
+        warm_up(lambda: scenario.flight_controller(name))
+        what = f"scenario {args.scenario}, controller {controller_name}"
+
+        def make_shell(session, keys):
+            return FcShell(session, keys, controller, sample_timeout=args.sample_timeout,
+                           wait_report=args.wait_report)
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.fc_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
@@ -328,18 +581,25 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupted)
     try:
         with transport.open_session(conf) as session:
-            shell = FcShell(session, keys, controller, sample_timeout=args.sample_timeout,
-                            wait_report=args.wait_report)
-            print(f"autopilot: scenario {args.scenario}, controller {args.controller}, vehicle {args.vehicle}, "
+            shell = make_shell(session, keys)
+            print(f"autopilot: {what}, vehicle {args.vehicle}, "
                   f"connecting to {', '.join(endpoints.connect) or '(config file)'}"
                   + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
             try:
                 return shell.run()
             finally:
                 shell.close()
+                if endpoint is not None:
+                    print(f"autopilot: {shell._status_text()}", flush=True)
     except Interrupted as e:
         print(f"autopilot: interrupted ({e}) before the flight", flush=True)
         return EXIT_INTERRUPTED
+    finally:
+        if endpoint is not None:
+            endpoint.close()
+            st = endpoint.stats
+            print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "
+                  f"mavlink1 dropped {st.mavlink1_dropped}", flush=True)
 
 
 if __name__ == "__main__":

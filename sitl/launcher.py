@@ -1,10 +1,15 @@
 """`sitl`: start the split SITL with one command (like ArduPilot's sim_vehicle.py).
 
-    sitl up                         # plant + autopilot, free-running real time
+    sitl up                         # the MAVLink vehicle, real time (GCS link 127.0.0.1:14550,
+                                    # API link 127.0.0.1:14540), until Ctrl-C
     sitl up --speed 10              # lockstep paced to 10x real time
     sitl up --lockstep              # lockstep, as fast as possible
-    sitl up --controller ekf-lqr --scenario lemniscate
+    sitl up --controller ekf-lqr --scenario lemniscate   # a scenario flight, then exit
     sitl plant --lockstep           # the plant alone (run `autopilot` elsewhere)
+
+Without ``--scenario`` both processes run in vehicle mode: the plant on the ground with rotor
+limits (``--no-rotor-limits``: the paper's plant), the autopilot a MAVLink vehicle
+(``--gcs``, ``--api``, ``--bind``, ``--tcp``, ``--params``, ``--param`` are forwarded to it).
 
 `sitl up` starts `sitl plant` and `autopilot` as two processes, forwards their output with
 a `[plant]` / `[autopilot]` prefix, and stops both when either exits or on Ctrl-C: the
@@ -37,7 +42,9 @@ import sys
 import threading
 import time
 
+from autopilot.fc_process import mavlink_argv
 from sitl import transport
+from sitl.plant_process import VEHICLE_OMEGA_MAX
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
 
@@ -195,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     up = sub.add_parser("up", help="start the plant and the autopilot (real time unless --speed/--lockstep)",
                         description="Start `sitl plant` and `autopilot`; stop both when either exits or on Ctrl-C.")
-    up.add_argument("--scenario", default="surveillance", help="scenario name or file (default surveillance)")
+    up.add_argument("--scenario", default=None,
+                    help="fly this scenario (name or file) and exit; default: vehicle mode (MAVLink)")
     add_plant_arguments(up)
     add_fc_arguments(up)
     up.add_argument("--wait-report", type=float, default=3.0, metavar="S",
@@ -226,8 +234,8 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
     lockstep = args.lockstep or args.speed is not None
     pin = args.pin if args.pin is not None else (args.cpu is not None or (lockstep and len(transport.allowed_cpus()) >= 2))
     cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
-    common = ["--scenario", args.scenario, "--vehicle", args.vehicle, "--port", str(args.port),
-              "--wait-report", str(args.wait_report)]
+    common = (["--scenario", args.scenario] if args.scenario is not None else []) + [
+        "--vehicle", args.vehicle, "--port", str(args.port), "--wait-report", str(args.wait_report)]
     if args.zenoh_config:
         common += ["--zenoh-config", args.zenoh_config]
     if cpu is not None:
@@ -239,6 +247,10 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant += ["--duration", str(args.duration)]
     if args.no_fault:
         plant.append("--no-fault")
+    if args.no_rotor_limits:
+        plant.append("--no-rotor-limits")
+    if args.omega_max != VEHICLE_OMEGA_MAX:
+        plant += ["--omega-max", str(args.omega_max)]
     if args.speed is not None:
         plant += ["--speed", str(args.speed)]
     elif args.lockstep:
@@ -248,7 +260,11 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
     if args.log:
         plant += ["--log", args.log]
     fc = [sys.executable, "-m", "autopilot.fc_process"] + common + [
-        "--controller", args.controller, "--sample-timeout", str(args.sample_timeout)]
+        "--sample-timeout", str(args.sample_timeout)]
+    if args.controller is not None:
+        fc += ["--controller", args.controller]
+    if args.scenario is None:
+        fc += mavlink_argv(args)
     return plant, fc, cpu
 
 
@@ -271,7 +287,10 @@ def up(args, out=None) -> int:
     lockstep = args.lockstep or args.speed is not None
     clock = ("lockstep, as fast as possible" if args.speed is None else f"lockstep at {args.speed:g}x") \
         if lockstep else "real time"
-    out(f"[sitl] {clock}; scenario {args.scenario}, controller {args.controller}; vehicle {args.vehicle}, "
+    what = f"scenario {args.scenario}" if args.scenario is not None else \
+        f"vehicle mode (MAVLink: gcs {args.gcs or 'off'}, api {args.api or 'off'}" + \
+        (f", tcp {args.bind}:{args.tcp}" if args.tcp is not None else "") + ")"
+    out(f"[sitl] {clock}; {what}, controller {args.controller or 'default'}; vehicle {args.vehicle}, "
         f"port {args.port}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
     children = []
     try:

@@ -533,9 +533,9 @@ def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(sp
     conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
                     f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
                     '  transport: { unicast: { lowlatency: true, qos: { enabled: false } } } }\n')
-    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--lockstep", "--duration", "1", "--vehicle", site["vehicle"],
-                   "--zenoh-config", str(conf), "--log", site["log"]])
-    fc = spawn([PY, "-m", "autopilot.fc_process", "--vehicle", site["vehicle"],
+    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--scenario", "surveillance", "--lockstep", "--duration", "1",
+                   "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
+    fc = spawn([PY, "-m", "autopilot.fc_process", "--scenario", "surveillance", "--vehicle", site["vehicle"],
                 "--connect", f"tcp/127.0.0.1:{port}", "--listen", f"tcp/127.0.0.1:{port + 1}"])
     assert plant.wait(START_TIMEOUT) == 0, plant.output
     assert fc.wait(30) == 0, fc.output
