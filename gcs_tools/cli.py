@@ -177,6 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("cascade", help="cascade stability of gain sets")
     common(p)
     p.set_defaults(func=cmd_cascade)
+
+    from gcs_tools.mavlink_cli import add_subcommands
+    add_subcommands(sub)  # demo and the MAVLink scripts (mission, arm, mode, goto, fault, telemetry, ...)
     return parser
 
 

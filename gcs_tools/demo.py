@@ -1,0 +1,539 @@
+"""``gcs demo``: a square mission flown over MAVLink against a SITL child process, with plots.
+
+The demo starts ``python -m sitl.standalone`` as a child process on free loopback ports (its
+GCS link to a port the OS chose for us, its API link to another free port, so a running
+QGroundControl or MAVSDK on 14550 / 14540 never sees it), connects with
+:class:`~gcs_tools.link.MavlinkLink`, reads a few parameters, uploads the mission
+
+    0 NAV_TAKEOFF  to 10 m above home
+    1 NAV_WAYPOINT 20 m North          (10 m)
+    2 NAV_WAYPOINT 20 m North, 20 m East
+    3 NAV_WAYPOINT 20 m East
+    4 NAV_RETURN_TO_LAUNCH             (the square's fourth side, then the landing)
+
+switches to AUTO.MISSION, arms, prints progress, waits for the landing and the disarm, stops
+the child (always, also on Ctrl-C or an error) and writes PNG plots of the flown path, the
+telemetry (.npz), the mission (QGC WPL 110) and the child's log into the output folder.
+
+Frames: local NED [m] about the vehicle's boot home (MAVLink's LOCAL_POSITION_NED); the
+mission travels in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, as QGroundControl sends it.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.mavlink.dialect import mavlink2 as M
+from gcs_tools.link import (LinkError, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global,
+                            write_wpl)
+
+__all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoints", "demo_plan",
+           "closest_approach", "peak_tilt", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
+           "plot_top_view", "plot_altitude"]
+
+DEFAULT_CONTROLLER = "ekf_lqr"
+CONTROLLER_WHY = ("default ekf_lqr: it flies the whole mission cleanly and lands level. The shipped "
+                  "LMI design (autopilot/designs/lmi_bebe7c5c1caa.npz, lmi_design.flight_design()) "
+                  "tracks the square tighter (cross-track 0.03 m against 0.10 m) but tumbles at "
+                  "touchdown: with the thrust command near zero on the ground its torque commands run "
+                  "away and the vehicle tilts past 100 deg before the land detector stops the motors "
+                  "(the demo fails on that)")
+MAX_TILT_DEG = 20.0
+"""Largest tilt (body z axis against the vertical) of a clean demo flight [deg]: the square is
+flown below 5 deg; beyond 20 the vehicle is tumbling (ATTITUDE at 20 Hz catches a tumble at
+touchdown only part of the way over, so the bound sits well below "upside down")."""
+SIDE_M = 20.0
+"""Side of the demo square [m]."""
+ALTITUDE_M = 10.0
+"""Mission altitude above home [m]."""
+PATH_TOLERANCE_M = 3.0
+"""The flown top-view path must pass this close to every waypoint [m], or the demo fails."""
+MISSION_SIM_BUDGET_S = 400.0
+"""Simulation time the mission may take before the demo gives up [s] (it needs about 150)."""
+PROGRESS_EVERY_S = 10.0
+"""Simulation time between progress lines [s]."""
+
+
+class DemoError(RuntimeError):
+    """The demo failed; the message says how."""
+
+
+# =============================================================================================
+# Pure: the mission
+# =============================================================================================
+@dataclass(frozen=True)
+class DemoWaypoint:
+    """A mission item of the demo in local NED [m] (about the boot home = the local origin)."""
+
+    label: str
+    command: int
+    north_m: float
+    east_m: float
+    down_m: float
+
+
+def demo_waypoints(side_m: float = SIDE_M, altitude_m: float = ALTITUDE_M) -> list[DemoWaypoint]:
+    """Take-off, three corners of a square, RTL (which flies the fourth side home and lands)."""
+    d = -altitude_m
+    return [DemoWaypoint("takeoff", M.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, d),
+            DemoWaypoint("corner N", M.MAV_CMD_NAV_WAYPOINT, side_m, 0.0, d),
+            DemoWaypoint("corner NE", M.MAV_CMD_NAV_WAYPOINT, side_m, side_m, d),
+            DemoWaypoint("corner E", M.MAV_CMD_NAV_WAYPOINT, 0.0, side_m, d),
+            DemoWaypoint("RTL", M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0)]
+
+
+def demo_plan(waypoints, origin) -> list[PlanItem]:
+    """Mission items of `waypoints` in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT about `origin`
+    (:class:`autopilot.frames.GeodeticOrigin` of the local NED origin; home is there, so the
+    relative altitude is -down)."""
+    items = []
+    for wp in waypoints:
+        if wp.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            items.append(PlanItem(wp.command, M.MAV_FRAME_MISSION, param4=0.0))
+            continue
+        lat, lon, _ = ned_to_global(wp.north_m, wp.east_m, 0.0, origin)
+        # NAV_WAYPOINT: no hold, default acceptance radius (NAV_ACC_RAD), yaw unchanged.
+        items.append(PlanItem(wp.command, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat, lon, -wp.down_m))
+    return items
+
+
+def closest_approach(position_ned: np.ndarray, waypoints) -> np.ndarray:
+    """Smallest horizontal distance [m] of a flown path to each waypoint (top view).
+
+    Parameters
+    ----------
+    position_ned : ndarray, shape (n, >= 3)
+        Columns (north, east, down) [m] (or LOCAL_POSITION_NED rows with time first: pass
+        ``rows[:, 1:4]``).
+    waypoints : sequence of DemoWaypoint
+    """
+    p = np.asarray(position_ned, dtype=float)[:, :2]
+    if len(p) == 0:
+        return np.full(len(waypoints), np.inf)
+    return np.array([np.hypot(p[:, 0] - w.north_m, p[:, 1] - w.east_m).min() for w in waypoints])
+
+
+def peak_tilt(attitude: np.ndarray) -> tuple[float, float]:
+    """Largest tilt [deg] and its time [s] of ATTITUDE rows ``(t_s, roll, pitch, ...)``.
+
+    The tilt is the angle between the body z axis and the vertical, ``acos(cos(roll) cos(pitch))``
+    for ZYX Euler angles (independent of yaw).
+    """
+    a = np.asarray(attitude, dtype=float)
+    if len(a) == 0:
+        return 0.0, math.nan
+    tilt = np.degrees(np.arccos(np.clip(np.cos(a[:, 1]) * np.cos(a[:, 2]), -1.0, 1.0)))
+    i = int(np.argmax(tilt))
+    return float(tilt[i]), float(a[i, 0])
+
+
+# =============================================================================================
+# Pure: progress lines
+# =============================================================================================
+class ProgressPrinter:
+    """Progress lines from the vehicle's messages: every `every_s` of simulation time (time,
+    mode, armed, NED position), each MISSION_ITEM_REACHED and each STATUSTEXT.
+
+    Parameters
+    ----------
+    emit : callable
+        ``emit(line)``.
+    labels : sequence of str
+        Names of the mission items by index.
+    every_s : float
+        Simulation time between periodic lines [s].
+    t_start_s : float
+        Simulation time now [s]; the first periodic line comes `every_s` later (so it never
+        shows a state older than the link's).
+    """
+
+    def __init__(self, emit, labels=(), every_s: float = PROGRESS_EVERY_S, t_start_s: float = 0.0):
+        self.emit = emit
+        self.labels = list(labels)
+        self.every_s = every_s
+        self.t_s = t_start_s
+        self.mode = ""
+        self.armed = False
+        self.ned = (math.nan, math.nan, math.nan)
+        self._next_line = t_start_s + every_s
+        self.reached: list[int] = []
+
+    def _pos(self) -> str:
+        n, e, d = self.ned
+        return f"N {n:7.2f} E {e:7.2f} D {d:7.2f} m"
+
+    def __call__(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.mode = mode_name(msg.custom_mode)
+            self.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "LOCAL_POSITION_NED":
+            self.t_s = msg.time_boot_ms * 1e-3
+            self.ned = (msg.x, msg.y, msg.z)
+            if self.t_s >= self._next_line:
+                self._next_line = self.t_s + self.every_s
+                state = "armed" if self.armed else "disarmed"
+                self.emit(f"t {self.t_s:6.1f} s  {self.mode:13s} {state:8s} {self._pos()}")
+        elif kind == "MISSION_ITEM_REACHED":
+            self.reached.append(msg.seq)
+            label = self.labels[msg.seq] if 0 <= msg.seq < len(self.labels) else "?"
+            self.emit(f"t {self.t_s:6.1f} s  MISSION_ITEM_REACHED {msg.seq} ({label}) at {self._pos()}")
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+            self.emit(f"t {self.t_s:6.1f} s  vehicle: {text.rstrip(chr(0))}")
+
+
+# =============================================================================================
+# The SITL child process
+# =============================================================================================
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody is bound to right now on `host`."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def _die_with_parent() -> None:
+    """In the child before exec (Linux): SIGTERM when the parent dies, so even a SIGKILLed
+    demo leaves no simulator running."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class SitlProcess:
+    """``python -m sitl.standalone`` as a child process; a context manager that always stops it.
+
+    Parameters
+    ----------
+    speed : float
+        Speed factor (simulation seconds per wall-clock second).
+    controller : {"lmi", "ekf_lqr"}
+    gcs_port, api_port : int
+        Loopback ports the vehicle's GCS and API links send to (passed explicitly).
+    log_path : Path
+        The child's stdout and stderr.
+    extra : sequence of str
+        More arguments for the server.
+    """
+
+    def __init__(self, speed: float, controller: str, gcs_port: int, api_port: int, log_path: Path,
+                 extra=()):
+        self.cmd = [sys.executable, "-m", "sitl.standalone", "--speed", f"{speed:g}", "--controller", controller,
+                    "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+        self.log_path = Path(log_path)
+        self.proc: subprocess.Popen | None = None
+        self._log = None
+
+    def start(self) -> "SitlProcess":
+        self._log = open(self.log_path, "w")
+        # The folder above gcs_tools holds sitl/ in a checkout and in an installed tree alike.
+        cwd = Path(__file__).resolve().parents[1]
+        self.proc = subprocess.Popen(self.cmd, cwd=cwd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL,
+                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        return self
+
+    def log_tail(self, lines: int = 8) -> str:
+        with contextlib.suppress(OSError):
+            if self._log is not None:
+                self._log.flush()
+            return "\n".join(self.log_path.read_text().splitlines()[-lines:])
+        return ""
+
+    def check(self) -> None:
+        """Raise DemoError if the child has exited (used as the link's check)."""
+        if self.proc is not None and self.proc.poll() is not None:
+            raise DemoError(f"the SITL process exited with code {self.proc.returncode}; "
+                            f"its log {self.log_path}:\n{self.log_tail()}")
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM (the server stops at its next step boundary), SIGKILL after `timeout_s`."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return self.proc.returncode
+
+    def __enter__(self) -> "SitlProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+# =============================================================================================
+# Plots
+# =============================================================================================
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def draw_top_view(ax, position: np.ndarray, waypoints=(), reached_ned=()) -> None:
+    """Flown path (East right, North up) with the waypoints; `position` rows are
+    LOCAL_POSITION_NED ``(t_s, north, east, down, ...)``."""
+    if len(position):
+        ax.plot(position[:, 2], position[:, 1], lw=1.3, label="flown")
+    wps = [w for w in waypoints if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH]
+    if wps:
+        ax.plot([w.east_m for w in wps], [w.north_m for w in wps], "ks", mfc="none", ms=9, label="waypoints")
+        for i, w in enumerate(waypoints):
+            if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                ax.annotate(f"{i} {w.label}", (w.east_m, w.north_m), textcoords="offset points",
+                            xytext=(6, 6), fontsize=8)
+    for seq, (n, e, _d) in reached_ned:
+        ax.plot(e, n, "r.", ms=7)
+    ax.plot([], [], "r.", label="MISSION_ITEM_REACHED")
+    ax.set_xlabel("East [m]")
+    ax.set_ylabel("North [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
+def draw_altitude(ax, position: np.ndarray, waypoints=(), reached=()) -> None:
+    """Altitude (-down) [m] against simulation time, waypoint altitudes dashed, each
+    MISSION_ITEM_REACHED as a vertical line."""
+    if len(position):
+        ax.plot(position[:, 0], -position[:, 3], lw=1.3, label="altitude (-D)")
+    for alt in sorted({-w.down_m for w in waypoints if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH}):
+        ax.axhline(alt, color="k", ls="--", lw=0.8)
+    for t, seq in reached:
+        ax.axvline(t, color="r", ls=":", lw=0.8)
+        ax.annotate(f"{int(seq)}", (t, 0), textcoords="offset points", xytext=(2, 2), fontsize=8, color="r")
+    ax.set_xlabel("simulation time [s]")
+    ax.set_ylabel("altitude above the origin [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
+def _reached_positions(arrays) -> list:
+    pos, reached = arrays["position"], arrays["reached"]
+    out = []
+    for t, seq in reached:
+        if len(pos):
+            i = min(np.searchsorted(pos[:, 0], t), len(pos) - 1)
+            out.append((int(seq), tuple(pos[i, 1:4])))
+    return out
+
+
+def plot_top_view(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
+    """PNG of the top view (:func:`draw_top_view`) of :meth:`Telemetry.arrays`."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_top_view(ax, arrays["position"], waypoints, _reached_positions(arrays))
+    ax.set_title(title or "flown path, top view")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_altitude(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
+    """PNG of altitude against time (:func:`draw_altitude`) of :meth:`Telemetry.arrays`."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    draw_altitude(ax, arrays["position"], waypoints, arrays["reached"])
+    ax.set_title(title or "altitude")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_flight(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
+    """One PNG with the top view and the altitude side by side."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1, 1.4]})
+    draw_top_view(a, arrays["position"], waypoints, _reached_positions(arrays))
+    draw_altitude(b, arrays["position"], waypoints, arrays["reached"])
+    fig.suptitle(title or "flight")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+# =============================================================================================
+# The demo
+# =============================================================================================
+@dataclass
+class DemoResult:
+    """What a demo flight produced."""
+
+    telemetry: Telemetry
+    waypoints: list
+    reached: list
+    miss_m: np.ndarray
+    wall_s: float
+    sim_s: float
+    files: list
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _raise_terminated(*_args):
+    raise _Terminated()
+
+
+def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path = Path("out/demo"),
+             gcs_port: int = 0, api_port: int = 0, emit=print) -> DemoResult:
+    """Fly the demo mission against a fresh SITL child; see the module docstring.
+
+    Parameters
+    ----------
+    speed : float
+        Speed factor of the simulation (simulation seconds per wall second).
+    controller : {"lmi", "ekf_lqr"}
+    out : Path
+        Output folder (created).
+    gcs_port, api_port : int
+        Loopback ports for the vehicle's GCS and API links; 0: free ports.
+    emit : callable
+        ``emit(line)`` for the progress lines.
+
+    Raises
+    ------
+    DemoError, LinkError
+        Any failure, with a message saying which step and why.
+    """
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"--speed must be a positive number, got {speed}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_wall0 = time.monotonic()
+    waypoints = demo_waypoints()
+    api_port = api_port or free_udp_port()
+    files = []
+    # The link binds first (port 0: the OS picks a free one), so the child's GCS port is ours
+    # before the child starts sending to it: no race with another program.
+    sitl = None
+    with MavlinkLink(f"udpin:127.0.0.1:{gcs_port}") as link:
+        gcs_port = link.local_port
+        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log")
+        link.check = sitl.check
+        try:
+            sitl.start()
+            emit(f"demo: SITL {controller} at {speed:g}x real time (pid {sitl.proc.pid}), GCS link "
+                 f"udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port}; log {out / 'sitl.log'}")
+            hb = link.connect(timeout_s=30.0)
+            emit(f"demo: connected to system {link.target_system} (autopilot {hb.autopilot}, type {hb.type}), "
+                 f"mode {link.mode}")
+            params = {name: link.param_get(name) for name in
+                      ("QP_CTRL", "MPC_XY_CRUISE", "MPC_TKO_SPEED", "NAV_ACC_RAD", "RTL_RETURN_ALT")}
+            flown = "lmi" if params["QP_CTRL"] == 0 else "ekf_lqr"
+            if flown != controller:
+                raise DemoError(f"the vehicle flies {flown}, asked for {controller}")
+            emit("demo: parameters " + ", ".join(f"{k} = {v:g}" for k, v in params.items()))
+            link.wait_prearm(timeout_s=15.0)
+            origin = link.local_origin()
+            plan = demo_plan(waypoints, origin)
+            files.append(write_wpl(out / "mission.waypoints", plan))
+            link.upload_mission(plan)
+            emit(f"demo: mission of {len(plan)} items uploaded (origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}): "
+                 + "; ".join(f"{i} {w.label}" for i, w in enumerate(waypoints)))
+            printer = ProgressPrinter(emit, [w.label for w in waypoints], t_start_s=link.t_s)
+            link.add_listener(printer)
+            with link.recording() as tel:
+                # AUTO.MISSION first, then arm: the mission starts at arming, so there is no
+                # window in which the armed vehicle idles on the ground (COM_DISARM_PRFLT is
+                # simulation time: 0.5 s of wall clock at 20x).
+                link.set_mode("AUTO.MISSION")
+                link.arm()
+                emit("demo: AUTO.MISSION, armed")
+                budget = MISSION_SIM_BUDGET_S / speed + 20.0
+                deadline = time.monotonic() + budget
+                link.wait_until(lambda: len(printer.reached) >= len(plan), budget,
+                                f"all {len(plan)} MISSION_ITEM_REACHED (got {printer.reached})")
+                link.wait_disarmed(max(deadline - time.monotonic(), 10.0))
+            emit(f"demo: landed and disarmed at t {link.t_s:.1f} s")
+        finally:
+            code = sitl.stop()
+            if code not in (None, 0):
+                emit(f"demo: warning: the SITL process exited with code {code}")
+    wall = time.monotonic() - t_wall0
+    arrays = tel.arrays()
+    reached = [int(s) for s in arrays["reached"][:, 1]]
+    if reached != list(range(len(plan))):
+        raise DemoError(f"MISSION_ITEM_REACHED out of order: {reached}")
+    miss = closest_approach(arrays["position"][:, 1:4], waypoints)
+    tilt, t_tilt = peak_tilt(arrays["attitude"])
+    files.append(tel.save(out / "telemetry.npz"))
+    title = f"gcs demo, {controller}, {speed:g}x"
+    files.append(plot_top_view(arrays, out / "path_top.png", waypoints, title + ": top view"))
+    files.append(plot_altitude(arrays, out / "altitude.png", waypoints, title + ": altitude"))
+    files.append(out / "sitl.log")
+    emit("demo: closest approach of the path to each waypoint [m]: "
+         + ", ".join(f"{i} {m:.2f}" for i, m in enumerate(miss)))
+    emit(f"demo: peak tilt {tilt:.1f} deg at t {t_tilt:.1f} s")
+    if tilt > MAX_TILT_DEG:
+        t_land = next((t for t, _sev, text in tel.statustext if text.startswith("Landing detected")), math.nan)
+        raise DemoError(f"the vehicle tumbled: tilt {tilt:.0f} deg at t {t_tilt:.2f} s (landing detected "
+                        f"at t {t_land:.2f} s); the plots in {out} show the flight")
+    if (miss > PATH_TOLERANCE_M).any():
+        raise DemoError(f"the path missed waypoint(s) {list(np.nonzero(miss > PATH_TOLERANCE_M)[0])} "
+                        f"by more than {PATH_TOLERANCE_M:g} m: {np.round(miss, 2).tolist()}")
+    return DemoResult(tel, waypoints, reached, miss, wall, float(link.t_s), files)
+
+
+def add_parser(sub) -> None:
+    """The ``demo`` subcommand on an argparse subparsers object."""
+    p = sub.add_parser("demo", help="fly a square mission over MAVLink against a SITL child process",
+                       description="Fly a take-off, a 20 m square at 10 m and an RTL over MAVLink against a "
+                                   "SITL child process on free ports; print progress, write plots. About 30 s "
+                                   "of wall clock at the default speed.")
+    p.add_argument("--speed", type=float, default=5.0,
+                   help="simulation speed factor (x real time; default 5: about 30 s of wall clock)")
+    p.add_argument("--controller", choices=["lmi", "ekf_lqr"], default=DEFAULT_CONTROLLER,
+                   help=CONTROLLER_WHY)
+    p.add_argument("--out", default="out/demo", help="folder for the plots, telemetry, mission and log")
+    p.add_argument("--gcs-port", type=int, default=0, help="loopback port of the vehicle's GCS link (0: free)")
+    p.add_argument("--api-port", type=int, default=0, help="loopback port of the vehicle's API link (0: free)")
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args) -> int:
+    """Run the demo; 0 on success, 1 with a message on failure, 130 when interrupted."""
+    def emit(line):
+        print(line, flush=True)
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread: no handler, Ctrl-C still works
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        result = run_demo(args.speed, args.controller, Path(args.out), args.gcs_port, args.api_port, emit)
+    except (KeyboardInterrupt, _Terminated):
+        print("gcs demo: interrupted; the SITL process was stopped", file=sys.stderr)
+        return 130
+    except (DemoError, LinkError, ValueError, OSError) as err:
+        print(f"gcs demo: error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    for f in result.files:
+        print(f"demo: wrote {f}")
+    print(f"gcs demo done: {len(result.reached)} items reached in order, {result.sim_s:.1f} s simulated "
+          f"in {result.wall_s:.1f} s wall ({result.sim_s / result.wall_s:.1f}x)")
+    return 0
