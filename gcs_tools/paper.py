@@ -69,6 +69,7 @@ class PaperRun:
     sweep: dict = field(default_factory=dict)
     plots: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    omega_d_source: str = "acting"
 
 
 def inner_key(inner) -> str:
@@ -84,7 +85,7 @@ def inner_key(inner) -> str:
 def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_budget: int = TUNE_BUDGET,
               sweep: bool = True, progress=print) -> PaperRun:
     """Fly the reproduction; see the module docstring."""
-    run = PaperRun()
+    run = PaperRun(omega_d_source=omega_d_source)
     run.notes.append(f"omega_d (gyroscopic term) computed from the {omega_d_source} wrench in every flight")
     logs_for_plots = {}
     for gain_set, how in GAIN_SETS.items():
@@ -104,6 +105,9 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
                 run.cascade.setdefault(gain_set, {}).setdefault(name, {})[controller] = report.describe()
                 if not report.stable or report.verdict == "marginal":
                     progress(f"WARNING {gain_set} {name}/{controller}: {report.describe()}")
+                if how is not None and not report.stable:
+                    run.notes.append(f"{gain_set} {name}/{controller}: the tuning found no flyable gains "
+                                     f"(every flight diverged or its cascade was unstable); the start is shown")
                 for with_fault in (True, False):
                     key = f"{name}_fault" if with_fault else name
                     t0 = time.perf_counter()
@@ -211,12 +215,18 @@ def headline(run: PaperRun) -> list[str]:
         shown = {c: "diverged" if math.isinf(e) else f"{e:.3g} m" for c, e in err.items()}
         lines.append(f"  {gain_set:18s} surveillance with fault: max error LMI {shown['lmi']}, "
                      f"EKF-LQR {shown['ekf_lqr']}: ordering {verdict}")
-    lines.append("  Why it differs: our EKF models the plant exactly, the gyroscopic term included (omega_d from its")
-    lines.append("  estimate of the acting torques, as the plant computes it), and with q_d = 1e-4 it estimates a fault")
-    lines.append("  within about 0.1 s; the LMI observer's fault estimate is limited by the eigenvalue disk of its")
-    lines.append("  certificate. Tuned with the fault, both reject it and the EKF-LQR tracks more tightly. The paper's")
-    lines.append("  robustness claim shows where gains are tuned without the fault: the certified LMI loop still")
-    lines.append("  tolerates the fault, while the EKF-LQR's fault-free optimum is too aggressive and diverges.")
+    if run.omega_d_source == "acting":
+        lines.append("  Why it differs: our EKF models the plant exactly, the gyroscopic term included (omega_d from its")
+        lines.append("  estimate of the acting torques, as the plant computes it), and with q_d = 1e-4 it estimates a fault")
+        lines.append("  within about 0.1 s; the LMI observer's fault estimate is limited by the eigenvalue disk of its")
+        lines.append("  certificate. Tuned with the fault, both reject it and the EKF-LQR tracks more tightly. The paper's")
+        lines.append("  robustness claim shows where gains are tuned without the fault: the certified LMI loop still")
+        lines.append("  tolerates the fault, while the EKF-LQR's fault-free optimum is too aggressive and diverges.")
+    else:
+        lines.append("  With omega_d from the commands, compensating the paper's yaw fault (+13 N m commanded) means")
+        lines.append("  rotor speeds of thousands of rad/s in (4), and a gyroscopic coupling J_R omega_d / I far outside")
+        lines.append("  what the LMI design's polytope covers (it treats omega_d as noise): the LMI loop cannot hold the")
+        lines.append("  surveillance fault with any outer gains. The EKF predicts with the same omega_d and, with gains\n  tuned on the faulty flight, survives.")
     return lines
 
 
