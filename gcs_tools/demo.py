@@ -44,10 +44,10 @@ __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoin
 DEFAULT_CONTROLLER = "ekf_lqr"
 CONTROLLER_WHY = ("default ekf_lqr: it flies the whole mission cleanly and lands level. The shipped "
                   "LMI design (autopilot/designs/lmi_bebe7c5c1caa.npz, lmi_design.flight_design()) "
-                  "tracks the square tighter (cross-track 0.03 m against 0.10 m) but tumbles at "
-                  "touchdown: with the thrust command near zero on the ground its torque commands run "
-                  "away and the vehicle tilts past 100 deg before the land detector stops the motors "
-                  "(the demo fails on that)")
+                  "tracks the square tighter (cross-track 0.03 m against 0.10 m) but in most landings "
+                  "tumbles at touchdown: with the thrust command near zero on the ground its torque "
+                  "commands run away and the vehicle tilts past 90 deg before the land detector stops "
+                  "the motors (the demo fails on that)")
 MAX_TILT_DEG = 20.0
 """Largest tilt (body z axis against the vertical) of a clean demo flight [deg]: the square is
 flown below 5 deg; beyond 20 the vehicle is tumbling (ATTITUDE at 20 Hz catches a tumble at
@@ -316,10 +316,11 @@ def draw_altitude(ax, position: np.ndarray, waypoints=(), reached=()) -> None:
     MISSION_ITEM_REACHED as a vertical line."""
     if len(position):
         ax.plot(position[:, 0], -position[:, 3], lw=1.3, label="altitude (-D)")
-    for alt in sorted({-w.down_m for w in waypoints if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH}):
-        ax.axhline(alt, color="k", ls="--", lw=0.8)
-    for t, seq in reached:
-        ax.axvline(t, color="r", ls=":", lw=0.8)
+    alts = sorted({-w.down_m for w in waypoints if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH})
+    for i, alt in enumerate(alts):
+        ax.axhline(alt, color="k", ls="--", lw=0.8, label="waypoint altitude" if i == 0 else None)
+    for i, (t, seq) in enumerate(reached):
+        ax.axvline(t, color="r", ls=":", lw=0.8, label="MISSION_ITEM_REACHED" if i == 0 else None)
         ax.annotate(f"{int(seq)}", (t, 0), textcoords="offset points", xytext=(2, 2), fontsize=8, color="r")
     ax.set_xlabel("simulation time [s]")
     ax.set_ylabel("altitude above the origin [m]")
