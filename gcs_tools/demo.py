@@ -34,11 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
-from gcs_tools.link import (LinkError, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global,
+from gcs_tools.link import (LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global,
                             write_wpl)
 
 __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoints", "demo_plan",
-           "closest_approach", "peak_tilt", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
+           "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
            "plot_top_view", "plot_altitude"]
 
 DEFAULT_CONTROLLER = "ekf_lqr"
@@ -46,8 +46,8 @@ CONTROLLER_WHY = ("default ekf_lqr: it flies the whole mission cleanly and lands
                   "LMI design (autopilot/designs/lmi_bebe7c5c1caa.npz, lmi_design.flight_design()) "
                   "tracks the square tighter (cross-track 0.03 m against 0.10 m) but in most landings "
                   "tumbles at touchdown: with the thrust command near zero on the ground its torque "
-                  "commands run away and the vehicle tilts past 90 deg before the land detector stops "
-                  "the motors (the demo fails on that)")
+                  "commands run away, the vehicle tilts past 90 deg and sometimes keeps bouncing, "
+                  "never detected as landed (the demo stops and fails on that)")
 MAX_TILT_DEG = 20.0
 """Largest tilt (body z axis against the vertical) of a clean demo flight [deg]: the square is
 flown below 5 deg; beyond 20 the vehicle is tumbling (ATTITUDE at 20 Hz catches a tumble at
@@ -135,6 +135,31 @@ def peak_tilt(attitude: np.ndarray) -> tuple[float, float]:
     tilt = np.degrees(np.arccos(np.clip(np.cos(a[:, 1]) * np.cos(a[:, 2]), -1.0, 1.0)))
     i = int(np.argmax(tilt))
     return float(tilt[i]), float(a[i, 0])
+
+
+class TiltWatch:
+    """A link listener that raises :class:`DemoError` as soon as an ATTITUDE shows a tilt above
+    `max_tilt_deg`: a tumbling vehicle may never be detected as landed (with the LMI design some
+    touchdowns bounce on for minutes), so the demo stops at once instead of timing out.
+
+    Parameters
+    ----------
+    max_tilt_deg : float
+    context : callable
+        ``context() -> str``, appended to the message (where the flight stood).
+    """
+
+    def __init__(self, max_tilt_deg: float = None, context=lambda: ""):
+        self.max_tilt_deg = MAX_TILT_DEG if max_tilt_deg is None else max_tilt_deg
+        self.context = context
+
+    def __call__(self, msg) -> None:
+        if msg.get_type() != "ATTITUDE":
+            return
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
+        if tilt > self.max_tilt_deg:
+            raise DemoError(f"the vehicle tumbled: tilt {tilt:.0f} deg at t {msg.time_boot_ms * 1e-3:.2f} s"
+                            f"{self.context()}")
 
 
 # =============================================================================================
@@ -427,10 +452,10 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
     t_wall0 = time.monotonic()
     waypoints = demo_waypoints()
     api_port = api_port or free_udp_port()
+    tel = Telemetry()
     files = []
     # The link binds first (port 0: the OS picks a free one), so the child's GCS port is ours
     # before the child starts sending to it: no race with another program.
-    sitl = None
     with MavlinkLink(f"udpin:127.0.0.1:{gcs_port}") as link:
         gcs_port = link.local_port
         sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log")
@@ -439,64 +464,89 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
             sitl.start()
             emit(f"demo: SITL {controller} at {speed:g}x real time (pid {sitl.proc.pid}), GCS link "
                  f"udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port}; log {out / 'sitl.log'}")
-            hb = link.connect(timeout_s=30.0)
-            emit(f"demo: connected to system {link.target_system} (autopilot {hb.autopilot}, type {hb.type}), "
-                 f"mode {link.mode}")
-            params = {name: link.param_get(name) for name in
-                      ("QP_CTRL", "MPC_XY_CRUISE", "MPC_TKO_SPEED", "NAV_ACC_RAD", "RTL_RETURN_ALT")}
-            flown = "lmi" if params["QP_CTRL"] == 0 else "ekf_lqr"
-            if flown != controller:
-                raise DemoError(f"the vehicle flies {flown}, asked for {controller}")
-            emit("demo: parameters " + ", ".join(f"{k} = {v:g}" for k, v in params.items()))
-            link.wait_prearm(timeout_s=15.0)
-            origin = link.local_origin()
-            plan = demo_plan(waypoints, origin)
-            files.append(write_wpl(out / "mission.waypoints", plan))
-            link.upload_mission(plan)
-            emit(f"demo: mission of {len(plan)} items uploaded (origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}): "
-                 + "; ".join(f"{i} {w.label}" for i, w in enumerate(waypoints)))
-            printer = ProgressPrinter(emit, [w.label for w in waypoints], t_start_s=link.t_s)
-            link.add_listener(printer)
-            with link.recording() as tel:
-                # AUTO.MISSION first, then arm: the mission starts at arming, so there is no
-                # window in which the armed vehicle idles on the ground (COM_DISARM_PRFLT is
-                # simulation time: 0.5 s of wall clock at 20x).
-                link.set_mode("AUTO.MISSION")
-                link.arm()
-                emit("demo: AUTO.MISSION, armed")
-                budget = MISSION_SIM_BUDGET_S / speed + 20.0
-                deadline = time.monotonic() + budget
-                link.wait_until(lambda: len(printer.reached) >= len(plan), budget,
-                                f"all {len(plan)} MISSION_ITEM_REACHED (got {printer.reached})")
-                link.wait_disarmed(max(deadline - time.monotonic(), 10.0))
-            emit(f"demo: landed and disarmed at t {link.t_s:.1f} s")
+            files += _fly(link, waypoints, controller, speed, out, tel, emit)
         finally:
             code = sitl.stop()
             if code not in (None, 0):
                 emit(f"demo: warning: the SITL process exited with code {code}")
+            # Whatever was flown, also when the flight failed: the plots show what happened.
+            if tel.position:
+                files += _write_outputs(tel, waypoints, out, f"gcs demo, {controller}, {speed:g}x")
     wall = time.monotonic() - t_wall0
     arrays = tel.arrays()
     reached = [int(s) for s in arrays["reached"][:, 1]]
-    if reached != list(range(len(plan))):
+    if reached != list(range(len(waypoints))):
         raise DemoError(f"MISSION_ITEM_REACHED out of order: {reached}")
     miss = closest_approach(arrays["position"][:, 1:4], waypoints)
     tilt, t_tilt = peak_tilt(arrays["attitude"])
-    files.append(tel.save(out / "telemetry.npz"))
-    title = f"gcs demo, {controller}, {speed:g}x"
-    files.append(plot_top_view(arrays, out / "path_top.png", waypoints, title + ": top view"))
-    files.append(plot_altitude(arrays, out / "altitude.png", waypoints, title + ": altitude"))
-    files.append(out / "sitl.log")
     emit("demo: closest approach of the path to each waypoint [m]: "
          + ", ".join(f"{i} {m:.2f}" for i, m in enumerate(miss)))
     emit(f"demo: peak tilt {tilt:.1f} deg at t {t_tilt:.1f} s")
-    if tilt > MAX_TILT_DEG:
-        t_land = next((t for t, _sev, text in tel.statustext if text.startswith("Landing detected")), math.nan)
-        raise DemoError(f"the vehicle tumbled: tilt {tilt:.0f} deg at t {t_tilt:.2f} s (landing detected "
-                        f"at t {t_land:.2f} s); the plots in {out} show the flight")
     if (miss > PATH_TOLERANCE_M).any():
         raise DemoError(f"the path missed waypoint(s) {list(np.nonzero(miss > PATH_TOLERANCE_M)[0])} "
                         f"by more than {PATH_TOLERANCE_M:g} m: {np.round(miss, 2).tolist()}")
-    return DemoResult(tel, waypoints, reached, miss, wall, float(link.t_s), files)
+    return DemoResult(tel, waypoints, reached, miss, wall, float(link.t_s), files + [out / "sitl.log"])
+
+
+def _fly(link, waypoints, controller: str, speed: float, out: Path, tel: Telemetry, emit) -> list:
+    """Connect, check, upload, fly and wait for the disarm, recording into `tel`; returns the
+    files written (the mission)."""
+    hb = link.connect(timeout_s=30.0)
+    emit(f"demo: connected to system {link.target_system} (autopilot {hb.autopilot}, type {hb.type}), "
+         f"mode {link.mode}")
+    params = {name: link.param_get(name) for name in
+              ("QP_CTRL", "MPC_XY_CRUISE", "MPC_TKO_SPEED", "NAV_ACC_RAD", "RTL_RETURN_ALT")}
+    flown = "lmi" if params["QP_CTRL"] == 0 else "ekf_lqr"
+    if flown != controller:
+        raise DemoError(f"the vehicle flies {flown}, asked for {controller}")
+    emit("demo: parameters " + ", ".join(f"{k} = {v:g}" for k, v in params.items()))
+    link.wait_prearm(timeout_s=15.0)
+    origin = link.local_origin()
+    plan = demo_plan(waypoints, origin)
+    files = [write_wpl(out / "mission.waypoints", plan)]
+    link.upload_mission(plan)
+    emit(f"demo: mission of {len(plan)} items uploaded (origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}): "
+         + "; ".join(f"{i} {w.label}" for i, w in enumerate(waypoints)))
+    printer = ProgressPrinter(emit, [w.label for w in waypoints], t_start_s=link.t_s)
+    printer(link.heartbeat)
+    link.add_listener(printer)
+
+    def where() -> str:
+        n, e, d = link.position_ned or (math.nan,) * 3
+        return (f", N {n:.2f} E {e:.2f} D {d:.2f} m, after MISSION_ITEM_REACHED {printer.reached}; "
+                f"the plots in {out} show the flight")
+    link.add_listener(TiltWatch(MAX_TILT_DEG, where))
+    with link.recording(tel):
+        # AUTO.MISSION first, then arm: the mission starts at arming, so there is no window in
+        # which the armed vehicle idles on the ground (COM_DISARM_PRFLT is simulation time:
+        # 0.5 s of wall clock at 20x).
+        link.set_mode("AUTO.MISSION")
+        link.arm()
+        emit("demo: AUTO.MISSION, armed")
+        budget = MISSION_SIM_BUDGET_S / speed + 20.0
+        t_flight, t_s0 = time.monotonic(), link.t_s
+        try:
+            link.wait_until(lambda: len(printer.reached) >= len(plan), budget,
+                            f"all {len(plan)} MISSION_ITEM_REACHED")
+            link.wait_disarmed(max(t_flight + budget - time.monotonic(), 10.0))
+        except LinkTimeout as err:
+            # Where the flight stood: a stuck mission and a slow machine read differently.
+            n, e, d = link.position_ned or (math.nan,) * 3
+            rate = (link.t_s - t_s0) / max(time.monotonic() - t_flight, 1e-9)
+            raise DemoError(f"{err}: items reached {printer.reached}, mode {link.mode}, "
+                            f"{'armed' if link.armed else 'disarmed'}, t {link.t_s:.1f} s, "
+                            f"N {n:.2f} E {e:.2f} D {d:.2f} m, simulation at {rate:.1f}x "
+                            f"(asked {speed:g}x)") from None
+    emit(f"demo: landed and disarmed at t {link.t_s:.1f} s")
+    return files
+
+
+def _write_outputs(tel: Telemetry, waypoints, out: Path, title: str) -> list:
+    """telemetry.npz, path_top.png, altitude.png in `out`."""
+    arrays = tel.arrays()
+    return [tel.save(out / "telemetry.npz"),
+            plot_top_view(arrays, out / "path_top.png", waypoints, title + ": top view"),
+            plot_altitude(arrays, out / "altitude.png", waypoints, title + ": altitude")]
 
 
 def add_parser(sub) -> None:

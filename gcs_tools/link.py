@@ -590,7 +590,8 @@ class MavlinkLink:
         return "" if self.heartbeat is None else mode_name(self.heartbeat.custom_mode)
 
     def add_listener(self, fn: Callable) -> None:
-        """``fn(msg)`` for every vehicle message from now on."""
+        """``fn(msg)`` for every vehicle message from now on; an exception from `fn` leaves the
+        pump that dispatched the message (raise to abort a wait)."""
         self.listeners.append(fn)
 
     @contextlib.contextmanager

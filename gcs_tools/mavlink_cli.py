@@ -145,8 +145,10 @@ def cmd_telemetry(args) -> int:
     from gcs_tools.demo import ProgressPrinter, plot_flight
 
     def action(link):
-        link.add_listener(ProgressPrinter(lambda line: print(line, flush=True), every_s=args.every,
-                                          t_start_s=link.t_s - args.every))
+        printer = ProgressPrinter(lambda line: print(line, flush=True), every_s=args.every,
+                                  t_start_s=link.t_s - args.every)
+        printer(link.heartbeat)  # the mode and arming state from connect(), not blank until the next one
+        link.add_listener(printer)
         tel = link.record(args.seconds)
         arrays = tel.arrays()
         pos = arrays["position"]
