@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from autopilot.inner_loop import InnerLoop
-from autopilot.outer_loop import OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from autopilot.outer_loop import MIN_VERTICAL_ACCEL, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
 from sitl.params import TABLE2, QuadrotorParams
 from sitl.signals import COMMAND_FIELDS, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
@@ -59,12 +59,17 @@ class FlightController:
         Inner-loop step [s].
     outer_every : int
         Inner steps per outer step (T_o = outer_every Ts = 10 ms in the paper).
+    min_thrust : float, optional
+        Floor of the thrust command [N] (PX4's MPC_THR_MIN): with rotors, a thrust near zero
+        leaves no torque authority. Default: the paper's loop, floored only at 0.1 m/s^2.
     """
 
     def __init__(self, inner: InnerLoop, gains: OuterGains, trajectory=None,
-                 params: QuadrotorParams = TABLE2, Ts: float = 1e-3, outer_every: int = 10):
+                 params: QuadrotorParams = TABLE2, Ts: float = 1e-3, outer_every: int = 10,
+                 min_thrust: float | None = None):
         self.inner = inner
         self.params = params
+        self._min_accel = MIN_VERTICAL_ACCEL if min_thrust is None else min_thrust / params.m
         self.Ts = Ts
         self.outer_every = outer_every
         self.T_o = outer_every * Ts
@@ -93,6 +98,16 @@ class FlightController:
         """Drop the trajectory and hold a position [m]."""
         self._reference = None
         self._hold = tuple(float(c) for c in position)
+
+    def reset_integrators(self) -> None:
+        """Restart the inner loop's estimator (fault estimate included) and the PI integral.
+
+        For ground contact: the ground's reaction torque looks like an actuator fault, and an
+        estimator integrating it winds up and tips the vehicle over as it leaves or touches
+        the ground. PX4 resets its integrators while landed for the same reason.
+        """
+        self.inner.reset()
+        self._position_pi.reset()
 
     def reset(self) -> None:
         self._k = 0
@@ -123,7 +138,8 @@ class FlightController:
         v = (sample[S_VX], sample[S_VY], sample[S_VZ])
         v_d = self._position_pi.update(p_d, p)
         u1, u2, u3 = velocity_p(self.gains.k_p1, v_d, v)
-        thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, self.params.m, self.params.g)
+        thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, self.params.m, self.params.g,
+                                                                self._min_accel)
         self.command[0] = thrust
         sp = self.setpoints
         sp[0], sp[1], sp[2] = phi_d, theta_d, psi_d

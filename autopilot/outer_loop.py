@@ -90,7 +90,8 @@ MIN_VERTICAL_ACCEL = 0.1
 to fall faster than free fall (u~_3 + g <= 0) has no tilt that realises it."""
 
 
-def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float):
+def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
+                           min_vertical_accel: float = MIN_VERTICAL_ACCEL):
     """Eq. (10): thrust and attitude set-points from the virtual controls of eq. (9).
 
     Parameters
@@ -99,6 +100,8 @@ def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float):
         Desired accelerations x_dd, y_dd, z_dd [m/s^2] (paper frame, z up).
     m, g : float
         Mass [kg], gravity [m/s^2].
+    min_vertical_accel : float
+        Floor of u~_3 + g [m/s^2], so of the thrust (m times it).
 
     Returns
     -------
@@ -107,5 +110,5 @@ def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float):
     phi_d, theta_d, psi_d : float
         -u~_2 / (u~_3 + g), u~_1 / (u~_3 + g), 0 [rad].
     """
-    a_z = max(u3 + g, MIN_VERTICAL_ACCEL)
+    a_z = max(u3 + g, min_vertical_accel)
     return m * a_z, -u2 / a_z, u1 / a_z, 0.0

@@ -117,6 +117,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("QP_VEL_P", _EKF.k_p1, 0.0, 1000.0, "1/s", "Velocity P gain k_p1 of eq. (11), with QP_GAINS = 1"),
     ParamSpec("QP_POS_P", _EKF.k_p2, 0.0, 1000.0, "1/s", "Position P gain k_p2 of eq. (12), with QP_GAINS = 1"),
     ParamSpec("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gain k_i2 of eq. (12), with QP_GAINS = 1"),
+    ParamSpec("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm", "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the ground)"),
     ParamSpec("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s", "Peak horizontal speed of mission and reposition segments"),
     ParamSpec("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments"),
     ParamSpec("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments"),

@@ -280,7 +280,8 @@ class Vehicle:
             # STATUSTEXT holds 50 characters: the short reason goes first.
             self._controller_error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
-        self._fc = FlightController(inner, gains)
+        hover = self.quad.m * self.quad.g
+        self._fc = FlightController(inner, gains, min_thrust=self.params["MPC_THR_MIN"] * hover)
         self._fc_key = key
         self._controller_error = ""
         return True
@@ -787,6 +788,8 @@ class Vehicle:
         vz = self.velocity[2]
         low_thrust = self._fc.command[0] < 0.8 * self.quad.m * self.quad.g
         if z < 0.3 and abs(vz) < 0.2 and low_thrust:
+            # Maybe landed: keep the estimator from integrating the ground's reaction.
+            self._fc.reset_integrators()
             if self._landed_since is None:
                 self._landed_since = t
             elif t - self._landed_since >= LAND_DETECT_TIME:
