@@ -41,13 +41,12 @@ __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoin
            "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
            "plot_top_view", "plot_altitude"]
 
-DEFAULT_CONTROLLER = "ekf_lqr"
-CONTROLLER_WHY = ("default ekf_lqr: it flies the whole mission cleanly and lands level. The shipped "
-                  "LMI design (autopilot/designs/lmi_bebe7c5c1caa.npz, lmi_design.flight_design()) "
-                  "tracks the square tighter (cross-track 0.03 m against 0.10 m) but in most landings "
-                  "tumbles at touchdown: with the thrust command near zero on the ground its torque "
-                  "commands run away, the vehicle tilts past 90 deg and sometimes keeps bouncing, "
-                  "never detected as landed (the demo stops and fails on that)")
+DEFAULT_CONTROLLER = "lmi"
+CONTROLLER_WHY = ("default lmi, the paper's design (autopilot/designs/lmi_bebe7c5c1caa.npz, "
+                  "lmi_design.flight_design()): it tracks the square to centimetres (cross-track 0.03 m "
+                  "against 0.10 m for ekf_lqr). It lands level since the vehicle keeps a thrust floor "
+                  "(MPC_THR_MIN) and resets its integrators while maybe landed, as PX4 does; before that, "
+                  "most LMI touchdowns tumbled")
 MAX_TILT_DEG = 20.0
 """Largest tilt (body z axis against the vertical) of a clean demo flight [deg]: the square is
 flown below 5 deg; beyond 20 the vehicle is tumbling (ATTITUDE at 20 Hz catches a tumble at

@@ -249,17 +249,15 @@ def test_gcs_demo_end_to_end(demo_out):
 
 
 def test_gcs_demo_with_the_lmi_design_flies_the_square(tmp_path):
-    """Why the demo defaults to ekf_lqr: with the shipped LMI design the square is flown (items
-    0-3 reached, centimetre tracking), but most touchdowns tumble (in-process, 16 landings with
-    different arming times: 11 tilt past 30 deg, 5 of them are never detected as landed). The
-    demo must then stop at once and say so, and fail for no other reason."""
+    """The demo's default, the LMI design: the square to centimetres and a level landing (before
+    the vehicle's thrust floor and landed integrator reset, 11 of 16 touchdowns tumbled)."""
     cmd = [sys.executable, "-m", "gcs_tools.cli", "demo", "--speed", "25", "--controller", "lmi",
            "--out", str(tmp_path)]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=90)
     print(proc.stdout[-1500:], proc.stderr, sep="\n")
-    assert [int(s) for s in re.findall(r"MISSION_ITEM_REACHED (\d+)", proc.stdout)][:4] == [0, 1, 2, 3]
+    assert [int(s) for s in re.findall(r"MISSION_ITEM_REACHED (\d+)", proc.stdout)] == [0, 1, 2, 3, 4]
     pos = np.load(tmp_path / "telemetry.npz")["position"]
     for n, e in SQUARE_NED[:4]:
         assert np.hypot(pos[:, 1] - n, pos[:, 2] - e).min() < 0.5
-    assert proc.returncode == 0 or (proc.returncode == 1 and "the vehicle tumbled" in proc.stderr), proc.stderr
+    assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "path_top.png").exists()      # written also when the flight failed
