@@ -1,10 +1,20 @@
-"""`gcs`: ground-station commands for the in-process simulator.
+"""`gcs`: ground-station commands.
+
+In-process simulator (no vehicle needed):
 
     gcs paper [--out DIR] [--json]      reproduce Section 4: Table 3, plots, fault sweep
     gcs sweep [--scenario S]            the fault sweep of Figure 9
     gcs fly SCENARIO [--controller C]   one flight, its Table 3 row and plots
     gcs tune SCENARIO --controller C    Nelder-Mead on (13)+(14) for the outer gains
     gcs cascade SCENARIO                cascade stability of gain sets against the inner designs
+
+Over MAVLink (a running `sitl up` or `python -m sitl.standalone`; --url, default udpin:127.0.0.1:14550):
+
+    gcs demo                            start a SITL and fly a square mission, with plots
+    gcs mission upload FILE | download | clear
+    gcs arm | disarm | mode NAME | takeoff ALT | land | rtl | goto N E D | param NAME [VALUE]
+    gcs fault additive F TAU_PHI TAU_THETA TAU_PSI [--at T] | motor INSTANCE FRACTION | clear
+    gcs telemetry [--seconds S] [--plot FILE]
 """
 from __future__ import annotations
 
