@@ -36,13 +36,13 @@ from __future__ import annotations
 import argparse
 import gc
 import math
-import signal
 import sys
 import time
 
 import numpy as np
 
 from sitl import transport, wire
+from sitl.transport import Interrupted
 from sitl.wire import Clock, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -51,10 +51,6 @@ TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
-
-
-class Interrupted(Exception):
-    """SIGINT or SIGTERM."""
 
 
 class UsageError(ValueError):
@@ -477,17 +473,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-_interrupted = []
-
-
-def _raise_interrupted(signum, _frame):
-    """The first SIGINT/SIGTERM stops the flight; later ones are ignored, so that the
-    shutdown (status, log) completes (a launcher escalates to SIGKILL if it must)."""
-    if not _interrupted:
-        _interrupted.append(signum)
-        raise Interrupted(signal.Signals(signum).name)
-
-
 def _vehicle(args):
     """(Vehicle, MavlinkEndpoint, description) from the command line, as `sitl.standalone` builds them."""
     from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint, parse_udp_target
@@ -577,8 +562,7 @@ def main(argv=None) -> int:
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.fc_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
-    signal.signal(signal.SIGINT, _raise_interrupted)
-    signal.signal(signal.SIGTERM, _raise_interrupted)
+    transport.raise_on_interrupt()
     try:
         with transport.open_session(conf) as session:
             shell = make_shell(session, keys)

@@ -43,7 +43,6 @@ import gc
 import itertools
 import math
 import os
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -53,6 +52,7 @@ import numpy as np
 
 from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
 from sitl import transport, wire
+from sitl.transport import Interrupted
 from sitl.ground import ground_contact
 from sitl.plant import ActuatorFault, Plant, PlantConfig
 from sitl.signals import STATE_FIELDS
@@ -65,10 +65,6 @@ VEHICLE_OMEGA_MAX = 1000.0
 """Rotor speed limit in vehicle mode [rad/s]: `sitl.standalone.DEFAULT_OMEGA_MAX` (not imported:
 that module pulls in the vehicle and its sockets)."""
 _F8 = np.dtype("<f8")
-
-
-class Interrupted(Exception):
-    """SIGINT or SIGTERM: stop, say so, write the log."""
 
 
 @dataclass(frozen=True)
@@ -769,17 +765,6 @@ def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
     return p
 
 
-_interrupted = []
-
-
-def _raise_interrupted(signum, _frame):
-    """The first SIGINT/SIGTERM stops the flight; later ones are ignored, so that the
-    shutdown (status, log) completes (a launcher escalates to SIGKILL if it must)."""
-    if not _interrupted:
-        _interrupted.append(signum)
-        raise Interrupted(signal.Signals(signum).name)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cpu is not None:
@@ -812,8 +797,7 @@ def main(argv=None) -> int:
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
-    signal.signal(signal.SIGINT, _raise_interrupted)
-    signal.signal(signal.SIGTERM, _raise_interrupted)
+    transport.raise_on_interrupt()
     try:
         with transport.open_session(conf) as session:
             shell = PlantShell(session, keys, plant, cfg, log_path=args.log)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -275,3 +276,24 @@ def endpoints_from_args(args, defaults: Endpoints) -> Endpoints:
         return Endpoints(tuple(args.listen or ()), tuple(args.connect or ()))
     return Endpoints(tuple(args.listen) if args.listen is not None else defaults.listen,
                      tuple(args.connect) if args.connect is not None else defaults.connect)
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM: the shell stops, says so and writes its log."""
+
+
+_interrupted = []
+
+
+def _raise_interrupted(signum, _frame):
+    """The first SIGINT/SIGTERM stops the flight; later ones are ignored, so that the
+    shutdown (status, log) completes (a launcher escalates to SIGKILL if it must)."""
+    if not _interrupted:
+        _interrupted.append(signum)
+        raise Interrupted(signal.Signals(signum).name)
+
+
+def raise_on_interrupt() -> None:
+    """Turn SIGINT and SIGTERM into one `Interrupted` in the main thread (both shells)."""
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    signal.signal(signal.SIGTERM, _raise_interrupted)
