@@ -41,6 +41,7 @@ import time
 
 import numpy as np
 
+from autopilot.mavlink_endpoint import add_link_arguments
 from sitl import transport, wire
 from sitl.transport import Interrupted
 from sitl.wire import Clock, Source, State
@@ -436,14 +437,7 @@ def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--sample-timeout", type=float, default=0.2, metavar="S",
                    help="real time: FAILSAFE after S wall seconds without a sensor sample (default 0.2)")
     m = parser.add_argument_group("MAVLink (vehicle mode)")
-    m.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT",
-                   help="GCS link target ('' to disable; default 127.0.0.1:14550)")
-    m.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT",
-                   help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
-    m.add_argument("--bind", default="127.0.0.1", help="local address of the links (default 127.0.0.1)")
-    m.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve MAVLink over TCP on this port")
-    m.add_argument("--params", default=None, metavar="FILE", help="parameter file to load (MAVProxy or QGC format)")
-    m.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
+    add_link_arguments(m)
     m.add_argument("--poll-ms", type=float, default=10.0, metavar="MS",
                    help="simulation time between the step boundaries where MAVLink is handled (default 10)")
 
@@ -475,31 +469,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _vehicle(args):
     """(Vehicle, MavlinkEndpoint, description) from the command line, as `sitl.standalone` builds them."""
-    from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint, parse_udp_target
-    from autopilot.parameters import ParameterRegistry
+    from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args
+    from autopilot.parameters import registry_from_args
     from autopilot.vehicle import Vehicle
 
-    params = ParameterRegistry()
-    if args.params:
-        for r in params.load(args.params):
-            print(f"autopilot: parameter refused: {r.message}", file=sys.stderr, flush=True)
-    for item in args.param:
-        name, _, value = item.partition("=")
-        try:
-            r = params.set(name.strip(), float(value))
-        except ValueError:
-            raise UsageError(f"--param {item}: NAME=VALUE with a number")
-        if not r.ok:
-            raise UsageError(r.message)
+    try:
+        params = registry_from_args(args.params, args.param,
+                                    lambda line: print(f"autopilot: {line}", file=sys.stderr, flush=True))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     if args.controller:
         params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
-    links = []
-    if args.gcs:
-        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
-    if args.api:
-        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
-    if args.tcp is not None:
-        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+    links = links_from_args(args)
     # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
     vehicle = Vehicle(params)
     kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"

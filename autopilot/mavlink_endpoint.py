@@ -227,3 +227,28 @@ class MavlinkEndpoint:
         for peers in self._tcp_peers.values():
             for p in peers:
                 p.sock.close()
+
+
+def add_link_arguments(group) -> None:
+    """The MAVLink link and parameter options of every vehicle shell (`autopilot`, standalone)."""
+    group.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT",
+                       help="GCS link target ('' to disable; default 127.0.0.1:14550)")
+    group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT",
+                       help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
+    group.add_argument("--bind", default="127.0.0.1", help="local address of the links (default 127.0.0.1)")
+    group.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve MAVLink over TCP on this port")
+    group.add_argument("--params", default=None, metavar="FILE", help="parameter file to load (MAVProxy or QGC format)")
+    group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                       help="set a parameter (repeatable)")
+
+
+def links_from_args(args) -> list:
+    """The LinkConfigs that the options of `add_link_arguments` ask for."""
+    links = []
+    if args.gcs:
+        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
+    if args.api:
+        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
+    if args.tcp is not None:
+        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+    return links

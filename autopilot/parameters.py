@@ -280,3 +280,25 @@ class ParameterRegistry:
             except ValueError:
                 raise ValueError(f"{path}:{number}: {text!r} is not a number") from None
         return [r for r in (self.set(n, v) for n, v in entries) if not r.ok]
+
+
+def registry_from_args(params_file: str | None, assignments: Iterable[str], warn: Callable[[str], None]):
+    """A registry with a parameter file loaded and NAME=VALUE assignments applied.
+
+    Entries of the file that are refused are reported through `warn` and skipped; a refused
+    or malformed assignment raises ValueError (the user typed it on the command line).
+    """
+    params = ParameterRegistry()
+    if params_file:
+        for r in params.load(params_file):
+            warn(f"parameter refused: {r.message}")
+    for item in assignments:
+        name, _, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--param {item}: NAME=VALUE with a number") from None
+        r = params.set(name.strip(), number)
+        if not r.ok:
+            raise ValueError(r.message)
+    return params

@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint, parse_udp_target
-from autopilot.parameters import ParameterRegistry
+from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args
+from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from sitl.ground import ground_contact
 from sitl.plant import Plant, PlantConfig
@@ -148,12 +148,7 @@ def _parse_args(argv=None):
                     help="speed factor (1 real time; 0 as fast as possible); default QP_SIM_SPEED")
     ap.add_argument("--controller", choices=("lmi", "ekf_lqr", "ekf-lqr"), default=None,
                     help="inner loop (sets QP_CTRL)")
-    ap.add_argument("--gcs", default="127.0.0.1:14550", help="GCS link target host:port ('' to disable)")
-    ap.add_argument("--api", default="127.0.0.1:14540", help="API link target host:port ('' to disable)")
-    ap.add_argument("--bind", default="127.0.0.1", help="local address of the UDP links")
-    ap.add_argument("--tcp", type=int, default=None, help="also serve MAVLink over TCP on this port")
-    ap.add_argument("--params", default=None, help="parameter file to load (MAVProxy or QGC format)")
-    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter")
+    add_link_arguments(ap)
     ap.add_argument("--no-rotor-limits", action="store_true",
                     help="paper mode: no rotor saturation (large additive faults; no motor faults)")
     ap.add_argument("--omega-max", type=float, default=DEFAULT_OMEGA_MAX, help="rotor speed limit [rad/s]")
@@ -164,27 +159,16 @@ def _parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = _parse_args(argv)
-    params = ParameterRegistry()
-    if args.params:
-        for r in params.load(args.params):
-            print(f"standalone: parameter refused: {r.message}", file=sys.stderr)
-    for item in args.param:
-        name, _, value = item.partition("=")
-        r = params.set(name.strip(), float(value))
-        if not r.ok:
-            print(f"standalone: {r.message}", file=sys.stderr)
-            return 2
+    try:
+        params = registry_from_args(args.params, args.param, lambda line: print(f"standalone: {line}", file=sys.stderr))
+    except ValueError as e:
+        print(f"standalone: {e}", file=sys.stderr)
+        return 2
     if args.controller:
         params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
     speed = params["QP_SIM_SPEED"] if args.speed is None else args.speed
     speed = math.inf if speed == 0 else speed
-    links = []
-    if args.gcs:
-        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
-    if args.api:
-        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
-    if args.tcp is not None:
-        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+    links = links_from_args(args)
     sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
                           seed=args.seed)
     endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid)
