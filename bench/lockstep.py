@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -35,24 +34,9 @@ import time
 import numpy as np
 
 from sitl import transport, wire
+from sitl.transport import free_port_pair
 
 HERE = os.path.abspath(__file__)
-
-
-def free_port_pair() -> int:
-    """A port p with p and p+1 free on loopback (good enough for a benchmark)."""
-    for _ in range(100):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        if p < 65000:
-            with socket.socket() as s2:
-                try:
-                    s2.bind(("127.0.0.1", p + 1))
-                except OSError:
-                    continue
-            return p
-    raise RuntimeError("no free port pair")
 
 
 # --------------------------------------------------------------------------- ping-pong roles

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -297,3 +298,20 @@ def raise_on_interrupt() -> None:
     """Turn SIGINT and SIGTERM into one `Interrupted` in the main thread (both shells)."""
     signal.signal(signal.SIGINT, _raise_interrupted)
     signal.signal(signal.SIGTERM, _raise_interrupted)
+
+
+def free_port_pair(host: str = "127.0.0.1") -> int:
+    """A port p with p and p+1 free on `host`: the plant listens on p, the autopilot on p+1."""
+    for _ in range(200):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            p = s.getsockname()[1]
+        if p >= 65000:
+            continue
+        with socket.socket() as s2:
+            try:
+                s2.bind((host, p + 1))
+            except OSError:
+                continue
+        return p
+    raise RuntimeError("no free port pair")

@@ -17,28 +17,13 @@ import numpy as np
 import pytest
 
 from sitl_process import GroundStation, M, free_port
-from test_split import Launched, free_port_pair
+from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
+from sitl.transport import free_port_pair
 
 PY = sys.executable
 HOME = (47.397742, 8.545594, 488.0)
 START_TIMEOUT = 60.0
 QP_CMD_ADDITIVE_FAULT = 31010
-
-
-@pytest.fixture
-def spawn():
-    started = []
-
-    def start(args) -> Launched:
-        p = Launched(args)
-        started.append(p)
-        return p
-
-    try:
-        yield start
-    finally:
-        for p in started:
-            p.kill_all()
 
 
 @pytest.fixture

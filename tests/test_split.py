@@ -11,7 +11,6 @@ import functools
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -23,6 +22,7 @@ import pytest
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
 from sitl import transport, wire
+from sitl.transport import free_port_pair
 from sitl.plant import ActuatorFault
 from sitl.wire import Clock, FaultCommand, Source, State
 
@@ -33,23 +33,6 @@ START_TIMEOUT = 120.0
 
 
 # --------------------------------------------------------------------------- helpers
-
-def free_port_pair() -> int:
-    """A port p with p and p+1 free on loopback, from the OS's ephemeral range."""
-    for _ in range(200):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        if p >= 65000:
-            continue
-        with socket.socket() as s2:
-            try:
-                s2.bind(("127.0.0.1", p + 1))
-            except OSError:
-                continue
-        return p
-    raise RuntimeError("no free port pair")
-
 
 @functools.lru_cache(maxsize=None)
 def reference(scenario: str, controller: str, n_steps: int, seed: int = 0, fault: ActuatorFault | None = None):
