@@ -512,6 +512,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
+    transport.use_one_zenoh_thread()
     endpoint = None
     if args.scenario is None:
         try:

@@ -45,6 +45,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
     """The plant's side: 96-byte sample out, wait for the 48-byte answer, n times."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
+    transport.use_one_zenoh_thread()  # as the shells do
     keys = wire.Keys(vehicle)
     with transport.open_session(transport.make_config(transport.plant_endpoints(port))) as session:
         pub = transport.control_publisher(session, keys.sample)
@@ -81,6 +82,7 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
     """The controller's side: answer each sample with a 48-byte command."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
+    transport.use_one_zenoh_thread()  # as the shells do
     keys = wire.Keys(vehicle)
     with transport.open_session(transport.make_config(transport.fc_endpoints(port))) as session:
         pub = transport.control_publisher(session, keys.command)

@@ -2,10 +2,12 @@
 
 Applied by the SITL shells after each plant step: below the ground the vehicle rests on it,
 level, with no velocity; above it nothing changes. Without it a disarmed vehicle (zero
-thrust) would fall forever and nothing could land.
+thrust) would fall forever and nothing could land. Compiled (numba): the plant shell's fused
+lockstep cycle calls it.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from sitl.signals import X_PHI, X_PHI_DOT, X_PSI_DOT, X_THETA, X_VX, X_VY, X_VZ, X_Z
@@ -13,6 +15,7 @@ from sitl.signals import X_PHI, X_PHI_DOT, X_PSI_DOT, X_THETA, X_VX, X_VY, X_VZ,
 __all__ = ["ground_contact"]
 
 
+@numba.njit(cache=True)
 def ground_contact(state: np.ndarray) -> bool:
     """Put a state that went below z = 0 back on the ground (in place).
 

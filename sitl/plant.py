@@ -106,6 +106,7 @@ _K_TS, _K_OMEGA_MAX, _K_ROTOR_LIMITS, _K_OMEGA_D_ACTING = range(_K_PARAMS, _K_PA
 _I_FAULT, _I_EFFICIENCY = 0, 5
 # Layout of the kernel's output vector: rotor speeds, acting wrench, state derivative.
 _O_OMEGA, _O_WRENCH, _O_XDOT = 0, 4, 8
+_N_OUT = 20
 # One vector each keeps the 1 kHz call to six arguments: numba's dispatch costs ~50 ns a
 # argument, as much as the arithmetic of a step.
 
@@ -178,6 +179,17 @@ def _plant_step(x, command, k, consts, inputs, out):
     return omega_d
 
 
+# `Plant.memory`: every vector of a plant in one float64 buffer, so that a compiled caller
+# (the plant shell's fused lockstep cycle) gets the whole plant as one argument.
+MEM_STATE = 0
+MEM_CONSTS = MEM_STATE + len(STATE_FIELDS)
+MEM_INPUTS = MEM_CONSTS + _K_PARAMS + 4
+MEM_OUT = MEM_INPUTS + 9
+MEM_SIGMA = MEM_OUT + _N_OUT
+MEM_OMEGA_D = MEM_SIGMA + 3
+MEM_SIZE = MEM_OMEGA_D + 1
+
+
 @numba.njit(cache=True)
 def _measure(x, t, noise, row, sigma, out):
     out[0] = t
@@ -214,27 +226,38 @@ class Plant:
                  fault: ActuatorFault = NO_FAULT, seed: int = 0, initial_state=None):
         self.params = params
         self.config = config
-        self._consts = np.concatenate([params.as_array(), [config.Ts, config.omega_max,
-                                       float(config.rotor_limits), float(config.omega_d_source == "acting")]])
-        self._sigma = np.sqrt([config.angle_noise_var, config.position_noise_var,
-                               config.velocity_noise_var])
+        self.memory = np.zeros(MEM_SIZE)
+        """Every vector of the plant, layout MEM_*; the attributes below are views of it."""
+        mem = self.memory
+        self.state = mem[MEM_STATE:MEM_CONSTS]
+        """State (STATE_FIELDS) of the current step, core frame."""
+        if initial_state is not None:
+            self.state[:] = np.asarray(initial_state, dtype=float)
+        self._consts = mem[MEM_CONSTS:MEM_INPUTS]
+        self._consts[:] = np.concatenate([params.as_array(), [config.Ts, config.omega_max,
+                                          float(config.rotor_limits), float(config.omega_d_source == "acting")]])
+        self._inputs = mem[MEM_INPUTS:MEM_OUT]
+        self._inputs[:] = np.concatenate([fault.as_array(), np.ones(4)])
+        self._out = mem[MEM_OUT:MEM_SIGMA]
+        self._sigma = mem[MEM_SIGMA:MEM_OMEGA_D]
+        self._sigma[:] = np.sqrt([config.angle_noise_var, config.position_noise_var, config.velocity_noise_var])
         self._rng = np.random.Generator(np.random.PCG64(seed))
         self._noise = np.empty((0, 9))
         self._noise_row = 0
-        self.state = np.zeros(len(STATE_FIELDS)) if initial_state is None else np.array(initial_state, dtype=float)
         self.k = 0
-        self._out = np.zeros(20)
         self.omega = self._out[_O_OMEGA:_O_OMEGA + 4]
         """Rotor speeds of the last step [rad/s] (of the acting wrench when omega_d_source is 'acting')."""
         self.wrench = self._out[_O_WRENCH:_O_WRENCH + 4]
         """Wrench that acted in the last step (F_t [N], torques [N m]), faults included."""
-        self.omega_d = 0.0
-        """Gyroscopic speed sum of the last step [rad/s]."""
-        self._inputs = np.concatenate([fault.as_array(), np.ones(4)])
         self.efficiency = self._inputs[_I_EFFICIENCY:_I_EFFICIENCY + 4]
         """Per-rotor thrust efficiency in [0, 1] (motor faults; effective with rotor_limits).
         Set it in place (`plant.efficiency[:] = ...`): the kernel reads this buffer."""
         self.fault = fault
+
+    @property
+    def omega_d(self) -> float:
+        """Gyroscopic speed sum of the last step [rad/s]."""
+        return float(self.memory[MEM_OMEGA_D])
 
     @property
     def t(self) -> float:
@@ -248,15 +271,22 @@ class Plant:
 
     def measure(self, sample_out: np.ndarray) -> None:
         """Write the sensor sample of the current step (layout SENSOR_FIELDS)."""
+        noise, row = self.take_noise()
+        _measure(self.state, self.t, noise, row, self._sigma, sample_out)
+
+    def take_noise(self) -> tuple[np.ndarray, int]:
+        """(block, row): the noise row of the next measurement, now used (for `measure` and
+        compiled callers that measure with `_measure` themselves)."""
         if self._noise_row >= len(self._noise):
             self._noise = self._rng.standard_normal((self.NOISE_BLOCK, 9))
             self._noise_row = 0
-        _measure(self.state, self.t, self._noise, self._noise_row, self._sigma, sample_out)
+        row = self._noise_row
         self._noise_row += 1
+        return self._noise, row
 
     def step(self, command: np.ndarray) -> None:
         """Apply the command (F_t [N], tau_phi, tau_theta, tau_psi [N m]) and integrate one Ts."""
-        self.omega_d = _plant_step(self.state, command, self.k, self._consts, self._inputs, self._out)
+        self.memory[MEM_OMEGA_D] = _plant_step(self.state, command, self.k, self._consts, self._inputs, self._out)
         self.k += 1
 
     def new_sample(self) -> np.ndarray:

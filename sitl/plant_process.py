@@ -54,7 +54,8 @@ from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
 from sitl import transport, wire
 from sitl.transport import Interrupted
 from sitl.ground import ground_contact
-from sitl.plant import ActuatorFault, Plant, PlantConfig
+from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE, ActuatorFault,
+                        Plant, PlantConfig, _K_TS, _O_WRENCH, _measure, _plant_step)
 from sitl.signals import STATE_FIELDS
 from sitl.wire import Clock, Source, State
 
@@ -154,6 +155,35 @@ def _record(i, t, sample, command, wrench, omega_d, state_after, block):
     return 0
 
 
+@numba.njit(cache=True)
+def _lockstep_cycle(command_msg, k, n, ground, mem, noise, noise_row, rows, sample_msg):
+    """The plant's whole step k of a lockstep flight, in one compiled call.
+
+    Applies the command of the COMMAND message `command_msg` (read in place), integrates one
+    Ts, rests the vehicle on the ground if `ground`, records row n of `rows` (as `_record`),
+    then measures the sample of step k+1 (noise row `noise_row` of `noise`) into the SAMPLE
+    message `sample_msg` (uint8 view) and sets its k. The same kernels as `Plant.step` and
+    `Plant.measure`, in the same order, so the flight is the in-process one to the bit;
+    one call instead of three and two copies saves ~3 us a step (the ping-pong's own is ~30).
+
+    Returns `_record`'s bounds status of the state after the step.
+    """
+    x = mem[MEM_STATE:MEM_CONSTS]
+    consts = mem[MEM_CONSTS:MEM_INPUTS]
+    out = mem[MEM_OUT:MEM_SIGMA]
+    command = np.frombuffer(command_msg, np.uint8)[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
+    omega_d = _plant_step(x, command, k, consts, mem[MEM_INPUTS:MEM_OUT], out)
+    mem[MEM_OMEGA_D] = omega_d
+    if ground and x[2] <= 0.0:
+        ground_contact(x)
+    Ts = consts[_K_TS]
+    sample = sample_msg[wire.HEADER_SIZE:wire.SAMPLE_SIZE].view(np.float64)
+    status = _record(n, k * Ts, sample, command, out[_O_WRENCH:_O_WRENCH + 4], omega_d, x, rows)
+    _measure(x, (k + 1) * Ts, noise, noise_row, mem[MEM_SIGMA:MEM_OMEGA_D], sample)
+    sample_msg[8:16].view(np.uint64)[0] = k + 1
+    return status
+
+
 def _bounds_status(state) -> int:
     if not np.all(np.isfinite(state)):
         return 2
@@ -223,6 +253,10 @@ def warm_up(plant: Plant, block: int) -> None:
     rec = FlightRecorder(block, keep=False, initial_state=twin.state)
     rec.record(0.0, view, command, twin.wrench, twin.omega_d, twin.state)
     rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
+    command_msg = wire.encode_command(0, 0, command)
+    noise, row = twin.take_noise()
+    _lockstep_cycle(command_msg, 0, 0, True, twin.memory, noise, row, rec.rows,
+                    np.frombuffer(msg, np.uint8))
 
 
 # --------------------------------------------------------------------------- the shell
@@ -471,37 +505,33 @@ class PlantShell:
 
     def _fly_lockstep(self) -> None:
         plant, rec, cfg = self.plant, self.recorder, self.cfg
-        Ts = plant.config.Ts
         msg, sample = self._sample_buffer()
         self._sample_msg = msg
-        set_k = wire.HEADER_K.pack_into
-        state, wrench = plant.state, plant.wrench
+        msg_u8 = np.frombuffer(msg, np.uint8)
+        mem, state = plant.memory, plant.state
+        take_noise = plant.take_noise
         recv = self.inbox.recv
         put = self.pub_sample.put
         other = self._other
-        record, rows, block = _record, rec.rows, rec.block
+        cycle, rows, block = _lockstep_cycle, rec.rows, rec.block
         run_id = self.run_id
         run_k = wire.HEADER_RUN_K.unpack_from
         cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
-        command = np.zeros(wire.N_COMMAND)
-        command_bytes = memoryview(command).cast("B")
         ground = cfg.ground
         pace = cfg.speed > 0
-        wall_step = Ts / cfg.speed if pace else 0.0
+        wall_step = plant.config.Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
         stop_at = 0 if _bounds_status(state) else -1
+        plant.measure(sample)  # the sample of step 0; each cycle measures the next one
         cpu_start = time.process_time()
         t_start = perf()
         t_pace = t_start
         k = n = 0
         try:
             for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
+                plant.k = self._k = k
                 if self._pending_eff:
-                    self._k = k
                     self._efficiencies_due()
-                plant.measure(sample)
-                set_k(msg, 8, k)
-                self._k = k
                 put(msg)
                 while True:
                     m = recv()
@@ -513,7 +543,6 @@ class PlantShell:
                         self.stale += 1
                         continue
                     other(buf, m)
-                command_bytes[:] = memoryview(buf)[16:]
                 if pace:
                     t_pace += wall_step
                     lag = t_pace - perf()
@@ -521,10 +550,8 @@ class PlantShell:
                         time.sleep(lag)
                     elif lag < -0.05:
                         t_pace = perf()  # after a pause: no catch-up burst
-                plant.step(command)
-                if ground and state[2] <= 0.0:
-                    ground_contact(state)
-                status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
+                noise, row = take_noise()
+                status = cycle(buf, k, n, ground, mem, noise, row, rows, msg_u8)
                 n += 1
                 if n == block:
                     rec.n, n = n, 0
@@ -540,7 +567,7 @@ class PlantShell:
             self.steps_done = k + 1 if cfg.n_steps != 0 else 0
             self.wall_run = perf() - t_start
             self.cpu_run = time.process_time() - cpu_start
-        self._k = self.steps_done
+        plant.k = self._k = self.steps_done
         self._flush_truth()
 
     def _fly_realtime(self) -> None:
@@ -769,6 +796,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
+    transport.use_one_zenoh_thread()
     if args.scenario is not None:
         from gcs_tools.scenario import load_scenario
 

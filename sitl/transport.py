@@ -249,11 +249,54 @@ def default_cpu(sample_s: float = 0.1) -> int:
 
 
 def pin_to_cpu(cpu: int) -> None:
-    """Run this process (and the threads it starts later, Zenoh's included) on one CPU.
+    """Run this process (and the threads it starts later, Zenoh's included) on one CPU, as a
+    SCHED_BATCH process.
 
-    Call before opening the session, so that Zenoh's runtime threads inherit it.
+    Call before opening the session, so that Zenoh's runtime threads inherit both.
+
+    Why batch: on one shared CPU a lockstep message wakes a thread on it. With wake-up
+    preemption (the default policy) the woken thread preempts the waker before the waker
+    has finished and blocked, so each message costs a preemption and a second switch back;
+    measured on the bare ping-pong, 1.2-1.6 involuntary switches a round trip per process
+    and round trips of 40-65 us, changing from run to run with the order the threads first
+    happened to run in. SCHED_BATCH (no wake-up preemption, the same share of the CPU) lets
+    the waker run on until it blocks: 0 involuntary switches, the same count every run.
     """
     os.sched_setaffinity(0, {int(cpu)})
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (OSError, AttributeError):  # not Linux: pinning alone
+        pass
+
+
+ZENOH_ONE_THREAD = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app))"
+"""`ZENOH_RUNTIME` value that hands Zenoh's five runtimes over to its application runtime
+(one worker thread)."""
+
+
+def use_one_zenoh_thread() -> bool:
+    """Run all of this process's Zenoh runtimes on one worker thread (the shells and the bench).
+
+    By default a received message passes three threads before it reaches the FIFO: the
+    socket's readiness arrives on the runtime that accepted or opened the link (`acc` in the
+    plant, `net` in the controller), which wakes a worker of the `rx` runtime (two workers,
+    which hand the task between them). Each thread wakes and sleeps once a message: four
+    voluntary context switches per round trip and process. On one runtime the thread that
+    sees the socket ready also reads it: two switches (its own and the main thread's), and the
+    bare ping-pong goes from ~45 to ~31 us a round trip on one CPU.
+
+    Zenoh reads `ZENOH_RUNTIME` once, when its first session opens: call this before that.
+    A `ZENOH_RUNTIME` already in the environment (the user's own) is left alone.
+
+    Returns
+    -------
+    bool
+        Whether this call set it.
+    """
+    if "ZENOH_RUNTIME" in os.environ:
+        return False
+    os.environ["ZENOH_RUNTIME"] = ZENOH_ONE_THREAD
+    return True
 
 
 def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
