@@ -12,9 +12,10 @@ import math
 import numpy as np
 
 from autopilot.inner_loop import InnerLoop
-from autopilot.outer_loop import MIN_VERTICAL_ACCEL, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from autopilot.outer_loop import (MIN_VERTICAL_ACCEL, O_FOLLOW, O_G, O_HOLD, O_K_I2, O_K_P1, O_K_P2, O_M,
+                                  O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step, reference_row)
 from sitl.params import TABLE2, QuadrotorParams
-from sitl.signals import COMMAND_FIELDS, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
+from sitl.signals import COMMAND_FIELDS
 
 SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
 """Internal set-points the controller exposes for logs: angles [rad], position reference [m],
@@ -33,12 +34,12 @@ class ReferenceTable:
         times = t0 + T_o * np.arange(n)
         P, _V, _A = trajectory.sample_grid(times)
         self.t0, self.T_o = t0, T_o
-        self.positions = [tuple(float(c) for c in row) for row in P]
+        self.table = np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+        """Position reference [m], one row per outer step from t0 on."""
 
     def position(self, t: float) -> tuple[float, float, float]:
-        j = int(round((t - self.t0) / self.T_o))
-        j = min(max(j, 0), len(self.positions) - 1)
-        return self.positions[j]
+        row = self.table[reference_row(t, self.t0, self.T_o, len(self.table))]
+        return float(row[0]), float(row[1]), float(row[2])
 
 
 class FlightController:
@@ -78,8 +79,13 @@ class FlightController:
         self.setpoints = np.zeros(len(SETPOINT_FIELDS))
         self._angle_sp = self.setpoints[0:3]
         self._k = 0
+        self._outer_mem = np.zeros(O_SIZE)
+        """Gains, constants, reference mode and PI state of `outer_step` (layout O_*)."""
+        mem = self._outer_mem
+        mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
+        self._pi = mem[O_PI:O_PI + 6]
+        self._table = np.zeros((1, 3))
         self._reference = None
-        self._hold = (0.0, 0.0, 0.0)
         self.set_gains(gains)
         if trajectory is not None:
             self.set_trajectory(trajectory, 0.0)
@@ -87,17 +93,22 @@ class FlightController:
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""
         self.gains = gains
-        self._position_pi = PositionPI(gains.k_p2, gains.k_i2, self.T_o)
+        self._outer_mem[[O_K_P1, O_K_P2, O_K_I2]] = gains.k_p1, gains.k_p2, gains.k_i2
+        self._pi[:] = 0.0
 
     def set_trajectory(self, trajectory, t_now: float) -> None:
         """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
         t_end = max(float(trajectory.t_end), t_now)
         self._reference = ReferenceTable(trajectory, t_now, t_end, self.T_o)
+        self._table = self._reference.table
+        self._outer_mem[O_T0] = t_now
+        self._outer_mem[O_FOLLOW] = 1.0
 
     def hold(self, position) -> None:
         """Drop the trajectory and hold a position [m]."""
         self._reference = None
-        self._hold = tuple(float(c) for c in position)
+        self._outer_mem[O_HOLD:O_HOLD + 3] = [float(c) for c in position]
+        self._outer_mem[O_FOLLOW] = 0.0
 
     def reset_integrators(self) -> None:
         """Restart the inner loop's estimator (fault estimate included) and the PI integral.
@@ -107,12 +118,12 @@ class FlightController:
         the ground. PX4 resets its integrators while landed for the same reason.
         """
         self.inner.reset()
-        self._position_pi.reset()
+        self._pi[:] = 0.0
 
     def reset(self) -> None:
         self._k = 0
         self.inner.reset()
-        self._position_pi.reset()
+        self._pi[:] = 0.0
         self.command[:] = 0.0
         self.setpoints[:] = 0.0
 
@@ -126,22 +137,7 @@ class FlightController:
             overwritten by the next step.
         """
         if self._k % self.outer_every == 0:
-            self._outer(sample)
+            outer_step(sample, self._outer_mem, self._table, self.command, self.setpoints)
         self._k += 1
         self.inner.step(sample, self._angle_sp, self.command[0], self._torque)
         return self.command
-
-    def _outer(self, sample: np.ndarray) -> None:
-        t = sample[0]
-        p_d = self._hold if self._reference is None else self._reference.position(t)
-        p = (sample[S_X], sample[S_Y], sample[S_Z])
-        v = (sample[S_VX], sample[S_VY], sample[S_VZ])
-        v_d = self._position_pi.update(p_d, p)
-        u1, u2, u3 = velocity_p(self.gains.k_p1, v_d, v)
-        thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, self.params.m, self.params.g,
-                                                                self._min_accel)
-        self.command[0] = thrust
-        sp = self.setpoints
-        sp[0], sp[1], sp[2] = phi_d, theta_d, psi_d
-        sp[3], sp[4], sp[5] = p_d
-        sp[6], sp[7], sp[8] = v_d

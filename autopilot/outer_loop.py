@@ -1,12 +1,20 @@
 """Outer loops at T_o = 10 ms: PI position (12), P velocity (11), set-point conversion (10).
 
-Identical gains on the three Cartesian axes, as in the paper. Plain floats throughout: this
-runs at 100 Hz inside the 1 kHz loop, where tiny numpy arrays would cost more than the math.
+Identical gains on the three Cartesian axes, as in the paper. The equations are compiled
+(numba) and composed into one compiled outer step (`outer_step`): in the split SITL this runs
+every 10th step of a 1 kHz round trip, where plain Python cost ~28 us each time on caches
+the other process had just used (~2.8 us a step). Python callers (tests, tools) call the same
+functions.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from sitl.signals import S_T, S_VX, S_X
 
 
 @dataclass(frozen=True)
@@ -50,7 +58,8 @@ PAPER_GAINS = {
 """The outer gains published in the paper, by controller and scenario."""
 
 
-class PositionPI:
+@numba.njit(cache=True)
+def position_pi_step(pi, k_p2, k_i2, T_o, p_d, p, v_d_out):
     """Eq. (12) per axis, with the trapezoid integral accumulated (method.md section 9).
 
         e_k = p_d,k - p_k
@@ -58,28 +67,49 @@ class PositionPI:
         v_d,k = k_p2 e_k + k_i2 I_k
 
     The printed eq. (12) drops the accumulation; without it the loop has no integral action.
+
+    Parameters
+    ----------
+    pi : ndarray (6,)
+        Integrator state [I (3) [m s]; e_{k-1} (3) [m]], updated in place.
+    k_p2, k_i2 : float
+        Gains [1/s], [1/s^2].
+    T_o : float
+        Outer-loop step [s].
+    p_d, p : ndarray (>= 3,)
+        Position reference and position [m].
+    v_d_out : ndarray (>= 3,)
+        Written with the velocity set-point [m/s].
     """
+    half = 0.5 * T_o
+    for i in range(3):
+        e = p_d[i] - p[i]
+        pi[i] += half * (e + pi[3 + i])
+        pi[3 + i] = e
+        v_d_out[i] = k_p2 * e + k_i2 * pi[i]
+
+
+class PositionPI:
+    """Eq. (12) on three axes (`position_pi_step`) with its state, for Python callers."""
 
     def __init__(self, k_p2: float, k_i2: float, T_o: float):
         self.k_p2, self.k_i2, self.T_o = k_p2, k_i2, T_o
-        self.reset()
+        self.state = np.zeros(6)
+        """[integral (3) [m s]; previous error (3) [m]]."""
+        self.integral = self.state[0:3]
+        self._v_d = np.zeros(3)
 
     def reset(self) -> None:
-        self.integral = [0.0, 0.0, 0.0]
-        self.prev_error = [0.0, 0.0, 0.0]
+        self.state[:] = 0.0
 
     def update(self, p_d, p) -> tuple[float, float, float]:
         """Velocity set-point [m/s] from the position reference p_d and position p [m]."""
-        half = 0.5 * self.T_o
-        v_d = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e = p_d[i] - p[i]
-            self.integral[i] += half * (e + self.prev_error[i])
-            self.prev_error[i] = e
-            v_d[i] = self.k_p2 * e + self.k_i2 * self.integral[i]
-        return v_d[0], v_d[1], v_d[2]
+        position_pi_step(self.state, self.k_p2, self.k_i2, self.T_o, np.asarray(p_d, dtype=float),
+                         np.asarray(p, dtype=float), self._v_d)
+        return float(self._v_d[0]), float(self._v_d[1]), float(self._v_d[2])
 
 
+@numba.njit(cache=True)
 def velocity_p(k_p1: float, v_d, v) -> tuple[float, float, float]:
     """Eq. (11): virtual controls u~ = k_p1 (v_d - v) [m/s^2]."""
     return (k_p1 * (v_d[0] - v[0]), k_p1 * (v_d[1] - v[1]), k_p1 * (v_d[2] - v[2]))
@@ -90,6 +120,7 @@ MIN_VERTICAL_ACCEL = 0.1
 to fall faster than free fall (u~_3 + g <= 0) has no tilt that realises it."""
 
 
+@numba.njit(cache=True)
 def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
                            min_vertical_accel: float = MIN_VERTICAL_ACCEL):
     """Eq. (10): thrust and attitude set-points from the virtual controls of eq. (9).
@@ -112,3 +143,56 @@ def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
     """
     a_z = max(u3 + g, min_vertical_accel)
     return m * a_z, -u2 / a_z, u1 / a_z, 0.0
+
+
+# Layout of `outer_step`'s parameter/state vector (`FlightController` keeps it).
+O_K_P1, O_K_P2, O_K_I2, O_T_O, O_M, O_G, O_MIN_ACCEL = range(7)
+O_FOLLOW = 7
+"""1.0: follow the reference table; 0.0: hold O_HOLD."""
+O_T0 = 8
+"""Time of the table's first row [s]."""
+O_HOLD = 9
+"""Position held without a reference [m] (3)."""
+O_PI = 12
+"""`position_pi_step` state (6)."""
+O_SIZE = 18
+
+
+@numba.njit(cache=True)
+def reference_row(t, t0, T_o, n):
+    """Row of a reference tabulated at t0 + j T_o nearest to time t, held at both ends."""
+    j = int(round((t - t0) / T_o))
+    return min(max(j, 0), n - 1)
+
+
+@numba.njit(cache=True)
+def outer_step(sample, mem, table, command, setpoints):
+    """One outer step: (12), (11) and (10) from a sensor sample.
+
+    Parameters
+    ----------
+    sample : ndarray
+        Sensor sample, layout `sitl.signals.SENSOR_FIELDS` (t, angles, position, velocity).
+    mem : ndarray (O_SIZE,)
+        Gains, T_o, m, g, the thrust floor, the reference mode and the PI state (layout O_*).
+    table : ndarray (n, 3)
+        Position reference on the outer grid from mem[O_T0] on [m].
+    command : ndarray (4,)
+        command[0] is written with the thrust F~_t [N].
+    setpoints : ndarray (9,)
+        Written with (phi_d, theta_d, psi_d [rad], p_d [m], v_d [m/s]).
+    """
+    if mem[O_FOLLOW] != 0.0:
+        p_d = table[reference_row(sample[S_T], mem[O_T0], mem[O_T_O], table.shape[0])]
+    else:
+        p_d = mem[O_HOLD:O_HOLD + 3]
+    v_d = setpoints[6:9]
+    position_pi_step(mem[O_PI:O_PI + 6], mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
+    u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
+    thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL])
+    command[0] = thrust
+    setpoints[0] = phi_d
+    setpoints[1] = theta_d
+    setpoints[2] = psi_d
+    for i in range(3):
+        setpoints[3 + i] = p_d[i]

@@ -2,7 +2,7 @@
 
     python bench/lockstep.py                  # pinned (the launcher's default in lockstep)
     python bench/lockstep.py --no-pin         # left to the scheduler
-    python bench/lockstep.py --repeat 5 --steps 20000
+    python bench/lockstep.py --repeat 9 --steps 20000
 
 Each round runs, with the same Zenoh settings (`sitl.transport`: peer, loopback, low-latency
 transport, express publishers, FIFO inboxes) and the same CPU placement:
@@ -17,7 +17,9 @@ on one CPU shared by nobody else the rate is its inverse, so the CPU ratio is th
 the machine would show without other users' load.
 
 Rounds alternate so that load from other users of the machine hits both alike; the medians
-are reported. The last line is `lockstep/pingpong ratio: X`, the split step rate over the
+are reported. Identical rounds vary by up to +-20 % (the same ping-pong, the same context
+switch counts: the machine, not the code), so the default is 7 rounds. The same flight run
+in one process (`gcs_tools.simulate`) gives the in-process/split ratio: what the transport costs. The last line is `lockstep/pingpong ratio: X`, the split step rate over the
 ping-pong round-trip rate (1.0 would mean the plant and the controller cost nothing).
 """
 from __future__ import annotations
@@ -150,10 +152,25 @@ def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller:
     return rate, plant_cpu + fc_cpu
 
 
+def run_in_process(steps: int, scenario: str, controller: str) -> float:
+    """Steps per second of the same flight in one process (`gcs_tools.simulate`), no transport."""
+    from gcs_tools.scenario import load_scenario
+    from gcs_tools.simulate import simulate
+
+    sc = load_scenario(scenario)
+    name = controller.replace("-", "_")
+    simulate(sc.plant(seed=0), sc.flight_controller(name), 100)  # load the compiled kernels
+    plant, fc = sc.plant(seed=0), sc.flight_controller(name)
+    t0 = time.perf_counter()
+    log = simulate(plant, fc, steps)
+    return log.n / (time.perf_counter() - t0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=20000, help="flight steps and ping-pong round trips per round")
-    ap.add_argument("--repeat", type=int, default=3, help="rounds (each: one ping-pong, one split flight)")
+    ap.add_argument("--repeat", type=int, default=7,
+                    help="rounds (each: one ping-pong, one split flight); medians over them (default 7)")
     ap.add_argument("--no-pin", action="store_true", help="leave both processes to the scheduler")
     ap.add_argument("--cpu", type=int, default=None, help="the CPU to pin both to (default: the launcher's)")
     ap.add_argument("--scenario", default="surveillance")
@@ -173,11 +190,12 @@ def main() -> None:
              "both pinned to the idlest CPU of each round") if pin else "left to the scheduler"
     print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
-    pp_rates, split_rates, pp_cpus, split_cpus = [], [], [], []
+    pp_rates, split_rates, pp_cpus, split_cpus, inproc_rates = [], [], [], [], []
     for r in range(args.repeat):
         cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
         pp, pp_cpu = run_pingpong(args.steps, cpu)
         sp, sp_cpu = run_split(args.steps, pin, cpu, args.scenario, args.controller)
+        inproc_rates.append(run_in_process(args.steps, args.scenario, args.controller))
         pp_rates.append(pp)
         split_rates.append(sp)
         pp_cpus.append(pp_cpu)
@@ -185,8 +203,11 @@ def main() -> None:
         where_r = f" (CPU {cpu})" if pin else ""
         print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us, CPU {pp_cpu * 1e6:5.1f} us); "
               f"split lockstep {sp:8.0f} steps/s ({1e6 / sp:5.1f} us, CPU {sp_cpu * 1e6:5.1f} us), "
-              f"{sp * 1e-3:5.1f}x real time; ratio {sp / pp:.3f}")
+              f"{sp * 1e-3:5.1f}x real time; ratio {sp / pp:.3f}", flush=True)
     pp, sp = statistics.median(pp_rates), statistics.median(split_rates)
+    inproc = statistics.median(inproc_rates)
+    print(f"median in-process (same flight, one process, no transport): {inproc:.0f} steps/s, "
+          f"{inproc * 1e-3:.0f}x real time; in-process/split ratio {inproc / sp:.1f}")
     paired = statistics.median(s / p for s, p in zip(split_rates, pp_rates))
     pp_cpu, sp_cpu = statistics.median(pp_cpus), statistics.median(split_cpus)
     print(f"median ping-pong: {pp:.0f} round trips/s")

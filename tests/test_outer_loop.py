@@ -103,3 +103,38 @@ def test_step_allocates_nothing_visible():
     fc = FlightController(inner, OuterGains(1.0, 1.0, 0.0))
     sample = np.zeros(10)
     assert fc.step(sample) is fc.step(sample)
+
+
+class _Line:
+    """x = t on [0, 1] s (a stand-in planner with the `sample_grid` interface)."""
+
+    t_end = 1.0
+
+    def sample_grid(self, times):
+        P = np.stack([np.clip(times, 0.0, 1.0), np.zeros_like(times), np.full_like(times, 2.0)], axis=1)
+        return P, np.zeros_like(P), np.zeros_like(P)
+
+
+def test_compiled_outer_step_is_the_equations_to_the_bit():
+    # The flight controller's compiled outer step against (12), (11), (10) composed by hand
+    # from the Python-callable functions, along a trajectory and past its end.
+    gains = OuterGains(3.0, 2.0, 0.5)
+    fc = FlightController(_RecordingInner(), gains, trajectory=_Line(), min_thrust=0.2)
+    pi = PositionPI(gains.k_p2, gains.k_i2, 0.01)
+    rng = np.random.default_rng(1)
+    sample = np.zeros(10)
+    for j in range(130):  # 1.3 s: the last 30 outer steps hold the end of the line
+        sample[0] = 0.01 * j
+        sample[4:10] = rng.normal(size=6)
+        fc.step(sample)
+        for _ in range(9):
+            fc.step(sample)
+        p_d = (min(0.01 * j, 1.0), 0.0, 2.0)
+        v_d = pi.update(p_d, sample[4:7])
+        u = velocity_p(gains.k_p1, v_d, sample[7:10])
+        thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(*u, TABLE2.m, TABLE2.g, 0.2 / TABLE2.m)
+        assert fc.command[0] == thrust
+        assert fc.setpoints.tolist() == [phi_d, theta_d, psi_d, *p_d, *v_d]
+    fc.hold((1.0, -1.0, 3.0))
+    fc.step(sample)
+    assert fc.setpoints[3:6].tolist() == [1.0, -1.0, 3.0]
