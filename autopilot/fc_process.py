@@ -130,17 +130,20 @@ class FcShell:
         put = self.pub_command.put
         step = self.fc.step
         run_k = wire.HEADER_RUN_K.unpack_from
-        head = wire.HEADER.pack
-        version, kind, command_type = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE), int(wire.MsgType.COMMAND)
+        set_run_k = wire.HEADER_RUN_K.pack_into
+        version, kind = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE)
         size = wire.SAMPLE_SIZE
         sample = np.zeros(wire.N_SENSOR)
         sample_bytes = memoryview(sample).cast("B")
+        # The controller writes its command straight into the COMMAND message it answers with.
+        answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
+        self.fc.bind_command(np.frombuffer(answer, "<f8", wire.N_COMMAND, wire.HEADER_SIZE))
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
         try:
             while self.exit_code is None:
-                run_id, expected, last = self.run_id, self.expected, self._last_answer
+                run_id, expected = self.run_id, self.expected
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
@@ -150,22 +153,24 @@ class FcShell:
                             self.foreign += 1
                         elif k == expected:
                             sample_bytes[:] = memoryview(buf)[16:]
-                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
-                            put(last)
+                            step(sample)
+                            set_run_k(answer, 4, run, k)
+                            put(answer)
                             expected = k + 1
                         elif k == expected - 1:
-                            put(last)
+                            put(answer)  # still the answer to k: nothing stepped since
                             self.repeats += 1
                         elif k < expected:
                             self.stale += 1
                         else:
                             self.missing += k - expected
                             sample_bytes[:] = memoryview(buf)[16:]
-                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
-                            put(last)
+                            step(sample)
+                            set_run_k(answer, 4, run, k)
+                            put(answer)
                             expected = k + 1
                         continue
-                    self.expected, self._last_answer = expected, last
+                    self.expected = expected
                     self._other(buf, m)
                     break
         except Interrupted as e:

@@ -90,6 +90,15 @@ class FlightController:
         if trajectory is not None:
             self.set_trajectory(trajectory, 0.0)
 
+    def bind_command(self, out: np.ndarray) -> None:
+        """Write the command into `out` (4 float64, e.g. a view of an outgoing message) from
+        now on: `command` and what `step` returns become that array."""
+        if out.shape != self.command.shape or out.dtype != np.float64:
+            raise ValueError(f"the command buffer must be {len(self.command)} float64")
+        out[:] = self.command
+        self.command = out
+        self._torque = out[1:4]
+
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""
         self.gains = gains

@@ -138,3 +138,20 @@ def test_compiled_outer_step_is_the_equations_to_the_bit():
     fc.hold((1.0, -1.0, 3.0))
     fc.step(sample)
     assert fc.setpoints[3:6].tolist() == [1.0, -1.0, 3.0]
+
+
+def test_bound_command_buffer_gets_the_same_commands():
+    # The controller shell has the controller write into its outgoing message.
+    a = FlightController(_RecordingInner(), OuterGains(3.0, 2.0, 0.5), trajectory=_Line())
+    b = FlightController(_RecordingInner(), OuterGains(3.0, 2.0, 0.5), trajectory=_Line())
+    message = bytearray(16 + 32)
+    view = np.frombuffer(message, "<f8", 4, 16)
+    b.bind_command(view)
+    sample = np.zeros(10)
+    for k in range(50):
+        sample[0], sample[6] = k * 1e-3, -0.01 * k
+        assert b.step(sample) is view
+        assert a.step(sample).tobytes() == bytes(message[16:])
+    assert view[0] > 0
+    with pytest.raises(ValueError):
+        b.bind_command(np.zeros(3))
