@@ -22,14 +22,16 @@ Exit status: 0 both finished the flight; 1 a process failed (exited non-zero or 
 the last line names it and how); 2 usage; 130 interrupted (Ctrl-C / SIGTERM).
 
 CPU pinning (`--pin`, default on in lockstep on a machine with 2+ CPUs): both processes run
-on one CPU. A lockstep step is a round trip plant -> autopilot -> plant, so its rate is set by
-wake-up latency, not by computation. Measured on the 2-core development machine (zenoh 1.10.2,
-~100-byte payloads): with the processes on different cores a round trip costs ~120-200 us (the
-cross-core wake-up dominates); on the same core, with FIFO channels, express publishers and
-the low-latency transport, ~35-40 us. Busy-polling instead of blocking would keep both
-cores hot and starve Zenoh's own threads (tails of 100+ ms), so the processes block and
-share one core. In free-running real time the 1 ms deadline is far above either figure, so
-there the processes are left to the scheduler, which can move them away from a busy core.
+on one CPU, as SCHED_BATCH processes. A lockstep step is a round trip plant -> autopilot ->
+plant, so its rate is set by wake-ups and context switches, not by computation. Measured on
+the 2-core development machine (zenoh 1.10.2, ~100-byte payloads): with the processes on
+different cores a round trip costs ~120-200 us (the cross-core wake-up dominates); on the
+same core, with FIFO channels, express publishers, the low-latency transport, one Zenoh
+runtime thread per process and no wake-up preemption (SCHED_BATCH), ~29-38 us. Busy-polling
+instead of blocking would keep both cores hot and starve Zenoh's own threads (tails of 100+
+ms), so the processes block and share one core. In free-running real time the 1 ms deadline
+is far above either figure, so there the processes are left to the scheduler, which can
+move them away from a busy core. Details: sitl/README.md.
 """
 from __future__ import annotations
 

@@ -17,6 +17,10 @@ low-latency mode (no batching, QoS off; both ends must agree, so the processes a
 observers all use this builder), control publishers are `express` with blocking congestion
 control, and the hot-path subscribers use FIFO channels the main thread blocks on.
 
+Threads: each shell runs all of Zenoh's runtimes on one worker thread
+(`use_one_zenoh_thread`) and, pinned, is a SCHED_BATCH process (`pin_to_cpu`); both cut the
+context switches of a lockstep round trip (their docstrings give the counts).
+
 The inbox: a shell's main thread blocks in `Inbox.recv()` on one FIFO channel (the key it
 lives on: samples for the controller, commands for the plant). Its other inputs (status,
 faults, liveliness of the other process) and a periodic tick are put into that same channel

@@ -531,3 +531,32 @@ def test_launcher_usage_errors_exit_2():
     assert out.returncode == 2
     out = subprocess.run([PY, "-m", "sitl.launcher", "fly"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
+
+
+def _threads(pid: int) -> dict[int, str]:
+    return {int(t): open(f"/proc/{pid}/task/{t}/comm").read().strip() for t in os.listdir(f"/proc/{pid}/task")}
+
+
+@pytest.mark.parametrize("user_runtime", [None, "(rx: (worker_threads: 1))"])
+def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, user_runtime):
+    """What makes a lockstep round trip cheap (sitl/README.md): pinned, the shell and every
+    thread it started are SCHED_BATCH on that CPU, and Zenoh runs on one `app` worker, unless
+    the user set ZENOH_RUNTIME, which is left alone."""
+    cpu = transport.allowed_cpus()[-1]
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if user_runtime:
+        env["ZENOH_RUNTIME"] = user_runtime
+    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--scenario", "surveillance", "--lockstep", "--cpu", str(cpu),
+                   "--port", str(site["port"]), "--vehicle", site["vehicle"]], env=env)
+    plant.wait_line(r"listening on", START_TIMEOUT)  # the session is open: Zenoh's threads exist
+    pid = plant.proc.pid
+    threads = _threads(pid)
+    zenoh_threads = sorted({name.rsplit("-", 1)[0] for name in threads.values() if name[-2:-1] == "-"})
+    if user_runtime:
+        assert "acc" in zenoh_threads, threads  # the user's runtimes: the acceptor has its own
+    else:
+        assert zenoh_threads == ["app"], threads
+    started_after_pinning = [tid for tid, name in threads.items() if tid == pid or name[-2:-1] == "-"]
+    for tid in started_after_pinning:
+        assert os.sched_getscheduler(tid) == os.SCHED_BATCH, threads[tid]
+        assert os.sched_getaffinity(tid) == {cpu}, threads[tid]
