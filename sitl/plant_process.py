@@ -155,23 +155,35 @@ def _record(i, t, sample, command, wrench, omega_d, state_after, block):
     return 0
 
 
+_NOT_A_COMMAND, _STALE_COMMAND = -2, -1
+
+
 @numba.njit(cache=True)
-def _lockstep_cycle(command_msg, k, n, ground, mem, noise, noise_row, rows, sample_msg):
+def _lockstep_cycle(command_msg, k, run, n, ground, mem, noise, noise_row, rows, sample_msg):
     """The plant's whole step k of a lockstep flight, in one compiled call.
 
-    Applies the command of the COMMAND message `command_msg` (read in place), integrates one
-    Ts, rests the vehicle on the ground if `ground`, records row n of `rows` (as `_record`),
-    then measures the sample of step k+1 (noise row `noise_row` of `noise`) into the SAMPLE
-    message `sample_msg` (uint8 view) and sets its k. The same kernels as `Plant.step` and
-    `Plant.measure`, in the same order, so the flight is the in-process one to the bit;
-    one call instead of three and two copies saves ~3 us a step (the ping-pong's own is ~30).
+    If `command_msg` is the COMMAND answering step k of run `run` (wire version, type, size,
+    run, k), applies its command (read in place), integrates one Ts, rests the vehicle on the
+    ground if `ground`, records row n of `rows` (as `_record`), then measures the sample of
+    step k+1 (noise row `noise_row` of `noise`) into the SAMPLE message `sample_msg` (uint8
+    view) and sets its k. The same kernels as `Plant.step` and `Plant.measure`, in the same
+    order, so the flight is the in-process one to the bit; one call instead of three, two
+    copies and the header checks in Python saves ~3.5 us a step (a ping-pong round trip is ~30).
+    Little-endian host, as the wire.
 
-    Returns `_record`'s bounds status of the state after the step.
+    Returns `_record`'s bounds status (>= 0) of the state after the step; _STALE_COMMAND for
+    a command of another step or run, _NOT_A_COMMAND for any other message (nothing done).
     """
+    head = np.frombuffer(command_msg, np.uint8)
+    if (len(command_msg) != wire.COMMAND_SIZE or head[0] != wire.WIRE_VERSION
+            or head[1] != wire.MsgType.COMMAND.value):
+        return _NOT_A_COMMAND
+    if head[8:16].view(np.uint64)[0] != np.uint64(k) or head[4:8].view(np.uint32)[0] != np.uint32(run):
+        return _STALE_COMMAND
     x = mem[MEM_STATE:MEM_CONSTS]
     consts = mem[MEM_CONSTS:MEM_INPUTS]
     out = mem[MEM_OUT:MEM_SIGMA]
-    command = np.frombuffer(command_msg, np.uint8)[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
+    command = head[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
     omega_d = _plant_step(x, command, k, consts, mem[MEM_INPUTS:MEM_OUT], out)
     mem[MEM_OMEGA_D] = omega_d
     if ground and x[2] <= 0.0:
@@ -255,8 +267,8 @@ def warm_up(plant: Plant, block: int) -> None:
     rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
     command_msg = wire.encode_command(0, 0, command)
     noise, row = twin.take_noise()
-    _lockstep_cycle(command_msg, 0, 0, True, twin.memory, noise, row, rec.rows,
-                    np.frombuffer(msg, np.uint8))
+    _lockstep_cycle(command_msg, 0, 0, 0, True, twin.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
+    _lockstep_cycle(b"", 0, 0, 0, True, twin.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
 
 
 # --------------------------------------------------------------------------- the shell
@@ -515,8 +527,6 @@ class PlantShell:
         other = self._other
         cycle, rows, block = _lockstep_cycle, rec.rows, rec.block
         run_id = self.run_id
-        run_k = wire.HEADER_RUN_K.unpack_from
-        cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
         ground = cfg.ground
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
@@ -533,16 +543,17 @@ class PlantShell:
                 if self._pending_eff:
                     self._efficiencies_due()
                 put(msg)
+                noise, row = take_noise()
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
-                        run, kc = run_k(buf, 4)
-                        if kc == k and run == run_id:
-                            break
+                    status = cycle(buf, k, run_id, n, ground, mem, noise, row, rows, msg_u8)
+                    if status >= 0:
+                        break
+                    if status == _STALE_COMMAND:
                         self.stale += 1
-                        continue
-                    other(buf, m)
+                    else:
+                        other(buf, m)
                 if pace:
                     t_pace += wall_step
                     lag = t_pace - perf()
@@ -550,8 +561,6 @@ class PlantShell:
                         time.sleep(lag)
                     elif lag < -0.05:
                         t_pace = perf()  # after a pause: no catch-up burst
-                noise, row = take_noise()
-                status = cycle(buf, k, n, ground, mem, noise, row, rows, msg_u8)
                 n += 1
                 if n == block:
                     rec.n, n = n, 0

@@ -560,3 +560,32 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
     for tid in started_after_pinning:
         assert os.sched_getscheduler(tid) == os.SCHED_BATCH, threads[tid]
         assert os.sched_getaffinity(tid) == {cpu}, threads[tid]
+
+
+def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
+    """`_lockstep_cycle` checks the header itself: only the COMMAND of this step and run
+    moves the plant; a stale one and anything else leave it (and the sample) untouched."""
+    from sitl.plant_process import _NOT_A_COMMAND, _STALE_COMMAND, FlightRecorder, _lockstep_cycle
+
+    plant = load_scenario("surveillance").plant(seed=0)
+    rec = FlightRecorder(100, False, plant.state)
+    msg = bytearray(wire.SAMPLE_SIZE)
+    noise, row = plant.take_noise()
+    command = np.array([plant.params.hover_thrust + 1.0, 0.0, 0.0, 0.0])
+
+    def cycle(buf, k, run):
+        return _lockstep_cycle(buf, k, run, 0, False, plant.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
+
+    before = plant.memory.copy()
+    for buf, k, run, expected in [
+        (wire.encode_command(7, 4, command), 3, 7, _STALE_COMMAND),         # another step
+        (wire.encode_command(8, 3, command), 3, 7, _STALE_COMMAND),         # another run
+        (wire.encode_command(7, 3, command)[:-1], 3, 7, _NOT_A_COMMAND),    # short
+        (bytes([2]) + wire.encode_command(7, 3, command)[1:], 3, 7, _NOT_A_COMMAND),  # version 2
+        (wire.encode_sample(7, 3, np.zeros(wire.N_SENSOR)), 3, 7, _NOT_A_COMMAND),
+    ]:
+        assert cycle(buf, k, run) == expected
+        assert np.array_equal(plant.memory, before) and not any(msg)
+    assert cycle(wire.encode_command(2**32 - 1, 3, command), 3, 2**32 - 1) == 0
+    assert plant.state[5] == pytest.approx(1e-3 / plant.params.m)  # vz after 1 ms of 1 N extra
+    assert wire.decode_sample(bytes([1, 1]) + bytes(msg[2:]))[1] == 4  # the next sample is step 4's
