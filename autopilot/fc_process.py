@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import math
 import sys
 import time
 
@@ -94,7 +93,10 @@ class FcShell:
         self.bad = wire.BadMessages()
         self.plant_alive = False
         self.exit_code = None
-        self._last_answer = b""
+        self._answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
+        """The COMMAND message this shell answers with, rewritten each step; a repeat of the
+        step just answered re-sends it."""
+        self._answer_command = np.frombuffer(self._answer, "<f8", wire.N_COMMAND, wire.HEADER_SIZE)
         self._seen_expected = 0
         self._progress_wall = time.perf_counter()
         self._reported_wait = 0.0
@@ -135,9 +137,8 @@ class FcShell:
         size = wire.SAMPLE_SIZE
         sample = np.zeros(wire.N_SENSOR)
         sample_bytes = memoryview(sample).cast("B")
-        # The controller writes its command straight into the COMMAND message it answers with.
-        answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
-        self.fc.bind_command(np.frombuffer(answer, "<f8", wire.N_COMMAND, wire.HEADER_SIZE))
+        answer = self._answer
+        self.fc.bind_command(self._answer_command)  # the controller writes straight into it
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
@@ -327,16 +328,17 @@ class VehicleShell(FcShell):
         boundary = self._boundary
         spp, Ts = self.steps_per_poll, self.Ts
         run_k = wire.HEADER_RUN_K.unpack_from
-        head = wire.HEADER.pack
-        version, kind, command_type = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE), int(wire.MsgType.COMMAND)
+        set_run_k = wire.HEADER_RUN_K.pack_into
+        version, kind = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE)
         size = wire.SAMPLE_SIZE
         sample = np.zeros(wire.N_SENSOR)
         sample_bytes = memoryview(sample).cast("B")
+        answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
             while self.exit_code is None:
-                run_id, expected, last = self.run_id, self.expected, self._last_answer
+                run_id, expected = self.run_id, self.expected
                 next_boundary = self._next_boundary
                 while True:
                     m = recv()
@@ -353,16 +355,17 @@ class VehicleShell(FcShell):
                                 boundary(k * Ts)  # the sample buffer still holds step k - 1
                                 next_boundary = (k // spp + 1) * spp
                             sample_bytes[:] = memoryview(buf)[16:]
-                            last = head(version, command_type, 0, run, k) + step(sample).tobytes()
-                            put(last)
+                            answer_command[:] = step(sample)
+                            set_run_k(answer, 4, run, k)
+                            put(answer)
                             expected = k + 1
                         elif k == expected - 1:
-                            put(last)
+                            put(answer)
                             self.repeats += 1
                         else:
                             self.stale += 1
                         continue
-                    self.expected, self._last_answer, self._next_boundary = expected, last, next_boundary
+                    self.expected, self._next_boundary = expected, next_boundary
                     self._other(buf, m)
                     break
         except Interrupted as e:

@@ -13,7 +13,7 @@ import numpy as np
 
 from autopilot.inner_loop import InnerLoop
 from autopilot.outer_loop import (MIN_VERTICAL_ACCEL, O_FOLLOW, O_G, O_HOLD, O_K_I2, O_K_P1, O_K_P2, O_M,
-                                  O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step, reference_row)
+                                  O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step)
 from sitl.params import TABLE2, QuadrotorParams
 from sitl.signals import COMMAND_FIELDS
 
@@ -22,24 +22,16 @@ SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy
 velocity set-point of the PI loop [m/s]."""
 
 
-class ReferenceTable:
-    """A trajectory sampled on the outer-loop grid t0 + j T_o, held at its last value.
+def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarray:
+    """A trajectory's position [m] on the outer-loop grid t0 + j T_o up to t_end, one row a
+    step; `outer_step` holds the last row after it.
 
     Sampling a planner at 100 Hz inside the loop would cost more than the loop itself, so
     the reference is tabulated once when a trajectory is set.
     """
-
-    def __init__(self, trajectory, t0: float, t_end: float, T_o: float):
-        n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
-        times = t0 + T_o * np.arange(n)
-        P, _V, _A = trajectory.sample_grid(times)
-        self.t0, self.T_o = t0, T_o
-        self.table = np.ascontiguousarray(P, dtype=float).reshape(n, 3)
-        """Position reference [m], one row per outer step from t0 on."""
-
-    def position(self, t: float) -> tuple[float, float, float]:
-        row = self.table[reference_row(t, self.t0, self.T_o, len(self.table))]
-        return float(row[0]), float(row[1]), float(row[2])
+    n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
+    P, _V, _A = trajectory.sample_grid(t0 + T_o * np.arange(n))
+    return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
 
 
 class FlightController:
@@ -85,7 +77,6 @@ class FlightController:
         mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
         self._pi = mem[O_PI:O_PI + 6]
         self._table = np.zeros((1, 3))
-        self._reference = None
         self.set_gains(gains)
         if trajectory is not None:
             self.set_trajectory(trajectory, 0.0)
@@ -108,14 +99,12 @@ class FlightController:
     def set_trajectory(self, trajectory, t_now: float) -> None:
         """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
         t_end = max(float(trajectory.t_end), t_now)
-        self._reference = ReferenceTable(trajectory, t_now, t_end, self.T_o)
-        self._table = self._reference.table
+        self._table = reference_table(trajectory, t_now, t_end, self.T_o)
         self._outer_mem[O_T0] = t_now
         self._outer_mem[O_FOLLOW] = 1.0
 
     def hold(self, position) -> None:
         """Drop the trajectory and hold a position [m]."""
-        self._reference = None
         self._outer_mem[O_HOLD:O_HOLD + 3] = [float(c) for c in position]
         self._outer_mem[O_FOLLOW] = 0.0
 

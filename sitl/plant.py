@@ -15,7 +15,7 @@ reproduction mode, whose faults no real rotor could produce).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numba
 import numpy as np

@@ -571,11 +571,7 @@ class PlantShell:
                 if status and stop_at < 0:
                     stop_at, self._stop_status = k + 1, status
         finally:
-            if n:
-                rec.n = n
-            self.steps_done = k + 1 if cfg.n_steps != 0 else 0
-            self.wall_run = perf() - t_start
-            self.cpu_run = time.process_time() - cpu_start
+            self._loop_ended(k, n, t_start, cpu_start)
         plant.k = self._k = self.steps_done
         self._flush_truth()
 
@@ -680,13 +676,18 @@ class PlantShell:
                 if status and stop_at < 0:
                     stop_at, self._stop_status = k + 1, status
         finally:
-            if n:
-                rec.n = n
-            self.steps_done = k + 1 if cfg.n_steps != 0 else 0
-            self.wall_run = perf() - t_start
-            self.cpu_run = time.process_time() - cpu_start
+            self._loop_ended(k, n, t_start, cpu_start)
         self._k = self.steps_done
         self._flush_truth()
+
+    def _loop_ended(self, k: int, n: int, t_start: float, cpu_start: float) -> None:
+        """After either loop, however it ended: keep the rows of the unfinished block, count
+        the steps (k the last one begun), and take the run's wall and CPU time."""
+        if n:
+            self.recorder.n = n
+        self.steps_done = k + 1 if self.cfg.n_steps != 0 else 0
+        self.wall_run = time.perf_counter() - t_start
+        self.cpu_run = time.process_time() - cpu_start
 
     def _diverged(self, status: int, k: int) -> None:
         why = "non-finite state" if status == 2 else "state left the bounds (|p| > 1e4 m or |rate| > 1e4 rad/s)"
