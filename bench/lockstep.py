@@ -213,6 +213,8 @@ def main() -> None:
     print(f"median ping-pong: {pp:.0f} round trips/s")
     print(f"median split lockstep: {sp:.0f} steps/s")
     print(f"median of the per-round ratios: {paired:.3f}")
+    print(f"best rounds (interference only adds time): ping-pong {max(pp_rates):.0f}/s, split {max(split_rates):.0f}/s, "
+          f"ratio {max(split_rates) / max(pp_rates):.3f}")
     print(f"CPU per round trip / step (both processes, all threads): ping-pong {pp_cpu * 1e6:.1f} us, "
           f"split {sp_cpu * 1e6:.1f} us; their ratio {pp_cpu / sp_cpu:.3f} (what the rate ratio tends to on "
           f"one otherwise idle core; insensitive to others' load)")
