@@ -130,7 +130,6 @@ class FcShell:
         self.publish_status(State.STARTING, "waiting for a plant")
         recv = self.inbox.recv
         put = self.pub_command.put
-        step = self.fc.step
         run_k = wire.HEADER_RUN_K.unpack_from
         set_run_k = wire.HEADER_RUN_K.pack_into
         version, kind = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE)
@@ -139,6 +138,8 @@ class FcShell:
         sample_bytes = memoryview(sample).cast("B")
         answer = self._answer
         self.fc.bind_command(self._answer_command)  # the controller writes straight into it
+        self.fc.bind_sample(sample)  # and reads from here
+        step = self.fc.step_bound
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
@@ -154,7 +155,7 @@ class FcShell:
                             self.foreign += 1
                         elif k == expected:
                             sample_bytes[:] = memoryview(buf)[16:]
-                            step(sample)
+                            step()
                             set_run_k(answer, 4, run, k)
                             put(answer)
                             expected = k + 1
@@ -166,7 +167,7 @@ class FcShell:
                         else:
                             self.missing += k - expected
                             sample_bytes[:] = memoryview(buf)[16:]
-                            step(sample)
+                            step()
                             set_run_k(answer, 4, run, k)
                             put(answer)
                             expected = k + 1

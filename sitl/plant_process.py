@@ -52,6 +52,7 @@ import numpy as np
 
 from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
 from sitl import transport, wire
+from sitl.compiled import entry_point
 from sitl.transport import Interrupted
 from sitl.ground import ground_contact
 from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE, ActuatorFault,
@@ -525,9 +526,11 @@ class PlantShell:
         recv = self.inbox.recv
         put = self.pub_sample.put
         other = self._other
-        cycle, rows, block = _lockstep_cycle, rec.rows, rec.block
+        rows, block = rec.rows, rec.block
         run_id = self.run_id
-        ground = cfg.ground
+        ground = bool(cfg.ground)
+        cycle = entry_point(_lockstep_cycle, bytes(wire.COMMAND_SIZE), 0, run_id, 0, ground, mem,
+                            np.zeros((1, 9)), 0, rows, msg_u8)  # the types of every step's call
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter

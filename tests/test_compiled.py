@@ -1,0 +1,72 @@
+"""Bound compiled kernels (`sitl.compiled`): the same results to the bit as the dispatcher."""
+import numba
+import numpy as np
+import pytest
+
+from autopilot.trajectories import BernsteinSegment, Trajectory
+from gcs_tools.scenario import load_scenario
+from sitl.compiled import bound, entry_point
+
+
+@numba.njit(cache=False)
+def _axpy(a, x, y, k):
+    for i in range(len(y)):
+        y[i] += a[0] * x[i] + k
+    return len(y)
+
+
+def test_entry_point_is_the_compiled_code():
+    x, y1, y2 = np.linspace(0.1, 1.0, 7), np.ones(7), np.ones(7)
+    a = np.array([np.pi])
+    ep = entry_point(_axpy, a, x, y1, 3)
+    assert type(ep) is not type(_axpy)  # not the dispatcher
+    assert ep(a, x, y1, 3) == 7
+    assert _axpy(a, x, y2, 3) == 7
+    assert y1.tobytes() == y2.tobytes()
+    assert y1[0] == 1.0 + np.pi * 0.1 + 3
+
+
+def test_bound_runs_in_place_and_plain_functions_pass_through():
+    x, y = np.arange(4.0), np.zeros(4)
+    a = np.array([2.0])
+    call = bound(_axpy, a, x, y, 1)
+    call()
+    a[0] = 10.0  # arrays are bound, not copied
+    call()
+    assert y.tolist() == [2.0 + 0.0, 3.0 + 10.0 + 1.0, 5.0 + 20.0 + 1.0, 7.0 + 30.0 + 1.0]
+
+    def plain(v):
+        return v + 1
+    assert entry_point(plain, 1) is plain
+
+
+@pytest.mark.parametrize("controller", ["lmi", "ekf_lqr"])
+def test_bound_flight_controller_flies_the_same_commands(controller):
+    # The shells' fast path against `step(sample)`, through a trajectory change (the
+    # reference table is rebound) and a command buffer bound after the sample.
+    sc = load_scenario("surveillance")
+    plant_a, plant_b = sc.plant(seed=3), sc.plant(seed=3)
+    fc_a, fc_b = sc.flight_controller(controller), sc.flight_controller(controller)
+    sample_a, sample_b = np.zeros(10), np.zeros(10)
+    fc_b.bind_sample(sample_b)
+    message = bytearray(16 + 32)
+    detour = Trajectory([BernsteinSegment.point_to_point(1.0, 3.0, (0.0, 0.0, 1.0), (2.0, -1.0, 3.0))])
+    for k in range(3000):
+        if k == 1000:
+            fc_a.set_trajectory(detour, 1.0)
+            fc_b.set_trajectory(detour, 1.0)
+        if k == 1500:
+            fc_b.bind_command(np.frombuffer(message, "<f8", 4, 16))
+        plant_a.measure(sample_a)
+        plant_b.measure(sample_b)
+        u_a = fc_a.step(sample_a)
+        u_b = fc_b.step_bound()
+        assert u_a.tobytes() == u_b.tobytes(), k
+        assert fc_a.setpoints.tobytes() == fc_b.setpoints.tobytes(), k
+        plant_a.step(u_a)
+        plant_b.step(u_b)
+    assert bytes(message[16:]) == fc_a.command.tobytes()
+    assert plant_a.state.tobytes() == plant_b.state.tobytes()
+    assert fc_b.setpoints[3:6] == pytest.approx([2.0, -1.0, 3.0], abs=1e-6)  # the end of the detour
+    with pytest.raises(ValueError):
+        fc_b.bind_sample(np.zeros(9))
