@@ -1,36 +1,48 @@
 """Lockstep throughput of the split SITL against a bare Zenoh ping-pong, in the same run.
 
-    python bench/lockstep.py                  # pinned (the launcher's default in lockstep)
-    python bench/lockstep.py --no-pin         # left to the scheduler
-    python bench/lockstep.py --repeat 9 --steps 20000
+    python bench/lockstep.py                  # pinned, the two pairs taking turns (default)
+    python bench/lockstep.py --sequential     # pinned, the ping-pong, then the flight
+    python bench/lockstep.py --no-pin         # left to the scheduler (sequential)
+    python bench/lockstep.py --repeat 15 --steps 10000
 
 Each round runs, with the same Zenoh settings (`sitl.transport`: peer, loopback, low-latency
-transport, express publishers, FIFO inboxes) and the same CPU placement:
+transport, express publishers, FIFO inboxes, one Zenoh worker thread, SCHED_BATCH) and the
+same CPU:
 
 1. a bare two-process ping-pong: 96-byte "samples" answered by 48-byte "commands" (the
-   wire sizes of SAMPLE and COMMAND), no computation;
+   wire sizes of SAMPLE and COMMAND), with the shells' own transport code (one
+   preallocated message rewritten in place, the garbage collector off) and no computation;
 2. the split lockstep flight: `sitl up --lockstep` of the scenario for the same number of
    steps, timed by the plant from its first sample to its last command.
 
-Both also report the CPU time of the two processes (all threads) per round trip or step:
-on one CPU shared by nobody else the rate is its inverse, so the CPU ratio is the rate ratio
-the machine would show without other users' load.
+The two pairs take turns on the one CPU, `--slice-ms` (10 ms) each, stopped and continued
+with SIGSTOP/SIGCONT: only one pair runs at a time, and both see the machine in the same
+second. That matters here: this VM's host swings by 25-35 % for 0.1-0.5 s at a time (a plain
+CPU-bound loop shows it), more than the difference being measured, so pairs run one after
+the other compare two different machines. Rates are per second of the time each pair ran.
+What interleaving cannot remove: a fresh pair of processes is now and then slow throughout
+(+30-60 %, the same code and context-switch counts: memory layout, host caches), ping-pong
+and flight alike; hence several rounds and medians.
 
-Rounds alternate so that load from other users of the machine hits both alike; the medians
-are reported. Identical rounds vary by up to +-20 % (the same ping-pong, the same context
-switch counts: the machine, not the code), so the default is 7 rounds. The same flight run
-in one process (`gcs_tools.simulate`) gives the in-process/split ratio: what the transport costs. The last line is `lockstep/pingpong ratio: X`, the split step rate over the
-ping-pong round-trip rate (1.0 would mean the plant and the controller cost nothing).
+Both also report the CPU time of the two processes (all threads) per round trip or step:
+on one CPU shared by nobody else the rate is its inverse. The same flight run in one
+process (`gcs_tools.simulate`) gives the in-process/split ratio: what the transport costs.
+The last line is `lockstep/pingpong ratio: X`: the median over the rounds of the split step
+rate over the ping-pong round-trip rate of the same round (1.0 would mean the plant and the
+controller cost nothing); the ratio of the median rates is printed before it.
 """
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -64,20 +76,29 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
             pub.put(hello)
         while inbox.try_recv() is not None:
             pass
+        # The shells' own transport code, without their computation: one preallocated
+        # message rewritten in place, plain int compares, the garbage collector off.
         recv, put = inbox.recv, pub.put
+        msg = bytearray(wire.encode_sample(1, 0, sample))
+        set_run_k = wire.HEADER_RUN_K.pack_into
+        command_type = int(wire.MsgType.COMMAND)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         cpu0 = time.process_time()
         t0 = time.perf_counter()
         for k in range(1, n + 1):
-            put(wire.encode_sample(1, k, sample))
+            set_run_k(msg, 4, 1, k)
+            put(msg)
             while True:
                 buf = recv().payload.to_bytes()
-                if buf[1] == wire.MsgType.COMMAND:
+                if buf[1] == command_type:
                     break
         dt = time.perf_counter() - t0
         cpu = time.process_time() - cpu0
         put(wire.encode_wake())  # tells pong to stop
         inbox.close()
-        print(f"pingpong {n} {dt:.6f} {cpu:.6f}", flush=True)
+        print(f"pingpong {n} {dt:.6f} {cpu:.6f} {t0:.6f}", flush=True)
 
 
 def pong(port: int, cpu: int | None, vehicle: str) -> None:
@@ -89,67 +110,201 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
     with transport.open_session(transport.make_config(transport.fc_endpoints(port))) as session:
         pub = transport.control_publisher(session, keys.command)
         inbox = transport.Inbox(session, keys.sample)
-        command = np.zeros(wire.N_COMMAND)
         recv, put = inbox.recv, pub.put
+        answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
+        run_k, set_run_k = wire.HEADER_RUN_K.unpack_from, wire.HEADER_RUN_K.pack_into
+        sample_type, wake_type = int(wire.MsgType.SAMPLE), int(wire.MsgType.WAKE)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
         n, cpu0 = 0, None
         while True:
             buf = recv().payload.to_bytes()
-            if buf[1] == wire.MsgType.SAMPLE:
-                _v, _t, _f, run, k = wire.HEADER.unpack_from(buf)
-                put(wire.encode_command(run, k, command))
+            if buf[1] == sample_type:
+                run, k = run_k(buf, 4)
+                set_run_k(answer, 4, run, k)
+                put(answer)
                 if run == 1:
                     if cpu0 is None:
                         cpu0 = time.process_time()
                     n += 1
-            elif buf[1] == wire.MsgType.WAKE:
+            elif buf[1] == wake_type:
                 break
         cpu = time.process_time() - cpu0 if cpu0 is not None else 0.0
         inbox.close()
         print(f"pong {n} {cpu:.6f}", flush=True)
 
 
+def pingpong_argv(role: str, port: int, n: int, cpu: int | None) -> list[str]:
+    argv = [sys.executable, HERE, "--role", role, "--port", str(port), "--vehicle", f"pp{port}"]
+    return argv + (["--n", str(n)] if role == "ping" else []) + (["--cpu", str(cpu)] if cpu is not None else [])
+
+
+def pingpong_result(ping_out: str, pong_out: str, ran=None) -> tuple[float, float]:
+    """(round trips per second, CPU seconds of both processes per round trip) from the roles'
+    lines; with `ran` (a Group), per second of the time the pair was running."""
+    line = [x for x in ping_out.splitlines() if x.startswith("pingpong ")]
+    pong_line = [x for x in pong_out.splitlines() if x.startswith("pong ")]
+    if not line or not pong_line:
+        raise RuntimeError(f"ping-pong failed: {ping_out}\n{pong_out}")
+    _, count, dt, cpu_ping, t0 = line[-1].split()
+    _, n_pong, cpu_pong = pong_line[-1].split()
+    seconds = float(dt) if ran is None else ran.running(float(t0), float(t0) + float(dt))
+    return int(count) / seconds, float(cpu_ping) / int(count) + float(cpu_pong) / max(int(n_pong), 1)
+
+
 def run_pingpong(n: int, cpu: int | None) -> tuple[float, float]:
     """(round trips per second, CPU seconds of both processes per round trip) of a fresh pair."""
     port = free_port_pair()
-    vehicle = f"pp{port}"
-    cpu_args = ["--cpu", str(cpu)] if cpu is not None else []
-    pong_p = subprocess.Popen([sys.executable, HERE, "--role", "pong", "--port", str(port),
-                               "--vehicle", vehicle] + cpu_args, stdout=subprocess.PIPE, text=True)
+    pong_p = subprocess.Popen(pingpong_argv("pong", port, n, cpu), stdout=subprocess.PIPE, text=True)
     try:
-        out = subprocess.run([sys.executable, HERE, "--role", "ping", "--port", str(port), "--n", str(n),
-                              "--vehicle", vehicle] + cpu_args, capture_output=True, text=True, timeout=300)
+        out = subprocess.run(pingpong_argv("ping", port, n, cpu), capture_output=True, text=True, timeout=300)
         pong_out, _ = pong_p.communicate(timeout=10)
     finally:
         if pong_p.poll() is None:
             pong_p.kill()
             pong_p.wait()
-    line = [x for x in out.stdout.splitlines() if x.startswith("pingpong ")]
-    pong_line = [x for x in pong_out.splitlines() if x.startswith("pong ")]
-    if not line or not pong_line:
-        raise RuntimeError(f"ping-pong failed: {out.stdout}\n{out.stderr}")
-    _, count, dt, cpu_ping = line[-1].split()
-    _, n_pong, cpu_pong = pong_line[-1].split()
-    return int(count) / float(dt), float(cpu_ping) / int(count) + float(cpu_pong) / max(int(n_pong), 1)
+    return pingpong_result(out.stdout + out.stderr, pong_out)
+
+
+def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str, log: str) -> list[str]:
+    port = free_port_pair()
+    cmd = [sys.executable, "-m", "sitl.launcher", "up", "--lockstep", "--scenario", scenario,
+           "--controller", controller, "--duration", f"{steps * 1e-3:.3f}", "--port", str(port),
+           "--vehicle", f"bench{port}", "--log", log]
+    return cmd + ((["--cpu", str(cpu)] if cpu is not None else []) if pin else ["--no-pin"])
+
+
+def split_result(log: str, out: str, ran=None) -> tuple[float, float]:
+    """(steps per second, CPU seconds of both processes per step) from the plant's log and the
+    launcher's output; with `ran` (a Group), per second of the time the pair was running."""
+    d = np.load(log)
+    steps = int(d["steps"])
+    t0, wall = float(d["t_start"]), float(d["wall_s"])
+    seconds = wall if ran is None else ran.running(t0, t0 + wall)
+    m = re.search(r"autopilot CPU ([0-9.]+) us/step", out)
+    fc_cpu = float(m.group(1)) * 1e-6 if m else float("nan")
+    return steps / seconds, float(d["cpu_s"]) / steps + fc_cpu
 
 
 def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str) -> tuple[float, float]:
     """(steps per second, CPU seconds of both processes per step) of a split lockstep flight."""
-    port = free_port_pair()
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "flight.npz")
-        cmd = [sys.executable, "-m", "sitl.launcher", "up", "--lockstep", "--scenario", scenario,
-               "--controller", controller, "--duration", f"{steps * 1e-3:.3f}", "--port", str(port),
-               "--vehicle", f"bench{port}", "--log", log]
-        cmd += (["--cpu", str(cpu)] if cpu is not None else []) if pin else ["--no-pin"]
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        out = subprocess.run(split_argv(steps, pin, cpu, scenario, controller, log),
+                             capture_output=True, text=True, timeout=600)
         if out.returncode != 0:
             raise RuntimeError(f"split flight failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
-        d = np.load(log)
-        rate = int(d["steps"]) / float(d["wall_s"])
-        plant_cpu = float(d["cpu_s"]) / int(d["steps"])
-    m = re.search(r"autopilot CPU ([0-9.]+) us/step", out.stdout)
-    fc_cpu = float(m.group(1)) * 1e-6 if m else float("nan")
-    return rate, plant_cpu + fc_cpu
+        return split_result(log, out.stdout)
+
+
+# --------------------------------------------------------------------------- interleaved rounds
+
+class Group:
+    """Processes stopped and continued together (SIGSTOP/SIGCONT), with the wall-clock
+    intervals (time.perf_counter, CLOCK_MONOTONIC as in every process) in which they ran."""
+
+    def __init__(self, pids, running: bool):
+        self.pids = list(pids)
+        self.intervals = []
+        self._since = time.perf_counter() if running else None
+
+    def _signal(self, sig) -> None:
+        for pid in self.pids:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self) -> None:
+        self._signal(signal.SIGSTOP)
+        if self._since is not None:
+            self.intervals.append((self._since, time.perf_counter()))
+            self._since = None
+
+    def cont(self) -> None:
+        self._since = time.perf_counter()
+        self._signal(signal.SIGCONT)
+
+    def running(self, t0: float, t1: float) -> float:
+        """Seconds of [t0, t1] in which the group ran."""
+        spans = self.intervals + ([(self._since, time.perf_counter())] if self._since is not None else [])
+        return sum(max(0.0, min(b, t1) - max(a, t0)) for a, b in spans)
+
+
+def _drain(stream, lines: list) -> threading.Thread:
+    t = threading.Thread(target=lambda: lines.extend(stream), daemon=True)
+    t.start()
+    return t
+
+
+def run_interleaved(steps: int, cpu: int | None, scenario: str, controller: str,
+                    slice_s: float) -> tuple[float, float, float, float]:
+    """One ping-pong pair and one split flight on the same CPU, taking turns of `slice_s`.
+
+    Only one pair runs at any time (the other is stopped), so neither disturbs the other,
+    and both see the machine as it is in the same second: the host's own swings (a plain
+    CPU-bound loop here runs 25-35 % slower for 0.1-0.5 s at a time) hit both alike. Rates
+    are per second of the time each pair ran. Returns (ping-pong round trips/s, its CPU per
+    round trip, split steps/s, its CPU per step).
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        log = os.path.join(tmp, "flight.npz")
+        launcher = subprocess.Popen(split_argv(steps, True, cpu, scenario, controller, log),
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        split_lines: list[str] = []
+        pids = None
+        for line in launcher.stdout:
+            split_lines.append(line)
+            m = re.search(r"plant pid (\d+), autopilot pid (\d+)", line)
+            if m:
+                pids = int(m.group(1)), int(m.group(2))
+                break
+        if pids is None:
+            launcher.wait()
+            raise RuntimeError("split flight failed to start:\n" + "".join(split_lines))
+        split = Group(pids, running=True)
+        split.stop()  # before the ping-pong starts; its few ms of start-up ran alone
+        drain_split = _drain(launcher.stdout, split_lines)
+        port = free_port_pair()
+        pong = subprocess.Popen(pingpong_argv("pong", port, steps, cpu), stdout=subprocess.PIPE, text=True)
+        ping = subprocess.Popen(pingpong_argv("ping", port, steps, cpu), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        pp = Group((pong.pid, ping.pid), running=True)
+        pp_lines: list[str] = []
+        pong_lines: list[str] = []
+        drains = (_drain(ping.stdout, pp_lines), _drain(pong.stdout, pong_lines))
+        deadline = time.perf_counter() + 600
+        turn = pp
+        try:
+            while time.perf_counter() < deadline:
+                time.sleep(slice_s)
+                pp_done = ping.poll() is not None and pong.poll() is not None
+                split_done = launcher.poll() is not None
+                if pp_done and split_done:
+                    turn.stop()  # closes its last interval
+                    break
+                other = split if turn is pp else pp
+                if not (pp_done or split_done):
+                    turn.stop()
+                    other.cont()
+                    turn = other
+                elif (turn is pp and pp_done) or (turn is split and split_done):
+                    turn.stop()  # finished: the other runs to its end alone
+                    other.cont()
+                    turn = other
+        finally:
+            for p in (ping, pong, launcher):
+                if p.poll() is None:
+                    p.kill()
+                p.wait()
+            for t in drains + (drain_split,):
+                t.join(timeout=5)
+        if launcher.returncode != 0:
+            raise RuntimeError(f"split flight failed ({launcher.returncode}):\n" + "".join(split_lines))
+        pp_rate, pp_cpu = pingpong_result("".join(pp_lines), "".join(pong_lines), pp)
+        sp_rate, sp_cpu = split_result(log, "".join(split_lines), split)
+    return pp_rate, pp_cpu, sp_rate, sp_cpu
 
 
 def run_in_process(steps: int, scenario: str, controller: str) -> float:
@@ -169,10 +324,14 @@ def run_in_process(steps: int, scenario: str, controller: str) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=20000, help="flight steps and ping-pong round trips per round")
-    ap.add_argument("--repeat", type=int, default=7,
-                    help="rounds (each: one ping-pong, one split flight); medians over them (default 7)")
+    ap.add_argument("--repeat", type=int, default=9,
+                    help="rounds (each: one ping-pong, one split flight); medians over them (default 9)")
     ap.add_argument("--no-pin", action="store_true", help="leave both processes to the scheduler")
     ap.add_argument("--cpu", type=int, default=None, help="the CPU to pin both to (default: the launcher's)")
+    ap.add_argument("--sequential", action="store_true",
+                    help="run the ping-pong, then the flight, each alone (default when not pinned: interleaved)")
+    ap.add_argument("--slice-ms", type=float, default=10.0,
+                    help="turn length of the interleaved pairs [ms] (default 10)")
     ap.add_argument("--scenario", default="surveillance")
     ap.add_argument("--controller", default="lmi")
     ap.add_argument("--role", choices=("ping", "pong"), help=argparse.SUPPRESS)
@@ -186,15 +345,22 @@ def main() -> None:
         return pong(args.port, args.cpu, args.vehicle)
 
     pin = not args.no_pin
+    interleave = pin and not args.sequential  # taking turns needs both pairs on one CPU
     where = (f"both pinned to CPU {args.cpu}" if args.cpu is not None else
              "both pinned to the idlest CPU of each round") if pin else "left to the scheduler"
-    print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, "
+    how = (f"the ping-pong pair and the flight taking turns of {args.slice_ms:g} ms" if interleave
+           else "the ping-pong, then the flight")
+    print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, {how}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     pp_rates, split_rates, pp_cpus, split_cpus, inproc_rates = [], [], [], [], []
     for r in range(args.repeat):
         cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
-        pp, pp_cpu = run_pingpong(args.steps, cpu)
-        sp, sp_cpu = run_split(args.steps, pin, cpu, args.scenario, args.controller)
+        if interleave:
+            pp, pp_cpu, sp, sp_cpu = run_interleaved(args.steps, cpu, args.scenario, args.controller,
+                                                     args.slice_ms * 1e-3)
+        else:
+            pp, pp_cpu = run_pingpong(args.steps, cpu)
+            sp, sp_cpu = run_split(args.steps, pin, cpu, args.scenario, args.controller)
         inproc_rates.append(run_in_process(args.steps, args.scenario, args.controller))
         pp_rates.append(pp)
         split_rates.append(sp)
@@ -212,14 +378,14 @@ def main() -> None:
     pp_cpu, sp_cpu = statistics.median(pp_cpus), statistics.median(split_cpus)
     print(f"median ping-pong: {pp:.0f} round trips/s")
     print(f"median split lockstep: {sp:.0f} steps/s")
-    print(f"median of the per-round ratios: {paired:.3f}")
     print(f"best rounds (interference only adds time): ping-pong {max(pp_rates):.0f}/s, split {max(split_rates):.0f}/s, "
           f"ratio {max(split_rates) / max(pp_rates):.3f}")
     print(f"CPU per round trip / step (both processes, all threads): ping-pong {pp_cpu * 1e6:.1f} us, "
           f"split {sp_cpu * 1e6:.1f} us; their ratio {pp_cpu / sp_cpu:.3f} (what the rate ratio tends to on "
           f"one otherwise idle core; insensitive to others' load)")
+    print(f"ratio of the median rates: {sp / pp:.3f}")
     print(f"real-time factor (split lockstep): {sp * 1e-3:.1f}x")
-    print(f"lockstep/pingpong ratio: {sp / pp:.3f}")
+    print(f"lockstep/pingpong ratio: {paired:.3f}")
 
 
 if __name__ == "__main__":

@@ -316,6 +316,8 @@ class PlantShell:
         self._retx_this_step = 0
         self._stop_status = 0
         self._k = 0
+        self.t_run_start = 0.0
+        """time.perf_counter() (CLOCK_MONOTONIC, the same in every process) when the flight began [s]."""
         self.wall_run = 0.0
         self.cpu_run = 0.0
         """CPU time of this process (all its threads, Zenoh's included) during the flight [s]."""
@@ -689,6 +691,7 @@ class PlantShell:
         if n:
             self.recorder.n = n
         self.steps_done = k + 1 if self.cfg.n_steps != 0 else 0
+        self.t_run_start = t_start
         self.wall_run = time.perf_counter() - t_start
         self.cpu_run = time.process_time() - cpu_start
 
@@ -738,7 +741,7 @@ class PlantShell:
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
         np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
-                 wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                 t_start=self.t_run_start, wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
                  retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
                  diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
 

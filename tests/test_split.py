@@ -589,3 +589,20 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     assert cycle(wire.encode_command(2**32 - 1, 3, command), 3, 2**32 - 1) == 0
     assert plant.state[5] == pytest.approx(1e-3 / plant.params.m)  # vz after 1 ms of 1 N extra
     assert wire.decode_sample(bytes([1, 1]) + bytes(msg[2:]))[1] == 4  # the next sample is step 4's
+
+
+def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
+    # bench/lockstep.py: the two pairs take turns on one CPU; each rate is per second the
+    # pair ran, so both are real round-trip rates (tens of us), and the last line parses.
+    from pathlib import Path
+    bench = Path(__file__).resolve().parents[1] / "bench" / "lockstep.py"
+    out = subprocess.run([sys.executable, str(bench), "--repeat", "1", "--steps", "2000", "--slice-ms", "5"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert "taking turns of 5 ms" in lines[0]
+    m = re.search(r"ping-pong +(\d+) round trips/s .* split lockstep +(\d+) steps/s", out.stdout)
+    pp, split = int(m.group(1)), int(m.group(2))
+    assert 2_000 < pp < 200_000 and 2_000 < split < 200_000  # 5-500 us a round trip
+    ratio = float(re.fullmatch(r"lockstep/pingpong ratio: ([0-9.]+)", lines[-1]).group(1))
+    assert ratio == pytest.approx(split / pp, rel=2e-3)
