@@ -51,11 +51,13 @@ from sitl import transport, wire
 from sitl.transport import free_port_pair
 
 HERE = os.path.abspath(__file__)
+BLOCK = 100
+"""Steps (round trips) per timing mark: the plant's truth block (`--truth-every` default)."""
 
 
 # --------------------------------------------------------------------------- ping-pong roles
 
-def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
+def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | None = None) -> None:
     """The plant's side: 96-byte sample out, wait for the 48-byte answer, n times."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
@@ -87,6 +89,8 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
         gc.disable()
         cpu0 = time.process_time()
         t0 = time.perf_counter()
+        marks = [0.0] * (n // BLOCK)
+        perf = time.perf_counter
         for k in range(1, n + 1):
             set_run_k(msg, 4, 1, k)
             put(msg)
@@ -94,10 +98,14 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str) -> None:
                 buf = recv().payload.to_bytes()
                 if buf[1] == command_type:
                     break
+            if k % BLOCK == 0:
+                marks[k // BLOCK - 1] = perf()  # as the plant marks its blocks of truth rows
         dt = time.perf_counter() - t0
         cpu = time.process_time() - cpu0
         put(wire.encode_wake())  # tells pong to stop
         inbox.close()
+        if marks_path:
+            np.save(marks_path, np.array(marks))
         print(f"pingpong {n} {dt:.6f} {cpu:.6f} {t0:.6f}", flush=True)
 
 
@@ -135,14 +143,25 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
         print(f"pong {n} {cpu:.6f}", flush=True)
 
 
-def pingpong_argv(role: str, port: int, n: int, cpu: int | None) -> list[str]:
+def pingpong_argv(role: str, port: int, n: int, cpu: int | None, marks: str | None = None) -> list[str]:
     argv = [sys.executable, HERE, "--role", role, "--port", str(port), "--vehicle", f"pp{port}"]
-    return argv + (["--n", str(n)] if role == "ping" else []) + (["--cpu", str(cpu)] if cpu is not None else [])
+    argv += ["--n", str(n)] + (["--marks", marks] if marks else []) if role == "ping" else []
+    return argv + (["--cpu", str(cpu)] if cpu is not None else [])
 
 
-def pingpong_result(ping_out: str, pong_out: str, ran=None) -> tuple[float, float]:
-    """(round trips per second, CPU seconds of both processes per round trip) from the roles'
-    lines; with `ran` (a Group), per second of the time the pair was running."""
+def block_times(starts_and_marks, ran=None) -> np.ndarray:
+    """Seconds a step (round trip) took in each block of BLOCK, between consecutive marks;
+    with `ran` (a Group), only the time the pair was running counts."""
+    t = np.asarray(starts_and_marks, dtype=float)
+    if ran is None:
+        return np.diff(t) / BLOCK
+    return np.array([ran.running(a, b) for a, b in zip(t[:-1], t[1:])]) / BLOCK
+
+
+def pingpong_result(ping_out: str, pong_out: str, marks: str, ran=None):
+    """(round trips per second, CPU seconds of both processes per round trip, seconds per
+    round trip of each block) from the roles' lines and marks; with `ran` (a Group), per
+    second of the time the pair was running."""
     line = [x for x in ping_out.splitlines() if x.startswith("pingpong ")]
     pong_line = [x for x in pong_out.splitlines() if x.startswith("pong ")]
     if not line or not pong_line:
@@ -150,21 +169,26 @@ def pingpong_result(ping_out: str, pong_out: str, ran=None) -> tuple[float, floa
     _, count, dt, cpu_ping, t0 = line[-1].split()
     _, n_pong, cpu_pong = pong_line[-1].split()
     seconds = float(dt) if ran is None else ran.running(float(t0), float(t0) + float(dt))
-    return int(count) / seconds, float(cpu_ping) / int(count) + float(cpu_pong) / max(int(n_pong), 1)
+    blocks = block_times(np.concatenate([[float(t0)], np.load(marks)]), ran)
+    return (int(count) / seconds, float(cpu_ping) / int(count) + float(cpu_pong) / max(int(n_pong), 1),
+            blocks)
 
 
-def run_pingpong(n: int, cpu: int | None) -> tuple[float, float]:
-    """(round trips per second, CPU seconds of both processes per round trip) of a fresh pair."""
+def run_pingpong(n: int, cpu: int | None):
+    """`pingpong_result` of a fresh pair, run alone."""
     port = free_port_pair()
-    pong_p = subprocess.Popen(pingpong_argv("pong", port, n, cpu), stdout=subprocess.PIPE, text=True)
-    try:
-        out = subprocess.run(pingpong_argv("ping", port, n, cpu), capture_output=True, text=True, timeout=300)
-        pong_out, _ = pong_p.communicate(timeout=10)
-    finally:
-        if pong_p.poll() is None:
-            pong_p.kill()
-            pong_p.wait()
-    return pingpong_result(out.stdout + out.stderr, pong_out)
+    with tempfile.TemporaryDirectory() as tmp:
+        marks = os.path.join(tmp, "marks.npy")
+        pong_p = subprocess.Popen(pingpong_argv("pong", port, n, cpu), stdout=subprocess.PIPE, text=True)
+        try:
+            out = subprocess.run(pingpong_argv("ping", port, n, cpu, marks), capture_output=True, text=True,
+                                 timeout=300)
+            pong_out, _ = pong_p.communicate(timeout=10)
+        finally:
+            if pong_p.poll() is None:
+                pong_p.kill()
+                pong_p.wait()
+        return pingpong_result(out.stdout + out.stderr, pong_out, marks)
 
 
 def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str, log: str) -> list[str]:
@@ -175,20 +199,22 @@ def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller
     return cmd + ((["--cpu", str(cpu)] if cpu is not None else []) if pin else ["--no-pin"])
 
 
-def split_result(log: str, out: str, ran=None) -> tuple[float, float]:
-    """(steps per second, CPU seconds of both processes per step) from the plant's log and the
-    launcher's output; with `ran` (a Group), per second of the time the pair was running."""
+def split_result(log: str, out: str, ran=None):
+    """(steps per second, CPU seconds of both processes per step, seconds per step of each
+    block) from the plant's log and the launcher's output; with `ran` (a Group), per second
+    of the time the pair was running."""
     d = np.load(log)
     steps = int(d["steps"])
     t0, wall = float(d["t_start"]), float(d["wall_s"])
     seconds = wall if ran is None else ran.running(t0, t0 + wall)
     m = re.search(r"autopilot CPU ([0-9.]+) us/step", out)
     fc_cpu = float(m.group(1)) * 1e-6 if m else float("nan")
-    return steps / seconds, float(d["cpu_s"]) / steps + fc_cpu
+    blocks = block_times(np.concatenate([[t0], d["block_wall"][:steps // BLOCK]]), ran)
+    return steps / seconds, float(d["cpu_s"]) / steps + fc_cpu, blocks
 
 
-def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str) -> tuple[float, float]:
-    """(steps per second, CPU seconds of both processes per step) of a split lockstep flight."""
+def run_split(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str):
+    """`split_result` of a split lockstep flight, run alone."""
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "flight.npz")
         out = subprocess.run(split_argv(steps, pin, cpu, scenario, controller, log),
@@ -239,14 +265,13 @@ def _drain(stream, lines: list) -> threading.Thread:
 
 
 def run_interleaved(steps: int, cpu: int | None, scenario: str, controller: str,
-                    slice_s: float) -> tuple[float, float, float, float]:
+                    slice_s: float):
     """One ping-pong pair and one split flight on the same CPU, taking turns of `slice_s`.
 
     Only one pair runs at any time (the other is stopped), so neither disturbs the other,
     and both see the machine as it is in the same second: the host's own swings (a plain
     CPU-bound loop here runs 25-35 % slower for 0.1-0.5 s at a time) hit both alike. Rates
-    are per second of the time each pair ran. Returns (ping-pong round trips/s, its CPU per
-    round trip, split steps/s, its CPU per step).
+    are per second of the time each pair ran. Returns (`pingpong_result`, `split_result`).
     """
     with tempfile.TemporaryDirectory() as tmp:
         log = os.path.join(tmp, "flight.npz")
@@ -268,7 +293,8 @@ def run_interleaved(steps: int, cpu: int | None, scenario: str, controller: str,
         drain_split = _drain(launcher.stdout, split_lines)
         port = free_port_pair()
         pong = subprocess.Popen(pingpong_argv("pong", port, steps, cpu), stdout=subprocess.PIPE, text=True)
-        ping = subprocess.Popen(pingpong_argv("ping", port, steps, cpu), stdout=subprocess.PIPE,
+        marks = os.path.join(tmp, "marks.npy")
+        ping = subprocess.Popen(pingpong_argv("ping", port, steps, cpu, marks), stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
         pp = Group((pong.pid, ping.pid), running=True)
         pp_lines: list[str] = []
@@ -302,9 +328,8 @@ def run_interleaved(steps: int, cpu: int | None, scenario: str, controller: str,
                 t.join(timeout=5)
         if launcher.returncode != 0:
             raise RuntimeError(f"split flight failed ({launcher.returncode}):\n" + "".join(split_lines))
-        pp_rate, pp_cpu = pingpong_result("".join(pp_lines), "".join(pong_lines), pp)
-        sp_rate, sp_cpu = split_result(log, "".join(split_lines), split)
-    return pp_rate, pp_cpu, sp_rate, sp_cpu
+        return (pingpong_result("".join(pp_lines), "".join(pong_lines), marks, pp),
+                split_result(log, "".join(split_lines), split))
 
 
 def run_in_process(steps: int, scenario: str, controller: str) -> float:
@@ -337,10 +362,11 @@ def main() -> None:
     ap.add_argument("--role", choices=("ping", "pong"), help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--marks", help=argparse.SUPPRESS)
     ap.add_argument("--vehicle", default="pp", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role == "ping":
-        return ping(args.port, args.n, args.cpu, args.vehicle)
+        return ping(args.port, args.n, args.cpu, args.vehicle, args.marks)
     if args.role == "pong":
         return pong(args.port, args.cpu, args.vehicle)
 
@@ -353,14 +379,17 @@ def main() -> None:
     print(f"lockstep bench: {args.steps} steps/round trips per round, {args.repeat} rounds, {where}, {how}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     pp_rates, split_rates, pp_cpus, split_cpus, inproc_rates = [], [], [], [], []
+    pp_blocks, split_blocks = [], []
     for r in range(args.repeat):
         cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
         if interleave:
-            pp, pp_cpu, sp, sp_cpu = run_interleaved(args.steps, cpu, args.scenario, args.controller,
-                                                     args.slice_ms * 1e-3)
+            (pp, pp_cpu, pp_b), (sp, sp_cpu, sp_b) = run_interleaved(
+                args.steps, cpu, args.scenario, args.controller, args.slice_ms * 1e-3)
         else:
-            pp, pp_cpu = run_pingpong(args.steps, cpu)
-            sp, sp_cpu = run_split(args.steps, pin, cpu, args.scenario, args.controller)
+            pp, pp_cpu, pp_b = run_pingpong(args.steps, cpu)
+            sp, sp_cpu, sp_b = run_split(args.steps, pin, cpu, args.scenario, args.controller)
+        pp_blocks.append(pp_b)
+        split_blocks.append(sp_b)
         inproc_rates.append(run_in_process(args.steps, args.scenario, args.controller))
         pp_rates.append(pp)
         split_rates.append(sp)
@@ -376,17 +405,18 @@ def main() -> None:
           f"{inproc * 1e-3:.0f}x real time; in-process/split ratio {inproc / sp:.1f}")
     paired = statistics.median(s / p for s, p in zip(split_rates, pp_rates))
     pp_cpu, sp_cpu = statistics.median(pp_cpus), statistics.median(split_cpus)
-    print(f"median ping-pong: {pp:.0f} round trips/s")
-    print(f"median split lockstep: {sp:.0f} steps/s")
-    print(f"best rounds (interference only adds time): ping-pong {max(pp_rates):.0f}/s, split {max(split_rates):.0f}/s, "
-          f"ratio {max(split_rates) / max(pp_rates):.3f}")
-    print(f"CPU per round trip / step (both processes, all threads): ping-pong {pp_cpu * 1e6:.1f} us, "
-          f"split {sp_cpu * 1e6:.1f} us; their ratio {pp_cpu / sp_cpu:.3f} (what the rate ratio tends to on "
-          f"one otherwise idle core; insensitive to others' load)")
-    print(f"ratio of the median rates: {sp / pp:.3f}")
+    print(f"CPU per round trip / step (both processes, all threads, medians): ping-pong {pp_cpu * 1e6:.1f} us, "
+          f"split {sp_cpu * 1e6:.1f} us")
+    print(f"median rates: ping-pong {pp:.0f} round trips/s, split lockstep {sp:.0f} steps/s; their ratio "
+          f"{sp / pp:.3f}; median of the per-round ratios {paired:.3f}")
+    pp_q = np.percentile(np.concatenate(pp_blocks), (10, 50, 90)) * 1e6
+    sp_q = np.percentile(np.concatenate(split_blocks), (10, 50, 90)) * 1e6
+    n_blocks = sum(len(b) for b in pp_blocks)
+    print(f"per block of {BLOCK} ({n_blocks} a side), 10/50/90th percentile: ping-pong "
+          f"{pp_q[0]:.1f} / {pp_q[1]:.1f} / {pp_q[2]:.1f} us, split {sp_q[0]:.1f} / {sp_q[1]:.1f} / {sp_q[2]:.1f} us; "
+          f"ratios {pp_q[0] / sp_q[0]:.3f} / {pp_q[1] / sp_q[1]:.3f} / {pp_q[2] / sp_q[2]:.3f}")
     print(f"real-time factor (split lockstep): {sp * 1e-3:.1f}x")
-    print(f"lockstep/pingpong ratio: {paired:.3f}")
-
+    print(f"lockstep/pingpong ratio: {pp_q[0] / sp_q[0]:.3f}")
 
 if __name__ == "__main__":
     main()

@@ -284,6 +284,21 @@ class Plant:
         self._noise_row += 1
         return self._noise, row
 
+    def take_noise_rows(self) -> tuple[np.ndarray, int, int]:
+        """(block, first, n): noise rows first .. first+n-1 of block for the next n
+        measurements, all now used: for a compiled caller measuring every step, which then
+        calls `take_noise` ~1000 times less often. `give_back_noise` returns unused rows."""
+        noise, first = self.take_noise()
+        n = len(noise) - first
+        self._noise_row = len(noise)
+        return noise, first, n
+
+    def give_back_noise(self, n: int) -> None:
+        """Return the last n rows taken (unused): the next measurement draws the first of them."""
+        if not 0 <= n <= self._noise_row:
+            raise ValueError(f"cannot give back {n} noise rows ({self._noise_row} taken from this block)")
+        self._noise_row -= n
+
     def step(self, command: np.ndarray) -> None:
         """Apply the command (F_t [N], tau_phi, tau_theta, tau_psi [N m]) and integrate one Ts."""
         self.memory[MEM_OMEGA_D] = _plant_step(self.state, command, self.k, self._consts, self._inputs, self._out)

@@ -208,18 +208,32 @@ def _bounds_status(state) -> int:
 class FlightRecorder:
     """Blocks of rows: the ground truth (`wire.TRUTH_FIELDS`), then the sample and the
     command of each step. One compiled call per step, after the plant stepped; the block
-    has one spare row that carries the next state over to the next block. Keeps every block
-    only when a log is wanted (a real-time run may be long).
+    has one spare row that carries the next state over to the next block.
+
+    With `keep` (a log is wanted) the blocks are consecutive views of log chunks of
+    CHUNK_BLOCKS blocks, so the flight is recorded in place and never copied in the loop;
+    without, the one block is reused (a real-time run may be long). `rows` is the current
+    block: callers holding it take it again after each `take`.
     """
+
+    CHUNK_BLOCKS = 100
 
     def __init__(self, block: int, keep: bool, initial_state):
         self.block = block
         self.keep = keep
-        self.rows = np.zeros((block + 1, _N_COLS))
-        self.rows[0, 1:13] = initial_state
         self.k0 = 0
         self.n = 0
-        self._kept = []
+        self._full = []  # chunks done (keep)
+        self._chunk = self._new_chunk(np.asarray(initial_state, dtype=float))
+        self._at = 0  # first row of the current block in the chunk
+        self.rows = self._chunk[0:block + 1]
+
+    def _new_chunk(self, state) -> np.ndarray:
+        rows = (self.CHUNK_BLOCKS if self.keep else 1) * self.block + 1
+        chunk = np.empty((rows, _N_COLS))
+        chunk.fill(0.0)  # touch the pages now, not one by one in the loop
+        chunk[0, 1:13] = state
+        return chunk
 
     def record(self, t, sample, command, wrench, omega_d, state_after) -> int:
         """Record the step just taken; returns the bounds status of the state after it."""
@@ -232,19 +246,27 @@ class FlightRecorder:
         return self.n == self.block
 
     def take(self) -> tuple[int, np.ndarray]:
-        """(k0, truth rows) of the completed rows; starts the next block."""
+        """(k0, truth rows) of the completed rows (with `keep` a view of the log); starts
+        the next block."""
         k0, n = self.k0, self.n
-        truth = np.ascontiguousarray(self.rows[:n, :wire.N_TRUTH])
-        if self.keep:
-            self._kept.append(self.rows[:n].copy())
-        self.rows[0, 1:13] = self.rows[n, 1:13]
+        truth = self.rows[:n, :wire.N_TRUTH]
         self.k0 += n
         self.n = 0
+        if not self.keep:
+            truth = truth.copy()  # row 0 is the next block's now
+            self.rows[0, 1:13] = self.rows[n, 1:13]
+            return k0, truth
+        self._at += n
+        if self._at + self.block + 1 > len(self._chunk):
+            self._full.append(self._chunk[:self._at])
+            self._chunk = self._new_chunk(self._chunk[self._at, 1:13])
+            self._at = 0
+        self.rows = self._chunk[self._at:self._at + self.block + 1]
         return k0, truth
 
     def arrays(self) -> dict:
-        """The whole flight, in `gcs_tools.simulate.FlightLog` names."""
-        rows = np.concatenate(self._kept) if self._kept else np.zeros((0, _N_COLS))
+        """The whole flight (its completed blocks), in `gcs_tools.simulate.FlightLog` names."""
+        rows = np.concatenate(self._full + [self._chunk[:self._at]]) if self.keep else np.zeros((0, _N_COLS))
         return dict(t=rows[:, 0].copy(), state=rows[:, 1:13].copy(),
                     sample=rows[:, _SAMPLE_COL:_COMMAND_COL].copy(),
                     command=rows[:, _COMMAND_COL:_N_COLS].copy(),
@@ -318,6 +340,8 @@ class PlantShell:
         self._k = 0
         self.t_run_start = 0.0
         """time.perf_counter() (CLOCK_MONOTONIC, the same in every process) when the flight began [s]."""
+        self.block_wall = []
+        """time.perf_counter() at the end of each block of truth rows (with a log) [s]."""
         self.wall_run = 0.0
         self.cpu_run = 0.0
         """CPU time of this process (all its threads, Zenoh's included) during the flight [s]."""
@@ -524,7 +548,7 @@ class PlantShell:
         self._sample_msg = msg
         msg_u8 = np.frombuffer(msg, np.uint8)
         mem, state = plant.memory, plant.state
-        take_noise = plant.take_noise
+        take_noise_rows = plant.take_noise_rows
         recv = self.inbox.recv
         put = self.pub_sample.put
         other = self._other
@@ -542,13 +566,15 @@ class PlantShell:
         t_start = perf()
         t_pace = t_start
         k = n = 0
+        noise, row, rows_left = take_noise_rows()
         try:
             for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
                 plant.k = self._k = k
                 if self._pending_eff:
                     self._efficiencies_due()
                 put(msg)
-                noise, row = take_noise()
+                if not rows_left:
+                    noise, row, rows_left = take_noise_rows()
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
@@ -559,6 +585,8 @@ class PlantShell:
                         self.stale += 1
                     else:
                         other(buf, m)
+                row += 1
+                rows_left -= 1
                 if pace:
                     t_pace += wall_step
                     lag = t_pace - perf()
@@ -570,12 +598,14 @@ class PlantShell:
                 if n == block:
                     rec.n, n = n, 0
                     self._publish_truth()
+                    rows = rec.rows
                 if k == stop_at:
                     self._diverged(self._stop_status, k)
                     break
                 if status and stop_at < 0:
                     stop_at, self._stop_status = k + 1, status
         finally:
+            plant.give_back_noise(rows_left)
             self._loop_ended(k, n, t_start, cpu_start)
         plant.k = self._k = self.steps_done
         self._flush_truth()
@@ -675,6 +705,7 @@ class PlantShell:
                 if n == block:
                     rec.n, n = n, 0
                     self._publish_truth()
+                    rows = rec.rows
                 if k == stop_at:
                     self._diverged(self._stop_status, k)
                     break
@@ -700,6 +731,8 @@ class PlantShell:
         self.divergence = f"{why} at t = {k * self.plant.config.Ts:.3f} s"
 
     def _publish_truth(self) -> None:
+        if self.recorder.keep:
+            self.block_wall.append(time.perf_counter())
         k0, rows = self.recorder.take()
         if len(rows):
             self.pub_truth.put(wire.encode_truth(self.run_id, k0, rows))
@@ -741,7 +774,7 @@ class PlantShell:
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
         np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
-                 t_start=self.t_run_start, wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                 t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
                  retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
                  diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
 

@@ -593,7 +593,8 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
 
 def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
     # bench/lockstep.py: the two pairs take turns on one CPU; each rate is per second the
-    # pair ran, so both are real round-trip rates (tens of us), and the last line parses.
+    # pair ran, so both are real round-trip rates (tens of us); the last line is the ratio
+    # of the fast ends (10th percentile of the per-block step times).
     from pathlib import Path
     bench = Path(__file__).resolve().parents[1] / "bench" / "lockstep.py"
     out = subprocess.run([sys.executable, str(bench), "--repeat", "1", "--steps", "2000", "--slice-ms", "5"],
@@ -604,5 +605,40 @@ def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
     m = re.search(r"ping-pong +(\d+) round trips/s .* split lockstep +(\d+) steps/s", out.stdout)
     pp, split = int(m.group(1)), int(m.group(2))
     assert 2_000 < pp < 200_000 and 2_000 < split < 200_000  # 5-500 us a round trip
+    q = re.search(r"per block of 100 \((\d+) a side\), 10/50/90th percentile: ping-pong ([0-9.]+) / .*"
+                  r"split ([0-9.]+) / .*; ratios ([0-9.]+) /", out.stdout)
+    assert int(q.group(1)) == 20  # 2000 round trips and steps, 100 a block
+    pp_fast, split_fast = float(q.group(2)), float(q.group(3))
+    assert 5 < pp_fast < 1e6 / pp and 5 < split_fast < 1e6 / split * 1.5  # the fast end is faster
     ratio = float(re.fullmatch(r"lockstep/pingpong ratio: ([0-9.]+)", lines[-1]).group(1))
-    assert ratio == pytest.approx(split / pp, rel=2e-3)
+    assert ratio == float(q.group(4)) == pytest.approx(pp_fast / split_fast, abs=0.01)  # us printed to 0.1
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_flight_recorder_blocks_and_log_across_chunks(keep, monkeypatch):
+    # Recorded in place in log chunks (keep) or in one reused block: each block's truth and
+    # the log are the rows recorded, the state of a row is the state after the step before.
+    from sitl.plant_process import FlightRecorder
+    monkeypatch.setattr(FlightRecorder, "CHUNK_BLOCKS", 3)
+    rec = FlightRecorder(4, keep, np.full(12, -1.0))
+    truths = []
+    for k in range(4 * 7 + 2):  # seven full blocks (three chunks), then two rows
+        rows = rec.rows
+        status = rec.record(k * 1e-3, np.full(10, k), np.full(4, k), np.full(4, k), float(k), np.full(12, float(k)))
+        assert status == 0 and rows is rec.rows
+        if rec.full:
+            k0, truth = rec.take()
+            truths.append((k0, truth.copy()))
+    rec.take()
+    assert [k0 for k0, _ in truths] == [0, 4, 8, 12, 16, 20, 24]
+    for k0, truth in truths:
+        assert truth[:, 0].tolist() == [(k0 + i) * 1e-3 for i in range(4)]
+        assert truth[:, 1].tolist() == [k0 - 1.0 if k0 else -1.0] + [float(k0 + i) for i in range(3)]
+        assert truth[:, 17].tolist() == [float(k0 + i) for i in range(4)]
+    log = rec.arrays()
+    if keep:
+        assert log["t"].tolist() == [k * 1e-3 for k in range(30)]
+        assert log["state"][:, 0].tolist() == [-1.0] + [float(k) for k in range(29)]
+        assert log["command"][:, 3].tolist() == [float(k) for k in range(30)]
+    else:
+        assert len(log["t"]) == 0
