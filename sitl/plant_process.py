@@ -210,10 +210,10 @@ class FlightRecorder:
     command of each step. One compiled call per step, after the plant stepped; the block
     has one spare row that carries the next state over to the next block.
 
-    With `keep` (a log is wanted) the blocks are consecutive views of log chunks of
-    CHUNK_BLOCKS blocks, so the flight is recorded in place and never copied in the loop;
-    without, the one block is reused (a real-time run may be long). `rows` is the current
-    block: callers holding it take it again after each `take`.
+    With `keep` (a log is wanted) each completed block is copied into preallocated log
+    chunks of CHUNK_BLOCKS blocks: the block the loop writes stays in cache, the copy is
+    one sequential burst per block, nothing is allocated in the loop. Without, the block
+    is only reused (a real-time run may be long).
     """
 
     CHUNK_BLOCKS = 100
@@ -221,18 +221,17 @@ class FlightRecorder:
     def __init__(self, block: int, keep: bool, initial_state):
         self.block = block
         self.keep = keep
+        self.rows = np.zeros((block + 1, _N_COLS))
+        self.rows[0, 1:13] = initial_state
         self.k0 = 0
         self.n = 0
         self._full = []  # chunks done (keep)
-        self._chunk = self._new_chunk(np.asarray(initial_state, dtype=float))
-        self._at = 0  # first row of the current block in the chunk
-        self.rows = self._chunk[0:block + 1]
+        self._chunk = self._new_chunk() if keep else None
+        self._at = 0  # next free row of the chunk
 
-    def _new_chunk(self, state) -> np.ndarray:
-        rows = (self.CHUNK_BLOCKS if self.keep else 1) * self.block + 1
-        chunk = np.empty((rows, _N_COLS))
+    def _new_chunk(self) -> np.ndarray:
+        chunk = np.empty((self.CHUNK_BLOCKS * self.block, _N_COLS))
         chunk.fill(0.0)  # touch the pages now, not one by one in the loop
-        chunk[0, 1:13] = state
         return chunk
 
     def record(self, t, sample, command, wrench, omega_d, state_after) -> int:
@@ -246,22 +245,21 @@ class FlightRecorder:
         return self.n == self.block
 
     def take(self) -> tuple[int, np.ndarray]:
-        """(k0, truth rows) of the completed rows (with `keep` a view of the log); starts
-        the next block."""
+        """(k0, truth rows) of the completed rows; starts the next block."""
         k0, n = self.k0, self.n
-        truth = self.rows[:n, :wire.N_TRUTH]
+        if self.keep:
+            if self._at + n > len(self._chunk):
+                self._full.append(self._chunk[:self._at])
+                self._chunk, self._at = self._new_chunk(), 0
+            kept = self._chunk[self._at:self._at + n]
+            kept[:] = self.rows[:n]
+            self._at += n
+            truth = kept[:, :wire.N_TRUTH]
+        else:
+            truth = self.rows[:n, :wire.N_TRUTH].copy()
+        self.rows[0, 1:13] = self.rows[n, 1:13]
         self.k0 += n
         self.n = 0
-        if not self.keep:
-            truth = truth.copy()  # row 0 is the next block's now
-            self.rows[0, 1:13] = self.rows[n, 1:13]
-            return k0, truth
-        self._at += n
-        if self._at + self.block + 1 > len(self._chunk):
-            self._full.append(self._chunk[:self._at])
-            self._chunk = self._new_chunk(self._chunk[self._at, 1:13])
-            self._at = 0
-        self.rows = self._chunk[self._at:self._at + self.block + 1]
         return k0, truth
 
     def arrays(self) -> dict:
@@ -598,7 +596,6 @@ class PlantShell:
                 if n == block:
                     rec.n, n = n, 0
                     self._publish_truth()
-                    rows = rec.rows
                 if k == stop_at:
                     self._diverged(self._stop_status, k)
                     break
@@ -705,7 +702,6 @@ class PlantShell:
                 if n == block:
                     rec.n, n = n, 0
                     self._publish_truth()
-                    rows = rec.rows
                 if k == stop_at:
                     self._diverged(self._stop_status, k)
                     break

@@ -625,7 +625,7 @@ def test_flight_recorder_blocks_and_log_across_chunks(keep, monkeypatch):
     for k in range(4 * 7 + 2):  # seven full blocks (three chunks), then two rows
         rows = rec.rows
         status = rec.record(k * 1e-3, np.full(10, k), np.full(4, k), np.full(4, k), float(k), np.full(12, float(k)))
-        assert status == 0 and rows is rec.rows
+        assert status == 0 and rows is rec.rows  # one block, reused
         if rec.full:
             k0, truth = rec.take()
             truths.append((k0, truth.copy()))
