@@ -38,10 +38,13 @@ import gc
 import sys
 import time
 
+import numba
 import numpy as np
 
+from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink_endpoint import add_link_arguments
 from sitl import transport, wire
+from sitl.compiled import bound
 from sitl.transport import Interrupted
 from sitl.wire import Clock, Source, State
 
@@ -55,6 +58,43 @@ TICK_REALTIME = 0.01
 
 class UsageError(ValueError):
     """A bad command-line value (exit 2)."""
+
+
+_NOT_A_SAMPLE, _FOREIGN, _BEHIND = -1, -2, -3
+
+
+@numba.njit(cache=True)
+def _answer_cycle(answer, sample, outer_every, outer_mem, table, setpoints, z, obs, law, work,
+                  sample_msg, expected, run_id, k_ctrl):
+    """The controller's whole answer to a SAMPLE message, in one compiled call.
+
+    If `sample_msg` is a SAMPLE (wire version, type, size) of run `run_id` (not 0) for step
+    expected or later: reads the sample into `sample`, runs step `k_ctrl` of the cascade
+    (`observer_cascade_step`, the command written in place into the COMMAND message
+    `answer`, uint8 view) and sets the answer's run and k to the sample's. Returns the
+    steps skipped (k - expected >= 0); _NOT_A_SAMPLE, _FOREIGN (another run) or _BEHIND
+    (k < expected: a repeat or a stale sample) with nothing done. Between the shell's recv
+    and put nothing else runs: ~1 us a step less than the same in Python on cold caches.
+    Little-endian host, as the wire.
+    """
+    head = np.frombuffer(sample_msg, np.uint8)
+    if (len(sample_msg) != wire.SAMPLE_SIZE or head[0] != wire.WIRE_VERSION
+            or head[1] != wire.MsgType.SAMPLE.value):
+        return _NOT_A_SAMPLE
+    run = head[4:8].view(np.uint32)[0]
+    if run_id == 0 or run != np.uint32(run_id):
+        return _FOREIGN
+    k = np.int64(head[8:16].view(np.uint64)[0])
+    if k < expected:
+        return _BEHIND
+    values = head[wire.HEADER_SIZE:wire.SAMPLE_SIZE].view(np.float64)
+    for i in range(len(sample)):
+        sample[i] = values[i]
+    command = answer[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
+    observer_cascade_step(k_ctrl, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work)
+    answer[4:8].view(np.uint32)[0] = run
+    answer[8:16].view(np.uint64)[0] = np.uint64(k)
+    return k - expected
 
 
 class FcShell:
@@ -140,6 +180,12 @@ class FcShell:
         self.fc.bind_command(self._answer_command)  # the controller writes straight into it
         self.fc.bind_sample(sample)  # and reads from here
         step = self.fc.step_bound
+        fc = self.fc
+        arrays = fc.compiled_step_arrays()
+        answer_cycle = None  # the LMI cascade answers in one compiled call; others in Python
+        if arrays is not None:
+            answer_cycle = bound(_answer_cycle, np.frombuffer(answer, np.uint8), sample, fc.outer_every,
+                                 *arrays, then=(bytes(size), 0, 0, 0))
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
@@ -149,6 +195,15 @@ class FcShell:
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
+                    if answer_cycle is not None:
+                        skipped = answer_cycle(buf, expected, run_id, fc.k)
+                        if skipped >= 0:
+                            fc.k += 1
+                            put(answer)
+                            expected += skipped + 1
+                            if skipped:
+                                self.missing += skipped
+                            continue
                     if len(buf) == size and buf[1] == kind and buf[0] == version:
                         run, k = run_k(buf, 4)
                         if run != run_id or run_id == 0:

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from autopilot.inner_loop import InnerLoop
-from sitl.compiled import bound
+from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_feedback_step
 from autopilot.outer_loop import (MIN_VERTICAL_ACCEL, O_FOLLOW, O_G, O_HOLD, O_K_I2, O_K_P1, O_K_P2, O_M,
                                   O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step)
+from sitl.compiled import bound
 from sitl.params import TABLE2, QuadrotorParams
 from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS
 
@@ -33,6 +34,18 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
     n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
     P, _V, _A = trajectory.sample_grid(t0 + T_o * np.arange(n))
     return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+
+
+@numba.njit(cache=True)
+def observer_cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work):
+    """Step k of the cascade whose inner loop is the observer-based feedback (6)-(7), as
+    compiled code: the outer loops (`outer_step`) on every `outer_every`-th step, then the
+    inner loop; the same kernels in the same order as `FlightController.step`, so the same
+    command to the bit. For compiled callers (the controller shell's answer cycle); the
+    arrays are `FlightController.compiled_step_arrays()`."""
+    if k % outer_every == 0:
+        outer_step(sample, outer_mem, table, command, setpoints)
+    observer_feedback_step(z, sample, setpoints[0:3], obs, law, command[1:4], work)
 
 
 class FlightController:
@@ -71,7 +84,8 @@ class FlightController:
         self._torque = self.command[1:4]
         self.setpoints = np.zeros(len(SETPOINT_FIELDS))
         self._angle_sp = self.setpoints[0:3]
-        self._k = 0
+        self.k = 0
+        """Steps taken; the outer loops run on every `outer_every`-th (k = 0 first)."""
         self._outer_mem = np.zeros(O_SIZE)
         """Gains, constants, reference mode and PI state of `outer_step` (layout O_*)."""
         mem = self._outer_mem
@@ -114,11 +128,19 @@ class FlightController:
                                  self.command, self.setpoints)
         self._inner_call = self.inner.bind(self._sample, self._angle_sp, self.command)
 
+    def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
+        """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
+        steps after (k, outer_every, sample, ..., command), or None if the inner loop has no
+        compiled step. The caller advances `k`. Valid until `set_trajectory` (a new table)."""
+        if not isinstance(self.inner, ObserverStateFeedback):
+            return None
+        return (self._outer_mem, self._table, self.setpoints) + self.inner.kernel_arrays()
+
     def step_bound(self) -> np.ndarray:
         """`step` of the sample buffer given to `bind_sample`; returns `command`."""
-        if self._k % self.outer_every == 0:
+        if self.k % self.outer_every == 0:
             self._outer_call()
-        self._k += 1
+        self.k += 1
         self._inner_call()
         return self.command
 
@@ -152,7 +174,7 @@ class FlightController:
         self._pi[:] = 0.0
 
     def reset(self) -> None:
-        self._k = 0
+        self.k = 0
         self.inner.reset()
         self._pi[:] = 0.0
         self.command[:] = 0.0
@@ -167,8 +189,8 @@ class FlightController:
             (F_t [N], tau_phi, tau_theta, tau_psi [N m]); the controller's own array,
             overwritten by the next step.
         """
-        if self._k % self.outer_every == 0:
+        if self.k % self.outer_every == 0:
             outer_step(sample, self._outer_mem, self._table, self.command, self.setpoints)
-        self._k += 1
+        self.k += 1
         self.inner.step(sample, self._angle_sp, self.command[0], self._torque)
         return self.command

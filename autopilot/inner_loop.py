@@ -109,7 +109,7 @@ class InnerLoop(abc.ABC):
 
 
 @numba.njit(cache=True)
-def _observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
+def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
     """Eqs. (7) then (6). obs = [A~_e | B~_e | H_e] (9x15), law = [K | M] (3x9): two packed
     arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic."""
     # u = M a_d - K x^ - d^   (eq. 7)
@@ -172,12 +172,17 @@ class ObserverStateFeedback(InnerLoop):
         self._z[:] = 0.0
 
     def step(self, sample, angle_sp, thrust, torque_out):
-        _observer_feedback_step(self._z, sample, angle_sp, self._obs, self._law, torque_out, self._work)
+        observer_feedback_step(self._z, sample, angle_sp, self._obs, self._law, torque_out, self._work)
 
     def bind(self, sample, angle_sp, command):
         # reset() zeroes _z in place, so the binding survives it
-        return bound(_observer_feedback_step, self._z, sample, angle_sp, self._obs, self._law,
+        return bound(observer_feedback_step, self._z, sample, angle_sp, self._obs, self._law,
                      command[1:4], self._work)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """(z, obs, law, work): the arrays `observer_feedback_step` steps in place, for
+        compiled callers (the cascade's `observer_cascade_step`)."""
+        return self._z, self._obs, self._law, self._work
 
     @property
     def estimate(self) -> np.ndarray:

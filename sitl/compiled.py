@@ -29,10 +29,11 @@ def entry_point(fn, *example_args):
     return compile_for(tuple(numba.typeof(a) for a in example_args))
 
 
-def bound(fn, *args):
-    """A callable without arguments that runs `fn(*args)` through its entry point.
+def bound(fn, *args, then=()):
+    """A callable running `fn(*args, *rest)` through its entry point: `rest` are the
+    arguments of each call, `then` examples of them (their types); none by default.
 
     `functools.partial` of a built-in calls it from C: no Python frame per call. The arrays
     in `args` are bound, not copied; the kernel reads and writes them in place.
     """
-    return functools.partial(entry_point(fn, *args), *args)
+    return functools.partial(entry_point(fn, *args, *then), *args)

@@ -3,6 +3,7 @@ import numba
 import numpy as np
 import pytest
 
+from autopilot.flight_controller import observer_cascade_step
 from autopilot.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.scenario import load_scenario
 from sitl.compiled import bound, entry_point
@@ -70,3 +71,47 @@ def test_bound_flight_controller_flies_the_same_commands(controller):
     assert fc_b.setpoints[3:6] == pytest.approx([2.0, -1.0, 3.0], abs=1e-6)  # the end of the detour
     with pytest.raises(ValueError):
         fc_b.bind_sample(np.zeros(9))
+
+
+def test_observer_cascade_step_is_the_flight_controllers_step():
+    sc = load_scenario("lemniscate")
+    plant = sc.plant(seed=5)
+    fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
+    sample = np.zeros(10)
+    command_b = np.zeros(4)
+    arrays = fc_b.compiled_step_arrays()
+    for k in range(2500):
+        plant.measure(sample)
+        u = fc_a.step(sample)
+        observer_cascade_step(k, fc_b.outer_every, sample, arrays[0], arrays[1], command_b, *arrays[2:])
+        assert u.tobytes() == command_b.tobytes(), k
+        plant.step(u)
+    assert sc.flight_controller("ekf_lqr").compiled_step_arrays() is None
+
+
+def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
+    # The controller shell's compiled answer: the header checks, the command of the cascade
+    # step to the bit, the answer's header set to the sample's run and step.
+    from autopilot.fc_process import _BEHIND, _FOREIGN, _NOT_A_SAMPLE, _answer_cycle
+    from sitl import wire
+    sc = load_scenario("surveillance")
+    fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
+    answer = bytearray(wire.encode_command(0, 0, np.zeros(4)))
+    sample = np.zeros(10)
+    fixed = (np.frombuffer(answer, np.uint8), sample, fc_b.outer_every, *fc_b.compiled_step_arrays())
+    values = np.linspace(0.0, 0.9, 10)
+    untouched = bytes(answer)
+    for msg, expected, run_id, want in [
+        (wire.encode_sample(7, 5, values)[:-1], 5, 7, _NOT_A_SAMPLE),
+        (bytes([2]) + wire.encode_sample(7, 5, values)[1:], 5, 7, _NOT_A_SAMPLE),
+        (wire.encode_command(7, 5, np.zeros(4)), 5, 7, _NOT_A_SAMPLE),
+        (wire.encode_sample(8, 5, values), 5, 7, _FOREIGN),
+        (wire.encode_sample(0, 5, values), 5, 0, _FOREIGN),
+        (wire.encode_sample(7, 4, values), 5, 7, _BEHIND),
+    ]:
+        assert _answer_cycle(*fixed, msg, expected, run_id, 0) == want
+        assert bytes(answer) == untouched and not sample.any()
+    assert _answer_cycle(*fixed, wire.encode_sample(2**32 - 1, 8, values), 5, 2**32 - 1, 0) == 3
+    assert wire.HEADER_RUN_K.unpack_from(answer, 4) == (2**32 - 1, 8)
+    assert sample.tobytes() == values.tobytes()
+    assert bytes(answer[16:]) == fc_a.step(values).tobytes()
