@@ -52,7 +52,7 @@ import numpy as np
 
 from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
 from sitl import transport, wire
-from sitl.compiled import entry_point
+from sitl.compiled import bound
 from sitl.transport import Interrupted
 from sitl.ground import ground_contact
 from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE, ActuatorFault,
@@ -160,7 +160,7 @@ _NOT_A_COMMAND, _STALE_COMMAND = -2, -1
 
 
 @numba.njit(cache=True)
-def _lockstep_cycle(command_msg, k, run, n, ground, mem, noise, noise_row, rows, sample_msg):
+def _lockstep_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, noise_row):
     """The plant's whole step k of a lockstep flight, in one compiled call.
 
     If `command_msg` is the COMMAND answering step k of run `run` (wire version, type, size,
@@ -288,8 +288,8 @@ def warm_up(plant: Plant, block: int) -> None:
     rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
     command_msg = wire.encode_command(0, 0, command)
     noise, row = twin.take_noise()
-    _lockstep_cycle(command_msg, 0, 0, 0, True, twin.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
-    _lockstep_cycle(b"", 0, 0, 0, True, twin.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
+    _lockstep_cycle(0, True, twin.memory, rec.rows, np.frombuffer(msg, np.uint8), command_msg, 0, 0, noise, row)
+    _lockstep_cycle(0, True, twin.memory, rec.rows, np.frombuffer(msg, np.uint8), b"", 0, 0, noise, row)
 
 
 # --------------------------------------------------------------------------- the shell
@@ -553,8 +553,8 @@ class PlantShell:
         rows, block = rec.rows, rec.block
         run_id = self.run_id
         ground = bool(cfg.ground)
-        cycle = entry_point(_lockstep_cycle, bytes(wire.COMMAND_SIZE), 0, run_id, 0, ground, mem,
-                            np.zeros((1, 9)), 0, rows, msg_u8)  # the types of every step's call
+        cycle = bound(_lockstep_cycle, run_id, ground, mem, rows, msg_u8,
+                      then=(bytes(wire.COMMAND_SIZE), 0, 0, np.zeros((1, 9)), 0))  # each step's types
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
@@ -565,10 +565,11 @@ class PlantShell:
         t_pace = t_start
         k = n = 0
         noise, row, rows_left = take_noise_rows()
+        pending_eff = self._pending_eff  # the list faults are queued in, in place
         try:
             for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
-                plant.k = self._k = k
-                if self._pending_eff:
+                if pending_eff:
+                    plant.k = self._k = k
                     self._efficiencies_due()
                 put(msg)
                 if not rows_left:
@@ -576,12 +577,13 @@ class PlantShell:
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    status = cycle(buf, k, run_id, n, ground, mem, noise, row, rows, msg_u8)
+                    status = cycle(buf, k, n, noise, row)
                     if status >= 0:
                         break
                     if status == _STALE_COMMAND:
                         self.stale += 1
                     else:
+                        plant.k = self._k = k  # for what the message does (faults, reports)
                         other(buf, m)
                 row += 1
                 rows_left -= 1
@@ -602,6 +604,7 @@ class PlantShell:
                 if status and stop_at < 0:
                     stop_at, self._stop_status = k + 1, status
         finally:
+            plant.k = self._k = k
             plant.give_back_noise(rows_left)
             self._loop_ended(k, n, t_start, cpu_start)
         plant.k = self._k = self.steps_done

@@ -574,7 +574,7 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     command = np.array([plant.params.hover_thrust + 1.0, 0.0, 0.0, 0.0])
 
     def cycle(buf, k, run):
-        return _lockstep_cycle(buf, k, run, 0, False, plant.memory, noise, row, rec.rows, np.frombuffer(msg, np.uint8))
+        return _lockstep_cycle(run, False, plant.memory, rec.rows, np.frombuffer(msg, np.uint8), buf, k, 0, noise, row)
 
     before = plant.memory.copy()
     for buf, k, run, expected in [
