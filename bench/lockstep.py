@@ -17,19 +17,20 @@ same CPU:
 
 The two pairs take turns on the one CPU, `--slice-ms` (10 ms) each, stopped and continued
 with SIGSTOP/SIGCONT: only one pair runs at a time, and both see the machine in the same
-second. That matters here: this VM's host swings by 25-35 % for 0.1-0.5 s at a time (a plain
-CPU-bound loop shows it), more than the difference being measured, so pairs run one after
-the other compare two different machines. Rates are per second of the time each pair ran.
-What interleaving cannot remove: a fresh pair of processes is now and then slow throughout
-(+30-60 %, the same code and context-switch counts: memory layout, host caches), ping-pong
-and flight alike; hence several rounds and medians.
+second. That matters here: this VM's host swings by 25-65 % for 0.1-0.5 s at a time (the
+2000-step segments of one flight or one ping-pong range over 28-62 us; a plain CPU-bound
+loop shows it too), more than the difference being measured, so pairs run one after the
+other compare two different machines. Rates are per second of the time each pair ran.
 
-Both also report the CPU time of the two processes (all threads) per round trip or step:
-on one CPU shared by nobody else the rate is its inverse. The same flight run in one
-process (`gcs_tools.simulate`) gives the in-process/split ratio: what the transport costs.
-The last line is `lockstep/pingpong ratio: X`: the median over the rounds of the split step
-rate over the ping-pong round-trip rate of the same round (1.0 would mean the plant and the
-controller cost nothing); the ratio of the median rates is printed before it.
+Both pairs mark the time every BLOCK (100) steps, the plant in its log (`block_wall`);
+only the time a pair ran counts in a block. Interference only adds time, so the fast end
+of the per-block step times is what each pair costs when the host leaves it alone: the
+last line, `lockstep/pingpong ratio: X`, is the ping-pong's 10th-percentile step time over
+the flight's (over all rounds; 1.0 would mean the plant and the controller cost nothing).
+Before it: the 10/50/90th percentiles of both, the median rates and their ratio, the
+median of the per-round rate ratios (these move by +-0.1 between runs here), the CPU time
+of the two processes (all threads) per step, and the same flight in one process
+(`gcs_tools.simulate`): what the transport costs.
 """
 from __future__ import annotations
 
