@@ -153,3 +153,30 @@ def test_bad_config_is_refused():
         PlantConfig(omega_d_source="rotors")
     with pytest.raises(ValueError):
         PlantConfig(Ts=0.0)
+
+
+def test_noise_rows_taken_a_block_at_a_time_are_the_same_stream():
+    # The lockstep shell takes the rest of a noise block at once and gives back what it did
+    # not use: the measurements see the rows `measure` would have drawn, in order.
+    a, b = Plant(seed=11), Plant(seed=11)
+    s = np.zeros(10)
+    drawn = []
+    for _ in range(Plant.NOISE_BLOCK + 5):
+        noise, row = a.take_noise()
+        drawn.append(noise[row].copy())
+    got = []
+    noise, row, left = b.take_noise_rows()
+    assert (row, left) == (0, Plant.NOISE_BLOCK)
+    for _ in range(Plant.NOISE_BLOCK + 3):
+        if not left:
+            noise, row, left = b.take_noise_rows()
+        got.append(noise[row].copy())
+        row, left = row + 1, left - 1
+    b.give_back_noise(left)
+    for _ in range(2):
+        noise, row = b.take_noise()
+        got.append(noise[row].copy())
+    assert np.array_equal(np.array(drawn), np.array(got))
+    with pytest.raises(ValueError):
+        b.give_back_noise(10_000)
+    b.measure(s)  # and measure carries on after it
