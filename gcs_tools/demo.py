@@ -306,11 +306,10 @@ class SitlProcess:
 # =============================================================================================
 # Plots
 # =============================================================================================
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+def _plots():
+    """`gcs_tools.plots` (matplotlib on the Agg backend), imported only when a plot is made."""
+    from gcs_tools import plots
+    return plots
 
 
 def draw_top_view(ax, position: np.ndarray, waypoints=(), reached_ned=()) -> None:
@@ -364,39 +363,30 @@ def _reached_positions(arrays) -> list:
 
 def plot_top_view(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
     """PNG of the top view (:func:`draw_top_view`) of :meth:`Telemetry.arrays`."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 6))
+    plots = _plots()
+    fig, ax = plots.plt.subplots(figsize=(6, 6))
     draw_top_view(ax, arrays["position"], waypoints, _reached_positions(arrays))
     ax.set_title(title or "flown path, top view")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return plots.save_png(fig, path)
 
 
 def plot_altitude(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
     """PNG of altitude against time (:func:`draw_altitude`) of :meth:`Telemetry.arrays`."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    plots = _plots()
+    fig, ax = plots.plt.subplots(figsize=(8, 4))
     draw_altitude(ax, arrays["position"], waypoints, arrays["reached"])
     ax.set_title(title or "altitude")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return plots.save_png(fig, path)
 
 
 def plot_flight(arrays: dict, path: Path, waypoints=(), title: str = "") -> Path:
     """One PNG with the top view and the altitude side by side."""
-    plt = _pyplot()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1, 1.4]})
+    plots = _plots()
+    fig, (a, b) = plots.plt.subplots(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [1, 1.4]})
     draw_top_view(a, arrays["position"], waypoints, _reached_positions(arrays))
     draw_altitude(b, arrays["position"], waypoints, arrays["reached"])
     fig.suptitle(title or "flight")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return plots.save_png(fig, path)
 
 
 # =============================================================================================

@@ -18,6 +18,14 @@ from gcs_tools.metrics import position_reference  # noqa: E402
 LABELS = {"lmi": "LMI-based", "ekf_lqr": "EKF-based LQR"}
 
 
+def save_png(fig, path) -> Path:
+    """Lay out, write `fig` as a PNG at `path` and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def _grid(logs: dict, rows: int, path: Path, title: str, draw, height: float = 3.0) -> Path:
     """A rows x controllers grid; draw(axes_column, name, log) fills one column."""
     cols = list(logs.items())
@@ -30,10 +38,7 @@ def _grid(logs: dict, rows: int, path: Path, title: str, draw, height: float = 3
             ax.grid(alpha=0.3)
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def plot_positions(logs: dict, trajectory, path: Path, title: str) -> Path:
@@ -86,10 +91,7 @@ def plot_path_3d(logs: dict, trajectory, path: Path, title: str) -> Path:
         ax.set_title(LABELS.get(name, name))
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def plot_sweep(points_by_controller: dict, path: Path, title: str) -> Path:
@@ -108,7 +110,4 @@ def plot_sweep(points_by_controller: dict, path: Path, title: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
