@@ -307,3 +307,17 @@ class Plant:
     def new_sample(self) -> np.ndarray:
         """An array of the sensor-sample layout, for callers to reuse."""
         return np.zeros(len(SENSOR_FIELDS))
+
+
+VEHICLE_OMEGA_MAX = 1000.0
+"""Rotor speed limit of the MAVLink vehicle's plant [rad/s]: thrust-to-weight about 2.4 with
+Table 2 (hover at 648 rad/s), so motor faults act through saturation as on a real vehicle."""
+
+
+def vehicle_plant(seed: int = 0, rotor_limits: bool = True, omega_max: float = VEHICLE_OMEGA_MAX,
+                  **config) -> Plant:
+    """The plant of the MAVLink vehicle (`sitl.standalone` in one process, `sitl plant` split):
+    at rest at the origin, no fault, rotor limits at `omega_max` unless the paper's mode
+    (``rotor_limits=False``: commands act as given). `config`: other `PlantConfig` fields."""
+    return Plant(config=PlantConfig(rotor_limits=rotor_limits,
+                                    omega_max=omega_max if rotor_limits else math.inf, **config), seed=seed)

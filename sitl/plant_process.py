@@ -55,17 +55,15 @@ from sitl import transport, wire
 from sitl.compiled import bound
 from sitl.transport import Interrupted
 from sitl.ground import ground_contact
-from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE, ActuatorFault,
-                        Plant, PlantConfig, _K_TS, _O_WRENCH, _measure, _plant_step)
+from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE,
+                        VEHICLE_OMEGA_MAX, ActuatorFault, Plant, _K_TS, _O_WRENCH, _measure, _plant_step,
+                        vehicle_plant)
 from sitl.signals import STATE_FIELDS
 from sitl.wire import Clock, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
 N_STATE = len(STATE_FIELDS)
-VEHICLE_OMEGA_MAX = 1000.0
-"""Rotor speed limit in vehicle mode [rad/s]: `sitl.standalone.DEFAULT_OMEGA_MAX` (not imported:
-that module pulls in the vehicle and its sockets)."""
 _F8 = np.dtype("<f8")
 
 
@@ -567,7 +565,7 @@ class PlantShell:
         noise, row, rows_left = take_noise_rows()
         pending_eff = self._pending_eff  # the list faults are queued in, in place
         try:
-            for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
+            for k in self._steps():
                 if pending_eff:
                     plant.k = self._k = k
                     self._efficiencies_due()
@@ -640,7 +638,7 @@ class PlantShell:
         next_tick = t_start + 0.05
         k = n = 0
         try:
-            for k in (range(cfg.n_steps) if cfg.n_steps is not None else itertools.count()):
+            for k in self._steps():
                 self._k = k
                 if self._pending_eff:
                     self._efficiencies_due()
@@ -715,6 +713,10 @@ class PlantShell:
         self._k = self.steps_done
         self._flush_truth()
 
+    def _steps(self):
+        """The steps to fly: n_steps of them, or without end (vehicle mode until stopped)."""
+        return range(self.cfg.n_steps) if self.cfg.n_steps is not None else itertools.count()
+
     def _loop_ended(self, k: int, n: int, t_start: float, cpu_start: float) -> None:
         """After either loop, however it ended: keep the rows of the unfinished block, count
         the steps (k the last one begun), and take the run's wall and CPU time."""
@@ -773,8 +775,8 @@ class PlantShell:
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
         np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
-                 t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run, cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
-                 retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
+                 t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run,
+                 cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing, retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
                  diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
 
     def close(self) -> None:
@@ -808,13 +810,6 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--await-truth", action="store_true",
                    help="start only once something subscribes to the ground truth")
     g.add_argument("--log", default=None, metavar="FILE.npz", help="write the flight's arrays to this file")
-
-
-def vehicle_plant(seed: int = 0, rotor_limits: bool = True, omega_max: float = VEHICLE_OMEGA_MAX) -> Plant:
-    """The plant of the MAVLink vehicle, as `sitl.standalone.make_simulation` builds it: at rest
-    on the ground at the origin, no fault, rotor limits unless the paper's mode."""
-    config = PlantConfig(rotor_limits=rotor_limits, omega_max=omega_max if rotor_limits else math.inf)
-    return Plant(config=config, seed=seed)
 
 
 def clock_from_args(args) -> tuple[Clock, float]:

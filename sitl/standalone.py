@@ -24,13 +24,12 @@ from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, link
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from sitl.ground import ground_contact
-from sitl.plant import Plant, PlantConfig
+from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 
 __all__ = ["Simulation", "StandaloneServer", "main"]
 
-DEFAULT_OMEGA_MAX = 1000.0
-"""Rotor speed limit of MAVLink flights [rad/s]: thrust-to-weight about 2.4 with Table 2
-(hover at 648 rad/s), so motor faults act through saturation as on a real vehicle."""
+DEFAULT_OMEGA_MAX = VEHICLE_OMEGA_MAX
+"""Rotor speed limit of MAVLink flights [rad/s] (`sitl.plant.VEHICLE_OMEGA_MAX`)."""
 
 
 class Simulation:
@@ -90,11 +89,9 @@ def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool 
     ``rotor_limits=False`` is the paper's reproduction mode: commands act as given, so the
     paper's large additive faults can be flown, and motor-efficiency faults are UNSUPPORTED.
     """
-    config = PlantConfig(rotor_limits=rotor_limits, omega_max=omega_max if rotor_limits else math.inf,
-                         **plant_config)
     caps = ("motor_efficiency", "additive") if rotor_limits else ("additive",)
     vehicle = Vehicle(params, capabilities=caps)
-    return Simulation(vehicle, Plant(config=config, seed=seed))
+    return Simulation(vehicle, vehicle_plant(seed, rotor_limits, omega_max, **plant_config))
 
 
 class StandaloneServer:
