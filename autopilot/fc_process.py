@@ -178,9 +178,8 @@ class FcShell:
         sample_bytes = memoryview(sample).cast("B")
         answer = self._answer
         self.fc.bind_command(self._answer_command)  # the controller writes straight into it
-        self.fc.bind_sample(sample)  # and reads from here
-        step = self.fc.step_bound
         fc = self.fc
+        step = fc.step
         arrays = fc.compiled_step_arrays()
         answer_cycle = None  # the LMI cascade answers in one compiled call; others in Python
         if arrays is not None:
@@ -210,7 +209,7 @@ class FcShell:
                             self.foreign += 1
                         elif k == expected:
                             sample_bytes[:] = memoryview(buf)[16:]
-                            step()
+                            step(sample)
                             set_run_k(answer, 4, run, k)
                             put(answer)
                             expected = k + 1
@@ -222,7 +221,7 @@ class FcShell:
                         else:
                             self.missing += k - expected
                             sample_bytes[:] = memoryview(buf)[16:]
-                            step()
+                            step(sample)
                             set_run_k(answer, 4, run, k)
                             put(answer)
                             expected = k + 1

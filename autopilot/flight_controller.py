@@ -15,9 +15,8 @@ import numpy as np
 from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_feedback_step
 from autopilot.outer_loop import (MIN_VERTICAL_ACCEL, O_FOLLOW, O_G, O_HOLD, O_K_I2, O_K_P1, O_K_P2, O_M,
                                   O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step)
-from sitl.compiled import bound
 from sitl.params import TABLE2, QuadrotorParams
-from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS
+from sitl.signals import COMMAND_FIELDS
 
 SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
 """Internal set-points the controller exposes for logs: angles [rad], position reference [m],
@@ -92,8 +91,6 @@ class FlightController:
         mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
         self._pi = mem[O_PI:O_PI + 6]
         self._table = np.zeros((1, 3))
-        self._sample = None
-        self._outer_call = self._inner_call = None
         self.set_gains(gains)
         if trajectory is not None:
             self.set_trajectory(trajectory, 0.0)
@@ -106,27 +103,6 @@ class FlightController:
         out[:] = self.command
         self.command = out
         self._torque = out[1:4]
-        self._rebind()
-
-    def bind_sample(self, sample: np.ndarray) -> None:
-        """Read the sensor sample from `sample` (float64, rewritten before every step) from
-        now on, for `step_bound`.
-
-        The shells' fast path: `step_bound()` is `step(sample)` with the kernels' arguments
-        bound once (`sitl.compiled`), ~0.4 us a step less; the same kernels in the same
-        order, so the same commands to the bit.
-        """
-        if sample.shape != (len(SENSOR_FIELDS),) or sample.dtype != np.float64:
-            raise ValueError(f"the sample buffer must be {len(SENSOR_FIELDS)} float64")
-        self._sample = sample
-        self._rebind()
-
-    def _rebind(self) -> None:
-        if self._sample is None:
-            return
-        self._outer_call = bound(outer_step, self._sample, self._outer_mem, self._table,
-                                 self.command, self.setpoints)
-        self._inner_call = self.inner.bind(self._sample, self._angle_sp, self.command)
 
     def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
         """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
@@ -135,14 +111,6 @@ class FlightController:
         if not isinstance(self.inner, ObserverStateFeedback):
             return None
         return (self._outer_mem, self._table, self.setpoints) + self.inner.kernel_arrays()
-
-    def step_bound(self) -> np.ndarray:
-        """`step` of the sample buffer given to `bind_sample`; returns `command`."""
-        if self.k % self.outer_every == 0:
-            self._outer_call()
-        self.k += 1
-        self._inner_call()
-        return self.command
 
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""
@@ -154,7 +122,6 @@ class FlightController:
         """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
         t_end = max(float(trajectory.t_end), t_now)
         self._table = reference_table(trajectory, t_now, t_end, self.T_o)
-        self._rebind()
         self._outer_mem[O_T0] = t_now
         self._outer_mem[O_FOLLOW] = 1.0
 

@@ -17,7 +17,6 @@ import numba
 import numpy as np
 
 from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel
-from sitl.compiled import bound
 from sitl.signals import S_ANGLES
 
 
@@ -80,18 +79,6 @@ class InnerLoop(abc.ABC):
         torque_out : ndarray, shape (3,)
             Written with (tau_phi, tau_theta, tau_psi) [N m].
         """
-
-    def bind(self, sample: np.ndarray, angle_sp: np.ndarray, command: np.ndarray):
-        """A callable without arguments that runs `step` on these arrays, as they are then.
-
-        For loops that rewrite the same arrays every step: `command` is the cascade's
-        (F~_t, tau_phi, tau_theta, tau_psi); the thrust is read from it, the torques written
-        into it. Implementations with a compiled step skip the Python layers and the
-        dispatcher here (`sitl.compiled`). The binding holds while the arrays do.
-        """
-        torque_out = command[1:4]
-        step = self.step
-        return lambda: step(sample, angle_sp, command[0], torque_out)
 
     @abc.abstractmethod
     def linearization(self) -> LinearInnerLoop:
@@ -174,14 +161,9 @@ class ObserverStateFeedback(InnerLoop):
     def step(self, sample, angle_sp, thrust, torque_out):
         observer_feedback_step(self._z, sample, angle_sp, self._obs, self._law, torque_out, self._work)
 
-    def bind(self, sample, angle_sp, command):
-        # reset() zeroes _z in place, so the binding survives it
-        return bound(observer_feedback_step, self._z, sample, angle_sp, self._obs, self._law,
-                     command[1:4], self._work)
-
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """(z, obs, law, work): the arrays `observer_feedback_step` steps in place, for
-        compiled callers (the cascade's `observer_cascade_step`)."""
+        compiled callers (the cascade's `observer_cascade_step`); `reset` zeroes z in place."""
         return self._z, self._obs, self._law, self._work
 
     @property

@@ -41,27 +41,30 @@ def test_bound_runs_in_place_and_plain_functions_pass_through():
     assert entry_point(plain, 1) is plain
 
 
-@pytest.mark.parametrize("controller", ["lmi", "ekf_lqr"])
-def test_bound_flight_controller_flies_the_same_commands(controller):
-    # The shells' fast path against `step(sample)`, through a trajectory change (the
-    # reference table is rebound) and a command buffer bound after the sample.
+def test_compiled_cascade_flies_the_same_commands_through_a_trajectory_change():
+    # The controller shell's compiled path (`observer_cascade_step` on
+    # `compiled_step_arrays()`) against `step(sample)`, through a trajectory change (a new
+    # reference table: the arrays are taken again) and a command buffer bound on the way.
     sc = load_scenario("surveillance")
     plant_a, plant_b = sc.plant(seed=3), sc.plant(seed=3)
-    fc_a, fc_b = sc.flight_controller(controller), sc.flight_controller(controller)
+    fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
     sample_a, sample_b = np.zeros(10), np.zeros(10)
-    fc_b.bind_sample(sample_b)
+    arrays = fc_b.compiled_step_arrays()
     message = bytearray(16 + 32)
     detour = Trajectory([BernsteinSegment.point_to_point(1.0, 3.0, (0.0, 0.0, 1.0), (2.0, -1.0, 3.0))])
     for k in range(3000):
         if k == 1000:
             fc_a.set_trajectory(detour, 1.0)
             fc_b.set_trajectory(detour, 1.0)
+            arrays = fc_b.compiled_step_arrays()
         if k == 1500:
             fc_b.bind_command(np.frombuffer(message, "<f8", 4, 16))
         plant_a.measure(sample_a)
         plant_b.measure(sample_b)
         u_a = fc_a.step(sample_a)
-        u_b = fc_b.step_bound()
+        observer_cascade_step(fc_b.k, fc_b.outer_every, sample_b, arrays[0], arrays[1], fc_b.command, *arrays[2:])
+        fc_b.k += 1
+        u_b = fc_b.command
         assert u_a.tobytes() == u_b.tobytes(), k
         assert fc_a.setpoints.tobytes() == fc_b.setpoints.tobytes(), k
         plant_a.step(u_a)
@@ -70,7 +73,7 @@ def test_bound_flight_controller_flies_the_same_commands(controller):
     assert plant_a.state.tobytes() == plant_b.state.tobytes()
     assert fc_b.setpoints[3:6] == pytest.approx([2.0, -1.0, 3.0], abs=1e-6)  # the end of the detour
     with pytest.raises(ValueError):
-        fc_b.bind_sample(np.zeros(9))
+        fc_b.bind_command(np.zeros(9))
 
 
 def test_observer_cascade_step_is_the_flight_controllers_step():
