@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.params import TABLE2, QuadrotorParams
+from quadwire.airframe import TABLE2, QuadrotorParams
 
 N_X = 6
 """Attitude states."""
@@ -120,7 +120,7 @@ class AttitudeModel:
     C_e: np.ndarray
 
     @classmethod
-    def from_params(cls, Ts: float = 1e-3, params: QuadrotorParams = TABLE2) -> "AttitudeModel":
+    def from_params(cls, Ts: float = 1e-3, params: QuadrotorParams = TABLE2) -> AttitudeModel:
         A_nom = discrete_A(np.zeros(3), Ts, params)
         B = discrete_B(Ts, params)
         C = output_C()

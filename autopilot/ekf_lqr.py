@@ -19,7 +19,7 @@ fault model d_{k+1} = d_k (zeta = 1):
                psi_dot,
                I3 phi_dot theta_dot                               + (l/I_z)(tau_psi + d_psi)]
 
-omega_d is computed by eq. (4) (`sitl.rotors.rotor_speeds`) from the commanded thrust and
+omega_d is computed by eq. (4) (`quadwire.mixing.rotor_speeds`) from the commanded thrust and
 torques u_k ("command", the default), from the thrust and u_k + d^ (the estimate of the torques
 acting on the plant, "acting"), or set to 0 ("zero"). It depends on u, not on z, so the
 Jacobian treats it as an input:
@@ -57,12 +57,12 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
-from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel, N_U, N_X, N_Y
+from autopilot.attitude_model import N_U, N_X, N_Y, AttitudeModel
 from autopilot.inner_loop import InnerLoop, LinearInnerLoop, setpoint_matrix
 from autopilot.lqr import LqrWeights, design_lqr
-from sitl.params import TABLE2, QuadrotorParams
-from sitl.rotors import rotor_speeds
-from sitl.signals import S_ANGLES
+from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.mixing import rotor_speeds
+from quadwire.signals import S_ANGLES
 
 N_Z = N_X + N_U
 """Filter states z = [x; d]."""

@@ -6,14 +6,14 @@ It answers every sensor sample (`sitl/sample`) with the command of the same step
 vehicle (the default)
     a MAVLink vehicle (`autopilot.vehicle.Vehicle`, the commander) with a `MavlinkEndpoint`
     (UDP to 127.0.0.1:14550 for a GCS and 127.0.0.1:14540 for MAVSDK, loopback by default,
-    optionally a TCP server), as `sitl.standalone` hosts them in one process: each sample is
+    optionally a TCP server), as `gcs_tools.standalone` hosts them in one process: each sample is
     answered with ``Vehicle.step(sample)``; every ``--poll-ms`` of simulation time (10 ms),
     at the step boundary before the sample of that time is stepped, incoming MAVLink is
     applied, the replies and due telemetry go out, and the vehicle's fault requests go to
     the plant as FAULT messages (`sitl/fault`) at the simulation time they name. In lockstep
     the vehicle therefore answers in simulation time, paused when the plant pauses.
-scenario (``--scenario NAME``)
-    the scenario's flight controller: the inner loop on every sample, the outer loops on
+scenario (`serve_controller`, from `gcs_tools.split_scenario`)
+    a scenario's flight controller: the inner loop on every sample, the outer loops on
     every 10th, exactly as the in-process runner does, so a lockstep run reproduces it to
     the bit.
 
@@ -43,10 +43,10 @@ import numpy as np
 
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink_endpoint import add_link_arguments
-from sitl import transport, wire
-from sitl.compiled import bound
-from sitl.transport import Interrupted
-from sitl.wire import Clock, Source, State
+from quadwire import transport, wire
+from quadwire.compiled import bound
+from quadwire.transport import Interrupted
+from quadwire.wire import Clock, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -346,7 +346,7 @@ class VehicleShell(FcShell):
     at step boundaries every `poll_ms` of simulation time.
 
     The boundary at simulation time t = k Ts comes when sample k arrives, before it is
-    stepped: the vehicle has seen the samples up to k - 1, as `sitl.standalone` polls after
+    stepped: the vehicle has seen the samples up to k - 1, as `gcs_tools.standalone` polls after
     stepping k - 1; what the messages change (mode, targets, faults) acts from step k on. The
     1 kHz path is the scenario mode's plus one integer comparison.
 
@@ -464,7 +464,7 @@ class VehicleShell(FcShell):
     def _plant_offer(self, text: str) -> None:
         mode = text.partition(": ")[2]
         if mode.startswith(wire.PLANT_SCENARIO):
-            self.say(f"warning: the plant flies {mode}, not the vehicle's plant (start it without --scenario)")
+            self.say(f"warning: the plant flies {mode}, not the vehicle's plant (start it in vehicle mode)")
         # Motor (efficiency) faults act only through rotor limits.
         no_limits = wire.PLANT_NO_ROTOR_LIMITS in mode or mode.startswith(wire.PLANT_SCENARIO)
         self.vehicle.capabilities = frozenset({"additive"} if no_limits else {"additive", "motor_efficiency"})
@@ -520,8 +520,6 @@ def mavlink_argv(args) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="autopilot", description="The autopilot half of the split SITL: "
                                 "answers each sensor sample with an actuator command over Zenoh.")
-    p.add_argument("--scenario", default=None,
-                   help="fly this scenario (name or file); default: vehicle mode (the MAVLink vehicle)")
     add_fc_arguments(p)
     p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
                    help="say it waits every S wall seconds (default 3)")
@@ -531,7 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _vehicle(args):
-    """(Vehicle, MavlinkEndpoint, description) from the command line, as `sitl.standalone` builds them."""
+    """(Vehicle, MavlinkEndpoint, description) from the command line, as `gcs_tools.standalone` builds them."""
     from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args
     from autopilot.parameters import registry_from_args
     from autopilot.vehicle import Vehicle
@@ -572,38 +570,44 @@ def _warm_up_vehicle(kind: str, prefilter: bool) -> None:
 
 
 def main(argv=None) -> int:
+    """`autopilot`: the MAVLink vehicle answering the plant over Zenoh."""
     args = build_parser().parse_args(argv)
+    try:
+        vehicle, endpoint, what = _vehicle(args)
+    except UsageError as e:
+        print(f"autopilot: {e}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
+
+    def make_shell(session, keys):
+        return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms,
+                            sample_timeout=args.sample_timeout, wait_report=args.wait_report)
+    try:
+        return serve(args, make_shell, what)
+    finally:
+        endpoint.close()
+        st = endpoint.stats
+        print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "
+              f"mavlink1 dropped {st.mavlink1_dropped}", flush=True)
+
+
+def serve_controller(args, make_controller, what: str) -> int:
+    """Fly a bare `FlightController` against the plant: ``make_controller()`` builds it (a
+    scenario's, built by the scenario host `gcs_tools.split_scenario`)."""
+    controller = make_controller()
+    warm_up(make_controller)
+
+    def make_shell(session, keys):
+        return FcShell(session, keys, controller, sample_timeout=args.sample_timeout,
+                       wait_report=args.wait_report)
+    return serve(args, make_shell, what)
+
+
+def serve(args, make_shell, what: str) -> int:
+    """Open the Zenoh session of `args`, build the shell (``make_shell(session, keys)``) and
+    run it until the flight ends."""
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()
-    endpoint = None
-    if args.scenario is None:
-        try:
-            vehicle, endpoint, what = _vehicle(args)
-        except UsageError as e:
-            print(f"autopilot: {e}", file=sys.stderr, flush=True)
-            return EXIT_USAGE
-
-        def make_shell(session, keys):
-            return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms,
-                                sample_timeout=args.sample_timeout, wait_report=args.wait_report)
-    else:
-        from gcs_tools.scenario import load_scenario
-
-        try:
-            scenario = load_scenario(args.scenario)
-        except (FileNotFoundError, ValueError, KeyError) as e:
-            print(f"autopilot: {e}", file=sys.stderr, flush=True)
-            return EXIT_USAGE
-        controller_name = args.controller or "lmi"
-        name = controller_name.replace("-", "_")
-        controller = scenario.flight_controller(name)
-        warm_up(lambda: scenario.flight_controller(name))
-        what = f"scenario {args.scenario}, controller {controller_name}"
-
-        def make_shell(session, keys):
-            return FcShell(session, keys, controller, sample_timeout=args.sample_timeout,
-                           wait_report=args.wait_report)
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.fc_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
@@ -618,17 +622,11 @@ def main(argv=None) -> int:
                 return shell.run()
             finally:
                 shell.close()
-                if endpoint is not None:
+                if isinstance(shell, VehicleShell):
                     print(f"autopilot: {shell._status_text()}", flush=True)
     except Interrupted as e:
         print(f"autopilot: interrupted ({e}) before the flight", flush=True)
         return EXIT_INTERRUPTED
-    finally:
-        if endpoint is not None:
-            endpoint.close()
-            st = endpoint.stats
-            print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "
-                  f"mavlink1 dropped {st.mavlink1_dropped}", flush=True)
 
 
 if __name__ == "__main__":

@@ -13,10 +13,25 @@ import numba
 import numpy as np
 
 from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_feedback_step
-from autopilot.outer_loop import (MIN_VERTICAL_ACCEL, O_FOLLOW, O_G, O_HOLD, O_K_I2, O_K_P1, O_K_P2, O_M,
-                                  O_MIN_ACCEL, O_PI, O_SIZE, O_T0, O_T_O, OuterGains, outer_step)
-from sitl.params import TABLE2, QuadrotorParams
-from sitl.signals import COMMAND_FIELDS
+from autopilot.outer_loop import (
+    MIN_VERTICAL_ACCEL,
+    O_FOLLOW,
+    O_G,
+    O_HOLD,
+    O_K_I2,
+    O_K_P1,
+    O_K_P2,
+    O_M,
+    O_MIN_ACCEL,
+    O_PI,
+    O_SIZE,
+    O_T0,
+    O_T_O,
+    OuterGains,
+    outer_step,
+)
+from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.signals import COMMAND_FIELDS
 
 SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
 """Internal set-points the controller exposes for logs: angles [rad], position reference [m],
@@ -148,7 +163,7 @@ class FlightController:
         self.setpoints[:] = 0.0
 
     def step(self, sample: np.ndarray) -> np.ndarray:
-        """Command answering one sensor sample (layout `sitl.signals.SENSOR_FIELDS`).
+        """Command answering one sensor sample (layout `quadwire.signals.SENSOR_FIELDS`).
 
         Returns
         -------

@@ -5,7 +5,7 @@ estimated attitude and compensation of the estimated actuator fault d^. They dif
 estimator: the LMI design's constant-gain observer (6) (`ObserverStateFeedback`), or an
 extended Kalman filter (`autopilot.ekf_lqr.EkfLqr`).
 
-Each step reads the measured angles from a sensor sample (layout `sitl.signals`) and writes
+Each step reads the measured angles from a sensor sample (layout `quadwire.signals`) and writes
 the three torques into a caller-owned array, so the 1 kHz path allocates nothing.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel
-from sitl.signals import S_ANGLES
+from quadwire.signals import S_ANGLES
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class InnerLoop(abc.ABC):
         Parameters
         ----------
         sample : ndarray
-            Sensor sample, layout `sitl.signals.SENSOR_FIELDS`; the angles are read [rad].
+            Sensor sample, layout `quadwire.signals.SENSOR_FIELDS`; the angles are read [rad].
         angle_sp : ndarray, shape (3,)
             Angle set-points (phi~_d, theta~_d, psi~_d) of eq. (10) [rad].
         thrust : float

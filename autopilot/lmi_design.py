@@ -68,16 +68,15 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import scipy.linalg as sla
 
-from autopilot.attitude_model import (ANGLE_INDEX, N_U, N_X, N_Y, AttitudeModel, discrete_A,
-                                      discrete_Gp, rate_vertices)
-from sitl.params import TABLE2, QuadrotorParams
+from autopilot.attitude_model import ANGLE_INDEX, N_U, N_X, N_Y, AttitudeModel, discrete_A, discrete_Gp, rate_vertices
+from quadwire.airframe import TABLE2, QuadrotorParams
 
 N_W = 2 * N_X + N_U
 """States of the design loop w- = [x; e_x; e_d] (15)."""
@@ -183,7 +182,7 @@ class LmiDesignSpec:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "LmiDesignSpec":
+    def from_dict(cls, d: dict) -> LmiDesignSpec:
         d = dict(d)
         d["params"] = QuadrotorParams(**d["params"])
         return cls(**d)
@@ -271,7 +270,7 @@ class LmiDesign:
         os.replace(tmp, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "LmiDesign":
+    def load(cls, path: str | os.PathLike) -> LmiDesign:
         """Read a design written by `save`; checks that the stored key matches the spec."""
         with np.load(path, allow_pickle=False) as f:
             spec = LmiDesignSpec.from_dict(json.loads(str(f["spec_json"])))
@@ -666,7 +665,7 @@ def start_observer(spec: LmiDesignSpec, r: float | None = None) -> np.ndarray:
     return Ti @ np.linalg.solve(Po.value, Z.value)
 
 
-def analyse(prob: "_Problem", theta: np.ndarray, tol: float = 1e-5) -> tuple[float, np.ndarray]:
+def analyse(prob: _Problem, theta: np.ndarray, tol: float = 1e-5) -> tuple[float, np.ndarray]:
     """Step 3 of sec. 6: for fixed gains, the smallest certified radius by bisection.
 
     Solves P >= I, [[rho P, M_i^T P], [P M_i, rho P]] >= 0 (M_i = cal_A_i - alpha I) at the
@@ -796,7 +795,7 @@ def _disk_step(prob, Pc, theta_c, rho_c, r_goal, scale, prox):
     return R.T @ Pw.value @ R, theta_c + scale * delta.value
 
 
-def initial_covariance(prob: "_Problem", theta: np.ndarray, P: np.ndarray) -> np.ndarray:
+def initial_covariance(prob: _Problem, theta: np.ndarray, P: np.ndarray) -> np.ndarray:
     """Covariance bound for fixed gains: min tr(S_x) s.t. S >= A_i S A_i^T + G_i W G_i^T.
 
     Convex for fixed (K, H_e): [[(1 - kappa) S - G W G^T, A S], [S A^T, S]] >= 0 at the
@@ -922,7 +921,7 @@ def _noise_trace(spec: LmiDesignSpec, S: np.ndarray, K: np.ndarray | None = None
     return J
 
 
-def _vertex_margins(prob: "_Problem", P: np.ndarray, theta: np.ndarray, r: float) -> np.ndarray:
+def _vertex_margins(prob: _Problem, P: np.ndarray, theta: np.ndarray, r: float) -> np.ndarray:
     """1 - (||M_i||_P / r)^2 at each of the vertices (see `LmiDesign.vertex_margins`)."""
     return np.array([1.0 - (p_norm(P, prob.M(theta, i)) / r) ** 2 for i in range(len(prob.V))])
 
@@ -1185,7 +1184,7 @@ def verify_certificate(design: LmiDesign, n_grid: int = 401) -> CertificateRepor
             f"excluded from the disk condition; ")
     note += ("for zeta = 1 it does not drive the 15-state loop ((zeta - 1) d = 0), so a "
              "constant fault is estimated without bias" if spec.zeta == 1.0 else
-             f"it drives e_d through (zeta - 1) d, so d^ lags a fault of this model")
+             "it drives e_d through (zeta - 1) d, so d^ lags a fault of this model")
     ok = bool(p_min > 0 and min(res_abs) > 0 and min(res_rel) > 0 and max(vdist) < r
               and gdist.max() < r and rho < r and abs(a) + rho < 1.0)
     return CertificateReport(alpha=a, r=r, rho=rho, vertices=V,

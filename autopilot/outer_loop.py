@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sitl.signals import S_T, S_VX, S_X
+from quadwire.signals import S_T, S_VX, S_X
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ def outer_step(sample, mem, table, command, setpoints):
     Parameters
     ----------
     sample : ndarray
-        Sensor sample, layout `sitl.signals.SENSOR_FIELDS` (t, angles, position, velocity).
+        Sensor sample, layout `quadwire.signals.SENSOR_FIELDS` (t, angles, position, velocity).
     mem : ndarray (O_SIZE,)
         Gains, T_o, m, g, the thrust floor, the reference mode and the PI state (layout O_*).
     table : ndarray (n, 3)

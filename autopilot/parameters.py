@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
-from typing import Callable, Iterable
 
 from autopilot.outer_loop import PAPER_GAINS
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import abc
 import bisect
 import math
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -231,7 +231,7 @@ class BernsteinSegment(Segment):
 
     @classmethod
     def point_to_point(cls, t0: float, t1: float, p0: Sequence[float], p1: Sequence[float],
-                       degree: int = PAPER_DEGREE) -> "BernsteinSegment":
+                       degree: int = PAPER_DEGREE) -> BernsteinSegment:
         """Rest-to-rest segment from ``p0`` to ``p1`` with the paper's coefficient choice.
 
         The first ``(n+1)/2`` coefficients equal ``p0`` and the last ``(n+1)/2`` equal ``p1``
@@ -372,7 +372,7 @@ class LemniscateSegment(Segment):
     @classmethod
     def whole_periods(cls, t0: float, half_width: float, periods: float = 1.0,
                       center: Sequence[float] = (0.0, 0.0), altitude: float = 0.0,
-                      rate: float = 1.0, ramp: float = 0.0) -> "LemniscateSegment":
+                      rate: float = 1.0, ramp: float = 0.0) -> LemniscateSegment:
         """Segment flying ``periods`` times around the curve (phase ``2 pi periods``).
 
         The duration is ``2 pi periods / |w| + T_r`` [s]; the segment ends where it starts.
@@ -540,7 +540,7 @@ class Trajectory:
             self.append(seg)
 
     # -- construction -------------------------------------------------------------------------
-    def append(self, segment: Segment) -> "Trajectory":
+    def append(self, segment: Segment) -> Trajectory:
         """Append a segment that starts at or after the current end; returns ``self``."""
         if not isinstance(segment, Segment):
             raise TypeError("segment must be a Segment")
@@ -553,7 +553,7 @@ class Trajectory:
 
     @classmethod
     def from_waypoints(cls, times: Sequence[float], points: np.ndarray,
-                       degree: int = PAPER_DEGREE) -> "Trajectory":
+                       degree: int = PAPER_DEGREE) -> Trajectory:
         """Rest-to-rest Bernstein segments between consecutive waypoints, eqs. (15)-(18).
 
         Parameters
@@ -580,7 +580,7 @@ class Trajectory:
                    for i in range(t.shape[0] - 1))
 
     def append_point_to_point(self, t1: float, p1: Sequence[float], t0: float | None = None,
-                              degree: int = PAPER_DEGREE) -> "Trajectory":
+                              degree: int = PAPER_DEGREE) -> Trajectory:
         """Append a 5/5 Bernstein segment from the current end point to ``p1``.
 
         Parameters
@@ -602,7 +602,7 @@ class Trajectory:
     def append_lemniscate(self, half_width: float, periods: float | None = 1.0,
                           duration: float | None = None, rate: float = 1.0,
                           t0: float | None = None, center: Sequence[float] | None = None,
-                          altitude: float | None = None, ramp: float = 0.0) -> "Trajectory":
+                          altitude: float | None = None, ramp: float = 0.0) -> Trajectory:
         """Append a lemniscate segment, eq. (19).
 
         Parameters

@@ -29,24 +29,32 @@ commanded: the core's set-point conversion (10) holds psi = 0, i.e. the nose poi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from autopilot import frames
+from autopilot.cascade import check_cascade
 from autopilot.flight_controller import FlightController
-from autopilot.mavlink.dialect import (QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE, LinkTimer, Mode,
-                                       command_ack, mavlink2 as M, mode_from_custom, statustext)
-from autopilot.mavlink.mission import ItemError, MissionItem, MissionTransfer, validate_item
+from autopilot.mavlink.dialect import (
+    QP_CMD_ADDITIVE_FAULT,
+    QP_CMD_LEMNISCATE,
+    LinkTimer,
+    Mode,
+    command_ack,
+    mode_from_custom,
+    statustext,
+)
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.mission import MissionItem, MissionTransfer, validate_item
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.telemetry import TelemetryScheduler
-from autopilot.cascade import check_cascade
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.parameters import ParameterRegistry
 from autopilot.trajectories import BernsteinSegment, Trajectory, midpoint_speed_factor
-from sitl.params import TABLE2, QuadrotorParams
-from sitl.plant import ActuatorFault
-from sitl.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
+from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.faults import ActuatorFault
+from quadwire.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
 
@@ -211,7 +219,7 @@ class Vehicle:
     # 1 kHz path
     # =========================================================================================
     def step(self, sample: np.ndarray) -> np.ndarray:
-        """Command answering the sensor sample of one step (layout `sitl.signals`).
+        """Command answering the sensor sample of one step (layout `quadwire.signals`).
 
         Returns the flight controller's command array while flying, a zero command (motors
         idle) on the ground; either array is overwritten by later calls.

@@ -7,7 +7,7 @@
 The way `bench/lockstep.py` compares the flight with a ping-pong, for a change of the
 flight itself: both versions' flights run at once, pinned to the same CPU, stopped and
 continued in turns of 10 ms, so the host's swings hit both alike; who starts alternates
-from round to round. Each checkout runs its own code (`python -m sitl.launcher` from its
+from round to round. Each checkout runs its own code (`python -m gcs_tools.launcher` from its
 directory, its own numba cache). Prints the 10/50/90th percentiles of the step time per
 block of 100 steps over all rounds, each version's, and last the p50 difference B - A.
 Two copies of the same tree differ by up to ~1 us at p10 and ~2 us at p50 here.

@@ -5,7 +5,7 @@
     python bench/lockstep.py --no-pin         # left to the scheduler (sequential)
     python bench/lockstep.py --repeat 15 --steps 10000
 
-Each round runs, with the same Zenoh settings (`sitl.transport`: peer, loopback, low-latency
+Each round runs, with the same Zenoh settings (`quadwire.transport`: peer, loopback, low-latency
 transport, express publishers, FIFO inboxes, one Zenoh worker thread, SCHED_BATCH) and the
 same CPU:
 
@@ -48,8 +48,8 @@ import time
 
 import numpy as np
 
-from sitl import transport, wire
-from sitl.transport import free_port_pair
+from quadwire import transport, wire
+from quadwire.transport import free_port_pair
 
 HERE = os.path.abspath(__file__)
 BLOCK = 100
@@ -194,7 +194,7 @@ def run_pingpong(n: int, cpu: int | None):
 
 def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str, log: str) -> list[str]:
     port = free_port_pair()
-    cmd = [sys.executable, "-m", "sitl.launcher", "up", "--lockstep", "--scenario", scenario,
+    cmd = [sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--scenario", scenario,
            "--controller", controller, "--duration", f"{steps * 1e-3:.3f}", "--port", str(port),
            "--vehicle", f"bench{port}", "--log", log]
     return cmd + ((["--cpu", str(cpu)] if cpu is not None else []) if pin else ["--no-pin"])

@@ -8,7 +8,7 @@ In-process simulator (no vehicle needed):
     gcs tune SCENARIO --controller C    Nelder-Mead on (13)+(14) for the outer gains
     gcs cascade SCENARIO                cascade stability of gain sets against the inner designs
 
-Over MAVLink (a running `sitl up` or `python -m sitl.standalone`; --url, default udpin:127.0.0.1:14550):
+Over MAVLink (a running `sitl up` or `python -m gcs_tools.standalone`; --url, default udpin:127.0.0.1:14550):
 
     gcs demo                            start a SITL and fly a square mission, with plots
     gcs mission upload FILE | download | clear

@@ -1,6 +1,6 @@
 """``gcs demo``: a square mission flown over MAVLink against a SITL child process, with plots.
 
-The demo starts ``python -m sitl.standalone`` as a child process on free loopback ports (its
+The demo starts ``python -m gcs_tools.standalone`` as a child process on free loopback ports (its
 GCS link to a port the OS chose for us, its API link to another free port, so a running
 QGroundControl or MAVSDK on 14550 / 14540 never sees it), connects with
 :class:`~gcs_tools.link.MavlinkLink`, reads a few parameters, uploads the mission
@@ -34,8 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
-from gcs_tools.link import (LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global,
-                            write_wpl)
+from gcs_tools.link import LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global, write_wpl
 
 __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoints", "demo_plan",
            "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
@@ -235,7 +234,7 @@ def _die_with_parent() -> None:
 
 
 class SitlProcess:
-    """``python -m sitl.standalone`` as a child process; a context manager that always stops it.
+    """``python -m gcs_tools.standalone`` as a child process; a context manager that always stops it.
 
     Parameters
     ----------
@@ -252,13 +251,13 @@ class SitlProcess:
 
     def __init__(self, speed: float, controller: str, gcs_port: int, api_port: int, log_path: Path,
                  extra=()):
-        self.cmd = [sys.executable, "-m", "sitl.standalone", "--speed", f"{speed:g}", "--controller", controller,
+        self.cmd = [sys.executable, "-m", "gcs_tools.standalone", "--speed", f"{speed:g}", "--controller", controller,
                     "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
         self.log_path = Path(log_path)
         self.proc: subprocess.Popen | None = None
         self._log = None
 
-    def start(self) -> "SitlProcess":
+    def start(self) -> SitlProcess:
         self._log = open(self.log_path, "w")
         # The folder above gcs_tools holds sitl/ in a checkout and in an installed tree alike.
         cwd = Path(__file__).resolve().parents[1]
@@ -296,7 +295,7 @@ class SitlProcess:
             self._log = None
         return self.proc.returncode
 
-    def __enter__(self) -> "SitlProcess":
+    def __enter__(self) -> SitlProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -324,7 +323,7 @@ def draw_top_view(ax, position: np.ndarray, waypoints=(), reached_ned=()) -> Non
             if w.command != M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 ax.annotate(f"{i} {w.label}", (w.east_m, w.north_m), textcoords="offset points",
                             xytext=(6, 6), fontsize=8)
-    for seq, (n, e, _d) in reached_ned:
+    for _seq, (n, e, _d) in reached_ned:
         ax.plot(e, n, "r.", ms=7)
     ax.plot([], [], "r.", label="MISSION_ITEM_REACHED")
     ax.set_xlabel("East [m]")

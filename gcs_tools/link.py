@@ -33,9 +33,9 @@ import math
 import os
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -46,8 +46,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot import frames  # noqa: E402
-from autopilot.mavlink.dialect import (QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE, Mode,  # noqa: E402
-                                       mavlink2 as M, mode_from_custom)
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE, Mode, mode_from_custom  # noqa: E402
+from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.params import decode_value, encode_value  # noqa: E402
 
 __all__ = ["DEFAULT_URL", "LinkError", "LinkTimeout", "CommandRefused", "MissionError", "ParamError",
@@ -195,7 +195,7 @@ class PlanItem:
             self.param1, self.param2, self.param3, self.param4, x, y, self.z, M.MAV_MISSION_TYPE_MISSION)
 
     @classmethod
-    def from_message(cls, msg) -> "PlanItem":
+    def from_message(cls, msg) -> PlanItem:
         """PlanItem of a MISSION_ITEM_INT (or legacy MISSION_ITEM) message."""
         x, y = float(msg.x), float(msg.y)
         if msg.get_type() == "MISSION_ITEM_INT":
@@ -449,7 +449,7 @@ class MavlinkLink:
         with contextlib.suppress(Exception):
             self.conn.close()
 
-    def __enter__(self) -> "MavlinkLink":
+    def __enter__(self) -> MavlinkLink:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -792,7 +792,7 @@ class MavlinkLink:
                 self.mav.mission_request_int_send(ts, tc, seq, M.MAV_MISSION_TYPE_MISSION)
                 try:
                     m = self.wait_for(["MISSION_ITEM_INT", "MISSION_ACK"],
-                                      lambda m: m.get_type() == "MISSION_ACK" or m.seq == seq, timeout_s)
+                                      lambda m, seq=seq: m.get_type() == "MISSION_ACK" or m.seq == seq, timeout_s)
                 except LinkTimeout:
                     continue
                 if m.get_type() == "MISSION_ACK":

@@ -11,7 +11,7 @@
     gcs telemetry [--seconds S] [--plot FILE] [--npz FILE]
 
 Each takes ``--url`` (a pymavlink connection string, default ``udpin:127.0.0.1:14550``, where
-PX4 SITL and ``python -m sitl.standalone`` send) and ``--timeout`` for the vehicle's heartbeat.
+PX4 SITL and ``python -m gcs_tools.standalone`` send) and ``--timeout`` for the vehicle's heartbeat.
 Exit status: 0 done, 1 the vehicle refused or did not answer (the message says which), 2 usage.
 """
 from __future__ import annotations

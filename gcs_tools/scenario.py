@@ -18,7 +18,8 @@ from autopilot.controllers import make_inner_loop
 from autopilot.flight_controller import FlightController
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.trajectories import BernsteinSegment, LemniscateSegment, Trajectory
-from sitl.plant import NO_FAULT, ActuatorFault, Plant, PlantConfig
+from quadwire.faults import NO_FAULT, ActuatorFault
+from sitl.plant import Plant, PlantConfig
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 

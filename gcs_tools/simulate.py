@@ -12,13 +12,8 @@ import numba
 import numpy as np
 
 from autopilot.flight_controller import SETPOINT_FIELDS, FlightController
-from sitl.plant import Plant
-from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
-
-DIVERGENCE_POSITION = 1e4
-"""|position| [m] beyond which a flight counts as diverged and stops."""
-DIVERGENCE_RATE = 1e4
-"""|Euler rate| [rad/s] beyond which a flight counts as diverged and stops."""
+from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+from sitl.plant import Plant, bounds_status, describe_divergence
 
 
 @dataclass
@@ -69,8 +64,7 @@ class FlightLog:
 def _record(k, state, sample, command, setpoints, wrench, omega_d,
             log_state, log_sample, log_command, log_setpoints, log_wrench, log_omega_d):
     """Copy step k into the logs, and the wrench and omega_d that acted in step k - 1
-    (known only once the plant has stepped). Return 1 if the state left the bounds, 2 if it
-    is not finite."""
+    (known only once the plant has stepped). Return the state's `bounds_status`."""
     if k > 0:
         for i in range(4):
             log_wrench[k - 1, i] = wrench[i]
@@ -83,13 +77,7 @@ def _record(k, state, sample, command, setpoints, wrench, omega_d,
         log_command[k, i] = command[i]
     for i in range(9):
         log_setpoints[k, i] = setpoints[i]
-    for i in range(12):
-        if not np.isfinite(state[i]):
-            return 2
-    for i in range(3):
-        if abs(state[i]) > DIVERGENCE_POSITION or abs(state[9 + i]) > DIVERGENCE_RATE:
-            return 1
-    return 0
+    return bounds_status(state)
 
 
 def simulate(plant: Plant, controller: FlightController, n_steps: int) -> FlightLog:
@@ -133,7 +121,6 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
     log = FlightLog(t, log_state[:n], log_sample[:n], log_command[:n], log_setpoints[:n],
                     log_wrench[:n], log_omega_d[:n], log_estimate[: (n + outer_every - 1) // outer_every])
     if status:
-        why = "non-finite state" if status == 2 else "state left the bounds (|p| > 1e4 m or |rate| > 1e4 rad/s)"
         log.diverged = True
-        log.divergence = f"{why} at t = {t[-1]:.3f} s"
+        log.divergence = describe_divergence(status, t[-1])
     return log

@@ -88,7 +88,7 @@ class TuningResult:
                 "seconds": self.seconds, "history": self.history}
 
     @classmethod
-    def from_json(cls, raw: dict) -> "TuningResult":
+    def from_json(cls, raw: dict) -> TuningResult:
         return cls(OuterGains(*raw["gains"]), raw["cost"], raw["evaluations"], raw["seconds"], raw["history"])
 
 

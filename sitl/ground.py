@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from sitl.signals import X_PHI, X_PHI_DOT, X_PSI_DOT, X_THETA, X_VX, X_VY, X_VZ, X_Z
+from quadwire.signals import X_PHI, X_PHI_DOT, X_PSI_DOT, X_THETA, X_VX, X_VY, X_VZ, X_Z
 
 __all__ = ["ground_contact"]
 
@@ -22,7 +22,7 @@ def ground_contact(state: np.ndarray) -> bool:
     Parameters
     ----------
     state : ndarray (12,)
-        Plant state, layout `sitl.signals.STATE_FIELDS` (core frame, z up).
+        Plant state, layout `quadwire.signals.STATE_FIELDS` (core frame, z up).
 
     Returns
     -------

@@ -1,6 +1,6 @@
 """The nonlinear quadrotor of the paper, eqs. (1)-(3), stepped by forward Euler at Ts.
 
-State (layout `sitl.signals.STATE_FIELDS`, paper frame, z up):
+State (layout `quadwire.signals.STATE_FIELDS`, paper frame, z up):
 position [m], velocity [m/s], ZYX Euler angles [rad], Euler angle rates [rad/s].
 
 Faults are additive deviations of the total thrust and the three torques acting on the
@@ -20,46 +20,45 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sitl.params import TABLE2, QuadrotorParams
-from sitl.rotors import rotor_speeds, wrench_from_rotor_speeds
-from sitl.signals import SENSOR_FIELDS, STATE_FIELDS
+from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.faults import NO_FAULT, ActuatorFault
+from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
+from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS
 
 DEFAULT_ANGLE_NOISE_VAR = math.pi / 9 * 1e-4
 """Variance of the Gaussian noise on each measured angle [rad^2] (paper, scenario 1)."""
 
 OMEGA_D_SOURCES = ("acting", "command")
 
-
-@dataclass(frozen=True)
-class ActuatorFault:
-    """Additive actuator fault from time t_on on (the paper's fault model).
-
-    Attributes
-    ----------
-    t_on : float
-        Switching time [s] (simulation time).
-    d_thrust : float
-        Deviation of the total thrust F_t [N].
-    d_tau_phi, d_tau_theta, d_tau_psi : float
-        Deviations of the torques of eq. (1) [N m].
-    """
-
-    t_on: float = math.inf
-    d_thrust: float = 0.0
-    d_tau_phi: float = 0.0
-    d_tau_theta: float = 0.0
-    d_tau_psi: float = 0.0
-
-    def scaled(self, factor: float) -> "ActuatorFault":
-        """The same fault with every component multiplied by factor (Figure 9's sweep)."""
-        return ActuatorFault(self.t_on, factor * self.d_thrust, factor * self.d_tau_phi,
-                             factor * self.d_tau_theta, factor * self.d_tau_psi)
-
-    def as_array(self) -> np.ndarray:
-        return np.array([self.t_on, self.d_thrust, self.d_tau_phi, self.d_tau_theta, self.d_tau_psi])
+DIVERGENCE_POSITION = 1e4
+"""|position| [m] beyond which a flight counts as diverged and stops."""
+DIVERGENCE_RATE = 1e4
+"""|Euler rate| [rad/s] beyond which a flight counts as diverged and stops."""
+IN_BOUNDS, LEFT_BOUNDS, NOT_FINITE = 0, 1, 2
+"""`bounds_status` results."""
 
 
-NO_FAULT = ActuatorFault()
+@numba.njit(cache=True)
+def bounds_status(x) -> int:
+    """Whether the state x (STATE_FIELDS) is still a flight: IN_BOUNDS, LEFT_BOUNDS
+    (|position| > DIVERGENCE_POSITION or |Euler rate| > DIVERGENCE_RATE) or NOT_FINITE.
+    The one divergence check of every runner (in-process and both plant shells)."""
+    for i in range(12):
+        if not np.isfinite(x[i]):
+            return NOT_FINITE
+    for i in range(3):
+        if abs(x[i]) > DIVERGENCE_POSITION or abs(x[9 + i]) > DIVERGENCE_RATE:
+            return LEFT_BOUNDS
+    return IN_BOUNDS
+
+
+def describe_divergence(status: int, t: float) -> str:
+    """Why and when a flight stopped, for a `bounds_status` other than IN_BOUNDS."""
+    why = ("non-finite state" if status == NOT_FINITE else
+           f"state left the bounds (|p| > {DIVERGENCE_POSITION:g} m or |rate| > {DIVERGENCE_RATE:g} rad/s)")
+    return f"{why} at t = {t:.3f} s"
+
+
 
 
 @dataclass(frozen=True)
@@ -316,7 +315,7 @@ Table 2 (hover at 648 rad/s), so motor faults act through saturation as on a rea
 
 def vehicle_plant(seed: int = 0, rotor_limits: bool = True, omega_max: float = VEHICLE_OMEGA_MAX,
                   **config) -> Plant:
-    """The plant of the MAVLink vehicle (`sitl.standalone` in one process, `sitl plant` split):
+    """The plant of the MAVLink vehicle (`gcs_tools.standalone` in one process, `sitl plant` split):
     at rest at the origin, no fault, rotor limits at `omega_max` unless the paper's mode
     (``rotor_limits=False``: commands act as given). `config`: other `PlantConfig` fields."""
     return Plant(config=PlantConfig(rotor_limits=rotor_limits,

@@ -21,11 +21,11 @@ marked immediate. Ground truth goes out on `sitl/truth` in blocks of `truth_ever
 
 Two things to fly:
 
-scenario (``--scenario NAME``)
+scenario (`serve` with a scenario's plant, from `gcs_tools.split_scenario`)
     the scenario's plant (initial state, fault, no ground), for its duration: the paper's
     flights, bit-identical with the in-process runner in lockstep.
-vehicle (the default)
-    the MAVLink vehicle's plant, as `sitl.standalone` builds it: on the ground at rest at the
+vehicle (`sitl plant`)
+    the MAVLink vehicle's plant, as `gcs_tools.standalone` builds it: on the ground at rest at the
     origin, flat ground (`sitl.ground`) applied after every step, rotor limits at
     ``--omega-max`` (1000 rad/s, so motor faults act; ``--no-rotor-limits`` is the paper's
     plant mode), running until stopped (or for ``--duration``).
@@ -50,16 +50,29 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from gcs_tools.simulate import DIVERGENCE_POSITION, DIVERGENCE_RATE
-from sitl import transport, wire
-from sitl.compiled import bound
-from sitl.transport import Interrupted
+from quadwire import transport, wire
+from quadwire.compiled import bound
+from quadwire.signals import STATE_FIELDS
+from quadwire.transport import Interrupted
+from quadwire.wire import Clock, Source, State
 from sitl.ground import ground_contact
-from sitl.plant import (MEM_CONSTS, MEM_INPUTS, MEM_OMEGA_D, MEM_OUT, MEM_SIGMA, MEM_STATE,
-                        VEHICLE_OMEGA_MAX, ActuatorFault, Plant, _K_TS, _O_WRENCH, _measure, _plant_step,
-                        vehicle_plant)
-from sitl.signals import STATE_FIELDS
-from sitl.wire import Clock, Source, State
+from sitl.plant import (
+    _K_TS,
+    _O_WRENCH,
+    MEM_CONSTS,
+    MEM_INPUTS,
+    MEM_OMEGA_D,
+    MEM_OUT,
+    MEM_SIGMA,
+    MEM_STATE,
+    VEHICLE_OMEGA_MAX,
+    ActuatorFault,
+    Plant,
+    _measure,
+    _plant_step,
+    bounds_status,
+    vehicle_plant,
+)
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
@@ -145,13 +158,7 @@ def _record(i, t, sample, command, wrench, omega_d, state_after, block):
         block[i, 28 + j] = command[j]
     for j in range(12):
         block[i + 1, 1 + j] = state_after[j]
-    for j in range(12):
-        if not np.isfinite(state_after[j]):
-            return 2
-    for j in range(3):
-        if abs(state_after[j]) > DIVERGENCE_POSITION or abs(state_after[9 + j]) > DIVERGENCE_RATE:
-            return 1
-    return 0
+    return bounds_status(state_after)
 
 
 _NOT_A_COMMAND, _STALE_COMMAND = -2, -1
@@ -193,14 +200,6 @@ def _lockstep_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise
     _measure(x, (k + 1) * Ts, noise, noise_row, mem[MEM_SIGMA:MEM_OMEGA_D], sample)
     sample_msg[8:16].view(np.uint64)[0] = k + 1
     return status
-
-
-def _bounds_status(state) -> int:
-    if not np.all(np.isfinite(state)):
-        return 2
-    if np.any(np.abs(state[0:3]) > DIVERGENCE_POSITION) or np.any(np.abs(state[9:12]) > DIVERGENCE_RATE):
-        return 1
-    return 0
 
 
 class FlightRecorder:
@@ -556,7 +555,7 @@ class PlantShell:
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
-        stop_at = 0 if _bounds_status(state) else -1
+        stop_at = 0 if bounds_status(state) else -1
         plant.measure(sample)  # the sample of step 0; each cycle measures the next one
         cpu_start = time.process_time()
         t_start = perf()
@@ -629,7 +628,7 @@ class PlantShell:
         held_bytes = memoryview(held).cast("B")
         zero = np.zeros(wire.N_COMMAND)
         latest_k = -1
-        stop_at = 0 if _bounds_status(state) else -1
+        stop_at = 0 if bounds_status(state) else -1
         cpu_start = time.process_time()
         t_start = perf()
         t0 = t_start
@@ -792,7 +791,6 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     g.add_argument("--duration", type=float, default=None,
                    help="seconds to fly (default: the scenario's; vehicle mode: until stopped)")
-    g.add_argument("--no-fault", action="store_true", help="fly without the scenario's actuator fault")
     g.add_argument("--no-rotor-limits", action="store_true",
                    help="vehicle mode: the paper's plant (no rotor saturation: large additive faults, no motor faults)")
     g.add_argument("--omega-max", type=float, default=VEHICLE_OMEGA_MAX, metavar="RAD_S",
@@ -825,8 +823,6 @@ def clock_from_args(args) -> tuple[Clock, float]:
 def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description="The plant half of the split SITL: the simulated "
                                 "quadrotor, publishing a sensor sample per 1 ms step over Zenoh.")
-    p.add_argument("--scenario", default=None,
-                   help="fly this scenario (name or file); default: vehicle mode (on the ground, for the MAVLink vehicle)")
     add_plant_arguments(p)
     p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
                    help="say what it waits for every S wall seconds (default 3)")
@@ -836,26 +832,32 @@ def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """`sitl plant`: the vehicle's plant (on the ground, rotor limits) served over Zenoh."""
     args = build_parser().parse_args(argv)
+    plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max)
+    limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else wire.PLANT_NO_ROTOR_LIMITS
+    return serve(args, plant, None, f"vehicle, {limits}", f"vehicle mode ({limits}, ground at z = 0)", ground=True)
+
+
+def serve(args, plant: Plant, n_steps: int | None, mode: str, what: str, ground: bool) -> int:
+    """Serve `plant` over Zenoh with the options of `build_parser` until the flight ends.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant to fly (a scenario host builds its own, `gcs_tools.split_scenario`).
+    n_steps : int or None
+        Steps to fly (None: until stopped); `args.duration` overrides it.
+    mode : str
+        What the handshake tells the autopilot the plant flies (`wire.PLANT_*`).
+    what : str
+        The start-up line's description.
+    ground : bool
+        Rest the vehicle on flat ground at z = 0 after each step.
+    """
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()
-    if args.scenario is not None:
-        from gcs_tools.scenario import load_scenario
-
-        try:
-            scenario = load_scenario(args.scenario)
-        except (FileNotFoundError, ValueError, KeyError) as e:
-            print(f"plant: {e}", file=sys.stderr, flush=True)
-            return EXIT_USAGE
-        plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
-        n_steps = scenario.n_steps(plant.config.Ts)
-        mode, what = wire.PLANT_SCENARIO + args.scenario, f"scenario {args.scenario}"
-    else:
-        plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max)
-        n_steps = None
-        limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else wire.PLANT_NO_ROTOR_LIMITS
-        mode, what = f"vehicle, {limits}", f"vehicle mode ({limits}, ground at z = 0)"
     warm_up(plant, args.truth_every)
     Ts = plant.config.Ts
     if args.duration is not None:
@@ -864,7 +866,7 @@ def main(argv=None) -> int:
     cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time,
                          wait_report=args.wait_report, retransmit=args.retransmit,
                          truth_every=args.truth_every, await_truth=args.await_truth,
-                         ground=args.scenario is None, mode=mode)
+                         ground=ground, mode=mode)
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)

@@ -7,7 +7,7 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.parameters import ParameterRegistry
-from sitl.standalone import make_simulation
+from gcs_tools.standalone import make_simulation
 
 M = mavlink2
 

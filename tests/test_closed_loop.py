@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from autopilot.cascade import check_cascade
-from gcs_tools.metrics import table3
 from gcs_tools import paper
+from gcs_tools.metrics import table3
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
 

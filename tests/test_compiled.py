@@ -1,4 +1,4 @@
-"""Bound compiled kernels (`sitl.compiled`): the same results to the bit as the dispatcher."""
+"""Bound compiled kernels (`quadwire.compiled`): the same results to the bit as the dispatcher."""
 import numba
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import pytest
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.scenario import load_scenario
-from sitl.compiled import bound, entry_point
+from quadwire.compiled import bound, entry_point
 
 
 @numba.njit(cache=False)
@@ -96,7 +96,7 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     # The controller shell's compiled answer: the header checks, the command of the cascade
     # step to the bit, the answer's header set to the sample's run and step.
     from autopilot.fc_process import _BEHIND, _FOREIGN, _NOT_A_SAMPLE, _answer_cycle
-    from sitl import wire
+    from quadwire import wire
     sc = load_scenario("surveillance")
     fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
     answer = bytearray(wire.encode_command(0, 0, np.zeros(4)))

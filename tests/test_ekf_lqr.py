@@ -5,12 +5,17 @@ import numpy as np
 import pytest
 
 from autopilot.attitude_model import AttitudeModel, discrete_Gp
-from autopilot.ekf_lqr import (DEFAULT_NOISE_VARIANCE, EkfLqr, _jacobian, _predict_state,
-                               _process_noise, steady_state_kalman)
+from autopilot.ekf_lqr import (
+    DEFAULT_NOISE_VARIANCE,
+    EkfLqr,
+    _jacobian,
+    _predict_state,
+    steady_state_kalman,
+)
 from autopilot.lqr import riccati_residual
-from sitl.params import TABLE2
-from sitl.rotors import mix
-from sitl.signals import S_ANGLES, SENSOR_FIELDS
+from quadwire.airframe import TABLE2
+from quadwire.mixing import mix
+from quadwire.signals import S_ANGLES, SENSOR_FIELDS
 
 HOVER = TABLE2.hover_thrust
 MODEL = AttitudeModel.from_params()

@@ -11,15 +11,25 @@ import time
 
 import numpy as np
 import pytest
+from sitl_process import REPO, M, free_port, standalone
 
-from gcs_tools import cli
-from gcs_tools.demo import closest_approach, demo_plan, demo_waypoints, peak_tilt
-from gcs_tools.link import (LinkError, LinkTimeout, MavlinkLink, MissionError, ParamError, PlanItem,
-                            format_wpl, mode_name, parse_mode, parse_wpl)
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.mission import item_from_message
-from sitl_process import REPO, M, free_port, standalone
+from gcs_tools import cli
+from gcs_tools.demo import closest_approach, demo_plan, demo_waypoints, peak_tilt
+from gcs_tools.link import (
+    LinkError,
+    LinkTimeout,
+    MavlinkLink,
+    MissionError,
+    ParamError,
+    PlanItem,
+    format_wpl,
+    mode_name,
+    parse_mode,
+    parse_wpl,
+)
 
 HOME = frames.GeodeticOrigin(47.397742, 8.545594, 488.0)
 SQUARE_NED = [(0.0, 0.0), (20.0, 0.0), (20.0, 20.0), (0.0, 20.0), (0.0, 0.0)]

@@ -14,8 +14,8 @@ import pytest
 from autopilot import lmi_design as L
 from autopilot.attitude_model import AttitudeModel, discrete_A, output_C, rate_vertices
 from autopilot.inner_loop import ObserverStateFeedback
-from sitl.params import TABLE2
-from sitl.signals import S_ANGLES, SENSOR_FIELDS
+from quadwire.airframe import TABLE2
+from quadwire.signals import S_ANGLES, SENSOR_FIELDS
 
 SPEC = L.LmiDesignSpec()
 BOUND = 12.0 * np.pi

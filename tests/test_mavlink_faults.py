@@ -3,8 +3,6 @@ import math
 import re
 
 import numpy as np
-import pytest
-
 from mavlink_helpers import Driver
 from sitl_process import GroundStation, M, standalone
 

@@ -3,11 +3,9 @@ read from the vehicle's telemetry on its other link (over real UDP)."""
 import math
 import shutil
 import subprocess
-import time
 
 import pytest
-
-from sitl_process import REPO, GroundStation, M, standalone
+from sitl_process import GroundStation, M, standalone
 
 MAVPROXY = shutil.which("mavproxy.py")
 HOME = (47.397742, 8.545594)
@@ -48,7 +46,7 @@ def test_mavproxy_headless_loads_wpl_arms_and_flies(tmp_path):
                               stderr=subprocess.STDOUT)
         try:
             observer.connect()
-            hb = observer.recv("HEARTBEAT", lambda m: observer.armed(m) and m.custom_mode == (4 << 16 | 4 << 24),
+            observer.recv("HEARTBEAT", lambda m: observer.armed(m) and m.custom_mode == (4 << 16 | 4 << 24),
                                timeout=40)
             reached = []
             while len(reached) < len(items):

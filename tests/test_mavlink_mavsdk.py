@@ -7,7 +7,6 @@ import socket
 import warnings
 
 import pytest
-
 from sitl_process import free_port, standalone
 
 with warnings.catch_warnings():

@@ -4,9 +4,9 @@ import struct
 import time
 
 import pytest
+from sitl_process import GroundStation, M, standalone
 
 from autopilot.parameters import PARAMETERS
-from sitl_process import GroundStation, M, standalone
 
 HOME = (47.397742, 8.545594, 488.0)
 

@@ -4,7 +4,6 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.metrics import cost_J, max_rate_violation, table3
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import FlightLog

@@ -4,11 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.attitude_model import AttitudeModel
 from autopilot.flight_controller import FlightController
 from autopilot.inner_loop import InnerLoop, LinearInnerLoop
 from autopilot.outer_loop import PAPER_GAINS, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
-from sitl.params import TABLE2
+from quadwire.airframe import TABLE2
 
 
 def test_position_pi_trapezoid_accumulates():

@@ -4,10 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from sitl.params import TABLE2
-from sitl.plant import DEFAULT_ANGLE_NOISE_VAR, ActuatorFault, Plant, PlantConfig
-from sitl.rotors import mix, wrench_from_rotor_speeds
-from sitl.signals import X_PHI_DOT, X_PSI_DOT, X_THETA_DOT, X_VZ, X_Z
+from quadwire.airframe import TABLE2
+from quadwire.faults import ActuatorFault
+from quadwire.mixing import mix, wrench_from_rotor_speeds
+from quadwire.signals import X_PHI_DOT, X_PSI_DOT, X_THETA_DOT, X_VZ, X_Z
+from sitl.plant import DEFAULT_ANGLE_NOISE_VAR, Plant, PlantConfig
 
 HOVER = np.array([TABLE2.hover_thrust, 0.0, 0.0, 0.0])
 QUIET = PlantConfig(angle_noise_var=0.0)

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 import pytest
-
 from sitl_process import GroundStation, M, free_port
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
-from sitl.transport import free_port_pair
+
+from quadwire.transport import free_port_pair
 
 PY = sys.executable
 HOME = (47.397742, 8.545594, 488.0)
@@ -33,7 +33,7 @@ def gcs_ports():
 
 def sitl_up(gcs_port, api_port, *extra, speed="5", controller="ekf-lqr"):
     port = free_port_pair()
-    return [PY, "-m", "sitl.launcher", "up", "--speed", speed, "--controller", controller,
+    return [PY, "-m", "gcs_tools.launcher", "up", "--speed", speed, "--controller", controller,
             "--port", str(port), "--vehicle", f"v{port}",
             "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
 
@@ -174,7 +174,7 @@ def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
                 sock.close()
                 pytest.skip(f"the default Zenoh port {p} is taken ({e}): `sitl up` without options cannot run")
     try:
-        up = spawn([PY, "-m", "sitl.launcher", "up"])
+        up = spawn([PY, "-m", "gcs_tools.launcher", "up"])
         sock.settimeout(1.0)
         mav = M.MAVLink(None)
         mav.robust_parsing = True
@@ -183,7 +183,7 @@ def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
         while hb is None and time.monotonic() < end and up.proc.poll() is None:
             try:
                 data, addr = sock.recvfrom(4096)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             for msg in mav.parse_buffer(data) or []:
                 if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
@@ -199,8 +199,8 @@ def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
 
 
 def test_the_split_plant_has_the_standalone_rotor_limit():
+    from gcs_tools.standalone import DEFAULT_OMEGA_MAX, make_simulation
     from sitl.plant_process import VEHICLE_OMEGA_MAX, vehicle_plant
-    from sitl.standalone import DEFAULT_OMEGA_MAX, make_simulation
 
     assert VEHICLE_OMEGA_MAX == DEFAULT_OMEGA_MAX
     ours, theirs = vehicle_plant(seed=3).config, make_simulation(seed=3).plant.config

@@ -21,10 +21,10 @@ import pytest
 
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
-from sitl import transport, wire
-from sitl.transport import free_port_pair
-from sitl.plant import ActuatorFault
-from sitl.wire import Clock, FaultCommand, Source, State
+from quadwire import transport, wire
+from quadwire.faults import ActuatorFault
+from quadwire.transport import free_port_pair
+from quadwire.wire import Clock, FaultCommand, Source, State
 
 PY = sys.executable
 FIELDS = ("t", "state", "sample", "command", "wrench", "omega_d")
@@ -34,7 +34,7 @@ START_TIMEOUT = 120.0
 
 # --------------------------------------------------------------------------- helpers
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def reference(scenario: str, controller: str, n_steps: int, seed: int = 0, fault: ActuatorFault | None = None):
     """The in-process run the split run must reproduce."""
     s = load_scenario(scenario)
@@ -240,7 +240,7 @@ def site(tmp_path):
 
 
 def sitl_up(site, *extra, scenario="surveillance", controller="lmi"):
-    return [PY, "-m", "sitl.launcher", "up", "--scenario", scenario, "--controller", controller,
+    return [PY, "-m", "gcs_tools.launcher", "up", "--scenario", scenario, "--controller", controller,
             "--port", str(site["port"]), "--vehicle", site["vehicle"], "--log", site["log"], *extra]
 
 
@@ -509,16 +509,16 @@ def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
 
 
 def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(spawn, site):
-    """`sitl plant` and `autopilot` started separately, as on two machines: the plant from a
+    """The scenario halves (`gcs_tools.split_scenario plant|autopilot`) started separately, as on two machines: the plant from a
     Zenoh config file of the user's, the autopilot with explicit --listen/--connect."""
     port = site["port"]
     conf = site["tmp"] / "plant.json5"
     conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
                     f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
                     '  transport: { unicast: { lowlatency: true, qos: { enabled: false } } } }\n')
-    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--scenario", "surveillance", "--lockstep", "--duration", "1",
+    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep", "--duration", "1",
                    "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
-    fc = spawn([PY, "-m", "autopilot.fc_process", "--scenario", "surveillance", "--vehicle", site["vehicle"],
+    fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", "--scenario", "surveillance", "--vehicle", site["vehicle"],
                 "--connect", f"tcp/127.0.0.1:{port}", "--listen", f"tcp/127.0.0.1:{port + 1}"])
     assert plant.wait(START_TIMEOUT) == 0, plant.output
     assert fc.wait(30) == 0, fc.output
@@ -527,9 +527,9 @@ def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(sp
 
 
 def test_launcher_usage_errors_exit_2():
-    out = subprocess.run([PY, "-m", "sitl.launcher", "up", "--speed"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([PY, "-m", "gcs_tools.launcher", "up", "--speed"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
-    out = subprocess.run([PY, "-m", "sitl.launcher", "fly"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([PY, "-m", "gcs_tools.launcher", "fly"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
 
 
@@ -546,7 +546,7 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if user_runtime:
         env["ZENOH_RUNTIME"] = user_runtime
-    plant = spawn([PY, "-m", "sitl.launcher", "plant", "--scenario", "surveillance", "--lockstep", "--cpu", str(cpu),
+    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep", "--cpu", str(cpu),
                    "--port", str(site["port"]), "--vehicle", site["vehicle"]], env=env)
     plant.wait_line(r"listening on", START_TIMEOUT)  # the session is open: Zenoh's threads exist
     pid = plant.proc.pid

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from mavlink_helpers import Driver, M, item_int, upload
 
 from autopilot.mavlink.dialect import Mode
-from mavlink_helpers import Driver, M, item_int, upload
 
 
 def _hover(d, alt=3.0):

@@ -5,9 +5,9 @@ import struct
 import numpy as np
 import pytest
 
-from sitl import wire
-from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS
-from sitl.wire import Clock, FaultCommand, Keys, MsgType, Source, State, Status, WireError
+from quadwire import wire
+from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS
+from quadwire.wire import Clock, FaultCommand, Keys, MsgType, Source, State, Status, WireError
 
 # Values whose bits a text or float32 encoding would lose.
 AWKWARD = [0.1, -0.0, 5e-324, 1.7976931348623157e308, math.pi, -1 / 3, math.inf, -math.inf, 2.0 ** -1074 * 3, 1e-300]

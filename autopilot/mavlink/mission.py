@@ -14,8 +14,8 @@ only when it has passed in both simulation and wall-clock time (:class:`LinkTime
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Callable
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from autopilot.frames import GeodeticOrigin, ned_to_enu
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, LinkTimer, mavlink2, statustext

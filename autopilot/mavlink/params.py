@@ -79,7 +79,6 @@ class ParamProtocol:
             name = _name(msg.param_id)
             if name not in self.registry:
                 return [statustext(mavlink2.MAV_SEVERITY_WARNING, f"param set: unknown {name}")]
-            spec = self.registry.spec(name)
             result = self.registry.set(name, decode_value(msg.param_value, msg.param_type))
             replies = [self.value_message(self.registry.index_of(name))]
             if not result.ok:

@@ -26,7 +26,7 @@ count it with `BadMessages`, report each kind once, and carry on.
 Messages (type, size in bytes, k, payload)
 -------------------------------------------
 SAMPLE   96   step k of the plant   the sensor sample of step k, layout
-                                    `sitl.signals.SENSOR_FIELDS` (t [s] first, then angles
+                                    `quadwire.signals.SENSOR_FIELDS` (t [s] first, then angles
                                     [rad], position [m], velocity [m/s]); flag RETRANSMIT
 COMMAND  48   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
 FAULT    88   0                     t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
@@ -67,7 +67,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from sitl.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 WIRE_VERSION = 1
 """Version byte of every message; bump it when any layout below changes."""

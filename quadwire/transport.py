@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from sitl import wire
+from quadwire import wire
 
 DEFAULT_PORT = 7450
 """Plant listens here, the controller on DEFAULT_PORT + 1 (loopback)."""

@@ -1,6 +1,6 @@
 """In-process SITL: plant + ground + MAVLink vehicle + endpoint in one process, no Zenoh.
 
-``python -m sitl.standalone`` runs the vehicle like PX4 SITL does (GCS link to
+``python -m gcs_tools.standalone`` runs the vehicle like PX4 SITL does (GCS link to
 127.0.0.1:14550, API link to 127.0.0.1:14540), paced to ``--speed`` on the wall clock
 (1.0 = real time). Incoming MAVLink is applied at step boundaries, every ``--poll-ms`` of
 simulation time (10 ms: the outer-loop period).
@@ -17,8 +17,6 @@ import math
 import signal
 import sys
 import time
-
-import numpy as np
 
 from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args
 from autopilot.parameters import ParameterRegistry, registry_from_args
@@ -140,7 +138,7 @@ class StandaloneServer:
 
 
 def _parse_args(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m sitl.standalone", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m gcs_tools.standalone", description=__doc__.split("\n\n")[0])
     ap.add_argument("--speed", type=float, default=None,
                     help="speed factor (1 real time; 0 as fast as possible); default QP_SIM_SPEED")
     ap.add_argument("--controller", choices=("lmi", "ekf_lqr", "ekf-lqr"), default=None,

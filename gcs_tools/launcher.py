@@ -45,7 +45,7 @@ import threading
 import time
 
 from autopilot.fc_process import mavlink_argv
-from sitl import transport
+from quadwire import transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
@@ -206,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Start `sitl plant` and `autopilot`; stop both when either exits or on Ctrl-C.")
     up.add_argument("--scenario", default=None,
                     help="fly this scenario (name or file) and exit; default: vehicle mode (MAVLink)")
+    up.add_argument("--no-fault", action="store_true", help="fly the scenario without its actuator fault")
     add_plant_arguments(up)
     add_fc_arguments(up)
     up.add_argument("--wait-report", type=float, default=3.0, metavar="S",
@@ -242,7 +243,15 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         common += ["--zenoh-config", args.zenoh_config]
     if cpu is not None:
         common += ["--cpu", str(cpu)]
-    plant = [sys.executable, "-m", "sitl.plant_process"] + common + [
+    # A scenario flight composes plant and controller from one file: its processes are the
+    # scenario host's (gcs_tools.split_scenario); the vehicle mode's are the shells themselves.
+    if args.scenario is not None:
+        plant_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "plant"]
+        fc_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "autopilot"]
+    else:
+        plant_cmd = [sys.executable, "-m", "sitl.plant_process"]
+        fc_cmd = [sys.executable, "-m", "autopilot.fc_process"]
+    plant = plant_cmd + common + [
         "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--retransmit", str(args.retransmit),
         "--truth-every", str(args.truth_every)]
     if args.duration is not None:
@@ -261,7 +270,7 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant.append("--await-truth")
     if args.log:
         plant += ["--log", args.log]
-    fc = [sys.executable, "-m", "autopilot.fc_process"] + common + [
+    fc = fc_cmd + common + [
         "--sample-timeout", str(args.sample_timeout)]
     if args.controller is not None:
         fc += ["--controller", args.controller]
