@@ -550,8 +550,8 @@ def _vehicle(args):
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
     text = f"vehicle mode, sysid {vehicle.sysid}, controller {kind}, MAVLink links: {names or 'none'}"
-    if vehicle._controller_error:
-        text += f"; warning: {vehicle._controller_error} (arming will be refused)"
+    if vehicle.controller_error:
+        text += f"; warning: {vehicle.controller_error} (arming will be refused)"
     return vehicle, endpoint, text
 
 

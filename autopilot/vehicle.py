@@ -248,6 +248,11 @@ class Vehicle:
         return self.origin.alt_m + self.home[2]
 
     @property
+    def controller_error(self) -> str:
+        """Why the flight controller cannot be built now (arming is refused), empty if it can."""
+        return self._controller_error
+
+    @property
     def in_air(self) -> bool:
         return self._flying
 

@@ -175,8 +175,8 @@ def main(argv=None) -> int:
     ctrl = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
     print(f"quadpilot standalone: sysid {sim.vehicle.sysid}, controller {ctrl}, speed {speed:g}, "
           f"links: {names}", flush=True)
-    if sim.vehicle._controller_error:
-        print(f"standalone: warning: {sim.vehicle._controller_error} (arming will be refused)", flush=True)
+    if sim.vehicle.controller_error:
+        print(f"standalone: warning: {sim.vehicle.controller_error} (arming will be refused)", flush=True)
     try:
         server.run(args.duration)
     finally:
