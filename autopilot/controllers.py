@@ -1,15 +1,14 @@
 """Build an inner loop by name: "lmi" (the paper's design) or "ekf_lqr" (the baseline)."""
 from __future__ import annotations
 
-import math
-
 from autopilot.attitude_model import AttitudeModel
 from autopilot.inner_loop import InnerLoop, ObserverStateFeedback
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
 
 INNER_LOOPS = ("lmi", "ekf_lqr")
 
 
-def make_inner_loop(kind: str, angle_noise_var: float = math.pi / 9 * 1e-4, omega_d_source: str = "acting",
+def make_inner_loop(kind: str, angle_noise_var: float = PAPER_ANGLE_NOISE_VAR, omega_d_source: str = "acting",
                     prefilter: bool = False, design=None, **options) -> InnerLoop:
     """An inner loop ready to fly.
 

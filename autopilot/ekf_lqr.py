@@ -60,14 +60,14 @@ from filterpy.kalman import ExtendedKalmanFilter
 from autopilot.attitude_model import N_U, N_X, N_Y, AttitudeModel
 from autopilot.inner_loop import InnerLoop, LinearInnerLoop, setpoint_matrix
 from autopilot.lqr import LqrWeights, design_lqr
-from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import S_ANGLES
 
 N_Z = N_X + N_U
 """Filter states z = [x; d]."""
 
-DEFAULT_NOISE_VARIANCE = math.pi / 9 * 1e-4
+DEFAULT_NOISE_VARIANCE = PAPER_ANGLE_NOISE_VAR
 """sigma_v^2, variance of each measured angle's noise [rad^2] (the paper's scenario 1)."""
 DEFAULT_Q_X = 1e-9
 """q_x, process noise variance per step on each attitude state [rad^2, rad^2/s^2]; see EkfLqr."""

@@ -21,10 +21,8 @@ mission travels in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, as QGroundControl sends it
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -34,7 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
+from gcs_tools.launcher import die_with_parent
 from gcs_tools.link import LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global, write_wpl
+from quadwire.transport import free_port
 
 __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoints", "demo_plan",
            "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
@@ -219,20 +219,6 @@ class ProgressPrinter:
 # =============================================================================================
 # The SITL child process
 # =============================================================================================
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port nobody is bound to right now on `host`."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
-def _die_with_parent() -> None:
-    """In the child before exec (Linux): SIGTERM when the parent dies, so even a SIGKILLed
-    demo leaves no simulator running."""
-    with contextlib.suppress(Exception):
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
 class SitlProcess:
     """``python -m gcs_tools.standalone`` as a child process; a context manager that always stops it.
 
@@ -263,7 +249,7 @@ class SitlProcess:
         cwd = Path(__file__).resolve().parents[1]
         self.proc = subprocess.Popen(self.cmd, cwd=cwd, stdout=self._log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL,
-                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                                     preexec_fn=die_with_parent if sys.platform.startswith("linux") else None)
         return self
 
     def log_tail(self, lines: int = 8) -> str:
@@ -439,7 +425,7 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
     out.mkdir(parents=True, exist_ok=True)
     t_wall0 = time.monotonic()
     waypoints = demo_waypoints()
-    api_port = api_port or free_udp_port()
+    api_port = api_port or free_port()
     tel = Telemetry()
     files = []
     # The link binds first (port 0: the OS picks a free one), so the child's GCS port is ours

@@ -54,8 +54,9 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
-    """preexec_fn of the children: SIGTERM when the launcher dies; own process group."""
+def die_with_parent() -> None:
+    """preexec_fn of a child (Linux): SIGTERM when its parent (the launcher, the demo) dies,
+    so even a SIGKILLed parent leaves no simulator running; and its own process group."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:
@@ -83,7 +84,7 @@ class Child:
         self.argv = argv
         self.out = out
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent,
+                                     stderr=subprocess.STDOUT, env=env, preexec_fn=die_with_parent,
                                      bufsize=1, text=True, errors="replace")
         self.exited_at = None
         self._reader = None

@@ -10,7 +10,6 @@ A scenario is a JSON file (see `gcs_tools/scenarios/`). Segments are flown in or
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from autopilot.controllers import make_inner_loop
 from autopilot.flight_controller import FlightController
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.trajectories import BernsteinSegment, LemniscateSegment, Trajectory
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
 from quadwire.faults import NO_FAULT, ActuatorFault
 from sitl.plant import Plant, PlantConfig
 
@@ -55,7 +55,7 @@ class Scenario:
     start: tuple
     segments: tuple
     fault: ActuatorFault = NO_FAULT
-    angle_noise_var: float = math.pi / 9 * 1e-4
+    angle_noise_var: float = PAPER_ANGLE_NOISE_VAR
     gamma: float = 0.0
     paper_gains: dict = field(default_factory=dict)
     paper_table3: dict = field(default_factory=dict)
@@ -128,7 +128,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return Scenario(name=raw["name"], description=raw.get("description", ""),
                     duration=float(raw["duration"]), start=tuple(raw.get("start", (0.0, 0.0, 0.0))),
                     segments=tuple(raw["segments"]), fault=fault,
-                    angle_noise_var=float(raw.get("angle_noise_var", math.pi / 9 * 1e-4)),
+                    angle_noise_var=float(raw.get("angle_noise_var", PAPER_ANGLE_NOISE_VAR)),
                     gamma=float(raw.get("gamma", 0.0)), paper_gains=raw.get("paper_gains", {}),
                     paper_table3=raw.get("paper_table3", {}))
 

@@ -75,3 +75,7 @@ class QuadrotorParams:
 
 TABLE2 = QuadrotorParams()
 """The paper's parameter set."""
+
+PAPER_ANGLE_NOISE_VAR = math.pi / 9 * 1e-4
+"""Variance of the Gaussian noise on each measured angle [rad^2] (the paper, scenario 1): the
+plant's default sensor noise and the default the estimators are designed for."""

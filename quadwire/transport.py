@@ -347,6 +347,14 @@ def raise_on_interrupt() -> None:
     signal.signal(signal.SIGTERM, _raise_interrupted)
 
 
+def free_port(host: str = "127.0.0.1", kind: int = socket.SOCK_DGRAM) -> int:
+    """A port nobody is bound to right now on `host` (UDP by default; `socket.SOCK_STREAM`
+    for TCP), for tests, the demo and the bench to keep off the default ports."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def free_port_pair(host: str = "127.0.0.1") -> int:
     """A port p with p and p+1 free on `host`: the plant listens on p, the autopilot on p+1."""
     for _ in range(200):

@@ -20,12 +20,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.faults import NO_FAULT, ActuatorFault
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS
 
-DEFAULT_ANGLE_NOISE_VAR = math.pi / 9 * 1e-4
+DEFAULT_ANGLE_NOISE_VAR = PAPER_ANGLE_NOISE_VAR
 """Variance of the Gaussian noise on each measured angle [rad^2] (paper, scenario 1)."""
 
 OMEGA_D_SOURCES = ("acting", "command")

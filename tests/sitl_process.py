@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -14,14 +13,10 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil is imported:
 
 from pymavlink import mavutil  # noqa: E402
 
+from quadwire.transport import free_port  # noqa: E402,F401  (re-exported for the tests)
+
 REPO = Path(__file__).resolve().parents[1]
 M = mavutil.mavlink
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextlib.contextmanager

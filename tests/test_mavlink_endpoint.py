@@ -52,7 +52,7 @@ def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
 
 
 def test_tcp_server_serves_every_client():
-    port = free_port(socket.SOCK_STREAM)
+    port = free_port(kind=socket.SOCK_STREAM)
     ep = MavlinkEndpoint([LinkConfig("tcp", "tcp", local=("127.0.0.1", port))])
     clients = [socket.create_connection(("127.0.0.1", port), timeout=2.0) for _ in range(2)]
     try:

@@ -31,7 +31,7 @@ async def _first(aiter, predicate, timeout):
 
 
 async def _connect(api_port):
-    drone = System(port=free_port(socket.SOCK_STREAM))  # gRPC port of its own mavsdk_server
+    drone = System(port=free_port(kind=socket.SOCK_STREAM))  # gRPC port of its own mavsdk_server
     await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
     await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
     return drone
