@@ -801,8 +801,9 @@ def initial_covariance(prob: _Problem, theta: np.ndarray, P: np.ndarray) -> np.n
     Convex for fixed (K, H_e): [[(1 - kappa) S - G W G^T, A S], [S A^T, S]] >= 0 at the
     noise vertices, solved in coordinates scaled by the hover covariance. The slack
     kappa = _COV_SLACK keeps the bound strict and gives the noise stage an interior to move
-    in: the loop is barely contractive in the S-geometry (||A||_S ~ 1 - 1e-6 without it). P, the disk certificate, serves for a last inflation S + delta P^-1, which
-    is strict because ||A_i||_P <= |alpha| + rho < 1.
+    in: the loop is barely contractive in the S-geometry (||A||_S ~ 1 - 1e-6 without it).
+    P, the disk certificate, serves for a last inflation S + delta P^-1, which is strict
+    because ||A_i||_P <= |alpha| + rho < 1.
     """
     import cvxpy as cp
     i0 = prob.noise_idx[0]

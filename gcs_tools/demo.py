@@ -37,8 +37,8 @@ from gcs_tools.link import LinkError, LinkTimeout, MavlinkLink, PlanItem, Teleme
 from quadwire.transport import free_port
 
 __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoints", "demo_plan",
-           "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo", "add_parser",
-           "plot_top_view", "plot_altitude"]
+           "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo",
+           "add_parser", "plot_top_view", "plot_altitude"]
 
 DEFAULT_CONTROLLER = "lmi"
 CONTROLLER_WHY = ("default lmi, the paper's design (autopilot/designs/lmi_bebe7c5c1caa.npz, "

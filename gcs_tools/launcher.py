@@ -216,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     pin.add_argument("--pin", dest="pin", action="store_true", default=None,
                      help="run both processes on one CPU (default in lockstep; see `sitl --help`)")
     pin.add_argument("--no-pin", dest="pin", action="store_false", help="leave the processes to the scheduler")
-    up.add_argument("--cpu", type=int, default=None, help="the CPU to pin both to (implies --pin; default: the last one)")
+    up.add_argument("--cpu", type=int, default=None,
+                    help="the CPU to pin both to (implies --pin; default: the last one)")
     up.add_argument("--grace", type=float, default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")
@@ -236,7 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
 def child_commands(args) -> tuple[list[str], list[str], int | None]:
     """argv of the plant and of the autopilot for `sitl up`, and the CPU they share (or None)."""
     lockstep = args.lockstep or args.speed is not None
-    pin = args.pin if args.pin is not None else (args.cpu is not None or (lockstep and len(transport.allowed_cpus()) >= 2))
+    pin = args.pin if args.pin is not None else (
+        args.cpu is not None or (lockstep and len(transport.allowed_cpus()) >= 2))
     cpu = (args.cpu if args.cpu is not None else transport.default_cpu()) if pin else None
     common = (["--scenario", args.scenario] if args.scenario is not None else []) + [
         "--vehicle", args.vehicle, "--port", str(args.port), "--wait-report", str(args.wait_report)]

@@ -185,7 +185,8 @@ def add_subcommands(sub) -> None:
     _link_args(q)
     p.set_defaults(func=cmd_mission)
 
-    for name, what in (("arm", "arm (pre-arm checks unless --force)"), ("disarm", "disarm (on the ground unless --force)")):
+    for name, what in (("arm", "arm (pre-arm checks unless --force)"),
+                       ("disarm", "disarm (on the ground unless --force)")):
         p = sub.add_parser(name, help=what)
         p.add_argument("--force", action="store_true")
         _link_args(p)

@@ -85,7 +85,8 @@ def test_demo_plan_lands_where_the_vehicle_reads_it():
             assert mi.frame == M.MAV_FRAME_MISSION
             continue
         e, n, u = mi.position(HOME, HOME.alt_m)
-        assert abs(n - wp.north_m) < 0.01 and abs(e - wp.east_m) < 0.01 and abs(u + wp.down_m) < 1e-3  # Earth curvature: 3e-5 m at 20 m
+        # Earth curvature: 3e-5 m at 20 m.
+        assert abs(n - wp.north_m) < 0.01 and abs(e - wp.east_m) < 0.01 and abs(u + wp.down_m) < 1e-3
     path = np.array([[0, 0, -10], [10, 0, -10], [20, 0.5, -10], [20, 20, -10], [1, 20, -10]], float)
     np.testing.assert_allclose(closest_approach(path, wps), [0, 0.5, 0, 1, 0], atol=1e-9)
     assert peak_tilt(np.array([[0, 0.0, 0.0], [1, math.radians(30), 0.0], [2, 0.1, 0.1]]))[1] == 1
@@ -208,7 +209,8 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
     drop = altitude - after.min()
     t_min = t[t >= t_on + 0.05][after.argmin()] - t_on
     late = alt[t > t_on + 8.0]
-    print(f"additive fault {d_thrust} N: drop {drop:.3f} m at +{t_min:.2f} s; from +8 s {late.min():.3f}..{late.max():.3f} m")
+    print(f"additive fault {d_thrust} N: drop {drop:.3f} m at +{t_min:.2f} s; "
+          f"from +8 s {late.min():.3f}..{late.max():.3f} m")
     assert np.abs(before - altitude).max() < 0.05
     assert 0.3 < drop < 1.5                     # it drops, and does not crash
     assert t_min < 3.0

@@ -142,7 +142,8 @@ def test_bad_mission_items_and_targets_are_refused_and_the_vehicle_keeps_flying(
             ack = gcs.recv("MISSION_ACK")
             assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == M.MAV_MISSION_TYPE_FENCE
             # Commands with bad targets.
-            r = gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, math.nan, 950000000, 85455940, 491.0)
+            r = gcs.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL, -1, 1, 0, math.nan,
+                                950000000, 85455940, 491.0)
             assert r.result == M.MAV_RESULT_DENIED
             r = gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, 47.3977, 8.5456, math.inf)
             assert r.result == M.MAV_RESULT_DENIED
