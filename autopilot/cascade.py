@@ -14,6 +14,22 @@ rate sigma = -ln|lambda| / T_o; the slowest one tells how close to the edge a ga
 
 The rule of thumb from the same analysis (x/y loops stable only if roughly
 K_angle < k_p1 k_p2 / k_i2, before counting the inner loop's lag) is reported alongside.
+
+A thrust fault changes the cascade even once the loops have compensated it. Eq. (10) divides
+the horizontal virtual controls by the commanded vertical acceleration F~_t / m, while the
+tilt accelerates the vehicle with the acting thrust: at hover under a thrust deviation
+Delta F (negative for a loss) the z loop commands F~_t = m g - Delta F while m g acts, so
+x_dd = g theta = (m g / F~_t) u~_1. The horizontal loop gain k_p1 is cut by
+
+    c = m g / (m g - Delta F)          (`thrust_cut`; 0.45 for the paper's -6 N)
+
+and `check_cascade(..., thrust_cut=c)` checks the cascade with that cut (the z loop is not
+affected: its thrust deviation is additive).
+
+The inner loop alone has a stability limit in the gyroscopic speed omega_d: eq. (1) couples
+roll and pitch through J_R omega_d / I, which the LMI observer (6) does not model.
+`omega_d_limit` finds the smallest constant |omega_d| at which the inner closed loop
+(plant at hover with that coupling, observer and feedback (6)-(7)) loses stability.
 """
 from __future__ import annotations
 
@@ -25,7 +41,7 @@ import numpy as np
 from autopilot.attitude_model import AttitudeModel
 from autopilot.inner_loop import LinearInnerLoop
 from autopilot.outer_loop import OuterGains
-from sitl.params import TABLE2, QuadrotorParams
+from quadwire.airframe import TABLE2, QuadrotorParams
 
 MARGINAL_DECAY_RATE = 0.05
 """Slowest decay rate [1/s] below which a stable cascade with an oscillatory slow mode is
@@ -49,8 +65,10 @@ class CascadeReport:
     K_angle : tuple of float
         Angle entries of K for roll and pitch [N m/rad].
     rule_of_thumb_bound : float
-        k_p1 k_p2 / k_i2: with the plain selector M the x/y loops need K_angle below it
-        (NaN with the pre-filter, where it does not apply).
+        k_p1 k_p2 / k_i2 (k_p1 times the thrust cut): with the plain selector M the x/y loops
+        need K_angle below it (NaN with the pre-filter, where it does not apply).
+    thrust_cut : float
+        Factor on the horizontal gain the check assumed (1: no thrust fault).
     """
 
     spectral_radius: float
@@ -59,6 +77,7 @@ class CascadeReport:
     verdict: str
     K_angle: tuple
     rule_of_thumb_bound: float
+    thrust_cut: float = 1.0
 
     @property
     def stable(self) -> bool:
@@ -66,7 +85,8 @@ class CascadeReport:
 
     def describe(self) -> str:
         k = max(self.K_angle)
-        text = (f"cascade {self.verdict}: spectral radius {self.spectral_radius:.6f} per T_o, "
+        cut = "" if self.thrust_cut == 1.0 else f" with k_p1 cut to {self.thrust_cut:.3f}x by the thrust fault"
+        text = (f"cascade{cut} {self.verdict}: spectral radius {self.spectral_radius:.6f} per T_o, "
                 f"slowest decay {self.slowest_decay_rate:+.4f} 1/s")
         if not math.isnan(self.rule_of_thumb_bound):
             text += f"; K_angle {k:.2f} vs k_p1 k_p2/k_i2 = {self.rule_of_thumb_bound:.2f}"
@@ -79,13 +99,38 @@ class CascadeReport:
         return text
 
 
+def thrust_cut(d_thrust: float, params: QuadrotorParams = TABLE2) -> float:
+    """Factor by which eq. (10) scales the horizontal loop gain under a thrust deviation.
+
+    Parameters
+    ----------
+    d_thrust : float
+        Additive deviation of the acting thrust [N] (negative for a loss, -6 N in scenario 1).
+
+    Returns
+    -------
+    float
+        m g / (m g - d_thrust) [-]: acting over commanded thrust at hover (module text).
+    """
+    hover = params.m * params.g
+    commanded = hover - d_thrust
+    if commanded <= 0.0:
+        raise ValueError(f"a thrust deviation of {d_thrust} N leaves no hover thrust to command")
+    return hover / commanded
+
+
 def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, model: AttitudeModel,
-                     params: QuadrotorParams = TABLE2, outer_every: int = 10):
+                     params: QuadrotorParams = TABLE2, outer_every: int = 10, thrust_cut: float = 1.0,
+                     omega_d: float = 0.0):
     """The outer update O and the inner step S of the linearised cascade.
 
     State X = [x_a (6), p (3), v (3), s (n_s), I (3), e_prev (3), a_d (3), dF (1)]: attitude,
     position and velocity deviations, inner-loop state, PI integral and previous error, held
     angle set-points and held thrust deviation.
+
+    `thrust_cut` (see `thrust_cut`) scales the angle set-points of eq. (10): 1 without a
+    thrust fault. `omega_d` [rad/s] adds the plant's gyroscopic coupling (`gyro_coupling`) at
+    a constant rotor speed sum; pass `inner` as `linearization_at` the same omega_d.
 
     Returns
     -------
@@ -112,7 +157,7 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     U[:, s] = -inner.H_u
     U[:, xa] = inner.D_y @ C
     U[:, ad] = inner.D_r
-    S[xa, xa] = model.A_nom
+    S[xa, xa] = model.A_nom + gyro_coupling(omega_d, Ts, params)
     S[xa, :] += model.B @ U
     S[s, s] = inner.Phi
     S[s, xa] += inner.Gam_y @ C
@@ -140,18 +185,23 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     Vd = gains.k_p2 * O[e_, :] + gains.k_i2 * O[I_, :]
     Ut = gains.k_p1 * (Vd - np.eye(n)[v, :])
     O[ad, :] = 0.0
-    O[ad.start + 0, :] = -Ut[1] / g   # phi_d = -u~2 / g
-    O[ad.start + 1, :] = Ut[0] / g    # theta_d = u~1 / g
+    # phi_d = -u~2 / (F~_t / m), theta_d = u~1 / (F~_t / m); F~_t = m g / thrust_cut
+    O[ad.start + 0, :] = -thrust_cut * Ut[1] / g
+    O[ad.start + 1, :] = thrust_cut * Ut[0] / g
     O[dF, :] = m * Ut[2]
     return O, S
 
 
 def check_cascade(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains,
                   model: AttitudeModel | None = None, params: QuadrotorParams = TABLE2,
-                  outer_every: int = 10) -> CascadeReport:
-    """Eigenvalues of the linearised cascade over one outer period; see the module text."""
+                  outer_every: int = 10, thrust_cut: float = 1.0, omega_d: float = 0.0) -> CascadeReport:
+    """Eigenvalues of the linearised cascade over one outer period; see the module text.
+
+    `thrust_cut` < 1 checks the cascade as a thrust fault leaves it (`thrust_cut`); `omega_d`
+    [rad/s] with the gyroscopic coupling of a constant rotor speed sum (`cascade_matrices`).
+    """
     model = model or AttitudeModel.from_params(params=params)
-    O, S = cascade_matrices(inner, K, gains, model, params, outer_every)
+    O, S = cascade_matrices(inner, K, gains, model, params, outer_every, thrust_cut, omega_d)
     period = np.linalg.matrix_power(S, outer_every) @ O
     eig = np.linalg.eigvals(period)
     lam = np.abs(eig)
@@ -170,5 +220,115 @@ def check_cascade(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains,
         verdict = "stable"
     # The rule of thumb is about the plain selector M; with the pre-filter it does not apply.
     plain = np.allclose(inner.D_r, np.eye(3))
-    bound = (gains.k_p1 * gains.k_p2 / gains.k_i2 if gains.k_i2 != 0 else math.inf) if plain else math.nan
-    return CascadeReport(rho, slowest, oscillatory, verdict, (float(K[0, 0]), float(K[1, 2])), bound)
+    k_p1 = thrust_cut * gains.k_p1
+    bound = (k_p1 * gains.k_p2 / gains.k_i2 if gains.k_i2 != 0 else math.inf) if plain else math.nan
+    return CascadeReport(rho, slowest, oscillatory, verdict, (float(K[0, 0]), float(K[1, 2])), bound,
+                         float(thrust_cut))
+
+
+def gyro_coupling(omega_d: float, Ts: float = 1e-3, params: QuadrotorParams = TABLE2) -> np.ndarray:
+    """Change of A~ by a constant gyroscopic speed, from eq. (1) [-] (6x6).
+
+    phi_dd gains -(J_R/I_x) theta_dot omega_d and theta_dd gains +(J_R/I_y) phi_dot omega_d.
+    """
+    dA = np.zeros((6, 6))
+    dA[1, 3] = -Ts * params.J_R / params.I_x * omega_d
+    dA[3, 1] = Ts * params.J_R / params.I_y * omega_d
+    return dA
+
+
+def linearization_at(inner, omega_d: float = 0.0, params: QuadrotorParams = TABLE2) -> LinearInnerLoop:
+    """The inner loop's linear form (`InnerLoop.linearization`) at a constant omega_d [rad/s].
+
+    The LMI observer (6) does not model the gyroscopic term: its linear form does not depend
+    on omega_d. An EKF (a loop with a steady-state Kalman gain `L_ss`) predicts with omega_d:
+    its prediction gains `gyro_coupling` on z^_{k|k} = (I - L C_e) s_k + L y_k, the gain L
+    held at its hover value.
+    """
+    lin = inner.linearization()
+    if omega_d == 0.0 or not hasattr(inner, "L_ss"):
+        return lin
+    dA_e = np.zeros((9, 9))
+    dA_e[:6, :6] = gyro_coupling(omega_d, inner.model.Ts, params)
+    L = inner.L_ss
+    return LinearInnerLoop(Phi=lin.Phi + dA_e @ (np.eye(9) - L @ inner.model.C_e), Gam_y=lin.Gam_y + dA_e @ L,
+                           Gam_r=lin.Gam_r, H_u=lin.H_u, D_y=lin.D_y, D_r=lin.D_r)
+
+
+def inner_spectral_radius(inner, omega_d: float, params: QuadrotorParams = TABLE2) -> float:
+    """Spectral radius of the inner closed loop alone at hover with a constant omega_d [rad/s].
+
+    The plant carries the gyroscopic coupling (`gyro_coupling`), the loop is `linearization_at`
+    omega_d, and the angle set-points are held at zero.
+    """
+    lin = linearization_at(inner, omega_d, params)
+    model = inner.model
+    dA = gyro_coupling(omega_d, model.Ts, params)
+    Phi, Gam_y = lin.Phi, lin.Gam_y
+    C, B = model.C, model.B
+    n_s = Phi.shape[0]
+    M = np.zeros((6 + n_s, 6 + n_s))
+    M[:6, :6] = model.A_nom + dA + B @ lin.D_y @ C
+    M[:6, 6:] = -B @ lin.H_u
+    M[6:, :6] = Gam_y @ C
+    M[6:, 6:] = Phi
+    return float(np.abs(np.linalg.eigvals(M)).max())
+
+
+def omega_d_limit(inner, params: QuadrotorParams = TABLE2, upper: float = 1e6, tol: float = 1.0) -> float:
+    """Smallest |omega_d| [rad/s] at which the inner closed loop is unstable (inf: none below `upper`).
+
+    Scans a geometric grid from 10 rad/s for the first unstable speed, then bisects to `tol`.
+    The loop is symmetric in the sign of omega_d (mirroring roll maps +omega_d onto
+    -omega_d), so positive speeds suffice.
+    """
+    if inner_spectral_radius(inner, 0.0, params) >= 1.0:
+        return 0.0
+    lo = 0.0
+    for hi in np.geomspace(10.0, upper, 61):
+        if inner_spectral_radius(inner, float(hi), params) >= 1.0:
+            break
+        lo = float(hi)
+    else:
+        return math.inf
+    hi = float(hi)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if inner_spectral_radius(inner, mid, params) >= 1.0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def fault_operating_point(fault, scale: float = 1.0, omega_d_source: str = "command",
+                          params: QuadrotorParams = TABLE2) -> tuple[float, float]:
+    """(thrust cut [-], omega_d [rad/s]) at hover once the loops have compensated a fault.
+
+    The commands then cancel the fault: thrust m g - s dF and torques -s d_tau (s = scale),
+    while m g and zero torques act. omega_d follows eq. (4) from the commanded wrench
+    ("command", method.md section 1) or from the acting one ("acting": equal rotor speeds,
+    so 0).
+
+    Parameters
+    ----------
+    fault : ActuatorFault
+        Additive deviations d_thrust [N], d_tau_phi, d_tau_theta, d_tau_psi [N m].
+    """
+    from quadwire.mixing import mix  # the plant's eq. (4), used only here
+
+    cut = thrust_cut(scale * fault.d_thrust, params)
+    if omega_d_source == "acting":
+        return cut, 0.0
+    wrench = np.array([params.m * params.g - scale * fault.d_thrust, -scale * fault.d_tau_phi,
+                       -scale * fault.d_tau_theta, -scale * fault.d_tau_psi])
+    return cut, float(mix(wrench, params.b, params.d)[1])
+
+
+def check_at_fault(inner, gains: OuterGains, fault, scale: float = 1.0, omega_d_source: str = "command",
+                   params: QuadrotorParams = TABLE2) -> CascadeReport:
+    """`check_cascade` of an inner loop object at a compensated fault's operating point
+    (`fault_operating_point`): the thrust cut of eq. (10) and the gyroscopic coupling."""
+    cut, omega_d = fault_operating_point(fault, scale, omega_d_source, params)
+    lin = linearization_at(inner, omega_d, params)
+    return check_cascade(lin, inner.K, gains, inner.model, params, thrust_cut=cut, omega_d=omega_d)

@@ -3,7 +3,14 @@
 Each cost evaluation flies the scenario in process. A gain set whose linearised cascade is
 unstable against the inner design is not flown: it gets a large cost at once, which keeps
 the simplex out of the region where flights would diverge slowly and waste time.
-Tuned gains are cached on disk, keyed by everything that determines them.
+
+The search must not start inside that penalty: a simplex whose vertices all score the same
+large cost has nothing to compare and collapses where it started. So every vertex of the
+initial simplex is checked with the cascade check first (`checked_start`), and a search that
+never scored below the penalty is reported as "no result" (`TuningResult.found`), not as
+evidence that no gains exist.
+Tuned gains are cached on disk, keyed by everything that determines them (the checked start
+included).
 """
 from __future__ import annotations
 
@@ -11,7 +18,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +38,11 @@ TUNED_DIR = Path(__file__).with_name("tuned")
 USER_CACHE = Path.home() / ".cache" / "quadpilot" / "tuned"
 
 DEFAULT_START = OuterGains(k_p1=20.0, k_p2=2.0, k_i2=0.5)
-"""Common start for both controllers: its cascade is stable with either inner design."""
+"""Common requested start for both controllers. Its cascade is stable with the EKF-LQR design
+but not with our LMI design (spectral radius 1.000027 per T_o): `checked_start` moves it."""
+
+MAX_START_HALVINGS = 8
+"""How often `checked_start` may halve k_i2 before giving up."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +79,10 @@ class TuningSpec:
     seed: int = 0
     omega_d_source: str = "acting"
 
+    def checked(self, inner) -> "TuningSpec":
+        """This spec with its start moved by `checked_start` against the inner loop `inner`."""
+        return replace(self, start=checked_start(self.start, inner))
+
     def key(self, inner_key: str, scenario_hash: str) -> str:
         blob = json.dumps([asdict(self), inner_key, scenario_hash], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -75,13 +90,46 @@ class TuningSpec:
 
 @dataclass
 class TuningResult:
-    """Outcome of a tuning run."""
+    """Outcome of a tuning run.
+
+    Attributes
+    ----------
+    gains : OuterGains
+        Best gains seen (the start when nothing scored below the penalty).
+    cost : float
+        Their cost (UNSTABLE_COST if nothing was flyable).
+    evaluations, seconds : int, float
+    history : list
+        One entry per evaluation: [k_p1, k_p2, k_i2, J] and, in runs since the start check,
+        the evaluation's status ("flown", "not flown", "diverged").
+    """
 
     gains: OuterGains
     cost: float
     evaluations: int
     seconds: float
     history: list
+
+    @property
+    def found(self) -> bool:
+        """Whether any evaluation scored below the penalty: otherwise the search is no result."""
+        return any(h[3] < UNSTABLE_COST for h in self.history)
+
+    def penalty_counts(self) -> dict:
+        """How many evaluations scored the penalty, by why ("penalty" in runs before statuses)."""
+        counts = {}
+        for h in self.history:
+            if h[3] >= UNSTABLE_COST:
+                why = h[4] if len(h) > 4 else "penalty"
+                counts[why] = counts.get(why, 0) + 1
+        return counts
+
+    def outcome(self) -> str:
+        """One line: the best cost, or "no result" with what the penalties were."""
+        pens = ", ".join(f"{n} {why}" for why, n in sorted(self.penalty_counts().items())) or "none"
+        if not self.found:
+            return f"no result: all {self.evaluations} evaluations scored the penalty ({pens})"
+        return f"J = {self.cost:.4g} after {self.evaluations} evaluations (penalties: {pens})"
 
     def to_json(self) -> dict:
         return {"gains": self.gains.as_tuple(), "cost": self.cost, "evaluations": self.evaluations,
@@ -95,18 +143,25 @@ class TuningResult:
 def flight_cost(scenario: Scenario, controller: str, gains: OuterGains, spec: TuningSpec,
                 inner_factory) -> float:
     """Cost (13)+(14) of one flight with these gains (UNSTABLE_COST if not flyable)."""
+    return evaluate(scenario, controller, gains, spec, inner_factory)[0]
+
+
+def evaluate(scenario: Scenario, controller: str, gains: OuterGains, spec: TuningSpec,
+             inner_factory) -> tuple[float, str]:
+    """(J, status) of one tuning evaluation; status "flown", "not flown" (cascade unstable)
+    or "diverged" (both of the latter cost UNSTABLE_COST)."""
     inner = inner_factory()
     report = check_cascade(inner.linearization(), inner.K, gains)
     if not report.stable:
-        return UNSTABLE_COST
+        return UNSTABLE_COST, "not flown"
     fc = scenario.flight_controller(controller, gains=gains, inner=inner)
     fc.inner = inner
     plant = scenario.plant(seed=spec.seed, with_fault=spec.with_fault, omega_d_source=spec.omega_d_source)
     log = simulate(plant, fc, scenario.n_steps())
     if log.diverged:
-        return UNSTABLE_COST
+        return UNSTABLE_COST, "diverged"
     J = cost_J(log, scenario.trajectory(), gamma=spec.gamma, variant=spec.variant)
-    return J if math.isfinite(J) else UNSTABLE_COST
+    return (J, "flown") if math.isfinite(J) else (UNSTABLE_COST, "diverged")
 
 
 def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) -> TuningResult:
@@ -117,6 +172,9 @@ def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) ->
     plain selector M the velocity gain must be about K_angle times larger than with a
     unit-gain inner loop).
 
+    The start is first moved by `checked_start` if any vertex of the initial simplex has an
+    unstable cascade against the inner design (the spec's start is replaced by the start used).
+
     Parameters
     ----------
     inner_factory : callable
@@ -124,14 +182,15 @@ def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) ->
     progress : callable
         Receives a line per evaluation.
     """
+    spec = spec.checked(inner_factory())
     history = []
     t0 = time.perf_counter()
 
     def objective(log_k):
         k = np.exp(log_k)
         gains = OuterGains(*map(float, k))
-        J = flight_cost(scenario, spec.controller, gains, spec, inner_factory)
-        history.append([*gains.as_tuple(), J])
+        J, status = evaluate(scenario, spec.controller, gains, spec, inner_factory)
+        history.append([*gains.as_tuple(), J, status])
         best = min(h[3] for h in history)
         progress(f"  tune {spec.scenario}/{spec.controller} [{len(history):3d}/{spec.max_evaluations}] "
                  f"k_p1={k[0]:8.4f} k_p2={k[1]:8.4f} k_i2={k[2]:8.4f}  J={J:.6g}  best={best:.6g}")
@@ -151,6 +210,29 @@ def _initial_simplex(start) -> np.ndarray:
     return np.array([x0] + [x0 + np.log(2.0) * np.eye(3)[i] for i in range(3)])
 
 
+def checked_start(start, inner) -> tuple:
+    """The start, with k_i2 halved until every vertex of the initial simplex has a stable
+    cascade against `inner` (`check_cascade`).
+
+    Why k_i2: with the plain selector M the x/y loops need roughly K_angle < k_p1 k_p2 / k_i2
+    (method.md section 9a), and the simplex doubles each gain in turn, so the vertex with
+    k_i2 doubled is the one that fails first.
+
+    Raises
+    ------
+    ValueError
+        If MAX_START_HALVINGS halvings do not get there.
+    """
+    lin = inner.linearization()
+    k = tuple(float(g) for g in start)
+    for _ in range(MAX_START_HALVINGS + 1):
+        vertices = np.exp(_initial_simplex(k))
+        if all(check_cascade(lin, inner.K, OuterGains(*map(float, v))).stable for v in vertices):
+            return k
+        k = (k[0], k[1], k[2] / 2.0)
+    raise ValueError(f"no start near {tuple(start)} has a stable cascade on every simplex vertex")
+
+
 def scenario_hash(scenario: Scenario) -> str:
     blob = json.dumps([scenario.name, scenario.duration, scenario.start, scenario.segments,
                        asdict(scenario.fault), scenario.angle_noise_var], sort_keys=True, default=str)
@@ -159,7 +241,11 @@ def scenario_hash(scenario: Scenario) -> str:
 
 def load_or_tune(scenario: Scenario, spec: TuningSpec, inner_factory, inner_key: str,
                  progress=print) -> TuningResult:
-    """Tuned gains from the shipped or user cache, or tune and store them in the user cache."""
+    """Tuned gains from the shipped or user cache, or tune and store them in the user cache.
+
+    The key holds the start the search uses (`checked_start`), not the one requested.
+    """
+    spec = spec.checked(inner_factory())
     key = spec.key(inner_key, scenario_hash(scenario))
     name = f"{spec.scenario}_{spec.controller}_{key}.json"
     for folder in (TUNED_DIR, USER_CACHE):
