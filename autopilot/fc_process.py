@@ -17,10 +17,12 @@ scenario (`serve_controller`, from `gcs_tools.split_scenario`)
     every 10th, exactly as the in-process runner does, so a lockstep run reproduces it to
     the bit.
 
-Frames are matched by their step counter: the expected step is answered and the next one
-expected; a repeat of the step just answered (the plant retransmits in lockstep) gets the
-same command again without stepping the controller; older ones are dropped; a jump ahead
-(samples lost in real time) is counted as missing and answered.
+Frames are matched by their step counter (`quadwire.step_sync`, the rule the plant follows
+too): the expected step is answered and the next one expected; a repeat of the step just
+answered (the plant retransmits in lockstep) gets the same command again without stepping
+the controller; older ones are dropped; a jump ahead (samples lost in real time) is counted
+as missing and answered. What the plant flies (mode, rotor limits, omega_max, Ts) comes as
+fields of its handshake status.
 
 Liveness (wall clock, about the other process): in a real-time run, no sample for
 `sample_timeout` seconds puts the controller in FAILSAFE, reported on `fc/status`; samples
@@ -43,10 +45,10 @@ import numpy as np
 
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink_endpoint import add_link_arguments
-from quadwire import transport, wire
+from quadwire import step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
-from quadwire.wire import Clock, Source, State
+from quadwire.wire import Clock, PlantMode, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -60,7 +62,24 @@ class UsageError(ValueError):
     """A bad command-line value (exit 2)."""
 
 
-_NOT_A_SAMPLE, _FOREIGN, _BEHIND = -1, -2, -3
+@numba.njit(cache=True)
+def _accept_sample(answer, sample, sample_msg, expected, run_id, k_ctrl):
+    """Take a SAMPLE message in: `step_sync.header_sync` of it (step `expected` of run
+    `run_id` awaited); if it is to be answered (>= EXPECTED), reads the sample into `sample`
+    and sets the run and k of the COMMAND message `answer` (uint8 view) to the sample's.
+    Returns the sync result. For the controllers stepped in Python after it (`k_ctrl` is
+    unused: the signature of `_answer_cycle`'s tail, so the shell calls either alike).
+    Little-endian host, as the wire."""
+    head = np.frombuffer(sample_msg, np.uint8)
+    sync = step_sync.header_sync(head, wire.MsgType.SAMPLE.value, wire.SAMPLE_SIZE, run_id, expected)
+    if sync < step_sync.EXPECTED:
+        return sync
+    values = head[wire.OFF_PAYLOAD:wire.SAMPLE_SIZE].view(np.float64)
+    for i in range(len(sample)):
+        sample[i] = values[i]
+    answer[wire.OFF_RUN:wire.OFF_RUN + wire.SIZE_RUN].view(np.uint32)[0] = run_id
+    answer[wire.OFF_K:wire.OFF_K + wire.SIZE_K].view(np.uint64)[0] = np.uint64(expected + sync)
+    return sync
 
 
 @numba.njit(cache=True)
@@ -68,33 +87,17 @@ def _answer_cycle(answer, sample, outer_every, outer_mem, table, setpoints, z, o
                   sample_msg, expected, run_id, k_ctrl):
     """The controller's whole answer to a SAMPLE message, in one compiled call.
 
-    If `sample_msg` is a SAMPLE (wire version, type, size) of run `run_id` (not 0) for step
-    expected or later: reads the sample into `sample`, runs step `k_ctrl` of the cascade
+    `_accept_sample`, then, if the sample is to be answered, step `k_ctrl` of the cascade
     (`observer_cascade_step`, the command written in place into the COMMAND message
-    `answer`, uint8 view) and sets the answer's run and k to the sample's. Returns the
-    steps skipped (k - expected >= 0); _NOT_A_SAMPLE, _FOREIGN (another run) or _BEHIND
-    (k < expected: a repeat or a stale sample) with nothing done. Between the shell's recv
-    and put nothing else runs: ~1 us a step less than the same in Python on cold caches.
-    Little-endian host, as the wire.
+    `answer`). Returns the sync result (`quadwire.step_sync`: >= 0 the steps skipped;
+    REPEAT, STALE, FOREIGN, NOT_THIS_TYPE with nothing done). Between the shell's recv and
+    put nothing else runs: ~1 us a step less than the same in Python on cold caches.
     """
-    head = np.frombuffer(sample_msg, np.uint8)
-    if (len(sample_msg) != wire.SAMPLE_SIZE or head[0] != wire.WIRE_VERSION
-            or head[1] != wire.MsgType.SAMPLE.value):
-        return _NOT_A_SAMPLE
-    run = head[4:8].view(np.uint32)[0]
-    if run_id == 0 or run != np.uint32(run_id):
-        return _FOREIGN
-    k = np.int64(head[8:16].view(np.uint64)[0])
-    if k < expected:
-        return _BEHIND
-    values = head[wire.HEADER_SIZE:wire.SAMPLE_SIZE].view(np.float64)
-    for i in range(len(sample)):
-        sample[i] = values[i]
-    command = answer[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
-    observer_cascade_step(k_ctrl, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work)
-    answer[4:8].view(np.uint32)[0] = run
-    answer[8:16].view(np.uint64)[0] = np.uint64(k)
-    return k - expected
+    sync = _accept_sample(answer, sample, sample_msg, expected, run_id, k_ctrl)
+    if sync >= step_sync.EXPECTED:
+        command = answer[wire.OFF_PAYLOAD:wire.COMMAND_SIZE].view(np.float64)
+        observer_cascade_step(k_ctrl, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work)
+    return sync
 
 
 class FcShell:
@@ -136,7 +139,7 @@ class FcShell:
         self._answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         """The COMMAND message this shell answers with, rewritten each step; a repeat of the
         step just answered re-sends it."""
-        self._answer_command = np.frombuffer(self._answer, "<f8", wire.N_COMMAND, wire.HEADER_SIZE)
+        self._answer_command = np.frombuffer(self._answer, "<f8", wire.N_COMMAND, wire.OFF_PAYLOAD)
         self._seen_expected = 0
         self._progress_wall = time.perf_counter()
         self._reported_wait = 0.0
@@ -170,21 +173,20 @@ class FcShell:
         self.publish_status(State.STARTING, "waiting for a plant")
         recv = self.inbox.recv
         put = self.pub_command.put
-        run_k = wire.HEADER_RUN_K.unpack_from
-        set_run_k = wire.HEADER_RUN_K.pack_into
-        version, kind = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE)
-        size = wire.SAMPLE_SIZE
         sample = np.zeros(wire.N_SENSOR)
-        sample_bytes = memoryview(sample).cast("B")
         answer = self._answer
         self.fc.bind_command(self._answer_command)  # the controller writes straight into it
         fc = self.fc
-        step = fc.step
+        answer_u8 = np.frombuffer(answer, np.uint8)
         arrays = fc.compiled_step_arrays()
-        answer_cycle = None  # the LMI cascade answers in one compiled call; others in Python
-        if arrays is not None:
-            answer_cycle = bound(_answer_cycle, np.frombuffer(answer, np.uint8), sample, fc.outer_every,
-                                 *arrays, then=(bytes(size), 0, 0, 0))
+        each_step = (bytes(wire.SAMPLE_SIZE), 0, 0, 0)  # the types of (message, expected, run_id, k)
+        if arrays is not None:  # the LMI cascade answers in one compiled call
+            cycle = bound(_answer_cycle, answer_u8, sample, fc.outer_every, *arrays, then=each_step)
+            step = None
+        else:  # others: the sample taken in compiled, the controller stepped in Python
+            cycle = bound(_accept_sample, answer_u8, sample, then=each_step)
+            step = fc.step
+        REPEAT, STALE, FOREIGN = step_sync.REPEAT, step_sync.STALE, step_sync.FOREIGN
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
@@ -194,41 +196,28 @@ class FcShell:
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    if answer_cycle is not None:
-                        skipped = answer_cycle(buf, expected, run_id, fc.k)
-                        if skipped >= 0:
-                            fc.k += 1
-                            put(answer)
-                            expected += skipped + 1
-                            if skipped:
-                                self.missing += skipped
-                            continue
-                    if len(buf) == size and buf[1] == kind and buf[0] == version:
-                        run, k = run_k(buf, 4)
-                        if run != run_id or run_id == 0:
-                            self.foreign += 1
-                        elif k == expected:
-                            sample_bytes[:] = memoryview(buf)[16:]
-                            step(sample)
-                            set_run_k(answer, 4, run, k)
-                            put(answer)
-                            expected = k + 1
-                        elif k == expected - 1:
-                            put(answer)  # still the answer to k: nothing stepped since
-                            self.repeats += 1
-                        elif k < expected:
-                            self.stale += 1
+                    sync = cycle(buf, expected, run_id, fc.k)
+                    if sync >= 0:
+                        if step is None:
+                            fc.k += 1  # the compiled cascade stepped
                         else:
-                            self.missing += k - expected
-                            sample_bytes[:] = memoryview(buf)[16:]
                             step(sample)
-                            set_run_k(answer, 4, run, k)
-                            put(answer)
-                            expected = k + 1
+                        put(answer)
+                        expected += sync + 1
+                        if sync:
+                            self.missing += sync
                         continue
-                    self.expected = expected
-                    self._other(buf, m)
-                    break
+                    if sync == REPEAT:
+                        put(answer)  # still the answer to k: nothing stepped since
+                        self.repeats += 1
+                    elif sync == STALE:
+                        self.stale += 1
+                    elif sync == FOREIGN:
+                        self.foreign += 1
+                    else:  # not a sample
+                        self.expected = expected
+                        self._other(buf, m)
+                        break
         except Interrupted as e:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
             self.say(f"interrupted ({e}) at step {self.expected}")
@@ -270,8 +259,12 @@ class FcShell:
                 self.run_id, self.clock = st.run, st.clock
                 self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
                 steps = f"{st.n_steps} steps" if st.n_steps else "until stopped"
-                self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {steps})")
-                self._plant_offer(st.text)
+                limits = f"rotor limits {st.omega_max:g} rad/s" if st.rotor_limits else "no rotor limits"
+                self.say(f"flying run {st.run:08x} of the plant ({st.clock.name.lower()}, {steps}, "
+                         f"{st.mode.name.lower()} mode, {limits}, Ts {st.Ts:g} s)")
+                if st.Ts and st.Ts != self.Ts:
+                    self.say(f"warning: the plant steps at Ts = {st.Ts:g} s, the controller at {self.Ts:g} s")
+                self._plant_offer(st)
                 self._progress_wall = time.perf_counter()
                 self._cpu_start = time.process_time()
             if st.run == self.run_id:
@@ -292,8 +285,8 @@ class FcShell:
             self._failsafe(f"plant error: {st.text}")
             self.exit_code = EXIT_PLANT_LOST
 
-    def _plant_offer(self, text: str) -> None:
-        """The plant's handshake text (what it flies); vehicle mode reads it."""
+    def _plant_offer(self, st: wire.Status) -> None:
+        """The plant's handshake (its fields say what it flies); vehicle mode reads it."""
 
     def _plant_lost(self) -> None:
         self.plant_alive = False
@@ -382,10 +375,9 @@ class VehicleShell(FcShell):
         step = self.vehicle.step
         boundary = self._boundary
         spp, Ts = self.steps_per_poll, self.Ts
-        run_k = wire.HEADER_RUN_K.unpack_from
-        set_run_k = wire.HEADER_RUN_K.pack_into
-        version, kind = wire.WIRE_VERSION, int(wire.MsgType.SAMPLE)
-        size = wire.SAMPLE_SIZE
+        sync_of, kind, size = step_sync.message_sync, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE
+        set_run_k, off_run, off_payload = wire.HEADER_RUN_K.pack_into, wire.OFF_RUN, wire.OFF_PAYLOAD
+        REPEAT, STALE = step_sync.REPEAT, step_sync.STALE
         sample = np.zeros(wire.N_SENSOR)
         sample_bytes = memoryview(sample).cast("B")
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
@@ -398,27 +390,30 @@ class VehicleShell(FcShell):
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    if len(buf) == size and buf[1] == kind and buf[0] == version:
-                        run, k = run_k(buf, 4)
-                        if run != run_id or run_id == 0:
-                            self.foreign += 1
-                        elif k >= expected:
-                            if k > expected:
-                                self.missing += k - expected
-                            if k >= next_boundary:
-                                self.expected = k
-                                boundary(k * Ts)  # the sample buffer still holds step k - 1
-                                next_boundary = (k // spp + 1) * spp
-                            sample_bytes[:] = memoryview(buf)[16:]
-                            answer_command[:] = step(sample)
-                            set_run_k(answer, 4, run, k)
-                            put(answer)
-                            expected = k + 1
-                        elif k == expected - 1:
-                            put(answer)
-                            self.repeats += 1
-                        else:
-                            self.stale += 1
+                    sync = sync_of(buf, kind, size, run_id, expected)
+                    if sync >= 0:
+                        if sync:
+                            self.missing += sync
+                        k = expected + sync
+                        if k >= next_boundary:
+                            self.expected = k
+                            boundary(k * Ts)  # the sample buffer still holds step k - 1
+                            next_boundary = (k // spp + 1) * spp
+                        sample_bytes[:] = memoryview(buf)[off_payload:]
+                        answer_command[:] = step(sample)
+                        set_run_k(answer, off_run, run_id, k)
+                        put(answer)
+                        expected = k + 1
+                        continue
+                    if sync == REPEAT:
+                        put(answer)
+                        self.repeats += 1
+                        continue
+                    if sync == STALE:
+                        self.stale += 1
+                        continue
+                    if sync == step_sync.FOREIGN:
+                        self.foreign += 1
                         continue
                     self.expected, self._next_boundary = expected, next_boundary
                     self._other(buf, m)
@@ -461,13 +456,14 @@ class VehicleShell(FcShell):
             self.faults_sent += 1
             self.say(f"fault to the plant: {what}")
 
-    def _plant_offer(self, text: str) -> None:
-        mode = text.partition(": ")[2]
-        if mode.startswith(wire.PLANT_SCENARIO):
-            self.say(f"warning: the plant flies {mode}, not the vehicle's plant (start it in vehicle mode)")
+    def _plant_offer(self, st: wire.Status) -> None:
+        scenario = st.mode == PlantMode.SCENARIO
+        if scenario:
+            what = st.text.partition(": ")[2] or "a scenario"
+            self.say(f"warning: the plant flies {what}, not the vehicle's plant (start it in vehicle mode)")
         # Motor (efficiency) faults act only through rotor limits.
-        no_limits = wire.PLANT_NO_ROTOR_LIMITS in mode or mode.startswith(wire.PLANT_SCENARIO)
-        self.vehicle.capabilities = frozenset({"additive"} if no_limits else {"additive", "motor_efficiency"})
+        motor = st.rotor_limits and not scenario
+        self.vehicle.capabilities = frozenset({"additive", "motor_efficiency"} if motor else {"additive"})
 
     def _status_text(self) -> str:
         st = self.endpoint.stats

@@ -8,7 +8,8 @@ The way `bench/lockstep.py` compares the flight with a ping-pong, for a change o
 flight itself: both versions' flights run at once, pinned to the same CPU, stopped and
 continued in turns of 10 ms, so the host's swings hit both alike; who starts alternates
 from round to round. Each checkout runs its own code (`python -m gcs_tools.launcher` from its
-directory, its own numba cache). Prints the 10/50/90th percentiles of the step time per
+directory, its own numba cache; `gcs_tools.launcher`, or `sitl.launcher` in checkouts from
+before the layers moved). Prints the 10/50/90th percentiles of the step time per
 block of 100 steps over all rounds, each version's, and last the p50 difference B - A.
 Two copies of the same tree differ by up to ~1 us at p10 and ~2 us at p50 here.
 """
@@ -29,7 +30,7 @@ import lockstep  # noqa: E402  (the Group and result helpers)
 
 
 def start(tree: str, steps: int, cpu: int, scenario: str, controller: str, log: str):
-    argv = lockstep.split_argv(steps, True, cpu, scenario, controller, log)
+    argv = lockstep.split_argv(steps, True, cpu, scenario, controller, log, tree=os.path.abspath(tree))
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=os.path.abspath(tree))
     lines: list[str] = []
@@ -97,7 +98,8 @@ def main() -> None:
               f"B {np.median(b) * 1e6:.1f} us", flush=True)
     q = [np.percentile(np.concatenate(x), (10, 50, 90)) * 1e6 for x in blocks]
     for name, tree, (p10, p50, p90) in zip("AB", trees, q):
-        print(f"{name} {tree}: per block of {lockstep.BLOCK}, 10/50/90th percentile {p10:.1f} / {p50:.1f} / {p90:.1f} us")
+        print(f"{name} {tree}: per block of {lockstep.BLOCK}, 10/50/90th percentile "
+              f"{p10:.1f} / {p50:.1f} / {p90:.1f} us")
     print(f"B - A at the 10th percentile: {q[1][0] - q[0][0]:+.2f} us a step")
     print(f"B - A at the median: {q[1][1] - q[0][1]:+.2f} us a step")
 

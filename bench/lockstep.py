@@ -74,7 +74,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
         pub.put(hello)
         while True:
             buf = inbox.recv().payload.to_bytes()
-            if buf[1] == wire.MsgType.COMMAND:
+            if buf[wire.OFF_TYPE] == wire.MsgType.COMMAND:
                 break
             pub.put(hello)
         while inbox.try_recv() is not None:
@@ -85,6 +85,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
         msg = bytearray(wire.encode_sample(1, 0, sample))
         set_run_k = wire.HEADER_RUN_K.pack_into
         command_type = int(wire.MsgType.COMMAND)
+        off_type, off_run = wire.OFF_TYPE, wire.OFF_RUN
         gc.collect()
         gc.freeze()
         gc.disable()
@@ -93,11 +94,11 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
         marks = [0.0] * (n // BLOCK)
         perf = time.perf_counter
         for k in range(1, n + 1):
-            set_run_k(msg, 4, 1, k)
+            set_run_k(msg, off_run, 1, k)
             put(msg)
             while True:
                 buf = recv().payload.to_bytes()
-                if buf[1] == command_type:
+                if buf[off_type] == command_type:
                     break
             if k % BLOCK == 0:
                 marks[k // BLOCK - 1] = perf()  # as the plant marks its blocks of truth rows
@@ -123,21 +124,22 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
         answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         run_k, set_run_k = wire.HEADER_RUN_K.unpack_from, wire.HEADER_RUN_K.pack_into
         sample_type, wake_type = int(wire.MsgType.SAMPLE), int(wire.MsgType.WAKE)
+        off_type, off_run = wire.OFF_TYPE, wire.OFF_RUN
         gc.collect()
         gc.freeze()
         gc.disable()
         n, cpu0 = 0, None
         while True:
             buf = recv().payload.to_bytes()
-            if buf[1] == sample_type:
-                run, k = run_k(buf, 4)
-                set_run_k(answer, 4, run, k)
+            if buf[off_type] == sample_type:
+                run, k = run_k(buf, off_run)
+                set_run_k(answer, off_run, run, k)
                 put(answer)
                 if run == 1:
                     if cpu0 is None:
                         cpu0 = time.process_time()
                     n += 1
-            elif buf[1] == wake_type:
+            elif buf[off_type] == wake_type:
                 break
         cpu = time.process_time() - cpu0 if cpu0 is not None else 0.0
         inbox.close()
@@ -192,9 +194,18 @@ def run_pingpong(n: int, cpu: int | None):
         return pingpong_result(out.stdout + out.stderr, pong_out, marks)
 
 
-def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str, log: str) -> list[str]:
+def launcher_module(tree: str | None = None) -> str:
+    """The launcher of the checkout `tree` (default: this one): `gcs_tools.launcher`, or
+    `sitl.launcher` in checkouts from before the layers moved (for bench/ab_split.py)."""
+    tree = tree or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return "gcs_tools.launcher" if os.path.exists(os.path.join(tree, "gcs_tools", "launcher.py")) else "sitl.launcher"
+
+
+def split_argv(steps: int, pin: bool, cpu: int | None, scenario: str, controller: str, log: str,
+               tree: str | None = None) -> list[str]:
+    """`sitl up --lockstep` of a scenario flight, run with the launcher of checkout `tree`."""
     port = free_port_pair()
-    cmd = [sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--scenario", scenario,
+    cmd = [sys.executable, "-m", launcher_module(tree), "up", "--lockstep", "--scenario", scenario,
            "--controller", controller, "--duration", f"{steps * 1e-3:.3f}", "--port", str(port),
            "--vehicle", f"bench{port}", "--log", log]
     return cmd + ((["--cpu", str(cpu)] if cpu is not None else []) if pin else ["--no-pin"])
@@ -397,7 +408,8 @@ def main() -> None:
         pp_cpus.append(pp_cpu)
         split_cpus.append(sp_cpu)
         where_r = f" (CPU {cpu})" if pin else ""
-        print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us, CPU {pp_cpu * 1e6:5.1f} us); "
+        print(f"round {r + 1}{where_r}: ping-pong {pp:8.0f} round trips/s ({1e6 / pp:5.1f} us, "
+              f"CPU {pp_cpu * 1e6:5.1f} us); "
               f"split lockstep {sp:8.0f} steps/s ({1e6 / sp:5.1f} us, CPU {sp_cpu * 1e6:5.1f} us), "
               f"{sp * 1e-3:5.1f}x real time; ratio {sp / pp:.3f}", flush=True)
     pp, sp = statistics.median(pp_rates), statistics.median(split_rates)

@@ -44,7 +44,7 @@ def plant_main(argv=None) -> int:
     if scenario is None:
         return EXIT_USAGE
     plant = scenario.plant(seed=args.seed, with_fault=not args.no_fault)
-    return plant_process.serve(args, plant, scenario.n_steps(plant.config.Ts), wire.PLANT_SCENARIO + args.scenario,
+    return plant_process.serve(args, plant, scenario.n_steps(plant.config.Ts), wire.PlantMode.SCENARIO,
                                f"scenario {args.scenario}", ground=False)
 
 

@@ -306,13 +306,16 @@ def use_one_zenoh_thread() -> bool:
 def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
     """The Zenoh options shared by the `sitl` and `autopilot` commands."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--vehicle", default="quad0", help="vehicle name: keys live under quadpilot/<vehicle>/ (default quad0)")
+    g.add_argument("--vehicle", default="quad0",
+                   help="vehicle name: keys live under quadpilot/<vehicle>/ (default quad0)")
     g.add_argument("--port", type=int, default=default_port,
                    help=f"loopback base port: plant listens on it, the autopilot on port+1 (default {default_port})")
     g.add_argument("--listen", action="append", default=None, metavar="LOCATOR",
-                   help="listen on this Zenoh locator instead of the loopback default (repeatable), e.g. tcp/0.0.0.0:7450")
+                   help="listen on this Zenoh locator instead of the loopback default (repeatable), "
+                        "e.g. tcp/0.0.0.0:7450")
     g.add_argument("--connect", action="append", default=None, metavar="LOCATOR",
-                   help="connect to this Zenoh locator instead of the loopback default (repeatable), e.g. tcp/10.0.0.2:7450")
+                   help="connect to this Zenoh locator instead of the loopback default (repeatable), "
+                        "e.g. tcp/10.0.0.2:7450")
     g.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
                         "scouting and transport, --listen/--connect are added to it")

@@ -36,9 +36,13 @@ FAULT    88   0                     t_on [s], d_F_t [N], d_tau x3 [N m], rotor e
 TRUTH    24+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
                                     `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
                                     faults included) and omega_d of steps k0 .. k0+n-1
-STATUS   58+len    sender's step    t [s], speed (f64), source, state, clock (u8 each), 1
-                                    spare byte, late, missing, dropped, retransmits, n_steps
-                                    (u32 each), text length (u16), UTF-8 text
+STATUS   76+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
+                                    each), late, missing, dropped, retransmits, n_steps (u32
+                                    each), Ts [s], omega_max [rad/s] (f64 each), plant flags
+                                    (u8: ROTOR_LIMITS, GROUND), 1 spare byte, text length
+                                    (u16), UTF-8 text. The plant's vehicle facts (mode, Ts,
+                                    rotor limits) are fields, not text: its handshake carries
+                                    them, the autopilot reads them.
 WAKE     16   0                     local only (never leaves a session): wakes a shell that
                                     blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
 
@@ -61,6 +65,7 @@ alive/sitl, alive/fc   liveliness tokens of the    the other process (a killed p
 """
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -69,8 +74,9 @@ import numpy as np
 
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 1
-"""Version byte of every message; bump it when any layout below changes."""
+WIRE_VERSION = 2
+"""Version byte of every message; bump it when any layout below changes (2: the STATUS
+carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground)."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""
@@ -78,10 +84,20 @@ ROOT = "quadpilot"
 HEADER = struct.Struct("<BBHIQ")
 """version, type, flags, run, k (16 bytes)."""
 HEADER_SIZE = HEADER.size
+OFF_VERSION, OFF_TYPE, OFF_FLAGS, OFF_RUN, OFF_K = 0, 1, 2, 4, 8
+"""Byte offsets of the header's fields (the table above): every reader of a header in place
+(the compiled cycles, the shells' fast paths) names them, never a literal."""
+SIZE_FLAGS, SIZE_RUN, SIZE_K = 2, 4, 8
+"""Sizes of the header's fields [bytes] (flags u16, run u32, k u64)."""
+OFF_PAYLOAD = HEADER_SIZE
+"""Where every message's payload starts (8-byte aligned)."""
+HEADER_FLAGS = struct.Struct("<H")
+"""flags, at OFF_FLAGS."""
 HEADER_RUN_K = struct.Struct("<IQ")
-"""run and k, at offset 4 of the header (for the 1 kHz paths)."""
+"""run and k, at OFF_RUN (for the 1 kHz paths)."""
 HEADER_K = struct.Struct("<Q")
-"""k, at offset 8 of the header."""
+"""k, at OFF_K."""
+assert HEADER.size == OFF_K + SIZE_K and OFF_RUN + SIZE_RUN == OFF_K and OFF_FLAGS + SIZE_FLAGS == OFF_RUN
 
 
 class MsgType(IntEnum):
@@ -118,11 +134,14 @@ TRUTH_FIELDS = ("t",) + STATE_FIELDS + ("F_t", "tau_phi", "tau_theta", "tau_psi"
 """Columns of a ground-truth row: time [s], state (STATE_FIELDS), acting wrench [N, N m]
 (faults included), gyroscopic rotor speed sum [rad/s]."""
 N_TRUTH = len(TRUTH_FIELDS)
+TRUTH_T, TRUTH_STATE, TRUTH_WRENCH, TRUTH_OMEGA_D = 0, 1, 1 + len(STATE_FIELDS), 1 + len(STATE_FIELDS) + N_COMMAND
+"""Columns of a truth row: t, the first of the 12 states, the first of the 4 wrench entries, omega_d."""
+assert TRUTH_FIELDS[TRUTH_WRENCH] == "F_t" and TRUTH_FIELDS[TRUTH_OMEGA_D] == "omega_d"
 _TRUTH_COUNTS = struct.Struct("<II")
 TRUTH_MAX_ROWS = 4096
 """Most rows in one ground-truth message (the plant sends far fewer)."""
 
-_STATUS_BODY = struct.Struct("<ddBBBBIIIIIH")
+_STATUS_BODY = struct.Struct("<ddBBBBIIIIIddBBH")
 STATUS_MIN_SIZE = HEADER_SIZE + _STATUS_BODY.size
 STATUS_MAX_TEXT = 1024
 """Longest status text [bytes of UTF-8]; longer texts are cut."""
@@ -168,6 +187,23 @@ class Clock(IntEnum):
     UNKNOWN = 0
     LOCKSTEP = 1
     REALTIME = 2
+
+
+class PlantMode(IntEnum):
+    """What the plant flies (STATUS field `mode`; the controller's shell reads it in the handshake)."""
+
+    UNKNOWN = 0
+    VEHICLE = 1
+    """The MAVLink vehicle's plant (`sitl plant`): ground at z = 0, until stopped."""
+    SCENARIO = 2
+    """A scenario file's plant (`gcs_tools.split_scenario`): no ground, the scenario's duration."""
+
+
+STATUS_ROTOR_LIMITS = 1
+"""STATUS plant flag: the commanded wrench is realised by rotor speeds saturated to [0, omega_max]
+(motor efficiency faults act)."""
+STATUS_GROUND = 2
+"""STATUS plant flag: the vehicle rests on flat ground at z = 0."""
 
 
 class WireError(ValueError):
@@ -266,12 +302,12 @@ def message_type(buf) -> MsgType:
     n = len(buf)
     if n < HEADER_SIZE:
         raise WireError("size", f"{n} bytes is shorter than the {HEADER_SIZE}-byte header")
-    if buf[0] != WIRE_VERSION:
-        raise WireError("version", f"wire version {buf[0]}, expected {WIRE_VERSION}")
+    if buf[OFF_VERSION] != WIRE_VERSION:
+        raise WireError("version", f"wire version {buf[OFF_VERSION]}, expected {WIRE_VERSION}")
     try:
-        return MsgType(buf[1])
+        return MsgType(buf[OFF_TYPE])
     except ValueError:
-        raise WireError("type", f"unknown message type {buf[1]}") from None
+        raise WireError("type", f"unknown message type {buf[OFF_TYPE]}") from None
 
 
 def _expect(buf, msg_type: MsgType, size: int | None = None) -> tuple[int, int, int]:
@@ -425,6 +461,16 @@ class Status:
         Plant: steps of the run (0: unknown).
     text : str
         Human-readable detail (why a failsafe, what the plant waits for).
+    mode : PlantMode
+        Plant: what it flies (UNKNOWN from the controller).
+    Ts : float
+        Plant: its step [s] (0: unknown).
+    omega_max : float
+        Plant: its rotor speed limit [rad/s] (inf: none).
+    rotor_limits : bool
+        Plant: rotor speeds saturate to [0, omega_max] (motor faults act).
+    ground : bool
+        Plant: flat ground at z = 0.
     """
 
     source: Source
@@ -440,22 +486,25 @@ class Status:
     retransmits: int = 0
     n_steps: int = 0
     text: str = ""
+    mode: PlantMode = PlantMode.UNKNOWN
+    Ts: float = 0.0
+    omega_max: float = math.inf
+    rotor_limits: bool = False
+    ground: bool = False
 
 
 PLANT_OFFER = "offering a run"
-"""The plant's HANDSHAKE status text starts with this; after ": " it names what it flies:
-``vehicle, rotor limits``, ``vehicle, no rotor limits`` or ``scenario NAME``. An autopilot in
-vehicle mode reads the rotor limits from it (motor faults need them) and warns when the plant
-flies a scenario."""
-PLANT_NO_ROTOR_LIMITS = "no rotor limits"
-PLANT_SCENARIO = "scenario "
+"""The plant's HANDSHAKE status text starts with this (for people: after ": " what it flies);
+what a controller acts on are the status fields (mode, rotor_limits, omega_max, Ts)."""
 
 
 def encode_status(s: Status) -> bytes:
     text = s.text.encode("utf-8", "replace")[:STATUS_MAX_TEXT]
+    flags = (STATUS_ROTOR_LIMITS if s.rotor_limits else 0) | (STATUS_GROUND if s.ground else 0)
     return (HEADER.pack(WIRE_VERSION, MsgType.STATUS, 0, s.run, s.k)
-            + _STATUS_BODY.pack(s.t, s.speed, int(s.source), int(s.state), int(s.clock), 0,
-                                s.late, s.missing, s.dropped, s.retransmits, s.n_steps, len(text))
+            + _STATUS_BODY.pack(s.t, s.speed, int(s.source), int(s.state), int(s.clock), int(s.mode),
+                                s.late, s.missing, s.dropped, s.retransmits, s.n_steps, s.Ts, s.omega_max,
+                                flags, 0, len(text))
             + text)
 
 
@@ -463,16 +512,17 @@ def decode_status(buf) -> Status:
     _flags, run, k = _expect(buf, MsgType.STATUS)
     if len(buf) < STATUS_MIN_SIZE:
         raise WireError("size", f"STATUS of {len(buf)} bytes is shorter than {STATUS_MIN_SIZE}")
-    (t, speed, source, state, clock, _spare, late, missing, dropped, retransmits, n_steps,
-     n_text) = _STATUS_BODY.unpack_from(buf, HEADER_SIZE)
+    (t, speed, source, state, clock, mode, late, missing, dropped, retransmits, n_steps, Ts, omega_max,
+     flags, _spare, n_text) = _STATUS_BODY.unpack_from(buf, HEADER_SIZE)
     if len(buf) != STATUS_MIN_SIZE + n_text or n_text > STATUS_MAX_TEXT:
         raise WireError("size", f"STATUS of {len(buf)} bytes, expected {STATUS_MIN_SIZE + n_text}")
     try:
-        src, st, clk = Source(source), State(state), Clock(clock)
+        src, st, clk, md = Source(source), State(state), Clock(clock), PlantMode(mode)
     except ValueError as e:
         raise WireError("content", f"STATUS with {e}") from None
     text = bytes(buf[STATUS_MIN_SIZE:]).decode("utf-8", "replace")
-    return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text)
+    return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text, md, Ts,
+                  omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND))
 
 
 # --------------------------------------------------------------------------- wake

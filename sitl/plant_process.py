@@ -47,36 +47,20 @@ import sys
 import time
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from quadwire import transport, wire
+from quadwire import step_sync, transport, wire
 from quadwire.compiled import bound
-from quadwire.signals import STATE_FIELDS
 from quadwire.transport import Interrupted
-from quadwire.wire import Clock, Source, State
-from sitl.ground import ground_contact
-from sitl.plant import (
-    _K_TS,
-    _O_WRENCH,
-    MEM_CONSTS,
-    MEM_INPUTS,
-    MEM_OMEGA_D,
-    MEM_OUT,
-    MEM_SIGMA,
-    MEM_STATE,
-    VEHICLE_OMEGA_MAX,
-    ActuatorFault,
-    Plant,
-    _measure,
-    _plant_step,
-    bounds_status,
-    vehicle_plant,
-)
+from quadwire.wire import Clock, PlantMode, Source, State
+from sitl.cycle import STALE_COMMAND, FaultSchedule, FlightRecorder, command_cycle, plant_cycle, warm_up
+from sitl.plant import VEHICLE_OMEGA_MAX, Plant, bounds_status, describe_divergence, vehicle_plant
+
+__all__ = ["VEHICLE_OMEGA_MAX", "PlantRunConfig", "PlantShell", "add_plant_arguments", "build_parser",
+           "main", "serve", "vehicle_plant"]
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
-N_STATE = len(STATE_FIELDS)
 _F8 = np.dtype("<f8")
 
 
@@ -107,8 +91,10 @@ class PlantRunConfig:
         Wall seconds between RUNNING status messages [s].
     ground : bool
         Apply `sitl.ground.ground_contact` after every step (vehicle mode).
-    mode : str
-        What the plant flies, for the handshake text (`wire.PLANT_OFFER`).
+    mode : PlantMode
+        What the plant flies (a field of its status, read by the controller's handshake).
+    what : str
+        The same for people: the handshake's text after `wire.PLANT_OFFER`.
     """
 
     n_steps: int | None
@@ -121,7 +107,8 @@ class PlantRunConfig:
     await_truth: bool = False
     status_every: float = 0.5
     ground: bool = False
-    mode: str = ""
+    mode: PlantMode = PlantMode.UNKNOWN
+    what: str = ""
 
     def __post_init__(self):
         if self.clock not in (Clock.LOCKSTEP, Clock.REALTIME):
@@ -130,163 +117,6 @@ class PlantRunConfig:
             raise ValueError("speed must be >= 0 (0: as fast as possible)")
         if not 1 <= self.truth_every <= wire.TRUTH_MAX_ROWS:
             raise ValueError(f"truth_every must be in [1, {wire.TRUTH_MAX_ROWS}]")
-
-
-# --------------------------------------------------------------------------- recording
-
-# Columns of a recorder block: the TRUTH_FIELDS first (so a block slice is a TRUTH message),
-# then the sample and the command of the step.
-_SAMPLE_COL = wire.N_TRUTH
-_COMMAND_COL = _SAMPLE_COL + wire.N_SENSOR
-_N_COLS = _COMMAND_COL + wire.N_COMMAND
-
-
-@numba.njit(cache=True)
-def _record(i, t, sample, command, wrench, omega_d, state_after, block):
-    """Row i of the block gets the step's time, sample, command, acting wrench and omega_d;
-    row i+1 the state after the step (the state of the next step, before its command acts).
-
-    Returns 1 if that next state left the bounds, 2 if it is not finite (the in-process
-    runner's test, applied one step earlier because the state is known one step earlier)."""
-    block[i, 0] = t
-    for j in range(4):
-        block[i, 13 + j] = wrench[j]
-    block[i, 17] = omega_d
-    for j in range(10):
-        block[i, 18 + j] = sample[j]
-    for j in range(4):
-        block[i, 28 + j] = command[j]
-    for j in range(12):
-        block[i + 1, 1 + j] = state_after[j]
-    return bounds_status(state_after)
-
-
-_NOT_A_COMMAND, _STALE_COMMAND = -2, -1
-
-
-@numba.njit(cache=True)
-def _lockstep_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, noise_row):
-    """The plant's whole step k of a lockstep flight, in one compiled call.
-
-    If `command_msg` is the COMMAND answering step k of run `run` (wire version, type, size,
-    run, k), applies its command (read in place), integrates one Ts, rests the vehicle on the
-    ground if `ground`, records row n of `rows` (as `_record`), then measures the sample of
-    step k+1 (noise row `noise_row` of `noise`) into the SAMPLE message `sample_msg` (uint8
-    view) and sets its k. The same kernels as `Plant.step` and `Plant.measure`, in the same
-    order, so the flight is the in-process one to the bit; one call instead of three, two
-    copies and the header checks in Python saves ~3.5 us a step (a ping-pong round trip is ~30).
-    Little-endian host, as the wire.
-
-    Returns `_record`'s bounds status (>= 0) of the state after the step; _STALE_COMMAND for
-    a command of another step or run, _NOT_A_COMMAND for any other message (nothing done).
-    """
-    head = np.frombuffer(command_msg, np.uint8)
-    if (len(command_msg) != wire.COMMAND_SIZE or head[0] != wire.WIRE_VERSION
-            or head[1] != wire.MsgType.COMMAND.value):
-        return _NOT_A_COMMAND
-    if head[8:16].view(np.uint64)[0] != np.uint64(k) or head[4:8].view(np.uint32)[0] != np.uint32(run):
-        return _STALE_COMMAND
-    x = mem[MEM_STATE:MEM_CONSTS]
-    consts = mem[MEM_CONSTS:MEM_INPUTS]
-    out = mem[MEM_OUT:MEM_SIGMA]
-    command = head[wire.HEADER_SIZE:wire.COMMAND_SIZE].view(np.float64)
-    omega_d = _plant_step(x, command, k, consts, mem[MEM_INPUTS:MEM_OUT], out)
-    mem[MEM_OMEGA_D] = omega_d
-    if ground and x[2] <= 0.0:
-        ground_contact(x)
-    Ts = consts[_K_TS]
-    sample = sample_msg[wire.HEADER_SIZE:wire.SAMPLE_SIZE].view(np.float64)
-    status = _record(n, k * Ts, sample, command, out[_O_WRENCH:_O_WRENCH + 4], omega_d, x, rows)
-    _measure(x, (k + 1) * Ts, noise, noise_row, mem[MEM_SIGMA:MEM_OMEGA_D], sample)
-    sample_msg[8:16].view(np.uint64)[0] = k + 1
-    return status
-
-
-class FlightRecorder:
-    """Blocks of rows: the ground truth (`wire.TRUTH_FIELDS`), then the sample and the
-    command of each step. One compiled call per step, after the plant stepped; the block
-    has one spare row that carries the next state over to the next block.
-
-    With `keep` (a log is wanted) each completed block is copied into preallocated log
-    chunks of CHUNK_BLOCKS blocks: the block the loop writes stays in cache, the copy is
-    one sequential burst per block, nothing is allocated in the loop. Without, the block
-    is only reused (a real-time run may be long).
-    """
-
-    CHUNK_BLOCKS = 100
-
-    def __init__(self, block: int, keep: bool, initial_state):
-        self.block = block
-        self.keep = keep
-        self.rows = np.zeros((block + 1, _N_COLS))
-        self.rows[0, 1:13] = initial_state
-        self.k0 = 0
-        self.n = 0
-        self._full = []  # chunks done (keep)
-        self._chunk = self._new_chunk() if keep else None
-        self._at = 0  # next free row of the chunk
-
-    def _new_chunk(self) -> np.ndarray:
-        chunk = np.empty((self.CHUNK_BLOCKS * self.block, _N_COLS))
-        chunk.fill(0.0)  # touch the pages now, not one by one in the loop
-        return chunk
-
-    def record(self, t, sample, command, wrench, omega_d, state_after) -> int:
-        """Record the step just taken; returns the bounds status of the state after it."""
-        status = _record(self.n, t, sample, command, wrench, omega_d, state_after, self.rows)
-        self.n += 1
-        return status
-
-    @property
-    def full(self) -> bool:
-        return self.n == self.block
-
-    def take(self) -> tuple[int, np.ndarray]:
-        """(k0, truth rows) of the completed rows; starts the next block."""
-        k0, n = self.k0, self.n
-        if self.keep:
-            if self._at + n > len(self._chunk):
-                self._full.append(self._chunk[:self._at])
-                self._chunk, self._at = self._new_chunk(), 0
-            kept = self._chunk[self._at:self._at + n]
-            kept[:] = self.rows[:n]
-            self._at += n
-            truth = kept[:, :wire.N_TRUTH]
-        else:
-            truth = self.rows[:n, :wire.N_TRUTH].copy()
-        self.rows[0, 1:13] = self.rows[n, 1:13]
-        self.k0 += n
-        self.n = 0
-        return k0, truth
-
-    def arrays(self) -> dict:
-        """The whole flight (its completed blocks), in `gcs_tools.simulate.FlightLog` names."""
-        rows = np.concatenate(self._full + [self._chunk[:self._at]]) if self.keep else np.zeros((0, _N_COLS))
-        return dict(t=rows[:, 0].copy(), state=rows[:, 1:13].copy(),
-                    sample=rows[:, _SAMPLE_COL:_COMMAND_COL].copy(),
-                    command=rows[:, _COMMAND_COL:_N_COLS].copy(),
-                    wrench=rows[:, 13:17].copy(), omega_d=rows[:, 17].copy())
-
-
-def warm_up(plant: Plant, block: int) -> None:
-    """Run the compiled kernels once on throwaway copies, so that loading them (a few hundred
-    ms) does not fall inside the flight; the plant itself is not touched."""
-    twin = Plant(plant.params, plant.config, plant.fault, seed=0, initial_state=plant.state)
-    sample = twin.new_sample()
-    twin.measure(sample)
-    command = np.frombuffer(np.array([plant.params.hover_thrust, 0.0, 0.0, 0.0]).tobytes(), "<f8")
-    twin.step(command)  # read-only, as decoded from the wire
-    twin.step(command.copy())
-    msg = bytearray(wire.SAMPLE_SIZE)
-    view = np.frombuffer(msg, _F8, wire.N_SENSOR, wire.HEADER_SIZE)  # as the shell measures
-    twin.measure(view)
-    rec = FlightRecorder(block, keep=False, initial_state=twin.state)
-    rec.record(0.0, view, command, twin.wrench, twin.omega_d, twin.state)
-    rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
-    command_msg = wire.encode_command(0, 0, command)
-    noise, row = twin.take_noise()
-    _lockstep_cycle(0, True, twin.memory, rec.rows, np.frombuffer(msg, np.uint8), command_msg, 0, 0, noise, row)
-    _lockstep_cycle(0, True, twin.memory, rec.rows, np.frombuffer(msg, np.uint8), b"", 0, 0, noise, row)
 
 
 # --------------------------------------------------------------------------- the shell
@@ -324,7 +154,7 @@ class PlantShell:
         self.fc_done = False
         self.fc_ready = False
         self.fc_state = None
-        self._pending_eff = []  # (t_on, efficiencies), sorted by t_on
+        self.faults = FaultSchedule(plant)
         self._wait_k = -1
         self._wait_since = 0.0
         self._wait_reported = 0.0
@@ -364,10 +194,12 @@ class PlantShell:
     def publish_status(self, state: State | None = None, text: str = "") -> None:
         if state is not None:
             self.state = state
+        pc = self.plant.config
         self.pub_status.put(wire.encode_status(wire.Status(
-            Source.PLANT, self.state, self.run_id, self._k, self._k * self.plant.config.Ts,
+            Source.PLANT, self.state, self.run_id, self._k, self._k * pc.Ts,
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
-            self.bad.total, self.retransmits, self.cfg.n_steps or 0, text)))
+            self.bad.total, self.retransmits, self.cfg.n_steps or 0, text, self.cfg.mode, pc.Ts,
+            pc.omega_max, pc.rotor_limits, self.cfg.ground)))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -391,7 +223,7 @@ class PlantShell:
             elif kind == wire.MsgType.FAULT:
                 run, fault = wire.decode_fault(buf)
                 if run in (0, self.run_id):
-                    self.apply_fault(fault)
+                    self.say(self.faults.apply(fault))
                 else:
                     self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
             elif kind == wire.MsgType.COMMAND:
@@ -442,34 +274,8 @@ class PlantShell:
 
     def _retransmit_bytes(self) -> bytes:
         b = bytearray(self._sample_msg)
-        b[2:4] = wire.SAMPLE_RETRANSMIT.to_bytes(2, "little")
+        wire.HEADER_FLAGS.pack_into(b, wire.OFF_FLAGS, wire.SAMPLE_RETRANSMIT)
         return bytes(b)
-
-    def apply_fault(self, fault: wire.FaultCommand) -> None:
-        """Set the additive fault (replacing the previous one) and schedule efficiencies."""
-        t_now = self.plant.t
-        t_on = t_now if fault.immediate else fault.t_on
-        if fault.additive:
-            self.plant.set_fault(ActuatorFault(t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta,
-                                               fault.d_tau_psi))
-        if fault.efficiency is not None:
-            self._pending_eff.append((t_on, tuple(fault.efficiency)))
-            self._pending_eff.sort(key=lambda p: p[0])
-            # Due already: from the step about to be integrated (the one the additive part
-            # acts from too), not one later.
-            self._efficiencies_due()
-        late = "" if fault.immediate or t_on >= t_now else f" (arrived late, at t = {t_now:.3f} s: acting now)"
-        what = [f"dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
-                f"{fault.d_tau_psi:g}) N m"] if fault.additive else []
-        if fault.efficiency is not None:
-            what.append(f"efficiency = {fault.efficiency}")
-        self.say(f"fault: {', '.join(what) or 'nothing'} from t = {t_on:.3f} s{late}")
-
-    def _efficiencies_due(self) -> None:
-        t = self.plant.t
-        while self._pending_eff and self._pending_eff[0][0] <= t:
-            _t_on, eff = self._pending_eff.pop(0)
-            self.plant.efficiency[:] = eff
 
     # ----------------------------------------------------------------- handshake
 
@@ -477,12 +283,12 @@ class PlantShell:
         """Offer the run until the controller echoes it (and, if asked, a truth subscriber is there)."""
         self.inbox.start_ticker(0.05)
         start = last_offer = last_report = time.perf_counter()
-        offer = wire.PLANT_OFFER + (f": {self.cfg.mode}" if self.cfg.mode else "")
+        offer = wire.PLANT_OFFER + (f": {self.cfg.what}" if self.cfg.what else "")
         self.publish_status(State.HANDSHAKE, offer)
         while not (self.fc_ready and (not self.cfg.await_truth or self.pub_truth.matching_status.matching)):
             msg = self.inbox.recv()
             buf = msg.payload.to_bytes()
-            if len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND:
+            if len(buf) == wire.COMMAND_SIZE and buf[wire.OFF_TYPE] == wire.MsgType.COMMAND:
                 continue  # a controller answering an earlier run
             self._other(buf, msg)
             now = time.perf_counter()
@@ -535,7 +341,7 @@ class PlantShell:
     def _sample_buffer(self):
         """The SAMPLE message the plant measures into: header, then the sample's floats."""
         msg = bytearray(wire.encode_sample(self.run_id, 0, np.zeros(wire.N_SENSOR)))
-        return msg, np.frombuffer(msg, _F8, wire.N_SENSOR, wire.HEADER_SIZE)
+        return msg, np.frombuffer(msg, _F8, wire.N_SENSOR, wire.OFF_PAYLOAD)
 
     def _fly_lockstep(self) -> None:
         plant, rec, cfg = self.plant, self.recorder, self.cfg
@@ -550,7 +356,7 @@ class PlantShell:
         rows, block = rec.rows, rec.block
         run_id = self.run_id
         ground = bool(cfg.ground)
-        cycle = bound(_lockstep_cycle, run_id, ground, mem, rows, msg_u8,
+        cycle = bound(command_cycle, run_id, ground, mem, rows, msg_u8,
                       then=(bytes(wire.COMMAND_SIZE), 0, 0, np.zeros((1, 9)), 0))  # each step's types
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
@@ -562,12 +368,12 @@ class PlantShell:
         t_pace = t_start
         k = n = 0
         noise, row, rows_left = take_noise_rows()
-        pending_eff = self._pending_eff  # the list faults are queued in, in place
+        pending_eff, efficiencies_due = self.faults.pending, self.faults.due  # queued in place
         try:
             for k in self._steps():
                 if pending_eff:
                     plant.k = self._k = k
-                    self._efficiencies_due()
+                    efficiencies_due()
                 put(msg)
                 if not rows_left:
                     noise, row, rows_left = take_noise_rows()
@@ -577,7 +383,7 @@ class PlantShell:
                     status = cycle(buf, k, n, noise, row)
                     if status >= 0:
                         break
-                    if status == _STALE_COMMAND:
+                    if status == STALE_COMMAND:
                         self.stale += 1
                     else:
                         plant.k = self._k = k  # for what the message does (faults, reports)
@@ -613,22 +419,26 @@ class PlantShell:
         msg, sample = self._sample_buffer()
         self._sample_msg = msg
         set_k = wire.HEADER_K.pack_into
-        state, wrench = plant.state, plant.wrench
         try_recv = self.inbox.try_recv
         put = self.pub_sample.put
         other = self._other
-        record, rows, block = _record, rec.rows, rec.block
+        rows, block = rec.rows, rec.block
         run_id = self.run_id
-        run_k = wire.HEADER_RUN_K.unpack_from
-        cmd_size, cmd_type, version = wire.COMMAND_SIZE, int(wire.MsgType.COMMAND), wire.WIRE_VERSION
+        sync_of, command_type, command_size = step_sync.message_sync, wire.MsgType.COMMAND, wire.COMMAND_SIZE
+        k_of = wire.HEADER_K.unpack_from
         perf = time.perf_counter
         sleep = time.sleep
-        ground = cfg.ground
         held = np.zeros(wire.N_COMMAND)
         held_bytes = memoryview(held).cast("B")
         zero = np.zeros(wire.N_COMMAND)
+        cycle = bound(plant_cycle, plant.memory, bool(cfg.ground), rows, sample,
+                      then=(held, 0, 0, np.zeros((1, 9)), 0))  # each step's types
+        take_noise_rows = plant.take_noise_rows
+        pending_eff, efficiencies_due = self.faults.pending, self.faults.due
         latest_k = -1
-        stop_at = 0 if bounds_status(state) else -1
+        stop_at = 0 if bounds_status(plant.state) else -1
+        plant.measure(sample)  # the sample of step 0; each cycle measures the next one
+        noise, row, rows_left = take_noise_rows()
         cpu_start = time.process_time()
         t_start = perf()
         t0 = t_start
@@ -638,12 +448,13 @@ class PlantShell:
         k = n = 0
         try:
             for k in self._steps():
-                self._k = k
-                if self._pending_eff:
-                    self._efficiencies_due()
-                plant.measure(sample)
-                set_k(msg, 8, k)
+                plant.k = self._k = k
+                if pending_eff:
+                    efficiencies_due()
+                set_k(msg, wire.OFF_K, k)
                 put(msg)
+                if not rows_left:
+                    noise, row, rows_left = take_noise_rows()
                 deadline = t0 + (k + 1) * Ts
                 now = perf()
                 if deadline > now:
@@ -657,21 +468,22 @@ class PlantShell:
                     if m is None:
                         break
                     buf = m.payload.to_bytes()
-                    if len(buf) == cmd_size and buf[1] == cmd_type and buf[0] == version:
-                        run, kc = run_k(buf, 4)
-                        if run != run_id:
-                            self.stale += 1
-                            continue
-                        last_heard = perf()
-                        if kc == k:
-                            on_time = True
-                        else:
-                            self.late += 1
-                        if kc > latest_k:
-                            latest_k = kc
-                            held_bytes[:] = memoryview(buf)[16:]
-                    else:
+                    sync = sync_of(buf, command_type, command_size, run_id, k)
+                    if sync == step_sync.NOT_THIS_TYPE:
                         other(buf, m)
+                        continue
+                    if sync == step_sync.FOREIGN:
+                        self.stale += 1
+                        continue
+                    last_heard = perf()
+                    if sync == step_sync.EXPECTED:
+                        on_time = True
+                    else:
+                        self.late += 1
+                    kc = k_of(buf, wire.OFF_K)[0]
+                    if kc > latest_k:  # the newest command is the one to hold
+                        latest_k = kc
+                        held_bytes[:] = memoryview(buf)[wire.OFF_PAYLOAD:]
                 now = perf()
                 if not on_time:
                     self.missing += 1
@@ -694,10 +506,9 @@ class PlantShell:
                 if now >= next_tick:
                     next_tick = now + 0.05
                     self._tick()
-                plant.step(command)
-                if ground and state[2] <= 0.0:
-                    ground_contact(state)
-                status = record(n, k * Ts, sample, command, wrench, plant.omega_d, state, rows)
+                status = cycle(command, k, n, noise, row)
+                row += 1
+                rows_left -= 1
                 n += 1
                 if n == block:
                     rec.n, n = n, 0
@@ -708,8 +519,10 @@ class PlantShell:
                 if status and stop_at < 0:
                     stop_at, self._stop_status = k + 1, status
         finally:
+            plant.k = self._k = k
+            plant.give_back_noise(rows_left)
             self._loop_ended(k, n, t_start, cpu_start)
-        self._k = self.steps_done
+        plant.k = self._k = self.steps_done
         self._flush_truth()
 
     def _steps(self):
@@ -727,8 +540,7 @@ class PlantShell:
         self.cpu_run = time.process_time() - cpu_start
 
     def _diverged(self, status: int, k: int) -> None:
-        why = "non-finite state" if status == 2 else "state left the bounds (|p| > 1e4 m or |rate| > 1e4 rad/s)"
-        self.divergence = f"{why} at t = {k * self.plant.config.Ts:.3f} s"
+        self.divergence = describe_divergence(status, k * self.plant.config.Ts)
 
     def _publish_truth(self) -> None:
         if self.recorder.keep:
@@ -768,14 +580,15 @@ class PlantShell:
                     time.sleep(0.005)
                     continue
                 buf = m.payload.to_bytes()
-                if not (len(buf) == wire.COMMAND_SIZE and buf[1] == wire.MsgType.COMMAND):
+                if not (len(buf) == wire.COMMAND_SIZE and buf[wire.OFF_TYPE] == wire.MsgType.COMMAND):
                     self._other(buf, m)
 
     def write_log(self) -> None:
         arrays = self.recorder.arrays()
         np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
                  t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run,
-                 cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing, retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
+                 cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                 retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
                  diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
 
     def close(self) -> None:
@@ -800,7 +613,8 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--speed", type=float, default=None, metavar="N",
                    help="lockstep paced to N times real time (1 = real time)")
     g.add_argument("--hold-time", type=float, default=0.1, metavar="S",
-                   help="real time: hold a silent autopilot's last command S wall seconds, then cut thrust (default 0.1)")
+                   help="real time: hold a silent autopilot's last command S wall seconds, then cut thrust "
+                        "(default 0.1)")
     g.add_argument("--retransmit", type=float, default=0.25, metavar="S",
                    help="lockstep: send a sample again after S wall seconds without answer (default 0.25)")
     g.add_argument("--truth-every", type=int, default=100, metavar="N",
@@ -835,11 +649,11 @@ def main(argv=None) -> int:
     """`sitl plant`: the vehicle's plant (on the ground, rotor limits) served over Zenoh."""
     args = build_parser().parse_args(argv)
     plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max)
-    limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else wire.PLANT_NO_ROTOR_LIMITS
-    return serve(args, plant, None, f"vehicle, {limits}", f"vehicle mode ({limits}, ground at z = 0)", ground=True)
+    limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else "no rotor limits"
+    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({limits}, ground at z = 0)", ground=True)
 
 
-def serve(args, plant: Plant, n_steps: int | None, mode: str, what: str, ground: bool) -> int:
+def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool) -> int:
     """Serve `plant` over Zenoh with the options of `build_parser` until the flight ends.
 
     Parameters
@@ -848,10 +662,11 @@ def serve(args, plant: Plant, n_steps: int | None, mode: str, what: str, ground:
         The plant to fly (a scenario host builds its own, `gcs_tools.split_scenario`).
     n_steps : int or None
         Steps to fly (None: until stopped); `args.duration` overrides it.
-    mode : str
-        What the handshake tells the autopilot the plant flies (`wire.PLANT_*`).
+    mode : PlantMode
+        What the plant flies: the handshake's `mode` field (with the plant's rotor limits,
+        omega_max and Ts, from `plant.config`).
     what : str
-        The start-up line's description.
+        The start-up line's description, also the handshake's text.
     ground : bool
         Rest the vehicle on flat ground at z = 0 after each step.
     """
@@ -866,7 +681,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: str, what: str, ground:
     cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time,
                          wait_report=args.wait_report, retransmit=args.retransmit,
                          truth_every=args.truth_every, await_truth=args.await_truth,
-                         ground=ground, mode=mode)
+                         ground=ground, mode=PlantMode(mode), what=what)
     keys = wire.Keys(args.vehicle)
     endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)

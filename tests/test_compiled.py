@@ -95,8 +95,9 @@ def test_observer_cascade_step_is_the_flight_controllers_step():
 def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     # The controller shell's compiled answer: the header checks, the command of the cascade
     # step to the bit, the answer's header set to the sample's run and step.
-    from autopilot.fc_process import _BEHIND, _FOREIGN, _NOT_A_SAMPLE, _answer_cycle
+    from autopilot.fc_process import _answer_cycle
     from quadwire import wire
+    from quadwire.step_sync import FOREIGN, NOT_THIS_TYPE, REPEAT, STALE
     sc = load_scenario("surveillance")
     fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
     answer = bytearray(wire.encode_command(0, 0, np.zeros(4)))
@@ -105,16 +106,17 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     values = np.linspace(0.0, 0.9, 10)
     untouched = bytes(answer)
     for msg, expected, run_id, want in [
-        (wire.encode_sample(7, 5, values)[:-1], 5, 7, _NOT_A_SAMPLE),
-        (bytes([2]) + wire.encode_sample(7, 5, values)[1:], 5, 7, _NOT_A_SAMPLE),
-        (wire.encode_command(7, 5, np.zeros(4)), 5, 7, _NOT_A_SAMPLE),
-        (wire.encode_sample(8, 5, values), 5, 7, _FOREIGN),
-        (wire.encode_sample(0, 5, values), 5, 0, _FOREIGN),
-        (wire.encode_sample(7, 4, values), 5, 7, _BEHIND),
+        (wire.encode_sample(7, 5, values)[:-1], 5, 7, NOT_THIS_TYPE),
+        (bytes([wire.WIRE_VERSION + 1]) + wire.encode_sample(7, 5, values)[1:], 5, 7, NOT_THIS_TYPE),
+        (wire.encode_command(7, 5, np.zeros(4)), 5, 7, NOT_THIS_TYPE),
+        (wire.encode_sample(8, 5, values), 5, 7, FOREIGN),
+        (wire.encode_sample(0, 5, values), 5, 0, FOREIGN),
+        (wire.encode_sample(7, 4, values), 5, 7, REPEAT),
+        (wire.encode_sample(7, 3, values), 5, 7, STALE),
     ]:
         assert _answer_cycle(*fixed, msg, expected, run_id, 0) == want
         assert bytes(answer) == untouched and not sample.any()
     assert _answer_cycle(*fixed, wire.encode_sample(2**32 - 1, 8, values), 5, 2**32 - 1, 0) == 3
-    assert wire.HEADER_RUN_K.unpack_from(answer, 4) == (2**32 - 1, 8)
+    assert wire.HEADER_RUN_K.unpack_from(answer, wire.OFF_RUN) == (2**32 - 1, 8)
     assert sample.tobytes() == values.tobytes()
     assert bytes(answer[16:]) == fc_a.step(values).tobytes()

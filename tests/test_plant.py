@@ -181,3 +181,57 @@ def test_noise_rows_taken_a_block_at_a_time_are_the_same_stream():
     with pytest.raises(ValueError):
         b.give_back_noise(10_000)
     b.measure(s)  # and measure carries on after it
+
+
+@pytest.mark.parametrize("ground", [False, True])
+def test_the_plant_cycle_is_measure_step_ground_in_that_order(ground):
+    # sitl.cycle.plant_cycle (both plant shells) against Plant.measure / step / ground_contact
+    # (the in-process runners): the same bits, step after step, noise and a fault included.
+    from sitl.cycle import COL_COMMAND, COL_SAMPLE, COL_STATE, COL_WRENCH, FlightRecorder, plant_cycle
+    from sitl.ground import ground_contact
+
+    fault = ActuatorFault(0.005, -2.0, 0.01, 0.0, 0.0)
+    config = PlantConfig(rotor_limits=True, omega_max=1000.0, position_noise_var=1e-4)
+    a = Plant(config=config, fault=fault, seed=3)
+    b = Plant(config=config, fault=fault, seed=3)
+    rec = FlightRecorder(50, False, b.state)
+    sample_a, sample_b = a.new_sample(), b.new_sample()
+    b.measure(sample_b)
+    noise, row, left = b.take_noise_rows()
+    for k in range(40):
+        command = np.array([TABLE2.hover_thrust * (0.5 + 0.05 * k), 0.01, -0.02, 0.0])
+        a.measure(sample_a)
+        assert sample_a.tobytes() == sample_b.tobytes(), k
+        a.step(command)
+        if ground:
+            ground_contact(a.state)
+        recorded = sample_b.copy()
+        status = plant_cycle(b.memory, ground, rec.rows, sample_b, command, k, k, noise, row + k)
+        assert status == 0
+        assert a.state.tobytes() == b.state.tobytes(), k
+        assert rec.rows[k + 1, COL_STATE:COL_STATE + 12].tobytes() == a.state.tobytes()
+        assert rec.rows[k, COL_WRENCH:COL_WRENCH + 4].tobytes() == a.wrench.tobytes()
+        assert rec.rows[k, COL_SAMPLE:COL_COMMAND].tobytes() == recorded.tobytes()
+    assert left > 40
+
+
+def test_the_fault_schedule_sets_efficiencies_when_due_and_reports():
+    from quadwire.wire import FaultCommand
+    from sitl.cycle import FaultSchedule
+
+    plant = Plant(config=PlantConfig(rotor_limits=True, omega_max=1000.0))
+    faults = FaultSchedule(plant)
+    plant.k = 100
+    line = faults.apply(FaultCommand(t_on=0.2, efficiency=(0.5, 1.0, 1.0, 1.0), additive=False))
+    assert "efficiency" in line and "t = 0.200 s" in line and plant.fault.t_on == math.inf
+    assert faults.pending and plant.efficiency.tolist() == [1.0] * 4
+    plant.k = 199
+    faults.due()
+    assert plant.efficiency.tolist() == [1.0] * 4
+    plant.k = 200
+    faults.due()
+    assert plant.efficiency.tolist() == [0.5, 1.0, 1.0, 1.0] and not faults.pending
+    line = faults.apply(FaultCommand(t_on=0.1, d_thrust=-1.0, efficiency=(0.9, 0.9, 0.9, 0.9)))
+    assert "arrived late" in line and plant.fault.t_on == 0.1 and plant.efficiency.tolist() == [0.9] * 4
+    faults.apply(FaultCommand(d_thrust=-3.0, immediate=True))
+    assert plant.fault.t_on == pytest.approx(0.2) and plant.fault.d_thrust == -3.0

@@ -509,17 +509,19 @@ def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
 
 
 def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(spawn, site):
-    """The scenario halves (`gcs_tools.split_scenario plant|autopilot`) started separately, as on two machines: the plant from a
-    Zenoh config file of the user's, the autopilot with explicit --listen/--connect."""
+    """The scenario halves (`gcs_tools.split_scenario plant|autopilot`) started separately, as on two
+    machines: the plant from a Zenoh config file of the user's, the autopilot with explicit
+    --listen/--connect."""
     port = site["port"]
     conf = site["tmp"] / "plant.json5"
     conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
                     f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
                     '  transport: { unicast: { lowlatency: true, qos: { enabled: false } } } }\n')
-    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep", "--duration", "1",
-                   "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
-    fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", "--scenario", "surveillance", "--vehicle", site["vehicle"],
-                "--connect", f"tcp/127.0.0.1:{port}", "--listen", f"tcp/127.0.0.1:{port + 1}"])
+    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep",
+                   "--duration", "1", "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
+    fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", "--scenario", "surveillance",
+                "--vehicle", site["vehicle"], "--connect", f"tcp/127.0.0.1:{port}",
+                "--listen", f"tcp/127.0.0.1:{port + 1}"])
     assert plant.wait(START_TIMEOUT) == 0, plant.output
     assert fc.wait(30) == 0, fc.output
     assert_bit_identical(reference("surveillance", "lmi", 1000), np.load(site["log"]))
@@ -546,8 +548,8 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if user_runtime:
         env["ZENOH_RUNTIME"] = user_runtime
-    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep", "--cpu", str(cpu),
-                   "--port", str(site["port"]), "--vehicle", site["vehicle"]], env=env)
+    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep",
+                   "--cpu", str(cpu), "--port", str(site["port"]), "--vehicle", site["vehicle"]], env=env)
     plant.wait_line(r"listening on", START_TIMEOUT)  # the session is open: Zenoh's threads exist
     pid = plant.proc.pid
     threads = _threads(pid)
@@ -563,9 +565,9 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
 
 
 def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
-    """`_lockstep_cycle` checks the header itself: only the COMMAND of this step and run
-    moves the plant; a stale one and anything else leave it (and the sample) untouched."""
-    from sitl.plant_process import _NOT_A_COMMAND, _STALE_COMMAND, FlightRecorder, _lockstep_cycle
+    """`sitl.cycle.command_cycle` checks the header itself: only the COMMAND of this step and
+    run moves the plant; a stale one and anything else leave it (and the sample) untouched."""
+    from sitl.cycle import NOT_A_COMMAND, STALE_COMMAND, FlightRecorder, command_cycle
 
     plant = load_scenario("surveillance").plant(seed=0)
     rec = FlightRecorder(100, False, plant.state)
@@ -574,21 +576,21 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     command = np.array([plant.params.hover_thrust + 1.0, 0.0, 0.0, 0.0])
 
     def cycle(buf, k, run):
-        return _lockstep_cycle(run, False, plant.memory, rec.rows, np.frombuffer(msg, np.uint8), buf, k, 0, noise, row)
+        return command_cycle(run, False, plant.memory, rec.rows, np.frombuffer(msg, np.uint8), buf, k, 0, noise, row)
 
     before = plant.memory.copy()
     for buf, k, run, expected in [
-        (wire.encode_command(7, 4, command), 3, 7, _STALE_COMMAND),         # another step
-        (wire.encode_command(8, 3, command), 3, 7, _STALE_COMMAND),         # another run
-        (wire.encode_command(7, 3, command)[:-1], 3, 7, _NOT_A_COMMAND),    # short
-        (bytes([2]) + wire.encode_command(7, 3, command)[1:], 3, 7, _NOT_A_COMMAND),  # version 2
-        (wire.encode_sample(7, 3, np.zeros(wire.N_SENSOR)), 3, 7, _NOT_A_COMMAND),
+        (wire.encode_command(7, 4, command), 3, 7, STALE_COMMAND),         # another step
+        (wire.encode_command(8, 3, command), 3, 7, STALE_COMMAND),         # another run
+        (wire.encode_command(7, 3, command)[:-1], 3, 7, NOT_A_COMMAND),    # short
+        (bytes([wire.WIRE_VERSION + 1]) + wire.encode_command(7, 3, command)[1:], 3, 7, NOT_A_COMMAND),  # version
+        (wire.encode_sample(7, 3, np.zeros(wire.N_SENSOR)), 3, 7, NOT_A_COMMAND),
     ]:
         assert cycle(buf, k, run) == expected
         assert np.array_equal(plant.memory, before) and not any(msg)
     assert cycle(wire.encode_command(2**32 - 1, 3, command), 3, 2**32 - 1) == 0
     assert plant.state[5] == pytest.approx(1e-3 / plant.params.m)  # vz after 1 ms of 1 N extra
-    assert wire.decode_sample(bytes([1, 1]) + bytes(msg[2:]))[1] == 4  # the next sample is step 4's
+    assert wire.decode_sample(bytes([wire.WIRE_VERSION, 1]) + bytes(msg[2:]))[1] == 4  # the next sample is step 4's
 
 
 def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
@@ -618,7 +620,7 @@ def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
 def test_flight_recorder_blocks_and_log_across_chunks(keep, monkeypatch):
     # Recorded in place in log chunks (keep) or in one reused block: each block's truth and
     # the log are the rows recorded, the state of a row is the state after the step before.
-    from sitl.plant_process import FlightRecorder
+    from sitl.cycle import FlightRecorder
     monkeypatch.setattr(FlightRecorder, "CHUNK_BLOCKS", 3)
     rec = FlightRecorder(4, keep, np.full(12, -1.0))
     truths = []

@@ -22,7 +22,7 @@ def test_sizes_are_the_documented_ones():
     assert wire.SAMPLE_SIZE == 16 + 8 * len(SENSOR_FIELDS) == 96
     assert wire.COMMAND_SIZE == 16 + 8 * len(COMMAND_FIELDS) == 48
     assert wire.FAULT_SIZE == 88
-    assert wire.STATUS_MIN_SIZE == 58
+    assert wire.STATUS_MIN_SIZE == 76
     assert wire.N_TRUTH == 18
     assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 24 + 3 * 144
 
@@ -31,7 +31,11 @@ def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
     version, kind, flags, run, k = struct.unpack_from("<BBHIQ", buf)
     assert (version, kind, flags, run, k) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012)
-    assert wire.HEADER_RUN_K.unpack_from(buf, 4) == (0xDEADBEEF, 123456789012)
+    assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (0xDEADBEEF, 123456789012)
+    assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_PAYLOAD) == (
+        0, 1, 2, 4, 8, 16)
+    assert wire.HEADER_FLAGS.unpack_from(buf, wire.OFF_FLAGS)[0] == wire.SAMPLE_RETRANSMIT
+    assert wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] == 123456789012
 
 
 def test_sample_round_trip_is_bit_exact():
@@ -87,8 +91,29 @@ def test_status_round_trip():
     s = Status(Source.PLANT, State.WAITING, run=5, k=1234, t=1.234, clock=Clock.LOCKSTEP, speed=2.5,
                late=1, missing=2, dropped=3, retransmits=4, n_steps=10000, text="waiting for step 1234 ✈")
     assert wire.decode_status(wire.encode_status(s)) == s
+    handshake = Status(Source.PLANT, State.HANDSHAKE, run=9, text="offering a run", mode=wire.PlantMode.VEHICLE,
+                       Ts=1e-3, omega_max=1000.0, rotor_limits=True, ground=True)
+    assert wire.decode_status(wire.encode_status(handshake)) == handshake
+    paper = Status(Source.PLANT, State.HANDSHAKE, mode=wire.PlantMode.SCENARIO, Ts=1e-3)
+    back = wire.decode_status(wire.encode_status(paper))
+    assert back == paper and back.omega_max == math.inf and not back.rotor_limits and not back.ground
+    assert Status(Source.FC, State.READY).mode == wire.PlantMode.UNKNOWN
     long = Status(Source.FC, State.FAILSAFE, text="x" * 5000)
     assert len(wire.decode_status(wire.encode_status(long)).text) == wire.STATUS_MAX_TEXT
+
+
+def test_status_fields_are_where_the_docstring_says():
+    buf = wire.encode_status(Status(Source.PLANT, State.HANDSHAKE, mode=wire.PlantMode.SCENARIO, Ts=2e-3,
+                                    omega_max=900.0, rotor_limits=True, text="ab"))
+    assert len(buf) == wire.STATUS_MIN_SIZE + 2
+    assert buf[wire.OFF_PAYLOAD + 16 + 3] == wire.PlantMode.SCENARIO  # source, state, clock, mode
+    assert struct.unpack_from("<dd", buf, wire.OFF_PAYLOAD + 40) == (2e-3, 900.0)
+    assert buf[wire.OFF_PAYLOAD + 56] == wire.STATUS_ROTOR_LIMITS
+    bad_mode = bytearray(buf)
+    bad_mode[wire.OFF_PAYLOAD + 19] = 77
+    with pytest.raises(WireError) as e:
+        wire.decode_status(bytes(bad_mode))
+    assert e.value.reason == "content"
 
 
 def test_wake_round_trip():

@@ -1,0 +1,256 @@
+"""The plant's step, the one order every plant runner follows, and what goes with it.
+
+One step k of the split plant (`sitl.plant_process`, both clocks): apply the command
+answering step k and integrate one Ts (`Plant.step`'s kernel), rest the vehicle on the ground
+(vehicle mode, `sitl.ground`), record the step (`FlightRecorder`: ground truth, sample,
+command), check the new state's bounds (`sitl.plant.bounds_status`), and measure the sample
+of step k+1 (`Plant.measure`'s kernel). `plant_cycle` is that order, compiled;
+`command_cycle` is the lockstep step in one compiled call: the COMMAND message checked
+(`quadwire.step_sync`) and read in place, `plant_cycle`, the next SAMPLE's k set. The
+in-process runner (`gcs_tools.simulate`) calls the same kernels in the same order through
+`Plant.measure` and `Plant.step`, which is why the split run reproduces it to the bit.
+
+Also here: the fault schedule (`FaultSchedule`: FAULT messages into the plant's additive
+fault and per-rotor efficiencies, each from its time) and `warm_up`. Pure: no zenoh, no clock.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from quadwire import step_sync, wire
+from quadwire.faults import ActuatorFault
+from quadwire.signals import STATE_FIELDS, X_Z
+from sitl.ground import ground_contact
+from sitl.plant import (
+    _K_TS,
+    _O_WRENCH,
+    MEM_CONSTS,
+    MEM_INPUTS,
+    MEM_OMEGA_D,
+    MEM_OUT,
+    MEM_SIGMA,
+    MEM_STATE,
+    Plant,
+    _measure,
+    _plant_step,
+    bounds_status,
+)
+
+N_STATE = len(STATE_FIELDS)
+
+# Columns of a recorder block: the TRUTH_FIELDS first (so a block slice is a TRUTH message),
+# then the sample and the command of the step.
+COL_T, COL_STATE, COL_WRENCH, COL_OMEGA_D = wire.TRUTH_T, wire.TRUTH_STATE, wire.TRUTH_WRENCH, wire.TRUTH_OMEGA_D
+COL_SAMPLE = wire.N_TRUTH
+COL_COMMAND = COL_SAMPLE + wire.N_SENSOR
+N_COLS = COL_COMMAND + wire.N_COMMAND
+
+NOT_A_COMMAND, STALE_COMMAND = -2, -1
+"""`command_cycle` results other than a bounds status (>= 0): nothing was done."""
+
+
+@numba.njit(cache=True)
+def record(i, t, sample, command, wrench, omega_d, state_after, block):
+    """Row i of the block gets the step's time, sample, command, acting wrench and omega_d;
+    row i+1 the state after the step (the state of the next step, before its command acts).
+
+    Returns `bounds_status(state_after)` (the in-process runner's test, applied one step
+    earlier because the state is known one step earlier)."""
+    block[i, COL_T] = t
+    for j in range(wire.N_COMMAND):
+        block[i, COL_WRENCH + j] = wrench[j]
+    block[i, COL_OMEGA_D] = omega_d
+    for j in range(wire.N_SENSOR):
+        block[i, COL_SAMPLE + j] = sample[j]
+    for j in range(wire.N_COMMAND):
+        block[i, COL_COMMAND + j] = command[j]
+    for j in range(N_STATE):
+        block[i + 1, COL_STATE + j] = state_after[j]
+    return bounds_status(state_after)
+
+
+@numba.njit(cache=True)
+def plant_cycle(mem, ground, rows, sample, command, k, n, noise, noise_row):
+    """The plant's step k, in the one order: apply `command`, integrate one Ts, rest on the
+    ground if `ground`, record row n of `rows` (`record`), measure the sample of step k+1
+    (noise row `noise_row` of `noise`) into `sample`.
+
+    `mem` is `Plant.memory` (the plant's every vector); the plant's `k` is the caller's to
+    keep. The same kernels as `Plant.step` then `Plant.measure`. Returns the bounds status of
+    the state after the step.
+    """
+    x = mem[MEM_STATE:MEM_CONSTS]
+    consts = mem[MEM_CONSTS:MEM_INPUTS]
+    out = mem[MEM_OUT:MEM_SIGMA]
+    omega_d = _plant_step(x, command, k, consts, mem[MEM_INPUTS:MEM_OUT], out)
+    mem[MEM_OMEGA_D] = omega_d
+    if ground and x[X_Z] <= 0.0:
+        ground_contact(x)
+    Ts = consts[_K_TS]
+    status = record(n, k * Ts, sample, command, out[_O_WRENCH:_O_WRENCH + 4], omega_d, x, rows)
+    _measure(x, (k + 1) * Ts, noise, noise_row, mem[MEM_SIGMA:MEM_OMEGA_D], sample)
+    return status
+
+
+@numba.njit(cache=True)
+def command_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, noise_row):
+    """The plant's whole step k of a lockstep flight, in one compiled call.
+
+    If `command_msg` is the COMMAND answering step k of run `run` (`step_sync.header_sync`
+    EXPECTED), runs `plant_cycle` with its command read in place, measuring into the SAMPLE
+    message `sample_msg` (uint8 view), and sets that message's k to k+1. One call instead
+    of three, two copies and the header checks in Python saves ~3.5 us a step (a ping-pong
+    round trip is ~30). Little-endian host, as the wire.
+
+    Returns `plant_cycle`'s bounds status (>= 0); STALE_COMMAND for a command of another
+    step or run, NOT_A_COMMAND for any other message (nothing done).
+    """
+    head = np.frombuffer(command_msg, np.uint8)
+    sync = step_sync.header_sync(head, wire.MsgType.COMMAND.value, wire.COMMAND_SIZE, run, k)
+    if sync == step_sync.NOT_THIS_TYPE:
+        return NOT_A_COMMAND
+    if sync != step_sync.EXPECTED:
+        return STALE_COMMAND
+    command = head[wire.OFF_PAYLOAD:wire.COMMAND_SIZE].view(np.float64)
+    sample = sample_msg[wire.OFF_PAYLOAD:wire.SAMPLE_SIZE].view(np.float64)
+    status = plant_cycle(mem, ground, rows, sample, command, k, n, noise, noise_row)
+    sample_msg[wire.OFF_K:wire.OFF_K + wire.SIZE_K].view(np.uint64)[0] = k + 1
+    return status
+
+
+class FlightRecorder:
+    """Blocks of rows: the ground truth (`wire.TRUTH_FIELDS`), then the sample and the
+    command of each step (columns COL_*). One compiled call per step, after the plant stepped;
+    the block has one spare row that carries the next state over to the next block.
+
+    With `keep` (a log is wanted) each completed block is copied into preallocated log
+    chunks of CHUNK_BLOCKS blocks: the block the loop writes stays in cache, the copy is
+    one sequential burst per block, nothing is allocated in the loop. Without, the block
+    is only reused (a real-time run may be long).
+    """
+
+    CHUNK_BLOCKS = 100
+
+    def __init__(self, block: int, keep: bool, initial_state):
+        self.block = block
+        self.keep = keep
+        self.rows = np.zeros((block + 1, N_COLS))
+        self.rows[0, COL_STATE:COL_STATE + N_STATE] = initial_state
+        self.k0 = 0
+        self.n = 0
+        self._full = []  # chunks done (keep)
+        self._chunk = self._new_chunk() if keep else None
+        self._at = 0  # next free row of the chunk
+
+    def _new_chunk(self) -> np.ndarray:
+        chunk = np.empty((self.CHUNK_BLOCKS * self.block, N_COLS))
+        chunk.fill(0.0)  # touch the pages now, not one by one in the loop
+        return chunk
+
+    def record(self, t, sample, command, wrench, omega_d, state_after) -> int:
+        """Record the step just taken; returns the bounds status of the state after it."""
+        status = record(self.n, t, sample, command, wrench, omega_d, state_after, self.rows)
+        self.n += 1
+        return status
+
+    @property
+    def full(self) -> bool:
+        return self.n == self.block
+
+    def take(self) -> tuple[int, np.ndarray]:
+        """(k0, truth rows) of the completed rows; starts the next block."""
+        k0, n = self.k0, self.n
+        if self.keep:
+            if self._at + n > len(self._chunk):
+                self._full.append(self._chunk[:self._at])
+                self._chunk, self._at = self._new_chunk(), 0
+            kept = self._chunk[self._at:self._at + n]
+            kept[:] = self.rows[:n]
+            self._at += n
+            truth = kept[:, :wire.N_TRUTH]
+        else:
+            truth = self.rows[:n, :wire.N_TRUTH].copy()
+        state = slice(COL_STATE, COL_STATE + N_STATE)
+        self.rows[0, state] = self.rows[n, state]
+        self.k0 += n
+        self.n = 0
+        return k0, truth
+
+    def arrays(self) -> dict:
+        """The whole flight (its completed blocks), in `gcs_tools.simulate.FlightLog` names."""
+        rows = np.concatenate(self._full + [self._chunk[:self._at]]) if self.keep else np.zeros((0, N_COLS))
+        return dict(t=rows[:, COL_T].copy(), state=rows[:, COL_STATE:COL_STATE + N_STATE].copy(),
+                    sample=rows[:, COL_SAMPLE:COL_COMMAND].copy(),
+                    command=rows[:, COL_COMMAND:N_COLS].copy(),
+                    wrench=rows[:, COL_WRENCH:COL_WRENCH + wire.N_COMMAND].copy(),
+                    omega_d=rows[:, COL_OMEGA_D].copy())
+
+
+class FaultSchedule:
+    """FAULT messages into the plant: the additive fault replaced at once (it acts from its
+    t_on, the plant's kernel compares), rotor efficiencies set when their time comes (`due`).
+
+    Parameters
+    ----------
+    plant : Plant
+        Its `k` must be the current step when `apply` or `due` is called.
+    """
+
+    def __init__(self, plant: Plant):
+        self.plant = plant
+        self.pending: list[tuple[float, tuple]] = []
+        """(t_on, efficiencies) not yet due, sorted by t_on; empty most of the time (the
+        shells test it before calling `due`)."""
+
+    def apply(self, fault: wire.FaultCommand) -> str:
+        """Set the additive fault (replacing the previous one) and schedule efficiencies;
+        returns the line that reports it."""
+        plant = self.plant
+        t_now = plant.t
+        t_on = t_now if fault.immediate else fault.t_on
+        if fault.additive:
+            plant.set_fault(ActuatorFault(t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi))
+        if fault.efficiency is not None:
+            self.pending.append((t_on, tuple(fault.efficiency)))
+            self.pending.sort(key=lambda p: p[0])
+            # Due already: from the step about to be integrated (the one the additive part
+            # acts from too), not one later.
+            self.due()
+        late = "" if fault.immediate or t_on >= t_now else f" (arrived late, at t = {t_now:.3f} s: acting now)"
+        what = [f"dF_t = {fault.d_thrust:g} N, dtau = ({fault.d_tau_phi:g}, {fault.d_tau_theta:g}, "
+                f"{fault.d_tau_psi:g}) N m"] if fault.additive else []
+        if fault.efficiency is not None:
+            what.append(f"efficiency = {fault.efficiency}")
+        return f"fault: {', '.join(what) or 'nothing'} from t = {t_on:.3f} s{late}"
+
+    def due(self) -> None:
+        """Set the efficiencies whose time has come (at the plant's current step)."""
+        t = self.plant.t
+        while self.pending and self.pending[0][0] <= t:
+            _t_on, eff = self.pending.pop(0)
+            self.plant.efficiency[:] = eff
+
+
+def warm_up(plant: Plant, block: int) -> None:
+    """Run the compiled kernels once on throwaway copies, with the argument types of the
+    shell's calls, so that loading them (a few hundred ms) does not fall inside the flight;
+    the plant itself is not touched."""
+    twin = Plant(plant.params, plant.config, plant.fault, seed=0, initial_state=plant.state)
+    sample = twin.new_sample()
+    twin.measure(sample)
+    command = np.frombuffer(np.array([plant.params.hover_thrust, 0.0, 0.0, 0.0]).tobytes(), "<f8")
+    twin.step(command)  # read-only, as decoded from the wire
+    twin.step(command.copy())
+    msg = bytearray(wire.SAMPLE_SIZE)
+    view = np.frombuffer(msg, "<f8", wire.N_SENSOR, wire.OFF_PAYLOAD)  # as the shell measures
+    twin.measure(view)
+    rec = FlightRecorder(block, keep=False, initial_state=twin.state)
+    rec.record(0.0, view, command, twin.wrench, twin.omega_d, twin.state)
+    rec.record(0.0, view, command.copy(), twin.wrench, twin.omega_d, twin.state)
+    command_msg = wire.encode_command(1, 0, command)
+    noise, row = twin.take_noise()
+    msg_u8 = np.frombuffer(msg, np.uint8)
+    command_cycle(1, True, twin.memory, rec.rows, msg_u8, command_msg, 0, 0, noise, row)
+    command_cycle(1, True, twin.memory, rec.rows, msg_u8, b"", 0, 0, noise, row)
+    plant_cycle(twin.memory, True, rec.rows, view, command.copy(), 0, 0, noise, row)
