@@ -6,6 +6,7 @@ import pytest
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.scenario import load_scenario
+from quadwire import wire
 from quadwire.compiled import bound, entry_point
 
 
@@ -50,7 +51,7 @@ def test_compiled_cascade_flies_the_same_commands_through_a_trajectory_change():
     fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
     sample_a, sample_b = np.zeros(10), np.zeros(10)
     arrays = fc_b.compiled_step_arrays()
-    message = bytearray(16 + 32)
+    message = bytearray(wire.COMMAND_SIZE)
     detour = Trajectory([BernsteinSegment.point_to_point(1.0, 3.0, (0.0, 0.0, 1.0), (2.0, -1.0, 3.0))])
     for k in range(3000):
         if k == 1000:
@@ -58,7 +59,7 @@ def test_compiled_cascade_flies_the_same_commands_through_a_trajectory_change():
             fc_b.set_trajectory(detour, 1.0)
             arrays = fc_b.compiled_step_arrays()
         if k == 1500:
-            fc_b.bind_command(np.frombuffer(message, "<f8", 4, 16))
+            fc_b.bind_command(np.frombuffer(message, "<f8", wire.N_COMMAND, wire.OFF_PAYLOAD))
         plant_a.measure(sample_a)
         plant_b.measure(sample_b)
         u_a = fc_a.step(sample_a)
@@ -69,7 +70,7 @@ def test_compiled_cascade_flies_the_same_commands_through_a_trajectory_change():
         assert fc_a.setpoints.tobytes() == fc_b.setpoints.tobytes(), k
         plant_a.step(u_a)
         plant_b.step(u_b)
-    assert bytes(message[16:]) == fc_a.command.tobytes()
+    assert bytes(message[wire.OFF_PAYLOAD:]) == fc_a.command.tobytes()
     assert plant_a.state.tobytes() == plant_b.state.tobytes()
     assert fc_b.setpoints[3:6] == pytest.approx([2.0, -1.0, 3.0], abs=1e-6)  # the end of the detour
     with pytest.raises(ValueError):
@@ -119,4 +120,4 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     assert _answer_cycle(*fixed, wire.encode_sample(2**32 - 1, 8, values), 5, 2**32 - 1, 0) == 3
     assert wire.HEADER_RUN_K.unpack_from(answer, wire.OFF_RUN) == (2**32 - 1, 8)
     assert sample.tobytes() == values.tobytes()
-    assert bytes(answer[16:]) == fc_a.step(values).tobytes()
+    assert bytes(answer[wire.OFF_PAYLOAD:]) == fc_a.step(values).tobytes()
