@@ -18,7 +18,7 @@ def _hover(d, alt=3.0):
 
 
 def _hb(d):
-    return d.vehicle._heartbeat()
+    return d.vehicle.commander.heartbeat()
 
 
 # -- failsafes: a link is lost only when both clocks passed its timeout -------------------------
@@ -30,7 +30,7 @@ def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
     assert not d.vehicle.gcs_lost and d.vehicle.mode == Mode.LOITER
     # A heartbeat, then a paused simulation: wall time passes alone; still no failsafe.
     d.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-    t_last_hb_wall = d.vehicle._gcs.t_wall
+    t_last_hb_wall = d.vehicle.commander.gcs_link.t_wall
     d.wall_offset += 30.0
     d.vehicle.poll(d.t, d.t_wall)
     assert not d.vehicle.gcs_lost
@@ -141,8 +141,8 @@ def test_lmi_without_cached_design_is_a_prearm_failure(monkeypatch):
     from autopilot.parameters import ParameterRegistry
     from autopilot.vehicle import Vehicle
     v = Vehicle(ParameterRegistry(overrides={"QP_CTRL": 0}), inner_loop_factory=factory)
-    assert "LMI design not cached" in v._controller_error
-    assert not v._armable()
+    assert "LMI design not cached" in v.controller_error
+    assert not v.commander.armable
 
 
 def test_unstable_cascade_refuses_to_arm():
@@ -247,7 +247,7 @@ def test_local_ned_items_change_speed_loiter_and_rtl():
     assert [m.seq for m in d.of_type("MISSION_ITEM_REACHED")] == [0, 2, 3, 4]
     assert max(seen_north) == pytest.approx(4.0, abs=0.3)  # NED north 4 m is core y
     # 1 m/s over 4 m: the Bernstein segment lasts 2.46 * 4 / 1 s, not the default speed's.
-    assert d.vehicle._speed_xy == 1.0
+    assert d.vehicle.navigator.speed_xy == 1.0
     x, y, z = d.vehicle.position
     assert abs(z) < 0.01 and math.hypot(x, y) < 0.3
 
@@ -271,7 +271,7 @@ def test_lemniscate_mission_pattern():
         x, y, _ = d.vehicle.position
         xs.append(x)
         ys.append(y)
-        return d.vehicle._mission_phase == "done"
+        return d.vehicle.navigator.mission_phase == "done"
     d.run_until(watch, 60)
     # eq. (19) from the take-off point: x in [-2 n_a, 0], |y| <= n_a / (2 sqrt 2); flown at
     # w = 0.5 rad/s (at the paper's 1 rad/s the EKF-LQR cascade with the surveillance gains

@@ -1,0 +1,258 @@
+"""The command table: COMMAND_LONG / COMMAND_INT id -> a small handler with its own checks (pure).
+
+Every command gets a COMMAND_ACK; an id not in :data:`COMMANDS` gets MAV_RESULT_UNSUPPORTED
+at once, so clients do not wait for retries. A handler is
+
+    handler(v, p, frame, t, t_wall) -> (MAV_RESULT, text, extra replies)
+
+with `v` the :class:`~autopilot.vehicle.Vehicle` (its parts: commander, navigator, offboard,
+failures, messages, telemetry), `p` the seven parameters as floats (COMMAND_INT's global x/y
+already in degrees, NaN where unset), `frame` the MAV_FRAME (MAV_FRAME_GLOBAL for
+COMMAND_LONG), t and t_wall simulation and wall-clock time [s]. A non-empty text goes out as
+STATUSTEXT after the ACK (WARNING if refused, INFO if accepted).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.messages import autopilot_version_message, home_position_message
+from autopilot.navigator import position_error
+from autopilot.offboard import MAX_TARGET_SPEED
+
+__all__ = ["COMMANDS", "ARM_FORCE_MAGIC", "handle_command", "command_params"]
+
+ARM_FORCE_MAGIC = 21196.0
+"""param2 of COMPONENT_ARM_DISARM that skips the checks (PX4 and ArduPilot convention)."""
+
+A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
+_GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_INT32_UNSET = 2**31 - 1
+"""COMMAND_INT's "unset" value of x / y."""
+
+
+def command_params(msg) -> tuple[list, int]:
+    """(seven parameters, frame) of a COMMAND_LONG or COMMAND_INT (global x/y in degrees)."""
+    if msg.get_type() == "COMMAND_INT":
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        frame = msg.frame
+        if frame in _GLOBAL_FRAMES:
+            p[4] = math.nan if msg.x == _INT32_UNSET else msg.x * 1e-7
+            p[5] = math.nan if msg.y == _INT32_UNSET else msg.y * 1e-7
+        return p, frame
+    return [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7], M.MAV_FRAME_GLOBAL
+
+
+def handle_command(v, msg, t_sim: float, t_wall: float) -> list:
+    """COMMAND_ACK (to the sender), a STATUSTEXT if there is something to say, then any replies."""
+    cmd = int(msg.command)
+    p, frame = command_params(msg)
+    handler = COMMANDS.get(cmd)
+    result, why, extra = handler(v, p, frame, t_sim, t_wall) if handler is not None else (U, "", [])
+    replies = [command_ack(cmd, result, msg.get_srcSystem(), msg.get_srcComponent())]
+    if why:
+        sev = M.MAV_SEVERITY_WARNING if result != A else M.MAV_SEVERITY_INFO
+        replies.append(statustext(sev, why))
+    replies.extend(extra)
+    return replies
+
+
+def _int_or(x: float, default: int) -> int:
+    return int(x) if math.isfinite(x) else default
+
+
+def global_to_core(v, lat, lon, alt, frame, t):
+    """Command position (NaN: keep the current one) -> (core position [m], "") or (None, why).
+
+    lat, lon [deg]; alt [m] AMSL, or above home in the relative frames.
+    """
+    st = v.status
+    x, y, z = v.navigator.here(t)
+    if math.isfinite(lat) and math.isfinite(lon):
+        if not (-90 <= lat <= 90) or not (-180 <= lon <= 180):
+            return None, "latitude/longitude out of range"
+        if not (lat == 0 and lon == 0):  # 0/0 means "here" to MAVSDK and QGC
+            x, y, _ = st.origin.to_local(lat, lon, st.origin.alt_m)
+    elif math.isfinite(lat) != math.isfinite(lon):
+        return None, "latitude and longitude must both be given"
+    if math.isfinite(alt):
+        z = alt + (st.home_alt_amsl if frame in _RELATIVE_FRAMES else 0.0) - st.origin.alt_m
+    elif not (alt != alt):
+        return None, "altitude not finite"
+    why = position_error((x, y, z), v.params)
+    return ((x, y, z), "") if not why else (None, why)
+
+
+# -- arming and modes ----------------------------------------------------------------------------
+def _arm_disarm(v, p, frame, t, t_wall):
+    force = p[1] == ARM_FORCE_MAGIC
+    if p[0] == 1:
+        r, why = v.commander.arm(t, force)
+    elif p[0] == 0:
+        r, why = v.commander.disarm(t, "command", force)
+    else:
+        r, why = D, "param1 must be 0 or 1"
+    return r, why if r != A else "", []
+
+
+def _set_mode(v, p, frame, t, t_wall):
+    if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return U, "only PX4 custom modes are supported", []
+    mode = mode_from_custom(int(p[1]), int(p[2]))
+    if mode is None:
+        return U, f"mode {int(p[1])}/{int(p[2])} unsupported", []
+    r, why = v.commander.set_mode(mode, t, t_wall)
+    return r, why, []
+
+
+def _takeoff(v, p, frame, t, t_wall):
+    home_z = v.status.home[2]
+    alt = p[6]
+    if alt != alt:
+        z = home_z + v.params["MIS_TAKEOFF_ALT"]
+    elif not math.isfinite(alt):
+        return D, "takeoff altitude not finite", []
+    elif frame in _RELATIVE_FRAMES:
+        z = alt + home_z
+    else:  # COMMAND_LONG: AMSL, as PX4 reads param7
+        z = alt - v.status.origin.alt_m
+    if not (0.5 <= z - home_z <= v.params["QP_ALT_MAX"]):
+        return D, f"takeoff altitude {z - home_z:.1f} m out of range", []
+    if v.status.flying:
+        return D, "already flying", []
+    v.commander.takeoff(t, z)
+    return A, "", []
+
+
+def _land(v, p, frame, t, t_wall):
+    r, why = v.commander.set_mode(Mode.LAND, t, t_wall)
+    return r, why, []
+
+
+def _return_to_launch(v, p, frame, t, t_wall):
+    if not (v.status.armed and v.status.flying):
+        return D, "RTL: not flying", []
+    r, why = v.commander.set_mode(Mode.RTL, t, t_wall)
+    return r, why, []
+
+
+# -- missions ------------------------------------------------------------------------------------
+def _mission_start(v, p, frame, t, t_wall):
+    nav = v.navigator
+    n = len(nav.mission.items)
+    if n == 0:
+        return D, "no mission uploaded", []
+    first = _int_or(p[0], 0)
+    if not 0 <= first < n:
+        return D, f"mission item {first} does not exist", []
+    nav.mission_seq = first
+    nav.mission_phase = "idle"
+    r, why = v.commander.set_mode(Mode.MISSION, t, t_wall)
+    return r, why, []
+
+
+def _set_mission_current(v, p, frame, t, t_wall):
+    seq = _int_or(p[0], -1)
+    if not v.navigator.set_current(seq, t):
+        return D, f"mission item {seq} does not exist", []
+    return A, "", [v.navigator.mission_current()]
+
+
+# -- navigation ----------------------------------------------------------------------------------
+def _reposition(v, p, frame, t, t_wall):
+    if not (v.status.armed and v.status.flying):
+        return D, "reposition: not flying", []
+    target, why = global_to_core(v, p[4], p[5], p[6], frame, t)
+    if target is None:
+        return D, f"reposition refused: {why}", []
+    if math.isfinite(p[0]) and p[0] > 0:  # param1: ground speed [m/s], -1 keeps it
+        if p[0] > MAX_TARGET_SPEED:
+            return D, "reposition speed out of range", []
+        v.navigator.speed_xy = p[0]
+    v.commander.goto(t, target)
+    return A, "", []
+
+
+def _set_home(v, p, frame, t, t_wall):
+    st = v.status
+    if p[0] == 1:  # here
+        x, y, z = st.position
+        st.home = (x, y, max(z, 0.0))
+    else:
+        target, why = global_to_core(v, p[4], p[5], p[6], M.MAV_FRAME_GLOBAL, t)
+        if target is None or not all(math.isfinite(c) for c in p[4:7]):
+            return D, f"home refused: {why or 'position missing'}", []
+        st.home = target
+    st.send(home_position_message(st.origin, st.home))  # on change, to every link
+    return A, "", []
+
+
+def _change_speed(v, p, frame, t, t_wall):
+    speed_ok = math.isfinite(p[1]) and (p[1] == -1 or 0 < p[1] <= MAX_TARGET_SPEED)
+    if not speed_ok or int(p[0]) not in (0, 1, 2, 3):
+        return D, "speed out of range", []
+    v.navigator.change_speed(int(p[0]), p[1])
+    return A, "", []
+
+
+# -- telemetry -----------------------------------------------------------------------------------
+def _set_message_interval(v, p, frame, t, t_wall):
+    if not v.telemetry.set_interval(_int_or(p[0], -1), p[1], t):
+        return U, "", []
+    return A, "", []
+
+
+def _get_message_interval(v, p, frame, t, t_wall):
+    mid = _int_or(p[0], -1)
+    return A, "", [M.MAVLink_message_interval_message(mid, v.telemetry.interval_us(mid))]
+
+
+def _request_message(v, p, frame, t, t_wall):
+    msg = v.messages.build(_int_or(p[0], -1), t, requested=True)
+    if msg is None:
+        return U, "", []
+    return A, "", [msg]
+
+
+def _get_home_position(v, p, frame, t, t_wall):  # deprecated, still sent by MAVProxy
+    return A, "", [home_position_message(v.status.origin, v.status.home)]
+
+
+def _autopilot_capabilities(v, p, frame, t, t_wall):
+    return A, "", [autopilot_version_message(v.sysid)]
+
+
+# -- faults --------------------------------------------------------------------------------------
+def _inject_failure(v, p, frame, t, t_wall):
+    r, why = v.failures.inject_failure(p, t)
+    return r, why, []
+
+
+def _additive_fault(v, p, frame, t, t_wall):
+    r, why = v.failures.additive(p, t)
+    return r, why, []
+
+
+COMMANDS = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
+    M.MAV_CMD_DO_SET_MODE: _set_mode,
+    M.MAV_CMD_NAV_TAKEOFF: _takeoff,
+    M.MAV_CMD_NAV_LAND: _land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
+    M.MAV_CMD_MISSION_START: _mission_start,
+    M.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
+    M.MAV_CMD_DO_REPOSITION: _reposition,
+    M.MAV_CMD_DO_SET_HOME: _set_home,
+    M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: _request_message,
+    M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _autopilot_capabilities,
+    M.MAV_CMD_INJECT_FAILURE: _inject_failure,
+    QP_CMD_ADDITIVE_FAULT: _additive_fault,
+}
+"""Command id -> handler ``(v, p, frame, t, t_wall) -> (MAV_RESULT, text, extra replies)``."""

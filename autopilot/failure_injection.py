@@ -1,0 +1,127 @@
+"""Failure injection: MAV_CMD_INJECT_FAILURE and the paper's additive fault, as plant requests (pure).
+
+PX4's commander keeps a failure injector that turns MAV_CMD_INJECT_FAILURE into simulated
+failures; quadpilot's turns them into :class:`FaultRequest` objects the shell forwards to the
+plant (`take`), and answers UNSUPPORTED whatever the plant cannot apply.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.parameters import ParameterRegistry
+from quadwire.faults import ActuatorFault
+
+__all__ = ["FaultRequest", "FailureInjector", "MAX_FAULT"]
+
+MAX_FAULT = 50.0
+"""Largest additive fault component accepted [N or N m]."""
+
+_DISABLED = "failure injection disabled (SYS_FAILURE_EN)"
+
+
+@dataclass(frozen=True)
+class FaultRequest:
+    """A fault for the shell to apply to the plant.
+
+    Attributes
+    ----------
+    kind : {"efficiency", "additive"}
+    efficiency : tuple of 4 float
+        Per-rotor thrust efficiency in [0, 1] (`Plant.efficiency`), for kind "efficiency".
+    additive : ActuatorFault
+        The paper's additive fault (`Plant.set_fault`), for kind "additive"; its t_on is an
+        absolute simulation time [s].
+    """
+
+    kind: str
+    efficiency: tuple = (1.0, 1.0, 1.0, 1.0)
+    additive: ActuatorFault | None = None
+
+
+class FailureInjector:
+    """Faults asked for on MAVLink, checked against SYS_FAILURE_EN and the plant's capabilities.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    capabilities : iterable of str
+        What the plant can apply: "motor_efficiency" and/or "additive" (see `Vehicle`).
+
+    Attributes
+    ----------
+    efficiency : tuple of 4 float
+        The per-rotor efficiencies asked for so far (1: healthy).
+    """
+
+    def __init__(self, params: ParameterRegistry, capabilities):
+        self.params = params
+        self.capabilities = frozenset(capabilities)
+        self.efficiency = (1.0, 1.0, 1.0, 1.0)
+        self._requests: list[FaultRequest] = []
+
+    @property
+    def motor_failure(self) -> bool:
+        """Some rotor has lost efficiency (SYS_STATUS reports motor outputs unhealthy)."""
+        return any(e < 1.0 for e in self.efficiency)
+
+    def take(self) -> list[FaultRequest]:
+        """Faults injected since the last call, oldest first."""
+        out, self._requests = self._requests, []
+        return out
+
+    def inject_failure(self, p, t: float) -> tuple[int, str]:
+        """MAV_CMD_INJECT_FAILURE: p[0] unit, p[1] type, p[2] motor (0: all), p[3] efficiency left.
+
+        Only motors (FAILURE_UNIT_SYSTEM_MOTOR) with OK, OFF and SLOW; returns
+        (MAV_RESULT, text); t is simulation time [s].
+        """
+        A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
+        if self.params.get_int("SYS_FAILURE_EN") != 1:
+            return D, _DISABLED
+        unit, ftype = int(p[0]), int(p[1])
+        instance = int(p[2]) if math.isfinite(p[2]) else 0
+        if unit != M.FAILURE_UNIT_SYSTEM_MOTOR or "motor_efficiency" not in self.capabilities:
+            return U, ""
+        if ftype == M.FAILURE_TYPE_OK:
+            eff = 1.0
+        elif ftype == M.FAILURE_TYPE_OFF:
+            eff = 0.0
+        elif ftype == M.FAILURE_TYPE_SLOW:
+            # param4: remaining efficiency fraction (quadpilot's reading of "slow").
+            eff = p[3] if (math.isfinite(p[3]) and 0.0 < p[3] < 1.0) else 0.5
+        else:
+            return U, ""
+        if not 0 <= instance <= 4:
+            return D, f"motor {instance} does not exist"
+        current = list(self.efficiency)
+        for i in range(4):
+            if instance == 0 or instance == i + 1:
+                current[i] = eff
+        self.efficiency = tuple(current)
+        self._requests.append(FaultRequest("efficiency", efficiency=self.efficiency))
+        which = "all motors" if instance == 0 else f"motor {instance}"
+        return A, f"Failure: {which} efficiency {eff:.2f} at t={t:.3f} s"
+
+    def additive(self, p, t: float) -> tuple[int, str]:
+        """QP_CMD_ADDITIVE_FAULT (31010): p[0] dF [N], p[1:4] torques [N m], p[4] t_on [s].
+
+        t_on NaN or negative means now (t, simulation time [s]); returns (MAV_RESULT, text).
+        """
+        A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
+        if "additive" not in self.capabilities:
+            return U, ""
+        if self.params.get_int("SYS_FAILURE_EN") != 1:
+            return D, _DISABLED
+        comps = p[0:4]
+        if not all(math.isfinite(c) and abs(c) <= MAX_FAULT for c in comps):
+            return D, "fault components out of range"
+        t_on = p[4]
+        if t_on != t_on or t_on < 0:
+            t_on = t
+        elif not math.isfinite(t_on):
+            return D, "fault time not finite"
+        fault = ActuatorFault(float(t_on), float(comps[0]), float(comps[1]), float(comps[2]), float(comps[3]))
+        self._requests.append(FaultRequest("additive", additive=fault))
+        return A, f"Fault at t={t_on:.3f} s: dF={comps[0]:g} N"

@@ -1,0 +1,172 @@
+"""Offboard control: SET_POSITION_TARGET_* targets and the liveness of their stream (pure).
+
+As in PX4, OFFBOARD needs a setpoint stream before it can be entered, and the commander falls
+back (COM_OBL_ACT) when the stream stops for COM_OF_LOSS_T on both clocks. Position targets
+are flown as Bernstein legs by the navigator; velocity targets move its hold point.
+
+Frames: MAVLink NED in, the core's (x East, y North, z Up) inside [m, m/s]; the type_mask
+bits follow their components (:func:`swap_xy_mask`).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot import frames
+from autopilot.mavlink.dialect import LinkTimer, Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.navigator import position_error
+
+__all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
+
+MAX_TARGET_SPEED = 20.0
+"""Largest offboard velocity target accepted [m/s] (also the largest DO_REPOSITION speed)."""
+REJECT_TEXT_INTERVAL = 1.0
+"""At most one "target refused" STATUSTEXT per this much simulation time [s]: a bad stream
+at 50 Hz must not flood the link."""
+
+_IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+_IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+_IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+_GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL,
+                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+_RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+
+
+def swap_xy_mask(mask: int) -> int:
+    """type_mask with the x/y (and vx/vy, ax/ay) ignore bits swapped: NED's x is North, the
+    core's x is East, so the bits must follow the components they describe."""
+    out = mask & ~0b111111111
+    for base in (0, 3, 6):
+        bx, by, bz = (mask >> base) & 1, (mask >> (base + 1)) & 1, (mask >> (base + 2)) & 1
+        out |= (by << base) | (bx << (base + 1)) | (bz << (base + 2))
+    return out
+
+
+class Offboard:
+    """The latest offboard target and its stream.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+    navigator : Navigator
+
+    Attributes
+    ----------
+    link : LinkTimer
+        When the last accepted target arrived (both clocks).
+    position : tuple of 3 float or None
+        The position target (core frame [m]), None if the target is a velocity.
+    velocity : tuple of 3 float or None
+        The velocity target (core frame [m/s]), None if the target is a position.
+    rejected_targets : int
+        Targets refused so far.
+    """
+
+    def __init__(self, params, status, navigator):
+        self.params = params
+        self.status = status
+        self.navigator = navigator
+        self.link = LinkTimer()
+        self.position = None
+        self.velocity = None
+        self.mask = 0
+        self.rejected_targets = 0
+        self._t_last_reject_text = -math.inf
+
+    def alive(self, t_sim: float, t_wall: float | None) -> bool:
+        """A target arrived within COM_OF_LOSS_T [s] (on both clocks; t_wall None: simulation
+        time only)."""
+        if not self.link.seen:
+            return False
+        timeout = self.params["COM_OF_LOSS_T"]
+        if t_wall is None:
+            return (t_sim - self.link.t_sim) <= timeout
+        return not self.link.expired(t_sim, t_wall, timeout)
+
+    # -- incoming targets -------------------------------------------------------------------------
+    def on_local_ned(self, msg, t_sim: float, t_wall: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED only)."""
+        pos = frames.ned_to_enu(msg.x, msg.y, msg.z)
+        vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
+        mask = swap_xy_mask(msg.type_mask)
+        self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED)
+
+    def on_global_int(self, msg, t_sim: float, t_wall: float) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (global frames, AMSL or above home)."""
+        ok = msg.coordinate_frame in _GLOBAL_FRAMES
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        pos = (math.nan,) * 3  # refused by the position check unless it converts
+        if ok and abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(msg.alt):
+            alt = msg.alt + (self.status.home_alt_amsl if msg.coordinate_frame in _RELATIVE_FRAMES else 0.0)
+            pos = self.status.origin.to_local(lat, lon, alt)
+        vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
+        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok)
+
+    def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool) -> None:
+        """A target in the core frame (unused fields as the core-frame `mask` says)."""
+        if not frame_ok:
+            self._reject(t_sim, "frame unsupported")
+            return
+        use_pos = (mask & _IGNORE_POS) != _IGNORE_POS
+        use_vel = (mask & _IGNORE_VEL) != _IGNORE_VEL
+        use_acc = (mask & _IGNORE_ACC) != _IGNORE_ACC
+        if not use_pos and not use_vel:
+            self._reject(t_sim, "acceleration targets unsupported" if use_acc else "empty type_mask")
+            return
+        if use_pos:
+            # Ignored components keep the reference's (in the air) or the position's.
+            base = self.navigator.here(t_sim)
+            p = tuple(base[i] if mask & (1 << i) else position[i] for i in range(3))
+            why = position_error(p, self.params)
+            if why:
+                self._reject(t_sim, why)
+                return
+            self.position, self.velocity = p, None
+        else:
+            v = tuple(0.0 if mask & (8 << i) else velocity[i] for i in range(3))
+            if not all(math.isfinite(c) for c in v) or math.sqrt(sum(c * c for c in v)) > MAX_TARGET_SPEED:
+                self._reject(t_sim, "velocity out of range")
+                return
+            self.velocity, self.position = v, None
+        self.mask = mask
+        self.link.mark(t_sim, t_wall)
+        if self.status.mode == Mode.OFFBOARD and self.status.armed:
+            self.apply(t_sim)
+
+    def _reject(self, t: float, why: str) -> None:
+        self.rejected_targets += 1
+        if t - self._t_last_reject_text >= REJECT_TEXT_INTERVAL:
+            self._t_last_reject_text = t
+            self.status.text(M.MAV_SEVERITY_WARNING, f"target refused: {why}")
+
+    # -- flying them ------------------------------------------------------------------------------
+    def apply(self, t: float, new: bool = False) -> None:
+        """Fly the target (`new`: just entered OFFBOARD or armed in it, re-plan even if the same).
+
+        A position target at least 0.3 m up takes off from the ground; a velocity target only
+        acts in the air.
+        """
+        nav = self.navigator
+        if self.position is not None:
+            p = self.position
+            if not self.status.flying:
+                if p[2] < 0.3 or not nav.start_flying(t):
+                    return
+            if new or nav.leg is None or max(abs(a - b) for a, b in zip(p, nav.leg.target)) > 0.01:
+                nav.fly_through([p], t, "offboard")
+        elif self.velocity is not None and self.status.flying and (new or nav.leg is None
+                                                                    or nav.leg.kind != "velocity"):
+            nav.hold(t)
+            nav.leg.kind = "velocity"
+
+    def update(self, dt: float) -> None:
+        """A velocity target moves the hold point by velocity * dt [s] (not below the ground)."""
+        nav = self.navigator
+        if self.velocity is not None and nav.leg is not None and nav.leg.kind == "velocity":
+            x, y, z = nav.hold_point
+            vx, vy, vz = self.velocity
+            nav.move_hold((x + vx * dt, y + vy * dt, max(z + vz * dt, 0.0)))
