@@ -1,0 +1,715 @@
+"""ULog (.ulg) files, PX4's published log format, written as the vehicle flies (pure: no clock).
+
+Two layers:
+
+* :class:`ULogWriter`, the format (docs.px4.io, "ULog File Format"): the 16-byte header (magic,
+  version 1, start timestamp [us]), the flag bits 'B' first, then the definitions (formats 'F',
+  info 'I', multi-info 'M', parameters 'P') and the data section (subscriptions 'A', data 'D'
+  whose first field is ``uint64_t timestamp`` [us], logged strings 'L', parameter changes 'P',
+  sync 'S', dropouts 'O'). It writes to a binary file object it is given; every time is the
+  caller's (simulation time), never a clock's.
+* :class:`FlightRecorder`, the vehicle's log: the 1 kHz rows of one flight copied into blocks
+  and written a block at a time as PX4's topics (``vehicle_local_position``,
+  ``vehicle_attitude``, ``vehicle_angular_velocity``, ``actuator_outputs``, the ``*_groundtruth``
+  topics of PX4 SITL, ``vehicle_status``, ``vehicle_land_detected``) in NED/FRD, and quadpilot's
+  own (``quadpilot_truth``, ``quadpilot_reference``, ``quadpilot_wrench``,
+  ``quadpilot_fault_estimate``, ``quadpilot_fault``) in the core frame of the paper.
+
+Flushing and SIGKILL
+--------------------
+Bytes are collected in memory and handed to the file object by :meth:`ULogWriter.flush`,
+which also calls the file's ``flush()``: from then on they are in the operating system, and a
+SIGKILL of the process loses nothing of them (only a power cut could; that would need fsync).
+The writer flushes when the log time has advanced ``flush_interval_us`` (100 ms) since the
+last flush, or ``flush_bytes`` are pending; the recorder flushes after every block, a block
+being at most 100 ms of flight. So a killed process loses less than 100 ms of simulated
+flight, and the file ends at a message boundary of the last flush; a reader (pyulog) reads it
+up to there. Messages are written whole, so a cut can only fall inside the pending bytes.
+
+Frames: PX4 topics in PX4's frames, local NED and body FRD, quaternions Hamilton (w, x, y, z)
+rotating FRD into NED, as :mod:`autopilot.frames` defines them (the array forms below are its
+formulas on columns, checked against it by the tests). quadpilot_* topics in the paper's core
+frame (x East, y North, z Up, ZYX Euler angles, Euler-angle rates) in double precision, so
+that the paper's figures come out of a log exactly.
+"""
+from __future__ import annotations
+
+import math
+import re
+import struct
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import BinaryIO
+
+import numba
+import numpy as np
+
+from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+
+__all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
+           "PX4_TOPICS", "QUADPILOT_TOPICS", "NAV_STATE", "ARMING_STATE_DISARMED", "ARMING_STATE_ARMED",
+           "FlightRecorder", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+"""The file magic (7 bytes); the version byte (1) and the start timestamp follow."""
+ULOG_VERSION = 1
+SYNC_MAGIC = bytes((0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12))
+"""Payload of a sync message 'S'."""
+
+CTYPES = {"int8_t": "i1", "uint8_t": "u1", "int16_t": "<i2", "uint16_t": "<u2", "int32_t": "<i4",
+          "uint32_t": "<u4", "int64_t": "<i8", "uint64_t": "<u8", "float": "<f4", "double": "<f8",
+          "bool": "u1", "char": "S1"}
+"""ULog's C types and their numpy (little-endian) equivalents; bool is one byte 0/1."""
+_STRUCT = {"int8_t": "b", "uint8_t": "B", "int16_t": "h", "uint16_t": "H", "int32_t": "i", "uint32_t": "I",
+           "int64_t": "q", "uint64_t": "Q", "float": "f", "double": "d", "bool": "?", "char": "c"}
+
+LOG_LEVELS = {"EMERG": 0, "ALERT": 1, "CRIT": 2, "ERR": 3, "WARNING": 4, "NOTICE": 5, "INFO": 6, "DEBUG": 7}
+"""Syslog levels, the numbers of MAV_SEVERITY as well; 'L' messages carry them as ASCII '0'..'7'."""
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_HEADER = struct.Struct("<HB")
+_MSG_DATA = ord("D")
+
+
+# =============================================================================================
+# Topics
+# =============================================================================================
+@dataclass(frozen=True)
+class Field:
+    """One field of a topic: its name, C type (a key of :data:`CTYPES`) and array length."""
+
+    name: str
+    ctype: str
+    count: int = 1
+
+    def __post_init__(self):
+        if not _NAME.match(self.name):
+            raise ValueError(f"field name {self.name!r}: letters, digits and _ only")
+        if self.ctype not in CTYPES:
+            raise ValueError(f"field {self.name}: unknown C type {self.ctype!r} (known: {', '.join(CTYPES)})")
+        if not 1 <= self.count <= 65535:
+            raise ValueError(f"field {self.name}: count must be 1..65535, got {self.count}")
+
+    @classmethod
+    def parse(cls, text: str) -> Field:
+        """A field from its ULog spelling: ``"float x"``, ``"float[4] q"``."""
+        m = re.fullmatch(r"\s*(\w+)(?:\[(\d+)\])?\s+(\w+)\s*", text)
+        if not m:
+            raise ValueError(f"field {text!r}: expected 'type name' or 'type[n] name'")
+        return cls(m.group(3), m.group(1), int(m.group(2) or 1))
+
+    @property
+    def spelling(self) -> str:
+        """``"float[4] q"``, as the format message writes it."""
+        return f"{self.ctype}[{self.count}] {self.name}" if self.count > 1 else f"{self.ctype} {self.name}"
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A logged message type: a name and fields, the first ``uint64_t timestamp`` [us].
+
+    Fields are packed in order without alignment padding (ULog's layout); :attr:`dtype` is the
+    matching numpy structured type (arrays as sub-arrays) and :attr:`format` the 'F' text.
+    """
+
+    name: str
+    fields: tuple[Field, ...]
+
+    def __post_init__(self):
+        if not _NAME.match(self.name):
+            raise ValueError(f"topic name {self.name!r}: letters, digits and _ only")
+        fields = tuple(Field.parse(f) if isinstance(f, str) else f for f in self.fields)
+        object.__setattr__(self, "fields", fields)
+        if not fields or (fields[0].name, fields[0].ctype, fields[0].count) != ("timestamp", "uint64_t", 1):
+            raise ValueError(f"topic {self.name}: the first field must be 'uint64_t timestamp'")
+        names = [f.name for f in fields]
+        if len(set(names)) != len(names):
+            raise ValueError(f"topic {self.name}: repeated field names")
+        object.__setattr__(self, "_dtype", np.dtype([
+            (f.name, f"S{f.count}") if f.ctype == "char" else (f.name, CTYPES[f.ctype]) if f.count == 1
+            else (f.name, CTYPES[f.ctype], (f.count,)) for f in fields]))
+
+    @classmethod
+    def of(cls, name: str, *fields: str | Field) -> Topic:
+        """``Topic.of("vehicle_attitude", "uint64_t timestamp", "float[4] q")``."""
+        return cls(name, tuple(fields))
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Packed little-endian structured dtype of one row (char[n] as one S<n> field)."""
+        return self._dtype
+
+    @property
+    def format(self) -> str:
+        """The format message's text: ``name:type field;type[n] field;...``."""
+        return self.name + ":" + "".join(f.spelling + ";" for f in self.fields)
+
+    @property
+    def struct_format(self) -> str:
+        """:mod:`struct` format of one row (without the byte-order prefix)."""
+        return "".join(f"{f.count}s" if f.ctype == "char" else _STRUCT[f.ctype] * f.count for f in self.fields)
+
+
+def _fixed(name: str, *fields: str) -> Topic:
+    return Topic(name, ("uint64_t timestamp", *fields))
+
+
+# PX4 topics (msg/*.msg of PX4), the fields quadpilot fills, in PX4's types and frames.
+VEHICLE_LOCAL_POSITION = _fixed(
+    "vehicle_local_position", "uint64_t timestamp_sample", "float x", "float y", "float z", "float vx", "float vy",
+    "float vz", "float heading", "double ref_lat", "double ref_lon", "float ref_alt", "bool xy_valid",
+    "bool z_valid", "bool v_xy_valid", "bool v_z_valid")
+"""Measured position [m] and velocity [m/s] in local NED, heading [rad] from North; reference
+(origin) latitude and longitude [deg], altitude [m]."""
+VEHICLE_ATTITUDE = _fixed("vehicle_attitude", "uint64_t timestamp_sample", "float[4] q")
+"""Measured attitude: quaternion (w, x, y, z) rotating FRD into NED."""
+VEHICLE_ANGULAR_VELOCITY = _fixed("vehicle_angular_velocity", "uint64_t timestamp_sample", "float[3] xyz")
+"""Body rates (roll, pitch, yaw) in FRD [rad/s] (of the true state: the vehicle has no gyro)."""
+ACTUATOR_OUTPUTS = _fixed("actuator_outputs", "uint32_t noutputs", "float[16] output")
+"""Demanded rotor speeds [rad/s] in outputs 0..3 (the paper's rotor order), the rest 0."""
+VEHICLE_LOCAL_POSITION_GROUNDTRUTH = Topic("vehicle_local_position_groundtruth", VEHICLE_LOCAL_POSITION.fields)
+VEHICLE_ATTITUDE_GROUNDTRUTH = Topic("vehicle_attitude_groundtruth", VEHICLE_ATTITUDE.fields)
+VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH = Topic("vehicle_angular_velocity_groundtruth", VEHICLE_ANGULAR_VELOCITY.fields)
+VEHICLE_STATUS = _fixed("vehicle_status", "uint8_t arming_state", "uint8_t nav_state", "bool failsafe",
+                        "uint8_t vehicle_type", "bool is_rotary_wing")
+"""Arming (1 disarmed, 2 armed) and navigation state (PX4's NAVIGATION_STATE_* numbers)."""
+VEHICLE_LAND_DETECTED = _fixed("vehicle_land_detected", "bool freefall", "bool ground_contact",
+                               "bool maybe_landed", "bool landed")
+
+PX4_TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, ACTUATOR_OUTPUTS,
+              VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE_GROUNDTRUTH,
+              VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH, VEHICLE_STATUS, VEHICLE_LAND_DETECTED)
+
+# quadpilot's own, core frame, double precision.
+QUADPILOT_TRUTH = _fixed("quadpilot_truth", *(f"double {n}" for n in STATE_FIELDS))
+"""Plant ground truth (quadwire.signals.STATE_FIELDS): position [m], velocity [m/s], ZYX Euler
+angles [rad], Euler-angle rates [rad/s], core frame (x East, y North, z Up)."""
+QUADPILOT_SENSOR = _fixed("quadpilot_sensor", *(f"double {n}" for n in SENSOR_FIELDS[1:]))
+"""The sensor sample the controller saw (SENSOR_FIELDS without t), core frame."""
+QUADPILOT_REFERENCE = _fixed("quadpilot_reference", "double phi_d", "double theta_d", "double psi_d",
+                             "double x_d", "double y_d", "double z_d", "double vx_d", "double vy_d", "double vz_d")
+"""Set-points (autopilot.flight_controller.SETPOINT_FIELDS): angles [rad], position reference
+[m], velocity set-point [m/s], core frame."""
+QUADPILOT_WRENCH = _fixed("quadpilot_wrench", *(f"double {n}" for n in COMMAND_FIELDS),
+                          *(f"double {n}_applied" for n in COMMAND_FIELDS))
+"""Demanded wrench (the command: F_t [N], torques [N m] of eq. (1)) and the wrench that acted on
+the plant (rotor limits and faults included)."""
+QUADPILOT_FAULT_ESTIMATE = _fixed("quadpilot_fault_estimate", "double[6] x_hat", "double[3] d_hat")
+"""Inner-loop estimate z^ = [x^ (angles, Euler rates); d^ (torque faults [N m])], eq. (6)."""
+QUADPILOT_FAULT = _fixed("quadpilot_fault", "double thrust", "double tau_phi", "double tau_theta",
+                         "double tau_psi", "float[4] motor_efficiency")
+"""The true fault: the additive fault of eq. (1) [N, N m] and each rotor's thrust efficiency."""
+
+QUADPILOT_TOPICS = (QUADPILOT_TRUTH, QUADPILOT_SENSOR, QUADPILOT_REFERENCE, QUADPILOT_WRENCH,
+                    QUADPILOT_FAULT_ESTIMATE, QUADPILOT_FAULT)
+
+NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
+             "TAKEOFF": 17, "LAND": 18}
+"""PX4's vehicle_status NAVIGATION_STATE_* by the name of an autopilot.mavlink.dialect.Mode."""
+ARMING_STATE_DISARMED = 1
+ARMING_STATE_ARMED = 2
+VEHICLE_TYPE_ROTARY_WING = 1
+
+
+# =============================================================================================
+# The format
+# =============================================================================================
+def _value_bytes(value, ctype: str | None) -> tuple[str, bytes]:
+    """(type spelling, little-endian bytes) of an info / parameter value."""
+    if ctype is None:
+        if isinstance(value, str):
+            ctype = f"char[{len(value.encode())}]"
+        elif isinstance(value, bool | int | np.integer):
+            ctype = "int32_t"
+        else:
+            ctype = "float"
+    if ctype.startswith("char"):
+        data = value.encode() if isinstance(value, str) else bytes(value)
+        return f"char[{len(data)}]", data
+    if ctype not in _STRUCT:
+        raise ValueError(f"unknown C type {ctype!r}")
+    return ctype, struct.pack("<" + _STRUCT[ctype], value)
+
+
+class ULogWriter:
+    """Streams one ULog file to a binary file object.
+
+    Parameters
+    ----------
+    file : binary file object
+        Written with ``write`` and ``flush`` only (a file, a pipe, io.BytesIO); not closed here.
+    start_us : int
+        The header's timestamp [us] (PX4: time since boot at the start of logging).
+    flush_interval_us : int or None
+        Flush when a data message's timestamp is this far past the last flush [us of log time];
+        None: only when `flush_bytes` are pending or :meth:`flush` is called.
+    flush_bytes : int
+        Flush when this many bytes are pending.
+    sync : bool
+        Write a sync message 'S' at every flush of the data section (a reader that finds a
+        corrupt spot can resynchronise there).
+
+    Notes
+    -----
+    Definitions (:meth:`info`, :meth:`multi_info`, :meth:`parameter`, :meth:`add_topic`) come
+    first; the first :meth:`subscribe` or :meth:`log` starts the data section, after which only
+    parameters may still be written (as changes). A topic is written with :meth:`write` (one
+    row, struct) or :meth:`write_rows` (a batch, numpy; the fast path).
+    """
+
+    def __init__(self, file: BinaryIO, start_us: int = 0, *, flush_interval_us: int | None = 100_000,
+                 flush_bytes: int = 1 << 20, sync: bool = True):
+        self.file = file
+        self.flush_interval_us = math.inf if flush_interval_us is None else int(flush_interval_us)
+        self.flush_bytes = int(flush_bytes)
+        self.sync_on_flush = sync
+        self._buf = bytearray(ULOG_MAGIC + bytes((ULOG_VERSION,)) + struct.pack("<Q", int(start_us)))
+        # Flag bits: no compat / incompat flags, no appended data.
+        self._message("B", bytes(16) + bytes(24))
+        self._in_data = False
+        self._topics: dict[str, Topic] = {}
+        self._subs: list[tuple[Topic, struct.Struct, int, np.dtype]] = []
+        self._sub_ids: dict[tuple[str, int], int] = {}
+        self._names: list[frozenset] = []
+        self._param_types: dict[str, str] = {}
+        self._flushed_at_us = -math.inf
+        self._last_us = 0
+        self.bytes_written = 0
+        """Bytes handed to the file so far."""
+        self.closed = False
+
+    # -- definitions -------------------------------------------------------------------------
+    def _message(self, kind: str, payload: bytes) -> None:
+        if len(payload) > 0xFFFF:
+            raise ValueError(f"ULog message '{kind}' of {len(payload)} bytes: at most 65535")
+        self._buf += _HEADER.pack(len(payload), ord(kind))
+        self._buf += payload
+
+    def _definitions_only(self, what: str) -> None:
+        if self._in_data:
+            raise RuntimeError(f"{what}: the definitions section is over (data already written)")
+
+    def _key_value(self, key: str, value, ctype: str | None) -> bytes:
+        if not _NAME.match(key):
+            raise ValueError(f"key {key!r}: letters, digits and _ only")
+        spelling, data = _value_bytes(value, ctype)
+        k = f"{spelling} {key}".encode()
+        if len(k) > 255:
+            raise ValueError(f"key {key!r} too long")
+        return bytes((len(k),)) + k + data
+
+    def info(self, key: str, value, ctype: str | None = None) -> None:
+        """Information message 'I' (``sys_name``, ``ver_sw``, ...): str -> char[n], int ->
+        int32_t, float -> float, unless `ctype` is given ("uint32_t", "double", ...)."""
+        self._definitions_only(f"info {key}")
+        self._message("I", self._key_value(key, value, ctype))
+
+    def multi_info(self, key: str, values: Sequence, ctype: str | None = None) -> None:
+        """Multi information message 'M': `values` in order, the later ones marked continued."""
+        self._definitions_only(f"multi info {key}")
+        for i, v in enumerate(values):
+            self._message("M", bytes((int(i > 0),)) + self._key_value(key, v, ctype))
+
+    def parameter(self, name: str, value, ctype: str | None = None, timestamp_us: int | None = None) -> None:
+        """Parameter 'P' (``int32_t`` or ``float``, by `ctype` or the value's type).
+
+        In the data section this is a change; `timestamp_us` (optional) only feeds the flush
+        policy, the format gives parameters no time.
+        """
+        ctype = self._param_types.get(name, ctype)
+        if ctype is None:
+            ctype = "int32_t" if isinstance(value, bool | int | np.integer) else "float"
+        if ctype not in ("int32_t", "float"):
+            raise ValueError(f"parameter {name}: ULog parameters are int32_t or float, not {ctype}")
+        if ctype == "int32_t" and float(value) != int(value):
+            raise ValueError(f"parameter {name} is int32_t, got {value}")
+        self._param_types[name] = ctype
+        self._message("P", self._key_value(name, int(value) if ctype == "int32_t" else float(value), ctype))
+        if timestamp_us is not None:
+            self._maybe_flush(int(timestamp_us))
+
+    def add_topic(self, topic: Topic) -> None:
+        """Format message 'F' of a topic (once per name)."""
+        have = self._topics.get(topic.name)
+        if have is not None:
+            if have != topic:
+                raise ValueError(f"topic {topic.name}: defined twice with different fields")
+            return
+        self._definitions_only(f"topic {topic.name}")
+        self._message("F", topic.format.encode())
+        self._topics[topic.name] = topic
+
+    # -- data --------------------------------------------------------------------------------
+    def subscribe(self, topic: Topic | str, multi_id: int = 0) -> int:
+        """Subscription 'A' of a topic instance; returns its msg_id for :meth:`write`.
+
+        A Topic not defined yet is defined first (only while in the definitions section).
+        """
+        if isinstance(topic, str):
+            if topic not in self._topics:
+                raise KeyError(f"topic {topic}: not defined")
+            topic = self._topics[topic]
+        self.add_topic(topic)
+        key = (topic.name, int(multi_id))
+        if key in self._sub_ids:
+            return self._sub_ids[key]
+        msg_id = len(self._subs)
+        if msg_id > 0xFFFF:
+            raise ValueError("more than 65536 subscriptions")
+        self._in_data = True
+        self._message("A", struct.pack("<BH", multi_id, msg_id) + topic.name.encode())
+        st = struct.Struct("<HBH" + topic.struct_format)
+        frame = np.dtype([("size", "<u2"), ("kind", "u1"), ("msg_id", "<u2"), ("row", topic.dtype)])
+        self._subs.append((topic, st, st.size - 3, frame))
+        self._names.append(frozenset(topic.dtype.names))
+        self._sub_ids[key] = msg_id
+        return msg_id
+
+    def write(self, msg_id: int, timestamp_us: int, *values) -> None:
+        """One data row: the timestamp [us] and the other fields' values in order (arrays
+        flattened, char fields as bytes); floats are rounded to the field's type."""
+        _topic, st, size, _frame = self._subs[msg_id]
+        self._buf += st.pack(size, _MSG_DATA, msg_id, timestamp_us, *values)
+        self._maybe_flush(timestamp_us)
+
+    def write_rows(self, msg_id: int, rows) -> None:
+        """Many rows of one subscription at once.
+
+        `rows` is a structured array of the topic's dtype, or a mapping of every field name to
+        a column (scalars broadcast; sub-array fields as (n, count)); the timestamps [us] in
+        the ``timestamp`` column.
+        """
+        topic, _st, size, frame_dtype = self._subs[msg_id]
+        if isinstance(rows, Mapping):
+            if rows.keys() != self._names[msg_id]:
+                missing = set(topic.dtype.names) - set(rows)
+                extra = set(rows) - set(topic.dtype.names)
+                raise ValueError(f"topic {topic.name}: missing fields {sorted(missing)}, unknown {sorted(extra)}")
+            n = len(np.atleast_1d(rows["timestamp"]))
+            frame = np.empty(n, frame_dtype)
+            row = frame["row"]
+            for name, col in rows.items():
+                row[name] = col
+        else:
+            rows = np.asarray(rows)
+            if rows.dtype != topic.dtype:
+                rows = rows.astype(topic.dtype)
+            n = len(rows)
+            frame = np.empty(n, frame_dtype)
+            row = frame["row"]
+            row[...] = rows
+        if n == 0:
+            return
+        frame["size"] = size
+        frame["kind"] = _MSG_DATA
+        frame["msg_id"] = msg_id
+        self._buf += frame.tobytes()
+        self._maybe_flush(int(row["timestamp"][-1]))
+
+    def write_matrix(self, msg_id: int, timestamps_us, values) -> None:
+        """Many rows of a topic whose fields after the timestamp all have one C type, from a
+        (n, k) array (k = the number of scalars, arrays flattened): one strided copy, the
+        fastest path."""
+        topic, _st, size, frame_dtype = self._subs[msg_id]
+        types = {f.ctype for f in topic.fields[1:]}
+        if len(types) != 1 or "char" in types:
+            raise ValueError(f"topic {topic.name}: write_matrix needs one C type after the timestamp")
+        base = np.dtype(CTYPES[types.pop()])
+        ts = np.asarray(timestamps_us)
+        n, k = len(ts), sum(f.count for f in topic.fields[1:])
+        frame = np.empty(n, frame_dtype)
+        frame["size"] = size
+        frame["kind"] = _MSG_DATA
+        frame["msg_id"] = msg_id
+        frame["row"]["timestamp"] = ts
+        view = np.ndarray((n, k), dtype=base, buffer=frame, offset=13, strides=(frame_dtype.itemsize, base.itemsize))
+        view[...] = values
+        if n:
+            self._buf += frame.tobytes()
+            self._maybe_flush(int(ts[-1]))
+
+    def log(self, level: int | str, text: str, timestamp_us: int) -> None:
+        """Logged string 'L' (level 0..7 or its name, :data:`LOG_LEVELS`; MAV_SEVERITY numbers
+        are the same), e.g. the vehicle's STATUSTEXT."""
+        lvl = LOG_LEVELS[level] if isinstance(level, str) else int(level)
+        if not 0 <= lvl <= 7:
+            raise ValueError(f"log level {level}: 0..7")
+        self._in_data = True
+        self._message("L", struct.pack("<BQ", ord("0") + lvl, int(timestamp_us)) + text.encode("utf-8", "replace"))
+        self._maybe_flush(int(timestamp_us))
+
+    def dropout(self, duration_ms: int) -> None:
+        """Dropout 'O': `duration_ms` of data were lost (e.g. a gap in lockstep)."""
+        self._in_data = True
+        self._message("O", struct.pack("<H", min(int(duration_ms), 0xFFFF)))
+
+    def sync(self) -> None:
+        """Sync message 'S'."""
+        self._message("S", SYNC_MAGIC)
+
+    # -- flushing ----------------------------------------------------------------------------
+    def _maybe_flush(self, t_us: int) -> None:
+        if t_us > self._last_us:
+            self._last_us = t_us
+        if t_us - self._flushed_at_us >= self.flush_interval_us or len(self._buf) >= self.flush_bytes:
+            self.flush()
+
+    @property
+    def pending(self) -> int:
+        """Bytes not yet handed to the file."""
+        return len(self._buf)
+
+    def flush(self) -> None:
+        """Hand the pending bytes to the file and flush it (they survive a SIGKILL from here)."""
+        if self.closed:
+            return
+        if self._in_data and self.sync_on_flush and self._buf:
+            self.sync()
+        if self._buf:
+            self.file.write(self._buf)
+            self.bytes_written += len(self._buf)
+            self._buf = bytearray()
+        self.file.flush()
+        self._flushed_at_us = self._last_us
+
+    def close(self) -> None:
+        """Flush; the file object stays open (it is the caller's)."""
+        self.flush()
+        self.closed = True
+
+    def __enter__(self) -> ULogWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# =============================================================================================
+# Frames on columns (the formulas of autopilot.frames, vectorised)
+# =============================================================================================
+def wrap_pi(angle: np.ndarray) -> np.ndarray:
+    """:func:`autopilot.frames.wrap_pi` on arrays: to ``(-pi, pi]``."""
+    a = np.fmod(np.asarray(angle, dtype=float) + math.pi, 2.0 * math.pi)
+    a = np.where(a <= 0.0, a + 2.0 * math.pi, a)
+    return a - math.pi
+
+
+def quaternion_frd_ned(phi, theta, psi) -> np.ndarray:
+    """Quaternions (n, 4) (w, x, y, z) rotating FRD into NED, of core ZYX angles [rad]:
+    :func:`autopilot.frames.quaternion_from_euler` of :func:`autopilot.frames.euler_core_to_frd`."""
+    roll, pitch, yaw = np.asarray(phi, float), -np.asarray(theta, float), wrap_pi(0.5 * math.pi - np.asarray(psi))
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+
+
+def body_rates_frd(phi, theta, phi_dot, theta_dot, psi_dot) -> np.ndarray:
+    """Body rates (n, 3) in FRD [rad/s] from core Euler angles and rates:
+    :func:`autopilot.frames.body_rates_frd` on columns."""
+    sphi, cphi = np.sin(phi), np.cos(phi)
+    sth, cth = np.sin(theta), np.cos(theta)
+    p = phi_dot - psi_dot * sth
+    q = theta_dot * cphi + psi_dot * sphi * cth
+    r = -theta_dot * sphi + psi_dot * cphi * cth
+    return np.stack([p, -q, -r], axis=-1)
+
+
+# =============================================================================================
+# The vehicle's log
+# =============================================================================================
+_N_SAMPLE, _N_STATE, _N_CMD, _N_SP, _N_EST = len(SENSOR_FIELDS), len(STATE_FIELDS), len(COMMAND_FIELDS), 9, 9
+# Column offsets of one step's row in the recorder's block.
+_B_T = 0
+_B_SAMPLE = 1
+_B_STATE = _B_SAMPLE + _N_SAMPLE
+_B_CMD = _B_STATE + _N_STATE
+_B_WRENCH = _B_CMD + _N_CMD
+_B_SP = _B_WRENCH + _N_CMD
+_B_OMEGA = _B_SP + _N_SP
+_B_WIDTH = _B_OMEGA + 4
+
+
+@numba.njit(cache=True)
+def _copy_row(row, t_s, sample, state, command, wrench, setpoints, omega):
+    """One step's arrays into one block row (a compiled loop: ~0.6 us against ~4 us of slices)."""
+    row[0] = t_s
+    j = 1
+    for a in (sample, state, command, wrench, setpoints, omega):
+        for i in range(a.shape[0]):
+            row[j] = a[i]
+            j += 1
+
+
+class FlightRecorder:
+    """The vehicle's ULog: 1 kHz rows in blocks, events as they happen, flushed every block.
+
+    Parameters
+    ----------
+    file : binary file object
+        Where the .ulg goes (not closed here).
+    parameters : iterable of (name, value, type)
+        All parameters at the start; type "INT32" / "REAL32" (the registry's) or a ULog type.
+    info : mapping, optional
+        Extra 'I' messages (``ver_sw``, ``sys_uuid``, ...); ``sys_name`` is "quadpilot".
+    origin : (lat_deg, lon_deg, alt_m), optional
+        The local frame's geodetic origin, logged as vehicle_local_position's ref_*.
+    start_us : int
+        The header's timestamp [us].
+    block_s : float
+        Simulation time a block spans [s]; 0.1 s: a SIGKILL loses less than 100 ms.
+    max_rows : int
+        Rows a block holds at most (it is written when full, whatever it spans).
+
+    Notes
+    -----
+    :meth:`step` is the 1 kHz call: it copies the step's arrays into one row of a float64
+    block (no conversion). When the next row would make the block span `block_s`, the block
+    is converted to the topics with numpy, written as batches and flushed. Events
+    (:meth:`status`, :meth:`land`, :meth:`statustext`, :meth:`parameter_changed`,
+    :meth:`fault`, :meth:`estimate`) go to the writer at once and reach the file with the
+    next block. Rows of different topics are not in one global time order in the file (PX4's
+    logger does not promise that either); each topic's rows are.
+    """
+
+    def __init__(self, file: BinaryIO, parameters: Iterable[tuple[str, float, str]] = (), *,
+                 info: Mapping | None = None, origin: tuple[float, float, float] | None = None,
+                 start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000):
+        self.block_us = int(round(block_s * 1e6))
+        self.writer = ULogWriter(file, start_us, flush_interval_us=None)
+        w = self.writer
+        w.info("sys_name", "quadpilot")
+        w.info("ver_hw", "SITL")
+        for key, value in (info or {}).items():
+            w.info(key, value)
+        for name, value, ptype in parameters:
+            w.parameter(name, value, {"INT32": "int32_t", "REAL32": "float"}.get(ptype, ptype))
+        topics = PX4_TOPICS + QUADPILOT_TOPICS
+        for topic in topics:
+            w.add_topic(topic)
+        self._id = {t.name: w.subscribe(t) for t in topics}
+        w.flush()  # the definitions are on disk before the first row
+        self.origin = origin or (math.nan, math.nan, math.nan)
+        self._block = np.zeros((max_rows, _B_WIDTH))
+        self._no_omega = np.zeros(4)
+        self._n = 0
+        self._t0_us = 0
+        self._prev_us = 0
+        self._status: tuple | None = None
+        self._land: tuple | None = None
+
+    # -- 1 kHz -------------------------------------------------------------------------------
+    def step(self, t_s: float, sample: np.ndarray, state: np.ndarray, command: np.ndarray,
+             wrench: np.ndarray, setpoints: np.ndarray, omega: np.ndarray | None = None) -> None:
+        """One control step (copies; the arrays may be reused by the caller).
+
+        Parameters
+        ----------
+        t_s : float
+            Simulation time [s].
+        sample, state, command : ndarray
+            Sensor sample (SENSOR_FIELDS), true state (STATE_FIELDS) and the command that
+            answered the sample (COMMAND_FIELDS), core frame.
+        wrench : ndarray (4,)
+            The wrench that acted on the plant in the step.
+        setpoints : ndarray (9,)
+            The controller's SETPOINT_FIELDS.
+        omega : ndarray (4,), optional
+            Demanded rotor speeds [rad/s] (actuator_outputs); zeros if not given.
+        """
+        n = self._n
+        _copy_row(self._block[n], t_s, sample, state, command, wrench, setpoints,
+                  self._no_omega if omega is None else omega)
+        t_us = int(t_s * 1e6 + 0.5)
+        if n == 0:
+            self._t0_us = t_us
+        self._n = n + 1
+        # Written when the next row (one step later) would span a whole block.
+        if self._n == len(self._block) or 2 * t_us - self._prev_us - self._t0_us >= self.block_us:
+            self.write_block()
+        self._prev_us = t_us
+
+    def write_block(self) -> None:
+        """Convert and write the pending rows, then flush."""
+        n = self._n
+        if n == 0:
+            return
+        self._n = 0
+        b = self._block[:n]
+        w, ids = self.writer, self._id
+        ts = np.round(b[:, _B_T] * 1e6).astype(np.uint64)
+        s, x = b[:, _B_SAMPLE:_B_STATE], b[:, _B_STATE:_B_CMD]
+        lat, lon, alt = self.origin
+        # Measured (the sensor sample) and true, as PX4 SITL logs both.
+        for suffix, pos, ang in (("", s[:, 4:10], s[:, 1:4]), ("_groundtruth", x[:, 0:6], x[:, 6:9])):
+            w.write_rows(ids["vehicle_local_position" + suffix], {
+                "timestamp": ts, "timestamp_sample": ts, "x": pos[:, 1], "y": pos[:, 0], "z": -pos[:, 2],
+                "vx": pos[:, 4], "vy": pos[:, 3], "vz": -pos[:, 5], "heading": wrap_pi(0.5 * math.pi - ang[:, 2]),
+                "ref_lat": lat, "ref_lon": lon, "ref_alt": alt, "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1,
+                "v_z_valid": 1})
+            w.write_rows(ids["vehicle_attitude" + suffix], {
+                "timestamp": ts, "timestamp_sample": ts, "q": quaternion_frd_ned(ang[:, 0], ang[:, 1], ang[:, 2])})
+        rates = body_rates_frd(x[:, 6], x[:, 7], x[:, 9], x[:, 10], x[:, 11])
+        for name in ("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"):
+            w.write_rows(ids[name], {"timestamp": ts, "timestamp_sample": ts, "xyz": rates})
+        out = np.zeros((n, 16))
+        out[:, :4] = b[:, _B_OMEGA:]
+        w.write_rows(ids["actuator_outputs"], {"timestamp": ts, "noutputs": 4, "output": out})
+        for topic, cols in ((QUADPILOT_TRUTH, x), (QUADPILOT_SENSOR, s[:, 1:]),
+                            (QUADPILOT_REFERENCE, b[:, _B_SP:_B_OMEGA]), (QUADPILOT_WRENCH, b[:, _B_CMD:_B_SP])):
+            w.write_matrix(ids[topic.name], ts, cols)
+        w.flush()
+
+    # -- events ------------------------------------------------------------------------------
+    @staticmethod
+    def _us(t_s: float) -> int:
+        return int(round(t_s * 1e6))
+
+    def estimate(self, t_s: float, z: np.ndarray) -> None:
+        """The inner loop's estimate z^ = [x^ (6); d^ (3)] (e.g. at each outer step)."""
+        self.writer.write(self._id["quadpilot_fault_estimate"], self._us(t_s), *(float(v) for v in z[:9]))
+
+    def fault(self, t_s: float, additive: Sequence[float], motor_efficiency: Sequence[float] = (1, 1, 1, 1)) -> None:
+        """The true fault from `t_s` on: additive (F [N], tau_phi, tau_theta, tau_psi [N m])
+        and the four rotors' thrust efficiencies."""
+        self.writer.write(self._id["quadpilot_fault"], self._us(t_s), *(float(v) for v in additive),
+                          *(float(v) for v in motor_efficiency))
+
+    def status(self, t_s: float, armed: bool, mode: str, failsafe: bool = False) -> None:
+        """vehicle_status if arming, mode (a dialect Mode name: "MISSION", "OFFBOARD", ...) or
+        failsafe changed since the last call (otherwise nothing is written)."""
+        key = (bool(armed), mode, bool(failsafe))
+        if key == self._status:
+            return
+        self._status = key
+        self.writer.write(self._id["vehicle_status"], self._us(t_s),
+                          ARMING_STATE_ARMED if armed else ARMING_STATE_DISARMED, NAV_STATE.get(mode, 255),
+                          bool(failsafe), VEHICLE_TYPE_ROTARY_WING, True)
+
+    def land(self, t_s: float, landed: bool, maybe_landed: bool = False, ground_contact: bool = False) -> None:
+        """vehicle_land_detected if it changed since the last call."""
+        key = (bool(landed), bool(maybe_landed), bool(ground_contact))
+        if key == self._land:
+            return
+        self._land = key
+        self.writer.write(self._id["vehicle_land_detected"], self._us(t_s), False, key[2], key[1], key[0])
+
+    def statustext(self, t_s: float, severity: int, text: str) -> None:
+        """A STATUSTEXT as a logged string (MAV_SEVERITY numbers are the syslog levels)."""
+        self.writer.log(severity, text, self._us(t_s))
+
+    def parameter_changed(self, t_s: float, name: str, value: float) -> None:
+        """A parameter set in flight ('P' in the data section)."""
+        self.writer.parameter(name, value, timestamp_us=self._us(t_s))
+
+    def close(self) -> None:
+        """Write the pending block and flush (the file stays open)."""
+        self.write_block()
+        self.writer.close()
+
+    def __enter__(self) -> FlightRecorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
