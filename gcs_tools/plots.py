@@ -111,3 +111,57 @@ def plot_sweep(points_by_controller: dict, path: Path, title: str) -> Path:
     ax.legend(fontsize=8)
     ax.set_title(title)
     return save_png(fig, path)
+
+
+def plot_paper_sweep(sweep: dict, path: Path, title: str) -> Path:
+    """Figure 9 with its explanation, against the fault scale: the rate-bound violation (top)
+    and the omega_d the flights hold against the inner loops' |omega_d| stability limits
+    (bottom), one line style per gain set, diverged flights marked x. `sweep` is
+    `gcs_tools.paper.run_sweep`'s."""
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 8), sharex=True)
+    s = 100 * np.asarray(sweep["scales"])
+    colours = {"lmi": "C0", "ekf_lqr": "C1"}
+    for (gain_set, res), style in zip(sweep["gain_sets"].items(), ("o-", "s--", "^:")):
+        for name, points in res["points"].items():
+            label = f"{LABELS.get(name, name)}, {gain_set.replace('_', ' ')}"
+            v = np.array([p["max_violation"] for p in points])
+            d = np.array([not p["bounded"] for p in points])
+            ax.plot(s, v, style, color=colours.get(name), ms=4, label=label)
+            if d.any():
+                ax.plot(s[d], v[d], "x", color=colours.get(name), ms=9, mew=2)
+            w = np.array([p["omega_d"] if p["bounded"] else np.nan for p in points])
+            bx.plot(s, w, style[0], color=colours.get(name), ms=4, label=f"{label}: held (bounded flights)")
+    for name, limit in sweep["omega_d_limit"].items():
+        if np.isfinite(limit):
+            bx.axhline(limit, color=colours.get(name), ls="--", lw=1.2,
+                       label=f"{LABELS.get(name, name)} inner-loop stability limit {limit:.0f} rad/s")
+    bx.plot(s, sweep["omega_d_needed"], "k-", lw=1, label="needed to compensate the fault, eq. (4)")
+    ax.set_ylabel("max violation of the rate bound [rad/s]\n(x: diverged)")
+    ax.set_yscale("symlog", linthresh=1.0)
+    bx.set_ylabel("|omega_d| [rad/s]")
+    bx.set_xlabel("fault magnitude [% of the scenario's fault]")
+    for a in (ax, bx):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=6, loc="best")
+    fig.suptitle(title)
+    return save_png(fig, path)
+
+
+def plot_width_sweep(width: dict, path: Path, title: str) -> Path:
+    """Max position error of the faulty lemniscate against its half-width n_a, with the
+    paper's values and the chosen (reconstructed) width marked. `width` is
+    `gcs_tools.paper.run_width_sweep`'s."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    n_a = np.array([p["n_a"] for p in width["points"]])
+    for name in ("lmi", "ekf_lqr"):
+        e = np.array([p[name]["max_error"] if p[name]["bounded"] else np.nan for p in width["points"]])
+        line, = ax.plot(n_a, e, "o-", label=f"{LABELS.get(name, name)} (ours)")
+        ax.axhline(width["paper"][name]["max_error"], color=line.get_color(), ls=":", lw=1,
+                   label=f"{LABELS.get(name, name)} (paper, n_a unknown)")
+    ax.axvline(width["chosen_n_a"], color="k", ls="--", lw=1, label="n_a of the scenario file (reconstruction)")
+    ax.set_xlabel("half-width n_a [m]")
+    ax.set_ylabel("max position error over x, y, z [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return save_png(fig, path)

@@ -31,6 +31,9 @@ class SweepPoint:
         Largest position error over the flight [m].
     diverged : bool
     divergence : str
+    omega_d : float
+        Median |omega_d| of the plant from 0.5 s after the fault on [rad/s]: the gyroscopic
+        speed the compensated fault holds (its transient excluded).
     """
 
     scale: float
@@ -39,6 +42,12 @@ class SweepPoint:
     max_error: float
     diverged: bool
     divergence: str
+    omega_d: float = float("nan")
+
+    def to_json(self) -> dict:
+        return {"scale": self.scale, "max_violation": self.max_violation, "max_rate": self.max_rate,
+                "max_error": self.max_error, "bounded": not self.diverged, "divergence": self.divergence,
+                "omega_d": self.omega_d}
 
 
 def fault_sweep(scenario: Scenario, controller: str, gains, scales=None, rate_bound: float = 12 * np.pi,
@@ -65,11 +74,14 @@ def fault_sweep(scenario: Scenario, controller: str, gains, scales=None, rate_bo
         after = log.t >= t_on
         max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0
         row = table3(log, traj)
+        held = log.t >= t_on + 0.5
+        omega_d = float(np.median(np.abs(log.omega_d[held]))) if np.any(held) else float("nan")
         point = SweepPoint(float(scale), max_rate_violation(log, rate_bound, t_on), max_rate,
-                           max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence)
+                           max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence,
+                           omega_d)
         points.append(point)
         status = f"diverged ({log.divergence})" if log.diverged else "bounded"
         progress(f"  sweep {controller} [{i + 1:2d}/{len(scales)}] fault {100 * scale:5.1f} %: "
                  f"max rate {max_rate:9.2f} rad/s, violation {point.max_violation:9.2f} rad/s, "
-                 f"max error {point.max_error:9.3f} m, {status}")
+                 f"max error {point.max_error:9.3f} m, omega_d {omega_d:7.0f} rad/s, {status}")
     return points

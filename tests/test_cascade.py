@@ -81,3 +81,87 @@ def test_unstable_gains_diverge_in_flight():
     early = np.abs(log.state[:2000, 0] - 0.1).max()
     late = np.abs(log.state[-2000:, 0] - 0.1).max() if not log.diverged else np.inf
     assert log.diverged or late > 10 * early
+
+
+# --- issue 15: the thrust fault's gain cut and the inner loop's omega_d limit ----------------
+
+from autopilot.cascade import check_at_fault, fault_operating_point, inner_spectral_radius, omega_d_limit, thrust_cut  # noqa: E402
+
+
+def test_thrust_cut_is_acting_over_commanded_thrust():
+    # -6 N: 4.905 N act, 10.905 N commanded (eq. 10 divides by the commanded thrust)
+    assert thrust_cut(-6.0) == pytest.approx(4.905 / 10.905, rel=1e-12)
+    assert thrust_cut(0.0) == 1.0
+    with pytest.raises(ValueError):
+        thrust_cut(5.0)
+
+
+def test_thrust_cut_scales_only_the_horizontal_setpoints():
+    inner = reference_inner()
+    gains = OuterGains(40.0, 3.0, 0.5)
+    O1, _ = cascade_matrices(inner.linearization(), inner.K, gains, MODEL)
+    Oc, _ = cascade_matrices(inner.linearization(), inner.K, gains, MODEL, thrust_cut=0.45)
+    ad = slice(O1.shape[0] - 4, O1.shape[0] - 1)
+    np.testing.assert_allclose(Oc[ad.start:ad.start + 2], 0.45 * O1[ad.start:ad.start + 2])
+    np.testing.assert_array_equal(Oc[-1], O1[-1])  # the thrust row is untouched
+
+
+def _tuned(controller, gain_set):
+    from gcs_tools.paper import retuned_gains
+    from gcs_tools.scenario import load_scenario
+    scenario = load_scenario("surveillance")
+    gains = retuned_gains(scenario, controller, gain_set, progress=lambda *a: None)
+    return scenario, scenario.inner_factory(controller)(), gains
+
+
+def test_thrust_cut_verdicts_of_the_ekf_gain_sets():
+    # The paper's procedure (tuned fault-free) leaves the EKF-LQR cascade stable without the
+    # fault but unstable once the -6 N fault cuts k_p1 to 0.45x; tuned with the fault it stays stable.
+    scenario, inner, free = _tuned("ekf_lqr", "fault_free_gains")
+    cut = thrust_cut(scenario.fault.d_thrust)
+    lin = inner.linearization()
+    assert check_cascade(lin, inner.K, free).spectral_radius == pytest.approx(0.9906, abs=5e-4)
+    report = check_cascade(lin, inner.K, free, thrust_cut=cut)
+    assert report.verdict == "unstable"
+    assert report.spectral_radius == pytest.approx(1.0157, abs=1e-3)
+    assert "cut to 0.450x" in report.describe()
+    _, _, faulty = _tuned("ekf_lqr", "retuned_gains")
+    report = check_cascade(lin, inner.K, faulty, thrust_cut=cut)
+    assert report.verdict == "stable"
+    assert report.spectral_radius == pytest.approx(0.9934, abs=1e-3)
+
+
+def test_thrust_cut_leaves_the_lmi_headline_gains_slow_at_worst():
+    scenario, inner, free = _tuned("lmi", "fault_free_gains")
+    report = check_cascade(inner.linearization(), inner.K, free, thrust_cut=thrust_cut(scenario.fault.d_thrust))
+    # whatever the verdict, no mode grows faster than a 100 s time constant
+    assert report.slowest_decay_rate > -0.01
+
+
+def test_inner_omega_d_limit_of_the_lmi_design():
+    _, inner, _ = _tuned("lmi", "fault_free_gains")
+    limit = omega_d_limit(inner)
+    assert limit == pytest.approx(7878.0, abs=5.0)
+    assert inner_spectral_radius(inner, 0.99 * limit) < 1.0 < inner_spectral_radius(inner, 1.01 * limit)
+    # symmetric in the sign of omega_d
+    assert inner_spectral_radius(inner, -5000.0) == pytest.approx(inner_spectral_radius(inner, 5000.0), rel=1e-12)
+
+
+def test_fault_operating_point_of_scenario_1():
+    from gcs_tools.scenario import load_scenario
+    fault = load_scenario("surveillance").fault
+    cut, omega_d = fault_operating_point(fault, 1.0, "command")
+    assert cut == pytest.approx(0.4498, abs=1e-4)
+    assert omega_d == pytest.approx(10941.0, abs=2.0)   # eq. (4), the yaw fault dominates
+    assert fault_operating_point(fault, 1.0, "acting") == (pytest.approx(cut), 0.0)
+    # the limit of 7878 rad/s is first exceeded between 50 % and 55 % of the fault
+    assert fault_operating_point(fault, 0.50, "command")[1] < 7878.0 < fault_operating_point(fault, 0.55, "command")[1]
+
+
+def test_check_at_fault_with_ekf_models_omega_d():
+    # The EKF predicts with omega_d, so its inner loop alone stays stable well past the LMI's limit.
+    _, inner, _ = _tuned("ekf_lqr", "retuned_gains")
+    assert omega_d_limit(inner) > 1.5 * 10941.0
+    from gcs_tools.scenario import load_scenario
+    report = check_at_fault(inner, OuterGains(36.4212, 2.041, 1.9147), load_scenario("surveillance").fault, 1.0, "command")
+    assert report.spectral_radius < 1.0
