@@ -959,8 +959,7 @@ def design_lmi(spec: LmiDesignSpec = LmiDesignSpec(),
     RuntimeError
         If the disk stage stalls above r or the final certificate fails.
     """
-    say = progress if progress is not None else (lambda s: None)
-    t0 = time.perf_counter()
+    log = _Journal(progress)
     prob = _Problem(spec)
     gs = prob.gs
     K0 = start_feedback(spec)
@@ -971,10 +970,50 @@ def design_lmi(spec: LmiDesignSpec = LmiDesignSpec(),
     mag = np.abs(theta)
     scale = np.maximum(mag, 1e-2 * max(mag.max(), 1e-9))
     rho, P = analyse(prob, theta)
-    history = [dict(it=0, stage="start", rho=rho, trace=None, t=time.perf_counter() - t0)]
-    say(f"[lmi {spec.key()}] it   0 start  rho={rho:.5f}  t={history[-1]['t']:.1f}s")
-
+    log.add(f"[lmi {spec.key()}] it   0 start  rho={rho:.5f} ", it=0, stage="start", rho=rho, trace=None)
     r_goal = spec.r * (1.0 - spec.r_margin)
+    P, theta, rho, it = _disk_stage(prob, P, theta, rho, r_goal, scale, log)
+    S = None
+    if spec.noise_iter > 0:
+        P, S, theta, rho, it = _noise_stage(prob, P, theta, rho, r_goal, scale, it, log)
+    K, H_e = gs.gains(theta)
+    design = LmiDesign(spec=spec, K=K, H_e=H_e, P=P, rho=rho,
+                       vertex_margins=_vertex_margins(prob, P, theta, spec.r),
+                       solve_time_s=log.elapsed(), iterations=it, S=S,
+                       history=log.history)
+    report = verify_certificate(design)
+    if not report.ok:
+        raise RuntimeError(f"design failed its independent check:\n{report}")
+    log.say(f"[lmi] done: rho={rho:.5f} (r={spec.r}), {it} iterations, "
+            f"{design.solve_time_s:.1f}s")
+    return design
+
+
+class _Journal:
+    """The design's history (one dict per iteration) and its progress lines.
+
+    Offline tooling: the solve time it reports is the only clock a design reads."""
+
+    def __init__(self, progress):
+        self.say = progress if progress is not None else (lambda s: None)
+        self.t0 = time.perf_counter()
+        self.history = []
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def add(self, line: str, **entry) -> None:
+        """Record one iteration (`entry`, with the elapsed time as t) and say `line` + the time."""
+        entry["t"] = self.elapsed()
+        self.history.append(entry)
+        self.say(f"{line} t={entry['t']:.1f}s")
+
+
+def _disk_stage(prob, P, theta, rho, r_goal, scale, log: _Journal):
+    """Step 3 of `design_lmi`: convex-concave disk steps until rho <= r_goal.
+
+    Returns (P, theta, rho, iterations)."""
+    spec, gs = prob.spec, prob.gs
     it = 0
     prox = spec.disk_prox
     while rho > r_goal:
@@ -997,59 +1036,48 @@ def design_lmi(spec: LmiDesignSpec = LmiDesignSpec(),
         else:
             # a smaller step keeps the linearisation closer to the true condition
             prox *= 4.0
-        history.append(dict(it=it, stage="disk", rho=rho, trace=None, ok=ok,
-                            t=time.perf_counter() - t0))
-        say(f"[lmi] it {it:3d} disk   rho={rho:.5f}  "
-            f"{'ok  ' if ok else 'fail (' + why + ')'} t={history[-1]['t']:.1f}s")
+        log.add(f"[lmi] it {it:3d} disk   rho={rho:.5f}  {'ok  ' if ok else 'fail (' + why + ')'}",
+                it=it, stage="disk", rho=rho, trace=None, ok=ok)
+    return P, theta, rho, it
 
-    S = None
-    if spec.noise_iter > 0:
-        S = initial_covariance(prob, theta, P)
-        tr = _noise_trace(spec, S, gs.gains(theta)[0])
-        history.append(dict(it=it, stage="noise0", rho=rho, trace=tr, t=time.perf_counter() - t0))
-        say(f"[lmi] it {it:3d} noise  rho={rho:.5f}  tr(S_x)={tr:.4g} t={history[-1]['t']:.1f}s")
-        w = spec.prox_weight
-        for _ in range(spec.noise_iter):
-            it += 1
-            res = _noise_step(prob, P, S, theta, r_goal, scale, w)
-            why = "solver"
-            if res is not None:
-                Pn, Sn, thn = res
-                try:
-                    rn = prob.rho(Pn, thn)
-                    trn = _noise_trace(spec, Sn, gs.gains(thn)[0])
-                    why = ("rho" if rn > spec.r * (1 - 0.5 * spec.r_margin) else
-                           "trace" if trn >= tr else
-                           "cov" if prob.cov_residual(Sn, thn) <= 0 else "")
-                except np.linalg.LinAlgError:
-                    why = "P or S not > 0"
-            ok = why == ""
-            converged = False
-            if ok:
-                converged = trn > (1.0 - spec.noise_tol) * tr
-                P, S, theta, rho, tr = Pn / np.linalg.eigvalsh(Pn)[0], Sn, thn, rn, trn
-                w = max(0.5 * w, 1e-3)
-            else:
-                w *= 4.0
-            history.append(dict(it=it, stage="noise", rho=rho, trace=tr, ok=ok,
-                                t=time.perf_counter() - t0))
-            say(f"[lmi] it {it:3d} noise  rho={rho:.5f}  tr(S_x)={tr:.4g} "
-                f"{'ok  ' if ok else 'fail (' + why + ')'} w={w:.3g} "
-                f"t={history[-1]['t']:.1f}s")
-            if converged:
-                break
 
-    K, H_e = gs.gains(theta)
-    design = LmiDesign(spec=spec, K=K, H_e=H_e, P=P, rho=rho,
-                       vertex_margins=_vertex_margins(prob, P, theta, spec.r),
-                       solve_time_s=time.perf_counter() - t0, iterations=it, S=S,
-                       history=history)
-    report = verify_certificate(design)
-    if not report.ok:
-        raise RuntimeError(f"design failed its independent check:\n{report}")
-    say(f"[lmi] done: rho={rho:.5f} (r={spec.r}), {it} iterations, "
-        f"{design.solve_time_s:.1f}s")
-    return design
+def _noise_stage(prob, P, theta, rho, r_goal, scale, it, log: _Journal):
+    """Step 4 of `design_lmi`: minimise the attitude covariance bound with the disk kept.
+
+    Returns (P, S, theta, rho, iterations so far)."""
+    spec, gs = prob.spec, prob.gs
+    S = initial_covariance(prob, theta, P)
+    tr = _noise_trace(spec, S, gs.gains(theta)[0])
+    log.add(f"[lmi] it {it:3d} noise  rho={rho:.5f}  tr(S_x)={tr:.4g}", it=it, stage="noise0", rho=rho, trace=tr)
+    w = spec.prox_weight
+    for _ in range(spec.noise_iter):
+        it += 1
+        res = _noise_step(prob, P, S, theta, r_goal, scale, w)
+        why = "solver"
+        if res is not None:
+            Pn, Sn, thn = res
+            try:
+                rn = prob.rho(Pn, thn)
+                trn = _noise_trace(spec, Sn, gs.gains(thn)[0])
+                why = ("rho" if rn > spec.r * (1 - 0.5 * spec.r_margin) else
+                       "trace" if trn >= tr else
+                       "cov" if prob.cov_residual(Sn, thn) <= 0 else "")
+            except np.linalg.LinAlgError:
+                why = "P or S not > 0"
+        ok = why == ""
+        converged = False
+        if ok:
+            converged = trn > (1.0 - spec.noise_tol) * tr
+            P, S, theta, rho, tr = Pn / np.linalg.eigvalsh(Pn)[0], Sn, thn, rn, trn
+            w = max(0.5 * w, 1e-3)
+        else:
+            w *= 4.0
+        log.add(f"[lmi] it {it:3d} noise  rho={rho:.5f}  tr(S_x)={tr:.4g} "
+                f"{'ok  ' if ok else 'fail (' + why + ')'} w={w:.3g}",
+                it=it, stage="noise", rho=rho, trace=tr, ok=ok)
+        if converged:
+            break
+    return P, S, theta, rho, it
 
 
 # --------------------------------------------------------------------------------------------
