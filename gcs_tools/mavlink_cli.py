@@ -9,6 +9,7 @@
     gcs param NAME [VALUE]
     gcs fault additive THRUST TAU_PHI TAU_THETA TAU_PSI [--at T] | motor INSTANCE FRACTION | clear
     gcs telemetry [--seconds S] [--plot FILE] [--npz FILE]
+    gcs plot LOG [--out DIR] [--html]    the paper's figures from a .ulg (or a .tlog); no vehicle needed
 
 Each takes ``--url`` (a pymavlink connection string, default ``udpin:127.0.0.1:14550``, where
 PX4 SITL and ``python -m gcs_tools.standalone`` send) and ``--timeout`` for the vehicle's heartbeat.
@@ -162,6 +163,18 @@ def cmd_telemetry(args) -> int:
     return _run(args, action)
 
 
+def cmd_plot(args) -> int:
+    from gcs_tools.logplot import plot_log
+    try:
+        paths = plot_log(args.log, args.out, with_html=args.html)
+    except (ValueError, OSError) as err:
+        print(f"gcs plot: error: {err}", file=sys.stderr)
+        return 1
+    for p in paths:
+        print(f"plot: {p}")
+    return 0
+
+
 # -- parsers -----------------------------------------------------------------------------------
 def _link_args(p) -> None:
     p.add_argument("--url", default=DEFAULT_URL, help=f"pymavlink connection string (default {DEFAULT_URL})")
@@ -243,3 +256,9 @@ def add_subcommands(sub) -> None:
     p.add_argument("--npz", help="write the recorded arrays (.npz)")
     _link_args(p)
     p.set_defaults(func=cmd_telemetry)
+
+    p = sub.add_parser("plot", help="the paper's figures from a flight log (.ulg, or .tlog for what it holds)")
+    p.add_argument("log", metavar="LOG")
+    p.add_argument("--out", default="out/plot", help="folder for the PNGs (default out/plot)")
+    p.add_argument("--html", action="store_true", help="also one self-contained HTML page (PNGs embedded)")
+    p.set_defaults(func=cmd_plot)
