@@ -2,7 +2,8 @@
 
 An extended Kalman filter estimates the attitude state and the actuator fault,
 z = [x (6); d (3)], from the measured angles; the LQR gain of `autopilot.lqr` feeds the
-estimate back through the same control law as the LMI design, eq. (7):
+estimate back through the same control law as the LMI design, eq. (7), in the same kernel
+(`autopilot.inner_loop.control_law`):
 
     u_k = M a_{d,k} - K x^_{k|k} - d^_{k|k}.
 
@@ -58,7 +59,7 @@ import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.attitude_model import N_U, N_X, N_Y, AttitudeModel
-from autopilot.inner_loop import InnerLoop, LinearInnerLoop, setpoint_matrix
+from autopilot.inner_loop import InnerLoop, LinearInnerLoop, control_law, python_inner_step, setpoint_matrix
 from autopilot.lqr import LqrWeights, design_lqr
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.mixing import rotor_speeds
@@ -79,8 +80,7 @@ DEFAULT_SIGMA_OMEGA = 1.0
 OMEGA_D_SOURCES = ("command", "acting", "zero")
 
 # --- layout of the constant vector `cst` read by the kernels -------------------------------
-_C_K = 0            # K, 3x6, row-major
-_C_M = 18           # M, 3x3
+_C_LAW = 0          # [K | M], 3x9 row-major: K (3x6) then M (3x3) in each row, as `control_law` reads it
 _C_R = 27           # R, 3x3
 _C_TS = 36
 _C_I1, _C_I2, _C_I3 = 37, 38, 39
@@ -184,18 +184,6 @@ def _process_noise(z, cst, Q):
 
 
 @numba.njit(cache=True)
-def _control(zp, angle_sp, cst, u_out):
-    """Control law (7): u = M a_d - K x^ - d^ [N m]."""
-    for i in range(3):
-        acc = -zp[6 + i]
-        for j in range(3):
-            acc += cst[_C_M + 3 * i + j] * angle_sp[j]
-        for j in range(6):
-            acc -= cst[_C_K + 6 * i + j] * zp[j]
-        u_out[i] = acc
-
-
-@numba.njit(cache=True)
 def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
     """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place)."""
     z = buf[_B_Z:_B_Z + 9]
@@ -211,6 +199,7 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
     W1 = buf[_B_W1:_B_W1 + 81].reshape((9, 9))
     W2 = buf[_B_W2:_B_W2 + 81].reshape((9, 9))
     rot = buf[_B_ROT:_B_ROT + 4]
+    law = cst[_C_LAW:_C_LAW + 27].reshape((3, 9))
 
     # --- update: C_e picks the angle states (0, 2, 4), so H P and P H^T are index selections
     nu[0] = sample[S_ANGLES] - z[0]
@@ -262,7 +251,7 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
                         + (W2[i, 0] * L[j, 0] + W2[i, 1] * L[j, 1] + W2[i, 2] * L[j, 2]))
 
     # --- control law (7) from the filtered estimate
-    _control(zp, angle_sp, cst, u_out)
+    control_law(zp, angle_sp, law, u_out)
 
     # --- prediction to k+1 with u_k
     omega_d = _omega_d(thrust, u_out, zp[6:9], cst, rot)
@@ -283,6 +272,13 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
             for m in range(9):
                 acc += W1[i, m] * F[j, m]
             P[i, j] = acc
+
+
+@numba.njit(cache=True)
+def _ekf_inner_step(sample, setpoints, command, buf, cst):
+    """`_ekf_lqr_step` in the form of `InnerLoop.cascade_kernel` (see
+    `autopilot.inner_loop.python_inner_step`)."""
+    _ekf_lqr_step(buf, cst, sample, setpoints[0:3], command[0], command[1:4])
 
 
 class AttitudeEkf(ExtendedKalmanFilter):
@@ -418,8 +414,7 @@ class EkfLqr(InnerLoop):
 
         p = params
         cst = np.zeros(_N_CST)
-        cst[_C_K:_C_K + 18] = self._K.ravel()
-        cst[_C_M:_C_M + 9] = self.M.ravel()
+        cst[_C_LAW:_C_LAW + 27] = np.hstack([self._K, self.M]).ravel()
         cst[_C_R:_C_R + 9] = self.R.ravel()
         cst[_C_TS] = self.model.Ts
         cst[_C_I1], cst[_C_I2], cst[_C_I3] = p.I1, p.I2, p.I3
@@ -430,6 +425,8 @@ class EkfLqr(InnerLoop):
         cst[_C_QX], cst[_C_QD], cst[_C_SIG2] = self.q_x, self.q_d, self.sigma_omega ** 2
         cst[_C_SOURCE] = float(OMEGA_D_SOURCES.index(omega_d_source))
         self._cst = cst
+        self._law = cst[_C_LAW:_C_LAW + 27].reshape(3, 9)
+        """[K | M], the law (7) as `control_law` reads it (a view of cst)."""
         self._P0 = self.P_ss.copy() if P0 is None else np.array(P0, dtype=float)
 
         self._buf = np.zeros(_N_BUF)
@@ -472,13 +469,18 @@ class EkfLqr(InnerLoop):
         else:
             self._step_filterpy(sample, angle_sp, float(thrust), torque_out)
 
+    def cascade_kernel(self):
+        if self.backend == "numba":
+            return _ekf_inner_step, (self._buf, self._cst)
+        return python_inner_step, (self,)
+
     def _step_filterpy(self, sample, angle_sp, thrust, torque_out):
         """The same step with filterpy's own update() and predict() (reference, allocates)."""
         e, C_e = self.ekf, self.model.C_e
         e.update(np.asarray(sample[S_ANGLES:S_ANGLES + 3], dtype=float).reshape(N_Y, 1),
                  HJacobian=lambda x: C_e, Hx=lambda x: C_e @ x)
         zp = e.x[:, 0].copy()
-        _control(zp, np.asarray(angle_sp, dtype=float), self._cst, torque_out)
+        control_law(zp, np.asarray(angle_sp, dtype=float), self._law, torque_out)
         rot = np.zeros(4)
         omega_d = _omega_d(thrust, torque_out, zp[6:9], self._cst, rot)
         F = np.zeros((N_Z, N_Z))

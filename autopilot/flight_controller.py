@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_feedback_step
+from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
 from autopilot.outer_loop import (
     MIN_VERTICAL_ACCEL,
     O_FOLLOW,
@@ -50,16 +50,56 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
     return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
 
 
+def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, inner_step, inner_args):
+    """Step k of the cascade of Figure 2, the one statement of its order: on every
+    `outer_every`-th step (k = 0 first) the outer loops, eqs. (12), (11), (10) (`outer_step`:
+    reference, position PI, velocity P, set-point conversion, writing F~_t into command[0] and
+    the angle set-points into setpoints[0:3]); then, every step, the inner loop (7).
+
+    Written once and run two ways: as this Python function by `FlightController.step` (with
+    the inner loop's `InnerLoop.cascade_kernel`, a compiled step for both the LMI loop and the
+    EKF-LQR, `python_inner_step` otherwise), and compiled (`_cascade_step_compiled`) inside
+    `observer_cascade_step`, the controller shell's path.
+
+    Parameters
+    ----------
+    k : int
+        Step index since the last reset.
+    outer_every : int
+        Inner steps per outer step.
+    sample : ndarray
+        Sensor sample of step k (layout `quadwire.signals.SENSOR_FIELDS`).
+    outer_mem, table : ndarray
+        `outer_step`'s memory (layout `autopilot.outer_loop.O_*`) and reference table.
+    command : ndarray (4,)
+        Written with (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
+    setpoints : ndarray (9,)
+        SETPOINT_FIELDS, written by the outer loops.
+    inner_step, inner_args : callable, object
+        `InnerLoop.cascade_kernel()`: ``inner_step(sample, setpoints, command, *inner_args)`` is
+        one step of the inner loop, reading the angle set-points setpoints[0:3] and the thrust
+        command[0], writing the torques command[1:4] (`autopilot.inner_loop.python_inner_step`).
+    """
+    if k % outer_every == 0:
+        outer_step(sample, outer_mem, table, command, setpoints)
+    inner_step(sample, setpoints, command, *inner_args)
+
+
+_cascade_step_compiled = numba.njit(cache=True, inline="always")(cascade_step)
+"""`cascade_step` compiled, for compiled inner steps. Inlined into its caller at numba's IR level,
+so the inner step is bound when the caller compiles: a dispatcher passed as a run-time value would
+make the caller uncachable (numba stores it as a pointer to the Python object)."""
+
+
 @numba.njit(cache=True)
 def observer_cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work):
     """Step k of the cascade whose inner loop is the observer-based feedback (6)-(7), as
-    compiled code: the outer loops (`outer_step`) on every `outer_every`-th step, then the
-    inner loop; the same kernels in the same order as `FlightController.step`, so the same
-    command to the bit. For compiled callers (the controller shell's answer cycle); the
-    arrays are `FlightController.compiled_step_arrays()`."""
-    if k % outer_every == 0:
-        outer_step(sample, outer_mem, table, command, setpoints)
-    observer_feedback_step(z, sample, setpoints[0:3], obs, law, command[1:4], work)
+    compiled code: `cascade_step` (its one order) with `observer_inner_step` as the inner step,
+    the kernels `FlightController.step` calls for this loop, so the same command to the bit. For
+    compiled callers (the controller shell's answer cycle); the arrays are
+    `FlightController.compiled_step_arrays()`."""
+    _cascade_step_compiled(k, outer_every, sample, outer_mem, table, command, setpoints,
+                           observer_inner_step, (z, obs, law, work))
 
 
 class FlightController:
@@ -88,16 +128,13 @@ class FlightController:
     def __init__(self, inner: InnerLoop, gains: OuterGains, trajectory=None,
                  params: QuadrotorParams = TABLE2, Ts: float = 1e-3, outer_every: int = 10,
                  min_thrust: float | None = None):
-        self.inner = inner
         self.params = params
         self._min_accel = MIN_VERTICAL_ACCEL if min_thrust is None else min_thrust / params.m
         self.Ts = Ts
         self.outer_every = outer_every
         self.T_o = outer_every * Ts
         self.command = np.zeros(len(COMMAND_FIELDS))
-        self._torque = self.command[1:4]
         self.setpoints = np.zeros(len(SETPOINT_FIELDS))
-        self._angle_sp = self.setpoints[0:3]
         self.k = 0
         """Steps taken; the outer loops run on every `outer_every`-th (k = 0 first)."""
         self._outer_mem = np.zeros(O_SIZE)
@@ -106,6 +143,7 @@ class FlightController:
         mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
         self._pi = mem[O_PI:O_PI + 6]
         self._table = np.zeros((1, 3))
+        self.inner = inner
         self.set_gains(gains)
         if trajectory is not None:
             self.set_trajectory(trajectory, 0.0)
@@ -117,15 +155,24 @@ class FlightController:
             raise ValueError(f"the command buffer must be {len(self.command)} float64")
         out[:] = self.command
         self.command = out
-        self._torque = out[1:4]
+
+    @property
+    def inner(self) -> InnerLoop:
+        """The attitude loop; setting it selects how `step` runs it (compiled or not)."""
+        return self._inner
+
+    @inner.setter
+    def inner(self, inner: InnerLoop) -> None:
+        self._inner = inner
+        self._inner_step, self._inner_args = inner.cascade_kernel()
 
     def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
         """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
         steps after (k, outer_every, sample, ..., command), or None if the inner loop has no
         compiled step. The caller advances `k`. Valid until `set_trajectory` (a new table)."""
-        if not isinstance(self.inner, ObserverStateFeedback):
+        if not isinstance(self._inner, ObserverStateFeedback):
             return None
-        return (self._outer_mem, self._table, self.setpoints) + self.inner.kernel_arrays()
+        return (self._outer_mem, self._table, self.setpoints) + self._inner.kernel_arrays()
 
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""
@@ -171,8 +218,7 @@ class FlightController:
             (F_t [N], tau_phi, tau_theta, tau_psi [N m]); the controller's own array,
             overwritten by the next step.
         """
-        if self.k % self.outer_every == 0:
-            outer_step(sample, self._outer_mem, self._table, self.command, self.setpoints)
+        cascade_step(self.k, self.outer_every, sample, self._outer_mem, self._table, self.command, self.setpoints,
+                     self._inner_step, self._inner_args)
         self.k += 1
-        self.inner.step(sample, self._angle_sp, self.command[0], self._torque)
         return self.command

@@ -1,7 +1,8 @@
 """The inner attitude loop at 1 kHz: one interface, two implementations.
 
 Both follow the control law (7), u_k = M x_{d,k} - [K, I] z^_k: state feedback on the
-estimated attitude and compensation of the estimated actuator fault d^. They differ in the
+estimated attitude and compensation of the estimated actuator fault d^, implemented once
+(`control_law`, a compiled kernel both loops' kernels call). They differ in the
 estimator: the LMI design's constant-gain observer (6) (`ObserverStateFeedback`), or an
 extended Kalman filter (`autopilot.ekf_lqr.EkfLqr`).
 
@@ -11,6 +12,7 @@ the three torques into a caller-owned array, so the 1 kHz path allocates nothing
 from __future__ import annotations
 
 import abc
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -94,12 +96,41 @@ class InnerLoop(abc.ABC):
     def K(self) -> np.ndarray:
         """State-feedback gain (3x6)."""
 
+    def cascade_kernel(self) -> tuple[Callable, tuple]:
+        """(inner_step, inner_args): this loop's step in the form the cascade's one order,
+        `autopilot.flight_controller.cascade_step`, calls it,
+        ``inner_step(sample, setpoints, command, *inner_args)`` (see `python_inner_step`).
+
+        This default runs `step` through `python_inner_step`; loops with a compiled step return
+        their kernel and its arrays instead, so the 1 kHz path makes one compiled call.
+        """
+        return python_inner_step, (self,)
+
+
+def python_inner_step(sample: np.ndarray, setpoints: np.ndarray, command: np.ndarray, inner: InnerLoop) -> None:
+    """One step of `inner` in the form of `InnerLoop.cascade_kernel`: it reads the angle
+    set-points setpoints[0:3] [rad] (`autopilot.flight_controller.SETPOINT_FIELDS`) and the thrust
+    command[0] [N], and writes the torques command[1:4] [N m] (`quadwire.signals.COMMAND_FIELDS`)."""
+    inner.step(sample, setpoints[0:3], command[0], command[1:4])
+
 
 @numba.njit(cache=True)
-def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
-    """Eqs. (7) then (6). obs = [A~_e | B~_e | H_e] (9x15), law = [K | M] (3x9): two packed
-    arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic."""
-    # u = M a_d - K x^ - d^   (eq. 7)
+def control_law(z, angle_sp, law, u_out):
+    """Control law (7), u_k = M x_{d,k} - K x^_k - d^_k, the one implementation of both inner
+    loops (`observer_feedback_step`, and the EKF's `autopilot.ekf_lqr._ekf_lqr_step`).
+
+    Parameters
+    ----------
+    z : ndarray (9,)
+        Estimate z^ = [x^ (6); d^ (3)] [rad, rad/s, ...; N m].
+    angle_sp : ndarray (3,)
+        Angle set-points (phi~_d, theta~_d, psi~_d) of eq. (10) [rad]: the angle entries of x_d
+        (its rate entries are zero, so M x_d is M applied to these three).
+    law : ndarray (3, 9)
+        [K | M]: state-feedback gain K (3x6) and set-point matrix M (3x3, `setpoint_matrix`).
+    u_out : ndarray (3,)
+        Written with the torques (tau_phi, tau_theta, tau_psi) [N m].
+    """
     for i in range(3):
         acc = -z[6 + i]
         for j in range(3):
@@ -107,6 +138,13 @@ def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
         for j in range(6):
             acc -= law[i, j] * z[j]
         u_out[i] = acc
+
+
+@numba.njit(cache=True)
+def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
+    """Eqs. (7) then (6). obs = [A~_e | B~_e | H_e] (9x15), law = [K | M] (3x9): two packed
+    arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic."""
+    control_law(z, angle_sp, law, u_out)
     # innovation y - C_e z^ (C selects the angles)
     work[0] = sample[S_ANGLES] - z[0]
     work[1] = sample[S_ANGLES + 1] - z[2]
@@ -121,6 +159,13 @@ def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
         work[3 + i] = acc
     for i in range(9):
         z[i] = work[3 + i]
+
+
+@numba.njit(cache=True)
+def observer_inner_step(sample, setpoints, command, z, obs, law, work):
+    """`observer_feedback_step` in the form of `InnerLoop.cascade_kernel` (see
+    `python_inner_step`); (z, obs, law, work) are `ObserverStateFeedback.kernel_arrays()`."""
+    observer_feedback_step(z, sample, setpoints[0:3], obs, law, command[1:4], work)
 
 
 class ObserverStateFeedback(InnerLoop):
@@ -165,6 +210,9 @@ class ObserverStateFeedback(InnerLoop):
         """(z, obs, law, work): the arrays `observer_feedback_step` steps in place, for
         compiled callers (the cascade's `observer_cascade_step`); `reset` zeroes z in place."""
         return self._z, self._obs, self._law, self._work
+
+    def cascade_kernel(self):
+        return observer_inner_step, self.kernel_arrays()
 
     @property
     def estimate(self) -> np.ndarray:

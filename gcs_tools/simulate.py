@@ -1,11 +1,15 @@
-"""In-process runner: plant and flight controller stepped together at 1 kHz, no transport.
+"""The in-process runner: plant and flight controller stepped together at 1 kHz, no transport.
 
-Deterministic for a given seed: the plant's noise is its only randomness. This is what
-tuning, sweeps, the paper reproduction and most tests use; the split processes step the same
-objects through Zenoh and give the same arrays.
+`Runner` is the one loop that hosts a plant and a controller in one process: each step
+`plant.measure` -> `answer(sample)` -> (recording) -> `plant.step` (-> ground contact). `simulate`
+flies a `FlightController` with it and records a `FlightLog` (tuning, sweeps, the paper
+reproduction and most tests); `gcs_tools.standalone.Simulation` flies the MAVLink vehicle with it
+(the one-process SITL). Deterministic for a given seed: the plant's noise is its only randomness;
+the split processes step the same objects through Zenoh and give the same arrays.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -13,7 +17,8 @@ import numpy as np
 
 from autopilot.flight_controller import SETPOINT_FIELDS, FlightController
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
-from sitl.plant import Plant, bounds_status, describe_divergence
+from sitl.ground import ground_contact
+from sitl.plant import MEM_OMEGA_D, MEM_STATE, Plant, bounds_status, describe_divergence
 
 
 @dataclass
@@ -60,28 +65,98 @@ class FlightLog:
         return len(self.t)
 
 
+class Runner:
+    """The in-process loop: a plant and whatever answers its samples, stepped together at Ts
+    (no transport, no clock).
+
+    One step k of `run_steps`: ``plant.measure(sample)``, ``command = answer(sample)``,
+    ``record(k, command)`` if a recorder is given (it sees the state of step k before the
+    command acts), ``plant.step(command)``, and with `ground` the flat ground of
+    `sitl.ground.ground_contact` when the vehicle went below z = 0.
+
+    Parameters
+    ----------
+    plant : Plant
+    answer : callable
+        ``answer(sample) -> command``: `FlightController.step`, `autopilot.vehicle.Vehicle.step`.
+    ground : bool
+        Apply ground contact after each plant step (flights that take off and land).
+    """
+
+    def __init__(self, plant: Plant, answer: Callable[[np.ndarray], np.ndarray], ground: bool = False):
+        self.plant = plant
+        self.answer = answer
+        self.ground = ground
+        self.sample = plant.new_sample()
+        """The sensor sample of the current step (SENSOR_FIELDS), reused every step."""
+
+    def run_steps(self, n: int, record: Callable[[int, np.ndarray], int] | None = None) -> tuple[int, int]:
+        """Up to n steps of Ts.
+
+        Parameters
+        ----------
+        n : int
+        record : callable, optional
+            ``record(k, command) -> status`` for the k-th step of this call (k = 0 first); a
+            non-zero status (`sitl.plant.bounds_status`) stops the run after that step's
+            plant step.
+
+        Returns
+        -------
+        (steps, status) : (int, int)
+            Steps taken and the status that stopped the run (0 if all n were taken).
+        """
+        plant, answer, sample, state, ground = self.plant, self.answer, self.sample, self.plant.state, self.ground
+        measure, step = plant.measure, plant.step
+        status = 0
+        for k in range(n):
+            measure(sample)
+            command = answer(sample)
+            if record is not None:
+                status = record(k, command)
+            step(command)
+            if ground and state[2] <= 0.0:
+                ground_contact(state)
+            if status:
+                return k + 1, status
+        return n, 0
+
+
+# Columns of the one array `simulate` records a step into (FlightLog's arrays are views of it):
+# one array keeps the recording kernel's call to a few arguments (numba's dispatch costs ~50 ns
+# an argument).
+_R_STATE = 0
+_R_SAMPLE = _R_STATE + len(STATE_FIELDS)
+_R_COMMAND = _R_SAMPLE + len(SENSOR_FIELDS)
+_R_SETPOINTS = _R_COMMAND + len(COMMAND_FIELDS)
+_R_WRENCH = _R_SETPOINTS + len(SETPOINT_FIELDS)
+_R_OMEGA_D = _R_WRENCH + 4
+_R_SIZE = _R_OMEGA_D + 1
+
+
 @numba.njit(cache=True)
-def _record(k, state, sample, command, setpoints, wrench, omega_d,
-            log_state, log_sample, log_command, log_setpoints, log_wrench, log_omega_d):
-    """Copy step k into the logs, and the wrench and omega_d that acted in step k - 1
-    (known only once the plant has stepped). Return the state's `bounds_status`."""
+def _record(k, plant_memory, wrench_at, sample, command, setpoints, rows):
+    """Copy step k into row k (columns _R_*): the plant's state (of `Plant.memory`), the sample,
+    the command and the set-points; and into row k - 1 the wrench (at plant_memory[wrench_at:])
+    and omega_d that acted in step k - 1 (known only once the plant has stepped). Return the
+    state's `bounds_status`."""
     if k > 0:
         for i in range(4):
-            log_wrench[k - 1, i] = wrench[i]
-        log_omega_d[k - 1] = omega_d
+            rows[k - 1, _R_WRENCH + i] = plant_memory[wrench_at + i]
+        rows[k - 1, _R_OMEGA_D] = plant_memory[MEM_OMEGA_D]
     for i in range(12):
-        log_state[k, i] = state[i]
+        rows[k, _R_STATE + i] = plant_memory[MEM_STATE + i]
     for i in range(10):
-        log_sample[k, i] = sample[i]
+        rows[k, _R_SAMPLE + i] = sample[i]
     for i in range(4):
-        log_command[k, i] = command[i]
+        rows[k, _R_COMMAND + i] = command[i]
     for i in range(9):
-        log_setpoints[k, i] = setpoints[i]
-    return bounds_status(state)
+        rows[k, _R_SETPOINTS + i] = setpoints[i]
+    return bounds_status(plant_memory[MEM_STATE:MEM_STATE + 12])
 
 
 def simulate(plant: Plant, controller: FlightController, n_steps: int) -> FlightLog:
-    """Step plant and controller together for n_steps of Ts.
+    """Step plant and controller together for n_steps of Ts (with `Runner`).
 
     Each step: the plant measures (step k), the controller answers, the plant applies the
     answer and integrates to k+1; the log row k holds the state before the command acts.
@@ -89,37 +164,29 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
     and including the one that left the bounds.
     """
     outer_every = controller.outer_every
-    log_state = np.empty((n_steps, len(STATE_FIELDS)))
-    log_sample = np.empty((n_steps, len(SENSOR_FIELDS)))
-    log_command = np.empty((n_steps, len(COMMAND_FIELDS)))
-    log_setpoints = np.empty((n_steps, len(SETPOINT_FIELDS)))
-    log_wrench = np.empty((n_steps, 4))
-    log_omega_d = np.empty(n_steps)
+    rows = np.empty((n_steps, _R_SIZE))
     log_estimate = np.empty(((n_steps + outer_every - 1) // outer_every, 9))
-    sample = plant.new_sample()
-    state = plant.state
-    setpoints = controller.setpoints
-    inner = controller.inner
-    status = 0
-    k = 0
-    for k in range(n_steps):
-        plant.measure(sample)
-        command = controller.step(sample)
+    runner = Runner(plant, controller.step)
+    memory, sample, setpoints, inner = plant.memory, runner.sample, controller.setpoints, controller.inner
+    wrench_at = (plant.wrench.ctypes.data - memory.ctypes.data) // memory.itemsize
+    if not np.shares_memory(plant.wrench, memory[wrench_at:wrench_at + 4]):
+        raise ValueError("the plant's wrench is not a view of Plant.memory")
+
+    def record(k, command):
+        # the estimate once per outer step; then step k before the plant moves it to k+1
         if k % outer_every == 0:
             log_estimate[k // outer_every] = inner.estimate
-        # Log the state of step k before the plant moves it to k+1.
-        status = _record(k, state, sample, command, setpoints, plant.wrench, plant.omega_d,
-                         log_state, log_sample, log_command, log_setpoints, log_wrench, log_omega_d)
-        plant.step(command)
-        if status:
-            break
-    n = k + 1 if n_steps else 0
+        return _record(k, memory, wrench_at, sample, command, setpoints, rows)
+
+    n, status = runner.run_steps(n_steps, record)
     if n:
-        log_wrench[n - 1] = plant.wrench
-        log_omega_d[n - 1] = plant.omega_d
+        rows[n - 1, _R_WRENCH:_R_WRENCH + 4] = plant.wrench
+        rows[n - 1, _R_OMEGA_D] = plant.omega_d
     t = plant.config.Ts * np.arange(n)
-    log = FlightLog(t, log_state[:n], log_sample[:n], log_command[:n], log_setpoints[:n],
-                    log_wrench[:n], log_omega_d[:n], log_estimate[: (n + outer_every - 1) // outer_every])
+    rows = rows[:n]
+    log = FlightLog(t, rows[:, _R_STATE:_R_SAMPLE], rows[:, _R_SAMPLE:_R_COMMAND], rows[:, _R_COMMAND:_R_SETPOINTS],
+                    rows[:, _R_SETPOINTS:_R_WRENCH], rows[:, _R_WRENCH:_R_OMEGA_D], rows[:, _R_OMEGA_D],
+                    log_estimate[: (n + outer_every - 1) // outer_every])
     if status:
         log.diverged = True
         log.divergence = describe_divergence(status, t[-1])

@@ -21,7 +21,7 @@ import time
 from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
-from sitl.ground import ground_contact
+from gcs_tools.simulate import Runner
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 
 __all__ = ["Simulation", "StandaloneServer", "main"]
@@ -31,7 +31,8 @@ DEFAULT_OMEGA_MAX = VEHICLE_OMEGA_MAX
 
 
 class Simulation:
-    """Plant, ground contact and vehicle stepped together at Ts (no transport, no clock).
+    """Plant, ground contact and vehicle stepped together at Ts (no transport, no clock), by the
+    in-process runner (`gcs_tools.simulate.Runner`, with ground contact).
 
     Parameters
     ----------
@@ -42,7 +43,8 @@ class Simulation:
     def __init__(self, vehicle: Vehicle, plant: Plant):
         self.vehicle = vehicle
         self.plant = plant
-        self.sample = plant.new_sample()
+        self.runner = Runner(plant, vehicle.step, ground=True)
+        self.sample = self.runner.sample
         self.applied_faults = []
 
     @property
@@ -51,13 +53,8 @@ class Simulation:
         return self.plant.t
 
     def run_steps(self, n: int) -> None:
-        """n steps of Ts: measure, vehicle.step, plant.step, ground contact."""
-        plant, vehicle, sample, state = self.plant, self.vehicle, self.sample, self.plant.state
-        for _ in range(n):
-            plant.measure(sample)
-            plant.step(vehicle.step(sample))
-            if state[2] <= 0.0:
-                ground_contact(state)
+        """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`)."""
+        self.runner.run_steps(n)
 
     def apply_faults(self) -> None:
         """Forward the vehicle's fault requests to the plant."""
