@@ -29,6 +29,9 @@ The pure parts (:class:`PlanItem`, the WPL reader and writer, mode names, NED <-
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
+import json
 import math
 import os
 import time
@@ -52,7 +55,8 @@ from autopilot.mavlink.params import decode_value, encode_value  # noqa: E402
 
 __all__ = ["DEFAULT_URL", "LinkError", "LinkTimeout", "CommandRefused", "MissionError", "ParamError",
            "PlanItem", "read_wpl", "write_wpl", "parse_wpl", "format_wpl", "parse_mode", "mode_name",
-           "ned_to_global", "global_to_ned", "Telemetry", "MavlinkLink"]
+           "ned_to_global", "global_to_ned", "Telemetry", "MavlinkLink", "parse_plan", "format_plan",
+           "read_mission", "write_mission", "parse_param_file", "format_param_file", "Trajectory", "WatchView"]
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 """Where PX4 SITL (and quadpilot's standalone server) sends a ground station's traffic."""
@@ -65,6 +69,12 @@ POSITION_ONLY_MASK = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_T
                       | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                       | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 """SET_POSITION_TARGET_LOCAL_NED type_mask using only x, y, z."""
+_IGNORE_POS = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+               | M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_IGNORE_VEL = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+               | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_IGNORE_ACC = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE
+               | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
 
 GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
@@ -266,6 +276,180 @@ def write_wpl(path: str | os.PathLike, items: Sequence[PlanItem]) -> Path:
 
 
 # =============================================================================================
+# Pure helpers: QGroundControl .plan files, mission files by extension
+# =============================================================================================
+PLAN_FIRMWARE_PX4 = M.MAV_AUTOPILOT_PX4
+PLAN_VEHICLE_QUADROTOR = M.MAV_TYPE_QUADROTOR
+
+
+def _plan_number(v) -> float:
+    """A .plan param: JSON null is NaN (QGC writes NaN as null)."""
+    return math.nan if v is None else float(v)
+
+
+def parse_plan(text: str) -> tuple[list[PlanItem], tuple[float, float, float] | None]:
+    """Mission items and planned home ``(lat, lon, alt)`` of a QGroundControl ``.plan`` (JSON).
+
+    Only ``SimpleItem`` mission items are read (params = p1..p4, x (lat), y (lon), z (alt));
+    a ``ComplexItem`` (survey, corridor scan, structure scan) raises ValueError: QGC can export
+    it as simple items. Geofence and rally points are ignored.
+
+    Raises
+    ------
+    ValueError
+        Not a plan file, a complex item, or an item without 7 params, naming the item.
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"not a QGC plan file: {err}") from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan" or "mission" not in doc:
+        raise ValueError("not a QGC plan file: expected fileType 'Plan' and a 'mission'")
+    mission = doc["mission"]
+    items = []
+    for n, it in enumerate(mission.get("items", []), start=1):
+        if it.get("type") != "SimpleItem":
+            raise ValueError(f"plan item {n}: {it.get('type')!r} ({it.get('complexItemType', '?')}) is not "
+                             "supported; export the mission from QGC with simple items")
+        params = it.get("params", [])
+        if len(params) != 7:
+            raise ValueError(f"plan item {n}: expected 7 params, got {len(params)}")
+        p1, p2, p3, p4, x, y, z = (_plan_number(v) for v in params)
+        items.append(PlanItem(int(it["command"]), int(it.get("frame", M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)),
+                              x, y, z, p1, p2, p3, p4, int(bool(it.get("autoContinue", True)))))
+    home = mission.get("plannedHomePosition")
+    return items, (tuple(float(v) for v in home) if home else None)
+
+
+def format_plan(items: Sequence[PlanItem], home: tuple[float, float, float] | None = None,
+                cruise_speed: float = 5.0, hover_speed: float = 5.0) -> str:
+    """A QGroundControl ``.plan`` (JSON, mission version 2) of `items` (NaN params as null)."""
+    def num(v):
+        return None if not math.isfinite(v) else v
+
+    out = []
+    for n, it in enumerate(items, start=1):
+        out.append({"type": "SimpleItem", "autoContinue": bool(it.autocontinue), "command": it.command,
+                    "doJumpId": n, "frame": it.frame,
+                    "params": [num(v) for v in (it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z)]})
+    doc = {"fileType": "Plan", "version": 1, "groundStation": "quadpilot gcs",
+           "geoFence": {"circles": [], "polygons": [], "version": 2},
+           "rallyPoints": {"points": [], "version": 2},
+           "mission": {"version": 2, "firmwareType": PLAN_FIRMWARE_PX4, "vehicleType": PLAN_VEHICLE_QUADROTOR,
+                       "cruiseSpeed": cruise_speed, "hoverSpeed": hover_speed,
+                       "plannedHomePosition": list(home) if home else [0, 0, 0], "items": out}}
+    return json.dumps(doc, indent=4) + "\n"
+
+
+def read_mission(path: str | os.PathLike) -> list[PlanItem]:
+    """Items of a mission file: ``.plan`` (QGC JSON), anything else QGC WPL 110."""
+    text = Path(path).read_text()
+    return parse_plan(text)[0] if Path(path).suffix.lower() == ".plan" else parse_wpl(text)
+
+
+def write_mission(path: str | os.PathLike, items: Sequence[PlanItem],
+                  home: tuple[float, float, float] | None = None) -> Path:
+    """Write `items` as ``.plan`` (by extension) or QGC WPL 110; returns the path."""
+    path = Path(path)
+    path.write_text(format_plan(items, home) if path.suffix.lower() == ".plan" else format_wpl(items))
+    return path
+
+
+# =============================================================================================
+# Pure helpers: parameter files
+# =============================================================================================
+def parse_param_file(text: str) -> list[tuple[str, float]]:
+    """``(name, value)`` of a MAVProxy ``NAME VALUE`` file (``#`` comments, commas allowed) or a
+    QGroundControl one (``sysid compid NAME VALUE type``, tab-separated), in file order.
+
+    Raises
+    ------
+    ValueError
+        A line that is neither, or a value that is not a number, with its line number.
+    """
+    out = []
+    for number, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) == 2:
+            name, value = fields
+        elif len(fields) == 5:
+            name, value = fields[2], fields[3]
+        else:
+            raise ValueError(f"parameter file line {number}: expected 'NAME VALUE' or QGC's 5 columns: {raw!r}")
+        try:
+            out.append((name, float(value)))
+        except ValueError:
+            raise ValueError(f"parameter file line {number}: {value!r} is not a number") from None
+    return out
+
+
+def format_param_file(values: dict[str, float], integer: Callable[[str], bool] = lambda name: False) -> str:
+    """MAVProxy ``NAME VALUE`` text, sorted by name (integers without a decimal point)."""
+    lines = ["# parameters saved by quadpilot gcs: NAME VALUE (MAVProxy format)"]
+    for name in sorted(values):
+        v = values[name]
+        lines.append(f"{name:<16} {int(v) if integer(name) else repr(float(v))}")
+    return "\n".join(lines) + "\n"
+
+
+# =============================================================================================
+# Pure helpers: offboard trajectories
+# =============================================================================================
+@dataclass(frozen=True)
+class Trajectory:
+    """A local NED trajectory: rows ``t [s], north, east, down [m]`` and optionally
+    ``vn, ve, vd [m/s]``; linear interpolation inside, the last row held after the end."""
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray | None = None
+
+    @classmethod
+    def from_csv(cls, text: str) -> Trajectory:
+        """Rows of ``t,north,east,down[,vn,ve,vd]``; a first line of names is skipped.
+
+        Raises
+        ------
+        ValueError
+            Fewer than 4 or a mix of column counts, non-numbers, times not increasing.
+        """
+        rows = []
+        for n, rec in enumerate(csv.reader(io.StringIO(text)), 1):
+            rec = [c.strip() for c in rec if c.strip()]
+            if not rec or rec[0].startswith("#"):
+                continue
+            try:
+                rows.append([float(c) for c in rec])
+            except ValueError:
+                if rows or n > 1:
+                    raise ValueError(f"trajectory line {n}: not a number in {rec}") from None
+        if not rows:
+            raise ValueError("trajectory: no rows")
+        widths = {len(r) for r in rows}
+        if len(widths) != 1 or widths.pop() not in (4, 7):
+            raise ValueError("trajectory: every row needs t,north,east,down (and optionally vn,ve,vd)")
+        a = np.array(rows)
+        if not np.all(np.isfinite(a)) or np.any(np.diff(a[:, 0]) <= 0):
+            raise ValueError("trajectory: finite values and increasing times needed")
+        return cls(a[:, 0] - a[0, 0], a[:, 1:4], a[:, 4:7] if a.shape[1] == 7 else None)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def at(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float] | None]:
+        """(position, velocity or None) at `t` [s from the start]."""
+        pos = tuple(float(np.interp(t, self.t, self.position[:, i])) for i in range(3))
+        if self.velocity is None:
+            return pos, None
+        vel = tuple(float(np.interp(t, self.t, self.velocity[:, i])) for i in range(3))
+        return pos, (vel if t <= self.t[-1] else (0.0, 0.0, 0.0))
+
+
+# =============================================================================================
 # Pure helpers: modes, frames
 # =============================================================================================
 _MODE_ALIASES = {"HOLD": Mode.LOITER, "RETURN": Mode.RTL, "POSITION": Mode.POSCTL,
@@ -443,6 +627,7 @@ class MavlinkLink:
         self.listeners: list[Callable] = []
         self._origin: frames.GeodeticOrigin | None = None
         self._param_types: dict[str, int] = {}
+        self._streams: list[list] = []   # [period_s, next_due (monotonic), fn]: sent while any wait pumps
 
     # -- lifetime ----------------------------------------------------------------------------
     def close(self) -> None:
@@ -472,6 +657,11 @@ class MavlinkLink:
             # A udpin link cannot send before it heard the vehicle (pymavlink drops it).
             with contextlib.suppress(OSError):
                 self.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+        for stream in self._streams:
+            if now >= stream[1]:
+                stream[1] = max(stream[1] + stream[0], now)
+                with contextlib.suppress(OSError):
+                    stream[2]()
 
     def _from_vehicle(self, msg) -> bool:
         if self.target_system == 0:
@@ -722,6 +912,56 @@ class MavlinkLink:
             return got
         raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} PARAM_SETs")
 
+    def param_list(self, timeout_s: float = 1.0, retries: int = 3) -> dict[str, float]:
+        """Every parameter: PARAM_REQUEST_LIST, then the missing indices one by one
+        (PARAM_REQUEST_READ by index), as QGroundControl does.
+
+        Raises
+        ------
+        LinkTimeout
+            No PARAM_VALUE at all, or indices still missing after `retries` rounds.
+        """
+        self._require_target()
+        values: dict[int, tuple[str, float]] = {}
+        count = None
+
+        def take(m):
+            nonlocal count
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")
+            name = name.split("\x00", 1)[0]
+            self._param_types[name] = m.param_type
+            count = m.param_count
+            if 0 <= m.param_index < m.param_count:
+                values[m.param_index] = (name, decode_value(m.param_value, m.param_type))
+
+        self.mav.param_request_list_send(self.target_system, self.target_component)
+        while count is None or len(values) < count:
+            try:
+                take(self.wait_for("PARAM_VALUE", timeout_s=timeout_s))
+            except LinkTimeout:
+                break
+        for _ in range(retries):
+            if count is not None and len(values) >= count:
+                break
+            if count is None:
+                self.mav.param_request_list_send(self.target_system, self.target_component)
+                with contextlib.suppress(LinkTimeout):
+                    take(self.wait_for("PARAM_VALUE", timeout_s=timeout_s))
+                continue
+            for i in [i for i in range(count) if i not in values]:
+                self.mav.param_request_read_send(self.target_system, self.target_component, b"", i)
+                with contextlib.suppress(LinkTimeout):
+                    take(self.wait_for("PARAM_VALUE", lambda m, i=i: m.param_index == i, timeout_s))
+        if count is None:
+            raise LinkTimeout("parameter list: no PARAM_VALUE from the vehicle")
+        if len(values) < count:
+            raise LinkTimeout(f"parameter list: {count - len(values)} of {count} parameters never arrived")
+        return dict(values[i] for i in range(count))
+
+    def param_is_int(self, name: str) -> bool:
+        """Whether a parameter seen on this link is an integer one (PX4: INT32)."""
+        return self._param_types.get(name, M.MAV_PARAM_TYPE_REAL32) != M.MAV_PARAM_TYPE_REAL32
+
     # -- missions ----------------------------------------------------------------------------
     def upload_mission(self, items: Sequence[PlanItem], timeout_s: float = 3.0) -> None:
         """Replace the vehicle's mission with `items` (mission protocol, MISSION_ITEM_INT).
@@ -769,8 +1009,8 @@ class MavlinkLink:
             m = self.wait_for(types, ours, timeout_s, what="next mission request or MISSION_ACK")
 
     def upload_mission_file(self, path: str | os.PathLike) -> list[PlanItem]:
-        """Upload a ``QGC WPL 110`` file; returns its items."""
-        items = read_wpl(path)
+        """Upload a ``.plan`` or ``QGC WPL 110`` file (by extension); returns its items."""
+        items = read_mission(path)
         self.upload_mission(items)
         return items
 
@@ -880,6 +1120,68 @@ class MavlinkLink:
             while time.monotonic() < stop:
                 self.pump(stop - time.monotonic())
 
+    def send_target_ned(self, position: Sequence[float] | None, velocity: Sequence[float] | None = None) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED with the type_mask of what is given: position
+        [m] and/or velocity [m/s] (local NED); acceleration, yaw and yaw rate ignored."""
+        self._require_target()
+        if position is None and velocity is None:
+            raise ValueError("offboard target: a position or a velocity is needed")
+        mask = _IGNORE_ACC | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        if position is None:
+            mask |= _IGNORE_POS
+        if velocity is None:
+            mask |= _IGNORE_VEL
+        p = tuple(position) if position is not None else (0.0, 0.0, 0.0)
+        v = tuple(velocity) if velocity is not None else (0.0, 0.0, 0.0)
+        self.mav.set_position_target_local_ned_send(
+            int(self.t_s * 1000) & 0xFFFFFFFF, self.target_system, self.target_component, M.MAV_FRAME_LOCAL_NED,
+            mask, *p, *v, 0, 0, 0, 0, 0)
+
+    @contextlib.contextmanager
+    def streaming(self, send: Callable[[], None], rate_hz: float = 20.0):
+        """Call ``send()`` at `rate_hz` [Hz wall] while the block pumps the link (every wait,
+        command and ACK in it keeps the stream going), starting now."""
+        stream = [1.0 / rate_hz, time.monotonic(), send]
+        self._streams.append(stream)
+        try:
+            self._beat()
+            yield stream
+        finally:
+            self._streams.remove(stream)
+
+    def offboard(self, target: Callable[[float], tuple], duration_s: float, rate_hz: float = 20.0,
+                 prestream_s: float = 1.0, arm: bool = False, then: str | Mode | None = "AUTO.LOITER",
+                 on_tick: Callable[[float], None] | None = None) -> None:
+        """Fly `target` in OFFBOARD: stream first, then switch (PX4 refuses OFFBOARD without a
+        stream), optionally arm, keep streaming for `duration_s` of simulation time, switch to
+        `then` (None: stay in OFFBOARD and stop streaming; the vehicle's COM_OBL_ACT follows).
+
+        Parameters
+        ----------
+        target : callable
+            ``target(t) -> (position or None, velocity or None)``, local NED [m, m/s], `t` [s]
+            of simulation time since the switch (0 while pre-streaming).
+        """
+        t0 = [None]
+
+        def elapsed():
+            return 0.0 if t0[0] is None else max(self.t_s - t0[0], 0.0)
+
+        with self.streaming(lambda: self.send_target_ned(*target(elapsed())), rate_hz):
+            wall_end = time.monotonic() + prestream_s
+            while time.monotonic() < wall_end:
+                self.pump(wall_end - time.monotonic())
+            self.set_mode(Mode.OFFBOARD)
+            t0[0] = self.t_s
+            if arm and not self.armed:
+                self.arm()
+            while elapsed() < duration_s:
+                self.pump(0.05)
+                if on_tick is not None:
+                    on_tick(elapsed())
+            if then is not None:
+                self.set_mode(then)
+
     # -- faults ------------------------------------------------------------------------------
     def inject_failure(self, unit: int, failure_type: int, instance: int = 0, param4: float = 0.0):
         """MAV_CMD_INJECT_FAILURE (FAILURE_UNIT, FAILURE_TYPE, instance 0 = all)."""
@@ -924,3 +1226,85 @@ class MavlinkLink:
         self.wait_until(lambda: not self.armed and self.landed_state == M.MAV_LANDED_STATE_ON_GROUND,
                         timeout_s, "landed and disarmed")
 
+
+
+# =============================================================================================
+# A live view
+# =============================================================================================
+class WatchView:
+    """``gcs watch``: the vehicle's state from its messages, as a few lines of text.
+
+    Feed it every message (:meth:`add`, a link listener); :meth:`render` is one frame: mode and
+    arming, position and velocity (local NED), attitude, the tracking error against
+    POSITION_TARGET_LOCAL_NED, the health flags of SYS_STATUS (motors, pre-arm) and the latest
+    STATUSTEXT lines (failsafes and faults arrive as those).
+    """
+
+    def __init__(self, n_texts: int = 5):
+        self.hb = None
+        self.pos = None
+        self.att = None
+        self.target = None
+        self.sys_status = None
+        self.landed_state = None
+        self.t_s = 0.0
+        self.texts: deque = deque(maxlen=n_texts)
+
+    def add(self, msg) -> None:
+        kind = msg.get_type()
+        if getattr(msg, "time_boot_ms", None) is not None and kind in ("LOCAL_POSITION_NED", "ATTITUDE"):
+            self.t_s = msg.time_boot_ms * 1e-3
+        if kind == "HEARTBEAT":
+            self.hb = msg
+        elif kind == "LOCAL_POSITION_NED":
+            self.pos = msg
+        elif kind == "ATTITUDE":
+            self.att = msg
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self.target = msg
+        elif kind == "SYS_STATUS":
+            self.sys_status = msg
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = msg.landed_state
+        elif kind == "STATUSTEXT":
+            sev = enum_name("MAV_SEVERITY", msg.severity).removeprefix("MAV_SEVERITY_")
+            self.texts.append(f"{self.t_s:8.2f} s  {sev:<9} {_text(msg)}")
+
+    @property
+    def tracking_error(self) -> float | None:
+        """|position - position target| [m], when both arrived and the target has a position."""
+        if self.pos is None or self.target is None or (self.target.type_mask & _IGNORE_POS) == _IGNORE_POS:
+            return None
+        return math.dist((self.pos.x, self.pos.y, self.pos.z), (self.target.x, self.target.y, self.target.z))
+
+    def render(self) -> list[str]:
+        """One frame, line by line."""
+        if self.hb is None:
+            return ["waiting for the vehicle's HEARTBEAT ..."]
+        armed = bool(self.hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        state = enum_name("MAV_STATE", self.hb.system_status).removeprefix("MAV_STATE_")
+        landed = "" if self.landed_state is None else \
+            enum_name("MAV_LANDED_STATE", self.landed_state).removeprefix("MAV_LANDED_STATE_")
+        lines = [f"t {self.t_s:8.2f} s   mode {mode_name(self.hb.custom_mode):<13} "
+                 f"{'ARMED' if armed else 'disarmed'}   {state}   {landed}"]
+        if self.pos is not None:
+            p = self.pos
+            lines.append(f"position NED  N {p.x:8.2f}  E {p.y:8.2f}  D {p.z:8.2f} m    "
+                         f"velocity {p.vx:6.2f} {p.vy:6.2f} {p.vz:6.2f} m/s")
+        if self.att is not None:
+            a = self.att
+            lines.append(f"attitude      roll {math.degrees(a.roll):7.2f}  pitch {math.degrees(a.pitch):7.2f}  "
+                         f"yaw {math.degrees(a.yaw):7.2f} deg   rates {a.rollspeed:6.2f} {a.pitchspeed:6.2f} "
+                         f"{a.yawspeed:6.2f} rad/s")
+        err = self.tracking_error
+        if err is not None:
+            t = self.target
+            lines.append(f"target NED    N {t.x:8.2f}  E {t.y:8.2f}  D {t.z:8.2f} m    tracking error {err:6.2f} m")
+        if self.sys_status is not None:
+            health = self.sys_status.onboard_control_sensors_health
+            motors = "OK" if health & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS else "FAILED"
+            prearm = "ok" if health & M.MAV_SYS_STATUS_PREARM_CHECK else "failing"
+            lines.append(f"health        motors {motors}   pre-arm checks {prearm}")
+        lines.append("messages:")
+        lines.extend("  " + t for t in self.texts)
+        return lines

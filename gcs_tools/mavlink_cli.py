@@ -1,12 +1,14 @@
 """The ``gcs`` subcommands that talk MAVLink to a running vehicle (thin over :mod:`gcs_tools.link`).
 
     gcs demo [--speed 5] [--controller ekf_lqr|lmi] [--out out/demo]
-    gcs mission upload FILE | download [--out FILE] | clear
+    gcs mission upload FILE | download [--out FILE] | clear     FILE: .plan (QGC JSON) or QGC WPL 110
     gcs arm [--force] | disarm [--force]
     gcs mode NAME                        AUTO.MISSION, AUTO.LOITER (HOLD), AUTO.RTL, AUTO.LAND, OFFBOARD, ...
     gcs takeoff ALT | land | rtl
     gcs goto N E D [--speed V]           local NED [m] (D negative above the ground)
-    gcs param NAME [VALUE]
+    gcs param NAME [VALUE] | list | save FILE | load FILE          files: MAVProxy NAME VALUE (QGC's load too)
+    gcs offboard position N E D | velocity VN VE VD [--seconds S] | trajectory FILE.csv  [--arm] [--then MODE]
+    gcs watch [--once] [--every S]       a live view: mode, position, attitude, tracking error, messages
     gcs fault additive THRUST TAU_PHI TAU_THETA TAU_PSI [--at T] | motor INSTANCE FRACTION | clear
     gcs telemetry [--seconds S] [--plot FILE] [--npz FILE]
     gcs plot LOG [--out DIR] [--html]    the paper's figures from a .ulg (or a .tlog); no vehicle needed
@@ -55,21 +57,30 @@ def _say_vehicle_text(link, prefixes, timeout_s: float = 1.0) -> None:
 
 # -- handlers ----------------------------------------------------------------------------------
 def cmd_mission(args) -> int:
-    from gcs_tools.link import format_wpl, read_wpl
+    from gcs_tools.link import LinkTimeout, format_wpl, read_mission, write_mission
     # Parse before connecting: a bad file is a usage error and changes nothing on the vehicle.
-    items = read_wpl(args.file) if args.sub == "upload" else None
+    items = read_mission(args.file) if args.sub == "upload" else None
 
     def upload(link):
         link.upload_mission(items)
         print(f"mission: {len(items)} items uploaded from {args.file}")
 
     def download(link):
-        text = format_wpl(link.download_mission())
-        if args.out:
-            Path(args.out).write_text(text)
-            print(f"mission: {text.count(chr(10)) - 1} items written to {args.out}")
+        items = link.download_mission()
+        if args.out and Path(args.out).suffix.lower() == ".plan":
+            home = None
+            try:   # the plan's plannedHomePosition: the vehicle's home
+                hp = link.request_message(242)   # HOME_POSITION
+                home = (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
+            except LinkTimeout:
+                pass
+            write_mission(args.out, items, home)
+            print(f"mission: {len(items)} items written to {args.out}")
+        elif args.out:
+            write_mission(args.out, items)
+            print(f"mission: {len(items)} items written to {args.out}")
         else:
-            sys.stdout.write(text)
+            sys.stdout.write(format_wpl(items))
 
     def clear(link):
         link.clear_mission()
@@ -116,9 +127,112 @@ def cmd_goto(args) -> int:
 
 
 def cmd_param(args) -> int:
+    from gcs_tools.link import ParamError, format_param_file, parse_param_file
+    if args.name in ("list", "save", "load"):
+        return _param_files(args, ParamError, format_param_file, parse_param_file)
+
     def action(link):
-        value = link.param_get(args.name) if args.value is None else link.param_set(args.name, args.value)
+        value = link.param_get(args.name) if args.value is None else link.param_set(args.name, float(args.value))
         print(f"{args.name} = {value:g}")
+    if args.value is not None:
+        try:
+            float(args.value)
+        except ValueError:
+            print(f"gcs param: error: VALUE must be a number, got {args.value!r}", file=sys.stderr)
+            return 2
+    return _run(args, action)
+
+
+def _param_files(args, ParamError, format_param_file, parse_param_file) -> int:
+    """gcs param list | save FILE | load FILE."""
+    from autopilot.parameters import float32
+    if args.name != "list" and args.value is None:
+        print(f"gcs param {args.name}: error: a FILE is needed", file=sys.stderr)
+        return 2
+    entries = parse_param_file(Path(args.value).read_text()) if args.name == "load" else None
+    failed = []
+
+    def action(link):
+        if args.name == "load":
+            current = link.param_list()
+            changed = 0
+            for name, value in entries:
+                if name not in current:
+                    failed.append(f"{name}: no such parameter on the vehicle")
+                    continue
+                if current[name] == value or (not link.param_is_int(name) and current[name] == float32(value)):
+                    continue
+                try:
+                    link.param_set(name, value)
+                    changed += 1
+                except ParamError as err:
+                    failed.append(str(err))
+            print(f"param: {changed} set, {len(entries) - changed - len(failed)} unchanged, {len(failed)} refused "
+                  f"from {args.value}")
+            for why in failed:
+                print(f"param: {why}", file=sys.stderr)
+            return
+        values = link.param_list()
+        if args.name == "list":
+            for name in sorted(values):
+                v = values[name]
+                print(f"{name:<16} {int(v) if link.param_is_int(name) else f'{v:.9g}'}")
+        else:
+            Path(args.value).write_text(format_param_file(values, link.param_is_int))
+            print(f"param: {len(values)} parameters written to {args.value}")
+    rc = _run(args, action)
+    return rc if rc or not failed else 1
+
+
+def cmd_offboard(args) -> int:
+    from gcs_tools.link import Trajectory, parse_mode
+    then = None if args.then.lower() == "none" else parse_mode(args.then)
+    if args.sub == "trajectory":
+        traj = Trajectory.from_csv(Path(args.file).read_text())
+        target, duration = traj.at, traj.duration + args.hold
+        what = f"trajectory {args.file} ({len(traj.t)} rows, {traj.duration:g} s)"
+    else:
+        vec = (args.a, args.b, args.c)
+        target = (lambda t: (vec, None)) if args.sub == "position" else (lambda t: (None, vec))
+        duration = args.seconds
+        unit = "m" if args.sub == "position" else "m/s"
+        what = f"{args.sub} NED ({args.a:g}, {args.b:g}, {args.c:g}) {unit} for {duration:g} s"
+
+    def action(link):
+        print(f"offboard: streaming {what} at {args.rate:g} Hz")
+        link.offboard(target, duration, rate_hz=args.rate, prestream_s=args.prestream, arm=args.arm, then=then)
+        pos = link.position_ned
+        at = "" if pos is None else f"; at N {pos[0]:.2f} E {pos[1]:.2f} D {pos[2]:.2f} m"
+        print(f"offboard: done, mode {link.mode}{at}")
+    return _run(args, action)
+
+
+def cmd_watch(args) -> int:
+    import time
+
+    from gcs_tools.link import WatchView
+    view = WatchView()
+
+    def action(link):
+        view.add(link.heartbeat)
+        link.add_listener(view.add)
+        if args.once:
+            link.wait_until(lambda: view.pos is not None and view.att is not None, args.timeout,
+                            "position and attitude")
+            link.pump(args.every)
+            print("\n".join(view.render()))
+            return
+        drawn = 0
+        while True:
+            end = time.monotonic() + args.every
+            while time.monotonic() < end:
+                link.pump(end - time.monotonic())
+            lines = view.render()
+            # Back up over the previous frame and draw the new one in place (ANSI: up, clear line).
+            out = ("\x1b[F" * drawn) + "".join("\x1b[2K" + ln + "\n" for ln in lines)
+            sys.stdout.write(out)
+            sys.stdout.flush()
+            drawn = len(lines)
     return _run(args, action)
 
 
@@ -186,13 +300,13 @@ def add_subcommands(sub) -> None:
     from gcs_tools import demo
     demo.add_parser(sub)
 
-    p = sub.add_parser("mission", help="upload / download / clear the vehicle's mission (QGC WPL 110 files)")
+    p = sub.add_parser("mission", help="upload / download / clear the vehicle's mission (.plan or QGC WPL 110 files)")
     ms = p.add_subparsers(dest="sub", required=True)
-    q = ms.add_parser("upload", help="upload a QGC WPL 110 file")
+    q = ms.add_parser("upload", help="upload a .plan (QGC JSON) or QGC WPL 110 file")
     q.add_argument("file")
     _link_args(q)
     q = ms.add_parser("download", help="print the mission as QGC WPL 110 (or write it with --out)")
-    q.add_argument("--out", help="file to write")
+    q.add_argument("--out", help="file to write (.plan: QGC JSON, else WPL 110)")
     _link_args(q)
     q = ms.add_parser("clear", help="clear the mission")
     _link_args(q)
@@ -228,11 +342,36 @@ def add_subcommands(sub) -> None:
     _link_args(p)
     p.set_defaults(func=cmd_goto)
 
-    p = sub.add_parser("param", help="read a parameter, or set it with VALUE")
-    p.add_argument("name")
-    p.add_argument("value", type=float, nargs="?")
+    p = sub.add_parser("param", help="read a parameter (set it with VALUE), or list | save FILE | load FILE")
+    p.add_argument("name", help="a parameter name, or list, save, load")
+    p.add_argument("value", nargs="?", help="the value to set, or the FILE of save / load (MAVProxy NAME VALUE)")
     _link_args(p)
     p.set_defaults(func=cmd_param)
+
+    p = sub.add_parser("offboard", help="stream an offboard target (20 Hz), then switch to OFFBOARD")
+    osub = p.add_subparsers(dest="sub", required=True)
+    for name, unit in (("position", "m"), ("velocity", "m/s")):
+        q = osub.add_parser(name, help=f"a constant {name} target, local NED [{unit}]")
+        for arg in ("a", "b", "c"):
+            q.add_argument(arg, type=float, metavar={"a": "N", "b": "E", "c": "D"}[arg] if name == "position"
+                           else {"a": "VN", "b": "VE", "c": "VD"}[arg])
+        q.add_argument("--seconds", type=float, default=10.0, help="simulation seconds in OFFBOARD (default 10)")
+    q = osub.add_parser("trajectory", help="a CSV of t,north,east,down[,vn,ve,vd] (t [s], NED [m], [m/s])")
+    q.add_argument("file")
+    q.add_argument("--hold", type=float, default=0.0, help="seconds to hold the last row after the end")
+    for q in osub.choices.values():
+        q.add_argument("--rate", type=float, default=20.0, help="stream rate [Hz] (default 20)")
+        q.add_argument("--prestream", type=float, default=1.0, help="seconds of stream before the switch")
+        q.add_argument("--arm", action="store_true", help="arm after switching to OFFBOARD")
+        q.add_argument("--then", default="AUTO.LOITER", help="mode after the stream (default AUTO.LOITER; none: stay)")
+        _link_args(q)
+    p.set_defaults(func=cmd_offboard)
+
+    p = sub.add_parser("watch", help="a live terminal view: mode, position, attitude, tracking error, messages")
+    p.add_argument("--once", action="store_true", help="print one frame and exit")
+    p.add_argument("--every", type=float, default=0.5, help="seconds between frames")
+    _link_args(p)
+    p.set_defaults(func=cmd_watch)
 
     p = sub.add_parser("fault", help="inject faults: the paper's additive fault (31010), motor efficiency")
     fs = p.add_subparsers(dest="sub", required=True)
