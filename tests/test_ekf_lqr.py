@@ -1,24 +1,33 @@
 """Tests of the EKF-based LQR inner loop (autopilot.ekf_lqr, paper section 3.2, method.md section 8)."""
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from autopilot.attitude_model import AttitudeModel, discrete_Gp
+from autopilot.attitude_model import AttitudeModel
 from autopilot.ekf_lqr import (
     DEFAULT_NOISE_VARIANCE,
     EkfLqr,
     _jacobian,
     _predict_state,
+    _process_noise,
     steady_state_kalman,
 )
 from autopilot.lqr import riccati_residual
 from quadwire.airframe import TABLE2
 from quadwire.mixing import mix
 from quadwire.signals import S_ANGLES, SENSOR_FIELDS
+from sitl.plant import dynamics as plant_dynamics
 
 HOVER = TABLE2.hover_thrust
 MODEL = AttitudeModel.from_params()
+TS = 1e-3
+ASYMMETRIC = dataclasses.replace(TABLE2, I_x=4.1e-3, I_y=5.6e-3, I_z=8.81e-3)
+"""An airframe with I_x != I_y, so that I3 != 0 and every coupling of eq. (1) is exercised."""
+AIRFRAMES = pytest.mark.parametrize("params", [TABLE2, ASYMMETRIC], ids=["table2", "asymmetric"])
+# z = [phi, phi_dot, theta, theta_dot, psi, psi_dot, d (3)]: where the plant keeps each entry
+ANGLES, RATES = [0, 2, 4], [1, 3, 5]
 
 
 def _sample(angles):
@@ -39,45 +48,138 @@ def _f_eq1(z, u, omega_d, p=TABLE2, Ts=1e-3):
     return np.concatenate([z[:6] + Ts * xdot, z[6:]])
 
 
-def test_prediction_is_euler_step_of_eq1():
-    loop = EkfLqr()
-    rng = np.random.default_rng(0)
-    for _ in range(20):
+# --- the filter model against the plant's truth model and method.md section 8 ---------------
+# The references below use none of the kernel's code: f from `sitl.plant.dynamics` (the plant's
+# truth model), F and G_p from finite differences of it, and the closed forms of method.md
+# section 8 written out from the parameters.
+
+def _f_plant(z, u, omega_d, p=TABLE2, Ts=TS):
+    """The EKF prediction f(z, u) from the plant: one forward-Euler step of `sitl.plant.dynamics`
+    on the attitude, the torques u + d acting, the fault held (d_{k+1} = d_k)."""
+    x = np.zeros(12)
+    x[6:9], x[9:12] = z[ANGLES], z[RATES]
+    xdot = np.zeros(12)
+    plant_dynamics(x, np.array([p.hover_thrust, *(u + z[6:])]), float(omega_d), p.as_array(), xdot)
+    out = np.array(z, dtype=float)
+    out[ANGLES] += Ts * xdot[6:9]
+    out[RATES] += Ts * xdot[9:12]
+    return out
+
+
+def _fd(fun, x0, h):
+    """Central-difference Jacobian of fun at x0 (columns d fun / d x0[j])."""
+    x0 = np.atleast_1d(np.asarray(x0, dtype=float))
+    cols = []
+    for j in range(len(x0)):
+        dx = np.zeros_like(x0)
+        dx[j] = h
+        cols.append((fun(x0 + dx) - fun(x0 - dx)) / (2 * h))
+    return np.column_stack(cols)
+
+
+def _F_section8(z, omega_d, p=TABLE2, Ts=TS):
+    """F = [[I6 + Ts J_x, Ts B_c], [0, I3]], entries of J_x as listed in method.md section 8."""
+    I1, I2, I3 = (p.I_y - p.I_z) / p.I_x, (p.I_z - p.I_x) / p.I_y, (p.I_x - p.I_y) / p.I_z
+    phi_dot, theta_dot, psi_dot = z[RATES]
+    J = np.zeros((6, 6))
+    J[0, 1] = J[2, 3] = J[4, 5] = 1.0
+    J[1, 3] = I1 * psi_dot - p.J_R / p.I_x * omega_d
+    J[1, 5] = I1 * theta_dot
+    J[3, 1] = I2 * psi_dot + p.J_R / p.I_y * omega_d
+    J[3, 5] = I2 * phi_dot
+    J[5, 1] = I3 * theta_dot
+    J[5, 3] = I3 * phi_dot
+    B_c = np.zeros((6, 3))
+    B_c[1, 0], B_c[3, 1], B_c[5, 2] = p.l / p.I_x, p.l / p.I_y, p.l / p.I_z
+    F = np.eye(9)
+    F[:6, :6] += Ts * J
+    F[:6, 6:] = Ts * B_c
+    return F
+
+
+def _Gp_section2(z, p=TABLE2, Ts=TS):
+    """G_p(x) = Ts [0, -(J_R/I_x) theta_dot, 0, (J_R/I_y) phi_dot, 0, 0]^T (method.md section 2)."""
+    return Ts * np.array([0.0, -p.J_R / p.I_x * z[3], 0.0, p.J_R / p.I_y * z[1], 0.0, 0.0])
+
+
+def _Q_section8(z, q_x, q_d, sigma_omega, p=TABLE2, Ts=TS):
+    """Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p G_p^T, q_d I3) (method.md section 8)."""
+    G = _Gp_section2(z, p, Ts)
+    Q = np.diag([q_x] * 6 + [q_d] * 3)
+    Q[:6, :6] += sigma_omega ** 2 * np.outer(G, G)
+    return Q
+
+
+def _omega_d_eq4(thrust, tau, p=TABLE2):
+    """omega_d of eq. (4) as method.md section 1 writes it (negative squares clipped to 0)."""
+    F4b, t2b, p4d = thrust / (4 * p.b), tau / (2 * p.b), tau[2] / (4 * p.d)
+    sq = np.array([F4b + t2b[1] + p4d, F4b + t2b[0] - p4d, F4b - t2b[1] + p4d, F4b - t2b[0] - p4d])
+    om = np.sqrt(np.maximum(sq, 0.0))
+    return om[0] + om[2] - om[1] - om[3]
+
+
+def _random_points(seed, n):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
         z = rng.standard_normal(9) * np.array([0.3, 5, 0.3, 5, 1, 8, 2, 2, 2])
-        u = rng.standard_normal(3)
-        omega_d = rng.uniform(-3000, 3000)
-        out = np.zeros(9)
+        yield z, rng.standard_normal(3), rng.uniform(-3000, 3000)
+
+
+def _ekf_for(params):
+    return EkfLqr(model=AttitudeModel.from_params(TS, params), params=params)
+
+
+@AIRFRAMES
+def test_prediction_is_the_plants_euler_step(params):
+    # f of the kernel = one Euler step of the plant's truth model on the attitude, fault held;
+    # and = the closed form of eq. (1) written out in this file (`_f_eq1`, Table 2)
+    loop = _ekf_for(params)
+    out = np.zeros(9)
+    for z, u, omega_d in _random_points(0, 20):
         _predict_state(z, u, omega_d, loop._cst, out)
-        assert np.allclose(out, _f_eq1(z, u, omega_d), rtol=1e-14, atol=1e-14)
+        assert np.allclose(out, _f_plant(z, u, omega_d, params), rtol=1e-13, atol=1e-13)
+        if params is TABLE2:
+            assert np.allclose(out, _f_eq1(z, u, omega_d), rtol=1e-14, atol=1e-14)
 
 
-def test_jacobian_matches_finite_differences():
-    loop = EkfLqr()
-    rng = np.random.default_rng(1)
-    h = 1e-6
-    for _ in range(10):
-        z = rng.standard_normal(9) * np.array([0.3, 5, 0.3, 5, 1, 8, 2, 2, 2])
-        u = rng.standard_normal(3)
-        omega_d = rng.uniform(-3000, 3000)
-        F = np.zeros((9, 9))
+@AIRFRAMES
+def test_jacobian_is_the_plants_derivative_and_section8s_closed_form(params):
+    loop = _ekf_for(params)
+    F = np.zeros((9, 9))
+    for z, u, omega_d in _random_points(1, 10):
         _jacobian(z, omega_d, loop._cst, F)
-        F_fd = np.zeros((9, 9))
-        fp, fm = np.zeros(9), np.zeros(9)
-        for j in range(9):
-            dz = np.zeros(9)
-            dz[j] = h
-            _predict_state(z + dz, u, omega_d, loop._cst, fp)
-            _predict_state(z - dz, u, omega_d, loop._cst, fm)
-            F_fd[:, j] = (fp - fm) / (2 * h)
-        # f is at most quadratic in z, so central differences are exact up to rounding
-        assert np.max(np.abs(F - F_fd)) < 1e-8
-        # the rate couplings are really present (non-trivial test)
+        F_ref = _F_section8(z, omega_d, params)
+        # f is at most quadratic in z, so central differences of the plant's f are exact up to
+        # rounding (~ eps |f| / h)
+        F_fd = _fd(lambda zz: _f_plant(zz, u, omega_d, params), z, 1e-6)
+        assert np.max(np.abs(F_fd - F_ref)) < 1e-8
+        assert np.allclose(F, F_ref, rtol=1e-13, atol=1e-16)
+        # the couplings are really present (a non-trivial check); I3 terms only off Table 2
         assert abs(F[1, 3]) > 1e-4 and abs(F[3, 1]) > 1e-4 and abs(F[1, 5]) > 1e-4
+        if params is ASYMMETRIC:
+            assert F[5, 1] != 0.0 and F[5, 3] != 0.0
+
+
+@AIRFRAMES
+def test_process_noise_is_section8s_with_Gp_the_plants_omega_d_derivative(params):
+    loop = _ekf_for(params)
+    Q = np.zeros((9, 9))
+    for z, u, omega_d in _random_points(3, 10):
+        # G_p is how omega_d enters the step: d f / d omega_d of the plant (f is linear in it)
+        G_fd = _fd(lambda w: _f_plant(z, u, w[0], params), [omega_d], 1e-2)[:, 0]
+        assert np.allclose(G_fd[:6], _Gp_section2(z, params), rtol=1e-6, atol=1e-15)
+        assert np.max(np.abs(G_fd[6:])) == 0.0
+        _process_noise(z, loop._cst, Q)
+        Q_ref = _Q_section8(z, loop.q_x, loop.q_d, loop.sigma_omega, params)
+        assert np.allclose(Q, Q_ref, rtol=1e-13, atol=0)
+        assert np.array_equal(Q, Q.T)
+        assert Q[1, 3] != 0.0  # the G_p G_p^T term is exercised
 
 
 def test_step_uses_jacobian_and_noise_at_the_filtered_estimate():
     # after a step the filter's F and Q are those at z^_{k|k} with the omega_d of eq. (4)
-    # from the commands, and the prediction is f(z^_{k|k}, u_k)
+    # from the commands, and the prediction is f(z^_{k|k}, u_k); references as above, free of
+    # the kernel's code
     loop = EkfLqr()
     rng = np.random.default_rng(2)
     u = np.zeros(3)
@@ -88,15 +190,13 @@ def test_step_uses_jacobian_and_noise_at_the_filtered_estimate():
     zp = loop.estimate
     _, omega_d = mix(np.array([thrust, *u]), TABLE2.b, TABLE2.d)
     assert loop.omega_d == pytest.approx(omega_d, rel=1e-12)
+    assert loop.omega_d == pytest.approx(_omega_d_eq4(thrust, u), rel=1e-9)
     assert abs(omega_d) > 1.0
-    F = np.zeros((9, 9))
-    _jacobian(zp, omega_d, loop._cst, F)
-    assert np.array_equal(loop.ekf.F, F)
-    G = discrete_Gp(zp[[1, 3, 5]])
-    Q = np.diag([loop.q_x] * 6 + [loop.q_d] * 3)
-    Q[:6, :6] += loop.sigma_omega ** 2 * G @ G.T
-    assert np.allclose(loop.ekf.Q, Q, rtol=1e-14, atol=0)
+    assert np.allclose(loop.ekf.F, _F_section8(zp, loop.omega_d), rtol=1e-13, atol=1e-16)
+    Q = _Q_section8(zp, loop.q_x, loop.q_d, loop.sigma_omega)
+    assert np.allclose(loop.ekf.Q, Q, rtol=1e-13, atol=0)
     assert np.allclose(loop.prediction, _f_eq1(zp, u, omega_d), rtol=1e-13, atol=1e-15)
+    assert np.allclose(loop.prediction, _f_plant(zp, u, loop.omega_d), rtol=1e-13, atol=1e-15)
     # control law (7) from the filtered estimate: u = M a_d - K x^ - d^
     assert np.allclose(u, loop.M @ np.array([0.2, -0.1, 0.05]) - loop.K @ zp[:6] - zp[6:],
                        rtol=1e-12, atol=1e-15)
