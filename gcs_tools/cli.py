@@ -62,7 +62,8 @@ def cmd_sweep(args) -> int:
     scenario = load_scenario(args.scenario)
     results = {}
     for controller in args.controller:
-        gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
+        gains = (_gains(args, scenario, controller) if (args.gains or args.preset)
+                 else _retuned(scenario, controller, args))
         print(f"sweep {scenario.name}/{controller} with gains {gains.as_tuple()}")
         results[controller] = fault_sweep(scenario, controller, gains, omega_d_source=args.omega_d,
                                           inner_factory=scenario.inner_factory(controller, args.omega_d))
@@ -87,7 +88,8 @@ def cmd_fly(args) -> int:
     scenario = load_scenario(args.scenario)
     logs = {}
     for controller in args.controller:
-        gains = _gains(args, scenario, controller) if (args.gains or args.preset) else _retuned(scenario, controller, args)
+        gains = (_gains(args, scenario, controller) if (args.gains or args.preset)
+                 else _retuned(scenario, controller, args))
         fc = scenario.flight_controller(controller, gains=gains, omega_d_source=args.omega_d)
         report = check_cascade(fc.inner.linearization(), fc.inner.K, gains)
         print(f"{controller}: gains {gains.as_tuple()}; {report.describe()}")
@@ -142,7 +144,8 @@ def cmd_cascade(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gcs", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="gcs", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p, scenario=True):
@@ -152,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--gains", nargs=3, type=float, metavar=("K_P1", "K_P2", "K_I2"))
         p.add_argument("--preset", choices=sorted(PAPER_GAINS), help="one of the paper's published gain sets")
         p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting",
-                       help="gyroscopic term from the wrench acting on the plant (faults included) or from the commands")
+                       help="gyroscopic term from the wrench acting on the plant (faults included) "
+                            "or from the commands")
         p.add_argument("--out", default="out", help="folder for the PNG plots")
 
     p = sub.add_parser("paper", help="reproduce the paper's Table 3, figures and fault sweep")

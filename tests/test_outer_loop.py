@@ -67,7 +67,8 @@ class _RecordingInner(InnerLoop):
 
     def linearization(self):
         z = np.zeros((1, 1))
-        return LinearInnerLoop(z, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((3, 1)), np.zeros((3, 3)), np.zeros((3, 3)))
+        return LinearInnerLoop(z, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((3, 1)), np.zeros((3, 3)),
+                               np.zeros((3, 3)))
 
     @property
     def estimate(self):
