@@ -1180,7 +1180,10 @@ class MavlinkLink:
                 if on_tick is not None:
                     on_tick(elapsed())
             if then is not None:
-                self.set_mode(then)
+                mode = parse_mode(then) if isinstance(then, str) else then
+                self.set_mode(mode)
+                self.wait_until(lambda: self.mode == mode_display_name(mode), 3.0, f"{mode_display_name(mode)} "
+                                "in the HEARTBEAT")
 
     # -- faults ------------------------------------------------------------------------------
     def inject_failure(self, unit: int, failure_type: int, instance: int = 0, param4: float = 0.0):

@@ -217,8 +217,8 @@ def cmd_watch(args) -> int:
         view.add(link.heartbeat)
         link.add_listener(view.add)
         if args.once:
-            link.wait_until(lambda: view.pos is not None and view.att is not None, args.timeout,
-                            "position and attitude")
+            link.wait_until(lambda: None not in (view.pos, view.att, view.sys_status), args.timeout,
+                            "position, attitude and SYS_STATUS")
             link.pump(args.every)
             print("\n".join(view.render()))
             return
