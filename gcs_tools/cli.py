@@ -161,9 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("paper", help="reproduce the paper's Table 3, figures and fault sweep")
     p.add_argument("--out", default="out/paper")
-    p.add_argument("--json", action="store_true", help="print only the tables as JSON")
+    p.add_argument("--json", action="store_true",
+                   help="print the whole report as JSON (tables, gain sets, cascade checks, sweeps)")
     p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting")
-    p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per retuning (if not cached)")
+    p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per tuned gain set (if not cached)")
     p.add_argument("--no-sweep", action="store_true")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_paper)

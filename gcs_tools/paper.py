@@ -174,7 +174,8 @@ def run_gain_set(gain_set: str, omega_d_source: str, budget: int, progress, logs
                 gains = result.gains
             out["gains"].setdefault(name, {})[controller] = list(gains.as_tuple())
             out["tuning"].setdefault(name, {})[controller] = _tuning_json(result)
-            out["cascade"].setdefault(name, {})[controller] = cascade_checks(scenario, controller, gains, omega_d_source)
+            out["cascade"].setdefault(name, {})[controller] = cascade_checks(scenario, controller, gains,
+                                                                             omega_d_source)
             for with_fault in (True, False):
                 key = f"{name}_fault" if with_fault else name
                 t0 = time.perf_counter()

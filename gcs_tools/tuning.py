@@ -79,7 +79,7 @@ class TuningSpec:
     seed: int = 0
     omega_d_source: str = "acting"
 
-    def checked(self, inner) -> "TuningSpec":
+    def checked(self, inner) -> TuningSpec:
         """This spec with its start moved by `checked_start` against the inner loop `inner`."""
         return replace(self, start=checked_start(self.start, inner))
 

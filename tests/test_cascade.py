@@ -163,5 +163,6 @@ def test_check_at_fault_with_ekf_models_omega_d():
     _, inner, _ = _tuned("ekf_lqr", "retuned_gains")
     assert omega_d_limit(inner) > 1.5 * 10941.0
     from gcs_tools.scenario import load_scenario
-    report = check_at_fault(inner, OuterGains(36.4212, 2.041, 1.9147), load_scenario("surveillance").fault, 1.0, "command")
+    fault = load_scenario("surveillance").fault
+    report = check_at_fault(inner, OuterGains(36.4212, 2.041, 1.9147), fault, 1.0, "command")
     assert report.spectral_radius < 1.0
