@@ -45,7 +45,7 @@ import numpy as np
 
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink_endpoint import add_link_arguments
-from quadwire import step_sync, transport, wire
+from quadwire import cli, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
@@ -493,11 +493,11 @@ def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--controller", choices=CONTROLLERS + ("ekf_lqr",), default=None,
                    help="inner loop: the paper's LMI observer-based feedback or the EKF-LQR baseline "
                    "(default lmi; vehicle mode: sets QP_CTRL, default its parameter value)")
-    g.add_argument("--sample-timeout", type=float, default=0.2, metavar="S",
+    g.add_argument("--sample-timeout", type=cli.number(0.01, 60, unit="s"), default=0.2, metavar="S",
                    help="real time: FAILSAFE after S wall seconds without a sensor sample (default 0.2)")
     m = parser.add_argument_group("MAVLink (vehicle mode)")
     add_link_arguments(m)
-    m.add_argument("--poll-ms", type=float, default=10.0, metavar="MS",
+    m.add_argument("--poll-ms", type=cli.number(1, 1000, unit="ms"), default=10.0, metavar="MS",
                    help="simulation time between the step boundaries where MAVLink is handled (default 10)")
 
 
@@ -514,12 +514,12 @@ def mavlink_argv(args) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="autopilot", description="The autopilot half of the split SITL: "
+    p = cli.ArgumentParser(prog="autopilot", description="The autopilot half of the split SITL: "
                                 "answers each sensor sample with an actuator command over Zenoh.")
     add_fc_arguments(p)
-    p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+    p.add_argument("--wait-report", type=cli.number(0.1, 3600, unit="s"), default=3.0, metavar="S",
                    help="say it waits every S wall seconds (default 3)")
-    p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU")
+    p.add_argument("--cpu", type=cli.cpu, default=None, help="pin this process to one CPU")
     transport.add_zenoh_arguments(p)
     return p
 

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from quadwire import cli
+
 __all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target"]
 
 MAX_DATAGRAM = 65535
@@ -231,14 +233,17 @@ class MavlinkEndpoint:
 
 def add_link_arguments(group) -> None:
     """The MAVLink link and parameter options of every vehicle shell (`autopilot`, standalone)."""
-    group.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT",
+    group.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT", type=cli.host_port,
                        help="GCS link target ('' to disable; default 127.0.0.1:14550)")
-    group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT",
+    group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT", type=cli.host_port,
                        help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
-    group.add_argument("--bind", default="127.0.0.1", help="local address of the links (default 127.0.0.1)")
-    group.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve MAVLink over TCP on this port")
-    group.add_argument("--params", default=None, metavar="FILE", help="parameter file to load (MAVProxy or QGC format)")
-    group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+    group.add_argument("--bind", default="127.0.0.1", type=cli.ip_address,
+                       help="local address of the links (default 127.0.0.1)")
+    group.add_argument("--tcp", type=cli.port, default=None, metavar="PORT",
+                       help="also serve MAVLink over TCP on this port")
+    group.add_argument("--params", default=None, metavar="FILE", type=cli.existing_file,
+                       help="parameter file to load (MAVProxy or QGC format)")
+    group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=cli.param_assignment,
                        help="set a parameter (repeatable)")
 
 

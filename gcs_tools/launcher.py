@@ -45,7 +45,7 @@ import threading
 import time
 
 from autopilot.fc_process import mavlink_argv
-from quadwire import transport
+from quadwire import cli, transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     from autopilot.fc_process import add_fc_arguments
     from sitl.plant_process import add_plant_arguments
 
-    p = argparse.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
+    p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
                                 "processes over Zenoh.")
     sub = p.add_subparsers(dest="command", required=True)
     up = sub.add_parser("up", help="start the plant and the autopilot (real time unless --speed/--lockstep)",
@@ -210,21 +210,22 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--no-fault", action="store_true", help="fly the scenario without its actuator fault")
     add_plant_arguments(up)
     add_fc_arguments(up)
-    up.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+    up.add_argument("--wait-report", type=cli.number(0.1, 3600, unit="s"), default=3.0, metavar="S",
                     help="the processes say what they wait for every S wall seconds (default 3)")
     pin = up.add_mutually_exclusive_group()
     pin.add_argument("--pin", dest="pin", action="store_true", default=None,
                      help="run both processes on one CPU (default in lockstep; see `sitl --help`)")
     pin.add_argument("--no-pin", dest="pin", action="store_false", help="leave the processes to the scheduler")
-    up.add_argument("--cpu", type=int, default=None,
+    up.add_argument("--cpu", type=cli.cpu, default=None,
                     help="the CPU to pin both to (implies --pin; default: the last one)")
-    up.add_argument("--grace", type=float, default=2.0, metavar="S",
+    up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")
-    g.add_argument("--vehicle", default="quad0", help="vehicle name: keys under quadpilot/<vehicle>/")
-    g.add_argument("--port", type=int, default=transport.DEFAULT_PORT,
+    g.add_argument("--vehicle", default="quad0", type=cli.vehicle_name,
+                   help="vehicle name: keys under quadpilot/<vehicle>/")
+    g.add_argument("--port", type=cli.integer(1, 65534), default=transport.DEFAULT_PORT,
                    help=f"loopback base port: plant on it, autopilot on port+1 (default {transport.DEFAULT_PORT})")
-    g.add_argument("--zenoh-config", default=None, metavar="FILE",
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
                    help="a Zenoh JSON5 config file of your own, passed to both processes")
     sub.add_parser("plant", help="run the plant alone (see `sitl plant --help`)", add_help=False)
     p.epilog = PINNING
@@ -321,6 +322,10 @@ def up(args, out=None) -> int:
     return supervise(children, args.grace, out)
 
 
+def out_err(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["plant"]:
@@ -332,6 +337,13 @@ def main(argv=None) -> int:
     except SystemExit as e:
         return EXIT_USAGE if e.code else EXIT_OK
     if args.command == "up":
+        if args.scenario is None:  # the autopilot's parameters, checked before anything starts
+            from autopilot.parameters import registry_from_args
+            try:
+                registry_from_args(args.params, args.param, lambda line: out_err(f"sitl up: {line}"))
+            except (ValueError, OSError) as e:
+                out_err(f"sitl up: error: {e}")
+                return EXIT_USAGE
         return up(args)
     parser.error(f"unknown command {args.command}")
     return EXIT_USAGE

@@ -12,7 +12,6 @@ flight-controller process hosts the same object).
 """
 from __future__ import annotations
 
-import argparse
 import math
 import signal
 import sys
@@ -22,6 +21,7 @@ from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, link
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from gcs_tools.simulate import Runner
+from quadwire import cli
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 
 __all__ = ["Simulation", "StandaloneServer", "main"]
@@ -135,17 +135,19 @@ class StandaloneServer:
 
 
 def _parse_args(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m gcs_tools.standalone", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--speed", type=float, default=None,
+    ap = cli.ArgumentParser(prog="python -m gcs_tools.standalone", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--speed", type=cli.number(0, 1000, unit="times real time"), default=None,
                     help="speed factor (1 real time; 0 as fast as possible); default QP_SIM_SPEED")
     ap.add_argument("--controller", choices=("lmi", "ekf_lqr", "ekf-lqr"), default=None,
                     help="inner loop (sets QP_CTRL)")
     add_link_arguments(ap)
     ap.add_argument("--no-rotor-limits", action="store_true",
                     help="paper mode: no rotor saturation (large additive faults; no motor faults)")
-    ap.add_argument("--omega-max", type=float, default=DEFAULT_OMEGA_MAX, help="rotor speed limit [rad/s]")
-    ap.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    ap.add_argument("--duration", type=float, default=None, help="stop after this much simulation time [s]")
+    ap.add_argument("--omega-max", type=cli.number(0, 1e5, lo_open=True, unit="rad/s"), default=DEFAULT_OMEGA_MAX,
+                    help="rotor speed limit [rad/s]")
+    ap.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="sensor-noise seed")
+    ap.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
+                    help="stop after this much simulation time [s]")
     return ap.parse_args(argv)
 
 

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from quadwire import wire
+from quadwire import cli, wire
 
 DEFAULT_PORT = 7450
 """Plant listens here, the controller on DEFAULT_PORT + 1 (loopback)."""
@@ -306,17 +306,17 @@ def use_one_zenoh_thread() -> bool:
 def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
     """The Zenoh options shared by the `sitl` and `autopilot` commands."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--vehicle", default="quad0",
+    g.add_argument("--vehicle", default="quad0", type=cli.vehicle_name,
                    help="vehicle name: keys live under quadpilot/<vehicle>/ (default quad0)")
-    g.add_argument("--port", type=int, default=default_port,
+    g.add_argument("--port", type=cli.integer(1, 65534), default=default_port,
                    help=f"loopback base port: plant listens on it, the autopilot on port+1 (default {default_port})")
-    g.add_argument("--listen", action="append", default=None, metavar="LOCATOR",
+    g.add_argument("--listen", action="append", default=None, metavar="LOCATOR", type=cli.locator,
                    help="listen on this Zenoh locator instead of the loopback default (repeatable), "
                         "e.g. tcp/0.0.0.0:7450")
-    g.add_argument("--connect", action="append", default=None, metavar="LOCATOR",
+    g.add_argument("--connect", action="append", default=None, metavar="LOCATOR", type=cli.locator,
                    help="connect to this Zenoh locator instead of the loopback default (repeatable), "
                         "e.g. tcp/10.0.0.2:7450")
-    g.add_argument("--zenoh-config", default=None, metavar="FILE",
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
                    help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
                         "scouting and transport, --listen/--connect are added to it")
 

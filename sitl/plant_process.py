@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadwire import step_sync, transport, wire
+from quadwire import cli, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
@@ -601,27 +601,30 @@ class PlantShell:
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the plant (shared by `sitl plant` and `sitl up`)."""
     g = parser.add_argument_group("plant")
-    g.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
-    g.add_argument("--duration", type=float, default=None,
+    g.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="seed of the sensor noise (default 0)")
+    g.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                    help="seconds to fly (default: the scenario's; vehicle mode: until stopped)")
     g.add_argument("--no-rotor-limits", action="store_true",
                    help="vehicle mode: the paper's plant (no rotor saturation: large additive faults, no motor faults)")
-    g.add_argument("--omega-max", type=float, default=VEHICLE_OMEGA_MAX, metavar="RAD_S",
+    g.add_argument("--omega-max", type=cli.number(0, 1e5, lo_open=True, unit="rad/s"), default=VEHICLE_OMEGA_MAX,
+                   metavar="RAD_S",
                    help=f"vehicle mode: rotor speed limit [rad/s] (default {VEHICLE_OMEGA_MAX:g})")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
-    g.add_argument("--speed", type=float, default=None, metavar="N",
+    g.add_argument("--speed", type=cli.number(0, 1000, lo_open=True, unit="times real time"), default=None,
+                   metavar="N",
                    help="lockstep paced to N times real time (1 = real time)")
-    g.add_argument("--hold-time", type=float, default=0.1, metavar="S",
+    g.add_argument("--hold-time", type=cli.number(0, 10, lo_open=True, unit="s"), default=0.1, metavar="S",
                    help="real time: hold a silent autopilot's last command S wall seconds, then cut thrust "
                         "(default 0.1)")
-    g.add_argument("--retransmit", type=float, default=0.25, metavar="S",
+    g.add_argument("--retransmit", type=cli.number(0.01, 60, unit="s"), default=0.25, metavar="S",
                    help="lockstep: send a sample again after S wall seconds without answer (default 0.25)")
-    g.add_argument("--truth-every", type=int, default=100, metavar="N",
+    g.add_argument("--truth-every", type=cli.integer(1, wire.TRUTH_MAX_ROWS), default=100, metavar="N",
                    help="ground-truth rows per message (default 100)")
     g.add_argument("--await-truth", action="store_true",
                    help="start only once something subscribes to the ground truth")
-    g.add_argument("--log", default=None, metavar="FILE.npz", help="write the flight's arrays to this file")
+    g.add_argument("--log", default=None, metavar="FILE.npz", type=cli.writable_path,
+                   help="write the flight's arrays to this file")
 
 
 def clock_from_args(args) -> tuple[Clock, float]:
@@ -635,12 +638,12 @@ def clock_from_args(args) -> tuple[Clock, float]:
 
 
 def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description="The plant half of the split SITL: the simulated "
+    p = cli.ArgumentParser(prog=prog, description="The plant half of the split SITL: the simulated "
                                 "quadrotor, publishing a sensor sample per 1 ms step over Zenoh.")
     add_plant_arguments(p)
-    p.add_argument("--wait-report", type=float, default=3.0, metavar="S",
+    p.add_argument("--wait-report", type=cli.number(0.1, 3600, unit="s"), default=3.0, metavar="S",
                    help="say what it waits for every S wall seconds (default 3)")
-    p.add_argument("--cpu", type=int, default=None, help="pin this process to one CPU")
+    p.add_argument("--cpu", type=cli.cpu, default=None, help="pin this process to one CPU")
     transport.add_zenoh_arguments(p)
     return p
 

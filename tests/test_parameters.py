@@ -69,3 +69,30 @@ def test_save_and_load_round_trip_and_qgc_format(tmp_path):
     bad.write_text("JUST_A_NAME\n")
     with pytest.raises(ValueError):
         other.load(bad)
+
+
+def test_ranges_follow_px4_where_px4_has_the_parameter():
+    reg = ParameterRegistry()
+    # PX4 commander_params.yaml: COM_DL_LOSS_T min 5, max 300 (1 s gave false losses with a 1 Hz GCS).
+    assert reg.set("COM_DL_LOSS_T", 4.9).status is SetStatus.OUT_OF_RANGE
+    assert reg.set("COM_DL_LOSS_T", 5.0).ok and reg.set("COM_DL_LOSS_T", 300.0).ok
+    assert reg.set("COM_DL_LOSS_T", 300.5).status is SetStatus.OUT_OF_RANGE
+    # PX4 MAV_SYS_ID: 1 .. 250.
+    assert reg.set("MAV_SYS_ID", 251).status is SetStatus.OUT_OF_RANGE and reg.set("MAV_SYS_ID", 250).ok
+
+
+def test_param_set_with_an_unknown_param_type_is_refused_not_taken_as_a_float():
+    from autopilot.mavlink.dialect import mavlink2
+    from autopilot.mavlink.params import ParamProtocol
+
+    reg = ParameterRegistry()
+    proto = ParamProtocol(reg)
+    before = reg["MPC_XY_CRUISE"]
+    for bad_type in (0, 11, 200, mavlink2.MAV_PARAM_TYPE_REAL64, mavlink2.MAV_PARAM_TYPE_INT64):
+        replies = proto.handle(mavlink2.MAVLink_param_set_message(1, 1, b"MPC_XY_CRUISE", 3.0, bad_type))
+        assert [r.get_type() for r in replies] == ["PARAM_VALUE", "STATUSTEXT"]
+        assert replies[0].param_value == pytest.approx(before) and reg["MPC_XY_CRUISE"] == before
+        assert replies[1].text == f"param MPC_XY_CRUISE: type {bad_type} refused"
+    replies = proto.handle(mavlink2.MAVLink_param_set_message(1, 1, b"MPC_XY_CRUISE", 3.0,
+                                                              mavlink2.MAV_PARAM_TYPE_REAL32))
+    assert [r.get_type() for r in replies] == ["PARAM_VALUE"] and reg["MPC_XY_CRUISE"] == 3.0

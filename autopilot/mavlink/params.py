@@ -5,7 +5,9 @@
   (the protocol has no error reply for a read; the client times out, as with PX4).
 * PARAM_SET: always answered with the parameter's current PARAM_VALUE, also when the value
   was refused (out of range, not finite, wrong type); the reason goes out as STATUSTEXT. An
-  unknown name is answered with STATUSTEXT only (there is no value to send).
+  unknown name is answered with STATUSTEXT only (there is no value to send). A param_type
+  that is not a MAV_PARAM_TYPE a 4-byte field can carry (INT8 .. REAL32; not 64-bit types,
+  not unknown numbers) is refused the same way, never taken as a float.
 
 INT32 values travel PX4-style, bytewise in the float field (MAV_PROTOCOL_CAPABILITY_PARAM_
 ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION); REAL32 as the float itself.
@@ -44,6 +46,13 @@ def decode_value(raw: float, param_type: int) -> float:
     return float(raw)
 
 
+CARRIED_TYPES = frozenset((mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_INT8,
+                           mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_INT16,
+                           mavlink2.MAV_PARAM_TYPE_UINT32, mavlink2.MAV_PARAM_TYPE_INT32,
+                           mavlink2.MAV_PARAM_TYPE_REAL32))
+"""param_type values a PARAM_SET may carry; anything else is refused."""
+
+
 def _name(param_id) -> str:
     if isinstance(param_id, bytes):
         param_id = param_id.decode("ascii", "replace")
@@ -79,6 +88,11 @@ class ParamProtocol:
             name = _name(msg.param_id)
             if name not in self.registry:
                 return [statustext(mavlink2.MAV_SEVERITY_WARNING, f"param set: unknown {name}")]
+            replies = [self.value_message(self.registry.index_of(name))]
+            if msg.param_type not in CARRIED_TYPES:
+                replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING,
+                                          f"param {name}: type {msg.param_type} refused"))
+                return replies
             result = self.registry.set(name, decode_value(msg.param_value, msg.param_type))
             replies = [self.value_message(self.registry.index_of(name))]
             if not result.ok:

@@ -1,0 +1,147 @@
+"""Command-line values checked before anything starts: one rule for every shell's options.
+
+Every option of `sitl plant`, `autopilot`, `sitl up` and the one-process SITL is parsed by a
+checker of this module (an argparse ``type``): a value outside its range is a usage error,
+exit status 2, with one line naming the option, the value and the allowed range, e.g.
+
+    sitl up: error: argument --speed: 0 is not in (0, 1000] (times real time)
+
+`ArgumentParser` is argparse's with that one-line error (no usage block). Pure: no zenoh.
+"""
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import math
+import os
+import re
+
+__all__ = ["ArgumentParser", "number", "integer", "port", "host_port", "ip_address", "locator",
+           "existing_file", "writable_path", "vehicle_name", "cpu", "param_assignment"]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser whose usage errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _range_text(lo, hi, lo_open, hi_open) -> str:
+    left = "(" if lo_open else "["
+    right = ")" if hi_open else "]"
+    return f"{left}{lo:g}, {hi:g}{right}"
+
+
+def number(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False, unit: str = ""):
+    """A finite float in the range [lo, hi] (open ends with lo_open / hi_open)."""
+    what = _range_text(lo, hi, lo_open, hi_open) + (f" {unit}" if unit else "")
+
+    def check(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number in {what}") from None
+        if not math.isfinite(v) or v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+            raise argparse.ArgumentTypeError(f"{text} is not in {what}")
+        return v
+
+    check.__name__ = "number"
+    return check
+
+
+def integer(lo: int, hi: int, unit: str = ""):
+    """An integer in [lo, hi]."""
+    what = f"[{lo}, {hi}]" + (f" {unit}" if unit else "")
+
+    def check(text: str) -> int:
+        try:
+            v = int(text, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer in {what}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is not in {what}")
+        return v
+
+    check.__name__ = "integer"
+    return check
+
+
+port = integer(1, 65535)
+"""A TCP/UDP port."""
+
+
+def ip_address(text: str) -> str:
+    """An IPv4 or IPv6 address (the links bind to it)."""
+    try:
+        ipaddress.ip_address(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an IP address (e.g. 127.0.0.1)") from None
+    return text
+
+
+def host_port(text: str) -> str:
+    """'' (link off) or HOST:PORT with a port in [1, 65535] and an IP address or host name."""
+    if text == "":
+        return text
+    host, sep, p = text.rpartition(":")
+    if not sep or not p.isdigit() or not 1 <= int(p) <= 65535 or not host or \
+            not re.fullmatch(r"[A-Za-z0-9.\-]+|\[?[0-9A-Fa-f:]+\]?", host):
+        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT with a port in [1, 65535] ('' turns it off)")
+    return text
+
+
+_LOCATOR = re.compile(r"(tcp|udp|tls|quic|unixsock-stream|ws)/[^\s]+")
+
+
+def locator(text: str) -> str:
+    """A Zenoh locator, e.g. tcp/127.0.0.1:7450 or tls/host:7450."""
+    if not _LOCATOR.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh locator (PROTO/ADDRESS, e.g. tcp/127.0.0.1:7450)")
+    return text
+
+
+def existing_file(text: str) -> str:
+    """A readable regular file."""
+    if not os.path.isfile(text) or not os.access(text, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a readable file")
+    return text
+
+
+def writable_path(text: str) -> str:
+    """A file path whose directory exists and is writable (a log to create)."""
+    d = os.path.dirname(os.path.abspath(text))
+    if not text or os.path.isdir(text) or not os.path.isdir(d) or not os.access(d, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a file path in a writable directory")
+    return text
+
+
+def vehicle_name(text: str) -> str:
+    """One key chunk: non-empty, no '/*$?#@' nor spaces, at most 64 characters."""
+    if not text or len(text) > 64 or set("/*$?#@ ") & set(text):
+        raise argparse.ArgumentTypeError(f"{text!r} must be 1-64 characters free of '/*$?#@' and spaces")
+    return text
+
+
+def cpu(text: str) -> int:
+    """A CPU this process may run on."""
+    allowed = sorted(os.sched_getaffinity(0))
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v not in allowed:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of the CPUs allowed here {allowed}")
+    return v
+
+
+def param_assignment(text: str) -> str:
+    """NAME=VALUE with a name of 1-16 characters and a finite number (the registry checks the range)."""
+    name, sep, value = text.partition("=")
+    try:
+        ok = bool(sep) and 1 <= len(name.strip()) <= 16 and math.isfinite(float(value))
+    except ValueError:
+        ok = False
+    if not ok:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE (name of at most 16 characters, a finite number)")
+    return text
