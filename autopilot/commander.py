@@ -314,7 +314,7 @@ class Commander:
         elif mode == Mode.RTL:
             nav.rtl_update(t)
         elif mode == Mode.OFFBOARD:
-            self.offboard.update(dt)
+            self.offboard.update(t)
         self._detect_landing(t)
 
     def _auto_disarm(self, t: float) -> None:

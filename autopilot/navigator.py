@@ -1,9 +1,19 @@
 """The navigator: where the position reference goes (pure).
 
-Legs (go to, take off, land, return to launch, hold) are flown as the core's Bernstein
-segments (15)-(18) from the current reference, with durations that respect the speed limits
-(MPC_XY_CRUISE, MPC_Z_V_AUTO_UP / _DN, MPC_TKO_SPEED, MPC_LAND_SPEED, DO_CHANGE_SPEED); the
-lemniscate (19) is a mission pattern. Missions come from :class:`MissionTransfer` (upload is
+Legs (go to, take off, land, return to launch, hold, offboard velocity) are flown as the core's
+degree-9 Bernstein segments (15)-(18). Every new leg starts from the current reference's
+position, velocity, acceleration and jerk (`start_state`; from the measured position and
+velocity when the vehicle is more than QP_REPLAN_ERR away from its reference), so the reference
+the flight controller follows stays C3-continuous through any re-plan: a mode change, a second
+go-to, an offboard switch, a mission restart. Segment durations are the shortest whose peak
+speed, acceleration and jerk (checked on the derivative polynomials,
+`autopilot.trajectories.plan_from_state`) respect the limits: the cruise and climb speeds
+(MPC_XY_CRUISE, MPC_Z_V_AUTO_UP / _DN, MPC_TKO_SPEED, MPC_LAND_SPEED, DO_CHANGE_SPEED) capped
+by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, MPC_ACC_HOR, MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and
+MPC_JERK_AUTO (offboard velocity: MPC_JERK_MAX). A leg started while moving either flies one
+segment from the moving state to its target or brakes to a stop first and flies a rest-to-rest
+segment from there, whichever arrives sooner. Hold brakes smoothly to a stop. The lemniscate
+(19) is a mission pattern. Missions come from :class:`MissionTransfer` (upload is
 atomic) and are sequenced here: DO items applied on the way, NAV items flown, each reported
 with MISSION_ITEM_REACHED.
 
@@ -12,13 +22,23 @@ Frames: the core's (x East, y North, z Up, origin on the ground at the boot home
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
 from autopilot.messages import mission_current_message
-from autopilot.trajectories import BernsteinSegment, Trajectory, midpoint_speed_factor
+from autopilot.trajectories import (
+    BernsteinSegment,
+    KinematicLimits,
+    LinearSegment,
+    Trajectory,
+    midpoint_speed_factor,
+    plan_from_state,
+    rest_to_rest_duration,
+)
 
 __all__ = ["Navigator", "Leg", "position_error", "SPEED_FACTOR", "LAND_TARGET_BELOW", "TAKEOFF_DONE_TOL"]
 
@@ -29,6 +49,13 @@ LAND_TARGET_BELOW = 0.3
 thrust below hover and the land detector sees it."""
 TAKEOFF_DONE_TOL = 0.3
 """Height error at which a take-off counts as done [m]."""
+REPLAN_T_MIN = 0.2
+"""Shortest segment that starts from a moving state [s] (its limits set the duration)."""
+MOVING = 1e-3
+"""A reference state with |v| [m/s], |a| [m/s^2] or |j| [m/s^3] above this is moving."""
+VELOCITY_HORIZON = 5.0
+"""An offboard velocity target is flown as a constant-velocity segment this long [s], extended
+when half of it is left."""
 
 
 @dataclass
@@ -40,6 +67,9 @@ class Leg:
     t_end: float
     kind: str = "goto"   # goto | takeoff | land | hold | lemniscate | rtl | offboard | velocity
     acceptance: float = 1.0
+    points: list = field(default_factory=list)
+    """The leg's waypoints [m] and (`times`) when the reference reaches each [s]."""
+    times: list = field(default_factory=list)
 
 
 def position_error(p, params) -> str:
@@ -98,6 +128,7 @@ class Navigator:
         self.speed_xy = None
         self.speed_up = None
         self.speed_dn = None
+        self.velocity_target = (0.0, 0.0, 0.0)
         self.rtl_pending_land = False
         self.mission = MissionTransfer(self._validate_item, self._on_new_mission, lambda: self.mission_seq)
         self.mission_seq = 0
@@ -113,6 +144,31 @@ class Navigator:
             return float(p[0]), float(p[1]), float(p[2])
         return self.hold_point
 
+    def ref_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The reference's position [m], velocity [m/s], acceleration [m/s^2] and jerk [m/s^3]
+        at simulation time t [s]."""
+        if self.traj is not None and t < self.traj.t_end:
+            d = self.traj.evaluate(t, 3)[:, 0]
+            return d[0].copy(), d[1].copy(), d[2].copy(), d[3].copy()
+        z = np.zeros(3)
+        return np.array(self.hold_point, dtype=float), z, z.copy(), z.copy()
+
+    def start_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Where a new leg starts: the reference's (p, v, a, j) while the vehicle tracks it
+        (within QP_REPLAN_ERR [m]), so the reference stays continuous and the flight controller
+        sees no step; otherwise the measured position and velocity with zero acceleration and
+        jerk (a reference far from the vehicle is no state worth continuing)."""
+        state = self.ref_state(t)
+        measured = np.array(self.status.position, dtype=float)
+        if self.status.flying and float(np.linalg.norm(state[0] - measured)) > self.params["QP_REPLAN_ERR"]:
+            z = np.zeros(3)
+            return measured, np.array(self.status.velocity, dtype=float), z, z.copy()
+        return state
+
+    @staticmethod
+    def _moving(state) -> bool:
+        return any(float(np.max(np.abs(x))) > MOVING for x in state[1:])
+
     def here(self, t: float) -> tuple[float, float, float]:
         """The reference in the air, the measured position on the ground [m]."""
         return self.ref(t) if self.status.flying else self.status.position
@@ -123,50 +179,136 @@ class Navigator:
         return (self.speed_xy or p["MPC_XY_CRUISE"], self.speed_up or p["MPC_Z_V_AUTO_UP"],
                 self.speed_dn or p["MPC_Z_V_AUTO_DN"])
 
-    def _duration(self, a, b, speeds) -> float:
-        """Segment duration [s] so the peak speed SPEED_FACTOR * L / T respects the limits."""
-        v_xy, v_up, v_dn = speeds
-        L_xy = math.hypot(b[0] - a[0], b[1] - a[1])
-        dz = b[2] - a[2]
-        v_z = v_up if dz > 0 else v_dn
-        return max(self.params["QP_SEG_T_MIN"], SPEED_FACTOR * L_xy / v_xy, SPEED_FACTOR * abs(dz) / v_z)
+    def limits(self, speeds=None, jerk: str = "MPC_JERK_AUTO") -> KinematicLimits:
+        """Kinematic limits of a leg: `speeds` (xy, up, down) [m/s] (default `speeds()`) capped
+        by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, the accelerations MPC_ACC_HOR,
+        MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and the jerk parameter `jerk`."""
+        p = self.params
+        v_xy, v_up, v_dn = speeds or self.speeds()
+        return KinematicLimits(min(v_xy, p["MPC_XY_VEL_MAX"]), min(v_up, p["MPC_Z_VEL_MAX_UP"]),
+                               min(v_dn, p["MPC_Z_VEL_MAX_DN"]), p["MPC_ACC_HOR"], p["MPC_ACC_UP_MAX"],
+                               p["MPC_ACC_DOWN_MAX"], p[jerk], p[jerk])
+
+    def _stop_segment(self, t: float, state, limits: KinematicLimits) -> BernsteinSegment:
+        # A stop that cannot meet the limits (a state that is no plan's: after QP_REPLAN_ERR)
+        # is flown with its least excess.
+        return plan_from_state(t, state, limits, t_min=REPLAN_T_MIN)[0]
+
+    def stop_point(self, t: float) -> tuple[float, float, float]:
+        """Where the reference comes to rest if it brakes now [m] (the reference itself when
+        it is at rest)."""
+        state = self.start_state(t)
+        if not self._moving(state):
+            return tuple(float(c) for c in state[0])
+        return tuple(float(c) for c in self._stop_segment(t, state, self.limits()).end_point)
+
+    def _first_segments(self, t: float, state, b, limits: KinematicLimits) -> list:
+        """Segments from `state` to rest at `b`: one segment from the moving state, or a stop
+        and a rest-to-rest segment, whichever ends sooner; rest-to-rest from rest."""
+        t_min = self.params["QP_SEG_T_MIN"]
+        if not self._moving(state):
+            T = rest_to_rest_duration(state[0], b, limits, t_min)
+            return [BernsteinSegment.point_to_point(t, t + T, state[0], b)]
+        direct, feasible = plan_from_state(t, state, limits, target=b, t_min=REPLAN_T_MIN)
+        stop = self._stop_segment(t, state, limits)
+        s = stop.end_point
+        if float(np.linalg.norm(np.asarray(b) - s)) < 0.01:
+            return [direct] if feasible and direct.t1 < stop.t1 else [stop]
+        T = rest_to_rest_duration(s, b, limits, t_min)
+        if feasible and direct.t1 <= stop.t1 + T:
+            return [direct]
+        return [stop, BernsteinSegment.point_to_point(stop.t1, stop.t1 + T, s, b)]
+
+    def _follow(self, traj: Trajectory, t: float, leg: Leg) -> None:
+        self.traj = traj
+        self.hold_point = tuple(float(c) for c in traj.end_point)
+        self.controller.fc.set_trajectory(traj, t)
+        self.leg = leg
 
     def fly_through(self, points, t: float, kind: str = "goto", acceptance: float | None = None,
                     speeds=None, last_speeds=None) -> None:
-        """Bernstein segments (15)-(18) from the current reference through `points` [m].
+        """Bernstein segments (15)-(18) from the current state (`start_state`) through `points`
+        [m], at rest at each.
 
         `speeds` (xy, up, down) [m/s] limit every segment, `last_speeds` the last one;
         `acceptance` [m] defaults to NAV_ACC_RAD.
         """
-        speeds = speeds or self.speeds()
-        start = self.ref(t)
+        lim = self.limits(speeds)
+        lim_last = self.limits(last_speeds) if last_speeds is not None else lim
+        state = self.start_state(t)
+        points = [tuple(float(c) for c in b) for b in points]
         traj = Trajectory()
-        t0, a = t, start
+        times = []
         for i, b in enumerate(points):
-            b = tuple(float(c) for c in b)
-            use = last_speeds if (last_speeds is not None and i == len(points) - 1) else speeds
-            T = self._duration(a, b, use)
-            traj.append(BernsteinSegment.point_to_point(t0, t0 + T, a, b))
-            t0, a = t0 + T, b
-        self.traj = traj
-        self.hold_point = a
-        self.controller.fc.set_trajectory(traj, t)
-        self.leg = Leg(a, traj.t_end, kind, self.params["NAV_ACC_RAD"] if acceptance is None else acceptance)
+            use = lim_last if i == len(points) - 1 else lim
+            if i == 0:
+                for seg in self._first_segments(t, state, b, use):
+                    traj.append(seg)
+            else:
+                a = traj.end_point
+                T = rest_to_rest_duration(a, b, use, self.params["QP_SEG_T_MIN"])
+                traj.append(BernsteinSegment.point_to_point(traj.t_end, traj.t_end + T, a, b))
+            times.append(traj.t_end)
+        acc = self.params["NAV_ACC_RAD"] if acceptance is None else acceptance
+        self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
 
     def hold(self, t: float, point=None) -> None:
-        """Hold `point` [m] (default: where the reference is now)."""
-        p = self.ref(t) if point is None else tuple(float(c) for c in point)
+        """Hold `point` [m]; without one, brake smoothly to a stop (within the limits) and hold
+        there (at once if the reference is at rest)."""
+        if point is None:
+            state = self.start_state(t)
+            if self._moving(state):
+                seg = self._stop_segment(t, state, self.limits())
+                end = tuple(float(c) for c in seg.end_point)
+                self._follow(Trajectory([seg]), t, Leg(end, seg.t1, "hold", points=[end], times=[seg.t1]))
+                return
+            p = tuple(float(c) for c in state[0])
+        else:
+            p = tuple(float(c) for c in point)
         self.traj = None
         self.hold_point = p
         if self.controller.fc is not None:
             self.controller.fc.hold(p)
         self.leg = Leg(p, t, "hold")
 
-    def move_hold(self, point) -> None:
-        """Move the hold point of the current leg to `point` [m] (velocity targets)."""
-        self.hold_point = point
-        self.controller.fc.hold(point)
-        self.leg.target = point
+    def fly_velocity(self, t: float, velocity) -> None:
+        """An offboard velocity target [m/s]: reach it from the current state within the limits
+        (MPC_ACC_*, MPC_JERK_MAX; the speed capped at MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*), then fly
+        it for VELOCITY_HORIZON (`velocity_update` extends it)."""
+        p = self.params
+        v = np.array(velocity, dtype=float)
+        sp = math.hypot(v[0], v[1])
+        if sp > p["MPC_XY_VEL_MAX"]:
+            v[:2] *= p["MPC_XY_VEL_MAX"] / sp
+        v[2] = min(max(v[2], -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
+        lim = self.limits((p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]), jerk="MPC_JERK_MAX")
+        state = self.start_state(t)
+        seg = plan_from_state(t, state, lim, velocity=v, t_min=REPLAN_T_MIN)[0]
+        traj = Trajectory([seg, LinearSegment(seg.t1, seg.t1 + VELOCITY_HORIZON, seg.end_point, v)])
+        self.velocity_target = tuple(float(c) for c in v)
+        end = tuple(float(c) for c in traj.end_point)
+        self._follow(traj, t, Leg(end, math.inf, "velocity"))
+
+    def velocity_update(self, t: float) -> None:
+        """Extend a velocity leg when half its horizon is left; stop descending 0.5 m above
+        the ground."""
+        leg, traj = self.leg, self.traj
+        if leg is None or leg.kind != "velocity" or traj is None:
+            return
+        v = self.velocity_target
+        if v[2] < 0 and self.ref(t)[2] + 2.0 * v[2] < 0.5:
+            self.fly_velocity(t, (v[0], v[1], 0.0))
+        elif traj.t_end - t < 0.5 * VELOCITY_HORIZON:
+            self.fly_velocity(t, v)
+
+    def replan(self, t: float) -> None:
+        """Re-plan the rest of a go-to, RTL or offboard leg (after DO_CHANGE_SPEED)."""
+        leg = self.leg
+        if leg is None or leg.kind not in ("goto", "rtl", "offboard") or t >= leg.t_end:
+            return
+        rest = [p for p, te in zip(leg.points, leg.times) if te > t]
+        if rest:
+            self.fly_through(rest, t, leg.kind, leg.acceptance)
 
     def clear(self) -> None:
         """On the ground: no leg, no trajectory."""
@@ -215,8 +357,8 @@ class Navigator:
         return True
 
     def land(self, t: float, xy=None) -> None:
-        """Descend (after flying to `xy` at the current height) to below the ground."""
-        x, y, z = self.ref(t)
+        """Descend (after braking, and flying to `xy` at the current height) to below the ground."""
+        x, y, z = self.stop_point(t)
         points = []
         if xy is not None and math.hypot(xy[0] - x, xy[1] - y) > 0.1:
             x, y = xy
@@ -230,8 +372,9 @@ class Navigator:
         self.status.landed_state = M.MAV_LANDED_STATE_LANDING
 
     def rtl(self, t: float) -> None:
-        """Climb to RTL_RETURN_ALT above home if lower, fly home, then land (`rtl_update`)."""
-        x, y, z = self.ref(t)
+        """Climb to RTL_RETURN_ALT above home if lower, fly home, then land (`rtl_update`); the
+        geometry from where a brake now would stop."""
+        x, y, z = self.stop_point(t)
         hx, hy, hz = self.status.home
         alt = max(z, hz + self.params["RTL_RETURN_ALT"])
         points = []
@@ -251,8 +394,11 @@ class Navigator:
             self.rtl_pending_land = False
             self.land(t)
 
-    def change_speed(self, speed_type: int, speed: float) -> None:
-        """DO_CHANGE_SPEED: type 0/1 cruise, 2 climb, 3 descent [m/s]; -1 keeps the speed."""
+    def change_speed(self, speed_type: int, speed: float, t: float | None = None) -> None:
+        """DO_CHANGE_SPEED: type 0/1 cruise, 2 climb, 3 descent [m/s]; -1 keeps the speed.
+
+        A go-to, RTL or offboard leg in progress is re-planned at the new speed from the current
+        state (as PX4 applies it to the current leg), at `t` [s] (default: the latest poll)."""
         if speed == -1 or not math.isfinite(speed):
             return
         if speed_type in (0, 1):
@@ -261,6 +407,9 @@ class Navigator:
             self.speed_up = speed
         elif speed_type == 3:
             self.speed_dn = speed
+        t = self.status.t_last_poll if t is None else t
+        if t is not None and self.status.flying:
+            self.replan(t)
 
     # -- missions ---------------------------------------------------------------------------------
     def mission_current(self):
@@ -353,10 +502,15 @@ class Navigator:
             self._fly_lemniscate(item, t)
 
     def _fly_lemniscate(self, item: MissionItem, t: float) -> None:
-        """The lemniscate (19) from the current reference (QP_CMD_LEMNISCATE's parameters)."""
-        start = self.ref(t)
-        # A 1 ms standing segment anchors the pattern's start time and point.
-        self.traj = Trajectory([BernsteinSegment.point_to_point(t, t + 1e-3, start, start)])
+        """The lemniscate (19) from the current reference (QP_CMD_LEMNISCATE's parameters),
+        after a brake to a stop if the reference is moving."""
+        state = self.start_state(t)
+        if self._moving(state):
+            self.traj = Trajectory([self._stop_segment(t, state, self.limits())])
+        else:
+            # A 1 ms standing segment anchors the pattern's start time and point.
+            start = state[0]
+            self.traj = Trajectory([BernsteinSegment.point_to_point(t, t + 1e-3, start, start)])
         self.traj.append_lemniscate(item.param1, periods=item.param2,
                                     rate=item.param3 if item.param3 else 1.0, ramp=item.param4)
         self.hold_point = tuple(float(c) for c in self.traj.end_point)

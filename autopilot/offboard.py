@@ -2,7 +2,9 @@
 
 As in PX4, OFFBOARD needs a setpoint stream before it can be entered, and the commander falls
 back (COM_OBL_ACT) when the stream stops for COM_OF_LOSS_T on both clocks. Position targets
-are flown as Bernstein legs by the navigator; velocity targets move its hold point.
+are flown as Bernstein legs by the navigator; velocity targets as a jerk-limited change of
+velocity then constant velocity (`Navigator.fly_velocity`); both start from the current
+reference state, so switching between them (or into OFFBOARD) keeps the reference continuous.
 
 Frames: MAVLink NED in, the core's (x East, y North, z Up) inside [m, m/s]; the type_mask
 bits follow their components (:func:`swap_xy_mask`).
@@ -75,6 +77,7 @@ class Offboard:
         self.velocity = None
         self.mask = 0
         self.rejected_targets = 0
+        self._flown_velocity = (math.nan,) * 3
         self._t_last_reject_text = -math.inf
 
     def alive(self, t_sim: float, t_wall: float | None) -> bool:
@@ -158,15 +161,13 @@ class Offboard:
                     return
             if new or nav.leg is None or max(abs(a - b) for a, b in zip(p, nav.leg.target)) > 0.01:
                 nav.fly_through([p], t, "offboard")
-        elif self.velocity is not None and self.status.flying and (new or nav.leg is None
-                                                                    or nav.leg.kind != "velocity"):
-            nav.hold(t)
-            nav.leg.kind = "velocity"
+        elif self.velocity is not None and self.status.flying:
+            if new or nav.leg is None or nav.leg.kind != "velocity" or \
+                    max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > 1e-3:
+                nav.fly_velocity(t, self.velocity)
+                self._flown_velocity = self.velocity
 
-    def update(self, dt: float) -> None:
-        """A velocity target moves the hold point by velocity * dt [s] (not below the ground)."""
-        nav = self.navigator
-        if self.velocity is not None and nav.leg is not None and nav.leg.kind == "velocity":
-            x, y, z = nav.hold_point
-            vx, vy, vz = self.velocity
-            nav.move_hold((x + vx * dt, y + vy * dt, max(z + vz * dt, 0.0)))
+    def update(self, t: float) -> None:
+        """Keep a velocity target's leg going (`Navigator.velocity_update`) at time t [s]."""
+        if self.velocity is not None:
+            self.navigator.velocity_update(t)

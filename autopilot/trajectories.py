@@ -29,6 +29,7 @@ import abc
 import bisect
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,6 +41,13 @@ __all__ = [
     "Trajectory",
     "bernstein_basis",
     "midpoint_speed_factor",
+    "KinematicLimits",
+    "LinearSegment",
+    "state_segment",
+    "segment_peaks",
+    "within_limits",
+    "plan_from_state",
+    "rest_to_rest_duration",
 ]
 
 #: Degree ``n_b`` of the Bernstein polynomials used in the paper (Section 3.4).
@@ -505,6 +513,215 @@ class LemniscateSegment(Segment):
         return (f"LemniscateSegment(t0={self.t0}, t1={self.t1}, half_width={self.half_width}, "
                 f"center={self.center.tolist()}, altitude={self.altitude}, rate={self.rate}, "
                 f"ramp={self.ramp})")
+
+
+# ---------------------------------------------------------------------------------------------
+# Legs from a moving state, with velocity, acceleration and jerk limits (not in the paper)
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KinematicLimits:
+    """Peak magnitudes a planned segment may reach (PX4's MPC_* limits).
+
+    Attributes
+    ----------
+    v_xy, v_up, v_dn : float
+        Horizontal speed, climb and descent speed [m/s].
+    a_xy, a_up, a_dn : float
+        Horizontal acceleration, upward and downward acceleration [m/s^2].
+    j_xy, j_z : float
+        Horizontal and vertical jerk [m/s^3].
+    """
+
+    v_xy: float
+    v_up: float
+    v_dn: float
+    a_xy: float
+    a_up: float
+    a_dn: float
+    j_xy: float
+    j_z: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.v_xy, self.v_up, self.v_dn, self.a_xy, self.a_up, self.a_dn, self.j_xy, self.j_z])
+
+
+class LinearSegment(Segment):
+    """Constant velocity ``p0 + v (t - t0)`` on ``[t0, t1]`` (an offboard velocity target).
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Interval [s].
+    p0 : array_like (3,)
+        Position at t0 [m].
+    velocity : array_like (3,)
+        [m/s].
+    """
+
+    def __init__(self, t0: float, t1: float, p0: Sequence[float], velocity: Sequence[float]):
+        if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+            raise ValueError(f"need finite t1 > t0, got t0={t0}, t1={t1}")
+        self.t0, self.t1 = float(t0), float(t1)
+        self.p0 = _as_point(p0, "p0")
+        self.velocity = _as_point(velocity, "velocity")
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((int(order) + 1, t.shape[0], 3))
+        out[0] = self.p0 + (t - self.t0)[:, None] * self.velocity
+        if order >= 1:
+            out[1] = self.velocity
+        return out
+
+
+def _state_coefficients(state, T: float, n: int = PAPER_DEGREE) -> np.ndarray:
+    """First five coefficients ``g_0..g_4`` of a degree-n Bernstein segment of duration T [s]
+    whose position, velocity, acceleration and jerk at its start are ``state = (p, v, a, j)``
+    and whose snap there is zero.
+
+    The k-th derivative at tau = 0 is ``n!/(n-k)! Delta^k g_0 / T^k``, so the forward
+    differences are ``Delta^k g_0 = (n-k)!/n! T^k x^(k)(0)``, and ``g_k = sum_i C(k, i)
+    Delta^i g_0``. With ``v = a = j = 0`` all five equal p (the paper's 5/5 rule).
+    """
+    p, v, a, j = (np.asarray(x, dtype=float) for x in state)
+    d1 = v * T / n
+    d2 = a * T**2 / (n * (n - 1))
+    d3 = j * T**3 / (n * (n - 1) * (n - 2))
+    return np.array([p, p + d1, p + 2 * d1 + d2, p + 3 * d1 + 3 * d2 + d3, p + 4 * d1 + 6 * d2 + 4 * d3])
+
+
+def state_segment(t0: float, T: float, state, target=None, velocity=None) -> BernsteinSegment:
+    """Degree-9 Bernstein segment (15)-(18) on ``[t0, t0 + T]`` that starts from a moving state.
+
+    Start: position, velocity, acceleration and jerk of ``state = (p, v, a, j)`` (zero snap),
+    so it joins the reference it replaces C3-continuously. End, by what is given:
+
+    * ``target`` (3,) [m]: at rest there, ``g_5..g_9 = target`` (velocity, acceleration, jerk
+      and snap zero), the paper's end condition;
+    * ``velocity`` (3,) [m/s]: moving at that velocity with zero acceleration, jerk and snap
+      (``g_5..g_9`` an arithmetic progression from ``g_4``), wherever that is;
+    * neither: at rest at ``g_4`` (a stop: the velocity falls monotonically from v to 0, each
+      coordinate's Bernstein velocity coefficients being v, ..., v + ..., 0, 0, 0, 0, 0 for a
+      state without acceleration).
+
+    With ``v = a = j = 0`` and a target this is exactly `BernsteinSegment.point_to_point`.
+    """
+    n = PAPER_DEGREE
+    head = _state_coefficients(state, T, n)
+    if target is not None:
+        tail = np.tile(_as_point(target, "target"), (5, 1))
+    elif velocity is not None:
+        step = _as_point(velocity, "velocity") * T / n
+        tail = head[4] + np.arange(1, 6)[:, None] * step
+    else:
+        tail = np.tile(head[4], (5, 1))
+    return BernsteinSegment(t0, t0 + T, np.vstack([head, tail]))
+
+
+_PEAK_GRID = np.linspace(0.0, 1.0, 129)
+_PEAK_BASIS = {k: bernstein_basis(PAPER_DEGREE - k, _PEAK_GRID) for k in (1, 2, 3)}
+
+
+def segment_peaks(coeffs: np.ndarray, T: float) -> np.ndarray:
+    """Peaks of a degree-9 Bernstein segment's derivatives, from its derivative polynomials
+    evaluated on 129 points of [0, 1].
+
+    Returns
+    -------
+    ndarray (8,)
+        In the order of `KinematicLimits`: horizontal speed, climb, descent speed [m/s];
+        horizontal, upward, downward acceleration [m/s^2]; horizontal, vertical jerk [m/s^3].
+    """
+    g = np.asarray(coeffs, dtype=float)
+    n = g.shape[0] - 1
+    out = np.empty(8)
+    for k, at in ((1, 0), (2, 3), (3, 6)):
+        d = _PEAK_BASIS[k] @ (math.perm(n, k) / T**k * np.diff(g, n=k, axis=0))
+        out[at] = float(np.max(np.hypot(d[:, 0], d[:, 1])))
+        if k < 3:
+            out[at + 1] = max(float(np.max(d[:, 2])), 0.0)
+            out[at + 2] = max(float(np.max(-d[:, 2])), 0.0)
+        else:
+            out[at + 1] = float(np.max(np.abs(d[:, 2])))
+    return out
+
+
+def within_limits(peaks: np.ndarray, limits: KinematicLimits | np.ndarray, slack: float = 1e-6) -> bool:
+    """All peaks (`segment_peaks`) at most the limits times (1 + slack)."""
+    lim = limits.as_array() if isinstance(limits, KinematicLimits) else limits
+    return bool(np.all(peaks <= lim * (1.0 + slack)))
+
+
+def _effective_limits(state, limits: KinematicLimits) -> np.ndarray:
+    """The limits, raised to what the start state already has (a leg that starts faster than a
+    lowered speed limit may keep its start speed: no jump to get under the limit)."""
+    _, v, a, j = (np.asarray(x, dtype=float) for x in state)
+    now = np.array([math.hypot(v[0], v[1]), max(v[2], 0.0), max(-v[2], 0.0), math.hypot(a[0], a[1]),
+                    max(a[2], 0.0), max(-a[2], 0.0), math.hypot(j[0], j[1]), abs(j[2])])
+    return np.maximum(limits.as_array(), now * (1.0 + 1e-9))
+
+
+def plan_from_state(t0: float, state, limits: KinematicLimits, target=None, velocity=None,
+                    t_min: float = 0.1, t_max: float = 600.0) -> tuple[BernsteinSegment, bool]:
+    """The shortest `state_segment` (to `target`, to `velocity`, or a stop) whose peak speed,
+    acceleration and jerk respect `limits` (checked on its derivative polynomials), and whether
+    one does.
+
+    The duration is searched upwards from t_min by factors of 1.06, then refined by bisection
+    against the last infeasible value. The peaks are not monotone in T when the state moves
+    away from the target or accelerates (a longer segment keeps the initial acceleration
+    longer), so the first feasible duration is taken; if none up to t_max is feasible (a state
+    whose acceleration and jerk drive it on, or a reversal one segment cannot make within the
+    limits: brake first), the duration with the smallest largest peak/limit ratio and False.
+    """
+    lim = _effective_limits(state, limits)
+
+    def peaks(T):
+        return segment_peaks(state_segment(t0, T, state, target, velocity).coeffs, T)
+
+    T_prev, T = None, max(float(t_min), 1e-3)
+    best_T, best_ratio = T, math.inf
+    while T <= t_max:
+        pk = peaks(T)
+        ratio = float(np.max(pk / lim))
+        if ratio <= 1.0 + 1e-6:
+            if T_prev is not None:
+                lo, hi = T_prev, T
+                for _ in range(8):
+                    mid = 0.5 * (lo + hi)
+                    if float(np.max(peaks(mid) / lim)) <= 1.0 + 1e-6:
+                        hi = mid
+                    else:
+                        lo = mid
+                T = hi
+            return state_segment(t0, T, state, target, velocity), True
+        if ratio < best_ratio:
+            best_T, best_ratio = T, ratio
+        T_prev, T = T, T * 1.06
+    return state_segment(t0, best_T, state, target, velocity), False
+
+
+_UNIT_PEAKS = segment_peaks(np.outer([0.0] * 5 + [1.0] * 5, [1.0, 0.0, 0.0]), 1.0)[[0, 3, 6]]
+"""Peak speed, acceleration and jerk of a unit-length, unit-time 5/5 segment (the speed one is
+`midpoint_speed_factor`)."""
+
+
+def rest_to_rest_duration(p0, p1, limits: KinematicLimits, t_min: float = 0.0) -> float:
+    """Shortest duration [s] of a 5/5 segment from p0 to p1 [m] within `limits`: its peaks scale
+    as L/T, L/T^2, L/T^3 (L the horizontal or vertical distance), so T is the largest of the
+    nine bounds (and t_min)."""
+    p0, p1 = _as_point(p0, "p0"), _as_point(p1, "p1")
+    cv, ca, cj = _UNIT_PEAKS
+    L = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
+    dz = p1[2] - p0[2]
+    v_z = limits.v_up if dz > 0 else limits.v_dn
+    T = float(t_min)
+    # A 5/5 profile accelerates and decelerates equally: vertically both limits apply.
+    a_z = min(limits.a_up, limits.a_dn)
+    for dist, v, a, j in ((L, limits.v_xy, limits.a_xy, limits.j_xy), (abs(dz), v_z, a_z, limits.j_z)):
+        if dist > 0:
+            T = max(T, cv * dist / v, math.sqrt(ca * dist / a), (cj * dist / j) ** (1.0 / 3.0))
+    return T
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,10 +10,14 @@ from scipy.integrate import quad
 
 from autopilot.trajectories import (
     BernsteinSegment,
+    KinematicLimits,
     LemniscateSegment,
     Trajectory,
     bernstein_basis,
     midpoint_speed_factor,
+    plan_from_state,
+    rest_to_rest_duration,
+    state_segment,
 )
 
 # Climb to 20 m, travel to (32 m, 32 m) (design note, section 10), with a gap before landing.
@@ -345,3 +349,77 @@ def test_lemniscate_rms_over_whole_periods(rate, periods):
     # The speed is also consistent: mean of |v| over a period times the period = arc length.
     arc = quad(lambda s: n_a / math.sqrt(1 + math.sin(s) ** 2), 0, two_pi)[0]
     np.testing.assert_allclose(np.mean(np.linalg.norm(V, axis=1)) * seg.period, arc, rtol=1e-10)
+
+
+# -- legs from a moving state (not in the paper) ---------------------------------------------------
+LIMITS = KinematicLimits(v_xy=2.0, v_up=1.5, v_dn=1.0, a_xy=2.0, a_up=2.0, a_dn=1.5, j_xy=4.0, j_z=4.0)
+
+
+def _fine_peaks(seg):
+    """Peaks on a 5,001-point grid, independent of `segment_peaks`'s 129."""
+    d = seg.derivatives(np.linspace(seg.t0, seg.t1, 5001), 3)
+    out = []
+    for k in (1, 2, 3):
+        out.append(np.max(np.hypot(d[k][:, 0], d[k][:, 1])))
+        if k < 3:
+            out += [max(np.max(d[k][:, 2]), 0.0), max(np.max(-d[k][:, 2]), 0.0)]
+        else:
+            out.append(np.max(np.abs(d[k][:, 2])))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("v0, a0, j0, target", [
+    ((0.0, 0.34, 0.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0), (0.0, -20.0, 10.0)),   # RTL while moving
+    ((2.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (30.0, 5.0, 10.0)),      # go-to again, ahead
+    ((1.5, -1.0, 0.5), (-1.0, 0.5, -0.8), (-2.0, 1.0, -1.0), None),              # hold: brake
+    ((0.0, 0.0, 1.2), (0.0, 0.0, 1.0), (0.0, 0.0, -2.0), (3.0, 0.0, 14.0)),      # climbing
+])
+def test_plan_from_state_starts_on_the_state_respects_limits_and_ends_at_rest(v0, a0, j0, target):
+    p0 = np.array([1.0, 2.0, 10.0])
+    state = (p0, np.array(v0), np.array(a0), np.array(j0))
+    seg, feasible = plan_from_state(5.0, state, LIMITS, target=target)
+    assert feasible
+    d0 = seg.derivatives(5.0, 3)[:, 0]
+    for k, x in enumerate(state):
+        np.testing.assert_allclose(d0[k], x, atol=1e-9)
+    lim = np.maximum(LIMITS.as_array(), [math.hypot(*v0[:2]), max(v0[2], 0), max(-v0[2], 0), math.hypot(*a0[:2]),
+                                         max(a0[2], 0), max(-a0[2], 0), math.hypot(*j0[:2]), abs(j0[2])])
+    assert np.all(_fine_peaks(seg) <= lim * 1.01)
+    d1 = seg.derivatives(seg.t1, 3)[:, 0]
+    np.testing.assert_allclose(d1[1:], 0.0, atol=1e-9)
+    if target is not None:
+        np.testing.assert_allclose(d1[0], target, atol=1e-9)
+
+
+def test_a_reversal_one_segment_cannot_make_is_reported():
+    climbing = (np.array([0.0, 0.0, 10.0]), np.array([0.0, 0.0, 1.2]), np.array([0.0, 0.0, 1.0]),
+                np.array([0.0, 0.0, -2.0]))
+    _seg, feasible = plan_from_state(0.0, climbing, LIMITS, target=(3.0, 0.0, 2.0))
+    assert not feasible     # the navigator brakes first, then flies rest-to-rest
+
+
+def test_state_segment_at_rest_is_the_papers_point_to_point():
+    rest = (np.array([1.0, 2.0, 3.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+    a = state_segment(0.0, 7.0, rest, target=(4.0, -1.0, 5.0))
+    b = BernsteinSegment.point_to_point(0.0, 7.0, (1.0, 2.0, 3.0), (4.0, -1.0, 5.0))
+    assert np.array_equal(a.coeffs, b.coeffs)
+
+
+def test_stop_brakes_monotonically_and_velocity_target_is_reached():
+    state = (np.zeros(3), np.array([2.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))
+    stop = plan_from_state(0.0, state, LIMITS)[0]
+    v = stop.derivatives(np.linspace(0.0, stop.t1, 500), 1)[1][:, 0]
+    assert np.all(np.diff(v) <= 1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
+    # 2 m/s, 2 m/s^2, 4 m/s^3: about 2.9 s and 2.6 m (4 v T / 9).
+    assert 2.0 < stop.duration < 4.0 and stop.end_point[0] == pytest.approx(4 * 2.0 * stop.duration / 9)
+    go = plan_from_state(0.0, state, LIMITS, velocity=(0.0, 1.0, -0.5))[0]
+    np.testing.assert_allclose(go.derivatives(go.t1, 2)[1:, 0], [[0.0, 1.0, -0.5], [0.0, 0.0, 0.0]], atol=1e-9)
+
+
+def test_rest_to_rest_duration_meets_the_tightest_limit():
+    T = rest_to_rest_duration((0, 0, 0), (20, 0, 0), LIMITS)
+    assert T == pytest.approx(midpoint_speed_factor() * 20 / 2.0)     # speed-bound
+    T = rest_to_rest_duration((0, 0, 0), (0.5, 0, 0), LIMITS)
+    seg = BernsteinSegment.point_to_point(0.0, T, (0, 0, 0), (0.5, 0, 0))
+    pk = _fine_peaks(seg)
+    assert max(pk[3] / LIMITS.a_xy, pk[6] / LIMITS.j_xy) == pytest.approx(1.0, rel=1e-3)   # accel/jerk-bound

@@ -23,10 +23,10 @@ def _hb(d):
 
 # -- failsafes: a link is lost only when both clocks passed its timeout -------------------------
 def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
-    d = Driver({"COM_DL_LOSS_T": 2.0, "NAV_DLL_ACT": 2}, speed=10.0)
+    d = Driver({"COM_DL_LOSS_T": 5.0, "NAV_DLL_ACT": 2}, speed=10.0)
     _hover(d, 4.0)
-    # Simulation 10x faster than the wall clock: 2 s of sim is 0.2 s of wall; no failsafe.
-    d.run(5.0, heartbeat=False)
+    # Simulation 10x faster than the wall clock: 12 s of sim is 1.2 s of wall; no failsafe.
+    d.run(12.0, heartbeat=False)
     assert not d.vehicle.gcs_lost and d.vehicle.mode == Mode.LOITER
     # A heartbeat, then a paused simulation: wall time passes alone; still no failsafe.
     d.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
@@ -34,9 +34,9 @@ def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
     d.wall_offset += 30.0
     d.vehicle.poll(d.t, d.t_wall)
     assert not d.vehicle.gcs_lost
-    # Now both exceed 2 s.
-    d.run(2.1, heartbeat=False)
-    assert d.t_wall - t_last_hb_wall > 2.0
+    # Now both exceed 5 s.
+    d.run(5.1, heartbeat=False)
+    assert d.t_wall - t_last_hb_wall > 5.0
     assert d.vehicle.gcs_lost and d.vehicle.mode == Mode.RTL
     assert "Failsafe: GCS connection lost" in d.texts()
     assert _hb(d).system_status == M.MAV_STATE_CRITICAL
@@ -50,7 +50,7 @@ def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
 
 
 def test_no_gcs_failsafe_before_a_gcs_ever_connected():
-    d = Driver({"COM_DL_LOSS_T": 1.0, "NAV_DLL_ACT": 3})
+    d = Driver({"COM_DL_LOSS_T": 5.0, "NAV_DLL_ACT": 3})
     d.run(0.5, heartbeat=False)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 490.0)
@@ -89,8 +89,11 @@ def test_offboard_needs_a_stream_flies_targets_and_falls_back_to_hold():
     assert "Failsafe: offboard setpoints lost" in d.texts()
     assert _hb(d).system_status == M.MAV_STATE_CRITICAL
     p0 = d.vehicle.position
-    d.run(3.0)
-    assert np.allclose(d.vehicle.position, p0, atol=0.15)  # holding
+    d.run(3.0)  # brakes smoothly from 0.5 m/s (within MPC_ACC_HOR, MPC_JERK_AUTO), then holds
+    p1 = d.vehicle.position
+    assert 0.05 < p1[1] - p0[1] < 0.5
+    d.run(2.0)
+    assert np.allclose(d.vehicle.position, p1, atol=0.05)  # holding
 
 
 def test_sensor_loss_is_an_emergency_and_lands():
