@@ -17,7 +17,7 @@ import math
 
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.messages import autopilot_version_message, home_position_message
+from autopilot.messages import autopilot_version_message, protocol_version_message
 from autopilot.navigator import position_error
 from autopilot.offboard import MAX_TARGET_SPEED
 
@@ -186,7 +186,8 @@ def _set_home(v, p, frame, t, t_wall):
         if target is None or not all(math.isfinite(c) for c in p[4:7]):
             return D, f"home refused: {why or 'position missing'}", []
         st.home = target
-    st.send(home_position_message(st.origin, st.home))  # on change, to every link
+    v.messages.observe(t)  # the new home's time and heading
+    st.send(v.messages.home_position())  # on change, to every link
     return A, "", []
 
 
@@ -200,14 +201,15 @@ def _change_speed(v, p, frame, t, t_wall):
 
 # -- telemetry -----------------------------------------------------------------------------------
 def _set_message_interval(v, p, frame, t, t_wall):
-    if not v.telemetry.set_interval(_int_or(p[0], -1), p[1], t):
+    # Per link, as PX4 (one rate table per MAVLink instance): the link the command came on.
+    if not v.telemetry.set_interval(_int_or(p[0], -1), p[1], t, getattr(v, "link", None)):
         return U, "", []
     return A, "", []
 
 
 def _get_message_interval(v, p, frame, t, t_wall):
     mid = _int_or(p[0], -1)
-    return A, "", [M.MAVLink_message_interval_message(mid, v.telemetry.interval_us(mid))]
+    return A, "", [M.MAVLink_message_interval_message(mid, v.telemetry.interval_us(mid, getattr(v, "link", None)))]
 
 
 def _request_message(v, p, frame, t, t_wall):
@@ -218,7 +220,15 @@ def _request_message(v, p, frame, t, t_wall):
 
 
 def _get_home_position(v, p, frame, t, t_wall):  # deprecated, still sent by MAVProxy
-    return A, "", [home_position_message(v.status.origin, v.status.home)]
+    return A, "", [v.messages.home_position()]
+
+
+def _request_protocol_version(v, p, frame, t, t_wall):  # 519: ACK, then PROTOCOL_VERSION
+    return A, "", [protocol_version_message()]
+
+
+def _request_flight_information(v, p, frame, t, t_wall):  # 528, deprecated for REQUEST_MESSAGE 264
+    return A, "", [v.messages.flight_information(t)]
 
 
 def _autopilot_capabilities(v, p, frame, t, t_wall):
@@ -251,6 +261,8 @@ COMMANDS = {
     M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval,
     M.MAV_CMD_REQUEST_MESSAGE: _request_message,
     M.MAV_CMD_GET_HOME_POSITION: _get_home_position,
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: _request_protocol_version,
+    M.MAV_CMD_REQUEST_FLIGHT_INFORMATION: _request_flight_information,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _autopilot_capabilities,
     M.MAV_CMD_INJECT_FAILURE: _inject_failure,
     QP_CMD_ADDITIVE_FAULT: _additive_fault,

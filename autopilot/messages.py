@@ -10,18 +10,72 @@ Frames: the core's (x East, y North, z Up) in, MAVLink's NED / FRD out, through
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import sys
+from importlib import metadata
+
+import numpy as np
 
 from autopilot import frames
-from autopilot.mavlink.dialect import Mode
+from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from quadwire.mixing import rotor_speeds
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
-__all__ = ["FLIGHT_SW_VERSION", "SENSORS", "MessageBuilder", "heartbeat_message", "autopilot_version_message",
-           "home_position_message", "mission_current_message", "sys_status_message"]
+__all__ = ["FLIGHT_SW_VERSION", "SENSORS", "VERSION", "MessageBuilder", "FlightRecord", "heartbeat_message",
+           "autopilot_version_message", "home_position_message", "mission_current_message",
+           "sys_status_message", "protocol_version_message", "encode_version", "pressure_hpa", "timesync_reply"]
 
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF
-"""AUTOPILOT_VERSION.flight_sw_version: 0.1.0, release type 0xFF (official)."""
+
+def _package_version() -> str:
+    """quadpilot's version as installed (pyproject's ``version``); "0.1.0" if not installed."""
+    try:
+        return metadata.version("quadpilot")
+    except metadata.PackageNotFoundError:
+        return "0.1.0"
+
+
+def encode_version(text: str, release_type: int = 0xFF) -> int:
+    """"major.minor.patch" -> PX4's uint32 (major << 24 | minor << 16 | patch << 8 | type);
+    type 0xFF is FIRMWARE_VERSION_TYPE_OFFICIAL (a release), as PX4 encodes its tags."""
+    parts = [int("".join(c for c in x if c.isdigit()) or 0) for x in text.split(".")[:3]]
+    parts += [0] * (3 - len(parts))
+    major, minor, patch = (min(p, 255) for p in parts)
+    return (major << 24) | (minor << 16) | (patch << 8) | (release_type & 0xFF)
+
+
+VERSION = _package_version()
+"""quadpilot's version (the package metadata, from pyproject.toml)."""
+FLIGHT_SW_VERSION = encode_version(VERSION)
+"""AUTOPILOT_VERSION.flight_sw_version: the package version PX4-encoded (0.1.0 -> 0x000100FF)."""
+OS_SW_VERSION = encode_version(".".join(str(v) for v in sys.version_info[:3]))
+"""AUTOPILOT_VERSION.os_sw_version: the Python interpreter the vehicle runs on."""
+VENDOR_ID, PRODUCT_ID = 0x5150, 0x0001
+"""AUTOPILOT_VERSION vendor / product ids: "QP", product 1 (quadpilot SITL); not USB ids."""
+
+
+def _hash8(text: str) -> bytes:
+    return hashlib.sha1(text.encode()).digest()[:8]
+
+
+def _pymavlink_version() -> str:
+    try:
+        return metadata.version("pymavlink")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+SPEC_VERSION_HASH = _hash8("common:" + ",".join(f"{k}:{v.crc_extra}" for k, v in sorted(M.mavlink_map.items())))
+"""PROTOCOL_VERSION.spec_version_hash: first 8 bytes of the SHA-1 of the common dialect's
+(message id, CRC extra) table (pymavlink carries no git hash of the definitions)."""
+LIBRARY_VERSION_HASH = _hash8("pymavlink " + _pymavlink_version())
+"""PROTOCOL_VERSION.library_version_hash: first 8 bytes of the SHA-1 of the pymavlink release."""
+
+ISA_P0_HPA, ISA_T0_C = 1013.25, 15.0
+"""Sea-level pressure [hPa] and temperature [deg C] of the standard atmosphere (ISA)."""
+MAG_NED_GAUSS = (0.21, 0.015, 0.43)
+"""The Earth's field at the home position [gauss] (NED; roughly Zurich's, PX4 SITL's home)."""
 
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL |
            M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE |
@@ -48,24 +102,40 @@ def heartbeat_message(mode: Mode, armed: bool, system_status: int):
 
 
 def autopilot_version_message(sysid: int):
-    """AUTOPILOT_VERSION with the capabilities ground stations look for and a stable uid."""
+    """AUTOPILOT_VERSION: the capabilities ground stations look for, quadpilot's version
+    (:data:`FLIGHT_SW_VERSION`, also as middleware version), Python's as the OS version, the
+    vendor / product ids, a stable non-zero uid ("QP" + system id) and uid2 ("quadpilot" + the
+    system id). The custom-version (git hash) fields are zeros: the pure core does not read the
+    repository, and an installed package has none."""
     caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT |
             M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE |
             M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED |
             M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT |
-            M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+            M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_FTP)
     uid = 0x5150_0000_0000_0000 | sysid  # "QP" + system id: stable per vehicle
-    return M.MAVLink_autopilot_version_message(caps, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
-                                               [0] * 8, 0, 0, uid, [0] * 18)
+    uid2 = list(b"quadpilot") + [0] * 8 + [sysid & 0xFF]
+    return M.MAVLink_autopilot_version_message(caps, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, OS_SW_VERSION, 0,
+                                               [0] * 8, [0] * 8, [0] * 8, VENDOR_ID, PRODUCT_ID, uid, uid2)
 
 
-def home_position_message(origin: frames.GeodeticOrigin, home):
-    """HOME_POSITION of `home` (core frame [m]): global [deg x 1e7, mm AMSL] and local NED [m]."""
+def protocol_version_message():
+    """PROTOCOL_VERSION: MAVLink 2 (version 200), min 100, max 200, with the spec / library hashes.
+
+    min_version 100 says MAVLink 1 framing is understood by the protocol; whether the endpoint
+    accepts MAVLink 1 frames is the endpoint's business (see MAVLINK.md)."""
+    return MAVLink_protocol_version_message(200, 100, 200, SPEC_VERSION_HASH, LIBRARY_VERSION_HASH)
+
+
+def home_position_message(origin: frames.GeodeticOrigin, home, yaw_ned: float = math.nan, time_usec: int = 0):
+    """HOME_POSITION of `home` (core frame [m]): global [deg x 1e7, mm AMSL], local NED [m], the
+    quaternion of the take-off heading `yaw_ned` [rad] (level ground; identity if unknown) and
+    time_usec (time since boot [us] when home was set)."""
     lat, lon, alt = origin.to_global(*home)
     n, e, d = frames.enu_to_ned(*home)
+    q = list(frames.quaternion_from_euler(0.0, 0.0, yaw_ned)) if math.isfinite(yaw_ned) else [1.0, 0.0, 0.0, 0.0]
     return M.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                           int(round(alt * 1000)), n, e, d, [1.0, 0.0, 0.0, 0.0],
-                                           0.0, 0.0, 0.0, 0)
+                                           int(round(alt * 1000)), n, e, d, q,
+                                           0.0, 0.0, 0.0, int(time_usec))
 
 
 def mission_current_message(n_items: int, phase: str, seq: int, mode: Mode, armed: bool):
@@ -83,8 +153,10 @@ def mission_current_message(n_items: int, phase: str, seq: int, mode: Mode, arme
     return M.MAVLink_mission_current_message(seq, n_items, state, 1 if mode == Mode.MISSION else 2)
 
 
-def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool):
-    """SYS_STATUS: sensor health, and the pre-arm-check bit MAVSDK reads as is_armable."""
+def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fence_breached: bool = False):
+    """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
+    (present, enabled, healthy: no battery model, a full pack) and the geofence (the navigator's
+    MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them)."""
     health = SENSORS
     if motor_failure:
         health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -93,9 +165,24 @@ def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool):
     present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
     if armable:
         health |= M.MAV_SYS_STATUS_PREARM_CHECK
+    present |= M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_GEOFENCE
+    health |= M.MAV_SYS_STATUS_SENSOR_BATTERY | (0 if fence_breached else M.MAV_SYS_STATUS_GEOFENCE)
     # No battery model: a full 4S pack (16.2 V), current unknown.
     return M.MAVLink_sys_status_message(present, present, health, 100, 16200, -1, 100,
                                         0, 0, 0, 0, 0, 0)
+
+
+def timesync_reply(msg, t_sim: float) -> list:
+    """TIMESYNC: a request (tc1 = 0) is answered with tc1 = our time [ns] (simulation time) and
+    the request's ts1; a reply to someone else's request (tc1 != 0) is not answered."""
+    if msg.tc1 != 0:
+        return []
+    return [M.MAVLink_timesync_message(int(round(t_sim * 1e9)), msg.ts1)]
+
+
+def pressure_hpa(alt_amsl: float) -> float:
+    """Static pressure [hPa] of the standard atmosphere (ISA troposphere) at `alt_amsl` [m]."""
+    return ISA_P0_HPA * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
 
 
 def _battery_status():
@@ -114,6 +201,53 @@ def _time_boot_ms(t: float) -> int:
 
 
 # -- the vehicle's messages ------------------------------------------------------------------------
+class FlightRecord:
+    """Arming, take-off, landing and home changes seen at poll times (for FLIGHT_INFORMATION
+    and HOME_POSITION). Times are simulation times [s]; None before the event.
+
+    Attributes
+    ----------
+    t_armed, t_takeoff, t_landed : float or None
+        The current (or last) flight's arming and take-off, the last landing.
+    flights : int
+        Armings since boot (the flight number in the uuid).
+    t_home : float
+        When home was last set, by arming or DO_SET_HOME (0: the boot home).
+    home_yaw : float
+        NED yaw [rad] of the vehicle when home was last set (its take-off heading).
+    """
+
+    def __init__(self):
+        self.t_armed = self.t_takeoff = self.t_landed = None
+        self.flights = 0
+        self.t_home = 0.0
+        self.home_yaw = math.nan
+        self._armed = False
+        self._in_air = False
+        self._home = None
+
+    def observe(self, status, t: float) -> None:
+        armed_now = status.armed and not self._armed
+        if armed_now:  # PX4 sets home on arming (the commander does too)
+            self.t_armed, self.t_takeoff = t, None
+            self.flights += 1
+        self._armed = status.armed
+        in_air = status.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF,
+                                         M.MAV_LANDED_STATE_LANDING)
+        if in_air and not self._in_air and self.t_takeoff is None:
+            self.t_takeoff = t
+        if self._in_air and not in_air:
+            self.t_landed = t
+        self._in_air = in_air
+        if status.home != self._home or armed_now:
+            s = status.sample
+            if s is not None:
+                self.home_yaw = frames.yaw_ned_from_psi(float(s[S_PSI]))
+            if self._home is not None:
+                self.t_home = t
+            self._home = status.home
+
+
 class MessageBuilder:
     """Message `mid` about the vehicle now (telemetry streams and MAV_CMD_REQUEST_MESSAGE).
 
@@ -135,6 +269,12 @@ class MessageBuilder:
         self.controller = controller
         self.quad = quad
         self.sysid = sysid
+        self.unix_epoch_s: float | None = None
+        """Unix time [s] at simulation time 0, given by the shell (None: unknown, SYSTEM_TIME
+        then says time_unix_usec = 0 and FLIGHT_INFORMATION's UTC times are 0)."""
+        self.record = FlightRecord()
+        self._rotors = np.zeros(4)
+        self._omega_ref = 2.0 * math.sqrt(quad.m * quad.g / (4.0 * quad.b))
         # Messages about the vehicle's state (no sample needed) and about its motion.
         self._state_builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self.commander.heartbeat,
@@ -144,6 +284,12 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self.navigator.mission_current,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,
+            MAVLink_protocol_version_message.id: protocol_version_message,
+        }
+        # State messages that need the time.
+        self._timed_builders = {
+            M.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
+            M.MAVLINK_MSG_ID_FLIGHT_INFORMATION: self.flight_information,
         }
         self._motion_builders = {
             M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
@@ -153,7 +299,22 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
             M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: self._position_target_global,
+            M.MAVLINK_MSG_ID_ODOMETRY: self._odometry,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
+            M.MAVLINK_MSG_ID_SCALED_IMU: self._scaled_imu,
+            M.MAVLINK_MSG_ID_SCALED_PRESSURE: self._scaled_pressure,
+            M.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
+            M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._estimator_status,
+            M.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
+            M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._nav_controller_output,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            M.MAVLINK_MSG_ID_VIBRATION: self._vibration,
         }
+
+    def known(self, mid: int) -> bool:
+        """True for a message id this builder can make (streams and REQUEST_MESSAGE)."""
+        return mid in self._state_builders or mid in self._timed_builders or mid in self._motion_builders
 
     def build(self, mid: int, t: float, requested: bool = False):
         """The message `mid` at simulation time t [s], or None (not available / nothing to say).
@@ -164,24 +325,55 @@ class MessageBuilder:
         make = self._state_builders.get(mid)
         if make is not None:
             return make()
+        make = self._timed_builders.get(mid)
+        if make is not None:
+            return make(t)
         s = self.status.sample
         make = self._motion_builders.get(mid)
         if s is None or make is None:
             return None
         return make(mid, s, t, requested)
 
+    def observe(self, t: float) -> None:
+        """Note arming, take-off, landing and home changes at simulation time t [s] (every poll)."""
+        self.record.observe(self.status, t)
+
     def autopilot_version(self):
         return autopilot_version_message(self.sysid)
 
     def home_position(self):
-        return home_position_message(self.status.origin, self.status.home)
+        r = self.record
+        return home_position_message(self.status.origin, self.status.home, r.home_yaw, int(r.t_home * 1e6))
 
     def sys_status(self):
         c = self.commander
-        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable)
+        x, y, z = self.status.position
+        p = self.navigator.params
+        breached = math.hypot(x, y) > p["MIS_DIST_MAX"] or z > p["QP_ALT_MAX"]
+        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached)
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.status.landed_state)
+
+    def unix_usec(self, t: float) -> int:
+        """Unix time [us] at simulation time t [s]; 0 when the shell gave no origin."""
+        return 0 if self.unix_epoch_s is None else int(round((self.unix_epoch_s + t) * 1e6))
+
+    def system_time(self, t: float):
+        """SYSTEM_TIME: unix time (the shell's origin + simulation time) and time since boot."""
+        return M.MAVLink_system_time_message(self.unix_usec(t), _time_boot_ms(t))
+
+    def flight_information(self, t: float):
+        """FLIGHT_INFORMATION: UTC of arming and take-off [us] (0: not armed / not taken off in
+        this flight, or no unix origin), a flight uuid (system id, boot unix time, flight
+        number: unique per vehicle and boot) and landing_time [ms since boot] (0 before the
+        first landing)."""
+        r = self.record
+        arm = self.unix_usec(r.t_armed) if r.t_armed is not None and self.unix_epoch_s is not None else 0
+        tko = self.unix_usec(r.t_takeoff) if r.t_takeoff is not None and self.unix_epoch_s is not None else 0
+        land = _time_boot_ms(r.t_landed) if r.t_landed is not None else 0
+        uuid = (self.sysid << 56) | ((int(self.unix_epoch_s or 0) & 0xFFFFFFFF) << 16) | (r.flights & 0xFFFF)
+        return M.MAVLink_flight_information_message(_time_boot_ms(t), arm, tko, uuid, land)
 
     # -- from the sample ------------------------------------------------------------------------
     def _attitude(self, mid, s, t, requested):
@@ -250,3 +442,164 @@ class MessageBuilder:
         return M.MAVLink_position_target_local_ned_message(
             _time_boot_ms(float(s[0])), M.MAV_FRAME_LOCAL_NED, _POSITION_ONLY, tn, te, td,
             0, 0, 0, 0, 0, 0, 0, 0)
+
+    # -- streams of issue 14 (from the sample and the controller) -------------------------------
+    def _rates_frd(self, s):
+        """Body rates (FRD) [rad/s]: the observer's estimate in flight, zero on the ground."""
+        fc = self.controller.fc
+        if fc is not None and self.status.flying:
+            est = fc.inner.estimate
+            return frames.body_rates_frd(float(s[S_PHI]), float(s[S_THETA]), float(est[1]), float(est[3]),
+                                         float(est[5]))
+        return (0.0, 0.0, 0.0)
+
+    def _quaternion(self, s):
+        """(w, x, y, z) of the attitude (NED <- FRD)."""
+        return frames.quaternion_from_euler(*frames.euler_core_to_frd(float(s[S_PHI]), float(s[S_THETA]),
+                                                                        float(s[S_PSI])))
+
+    def _thrust(self) -> float:
+        """Commanded total thrust F_t [N] (0 on the ground)."""
+        fc = self.controller.fc
+        return float(fc.command[0]) if fc is not None and self.status.flying else 0.0
+
+    def _odometry(self, mid, s, t, requested):
+        """ODOMETRY: position in LOCAL_NED, attitude quaternion, velocity in BODY_FRD (the NED
+        velocity rotated by the attitude), body rates; covariances unknown (NaN)."""
+        n, e, d = frames.enu_to_ned(float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
+        v_ned = frames.enu_to_ned(float(s[S_VX]), float(s[S_VY]), float(s[S_VZ]))
+        q = self._quaternion(s)
+        vb = _rotate_to_body(q, v_ned)
+        nan21 = [math.nan] + [0.0] * 20
+        return M.MAVLink_odometry_message(
+            int(float(s[0]) * 1e6), M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, n, e, d, list(q), *vb,
+            *self._rates_frd(s), nan21, list(nan21), 0, M.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+    def _imu_values(self, s):
+        """(specific force FRD [m/s^2], rates FRD [rad/s], field FRD [gauss], pressure [hPa],
+        altitude AMSL [m]). There is no accelerometer model: the specific force is the
+        commanded thrust over the mass along body -z in flight, and -g (at rest) on the ground."""
+        quad = self.quad
+        q = self._quaternion(s)
+        if self.status.flying:
+            acc = (0.0, 0.0, -self._thrust() / quad.m)
+        else:
+            acc = _rotate_to_body(q, (0.0, 0.0, -quad.g))
+        mag = _rotate_to_body(q, MAG_NED_GAUSS)
+        alt = self.status.origin.alt_m + float(s[S_Z])
+        return acc, self._rates_frd(s), mag, pressure_hpa(alt), alt
+
+    def _highres_imu(self, mid, s, t, requested):
+        """HIGHRES_IMU: see `_imu_values`; temperature the ISA's at the altitude."""
+        acc, gyro, mag, p, alt = self._imu_values(s)
+        temp = ISA_T0_C - 0.0065 * alt
+        return M.MAVLink_highres_imu_message(int(float(s[0]) * 1e6), *acc, *gyro, *mag, p, 0.0, alt, temp,
+                                             0x1FFF, 0)
+
+    def _scaled_imu(self, mid, s, t, requested):
+        """SCALED_IMU: the HIGHRES_IMU values in [mG], [mrad/s], [mgauss]."""
+        acc, gyro, mag, _p, alt = self._imu_values(s)
+        mg = [int(round(a / 9.80665 * 1000)) for a in acc]
+        mr = [int(round(w * 1000)) for w in gyro]
+        mga = [int(round(m * 1000)) for m in mag]
+        return M.MAVLink_scaled_imu_message(_time_boot_ms(float(s[0])), *mg, *mr, *mga,
+                                            int(round((ISA_T0_C - 0.0065 * alt) * 100)))
+
+    def _scaled_pressure(self, mid, s, t, requested):
+        """SCALED_PRESSURE: ISA static pressure at the altitude [hPa], no airspeed sensor."""
+        alt = self.status.origin.alt_m + float(s[S_Z])
+        return M.MAVLink_scaled_pressure_message(_time_boot_ms(float(s[0])), pressure_hpa(alt), 0.0,
+                                                 int(round((ISA_T0_C - 0.0065 * alt) * 100)), 0)
+
+    def _altitude(self, mid, s, t, requested):
+        """ALTITUDE [m]: AMSL, local (up from the origin), above home, above the flat ground."""
+        z = float(s[S_Z])
+        amsl = self.status.origin.alt_m + z
+        return M.MAVLink_altitude_message(int(float(s[0]) * 1e6), amsl, amsl, z, z - self.status.home[2], z,
+                                          max(z, 0.0))
+
+    def _estimator_status(self, mid, s, t, requested):
+        """ESTIMATOR_STATUS: every solution flag good unless the sensors are lost; small ratios."""
+        ok = not self.commander.sensor_lost
+        flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT |
+                 M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS |
+                 M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS) if ok else M.ESTIMATOR_ATTITUDE
+        return M.MAVLink_estimator_status_message(int(float(s[0]) * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0,
+                                                  0.8, 1.2)
+
+    def _attitude_target(self, mid, s, t, requested):
+        """ATTITUDE_TARGET: the set-point conversion's (10) angles (the outer loop's phi_d,
+        theta_d, psi_d) and thrust over twice the hover thrust; rates ignored. On the ground
+        the attitude now and thrust 0."""
+        fc = self.controller.fc
+        if fc is not None and self.status.flying:
+            sp = fc.setpoints
+            q = frames.quaternion_from_euler(*frames.euler_core_to_frd(float(sp[0]), float(sp[1]), float(sp[2])))
+        else:
+            q = self._quaternion(s)
+        quad = self.quad
+        thrust = min(self._thrust() / (2 * quad.m * quad.g), 1.0)
+        mask = M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE \
+            | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        return M.MAVLink_attitude_target_message(_time_boot_ms(float(s[0])), mask, list(q), 0.0, 0.0, 0.0, thrust)
+
+    def _position_target_global(self, mid, s, t, requested):
+        """POSITION_TARGET_GLOBAL_INT: the position reference now, in every mode (the measured
+        position on the ground); altitude AMSL."""
+        tx, ty, tz = self.navigator.ref(t) if self.status.flying else self.status.position
+        lat, lon, alt = self.status.origin.to_global(tx, ty, tz)
+        return M.MAVLink_position_target_global_int_message(
+            _time_boot_ms(float(s[0])), M.MAV_FRAME_GLOBAL_INT, _POSITION_ONLY, int(round(lat * 1e7)),
+            int(round(lon * 1e7)), alt, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _nav_controller_output(self, mid, s, t, requested):
+        """NAV_CONTROLLER_OUTPUT: desired roll / pitch / yaw of (10) [deg], bearing and distance
+        to the leg's target [deg, m], altitude error to it [m]; zeros on the ground."""
+        fc = self.controller.fc
+        if fc is None or not self.status.flying:
+            return M.MAVLink_nav_controller_output_message(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)
+        sp = fc.setpoints
+        roll, pitch, yaw = frames.euler_core_to_frd(float(sp[0]), float(sp[1]), float(sp[2]))
+        leg = self.navigator.leg
+        tx, ty, tz = leg.target if leg is not None else self.navigator.hold_point
+        x, y, z = float(s[S_X]), float(s[S_Y]), float(s[S_Z])
+        dn, de = frames.enu_to_ned(tx - x, ty - y, 0.0)[:2]
+        bearing = int(round(math.degrees(math.atan2(de, dn)))) % 360 if math.hypot(dn, de) > 0.1 else 0
+        return M.MAVLink_nav_controller_output_message(
+            math.degrees(roll), math.degrees(pitch), int(round(math.degrees(yaw))), bearing,
+            min(int(round(math.hypot(dn, de))), 65535), tz - z, 0.0, 0.0)
+
+    def _servo_output_raw(self, mid, s, t, requested):
+        """SERVO_OUTPUT_RAW: rotor speeds as PWM [us], 1000 + 1000 Omega / (2 Omega_hover)
+        (hover at 1500), 900 when disarmed (PX4's PWM_DISARMED).
+
+        The vehicle does not see the plant's rotor speeds: these are eq. (4)
+        (`quadwire.mixing.rotor_speeds`) applied to the commanded wrench, unsaturated, so a motor
+        fault in the plant does not show here."""
+        if not self.status.armed:
+            pwm = [900] * 4
+        elif not self.status.flying:
+            pwm = [1000] * 4
+        else:
+            c = self.controller.fc.command
+            rotor_speeds(float(c[0]), float(c[1]), float(c[2]), float(c[3]), self.quad.b, self.quad.d, math.inf,
+                         self._rotors)
+            pwm = [max(1000, min(2000, int(round(1000 + 1000 * w / self._omega_ref)))) for w in self._rotors]
+        return M.MAVLink_servo_output_raw_message(int(float(s[0]) * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
+
+    def _vibration(self, mid, s, t, requested):
+        """VIBRATION: no vibration model (the plant's sensor noise is on angles and positions,
+        not on an accelerometer): zero vibration and no clipping."""
+        return M.MAVLink_vibration_message(int(float(s[0]) * 1e6), 0.0, 0.0, 0.0, 0, 0, 0)
+
+
+def _rotate_to_body(q, v):
+    """Vector `v` in NED -> body FRD, with the attitude quaternion q = (w, x, y, z) (NED <- FRD):
+    v_b = q* v q (a rotation by the attitude, not a change of the frame convention)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # R(q)^T v, R the rotation matrix of q.
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return (r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz)

@@ -42,11 +42,11 @@ from autopilot.commands import handle_command
 from autopilot.controller_assembly import ControllerAssembly, default_inner_loop_factory
 from autopilot.failure_injection import FailureInjector, FaultRequest
 from autopilot.land_detector import LandDetector
-from autopilot.mavlink.dialect import Mode, statustext
+from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.telemetry import TelemetryScheduler
-from autopilot.messages import FLIGHT_SW_VERSION, MessageBuilder
+from autopilot.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
 from autopilot.navigator import Navigator
 from autopilot.offboard import Offboard
 from autopilot.parameters import ParameterRegistry
@@ -100,6 +100,9 @@ class Vehicle:
                                        quad, self.sysid)
         self.param_protocol = ParamProtocol(p)
         self.telemetry = TelemetryScheduler()
+        self.link = 0
+        """The link of the message being handled (per-link commands read it)."""
+        self._text_ids = ChunkIds()
         self._idle = np.zeros(4)
         self.controller.try_build()
 
@@ -121,8 +124,20 @@ class Vehicle:
     # =========================================================================================
     # Incoming messages
     # =========================================================================================
+    def attach_shell(self, unix_time: float | None = None, links=None) -> None:
+        """What only the shell knows: `unix_time` [s] at simulation time 0 (SYSTEM_TIME,
+        FLIGHT_INFORMATION), and the indices of its links (per-link telemetry)."""
+        self.messages.unix_epoch_s = unix_time
+        self.telemetry.links = None if links is None else list(links)
+
     def handle(self, msg, t_sim: float, t_wall: float, link: int = 0) -> list:
-        """Replies to one incoming MAVLink message (for the link it came on)."""
+        """Replies to one incoming MAVLink message (for the link it came on); a STATUSTEXT
+        longer than 50 characters goes out as chunks."""
+        self.link = link
+        self.telemetry.seen(link)
+        return expand_statustexts(self._handle(msg, t_sim, t_wall, link), self._text_ids)
+
+    def _handle(self, msg, t_sim: float, t_wall: float, link: int) -> list:
         t = msg.get_type()
         if t == "BAD_DATA":
             return []
@@ -134,6 +149,8 @@ class Vehicle:
             return []
         if t == "SET_MODE":
             return self.commander.on_set_mode(msg, t_sim, t_wall)
+        if t == "TIMESYNC":
+            return timesync_reply(msg, t_sim)
         if getattr(msg, "target_component", 0) not in (0, self.compid):
             return []
         if t in ("COMMAND_LONG", "COMMAND_INT"):
@@ -168,11 +185,12 @@ class Vehicle:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()
         out.extend(self.navigator.mission.poll(t_sim, t_wall))
-        for mid in self.telemetry.due(t_sim):
+        self.messages.observe(t_sim)
+        for link, mid in self.telemetry.due(t_sim):
             msg = self.messages.build(mid, t_sim)
             if msg is not None:
-                out.append((None, msg))
-        return out
+                out.append((link, msg))
+        return expand_statustexts(out, self._text_ids, pairs=True)
 
     def take_fault_requests(self) -> list[FaultRequest]:
         """Faults injected since the last call, for the shell to apply to the plant."""

@@ -191,9 +191,9 @@ def test_mission_out_of_order_duplicates_and_deprecated_items():
     assert d.send(M.MAVLink_mission_request_int_message(1, 1, 7, 0))[0].type == M.MAV_MISSION_INVALID_SEQUENCE
     assert d.send(M.MAVLink_mission_count_message(1, 1, 0, 0))[0].type == M.MAV_MISSION_ACCEPTED
     assert d.vehicle.mission.items == ()
-    # Rally and fence: refused clearly.
-    ack = d.send(M.MAVLink_mission_request_list_message(1, 1, M.MAV_MISSION_TYPE_RALLY))[0]
-    assert ack.get_type() == "MISSION_ACK" and ack.type == M.MAV_MISSION_UNSUPPORTED
+    # Rally and fence: none stored, a count of 0 (PX4's answer; issue 14).
+    count = d.send(M.MAVLink_mission_request_list_message(1, 1, M.MAV_MISSION_TYPE_RALLY))[0]
+    assert count.get_type() == "MISSION_COUNT" and count.count == 0
 
 
 def test_mission_upload_retries_then_cancels_on_both_clocks():

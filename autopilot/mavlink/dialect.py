@@ -5,13 +5,15 @@ PX4 custom modes (px4_custom_mode.h): ``custom_mode = main_mode << 16 | sub_mode
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["mavlink2", "Mode", "mode_from_custom", "statustext", "command_ack", "LinkTimer",
-           "QP_CMD_ADDITIVE_FAULT", "QP_CMD_LEMNISCATE"]
+__all__ = ["mavlink2", "Mode", "mode_from_custom", "statustext", "statustext_chunks", "expand_statustexts",
+           "command_ack", "LinkTimer", "QP_CMD_ADDITIVE_FAULT", "QP_CMD_LEMNISCATE",
+           "MAVLINK_MSG_ID_PROTOCOL_VERSION", "MAVLink_protocol_version_message", "STATUSTEXT_LEN", "ChunkIds"]
 
 # PX4 main modes and AUTO sub-modes.
 PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 2, 3, 4
@@ -72,9 +74,129 @@ def mode_from_custom(main: int, sub: int) -> Mode | None:
     return None
 
 
+STATUSTEXT_LEN = 50
+"""Characters in one STATUSTEXT."""
+
+
 def statustext(severity: int, text: str) -> mavlink2.MAVLink_statustext_message:
-    """STATUSTEXT of at most 50 characters (longer text is cut, not split)."""
-    return mavlink2.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"), 0, 0)
+    """STATUSTEXT of `text` (id 0, one chunk).
+
+    A text longer than 50 characters carries the first 50 and keeps the whole text in the
+    message's ``full_text`` attribute; the vehicle façade sends such a message as chunks
+    (:func:`expand_statustexts`), so a caller never has to split it.
+    """
+    msg = mavlink2.MAVLink_statustext_message(severity, text[:STATUSTEXT_LEN].encode("ascii", "replace"), 0, 0)
+    if len(text) > STATUSTEXT_LEN:
+        msg.full_text = text
+    return msg
+
+
+def _split_words(text: str, n: int) -> list[str]:
+    """`text` in pieces of at most n characters, broken after a space where there is one."""
+    out = []
+    while len(text) > n:
+        cut = text.rfind(" ", 0, n + 1)
+        cut = n if cut <= 0 else cut + 1  # keep the space with the first piece
+        out.append(text[:cut])
+        text = text[cut:]
+    out.append(text)
+    return out
+
+
+def statustext_chunks(severity: int, text: str, chunk_id: int) -> list:
+    """STATUSTEXT chunks of a long text (MAVLink 2 ``id`` / ``chunk_seq``), split at word boundaries.
+
+    A text of at most 50 characters is one message with id 0. Longer text gets the non-zero
+    `chunk_id` in every chunk, chunk_seq 0, 1, ... The protocol ends a sequence at the first
+    chunk with a NUL, so every chunk but the last is exactly 50 characters: a chunk broken at a
+    space is padded with spaces (a receiver that joins chunks sees extra spaces there, one that
+    shows chunks as lines sees whole words). A last chunk of exactly 50 characters is followed
+    by an empty one (the NUL that ends the text).
+    """
+    if len(text) <= STATUSTEXT_LEN:
+        return [statustext(severity, text)]
+    pieces = _split_words(text, STATUSTEXT_LEN)
+    pieces = [p.ljust(STATUSTEXT_LEN) for p in pieces[:-1]] + pieces[-1:]
+    if len(pieces[-1]) == STATUSTEXT_LEN:
+        pieces.append("")
+    return [mavlink2.MAVLink_statustext_message(severity, p.encode("ascii", "replace"), chunk_id, i)
+            for i, p in enumerate(pieces)]
+
+
+class ChunkIds:
+    """Chunk ids 1..65535, in turn."""
+
+    def __init__(self):
+        self.last = 0
+
+    def next(self) -> int:
+        self.last = self.last % 65535 + 1
+        return self.last
+
+
+def expand_statustexts(messages: list, ids: ChunkIds | None = None, pairs: bool = False) -> list:
+    """`messages` with every long STATUSTEXT (one with ``full_text``) replaced by its chunks.
+
+    `pairs`: the list holds (link, message) pairs (poll output); otherwise bare messages.
+    `ids` hands out the chunk ids (a :class:`ChunkIds` per vehicle).
+    """
+    if not any(getattr(m[1] if pairs else m, "full_text", None) for m in messages):
+        return messages
+    ids = ids or ChunkIds()
+    out = []
+    for item in messages:
+        link, msg = item if pairs else (None, item)
+        text = getattr(msg, "full_text", None)
+        if text is None:
+            out.append(item)
+            continue
+        chunks = statustext_chunks(msg.severity, text, ids.next())
+        out.extend((link, c) for c in chunks) if pairs else out.extend(chunks)
+    return out
+
+
+
+
+# -- PROTOCOL_VERSION (300): in the common dialect, missing from pymavlink's generated module --------
+MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
+
+
+class MAVLink_protocol_version_message(mavlink2.MAVLink_message):
+    """PROTOCOL_VERSION (300): version, min_version, max_version (100 x the MAVLink version),
+    spec_version_hash and library_version_hash (8 bytes each). The pymavlink release in use
+    does not generate it; the wire layout and CRC extra (217) are the common dialect's."""
+
+    id = MAVLINK_MSG_ID_PROTOCOL_VERSION
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict = {}
+    fieldenums_by_name: dict = {}
+    fieldunits_by_name: dict = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8s8s")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int, spec_version_hash: bytes,
+                 library_version_hash: bytes):
+        mavlink2.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = bytes(spec_version_hash)
+        self.library_version_hash = bytes(library_version_hash)
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(
+            self.version, self.min_version, self.max_version, self.spec_version_hash,
+            self.library_version_hash), force_mavlink1=force_mavlink1)
 
 
 def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0,

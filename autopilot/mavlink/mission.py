@@ -252,6 +252,15 @@ class MissionTransfer:
         t = msg.get_type()
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
         mission_type = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
+        if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST") and mission_type in (M.MAV_MISSION_TYPE_FENCE,
+                                                                           M.MAV_MISSION_TYPE_RALLY):
+            # None stored: a download gets a count of 0 (PX4's answer when none is stored), an
+            # empty upload is accepted (nothing to store), a non-empty one is refused UNSUPPORTED
+            # at once (PX4 would store it; quadpilot has no fence or rally points to fly).
+            if t == "MISSION_REQUEST_LIST":
+                return [M.MAVLink_mission_count_message(partner[0], partner[1], 0, mission_type)]
+            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+            return [self._ack(partner, result, mission_type)]
         if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL") and \
                 mission_type != M.MAV_MISSION_TYPE_MISSION:
             # Fence and rally are not supported: say so instead of pretending to store them.

@@ -1,8 +1,15 @@
-"""Telemetry rates in simulation time (MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_GET_MESSAGE_INTERVAL).
+"""Telemetry rates in simulation time, per link (MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_GET_MESSAGE_INTERVAL).
 
 A stream is due when its interval of simulation time has passed, so at a speed factor of 10
 the ground station sees ten times the wall-clock rate, and a paused simulation sends nothing
 (like a stalled autopilot, which stops heartbeating).
+
+Rates are kept per link, as PX4 keeps them per MAVLink instance: SET_MESSAGE_INTERVAL changes
+the rate on the link the command came on only. A message whose rate no link changed goes out
+once to every link (``None``); once a link has its own rate for it, the message is scheduled
+per link: that link on its own interval, every other link on the default (each as
+``(link, id)``). "Every other link" is the links the shell declared (`links`), or, if it
+declared none, the links seen so far.
 """
 from __future__ import annotations
 
@@ -10,7 +17,7 @@ import math
 
 from autopilot.mavlink.dialect import mavlink2 as M
 
-__all__ = ["DEFAULT_RATES_HZ", "TelemetryScheduler"]
+__all__ = ["DEFAULT_RATES_HZ", "PX4_RATES_HZ", "TelemetryScheduler"]
 
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -24,60 +31,143 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 4.0,
+    # Issue 14: what MAVSDK telemetry and QGC widgets wait for.
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_ODOMETRY: 10.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 10.0,
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: 2.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 2.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 1.0,
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 1.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    M.MAVLINK_MSG_ID_VIBRATION: 0.5,
 }
 """Default stream rates [Hz of simulation time]; every id here can also be requested once
-with MAV_CMD_REQUEST_MESSAGE."""
+with MAV_CMD_REQUEST_MESSAGE. MAVLINK.md compares them with PX4's."""
+
+PX4_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 15.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0, M.MAVLINK_MSG_ID_VFR_HUD: 4.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.5,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_ALTITUDE: 1.0, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 2.0, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 1.0,
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 1.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+    M.MAVLINK_MSG_ID_VIBRATION: 0.1,
+}
+"""PX4's rates on a GCS link in its "normal" mode (mavlink_main.cpp), for the table in MAVLINK.md
+(ODOMETRY, HIGHRES_IMU and SCALED_PRESSURE PX4 streams on its onboard link only)."""
 
 
 class TelemetryScheduler:
-    """Which streams are due at a simulation time."""
+    """Which streams are due at a simulation time, and for which link.
+
+    Parameters
+    ----------
+    rates_hz : dict, optional
+        Message id -> default rate [Hz]; `DEFAULT_RATES_HZ` if omitted.
+
+    Attributes
+    ----------
+    links : iterable of int or None
+        The shell's link indices (None: unknown, the links seen in `seen` stand in).
+    """
 
     def __init__(self, rates_hz: dict | None = None):
         self.default_interval = {mid: 1.0 / r for mid, r in (rates_hz or DEFAULT_RATES_HZ).items()}
         self.interval = dict(self.default_interval)
+        """Message id -> interval [s] of the shared (every-link) stream."""
         self._next = {mid: 0.0 for mid in self.interval}
+        self._link_interval: dict[int, dict[int, float]] = {}   # mid -> {link: interval}
+        self._link_next: dict[tuple[int, int], float] = {}      # (mid, link) -> next due
+        self.links = None
+        self._seen: set[int] = set()
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self.default_interval
 
-    def set_interval(self, msg_id: int, interval_us: float, t_sim: float) -> bool:
+    def seen(self, link: int) -> None:
+        """Note a link a message came in on."""
+        self._seen.add(link)
+
+    def _all_links(self) -> list[int]:
+        return sorted(set(self.links) if self.links is not None else self._seen)
+
+    @staticmethod
+    def _parse(interval_us: float, default: float) -> float | None:
+        if not math.isfinite(interval_us):
+            return None
+        if interval_us == -1:
+            return math.inf
+        if interval_us == 0:
+            return default
+        if interval_us > 0:
+            return interval_us * 1e-6
+        return None
+
+    def set_interval(self, msg_id: int, interval_us: float, t_sim: float, link: int | None = None) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default, > 0 sets [us].
 
+        `link`: the link the command came on (its own rate); None changes the shared rate.
         Returns False for a message this vehicle does not stream (the caller NACKs it).
         """
-        if msg_id not in self.default_interval or not math.isfinite(interval_us):
+        if msg_id not in self.default_interval:
             return False
-        if interval_us == -1:
-            self.interval[msg_id] = math.inf
-        elif interval_us == 0:
-            self.interval[msg_id] = self.default_interval[msg_id]
-        elif interval_us > 0:
-            self.interval[msg_id] = interval_us * 1e-6
+        iv = self._parse(interval_us, self.default_interval[msg_id])
+        if iv is None:
+            return False
+        if link is None:
+            self.interval[msg_id] = iv
+            self._next[msg_id] = t_sim
+            return True
+        self.seen(link)
+        per = self._link_interval.setdefault(msg_id, {})
+        if interval_us == 0:
+            per.pop(link, None)
+            if not per:
+                del self._link_interval[msg_id]
+                self._next[msg_id] = t_sim
         else:
-            return False
-        self._next[msg_id] = t_sim
+            per[link] = iv
+        self._link_next[(msg_id, link)] = t_sim
         return True
 
-    def interval_us(self, msg_id: int) -> int:
-        """GET_MESSAGE_INTERVAL: the interval [us], -1 disabled, 0 not available."""
+    def interval_us(self, msg_id: int, link: int | None = None) -> int:
+        """GET_MESSAGE_INTERVAL: the interval on `link` [us], -1 disabled, 0 not available."""
         if msg_id not in self.interval:
             return 0
-        iv = self.interval[msg_id]
+        iv = self._link_interval.get(msg_id, {}).get(link, self.interval[msg_id])
         return -1 if math.isinf(iv) else int(round(iv * 1e6))
 
-    def due(self, t_sim: float) -> list[int]:
-        """Ids of the streams due at t_sim [s]; each is rescheduled one interval on (or from
-        t_sim if it fell behind by more than an interval, so no bursts after a pause)."""
+    def due(self, t_sim: float) -> list[tuple[int | None, int]]:
+        """(link or None, id) of the streams due at t_sim [s]; each is rescheduled one interval
+        on (or from t_sim if it fell behind by more than an interval, so no bursts after a pause)."""
         out = []
         for mid, t_next in self._next.items():
+            per = self._link_interval.get(mid)
+            if per is not None:
+                for link in set(self._all_links()) | set(per):
+                    key = (mid, link)
+                    iv = per.get(link, self.interval[mid])
+                    t_l = self._link_next.get(key, t_next)  # a link new to the per-link stream keeps the phase
+                    if t_sim >= t_l and not math.isinf(iv):
+                        out.append((link, mid))
+                        t_l += iv
+                        self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
+                    elif math.isinf(iv):
+                        self._link_next[key] = t_sim
+                continue
             if t_sim >= t_next:
                 iv = self.interval[mid]
                 if math.isinf(iv):
                     self._next[mid] = math.inf
                     continue
-                out.append(mid)
+                out.append((None, mid))
                 t_next += iv
                 self._next[mid] = t_next if t_next > t_sim else t_sim + iv
         return out
