@@ -44,6 +44,8 @@ from autopilot.failure_injection import FailureInjector, FaultRequest
 from autopilot.land_detector import LandDetector
 from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.ftp import FtpServer, vehicle_tree
+from autopilot.mavlink.log_transfer import LogTransfer
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.telemetry import TelemetryScheduler
 from autopilot.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
@@ -103,6 +105,9 @@ class Vehicle:
         self.link = 0
         """The link of the message being handled (per-link commands read it)."""
         self._text_ids = ChunkIds()
+        self.ftp = FtpServer(vehicle_tree(p), self.sysid)
+        """MAVLink FTP over the virtual tree (`@PARAM/param.pck`; `log/` once a log store is attached)."""
+        self.log_transfer = LogTransfer(_NoLogs(), self.sysid)
         self._idle = np.zeros(4)
         self.controller.try_build()
 
@@ -124,11 +129,16 @@ class Vehicle:
     # =========================================================================================
     # Incoming messages
     # =========================================================================================
-    def attach_shell(self, unix_time: float | None = None, links=None) -> None:
+    def attach_shell(self, unix_time: float | None = None, links=None, log_store=None) -> None:
         """What only the shell knows: `unix_time` [s] at simulation time 0 (SYSTEM_TIME,
-        FLIGHT_INFORMATION), and the indices of its links (per-link telemetry)."""
+        FLIGHT_INFORMATION), the indices of its links (per-link telemetry), and a log store
+        (`autopilot.log_store.DirectoryLogStore` or any object with entries() and
+        read(id, offset, n)) served by log download and FTP's ``log/``."""
         self.messages.unix_epoch_s = unix_time
         self.telemetry.links = None if links is None else list(links)
+        if log_store is not None:
+            self.log_transfer = LogTransfer(log_store, self.sysid)
+            self.ftp.tree = vehicle_tree(self.params, log_store)
 
     def handle(self, msg, t_sim: float, t_wall: float, link: int = 0) -> list:
         """Replies to one incoming MAVLink message (for the link it came on); a STATUSTEXT
@@ -155,6 +165,10 @@ class Vehicle:
             return []
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return handle_command(self, msg, t_sim, t_wall)
+        if t == "FILE_TRANSFER_PROTOCOL":
+            return self.ftp.handle(msg)
+        if t.startswith("LOG_"):
+            return self.log_transfer.handle(msg, link)
         if t.startswith("PARAM_"):
             return self.param_protocol.handle(msg) or []
         if t == "MISSION_SET_CURRENT":
@@ -185,6 +199,8 @@ class Vehicle:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()
         out.extend(self.navigator.mission.poll(t_sim, t_wall))
+        if self.log_transfer.busy:
+            out.extend(self.log_transfer.poll())
         self.messages.observe(t_sim)
         for link, mid in self.telemetry.due(t_sim):
             msg = self.messages.build(mid, t_sim)
@@ -305,3 +321,15 @@ class Vehicle:
     def rejected_targets(self) -> int:
         """Offboard targets refused so far."""
         return self.offboard.rejected_targets
+
+
+class _NoLogs:
+    """The log store of a vehicle without one: no logs (LOG_REQUEST_LIST says num_logs 0)."""
+
+    @staticmethod
+    def entries() -> list:
+        return []
+
+    @staticmethod
+    def read(log_id: int, offset: int, n: int) -> bytes:
+        return b""

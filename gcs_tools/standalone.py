@@ -17,6 +17,7 @@ import signal
 import sys
 import time
 
+from autopilot.log_store import DirectoryLogStore
 from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
@@ -148,6 +149,8 @@ def _parse_args(argv=None):
     ap.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="sensor-noise seed")
     ap.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                     help="stop after this much simulation time [s]")
+    ap.add_argument("--log-dir", default=None, metavar="DIR",
+                    help="serve the log files of DIR over log download and FTP log/")
     return ap.parse_args(argv)
 
 
@@ -166,6 +169,8 @@ def main(argv=None) -> int:
     sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
                           seed=args.seed)
     endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid)
+    sim.vehicle.attach_shell(unix_time=time.time(), links=range(len(links)),
+                             log_store=DirectoryLogStore(args.log_dir) if args.log_dir else None)
     server = StandaloneServer(sim, endpoint, speed=speed)
     signal.signal(signal.SIGTERM, server.stop)
     signal.signal(signal.SIGINT, server.stop)
