@@ -3,6 +3,7 @@ read from the vehicle's telemetry on its other link (over real UDP)."""
 import math
 import shutil
 import subprocess
+import time
 
 import pytest
 from sitl_process import GroundStation, M, standalone
@@ -70,3 +71,32 @@ def test_mavproxy_headless_loads_wpl_arms_and_flies(tmp_path):
             observer.close()
     log = (tmp_path / "mavproxy.log").read_text()
     assert "Loaded 4 waypoints" in log, log[-2000:]
+
+
+@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (pip install '.[test]')")
+def test_mavproxy_downloads_parameters_over_ftp(tmp_path):
+    """MAVProxy's param module tries FTP first (@PARAM/param.pck?withdefaults=1): the download
+    completes over MAVLink FTP, with no "FTP: request timed out" and no fallback."""
+    from autopilot.parameters import ParameterRegistry
+
+    n = len(ParameterRegistry())
+    with standalone(speed=2.0) as (_proc, gcs_port, _api):
+        log_path = tmp_path / "mavproxy.log"
+        mp = subprocess.Popen([MAVPROXY, f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive",
+                               "--no-state", "--mav20", f"--state-basedir={tmp_path}"],
+                              cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=open(log_path, "w"),
+                              stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 40
+            while time.monotonic() < deadline and f"Received {n} parameters (ftp)" not in log_path.read_text():
+                time.sleep(0.5)
+        finally:
+            mp.terminate()
+            try:
+                mp.wait(10)
+            except subprocess.TimeoutExpired:
+                mp.kill()
+                mp.wait(5)
+    log = log_path.read_text()
+    assert f"Received {n} parameters (ftp)" in log, log[-2000:]
+    assert "FTP: request timed out" not in log and "ftp open failed" not in log, log[-2000:]

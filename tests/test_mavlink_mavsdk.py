@@ -4,6 +4,7 @@ landing through Action."""
 import asyncio
 import math
 import socket
+import time
 import warnings
 
 import pytest
@@ -102,3 +103,31 @@ def test_mavsdk_mission_plugin_flight():
 def test_mavsdk_action_takeoff_and_land():
     with standalone(speed=5.0) as (_proc, _gcs, api_port):
         asyncio.run(_action_flight(api_port))
+
+
+async def _telemetry_and_info(api_port):
+    drone = await _connect(api_port)
+    try:
+        odo = await _first(drone.telemetry.odometry(), lambda o: True, 20)
+        assert abs(odo.position_body.z_m) < 0.5                 # on the ground (NED down ~ 0)
+        imu = await _first(drone.telemetry.imu(), lambda i: True, 20)
+        assert imu.acceleration_frd.down_m_s2 < -5.0            # at rest: -g along body down
+        pressure = await _first(drone.telemetry.scaled_pressure(), lambda p: True, 20)
+        assert 800 < pressure.absolute_pressure_hpa < 1013.25
+        epoch = await _first(drone.telemetry.unix_epoch_time(), lambda t: t > 0, 20)
+        assert abs(epoch / 1e6 - time.time()) < 3600            # a real unix time [us]
+        heading = await _first(drone.telemetry.heading(), lambda h: True, 20)
+        assert heading.heading_deg == pytest.approx(90.0, abs=5.0)   # the nose points East (psi = 0)
+        version = await drone.info.get_version()
+        assert (version.flight_sw_major, version.flight_sw_minor, version.flight_sw_patch) == (0, 1, 0)
+        ident = await drone.info.get_identification()
+        assert ident.hardware_uid.strip("0") != ""
+        info = await drone.info.get_flight_information()
+        assert info.flight_uid != 0
+    finally:
+        del drone
+
+
+def test_mavsdk_telemetry_streams_and_info_arrive():
+    with standalone(speed=2.0) as (_proc, _gcs, api_port):
+        asyncio.run(_telemetry_and_info(api_port))

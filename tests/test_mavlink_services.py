@@ -107,3 +107,35 @@ def test_fence_and_rally_lists_are_empty(mission_type):
     assert ack.type == M.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type
     (ack,) = d.send(M.MAVLink_mission_count_message(1, 1, 3, mission_type))
     assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mission_type
+
+
+def test_protocol_version_over_udp():
+    """A ground station's MAV_CMD_REQUEST_PROTOCOL_VERSION gets ACCEPTED and a PROTOCOL_VERSION
+    frame (id 300, which this pymavlink cannot decode, so it is read from the raw frame)."""
+    from sitl_process import GroundStation, standalone
+
+    with standalone(speed=2.0) as (_proc, gcs_port, _api):
+        gs = GroundStation(gcs_port)
+        try:
+            gs.connect()
+            frames = []
+            raw_hook = gs.conn.mav.parse_char
+
+            def spy(c):
+                frames.append(c.encode("latin-1") if isinstance(c, str) else bytes(c))
+                return raw_hook(c)
+            gs.conn.mav.parse_char = spy
+            ack = gs.command(M.MAV_CMD_REQUEST_PROTOCOL_VERSION)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            gs.recv("HEARTBEAT")
+        finally:
+            gs.close()
+    blob = b"".join(frames)
+    i = blob.find(bytes((0xFD,)))
+    found = False
+    while i >= 0 and not found:
+        if blob[i + 7:i + 10] == bytes((44, 1, 0)):
+            payload = blob[i + 10:i + 10 + blob[i + 1]].ljust(22, b"\0")
+            found = payload[:6] == bytes((200, 0, 100, 0, 200, 0))
+        i = blob.find(bytes((0xFD,)), i + 1)
+    assert found
