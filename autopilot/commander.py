@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 
+from autopilot.failure_detector import FailureDetector
 from autopilot.mavlink.dialect import LinkTimer, Mode, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.messages import heartbeat_message, home_position_message
-from quadwire.signals import S_PHI, S_THETA, S_X, S_Y, S_Z
+from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
 __all__ = ["Commander"]
 
@@ -47,7 +48,13 @@ class Commander:
     gcs_lost, offboard_lost, sensor_lost : bool
         The failsafe conditions now.
     failsafe_events : list of str
-        "gcs_lost", "offboard_lost", "sensor_lost", in the order they happened.
+        "gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", in the order they
+        happened.
+    failure_detector : FailureDetector
+        Roll/pitch beyond FD_FAIL_R / FD_FAIL_P for FD_FAIL_*_TTRI while flying.
+    terminated : bool
+        Flight termination (QP_FD_ACT = 1 on an attitude failure): motors off until disarmed
+        and armed again; landed and disarmable once on the ground.
     pending_takeoff_alt : float or None
         Altitude [m] a NAV_TAKEOFF command asked for before arming (TAKEOFF mode).
     """
@@ -68,6 +75,8 @@ class Commander:
         self.failsafe_events: list[str] = []
         self.pending_takeoff_alt: float | None = None
         self._t_armed = 0.0
+        self.failure_detector = FailureDetector(params)
+        self.terminated = False
 
     # -- what the vehicle reports -----------------------------------------------------------------
     @property
@@ -76,9 +85,10 @@ class Commander:
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: EMERGENCY on sensor or motor failure, CRITICAL in a link failsafe."""
+        """MAV_STATE: EMERGENCY on sensor or motor failure and after an attitude failure (until
+        armed again), CRITICAL in a link failsafe."""
         st = self.status
-        if self.sensor_lost or self.motor_failure:
+        if self.sensor_lost or self.motor_failure or self.failure_detector.triggered:
             return M.MAV_STATE_EMERGENCY
         if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost):
             return M.MAV_STATE_CRITICAL
@@ -128,6 +138,8 @@ class Commander:
             return M.MAV_RESULT_FAILED, self.controller.error
         st.armed = True
         self._t_armed = t
+        self.failure_detector.reset()
+        self.terminated = False
         self.land_detector.t_landed = None
         x, y, z = st.position
         st.home = (x, y, max(z, 0.0))
@@ -163,7 +175,9 @@ class Commander:
     def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
         """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
         st = self.status
-        if mode == st.mode and mode != Mode.MISSION:
+        # The same mode again is accepted without action, except MISSION (restarts the current
+        # item) and LOITER (a hold asked for during a go-to, which flies in LOITER: brake).
+        if mode == st.mode and mode not in (Mode.MISSION, Mode.LOITER):
             return M.MAV_RESULT_ACCEPTED, ""
         if mode in (Mode.MANUAL,):
             return M.MAV_RESULT_UNSUPPORTED, "manual modes need RC input"
@@ -194,7 +208,7 @@ class Commander:
         if mode != Mode.OFFBOARD:
             self.offboard_lost = False
         if mode in (Mode.LOITER, Mode.POSCTL, Mode.ALTCTL):
-            if st.flying and previous != mode:
+            if st.flying and (previous != mode or mode == Mode.LOITER):
                 nav.hold(t)
         elif mode == Mode.TAKEOFF:
             self.pending_takeoff_alt = None
@@ -244,6 +258,30 @@ class Commander:
         self._check_gcs(t_sim, t_wall)
         self._check_offboard(t_sim, t_wall)
         self._check_sensors(t_sim)
+        self._check_attitude(t_sim)
+
+    def _check_attitude(self, t_sim: float) -> None:
+        st = self.status
+        s = st.sample
+        if s is None or not (st.armed and st.flying):
+            return
+        fd = self.failure_detector
+        if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
+            self.failsafe_events.append("attitude_failure")
+            st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
+            if self.params.get_int("QP_FD_ACT") == 1:
+                self.terminate(t_sim)
+            st.send(self.heartbeat())
+
+    def terminate(self, t: float) -> None:
+        """Flight termination: motors off (the vehicle falls), no leg; disarmable at once,
+        landed once it lies on the ground."""
+        st = self.status
+        self.terminated = True
+        st.flying = False
+        self.navigator.clear()
+        self.land_detector.since = None
+        st.text(M.MAV_SEVERITY_EMERGENCY, "Flight termination: motors off")
 
     def _check_gcs(self, t_sim: float, t_wall: float) -> None:
         # Only once a GCS has been seen: a vehicle flown by a script alone has no GCS to lose.
@@ -300,6 +338,9 @@ class Commander:
         """Armed: auto-disarm on the ground; in the air the mode's navigation, land detection."""
         st = self.status
         if not st.flying:
+            if self.terminated and self.land_detector.t_landed is None:
+                self._detect_crash_landing(t)
+                return
             self._auto_disarm(t)
             return
         nav = self.navigator
@@ -325,6 +366,14 @@ class Commander:
         since = t_landed if t_landed is not None else self._t_armed
         if limit > 0 and t - since >= limit:
             self.disarm(t, "auto-disarm on the ground")
+
+    def _detect_crash_landing(self, t: float) -> None:
+        st = self.status
+        vx, vy, vz = st.velocity
+        if self.land_detector.update_unpowered(t, st.position[2], math.sqrt(vx * vx + vy * vy + vz * vz)):
+            self.land_detector.t_landed = t
+            st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+            st.text(M.MAV_SEVERITY_CRITICAL, "Crash: on the ground")
 
     def _detect_landing(self, t: float) -> None:
         leg = self.navigator.leg

@@ -2,7 +2,9 @@
 
 Like PX4's land_detector module, but only while the navigator flies a landing leg: the
 landing reference ends below the ground (`navigator.LAND_TARGET_BELOW`), so a landed vehicle
-sits at z ~ 0 with the thrust below hover, which is what this detector waits for.
+sits at z ~ 0 with the thrust below hover, which is what this detector waits for. After a flight
+termination (motors off, `update_unpowered`) the vehicle is on the ground once it lies low and
+still.
 """
 from __future__ import annotations
 
@@ -14,6 +16,8 @@ GROUND_HEIGHT = 0.3
 """Height below which the vehicle may be on the ground [m]."""
 GROUND_SPEED_Z = 0.2
 """Vertical speed below which the vehicle may be on the ground [m/s]."""
+GROUND_SPEED = 0.3
+"""Speed below which an unpowered vehicle low down lies on the ground [m/s]."""
 LOW_THRUST = 0.8
 """Thrust below this fraction of hover thrust may mean the ground carries the vehicle."""
 
@@ -72,3 +76,13 @@ class LandDetector:
         if t - self.since >= LAND_DETECT_TIME:
             return "landed"
         return "maybe"
+
+    def update_unpowered(self, t: float, z: float, speed: float) -> str:
+        """After a flight termination: "landed" once the vehicle has been below GROUND_HEIGHT
+        [m] with a speed [m/s] below GROUND_SPEED for LAND_DETECT_TIME, else ""."""
+        if not (z < GROUND_HEIGHT and speed < GROUND_SPEED):
+            self.since = None
+            return ""
+        if self.since is None:
+            self.since = t
+        return "landed" if t - self.since >= LAND_DETECT_TIME else ""

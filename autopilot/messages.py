@@ -18,6 +18,7 @@ from importlib import metadata
 import numpy as np
 
 from autopilot import frames
+from autopilot.failure_detector import canonical_euler
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from quadwire.mixing import rotor_speeds
@@ -386,7 +387,7 @@ class MessageBuilder:
             rates = frames.body_rates_frd(phi, theta, float(est[1]), float(est[3]), float(est[5]))
         else:
             rates = (0.0, 0.0, 0.0)
-        roll, pitch, yaw = frames.euler_core_to_frd(phi, theta, psi)
+        roll, pitch, yaw = frames.euler_core_to_frd(*canonical_euler(phi, theta, psi))  # wrapped after a flip
         tb = _time_boot_ms(float(s[0]))
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
             return M.MAVLink_attitude_message(tb, roll, pitch, yaw, *rates)

@@ -49,6 +49,17 @@ def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
     assert "GCS connection regained" in d.texts()
 
 
+def test_gcs_loss_by_default_is_reported_and_the_vehicle_keeps_its_mode():
+    # NAV_DLL_ACT 0 as PX4: an RTL given while moving was one more re-plan (issue 10).
+    d = Driver(speed=10.0)
+    assert d.vehicle.params.get_int("NAV_DLL_ACT") == 0
+    _hover(d, 4.0)
+    d.wall_offset += 30.0
+    d.run(6.0, heartbeat=False)
+    assert d.vehicle.gcs_lost and d.vehicle.mode == Mode.LOITER and d.vehicle.in_air
+    assert "Failsafe: GCS connection lost" in d.texts() and "gcs_lost" in d.vehicle.failsafe_events
+
+
 def test_no_gcs_failsafe_before_a_gcs_ever_connected():
     d = Driver({"COM_DL_LOSS_T": 5.0, "NAV_DLL_ACT": 3})
     d.run(0.5, heartbeat=False)
