@@ -7,8 +7,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
-from autopilot.mavlink.ftp import (ERR, MAX_DATA, MAX_SESSIONS, OP, FtpServer, Header, VirtualFile, VirtualTree,
-                                   build_payload, param_pack, parse_payload, vehicle_tree)
+from autopilot.mavlink.ftp import (
+    ERR,
+    MAX_DATA,
+    MAX_SESSIONS,
+    OP,
+    FtpServer,
+    Header,
+    VirtualFile,
+    VirtualTree,
+    build_payload,
+    param_pack,
+    parse_payload,
+    vehicle_tree,
+)
 from autopilot.parameters import ParameterRegistry
 
 DATA = bytes(range(256)) * 7 + b"tail"   # 1796 bytes: not a multiple of 239
