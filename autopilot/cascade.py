@@ -30,6 +30,13 @@ The inner loop alone has a stability limit in the gyroscopic speed omega_d: eq. 
 roll and pitch through J_R omega_d / I, which the LMI observer (6) does not model.
 `omega_d_limit` finds the smallest constant |omega_d| at which the inner closed loop
 (plant at hover with that coupling, observer and feedback (6)-(7)) loses stability.
+
+Timing: a command that reaches the plant d inner steps late (a transport delay between the
+autopilot and the simulator, a late answer in free-running real time) is a delay line of the
+actuator command in the loop: `cascade_matrices(..., delay_steps=d)` carries the last d
+commands (torques and thrust deviation) as states, the plant acting on the oldest while the
+observer (6) predicts with the newest, as the flight controller does. `delay_margin` is the
+largest delay [s] with the cascade still stable.
 """
 from __future__ import annotations
 
@@ -121,7 +128,7 @@ def thrust_cut(d_thrust: float, params: QuadrotorParams = TABLE2) -> float:
 
 def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, model: AttitudeModel,
                      params: QuadrotorParams = TABLE2, outer_every: int = 10, thrust_cut: float = 1.0,
-                     omega_d: float = 0.0):
+                     omega_d: float = 0.0, delay_steps: int = 0):
     """The outer update O and the inner step S of the linearised cascade.
 
     State X = [x_a (6), p (3), v (3), s (n_s), I (3), e_prev (3), a_d (3), dF (1)]: attitude,
@@ -131,6 +138,8 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     `thrust_cut` (see `thrust_cut`) scales the angle set-points of eq. (10): 1 without a
     thrust fault. `omega_d` [rad/s] adds the plant's gyroscopic coupling (`gyro_coupling`) at
     a constant rotor speed sum; pass `inner` as `linearization_at` the same omega_d.
+    `delay_steps` d >= 1 delays the command to the plant by d inner steps: d more states
+    [tau (3), dF (1)] each (the newest first), the plant acting on the oldest.
 
     Returns
     -------
@@ -139,7 +148,8 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     """
     n_s = inner.Phi.shape[0]
     idx = {}
-    sizes = (("xa", 6), ("p", 3), ("v", 3), ("s", n_s), ("I", 3), ("e", 3), ("ad", 3), ("dF", 1))
+    d = int(delay_steps)
+    sizes = (("xa", 6), ("p", 3), ("v", 3), ("s", n_s), ("I", 3), ("e", 3), ("ad", 3), ("dF", 1), ("buf", 4 * d))
     start = 0
     for name, size in sizes:
         idx[name] = slice(start, start + size)
@@ -158,7 +168,16 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     U[:, xa] = inner.D_y @ C
     U[:, ad] = inner.D_r
     S[xa, xa] = model.A_nom + gyro_coupling(omega_d, Ts, params)
-    S[xa, :] += model.B @ U
+    if d == 0:
+        S[xa, :] += model.B @ U
+    else:
+        buf = idx["buf"].start
+        oldest = buf + 4 * (d - 1)
+        S[xa, oldest:oldest + 3] += model.B
+        S[buf:buf + 3, :] = U                      # the newest command enters the line
+        S[buf + 3, dF.start] = 1.0
+        for i in range(1, d):                      # and every other moves one step on
+            S[buf + 4 * i:buf + 4 * i + 4, buf + 4 * (i - 1):buf + 4 * i] = np.eye(4)
     S[s, s] = inner.Phi
     S[s, xa] += inner.Gam_y @ C
     S[s, ad] += inner.Gam_r
@@ -168,7 +187,7 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
     # x_dd = g theta, y_dd = -g phi, z_dd = dF / m
     S[v.start + 0, xa.start + 2] = Ts * g
     S[v.start + 1, xa.start + 0] = -Ts * g
-    S[v.start + 2, dF.start] = Ts / m
+    S[v.start + 2, dF.start if d == 0 else idx["buf"].start + 4 * (d - 1) + 3] = Ts / m
     for name in ("I", "e", "ad", "dF"):
         S[idx[name], idx[name]] = np.eye(idx[name].stop - idx[name].start)
 
@@ -194,14 +213,16 @@ def cascade_matrices(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, m
 
 def check_cascade(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains,
                   model: AttitudeModel | None = None, params: QuadrotorParams = TABLE2,
-                  outer_every: int = 10, thrust_cut: float = 1.0, omega_d: float = 0.0) -> CascadeReport:
+                  outer_every: int = 10, thrust_cut: float = 1.0, omega_d: float = 0.0,
+                  delay_steps: int = 0) -> CascadeReport:
     """Eigenvalues of the linearised cascade over one outer period; see the module text.
 
     `thrust_cut` < 1 checks the cascade as a thrust fault leaves it (`thrust_cut`); `omega_d`
-    [rad/s] with the gyroscopic coupling of a constant rotor speed sum (`cascade_matrices`).
+    [rad/s] with the gyroscopic coupling of a constant rotor speed sum (`cascade_matrices`);
+    `delay_steps` with the command reaching the plant that many inner steps late.
     """
     model = model or AttitudeModel.from_params(params=params)
-    O, S = cascade_matrices(inner, K, gains, model, params, outer_every, thrust_cut, omega_d)
+    O, S = cascade_matrices(inner, K, gains, model, params, outer_every, thrust_cut, omega_d, delay_steps)
     period = np.linalg.matrix_power(S, outer_every) @ O
     eig = np.linalg.eigvals(period)
     lam = np.abs(eig)
@@ -332,3 +353,36 @@ def check_at_fault(inner, gains: OuterGains, fault, scale: float = 1.0, omega_d_
     cut, omega_d = fault_operating_point(fault, scale, omega_d_source, params)
     lin = linearization_at(inner, omega_d, params)
     return check_cascade(lin, inner.K, gains, inner.model, params, thrust_cut=cut, omega_d=omega_d)
+
+
+def delay_margin(inner: LinearInnerLoop, K: np.ndarray, gains: OuterGains, model: AttitudeModel | None = None,
+                 params: QuadrotorParams = TABLE2, outer_every: int = 10, max_delay: float = 0.2) -> float:
+    """Largest command delay [s] (a whole number of inner steps) with the linearised cascade
+    still stable (`check_cascade` with `delay_steps`); 0 if it is not stable without delay,
+    `max_delay` if it is stable at every delay up to it.
+
+    The spectral radius grows with the delay until the loop loses stability; the first
+    unstable delay is found on a doubling grid of steps and bisected to one step.
+    """
+    model = model or AttitudeModel.from_params(params=params)
+
+    def stable(d):
+        return check_cascade(inner, K, gains, model, params, outer_every, delay_steps=d).spectral_radius < 1.0
+
+    if not stable(0):
+        return 0.0
+    n_max = int(round(max_delay / model.Ts))
+    lo, hi = 0, 1
+    while hi <= n_max and stable(hi):
+        lo, hi = hi, 2 * hi
+    if hi > n_max:
+        if stable(n_max):
+            return n_max * model.Ts
+        hi = n_max
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo * model.Ts
