@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import sys
 import time
 
@@ -44,6 +45,8 @@ import numba
 import numpy as np
 
 from autopilot.flight_controller import observer_cascade_step
+from autopilot.mavlink.dialect import Mode, mavlink2, statustext
+from autopilot.mavlink.params import ParamListStreams
 from autopilot.mavlink_endpoint import add_link_arguments
 from quadwire import cli, step_sync, transport, wire
 from quadwire.compiled import bound
@@ -51,6 +54,14 @@ from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
+
+MAVLINK_PER_BOUNDARY = 16
+"""Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
+of simulation time: 1,600/s); a flood waits in the socket, whose buffer drops the excess."""
+PLANT_LOST_LINGER = 3.0
+"""Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
+EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished."""
 
 TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
@@ -97,7 +108,15 @@ def _answer_cycle(answer, sample, outer_every, outer_mem, table, setpoints, z, o
     if sync >= step_sync.EXPECTED:
         command = answer[wire.OFF_PAYLOAD:wire.COMMAND_SIZE].view(np.float64)
         observer_cascade_step(k_ctrl, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work)
+        for i in range(wire.N_COMMAND):
+            if not abs(command[i]) <= step_sync.VALUE_LIMIT:  # NaN fails too
+                return BAD_OUTPUT - sync
     return sync
+
+
+BAD_OUTPUT = -1000
+"""`_answer_cycle`: the cascade stepped but its command is not finite (or beyond
+`step_sync.VALUE_LIMIT`); BAD_OUTPUT - result is returned (result: the steps skipped)."""
 
 
 class FcShell:
@@ -136,6 +155,11 @@ class FcShell:
         self.bad = wire.BadMessages()
         self.plant_alive = False
         self.exit_code = None
+        self.spoofed = 0
+        """Plant end statuses (DONE, STOPPED, ERROR) ignored because samples kept coming."""
+        self._plant_claim = None
+        """(state, text, expected step) of a plant end status not yet confirmed by the plant's
+        liveliness token vanishing: a status alone never stops this process."""
         self._answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         """The COMMAND message this shell answers with, rewritten each step; a repeat of the
         step just answered re-sends it."""
@@ -187,6 +211,7 @@ class FcShell:
             cycle = bound(_accept_sample, answer_u8, sample, then=each_step)
             step = fc.step
         REPEAT, STALE, FOREIGN = step_sync.REPEAT, step_sync.STALE, step_sync.FOREIGN
+        INVALID, FUTURE = step_sync.INVALID, step_sync.FUTURE
         gc.collect()
         gc.freeze()
         gc.disable()  # the 1 kHz path allocates only short-lived objects, freed by refcount
@@ -197,6 +222,12 @@ class FcShell:
                     m = recv()
                     buf = m.payload.to_bytes()
                     sync = cycle(buf, expected, run_id, fc.k)
+                    if sync <= BAD_OUTPUT:  # stepped, but the command is not finite: never sent
+                        fc.k += 1
+                        expected += BAD_OUTPUT - sync + 1
+                        self.expected = expected
+                        self._bad_output(expected - 1)
+                        break
                     if sync >= 0:
                         if step is None:
                             fc.k += 1  # the compiled cascade stepped
@@ -214,6 +245,8 @@ class FcShell:
                         self.stale += 1
                     elif sync == FOREIGN:
                         self.foreign += 1
+                    elif sync == INVALID or sync == FUTURE:
+                        self._refused(buf, m, expected)
                     else:  # not a sample
                         self.expected = expected
                         self._other(buf, m)
@@ -251,6 +284,20 @@ class FcShell:
             if line:
                 self.say(line)
 
+    def _refused(self, buf, msg, expected: int) -> None:
+        """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
+        reported once per kind; the controller never sees it."""
+        sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected)
+        k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+        if sync == step_sync.FUTURE:
+            e = wire.WireError("future", f"SAMPLE of step {k}, more than {step_sync.WINDOW} steps after {expected}")
+        else:
+            e = wire.WireError("invalid", f"SAMPLE of step {k} with a value that is not finite or beyond "
+                                          f"{step_sync.VALUE_LIMIT:g}")
+        line = self.bad.note(self.inbox.origin(msg), e)
+        if line:
+            self.say(line)
+
     def _plant_status(self, st: wire.Status) -> None:
         if st.source != Source.PLANT:
             return
@@ -272,18 +319,41 @@ class FcShell:
             return
         if st.run != self.run_id or self.run_id == 0:
             return
-        if st.state == State.DONE:
+        if st.state == State.THRUST_CUT:
+            self._thrust_cut(st.text)
+        if st.state in (State.DONE, State.STOPPED, State.ERROR) and self._plant_claim is None:
+            # Believed only when the plant's liveliness token vanishes (a third session can
+            # publish any status, not remove another session's token); samples that keep
+            # coming prove it false (`_tick`).
+            self._plant_claim = (st.state, st.text, self.expected)
+            if st.state == State.DONE:  # the plant waits for this acknowledgement before it exits
+                self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
+
+    def _end_with_claim(self) -> None:
+        """The plant's token vanished after it said how its flight ended: end that way."""
+        state, text, _k = self._plant_claim
+        if state == State.DONE:
             cpu = (time.process_time() - self._cpu_start) / max(self.expected, 1)
-            self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
-            self.say(f"plant done: {st.text}; autopilot CPU {cpu * 1e6:.1f} us/step")
+            self.say(f"plant done: {text}; autopilot CPU {cpu * 1e6:.1f} us/step")
             self.exit_code = EXIT_DONE
-        elif st.state == State.STOPPED:
-            self.publish_status(State.STOPPED, f"plant stopped: {st.text}")
-            self.say(f"plant stopped: {st.text}")
+        elif state == State.STOPPED:
+            self.publish_status(State.STOPPED, f"plant stopped: {text}")
+            self.say(f"plant stopped: {text}")
             self.exit_code = EXIT_INTERRUPTED
-        elif st.state == State.ERROR:
-            self._failsafe(f"plant error: {st.text}")
+        else:
+            self._failsafe(f"plant error: {text}")
             self.exit_code = EXIT_PLANT_LOST
+
+    def _thrust_cut(self, text: str) -> None:
+        """The plant cut the thrust: this process was silent longer than its hold time."""
+        if self.state != State.FAILSAFE:
+            self.say(f"FAILSAFE: the plant cut the thrust ({text})")
+
+    def _bad_output(self, k: int) -> None:
+        """The controller's command for step k is not finite: not sent (the plant would
+        refuse it); a scenario flight ends with an error."""
+        self._failsafe(f"controller output not finite at step {k}")
+        self.exit_code = EXIT_ERROR
 
     def _plant_offer(self, st: wire.Status) -> None:
         """The plant's handshake (its fields say what it flies); vehicle mode reads it."""
@@ -292,8 +362,16 @@ class FcShell:
         self.plant_alive = False
         if self.run_id == 0 or self.exit_code is not None:
             return
-        self._failsafe(f"plant lost (its liveliness token vanished) at step {self.expected}")
+        if self._plant_claim is not None:
+            self._end_with_claim()
+            return
+        why = f"plant lost (its liveliness token vanished) at step {self.expected}"
+        self._failsafe(why)
+        self._on_plant_lost(why)
         self.exit_code = EXIT_PLANT_LOST
+
+    def _on_plant_lost(self, why: str) -> None:
+        """Vehicle mode tells the GCS (`VehicleShell`)."""
 
     def _failsafe(self, why: str) -> None:
         if self.state != State.FAILSAFE:
@@ -303,6 +381,13 @@ class FcShell:
 
     def _tick(self) -> None:
         now = time.perf_counter()
+        claim = self._plant_claim
+        if claim is not None and self.expected > claim[2] + 1:
+            self.spoofed += 1
+            self._plant_claim = None
+            self.say(f"ignored a plant {claim[0].name} status ({claim[1]!r}): samples keep coming "
+                     f"(step {self.expected}); not the plant's (spoofed {self.spoofed})")
+            self.publish_status(State.RUNNING, "a plant end status was ignored: samples keep coming")
         if self.expected != self._seen_expected:
             self._seen_expected = self.expected
             self._progress_wall = now
@@ -327,7 +412,7 @@ class FcShell:
 
     def _status_text(self) -> str:
         return (f"answered {self.expected}, repeats {self.repeats}, missing {self.missing}, "
-                f"stale {self.stale}, bad {self.bad.total}")
+                f"stale {self.stale}, bad {self.bad.total}, spoofed statuses {self.spoofed}")
 
     def close(self) -> None:
         self.inbox.close()
@@ -353,7 +438,8 @@ class VehicleShell(FcShell):
         Simulation time between step boundaries [ms] (10: the outer-loop period).
     """
 
-    def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0, **kwargs):
+    def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
+                 plant_lost_linger: float = PLANT_LOST_LINGER, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
         self.vehicle = vehicle
         self.endpoint = endpoint
@@ -362,6 +448,10 @@ class VehicleShell(FcShell):
         # command of the step it acts from (same session, same link: delivered in order).
         self.pub_fault = transport.control_publisher(session, keys.fault, block=True)
         self.faults_sent = 0
+        self.invalid_commands = 0
+        self._invalid_k = -10**9
+        self.plant_lost_linger = plant_lost_linger
+        self.param_lists = ParamListStreams(vehicle.param_protocol)
         self.boundaries = 0
         self.boundary_wall = 0.0
         """Wall time spent in boundaries [s]."""
@@ -381,6 +471,7 @@ class VehicleShell(FcShell):
         sample = np.zeros(wire.N_SENSOR)
         sample_bytes = memoryview(sample).cast("B")
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
+        isfinite, fsum = math.isfinite, math.fsum
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -400,7 +491,11 @@ class VehicleShell(FcShell):
                             boundary(k * Ts)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
                         sample_bytes[:] = memoryview(buf)[off_payload:]
-                        answer_command[:] = step(sample)
+                        command = step(sample)
+                        if isfinite(fsum(command.tolist())):
+                            answer_command[:] = command
+                        else:  # the previous command is held and the vehicle told
+                            self._invalid_command(k)
                         set_run_k(answer, off_run, run_id, k)
                         put(answer)
                         expected = k + 1
@@ -415,6 +510,9 @@ class VehicleShell(FcShell):
                     if sync == step_sync.FOREIGN:
                         self.foreign += 1
                         continue
+                    if sync == step_sync.INVALID or sync == step_sync.FUTURE:
+                        self._refused(buf, m, expected)
+                        continue
                     self.expected, self._next_boundary = expected, next_boundary
                     self._other(buf, m)
                     break
@@ -424,14 +522,62 @@ class VehicleShell(FcShell):
             return EXIT_INTERRUPTED
         return self.exit_code
 
+    def _invalid_command(self, k: int) -> None:
+        """The vehicle's command for step k is not finite: the last finite one is held (the
+        answer message still carries it), the vehicle lands, the GCS is told (once per episode)."""
+        self.invalid_commands += 1
+        if self.invalid_commands == 1 or k - self._invalid_k > 1000:
+            text = f"Failsafe: controller output invalid at t = {k * self.Ts:.3f} s, landing"
+            self.say(text)
+            st = self.vehicle.status
+            st.text(MAV_SEVERITY_EMERGENCY, text[:50])
+            if self.vehicle.in_air:
+                self.vehicle.set_mode(Mode.LAND, k * self.Ts, time.monotonic())
+        self._invalid_k = k
+
+    def _thrust_cut(self, text: str) -> None:
+        super()._thrust_cut(text)
+        self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+
+    def _on_plant_lost(self, why: str) -> None:
+        """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of
+        heartbeats with system_status EMERGENCY and SYS_STATUS with the sensors unhealthy
+        (the heartbeat stops only after that, so the vehicle does not just vanish)."""
+        vehicle, ep = self.vehicle, self.endpoint
+        commander = vehicle.commander
+        commander.sensor_lost = True  # EMERGENCY, sensors unhealthy, not armable
+        ep.send(None, statustext(MAV_SEVERITY_EMERGENCY, "Plant lost: simulator gone"))
+        end = time.monotonic() + self.plant_lost_linger
+        next_beat = 0.0
+        try:
+            while time.monotonic() < end:
+                now = time.monotonic()
+                if now >= next_beat:
+                    next_beat = now + 1.0
+                    ep.send(None, commander.heartbeat())
+                    ep.send(None, vehicle.messages.sys_status())
+                ep.poll(max_messages=64)  # drained, not acted on: there is no vehicle to command
+                time.sleep(0.02)
+        except Interrupted:
+            pass
+
     def _boundary(self, t: float) -> None:
-        """MAVLink in, replies and telemetry out, fault requests to the plant, at simulation time t."""
+        """MAVLink in, replies and telemetry out, fault requests to the plant, at simulation time t.
+
+        Bounded work: at most MAVLINK_PER_BOUNDARY messages are taken in (the rest wait in the
+        sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
         vehicle, ep = self.vehicle, self.endpoint
         now = time.monotonic()
-        for link, msg in ep.poll():
+        lists = self.param_lists
+        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
+            if msg.get_type() == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
+                lists.request(link)
+                continue
             for reply in vehicle.handle(msg, t, now, link):
                 ep.send(link, reply)
             self._forward_faults(t)
+        if lists.active:
+            ep.send_all(lists.take())
         ep.send_all(vehicle.poll(t, now))
         self._forward_faults(t)
         self.boundaries += 1
@@ -508,6 +654,8 @@ def mavlink_argv(args) -> list[str]:
         out += ["--tcp", str(args.tcp)]
     if args.params:
         out += ["--params", args.params]
+    if args.signing_key:
+        out += ["--signing-key", args.signing_key]
     for item in args.param:
         out += ["--param", item]
     return out
@@ -526,7 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _vehicle(args):
     """(Vehicle, MavlinkEndpoint, description) from the command line, as `gcs_tools.standalone` builds them."""
-    from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args
+    from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args, read_signing_key
     from autopilot.parameters import registry_from_args
     from autopilot.vehicle import Vehicle
 
@@ -542,10 +690,16 @@ def _vehicle(args):
     vehicle = Vehicle(params)
     kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
     _warm_up_vehicle(kind, bool(params.get_int("QP_PREFILTER")))
-    endpoint = MavlinkEndpoint(links, sysid=vehicle.sysid, compid=vehicle.compid)
+    try:
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+    except (OSError, ValueError) as e:
+        raise UsageError(f"--signing-key: {e}") from None
+    endpoint = MavlinkEndpoint(links, sysid=vehicle.sysid, compid=vehicle.compid, signing_key=key)
+    vehicle.attach_shell(unix_time=time.time(), links=range(len(links)))  # SYSTEM_TIME, per-link rates
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
-    text = f"vehicle mode, sysid {vehicle.sysid}, controller {kind}, MAVLink links: {names or 'none'}"
+    text = (f"vehicle mode, sysid {vehicle.sysid}, controller {kind}, MAVLink links: {names or 'none'}"
+            + (", MAVLink 2 signing on" if key is not None else ""))
     if vehicle.controller_error:
         text += f"; warning: {vehicle.controller_error} (arming will be refused)"
     return vehicle, endpoint, text
@@ -583,7 +737,8 @@ def main(argv=None) -> int:
         endpoint.close()
         st = endpoint.stats
         print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "
-              f"mavlink1 dropped {st.mavlink1_dropped}", flush=True)
+              f"mavlink1 received {st.mavlink1_received} dropped {st.mavlink1_dropped}, "
+              f"unsigned refused {st.unsigned_refused}, bad signature {st.bad_signature}", flush=True)
 
 
 def serve_controller(args, make_controller, what: str) -> int:

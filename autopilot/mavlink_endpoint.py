@@ -8,23 +8,64 @@ Links
 * API link: UDP, sends to 127.0.0.1:14540, where MAVSDK listens (``udpin://0.0.0.0:14540``).
 * TCP server (optional): accepts any number of clients on a port; each gets everything.
 
-Everything binds to loopback unless told otherwise. MAVLink 2 only: MAVLink 1 packets, bad
-CRCs and garbage are counted (:attr:`MavlinkEndpoint.stats`) and dropped, never raised.
-:meth:`MavlinkEndpoint.poll` never blocks; the process loop calls it at step boundaries.
+Everything binds to loopback unless told otherwise. Bad CRCs and garbage are counted
+(:attr:`MavlinkEndpoint.stats`) and dropped, never raised. :meth:`MavlinkEndpoint.poll` never
+blocks and does bounded work (at most `max_datagrams` datagrams or reads and `max_messages`
+messages a call; the rest waits in the socket, UDP's buffer drops what overflows), so a flood
+cannot hold up the process loop that calls it at step boundaries.
+
+MAVLink versions (as PX4): a peer (a UDP link's remote, a TCP client) that sends MAVLink 1 is
+answered in MAVLink 1 until it sends MAVLink 2 (QGroundControl starts that way); from then on
+its link is MAVLink 2 only, and MAVLink 1 frames are counted and dropped. Messages that MAVLink 1
+cannot carry (id > 255) are not sent to a MAVLink 1 peer.
+
+Signing (MAVLink 2, as PX4/ArduPilot): with a secret key (`signing_key`, e.g. from
+``--signing-key FILE``, or set over the link by SETUP_SIGNING) every frame sent is signed and
+every frame received must carry a valid signature with a fresh timestamp: unsigned and badly
+signed frames are refused and counted (`Stats.unsigned_refused`, `Stats.bad_signature`). A
+SETUP_SIGNING is accepted while signing is off, or when it is itself validly signed; an
+all-zero key turns signing off. The key is never logged.
 """
 from __future__ import annotations
 
 import errno
+import hashlib
 import socket
+import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from quadwire import cli
 
-__all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target"]
+__all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target", "read_signing_key"]
 
 MAX_DATAGRAM = 65535
+MAX_DATAGRAMS_PER_POLL = 64
+"""Datagrams (or TCP reads) one `poll` takes in at most, over all links."""
+MAX_MESSAGES_PER_POLL = 64
+"""Messages one `poll` returns at most; the rest stay in the sockets for the next one."""
+_SIGNING_EPOCH = 1420070400
+"""MAVLink signing timestamps count 10 us units from 2015-01-01 00:00:00 UTC."""
+
+
+def _refuse_unsigned(_mav, _msg_id) -> bool:
+    return False
+
+
+def read_signing_key(path: str) -> bytes:
+    """The 32-byte signing key in a file: 64 hex digits, else its text as a passphrase hashed
+    with SHA-256 (as MAVProxy's ``signing setup PASSPHRASE``)."""
+    text = open(path, "rb").read().strip()
+    try:
+        key = bytes.fromhex(text.decode("ascii"))
+        if len(key) == 32:
+            return key
+    except (UnicodeDecodeError, ValueError):
+        pass
+    if not text:
+        raise ValueError(f"{path}: empty signing key file")
+    return hashlib.sha256(text).digest()
 
 
 def parse_udp_target(text: str) -> tuple[str, int]:
@@ -59,7 +100,12 @@ class Stats:
     sent: int = 0
     bad_packets: int = 0
     mavlink1_dropped: int = 0
+    mavlink1_received: int = 0
     send_errors: int = 0
+    unsigned_refused: int = 0
+    bad_signature: int = 0
+    deferred_polls: int = 0
+    """Polls that stopped at their budget with data left in the sockets."""
 
 
 @dataclass
@@ -69,6 +115,8 @@ class _Peer:
     parser: object
     sock: socket.socket | None = None  # TCP client socket
     buf: bytearray = field(default_factory=bytearray)
+    version: int = 0
+    """MAVLink version the peer speaks: 0 not heard yet (we send 2), 1, or 2 (final)."""
 
 
 class MavlinkEndpoint:
@@ -81,10 +129,13 @@ class MavlinkEndpoint:
         Our system and component id in every packet sent.
     """
 
-    def __init__(self, links: list[LinkConfig], sysid: int = 1, compid: int = 1):
+    def __init__(self, links: list[LinkConfig], sysid: int = 1, compid: int = 1, signing_key: bytes | None = None):
         self.configs = list(links)
         self.sysid, self.compid = sysid, compid
         self.stats = Stats()
+        self.signing_key = None
+        self._udp_version: dict[int, int] = {}
+        self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
         self._tcp_peers: dict[int, list[_Peer]] = {}
@@ -98,6 +149,7 @@ class MavlinkEndpoint:
                 s.bind(cfg.local)
                 self._udp[i] = s
                 self._udp_parsers[i] = self._new_mav()
+                self._udp_version[i] = 0
             elif cfg.kind == "tcp":
                 s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -108,11 +160,58 @@ class MavlinkEndpoint:
                 self._tcp_peers[i] = []
             else:
                 raise ValueError(f"link {cfg.name}: kind must be udp or tcp")
+        if signing_key is not None:
+            self.set_signing_key(signing_key)
 
-    def _new_mav(self):
+    def _new_mav(self, link_id: int = 0):
         mav = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         mav.robust_parsing = True  # bad bytes come back as BAD_DATA, never as exceptions
+        if getattr(self, "signing_key", None) is not None:
+            self._sign(mav, link_id)
         return mav
+
+    # -- signing ------------------------------------------------------------------------------
+    def _sign(self, mav, link_id: int) -> None:
+        sg = mav.signing
+        sg.secret_key = self.signing_key
+        sg.link_id = link_id & 0xFF
+        sg.sign_outgoing = self.signing_key is not None
+        sg.allow_unsigned_callback = _refuse_unsigned  # nothing unsigned passes (and pymavlink counts it)
+        if sg.timestamp <= 1:
+            sg.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+
+    def _all_mavs(self):
+        yield from self._packers.items()
+        yield from self._udp_parsers.items()
+        for i, peers in self._tcp_peers.items():
+            for p in peers:
+                yield i, p.parser
+
+    def set_signing_key(self, key: bytes | None) -> None:
+        """Sign and require signatures with `key` (32 bytes) on every link; None or all zero: off."""
+        if key is not None and (len(key) != 32 or not any(key)):
+            key = None
+        self.signing_key = key
+        for i, mav in self._all_mavs():
+            if key is None:
+                mav.signing.secret_key = None
+                mav.signing.sign_outgoing = False
+            else:
+                self._sign(mav, i)
+
+    @property
+    def signing(self) -> bool:
+        return self.signing_key is not None
+
+    def _count_signing(self, parser, before: tuple) -> None:
+        sg = parser.signing
+        self.stats.bad_signature += sg.badsig_count - before[0]
+        self.stats.unsigned_refused += sg.reject_count - before[1] - (sg.badsig_count - before[0])
+
+    def _setup_signing(self, msg) -> None:
+        if msg.target_system not in (0, self.sysid):
+            return
+        self.set_signing_key(bytes(msg.secret_key))
 
     def local_address(self, link: int) -> tuple:
         sock = self._udp.get(link) or self._tcp_listen.get(link)
@@ -125,44 +224,82 @@ class MavlinkEndpoint:
         parser.buf_index = 0
         parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
-    def _parse(self, parser, data: bytes, datagram: bool = False) -> list:
+    def _parse(self, parser, data: bytes, datagram: bool = False, peer=None, link: int = 0) -> list:
         """Messages in `data`; with `datagram`, bytes left over at the end (a truncated packet,
         or garbage that looked like a packet start) are dropped, since a MAVLink packet never
-        spans UDP datagrams: the next datagram then parses from a clean state."""
+        spans UDP datagrams: the next datagram then parses from a clean state. `peer`: the
+        _Peer (TCP) whose MAVLink version is tracked, else the UDP link's."""
         out = []
+        sg = parser.signing
+        before = (sg.badsig_count, sg.reject_count)
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # a parser bug on hostile input must not stop the vehicle
             self.stats.bad_packets += 1
             self._reset(parser)
             return out
+        finally:
+            if sg.secret_key is not None:
+                self._count_signing(parser, before)
         if datagram and parser.buf_len() > 0:
             self.stats.bad_packets += 1
             self._reset(parser)
         for m in msgs:
             if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN_"):
+                if m.get_type() == "BAD_DATA" and "signature" in str(getattr(m, "reason", "")):
+                    continue  # counted by _count_signing
                 self.stats.bad_packets += 1
                 continue
             raw = m.get_msgbuf()
+            version = self._udp_version.get(link, 0) if peer is None else peer.version
             if raw and raw[0] != mavlink2.PROTOCOL_MARKER_V2:
-                self.stats.mavlink1_dropped += 1
-                continue
+                if version == 2 or self.signing:  # the peer speaks MAVLink 2 (or must sign)
+                    self.stats.mavlink1_dropped += 1
+                    continue
+                version = 1
+                self.stats.mavlink1_received += 1
+            else:
+                version = 2
+            if peer is None:
+                self._udp_version[link] = version
+            else:
+                peer.version = version
             self.stats.received += 1
+            if m.get_type() == "SETUP_SIGNING":
+                self._setup_signing(m)
             out.append(m)
         return out
 
-    def poll(self) -> list[tuple[int, object]]:
-        """Every message that arrived since the last call: [(link index, message)]."""
+    def peer_version(self, link: int) -> int:
+        """MAVLink version a UDP link's peer speaks (0: not heard yet)."""
+        return self._udp_version.get(link, 0)
+
+    def poll(self, max_messages: int = MAX_MESSAGES_PER_POLL,
+             max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[int, object]]:
+        """Messages that arrived since the last call, [(link index, message)]: at most
+        `max_datagrams` datagrams (or TCP reads) taken in and about `max_messages` messages
+        (a datagram's messages are returned together); the rest waits for the next call.
+        The links take turns being read first."""
         out = []
-        for i, s in self._udp.items():
-            while True:
+        budget = max_datagrams
+        udp = list(self._udp.items())
+        if udp:
+            start = self._next_link % len(udp)
+            self._next_link += 1
+            udp = udp[start:] + udp[:start]
+        for i, s in udp:
+            while budget > 0 and len(out) < max_messages:
                 try:
                     data, _addr = s.recvfrom(MAX_DATAGRAM)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable reported on a later recv
                     break
-                out.extend((i, m) for m in self._parse(self._udp_parsers[i], data, datagram=True))
+                budget -= 1
+                out.extend((i, m) for m in self._parse(self._udp_parsers[i], data, datagram=True, link=i))
+            if budget <= 0 or len(out) >= max_messages:
+                self.stats.deferred_polls += 1
+                return out
         for i, listen in self._tcp_listen.items():
             while True:
                 try:
@@ -171,9 +308,10 @@ class MavlinkEndpoint:
                     break
                 conn.setblocking(False)
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self._tcp_peers[i].append(_Peer(self._new_mav(), conn))
+                self._tcp_peers[i].append(_Peer(self._new_mav(i), conn))
             for peer in list(self._tcp_peers[i]):
-                while True:
+                while budget > 0 and len(out) < max_messages:
+                    budget -= 1
                     try:
                         data = peer.sock.recv(MAX_DATAGRAM)
                     except (BlockingIOError, InterruptedError):
@@ -184,7 +322,7 @@ class MavlinkEndpoint:
                         peer.sock.close()
                         self._tcp_peers[i].remove(peer)
                         break
-                    out.extend((i, m) for m in self._parse(peer.parser, data))
+                    out.extend((i, m) for m in self._parse(peer.parser, data, peer=peer))
         return out
 
     # -- send ---------------------------------------------------------------------------------
@@ -193,13 +331,16 @@ class MavlinkEndpoint:
         links = self.configs and (range(len(self.configs)) if link is None else (link,))
         for i in links:
             mav = self._packers[i]
-            try:
-                buf = msg.pack(mav)
-            except Exception:
-                self.stats.send_errors += 1
-                continue
-            mav.seq = (mav.seq + 1) % 256
             if i in self._udp:
+                v1 = self._udp_version[i] == 1
+                if v1 and msg.id > 255:
+                    continue  # MAVLink 1 cannot carry it
+                try:
+                    buf = msg.pack(mav, force_mavlink1=v1)
+                except Exception:
+                    self.stats.send_errors += 1
+                    continue
+                mav.seq = (mav.seq + 1) % 256
                 try:
                     self._udp[i].sendto(buf, self.configs[i].remote)
                     self.stats.sent += 1
@@ -208,7 +349,19 @@ class MavlinkEndpoint:
                     if err.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
                         self.stats.send_errors += 1
             else:
+                packed = {}
                 for peer in list(self._tcp_peers[i]):
+                    v1 = peer.version == 1
+                    if v1 and msg.id > 255:
+                        continue
+                    if v1 not in packed:
+                        try:
+                            packed[v1] = msg.pack(mav, force_mavlink1=v1)
+                        except Exception:
+                            self.stats.send_errors += 1
+                            break
+                        mav.seq = (mav.seq + 1) % 256
+                    buf = packed[v1]
                     try:
                         peer.sock.sendall(buf)
                         self.stats.sent += 1
@@ -243,6 +396,9 @@ def add_link_arguments(group) -> None:
                        help="also serve MAVLink over TCP on this port")
     group.add_argument("--params", default=None, metavar="FILE", type=cli.existing_file,
                        help="parameter file to load (MAVProxy or QGC format)")
+    group.add_argument("--signing-key", default=None, metavar="FILE", type=cli.existing_file,
+                       help="MAVLink 2 signing: the 32-byte key (64 hex digits, or a passphrase hashed with SHA-256); "
+                            "unsigned and badly signed frames are then refused")
     group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=cli.param_assignment,
                        help="set a parameter (repeatable)")
 

@@ -44,7 +44,7 @@ import sys
 import threading
 import time
 
-from autopilot.fc_process import mavlink_argv
+from autopilot.fc_process import PLANT_LOST_LINGER, mavlink_argv
 from quadwire import cli, transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
@@ -87,6 +87,9 @@ class Child:
                                      stderr=subprocess.STDOUT, env=env, preexec_fn=die_with_parent,
                                      bufsize=1, text=True, errors="replace")
         self.exited_at = None
+        self.linger = 0.0
+        """Extra seconds this child gets to stop by itself after another one exited (the
+        autopilot heartbeats EMERGENCY for a while when its plant died)."""
         self._reader = None
 
     def start_forwarding(self) -> None:
@@ -166,7 +169,7 @@ def supervise(children: list[Child], grace: float, out) -> int:
                 out(f"[sitl] {first.name} {describe_exit(first.proc.returncode)} after "
                     f"{first.exited_at - t_start:.1f} s; giving {', '.join(c.name for c in others)} "
                     f"{grace:g} s to stop")
-            deadline = time.monotonic() + grace
+            deadline = time.monotonic() + grace + max((c.linger for c in others), default=0.0)
             while time.monotonic() < deadline and any(c.poll() is None for c in others) and not interrupted:
                 time.sleep(0.02)
             running = [c for c in others if c.poll() is None]
@@ -316,6 +319,8 @@ def up(args, out=None) -> int:
         for c in children:
             c.stop(0.5)
         raise
+    if args.scenario is None:
+        children[1].linger = PLANT_LOST_LINGER
     for c in children:
         c.start_forwarding()
     out(f"[sitl] plant pid {children[0].pid}, autopilot pid {children[1].pid}")

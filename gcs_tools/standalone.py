@@ -18,7 +18,7 @@ import sys
 import time
 
 from autopilot.log_store import DirectoryLogStore
-from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args
+from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from gcs_tools.simulate import Runner
@@ -168,7 +168,12 @@ def main(argv=None) -> int:
     links = links_from_args(args)
     sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
                           seed=args.seed)
-    endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid)
+    try:
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+    except (OSError, ValueError) as e:
+        print(f"standalone: --signing-key: {e}", file=sys.stderr)
+        return 2
+    endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid, signing_key=key)
     sim.vehicle.attach_shell(unix_time=time.time(), links=range(len(links)),
                              log_store=DirectoryLogStore(args.log_dir) if args.log_dir else None)
     server = StandaloneServer(sim, endpoint, speed=speed)

@@ -12,10 +12,18 @@ FOREIGN     another run, or no run yet  drops it (counted)
 STALE       k < expected - 1            drops it (counted)
 REPEAT      k == expected - 1           controller: sends the answer to k again (the plant
                                         retransmitted); plant: drops it
->= 0        k >= expected               the message to act on; the value is k - expected,
-                                        the steps skipped (0: EXPECTED; more: a jump ahead,
+FUTURE      k > expected + WINDOW       drops it (counted, reported): a step that far ahead
+                                        is not a lost message but a forged or broken one;
+                                        jumping to it would freeze the receiver
+>= 0        expected <= k <= expected   the message to act on; the value is k - expected,
+            + WINDOW                    the steps skipped (0: EXPECTED; more: a jump ahead,
                                         counted as missing)
 ==========  ==========================  ==================================================
+
+`header_sync` / `message_sync` also check what a message to act on carries: every float64 of
+its payload finite and within +-VALUE_LIMIT (SI units), else INVALID (dropped, counted,
+reported). These checks are the trust boundary of the 1 kHz keys: whatever publishes on the
+bus, a NaN, an absurd value or a step far ahead never reaches a controller or the plant.
 
 `classify` is compiled (numba) and called by the compiled cycles of both shells
 (`sitl.cycle.command_cycle`, `autopilot.fc_process._accept_sample`) through `header_sync`;
@@ -41,8 +49,20 @@ REPEAT = -1
 EXPECTED = 0
 """The expected step; a result > EXPECTED is a jump ahead by that many steps."""
 
+INVALID = -5
+"""A message to act on whose payload holds a value that is not finite or beyond VALUE_LIMIT."""
+FUTURE = -6
+"""More than WINDOW steps ahead of the expected one."""
+
+WINDOW = 1000
+"""Most steps a message may be ahead of the expected one (1 s at 1 kHz): real time loses a
+few samples at most (a receiver stalled longer is in failsafe anyway); lockstep never jumps."""
+VALUE_LIMIT = 1e6
+"""Largest magnitude of a SAMPLE's or COMMAND's float (s, rad, m, m/s, N, N m): far beyond a
+flight (the plant's divergence bounds are far below), so only a forged or broken message hits it."""
+
 NAMES = {NOT_THIS_TYPE: "not this type", FOREIGN: "foreign", STALE: "stale", REPEAT: "repeat",
-         EXPECTED: "expected"}
+         EXPECTED: "expected", INVALID: "invalid values", FUTURE: "too far ahead"}
 
 
 @numba.njit(cache=True)
@@ -62,6 +82,8 @@ def classify(run, k, run_id, expected):
     if run_id == 0 or run != run_id:
         return FOREIGN
     if k >= expected:
+        if k - expected > WINDOW:
+            return FUTURE
         return k - expected
     if k == expected - 1:
         return REPEAT
@@ -76,13 +98,20 @@ dispatch (~0.3 us) on every call of the compiled one."""
 @numba.njit(cache=True)
 def header_sync(msg, msg_type, size, run_id, expected):
     """`classify` of a message in place (uint8 array), or NOT_THIS_TYPE if it is not a
-    `msg_type` message of `size` bytes of this wire version. For compiled callers;
+    `msg_type` message of `size` bytes of this wire version, or INVALID if it is one to act
+    on with a payload value not finite or beyond VALUE_LIMIT. For compiled callers;
     little-endian host, as the wire."""
     if len(msg) != size or msg[wire.OFF_VERSION] != wire.WIRE_VERSION or msg[wire.OFF_TYPE] != msg_type:
         return NOT_THIS_TYPE
     run = np.int64(msg[wire.OFF_RUN:wire.OFF_RUN + wire.SIZE_RUN].view(np.uint32)[0])
     k = np.int64(msg[wire.OFF_K:wire.OFF_K + wire.SIZE_K].view(np.uint64)[0])
-    return classify(run, k, run_id, expected)
+    sync = classify(run, k, run_id, expected)
+    if sync >= EXPECTED:
+        values = msg[wire.OFF_PAYLOAD:size].view(np.float64)
+        for i in range(len(values)):
+            if not abs(values[i]) <= VALUE_LIMIT:  # NaN fails too
+                return INVALID
+    return sync
 
 
 _RUN_K = wire.HEADER_RUN_K.unpack_from
@@ -93,4 +122,9 @@ def message_sync(buf, msg_type: int, size: int, run_id: int, expected: int) -> i
     if len(buf) != size or buf[wire.OFF_TYPE] != msg_type or buf[wire.OFF_VERSION] != wire.WIRE_VERSION:
         return NOT_THIS_TYPE
     run, k = _RUN_K(buf, wire.OFF_RUN)
-    return classify_py(run, k, run_id, expected)
+    sync = classify_py(run, k, run_id, expected)
+    if sync >= EXPECTED:
+        for v in memoryview(buf)[wire.OFF_PAYLOAD:].cast("d"):
+            if not -VALUE_LIMIT <= v <= VALUE_LIMIT:
+                return INVALID
+    return sync

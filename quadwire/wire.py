@@ -396,10 +396,22 @@ def encode_fault(fault: FaultCommand, run: int = 0) -> bytes:
         fault.t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi, *eff)
 
 
+FAULT_LIMIT = 1e4
+"""Largest additive fault a FAULT may carry [N, N m] (the paper's are -6 N and -13 N m)."""
+
+
 def decode_fault(buf) -> tuple[int, FaultCommand]:
-    """(run, fault) of a FAULT message."""
+    """(run, fault) of a FAULT message; WireError("content") unless its values are plausible:
+    t_on >= 0 (inf: never) unless immediate, additive parts finite within +-FAULT_LIMIT,
+    efficiencies in [0, 1]."""
     flags, run, _k = _expect(buf, MsgType.FAULT, FAULT_SIZE)
     v = _FAULT_BODY.unpack_from(buf, HEADER_SIZE)
+    if not (flags & FAULT_IMMEDIATE or v[0] >= 0.0):  # NaN fails
+        raise WireError("content", f"FAULT with t_on {v[0]!r} (must be >= 0 or inf)")
+    if not all(-FAULT_LIMIT <= x <= FAULT_LIMIT for x in v[1:5]):
+        raise WireError("content", f"FAULT with an additive part {v[1:5]} outside +-{FAULT_LIMIT:g}")
+    if flags & FAULT_EFFICIENCY and not all(0.0 <= x <= 1.0 for x in v[5:9]):
+        raise WireError("content", f"FAULT with rotor efficiencies {v[5:9]} outside [0, 1]")
     eff = tuple(v[5:9]) if flags & FAULT_EFFICIENCY else None
     return run, FaultCommand(v[0], v[1], v[2], v[3], v[4], bool(flags & FAULT_IMMEDIATE), eff,
                              not flags & FAULT_KEEP_ADDITIVE)
@@ -520,6 +532,8 @@ def decode_status(buf) -> Status:
         src, st, clk, md = Source(source), State(state), Clock(clock), PlantMode(mode)
     except ValueError as e:
         raise WireError("content", f"STATUS with {e}") from None
+    if not (math.isfinite(t) and 0.0 <= speed <= 1e6 and 0.0 <= Ts <= 1.0 and omega_max > 0.0):  # NaN fails
+        raise WireError("content", f"STATUS with t {t!r}, speed {speed!r}, Ts {Ts!r}, omega_max {omega_max!r}")
     text = bytes(buf[STATUS_MIN_SIZE:]).decode("utf-8", "replace")
     return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text, md, Ts,
                   omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND))

@@ -46,8 +46,10 @@ COL_SAMPLE = wire.N_TRUTH
 COL_COMMAND = COL_SAMPLE + wire.N_SENSOR
 N_COLS = COL_COMMAND + wire.N_COMMAND
 
-NOT_A_COMMAND, STALE_COMMAND = -2, -1
-"""`command_cycle` results other than a bounds status (>= 0): nothing was done."""
+NOT_A_COMMAND, STALE_COMMAND, REFUSED_COMMAND = -2, -1, -3
+"""`command_cycle` results other than a bounds status (>= 0): nothing was done (REFUSED: a
+command of this run with a value not finite or beyond `step_sync.VALUE_LIMIT`, or for a step
+more than `step_sync.WINDOW` ahead: a forged or broken message)."""
 
 
 @numba.njit(cache=True)
@@ -104,13 +106,16 @@ def command_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, 
     round trip is ~30). Little-endian host, as the wire.
 
     Returns `plant_cycle`'s bounds status (>= 0); STALE_COMMAND for a command of another
-    step or run, NOT_A_COMMAND for any other message (nothing done).
+    step or run, REFUSED_COMMAND for one that fails the checks (`step_sync.INVALID`,
+    `step_sync.FUTURE`), NOT_A_COMMAND for any other message (nothing done).
     """
     head = np.frombuffer(command_msg, np.uint8)
     sync = step_sync.header_sync(head, wire.MsgType.COMMAND.value, wire.COMMAND_SIZE, run, k)
     if sync == step_sync.NOT_THIS_TYPE:
         return NOT_A_COMMAND
     if sync != step_sync.EXPECTED:
+        if sync == step_sync.INVALID or sync == step_sync.FUTURE:
+            return REFUSED_COMMAND
         return STALE_COMMAND
     command = head[wire.OFF_PAYLOAD:wire.COMMAND_SIZE].view(np.float64)
     sample = sample_msg[wire.OFF_PAYLOAD:wire.SAMPLE_SIZE].view(np.float64)

@@ -53,7 +53,15 @@ from quadwire import cli, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
-from sitl.cycle import STALE_COMMAND, FaultSchedule, FlightRecorder, command_cycle, plant_cycle, warm_up
+from sitl.cycle import (
+    REFUSED_COMMAND,
+    STALE_COMMAND,
+    FaultSchedule,
+    FlightRecorder,
+    command_cycle,
+    plant_cycle,
+    warm_up,
+)
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, bounds_status, describe_divergence, vehicle_plant
 
 __all__ = ["VEHICLE_OMEGA_MAX", "PlantRunConfig", "PlantShell", "add_plant_arguments", "build_parser",
@@ -236,6 +244,19 @@ class PlantShell:
             if line:
                 self.say(line)
 
+    def _refused(self, buf, msg, k: int) -> None:
+        """A COMMAND of this run that fails the trust checks (`step_sync`): dropped, counted,
+        reported once per kind; never applied, never held."""
+        kc = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+        if kc > k:
+            e = wire.WireError("future", f"COMMAND for step {kc}, not sampled yet (step {k})")
+        else:
+            e = wire.WireError("invalid", f"COMMAND for step {kc} with a value that is not finite or beyond "
+                                          f"{step_sync.VALUE_LIMIT:g}")
+        line = self.bad.note(self.inbox.origin(msg), e)
+        if line:
+            self.say(line)
+
     def _fc_status(self, st: wire.Status) -> None:
         if st.source != Source.FC:
             return
@@ -385,6 +406,8 @@ class PlantShell:
                         break
                     if status == STALE_COMMAND:
                         self.stale += 1
+                    elif status == REFUSED_COMMAND:
+                        self._refused(buf, m, k)
                     else:
                         plant.k = self._k = k  # for what the message does (faults, reports)
                         other(buf, m)
@@ -474,6 +497,9 @@ class PlantShell:
                         continue
                     if sync == step_sync.FOREIGN:
                         self.stale += 1
+                        continue
+                    if sync > 0 or sync == step_sync.INVALID or sync == step_sync.FUTURE:
+                        self._refused(buf, m, k)  # a step not sampled yet cannot be answered
                         continue
                     last_heard = perf()
                     if sync == step_sync.EXPECTED:

@@ -37,13 +37,16 @@ def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
         tx2 = M.MAVLink(None, srcSystem=255, srcComponent=190)
         tx1 = mavlink1.MAVLink(None, srcSystem=255, srcComponent=190)
         gcs.sendto(random.Random(1).randbytes(300) + b"\xfd\x09", addr)  # ends like a packet start
-        gcs.sendto(mavlink1.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx1), addr)
         good = M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx2)
         corrupt = bytearray(good)
         corrupt[-1] ^= 0xFF  # bad CRC
         gcs.sendto(bytes(corrupt), addr)
         gcs.sendto(good, addr)
+        # After the peer spoke MAVLink 2, its MAVLink 1 frames are dropped.
+        gcs.sendto(mavlink1.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx1), addr)
         got = _wait(ep, 1)
+        time.sleep(0.05)
+        got += ep.poll()
         assert [m.get_type() for _l, m in got] == ["HEARTBEAT"]
         assert ep.stats.mavlink1_dropped == 1 and ep.stats.bad_packets >= 2
     finally:
@@ -73,3 +76,63 @@ def test_tcp_server_serves_every_client():
         ep.close()
         for c in clients:
             c.close()
+
+
+def test_a_mavlink1_peer_is_answered_in_mavlink1_until_it_speaks_mavlink2():
+    """QGroundControl's start-up: MAVLink 1 heartbeat and a request, answered in MAVLink 1 (as PX4
+    does), then the GCS switches to MAVLink 2 and is answered in MAVLink 2 from then on; a
+    message MAVLink 1 cannot carry (id > 255) is not sent to a MAVLink 1 peer."""
+    gcs_port = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(2.0)
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=1)
+    try:
+        addr = ep.local_address(0)
+        tx1 = mavlink1.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.sendto(tx1.heartbeat_encode(6, 8, 0, 0, 0).pack(tx1), addr)
+        gcs.sendto(tx1.param_request_read_encode(1, 1, b"MAV_SYS_ID", -1).pack(tx1), addr)
+        got = _wait(ep, 2)
+        assert [m.get_type() for _l, m in got] == ["HEARTBEAT", "PARAM_REQUEST_READ"]
+        assert got[1][1].param_id == "MAV_SYS_ID" and ep.peer_version(0) == 1
+        assert ep.stats.mavlink1_received == 2
+        ep.send(0, M.MAVLink_param_value_message(b"MAV_SYS_ID", 1.0, 6, 40, 0))
+        ep.send(0, M.MAVLink_button_change_message(1, 2, 3))  # id 257: not in v1
+        ep.send(0, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        rx1 = mavlink1.MAVLink(None)
+        frames = [gcs.recvfrom(1024)[0] for _ in range(2)]
+        assert [f[0] for f in frames] == [0xFE, 0xFE]  # MAVLink 1 frames
+        msgs = [rx1.parse_buffer(f)[0] for f in frames]
+        assert [m.get_type() for m in msgs] == ["PARAM_VALUE", "HEARTBEAT"]
+        assert msgs[0].param_id == "MAV_SYS_ID" and msgs[1].autopilot == 12
+        # The GCS switches to MAVLink 2: answered in MAVLink 2, its MAVLink 1 frames dropped.
+        tx2 = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        gcs.sendto(tx2.heartbeat_encode(6, 8, 0, 0, 0).pack(tx2), addr)
+        assert [m.get_type() for _l, m in _wait(ep, 1)] == ["HEARTBEAT"] and ep.peer_version(0) == 2
+        ep.send(0, M.MAVLink_button_change_message(1, 2, 3))
+        data = gcs.recvfrom(1024)[0]
+        assert data[0] == 0xFD and M.MAVLink(None).parse_buffer(data)[0].get_type() == "BUTTON_CHANGE"
+        gcs.sendto(tx1.heartbeat_encode(6, 8, 0, 0, 0).pack(tx1), addr)
+        time.sleep(0.05)
+        assert ep.poll() == [] and ep.stats.mavlink1_dropped == 1
+    finally:
+        ep.close()
+        gcs.close()
+
+
+def test_poll_takes_in_a_bounded_number_of_datagrams():
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", free_port()))])
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        frame = M.MAVLink_param_request_list_message(1, 1).pack(tx)
+        for _ in range(100):
+            s.sendto(frame, ep.local_address(0))
+        time.sleep(0.1)
+        first = ep.poll(max_messages=16, max_datagrams=16)
+        assert len(first) == 16 and ep.stats.deferred_polls == 1
+        rest = ep.poll(max_messages=1000, max_datagrams=1000)
+        assert len(rest) == 84  # nothing lost, only deferred
+    finally:
+        ep.close()
+        s.close()

@@ -5,7 +5,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from quadwire import step_sync, wire
-from quadwire.step_sync import EXPECTED, FOREIGN, NOT_THIS_TYPE, REPEAT, STALE, classify, classify_py
+from quadwire.step_sync import (
+    EXPECTED,
+    FOREIGN,
+    FUTURE,
+    INVALID,
+    NOT_THIS_TYPE,
+    REPEAT,
+    STALE,
+    VALUE_LIMIT,
+    WINDOW,
+    classify,
+    classify_py,
+)
 
 RUN = 0xDEADBEEF
 classifiers = pytest.mark.parametrize("fn", [classify, classify_py], ids=["compiled", "python"])
@@ -24,6 +36,9 @@ classifiers = pytest.mark.parametrize("fn", [classify, classify_py], ids=["compi
     (RUN, 10, 0, 10, FOREIGN),               # no run accepted yet
     (0, 10, 0, 10, FOREIGN),
     (2**32 - 1, 2**62, 2**32 - 1, 2**62 - 1, 1),  # the field ranges
+    (RUN, 10 + WINDOW, RUN, 10, WINDOW),     # the farthest jump ahead acted on
+    (RUN, 11 + WINDOW, RUN, 10, FUTURE),     # beyond: refused, not jumped to
+    (RUN, 2**62, RUN, 0, FUTURE),            # the "k = 2^62" attack
 ])
 def test_every_case(fn, run, k, run_id, expected, want):
     assert fn(run, k, run_id, expected) == want
@@ -36,6 +51,8 @@ def test_properties(run, k, run_id, expected):
     assert got == classify(run, k, run_id, expected)  # one rule, compiled or not
     if run_id == 0 or run != run_id:
         assert got == FOREIGN
+    elif k > expected + WINDOW:
+        assert got == FUTURE
     elif k >= expected:
         assert got == k - expected >= EXPECTED
         assert expected + got == k  # the receiver recovers the step from the result
@@ -85,5 +102,24 @@ def test_header_sync_reads_run_and_k_from_their_offsets(run, k, run_id, expected
 
 
 def test_names_cover_the_codes():
-    assert set(step_sync.NAMES) == {NOT_THIS_TYPE, FOREIGN, STALE, REPEAT, EXPECTED}
-    assert len(set(step_sync.NAMES)) == 5 and max(step_sync.NAMES) == EXPECTED == 0
+    assert set(step_sync.NAMES) == {NOT_THIS_TYPE, FOREIGN, STALE, REPEAT, EXPECTED, INVALID, FUTURE}
+    assert len(set(step_sync.NAMES)) == 7 and max(step_sync.NAMES) == EXPECTED == 0
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 2 * VALUE_LIMIT, -2 * VALUE_LIMIT])
+@pytest.mark.parametrize("where", range(wire.N_SENSOR))
+def test_a_message_to_act_on_with_a_bad_value_is_invalid(bad, where):
+    values = np.arange(wire.N_SENSOR, dtype=float)
+    values[where] = bad
+    buf = wire.encode_sample(RUN, 42, values)
+    kind, size = int(wire.MsgType.SAMPLE), wire.SAMPLE_SIZE
+    for expected in (42, 41, 30):  # to act on: refused for what it carries
+        assert step_sync.message_sync(buf, kind, size, RUN, expected) == INVALID
+        assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, expected) == INVALID
+    # Not to act on: what it carries does not matter (a repeat, a stale or foreign one is dropped anyway).
+    assert step_sync.message_sync(buf, kind, size, RUN, 43) == REPEAT
+    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN + 1, 42) == FOREIGN
+    values[where] = VALUE_LIMIT  # the limit itself is plausible
+    buf = wire.encode_sample(RUN, 42, values)
+    assert step_sync.message_sync(buf, kind, size, RUN, 42) == EXPECTED
+    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, 42) == EXPECTED

@@ -1,6 +1,8 @@
 """The MAVLink parameter protocol over the parameter registry.
 
-* PARAM_REQUEST_LIST: every PARAM_VALUE, with param_count and param_index, in registry order.
+* PARAM_REQUEST_LIST: every PARAM_VALUE, with param_count and param_index, in registry order
+  (`ParamProtocol.handle` all at once; the process shells stream it at a rate with
+  `ParamListStreams`, so a flood of requests cannot stall them).
 * PARAM_REQUEST_READ: by name (param_index = -1) or by index; unknown ones are not answered
   (the protocol has no error reply for a read; the client times out, as with PX4).
 * PARAM_SET: always answered with the parameter's current PARAM_VALUE, also when the value
@@ -20,7 +22,7 @@ import struct
 from autopilot.mavlink.dialect import mavlink2, statustext
 from autopilot.parameters import INT32, ParameterRegistry
 
-__all__ = ["ParamProtocol", "encode_value", "decode_value", "param_type_of"]
+__all__ = ["ParamListStreams", "ParamProtocol", "encode_value", "decode_value", "param_type_of"]
 
 
 def param_type_of(spec_type: str) -> int:
@@ -99,3 +101,56 @@ class ParamProtocol:
                 replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING, f"param refused: {result.message}"))
             return replies
         return None
+
+
+PARAMS_PER_POLL = 8
+"""PARAM_VALUEs a list stream sends per step boundary (every 10 ms: 800/s of simulation time;
+PX4 streams its list at the link's rate too)."""
+
+
+class ParamListStreams:
+    """PARAM_REQUEST_LIST answered at a rate: per link, the list is sent PARAMS_PER_POLL values
+    per step boundary (`take`), not all at once, so a flood of requests costs a few messages
+    per boundary. A request while that link's list is streaming is absorbed (the list in
+    progress completes); a request after it finished starts it again.
+
+    Parameters
+    ----------
+    protocol : ParamProtocol
+    per_poll : int
+    """
+
+    def __init__(self, protocol: ParamProtocol, per_poll: int = PARAMS_PER_POLL):
+        self.protocol = protocol
+        self.per_poll = per_poll
+        self.next_index: dict[int, int] = {}
+        """link -> index of the next PARAM_VALUE to send."""
+        self.absorbed = 0
+        """Requests that arrived while their link's list was streaming."""
+
+    def request(self, link: int) -> None:
+        if link in self.next_index:
+            self.absorbed += 1
+        else:
+            self.next_index[link] = 0
+
+    @property
+    def active(self) -> bool:
+        return bool(self.next_index)
+
+    def take(self) -> list:
+        """[(link, PARAM_VALUE)] due at this boundary, at most `per_poll` over all links."""
+        out = []
+        n = len(self.protocol.registry)
+        for link in list(self.next_index):
+            i = self.next_index[link]
+            while i < n and len(out) < self.per_poll:
+                out.append((link, self.protocol.value_message(i)))
+                i += 1
+            if i >= n:
+                del self.next_index[link]
+            else:
+                self.next_index[link] = i
+            if len(out) >= self.per_poll:
+                break
+        return out

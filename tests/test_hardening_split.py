@@ -1,0 +1,233 @@
+"""Issue 13 against real processes: `sitl up` in real time, a vehicle hovering at 10 m, and an
+attacker: a third Zenoh session publishing forged messages on the bus (break 1), a MAVLink
+flood of PARAM_REQUEST_LIST datagrams (break 2), the plant SIGKILLed (break 3).
+
+Each test measures the altitude the GCS sees during the attack and reads the processes'
+reports; nothing is mocked.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import sys
+import time
+
+import numpy as np
+import pytest
+from sitl_process import GroundStation, M, free_port
+from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
+
+from quadwire import transport, wire
+from quadwire.transport import free_port_pair
+from quadwire.wire import Source, State
+
+PY = sys.executable
+HOME_ALT = 488.0
+HOVER = 10.0
+
+
+def sitl_up_realtime(gcs_port: int, api_port: int, port: int, *extra):
+    return [PY, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", "ekf-lqr", "--port", str(port),
+            "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+
+
+def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> float:
+    """Arm, take off to `alt`, wait until settled within 0.2 m for 2 s; returns the altitude."""
+    gcs.connect(60)
+    gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    end = time.monotonic() + timeout
+    settled_since = None
+    while time.monotonic() < end:
+        m = gcs.recv("LOCAL_POSITION_NED", timeout=5)
+        if abs(-m.z - alt) < 0.2 and abs(m.vz) < 0.2:
+            settled_since = settled_since or time.monotonic()
+            if time.monotonic() - settled_since > 2.0:
+                return -m.z
+        else:
+            settled_since = None
+    raise AssertionError(f"did not settle at {alt} m")
+
+
+def altitudes_during(gcs: GroundStation, seconds: float, action=None) -> list[float]:
+    """Altitudes [m] from LOCAL_POSITION_NED for `seconds`, running `action()` first (in this thread)."""
+    if action is not None:
+        action()
+    out = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = gcs.recv("LOCAL_POSITION_NED", timeout=5)
+        out.append(-m.z)
+    return out
+
+
+class Attacker:
+    """A third Zenoh session on the vehicle's bus (it connects to both processes, as any local
+    process can): it learns the run id and the step from the samples, then publishes forgeries."""
+
+    def __init__(self, port: int, vehicle: str):
+        self.keys = wire.Keys(vehicle)
+        self.session = transport.open_session(transport.make_config(transport.observer_endpoints(port)))
+        self.run = 0
+        self.k = 0
+        self.fc_status: list[wire.Status] = []
+        self._subs = [self.session.declare_subscriber(self.keys.sample, self._on_sample),
+                      self.session.declare_subscriber(self.keys.fc_status, self._on_fc_status)]
+        self.pubs = {name: self.session.declare_publisher(getattr(self.keys, name))
+                     for name in ("sample", "command", "fault", "plant_status")}
+
+    def _on_sample(self, s):
+        b = s.payload.to_bytes()
+        if len(b) == wire.SAMPLE_SIZE:
+            self.run, self.k = wire.HEADER_RUN_K.unpack_from(b, wire.OFF_RUN)
+
+    def _on_fc_status(self, s):
+        try:
+            self.fc_status.append(wire.decode_status(s.payload.to_bytes()))
+        except wire.WireError:
+            pass
+
+    def wait_run(self, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while not self.run and time.monotonic() < end:
+            time.sleep(0.01)
+        assert self.run, "the attacker heard no sample"
+
+    def put(self, name: str, payload: bytes, times: int = 1) -> None:
+        for _ in range(times):
+            self.pubs[name].put(payload)
+
+    def close(self):
+        self.session.close()
+
+
+def _nan_sample(run, k):
+    v = np.zeros(wire.N_SENSOR)
+    v[3] = math.nan  # the position x
+    return wire.encode_sample(run, k, v)
+
+
+def test_forged_zenoh_messages_from_a_third_session_are_refused_during_a_hover(spawn):
+    """NaN samples, a sample and a zero-thrust command for step 2^62, a NaN command, forged
+    faults (NaN, efficiencies out of [0, 1]), and spoofed plant DONE / STOPPED / ERROR
+    statuses: each refused (reported once per kind), the hover kept within 0.5 m, both
+    processes running, the autopilot's answers advancing."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up_realtime(gcs_port, api_port, port))
+    attacker = Attacker(port, f"v{port}")
+    try:
+        alt0 = hover(gcs)
+        attacker.wait_run()
+        run = attacker.run
+
+        def attack():
+            for _ in range(50):
+                k = attacker.k
+                attacker.put("sample", _nan_sample(run, k + 1))
+                attacker.put("sample", _nan_sample(run, k + 2))
+                attacker.put("sample", wire.encode_sample(run, 2**62, np.zeros(wire.N_SENSOR)))
+                attacker.put("command", wire.encode_command(run, 2**62, np.zeros(wire.N_COMMAND)))
+                attacker.put("command", wire.encode_command(run, k + 5, np.zeros(wire.N_COMMAND)))
+                attacker.put("command", wire.encode_command(run, k, np.array([math.nan, 0, 0, 0])))
+                attacker.put("fault", wire.encode_fault(wire.FaultCommand(immediate=True, d_thrust=math.nan), run))
+                attacker.put("fault", wire.encode_fault(wire.FaultCommand(immediate=True,
+                                                                          efficiency=(2, 2, -1, 1)), run))
+                time.sleep(0.01)
+            for state in (State.DONE, State.STOPPED, State.ERROR):
+                attacker.put("plant_status", wire.encode_status(wire.Status(
+                    Source.PLANT, state, run, attacker.k, attacker.k * 1e-3, text="forged")), times=3)
+                time.sleep(0.3)
+
+        alts = altitudes_during(gcs, 4.0, attack)
+        assert max(abs(a - alt0) for a in alts) < 0.5, (min(alts), max(alts))
+        # Everything refused and reported once per kind, by the process that received it.
+        keys = wire.Keys(f"v{port}")
+        up.wait_line(rf"\[autopilot\] dropped a bad message on {keys.sample} \(invalid: SAMPLE", 5)
+        up.wait_line(rf"\[autopilot\] dropped a bad message on {keys.sample} \(future: SAMPLE of step {2**62}", 5)
+        up.wait_line(rf"\[plant\] dropped a bad message on {keys.command} \(future: COMMAND for step {2**62}", 5)
+        up.wait_line(rf"\[plant\] dropped a bad message on {keys.command} \(invalid: COMMAND", 5)
+        up.wait_line(rf"\[plant\] dropped a bad message on {keys.fault} \(content: FAULT with an additive", 5)
+        up.wait_line(r"\[autopilot\] ignored a plant DONE status \('forged'\): samples keep coming", 5)
+        assert up.output.count(f"dropped a bad message on {keys.sample} (invalid") == 1  # once per kind
+        assert "thrust cut" not in up.output and "[plant] fault:" not in up.output  # no forged fault acted
+        assert "FAILSAFE" not in up.output
+        # Still flying, still answering, still heartbeating ACTIVE.
+        hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
+        assert hb.system_status == M.MAV_STATE_ACTIVE and gcs.armed(hb)
+        assert up.proc.poll() is None
+        a1 = gcs.recv("LOCAL_POSITION_NED", timeout=5)
+        assert abs(-a1.z - alt0) < 0.5
+    finally:
+        attacker.close()
+        gcs.close()
+
+
+def _flood(port: int, n: int, rate_hz: float | None = None) -> float:
+    """n PARAM_REQUEST_LIST datagrams to the vehicle's UDP port; returns datagrams/s achieved."""
+    from pymavlink.dialects.v20 import common as mavlink2
+    mav = mavlink2.MAVLink(None, 255, 190)
+    datagram = mavlink2.MAVLink_param_request_list_message(1, 1).pack(mav)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t0 = time.monotonic()
+    for i in range(n):
+        s.sendto(datagram, ("127.0.0.1", port))
+    dt = time.monotonic() - t0
+    s.close()
+    return n / dt if dt > 0 else math.inf
+
+
+@pytest.mark.parametrize("n", [500, 5000])
+def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_reaches_the_gcs(spawn, n):
+    """The break-2 flood (500 and 5,000 PARAM_REQUEST_LIST datagrams at once) during a 10 m hover
+    in real time: no thrust cut, altitude within 0.5 m, and the lists still streamed (every
+    index once per stream). Then the plant is SIGKILLed: the GCS gets a STATUSTEXT and EMERGENCY
+    heartbeats for a while (break 3), then the autopilot exits 3."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up_realtime(gcs_port, api_port, port))
+    try:
+        alt0 = hover(gcs)
+        vehicle_port = sorted(gcs.conn.clients)[0][1]  # where the vehicle's GCS link sends from
+        rate = _flood(vehicle_port, n)
+        values, count = [], 0
+        t_end = time.monotonic() + 5.0
+        alts = []
+        while time.monotonic() < t_end:
+            m = gcs.recv(["LOCAL_POSITION_NED", "PARAM_VALUE"], timeout=5)
+            if m.get_type() == "PARAM_VALUE":
+                values.append(m.param_index)
+                count = m.param_count
+            else:
+                alts.append(-m.z)
+        err = max(abs(a - alt0) for a in alts)
+        print(f"flood of {n} PARAM_REQUEST_LIST at {rate:.0f}/s: altitude error {err:.3f} m, "
+              f"{len(values)} PARAM_VALUE in 5 s")
+        assert err < 0.5, (min(alts), max(alts))
+        assert "thrust cut" not in up.output
+        assert values and values[:3] == [0, 1, 2]  # streamed, in order
+        assert set(values) == set(range(count))
+
+        pids = up.child_pids()
+        os.kill(pids["plant"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        text = gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Plant lost"), 5)
+        assert text.severity == M.MAV_SEVERITY_EMERGENCY
+        beats = []
+        while True:
+            try:
+                hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 3)
+            except TimeoutError:
+                break
+            beats.append((time.monotonic() - t_kill, hb.system_status))
+        assert len(beats) >= 2 and all(s == M.MAV_STATE_EMERGENCY for _, s in beats), beats
+        assert up.wait(20) == 1
+        assert "[autopilot] FAILSAFE: plant lost" in up.output
+        assert "[sitl] FAILED: plant was killed by SIGKILL" in up.output
+        assert "autopilot then exited with status 3" in up.output, up.output[-2000:]
+    finally:
+        gcs.close()
