@@ -228,6 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vehicle name: keys under quadpilot/<vehicle>/")
     g.add_argument("--port", type=cli.integer(1, 65534), default=transport.DEFAULT_PORT,
                    help=f"loopback base port: plant on it, autopilot on port+1 (default {transport.DEFAULT_PORT})")
+    g.add_argument("--secure", action="store_true",
+                   help="Zenoh with user/password logins and TLS (quadwire/zenoh/secure.json5): fresh passwords, "
+                        "CA and certificate in a private temporary directory, one login per process and one "
+                        "for observers (its config path is printed; the directory is deleted at exit)")
     g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
                    help="a Zenoh JSON5 config file of your own, passed to both processes")
     sub.add_parser("plant", help="run the plant alone (see `sitl plant --help`)", add_help=False)
@@ -298,9 +302,40 @@ def _line_printer():
     return out
 
 
+def _secure(args, plant_argv: list, fc_argv: list, out) -> str:
+    """`--secure`: credentials, certificates and per-process configs in a new private directory,
+    the processes on `tls/` locators with them; returns the directory."""
+    import tempfile
+
+    directory = tempfile.mkdtemp(prefix="quadpilot-zenoh-")
+    confs = transport.make_secure_files(directory)
+    host, p = transport.DEFAULT_HOST, args.port
+    plant_argv += ["--zenoh-config", confs["plant"], "--listen", f"tls/{host}:{p}"]
+    fc_argv += ["--zenoh-config", confs["autopilot"], "--listen", f"tls/{host}:{p + 1}", "--connect", f"tls/{host}:{p}"]
+    out(f"[sitl] secure: Zenoh logins and TLS on tls/{host}:{p} and :{p + 1}; observers use {confs['observer']} "
+        f"(deleted at exit)")
+    return directory
+
+
 def up(args, out=None) -> int:
     out = out or _line_printer()
     plant_argv, fc_argv, cpu = child_commands(args)
+    secure_dir = None
+    if getattr(args, "secure", False):
+        try:
+            secure_dir = _secure(args, plant_argv, fc_argv, out)
+        except OSError as e:
+            out_err(f"sitl up: error: --secure: {e}")
+            return EXIT_USAGE
+    try:
+        return _up(args, out, plant_argv, fc_argv, cpu)
+    finally:
+        if secure_dir is not None:
+            import shutil
+            shutil.rmtree(secure_dir, ignore_errors=True)
+
+
+def _up(args, out, plant_argv, fc_argv, cpu) -> int:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     lockstep = args.lockstep or args.speed is not None
     clock = ("lockstep, as fast as possible" if args.speed is None else f"lockstep at {args.speed:g}x") \
@@ -342,6 +377,9 @@ def main(argv=None) -> int:
     except SystemExit as e:
         return EXIT_USAGE if e.code else EXIT_OK
     if args.command == "up":
+        if args.secure and args.zenoh_config:
+            out_err("sitl up: error: argument --secure: not allowed with --zenoh-config (it writes its own)")
+            return EXIT_USAGE
         if args.scenario is None:  # the autopilot's parameters, checked before anything starts
             from autopilot.parameters import registry_from_args
             try:

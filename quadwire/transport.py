@@ -350,6 +350,61 @@ def raise_on_interrupt() -> None:
     signal.signal(signal.SIGTERM, _raise_interrupted)
 
 
+# --------------------------------------------------------------------------- authentication, TLS
+
+SECURE_TEMPLATE = os.path.join(os.path.dirname(__file__), "zenoh", "secure.json5")
+"""Our Zenoh config with user/password authentication and TLS (`quadwire/zenoh/secure.json5`)."""
+SECURE_USERS = ("plant", "autopilot", "observer")
+
+
+def make_secure_files(directory: str, host: str = "127.0.0.1") -> dict[str, str]:
+    """Credentials and per-user Zenoh configs for a secure run, written into `directory`
+    (created 0700): random passwords in a dictionary file, a CA and a certificate for `host`
+    made with the `openssl` command, and one rendering of SECURE_TEMPLATE per user of
+    SECURE_USERS. Returns user -> config path. Raises OSError if openssl fails.
+
+    Anyone who can read the directory can join the bus; it is the launcher's to delete."""
+    import secrets
+    import subprocess
+
+    os.makedirs(directory, mode=0o700, exist_ok=True)
+    os.chmod(directory, 0o700)
+
+    def path(name: str) -> str:
+        return os.path.join(directory, name)
+
+    passwords = {u: secrets.token_urlsafe(24) for u in SECURE_USERS}
+    with open(os.open(path("dictionary.txt"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+        f.write("".join(f"{u}:{p}\n" for u, p in passwords.items()))
+    ext = path("ext.cnf")
+    with open(ext, "w") as f:
+        f.write(f"subjectAltName=DNS:localhost,IP:{host}\n" if host[0].isdigit() else f"subjectAltName=DNS:{host}\n")
+    run = [
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", path("ca.key"), "-out",
+         path("ca.pem"), "-days", "7", "-subj", "/CN=quadpilot-ca"],
+        ["openssl", "req", "-newkey", "rsa:2048", "-nodes", "-keyout", path("key.pem"), "-out", path("req.csr"),
+         "-subj", "/CN=localhost"],
+        ["openssl", "x509", "-req", "-in", path("req.csr"), "-CA", path("ca.pem"), "-CAkey", path("ca.key"),
+         "-CAcreateserial", "-out", path("cert.pem"), "-days", "7", "-extfile", ext],
+    ]
+    for argv in run:
+        r = subprocess.run(argv, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise OSError(f"{' '.join(argv[:2])} failed: {r.stderr.strip()[-200:]}")
+    template = open(SECURE_TEMPLATE).read()
+    out = {}
+    for user, pw in passwords.items():
+        text = template
+        for field, value in (("USER", user), ("PASSWORD", pw), ("DICTIONARY", path("dictionary.txt")),
+                             ("CA", path("ca.pem")), ("KEY", path("key.pem")), ("CERT", path("cert.pem"))):
+            text = text.replace("${" + field + "}", value)
+        conf = path(f"{user}.json5")
+        with open(os.open(conf, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+            f.write(text)
+        out[user] = conf
+    return out
+
+
 def free_port(host: str = "127.0.0.1", kind: int = socket.SOCK_DGRAM) -> int:
     """A port nobody is bound to right now on `host` (UDP by default; `socket.SOCK_STREAM`
     for TCP), for tests, the demo and the bench to keep off the default ports."""
