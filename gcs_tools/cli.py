@@ -3,6 +3,7 @@
 In-process simulator (no vehicle needed):
 
     gcs paper [--out DIR] [--json]      reproduce Section 4: Table 3, plots, fault sweep
+    gcs report [--out DIR]              the same as one self-contained HTML page (DIR/report.html)
     gcs sweep [--scenario S]            the fault sweep of Figure 9
     gcs fly SCENARIO [--controller C]   one flight, its Table 3 row and plots
     gcs tune SCENARIO --controller C    Nelder-Mead on (13)+(14) for the outer gains
@@ -47,11 +48,17 @@ def cmd_paper(args) -> int:
     t0 = time.perf_counter()
     run = run_paper(None if args.no_plots else Path(args.out), omega_d_source=args.omega_d,
                     tune_budget=args.budget, sweep=not args.no_sweep, progress=progress)
+    page = None
+    if args.command == "report":
+        from gcs_tools.report import write_report
+        page = write_report(run, Path(args.out) / "report.html")
     if args.json:
         print(json.dumps(json_tables(run), indent=1))
     else:
         print(format_report(run))
-        print(f"gcs paper done in {time.perf_counter() - t0:.1f} s")
+        if page is not None:
+            print(f"report: {page}")
+        print(f"gcs {args.command} done in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -159,15 +166,19 @@ def build_parser() -> argparse.ArgumentParser:
                             "or from the commands")
         p.add_argument("--out", default="out", help="folder for the PNG plots")
 
-    p = sub.add_parser("paper", help="reproduce the paper's Table 3, figures and fault sweep")
-    p.add_argument("--out", default="out/paper")
-    p.add_argument("--json", action="store_true",
-                   help="print the whole report as JSON (tables, gain sets, cascade checks, sweeps)")
-    p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting")
-    p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per tuned gain set (if not cached)")
-    p.add_argument("--no-sweep", action="store_true")
-    p.add_argument("--no-plots", action="store_true")
-    p.set_defaults(func=cmd_paper)
+    for name, what, out in (("paper", "reproduce the paper's Table 3, figures and fault sweep", "out/paper"),
+                            ("report", "the paper reproduction as one self-contained HTML page "
+                             "(OUT/report.html: Table 3 beside the paper's, cascade checks, the certificate, "
+                             "Figure 9, the plots)", "out/report")):
+        p = sub.add_parser(name, help=what)
+        p.add_argument("--out", default=out, help=f"folder for the PNG plots (default {out})")
+        p.add_argument("--json", action="store_true",
+                       help="print the whole report as JSON (tables, gain sets, cascade checks, sweeps)")
+        p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting")
+        p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per tuned gain set (if not cached)")
+        p.add_argument("--no-sweep", action="store_true")
+        p.add_argument("--no-plots", action="store_true")
+        p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("sweep", help="fault sweep of Figure 9")
     common(p)

@@ -17,7 +17,6 @@ included); a file cut mid-message (a killed process) is read up to its last whol
 """
 from __future__ import annotations
 
-import base64
 import html
 import math
 import os
@@ -31,7 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gcs_tools.plots import save_png  # noqa: E402
+from gcs_tools.plots import png_data_uri, save_png  # noqa: E402
 
 __all__ = ["ULogFile", "read_ulog", "FlightData", "from_ulog", "from_tlog", "load_flight", "euler_rates",
            "plot_flight_log", "html_page", "RATE_BOUND"]
@@ -404,9 +403,8 @@ def html_page(paths: list[Path], title: str, texts: list | None = None) -> str:
              "<style>body{font-family:sans-serif;max-width:960px;margin:auto}img{max-width:100%}</style>"
              f"</head><body><h1>{html.escape(title)}</h1>"]
     for p in paths:
-        b64 = base64.b64encode(Path(p).read_bytes()).decode("ascii")
         parts.append(f"<h2>{html.escape(Path(p).stem)}</h2><img alt='{html.escape(Path(p).stem)}' "
-                     f"src='data:image/png;base64,{b64}'>")
+                     f"src='{png_data_uri(p)}'>")
     if texts:
         parts.append("<h2>Messages</h2><pre>")
         parts.extend(html.escape(f"{t:9.3f} s  [{lvl}] {text}") + "\n" for t, lvl, text in texts)

@@ -5,6 +5,7 @@ screen (the Agg backend), so the plots work on a machine without a display.
 """
 from __future__ import annotations
 
+import base64
 from pathlib import Path
 
 import matplotlib
@@ -16,6 +17,11 @@ import numpy as np  # noqa: E402
 from gcs_tools.metrics import position_reference  # noqa: E402
 
 LABELS = {"lmi": "LMI-based", "ekf_lqr": "EKF-based LQR"}
+
+
+def png_data_uri(path) -> str:
+    """A PNG file as a data: URI, for self-contained HTML pages (`gcs report`, `gcs plot --html`)."""
+    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
 
 
 def save_png(fig, path) -> Path:

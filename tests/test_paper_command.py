@@ -1,7 +1,8 @@
-"""`gcs paper` end to end: the one command that reproduces the paper, from shipped caches.
+"""`gcs paper` / `gcs report` end to end: the one command that reproduces the paper, from
+shipped caches.
 
-One run of `gcs paper --json` (both omega_d modes, Figure 9 in both, the n_a sweep; about
-1-2 minutes on two cores) feeds every test here.
+One run of `gcs report --json` (`gcs paper`'s run and JSON, plus the HTML page: both omega_d
+modes, Figure 9 in both, the n_a sweep; about 1-2 minutes on two cores) feeds every test here.
 """
 import json
 import subprocess
@@ -17,7 +18,7 @@ GAIN_SETS = ("paper_gains", "fault_free_gains", "retuned_gains")
 @pytest.fixture(scope="module")
 def paper_json(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    proc = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "paper", "--json", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "report", "--json", "--out", str(out)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "tuning outer gains" not in proc.stderr, "tuned gains were not taken from the shipped cache"
@@ -118,3 +119,23 @@ def test_plots_are_written(paper_json):
     assert all((out / name).stat().st_size > 20000 for name in pngs)
     assert {"surveillance_fault_free_gains_positions.png", "fault_sweep_acting.png", "fault_sweep_command.png",
             "lemniscate_width.png"} <= set(pngs)
+
+
+def test_report_page_holds_the_tables_the_certificate_and_every_plot(paper_json):
+    """`gcs report`: one self-contained page; its numbers are the JSON's."""
+    import base64
+    import re
+    report, out = paper_json
+    page = (out / "report.html").read_text()
+    images = re.findall(r"src='data:image/png;base64,([A-Za-z0-9+/=]+)'", page)
+    pngs = sorted(out.glob("*.png"))
+    assert len(images) == len(pngs) == 19
+    assert {base64.b64decode(b) for b in images} == {p.read_bytes() for p in pngs}
+    assert "http" not in page.replace("http-equiv", "")  # nothing fetched from outside
+    for section in ("Headline", "Table 3", "Cascade check", "certificate", "Figure 9", "half-width"):
+        assert section in page, section
+    row = report["fault_free_gains"]["flights"]["surveillance_fault"]["lmi"]
+    assert f"{row['max_e_x']:.4g} <small>[" in page
+    radius = report["cascade"]["fault_free_gains"]["surveillance"]["ekf_lqr"]["thrust_cut"]["spectral_radius"]
+    assert f"{radius:.6f} unstable" in page
+    assert re.search(r"certified rho = 0\.1\d{5}, \|alpha\| \+ rho = 0\.9\d{5}.*check passed", page)
