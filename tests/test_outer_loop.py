@@ -7,6 +7,7 @@ import pytest
 from autopilot.flight_controller import FlightController
 from autopilot.inner_loop import InnerLoop, LinearInnerLoop
 from autopilot.outer_loop import PAPER_GAINS, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from quadwire import wire
 from quadwire.airframe import TABLE2
 
 
@@ -144,14 +145,14 @@ def test_bound_command_buffer_gets_the_same_commands():
     # The controller shell has the controller write into its outgoing message.
     a = FlightController(_RecordingInner(), OuterGains(3.0, 2.0, 0.5), trajectory=_Line())
     b = FlightController(_RecordingInner(), OuterGains(3.0, 2.0, 0.5), trajectory=_Line())
-    message = bytearray(16 + 32)
-    view = np.frombuffer(message, "<f8", 4, 16)
+    message = bytearray(wire.COMMAND_SIZE)
+    view = np.frombuffer(message, "<f8", 4, wire.OFF_PAYLOAD)
     b.bind_command(view)
     sample = np.zeros(10)
     for k in range(50):
         sample[0], sample[6] = k * 1e-3, -0.01 * k
         assert b.step(sample) is view
-        assert a.step(sample).tobytes() == bytes(message[16:])
+        assert a.step(sample).tobytes() == bytes(message[wire.OFF_PAYLOAD:])
     assert view[0] > 0
     with pytest.raises(ValueError):
         b.bind_command(np.zeros(3))
