@@ -178,3 +178,20 @@ def test_burst_reassembles_any_file(data, packet):
             break
         off = len(got)
     assert bytes(got) == data
+
+
+def test_vehicle_tree_lists_and_serves_logs():
+    class Store:
+        def entries(self):
+            from autopilot.mavlink.log_transfer import LogEntry
+            return [LogEntry(0, "a.ulg", len(DATA), 0)]
+
+        def read(self, log_id, offset, n):
+            return DATA[offset:offset + n]
+    srv = FtpServer(vehicle_tree(ParameterRegistry(), Store()), 1)
+    (r,) = srv.respond(_req(OP.LIST_DIRECTORY, data=b"/"))
+    assert r.data.split(b"\0")[:-1] == [b"D@PARAM", b"Dlog"]
+    (r,) = srv.respond(_req(OP.LIST_DIRECTORY, data=b"log"))
+    assert r.data == b"Fa.ulg\t1796\0"
+    size, got, _ = _download_burst(srv, "log/a.ulg")
+    assert got == DATA

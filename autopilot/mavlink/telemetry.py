@@ -45,9 +45,11 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 1.0,
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
     M.MAVLINK_MSG_ID_VIBRATION: 0.5,
+    M.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
 }
-"""Default stream rates [Hz of simulation time]; every id here can also be requested once
-with MAV_CMD_REQUEST_MESSAGE. MAVLINK.md compares them with PX4's."""
+"""Default stream rates [Hz of simulation time] (0: off until SET_MESSAGE_INTERVAL asks); every
+id here can also be requested once with MAV_CMD_REQUEST_MESSAGE. MAVLINK.md compares them with
+PX4's."""
 
 PX4_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
@@ -80,7 +82,8 @@ class TelemetryScheduler:
     """
 
     def __init__(self, rates_hz: dict | None = None):
-        self.default_interval = {mid: 1.0 / r for mid, r in (rates_hz or DEFAULT_RATES_HZ).items()}
+        rates = rates_hz or DEFAULT_RATES_HZ
+        self.default_interval = {mid: (1.0 / r if r > 0 else math.inf) for mid, r in rates.items()}
         self.interval = dict(self.default_interval)
         """Message id -> interval [s] of the shared (every-link) stream."""
         self._next = {mid: 0.0 for mid in self.interval}
