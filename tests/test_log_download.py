@@ -87,3 +87,37 @@ def test_log_downloaded_over_udp_equals_the_file(tmp_path):
             assert b"".join(got[o] for o in sorted(got)) == path.read_bytes()
         finally:
             gs.close()
+
+
+def test_mavsdk_log_files_download_equals_the_file(tmp_path):
+    """MAVSDK's LogFiles plugin (a real client) lists the log and downloads it byte for byte."""
+    import asyncio
+    import socket
+    import warnings
+
+    import pytest
+    from sitl_process import free_port
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mavsdk = pytest.importorskip("mavsdk")
+
+    (tmp_path / "log").mkdir()
+    src = tmp_path / "log" / "flight.ulg"
+    src.write_bytes(os.urandom(30_000))
+    out = tmp_path / "downloaded.ulg"
+
+    async def run(api_port):
+        drone = mavsdk.System(port=free_port(kind=socket.SOCK_STREAM))
+        await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
+        async for s in drone.core.connection_state():
+            if s.is_connected:
+                break
+        entries = await drone.log_files.get_entries()
+        assert len(entries) == 1 and entries[0].size_bytes == src.stat().st_size
+        async for p in drone.log_files.download_log_file(entries[0], str(out)):
+            if p.progress >= 1.0:
+                break
+
+    with standalone("--log-dir", str(tmp_path / "log"), speed=2.0) as (_proc, _gcs, api_port):
+        asyncio.run(asyncio.wait_for(run(api_port), 60))
+    assert out.read_bytes() == src.read_bytes()
