@@ -1,0 +1,96 @@
+"""The embedded backend: plant and vehicle in this process, in lockstep, MAVLink as bytes.
+
+Every 10 ms of simulation time (a step boundary, the vehicle's design point) the vehicle's
+output (``Vehicle.poll``: failsafes, navigation, telemetry) is packed with pymavlink into
+bytes and parsed by the ground station; the station's bytes are parsed on the vehicle's side
+and handed to ``Vehicle.handle``, whose replies go back as bytes, until neither side has
+anything more to say at that boundary. No sockets, no clock: the vehicle's wall clock is
+simulation time, so two runs of one file give the same bytes in the same order (the log is
+a .tlog: 8-byte big-endian microseconds of simulation time, then the frame, both directions).
+"""
+from __future__ import annotations
+
+import hashlib
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.parameters import ParameterRegistry
+from gcs_tools.scenario_tests.ground import M
+from gcs_tools.standalone import DEFAULT_OMEGA_MAX, make_simulation
+
+__all__ = ["EmbeddedBackend"]
+
+
+class EmbeddedBackend:
+    name = "embedded"
+    steps_per_boundary = 10
+    max_rounds = 64
+
+    def __init__(self, sc):
+        params = ParameterRegistry(overrides=sc.parameters())
+        kw = {"position_noise_var": sc.plant.position_noise_var, "velocity_noise_var": sc.plant.velocity_noise_var}
+        if sc.plant.angle_noise_var is not None:
+            kw["angle_noise_var"] = sc.plant.angle_noise_var
+        self.sim = make_simulation(params, rotor_limits=sc.plant.rotor_limits,
+                                   omega_max=sc.plant.omega_max or DEFAULT_OMEGA_MAX, seed=sc.seed, **kw)
+        v = self.sim.vehicle
+        if v.controller_error:
+            raise RuntimeError(f"the vehicle cannot fly: {v.controller_error}")
+        self.rx = M.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.tx = M.MAVLink(None, srcSystem=v.sysid, srcComponent=v.compid)
+        self.log = bytearray()
+        self.diverged = ""
+        self.bytes_up = 0
+        self.bytes_down = 0
+
+    def _pack(self, msgs, t_us: bytes) -> bytes:
+        out = bytearray()
+        tx = self.tx
+        for m in msgs:
+            frame = m.pack(tx)
+            tx.seq = (tx.seq + 1) % 256
+            out += frame
+            self.log += t_us + frame
+        return bytes(out)
+
+    def boundary(self, gs, hook) -> float:
+        sim = self.sim
+        sim.run_steps(self.steps_per_boundary)
+        t = sim.t
+        t_us = struct.pack(">Q", int(round(t * 1e6)))
+        down = self._pack([m for _link, m in sim.poll(t)], t_us)
+        self.bytes_down += len(down)
+        gs.receive(down, t)
+        gs.tick(t)
+        hook(t)
+        for _ in range(self.max_rounds):
+            up = gs.take_output()
+            if not up:
+                break
+            self.bytes_up += len(up)
+            replies = []
+            for msg in self.rx.parse_buffer(up) or []:
+                self.log += t_us + bytes(msg.get_msgbuf())
+                replies.extend(sim.handle(msg, t, 0))
+            down = self._pack(replies, t_us)
+            self.bytes_down += len(down)
+            gs.receive(down, t)
+            gs.tick(t)
+        if not np.all(np.isfinite(sim.plant.state)):
+            self.diverged = f"the plant's state went non-finite at t = {t:.3f} s"
+        return t
+
+    def digest(self) -> str:
+        return hashlib.sha256(self.log).hexdigest()
+
+    def save_log(self, path: Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(bytes(self.log))
+        return path
+
+    def close(self) -> None:
+        pass
