@@ -15,6 +15,7 @@ import numpy as np
 from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
 from autopilot.outer_loop import (
     MIN_VERTICAL_ACCEL,
+    O_ANGLE_RATE,
     O_FOLLOW,
     O_G,
     O_HOLD,
@@ -24,9 +25,12 @@ from autopilot.outer_loop import (
     O_M,
     O_MIN_ACCEL,
     O_PI,
+    O_SATURATED,
     O_SIZE,
     O_T0,
     O_T_O,
+    O_THRUST_MAX,
+    O_TILT_MAX,
     OuterGains,
     outer_step,
 )
@@ -141,6 +145,7 @@ class FlightController:
         """Gains, constants, reference mode and PI state of `outer_step` (layout O_*)."""
         mem = self._outer_mem
         mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
+        mem[O_TILT_MAX] = mem[O_THRUST_MAX] = mem[O_ANGLE_RATE] = math.inf  # the paper's loop: no limits
         self._pi = mem[O_PI:O_PI + 6]
         self._table = np.zeros((1, 3))
         self.inner = inner
@@ -173,6 +178,19 @@ class FlightController:
         if not isinstance(self._inner, ObserverStateFeedback):
             return None
         return (self._outer_mem, self._table, self.setpoints) + self._inner.kernel_arrays()
+
+    def set_limits(self, tilt_max: float = math.inf, thrust_max: float = math.inf,
+                   angle_rate_max: float = math.inf) -> None:
+        """Limits the paper omits (`autopilot.outer_loop.outer_step`): tilt set-point [rad],
+        thrust [N], angle set-point rate [rad/s], with clamping anti-windup of the PI integral;
+        inf (the default) disables each."""
+        mem = self._outer_mem
+        mem[O_TILT_MAX], mem[O_THRUST_MAX], mem[O_ANGLE_RATE] = tilt_max, thrust_max, angle_rate_max
+
+    @property
+    def saturated(self) -> float:
+        """What the last outer step limited: 0 nothing, +1 the angle set-points, +2 the thrust."""
+        return float(self._outer_mem[O_SATURATED])
 
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""

@@ -336,6 +336,11 @@ class Navigator:
             self.status.text(M.MAV_SEVERITY_CRITICAL, controller.error)
             return False
         controller.fc.reset()
+        # The limits the paper omits (`FlightController.set_limits`); the paper's scenario
+        # flights (gcs_tools.simulate) fly without them.
+        p, quad = self.params, controller.quad
+        controller.fc.set_limits(math.radians(p["MPC_TILTMAX_AIR"]), p["QP_THR_MAX"] * quad.m * quad.g,
+                                 p["QP_ATT_SP_RATE"])
         x, y, z = self.status.position
         self.hold_point = (x, y, max(z, 0.0))
         self.traj = None

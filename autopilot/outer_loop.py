@@ -155,7 +155,15 @@ O_HOLD = 9
 """Position held without a reference [m] (3)."""
 O_PI = 12
 """`position_pi_step` state (6)."""
-O_SIZE = 18
+O_TILT_MAX = 18
+"""Largest tilt set-point sqrt(phi_d^2 + theta_d^2) [rad]; inf: none (the paper's loop)."""
+O_THRUST_MAX = 19
+"""Largest thrust command [N]; inf: none."""
+O_ANGLE_RATE = 20
+"""Largest change of phi_d or theta_d per second [rad/s]; inf: none."""
+O_SATURATED = 21
+"""1.0 when the last outer step limited something (horizontal: +1, thrust: +2), else 0."""
+O_SIZE = 22
 
 
 @numba.njit(cache=True)
@@ -167,7 +175,15 @@ def reference_row(t, t0, T_o, n):
 
 @numba.njit(cache=True)
 def outer_step(sample, mem, table, command, setpoints):
-    """One outer step: (12), (11) and (10) from a sensor sample.
+    """One outer step: (12), (11) and (10) from a sensor sample, then the limits the paper omits.
+
+    Deviations from the paper (none acts while its limit is inf, the default: the paper's
+    flights are unchanged to the bit): the thrust is capped at mem[O_THRUST_MAX]; the angle
+    set-points are scaled down to the tilt mem[O_TILT_MAX] (MPC_TILTMAX_AIR) and rate-limited
+    to mem[O_ANGLE_RATE] [rad/s] from the previous outer step's (so the attitude loop stays
+    inside the small-angle range of (10) and, with the rates it answers with, inside the rate
+    polytope its LMI certificate covers); and while a horizontal (vertical) limit acts, the
+    PI integral (12) of x and y (z) keeps its previous value (clamping anti-windup).
 
     Parameters
     ----------
@@ -187,9 +203,34 @@ def outer_step(sample, mem, table, command, setpoints):
     else:
         p_d = mem[O_HOLD:O_HOLD + 3]
     v_d = setpoints[6:9]
-    position_pi_step(mem[O_PI:O_PI + 6], mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
+    pi = mem[O_PI:O_PI + 6]
+    i_x, i_y, i_z = pi[0], pi[1], pi[2]
+    position_pi_step(pi, mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
     u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
     thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL])
+    saturated = 0.0
+    if thrust > mem[O_THRUST_MAX]:
+        thrust = mem[O_THRUST_MAX]
+        pi[2] = i_z
+        saturated += 2.0
+    tilt = math.sqrt(phi_d * phi_d + theta_d * theta_d)
+    horizontal = False
+    if tilt > mem[O_TILT_MAX]:
+        phi_d *= mem[O_TILT_MAX] / tilt
+        theta_d *= mem[O_TILT_MAX] / tilt
+        horizontal = True
+    step = mem[O_ANGLE_RATE] * mem[O_T_O]
+    if abs(phi_d - setpoints[0]) > step:
+        phi_d = setpoints[0] + (step if phi_d > setpoints[0] else -step)
+        horizontal = True
+    if abs(theta_d - setpoints[1]) > step:
+        theta_d = setpoints[1] + (step if theta_d > setpoints[1] else -step)
+        horizontal = True
+    if horizontal:
+        pi[0] = i_x
+        pi[1] = i_y
+        saturated += 1.0
+    mem[O_SATURATED] = saturated
     command[0] = thrust
     setpoints[0] = phi_d
     setpoints[1] = theta_d

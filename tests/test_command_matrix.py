@@ -133,6 +133,7 @@ def _at_rest_at(d: Driver, target, tol=0.5):
 def fly_cell(controller: str, phase: str, command: str) -> dict:
     """One cell: set up `phase`, give `command`, fly until it is done. Returns the figures."""
     d, rec = _setup(controller, phase)
+    tilt_setup, rec.tilt = math.degrees(rec.tilt), 0.0   # the fault's onset is the phase's, not the command's
     v = d.vehicle
     nav = v.navigator
     landed = lambda: not v.in_air  # noqa: E731
@@ -188,7 +189,7 @@ def fly_cell(controller: str, phase: str, command: str) -> dict:
         ok = _run(d, rec, 90.0, until=lambda: nav.mission_phase == "done") and _at_rest_at(d, wps[-1], 0.5) or \
             _run(d, rec, 5.0, until=lambda: _at_rest_at(d, wps[-1], 0.5))
     dp, dv = rec.jumps()
-    return {"ok": bool(ok), "tilt_deg": math.degrees(rec.tilt), "dp": dp, "dv": dv, "mode": v.mode,
+    return {"ok": bool(ok), "tilt_deg": math.degrees(rec.tilt), "tilt_setup_deg": tilt_setup, "dp": dp, "dv": dv, "mode": v.mode,
             "position": v.position, "max_speed": rec.max_speed, "t": d.t}
 
 

@@ -79,14 +79,15 @@ def _delayed(answer, steps):
 
 @pytest.mark.parametrize("kind, ctrl", [("lmi", 0), ("ekf_lqr", 1)])
 def test_flights_with_a_command_delay_agree_with_the_margin(kind, ctrl):
-    """Inside the margin (3 ms short of it) the hover holds; 4 ms past it the vehicle flips."""
+    """Inside the margin (3 ms short of it) the hover holds; 4 ms past it the linear instability
+    grows until the tilt limit (MPC_TILTMAX_AIR) holds it in a large oscillation or it flips."""
     margin_ms = int(round(MARGIN_S[kind] * 1e3))
     inside, outside = _hover(ctrl), _hover(ctrl)
     inside.sim.runner.answer = _delayed(inside.vehicle.step, margin_ms - 3)
     outside.sim.runner.answer = _delayed(outside.vehicle.step, margin_ms + 4)
     tilt_in, tilt_out = _max_tilt(inside, 20.0), _max_tilt(outside, 20.0)
     print(f"{kind}: {margin_ms - 3} ms delay tilt {tilt_in:.1f} deg, {margin_ms + 4} ms {tilt_out:.1f} deg")
-    assert tilt_in < 5.0 and tilt_out > 60.0
+    assert tilt_in < 5.0 and tilt_out > 30.0
 
 
 def _stalled(answer, start_step, steps):
@@ -111,13 +112,35 @@ def test_a_40_ms_stall_in_hover_is_survived(ctrl):
     assert tilt < 10.0 and not d.vehicle.commander.failure_detector.triggered
 
 
-def test_a_60_ms_stall_flips_the_lmi_loop_and_the_failure_detector_terminates():
-    """The LMI loop's observer resumes 60 ms stale and its fault estimate (H_f 0.94 a step) kicks:
-    the vehicle flips (EKF-LQR survives 100 ms). The failure detector sees it and cuts the motors."""
+def test_an_80_ms_stall_is_held_by_the_limits_and_a_150_ms_one_is_detected():
+    """The LMI loop's observer resumes stale and its fault estimate (H_f 0.94 a step) kicks.
+    Without the limits 60 ms flipped it (the issue: 80 ms); with the tilt limit (MPC_TILTMAX_AIR
+    30 deg) and the set-point rate limit an 80 ms stall peaks at 54 deg and no longer flips it:
+    the vehicle stays in place (100 ms: 87 deg, the same), but in a sustained +-30 deg attitude
+    oscillation (`test_the_lmi_loop_recovers_from_an_80_ms_stall`, xfail). EKF-LQR: 1 deg and
+    2 deg. A 150 ms stall still flips it: the failure detector sees it and cuts the motors."""
     d = _hover(0)
-    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 60)
+    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 80)
+    tilt = _max_tilt(d, 8.0)
+    st = d.sim.plant.state
+    print(f"LMI: 80 ms stall, max tilt {tilt:.1f} deg")
+    assert tilt < 60.0 and not d.vehicle.commander.failure_detector.triggered
+    assert d.vehicle.in_air and math.dist(d.vehicle.position, (0.0, 0.0, 8.0)) < 0.5
+    del st
+    d = _hover(0)
+    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 150)
     d.run_until(lambda: d.vehicle.commander.failure_detector.triggered, 3.0)
     assert d.vehicle.commander.failure_detector.triggered and d.vehicle.commander.terminated
     assert d.vehicle.commander.heartbeat().system_status == M.MAV_STATE_EMERGENCY
     d.run_until(lambda: not d.vehicle.armed, 20)
     assert d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+@pytest.mark.xfail(strict=True, reason="after an 80 ms stall the LMI loop stays in a +-30 deg attitude limit cycle "
+                                       "at the tilt limit (position held): the inner loop's large-signal behaviour")
+def test_the_lmi_loop_recovers_from_an_80_ms_stall():
+    d = _hover(0)
+    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 80)
+    _max_tilt(d, 8.0)
+    tilt = _max_tilt(d, 2.0)
+    assert tilt < 5.0
