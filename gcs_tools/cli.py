@@ -206,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from gcs_tools.mavlink_cli import add_subcommands
     add_subcommands(sub)  # demo and the MAVLink scripts (mission, arm, mode, goto, fault, telemetry, ...)
+    from gcs_tools.scenario_tests.cli import add_subcommand as add_scenario
+    add_scenario(sub)  # gcs scenario run|check|list: automated scenario tests (SCENARIOS.md)
     return parser
 
 
