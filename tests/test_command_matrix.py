@@ -20,6 +20,7 @@ import math
 import numpy as np
 import pytest
 from mavlink_helpers import Driver, M, item_int, upload
+from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
 
@@ -189,8 +190,8 @@ def fly_cell(controller: str, phase: str, command: str) -> dict:
         ok = _run(d, rec, 90.0, until=lambda: nav.mission_phase == "done") and _at_rest_at(d, wps[-1], 0.5) or \
             _run(d, rec, 5.0, until=lambda: _at_rest_at(d, wps[-1], 0.5))
     dp, dv = rec.jumps()
-    return {"ok": bool(ok), "tilt_deg": math.degrees(rec.tilt), "tilt_setup_deg": tilt_setup, "dp": dp, "dv": dv, "mode": v.mode,
-            "position": v.position, "max_speed": rec.max_speed, "t": d.t}
+    return {"ok": bool(ok), "tilt_deg": math.degrees(rec.tilt), "tilt_setup_deg": tilt_setup, "dp": dp, "dv": dv,
+            "mode": v.mode, "position": v.position, "max_speed": rec.max_speed, "t": d.t}
 
 
 def _limits(d_params):
@@ -217,3 +218,57 @@ def test_command_matrix(controller, phase, command):
     assert r["dp"] <= v_max * 0.01 * 1.05
     assert r["dv"] <= a_max * 0.01 * 1.05
     assert r["ok"], r
+
+
+# -- a few cells against `sitl up` (plant and autopilot over Zenoh, pymavlink on UDP) -------------
+@pytest.mark.parametrize("controller", ["lmi", "ekf-lqr"])
+def test_rtl_and_hold_while_moving_against_sitl_up(spawn, controller):
+    """The issue's reproduction: take off to 10 m, DO_REPOSITION 20 m north, RTL 5 s later (it
+    flipped at 0.34 m/s): lands at home with the tilt under MPC_TILTMAX_AIR + 5 deg."""
+    import time
+
+    from sitl_process import GroundStation, free_port
+    from test_sitl_vehicle import HOME, sitl_up
+
+    gcs_port, api_port = free_port(), free_port()
+    gcs = GroundStation(gcs_port)
+    spawn(sitl_up(gcs_port, api_port, speed="5", controller=controller))
+    tilts = []
+
+    def wait(seconds_sim, until=None):
+        end = time.monotonic() + seconds_sim / 5.0 + 5.0
+        while time.monotonic() < end:
+            m = gcs.recv(["ATTITUDE", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "HEARTBEAT"], timeout=5.0)
+            if m.get_type() == "ATTITUDE":
+                tilts.append(math.degrees(math.acos(math.cos(m.roll) * math.cos(m.pitch))))
+            if until is not None and until(m):
+                return m
+        if until is not None:
+            raise AssertionError("condition not met")
+
+    def goto(north):
+        lat = HOME[0] + north / 111_200.0
+        assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, HOME[1], HOME[2] + 10.0).result == 0
+
+    try:
+        gcs.connect(START_TIMEOUT)
+        gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 10.0).result == 0
+        wait(40, lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == M.MAV_LANDED_STATE_IN_AIR)
+        goto(20.0)
+        wait(5.0)
+        assert gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == 0
+        wait(120, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and not gcs.armed(m))
+        pos = wait(10, lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+        n = (pos.lat * 1e-7 - HOME[0]) * 111_200.0
+        e = (pos.lon * 1e-7 - HOME[1]) * 111_200.0 * math.cos(math.radians(HOME[0]))
+        assert math.hypot(n, e) < 0.5 and pos.relative_alt < 300
+        print(f"{controller} over sitl up: RTL while moving, max tilt {max(tilts):.1f} deg, "
+              f"landed {math.hypot(n, e):.2f} m from home")
+        assert max(tilts) < 30.0 + 5.0
+    finally:
+        gcs.close()
+
+
+START_TIMEOUT = 60.0
