@@ -137,9 +137,11 @@ class FlightRecorder:
 
     CHUNK_BLOCKS = 100
 
-    def __init__(self, block: int, keep: bool, initial_state):
+    def __init__(self, block: int, keep: bool, initial_state, stream: RowStream | None = None):
         self.block = block
         self.keep = keep
+        self.stream = stream
+        """With a `RowStream`, every completed block is appended to it (the log on disk)."""
         self.rows = np.zeros((block + 1, N_COLS))
         self.rows[0, COL_STATE:COL_STATE + N_STATE] = initial_state
         self.k0 = 0
@@ -164,8 +166,11 @@ class FlightRecorder:
         return self.n == self.block
 
     def take(self) -> tuple[int, np.ndarray]:
-        """(k0, truth rows) of the completed rows; starts the next block."""
+        """(k0, truth rows) of the completed rows; starts the next block (and, streaming,
+        appends the rows to the stream first)."""
         k0, n = self.k0, self.n
+        if self.stream is not None:
+            self.stream.write(self.rows[:n])
         if self.keep:
             if self._at + n > len(self._chunk):
                 self._full.append(self._chunk[:self._at])
@@ -190,6 +195,77 @@ class FlightRecorder:
                     command=rows[:, COL_COMMAND:N_COLS].copy(),
                     wrench=rows[:, COL_WRENCH:COL_WRENCH + wire.N_COMMAND].copy(),
                     omega_d=rows[:, COL_OMEGA_D].copy())
+
+
+LOG_MAGIC = b"QPROWS1\n"
+"""First bytes of a streamed flight log (`RowStream`)."""
+
+
+class RowStream:
+    """The flight streamed to disk as it is flown: bounded memory, nothing lost but the
+    unfinished block when the process is killed.
+
+    File layout: LOG_MAGIC, then a little-endian u32 column count and a u32 length L of the
+    column names (UTF-8 JSON list), the names, zero padding to a multiple of 8 bytes, then
+    rows of float64 (recorder columns COL_*) appended one block at a time with one `os.write`
+    (in the kernel's page cache at once: a SIGKILL of the process loses nothing written; the
+    disk gets it at the kernel's pace). `read_rows` reads any prefix of such a file.
+    """
+
+    NAMES = ("t",) + tuple(f"state{i}" for i in range(N_STATE)) + ("F_t", "tau_phi", "tau_theta", "tau_psi",
+                                                                   "omega_d") \
+        + tuple(f"sample{i}" for i in range(wire.N_SENSOR)) + tuple(f"command{i}" for i in range(wire.N_COMMAND))
+
+    def __init__(self, path: str):
+        import json
+        import os
+        import struct
+
+        self.path = path
+        names = json.dumps(list(self.NAMES)).encode()
+        head = LOG_MAGIC + struct.pack("<II", N_COLS, len(names)) + names
+        head += b"\0" * (-len(head) % 8)
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.write(self._fd, head)
+        self.rows_written = 0
+
+    def write(self, rows: np.ndarray) -> None:
+        import os
+        data = memoryview(np.ascontiguousarray(rows)).cast("B")
+        while data:
+            n = os.write(self._fd, data)
+            data = data[n:]
+        self.rows_written += len(rows)
+
+    def close(self) -> None:
+        import os
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def read_rows(path: str) -> np.ndarray:
+    """The complete rows of a `RowStream` file (a torn last row is left out), (n, N_COLS)."""
+    import struct
+
+    with open(path, "rb") as f:
+        data = f.read()
+    if not data.startswith(LOG_MAGIC):
+        raise ValueError(f"{path}: not a quadpilot row stream")
+    n_cols, n_names = struct.unpack_from("<II", data, len(LOG_MAGIC))
+    start = len(LOG_MAGIC) + 8 + n_names
+    start += -start % 8
+    n = (len(data) - start) // (8 * n_cols)
+    return np.frombuffer(data, "<f8", n * n_cols, start).reshape(n, n_cols)
+
+
+def rows_to_arrays(rows: np.ndarray) -> dict:
+    """Recorder rows in `gcs_tools.simulate.FlightLog` names (as `FlightRecorder.arrays`)."""
+    return dict(t=rows[:, COL_T].copy(), state=rows[:, COL_STATE:COL_STATE + N_STATE].copy(),
+                sample=rows[:, COL_SAMPLE:COL_COMMAND].copy(),
+                command=rows[:, COL_COMMAND:N_COLS].copy(),
+                wrench=rows[:, COL_WRENCH:COL_WRENCH + wire.N_COMMAND].copy(),
+                omega_d=rows[:, COL_OMEGA_D].copy())
 
 
 class FaultSchedule:

@@ -58,8 +58,11 @@ from sitl.cycle import (
     STALE_COMMAND,
     FaultSchedule,
     FlightRecorder,
+    RowStream,
     command_cycle,
     plant_cycle,
+    read_rows,
+    rows_to_arrays,
     warm_up,
 )
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, bounds_status, describe_divergence, vehicle_plant
@@ -151,7 +154,7 @@ class PlantShell:
         self.plant = plant
         self.cfg = config
         self.log_path = log_path
-        self.out = out or (lambda line: print(line, flush=True))
+        self.out = out or say_line
         self.run_id = int.from_bytes(os.urandom(4), "little") or 1
         self.lockstep = config.clock == Clock.LOCKSTEP
         self.state = State.STARTING
@@ -191,8 +194,11 @@ class PlantShell:
         self.inbox.forward(keys.fc_status)
         self.inbox.watch_liveliness(keys.fc_alive)
         self.token = session.liveliness().declare_token(keys.plant_alive)
-        self.recorder = FlightRecorder(config.truth_every, keep=log_path is not None,
-                                       initial_state=plant.state)
+        self.stream = RowStream(stream_path(log_path)) if log_path else None
+        """The flight streamed to disk as it is flown (`sitl.cycle.RowStream`): bounded memory,
+        a SIGKILL loses at most the unfinished block; `write_log` turns it into the .npz."""
+        self.recorder = FlightRecorder(config.truth_every, keep=False, initial_state=plant.state,
+                                       stream=self.stream)
 
     # ----------------------------------------------------------------- reporting
 
@@ -569,7 +575,7 @@ class PlantShell:
         self.divergence = describe_divergence(status, k * self.plant.config.Ts)
 
     def _publish_truth(self) -> None:
-        if self.recorder.keep:
+        if self.stream is not None:
             self.block_wall.append(time.perf_counter())
         k0, rows = self.recorder.take()
         if len(rows):
@@ -610,16 +616,51 @@ class PlantShell:
                     self._other(buf, m)
 
     def write_log(self) -> None:
-        arrays = self.recorder.arrays()
-        np.savez(self.log_path, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
-                 t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run,
-                 cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
-                 retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
-                 diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
+        """The streamed rows and the run's figures as the .npz (written aside, then renamed:
+        a kill while writing leaves the stream, `stream_path(log)`, which `read_log` reads)."""
+        self.stream.close()
+        arrays = rows_to_arrays(read_rows(self.stream.path))
+        part = self.log_path + ".part"
+        with open(part, "wb") as f:
+            np.savez(f, **arrays, clock=int(self.cfg.clock), speed=self.cfg.speed,
+                     t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run,
+                     cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
+                     retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
+                     diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
+        os.replace(part, self.log_path)
+        os.unlink(self.stream.path)
 
     def close(self) -> None:
         self.inbox.close()
         self.token.undeclare()
+        if self.stream is not None:
+            self.stream.close()
+
+
+def stream_path(log_path: str) -> str:
+    """Where the flight of `--log FILE` streams while it is flown (FILE.rows)."""
+    return log_path + ".rows"
+
+
+def read_log(log_path: str) -> dict:
+    """A `--log` flight however the plant ended: the .npz if it was written, else the rows
+    streamed so far (`gcs_tools.simulate.FlightLog` names; no run figures)."""
+    if os.path.exists(log_path):
+        with np.load(log_path) as f:
+            return {k: f[k] for k in f.files}
+    return rows_to_arrays(read_rows(stream_path(log_path)))
+
+
+def say_line(line: str) -> None:
+    """Print a report line; a closed stdout (the launcher died) is not an error: the shell
+    must still stop cleanly and write its log."""
+    try:
+        print(line, flush=True)
+    except (BrokenPipeError, OSError):
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
 
 
 # --------------------------------------------------------------------------- command line
@@ -718,15 +759,15 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     try:
         with transport.open_session(conf) as session:
             shell = PlantShell(session, keys, plant, cfg, log_path=args.log)
-            print(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
-                  f"listening on {', '.join(endpoints.listen) or '(config file)'}"
-                  + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
+            say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
+                     f"listening on {', '.join(endpoints.listen) or '(config file)'}"
+                     + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""))
             try:
                 return shell.run()
             finally:
                 shell.close()
     except Interrupted as e:
-        print(f"plant: interrupted ({e}) before the flight", flush=True)
+        say_line(f"plant: interrupted ({e}) before the flight")
         return EXIT_INTERRUPTED
 
 
