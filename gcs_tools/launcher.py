@@ -1,7 +1,8 @@
 """`sitl`: start the split SITL with one command (like ArduPilot's sim_vehicle.py).
 
-    sitl up                         # the MAVLink vehicle, real time (GCS link 127.0.0.1:14550,
-                                    # API link 127.0.0.1:14540), until Ctrl-C
+    sitl up                         # the MAVLink vehicle, lockstep paced to 1x (GCS link
+                                    # 127.0.0.1:14550, API link 127.0.0.1:14540), until Ctrl-C
+    sitl up --realtime              # the same, free-running real time (delay margin 18 ms)
     sitl up --speed 10              # lockstep paced to 10x real time
     sitl up --lockstep              # lockstep, as fast as possible
     sitl up --controller ekf-lqr --scenario lemniscate   # a scenario flight, then exit
@@ -221,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     pin.add_argument("--no-pin", dest="pin", action="store_false", help="leave the processes to the scheduler")
     up.add_argument("--cpu", type=cli.cpu, default=None,
                     help="the CPU to pin both to (implies --pin; default: the last one)")
+    up.add_argument("--realtime", action="store_true",
+                    help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
+                         "(as PX4 SITL); commands later than the delay margin (18 ms LMI, 12 ms EKF-LQR) "
+                         "make the vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")
@@ -244,6 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def child_commands(args) -> tuple[list[str], list[str], int | None]:
     """argv of the plant and of the autopilot for `sitl up`, and the CPU they share (or None)."""
+    if args.scenario is None and args.speed is None and not args.lockstep and not getattr(args, "realtime", False):
+        args.speed = 1.0  # vehicle mode: lockstep paced to 1x by default (issue 10)
     lockstep = args.lockstep or args.speed is not None
     pin = args.pin if args.pin is not None else (
         args.cpu is not None or (lockstep and len(transport.allowed_cpus()) >= 2))

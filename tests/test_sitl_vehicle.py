@@ -159,7 +159,7 @@ def test_paper_additive_fault_over_mavlink_reaches_the_plant_through_the_wire(sp
 
 
 def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
-    """`sitl up` (real time, vehicle mode): HEARTBEATs of a PX4 quadrotor arrive at 127.0.0.1:14550."""
+    """`sitl up` (default: lockstep at 1x, vehicle mode): HEARTBEATs of a PX4 quadrotor arrive at 127.0.0.1:14550."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(("127.0.0.1", 14550))
@@ -191,7 +191,7 @@ def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
         assert hb is not None, up.output
         assert addr[0] == "127.0.0.1"
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
-        assert re.search(r"\[sitl\] real time; vehicle mode \(MAVLink: gcs 127\.0\.0\.1:14550, "
+        assert re.search(r"\[sitl\] lockstep at 1x; vehicle mode \(MAVLink: gcs 127\.0\.0\.1:14550, "
                          r"api 127\.0\.0\.1:14540\)", up.output), up.output
     finally:
         sock.close()
