@@ -4,9 +4,10 @@ Every file is validated before anything runs (a bad file: exit 2 with the field,
 what was expected). Runs go serially, in `--jobs` processes (default: the cores) or to a Dask
 cluster (`--scheduler tcp://host:8786`); a bar (or a line a run) shows progress; at the end
 the pass/fail table. A file with a ``sweep`` becomes one run per point; its results are
-appended to a JSON-lines file as they come (`--results`, default ``out/scenarios/<name>.jsonl``),
-and a run already in it is not run again (an interrupted sweep resumes); the summary of a
-sweep is its table and a plot (``<name>_sweep.png`` beside the results).
+written to a JSON-lines file as they come (`--results`, default ``out/scenarios/<name>.jsonl``);
+with ``--resume`` a run already in it (same file contents, same point) is not run again, so an
+interrupted sweep resumes; the summary of a sweep is its table and a plot (``<name>_sweep.png``
+beside the results). Sweeps in ``--all`` write results only with ``--results``.
 
 Exit status: 0 every run passed, 1 a run failed, 2 usage or a bad file.
 """
@@ -35,6 +36,8 @@ def add_subcommand(sub) -> None:
     r.add_argument("--backend", choices=("embedded", "split"), default="embedded")
     r.add_argument("--results", metavar="FILE", help="JSON lines of a sweep's results (resumable)")
     r.add_argument("--log-dir", metavar="DIR", help="write each run's MAVLink log (.tlog) here")
+    r.add_argument("--resume", action="store_true",
+                   help="keep the runs already in --results (same file, same point) and run only the rest")
     r.add_argument("--no-sweep", action="store_true", help="fly a sweep file once, with its own values")
     r.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
@@ -89,14 +92,18 @@ def cmd_run(args) -> int:
     except OSError as e:
         print(f"gcs scenario run: {e}", file=sys.stderr)
         return 2
-    sweep_files = {s.file for s in specs if s.point}
+    explicit = {str(f) for f in args.files}
+    sweep_files = {s.file for s in specs if s.point and (s.file in explicit or args.results)}
     results_path = None
     done: dict = {}
     if sweep_files:
         stem = Path(sorted(sweep_files)[0]).stem if len(sweep_files) == 1 else "sweep"
         results_path = Path(args.results or Path("out/scenarios") / f"{stem}.jsonl")
         results_path.parent.mkdir(parents=True, exist_ok=True)
-        done = runner.load_results(results_path)
+        if args.resume:
+            done = runner.load_results(results_path)
+        else:
+            results_path.write_text("")
     todo = [s for s in specs if s.key not in done]
     jobs = args.jobs or os.cpu_count() or 1
     bar = runner.progress(len(specs), enabled=not args.quiet and not args.json)
@@ -104,7 +111,7 @@ def cmd_run(args) -> int:
     sink = open(results_path, "a") if results_path else None  # noqa: SIM115 - closed below
 
     def on_result(r):
-        if sink and r["key"] and dict(json.loads(r["key"])[1]):
+        if sink and r["point"]:
             sink.write(json.dumps(r) + "\n")
             sink.flush()
         bar.update(1)

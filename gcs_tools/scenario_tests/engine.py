@@ -41,6 +41,7 @@ class RunResult:
     wall_s: float = 0.0
     digest: str = ""
     events: list = field(default_factory=list)
+    texts: list = field(default_factory=list)      # [t, severity, text] of every STATUSTEXT
     point: dict = field(default_factory=dict)
     values: dict = field(default_factory=dict)     # check name -> measured value
 
@@ -265,6 +266,7 @@ def run_scenario(sc: Scenario, backend_factory, file: str = "", base_dir: Path |
                 break
         res.t_end = round(t, 3)
         res.events = [list(e) for e in gs.record.events]
+        res.texts = [[round(t, 3), s, txt] for t, s, txt in gs.record.texts]
         path = planned_path(sc, items) if items else []
         results = checks.run_checks(sc, gs.record, path, timeline, t, len(items))
         res.checks = [asdict(c) for c in results]

@@ -183,7 +183,10 @@ class GroundStation:
         return data
 
     def receive(self, data: bytes, t: float) -> None:
-        if not self.link_up or not data:
+        """Parse the vehicle's bytes. While the link is cut the station's logic (transactions)
+        hears nothing, but the record (the test's oracle, a logger on the vehicle's side of the
+        cut) still does: a failsafe's STATUSTEXT is what the checks must see."""
+        if not data:
             return
         for msg in self.rx.parse_buffer(data) or []:
             self.dispatch(msg, t)
@@ -224,7 +227,7 @@ class GroundStation:
                 r.reached.append((t, msg.seq))
         elif tp == "STATUSTEXT":
             r.texts.append((t, msg.severity, msg.text))
-        for txn in list(self.txns):
+        for txn in list(self.txns) if self.link_up else ():
             if not txn.done:
                 txn.on_message(self, msg, t)
 

@@ -7,6 +7,7 @@ process pool or a Dask worker alike; every run builds its own simulation from th
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -36,7 +37,12 @@ class RunSpec:
 
 
 def run_key(file: str, point: dict, backend: str) -> str:
-    return json.dumps([Path(file).name, sorted(point.items()), backend])
+    """The identity of a run: the file's name and a digest of its contents, the point, the backend."""
+    try:
+        digest = hashlib.sha256(Path(file).read_bytes()).hexdigest()[:16]
+    except OSError:
+        digest = ""
+    return json.dumps([Path(file).name, digest, sorted(point.items()), backend])
 
 
 def shipped_files() -> list[Path]:

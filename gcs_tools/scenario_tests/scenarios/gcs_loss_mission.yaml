@@ -1,0 +1,25 @@
+name: gcs_loss_mission
+description: The GCS link is cut during a mission (after item 1); NAV_DLL_ACT = 2 (return) set explicitly, COM_DL_LOSS_T = 5 s. Expected - the failsafe within the timeout (+1 s), RTL, landed at home and disarmed.
+duration: 160
+vehicle:
+  params: {NAV_DLL_ACT: 2, COM_DL_LOSS_T: 5}
+mission:
+  items:
+    - takeoff: {alt: 10}
+    - waypoint: {north: 30, east: 0, alt: 10}
+    - waypoint: {north: 30, east: 30, alt: 10}
+    - land
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.1, do: mission}
+  - {name: cut, when: {reached: 1}, after: 3, do: {link: cut}}
+  - {when: {event: cut}, after: 40, do: {link: restore}}
+checks:
+  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
+  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  items_reached: [0, 1]
+  failsafe: {expect: gcs_lost, after_event: cut, within_s: 6, mode: AUTO.RTL}   # measured 4.77 s; COM_DL_LOSS_T 5 s + one heartbeat period
+  landed_disarmed: {by_s: 141}      # measured 127.51 s
+  max_tilt_deg: 10                # measured 6.63 deg
+  final_position: {within_m: 0.5}     # measured 0.000 m (landing precision: 0.5 m floor)
+  statustext: {allow: ["GCS connection lost"]}

@@ -1,0 +1,24 @@
+name: mid_mission_fault
+description: An additive actuator fault (-0.4 N thrust, -0.06 N m pitch and yaw torques) switched on mid-mission (5 s after item 1), flown by both inner loops (a sweep over the controller) with rotor limits.
+duration: 90
+mission:
+  items:
+    - takeoff: {alt: 8}
+    - waypoint: {north: 15, east: 0, alt: 8}
+    - waypoint: {north: 15, east: 15, alt: 8}
+    - land
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.1, do: mission}
+  - {name: fault, when: {reached: 1}, after: 5, do: {fault: {additive: {thrust: -0.4, tau_theta: -0.06, tau_psi: -0.06}}}}
+checks:
+  # Limits: the measured value (embedded, both controllers, the worse) with a stated margin, so a regression fails:
+  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  items_reached: all
+  path_deviation: {max_m: 0.29}      # measured 0.190 m
+  landed_disarmed: {by_s: 82}      # measured 74.01 s
+  failsafe: none
+  max_tilt_deg: 6.5                # measured 4.18 deg
+  max_rate: {design_fraction: 0.034}  # measured 48.4 deg/s of the design's 2160 deg/s
+sweep:
+  controller: [lmi, ekf_lqr]

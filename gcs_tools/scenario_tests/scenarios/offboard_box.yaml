@@ -1,0 +1,23 @@
+name: offboard_box
+description: Offboard position targets at 20 Hz around a 5 m box at 4 m (PX4 style - stream first, then OFFBOARD, then arm), then land.
+duration: 60
+offboard:
+  rate_hz: 20
+  setpoints:
+    - {t: 0, north: 0, east: 0, alt: 4}
+    - {t: 8, north: 5, east: 0, alt: 4}
+    - {t: 14, north: 5, east: 5, alt: 4}
+    - {t: 20, north: 0, east: 5, alt: 4}
+    - {t: 26, north: 0, east: 0, alt: 4}
+timeline:
+  - {at: 0.5, do: offboard}
+  - {name: armed, when: {mode: OFFBOARD}, do: arm}
+  - {when: {since_arming: 32}, do: land}
+checks:
+  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
+  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  landed_disarmed: {by_s: 52}      # measured 47.01 s
+  failsafe: none
+  max_tilt_deg: 13.5                # measured 8.82 deg
+  max_rate: {design_fraction: 0.035}  # measured 50.0 deg/s of the design's 2160 deg/s
+  final_position: {within_m: 0.5}     # measured 0.000 m (landing precision: 0.5 m floor)
