@@ -102,6 +102,8 @@ def cmd_run(args) -> int:
         results_path.parent.mkdir(parents=True, exist_ok=True)
         if args.resume:
             done = runner.load_results(results_path)
+            # rewrite without a torn last line (an interrupted write), so appends start clean
+            results_path.write_text("".join(json.dumps(r) + "\n" for r in done.values()))
         else:
             results_path.write_text("")
     todo = [s for s in specs if s.key not in done]

@@ -15,11 +15,11 @@ timeline:
   - {name: cut, when: {reached: 1}, after: 3, do: {link: cut}}
   - {when: {event: cut}, after: 40, do: {link: restore}}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: [0, 1]
-  failsafe: {expect: gcs_lost, after_event: cut, within_s: 6, mode: AUTO.RTL}   # measured 4.77 s; COM_DL_LOSS_T 5 s + one heartbeat period
-  landed_disarmed: {by_s: 141}      # measured 127.51 s
-  max_tilt_deg: 10                # measured 6.63 deg
-  final_position: {within_m: 0.5}     # measured 0.000 m (landing precision: 0.5 m floor)
+  failsafe: {expect: gcs_lost, after_event: cut, within_s: 6, mode: AUTO.RTL}   # worst 4.77 s; COM_DL_LOSS_T 5 s + one heartbeat period
+  landed_disarmed: {by_s: 141}      # worst 127.51 s
+  max_tilt_deg: 11                # worst 7.12 deg
+  final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)
   statustext: {allow: ["GCS connection lost"]}

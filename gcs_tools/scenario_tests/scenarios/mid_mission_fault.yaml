@@ -12,13 +12,13 @@ timeline:
   - {at: 1.1, do: mission}
   - {name: fault, when: {reached: 1}, after: 5, do: {fault: {additive: {thrust: -0.4, tau_theta: -0.06, tau_psi: -0.06}}}}
 checks:
-  # Limits: the measured value (embedded, both controllers, the worse) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, both controllers, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.29}      # measured 0.190 m
-  landed_disarmed: {by_s: 82}      # measured 74.01 s
+  path_deviation: {max_m: 0.29}      # worst 0.191 m
+  landed_disarmed: {by_s: 82}      # worst 74.01 s
   failsafe: none
-  max_tilt_deg: 6.5                # measured 4.18 deg
-  max_rate: {design_fraction: 0.034}  # measured 48.4 deg/s of the design's 2160 deg/s
+  max_tilt_deg: 8.5                # worst 5.50 deg
+  max_rate: {design_fraction: 0.057}  # worst 81.8 deg/s of the design bound's 2160 deg/s
 sweep:
   controller: [lmi, ekf_lqr]

@@ -13,8 +13,8 @@ timeline:
   - {at: 1.1, do: mission}
   - {name: motor_off, when: {reached: 0}, after: 2, do: {fault: {motor: {instance: 1, fraction: 0}}}}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
-  failsafe: {expect: attitude_failure, after_event: motor_off, within_s: 1.5}   # measured 0.66 s; FD_FAIL_*_TTRI 0.3 s + the flip
-  landed_disarmed: {by_s: 26}      # measured 23.51 s
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
+  failsafe: {expect: attitude_failure, after_event: motor_off, within_s: 1.5}   # worst 0.67 s; FD_FAIL_*_TTRI 0.3 s + the roll-over
+  landed_disarmed: {by_s: 26}      # worst 23.51 s
   statustext: {allow: ["Attitude failure", "Flight termination", "Crash", "[Mm]otor"]}

@@ -14,10 +14,10 @@ timeline:
   - {name: armed, when: {mode: OFFBOARD}, do: arm}
   - {when: {since_arming: 32}, do: land}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
-  landed_disarmed: {by_s: 52}      # measured 47.01 s
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
+  landed_disarmed: {by_s: 52}      # worst 47.01 s
   failsafe: none
-  max_tilt_deg: 13.5                # measured 8.82 deg
-  max_rate: {design_fraction: 0.035}  # measured 50.0 deg/s of the design's 2160 deg/s
-  final_position: {within_m: 0.5}     # measured 0.000 m (landing precision: 0.5 m floor)
+  max_tilt_deg: 14.5                # worst 9.35 deg
+  max_rate: {design_fraction: 0.036}  # worst 51.7 deg/s of the design bound's 2160 deg/s
+  final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)

@@ -12,12 +12,12 @@ timeline:
   - {at: 1.1, do: mission}
   - {name: fault, when: {reached: 0}, after: 10, do: {fault: {additive: {thrust: -3, tau_phi: 0, tau_theta: -1, tau_psi: -2}}}}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.11}      # measured 0.051 m
-  landed_disarmed: {by_s: 49}      # measured 44.01 s
+  path_deviation: {max_m: 0.11}      # worst 0.051 m
+  landed_disarmed: {by_s: 49}      # worst 44.01 s
   failsafe: none
-  max_tilt_deg: 17.5                # measured 11.60 deg
-  max_rate: {design_fraction: 0.061}  # measured 87.2 deg/s of the design's 2160 deg/s
-  final_position: {within_m: 0.5}     # measured 0.001 m (landing precision: 0.5 m floor)
+  max_tilt_deg: 18                # worst 11.70 deg
+  max_rate: {design_fraction: 0.061}  # worst 87.2 deg/s of the design bound's 2160 deg/s
+  final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)

@@ -14,11 +14,11 @@ timeline:
   - {at: 1.1, do: mission}
   - {name: fault, when: {reached: 0}, after: 12, do: {fault: {additive: {thrust: -6, tau_phi: 0, tau_theta: -10, tau_psi: -13}}}}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.21}      # measured 0.137 m
-  landed_disarmed: {by_s: 101}      # measured 91.01 s
+  path_deviation: {max_m: 0.21}      # worst 0.138 m
+  landed_disarmed: {by_s: 101}      # worst 91.01 s
   failsafe: none
-  max_tilt_deg: 47                # measured 31.27 deg
-  max_rate: {design_fraction: 0.306}  # measured 439.9 deg/s of the design's 2160 deg/s
+  max_tilt_deg: 48.5                # worst 32.04 deg
+  max_rate: {design_fraction: 0.312}  # worst 448.7 deg/s of the design bound's 2160 deg/s

@@ -14,11 +14,11 @@ timeline:
   - {at: 1.1, do: mission}
 
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.21}      # measured 0.137 m
-  landed_disarmed: {by_s: 101}      # measured 91.01 s
+  path_deviation: {max_m: 0.21}      # worst 0.138 m
+  landed_disarmed: {by_s: 101}      # worst 91.01 s
   failsafe: none
-  max_tilt_deg: 5                # measured 2.89 deg
-  max_rate: {design_fraction: 0.019}  # measured 27.0 deg/s of the design's 2160 deg/s
+  max_tilt_deg: 5.5                # worst 3.24 deg
+  max_rate: {design_fraction: 0.022}  # worst 31.6 deg/s of the design bound's 2160 deg/s

@@ -12,12 +12,12 @@ timeline:
   - {at: 1.0, do: arm}
   - {at: 1.1, do: mission}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.25}      # measured 0.164 m
-  landed_disarmed: {by_s: 158}      # measured 143.51 s
+  path_deviation: {max_m: 0.25}      # worst 0.164 m
+  landed_disarmed: {by_s: 158}      # worst 143.51 s
   failsafe: none
-  max_tilt_deg: 6.5                # measured 4.22 deg
-  max_rate: {design_fraction: 0.038}  # measured 53.6 deg/s of the design's 2160 deg/s
-  final_position: {within_m: 0.5}     # measured 0.001 m (landing precision: 0.5 m floor)
+  max_tilt_deg: 7                # worst 4.35 deg
+  max_rate: {design_fraction: 0.045}  # worst 63.9 deg/s of the design bound's 2160 deg/s
+  final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)

@@ -10,12 +10,12 @@ timeline:
   - {at: 1.0, do: arm}
   - {at: 1.1, do: mission}
 checks:
-  # Limits: the measured value (embedded, seed 0) with a stated margin, so a regression fails:
-  # distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 % of the flight.
+  # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
+  # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.11}      # measured 0.053 m
-  landed_disarmed: {by_s: 33}      # measured 29.51 s
+  path_deviation: {max_m: 0.11}      # worst 0.053 m
+  landed_disarmed: {by_s: 33}      # worst 29.51 s
   failsafe: none
-  max_tilt_deg: 5                # measured 2.94 deg
-  max_rate: {design_fraction: 0.050}  # measured 70.6 deg/s of the design's 2160 deg/s
-  final_position: {within_m: 0.5}     # measured 0.000 m (landing precision: 0.5 m floor)
+  max_tilt_deg: 10.5                # worst 6.99 deg
+  max_rate: {design_fraction: 0.190}  # worst 272.5 deg/s of the design bound's 2160 deg/s
+  final_position: {within_m: 0.5}     # worst 0.000 m (0.5 m floor: landing precision)

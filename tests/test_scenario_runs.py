@@ -1,0 +1,103 @@
+"""Scenario runs (issue 11): `gcs scenario run --all` passes; broken copies fail with their numbers;
+two embedded runs give identical logs; JUnit XML; an interrupted sweep resumes."""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.engine import run_scenario
+from gcs_tools.scenario_tests.runner import shipped_files
+from gcs_tools.scenario_tests.schema import load_file
+
+SHIPPED = {f.stem: f for f in shipped_files()}
+
+
+def gcs(*args, cwd, timeout=600):
+    return subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=cwd)
+
+
+def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
+    t0 = time.perf_counter()
+    out = gcs("--all", "--jobs", "2", "--junit", str(tmp_path / "junit.xml"), cwd=tmp_path)
+    wall = time.perf_counter() - t0
+    assert out.returncode == 0, out.stdout + out.stderr
+    n = len(SHIPPED) + 1                     # mid_mission_fault is a sweep over both controllers
+    assert f"{n} of {n} passed" in out.stdout
+    for stem in SHIPPED:
+        assert re.search(rf"^{stem}\S*\s+embedded\s+PASS", out.stdout, re.M), stem
+    suite = ET.parse(tmp_path / "junit.xml").getroot()
+    assert suite.tag == "testsuite" and suite.get("tests") == str(n)
+    assert suite.get("failures") == "0" and suite.get("errors") == "0"
+    cases = suite.findall("testcase")
+    assert {c.get("classname") for c in cases} == {f"scenarios.{s}" for s in SHIPPED}
+    assert all(float(c.get("time")) > 0 for c in cases)
+    assert wall < 120, f"--all took {wall:.1f} s"
+    assert not (tmp_path / "out").exists()   # --all writes no sweep files unless asked
+
+
+def _broken(tmp_path: Path, stem: str, old: str, new: str, name: str) -> Path:
+    text = SHIPPED[stem].read_text()
+    assert old in text
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(text.replace(old, new).replace(f"name: {stem}", f"name: {name}"))
+    return p
+
+
+def test_broken_copies_fail_with_their_numbers(tmp_path):
+    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 0.25}", "path_deviation: {max_m: 0.02}",
+                    "square_too_tight")
+    short = _broken(tmp_path, "takeoff_hover_land", "duration: 40", "duration: 12", "never_lands")
+    out = gcs(str(tight), str(short), "--jobs", "2", "-q", "--junit", str(tmp_path / "j.xml"), cwd=tmp_path)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "0 of 2 passed" in out.stdout
+    m = re.search(r"path_deviation: max distance to the planned path (\d+\.\d+) m at t = (\d+\.\d+) s \(> 0.02 m\)",
+                  out.stdout)
+    assert m, out.stdout
+    assert 0.05 < float(m.group(1)) < 0.25 and 0 < float(m.group(2)) < 150
+    m = re.search(r"items_reached: reached \[0\] \(at (\d+\.\d+) s\), expected \[0, 1, 2\]: item 1 never reached",
+                  out.stdout)
+    assert m, out.stdout
+    assert 5 < float(m.group(1)) < 12
+    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 33 s\)", out.stdout)
+    fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
+    assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
+    assert "item 1 never reached" in fails["never_lands [embedded]"].text
+
+
+def test_two_embedded_runs_give_identical_logs(tmp_path):
+    sc = load_file(SHIPPED["offboard_box"])
+    a = run_scenario(sc, EmbeddedBackend, log_path=tmp_path / "a.tlog")
+    b = run_scenario(sc, EmbeddedBackend, log_path=tmp_path / "b.tlog")
+    assert a.passed and b.passed
+    log_a, log_b = (tmp_path / "a.tlog").read_bytes(), (tmp_path / "b.tlog").read_bytes()
+    assert len(log_a) > 100_000 and log_a == log_b and a.digest == b.digest
+    assert a.values == b.values and a.events == b.events and a.texts == b.texts
+    other = run_scenario(sc.model_copy(update={"seed": 7}), EmbeddedBackend)
+    assert other.digest != a.digest          # the log is the flight: another noise seed, other bytes
+
+
+def test_interrupted_sweep_resumes(tmp_path):
+    text = SHIPPED["takeoff_hover_land"].read_text() + "sweep:\n  seed: [0, 1, 2]\n"
+    f = tmp_path / "thl_sweep.yaml"
+    f.write_text(text)
+    res = tmp_path / "r.jsonl"
+    out = gcs(str(f), "--results", str(res), "--jobs", "2", "-q", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = res.read_text().splitlines()
+    assert len(lines) == 3 and all(json.loads(x)["passed"] for x in lines)
+    assert (tmp_path / "thl_sweep_sweep.png").stat().st_size > 5000
+    res.write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])   # interrupted mid-write
+    out = gcs(str(f), "--results", str(res), "--resume", "--jobs", "1", "-q", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "2 runs in" in out.stdout and f"(1 from {res})" in out.stdout
+    assert "3 of 3 passed" in out.stdout
+    seeds = sorted(json.loads(x)["point"]["seed"] for x in res.read_text().splitlines() if x.startswith("{")
+                   and x.endswith("}"))
+    assert seeds == [0, 1, 2]
