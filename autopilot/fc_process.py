@@ -169,6 +169,8 @@ class FcShell:
         self.exit_code = None
         self.spoofed = 0
         """Plant end statuses (DONE, STOPPED, ERROR) ignored because samples kept coming."""
+        self._thrust_cut_said = -1e9
+        self._future_k, self._future_n = -2, 0
         self._plant_claim = None
         """(state, text, expected step) of a plant end status not yet confirmed by the plant's
         liveliness token vanishing: a status alone never stops this process."""
@@ -186,7 +188,7 @@ class FcShell:
         self.pub_command = transport.control_publisher(session, keys.command)
         self.pub_status = transport.data_publisher(session, keys.fc_status)
         self.inbox = transport.Inbox(session, keys.sample)
-        self.inbox.forward(keys.plant_status)
+        self.inbox.forward(keys.plant_status, wire.MsgType.STATUS)
         self.inbox.watch_liveliness(keys.plant_alive)
         self.token = session.liveliness().declare_token(keys.fc_alive)
 
@@ -258,7 +260,8 @@ class FcShell:
                     elif sync == FOREIGN:
                         self.foreign += 1
                     elif sync == INVALID or sync == FUTURE:
-                        self._refused(buf, m, expected)
+                        if self._refused(buf, m, expected):
+                            break
                     else:  # not a sample
                         self.expected = expected
                         self._other(buf, m)
@@ -276,6 +279,8 @@ class FcShell:
     def _other(self, buf, msg) -> None:
         try:
             kind = wire.message_type(buf)
+            if kind != wire.MsgType.SAMPLE and not self.inbox.is_local(msg):
+                raise wire.WireError("type", f"{kind.name} published on {self.keys.sample}")
             if kind == wire.MsgType.WAKE:
                 what = wire.decode_wake(buf)
                 if what == wire.WAKE_TICK:
@@ -296,12 +301,24 @@ class FcShell:
             if line:
                 self.say(line)
 
-    def _refused(self, buf, msg, expected: int) -> None:
+    def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
-        reported once per kind; the controller never sees it."""
+        reported once per kind; the controller never sees it. Returns True when it resynchronised
+        (`step_sync.RESYNC_AFTER` consecutive steps beyond the window: `self.expected` moved to
+        the next of them; the caller reloads it)."""
         sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected)
         k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
         if sync == step_sync.FUTURE:
+            self._future_n = self._future_n + 1 if k == self._future_k + 1 else 1
+            self._future_k = k
+            if self._future_n >= step_sync.RESYNC_AFTER:
+                self._future_n = 0
+                self.missing += k + 1 - expected
+                self.expected = k + 1
+                self._resynced(k + 1)
+                self.say(f"resynchronised at step {k + 1} after {k + 1 - expected} steps lost "
+                         f"({step_sync.RESYNC_AFTER} consecutive samples beyond the window)")
+                return True
             e = wire.WireError("future", f"SAMPLE of step {k}, more than {step_sync.WINDOW} steps after {expected}")
         else:
             e = wire.WireError("invalid", f"SAMPLE of step {k} with a value that is not finite or beyond "
@@ -309,6 +326,10 @@ class FcShell:
         line = self.bad.note(self.inbox.origin(msg), e)
         if line:
             self.say(line)
+        return False
+
+    def _resynced(self, k: int) -> None:
+        """After a resynchronisation to step k (the vehicle shell moves its boundary)."""
 
     def _plant_status(self, st: wire.Status) -> None:
         if st.source != Source.PLANT:
@@ -356,10 +377,15 @@ class FcShell:
             self._failsafe(f"plant error: {text}")
             self.exit_code = EXIT_PLANT_LOST
 
-    def _thrust_cut(self, text: str) -> None:
-        """The plant cut the thrust: this process was silent longer than its hold time."""
-        if self.state != State.FAILSAFE:
-            self.say(f"FAILSAFE: the plant cut the thrust ({text})")
+    def _thrust_cut(self, text: str) -> bool:
+        """The plant cut the thrust (this process was silent longer than its hold time): said
+        at most once every 5 s (a status can be forged); returns whether it was said."""
+        now = time.perf_counter()
+        if now - self._thrust_cut_said < 5.0:
+            return False
+        self._thrust_cut_said = now
+        self.say(f"FAILSAFE: the plant cut the thrust ({text})")
+        return True
 
     def _bad_output(self, k: int) -> None:
         """The controller's command for step k is not finite: not sent (the plant would
@@ -393,6 +419,8 @@ class FcShell:
 
     def _tick(self) -> None:
         now = time.perf_counter()
+        if self.inbox.refused and (line := self.inbox.report_refused()):
+            self.say(line)
         claim = self._plant_claim
         if claim is not None and self.expected > claim[2] + 1:
             self.spoofed += 1
@@ -523,7 +551,8 @@ class VehicleShell(FcShell):
                         self.foreign += 1
                         continue
                     if sync == step_sync.INVALID or sync == step_sync.FUTURE:
-                        self._refused(buf, m, expected)
+                        if self._refused(buf, m, expected):
+                            break  # resynchronised: expected and the boundary reloaded
                         continue
                     self.expected, self._next_boundary = expected, next_boundary
                     self._other(buf, m)
@@ -533,6 +562,9 @@ class VehicleShell(FcShell):
             self.say(f"interrupted ({e}) at step {self.expected}")
             return EXIT_INTERRUPTED
         return self.exit_code
+
+    def _resynced(self, k: int) -> None:
+        self._next_boundary = k  # a boundary at once, then on the grid
 
     def _invalid_command(self, k: int) -> None:
         """The vehicle's command for step k is not finite: the last finite one is held (the
@@ -547,9 +579,11 @@ class VehicleShell(FcShell):
                 self.vehicle.set_mode(Mode.LAND, k * self.Ts, time.monotonic())
         self._invalid_k = k
 
-    def _thrust_cut(self, text: str) -> None:
-        super()._thrust_cut(text)
-        self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+    def _thrust_cut(self, text: str) -> bool:
+        said = super()._thrust_cut(text)
+        if said:
+            self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+        return said
 
     def _on_plant_lost(self, why: str) -> None:
         """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of

@@ -54,9 +54,14 @@ INVALID = -5
 FUTURE = -6
 """More than WINDOW steps ahead of the expected one."""
 
-WINDOW = 1000
-"""Most steps a message may be ahead of the expected one (1 s at 1 kHz): real time loses a
-few samples at most (a receiver stalled longer is in failsafe anyway); lockstep never jumps."""
+WINDOW = 20
+"""Most steps a message may be ahead of the expected one (20 ms at 1 kHz; lockstep never
+jumps, real time loses a few samples at most): a forged step inside the window can cost its
+receiver at most that many steps (the plant holds the last command for 100 ms). After a longer
+loss, the receiver resynchronises only on RESYNC_AFTER consecutive steps beyond the window
+(what a live plant sends; a scattered forgery never is)."""
+RESYNC_AFTER = 10
+"""Consecutive FUTURE messages (k, k+1, ...) after which a receiver accepts the new step."""
 VALUE_LIMIT = 1e6
 """Largest magnitude of a SAMPLE's or COMMAND's float (s, rad, m, m/s, N, N m): far beyond a
 flight (the plant's divergence bounds are far below), so only a forged or broken message hits it."""

@@ -147,6 +147,13 @@ class Inbox:
         self._local = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL,
                                                 congestion_control=zenoh.CongestionControl.BLOCK)
         self._extra = []
+        self._secret = os.urandom(16)
+        """Attached to every session-local put (forwarded messages, wakes): what lets `is_local`
+        tell them from a message a remote session published on the hot key (session-local
+        puts never leave the session, so no one else can know it)."""
+        self.refused = 0
+        self._refused_said = False
+        """Messages on a forwarded key that were not of that key's type (dropped in the callback)."""
         self._stop = threading.Event()
         self._ticker = None
         self.tick_period = None
@@ -156,16 +163,22 @@ class Inbox:
         self.try_recv = self._sub.try_recv
         """The next message if one is waiting, else None."""
 
-    def forward(self, key: str) -> None:
+    def forward(self, key: str, msg_type: int | None = None) -> None:
         """Also deliver the messages of `key` (re-put locally on the inbox key, with the
-        origin key as attachment: see `origin`)."""
+        origin key as attachment: see `origin`); with `msg_type`, only messages of that type
+        (by their type byte; others are counted in `refused` and dropped): a SAMPLE published
+        on a status key never reaches the hot loop."""
         local = self._local
-        origin = key.encode()
+        origin = self._secret + key.encode()
 
         def on_sample(sample):
             if not self._stop.is_set():
+                payload = sample.payload.to_bytes()
+                if msg_type is not None and len(payload) >= wire.HEADER_SIZE and payload[wire.OFF_TYPE] != msg_type:
+                    self.refused += 1
+                    return
                 try:
-                    local.put(sample.payload.to_bytes(), attachment=origin)
+                    local.put(payload, attachment=origin)
                 except zenoh.ZError:  # the session is closing
                     pass
 
@@ -175,11 +188,12 @@ class Inbox:
         """Deliver WAKE(PEER_ALIVE / PEER_LOST) when the token `key` appears / disappears."""
         local = self._local
         alive, lost = wire.encode_wake(wire.WAKE_PEER_ALIVE), wire.encode_wake(wire.WAKE_PEER_LOST)
+        secret = self._secret
 
         def on_change(sample):
             if not self._stop.is_set():
                 try:
-                    local.put(alive if sample.kind == zenoh.SampleKind.PUT else lost)
+                    local.put(alive if sample.kind == zenoh.SampleKind.PUT else lost, attachment=secret)
                 except zenoh.ZError:
                     pass
 
@@ -189,26 +203,44 @@ class Inbox:
         """Deliver WAKE(TICK) every `period` seconds of wall time (receive timeouts)."""
         tick = wire.encode_wake(wire.WAKE_TICK)
         local = self._local
+        secret = self._secret
         self.tick_period = period
 
         def run():
             while not self._stop.wait(self.tick_period):
                 try:
-                    local.put(tick)
+                    local.put(tick, attachment=secret)
                 except zenoh.ZError:  # the session is closing
                     return
 
         self._ticker = threading.Thread(target=run, name="inbox-ticker", daemon=True)
         self._ticker.start()
 
-    @staticmethod
-    def origin(sample) -> str:
+    def report_refused(self) -> str | None:
+        """The line to say the first time messages were refused in `forward`, else None."""
+        if self.refused and not self._refused_said:
+            self._refused_said = True
+            return (f"dropped {self.refused} message(s) of the wrong type on a forwarded key; "
+                    f"further ones are counted, not reported")
+        return None
+
+    def is_local(self, sample) -> bool:
+        """Whether a message from the inbox was put by this session (a forwarded message or
+        a wake), not published by someone on the hot key."""
+        att = sample.attachment
+        return att is not None and att.to_bytes().startswith(self._secret)
+
+    def origin(self, sample) -> str:
         """The key a message received from the inbox was published on."""
         att = sample.attachment
-        return att.to_bytes().decode() if att is not None else str(sample.key_expr)
+        if att is not None:
+            b = att.to_bytes()
+            if b.startswith(self._secret):
+                return b[len(self._secret):].decode() or str(sample.key_expr)
+        return str(sample.key_expr)
 
     def wake(self, what: int = wire.WAKE_TICK) -> None:
-        self._local.put(wire.encode_wake(what))
+        self._local.put(wire.encode_wake(what), attachment=self._secret)
 
     def close(self) -> None:
         self._stop.set()

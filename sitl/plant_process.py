@@ -190,8 +190,8 @@ class PlantShell:
         # Inbox first, forwarders after: a controller that hears our handshake has our
         # command subscription declared already (declarations travel in order).
         self.inbox = transport.Inbox(session, keys.command)
-        self.inbox.forward(keys.fault)
-        self.inbox.forward(keys.fc_status)
+        self.inbox.forward(keys.fault, wire.MsgType.FAULT)
+        self.inbox.forward(keys.fc_status, wire.MsgType.STATUS)
         self.inbox.watch_liveliness(keys.fc_alive)
         self.token = session.liveliness().declare_token(keys.plant_alive)
         self.stream = RowStream(stream_path(log_path)) if log_path else None
@@ -222,6 +222,8 @@ class PlantShell:
         """Everything in the inbox that is not the awaited command (msg: the zenoh sample)."""
         try:
             kind = wire.message_type(buf)
+            if kind != wire.MsgType.COMMAND and not self.inbox.is_local(msg):
+                raise wire.WireError("type", f"{kind.name} published on {self.keys.command}")
             if kind == wire.MsgType.WAKE:
                 what = wire.decode_wake(buf)
                 if what == wire.WAKE_TICK:
@@ -277,6 +279,8 @@ class PlantShell:
 
     def _tick(self) -> None:
         now = time.perf_counter()
+        if self.inbox.refused and (line := self.inbox.report_refused()):
+            self.say(line)
         if self.state == State.RUNNING and self.lockstep:
             if self._wait_k != self._k:
                 self._wait_k, self._wait_since, self._wait_reported = self._k, now, now

@@ -138,6 +138,11 @@ def test_forged_zenoh_messages_from_a_third_session_are_refused_during_a_hover(s
                 attacker.put("fault", wire.encode_fault(wire.FaultCommand(immediate=True,
                                                                           efficiency=(2, 2, -1, 1)), run))
                 time.sleep(0.01)
+            # Messages on a key they do not belong to: a WAKE(PEER_LOST) on the sample key (would
+            # make the autopilot believe its plant died), a SAMPLE on the plant's status key.
+            attacker.put("sample", wire.encode_wake(wire.WAKE_PEER_LOST), times=5)
+            attacker.put("command", wire.encode_wake(wire.WAKE_PEER_LOST), times=5)
+            attacker.put("plant_status", wire.encode_sample(run, attacker.k + 1, np.zeros(wire.N_SENSOR)), times=5)
             for state in (State.DONE, State.STOPPED, State.ERROR):
                 attacker.put("plant_status", wire.encode_status(wire.Status(
                     Source.PLANT, state, run, attacker.k, attacker.k * 1e-3, text="forged")), times=3)
@@ -153,6 +158,9 @@ def test_forged_zenoh_messages_from_a_third_session_are_refused_during_a_hover(s
         up.wait_line(rf"\[plant\] dropped a bad message on {keys.command} \(invalid: COMMAND", 5)
         up.wait_line(rf"\[plant\] dropped a bad message on {keys.fault} \(content: FAULT with an additive", 5)
         up.wait_line(r"\[autopilot\] ignored a plant DONE status \('forged'\): samples keep coming", 5)
+        up.wait_line(rf"\[autopilot\] dropped a bad message on {keys.sample} \(type: WAKE published on", 5)
+        up.wait_line(rf"\[plant\] dropped a bad message on {keys.command} \(type: WAKE published on", 5)
+        assert "plant lost" not in up.output
         assert up.output.count(f"dropped a bad message on {keys.sample} (invalid") == 1  # once per kind
         assert "thrust cut" not in up.output and "[plant] fault:" not in up.output  # no forged fault acted
         assert "FAILSAFE" not in up.output

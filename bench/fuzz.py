@@ -1,0 +1,354 @@
+"""Fuzz a hovering split vehicle (issue 13): mutated MAVLink frames on its UDP port and mutated
+Zenoh messages on every key of its bus, while a GCS watches the altitude.
+
+    python bench/fuzz.py                      # 100,000 + 100,000, real time, hover at 10 m
+    python bench/fuzz.py --mavlink 20000 --zenoh 20000 --alt 5
+
+Starts `sitl up --realtime` on free ports, arms and takes off over MAVLink, waits until the
+hover settles, then floods: first MAVLink (valid frames of the messages a GCS sends, then
+random bytes, bit flips, truncations, NaN fields, each frame re-framed with a good CRC half of
+the time so the mutation reaches the parser's message decoding), then Zenoh (random bytes,
+and valid SAMPLE / COMMAND / FAULT / STATUS / TRUTH messages of the live run with bit flips,
+truncations, NaN and huge values, future steps; malformed, never a valid forgery of the right run,
+step and plausible values: that one the bus cannot tell from the plant's, only Zenoh's logins,
+`sitl up --secure`, keep it out). Prints packets/s sent, the altitude error
+during each flood, the processes' drop counters, and whether the vehicle still answers a
+command afterwards. Goal: altitude within 0.5 m, no crash.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from quadwire import transport, wire  # noqa: E402
+
+M = mavutil.mavlink
+HOME_ALT = 488.0
+
+
+class Vehicle:
+    """`sitl up --realtime` on free ports, its output kept."""
+
+    def __init__(self, controller: str):
+        self.gcs_port, self.api_port = transport.free_port(), transport.free_port()
+        self.port = transport.free_port_pair()
+        self.vehicle = f"fuzz{self.port}"
+        argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", controller,
+                "--port", str(self.port), "--vehicle", self.vehicle, "--gcs", f"127.0.0.1:{self.gcs_port}",
+                "--api", f"127.0.0.1:{self.api_port}"]
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True)
+        self.lines: list[str] = []
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(2)
+            try:
+                return self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        return self.proc.wait()
+
+
+class Gcs:
+    """A pymavlink GCS recording the altitude in a thread."""
+
+    def __init__(self, port: int):
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+        self.alts: list[tuple[float, float]] = []
+        self.acks: list = []
+        self.heartbeats = 0
+        self._stop = False
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self):
+        self._thread.start()
+
+    def _run(self):
+        last_hb = 0.0
+        while not self._stop:
+            now = time.monotonic()
+            if now - last_hb > 1.0:
+                last_hb = now
+                with self._lock:
+                    self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            m = self.conn.recv_match(blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            t = m.get_type()
+            if t == "LOCAL_POSITION_NED":
+                self.alts.append((time.monotonic(), -m.z))
+            elif t == "COMMAND_ACK":
+                self.acks.append(m)
+            elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.heartbeats += 1
+
+    def command(self, cmd, *p, timeout=5.0):
+        n = len(self.acks)
+        params = list(p) + [0.0] * (7 - len(p))
+        with self._lock:
+            self.conn.mav.command_long_send(1, 1, cmd, 0, *params)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for a in self.acks[n:]:
+                if a.command == cmd:
+                    return a
+            time.sleep(0.01)
+        return None
+
+    def vehicle_address(self):
+        return sorted(self.conn.clients)[0] if self.conn.clients else None
+
+    def close(self):
+        self._stop = True
+        self._thread.join(2)
+        self.conn.close()
+
+
+def wait_for(pred, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise SystemExit(f"fuzz: timed out waiting for {what}")
+
+
+def hover(gcs: Gcs, alt: float) -> None:
+    wait_for(lambda: gcs.heartbeats > 0, 60, "the first heartbeat")
+    time.sleep(2.0)  # pre-arm checks pass once samples flow
+    for _ in range(10):
+        a = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if a is not None and a.result == M.MAV_RESULT_ACCEPTED:
+            break
+        time.sleep(1.0)
+    else:
+        raise SystemExit("fuzz: arming refused")
+    a = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
+    if a is None or a.result != M.MAV_RESULT_ACCEPTED:
+        raise SystemExit("fuzz: take-off refused")
+
+    def settled():
+        recent = [z for t, z in gcs.alts if t > time.monotonic() - 2.0]
+        return len(recent) > 5 and max(abs(z - alt) for z in recent) < 0.2
+    wait_for(settled, 90, f"a settled hover at {alt} m")
+
+
+# --------------------------------------------------------------------------- MAVLink mutations
+
+def valid_frames(rng: random.Random) -> list[bytes]:
+    mav = mavlink2.MAVLink(None, 255, 190)
+    msgs = [
+        mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3),
+        mavlink2.MAVLink_param_request_list_message(1, 1),
+        mavlink2.MAVLink_param_request_read_message(1, 1, b"MPC_XY_CRUISE", -1),
+        mavlink2.MAVLink_param_set_message(1, 1, b"MPC_XY_CRUISE", 2.0, 9),
+        mavlink2.MAVLink_mission_count_message(1, 1, 3, 0),
+        mavlink2.MAVLink_mission_request_list_message(1, 1, 0),
+        mavlink2.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0),
+        mavlink2.MAVLink_command_long_message(1, 1, 65000, 0, 1, 2, 3, 4, 5, 6, 7),
+        mavlink2.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0xFF8, 0, 0, -10, 0, 0, 0, 0, 0, 0, 0, 0),
+        mavlink2.MAVLink_timesync_message(0, 1),
+    ]
+    return [m.pack(mav) for m in msgs]
+
+
+def reframe(payload_frame: bytearray) -> bytes:
+    """Fix the CRC of a MAVLink 2 frame (so a mutated payload reaches message decoding)."""
+    if len(payload_frame) < 12 or payload_frame[0] != 0xFD:
+        return bytes(payload_frame)
+    n = payload_frame[1]
+    end = 10 + n
+    if len(payload_frame) < end + 2:
+        return bytes(payload_frame)
+    msgid = payload_frame[7] | payload_frame[8] << 8 | payload_frame[9] << 16
+    entry = mavlink2.mavlink_map.get(msgid)
+    if entry is None:
+        return bytes(payload_frame)
+    crc = mavutil.x25crc(payload_frame[1:end])
+    crc.accumulate([entry.crc_extra])
+    struct.pack_into("<H", payload_frame, end, crc.crc)
+    return bytes(payload_frame[:end + 2])
+
+
+def mutate_mavlink(rng: random.Random, frames: list[bytes]) -> bytes:
+    kind = rng.randrange(5)
+    if kind == 0:
+        return rng.randbytes(rng.randrange(1, 300))
+    f = bytearray(rng.choice(frames))
+    if kind == 1:  # bit flips
+        for _ in range(rng.randrange(1, 6)):
+            i = rng.randrange(len(f))
+            f[i] ^= 1 << rng.randrange(8)
+    elif kind == 2:  # truncation
+        return bytes(f[:rng.randrange(len(f))])
+    elif kind == 3:  # NaN / inf / huge floats in the payload
+        for off in range(10, max(10, 10 + f[1] - 4), 4):
+            if rng.random() < 0.5:
+                struct.pack_into("<f", f, off, rng.choice([math.nan, math.inf, -math.inf, 3e38]))
+    else:  # random payload bytes
+        for i in range(10, 10 + f[1]):
+            if rng.random() < 0.3:
+                f[i] = rng.randrange(256)
+    return reframe(f) if rng.random() < 0.5 else bytes(f)
+
+
+def fuzz_mavlink(addr, n: int, seed: int) -> float:
+    rng = random.Random(seed)
+    frames = valid_frames(rng)
+    data = [mutate_mavlink(rng, frames) for _ in range(min(n, 20000))]
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t0 = time.monotonic()
+    for i in range(n):
+        d = data[i % len(data)]
+        if d:
+            try:
+                s.sendto(d, addr)
+            except OSError:
+                pass
+        if i % 2000 == 1999:
+            time.sleep(0.001)  # let the kernel breathe; still ~100k/s
+    dt = time.monotonic() - t0
+    s.close()
+    return n / dt
+
+
+# --------------------------------------------------------------------------- Zenoh mutations
+
+def fuzz_zenoh(port: int, vehicle: str, n: int, seed: int, rate: float) -> float:
+    rng = random.Random(seed)
+    keys = wire.Keys(vehicle)
+    run_k = [0, 0]
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+        def on_sample(m):
+            b = m.payload.to_bytes()
+            if len(b) == wire.SAMPLE_SIZE:
+                run_k[:] = wire.HEADER_RUN_K.unpack_from(b, wire.OFF_RUN)
+        s.declare_subscriber(keys.sample, on_sample)
+        pubs = [s.declare_publisher(k) for k in keys.all().values() if "alive" not in k]
+        wait_for(lambda: run_k[0] != 0, 10, "a sample on the bus")
+        t0 = time.monotonic()
+        for i in range(n):
+            run, k = run_k
+            kind = rng.randrange(8)
+            if kind == 0:
+                msg = rng.randbytes(rng.randrange(0, 200))
+            elif kind == 1:
+                v = np.array([rng.choice([math.nan, math.inf, 1e300, 0.0]) for _ in range(wire.N_SENSOR)])
+                v[rng.randrange(wire.N_SENSOR)] = math.nan  # malformed, not a valid forgery (that needs auth)
+                msg = wire.encode_sample(run, k + rng.randrange(-2, 3), v)
+            elif kind == 2:
+                msg = wire.encode_sample(run, rng.choice([k + 10**6, 2**62, 2**63 + 5]), np.zeros(wire.N_SENSOR))
+            elif kind == 3:
+                c = np.array([rng.choice([math.nan, -math.inf, 2e6, 0.0]) for _ in range(wire.N_COMMAND)])
+                c[rng.randrange(wire.N_COMMAND)] = math.inf
+                msg = wire.encode_command(run, k + rng.randrange(-1, 3), c)
+            elif kind == 4:
+                msg = wire.encode_command(run, rng.choice([2**62, k + 500]), np.zeros(wire.N_COMMAND))
+            elif kind == 5:
+                msg = bytearray(wire.encode_fault(wire.FaultCommand(immediate=True, d_thrust=1.0), run))
+                struct.pack_into("<d", msg, wire.OFF_PAYLOAD + 8 * rng.randrange(1, 5),
+                                 rng.choice([math.nan, 1e9, -math.inf]))  # a plausible fault is a valid command
+                msg = bytes(msg)
+            elif kind == 6:
+                st = wire.Status(wire.Source.PLANT, rng.choice(list(wire.State)), run, k, k * 1e-3,
+                                 text="fuzz")
+                msg = bytearray(wire.encode_status(st))
+                for _ in range(rng.randrange(0, 3)):
+                    j = rng.randrange(len(msg))
+                    msg[j] ^= 1 << rng.randrange(8)
+                msg = bytes(msg)
+            else:
+                b = bytearray(wire.encode_sample(run, k, np.zeros(wire.N_SENSOR)))
+                if rng.random() < 0.5:
+                    b = b[:rng.randrange(len(b))]
+                else:  # version or type byte: malformed (a flip in k or the values may be a valid forgery)
+                    b[rng.randrange(2)] ^= 1 << rng.randrange(8)
+                msg = bytes(b)
+            rng.choice(pubs).put(msg)
+            if i % 100 == 99:  # paced to about `rate` messages/s
+                lag = t0 + (i + 1) / rate - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+        dt = time.monotonic() - t0
+    return n / dt
+
+
+def altitude_error(gcs: Gcs, t0: float, t1: float, alt: float) -> tuple[float, int]:
+    zs = [z for t, z in gcs.alts if t0 <= t <= t1]
+    return (max(abs(z - alt) for z in zs) if zs else math.inf), len(zs)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mavlink", type=int, default=100_000, help="mutated MAVLink datagrams (default 100000)")
+    ap.add_argument("--zenoh", type=int, default=100_000, help="mutated Zenoh messages (default 100000)")
+    ap.add_argument("--zenoh-rate", type=float, default=20_000, help="Zenoh messages/s (default 20000)")
+    ap.add_argument("--alt", type=float, default=10.0, help="hover altitude [m] (default 10)")
+    ap.add_argument("--controller", default="ekf-lqr", choices=("lmi", "ekf-lqr"))
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    v = Vehicle(args.controller)
+    gcs = Gcs(v.gcs_port)
+    gcs.start()
+    ok = True
+    try:
+        hover(gcs, args.alt)
+        addr = gcs.vehicle_address()
+        print(f"fuzz: hovering at {args.alt:g} m; vehicle's GCS link at {addr[0]}:{addr[1]}", flush=True)
+        t0 = time.monotonic()
+        rate = fuzz_mavlink(addr, args.mavlink, args.seed)
+        time.sleep(1.0)
+        err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
+        print(f"fuzz: MAVLink {args.mavlink} mutated datagrams at {rate:,.0f}/s: altitude error {err:.3f} m "
+              f"({n} positions)", flush=True)
+        ok &= err < 0.5
+        t0 = time.monotonic()
+        rate = fuzz_zenoh(v.port, v.vehicle, args.zenoh, args.seed, args.zenoh_rate)
+        time.sleep(1.0)
+        err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
+        if os.environ.get("FUZZ_DEBUG"):
+            print([(round(t - t0, 2), round(z, 2)) for t, z in gcs.alts if t > t0 - 1])
+        print(f"fuzz: Zenoh {args.zenoh} mutated messages at {rate:,.0f}/s: altitude error {err:.3f} m "
+              f"({n} positions)", flush=True)
+        ok &= err < 0.5
+        ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)
+        alive = v.proc.poll() is None
+        print(f"fuzz: afterwards: processes {'running' if alive else 'EXITED'}, command "
+              f"{'answered' if ack is not None else 'NOT answered'}", flush=True)
+        ok &= alive and ack is not None
+    finally:
+        gcs.close()
+        code = v.stop()
+        for line in v.lines:
+            if "dropped a bad message" in line or "FAILSAFE" in line or "thrust cut" in line \
+                    or "MAVLink received" in line or "ignored a plant" in line or "Traceback" in line \
+                    or "fault:" in line:
+                print(f"  {line[:200]}")
+        print(f"fuzz: sitl up exited {code}")
+    print("fuzz: PASS" if ok else "fuzz: FAIL")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
