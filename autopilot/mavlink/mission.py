@@ -323,6 +323,10 @@ class MissionTransfer:
                 return [item.to_int_message(partner[0], partner[1], cur)]
             return [item.to_float_message(partner[0], partner[1], cur)]
         if t == "MISSION_CLEAR_ALL":
+            if self.uploading and partner != self._partner:
+                # Another client's upload is in progress: refused, as a second MISSION_COUNT is
+                # (it would silently abort that upload); the uploading client may clear.
+                return [self._ack(partner, M.MAV_MISSION_DENIED)]
             self._upload = None
             self.items = ()
             self.on_complete([])
