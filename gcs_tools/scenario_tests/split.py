@@ -77,6 +77,11 @@ class SplitBackend:
                 "--vehicle", f"scen{os.getpid()}x{gcs_port}", "--port", str(zport),
                 "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", "--seed", str(sc.seed)]
         argv += ["--speed", f"{self.speed:g}"] if self.speed else ["--lockstep"]
+        # Both processes of a lockstep run share one CPU (the launcher's rule); parallel runs spread
+        # over the CPUs by pid, so two runs do not starve each other's Zenoh threads on one core.
+        # A run paced to real time has slack and is left to the scheduler.
+        cpus = sorted(os.sched_getaffinity(0))
+        argv += ["--no-pin"] if self.speed or len(cpus) < 2 else ["--cpu", str(cpus[os.getpid() % len(cpus)])]
         if not sc.plant.rotor_limits:
             argv.append("--no-rotor-limits")
         if sc.plant.omega_max:
