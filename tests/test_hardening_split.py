@@ -239,3 +239,28 @@ def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_
         assert "autopilot then exited with status 3" in up.output, up.output[-2000:]
     finally:
         gcs.close()
+
+
+def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
+    """Break 3: the autopilot stalled (SIGSTOP) 0.3 s during a 10 m hover in real time: the
+    plant cuts the thrust after its hold time, and when the autopilot runs again the GCS gets a
+    CRITICAL STATUSTEXT saying so; the vehicle recovers (within 1.5 m) and keeps flying."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up_realtime(gcs_port, api_port, port))
+    try:
+        alt0 = hover(gcs)
+        pids = up.child_pids()
+        os.kill(pids["autopilot"], signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(pids["autopilot"], signal.SIGCONT)
+        text = gcs.recv("STATUSTEXT", lambda m: m.text == "Autopilot stalled: plant cut thrust", 5)
+        assert text.severity == M.MAV_SEVERITY_CRITICAL
+        up.wait_line(r"\[plant\] autopilot silent for 0\.1\d+ s \(> hold time 0\.1 s\): thrust cut", 5)
+        up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust", 5)
+        alts = altitudes_during(gcs, 4.0)
+        assert abs(alts[-1] - alt0) < 1.5, alts
+        hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
+        assert gcs.armed(hb)
+    finally:
+        gcs.close()
