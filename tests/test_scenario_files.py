@@ -175,3 +175,12 @@ def test_planned_path_of_square_and_lemniscate():
     assert max(abs(p[0] - 20.0) for p in lem) == pytest.approx(2 * math.sqrt(2) / 4, rel=1e-2)
     assert lem[-1] == pytest.approx((20.0, 0.0, -10.0), abs=1e-9)
     assert pts[-3:] == [(20.0, 0.0, -10.0), (0.0, 0.0, -10.0), (0.0, 0.0, 0.0)] or pts[-1] == (0.0, 0.0, 0.0)
+
+
+def test_the_scenarios_md_example_is_a_valid_file():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "SCENARIOS.md").read_text()
+    example = text.split("## A complete example", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
+    sc = parse_text(example, "SCENARIOS.md")
+    assert sc.name == "survey_with_fault" and len(sweep_points(sc.sweep)) == 6
+    assert [it.kind for it in sc.mission.items] == ["takeoff", "waypoint", "waypoint", "land"]
