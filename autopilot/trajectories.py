@@ -606,20 +606,31 @@ def state_segment(t0: float, T: float, state, target=None, velocity=None) -> Ber
 
     With ``v = a = j = 0`` and a target this is exactly `BernsteinSegment.point_to_point`.
     """
+    target = None if target is None else _as_point(target, "target")
+    velocity = None if velocity is None else _as_point(velocity, "velocity")
+    return BernsteinSegment(t0, t0 + T, _segment_coefficients(state, T, target, velocity))
+
+
+def _segment_coefficients(state, T: float, target, velocity) -> np.ndarray:
+    """The (10, 3) coefficients of `state_segment` (target / velocity arrays or None)."""
     n = PAPER_DEGREE
     head = _state_coefficients(state, T, n)
     if target is not None:
-        tail = np.tile(_as_point(target, "target"), (5, 1))
+        tail = np.broadcast_to(target, (5, 3))
     elif velocity is not None:
-        step = _as_point(velocity, "velocity") * T / n
-        tail = head[4] + np.arange(1, 6)[:, None] * step
+        tail = head[4] + np.arange(1, 6)[:, None] * (velocity * (T / n))
     else:
-        tail = np.tile(head[4], (5, 1))
-    return BernsteinSegment(t0, t0 + T, np.vstack([head, tail]))
+        tail = np.broadcast_to(head[4], (5, 3))
+    return np.vstack([head, tail])
 
 
 _PEAK_GRID = np.linspace(0.0, 1.0, 129)
 _PEAK_BASIS = {k: bernstein_basis(PAPER_DEGREE - k, _PEAK_GRID) for k in (1, 2, 3)}
+_PEAK_OPS = {k: math.perm(PAPER_DEGREE, k) * _PEAK_BASIS[k] @ np.diff(np.eye(PAPER_DEGREE + 1), n=k, axis=0)
+             for k in (1, 2, 3)}
+"""k-th derivative on the grid of a degree-9 segment of unit duration: _PEAK_OPS[k] @ coeffs."""
+_PEAK_STACK = np.vstack([_PEAK_OPS[1], _PEAK_OPS[2], _PEAK_OPS[3]])
+_NG = _PEAK_GRID.shape[0]
 
 
 def segment_peaks(coeffs: np.ndarray, T: float) -> np.ndarray:
@@ -633,17 +644,16 @@ def segment_peaks(coeffs: np.ndarray, T: float) -> np.ndarray:
         horizontal, upward, downward acceleration [m/s^2]; horizontal, vertical jerk [m/s^3].
     """
     g = np.asarray(coeffs, dtype=float)
-    n = g.shape[0] - 1
-    out = np.empty(8)
-    for k, at in ((1, 0), (2, 3), (3, 6)):
-        d = _PEAK_BASIS[k] @ (math.perm(n, k) / T**k * np.diff(g, n=k, axis=0))
-        out[at] = float(np.max(np.hypot(d[:, 0], d[:, 1])))
-        if k < 3:
-            out[at + 1] = max(float(np.max(d[:, 2])), 0.0)
-            out[at + 2] = max(float(np.max(-d[:, 2])), 0.0)
-        else:
-            out[at + 1] = float(np.max(np.abs(d[:, 2])))
-    return out
+    if g.shape != (PAPER_DEGREE + 1, 3):
+        raise ValueError(f"a degree-{PAPER_DEGREE} segment's (10, 3) coefficients expected, got {g.shape}")
+    d = _PEAK_STACK @ g
+    xy = np.hypot(d[:, 0], d[:, 1])
+    z = d[:, 2]
+    n = _NG
+    v, a, j = 1.0 / T, 1.0 / T**2, 1.0 / T**3
+    return np.array([xy[:n].max() * v, max(z[:n].max(), 0.0) * v, max(-z[:n].min(), 0.0) * v,
+                     xy[n:2 * n].max() * a, max(z[n:2 * n].max(), 0.0) * a, max(-z[n:2 * n].min(), 0.0) * a,
+                     xy[2 * n:].max() * j, np.abs(z[2 * n:]).max() * j])
 
 
 def within_limits(peaks: np.ndarray, limits: KinematicLimits | np.ndarray, slack: float = 1e-6) -> bool:
@@ -667,17 +677,19 @@ def plan_from_state(t0: float, state, limits: KinematicLimits, target=None, velo
     acceleration and jerk respect `limits` (checked on its derivative polynomials), and whether
     one does.
 
-    The duration is searched upwards from t_min by factors of 1.06, then refined by bisection
-    against the last infeasible value. The peaks are not monotone in T when the state moves
+    The duration is searched upwards from t_min by factors of 1.15, then refined by bisection
+    against the last infeasible value (to 0.1 %). The peaks are not monotone in T when the state moves
     away from the target or accelerates (a longer segment keeps the initial acceleration
     longer), so the first feasible duration is taken; if none up to t_max is feasible (a state
     whose acceleration and jerk drive it on, or a reversal one segment cannot make within the
     limits: brake first), the duration with the smallest largest peak/limit ratio and False.
     """
     lim = _effective_limits(state, limits)
+    target = None if target is None else _as_point(target, "target")
+    velocity = None if velocity is None else _as_point(velocity, "velocity")
 
     def peaks(T):
-        return segment_peaks(state_segment(t0, T, state, target, velocity).coeffs, T)
+        return segment_peaks(_segment_coefficients(state, T, target, velocity), T)
 
     T_prev, T = None, max(float(t_min), 1e-3)
     best_T, best_ratio = T, math.inf
@@ -687,7 +699,7 @@ def plan_from_state(t0: float, state, limits: KinematicLimits, target=None, velo
         if ratio <= 1.0 + 1e-6:
             if T_prev is not None:
                 lo, hi = T_prev, T
-                for _ in range(8):
+                for _ in range(8):   # 1.15 ** (1 / 256): 0.05 %
                     mid = 0.5 * (lo + hi)
                     if float(np.max(peaks(mid) / lim)) <= 1.0 + 1e-6:
                         hi = mid
@@ -697,7 +709,7 @@ def plan_from_state(t0: float, state, limits: KinematicLimits, target=None, velo
             return state_segment(t0, T, state, target, velocity), True
         if ratio < best_ratio:
             best_T, best_ratio = T, ratio
-        T_prev, T = T, T * 1.06
+        T_prev, T = T, T * 1.15
     return state_segment(t0, best_T, state, target, velocity), False
 
 
