@@ -101,9 +101,15 @@ def main(argv=None) -> int:
     sim_total = sum(r["t_end"] for r in res_serial)
     parallel, res_parallel = timed(specs, jobs=args.jobs)
     ratio = parallel / serial
+    walls = sorted((r["wall_s"] for r in res_serial), reverse=True)
+    lanes = [0.0] * args.jobs
+    for w in walls:                      # longest first onto the least loaded lane, as run_all orders them
+        lanes[lanes.index(min(lanes))] += w
+    bound = max(lanes) / sum(walls)
     print(f"2. shipped scenarios ({len(specs)} runs, {sim_total:.0f} s simulated): serial {serial:.1f} s "
           f"({sim_total / serial:.0f}x), {args.jobs} processes {parallel:.1f} s: ratio {ratio:.2f} "
-          f"(goal <= 0.6: {'met' if ratio <= 0.6 else 'NOT met'})")
+          f"(goal <= 0.6: {'met' if ratio <= 0.6 else 'NOT met'}); on {args.jobs} free cores the schedule of "
+          f"these runs allows {bound:.2f}; load average now {os.getloadavg()[0]:.2f}")
     failed = [r["name"] for r in res_serial + res_parallel if not r["passed"]]
 
     if not args.no_dask:

@@ -93,6 +93,10 @@ def run_all(specs: list[RunSpec], jobs: int = 1, scheduler: str | None = None,
     """Run `specs` (serially if jobs == 1, else in `jobs` processes, or on the Dask cluster at
     `scheduler`); `on_result(result)` as each run finishes. Returns results in spec order."""
     results: dict[str, dict] = {}
+    if jobs > 1 or scheduler:
+        specs_by_cost = sorted(specs, key=_cost, reverse=True)   # longest first: the shortest makespan
+    else:
+        specs_by_cost = specs
 
     def done(r):
         results[r["key"]] = r
@@ -103,8 +107,8 @@ def run_all(specs: list[RunSpec], jobs: int = 1, scheduler: str | None = None,
         from distributed import Client
         from distributed import as_completed as dask_completed
         with Client(scheduler, timeout="20s") as client:
-            futures = [client.submit(run_one, s, log_dir, key=f"scenario-{i}-{time.time_ns()}", pure=False)
-                       for i, s in enumerate(specs)]
+            futures = [client.submit(run_one, s, log_dir, key=f"scenario-{i}-{time.time_ns()}", pure=False,
+                                     priority=len(specs) - i) for i, s in enumerate(specs_by_cost)]
             for fut in dask_completed(futures):
                 done(fut.result())
     elif jobs <= 1 or len(specs) <= 1:
@@ -112,10 +116,19 @@ def run_all(specs: list[RunSpec], jobs: int = 1, scheduler: str | None = None,
             done(run_one(s, log_dir))
     else:
         with ProcessPoolExecutor(max_workers=min(jobs, len(specs)), initializer=_init_worker) as pool:
-            futures = [pool.submit(run_one, s, log_dir) for s in specs]
+            futures = [pool.submit(run_one, s, log_dir) for s in specs_by_cost]
             for fut in as_completed(futures):
                 done(fut.result())
     return [results[s.key] for s in specs if s.key in results]
+
+
+def _cost(spec: RunSpec) -> float:
+    """Expected cost of a run: its file's longest flight [s] (split runs cost more)."""
+    try:
+        d = load_file(spec.file).duration
+    except Exception:
+        d = 0.0
+    return d
 
 
 # --------------------------------------------------------------------------------------- output
