@@ -77,6 +77,9 @@ class Commander:
         self._t_armed = 0.0
         self.failure_detector = FailureDetector(params)
         self.terminated = False
+        self.shell_alert = False
+        """Set by the process shell while it reports a failure of its own (the plant cut the
+        thrust after an autopilot stall): system_status CRITICAL."""
 
     # -- what the vehicle reports -----------------------------------------------------------------
     @property
@@ -90,7 +93,7 @@ class Commander:
         st = self.status
         if self.sensor_lost or self.motor_failure or self.failure_detector.triggered:
             return M.MAV_STATE_EMERGENCY
-        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost):
+        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost) or self.shell_alert:
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if st.armed else M.MAV_STATE_STANDBY
 

@@ -60,6 +60,8 @@ MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY,
 MAVLINK_PER_BOUNDARY = 16
 """Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
 of simulation time: 1,600/s); a flood waits in the socket, whose buffer drops the excess."""
+STALL_ALERT_S = 5.0
+"""Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust."""
 PLANT_LOST_LINGER = 3.0
 """Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
 EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished."""
@@ -491,6 +493,7 @@ class VehicleShell(FcShell):
         self.invalid_commands = 0
         self._invalid_k = -10**9
         self.plant_lost_linger = plant_lost_linger
+        self._alert_since = None
         self.param_lists = ParamListStreams(vehicle.param_protocol)
         self.boundaries = 0
         self.boundary_wall = 0.0
@@ -583,7 +586,17 @@ class VehicleShell(FcShell):
         said = super()._thrust_cut(text)
         if said:
             self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+            if self.vehicle.in_air and self.vehicle.mode != Mode.LAND:  # the failsafe action: land
+                self.vehicle.set_mode(Mode.LAND, self.expected * self.Ts, time.monotonic())
+        self.vehicle.commander.shell_alert = True  # heartbeat CRITICAL for STALL_ALERT_S
+        self._alert_since = time.perf_counter()
         return said
+
+    def _tick(self) -> None:
+        super()._tick()
+        if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
+            self._alert_since = None
+            self.vehicle.commander.shell_alert = False
 
     def _on_plant_lost(self, why: str) -> None:
         """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of
