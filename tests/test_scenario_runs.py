@@ -101,3 +101,32 @@ def test_interrupted_sweep_resumes(tmp_path):
     seeds = sorted(json.loads(x)["point"]["seed"] for x in res.read_text().splitlines() if x.startswith("{")
                    and x.endswith("}"))
     assert seeds == [0, 1, 2]
+
+
+COMMANDS = """\
+name: commands
+duration: 60
+vehicle: {controller: ekf_lqr, params: {MPC_XY_CRUISE: 3.0}}
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.05, do: {takeoff: 5}}
+  - {name: up, when: {altitude_above: 4.5, mode: AUTO.LOITER}, do: {goto: {north: 6, east: 8, alt: 5}}}
+  - {when: {event: up}, after: 2, do: {param: {MPC_XY_CRUISE: 1.5}}}
+  - {when: {since_arming: 25}, do: land}
+checks:
+  landed_disarmed: {by_s: 60}
+  failsafe: none
+  final_position: {within_m: 10.5}
+"""
+
+
+def test_commands_takeoff_goto_param_land():
+    from gcs_tools.scenario_tests.schema import parse_text
+    r = run_scenario(parse_text(COMMANDS), EmbeddedBackend)
+    assert r.passed, r.failures()
+    acks = {what: result for _t, what, result in r.events if not what.startswith(("event", "stream"))}
+    assert acks["takeoff 5"] == "ACCEPTED" and acks["goto 6 8 5"] == "ACCEPTED" and acks["land"] == "ACCEPTED"
+    assert acks["param MPC_XY_CRUISE=3"] == "ACCEPTED" and acks["param MPC_XY_CRUISE=1.5"] == "ACCEPTED"
+    assert abs(r.values["final_position"] - 10.0) < 0.3        # landed at (6, 8): 10 m from home
+    t_goto = next(t for t, what, _ in r.events if what == "event up")
+    assert 3.0 < t_goto < 10.0

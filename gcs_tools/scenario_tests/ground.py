@@ -299,7 +299,10 @@ class GroundStation:
         self.command(f"mode {name}", M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def takeoff(self, alt: float) -> None:
-        self.command(f"takeoff {alt:g}", M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
+        """MAV_CMD_NAV_TAKEOFF as COMMAND_INT, altitude above home (COMMAND_LONG's param7 is AMSL),
+        straight up (x, y INT32_MAX: unset)."""
+        self.command(f"takeoff {alt:g}", M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 2**31 - 1, 2**31 - 1, alt,
+                     use_int=True, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
     def land(self) -> None:
         self.command("land", M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
