@@ -16,7 +16,8 @@ timeline:
 checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
-  landed_disarmed: {by_s: 52}      # worst 47.01 s
+  landed_disarmed: {by_s: 57}      # worst 47.01 s embedded; +20 %: split measured 46.5-52.1 s (the land command is
+                                    # the GCS's, and lands later when the GCS process is starved of CPU)
   failsafe: none
   max_tilt_deg: 14.5                # worst 9.35 deg
   max_rate: {design_fraction: 0.036}  # worst 51.7 deg/s of the design bound's 2160 deg/s
