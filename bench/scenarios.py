@@ -75,6 +75,10 @@ def realtime_factor(repeat: int) -> tuple[float, float, float, float]:
     return best
 
 
+def _warm_up() -> None:
+    run_scenario(parse_text(WARMUP), EmbeddedBackend)
+
+
 def timed(specs, **kw) -> tuple[float, list[dict]]:
     t0 = time.perf_counter()
     results = run_all(specs, **kw)
@@ -115,7 +119,9 @@ def main(argv=None) -> int:
     if not args.no_dask:
         from distributed import LocalCluster
         with LocalCluster(n_workers=args.jobs, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
-            run_all(specs[:1], scheduler=cl.scheduler_address)      # workers import and compile once
+            from distributed import Client
+            with Client(cl.scheduler_address) as client:            # every worker imports and warms up once,
+                client.run(_warm_up)                                # as the serial process did in step 1
             dask_s, res_dask = timed(specs, scheduler=cl.scheduler_address)
         print(f"3. local Dask cluster ({args.jobs} worker processes): {dask_s:.1f} s: ratio {dask_s / serial:.2f} "
               f"over serial (goal <= 0.6: {'met' if dask_s / serial <= 0.6 else 'NOT met'})")
