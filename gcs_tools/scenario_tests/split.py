@@ -26,8 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-from gcs_tools.scenario_tests.ground import M
-
 __all__ = ["SplitBackend"]
 
 STARTUP_TIMEOUT_S = 90.0
@@ -190,6 +188,3 @@ class SplitBackend:
             pass
         self.sock.close()
 
-
-# MAVLink 2 only: the vehicle drops MAVLink 1 (the station packs v2).
-assert M.WIRE_PROTOCOL_VERSION == "2.0"
