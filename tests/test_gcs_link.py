@@ -187,14 +187,15 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
             link.arm()
             link.wait_until(lambda: link.t_s > 15.0, 20, "15 s of simulation")
             assert abs(link.position_ned[2] + altitude) < 0.05
-            # Far enough ahead that the command (a fresh process: ~1 s wall) arrives before it.
-            t_on = round(link.t_s + 25.0, 3)
+            # Far enough ahead that the command (a fresh process: ~1 s wall; 5 s and more on a
+            # loaded machine, 12 s was seen) arrives before it: 80 s of simulation, 8 s wall.
+            t_on = round(link.t_s + 80.0, 3)
             cli_proc = subprocess.Popen(
                 [sys.executable, "-m", "gcs_tools.cli", "fault", "additive", str(d_thrust), "0", "0", "0",
                  "--at", f"{t_on:.3f}", f"--url=udpin:127.0.0.1:{gcs_port}"],
                 cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             try:
-                link.wait_until(lambda: cli_proc.poll() is not None, 20, "gcs fault additive to exit")
+                link.wait_until(lambda: cli_proc.poll() is not None, 30, "gcs fault additive to exit")
             finally:
                 if cli_proc.poll() is None:
                     cli_proc.kill()
@@ -202,7 +203,7 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
             assert cli_proc.returncode == 0, err
             assert f"vehicle: Fault at t={t_on:.3f} s: dF=-3 N" in out, out
             assert link.t_s < t_on, "the fault command arrived after its switch-on time"
-            link.wait_until(lambda: link.t_s > t_on + 10.0, 15, "10 s after the fault")
+            link.wait_until(lambda: link.t_s > t_on + 10.0, 30, "10 s after the fault")
     pos = tel.arrays()["position"]
     t, alt = pos[:, 0], -pos[:, 3]
     before, after = alt[(t > t_on - 5.0) & (t < t_on)], alt[t >= t_on + 0.05]
