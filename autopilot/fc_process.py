@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import gc
 import math
-import os
 import sys
 import time
 
@@ -70,17 +69,6 @@ TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
-
-
-def _say_line(line: str) -> None:
-    """Print a report line; a closed stdout (the launcher died) must not stop the shell."""
-    try:
-        print(line, flush=True)
-    except (BrokenPipeError, OSError):
-        try:
-            sys.stdout = open(os.devnull, "w")
-        except OSError:
-            pass
 
 
 class UsageError(ValueError):
@@ -157,7 +145,7 @@ class FcShell:
         self.Ts = getattr(controller, "Ts", 1e-3)
         self.sample_timeout = sample_timeout
         self.wait_report = wait_report
-        self.out = out or _say_line
+        self.out = out or transport.say_line
         self.state = State.STARTING
         self.run_id = 0
         self.clock = Clock.UNKNOWN

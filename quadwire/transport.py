@@ -34,6 +34,7 @@ import json
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -435,6 +436,18 @@ def make_secure_files(directory: str, host: str = "127.0.0.1") -> dict[str, str]
             f.write(text)
         out[user] = conf
     return out
+
+
+def say_line(line: str) -> None:
+    """Print a shell's report line; a closed stdout (the launcher died) is not an error: the
+    shell must still stop cleanly and write its log."""
+    try:
+        print(line, flush=True)
+    except (BrokenPipeError, OSError):
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
 
 
 def free_port(host: str = "127.0.0.1", kind: int = socket.SOCK_DGRAM) -> int:

@@ -154,7 +154,7 @@ class PlantShell:
         self.plant = plant
         self.cfg = config
         self.log_path = log_path
-        self.out = out or say_line
+        self.out = out or transport.say_line
         self.run_id = int.from_bytes(os.urandom(4), "little") or 1
         self.lockstep = config.clock == Clock.LOCKSTEP
         self.state = State.STARTING
@@ -655,18 +655,6 @@ def read_log(log_path: str) -> dict:
     return rows_to_arrays(read_rows(stream_path(log_path)))
 
 
-def say_line(line: str) -> None:
-    """Print a report line; a closed stdout (the launcher died) is not an error: the shell
-    must still stop cleanly and write its log."""
-    try:
-        print(line, flush=True)
-    except (BrokenPipeError, OSError):
-        try:
-            sys.stdout = open(os.devnull, "w")
-        except OSError:
-            pass
-
-
 # --------------------------------------------------------------------------- command line
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
@@ -763,7 +751,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     try:
         with transport.open_session(conf) as session:
             shell = PlantShell(session, keys, plant, cfg, log_path=args.log)
-            say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
+            transport.say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
                      f"listening on {', '.join(endpoints.listen) or '(config file)'}"
                      + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""))
             try:
@@ -771,7 +759,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
             finally:
                 shell.close()
     except Interrupted as e:
-        say_line(f"plant: interrupted ({e}) before the flight")
+        transport.say_line(f"plant: interrupted ({e}) before the flight")
         return EXIT_INTERRUPTED
 
 
