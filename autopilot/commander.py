@@ -243,10 +243,11 @@ class Commander:
             self.navigator.takeoff(t, z)
         st.send(self.heartbeat())
 
-    def goto(self, t: float, target) -> None:
-        """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4)."""
+    def goto(self, t: float, target, yaw: float = math.nan) -> None:
+        """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4), turning to the
+        core heading `yaw` [rad] on the way (NaN: keep it)."""
         self.status.mode = Mode.LOITER
-        self.navigator.fly_through([target], t, "goto")
+        self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
 
     # -- failsafes ------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import frames
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.messages import autopilot_version_message, protocol_version_message
@@ -172,7 +173,40 @@ def _reposition(v, p, frame, t, t_wall):
         if p[0] > MAX_TARGET_SPEED:
             return D, "reposition speed out of range", []
         v.navigator.speed_xy = p[0]
-    v.commander.goto(t, target)
+    # param4: yaw [deg] (NED, from North, clockwise), NaN keeps the heading
+    yaw = frames.psi_from_yaw_ned(math.radians(p[3])) if math.isfinite(p[3]) else math.nan
+    v.commander.goto(t, target, yaw)
+    return A, "", []
+
+
+def _condition_yaw(v, p, frame, t, t_wall):
+    """DO_CONDITION_YAW (115): param1 angle [deg], param2 rate [deg/s] (0: MPC_YAWRAUTO_MAX,
+    faster is capped at it), param3 direction (-1 counter-clockwise, 1 clockwise, 0 shortest),
+    param4 0 absolute (NED yaw), 1 relative to the heading now."""
+    fc = v.controller.fc
+    if not (v.status.armed and v.status.flying) or fc is None:
+        return D, "condition yaw: not flying", []
+    angle, rate, direction, relative = p[0], p[1], p[2], p[3]
+    if not math.isfinite(angle) or (not relative and not 0.0 <= angle <= 360.0) or abs(angle) > 360.0:
+        return D, "condition yaw: angle out of range", []
+    direction = _int_or(direction, 0)
+    if direction not in (-1, 0, 1):
+        return D, "condition yaw: direction must be -1, 0 or 1", []
+    if not math.isfinite(rate) or rate < 0.0:
+        return D, "condition yaw: rate out of range", []
+    nav = v.navigator
+    nav.auto_yaw_limits()
+    rate_max = math.radians(v.params["MPC_YAWRAUTO_MAX"])
+    if rate > 0.0:
+        fc.set_yaw_limits(min(math.radians(rate), rate_max), math.radians(v.params["MPC_YAWRAUTO_ACC"]))
+    # core psi turns counter-clockwise: NED clockwise (direction 1) is psi decreasing
+    if relative == 1:
+        delta = math.radians(angle) * (direction if direction != 0 else 1)
+        fc.turn_to(fc.heading - delta)
+    elif relative == 0:
+        fc.set_heading(frames.psi_from_yaw_ned(math.radians(angle)), -direction)
+    else:
+        return D, "condition yaw: param4 must be 0 or 1", []
     return A, "", []
 
 
@@ -256,6 +290,7 @@ COMMANDS = {
     M.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     M.MAV_CMD_DO_REPOSITION: _reposition,
     M.MAV_CMD_DO_SET_HOME: _set_home,
+    M.MAV_CMD_CONDITION_YAW: _condition_yaw,
     M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
     M.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
     M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval,

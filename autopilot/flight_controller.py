@@ -12,6 +12,7 @@ import math
 import numba
 import numpy as np
 
+from autopilot.frames import wrap_pi
 from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
 from autopilot.outer_loop import (
     MIN_VERTICAL_ACCEL,
@@ -25,12 +26,20 @@ from autopilot.outer_loop import (
     O_M,
     O_MIN_ACCEL,
     O_PI,
+    O_PSI_RATE,
+    O_PSI_REF,
+    O_PSI_SP,
     O_SATURATED,
     O_SIZE,
     O_T0,
     O_T_O,
     O_THRUST_MAX,
     O_TILT_MAX,
+    O_YAW_ACC_MAX,
+    O_YAW_KD,
+    O_YAW_KP,
+    O_YAW_MODE,
+    O_YAW_RATE_MAX,
     OuterGains,
     outer_step,
 )
@@ -170,6 +179,11 @@ class FlightController:
     def inner(self, inner: InnerLoop) -> None:
         self._inner = inner
         self._inner_step, self._inner_args = inner.cascade_kernel()
+        # psi~_d of x_d so that the yaw axis settles on psi_d and follows its rate: the yaw row
+        # of (7) is then K_psi (psi_d - psi^) + K_psidot (psi_dot_d - psi_dot^) (K is per-axis).
+        K, M = inner.K, getattr(inner, "M", np.eye(3))
+        self._outer_mem[O_YAW_KP] = K[2, 4] / M[2, 2]
+        self._outer_mem[O_YAW_KD] = K[2, 5] / M[2, 2]
 
     def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
         """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
@@ -186,6 +200,72 @@ class FlightController:
         inf (the default) disables each."""
         mem = self._outer_mem
         mem[O_TILT_MAX], mem[O_THRUST_MAX], mem[O_ANGLE_RATE] = tilt_max, thrust_max, angle_rate_max
+
+    # -- heading (psi_d, an input of the cascade; the paper's flights hold 0) ------------------
+    def start_heading(self, psi: float, rate_max: float, acc_max: float) -> None:
+        """Command the heading from now on, starting at the measured psi [rad] (continuous, the
+        plant's branch) and at rest, with the reference's rate and acceleration limits [rad/s,
+        rad/s^2]; the inner loop's yaw estimate starts there too (an estimate at 0 with the
+        vehicle at psi would kick the yaw torque at take-off)."""
+        mem = self._outer_mem
+        mem[O_PSI_SP] = mem[O_PSI_REF] = psi
+        mem[O_PSI_RATE] = 0.0
+        mem[O_YAW_MODE] = 1.0
+        self.set_yaw_limits(rate_max, acc_max)
+        self._seed_psi(psi)
+
+    def _seed_psi(self, psi: float) -> None:
+        """Set the inner loop's yaw estimate psi^ [rad] (after a reset of its estimator)."""
+        inner = self._inner
+        if isinstance(inner, ObserverStateFeedback):
+            inner.kernel_arrays()[0][4] = psi
+        elif hasattr(inner, "ekf"):  # EkfLqr: its prior z^ (a view of the kernel's buffer)
+            inner.ekf.x[4, 0] = psi
+
+    def set_yaw_limits(self, rate_max: float, acc_max: float) -> None:
+        """Largest rate [rad/s] and acceleration [rad/s^2] of the heading reference."""
+        self._outer_mem[O_YAW_RATE_MAX], self._outer_mem[O_YAW_ACC_MAX] = rate_max, acc_max
+
+    def set_heading(self, psi: float, direction: int = 0) -> float:
+        """Turn to the heading psi [rad] (any branch): direction 0 the shortest way, +1
+        counter-clockwise (psi increasing), -1 clockwise. Returns the target on the
+        reference's branch [rad]."""
+        mem = self._outer_mem
+        ref = float(mem[O_PSI_REF])
+        delta = wrap_pi(psi - ref)
+        if direction > 0 and delta < 0.0:
+            delta += 2.0 * math.pi
+        elif direction < 0 and delta > 0.0:
+            delta -= 2.0 * math.pi
+        self.turn_to(ref + delta)
+        return ref + delta
+
+    def turn_to(self, psi: float) -> None:
+        """Turn to psi [rad] exactly as given (continuous: psi - heading may exceed pi)."""
+        self._outer_mem[O_PSI_SP] = psi
+        self._outer_mem[O_YAW_MODE] = 1.0
+
+    def set_yaw_rate(self, rate: float) -> None:
+        """Turn at `rate` [rad/s] (counter-clockwise positive, within the limits); 0 stops
+        smoothly and keeps the heading reached."""
+        self._outer_mem[O_PSI_SP] = rate
+        self._outer_mem[O_YAW_MODE] = 2.0
+
+    @property
+    def heading(self) -> float:
+        """The heading reference psi_d [rad] (continuous)."""
+        return float(self._outer_mem[O_PSI_REF])
+
+    @property
+    def heading_rate(self) -> float:
+        """Its rate [rad/s]."""
+        return float(self._outer_mem[O_PSI_RATE])
+
+    @property
+    def heading_target(self) -> float | None:
+        """The heading being turned to [rad] (continuous), None while a yaw rate is flown."""
+        mem = self._outer_mem
+        return None if mem[O_YAW_MODE] == 2.0 else float(mem[O_PSI_SP])
 
     @property
     def saturated(self) -> float:
@@ -215,15 +295,20 @@ class FlightController:
 
         For ground contact: the ground's reaction torque looks like an actuator fault, and an
         estimator integrating it winds up and tips the vehicle over as it leaves or touches
-        the ground. PX4 resets its integrators while landed for the same reason.
+        the ground. PX4 resets its integrators while landed for the same reason. The yaw estimate
+        is kept (psi is where the vehicle points, not a wound-up integral: zeroing it would kick
+        the yaw).
         """
+        psi = float(self.inner.estimate[4])
         self.inner.reset()
+        self._seed_psi(psi)
         self._pi[:] = 0.0
 
     def reset(self) -> None:
         self.k = 0
         self.inner.reset()
         self._pi[:] = 0.0
+        self._outer_mem[[O_YAW_MODE, O_PSI_SP, O_PSI_REF, O_PSI_RATE]] = 0.0
         self.command[:] = 0.0
         self.setpoints[:] = 0.0
 

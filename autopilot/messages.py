@@ -534,8 +534,8 @@ class MessageBuilder:
         the attitude now and thrust 0."""
         fc = self.controller.fc
         if fc is not None and self.status.flying:
-            sp = fc.setpoints
-            q = frames.quaternion_from_euler(*frames.euler_core_to_frd(float(sp[0]), float(sp[1]), float(sp[2])))
+            sp = fc.setpoints  # the heading reference, not the inner loop's psi~_d (lag-compensated)
+            q = frames.quaternion_from_euler(*frames.euler_core_to_frd(float(sp[0]), float(sp[1]), fc.heading))
         else:
             q = self._quaternion(s)
         quad = self.quad
@@ -560,7 +560,7 @@ class MessageBuilder:
         if fc is None or not self.status.flying:
             return M.MAVLink_nav_controller_output_message(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)
         sp = fc.setpoints
-        roll, pitch, yaw = frames.euler_core_to_frd(float(sp[0]), float(sp[1]), float(sp[2]))
+        roll, pitch, yaw = frames.euler_core_to_frd(float(sp[0]), float(sp[1]), fc.heading)
         leg = self.navigator.leg
         tx, ty, tz = leg.target if leg is not None else self.navigator.hold_point
         x, y, z = float(s[S_X]), float(s[S_Y]), float(s[S_Z])

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autopilot import frames
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
@@ -39,6 +40,7 @@ from autopilot.trajectories import (
     plan_from_state,
     rest_to_rest_duration,
 )
+from quadwire.signals import S_PSI
 
 __all__ = ["Navigator", "Leg", "position_error", "SPEED_FACTOR", "LAND_TARGET_BELOW", "TAKEOFF_DONE_TOL"]
 
@@ -70,6 +72,13 @@ class Leg:
     points: list = field(default_factory=list)
     """The leg's waypoints [m] and (`times`) when the reference reaches each [s]."""
     times: list = field(default_factory=list)
+
+
+def item_yaw(item: MissionItem) -> float:
+    """The core heading [rad] of a NAV item's param4 (yaw [deg], NED: from North, clockwise);
+    NaN when not given (not finite)."""
+    y = item.param4
+    return frames.psi_from_yaw_ned(math.radians(y)) if math.isfinite(y) else math.nan
 
 
 def position_error(p, params) -> str:
@@ -225,13 +234,52 @@ class Navigator:
         self.controller.fc.set_trajectory(traj, t)
         self.leg = leg
 
+    # -- heading --------------------------------------------------------------------------------
+    def auto_yaw_limits(self) -> None:
+        """The heading reference's limits of auto modes and offboard (MPC_YAWRAUTO_MAX / _ACC)."""
+        fc = self.controller.fc
+        if fc is not None:
+            p = self.params
+            fc.set_yaw_limits(math.radians(p["MPC_YAWRAUTO_MAX"]), math.radians(p["MPC_YAWRAUTO_ACC"]))
+
+    def turn(self, psi: float, direction: int = 0) -> None:
+        """Turn to the core heading psi [rad] (from East, counter-clockwise) at the auto limits;
+        direction 0 the shortest way, +1 counter-clockwise, -1 clockwise."""
+        fc = self.controller.fc
+        if fc is not None and self.status.flying and math.isfinite(psi):
+            self.auto_yaw_limits()
+            fc.set_heading(psi, direction)
+
+    def keep_heading(self) -> None:
+        """Stop a yaw rate smoothly and keep the heading reached (a heading target stays)."""
+        fc = self.controller.fc
+        if fc is not None and self.status.flying and fc.heading_target is None:
+            fc.set_yaw_rate(0.0)
+
+    def _leg_heading(self, start, points, yaw) -> None:
+        """The heading of a new leg: `yaw` [rad, core] if finite; NaN keeps it; None: MPC_YAW_MODE
+        (0: face the first point more than NAV_ACC_RAD away horizontally, 1: keep)."""
+        if yaw is None:
+            if self.params.get_int("MPC_YAW_MODE") != 0:
+                return
+            for b in points:
+                dx, dy = b[0] - float(start[0]), b[1] - float(start[1])
+                if math.hypot(dx, dy) > max(self.params["NAV_ACC_RAD"], 1.0):
+                    yaw = math.atan2(dy, dx)
+                    break
+            else:
+                return
+        if math.isfinite(yaw):
+            self.turn(yaw)
+
     def fly_through(self, points, t: float, kind: str = "goto", acceptance: float | None = None,
-                    speeds=None, last_speeds=None) -> None:
+                    speeds=None, last_speeds=None, yaw: float | None = math.nan) -> None:
         """Bernstein segments (15)-(18) from the current state (`start_state`) through `points`
         [m], at rest at each.
 
         `speeds` (xy, up, down) [m/s] limit every segment, `last_speeds` the last one;
-        `acceptance` [m] defaults to NAV_ACC_RAD.
+        `acceptance` [m] defaults to NAV_ACC_RAD. `yaw` [rad, core]: the heading to turn to on
+        the way; NaN keeps the heading, None follows MPC_YAW_MODE (`_leg_heading`).
         """
         lim = self.limits(speeds)
         lim_last = self.limits(last_speeds) if last_speeds is not None else lim
@@ -251,6 +299,7 @@ class Navigator:
             times.append(traj.t_end)
         acc = self.params["NAV_ACC_RAD"] if acceptance is None else acceptance
         self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
+        self._leg_heading(state[0], points, yaw)
 
     def hold(self, t: float, point=None) -> None:
         """Hold `point` [m]; without one, brake smoothly to a stop (within the limits) and hold
@@ -261,6 +310,7 @@ class Navigator:
                 seg = self._stop_segment(t, state, self.limits())
                 end = tuple(float(c) for c in seg.end_point)
                 self._follow(Trajectory([seg]), t, Leg(end, seg.t1, "hold", points=[end], times=[seg.t1]))
+                self.keep_heading()
                 return
             p = tuple(float(c) for c in state[0])
         else:
@@ -270,6 +320,7 @@ class Navigator:
         if self.controller.fc is not None:
             self.controller.fc.hold(p)
         self.leg = Leg(p, t, "hold")
+        self.keep_heading()
 
     def fly_velocity(self, t: float, velocity) -> None:
         """An offboard velocity target [m/s]: reach it from the current state within the limits
@@ -341,6 +392,9 @@ class Navigator:
         p, quad = self.params, controller.quad
         controller.fc.set_limits(math.radians(p["MPC_TILTMAX_AIR"]), p["QP_THR_MAX"] * quad.m * quad.g,
                                  p["QP_ATT_SP_RATE"])
+        # The heading is commanded from take-off on, starting where the vehicle points.
+        psi = float(self.status.sample[S_PSI]) if self.status.sample is not None else 0.0
+        controller.fc.start_heading(psi, math.radians(p["MPC_YAWRAUTO_MAX"]), math.radians(p["MPC_YAWRAUTO_ACC"]))
         x, y, z = self.status.position
         self.hold_point = (x, y, max(z, 0.0))
         self.traj = None
@@ -350,18 +404,19 @@ class Navigator:
         self.status.landed_state = M.MAV_LANDED_STATE_TAKEOFF
         return True
 
-    def takeoff(self, t: float, altitude: float, xy=None) -> bool:
-        """Climb to `altitude` [m above the ground] (at `xy` or here) at MPC_TKO_SPEED."""
+    def takeoff(self, t: float, altitude: float, xy=None, yaw: float = math.nan) -> bool:
+        """Climb to `altitude` [m above the ground] (at `xy` or here) at MPC_TKO_SPEED, turning
+        to `yaw` [rad, core] if finite."""
         if not self.status.flying and not self.start_flying(t):
             return False
         x, y, _ = self.ref(t)
         if xy is not None:
             x, y = xy
         speeds = (self.speeds()[0], self.params["MPC_TKO_SPEED"], self.speeds()[2])
-        self.fly_through([(x, y, altitude)], t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds)
+        self.fly_through([(x, y, altitude)], t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
         return True
 
-    def land(self, t: float, xy=None) -> None:
+    def land(self, t: float, xy=None, yaw: float | None = None) -> None:
         """Descend (after braking, and flying to `xy` at the current height) to below the ground."""
         x, y, z = self.stop_point(t)
         points = []
@@ -373,7 +428,7 @@ class Navigator:
         # The last metre (to below the ground) at the landing speed.
         points.append((x, y, -LAND_TARGET_BELOW))
         sp = self.speeds()
-        self.fly_through(points, t, "land", last_speeds=(sp[0], sp[1], self.params["MPC_LAND_SPEED"]))
+        self.fly_through(points, t, "land", last_speeds=(sp[0], sp[1], self.params["MPC_LAND_SPEED"]), yaw=yaw)
         self.status.landed_state = M.MAV_LANDED_STATE_LANDING
 
     def rtl(self, t: float) -> None:
@@ -388,7 +443,7 @@ class Navigator:
         if math.hypot(hx - x, hy - y) > 0.1:
             points.append((hx, hy, alt))
         if points:
-            self.fly_through(points, t, "rtl")
+            self.fly_through(points, t, "rtl", yaw=None)
             self.rtl_pending_land = True
         else:
             self.land(t)
@@ -486,7 +541,7 @@ class Navigator:
         if c == M.MAV_CMD_NAV_TAKEOFF:
             target = self._item_position(item, t)
             xy = target[:2] if item.has_position else None
-            if not self.takeoff(t, max(target[2], 0.5), xy):
+            if not self.takeoff(t, max(target[2], 0.5), xy, item_yaw(item)):
                 self.mission_phase = "idle"
             return
         if not self.status.flying:
@@ -498,9 +553,12 @@ class Navigator:
         if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
             acc = item.param2 if (c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2)
                                   and item.param2 > 0) else None
-            self.fly_through([self._item_position(item, t)], t, "goto", acceptance=acc)
+            yaw = item_yaw(item)
+            self.fly_through([self._item_position(item, t)], t, "goto", acceptance=acc,
+                             yaw=yaw if math.isfinite(yaw) else None)
         elif c == M.MAV_CMD_NAV_LAND:
-            self.land(t, self._item_position(item, t)[:2])
+            yaw = item_yaw(item)
+            self.land(t, self._item_position(item, t)[:2], yaw if math.isfinite(yaw) else None)
         elif c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.rtl(t)
         elif c == QP_CMD_LEMNISCATE:
@@ -560,13 +618,21 @@ class Navigator:
         if c in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH):
             self.rtl_update(t)
             return  # reached when the land detector fires (`on_landed`)
-        if self.arrived(t):
+        if self.arrived(t) and self._heading_done(item):
             if c == M.MAV_CMD_NAV_TAKEOFF:
                 self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
             hold = item.param1 if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) else 0.0
             self._advance(t)
             self.mission_phase = "hold"
             self.hold_until = t + hold
+
+    def _heading_done(self, item: MissionItem) -> bool:
+        """An item with a yaw is reached once the heading reference has turned to it (as PX4
+        waits for the yaw at a waypoint); the vehicle follows it within a few degrees."""
+        fc = self.controller.fc
+        if not math.isfinite(item_yaw(item)) or fc is None or fc.heading_target is None:
+            return True
+        return abs(fc.heading - fc.heading_target) < 1e-3
 
     def on_landed(self, t: float) -> None:
         """The land detector fired: no leg; a mission's landing item is reached and the mission

@@ -22,6 +22,8 @@ __all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
 
 MAX_TARGET_SPEED = 20.0
 """Largest offboard velocity target accepted [m/s] (also the largest DO_REPOSITION speed)."""
+MAX_YAW_RATE = 4.0 * math.pi
+"""Largest offboard yaw-rate target kept [rad/s] (the reference is capped at MPC_YAWRAUTO_MAX)."""
 REJECT_TEXT_INTERVAL = 1.0
 """At most one "target refused" STATUSTEXT per this much simulation time [s]: a bad stream
 at 50 Hz must not flood the link."""
@@ -76,6 +78,10 @@ class Offboard:
         self.position = None
         self.velocity = None
         self.mask = 0
+        self.yaw = math.nan
+        """Heading target (core psi [rad]), NaN if none."""
+        self.yaw_rate = math.nan
+        """Yaw-rate target (core, counter-clockwise [rad/s]), NaN if none."""
         self.rejected_targets = 0
         self._flown_velocity = (math.nan,) * 3
         self._t_last_reject_text = -math.inf
@@ -96,7 +102,8 @@ class Offboard:
         pos = frames.ned_to_enu(msg.x, msg.y, msg.z)
         vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
         mask = swap_xy_mask(msg.type_mask)
-        self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED)
+        self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED,
+                    msg.yaw, msg.yaw_rate)
 
     def on_global_int(self, msg, t_sim: float, t_wall: float) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT (global frames, AMSL or above home)."""
@@ -107,10 +114,14 @@ class Offboard:
             alt = msg.alt + (self.status.home_alt_amsl if msg.coordinate_frame in _RELATIVE_FRAMES else 0.0)
             pos = self.status.origin.to_local(lat, lon, alt)
         vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
-        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok)
+        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok, msg.yaw, msg.yaw_rate)
 
-    def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool) -> None:
-        """A target in the core frame (unused fields as the core-frame `mask` says)."""
+    def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool,
+               yaw_ned: float = math.nan, yaw_rate_ned: float = math.nan) -> None:
+        """A target in the core frame (unused fields as the core-frame `mask` says); `yaw_ned`
+        [rad] and `yaw_rate_ned` [rad/s] are MAVLink's (from North, clockwise), used as the yaw
+        bits of `mask` say: a yaw is flown as a heading, else a yaw rate, else the heading is
+        kept."""
         if not frame_ok:
             self._reject(t_sim, "frame unsupported")
             return
@@ -136,6 +147,11 @@ class Offboard:
                 return
             self.velocity, self.position = v, None
         self.mask = mask
+        self.yaw = self.yaw_rate = math.nan
+        if not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(yaw_ned):
+            self.yaw = frames.psi_from_yaw_ned(yaw_ned)
+        elif not mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE and math.isfinite(yaw_rate_ned):
+            self.yaw_rate = max(-MAX_YAW_RATE, min(-yaw_rate_ned, MAX_YAW_RATE))
         self.link.mark(t_sim, t_wall)
         if self.status.mode == Mode.OFFBOARD and self.status.armed:
             self.apply(t_sim)
@@ -166,6 +182,21 @@ class Offboard:
                     max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > 1e-3:
                 nav.fly_velocity(t, self.velocity)
                 self._flown_velocity = self.velocity
+        self._apply_yaw()
+
+    def _apply_yaw(self) -> None:
+        """The target's heading (shortest way, MPC_YAWRAUTO_* limits) or yaw rate (capped at
+        MPC_YAWRAUTO_MAX); neither: keep the heading."""
+        fc, nav = self.navigator.controller.fc, self.navigator
+        if fc is None or not self.status.flying:
+            return
+        if math.isfinite(self.yaw):
+            nav.turn(self.yaw)
+        elif math.isfinite(self.yaw_rate):
+            nav.auto_yaw_limits()
+            fc.set_yaw_rate(self.yaw_rate)
+        else:
+            nav.keep_heading()
 
     def update(self, t: float) -> None:
         """Keep a velocity target's leg going (`Navigator.velocity_update`) at time t [s]."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from quadwire.signals import S_T, S_VX, S_X
+from quadwire.signals import S_PSI, S_T, S_VX, S_X
 
 
 @dataclass(frozen=True)
@@ -122,8 +122,13 @@ to fall faster than free fall (u~_3 + g <= 0) has no tilt that realises it."""
 
 @numba.njit(cache=True)
 def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
-                           min_vertical_accel: float = MIN_VERTICAL_ACCEL):
+                           min_vertical_accel: float = MIN_VERTICAL_ACCEL, psi_d: float = 0.0):
     """Eq. (10): thrust and attitude set-points from the virtual controls of eq. (9).
+
+    With a heading psi_d the small-angle inverse of eq. (2) rotates the horizontal virtual
+    controls into the heading: theta_d = (u~_1 cos psi_d + u~_2 sin psi_d) / (u~_3 + g),
+    phi_d = (u~_1 sin psi_d - u~_2 cos psi_d) / (u~_3 + g); psi_d = 0 (the paper's) is the
+    printed form, computed as printed (the paper's flights stay bit-identical).
 
     Parameters
     ----------
@@ -133,16 +138,66 @@ def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
         Mass [kg], gravity [m/s^2].
     min_vertical_accel : float
         Floor of u~_3 + g [m/s^2], so of the thrust (m times it).
+    psi_d : float
+        Heading set-point [rad] (core frame: from East, counter-clockwise).
 
     Returns
     -------
     thrust : float
         F~_t = m (u~_3 + g) [N].
     phi_d, theta_d, psi_d : float
-        -u~_2 / (u~_3 + g), u~_1 / (u~_3 + g), 0 [rad].
+        -u~_2 / (u~_3 + g), u~_1 / (u~_3 + g) at psi_d = 0 (rotated otherwise), psi_d [rad].
     """
     a_z = max(u3 + g, min_vertical_accel)
-    return m * a_z, -u2 / a_z, u1 / a_z, 0.0
+    if psi_d == 0.0:
+        return m * a_z, -u2 / a_z, u1 / a_z, psi_d
+    c, s = math.cos(psi_d), math.sin(psi_d)
+    return m * a_z, (u1 * s - u2 * c) / a_z, (u1 * c + u2 * s) / a_z, psi_d
+
+
+@numba.njit(cache=True)
+def heading_step(mem, psi_meas):
+    """One outer step of the heading reference psi_d (mem[O_PSI_REF], rate mem[O_PSI_RATE]).
+
+    Mode mem[O_YAW_MODE] 0: psi_d = mem[O_PSI_SP] as given (the paper's loop: 0, no dynamics).
+    1: towards the heading mem[O_PSI_SP], 2: at the yaw rate mem[O_PSI_SP]; both with
+    |rate| <= mem[O_YAW_RATE_MAX] and |acceleration| <= mem[O_YAW_ACC_MAX], braking on the
+    curve sqrt(2 A |e|) so the reference stops at the target. The reference is kept on the
+    measured psi's branch (the plant's psi is continuous; a reference more than pi away is
+    moved by whole turns, its target with it), so the psi error the inner loop sees is in
+    (-pi, pi] and a 2 pi step never reaches it. Returns psi_d [rad].
+    """
+    if mem[O_YAW_MODE] == 0.0:
+        mem[O_PSI_REF] = mem[O_PSI_SP]
+        mem[O_PSI_RATE] = 0.0
+        return mem[O_PSI_REF]
+    T = mem[O_T_O]
+    psi = mem[O_PSI_REF]
+    r = mem[O_PSI_RATE]
+    d = psi - psi_meas
+    if d > math.pi or d < -math.pi:
+        shift = 2.0 * math.pi * math.floor(-d / (2.0 * math.pi) + 0.5)
+        psi += shift
+        if mem[O_YAW_MODE] == 1.0:
+            mem[O_PSI_SP] += shift
+    r_max = mem[O_YAW_RATE_MAX]
+    dv = mem[O_YAW_ACC_MAX] * T
+    if mem[O_YAW_MODE] == 1.0:
+        e = mem[O_PSI_SP] - psi
+        # the discrete braking curve: from this speed, slowing by dv a step stops at e
+        v = min(r_max, math.sqrt(0.25 * dv * dv + 2.0 * mem[O_YAW_ACC_MAX] * abs(e)) - 0.5 * dv)
+        v_des = v if e > 0.0 else -v
+    else:
+        v_des = min(max(mem[O_PSI_SP], -r_max), r_max)
+    r_prev = r
+    r += min(max(v_des - r, -dv), dv)
+    psi += r * T
+    if mem[O_YAW_MODE] == 1.0 and abs(mem[O_PSI_SP] - psi) <= dv * T and abs(r_prev) <= dv:
+        psi = mem[O_PSI_SP]
+        r = 0.0
+    mem[O_PSI_REF] = psi
+    mem[O_PSI_RATE] = r
+    return psi
 
 
 # Layout of `outer_step`'s parameter/state vector (`FlightController` keeps it).
@@ -163,7 +218,25 @@ O_ANGLE_RATE = 20
 """Largest change of phi_d or theta_d per second [rad/s]; inf: none."""
 O_SATURATED = 21
 """1.0 when the last outer step limited something (horizontal: +1, thrust: +2), else 0."""
-O_SIZE = 22
+O_YAW_MODE = 22
+"""Heading reference: 0 psi_d = O_PSI_SP as given (the paper's flights: 0); 1 towards the heading
+O_PSI_SP, 2 at the yaw rate O_PSI_SP, both rate- and acceleration-limited (`heading_step`)."""
+O_PSI_SP = 23
+"""Heading target [rad] (continuous, on the branch the vehicle chose) or yaw-rate target [rad/s]."""
+O_PSI_REF = 24
+"""Heading reference psi_d [rad] (continuous: on the measured psi's branch)."""
+O_PSI_RATE = 25
+"""Its rate [rad/s]."""
+O_YAW_RATE_MAX = 26
+"""Largest |rate| of the heading reference [rad/s] (MPC_YAWRAUTO_MAX / MPC_MAN_Y_MAX)."""
+O_YAW_ACC_MAX = 27
+"""Largest |acceleration| of the heading reference [rad/s^2] (MPC_YAWRAUTO_ACC)."""
+O_YAW_KP = 28
+"""psi~_d = O_YAW_KP psi_d + O_YAW_KD psi_dot_d: the inner loop's yaw set-point that makes it
+settle on psi_d and follow the reference's rate (K_psi / M_psi and K_psidot / M_psi: 1 and the
+loop's lag with the pre-filter M*); see `FlightController.set_yaw_gains`."""
+O_YAW_KD = 29
+O_SIZE = 30
 
 
 @numba.njit(cache=True)
@@ -207,7 +280,11 @@ def outer_step(sample, mem, table, command, setpoints):
     i_x, i_y, i_z = pi[0], pi[1], pi[2]
     position_pi_step(pi, mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
     u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
-    thrust, phi_d, theta_d, psi_d = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL])
+    psi_ref = heading_step(mem, sample[S_PSI])
+    thrust, phi_d, theta_d, psi_ref = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL],
+                                                             psi_ref)
+    # The inner loop's yaw set-point psi~_d of x_d (method.md section 3).
+    psi_d = mem[O_YAW_KP] * psi_ref + mem[O_YAW_KD] * mem[O_PSI_RATE]
     saturated = 0.0
     if thrust > mem[O_THRUST_MAX]:
         thrust = mem[O_THRUST_MAX]
