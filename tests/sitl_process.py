@@ -19,6 +19,16 @@ REPO = Path(__file__).resolve().parents[1]
 M = mavutil.mavlink
 
 
+def stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
+    """SIGTERM, `grace` seconds to exit, then SIGKILL: no child outlives its test."""
+    proc.terminate()
+    try:
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+
+
 @contextlib.contextmanager
 def standalone(*extra, speed: float = 5.0, gcs_port: int | None = None, api_port: int | None = None,
                controller: str = "ekf_lqr"):
@@ -33,12 +43,7 @@ def standalone(*extra, speed: float = 5.0, gcs_port: int | None = None, api_port
     try:
         yield proc, gcs_port, api_port
     finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        stop(proc, 5)
         if log is not subprocess.DEVNULL:
             log.close()
 

@@ -6,7 +6,7 @@ import subprocess
 import time
 
 import pytest
-from sitl_process import GroundStation, M, standalone
+from sitl_process import GroundStation, M, standalone, stop
 
 MAVPROXY = shutil.which("mavproxy.py")
 HOME = (47.397742, 8.545594)
@@ -62,12 +62,7 @@ def test_mavproxy_headless_loads_wpl_arms_and_flies(tmp_path):
             observer.mav.mission_request_list_send(1, 1, 0)
             assert observer.recv("MISSION_COUNT").count == len(items)
         finally:
-            mp.terminate()
-            try:
-                mp.wait(10)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                mp.wait(5)
+            stop(mp)
             observer.close()
     log = (tmp_path / "mavproxy.log").read_text()
     assert "Loaded 4 waypoints" in log, log[-2000:]
@@ -91,12 +86,7 @@ def test_mavproxy_downloads_parameters_over_ftp(tmp_path):
             while time.monotonic() < deadline and f"Received {n} parameters (ftp)" not in log_path.read_text():
                 time.sleep(0.5)
         finally:
-            mp.terminate()
-            try:
-                mp.wait(10)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                mp.wait(5)
+            stop(mp)
     log = log_path.read_text()
     assert f"Received {n} parameters (ftp)" in log, log[-2000:]
     assert "FTP: request timed out" not in log and "ftp open failed" not in log, log[-2000:]
