@@ -20,8 +20,14 @@ __all__ = ["Commander"]
 
 # COM_OBL_ACT (offboard loss) -> failsafe action: 0 land, 1 hold, 2 RTL.
 _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
-# NAV_DLL_ACT (GCS loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
+# NAV_DLL_ACT (GCS loss), NAV_RCL_ACT (manual-control loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
 _FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
+_RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
+MANUAL_REPLAN_DV = 0.05
+"""A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)."""
+PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
+"""PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
+ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
 
 
 class Commander:
@@ -77,6 +83,14 @@ class Commander:
         self._t_armed = 0.0
         self.failure_detector = FailureDetector(params)
         self.terminated = False
+        self.manual_link = LinkTimer()
+        """When the last MANUAL_CONTROL arrived (both clocks)."""
+        self.manual_lost = False
+        self.sticks = (0.0, 0.0, 0.0, 0.0)
+        """The latest sticks (x forward, y right, throttle, r yaw right), each in [-1, 1]
+        (throttle 0: hold the altitude)."""
+        self._manual_flown = None
+        self._manual_yawing = False
         self.shell_alert = False
         """Set by the process shell while it reports a failure of its own (the plant cut the
         thrust after an autopilot stall): system_status CRITICAL."""
@@ -183,7 +197,7 @@ class Commander:
         if mode == st.mode and mode not in (Mode.MISSION, Mode.LOITER):
             return M.MAV_RESULT_ACCEPTED, ""
         if mode in (Mode.MANUAL,):
-            return M.MAV_RESULT_UNSUPPORTED, "manual modes need RC input"
+            return M.MAV_RESULT_UNSUPPORTED, ATTITUDE_MODES_REFUSED
         if mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, t_wall):
             return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
         if mode == Mode.MISSION and not self.navigator.mission.items:
@@ -198,7 +212,8 @@ class Commander:
         custom = int(msg.custom_mode)
         mode = mode_from_custom((custom >> 16) & 0xFF, (custom >> 24) & 0xFF)
         if mode is None or not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return [statustext(M.MAV_SEVERITY_WARNING, "mode unsupported")]
+            attitude = (custom >> 16) & 0xFF in PX4_ATTITUDE_MAIN_MODES
+            return [statustext(M.MAV_SEVERITY_WARNING, ATTITUDE_MODES_REFUSED if attitude else "mode unsupported")]
         _result, why = self.set_mode(mode, t_sim, t_wall)
         return [statustext(M.MAV_SEVERITY_WARNING, f"mode change refused: {why}")] if why else []
 
@@ -208,6 +223,9 @@ class Commander:
         previous = st.mode
         st.mode = mode
         nav.rtl_pending_land = False
+        nav.keep_heading()  # a yaw rate (sticks, offboard) stops; a heading being turned to stays
+        self._manual_flown = None
+        self._manual_yawing = False
         if mode != Mode.OFFBOARD:
             self.offboard_lost = False
         if mode in (Mode.LOITER, Mode.POSCTL, Mode.ALTCTL):
@@ -250,6 +268,78 @@ class Commander:
         self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
 
+    # -- manual control (MANUAL_CONTROL: QGC's virtual joystick) ------------------------------
+    def on_manual_control(self, msg, t_sim: float, t_wall: float) -> None:
+        """MANUAL_CONTROL: x forward, y right, r yaw right in [-1000, 1000], z throttle in
+        [0, 1000] (500: hold the altitude); flown in POSCTL / ALTCTL (`_manual_update`)."""
+        def unit(v):
+            return max(-1.0, min(float(v) / 1000.0, 1.0)) if math.isfinite(v) else 0.0
+        self.sticks = (unit(msg.x), unit(msg.y), unit(2.0 * msg.z - 1000.0), unit(msg.r))
+        self.manual_link.mark(t_sim, t_wall)
+        if self.manual_lost:
+            self.manual_lost = False
+            self.status.text(M.MAV_SEVERITY_NOTICE, "Manual control regained")
+
+    def _manual_update(self, t: float) -> None:
+        """POSCTL / ALTCTL in the air: the sticks as a velocity in the heading frame (x forward
+        and y right at MPC_VEL_MANUAL, throttle up / down at MPC_Z_VEL_MAX_UP / _DN) flown by
+        the navigator's jerk-limited velocity legs; centred sticks brake and hold the position
+        and altitude; r turns at up to MPC_MAN_Y_MAX. Both modes fly the same (the cascade has
+        no attitude input: ALTCTL holds position too)."""
+        nav, fc, p = self.navigator, self.controller.fc, self.params
+        if fc is None or not self.manual_link.seen or self.manual_lost:
+            return
+        dz = p["MPC_HOLD_DZ"]
+
+        def shaped(s):
+            return 0.0 if abs(s) <= dz else math.copysign((abs(s) - dz) / (1.0 - dz), s)
+        fwd, right, thr, yaw = (shaped(s) for s in self.sticks)
+        # the heading frame: forward (cos psi, sin psi), right (sin psi, -cos psi) in the core's ENU
+        c, sn = math.cos(fc.heading), math.sin(fc.heading)
+        vh = p["MPC_VEL_MANUAL"]
+        v = (vh * (fwd * c + right * sn), vh * (fwd * sn - right * c),
+             thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0 else p["MPC_Z_VEL_MAX_DN"]))
+        if yaw != 0.0:
+            fc.set_yaw_limits(math.radians(p["MPC_MAN_Y_MAX"]), math.radians(p["QP_MAN_Y_ACC"]))
+            fc.set_yaw_rate(-yaw * math.radians(p["MPC_MAN_Y_MAX"]))  # r right = clockwise = psi decreasing
+            self._manual_yawing = True
+        elif self._manual_yawing:
+            fc.set_yaw_rate(0.0)
+            self._manual_yawing = False
+        if all(x == 0.0 for x in v):
+            if self._manual_flown is not None:
+                nav.hold(t)
+                self._manual_flown = None
+            return
+        flown = self._manual_flown
+        if flown is None or max(abs(a - b) for a, b in zip(v, flown)) > MANUAL_REPLAN_DV:
+            nav.fly_velocity(t, v)
+            self._manual_flown = v
+        else:
+            nav.velocity_update(t)
+
+    def _check_manual(self, t_sim: float, t_wall: float) -> None:
+        st = self.status
+        if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not self.manual_link.seen or self.manual_lost:
+            return
+        if not self.manual_link.expired(t_sim, t_wall, self.params["COM_RC_LOSS_T"]):
+            return
+        self.manual_lost = True
+        self.sticks = (0.0, 0.0, 0.0, 0.0)
+        if not (st.armed and st.flying):
+            return
+        act = self.params.get_int("NAV_RCL_ACT")
+        mode = _FAILSAFE_MODE.get(act)
+        st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
+        self.failsafe_events.append("manual_lost")
+        if mode is not None:
+            self.enter(mode, t_sim)
+        else:  # 0: stay in the mode, sticks centred (brake and hold)
+            self.navigator.hold(t_sim)
+            self.navigator.keep_heading()
+            self._manual_flown = None
+            self._manual_yawing = False
+
     # -- failsafes ------------------------------------------------------------------------------
     def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
         self.gcs_link.mark(t_sim, t_wall)
@@ -261,6 +351,7 @@ class Commander:
         """GCS heartbeat, offboard stream and sensor samples; acts on a loss."""
         self._check_gcs(t_sim, t_wall)
         self._check_offboard(t_sim, t_wall)
+        self._check_manual(t_sim, t_wall)
         self._check_sensors(t_sim)
         self._check_attitude(t_sim)
 
@@ -360,6 +451,8 @@ class Commander:
             nav.rtl_update(t)
         elif mode == Mode.OFFBOARD:
             self.offboard.update(t)
+        elif mode in (Mode.POSCTL, Mode.ALTCTL):
+            self._manual_update(t)
         self._detect_landing(t)
 
     def _auto_disarm(self, t: float) -> None:

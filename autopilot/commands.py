@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
+from autopilot.commander import ATTITUDE_MODES_REFUSED, PX4_ATTITUDE_MAIN_MODES
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.messages import autopilot_version_message, protocol_version_message
@@ -104,6 +105,8 @@ def _set_mode(v, p, frame, t, t_wall):
         return U, "only PX4 custom modes are supported", []
     mode = mode_from_custom(int(p[1]), int(p[2]))
     if mode is None:
+        if int(p[1]) in PX4_ATTITUDE_MAIN_MODES:
+            return U, ATTITUDE_MODES_REFUSED, []
         return U, f"mode {int(p[1])}/{int(p[2])} unsupported", []
     r, why = v.commander.set_mode(mode, t, t_wall)
     return r, why, []

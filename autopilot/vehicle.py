@@ -175,7 +175,10 @@ class Vehicle:
             return self._set_current(msg.seq, t_sim)
         if t.startswith("MISSION_"):
             return self.navigator.mission.handle(msg, t_sim, t_wall, link) or []
-        if t == "SET_POSITION_TARGET_LOCAL_NED":
+        if t == "MANUAL_CONTROL":
+            if msg.target in (0, self.sysid):
+                self.commander.on_manual_control(msg, t_sim, t_wall)
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self.offboard.on_local_ned(msg, t_sim, t_wall)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             self.offboard.on_global_int(msg, t_sim, t_wall)
