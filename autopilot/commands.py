@@ -176,8 +176,9 @@ def _reposition(v, p, frame, t, t_wall):
         if p[0] > MAX_TARGET_SPEED:
             return D, "reposition speed out of range", []
         v.navigator.speed_xy = p[0]
-    # param4: yaw [deg] (NED, from North, clockwise), NaN keeps the heading
-    yaw = frames.psi_from_yaw_ned(math.radians(p[3])) if math.isfinite(p[3]) else math.nan
+    # param4: yaw (NED, from North, clockwise) in radians as PX4 reads it and MAVSDK's goto_location
+    # sends it (the MAVLink text says degrees); NaN keeps the heading
+    yaw = frames.psi_from_yaw_ned(p[3]) if math.isfinite(p[3]) else math.nan
     v.commander.goto(t, target, yaw)
     return A, "", []
 

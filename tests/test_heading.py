@@ -121,6 +121,6 @@ def test_keep_heading_mode_and_reposition_yaw():
     d.run(8.0)
     assert _angle_diff_deg(_yaw_deg(d), y0) < 3.0  # NaN yaw keeps the heading
     lat, lon, _ = d.vehicle.origin.to_global(0.0, 0.0, 0)
-    d.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, 90.0, lat, lon, 491.0)
+    d.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.radians(90.0), lat, lon, 491.0)  # rad, as PX4
     d.run(8.0)
     assert _angle_diff_deg(_yaw_deg(d), 90.0) < 3.0

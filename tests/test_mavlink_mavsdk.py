@@ -131,3 +131,44 @@ async def _telemetry_and_info(api_port):
 def test_mavsdk_telemetry_streams_and_info_arrive():
     with standalone(speed=2.0) as (_proc, _gcs, api_port):
         asyncio.run(_telemetry_and_info(api_port))
+
+
+def _heading_error(heading_deg, want_deg):
+    return abs((heading_deg - want_deg + 180.0) % 360.0 - 180.0)
+
+
+async def _heading_flight(api_port):
+    drone = await _connect(api_port)
+    try:
+        await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_home_position_ok, 30)
+
+        def item(e, n, yaw):
+            lat, lon = _offset(e, n)
+            return MissionItem(lat, lon, 3.0, 2.0, False, math.nan, math.nan, MissionItem.CameraAction.NONE,
+                               math.nan, math.nan, 0.6, yaw, math.nan, MissionItem.VehicleAction.NONE)
+        await drone.mission.set_return_to_launch_after_mission(False)
+        await drone.mission.upload_mission(MissionPlan([item(0, 0, -90.0), item(4, 4, 180.0)]))
+        await drone.action.arm()
+        await drone.mission.start_mission()
+        await _first(drone.mission.mission_progress(), lambda p: p.current == p.total, 60)
+        heading = await _first(drone.telemetry.heading(), lambda h: True, 5)
+        assert _heading_error(heading.heading_deg, 180.0) < 5.0
+        mission_heading = heading.heading_deg
+        lat, lon = _offset(0, 4)
+        await drone.action.goto_location(lat, lon, 488.0 + 3.0, 90.0)
+        heading = await _first(drone.telemetry.heading(), lambda h: _heading_error(h.heading_deg, 90.0) < 5.0, 30)
+        await _first(drone.telemetry.position(),
+                     lambda p: abs(p.latitude_deg - lat) < 1e-5 and abs(p.longitude_deg - lon) < 1e-5, 30)
+        heading = await _first(drone.telemetry.heading(), lambda h: True, 5)
+        assert _heading_error(heading.heading_deg, 90.0) < 5.0
+        print(f"MAVSDK headings: mission item yaw 180 -> {mission_heading:.1f} deg, "
+              f"goto_location yaw 90 -> {heading.heading_deg:.1f} deg")
+        await drone.action.land()
+        await _first(drone.telemetry.in_air(), lambda x: not x, 60)
+    finally:
+        del drone
+
+
+def test_mavsdk_mission_item_yaw_and_goto_location_yaw():
+    with standalone(speed=5.0) as (_proc, _gcs, api_port):
+        asyncio.run(_heading_flight(api_port))
