@@ -28,9 +28,11 @@ heartbeat, offboard stream, mission transfer) count as lost only when their time
 both clocks.
 
 Frames: the core's (x East, y North, z Up, origin on the ground at the boot home); MAVLink's
-NED/FRD only through :mod:`autopilot.frames`. The ground is flat at z = 0. Yaw is not
-commanded: the core's set-point conversion (10) holds psi = 0, i.e. the nose points East
-(MAVLink yaw 90 deg); yaw fields of items and targets are accepted and ignored.
+NED/FRD only through :mod:`autopilot.frames`. The ground is flat at z = 0. The heading is
+commanded: psi_d is an input of the cascade (set-point conversion (10) rotated into it), a
+rate- and acceleration-limited reference in the outer step (MPC_YAWRAUTO_MAX / _ACC) from item
+yaw, MPC_YAW_MODE, DO_REPOSITION, DO_CONDITION_YAW, offboard yaw / yaw rate and the yaw stick of
+MANUAL_CONTROL (POSCTL / ALTCTL).
 """
 from __future__ import annotations
 
