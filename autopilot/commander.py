@@ -24,7 +24,9 @@ _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
 _FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
 _RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
 MANUAL_REPLAN_DV = 0.05
-"""A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)."""
+"""A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)..."""
+MANUAL_REPLAN_DT = 0.05
+"""... at most once per this much simulation time [s] (a re-plan costs ~2 ms of Python)."""
 PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
 """PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
 ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
@@ -91,6 +93,7 @@ class Commander:
         (throttle 0: hold the altitude)."""
         self._manual_flown = None
         self._manual_yawing = False
+        self._t_manual_plan = -math.inf
         self.shell_alert = False
         """Set by the process shell while it reports a failure of its own (the plant cut the
         thrust after an autopilot stall): system_status CRITICAL."""
@@ -312,9 +315,11 @@ class Commander:
                 self._manual_flown = None
             return
         flown = self._manual_flown
-        if flown is None or max(abs(a - b) for a, b in zip(v, flown)) > MANUAL_REPLAN_DV:
+        if flown is None or (max(abs(a - b) for a, b in zip(v, flown)) > MANUAL_REPLAN_DV
+                             and t - self._t_manual_plan >= MANUAL_REPLAN_DT):
             nav.fly_velocity(t, v)
             self._manual_flown = v
+            self._t_manual_plan = t
         else:
             nav.velocity_update(t)
 
