@@ -8,6 +8,19 @@ from mavlink_helpers import Driver, M, item_int, upload
 
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode
+from autopilot.outer_loop import (
+    O_PSI_RATE,
+    O_PSI_REF,
+    O_PSI_SP,
+    O_SIZE,
+    O_T_O,
+    O_YAW_ACC_MAX,
+    O_YAW_MODE,
+    O_YAW_RATE_MAX,
+    heading_step,
+    setpoints_from_virtual,
+)
+from quadwire.airframe import TABLE2
 from quadwire.signals import S_PSI
 
 
@@ -124,3 +137,19 @@ def test_keep_heading_mode_and_reposition_yaw():
     d.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.radians(90.0), lat, lon, 491.0)  # rad, as PX4
     d.run(8.0)
     assert _angle_diff_deg(_yaw_deg(d), 90.0) < 3.0
+
+
+def test_conversion_rotates_into_the_heading_and_the_reference_stays_on_the_measured_branch():
+    # (10) with psi_d inverts eq. (2) at small angles: the commanded acceleration comes back
+    u1, u2, psi = 0.3, -0.2, 2.5
+    _, phi, theta, _ = setpoints_from_virtual(u1, u2, 0.0, TABLE2.m, TABLE2.g, 0.1, psi)
+    a_x = (theta * math.cos(psi) + phi * math.sin(psi)) * TABLE2.g
+    a_y = (theta * math.sin(psi) - phi * math.cos(psi)) * TABLE2.g
+    assert abs(a_x - u1) < 1e-12 and abs(a_y - u2) < 1e-12
+    # a reference on another branch than the measured psi moves by whole turns, its target with it
+    mem = np.zeros(O_SIZE)
+    mem[O_T_O], mem[O_YAW_MODE], mem[O_YAW_RATE_MAX], mem[O_YAW_ACC_MAX] = 0.01, 1.0, 0.8, 0.35
+    mem[O_PSI_REF] = mem[O_PSI_SP] = 0.1
+    heading_step(mem, 0.1 + 4.0 * math.pi)
+    assert abs(mem[O_PSI_REF] - (0.1 + 4.0 * math.pi)) < 1e-12 and mem[O_PSI_SP] == mem[O_PSI_REF]
+    assert mem[O_PSI_RATE] == 0.0

@@ -97,3 +97,15 @@ def test_stick_loss_holds_and_attitude_modes_are_refused():
     assert math.hypot(d.vehicle.position[0] - x0, d.vehicle.position[1] - y0) < 0.2
     _sticks(d, 0.2)
     assert "Manual control regained" in d.texts()
+
+
+def test_stick_loss_needs_both_clocks():
+    d = Driver({"COM_RC_LOSS_T": 0.5}, speed=10.0)
+    _hover(d)
+    d.command(M.MAV_CMD_DO_SET_MODE, 1, 3, 0)
+    _sticks(d, 0.5)
+    d.run(2.0)  # 2 s of simulation, 0.2 s of wall clock: not lost
+    assert not d.vehicle.commander.manual_lost and d.vehicle.mode == Mode.POSCTL
+    d.wall_offset += 1.0
+    d.run(0.05)
+    assert d.vehicle.commander.manual_lost and d.vehicle.mode == Mode.LOITER
