@@ -74,11 +74,16 @@ class Leg:
     times: list = field(default_factory=list)
 
 
+_YAW_ITEMS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
+"""Items whose param4 is a yaw (NAV_LOITER_TIME's is the exit's cross-track location)."""
+
+
 def item_yaw(item: MissionItem) -> float:
     """The core heading [rad] of a NAV item's param4 (yaw [deg], NED: from North, clockwise);
-    NaN when not given (not finite)."""
+    NaN when not given (not finite) or not a yaw."""
     y = item.param4
-    return frames.psi_from_yaw_ned(math.radians(y)) if math.isfinite(y) else math.nan
+    ok = item.command in _YAW_ITEMS and math.isfinite(y)
+    return frames.psi_from_yaw_ned(math.radians(y)) if ok else math.nan
 
 
 def position_error(p, params) -> str:
