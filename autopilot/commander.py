@@ -2,31 +2,23 @@
 
 A state machine driven by simulation time, like PX4's commander: it decides whether the
 vehicle may arm, which mode it is in and what a failsafe does; the navigator and the offboard
-part decide where the reference goes. Links to the outside (GCS heartbeat, offboard stream)
-count as lost only when their timeout passed on both clocks (`LinkTimer`); the sensor stream
-is internal and runs on simulation time alone.
+part decide where the reference goes. The failsafes themselves (GCS, offboard, manual-control
+and sensor loss, the attitude failure) are :class:`~autopilot.failsafes.Failsafes`, the
+MANUAL_CONTROL sticks :class:`~autopilot.manual_control.ManualControl`; both are the
+commander's parts.
 """
 from __future__ import annotations
 
 import math
 
-from autopilot.failure_detector import FailureDetector
-from autopilot.mavlink.dialect import LinkTimer, Mode, mode_from_custom, statustext
+from autopilot.failsafes import Failsafes
+from autopilot.manual_control import ManualControl
+from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.messages import heartbeat_message, home_position_message
-from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
 __all__ = ["Commander"]
 
-# COM_OBL_ACT (offboard loss) -> failsafe action: 0 land, 1 hold, 2 RTL.
-_OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
-# NAV_DLL_ACT (GCS loss), NAV_RCL_ACT (manual-control loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
-_FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
-_RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
-MANUAL_REPLAN_DV = 0.05
-"""A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)..."""
-MANUAL_REPLAN_DT = 0.05
-"""... at most once per this much simulation time [s] (a re-plan costs ~2 ms of Python)."""
 PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
 """PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
 ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
@@ -51,18 +43,12 @@ class Commander:
 
     Attributes
     ----------
-    gcs_link : LinkTimer
-        When the last GCS heartbeat arrived (both clocks).
-    gcs_lost, offboard_lost, sensor_lost : bool
-        The failsafe conditions now.
-    failsafe_events : list of str
-        "gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", in the order they
-        happened.
-    failure_detector : FailureDetector
-        Roll/pitch beyond FD_FAIL_R / FD_FAIL_P for FD_FAIL_*_TTRI while flying.
-    terminated : bool
-        Flight termination (QP_FD_ACT = 1 on an attitude failure): motors off until disarmed
-        and armed again; landed and disarmable once on the ground.
+    manual : ManualControl
+        MANUAL_CONTROL's sticks, flown in POSCTL / ALTCTL.
+    failsafes : Failsafes
+        The failsafe conditions (GCS, offboard, manual control, sensors, attitude) and their
+        actions; `gcs_link`, `gcs_lost`, `offboard_lost`, `sensor_lost`, `manual_lost`,
+        `failsafe_events`, `failure_detector` and `terminated` are read through to it.
     pending_takeoff_alt : float or None
         Altitude [m] a NAV_TAKEOFF command asked for before arming (TAKEOFF mode).
     """
@@ -76,27 +62,32 @@ class Commander:
         self.failures = failures
         self.land_detector = land_detector
         self.quad = quad
-        self.gcs_link = LinkTimer()
-        self.gcs_lost = False
-        self.offboard_lost = False
-        self.sensor_lost = False
-        self.failsafe_events: list[str] = []
         self.pending_takeoff_alt: float | None = None
         self._t_armed = 0.0
-        self.failure_detector = FailureDetector(params)
-        self.terminated = False
-        self.manual_link = LinkTimer()
-        """When the last MANUAL_CONTROL arrived (both clocks)."""
-        self.manual_lost = False
-        self.sticks = (0.0, 0.0, 0.0, 0.0)
-        """The latest sticks (x forward, y right, throttle, r yaw right), each in [-1, 1]
-        (throttle 0: hold the altitude)."""
-        self._manual_flown = None
-        self._manual_yawing = False
-        self._t_manual_plan = -math.inf
+        self.manual = ManualControl(params, status, controller, navigator)
+        self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
+                                   self.enter, self.heartbeat)
         self.shell_alert = False
         """Set by the process shell while it reports a failure of its own (the plant cut the
         thrust after an autopilot stall): system_status CRITICAL."""
+
+    # -- the failsafes' state, read through (the vehicle, the shells and tests read it here) ----
+    gcs_link = property(lambda self: self.failsafes.gcs_link)
+    gcs_lost = property(lambda self: self.failsafes.gcs_lost)
+    offboard_lost = property(lambda self: self.failsafes.offboard_lost)
+    failsafe_events = property(lambda self: self.failsafes.failsafe_events)
+    failure_detector = property(lambda self: self.failsafes.failure_detector)
+    terminated = property(lambda self: self.failsafes.terminated)
+    manual_lost = property(lambda self: self.manual.lost)
+
+    @property
+    def sensor_lost(self) -> bool:
+        return self.failsafes.sensor_lost
+
+    @sensor_lost.setter
+    def sensor_lost(self, lost: bool) -> None:
+        # The process shell declares the sensors lost when the plant stops answering.
+        self.failsafes.sensor_lost = lost
 
     # -- what the vehicle reports -----------------------------------------------------------------
     @property
@@ -158,8 +149,8 @@ class Commander:
             return M.MAV_RESULT_FAILED, self.controller.error
         st.armed = True
         self._t_armed = t
-        self.failure_detector.reset()
-        self.terminated = False
+        self.failsafes.failure_detector.reset()
+        self.failsafes.terminated = False
         self.land_detector.t_landed = None
         x, y, z = st.position
         st.home = (x, y, max(z, 0.0))
@@ -167,7 +158,7 @@ class Commander:
         st.send(home_position_message(st.origin, st.home))
         # Armed in an auto mode: that mode's action starts now.
         if st.mode == Mode.MISSION:
-            self.navigator.start_mission(t)
+            self.navigator.missions.start_mission(t)
         elif st.mode == Mode.TAKEOFF:
             alt = self.pending_takeoff_alt
             self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params["MIS_TAKEOFF_ALT"])
@@ -226,11 +217,10 @@ class Commander:
         previous = st.mode
         st.mode = mode
         nav.rtl_pending_land = False
-        nav.keep_heading()  # a yaw rate (sticks, offboard) stops; a heading being turned to stays
-        self._manual_flown = None
-        self._manual_yawing = False
+        nav.heading.keep()  # a yaw rate (sticks, offboard) stops; a heading being turned to stays
+        self.manual.release()
         if mode != Mode.OFFBOARD:
-            self.offboard_lost = False
+            self.failsafes.offboard_lost = False
         if mode in (Mode.LOITER, Mode.POSCTL, Mode.ALTCTL):
             if st.flying and (previous != mode or mode == Mode.LOITER):
                 nav.hold(t)
@@ -249,7 +239,7 @@ class Commander:
                 nav.rtl(t)
         elif mode == Mode.MISSION:
             if st.armed:
-                nav.start_mission(t)
+                nav.missions.start_mission(t)
         elif mode == Mode.OFFBOARD:
             if st.armed:
                 self.offboard.apply(t, new=True)
@@ -271,168 +261,6 @@ class Commander:
         self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
 
-    # -- manual control (MANUAL_CONTROL: QGC's virtual joystick) ------------------------------
-    def on_manual_control(self, msg, t_sim: float, t_wall: float) -> None:
-        """MANUAL_CONTROL: x forward, y right, r yaw right in [-1000, 1000], z throttle in
-        [0, 1000] (500: hold the altitude); flown in POSCTL / ALTCTL (`_manual_update`)."""
-        def unit(v):
-            return max(-1.0, min(float(v) / 1000.0, 1.0)) if math.isfinite(v) else 0.0
-        self.sticks = (unit(msg.x), unit(msg.y), unit(2.0 * msg.z - 1000.0), unit(msg.r))
-        self.manual_link.mark(t_sim, t_wall)
-        if self.manual_lost:
-            self.manual_lost = False
-            self.status.text(M.MAV_SEVERITY_NOTICE, "Manual control regained")
-
-    def _manual_update(self, t: float) -> None:
-        """POSCTL / ALTCTL in the air: the sticks as a velocity in the heading frame (x forward
-        and y right at MPC_VEL_MANUAL, throttle up / down at MPC_Z_VEL_MAX_UP / _DN) flown by
-        the navigator's jerk-limited velocity legs; centred sticks brake and hold the position
-        and altitude; r turns at up to MPC_MAN_Y_MAX. Both modes fly the same (the cascade has
-        no attitude input: ALTCTL holds position too)."""
-        nav, fc, p = self.navigator, self.controller.fc, self.params
-        if fc is None or not self.manual_link.seen or self.manual_lost:
-            return
-        dz = p["MPC_HOLD_DZ"]
-
-        def shaped(s):
-            return 0.0 if abs(s) <= dz else math.copysign((abs(s) - dz) / (1.0 - dz), s)
-        fwd, right, thr, yaw = (shaped(s) for s in self.sticks)
-        # the heading frame: forward (cos psi, sin psi), right (sin psi, -cos psi) in the core's ENU
-        c, sn = math.cos(fc.heading), math.sin(fc.heading)
-        vh = p["MPC_VEL_MANUAL"]
-        v = (vh * (fwd * c + right * sn), vh * (fwd * sn - right * c),
-             thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0 else p["MPC_Z_VEL_MAX_DN"]))
-        if yaw != 0.0:
-            fc.set_yaw_limits(math.radians(p["MPC_MAN_Y_MAX"]), math.radians(p["QP_MAN_Y_ACC"]))
-            fc.set_yaw_rate(-yaw * math.radians(p["MPC_MAN_Y_MAX"]))  # r right = clockwise = psi decreasing
-            self._manual_yawing = True
-        elif self._manual_yawing:
-            fc.set_yaw_rate(0.0)
-            self._manual_yawing = False
-        if all(x == 0.0 for x in v):
-            if self._manual_flown is not None:
-                nav.hold(t)
-                self._manual_flown = None
-            return
-        flown = self._manual_flown
-        if flown is None or (max(abs(a - b) for a, b in zip(v, flown)) > MANUAL_REPLAN_DV
-                             and t - self._t_manual_plan >= MANUAL_REPLAN_DT):
-            nav.fly_velocity(t, v)
-            self._manual_flown = v
-            self._t_manual_plan = t
-        else:
-            nav.velocity_update(t)
-
-    def _check_manual(self, t_sim: float, t_wall: float) -> None:
-        st = self.status
-        if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not self.manual_link.seen or self.manual_lost:
-            return
-        if not self.manual_link.expired(t_sim, t_wall, self.params["COM_RC_LOSS_T"]):
-            return
-        self.manual_lost = True
-        self.sticks = (0.0, 0.0, 0.0, 0.0)
-        if not (st.armed and st.flying):
-            return
-        act = self.params.get_int("NAV_RCL_ACT")
-        mode = _FAILSAFE_MODE.get(act)
-        st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
-        self.failsafe_events.append("manual_lost")
-        if mode is not None:
-            self.enter(mode, t_sim)
-        else:  # 0: stay in the mode, sticks centred (brake and hold)
-            self.navigator.hold(t_sim)
-            self.navigator.keep_heading()
-            self._manual_flown = None
-            self._manual_yawing = False
-
-    # -- failsafes ------------------------------------------------------------------------------
-    def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
-        self.gcs_link.mark(t_sim, t_wall)
-        if self.gcs_lost:
-            self.gcs_lost = False
-            self.status.text(M.MAV_SEVERITY_NOTICE, "GCS connection regained")
-
-    def check_failsafes(self, t_sim: float, t_wall: float) -> None:
-        """GCS heartbeat, offboard stream and sensor samples; acts on a loss."""
-        self._check_gcs(t_sim, t_wall)
-        self._check_offboard(t_sim, t_wall)
-        self._check_manual(t_sim, t_wall)
-        self._check_sensors(t_sim)
-        self._check_attitude(t_sim)
-
-    def _check_attitude(self, t_sim: float) -> None:
-        st = self.status
-        s = st.sample
-        if s is None or not (st.armed and st.flying):
-            return
-        fd = self.failure_detector
-        if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
-            self.failsafe_events.append("attitude_failure")
-            st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
-            if self.params.get_int("QP_FD_ACT") == 1:
-                self.terminate(t_sim)
-            st.send(self.heartbeat())
-
-    def terminate(self, t: float) -> None:
-        """Flight termination: motors off (the vehicle falls), no leg; disarmable at once,
-        landed once it lies on the ground."""
-        st = self.status
-        self.terminated = True
-        st.flying = False
-        self.navigator.clear()
-        self.land_detector.since = None
-        st.text(M.MAV_SEVERITY_EMERGENCY, "Flight termination: motors off")
-
-    def _check_gcs(self, t_sim: float, t_wall: float) -> None:
-        # Only once a GCS has been seen: a vehicle flown by a script alone has no GCS to lose.
-        if not self.gcs_link.seen:
-            return
-        lost = self.gcs_link.expired(t_sim, t_wall, self.params["COM_DL_LOSS_T"])
-        if lost and not self.gcs_lost:
-            self.gcs_lost = True
-            self.status.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: GCS connection lost")
-            if self.status.armed and self.status.flying:
-                self.failsafe_events.append("gcs_lost")
-                mode = _FAILSAFE_MODE.get(self.params.get_int("NAV_DLL_ACT"))
-                if mode is not None:
-                    self.enter(mode, t_sim)
-
-    def _check_offboard(self, t_sim: float, t_wall: float) -> None:
-        st = self.status
-        if st.mode != Mode.OFFBOARD or self.offboard_lost or self.offboard.alive(t_sim, t_wall):
-            return
-        self.offboard_lost = True
-        st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost")
-        mode = _OFFBOARD_LOSS_MODE[self.params.get_int("COM_OBL_ACT")]
-        self.failsafe_events.append("offboard_lost")
-        if st.flying:
-            # The mode changes without its entry action (offboard_lost stays set: CRITICAL).
-            st.mode = mode
-            if mode == Mode.LOITER:
-                self.navigator.hold(t_sim)
-            elif mode == Mode.RTL:
-                self.navigator.rtl(t_sim)
-            else:
-                self.navigator.land(t_sim)
-
-    def _check_sensors(self, t_sim: float) -> None:
-        st = self.status
-        s = st.sample
-        if s is None or not st.flying:
-            return
-        stale = t_sim - float(s[0]) > self.params["QP_SENS_LOSS_T"]
-        bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
-        if (stale or bad) and not self.sensor_lost:
-            self.sensor_lost = True
-            st.text(M.MAV_SEVERITY_EMERGENCY, "Failsafe: sensor data lost, landing")
-            self.failsafe_events.append("sensor_lost")
-            st.mode = Mode.LAND
-        elif not (stale or bad) and self.sensor_lost:
-            self.sensor_lost = False
-            st.text(M.MAV_SEVERITY_NOTICE, "Sensor data regained")
-            if st.mode == Mode.LAND and st.flying:
-                self.navigator.land(t_sim)
-
     # -- one step while armed ---------------------------------------------------------------------
     def update(self, t: float, dt: float) -> None:
         """Armed: auto-disarm on the ground; in the air the mode's navigation, land detection."""
@@ -451,13 +279,13 @@ class Commander:
                 self.enter(Mode.LOITER, t)
         mode = st.mode
         if mode == Mode.MISSION:
-            nav.mission_update(t)
+            nav.missions.mission_update(t)
         elif mode == Mode.RTL:
             nav.rtl_update(t)
         elif mode == Mode.OFFBOARD:
             self.offboard.update(t)
         elif mode in (Mode.POSCTL, Mode.ALTCTL):
-            self._manual_update(t)
+            self.manual.update(t)
         self._detect_landing(t)
 
     def _auto_disarm(self, t: float) -> None:

@@ -152,17 +152,17 @@ def _mission_start(v, p, frame, t, t_wall):
     first = _int_or(p[0], 0)
     if not 0 <= first < n:
         return D, f"mission item {first} does not exist", []
-    nav.mission_seq = first
-    nav.mission_phase = "idle"
+    nav.missions.mission_seq = first
+    nav.missions.mission_phase = "idle"
     r, why = v.commander.set_mode(Mode.MISSION, t, t_wall)
     return r, why, []
 
 
 def _set_mission_current(v, p, frame, t, t_wall):
     seq = _int_or(p[0], -1)
-    if not v.navigator.set_current(seq, t):
+    if not v.navigator.missions.set_current(seq, t):
         return D, f"mission item {seq} does not exist", []
-    return A, "", [v.navigator.mission_current()]
+    return A, "", [v.navigator.missions.mission_current()]
 
 
 # -- navigation ----------------------------------------------------------------------------------
@@ -198,8 +198,7 @@ def _condition_yaw(v, p, frame, t, t_wall):
         return D, "condition yaw: direction must be -1, 0 or 1", []
     if not math.isfinite(rate) or rate < 0.0:
         return D, "condition yaw: rate out of range", []
-    nav = v.navigator
-    nav.auto_yaw_limits()
+    v.navigator.heading.auto_yaw_limits()
     rate_max = math.radians(v.params["MPC_YAWRAUTO_MAX"])
     if rate > 0.0:
         fc.set_yaw_limits(min(math.radians(rate), rate_max), math.radians(v.params["MPC_YAWRAUTO_ACC"]))

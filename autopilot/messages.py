@@ -283,7 +283,7 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
-            M.MAVLINK_MSG_ID_MISSION_CURRENT: self.navigator.mission_current,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self.navigator.missions.mission_current,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: _battery_status,
             MAVLink_protocol_version_message.id: protocol_version_message,
         }

@@ -13,9 +13,9 @@ by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, MPC_ACC_HOR, MPC_ACC_UP_MAX / MPC_AC
 MPC_JERK_AUTO (offboard velocity: MPC_JERK_MAX). A leg started while moving either flies one
 segment from the moving state to its target or brakes to a stop first and flies a rest-to-rest
 segment from there, whichever arrives sooner. Hold brakes smoothly to a stop. The lemniscate
-(19) is a mission pattern. Missions come from :class:`MissionTransfer` (upload is
-atomic) and are sequenced here: DO items applied on the way, NAV items flown, each reported
-with MISSION_ITEM_REACHED.
+(19) is a mission pattern. Missions are sequenced by
+:class:`~autopilot.mission_sequencer.MissionSequencer`, the heading of the legs is
+:class:`~autopilot.heading.Heading`'s.
 
 Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
 """
@@ -26,11 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot import frames
-from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
+from autopilot.heading import Heading
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
-from autopilot.messages import mission_current_message
+from autopilot.mission_sequencer import MissionSequencer
 from autopilot.trajectories import (
     BernsteinSegment,
     KinematicLimits,
@@ -74,18 +72,6 @@ class Leg:
     times: list = field(default_factory=list)
 
 
-_YAW_ITEMS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
-"""Items whose param4 is a yaw (NAV_LOITER_TIME's is the exit's cross-track location)."""
-
-
-def item_yaw(item: MissionItem) -> float:
-    """The core heading [rad] of a NAV item's param4 (yaw [deg], NED: from North, clockwise);
-    NaN when not given (not finite) or not a yaw."""
-    y = item.param4
-    ok = item.command in _YAW_ITEMS and math.isfinite(y)
-    return frames.psi_from_yaw_ned(math.radians(y)) if ok else math.nan
-
-
 def position_error(p, params) -> str:
     """Why the vehicle may not go to `p` (core frame [m]): geofence MIS_DIST_MAX from the
     origin, altitude in [-0.5, QP_ALT_MAX]; empty if it may."""
@@ -99,7 +85,7 @@ def position_error(p, params) -> str:
 
 
 class Navigator:
-    """Legs and missions for one flight controller.
+    """Legs for one flight controller (missions: `missions`, heading: `heading`).
 
     Parameters
     ----------
@@ -120,15 +106,10 @@ class Navigator:
         DO_CHANGE_SPEED overrides of the cruise, climb and descent speeds [m/s].
     rtl_pending_land : bool
         An RTL (command or mission item) is flying home and lands on arrival.
-    mission : MissionTransfer
-        The mission protocol and the accepted items.
-    mission_seq : int
-        The current mission item.
-    mission_phase : str
-        "idle", "climb" (a mission started on the ground), "leg", "hold" (after an item, for
-        its hold time) or "done".
-    reached : list of int
-        Every item reported with MISSION_ITEM_REACHED, in order.
+    heading : Heading
+        The heading of the legs (and of offboard setpoints).
+    missions : MissionSequencer
+        The mission: its items, the current one, its phase.
     """
 
     def __init__(self, params, status, controller, land_detector):
@@ -144,11 +125,8 @@ class Navigator:
         self.speed_dn = None
         self.velocity_target = (0.0, 0.0, 0.0)
         self.rtl_pending_land = False
-        self.mission = MissionTransfer(self._validate_item, self._on_new_mission, lambda: self.mission_seq)
-        self.mission_seq = 0
-        self.mission_phase = "idle"
-        self.hold_until = 0.0
-        self.reached: list[int] = []
+        self.heading = Heading(params, status, controller)
+        self.missions = MissionSequencer(params, status, self)
 
     # -- reference and legs ---------------------------------------------------------------------
     def ref(self, t: float) -> tuple[float, float, float]:
@@ -239,44 +217,6 @@ class Navigator:
         self.controller.fc.set_trajectory(traj, t)
         self.leg = leg
 
-    # -- heading --------------------------------------------------------------------------------
-    def auto_yaw_limits(self) -> None:
-        """The heading reference's limits of auto modes and offboard (MPC_YAWRAUTO_MAX / _ACC)."""
-        fc = self.controller.fc
-        if fc is not None:
-            p = self.params
-            fc.set_yaw_limits(math.radians(p["MPC_YAWRAUTO_MAX"]), math.radians(p["MPC_YAWRAUTO_ACC"]))
-
-    def turn(self, psi: float, direction: int = 0) -> None:
-        """Turn to the core heading psi [rad] (from East, counter-clockwise) at the auto limits;
-        direction 0 the shortest way, +1 counter-clockwise, -1 clockwise."""
-        fc = self.controller.fc
-        if fc is not None and self.status.flying and math.isfinite(psi):
-            self.auto_yaw_limits()
-            fc.set_heading(psi, direction)
-
-    def keep_heading(self) -> None:
-        """Stop a yaw rate smoothly and keep the heading reached (a heading target stays)."""
-        fc = self.controller.fc
-        if fc is not None and self.status.flying and fc.heading_target is None:
-            fc.set_yaw_rate(0.0)
-
-    def _leg_heading(self, start, points, yaw) -> None:
-        """The heading of a new leg: `yaw` [rad, core] if finite; NaN keeps it; None: MPC_YAW_MODE
-        (0: face the first point more than NAV_ACC_RAD away horizontally, 1: keep)."""
-        if yaw is None:
-            if self.params.get_int("MPC_YAW_MODE") != 0:
-                return
-            for b in points:
-                dx, dy = b[0] - float(start[0]), b[1] - float(start[1])
-                if math.hypot(dx, dy) > max(self.params["NAV_ACC_RAD"], 1.0):
-                    yaw = math.atan2(dy, dx)
-                    break
-            else:
-                return
-        if math.isfinite(yaw):
-            self.turn(yaw)
-
     def fly_through(self, points, t: float, kind: str = "goto", acceptance: float | None = None,
                     speeds=None, last_speeds=None, yaw: float | None = math.nan) -> None:
         """Bernstein segments (15)-(18) from the current state (`start_state`) through `points`
@@ -284,7 +224,7 @@ class Navigator:
 
         `speeds` (xy, up, down) [m/s] limit every segment, `last_speeds` the last one;
         `acceptance` [m] defaults to NAV_ACC_RAD. `yaw` [rad, core]: the heading to turn to on
-        the way; NaN keeps the heading, None follows MPC_YAW_MODE (`_leg_heading`).
+        the way; NaN keeps the heading, None follows MPC_YAW_MODE (`Heading.for_leg`).
         """
         lim = self.limits(speeds)
         lim_last = self.limits(last_speeds) if last_speeds is not None else lim
@@ -304,7 +244,7 @@ class Navigator:
             times.append(traj.t_end)
         acc = self.params["NAV_ACC_RAD"] if acceptance is None else acceptance
         self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
-        self._leg_heading(state[0], points, yaw)
+        self.heading.for_leg(state[0], points, yaw)
 
     def hold(self, t: float, point=None) -> None:
         """Hold `point` [m]; without one, brake smoothly to a stop (within the limits) and hold
@@ -315,7 +255,7 @@ class Navigator:
                 seg = self._stop_segment(t, state, self.limits())
                 end = tuple(float(c) for c in seg.end_point)
                 self._follow(Trajectory([seg]), t, Leg(end, seg.t1, "hold", points=[end], times=[seg.t1]))
-                self.keep_heading()
+                self.heading.keep()
                 return
             p = tuple(float(c) for c in state[0])
         else:
@@ -325,7 +265,7 @@ class Navigator:
         if self.controller.fc is not None:
             self.controller.fc.hold(p)
         self.leg = Leg(p, t, "hold")
-        self.keep_heading()
+        self.heading.keep()
 
     def fly_velocity(self, t: float, velocity) -> None:
         """An offboard velocity target [m/s]: reach it from the current state within the limits
@@ -476,102 +416,9 @@ class Navigator:
         if t is not None and self.status.flying:
             self.replan(t)
 
-    # -- missions ---------------------------------------------------------------------------------
-    def mission_current(self):
-        """MISSION_CURRENT now."""
-        st = self.status
-        return mission_current_message(len(self.mission.items), self.mission_phase, self.mission_seq,
-                                       st.mode, st.armed)
-
-    def _validate_item(self, item: MissionItem) -> None:
-        validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params["MIS_DIST_MAX"],
-                      self.params["QP_ALT_MAX"])
-
-    def _on_new_mission(self, items) -> None:
-        """A complete upload replaced the mission (atomic swap)."""
-        n = len(items)
-        st = self.status
-        self.mission_seq = min(self.mission_seq, max(n - 1, 0)) if n else 0
-        self.mission_phase = "idle"
-        st.send(self.mission_current())
-        if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
-            if n:
-                self.start_item(st.t_last_poll)
-            else:
-                self.hold(st.t_last_poll)
-
-    def start_mission(self, t: float) -> None:
-        """Fly the mission from the current item (from the first once it was finished)."""
-        if self.mission_phase == "done":
-            self.mission_seq = 0
-        self.start_item(t)
-
-    def set_current(self, seq: int, t: float) -> bool:
-        """MISSION_SET_CURRENT: continue at item `seq`; False if there is no such item."""
-        if not 0 <= seq < len(self.mission.items):
-            return False
-        self.mission_seq = seq
-        if self.mission_phase == "done":
-            self.mission_phase = "idle"
-        if self.status.mode == Mode.MISSION and self.status.armed:
-            self.start_item(t)
-        return True
-
-    def _item_position(self, item: MissionItem, t: float) -> tuple[float, float, float]:
-        """The item's target [m]; an item without a position means "here" at its altitude."""
-        st = self.status
-        if item.has_position or item.frame == M.MAV_FRAME_LOCAL_NED:
-            return item.position(st.origin, st.home_alt_amsl)
-        x, y, _ = self.here(t)
-        alt = item.z + st.home_alt_amsl if item.frame in RELATIVE_ALT_FRAMES else item.z
-        return x, y, alt - st.origin.alt_m
-
-    def start_item(self, t: float) -> None:
-        """Begin the current item (skipping DO items, applying them on the way)."""
-        items = self.mission.items
-        while self.mission_seq < len(items):
-            item = items[self.mission_seq]
-            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
-                self.change_speed(int(item.param1), item.param2)
-                self._advance(t, report=False)
-                continue
-            break
-        if self.mission_seq >= len(items):
-            self._mission_done(t)
-            return
-        item = items[self.mission_seq]
-        self.mission_phase = "leg"
-        self.rtl_pending_land = False
-        c = item.command
-        if c == M.MAV_CMD_NAV_TAKEOFF:
-            target = self._item_position(item, t)
-            xy = target[:2] if item.has_position else None
-            if not self.takeoff(t, max(target[2], 0.5), xy, item_yaw(item)):
-                self.mission_phase = "idle"
-            return
-        if not self.status.flying:
-            # A mission started on the ground climbs first, as PX4 does.
-            alt = max(self._item_position(item, t)[2] if c != M.MAV_CMD_NAV_LAND else 0.0,
-                      self.status.home[2] + self.params["MIS_TAKEOFF_ALT"])
-            self.mission_phase = "climb" if self.takeoff(t, alt) else "idle"
-            return
-        if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
-            acc = item.param2 if (c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2)
-                                  and item.param2 > 0) else None
-            yaw = item_yaw(item)
-            self.fly_through([self._item_position(item, t)], t, "goto", acceptance=acc,
-                             yaw=yaw if math.isfinite(yaw) else None)
-        elif c == M.MAV_CMD_NAV_LAND:
-            yaw = item_yaw(item)
-            self.land(t, self._item_position(item, t)[:2], yaw if math.isfinite(yaw) else None)
-        elif c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self.rtl(t)
-        elif c == QP_CMD_LEMNISCATE:
-            self._fly_lemniscate(item, t)
-
-    def _fly_lemniscate(self, item: MissionItem, t: float) -> None:
-        """The lemniscate (19) from the current reference (QP_CMD_LEMNISCATE's parameters),
-        after a brake to a stop if the reference is moving."""
+    def fly_lemniscate(self, t: float, size: float, periods: float, rate: float, ramp: float) -> None:
+        """The lemniscate (19) from the current reference (QP_CMD_LEMNISCATE's param1..4: `size`,
+        `periods`, `rate` (0: 1) and `ramp`), after a brake to a stop if the reference is moving."""
         state = self.start_state(t)
         if self._moving(state):
             self.traj = Trajectory([self._stop_segment(t, state, self.limits())])
@@ -579,70 +426,24 @@ class Navigator:
             # A 1 ms standing segment anchors the pattern's start time and point.
             start = state[0]
             self.traj = Trajectory([BernsteinSegment.point_to_point(t, t + 1e-3, start, start)])
-        self.traj.append_lemniscate(item.param1, periods=item.param2,
-                                    rate=item.param3 if item.param3 else 1.0, ramp=item.param4)
+        self.traj.append_lemniscate(size, periods=periods, rate=rate if rate else 1.0, ramp=ramp)
         self.hold_point = tuple(float(c) for c in self.traj.end_point)
         self.controller.fc.set_trajectory(self.traj, t)
         self.leg = Leg(self.hold_point, self.traj.t_end, "lemniscate", self.params["NAV_ACC_RAD"])
-
-    def _advance(self, t: float, report: bool = True) -> None:
-        """On to the next item (MISSION_ITEM_REACHED for this one if `report`)."""
-        st = self.status
-        if report:
-            seq = self.mission_seq
-            self.reached.append(seq)
-            st.send(M.MAVLink_mission_item_reached_message(seq))
-        self.mission_seq += 1
-        if self.mission_seq < len(self.mission.items):
-            st.send(self.mission_current())
-
-    def _mission_done(self, t: float) -> None:
-        st = self.status
-        self.mission_phase = "done"
-        self.mission_seq = max(len(self.mission.items) - 1, 0)
-        st.send(self.mission_current())
-        st.text(M.MAV_SEVERITY_INFO, "Mission finished")
-        if st.flying and (self.leg is None or self.leg.kind != "land"):
-            self.hold(t)
-
-    def mission_update(self, t: float) -> None:
-        """One navigation step of a mission in flight at simulation time t [s]."""
-        phase = self.mission_phase
-        if phase == "climb":
-            if self.arrived(t):
-                self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
-                self.start_item(t)
-        elif phase == "leg":
-            self._leg_update(t)
-        elif phase == "hold" and t >= self.hold_until:
-            self.start_item(t)
-
-    def _leg_update(self, t: float) -> None:
-        item = self.mission.items[self.mission_seq]
-        c = item.command
-        if c in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH):
-            self.rtl_update(t)
-            return  # reached when the land detector fires (`on_landed`)
-        if self.arrived(t) and self._heading_done(item):
-            if c == M.MAV_CMD_NAV_TAKEOFF:
-                self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
-            hold = item.param1 if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) else 0.0
-            self._advance(t)
-            self.mission_phase = "hold"
-            self.hold_until = t + hold
-
-    def _heading_done(self, item: MissionItem) -> bool:
-        """An item with a yaw is reached once the heading reference has turned to it (as PX4
-        waits for the yaw at a waypoint); the vehicle follows it within a few degrees."""
-        fc = self.controller.fc
-        if not math.isfinite(item_yaw(item)) or fc is None or fc.heading_target is None:
-            return True
-        return abs(fc.heading - fc.heading_target) < 1e-3
 
     def on_landed(self, t: float) -> None:
         """The land detector fired: no leg; a mission's landing item is reached and the mission
         finished."""
         self.clear()
-        if self.status.mode == Mode.MISSION and self.mission_phase == "leg":
-            self._advance(t)
-            self._mission_done(t)
+        self.missions.on_landed(t)
+
+    # -- the mission, for its callers -------------------------------------------------------------
+    @property
+    def mission(self):
+        """The mission protocol and the accepted items (`MissionSequencer.mission`)."""
+        return self.missions.mission
+
+    @property
+    def mission_phase(self) -> str:
+        """`MissionSequencer.mission_phase`."""
+        return self.missions.mission_phase

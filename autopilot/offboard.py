@@ -191,12 +191,12 @@ class Offboard:
         if fc is None or not self.status.flying:
             return
         if math.isfinite(self.yaw):
-            nav.turn(self.yaw)
+            nav.heading.turn(self.yaw)
         elif math.isfinite(self.yaw_rate):
-            nav.auto_yaw_limits()
+            nav.heading.auto_yaw_limits()
             fc.set_yaw_rate(self.yaw_rate)
         else:
-            nav.keep_heading()
+            nav.heading.keep()
 
     def update(self, t: float) -> None:
         """Keep a velocity target's leg going (`Navigator.velocity_update`) at time t [s]."""

@@ -2,10 +2,12 @@
 
 :class:`Vehicle` is a thin façade that wires the parts PX4 also keeps apart:
 
-* :mod:`autopilot.commander`: arming with pre-arm checks, flight modes, failsafes, land
-  detection (:mod:`autopilot.land_detector`);
+* :mod:`autopilot.commander`: arming with pre-arm checks, flight modes, land detection
+  (:mod:`autopilot.land_detector`); its failsafes (:mod:`autopilot.failsafes`) and the
+  MANUAL_CONTROL sticks (:mod:`autopilot.manual_control`);
 * :mod:`autopilot.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
-  segments (15)-(18), missions (and the lemniscate (19) as a mission pattern);
+  segments (15)-(18) and their heading (:mod:`autopilot.heading`); missions
+  (:mod:`autopilot.mission_sequencer`, the lemniscate (19) as a mission pattern);
 * :mod:`autopilot.offboard`: SET_POSITION_TARGET_* targets and their stream;
 * :mod:`autopilot.commands`: the command table (command id -> handler);
 * :mod:`autopilot.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
@@ -157,7 +159,7 @@ class Vehicle:
             return []
         if t == "HEARTBEAT":
             if msg.type == M.MAV_TYPE_GCS:
-                self.commander.on_gcs_heartbeat(t_sim, t_wall)
+                self.commander.failsafes.on_gcs_heartbeat(t_sim, t_wall)
             return []
         if t == "SET_MODE":
             return self.commander.on_set_mode(msg, t_sim, t_wall)
@@ -179,7 +181,7 @@ class Vehicle:
             return self.navigator.mission.handle(msg, t_sim, t_wall, link) or []
         if t == "MANUAL_CONTROL":
             if msg.target in (0, self.sysid):
-                self.commander.on_manual_control(msg, t_sim, t_wall)
+                self.commander.manual.on_manual_control(msg, t_sim, t_wall)
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self.offboard.on_local_ned(msg, t_sim, t_wall)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
@@ -187,9 +189,9 @@ class Vehicle:
         return []
 
     def _set_current(self, seq: int, t: float) -> list:
-        if not self.navigator.set_current(seq, t):
+        if not self.navigator.missions.set_current(seq, t):
             return [statustext(M.MAV_SEVERITY_WARNING, f"mission item {seq} does not exist")]
-        return [self.navigator.mission_current()]
+        return [self.navigator.missions.mission_current()]
 
     # =========================================================================================
     # poll: failsafes, navigation, telemetry
@@ -199,7 +201,7 @@ class Vehicle:
         status = self.status
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
-        self.commander.check_failsafes(t_sim, t_wall)
+        self.commander.failsafes.check(t_sim, t_wall)
         if status.armed:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()
@@ -295,12 +297,12 @@ class Vehicle:
 
     @property
     def mission_seq(self) -> int:
-        return self.navigator.mission_seq
+        return self.navigator.missions.mission_seq
 
     @property
     def reached(self) -> list[int]:
         """Mission items reported with MISSION_ITEM_REACHED, in order."""
-        return self.navigator.reached
+        return self.navigator.missions.reached
 
     @property
     def failsafe_events(self) -> list[str]:

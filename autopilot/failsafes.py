@@ -1,0 +1,186 @@
+"""Failsafes (pure): what the commander does when a link, the sensors or the attitude fail.
+
+As PX4's commander: GCS heartbeat loss (NAV_DLL_ACT), offboard setpoint loss (COM_OBL_ACT),
+manual-control loss (NAV_RCL_ACT), sensor loss (land) and the failure detector's attitude
+failure (QP_FD_ACT: flight termination). Links to the outside (GCS heartbeat, offboard stream,
+MANUAL_CONTROL) count as lost only when their timeout passed on both clocks (`LinkTimer`); the
+sensor stream is internal and runs on simulation time alone.
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.failure_detector import FailureDetector
+from autopilot.mavlink.dialect import LinkTimer, Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
+
+__all__ = ["Failsafes"]
+
+# COM_OBL_ACT (offboard loss) -> failsafe action: 0 land, 1 hold, 2 RTL.
+_OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
+# NAV_DLL_ACT (GCS loss), NAV_RCL_ACT (manual-control loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
+_FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
+_RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
+
+
+class Failsafes:
+    """The failsafe conditions of one vehicle and their actions.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+    navigator : Navigator
+        Flies a failsafe's hold, RTL or landing when no mode is entered.
+    offboard : Offboard
+        Whether the setpoint stream is alive.
+    manual : ManualControl
+        The manual-control link and its sticks.
+    land_detector : LandDetector
+    enter : callable
+        ``enter(mode, t)``: the commander enters a mode with its action (`Commander.enter`).
+    heartbeat : callable
+        ``heartbeat()``: the commander's HEARTBEAT now.
+
+    Attributes
+    ----------
+    gcs_link : LinkTimer
+        When the last GCS heartbeat arrived (both clocks).
+    gcs_lost, offboard_lost, sensor_lost : bool
+        The failsafe conditions now.
+    failsafe_events : list of str
+        "gcs_lost", "offboard_lost", "manual_lost", "sensor_lost", "attitude_failure", in the
+        order they happened.
+    failure_detector : FailureDetector
+        Roll/pitch beyond FD_FAIL_R / FD_FAIL_P for FD_FAIL_*_TTRI while flying.
+    terminated : bool
+        Flight termination (QP_FD_ACT = 1 on an attitude failure): motors off until disarmed
+        and armed again; landed and disarmable once on the ground.
+    """
+
+    def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat):
+        self.params = params
+        self.status = status
+        self.navigator = navigator
+        self.offboard = offboard
+        self.manual = manual
+        self.land_detector = land_detector
+        self._enter = enter
+        self._heartbeat = heartbeat
+        self.gcs_link = LinkTimer()
+        self.gcs_lost = False
+        self.offboard_lost = False
+        self.sensor_lost = False
+        self.failsafe_events: list[str] = []
+        self.failure_detector = FailureDetector(params)
+        self.terminated = False
+
+    def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
+        self.gcs_link.mark(t_sim, t_wall)
+        if self.gcs_lost:
+            self.gcs_lost = False
+            self.status.text(M.MAV_SEVERITY_NOTICE, "GCS connection regained")
+
+    def check(self, t_sim: float, t_wall: float) -> None:
+        """GCS heartbeat, offboard stream, manual control, sensor samples and attitude; acts on
+        a loss."""
+        self._check_gcs(t_sim, t_wall)
+        self._check_offboard(t_sim, t_wall)
+        self._check_manual(t_sim, t_wall)
+        self._check_sensors(t_sim)
+        self._check_attitude(t_sim)
+
+    def _check_manual(self, t_sim: float, t_wall: float) -> None:
+        st, manual = self.status, self.manual
+        if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not manual.link.seen or manual.lost:
+            return
+        if not manual.link.expired(t_sim, t_wall, self.params["COM_RC_LOSS_T"]):
+            return
+        manual.lost = True
+        manual.sticks = (0.0, 0.0, 0.0, 0.0)
+        if not (st.armed and st.flying):
+            return
+        act = self.params.get_int("NAV_RCL_ACT")
+        mode = _FAILSAFE_MODE.get(act)
+        st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
+        self.failsafe_events.append("manual_lost")
+        if mode is not None:
+            self._enter(mode, t_sim)
+        else:  # 0: stay in the mode, sticks centred (brake and hold)
+            self.navigator.hold(t_sim)
+            self.navigator.heading.keep()
+            manual.release()
+
+    def _check_attitude(self, t_sim: float) -> None:
+        st = self.status
+        s = st.sample
+        if s is None or not (st.armed and st.flying):
+            return
+        fd = self.failure_detector
+        if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
+            self.failsafe_events.append("attitude_failure")
+            st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
+            if self.params.get_int("QP_FD_ACT") == 1:
+                self.terminate(t_sim)
+            st.send(self._heartbeat())
+
+    def terminate(self, t: float) -> None:
+        """Flight termination: motors off (the vehicle falls), no leg; disarmable at once,
+        landed once it lies on the ground."""
+        st = self.status
+        self.terminated = True
+        st.flying = False
+        self.navigator.clear()
+        self.land_detector.since = None
+        st.text(M.MAV_SEVERITY_EMERGENCY, "Flight termination: motors off")
+
+    def _check_gcs(self, t_sim: float, t_wall: float) -> None:
+        # Only once a GCS has been seen: a vehicle flown by a script alone has no GCS to lose.
+        if not self.gcs_link.seen:
+            return
+        lost = self.gcs_link.expired(t_sim, t_wall, self.params["COM_DL_LOSS_T"])
+        if lost and not self.gcs_lost:
+            self.gcs_lost = True
+            self.status.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: GCS connection lost")
+            if self.status.armed and self.status.flying:
+                self.failsafe_events.append("gcs_lost")
+                mode = _FAILSAFE_MODE.get(self.params.get_int("NAV_DLL_ACT"))
+                if mode is not None:
+                    self._enter(mode, t_sim)
+
+    def _check_offboard(self, t_sim: float, t_wall: float) -> None:
+        st = self.status
+        if st.mode != Mode.OFFBOARD or self.offboard_lost or self.offboard.alive(t_sim, t_wall):
+            return
+        self.offboard_lost = True
+        st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost")
+        mode = _OFFBOARD_LOSS_MODE[self.params.get_int("COM_OBL_ACT")]
+        self.failsafe_events.append("offboard_lost")
+        if st.flying:
+            # The mode changes without its entry action (offboard_lost stays set: CRITICAL).
+            st.mode = mode
+            if mode == Mode.LOITER:
+                self.navigator.hold(t_sim)
+            elif mode == Mode.RTL:
+                self.navigator.rtl(t_sim)
+            else:
+                self.navigator.land(t_sim)
+
+    def _check_sensors(self, t_sim: float) -> None:
+        st = self.status
+        s = st.sample
+        if s is None or not st.flying:
+            return
+        stale = t_sim - float(s[0]) > self.params["QP_SENS_LOSS_T"]
+        bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
+        if (stale or bad) and not self.sensor_lost:
+            self.sensor_lost = True
+            st.text(M.MAV_SEVERITY_EMERGENCY, "Failsafe: sensor data lost, landing")
+            self.failsafe_events.append("sensor_lost")
+            st.mode = Mode.LAND
+        elif not (stale or bad) and self.sensor_lost:
+            self.sensor_lost = False
+            st.text(M.MAV_SEVERITY_NOTICE, "Sensor data regained")
+            if st.mode == Mode.LAND and st.flying:
+                self.navigator.land(t_sim)

@@ -1,0 +1,111 @@
+"""Manual control (pure): MANUAL_CONTROL (QGC's virtual joystick) flown in POSCTL / ALTCTL.
+
+The sticks are a velocity in the heading frame, flown by the navigator's jerk-limited velocity
+legs, and a yaw rate of the flight controller's heading reference. Their link's loss is a
+failsafe (`autopilot.failsafes`).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.mavlink.dialect import LinkTimer
+from autopilot.mavlink.dialect import mavlink2 as M
+
+__all__ = ["ManualControl", "MANUAL_REPLAN_DV", "MANUAL_REPLAN_DT"]
+
+MANUAL_REPLAN_DV = 0.05
+"""A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)..."""
+MANUAL_REPLAN_DT = 0.05
+"""... at most once per this much simulation time [s] (a re-plan costs ~2 ms of Python)."""
+
+
+class ManualControl:
+    """The sticks of one vehicle.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+    controller : ControllerAssembly
+        Its flight controller's heading reference takes the yaw stick.
+    navigator : Navigator
+        Flies the stick velocity.
+
+    Attributes
+    ----------
+    link : LinkTimer
+        When the last MANUAL_CONTROL arrived (both clocks).
+    lost : bool
+        The manual-control link is lost (set by the failsafes, cleared by the next message).
+    sticks : tuple of 4 float
+        The latest sticks (x forward, y right, throttle, r yaw right), each in [-1, 1]
+        (throttle 0: hold the altitude).
+    """
+
+    def __init__(self, params, status, controller, navigator):
+        self.params = params
+        self.status = status
+        self.controller = controller
+        self.navigator = navigator
+        self.link = LinkTimer()
+        self.lost = False
+        self.sticks = (0.0, 0.0, 0.0, 0.0)
+        self._flown = None
+        self._yawing = False
+        self._t_plan = -math.inf
+
+    def on_manual_control(self, msg, t_sim: float, t_wall: float) -> None:
+        """MANUAL_CONTROL: x forward, y right, r yaw right in [-1000, 1000], z throttle in
+        [0, 1000] (500: hold the altitude); flown in POSCTL / ALTCTL (`update`)."""
+        def unit(v):
+            return max(-1.0, min(float(v) / 1000.0, 1.0)) if math.isfinite(v) else 0.0
+        self.sticks = (unit(msg.x), unit(msg.y), unit(2.0 * msg.z - 1000.0), unit(msg.r))
+        self.link.mark(t_sim, t_wall)
+        if self.lost:
+            self.lost = False
+            self.status.text(M.MAV_SEVERITY_NOTICE, "Manual control regained")
+
+    def release(self) -> None:
+        """Forget the velocity and yaw rate being flown (a mode change or a failsafe took over)."""
+        self._flown = None
+        self._yawing = False
+
+    def update(self, t: float) -> None:
+        """POSCTL / ALTCTL in the air: the sticks as a velocity in the heading frame (x forward
+        and y right at MPC_VEL_MANUAL, throttle up / down at MPC_Z_VEL_MAX_UP / _DN) flown by
+        the navigator's jerk-limited velocity legs; centred sticks brake and hold the position
+        and altitude; r turns at up to MPC_MAN_Y_MAX. Both modes fly the same (the cascade has
+        no attitude input: ALTCTL holds position too)."""
+        nav, fc, p = self.navigator, self.controller.fc, self.params
+        if fc is None or not self.link.seen or self.lost:
+            return
+        dz = p["MPC_HOLD_DZ"]
+
+        def shaped(s):
+            return 0.0 if abs(s) <= dz else math.copysign((abs(s) - dz) / (1.0 - dz), s)
+        fwd, right, thr, yaw = (shaped(s) for s in self.sticks)
+        # the heading frame: forward (cos psi, sin psi), right (sin psi, -cos psi) in the core's ENU
+        c, sn = math.cos(fc.heading), math.sin(fc.heading)
+        vh = p["MPC_VEL_MANUAL"]
+        v = (vh * (fwd * c + right * sn), vh * (fwd * sn - right * c),
+             thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0 else p["MPC_Z_VEL_MAX_DN"]))
+        if yaw != 0.0:
+            fc.set_yaw_limits(math.radians(p["MPC_MAN_Y_MAX"]), math.radians(p["QP_MAN_Y_ACC"]))
+            fc.set_yaw_rate(-yaw * math.radians(p["MPC_MAN_Y_MAX"]))  # r right = clockwise = psi decreasing
+            self._yawing = True
+        elif self._yawing:
+            fc.set_yaw_rate(0.0)
+            self._yawing = False
+        if all(x == 0.0 for x in v):
+            if self._flown is not None:
+                nav.hold(t)
+                self._flown = None
+            return
+        flown = self._flown
+        if flown is None or (max(abs(a - b) for a, b in zip(v, flown)) > MANUAL_REPLAN_DV
+                             and t - self._t_plan >= MANUAL_REPLAN_DT):
+            nav.fly_velocity(t, v)
+            self._flown = v
+            self._t_plan = t
+        else:
+            nav.velocity_update(t)

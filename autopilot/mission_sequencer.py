@@ -1,0 +1,221 @@
+"""Mission sequencing (pure): which mission item the navigator flies, and when it is reached.
+
+Missions come from :class:`MissionTransfer` (upload is atomic) and are sequenced here, as
+PX4's mission module does: DO items are applied on the way, NAV items are handed to the
+navigator as legs, each reported with MISSION_ITEM_REACHED once flown (and held for its hold
+time), MISSION_CURRENT on every change of item.
+
+Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot import frames
+from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
+from autopilot.messages import mission_current_message
+
+__all__ = ["MissionSequencer", "item_yaw"]
+
+_YAW_ITEMS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
+"""Items whose param4 is a yaw (NAV_LOITER_TIME's is the exit's cross-track location)."""
+
+
+def item_yaw(item: MissionItem) -> float:
+    """The core heading [rad] of a NAV item's param4 (yaw [deg], NED: from North, clockwise);
+    NaN when not given (not finite) or not a yaw."""
+    y = item.param4
+    ok = item.command in _YAW_ITEMS and math.isfinite(y)
+    return frames.psi_from_yaw_ned(math.radians(y)) if ok else math.nan
+
+
+class MissionSequencer:
+    """The mission of one navigator: its items, the current one, its phase.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+    navigator : Navigator
+        Flies the items' legs.
+
+    Attributes
+    ----------
+    mission : MissionTransfer
+        The mission protocol and the accepted items.
+    mission_seq : int
+        The current mission item.
+    mission_phase : str
+        "idle", "climb" (a mission started on the ground), "leg", "hold" (after an item, for
+        its hold time) or "done".
+    hold_until : float
+        Simulation time [s] the "hold" phase ends.
+    reached : list of int
+        Every item reported with MISSION_ITEM_REACHED, in order.
+    """
+
+    def __init__(self, params, status, navigator):
+        self.params = params
+        self.status = status
+        self.nav = navigator
+        self.mission = MissionTransfer(self._validate_item, self._on_new_mission, lambda: self.mission_seq)
+        self.mission_seq = 0
+        self.mission_phase = "idle"
+        self.hold_until = 0.0
+        self.reached: list[int] = []
+
+    def mission_current(self):
+        """MISSION_CURRENT now."""
+        st = self.status
+        return mission_current_message(len(self.mission.items), self.mission_phase, self.mission_seq,
+                                       st.mode, st.armed)
+
+    def _validate_item(self, item: MissionItem) -> None:
+        validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params["MIS_DIST_MAX"],
+                      self.params["QP_ALT_MAX"])
+
+    def _on_new_mission(self, items) -> None:
+        """A complete upload replaced the mission (atomic swap)."""
+        n = len(items)
+        st = self.status
+        self.mission_seq = min(self.mission_seq, max(n - 1, 0)) if n else 0
+        self.mission_phase = "idle"
+        st.send(self.mission_current())
+        if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
+            if n:
+                self.start_item(st.t_last_poll)
+            else:
+                self.nav.hold(st.t_last_poll)
+
+    def start_mission(self, t: float) -> None:
+        """Fly the mission from the current item (from the first once it was finished)."""
+        if self.mission_phase == "done":
+            self.mission_seq = 0
+        self.start_item(t)
+
+    def set_current(self, seq: int, t: float) -> bool:
+        """MISSION_SET_CURRENT: continue at item `seq`; False if there is no such item."""
+        if not 0 <= seq < len(self.mission.items):
+            return False
+        self.mission_seq = seq
+        if self.mission_phase == "done":
+            self.mission_phase = "idle"
+        if self.status.mode == Mode.MISSION and self.status.armed:
+            self.start_item(t)
+        return True
+
+    def _item_position(self, item: MissionItem, t: float) -> tuple[float, float, float]:
+        """The item's target [m]; an item without a position means "here" at its altitude."""
+        st = self.status
+        if item.has_position or item.frame == M.MAV_FRAME_LOCAL_NED:
+            return item.position(st.origin, st.home_alt_amsl)
+        x, y, _ = self.nav.here(t)
+        alt = item.z + st.home_alt_amsl if item.frame in RELATIVE_ALT_FRAMES else item.z
+        return x, y, alt - st.origin.alt_m
+
+    def start_item(self, t: float) -> None:
+        """Begin the current item (skipping DO items, applying them on the way)."""
+        nav = self.nav
+        items = self.mission.items
+        while self.mission_seq < len(items):
+            item = items[self.mission_seq]
+            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
+                nav.change_speed(int(item.param1), item.param2)
+                self._advance(t, report=False)
+                continue
+            break
+        if self.mission_seq >= len(items):
+            self._mission_done(t)
+            return
+        item = items[self.mission_seq]
+        self.mission_phase = "leg"
+        nav.rtl_pending_land = False
+        c = item.command
+        if c == M.MAV_CMD_NAV_TAKEOFF:
+            target = self._item_position(item, t)
+            xy = target[:2] if item.has_position else None
+            if not nav.takeoff(t, max(target[2], 0.5), xy, item_yaw(item)):
+                self.mission_phase = "idle"
+            return
+        if not self.status.flying:
+            # A mission started on the ground climbs first, as PX4 does.
+            alt = max(self._item_position(item, t)[2] if c != M.MAV_CMD_NAV_LAND else 0.0,
+                      self.status.home[2] + self.params["MIS_TAKEOFF_ALT"])
+            self.mission_phase = "climb" if nav.takeoff(t, alt) else "idle"
+            return
+        if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
+            acc = item.param2 if (c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2)
+                                  and item.param2 > 0) else None
+            yaw = item_yaw(item)
+            nav.fly_through([self._item_position(item, t)], t, "goto", acceptance=acc,
+                            yaw=yaw if math.isfinite(yaw) else None)
+        elif c == M.MAV_CMD_NAV_LAND:
+            yaw = item_yaw(item)
+            nav.land(t, self._item_position(item, t)[:2], yaw if math.isfinite(yaw) else None)
+        elif c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            nav.rtl(t)
+        elif c == QP_CMD_LEMNISCATE:
+            nav.fly_lemniscate(t, item.param1, item.param2, item.param3, item.param4)
+
+    def _advance(self, t: float, report: bool = True) -> None:
+        """On to the next item (MISSION_ITEM_REACHED for this one if `report`)."""
+        st = self.status
+        if report:
+            seq = self.mission_seq
+            self.reached.append(seq)
+            st.send(M.MAVLink_mission_item_reached_message(seq))
+        self.mission_seq += 1
+        if self.mission_seq < len(self.mission.items):
+            st.send(self.mission_current())
+
+    def _mission_done(self, t: float) -> None:
+        st = self.status
+        self.mission_phase = "done"
+        self.mission_seq = max(len(self.mission.items) - 1, 0)
+        st.send(self.mission_current())
+        st.text(M.MAV_SEVERITY_INFO, "Mission finished")
+        if st.flying and (self.nav.leg is None or self.nav.leg.kind != "land"):
+            self.nav.hold(t)
+
+    def mission_update(self, t: float) -> None:
+        """One navigation step of a mission in flight at simulation time t [s]."""
+        phase = self.mission_phase
+        if phase == "climb":
+            if self.nav.arrived(t):
+                self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
+                self.start_item(t)
+        elif phase == "leg":
+            self._leg_update(t)
+        elif phase == "hold" and t >= self.hold_until:
+            self.start_item(t)
+
+    def _leg_update(self, t: float) -> None:
+        item = self.mission.items[self.mission_seq]
+        c = item.command
+        if c in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            self.nav.rtl_update(t)
+            return  # reached when the land detector fires (`on_landed`)
+        if self.nav.arrived(t) and self._heading_done(item):
+            if c == M.MAV_CMD_NAV_TAKEOFF:
+                self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
+            hold = item.param1 if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) else 0.0
+            self._advance(t)
+            self.mission_phase = "hold"
+            self.hold_until = t + hold
+
+    def _heading_done(self, item: MissionItem) -> bool:
+        """An item with a yaw is reached once the heading reference has turned to it (as PX4
+        waits for the yaw at a waypoint); the vehicle follows it within a few degrees."""
+        fc = self.nav.controller.fc
+        if not math.isfinite(item_yaw(item)) or fc is None or fc.heading_target is None:
+            return True
+        return abs(fc.heading - fc.heading_target) < 1e-3
+
+    def on_landed(self, t: float) -> None:
+        """The land detector fired: a mission's landing item is reached and the mission
+        finished."""
+        if self.status.mode == Mode.MISSION and self.mission_phase == "leg":
+            self._advance(t)
+            self._mission_done(t)
