@@ -67,116 +67,186 @@ def _dist_to_polyline(p: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return best
 
 
-def run_checks(sc: Scenario, rec: Record, path, timeline, t_end: float, n_items: int = 0) -> list[CheckResult]:
-    c = sc.checks
-    out: list[CheckResult] = []
-    att = np.array(rec.attitude) if rec.attitude else np.zeros((0, 7))
-    pos = np.array(rec.position) if rec.position else np.zeros((0, 7))
+@dataclass
+class _Flight:
+    """What every check may read: the record, its telemetry as arrays and the run's context.
 
-    if c.items_reached is not None:
-        expected = list(range(n_items)) if c.items_reached == "all" else list(c.items_reached)
-        got = [seq for _, seq in rec.reached]
-        times = {seq: t for t, seq in rec.reached}
-        ok = got == expected
-        if ok:
-            detail = f"items {got} reached in order, the last at t = {rec.reached[-1][0]:.2f} s" if got \
-                else "no items expected, none reached"
-        else:
-            missing = [s for s in expected if s not in got]
-            detail = (f"reached {got} (at " + ", ".join(f"{times[s]:.2f}" for s in got) + " s), "
-                      f"expected {expected}" + (f": item {missing[0]} never reached" if missing else ": out of order"))
-        out.append(CheckResult("items_reached", ok, detail, got, expected,
-                               rec.reached[-1][0] if rec.reached else None))
+    The arrays are built once here rather than in each check (ATTITUDE and LOCAL_POSITION_NED
+    rows: t, then the message's fields).
+    """
 
-    if c.path_deviation is not None:
-        mask = np.array([_mode_at(rec, t) == "AUTO.MISSION" for t in pos[:, 0]], dtype=bool) if len(pos) else \
-            np.zeros(0, bool)
-        if len(path) < 2 or not mask.any():
-            out.append(CheckResult("path_deviation", False, "no position samples in AUTO.MISSION to compare"))
-        else:
-            d = _dist_to_polyline(pos[mask, 1:4], np.array(path))
-            i = int(np.argmax(d))
-            t = float(pos[mask, 0][i])
-            v = float(d[i])
-            ok = v <= c.path_deviation.max_m
-            out.append(CheckResult("path_deviation", ok, f"max distance to the planned path {v:.3f} m at t = {t:.2f} s "
-                                   f"({'<=' if ok else '>'} {c.path_deviation.max_m:g} m)", round(v, 4),
-                                   c.path_deviation.max_m, t))
+    rec: Record
+    att: np.ndarray
+    pos: np.ndarray
+    path: list
+    timeline: object
+    t_end: float
+    n_items: int
 
-    if c.landed_disarmed is not None:
-        t_ok = None
-        if rec.armed and not rec.armed[-1][1]:
-            t_dis = rec.armed[-1][0]
-            landed = [t for t, s in rec.landed if s == M.MAV_LANDED_STATE_ON_GROUND]
-            t_ok = max(t_dis, max(landed)) if landed else None
-        by = c.landed_disarmed.by_s
-        ok = t_ok is not None and t_ok <= by
-        detail = (f"landed and disarmed at t = {t_ok:.2f} s ({'<=' if ok else '>'} {by:g} s)" if t_ok is not None
-                  else f"not landed and disarmed by the end (t = {t_end:.2f} s; limit {by:g} s)")
-        out.append(CheckResult("landed_disarmed", ok, detail, None if t_ok is None else round(t_ok, 3), by, t_ok))
 
-    if c.failsafe is not None:
-        out.append(_failsafe(c.failsafe, rec, timeline))
+def check_items_reached(spec, f: _Flight) -> CheckResult:
+    """The mission items reached, in order, against ``"all"`` or the listed sequence numbers."""
+    rec = f.rec
+    expected = list(range(f.n_items)) if spec == "all" else list(spec)
+    got = [seq for _, seq in rec.reached]
+    times = {seq: t for t, seq in rec.reached}
+    ok = got == expected
+    if ok:
+        detail = f"items {got} reached in order, the last at t = {rec.reached[-1][0]:.2f} s" if got \
+            else "no items expected, none reached"
+    else:
+        missing = [s for s in expected if s not in got]
+        detail = (f"reached {got} (at " + ", ".join(f"{times[s]:.2f}" for s in got) + " s), "
+                  f"expected {expected}" + (f": item {missing[0]} never reached" if missing else ": out of order"))
+    return CheckResult("items_reached", ok, detail, got, expected, rec.reached[-1][0] if rec.reached else None)
 
-    if c.max_tilt_deg is not None:
-        if len(att):
-            tilt = np.degrees(np.arccos(np.clip(np.cos(att[:, 1]) * np.cos(att[:, 2]), -1, 1)))
-            i = int(np.argmax(tilt))
-            v, t = float(tilt[i]), float(att[i, 0])
-            ok = v <= c.max_tilt_deg
-            out.append(CheckResult("max_tilt", ok, f"max tilt {v:.2f} deg at t = {t:.2f} s "
-                                   f"({'<=' if ok else '>'} {c.max_tilt_deg:g} deg)", round(v, 3), c.max_tilt_deg, t))
-        else:
-            out.append(CheckResult("max_tilt", False, "no ATTITUDE received"))
 
-    if c.max_rate is not None:
-        limit = c.max_rate.deg_s if c.max_rate.deg_s else math.degrees(DESIGN_RATE_BOUND) * c.max_rate.design_fraction
-        if len(att):
-            rates = np.degrees(np.abs(att[:, 4:7])).max(axis=1)
-            i = int(np.argmax(rates))
-            v, t = float(rates[i]), float(att[i, 0])
-            ok = v <= limit
-            out.append(CheckResult("max_rate", ok, f"max body rate {v:.2f} deg/s at t = {t:.2f} s "
-                                   f"({'<=' if ok else '>'} {limit:.1f} deg/s)", round(v, 3), round(limit, 3), t))
-        else:
-            out.append(CheckResult("max_rate", False, "no ATTITUDE received"))
+def check_path_deviation(spec, f: _Flight) -> CheckResult:
+    """The largest distance to the planned path while in AUTO.MISSION (elsewhere the path does not apply)."""
+    pos = f.pos
+    mask = np.array([_mode_at(f.rec, t) == "AUTO.MISSION" for t in pos[:, 0]], dtype=bool) if len(pos) else \
+        np.zeros(0, bool)
+    if len(f.path) < 2 or not mask.any():
+        return CheckResult("path_deviation", False, "no position samples in AUTO.MISSION to compare")
+    d = _dist_to_polyline(pos[mask, 1:4], np.array(f.path))
+    i = int(np.argmax(d))
+    t = float(pos[mask, 0][i])
+    v = float(d[i])
+    ok = v <= spec.max_m
+    return CheckResult("path_deviation", ok, f"max distance to the planned path {v:.3f} m at t = {t:.2f} s "
+                       f"({'<=' if ok else '>'} {spec.max_m:g} m)", round(v, 4), spec.max_m, t)
 
-    if c.final_position is not None:
-        if len(pos):
-            last = pos[-1]
-            v = float(np.linalg.norm(last[1:4]))
-            ok = v <= c.final_position.within_m
-            out.append(CheckResult("final_position", ok, f"final position {v:.3f} m from home at t = {last[0]:.2f} s "
-                                   f"(N {last[1]:.2f}, E {last[2]:.2f}, D {last[3]:.2f}; "
-                                   f"{'<=' if ok else '>'} {c.final_position.within_m:g} m)",
-                                   round(v, 4), c.final_position.within_m, float(last[0])))
-        else:
-            out.append(CheckResult("final_position", False, "no LOCAL_POSITION_NED received"))
 
-    if c.min_altitude_m is not None:
-        t_up = next((t for t, s in rec.landed if s == M.MAV_LANDED_STATE_IN_AIR), None)
-        t_land = next((t for t, s in rec.landed if t_up is not None and t > t_up and s != M.MAV_LANDED_STATE_IN_AIR),
-                      t_end)
-        sel = (pos[:, 0] >= (t_up or math.inf)) & (pos[:, 0] < t_land) if len(pos) else np.zeros(0, bool)
-        if sel.any():
-            alt = -pos[sel, 3]
-            i = int(np.argmin(alt))
-            v, t = float(alt[i]), float(pos[sel, 0][i])
-            ok = v >= c.min_altitude_m
-            out.append(CheckResult("min_altitude", ok, f"lowest altitude in the air {v:.3f} m at t = {t:.2f} s "
-                                   f"({'>=' if ok else '<'} {c.min_altitude_m:g} m)", round(v, 4), c.min_altitude_m, t))
-        else:
-            out.append(CheckResult("min_altitude", False, "never in the air (EXTENDED_SYS_STATE)"))
+def check_landed_disarmed(spec, f: _Flight) -> CheckResult:
+    """Landed and disarmed by ``by_s``: the later of the last disarm and the last on-ground report."""
+    rec = f.rec
+    t_ok = None
+    if rec.armed and not rec.armed[-1][1]:
+        t_dis = rec.armed[-1][0]
+        landed = [t for t, s in rec.landed if s == M.MAV_LANDED_STATE_ON_GROUND]
+        t_ok = max(t_dis, max(landed)) if landed else None
+    by = spec.by_s
+    ok = t_ok is not None and t_ok <= by
+    detail = (f"landed and disarmed at t = {t_ok:.2f} s ({'<=' if ok else '>'} {by:g} s)" if t_ok is not None
+              else f"not landed and disarmed by the end (t = {f.t_end:.2f} s; limit {by:g} s)")
+    return CheckResult("landed_disarmed", ok, detail, None if t_ok is None else round(t_ok, 3), by, t_ok)
 
-    st = c.statustext
-    worst = SEVERITIES.index(st.worst)
-    bad = [(t, s, txt) for t, s, txt in rec.texts if s <= worst and not any(re.search(p, txt) for p in st.allow)]
+
+def check_failsafe(spec, f: _Flight) -> CheckResult:
+    """The failsafe expected (or none), from the STATUSTEXTs and the HEARTBEAT's mode."""
+    return _failsafe(spec, f.rec, f.timeline)
+
+
+def check_max_tilt(spec, f: _Flight) -> CheckResult:
+    """The largest tilt (the angle of the body z axis from the vertical) against ``spec`` [deg]."""
+    att = f.att
+    if not len(att):
+        return CheckResult("max_tilt", False, "no ATTITUDE received")
+    tilt = np.degrees(np.arccos(np.clip(np.cos(att[:, 1]) * np.cos(att[:, 2]), -1, 1)))
+    i = int(np.argmax(tilt))
+    v, t = float(tilt[i]), float(att[i, 0])
+    ok = v <= spec
+    return CheckResult("max_tilt", ok, f"max tilt {v:.2f} deg at t = {t:.2f} s "
+                       f"({'<=' if ok else '>'} {spec:g} deg)", round(v, 3), spec, t)
+
+
+def check_max_rate(spec, f: _Flight) -> CheckResult:
+    """The largest body rate on any axis against ``deg_s``, or a fraction of the design rate bound."""
+    limit = spec.deg_s if spec.deg_s else math.degrees(DESIGN_RATE_BOUND) * spec.design_fraction
+    att = f.att
+    if not len(att):
+        return CheckResult("max_rate", False, "no ATTITUDE received")
+    rates = np.degrees(np.abs(att[:, 4:7])).max(axis=1)
+    i = int(np.argmax(rates))
+    v, t = float(rates[i]), float(att[i, 0])
+    ok = v <= limit
+    return CheckResult("max_rate", ok, f"max body rate {v:.2f} deg/s at t = {t:.2f} s "
+                       f"({'<=' if ok else '>'} {limit:.1f} deg/s)", round(v, 3), round(limit, 3), t)
+
+
+def check_final_position(spec, f: _Flight) -> CheckResult:
+    """The last LOCAL_POSITION_NED's distance from home against ``within_m``."""
+    if not len(f.pos):
+        return CheckResult("final_position", False, "no LOCAL_POSITION_NED received")
+    last = f.pos[-1]
+    v = float(np.linalg.norm(last[1:4]))
+    ok = v <= spec.within_m
+    return CheckResult("final_position", ok, f"final position {v:.3f} m from home at t = {last[0]:.2f} s "
+                       f"(N {last[1]:.2f}, E {last[2]:.2f}, D {last[3]:.2f}; "
+                       f"{'<=' if ok else '>'} {spec.within_m:g} m)",
+                       round(v, 4), spec.within_m, float(last[0]))
+
+
+def check_min_altitude(spec, f: _Flight) -> CheckResult:
+    """The lowest altitude from the first in-air report to the next landing (take-off and landing excluded)."""
+    rec, pos = f.rec, f.pos
+    t_up = next((t for t, s in rec.landed if s == M.MAV_LANDED_STATE_IN_AIR), None)
+    t_land = next((t for t, s in rec.landed if t_up is not None and t > t_up and s != M.MAV_LANDED_STATE_IN_AIR),
+                  f.t_end)
+    sel = (pos[:, 0] >= (t_up or math.inf)) & (pos[:, 0] < t_land) if len(pos) else np.zeros(0, bool)
+    if not sel.any():
+        return CheckResult("min_altitude", False, "never in the air (EXTENDED_SYS_STATE)")
+    alt = -pos[sel, 3]
+    i = int(np.argmin(alt))
+    v, t = float(alt[i]), float(pos[sel, 0][i])
+    ok = v >= spec
+    return CheckResult("min_altitude", ok, f"lowest altitude in the air {v:.3f} m at t = {t:.2f} s "
+                       f"({'>=' if ok else '<'} {spec:g} m)", round(v, 4), spec, t)
+
+
+def check_statustext(spec, f: _Flight) -> CheckResult:
+    """No STATUSTEXT at ``worst`` severity or worse, except those matching an ``allow`` pattern."""
+    rec = f.rec
+    worst = SEVERITIES.index(spec.worst)
+    bad = [(t, s, txt) for t, s, txt in rec.texts if s <= worst and not any(re.search(p, txt) for p in spec.allow)]
     ok = not bad
-    detail = (f"no STATUSTEXT at {st.worst} or worse" + (f" but the allowed ({len(rec.texts)} texts in all)"
-                                                           if st.allow else "")) if ok else \
+    detail = (f"no STATUSTEXT at {spec.worst} or worse" + (f" but the allowed ({len(rec.texts)} texts in all)"
+                                                             if spec.allow else "")) if ok else \
         "; ".join(f"t = {t:.2f} s {SEVERITIES[s]}: {txt!r}" for t, s, txt in bad[:4])
-    out.append(CheckResult("statustext", ok, detail, len(bad), 0, bad[0][0] if bad else None))
-    return out
+    return CheckResult("statustext", ok, detail, len(bad), 0, bad[0][0] if bad else None)
+
+
+_CHECKS = {
+    "items_reached": check_items_reached,
+    "path_deviation": check_path_deviation,
+    "landed_disarmed": check_landed_disarmed,
+    "failsafe": check_failsafe,
+    "max_tilt_deg": check_max_tilt,
+    "max_rate": check_max_rate,
+    "final_position": check_final_position,
+    "min_altitude_m": check_min_altitude,
+    "statustext": check_statustext,
+}
+"""Each field of `Checks` and its check, in the order of the results (a field left None is not checked)."""
+
+
+def run_checks(sc: Scenario, rec: Record, path, timeline, t_end: float, n_items: int = 0) -> list[CheckResult]:
+    """The results of the scenario's checks on what the ground station received.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario; its ``checks`` say which checks run and their limits.
+    rec : Record
+        The MAVLink the ground station received.
+    path : list
+        The planned path, NED points [m] (for ``path_deviation``).
+    timeline
+        The scenario's events, with the time each fired (for ``failsafe``'s ``after_event``).
+    t_end : float
+        The simulation time the run ended [s].
+    n_items : int
+        The mission's item count (for ``items_reached: all``).
+
+    Returns
+    -------
+    list of CheckResult
+        One per check set, in the order of `_CHECKS`; ``statustext`` always (it has a default).
+    """
+    flight = _Flight(rec, np.array(rec.attitude) if rec.attitude else np.zeros((0, 7)),
+                     np.array(rec.position) if rec.position else np.zeros((0, 7)), path, timeline, t_end, n_items)
+    return [check(getattr(sc.checks, field), flight) for field, check in _CHECKS.items()
+            if getattr(sc.checks, field) is not None]
 
 
 def _failsafe(fs, rec: Record, timeline) -> CheckResult:
