@@ -295,11 +295,7 @@ def _link_args(p) -> None:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
 
 
-def add_subcommands(sub) -> None:
-    """Add ``demo`` and the MAVLink subcommands to the ``gcs`` subparsers."""
-    from gcs_tools import demo
-    demo.add_parser(sub)
-
+def _add_mission(sub) -> None:
     p = sub.add_parser("mission", help="upload / download / clear the vehicle's mission (.plan or QGC WPL 110 files)")
     ms = p.add_subparsers(dest="sub", required=True)
     q = ms.add_parser("upload", help="upload a .plan (QGC JSON) or QGC WPL 110 file")
@@ -312,6 +308,9 @@ def add_subcommands(sub) -> None:
     _link_args(q)
     p.set_defaults(func=cmd_mission)
 
+
+def _add_arming(sub) -> None:
+    """``arm`` and ``disarm``: one handler, told apart by ``args.command``."""
     for name, what in (("arm", "arm (pre-arm checks unless --force)"),
                        ("disarm", "disarm (on the ground unless --force)")):
         p = sub.add_parser(name, help=what)
@@ -319,11 +318,16 @@ def add_subcommands(sub) -> None:
         _link_args(p)
         p.set_defaults(func=cmd_arm)
 
+
+def _add_mode(sub) -> None:
     p = sub.add_parser("mode", help="set a PX4 flight mode by name (AUTO.MISSION, AUTO.LOITER, AUTO.RTL, ...)")
     p.add_argument("name")
     _link_args(p)
     p.set_defaults(func=cmd_mode)
 
+
+def _add_flight(sub) -> None:
+    """``takeoff``, ``land``, ``rtl`` and ``goto`` (in this order: the order of ``gcs --help``)."""
     p = sub.add_parser("takeoff", help="take off to ALT metres above home")
     p.add_argument("altitude", type=float, metavar="ALT")
     _link_args(p)
@@ -342,12 +346,16 @@ def add_subcommands(sub) -> None:
     _link_args(p)
     p.set_defaults(func=cmd_goto)
 
+
+def _add_param(sub) -> None:
     p = sub.add_parser("param", help="read a parameter (set it with VALUE), or list | save FILE | load FILE")
     p.add_argument("name", help="a parameter name, or list, save, load")
     p.add_argument("value", nargs="?", help="the value to set, or the FILE of save / load (MAVProxy NAME VALUE)")
     _link_args(p)
     p.set_defaults(func=cmd_param)
 
+
+def _add_offboard(sub) -> None:
     p = sub.add_parser("offboard", help="stream an offboard target (20 Hz), then switch to OFFBOARD")
     osub = p.add_subparsers(dest="sub", required=True)
     for name, unit in (("position", "m"), ("velocity", "m/s")):
@@ -359,6 +367,7 @@ def add_subcommands(sub) -> None:
     q = osub.add_parser("trajectory", help="a CSV of t,north,east,down[,vn,ve,vd] (t [s], NED [m], [m/s])")
     q.add_argument("file")
     q.add_argument("--hold", type=float, default=0.0, help="seconds to hold the last row after the end")
+    # The stream options after each target's own arguments: where they appear in its --help.
     for q in osub.choices.values():
         q.add_argument("--rate", type=float, default=20.0, help="stream rate [Hz] (default 20)")
         q.add_argument("--prestream", type=float, default=1.0, help="seconds of stream before the switch")
@@ -367,12 +376,16 @@ def add_subcommands(sub) -> None:
         _link_args(q)
     p.set_defaults(func=cmd_offboard)
 
+
+def _add_watch(sub) -> None:
     p = sub.add_parser("watch", help="a live terminal view: mode, position, attitude, tracking error, messages")
     p.add_argument("--once", action="store_true", help="print one frame and exit")
     p.add_argument("--every", type=float, default=0.5, help="seconds between frames")
     _link_args(p)
     p.set_defaults(func=cmd_watch)
 
+
+def _add_fault(sub) -> None:
     p = sub.add_parser("fault", help="inject faults: the paper's additive fault (31010), motor efficiency")
     fs = p.add_subparsers(dest="sub", required=True)
     q = fs.add_parser("additive", help="additive actuator fault of eq. (1): thrust [N], torques [N m] (core body axes)")
@@ -388,6 +401,8 @@ def add_subcommands(sub) -> None:
     _link_args(q)
     p.set_defaults(func=cmd_fault)
 
+
+def _add_telemetry(sub) -> None:
     p = sub.add_parser("telemetry", help="record and print telemetry; optionally plot it")
     p.add_argument("--seconds", type=float, default=10.0, help="how long to record [s wall]")
     p.add_argument("--every", type=float, default=1.0, help="simulation seconds between printed lines")
@@ -396,8 +411,30 @@ def add_subcommands(sub) -> None:
     _link_args(p)
     p.set_defaults(func=cmd_telemetry)
 
+
+def _add_plot(sub) -> None:
+    """``plot`` reads a log file, no vehicle: hence no ``--url`` / ``--timeout``."""
     p = sub.add_parser("plot", help="the paper's figures from a flight log (.ulg, or .tlog for what it holds)")
     p.add_argument("log", metavar="LOG")
     p.add_argument("--out", default="out/plot", help="folder for the PNGs (default out/plot)")
     p.add_argument("--html", action="store_true", help="also one self-contained HTML page (PNGs embedded)")
     p.set_defaults(func=cmd_plot)
+
+
+_GROUPS = (_add_mission, _add_arming, _add_mode, _add_flight, _add_param, _add_offboard, _add_watch, _add_fault,
+           _add_telemetry, _add_plot)
+"""The command groups, in the order ``gcs --help`` lists them."""
+
+
+def add_subcommands(sub) -> None:
+    """Add ``demo`` and the MAVLink subcommands to the ``gcs`` subparsers.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``gcs`` parser's subparsers; each command is added in the order of `_GROUPS`, after ``demo``.
+    """
+    from gcs_tools import demo
+    demo.add_parser(sub)
+    for add in _GROUPS:
+        add(sub)
