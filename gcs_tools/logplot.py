@@ -311,14 +311,8 @@ def _stairs(t, v, t_end):
     return np.append(t, t_end), np.append(v, v[-1])
 
 
-def plot_flight_log(data: FlightData, out: Path, stem: str, title: str = "") -> list[Path]:
-    """Write the figures the data allow as ``<out>/<stem>_<figure>.png``; returns the paths."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    title = title or stem
-    kind = "true" if data.truth else "measured"
-    paths = []
-
+def _figure_positions(data: FlightData, out: Path, stem: str, title: str, kind: str) -> Path:
+    """Figure 7: x, y, z against their references."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for i, axis in enumerate("xyz"):
         if data.reference is not None:
@@ -329,45 +323,56 @@ def plot_flight_log(data: FlightData, out: Path, stem: str, title: str = "") -> 
         axes[i].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{title}: positions (x East, y North, z Up)")
-    paths.append(save_png(fig, out / f"{stem}_positions.png"))
+    return save_png(fig, out / f"{stem}_positions.png")
 
-    if data.angles is not None:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for i, n in enumerate(("phi", "theta", "psi")):
-            line, = axes[0].plot(data.t, data.angles[:, i], lw=1, label=n)
-            if data.angle_sp is not None:
-                axes[0].plot(data.t_ref, data.angle_sp[:, i], "--", lw=0.8, color=line.get_color(), label=f"{n}_d")
-            if data.rates is not None:
-                axes[1].plot(data.t, data.rates[:, i], lw=1, label=f"{n}_dot")
-        for b in (RATE_BOUND, -RATE_BOUND):
-            axes[1].axhline(b, color="r", ls=":", lw=1)
-        axes[1].plot([], [], "r:", label="polytope bound +-12 pi")
-        axes[0].set_ylabel("angle [rad]")
-        axes[1].set_ylabel("Euler rate [rad/s]")
-        axes[1].set_xlabel("t [s]")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=8)
-        fig.suptitle(f"{title}: attitude ({kind})")
-        paths.append(save_png(fig, out / f"{stem}_attitude.png"))
 
-    if data.command is not None:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        axes[0].plot(data.t_cmd, data.command[:, 0], lw=1, label="F_t demanded")
-        axes[0].plot(data.t_cmd, data.applied[:, 0], "--", lw=1, label="F_t applied")
-        for i, n in enumerate(("tau_phi", "tau_theta", "tau_psi")):
-            line, = axes[1].plot(data.t_cmd, data.command[:, 1 + i], lw=1, label=f"{n} demanded")
-            axes[1].plot(data.t_cmd, data.applied[:, 1 + i], "--", lw=0.8, color=line.get_color(),
-                         label=f"{n} applied")
-        axes[0].set_ylabel("thrust [N]")
-        axes[1].set_ylabel("torque [N m]")
-        axes[1].set_xlabel("t [s]")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=7)
-        fig.suptitle(f"{title}: inputs")
-        paths.append(save_png(fig, out / f"{stem}_inputs.png"))
+def _figure_attitude(data: FlightData, out: Path, stem: str, title: str, kind: str) -> Path | None:
+    """Figure 4: the angles (and their setpoints) and the Euler-angle rates with the polytope's bounds."""
+    if data.angles is None:
+        return None
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for i, n in enumerate(("phi", "theta", "psi")):
+        line, = axes[0].plot(data.t, data.angles[:, i], lw=1, label=n)
+        if data.angle_sp is not None:
+            axes[0].plot(data.t_ref, data.angle_sp[:, i], "--", lw=0.8, color=line.get_color(), label=f"{n}_d")
+        if data.rates is not None:
+            axes[1].plot(data.t, data.rates[:, i], lw=1, label=f"{n}_dot")
+    for b in (RATE_BOUND, -RATE_BOUND):
+        axes[1].axhline(b, color="r", ls=":", lw=1)
+    axes[1].plot([], [], "r:", label="polytope bound +-12 pi")  # one legend entry for both bounds
+    axes[0].set_ylabel("angle [rad]")
+    axes[1].set_ylabel("Euler rate [rad/s]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(f"{title}: attitude ({kind})")
+    return save_png(fig, out / f"{stem}_attitude.png")
 
+
+def _figure_inputs(data: FlightData, out: Path, stem: str, title: str, kind: str) -> Path | None:
+    """Figure 5: thrust and torques, demanded against applied."""
+    if data.command is None:
+        return None
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(data.t_cmd, data.command[:, 0], lw=1, label="F_t demanded")
+    axes[0].plot(data.t_cmd, data.applied[:, 0], "--", lw=1, label="F_t applied")
+    for i, n in enumerate(("tau_phi", "tau_theta", "tau_psi")):
+        line, = axes[1].plot(data.t_cmd, data.command[:, 1 + i], lw=1, label=f"{n} demanded")
+        axes[1].plot(data.t_cmd, data.applied[:, 1 + i], "--", lw=0.8, color=line.get_color(),
+                     label=f"{n} applied")
+    axes[0].set_ylabel("thrust [N]")
+    axes[1].set_ylabel("torque [N m]")
+    axes[1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(f"{title}: inputs")
+    return save_png(fig, out / f"{stem}_inputs.png")
+
+
+def _figure_path3d(data: FlightData, out: Path, stem: str, title: str, kind: str) -> Path:
+    """Figure 8: the 3-D path flown against the reference."""
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     if data.reference is not None:
@@ -378,23 +383,57 @@ def plot_flight_log(data: FlightData, out: Path, stem: str, title: str = "") -> 
     ax.set_zlabel("z [m]")
     ax.legend(fontsize=8)
     fig.suptitle(f"{title}: 3-D path")
-    paths.append(save_png(fig, out / f"{stem}_path3d.png"))
+    return save_png(fig, out / f"{stem}_path3d.png")
 
-    if data.d_hat is not None:
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        t_end = max(data.t[-1], data.t_est[-1])
-        for i, n in enumerate(("phi", "theta", "psi")):
-            axes[i].plot(data.t_est, data.d_hat[:, i], lw=1, label=f"d^_{n} (estimated)")
-            if data.fault is not None:
-                t, v = _stairs(data.t_fault, data.fault[:, 1 + i], t_end)
-                axes[i].step(t, v, "k--", where="post", lw=1, label=f"tau_{n} fault (true)")
-            axes[i].set_ylabel("[N m]")
-            axes[i].grid(alpha=0.3)
-            axes[i].legend(loc="best", fontsize=8)
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle(f"{title}: fault estimates against the true faults")
-        paths.append(save_png(fig, out / f"{stem}_faults.png"))
-    return paths
+
+def _figure_faults(data: FlightData, out: Path, stem: str, title: str, kind: str) -> Path | None:
+    """The estimated torque faults against the true ones (a step series from each switch-on)."""
+    if data.d_hat is None:
+        return None
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    t_end = max(data.t[-1], data.t_est[-1])
+    for i, n in enumerate(("phi", "theta", "psi")):
+        axes[i].plot(data.t_est, data.d_hat[:, i], lw=1, label=f"d^_{n} (estimated)")
+        if data.fault is not None:
+            t, v = _stairs(data.t_fault, data.fault[:, 1 + i], t_end)
+            axes[i].step(t, v, "k--", where="post", lw=1, label=f"tau_{n} fault (true)")
+        axes[i].set_ylabel("[N m]")
+        axes[i].grid(alpha=0.3)
+        axes[i].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{title}: fault estimates against the true faults")
+    return save_png(fig, out / f"{stem}_faults.png")
+
+
+_FIGURES = (_figure_positions, _figure_attitude, _figure_inputs, _figure_path3d, _figure_faults)
+"""The figures in the order of the returned paths; each gives None when the data lack its series."""
+
+
+def plot_flight_log(data: FlightData, out: Path, stem: str, title: str = "") -> list[Path]:
+    """Write the figures the data allow as ``<out>/<stem>_<figure>.png``.
+
+    Parameters
+    ----------
+    data : FlightData
+        The flight; a figure whose series are missing is skipped.
+    out : Path
+        The folder for the PNGs (made if missing).
+    stem : str
+        The start of each PNG's name.
+    title : str
+        The start of each figure's title (default: `stem`).
+
+    Returns
+    -------
+    list of Path
+        The PNGs written, in the order of `_FIGURES`.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    title = title or stem
+    kind = "true" if data.truth else "measured"
+    paths = (figure(data, out, stem, title, kind) for figure in _FIGURES)
+    return [p for p in paths if p is not None]
 
 
 def html_page(paths: list[Path], title: str, texts: list | None = None) -> str:
