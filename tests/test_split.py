@@ -160,14 +160,17 @@ class Observer:
         raise AssertionError(f"no {source.name} {state.name} status within {timeout} s; got "
                              f"{[(s.source.name, s.state.name) for _, s in self.status][-10:]}")
 
-    def wait_sim_time(self, t_sim: float, timeout: float) -> float:
-        """Wait until the ground truth has reached simulation time t_sim; return the wall time."""
+    def wait_sim_time(self, t_sim: float, timeout: float, launched=None) -> float:
+        """Wait until the ground truth has reached simulation time t_sim; return the wall time.
+        On a timeout the message holds the statuses seen and `launched`'s output (if given)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if self.truth and self.truth[-1][2][-1, 0] >= t_sim:
                 return time.monotonic()
             time.sleep(0.002)
-        raise AssertionError(f"the ground truth did not reach t = {t_sim} s within {timeout} s")
+        seen = [(s.source.name, s.state.name) for _, s in self.status][-10:]
+        raise AssertionError(f"the ground truth did not reach t = {t_sim} s within {timeout} s; statuses {seen}"
+                             + (f"; output:\n{launched.output}" if launched is not None else ""))
 
     def last_truth_k(self) -> int:
         _, k0, rows = self.truth[-1]
@@ -476,7 +479,7 @@ def test_ctrl_c_stops_both_and_the_launcher_returns_130(spawn, observe, site):
     obs = observe(site["port"], site["vehicle"])
     up = spawn(sitl_up(site, "--duration", "60", "--await-truth"))
     pids = up.child_pids()
-    obs.wait_sim_time(0.5, START_TIMEOUT)
+    obs.wait_sim_time(0.5, START_TIMEOUT, up)
     up.proc.send_signal(signal.SIGINT)
     assert up.wait(20) == 130
     for pid in pids.values():
@@ -490,7 +493,7 @@ def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
     obs = observe(site["port"], site["vehicle"])
     up = spawn(sitl_up(site, "--duration", "60", "--await-truth"))
     pids = up.child_pids()
-    obs.wait_sim_time(0.5, START_TIMEOUT)
+    obs.wait_sim_time(0.5, START_TIMEOUT, up)
     os.kill(up.proc.pid, signal.SIGKILL)
     up.wait(10)
     end = time.monotonic() + 5.0
