@@ -68,8 +68,9 @@ class Commander:
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat)
         self.shell_alert = False
-        """Set by the process shell while it reports a failure of its own (the plant cut the
-        thrust after an autopilot stall): system_status CRITICAL."""
+        """Set by the process shell while it reports a control failure of its own (the plant
+        cut the thrust after an autopilot stall, a non-finite controller output): system_status
+        CRITICAL and SYS_STATUS's control bits unhealthy."""
 
     # -- the failsafes' state, read through (the vehicle, the shells and tests read it here) ----
     gcs_link = property(lambda self: self.failsafes.gcs_link)

@@ -569,6 +569,12 @@ class VehicleShell(FcShell):
             if self.vehicle.in_air:
                 self.vehicle.set_mode(Mode.LAND, k * self.Ts, time.monotonic())
         self._invalid_k = k
+        self._raise_alert()
+
+    def _raise_alert(self) -> None:
+        """Heartbeat CRITICAL and SYS_STATUS's control bits unhealthy for STALL_ALERT_S (wall)."""
+        self.vehicle.commander.shell_alert = True
+        self._alert_since = time.perf_counter()
 
     def _thrust_cut(self, text: str) -> bool:
         said = super()._thrust_cut(text)
@@ -576,8 +582,7 @@ class VehicleShell(FcShell):
             self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
             if self.vehicle.in_air and self.vehicle.mode != Mode.LAND:  # the failsafe action: land
                 self.vehicle.set_mode(Mode.LAND, self.expected * self.Ts, time.monotonic())
-        self.vehicle.commander.shell_alert = True  # heartbeat CRITICAL for STALL_ALERT_S
-        self._alert_since = time.perf_counter()
+        self._raise_alert()
         return said
 
     def _tick(self) -> None:

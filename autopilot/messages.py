@@ -85,6 +85,9 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL |
            M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL |
            M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
 """SYS_STATUS sensor bits present, enabled and (unless failed) healthy."""
+CONTROL = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION |
+           M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+"""The bits a control failure clears (the loop that makes the rotor commands)."""
 
 _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
@@ -154,13 +157,19 @@ def mission_current_message(n_items: int, phase: str, seq: int, mode: Mode, arme
     return M.MAVLink_mission_current_message(seq, n_items, state, 1 if mode == Mode.MISSION else 2)
 
 
-def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fence_breached: bool = False):
+def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fence_breached: bool = False,
+                       control_failure: bool = False):
     """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
-    (present, enabled, healthy: no battery model, a full pack) and the geofence (the navigator's
-    MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them)."""
+    (present, enabled, healthy: no battery model, a full pack), the geofence (the navigator's
+    MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them) and,
+    on a control failure the process shell reports (a stall the plant cut the thrust for, a
+    non-finite controller output), rate control, attitude stabilisation and motor outputs
+    unhealthy."""
     health = SENSORS
     if motor_failure:
         health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    if control_failure:
+        health &= ~CONTROL
     if sensor_lost:
         health &= ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS)
     present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
@@ -351,7 +360,7 @@ class MessageBuilder:
         x, y, z = self.status.position
         p = self.navigator.params
         breached = math.hypot(x, y) > p["MIS_DIST_MAX"] or z > p["QP_ALT_MAX"]
-        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached)
+        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached, c.shell_alert)
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.status.landed_state)

@@ -263,6 +263,11 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         assert text.severity == M.MAV_SEVERITY_CRITICAL
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.system_status == M.MAV_STATE_CRITICAL, 3)
         assert hb.system_status == M.MAV_STATE_CRITICAL  # for a while after the stall
+        control = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                   | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+        sys_status = gcs.recv("SYS_STATUS", lambda m: m.get_srcComponent() == 1, 3)
+        assert sys_status.onboard_control_sensors_health & control == 0  # the control loop failed
+        assert sys_status.onboard_control_sensors_present & control == control
         up.wait_line(r"\[plant\] autopilot silent for 0\.1\d+ s \(> hold time 0\.1 s\): thrust cut", 5)
         up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust", 5)
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)

@@ -118,6 +118,28 @@ def test_sensor_loss_is_an_emergency_and_lands():
     d.run_until(lambda: not d.vehicle.in_air, 30)
 
 
+def test_a_control_alert_clears_the_control_health_bits_and_is_critical():
+    """The process shell's alert (the plant cut the thrust after an autopilot stall, or the
+    controller's output was not finite) is a control failure in SYS_STATUS, as PX4 reports a
+    failed subsystem: rate control, attitude stabilisation and motor outputs present and
+    enabled but not healthy, the sensors still healthy; heartbeat CRITICAL. Cleared with it."""
+    d = Driver()
+    _hover(d)
+    control = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+               | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+    ok = d.vehicle.messages.sys_status()
+    assert ok.onboard_control_sensors_health & control == control
+    d.vehicle.commander.shell_alert = True
+    alert = d.vehicle.messages.sys_status()
+    assert alert.onboard_control_sensors_health & control == 0
+    assert alert.onboard_control_sensors_present & control == control
+    assert alert.onboard_control_sensors_enabled & control == control
+    assert alert.onboard_control_sensors_health | control == ok.onboard_control_sensors_health
+    assert _hb(d).system_status == M.MAV_STATE_CRITICAL
+    d.vehicle.commander.shell_alert = False
+    assert d.vehicle.messages.sys_status().onboard_control_sensors_health == ok.onboard_control_sensors_health
+
+
 # -- arming --------------------------------------------------------------------------------------
 def test_prearm_failures_are_reported_and_force_arms():
     d = Driver()
