@@ -45,7 +45,7 @@ import numba
 import numpy as np
 
 from autopilot.flight_controller import observer_cascade_step
-from autopilot.mavlink.dialect import Mode, mavlink2, statustext
+from autopilot.mavlink.dialect import Mode, command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.mavlink_endpoint import add_link_arguments
 from quadwire import cli, step_sync, transport, wire
@@ -64,6 +64,13 @@ STALL_ALERT_S = 5.0
 PLANT_LOST_LINGER = 3.0
 """Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
 EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished."""
+PAUSED_AFTER_S = 0.5
+"""Vehicle mode: no new sample for this long [s, wall clock] and the plant counts as paused
+(stopped, waiting, not started): the vehicle keeps its links (heartbeat and SYS_STATUS at 1 Hz
+of wall time; parameters and missions answered) and refuses every command TEMPORARILY_REJECTED,
+since nothing it commands could act until the plant runs again."""
+PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
+"""What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
 
 TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
@@ -487,6 +494,10 @@ class VehicleShell(FcShell):
         self.boundary_wall = 0.0
         """Wall time spent in boundaries [s]."""
         self._next_boundary = self.steps_per_poll
+        self._paused_since: float | None = None
+        self._paused_beat, self._paused_told = -math.inf, False
+        self.paused_refused = 0
+        """Commands refused while the plant was paused."""
 
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
@@ -590,6 +601,46 @@ class VehicleShell(FcShell):
         if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
             self._alert_since = None
             self.vehicle.commander.shell_alert = False
+        if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
+            self._paused_link()
+        elif self._paused_since is not None:
+            self.say(f"plant running again after {time.monotonic() - self._paused_since:.1f} s paused")
+            self._paused_since = None
+
+    def _paused_link(self) -> None:
+        """The links while the plant is paused: bounded MAVLink work each tick, commands refused."""
+        vehicle, ep = self.vehicle, self.endpoint
+        now = time.monotonic()
+        if self._paused_since is None:
+            self._paused_since, self._paused_beat, self._paused_told = now, -math.inf, False
+            self.say("plant paused or not started (no sample for 0.5 s): commands are refused until it runs")
+        t = self.expected * self.Ts  # the simulation time stands still
+        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
+            kind = msg.get_type()
+            if kind in PAUSED_REFUSED:
+                if msg.target_system in (0, vehicle.sysid):
+                    self._refuse_paused(link, msg)
+            elif kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
+                self.param_lists.request(link)
+            else:
+                for reply in vehicle.handle(msg, t, now, link):
+                    ep.send(link, reply)
+        if self.param_lists.active:
+            ep.send_all(self.param_lists.take())
+        if now - self._paused_beat >= 1.0:
+            self._paused_beat = now
+            ep.send(None, vehicle.commander.heartbeat())
+            ep.send(None, vehicle.messages.sys_status())
+
+    def _refuse_paused(self, link, msg) -> None:
+        self.paused_refused += 1
+        command = mavlink2.MAV_CMD_DO_SET_MODE if msg.get_type() == "SET_MODE" else msg.command
+        self.endpoint.send(link, command_ack(command, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED,
+                                             msg.get_srcSystem(), msg.get_srcComponent()))
+        if not self._paused_told:  # once a pause
+            self._paused_told = True
+            what = "Arming denied" if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else "Command refused"
+            self.endpoint.send(link, statustext(MAV_SEVERITY_CRITICAL, f"{what}: simulation paused"))
 
     def _on_plant_lost(self, why: str) -> None:
         """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of

@@ -281,3 +281,36 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         assert hb.system_status != M.MAV_STATE_CRITICAL or time.monotonic() - t_text < 5.5  # the alert ends
     finally:
         gcs.close()
+
+
+def test_commands_are_refused_while_the_plant_is_paused(spawn):
+    """Break 6: arming while the plant is paused (lockstep, the plant SIGSTOPped) was taken in
+    when the plant resumed. Now the vehicle stays visible (heartbeats on the wall clock) and
+    refuses commands with TEMPORARILY_REJECTED and a STATUSTEXT saying why, and arms once the
+    plant runs again."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--controller", "ekf-lqr", "--port", str(port),
+                "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}"])
+    try:
+        gcs.connect(60)
+        gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+        plant = up.child_pids()["plant"]
+        os.kill(plant, signal.SIGSTOP)
+        try:
+            time.sleep(1.0)
+            gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 3)  # still there while paused
+            t0 = time.monotonic()
+            ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=3)
+            assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED and time.monotonic() - t0 < 1.0
+            text = gcs.recv("STATUSTEXT", lambda m: "paused" in m.text, 3)
+            assert text.text.startswith("Arming denied") or "refused" in text.text
+            hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 3)
+            assert not gcs.armed(hb)
+        finally:
+            os.kill(plant, signal.SIGCONT)
+        time.sleep(0.5)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        up.wait_line(r"\[autopilot\] .*paused", 5)
+    finally:
+        gcs.close()
