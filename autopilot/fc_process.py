@@ -48,7 +48,7 @@ from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink.dialect import Mode, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.mavlink_endpoint import add_link_arguments
-from quadwire import cli, step_sync, transport, wire
+from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
@@ -76,15 +76,17 @@ class UsageError(ValueError):
 
 
 @numba.njit(cache=True)
-def _accept_sample(answer, sample, sample_msg, expected, run_id, k_ctrl):
+def _accept_sample(answer, sample, key, sample_msg, expected, run_id, k_ctrl):
     """Take a SAMPLE message in: `step_sync.header_sync` of it (step `expected` of run
-    `run_id` awaited); if it is to be answered (>= EXPECTED), reads the sample into `sample`
-    and sets the run and k of the COMMAND message `answer` (uint8 view) to the sample's.
+    `run_id` awaited, signed under `key`: uint64[2], empty: unauthenticated); if it is to be
+    answered (>= EXPECTED), reads the sample into `sample` and sets the run and k of the
+    COMMAND message `answer` (uint8 view) to the sample's (the caller signs it once its
+    command is written).
     Returns the sync result. For the controllers stepped in Python after it (`k_ctrl` is
     unused: the signature of `_answer_cycle`'s tail, so the shell calls either alike).
     Little-endian host, as the wire."""
     head = np.frombuffer(sample_msg, np.uint8)
-    sync = step_sync.header_sync(head, wire.MsgType.SAMPLE.value, wire.SAMPLE_SIZE, run_id, expected)
+    sync = step_sync.header_sync(head, wire.MsgType.SAMPLE.value, wire.SAMPLE_SIZE, run_id, expected, key)
     if sync < step_sync.EXPECTED:
         return sync
     values = head[wire.OFF_PAYLOAD:wire.SAMPLE_SIZE].view(np.float64)
@@ -96,23 +98,24 @@ def _accept_sample(answer, sample, sample_msg, expected, run_id, k_ctrl):
 
 
 @numba.njit(cache=True)
-def _answer_cycle(answer, sample, outer_every, outer_mem, table, setpoints, z, obs, law, work,
+def _answer_cycle(answer, sample, key, outer_every, outer_mem, table, setpoints, z, obs, law, work,
                   sample_msg, expected, run_id, k_ctrl):
     """The controller's whole answer to a SAMPLE message, in one compiled call.
 
     `_accept_sample`, then, if the sample is to be answered, step `k_ctrl` of the cascade
     (`observer_cascade_step`, the command written in place into the COMMAND message
-    `answer`). Returns the sync result (`quadwire.step_sync`: >= 0 the steps skipped;
-    REPEAT, STALE, FOREIGN, NOT_THIS_TYPE with nothing done). Between the shell's recv and
+    `answer`, then signed under `key`). Returns the sync result (`quadwire.step_sync`: >= 0
+    the steps skipped; REPEAT, STALE, FOREIGN, BAD_TAG, NOT_THIS_TYPE with nothing done). Between the shell's recv and
     put nothing else runs: ~1 us a step less than the same in Python on cold caches.
     """
-    sync = _accept_sample(answer, sample, sample_msg, expected, run_id, k_ctrl)
+    sync = _accept_sample(answer, sample, key, sample_msg, expected, run_id, k_ctrl)
     if sync >= step_sync.EXPECTED:
         command = answer[wire.OFF_PAYLOAD:wire.COMMAND_SIZE].view(np.float64)
         observer_cascade_step(k_ctrl, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work)
         for i in range(wire.N_COMMAND):
             if not abs(command[i]) <= step_sync.VALUE_LIMIT:  # NaN fails too
                 return BAD_OUTPUT - sync
+        mac.sign(answer, key)
     return sync
 
 
@@ -135,11 +138,15 @@ class FcShell:
         Wall seconds between "waiting" reports [s].
     out : callable
         Where report lines go (default: print to stdout).
+    key : quadwire.mac.BusKey, optional
+        The run key: every message sent is signed, every one received checked (None:
+        unauthenticated).
     """
 
     def __init__(self, session, keys: wire.Keys, controller, sample_timeout: float = 0.2,
-                 wait_report: float = 3.0, out=None):
+                 wait_report: float = 3.0, out=None, key: mac.BusKey | None = None):
         self.session = session
+        self.key = key or mac.BusKey(None)
         self.keys = keys
         self.fc = controller
         self.Ts = getattr(controller, "Ts", 1e-3)
@@ -189,9 +196,9 @@ class FcShell:
         if state is not None:
             self.state = state
         t = self.expected * self.Ts
-        self.pub_status.put(wire.encode_status(wire.Status(
+        self.pub_status.put(self.key.sign(wire.encode_status(wire.Status(
             Source.FC, self.state, self.run_id, self.expected, t, self.clock, 0.0, 0, self.missing,
-            self.bad.total, self.repeats, 0, text)))
+            self.bad.total, self.repeats, 0, text))))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- main loop
@@ -208,13 +215,16 @@ class FcShell:
         answer_u8 = np.frombuffer(answer, np.uint8)
         arrays = fc.compiled_step_arrays()
         each_step = (bytes(wire.SAMPLE_SIZE), 0, 0, 0)  # the types of (message, expected, run_id, k)
-        if arrays is not None:  # the LMI cascade answers in one compiled call
-            cycle = bound(_answer_cycle, answer_u8, sample, fc.outer_every, *arrays, then=each_step)
+        key = self.key.words
+        sign = bound(mac.sign, answer_u8, key)
+        if arrays is not None:  # the LMI cascade answers (and signs) in one compiled call
+            cycle = bound(_answer_cycle, answer_u8, sample, key, fc.outer_every, *arrays, then=each_step)
             step = None
         else:  # others: the sample taken in compiled, the controller stepped in Python
-            cycle = bound(_accept_sample, answer_u8, sample, then=each_step)
+            cycle = bound(_accept_sample, answer_u8, sample, key, then=each_step)
             step = fc.step
         REPEAT, STALE, FOREIGN = step_sync.REPEAT, step_sync.STALE, step_sync.FOREIGN
+        BAD_TAG = step_sync.BAD_TAG
         INVALID, FUTURE = step_sync.INVALID, step_sync.FUTURE
         gc.collect()
         gc.freeze()
@@ -237,6 +247,7 @@ class FcShell:
                             fc.k += 1  # the compiled cascade stepped
                         else:
                             step(sample)
+                            sign()
                         put(answer)
                         expected += sync + 1
                         if sync:
@@ -249,6 +260,8 @@ class FcShell:
                         self.stale += 1
                     elif sync == FOREIGN:
                         self.foreign += 1
+                    elif sync == BAD_TAG:
+                        self._bad_tag(m)
                     elif sync == INVALID or sync == FUTURE:
                         if self._refused(buf, m, expected):
                             break
@@ -271,6 +284,8 @@ class FcShell:
             kind = wire.message_type(buf)
             if kind != wire.MsgType.SAMPLE and not self.inbox.is_local(msg):
                 raise wire.WireError("type", f"{kind.name} published on {self.keys.sample}")
+            if kind != wire.MsgType.WAKE and not self.key.check(buf):
+                raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
             if kind == wire.MsgType.WAKE:
                 what = wire.decode_wake(buf)
                 if what == wire.WAKE_TICK:
@@ -291,12 +306,19 @@ class FcShell:
             if line:
                 self.say(line)
 
+    def _bad_tag(self, msg) -> None:
+        """A SAMPLE not signed under the run key: dropped, counted, reported once."""
+        line = self.bad.note(self.inbox.origin(msg), wire.WireError("tag", "SAMPLE not signed with this run's key"))
+        if line:
+            self.say(line)
+
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
         reported once per kind; the controller never sees it. Returns True when it resynchronised
         (`step_sync.RESYNC_AFTER` consecutive steps beyond the window: `self.expected` moved to
         the next of them; the caller reloads it)."""
-        sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected)
+        sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected,
+                                      self.key.words)
         k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
         if sync == step_sync.FUTURE:
             self._future_n = self._future_n + 1 if k == self._future_k + 1 else 1
@@ -497,6 +519,8 @@ class VehicleShell(FcShell):
         boundary = self._boundary
         spp, Ts = self.steps_per_poll, self.Ts
         sync_of, kind, size = step_sync.message_sync, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE
+        key = self.key.words
+        sign = bound(mac.sign, np.frombuffer(self._answer, np.uint8), key)
         set_run_k, off_run, off_payload = wire.HEADER_RUN_K.pack_into, wire.OFF_RUN, wire.OFF_PAYLOAD
         REPEAT, STALE = step_sync.REPEAT, step_sync.STALE
         sample = np.zeros(wire.N_SENSOR)
@@ -512,7 +536,7 @@ class VehicleShell(FcShell):
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    sync = sync_of(buf, kind, size, run_id, expected)
+                    sync = sync_of(buf, kind, size, run_id, expected, key)
                     if sync >= 0:
                         if sync:
                             self.missing += sync
@@ -528,6 +552,7 @@ class VehicleShell(FcShell):
                         else:  # the previous command is held and the vehicle told
                             self._invalid_command(k)
                         set_run_k(answer, off_run, run_id, k)
+                        sign()
                         put(answer)
                         expected = k + 1
                         continue
@@ -540,6 +565,9 @@ class VehicleShell(FcShell):
                         continue
                     if sync == step_sync.FOREIGN:
                         self.foreign += 1
+                        continue
+                    if sync == step_sync.BAD_TAG:
+                        self._bad_tag(m)
                         continue
                     if sync == step_sync.INVALID or sync == step_sync.FUTURE:
                         if self._refused(buf, m, expected):
@@ -645,7 +673,7 @@ class VehicleShell(FcShell):
                 what = f"rotor efficiency {tuple(req.efficiency)} from t = {t:.3f} s"
             else:
                 continue
-            self.pub_fault.put(wire.encode_fault(fault, self.run_id))
+            self.pub_fault.put(self.key.sign(wire.encode_fault(fault, self.run_id, transport.fault_nonce())))
             self.faults_sent += 1
             self.say(f"fault to the plant: {what}")
 
@@ -807,14 +835,17 @@ def serve(args, make_shell, what: str) -> int:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()
     keys = wire.Keys(args.vehicle)
+    bus_key = transport.bus_key_from_args(args, "autopilot")
     endpoints = transport.endpoints_from_args(args, transport.fc_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
     transport.raise_on_interrupt()
     try:
         with transport.open_session(conf) as session:
             shell = make_shell(session, keys)
+            shell.key = bus_key
             print(f"autopilot: {what}, vehicle {args.vehicle}, "
-                  f"connecting to {', '.join(endpoints.connect) or '(config file)'}"
+                  f"connecting to {', '.join(endpoints.connect) or '(config file)'}, "
+                  + ("messages signed and checked (run key)" if bus_key.authenticated else "bus UNAUTHENTICATED")
                   + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""), flush=True)
             try:
                 return shell.run()

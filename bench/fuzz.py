@@ -3,6 +3,7 @@ Zenoh messages on every key of its bus, while a GCS watches the altitude.
 
     python bench/fuzz.py                      # 100,000 + 100,000, real time, hover at 10 m
     python bench/fuzz.py --mavlink 20000 --zenoh 20000 --alt 5
+    python bench/fuzz.py --signed             # the Zenoh mutations signed with the run key
 
 Starts `sitl up --realtime` on free ports, arms and takes off over MAVLink, waits until the
 hover settles, then floods: first MAVLink (valid frames of the messages a GCS sends, then
@@ -10,8 +11,11 @@ random bytes, bit flips, truncations, NaN fields, each frame re-framed with a go
 the time so the mutation reaches the parser's message decoding), then Zenoh (random bytes,
 and valid SAMPLE / COMMAND / FAULT / STATUS / TRUTH messages of the live run with bit flips,
 truncations, NaN and huge values, future steps; malformed, never a valid forgery of the right run,
-step and plausible values: that one the bus cannot tell from the plant's, only Zenoh's logins,
-`sitl up --secure`, keep it out). Prints packets/s sent, the altitude error
+step and plausible values). By default the fuzzer is an outsider: it has no run key, so every
+message it sends fails the tag check (`quadwire.mac`) before anything else is looked at. With
+``--signed`` it reads the run key the launcher prints and signs each mutated message, as a
+broken legitimate party would: the checks beneath the tag (sizes, values, steps) are what
+refuse them then. Prints packets/s sent, the altitude error
 during each flood, the processes' drop counters, and whether the vehicle still answers a
 command afterwards. Goal: altitude within 0.5 m, no crash.
 """
@@ -34,7 +38,7 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from quadwire import transport, wire  # noqa: E402
+from quadwire import mac, transport, wire  # noqa: E402
 
 M = mavutil.mavlink
 HOME_ALT = 488.0
@@ -58,6 +62,12 @@ class Vehicle:
     def _pump(self):
         for line in self.proc.stdout:
             self.lines.append(line.rstrip())
+
+    def bus_key(self) -> mac.BusKey:
+        """The run key, from the file whose path the launcher prints."""
+        wait_for(lambda: any(x.startswith("[sitl] bus key: ") for x in self.lines), 30, "the bus key line")
+        line = next(x for x in self.lines if x.startswith("[sitl] bus key: "))
+        return mac.BusKey(transport.read_bus_key(line.split()[3]))
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -235,8 +245,10 @@ def fuzz_mavlink(addr, n: int, seed: int) -> float:
 
 # --------------------------------------------------------------------------- Zenoh mutations
 
-def fuzz_zenoh(port: int, vehicle: str, n: int, seed: int, rate: float) -> float:
+def fuzz_zenoh(port: int, vehicle: str, n: int, seed: int, rate: float, key: mac.BusKey | None = None) -> float:
+    """n mutated messages at about `rate`/s on every key; each signed with `key` if given."""
     rng = random.Random(seed)
+    sign = key.sign if key is not None else (lambda b: b)
     keys = wire.Keys(vehicle)
     run_k = [0, 0]
     with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
@@ -285,7 +297,7 @@ def fuzz_zenoh(port: int, vehicle: str, n: int, seed: int, rate: float) -> float
                 else:  # version or type byte: malformed (a flip in k or the values may be a valid forgery)
                     b[rng.randrange(2)] ^= 1 << rng.randrange(8)
                 msg = bytes(b)
-            rng.choice(pubs).put(msg)
+            rng.choice(pubs).put(sign(bytes(msg)))
             if i % 100 == 99:  # paced to about `rate` messages/s
                 lag = t0 + (i + 1) / rate - time.monotonic()
                 if lag > 0:
@@ -307,6 +319,7 @@ def main(argv=None) -> int:
     ap.add_argument("--alt", type=float, default=10.0, help="hover altitude [m] (default 10)")
     ap.add_argument("--controller", default="ekf-lqr", choices=("lmi", "ekf-lqr"))
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--signed", action="store_true", help="sign the Zenoh mutations with the run key (an insider)")
     args = ap.parse_args(argv)
     v = Vehicle(args.controller)
     gcs = Gcs(v.gcs_port)
@@ -324,7 +337,8 @@ def main(argv=None) -> int:
               f"({n} positions)", flush=True)
         ok &= err < 0.5
         t0 = time.monotonic()
-        rate = fuzz_zenoh(v.port, v.vehicle, args.zenoh, args.seed, args.zenoh_rate)
+        rate = fuzz_zenoh(v.port, v.vehicle, args.zenoh, args.seed, args.zenoh_rate,
+                          v.bus_key() if args.signed else None)
         time.sleep(1.0)
         err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
         if os.environ.get("FUZZ_DEBUG"):

@@ -9,8 +9,9 @@ Each round runs, with the same Zenoh settings (`quadwire.transport`: peer, loopb
 transport, express publishers, FIFO inboxes, one Zenoh worker thread, SCHED_BATCH) and the
 same CPU:
 
-1. a bare two-process ping-pong: 96-byte "samples" answered by 48-byte "commands" (the
-   wire sizes of SAMPLE and COMMAND), with the shells' own transport code (one
+1. a bare two-process ping-pong: 104-byte "samples" answered by 56-byte "commands" (the
+   wire sizes of SAMPLE and COMMAND; not signed: the flight's signing and checking is part of
+   what the ratio measures), with the shells' own transport code (one
    preallocated message rewritten in place, the garbage collector off) and no computation;
 2. the split lockstep flight: `sitl up --lockstep` of the scenario for the same number of
    steps, timed by the plant from its first sample to its last command.
@@ -59,7 +60,7 @@ BLOCK = 100
 # --------------------------------------------------------------------------- ping-pong roles
 
 def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | None = None) -> None:
-    """The plant's side: 96-byte sample out, wait for the 48-byte answer, n times."""
+    """The plant's side: 104-byte sample out, wait for the 56-byte answer, n times."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
     transport.use_one_zenoh_thread()  # as the shells do
@@ -112,7 +113,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
 
 
 def pong(port: int, cpu: int | None, vehicle: str) -> None:
-    """The controller's side: answer each sample with a 48-byte command."""
+    """The controller's side: answer each sample with a 56-byte command."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
     transport.use_one_zenoh_thread()  # as the shells do

@@ -324,10 +324,30 @@ def _secure(args, plant_argv: list, fc_argv: list, out) -> str:
     return directory
 
 
+def _bus_key(plant_argv: list, fc_argv: list, out) -> str:
+    """The run key (`quadwire.mac`): 128 random bits in a new private directory (0700, the file
+    0600), its path given to both processes (`--bus-key`) and printed for tools that publish
+    on the bus as a legitimate party; returns the directory (deleted at exit).
+
+    Why a file and not the environment or argv: argv is world-readable (/proc/<pid>/cmdline);
+    the environment is inherited by everything the processes start and is not something a
+    separate tool can be pointed at; a 0600 file is readable by this user only, the same path
+    serves the children and the tools, and it is gone when the run ends."""
+    import tempfile
+
+    directory = tempfile.mkdtemp(prefix="quadpilot-run-")
+    _key, path = transport.write_bus_key(directory)
+    plant_argv += ["--bus-key", path]
+    fc_argv += ["--bus-key", path]
+    out(f"[sitl] bus key: {path} (messages signed and checked; tools that publish read it; deleted at exit)")
+    return directory
+
+
 def up(args, out=None) -> int:
     out = out or _line_printer()
     plant_argv, fc_argv, cpu = child_commands(args)
     secure_dir = None
+    key_dir = _bus_key(plant_argv, fc_argv, out)
     if getattr(args, "secure", False):
         try:
             secure_dir = _secure(args, plant_argv, fc_argv, out)
@@ -337,8 +357,9 @@ def up(args, out=None) -> int:
     try:
         return _up(args, out, plant_argv, fc_argv, cpu)
     finally:
+        import shutil
+        shutil.rmtree(key_dir, ignore_errors=True)
         if secure_dir is not None:
-            import shutil
             shutil.rmtree(secure_dir, ignore_errors=True)
 
 

@@ -7,6 +7,8 @@ of run `run_id` classifies what arrives:
 ==========  ==========================  ==================================================
 result      when                        what the receiver does
 ==========  ==========================  ==================================================
+BAD_TAG     the tag is not the          drops it (counted, reported): checked first, before
+            message's under the key     anything else is read (`quadwire.mac`)
 FOREIGN     another run, or no run yet  drops it (counted)
             (run_id 0)
 STALE       k < expected - 1            drops it (counted)
@@ -20,7 +22,8 @@ FUTURE      k > expected + WINDOW       drops it (counted, reported): a step tha
                                         counted as missing)
 ==========  ==========================  ==================================================
 
-`header_sync` / `message_sync` also check what a message to act on carries: every float64 of
+`header_sync` / `message_sync` check the authentication tag under the receiver's key first
+(no key: not checked) and also check what a message to act on carries: every float64 of
 its payload finite and within +-VALUE_LIMIT (SI units), else INVALID (dropped, counted,
 reported). These checks are the trust boundary of the 1 kHz keys: whatever publishes on the
 bus, a NaN, an absurd value or a step far ahead never reaches a controller or the plant.
@@ -35,7 +38,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from quadwire import wire
+from quadwire import mac, wire
 
 NOT_THIS_TYPE = -4
 """`header_sync` / `message_sync`: not a message of the awaited type (version, type or size
@@ -53,6 +56,8 @@ INVALID = -5
 """A message to act on whose payload holds a value that is not finite or beyond VALUE_LIMIT."""
 FUTURE = -6
 """More than WINDOW steps ahead of the expected one."""
+BAD_TAG = -7
+"""A message of the awaited type whose authentication tag is not its tag under the key."""
 
 WINDOW = 20
 """Most steps a message may be ahead of the expected one (20 ms at 1 kHz; lockstep never
@@ -67,7 +72,8 @@ VALUE_LIMIT = 1e6
 flight (the plant's divergence bounds are far below), so only a forged or broken message hits it."""
 
 NAMES = {NOT_THIS_TYPE: "not this type", FOREIGN: "foreign", STALE: "stale", REPEAT: "repeat",
-         EXPECTED: "expected", INVALID: "invalid values", FUTURE: "too far ahead"}
+         EXPECTED: "expected", INVALID: "invalid values", FUTURE: "too far ahead",
+         BAD_TAG: "bad tag"}
 
 
 @numba.njit(cache=True)
@@ -101,13 +107,16 @@ dispatch (~0.3 us) on every call of the compiled one."""
 
 
 @numba.njit(cache=True)
-def header_sync(msg, msg_type, size, run_id, expected):
+def header_sync(msg, msg_type, size, run_id, expected, key):
     """`classify` of a message in place (uint8 array), or NOT_THIS_TYPE if it is not a
-    `msg_type` message of `size` bytes of this wire version, or INVALID if it is one to act
-    on with a payload value not finite or beyond VALUE_LIMIT. For compiled callers;
-    little-endian host, as the wire."""
+    `msg_type` message of `size` bytes of this wire version, BAD_TAG if its tag is not its
+    tag under `key` (uint64[2]; empty: not checked), or INVALID if it is one to act on with a
+    payload value not finite or beyond VALUE_LIMIT. For compiled callers; little-endian
+    host, as the wire."""
     if len(msg) != size or msg[wire.OFF_VERSION] != wire.WIRE_VERSION or msg[wire.OFF_TYPE] != msg_type:
         return NOT_THIS_TYPE
+    if not mac.tag_ok(msg, key):
+        return BAD_TAG
     run = np.int64(msg[wire.OFF_RUN:wire.OFF_RUN + wire.SIZE_RUN].view(np.uint32)[0])
     k = np.int64(msg[wire.OFF_K:wire.OFF_K + wire.SIZE_K].view(np.uint64)[0])
     sync = classify(run, k, run_id, expected)
@@ -120,12 +129,16 @@ def header_sync(msg, msg_type, size, run_id, expected):
 
 
 _RUN_K = wire.HEADER_RUN_K.unpack_from
+_tag_ok_bytes = mac.tag_ok_bytes
 
 
-def message_sync(buf, msg_type: int, size: int, run_id: int, expected: int) -> int:
-    """`header_sync` of a `bytes` message, in Python (the shells' non-compiled paths)."""
+def message_sync(buf, msg_type: int, size: int, run_id: int, expected: int, key=mac.NO_KEY) -> int:
+    """`header_sync` of a `bytes` message, in Python (the shells' non-compiled paths); the tag
+    is checked by the compiled `mac.tag_ok_bytes` (~0.4 us with the call)."""
     if len(buf) != size or buf[wire.OFF_TYPE] != msg_type or buf[wire.OFF_VERSION] != wire.WIRE_VERSION:
         return NOT_THIS_TYPE
+    if len(key) and not _tag_ok_bytes(buf, key):
+        return BAD_TAG
     run, k = _RUN_K(buf, wire.OFF_RUN)
     sync = classify_py(run, k, run_id, expected)
     if sync >= EXPECTED:

@@ -352,6 +352,10 @@ def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
     g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
                    help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
                         "scouting and transport, --listen/--connect are added to it")
+    g.add_argument("--bus-key", default=None, metavar="FILE", type=cli.existing_file,
+                   help="the run's message authentication key (a 0600 file of 32 hex digits; `sitl up` "
+                        "makes one per run and prints its path): every message is signed and checked "
+                        "with it. Without it the bus is unauthenticated")
 
 
 def endpoints_from_args(args, defaults: Endpoints) -> Endpoints:
@@ -473,3 +477,64 @@ def free_port_pair(host: str = "127.0.0.1") -> int:
                 continue
         return p
     raise RuntimeError("no free port pair")
+
+
+# --------------------------------------------------------------------------- the run key
+
+BUS_KEY_FILE = "bus.key"
+"""Name of the run key's file in a run directory (`write_bus_key`)."""
+
+
+def fault_nonce() -> int:
+    """A fresh FAULT nonce (`wire.encode_fault`): 63 random bits, never 0."""
+    return (int.from_bytes(os.urandom(8), "little") >> 1) or 1
+
+
+def write_bus_key(directory: str) -> tuple[bytes, str]:
+    """A new random 128-bit run key, written as 32 hex digits into `directory`/bus.key (the
+    directory made 0700, the file 0600, created exclusively). Returns (key, path).
+
+    The launcher hands the path (not the key) to both processes (`--bus-key`) and prints it
+    for tools; anyone who can read the file can sign messages: it is the launcher's to delete."""
+    os.makedirs(directory, mode=0o700, exist_ok=True)
+    os.chmod(directory, 0o700)
+    key = os.urandom(16)
+    path = os.path.join(directory, BUS_KEY_FILE)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with open(fd, "w") as f:
+        f.write(key.hex() + "\n")
+    return key, path
+
+
+def read_bus_key(path: str) -> bytes:
+    """The run key of a key file (32 hex digits); ValueError if it is not one, or if others than
+    its owner may read or write it."""
+    st = os.stat(path)
+    if st.st_mode & 0o077:
+        raise ValueError(f"{path}: a bus key file must be private (mode 0600), not {st.st_mode & 0o777:04o}")
+    with open(path) as f:
+        text = f.read().strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 16:
+        raise ValueError(f"{path}: not a bus key (32 hex digits)")
+    return key
+
+
+def bus_key_from_args(args, who: str):
+    """The `mac.BusKey` of a shell's command line (`--bus-key FILE`); without one, an
+    unauthenticated key, said once on stderr. Raises SystemExit(2) on an unreadable file."""
+    from quadwire.mac import BusKey
+
+    path = getattr(args, "bus_key", None)
+    if not path:
+        print(f"{who}: warning: no --bus-key: the bus is unauthenticated (messages are neither signed "
+              f"nor checked; any local process can command this one)", file=sys.stderr, flush=True)
+        return BusKey(None)
+    try:
+        return BusKey(read_bus_key(path))
+    except (OSError, ValueError) as e:
+        print(f"{who}: error: --bus-key: {e}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None

@@ -9,7 +9,7 @@ Encoding
 --------
 Little-endian, fixed layouts packed with `struct`; every float is an IEEE float64, so the
 bits the plant computes are the bits the controller reads (the split run reproduces the
-in-process run to the bit). Every message starts with the same 16-byte header
+in-process run to the bit). Every message starts with the same 24-byte header
 
     offset  size  field
     0       1     version   WIRE_VERSION (a different one is dropped)
@@ -17,33 +17,39 @@ in-process run to the bit). Every message starts with the same 16-byte header
     2       2     flags     per type (below)
     4       4     run       run id of the plant run the message belongs to (0: none yet / any)
     8       8     k         step counter (meaning per type)
+    16      8     tag       message authentication tag (u64, little-endian): SipHash-2-4 under
+                            the run's 128-bit key (k0, k1 its little-endian halves) of the whole
+                            message with these 8 bytes read as zeros (`quadwire.mac`); 0 from a
+                            process without a key (checked by no one then)
 
-so the float64 payload that follows starts 8-byte aligned. Sizes are exact: a message whose
+so the float64 payload that follows starts 8-byte aligned. A receiver with the key checks the
+tag before anything acts on a message (the compiled cycles inside the compiled call) and
+drops, counts and reports (reason "tag") one that does not carry it. Sizes are exact: a message whose
 length is not the one its type (and, for the variable types, its own counts) implies is
 dropped. Decoders raise `WireError` (a ValueError with a `reason`); the shells catch it,
 count it with `BadMessages`, report each kind once, and carry on.
 
 Messages (type, size in bytes, k, payload)
 -------------------------------------------
-SAMPLE   96   step k of the plant   the sensor sample of step k, layout
+SAMPLE   104  step k of the plant   the sensor sample of step k, layout
                                     `quadwire.signals.SENSOR_FIELDS` (t [s] first, then angles
                                     [rad], position [m], velocity [m/s]); flag RETRANSMIT
-COMMAND  48   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
-FAULT    88   0                     t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
-                                    [-]; flags IMMEDIATE (t_on ignored: from the next step),
-                                    EFFICIENCY (apply the efficiencies too), KEEP_ADDITIVE
-                                    (leave the additive fault as it is: efficiencies only)
-TRUTH    24+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
+COMMAND  56   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
+FAULT    96   nonce (u64, random    t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
+         per fault; the plant      [-]; flags IMMEDIATE (t_on ignored: from the next step),
+         applies a nonce once      EFFICIENCY (apply the efficiencies too), KEEP_ADDITIVE
+         a run: no replay)         (leave the additive fault as it is: efficiencies only)
+TRUTH    32+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
                                     `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
                                     faults included) and omega_d of steps k0 .. k0+n-1
-STATUS   76+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
+STATUS   84+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
                                     each), late, missing, dropped, retransmits, n_steps (u32
                                     each), Ts [s], omega_max [rad/s] (f64 each), plant flags
                                     (u8: ROTOR_LIMITS, GROUND), 1 spare byte, text length
                                     (u16), UTF-8 text. The plant's vehicle facts (mode, Ts,
                                     rotor limits) are fields, not text: its handshake carries
                                     them, the autopilot reads them.
-WAKE     16   0                     local only (never leaves a session): wakes a shell that
+WAKE     24   0                     local only (never leaves a session): wakes a shell that
                                     blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
 
 Key expressions (under ``quadpilot/<vehicle>``; one publisher each)
@@ -74,21 +80,22 @@ import numpy as np
 
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 """Version byte of every message; bump it when any layout below changes (2: the STATUS
-carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground)."""
+carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground; 3: the
+header carries an authentication tag at OFF_TAG, FAULT's k is a nonce)."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""
 
-HEADER = struct.Struct("<BBHIQ")
-"""version, type, flags, run, k (16 bytes)."""
+HEADER = struct.Struct("<BBHIQ8x")
+"""version, type, flags, run, k, then the tag (packed as zeros: `quadwire.mac` signs) (24 bytes)."""
 HEADER_SIZE = HEADER.size
-OFF_VERSION, OFF_TYPE, OFF_FLAGS, OFF_RUN, OFF_K = 0, 1, 2, 4, 8
+OFF_VERSION, OFF_TYPE, OFF_FLAGS, OFF_RUN, OFF_K, OFF_TAG = 0, 1, 2, 4, 8, 16
 """Byte offsets of the header's fields (the table above): every reader of a header in place
 (the compiled cycles, the shells' fast paths) names them, never a literal."""
-SIZE_FLAGS, SIZE_RUN, SIZE_K = 2, 4, 8
-"""Sizes of the header's fields [bytes] (flags u16, run u32, k u64)."""
+SIZE_FLAGS, SIZE_RUN, SIZE_K, SIZE_TAG = 2, 4, 8, 8
+"""Sizes of the header's fields [bytes] (flags u16, run u32, k u64, tag u64)."""
 OFF_PAYLOAD = HEADER_SIZE
 """Where every message's payload starts (8-byte aligned)."""
 HEADER_FLAGS = struct.Struct("<H")
@@ -97,7 +104,8 @@ HEADER_RUN_K = struct.Struct("<IQ")
 """run and k, at OFF_RUN (for the 1 kHz paths)."""
 HEADER_K = struct.Struct("<Q")
 """k, at OFF_K."""
-assert HEADER.size == OFF_K + SIZE_K and OFF_RUN + SIZE_RUN == OFF_K and OFF_FLAGS + SIZE_FLAGS == OFF_RUN
+assert HEADER.size == OFF_TAG + SIZE_TAG and OFF_K + SIZE_K == OFF_TAG
+assert OFF_RUN + SIZE_RUN == OFF_K and OFF_FLAGS + SIZE_FLAGS == OFF_RUN
 
 
 class MsgType(IntEnum):
@@ -324,7 +332,7 @@ def _expect(buf, msg_type: MsgType, size: int | None = None) -> tuple[int, int, 
 
 _SAMPLE_HEAD = HEADER.pack(WIRE_VERSION, MsgType.SAMPLE, 0, 0, 0)[:2]
 _COMMAND_HEAD = HEADER.pack(WIRE_VERSION, MsgType.COMMAND, 0, 0, 0)[:2]
-_TAIL = struct.Struct("<HIQ")
+_TAIL = struct.Struct("<HIQ8x")
 
 
 def encode_sample(run: int, k: int, sample: np.ndarray, flags: int = 0) -> bytes:
@@ -385,14 +393,16 @@ class FaultCommand:
     additive: bool = True
 
 
-def encode_fault(fault: FaultCommand, run: int = 0) -> bytes:
-    """FAULT message; run 0 addresses whatever run the plant is in."""
+def encode_fault(fault: FaultCommand, run: int = 0, nonce: int = 0) -> bytes:
+    """FAULT message; run 0 addresses whatever run the plant is in. `nonce` (k): a value the
+    sender never used before in this run (`quadwire.transport.fault_nonce`); an authenticated plant applies each
+    nonce once, so a recorded FAULT replayed is refused."""
     flags = (FAULT_IMMEDIATE if fault.immediate else 0) | (FAULT_EFFICIENCY if fault.efficiency is not None else 0) \
         | (0 if fault.additive else FAULT_KEEP_ADDITIVE)
     eff = tuple(fault.efficiency) if fault.efficiency is not None else (1.0, 1.0, 1.0, 1.0)
     if len(eff) != 4:
         raise ValueError("efficiency needs four values, one per rotor")
-    return HEADER.pack(WIRE_VERSION, MsgType.FAULT, flags, run, 0) + _FAULT_BODY.pack(
+    return HEADER.pack(WIRE_VERSION, MsgType.FAULT, flags, run, nonce) + _FAULT_BODY.pack(
         fault.t_on, fault.d_thrust, fault.d_tau_phi, fault.d_tau_theta, fault.d_tau_psi, *eff)
 
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from quadwire import step_sync, wire
+from quadwire import mac, step_sync, wire
 from quadwire.faults import ActuatorFault
 from quadwire.signals import STATE_FIELDS, X_Z
 from sitl.ground import ground_contact
@@ -46,10 +46,11 @@ COL_SAMPLE = wire.N_TRUTH
 COL_COMMAND = COL_SAMPLE + wire.N_SENSOR
 N_COLS = COL_COMMAND + wire.N_COMMAND
 
-NOT_A_COMMAND, STALE_COMMAND, REFUSED_COMMAND = -2, -1, -3
+NOT_A_COMMAND, STALE_COMMAND, REFUSED_COMMAND, BAD_TAG_COMMAND = -2, -1, -3, -4
 """`command_cycle` results other than a bounds status (>= 0): nothing was done (REFUSED: a
 command of this run with a value not finite or beyond `step_sync.VALUE_LIMIT`, or for a step
-more than `step_sync.WINDOW` ahead: a forged or broken message)."""
+more than `step_sync.WINDOW` ahead: a forged or broken message; BAD_TAG: a COMMAND whose
+authentication tag is not its tag under the run key)."""
 
 
 @numba.njit(cache=True)
@@ -96,23 +97,27 @@ def plant_cycle(mem, ground, rows, sample, command, k, n, noise, noise_row):
 
 
 @numba.njit(cache=True)
-def command_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, noise_row):
+def command_cycle(run, key, ground, mem, rows, sample_msg, command_msg, k, n, noise, noise_row):
     """The plant's whole step k of a lockstep flight, in one compiled call.
 
-    If `command_msg` is the COMMAND answering step k of run `run` (`step_sync.header_sync`
-    EXPECTED), runs `plant_cycle` with its command read in place, measuring into the SAMPLE
-    message `sample_msg` (uint8 view), and sets that message's k to k+1. One call instead
+    If `command_msg` is the COMMAND answering step k of run `run`, signed under `key`
+    (`step_sync.header_sync` EXPECTED; uint64[2], empty: unauthenticated), runs `plant_cycle`
+    with its command read in place, measuring into the SAMPLE message `sample_msg` (uint8
+    view), sets that message's k to k+1 and signs it (`quadwire.mac.sign`). One call instead
     of three, two copies and the header checks in Python saves ~3.5 us a step (a ping-pong
     round trip is ~30). Little-endian host, as the wire.
 
     Returns `plant_cycle`'s bounds status (>= 0); STALE_COMMAND for a command of another
     step or run, REFUSED_COMMAND for one that fails the checks (`step_sync.INVALID`,
-    `step_sync.FUTURE`), NOT_A_COMMAND for any other message (nothing done).
+    `step_sync.FUTURE`), BAD_TAG_COMMAND for one not signed under `key`, NOT_A_COMMAND for
+    any other message (nothing done).
     """
     head = np.frombuffer(command_msg, np.uint8)
-    sync = step_sync.header_sync(head, wire.MsgType.COMMAND.value, wire.COMMAND_SIZE, run, k)
+    sync = step_sync.header_sync(head, wire.MsgType.COMMAND.value, wire.COMMAND_SIZE, run, k, key)
     if sync == step_sync.NOT_THIS_TYPE:
         return NOT_A_COMMAND
+    if sync == step_sync.BAD_TAG:
+        return BAD_TAG_COMMAND
     if sync != step_sync.EXPECTED:
         if sync == step_sync.INVALID or sync == step_sync.FUTURE:
             return REFUSED_COMMAND
@@ -121,6 +126,7 @@ def command_cycle(run, ground, mem, rows, sample_msg, command_msg, k, n, noise, 
     sample = sample_msg[wire.OFF_PAYLOAD:wire.SAMPLE_SIZE].view(np.float64)
     status = plant_cycle(mem, ground, rows, sample, command, k, n, noise, noise_row)
     sample_msg[wire.OFF_K:wire.OFF_K + wire.SIZE_K].view(np.uint64)[0] = k + 1
+    mac.sign(sample_msg, key)
     return status
 
 
@@ -332,6 +338,8 @@ def warm_up(plant: Plant, block: int) -> None:
     command_msg = wire.encode_command(1, 0, command)
     noise, row = twin.take_noise()
     msg_u8 = np.frombuffer(msg, np.uint8)
-    command_cycle(1, True, twin.memory, rec.rows, msg_u8, command_msg, 0, 0, noise, row)
-    command_cycle(1, True, twin.memory, rec.rows, msg_u8, b"", 0, 0, noise, row)
+    for key in (mac.NO_KEY, mac.key_words(bytes(mac.KEY_SIZE))):
+        command_cycle(1, key, True, twin.memory, rec.rows, msg_u8, command_msg, 0, 0, noise, row)
+        command_cycle(1, key, True, twin.memory, rec.rows, msg_u8, b"", 0, 0, noise, row)
+    mac.sign(msg_u8, mac.key_words(bytes(mac.KEY_SIZE)))
     plant_cycle(twin.memory, True, rec.rows, view, command.copy(), 0, 0, noise, row)

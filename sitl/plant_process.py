@@ -49,11 +49,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadwire import cli, step_sync, transport, wire
+from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 from sitl.cycle import (
+    BAD_TAG_COMMAND,
     REFUSED_COMMAND,
     STALE_COMMAND,
     FaultSchedule,
@@ -145,11 +146,17 @@ class PlantShell:
         Write the flight (arrays of `FlightLog`, plus run figures) to this .npz file.
     out : callable
         Where report lines go (default: print to stdout).
+    key : quadwire.mac.BusKey, optional
+        The run key: every message sent is signed, every one received checked (None:
+        unauthenticated).
     """
 
     def __init__(self, session, keys: wire.Keys, plant: Plant, config: PlantRunConfig,
-                 log_path: str | None = None, out=None):
+                 log_path: str | None = None, out=None, key: mac.BusKey | None = None):
         self.session = session
+        self.key = key or mac.BusKey(None)
+        self._fault_nonces: set[int] = set()
+        """Nonces of the FAULTs applied in this run (authenticated: a replay is refused)."""
         self.keys = keys
         self.plant = plant
         self.cfg = config
@@ -209,11 +216,11 @@ class PlantShell:
         if state is not None:
             self.state = state
         pc = self.plant.config
-        self.pub_status.put(wire.encode_status(wire.Status(
+        self.pub_status.put(self.key.sign(wire.encode_status(wire.Status(
             Source.PLANT, self.state, self.run_id, self._k, self._k * pc.Ts,
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
             self.bad.total, self.retransmits, self.cfg.n_steps or 0, text, self.cfg.mode, pc.Ts,
-            pc.omega_max, pc.rotor_limits, self.cfg.ground)))
+            pc.omega_max, pc.rotor_limits, self.cfg.ground))))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -224,6 +231,8 @@ class PlantShell:
             kind = wire.message_type(buf)
             if kind != wire.MsgType.COMMAND and not self.inbox.is_local(msg):
                 raise wire.WireError("type", f"{kind.name} published on {self.keys.command}")
+            if kind != wire.MsgType.WAKE and not self.key.check(buf):
+                raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
             if kind == wire.MsgType.WAKE:
                 what = wire.decode_wake(buf)
                 if what == wire.WAKE_TICK:
@@ -239,6 +248,7 @@ class PlantShell:
             elif kind == wire.MsgType.FAULT:
                 run, fault = wire.decode_fault(buf)
                 if run in (0, self.run_id):
+                    self._check_fault_nonce(buf)
                     self.say(self.faults.apply(fault))
                 else:
                     self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
@@ -251,6 +261,22 @@ class PlantShell:
             line = self.bad.note(self.inbox.origin(msg), e)
             if line:
                 self.say(line)
+
+    def _check_fault_nonce(self, buf) -> None:
+        """Authenticated: each FAULT nonce (its k) acts once a run; WireError("replay") else."""
+        if not self.key.authenticated:
+            return
+        nonce = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+        if nonce in self._fault_nonces:
+            raise wire.WireError("replay", f"FAULT with nonce {nonce:#x}, applied already in this run")
+        self._fault_nonces.add(nonce)
+
+    def _bad_tag(self, msg) -> None:
+        """A COMMAND not signed under the run key: dropped, counted, reported once."""
+        line = self.bad.note(self.inbox.origin(msg), wire.WireError(
+            "tag", "COMMAND not signed with this run's key"))
+        if line:
+            self.say(line)
 
     def _refused(self, buf, msg, k: int) -> None:
         """A COMMAND of this run that fails the trust checks (`step_sync`): dropped, counted,
@@ -306,6 +332,7 @@ class PlantShell:
     def _retransmit_bytes(self) -> bytes:
         b = bytearray(self._sample_msg)
         wire.HEADER_FLAGS.pack_into(b, wire.OFF_FLAGS, wire.SAMPLE_RETRANSMIT)
+        self.key.sign_in_place(b)
         return bytes(b)
 
     # ----------------------------------------------------------------- handshake
@@ -387,13 +414,14 @@ class PlantShell:
         rows, block = rec.rows, rec.block
         run_id = self.run_id
         ground = bool(cfg.ground)
-        cycle = bound(command_cycle, run_id, ground, mem, rows, msg_u8,
+        cycle = bound(command_cycle, run_id, self.key.words, ground, mem, rows, msg_u8,
                       then=(bytes(wire.COMMAND_SIZE), 0, 0, np.zeros((1, 9)), 0))  # each step's types
         pace = cfg.speed > 0
         wall_step = plant.config.Ts / cfg.speed if pace else 0.0
         perf = time.perf_counter
         stop_at = 0 if bounds_status(state) else -1
-        plant.measure(sample)  # the sample of step 0; each cycle measures the next one
+        plant.measure(sample)  # the sample of step 0; each cycle measures the next one (and signs it)
+        self.key.sign_in_place(msg)
         cpu_start = time.process_time()
         t_start = perf()
         t_pace = t_start
@@ -418,6 +446,8 @@ class PlantShell:
                         self.stale += 1
                     elif status == REFUSED_COMMAND:
                         self._refused(buf, m, k)
+                    elif status == BAD_TAG_COMMAND:
+                        self._bad_tag(m)
                     else:
                         plant.k = self._k = k  # for what the message does (faults, reports)
                         other(buf, m)
@@ -466,6 +496,8 @@ class PlantShell:
         zero = np.zeros(wire.N_COMMAND)
         cycle = bound(plant_cycle, plant.memory, bool(cfg.ground), rows, sample,
                       then=(held, 0, 0, np.zeros((1, 9)), 0))  # each step's types
+        key = self.key.words
+        sign = bound(mac.sign, np.frombuffer(msg, np.uint8), key)
         take_noise_rows = plant.take_noise_rows
         pending_eff, efficiencies_due = self.faults.pending, self.faults.due
         latest_k = -1
@@ -485,6 +517,7 @@ class PlantShell:
                 if pending_eff:
                     efficiencies_due()
                 set_k(msg, wire.OFF_K, k)
+                sign()
                 put(msg)
                 if not rows_left:
                     noise, row, rows_left = take_noise_rows()
@@ -501,9 +534,12 @@ class PlantShell:
                     if m is None:
                         break
                     buf = m.payload.to_bytes()
-                    sync = sync_of(buf, command_type, command_size, run_id, k)
+                    sync = sync_of(buf, command_type, command_size, run_id, k, key)
                     if sync == step_sync.NOT_THIS_TYPE:
                         other(buf, m)
+                        continue
+                    if sync == step_sync.BAD_TAG:
+                        self._bad_tag(m)
                         continue
                     if sync == step_sync.FOREIGN:
                         self.stale += 1
@@ -583,7 +619,7 @@ class PlantShell:
             self.block_wall.append(time.perf_counter())
         k0, rows = self.recorder.take()
         if len(rows):
-            self.pub_truth.put(wire.encode_truth(self.run_id, k0, rows))
+            self.pub_truth.put(self.key.sign(wire.encode_truth(self.run_id, k0, rows)))
 
     def _flush_truth(self) -> None:
         if self.recorder.n:
@@ -745,14 +781,16 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
                          truth_every=args.truth_every, await_truth=args.await_truth,
                          ground=ground, mode=PlantMode(mode), what=what)
     keys = wire.Keys(args.vehicle)
+    bus_key = transport.bus_key_from_args(args, "plant")
     endpoints = transport.endpoints_from_args(args, transport.plant_endpoints(args.port))
     conf = transport.make_config(endpoints, args.zenoh_config)
     transport.raise_on_interrupt()
     try:
         with transport.open_session(conf) as session:
-            shell = PlantShell(session, keys, plant, cfg, log_path=args.log)
+            shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key)
             transport.say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
-                     f"listening on {', '.join(endpoints.listen) or '(config file)'}"
+                     f"listening on {', '.join(endpoints.listen) or '(config file)'}, "
+                     + ("messages signed and checked (run key)" if bus_key.authenticated else "bus UNAUTHENTICATED")
                      + (f", pinned to CPU {args.cpu}" if args.cpu is not None else ""))
             try:
                 return shell.run()

@@ -97,13 +97,13 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     # The controller shell's compiled answer: the header checks, the command of the cascade
     # step to the bit, the answer's header set to the sample's run and step.
     from autopilot.fc_process import _answer_cycle
-    from quadwire import wire
+    from quadwire import mac, wire
     from quadwire.step_sync import FOREIGN, NOT_THIS_TYPE, REPEAT, STALE
     sc = load_scenario("surveillance")
     fc_a, fc_b = sc.flight_controller("lmi"), sc.flight_controller("lmi")
     answer = bytearray(wire.encode_command(0, 0, np.zeros(4)))
     sample = np.zeros(10)
-    fixed = (np.frombuffer(answer, np.uint8), sample, fc_b.outer_every, *fc_b.compiled_step_arrays())
+    fixed = (np.frombuffer(answer, np.uint8), sample, mac.NO_KEY, fc_b.outer_every, *fc_b.compiled_step_arrays())
     values = np.linspace(0.0, 0.9, 10)
     untouched = bytes(answer)
     for msg, expected, run_id, want in [

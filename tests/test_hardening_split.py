@@ -19,7 +19,7 @@ import pytest
 from sitl_process import GroundStation, M, free_port
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
-from quadwire import transport, wire
+from quadwire import mac, transport, wire
 from quadwire.transport import free_port_pair
 from quadwire.wire import Source, State
 
@@ -67,10 +67,12 @@ def altitudes_during(gcs: GroundStation, seconds: float, action=None) -> list[fl
 
 class Attacker:
     """A third Zenoh session on the vehicle's bus (it connects to both processes, as any local
-    process can): it learns the run id and the step from the samples, then publishes forgeries."""
+    process can): it learns the run id and the step from the samples, then publishes forgeries,
+    signed with `key` if it has one (an insider: the checks beneath the tag), else unsigned."""
 
-    def __init__(self, port: int, vehicle: str):
+    def __init__(self, port: int, vehicle: str, key: mac.BusKey | None = None):
         self.keys = wire.Keys(vehicle)
+        self.key = key or mac.BusKey(None)
         self.session = transport.open_session(transport.make_config(transport.observer_endpoints(port)))
         self.run = 0
         self.k = 0
@@ -98,6 +100,7 @@ class Attacker:
         assert self.run, "the attacker heard no sample"
 
     def put(self, name: str, payload: bytes, times: int = 1) -> None:
+        payload = self.key.sign(payload)
         for _ in range(times):
             self.pubs[name].put(payload)
 
@@ -111,15 +114,16 @@ def _nan_sample(run, k):
     return wire.encode_sample(run, k, v)
 
 
-def test_forged_zenoh_messages_from_a_third_session_are_refused_during_a_hover(spawn):
-    """NaN samples, a sample and a zero-thrust command for step 2^62, a NaN command, forged
-    faults (NaN, efficiencies out of [0, 1]), and spoofed plant DONE / STOPPED / ERROR
-    statuses: each refused (reported once per kind), the hover kept within 0.5 m, both
-    processes running, the autopilot's answers advancing."""
+def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
+    """A third session that has the run key (a broken insider: its messages pass the tag
+    check): NaN samples, a sample and a zero-thrust command for step 2^62, a NaN command,
+    faults (NaN, efficiencies out of [0, 1]), and plant DONE / STOPPED / ERROR statuses: each
+    refused by the checks beneath the tag (reported once per kind), the hover kept within
+    0.5 m, both processes running, the autopilot's answers advancing."""
     gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
     gcs = GroundStation(gcs_port)
     up = spawn(sitl_up_realtime(gcs_port, api_port, port))
-    attacker = Attacker(port, f"v{port}")
+    attacker = Attacker(port, f"v{port}", up.bus_key())
     try:
         alt0 = hover(gcs)
         attacker.wait_run()

@@ -21,7 +21,7 @@ import pytest
 
 from gcs_tools.scenario import load_scenario
 from gcs_tools.simulate import simulate
-from quadwire import transport, wire
+from quadwire import mac, transport, wire
 from quadwire.faults import ActuatorFault
 from quadwire.transport import free_port_pair
 from quadwire.wire import Clock, FaultCommand, Source, State
@@ -93,6 +93,11 @@ class Launched:
                         break
             time.sleep(0.01)
         raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n{self.output}")
+
+    def bus_key(self, timeout: float = 30.0) -> mac.BusKey:
+        """The run key of a `sitl up` (the file whose path the launcher prints)."""
+        _, m = self.wait_line(r"\[sitl\] bus key: (\S+)", timeout)
+        return mac.BusKey(transport.read_bus_key(m.group(1)))
 
     def child_pids(self) -> dict[str, int]:
         _, m = self.wait_line(r"\[sitl\] plant pid (\d+), autopilot pid (\d+)", START_TIMEOUT)
@@ -194,8 +199,9 @@ class Observer:
         self._pubs.append(pub)
         return pub
 
-    def send_fault(self, fault: FaultCommand):
-        self.publisher(self.keys.fault).put(wire.encode_fault(fault))
+    def send_fault(self, fault: FaultCommand, key: mac.BusKey):
+        """As a legitimate party: signed with the run key (`Launched.bus_key`), a fresh nonce."""
+        self.publisher(self.keys.fault).put(key.sign(wire.encode_fault(fault, 0, transport.fault_nonce())))
 
     def close(self):
         for s in self._subs + self._pubs:
@@ -422,11 +428,12 @@ def test_bad_messages_are_dropped_counted_and_reported_once(spawn, observe, site
     to_plant, to_fc, to_fault = obs.publisher(keys.command), obs.publisher(keys.sample), obs.publisher(keys.fault)
     good_cmd = wire.encode_command(1, 0, np.zeros(4))
     good_sample = wire.encode_sample(1, 0, np.zeros(10))
+    sign = up.bus_key().sign  # a broken legitimate party: signed, malformed
     for _ in range(5):
-        to_plant.put(bytes([9]) + good_cmd[1:])  # wrong version
-        to_plant.put(good_cmd[:-1])  # wrong size
-        to_fc.put(bytes([0]) + good_sample[1:])
-        to_fc.put(good_sample + b"\0")
+        to_plant.put(sign(bytes([9]) + good_cmd[1:]))  # wrong version
+        to_plant.put(sign(good_cmd[:-1]))  # wrong size
+        to_fc.put(sign(bytes([0]) + good_sample[1:]))
+        to_fc.put(sign(good_sample + b"\0"))
         to_fault.put(b"garbage")
     assert up.wait(60) == 0, up.output
     flight = np.load(site["log"])
@@ -450,7 +457,7 @@ def test_a_fault_for_a_given_time_acts_then_exactly(spawn, observe, site):
     up = spawn(sitl_up(site, "--speed", "4", "--duration", "4", "--await-truth"))
     obs.wait_sim_time(0.1, START_TIMEOUT)
     fault = FaultCommand(t_on=2.0, d_thrust=-1.0, d_tau_phi=0.02, d_tau_theta=-0.03, d_tau_psi=0.01)
-    obs.send_fault(fault)
+    obs.send_fault(fault, up.bus_key())
     assert up.wait(60) == 0, up.output
     ref = reference("surveillance", "lmi", 4000, fault=ActuatorFault(2.0, -1.0, 0.02, -0.03, 0.01))
     assert_bit_identical(ref, np.load(site["log"]))
@@ -461,7 +468,7 @@ def test_an_immediate_fault_acts_from_the_next_step(spawn, observe, site):
     obs = observe(site["port"], site["vehicle"])
     up = spawn(sitl_up(site, "--duration", "1.6", "--await-truth"))
     obs.wait_sim_time(0.8, START_TIMEOUT)
-    obs.send_fault(FaultCommand(d_thrust=2.0, d_tau_psi=0.01, immediate=True))
+    obs.send_fault(FaultCommand(d_thrust=2.0, d_tau_psi=0.01, immediate=True), up.bus_key())
     assert up.wait(60) == 0, up.output
     _, m = up.wait_line(r"\[plant\] fault: dF_t = 2 N.* from t = (\d+\.\d+) s", 1.0)
     flight = np.load(site["log"])
@@ -570,7 +577,7 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
 def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     """`sitl.cycle.command_cycle` checks the header itself: only the COMMAND of this step and
     run moves the plant; a stale one and anything else leave it (and the sample) untouched."""
-    from sitl.cycle import NOT_A_COMMAND, STALE_COMMAND, FlightRecorder, command_cycle
+    from sitl.cycle import BAD_TAG_COMMAND, NOT_A_COMMAND, STALE_COMMAND, FlightRecorder, command_cycle
 
     plant = load_scenario("surveillance").plant(seed=0)
     rec = FlightRecorder(100, False, plant.state)
@@ -579,7 +586,8 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     command = np.array([plant.params.hover_thrust + 1.0, 0.0, 0.0, 0.0])
 
     def cycle(buf, k, run):
-        return command_cycle(run, False, plant.memory, rec.rows, np.frombuffer(msg, np.uint8), buf, k, 0, noise, row)
+        return command_cycle(run, mac.NO_KEY, False, plant.memory, rec.rows, np.frombuffer(msg, np.uint8), buf, k, 0,
+                             noise, row)
 
     before = plant.memory.copy()
     for buf, k, run, expected in [
@@ -594,6 +602,21 @@ def test_the_plants_compiled_cycle_steps_only_on_the_awaited_command():
     assert cycle(wire.encode_command(2**32 - 1, 3, command), 3, 2**32 - 1) == 0
     assert plant.state[5] == pytest.approx(1e-3 / plant.params.m)  # vz after 1 ms of 1 N extra
     assert wire.decode_sample(bytes([wire.WIRE_VERSION, 1]) + bytes(msg[2:]))[1] == 4  # the next sample is step 4's
+    # With the run key: an unsigned (or foreign-key) command is BAD_TAG; the signed one steps and
+    # the next sample leaves signed.
+    key = mac.BusKey(os.urandom(16))
+    u8 = np.frombuffer(msg, np.uint8)
+
+    def keyed(buf, k):
+        return command_cycle(7, key.words, False, plant.memory, rec.rows, u8, buf, k, 0, noise, row)
+
+    before = plant.memory.copy()
+    other_key = mac.BusKey(os.urandom(16))
+    for buf in (wire.encode_command(7, 4, command), other_key.sign(wire.encode_command(7, 4, command))):
+        assert keyed(buf, 4) == BAD_TAG_COMMAND
+        assert np.array_equal(plant.memory, before)
+    assert keyed(key.sign(wire.encode_command(7, 4, command)), 4) == 0
+    assert wire.HEADER_K.unpack_from(msg, wire.OFF_K)[0] == 5 and key.check(bytes(msg))
 
 
 def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from quadwire import step_sync, wire
+from quadwire import mac, step_sync, wire
 from quadwire.step_sync import (
     EXPECTED,
     FOREIGN,
@@ -87,7 +87,7 @@ def test_header_sync_and_message_sync_agree_and_check_the_header(name):
     for expected in (0, 41, 42, 43, 44, 100):
         want = classify_py(RUN, 42, RUN, expected) if is_sample else NOT_THIS_TYPE
         assert step_sync.message_sync(buf, kind, size, RUN, expected) == want
-        assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, expected) == want
+        assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, expected, mac.NO_KEY) == want
     assert step_sync.message_sync(buf, kind, size, RUN + 1, 42) == (FOREIGN if is_sample else NOT_THIS_TYPE)
 
 
@@ -97,13 +97,13 @@ def test_header_sync_reads_run_and_k_from_their_offsets(run, k, run_id, expected
     buf = wire.encode_command(run, k, np.zeros(wire.N_COMMAND))
     kind, size = int(wire.MsgType.COMMAND), wire.COMMAND_SIZE
     want = classify_py(run, k, run_id, expected)
-    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, run_id, expected) == want
+    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, run_id, expected, mac.NO_KEY) == want
     assert step_sync.message_sync(buf, kind, size, run_id, expected) == want
 
 
 def test_names_cover_the_codes():
-    assert set(step_sync.NAMES) == {NOT_THIS_TYPE, FOREIGN, STALE, REPEAT, EXPECTED, INVALID, FUTURE}
-    assert len(set(step_sync.NAMES)) == 7 and max(step_sync.NAMES) == EXPECTED == 0
+    assert set(step_sync.NAMES) == {NOT_THIS_TYPE, FOREIGN, STALE, REPEAT, EXPECTED, INVALID, FUTURE, step_sync.BAD_TAG}
+    assert len(set(step_sync.NAMES)) == 8 and max(step_sync.NAMES) == EXPECTED == 0
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 2 * VALUE_LIMIT, -2 * VALUE_LIMIT])
@@ -115,11 +115,11 @@ def test_a_message_to_act_on_with_a_bad_value_is_invalid(bad, where):
     kind, size = int(wire.MsgType.SAMPLE), wire.SAMPLE_SIZE
     for expected in (42, 41, 30):  # to act on: refused for what it carries
         assert step_sync.message_sync(buf, kind, size, RUN, expected) == INVALID
-        assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, expected) == INVALID
+        assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, expected, mac.NO_KEY) == INVALID
     # Not to act on: what it carries does not matter (a repeat, a stale or foreign one is dropped anyway).
     assert step_sync.message_sync(buf, kind, size, RUN, 43) == REPEAT
-    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN + 1, 42) == FOREIGN
+    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN + 1, 42, mac.NO_KEY) == FOREIGN
     values[where] = VALUE_LIMIT  # the limit itself is plausible
     buf = wire.encode_sample(RUN, 42, values)
     assert step_sync.message_sync(buf, kind, size, RUN, 42) == EXPECTED
-    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, 42) == EXPECTED
+    assert step_sync.header_sync(np.frombuffer(buf, np.uint8), kind, size, RUN, 42, mac.NO_KEY) == EXPECTED

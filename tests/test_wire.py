@@ -18,22 +18,24 @@ def bits(a):
 
 
 def test_sizes_are_the_documented_ones():
-    assert wire.HEADER_SIZE == 16
-    assert wire.SAMPLE_SIZE == 16 + 8 * len(SENSOR_FIELDS) == 96
-    assert wire.COMMAND_SIZE == 16 + 8 * len(COMMAND_FIELDS) == 48
-    assert wire.FAULT_SIZE == 88
-    assert wire.STATUS_MIN_SIZE == 76
+    assert wire.HEADER_SIZE == 24
+    assert wire.SAMPLE_SIZE == 24 + 8 * len(SENSOR_FIELDS) == 104
+    assert wire.COMMAND_SIZE == 24 + 8 * len(COMMAND_FIELDS) == 56
+    assert wire.FAULT_SIZE == 96
+    assert wire.STATUS_MIN_SIZE == 84
+    assert wire.WAKE_SIZE == 24
     assert wire.N_TRUTH == 18
-    assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 24 + 3 * 144
+    assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 32 + 3 * 144
 
 
 def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
-    version, kind, flags, run, k = struct.unpack_from("<BBHIQ", buf)
-    assert (version, kind, flags, run, k) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012)
+    version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
+    assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
+    assert wire.WIRE_VERSION == 3
     assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (0xDEADBEEF, 123456789012)
-    assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_PAYLOAD) == (
-        0, 1, 2, 4, 8, 16)
+    assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_TAG,
+            wire.OFF_PAYLOAD) == (0, 1, 2, 4, 8, 16, 24)
     assert wire.HEADER_FLAGS.unpack_from(buf, wire.OFF_FLAGS)[0] == wire.SAMPLE_RETRANSMIT
     assert wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] == 123456789012
 
@@ -144,10 +146,10 @@ def test_bad_variable_length_messages():
     with pytest.raises(WireError, match="expected") as e:
         wire.decode_truth(truth[:-8])
     assert e.value.reason == "size"
-    lying = truth[:16] + struct.pack("<II", 5, 18) + truth[24:]
+    lying = truth[:24] + struct.pack("<II", 5, 18) + truth[32:]
     with pytest.raises(WireError):
         wire.decode_truth(lying)
-    wrong_cols = truth[:16] + struct.pack("<II", 4, 17) + truth[24:]
+    wrong_cols = truth[:24] + struct.pack("<II", 4, 17) + truth[32:]
     with pytest.raises(WireError) as e:
         wire.decode_truth(wrong_cols)
     assert e.value.reason == "content"
@@ -155,7 +157,7 @@ def test_bad_variable_length_messages():
     with pytest.raises(WireError):
         wire.decode_status(status[:-1])
     bad_state = bytearray(status)
-    bad_state[16 + 16 + 1] = 99  # the state byte
+    bad_state[wire.OFF_PAYLOAD + 16 + 1] = 99  # the state byte
     with pytest.raises(WireError) as e:
         wire.decode_status(bytes(bad_state))
     assert e.value.reason == "content"
@@ -216,3 +218,9 @@ def test_an_efficiency_only_fault_keeps_the_additive_flag_off():
     run, g = wire.decode_fault(buf)
     assert run == 5 and g == f and not g.additive
     assert wire.decode_fault(wire.encode_fault(FaultCommand(d_thrust=1.0)))[1].additive
+
+
+def test_fault_carries_its_nonce_as_k():
+    buf = wire.encode_fault(FaultCommand(immediate=True, d_thrust=1.0), 7, 0x1234_5678_9ABC)
+    assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (7, 0x1234_5678_9ABC)
+    assert wire.decode_fault(buf)[0] == 7
