@@ -536,6 +536,8 @@ def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(sp
     assert fc.wait(30) == 0, fc.output
     assert_bit_identical(reference("surveillance", "lmi", 1000), np.load(site["log"]))
     assert "plant done" in fc.output
+    for half in (plant, fc):  # started by hand without --bus-key: said once, on stderr
+        assert half.output.count("no --bus-key: the bus is unauthenticated") == 1, half.output
 
 
 def test_launcher_usage_errors_exit_2():
