@@ -22,11 +22,11 @@ in-process run to the bit). Every message starts with the same 24-byte header
                             message with these 8 bytes read as zeros (`quadwire.mac`); 0 from a
                             process without a key (checked by no one then)
 
-so the float64 payload that follows starts 8-byte aligned. A receiver with the key checks the
-tag before anything acts on a message (the compiled cycles inside the compiled call) and
-drops, counts and reports (reason "tag") one that does not carry it. Sizes are exact: a message whose
-length is not the one its type (and, for the variable types, its own counts) implies is
-dropped. Decoders raise `WireError` (a ValueError with a `reason`); the shells catch it,
+so the float64 payload that follows starts 8-byte aligned (at OFF_PAYLOAD = 24). A receiver
+with the key checks the tag before anything acts on a message (the compiled cycles inside
+the compiled call) and drops, counts and reports (reason "tag") one that does not carry it.
+Sizes are exact: a message whose length is not the one its type (and, for the variable types,
+its own counts) implies is dropped. Decoders raise `WireError` (a ValueError with a `reason`); the shells catch it,
 count it with `BadMessages`, report each kind once, and carry on.
 
 Messages (type, size in bytes, k, payload)
@@ -35,10 +35,11 @@ SAMPLE   104  step k of the plant   the sensor sample of step k, layout
                                     `quadwire.signals.SENSOR_FIELDS` (t [s] first, then angles
                                     [rad], position [m], velocity [m/s]); flag RETRANSMIT
 COMMAND  56   the step it answers   (F_t [N], tau_phi, tau_theta, tau_psi [N m])
-FAULT    96   nonce (u64, random    t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
-         per fault; the plant      [-]; flags IMMEDIATE (t_on ignored: from the next step),
-         applies a nonce once      EFFICIENCY (apply the efficiencies too), KEEP_ADDITIVE
-         a run: no replay)         (leave the additive fault as it is: efficiencies only)
+FAULT    96   a nonce (random per   t_on [s], d_F_t [N], d_tau x3 [N m], rotor efficiency x4
+              fault; the plant      [-]; flags IMMEDIATE (t_on ignored: from the next step),
+              applies each nonce    EFFICIENCY (apply the efficiencies too), KEEP_ADDITIVE
+              once a run: a replay  (leave the additive fault as it is: efficiencies only)
+              is refused)
 TRUTH    32+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
                                     `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
                                     faults included) and omega_d of steps k0 .. k0+n-1
