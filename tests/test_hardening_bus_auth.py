@@ -214,8 +214,9 @@ def test_a_forged_handshake_before_the_real_one_does_not_take_the_run(spawn, tmp
 def test_forged_commands_and_faults_leave_a_lockstep_flight_bit_identical(spawn, tmp_path):
     """During a lockstep scenario flight a third session answers every sample it hears with a
     zero-thrust COMMAND of that step (it often comes before the controller's) and sends
-    motors-off / thrust FAULTs, unsigned and under another run's key: the flight is the
-    in-process one to the bit, the drops counted in the plant's log."""
+    motors-off / thrust FAULTs, unsigned and under another run's key, and declares then drops
+    liveliness tokens on both processes' alive keys: the flight is the in-process one to the
+    bit, the drops counted in the plant's log, neither process believes the other gone."""
     from test_split import assert_bit_identical, reference
 
     port = free_port_pair()
@@ -229,8 +230,14 @@ def test_forged_commands_and_faults_leave_a_lockstep_flight_bit_identical(spawn,
         att.wait_run(START_TIMEOUT)
         att.wait_matching("command")
         n = 0
+        tokens = []
         while up.proc.poll() is None and n < 3000:
             run, k = att.run, att.k
+            if n == 10:
+                tokens = [att.session.liveliness().declare_token(x) for x in (att.keys.plant_alive, att.keys.fc_alive)]
+            elif n == 400:
+                for t in tokens:
+                    t.undeclare()
             for sign in ((lambda b: b), other.sign):
                 att.pubs["command"].put(sign(wire.encode_command(run, k, np.zeros(wire.N_COMMAND))))
                 if n % 50 == 0:
@@ -246,6 +253,7 @@ def test_forged_commands_and_faults_leave_a_lockstep_flight_bit_identical(spawn,
         assert up.output.count(f"[plant] dropped a bad message on {keys.command} (tag:") == 1
         assert up.output.count(f"[plant] dropped a bad message on {keys.fault} (tag:") == 1
         assert "[plant] fault:" not in up.output
+        assert "plant lost" not in up.output and "autopilot gone" not in up.output
     finally:
         truth.undeclare()
         att.close()
