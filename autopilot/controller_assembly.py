@@ -1,45 +1,66 @@
 """Controller assembly: the flight controller the parameters ask for, checked before flight (pure).
 
-The parameters choose the inner loop (QP_CTRL: LMI or EKF-LQR, QP_PREFILTER) and the outer
-gains (QP_GAINS: the paper's surveillance gains or QP_VEL_P / QP_POS_P / QP_POS_I). The
-assembly builds that :class:`~autopilot.flight_controller.FlightController` when the choice
+The parameters choose the inner loop (QP_CTRL: LMI or EKF-LQR, QP_PREFILTER), its tuning
+(QP_TUNING) and the outer gains (QP_GAINS: the tuning's or QP_VEL_P / QP_POS_P / QP_POS_I).
+
+QP_TUNING 0 is the paper's: the LMI design `autopilot.lmi_design.FLIGHT_SPEC`, the EKF's q_d
+`autopilot.ekf_lqr.DEFAULT_Q_D`, the paper's surveillance gains of each controller, as the
+paper's scenarios fly. QP_TUNING 1, the vehicle's default, is a deviation from the paper
+(which has no transport delay) for a vehicle whose commands reach the motors late:
+`autopilot.lmi_design.VEHICLE_SPEC` and `autopilot.ekf_lqr.VEHICLE_Q_D` with slower fault
+estimates, and `autopilot.outer_loop.VEHICLE_GAINS`. Delay margins in hover
+(`autopilot.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
+12 -> 27 ms. The price is a slower rejection of a torque fault (module text of the test).
+
+The assembly builds that :class:`~autopilot.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).
 """
 from __future__ import annotations
 
+import math
+
 from autopilot.cascade import check_cascade
 from autopilot.flight_controller import FlightController
-from autopilot.outer_loop import PAPER_GAINS, OuterGains
+from autopilot.outer_loop import PAPER_GAINS, VEHICLE_GAINS, OuterGains
 from autopilot.parameters import ParameterRegistry
 from quadwire.airframe import QuadrotorParams
 
 __all__ = ["ControllerAssembly", "controller_key", "default_inner_loop_factory"]
 
 
-def default_inner_loop_factory(kind: str, prefilter: bool):
-    """An inner loop by name, without ever starting an LMI solve at arming time.
+def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
+    """An inner loop by name and tuning (QP_TUNING: 0 the paper's, 1 the vehicle's), without
+    ever starting an LMI solve at arming time.
 
-    Raises RuntimeError when the LMI design is not cached (solving takes minutes; do it with
+    Raises RuntimeError when the LMI design is not cached (solving takes a minute; do it with
     the design tool first).
     """
     from autopilot.controllers import make_inner_loop
     if kind == "lmi":
         from autopilot import lmi_design
-        spec = lmi_design.FLIGHT_SPEC
+        spec = lmi_design.VEHICLE_SPEC if tuning == 1 else lmi_design.FLIGHT_SPEC
         if not (lmi_design.design_path(spec, lmi_design.DESIGN_DIR).exists()
                 or lmi_design.design_path(spec, lmi_design.USER_CACHE_DIR).exists()):
             raise RuntimeError("LMI design not cached")
+        if tuning == 1:
+            return make_inner_loop(kind, prefilter=prefilter, design=lmi_design.vehicle_design())
+    if kind == "ekf_lqr" and tuning == 1:
+        from autopilot.ekf_lqr import VEHICLE_Q_D, VEHICLE_Q_D_PSI
+        return make_inner_loop(kind, prefilter=prefilter, q_d=VEHICLE_Q_D, q_d_psi=VEHICLE_Q_D_PSI)
     return make_inner_loop(kind, prefilter=prefilter)
 
 
-def controller_key(params: ParameterRegistry) -> tuple[str, bool, OuterGains]:
-    """(inner-loop kind, pre-filter on, outer gains) the parameters ask for now."""
+def controller_key(params: ParameterRegistry) -> tuple[str, bool, OuterGains, int]:
+    """(inner-loop kind, pre-filter on, outer gains, tuning) the parameters ask for now."""
     kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
+    tuning = params.get_int("QP_TUNING")
     if params.get_int("QP_GAINS") == 1:
         gains = OuterGains(params["QP_VEL_P"], params["QP_POS_P"], params["QP_POS_I"])
+    elif tuning == 1:
+        gains = VEHICLE_GAINS[kind]
     else:
         gains = PAPER_GAINS[f"{kind}_surveillance"]
-    return kind, bool(params.get_int("QP_PREFILTER")), gains
+    return kind, bool(params.get_int("QP_PREFILTER")), gains, tuning
 
 
 class ControllerAssembly:
@@ -51,12 +72,19 @@ class ControllerAssembly:
     quad : QuadrotorParams
         Mass [kg] and gravity [m/s^2]: the minimum thrust is MPC_THR_MIN times hover thrust.
     inner_loop_factory : callable
-        ``factory(kind, prefilter) -> InnerLoop``; kind is "lmi" or "ekf_lqr".
+        ``factory(kind, prefilter, tuning) -> InnerLoop``; kind is "lmi" or "ekf_lqr", tuning
+        QP_TUNING (0 the paper's, 1 the vehicle's).
 
     Attributes
     ----------
     fc : FlightController or None
         The last controller built (None until one could be).
+    rotor_limit : float
+        The plant's rotor speed limit [rad/s] (inf: the commanded wrench acts as given, the
+        paper's plant): the inner loop's estimator predicts with the torques the rotors
+        realise (`autopilot.inner_loop.InnerLoop.set_rotor_limits`). A plant fact, set by
+        the host (`gcs_tools.standalone.make_simulation`, the split shell at the handshake)
+        before the flight; a change rebuilds the controller at the next arming.
     error : str
         Why the controller cannot be built now (arming is refused), empty if it can.
     """
@@ -68,15 +96,18 @@ class ControllerAssembly:
         self.fc: FlightController | None = None
         self.error = ""
         self._key = None
+        self.rotor_limit = math.inf
 
     def try_build(self) -> bool:
         """Build the controller if the parameters changed; False (and `error` set) if it cannot."""
-        key = controller_key(self.params)
+        key = controller_key(self.params) + (self.rotor_limit,)
         if self.fc is not None and self._key == key:
             return True
-        kind, prefilter, gains = key
+        kind, prefilter, gains, tuning, rotor_limit = key
         try:
-            inner = self.inner_loop_factory(kind, prefilter)
+            inner = self.inner_loop_factory(kind, prefilter, tuning)
+            if rotor_limit < math.inf:
+                inner.set_rotor_limits(self.quad, rotor_limit)
         except Exception as err:  # the reason goes to the pre-arm report
             self.error = f"controller {kind} unavailable: {err}"
             return False

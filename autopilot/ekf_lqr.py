@@ -59,11 +59,19 @@ import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.attitude_model import N_U, N_X, N_Y, AttitudeModel
-from autopilot.inner_loop import InnerLoop, LinearInnerLoop, control_law, python_inner_step, setpoint_matrix
+from autopilot.inner_loop import (
+    InnerLoop,
+    LinearInnerLoop,
+    acting_torques,
+    control_law,
+    missed_steps,
+    python_inner_step,
+    setpoint_matrix,
+)
 from autopilot.lqr import LqrWeights, design_lqr
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.mixing import rotor_speeds
-from quadwire.signals import S_ANGLES
+from quadwire.signals import S_ANGLES, S_T
 
 N_Z = N_X + N_U
 """Filter states z = [x; d]."""
@@ -74,6 +82,14 @@ DEFAULT_Q_X = 1e-9
 """q_x, process noise variance per step on each attitude state [rad^2, rad^2/s^2]; see EkfLqr."""
 DEFAULT_Q_D = 1e-4
 """q_d, random-walk variance per step of each fault component [(N m)^2]; see EkfLqr."""
+VEHICLE_Q_D = 2e-7
+"""q_d of the roll and pitch faults in the MAVLink vehicle's default tuning (QP_TUNING = 1,
+`autopilot.controller_assembly`) [(N m)^2]: with VEHICLE_Q_D_PSI a fault estimate slow enough
+for the cascade to tolerate 25 ms of command delay in hover (DEFAULT_Q_D: 12 ms; 1e-7 on all
+three: 27 ms, but 1e-7 on yaw flips the vehicle under the paper's -13 N m yaw fault). The
+paper's scenarios keep DEFAULT_Q_D."""
+VEHICLE_Q_D_PSI = 1e-6
+"""q_d of the yaw fault in the vehicle's default tuning [(N m)^2] (see VEHICLE_Q_D)."""
 DEFAULT_SIGMA_OMEGA = 1.0
 """sigma_omega, standard deviation of the gyroscopic speed omega_d in Q [rad/s] (as section 6)."""
 
@@ -90,7 +106,9 @@ _C_B, _C_D = 45, 46
 _C_OMEGA_MAX = 47
 _C_QX, _C_QD, _C_SIG2 = 48, 49, 50
 _C_SOURCE = 51     # 0 command, 1 acting, 2 zero
-_N_CST = 52
+_C_ROTORS = 52     # (b, d, omega_max) the plant realises the command with; omega_max inf: as given
+_C_QD_PSI = 55     # q_d of the yaw fault (the others: _C_QD)
+_N_CST = 56
 
 # --- layout of the state buffer `buf` (filterpy's arrays are views into it) -----------------
 _B_Z = 0            # z^_{k+1|k} (prior), ekf.x
@@ -107,7 +125,11 @@ _B_W1 = 390         # 9x9 scratch
 _B_W2 = 471         # 9x9 scratch
 _B_ROT = 552        # rotor speeds of the last prediction [rad/s]
 _B_OMEGA_D = 556    # omega_d of the last prediction [rad/s]
-_N_BUF = 557
+_B_T_LAST = 557     # time of the last sample answered [s] (NaN after a reset)
+_B_U_LAST = 558     # the last command (F_t [N], torques [N m]): what the plant holds in a stall
+_B_U_ACT = 562      # the torques it realises (`acting_torques`) [N m]
+_B_SCR = 565        # scratch of `acting_torques` (8)
+_N_BUF = 573
 
 
 @numba.njit(cache=True)
@@ -172,8 +194,9 @@ def _process_noise(z, cst, Q):
             Q[i, j] = 0.0
     for i in range(6):
         Q[i, i] = cst[_C_QX]
-    for i in range(6, 9):
-        Q[i, i] = cst[_C_QD]
+    Q[6, 6] = cst[_C_QD]
+    Q[7, 7] = cst[_C_QD]
+    Q[8, 8] = cst[_C_QD_PSI]
     g1 = -Ts * cst[_C_JRX] * z[3]   # G_p[1] = -Ts (J_R/I_x) theta_dot
     g3 = Ts * cst[_C_JRY] * z[1]    # G_p[3] =  Ts (J_R/I_y) phi_dot
     s2 = cst[_C_SIG2]
@@ -184,8 +207,60 @@ def _process_noise(z, cst, Q):
 
 
 @numba.njit(cache=True)
+def _covariance_predict(F, P_in, Q, W1, P_out):
+    """P_out = F P_in F^T + Q (W1: 9x9 scratch; P_out may be P_in)."""
+    for i in range(9):
+        for j in range(9):
+            acc = 0.0
+            for m in range(9):
+                acc += F[i, m] * P_in[m, j]
+            W1[i, j] = acc
+    for i in range(9):
+        for j in range(9):
+            acc = Q[i, j]
+            for m in range(9):
+                acc += W1[i, m] * F[j, m]
+            P_out[i, j] = acc
+
+
+@numba.njit(cache=True)
+def _predict_held(buf, cst):
+    """One prediction of the prior through a step whose sample was missed (the plant held the
+    last command, buf[_B_U_LAST], realised as buf[_B_U_ACT]): z^ = f(z^, u), P = F P F^T + Q
+    at the prior, no update. The posterior slot serves as scratch (the next update rewrites it).
+    """
+    z = buf[_B_Z:_B_Z + 9]
+    zs = buf[_B_ZP:_B_ZP + 9]
+    P = buf[_B_P:_B_P + 81].reshape((9, 9))
+    F = buf[_B_F:_B_F + 81].reshape((9, 9))
+    Q = buf[_B_Q:_B_Q + 81].reshape((9, 9))
+    W1 = buf[_B_W1:_B_W1 + 81].reshape((9, 9))
+    for i in range(9):
+        zs[i] = z[i]
+    u = buf[_B_U_LAST + 1:_B_U_LAST + 4]
+    omega_d = _omega_d(buf[_B_U_LAST], u, zs[6:9], cst, buf[_B_ROT:_B_ROT + 4])
+    buf[_B_OMEGA_D] = omega_d
+    _predict_state(zs, buf[_B_U_ACT:_B_U_ACT + 3], omega_d, cst, z)
+    _jacobian(zs, omega_d, cst, F)
+    _process_noise(zs, cst, Q)
+    _covariance_predict(F, P, Q, W1, P)
+
+
+@numba.njit(cache=True)
 def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
-    """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place)."""
+    """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place).
+
+    Two additions, neither acting in the paper's flights (there the filter of the module text
+    to the bit): samples missed since the last one (`autopilot.inner_loop.missed_steps` from
+    the sample's time) are first predicted through with the held command (`_predict_held`),
+    so the update after a stall corrects a current prediction with the covariance grown over
+    the gap; and the prediction uses the torques the rotors realise
+    (`autopilot.inner_loop.acting_torques`, cst[_C_ROTORS]), not commanded ones they cannot
+    give (which the fault estimate would integrate).
+    """
+    for _ in range(missed_steps(sample[S_T], buf[_B_T_LAST], cst[_C_TS])):
+        _predict_held(buf, cst)
+    buf[_B_T_LAST] = sample[S_T]
     z = buf[_B_Z:_B_Z + 9]
     zp = buf[_B_ZP:_B_ZP + 9]
     P = buf[_B_P:_B_P + 81].reshape((9, 9))
@@ -253,25 +328,18 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
     # --- control law (7) from the filtered estimate
     control_law(zp, angle_sp, law, u_out)
 
-    # --- prediction to k+1 with u_k
+    # --- prediction to k+1 with u_k (as the rotors realise it)
     omega_d = _omega_d(thrust, u_out, zp[6:9], cst, rot)
     buf[_B_OMEGA_D] = omega_d
-    _predict_state(zp, u_out, omega_d, cst, z)
+    u_act = buf[_B_U_ACT:_B_U_ACT + 3]
+    acting_torques(thrust, u_out, cst[_C_ROTORS:_C_ROTORS + 3], u_act, buf[_B_SCR:_B_SCR + 8])
+    buf[_B_U_LAST] = thrust
+    for i in range(3):
+        buf[_B_U_LAST + 1 + i] = u_out[i]
+    _predict_state(zp, u_act, omega_d, cst, z)
     _jacobian(zp, omega_d, cst, F)
     _process_noise(zp, cst, Q)
-    # P = F P+ F^T + Q; W1 = F P+
-    for i in range(9):
-        for j in range(9):
-            acc = 0.0
-            for m in range(9):
-                acc += F[i, m] * Pp[m, j]
-            W1[i, j] = acc
-    for i in range(9):
-        for j in range(9):
-            acc = Q[i, j]
-            for m in range(9):
-                acc += W1[i, m] * F[j, m]
-            P[i, j] = acc
+    _covariance_predict(F, Pp, Q, W1, P)   # P = F P+ F^T + Q
 
 
 @numba.njit(cache=True)
@@ -387,7 +455,7 @@ class EkfLqr(InnerLoop):
 
     def __init__(self, K: np.ndarray | None = None, model: AttitudeModel | None = None,
                  params: QuadrotorParams = TABLE2, *, q_x: float = DEFAULT_Q_X,
-                 q_d: float = DEFAULT_Q_D, sigma_omega: float = DEFAULT_SIGMA_OMEGA,
+                 q_d: float = DEFAULT_Q_D, q_d_psi: float | None = None, sigma_omega: float = DEFAULT_SIGMA_OMEGA,
                  noise_variance: float = DEFAULT_NOISE_VARIANCE, omega_d_source: str = "command",
                  omega_max: float = math.inf, prefilter: bool = False,
                  P0: np.ndarray | None = None, backend: str = "numba", name: str = "ekf_lqr"):
@@ -395,12 +463,14 @@ class EkfLqr(InnerLoop):
             raise ValueError(f"omega_d_source must be one of {OMEGA_D_SOURCES}, not {omega_d_source!r}")
         if backend not in ("numba", "filterpy"):
             raise ValueError(f"backend must be 'numba' or 'filterpy', not {backend!r}")
-        if not (q_x > 0 and q_d > 0 and noise_variance > 0):
-            raise ValueError("q_x, q_d and noise_variance must be positive")
+        q_d_psi = q_d if q_d_psi is None else q_d_psi
+        if not (q_x > 0 and q_d > 0 and q_d_psi > 0 and noise_variance > 0):
+            raise ValueError("q_x, q_d, q_d_psi and noise_variance must be positive")
         self.model = AttitudeModel.from_params(1e-3, params) if model is None else model
         self.params = params
         self.name = name
         self.q_x, self.q_d, self.sigma_omega = float(q_x), float(q_d), float(sigma_omega)
+        self.q_d_psi = float(q_d_psi)
         self.noise_variance = float(noise_variance)
         self.omega_d_source = omega_d_source
         self.backend = backend
@@ -408,7 +478,7 @@ class EkfLqr(InnerLoop):
                                        dtype=float)
         self.M = setpoint_matrix(self._K, prefilter)
         self.R = self.noise_variance * np.eye(N_Y)
-        self.Q_hover = np.diag([self.q_x] * N_X + [self.q_d] * N_U)
+        self.Q_hover = np.diag([self.q_x] * N_X + [self.q_d, self.q_d, self.q_d_psi])
         """Q at hover (G_p = 0), the one of the steady-state filter [rad^2, ..., (N m)^2]."""
         self.P_ss, self.L_ss = steady_state_kalman(self.model, self.Q_hover, self.R)
 
@@ -423,7 +493,9 @@ class EkfLqr(InnerLoop):
         cst[_C_B], cst[_C_D] = p.b, p.d
         cst[_C_OMEGA_MAX] = omega_max
         cst[_C_QX], cst[_C_QD], cst[_C_SIG2] = self.q_x, self.q_d, self.sigma_omega ** 2
+        cst[_C_QD_PSI] = self.q_d_psi
         cst[_C_SOURCE] = float(OMEGA_D_SOURCES.index(omega_d_source))
+        cst[_C_ROTORS:_C_ROTORS + 3] = p.b, p.d, math.inf
         self._cst = cst
         self._law = cst[_C_LAW:_C_LAW + 27].reshape(3, 9)
         """[K | M], the law (7) as `control_law` reads it (a view of cst)."""
@@ -457,6 +529,7 @@ class EkfLqr(InnerLoop):
     def reset(self) -> None:
         """Hover, no fault: z^ = 0 and the initial covariance P0."""
         self._buf[:] = 0.0
+        self._buf[_B_T_LAST] = np.nan
         self.ekf.P[:] = self._P0
         self.ekf.P_post[:] = self._P0
         self.ekf.F[:] = np.eye(N_Z)
@@ -468,6 +541,11 @@ class EkfLqr(InnerLoop):
             _ekf_lqr_step(self._buf, self._cst, sample, angle_sp, float(thrust), torque_out)
         else:
             self._step_filterpy(sample, angle_sp, float(thrust), torque_out)
+
+    def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
+        """See `InnerLoop.set_rotor_limits` (the numba kernel; the filterpy reference keeps
+        the paper's filter)."""
+        self._cst[_C_ROTORS:_C_ROTORS + 3] = params.b, params.d, omega_max
 
     def cascade_kernel(self):
         if self.backend == "numba":

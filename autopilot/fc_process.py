@@ -657,6 +657,8 @@ class VehicleShell(FcShell):
         # Motor (efficiency) faults act only through rotor limits.
         motor = st.rotor_limits and not scenario
         self.vehicle.capabilities = frozenset({"additive", "motor_efficiency"} if motor else {"additive"})
+        # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
+        self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
 
     def _status_text(self) -> str:
         st = self.endpoint.stats

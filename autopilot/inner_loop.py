@@ -12,6 +12,7 @@ the three torques into a caller-owned array, so the 1 kHz path allocates nothing
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,7 +20,9 @@ import numba
 import numpy as np
 
 from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel
-from quadwire.signals import S_ANGLES
+from quadwire.airframe import QuadrotorParams
+from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
+from quadwire.signals import S_ANGLES, S_T
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,13 @@ class InnerLoop(abc.ABC):
             Written with (tau_phi, tau_theta, tau_psi) [N m].
         """
 
+    def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
+        """Predict with the torques the rotors realise (`acting_torques`): the plant saturates
+        the rotor speeds to [0, omega_max] [rad/s] (b, d from `params`). inf: the commanded
+        torques act (the paper's plant, the default). Not in the paper; changes nothing
+        linear (`linearization`) as long as no rotor saturates."""
+        raise NotImplementedError(f"{type(self).__name__} does not model rotor limits")
+
     @abc.abstractmethod
     def linearization(self) -> LinearInnerLoop:
         """The loop linearised at hover, for the cascade stability check."""
@@ -140,11 +150,107 @@ def control_law(z, angle_sp, law, u_out):
         u_out[i] = acc
 
 
+MAX_CATCH_UP_STEPS = 2000
+"""Most missed steps an estimator predicts through (`missed_steps`): 2 s of samples [steps].
+A longer gap (the failsafes act long before) is taken as no gap."""
+
+# Layout of the LMI loop's `work` array: scratch, then its clock and the rotors it assumes.
+W_T_LAST = 12
+"""Time of the last sample answered [s] (NaN after a reset: no gap is counted)."""
+W_TS = 13
+"""Sampling time Ts [s]."""
+W_ROTORS = 14
+"""(b, d, omega_max) of the rotors the plant realises the command with (`acting_torques`);
+omega_max = inf (the default, the paper's plant): the commanded torques act as given."""
+W_U_ACT = 17
+"""The torques that acted at the last step (`acting_torques`) [N m] (3)."""
+W_SCRATCH = 20
+"""Rotor speeds and wrench of `acting_torques` (8)."""
+N_WORK = 28
+
+
 @numba.njit(cache=True)
-def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
+def missed_steps(t, t_last, Ts):
+    """Samples missed between the last one answered (time t_last [s]) and this one (t [s]).
+
+    An autopilot that answered nothing for a while (a stall: the plant held the last command)
+    gets the next sample with its time t jumped by more than Ts. In lockstep (and in every
+    in-process flight) no sample is missed and this is 0.
+
+    Returns
+    -------
+    int
+        round((t - t_last) / Ts) - 1, clamped to [0, MAX_CATCH_UP_STEPS] (0 as well when t_last
+        is NaN, after a reset, or the gap exceeds MAX_CATCH_UP_STEPS).
+    """
+    gap = (t - t_last) / Ts
+    if not gap > 1.5:  # NaN, a repeat, time going back, or the next step
+        return 0
+    n = int(gap + 0.5) - 1
+    return n if n <= MAX_CATCH_UP_STEPS else 0
+
+
+@numba.njit(cache=True)
+def acting_torques(thrust, u, rotors, out, scratch):
+    """The torques the plant realises from the command (thrust [N], u [N m]), written to out.
+
+    With rotor limits (rotors = (b, d, omega_max), omega_max finite) the command goes through
+    eq. (4) with the rotor speeds saturated to [0, omega_max] and back through eq. (3)
+    (`quadwire.mixing`), as the plant realises it; else (omega_max = inf) out = u. The
+    estimators predict with these torques: predicting with commanded torques the rotors cannot
+    give makes the fault estimate d^ integrate the difference (observer wind-up), which after
+    an 80 ms stall or a 5 deg / 1 rad/s kick in hover kept the LMI loop in a +-38 deg limit
+    cycle. scratch: 8 floats.
+    """
+    if not rotors[2] < math.inf:
+        for i in range(3):
+            out[i] = u[i]
+        return
+    omega = scratch[0:4]
+    wrench = scratch[4:8]
+    rotor_speeds(thrust, u[0], u[1], u[2], rotors[0], rotors[1], rotors[2], omega)
+    wrench_from_rotor_speeds(omega, rotors[0], rotors[1], wrench)
+    for i in range(3):
+        out[i] = wrench[1 + i]
+
+
+@numba.njit(cache=True)
+def observer_predict(z, obs, u, work):
+    """Observer (6) without a measurement, z^+ = A~_e z^ + B~_e u, for a step whose sample was
+    missed while the plant held the command acting with the torques u [N m] (work[3:12] is
+    scratch)."""
+    for i in range(9):
+        acc = 0.0
+        for j in range(9):
+            acc += obs[i, j] * z[j]
+        for j in range(3):
+            acc += obs[i, 9 + j] * u[j]
+        work[3 + i] = acc
+    for i in range(9):
+        z[i] = work[3 + i]
+
+
+@numba.njit(cache=True)
+def observer_feedback_step(z, sample, angle_sp, thrust, obs, law, u_out, work):
     """Eqs. (7) then (6). obs = [A~_e | B~_e | H_e] (9x15), law = [K | M] (3x9): two packed
-    arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic."""
+    arrays keep numba's per-argument dispatch cost (~50 ns each) below the arithmetic.
+
+    Two additions, neither acting in the paper's flights (bit for bit the paper's eqs.):
+
+    - samples missed since the last one (`missed_steps` from the sample's time t,
+      work[W_T_LAST] and work[W_TS]) are first predicted through with the torques that acted
+      meanwhile, the held command's (`observer_predict`): correcting the stale prediction
+      with the one innovation of the whole gap would load it onto d^ (an 80 ms stall in
+      hover: d^ 0.7 N m off at once, 4.6 N m within 0.1 s);
+    - eq. (6) predicts with the torques the rotors realise (`acting_torques`, work[W_ROTORS]).
+    """
+    n = missed_steps(sample[S_T], work[W_T_LAST], work[W_TS])
+    u_act = work[W_U_ACT:W_U_ACT + 3]
+    for _ in range(n):
+        observer_predict(z, obs, u_act, work)
+    work[W_T_LAST] = sample[S_T]
     control_law(z, angle_sp, law, u_out)
+    acting_torques(thrust, u_out, work[W_ROTORS:W_ROTORS + 3], u_act, work[W_SCRATCH:W_SCRATCH + 8])
     # innovation y - C_e z^ (C selects the angles)
     work[0] = sample[S_ANGLES] - z[0]
     work[1] = sample[S_ANGLES + 1] - z[2]
@@ -155,7 +261,7 @@ def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
         for j in range(9):
             acc += obs[i, j] * z[j]
         for j in range(3):
-            acc += obs[i, 9 + j] * u_out[j] + obs[i, 12 + j] * work[j]
+            acc += obs[i, 9 + j] * u_act[j] + obs[i, 12 + j] * work[j]
         work[3 + i] = acc
     for i in range(9):
         z[i] = work[3 + i]
@@ -165,7 +271,7 @@ def observer_feedback_step(z, sample, angle_sp, obs, law, u_out, work):
 def observer_inner_step(sample, setpoints, command, z, obs, law, work):
     """`observer_feedback_step` in the form of `InnerLoop.cascade_kernel` (see
     `python_inner_step`); (z, obs, law, work) are `ObserverStateFeedback.kernel_arrays()`."""
-    observer_feedback_step(z, sample, setpoints[0:3], obs, law, command[1:4], work)
+    observer_feedback_step(z, sample, setpoints[0:3], command[0], obs, law, command[1:4], work)
 
 
 class ObserverStateFeedback(InnerLoop):
@@ -198,17 +304,27 @@ class ObserverStateFeedback(InnerLoop):
         self._obs = np.hstack([model.A_e, model.B_e, self.H_e])
         self._law = np.hstack([self._K, self.M])
         self._z = np.zeros(9)
-        self._work = np.zeros(12)
+        self._work = np.zeros(N_WORK)
+        self._work[W_TS] = model.Ts
+        self._work[W_ROTORS:W_ROTORS + 3] = 0.0, 0.0, math.inf
+        self.reset()
 
     def reset(self) -> None:
         self._z[:] = 0.0
+        self._work[W_T_LAST] = np.nan
+        self._work[W_U_ACT:W_U_ACT + 3] = 0.0
+
+    def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
+        self._work[W_ROTORS:W_ROTORS + 3] = params.b, params.d, omega_max
 
     def step(self, sample, angle_sp, thrust, torque_out):
-        observer_feedback_step(self._z, sample, angle_sp, self._obs, self._law, torque_out, self._work)
+        observer_feedback_step(self._z, sample, angle_sp, float(thrust), self._obs, self._law, torque_out,
+                               self._work)
 
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """(z, obs, law, work): the arrays `observer_feedback_step` steps in place, for
-        compiled callers (the cascade's `observer_cascade_step`); `reset` zeroes z in place."""
+        compiled callers (the cascade's `observer_cascade_step`); `reset` zeroes z in place
+        (and forgets the last sample's time, work[W_T_LAST])."""
         return self._z, self._obs, self._law, self._work
 
     def cascade_kernel(self):

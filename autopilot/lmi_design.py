@@ -151,6 +151,13 @@ class LmiDesignSpec:
         The same in the disk stage, against the radius decrease t.
     method_version : int
         Version of this algorithm; bump it to invalidate cached designs.
+    fault_gain_scale : float
+        Factor on the fault rows H_f of H_e after the noise stage, then certified anew
+        (`analyse`; the design fails if the radius exceeds r). Below 1 the fault estimate is
+        slower: a command delay between autopilot and plant looks to the observer like a
+        fault, and a fast estimator compensating it is what sets the cascade's delay margin
+        (`autopilot.cascade.delay_margin`). 1 (the default, the method's design) leaves the
+        design and its key as they were.
     """
 
     alpha: float = 0.9
@@ -176,10 +183,18 @@ class LmiDesignSpec:
     prox_weight: float = 0.1
     disk_prox: float = 1e-3
     method_version: int = 1
+    fault_gain_scale: float = 1.0
 
     def to_dict(self) -> dict:
-        """Plain-data form (floats, ints, strings), used for the key and the cache file."""
-        return dataclasses.asdict(self)
+        """Plain-data form (floats, ints, strings), used for the key and the cache file.
+
+        Fields added after designs were cached are left out at their default, so the keys
+        (and files) of those designs stay valid.
+        """
+        d = dataclasses.asdict(self)
+        if d["fault_gain_scale"] == 1.0:
+            del d["fault_gain_scale"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> LmiDesignSpec:
@@ -976,6 +991,8 @@ def design_lmi(spec: LmiDesignSpec = LmiDesignSpec(),
     S = None
     if spec.noise_iter > 0:
         P, S, theta, rho, it = _noise_stage(prob, P, theta, rho, r_goal, scale, it, log)
+    if spec.fault_gain_scale != 1.0:
+        P, S, theta, rho = _scale_fault_gain(prob, theta, log, it)
     K, H_e = gs.gains(theta)
     design = LmiDesign(spec=spec, K=K, H_e=H_e, P=P, rho=rho,
                        vertex_margins=_vertex_margins(prob, P, theta, spec.r),
@@ -987,6 +1004,25 @@ def design_lmi(spec: LmiDesignSpec = LmiDesignSpec(),
     log.say(f"[lmi] done: rho={rho:.5f} (r={spec.r}), {it} iterations, "
             f"{design.solve_time_s:.1f}s")
     return design
+
+
+def _scale_fault_gain(prob: _Problem, theta: np.ndarray, log, it: int):
+    """H_f times spec.fault_gain_scale, certified anew (`analyse`): (P, S = None, theta, rho).
+
+    The noise stage's covariance bound S belongs to the unscaled gains and is dropped.
+    Raises RuntimeError if the scaled gains do not certify the disk of radius spec.r.
+    """
+    spec = prob.spec
+    K, H_e = prob.gs.gains(theta)
+    H_e = H_e.copy()
+    H_e[N_X:] *= spec.fault_gain_scale
+    theta = prob.gs.theta(K, H_e)
+    rho, P = analyse(prob, theta)
+    log.add(f"[lmi {spec.key()}] it {it:3d} H_f x {spec.fault_gain_scale:g}  rho={rho:.5f}",
+            it=it, stage="fault_gain_scale", rho=rho, trace=None)
+    if rho > spec.r:
+        raise RuntimeError(f"with H_f x {spec.fault_gain_scale:g} the certified radius is {rho:.5f} > r = {spec.r}")
+    return P, None, theta, rho
 
 
 class _Journal:
@@ -1269,3 +1305,17 @@ tuning procedure)."""
 def flight_design() -> LmiDesign:
     """The design of FLIGHT_SPEC, loaded from the committed file."""
     return load_or_design(FLIGHT_SPEC)
+
+
+VEHICLE_SPEC = LmiDesignSpec(alpha=0.85, r=0.15, r_start_K=0.14, r_start_H=0.13, fault_gain_scale=0.3)
+"""The design the MAVLink vehicle flies by default (QP_TUNING = 1; the paper's scenarios fly
+FLIGHT_SPEC): a deviation from the paper, which has no transport delay. The disk (0.85, 0.15)
+gives a gentler state feedback (K_angle 46 against 72) and the fault gains H_f times 0.3 a
+slower fault estimate, certified anew in the same disk (rho 0.1482). With the outer gains of
+`autopilot.outer_loop.VEHICLE_GAINS` the cascade tolerates 25 ms of command delay in hover
+(FLIGHT_SPEC with the paper's surveillance gains: 18 ms)."""
+
+
+def vehicle_design() -> LmiDesign:
+    """The design of VEHICLE_SPEC, loaded from the committed file."""
+    return load_or_design(VEHICLE_SPEC)

@@ -117,8 +117,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("QP_PREFILTER", 1, 0, 1, "",
               "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when arming)",
               INT32),
+    ParamSpec("QP_TUNING", 1, 0, 1, "",
+              "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
+              "(25-27 ms of command delay; applied when arming)", INT32),
     ParamSpec("QP_GAINS", 0, 0, 1, "",
-              "Outer gains: 0 the paper's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
+              "Outer gains: 0 QP_TUNING's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
               INT32),
     ParamSpec("QP_VEL_P", _EKF.k_p1, 0.0, 1000.0, "1/s", "Velocity P gain k_p1 of eq. (11), with QP_GAINS = 1"),
     ParamSpec("QP_POS_P", _EKF.k_p2, 0.0, 1000.0, "1/s", "Position P gain k_p2 of eq. (12), with QP_GAINS = 1"),

@@ -76,7 +76,7 @@ class Vehicle:
     quad : QuadrotorParams
         Mass and gravity, for the land detector's thrust threshold.
     inner_loop_factory : callable
-        ``factory(kind, prefilter) -> InnerLoop``; kind is "lmi" or "ekf_lqr".
+        ``factory(kind, prefilter, tuning) -> InnerLoop`` (`ControllerAssembly`).
 
     Attributes
     ----------
@@ -239,6 +239,17 @@ class Vehicle:
     @capabilities.setter
     def capabilities(self, value) -> None:
         self.failures.capabilities = frozenset(value)
+
+    @property
+    def rotor_limit(self) -> float:
+        """The plant's rotor speed limit [rad/s] (inf: none), which the inner loop's estimator
+        models (`autopilot.controller_assembly.ControllerAssembly.rotor_limit`); the host sets
+        it from the plant it flies (the split shell from the plant's handshake)."""
+        return self.controller.rotor_limit
+
+    @rotor_limit.setter
+    def rotor_limit(self, value: float) -> None:
+        self.controller.rotor_limit = float(value)
 
     @property
     def controller_error(self) -> str:

@@ -87,6 +87,7 @@ def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool 
     """
     caps = ("motor_efficiency", "additive") if rotor_limits else ("additive",)
     vehicle = Vehicle(params, capabilities=caps)
+    vehicle.rotor_limit = omega_max if rotor_limits else math.inf
     return Simulation(vehicle, vehicle_plant(seed, rotor_limits, omega_max, **plant_config))
 
 

@@ -1,11 +1,18 @@
 """The cascade's delay margin (`autopilot.cascade.delay_margin`) for the shipped gains, checked
 against flights with the command delayed in the one-process SITL, and an injected autopilot stall.
 
-Figures (hover, default parameters, both inner loops with the pre-filter and the paper's
-surveillance outer gains): LMI 18 ms, EKF-LQR 12 ms. Halving k_p1 or k_p2 changes them by at
-most 1 ms: the inner loops' fault estimates (H_f 0.94 a step for the LMI design, the EKF's q_d)
-set the margin, not the outer gains; the EKF-LQR reaches 20 ms with q_d / 100 and 27 ms with
-q_d / 1000. The issue's 20 ms is therefore not met by the shipped inner loops (xfail below).
+Figures (hover, default parameters, both inner loops with the pre-filter): the vehicle's tuning
+(QP_TUNING 1, the default: `autopilot.lmi_design.VEHICLE_SPEC`, `autopilot.ekf_lqr.VEHICLE_Q_D`,
+`autopilot.outer_loop.VEHICLE_GAINS`) LMI 25 ms, EKF-LQR 25 ms; the paper's (QP_TUNING 0, as the
+paper's scenarios fly) LMI 18 ms, EKF-LQR 12 ms. Halving k_p1 or k_p2 changes those by at most
+1 ms: the inner loops' fault estimates (H_f 3.8 for the paper's LMI design, the EKF's q_d 1e-4)
+set the margin, not the outer gains. The slower fault estimates cost fault rejection: the
+paper's full fault (-6 N, -10 N m pitch, -13 N m yaw) in hover without rotor limits peaks at
+39 deg tilt / 1.5 m (LMI; paper's tuning 32 deg / 0.10 m) and 90 deg / 1.6 m (EKF-LQR; 19 deg /
+1.1 m), back within 0.1 m after 8.3 s and 9.0 s (0.4 s and 8.3 s).
+
+Stalls: the estimators predict through missed samples with the held command and with the
+torques the rotors realise (`autopilot.inner_loop.missed_steps`, `acting_torques`).
 """
 import collections
 import math
@@ -17,13 +24,17 @@ from autopilot.cascade import check_cascade, delay_margin
 from autopilot.controller_assembly import controller_key, default_inner_loop_factory
 from autopilot.parameters import ParameterRegistry
 
-MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}
+MARGIN_S = {"lmi": 0.025, "ekf_lqr": 0.025}
+PAPER_MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}
 
 
-def _shipped(kind):
-    params = ParameterRegistry(overrides={"QP_CTRL": 0 if kind == "lmi" else 1})
-    kind, prefilter, gains = controller_key(params)
-    inner = default_inner_loop_factory(kind, prefilter)
+def _shipped(kind, tuning=None):
+    overrides = {"QP_CTRL": 0 if kind == "lmi" else 1}
+    if tuning is not None:
+        overrides["QP_TUNING"] = tuning
+    params = ParameterRegistry(overrides=overrides)
+    kind, prefilter, gains, tuning = controller_key(params)
+    inner = default_inner_loop_factory(kind, prefilter, tuning)
     return inner.linearization(), inner.K, gains
 
 
@@ -40,11 +51,32 @@ def test_delay_margin_of_the_shipped_gains(kind):
     assert check_cascade(lin, K, gains, delay_steps=0).spectral_radius == check_cascade(lin, K, gains).spectral_radius
 
 
-@pytest.mark.xfail(strict=True, reason="the shipped inner loops' fault estimates allow 18 ms (LMI) and 12 ms "
-                                       "(EKF-LQR) of command delay, not the 20 ms issue 10 asks for")
 @pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
 def test_shipped_gains_tolerate_20_ms(kind):
-    assert delay_margin(*_shipped(kind)) >= 0.020
+    assert delay_margin(*_shipped(kind)) >= 0.025  # issue 10: 20 ms, with 5 ms to spare
+
+
+@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
+def test_the_papers_tuning_keeps_its_margin(kind):
+    """QP_TUNING 0 is what the paper's scenarios fly: its margins are the old ones."""
+    assert delay_margin(*_shipped(kind, tuning=0)) == pytest.approx(PAPER_MARGIN_S[kind], abs=1.5e-3)
+
+
+@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
+def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(kind):
+    """The vehicle's inner loops: the gyroscopic limit omega_d beyond the rotors' reach (eq. (4)
+    at omega_max 1000 rad/s: |omega_d| <= 2000 rad/s), and the cascade stable at the paper's
+    compensated additive fault (thrust cut 0.45, omega_d of the acting wrench)."""
+    from autopilot.cascade import check_at_fault, omega_d_limit
+    from quadwire.faults import ActuatorFault
+    params = ParameterRegistry(overrides={"QP_CTRL": 0 if kind == "lmi" else 1})
+    kind, prefilter, gains, tuning = controller_key(params)
+    inner = default_inner_loop_factory(kind, prefilter, tuning)
+    limit = omega_d_limit(inner)
+    fault = ActuatorFault(t_on=0.0, d_thrust=-6.0, d_tau_phi=0.0, d_tau_theta=-10.0, d_tau_psi=-13.0)
+    report = check_at_fault(inner, gains, fault, 1.0, "acting")
+    print(f"{kind}: omega_d limit {limit:.0f} rad/s; at the paper's fault {report.describe()}")
+    assert limit > 5000.0 and report.stable and report.spectral_radius < 0.998
 
 
 def _hover(ctrl: int) -> Driver:
@@ -112,23 +144,24 @@ def test_a_40_ms_stall_in_hover_is_survived(ctrl):
     assert tilt < 10.0 and not d.vehicle.commander.failure_detector.triggered
 
 
-def test_an_80_ms_stall_is_held_by_the_limits_and_a_150_ms_one_is_detected():
-    """The LMI loop's observer resumes stale and its fault estimate (H_f 0.94 a step) kicks.
-    Without the limits 60 ms flipped it (the issue: 80 ms); with the tilt limit (MPC_TILTMAX_AIR
-    30 deg) and the set-point rate limit an 80 ms stall peaks at 54 deg and no longer flips it:
-    the vehicle stays in place (100 ms: 87 deg, the same), but in a sustained +-30 deg attitude
-    oscillation (`test_the_lmi_loop_recovers_from_an_80_ms_stall`, xfail). EKF-LQR: 1 deg and
-    2 deg. A 150 ms stall still flips it: the failure detector sees it and cuts the motors."""
+def test_an_80_ms_stall_and_a_150_ms_one_are_recovered_and_a_400_ms_one_is_detected():
+    """Before the estimators predicted through missed samples (and with the rotors' torque),
+    the LMI loop's observer resumed stale, its fault estimate d^ kicked (0.7 N m at once, 4.6
+    N m within 0.1 s, wound up on torques the rotors could not give): an 80 ms stall peaked at
+    54 deg and left a +-30 deg oscillation at the tilt limit, 150 ms flipped it. Now 80 ms
+    peaks at 7 deg, 150 ms at 25 deg, both back to hover; 400 ms still flips it: the failure
+    detector sees it and cuts the motors."""
+    tilts = {}
+    for steps in (80, 150):
+        d = _hover(0)
+        d.sim.runner.answer = _stalled(d.vehicle.step, 500, steps)
+        tilts[steps] = (_max_tilt(d, 8.0), _max_tilt(d, 2.0))
+        assert not d.vehicle.commander.failure_detector.triggered
+        assert d.vehicle.in_air and math.dist(d.vehicle.position, (0.0, 0.0, 8.0)) < 0.05
+    print("LMI stalls: " + ", ".join(f"{k} ms peak {a:.1f} deg, then {b:.2f} deg" for k, (a, b) in tilts.items()))
+    assert tilts[80][0] < 12.0 and tilts[150][0] < 35.0 and max(tilts[80][1], tilts[150][1]) < 1.0
     d = _hover(0)
-    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 80)
-    tilt = _max_tilt(d, 8.0)
-    st = d.sim.plant.state
-    print(f"LMI: 80 ms stall, max tilt {tilt:.1f} deg")
-    assert tilt < 60.0 and not d.vehicle.commander.failure_detector.triggered
-    assert d.vehicle.in_air and math.dist(d.vehicle.position, (0.0, 0.0, 8.0)) < 0.5
-    del st
-    d = _hover(0)
-    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 150)
+    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 400)
     d.run_until(lambda: d.vehicle.commander.failure_detector.triggered, 3.0)
     assert d.vehicle.commander.failure_detector.triggered and d.vehicle.commander.terminated
     assert d.vehicle.commander.heartbeat().system_status == M.MAV_STATE_EMERGENCY
@@ -136,11 +169,70 @@ def test_an_80_ms_stall_is_held_by_the_limits_and_a_150_ms_one_is_detected():
     assert d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
 
 
-@pytest.mark.xfail(strict=True, reason="after an 80 ms stall the LMI loop stays in a +-30 deg attitude limit cycle "
-                                       "at the tilt limit (position held): the inner loop's large-signal behaviour")
 def test_the_lmi_loop_recovers_from_an_80_ms_stall():
     d = _hover(0)
     d.sim.runner.answer = _stalled(d.vehicle.step, 500, 80)
     _max_tilt(d, 8.0)
     tilt = _max_tilt(d, 2.0)
-    assert tilt < 5.0
+    assert tilt < 1.0
+
+
+def test_the_ekf_lqr_lands_cleanly_after_a_300_ms_stall_in_land():
+    """Before: the EKF resumed from a 0.3 s old prediction and flipped (151 deg), the failure
+    detector cut the motors, and it crashed 6 m from the landing point. Now it keeps within
+    1 deg and lands on the spot."""
+    d = _hover(1)
+    d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 488.0)
+    d.run(4.0)
+    assert d.vehicle.position[2] < 7.9  # descending
+    d.sim.runner.answer = _stalled(d.vehicle.step, 1, 300)
+    tilt, t0 = 0.0, d.t
+    while d.vehicle.armed and d.t - t0 < 40.0:
+        tilt = max(tilt, _max_tilt(d, 0.1))
+    print(f"EKF-LQR: 300 ms stall in LAND, max tilt {tilt:.1f} deg, disarmed after {d.t - t0:.1f} s")
+    assert not d.vehicle.armed and d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    assert not d.vehicle.commander.failure_detector.triggered
+    assert tilt < 3.0 and math.hypot(*d.vehicle.position[:2]) < 0.05
+
+
+def test_missed_steps_counts_the_samples_a_stall_skipped():
+    from autopilot.inner_loop import MAX_CATCH_UP_STEPS, missed_steps
+    Ts = 1e-3
+    assert missed_steps(0.123, 0.122, Ts) == 0                    # the next step: lockstep
+    assert missed_steps(0.123, 0.123, Ts) == 0                    # a repeat
+    assert missed_steps(0.123, math.nan, Ts) == 0                 # after a reset
+    assert missed_steps(15.281, 15.200, Ts) == 80                 # an 80 ms stall
+    assert missed_steps(0.1, 0.2, Ts) == 0                        # time going back
+    assert missed_steps(10.0, 10.0 - (MAX_CATCH_UP_STEPS + 2) * Ts, Ts) == 0
+
+
+def test_the_observer_predicts_through_a_gap_with_the_torques_that_acted():
+    """After a gap the LMI observer's state is what eq. (6) without measurements gives for the
+    held command (realised by the saturated rotors), then the usual step."""
+    import numpy as np
+
+    from autopilot.inner_loop import acting_torques, observer_predict
+    from quadwire.airframe import TABLE2
+    inner = default_inner_loop_factory("lmi", True, 1)
+    inner.set_rotor_limits(TABLE2, 1000.0)
+    sample, sp, u = np.zeros(10), np.array([0.3, -0.2, 0.0]), np.zeros(3)
+    sample[1:4] = 0.01, -0.02, 0.0
+    inner.step(sample, sp, 4.9, u)
+    u_act = np.zeros(3)
+    acting_torques(4.9, u, np.array([TABLE2.b, TABLE2.d, 1000.0]), u_act, np.zeros(8))
+    assert np.all(np.abs(u_act[:2]) < np.abs(u[:2]))             # the rotors saturate (2.92 N m)
+    z, obs, _law, _work = inner.kernel_arrays()
+    expected, work = z.copy(), np.zeros(12)
+    for _ in range(49):
+        observer_predict(expected, obs, u_act, work)
+    twin = default_inner_loop_factory("lmi", True, 1)
+    twin_z = twin.kernel_arrays()[0]
+    twin_z[:] = expected
+    twin.kernel_arrays()[3][:] = inner.kernel_arrays()[3]
+    sample[0] = 0.05                                              # 49 samples missed
+    twin.kernel_arrays()[3][12] = math.nan                        # the twin counts no gap
+    u1, u2 = np.zeros(3), np.zeros(3)
+    inner.step(sample, sp, 4.9, u1)
+    twin.set_rotor_limits(TABLE2, 1000.0)
+    twin.step(sample, sp, 4.9, u2)
+    assert np.array_equal(u1, u2) and np.array_equal(inner.estimate, twin.estimate)

@@ -327,3 +327,16 @@ def test_full_redesign_reproduces_the_shipped_design(design):
     # same algorithm and inputs: the same local solution (loose, for BLAS differences)
     np.testing.assert_allclose(fresh.K, design.K, rtol=0.05, atol=1e-6)
     np.testing.assert_allclose(fresh.H_e, design.H_e, rtol=0.05, atol=1e-6)
+
+
+def test_the_vehicle_design_certifies_its_disk_with_slower_fault_gains():
+    """VEHICLE_SPEC (QP_TUNING 1): the (0.85, 0.15) design with H_f times 0.3, certified anew;
+    the new spec field leaves the keys of the designs cached before it unchanged."""
+    d = L.vehicle_design()
+    report = L.verify_certificate(d)
+    assert report.ok and d.rho == pytest.approx(0.14820, abs=1e-4) and d.rho < d.spec.r
+    assert d.H_e[6, 0] == pytest.approx(0.8162, abs=1e-3) and d.H_e[8, 2] == pytest.approx(1.0755, abs=1e-3)
+    assert d.K[0, 0] == pytest.approx(46.21, abs=0.01) and d.S is None
+    assert "fault_gain_scale" not in L.FLIGHT_SPEC.to_dict()
+    assert L.design_path(L.FLIGHT_SPEC).exists() and L.design_path(L.LmiDesignSpec()).exists()
+    assert L.design_path(L.VEHICLE_SPEC).name == "lmi_d6bae3e4476a.npz"

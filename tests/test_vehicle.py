@@ -147,7 +147,7 @@ def test_disarm_in_air_refused_unless_forced():
 
 
 def test_lmi_without_cached_design_is_a_prearm_failure(monkeypatch):
-    def factory(kind, prefilter):
+    def factory(kind, prefilter, tuning):
         if kind == "lmi":
             raise RuntimeError("LMI design not cached")
         from autopilot.controllers import make_inner_loop
@@ -162,14 +162,14 @@ def test_lmi_without_cached_design_is_a_prearm_failure(monkeypatch):
 def test_unstable_cascade_refuses_to_arm():
     # The paper's published LMI gains with the plain selector M: the cascade check flags them
     # before the flight, and arming is denied with the reason in STATUSTEXT.
-    d = Driver(params={"QP_CTRL": 0, "QP_PREFILTER": 0})
+    d = Driver(params={"QP_CTRL": 0, "QP_PREFILTER": 0, "QP_TUNING": 0})
     d.run(0.2)
     r = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert r[0].result == M.MAV_RESULT_DENIED
     d.run(0.1)
     assert any("lmi cascade unstable" in t for t in d.texts())
     # The same gains with the exact pre-filter fit the inner loop: armable.
-    d = Driver(params={"QP_CTRL": 0, "QP_PREFILTER": 1})
+    d = Driver(params={"QP_CTRL": 0, "QP_PREFILTER": 1, "QP_TUNING": 0})
     d.run(0.2)
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
 
