@@ -20,6 +20,6 @@ checks:
   items_reached: [0, 1]
   failsafe: {expect: gcs_lost, after_event: cut, within_s: 6, mode: AUTO.RTL}   # worst 4.77 s; COM_DL_LOSS_T 5 s + one heartbeat period
   landed_disarmed: {by_s: 141}      # worst 127.51 s
-  max_tilt_deg: 11                # worst 7.12 deg
+  max_tilt_deg: 9                # worst 5.97 deg (QP_TUNING 1; was 7.12 deg)
   final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)
   statustext: {allow: ["GCS connection lost"]}

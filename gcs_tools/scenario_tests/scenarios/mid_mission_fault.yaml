@@ -18,7 +18,7 @@ checks:
   path_deviation: {max_m: 0.29}      # worst 0.191 m
   landed_disarmed: {by_s: 82}      # worst 74.01 s
   failsafe: none
-  max_tilt_deg: 8.5                # worst 5.50 deg
-  max_rate: {design_fraction: 0.057}  # worst 81.8 deg/s of the design bound's 2160 deg/s
+  max_tilt_deg: 6.5                # worst 4.15 deg (QP_TUNING 1; was 5.50 deg)
+  max_rate: {design_fraction: 0.040}  # worst 56.9 deg/s of the design bound's 2160 deg/s (was 81.8 deg/s)
 sweep:
   controller: [lmi, ekf_lqr]
