@@ -33,7 +33,8 @@ d theta_dd/d phi_dot = I2 psi_dot + (J_R/I_y) omega_d,  d theta_dd/d psi_dot = I
 d psi_dd/d phi_dot = I3 theta_dot,                     d psi_dd/d theta_dot = I3 phi_dot.
 
 Measurement y = C_e z + v with C_e = [C, 0] (the three angles), R = sigma_v^2 I3; process noise
-Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p(x) G_p(x)^T, q_d I3), G_p of eq. (5).
+Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p(x) G_p(x)^T, diag(q_d, q_d, q_d_psi)), G_p of eq. (5)
+(the paper's filter: q_d_psi = q_d).
 
 Order of one step: update with y_k, control u_k from the filtered estimate z^_{k|k}, predict
 z^_{k+1|k} = f(z^_{k|k}, u_k) and P_{k+1|k} = F P_{k|k} F^T + Q(z^_{k|k}).
@@ -430,6 +431,8 @@ class EkfLqr(InnerLoop):
         N m RMS (angles 1.2e-3 rad RMS). Ten times smaller cuts the noise to a third but
         settles in 0.26 s (0.35 s for the paper's fault, peak rate 14 rad/s); ten times larger
         settles in 0.12 s at 2-3 times the noise.
+    q_d_psi : float, optional
+        q_d of the yaw fault alone [(N m)^2]; default q_d (the paper's filter: one q_d).
     sigma_omega : float
         Standard deviation of omega_d in the G_p G_p^T term of Q [rad/s] (1 as in section 6).
     noise_variance : float
