@@ -267,11 +267,13 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust", 5)
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 6  # AUTO.LAND
-        # What the flight does after the stall is the controller's (measured: the EKF-LQR loop
-        # climbs away, to ~20-30 m in 6 s, even in LAND: its estimator assumed the commands the
-        # plant did not apply; reported, not asserted here).
+        # What the flight does after the stall is the controller's. Before its estimator predicted
+        # through the missed samples (`autopilot.inner_loop.missed_steps`) and with the torques
+        # the rotors realise, the EKF-LQR loop climbed away in LAND (10.1 m -> 15 m, then down to
+        # the ground within 6 s); now it descends from about where it was (10.1 m -> 8.9-10.3 m).
         alts = altitudes_during(gcs, 6.0)
         print(f"stall: altitude {alt0:.2f} m -> {min(alts):.2f} .. {max(alts):.2f} m, last {alts[-1]:.2f} m")
+        assert max(alts) < alt0 + 1.0 and min(alts) > alt0 - 4.0, alts
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert hb.system_status != M.MAV_STATE_CRITICAL or time.monotonic() - t_text < 5.5  # the alert ends
     finally:
