@@ -65,8 +65,11 @@ def test_the_papers_tuning_keeps_its_margin(kind):
 @pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
 def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(kind):
     """The vehicle's inner loops: the gyroscopic limit omega_d beyond the rotors' reach (eq. (4)
-    at omega_max 1000 rad/s: |omega_d| <= 2000 rad/s), and the cascade stable at the paper's
-    compensated additive fault (thrust cut 0.45, omega_d of the acting wrench)."""
+    at omega_max 1000 rad/s: |omega_d| <= 2000 rad/s; LMI 10559 rad/s, EKF-LQR 8534, the paper's
+    tunings 7878 and 17072), the cascade stable over that reach, and at the paper's compensated
+    additive fault (thrust cut 0.45, omega_d of the acting wrench)."""
+    import numpy as np
+
     from autopilot.cascade import check_at_fault, omega_d_limit
     from quadwire.faults import ActuatorFault
     params = ParameterRegistry(overrides={"QP_CTRL": 0 if kind == "lmi" else 1})
@@ -77,6 +80,12 @@ def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(
     report = check_at_fault(inner, gains, fault, 1.0, "acting")
     print(f"{kind}: omega_d limit {limit:.0f} rad/s; at the paper's fault {report.describe()}")
     assert limit > 5000.0 and report.stable and report.spectral_radius < 0.998
+    # The cascade over the rotors' whole reach of omega_d (the paper's LMI tuning: 1.0259 at
+    # 2000 rad/s, the vehicle's 0.99596 at most).
+    from autopilot.cascade import check_cascade, linearization_at
+    radii = [check_cascade(linearization_at(inner, w), inner.K, gains, inner.model, omega_d=w).spectral_radius
+             for w in np.linspace(-2000.0, 2000.0, 41)]
+    assert max(radii) < 0.9962
 
 
 def _hover(ctrl: int) -> Driver:
