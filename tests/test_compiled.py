@@ -121,3 +121,35 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     assert wire.HEADER_RUN_K.unpack_from(answer, wire.OFF_RUN) == (2**32 - 1, 8)
     assert sample.tobytes() == values.tobytes()
     assert bytes(answer[wire.OFF_PAYLOAD:]) == fc_a.step(values).tobytes()
+
+
+def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_does():
+    """An 80-step gap in the samples' time (an autopilot stall, the plant holding the command)
+    with rotor limits: the shell's compiled path (`observer_cascade_step`) catches up exactly as
+    `FlightController.step` (`autopilot.inner_loop.missed_steps`); a controller told not to
+    (its last sample time forgotten) answers the resumed sample otherwise."""
+    from autopilot.inner_loop import W_T_LAST
+    from quadwire.airframe import TABLE2
+    sc = load_scenario("lemniscate")
+    plant = sc.plant(seed=5)
+    fc_a, fc_b, fc_c = (sc.flight_controller("lmi") for _ in range(3))
+    for fc in (fc_a, fc_b, fc_c):
+        fc.inner.set_rotor_limits(TABLE2, 1000.0)
+    sample = np.zeros(10)
+    command_b = np.zeros(4)
+    arrays = fc_b.compiled_step_arrays()
+    k_b = 0
+    for k in range(1500):
+        plant.measure(sample)
+        if 700 <= k < 780:          # the stall: the plant holds the last command
+            plant.step(u)
+            continue
+        if k == 780:
+            fc_c.inner.kernel_arrays()[3][W_T_LAST] = np.nan
+        u = fc_a.step(sample)
+        u_c = fc_c.step(sample).copy()
+        observer_cascade_step(k_b, fc_b.outer_every, sample, arrays[0], arrays[1], command_b, *arrays[2:])
+        k_b += 1
+        assert u.tobytes() == command_b.tobytes(), k
+        assert (u_c.tobytes() == u.tobytes()) == (k < 780), k
+        plant.step(u)
