@@ -138,7 +138,7 @@ def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_
     sample = np.zeros(10)
     command_b = np.zeros(4)
     arrays = fc_b.compiled_step_arrays()
-    k_b = 0
+    k_b, u = 0, fc_a.command
     for k in range(1500):
         plant.measure(sample)
         if 700 <= k < 780:          # the stall: the plant holds the last command
