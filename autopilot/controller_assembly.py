@@ -10,7 +10,8 @@ paper's scenarios fly. QP_TUNING 1, the vehicle's default, is a deviation from t
 `autopilot.lmi_design.VEHICLE_SPEC` and `autopilot.ekf_lqr.VEHICLE_Q_D` with slower fault
 estimates, and `autopilot.outer_loop.VEHICLE_GAINS`. Delay margins in hover
 (`autopilot.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
-12 -> 27 ms. The price is a slower rejection of a torque fault (module text of the test).
+12 -> 25 ms. The price is a slower rejection of a torque fault (module text of the test: the
+paper's full fault in hover peaks at 39 deg instead of 32 (LMI), 90 instead of 19 (EKF-LQR)).
 
 The assembly builds that :class:`~autopilot.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).

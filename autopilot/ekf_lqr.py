@@ -87,8 +87,9 @@ VEHICLE_Q_D = 2e-7
 """q_d of the roll and pitch faults in the MAVLink vehicle's default tuning (QP_TUNING = 1,
 `autopilot.controller_assembly`) [(N m)^2]: with VEHICLE_Q_D_PSI a fault estimate slow enough
 for the cascade to tolerate 25 ms of command delay in hover (DEFAULT_Q_D: 12 ms; 1e-7 on all
-three: 27 ms, but 1e-7 on yaw flips the vehicle under the paper's -13 N m yaw fault). The
-paper's scenarios keep DEFAULT_Q_D."""
+three: 27 ms, but the paper's full fault, -10 N m pitch and -13 N m yaw, then tilts the vehicle
+to 158 deg in hover; with these values 90 deg, recovered). The paper's scenarios keep
+DEFAULT_Q_D."""
 VEHICLE_Q_D_PSI = 1e-6
 """q_d of the yaw fault in the vehicle's default tuning [(N m)^2] (see VEHICLE_Q_D)."""
 DEFAULT_SIGMA_OMEGA = 1.0

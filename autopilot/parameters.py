@@ -119,7 +119,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               INT32),
     ParamSpec("QP_TUNING", 1, 0, 1, "",
               "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
-              "(25-27 ms of command delay; applied when arming)", INT32),
+              "(25 ms of command delay in hover; applied when arming)", INT32),
     ParamSpec("QP_GAINS", 0, 0, 1, "",
               "Outer gains: 0 QP_TUNING's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
               INT32),
