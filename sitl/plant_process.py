@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import itertools
 import math
 import os
 import sys
@@ -50,31 +49,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadwire import cli, mac, step_sync, transport, wire
-from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 from sitl.cycle import (
-    BAD_TAG_COMMAND,
-    REFUSED_COMMAND,
-    STALE_COMMAND,
     FaultSchedule,
     FlightRecorder,
     RowStream,
-    command_cycle,
-    plant_cycle,
     read_rows,
     rows_to_arrays,
     warm_up,
 )
-from sitl.plant import VEHICLE_OMEGA_MAX, Plant, bounds_status, describe_divergence, vehicle_plant
+from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
+from sitl.plant_loops import FlightLoops
 
 __all__ = ["VEHICLE_OMEGA_MAX", "PlantRunConfig", "PlantShell", "add_plant_arguments", "build_parser",
            "main", "serve", "vehicle_plant"]
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
-
-_F8 = np.dtype("<f8")
-
 
 @dataclass(frozen=True)
 class PlantRunConfig:
@@ -133,7 +124,7 @@ class PlantRunConfig:
 
 # --------------------------------------------------------------------------- the shell
 
-class PlantShell:
+class PlantShell(FlightLoops):
     """Steps a `Plant` against a flight controller on the other side of Zenoh.
 
     Parameters
@@ -179,6 +170,8 @@ class PlantShell:
         self._last_status = 0.0
         self._sample_msg = b""
         self._retx_this_step = 0
+        self._cut = False
+        """Real time: the thrust is cut (the controller was silent past hold_time)."""
         self._stop_status = 0
         self._k = 0
         self.t_run_start = 0.0
@@ -395,235 +388,6 @@ class PlantShell:
         if self.log_path:
             self.write_log()
         return code
-
-    def _sample_buffer(self):
-        """The SAMPLE message the plant measures into: header, then the sample's floats."""
-        msg = bytearray(wire.encode_sample(self.run_id, 0, np.zeros(wire.N_SENSOR)))
-        return msg, np.frombuffer(msg, _F8, wire.N_SENSOR, wire.OFF_PAYLOAD)
-
-    def _fly_lockstep(self) -> None:
-        plant, rec, cfg = self.plant, self.recorder, self.cfg
-        msg, sample = self._sample_buffer()
-        self._sample_msg = msg
-        msg_u8 = np.frombuffer(msg, np.uint8)
-        mem, state = plant.memory, plant.state
-        take_noise_rows = plant.take_noise_rows
-        recv = self.inbox.recv
-        put = self.pub_sample.put
-        other = self._other
-        rows, block = rec.rows, rec.block
-        run_id = self.run_id
-        ground = bool(cfg.ground)
-        cycle = bound(command_cycle, run_id, self.key.words, ground, mem, rows, msg_u8,
-                      then=(bytes(wire.COMMAND_SIZE), 0, 0, np.zeros((1, 9)), 0))  # each step's types
-        pace = cfg.speed > 0
-        wall_step = plant.config.Ts / cfg.speed if pace else 0.0
-        perf = time.perf_counter
-        stop_at = 0 if bounds_status(state) else -1
-        plant.measure(sample)  # the sample of step 0; each cycle measures the next one (and signs it)
-        self.key.sign_in_place(msg)
-        cpu_start = time.process_time()
-        t_start = perf()
-        t_pace = t_start
-        k = n = 0
-        noise, row, rows_left = take_noise_rows()
-        pending_eff, efficiencies_due = self.faults.pending, self.faults.due  # queued in place
-        try:
-            for k in self._steps():
-                if pending_eff:
-                    plant.k = self._k = k
-                    efficiencies_due()
-                put(msg)
-                if not rows_left:
-                    noise, row, rows_left = take_noise_rows()
-                while True:
-                    m = recv()
-                    buf = m.payload.to_bytes()
-                    status = cycle(buf, k, n, noise, row)
-                    if status >= 0:
-                        break
-                    if status == STALE_COMMAND:
-                        self.stale += 1
-                    elif status == REFUSED_COMMAND:
-                        self._refused(buf, m, k)
-                    elif status == BAD_TAG_COMMAND:
-                        self._bad_tag(m)
-                    else:
-                        plant.k = self._k = k  # for what the message does (faults, reports)
-                        other(buf, m)
-                row += 1
-                rows_left -= 1
-                if pace:
-                    t_pace += wall_step
-                    lag = t_pace - perf()
-                    if lag > 0:
-                        time.sleep(lag)
-                    elif lag < -0.05:
-                        t_pace = perf()  # after a pause: no catch-up burst
-                n += 1
-                if n == block:
-                    rec.n, n = n, 0
-                    self._publish_truth()
-                if k == stop_at:
-                    self._diverged(self._stop_status, k)
-                    break
-                if status and stop_at < 0:
-                    stop_at, self._stop_status = k + 1, status
-        finally:
-            plant.k = self._k = k
-            plant.give_back_noise(rows_left)
-            self._loop_ended(k, n, t_start, cpu_start)
-        plant.k = self._k = self.steps_done
-        self._flush_truth()
-
-    def _fly_realtime(self) -> None:
-        plant, rec, cfg = self.plant, self.recorder, self.cfg
-        Ts = plant.config.Ts
-        msg, sample = self._sample_buffer()
-        self._sample_msg = msg
-        set_k = wire.HEADER_K.pack_into
-        try_recv = self.inbox.try_recv
-        put = self.pub_sample.put
-        other = self._other
-        rows, block = rec.rows, rec.block
-        run_id = self.run_id
-        sync_of, command_type, command_size = step_sync.message_sync, wire.MsgType.COMMAND, wire.COMMAND_SIZE
-        k_of = wire.HEADER_K.unpack_from
-        perf = time.perf_counter
-        sleep = time.sleep
-        held = np.zeros(wire.N_COMMAND)
-        held_bytes = memoryview(held).cast("B")
-        zero = np.zeros(wire.N_COMMAND)
-        cycle = bound(plant_cycle, plant.memory, bool(cfg.ground), rows, sample,
-                      then=(held, 0, 0, np.zeros((1, 9)), 0))  # each step's types
-        key = self.key.words
-        sign = bound(mac.sign, np.frombuffer(msg, np.uint8), key)
-        take_noise_rows = plant.take_noise_rows
-        pending_eff, efficiencies_due = self.faults.pending, self.faults.due
-        latest_k = -1
-        stop_at = 0 if bounds_status(plant.state) else -1
-        plant.measure(sample)  # the sample of step 0; each cycle measures the next one
-        noise, row, rows_left = take_noise_rows()
-        cpu_start = time.process_time()
-        t_start = perf()
-        t0 = t_start
-        last_heard = t_start
-        cut = False
-        next_tick = t_start + 0.05
-        k = n = 0
-        try:
-            for k in self._steps():
-                plant.k = self._k = k
-                if pending_eff:
-                    efficiencies_due()
-                set_k(msg, wire.OFF_K, k)
-                sign()
-                put(msg)
-                if not rows_left:
-                    noise, row, rows_left = take_noise_rows()
-                deadline = t0 + (k + 1) * Ts
-                now = perf()
-                if deadline > now:
-                    sleep(deadline - now)
-                elif now - deadline > 0.05:
-                    self.overruns += 1
-                    t0 = now - (k + 1) * Ts  # the plant itself was stalled: no catch-up burst
-                on_time = False
-                while True:
-                    m = try_recv()
-                    if m is None:
-                        break
-                    buf = m.payload.to_bytes()
-                    sync = sync_of(buf, command_type, command_size, run_id, k, key)
-                    if sync == step_sync.NOT_THIS_TYPE:
-                        other(buf, m)
-                        continue
-                    if sync == step_sync.BAD_TAG:
-                        self._bad_tag(m)
-                        continue
-                    if sync == step_sync.FOREIGN:
-                        self.stale += 1
-                        continue
-                    if sync > 0 or sync == step_sync.INVALID or sync == step_sync.FUTURE:
-                        self._refused(buf, m, k)  # a step not sampled yet cannot be answered
-                        continue
-                    last_heard = perf()
-                    if sync == step_sync.EXPECTED:
-                        on_time = True
-                    else:
-                        self.late += 1
-                    kc = k_of(buf, wire.OFF_K)[0]
-                    if kc > latest_k:  # the newest command is the one to hold
-                        latest_k = kc
-                        held_bytes[:] = memoryview(buf)[wire.OFF_PAYLOAD:]
-                now = perf()
-                if not on_time:
-                    self.missing += 1
-                silent = now - last_heard
-                if silent > cfg.hold_time and latest_k < k:
-                    command = zero
-                    if not cut:
-                        cut = True
-                        text = (f"autopilot silent for {silent:.3f} s (> hold time {cfg.hold_time:g} s): "
-                                f"thrust cut at t = {k * Ts:.3f} s")
-                        self.say(text)
-                        self.publish_status(State.THRUST_CUT, text)
-                else:
-                    command = held
-                    if cut:
-                        cut = False
-                        text = f"autopilot back at t = {k * Ts:.3f} s: commands applied again"
-                        self.say(text)
-                        self.publish_status(State.RUNNING, text)
-                if now >= next_tick:
-                    next_tick = now + 0.05
-                    self._tick()
-                status = cycle(command, k, n, noise, row)
-                row += 1
-                rows_left -= 1
-                n += 1
-                if n == block:
-                    rec.n, n = n, 0
-                    self._publish_truth()
-                if k == stop_at:
-                    self._diverged(self._stop_status, k)
-                    break
-                if status and stop_at < 0:
-                    stop_at, self._stop_status = k + 1, status
-        finally:
-            plant.k = self._k = k
-            plant.give_back_noise(rows_left)
-            self._loop_ended(k, n, t_start, cpu_start)
-        plant.k = self._k = self.steps_done
-        self._flush_truth()
-
-    def _steps(self):
-        """The steps to fly: n_steps of them, or without end (vehicle mode until stopped)."""
-        return range(self.cfg.n_steps) if self.cfg.n_steps is not None else itertools.count()
-
-    def _loop_ended(self, k: int, n: int, t_start: float, cpu_start: float) -> None:
-        """After either loop, however it ended: keep the rows of the unfinished block, count
-        the steps (k the last one begun), and take the run's wall and CPU time."""
-        if n:
-            self.recorder.n = n
-        self.steps_done = k + 1 if self.cfg.n_steps != 0 else 0
-        self.t_run_start = t_start
-        self.wall_run = time.perf_counter() - t_start
-        self.cpu_run = time.process_time() - cpu_start
-
-    def _diverged(self, status: int, k: int) -> None:
-        self.divergence = describe_divergence(status, k * self.plant.config.Ts)
-
-    def _publish_truth(self) -> None:
-        if self.stream is not None:
-            self.block_wall.append(time.perf_counter())
-        k0, rows = self.recorder.take()
-        if len(rows):
-            self.pub_truth.put(self.key.sign(wire.encode_truth(self.run_id, k0, rows)))
-
-    def _flush_truth(self) -> None:
-        if self.recorder.n:
-            self._publish_truth()
 
     # ----------------------------------------------------------------- the end
 
