@@ -48,7 +48,7 @@ from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
            "PX4_TOPICS", "QUADPILOT_TOPICS", "NAV_STATE", "ARMING_STATE_DISARMED", "ARMING_STATE_ARMED",
-           "FlightRecorder", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
+           "FlightRecorder", "PX4_LOG_INTERVAL_MS", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 """The file magic (7 bytes); the version byte (1) and the start timestamp follow."""
@@ -202,6 +202,13 @@ QUADPILOT_FAULT = _fixed("quadpilot_fault", "double thrust", "double tau_phi", "
 
 QUADPILOT_TOPICS = (QUADPILOT_TRUTH, QUADPILOT_SENSOR, QUADPILOT_REFERENCE, QUADPILOT_WRENCH,
                     QUADPILOT_FAULT_ESTIMATE, QUADPILOT_FAULT)
+
+PX4_LOG_INTERVAL_MS = {"vehicle_local_position": 100, "vehicle_attitude": 50, "vehicle_angular_velocity": 20,
+                       "actuator_outputs": 100, "vehicle_local_position_groundtruth": 20,
+                       "vehicle_attitude_groundtruth": 10, "vehicle_angular_velocity_groundtruth": 10}
+"""PX4's default logger intervals of the 1 kHz PX4 topics [ms] (src/modules/logger/logged_topics.cpp,
+add_default_topics and its SITL/HITL ground-truth block): a row is logged when the interval has
+passed since the last one logged. The quadpilot_* topics are logged at every step."""
 
 NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
              "TAKEOFF": 17, "LAND": 18}
@@ -561,6 +568,16 @@ class FlightRecorder:
         Simulation time a block spans [s]; 0.1 s: a SIGKILL loses less than 100 ms.
     max_rows : int
         Rows a block holds at most (it is written when full, whatever it spans).
+    intervals_ms : mapping of str to float, optional
+        Logging interval of PX4 topics [ms] (PX4's logger's add_topic intervals); default
+        :data:`PX4_LOG_INTERVAL_MS`, ``{}`` logs every PX4 topic at every step. The quadpilot_*
+        topics are always logged at every step. Fewer rows is most of the block conversion
+        saved (~0.5 us a step instead of ~3 us with all topics at 1 kHz).
+    truth_in_rows : bool
+        The true state comes with each :meth:`step` (one process). False: it comes apart
+        through :meth:`truth` (the split vehicle), and the state given to :meth:`step` is
+        ignored; vehicle_angular_velocity (of the true state: there is no gyro) then comes from
+        the truth too.
 
     Notes
     -----
@@ -575,7 +592,8 @@ class FlightRecorder:
 
     def __init__(self, file: BinaryIO, parameters: Iterable[tuple[str, float, str]] = (), *,
                  info: Mapping | None = None, origin: tuple[float, float, float] | None = None,
-                 start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000):
+                 start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000,
+                 intervals_ms: Mapping[str, float] | None = None, truth_in_rows: bool = True):
         self.block_us = int(round(block_s * 1e6))
         self.writer = ULogWriter(file, start_us, flush_interval_us=None)
         w = self.writer
@@ -591,6 +609,10 @@ class FlightRecorder:
         self._id = {t.name: w.subscribe(t) for t in topics}
         w.flush()  # the definitions are on disk before the first row
         self.origin = origin or (math.nan, math.nan, math.nan)
+        iv = PX4_LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
+        self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
+        self._last_q = dict.fromkeys(self._interval_us, -1)
+        self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
         self._no_omega = np.zeros(4)
         self._n = 0
@@ -630,6 +652,48 @@ class FlightRecorder:
             self.write_block()
         self._prev_us = t_us
 
+    def _rows_of(self, name: str, ts: np.ndarray):
+        """Rows of `ts` [us] logged for PX4 topic `name`: every row, or (an interval set) the
+        first row of each interval grid cell not logged yet."""
+        iv = self._interval_us.get(name)
+        if iv is None:
+            return slice(None)
+        q = ts // np.uint64(iv)
+        keep = np.flatnonzero(np.diff(q.astype(np.int64), prepend=self._last_q[name]) != 0)
+        self._last_q[name] = int(q[-1])
+        return keep
+
+    def _write_position_attitude(self, suffix: str, ts, pos, ang) -> None:
+        """vehicle_local_position / vehicle_attitude (+ suffix) from core-frame positions and
+        velocities (n, 6) and ZYX angles (n, 3), at their logger rates."""
+        w, ids = self.writer, self._id
+        lat, lon, alt = self.origin
+        name = "vehicle_local_position" + suffix
+        i = self._rows_of(name, ts)
+        p, a, t = pos[i], ang[i], ts[i]
+        if len(t):
+            w.write_rows(ids[name], {
+                "timestamp": t, "timestamp_sample": t, "x": p[:, 1], "y": p[:, 0], "z": -p[:, 2],
+                "vx": p[:, 4], "vy": p[:, 3], "vz": -p[:, 5], "heading": wrap_pi(0.5 * math.pi - a[:, 2]),
+                "ref_lat": lat, "ref_lon": lon, "ref_alt": alt, "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1,
+                "v_z_valid": 1})
+        name = "vehicle_attitude" + suffix
+        i = self._rows_of(name, ts)
+        a, t = ang[i], ts[i]
+        if len(t):
+            w.write_rows(ids[name], {"timestamp": t, "timestamp_sample": t,
+                                     "q": quaternion_frd_ned(a[:, 0], a[:, 1], a[:, 2])})
+
+    def _write_rates(self, names, ts, x) -> None:
+        """vehicle_angular_velocity topics `names` from true states (n, 12)."""
+        for name in names:
+            i = self._rows_of(name, ts)
+            s, t = x[i], ts[i]
+            if len(t):
+                self.writer.write_rows(self._id[name], {"timestamp": t, "timestamp_sample": t,
+                                                        "xyz": body_rates_frd(s[:, 6], s[:, 7], s[:, 9], s[:, 10],
+                                                                              s[:, 11])})
+
     def write_block(self) -> None:
         """Convert and write the pending rows, then flush."""
         n = self._n
@@ -640,26 +704,33 @@ class FlightRecorder:
         w, ids = self.writer, self._id
         ts = np.round(b[:, _B_T] * 1e6).astype(np.uint64)
         s, x = b[:, _B_SAMPLE:_B_STATE], b[:, _B_STATE:_B_CMD]
-        lat, lon, alt = self.origin
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
-        for suffix, pos, ang in (("", s[:, 4:10], s[:, 1:4]), ("_groundtruth", x[:, 0:6], x[:, 6:9])):
-            w.write_rows(ids["vehicle_local_position" + suffix], {
-                "timestamp": ts, "timestamp_sample": ts, "x": pos[:, 1], "y": pos[:, 0], "z": -pos[:, 2],
-                "vx": pos[:, 4], "vy": pos[:, 3], "vz": -pos[:, 5], "heading": wrap_pi(0.5 * math.pi - ang[:, 2]),
-                "ref_lat": lat, "ref_lon": lon, "ref_alt": alt, "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1,
-                "v_z_valid": 1})
-            w.write_rows(ids["vehicle_attitude" + suffix], {
-                "timestamp": ts, "timestamp_sample": ts, "q": quaternion_frd_ned(ang[:, 0], ang[:, 1], ang[:, 2])})
-        rates = body_rates_frd(x[:, 6], x[:, 7], x[:, 9], x[:, 10], x[:, 11])
-        for name in ("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"):
-            w.write_rows(ids[name], {"timestamp": ts, "timestamp_sample": ts, "xyz": rates})
-        out = np.zeros((n, 16))
-        out[:, :4] = b[:, _B_OMEGA:]
-        w.write_rows(ids["actuator_outputs"], {"timestamp": ts, "noutputs": 4, "output": out})
-        for topic, cols in ((QUADPILOT_TRUTH, x), (QUADPILOT_SENSOR, s[:, 1:]),
-                            (QUADPILOT_REFERENCE, b[:, _B_SP:_B_OMEGA]), (QUADPILOT_WRENCH, b[:, _B_CMD:_B_SP])):
+        self._write_position_attitude("", ts, s[:, 4:10], s[:, 1:4])
+        if self.truth_in_rows:
+            self._write_truth(ts, x)
+        i = self._rows_of("actuator_outputs", ts)
+        if len(ts[i]):
+            out = np.zeros((len(ts[i]), 16))
+            out[:, :4] = b[i, _B_OMEGA:]
+            w.write_rows(ids["actuator_outputs"], {"timestamp": ts[i], "noutputs": 4, "output": out})
+        for topic, cols in ((QUADPILOT_SENSOR, s[:, 1:]), (QUADPILOT_REFERENCE, b[:, _B_SP:_B_OMEGA]),
+                            (QUADPILOT_WRENCH, b[:, _B_CMD:_B_SP])):
             w.write_matrix(ids[topic.name], ts, cols)
         w.flush()
+
+    def _write_truth(self, ts, x) -> None:
+        self._write_position_attitude("_groundtruth", ts, x[:, 0:6], x[:, 6:9])
+        self._write_rates(("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"), ts, x)
+        self.writer.write_matrix(self._id["quadpilot_truth"], ts, x)
+
+    def truth(self, rows: np.ndarray) -> None:
+        """Ground truth that came apart from the 1 kHz rows (``truth_in_rows=False``: the split
+        vehicle, from the plant's ``sitl/truth``): rows (n, 18) of `quadwire.wire.TRUTH_FIELDS`
+        (t [s], the 12 states, the acting wrench, omega_d) as quadpilot_truth and the
+        ``*_groundtruth`` topics; written at once (they reach the file with the next block)."""
+        rows = np.asarray(rows)
+        if len(rows):
+            self._write_truth(np.round(rows[:, 0] * 1e6).astype(np.uint64), rows[:, 1:13])
 
     # -- events ------------------------------------------------------------------------------
     @staticmethod

@@ -20,6 +20,7 @@ from autopilot.ulog import (
     ARMING_STATE_ARMED,
     ARMING_STATE_DISARMED,
     NAV_STATE,
+    PX4_LOG_INTERVAL_MS,
     SYNC_MAGIC,
     Field,
     FlightRecorder,
@@ -202,7 +203,8 @@ def test_flight_recorder_topics_in_px4_frames_and_ours_exact():
     t, sample, state, command, wrench, setpoints, omega = _flight()
     f = io.BytesIO()
     params = [("MPC_XY_CRUISE", 5.0, "REAL32"), ("MAV_SYS_ID", 1, "INT32"), ("QP_ROT_LIM", 1, "INT32")]
-    with FlightRecorder(f, params, info={"ver_sw": "abc"}, origin=(47.397742, 8.545594, 488.0)) as rec:
+    with FlightRecorder(f, params, info={"ver_sw": "abc"}, origin=(47.397742, 8.545594, 488.0),
+                        intervals_ms={}) as rec:                        # PX4 topics at every step
         rec.status(0.0, False, "LOITER")
         rec.land(0.0, True, True, True)
         for k in range(len(t)):
@@ -279,6 +281,34 @@ def test_flight_recorder_writes_a_block_every_100_ms():
     assert grew == list(range(99, 1000, 100))       # 100 rows a block, t = 0.099, 0.199, ...
     d = topic_data(read(f.getvalue()), "quadpilot_truth")
     assert len(d["x"]) == 1000 and d["timestamp"][-1] == 999_000
+
+
+def test_flight_recorder_px4_topics_at_px4_logger_rates_and_truth_apart():
+    """Default: PX4's logger intervals (vehicle_local_position 100 ms, vehicle_attitude 50 ms,
+    ...), quadpilot_* every step; with truth_in_rows=False the ground truth comes from
+    `truth` rows (the split vehicle's sitl/truth) and the state given to step is ignored."""
+    t, sample, state, command, wrench, setpoints, omega = _flight(n=1000)
+    for apart in (False, True):
+        f = io.BytesIO()
+        with FlightRecorder(f, truth_in_rows=not apart) as rec:
+            for k in range(len(t)):
+                rec.step(t[k], sample[k], np.full(12, np.nan) if apart else state[k], command[k], wrench[k],
+                         setpoints[k], omega[k])
+                if apart and k % 100 == 99:
+                    rows = np.column_stack([t[k - 99:k + 1], state[k - 99:k + 1], wrench[k - 99:k + 1],
+                                            np.zeros(100)])
+                    rec.truth(rows)
+        u = read(f.getvalue())
+        ms = {name: len(topic_data(u, name)["timestamp"]) for name in PX4_LOG_INTERVAL_MS}
+        assert ms == {name: 1000 // iv for name, iv in PX4_LOG_INTERVAL_MS.items()}
+        lp = topic_data(u, "vehicle_local_position")
+        assert lp["timestamp"].tolist() == list(range(0, 1_000_000, 100_000))
+        assert lp["x"].tolist() == np.float32(sample[::100, 5]).tolist()
+        truth = topic_data(u, "quadpilot_truth")
+        assert truth["timestamp"].tolist() == np.round(t * 1e6).tolist() and truth["z"].tolist() == state[:, 2].tolist()
+        gt = topic_data(u, "vehicle_local_position_groundtruth")
+        assert gt["z"].tolist() == np.float32(-state[::20, 2]).tolist()
+        assert len(topic_data(u, "quadpilot_wrench")["thrust"]) == 1000
 
 
 CHILD = textwrap.dedent("""
