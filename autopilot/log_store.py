@@ -8,11 +8,13 @@ server, the flight-controller process) builds a :class:`DirectoryLogStore` and h
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
+from autopilot.logger import FlightLogger
 from autopilot.mavlink.log_transfer import LogEntry
 
-__all__ = ["DirectoryLogStore", "LOG_SUFFIXES"]
+__all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "DatedLogFiles", "attach_flight_logs"]
 
 LOG_SUFFIXES = (".ulg", ".tlog", ".bin", ".log")
 """Files listed as logs."""
@@ -61,3 +63,63 @@ class DirectoryLogStore:
         for p in self._paths:
             p.unlink(missing_ok=True)
         self._paths = []
+
+
+class DatedLogFiles:
+    """Opens the files of one flight log in PX4's layout: ``ROOT/YYYY-MM-DD/HH_MM_SS.ulg`` and
+    ``.tlog``, named from the wall clock (UTC) at the moment the log opens (a name taken adds
+    ``_1``, ``_2``, ...). The `autopilot.logger.FlightLogger` ``open_pair``.
+
+    Parameters
+    ----------
+    root : path
+        Created when the first log opens.
+    clock : callable
+        Unix time [s] (time.time).
+    """
+
+    def __init__(self, root, clock=time.time):
+        self.root = Path(root)
+        self.clock = clock
+        self.pairs: list[tuple[Path, Path]] = []
+        """(ulg, tlog) paths of every log opened, oldest first."""
+
+    def __call__(self, _t_s: float = 0.0):
+        stamp = time.gmtime(self.clock())
+        folder = self.root / time.strftime("%Y-%m-%d", stamp)
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = time.strftime("%H_%M_%S", stamp)
+        name, i = stem, 0
+        while (folder / f"{name}.ulg").exists() or (folder / f"{name}.tlog").exists():
+            i += 1
+            name = f"{stem}_{i}"
+        ulg, tlog = folder / f"{name}.ulg", folder / f"{name}.tlog"
+        files = (open(ulg, "xb"), open(tlog, "xb"))
+        self.pairs.append((ulg, tlog))
+        return files
+
+
+def attach_flight_logs(vehicle, endpoint, root, boot_unix_s: float, truth_in_rows: bool = True) -> FlightLogger:
+    """A `FlightLogger` writing the vehicle's logs into `root` (`DatedLogFiles`, as its
+    ``files``), tapping the endpoint's frames. The shell also serves `root` as the vehicle's
+    log store (``Vehicle.attach_shell(log_store=DirectoryLogStore(root))``: LOG_ENTRY, FTP
+    ``log/``), so the logs appear in the LOG_ENTRY list as PX4's do.
+
+    Parameters
+    ----------
+    vehicle : autopilot.vehicle.Vehicle
+    endpoint : autopilot.mavlink_endpoint.MavlinkEndpoint
+    root : path
+    boot_unix_s : float
+        Unix time at simulation time 0 [s] (the tlog's dates).
+    truth_in_rows : bool
+        False for the split vehicle (ground truth from `FlightLogger.truth`).
+    """
+    files = DatedLogFiles(root)
+    o = vehicle.origin
+    logger = FlightLogger(files, vehicle.params, boot_unix_us=int(boot_unix_s * 1e6),
+                          origin=(o.lat_deg, o.lon_deg, o.alt_m), info={"sys_uuid": f"quadpilot-{vehicle.sysid}"},
+                          truth_in_rows=truth_in_rows)
+    logger.files = files
+    endpoint.tap = logger.tap
+    return logger

@@ -133,6 +133,8 @@ class MavlinkEndpoint:
         self.configs = list(links)
         self.sysid, self.compid = sysid, compid
         self.stats = Stats()
+        self.tap = None
+        """``tap(link, msg, frame_bytes, incoming)`` for every frame accepted and sent (a logger), or None."""
         self.signing_key = None
         self._udp_version: dict[int, int] = {}
         self._next_link = 0
@@ -265,6 +267,8 @@ class MavlinkEndpoint:
             else:
                 peer.version = version
             self.stats.received += 1
+            if self.tap is not None:
+                self.tap(link, m, raw, True)
             if m.get_type() == "SETUP_SIGNING":
                 self._setup_signing(m)
             out.append(m)
@@ -322,7 +326,7 @@ class MavlinkEndpoint:
                         peer.sock.close()
                         self._tcp_peers[i].remove(peer)
                         break
-                    out.extend((i, m) for m in self._parse(peer.parser, data, peer=peer))
+                    out.extend((i, m) for m in self._parse(peer.parser, data, peer=peer, link=i))
         return out
 
     # -- send ---------------------------------------------------------------------------------
@@ -341,6 +345,8 @@ class MavlinkEndpoint:
                     self.stats.send_errors += 1
                     continue
                 mav.seq = (mav.seq + 1) % 256
+                if self.tap is not None:
+                    self.tap(i, msg, buf, False)
                 try:
                     self._udp[i].sendto(buf, self.configs[i].remote)
                     self.stats.sent += 1
@@ -361,6 +367,8 @@ class MavlinkEndpoint:
                             self.stats.send_errors += 1
                             break
                         mav.seq = (mav.seq + 1) % 256
+                        if self.tap is not None:
+                            self.tap(i, msg, packed[v1], False)
                     buf = packed[v1]
                     try:
                         peer.sock.sendall(buf)

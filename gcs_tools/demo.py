@@ -15,6 +15,11 @@ switches to AUTO.MISSION, arms, prints progress, waits for the landing and the d
 the child (always, also on Ctrl-C or an error) and writes PNG plots of the flown path, the
 telemetry (.npz), the mission (QGC WPL 110) and the child's log into the output folder.
 
+Flight logs: the child writes its logs as any vehicle does (``--log-dir OUT/logs``: a .ulg +
+.tlog pair per arming in ``YYYY-MM-DD/HH_MM_SS.*``); once it has stopped, the demo copies the
+newest pair to ``OUT/flight.ulg`` and ``OUT/flight.tlog`` (Flight Review, PlotJuggler,
+MAVExplorer, ``gcs plot``).
+
 Frames: local NED [m] about the vehicle's boot home (MAVLink's LOCAL_POSITION_NED); the
 mission travels in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, as QGroundControl sends it.
 """
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import shutil
 import signal
 import subprocess
 import sys
@@ -432,7 +438,8 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
     # before the child starts sending to it: no race with another program.
     with MavlinkLink(f"udpin:127.0.0.1:{gcs_port}") as link:
         gcs_port = link.local_port
-        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log")
+        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log",
+                           extra=("--log-dir", str((out / "logs").resolve())))
         link.check = sitl.check
         try:
             sitl.start()
@@ -443,6 +450,7 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
             code = sitl.stop()
             if code not in (None, 0):
                 emit(f"demo: warning: the SITL process exited with code {code}")
+            files += copy_newest_log(out / "logs", out / "flight")
             # Whatever was flown, also when the flight failed: the plots show what happened.
             if tel.position:
                 files += _write_outputs(tel, waypoints, out, f"gcs demo, {controller}, {speed:g}x")
@@ -513,6 +521,17 @@ def _fly(link, waypoints, controller: str, speed: float, out: Path, tel: Telemet
                             f"(asked {speed:g}x)") from None
     emit(f"demo: landed and disarmed at t {link.t_s:.1f} s")
     return files
+
+
+def copy_newest_log(log_dir: Path, stem: Path) -> list:
+    """Copy the newest .ulg and .tlog under `log_dir` to ``stem.ulg`` and ``stem.tlog``; returns
+    the files written (none if there is no log)."""
+    out = []
+    for suffix in (".ulg", ".tlog"):
+        logs = sorted(Path(log_dir).glob(f"*/*{suffix}"), key=lambda p: (p.stat().st_mtime, str(p)))
+        if logs:
+            out.append(Path(shutil.copyfile(logs[-1], stem.with_suffix(suffix))))
+    return out
 
 
 def _write_outputs(tel: Telemetry, waypoints, out: Path, title: str) -> list:

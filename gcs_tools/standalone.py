@@ -17,7 +17,9 @@ import signal
 import sys
 import time
 
-from autopilot.log_store import DirectoryLogStore
+import numpy as np
+
+from autopilot.log_store import DirectoryLogStore, attach_flight_logs
 from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
@@ -47,6 +49,11 @@ class Simulation:
         self.runner = Runner(plant, vehicle.step, ground=True)
         self.sample = self.runner.sample
         self.applied_faults = []
+        self.logger = None
+        """An `autopilot.logger.FlightLogger` given the 1 kHz rows and the faults while a log is
+        open (None: no logs); the shell opens and closes its logs."""
+        self._x = np.zeros(len(plant.state))
+        self._cmd = None
 
     @property
     def t(self) -> float:
@@ -54,8 +61,22 @@ class Simulation:
         return self.plant.t
 
     def run_steps(self, n: int) -> None:
-        """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`)."""
-        self.runner.run_steps(n)
+        """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`);
+        with a log open, each step's row goes to the logger after the plant stepped (the
+        same arithmetic: logging changes no trajectory)."""
+        if self.logger is None or self.logger.recorder is None:
+            self.runner.run_steps(n)
+            return
+        plant, x, sample, log = self.plant, self._x, self.sample, self.logger
+
+        def record(_k, command):
+            x[:] = plant.state  # the state of step k, before the command acts
+            self._cmd = command
+            return 0
+        for _ in range(n):
+            t = plant.t
+            self.runner.run_steps(1, record)
+            log.step(t, sample, x, self._cmd, plant.wrench, log.setpoints)
 
     def apply_faults(self) -> None:
         """Forward the vehicle's fault requests to the plant."""
@@ -65,6 +86,8 @@ class Simulation:
             elif req.kind == "additive":
                 self.plant.set_fault(req.additive)
             self.applied_faults.append((self.t, req))
+            if self.logger is not None:
+                self.logger.fault(self.t, req)
 
     def poll(self, t_wall: float) -> list:
         self.apply_faults()
@@ -114,15 +137,20 @@ class StandaloneServer:
     def run(self, duration: float | None = None) -> None:
         """Run until `duration` [s of simulation time] or stop()."""
         sim, ep = self.sim, self.endpoint
+        log = sim.logger
         wall0 = time.monotonic()
         t0 = sim.t
         while self.running and (duration is None or sim.t - t0 < duration):
             sim.run_steps(self.steps_per_poll)
             now = time.monotonic()
+            if log is not None:
+                log.t_s = sim.t  # the time of this boundary's frames
             for link, msg in ep.poll():
                 for reply in sim.handle(msg, now, link):
                     ep.send(link, reply)
             ep.send_all(sim.poll(now))
+            if log is not None:
+                log.observe(sim.t, sim.vehicle)  # opens a log on arming, closes it on disarm
             if math.isfinite(self.speed):
                 target = wall0 + (sim.t - t0) / self.speed
                 delay = target - time.monotonic()
@@ -149,8 +177,10 @@ def _parse_args(argv=None):
     ap.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="sensor-noise seed")
     ap.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                     help="stop after this much simulation time [s]")
-    ap.add_argument("--log-dir", default=None, metavar="DIR",
-                    help="serve the log files of DIR over log download and FTP log/")
+    ap.add_argument("--log-dir", type=cli.log_dir, default="logs", metavar="DIR",
+                    help="write a .ulg + .tlog pair per arming into DIR/YYYY-MM-DD/HH_MM_SS.* (UTC) and serve "
+                    "DIR over log download and FTP log/ (default logs; none or off: no logs)")
+    ap.add_argument("--no-log", dest="log_dir", action="store_const", const="", help="no flight logs (--log-dir off)")
     return ap.parse_args(argv)
 
 
@@ -174,8 +204,11 @@ def main(argv=None) -> int:
         print(f"standalone: --signing-key: {e}", file=sys.stderr)
         return 2
     endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid, signing_key=key)
-    sim.vehicle.attach_shell(unix_time=time.time(), links=range(len(links)),
+    boot = time.time()
+    sim.vehicle.attach_shell(unix_time=boot, links=range(len(links)),
                              log_store=DirectoryLogStore(args.log_dir) if args.log_dir else None)
+    if args.log_dir:
+        sim.logger = attach_flight_logs(sim.vehicle, endpoint, args.log_dir, boot)
     server = StandaloneServer(sim, endpoint, speed=speed)
     signal.signal(signal.SIGTERM, server.stop)
     signal.signal(signal.SIGINT, server.stop)
@@ -183,12 +216,14 @@ def main(argv=None) -> int:
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
     ctrl = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
     print(f"quadpilot standalone: sysid {sim.vehicle.sysid}, controller {ctrl}, speed {speed:g}, "
-          f"links: {names}", flush=True)
+          f"links: {names}, logs: {args.log_dir or 'off'}", flush=True)
     if sim.vehicle.controller_error:
         print(f"standalone: warning: {sim.vehicle.controller_error} (arming will be refused)", flush=True)
     try:
         server.run(args.duration)
     finally:
+        if sim.logger is not None:
+            sim.logger.close()  # the pending block and frames of an armed flight
         endpoint.close()
         st = endpoint.stats
         print(f"quadpilot standalone: stopped at t = {sim.t:.3f} s; received {st.received}, sent {st.sent}, "

@@ -116,6 +116,24 @@ def writable_path(text: str) -> str:
     return text
 
 
+LOG_DIR_OFF = ("none", "off")
+"""`log_dir` values that turn flight logs off (returned as "")."""
+
+
+def log_dir(text: str) -> str:
+    """A folder flight logs can be written to: an existing writable directory, or a path whose
+    nearest existing parent is a writable directory (created on the first log); "none" or
+    "off" (any case): no logs, returned as ""."""
+    if text.lower() in LOG_DIR_OFF:
+        return ""
+    p = os.path.abspath(text)
+    while not os.path.exists(p) and os.path.dirname(p) != p:
+        p = os.path.dirname(p)
+    if not text or not os.path.isdir(p) or not os.access(p, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a writable folder (or none/off for no logs)")
+    return text
+
+
 def vehicle_name(text: str) -> str:
     """One key chunk: non-empty, no '/*$?#@' nor spaces, at most 64 characters."""
     if not text or len(text) > 64 or set("/*$?#@ ") & set(text):
