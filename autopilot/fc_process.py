@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import gc
 import math
+import os
 import sys
 import time
 
@@ -281,6 +282,8 @@ class FcShell:
                     self._plant_lost()
             elif kind == wire.MsgType.STATUS:
                 self._plant_status(wire.decode_status(buf))
+            elif kind == wire.MsgType.TRUTH:
+                self._truth(buf)
             elif kind == wire.MsgType.SAMPLE:
                 wire.decode_sample(buf)  # the fast path refused it: say why
                 raise wire.WireError("content", "SAMPLE refused")
@@ -290,6 +293,13 @@ class FcShell:
             line = self.bad.note(self.inbox.origin(msg), e)
             if line:
                 self.say(line)
+
+    def _truth(self, buf) -> None:
+        """Ground-truth rows of the plant (forwarded only when logging: `VehicleShell`)."""
+        run, _k0, rows = wire.decode_truth(buf)
+        logger = getattr(self, "logger", None)
+        if logger is not None and run == self.run_id:
+            logger.truth(rows)
 
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
@@ -466,13 +476,23 @@ class VehicleShell(FcShell):
     endpoint : autopilot.mavlink_endpoint.MavlinkEndpoint
     poll_ms : float
         Simulation time between step boundaries [ms] (10: the outer-loop period).
+    logger : autopilot.logger.FlightLogger, optional
+        Flight logs (`autopilot.log_store.attach_flight_logs`, ``truth_in_rows=False``): told the
+        vehicle's state at each boundary and, while a log is open, each step's row after its
+        command was sent. This process has no true state nor applied wrench: the plant's
+        ``sitl/truth`` rows (subscribed to here when logging) give quadpilot_truth and the
+        ``*_groundtruth`` topics; the rows' applied wrench (quadpilot_wrench ``*_applied``) is
+        NaN. A plant that publishes no truth leaves those topics empty.
     """
 
     def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
-                 plant_lost_linger: float = PLANT_LOST_LINGER, **kwargs):
+                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
         self.vehicle = vehicle
         self.endpoint = endpoint
+        self.logger = logger
+        if logger is not None:
+            self.inbox.forward(keys.truth, wire.MsgType.TRUTH)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
@@ -503,6 +523,9 @@ class VehicleShell(FcShell):
         sample_bytes = memoryview(sample).cast("B")
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
+        log = self.logger
+        no_truth = np.full(len(wire.STATE_FIELDS), np.nan)
+        no_wrench = np.full(wire.N_COMMAND, np.nan)
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -530,6 +553,8 @@ class VehicleShell(FcShell):
                         set_run_k(answer, off_run, run_id, k)
                         put(answer)
                         expected = k + 1
+                        if log is not None and log.recorder is not None:  # after the answer went out
+                            log.recorder.step(k * Ts, sample, no_truth, answer_command, no_wrench, log.setpoints)
                         continue
                     if sync == REPEAT:
                         put(answer)
@@ -613,9 +638,11 @@ class VehicleShell(FcShell):
 
         Bounded work: at most MAVLINK_PER_BOUNDARY messages are taken in (the rest wait in the
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
-        vehicle, ep = self.vehicle, self.endpoint
+        vehicle, ep, log = self.vehicle, self.endpoint, self.logger
         now = time.monotonic()
         lists = self.param_lists
+        if log is not None:
+            log.t_s = t  # the time of this boundary's frames
         for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
             if msg.get_type() == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
                 lists.request(link)
@@ -627,6 +654,8 @@ class VehicleShell(FcShell):
             ep.send_all(lists.take())
         ep.send_all(vehicle.poll(t, now))
         self._forward_faults(t)
+        if log is not None:
+            log.observe(t, vehicle)  # opens a log on arming, closes it on disarm
         self.boundaries += 1
         self.boundary_wall += time.monotonic() - now
 
@@ -647,6 +676,8 @@ class VehicleShell(FcShell):
                 continue
             self.pub_fault.put(wire.encode_fault(fault, self.run_id))
             self.faults_sent += 1
+            if self.logger is not None:
+                self.logger.fault(t, req)
             self.say(f"fault to the plant: {what}")
 
     def _plant_offer(self, st: wire.Status) -> None:
@@ -692,11 +723,16 @@ def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
     add_link_arguments(m)
     m.add_argument("--poll-ms", type=cli.number(1, 1000, unit="ms"), default=10.0, metavar="MS",
                    help="simulation time between the step boundaries where MAVLink is handled (default 10)")
+    m.add_argument("--log-dir", type=cli.log_dir, default="logs", metavar="DIR",
+                   help="write a .ulg + .tlog pair per arming into DIR/YYYY-MM-DD/HH_MM_SS.* (UTC), ground truth "
+                   "from sitl/truth, and serve DIR over log download (default logs; none or off: no logs)")
+    m.add_argument("--no-log", dest="log_dir", action="store_const", const="", help="no flight logs (--log-dir off)")
 
 
 def mavlink_argv(args) -> list[str]:
     """The MAVLink options of `args` as command-line arguments (for `sitl up` to forward)."""
-    out = ["--gcs", args.gcs, "--api", args.api, "--bind", args.bind, "--poll-ms", str(args.poll_ms)]
+    out = ["--gcs", args.gcs, "--api", args.api, "--bind", args.bind, "--poll-ms", str(args.poll_ms),
+           "--log-dir", os.path.abspath(args.log_dir) if args.log_dir else "off"]
     if args.tcp is not None:
         out += ["--tcp", str(args.tcp)]
     if args.params:
@@ -720,7 +756,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _vehicle(args):
-    """(Vehicle, MavlinkEndpoint, description) from the command line, as `gcs_tools.standalone` builds them."""
+    """(Vehicle, MavlinkEndpoint, FlightLogger or None, description) from the command line, as
+    `gcs_tools.standalone` builds them."""
+    from autopilot.log_store import DirectoryLogStore, attach_flight_logs
     from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args, read_signing_key
     from autopilot.parameters import registry_from_args
     from autopilot.vehicle import Vehicle
@@ -742,14 +780,18 @@ def _vehicle(args):
     except (OSError, ValueError) as e:
         raise UsageError(f"--signing-key: {e}") from None
     endpoint = MavlinkEndpoint(links, sysid=vehicle.sysid, compid=vehicle.compid, signing_key=key)
-    vehicle.attach_shell(unix_time=time.time(), links=range(len(links)))  # SYSTEM_TIME, per-link rates
+    boot = time.time()
+    log_dir = getattr(args, "log_dir", "")
+    vehicle.attach_shell(unix_time=boot, links=range(len(links)),  # SYSTEM_TIME, per-link rates, logs
+                         log_store=DirectoryLogStore(log_dir) if log_dir else None)
+    logger = attach_flight_logs(vehicle, endpoint, log_dir, boot, truth_in_rows=False) if log_dir else None
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
     text = (f"vehicle mode, sysid {vehicle.sysid}, controller {kind}, MAVLink links: {names or 'none'}"
-            + (", MAVLink 2 signing on" if key is not None else ""))
+            + (", MAVLink 2 signing on" if key is not None else "") + f", logs: {log_dir or 'off'}")
     if vehicle.controller_error:
         text += f"; warning: {vehicle.controller_error} (arming will be refused)"
-    return vehicle, endpoint, text
+    return vehicle, endpoint, logger, text
 
 
 def _warm_up_vehicle(kind: str, prefilter: bool) -> None:
@@ -770,17 +812,19 @@ def main(argv=None) -> int:
     """`autopilot`: the MAVLink vehicle answering the plant over Zenoh."""
     args = build_parser().parse_args(argv)
     try:
-        vehicle, endpoint, what = _vehicle(args)
+        vehicle, endpoint, logger, what = _vehicle(args)
     except UsageError as e:
         print(f"autopilot: {e}", file=sys.stderr, flush=True)
         return EXIT_USAGE
 
     def make_shell(session, keys):
-        return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms,
+        return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms, logger=logger,
                             sample_timeout=args.sample_timeout, wait_report=args.wait_report)
     try:
         return serve(args, make_shell, what)
     finally:
+        if logger is not None:
+            logger.close()  # an armed flight's pending block and frames (disarm closes it otherwise)
         endpoint.close()
         st = endpoint.stats
         print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "

@@ -1,0 +1,197 @@
+"""Flight logs of the vehicle (`autopilot/logger.py`): one .ulg + .tlog pair per arming in
+PX4's date/time layout, from the one-process SITL and the split vehicle, read back with
+pyulog and pymavlink's own ``mavlogdump.py``. Real processes, real sockets, no mocks."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pymavlink
+import pytest
+from pyulog import ULog
+from sitl_process import REPO, GroundStation, M, free_port, standalone
+from test_sitl_vehicle import _item, sitl_up
+from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
+
+MAVLOGDUMP = Path(pymavlink.__file__).parent / "tools" / "mavlogdump.py"
+PAIR = re.compile(r"\d{4}-\d{2}-\d{2}/\d{2}_\d{2}_\d{2}(_\d+)?\.(ulg|tlog)$")
+POSITION_TOL_M = 0.02
+"""vehicle_local_position (10 Hz) against LOCAL_POSITION_NED telemetry at the same simulation
+times, interpolated [m]: both are the measured position, float32; 1 ms of flight at the
+square's 2 m/s is 2 mm."""
+
+
+def _pairs(root: Path) -> list[tuple[Path, Path]]:
+    ulgs = sorted(root.glob("*/*.ulg"))
+    for p in ulgs:
+        assert PAIR.search(p.relative_to(root).as_posix()), p
+        assert p.with_suffix(".tlog").is_file(), p
+    return [(p, p.with_suffix(".tlog")) for p in ulgs]
+
+
+def _fly_short_mission(gcs: GroundStation, alt: float = 3.0, north: float = 4.0, timeout: float = 60.0,
+                       wait_disarm: bool = True) -> None:
+    """Take-off, one waypoint, land, in AUTO.MISSION; returns once disarmed (or armed)."""
+    gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+    items = [_item(0, M.MAV_CMD_NAV_TAKEOFF, 0, 0, alt), _item(1, M.MAV_CMD_NAV_WAYPOINT, 0, north, alt),
+             _item(2, M.MAV_CMD_NAV_LAND, 0, north, 0.0)]
+    assert gcs.upload(items).type == M.MAV_MISSION_ACCEPTED
+    assert gcs.set_mode(4, 4).result == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and gcs.armed(m), 10)
+    if wait_disarm:
+        gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not gcs.armed(m), timeout)
+
+
+def _topic(u: ULog, name: str) -> dict:
+    return next(d for d in u.data_list if d.name == name).data
+
+
+def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(tmp_path):
+    """(a) two armings, two pairs in YYYY-MM-DD/HH_MM_SS.*; (b) mavlogdump.py finds the mission
+    upload and MISSION_ITEM_REACHED in the first .tlog; (c) pyulog's vehicle_local_position is
+    the flown path (the telemetry's, within POSITION_TOL_M; the ground truth within 0.1 m); the
+    logs are in the LOG_ENTRY list."""
+    logs = tmp_path / "logs"
+    with standalone("--log-dir", str(logs), speed=20) as (proc, gcs_port, _api):
+        gcs = GroundStation(gcs_port)
+        try:
+            gcs.connect(30)
+            _fly_short_mission(gcs)
+            # The second arming, in AUTO.LOITER on the ground: auto-disarmed after COM_DISARM_PRFLT.
+            assert gcs.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
+            assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+            gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and gcs.armed(m), 10)
+            gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not gcs.armed(m), 20)
+            gcs.mav.log_request_list_send(gcs.conn.target_system, 1, 0, 0xFFFF)
+            entry = gcs.recv("LOG_ENTRY", timeout=10)
+            assert entry.num_logs == 4
+        finally:
+            gcs.close()
+    assert proc.returncode == 0
+    pairs = _pairs(logs)
+    assert len(pairs) == 2, pairs
+    (ulg, tlog), (ulg2, _tlog2) = pairs
+
+    dump = subprocess.run([sys.executable, str(MAVLOGDUMP), "--types",
+                           "MISSION_COUNT,MISSION_ITEM_INT,MISSION_ITEM_REACHED,LOCAL_POSITION_NED", str(tlog)],
+                          capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0, dump.stderr
+    lines = dump.stdout.splitlines()
+    assert any("MISSION_COUNT" in s and "count : 3" in s for s in lines)
+    assert sum("MISSION_ITEM_INT" in s for s in lines) == 3
+    reached = [int(re.search(r"seq : (\d+)", s).group(1)) for s in lines if "MISSION_ITEM_REACHED" in s]
+    assert sorted(set(reached)) == [0, 1, 2]
+    assert lines[0].startswith(time.strftime("%Y-", time.gmtime()))  # dated: simulation time + boot epoch
+    tel = np.array([[float(v) for v in re.search(r"time_boot_ms : (\d+), x : (\S+), y : (\S+), z : ([^,]+)", s)
+                     .groups()] for s in lines if "LOCAL_POSITION_NED" in s])
+
+    u = ULog(str(ulg))
+    assert not u.file_corruption
+    assert u.initial_parameters["MPC_XY_CRUISE"] == pytest.approx(2.0)
+    lp, gt = _topic(u, "vehicle_local_position"), _topic(u, "vehicle_local_position_groundtruth")
+    t = lp["timestamp"] * 1e-6
+    assert set(np.diff(lp["timestamp"])[1:].tolist()) == {100_000}  # PX4's logger interval, on its grid
+    inside = (t > tel[0, 0] * 1e-3) & (t < tel[-1, 0] * 1e-3)
+    for j, name in ((1, "x"), (2, "y"), (3, "z")):
+        flown = np.interp(t[inside], tel[:, 0] * 1e-3, tel[:, j])
+        assert np.abs(lp[name][inside] - flown).max() < POSITION_TOL_M, name
+        assert np.abs(np.interp(t, gt["timestamp"] * 1e-6, gt[name]) - lp[name]).max() < 0.1, name
+    assert lp["z"].min() < -2.5 and lp["x"].max() > 3.5  # the take-off to 3 m and the 4 m North leg
+    texts = [m.message for m in u.logged_messages]
+    assert "Mission finished" in texts
+    status = _topic(u, "vehicle_status")
+    assert status["arming_state"].tolist()[0] == 2 and status["arming_state"].tolist()[-1] == 1
+    assert len(_topic(u, "quadpilot_truth")["timestamp"]) > 10_000  # 1 kHz
+    assert len(_topic(ULog(str(ulg2)), "vehicle_status")["timestamp"]) >= 2
+
+
+def _last_times(ulg: Path, tlog: Path) -> tuple[float, float]:
+    """Last ULog row [s of simulation time] and last .tlog record [s since boot]."""
+    u = ULog(str(ulg))
+    t_ulog = max(d.data["timestamp"].max() for d in u.data_list if len(d.data["timestamp"])) * 1e-6
+    data = tlog.read_bytes()
+    from pymavlink import mavutil
+    mlog = mavutil.mavlink_connection(str(tlog))
+    last = None
+    while (m := mlog.recv_match()) is not None:
+        last = m
+    assert last is not None and len(data) > 0
+    return t_ulog, last._timestamp
+
+
+def test_sigkilled_standalone_leaves_logs_readable_to_within_100_ms(tmp_path):
+    """(d) SIGSTOP in flight, the telemetry drained (the last simulation time the vehicle sent),
+    SIGKILL: the .ulg reads (pyulog, no corruption) and its last row is at most 100 ms of
+    simulation time before that; the .tlog's last record too."""
+    logs = tmp_path / "logs"
+    with standalone("--log-dir", str(logs), speed=10) as (proc, gcs_port, _api):
+        gcs = GroundStation(gcs_port)
+        try:
+            gcs.connect(30)
+            _fly_short_mission(gcs, alt=5.0, wait_disarm=False)
+            m = gcs.recv("LOCAL_POSITION_NED", lambda m: m.z < -2.0, 30)
+            proc.send_signal(signal.SIGSTOP)
+            t_sent = m.time_boot_ms * 1e-3
+            with pytest.raises(TimeoutError):
+                while True:
+                    m = gcs.recv(timeout=0.5)
+                    t_sent = max(t_sent, getattr(m, "time_boot_ms", 0) * 1e-3)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(10)
+        finally:
+            gcs.close()
+    (ulg, tlog), = _pairs(logs)
+    t_ulog, t_tlog = _last_times(ulg, tlog)
+    boot = t_tlog - t_sent  # the tlog's times are the Unix epoch of boot plus simulation time
+    assert t_sent > 1.0
+    print(f"killed at t >= {t_sent:.3f} s: the .ulg ends at {t_ulog:.3f} s, the .tlog at {t_tlog - boot:.3f} s")
+    assert t_sent - t_ulog <= 0.1 + 1e-6, (t_sent, t_ulog)
+    assert abs(boot - time.time()) < 3600 and t_tlog <= boot + t_sent + 1e-6
+
+
+def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noqa: F811
+    """(e) `sitl up --log-dir DIR`: the autopilot process writes the pair of its flight, ground
+    truth from the plant's sitl/truth rows (quadpilot_truth at 1 kHz, the *_groundtruth topics)."""
+    logs = tmp_path / "logs"
+    gcs_port, api_port = free_port(), free_port()
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up(gcs_port, api_port, "--log-dir", str(logs), speed="10"))
+    try:
+        gcs.connect(60)
+        _fly_short_mission(gcs, alt=2.0, north=2.0)
+    finally:
+        gcs.close()
+    up.proc.send_signal(signal.SIGINT)
+    assert up.wait(20) == 130, up.output
+    (ulg, tlog), = _pairs(logs)
+    u = ULog(str(ulg))
+    assert not u.file_corruption
+    truth, lp = _topic(u, "quadpilot_truth"), _topic(u, "vehicle_local_position")
+    gt = _topic(u, "vehicle_local_position_groundtruth")
+    assert np.diff(truth["timestamp"]).max() == 1000 and len(truth["timestamp"]) > 5000
+    assert truth["z"].max() > 1.5 and -gt["z"].min() > 1.5
+    t = lp["timestamp"]
+    assert np.abs(np.interp(t, gt["timestamp"], gt["z"]) - lp["z"]).max() < 0.1
+    assert np.isnan(_topic(u, "quadpilot_wrench")["thrust_applied"]).all()  # not known to this process
+    assert tlog.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("cmd", [[sys.executable, "-m", "gcs_tools.standalone"],
+                                 [sys.executable, "-m", "autopilot.fc_process"],
+                                 [sys.executable, "-m", "gcs_tools.launcher", "up"]])
+def test_a_log_dir_that_is_not_a_writable_folder_exits_2_with_one_line(cmd, tmp_path):
+    """(f) --log-dir under a regular file: exit 2, one line naming the option."""
+    f = tmp_path / "file"
+    f.write_text("x")
+    p = subprocess.run(cmd + ["--log-dir", str(f / "logs")], capture_output=True, text=True, timeout=60,
+                       cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--log-dir" in lines[0] and "not a writable folder" in lines[0], p.stderr
