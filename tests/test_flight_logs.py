@@ -195,3 +195,19 @@ def test_a_log_dir_that_is_not_a_writable_folder_exits_2_with_one_line(cmd, tmp_
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "--log-dir" in lines[0] and "not a writable folder" in lines[0], p.stderr
+
+
+def test_a_scenario_run_writes_its_flight_log_beside_its_tlog(tmp_path):
+    """`gcs scenario run FILE --log-dir DIR` (embedded): NAME.embedded.ulg beside NAME.embedded.tlog,
+    the whole armed flight, its STATUSTEXTs, in simulation time."""
+    scen = REPO / "gcs_tools" / "scenario_tests" / "scenarios" / "takeoff_hover_land.yaml"
+    p = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "scenario", "run", str(scen), "--log-dir",
+                        str(tmp_path), "-q"], capture_output=True, text=True, timeout=300, cwd=REPO,
+                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (tmp_path / "takeoff_hover_land.embedded.tlog").is_file()
+    u = ULog(str(tmp_path / "takeoff_hover_land.embedded.ulg"))
+    assert not u.file_corruption
+    assert {"Armed", "Mission finished"} <= {m.message for m in u.logged_messages}
+    truth = _topic(u, "quadpilot_truth")
+    assert truth["z"].max() > 1.0 and np.diff(truth["timestamp"]).max() == 1000

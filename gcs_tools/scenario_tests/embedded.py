@@ -7,15 +7,22 @@ and handed to ``Vehicle.handle``, whose replies go back as bytes, until neither 
 anything more to say at that boundary. No sockets, no clock: the vehicle's wall clock is
 simulation time, so two runs of one file give the same bytes in the same order (the log is
 a .tlog: 8-byte big-endian microseconds of simulation time, then the frame, both directions).
+
+With `ulog_path` the vehicle's flight log is written too (`autopilot.logger.FlightLogger`, its
+.tlog side discarded: the run's .tlog above is the one kept): the first arming's to
+`ulog_path`, later ones to ``NAME.2.ulg``, ``NAME.3.ulg``, ...; the ULog's times are
+simulation time, its boot epoch 0 (no clock is read).
 """
 from __future__ import annotations
 
 import hashlib
+import io
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from autopilot.logger import FlightLogger
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.scenario_tests.ground import M
 from gcs_tools.standalone import DEFAULT_OMEGA_MAX, make_simulation
@@ -28,7 +35,7 @@ class EmbeddedBackend:
     steps_per_boundary = 10
     max_rounds = 64
 
-    def __init__(self, sc):
+    def __init__(self, sc, ulog_path: Path | None = None):
         params = ParameterRegistry(overrides=sc.parameters())
         kw = {"position_noise_var": sc.plant.position_noise_var, "velocity_noise_var": sc.plant.velocity_noise_var}
         if sc.plant.angle_noise_var is not None:
@@ -45,6 +52,18 @@ class EmbeddedBackend:
         self.diverged = ""
         self.bytes_up = 0
         self.bytes_down = 0
+        self.logger = None
+        if ulog_path is not None:
+            self.ulog_path = Path(ulog_path)
+            o = v.origin
+            self.logger = self.sim.logger = FlightLogger(self._open_log, params, boot_unix_us=0,
+                                                         origin=(o.lat_deg, o.lon_deg, o.alt_m))
+
+    def _open_log(self, _t_s: float):
+        n = self.logger.logs_opened
+        path = self.ulog_path if n == 0 else self.ulog_path.with_suffix(f".{n + 1}.ulg")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return open(path, "wb"), io.BytesIO()
 
     def _pack(self, msgs, t_us: bytes) -> bytes:
         out = bytearray()
@@ -54,12 +73,16 @@ class EmbeddedBackend:
             tx.seq = (tx.seq + 1) % 256
             out += frame
             self.log += t_us + frame
+            if self.logger is not None:
+                self.logger.sent(0, m, frame)
         return bytes(out)
 
     def boundary(self, gs, hook) -> float:
         sim = self.sim
         sim.run_steps(self.steps_per_boundary)
         t = sim.t
+        if self.logger is not None:
+            self.logger.t_s = t
         t_us = struct.pack(">Q", int(round(t * 1e6)))
         down = self._pack([m for _link, m in sim.poll(t)], t_us)
         self.bytes_down += len(down)
@@ -79,6 +102,8 @@ class EmbeddedBackend:
             self.bytes_down += len(down)
             gs.receive(down, t)
             gs.tick(t)
+        if self.logger is not None:
+            self.logger.observe(t, sim.vehicle)
         if not np.all(np.isfinite(sim.plant.state)):
             self.diverged = f"the plant's state went non-finite at t = {t:.3f} s"
         return t
@@ -93,4 +118,5 @@ class EmbeddedBackend:
         return path
 
     def close(self) -> None:
-        pass
+        if self.logger is not None:
+            self.logger.close()

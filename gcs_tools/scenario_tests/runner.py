@@ -7,6 +7,7 @@ process pool or a Dask worker alike; every run builds its own simulation from th
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -76,6 +77,8 @@ def run_one(spec: RunSpec, log_dir: str | None = None) -> dict:
     else:
         from gcs_tools.scenario_tests.embedded import EmbeddedBackend as factory
     log_path = Path(log_dir) / f"{sc.name}.{spec.backend}.tlog" if log_dir else None
+    if log_path is not None:  # and the vehicle's flight log (.ulg) beside it
+        factory = functools.partial(factory, ulog_path=log_path.with_suffix(".ulg"))
     res = run_scenario(sc, factory, file=str(path), base_dir=path.parent, point=point, log_path=log_path)
     out = res.to_json()
     out["key"] = spec.key

@@ -60,7 +60,7 @@ def _free_tcp_pair() -> int:
 class SplitBackend:
     name = "split"
 
-    def __init__(self, sc, speed: float | None = None):
+    def __init__(self, sc, speed: float | None = None, ulog_path: Path | None = None):
         if sc.plant.angle_noise_var is not None or sc.plant.position_noise_var or sc.plant.velocity_noise_var:
             raise ValueError("the split backend flies `sitl plant`'s noise: plant.*_noise_var is embedded-only")
         paced = any(ev.do.kind == "link" for ev in sc.timeline)
@@ -86,6 +86,9 @@ class SplitBackend:
             argv += ["--omega-max", repr(sc.plant.omega_max)]
         for name, value in sc.parameters().items():
             argv += ["--param", f"{name}={value!r}"]
+        # The vehicle's own flight logs (a .ulg + .tlog pair per arming, ground truth from the
+        # plant): in NAME.split.logs/YYYY-MM-DD/ beside the run's .tlog, or none.
+        argv += ["--log-dir", str(Path(ulog_path).with_suffix(".logs").resolve())] if ulog_path else ["--no-log"]
         self.argv = argv
         self.output = []
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
