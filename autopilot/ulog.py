@@ -413,6 +413,23 @@ class ULogWriter:
         self._buf += frame.tobytes()
         self._maybe_flush(int(row["timestamp"][-1]))
 
+    def frames(self, msg_id: int, n: int) -> np.ndarray:
+        """A structured array of `n` data messages of subscription `msg_id`, headers filled,
+        rows zero: fill ``out["row"]`` (constants once, the rest per batch) and hand a slice
+        to :meth:`write_frames` (the batch path without per-call field checks)."""
+        _topic, _st, size, frame_dtype = self._subs[msg_id]
+        out = np.zeros(n, frame_dtype)
+        out["size"] = size
+        out["kind"] = _MSG_DATA
+        out["msg_id"] = msg_id
+        return out
+
+    def write_frames(self, frames: np.ndarray) -> None:
+        """Data messages from :meth:`frames` (a slice of it), as they are."""
+        if len(frames):
+            self._buf += frames.tobytes()
+            self._maybe_flush(int(frames["row"]["timestamp"][-1]))
+
     def write_matrix(self, msg_id: int, timestamps_us, values) -> None:
         """Many rows of a topic whose fields after the timestamp all have one C type, from a
         (n, k) array (k = the number of scalars, arrays flattened): one strided copy, the
@@ -549,6 +566,117 @@ def _copy_row(row, t_s, sample, state, command, wrench, setpoints, omega):
             j += 1
 
 
+@numba.njit(cache=True)
+def _wrap(a):
+    a = np.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+@numba.njit(cache=True)
+def _us_of(t_s):
+    return np.int64(math.floor(t_s * 1e6 + 0.5))
+
+
+@numba.njit(cache=True)
+def _take(t_us, iv, cell, i):
+    """(take this row, its cell) on the `iv` [us] grid; iv <= 0: every row."""
+    if iv <= 0:
+        return True, np.int64(i)
+    c = t_us // iv
+    return c != cell, c
+
+
+@numba.njit(cache=True)
+def _fill_position(b, n, cp, cpsi, iv, cell, ts, tss, x, y, z, vx, vy, vz, heading):
+    """vehicle_local_position rows (core columns cp.. x y z vx vy vz, psi at cpsi -> NED) of
+    the block's first n rows on the iv grid; returns (rows written, last cell)."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            x[m], y[m], z[m] = b[i, cp + 1], b[i, cp], -b[i, cp + 2]
+            vx[m], vy[m], vz[m] = b[i, cp + 4], b[i, cp + 3], -b[i, cp + 5]
+            heading[m] = _wrap(0.5 * math.pi - b[i, cpsi])
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_attitude(b, n, ca, iv, cell, ts, tss, q):
+    """vehicle_attitude rows: quaternion (w, x, y, z) FRD -> NED of the ZYX angles at ca.."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            roll, pitch, yaw = b[i, ca], -b[i, ca + 1], _wrap(0.5 * math.pi - b[i, ca + 2])
+            cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+            cq, sq = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+            cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+            q[m, 0] = cr * cq * cy + sr * sq * sy
+            q[m, 1] = sr * cq * cy - cr * sq * sy
+            q[m, 2] = cr * sq * cy + sr * cq * sy
+            q[m, 3] = cr * cq * sy - sr * sq * cy
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_rates(b, n, cx, iv, cell, ts, tss, xyz):
+    """vehicle_angular_velocity rows: FRD body rates of the true state at cx.. (STATE_FIELDS)."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            phi, theta = b[i, cx + 6], b[i, cx + 7]
+            pd, td, yd = b[i, cx + 9], b[i, cx + 10], b[i, cx + 11]
+            sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+            xyz[m, 0] = pd - yd * sth
+            xyz[m, 1] = -(td * cphi + yd * sphi * cth)
+            xyz[m, 2] = -(-td * sphi + yd * cphi * cth)
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_outputs(b, n, co, iv, cell, ts, out):
+    """actuator_outputs rows: the 4 rotor speeds at co.. in outputs 0..3."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            for j in range(4):
+                out[m, j] = b[i, co + j]
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_matrix(b, n, c0, ts, values):
+    """Every row: timestamps and columns c0 .. c0 + k of the block into a topic of doubles."""
+    k = values.shape[1]
+    for i in range(n):
+        ts[i] = _us_of(b[i, 0])
+        for j in range(k):
+            values[i, j] = b[i, c0 + j]
+
+
 class FlightRecorder:
     """The vehicle's ULog: 1 kHz rows in blocks, events as they happen, flushed every block.
 
@@ -611,7 +739,9 @@ class FlightRecorder:
         self.origin = origin or (math.nan, math.nan, math.nan)
         iv = PX4_LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
         self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
-        self._last_q = dict.fromkeys(self._interval_us, -1)
+        self._last_q = {t.name: -1 for t in PX4_TOPICS[:7]}
+        depth = max(max_rows, 4096)  # a block, or a TRUTH message of up to 4096 rows
+        self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
         self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
         self._no_omega = np.zeros(4)
@@ -652,85 +782,77 @@ class FlightRecorder:
             self.write_block()
         self._prev_us = t_us
 
-    def _rows_of(self, name: str, ts: np.ndarray):
-        """Rows of `ts` [us] logged for PX4 topic `name`: every row, or (an interval set) the
-        first row of each interval grid cell not logged yet."""
-        iv = self._interval_us.get(name)
-        if iv is None:
-            return slice(None)
-        q = ts // np.uint64(iv)
-        keep = np.flatnonzero(np.diff(q.astype(np.int64), prepend=self._last_q[name]) != 0)
-        self._last_q[name] = int(q[-1])
-        return keep
+    def _constant_fields(self, name: str, frames: np.ndarray) -> np.ndarray:
+        row = frames["row"]
+        if name.startswith("vehicle_local_position"):
+            row["ref_lat"], row["ref_lon"], row["ref_alt"] = self.origin
+            for f in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
+                row[f] = 1
+        elif name == "actuator_outputs":
+            row["noutputs"] = 4
+        return frames
 
-    def _write_position_attitude(self, suffix: str, ts, pos, ang) -> None:
-        """vehicle_local_position / vehicle_attitude (+ suffix) from core-frame positions and
-        velocities (n, 6) and ZYX angles (n, 3), at their logger rates."""
-        w, ids = self.writer, self._id
-        lat, lon, alt = self.origin
-        name = "vehicle_local_position" + suffix
-        i = self._rows_of(name, ts)
-        p, a, t = pos[i], ang[i], ts[i]
-        if len(t):
-            w.write_rows(ids[name], {
-                "timestamp": t, "timestamp_sample": t, "x": p[:, 1], "y": p[:, 0], "z": -p[:, 2],
-                "vx": p[:, 4], "vy": p[:, 3], "vz": -p[:, 5], "heading": wrap_pi(0.5 * math.pi - a[:, 2]),
-                "ref_lat": lat, "ref_lon": lon, "ref_alt": alt, "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1,
-                "v_z_valid": 1})
-        name = "vehicle_attitude" + suffix
-        i = self._rows_of(name, ts)
-        a, t = ang[i], ts[i]
-        if len(t):
-            w.write_rows(ids[name], {"timestamp": t, "timestamp_sample": t,
-                                     "q": quaternion_frd_ned(a[:, 0], a[:, 1], a[:, 2])})
+    def _field_views(self, name: str, n: int) -> tuple:
+        """(frames, the views its fill kernel writes) of one topic, n messages deep."""
+        frames = self._constant_fields(name, self.writer.frames(self._id[name], n))
+        row = frames["row"]
+        if name.startswith("quadpilot_"):
+            k = len(row.dtype.names) - 1
+            mat = np.ndarray((n, k), dtype="<f8", buffer=frames, offset=13, strides=(frames.itemsize, 8))
+            return frames, (row["timestamp"], mat)
+        if name.startswith("vehicle_local_position"):
+            return frames, tuple(row[f] for f in ("timestamp", "timestamp_sample", "x", "y", "z", "vx", "vy", "vz",
+                                                  "heading"))
+        if name == "actuator_outputs":
+            return frames, (row["timestamp"], row["output"])
+        last = "q" if name.startswith("vehicle_attitude") else "xyz"
+        return frames, (row["timestamp"], row["timestamp_sample"], row[last])
 
-    def _write_rates(self, names, ts, x) -> None:
-        """vehicle_angular_velocity topics `names` from true states (n, 12)."""
-        for name in names:
-            i = self._rows_of(name, ts)
-            s, t = x[i], ts[i]
-            if len(t):
-                self.writer.write_rows(self._id[name], {"timestamp": t, "timestamp_sample": t,
-                                                        "xyz": body_rates_frd(s[:, 6], s[:, 7], s[:, 9], s[:, 10],
-                                                                              s[:, 11])})
+    def _px4(self, name: str, kernel, b: np.ndarray, n: int, *cols) -> None:
+        """One PX4 topic of the first n rows of `b` at its logger interval (compiled fill)."""
+        frames, views = self._views[name]
+        m, self._last_q[name] = kernel(b, n, *cols, self._interval_us.get(name, 0), self._last_q[name], *views)
+        self.writer.write_frames(frames[:m])
+
+    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
+        frames, (ts, mat) = self._views[name]
+        _fill_matrix(b, n, c0, ts, mat)
+        self.writer.write_frames(frames[:n])
 
     def write_block(self) -> None:
-        """Convert and write the pending rows, then flush."""
+        """Convert and write the pending rows (compiled fills into preallocated messages), then flush."""
         n = self._n
         if n == 0:
             return
         self._n = 0
-        b = self._block[:n]
-        w, ids = self.writer, self._id
-        ts = np.round(b[:, _B_T] * 1e6).astype(np.uint64)
-        s, x = b[:, _B_SAMPLE:_B_STATE], b[:, _B_STATE:_B_CMD]
+        b = self._block
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
-        self._write_position_attitude("", ts, s[:, 4:10], s[:, 1:4])
+        self._px4("vehicle_local_position", _fill_position, b, n, _B_SAMPLE + 4, _B_SAMPLE + 3)
+        self._px4("vehicle_attitude", _fill_attitude, b, n, _B_SAMPLE + 1)
         if self.truth_in_rows:
-            self._write_truth(ts, x)
-        i = self._rows_of("actuator_outputs", ts)
-        if len(ts[i]):
-            out = np.zeros((len(ts[i]), 16))
-            out[:, :4] = b[i, _B_OMEGA:]
-            w.write_rows(ids["actuator_outputs"], {"timestamp": ts[i], "noutputs": 4, "output": out})
-        for topic, cols in ((QUADPILOT_SENSOR, s[:, 1:]), (QUADPILOT_REFERENCE, b[:, _B_SP:_B_OMEGA]),
-                            (QUADPILOT_WRENCH, b[:, _B_CMD:_B_SP])):
-            w.write_matrix(ids[topic.name], ts, cols)
-        w.flush()
+            self._write_truth(b, n, _B_STATE)
+        self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
+        self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
+        self._matrix("quadpilot_reference", b, n, _B_SP)
+        self._matrix("quadpilot_wrench", b, n, _B_CMD)
+        self.writer.flush()
 
-    def _write_truth(self, ts, x) -> None:
-        self._write_position_attitude("_groundtruth", ts, x[:, 0:6], x[:, 6:9])
-        self._write_rates(("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"), ts, x)
-        self.writer.write_matrix(self._id["quadpilot_truth"], ts, x)
+    def _write_truth(self, b: np.ndarray, n: int, cx: int) -> None:
+        """The true-state topics of rows whose 12 states start at column cx."""
+        self._px4("vehicle_local_position_groundtruth", _fill_position, b, n, cx, cx + 8)
+        self._px4("vehicle_attitude_groundtruth", _fill_attitude, b, n, cx + 6)
+        self._px4("vehicle_angular_velocity", _fill_rates, b, n, cx)
+        self._px4("vehicle_angular_velocity_groundtruth", _fill_rates, b, n, cx)
+        self._matrix("quadpilot_truth", b, n, cx)
 
     def truth(self, rows: np.ndarray) -> None:
         """Ground truth that came apart from the 1 kHz rows (``truth_in_rows=False``: the split
         vehicle, from the plant's ``sitl/truth``): rows (n, 18) of `quadwire.wire.TRUTH_FIELDS`
         (t [s], the 12 states, the acting wrench, omega_d) as quadpilot_truth and the
         ``*_groundtruth`` topics; written at once (they reach the file with the next block)."""
-        rows = np.asarray(rows)
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
         if len(rows):
-            self._write_truth(np.round(rows[:, 0] * 1e6).astype(np.uint64), rows[:, 1:13])
+            self._write_truth(rows, len(rows), 1)
 
     # -- events ------------------------------------------------------------------------------
     @staticmethod
