@@ -524,8 +524,7 @@ class VehicleShell(FcShell):
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
         log = self.logger
-        no_truth = np.full(len(wire.STATE_FIELDS), np.nan)
-        no_wrench = np.full(wire.N_COMMAND, np.nan)
+        log_row = None  # the open log's FlightRecorder.step_measured, refreshed at each boundary
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -544,6 +543,9 @@ class VehicleShell(FcShell):
                             self.expected = k
                             boundary(k * Ts)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
+                            if log is not None:
+                                log_row = None if log.recorder is None else log.recorder.step_measured
+                                setpoints = log.setpoints
                         sample_bytes[:] = memoryview(buf)[off_payload:]
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
@@ -553,8 +555,8 @@ class VehicleShell(FcShell):
                         set_run_k(answer, off_run, run_id, k)
                         put(answer)
                         expected = k + 1
-                        if log is not None and log.recorder is not None:  # after the answer went out
-                            log.recorder.step(k * Ts, sample, no_truth, answer_command, no_wrench, log.setpoints)
+                        if log_row is not None:  # after the answer went out
+                            log_row(k * Ts, sample, answer_command, setpoints)
                         continue
                     if sync == REPEAT:
                         put(answer)

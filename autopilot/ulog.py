@@ -556,14 +556,48 @@ _B_WIDTH = _B_OMEGA + 4
 
 
 @numba.njit(cache=True)
-def _copy_row(row, t_s, sample, state, command, wrench, setpoints, omega):
-    """One step's arrays into one block row (a compiled loop: ~0.6 us against ~4 us of slices)."""
+def _row_due(block, clock, t_s):
+    """Book a row at t_s [s] in `clock` (int64: rows, first row's [us], last row's [us],
+    block span [us]); True when the block is to be written: full, or the next row (one step
+    later) would make it span the block."""
+    n = clock[0]
+    t_us = np.int64(math.floor(t_s * 1e6 + 0.5))
+    if n == 0:
+        clock[1] = t_us
+    n += 1
+    clock[0] = n
+    due = n == block.shape[0] or 2 * t_us - clock[2] - clock[1] >= clock[3]
+    clock[2] = t_us
+    return due
+
+
+@numba.njit(cache=True)
+def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega):
+    """One step's arrays into the next block row (a compiled loop: ~0.6 us against ~4 us of
+    slices); returns `_row_due`."""
+    row = block[clock[0]]
     row[0] = t_s
     j = 1
     for a in (sample, state, command, wrench, setpoints, omega):
         for i in range(a.shape[0]):
             row[j] = a[i]
             j += 1
+    return _row_due(block, clock, t_s)
+
+
+@numba.njit(cache=True)
+def _add_measured(block, clock, t_s, sample, command, setpoints):
+    """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
+    applied-wrench columns keep their NaN)."""
+    row = block[clock[0]]
+    row[0] = t_s
+    for i in range(sample.shape[0]):
+        row[_B_SAMPLE + i] = sample[i]
+    for i in range(command.shape[0]):
+        row[_B_CMD + i] = command[i]
+    for i in range(setpoints.shape[0]):
+        row[_B_SP + i] = setpoints[i]
+    return _row_due(block, clock, t_s)
 
 
 @numba.njit(cache=True)
@@ -744,10 +778,12 @@ class FlightRecorder:
         self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
         self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
+        if not truth_in_rows:
+            self._block[:, _B_STATE:_B_CMD] = np.nan
+            self._block[:, _B_WRENCH:_B_SP] = np.nan
         self._no_omega = np.zeros(4)
-        self._n = 0
-        self._t0_us = 0
-        self._prev_us = 0
+        self._clock = np.array([0, 0, 0, self.block_us], np.int64)
+        """Rows pending, first row's time, last row's time [us], block span [us] (`_row_due`)."""
         self._status: tuple | None = None
         self._land: tuple | None = None
 
@@ -770,17 +806,16 @@ class FlightRecorder:
         omega : ndarray (4,), optional
             Demanded rotor speeds [rad/s] (actuator_outputs); zeros if not given.
         """
-        n = self._n
-        _copy_row(self._block[n], t_s, sample, state, command, wrench, setpoints,
-                  self._no_omega if omega is None else omega)
-        t_us = int(t_s * 1e6 + 0.5)
-        if n == 0:
-            self._t0_us = t_us
-        self._n = n + 1
-        # Written when the next row (one step later) would span a whole block.
-        if self._n == len(self._block) or 2 * t_us - self._prev_us - self._t0_us >= self.block_us:
+        if _add_row(self._block, self._clock, t_s, sample, state, command, wrench, setpoints,
+                    self._no_omega if omega is None else omega):
             self.write_block()
-        self._prev_us = t_us
+
+    def step_measured(self, t_s: float, sample: np.ndarray, command: np.ndarray, setpoints: np.ndarray) -> None:
+        """:meth:`step` without the true state and the applied wrench (``truth_in_rows=False``,
+        the split vehicle: NaN in those columns, the truth comes through :meth:`truth`); the
+        cheaper call (fewer arrays to hand over)."""
+        if _add_measured(self._block, self._clock, t_s, sample, command, setpoints):
+            self.write_block()
 
     def _constant_fields(self, name: str, frames: np.ndarray) -> np.ndarray:
         row = frames["row"]
@@ -821,10 +856,10 @@ class FlightRecorder:
 
     def write_block(self) -> None:
         """Convert and write the pending rows (compiled fills into preallocated messages), then flush."""
-        n = self._n
+        n = int(self._clock[0])
         if n == 0:
             return
-        self._n = 0
+        self._clock[0] = 0
         b = self._block
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
         self._px4("vehicle_local_position", _fill_position, b, n, _B_SAMPLE + 4, _B_SAMPLE + 3)

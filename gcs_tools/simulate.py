@@ -90,7 +90,8 @@ class Runner:
         self.sample = plant.new_sample()
         """The sensor sample of the current step (SENSOR_FIELDS), reused every step."""
 
-    def run_steps(self, n: int, record: Callable[[int, np.ndarray], int] | None = None) -> tuple[int, int]:
+    def run_steps(self, n: int, record: Callable[[int, np.ndarray], int] | None = None,
+                  after: Callable[[int, np.ndarray], None] | None = None) -> tuple[int, int]:
         """Up to n steps of Ts.
 
         Parameters
@@ -100,6 +101,9 @@ class Runner:
             ``record(k, command) -> status`` for the k-th step of this call (k = 0 first); a
             non-zero status (`sitl.plant.bounds_status`) stops the run after that step's
             plant step.
+        after : callable, optional
+            ``after(k, command)`` once the plant has stepped (and touched the ground): the
+            wrench that acted in step k is known (a flight log's row).
 
         Returns
         -------
@@ -117,6 +121,8 @@ class Runner:
             step(command)
             if ground and state[2] <= 0.0:
                 ground_contact(state)
+            if after is not None:
+                after(k, command)
             if status:
                 return k + 1, status
         return n, 0

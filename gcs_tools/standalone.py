@@ -68,15 +68,15 @@ class Simulation:
             self.runner.run_steps(n)
             return
         plant, x, sample, log = self.plant, self._x, self.sample, self.logger
+        state, k0, Ts, rec_step = plant.state, plant.k, plant.config.Ts, log.recorder.step
 
-        def record(_k, command):
-            x[:] = plant.state  # the state of step k, before the command acts
-            self._cmd = command
+        def record(_k, _command):
+            x[:] = state  # the state of step k, before the command acts
             return 0
-        for _ in range(n):
-            t = plant.t
-            self.runner.run_steps(1, record)
-            log.step(t, sample, x, self._cmd, plant.wrench, log.setpoints)
+
+        def after(k, command):
+            rec_step((k0 + k) * Ts, sample, x, command, plant.wrench, log.setpoints)
+        self.runner.run_steps(n, record, after)
 
     def apply_faults(self) -> None:
         """Forward the vehicle's fault requests to the plant."""
