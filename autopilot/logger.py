@@ -202,7 +202,7 @@ class FlightLogger:
         """The endpoint's tap for a frame it sent; a STATUSTEXT is also logged once (a message
         sent on every link is one text)."""
         self.frame(link, data)
-        if self.recorder is not None and msg is not self._last_text and msg.get_type() == "STATUSTEXT":
+        if self.recorder is not None and msg.msgname == "STATUSTEXT" and msg is not self._last_text:
             self._last_text = msg
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
             self.recorder.statustext(self.t_s, int(msg.severity), text.rstrip("\0"))

@@ -62,7 +62,11 @@ class TlogWriter:
     def write(self, frame: bytes, time_us: int, link: int = 0) -> None:
         """One raw MAVLink frame (v1 or v2, as it went over the wire) at `time_us` [us]."""
         t = self.epoch_us + int(time_us)
-        self._buf += tlog_record(frame, t, link)
+        if not 0 <= link <= 3:
+            raise ValueError(f"link {link}: a .tlog carries links 0..3 in the timestamp's low bits")
+        buf = self._buf
+        buf += _STAMP.pack((t & ~3) | link)
+        buf += frame
         self.frames += 1
         if t > self._last_us:
             self._last_us = t
