@@ -32,11 +32,12 @@ def stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
 @contextlib.contextmanager
 def standalone(*extra, speed: float = 5.0, gcs_port: int | None = None, api_port: int | None = None,
                controller: str = "ekf_lqr"):
-    """Run `python -m gcs_tools.standalone`; yields (process, gcs_port, api_port). Always killed."""
+    """Run `python -m gcs_tools.standalone`; yields (process, gcs_port, api_port). Always killed.
+    No flight logs unless `extra` has a ``--log-dir`` (it comes later and wins)."""
     gcs_port = gcs_port or free_port()
     api_port = api_port or free_port()
     cmd = [sys.executable, "-m", "gcs_tools.standalone", "--speed", str(speed), "--controller", controller,
-           "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+           "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", "--no-log", *extra]
     log = open(REPO / ".pytest_cache" / f"standalone_{gcs_port}.log", "w") if (REPO / ".pytest_cache").exists() \
         else subprocess.DEVNULL
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)

@@ -35,7 +35,7 @@ def sitl_up(gcs_port, api_port, *extra, speed="5", controller="ekf-lqr"):
     port = free_port_pair()
     return [PY, "-m", "gcs_tools.launcher", "up", "--speed", speed, "--controller", controller,
             "--port", str(port), "--vehicle", f"v{port}",
-            "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+            "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", "--no-log", *extra]
 
 
 def _item(seq, command, e_m, n_m, alt, p2=0.0):
