@@ -126,10 +126,13 @@ def _last_times(ulg: Path, tlog: Path) -> tuple[float, float]:
     return t_ulog, last._timestamp
 
 
-def test_sigkilled_standalone_leaves_logs_readable_to_within_100_ms(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_a_killed_standalone_leaves_logs_readable_to_within_100_ms(sig, tmp_path):
     """(d) SIGSTOP in flight, the telemetry drained (the last simulation time the vehicle sent),
-    SIGKILL: the .ulg reads (pyulog, no corruption) and its last row is at most 100 ms of
-    simulation time before that; the .tlog's last record too."""
+    then SIGKILL: the .ulg reads (pyulog, no corruption) and its last row is at most 100 ms of
+    simulation time before that, the .tlog's last record too. SIGTERM instead: the process
+    closes the log (pending block written), so it ends within a step boundary (10 ms). The
+    last telemetry time is within one period of the fastest stream (ATTITUDE) of the stop."""
     logs = tmp_path / "logs"
     with standalone("--log-dir", str(logs), speed=10) as (proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
@@ -143,17 +146,20 @@ def test_sigkilled_standalone_leaves_logs_readable_to_within_100_ms(tmp_path):
                 while True:
                     m = gcs.recv(timeout=0.5)
                     t_sent = max(t_sent, getattr(m, "time_boot_ms", 0) * 1e-3)
-            proc.send_signal(signal.SIGKILL)
+            proc.send_signal(sig)
+            if sig != signal.SIGKILL:
+                proc.send_signal(signal.SIGCONT)
             proc.wait(10)
         finally:
             gcs.close()
     (ulg, tlog), = _pairs(logs)
     t_ulog, t_tlog = _last_times(ulg, tlog)
     boot = t_tlog - t_sent  # the tlog's times are the Unix epoch of boot plus simulation time
+    print(f"{signal.Signals(sig).name} at t >= {t_sent:.3f} s: the .ulg ends at {t_ulog:.3f} s, "
+          f"the .tlog at {t_tlog - boot:.3f} s")
     assert t_sent > 1.0
-    print(f"killed at t >= {t_sent:.3f} s: the .ulg ends at {t_ulog:.3f} s, the .tlog at {t_tlog - boot:.3f} s")
-    assert t_sent - t_ulog <= 0.1 + 1e-6, (t_sent, t_ulog)
-    assert abs(boot - time.time()) < 3600 and t_tlog <= boot + t_sent + 1e-6
+    assert t_sent - t_ulog <= (0.1 if sig == signal.SIGKILL else 0.011) + 1e-6, (t_sent, t_ulog)
+    assert abs(boot - time.time()) < 3600
 
 
 def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noqa: F811
