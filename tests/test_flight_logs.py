@@ -3,6 +3,7 @@ PX4's date/time layout, from the one-process SITL and the split vehicle, read ba
 pyulog and pymavlink's own ``mavlogdump.py``. Real processes, real sockets, no mocks."""
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -57,7 +58,7 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     """(a) two armings, two pairs in YYYY-MM-DD/HH_MM_SS.*; (b) mavlogdump.py finds the mission
     upload and MISSION_ITEM_REACHED in the first .tlog; (c) pyulog's vehicle_local_position is
     the flown path (the telemetry's, within POSITION_TOL_M; the ground truth within 0.1 m); the
-    logs are in the LOG_ENTRY list."""
+    logs are in the LOG_ENTRY list; a PARAM_SET and an injected fault are in the second log."""
     logs = tmp_path / "logs"
     with standalone("--log-dir", str(logs), speed=20) as (proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
@@ -68,6 +69,10 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
             assert gcs.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
             assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
             gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and gcs.armed(m), 10)
+            gcs.mav.param_set_send(gcs.conn.target_system, 1, b"COM_DL_LOSS_T", 20.0, M.MAV_PARAM_TYPE_REAL32)
+            gcs.recv("PARAM_VALUE", lambda m: m.param_id == "COM_DL_LOSS_T" and m.param_value == 20.0, 10)
+            ack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_SLOW, 2, 0.5)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
             gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not gcs.armed(m), 20)
             gcs.mav.log_request_list_send(gcs.conn.target_system, 1, 0, 0xFFFF)
             entry = gcs.recv("LOG_ENTRY", timeout=10)
@@ -109,7 +114,11 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     status = _topic(u, "vehicle_status")
     assert status["arming_state"].tolist()[0] == 2 and status["arming_state"].tolist()[-1] == 1
     assert len(_topic(u, "quadpilot_truth")["timestamp"]) > 10_000  # 1 kHz
-    assert len(_topic(ULog(str(ulg2)), "vehicle_status")["timestamp"]) >= 2
+    u2 = ULog(str(ulg2))
+    assert len(_topic(u2, "vehicle_status")["timestamp"]) >= 2
+    assert [(name, value) for _t, name, value in u2.changed_parameters] == [("COM_DL_LOSS_T", 20.0)]
+    fault = _topic(u2, "quadpilot_fault")  # the state at arming, then the injected motor fault
+    assert fault["motor_efficiency[1]"].tolist() == [1.0, 0.5] and fault["thrust"].tolist() == [0.0, 0.0]
 
 
 def _last_times(ulg: Path, tlog: Path) -> tuple[float, float]:
@@ -217,3 +226,38 @@ def test_a_scenario_run_writes_its_flight_log_beside_its_tlog(tmp_path):
     assert {"Armed", "Mission finished"} <= {m.message for m in u.logged_messages}
     truth = _topic(u, "quadpilot_truth")
     assert truth["z"].max() > 1.0 and np.diff(truth["timestamp"]).max() == 1000
+
+
+def test_logging_changes_no_trajectory(tmp_path):
+    """The one-process SITL flown twice from the same seed, with a log open and without: the
+    plant's state is the same to the bit after a take-off (and the log holds every step)."""
+    from autopilot.log_store import attach_flight_logs
+    from gcs_tools.standalone import make_simulation
+
+    class NoEndpoint:
+        tap = None
+
+    states = []
+    for log_dir in (None, tmp_path / "logs"):
+        sim = make_simulation(seed=3)
+        if log_dir is not None:
+            sim.logger = attach_flight_logs(sim.vehicle, NoEndpoint(), log_dir, 0.0)
+        for b in range(600):
+            if b == 50:
+                msg = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                assert sim.handle(msg, 0.0)[0].result == M.MAV_RESULT_ACCEPTED
+                msg = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+                                                     math.nan, 488.0 + 3.0)
+                assert sim.handle(msg, 0.0)[0].result == M.MAV_RESULT_ACCEPTED
+            sim.run_steps(10)
+            sim.poll(0.0)
+            if sim.logger is not None:
+                sim.logger.observe(sim.t, sim.vehicle)
+        states.append(sim.plant.state.copy())
+        if sim.logger is not None:
+            sim.logger.close()
+    assert states[1][2] > 1.0 and states[0].tobytes() == states[1].tobytes()
+    (ulg, _tlog), = _pairs(tmp_path / "logs")
+    truth = _topic(ULog(str(ulg)), "quadpilot_truth")
+    assert truth["timestamp"][0] == 510_000 and len(truth["timestamp"]) == 5490  # from the boundary after arming
+    assert np.diff(truth["timestamp"]).max() == 1000
