@@ -491,6 +491,7 @@ class VehicleShell(FcShell):
         self.vehicle = vehicle
         self.endpoint = endpoint
         self.logger = logger
+        self._rows_key = self._rows = None
         if logger is not None:
             self.inbox.forward(keys.truth, wire.MsgType.TRUTH)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
@@ -524,7 +525,7 @@ class VehicleShell(FcShell):
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
         log = self.logger
-        log_row = None  # the open log's FlightRecorder.step_measured, refreshed at each boundary
+        log_row = None  # the open log's row adder (`_log_rows`), refreshed at each boundary
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -544,8 +545,7 @@ class VehicleShell(FcShell):
                             boundary(k * Ts)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
                             if log is not None:
-                                log_row = None if log.recorder is None else log.recorder.step_measured
-                                setpoints = log.setpoints
+                                log_row = self._log_rows(sample)
                         sample_bytes[:] = memoryview(buf)[off_payload:]
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
@@ -555,8 +555,8 @@ class VehicleShell(FcShell):
                         set_run_k(answer, off_run, run_id, k)
                         put(answer)
                         expected = k + 1
-                        if log_row is not None:  # after the answer went out
-                            log_row(k * Ts, sample, answer_command, setpoints)
+                        if log_row is not None and log_row(k * Ts):  # after the answer went out
+                            log.recorder.write_block()
                         continue
                     if sync == REPEAT:
                         put(answer)
@@ -583,6 +583,20 @@ class VehicleShell(FcShell):
 
     def _resynced(self, k: int) -> None:
         self._next_boundary = k  # a boundary at once, then on the grid
+
+    def _log_rows(self, sample: np.ndarray):
+        """The open log's compiled row adder for this sample, the answer's command and the
+        controller's set-points (`FlightRecorder.measured_rows`), or None between logs; rebuilt
+        only when the log or the set-point array changed."""
+        rec = self.logger.recorder
+        if rec is None:
+            self._rows_key = None
+            return None
+        key = (rec, self.logger.setpoints)
+        if self._rows_key is None or any(a is not b for a, b in zip(key, self._rows_key)):
+            self._rows_key = key
+            self._rows = rec.measured_rows(sample, self._answer_command, self.logger.setpoints)
+        return self._rows
 
     def _invalid_command(self, k: int) -> None:
         """The vehicle's command for step k is not finite: the last finite one is held (the

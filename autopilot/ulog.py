@@ -44,6 +44,7 @@ from typing import BinaryIO
 import numba
 import numpy as np
 
+from quadwire.compiled import bound
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
@@ -586,7 +587,7 @@ def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega
 
 
 @numba.njit(cache=True)
-def _add_measured(block, clock, t_s, sample, command, setpoints):
+def _add_measured(block, clock, sample, command, setpoints, t_s):
     """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
     applied-wrench columns keep their NaN)."""
     row = block[clock[0]]
@@ -814,8 +815,15 @@ class FlightRecorder:
         """:meth:`step` without the true state and the applied wrench (``truth_in_rows=False``,
         the split vehicle: NaN in those columns, the truth comes through :meth:`truth`); the
         cheaper call (fewer arrays to hand over)."""
-        if _add_measured(self._block, self._clock, t_s, sample, command, setpoints):
+        if _add_measured(self._block, self._clock, sample, command, setpoints, t_s):
             self.write_block()
+
+    def measured_rows(self, sample: np.ndarray, command: np.ndarray, setpoints: np.ndarray):
+        """The split vehicle's 1 kHz path: ``add(t_s) -> due`` adding a :meth:`step_measured`
+        row of these very arrays (read at each call) through the kernel's entry point
+        (`quadwire.compiled.bound`: no type dispatch); when it returns True, call
+        :meth:`write_block`."""
+        return bound(_add_measured, self._block, self._clock, sample, command, setpoints, then=(0.0,))
 
     def _constant_fields(self, name: str, frames: np.ndarray) -> np.ndarray:
         row = frames["row"]
