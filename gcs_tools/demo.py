@@ -15,10 +15,11 @@ switches to AUTO.MISSION, arms, prints progress, waits for the landing and the d
 the child (always, also on Ctrl-C or an error) and writes PNG plots of the flown path, the
 telemetry (.npz), the mission (QGC WPL 110) and the child's log into the output folder.
 
-Flight logs: the child writes its logs as any vehicle does (``--log-dir OUT/logs``: a .ulg +
-.tlog pair per arming in ``YYYY-MM-DD/HH_MM_SS.*``); once it has stopped, the demo copies the
-newest pair to ``OUT/flight.ulg`` and ``OUT/flight.tlog`` (Flight Review, PlotJuggler,
-MAVExplorer, ``gcs plot``).
+Flight logs: the child writes its logs as any vehicle does (``--log-dir OUT/logs``, emptied
+first: a .ulg + .tlog pair per arming in ``YYYY-MM-DD/HH_MM_SS.*``); once it has stopped, the
+demo moves the newest pair to ``OUT/flight.ulg`` and ``OUT/flight.tlog`` (Flight Review,
+PlotJuggler, MAVExplorer, ``gcs plot``) and removes the folder, so repeated demos do not pile
+up logs (about 55 MB a flight: quadpilot's topics at 1 kHz).
 
 Frames: local NED [m] about the vehicle's boot home (MAVLink's LOCAL_POSITION_NED); the
 mission travels in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, as QGroundControl sends it.
@@ -438,8 +439,9 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
     # before the child starts sending to it: no race with another program.
     with MavlinkLink(f"udpin:127.0.0.1:{gcs_port}") as link:
         gcs_port = link.local_port
-        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log",
-                           extra=("--log-dir", str((out / "logs").resolve())))
+        log_dir = (out / "logs").resolve()
+        shutil.rmtree(log_dir, ignore_errors=True)
+        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log", extra=("--log-dir", str(log_dir)))
         link.check = sitl.check
         try:
             sitl.start()
@@ -450,7 +452,8 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
             code = sitl.stop()
             if code not in (None, 0):
                 emit(f"demo: warning: the SITL process exited with code {code}")
-            files += copy_newest_log(out / "logs", out / "flight")
+            files += move_newest_log(log_dir, out / "flight")
+            shutil.rmtree(log_dir, ignore_errors=True)
             # Whatever was flown, also when the flight failed: the plots show what happened.
             if tel.position:
                 files += _write_outputs(tel, waypoints, out, f"gcs demo, {controller}, {speed:g}x")
@@ -523,14 +526,14 @@ def _fly(link, waypoints, controller: str, speed: float, out: Path, tel: Telemet
     return files
 
 
-def copy_newest_log(log_dir: Path, stem: Path) -> list:
-    """Copy the newest .ulg and .tlog under `log_dir` to ``stem.ulg`` and ``stem.tlog``; returns
-    the files written (none if there is no log)."""
+def move_newest_log(log_dir: Path, stem: Path) -> list:
+    """Move the newest .ulg and .tlog under `log_dir` to ``stem.ulg`` and ``stem.tlog`` (replacing
+    them); returns the files written (none if there is no log)."""
     out = []
     for suffix in (".ulg", ".tlog"):
         logs = sorted(Path(log_dir).glob(f"*/*{suffix}"), key=lambda p: (p.stat().st_mtime, str(p)))
         if logs:
-            out.append(Path(shutil.copyfile(logs[-1], stem.with_suffix(suffix))))
+            out.append(Path(shutil.move(str(logs[-1]), str(stem.with_suffix(suffix)))))
     return out
 
 

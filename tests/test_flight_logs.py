@@ -261,3 +261,18 @@ def test_logging_changes_no_trajectory(tmp_path):
     truth = _topic(ULog(str(ulg)), "quadpilot_truth")
     assert truth["timestamp"][0] == 510_000 and len(truth["timestamp"]) == 5490  # from the boundary after arming
     assert np.diff(truth["timestamp"]).max() == 1000
+
+
+@pytest.mark.slow
+def test_gcs_demo_leaves_its_pair_as_flight_ulg_and_flight_tlog(tmp_path):
+    """`gcs demo --out DIR` (about 30 s): DIR/flight.ulg and DIR/flight.tlog, no logs folder left."""
+    p = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "demo", "--out", str(tmp_path)], capture_output=True,
+                       text=True, timeout=300, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert not (tmp_path / "logs").exists()
+    u = ULog(str(tmp_path / "flight.ulg"))
+    assert not u.file_corruption and "Mission finished" in {m.message for m in u.logged_messages}
+    assert _topic(u, "vehicle_local_position")["z"].min() < -9.5  # the 10 m of the square
+    dump = subprocess.run([sys.executable, str(MAVLOGDUMP), "--types", "MISSION_ITEM_REACHED",
+                           str(tmp_path / "flight.tlog")], capture_output=True, text=True, timeout=120)
+    assert {int(s) for s in re.findall(r"seq : (\d+)", dump.stdout)} == set(range(5))
