@@ -524,8 +524,7 @@ class VehicleShell(FcShell):
         sample_bytes = memoryview(sample).cast("B")
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
-        log = self.logger
-        log_row = None  # the open log's row adder (`_log_rows`), refreshed at each boundary
+        log_row = None  # the open log's row adder (`_log_rows`), from each boundary
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -542,10 +541,8 @@ class VehicleShell(FcShell):
                         k = expected + sync
                         if k >= next_boundary:
                             self.expected = k
-                            boundary(k * Ts)  # the sample buffer still holds step k - 1
+                            log_row = boundary(k * Ts, sample)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
-                            if log is not None:
-                                log_row = self._log_rows(sample)
                         sample_bytes[:] = memoryview(buf)[off_payload:]
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
@@ -556,7 +553,7 @@ class VehicleShell(FcShell):
                         put(answer)
                         expected = k + 1
                         if log_row is not None and log_row(k * Ts):  # after the answer went out
-                            log.recorder.write_block()
+                            self.logger.recorder.write_block()
                         continue
                     if sync == REPEAT:
                         put(answer)
@@ -649,8 +646,10 @@ class VehicleShell(FcShell):
         except Interrupted:
             pass
 
-    def _boundary(self, t: float) -> None:
-        """MAVLink in, replies and telemetry out, fault requests to the plant, at simulation time t.
+    def _boundary(self, t: float, sample: np.ndarray | None = None):
+        """MAVLink in, replies and telemetry out, fault requests to the plant, at simulation time t;
+        with a logger, its state told and the open log's row adder returned (`_log_rows`, None
+        between logs or without a logger).
 
         Bounded work: at most MAVLINK_PER_BOUNDARY messages are taken in (the rest wait in the
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
@@ -670,10 +669,13 @@ class VehicleShell(FcShell):
             ep.send_all(lists.take())
         ep.send_all(vehicle.poll(t, now))
         self._forward_faults(t)
+        rows = None
         if log is not None:
             log.observe(t, vehicle)  # opens a log on arming, closes it on disarm
+            rows = None if sample is None else self._log_rows(sample)
         self.boundaries += 1
         self.boundary_wall += time.monotonic() - now
+        return rows
 
     def _forward_faults(self, t: float) -> None:
         """The vehicle's fault requests as FAULT messages: an additive fault from the

@@ -240,17 +240,24 @@ class SitlProcess:
         The child's stdout and stderr.
     extra : sequence of str
         More arguments for the server.
+    log_dir : Path, optional
+        The server's flight-log folder (emptied first; absolute, the child runs elsewhere);
+        None: no logs.
     """
 
     def __init__(self, speed: float, controller: str, gcs_port: int, api_port: int, log_path: Path,
-                 extra=()):
+                 extra=(), log_dir: Path | None = None):
+        self.log_dir = None if log_dir is None else Path(log_dir).resolve()
+        logs = ["--no-log"] if self.log_dir is None else ["--log-dir", str(self.log_dir)]
         self.cmd = [sys.executable, "-m", "gcs_tools.standalone", "--speed", f"{speed:g}", "--controller", controller,
-                    "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *extra]
+                    "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", *logs, *extra]
         self.log_path = Path(log_path)
         self.proc: subprocess.Popen | None = None
         self._log = None
 
     def start(self) -> SitlProcess:
+        if self.log_dir is not None:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
         self._log = open(self.log_path, "w")
         # The folder above gcs_tools holds sitl/ in a checkout and in an installed tree alike.
         cwd = Path(__file__).resolve().parents[1]
@@ -439,9 +446,7 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
     # before the child starts sending to it: no race with another program.
     with MavlinkLink(f"udpin:127.0.0.1:{gcs_port}") as link:
         gcs_port = link.local_port
-        log_dir = (out / "logs").resolve()
-        shutil.rmtree(log_dir, ignore_errors=True)
-        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log", extra=("--log-dir", str(log_dir)))
+        sitl = SitlProcess(speed, controller, gcs_port, api_port, out / "sitl.log", log_dir=out / "logs")
         link.check = sitl.check
         try:
             sitl.start()
@@ -452,8 +457,7 @@ def run_demo(speed: float = 5.0, controller: str = DEFAULT_CONTROLLER, out: Path
             code = sitl.stop()
             if code not in (None, 0):
                 emit(f"demo: warning: the SITL process exited with code {code}")
-            files += move_newest_log(log_dir, out / "flight")
-            shutil.rmtree(log_dir, ignore_errors=True)
+            files += move_newest_log(sitl.log_dir, out / "flight", remove=True)
             # Whatever was flown, also when the flight failed: the plots show what happened.
             if tel.position:
                 files += _write_outputs(tel, waypoints, out, f"gcs demo, {controller}, {speed:g}x")
@@ -526,14 +530,16 @@ def _fly(link, waypoints, controller: str, speed: float, out: Path, tel: Telemet
     return files
 
 
-def move_newest_log(log_dir: Path, stem: Path) -> list:
+def move_newest_log(log_dir: Path, stem: Path, remove: bool = False) -> list:
     """Move the newest .ulg and .tlog under `log_dir` to ``stem.ulg`` and ``stem.tlog`` (replacing
-    them); returns the files written (none if there is no log)."""
+    them), then with `remove` delete `log_dir`; returns the files written (none without a log)."""
     out = []
     for suffix in (".ulg", ".tlog"):
         logs = sorted(Path(log_dir).glob(f"*/*{suffix}"), key=lambda p: (p.stat().st_mtime, str(p)))
         if logs:
             out.append(Path(shutil.move(str(logs[-1]), str(stem.with_suffix(suffix)))))
+    if remove:
+        shutil.rmtree(log_dir, ignore_errors=True)
     return out
 
 
