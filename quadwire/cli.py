@@ -15,6 +15,7 @@ import ipaddress
 import math
 import os
 import re
+import tempfile
 
 __all__ = ["ArgumentParser", "number", "integer", "port", "host_port", "ip_address", "locator",
            "existing_file", "writable_path", "vehicle_name", "cpu", "param_assignment"]
@@ -129,9 +130,19 @@ def log_dir(text: str) -> str:
     p = os.path.abspath(text)
     while not os.path.exists(p) and os.path.dirname(p) != p:
         p = os.path.dirname(p)
-    if not text or not os.path.isdir(p) or not os.access(p, os.W_OK | os.X_OK):
+    if not text or not os.path.isdir(p) or not _can_create_in(p):
         raise argparse.ArgumentTypeError(f"{text!r} is not a writable folder (or none/off for no logs)")
     return text
+
+
+def _can_create_in(folder: str) -> bool:
+    """Whether a file can be created in `folder`: tried (an anonymous temporary file, gone when
+    closed), since os.access says yes to root everywhere, /proc and read-only mounts included."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def vehicle_name(text: str) -> str:

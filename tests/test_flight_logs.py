@@ -201,11 +201,14 @@ def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noq
 @pytest.mark.parametrize("cmd", [[sys.executable, "-m", "gcs_tools.standalone"],
                                  [sys.executable, "-m", "autopilot.fc_process"],
                                  [sys.executable, "-m", "gcs_tools.launcher", "up"]])
-def test_a_log_dir_that_is_not_a_writable_folder_exits_2_with_one_line(cmd, tmp_path):
-    """(f) --log-dir under a regular file: exit 2, one line naming the option."""
+@pytest.mark.parametrize("where", ["under a file", "in /proc"])
+def test_a_log_dir_that_is_not_a_writable_folder_exits_2_with_one_line(cmd, where, tmp_path):
+    """(f) --log-dir under a regular file, or where no file can be created (even as root): exit
+    2, one line naming the option."""
     f = tmp_path / "file"
     f.write_text("x")
-    p = subprocess.run(cmd + ["--log-dir", str(f / "logs")], capture_output=True, text=True, timeout=60,
+    bad = str(f / "logs") if where == "under a file" else "/proc/quadpilot_logs"
+    p = subprocess.run(cmd + ["--log-dir", bad], capture_output=True, text=True, timeout=60,
                        cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
