@@ -35,7 +35,9 @@ def add_subcommand(sub) -> None:
     r.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler (tcp://host:8786)")
     r.add_argument("--backend", choices=("embedded", "split"), default="embedded")
     r.add_argument("--results", metavar="FILE", help="JSON lines of a sweep's results (resumable)")
-    r.add_argument("--log-dir", metavar="DIR", help="write each run's MAVLink log (.tlog) here")
+    r.add_argument("--log-dir", metavar="DIR",
+                   help="write each run's MAVLink log (NAME.BACKEND.tlog) and the vehicle's flight log "
+                   "(embedded: NAME.embedded.ulg; split: NAME.split.logs/) here")
     r.add_argument("--resume", action="store_true",
                    help="keep the runs already in --results (same file, same point) and run only the rest")
     r.add_argument("--no-sweep", action="store_true", help="fly a sweep file once, with its own values")
