@@ -78,8 +78,8 @@ class FlightLogger:
         self.info = dict(info or {})
         self.truth_in_rows = truth_in_rows
         self.backlog_bytes = backlog_bytes
-        self.t_s = 0.0
-        """Simulation time of the last boundary [s]: the time of frames, texts and parameter changes."""
+        self._t_s = 0.0
+        self._stamp_us = self.boot_unix_us
         self.recorder: FlightRecorder | None = None
         """The open log's ULog recorder (None between logs): the shells test it per step."""
         self.tlog: TlogWriter | None = None
@@ -95,6 +95,17 @@ class FlightLogger:
         """The controller's set-point array (SETPOINT_FIELDS) for the rows, NaN without a controller
         (refreshed by :meth:`observe`)."""
         params.on_change(self.parameter_changed)
+
+    @property
+    def t_s(self) -> float:
+        """Simulation time of the last boundary [s]: the time of frames, texts and parameter
+        changes (the shells set it at each boundary, before its MAVLink is read)."""
+        return self._t_s
+
+    @t_s.setter
+    def t_s(self, t_s: float) -> None:
+        self._t_s = t_s
+        self._stamp_us = self.boot_unix_us + int(round(t_s * 1e6))
 
     @property
     def active(self) -> bool:
@@ -184,11 +195,11 @@ class FlightLogger:
     # -- MAVLink frames ----------------------------------------------------------------------
     def frame(self, link: int, data: bytes) -> None:
         """One raw frame (either direction) on link index `link`, at the last boundary's time."""
-        t_us = int(round(self.t_s * 1e6))
+        link = link if link < 3 else 3
         if self.tlog is not None:
-            self.tlog.write(data, t_us + self.boot_unix_us, min(link, 3))
+            self.tlog.write(data, self._stamp_us, link)
             return
-        rec = tlog_record(data, t_us + self.boot_unix_us, min(link, 3))
+        rec = tlog_record(data, self._stamp_us, link)
         self._backlog.append(rec)
         self._backlog_size += len(rec)
         while self._backlog_size > self.backlog_bytes:
@@ -203,13 +214,23 @@ class FlightLogger:
         sent on every link is one text)."""
         self.frame(link, data)
         if self.recorder is not None and msg.msgname == "STATUSTEXT" and msg is not self._last_text:
-            self._last_text = msg
-            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
-            self.recorder.statustext(self.t_s, int(msg.severity), text.rstrip("\0"))
+            self._text(msg)
+
+    def _text(self, msg) -> None:
+        self._last_text = msg
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+        self.recorder.statustext(self._t_s, int(msg.severity), text.rstrip("\0"))
 
     def tap(self, link: int, msg, data: bytes, incoming: bool) -> None:
-        """`autopilot.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out."""
-        (self.received if incoming else self.sent)(link, msg, data)
+        """`autopilot.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
+        open log's path inlined: it runs for every frame)."""
+        tlog = self.tlog
+        if tlog is None:
+            self.frame(link, data)  # the backlog
+            return
+        tlog.write(data, self._stamp_us, link if link < 3 else 3)
+        if not incoming and msg.msgname == "STATUSTEXT" and msg is not self._last_text:
+            self._text(msg)
 
     # -- end ---------------------------------------------------------------------------------
     def close(self) -> None:
