@@ -3,9 +3,9 @@
     python bench/log_cost.py                     # both parts
     python bench/log_cost.py --rounds 8 --window 1.0
 
-Measured on the 2-core VM (2026-12-21, load < 1.5): in process +5.6 us a step (11.5 -> 17.2 us;
-the recorder alone 1.7 us a row, 1.85 with QP_LOG_FULL 1); lockstep split ratio on/off 0.936
-(0.93-0.95 a round; 0.952 without the sitl/truth subscription). Vehicle-mode lockstep runs
+Measured on the 2-core VM (2026-12-21, load 1.5-2.5): in process +5.7 us a step (median 9.9 ->
+15.6 us; the recorder alone 1.5 us a row, 1.8 with QP_LOG_FULL 1); lockstep split median ratio
+on/off 0.936-0.952 over five runs (0.949 the last; rounds 0.92-0.98). Vehicle-mode lockstep runs
 ~5x real time here (the step boundaries' MAVLink work), not the ~30x of scenario mode.
 
 (Not ``bench/logging.py``: a script's folder is first on sys.path, so that name would shadow
