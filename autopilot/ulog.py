@@ -44,11 +44,12 @@ from typing import BinaryIO
 import numba
 import numpy as np
 
+from quadwire.compiled import bound
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
            "PX4_TOPICS", "QUADPILOT_TOPICS", "NAV_STATE", "ARMING_STATE_DISARMED", "ARMING_STATE_ARMED",
-           "FlightRecorder", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
+           "FlightRecorder", "PX4_LOG_INTERVAL_MS", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 """The file magic (7 bytes); the version byte (1) and the start timestamp follow."""
@@ -202,6 +203,13 @@ QUADPILOT_FAULT = _fixed("quadpilot_fault", "double thrust", "double tau_phi", "
 
 QUADPILOT_TOPICS = (QUADPILOT_TRUTH, QUADPILOT_SENSOR, QUADPILOT_REFERENCE, QUADPILOT_WRENCH,
                     QUADPILOT_FAULT_ESTIMATE, QUADPILOT_FAULT)
+
+PX4_LOG_INTERVAL_MS = {"vehicle_local_position": 100, "vehicle_attitude": 50, "vehicle_angular_velocity": 20,
+                       "actuator_outputs": 100, "vehicle_local_position_groundtruth": 20,
+                       "vehicle_attitude_groundtruth": 10, "vehicle_angular_velocity_groundtruth": 10}
+"""PX4's default logger intervals of the 1 kHz PX4 topics [ms] (src/modules/logger/logged_topics.cpp,
+add_default_topics and its SITL/HITL ground-truth block): a row is logged when the interval has
+passed since the last one logged. The quadpilot_* topics are logged at every step."""
 
 NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
              "TAKEOFF": 17, "LAND": 18}
@@ -406,6 +414,23 @@ class ULogWriter:
         self._buf += frame.tobytes()
         self._maybe_flush(int(row["timestamp"][-1]))
 
+    def frames(self, msg_id: int, n: int) -> np.ndarray:
+        """A structured array of `n` data messages of subscription `msg_id`, headers filled,
+        rows zero: fill ``out["row"]`` (constants once, the rest per batch) and hand a slice
+        to :meth:`write_frames` (the batch path without per-call field checks)."""
+        _topic, _st, size, frame_dtype = self._subs[msg_id]
+        out = np.zeros(n, frame_dtype)
+        out["size"] = size
+        out["kind"] = _MSG_DATA
+        out["msg_id"] = msg_id
+        return out
+
+    def write_frames(self, frames: np.ndarray) -> None:
+        """Data messages from :meth:`frames` (a slice of it), as they are."""
+        if len(frames):
+            self._buf += frames.tobytes()
+            self._maybe_flush(int(frames["row"]["timestamp"][-1]))
+
     def write_matrix(self, msg_id: int, timestamps_us, values) -> None:
         """Many rows of a topic whose fields after the timestamp all have one C type, from a
         (n, k) array (k = the number of scalars, arrays flattened): one strided copy, the
@@ -532,14 +557,159 @@ _B_WIDTH = _B_OMEGA + 4
 
 
 @numba.njit(cache=True)
-def _copy_row(row, t_s, sample, state, command, wrench, setpoints, omega):
-    """One step's arrays into one block row (a compiled loop: ~0.6 us against ~4 us of slices)."""
+def _row_due(block, clock, t_s):
+    """Book a row at t_s [s] in `clock` (int64: rows, first row's [us], last row's [us],
+    block span [us]); True when the block is to be written: full, or the next row (one step
+    later) would make it span the block."""
+    n = clock[0]
+    t_us = np.int64(math.floor(t_s * 1e6 + 0.5))
+    if n == 0:
+        clock[1] = t_us
+    n += 1
+    clock[0] = n
+    due = n == block.shape[0] or 2 * t_us - clock[2] - clock[1] >= clock[3]
+    clock[2] = t_us
+    return due
+
+
+@numba.njit(cache=True)
+def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega):
+    """One step's arrays into the next block row (a compiled loop: ~0.6 us against ~4 us of
+    slices); returns `_row_due`."""
+    row = block[clock[0]]
     row[0] = t_s
     j = 1
     for a in (sample, state, command, wrench, setpoints, omega):
         for i in range(a.shape[0]):
             row[j] = a[i]
             j += 1
+    return _row_due(block, clock, t_s)
+
+
+@numba.njit(cache=True)
+def _add_measured(block, clock, sample, command, setpoints, t_s):
+    """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
+    applied-wrench columns keep their NaN)."""
+    row = block[clock[0]]
+    row[0] = t_s
+    for i in range(sample.shape[0]):
+        row[_B_SAMPLE + i] = sample[i]
+    for i in range(command.shape[0]):
+        row[_B_CMD + i] = command[i]
+    for i in range(setpoints.shape[0]):
+        row[_B_SP + i] = setpoints[i]
+    return _row_due(block, clock, t_s)
+
+
+@numba.njit(cache=True)
+def _wrap(a):
+    a = np.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+@numba.njit(cache=True)
+def _us_of(t_s):
+    return np.int64(math.floor(t_s * 1e6 + 0.5))
+
+
+@numba.njit(cache=True)
+def _take(t_us, iv, cell, i):
+    """(take this row, its cell) on the `iv` [us] grid; iv <= 0: every row."""
+    if iv <= 0:
+        return True, np.int64(i)
+    c = t_us // iv
+    return c != cell, c
+
+
+@numba.njit(cache=True)
+def _fill_position(b, n, cp, cpsi, iv, cell, ts, tss, x, y, z, vx, vy, vz, heading):
+    """vehicle_local_position rows (core columns cp.. x y z vx vy vz, psi at cpsi -> NED) of
+    the block's first n rows on the iv grid; returns (rows written, last cell)."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            x[m], y[m], z[m] = b[i, cp + 1], b[i, cp], -b[i, cp + 2]
+            vx[m], vy[m], vz[m] = b[i, cp + 4], b[i, cp + 3], -b[i, cp + 5]
+            heading[m] = _wrap(0.5 * math.pi - b[i, cpsi])
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_attitude(b, n, ca, iv, cell, ts, tss, q):
+    """vehicle_attitude rows: quaternion (w, x, y, z) FRD -> NED of the ZYX angles at ca.."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            roll, pitch, yaw = b[i, ca], -b[i, ca + 1], _wrap(0.5 * math.pi - b[i, ca + 2])
+            cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+            cq, sq = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+            cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+            q[m, 0] = cr * cq * cy + sr * sq * sy
+            q[m, 1] = sr * cq * cy - cr * sq * sy
+            q[m, 2] = cr * sq * cy + sr * cq * sy
+            q[m, 3] = cr * cq * sy - sr * sq * cy
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_rates(b, n, cx, iv, cell, ts, tss, xyz):
+    """vehicle_angular_velocity rows: FRD body rates of the true state at cx.. (STATE_FIELDS)."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            tss[m] = t
+            phi, theta = b[i, cx + 6], b[i, cx + 7]
+            pd, td, yd = b[i, cx + 9], b[i, cx + 10], b[i, cx + 11]
+            sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+            xyz[m, 0] = pd - yd * sth
+            xyz[m, 1] = -(td * cphi + yd * sphi * cth)
+            xyz[m, 2] = -(-td * sphi + yd * cphi * cth)
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_outputs(b, n, co, iv, cell, ts, out):
+    """actuator_outputs rows: the 4 rotor speeds at co.. in outputs 0..3."""
+    m = 0
+    for i in range(n):
+        t = _us_of(b[i, 0])
+        take, cell_i = _take(t, iv, cell, i)
+        if take:
+            cell = cell_i
+            ts[m] = t
+            for j in range(4):
+                out[m, j] = b[i, co + j]
+            m += 1
+    return m, cell
+
+
+@numba.njit(cache=True)
+def _fill_matrix(b, n, c0, ts, values):
+    """Every row: timestamps and columns c0 .. c0 + k of the block into a topic of doubles."""
+    k = values.shape[1]
+    for i in range(n):
+        ts[i] = _us_of(b[i, 0])
+        for j in range(k):
+            values[i, j] = b[i, c0 + j]
 
 
 class FlightRecorder:
@@ -561,6 +731,16 @@ class FlightRecorder:
         Simulation time a block spans [s]; 0.1 s: a SIGKILL loses less than 100 ms.
     max_rows : int
         Rows a block holds at most (it is written when full, whatever it spans).
+    intervals_ms : mapping of str to float, optional
+        Logging interval of PX4 topics [ms] (PX4's logger's add_topic intervals); default
+        :data:`PX4_LOG_INTERVAL_MS`, ``{}`` logs every PX4 topic at every step. The quadpilot_*
+        topics are always logged at every step. Fewer rows is most of the block conversion
+        saved (~0.5 us a step instead of ~3 us with all topics at 1 kHz).
+    truth_in_rows : bool
+        The true state comes with each :meth:`step` (one process). False: it comes apart
+        through :meth:`truth` (the split vehicle), and the state given to :meth:`step` is
+        ignored; vehicle_angular_velocity (of the true state: there is no gyro) then comes from
+        the truth too.
 
     Notes
     -----
@@ -575,7 +755,8 @@ class FlightRecorder:
 
     def __init__(self, file: BinaryIO, parameters: Iterable[tuple[str, float, str]] = (), *,
                  info: Mapping | None = None, origin: tuple[float, float, float] | None = None,
-                 start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000):
+                 start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000,
+                 intervals_ms: Mapping[str, float] | None = None, truth_in_rows: bool = True):
         self.block_us = int(round(block_s * 1e6))
         self.writer = ULogWriter(file, start_us, flush_interval_us=None)
         w = self.writer
@@ -591,11 +772,19 @@ class FlightRecorder:
         self._id = {t.name: w.subscribe(t) for t in topics}
         w.flush()  # the definitions are on disk before the first row
         self.origin = origin or (math.nan, math.nan, math.nan)
+        iv = PX4_LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
+        self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
+        self._last_q = {t.name: -1 for t in PX4_TOPICS[:7]}
+        depth = max(max_rows, 4096)  # a block, or a TRUTH message of up to 4096 rows
+        self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
+        self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
+        if not truth_in_rows:
+            self._block[:, _B_STATE:_B_CMD] = np.nan
+            self._block[:, _B_WRENCH:_B_SP] = np.nan
         self._no_omega = np.zeros(4)
-        self._n = 0
-        self._t0_us = 0
-        self._prev_us = 0
+        self._clock = np.array([0, 0, 0, self.block_us], np.int64)
+        """Rows pending, first row's time, last row's time [us], block span [us] (`_row_due`)."""
         self._status: tuple | None = None
         self._land: tuple | None = None
 
@@ -618,48 +807,95 @@ class FlightRecorder:
         omega : ndarray (4,), optional
             Demanded rotor speeds [rad/s] (actuator_outputs); zeros if not given.
         """
-        n = self._n
-        _copy_row(self._block[n], t_s, sample, state, command, wrench, setpoints,
-                  self._no_omega if omega is None else omega)
-        t_us = int(t_s * 1e6 + 0.5)
-        if n == 0:
-            self._t0_us = t_us
-        self._n = n + 1
-        # Written when the next row (one step later) would span a whole block.
-        if self._n == len(self._block) or 2 * t_us - self._prev_us - self._t0_us >= self.block_us:
+        if _add_row(self._block, self._clock, t_s, sample, state, command, wrench, setpoints,
+                    self._no_omega if omega is None else omega):
             self.write_block()
-        self._prev_us = t_us
+
+    def step_measured(self, t_s: float, sample: np.ndarray, command: np.ndarray, setpoints: np.ndarray) -> None:
+        """:meth:`step` without the true state and the applied wrench (``truth_in_rows=False``,
+        the split vehicle: NaN in those columns, the truth comes through :meth:`truth`); the
+        cheaper call (fewer arrays to hand over)."""
+        if _add_measured(self._block, self._clock, sample, command, setpoints, t_s):
+            self.write_block()
+
+    def measured_rows(self, sample: np.ndarray, command: np.ndarray, setpoints: np.ndarray):
+        """The split vehicle's 1 kHz path: ``add(t_s) -> due`` adding a :meth:`step_measured`
+        row of these very arrays (read at each call) through the kernel's entry point
+        (`quadwire.compiled.bound`: no type dispatch); when it returns True, call
+        :meth:`write_block`."""
+        return bound(_add_measured, self._block, self._clock, sample, command, setpoints, then=(0.0,))
+
+    def _constant_fields(self, name: str, frames: np.ndarray) -> np.ndarray:
+        row = frames["row"]
+        if name.startswith("vehicle_local_position"):
+            row["ref_lat"], row["ref_lon"], row["ref_alt"] = self.origin
+            for f in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
+                row[f] = 1
+        elif name == "actuator_outputs":
+            row["noutputs"] = 4
+        return frames
+
+    def _field_views(self, name: str, n: int) -> tuple:
+        """(frames, the views its fill kernel writes) of one topic, n messages deep."""
+        frames = self._constant_fields(name, self.writer.frames(self._id[name], n))
+        row = frames["row"]
+        if name.startswith("quadpilot_"):
+            k = len(row.dtype.names) - 1
+            mat = np.ndarray((n, k), dtype="<f8", buffer=frames, offset=13, strides=(frames.itemsize, 8))
+            return frames, (row["timestamp"], mat)
+        if name.startswith("vehicle_local_position"):
+            return frames, tuple(row[f] for f in ("timestamp", "timestamp_sample", "x", "y", "z", "vx", "vy", "vz",
+                                                  "heading"))
+        if name == "actuator_outputs":
+            return frames, (row["timestamp"], row["output"])
+        last = "q" if name.startswith("vehicle_attitude") else "xyz"
+        return frames, (row["timestamp"], row["timestamp_sample"], row[last])
+
+    def _px4(self, name: str, kernel, b: np.ndarray, n: int, *cols) -> None:
+        """One PX4 topic of the first n rows of `b` at its logger interval (compiled fill)."""
+        frames, views = self._views[name]
+        m, self._last_q[name] = kernel(b, n, *cols, self._interval_us.get(name, 0), self._last_q[name], *views)
+        self.writer.write_frames(frames[:m])
+
+    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
+        frames, (ts, mat) = self._views[name]
+        _fill_matrix(b, n, c0, ts, mat)
+        self.writer.write_frames(frames[:n])
 
     def write_block(self) -> None:
-        """Convert and write the pending rows, then flush."""
-        n = self._n
+        """Convert and write the pending rows (compiled fills into preallocated messages), then flush."""
+        n = int(self._clock[0])
         if n == 0:
             return
-        self._n = 0
-        b = self._block[:n]
-        w, ids = self.writer, self._id
-        ts = np.round(b[:, _B_T] * 1e6).astype(np.uint64)
-        s, x = b[:, _B_SAMPLE:_B_STATE], b[:, _B_STATE:_B_CMD]
-        lat, lon, alt = self.origin
+        self._clock[0] = 0
+        b = self._block
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
-        for suffix, pos, ang in (("", s[:, 4:10], s[:, 1:4]), ("_groundtruth", x[:, 0:6], x[:, 6:9])):
-            w.write_rows(ids["vehicle_local_position" + suffix], {
-                "timestamp": ts, "timestamp_sample": ts, "x": pos[:, 1], "y": pos[:, 0], "z": -pos[:, 2],
-                "vx": pos[:, 4], "vy": pos[:, 3], "vz": -pos[:, 5], "heading": wrap_pi(0.5 * math.pi - ang[:, 2]),
-                "ref_lat": lat, "ref_lon": lon, "ref_alt": alt, "xy_valid": 1, "z_valid": 1, "v_xy_valid": 1,
-                "v_z_valid": 1})
-            w.write_rows(ids["vehicle_attitude" + suffix], {
-                "timestamp": ts, "timestamp_sample": ts, "q": quaternion_frd_ned(ang[:, 0], ang[:, 1], ang[:, 2])})
-        rates = body_rates_frd(x[:, 6], x[:, 7], x[:, 9], x[:, 10], x[:, 11])
-        for name in ("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"):
-            w.write_rows(ids[name], {"timestamp": ts, "timestamp_sample": ts, "xyz": rates})
-        out = np.zeros((n, 16))
-        out[:, :4] = b[:, _B_OMEGA:]
-        w.write_rows(ids["actuator_outputs"], {"timestamp": ts, "noutputs": 4, "output": out})
-        for topic, cols in ((QUADPILOT_TRUTH, x), (QUADPILOT_SENSOR, s[:, 1:]),
-                            (QUADPILOT_REFERENCE, b[:, _B_SP:_B_OMEGA]), (QUADPILOT_WRENCH, b[:, _B_CMD:_B_SP])):
-            w.write_matrix(ids[topic.name], ts, cols)
-        w.flush()
+        self._px4("vehicle_local_position", _fill_position, b, n, _B_SAMPLE + 4, _B_SAMPLE + 3)
+        self._px4("vehicle_attitude", _fill_attitude, b, n, _B_SAMPLE + 1)
+        if self.truth_in_rows:
+            self._write_truth(b, n, _B_STATE)
+        self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
+        self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
+        self._matrix("quadpilot_reference", b, n, _B_SP)
+        self._matrix("quadpilot_wrench", b, n, _B_CMD)
+        self.writer.flush()
+
+    def _write_truth(self, b: np.ndarray, n: int, cx: int) -> None:
+        """The true-state topics of rows whose 12 states start at column cx."""
+        self._px4("vehicle_local_position_groundtruth", _fill_position, b, n, cx, cx + 8)
+        self._px4("vehicle_attitude_groundtruth", _fill_attitude, b, n, cx + 6)
+        self._px4("vehicle_angular_velocity", _fill_rates, b, n, cx)
+        self._px4("vehicle_angular_velocity_groundtruth", _fill_rates, b, n, cx)
+        self._matrix("quadpilot_truth", b, n, cx)
+
+    def truth(self, rows: np.ndarray) -> None:
+        """Ground truth that came apart from the 1 kHz rows (``truth_in_rows=False``: the split
+        vehicle, from the plant's ``sitl/truth``): rows (n, 18) of `quadwire.wire.TRUTH_FIELDS`
+        (t [s], the 12 states, the acting wrench, omega_d) as quadpilot_truth and the
+        ``*_groundtruth`` topics; written at once (they reach the file with the next block)."""
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
+        if len(rows):
+            self._write_truth(rows, len(rows), 1)
 
     # -- events ------------------------------------------------------------------------------
     @staticmethod

@@ -15,6 +15,7 @@ import ipaddress
 import math
 import os
 import re
+import tempfile
 
 __all__ = ["ArgumentParser", "number", "integer", "port", "host_port", "ip_address", "locator",
            "existing_file", "writable_path", "vehicle_name", "cpu", "param_assignment"]
@@ -114,6 +115,34 @@ def writable_path(text: str) -> str:
     if not text or os.path.isdir(text) or not os.path.isdir(d) or not os.access(d, os.W_OK):
         raise argparse.ArgumentTypeError(f"{text!r} is not a file path in a writable directory")
     return text
+
+
+LOG_DIR_OFF = ("none", "off")
+"""`log_dir` values that turn flight logs off (returned as "")."""
+
+
+def log_dir(text: str) -> str:
+    """A folder flight logs can be written to: an existing writable directory, or a path whose
+    nearest existing parent is a writable directory (created on the first log); "none" or
+    "off" (any case): no logs, returned as ""."""
+    if text.lower() in LOG_DIR_OFF:
+        return ""
+    p = os.path.abspath(text)
+    while not os.path.exists(p) and os.path.dirname(p) != p:
+        p = os.path.dirname(p)
+    if not text or not os.path.isdir(p) or not _can_create_in(p):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a writable folder (or none/off for no logs)")
+    return text
+
+
+def _can_create_in(folder: str) -> bool:
+    """Whether a file can be created in `folder`: tried (an anonymous temporary file, gone when
+    closed), since os.access says yes to root everywhere, /proc and read-only mounts included."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def vehicle_name(text: str) -> str:
