@@ -40,6 +40,7 @@ import numpy as np
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.tlog import TlogWriter, tlog_record
 from autopilot.ulog import FlightRecorder
+from quadwire.airframe import TABLE2, QuadrotorParams
 
 __all__ = ["FlightLogger", "LOG_FULL_PARAM"]
 
@@ -67,10 +68,13 @@ class FlightLogger:
         False: the true state comes through :meth:`truth` (the split vehicle).
     backlog_bytes : int
         Most tlog bytes kept from before arming [bytes].
+    airframe : QuadrotorParams
+        Thrust and drag factors b, d of the rotors (actuator_outputs, eq. (4)).
     """
 
     def __init__(self, open_pair: Callable[[float], tuple[BinaryIO, BinaryIO]], params, *, boot_unix_us: int,
-                 origin=None, info=None, truth_in_rows: bool = True, backlog_bytes: int = 8 << 20):
+                 origin=None, info=None, truth_in_rows: bool = True, backlog_bytes: int = 8 << 20,
+                 airframe: QuadrotorParams = TABLE2):
         self.open_pair = open_pair
         self.params = params
         self.boot_unix_us = int(boot_unix_us)
@@ -78,6 +82,10 @@ class FlightLogger:
         self.info = dict(info or {})
         self.truth_in_rows = truth_in_rows
         self.backlog_bytes = backlog_bytes
+        self.airframe = airframe
+        self.rotor_limit = math.inf
+        """The plant's rotor speed limit [rad/s] (the vehicle's, at each :meth:`observe`): with
+        the airframe's b and d, what actuator_outputs' demanded rotor speeds saturate at."""
         self._t_s = 0.0
         self._stamp_us = self.boot_unix_us
         self.recorder: FlightRecorder | None = None
@@ -135,6 +143,7 @@ class FlightLogger:
         failsafe = vehicle.gcs_lost or vehicle.offboard_lost or vehicle.sensor_lost
         self.update(t_s, vehicle.armed, vehicle.mode.name, failsafe, on_ground,
                     vehicle.land_detector.since is not None, on_ground)
+        self.rotor_limit = vehicle.rotor_limit
         fc = vehicle.controller.fc
         self.setpoints = self._no_setpoints if fc is None else fc.setpoints
         if fc is not None and self.recorder is not None:
@@ -147,7 +156,8 @@ class FlightLogger:
         full = LOG_FULL_PARAM in p and p.get_int(LOG_FULL_PARAM) == 1
         self.recorder = FlightRecorder(
             ulg, [(n, p[n], p.spec(n).type) for n in p.names], info=self.info, origin=self.origin,
-            start_us=int(round(t_s * 1e6)), intervals_ms={} if full else None, truth_in_rows=self.truth_in_rows)
+            start_us=int(round(t_s * 1e6)), intervals_ms={} if full else None, truth_in_rows=self.truth_in_rows,
+            rotors=(self.airframe.b, self.airframe.d, self.rotor_limit))
         self.tlog = TlogWriter(tlog_file)
         tlog_file.write(b"".join(self._backlog))
         self._backlog.clear()

@@ -45,6 +45,7 @@ import numba
 import numpy as np
 
 from quadwire.compiled import bound
+from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
@@ -687,6 +688,15 @@ def _fill_rates(b, n, cx, iv, cell, ts, tss, xyz):
 
 
 @numba.njit(cache=True)
+def _demanded_rotor_speeds(b, n, cc, co, rotors):
+    """The rotor speeds the rows' commands (F_t, tau x3 at cc..) demand, eq. (4) saturated to
+    [0, omega_max] (rotors = (b, d, omega_max)), into the omega columns co.. of rows 0..n-1."""
+    for i in range(n):
+        rotor_speeds(b[i, cc], b[i, cc + 1], b[i, cc + 2], b[i, cc + 3], rotors[0], rotors[1], rotors[2],
+                     b[i, co:co + 4])
+
+
+@numba.njit(cache=True)
 def _fill_outputs(b, n, co, iv, cell, ts, out):
     """actuator_outputs rows: the 4 rotor speeds at co.. in outputs 0..3."""
     m = 0
@@ -736,6 +746,10 @@ class FlightRecorder:
         :data:`PX4_LOG_INTERVAL_MS`, ``{}`` logs every PX4 topic at every step. The quadpilot_*
         topics are always logged at every step. Fewer rows is most of the block conversion
         saved (~0.5 us a step instead of ~3 us with all topics at 1 kHz).
+    rotors : (b, d, omega_max), optional
+        The plant's thrust and drag factors and rotor speed limit [rad/s] (inf: none):
+        actuator_outputs are then the rotor speeds the logged command demands (eq. (4),
+        saturated), as PX4 logs its mixer's outputs; None: the `omega` given to :meth:`step`.
     truth_in_rows : bool
         The true state comes with each :meth:`step` (one process). False: it comes apart
         through :meth:`truth` (the split vehicle), and the state given to :meth:`step` is
@@ -756,7 +770,8 @@ class FlightRecorder:
     def __init__(self, file: BinaryIO, parameters: Iterable[tuple[str, float, str]] = (), *,
                  info: Mapping | None = None, origin: tuple[float, float, float] | None = None,
                  start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000,
-                 intervals_ms: Mapping[str, float] | None = None, truth_in_rows: bool = True):
+                 intervals_ms: Mapping[str, float] | None = None, truth_in_rows: bool = True,
+                 rotors: tuple[float, float, float] | None = None):
         self.block_us = int(round(block_s * 1e6))
         self.writer = ULogWriter(file, start_us, flush_interval_us=None)
         w = self.writer
@@ -783,6 +798,7 @@ class FlightRecorder:
             self._block[:, _B_STATE:_B_CMD] = np.nan
             self._block[:, _B_WRENCH:_B_SP] = np.nan
         self._no_omega = np.zeros(4)
+        self._rotors = None if rotors is None else np.array(rotors, dtype=float)
         self._clock = np.array([0, 0, 0, self.block_us], np.int64)
         """Rows pending, first row's time, last row's time [us], block span [us] (`_row_due`)."""
         self._status: tuple | None = None
@@ -805,7 +821,8 @@ class FlightRecorder:
         setpoints : ndarray (9,)
             The controller's SETPOINT_FIELDS.
         omega : ndarray (4,), optional
-            Demanded rotor speeds [rad/s] (actuator_outputs); zeros if not given.
+            Demanded rotor speeds [rad/s] (actuator_outputs) when the recorder has no `rotors`
+            to compute them from the command; zeros if not given.
         """
         if _add_row(self._block, self._clock, t_s, sample, state, command, wrench, setpoints,
                     self._no_omega if omega is None else omega):
@@ -874,6 +891,8 @@ class FlightRecorder:
         self._px4("vehicle_attitude", _fill_attitude, b, n, _B_SAMPLE + 1)
         if self.truth_in_rows:
             self._write_truth(b, n, _B_STATE)
+        if self._rotors is not None:
+            _demanded_rotor_speeds(b, n, _B_CMD, _B_OMEGA, self._rotors)
         self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
         self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
         self._matrix("quadpilot_reference", b, n, _B_SP)

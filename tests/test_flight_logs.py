@@ -20,6 +20,8 @@ from sitl_process import REPO, GroundStation, M, free_port, standalone
 from test_sitl_vehicle import _item, sitl_up
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
+from quadwire.airframe import TABLE2
+
 MAVLOGDUMP = Path(pymavlink.__file__).parent / "tools" / "mavlogdump.py"
 PAIR = re.compile(r"\d{4}-\d{2}-\d{2}/\d{2}_\d{2}_\d{2}(_\d+)?\.(ulg|tlog)$")
 POSITION_TOL_M = 0.02
@@ -114,6 +116,14 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     status = _topic(u, "vehicle_status")
     assert status["arming_state"].tolist()[0] == 2 and status["arming_state"].tolist()[-1] == 1
     assert len(_topic(u, "quadpilot_truth")["timestamp"]) > 10_000  # 1 kHz
+    # actuator_outputs: the rotor speeds the command demands (eq. (4), saturated at omega_max);
+    # in a hover each near sqrt(m g / 4 b), never above the plant's 1,000 rad/s.
+    out = _topic(u, "actuator_outputs")
+    hover = math.sqrt(TABLE2.m * TABLE2.g / (4 * TABLE2.b))
+    rotors = np.stack([out[f"output[{i}]"] for i in range(4)])
+    assert set(out["noutputs"].tolist()) == {4} and rotors.max() <= 1000.0 + 1e-3
+    flying = rotors.min(axis=0) > 0
+    assert flying.sum() > 50 and np.median(rotors[:, flying]) == pytest.approx(hover, rel=0.05)
     u2 = ULog(str(ulg2))
     assert len(_topic(u2, "vehicle_status")["timestamp"]) >= 2
     assert [(name, value) for _t, name, value in u2.changed_parameters] == [("COM_DL_LOSS_T", 20.0)]
@@ -195,6 +205,7 @@ def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noq
     t = lp["timestamp"]
     assert np.abs(np.interp(t, gt["timestamp"], gt["z"]) - lp["z"]).max() < 0.1
     assert np.isnan(_topic(u, "quadpilot_wrench")["thrust_applied"]).all()  # not known to this process
+    assert _topic(u, "actuator_outputs")["output[0]"].max() > 300.0  # demanded rotor speeds [rad/s]
     assert tlog.stat().st_size > 10_000
 
 
