@@ -390,8 +390,11 @@ def test_killing_the_autopilot_in_lockstep_stops_the_plant(spawn, observe, site)
     waiting_for = int(re.search(r"answering step (\d+)", st.text).group(1))
     assert k_frozen < waiting_for <= k_frozen + 10 and "autopilot gone" in st.text
     time.sleep(0.5)
-    assert obs.last_truth_k() == k_frozen  # not a step more
+    # Not a step more: the rows up to the step it waits for, no further (the unfinished block of
+    # truth rows goes out when the plant is stopped, which may fall in this half second).
+    assert obs.last_truth_k() in (k_frozen, waiting_for - 1)
     assert up.wait(30) == 1
+    assert obs.last_truth_k() <= waiting_for - 1
     assert "[sitl] FAILED: autopilot was killed by SIGKILL (signal 9)" in up.output
     assert "lockstep: waiting" in up.output
 
