@@ -21,12 +21,17 @@ height above the ellipsoid, i.e. the geoid separation is ignored (the simulated 
 ground at the home altitude, and a constant offset would only shift every altitude alike).
 
 Everything here is plain-float math: no arrays, so callers at telemetry rate allocate little.
+The scalar maps are compiled with numba for float64 arguments at import (explicit signatures:
+no compilation in flight, ints are taken as floats), so the log's block conversion
+(`autopilot.ulog`) calls these very formulas from its compiled kernels.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numba
+import numpy as np
 import pymap3d
 
 __all__ = [
@@ -44,34 +49,40 @@ __all__ = [
 ]
 
 
+@numba.njit("float64(float64)", cache=True)
 def wrap_pi(angle: float) -> float:
     """Wrap an angle [rad] to ``(-pi, pi]``."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
+    a = np.fmod(angle + math.pi, 2.0 * math.pi)  # exact, as math.fmod (which numba lacks)
     if a <= 0.0:
         a += 2.0 * math.pi
     return a - math.pi
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
 def enu_to_ned(x: float, y: float, z: float) -> tuple[float, float, float]:
     """Core (East, North, Up) vector -> (North, East, Down); positions [m] or velocities [m/s]."""
     return y, x, -z
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
 def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:
     """(North, East, Down) vector -> core (x = East, y = North, z = Up)."""
     return east, north, -down
 
 
+@numba.njit("float64(float64)", cache=True)
 def yaw_ned_from_psi(psi: float) -> float:
     """Core yaw ``psi`` (from East, counter-clockwise) -> NED yaw (from North, clockwise) [rad]."""
     return wrap_pi(0.5 * math.pi - psi)
 
 
+@numba.njit("float64(float64)", cache=True)
 def psi_from_yaw_ned(yaw_ned: float) -> float:
     """NED yaw [rad] -> core yaw ``psi`` [rad], wrapped to ``(-pi, pi]``."""
     return wrap_pi(0.5 * math.pi - yaw_ned)
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
 def euler_core_to_frd(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Core ZYX Euler angles (ENU/FLU) -> MAVLink (roll, pitch, yaw) (NED/FRD) [rad].
 
@@ -83,11 +94,13 @@ def euler_core_to_frd(phi: float, theta: float, psi: float) -> tuple[float, floa
     return phi, -theta, yaw_ned_from_psi(psi)
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
 def euler_frd_to_core(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
     """MAVLink (roll, pitch, yaw) (NED/FRD) -> core (phi, theta, psi) [rad]."""
     return roll, -pitch, psi_from_yaw_ned(yaw)
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64, float64, float64)", cache=True)
 def body_rates_flu(phi: float, theta: float, phi_dot: float, theta_dot: float,
                    psi_dot: float) -> tuple[float, float, float]:
     """Body rates (p, q, r) in FLU [rad/s] from the ZYX Euler-angle rates of the core.
@@ -103,6 +116,7 @@ def body_rates_flu(phi: float, theta: float, phi_dot: float, theta_dot: float,
             -theta_dot * sphi + psi_dot * cphi * cth)
 
 
+@numba.njit("UniTuple(float64, 3)(float64, float64, float64, float64, float64)", cache=True)
 def body_rates_frd(phi: float, theta: float, phi_dot: float, theta_dot: float,
                    psi_dot: float) -> tuple[float, float, float]:
     """Body rates (rollspeed, pitchspeed, yawspeed) in FRD [rad/s], as ATTITUDE carries them."""
@@ -110,6 +124,7 @@ def body_rates_frd(phi: float, theta: float, phi_dot: float, theta_dot: float,
     return p, -q, -r
 
 
+@numba.njit("UniTuple(float64, 4)(float64, float64, float64)", cache=True)
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of the ZYX Euler angles [rad] (Hamilton, scalar first).
 

@@ -27,8 +27,8 @@ flight, and the file ends at a message boundary of the last flush; a reader (pyu
 up to there. Messages are written whole, so a cut can only fall inside the pending bytes.
 
 Frames: PX4 topics in PX4's frames, local NED and body FRD, quaternions Hamilton (w, x, y, z)
-rotating FRD into NED, as :mod:`autopilot.frames` defines them (the array forms below are its
-formulas on columns, checked against it by the tests). quadpilot_* topics in the paper's core
+rotating FRD into NED, by :mod:`autopilot.frames` itself (its maps are compiled, and the
+block conversion's kernels call them). quadpilot_* topics in the paper's core
 frame (x East, y North, z Up, ZYX Euler angles, Euler-angle rates) in double precision, so
 that the paper's figures come out of a log exactly.
 """
@@ -44,13 +44,14 @@ from typing import BinaryIO
 import numba
 import numpy as np
 
+from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
 from quadwire.compiled import bound
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
            "PX4_TOPICS", "QUADPILOT_TOPICS", "NAV_STATE", "ARMING_STATE_DISARMED", "ARMING_STATE_ARMED",
-           "FlightRecorder", "PX4_LOG_INTERVAL_MS", "quaternion_frd_ned", "body_rates_frd", "wrap_pi"]
+           "FlightRecorder", "PX4_LOG_INTERVAL_MS"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 """The file magic (7 bytes); the version byte (1) and the start timestamp follow."""
@@ -511,38 +512,6 @@ class ULogWriter:
 
 
 # =============================================================================================
-# Frames on columns (the formulas of autopilot.frames, vectorised)
-# =============================================================================================
-def wrap_pi(angle: np.ndarray) -> np.ndarray:
-    """:func:`autopilot.frames.wrap_pi` on arrays: to ``(-pi, pi]``."""
-    a = np.fmod(np.asarray(angle, dtype=float) + math.pi, 2.0 * math.pi)
-    a = np.where(a <= 0.0, a + 2.0 * math.pi, a)
-    return a - math.pi
-
-
-def quaternion_frd_ned(phi, theta, psi) -> np.ndarray:
-    """Quaternions (n, 4) (w, x, y, z) rotating FRD into NED, of core ZYX angles [rad]:
-    :func:`autopilot.frames.quaternion_from_euler` of :func:`autopilot.frames.euler_core_to_frd`."""
-    roll, pitch, yaw = np.asarray(phi, float), -np.asarray(theta, float), wrap_pi(0.5 * math.pi - np.asarray(psi))
-    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
-    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
-    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
-
-
-def body_rates_frd(phi, theta, phi_dot, theta_dot, psi_dot) -> np.ndarray:
-    """Body rates (n, 3) in FRD [rad/s] from core Euler angles and rates:
-    :func:`autopilot.frames.body_rates_frd` on columns."""
-    sphi, cphi = np.sin(phi), np.cos(phi)
-    sth, cth = np.sin(theta), np.cos(theta)
-    p = phi_dot - psi_dot * sth
-    q = theta_dot * cphi + psi_dot * sphi * cth
-    r = -theta_dot * sphi + psi_dot * cphi * cth
-    return np.stack([p, -q, -r], axis=-1)
-
-
-# =============================================================================================
 # The vehicle's log
 # =============================================================================================
 _N_SAMPLE, _N_STATE, _N_CMD, _N_SP, _N_EST = len(SENSOR_FIELDS), len(STATE_FIELDS), len(COMMAND_FIELDS), 9, 9
@@ -603,88 +572,61 @@ def _add_measured(block, clock, sample, command, setpoints, t_s):
 
 
 @numba.njit(cache=True)
-def _wrap(a):
-    a = np.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
-@numba.njit(cache=True)
 def _us_of(t_s):
     return np.int64(math.floor(t_s * 1e6 + 0.5))
 
 
 @numba.njit(cache=True)
-def _take(t_us, iv, cell, i):
-    """(take this row, its cell) on the `iv` [us] grid; iv <= 0: every row."""
-    if iv <= 0:
-        return True, np.int64(i)
-    c = t_us // iv
-    return c != cell, c
-
-
-@numba.njit(cache=True)
-def _fill_position(b, n, cp, cpsi, iv, cell, ts, tss, x, y, z, vx, vy, vz, heading):
-    """vehicle_local_position rows (core columns cp.. x y z vx vy vz, psi at cpsi -> NED) of
-    the block's first n rows on the iv grid; returns (rows written, last cell)."""
+def _on_grid(b, n, iv, cell, ts, rows):
+    """The block's first n rows a topic logs at its interval iv [us] (PX4's logger: the first
+    row of each iv cell; iv <= 0: every row): their indices into `rows`, their times into
+    `ts`; returns (how many, the last cell taken)."""
     m = 0
     for i in range(n):
         t = _us_of(b[i, 0])
-        take, cell_i = _take(t, iv, cell, i)
-        if take:
-            cell = cell_i
-            ts[m] = t
-            tss[m] = t
-            x[m], y[m], z[m] = b[i, cp + 1], b[i, cp], -b[i, cp + 2]
-            vx[m], vy[m], vz[m] = b[i, cp + 4], b[i, cp + 3], -b[i, cp + 5]
-            heading[m] = _wrap(0.5 * math.pi - b[i, cpsi])
-            m += 1
+        if iv > 0:
+            c = t // iv
+            if c == cell:
+                continue
+            cell = c
+        rows[m] = i
+        ts[m] = t
+        m += 1
     return m, cell
 
 
 @numba.njit(cache=True)
-def _fill_attitude(b, n, ca, iv, cell, ts, tss, q):
-    """vehicle_attitude rows: quaternion (w, x, y, z) FRD -> NED of the ZYX angles at ca.."""
-    m = 0
-    for i in range(n):
-        t = _us_of(b[i, 0])
-        take, cell_i = _take(t, iv, cell, i)
-        if take:
-            cell = cell_i
-            ts[m] = t
-            tss[m] = t
-            roll, pitch, yaw = b[i, ca], -b[i, ca + 1], _wrap(0.5 * math.pi - b[i, ca + 2])
-            cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-            cq, sq = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-            cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-            q[m, 0] = cr * cq * cy + sr * sq * sy
-            q[m, 1] = sr * cq * cy - cr * sq * sy
-            q[m, 2] = cr * sq * cy + sr * cq * sy
-            q[m, 3] = cr * cq * sy - sr * sq * cy
-            m += 1
-    return m, cell
+def _fill_position(b, rows, m, ts, cp, cpsi, tss, x, y, z, vx, vy, vz, heading):
+    """vehicle_local_position of the chosen rows: core position and velocity at cp.., psi at
+    cpsi, in NED (`autopilot.frames`)."""
+    for j in range(m):
+        i = rows[j]
+        tss[j] = ts[j]
+        x[j], y[j], z[j] = enu_to_ned(b[i, cp], b[i, cp + 1], b[i, cp + 2])
+        vx[j], vy[j], vz[j] = enu_to_ned(b[i, cp + 3], b[i, cp + 4], b[i, cp + 5])
+        heading[j] = yaw_ned_from_psi(b[i, cpsi])
 
 
 @numba.njit(cache=True)
-def _fill_rates(b, n, cx, iv, cell, ts, tss, xyz):
-    """vehicle_angular_velocity rows: FRD body rates of the true state at cx.. (STATE_FIELDS)."""
-    m = 0
-    for i in range(n):
-        t = _us_of(b[i, 0])
-        take, cell_i = _take(t, iv, cell, i)
-        if take:
-            cell = cell_i
-            ts[m] = t
-            tss[m] = t
-            phi, theta = b[i, cx + 6], b[i, cx + 7]
-            pd, td, yd = b[i, cx + 9], b[i, cx + 10], b[i, cx + 11]
-            sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
-            xyz[m, 0] = pd - yd * sth
-            xyz[m, 1] = -(td * cphi + yd * sphi * cth)
-            xyz[m, 2] = -(-td * sphi + yd * cphi * cth)
-            m += 1
-    return m, cell
+def _fill_attitude(b, rows, m, ts, ca, tss, q):
+    """vehicle_attitude of the chosen rows: the quaternion (w, x, y, z) FRD -> NED of the core
+    ZYX angles at ca.. (`autopilot.frames`)."""
+    for j in range(m):
+        i = rows[j]
+        tss[j] = ts[j]
+        roll, pitch, yaw = euler_core_to_frd(b[i, ca], b[i, ca + 1], b[i, ca + 2])
+        q[j, 0], q[j, 1], q[j, 2], q[j, 3] = quaternion_from_euler(roll, pitch, yaw)
+
+
+@numba.njit(cache=True)
+def _fill_rates(b, rows, m, ts, cx, tss, xyz):
+    """vehicle_angular_velocity of the chosen rows: FRD body rates of the true state at cx..
+    (STATE_FIELDS; `autopilot.frames`)."""
+    for j in range(m):
+        i = rows[j]
+        tss[j] = ts[j]
+        xyz[j, 0], xyz[j, 1], xyz[j, 2] = body_rates_frd(b[i, cx + 6], b[i, cx + 7], b[i, cx + 9],
+                                                                b[i, cx + 10], b[i, cx + 11])
 
 
 @numba.njit(cache=True)
@@ -697,19 +639,11 @@ def _demanded_rotor_speeds(b, n, cc, co, rotors):
 
 
 @numba.njit(cache=True)
-def _fill_outputs(b, n, co, iv, cell, ts, out):
-    """actuator_outputs rows: the 4 rotor speeds at co.. in outputs 0..3."""
-    m = 0
-    for i in range(n):
-        t = _us_of(b[i, 0])
-        take, cell_i = _take(t, iv, cell, i)
-        if take:
-            cell = cell_i
-            ts[m] = t
-            for j in range(4):
-                out[m, j] = b[i, co + j]
-            m += 1
-    return m, cell
+def _fill_outputs(b, rows, m, ts, co, out):
+    """actuator_outputs of the chosen rows: the 4 rotor speeds at co.. in outputs 0..3."""
+    for j in range(m):
+        for k in range(4):
+            out[j, k] = b[rows[j], co + k]
 
 
 @numba.njit(cache=True)
@@ -791,6 +725,8 @@ class FlightRecorder:
         self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
         self._last_q = {t.name: -1 for t in PX4_TOPICS[:7]}
         depth = max(max_rows, 4096)  # a block, or a TRUTH message of up to 4096 rows
+        self._rows = np.zeros(depth, np.int64)
+        """Indices of the block rows a topic logs (`_on_grid`), reused by every topic."""
         self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
         self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
@@ -869,9 +805,11 @@ class FlightRecorder:
         return frames, (row["timestamp"], row["timestamp_sample"], row[last])
 
     def _px4(self, name: str, kernel, b: np.ndarray, n: int, *cols) -> None:
-        """One PX4 topic of the first n rows of `b` at its logger interval (compiled fill)."""
-        frames, views = self._views[name]
-        m, self._last_q[name] = kernel(b, n, *cols, self._interval_us.get(name, 0), self._last_q[name], *views)
+        """One PX4 topic of the first n rows of `b` at its logger interval (`_on_grid`, then the
+        topic's compiled fill of the rows chosen)."""
+        frames, (ts, *views) = self._views[name]
+        m, self._last_q[name] = _on_grid(b, n, self._interval_us.get(name, 0), self._last_q[name], ts, self._rows)
+        kernel(b, self._rows, m, ts, *cols, *views)
         self.writer.write_frames(frames[:m])
 
     def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
