@@ -151,6 +151,10 @@ class FcShell:
         unauthenticated).
     """
 
+    logger = None
+    """The flight logger (`autopilot.logger.FlightLogger`) the ground truth goes to: only a
+    vehicle that logs has one (`VehicleShell`)."""
+
     def __init__(self, session, keys: wire.Keys, controller, sample_timeout: float = 0.2,
                  wait_report: float = 3.0, out=None, key: mac.BusKey | None = None):
         self.session = session
@@ -325,9 +329,8 @@ class FcShell:
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant (forwarded only when logging: `VehicleShell`)."""
         run, _k0, rows = wire.decode_truth(buf)
-        logger = getattr(self, "logger", None)
-        if logger is not None and run == self.run_id:
-            logger.truth(rows)
+        if self.logger is not None and run == self.run_id:
+            self.logger.truth(rows)
 
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
@@ -680,19 +683,7 @@ class VehicleShell(FcShell):
         if self._paused_since is None:
             self._paused_since, self._paused_beat, self._paused_told = now, -math.inf, False
             self.say("plant paused or not started (no sample for 0.5 s): commands are refused until it runs")
-        t = self.expected * self.Ts  # the simulation time stands still
-        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
-            kind = msg.get_type()
-            if kind in PAUSED_REFUSED:
-                if msg.target_system in (0, vehicle.sysid):
-                    self._refuse_paused(link, msg)
-            elif kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
-                self.param_lists.request(link)
-            else:
-                for reply in vehicle.handle(msg, t, now, link):
-                    ep.send(link, reply)
-        if self.param_lists.active:
-            ep.send_all(self.param_lists.take())
+        self._take_mavlink(self.expected * self.Ts, now, paused=True)  # the simulation time stands still
         if now - self._paused_beat >= 1.0:
             self._paused_beat = now
             ep.send(None, vehicle.commander.heartbeat())
@@ -739,18 +730,9 @@ class VehicleShell(FcShell):
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
         vehicle, ep, log = self.vehicle, self.endpoint, self.logger
         now = time.monotonic()
-        lists = self.param_lists
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
-        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
-            if msg.get_type() == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
-                lists.request(link)
-                continue
-            for reply in vehicle.handle(msg, t, now, link):
-                ep.send(link, reply)
-            self._forward_faults(t)
-        if lists.active:
-            ep.send_all(lists.take())
+        self._take_mavlink(t, now)
         ep.send_all(vehicle.poll(t, now))
         self._forward_faults(t)
         rows = None
@@ -760,6 +742,25 @@ class VehicleShell(FcShell):
         self.boundaries += 1
         self.boundary_wall += time.monotonic() - now
         return rows
+
+    def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
+        """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
+        time `now`), their replies sent, the parameter lists streamed on; `paused`: commands
+        are refused (`_refuse_paused`) instead of handled."""
+        vehicle, ep, lists = self.vehicle, self.endpoint, self.param_lists
+        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
+            kind = msg.get_type()
+            if kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
+                lists.request(link)
+            elif paused and kind in PAUSED_REFUSED:
+                if msg.target_system in (0, vehicle.sysid):
+                    self._refuse_paused(link, msg)
+            else:
+                for reply in vehicle.handle(msg, t, now, link):
+                    ep.send(link, reply)
+                self._forward_faults(t)
+        if lists.active:
+            ep.send_all(lists.take())
 
     def _forward_faults(self, t: float) -> None:
         """The vehicle's fault requests as FAULT messages: an additive fault from the
