@@ -1,0 +1,503 @@
+"""The inner loop designed and certified with the command delay in it (docs/delay_design.md).
+
+The paper's design (`autopilot.lmi_design`) has no delay. A command that reaches the plant
+tau steps late enters the discrete model (5) as
+
+    x_{k+1} = A(x_k) x_k + B (u_{k-tau} + d_k)
+
+while the observer (6) predicts with the newest command u_k, as the flight controller does.
+With the last D commands held as states (the delay line), the loop of plant, observer (6) and
+law (7) is, for each delay tau in 0..D and each vertex of the rate box, one linear map
+
+    w_{k+1} = cal_A(x, tau) w_k,     w = [x (6); z^ (9); u_{k-1}, ..., u_{k-D} (3 D)]
+
+(`delayed_loop_matrix`), affine in the gains (K, H_e). The certificate is one matrix P > 0
+with cal_A^T P cal_A <= lambda^2 P at every vertex and every delay: a common quadratic
+Lyapunov function, so the loop decays at least by lambda per step for any delay in 0..D,
+even one that changes from step to step, and any rates in the box.
+
+With I_3 = 0 (Table 2) and gains per axis, the loop splits into a roll/pitch block (coupled
+through psi_dot) and a yaw block; a block-diagonal P is then no restriction (a common P's
+diagonal blocks are one), and each block is solved on its own (`certify`).
+
+The gains come from `search_gains`: per axis, the peak angle of the linearised loop after the
+paper's fault torque is minimised subject to the loop's spectral radius below 1 at the delays
+0..D and a bound on the torque noise; the LMI certificate then decides (`certify`,
+`verify_delay_certificate`). Results and what they cost: docs/delay_design.md.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+
+from autopilot.attitude_model import N_U, N_X, AttitudeModel, discrete_A, rate_vertices
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
+
+DESIGN_DIR = Path(__file__).resolve().parent / "designs"
+N_Z = N_X + N_U
+
+
+@dataclass(frozen=True)
+class AxisGains:
+    """Gains of one axis: K = [k_angle, k_rate], H_e column [h_angle, h_rate, h_fault]."""
+
+    k_angle: float
+    k_rate: float
+    h_angle: float
+    h_rate: float
+    h_fault: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.k_angle, self.k_rate, self.h_angle, self.h_rate, self.h_fault])
+
+
+def gains_matrices(rp: AxisGains, yaw: AxisGains) -> tuple[np.ndarray, np.ndarray]:
+    """(K (3x6), H_e (9x3)) of per-axis gains, roll and pitch tied."""
+    K, H = np.zeros((N_U, N_X)), np.zeros((N_Z, 3))
+    for a, g in ((0, rp), (1, rp), (2, yaw)):
+        K[a, 2 * a], K[a, 2 * a + 1] = g.k_angle, g.k_rate
+        H[2 * a, a], H[2 * a + 1, a], H[N_X + a, a] = g.h_angle, g.h_rate, g.h_fault
+    return K, H
+
+
+def axis_gains_of(K: np.ndarray, H_e: np.ndarray) -> tuple[AxisGains, AxisGains]:
+    """(roll/pitch, yaw) gains of a per-axis design with roll and pitch tied (lmi_design's
+    "per_axis" structure); ValueError for any other."""
+    rp, yaw = (AxisGains(float(K[a, 2 * a]), float(K[a, 2 * a + 1]), float(H_e[2 * a, a]),
+                         float(H_e[2 * a + 1, a]), float(H_e[N_X + a, a])) for a in (0, 2))
+    pitch = AxisGains(float(K[1, 2]), float(K[1, 3]), float(H_e[2, 1]), float(H_e[3, 1]), float(H_e[N_X + 1, 1]))
+    K2, H2 = gains_matrices(rp, yaw)
+    if pitch != rp or not (np.array_equal(K2, K) and np.array_equal(H2, H_e)):
+        raise ValueError("the gains are not per axis with roll and pitch tied")
+    return rp, yaw
+
+
+def delayed_loop_matrix(K: np.ndarray, H_e: np.ndarray, rates, delay: int, D: int,
+                        model: AttitudeModel, params: QuadrotorParams = TABLE2) -> np.ndarray:
+    """cal_A(x, tau) of the loop w = [x; z^; u_{k-1} .. u_{k-D}] (module text), set-points 0.
+
+    Parameters
+    ----------
+    K, H_e : ndarray (3, 6), (9, 3)
+        Gains of law (7) and observer (6).
+    rates : array_like (3,)
+        (phi_dot, theta_dot, psi_dot) of A(x) [rad/s].
+    delay : int
+        Steps tau in 0..D the plant's command is late.
+    D : int
+        Length of the delay line (states).
+    model : AttitudeModel
+        The nominal model (6) at Ts.
+
+    Returns
+    -------
+    ndarray (15 + 3 D, 15 + 3 D)
+    """
+    if not 0 <= delay <= D:
+        raise ValueError(f"delay {delay} outside 0..{D}")
+    n = N_X + N_Z + N_U * D
+    x, z, buf = slice(0, N_X), slice(N_X, N_X + N_Z), N_X + N_Z
+    Ke = np.hstack([K, np.eye(N_U)])
+    U = np.zeros((N_U, n))                     # u_k = -[K, I] z^
+    U[:, z] = -Ke
+    M = np.zeros((n, n))
+    M[x, x] = discrete_A(np.asarray(rates, float), model.Ts, params)
+    if delay == 0:
+        M[x] += model.B @ U
+    else:
+        j = buf + N_U * (delay - 1)
+        M[x, j:j + N_U] += model.B
+    # observer (6): z^+ = A~_e z^ + B~_e u_k + H_e (C x - C_e z^)
+    M[z, z] = model.A_e - H_e @ model.C_e
+    M[z] += model.B_e @ U
+    M[z, x] += H_e @ model.C
+    if D > 0:
+        M[buf:buf + N_U] = U
+        for i in range(1, D):
+            M[buf + N_U * i:buf + N_U * (i + 1), buf + N_U * (i - 1):buf + N_U * i] = np.eye(N_U)
+    return M
+
+
+# --------------------------------------------------------------------------------------------
+# Certificate: a Lyapunov-Krasovskii functional over the rate vertices and delays 0..h
+# --------------------------------------------------------------------------------------------
+def delay_split(K: np.ndarray, H_e: np.ndarray, rates, model: AttitudeModel,
+                params: QuadrotorParams = TABLE2) -> tuple[np.ndarray, np.ndarray]:
+    """(A0, A1) of w_{k+1} = A0 w_k + A1 w_{k-tau}, w = [x; z^] (15): the loop without the
+    delay line; A1 carries the plant's delayed command -B [K, I] z^_{k-tau}."""
+    n = N_X + N_Z
+    x, z = slice(0, N_X), slice(N_X, n)
+    Ke = np.hstack([K, np.eye(N_U)])
+    A0, A1 = np.zeros((n, n)), np.zeros((n, n))
+    A0[x, x] = discrete_A(np.asarray(rates, float), model.Ts, params)
+    A0[z, x] = H_e @ model.C
+    A0[z, z] = model.A_e - H_e @ model.C_e - model.B_e @ Ke
+    A1[x, z] = -model.B @ Ke
+    return A0, A1
+
+
+def axis_blocks(n_w: int = N_X + N_Z) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of w = [x; z^] in the roll/pitch block and in the yaw block."""
+    return (np.array([0, 1, 2, 3, N_X + 0, N_X + 1, N_X + 2, N_X + 3, N_X + 6, N_X + 7]),
+            np.array([4, 5, N_X + 4, N_X + 5, N_X + 8]))
+
+
+def lkf_matrix(A0, A1, P, S, R, S12, h: int, lam: float) -> np.ndarray:
+    """Psi of the functional (docs/delay_design.md, eq. (D6)) in xi = [w_k; w_{k-tau}; w_{k-h}]:
+
+        Psi = Abar^T P Abar - lam^2 E1^T P E1 + E1^T S E1 - lam^(2h) E3^T S E3
+              + h^2 (Abar - E1)^T R (Abar - E1) - lam^(2h) F^T [[R, S12], [S12^T, R]] F
+
+    with Abar = [A0, A1, 0], F = [[I, -I, 0], [0, I, -I]]. Psi <= 0 (and P, S, R > 0,
+    [[R, S12], [S12^T, R]] >= 0) gives V_{k+1} <= lam^2 V_k for every delay sequence in 0..h.
+    Works on numpy arrays and on cvxpy expressions (P, S, R, S12 variables).
+    """
+    n = A0.shape[0]
+    I, Z = np.eye(n), np.zeros((n, n))
+    Abar = np.hstack([A0, A1, Z])
+    E1, E3 = np.hstack([I, Z, Z]), np.hstack([Z, Z, I])
+    F = np.block([[I, -I, Z], [Z, I, -I]])
+    D1 = Abar - E1
+    w = lam ** (2 * h)
+    try:
+        import cvxpy as cp
+        Rbar = cp.bmat([[R, S12], [S12.T, R]]) if isinstance(R, cp.Expression) else np.block([[R, S12], [S12.T, R]])
+    except ImportError:  # numpy only
+        Rbar = np.block([[R, S12], [S12.T, R]])
+    return (Abar.T @ P @ Abar - lam ** 2 * (E1.T @ P @ E1) + E1.T @ S @ E1 - w * (E3.T @ S @ E3)
+            + h ** 2 * (D1.T @ R @ D1) - w * (F.T @ Rbar @ F))
+
+
+def _lkf_feasible(pairs, h: int, lam: float, eps: float = 1e-7):
+    """Solve the LKF LMIs for the (A0, A1) pairs (scaled states); (P, S, R, S12) or None."""
+    import warnings
+
+    import cvxpy as cp
+    n = pairs[0][0].shape[0]
+    P = cp.Variable((n, n), symmetric=True)
+    S = cp.Variable((n, n), symmetric=True)
+    R = cp.Variable((n, n), symmetric=True)
+    S12 = cp.Variable((n, n))
+    I = np.eye(n)
+    cons = [P >> I, S >> eps * I, R >> eps * I, cp.bmat([[R, S12], [S12.T, R]]) >> 0]
+    for A0, A1 in pairs:
+        Psi = lkf_matrix(A0, A1, P, S, R, S12, h, lam)
+        cons.append(0.5 * (Psi + Psi.T) << -eps * np.eye(3 * n))
+    prob = cp.Problem(cp.Minimize(0), cons)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError:
+        return None
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
+        return None
+    sol = tuple(0.5 * (v.value + v.value.T) for v in (P, S, R)) + (S12.value,)
+    return sol if _lkf_check(pairs, h, lam, *sol) > 0 else None
+
+
+def _lkf_check(pairs, h, lam, P, S, R, S12) -> float:
+    """Smallest margin of the LKF conditions (> 0: all hold strictly), relative to ||P||."""
+    scale = np.linalg.norm(P, 2)
+    m = min(np.linalg.eigvalsh(P)[0], np.linalg.eigvalsh(S)[0], np.linalg.eigvalsh(R)[0],
+            np.linalg.eigvalsh(np.block([[R, S12], [S12.T, R]]))[0])
+    for A0, A1 in pairs:
+        Psi = lkf_matrix(A0, A1, P, S, R, S12, h, lam)
+        m = min(m, -np.linalg.eigvalsh(0.5 * (Psi + Psi.T))[-1])
+    return float(m / scale)
+
+
+def certify_block(pairs, h: int, tol: float = 1e-4, progress=None):
+    """Smallest decay rate lam (bisection in (lam_lo, 1)) with a feasible LKF for delays 0..h.
+
+    States are scaled by sqrt(diag) of the Lyapunov matrix of A0 + A1 (delay 0) first.
+    Returns (lam, dict(P, S, R, S12) in original coordinates) or (inf, None)."""
+    A = pairs[0][0] + pairs[0][1]
+    rho0 = np.abs(np.linalg.eigvals(A)).max()
+    if rho0 >= 1.0:
+        return np.inf, None
+    P0 = sla.solve_discrete_lyapunov((A / (0.5 * (1 + rho0))).T, np.eye(A.shape[0]))
+    t = np.sqrt(np.diag(P0))
+    t = t / t.min()
+    scaled = [((A0 * t[:, None]) / t[None, :], (A1 * t[:, None]) / t[None, :]) for A0, A1 in pairs]
+    lo, hi = rho0, 1.0
+    best = _lkf_feasible(scaled, h, hi)
+    if progress:
+        progress(f"    lam 1: {'feasible' if best is not None else 'infeasible'}")
+    if best is None:
+        return np.inf, None
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        sol = _lkf_feasible(scaled, h, mid)
+        if progress:
+            progress(f"    lam {mid:.6f}: {'feasible' if sol is not None else 'infeasible'}")
+        if sol is not None:
+            best, hi = sol, mid
+        else:
+            lo = mid
+    Ti = np.diag(t)     # w~ = T w: a quadratic form X~ in w~ is T X~ T in w
+    P, S, R, S12 = (Ti @ X @ Ti for X in best)
+    c = np.linalg.eigvalsh(P)[0]
+    # Psi decreases with lam (its lam terms are negative semi-definite): quoting the rate one
+    # tolerance above the last feasible one makes the stored certificate strict by a margin
+    # round-off cannot undo
+    lam = min(hi + tol, 0.5 * (hi + 1.0))
+    return lam, dict(P=P / c, S=S / c, R=R / c, S12=S12 / c)
+
+
+def block_pairs(K, H_e, vertices, model, params=TABLE2):
+    """Distinct (A0, A1) pairs of the roll/pitch and yaw blocks over the vertices, and the
+    largest entry coupling the blocks (0 when the loop splits)."""
+    rp, yaw = axis_blocks()
+    out = {"rp": [], "yaw": []}
+    leak = 0.0
+    for v in vertices:
+        A0, A1 = delay_split(K, H_e, v, model, params)
+        for X in (A0, A1):
+            leak = max(leak, np.abs(X[np.ix_(rp, yaw)]).max(), np.abs(X[np.ix_(yaw, rp)]).max())
+        for key, idx in (("rp", rp), ("yaw", yaw)):
+            pair = (A0[np.ix_(idx, idx)], A1[np.ix_(idx, idx)])
+            if not any(np.array_equal(pair[0], q[0]) and np.array_equal(pair[1], q[1]) for q in out[key]):
+                out[key].append(pair)
+    return out, leak
+
+
+@dataclass
+class DelayDesign:
+    """Per-axis gains and their certificate over the rate box and the delays 0..h.
+
+    Attributes
+    ----------
+    rp, yaw : AxisGains
+    h : int
+        Largest command delay certified [steps of Ts].
+    rate_bound : float
+        Half-width of the rate box the delay certificate covers [rad/s].
+    Ts : float
+    lkf : dict
+        {"rp": {P, S, R, S12}, "yaw": {...}}: the functional's matrices per block (original
+        coordinates of w = [x; z^] restricted to the block, `axis_blocks`).
+    decay : dict
+        {"rp": lam, "yaw": lam}: V_{k+1} <= lam^2 V_k along every delay sequence in 0..h.
+    vertices : ndarray (n, 3)
+        Rate vertices checked [rad/s].
+    notes : dict
+        Figures of the search and of the checks, for the docs.
+    """
+
+    rp: AxisGains
+    yaw: AxisGains
+    h: int
+    rate_bound: float
+    Ts: float
+    lkf: dict
+    decay: dict
+    vertices: np.ndarray
+    notes: dict = field(default_factory=dict)
+
+    def gains(self) -> tuple[np.ndarray, np.ndarray]:
+        return gains_matrices(self.rp, self.yaw)
+
+    def save(self, path) -> None:
+        path = Path(path)
+        K, H = self.gains()
+        arrays = dict(K=K, H_e=H, h=np.int64(self.h), rate_bound=self.rate_bound, Ts=self.Ts,
+                      vertices=self.vertices, decay_rp=self.decay["rp"], decay_yaw=self.decay["yaw"],
+                      gains_json=np.array(json.dumps({"rp": asdict(self.rp), "yaw": asdict(self.yaw)})),
+                      notes_json=np.array(json.dumps(self.notes)))
+        for blk, mats in self.lkf.items():
+            for name, X in mats.items():
+                arrays[f"{name}_{blk}"] = X
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> DelayDesign:
+        with np.load(path, allow_pickle=False) as f:
+            g = json.loads(str(f["gains_json"]))
+            lkf = {blk: {n: f[f"{n}_{blk}"].copy() for n in ("P", "S", "R", "S12")} for blk in ("rp", "yaw")}
+            return cls(rp=AxisGains(**g["rp"]), yaw=AxisGains(**g["yaw"]), h=int(f["h"]),
+                       rate_bound=float(f["rate_bound"]), Ts=float(f["Ts"]), lkf=lkf,
+                       decay={"rp": float(f["decay_rp"]), "yaw": float(f["decay_yaw"])},
+                       vertices=f["vertices"].copy(), notes=json.loads(str(f["notes_json"])))
+
+
+def certify(rp: AxisGains, yaw: AxisGains, h: int, rate_bound: float = 2 * np.pi, Ts: float = 1e-3,
+            params: QuadrotorParams = TABLE2, progress=print, notes: dict | None = None) -> DelayDesign:
+    """The LKF certificate of per-axis gains over the rate box and the delays 0..h."""
+    model = AttitudeModel.from_params(Ts, params)
+    K, H = gains_matrices(rp, yaw)
+    V = rate_vertices(rate_bound)
+    pairs, leak = block_pairs(K, H, V, model, params)
+    if leak != 0.0:
+        raise ValueError("the loop does not split into roll/pitch and yaw (I_3 != 0 or gains not per axis)")
+    lkf, decay = {}, {}
+    for blk in ("rp", "yaw"):
+        progress(f"[delay] {blk}: {len(pairs[blk])} vertex LMIs of size {3 * pairs[blk][0][0].shape[0]}, h = {h}")
+        decay[blk], lkf[blk] = certify_block(pairs[blk], h, progress=progress)
+        if lkf[blk] is None:
+            raise RuntimeError(f"no delay certificate for the {blk} block up to {h} steps")
+        progress(f"[delay] {blk}: decay rate {decay[blk]:.6f}")
+    return DelayDesign(rp, yaw, h, rate_bound, Ts, lkf, decay, V, notes or {})
+
+
+@dataclass
+class DelayCertificateReport:
+    """Outcome of `verify_delay_certificate` (plain numpy, from the stored matrices).
+
+    lkf_margin: smallest relative margin of the LKF conditions over the vertices (> 0 holds);
+    max_spectral_radius: of the delay-line loop (`delayed_loop_matrix`) over the vertices and
+    every constant delay 0..h (< 1 required: an independent check of the conclusion)."""
+
+    decay: dict
+    lkf_margin: float
+    max_spectral_radius: float
+    n_vertices: int
+    h: int
+    ok: bool
+
+    def __str__(self) -> str:
+        return (f"delay certificate, delays 0..{self.h} steps, {self.n_vertices} rate vertices: decay rate "
+                f"roll/pitch {self.decay['rp']:.6f}, yaw {self.decay['yaw']:.6f}; LKF margin "
+                f"{self.lkf_margin:.3e}; max spectral radius at constant delays {self.max_spectral_radius:.6f}; "
+                f"ok = {self.ok}")
+
+
+def verify_delay_certificate(design: DelayDesign, params: QuadrotorParams = TABLE2) -> DelayCertificateReport:
+    """Rebuild (A0, A1) at every stored vertex from the stored gains and check the stored
+    functional's conditions (`lkf_matrix`) at the stored decay rates; then, independently,
+    the spectral radius of the delay-line loop at every constant delay 0..h."""
+    model = AttitudeModel.from_params(design.Ts, params)
+    K, H = design.gains()
+    pairs, leak = block_pairs(K, H, design.vertices, model, params)
+    margin = -np.inf if leak != 0.0 else min(
+        _lkf_check(pairs[b], design.h, design.decay[b], *(design.lkf[b][n] for n in ("P", "S", "R", "S12")))
+        for b in ("rp", "yaw"))
+    srad = 0.0
+    for v in design.vertices:
+        for tau in range(design.h + 1):
+            M = delayed_loop_matrix(K, H, v, tau, design.h, model, params)
+            srad = max(srad, float(np.abs(np.linalg.eigvals(M)).max()))
+    ok = bool(margin > 0 and srad < 1.0 and max(design.decay.values()) < 1.0)
+    return DelayCertificateReport(dict(design.decay), float(margin), srad, len(design.vertices), design.h, ok)
+
+
+# --------------------------------------------------------------------------------------------
+# Gain search on one axis (the loop at hover, where the axes decouple)
+# --------------------------------------------------------------------------------------------
+def axis_loop(g, b: float, delay: int, Ts: float = 1e-3) -> np.ndarray:
+    """One axis of `delayed_loop_matrix` at hover, w = [angle, rate, angle^, rate^, d^, line],
+    with the delay line only as long as `delay`; b = Ts l / I [1/(kg m^2) s]."""
+    ka, kr, ha, hr, hf = g
+    n = 5 + delay
+    A = np.zeros((n, n))
+    u = np.zeros(n)
+    u[2], u[3], u[4] = -ka, -kr, -1.0
+    A[0, 0] = A[1, 1] = A[2, 2] = A[3, 3] = A[4, 4] = 1.0
+    A[0, 1] = A[2, 3] = Ts
+    A[3, 4] = b
+    if delay == 0:
+        A[1] += b * u
+    else:
+        A[1, 4 + delay] += b
+        A[5] = u
+        for i in range(1, delay):
+            A[5 + i, 4 + i] = 1.0
+    A[3] += b * u
+    for r, h in ((2, ha), (3, hr), (4, hf)):
+        A[r, 0] += h
+        A[r, 2] -= h
+    return A
+
+
+def axis_figures(g, b: float, fault: float, noise_var: float = PAPER_ANGLE_NOISE_VAR,
+                 seconds: float = 1.0, Ts: float = 1e-3) -> dict:
+    """Peak angle [deg] after a fault torque step [N m] (no delay), torque noise std [N m] from
+    the angle noise, and the first unstable delay [steps] of one axis."""
+    A = axis_loop(g, b, 0, Ts)
+    x = np.zeros(5)
+    peak = 0.0
+    for _ in range(int(seconds / Ts)):
+        x = A @ x
+        x[1] += b * fault
+        peak = max(peak, abs(x[0]))
+    G = np.array([0, 0, g[2], g[3], g[4]])
+    S = sla.solve_discrete_lyapunov(A, noise_var * np.outer(G, G))
+    u = np.array([0, 0, -g[0], -g[1], -1.0])
+    margin = 0
+    while margin < 200 and np.abs(np.linalg.eigvals(axis_loop(g, b, margin + 1, Ts))).max() < 1.0:
+        margin += 1
+    return {"peak_deg": float(np.degrees(peak)), "torque_noise": float(np.sqrt(u @ S @ u)), "margin_steps": margin}
+
+
+def search_gains(start, b: float, fault: float, D: int, torque_noise_max: float,
+                 rho_max: float = 0.9995, Ts: float = 1e-3, max_evaluations: int = 1500) -> np.ndarray:
+    """Per-axis gains minimising the peak angle after the fault torque (`axis_figures`) with
+    the spectral radius below rho_max at the delays 0..D (every D/8-th) and the torque noise
+    below torque_noise_max (Nelder-Mead in log(gains))."""
+    import scipy.optimize
+
+    def cost(log_g):
+        g = np.exp(log_g)
+        r = max(np.abs(np.linalg.eigvals(axis_loop(g, b, d, Ts))).max() for d in range(0, D + 1, max(1, D // 8)))
+        if r > rho_max:
+            return 100.0 + 1000.0 * (r - rho_max)
+        fig = axis_figures(g, b, fault, seconds=0.5, Ts=Ts)
+        return fig["peak_deg"] + 100.0 * max(0.0, fig["torque_noise"] - torque_noise_max)
+
+    res = scipy.optimize.minimize(cost, np.log(np.asarray(start, float)), method="Nelder-Mead",
+                                  options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-6, adaptive=True))
+    return np.exp(res.x)
+
+
+# --------------------------------------------------------------------------------------------
+# The vehicle's design (QP_TUNING 1)
+# --------------------------------------------------------------------------------------------
+VEHICLE_DELAY_FILE = DESIGN_DIR / "delay_vehicle.npz"
+"""The delay certificate of the MAVLink vehicle's LMI loop (QP_TUNING 1, the gains of
+`autopilot.lmi_design.VEHICLE_SPEC`), made by `python -m autopilot.delay_design`, re-checked by
+tests/test_delay_design.py."""
+
+VEHICLE_H = 20
+"""Delays certified for the vehicle [steps of 1 ms] (the functional finds none for 22 steps)."""
+VEHICLE_RATE_BOUND = 2 * np.pi
+"""Rate box of the delay certificate [rad/s] (twice the largest yaw rate any parameter asks)."""
+
+
+def vehicle_delay_design() -> DelayDesign:
+    """The vehicle's delay design, from the shipped file."""
+    return DelayDesign.load(VEHICLE_DELAY_FILE)
+
+
+def _main() -> None:
+    import argparse
+    import time
+    parser = argparse.ArgumentParser(description="Certify the vehicle's delay design and write "
+                                                 f"{VEHICLE_DELAY_FILE.name} (docs/delay_design.md).")
+    parser.add_argument("--steps", type=int, default=VEHICLE_H, help="largest delay certified [steps]")
+    args = parser.parse_args()
+    from autopilot.lmi_design import vehicle_design
+    t0 = time.perf_counter()
+    rp, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
+    notes = {}
+    for name, g, I, fault in (("rp", rp, TABLE2.I_y, -10.0), ("yaw", yaw, TABLE2.I_z, -13.0)):
+        notes[name] = axis_figures(g.as_array(), 1e-3 * TABLE2.l / I, fault)
+        print(f"[delay] {name}: {notes[name]}")
+    design = certify(rp, yaw, args.steps, VEHICLE_RATE_BOUND, notes=notes)
+    report = verify_delay_certificate(design)
+    print(report)
+    if not report.ok:
+        raise SystemExit("the certificate failed its independent check")
+    design.notes["solve_time_s"] = time.perf_counter() - t0
+    design.save(VEHICLE_DELAY_FILE)
+    print(f"wrote {VEHICLE_DELAY_FILE} ({design.notes['solve_time_s']:.0f} s)")
+
+
+if __name__ == "__main__":
+    _main()

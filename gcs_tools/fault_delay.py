@@ -1,0 +1,153 @@
+"""Flights that measure fault rejection and the delay margin of the MAVLink vehicle (issue 22).
+
+The one-process SITL (`gcs_tools.standalone.make_simulation`) driven as a ground station would:
+arm, take off, hold; then the paper's full additive fault (-6 N, -10 N m pitch, -13 N m yaw) is
+switched on (`hover_fault`), or the command reaches the plant late (`hover_delay`). The
+surveillance flight with the fault (`surveillance_fault`) flies the paper's scenario trajectory
+with the vehicle's tuning in process. Used by bench/fault_delay.py and the tests.
+"""
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as M
+
+from autopilot.parameters import ParameterRegistry
+from gcs_tools.standalone import make_simulation
+from quadwire.faults import ActuatorFault
+
+PAPER_FULL_FAULT = dict(d_thrust=-6.0, d_tau_phi=0.0, d_tau_theta=-10.0, d_tau_psi=-13.0)
+"""The paper's scenario-1 fault [N, N m]."""
+
+
+class _Station:
+    """Packs commands as a GCS would and steps the simulation in 10 ms chunks."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.rx = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        self._hb = -1e9
+
+    def send(self, msg):
+        buf = msg.pack(self.tx)
+        self.tx.seq = (self.tx.seq + 1) % 256
+        return self.sim.handle(self.rx.parse_buffer(buf)[0], self.sim.t)
+
+    def command(self, cmd, *params):
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / 0.01))):
+            self.sim.run_steps(10)
+            if self.sim.t - self._hb >= 1.0:
+                self._hb = self.sim.t
+                self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+            self.sim.poll(self.sim.t)
+
+
+def hovering(params: dict | None = None, altitude: float = 10.0, rotor_limits: bool = True, seed: int = 0):
+    """(station, simulation) with the vehicle holding `altitude` [m] above home after a take-off."""
+    sim = make_simulation(ParameterRegistry(overrides=params or {}), rotor_limits=rotor_limits, seed=seed)
+    st = _Station(sim)
+    st.run(0.5)
+    st.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    st.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + altitude)
+    for _ in range(300):
+        st.run(0.1)
+        if sim.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR and abs(sim.plant.state[2] - altitude) < 0.05:
+            break
+    st.run(2.0)
+    return st, sim
+
+
+def tilt_deg(state) -> float:
+    """Angle between the body z axis and the vertical [deg]."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(state[6]) * math.cos(state[7])))))
+
+
+@dataclass
+class FlightFigures:
+    """Peak tilt [deg], largest distance from the hold point or reference [m], whether a
+    failsafe acted (failure detector, termination, or a mode the flight did not ask for)."""
+
+    peak_tilt_deg: float
+    position_error_m: float
+    failsafe: bool
+    messages: tuple = ()
+
+
+def hover_fault(ctrl: int, params: dict | None = None, seconds: float = 10.0, scale: float = 1.0,
+                rotor_limits: bool = False, seed: int = 0) -> FlightFigures:
+    """The paper's full fault (times `scale`) switched on in a 10 m hold; rotors unlimited by
+    default (the paper's plant: the fault cannot be rejected by rotors of Table 2)."""
+    p = {"QP_CTRL": ctrl, **(params or {})}
+    st, sim = hovering(p, rotor_limits=rotor_limits, seed=seed)
+    hold = sim.plant.state[0:3].copy()
+    mode = sim.vehicle.commander.heartbeat().custom_mode
+    fault = {k: scale * v for k, v in PAPER_FULL_FAULT.items()}
+    sim.plant.set_fault(ActuatorFault(t_on=sim.t, **fault))
+    tilt, err = 0.0, 0.0
+    for _ in range(int(round(seconds / 0.01))):
+        st.run(0.01)
+        s = sim.plant.state
+        tilt = max(tilt, tilt_deg(s))
+        err = max(err, float(np.linalg.norm(s[0:3] - hold)))
+    c = sim.vehicle.commander
+    failsafe = bool(c.failure_detector.triggered or c.terminated or c.heartbeat().custom_mode != mode)
+    return FlightFigures(tilt, err, failsafe)
+
+
+def _delayed(answer, steps: int):
+    line = collections.deque()
+
+    def answer_late(sample):
+        line.append(answer(sample).copy())
+        return line.popleft() if len(line) > steps else line[0]
+    return answer_late
+
+
+def hover_delay(ctrl: int, delay_steps: int, params: dict | None = None, seconds: float = 20.0,
+                seed: int = 0) -> float:
+    """Peak tilt [deg] of a 10 m hold with the command reaching the plant `delay_steps` ms late
+    (default vehicle: rotor limits on); stops at 90 deg."""
+    st, sim = hovering({"QP_CTRL": ctrl, **(params or {})}, seed=seed)
+    sim.runner.answer = _delayed(sim.vehicle.step, delay_steps)
+    tilt = 0.0
+    for _ in range(int(round(seconds / 0.01))):
+        st.run(0.01)
+        tilt = max(tilt, tilt_deg(sim.plant.state))
+        if tilt > 90.0:
+            break
+    return tilt
+
+
+def tuning_gains(controller: str, tuning: int):
+    """The outer gains QP_TUNING `tuning` flies `controller` ("lmi", "ekf_lqr") with."""
+    from autopilot.controller_assembly import controller_key
+    params = ParameterRegistry(overrides={"QP_CTRL": 0 if controller == "lmi" else 1, "QP_TUNING": tuning})
+    return controller_key(params)[2]
+
+
+def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0) -> FlightFigures:
+    """The paper's surveillance flight with its full fault at 22 s, flown with the vehicle's
+    inner loop and outer gains of `tuning` (QP_TUNING), rotors unlimited (the paper's plant);
+    position error = largest distance from the reference after the fault."""
+    from autopilot.controller_assembly import default_inner_loop_factory
+    from autopilot.flight_controller import FlightController
+    from gcs_tools.metrics import position_reference
+    from gcs_tools.scenario import load_scenario
+    from gcs_tools.simulate import simulate
+    sc = load_scenario("surveillance")
+    inner = default_inner_loop_factory(controller, True, tuning)
+    fc = FlightController(inner, tuning_gains(controller, tuning), sc.trajectory())
+    log = simulate(sc.plant(seed=seed), fc, sc.n_steps())
+    ref = position_reference(log, sc.trajectory())
+    after = log.t >= sc.fault.t_on
+    err = float(np.linalg.norm(log.state[after, 0:3] - ref[after], axis=1).max())
+    tilt = float(max(tilt_deg(s) for s in log.state[::5]))
+    return FlightFigures(tilt, err, bool(log.diverged))
