@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.authority_monitor import AuthorityMonitor
 from autopilot.failsafes import Failsafes
 from autopilot.manual_control import ManualControl
 from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
@@ -67,10 +68,21 @@ class Commander:
         self.manual = ManualControl(params, status, controller, navigator)
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat)
+        self.authority = AuthorityMonitor(params, quad)
+        """Whether the rotors realise the command (`autopilot.authority_monitor`, issue 22)."""
         self.shell_alert = False
         """Set by the process shell while it reports a control failure of its own (the plant
         cut the thrust after an autopilot stall, a non-finite controller output): system_status
         CRITICAL and SYS_STATUS's control bits unhealthy."""
+
+    def check_authority(self, t: float) -> None:
+        """A fault (or manoeuvre) beyond the rotors: reported once it lasted QP_SAT_TTRI."""
+        fc = self.controller.fc
+        if fc is None:
+            return
+        st = self.status
+        self.authority.update(t, fc.command, self.controller.rotor_limit,
+                              st.armed and st.flying and not self.terminated, st.text)
 
     # -- the failsafes' state, read through (the vehicle, the shells and tests read it here) ----
     gcs_link = property(lambda self: self.failsafes.gcs_link)

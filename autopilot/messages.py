@@ -360,7 +360,8 @@ class MessageBuilder:
         x, y, z = self.status.position
         p = self.navigator.params
         breached = math.hypot(x, y) > p["MIS_DIST_MAX"] or z > p["QP_ALT_MAX"]
-        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached, c.shell_alert)
+        return sys_status_message(c.motor_failure or c.authority.saturated, c.sensor_lost, c.armable, breached,
+                                  c.shell_alert)
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.status.landed_state)

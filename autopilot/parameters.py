@@ -167,6 +167,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s", "Failure detector: pitch beyond FD_FAIL_P this long triggers"),
     ParamSpec("QP_FD_ACT", 1, 0, 1, "",
               "Action on an attitude failure: 0 report only, 1 flight termination (motors off)", INT32),
+    ParamSpec("QP_SAT_TTRI", 0.05, 0.02, 10.0, "s",
+              "Rotors short of the commanded wrench this long: 'fault beyond rotor authority' (STATUSTEXT, health)"),
     ParamSpec("MPC_TILTMAX_AIR", 30.0, 20.0, 89.0, "deg",
               "Largest tilt set-point in flight (PX4: 45; 30 holds an 80-100 ms autopilot stall here)"),
     ParamSpec("QP_THR_MAX", 3.0, 1.1, 5.0, "norm",

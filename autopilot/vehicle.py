@@ -202,6 +202,7 @@ class Vehicle:
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
         self.commander.failsafes.check(t_sim, t_wall)
+        self.commander.check_authority(t_sim)
         if status.armed:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()

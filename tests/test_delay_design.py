@@ -62,15 +62,15 @@ def test_the_vehicle_flies_the_certified_gains(design):
 
 
 def test_without_delay_the_delay_line_loop_is_the_papers_loop(design):
-    """At delay 0 the loop w = [x; z^; line] has the eigenvalues of cal_A (method.md sec. 4, the
-    error coordinates of the same loop) plus the line's zeros; with the delay tau the plant acts
+    """At delay 0 the loop w = [x; z^; line] has the eigenvalues of cal_A (method.md sec. 4: the
+    same loop in the coordinates [x; e_x; e_d], d = 0) plus the line's zeros; with the delay tau the plant acts
     on the command held tau steps (closed form: the line is a shift)."""
     K, H = design.gains()
     v = (0.0, 0.0, 2 * np.pi)
     M = DD.delayed_loop_matrix(K, H, v, 0, 4, MODEL)
     ev = np.sort_complex(np.linalg.eigvals(M))
     ref = np.sort_complex(np.concatenate([np.linalg.eigvals(L.closed_loop_matrix(K, H, v)),
-                                          np.ones(3), np.zeros(12)]))
+                                          np.zeros(12)]))
     assert np.allclose(ev, ref, atol=1e-6)
     A0, A1 = DD.delay_split(K, H, v, MODEL)
     assert np.allclose(DD.delayed_loop_matrix(K, H, v, 0, 0, MODEL), A0 + A1)
@@ -97,3 +97,40 @@ def test_the_certified_range_is_inside_the_linear_margin(design, kind):
     b = 1e-3 * TABLE2.l / (TABLE2.I_y if kind == "rp" else TABLE2.I_z)
     fig = DD.axis_figures(g.as_array(), b, -10.0)
     assert fig["margin_steps"] >= design.h
+
+
+# --------------------------------------------------------------------------------------------
+# item 4: a fault beyond the rotors is reported (autopilot/authority_monitor.py)
+# --------------------------------------------------------------------------------------------
+def test_a_fault_beyond_the_rotors_is_reported_and_one_within_them_is_not():
+    """Rotor limits on (the default vehicle): the paper's full fault asks more than three times
+    the rotors' pitch torque; the vehicle says so (STATUSTEXT CRITICAL, SYS_STATUS motor
+    outputs unhealthy) within QP_SAT_TTRI (50 ms), before the vehicle tumbles (51 deg after 70 ms)
+    and the failure detector cuts the motors (0.4 s). A fault-free hold and a small fault say nothing."""
+    from pymavlink.dialects.v20 import common as M
+
+    from gcs_tools.fault_delay import PAPER_FULL_FAULT, hovering
+    from quadwire.faults import ActuatorFault
+    for fault, expect in ((None, False), (dict(d_thrust=-0.3, d_tau_phi=0.0, d_tau_theta=-0.1, d_tau_psi=0.0), False),
+                          (PAPER_FULL_FAULT, True)):
+        st, sim = hovering({"QP_CTRL": 0}, altitude=10.0)
+        mon = sim.vehicle.commander.authority
+        assert not mon.saturated and mon.events == 0
+        if fault is not None:
+            sim.plant.set_fault(ActuatorFault(t_on=sim.t, **fault))
+        texts, health = [], []
+        for _ in range(100):
+            sim.run_steps(10)
+            out = sim.poll(sim.t)
+            texts += [m.text for _link, m in out if m.get_type() == "STATUSTEXT"]
+            health.append(sim.vehicle.messages.sys_status().onboard_control_sensors_health)
+            if mon.saturated:
+                break
+        reported = [t for t in texts if "rotor authority" in t]
+        print(fault, reported)
+        assert bool(reported) is expect and mon.saturated is expect
+        if expect:
+            assert reported[0].startswith("Fault beyond rotor authority: pitch short")
+            assert not health[-1] & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        else:
+            assert all(h & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS for h in health)

@@ -119,16 +119,17 @@ def _delayed(answer, steps):
 
 
 @pytest.mark.parametrize("kind, ctrl", [("lmi", 0), ("ekf_lqr", 1)])
-def test_flights_with_a_command_delay_agree_with_the_margin(kind, ctrl):
-    """Inside the margin (3 ms short of it) the hover holds; 4 ms past it the linear instability
-    grows until the tilt limit (MPC_TILTMAX_AIR) holds it in a large oscillation or it flips."""
-    margin_ms = int(round(MARGIN_S[kind] * 1e3))
-    inside, outside = _hover(ctrl), _hover(ctrl)
-    inside.sim.runner.answer = _delayed(inside.vehicle.step, margin_ms - 3)
-    outside.sim.runner.answer = _delayed(outside.vehicle.step, margin_ms + 4)
-    tilt_in, tilt_out = _max_tilt(inside, 20.0), _max_tilt(outside, 20.0)
-    print(f"{kind}: {margin_ms - 3} ms delay tilt {tilt_in:.1f} deg, {margin_ms + 4} ms {tilt_out:.1f} deg")
-    assert tilt_in < 5.0 and tilt_out > 30.0
+def test_flights_at_the_reported_margin_hold_and_2_ms_past_it_do_not(kind, ctrl):
+    """A 10 m hold of the default vehicle (rotor limits on) for 20 s with the command the
+    reported margin late stays under 5 deg (LMI 3.2, EKF-LQR 1.1); 2 ms more, the linear
+    instability grows (LMI 13 deg after 20 s, EKF-LQR flips: 92 deg): the margin is tight."""
+    from gcs_tools.fault_delay import hover_delay
+    lin, K, gains = _shipped(kind)
+    steps = int(round(delay_margin(lin, K, gains) / 1e-3))
+    tilt_at, tilt_past = hover_delay(ctrl, steps), hover_delay(ctrl, steps + 2)
+    print(f"{kind}: {steps} ms delay tilt {tilt_at:.1f} deg, {steps + 2} ms {tilt_past:.1f} deg")
+    assert steps == int(round(MARGIN_S[kind] * 1e3))
+    assert tilt_at < 5.0 and tilt_past > 10.0
 
 
 def _stalled(answer, start_step, steps):
