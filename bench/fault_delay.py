@@ -50,7 +50,7 @@ def main(argv=None) -> None:
         print(f"{kind:<10} {h.peak_tilt_deg:10.1f} {h.position_error_m:9.2f} {'yes' if h.failsafe else 'no':>3} {st} "
               f"{steps:5d}ms {at:8.1f} {beyond:9.1f}")
     if args.tuning == 1:
-        from autopilot.delay_design import verify_delay_certificate, vehicle_delay_design
+        from autopilot.delay_design import vehicle_delay_design, verify_delay_certificate
         print("\nLMI loop: " + str(verify_delay_certificate(vehicle_delay_design())))
     print("targets: tilt <= 25 deg, error <= 1.0 m, no failsafe, margin >= 30 ms, tilt @m < 5 deg")
 
