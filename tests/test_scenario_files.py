@@ -68,7 +68,7 @@ def test_misspelled_mode_names_field_line_and_expected():
 def test_wrong_type_and_range_name_field_and_line():
     bad = GOOD.replace("max_m: 0.5", "max_m: -2").replace("duration: 30", "duration: thirty")
     errs = errors_of(bad)
-    assert any(e.startswith("bad.yaml:2: duration: expected a valid number") for e in errs), errs
+    assert any(e.startswith("bad.yaml:2: duration: expected a number, got 'thirty'") for e in errs), errs
     assert any(e.startswith("bad.yaml:14: checks.path_deviation.max_m: expected greater than 0") and "got -2" in e
                for e in errs), errs
 

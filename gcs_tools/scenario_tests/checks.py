@@ -31,6 +31,8 @@ FAILSAFE_TEXTS = {
     "motor_failure": r"[Mm]otor \d* ?fail|motor failure",
 }
 """STATUSTEXT patterns of each failsafe (PX4's wording)."""
+HEARTBEAT_SETTLE_S = 1.0
+"""Time for a mode change to show in the vehicle's HEARTBEAT (2 Hz): twice its period [s]."""
 
 
 @dataclass
@@ -81,19 +83,36 @@ class _Flight:
     path: list
     timeline: object
     t_end: float
-    n_items: int
+    reported: list      # the mission's navigation items (those PX4 reports reached)
+    commanded_alt: float | None
+    sc: Scenario
+
+
+def check_timeline(f: _Flight) -> CheckResult:
+    """Every event that is not ``optional`` fired."""
+    missing = f.timeline.never_fired()
+    n = len(f.sc.timeline)
+    fired = len(f.timeline.fired_at)
+    required = sum(not ev.optional for ev in f.sc.timeline)
+    detail = "; ".join(missing) if missing else f"{fired} of {n} events fired" + (
+        f" ({n - required} optional)" if n > required else "")
+    return CheckResult("timeline", not missing, detail, fired, required)
 
 
 def check_items_reached(spec, f: _Flight) -> CheckResult:
-    """The mission items reached, in order, against ``"all"`` or the listed sequence numbers."""
+    """The mission items reached, in order, against ``"all"`` (every navigation item: PX4 sends
+    no MISSION_ITEM_REACHED for DO items such as DO_CHANGE_SPEED) or the listed sequence numbers."""
     rec = f.rec
-    expected = list(range(f.n_items)) if spec == "all" else list(spec)
+    expected = list(f.reported) if spec == "all" else list(spec)
     got = [seq for _, seq in rec.reached]
     times = {seq: t for t, seq in rec.reached}
     ok = got == expected
     if ok:
         detail = f"items {got} reached in order, the last at t = {rec.reached[-1][0]:.2f} s" if got \
             else "no items expected, none reached"
+        skipped = sorted(set(range(max(expected, default=-1) + 1)) - set(expected)) if spec == "all" else []
+        if skipped:
+            detail += f" (the navigation items; DO item{'s' if len(skipped) > 1 else ''} {skipped} not reported)"
     else:
         missing = [s for s in expected if s not in got]
         detail = (f"reached {got} (at " + ", ".join(f"{times[s]:.2f}" for s in got) + " s), "
@@ -165,13 +184,17 @@ def check_max_rate(spec, f: _Flight) -> CheckResult:
 
 
 def check_final_position(spec, f: _Flight) -> CheckResult:
-    """The last LOCAL_POSITION_NED's distance from home against ``within_m``."""
+    """The last LOCAL_POSITION_NED's distance (3-D) from home, or from the named point, against ``within_m``."""
     if not len(f.pos):
         return CheckResult("final_position", False, "no LOCAL_POSITION_NED received")
     last = f.pos[-1]
-    v = float(np.linalg.norm(last[1:4]))
+    ref, where = np.zeros(3), "home"
+    if spec.point:
+        p = f.sc.points[spec.point]
+        ref, where = np.array([p.north, p.east, -p.alt]), f"point {spec.point}"
+    v = float(np.linalg.norm(last[1:4] - ref))
     ok = v <= spec.within_m
-    return CheckResult("final_position", ok, f"final position {v:.3f} m from home at t = {last[0]:.2f} s "
+    return CheckResult("final_position", ok, f"final position {v:.3f} m from {where} at t = {last[0]:.2f} s "
                        f"(N {last[1]:.2f}, E {last[2]:.2f}, D {last[3]:.2f}; "
                        f"{'<=' if ok else '>'} {spec.within_m:g} m)",
                        round(v, 4), spec.within_m, float(last[0]))
@@ -206,6 +229,103 @@ def check_statustext(spec, f: _Flight) -> CheckResult:
     return CheckResult("statustext", ok, detail, len(bad), 0, bad[0][0] if bad else None)
 
 
+def _window_start(f: _Flight, event: str | None) -> tuple[float | None, str]:
+    """The time a check's window opens: the named event's, else the first arming's."""
+    if event:
+        return f.timeline.fired.get(event), f"event {event}"
+    t = next((t for t, armed in f.rec.armed if armed), None)
+    return t, "arming"
+
+
+def check_mode_changes(spec, f: _Flight) -> CheckResult:
+    """The modes of the HEARTBEAT from `HEARTBEAT_SETTLE_S` after the event (or the first
+    arming; the time for that event's own mode change to show) to the end: one mode
+    (``none``), or only modes of ``only``."""
+    t0, what = _window_start(f, spec.after_event)
+    if t0 is None:
+        return CheckResult("mode_changes", False, f"{what} never happened: no window to check")
+    t0 += HEARTBEAT_SETTLE_S
+    seen = [(t0, _mode_at(f.rec, t0))] + [(t, m) for t, m in f.rec.modes if t > t0]
+    modes = list(dict.fromkeys(m for _, m in seen))
+    allowed = [seen[0][1]] if spec.none else [parse_mode(m) for m in spec.only]
+    bad = [(t, m) for t, m in seen if (m != seen[0][1] if spec.none else parse_mode(m) not in allowed)]
+    ok = not bad
+    since = f"from t = {t0:.2f} s ({what} + {HEARTBEAT_SETTLE_S:g} s)"
+    if ok:
+        detail = (f"mode {seen[0][1]} throughout, {since}" if spec.none
+                  else f"modes {modes} {since}, all in {list(spec.only)}")
+    else:
+        t, m = bad[0]
+        detail = (f"mode changed {seen[0][1]} -> {m} at t = {t:.2f} s, {since}" if spec.none
+                  else f"mode {m} at t = {t:.2f} s is not in {list(spec.only)} (modes {modes} {since})")
+    return CheckResult("mode_changes", ok, detail, modes, [seen[0][1]] if spec.none else list(spec.only),
+                       bad[0][0] if bad else None)
+
+
+def check_braking(spec, f: _Flight) -> CheckResult:
+    """After the event: u the horizontal direction of travel at it, p0 the position then, p_h the
+    position `settle_s` later. Braking distance (p_h - p0) . u; overshoot the largest
+    (p - p_h) . u in between (how far it went past where it held)."""
+    t0 = f.timeline.fired.get(spec.after_event)
+    limits = [spec.max_distance_m, spec.max_overshoot_m]
+    if t0 is None:
+        return CheckResult("braking", False, f"event {spec.after_event} never fired", None, limits)
+    pos = f.pos
+    sel = (pos[:, 0] >= t0) & (pos[:, 0] <= t0 + spec.settle_s) if len(pos) else np.zeros(0, bool)
+    if sel.sum() < 2:
+        return CheckResult("braking", False, f"no positions in the {spec.settle_s:g} s after {spec.after_event}",
+                           None, limits)
+    win = pos[sel]
+    v0 = win[0, 4:6]
+    speed = float(np.linalg.norm(v0))
+    if speed < 0.1:
+        return CheckResult("braking", False, f"not moving at event {spec.after_event} (t = {t0:.2f} s, "
+                           f"{speed:.3f} m/s): nothing to brake", None, limits)
+    u = v0 / speed
+    along = (win[:, 1:3] - win[0, 1:3]) @ u
+    dist = float(along[-1])
+    over = float(max(0.0, (along - along[-1]).max()))
+    i = int(np.argmax(along))
+    ok = (spec.max_distance_m is None or dist <= spec.max_distance_m) and \
+        (spec.max_overshoot_m is None or over <= spec.max_overshoot_m)
+
+    def cmp(v, lim):
+        return "" if lim is None else f" ({'<=' if v <= lim else '>'} {lim:g} m)"
+    detail = (f"from {speed:.2f} m/s at t = {t0:.2f} s: braking distance {dist:.3f} m{cmp(dist, spec.max_distance_m)}, "
+              f"overshoot {over:.3f} m at t = {win[i, 0]:.2f} s{cmp(over, spec.max_overshoot_m)}")
+    return CheckResult("braking", ok, detail, [round(dist, 4), round(over, 4)], limits, t0)
+
+
+def check_altitude_overshoot(spec, f: _Flight) -> CheckResult:
+    """The highest altitude above the target (`target_m`, default the highest commanded)."""
+    target = spec.target_m if spec.target_m is not None else f.commanded_alt
+    if target is None:
+        return CheckResult("altitude_overshoot", False, "no altitude commanded: give target_m")
+    if not len(f.pos):
+        return CheckResult("altitude_overshoot", False, "no LOCAL_POSITION_NED received")
+    i = int(np.argmin(f.pos[:, 3]))
+    top, t = float(-f.pos[i, 3]), float(f.pos[i, 0])
+    v = top - target
+    ok = v <= spec.max_m
+    return CheckResult("altitude_overshoot", ok, f"highest altitude {top:.3f} m at t = {t:.2f} s: {v:.3f} m above "
+                       f"the target {target:g} m ({'<=' if ok else '>'} {spec.max_m:g} m)", round(v, 4), spec.max_m, t)
+
+
+def check_time_to_item(spec, f: _Flight) -> CheckResult:
+    """Mission item `item` reached (MISSION_ITEM_REACHED) within `max_s` of the first AUTO.MISSION."""
+    t0 = next((t for t, m in f.rec.modes if m and parse_mode(m) == parse_mode("AUTO.MISSION")), None)
+    t_item = next((t for t, seq in f.rec.reached if seq == spec.item), None)
+    if t0 is None:
+        return CheckResult("time_to_item", False, "never in AUTO.MISSION", None, spec.max_s)
+    if t_item is None:
+        return CheckResult("time_to_item", False, f"item {spec.item} never reached (mission from t = {t0:.2f} s; "
+                           f"limit {spec.max_s:g} s)", None, spec.max_s)
+    dt = t_item - t0
+    ok = dt <= spec.max_s
+    return CheckResult("time_to_item", ok, f"item {spec.item} reached at t = {t_item:.2f} s, {dt:.2f} s after the "
+                       f"mission's start ({'<=' if ok else '>'} {spec.max_s:g} s)", round(dt, 3), spec.max_s, t_item)
+
+
 _CHECKS = {
     "items_reached": check_items_reached,
     "path_deviation": check_path_deviation,
@@ -216,11 +336,16 @@ _CHECKS = {
     "final_position": check_final_position,
     "min_altitude_m": check_min_altitude,
     "statustext": check_statustext,
+    "mode_changes": check_mode_changes,
+    "braking": check_braking,
+    "altitude_overshoot": check_altitude_overshoot,
+    "time_to_item": check_time_to_item,
 }
 """Each field of `Checks` and its check, in the order of the results (a field left None is not checked)."""
 
 
-def run_checks(sc: Scenario, rec: Record, path, timeline, t_end: float, n_items: int = 0) -> list[CheckResult]:
+def run_checks(sc: Scenario, rec: Record, path, timeline, t_end: float, reported=(),
+               commanded_alt: float | None = None) -> list[CheckResult]:
     """The results of the scenario's checks on what the ground station received.
 
     Parameters
@@ -235,18 +360,22 @@ def run_checks(sc: Scenario, rec: Record, path, timeline, t_end: float, n_items:
         The scenario's events, with the time each fired (for ``failsafe``'s ``after_event``).
     t_end : float
         The simulation time the run ended [s].
-    n_items : int
-        The mission's item count (for ``items_reached: all``).
+    reported : list of int
+        The mission's navigation items, those MISSION_ITEM_REACHED reports (``items_reached: all``).
+    commanded_alt : float or None
+        The highest altitude commanded [m above home] (``altitude_overshoot``'s default target).
 
     Returns
     -------
     list of CheckResult
-        One per check set, in the order of `_CHECKS`; ``statustext`` always (it has a default).
+        ``timeline`` (every event that is not optional fired) first, then one per check set, in
+        the order of `_CHECKS`; ``statustext`` always (it has a default).
     """
     flight = _Flight(rec, np.array(rec.attitude) if rec.attitude else np.zeros((0, 7)),
-                     np.array(rec.position) if rec.position else np.zeros((0, 7)), path, timeline, t_end, n_items)
-    return [check(getattr(sc.checks, field), flight) for field, check in _CHECKS.items()
-            if getattr(sc.checks, field) is not None]
+                     np.array(rec.position) if rec.position else np.zeros((0, 7)), path, timeline, t_end,
+                     list(reported), commanded_alt, sc)
+    return [check_timeline(flight)] + [check(getattr(sc.checks, field), flight) for field, check in _CHECKS.items()
+                                       if getattr(sc.checks, field) is not None]
 
 
 def _failsafe(fs, rec: Record, timeline) -> CheckResult:

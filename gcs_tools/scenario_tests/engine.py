@@ -19,14 +19,17 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from autopilot import frames
+from autopilot.parameters import ParameterRegistry
 from gcs_tools.link import PlanItem, parse_mode, read_mission
 from gcs_tools.scenario_tests import checks
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import Scenario
 
-__all__ = ["RunResult", "run_scenario", "mission_items", "planned_path"]
+__all__ = ["RunResult", "run_scenario", "mission_items", "planned_path", "reported_items", "commanded_altitude"]
 
 QP_CMD_LEMNISCATE = 31011
+MAV_CMD_NAV_LAST = 95
+"""NAV commands are numbered below this (MAVLink's MAV_CMD_NAV_LAST); DO and CONDITION ones above."""
 
 
 @dataclass
@@ -74,15 +77,21 @@ def mission_items(sc: Scenario, base_dir: Path | None = None) -> list[PlanItem]:
         return read_mission((base_dir or Path(".")) / sc.mission.file)
     origin, rel = _origin(sc), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     out = []
+    alt = 0.0   # the altitude the previous items leave the vehicle at [m above home]
     for it in sc.mission.items:
         b, k = it.body, it.kind
         if k == "takeoff":
             out.append(PlanItem(M.MAV_CMD_NAV_TAKEOFF, rel, 0.0, 0.0, b.alt))
+            alt = b.alt
         elif k == "waypoint":
             lat, lon = _latlon(origin, b.north, b.east)
             out.append(PlanItem(M.MAV_CMD_NAV_WAYPOINT, rel, lat, lon, b.alt, b.hold, b.radius))
+            alt = b.alt
         elif k == "loiter_time":
-            out.append(PlanItem(M.MAV_CMD_NAV_LOITER_TIME, rel, 0.0, 0.0, 0.0, b.seconds))
+            # "here" (latitude and longitude 0) at the item's altitude: without one, the altitude
+            # it is at (0 would be the ground)
+            alt = b.alt if b.alt is not None else alt
+            out.append(PlanItem(M.MAV_CMD_NAV_LOITER_TIME, rel, 0.0, 0.0, alt, b.seconds))
         elif k == "lemniscate":
             out.append(PlanItem(QP_CMD_LEMNISCATE, M.MAV_FRAME_MISSION, 0.0, 0.0, 0.0, b.half_width, b.turns,
                                 b.rate, b.ramp))
@@ -117,7 +126,7 @@ def planned_path(sc: Scenario, items: list[PlanItem]) -> list[tuple[float, float
         if it.frame == M.MAV_FRAME_GLOBAL_INT or it.frame == M.MAV_FRAME_GLOBAL:
             alt = it.z - origin.alt_m
         c = it.command
-        if c in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT):
+        if c in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
             pts.append((tn, te, -alt))
         elif c == M.MAV_CMD_NAV_LAND:
             pts.append((tn, te, d))
@@ -135,6 +144,45 @@ def planned_path(sc: Scenario, items: list[PlanItem]) -> list[tuple[float, float
     return pts
 
 
+def reported_items(items: list[PlanItem]) -> list[int]:
+    """The sequence numbers PX4 reports with MISSION_ITEM_REACHED: the navigation items (a DO
+    item such as DO_CHANGE_SPEED is applied on the way and never reported)."""
+    return [i for i, it in enumerate(items) if it.command < MAV_CMD_NAV_LAST or it.command == QP_CMD_LEMNISCATE]
+
+
+def commanded_altitude(sc: Scenario, items: list[PlanItem]) -> float | None:
+    """The highest altitude above home the scenario commands [m]: mission items, take-off and
+    goto actions, offboard position targets (None: none)."""
+    origin = _origin(sc)
+    alts = []
+    for it in items:
+        if it.command in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
+            alts.append(-it.z if it.frame == M.MAV_FRAME_LOCAL_NED else
+                        it.z - origin.alt_m if it.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT) else it.z)
+    for ev in sc.timeline:
+        if ev.do.kind == "takeoff":
+            alts.append(ev.do.takeoff)
+        elif ev.do.kind == "goto":
+            alts.append(ev.do.goto.alt)
+    if sc.offboard:
+        alts += [sp.alt for sp in sc.offboard.setpoints if sp.alt is not None]
+    return max(alts) if alts else None
+
+
+def describe_condition(w) -> str:
+    """A condition as the file says it ("reached: 3, mode: AUTO.LOITER")."""
+    parts = []
+    for k, v in w.model_dump(exclude_none=True).items():
+        if isinstance(v, dict):
+            v = "{" + ", ".join(f"{a}: {b:g}" if isinstance(b, float) else f"{a}: {b}" for a, b in v.items()) + "}"
+        elif isinstance(v, bool):
+            v = str(v).lower()
+        elif isinstance(v, float):
+            v = f"{v:g}"
+        parts.append(f"{k}: {v}")
+    return ", ".join(parts)
+
+
 # --------------------------------------------------------------------------------------- timeline
 class Timeline:
     def __init__(self, sc: Scenario, gs: GroundStation):
@@ -146,10 +194,31 @@ class Timeline:
         self.fired: dict[str, float] = {}
         self.fired_at: dict[int, float] = {}
         self.deferred: list[tuple[float, str]] = []
+        self.goto_target: tuple[float, float, float] | None = None   # NED [m]
+        self.acceptance_m = sc.vehicle.params.get("NAV_ACC_RAD", ParameterRegistry()["NAV_ACC_RAD"])
+
+    def _distance(self, north, east, alt=None) -> float:
+        p = self.gs.last_position
+        dn, de = p[1] - north, p[2] - east
+        return math.sqrt(dn * dn + de * de + (0.0 if alt is None else (p[3] + alt) ** 2))
 
     def holds(self, w, t) -> bool:
         gs, r = self.gs, self.gs.record
         if w.reached is not None and not any(seq == w.reached for _, seq in r.reached):
+            return False
+        if w.takeoff_done and not any(s == M.MAV_LANDED_STATE_IN_AIR for _, s in r.landed):
+            return False
+        if w.arrived and (self.goto_target is None or gs.last_position is None or parse_mode(gs.mode or "") !=
+                          parse_mode("AUTO.LOITER") or self._distance(*self.goto_target) > self.acceptance_m):
+            return False
+        if w.near is not None:
+            n = w.near
+            target = ((self.sc.points[n.point].north, self.sc.points[n.point].east, self.sc.points[n.point].alt)
+                      if n.point else (n.north, n.east, n.alt))
+            if gs.last_position is None or self._distance(*target) > n.within_m:
+                return False
+        if w.speed_below is not None and (gs.last_position is None or
+                                          math.sqrt(sum(c * c for c in gs.last_position[4:7])) >= w.speed_below):
             return False
         if w.altitude_above is not None and (gs.last_position is None or -gs.last_position[3] <= w.altitude_above):
             return False
@@ -157,8 +226,13 @@ class Timeline:
             return False
         if w.since_arming is not None and (not gs.armed or gs.t_armed is None or t - gs.t_armed < w.since_arming):
             return False
-        if w.landed is not None and (gs.landed_state == M.MAV_LANDED_STATE_ON_GROUND) != w.landed:
-            return False
+        if w.landed is not None:
+            # landed: true is a touchdown (on the ground after being in the air), not the ground
+            # the vehicle starts on
+            flown = any(s in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF) for _, s in r.landed)
+            on_ground = gs.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+            if not ((on_ground and flown) if w.landed else not on_ground):
+                return False
         if w.event is not None and w.event not in self.fired:
             return False
         return True
@@ -207,6 +281,7 @@ class Timeline:
             gs.takeoff(a.takeoff)
         elif k == "goto":
             lat, lon = _latlon(self.origin, a.goto.north, a.goto.east)
+            self.goto_target = (a.goto.north, a.goto.east, a.goto.alt)
             gs.goto(lat, lon, a.goto.alt, f"goto {a.goto.north:g} {a.goto.east:g} {a.goto.alt:g}")
         elif k == "param":
             for name, value in a.param.items():
@@ -233,6 +308,19 @@ class Timeline:
             if ev.do.kind == "arm" or (ev.at is not None and ev.at > t) or (i in self.first_held):
                 return True
         return bool(self.deferred)
+
+    def never_fired(self) -> list[str]:
+        """"event X never fired (condition ...)" for each event that did not fire and is not optional."""
+        out = []
+        for i, ev in enumerate(self.sc.timeline):
+            if i in self.fired_at or ev.optional:
+                continue
+            what = f"at: {ev.at:g}" if ev.at is not None else describe_condition(ev.when)
+            if ev.after:
+                what += f", after: {ev.after:g}"
+            held = f"; it held at t = {self.first_held[i]:.2f} s, the run ended first" if i in self.first_held else ""
+            out.append(f"event {ev.name or f'timeline[{i}]'} never fired ({what}{held})")
+        return out
 
 
 # --------------------------------------------------------------------------------------- run
@@ -268,7 +356,8 @@ def run_scenario(sc: Scenario, backend_factory, file: str = "", base_dir: Path |
         res.events = [list(e) for e in gs.record.events]
         res.texts = [[round(t, 3), s, txt] for t, s, txt in gs.record.texts]
         path = planned_path(sc, items) if items else []
-        results = checks.run_checks(sc, gs.record, path, timeline, t, len(items))
+        results = checks.run_checks(sc, gs.record, path, timeline, t, reported_items(items),
+                                    commanded_altitude(sc, items))
         res.checks = [asdict(c) for c in results]
         res.values = {c.name: c.value for c in results}
         res.digest = backend.digest()

@@ -25,7 +25,31 @@ from gcs_tools.link import PlanItem, mode_name, parse_mode  # noqa: E402
 __all__ = ["GroundStation", "Record"]
 
 QP_CMD_ADDITIVE_FAULT = 31010
-POSITION_ONLY_MASK = 0b0000_1111_1111_1000
+_IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111 << 3, 0b111 << 6 | 1 << 9   # (bit 9: acceleration is force)
+_IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
+
+
+def setpoint_message(sp, time_boot_ms: int, target: int):
+    """SET_POSITION_TARGET_LOCAL_NED of a scenario setpoint: its type_mask ignores what the
+    setpoint does not give (position, velocity, acceleration, yaw, yaw rate)."""
+    mask = _IGNORE_POS | _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW | _IGNORE_YAW_RATE
+    n = e = d = vn = ve = vd = an = ae = ad = yaw = yaw_rate = 0.0
+    if sp.position is not None:
+        (n, e, alt), mask = sp.position, mask & ~_IGNORE_POS
+        d = -alt
+    if sp.velocity is not None:
+        (vn, ve, vup), mask = sp.velocity, mask & ~_IGNORE_VEL
+        vd = -vup
+    if sp.acceleration is not None:
+        (an, ae, aup), mask = sp.acceleration, mask & ~_IGNORE_ACC
+        ad = -aup
+    if sp.yaw_deg is not None:
+        yaw, mask = math.radians(sp.yaw_deg), mask & ~_IGNORE_YAW
+    elif sp.yaw_rate_deg_s is not None:
+        yaw_rate, mask = math.radians(sp.yaw_rate_deg_s), mask & ~_IGNORE_YAW_RATE
+    return M.MAVLink_set_position_target_local_ned_message(time_boot_ms & 0xFFFFFFFF, target, 1,
+                                                          M.MAV_FRAME_LOCAL_NED, mask, n, e, d, vn, ve, vd,
+                                                          an, ae, ad, yaw, yaw_rate)
 
 
 @dataclass
@@ -249,9 +273,7 @@ class GroundStation:
                 for s in sps:
                     if s.t <= t - t0:
                         sp = s
-                self.send(M.MAVLink_set_position_target_local_ned_message(
-                    int(t * 1000) & 0xFFFFFFFF, self.target, 1, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY_MASK,
-                    sp.north, sp.east, -sp.alt, 0, 0, 0, 0, 0, 0, 0, 0))
+                self.send(setpoint_message(sp, int(t * 1000), self.target))
         for txn in self.txns:
             txn.tick(self, t)
         self.txns = [x for x in self.txns if not x.done]

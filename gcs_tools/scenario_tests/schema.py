@@ -20,7 +20,15 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
 
@@ -90,7 +98,9 @@ class Waypoint(_Model):
 
 
 class LoiterTime(_Model):
+    """Hold here for `seconds`, at `alt` [m above home] (default: the previous item's altitude)."""
     seconds: float = Field(gt=0)
+    alt: float | None = Field(None, gt=0, le=500)
 
 
 class Lemniscate(_Model):
@@ -162,11 +172,51 @@ class Mission(_Model):
 
 
 class Setpoint(_Model):
-    """An offboard position target from `t` seconds after the offboard start."""
+    """An offboard target from `t` seconds after the offboard start: a position (north, east,
+    alt), or a velocity (v_north, v_east, v_up [m/s]) and / or an acceleration (a_north, a_east,
+    a_up [m/s^2]); a velocity component left out is 0. A heading (yaw_deg, from North,
+    clockwise) or a yaw rate (yaw_rate_deg_s, clockwise) may go with either."""
     t: float = Field(ge=0)
-    north: float
-    east: float
-    alt: float = Field(ge=0, le=500)
+    north: float | None = None
+    east: float | None = None
+    alt: float | None = Field(None, ge=0, le=500)
+    v_north: float | None = Field(None, ge=-20, le=20)
+    v_east: float | None = Field(None, ge=-20, le=20)
+    v_up: float | None = Field(None, ge=-20, le=20)
+    a_north: float | None = Field(None, ge=-20, le=20)
+    a_east: float | None = Field(None, ge=-20, le=20)
+    a_up: float | None = Field(None, ge=-20, le=20)
+    yaw_deg: float | None = Field(None, ge=-360, le=360)
+    yaw_rate_deg_s: float | None = Field(None, ge=-720, le=720)
+
+    @model_validator(mode="after")
+    def _target(self):
+        pos = [getattr(self, k) is not None for k in ("north", "east", "alt")]
+        if any(pos) and not all(pos):
+            raise ValueError("a position target has all of north, east and alt")
+        if not (all(pos) or self.velocity is not None or self.acceleration is not None):
+            raise ValueError("a setpoint is a position (north, east, alt), a velocity (v_north, v_east, v_up) "
+                             "or an acceleration (a_north, a_east, a_up)")
+        if self.yaw_deg is not None and self.yaw_rate_deg_s is not None:
+            raise ValueError("a setpoint has yaw_deg or yaw_rate_deg_s, not both")
+        return self
+
+    @property
+    def position(self) -> tuple[float, float, float] | None:
+        """(north, east, alt) [m], or None."""
+        return None if self.alt is None else (self.north, self.east, self.alt)
+
+    @property
+    def velocity(self) -> tuple[float, float, float] | None:
+        """(north, east, up) [m/s], or None."""
+        v = (self.v_north, self.v_east, self.v_up)
+        return None if all(c is None for c in v) else tuple(c or 0.0 for c in v)
+
+    @property
+    def acceleration(self) -> tuple[float, float, float] | None:
+        """(north, east, up) [m/s^2], or None."""
+        a = (self.a_north, self.a_east, self.a_up)
+        return None if all(c is None for c in a) else tuple(c or 0.0 for c in a)
 
 
 class Offboard(_Model):
@@ -182,14 +232,41 @@ class Offboard(_Model):
         return v
 
 
+class Point(_Model):
+    """A named point (``points:``), local NED about home, `alt` above home (default 0: the ground)."""
+    north: float
+    east: float
+    alt: float = Field(0.0, ge=0, le=500)
+
+
 # ------------------------------------------------------------------------------------- timeline
+class Near(_Model):
+    """Within `within_m` of a named `point` (3-D) or of `north`, `east` (horizontal; 3-D with `alt`)."""
+    within_m: float = Field(gt=0)
+    point: str | None = None
+    north: float | None = None
+    east: float | None = None
+    alt: float | None = Field(None, ge=0, le=500)
+
+    @model_validator(mode="after")
+    def _one(self):
+        coords = self.north is not None and self.east is not None
+        if (self.point is None) == (not coords) or (self.point is not None and self.alt is not None):
+            raise ValueError("near has either 'point' (a name in points) or 'north' and 'east' (and 'alt')")
+        return self
+
+
 class When(_Model):
     """A condition; the event fires when it first holds (all given fields must hold)."""
     reached: int | None = Field(None, ge=0, description="mission item N reached (MISSION_ITEM_REACHED)")
     altitude_above: float | None = Field(None, description="altitude above home [m]")
     mode: str | None = None
     since_arming: float | None = Field(None, ge=0, description="seconds since arming")
-    landed: bool | None = None
+    landed: bool | None = Field(None, description="true: on the ground after a flight; false: in the air")
+    takeoff_done: Literal[True] | None = Field(None, description="EXTENDED_SYS_STATE went to IN_AIR (take-off done)")
+    arrived: Literal[True] | None = Field(None, description="the last goto's target reached (within NAV_ACC_RAD)")
+    near: Near | None = None
+    speed_below: float | None = Field(None, gt=0, description="speed (3-D) below this [m/s]")
     event: str | None = Field(None, description="the named event has fired")
 
     @field_validator("mode")
@@ -296,6 +373,7 @@ class Event(_Model):
     when: When | None = None
     after: float = Field(0.0, ge=0, description="delay after the condition first holds [s]")
     do: Action
+    optional: bool = Field(False, description="the run passes if it never fires")
 
     @model_validator(mode="after")
     def _trigger(self):
@@ -353,7 +431,61 @@ class MaxRate(_Model):
 
 
 class FinalPosition(_Model):
+    """The last position within `within_m` of home, or of the named `point` (3-D)."""
     within_m: float = Field(gt=0)
+    point: str | None = None
+
+
+class ModeChanges(_Model):
+    """From 1 s after `after_event` (default: after the first arming) to the end: the mode never
+    changed (``mode_changes: none``), or entered only modes of `only`."""
+    none: bool | None = None
+    only: list[str] | None = None
+    after_event: str | None = None
+
+    @field_validator("only")
+    @classmethod
+    def _modes(cls, v):
+        return None if v is None else [_mode_name(m) for m in v]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, v):
+        return {"none": True} if v == "none" else v
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.none is None) == (self.only is None):
+            raise ValueError("mode_changes is 'none' (or {none: true}) or has 'only' (a list of modes)")
+        return self
+
+
+class Braking(_Model):
+    """After the named event (a hold while moving): how far the vehicle went on along its
+    direction of travel (braking distance) and how far it went past where it held (overshoot),
+    over `settle_s` seconds."""
+    after_event: str
+    max_distance_m: float | None = Field(None, gt=0)
+    max_overshoot_m: float | None = Field(None, gt=0)
+    settle_s: float = Field(5.0, gt=0, le=60)
+
+    @model_validator(mode="after")
+    def _some(self):
+        if self.max_distance_m is None and self.max_overshoot_m is None:
+            raise ValueError("braking needs max_distance_m and / or max_overshoot_m")
+        return self
+
+
+class AltitudeOvershoot(_Model):
+    """The highest altitude above `target_m` (default: the highest altitude the scenario commands)."""
+    max_m: float = Field(gt=0)
+    target_m: float | None = Field(None, gt=0, le=500)
+
+
+class TimeToItem(_Model):
+    """Mission item `item` reached within `max_s` of the mission's start (first AUTO.MISSION)."""
+    item: int = Field(ge=0)
+    max_s: float = Field(gt=0)
 
 
 class StatusTextCheck(_Model):
@@ -383,6 +515,10 @@ class Checks(_Model):
     statustext: StatusTextCheck = Field(default_factory=StatusTextCheck)
     min_altitude_m: float | None = Field(None, description="lowest altitude above home while in the air after "
                                                             "the first take-off is reached (a dip below fails)")
+    mode_changes: ModeChanges | None = None
+    braking: Braking | None = None
+    altitude_overshoot: AltitudeOvershoot | None = None
+    time_to_item: TimeToItem | None = None
 
 
 # ------------------------------------------------------------------------------------- sweep
@@ -413,27 +549,19 @@ class Scenario(_Model):
     plant: PlantSpec = Field(default_factory=PlantSpec)
     mission: Mission | None = None
     offboard: Offboard | None = None
+    points: dict[str, Point] = Field(default_factory=dict, description="named points (goto, near, final_position)")
     timeline: list[Event] = Field(default_factory=list)
     checks: Checks = Field(default_factory=Checks)
     sweep: Sweep | None = None
 
     @model_validator(mode="after")
-    def _consistent(self):
-        names = [e.name for e in self.timeline if e.name]
-        if len(names) != len(set(names)):
-            raise ValueError(f"event names must be unique: {names}")
-        for e in self.timeline:
-            if e.when and e.when.event and e.when.event not in names:
-                raise ValueError(f"timeline: condition on an unknown event {e.when.event!r} (known: {names})")
-            if e.do.kind == "offboard" and self.offboard is None:
-                raise ValueError("timeline: an 'offboard' action needs an 'offboard' plan")
-            if e.do.kind == "mission" and self.mission is None:
-                raise ValueError("timeline: a 'mission' action needs a 'mission'")
-        fs = self.checks.failsafe
-        if fs and fs.after_event and fs.after_event not in names:
-            raise ValueError(f"checks.failsafe.after_event {fs.after_event!r} is not an event name (known: {names})")
-        if self.checks.items_reached is not None and self.mission is None:
-            raise ValueError("checks.items_reached needs a mission")
+    def _consistent(self, info: ValidationInfo):
+        # parse_text checks the cross-references on the file's own data (with their lines); a
+        # Scenario built in code gets the same checks here.
+        if not (info.context or {}).get("cross_checked"):
+            errors = cross_reference_errors(_drop_none(self.model_dump()))
+            if errors:
+                raise ValueError("; ".join(f"{_describe(loc)}: {msg}" for loc, msg in errors))
         return self
 
     # -- derived -----------------------------------------------------------------------------
@@ -479,9 +607,202 @@ def _describe(loc) -> str:
     return s or "(file)"
 
 
+# ------------------------------------------------------------------------------------- cross-references
+_DO_ITEMS = ("change_speed",)
+"""Mission item kinds PX4 reports no MISSION_ITEM_REACHED for (DO commands)."""
+
+
+def _num(v) -> float | None:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _kind(v, kinds=None) -> str | None:
+    """The kind of a one-of mapping or its shorthand string (a mission item, an action)."""
+    if isinstance(v, str):
+        return v
+    if isinstance(v, dict):
+        keys = [k for k, x in v.items() if x is not None and (kinds is None or k in kinds)]
+        return keys[0] if len(keys) == 1 else None
+    return None
+
+
+def _mapping(d, *keys) -> dict:
+    for k in keys:
+        d = d.get(k) if isinstance(d, dict) else None
+    return d if isinstance(d, dict) else {}
+
+
+def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[tuple, str]]:
+    """What refers to something that is not there, or can never happen: ``(path, message)`` pairs.
+
+    Works on the file's data as loaded (before, and whatever, the field checks say), so that
+    every error of a file comes in one pass: event names (unique, known), points, a mission or
+    offboard plan the timeline and checks need, mission items that exist and are reported
+    (``reached:`` of a DO item never fires), events that can never fire (after the duration,
+    ``reached:`` without a mission, ``arrived`` without a goto) and, with `base_dir`, the
+    mission file.
+    """
+    errs: list[tuple[tuple, str]] = []
+    timeline = d.get("timeline") if isinstance(d.get("timeline"), list) else []
+    events = [ev if isinstance(ev, dict) else {} for ev in timeline]
+    names: list[str] = []
+    for i, ev in enumerate(events):
+        name = ev.get("name")
+        if isinstance(name, str):
+            if name in names:
+                errs.append((("timeline", i, "name"), f"event name {name!r} is used twice (first at "
+                             f"timeline[{[e.get('name') for e in events].index(name)}])"))
+            names.append(name)
+    known = f"(known: {', '.join(names) or 'no named events'})"
+    points = d.get("points") if isinstance(d.get("points"), dict) else {}
+    duration = _num(d.get("duration"))
+    mission = d.get("mission")
+    items = mission.get("items") if isinstance(mission, dict) and isinstance(mission.get("items"), list) else None
+    kinds = [_kind(it) for it in items] if items is not None else None
+    has_goto = any(_kind(ev.get("do")) == "goto" for ev in events)
+
+    def item_error(seq, what: str) -> str | None:
+        if mission is None:
+            return f"{what} needs a mission (there is none)"
+        if kinds is None or not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
+            return None
+        if seq >= len(kinds):
+            return f"{what}: the mission has no item {seq} (items 0-{len(kinds) - 1})"
+        if kinds[seq] in _DO_ITEMS:
+            return (f"{what}: item {seq} is a {kinds[seq]} (a DO item): PX4 reports no MISSION_ITEM_REACHED "
+                    "for it")
+        return None
+
+    for i, ev in enumerate(events):
+        at, after = _num(ev.get("at")), _num(ev.get("after")) or 0.0
+        if at is not None and duration is not None and at + after > duration:
+            errs.append((("timeline", i, "at"), f"at {at:g} s{f' + after {after:g} s' if after else ''} is after "
+                         f"the duration ({duration:g} s): the event can never fire"))
+        when = ev.get("when") if isinstance(ev.get("when"), dict) else {}
+        ref = when.get("event")
+        if isinstance(ref, str) and ref not in names:
+            errs.append((("timeline", i, "when", "event"), f"unknown event {ref!r} {known}"))
+        if when.get("reached") is not None:
+            why = item_error(when["reached"], f"reached: {when['reached']}")
+            if why:
+                errs.append((("timeline", i, "when", "reached"), why + ": the event can never fire"))
+        since = _num(when.get("since_arming"))
+        if since is not None and duration is not None and since + after > duration:
+            errs.append((("timeline", i, "when", "since_arming"), f"since_arming {since:g} s is after the duration "
+                         f"({duration:g} s): the event can never fire"))
+        if when.get("arrived") is not None and not has_goto:
+            errs.append((("timeline", i, "when", "arrived"), "arrived needs a goto action in the timeline: the "
+                         "event can never fire"))
+        pt = _mapping(when, "near").get("point")
+        if isinstance(pt, str) and pt not in points:
+            errs.append((("timeline", i, "when", "near", "point"), f"unknown point {pt!r} (points: "
+                         f"{', '.join(points) or 'none'})"))
+        kind = _kind(ev.get("do"))
+        if kind == "offboard" and d.get("offboard") is None:
+            errs.append((("timeline", i, "do"), "an 'offboard' action needs an 'offboard' plan"))
+        if kind == "mission" and mission is None:
+            errs.append((("timeline", i, "do"), "a 'mission' action needs a 'mission'"))
+    checks = d.get("checks") if isinstance(d.get("checks"), dict) else {}
+    for field in ("failsafe", "mode_changes", "braking"):
+        ref = _mapping(checks, field).get("after_event")
+        if isinstance(ref, str) and ref not in names:
+            errs.append((("checks", field, "after_event"), f"{ref!r} is not an event name {known}"))
+    reached = checks.get("items_reached")
+    if reached is not None:
+        if mission is None:
+            errs.append((("checks", "items_reached"), "items_reached needs a mission"))
+        elif isinstance(reached, list):
+            for j, seq in enumerate(reached):
+                why = item_error(seq, f"item {seq}")
+                if why:
+                    errs.append((("checks", "items_reached", j), why))
+    seq = _mapping(checks, "time_to_item").get("item")
+    if "time_to_item" in checks and checks["time_to_item"] is not None:
+        why = item_error(seq, "time_to_item")
+        if why:
+            errs.append((("checks", "time_to_item", "item") if seq is not None else ("checks", "time_to_item"), why))
+    pt = _mapping(checks, "final_position").get("point")
+    if isinstance(pt, str) and pt not in points:
+        errs.append((("checks", "final_position", "point"), f"unknown point {pt!r} (points: "
+                     f"{', '.join(points) or 'none'})"))
+    file = mission.get("file") if isinstance(mission, dict) else None
+    if base_dir is not None and isinstance(file, str) and not (base_dir / file).exists():
+        errs.append((("mission", "file"), f"no such file {str(base_dir / file)!r}"))
+    return errs
+
+
+# ------------------------------------------------------------------------------------- field errors
+_EXPECTED = {
+    "float_parsing": "expected a number", "float_type": "expected a number",
+    "int_parsing": "expected a whole number", "int_type": "expected a whole number",
+    "int_from_float": "expected a whole number", "bool_parsing": "expected true or false",
+    "bool_type": "expected true or false", "string_type": "expected text", "list_type": "expected a list",
+    "dict_type": "expected a mapping (NAME: value, ...)", "finite_number": "expected a finite number",
+    "string_pattern_mismatch": "expected letters, digits and _ . - only",
+}
+"""The project's words for pydantic's error types (the rest: "expected ..." from its message)."""
+_UNIONS = {("checks", "items_reached"): "expected 'all' or a list of item numbers, e.g. [0, 1, 2]"}
+"""Fields whose type is a union: one sentence instead of an error per alternative."""
+
+
+def _models() -> dict[str, type]:
+    out, todo = {}, [_Model]
+    while todo:
+        for c in todo.pop().__subclasses__():
+            out[c.__name__] = c
+            todo.append(c)
+    return out
+
+
+def _field_message(err) -> str:
+    """One pydantic error in the project's words."""
+    kind, msg = err["type"], err["msg"].removeprefix("Value error, ")
+    if kind == "extra_forbidden":
+        return "unknown field (not one of the schema's; see SCENARIOS.md)"
+    if kind == "missing":
+        return "required field missing"
+    if kind in ("model_type", "model_attributes_type"):
+        model = _models().get((err.get("ctx") or {}).get("class_name", ""))
+        fields = ", ".join(model.model_fields) if model else ""
+        return f"expected a mapping ({fields})" if fields else "expected a mapping"
+    if kind in _EXPECTED:
+        return _EXPECTED[kind]
+    if msg.startswith("Input should be"):
+        return "expected " + msg.removeprefix("Input should be ").strip()
+    if msg.startswith("String should"):
+        return "expected text " + msg.removeprefix("String should ").strip()
+    return msg
+
+
+def _field_errors(e: ValidationError) -> list[tuple[tuple, str, object]]:
+    """(path, message, input) of each field error, one per path for union fields."""
+    out, seen_unions = [], set()
+    for err in e.errors():
+        # pydantic adds model/union tags to loc ("function-after[...]", "literal['all']"): drop them
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and ("[" in p or p.startswith("function"))))
+        union = _UNIONS.get(tuple(p for p in loc[:2]))
+        if union and len(loc) <= 3:
+            if loc[:2] not in seen_unions:
+                seen_unions.add(loc[:2])
+                out.append((loc[:2], union, err.get("input")))
+            continue
+        show = err["type"] not in ("missing", "extra_forbidden")
+        out.append((loc, _field_message(err), err.get("input") if show else None))
+    return out
+
+
+def _line_of(lines: dict, loc: tuple) -> int:
+    probe = loc
+    while probe:
+        if probe in lines:
+            return lines[probe]
+        probe = probe[:-1]
+    return lines.get((), 1)
+
+
 def parse_text(text: str, where: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
-    """Validate a scenario's YAML text; raises ScenarioFileError naming the field, line and
-    what was expected."""
+    """Validate a scenario's YAML text; raises ScenarioFileError with every error of the file at
+    once, each naming the line, the field and what was expected (cross-references included)."""
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
@@ -492,36 +813,19 @@ def parse_text(text: str, where: str = "<scenario>", base_dir: Path | None = Non
     if not isinstance(data, dict):
         raise ScenarioFileError(where, [f"{where}:1: expected a mapping of fields (name, duration, ...)"])
     lines = _line_map(node) if node is not None else {}
+    problems = [(loc, msg, None) for loc, msg in cross_reference_errors(data, base_dir or Path("."))]
+    sc = None
     try:
-        sc = Scenario.model_validate(data)
+        sc = Scenario.model_validate(data, context={"cross_checked": True})
     except ValidationError as e:
+        problems = _field_errors(e) + problems
+    if problems:
         errors = []
-        for err in e.errors():
-            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p[0].isupper() and "[" in p))
-            # pydantic adds model/union tags to loc ("function-after[...]", "literal['all']"): drop them
-            loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or p.startswith("function"))))
-            line = None
-            probe = loc
-            while line is None and probe is not None:
-                line = lines.get(probe)
-                probe = probe[:-1] if probe else None
-            got = err.get("input")
-            msg = err["msg"].removeprefix("Value error, ")
-            if msg.startswith("Input should be"):
-                msg = "expected " + msg.removeprefix("Input should be ").strip()
-            elif err["type"] == "extra_forbidden":
-                msg = "unknown field (not one of the schema's; see SCENARIOS.md)"
-            elif err["type"] == "missing":
-                msg = "required field missing"
-            got_s = ("" if err["type"] in ("missing", "extra_forbidden") or isinstance(got, dict | list)
-                     or "got" in msg else f", got {got!r}")
-            errors.append(f"{where}:{line or 1}: {_describe(loc)}: {msg}{got_s}")
-        raise ScenarioFileError(where, sorted(set(errors), key=errors.index)) from None
-    if sc.mission and sc.mission.file:
-        f = (base_dir or Path(".")) / sc.mission.file
-        if not f.exists():
-            line = lines.get(("mission", "file"), 1)
-            raise ScenarioFileError(where, [f"{where}:{line}: mission.file: no such file {str(f)!r}"])
+        for loc, msg, got in problems:
+            got_s = "" if got is None or isinstance(got, dict | list) or "got" in msg else f", got {got!r}"
+            errors.append((_line_of(lines, loc), f"{where}:{_line_of(lines, loc)}: {_describe(loc)}: {msg}{got_s}"))
+        errors.sort(key=lambda x: x[0])
+        raise ScenarioFileError(where, list(dict.fromkeys(e for _, e in errors)))
     return sc
 
 
