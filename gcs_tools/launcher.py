@@ -280,6 +280,9 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant.append("--no-rotor-limits")
     if args.omega_max != VEHICLE_OMEGA_MAX:
         plant += ["--omega-max", str(args.omega_max)]
+    for name in ("angle", "position", "velocity"):
+        if getattr(args, f"{name}_noise_var", None) is not None:
+            plant += [f"--{name}-noise-var", repr(getattr(args, f"{name}_noise_var"))]
     if args.speed is not None:
         plant += ["--speed", str(args.speed)]
     elif args.lockstep:

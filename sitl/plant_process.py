@@ -468,6 +468,11 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--omega-max", type=cli.number(0, 1e5, lo_open=True, unit="rad/s"), default=VEHICLE_OMEGA_MAX,
                    metavar="RAD_S",
                    help=f"vehicle mode: rotor speed limit [rad/s] (default {VEHICLE_OMEGA_MAX:g})")
+    for name, what in (("angle", "angle measurement [rad^2]"), ("position", "position measurement [m^2]"),
+                       ("velocity", "velocity measurement [(m/s)^2]")):
+        g.add_argument(f"--{name}-noise-var", type=cli.number(0, 1e3, unit=what.split("[")[1].rstrip("]")),
+                       default=None, metavar="VAR",
+                       help=f"vehicle mode: noise variance of the {what} (default: the plant's)")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
     g.add_argument("--speed", type=cli.number(0, 1000, lo_open=True, unit="times real time"), default=None,
@@ -510,9 +515,22 @@ def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """`sitl plant`: the vehicle's plant (on the ground, rotor limits) served over Zenoh."""
     args = build_parser().parse_args(argv)
-    plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max)
+    noise = noise_options(args)
+    plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max, **noise)
     limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else "no rotor limits"
-    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({limits}, ground at z = 0)", ground=True)
+    noise_s = "".join(f", {k} {v:g}" for k, v in noise.items())
+    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({limits}{noise_s}, ground at z = 0)",
+                 ground=True)
+
+
+def noise_options(args) -> dict[str, float]:
+    """The `PlantConfig` noise variances given on the command line (``--*-noise-var``)."""
+    out = {}
+    for name in ("angle", "position", "velocity"):
+        v = getattr(args, f"{name}_noise_var", None)
+        if v is not None:
+            out[f"{name}_noise_var"] = float(v)
+    return out
 
 
 def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool) -> int:

@@ -175,7 +175,9 @@ def write_junit(results: list[dict], path: str | Path) -> Path:
                              name=f"{r['name']} [{r['backend']}]", time=f"{r['wall_s']:.3f}")
         props = ET.SubElement(case, "properties")
         for c in r["checks"]:
-            ET.SubElement(props, "property", name=c["name"], value=str(c["value"]))
+            for what in ("value", "limit"):
+                ET.SubElement(props, "property", name=f"{c['name']}.{what}", value=_property(c.get(what)))
+            ET.SubElement(props, "property", name=f"{c['name']}.passed", value=str(bool(c["passed"])).lower())
         if r.get("error"):
             ET.SubElement(case, "error", message=r["error"]).text = r["values"].get("traceback", r["error"])
         elif not r["passed"]:
@@ -186,6 +188,16 @@ def write_junit(results: list[dict], path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
     return path
+
+
+def _property(v) -> str:
+    """A check's value or limit as a JUnit property: a number as it is, a list space-separated
+    (braking's distance and overshoot), none as the empty string."""
+    if v is None:
+        return ""
+    if isinstance(v, list | tuple):
+        return " ".join(_property(x) for x in v)
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def load_results(path: str | Path) -> dict[str, dict]:

@@ -79,9 +79,9 @@ class VehicleSpec(_Model):
 class PlantSpec(_Model):
     rotor_limits: bool = True
     omega_max: float | None = Field(None, gt=0, description="rotor speed limit [rad/s]")
-    angle_noise_var: float | None = Field(None, ge=0, description="angle noise variance [rad^2]")
-    position_noise_var: float = Field(0.0, ge=0)
-    velocity_noise_var: float = Field(0.0, ge=0)
+    angle_noise_var: float | None = Field(None, ge=0, le=1e3, description="angle noise variance [rad^2]")
+    position_noise_var: float = Field(0.0, ge=0, le=1e3, description="[m^2]")
+    velocity_noise_var: float = Field(0.0, ge=0, le=1e3, description="[(m/s)^2]")
 
 
 # ------------------------------------------------------------------------------------- mission

@@ -61,8 +61,6 @@ class SplitBackend:
     name = "split"
 
     def __init__(self, sc, speed: float | None = None, ulog_path: Path | None = None):
-        if sc.plant.angle_noise_var is not None or sc.plant.position_noise_var or sc.plant.velocity_noise_var:
-            raise ValueError("the split backend flies `sitl plant`'s noise: plant.*_noise_var is embedded-only")
         paced = any(ev.do.kind == "link" for ev in sc.timeline)
         self.speed = speed if speed is not None else (1.0 if paced else None)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -84,6 +82,12 @@ class SplitBackend:
             argv.append("--no-rotor-limits")
         if sc.plant.omega_max:
             argv += ["--omega-max", repr(sc.plant.omega_max)]
+        # The plant's noise as the embedded backend's (`EmbeddedBackend`): the angle noise only
+        # when given (else the plant's default), position and velocity always (default 0).
+        if sc.plant.angle_noise_var is not None:
+            argv += ["--angle-noise-var", repr(sc.plant.angle_noise_var)]
+        argv += ["--position-noise-var", repr(sc.plant.position_noise_var),
+                 "--velocity-noise-var", repr(sc.plant.velocity_noise_var)]
         for name, value in sc.parameters().items():
             argv += ["--param", f"{name}={value!r}"]
         # The vehicle's own flight logs (a .ulg + .tlog pair per arming, ground truth from the
@@ -148,7 +152,10 @@ class SplitBackend:
             self._fail(f"no HEARTBEAT from `sitl up` within {STARTUP_TIMEOUT_S:g} s")
         elif self.peer is not None and now - self._last_rx > SILENCE_TIMEOUT_S:
             self._fail(f"the vehicle went silent for {SILENCE_TIMEOUT_S:g} s at t = {self.t:.2f} s")
-        if self.peer is None:
+        if self.peer is None or self.t <= 0.0:
+            # Nothing to the vehicle before its simulation runs: the autopilot's shell refuses
+            # commands while the plant has not started (and says so at CRITICAL), so the
+            # station's setup waits for the first ATTITUDE / LOCAL_POSITION_NED with a time.
             return self.t
         gs.tick(self.t)
         hook(self.t)
