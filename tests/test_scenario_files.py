@@ -186,3 +186,146 @@ def test_the_scenarios_md_example_is_a_valid_file():
     sc = parse_text(example, "SCENARIOS.md")
     assert sc.name == "survey_with_fault" and len(sweep_points(sc.sweep)) == 6
     assert [it.kind for it in sc.mission.items] == ["takeoff", "waypoint", "waypoint", "land"]
+
+
+# ------------------------------------------------------------------------------------- issue 25
+LAYERED = textwrap.dedent("""\
+    name: layered
+    duration: 30
+    mission:
+      items:
+        - takeoff: {alt: 5}
+        - change_speed: 2
+        - waypoint: {north: 10, east: 0, alt: 5}
+        - land
+    timeline:
+      - {at: 1.0, do: arm}
+      - {name: go, at: 1.1, do: mission}
+      - {name: go, when: {event: cut}, do: hold}
+      - {when: {reached: 1}, do: rtl}
+      - {at: 31, do: land}
+      - {when: {arrived: true}, do: land}
+    checks:
+      items_reached: [0, 1, 2]
+      path_deviation: {max_m: -1}
+      failsafe: {expect: gcs_lost, after_event: nope}
+    """)
+
+
+def test_every_error_of_a_file_in_one_pass_with_its_line():
+    """Field errors and cross-references together, each at its own line, in line order, in the
+    project's words (no pydantic class names)."""
+    errs = errors_of(LAYERED)
+    assert errs == [
+        "bad.yaml:6: mission.items[1].change_speed: expected a mapping (speed), got 2",
+        "bad.yaml:12: timeline[2].name: event name 'go' is used twice (first at timeline[1])",
+        "bad.yaml:12: timeline[2].when.event: unknown event 'cut' (known: go)",
+        "bad.yaml:13: timeline[3].when.reached: reached: 1: item 1 is a change_speed (a DO item): PX4 reports no "
+        "MISSION_ITEM_REACHED for it: the event can never fire",
+        "bad.yaml:14: timeline[4].at: at 31 s is after the duration (30 s): the event can never fire",
+        "bad.yaml:15: timeline[5].when.arrived: arrived needs a goto action in the timeline: the event can never fire",
+        "bad.yaml:17: checks.items_reached[1]: item 1: item 1 is a change_speed (a DO item): PX4 reports no "
+        "MISSION_ITEM_REACHED for it",
+        "bad.yaml:18: checks.path_deviation.max_m: expected greater than 0, got -1",
+        "bad.yaml:19: checks.failsafe.after_event: 'nope' is not an event name (known: go)",
+    ], "\n".join(errs)
+    assert not any("instance of" in e or "Input should" in e or "(file)" in e for e in errs)
+
+
+def test_what_can_never_fire_is_refused_before_anything_flies():
+    errs = errors_of("name: x\nduration: 20\ntimeline:\n  - {at: 1, do: arm}\n  - {when: {reached: 0}, do: land}\n"
+                     "  - {when: {since_arming: 25}, do: land}\n  - {at: 15, after: 6, do: rtl}\n")
+    assert errs == ["bad.yaml:5: timeline[1].when.reached: reached: 0 needs a mission (there is none): the event "
+                    "can never fire",
+                    "bad.yaml:6: timeline[2].when.since_arming: since_arming 25 s is after the duration (20 s): the "
+                    "event can never fire",
+                    "bad.yaml:7: timeline[3].at: at 15 s + after 6 s is after the duration (20 s): the event can "
+                    "never fire"]
+    errs = errors_of(GOOD.replace("{reached: 1}", "{reached: 3}"))
+    assert errs == ["bad.yaml:11: timeline[2].when.reached: reached: 3: the mission has no item 3 (items 0-2): the "
+                    "event can never fire"]
+    # optional changes whether a run fails, not what can never fire
+    assert errors_of(GOOD.replace("{reached: 1}, after: 2,", "{reached: 7}, optional: true,"))
+
+
+def test_cross_references_of_a_scenario_built_in_code_are_checked_too():
+    from gcs_tools.scenario_tests.schema import Scenario
+    with pytest.raises(ValueError, match=r"timeline\[0\]\.when\.event: unknown event 'x'"):
+        Scenario.model_validate({"name": "c", "duration": 10, "timeline": [{"when": {"event": "x"}, "do": "arm"}]})
+
+
+def test_new_conditions_plans_and_checks_parse():
+    sc = parse_text(textwrap.dedent("""\
+        name: n
+        duration: 60
+        points: {pad: {north: 3, east: 4}}
+        offboard:
+          setpoints:
+            - {t: 0, north: 0, east: 0, alt: 5}
+            - {t: 5, v_north: 1.5, yaw_rate_deg_s: 30}
+            - {t: 9, v_east: 1, a_east: 0.5}
+        timeline:
+          - {at: 0.5, do: offboard}
+          - {name: up, when: {takeoff_done: true}, do: {goto: {north: 3, east: 4, alt: 5}}}
+          - {when: {arrived: true, speed_below: 0.2, near: {point: pad, within_m: 6}}, do: hold}
+          - {name: brake, when: {near: {north: 1, east: 1, within_m: 0.5}}, optional: true, do: hold}
+          - {when: {landed: true}, do: disarm}
+        checks:
+          mode_changes: {only: [OFFBOARD, AUTO.LOITER], after_event: up}
+          braking: {after_event: brake, max_distance_m: 3}
+          final_position: {point: pad, within_m: 0.5}
+          altitude_overshoot: {max_m: 0.3}
+        """))
+    sp = sc.offboard.setpoints
+    assert sp[0].position == (0, 0, 5) and sp[0].velocity is None
+    assert sp[1].velocity == (1.5, 0.0, 0.0) and sp[2].acceleration == (0.0, 0.5, 0.0)
+    assert sc.timeline[3].optional and not sc.timeline[1].optional
+    assert sc.checks.mode_changes.only == ["OFFBOARD", "AUTO.LOITER"] and sc.checks.braking.settle_s == 5.0
+    assert parse_text("name: m\nduration: 9\nchecks: {mode_changes: none}\n").checks.mode_changes.none
+    errs = errors_of("name: m\nduration: 9\noffboard:\n  setpoints:\n    - {t: 0, north: 1, alt: 3}\n"
+                     "    - {t: 1, yaw_deg: 90}\nchecks:\n  final_position: {point: nowhere, within_m: 1}\n"
+                     "  braking: {after_event: up, max_distance_m: 1}\n")
+    assert errs == ["bad.yaml:5: offboard.setpoints[0]: a position target has all of north, east and alt",
+                    "bad.yaml:6: offboard.setpoints[1]: a setpoint is a position (north, east, alt), a velocity "
+                    "(v_north, v_east, v_up) or an acceleration (a_north, a_east, a_up)",
+                    "bad.yaml:8: checks.final_position.point: unknown point 'nowhere' (points: none)",
+                    "bad.yaml:9: checks.braking.after_event: 'up' is not an event name (known: no named events)"]
+
+
+def test_setpoint_type_masks():
+    """The type_mask of each kind of setpoint: what it does not give is ignored (MAVLink's bits)."""
+    from gcs_tools.scenario_tests.ground import M, setpoint_message
+    from gcs_tools.scenario_tests.schema import Setpoint
+    pos = setpoint_message(Setpoint(t=0, north=1, east=2, alt=3), 1000, 1)
+    assert pos.type_mask == 0b0000_1111_1111_1000 and (pos.x, pos.y, pos.z) == (1, 2, -3)
+    vel = setpoint_message(Setpoint(t=0, v_north=1.5, v_up=0.5, yaw_rate_deg_s=90), 1000, 1)
+    assert vel.type_mask == (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                             | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | 0b111 << 6 | 1 << 9
+                             | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+    assert (vel.vx, vel.vy, vel.vz) == (1.5, 0.0, -0.5) and vel.yaw_rate == pytest.approx(math.pi / 2)
+    acc = setpoint_message(Setpoint(t=0, v_east=1, a_east=0.5, yaw_deg=180), 1000, 1)
+    assert acc.type_mask == 0b111 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE and acc.afy == 0.5
+    assert acc.yaw == pytest.approx(math.pi)
+
+
+def test_loiter_time_altitude_and_the_items_px4_reports():
+    from gcs_tools.scenario_tests.engine import reported_items
+    sc = parse_text(textwrap.dedent("""\
+        name: l
+        duration: 60
+        mission:
+          items:
+            - takeoff: {alt: 8}
+            - change_speed: {speed: 4}
+            - loiter_time: {seconds: 2}
+            - waypoint: {north: 10, east: 0, alt: 8}
+            - loiter_time: {seconds: 4, alt: 12}
+            - land
+        checks: {items_reached: all}
+        """))
+    items = mission_items(sc)
+    # without an altitude, the altitude it is at (0 was the ground); with one, that altitude
+    assert [it.z for it in items if it.command == 19] == [8.0, 12.0]
+    assert reported_items(items) == [0, 2, 3, 4, 5]          # DO_CHANGE_SPEED (178) is never reported
+    pts = planned_path(sc, items)
+    assert pts[-3][2] == -12.0 and pts[-3][0] == pytest.approx(10.0, abs=1e-6)

@@ -38,6 +38,17 @@ def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
     cases = suite.findall("testcase")
     assert {c.get("classname") for c in cases} == {f"scenarios.{s}" for s in SHIPPED}
     assert all(float(c.get("time")) > 0 for c in cases)
+    # every check's value, limit and verdict as properties (issue 25), e.g. the mission with a
+    # DO_CHANGE_SPEED item: `items_reached: all` passes with the navigation items PX4 reports
+    props = {c.get("name"): {p.get("name"): p.get("value") for p in c.iter("property")} for c in cases}
+    msl = props["mission_speed_loiter [embedded]"]
+    assert msl["items_reached.value"] == "0 2 3 4 5" and msl["items_reached.passed"] == "true"
+    assert msl["time_to_item.limit"] == "41.5" and 30 < float(msl["time_to_item.value"]) < 41.5
+    assert float(props["square [embedded]"]["max_tilt.value"]) < float(props["square [embedded]"]["max_tilt.limit"])
+    for name, p in props.items():
+        assert p["timeline.passed"] == "true", name
+        checks = {k.rsplit(".", 1)[0] for k in p}
+        assert all(f"{c}.value" in p and f"{c}.limit" in p for c in checks), name
     assert wall < 120, f"--all took {wall:.1f} s"
     assert not (tmp_path / "out").exists()   # --all writes no sweep files unless asked
 
@@ -69,6 +80,89 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
     fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
     assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
     assert "item 1 never reached" in fails["never_lands [embedded]"].text
+
+
+def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
+    """Issue 25: each new condition, plan and check in a copy of its shipped scenario that must fail."""
+    limits = _broken(tmp_path, "goto_brake_hold", "max_distance_m: 3.1, max_overshoot_m: 0.47",
+                     "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
+    text = limits.read_text()
+    for old, new in (("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
+                     ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
+                     ("altitude_overshoot: {max_m: 0.27}", "altitude_overshoot: {max_m: 0.05}")):
+        assert old in text
+        text = text.replace(old, new)
+    limits.write_text(text)
+    off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
+                       "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
+    mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 41.5}",
+                      "time_to_item: {item: 2, max_s: 30}", "mission_too_slow")
+    text = mission.read_text()
+    for old, new in (("optional: true, ", ""), ("mode_changes: {none: true, after_event: start}",
+                                                 "mode_changes: {none: true, after_event: guard}"),
+                     ("loiter_time: {seconds: 4, alt: 12}", "loiter_time: {seconds: 4, alt: 14}"),
+                     ("altitude_overshoot: {max_m: 0.32}", "altitude_overshoot: {max_m: 0.32, target_m: 12}")):
+        assert old in text
+        text = text.replace(old, new)
+    mission.write_text(text)
+    velocity = _broken(tmp_path, "offboard_velocity", "{t: 10, v_north: 2, yaw_rate_deg_s: 20}",
+                       "{t: 10, v_north: 1.5, yaw_rate_deg_s: 20}", "velocity_elsewhere")
+    out = gcs(str(limits), str(off_path), str(mission), str(velocity), "--jobs", "2", "-q", cwd=tmp_path)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "0 of 4 passed" in out.stdout, out.stdout
+    text = out.stdout
+
+    def number(pattern: str) -> list[float]:
+        m = re.search(pattern, text)
+        assert m, (pattern, text)
+        return [float(x) for x in m.groups()]
+
+    # braking: the numbers, against the tightened limits
+    d, over = number(r"braking: from \d\.\d+ m/s at t = \d+\.\d+ s: braking distance (\d\.\d+) m \(> 1 m\), "
+                     r"overshoot (\d\.\d+) m at t = \d+\.\d+ s \(> 0.1 m\)")
+    assert 1.5 < d < 3.1 and 0.2 < over < 0.47
+    assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
+    (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.1 m\)")
+    assert 0.2 < fp < 0.5
+    (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
+                    r"target 6 m \(> 0.05 m\)")
+    assert 0.1 < alt < 0.27
+    # a condition that never holds: the event and every one waiting on it never fire, and say so
+    assert re.search(r"timeline: event brake never fired \(near: \{within_m: 1, point: mid\}, event: go\); "
+                     r"event stopped never fired \(speed_below: 0.2, event: brake, after: 3\); event there never "
+                     r"fired \(arrived: true, speed_below: 0.2, event: stopped\); event down never fired "
+                     r"\(landed: true\)", text), text
+    assert "braking: event brake never fired" in text
+    # the mission: a guard no longer optional, a check waiting on it, the loiter climbing higher
+    assert "timeline: event guard never fired (altitude_above: 30)" in text
+    assert "mode_changes: event guard never happened: no window to check" in text
+    (dt,) = number(r"time_to_item: item 2 reached at t = \d+\.\d+ s, (\d+\.\d+) s after the mission's start "
+                   r"\(> 30 s\)")
+    assert 30 < dt < 41.5
+    # the loiter's altitude is flown: 2 m above the 12 m the check still expects
+    (alt,) = number(r"altitude_overshoot: highest altitude 14\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
+                    r"target 12 m \(> 0.32 m\)")
+    assert 2.0 < alt < 2.5
+    assert re.search(r"path_deviation: max distance to the planned path \d\.\d+ m", text) is None  # still passes
+    # the velocity plan: 0.5 m/s slower for 5 s lands about 2.5 m short of the point
+    (fp,) = number(r"final_position: final position (\d+\.\d+) m from point end at t = \d+\.\d+ s")
+    assert 1.5 < fp < 3.5
+
+
+def test_an_event_that_never_fired_fails_the_run_unless_optional():
+    from gcs_tools.scenario_tests.schema import parse_text
+    text = SHIPPED["takeoff_hover_land"].read_text().replace(
+        "  - {at: 1.1, do: mission}\n",
+        "  - {at: 1.1, do: mission}\n  - {name: cut, when: {reached: 1, altitude_above: 50}, do: {link: cut}}\n")
+    r = run_scenario(parse_text(text), EmbeddedBackend)
+    assert not r.passed
+    (fail,) = r.failures()
+    assert fail == "timeline: event cut never fired (reached: 1, altitude_above: 50)"
+    timeline = next(c for c in r.checks if c["name"] == "timeline")
+    assert (timeline["value"], timeline["limit"]) == (2, 3)
+    r = run_scenario(parse_text(text.replace("do: {link: cut}", "optional: true, do: {link: cut}")), EmbeddedBackend)
+    assert r.passed, r.failures()
+    assert next(c for c in r.checks if c["name"] == "timeline")["detail"] == "2 of 3 events fired (1 optional)"
 
 
 def test_two_embedded_runs_give_identical_logs(tmp_path):

@@ -653,7 +653,7 @@ def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[
                 errs.append((("timeline", i, "name"), f"event name {name!r} is used twice (first at "
                              f"timeline[{[e.get('name') for e in events].index(name)}])"))
             names.append(name)
-    known = f"(known: {', '.join(names) or 'no named events'})"
+    known = f"(known: {', '.join(dict.fromkeys(names)) or 'no named events'})"
     points = d.get("points") if isinstance(d.get("points"), dict) else {}
     duration = _num(d.get("duration"))
     mission = d.get("mission")
