@@ -329,3 +329,21 @@ def test_loiter_time_altitude_and_the_items_px4_reports():
     assert reported_items(items) == [0, 2, 3, 4, 5]          # DO_CHANGE_SPEED (178) is never reported
     pts = planned_path(sc, items)
     assert pts[-3][2] == -12.0 and pts[-3][0] == pytest.approx(10.0, abs=1e-6)
+
+
+def test_every_scenarios_md_example_is_a_valid_file_and_lists_every_field():
+    """Every yaml block of SCENARIOS.md validates; every condition, action, check, item and
+    setpoint field of the schema has its line there."""
+    from pathlib import Path
+
+    from gcs_tools.scenario_tests.schema import Action, Checks, MissionItem, Setpoint, When
+    text = (Path(__file__).resolve().parents[1] / "SCENARIOS.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```yaml\n")[1:]]
+    assert len(blocks) >= 4
+    names = [parse_text(b, "SCENARIOS.md").name for b in blocks]
+    assert {"goto_brake_hold", "mission_speed_loiter", "offboard_velocity"} <= set(names)
+    for model in (When, Action, Checks, MissionItem):
+        for field in model.model_fields:
+            assert f"`{field}" in text or f"{{{field}:" in text, (model.__name__, field)
+    for field in Setpoint.model_fields:
+        assert field in text, field
