@@ -28,6 +28,8 @@ BAD = [  # (option, value, what the one line must say)
     ("--hold-time", "-1", "not in (0, 10] s"),
     ("--hold-time", "nan", "not in (0, 10] s"),
     ("--omega-max", "-1", "not in (0, 100000] rad/s"),
+    ("--position-noise-var", "-1", "not in [0, 1000] m^2"),
+    ("--angle-noise-var", "nan", "not in [0, 1000] rad^2"),
     ("--retransmit", "0", "not in [0.01, 60] s"),
     ("--seed", "-3", "not in [0, 4294967295]"),
     ("--port", "99999", "not in [1, 65534]"),

@@ -72,14 +72,15 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
                   out.stdout)
     assert m, out.stdout
     assert 0.05 < float(m.group(1)) < 0.36 and 0 < float(m.group(2)) < 150
-    m = re.search(r"items_reached: reached \[0\] \(at (\d+\.\d+) s\), expected \[0, 1, 2\]: item 1 never reached",
-                  out.stdout)
+    # the loiter holds at the take-off's altitude (it is reached at once), the landing never comes
+    m = re.search(r"items_reached: reached \[0, 1\] \(at (\d+\.\d+), (\d+\.\d+) s\), expected \[0, 1, 2\]: "
+                  r"item 2 never reached", out.stdout)
     assert m, out.stdout
-    assert 5 < float(m.group(1)) < 12
+    assert 5 < float(m.group(1)) < float(m.group(2)) < 12
     assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 34 s\)", out.stdout)
     fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
     assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
-    assert "item 1 never reached" in fails["never_lands [embedded]"].text
+    assert "item 2 never reached" in fails["never_lands [embedded]"].text
 
 
 def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
