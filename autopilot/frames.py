@@ -23,7 +23,7 @@ ground at the home altitude, and a constant offset would only shift every altitu
 Everything here is plain-float math: no arrays, so callers at telemetry rate allocate little.
 The scalar maps are compiled with numba for float64 arguments at import (explicit signatures:
 no compilation in flight, ints are taken as floats), so the log's block conversion
-(`autopilot.ulog`) calls these very formulas from its compiled kernels.
+(`autopilot.logs.ulog`) calls these very formulas from its compiled kernels.
 """
 from __future__ import annotations
 

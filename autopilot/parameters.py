@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from autopilot.outer_loop import PAPER_GAINS
+from autopilot.control.outer_loop import PAPER_GAINS
 
 __all__ = ["ParamSpec", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
            "NAME_MAX_LEN", "float32"]

@@ -13,7 +13,7 @@ the standard library's logging for every other script in bench/.)
 
 1. In-process (`gcs_tools.standalone.Simulation`, the one-process SITL's loop with its step
    boundaries every 10 ms): two vehicles armed and hovering at 5 m, one with an open log
-   (`autopilot.logger.FlightLogger` into a temporary folder), one without, stepped in turns
+   (`autopilot.logs.logger.FlightLogger` into a temporary folder), one without, stepped in turns
    of 2,000 steps so the host's swings hit both alike; printed: the 10th percentile and the
    median per-step time of each and their difference (the logging cost per step), and the
    cost of the recorder alone (`FlightRecorder.step` and its blocks) with PX4's topics at
@@ -62,7 +62,7 @@ def _command(vehicle_sim, cmd, *params):
 
 
 def _hovering_sim(log_dir: str | None):
-    from autopilot.log_store import attach_flight_logs
+    from autopilot.logs.log_store import attach_flight_logs
     from gcs_tools.standalone import make_simulation
 
     sim = make_simulation()
@@ -115,7 +115,7 @@ def in_process(rounds: int) -> None:
 
 
 def recorder_alone(n: int = 20_000) -> None:
-    from autopilot.ulog import FlightRecorder
+    from autopilot.logs.ulog import FlightRecorder
 
     rng = np.random.default_rng(0)
     s, x, c, sp, om = rng.normal(size=10), rng.normal(size=12), rng.normal(size=4), rng.normal(size=9), np.ones(4)

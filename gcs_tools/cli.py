@@ -25,8 +25,8 @@ import sys
 import time
 from pathlib import Path
 
-from autopilot.cascade import check_cascade
-from autopilot.outer_loop import PAPER_GAINS, OuterGains
+from autopilot.control.cascade import check_cascade
+from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
 
 
 def _progress(quiet_stdout: bool):

@@ -48,7 +48,7 @@ __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoin
            "add_parser", "plot_top_view", "plot_altitude"]
 
 DEFAULT_CONTROLLER = "lmi"
-CONTROLLER_WHY = ("default lmi, the paper's design (autopilot/designs/lmi_bebe7c5c1caa.npz, "
+CONTROLLER_WHY = ("default lmi, the paper's design (autopilot/control/designs/lmi_bebe7c5c1caa.npz, "
                   "lmi_design.flight_design()): it tracks the square to centimetres (cross-track 0.03 m "
                   "against 0.10 m for ekf_lqr). It lands level since the vehicle keeps a thrust floor "
                   "(MPC_THR_MIN) and resets its integrators while maybe landed, as PX4 does; before that, "

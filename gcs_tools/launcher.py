@@ -45,7 +45,7 @@ import sys
 import threading
 import time
 
-from autopilot.fc_process import PLANT_LOST_LINGER, mavlink_argv
+from autopilot.shells.fc_process import PLANT_LOST_LINGER, mavlink_argv
 from quadwire import cli, transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
@@ -201,7 +201,7 @@ def supervise(children: list[Child], grace: float, out) -> int:
 # --------------------------------------------------------------------------- command line
 
 def build_parser() -> argparse.ArgumentParser:
-    from autopilot.fc_process import add_fc_arguments
+    from autopilot.shells.fc_process import add_fc_arguments
     from sitl.plant_process import add_plant_arguments
 
     p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
@@ -268,7 +268,7 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         fc_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "autopilot"]
     else:
         plant_cmd = [sys.executable, "-m", "sitl.plant_process"]
-        fc_cmd = [sys.executable, "-m", "autopilot.fc_process"]
+        fc_cmd = [sys.executable, "-m", "autopilot.shells.fc_process"]
     plant = plant_cmd + common + [
         "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--retransmit", str(args.retransmit),
         "--truth-every", str(args.truth_every)]

@@ -2,7 +2,7 @@
 
     gcs plot flight.ulg [--out DIR] [--html]
 
-From a ULog written by the vehicle (:mod:`autopilot.ulog`): positions against their references
+From a ULog written by the vehicle (:mod:`autopilot.logs.ulog`): positions against their references
 (Figure 7), angles and angular rates with the polytope's bounds +-12 pi rad/s (Figure 4,
 method.md section 2), inputs demanded and applied (Figure 5), the 3-D path (Figure 8), and the
 estimated against the true faults; all in the paper's core frame (x East, y North, z Up, ZYX

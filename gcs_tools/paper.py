@@ -14,7 +14,7 @@ and without the fault, in three outer gain sets (`GAIN_SETS`):
 Everything runs in both omega_d modes (`OMEGA_D_MODES`): the gyroscopic term from the wrench
 acting on the plant (our default) or from the commands (method.md section 1). Per gain set
 the cascade is checked fault-free, with the thrust fault's cut of the horizontal gain
-(`autopilot.cascade.thrust_cut`) and at the compensated fault's operating point; the
+(`autopilot.control.cascade.thrust_cut`) and at the compensated fault's operating point; the
 headline's explanation is assembled from those checks and from the headline flight with
 each part of the fault alone. Figure 9 is swept in both modes against the inner loop's
 |omega_d| stability limit, and the lemniscate against its free half-width n_a.
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.cascade import check_at_fault, check_cascade, fault_operating_point, omega_d_limit, thrust_cut
-from autopilot.outer_loop import OuterGains
+from autopilot.control.cascade import check_at_fault, check_cascade, fault_operating_point, omega_d_limit, thrust_cut
+from autopilot.control.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
 from gcs_tools.scenario import PAPER_SCENARIOS, load_scenario

@@ -4,7 +4,7 @@ The page holds, in this order: the headline (the paper's procedure: gains tuned 
 then flown with the fault) and its explanation, Table 3 of every gain set beside the paper's
 numbers, the cascade checks per gain set (fault-free, with the thrust-fault gain cut of (10),
 at the fault's operating point), the LMI design's certificate (the independent numpy check of
-`autopilot.lmi_design.verify_certificate`), Figure 9 in both omega_d modes, the lemniscate's
+`autopilot.control.lmi_design.verify_certificate`), Figure 9 in both omega_d modes, the lemniscate's
 half-width sweep, and every plot of `gcs paper` embedded as a PNG. Everything on it comes
 from one `gcs_tools.paper.run_paper` run; nothing is fixed text but the headings.
 """
@@ -130,7 +130,7 @@ def report_page(run: PaperRun, certificate) -> str:
 
 def write_report(run: PaperRun, path: Path) -> Path:
     """Write `report_page` for `run` and the flown design's certificate to `path`."""
-    from autopilot.lmi_design import flight_design, verify_certificate
+    from autopilot.control.lmi_design import flight_design, verify_certificate
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(report_page(run, verify_certificate(flight_design())), encoding="utf-8")

@@ -13,10 +13,10 @@ import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from autopilot.controllers import make_inner_loop
-from autopilot.flight_controller import FlightController
-from autopilot.outer_loop import PAPER_GAINS, OuterGains
-from autopilot.trajectories import BernsteinSegment, LemniscateSegment, Trajectory
+from autopilot.control.controllers import make_inner_loop
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
+from autopilot.control.trajectories import BernsteinSegment, LemniscateSegment, Trajectory
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
 from quadwire.faults import NO_FAULT, ActuatorFault
 from sitl.plant import Plant, PlantConfig

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from autopilot.flight_controller import SETPOINT_FIELDS, FlightController
+from autopilot.control.flight_controller import SETPOINT_FIELDS, FlightController
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 from sitl.ground import ground_contact
 from sitl.plant import MEM_OMEGA_D, MEM_STATE, Plant, bounds_status, describe_divergence
@@ -78,7 +78,7 @@ class Runner:
     ----------
     plant : Plant
     answer : callable
-        ``answer(sample) -> command``: `FlightController.step`, `autopilot.vehicle.Vehicle.step`.
+        ``answer(sample) -> command``: `FlightController.step`, `autopilot.vehicle.vehicle.Vehicle.step`.
     ground : bool
         Apply ground contact after each plant step (flights that take off and land).
     """

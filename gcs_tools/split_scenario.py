@@ -7,14 +7,14 @@
 
 A scenario file composes both halves (the plant's start, fault and noise; the controller's
 trajectory and gains), so its host lives here, where importing both is allowed; the process
-shells themselves (`sitl.plant_process.serve`, `autopilot.fc_process.serve_controller`) take
+shells themselves (`sitl.plant_process.serve`, `autopilot.shells.fc_process.serve_controller`) take
 the objects built here and only move bytes.
 """
 from __future__ import annotations
 
 import sys
 
-from autopilot import fc_process
+from autopilot.shells import fc_process
 from gcs_tools.scenario import load_scenario
 from quadwire import wire
 from sitl import plant_process

@@ -7,7 +7,7 @@ simulation time (10 ms: the outer-loop period).
 
 :class:`Simulation` is the socket-free part (plant, ground, vehicle stepped together) that
 tests and scenario tools drive directly; :class:`StandaloneServer` adds the endpoint and the
-pacing. Both keep the :class:`~autopilot.vehicle.Vehicle` usable from any other loop (the
+pacing. Both keep the :class:`~autopilot.vehicle.vehicle.Vehicle` usable from any other loop (the
 flight-controller process hosts the same object).
 """
 from __future__ import annotations
@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from autopilot.log_store import DirectoryLogStore, attach_flight_logs
-from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
+from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
 from autopilot.parameters import ParameterRegistry, registry_from_args
-from autopilot.vehicle import Vehicle
+from autopilot.shells.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
+from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.simulate import Runner
 from quadwire import cli
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
@@ -50,7 +50,7 @@ class Simulation:
         self.sample = self.runner.sample
         self.applied_faults = []
         self.logger = None
-        """An `autopilot.logger.FlightLogger` given the 1 kHz rows and the faults while a log is
+        """An `autopilot.logs.logger.FlightLogger` given the 1 kHz rows and the faults while a log is
         open (None: no logs); the shell opens and closes its logs."""
         self._x = np.zeros(len(plant.state))
         self._cmd = None

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import scipy.optimize
 
-from autopilot.cascade import check_cascade
-from autopilot.outer_loop import OuterGains
+from autopilot.control.cascade import check_cascade
+from autopilot.control.outer_loop import OuterGains
 from gcs_tools.metrics import cost_J
 from gcs_tools.scenario import Scenario
 from gcs_tools.simulate import simulate

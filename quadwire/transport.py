@@ -1,6 +1,6 @@
 """Zenoh for the process shells: the one config builder, publishers, and the inbox.
 
-Only the shells (`sitl.plant_process`, `autopilot.fc_process`, the bench and the tests'
+Only the shells (`sitl.plant_process`, `autopilot.shells.fc_process`, the bench and the tests'
 observers) import this module; the core never sees zenoh.
 
 Configuration (`make_config`): peer mode, multicast scouting off, explicit listen/connect

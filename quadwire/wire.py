@@ -2,7 +2,7 @@
 
 One module for every message that crosses between the two halves of the split SITL, its
 binary encoding, and every Zenoh key expression it travels on. Pure: no zenoh, no sockets,
-no clock. Both shells (`sitl.plant_process`, `autopilot.fc_process`), the launcher, the tools
+no clock. Both shells (`sitl.plant_process`, `autopilot.shells.fc_process`), the launcher, the tools
 and the tests import it; nothing else defines a key or a byte layout.
 
 Encoding

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from autopilot.attitude_model import AttitudeModel
-from autopilot.cascade import cascade_matrices, check_cascade
-from autopilot.flight_controller import FlightController
-from autopilot.inner_loop import ObserverStateFeedback
-from autopilot.outer_loop import PAPER_GAINS, OuterGains
+from autopilot.control.attitude_model import AttitudeModel
+from autopilot.control.cascade import cascade_matrices, check_cascade
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.inner_loop import ObserverStateFeedback
+from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
 from gcs_tools.simulate import simulate
 from sitl.plant import Plant, PlantConfig
 
@@ -85,7 +85,13 @@ def test_unstable_gains_diverge_in_flight():
 
 # --- issue 15: the thrust fault's gain cut and the inner loop's omega_d limit ----------------
 
-from autopilot.cascade import check_at_fault, fault_operating_point, inner_spectral_radius, omega_d_limit, thrust_cut  # noqa: E402
+from autopilot.control.cascade import (  # noqa: E402
+    check_at_fault,
+    fault_operating_point,
+    inner_spectral_radius,
+    omega_d_limit,
+    thrust_cut,
+)
 
 
 def test_thrust_cut_is_acting_over_commanded_thrust():

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from autopilot import fc_process
+from autopilot.shells import fc_process
 from gcs_tools import launcher, standalone
 from sitl import plant_process
 
@@ -107,7 +107,7 @@ def _run(*argv, timeout=60):
     (["-m", "gcs_tools.launcher", "up", "--port", "99999"], "argument --port: 99999 is not in [1, 65534]"),
     (["-m", "gcs_tools.launcher", "up", "--params", "/nonexistent/p"], "argument --params"),
     (["-m", "sitl.plant_process", "--speed", "inf"], "argument --speed: inf is not in (0, 1000]"),
-    (["-m", "autopilot.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
+    (["-m", "autopilot.shells.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
     (["-m", "gcs_tools.standalone", "--gcs", "nonsense"], "argument --gcs: 'nonsense' is not HOST:PORT"),
 ])
 def test_real_commands_exit_2_with_one_line(argv, needle):

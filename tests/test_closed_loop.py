@@ -6,7 +6,7 @@ uses them; the flights are the paper's scenarios with seed 0.
 import numpy as np
 import pytest
 
-from autopilot.cascade import check_cascade
+from autopilot.control.cascade import check_cascade
 from gcs_tools import paper
 from gcs_tools.metrics import table3
 from gcs_tools.scenario import load_scenario

@@ -3,10 +3,10 @@ import math
 
 from mavlink_helpers import Gcs, M
 
-from autopilot.commands import COMMANDS, command_params, handle_command
-from autopilot.land_detector import LAND_DETECT_TIME, LandDetector
-from autopilot.offboard import swap_xy_mask
-from autopilot.vehicle import Vehicle
+from autopilot.vehicle.commands import COMMANDS, command_params, handle_command
+from autopilot.vehicle.land_detector import LAND_DETECT_TIME, LandDetector
+from autopilot.vehicle.offboard import swap_xy_mask
+from autopilot.vehicle.vehicle import Vehicle
 from quadwire.airframe import TABLE2
 
 

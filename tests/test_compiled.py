@@ -3,8 +3,8 @@ import numba
 import numpy as np
 import pytest
 
-from autopilot.flight_controller import observer_cascade_step
-from autopilot.trajectories import BernsteinSegment, Trajectory
+from autopilot.control.flight_controller import observer_cascade_step
+from autopilot.control.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.scenario import load_scenario
 from quadwire import wire
 from quadwire.compiled import bound, entry_point
@@ -96,7 +96,7 @@ def test_observer_cascade_step_is_the_flight_controllers_step():
 def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     # The controller shell's compiled answer: the header checks, the command of the cascade
     # step to the bit, the answer's header set to the sample's run and step.
-    from autopilot.fc_process import _answer_cycle
+    from autopilot.shells.fc_process import _answer_cycle
     from quadwire import mac, wire
     from quadwire.step_sync import FOREIGN, NOT_THIS_TYPE, REPEAT, STALE
     sc = load_scenario("surveillance")
@@ -126,9 +126,9 @@ def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
 def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_does():
     """An 80-step gap in the samples' time (an autopilot stall, the plant holding the command)
     with rotor limits: the shell's compiled path (`observer_cascade_step`) catches up exactly as
-    `FlightController.step` (`autopilot.inner_loop.missed_steps`); a controller told not to
+    `FlightController.step` (`autopilot.control.inner_loop.missed_steps`); a controller told not to
     (its last sample time forgotten) answers the resumed sample otherwise."""
-    from autopilot.inner_loop import W_T_LAST
+    from autopilot.control.inner_loop import W_T_LAST
     from quadwire.airframe import TABLE2
     sc = load_scenario("lemniscate")
     plant = sc.plant(seed=5)

@@ -1,9 +1,9 @@
-"""The cascade's delay margin (`autopilot.cascade.delay_margin`) for the shipped gains, checked
+"""The cascade's delay margin (`autopilot.control.cascade.delay_margin`) for the shipped gains, checked
 against flights with the command delayed in the one-process SITL, and an injected autopilot stall.
 
 Figures (hover, default parameters, both inner loops with the pre-filter): the vehicle's tuning
-(QP_TUNING 1, the default: `autopilot.lmi_design.VEHICLE_SPEC`, `autopilot.ekf_lqr.VEHICLE_Q_D`,
-`autopilot.outer_loop.VEHICLE_GAINS`) LMI 25 ms, EKF-LQR 25 ms; the paper's (QP_TUNING 0, as the
+(QP_TUNING 1, the default: `autopilot.control.lmi_design.VEHICLE_SPEC`, `autopilot.control.ekf_lqr.VEHICLE_Q_D`,
+`autopilot.control.outer_loop.VEHICLE_GAINS`) LMI 25 ms, EKF-LQR 25 ms; the paper's (QP_TUNING 0, as the
 paper's scenarios fly) LMI 18 ms, EKF-LQR 12 ms. Halving k_p1 or k_p2 changes those by at most
 1 ms: the inner loops' fault estimates (H_f 3.8 for the paper's LMI design, the EKF's q_d 1e-4)
 set the margin, not the outer gains. The slower fault estimates cost fault rejection: the
@@ -12,7 +12,7 @@ paper's full fault (-6 N, -10 N m pitch, -13 N m yaw) in hover without rotor lim
 1.1 m), back within 0.1 m after 8.3 s and 9.0 s (0.4 s and 8.3 s).
 
 Stalls: the estimators predict through missed samples with the held command and with the
-torques the rotors realise (`autopilot.inner_loop.missed_steps`, `acting_torques`).
+torques the rotors realise (`autopilot.control.inner_loop.missed_steps`, `acting_torques`).
 """
 import collections
 import math
@@ -20,9 +20,9 @@ import math
 import pytest
 from mavlink_helpers import Driver, M
 
-from autopilot.cascade import check_cascade, delay_margin
-from autopilot.controller_assembly import controller_key, default_inner_loop_factory
+from autopilot.control.cascade import check_cascade, delay_margin
 from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.controller_assembly import controller_key, default_inner_loop_factory
 
 MARGIN_S = {"lmi": 0.025, "ekf_lqr": 0.025}
 PAPER_MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}
@@ -70,7 +70,7 @@ def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(
     additive fault (thrust cut 0.45, omega_d of the acting wrench)."""
     import numpy as np
 
-    from autopilot.cascade import check_at_fault, omega_d_limit
+    from autopilot.control.cascade import check_at_fault, omega_d_limit
     from quadwire.faults import ActuatorFault
     params = ParameterRegistry(overrides={"QP_CTRL": 0 if kind == "lmi" else 1})
     kind, prefilter, gains, tuning = controller_key(params)
@@ -82,7 +82,7 @@ def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(
     assert limit > 5000.0 and report.stable and report.spectral_radius < 0.998
     # The cascade over the rotors' whole reach of omega_d (the paper's LMI tuning: 1.0259 at
     # 2000 rad/s, the vehicle's 0.99596 at most).
-    from autopilot.cascade import check_cascade, linearization_at
+    from autopilot.control.cascade import check_cascade, linearization_at
     radii = [check_cascade(linearization_at(inner, w), inner.K, gains, inner.model, omega_d=w).spectral_radius
              for w in np.linspace(-2000.0, 2000.0, 41)]
     assert max(radii) < 0.9962
@@ -205,7 +205,7 @@ def test_the_ekf_lqr_lands_cleanly_after_a_300_ms_stall_in_land():
 
 
 def test_missed_steps_counts_the_samples_a_stall_skipped():
-    from autopilot.inner_loop import MAX_CATCH_UP_STEPS, missed_steps
+    from autopilot.control.inner_loop import MAX_CATCH_UP_STEPS, missed_steps
     Ts = 1e-3
     assert missed_steps(0.123, 0.122, Ts) == 0                    # the next step: lockstep
     assert missed_steps(0.123, 0.123, Ts) == 0                    # a repeat
@@ -220,7 +220,7 @@ def test_the_observer_predicts_through_a_gap_with_the_torques_that_acted():
     held command (realised by the saturated rotors), then the usual step."""
     import numpy as np
 
-    from autopilot.inner_loop import acting_torques, observer_predict
+    from autopilot.control.inner_loop import acting_torques, observer_predict
     from quadwire.airframe import TABLE2
     inner = default_inner_loop_factory("lmi", True, 1)
     inner.set_rotor_limits(TABLE2, 1000.0)

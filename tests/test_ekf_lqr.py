@@ -1,12 +1,12 @@
-"""Tests of the EKF-based LQR inner loop (autopilot.ekf_lqr, paper section 3.2, method.md section 8)."""
+"""Tests of the EKF-based LQR inner loop (autopilot.control.ekf_lqr, paper section 3.2, method.md section 8)."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from autopilot.attitude_model import AttitudeModel
-from autopilot.ekf_lqr import (
+from autopilot.control.attitude_model import AttitudeModel
+from autopilot.control.ekf_lqr import (
     DEFAULT_NOISE_VARIANCE,
     EkfLqr,
     _jacobian,
@@ -14,7 +14,7 @@ from autopilot.ekf_lqr import (
     _process_noise,
     steady_state_kalman,
 )
-from autopilot.lqr import riccati_residual
+from autopilot.control.lqr import riccati_residual
 from quadwire.airframe import TABLE2
 from quadwire.mixing import mix
 from quadwire.signals import S_ANGLES, SENSOR_FIELDS

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from mavlink_helpers import Driver, M
 
-from autopilot.failure_detector import FailureDetector, canonical_euler
 from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.failure_detector import FailureDetector, canonical_euler
 
 
 def _rotation(phi, theta, psi):

@@ -1,4 +1,4 @@
-"""Flight logs of the vehicle (`autopilot/logger.py`): one .ulg + .tlog pair per arming in
+"""Flight logs of the vehicle (`autopilot/logs/logger.py`): one .ulg + .tlog pair per arming in
 PX4's date/time layout, from the one-process SITL and the split vehicle, read back with
 pyulog and pymavlink's own ``mavlogdump.py``. Real processes, real sockets, no mocks."""
 from __future__ import annotations
@@ -210,7 +210,7 @@ def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noq
 
 
 @pytest.mark.parametrize("cmd", [[sys.executable, "-m", "gcs_tools.standalone"],
-                                 [sys.executable, "-m", "autopilot.fc_process"],
+                                 [sys.executable, "-m", "autopilot.shells.fc_process"],
                                  [sys.executable, "-m", "gcs_tools.launcher", "up"]])
 @pytest.mark.parametrize("where", ["under a file", "in /proc"])
 def test_a_log_dir_that_is_not_a_writable_folder_exits_2_with_one_line(cmd, where, tmp_path):
@@ -245,7 +245,7 @@ def test_a_scenario_run_writes_its_flight_log_beside_its_tlog(tmp_path):
 def test_logging_changes_no_trajectory(tmp_path):
     """The one-process SITL flown twice from the same seed, with a log open and without: the
     plant's state is the same to the bit after a take-off (and the log holds every step)."""
-    from autopilot.log_store import attach_flight_logs
+    from autopilot.logs.log_store import attach_flight_logs
     from gcs_tools.standalone import make_simulation
 
     class NoEndpoint:

@@ -6,10 +6,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from autopilot import frames
-from autopilot.controllers import make_inner_loop
-from autopilot.flight_controller import FlightController
-from autopilot.outer_loop import PAPER_GAINS
-from autopilot.trajectories import BernsteinSegment, Trajectory
+from autopilot.control.controllers import make_inner_loop
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.outer_loop import PAPER_GAINS
+from autopilot.control.trajectories import BernsteinSegment, Trajectory
 from gcs_tools.simulate import simulate
 from sitl.plant import Plant, PlantConfig
 

@@ -277,7 +277,7 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 6  # AUTO.LAND
         # What the flight does after the stall is the controller's. Before its estimator predicted
-        # through the missed samples (`autopilot.inner_loop.missed_steps`) and with the torques
+        # through the missed samples (`autopilot.control.inner_loop.missed_steps`) and with the torques
         # the rotors realise, the EKF-LQR loop climbed away in LAND (10.1 m -> 15 m, then down to
         # the ground within 6 s); now it descends from about where it was (10.1 m -> 8.9-10.3 m).
         alts = altitudes_during(gcs, 6.0)

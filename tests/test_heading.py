@@ -7,8 +7,7 @@ import numpy as np
 from mavlink_helpers import Driver, M, item_int, upload
 
 from autopilot import frames
-from autopilot.mavlink.dialect import Mode
-from autopilot.outer_loop import (
+from autopilot.control.outer_loop import (
     O_PSI_RATE,
     O_PSI_REF,
     O_PSI_SP,
@@ -20,6 +19,7 @@ from autopilot.outer_loop import (
     heading_step,
     setpoints_from_virtual,
 )
+from autopilot.mavlink.dialect import Mode
 from quadwire.airframe import TABLE2
 from quadwire.signals import S_PSI
 

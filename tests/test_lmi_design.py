@@ -1,4 +1,4 @@
-"""Tests of the joint LMI design of the inner loop (autopilot/lmi_design.py).
+"""Tests of the joint LMI design of the inner loop (autopilot/control/lmi_design.py).
 
 method.md sections 4-7: the re-derived closed loop (8), the disk certificate of the shipped
 design, fault estimation, the failure of separate designs, the start LMI and the cache.
@@ -11,9 +11,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from autopilot import lmi_design as L
-from autopilot.attitude_model import AttitudeModel, discrete_A, output_C, rate_vertices
-from autopilot.inner_loop import ObserverStateFeedback
+from autopilot.control import lmi_design as L
+from autopilot.control.attitude_model import AttitudeModel, discrete_A, output_C, rate_vertices
+from autopilot.control.inner_loop import ObserverStateFeedback
 from quadwire.airframe import TABLE2
 from quadwire.signals import S_ANGLES, SENSOR_FIELDS
 

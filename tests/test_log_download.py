@@ -6,7 +6,7 @@ import os
 from mavlink_helpers import Driver, M
 from sitl_process import GroundStation, standalone
 
-from autopilot.log_store import DirectoryLogStore
+from autopilot.logs.log_store import DirectoryLogStore
 from autopilot.mavlink.log_transfer import LOG_DATA_LEN, LogEntry, LogTransfer
 
 

@@ -13,8 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from pyulog import ULog  # noqa: E402
 
 from autopilot import frames  # noqa: E402
-from autopilot.tlog import TlogWriter  # noqa: E402
-from autopilot.ulog import FlightRecorder  # noqa: E402
+from autopilot.logs.tlog import TlogWriter  # noqa: E402
+from autopilot.logs.ulog import FlightRecorder  # noqa: E402
 from gcs_tools import cli  # noqa: E402
 from gcs_tools.logplot import RATE_BOUND, euler_rates, from_tlog, from_ulog, read_ulog  # noqa: E402
 

@@ -1,11 +1,11 @@
-"""Tests of the discrete LQR of the EKF-LQR baseline (autopilot.lqr, method.md section 8)."""
+"""Tests of the discrete LQR of the EKF-LQR baseline (autopilot.control.lqr, method.md section 8)."""
 import dataclasses
 
 import numpy as np
 import pytest
 
-from autopilot.attitude_model import AttitudeModel
-from autopilot.lqr import LqrWeights, design_lqr, dlqr, riccati_residual
+from autopilot.control.attitude_model import AttitudeModel
+from autopilot.control.lqr import LqrWeights, design_lqr, dlqr, riccati_residual
 
 
 def test_dare_solution_satisfies_riccati_equation():

@@ -7,7 +7,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl_process import free_port
 
-from autopilot.mavlink_endpoint import LinkConfig, MavlinkEndpoint
+from autopilot.shells.mavlink_endpoint import LinkConfig, MavlinkEndpoint
 
 M = mavlink2
 

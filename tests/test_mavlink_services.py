@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from mavlink_helpers import Driver, M
 
 from autopilot.mavlink.dialect import expand_statustexts, statustext, statustext_chunks
-from autopilot.messages import FLIGHT_SW_VERSION, encode_version
+from autopilot.vehicle.messages import FLIGHT_SW_VERSION, encode_version
 
 
 def _request(d, mid):

@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.flight_controller import FlightController
-from autopilot.inner_loop import InnerLoop, LinearInnerLoop
-from autopilot.outer_loop import PAPER_GAINS, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.inner_loop import InnerLoop, LinearInnerLoop
+from autopilot.control.outer_loop import PAPER_GAINS, OuterGains, PositionPI, setpoints_from_virtual, velocity_p
 from quadwire import wire
 from quadwire.airframe import TABLE2
 

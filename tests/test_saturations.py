@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.controllers import make_inner_loop
-from autopilot.flight_controller import FlightController
-from autopilot.outer_loop import PAPER_GAINS
+from autopilot.control.controllers import make_inner_loop
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.outer_loop import PAPER_GAINS
 from quadwire.airframe import TABLE2
 from quadwire.signals import SENSOR_FIELDS
 

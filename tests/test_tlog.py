@@ -12,7 +12,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.tlog import TlogWriter, tlog_record  # noqa: E402
+from autopilot.logs.tlog import TlogWriter, tlog_record  # noqa: E402
 
 EPOCH_US = 1_700_000_000_000_000   # 2023-11-14: a ground station's dated records
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from autopilot.trajectories import (
+from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
     LemniscateSegment,

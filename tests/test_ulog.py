@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from pyulog import ULog
 
 from autopilot import frames
-from autopilot.ulog import (
+from autopilot.logs.ulog import (
     ARMING_STATE_ARMED,
     ARMING_STATE_DISARMED,
     NAV_STATE,
@@ -313,7 +313,7 @@ def test_flight_recorder_px4_topics_at_px4_logger_rates_and_truth_apart():
 
 CHILD = textwrap.dedent("""
     import sys, numpy as np
-    from autopilot.ulog import FlightRecorder
+    from autopilot.logs.ulog import FlightRecorder
     f = open(sys.argv[1], "wb")
     rec = FlightRecorder(f, [("MAV_SYS_ID", 1, "INT32")])
     z = np.zeros(12); s = np.zeros(10); c = np.zeros(4); sp = np.zeros(9)

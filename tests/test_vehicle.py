@@ -172,10 +172,10 @@ def test_lmi_without_cached_design_is_a_prearm_failure(monkeypatch):
     def factory(kind, prefilter, tuning):
         if kind == "lmi":
             raise RuntimeError("LMI design not cached")
-        from autopilot.controllers import make_inner_loop
+        from autopilot.control.controllers import make_inner_loop
         return make_inner_loop(kind, prefilter=prefilter)
     from autopilot.parameters import ParameterRegistry
-    from autopilot.vehicle import Vehicle
+    from autopilot.vehicle.vehicle import Vehicle
     v = Vehicle(ParameterRegistry(overrides={"QP_CTRL": 0}), inner_loop_factory=factory)
     assert "LMI design not cached" in v.controller_error
     assert not v.commander.armable

@@ -2,8 +2,11 @@
 
 No sockets, no clock, no `pymavlink.mavutil`: messages are objects of the pymavlink common
 dialect (`pymavlink.dialects.v20.common`), times are passed in (simulation time ``t_sim`` and
-wall-clock time ``t_wall``, both [s]). The shell in `autopilot.mavlink_endpoint` packs and
-moves them; the commander in `autopilot.vehicle` owns the state they describe.
+wall-clock time ``t_wall``, both [s]). The shell in `autopilot.shells.mavlink_endpoint` packs and
+moves them; the commander in `autopilot.vehicle.commander` owns the state they describe.
+
+May import: `autopilot.parameters`, `autopilot.frames`, pymavlink's dialect. Never the vehicle,
+the logs or the shells.
 
 Modules
 -------

@@ -8,7 +8,7 @@ The machine never reads a file: it serves a *log store* the shell injects, any o
 * ``read(id, offset, n) -> bytes`` (at most n bytes; fewer at the end of the file);
 * ``erase() -> None`` (optional: without it LOG_ERASE does nothing).
 
-`autopilot.log_store.DirectoryLogStore` is the shell's store over a directory.
+`autopilot.logs.log_store.DirectoryLogStore` is the shell's store over a directory.
 
 Behaviour (PX4's):
 

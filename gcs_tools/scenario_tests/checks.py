@@ -20,7 +20,7 @@ from gcs_tools.scenario_tests.schema import SEVERITIES, Scenario
 __all__ = ["CheckResult", "run_checks", "FAILSAFE_TEXTS", "DESIGN_RATE_BOUND"]
 
 DESIGN_RATE_BOUND = 12.0 * math.pi
-"""The design polytope's rate bound [rad/s] (`autopilot.attitude_model.rate_vertices`)."""
+"""The design polytope's rate bound [rad/s] (`autopilot.control.attitude_model.rate_vertices`)."""
 
 FAILSAFE_TEXTS = {
     "gcs_lost": r"GCS connection lost",

@@ -8,7 +8,7 @@ anything more to say at that boundary. No sockets, no clock: the vehicle's wall 
 simulation time, so two runs of one file give the same bytes in the same order (the log is
 a .tlog: 8-byte big-endian microseconds of simulation time, then the frame, both directions).
 
-With `ulog_path` the vehicle's flight log is written too (`autopilot.logger.FlightLogger`, its
+With `ulog_path` the vehicle's flight log is written too (`autopilot.logs.logger.FlightLogger`, its
 .tlog side discarded: the run's .tlog above is the one kept): the first arming's to
 `ulog_path`, later ones to ``NAME.2.ulg``, ``NAME.3.ulg``, ...; the ULog's times are
 simulation time, its boot epoch 0 (no clock is read).
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.logger import FlightLogger
+from autopilot.logs.logger import FlightLogger
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.scenario_tests.ground import M
 from gcs_tools.standalone import DEFAULT_OMEGA_MAX, make_simulation

@@ -341,7 +341,7 @@ class FailsafeCheck(_Model):
 
 class MaxRate(_Model):
     """Largest body rate |p|, |q|, |r| [deg/s], or a fraction of the design polytope's bound
-    (12 pi rad/s, `autopilot.attitude_model.rate_vertices`)."""
+    (12 pi rad/s, `autopilot.control.attitude_model.rate_vertices`)."""
     deg_s: float | None = Field(None, gt=0)
     design_fraction: float | None = Field(None, gt=0, le=1)
 

@@ -62,7 +62,7 @@ VEHICLE_GAINS = {
     "ekf_lqr": PAPER_GAINS["ekf_lqr_surveillance"],
 }
 """The MAVLink vehicle's default outer gains with its delay-tolerant inner loops (QP_TUNING = 1,
-`autopilot.controller_assembly`): for both controllers the paper's surveillance gains of the
+`autopilot.vehicle.controller_assembly`): for both controllers the paper's surveillance gains of the
 EKF-LQR. The LMI loop's (k_p1 18.7 1/s) do not fit the vehicle's LMI design (cascade
 unstable), and on the rotor-limited vehicle they hold a 20 deg kick or an 80 ms stall in hover
 in a +-30 deg oscillation at the tilt limit (the velocity loop is too fast for the rotors'

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 
-from autopilot.failure_detector import FailureDetector
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.failure_detector import FailureDetector
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
 __all__ = ["Failsafes"]

@@ -8,7 +8,7 @@ the 8 vertices of the rate box |phi_dot|, |theta_dot|, |psi_dot| <= 12 pi rad/s,
 the whole polytope (P-norm of cal_A - alpha I convex in cal_A).
 
 Entry points: `LmiDesignSpec` (inputs, `key()`), `design_lmi` (solve), `verify_certificate`
-(plain-numpy check), `load_or_design` / `default_design` (cache: autopilot/designs/ is
+(plain-numpy check), `load_or_design` / `default_design` (cache: autopilot/control/designs/ is
 shipped, ~/.cache/quadpilot is the user cache), `closed_loop_matrix` / `closed_loop_noise_matrix`
 (cal_A, cal_G).
 
@@ -75,7 +75,16 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg as sla
 
-from autopilot.attitude_model import ANGLE_INDEX, N_U, N_X, N_Y, AttitudeModel, discrete_A, discrete_Gp, rate_vertices
+from autopilot.control.attitude_model import (
+    ANGLE_INDEX,
+    N_U,
+    N_X,
+    N_Y,
+    AttitudeModel,
+    discrete_A,
+    discrete_Gp,
+    rate_vertices,
+)
 from quadwire.airframe import TABLE2, QuadrotorParams
 
 N_W = 2 * N_X + N_U
@@ -156,7 +165,7 @@ class LmiDesignSpec:
         (`analyse`; the design fails if the radius exceeds r). Below 1 the fault estimate is
         slower: a command delay between autopilot and plant looks to the observer like a
         fault, and a fast estimator compensating it is what sets the cascade's delay margin
-        (`autopilot.cascade.delay_margin`). 1 (the default, the method's design) leaves the
+        (`autopilot.control.cascade.delay_margin`). 1 (the default, the method's design) leaves the
         design and its key as they were.
     """
 
@@ -1273,7 +1282,7 @@ def load_or_design(spec: LmiDesignSpec = LmiDesignSpec(),
                    progress: Callable[[str], None] | None = print) -> LmiDesign:
     """The design of `spec`: from the shipped cache, else the user cache, else solved.
 
-    Looks for autopilot/designs/lmi_<key>.npz, then <cache_dir>/lmi_<key>.npz
+    Looks for autopilot/control/designs/lmi_<key>.npz, then <cache_dir>/lmi_<key>.npz
     (cache_dir default ~/.cache/quadpilot); solves with `design_lmi` and saves to the user
     cache only if both are missing.
     """
@@ -1312,7 +1321,7 @@ VEHICLE_SPEC = LmiDesignSpec(alpha=0.85, r=0.15, r_start_K=0.14, r_start_H=0.13,
 FLIGHT_SPEC): a deviation from the paper, which has no transport delay. The disk (0.85, 0.15)
 gives a gentler state feedback (K_angle 46 against 72) and the fault gains H_f times 0.3 a
 slower fault estimate, certified anew in the same disk (rho 0.1482). With the outer gains of
-`autopilot.outer_loop.VEHICLE_GAINS` the cascade tolerates 25 ms of command delay in hover
+`autopilot.control.outer_loop.VEHICLE_GAINS` the cascade tolerates 25 ms of command delay in hover
 (FLIGHT_SPEC with the paper's surveillance gains: 18 ms)."""
 
 

@@ -2,7 +2,7 @@
 
 The sticks are a velocity in the heading frame, flown by the navigator's jerk-limited velocity
 legs, and a yaw rate of the flight controller's heading reference. Their link's loss is a
-failsafe (`autopilot.failsafes`).
+failsafe (`autopilot.vehicle.failsafes`).
 """
 from __future__ import annotations
 

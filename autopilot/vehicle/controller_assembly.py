@@ -3,26 +3,26 @@
 The parameters choose the inner loop (QP_CTRL: LMI or EKF-LQR, QP_PREFILTER), its tuning
 (QP_TUNING) and the outer gains (QP_GAINS: the tuning's or QP_VEL_P / QP_POS_P / QP_POS_I).
 
-QP_TUNING 0 is the paper's: the LMI design `autopilot.lmi_design.FLIGHT_SPEC`, the EKF's q_d
-`autopilot.ekf_lqr.DEFAULT_Q_D`, the paper's surveillance gains of each controller, as the
+QP_TUNING 0 is the paper's: the LMI design `autopilot.control.lmi_design.FLIGHT_SPEC`, the EKF's q_d
+`autopilot.control.ekf_lqr.DEFAULT_Q_D`, the paper's surveillance gains of each controller, as the
 paper's scenarios fly. QP_TUNING 1, the vehicle's default, is a deviation from the paper
 (which has no transport delay) for a vehicle whose commands reach the motors late:
-`autopilot.lmi_design.VEHICLE_SPEC` and `autopilot.ekf_lqr.VEHICLE_Q_D` with slower fault
-estimates, and `autopilot.outer_loop.VEHICLE_GAINS`. Delay margins in hover
-(`autopilot.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
+`autopilot.control.lmi_design.VEHICLE_SPEC` and `autopilot.control.ekf_lqr.VEHICLE_Q_D` with slower fault
+estimates, and `autopilot.control.outer_loop.VEHICLE_GAINS`. Delay margins in hover
+(`autopilot.control.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
 12 -> 25 ms. The price is a slower rejection of a torque fault (module text of the test: the
 paper's full fault in hover peaks at 39 deg instead of 32 (LMI), 90 instead of 19 (EKF-LQR)).
 
-The assembly builds that :class:`~autopilot.flight_controller.FlightController` when the choice
+The assembly builds that :class:`~autopilot.control.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).
 """
 from __future__ import annotations
 
 import math
 
-from autopilot.cascade import check_cascade
-from autopilot.flight_controller import FlightController
-from autopilot.outer_loop import PAPER_GAINS, VEHICLE_GAINS, OuterGains
+from autopilot.control.cascade import check_cascade
+from autopilot.control.flight_controller import FlightController
+from autopilot.control.outer_loop import PAPER_GAINS, VEHICLE_GAINS, OuterGains
 from autopilot.parameters import ParameterRegistry
 from quadwire.airframe import QuadrotorParams
 
@@ -36,9 +36,9 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
     Raises RuntimeError when the LMI design is not cached (solving takes a minute; do it with
     the design tool first).
     """
-    from autopilot.controllers import make_inner_loop
+    from autopilot.control.controllers import make_inner_loop
     if kind == "lmi":
-        from autopilot import lmi_design
+        from autopilot.control import lmi_design
         spec = lmi_design.VEHICLE_SPEC if tuning == 1 else lmi_design.FLIGHT_SPEC
         if not (lmi_design.design_path(spec, lmi_design.DESIGN_DIR).exists()
                 or lmi_design.design_path(spec, lmi_design.USER_CACHE_DIR).exists()):
@@ -46,7 +46,7 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
         if tuning == 1:
             return make_inner_loop(kind, prefilter=prefilter, design=lmi_design.vehicle_design())
     if kind == "ekf_lqr" and tuning == 1:
-        from autopilot.ekf_lqr import VEHICLE_Q_D, VEHICLE_Q_D_PSI
+        from autopilot.control.ekf_lqr import VEHICLE_Q_D, VEHICLE_Q_D_PSI
         return make_inner_loop(kind, prefilter=prefilter, q_d=VEHICLE_Q_D, q_d_psi=VEHICLE_Q_D_PSI)
     return make_inner_loop(kind, prefilter=prefilter)
 
@@ -83,7 +83,7 @@ class ControllerAssembly:
     rotor_limit : float
         The plant's rotor speed limit [rad/s] (inf: the commanded wrench acts as given, the
         paper's plant): the inner loop's estimator predicts with the torques the rotors
-        realise (`autopilot.inner_loop.InnerLoop.set_rotor_limits`). A plant fact, set by
+        realise (`autopilot.control.inner_loop.InnerLoop.set_rotor_limits`). A plant fact, set by
         the host (`gcs_tools.standalone.make_simulation`, the split shell at the handshake)
         before the flight; a change rebuilds the controller at the next arming.
     error : str

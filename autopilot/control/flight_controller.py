@@ -12,9 +12,8 @@ import math
 import numba
 import numpy as np
 
-from autopilot.frames import wrap_pi
-from autopilot.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
-from autopilot.outer_loop import (
+from autopilot.control.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
+from autopilot.control.outer_loop import (
     MIN_VERTICAL_ACCEL,
     O_ANGLE_RATE,
     O_FOLLOW,
@@ -43,6 +42,7 @@ from autopilot.outer_loop import (
     OuterGains,
     outer_step,
 )
+from autopilot.frames import wrap_pi
 from quadwire.airframe import TABLE2, QuadrotorParams
 from quadwire.signals import COMMAND_FIELDS
 
@@ -83,7 +83,7 @@ def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, i
     sample : ndarray
         Sensor sample of step k (layout `quadwire.signals.SENSOR_FIELDS`).
     outer_mem, table : ndarray
-        `outer_step`'s memory (layout `autopilot.outer_loop.O_*`) and reference table.
+        `outer_step`'s memory (layout `autopilot.control.outer_loop.O_*`) and reference table.
     command : ndarray (4,)
         Written with (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
     setpoints : ndarray (9,)
@@ -91,7 +91,7 @@ def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, i
     inner_step, inner_args : callable, object
         `InnerLoop.cascade_kernel()`: ``inner_step(sample, setpoints, command, *inner_args)`` is
         one step of the inner loop, reading the angle set-points setpoints[0:3] and the thrust
-        command[0], writing the torques command[1:4] (`autopilot.inner_loop.python_inner_step`).
+        command[0], writing the torques command[1:4] (`autopilot.control.inner_loop.python_inner_step`).
     """
     if k % outer_every == 0:
         outer_step(sample, outer_mem, table, command, setpoints)
@@ -110,9 +110,9 @@ def observer_cascade_step(k, outer_every, sample, outer_mem, table, command, set
     compiled code: `cascade_step` (its one order) with `observer_inner_step` as the inner step,
     the kernels `FlightController.step` calls for this loop, so the same command to the bit. For
     compiled callers (the controller shell's answer cycle); the arrays are
-    `FlightController.compiled_step_arrays()` (work: `autopilot.inner_loop.N_WORK` entries, with
+    `FlightController.compiled_step_arrays()` (work: `autopilot.control.inner_loop.N_WORK` entries, with
     the clock and rotors of the missed-step and rotor-limit predictions). numba's on-disk cache
-    of this function checks only this file: a change of `autopilot.inner_loop`'s kernels needs a
+    of this function checks only this file: a change of `autopilot.control.inner_loop`'s kernels needs a
     change here (or a cleared __pycache__) to be compiled in."""
     _cascade_step_compiled(k, outer_every, sample, outer_mem, table, command, setpoints,
                            observer_inner_step, (z, obs, law, work))
@@ -198,7 +198,7 @@ class FlightController:
 
     def set_limits(self, tilt_max: float = math.inf, thrust_max: float = math.inf,
                    angle_rate_max: float = math.inf) -> None:
-        """Limits the paper omits (`autopilot.outer_loop.outer_step`): tilt set-point [rad],
+        """Limits the paper omits (`autopilot.control.outer_loop.outer_step`): tilt set-point [rad],
         thrust [N], angle set-point rate [rad/s], with clamping anti-windup of the PI integral;
         inf (the default) disables each."""
         mem = self._outer_mem

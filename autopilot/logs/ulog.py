@@ -191,7 +191,7 @@ QUADPILOT_SENSOR = _fixed("quadpilot_sensor", *(f"double {n}" for n in SENSOR_FI
 """The sensor sample the controller saw (SENSOR_FIELDS without t), core frame."""
 QUADPILOT_REFERENCE = _fixed("quadpilot_reference", "double phi_d", "double theta_d", "double psi_d",
                              "double x_d", "double y_d", "double z_d", "double vx_d", "double vy_d", "double vz_d")
-"""Set-points (autopilot.flight_controller.SETPOINT_FIELDS): angles [rad], position reference
+"""Set-points (autopilot.control.flight_controller.SETPOINT_FIELDS): angles [rad], position reference
 [m], velocity set-point [m/s], core frame."""
 QUADPILOT_WRENCH = _fixed("quadpilot_wrench", *(f"double {n}" for n in COMMAND_FIELDS),
                           *(f"double {n}_applied" for n in COMMAND_FIELDS))

@@ -3,19 +3,19 @@
 A state machine driven by simulation time, like PX4's commander: it decides whether the
 vehicle may arm, which mode it is in and what a failsafe does; the navigator and the offboard
 part decide where the reference goes. The failsafes themselves (GCS, offboard, manual-control
-and sensor loss, the attitude failure) are :class:`~autopilot.failsafes.Failsafes`, the
-MANUAL_CONTROL sticks :class:`~autopilot.manual_control.ManualControl`; both are the
+and sensor loss, the attitude failure) are :class:`~autopilot.vehicle.failsafes.Failsafes`, the
+MANUAL_CONTROL sticks :class:`~autopilot.vehicle.manual_control.ManualControl`; both are the
 commander's parts.
 """
 from __future__ import annotations
 
 import math
 
-from autopilot.failsafes import Failsafes
-from autopilot.manual_control import ManualControl
 from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.messages import heartbeat_message, home_position_message
+from autopilot.vehicle.failsafes import Failsafes
+from autopilot.vehicle.manual_control import ManualControl
+from autopilot.vehicle.messages import heartbeat_message, home_position_message
 
 __all__ = ["Commander"]
 

@@ -15,7 +15,7 @@ from autopilot import frames
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
-from autopilot.messages import mission_current_message
+from autopilot.vehicle.messages import mission_current_message
 
 __all__ = ["MissionSequencer", "item_yaw"]
 

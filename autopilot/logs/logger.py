@@ -11,14 +11,14 @@ on simulation time.
 
 What a log holds
 ----------------
-.ulg (:class:`autopilot.ulog.FlightRecorder`): all parameters at the start, ``parameter_changed``
+.ulg (:class:`autopilot.logs.ulog.FlightRecorder`): all parameters at the start, ``parameter_changed``
 for every accepted change (PARAM_SET or a command; the registry's listener), vehicle_status on
 mode / arming / failsafe changes, vehicle_land_detected changes, every STATUSTEXT the vehicle
 sends (as logged strings), the true fault whenever one is requested, the inner loop's estimate
 at each boundary (the outer rate, 100 Hz) and the 1 kHz rows (PX4 topics at PX4's logger
 intervals unless QP_LOG_FULL is 1).
 
-.tlog (:class:`autopilot.tlog.TlogWriter`): every frame received and sent, its link index as
+.tlog (:class:`autopilot.logs.tlog.TlogWriter`): every frame received and sent, its link index as
 the tlog link number (0..3; higher indices share 3), stamped with simulation time plus the
 Unix time of boot (dated records, as MAVExplorer expects). A log's .tlog opens with the
 traffic since the previous log closed (or since boot), at most `backlog_bytes` of it, so a
@@ -37,9 +37,9 @@ from typing import BinaryIO
 
 import numpy as np
 
+from autopilot.logs.tlog import TlogWriter, tlog_record
+from autopilot.logs.ulog import FlightRecorder
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.tlog import TlogWriter, tlog_record
-from autopilot.ulog import FlightRecorder
 from quadwire.airframe import TABLE2, QuadrotorParams
 
 __all__ = ["FlightLogger", "LOG_FULL_PARAM"]
@@ -137,7 +137,7 @@ class FlightLogger:
             self.close()
 
     def observe(self, t_s: float, vehicle) -> None:
-        """:meth:`update` from an `autopilot.vehicle.Vehicle` at a step boundary, and the inner
+        """:meth:`update` from an `autopilot.vehicle.vehicle.Vehicle` at a step boundary, and the inner
         loop's estimate (the outer rate)."""
         on_ground = vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
         failsafe = vehicle.gcs_lost or vehicle.offboard_lost or vehicle.sensor_lost
@@ -185,7 +185,7 @@ class FlightLogger:
 
     # -- events ------------------------------------------------------------------------------
     def fault(self, t_s: float, req) -> None:
-        """A fault request the shell applied to the plant (`autopilot.failure_injection.FaultRequest`):
+        """A fault request the shell applied to the plant (`autopilot.vehicle.failure_injection.FaultRequest`):
         the whole true fault from then on (the additive fault from its t_on if later)."""
         if req.kind == "additive" and req.additive is not None:
             a = req.additive
@@ -232,7 +232,7 @@ class FlightLogger:
         self.recorder.statustext(self._t_s, int(msg.severity), text.rstrip("\0"))
 
     def tap(self, link: int, msg, data: bytes, incoming: bool) -> None:
-        """`autopilot.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
+        """`autopilot.shells.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
         open log's path inlined: it runs for every frame)."""
         tlog = self.tlog
         if tlog is None:

@@ -1,10 +1,10 @@
-"""The autopilot process: the flight controller of `autopilot.flight_controller` behind Zenoh.
+"""The autopilot process: the flight controller of `autopilot.control.flight_controller` behind Zenoh.
 
 It answers every sensor sample (`sitl/sample`) with the command of the same step
 (`fc/command`). Two modes:
 
 vehicle (the default)
-    a MAVLink vehicle (`autopilot.vehicle.Vehicle`, the commander) with a `MavlinkEndpoint`
+    a MAVLink vehicle (`autopilot.vehicle.vehicle.Vehicle`, the commander) with a `MavlinkEndpoint`
     (UDP to 127.0.0.1:14550 for a GCS and 127.0.0.1:14540 for MAVSDK, loopback by default,
     optionally a TCP server), as `gcs_tools.standalone` hosts them in one process: each sample is
     answered with ``Vehicle.step(sample)``; every ``--poll-ms`` of simulation time (10 ms),
@@ -45,10 +45,10 @@ import time
 import numba
 import numpy as np
 
-from autopilot.flight_controller import observer_cascade_step
+from autopilot.control.flight_controller import observer_cascade_step
 from autopilot.mavlink.dialect import Mode, command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
-from autopilot.mavlink_endpoint import add_link_arguments
+from autopilot.shells.mavlink_endpoint import add_link_arguments
 from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
@@ -152,7 +152,7 @@ class FcShell:
     """
 
     logger = None
-    """The flight logger (`autopilot.logger.FlightLogger`) the ground truth goes to: only a
+    """The flight logger (`autopilot.logs.logger.FlightLogger`) the ground truth goes to: only a
     vehicle that logs has one (`VehicleShell`)."""
 
     def __init__(self, session, keys: wire.Keys, controller, sample_timeout: float = 0.2,
@@ -504,12 +504,12 @@ class VehicleShell(FcShell):
     ----------
     session, keys, sample_timeout, wait_report, out
         As for `FcShell`.
-    vehicle : autopilot.vehicle.Vehicle
-    endpoint : autopilot.mavlink_endpoint.MavlinkEndpoint
+    vehicle : autopilot.vehicle.vehicle.Vehicle
+    endpoint : autopilot.shells.mavlink_endpoint.MavlinkEndpoint
     poll_ms : float
         Simulation time between step boundaries [ms] (10: the outer-loop period).
-    logger : autopilot.logger.FlightLogger, optional
-        Flight logs (`autopilot.log_store.attach_flight_logs`, ``truth_in_rows=False``): told the
+    logger : autopilot.logs.logger.FlightLogger, optional
+        Flight logs (`autopilot.logs.log_store.attach_flight_logs`, ``truth_in_rows=False``): told the
         vehicle's state at each boundary and, while a log is open, each step's row after its
         command was sent. This process has no true state nor applied wrench: the plant's
         ``sitl/truth`` rows (subscribed to here when logging) give quadpilot_truth and the
@@ -863,10 +863,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _vehicle(args):
     """(Vehicle, MavlinkEndpoint, FlightLogger or None, description) from the command line, as
     `gcs_tools.standalone` builds them."""
-    from autopilot.log_store import DirectoryLogStore, attach_flight_logs
-    from autopilot.mavlink_endpoint import MavlinkEndpoint, links_from_args, read_signing_key
+    from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
     from autopilot.parameters import registry_from_args
-    from autopilot.vehicle import Vehicle
+    from autopilot.shells.mavlink_endpoint import MavlinkEndpoint, links_from_args, read_signing_key
+    from autopilot.vehicle.vehicle import Vehicle
 
     try:
         params = registry_from_args(args.params, args.param,
@@ -902,9 +902,9 @@ def _vehicle(args):
 def _warm_up_vehicle(kind: str, prefilter: bool) -> None:
     """Load the compiled kernels of the vehicle's inner loop before the flight (its first arming
     would otherwise stall a real-time run for a few hundred ms)."""
-    from autopilot.flight_controller import FlightController
-    from autopilot.outer_loop import PAPER_GAINS
-    from autopilot.vehicle import default_inner_loop_factory
+    from autopilot.control.flight_controller import FlightController
+    from autopilot.control.outer_loop import PAPER_GAINS
+    from autopilot.vehicle.vehicle import default_inner_loop_factory
 
     try:
         warm_up(lambda: FlightController(default_inner_loop_factory(kind, prefilter),

@@ -16,7 +16,7 @@ import math
 from autopilot import frames
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.navigator import position_error
+from autopilot.vehicle.navigator import position_error
 
 __all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
 

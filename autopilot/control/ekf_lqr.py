@@ -1,9 +1,9 @@
 """EKF-based LQR inner loop: the paper's baseline (section 3.2, method.md section 8).
 
 An extended Kalman filter estimates the attitude state and the actuator fault,
-z = [x (6); d (3)], from the measured angles; the LQR gain of `autopilot.lqr` feeds the
+z = [x (6); d (3)], from the measured angles; the LQR gain of `autopilot.control.lqr` feeds the
 estimate back through the same control law as the LMI design, eq. (7), in the same kernel
-(`autopilot.inner_loop.control_law`):
+(`autopilot.control.inner_loop.control_law`):
 
     u_k = M a_{d,k} - K x^_{k|k} - d^_{k|k}.
 
@@ -46,7 +46,7 @@ with f); its arrays x, P, F, Q, R, K, y, S, SI, x_post, P_post are views into on
 numba kernel updates in place, so the 1 kHz path calls filterpy's own methods never and
 allocates nothing. filterpy's update()/predict() allocate a dozen arrays and invert S with
 scipy, about 70 us a step; the kernel does the same arithmetic (Joseph-form covariance update
-included) in about 1.6 us, 0.4 us of it numba's call overhead (`python -m autopilot.ekf_lqr`).
+included) in about 1.6 us, 0.4 us of it numba's call overhead (`python -m autopilot.control.ekf_lqr`).
 `EkfLqr(backend="filterpy")` runs filterpy's own update() and predict() instead, as the
 reference the tests compare the kernel with.
 """
@@ -59,8 +59,8 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
-from autopilot.attitude_model import N_U, N_X, N_Y, AttitudeModel
-from autopilot.inner_loop import (
+from autopilot.control.attitude_model import N_U, N_X, N_Y, AttitudeModel
+from autopilot.control.inner_loop import (
     InnerLoop,
     LinearInnerLoop,
     acting_torques,
@@ -69,7 +69,7 @@ from autopilot.inner_loop import (
     python_inner_step,
     setpoint_matrix,
 )
-from autopilot.lqr import LqrWeights, design_lqr
+from autopilot.control.lqr import LqrWeights, design_lqr
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import S_ANGLES, S_T
@@ -85,7 +85,7 @@ DEFAULT_Q_D = 1e-4
 """q_d, random-walk variance per step of each fault component [(N m)^2]; see EkfLqr."""
 VEHICLE_Q_D = 2e-7
 """q_d of the roll and pitch faults in the MAVLink vehicle's default tuning (QP_TUNING = 1,
-`autopilot.controller_assembly`) [(N m)^2]: with VEHICLE_Q_D_PSI a fault estimate slow enough
+`autopilot.vehicle.controller_assembly`) [(N m)^2]: with VEHICLE_Q_D_PSI a fault estimate slow enough
 for the cascade to tolerate 25 ms of command delay in hover (DEFAULT_Q_D: 12 ms; 1e-7 on all
 three: 27 ms, but the paper's full fault, -10 N m pitch and -13 N m yaw, then tilts the vehicle
 to 158 deg in hover; with these values 90 deg, recovered). The paper's scenarios keep
@@ -253,11 +253,11 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
     """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place).
 
     Two additions, neither acting in the paper's flights (there the filter of the module text
-    to the bit): samples missed since the last one (`autopilot.inner_loop.missed_steps` from
+    to the bit): samples missed since the last one (`autopilot.control.inner_loop.missed_steps` from
     the sample's time) are first predicted through with the held command (`_predict_held`),
     so the update after a stall corrects a current prediction with the covariance grown over
     the gap; and the prediction uses the torques the rotors realise
-    (`autopilot.inner_loop.acting_torques`, cst[_C_ROTORS]), not commanded ones they cannot
+    (`autopilot.control.inner_loop.acting_torques`, cst[_C_ROTORS]), not commanded ones they cannot
     give (which the fault estimate would integrate).
     """
     for _ in range(missed_steps(sample[S_T], buf[_B_T_LAST], cst[_C_TS])):
@@ -347,7 +347,7 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
 @numba.njit(cache=True)
 def _ekf_inner_step(sample, setpoints, command, buf, cst):
     """`_ekf_lqr_step` in the form of `InnerLoop.cascade_kernel` (see
-    `autopilot.inner_loop.python_inner_step`)."""
+    `autopilot.control.inner_loop.python_inner_step`)."""
     _ekf_lqr_step(buf, cst, sample, setpoints[0:3], command[0], command[1:4])
 
 
@@ -644,7 +644,7 @@ class EkfLqr(InnerLoop):
 
 
 def _benchmark(n: int = 200_000) -> float:
-    """Cost of one `EkfLqr.step` on a noisy hover [us] (run `python -m autopilot.ekf_lqr`)."""
+    """Cost of one `EkfLqr.step` on a noisy hover [us] (run `python -m autopilot.control.ekf_lqr`)."""
     import time
 
     loop = EkfLqr()

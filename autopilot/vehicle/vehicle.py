@@ -2,18 +2,18 @@
 
 :class:`Vehicle` is a thin façade that wires the parts PX4 also keeps apart:
 
-* :mod:`autopilot.commander`: arming with pre-arm checks, flight modes, land detection
-  (:mod:`autopilot.land_detector`); its failsafes (:mod:`autopilot.failsafes`) and the
-  MANUAL_CONTROL sticks (:mod:`autopilot.manual_control`);
-* :mod:`autopilot.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
-  segments (15)-(18) and their heading (:mod:`autopilot.heading`); missions
-  (:mod:`autopilot.mission_sequencer`, the lemniscate (19) as a mission pattern);
-* :mod:`autopilot.offboard`: SET_POSITION_TARGET_* targets and their stream;
-* :mod:`autopilot.commands`: the command table (command id -> handler);
-* :mod:`autopilot.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
-* :mod:`autopilot.controller_assembly`: the flight controller the parameters ask for;
-* :mod:`autopilot.failure_injection`: injected faults, as requests for the plant;
-* :mod:`autopilot.vehicle_status`: the state they share (sample, armed, mode, home, ...).
+* :mod:`autopilot.vehicle.commander`: arming with pre-arm checks, flight modes, land detection
+  (:mod:`autopilot.vehicle.land_detector`); its failsafes (:mod:`autopilot.vehicle.failsafes`) and the
+  MANUAL_CONTROL sticks (:mod:`autopilot.vehicle.manual_control`);
+* :mod:`autopilot.vehicle.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
+  segments (15)-(18) and their heading (:mod:`autopilot.vehicle.heading`); missions
+  (:mod:`autopilot.vehicle.mission_sequencer`, the lemniscate (19) as a mission pattern);
+* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* targets and their stream;
+* :mod:`autopilot.vehicle.commands`: the command table (command id -> handler);
+* :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
+* :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
+* :mod:`autopilot.vehicle.failure_injection`: injected faults, as requests for the plant;
+* :mod:`autopilot.vehicle.vehicle_status`: the state they share (sample, armed, mode, home, ...).
 
 It owns no clock and no socket. The shell calls
 
@@ -41,22 +41,22 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot import frames
-from autopilot.commander import Commander
-from autopilot.commands import handle_command
-from autopilot.controller_assembly import ControllerAssembly, default_inner_loop_factory
-from autopilot.failure_injection import FailureInjector, FaultRequest
-from autopilot.land_detector import LandDetector
 from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.ftp import FtpServer, vehicle_tree
 from autopilot.mavlink.log_transfer import LogTransfer
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.telemetry import TelemetryScheduler
-from autopilot.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
-from autopilot.navigator import Navigator
-from autopilot.offboard import Offboard
 from autopilot.parameters import ParameterRegistry
-from autopilot.vehicle_status import VehicleStatus
+from autopilot.vehicle.commander import Commander
+from autopilot.vehicle.commands import handle_command
+from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
+from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
+from autopilot.vehicle.land_detector import LandDetector
+from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
+from autopilot.vehicle.navigator import Navigator
+from autopilot.vehicle.offboard import Offboard
+from autopilot.vehicle.vehicle_status import VehicleStatus
 from quadwire.airframe import TABLE2, QuadrotorParams
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
@@ -136,7 +136,7 @@ class Vehicle:
     def attach_shell(self, unix_time: float | None = None, links=None, log_store=None) -> None:
         """What only the shell knows: `unix_time` [s] at simulation time 0 (SYSTEM_TIME,
         FLIGHT_INFORMATION), the indices of its links (per-link telemetry), and a log store
-        (`autopilot.log_store.DirectoryLogStore` or any object with entries() and
+        (`autopilot.logs.log_store.DirectoryLogStore` or any object with entries() and
         read(id, offset, n)) served by log download and FTP's ``log/``."""
         self.messages.unix_epoch_s = unix_time
         self.telemetry.links = None if links is None else list(links)
@@ -243,7 +243,7 @@ class Vehicle:
     @property
     def rotor_limit(self) -> float:
         """The plant's rotor speed limit [rad/s] (inf: none), which the inner loop's estimator
-        models (`autopilot.controller_assembly.ControllerAssembly.rotor_limit`); the host sets
+        models (`autopilot.vehicle.controller_assembly.ControllerAssembly.rotor_limit`); the host sets
         it from the plant it flies (the split shell from the plant's handshake)."""
         return self.controller.rotor_limit
 

@@ -11,7 +11,7 @@ import os
 import time
 from pathlib import Path
 
-from autopilot.logger import FlightLogger
+from autopilot.logs.logger import FlightLogger
 from autopilot.mavlink.log_transfer import LogEntry
 
 __all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "DatedLogFiles", "attach_flight_logs"]
@@ -68,7 +68,7 @@ class DirectoryLogStore:
 class DatedLogFiles:
     """Opens the files of one flight log in PX4's layout: ``ROOT/YYYY-MM-DD/HH_MM_SS.ulg`` and
     ``.tlog``, named from the wall clock (UTC) at the moment the log opens (a name taken adds
-    ``_1``, ``_2``, ...). The `autopilot.logger.FlightLogger` ``open_pair``.
+    ``_1``, ``_2``, ...). The `autopilot.logs.logger.FlightLogger` ``open_pair``.
 
     Parameters
     ----------
@@ -107,8 +107,8 @@ def attach_flight_logs(vehicle, endpoint, root, boot_unix_s: float, truth_in_row
 
     Parameters
     ----------
-    vehicle : autopilot.vehicle.Vehicle
-    endpoint : autopilot.mavlink_endpoint.MavlinkEndpoint
+    vehicle : autopilot.vehicle.vehicle.Vehicle
+    endpoint : autopilot.shells.mavlink_endpoint.MavlinkEndpoint
     root : path
     boot_unix_s : float
         Unix time at simulation time 0 [s] (the tlog's dates).

@@ -7,15 +7,15 @@ velocity when the vehicle is more than QP_REPLAN_ERR away from its reference), s
 the flight controller follows stays C3-continuous through any re-plan: a mode change, a second
 go-to, an offboard switch, a mission restart. Segment durations are the shortest whose peak
 speed, acceleration and jerk (checked on the derivative polynomials,
-`autopilot.trajectories.plan_from_state`) respect the limits: the cruise and climb speeds
+`autopilot.control.trajectories.plan_from_state`) respect the limits: the cruise and climb speeds
 (MPC_XY_CRUISE, MPC_Z_V_AUTO_UP / _DN, MPC_TKO_SPEED, MPC_LAND_SPEED, DO_CHANGE_SPEED) capped
 by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, MPC_ACC_HOR, MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and
 MPC_JERK_AUTO (offboard velocity: MPC_JERK_MAX). A leg started while moving either flies one
 segment from the moving state to its target or brakes to a stop first and flies a rest-to-rest
 segment from there, whichever arrives sooner. Hold brakes smoothly to a stop. The lemniscate
 (19) is a mission pattern. Missions are sequenced by
-:class:`~autopilot.mission_sequencer.MissionSequencer`, the heading of the legs is
-:class:`~autopilot.heading.Heading`'s.
+:class:`~autopilot.vehicle.mission_sequencer.MissionSequencer`, the heading of the legs is
+:class:`~autopilot.vehicle.heading.Heading`'s.
 
 Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
 """
@@ -26,10 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.heading import Heading
-from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.mission_sequencer import MissionSequencer
-from autopilot.trajectories import (
+from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
     LinearSegment,
@@ -38,6 +35,9 @@ from autopilot.trajectories import (
     plan_from_state,
     rest_to_rest_duration,
 )
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.heading import Heading
+from autopilot.vehicle.mission_sequencer import MissionSequencer
 from quadwire.signals import S_PSI
 
 __all__ = ["Navigator", "Leg", "position_error", "SPEED_FACTOR", "LAND_TARGET_BELOW", "TAKEOFF_DONE_TOL"]

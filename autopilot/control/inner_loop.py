@@ -4,7 +4,7 @@ Both follow the control law (7), u_k = M x_{d,k} - [K, I] z^_k: state feedback o
 estimated attitude and compensation of the estimated actuator fault d^, implemented once
 (`control_law`, a compiled kernel both loops' kernels call). They differ in the
 estimator: the LMI design's constant-gain observer (6) (`ObserverStateFeedback`), or an
-extended Kalman filter (`autopilot.ekf_lqr.EkfLqr`).
+extended Kalman filter (`autopilot.control.ekf_lqr.EkfLqr`).
 
 Each step reads the measured angles from a sensor sample (layout `quadwire.signals`) and writes
 the three torques into a caller-owned array, so the 1 kHz path allocates nothing.
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from autopilot.attitude_model import ANGLE_INDEX, AttitudeModel
+from autopilot.control.attitude_model import ANGLE_INDEX, AttitudeModel
 from quadwire.airframe import QuadrotorParams
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 from quadwire.signals import S_ANGLES, S_T
@@ -108,7 +108,7 @@ class InnerLoop(abc.ABC):
 
     def cascade_kernel(self) -> tuple[Callable, tuple]:
         """(inner_step, inner_args): this loop's step in the form the cascade's one order,
-        `autopilot.flight_controller.cascade_step`, calls it,
+        `autopilot.control.flight_controller.cascade_step`, calls it,
         ``inner_step(sample, setpoints, command, *inner_args)`` (see `python_inner_step`).
 
         This default runs `step` through `python_inner_step`; loops with a compiled step return
@@ -119,7 +119,7 @@ class InnerLoop(abc.ABC):
 
 def python_inner_step(sample: np.ndarray, setpoints: np.ndarray, command: np.ndarray, inner: InnerLoop) -> None:
     """One step of `inner` in the form of `InnerLoop.cascade_kernel`: it reads the angle
-    set-points setpoints[0:3] [rad] (`autopilot.flight_controller.SETPOINT_FIELDS`) and the thrust
+    set-points setpoints[0:3] [rad] (`autopilot.control.flight_controller.SETPOINT_FIELDS`) and the thrust
     command[0] [N], and writes the torques command[1:4] [N m] (`quadwire.signals.COMMAND_FIELDS`)."""
     inner.step(sample, setpoints[0:3], command[0], command[1:4])
 
@@ -127,7 +127,7 @@ def python_inner_step(sample: np.ndarray, setpoints: np.ndarray, command: np.nda
 @numba.njit(cache=True)
 def control_law(z, angle_sp, law, u_out):
     """Control law (7), u_k = M x_{d,k} - K x^_k - d^_k, the one implementation of both inner
-    loops (`observer_feedback_step`, and the EKF's `autopilot.ekf_lqr._ekf_lqr_step`).
+    loops (`observer_feedback_step`, and the EKF's `autopilot.control.ekf_lqr._ekf_lqr_step`).
 
     Parameters
     ----------

@@ -5,7 +5,7 @@ at once, so clients do not wait for retries. A handler is
 
     handler(v, p, frame, t, t_wall) -> (MAV_RESULT, text, extra replies)
 
-with `v` the :class:`~autopilot.vehicle.Vehicle` (its parts: commander, navigator, offboard,
+with `v` the :class:`~autopilot.vehicle.vehicle.Vehicle` (its parts: commander, navigator, offboard,
 failures, messages, telemetry), `p` the seven parameters as floats (COMMAND_INT's global x/y
 already in degrees, NaN where unset), `frame` the MAV_FRAME (MAV_FRAME_GLOBAL for
 COMMAND_LONG), t and t_wall simulation and wall-clock time [s]. A non-empty text goes out as
@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
-from autopilot.commander import ATTITUDE_MODES_REFUSED, PX4_ATTITUDE_MAIN_MODES
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.messages import autopilot_version_message, protocol_version_message
-from autopilot.navigator import position_error
-from autopilot.offboard import MAX_TARGET_SPEED
+from autopilot.vehicle.commander import ATTITUDE_MODES_REFUSED, PX4_ATTITUDE_MAIN_MODES
+from autopilot.vehicle.messages import autopilot_version_message, protocol_version_message
+from autopilot.vehicle.navigator import position_error
+from autopilot.vehicle.offboard import MAX_TARGET_SPEED
 
 __all__ = ["COMMANDS", "ARM_FORCE_MAGIC", "handle_command", "command_params"]
 

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.attitude_model import AttitudeModel
-from autopilot.inner_loop import LinearInnerLoop
-from autopilot.outer_loop import OuterGains
+from autopilot.control.attitude_model import AttitudeModel
+from autopilot.control.inner_loop import LinearInnerLoop
+from autopilot.control.outer_loop import OuterGains
 from quadwire.airframe import TABLE2, QuadrotorParams
 
 MARGINAL_DECAY_RATE = 0.05

@@ -13,7 +13,7 @@ Why not pymavlink's writer itself: its only timestamped path is inside ``recv_ms
 frame's bytes, with the time it is given; the tests read the files back with pymavlink's reader
 and ``mavlogdump.py``.
 
-Flushing: like :class:`autopilot.ulog.ULogWriter`, records collect in memory and go to the file
+Flushing: like :class:`autopilot.logs.ulog.ULogWriter`, records collect in memory and go to the file
 (and its ``flush()``) when the log time has advanced ``flush_interval_us`` (100 ms) since the
 last flush, so a SIGKILL loses less than 100 ms of traffic.
 """

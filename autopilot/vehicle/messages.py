@@ -18,9 +18,9 @@ from importlib import metadata
 import numpy as np
 
 from autopilot import frames
-from autopilot.failure_detector import canonical_euler
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.failure_detector import canonical_euler
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
