@@ -116,8 +116,10 @@ def inner_key(inner) -> str:
     if inner.name == "lmi":
         return "lmi-" + inner.design_key
     ekf = inner
-    blob = json.dumps([ekf.K.round(12).tolist(), ekf.q_x, ekf.q_d, ekf.sigma_omega,
-                       ekf.noise_variance, ekf.omega_d_source])
+    # K to 9 significant digits: LAPACK builds differ in its last bits (K.round(12) gave another
+    # key on a fresh install, and every shipped EKF-LQR tuning was missed and re-tuned).
+    gain = [float(f"{g:.8e}") for g in ekf.K.ravel()]
+    blob = json.dumps([gain, ekf.q_x, ekf.q_d, ekf.sigma_omega, ekf.noise_variance, ekf.omega_d_source])
     return "ekf-" + hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
