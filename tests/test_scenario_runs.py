@@ -61,6 +61,14 @@ def _broken(tmp_path: Path, stem: str, old: str, new: str, name: str) -> Path:
     return p
 
 
+def _edit(path: Path, *replacements: tuple[str, str]) -> None:
+    text = path.read_text()
+    for old, new in replacements:
+        assert old in text, old
+        text = text.replace(old, new)
+    path.write_text(text)
+
+
 def test_broken_copies_fail_with_their_numbers(tmp_path):
     tight = _broken(tmp_path, "square", "path_deviation: {max_m: 0.36}", "path_deviation: {max_m: 0.02}",
                     "square_too_tight")
@@ -87,25 +95,17 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     """Issue 25: each new condition, plan and check in a copy of its shipped scenario that must fail."""
     limits = _broken(tmp_path, "goto_brake_hold", "max_distance_m: 3.1, max_overshoot_m: 0.47",
                      "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
-    text = limits.read_text()
-    for old, new in (("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
-                     ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
-                     ("altitude_overshoot: {max_m: 0.27}", "altitude_overshoot: {max_m: 0.05}")):
-        assert old in text
-        text = text.replace(old, new)
-    limits.write_text(text)
+    _edit(limits, ("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
+          ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
+          ("altitude_overshoot: {max_m: 0.27}", "altitude_overshoot: {max_m: 0.05}"))
     off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
                        "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
     mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 41.5}",
                       "time_to_item: {item: 2, max_s: 30}", "mission_too_slow")
-    text = mission.read_text()
-    for old, new in (("optional: true, ", ""), ("mode_changes: {none: true, after_event: start}",
-                                                 "mode_changes: {none: true, after_event: guard}"),
-                     ("loiter_time: {seconds: 4, alt: 12}", "loiter_time: {seconds: 4, alt: 14}"),
-                     ("altitude_overshoot: {max_m: 0.32}", "altitude_overshoot: {max_m: 0.32, target_m: 12}")):
-        assert old in text
-        text = text.replace(old, new)
-    mission.write_text(text)
+    _edit(mission, ("optional: true, ", ""),
+          ("mode_changes: {none: true, after_event: start}", "mode_changes: {none: true, after_event: guard}"),
+          ("loiter_time: {seconds: 4, alt: 12}", "loiter_time: {seconds: 4, alt: 14}"),
+          ("altitude_overshoot: {max_m: 0.32}", "altitude_overshoot: {max_m: 0.32, target_m: 12}"))
     velocity = _broken(tmp_path, "offboard_velocity", "{t: 10, v_north: 2, yaw_rate_deg_s: 20}",
                        "{t: 10, v_north: 1.5, yaw_rate_deg_s: 20}", "velocity_elsewhere")
     out = gcs(str(limits), str(off_path), str(mission), str(velocity), "--jobs", "2", "-q", cwd=tmp_path)
