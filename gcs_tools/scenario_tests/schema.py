@@ -5,10 +5,17 @@ and controller, home, seed, plant options, a mission (inline items or a ``.waypo
 file beside it) or an offboard plan, a **timeline** of events (at a simulation time, or when a
 condition first holds) and the **checks** the flight must pass. SCENARIOS.md shows a complete file.
 
-Errors: :func:`load_file` raises :class:`ScenarioFileError` whose lines name the field (its
-path in the file), the line of the file and what was expected, e.g.::
+Errors: :func:`load_file` raises :class:`ScenarioFileError` with every error of the file at
+once, in line order, each naming the line of the file, the field (its path in the file) and
+what was expected, e.g.::
 
     square.yaml:14: timeline[2].do.mode: expected a PX4 mode name (AUTO.MISSION, ...), got 'MISION'
+    square.yaml:15: timeline[3].when.event: unknown event 'cut' (known: go)
+
+The fields are checked by pydantic (its messages put in our words, `_field_message`), the
+references between them (event names, points, mission items) and what can never happen (an
+event after the duration, ``reached:`` without a mission) by `cross_reference_errors` on the
+file's own data, so both kinds come in one pass, each at its own line.
 
 Units: metres, seconds, degrees; positions are local NED about home (``north``, ``east``) with
 ``alt`` in metres above home (up).
