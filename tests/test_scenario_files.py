@@ -220,11 +220,11 @@ def test_every_error_of_a_file_in_one_pass_with_its_line():
         "bad.yaml:6: mission.items[1].change_speed: expected a mapping (speed), got 2",
         "bad.yaml:12: timeline[2].name: event name 'go' is used twice (first at timeline[1])",
         "bad.yaml:12: timeline[2].when.event: unknown event 'cut' (known: go)",
-        "bad.yaml:13: timeline[3].when.reached: reached: 1: item 1 is a change_speed (a DO item): PX4 reports no "
+        "bad.yaml:13: timeline[3].when.reached: item 1 is a change_speed (a DO item): PX4 reports no "
         "MISSION_ITEM_REACHED for it: the event can never fire",
         "bad.yaml:14: timeline[4].at: at 31 s is after the duration (30 s): the event can never fire",
         "bad.yaml:15: timeline[5].when.arrived: arrived needs a goto action in the timeline: the event can never fire",
-        "bad.yaml:17: checks.items_reached[1]: item 1: item 1 is a change_speed (a DO item): PX4 reports no "
+        "bad.yaml:17: checks.items_reached[1]: item 1 is a change_speed (a DO item): PX4 reports no "
         "MISSION_ITEM_REACHED for it",
         "bad.yaml:18: checks.path_deviation.max_m: expected greater than 0, got -1",
         "bad.yaml:19: checks.failsafe.after_event: 'nope' is not an event name (known: go)",
@@ -235,14 +235,14 @@ def test_every_error_of_a_file_in_one_pass_with_its_line():
 def test_what_can_never_fire_is_refused_before_anything_flies():
     errs = errors_of("name: x\nduration: 20\ntimeline:\n  - {at: 1, do: arm}\n  - {when: {reached: 0}, do: land}\n"
                      "  - {when: {since_arming: 25}, do: land}\n  - {at: 15, after: 6, do: rtl}\n")
-    assert errs == ["bad.yaml:5: timeline[1].when.reached: reached: 0 needs a mission (there is none): the event "
+    assert errs == ["bad.yaml:5: timeline[1].when.reached: needs a mission (there is none): the event "
                     "can never fire",
                     "bad.yaml:6: timeline[2].when.since_arming: since_arming 25 s is after the duration (20 s): the "
                     "event can never fire",
                     "bad.yaml:7: timeline[3].at: at 15 s + after 6 s is after the duration (20 s): the event can "
                     "never fire"]
     errs = errors_of(GOOD.replace("{reached: 1}", "{reached: 3}"))
-    assert errs == ["bad.yaml:11: timeline[2].when.reached: reached: 3: the mission has no item 3 (items 0-2): the "
+    assert errs == ["bad.yaml:11: timeline[2].when.reached: the mission has no item 3 (items 0-2): the "
                     "event can never fire"]
     # optional changes whether a run fails, not what can never fire
     assert errors_of(GOOD.replace("{reached: 1}, after: 2,", "{reached: 7}, optional: true,"))

@@ -668,16 +668,16 @@ def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[
     kinds = [_kind(it) for it in items] if items is not None else None
     has_goto = any(_kind(ev.get("do")) == "goto" for ev in events)
 
-    def item_error(seq, what: str) -> str | None:
+    def item_error(seq) -> str | None:
+        """Why mission item `seq` is never reported reached (None: it may be)."""
         if mission is None:
-            return f"{what} needs a mission (there is none)"
+            return "needs a mission (there is none)"
         if kinds is None or not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
             return None
         if seq >= len(kinds):
-            return f"{what}: the mission has no item {seq} (items 0-{len(kinds) - 1})"
+            return f"the mission has no item {seq} (items 0-{len(kinds) - 1})"
         if kinds[seq] in _DO_ITEMS:
-            return (f"{what}: item {seq} is a {kinds[seq]} (a DO item): PX4 reports no MISSION_ITEM_REACHED "
-                    "for it")
+            return f"item {seq} is a {kinds[seq]} (a DO item): PX4 reports no MISSION_ITEM_REACHED for it"
         return None
 
     for i, ev in enumerate(events):
@@ -690,7 +690,7 @@ def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[
         if isinstance(ref, str) and ref not in names:
             errs.append((("timeline", i, "when", "event"), f"unknown event {ref!r} {known}"))
         if when.get("reached") is not None:
-            why = item_error(when["reached"], f"reached: {when['reached']}")
+            why = item_error(when["reached"])
             if why:
                 errs.append((("timeline", i, "when", "reached"), why + ": the event can never fire"))
         since = _num(when.get("since_arming"))
@@ -720,12 +720,12 @@ def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[
             errs.append((("checks", "items_reached"), "items_reached needs a mission"))
         elif isinstance(reached, list):
             for j, seq in enumerate(reached):
-                why = item_error(seq, f"item {seq}")
+                why = item_error(seq)
                 if why:
                     errs.append((("checks", "items_reached", j), why))
     seq = _mapping(checks, "time_to_item").get("item")
     if "time_to_item" in checks and checks["time_to_item"] is not None:
-        why = item_error(seq, "time_to_item")
+        why = item_error(seq)
         if why:
             errs.append((("checks", "time_to_item", "item") if seq is not None else ("checks", "time_to_item"), why))
     pt = _mapping(checks, "final_position").get("point")
