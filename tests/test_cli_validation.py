@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from autopilot import fc_process
+from autopilot.shells import fc_process
 from gcs_tools import launcher, standalone
 from sitl import plant_process
 
@@ -28,6 +28,8 @@ BAD = [  # (option, value, what the one line must say)
     ("--hold-time", "-1", "not in (0, 10] s"),
     ("--hold-time", "nan", "not in (0, 10] s"),
     ("--omega-max", "-1", "not in (0, 100000] rad/s"),
+    ("--position-noise-var", "-1", "not in [0, 1000] m^2"),
+    ("--angle-noise-var", "nan", "not in [0, 1000] rad^2"),
     ("--retransmit", "0", "not in [0.01, 60] s"),
     ("--seed", "-3", "not in [0, 4294967295]"),
     ("--port", "99999", "not in [1, 65534]"),
@@ -107,7 +109,7 @@ def _run(*argv, timeout=60):
     (["-m", "gcs_tools.launcher", "up", "--port", "99999"], "argument --port: 99999 is not in [1, 65534]"),
     (["-m", "gcs_tools.launcher", "up", "--params", "/nonexistent/p"], "argument --params"),
     (["-m", "sitl.plant_process", "--speed", "inf"], "argument --speed: inf is not in (0, 1000]"),
-    (["-m", "autopilot.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
+    (["-m", "autopilot.shells.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
     (["-m", "gcs_tools.standalone", "--gcs", "nonsense"], "argument --gcs: 'nonsense' is not HOST:PORT"),
 ])
 def test_real_commands_exit_2_with_one_line(argv, needle):
