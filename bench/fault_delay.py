@@ -8,10 +8,10 @@ Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the 
   plant) switched on in a 10 m hold: peak tilt, largest distance from the hold point, failsafe;
 - the same fault during the paper's surveillance flight (at 22 s): peak tilt, largest distance
   from the reference after the fault, divergence;
-- the delay margin the linearised cascade reports (`autopilot.cascade.delay_margin`) and the
+- the delay margin the linearised cascade reports (`autopilot.control.cascade.delay_margin`) and the
   peak tilt of 20 s hovers (rotor limits on) with the command that many ms late and 2 ms more;
 - for the LMI loop of QP_TUNING 1, the delay certificate shipped with it
-  (autopilot/designs/delay_vehicle.npz, `autopilot.delay_design`).
+  (autopilot/control/designs/delay_vehicle.npz, `autopilot.control.delay_design`).
 
 Targets of issue 22: tilt <= 25 deg, error <= 1.0 m, no failsafe; margin >= 30 ms with a
 hover under 5 deg at the margin. Takes a few minutes (about ten flights).
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import argparse
 
-from autopilot.cascade import delay_margin
-from autopilot.controller_assembly import default_inner_loop_factory
+from autopilot.control.cascade import delay_margin
+from autopilot.vehicle.controller_assembly import default_inner_loop_factory
 from gcs_tools.fault_delay import hover_delay, hover_fault, surveillance_fault, tuning_gains
 
 
@@ -50,7 +50,7 @@ def main(argv=None) -> None:
         print(f"{kind:<10} {h.peak_tilt_deg:10.1f} {h.position_error_m:9.2f} {'yes' if h.failsafe else 'no':>3} {st} "
               f"{steps:5d}ms {at:8.1f} {beyond:9.1f}")
     if args.tuning == 1:
-        from autopilot.delay_design import vehicle_delay_design, verify_delay_certificate
+        from autopilot.control.delay_design import vehicle_delay_design, verify_delay_certificate
         print("\nLMI loop: " + str(verify_delay_certificate(vehicle_delay_design())))
     print("targets: tilt <= 25 deg, error <= 1.0 m, no failsafe, margin >= 30 ms, tilt @m < 5 deg")
 

@@ -128,7 +128,7 @@ def hover_delay(ctrl: int, delay_steps: int, params: dict | None = None, seconds
 
 def tuning_gains(controller: str, tuning: int):
     """The outer gains QP_TUNING `tuning` flies `controller` ("lmi", "ekf_lqr") with."""
-    from autopilot.controller_assembly import controller_key
+    from autopilot.vehicle.controller_assembly import controller_key
     params = ParameterRegistry(overrides={"QP_CTRL": 0 if controller == "lmi" else 1, "QP_TUNING": tuning})
     return controller_key(params)[2]
 
@@ -137,8 +137,8 @@ def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0) -> Fligh
     """The paper's surveillance flight with its full fault at 22 s, flown with the vehicle's
     inner loop and outer gains of `tuning` (QP_TUNING), rotors unlimited (the paper's plant);
     position error = largest distance from the reference after the fault."""
-    from autopilot.controller_assembly import default_inner_loop_factory
-    from autopilot.flight_controller import FlightController
+    from autopilot.control.flight_controller import FlightController
+    from autopilot.vehicle.controller_assembly import default_inner_loop_factory
     from gcs_tools.metrics import position_reference
     from gcs_tools.scenario import load_scenario
     from gcs_tools.simulate import simulate

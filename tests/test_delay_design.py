@@ -1,6 +1,6 @@
-"""The delay certificate of the vehicle's inner loop (autopilot/delay_design.py, docs/delay_design.md).
+"""The delay certificate of the vehicle's inner loop (autopilot/control/delay_design.py, docs/delay_design.md).
 
-The shipped file autopilot/designs/delay_vehicle.npz holds the gains and the Lyapunov-Krasovskii
+The shipped file autopilot/control/designs/delay_vehicle.npz holds the gains and the Lyapunov-Krasovskii
 matrices; the test rebuilds the loop from the gains and re-checks the conditions in numpy, then
 checks the conclusion independently: the delay-line loop is stable at every constant delay
 0..h and every vertex.
@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from autopilot import delay_design as DD
-from autopilot import lmi_design as L
-from autopilot.attitude_model import AttitudeModel, rate_vertices
-from autopilot.controller_assembly import default_inner_loop_factory
+from autopilot.control import delay_design as DD
+from autopilot.control import lmi_design as L
+from autopilot.control.attitude_model import AttitudeModel, rate_vertices
+from autopilot.vehicle.controller_assembly import default_inner_loop_factory
 
 MODEL = AttitudeModel.from_params()
 
@@ -100,7 +100,7 @@ def test_the_certified_range_is_inside_the_linear_margin(design, kind):
 
 
 # --------------------------------------------------------------------------------------------
-# item 4: a fault beyond the rotors is reported (autopilot/authority_monitor.py)
+# item 4: a fault beyond the rotors is reported (autopilot/vehicle/authority_monitor.py)
 # --------------------------------------------------------------------------------------------
 def test_a_fault_beyond_the_rotors_is_reported_and_one_within_them_is_not():
     """Rotor limits on (the default vehicle): the paper's full fault asks more than three times

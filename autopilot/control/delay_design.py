@@ -1,6 +1,6 @@
 """The inner loop designed and certified with the command delay in it (docs/delay_design.md).
 
-The paper's design (`autopilot.lmi_design`) has no delay. A command that reaches the plant
+The paper's design (`autopilot.control.lmi_design`) has no delay. A command that reaches the plant
 tau steps late enters the discrete model (5) as
 
     x_{k+1} = A(x_k) x_k + B (u_{k-tau} + d_k)
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg as sla
 
-from autopilot.attitude_model import N_U, N_X, AttitudeModel, discrete_A, rate_vertices
+from autopilot.control.attitude_model import N_U, N_X, AttitudeModel, discrete_A, rate_vertices
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 
 DESIGN_DIR = Path(__file__).resolve().parent / "designs"
@@ -461,7 +461,7 @@ def search_gains(start, b: float, fault: float, D: int, torque_noise_max: float,
 # --------------------------------------------------------------------------------------------
 VEHICLE_DELAY_FILE = DESIGN_DIR / "delay_vehicle.npz"
 """The delay certificate of the MAVLink vehicle's LMI loop (QP_TUNING 1, the gains of
-`autopilot.lmi_design.VEHICLE_SPEC`), made by `python -m autopilot.delay_design`, re-checked by
+`autopilot.control.lmi_design.VEHICLE_SPEC`), made by `python -m autopilot.control.delay_design`, re-checked by
 tests/test_delay_design.py."""
 
 VEHICLE_H = 20
@@ -482,7 +482,7 @@ def _main() -> None:
                                                  f"{VEHICLE_DELAY_FILE.name} (docs/delay_design.md).")
     parser.add_argument("--steps", type=int, default=VEHICLE_H, help="largest delay certified [steps]")
     args = parser.parse_args()
-    from autopilot.lmi_design import vehicle_design
+    from autopilot.control.lmi_design import vehicle_design
     t0 = time.perf_counter()
     rp, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
     notes = {}

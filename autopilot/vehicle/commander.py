@@ -69,7 +69,7 @@ class Commander:
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat)
         self.authority = AuthorityMonitor(params, quad)
-        """Whether the rotors realise the command (`autopilot.authority_monitor`, issue 22)."""
+        """Whether the rotors realise the command (`autopilot.vehicle.authority_monitor`, issue 22)."""
         self.shell_alert = False
         """Set by the process shell while it reports a control failure of its own (the plant
         cut the thrust after an autopilot stall, a non-finite controller output): system_status
