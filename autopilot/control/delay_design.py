@@ -436,24 +436,50 @@ def axis_figures(g, b: float, fault: float, noise_var: float = PAPER_ANGLE_NOISE
     return {"peak_deg": float(np.degrees(peak)), "torque_noise": float(np.sqrt(u @ S @ u)), "margin_steps": margin}
 
 
-def search_gains(start, b: float, fault: float, D: int, torque_noise_max: float,
-                 rho_max: float = 0.9995, Ts: float = 1e-3, max_evaluations: int = 1500) -> np.ndarray:
+def search_gains(starts, b: float, fault: float, D: int, torque_noise_max: float, k_angle_max: float = np.inf,
+                 rho_max: float = 0.9995, Ts: float = 1e-3, max_evaluations: int = 1200) -> np.ndarray:
     """Per-axis gains minimising the peak angle after the fault torque (`axis_figures`) with
-    the spectral radius below rho_max at the delays 0..D (every D/8-th) and the torque noise
-    below torque_noise_max (Nelder-Mead in log(gains))."""
+    the spectral radius below rho_max at the delays 0..D (every D/8-th), the torque noise
+    below torque_noise_max [N m] and k_angle below k_angle_max [N m/rad] (Nelder-Mead in
+    log(gains) from each start; the best result)."""
     import scipy.optimize
 
     def cost(log_g):
         g = np.exp(log_g)
+        if g[0] > k_angle_max:
+            return 200.0 + g[0]
         r = max(np.abs(np.linalg.eigvals(axis_loop(g, b, d, Ts))).max() for d in range(0, D + 1, max(1, D // 8)))
         if r > rho_max:
             return 100.0 + 1000.0 * (r - rho_max)
         fig = axis_figures(g, b, fault, seconds=0.5, Ts=Ts)
         return fig["peak_deg"] + 100.0 * max(0.0, fig["torque_noise"] - torque_noise_max)
 
-    res = scipy.optimize.minimize(cost, np.log(np.asarray(start, float)), method="Nelder-Mead",
-                                  options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-6, adaptive=True))
-    return np.exp(res.x)
+    best = None
+    for start in starts:
+        x0 = np.log(np.minimum(np.asarray(start, float), [0.9 * k_angle_max, np.inf, np.inf, np.inf, np.inf]))
+        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
+                                      options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-6, adaptive=True))
+        if best is None or res.fun < best.fun:
+            best = res
+    return np.exp(best.x)
+
+
+def tradeoff(delays=(20, 25, 30, 32), torque_noise_max: float = 0.3, k_angle_max: float = np.inf,
+             params: QuadrotorParams = TABLE2, progress=print) -> list[dict]:
+    """The pitch axis's best peak angle after -10 N m per delay target (docs/delay_design.md
+    sec. 4): one row per target with the gains and `axis_figures`. Minutes per row."""
+    from autopilot.control.lmi_design import flight_design, vehicle_design
+    b = 1e-3 * params.l / params.I_y
+    starts = [np.array(axis_gains_of(d.K, d.H_e)[0].as_array()) for d in (vehicle_design(), flight_design())]
+    rows = []
+    for D in delays:
+        g = search_gains(starts, b, -10.0, D, torque_noise_max, k_angle_max)
+        starts.append(g)
+        row = {"D": D, "gains": [float(x) for x in g], **axis_figures(g, b, -10.0)}
+        progress(f"[tradeoff] delays 0..{D}: peak {row['peak_deg']:.1f} deg, first unstable delay "
+                 f"{row['margin_steps'] + 1} steps, torque noise {row['torque_noise']:.2f} N m, gains {np.round(g, 4)}")
+        rows.append(row)
+    return rows
 
 
 # --------------------------------------------------------------------------------------------
@@ -481,7 +507,13 @@ def _main() -> None:
     parser = argparse.ArgumentParser(description="Certify the vehicle's delay design and write "
                                                  f"{VEHICLE_DELAY_FILE.name} (docs/delay_design.md).")
     parser.add_argument("--steps", type=int, default=VEHICLE_H, help="largest delay certified [steps]")
+    parser.add_argument("--tradeoff", action="store_true",
+                        help="instead: the pitch axis's best fault peak per delay target (sec. 4 of the doc)")
+    parser.add_argument("--k-angle-max", type=float, default=np.inf, help="with --tradeoff: cap on k_angle [N m/rad]")
     args = parser.parse_args()
+    if args.tradeoff:
+        tradeoff(k_angle_max=args.k_angle_max)
+        return
     from autopilot.control.lmi_design import vehicle_design
     t0 = time.perf_counter()
     rp, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
