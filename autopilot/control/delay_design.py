@@ -1,29 +1,22 @@
-"""The inner loop designed and certified with the command delay in it (docs/delay_design.md).
+"""The inner loop certified with the command delay in it (docs/delay_design.md, issue 22).
 
-The paper's design (`autopilot.control.lmi_design`) has no delay. A command that reaches the plant
-tau steps late enters the discrete model (5) as
+The paper's design (`autopilot.control.lmi_design`) has no delay. A command that reaches the
+plant tau steps late enters the discrete model (5) as x_{k+1} = A(x_k) x_k + B (u_{k-tau} + d)
+while the observer (6) predicts with the newest command u_k, as the flight controller does:
+with w = [x; z^] the loop is w_{k+1} = A0(x) w_k + A1 w_{k-tau_k} (`delay_split`).
 
-    x_{k+1} = A(x_k) x_k + B (u_{k-tau} + d_k)
+Certificate (`certify`, doc eq. (D6)): a Lyapunov-Krasovskii functional with a decay rate lam,
+P, S, R, S12 from one SDP per lam (cvxpy + Clarabel) at the vertices of the rate box, so that
+V_{k+1} <= lam^2 V_k for every delay sequence in 0..h, constant or not. With I_3 = 0 and
+per-axis gains the loop splits into a roll/pitch block (coupled through psi_dot) and a yaw
+block, solved apart. `verify_delay_certificate` re-checks the stored matrices in numpy and
+then the conclusion on the delay-line form (`delayed_loop_matrix`: the last h commands as
+states, one matrix per constant delay).
 
-while the observer (6) predicts with the newest command u_k, as the flight controller does.
-With the last D commands held as states (the delay line), the loop of plant, observer (6) and
-law (7) is, for each delay tau in 0..D and each vertex of the rate box, one linear map
-
-    w_{k+1} = cal_A(x, tau) w_k,     w = [x (6); z^ (9); u_{k-1}, ..., u_{k-D} (3 D)]
-
-(`delayed_loop_matrix`), affine in the gains (K, H_e). The certificate is one matrix P > 0
-with cal_A^T P cal_A <= lambda^2 P at every vertex and every delay: a common quadratic
-Lyapunov function, so the loop decays at least by lambda per step for any delay in 0..D,
-even one that changes from step to step, and any rates in the box.
-
-With I_3 = 0 (Table 2) and gains per axis, the loop splits into a roll/pitch block (coupled
-through psi_dot) and a yaw block; a block-diagonal P is then no restriction (a common P's
-diagonal blocks are one), and each block is solved on its own (`certify`).
-
-The gains come from `search_gains`: per axis, the peak angle of the linearised loop after the
-paper's fault torque is minimised subject to the loop's spectral radius below 1 at the delays
-0..D and a bound on the torque noise; the LMI certificate then decides (`certify`,
-`verify_delay_certificate`). Results and what they cost: docs/delay_design.md.
+Shipped: the certificate of the vehicle's LMI loop (`lmi_design.VEHICLE_SPEC`, QP_TUNING 1),
+`VEHICLE_DELAY_FILE`, made by ``python -m autopilot.control.delay_design``. The per-axis
+search `search_gains` / `tradeoff` (``--tradeoff``) measures how much fault rejection a delay
+margin costs: the doc's sec. 4, where the targets of issue 22 are shown to conflict.
 """
 from __future__ import annotations
 
