@@ -21,9 +21,12 @@ height above the ellipsoid, i.e. the geoid separation is ignored (the simulated 
 ground at the home altitude, and a constant offset would only shift every altitude alike).
 
 Everything here is plain-float math: no arrays, so callers at telemetry rate allocate little.
-The scalar maps are compiled with numba for float64 arguments at import (explicit signatures:
-no compilation in flight, ints are taken as floats), so the log's block conversion
-(`autopilot.logs.ulog`) calls these very formulas from its compiled kernels.
+The scalar maps are numba functions, so the log's block conversion (`autopilot.logs.ulog`) calls
+these very formulas from its compiled kernels. They compile (or load from numba's cache) on first
+use, not at import: importing this module costs no LLVM start-up, so `gcs --help` stays fast.
+Hosts of a flight call :func:`compile_signatures` before their loop starts: it compiles the float64
+signatures and freezes them (no compilation in flight, ints are taken as floats, as with eager
+signatures).
 """
 from __future__ import annotations
 
@@ -46,10 +49,35 @@ __all__ = [
     "body_rates_frd",
     "quaternion_from_euler",
     "GeodeticOrigin",
+    "compile_signatures",
 ]
 
+_SIGNATURES: list = []  # (dispatcher, signature) of every scalar map, for compile_signatures
 
-@numba.njit("float64(float64)", cache=True)
+
+def _scalar_map(signature: str):
+    """``numba.njit(cache=True)``, compiled lazily; `compile_signatures` compiles `signature`."""
+    def wrap(fn):
+        dispatcher = numba.njit(cache=True)(fn)
+        _SIGNATURES.append((dispatcher, signature))
+        return dispatcher
+    return wrap
+
+
+def compile_signatures() -> None:
+    """Compile the float64 signatures of the scalar maps and freeze them (idempotent).
+
+    After this call no argument type compiles a new specialisation (ints convert to float64),
+    so a loop that calls these maps never compiles in flight. About 0.1-0.5 s the first time in
+    a process (numba's cache), nothing afterwards.
+    """
+    for dispatcher, signature in _SIGNATURES:
+        if dispatcher._can_compile:
+            dispatcher.compile(signature)
+            dispatcher.disable_compile()
+
+
+@_scalar_map("float64(float64)")
 def wrap_pi(angle: float) -> float:
     """Wrap an angle [rad] to ``(-pi, pi]``."""
     a = np.fmod(angle + math.pi, 2.0 * math.pi)  # exact, as math.fmod (which numba lacks)
@@ -58,31 +86,31 @@ def wrap_pi(angle: float) -> float:
     return a - math.pi
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64)")
 def enu_to_ned(x: float, y: float, z: float) -> tuple[float, float, float]:
     """Core (East, North, Up) vector -> (North, East, Down); positions [m] or velocities [m/s]."""
     return y, x, -z
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64)")
 def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:
     """(North, East, Down) vector -> core (x = East, y = North, z = Up)."""
     return east, north, -down
 
 
-@numba.njit("float64(float64)", cache=True)
+@_scalar_map("float64(float64)")
 def yaw_ned_from_psi(psi: float) -> float:
     """Core yaw ``psi`` (from East, counter-clockwise) -> NED yaw (from North, clockwise) [rad]."""
     return wrap_pi(0.5 * math.pi - psi)
 
 
-@numba.njit("float64(float64)", cache=True)
+@_scalar_map("float64(float64)")
 def psi_from_yaw_ned(yaw_ned: float) -> float:
     """NED yaw [rad] -> core yaw ``psi`` [rad], wrapped to ``(-pi, pi]``."""
     return wrap_pi(0.5 * math.pi - yaw_ned)
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64)")
 def euler_core_to_frd(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Core ZYX Euler angles (ENU/FLU) -> MAVLink (roll, pitch, yaw) (NED/FRD) [rad].
 
@@ -94,13 +122,13 @@ def euler_core_to_frd(phi: float, theta: float, psi: float) -> tuple[float, floa
     return phi, -theta, yaw_ned_from_psi(psi)
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64)")
 def euler_frd_to_core(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
     """MAVLink (roll, pitch, yaw) (NED/FRD) -> core (phi, theta, psi) [rad]."""
     return roll, -pitch, psi_from_yaw_ned(yaw)
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64, float64, float64)")
 def body_rates_flu(phi: float, theta: float, phi_dot: float, theta_dot: float,
                    psi_dot: float) -> tuple[float, float, float]:
     """Body rates (p, q, r) in FLU [rad/s] from the ZYX Euler-angle rates of the core.
@@ -116,7 +144,7 @@ def body_rates_flu(phi: float, theta: float, phi_dot: float, theta_dot: float,
             -theta_dot * sphi + psi_dot * cphi * cth)
 
 
-@numba.njit("UniTuple(float64, 3)(float64, float64, float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64, float64, float64)")
 def body_rates_frd(phi: float, theta: float, phi_dot: float, theta_dot: float,
                    psi_dot: float) -> tuple[float, float, float]:
     """Body rates (rollspeed, pitchspeed, yawspeed) in FRD [rad/s], as ATTITUDE carries them."""
@@ -124,7 +152,7 @@ def body_rates_frd(phi: float, theta: float, phi_dot: float, theta_dot: float,
     return p, -q, -r
 
 
-@numba.njit("UniTuple(float64, 4)(float64, float64, float64)", cache=True)
+@_scalar_map("UniTuple(float64, 4)(float64, float64, float64)")
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of the ZYX Euler angles [rad] (Hamilton, scalar first).
 

@@ -25,8 +25,11 @@ import sys
 import time
 from pathlib import Path
 
-from autopilot.control.cascade import check_cascade
-from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
+# The parser imports nothing heavy (numba, scipy, the shells): `gcs --help` is fast and each
+# subcommand imports its modules when it runs. The preset names are the keys of
+# `autopilot.control.outer_loop.PAPER_GAINS` (tests/test_cli_startup.py checks they agree).
+PRESETS = ("ekf_lqr_lemniscate", "ekf_lqr_surveillance", "lmi_lemniscate", "lmi_surveillance",
+           "lmi_surveillance_gamma100")
 
 
 def _progress(quiet_stdout: bool):
@@ -34,7 +37,8 @@ def _progress(quiet_stdout: bool):
     return lambda line: print(line, file=stream, flush=True)
 
 
-def _gains(args, scenario, controller) -> OuterGains:
+def _gains(args, scenario, controller):
+    from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
     if args.gains:
         return OuterGains(*args.gains)
     if args.preset:
@@ -82,12 +86,13 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _retuned(scenario, controller, args) -> OuterGains:
+def _retuned(scenario, controller, args):
     from gcs_tools.paper import retuned_gains
     return retuned_gains(scenario, controller, omega_d_source=args.omega_d)
 
 
 def cmd_fly(args) -> int:
+    from autopilot.control.cascade import check_cascade
     from gcs_tools import plots
     from gcs_tools.metrics import table3
     from gcs_tools.scenario import load_scenario
@@ -137,6 +142,8 @@ def cmd_tune(args) -> int:
 
 
 def cmd_cascade(args) -> int:
+    from autopilot.control.cascade import check_cascade
+    from autopilot.control.outer_loop import PAPER_GAINS
     from gcs_tools.scenario import load_scenario
     scenario = load_scenario(args.scenario)
     unstable = 0
@@ -160,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("scenario", nargs="?", default="surveillance")
         p.add_argument("--controller", nargs="+", default=["lmi", "ekf_lqr"], choices=["lmi", "ekf_lqr"])
         p.add_argument("--gains", nargs=3, type=float, metavar=("K_P1", "K_P2", "K_I2"))
-        p.add_argument("--preset", choices=sorted(PAPER_GAINS), help="one of the paper's published gain sets")
+        p.add_argument("--preset", choices=PRESETS, help="one of the paper's published gain sets")
         p.add_argument("--omega-d", dest="omega_d", choices=["acting", "command"], default="acting",
                        help="gyroscopic term from the wrench acting on the plant (faults included) "
                             "or from the commands")

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
+from gcs_tools.demo_args import CONTROLLER_WHY, DEFAULT_CONTROLLER, add_parser  # noqa: F401 (re-exported)
 from gcs_tools.launcher import die_with_parent
 from gcs_tools.link import LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global, write_wpl
 from quadwire.transport import free_port
@@ -47,12 +48,6 @@ __all__ = ["DEFAULT_CONTROLLER", "CONTROLLER_WHY", "DemoWaypoint", "demo_waypoin
            "closest_approach", "peak_tilt", "TiltWatch", "SitlProcess", "ProgressPrinter", "run_demo", "cmd_demo",
            "add_parser", "plot_top_view", "plot_altitude"]
 
-DEFAULT_CONTROLLER = "lmi"
-CONTROLLER_WHY = ("default lmi, the paper's design (autopilot/control/designs/lmi_bebe7c5c1caa.npz, "
-                  "lmi_design.flight_design()): it tracks the square to centimetres (cross-track 0.03 m "
-                  "against 0.10 m for ekf_lqr). It lands level since the vehicle keeps a thrust floor "
-                  "(MPC_THR_MIN) and resets its integrators while maybe landed, as PX4 does; before that, "
-                  "most LMI touchdowns tumbled")
 MAX_TILT_DEG = 20.0
 """Largest tilt (body z axis against the vertical) of a clean demo flight [deg]: the square is
 flown below 5 deg; beyond 20 the vehicle is tumbling (ATTITUDE at 20 Hz catches a tumble at
@@ -549,22 +544,6 @@ def _write_outputs(tel: Telemetry, waypoints, out: Path, title: str) -> list:
     return [tel.save(out / "telemetry.npz"),
             plot_top_view(arrays, out / "path_top.png", waypoints, title + ": top view"),
             plot_altitude(arrays, out / "altitude.png", waypoints, title + ": altitude")]
-
-
-def add_parser(sub) -> None:
-    """The ``demo`` subcommand on an argparse subparsers object."""
-    p = sub.add_parser("demo", help="fly a square mission over MAVLink against a SITL child process",
-                       description="Fly a take-off, a 20 m square at 10 m and an RTL over MAVLink against a "
-                                   "SITL child process on free ports; print progress, write plots. About 30 s "
-                                   "of wall clock at the default speed.")
-    p.add_argument("--speed", type=float, default=5.0,
-                   help="simulation speed factor (x real time; default 5: about 30 s of wall clock)")
-    p.add_argument("--controller", choices=["lmi", "ekf_lqr"], default=DEFAULT_CONTROLLER,
-                   help=CONTROLLER_WHY)
-    p.add_argument("--out", default="out/demo", help="folder for the plots, telemetry, mission and log")
-    p.add_argument("--gcs-port", type=int, default=0, help="loopback port of the vehicle's GCS link (0: free)")
-    p.add_argument("--api-port", type=int, default=0, help="loopback port of the vehicle's API link (0: free)")
-    p.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args) -> int:

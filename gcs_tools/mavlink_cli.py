@@ -434,7 +434,7 @@ def add_subcommands(sub) -> None:
     sub : argparse._SubParsersAction
         The ``gcs`` parser's subparsers; each command is added in the order of `_GROUPS`, after ``demo``.
     """
-    from gcs_tools import demo
-    demo.add_parser(sub)
+    from gcs_tools import demo_args
+    demo_args.add_parser(sub)
     for add in _GROUPS:
         add(sub)

@@ -89,6 +89,7 @@ class Vehicle:
     def __init__(self, params: ParameterRegistry | None = None,
                  capabilities=("motor_efficiency", "additive"), quad: QuadrotorParams = TABLE2,
                  inner_loop_factory=default_inner_loop_factory):
+        frames.compile_signatures()  # before any loop: no compilation in flight
         self.params = p = params if params is not None else ParameterRegistry()
         self.quad = quad
         self.sysid = p.get_int("MAV_SYS_ID")

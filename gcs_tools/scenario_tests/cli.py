@@ -19,8 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-from gcs_tools.scenario_tests.schema import ScenarioFileError, load_file
-
 __all__ = ["add_subcommand", "cmd_run"]
 
 
@@ -52,6 +50,7 @@ def add_subcommand(sub) -> None:
 
 
 def cmd_check(args) -> int:
+    from gcs_tools.scenario_tests.schema import ScenarioFileError, load_file
     bad = 0
     for f in args.files:
         try:
@@ -68,6 +67,7 @@ def cmd_check(args) -> int:
 
 def cmd_list(args) -> int:
     from gcs_tools.scenario_tests.runner import shipped_files
+    from gcs_tools.scenario_tests.schema import load_file
     for f in shipped_files():
         sc = load_file(f)
         print(f"{f.stem:28s} {sc.description.splitlines()[0] if sc.description else ''}")
@@ -76,6 +76,7 @@ def cmd_list(args) -> int:
 
 def cmd_run(args) -> int:
     from gcs_tools.scenario_tests import runner
+    from gcs_tools.scenario_tests.schema import ScenarioFileError
     files = [Path(f) for f in args.files]
     if args.all:
         files += runner.shipped_files()

@@ -1,0 +1,115 @@
+"""Start-up: `gcs --help`, `sitl up --help` and `sitl up` to its first HEARTBEAT, wall seconds.
+
+    python bench/startup.py                      # this tree, 5 rounds, medians
+    python bench/startup.py --against /work/main # and another tree, side by side, in turns
+
+Each figure is a fresh interpreter (``python -m ...``, PYTHONPATH the tree), so it includes
+Python's own start-up (~0.05 s), the imports and whatever runs before the first output. The
+HEARTBEAT figure starts `sitl up` (vehicle mode, lockstep at 1x, no logs, free ports) and
+times the first MAVLink 2 HEARTBEAT on its GCS link (a UDP socket bound where it sends), then
+stops it with SIGINT. With ``--against`` the trees run in turns, so a swing of the host's load
+hits both alike. Goals (issue 23): `gcs --help` <= 0.5 s, first HEARTBEAT <= 2 s.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent.parent
+
+
+def _env(tree: Path) -> dict:
+    return dict(os.environ, PYTHONPATH=str(tree), PYTHONUNBUFFERED="1")
+
+
+def time_help(tree: Path, module: str, *argv: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", module, *argv, "--help"], env=_env(tree), cwd=tree,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - t0
+
+
+def _free_udp() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def _free_tcp_pair() -> int:
+    for _ in range(200):
+        with socket.socket() as a:
+            a.bind(("127.0.0.1", 0))
+            p = a.getsockname()[1]
+        if p < 65000:
+            try:
+                with socket.socket() as b:
+                    b.bind(("127.0.0.1", p + 1))
+                return p
+            except OSError:
+                pass
+    raise RuntimeError("no free port pair")
+
+
+def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> float:
+    """Seconds from starting `sitl up` to its first HEARTBEAT datagram on the GCS link."""
+    sock = _free_udp()
+    port = sock.getsockname()[1]
+    argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--gcs", f"127.0.0.1:{port}", "--api", "",
+            "--no-log", "--port", str(_free_tcp_pair())]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, env=_env(tree), cwd=tree, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        while True:
+            left = timeout_s - (time.perf_counter() - t0)
+            if left <= 0:
+                raise RuntimeError(f"no HEARTBEAT from sitl up ({tree}) in {timeout_s} s")
+            sock.settimeout(left)
+            data = sock.recv(2048)
+            # MAVLink 2: 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes LE)
+            if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
+                return time.perf_counter() - t0
+    finally:
+        sock.close()
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+FIGURES = (("gcs --help", lambda t: time_help(t, "gcs_tools.cli")),
+           ("sitl up --help", lambda t: time_help(t, "gcs_tools.launcher", "up")),
+           ("sitl up -> HEARTBEAT", time_first_heartbeat))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--against", type=Path, default=None, help="another tree to measure in turns (e.g. main)")
+    args = ap.parse_args(argv)
+    trees = [HERE] + ([args.against.resolve()] if args.against else [])
+    times = {(name, t): [] for name, _ in FIGURES for t in trees}
+    for _ in range(args.rounds):
+        for name, fn in FIGURES:
+            for t in trees:
+                times[name, t].append(fn(t))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds [s]")
+    print(f"{'':24s}" + "".join(f"{str(t):>22s}" for t in trees) + ("   ratio" if len(trees) > 1 else ""))
+    for name, _ in FIGURES:
+        med = [statistics.median(times[name, t]) for t in trees]
+        ratio = f"   {med[1] / med[0]:5.1f}x" if len(med) > 1 else ""
+        print(f"{name:24s}" + "".join(f"{m:22.2f}" for m in med) + ratio)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Fast start-up (issue 23 item 4): the CLIs' parsers import nothing heavy; the frame maps
+compile when a flight host asks, not at import, and are frozen afterwards."""
+import json
+import subprocess
+import sys
+
+from autopilot import frames
+from autopilot.control.outer_loop import PAPER_GAINS
+from gcs_tools import cli
+
+HEAVY = ("numba", "scipy", "numpy", "pymavlink", "zenoh", "pydantic", "gcs_tools.demo", "gcs_tools.launcher",
+         "autopilot.shells.fc_process")
+
+
+def test_presets_are_the_paper_gain_sets():
+    assert cli.PRESETS == tuple(sorted(PAPER_GAINS))
+
+
+def test_gcs_help_imports_nothing_heavy():
+    code = ("import sys, json; from gcs_tools.cli import build_parser; build_parser().format_help(); "
+            f"print(json.dumps([m for m in {list(HEAVY)!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out) == []
+
+
+def test_frames_import_compiles_nothing():
+    code = ("import json; from autopilot import frames; "
+            "print(json.dumps([len(d.signatures) for d, _ in frames._SIGNATURES]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out) == [0] * 10
+
+
+def test_compiled_signatures_are_frozen_and_take_ints_as_floats():
+    frames.compile_signatures()
+    assert frames.wrap_pi(4) == frames.wrap_pi(4.0)
+    assert frames.enu_to_ned(1, 2, 3) == (2.0, 1.0, -3.0)
+    assert all(not d._can_compile and len(d.nopython_signatures) >= 1 for d, _ in frames._SIGNATURES)
+    assert all(any(all(str(a) == "float64" for a in s.args) for s in d.nopython_signatures)
+               for d, _ in frames._SIGNATURES)
