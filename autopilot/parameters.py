@@ -197,8 +197,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
               "Simulation speed factor (1 real time), read by the SITL shell at start"),
     ParamSpec("QP_LOG_FULL", 0, 0, 1, "",
-              "Flight log (.ulg) rates of PX4's topics: 0 PX4's logger intervals (vehicle_local_position 100 ms, "
-              "...), 1 every step (1 kHz); quadpilot_* topics always every step", INT32),
+              "Flight log (.ulg) profile: 0 PX4's logger intervals (vehicle_local_position 100 ms, ...), "
+              "quadpilot_* at 50 Hz in float32; 1 every topic at every step (1 kHz), quadpilot_* in double",
+              INT32),
 )
 """Every parameter of the vehicle, in the order PARAM_REQUEST_LIST streams them."""
 

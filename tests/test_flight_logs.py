@@ -115,7 +115,9 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     assert "Mission finished" in texts
     status = _topic(u, "vehicle_status")
     assert status["arming_state"].tolist()[0] == 2 and status["arming_state"].tolist()[-1] == 1
-    assert len(_topic(u, "quadpilot_truth")["timestamp"]) > 10_000  # 1 kHz
+    truth = _topic(u, "quadpilot_truth")  # the default profile: 50 Hz, float32 (QP_LOG_FULL 0)
+    assert len(truth["timestamp"]) > 500 and set(np.diff(truth["timestamp"][1:]).tolist()) == {20_000}
+    assert truth["z"].dtype == np.float32
     # actuator_outputs: the rotor speeds the command demands (eq. (4), saturated at omega_max);
     # in a hover each near sqrt(m g / 4 b), never above the plant's 1,000 rad/s.
     out = _topic(u, "actuator_outputs")
@@ -200,7 +202,7 @@ def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noq
     assert not u.file_corruption
     truth, lp = _topic(u, "quadpilot_truth"), _topic(u, "vehicle_local_position")
     gt = _topic(u, "vehicle_local_position_groundtruth")
-    assert np.diff(truth["timestamp"]).max() == 1000 and len(truth["timestamp"]) > 5000
+    assert np.diff(truth["timestamp"]).max() == 20_000 and len(truth["timestamp"]) > 250  # 50 Hz
     assert truth["z"].max() > 1.5 and -gt["z"].min() > 1.5
     t = lp["timestamp"]
     assert np.abs(np.interp(t, gt["timestamp"], gt["z"]) - lp["z"]).max() < 0.1
@@ -239,7 +241,7 @@ def test_a_scenario_run_writes_its_flight_log_beside_its_tlog(tmp_path):
     assert not u.file_corruption
     assert {"Armed", "Mission finished"} <= {m.message for m in u.logged_messages}
     truth = _topic(u, "quadpilot_truth")
-    assert truth["z"].max() > 1.0 and np.diff(truth["timestamp"]).max() == 1000
+    assert truth["z"].max() > 1.0 and np.diff(truth["timestamp"]).max() == 20_000
 
 
 def test_logging_changes_no_trajectory(tmp_path):
@@ -273,8 +275,8 @@ def test_logging_changes_no_trajectory(tmp_path):
     assert states[1][2] > 1.0 and states[0].tobytes() == states[1].tobytes()
     (ulg, _tlog), = _pairs(tmp_path / "logs")
     truth = _topic(ULog(str(ulg)), "quadpilot_truth")
-    assert truth["timestamp"][0] == 510_000 and len(truth["timestamp"]) == 5490  # from the boundary after arming
-    assert np.diff(truth["timestamp"]).max() == 1000
+    assert truth["timestamp"][0] == 510_000 and len(truth["timestamp"]) == 275  # from the boundary after arming
+    assert set(np.diff(truth["timestamp"][1:]).tolist()) == {20_000}  # 50 Hz, on its grid from 520 ms
 
 
 @pytest.mark.slow

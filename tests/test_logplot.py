@@ -21,8 +21,9 @@ from gcs_tools.logplot import RATE_BOUND, euler_rates, from_tlog, from_ulog, rea
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _write_ulog(path, n=2000):
-    """A 2 s circle at 1 kHz, with a fault switched on at 1 s and estimates every 10 ms."""
+def _write_ulog(path, n=2000, full=True):
+    """A 2 s circle at 1 kHz, with a fault switched on at 1 s and estimates every 10 ms; every
+    step in double (QP_LOG_FULL 1) or the default profile (50 Hz, float32)."""
     t = np.arange(n) * 1e-3
     state = np.zeros((n, 12))
     state[:, 0], state[:, 1], state[:, 2] = np.cos(t), np.sin(t), 1 + t
@@ -32,7 +33,8 @@ def _write_ulog(path, n=2000):
     setpoints = np.column_stack([state[:, 6:9] * 0.9, state[:, 0:3] + 0.1, state[:, 3:6]])
     command = np.column_stack([9.81 + t, 0.01 * t, -0.02 * t, 0.003 * np.ones(n)])
     wrench = command * 0.98
-    with open(path, "wb") as f, FlightRecorder(f, [("MPC_XY_CRUISE", 5.0, "REAL32")]) as rec:
+    with open(path, "wb") as f, FlightRecorder(f, [("MPC_XY_CRUISE", 5.0, "REAL32")],
+                                                  intervals_ms={} if full else None, full_precision=full) as rec:
         rec.status(0.0, True, "OFFBOARD")
         rec.fault(0.0, (0, 0, 0, 0))
         for k in range(n):
@@ -88,6 +90,11 @@ def test_series_of_a_ulog_are_what_was_logged(tmp_path):
     assert data.fault[:, 3].tolist() == [0.0, -13.0] and data.t_fault.tolist() == [0.0, 1.0]
     assert len(data.d_hat) == 200 and data.d_hat[-1].tolist() == [0.0, -9.0, -12.0]
     assert data.texts == [(1.0, 4, "Fault at t=1.000 s")]
+    _write_ulog(path, full=False)                    # the default profile: every 20th step, float32
+    data = from_ulog(read_ulog(path))
+    assert np.array_equal(data.t, np.round(t[::20] * 1e6) * 1e-6)
+    assert np.array_equal(data.position, state[::20, 0:3].astype(np.float32))
+    assert np.array_equal(data.applied, wrench[::20].astype(np.float32))
 
 
 def test_gcs_plot_writes_the_figures_and_one_self_contained_page(tmp_path, capsys):

@@ -20,7 +20,8 @@ from autopilot.logs.ulog import (
     ARMING_STATE_ARMED,
     ARMING_STATE_DISARMED,
     NAV_STATE,
-    PX4_LOG_INTERVAL_MS,
+    LOG_INTERVAL_MS,
+    QUADPILOT_LOG_INTERVAL_MS,
     SYNC_MAGIC,
     Field,
     FlightRecorder,
@@ -204,7 +205,7 @@ def test_flight_recorder_topics_in_px4_frames_and_ours_exact():
     f = io.BytesIO()
     params = [("MPC_XY_CRUISE", 5.0, "REAL32"), ("MAV_SYS_ID", 1, "INT32"), ("QP_ROT_LIM", 1, "INT32")]
     with FlightRecorder(f, params, info={"ver_sw": "abc"}, origin=(47.397742, 8.545594, 488.0),
-                        intervals_ms={}) as rec:                        # PX4 topics at every step
+                        intervals_ms={}, full_precision=True) as rec:   # QP_LOG_FULL 1: all every step
         rec.status(0.0, False, "LOITER")
         rec.land(0.0, True, True, True)
         for k in range(len(t)):
@@ -280,12 +281,12 @@ def test_flight_recorder_writes_a_block_every_100_ms():
     grew = [k for k in range(1, len(t)) if sizes[k] != sizes[k - 1]]
     assert grew == list(range(99, 1000, 100))       # 100 rows a block, t = 0.099, 0.199, ...
     d = topic_data(read(f.getvalue()), "quadpilot_truth")
-    assert len(d["x"]) == 1000 and d["timestamp"][-1] == 999_000
+    assert len(d["x"]) == 50 and d["timestamp"][-1] == 980_000           # 50 Hz by default
 
 
 def test_flight_recorder_px4_topics_at_px4_logger_rates_and_truth_apart():
     """Default: PX4's logger intervals (vehicle_local_position 100 ms, vehicle_attitude 50 ms,
-    ...), quadpilot_* every step; with truth_in_rows=False the ground truth comes from
+    ...), quadpilot_* at 50 Hz in float32 (the first row of each 20 ms); with truth_in_rows=False the ground truth comes from
     `truth` rows (the split vehicle's sitl/truth) and the state given to step is ignored."""
     t, sample, state, command, wrench, setpoints, omega = _flight(n=1000)
     for apart in (False, True):
@@ -299,16 +300,22 @@ def test_flight_recorder_px4_topics_at_px4_logger_rates_and_truth_apart():
                                             np.zeros(100)])
                     rec.truth(rows)
         u = read(f.getvalue())
-        ms = {name: len(topic_data(u, name)["timestamp"]) for name in PX4_LOG_INTERVAL_MS}
-        assert ms == {name: 1000 // iv for name, iv in PX4_LOG_INTERVAL_MS.items()}
+        ms = {name: len(topic_data(u, name)["timestamp"]) for name in LOG_INTERVAL_MS}
+        assert ms == {name: 1000 // iv for name, iv in LOG_INTERVAL_MS.items()}
+        assert QUADPILOT_LOG_INTERVAL_MS == dict.fromkeys(("quadpilot_truth", "quadpilot_sensor",
+                                                           "quadpilot_reference", "quadpilot_wrench"), 20)
         lp = topic_data(u, "vehicle_local_position")
         assert lp["timestamp"].tolist() == list(range(0, 1_000_000, 100_000))
         assert lp["x"].tolist() == np.float32(sample[::100, 5]).tolist()
         truth = topic_data(u, "quadpilot_truth")
-        assert truth["timestamp"].tolist() == np.round(t * 1e6).tolist() and truth["z"].tolist() == state[:, 2].tolist()
+        assert truth["timestamp"].tolist() == np.round(t[::20] * 1e6).tolist()
+        assert truth["z"].dtype == np.float32 and truth["z"].tolist() == np.float32(state[::20, 2]).tolist()
         gt = topic_data(u, "vehicle_local_position_groundtruth")
         assert gt["z"].tolist() == np.float32(-state[::20, 2]).tolist()
-        assert len(topic_data(u, "quadpilot_wrench")["thrust"]) == 1000
+        wr = topic_data(u, "quadpilot_wrench")
+        assert wr["thrust"].tolist() == np.float32(command[::20, 0]).tolist()
+        assert topic_data(u, "quadpilot_sensor")["vz"].tolist() == np.float32(sample[::20, 9]).tolist()
+        assert topic_data(u, "quadpilot_reference")["z_d"].tolist() == np.float32(setpoints[::20, 5]).tolist()
 
 
 CHILD = textwrap.dedent("""
@@ -346,8 +353,8 @@ def test_sigkill_loses_less_than_100_ms_of_flight(tmp_path):
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
     d = topic_data(ULog(str(path)), "quadpilot_truth")
-    n = len(d["x"])
-    assert d["x"].tolist() == list(range(n))                  # every row there and intact
+    n = 20 * len(d["x"])                                      # 50 Hz: every 20th step
+    assert d["x"].tolist() == list(range(0, n, 20))           # every row there and intact
     assert last - 100 < n <= last + 100, (n, last)            # at most 100 steps (100 ms) lost
 
 

@@ -16,7 +16,7 @@ for every accepted change (PARAM_SET or a command; the registry's listener), veh
 mode / arming / failsafe changes, vehicle_land_detected changes, every STATUSTEXT the vehicle
 sends (as logged strings), the true fault whenever one is requested, the inner loop's estimate
 at each boundary (the outer rate, 100 Hz) and the 1 kHz rows (PX4 topics at PX4's logger
-intervals unless QP_LOG_FULL is 1).
+intervals, quadpilot_* at 50 Hz in float32, unless QP_LOG_FULL is 1: all at 1 kHz, ours in double).
 
 .tlog (:class:`autopilot.logs.tlog.TlogWriter`): every frame received and sent, its link index as
 the tlog link number (0..3; higher indices share 3), stamped with simulation time plus the
@@ -156,7 +156,8 @@ class FlightLogger:
         full = LOG_FULL_PARAM in p and p.get_int(LOG_FULL_PARAM) == 1
         self.recorder = FlightRecorder(
             ulg, [(n, p[n], p.spec(n).type) for n in p.names], info=self.info, origin=self.origin,
-            start_us=int(round(t_s * 1e6)), intervals_ms={} if full else None, truth_in_rows=self.truth_in_rows,
+            start_us=int(round(t_s * 1e6)), intervals_ms={} if full else None, full_precision=full,
+            truth_in_rows=self.truth_in_rows,
             rotors=(self.airframe.b, self.airframe.d, self.rotor_limit))
         self.tlog = TlogWriter(tlog_file)
         tlog_file.write(b"".join(self._backlog))

@@ -29,8 +29,9 @@ up to there. Messages are written whole, so a cut can only fall inside the pendi
 Frames: PX4 topics in PX4's frames, local NED and body FRD, quaternions Hamilton (w, x, y, z)
 rotating FRD into NED, by :mod:`autopilot.frames` itself (its maps are compiled, and the
 block conversion's kernels call them). quadpilot_* topics in the paper's core
-frame (x East, y North, z Up, ZYX Euler angles, Euler-angle rates) in double precision, so
-that the paper's figures come out of a log exactly.
+frame (x East, y North, z Up, ZYX Euler angles, Euler-angle rates): float32 at 50 Hz by
+default (a log a user keeps: a few MB a flight, as PX4's), double at every step with
+``full_precision`` (QP_LOG_FULL 1), so that the paper's figures come out of a log exactly.
 """
 from __future__ import annotations
 
@@ -51,7 +52,8 @@ from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
 __all__ = ["ULOG_MAGIC", "SYNC_MAGIC", "CTYPES", "LOG_LEVELS", "Field", "Topic", "ULogWriter",
            "PX4_TOPICS", "QUADPILOT_TOPICS", "NAV_STATE", "ARMING_STATE_DISARMED", "ARMING_STATE_ARMED",
-           "FlightRecorder", "PX4_LOG_INTERVAL_MS"]
+           "FlightRecorder", "PX4_LOG_INTERVAL_MS", "QUADPILOT_LOG_INTERVAL_MS", "LOG_INTERVAL_MS",
+           "QUADPILOT_TOPICS_FULL"]
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 """The file magic (7 bytes); the version byte (1) and the start timestamp follow."""
@@ -183,35 +185,58 @@ PX4_TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY
               VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE_GROUNDTRUTH,
               VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH, VEHICLE_STATUS, VEHICLE_LAND_DETECTED)
 
-# quadpilot's own, core frame, double precision.
-QUADPILOT_TRUTH = _fixed("quadpilot_truth", *(f"double {n}" for n in STATE_FIELDS))
-"""Plant ground truth (quadwire.signals.STATE_FIELDS): position [m], velocity [m/s], ZYX Euler
-angles [rad], Euler-angle rates [rad/s], core frame (x East, y North, z Up)."""
-QUADPILOT_SENSOR = _fixed("quadpilot_sensor", *(f"double {n}" for n in SENSOR_FIELDS[1:]))
-"""The sensor sample the controller saw (SENSOR_FIELDS without t), core frame."""
-QUADPILOT_REFERENCE = _fixed("quadpilot_reference", "double phi_d", "double theta_d", "double psi_d",
-                             "double x_d", "double y_d", "double z_d", "double vx_d", "double vy_d", "double vz_d")
-"""Set-points (autopilot.control.flight_controller.SETPOINT_FIELDS): angles [rad], position reference
-[m], velocity set-point [m/s], core frame."""
-QUADPILOT_WRENCH = _fixed("quadpilot_wrench", *(f"double {n}" for n in COMMAND_FIELDS),
-                          *(f"double {n}_applied" for n in COMMAND_FIELDS))
-"""Demanded wrench (the command: F_t [N], torques [N m] of eq. (1)) and the wrench that acted on
-the plant (rotor limits and faults included)."""
-QUADPILOT_FAULT_ESTIMATE = _fixed("quadpilot_fault_estimate", "double[6] x_hat", "double[3] d_hat")
-"""Inner-loop estimate z^ = [x^ (angles, Euler rates); d^ (torque faults [N m])], eq. (6)."""
-QUADPILOT_FAULT = _fixed("quadpilot_fault", "double thrust", "double tau_phi", "double tau_theta",
-                         "double tau_psi", "float[4] motor_efficiency")
-"""The true fault: the additive fault of eq. (1) [N, N m] and each rotor's thrust efficiency."""
+# quadpilot's own, core frame: float32 at 50 Hz by default, double at every step in full
+# (QP_LOG_FULL 1: the paper's figures from a log to the bit).
+def _quadpilot_topics(real: str) -> tuple[Topic, ...]:
+    """The quadpilot_* topics with their real fields in `real` ("float" or "double")."""
+    return (
+        _fixed("quadpilot_truth", *(f"{real} {n}" for n in STATE_FIELDS)),
+        _fixed("quadpilot_sensor", *(f"{real} {n}" for n in SENSOR_FIELDS[1:])),
+        _fixed("quadpilot_reference", *(f"{real} {n}" for n in ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d",
+                                                               "vx_d", "vy_d", "vz_d"))),
+        _fixed("quadpilot_wrench", *(f"{real} {n}" for n in COMMAND_FIELDS),
+               *(f"{real} {n}_applied" for n in COMMAND_FIELDS)),
+        _fixed("quadpilot_fault_estimate", f"{real}[6] x_hat", f"{real}[3] d_hat"),
+        _fixed("quadpilot_fault", "double thrust", "double tau_phi", "double tau_theta", "double tau_psi",
+               "float[4] motor_efficiency"))
 
-QUADPILOT_TOPICS = (QUADPILOT_TRUTH, QUADPILOT_SENSOR, QUADPILOT_REFERENCE, QUADPILOT_WRENCH,
-                    QUADPILOT_FAULT_ESTIMATE, QUADPILOT_FAULT)
+
+QUADPILOT_TOPICS = _quadpilot_topics("float")
+"""quadpilot's own topics, default profile (float32; rates :data:`QUADPILOT_LOG_INTERVAL_MS`):
+
+* ``quadpilot_truth``: plant ground truth (quadwire.signals.STATE_FIELDS): position [m],
+  velocity [m/s], ZYX Euler angles [rad], Euler-angle rates [rad/s], core frame (x East, y North, z Up);
+* ``quadpilot_sensor``: the sensor sample the controller saw (SENSOR_FIELDS without t), core frame;
+* ``quadpilot_reference``: set-points (autopilot.control.flight_controller.SETPOINT_FIELDS): angles
+  [rad], position reference [m], velocity set-point [m/s], core frame;
+* ``quadpilot_wrench``: demanded wrench (the command: F_t [N], torques [N m] of eq. (1)) and the
+  wrench that acted on the plant (rotor limits and faults included);
+* ``quadpilot_fault_estimate``: inner-loop estimate z^ = [x^ (angles, Euler rates); d^ (torque
+  faults [N m])], eq. (6), at each call of `FlightRecorder.estimate` (the outer rate);
+* ``quadpilot_fault``: the true fault, the additive fault of eq. (1) [N, N m] (double) and each
+  rotor's thrust efficiency, when it changes.
+
+float32 keeps 7 significant digits: 0.01 mm at 100 m, 1e-7 rad; the time is each row's
+uint64 timestamp [us], exact either way."""
+QUADPILOT_TOPICS_FULL = _quadpilot_topics("double")
+"""The same topics in double precision (QP_LOG_FULL 1, every step)."""
+QUADPILOT_TRUTH, QUADPILOT_SENSOR, QUADPILOT_REFERENCE, QUADPILOT_WRENCH, QUADPILOT_FAULT_ESTIMATE, \
+    QUADPILOT_FAULT = QUADPILOT_TOPICS
 
 PX4_LOG_INTERVAL_MS = {"vehicle_local_position": 100, "vehicle_attitude": 50, "vehicle_angular_velocity": 20,
                        "actuator_outputs": 100, "vehicle_local_position_groundtruth": 20,
                        "vehicle_attitude_groundtruth": 10, "vehicle_angular_velocity_groundtruth": 10}
 """PX4's default logger intervals of the 1 kHz PX4 topics [ms] (src/modules/logger/logged_topics.cpp,
 add_default_topics and its SITL/HITL ground-truth block): a row is logged when the interval has
-passed since the last one logged. The quadpilot_* topics are logged at every step."""
+passed since the last one logged."""
+QUADPILOT_LOG_INTERVAL_MS = {"quadpilot_truth": 20, "quadpilot_sensor": 20, "quadpilot_reference": 20,
+                             "quadpilot_wrench": 20}
+"""Default intervals of quadpilot's 1 kHz topics [ms]: 50 Hz, PX4's rate for its ground-truth
+position (vehicle_local_position_groundtruth) and 2.5 samples a period of the fastest closed-loop
+mode (~10 rad/s); the 145 s demo flight's log is then ~4.4 MB instead of 55 MB (bench/log_size.py;
+100 Hz would make it ~5.9 MB, at the issue's 6 MB bound). QP_LOG_FULL 1 logs every step."""
+LOG_INTERVAL_MS = {**PX4_LOG_INTERVAL_MS, **QUADPILOT_LOG_INTERVAL_MS}
+"""The default profile: every 1 kHz topic's interval [ms]."""
 
 NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
              "TAKEOFF": 17, "LAND": 18}
@@ -647,13 +672,14 @@ def _fill_outputs(b, rows, m, ts, co, out):
 
 
 @numba.njit(cache=True)
-def _fill_matrix(b, n, c0, ts, values):
-    """Every row: timestamps and columns c0 .. c0 + k of the block into a topic of doubles."""
+def _fill_matrix(b, rows, m, c0, values):
+    """The chosen rows' columns c0 .. c0 + k of the block into a topic of reals (float32 or
+    float64: the values are rounded to the topic's type)."""
     k = values.shape[1]
-    for i in range(n):
-        ts[i] = _us_of(b[i, 0])
-        for j in range(k):
-            values[i, j] = b[i, c0 + j]
+    for j in range(m):
+        i = rows[j]
+        for c in range(k):
+            values[j, c] = b[i, c0 + c]
 
 
 class FlightRecorder:
@@ -676,10 +702,13 @@ class FlightRecorder:
     max_rows : int
         Rows a block holds at most (it is written when full, whatever it spans).
     intervals_ms : mapping of str to float, optional
-        Logging interval of PX4 topics [ms] (PX4's logger's add_topic intervals); default
-        :data:`PX4_LOG_INTERVAL_MS`, ``{}`` logs every PX4 topic at every step. The quadpilot_*
-        topics are always logged at every step. Fewer rows is most of the block conversion
-        saved (~0.5 us a step instead of ~3 us with all topics at 1 kHz).
+        Logging interval of the 1 kHz topics [ms] (PX4's logger's add_topic intervals); default
+        :data:`LOG_INTERVAL_MS` (PX4's, and quadpilot_* at 50 Hz), ``{}`` logs every topic at
+        every step. Fewer rows is most of the block conversion saved (~0.5 us a step instead
+        of ~3 us with all topics at 1 kHz).
+    full_precision : bool
+        quadpilot_* topics in double (:data:`QUADPILOT_TOPICS_FULL`) instead of float32; with
+        ``intervals_ms={}`` this is QP_LOG_FULL 1.
     rotors : (b, d, omega_max), optional
         The plant's thrust and drag factors and rotor speed limit [rad/s] (inf: none):
         actuator_outputs are then the rotor speeds the logged command demands (eq. (4),
@@ -705,7 +734,7 @@ class FlightRecorder:
                  info: Mapping | None = None, origin: tuple[float, float, float] | None = None,
                  start_us: int = 0, block_s: float = 0.1, max_rows: int = 1000,
                  intervals_ms: Mapping[str, float] | None = None, truth_in_rows: bool = True,
-                 rotors: tuple[float, float, float] | None = None):
+                 rotors: tuple[float, float, float] | None = None, full_precision: bool = False):
         self.block_us = int(round(block_s * 1e6))
         self.writer = ULogWriter(file, start_us, flush_interval_us=None)
         w = self.writer
@@ -715,15 +744,17 @@ class FlightRecorder:
             w.info(key, value)
         for name, value, ptype in parameters:
             w.parameter(name, value, {"INT32": "int32_t", "REAL32": "float"}.get(ptype, ptype))
-        topics = PX4_TOPICS + QUADPILOT_TOPICS
+        ours = QUADPILOT_TOPICS_FULL if full_precision else QUADPILOT_TOPICS
+        self._real = "<f8" if full_precision else "<f4"
+        topics = PX4_TOPICS + ours
         for topic in topics:
             w.add_topic(topic)
         self._id = {t.name: w.subscribe(t) for t in topics}
         w.flush()  # the definitions are on disk before the first row
         self.origin = origin or (math.nan, math.nan, math.nan)
-        iv = PX4_LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
+        iv = LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
         self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
-        self._last_q = {t.name: -1 for t in PX4_TOPICS[:7]}
+        self._last_q = {t.name: -1 for t in PX4_TOPICS[:7] + ours[:4]}
         depth = max(max_rows, 4096)  # a block, or a TRUTH message of up to 4096 rows
         self._rows = np.zeros(depth, np.int64)
         """Indices of the block rows a topic logs (`_on_grid`), reused by every topic."""
@@ -794,7 +825,8 @@ class FlightRecorder:
         row = frames["row"]
         if name.startswith("quadpilot_"):
             k = len(row.dtype.names) - 1
-            mat = np.ndarray((n, k), dtype="<f8", buffer=frames, offset=13, strides=(frames.itemsize, 8))
+            size = np.dtype(self._real).itemsize
+            mat = np.ndarray((n, k), dtype=self._real, buffer=frames, offset=13, strides=(frames.itemsize, size))
             return frames, (row["timestamp"], mat)
         if name.startswith("vehicle_local_position"):
             return frames, tuple(row[f] for f in ("timestamp", "timestamp_sample", "x", "y", "z", "vx", "vy", "vz",
@@ -813,9 +845,11 @@ class FlightRecorder:
         self.writer.write_frames(frames[:m])
 
     def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
+        """One quadpilot_* topic of the first n rows of `b` at its interval, from column c0 on."""
         frames, (ts, mat) = self._views[name]
-        _fill_matrix(b, n, c0, ts, mat)
-        self.writer.write_frames(frames[:n])
+        m, self._last_q[name] = _on_grid(b, n, self._interval_us.get(name, 0), self._last_q[name], ts, self._rows)
+        _fill_matrix(b, self._rows, m, c0, mat)
+        self.writer.write_frames(frames[:m])
 
     def write_block(self) -> None:
         """Convert and write the pending rows (compiled fills into preallocated messages), then flush."""
