@@ -19,8 +19,8 @@ from autopilot import frames
 from autopilot.logs.ulog import (
     ARMING_STATE_ARMED,
     ARMING_STATE_DISARMED,
-    NAV_STATE,
     LOG_INTERVAL_MS,
+    NAV_STATE,
     QUADPILOT_LOG_INTERVAL_MS,
     SYNC_MAGIC,
     Field,
@@ -286,8 +286,8 @@ def test_flight_recorder_writes_a_block_every_100_ms():
 
 def test_flight_recorder_px4_topics_at_px4_logger_rates_and_truth_apart():
     """Default: PX4's logger intervals (vehicle_local_position 100 ms, vehicle_attitude 50 ms,
-    ...), quadpilot_* at 50 Hz in float32 (the first row of each 20 ms); with truth_in_rows=False the ground truth comes from
-    `truth` rows (the split vehicle's sitl/truth) and the state given to step is ignored."""
+    ...), quadpilot_* at 50 Hz in float32 (the first row of each 20 ms); with truth_in_rows=False
+    the ground truth comes from `truth` rows (the split vehicle's sitl/truth) and the state given to step is ignored."""
     t, sample, state, command, wrench, setpoints, omega = _flight(n=1000)
     for apart in (False, True):
         f = io.BytesIO()
