@@ -16,7 +16,11 @@ clockwise. The maps are
   permutation ``T`` (ENU -> NED) and ``T' = diag(1, -1, -1)`` (FRD -> FLU);
 * body rates: ``(p, q, r)_frd = (p, -q, -r)_flu``.
 
-Global positions go through :mod:`pymap3d` (WGS-84) about the origin; altitudes are treated as
+Global positions: WGS-84 about the origin, pymap3d's formulas (ENU -> ECEF -> geodetic by You
+(2000), and back) in the same order of operations, with the origin's ECEF point and its sines
+and cosines computed once (:class:`GeodeticOrigin`): plain ``math`` on floats instead of a
+pymap3d call per message (~185 us: numpy on 0-d arrays). tests/test_geodetic.py holds pymap3d
+as the reference (1e-9 deg, 1 mm, and GLOBAL_POSITION_INT's integers). Altitudes are treated as
 height above the ellipsoid, i.e. the geoid separation is ignored (the simulated world is flat
 ground at the home altitude, and a constant offset would only shift every altitude alike).
 
@@ -190,13 +194,70 @@ class GeodeticOrigin:
             raise ValueError(f"longitude must be in [-180, 180] deg, got {self.lon_deg}")
         if not math.isfinite(self.alt_m):
             raise ValueError("altitude must be finite")
+        lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        consts = (math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0),
+                  *_geodetic_to_ecef(lat0, lon0, self.alt_m))
+        object.__setattr__(self, "_c", consts)  # (sin, cos of lat0, lon0; x0, y0, z0 [m]) of the origin
 
     def to_global(self, x: float, y: float, z: float) -> tuple[float, float, float]:
-        """Core position (East, North, Up) [m] -> (lat [deg], lon [deg], alt [m])."""
-        lat, lon, alt = pymap3d.enu2geodetic(x, y, z, self.lat_deg, self.lon_deg, self.alt_m)
-        return float(lat), float(lon), float(alt)
+        """Core position (East, North, Up) [m] -> (lat [deg], lon [deg], alt [m]).
+
+        pymap3d.enu2geodetic's operations (enu2uvw, enu2ecef, ecef2geodetic), the origin's part
+        precomputed."""
+        slat0, clat0, slon0, clon0, x0, y0, z0 = self._c
+        t = clat0 * z - slat0 * y
+        w = slat0 * z + clat0 * y
+        u = clon0 * t - slon0 * x
+        v = slon0 * t + clon0 * x
+        return _ecef_to_geodetic(x0 + u, y0 + v, z0 + w)
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """(lat [deg], lon [deg], alt [m]) -> core position (East, North, Up) [m]."""
-        e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, self.lat_deg, self.lon_deg, self.alt_m)
-        return float(e), float(n), float(u)
+        """(lat [deg], lon [deg], alt [m]) -> core position (East, North, Up) [m].
+
+        pymap3d.geodetic2enu's operations (geodetic2ecef, uvw2enu), the origin's part precomputed."""
+        slat0, clat0, slon0, clon0, x0, y0, z0 = self._c
+        xe, ye, ze = _geodetic_to_ecef(math.radians(lat_deg), math.radians(lon_deg), alt_m)
+        u, v, w = xe - x0, ye - y0, ze - z0
+        t = clon0 * u + slon0 * v
+        east = -slon0 * u + clon0 * v
+        up = clat0 * t + slat0 * w
+        north = -slat0 * t + clat0 * w
+        return east, north, up
+
+
+_A = 6378137.0                     # WGS-84 semi-major axis [m] (pymap3d's Ellipsoid "wgs84")
+_B = 6356752.31424518              # semi-minor axis [m]
+_E = math.sqrt(_A**2 - _B**2)      # linear eccentricity [m]
+
+
+def _hypot(a: float, b: float) -> float:
+    """C's hypot, as numpy (and so pymap3d) calls it; math.hypot rounds differently in the
+    last bit, which moved 1.7 % of pymap3d's results by an ulp (tests/test_geodetic.py)."""
+    return float(np.hypot(a, b))
+
+
+def _geodetic_to_ecef(lat: float, lon: float, alt: float) -> tuple[float, float, float]:
+    """pymap3d.geodetic2ecef, radians in, [m] out."""
+    n = _A**2 / _hypot(_A * math.cos(lat), _B * math.sin(lat))
+    return ((n + alt) * math.cos(lat) * math.cos(lon), (n + alt) * math.cos(lat) * math.sin(lon),
+            (n * (_B / _A) ** 2 + alt) * math.sin(lat))
+
+
+def _ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """pymap3d.ecef2geodetic (You 2000, eqs. 4a-4c, 7, 13) for a point off the axis and the
+    centre; (lat [deg], lon [deg], alt [m]). On the polar axis pymap3d itself answers."""
+    r = math.sqrt(x**2 + y**2 + z**2)
+    u = math.sqrt(0.5 * (r**2 - _E**2) + 0.5 * _hypot(r**2 - _E**2, 2 * _E * z))
+    hxy = _hypot(x, y)
+    if math.isclose(u, 0, abs_tol=1e-8) or math.isclose(hxy, 0, abs_tol=1e-8):  # numpy.isclose's atol
+        lat, lon, alt = pymap3d.ecef2geodetic(x, y, z)
+        return float(lat), float(lon), float(alt)
+    hue = _hypot(u, _E)
+    beta = math.atan(hue / u * z / hxy)
+    beta += ((_B * u - _A * hue + _E**2) * math.sin(beta)) / (_A * hue * 1 / math.cos(beta) - _E**2 * math.cos(beta))
+    lat = math.atan(_A / _B * math.tan(beta))
+    lon = math.atan2(y, x)
+    alt = _hypot(z - _B * math.sin(beta), hxy - _A * math.cos(beta))
+    if x**2 / _A**2 + y**2 / _A**2 + z**2 / _B**2 < 1:  # inside the ellipsoid
+        alt = -alt
+    return math.degrees(lat), math.degrees(lon), alt

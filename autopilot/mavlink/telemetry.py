@@ -79,6 +79,16 @@ class TelemetryScheduler:
     ----------
     links : iterable of int or None
         The shell's link indices (None: unknown, the links seen in `seen` stand in).
+
+    Notes
+    -----
+    `due` is called at every step boundary (100 Hz) but the fastest default stream is 20 Hz:
+    most calls have nothing due. The scheduler keeps the earliest time at which a call could
+    send or change anything (`_earliest`, recomputed by the pass that does) and answers
+    earlier calls with no work; what a pass sends, in what order, and how it reschedules are
+    the same as a pass at every call (tests/test_boundary.py checks that against
+    the plain pass). A per-link stream disabled on one link (-1) is re-stamped at every call
+    (its phase when re-enabled), so while one exists every call runs the pass.
     """
 
     def __init__(self, rates_hz: dict | None = None):
@@ -89,18 +99,38 @@ class TelemetryScheduler:
         self._next = {mid: 0.0 for mid in self.interval}
         self._link_interval: dict[int, dict[int, float]] = {}   # mid -> {link: interval}
         self._link_next: dict[tuple[int, int], float] = {}      # (mid, link) -> next due
-        self.links = None
+        self._links = None
         self._seen: set[int] = set()
+        self._link_set: set[int] | None = None                  # _all_links() as a set, cached
+        self._earliest = -math.inf                              # no call before this has work
+
+    @property
+    def links(self):
+        return self._links
+
+    @links.setter
+    def links(self, value) -> None:
+        self._links = value
+        self._changed()
+
+    def _changed(self) -> None:
+        self._link_set = None
+        self._earliest = -math.inf
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self.default_interval
 
     def seen(self, link: int) -> None:
         """Note a link a message came in on."""
-        self._seen.add(link)
+        if link not in self._seen:
+            self._seen.add(link)
+            self._changed()
 
-    def _all_links(self) -> list[int]:
-        return sorted(set(self.links) if self.links is not None else self._seen)
+    def _all_links(self) -> set[int]:
+        if self._link_set is None:
+            # from the sorted list, as the plain pass built it: the same set iteration order
+            self._link_set = set(sorted(set(self._links) if self._links is not None else self._seen))
+        return self._link_set
 
     @staticmethod
     def _parse(interval_us: float, default: float) -> float | None:
@@ -125,6 +155,7 @@ class TelemetryScheduler:
         iv = self._parse(interval_us, self.default_interval[msg_id])
         if iv is None:
             return False
+        self._changed()
         if link is None:
             self.interval[msg_id] = iv
             self._next[msg_id] = t_sim
@@ -151,20 +182,26 @@ class TelemetryScheduler:
     def due(self, t_sim: float) -> list[tuple[int | None, int]]:
         """(link or None, id) of the streams due at t_sim [s]; each is rescheduled one interval
         on (or from t_sim if it fell behind by more than an interval, so no bursts after a pause)."""
+        if t_sim < self._earliest:
+            return []
         out = []
+        earliest = math.inf
         for mid, t_next in self._next.items():
             per = self._link_interval.get(mid)
             if per is not None:
-                for link in set(self._all_links()) | set(per):
+                for link in self._all_links().union(per):
                     key = (mid, link)
                     iv = per.get(link, self.interval[mid])
                     t_l = self._link_next.get(key, t_next)  # a link new to the per-link stream keeps the phase
-                    if t_sim >= t_l and not math.isinf(iv):
+                    if math.isinf(iv):
+                        self._link_next[key] = t_sim
+                        earliest = -math.inf                # re-stamped at every call
+                        continue
+                    if t_sim >= t_l:
                         out.append((link, mid))
                         t_l += iv
-                        self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
-                    elif math.isinf(iv):
-                        self._link_next[key] = t_sim
+                        t_l = self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
+                    earliest = min(earliest, t_l)
                 continue
             if t_sim >= t_next:
                 iv = self.interval[mid]
@@ -173,5 +210,7 @@ class TelemetryScheduler:
                     continue
                 out.append((None, mid))
                 t_next += iv
-                self._next[mid] = t_next if t_next > t_sim else t_sim + iv
+                t_next = self._next[mid] = t_next if t_next > t_sim else t_sim + iv
+            earliest = min(earliest, t_next)
+        self._earliest = earliest
         return out

@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import hashlib
 import io
+import math
 import struct
 from pathlib import Path
-
-import numpy as np
 
 from autopilot.logs.logger import FlightLogger
 from autopilot.parameters import ParameterRegistry
@@ -104,7 +103,7 @@ class EmbeddedBackend:
             gs.tick(t)
         if self.logger is not None:
             self.logger.observe(t, sim.vehicle)
-        if not np.all(np.isfinite(sim.plant.state)):
+        if not all(map(math.isfinite, sim.plant.state.tolist())):  # scalar checks: ~1 us, not numpy's ~5
             self.diverged = f"the plant's state went non-finite at t = {t:.3f} s"
         return t
 

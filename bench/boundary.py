@@ -1,0 +1,100 @@
+"""The 10 ms boundary's cost, and its bytes, in this tree and another, in one run.
+
+    python bench/boundary.py                        # this tree
+    python bench/boundary.py --against /work/main   # and main, in turns, side by side
+
+Per tree, in a fresh interpreter (PYTHONPATH the tree): the 3-minute embedded mission of
+bench/scenarios.py (after its warm-up flight): real-time factor and wall time per boundary,
+and the sha256 of its MAVLink log (both directions, every frame and its simulation time:
+the same digest in both trees = the same bytes on the wire); then the parts the issue
+names, per call: `TelemetryScheduler.due` at 100 Hz boundaries with the default streams on two links, two of
+them at a per-link rate (SET_MESSAGE_INTERVAL, as MAVSDK sends),
+`GeodeticOrigin.to_global` (pymap3d on main) and the embedded backend's finiteness check.
+Medians over --rounds; the trees take turns so a swing of the host's load hits both.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent.parent
+
+CHILD = r"""
+import json, math, sys, time
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from scenarios import MISSION_3MIN, WARMUP
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.engine import run_scenario
+from gcs_tools.scenario_tests.schema import parse_text
+from autopilot.frames import GeodeticOrigin
+from autopilot.mavlink.telemetry import TelemetryScheduler
+
+run_scenario(parse_text(WARMUP), EmbeddedBackend)
+t0 = time.perf_counter()
+res = run_scenario(parse_text(MISSION_3MIN), EmbeddedBackend)
+wall = time.perf_counter() - t0
+assert res.passed, res.failures()
+
+def per_call(fn, n):
+    t0 = time.perf_counter()
+    for k in range(n):
+        fn(k)
+    return (time.perf_counter() - t0) / n * 1e6
+
+sched = TelemetryScheduler()
+sched.links = [0, 1]
+for mid, iv_us in ((30, 20000), (32, 50000)):   # a ground station's per-link rates (ATTITUDE, LOCAL_POSITION_NED)
+    sched.set_interval(mid, iv_us, 0.0, link=1)
+o = GeodeticOrigin(47.397742, 8.545594, 488.0)
+state = np.linspace(0.0, 1.0, 12)
+check_old = lambda k: np.all(np.isfinite(state))
+check_new = lambda k: all(map(math.isfinite, state.tolist()))
+print(json.dumps({"factor": res.t_end / wall, "us_per_boundary": wall / (res.t_end / 0.01) * 1e6,
+                  "digest": res.digest[:16],
+                  "due_us": per_call(lambda k: sched.due(k * 0.01), 20000),
+                  "to_global_us": per_call(lambda k: o.to_global(0.1 * k, 5.0, 10.0), 2000),
+                  "isfinite_numpy_us": per_call(check_old, 20000), "isfinite_scalar_us": per_call(check_new, 20000)}))
+"""
+
+ROWS = (("3-min mission, x real time", "factor", "{:.0f}"), ("us per 10 ms boundary", "us_per_boundary", "{:.0f}"),
+        ("TelemetryScheduler.due [us]", "due_us", "{:.2f}"),
+        ("GeodeticOrigin.to_global [us]", "to_global_us", "{:.2f}"),
+        ("np.all(np.isfinite(x)) [us]", "isfinite_numpy_us", "{:.2f}"),
+        ("scalar isfinite [us]", "isfinite_scalar_us", "{:.2f}"))
+
+
+def measure(tree: Path) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(HERE / "bench")], env=dict(os.environ, PYTHONPATH=str(tree)),
+                         cwd=tree, capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--against", type=Path, default=None, help="another tree (e.g. /work/main)")
+    args = ap.parse_args(argv)
+    trees = [HERE] + ([args.against.resolve()] if args.against else [])
+    runs = {t: [] for t in trees}
+    for _ in range(args.rounds):
+        for t in trees:
+            runs[t].append(measure(t))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds")
+    print(f"{'':32s}" + "".join(f"{str(t):>20s}" for t in trees))
+    for label, key, fmt in ROWS:
+        print(f"{label:32s}" + "".join(f"{fmt.format(statistics.median(r[key] for r in runs[t])):>20s}" for t in trees))
+    digests = [sorted({r["digest"] for r in runs[t]}) for t in trees]
+    print(f"{'MAVLink log sha256 (16 hex)':32s}" + "".join(f"{','.join(d):>20s}" for d in digests))
+    if len(trees) > 1:
+        print("same bytes on the wire: " + ("yes" if digests[0] == digests[1] else "NO"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

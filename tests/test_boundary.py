@@ -1,0 +1,132 @@
+"""The cheap 10 ms boundary (issue 23 item 2) sends the bytes the plain implementations sent.
+
+* The telemetry scheduler's next-due gate: the same streams, links, order and phases as the
+  plain pass at every boundary (the oracle below, the pass before the gate).
+* An embedded mission flown with the gated scheduler and the closed-form geodetic conversions,
+  and again with the plain pass and pymap3d, gives the same MAVLink log (both directions, every
+  frame, its simulation time) to the byte.
+"""
+import math
+
+import numpy as np
+import pymap3d
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot import frames
+from autopilot.mavlink import telemetry
+from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, TelemetryScheduler
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.engine import run_scenario
+from gcs_tools.scenario_tests.schema import parse_text
+
+
+class PlainScheduler(TelemetryScheduler):
+    """The pass before the gate (main at issue 23), every call: the oracle."""
+
+    def due(self, t_sim):
+        out = []
+        for mid, t_next in self._next.items():
+            per = self._link_interval.get(mid)
+            if per is not None:
+                links = sorted(set(self.links) if self.links is not None else self._seen)
+                for link in set(links) | set(per):
+                    key = (mid, link)
+                    iv = per.get(link, self.interval[mid])
+                    t_l = self._link_next.get(key, t_next)
+                    if t_sim >= t_l and not math.isinf(iv):
+                        out.append((link, mid))
+                        t_l += iv
+                        self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
+                    elif math.isinf(iv):
+                        self._link_next[key] = t_sim
+                continue
+            if t_sim >= t_next:
+                iv = self.interval[mid]
+                if math.isinf(iv):
+                    self._next[mid] = math.inf
+                    continue
+                out.append((None, mid))
+                t_next += iv
+                self._next[mid] = t_next if t_next > t_sim else t_sim + iv
+        return out
+
+
+MIDS = sorted(DEFAULT_RATES_HZ)
+op = st.one_of(
+    st.tuples(st.just("interval"), st.sampled_from(MIDS), st.sampled_from([-1, 0, 5_000, 33_333, 100_000, 1e6]),
+              st.sampled_from([None, 0, 1, 2])),
+    st.tuples(st.just("seen"), st.sampled_from([0, 1, 2, 3])),
+    st.tuples(st.just("links"), st.sampled_from([None, (0,), (0, 1), (1, 3)])),
+    st.tuples(st.just("pause"), st.integers(1, 300)),
+)
+
+
+def _run(sched, script, steps_between=37):
+    t, sent = 0.0, []
+    for o in script:
+        for _ in range(steps_between):
+            t += 0.01
+            sent.append(sched.due(t))
+        if o[0] == "interval":
+            sent.append(sched.set_interval(o[1], o[2], t, o[3]))
+        elif o[0] == "seen":
+            sched.seen(o[1])
+        elif o[0] == "links":
+            sched.links = None if o[1] is None else list(o[1])
+        else:
+            t += 0.01 * o[1]
+    for _ in range(200):
+        t += 0.01
+        sent.append(sched.due(t))
+    return sent, [sched.interval_us(m, link) for m in MIDS for link in (None, 0, 1, 2, 3)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(op, max_size=12))
+def test_gated_scheduler_sends_what_the_plain_pass_sent(script):
+    assert _run(TelemetryScheduler(), script) == _run(PlainScheduler(), script)
+
+
+def test_default_streams_at_100_hz_boundaries():
+    """Defaults: HEARTBEAT at 1 Hz, ATTITUDE at 20 Hz; three calls in four have nothing due."""
+    sched = TelemetryScheduler()
+    calls = [sched.due(k * 0.01) for k in range(1000)]
+    heartbeat = [k for k, c in enumerate(calls) if (None, 0) in c]
+    assert len(heartbeat) == 10 and np.all(np.diff(heartbeat) == 100)
+    assert sum(1 for c in calls if not c) >= 750  # answered by the gate, no pass
+
+
+MISSION = """\
+name: boundary_bytes
+duration: 90
+mission:
+  items:
+    - takeoff: {alt: 5}
+    - waypoint: {north: 12, east: 4, alt: 6}
+    - rtl
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.1, do: mission}
+checks:
+  items_reached: all
+"""
+
+
+def _pymap3d_to_global(self, x, y, z):
+    return tuple(float(v) for v in pymap3d.enu2geodetic(x, y, z, self.lat_deg, self.lon_deg, self.alt_m))
+
+
+def _pymap3d_to_local(self, lat, lon, alt):
+    return tuple(float(v) for v in pymap3d.geodetic2enu(lat, lon, alt, self.lat_deg, self.lon_deg, self.alt_m))
+
+
+def test_embedded_mission_bytes_equal_the_reference_implementations(monkeypatch):
+    sc = parse_text(MISSION)
+    fast = run_scenario(sc, EmbeddedBackend)
+    assert fast.passed, fast.failures()
+    monkeypatch.setattr(telemetry.TelemetryScheduler, "due", PlainScheduler.due)
+    monkeypatch.setattr(frames.GeodeticOrigin, "to_global", _pymap3d_to_global)
+    monkeypatch.setattr(frames.GeodeticOrigin, "to_local", _pymap3d_to_local)
+    reference = run_scenario(sc, EmbeddedBackend)
+    assert reference.passed and reference.digest == fast.digest
