@@ -68,6 +68,9 @@ class Commander:
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat)
         self.shell_alert = False
+        self.logging_healthy: bool | None = None
+        """The flight log's state, set by the shell's logger (None: no logger): SYS_STATUS's
+        logging bit (present with a logger, unhealthy while the log cannot be written)."""
         """Set by the process shell while it reports a control failure of its own (the plant
         cut the thrust after an autopilot stall, a non-finite controller output): system_status
         CRITICAL and SYS_STATUS's control bits unhealthy."""

@@ -930,6 +930,7 @@ def main(argv=None) -> int:
     finally:
         if logger is not None:
             logger.close()  # an armed flight's pending block and frames (disarm closes it otherwise)
+            logger.files.wait()  # the writer threads' last bytes reach the disk
         endpoint.close()
         st = endpoint.stats
         print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "

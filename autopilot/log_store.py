@@ -1,20 +1,42 @@
-"""The shell's side of log download: a directory's log files as the store that
+"""The shell's side of the flight logs on disk: the files the logger writes (:class:`LogFile`,
+:class:`DatedLogFiles`) and a directory's log files as the store that
 `autopilot.mavlink.log_transfer.LogTransfer` (and the FTP ``log/`` directory) serve.
 
-This module reads the disk, so the pure vehicle never imports it: a shell (the standalone
+This module touches the disk, so the pure vehicle never imports it: a shell (the standalone
 server, the flight-controller process) builds a :class:`DirectoryLogStore` and hands it to
-``Vehicle.attach_shell(log_store=...)``.
+``Vehicle.attach_shell(log_store=...)``, and `attach_flight_logs` gives the logger its files.
+
+Why a writer thread: the loop must never wait on the disk nor die of it. A :class:`LogFile`
+takes the logger's bytes into a bounded queue (``write`` and ``flush`` never block, never
+raise) and its own thread hands them to the operating system. A write error (ENOSPC, EFBIG,
+EIO) leaves the file :attr:`LogFile.error` set and the bytes pending (retried every
+RETRY_S; past MAX_PENDING_BYTES new bytes are dropped and counted), so the logger reports it
+once (STATUSTEXT and the SYS_STATUS logging bit) and the vehicle flies on. A log file
+removed under the vehicle (its folder deleted) is noticed within CHECK_S and restored from the
+still-open descriptor, so nothing is lost.
 """
 from __future__ import annotations
 
+import errno
 import os
+import threading
 import time
+from collections import deque
 from pathlib import Path
 
 from autopilot.logger import FlightLogger
 from autopilot.mavlink.log_transfer import LogEntry
 
-__all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "DatedLogFiles", "attach_flight_logs"]
+__all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "LogFile", "DatedLogFiles", "attach_flight_logs"]
+
+MAX_PENDING_BYTES = 16 << 20
+"""Most bytes a log file holds in memory while its disk does not take them [bytes] (about a
+minute of a QP_LOG_FULL = 0 flight)."""
+CHECK_S = 0.1
+"""Wall time between checks that a log file is still where it was opened [s]."""
+RETRY_S = 1.0
+"""Wall time between retries of a write that failed [s]."""
+_OPEN_FLAGS = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 
 LOG_SUFFIXES = (".ulg", ".tlog", ".bin", ".log")
 """Files listed as logs."""
@@ -37,25 +59,33 @@ class DirectoryLogStore:
         self._paths: list[Path] = []
 
     def entries(self) -> list[LogEntry]:
-        files = []
+        found = []
         if self.root.is_dir():
             for dirpath, _dirs, names in os.walk(self.root):
                 for n in names:
                     p = Path(dirpath) / n
-                    if p.suffix.lower() in LOG_SUFFIXES and p.is_file():
-                        files.append(p)
-        files.sort(key=lambda p: (p.stat().st_mtime, str(p)))
-        self._paths = files
-        return [LogEntry(i, p.name, p.stat().st_size, int(p.stat().st_mtime)) for i, p in enumerate(files)]
+                    if p.suffix.lower() not in LOG_SUFFIXES:
+                        continue
+                    try:  # a file removed while listed is not listed
+                        st = p.stat()
+                    except OSError:
+                        continue
+                    found.append((st.st_mtime, str(p), p, st.st_size))
+        found.sort(key=lambda f: f[:2])
+        self._paths = [f[2] for f in found]
+        return [LogEntry(i, p.name, size, int(mtime)) for i, (mtime, _s, p, size) in enumerate(found)]
 
     def read(self, log_id: int, offset: int, n: int) -> bytes:
         if not self._paths:
             self.entries()
         if not 0 <= log_id < len(self._paths):
             return b""
-        with open(self._paths[log_id], "rb") as f:
-            f.seek(offset)
-            return f.read(n)
+        try:
+            with open(self._paths[log_id], "rb") as f:
+                f.seek(offset)
+                return f.read(n)
+        except OSError:  # removed meanwhile: an empty read ends the transfer
+            return b""
 
     def erase(self) -> None:
         if not self.erasable:
@@ -63,6 +93,157 @@ class DirectoryLogStore:
         for p in self._paths:
             p.unlink(missing_ok=True)
         self._paths = []
+
+
+class LogFile:
+    """One log file written by its own thread: :meth:`write` and :meth:`flush` queue and return.
+
+    Parameters
+    ----------
+    path : path
+        Created (it must not exist); its folder must exist.
+    max_pending : int
+        Most bytes waiting for the disk [bytes]; what comes past it is dropped and counted.
+
+    The logger reads :attr:`error` (the failing write's reason, None while the disk takes the
+    bytes), :attr:`restored` (times the file was put back after being removed) and
+    :attr:`dropped_bytes`.
+    """
+
+    def __init__(self, path, max_pending: int = MAX_PENDING_BYTES):
+        self.path = Path(path)
+        self.max_pending = int(max_pending)
+        self._fd = os.open(self.path, _OPEN_FLAGS, 0o644)
+        self._identity = _identity(os.fstat(self._fd))
+        self._chunks: deque[bytes] = deque()
+        self._pending = 0
+        self._wake = threading.Condition()
+        self._flush_asked = self._closing = False
+        self.write_error: str | None = None
+        """Why the last write failed (None: the disk takes the bytes)."""
+        self.place_error: str | None = None
+        """Why a removed file could not be put back (None: it is in place)."""
+        self.restored = 0
+        self.dropped_bytes = 0
+        self.written_bytes = 0
+        self._thread = threading.Thread(target=self._run, name=f"log writer {self.path.name}", daemon=True)
+        self._thread.start()
+
+    # -- the logger's side (never blocks on the disk, never raises) --------------------------
+    def write(self, data) -> int:
+        n = len(data)
+        with self._wake:
+            if self._closing or self._pending + n > self.max_pending:
+                self.dropped_bytes += n
+                return n
+            self._chunks.append(bytes(data))
+            self._pending += n
+        return n
+
+    def flush(self) -> None:
+        with self._wake:
+            self._flush_asked = True
+            self._wake.notify()
+
+    def close(self) -> None:
+        """The pending bytes are written and the file closed by the thread (returns at once)."""
+        with self._wake:
+            self._closing = True
+            self._wake.notify()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for a closed file's thread to finish; True if it did."""
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    @property
+    def error(self) -> str | None:
+        """What keeps this file from holding the log (None: healthy)."""
+        return self.write_error or self.place_error
+
+    @property
+    def pending(self) -> int:
+        """Bytes not yet handed to the operating system [bytes]."""
+        return self._pending
+
+    # -- the writer thread --------------------------------------------------------------------
+    def _run(self) -> None:
+        next_check = time.monotonic() + CHECK_S
+        failed_at = -RETRY_S
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._flush_asked or self._closing, timeout=CHECK_S)
+                self._flush_asked = False
+                closing = self._closing
+            now = time.monotonic()
+            if now >= next_check:
+                next_check = now + CHECK_S
+                self._check_in_place()
+            if self.write_error is None or now - failed_at >= RETRY_S or closing:
+                if not self._drain():
+                    failed_at = now
+            if closing:
+                break
+        try:
+            os.close(self._fd)
+        except OSError:
+            pass
+
+    def _drain(self) -> bool:
+        """Hand the queued chunks to the OS; False on a write error (the rest stays queued)."""
+        while self._chunks:
+            chunk = memoryview(self._chunks[0])
+            try:
+                while len(chunk):
+                    n = os.write(self._fd, chunk)
+                    chunk = chunk[n:]
+                    self.written_bytes += n
+                    with self._wake:
+                        self._pending -= n
+            except OSError as e:
+                self._chunks[0] = bytes(chunk)  # the unwritten tail, at the head of the queue
+                self.write_error = os.strerror(e.errno) if e.errno else str(e)
+                return False
+            with self._wake:
+                self._chunks.popleft()
+        self.write_error = None
+        return True
+
+    def _check_in_place(self) -> None:
+        """A file no longer at its path (its folder removed) is put back from the open descriptor."""
+        try:
+            here = _identity(os.stat(self.path))
+        except OSError:
+            here = None
+        if here == self._identity:
+            return
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, _OPEN_FLAGS, 0o644)
+        except OSError as e:
+            self.place_error = f"log file removed, cannot restore it ({os.strerror(e.errno or errno.EIO)})"
+            return
+        offset, size = 0, os.fstat(self._fd).st_size
+        try:
+            while offset < size:
+                block = os.pread(self._fd, min(1 << 20, size - offset), offset)
+                if not block:
+                    break
+                offset += os.write(fd, block)
+        except OSError as e:  # the old descriptor stays: tried again at the next check
+            self.place_error = f"log file removed, restoring it failed ({os.strerror(e.errno or errno.EIO)})"
+            os.close(fd)
+            self.path.unlink(missing_ok=True)
+            return
+        self.place_error = None
+        os.close(self._fd)
+        self._fd = fd
+        self._identity = _identity(os.fstat(fd))
+        self.restored += 1
+
+
+def _identity(st) -> tuple[int, int]:
+    return st.st_dev, st.st_ino
 
 
 class DatedLogFiles:
@@ -76,6 +257,8 @@ class DatedLogFiles:
         Created when the first log opens.
     clock : callable
         Unix time [s] (time.time).
+
+    Opening raises OSError (the folder cannot be made, the disk is full): the logger reports it.
     """
 
     def __init__(self, root, clock=time.time):
@@ -83,6 +266,8 @@ class DatedLogFiles:
         self.clock = clock
         self.pairs: list[tuple[Path, Path]] = []
         """(ulg, tlog) paths of every log opened, oldest first."""
+        self.files: list[LogFile] = []
+        """The log files not yet waited for (`wait`)."""
 
     def __call__(self, _t_s: float = 0.0):
         stamp = time.gmtime(self.clock())
@@ -94,9 +279,23 @@ class DatedLogFiles:
             i += 1
             name = f"{stem}_{i}"
         ulg, tlog = folder / f"{name}.ulg", folder / f"{name}.tlog"
-        files = (open(ulg, "xb"), open(tlog, "xb"))
+        first = LogFile(ulg)
+        try:
+            second = LogFile(tlog)
+        except OSError:
+            first.close()
+            raise
+        self.files.extend((first, second))
         self.pairs.append((ulg, tlog))
-        return files
+        return first, second
+
+    def wait(self, timeout: float = 5.0) -> bool:
+        """Wait (at most `timeout` [s] in all) for the closed files' bytes to reach the OS, as a
+        shell does before it exits (the writers are daemon threads); True if all did."""
+        end = time.monotonic() + timeout
+        done = all(f.wait(max(0.0, end - time.monotonic())) for f in self.files if f._closing)
+        self.files = [f for f in self.files if not f._closing]
+        return done
 
 
 def attach_flight_logs(vehicle, endpoint, root, boot_unix_s: float, truth_in_rows: bool = True) -> FlightLogger:

@@ -27,6 +27,13 @@ mission uploaded before arming is in the log of the flight that flies it.
 Both files are flushed every 100 ms of simulation time (the ULog's blocks, the tlog's flush
 interval): a SIGKILL loses at most the last 100 ms. :meth:`close` (disarm, shutdown) writes
 what is pending and closes the files.
+
+A log that cannot be written never stops the vehicle: the shell's files
+(`autopilot.log_store.LogFile`) queue the bytes and never raise; their ``error`` (a full disk, a
+file-size limit) and ``restored`` count (a removed log folder, put back) are read at each
+boundary and told once as a STATUSTEXT (:attr:`texts`, sent by :meth:`observe`) and in
+:attr:`healthy` (SYS_STATUS's logging bit). A log that cannot even be opened is told the same
+way, and tried again at the next arming.
 """
 from __future__ import annotations
 
@@ -98,6 +105,12 @@ class FlightLogger:
         self._last_text = None
         self._additive = (0.0, 0.0, 0.0, 0.0)
         self._efficiency = (1.0, 1.0, 1.0, 1.0)
+        self.healthy = True
+        """The log is being written (SYS_STATUS MAV_SYS_STATUS_LOGGING healthy)."""
+        self.texts: list[tuple[int, str]] = []
+        """(MAV_SEVERITY, text) to tell the GCS: a log that failed, resumed or was restored."""
+        self._open_failed = False
+        self._restored = 0
         self._no_setpoints = np.full(9, np.nan)
         self.setpoints = self._no_setpoints
         """The controller's set-point array (SETPOINT_FIELDS) for the rows, NaN without a controller
@@ -126,11 +139,13 @@ class FlightLogger:
         """The vehicle's state at a step boundary: opens a log on arming, closes it on disarm,
         logs status and land-detector changes."""
         self.t_s = t_s
-        if armed and self.recorder is None:
+        if armed and self.recorder is None and not self._open_failed:
             self._open(t_s)
+        self._open_failed &= armed  # tried again at the next arming
         rec = self.recorder
         if rec is None:
             return
+        self._check_files()
         rec.status(t_s, armed, mode, failsafe)
         rec.land(t_s, landed, maybe_landed, ground_contact)
         if not armed:
@@ -143,6 +158,10 @@ class FlightLogger:
         failsafe = vehicle.gcs_lost or vehicle.offboard_lost or vehicle.sensor_lost
         self.update(t_s, vehicle.armed, vehicle.mode.name, failsafe, on_ground,
                     vehicle.land_detector.since is not None, on_ground)
+        for severity, text in self.texts:
+            vehicle.status.text(severity, text)
+        self.texts.clear()
+        vehicle.commander.logging_healthy = self.healthy
         self.rotor_limit = vehicle.rotor_limit
         fc = vehicle.controller.fc
         self.setpoints = self._no_setpoints if fc is None else fc.setpoints
@@ -150,8 +169,14 @@ class FlightLogger:
             self.recorder.estimate(t_s, fc.inner.estimate)
 
     def _open(self, t_s: float) -> None:
-        ulg, tlog_file = self.open_pair(t_s)
+        try:
+            ulg, tlog_file = self.open_pair(t_s)
+        except OSError as e:
+            self._open_failed = True
+            self._set_health(f"cannot open log ({e.strerror or e})")
+            return
         self._files = (ulg, tlog_file)
+        self._restored = 0
         p = self.params
         full = LOG_FULL_PARAM in p and p.get_int(LOG_FULL_PARAM) == 1
         self.recorder = FlightRecorder(
@@ -165,6 +190,22 @@ class FlightLogger:
         self.tlog.flush()
         self.logs_opened += 1
         self.recorder.fault(t_s, self._additive, self._efficiency)
+
+    def _check_files(self) -> None:
+        """The open files' state (`autopilot.log_store.LogFile`: ``error``, ``restored``), told
+        once a change."""
+        restored = sum(getattr(f, "restored", 0) for f in self._files)
+        if restored > self._restored:
+            self._restored = restored
+            self.texts.append((M.MAV_SEVERITY_WARNING, "Log folder removed: log restored"))
+        self._set_health(next((f.error for f in self._files if getattr(f, "error", None)), None))
+
+    def _set_health(self, error: str | None) -> None:
+        if error is not None and self.healthy:
+            self.texts.append((M.MAV_SEVERITY_CRITICAL, f"Logging failed: {error}"[:50]))
+        elif error is None and not self.healthy:
+            self.texts.append((M.MAV_SEVERITY_INFO, "Logging resumed"))
+        self.healthy = error is None
 
     # -- 1 kHz and the inner loop ------------------------------------------------------------
     def step(self, t_s: float, sample: np.ndarray, state: np.ndarray, command: np.ndarray, wrench: np.ndarray,

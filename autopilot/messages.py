@@ -158,13 +158,14 @@ def mission_current_message(n_items: int, phase: str, seq: int, mode: Mode, arme
 
 
 def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fence_breached: bool = False,
-                       control_failure: bool = False):
+                       control_failure: bool = False, logging: bool | None = None):
     """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
     (present, enabled, healthy: no battery model, a full pack), the geofence (the navigator's
     MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them) and,
     on a control failure the process shell reports (a stall the plant cut the thrust for, a
     non-finite controller output), rate control, attitude stabilisation and motor outputs
-    unhealthy."""
+    unhealthy; with a flight logger (`logging` not None) the logging bit, unhealthy while the
+    log cannot be written (PX4's MAV_SYS_STATUS_LOGGING)."""
     health = SENSORS
     if motor_failure:
         health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -177,6 +178,9 @@ def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fe
         health |= M.MAV_SYS_STATUS_PREARM_CHECK
     present |= M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_GEOFENCE
     health |= M.MAV_SYS_STATUS_SENSOR_BATTERY | (0 if fence_breached else M.MAV_SYS_STATUS_GEOFENCE)
+    if logging is not None:
+        present |= M.MAV_SYS_STATUS_LOGGING
+        health |= M.MAV_SYS_STATUS_LOGGING if logging else 0
     # No battery model: a full 4S pack (16.2 V), current unknown.
     return M.MAVLink_sys_status_message(present, present, health, 100, 16200, -1, 100,
                                         0, 0, 0, 0, 0, 0)
@@ -360,7 +364,8 @@ class MessageBuilder:
         x, y, z = self.status.position
         p = self.navigator.params
         breached = math.hypot(x, y) > p["MIS_DIST_MAX"] or z > p["QP_ALT_MAX"]
-        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached, c.shell_alert)
+        return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached, c.shell_alert,
+                                  c.logging_healthy)
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.status.landed_state)

@@ -225,6 +225,7 @@ def main(argv=None) -> int:
     finally:
         if sim.logger is not None:
             sim.logger.close()  # the pending block and frames of an armed flight
+            sim.logger.files.wait()  # the writer threads' last bytes reach the disk
         endpoint.close()
         st = endpoint.stats
         print(f"quadpilot standalone: stopped at t = {sim.t:.3f} s; received {st.received}, sent {st.sent}, "
