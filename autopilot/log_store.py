@@ -321,4 +321,5 @@ def attach_flight_logs(vehicle, endpoint, root, boot_unix_s: float, truth_in_row
                           truth_in_rows=truth_in_rows)
     logger.files = files
     endpoint.tap = logger.tap
+    vehicle.commander.logging_healthy = logger.healthy  # SYS_STATUS's logging bit from the first message
     return logger

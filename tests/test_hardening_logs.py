@@ -5,14 +5,20 @@ the .npz, or the stream if the plant was SIGKILLed) and holds every step up to t
 truth block an observer heard before the kill (blocks of 100 ms), with no process left over."""
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
+import resource
+import shutil
 import signal
+import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
 import pytest
+from sitl_process import M
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
 from quadwire import transport, wire
@@ -85,3 +91,177 @@ def test_kill_matrix_leaves_a_readable_log(spawn, tmp_path, who, sig, clock):
         assert who == "plant" and sig == "KILL", up.output[-1500:]
     print(f"{who} SIG{sig} {clock}: log to t = {t[-1]:.3f} s, last truth heard {heard:.3f} s, "
           f"{'npz' if os.path.exists(log) else 'stream'}")
+
+
+# --------------------------------------------------------------------------- log write faults (issue 24, item 6)
+
+def _tmpfs(path, size: str):
+    """A tmpfs of `size` mounted at `path` (skips without the right to mount); unmount with `_umount`."""
+    path.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs: {r.stderr.decode().strip()}")
+    return path
+
+
+def _umount(path) -> None:
+    subprocess.run(["umount", "-l", str(path)], capture_output=True)
+
+
+def _texts(gcs) -> list[str]:
+    return [m.text for m in gcs.log if m.get_type() == "STATUSTEXT"]
+
+
+def _logging_bits(gcs) -> list[tuple[bool, bool]]:
+    """(present, healthy) of SYS_STATUS's logging bit, every SYS_STATUS received in order."""
+    bit = M.MAV_SYS_STATUS_LOGGING
+    return [(bool(m.onboard_control_sensors_present & bit), bool(m.onboard_control_sensors_health & bit))
+            for m in gcs.log if m.get_type() == "SYS_STATUS"]
+
+
+def test_log_file_full_disk_keeps_the_bytes_and_resumes(tmp_path):
+    """A LogFile on a full 64 kB tmpfs: write() and flush() return at once, the error is the OS's
+    (ENOSPC), the bytes wait in memory; once space is freed the retry writes them all, in order."""
+    from autopilot.log_store import RETRY_S, LogFile
+    disk = _tmpfs(tmp_path / "disk", "64k")
+    try:
+        filler = disk / "filler"
+        fd = os.open(filler, os.O_WRONLY | os.O_CREAT)
+        with contextlib.suppress(OSError):  # fill the disk
+            while True:
+                os.write(fd, b"\0" * 4096)
+        os.close(fd)
+        log = LogFile(disk / "a.ulg")
+        data = bytes(range(256)) * 160  # 40 kB
+        t0 = time.perf_counter()
+        log.write(data)
+        log.flush()
+        assert time.perf_counter() - t0 < 0.01
+        end = time.monotonic() + 2
+        while log.error is None and time.monotonic() < end:
+            time.sleep(0.01)
+        assert log.error == os.strerror(errno.ENOSPC)
+        assert 0 < log.pending <= len(data)
+        filler.unlink()
+        end = time.monotonic() + RETRY_S + 2
+        while log.pending and time.monotonic() < end:
+            time.sleep(0.02)
+        assert log.pending == 0 and log.error is None
+        log.close()
+        assert log.wait(2)
+        assert (disk / "a.ulg").read_bytes() == data
+    finally:
+        _umount(disk)
+
+
+def test_log_file_put_back_when_its_folder_is_removed(tmp_path):
+    """The folder of an open LogFile removed: within CHECK_S (+ slack) the file is back at its path
+    with every byte written before and after."""
+    from autopilot.log_store import CHECK_S, LogFile
+    folder = tmp_path / "logs" / "2026-01-01"
+    folder.mkdir(parents=True)
+    log = LogFile(folder / "a.tlog")
+    log.write(b"before ")
+    log.flush()
+    time.sleep(0.05)
+    shutil.rmtree(tmp_path / "logs")
+    t0 = time.monotonic()
+    while log.restored == 0 and time.monotonic() - t0 < 2:
+        time.sleep(0.005)
+    assert log.restored == 1 and time.monotonic() - t0 < CHECK_S + 0.2
+    log.write(b"after")
+    log.close()
+    assert log.wait(2)
+    assert (folder / "a.tlog").read_bytes() == b"before after"
+
+
+def _fly_and_watch(gcs, timeout: float = 60.0) -> None:
+    from test_flight_logs import _fly_short_mission
+    _fly_short_mission(gcs, alt=3.0, north=3.0, timeout=timeout)
+
+
+def test_full_disk_is_told_once_and_the_vehicle_flies_on(tmp_path):
+    """The log folder on a 1 MB tmpfs (the .ulg fills it in a few seconds of flight): the
+    standalone vehicle flies its whole mission and disarms, alive; "Logging failed: No space left
+    on device" comes once, SYS_STATUS's logging bit turns unhealthy (present from the start)."""
+    from sitl_process import GroundStation, standalone
+    disk = _tmpfs(tmp_path / "logs", "1m")
+    try:
+        with standalone("--log-dir", str(disk), speed=10) as (proc, gcs_port, _api):
+            gcs = GroundStation(gcs_port)
+            try:
+                gcs.connect(30)
+                _fly_and_watch(gcs)
+                gcs.recv("SYS_STATUS", timeout=5)
+                assert proc.poll() is None
+            finally:
+                gcs.close()
+        failed = [t for t in _texts(gcs) if t.startswith("Logging failed")]
+        assert failed == ["Logging failed: No space left on device"], _texts(gcs)
+        bits = _logging_bits(gcs)
+        assert bits[0] == (True, True) and (True, False) in bits, bits
+    finally:
+        _umount(disk)
+
+
+def test_file_size_limit_is_told_and_the_vehicle_flies_on(tmp_path):
+    """RLIMIT_FSIZE of 512 kB on the vehicle (``ulimit -f``): EFBIG ("File too large") is told
+    once and the mission is flown to the end; the .ulg ends at the limit."""
+    from sitl_process import GroundStation, free_port
+    logs = tmp_path / "logs"
+    gcs_port, api_port = free_port(), free_port()
+    limit = 512 << 10
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    cmd = [sys.executable, "-m", "gcs_tools.standalone", "--speed", "10", "--controller", "ekf_lqr",
+           "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", "--log-dir", str(logs)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=limited)
+    gcs = GroundStation(gcs_port)
+    try:
+        gcs.connect(30)
+        _fly_and_watch(gcs)
+        assert proc.poll() is None
+    finally:
+        gcs.close()
+        proc.terminate()
+        err = proc.communicate(timeout=20)[1].decode()
+    assert "Traceback" not in err, err
+    failed = [t for t in _texts(gcs) if t.startswith("Logging failed")]
+    assert failed == ["Logging failed: File too large"], _texts(gcs)
+    (ulg,) = logs.glob("*/*.ulg")
+    assert ulg.stat().st_size == limit
+
+
+def test_removed_log_folder_is_told_within_a_second_and_nothing_is_lost(tmp_path):
+    """The whole log folder removed in flight: "Log folder removed: log restored" within 1 s of
+    the removal; the .ulg after the flight holds the whole flight (pyulog reads it; its last
+    vehicle_status is disarmed, its rows reach the landing)."""
+    from pyulog import ULog
+    from sitl_process import GroundStation, standalone
+    logs = tmp_path / "logs"
+    with standalone("--log-dir", str(logs), speed=5) as (_proc, gcs_port, _api):
+        gcs = GroundStation(gcs_port)
+        try:
+            gcs.connect(30)
+            from test_flight_logs import _fly_short_mission
+            _fly_short_mission(gcs, alt=3.0, north=3.0, wait_disarm=False)
+            time.sleep(1.0)
+            shutil.rmtree(logs)
+            t0 = time.monotonic()
+            gcs.recv("STATUSTEXT", lambda m: m.text == "Log folder removed: log restored", 5)
+            told_s = time.monotonic() - t0
+            gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not gcs.armed(m), 60)
+            time.sleep(0.5)
+        finally:
+            gcs.close()
+    assert told_s < 1.0, told_s
+    assert [t for t in _texts(gcs) if t.startswith("Logging failed")] == []
+    (ulg,) = logs.glob("*/*.ulg")
+    u = ULog(str(ulg))
+    status = next(d for d in u.data_list if d.name == "vehicle_status").data
+    assert status["arming_state"][-1] == 1  # disarmed: the log reaches the end of the flight
+    pos = next(d for d in u.data_list if d.name == "vehicle_local_position").data
+    t = pos["timestamp"] * 1e-6
+    assert np.all(np.diff(t) > 0) and np.max(np.diff(t)) < 0.2  # no gap where the folder went
+    print(f"removal told after {told_s * 1e3:.0f} ms; .ulg {ulg.stat().st_size} bytes, rows to t = {t[-1]:.2f} s")
