@@ -23,6 +23,8 @@ import math
 import sys
 from pathlib import Path
 
+from quadwire import cli
+
 DEFAULT_URL = "udpin:127.0.0.1:14550"  # = gcs_tools.link.DEFAULT_URL, without importing pymavlink here
 
 __all__ = ["add_subcommands"]
@@ -149,7 +151,8 @@ def _param_files(args, ParamError, format_param_file, parse_param_file) -> int:
     if args.name != "list" and args.value is None:
         print(f"gcs param {args.name}: error: a FILE is needed", file=sys.stderr)
         return 2
-    entries = parse_param_file(Path(args.value).read_text()) if args.name == "load" else None
+    from gcs_tools.input_files import read_text
+    entries = parse_param_file(read_text(args.value, "parameter file")) if args.name == "load" else None
     failed = []
 
     def action(link):
@@ -188,7 +191,8 @@ def cmd_offboard(args) -> int:
     from gcs_tools.link import Trajectory, parse_mode
     then = None if args.then.lower() == "none" else parse_mode(args.then)
     if args.sub == "trajectory":
-        traj = Trajectory.from_csv(Path(args.file).read_text())
+        from gcs_tools.input_files import read_text
+        traj = Trajectory.from_csv(read_text(args.file, "trajectory file"))
         target, duration = traj.at, traj.duration + args.hold
         what = f"trajectory {args.file} ({len(traj.t)} rows, {traj.duration:g} s)"
     else:
@@ -290,9 +294,13 @@ def cmd_plot(args) -> int:
 
 
 # -- parsers -----------------------------------------------------------------------------------
+_SECONDS = cli.number(0, 1e6, lo_open=True, unit="s")
+"""A duration option: positive and finite (a negative, zero or NaN one is a usage error, exit 2)."""
+
+
 def _link_args(p) -> None:
     p.add_argument("--url", default=DEFAULT_URL, help=f"pymavlink connection string (default {DEFAULT_URL})")
-    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle's heartbeat")
+    p.add_argument("--timeout", type=_SECONDS, default=10.0, help="seconds to wait for the vehicle's heartbeat")
 
 
 def _add_mission(sub) -> None:
@@ -363,14 +371,16 @@ def _add_offboard(sub) -> None:
         for arg in ("a", "b", "c"):
             q.add_argument(arg, type=float, metavar={"a": "N", "b": "E", "c": "D"}[arg] if name == "position"
                            else {"a": "VN", "b": "VE", "c": "VD"}[arg])
-        q.add_argument("--seconds", type=float, default=10.0, help="simulation seconds in OFFBOARD (default 10)")
+        q.add_argument("--seconds", type=_SECONDS, default=10.0, help="simulation seconds in OFFBOARD (default 10)")
     q = osub.add_parser("trajectory", help="a CSV of t,north,east,down[,vn,ve,vd] (t [s], NED [m], [m/s])")
     q.add_argument("file")
-    q.add_argument("--hold", type=float, default=0.0, help="seconds to hold the last row after the end")
+    q.add_argument("--hold", type=cli.number(0, 1e6, unit="s"), default=0.0,
+                   help="seconds to hold the last row after the end")
     # The stream options after each target's own arguments: where they appear in its --help.
     for q in osub.choices.values():
-        q.add_argument("--rate", type=float, default=20.0, help="stream rate [Hz] (default 20)")
-        q.add_argument("--prestream", type=float, default=1.0, help="seconds of stream before the switch")
+        q.add_argument("--rate", type=cli.number(0.1, 1000, unit="Hz"), default=20.0, help="stream rate [Hz] (default 20)")
+        q.add_argument("--prestream", type=cli.number(0, 60, unit="s"), default=1.0,
+                       help="seconds of stream before the switch")
         q.add_argument("--arm", action="store_true", help="arm after switching to OFFBOARD")
         q.add_argument("--then", default="AUTO.LOITER", help="mode after the stream (default AUTO.LOITER; none: stay)")
         _link_args(q)
@@ -380,7 +390,7 @@ def _add_offboard(sub) -> None:
 def _add_watch(sub) -> None:
     p = sub.add_parser("watch", help="a live terminal view: mode, position, attitude, tracking error, messages")
     p.add_argument("--once", action="store_true", help="print one frame and exit")
-    p.add_argument("--every", type=float, default=0.5, help="seconds between frames")
+    p.add_argument("--every", type=cli.number(0.01, 3600, unit="s"), default=0.5, help="seconds between frames")
     _link_args(p)
     p.set_defaults(func=cmd_watch)
 
@@ -404,8 +414,9 @@ def _add_fault(sub) -> None:
 
 def _add_telemetry(sub) -> None:
     p = sub.add_parser("telemetry", help="record and print telemetry; optionally plot it")
-    p.add_argument("--seconds", type=float, default=10.0, help="how long to record [s wall]")
-    p.add_argument("--every", type=float, default=1.0, help="simulation seconds between printed lines")
+    p.add_argument("--seconds", type=_SECONDS, default=10.0, help="how long to record [s wall]")
+    p.add_argument("--every", type=cli.number(0.01, 3600, unit="s"), default=1.0,
+                   help="simulation seconds between printed lines")
     p.add_argument("--plot", help="PNG of the top view and the altitude")
     p.add_argument("--npz", help="write the recorded arrays (.npz)")
     _link_args(p)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -18,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.mission import MAX_ITEMS
+from gcs_tools.input_files import load_json, read_text
 from gcs_tools.link_common import command_name
 
 __all__ = ["PlanItem", "parse_wpl", "format_wpl", "read_wpl", "write_wpl", "parse_plan", "format_plan",
@@ -28,6 +29,12 @@ GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAM
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
                  M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
 LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_ENU, M.MAV_FRAME_LOCAL_OFFSET_NED)
+
+
+def _check_count(n: int, what: str) -> None:
+    """A mission of more items than the vehicle holds (`autopilot.mavlink.mission.MAX_ITEMS`)."""
+    if n > MAX_ITEMS:
+        raise ValueError(f"{what}: {n} mission items, the vehicle holds at most {MAX_ITEMS}")
 
 
 # =============================================================================================
@@ -120,6 +127,7 @@ def parse_wpl(text: str) -> list[PlanItem]:
         raise ValueError(f"not a waypoint file: the first line must be '{WPL_HEADER}'")
     if lines[0].split()[-1] != "110":
         raise ValueError(f"unsupported waypoint file version {lines[0]!r} (expected '{WPL_HEADER}')")
+    _check_count(len(lines) - 1, "waypoint file")
     items = []
     for n, line in enumerate(lines[1:], start=2):
         f = line.split()
@@ -149,7 +157,7 @@ def format_wpl(items: Sequence[PlanItem], current: int = 0) -> str:
 
 def read_wpl(path: str | os.PathLike) -> list[PlanItem]:
     """:func:`parse_wpl` of a file."""
-    return parse_wpl(Path(path).read_text())
+    return parse_wpl(read_text(path, "waypoint file"))
 
 
 def write_wpl(path: str | os.PathLike, items: Sequence[PlanItem]) -> Path:
@@ -181,28 +189,43 @@ def parse_plan(text: str) -> tuple[list[PlanItem], tuple[float, float, float] | 
     Raises
     ------
     ValueError
-        Not a plan file, a complex item, or an item without 7 params, naming the item.
+        Not a plan file (or past the limits of `gcs_tools.input_files`), more items than the
+        vehicle holds, a complex item, or an item without 7 numeric params, naming the item.
     """
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ValueError(f"not a QGC plan file: {err}") from None
-    if not isinstance(doc, dict) or doc.get("fileType") != "Plan" or "mission" not in doc:
+    doc = load_json(text, "plan file")
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan" or not isinstance(doc.get("mission"), dict):
         raise ValueError("not a QGC plan file: expected fileType 'Plan' and a 'mission'")
     mission = doc["mission"]
-    items = []
-    for n, it in enumerate(mission.get("items", []), start=1):
-        if it.get("type") != "SimpleItem":
-            raise ValueError(f"plan item {n}: {it.get('type')!r} ({it.get('complexItemType', '?')}) is not "
-                             "supported; export the mission from QGC with simple items")
-        params = it.get("params", [])
-        if len(params) != 7:
-            raise ValueError(f"plan item {n}: expected 7 params, got {len(params)}")
-        p1, p2, p3, p4, x, y, z = (_plan_number(v) for v in params)
-        items.append(PlanItem(int(it["command"]), int(it.get("frame", M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)),
-                              x, y, z, p1, p2, p3, p4, int(bool(it.get("autoContinue", True)))))
+    raw = mission.get("items", [])
+    if not isinstance(raw, list):
+        raise ValueError("plan file: mission.items is not a list")
+    _check_count(len(raw), "plan file")
+    items = [_plan_item(n, it) for n, it in enumerate(raw, start=1)]
     home = mission.get("plannedHomePosition")
-    return items, (tuple(float(v) for v in home) if home else None)
+    try:
+        return items, (tuple(float(v) for v in home) if home else None)
+    except (TypeError, ValueError):
+        raise ValueError(f"plan file: plannedHomePosition {home!r} is not three numbers") from None
+
+
+def _plan_item(n: int, it) -> PlanItem:
+    """Item `n` (1-based) of a .plan's mission."""
+    if not isinstance(it, dict):
+        raise ValueError(f"plan item {n}: not an object")
+    if it.get("type") != "SimpleItem":
+        raise ValueError(f"plan item {n}: {it.get('type')!r} ({it.get('complexItemType', '?')}) is not "
+                         "supported; export the mission from QGC with simple items")
+    params = it.get("params", [])
+    if not isinstance(params, list) or len(params) != 7:
+        raise ValueError(f"plan item {n}: expected 7 params, got {params!r:.40}")
+    try:
+        p1, p2, p3, p4, x, y, z = (_plan_number(v) for v in params)
+        return PlanItem(int(it["command"]), int(it.get("frame", M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)),
+                        x, y, z, p1, p2, p3, p4, int(bool(it.get("autoContinue", True))))
+    except KeyError:
+        raise ValueError(f"plan item {n}: no command") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"plan item {n}: a command, frame or param is not a number") from None
 
 
 def format_plan(items: Sequence[PlanItem], home: tuple[float, float, float] | None = None,
@@ -227,7 +250,7 @@ def format_plan(items: Sequence[PlanItem], home: tuple[float, float, float] | No
 
 def read_mission(path: str | os.PathLike) -> list[PlanItem]:
     """Items of a mission file: ``.plan`` (QGC JSON), anything else QGC WPL 110."""
-    text = Path(path).read_text()
+    text = read_text(path, "mission file")
     return parse_plan(text)[0] if Path(path).suffix.lower() == ".plan" else parse_wpl(text)
 
 

@@ -22,11 +22,15 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from gcs_tools.input_files import InputFileError, check_yaml, read_text
+
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
 
 FAILSAFE_KINDS = ("gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", "termination", "motor_failure")
 """The failsafes a check can expect (recognised from STATUSTEXT / HEARTBEAT, see `checks`)."""
 
+MAX_SCENARIO_BYTES = 1 << 20
+"""Largest scenario file read [bytes] (a scenario is a few kB)."""
 SEVERITIES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 """MAV_SEVERITY names in their numeric order (0 = EMERGENCY)."""
 
@@ -481,7 +485,12 @@ def _describe(loc) -> str:
 
 def parse_text(text: str, where: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
     """Validate a scenario's YAML text; raises ScenarioFileError naming the field, line and
-    what was expected."""
+    what was expected; a text past the size, depth or alias-expansion limits
+    (`gcs_tools.input_files`) is refused before it is composed."""
+    try:
+        check_yaml(text, where)
+    except InputFileError as e:
+        raise ScenarioFileError(where, [str(e)]) from None
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
@@ -528,7 +537,11 @@ def parse_text(text: str, where: str = "<scenario>", base_dir: Path | None = Non
 def load_file(path: str | Path) -> Scenario:
     """Read and validate a scenario file (see :func:`parse_text`)."""
     path = Path(path)
-    return parse_text(path.read_text(), str(path), path.parent)
+    try:
+        text = read_text(path, "scenario file", MAX_SCENARIO_BYTES)
+    except InputFileError as e:
+        raise ScenarioFileError(str(path), [str(e)]) from None
+    return parse_text(text, str(path), path.parent)
 
 
 def apply_sweep_point(sc: Scenario, point: dict[str, Any]) -> Scenario:
