@@ -978,6 +978,9 @@ def serve(args, make_shell, what: str) -> int:
     except Interrupted as e:
         print(f"autopilot: interrupted ({e}) before the flight", flush=True)
         return EXIT_INTERRUPTED
+    except transport.SessionError as e:
+        print(f"autopilot: error: {e}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

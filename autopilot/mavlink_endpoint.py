@@ -398,7 +398,7 @@ def add_link_arguments(group) -> None:
                        help="GCS link target ('' to disable; default 127.0.0.1:14550)")
     group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT", type=cli.host_port,
                        help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
-    group.add_argument("--bind", default="127.0.0.1", type=cli.ip_address,
+    group.add_argument("--bind", default="127.0.0.1", type=cli.local_address,
                        help="local address of the links (default 127.0.0.1)")
     group.add_argument("--tcp", type=cli.port, default=None, metavar="PORT",
                        help="also serve MAVLink over TCP on this port")

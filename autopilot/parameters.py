@@ -38,8 +38,12 @@ INT32 = "INT32"
 
 
 def float32(value: float) -> float:
-    """``value`` rounded to the nearest float32 (what PARAM_VALUE.param_value can carry)."""
-    return struct.unpack("<f", struct.pack("<f", value))[0]
+    """``value`` rounded to the nearest float32 (what PARAM_VALUE.param_value can carry); past
+    float32's range it is infinite, as IEEE 754 rounding makes it (so a range check refuses it)."""
+    try:
+        return struct.unpack("<f", struct.pack("<f", value))[0]
+    except OverflowError:
+        return math.copysign(math.inf, value)
 
 
 @dataclass(frozen=True)
@@ -320,7 +324,11 @@ class ParameterRegistry:
         Lines that are neither format raise ValueError before anything is changed.
         """
         entries = []
-        for number, raw in enumerate(Path(path).read_text().splitlines(), 1):
+        try:
+            text = Path(path).read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
+        for number, raw in enumerate(text.splitlines(), 1):
             line = raw.split("#", 1)[0].strip()
             if not line:
                 continue
@@ -341,13 +349,16 @@ class ParameterRegistry:
 def registry_from_args(params_file: str | None, assignments: Iterable[str], warn: Callable[[str], None]):
     """A registry with a parameter file loaded and NAME=VALUE assignments applied.
 
-    Entries of the file that are refused are reported through `warn` and skipped; a refused
-    or malformed assignment raises ValueError (the user typed it on the command line).
+    A refused or malformed entry of the file, or assignment, raises ValueError (one line: the
+    user gave it on the command line, a file the same as ``--param``); `warn` is kept for the
+    callers' notices.
     """
     params = ParameterRegistry()
     if params_file:
-        for r in params.load(params_file):
-            warn(f"parameter refused: {r.message}")
+        refused = params.load(params_file)
+        if refused:
+            more = f" (and {len(refused) - 1} more)" if len(refused) > 1 else ""
+            raise ValueError(f"--params {params_file}: {refused[0].message}{more}")
     for item in assignments:
         name, _, value = item.partition("=")
         try:

@@ -237,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Zenoh with user/password logins and TLS (quadwire/zenoh/secure.json5): fresh passwords, "
                         "CA and certificate in a private temporary directory, one login per process and one "
                         "for observers (its config path is printed; the directory is deleted at exit)")
-    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=transport.zenoh_config_file,
                    help="a Zenoh JSON5 config file of your own, passed to both processes")
     sub.add_parser("plant", help="run the plant alone (see `sitl plant --help`)", add_help=False)
     p.epilog = PINNING
@@ -314,7 +314,10 @@ def _secure(args, plant_argv: list, fc_argv: list, out) -> str:
     the processes on `tls/` locators with them; returns the directory."""
     import tempfile
 
-    directory = tempfile.mkdtemp(prefix="quadpilot-zenoh-")
+    _remove_stale_secure_dirs(tempfile.gettempdir())
+    directory = tempfile.mkdtemp(prefix=SECURE_PREFIX)
+    with open(os.path.join(directory, "launcher.pid"), "w") as f:
+        f.write(f"{os.getpid()} {_start_time(os.getpid())}\n")
     confs = transport.make_secure_files(directory)
     host, p = transport.DEFAULT_HOST, args.port
     plant_argv += ["--zenoh-config", confs["plant"], "--listen", f"tls/{host}:{p}"]
@@ -324,30 +327,71 @@ def _secure(args, plant_argv: list, fc_argv: list, out) -> str:
     return directory
 
 
-def _bus_key(plant_argv: list, fc_argv: list, out) -> str:
-    """The run key (`quadwire.mac`): 128 random bits in a new private directory (0700, the file
-    0600), its path given to both processes (`--bus-key`) and printed for tools that publish
-    on the bus as a legitimate party; returns the directory (deleted at exit).
+SECURE_PREFIX = "quadpilot-zenoh-"
+
+
+def _start_time(pid: int) -> str:
+    """A process's start time (clock ticks since boot, /proc/<pid>/stat field 22): with the pid,
+    it names one process (a pid is reused, the pair is not). '' if there is no such process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[19]
+    except (OSError, IndexError):
+        return ""
+
+
+def _remove_stale_secure_dirs(tmp: str) -> None:
+    """`--secure` directories (credentials, TLS keys) of launchers that no longer run (a SIGKILL
+    skips their cleanup): deleted by the next `--secure` start. Only this user's, only those
+    whose launcher.pid names a process that is gone."""
+    import shutil
+
+    for name in os.listdir(tmp):
+        d = os.path.join(tmp, name)
+        if not name.startswith(SECURE_PREFIX) or not os.path.isdir(d) or os.stat(d).st_uid != os.getuid():
+            continue
+        try:
+            with open(os.path.join(d, "launcher.pid")) as f:
+                pid, started = f.read().split()
+        except (OSError, ValueError):
+            continue
+        if _start_time(int(pid)) != started:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _bus_key(plant_argv: list, fc_argv: list, out) -> int:
+    """The run key (`quadwire.mac`): 128 random bits in a file no other user can read, kept by an
+    open descriptor of this launcher and unlinked at once; both processes (`--bus-key`) and
+    the tools that publish on the bus as a legitimate party read it through
+    ``/proc/<launcher pid>/fd/<fd>`` (printed). Returns the descriptor (closed at exit).
 
     Why a file and not the environment or argv: argv is world-readable (/proc/<pid>/cmdline);
     the environment is inherited by everything the processes start and is not something a
-    separate tool can be pointed at; a 0600 file is readable by this user only, the same path
-    serves the children and the tools, and it is gone when the run ends."""
+    separate tool can be pointed at. Why unlinked: a key in a named file outlives a SIGKILLed
+    launcher (no ``finally`` runs); an unlinked file lives exactly as long as a descriptor to
+    it, so the key dies with the launcher however it ends, with nothing for a next start to
+    clean up. /proc/<pid>/fd is open to the launcher's own user only (ptrace access rules)."""
+    import shutil
     import tempfile
 
     directory = tempfile.mkdtemp(prefix="quadpilot-run-")
-    _key, path = transport.write_bus_key(directory)
+    try:
+        _key, named = transport.write_bus_key(directory)
+        fd = os.open(named, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    finally:
+        shutil.rmtree(directory, ignore_errors=True)
+    path = f"/proc/{os.getpid()}/fd/{fd}"
     plant_argv += ["--bus-key", path]
     fc_argv += ["--bus-key", path]
-    out(f"[sitl] bus key: {path} (messages signed and checked; tools that publish read it; deleted at exit)")
-    return directory
+    out(f"[sitl] bus key: {path} (messages signed and checked; tools that publish read it; gone with this launcher)")
+    return fd
 
 
 def up(args, out=None) -> int:
     out = out or _line_printer()
     plant_argv, fc_argv, cpu = child_commands(args)
     secure_dir = None
-    key_dir = _bus_key(plant_argv, fc_argv, out)
+    key_fd = _bus_key(plant_argv, fc_argv, out)
     if getattr(args, "secure", False):
         try:
             secure_dir = _secure(args, plant_argv, fc_argv, out)
@@ -358,7 +402,7 @@ def up(args, out=None) -> int:
         return _up(args, out, plant_argv, fc_argv, cpu)
     finally:
         import shutil
-        shutil.rmtree(key_dir, ignore_errors=True)
+        os.close(key_fd)
         if secure_dir is not None:
             shutil.rmtree(secure_dir, ignore_errors=True)
 
@@ -390,6 +434,23 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
     return supervise(children, args.grace, out)
 
 
+def _ports_in_use(args) -> str | None:
+    """Why the loopback ports of `--port` cannot be listened on (another `sitl up` holds them),
+    or None: checked before anything starts, so a second run on the same port is one line."""
+    if args.zenoh_config:
+        return None  # the user's config decides the endpoints
+    import socket
+    for p in (args.port, args.port + 1):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh's listener does
+            try:
+                s.bind((transport.DEFAULT_HOST, p))
+            except OSError as e:
+                return (f"--port {args.port}: {transport.DEFAULT_HOST}:{p} is in use ({e.strerror}); another "
+                        "sitl up on this port? choose another --port")
+    return None
+
+
 def out_err(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -407,6 +468,10 @@ def main(argv=None) -> int:
     if args.command == "up":
         if args.secure and args.zenoh_config:
             out_err("sitl up: error: argument --secure: not allowed with --zenoh-config (it writes its own)")
+            return EXIT_USAGE
+        busy = _ports_in_use(args)
+        if busy:
+            out_err(f"sitl up: error: {busy}")
             return EXIT_USAGE
         if args.scenario is None:  # the autopilot's parameters, checked before anything starts
             from autopilot.parameters import registry_from_args

@@ -106,6 +106,16 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
     data = Path(path).read_bytes()
     if data[:7] != _ULOG_MAGIC:
         raise ValueError(f"{path}: not a ULog file (no ULog magic)")
+    if len(data) < 16:
+        raise ValueError(f"{path}: a ULog file cut inside its header ({len(data)} bytes)")
+    try:
+        return _parse_ulog(data)
+    except (struct.error, IndexError, KeyError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path}: a damaged ULog file ({type(e).__name__}: {e})") from None
+
+
+def _parse_ulog(data: bytes) -> ULogFile:
+    """The messages of a ULog file's bytes (header checked), up to a message cut by the end."""
     out = ULogFile(start_us=struct.unpack("<Q", data[8:16])[0])
     formats: dict[str, list[str]] = {}
     subs: dict[int, tuple[str, int]] = {}
@@ -152,7 +162,7 @@ def read_ulog(path: str | os.PathLike) -> ULogFile:
         multi[name] = multi.get(name, 0) + 1
     for msg_id, (name, multi_id) in subs.items():
         dt = _dtype(name, formats, cache)
-        rows = b"".join(c[:dt.itemsize] for c in chunks[msg_id])
+        rows = b"".join(c[:dt.itemsize] for c in chunks[msg_id] if len(c) >= dt.itemsize)
         key = name if multi[name] == 1 else f"{name}_{multi_id}"
         out.topics[key] = np.frombuffer(rows, dtype=dt)
     return out

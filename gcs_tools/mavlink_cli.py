@@ -378,7 +378,8 @@ def _add_offboard(sub) -> None:
                    help="seconds to hold the last row after the end")
     # The stream options after each target's own arguments: where they appear in its --help.
     for q in osub.choices.values():
-        q.add_argument("--rate", type=cli.number(0.1, 1000, unit="Hz"), default=20.0, help="stream rate [Hz] (default 20)")
+        q.add_argument("--rate", type=cli.number(0.1, 1000, unit="Hz"), default=20.0,
+                       help="stream rate [Hz] (default 20)")
         q.add_argument("--prestream", type=cli.number(0, 60, unit="s"), default=1.0,
                        help="seconds of stream before the switch")
         q.add_argument("--arm", action="store_true", help="arm after switching to OFFBOARD")

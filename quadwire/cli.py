@@ -15,10 +15,11 @@ import ipaddress
 import math
 import os
 import re
+import socket
 import tempfile
 
 __all__ = ["ArgumentParser", "number", "integer", "port", "host_port", "ip_address", "locator",
-           "existing_file", "writable_path", "vehicle_name", "cpu", "param_assignment"]
+           "existing_file", "writable_path", "vehicle_name", "cpu", "param_assignment", "local_address"]
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -81,6 +82,19 @@ def ip_address(text: str) -> str:
     return text
 
 
+def local_address(text: str) -> str:
+    """An IP address of this machine (the links bind to it): tried with a UDP socket on a free
+    port, so a foreign address (8.8.8.8) is a usage error, not a traceback when a link opens."""
+    ip_address(text)
+    family = socket.AF_INET6 if ":" in text else socket.AF_INET
+    try:
+        with socket.socket(family, socket.SOCK_DGRAM) as s:
+            s.bind((text, 0))
+    except OSError as e:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an address of this machine ({e.strerror})") from None
+    return text
+
+
 def host_port(text: str) -> str:
     """'' (link off) or HOST:PORT with a port in [1, 65535] and an IP address or host name."""
     if text == "":
@@ -96,9 +110,22 @@ _LOCATOR = re.compile(r"(tcp|udp|tls|quic|unixsock-stream|ws)/[^\s]+")
 
 
 def locator(text: str) -> str:
-    """A Zenoh locator, e.g. tcp/127.0.0.1:7450 or tls/host:7450."""
-    if not _LOCATOR.fullmatch(text):
+    """A Zenoh locator, e.g. tcp/127.0.0.1:7450 or tls/host:7450: for the IP protocols a
+    HOST:PORT whose port is in [1, 65535] and whose host, if dotted digits, is an IPv4 address
+    (tcp/999.0.0.1:1 is refused here, not by Zenoh with a traceback)."""
+    m = _LOCATOR.fullmatch(text)
+    if not m:
         raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh locator (PROTO/ADDRESS, e.g. tcp/127.0.0.1:7450)")
+    if m.group(1) in ("tcp", "udp", "tls", "quic", "ws"):
+        address = text.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0]
+        try:
+            host_port(address)
+            host = address.rpartition(":")[0].strip("[]")
+            if re.fullmatch(r"[0-9.]+", host) or ":" in host:
+                ipaddress.ip_address(host)
+        except (argparse.ArgumentTypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh locator: {m.group(1)}/HOST:PORT with an IP "
+                                             "address or host name and a port in [1, 65535]") from None
     return text
 
 

@@ -30,8 +30,10 @@ round-trip rate; a FIFO channel does not).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import re
 import signal
 import socket
 import sys
@@ -106,9 +108,38 @@ def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = No
     return conf
 
 
+class SessionError(RuntimeError):
+    """A Zenoh session that could not open (a port in use, an address not of this machine, a
+    config Zenoh refuses): one line for the user, no traceback."""
+
+
+def zenoh_error_text(err) -> str:
+    """Zenoh's error text on one line, without the Rust source locations it appends."""
+    return " ".join(re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(err)).split())
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
-    """Open a session; use it as a context manager (`with open_session(conf) as session:`)."""
-    return zenoh.open(conf)
+    """Open a session; use it as a context manager (`with open_session(conf) as session:`).
+
+    Raises
+    ------
+    SessionError
+        Zenoh refused to open it (the reason on one line)."""
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as e:
+        raise SessionError(f"cannot open the Zenoh session: {zenoh_error_text(e)}") from None
+
+
+def zenoh_config_file(text: str) -> str:
+    """argparse type of ``--zenoh-config``: a readable file Zenoh parses as a configuration
+    (an empty or malformed one is a usage error here, not a traceback when the session opens)."""
+    cli.existing_file(text)
+    try:
+        zenoh.Config.from_file(text)
+    except zenoh.ZError as e:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh configuration: {zenoh_error_text(e)}") from None
+    return text
 
 
 def control_publisher(session: zenoh.Session, key: str, block: bool = True) -> zenoh.Publisher:
@@ -349,7 +380,7 @@ def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
     g.add_argument("--connect", action="append", default=None, metavar="LOCATOR", type=cli.locator,
                    help="connect to this Zenoh locator instead of the loopback default (repeatable), "
                         "e.g. tcp/10.0.0.2:7450")
-    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=cli.existing_file,
+    g.add_argument("--zenoh-config", default=None, metavar="FILE", type=zenoh_config_file,
                    help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
                         "scouting and transport, --listen/--connect are added to it")
     g.add_argument("--bus-key", default=None, metavar="FILE", type=cli.existing_file,

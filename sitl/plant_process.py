@@ -563,6 +563,9 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     except Interrupted as e:
         transport.say_line(f"plant: interrupted ({e}) before the flight")
         return EXIT_INTERRUPTED
+    except transport.SessionError as e:
+        transport.say_line(f"plant: error: {e}")
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":
