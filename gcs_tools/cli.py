@@ -27,6 +27,7 @@ from pathlib import Path
 
 from autopilot.cascade import check_cascade
 from autopilot.outer_loop import PAPER_GAINS, OuterGains
+from quadwire import cli as qcli
 
 
 def _progress(quiet_stdout: bool):
@@ -151,7 +152,7 @@ def cmd_cascade(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gcs", description=__doc__,
+    parser = qcli.ArgumentParser(prog="gcs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 

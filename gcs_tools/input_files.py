@@ -94,8 +94,9 @@ def load_json(text: str, where: str = "<json>", max_depth: int = MAX_DEPTH, max_
 
 def check_yaml(text: str, where: str = "<yaml>", max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NODES) -> None:
     """Refuse a YAML text nested deeper than `max_depth` or expanding to more than `max_nodes`
-    nodes (aliases expanded), reading only its event stream (PyYAML's parser keeps a stack of
-    its own, it does not recurse), before anything composes or walks it.
+    nodes (aliases expanded), reading only its event stream (libyaml's parser, or PyYAML's
+    without it, keeps a stack of its own and does not recurse; libyaml's scanner also does not
+    look ahead over a whole nested line), before anything composes or walks it.
 
     Raises
     ------
@@ -106,7 +107,7 @@ def check_yaml(text: str, where: str = "<yaml>", max_depth: int = MAX_DEPTH, max
     open_: list[list] = []  # [nodes so far, anchor] of each open mapping / sequence
     total = 0
     try:
-        for ev in yaml.parse(text, Loader=yaml.SafeLoader):
+        for ev in yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
             if isinstance(ev, yaml.CollectionStartEvent):
                 if len(open_) >= max_depth:
                     raise InputFileError(f"{where}:{ev.start_mark.line + 1}: nested deeper than {max_depth} levels")
