@@ -265,3 +265,31 @@ def test_removed_log_folder_is_told_within_a_second_and_nothing_is_lost(tmp_path
     t = pos["timestamp"] * 1e-6
     assert np.all(np.diff(t) > 0) and np.max(np.diff(t)) < 0.2  # no gap where the folder went
     print(f"removal told after {told_s * 1e3:.0f} ms; .ulg {ulg.stat().st_size} bytes, rows to t = {t[-1]:.2f} s")
+
+
+def test_a_sigkilled_launcher_leaves_no_key_behind(spawn):
+    """The run key lives in an unlinked file held by the launcher's descriptor: readable through
+    the printed /proc/<pid>/fd path while the run lives (the processes authenticate with it), no
+    named key file anywhere in the temporary folder, and after a SIGKILL of the launcher the key
+    is gone (no file to clean up, nothing to read)."""
+    import glob
+    import tempfile
+    port = free_port_pair()
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*")))
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", "ekf-lqr", "--port", str(port),
+                "--vehicle", f"k{port}", "--gcs", "", "--api", "", "--no-log"])
+    _, m = up.wait_line(r"\[sitl\] bus key: (\S+)", 60)
+    path = m.group(1)
+    assert path.startswith(f"/proc/{up.proc.pid}/fd/"), path
+    assert len(transport.read_bus_key(path)) == 16
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*"))) == before
+    pids = up.child_pids()
+    up.wait_line(r"messages signed and checked", 60)
+    os.kill(up.proc.pid, signal.SIGKILL)
+    up.wait(10)
+    assert not os.path.exists(path)
+    end = time.monotonic() + 20
+    while time.monotonic() < end and any(_alive(p) for p in pids.values()):
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in pids.values())
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*"))) == before
