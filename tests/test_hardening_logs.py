@@ -122,7 +122,7 @@ def _logging_bits(gcs) -> list[tuple[bool, bool]]:
 def test_log_file_full_disk_keeps_the_bytes_and_resumes(tmp_path):
     """A LogFile on a full 64 kB tmpfs: write() and flush() return at once, the error is the OS's
     (ENOSPC), the bytes wait in memory; once space is freed the retry writes them all, in order."""
-    from autopilot.log_store import RETRY_S, LogFile
+    from autopilot.logs.log_store import RETRY_S, LogFile
     disk = _tmpfs(tmp_path / "disk", "64k")
     try:
         filler = disk / "filler"
@@ -157,7 +157,7 @@ def test_log_file_full_disk_keeps_the_bytes_and_resumes(tmp_path):
 def test_log_file_put_back_when_its_folder_is_removed(tmp_path):
     """The folder of an open LogFile removed: within CHECK_S (+ slack) the file is back at its path
     with every byte written before and after."""
-    from autopilot.log_store import CHECK_S, LogFile
+    from autopilot.logs.log_store import CHECK_S, LogFile
     folder = tmp_path / "logs" / "2026-01-01"
     folder.mkdir(parents=True)
     log = LogFile(folder / "a.tlog")

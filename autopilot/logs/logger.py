@@ -11,14 +11,14 @@ on simulation time.
 
 What a log holds
 ----------------
-.ulg (:class:`autopilot.ulog.FlightRecorder`): all parameters at the start, ``parameter_changed``
+.ulg (:class:`autopilot.logs.ulog.FlightRecorder`): all parameters at the start, ``parameter_changed``
 for every accepted change (PARAM_SET or a command; the registry's listener), vehicle_status on
 mode / arming / failsafe changes, vehicle_land_detected changes, every STATUSTEXT the vehicle
 sends (as logged strings), the true fault whenever one is requested, the inner loop's estimate
 at each boundary (the outer rate, 100 Hz) and the 1 kHz rows (PX4 topics at PX4's logger
 intervals unless QP_LOG_FULL is 1).
 
-.tlog (:class:`autopilot.tlog.TlogWriter`): every frame received and sent, its link index as
+.tlog (:class:`autopilot.logs.tlog.TlogWriter`): every frame received and sent, its link index as
 the tlog link number (0..3; higher indices share 3), stamped with simulation time plus the
 Unix time of boot (dated records, as MAVExplorer expects). A log's .tlog opens with the
 traffic since the previous log closed (or since boot), at most `backlog_bytes` of it, so a
@@ -29,7 +29,7 @@ interval): a SIGKILL loses at most the last 100 ms. :meth:`close` (disarm, shutd
 what is pending and closes the files.
 
 A log that cannot be written never stops the vehicle: the shell's files
-(`autopilot.log_store.LogFile`) queue the bytes and never raise; their ``error`` (a full disk, a
+(`autopilot.logs.log_store.LogFile`) queue the bytes and never raise; their ``error`` (a full disk, a
 file-size limit) and ``restored`` count (a removed log folder, put back) are read at each
 boundary and told once as a STATUSTEXT (:attr:`texts`, sent by :meth:`observe`) and in
 :attr:`healthy` (SYS_STATUS's logging bit). A log that cannot even be opened is told the same
@@ -44,9 +44,9 @@ from typing import BinaryIO
 
 import numpy as np
 
+from autopilot.logs.tlog import TlogWriter, tlog_record
+from autopilot.logs.ulog import FlightRecorder
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.tlog import TlogWriter, tlog_record
-from autopilot.ulog import FlightRecorder
 from quadwire.airframe import TABLE2, QuadrotorParams
 
 __all__ = ["FlightLogger", "LOG_FULL_PARAM"]
@@ -152,7 +152,7 @@ class FlightLogger:
             self.close()
 
     def observe(self, t_s: float, vehicle) -> None:
-        """:meth:`update` from an `autopilot.vehicle.Vehicle` at a step boundary, and the inner
+        """:meth:`update` from an `autopilot.vehicle.vehicle.Vehicle` at a step boundary, and the inner
         loop's estimate (the outer rate)."""
         on_ground = vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
         failsafe = vehicle.gcs_lost or vehicle.offboard_lost or vehicle.sensor_lost
@@ -192,7 +192,7 @@ class FlightLogger:
         self.recorder.fault(t_s, self._additive, self._efficiency)
 
     def _check_files(self) -> None:
-        """The open files' state (`autopilot.log_store.LogFile`: ``error``, ``restored``), told
+        """The open files' state (`autopilot.logs.log_store.LogFile`: ``error``, ``restored``), told
         once a change."""
         restored = sum(getattr(f, "restored", 0) for f in self._files)
         if restored > self._restored:
@@ -226,7 +226,7 @@ class FlightLogger:
 
     # -- events ------------------------------------------------------------------------------
     def fault(self, t_s: float, req) -> None:
-        """A fault request the shell applied to the plant (`autopilot.failure_injection.FaultRequest`):
+        """A fault request the shell applied to the plant (`autopilot.vehicle.failure_injection.FaultRequest`):
         the whole true fault from then on (the additive fault from its t_on if later)."""
         if req.kind == "additive" and req.additive is not None:
             a = req.additive
@@ -273,7 +273,7 @@ class FlightLogger:
         self.recorder.statustext(self._t_s, int(msg.severity), text.rstrip("\0"))
 
     def tap(self, link: int, msg, data: bytes, incoming: bool) -> None:
-        """`autopilot.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
+        """`autopilot.shells.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
         open log's path inlined: it runs for every frame)."""
         tlog = self.tlog
         if tlog is None:
