@@ -16,8 +16,8 @@ takes off to 5 m, hovers 3 s, then applies the fault and watches FAULT_WATCH_S s
 Printed per cell: the first STATUSTEXT after the fault and its delay, the heartbeat's
 system_status after the fault (or when heartbeats stopped), SYS_STATUS's logging bit, whether
 the vehicle kept flying (altitude at the end), and the log lost: the simulation time the GCS
-last saw before the fault (ATTITUDE time_boot_ms) minus the last vehicle_local_position row of
-the .ulg (<= 0: everything the GCS saw is in the log). Goal: every failure reported within 1 s,
+last saw before the fault (ATTITUDE time_boot_ms) minus the latest row of the .ulg, any topic
+(<= 0: everything the GCS saw is in the log). Goal: every failure reported within 1 s,
 <= 100 ms of log lost.
 """
 from __future__ import annotations
@@ -147,15 +147,14 @@ def _tmpfs(path: str, size: str) -> bool:
 
 
 def _last_log_time(log_dir: str) -> float | None:
-    """The last vehicle_local_position time [s] of the newest .ulg under log_dir."""
+    """The latest row time [s] in the newest .ulg under log_dir (every topic's last row)."""
     from pyulog import ULog
     ulgs = sorted(glob.glob(os.path.join(log_dir, "*", "*.ulg")), key=os.path.getmtime)
     if not ulgs:
         return None
     try:
-        u = ULog(ulgs[-1], ["vehicle_local_position"])
-        d = next(d for d in u.data_list if d.name == "vehicle_local_position")
-        return float(d.data["timestamp"][-1]) * 1e-6
+        u = ULog(ulgs[-1])
+        return max(float(d.data["timestamp"][-1]) for d in u.data_list if len(d.data["timestamp"])) * 1e-6
     except Exception:  # noqa: BLE001 - an unreadable log is reported as such
         return None
 

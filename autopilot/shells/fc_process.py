@@ -56,6 +56,7 @@ from quadwire.wire import Clock, PlantMode, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
+MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = mavlink2.MAV_SEVERITY_WARNING, mavlink2.MAV_SEVERITY_INFO
 
 MAVLINK_PER_BOUNDARY = 16
 """Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
@@ -617,6 +618,7 @@ class VehicleShell(FcShell):
         except Interrupted as e:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
             self.say(f"interrupted ({e}) at step {self.expected}")
+            self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Autopilot stopped ({e})"[:50]))
             return EXIT_INTERRUPTED
         return self.exit_code
 
@@ -673,7 +675,9 @@ class VehicleShell(FcShell):
         if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
             self._paused_link()
         elif self._paused_since is not None:
-            self.say(f"plant running again after {time.monotonic() - self._paused_since:.1f} s paused")
+            paused_s = time.monotonic() - self._paused_since
+            self.say(f"plant running again after {paused_s:.1f} s paused")
+            self.vehicle.status.text(MAV_SEVERITY_INFO, f"Simulation running again after {paused_s:.1f} s")
             self._paused_since = None
 
     def _paused_link(self) -> None:
@@ -683,6 +687,8 @@ class VehicleShell(FcShell):
         if self._paused_since is None:
             self._paused_since, self._paused_beat, self._paused_told = now, -math.inf, False
             self.say("plant paused or not started (no sample for 0.5 s): commands are refused until it runs")
+            if self.expected > 0:  # a simulation that ran and stopped: the GCS is told at once
+                ep.send(None, statustext(MAV_SEVERITY_WARNING, "Simulation on hold: no sensor sample for 0.5 s"))
         self._take_mavlink(self.expected * self.Ts, now, paused=True)  # the simulation time stands still
         if now - self._paused_beat >= 1.0:
             self._paused_beat = now
@@ -698,6 +704,14 @@ class VehicleShell(FcShell):
             self._paused_told = True
             what = "Arming denied" if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else "Command refused"
             self.endpoint.send(link, statustext(MAV_SEVERITY_CRITICAL, f"{what}: simulation paused"))
+
+    def _end_with_claim(self) -> None:
+        """As `FcShell`'s, and a GCS told when the simulator stopped before its flight ended
+        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop."""
+        state, text, _k = self._plant_claim
+        if state == State.STOPPED:
+            self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Simulator stopped: {text}"[:50]))
+        super()._end_with_claim()
 
     def _on_plant_lost(self, why: str) -> None:
         """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of
