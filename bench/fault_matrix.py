@@ -10,7 +10,7 @@ free-running; EKF-LQR, a GCS link to this script's pymavlink connection, flight 
 takes off to 5 m, hovers 3 s, then applies the fault and watches FAULT_WATCH_S seconds:
 
     plant / autopilot / launcher x KILL (kill -9) / STOP (SIGSTOP, SIGCONT after STOP_S) / TERM
-    disk:full       the log folder is a 2 MB tmpfs (root; filled during the climb)
+    disk:full       the log folder is a 64 MB tmpfs (root), filled at the fault and freed STOP_S later
     disk:removed    the log folder is deleted in flight
 
 Printed per cell: the first STATUSTEXT after the fault and its delay, the heartbeat's
@@ -146,6 +146,19 @@ def _tmpfs(path: str, size: str) -> bool:
                           capture_output=True).returncode == 0
 
 
+def _fill(path: str) -> None:
+    """Write `path` until its disk is full (ENOSPC)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT)
+    block = b"\0" * (1 << 20)
+    with contextlib.suppress(OSError):
+        while True:
+            os.write(fd, block)
+    with contextlib.suppress(OSError):
+        while True:
+            os.write(fd, block[:4096])
+    os.close(fd)
+
+
 def _last_log_time(log_dir: str) -> float | None:
     """The latest row time [s] in the newest .ulg under log_dir (every topic's last row)."""
     from pyulog import ULog
@@ -163,7 +176,7 @@ def run_cell(cell: str, work: str, clock: tuple = ()) -> dict:
     who, what = cell.split(":")
     port, gcs_port = free_port_pair(), free_udp_port()
     log_dir = os.path.join(work, f"logs_{who}_{what}_{port}")
-    mounted = who == "disk" and what == "full" and _tmpfs(log_dir, "2m")
+    mounted = who == "disk" and what == "full" and _tmpfs(log_dir, "64m")
     if who == "disk" and what == "full" and not mounted:
         return {"cell": cell, "skipped": "cannot mount a tmpfs (not root?)"}
     up = Launch([PY, "-m", "gcs_tools.launcher", "up", *clock, "--controller", "ekf-lqr", "--port", str(port),
@@ -185,19 +198,26 @@ def run_cell(cell: str, work: str, clock: tuple = ()) -> dict:
         t_seen = max((m.time_boot_ms for _, m in gcs.log if m.get_type() == "ATTITUDE"), default=0) * 1e-3
         n0 = len(gcs.log)
         t0 = time.monotonic()
+        filler = os.path.join(log_dir, "filler")
         if who == "disk":
             if what == "removed":
                 shutil.rmtree(log_dir)
+            else:
+                _fill(filler)
         else:
             os.kill(pids[who], getattr(signal, f"SIG{what}"))
-        if what == "STOP":
+        if what in ("STOP", "full"):
             gcs.pump(STOP_S)
-            os.kill(pids[who], signal.SIGCONT)
+            if what == "STOP":
+                os.kill(pids[who], signal.SIGCONT)
+            else:
+                os.unlink(filler)
             gcs.pump(FAULT_WATCH_S - STOP_S)
         else:
             gcs.pump(FAULT_WATCH_S)
         after = gcs.log[n0:]
         texts = [(t - t0, m.text) for t, m in after if m.get_type() == "STATUSTEXT"]
+        out["all_texts"] = texts
         beats = [(t - t0, m) for t, m in after if m.get_type() == "HEARTBEAT"]
         sys_st = [m for _, m in after if m.get_type() == "SYS_STATUS"]
         alts = [-m.z for _, m in after if m.get_type() == "LOCAL_POSITION_NED"]
@@ -246,6 +266,8 @@ def main(argv=None) -> int:
                 continue
             print(f"{cell:<16} {r['first_text'][:56]:<56} {r['heartbeat'][:40]:<40} {r['logging_bit']:<9} "
                   f"{r['alt_end']:<8} {r['log_lost_ms']}", flush=True)
+            for t, text in r["all_texts"][1:4]:
+                print(f"{'':<16}   then {text!r} at {t:.2f} s", flush=True)
     shutil.rmtree(work, ignore_errors=True)
     return 0
 

@@ -293,3 +293,34 @@ def test_a_sigkilled_launcher_leaves_no_key_behind(spawn):
         time.sleep(0.05)
     assert not any(_alive(p) for p in pids.values())
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*"))) == before
+
+
+@pytest.mark.parametrize("who,sig,text", [
+    ("plant", "TERM", "Simulator stopped"),
+    pytest.param("autopilot", "TERM", "Autopilot stopped (SIGTERM)", marks=pytest.mark.slow),
+    pytest.param("plant", "STOP", "Simulation on hold: no sensor sample for 0.5 s", marks=pytest.mark.slow)])
+def test_the_gcs_is_told_within_a_second_when_a_process_stops(spawn, who, sig, text):
+    """The kill matrix's cells where the autopilot can still speak (bench/fault_matrix.py has all):
+    a SIGTERMed plant or autopilot, a SIGSTOPped lockstep plant: a STATUSTEXT within 1 s."""
+    from sitl_process import GroundStation, free_port
+    gcs_port, port = free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--controller", "ekf-lqr", "--port", str(port),
+                "--vehicle", f"s{port}", "--gcs", f"127.0.0.1:{gcs_port}", "--api", "", "--no-log", "--grace", "1"])
+    try:
+        gcs.connect(60)
+        pids = up.child_pids()
+        gcs.recv("ATTITUDE", lambda m: m.time_boot_ms > 1000, 30)
+        t0 = time.monotonic()
+        os.kill(pids[who], getattr(signal, f"SIG{sig}"))
+        try:
+            got = gcs.recv("STATUSTEXT", lambda m: m.text.startswith(text), 5)
+            told_s = time.monotonic() - t0
+        finally:
+            if sig == "STOP":
+                os.kill(pids[who], signal.SIGCONT)
+    finally:
+        gcs.close()
+    limit = 1.0 + (0.5 if sig == "STOP" else 0.0)  # a pause is a pause after PAUSED_AFTER_S (0.5 s)
+    assert told_s < limit, (got.text, told_s)
+    print(f"{who} SIG{sig}: {got.text!r} after {told_s * 1e3:.0f} ms")
