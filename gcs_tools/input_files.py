@@ -85,7 +85,7 @@ def load_json(text: str, where: str = "<json>", max_depth: int = MAX_DEPTH, max_
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise InputFileError(f"{where}:{e.lineno}:{e.colno}: not valid JSON: {e.msg}") from None
+        raise InputFileError(f"{where}: not valid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except RecursionError:  # the C decoder's own guard, far past MAX_DEPTH
         raise InputFileError(f"{where}: nested deeper than {max_depth} levels") from None
     _check_tree(doc, where, max_depth, max_nodes)

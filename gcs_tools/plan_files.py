@@ -193,7 +193,7 @@ def parse_plan(text: str) -> tuple[list[PlanItem], tuple[float, float, float] | 
         Not a plan file (or past the limits of `gcs_tools.input_files`), more items than the
         vehicle holds, a complex item, or an item without 7 numeric params, naming the item.
     """
-    doc = load_json(text, "plan file")
+    doc = load_json(text, "not a QGC plan file")
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan" or not isinstance(doc.get("mission"), dict):
         raise ValueError("not a QGC plan file: expected fileType 'Plan' and a 'mission'")
     mission = doc["mission"]
