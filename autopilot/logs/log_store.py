@@ -17,10 +17,12 @@ still-open descriptor, so nothing is lost.
 """
 from __future__ import annotations
 
+import atexit
 import errno
 import os
 import threading
 import time
+import weakref
 from collections import deque
 from pathlib import Path
 
@@ -95,6 +97,19 @@ class DirectoryLogStore:
         self._paths = []
 
 
+_OPEN_FILES: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _finish_open_files(timeout: float = 5.0) -> None:
+    """At interpreter exit: every log file closed and its bytes handed to the OS (at most
+    `timeout` [s] in all; the writers are daemon threads, so a hung disk cannot hold the exit)."""
+    end = time.monotonic() + timeout
+    for f in list(_OPEN_FILES):
+        f.close()
+        f.wait(max(0.0, end - time.monotonic()))
+
+
 class LogFile:
     """One log file written by its own thread: :meth:`write` and :meth:`flush` queue and return.
 
@@ -128,6 +143,7 @@ class LogFile:
         self.written_bytes = 0
         self._thread = threading.Thread(target=self._run, name=f"log writer {self.path.name}", daemon=True)
         self._thread.start()
+        _OPEN_FILES.add(self)
 
     # -- the logger's side (never blocks on the disk, never raises) --------------------------
     def write(self, data) -> int:
