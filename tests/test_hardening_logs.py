@@ -267,22 +267,20 @@ def test_removed_log_folder_is_told_within_a_second_and_nothing_is_lost(tmp_path
     print(f"removal told after {told_s * 1e3:.0f} ms; .ulg {ulg.stat().st_size} bytes, rows to t = {t[-1]:.2f} s")
 
 
-def test_a_sigkilled_launcher_leaves_no_key_behind(spawn):
+def test_a_sigkilled_launcher_leaves_no_key_behind(spawn, tmp_path, monkeypatch):
     """The run key lives in an unlinked file held by the launcher's descriptor: readable through
     the printed /proc/<pid>/fd path while the run lives (the processes authenticate with it), no
     named key file anywhere in the temporary folder, and after a SIGKILL of the launcher the key
     is gone (no file to clean up, nothing to read)."""
-    import glob
-    import tempfile
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # the launcher's temporary folder: ours alone
     port = free_port_pair()
-    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*")))
     up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", "ekf-lqr", "--port", str(port),
                 "--vehicle", f"k{port}", "--gcs", "", "--api", "", "--no-log"])
     _, m = up.wait_line(r"\[sitl\] bus key: (\S+)", 60)
     path = m.group(1)
     assert path.startswith(f"/proc/{up.proc.pid}/fd/"), path
     assert len(transport.read_bus_key(path)) == 16
-    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*"))) == before
+    assert list(tmp_path.iterdir()) == []
     pids = up.child_pids()
     up.wait_line(r"messages signed and checked", 60)
     os.kill(up.proc.pid, signal.SIGKILL)
@@ -292,7 +290,7 @@ def test_a_sigkilled_launcher_leaves_no_key_behind(spawn):
     while time.monotonic() < end and any(_alive(p) for p in pids.values()):
         time.sleep(0.05)
     assert not any(_alive(p) for p in pids.values())
-    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "quadpilot-run-*"))) == before
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("who,sig,text", [
