@@ -113,6 +113,8 @@ def _run(*argv, timeout=60):
     (["-m", "gcs_tools.launcher", "up", "--port", "99999"], "argument --port: 99999 is not in [1, 65534]"),
     (["-m", "gcs_tools.launcher", "up", "--params", "/nonexistent/p"], "argument --params"),
     (["-m", "sitl.plant_process", "--speed", "inf"], "argument --speed: inf is not in (0, 1000]"),
+    (["-m", "sitl.plant_process", "--listen", "tcp/999.0.0.1:1"], "argument --listen: 'tcp/999.0.0.1:1' is not"),
+    (["-m", "gcs_tools.launcher", "up", "--bind", "8.8.8.8"], "argument --bind: '8.8.8.8' is not an address"),
     (["-m", "autopilot.shells.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
     (["-m", "gcs_tools.standalone", "--gcs", "nonsense"], "argument --gcs: 'nonsense' is not HOST:PORT"),
 ])
