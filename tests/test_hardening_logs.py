@@ -257,6 +257,7 @@ def test_removed_log_folder_is_told_within_a_second_and_nothing_is_lost(tmp_path
             gcs.close()
     assert told_s < 1.0, told_s
     assert [t for t in _texts(gcs) if t.startswith("Logging failed")] == []
+    assert _texts(gcs).count("Log folder removed: log restored") == 1  # one text for the pair
     (ulg,) = logs.glob("*/*.ulg")
     u = ULog(str(ulg))
     status = next(d for d in u.data_list if d.name == "vehicle_status").data

@@ -194,7 +194,7 @@ class FlightLogger:
     def _check_files(self) -> None:
         """The open files' state (`autopilot.logs.log_store.LogFile`: ``error``, ``restored``), told
         once a change."""
-        restored = sum(getattr(f, "restored", 0) for f in self._files)
+        restored = min((getattr(f, "restored", 0) for f in self._files), default=0)  # once both are back
         if restored > self._restored:
             self._restored = restored
             self.texts.append((M.MAV_SEVERITY_WARNING, "Log folder removed: log restored"))
