@@ -73,6 +73,11 @@ since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
 
+PLANT_LOST_S = 1.0
+"""Real time: seconds without a sensor sample of this run (only signed ones advance the step)
+after which the plant is lost, as if its liveliness token vanished: a token is a hint that
+an outsider can hold on the same key, the absence of the plant's samples is the fact.
+Counted on the wall clock only while this process runs (`FcShell._count_silence`)."""
 TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
@@ -179,6 +184,12 @@ class FcShell:
         self.spoofed = 0
         """Plant end statuses (DONE, STOPPED, ERROR) ignored because samples kept coming."""
         self._thrust_cut_said = -1e9
+        self._plant_status_k = -1
+        """Step of the newest plant status taken in this run (`step_sync.status_fresh`)."""
+        self._silent_s = 0.0
+        self._last_tick = None
+        """Real time: wall seconds without a new sample counted while this process ran
+        (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
         self._plant_claim = None
         """(state, text, expected step) of a plant end status not yet confirmed by the plant's
@@ -292,9 +303,21 @@ class FcShell:
     # ----------------------------------------------------------------- everything else
 
     def _other(self, buf, msg) -> None:
+        """Everything in the hot ring that is not a sample to answer (msg: the zenoh sample)."""
+        self._handle(buf, self.inbox.origin(msg), self.inbox.is_local(msg))
+
+    def _drain(self) -> None:
+        """The other keys' rings (plant status, truth, liveliness), a bounded number each."""
+        for origin, buf in self.inbox.drain():
+            self._handle(buf, origin, True)
+
+    def _handle(self, buf, origin: str, routed: bool) -> None:
+        """A message that is not a sample to answer; `routed`: it came on its own key's ring
+        (of that key's type) or is this session's own tick, not something published on the
+        sample key."""
         try:
             kind = wire.message_type(buf)
-            if kind != wire.MsgType.SAMPLE and not self.inbox.is_local(msg):
+            if kind != wire.MsgType.SAMPLE and not routed:
                 raise wire.WireError("type", f"{kind.name} published on {self.keys.sample}")
             if kind != wire.MsgType.WAKE and not self.key.check(buf):
                 raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
@@ -316,7 +339,7 @@ class FcShell:
             else:
                 raise wire.WireError("type", f"{kind.name} does not belong on {self.keys.sample}")
         except wire.WireError as e:
-            line = self.bad.note(self.inbox.origin(msg), e)
+            line = self.bad.note(origin, e)
             if line:
                 self.say(line)
 
@@ -384,6 +407,10 @@ class FcShell:
             return
         if st.run != self.run_id or self.run_id == 0:
             return
+        if not step_sync.status_fresh(st.k, self.expected, self._plant_status_k):
+            raise wire.WireError("stale", f"STATUS {st.state.name} of step {st.k}: not fresh at step "
+                                          f"{self.expected} (newest taken: {self._plant_status_k})")
+        self._plant_status_k = st.k
         if st.state == State.THRUST_CUT:
             self._thrust_cut(st.text)
         if st.state in (State.DONE, State.STOPPED, State.ERROR) and self._plant_claim is None:
@@ -428,14 +455,16 @@ class FcShell:
     def _plant_offer(self, st: wire.Status) -> None:
         """The plant's handshake (its fields say what it flies); vehicle mode reads it."""
 
-    def _plant_lost(self) -> None:
+    def _plant_lost(self, why: str | None = None) -> None:
+        """The plant is gone: its liveliness token vanished (`why` None), or, in real time, no
+        sample of it came for PLANT_LOST_S (`why` says so)."""
         self.plant_alive = False
         if self.run_id == 0 or self.exit_code is not None:
             return
         if self._plant_claim is not None:
             self._end_with_claim()
             return
-        why = f"plant lost (its liveliness token vanished) at step {self.expected}"
+        why = f"plant lost ({why or 'its liveliness token vanished'}) at step {self.expected}"
         self._failsafe(why)
         self._on_plant_lost(why)
         self.exit_code = EXIT_PLANT_LOST
@@ -450,9 +479,16 @@ class FcShell:
         self.publish_status(State.FAILSAFE, why)
 
     def _tick(self) -> None:
+        self._drain()
+        if self.exit_code is not None:
+            return
         now = time.perf_counter()
         if self.inbox.refused and (line := self.inbox.report_refused()):
             self.say(line)
+        self._count_silence(now)
+        if self._silent_s > PLANT_LOST_S:
+            self._plant_lost(f"no sensor sample for {self._silent_s:.1f} s")
+            return
         claim = self._plant_claim
         if claim is not None and self.expected > claim[2] + 1:
             self.spoofed += 1
@@ -481,6 +517,19 @@ class FcShell:
                          f"({self.clock.name.lower()}: the plant is waiting or paused)")
         if now - self._last_status >= 0.5 and self.state in (State.RUNNING, State.FAILSAFE, State.READY):
             self.publish_status(text=self._status_text())
+
+    def _count_silence(self, now: float) -> None:
+        """Real time, running: add the wall time since the last tick to the plant's silence
+        (reset by any new sample), at most two tick periods a tick, so that a pause of this
+        process itself (SIGSTOP, a swap storm) is not counted against the plant: its timeout
+        passes on the wall clock only while this process listens, and in real time the
+        plant's simulation clock runs with the wall clock (in lockstep it stands still while
+        no sample comes: a silent plant is paused, never lost by silence)."""
+        last, self._last_tick = self._last_tick, now
+        if self.expected != self._seen_expected or last is None:
+            self._silent_s = 0.0
+        elif self.clock == Clock.REALTIME and self.state in (State.RUNNING, State.FAILSAFE):
+            self._silent_s += min(now - last, 2.0 * (self.inbox.tick_period or TICK_REALTIME))
 
     def _status_text(self) -> str:
         return (f"answered {self.expected}, repeats {self.repeats}, missing {self.missing}, "
@@ -525,11 +574,11 @@ class VehicleShell(FcShell):
         self.logger = logger
         self._rows_key = self._rows = None
         if logger is not None:
-            self.inbox.forward(keys.truth, wire.MsgType.TRUTH)
+            self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
-        self.pub_fault = transport.control_publisher(session, keys.fault, block=True)
+        self.pub_fault = transport.control_publisher(session, keys.fault)
         self.faults_sent = 0
         self.invalid_commands = 0
         self._invalid_k = -10**9

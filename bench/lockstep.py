@@ -5,8 +5,8 @@
     python bench/lockstep.py --no-pin         # left to the scheduler (sequential)
     python bench/lockstep.py --repeat 15 --steps 10000
 
-Each round runs, with the same Zenoh settings (`quadwire.transport`: peer, loopback, low-latency
-transport, express publishers, FIFO inboxes, one Zenoh worker thread, SCHED_BATCH) and the
+Each round runs, with the same Zenoh settings (`quadwire.transport`: peer, loopback, the queued
+transport with drop congestion control, express publishers, ring inboxes, one Zenoh worker thread, SCHED_BATCH) and the
 same CPU:
 
 1. a bare two-process ping-pong: 104-byte "samples" answered by 56-byte "commands" (the

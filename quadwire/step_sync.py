@@ -32,6 +32,11 @@ bus, a NaN, an absurd value or a step far ahead never reaches a controller or th
 (`sitl.cycle.command_cycle`, `autopilot.fc_process._accept_sample`) through `header_sync`;
 the shells' Python paths call `message_sync`, the same rule on a `bytes` message (the same
 function body: `classify.py_func`). Pure: no zenoh, no clock.
+
+STATUS messages follow a looser rule of the same kind (`status_fresh`): one of the receiver's
+run acts only if its step is no older than the newest status taken from that sender and
+within STATUS_WINDOW steps of the receiver's own step, so a status recorded once (a
+THRUST_CUT, a DONE) and replayed later, signed or not, is refused.
 """
 from __future__ import annotations
 
@@ -70,6 +75,19 @@ RESYNC_AFTER = 10
 VALUE_LIMIT = 1e6
 """Largest magnitude of a SAMPLE's or COMMAND's float (s, rad, m, m/s, N, N m): far beyond a
 flight (the plant's divergence bounds are far below), so only a forged or broken message hits it."""
+
+STATUS_WINDOW = 2000
+"""Most steps a STATUS's step may differ from the receiver's (2 s at 1 kHz): statuses go out
+every 0.5 s and the two processes' steps differ by the samples in flight, or, after one of
+them stalled, by the steps it missed (a 0.3 s stall: ~300)."""
+
+
+def status_fresh(k: int, own_k: int, newest_k: int) -> bool:
+    """Whether a STATUS of step `k` (of the receiver's run) is fresh: not older than `newest_k`,
+    the step of the newest status taken from its sender (-1: none yet), and within
+    STATUS_WINDOW steps of `own_k`, the receiver's step."""
+    return k >= newest_k and abs(k - own_k) <= STATUS_WINDOW
+
 
 NAMES = {NOT_THIS_TYPE: "not this type", FOREIGN: "foreign", STALE: "stale", REPEAT: "repeat",
          EXPECTED: "expected", INVALID: "invalid values", FUTURE: "too far ahead",

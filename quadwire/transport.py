@@ -12,21 +12,53 @@ different machines; `--zenoh-config FILE` uses a user's own Zenoh configuration 
 through a router they run): the file is authoritative and only endpoints given explicitly are
 added to it.
 
-Low latency: unless a user's file is given, the unicast transport runs in Zenoh's
-low-latency mode (no batching, QoS off; both ends must agree, so the processes and the
-observers all use this builder), control publishers are `express` with blocking congestion
-control, and the hot-path subscribers use FIFO channels the main thread blocks on.
+Nothing the 1 kHz loops touch blocks them (issue 24): every Zenoh input is a bounded
+ring that drops the oldest on overflow, every output drops rather than waits.
+
+* Inputs (`Inbox`): the hot key (samples for the controller, commands for the plant) is a
+  Zenoh `RingChannel` the main thread blocks on; the other keys it listens to (status,
+  faults, truth) and the other process's liveliness each get a ring of their own, which the
+  shell drains, a bounded number of messages at a time, at its ticks (`Inbox.drain`) or, for
+  faults, at each step (`Inbox.forward` returns the taker). No Python callback runs on
+  Zenoh's thread and no channel can fill up and stop it: a flood costs the CPU its messages
+  take to refuse, never a wait. What is refused is counted (`Inbox.refused`, the shells'
+  `wire.BadMessages`); what a ring dropped before anyone saw it shows where it matters, as
+  steps missing (real time) or a retransmit (lockstep).
+* Outputs: every publisher has drop congestion control (`CongestionControl.DROP`): a put
+  that finds its link's queue full waits at most `wait_before_drop` (1 ms) once, then the
+  link counts as congested and its droppable messages are dropped at once until its queue
+  drains (DROP_CONFIG). Zenoh
+  applies a put's congestion control to every subscriber of its key, and anyone on the bus
+  may subscribe to any of ours (an observer login does under --secure): with BLOCK, one
+  reader that stops reading (a SIGSTOPped logger, a socket never read) would stop the
+  sender for `wait_before_close` (5 s), then its link is closed. No key needs BLOCK: the
+  only loss that matters is between the lockstep partners, and the lockstep protocol already
+  recovers it (an unanswered sample is sent again after `--retransmit`, a repeat is answered
+  with the same command: `quadwire.step_sync`), so a dropped message costs a retransmit
+  period, never a step. Real time holds the last command (`--hold-time`) and counts the
+  missing ones.
+* Not Zenoh's low-latency transport: it writes each message straight to the socket in the
+  caller's thread and has no queue, so it ignores congestion control and a reader that stops
+  reading blocks the writer's put until the link's lease expires (measured: forever, with a
+  FIFO subscriber that is never read). The default (queued) unicast transport with express
+  publishers (no batching delay) is what every quadpilot session uses, with QoS on: with QoS
+  off, zenoh 1.10 marks a link congested under one priority and clears another on refill
+  (`pipeline.rs`: the producer uses Priority::DEFAULT, the single queue's consumer index 0),
+  so the first drop toward a link drops everything after it for good (measured on a loaded
+  machine: a real-time run's samples stopped for good after 0.1-1.5 s in 11 of 15 runs with
+  QoS off, in 1 of 9 with QoS on, that one not understood yet). Both
+  ends of a link must agree on these settings, so the observers and tools use this builder
+  too, and `quadwire/zenoh/secure.json5` carries the same.
 
 Threads: each shell runs all of Zenoh's runtimes on one worker thread
 (`use_one_zenoh_thread`) and, pinned, is a SCHED_BATCH process (`pin_to_cpu`); both cut the
 context switches of a lockstep round trip (their docstrings give the counts).
 
-The inbox: a shell's main thread blocks in `Inbox.recv()` on one FIFO channel (the key it
-lives on: samples for the controller, commands for the plant). Its other inputs (status,
-faults, liveliness of the other process) and a periodic tick are put into that same channel
-as session-local messages, so the shell is one single-threaded loop with receive timeouts,
-and the hot path pays nothing for them (a Python callback per message costs about 20 % of the
-round-trip rate; a FIFO channel does not).
+The inbox: a shell's main thread blocks in `Inbox.recv()` on one ring (the key it lives on:
+samples for the controller, commands for the plant); a periodic tick is put into that same
+ring as a session-local message, so the shell is one single-threaded loop with receive
+timeouts, and the hot path pays nothing for the rest (a Python callback per message costs
+about 20 % of the round-trip rate, and an indirect one queues in a blocking FIFO of Zenoh's).
 """
 from __future__ import annotations
 
@@ -46,9 +78,28 @@ from quadwire import cli, wire
 DEFAULT_PORT = 7450
 """Plant listens here, the controller on DEFAULT_PORT + 1 (loopback)."""
 DEFAULT_HOST = "127.0.0.1"
-INBOX_CAPACITY = 1024
-"""FIFO depth of an inbox. A full FIFO blocks Zenoh's receive thread, so it is far deeper
-than the one or two messages in flight in lockstep."""
+INBOX_CAPACITY = 128
+"""Ring depth of an inbox's hot key: a few more than the one or two messages in flight
+(lockstep) or the commands of a 100 ms hold (real time). A full ring drops its oldest
+message; it never blocks Zenoh's thread. Under a flood it bounds what a real message waits
+behind: 128 refusals of ~2 us each."""
+FORWARD_CAPACITY = 64
+"""Ring depth of each other key an inbox listens to (status, faults, liveliness)."""
+TRUTH_CAPACITY = 512
+"""Ring depth of the ground-truth key (logging autopilot): a lockstep plant as fast as possible
+sends ~300 blocks/s, drained every 50 ms."""
+FORWARD_BUDGET = 32
+"""Most messages one `Inbox.drain` takes from each ring: the work of a tick is bounded too."""
+DROP_CONFIG = {
+    "transport/unicast/lowlatency": "false",
+    "transport/unicast/qos/enabled": "true",
+    "transport/link/tx/queue/size/data": "8",
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "1000",
+}
+"""Transport settings of every quadpilot session (and of `quadwire/zenoh/secure.json5`): the
+queued unicast transport (congestion control applies), QoS on (see the module docstring), 8
+batches of queue per link for our messages' priority (a burst of truth blocks fits), a put
+that finds the queue full waits at most 1 ms, once per congestion of that link."""
 
 
 @dataclass(frozen=True)
@@ -72,8 +123,7 @@ def observer_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> En
     return Endpoints(connect=(f"tcp/{host}:{port}", f"tcp/{host}:{port + 1}"))
 
 
-def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = None,
-                low_latency: bool = True) -> zenoh.Config:
+def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = None) -> zenoh.Config:
     """The Zenoh configuration of every quadpilot session.
 
     Parameters
@@ -81,9 +131,8 @@ def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = No
     endpoints : Endpoints
         Listen and connect locators. With a config file, only non-empty ones are set.
     config_file : str, optional
-        A user's Zenoh config (JSON5); it decides mode, scouting and transport.
-    low_latency : bool
-        Zenoh's low-latency unicast transport (QoS off); ignored with a config file.
+        A user's Zenoh config (JSON5); it decides mode, scouting and transport (it must agree
+        with DROP_CONFIG to talk to our processes).
     """
     if config_file:
         conf = zenoh.Config.from_file(config_file)
@@ -100,9 +149,8 @@ def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = No
     # Retry a refused connection soon (the other process is starting): the default first
     # retry after 1 s, then 2, 4, ... would add seconds to every start.
     conf.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 1.5}')
-    if low_latency:
-        conf.insert_json5("transport/unicast/lowlatency", "true")
-        conf.insert_json5("transport/unicast/qos/enabled", "false")
+    for path, value in DROP_CONFIG.items():
+        conf.insert_json5(path, value)
     return conf
 
 
@@ -111,50 +159,57 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
     return zenoh.open(conf)
 
 
-def control_publisher(session: zenoh.Session, key: str, block: bool = True) -> zenoh.Publisher:
-    """Publisher for the 1 kHz path: express (no batching), reliable; blocking congestion
-    control in lockstep (nothing may be lost), dropping in real time (a stalled peer must
-    not stall the sender)."""
-    cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-    return session.declare_publisher(key, express=True, congestion_control=cc,
+def control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """Publisher for the 1 kHz path (samples, commands, faults): express (no batching),
+    reliable, drop congestion control (the module docstring says why no key blocks)."""
+    return session.declare_publisher(key, express=True, congestion_control=zenoh.CongestionControl.DROP,
                                      reliability=zenoh.Reliability.RELIABLE)
 
 
 def data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """Publisher for status and ground truth: reliable, blocking, batched."""
-    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+    """Publisher for status and ground truth: reliable, express, drop congestion control."""
+    return session.declare_publisher(key, express=True, congestion_control=zenoh.CongestionControl.DROP,
                                      reliability=zenoh.Reliability.RELIABLE)
 
 
-def fifo_subscriber(session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
-    return session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+def ring_subscriber(session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
+    """A subscriber whose messages wait in a bounded ring (the oldest dropped when full)."""
+    return session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
 
 
 class Inbox:
-    """One FIFO channel a shell's main thread blocks on, fed by its hot key and by
-    session-local copies of everything else it listens to.
+    """The ring a shell's main thread blocks on (its hot key, plus the session-local ticks),
+    and the rings of everything else it listens to, drained by the shell (`drain`).
 
     Parameters
     ----------
     session : zenoh.Session
     key : str
-        The hot key (received straight from the FIFO, no Python in between).
+        The hot key (received straight from the ring, no Python in between).
+    capacity : int
+        Depth of the hot key's ring.
     """
 
     def __init__(self, session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
         self.session = session
         self.key = key
-        self._sub = fifo_subscriber(session, key, capacity)
+        self._sub = ring_subscriber(session, key, capacity)
         self._local = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL,
-                                                congestion_control=zenoh.CongestionControl.BLOCK)
-        self._extra = []
+                                                congestion_control=zenoh.CongestionControl.DROP)
+        self._rings = []
+        """(key, subscriber, message type or None, wakes) of each other input; `wakes`: a
+        liveliness subscriber, whose PUT / DELETE become WAKE(PEER_ALIVE / PEER_LOST)."""
         self._secret = os.urandom(16)
-        """Attached to every session-local put (forwarded messages, wakes): what lets `is_local`
-        tell them from a message a remote session published on the hot key (session-local
-        puts never leave the session, so no one else can know it)."""
+        """Attached to every session-local put (the ticks): what lets `is_local` tell them from
+        a message a remote session published on the hot key (session-local puts never leave
+        the session, so no one else can know it)."""
         self.refused = 0
         self._refused_said = False
-        """Messages on a forwarded key that were not of that key's type (dropped in the callback)."""
+        """Messages on another key that were not of that key's type (dropped in `drain`)."""
+        self.drained = 0
+        """Messages taken from the other keys' rings."""
+        self.left_waiting = 0
+        """Drains that hit FORWARD_BUDGET on a ring (more was waiting: a burst or a flood)."""
         self._stop = threading.Event()
         self._ticker = None
         self.tick_period = None
@@ -164,41 +219,65 @@ class Inbox:
         self.try_recv = self._sub.try_recv
         """The next message if one is waiting, else None."""
 
-    def forward(self, key: str, msg_type: int | None = None) -> None:
-        """Also deliver the messages of `key` (re-put locally on the inbox key, with the
-        origin key as attachment: see `origin`); with `msg_type`, only messages of that type
-        (by their type byte; others are counted in `refused` and dropped): a SAMPLE published
-        on a status key never reaches the hot loop."""
-        local = self._local
-        origin = self._secret + key.encode()
+    def forward(self, key: str, msg_type: int | None = None, capacity: int = FORWARD_CAPACITY):
+        """Also listen to `key`, in a ring of its own (`drain` empties it); with `msg_type`,
+        only messages of that type (by their type byte; others are counted in `refused` and
+        dropped): a SAMPLE published on a status key never reaches the hot loop.
 
-        def on_sample(sample):
-            if not self._stop.is_set():
-                payload = sample.payload.to_bytes()
-                if msg_type is not None and len(payload) >= wire.HEADER_SIZE and payload[wire.OFF_TYPE] != msg_type:
-                    self.refused += 1
-                    return
-                try:
-                    local.put(payload, attachment=origin)
-                except zenoh.ZError:  # the session is closing
-                    pass
+        Returns
+        -------
+        callable
+            ``take()``: the next message's bytes of this key if one is waiting (of the type),
+            else None, without blocking: for a shell that takes a key at every step (faults).
+        """
+        sub = ring_subscriber(self.session, key, capacity)
+        self._rings.append((key, sub, msg_type, False))
+        try_recv = sub.try_recv
+        offset, header = wire.OFF_TYPE, wire.HEADER_SIZE
 
-        self._extra.append(self.session.declare_subscriber(key, on_sample))
+        def take():
+            while (m := try_recv()) is not None:
+                payload = m.payload.to_bytes()
+                if msg_type is None or (len(payload) >= header and payload[offset] == msg_type):
+                    return payload
+                self.refused += 1
+            return None
+
+        return take
 
     def watch_liveliness(self, key: str) -> None:
-        """Deliver WAKE(PEER_ALIVE / PEER_LOST) when the token `key` appears / disappears."""
-        local = self._local
+        """Also deliver (through `drain`) WAKE(PEER_ALIVE / PEER_LOST) when the token `key`
+        appears / disappears. A hint only: a token says a session holds it, not which one (an
+        outsider may hold one on the same key), so no shell takes its presence as the peer's
+        life; what proves a peer alive is its signed messages."""
+        sub = self.session.liveliness().declare_subscriber(key, zenoh.handlers.RingChannel(FORWARD_CAPACITY),
+                                                            history=True)
+        self._rings.append((key, sub, None, True))
+
+    def drain(self, budget: int = FORWARD_BUDGET) -> list[tuple[str, bytes]]:
+        """What waits in the other keys' rings, at most `budget` messages of each: (key, bytes)
+        pairs, in key order; liveliness changes as WAKE messages. Never blocks."""
+        out = []
         alive, lost = wire.encode_wake(wire.WAKE_PEER_ALIVE), wire.encode_wake(wire.WAKE_PEER_LOST)
-        secret = self._secret
-
-        def on_change(sample):
-            if not self._stop.is_set():
-                try:
-                    local.put(alive if sample.kind == zenoh.SampleKind.PUT else lost, attachment=secret)
-                except zenoh.ZError:
-                    pass
-
-        self._extra.append(self.session.liveliness().declare_subscriber(key, on_change, history=True))
+        offset, header = wire.OFF_TYPE, wire.HEADER_SIZE
+        for key, sub, msg_type, wakes in self._rings:
+            try_recv = sub.try_recv
+            for _ in range(budget):
+                m = try_recv()
+                if m is None:
+                    break
+                if wakes:
+                    out.append((key, alive if m.kind == zenoh.SampleKind.PUT else lost))
+                    continue
+                payload = m.payload.to_bytes()
+                if msg_type is not None and not (len(payload) >= header and payload[offset] == msg_type):
+                    self.refused += 1
+                    continue
+                out.append((key, payload))
+            else:
+                self.left_waiting += 1
+        self.drained += len(out)
+        return out
 
     def start_ticker(self, period: float) -> None:
         """Deliver WAKE(TICK) every `period` seconds of wall time (receive timeouts)."""
@@ -218,7 +297,7 @@ class Inbox:
         self._ticker.start()
 
     def report_refused(self) -> str | None:
-        """The line to say the first time messages were refused in `forward`, else None."""
+        """The line to say the first time messages were refused in `drain`, else None."""
         if self.refused and not self._refused_said:
             self._refused_said = True
             return (f"dropped {self.refused} message(s) of the wrong type on a forwarded key; "
@@ -226,18 +305,13 @@ class Inbox:
         return None
 
     def is_local(self, sample) -> bool:
-        """Whether a message from the inbox was put by this session (a forwarded message or
-        a wake), not published by someone on the hot key."""
+        """Whether a message from the hot ring was put by this session (a tick), not published
+        by someone on the hot key."""
         att = sample.attachment
         return att is not None and att.to_bytes().startswith(self._secret)
 
     def origin(self, sample) -> str:
-        """The key a message received from the inbox was published on."""
-        att = sample.attachment
-        if att is not None:
-            b = att.to_bytes()
-            if b.startswith(self._secret):
-                return b[len(self._secret):].decode() or str(sample.key_expr)
+        """The key a message received from the hot ring was published on."""
         return str(sample.key_expr)
 
     def wake(self, what: int = wire.WAKE_TICK) -> None:
@@ -247,9 +321,9 @@ class Inbox:
         self._stop.set()
         if self._ticker is not None:
             self._ticker.join(timeout=1.0)
-        for sub in self._extra:
+        for _key, sub, _t, _w in self._rings:
             sub.undeclare()
-        self._extra.clear()
+        self._rings.clear()
 
 
 # --------------------------------------------------------------------------- CPU pinning
@@ -394,13 +468,22 @@ SECURE_TEMPLATE = os.path.join(os.path.dirname(__file__), "zenoh", "secure.json5
 SECURE_USERS = ("plant", "autopilot", "observer")
 
 
+SECURE_LOGINS = {"plant": ("autopilot", "observer"), "autopilot": ("observer",), "observer": ()}
+"""Who may log in to each role's session: the autopilot connects to the plant, observers to
+both, nobody to an observer (it listens on nothing)."""
+
+
 def make_secure_files(directory: str, host: str = "127.0.0.1") -> dict[str, str]:
     """Credentials and per-user Zenoh configs for a secure run, written into `directory`
-    (created 0700): random passwords in a dictionary file, a CA and a certificate for `host`
-    made with the `openssl` command, and one rendering of SECURE_TEMPLATE per user of
+    (created 0700): random passwords, one dictionary file per role with only the users that
+    may log in to it (SECURE_LOGINS: `<user>.dictionary.txt`), a CA and a certificate for
+    `host` made with the `openssl` command, and one rendering of SECURE_TEMPLATE per user of
     SECURE_USERS. Returns user -> config path. Raises OSError if openssl fails.
 
-    Anyone who can read the directory can join the bus; it is the launcher's to delete."""
+    A role's files name only its own password and those it checks: the observer's config and
+    dictionary hold no password of the plant or the autopilot, so an observer login cannot
+    become theirs. Anyone who can read the directory can join the bus; it is the launcher's
+    to delete."""
     import secrets
     import subprocess
 
@@ -410,9 +493,14 @@ def make_secure_files(directory: str, host: str = "127.0.0.1") -> dict[str, str]
     def path(name: str) -> str:
         return os.path.join(directory, name)
 
+    def private(name: str, text: str) -> str:
+        with open(os.open(path(name), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
+            f.write(text)
+        return path(name)
+
     passwords = {u: secrets.token_urlsafe(24) for u in SECURE_USERS}
-    with open(os.open(path("dictionary.txt"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
-        f.write("".join(f"{u}:{p}\n" for u, p in passwords.items()))
+    dictionaries = {u: private(f"{u}.dictionary.txt", "".join(f"{v}:{passwords[v]}\n" for v in SECURE_LOGINS[u]))
+                    for u in SECURE_USERS}
     ext = path("ext.cnf")
     with open(ext, "w") as f:
         f.write(f"subjectAltName=DNS:localhost,IP:{host}\n" if host[0].isdigit() else f"subjectAltName=DNS:{host}\n")
@@ -432,13 +520,10 @@ def make_secure_files(directory: str, host: str = "127.0.0.1") -> dict[str, str]
     out = {}
     for user, pw in passwords.items():
         text = template
-        for field, value in (("USER", user), ("PASSWORD", pw), ("DICTIONARY", path("dictionary.txt")),
+        for field, value in (("USER", user), ("PASSWORD", pw), ("DICTIONARY", dictionaries[user]),
                              ("CA", path("ca.pem")), ("KEY", path("key.pem")), ("CERT", path("cert.pem"))):
             text = text.replace("${" + field + "}", value)
-        conf = path(f"{user}.json5")
-        with open(os.open(conf, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "w") as f:
-            f.write(text)
-        out[user] = conf
+        out[user] = private(f"{user}.json5", text)
     return out
 
 

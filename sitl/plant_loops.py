@@ -47,6 +47,7 @@ class FlightLoops:
         recv = self.inbox.recv
         put = self.pub_sample.put
         other = self._other
+        take_fault, fault_in = self._take_fault, self._fault_in
         rows, block = rec.rows, rec.block
         run_id = self.run_id
         ground = bool(cfg.ground)
@@ -75,6 +76,10 @@ class FlightLoops:
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
+                    fault = take_fault()  # one sent with this command came before it
+                    if fault is not None:
+                        plant.k = self._k = k
+                        fault_in(fault)
                     status = cycle(buf, k, n, noise, row)
                     if status >= 0:
                         break
@@ -199,6 +204,8 @@ class FlightLoops:
         """
         key, run_id = self.key.words, self.run_id
         heard = on_time = False
+        while (fault := self._take_fault()) is not None:
+            self._fault_in(fault)
         while (m := self.inbox.try_recv()) is not None:
             buf = m.payload.to_bytes()
             sync = step_sync.message_sync(buf, wire.MsgType.COMMAND, wire.COMMAND_SIZE, run_id, k, key)

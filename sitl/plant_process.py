@@ -184,14 +184,18 @@ class PlantShell(FlightLoops):
         self.steps_done = 0
         self.divergence = ""
 
-        self.pub_sample = transport.control_publisher(session, keys.sample, block=self.lockstep)
+        self.pub_sample = transport.control_publisher(session, keys.sample)
         self.pub_truth = transport.data_publisher(session, keys.truth)
         self.pub_status = transport.data_publisher(session, keys.plant_status)
         # Inbox first, forwarders after: a controller that hears our handshake has our
         # command subscription declared already (declarations travel in order).
         self.inbox = transport.Inbox(session, keys.command)
-        self.inbox.forward(keys.fault, wire.MsgType.FAULT)
+        self._take_fault = self.inbox.forward(keys.fault, wire.MsgType.FAULT)
+        """The next FAULT waiting, or None: both loops look at every step, before it is
+        integrated (a fault sent with a command arrives before it, on the same link)."""
         self.inbox.forward(keys.fc_status, wire.MsgType.STATUS)
+        self._fc_status_k = -1
+        """Step of the newest autopilot status taken in this run (`step_sync.status_fresh`)."""
         self.inbox.watch_liveliness(keys.fc_alive)
         self.token = session.liveliness().declare_token(keys.plant_alive)
         self.stream = RowStream(stream_path(log_path)) if log_path else None
@@ -219,10 +223,25 @@ class PlantShell(FlightLoops):
     # ----------------------------------------------------------------- messages other than commands
 
     def _other(self, buf, msg) -> None:
-        """Everything in the inbox that is not the awaited command (msg: the zenoh sample)."""
+        """Everything in the hot ring that is not the awaited command (msg: the zenoh sample)."""
+        self._handle(buf, self.inbox.origin(msg), self.inbox.is_local(msg))
+
+    def _drain(self) -> None:
+        """The other keys' rings (status, faults, liveliness), a bounded number each."""
+        for origin, buf in self.inbox.drain():
+            self._handle(buf, origin, True)
+
+    def _fault_in(self, buf) -> None:
+        """A FAULT taken at a step (`_take_fault`)."""
+        self._handle(buf, self.keys.fault, True)
+
+    def _handle(self, buf, origin: str, routed: bool) -> None:
+        """A message that is not the awaited command; `routed`: it came on its own key's ring
+        (of that key's type) or is this session's own tick, not something published on the
+        command key."""
         try:
             kind = wire.message_type(buf)
-            if kind != wire.MsgType.COMMAND and not self.inbox.is_local(msg):
+            if kind != wire.MsgType.COMMAND and not routed:
                 raise wire.WireError("type", f"{kind.name} published on {self.keys.command}")
             if kind != wire.MsgType.WAKE and not self.key.check(buf):
                 raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
@@ -251,7 +270,7 @@ class PlantShell(FlightLoops):
             else:
                 raise wire.WireError("type", f"{kind.name} does not belong on the plant's inbox")
         except wire.WireError as e:
-            line = self.bad.note(self.inbox.origin(msg), e)
+            line = self.bad.note(origin, e)
             if line:
                 self.say(line)
 
@@ -285,9 +304,19 @@ class PlantShell(FlightLoops):
             self.say(line)
 
     def _fc_status(self, st: wire.Status) -> None:
+        """An autopilot status: one of another run (its STARTING, before the handshake) only
+        says it is there; one of this run acts only if fresh (`step_sync.status_fresh`: no
+        older than the newest taken, within STATUS_WINDOW steps of this step), else
+        WireError("stale")."""
         if st.source != Source.FC:
             return
         self.fc_seen = True
+        if st.run != self.run_id:
+            return
+        if not step_sync.status_fresh(st.k, self._k, self._fc_status_k):
+            raise wire.WireError("stale", f"STATUS {st.state.name} of step {st.k}: not fresh at step "
+                                          f"{self._k} (newest taken: {self._fc_status_k})")
+        self._fc_status_k = st.k
         if st.state == State.READY and st.run == self.run_id:
             self.fc_ready = True
         elif st.state == State.DONE and st.run == self.run_id:
@@ -297,6 +326,7 @@ class PlantShell(FlightLoops):
         self.fc_state = st.state
 
     def _tick(self) -> None:
+        self._drain()
         now = time.perf_counter()
         if self.inbox.refused and (line := self.inbox.report_refused()):
             self.say(line)
@@ -413,6 +443,7 @@ class PlantShell(FlightLoops):
             while not self.fc_done and time.perf_counter() < end:
                 m = self.inbox.try_recv()
                 if m is None:
+                    self._drain()
                     time.sleep(0.005)
                     continue
                 buf = m.payload.to_bytes()

@@ -529,7 +529,7 @@ def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(sp
     conf = site["tmp"] / "plant.json5"
     conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
                     f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
-                    '  transport: { unicast: { lowlatency: true, qos: { enabled: false } } } }\n')
+                    '  transport: { link: { tx: { queue: { size: { data: 8 } } } } } }\n')
     plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep",
                    "--duration", "1", "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
     fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", "--scenario", "surveillance",
