@@ -4,6 +4,9 @@ Zenoh messages on every key of its bus, while a GCS watches the altitude.
     python bench/fuzz.py                      # 100,000 + 100,000, real time, hover at 10 m
     python bench/fuzz.py --mavlink 20000 --zenoh 20000 --alt 5
     python bench/fuzz.py --signed             # the Zenoh mutations signed with the run key
+    python bench/fuzz.py --case flood         # 200,000 unsigned messages as fast as they go, 3 runs
+    python bench/fuzz.py --case slow-reader   # a subscriber to every key that stops reading, 3 runs
+    python bench/fuzz.py --case slow-reader-secure   # the same with the observer login of --secure
 
 Starts `sitl up --realtime` on free ports, arms and takes off over MAVLink, waits until the
 hover settles, then floods: first MAVLink (valid frames of the messages a GCS sends, then
@@ -47,13 +50,13 @@ HOME_ALT = 488.0
 class Vehicle:
     """`sitl up --realtime` on free ports, its output kept."""
 
-    def __init__(self, controller: str):
+    def __init__(self, controller: str, *extra: str):
         self.gcs_port, self.api_port = transport.free_port(), transport.free_port()
         self.port = transport.free_port_pair()
         self.vehicle = f"fuzz{self.port}"
         argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", controller,
                 "--port", str(self.port), "--vehicle", self.vehicle, "--gcs", f"127.0.0.1:{self.gcs_port}",
-                "--api", f"127.0.0.1:{self.api_port}"]
+                "--api", f"127.0.0.1:{self.api_port}", *extra]
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      start_new_session=True)
         self.lines: list[str] = []
@@ -68,6 +71,12 @@ class Vehicle:
         wait_for(lambda: any(x.startswith("[sitl] bus key: ") for x in self.lines), 30, "the bus key line")
         line = next(x for x in self.lines if x.startswith("[sitl] bus key: "))
         return mac.BusKey(transport.read_bus_key(line.split()[3]))
+
+    def observer_config(self) -> str:
+        """`--secure`: the observer's Zenoh config, from the line the launcher prints."""
+        wait_for(lambda: any(x.startswith("[sitl] secure: ") for x in self.lines), 30, "the secure line")
+        line = next(x for x in self.lines if x.startswith("[sitl] secure: "))
+        return line.split(" observers use ")[1].split()[0]
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -154,8 +163,13 @@ def hover(gcs: Gcs, alt: float) -> None:
         time.sleep(1.0)
     else:
         raise SystemExit("fuzz: arming refused")
-    a = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
-    if a is None or a.result != M.MAV_RESULT_ACCEPTED:
+    for _ in range(5):  # a loaded machine may stall the start (the vehicle then refuses for a while)
+        a = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
+        if a is not None and a.result == M.MAV_RESULT_ACCEPTED:
+            break
+        time.sleep(2.0)
+        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    else:
         raise SystemExit("fuzz: take-off refused")
 
     def settled():
@@ -306,6 +320,135 @@ def fuzz_zenoh(port: int, vehicle: str, n: int, seed: int, rate: float, key: mac
     return n / dt
 
 
+# --------------------------------------------------------------------------- issue 24: flood, slow reader
+
+def load_average() -> str:
+    with open("/proc/loadavg") as f:
+        return " ".join(f.read().split()[:3])
+
+
+def flood_zenoh(port: int, vehicle: str, n: int) -> tuple[float, dict]:
+    """n unsigned messages as fast as one Python session puts them, on every key the processes
+    listen to (the hot keys, status, fault, truth): copies of the live run's messages with their
+    tag zeroed, the kind a third session on the open bus can make. Returns (messages/s, the
+    processes' drop counters from their statuses after the flood)."""
+    keys = wire.Keys(vehicle)
+    run_k = [0, 0]
+    dropped = {}
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+        def on_sample(m):
+            b = m.payload.to_bytes()
+            if len(b) == wire.SAMPLE_SIZE:
+                run_k[:] = wire.HEADER_RUN_K.unpack_from(b, wire.OFF_RUN)
+
+        def on_status(m):
+            try:
+                st = wire.decode_status(m.payload.to_bytes())
+                dropped[st.source.name.lower()] = st.dropped
+            except wire.WireError:
+                pass
+        subs = [s.declare_subscriber(keys.sample, on_sample), s.declare_subscriber(keys.plant_status, on_status),
+                s.declare_subscriber(keys.fc_status, on_status)]
+        pubs = {name: s.declare_publisher(getattr(keys, name))
+                for name in ("sample", "command", "fault", "plant_status", "fc_status", "truth")}
+        wait_for(lambda: run_k[0] != 0, 10, "a sample on the bus")
+        time.sleep(0.5)
+        run, k = run_k
+        msgs = [("sample", wire.encode_sample(run, k + 5, np.zeros(wire.N_SENSOR))),
+                ("command", wire.encode_command(run, k + 5, np.zeros(wire.N_COMMAND))),
+                ("fault", wire.encode_fault(wire.FaultCommand(immediate=True, d_thrust=-5.0), run, 7)),
+                ("plant_status", wire.encode_status(wire.Status(wire.Source.PLANT, wire.State.THRUST_CUT, run, k,
+                                                                k * 1e-3, text="flood"))),
+                ("fc_status", wire.encode_status(wire.Status(wire.Source.FC, wire.State.DONE, run, k, text="flood"))),
+                ("truth", wire.encode_truth(run, k, np.zeros((10, wire.N_TRUTH))))]
+        puts = [(pubs[name].put, msg) for name, msg in msgs]
+        t0 = time.monotonic()
+        for i in range(n):
+            put, msg = puts[i % len(puts)]
+            put(msg)
+        rate = n / (time.monotonic() - t0)
+        time.sleep(1.5)  # two status periods: the counters after the flood
+        for sub in subs:
+            sub.undeclare()
+    return rate, dict(dropped)
+
+
+SLOW_READER = """
+import sys, time, zenoh
+sys.path.insert(0, {root!r})
+from quadwire import transport, wire
+transport.use_one_zenoh_thread()
+conf = transport.make_config(transport.Endpoints(connect={connect!r}), {conf!r})
+with transport.open_session(conf) as s:
+    sub = s.declare_subscriber(wire.Keys({vehicle!r}).everything, zenoh.handlers.FifoChannel(16))
+    print("reading", flush=True)
+    while True:
+        sub.recv()
+"""
+
+
+def slow_reader(port: int, vehicle: str, seconds: float, conf: str | None = None) -> dict:
+    """A process subscribed to every key of the vehicle (a FIFO of 16), reading, then SIGSTOPped
+    for `seconds`: it stops reading its socket, as a logger that hangs or a login that never
+    reads would; the vehicle's sends to it must drop, not wait. Returns its counters."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    connect = (f"tls/127.0.0.1:{port}", f"tls/127.0.0.1:{port + 1}") if conf else \
+        transport.observer_endpoints(port).connect
+    code = SLOW_READER.format(root=root, connect=connect, conf=conf, vehicle=vehicle)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "reading", "the slow reader did not start"
+        time.sleep(1.0)  # reading: its subscription is declared everywhere
+        os.kill(proc.pid, 19)  # SIGSTOP: its socket fills up
+        time.sleep(seconds)
+        os.kill(proc.pid, 18)  # SIGCONT
+    finally:
+        proc.kill()
+        proc.wait()
+    return {"stopped_s": seconds}
+
+
+def run_case(case: str, runs: int, alt: float, controller: str, n: int, seconds: float) -> bool:
+    """`case` (flood, slow-reader, slow-reader-secure) `runs` times against a fresh real-time
+    hover each; prints each run's figures and returns whether all kept the altitude within 0.5 m."""
+    ok = True
+    errs = []
+    for r in range(runs):
+        v = Vehicle(controller, *(["--secure"] if case == "slow-reader-secure" else []))
+        gcs = Gcs(v.gcs_port)
+        gcs.start()
+        try:
+            hover(gcs, alt)
+            load = load_average()
+            t0 = time.monotonic()
+            if case == "flood":
+                rate, dropped = flood_zenoh(v.port, v.vehicle, n)
+                what = f"{n:,} unsigned messages at {rate:,.0f}/s; drops counted {dropped}"
+            else:
+                slow_reader(v.port, v.vehicle, seconds, v.observer_config() if case.endswith("secure") else None)
+                what = f"a subscriber to every key SIGSTOPped {seconds:g} s"
+            time.sleep(1.0)
+            err, npos = altitude_error(gcs, t0, time.monotonic(), alt)
+            ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)
+            alive = v.proc.poll() is None
+            errs.append(err)
+            good = err < 0.5 and alive and ack is not None
+            ok &= good
+            print(f"fuzz: {case} run {r + 1}/{runs}: {what}: altitude error {err:.3f} m ({npos} positions), "
+                  f"processes {'running' if alive else 'EXITED'}, command {'answered' if ack else 'NOT answered'}, "
+                  f"load average {load} -> {load_average()}: {'ok' if good else 'FAIL'}", flush=True)
+        finally:
+            gcs.close()
+            v.stop()
+            for line in v.lines:
+                if "thrust cut" in line or "FAILSAFE" in line or "Traceback" in line or "plant lost" in line \
+                        or "dropped a bad message" in line:
+                    print(f"  {line[:200]}")
+    print(f"fuzz: {case}: altitude error over {runs} runs: max {max(errs):.3f} m, "
+          f"runs {' '.join(f'{e:.3f}' for e in errs)}")
+    return ok
+
+
 def altitude_error(gcs: Gcs, t0: float, t1: float, alt: float) -> tuple[float, int]:
     zs = [z for t, z in gcs.alts if t0 <= t <= t1]
     return (max(abs(z - alt) for z in zs) if zs else math.inf), len(zs)
@@ -320,7 +463,16 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="ekf-lqr", choices=("lmi", "ekf-lqr"))
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--signed", action="store_true", help="sign the Zenoh mutations with the run key (an insider)")
+    ap.add_argument("--case", choices=("flood", "slow-reader", "slow-reader-secure"), default=None,
+                    help="instead of the mutations: the issue-24 case, against a fresh hover each run")
+    ap.add_argument("--runs", type=int, default=3, help="runs of --case (default 3)")
+    ap.add_argument("--flood", type=int, default=200_000, help="messages of --case flood (default 200000)")
+    ap.add_argument("--stopped", type=float, default=10.0, help="seconds the slow reader stops reading (default 10)")
     args = ap.parse_args(argv)
+    if args.case is not None:
+        ok = run_case(args.case, args.runs, args.alt, args.controller, args.flood, args.stopped)
+        print("fuzz: PASS" if ok else "fuzz: FAIL")
+        return 0 if ok else 1
     v = Vehicle(args.controller)
     gcs = Gcs(v.gcs_port)
     gcs.start()

@@ -1,0 +1,364 @@
+"""Issue 24, the Zenoh bus side: no reader, flood or replay on the bus can stall or fool the loop.
+
+Real Zenoh sessions and real processes (`sitl up`); the attacker is a third Zenoh session (or a
+process) on the vehicle's bus, as any local process can be:
+
+* a flood of unsigned messages on every key the processes listen to (item 1): every input is a
+  bounded ring that drops, nothing blocks Zenoh's thread or the loop;
+* a subscriber that stops reading (item 2), also with the observer login of ``--secure``:
+  every output has drop congestion control on the queued transport;
+* a THRUST_CUT status recorded and replayed (item 8): statuses must be fresh;
+* a liveliness token held on ``alive/sitl`` by an outsider (item 10): the absence of the
+  plant's signed samples declares it lost;
+* ``--secure`` credentials (item 11): one dictionary per role.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from test_split import START_TIMEOUT, assert_bit_identical, reference, spawn  # noqa: F401  (fixture)
+
+from quadwire import step_sync, transport, wire
+from quadwire.transport import free_port_pair
+from quadwire.wire import Source, State
+
+PY = sys.executable
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _pair():
+    """Two sessions of our builder on a fresh loopback port: (listener, connector)."""
+    port = free_port_pair()
+    a = transport.open_session(transport.make_config(transport.Endpoints(listen=(f"tcp/127.0.0.1:{port}",))))
+    b = transport.open_session(transport.make_config(transport.Endpoints(connect=(f"tcp/127.0.0.1:{port}",))))
+    return a, b
+
+
+def _in_thread(fn, timeout: float):
+    """Run fn() in a thread; (finished in time, its result)."""
+    out = []
+    t = threading.Thread(target=lambda: out.append(fn()), daemon=True)
+    t.start()
+    t.join(timeout)
+    return (not t.is_alive()), (out[0] if out else None)
+
+
+# --------------------------------------------------------------------------- the causes, in one process
+
+def test_a_subscriber_that_never_reads_never_holds_a_put():
+    """Item 2 at its cause: a subscriber (FIFO of 4) that is never read, in another session. Its
+    Zenoh thread blocks, its socket fills; our publishers' puts (control and data, 4 kB each,
+    80 MB in all) still return at once. With the low-latency transport the first few hundred
+    filled the socket and the put never returned."""
+    a, b = _pair()
+    try:
+        sub = b.declare_subscriber("t/slow", zenoh.handlers.FifoChannel(4))
+        pubs = [transport.control_publisher(a, "t/slow"), transport.data_publisher(a, "t/slow")]
+        end = time.monotonic() + 10
+        while sub.try_recv() is None:  # until the route is up (then never read again)
+            assert time.monotonic() < end, "the subscriber got nothing"
+            pubs[0].put(b"hello")
+            time.sleep(0.02)
+        payload = bytes(4096)
+
+        def puts():
+            worst = 0.0
+            for i in range(20000):
+                t0 = time.perf_counter()
+                pubs[i % 2].put(payload)
+                worst = max(worst, time.perf_counter() - t0)
+            return worst
+        done, worst = _in_thread(puts, 20.0)
+        assert done, "a put blocked on a subscriber that does not read"
+        assert worst < 0.2, worst
+    finally:
+        a.close()
+        b.close()
+
+
+def test_inbox_rings_drop_and_drain_a_bounded_number():
+    """Item 1 at its cause: a flood into an inbox nobody reads (its hot key, a forwarded key)
+    never blocks the publisher; the rings keep their newest messages only, `drain` takes at
+    most FORWARD_BUDGET of each and counts what is of the wrong type."""
+    a, b = _pair()
+    try:
+        inbox = transport.Inbox(b, "t/hot")
+        take = inbox.forward("t/status", wire.MsgType.STATUS)
+        time.sleep(1.0)
+        hot, status = a.declare_publisher("t/hot"), a.declare_publisher("t/status")
+        st = wire.encode_status(wire.Status(Source.PLANT, State.RUNNING))
+        sample = wire.encode_sample(1, 0, np.zeros(wire.N_SENSOR))
+
+        def flood():
+            for i in range(20000):
+                hot.put(sample)
+                status.put(st if i % 2 else sample)  # half of the wrong type
+        done, _ = _in_thread(flood, 30.0)
+        assert done, "a flood into an unread inbox blocked the publisher"
+        time.sleep(0.5)
+        n_hot = 0
+        while inbox.try_recv() is not None:
+            n_hot += 1
+        assert 0 < n_hot <= transport.INBOX_CAPACITY
+        got = inbox.drain()
+        assert 0 < len(got) <= transport.FORWARD_BUDGET
+        assert all(k == "t/status" and b[wire.OFF_TYPE] == wire.MsgType.STATUS for k, b in got)
+        assert inbox.refused > 0 and inbox.left_waiting == 1
+        while take() is not None:
+            pass
+        assert inbox.drain() == []
+        inbox.close()
+    finally:
+        a.close()
+        b.close()
+
+
+def test_status_freshness_rule():
+    """Item 8's rule (`step_sync.status_fresh`): not older than the newest taken, within the window."""
+    w = step_sync.STATUS_WINDOW
+    assert step_sync.status_fresh(0, 0, -1)  # the first handshake
+    assert step_sync.status_fresh(500, 480, 0)
+    assert step_sync.status_fresh(500, 480, 500)  # the same step again (a repeated offer)
+    assert not step_sync.status_fresh(499, 480, 500)  # older than the newest taken: a replay
+    assert not step_sync.status_fresh(1000, 1000 + w + 1, 0)  # 48 s old: far outside the window
+    assert step_sync.status_fresh(1000, 1000 + w, 0)
+    assert not step_sync.status_fresh(1000 + w + 1, 1000, 0)  # from the future
+
+
+def test_secure_files_hold_one_dictionary_per_role(tmp_path):
+    """Item 11: the observer's files name no file holding the plant's or the autopilot's
+    password; each role's dictionary holds exactly the users that log in to it."""
+    confs = transport.make_secure_files(str(tmp_path / "secure"))
+    directory = tmp_path / "secure"
+    passwords = {}
+    for user, conf in confs.items():
+        text = open(conf).read()
+        passwords[user] = re.search(r'password: "([^"]+)"', text).group(1)
+    for user, conf in confs.items():
+        text = open(conf).read()
+        named = [p for p in re.findall(r'"(/[^"]+)"', text) if os.path.isfile(p)]
+        assert named, text
+        readable = "".join(open(p).read() for p in named) + text
+        others = [u for u in passwords if u != user and passwords[u] in readable]
+        assert sorted(others) == sorted(transport.SECURE_LOGINS[user]), (user, others)
+        dictionary = re.search(r'dictionary_file: "([^"]+)"', text).group(1)
+        users = [line.split(":")[0] for line in open(dictionary).read().splitlines() if line]
+        assert users == list(transport.SECURE_LOGINS[user])
+        assert os.stat(dictionary).st_mode & 0o077 == 0
+    assert transport.SECURE_LOGINS["observer"] == ()
+    assert not (directory / "dictionary.txt").exists()  # the one file with every password is gone
+
+
+# --------------------------------------------------------------------------- real processes
+
+def _lockstep_flight(spawn, tmp_path, seconds: float, *extra):
+    port = free_port_pair()
+    vehicle = f"f{port}"
+    log = str(tmp_path / "f.npz")
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--scenario", "surveillance", "--controller", "lmi",
+                "--speed", "1", "--duration", str(seconds), "--await-truth", "--port", str(port),
+                "--vehicle", vehicle, "--log", log, *extra])
+    return up, port, vehicle, log
+
+
+def _wait_run(session, keys, timeout: float):
+    run_k = [0, 0]
+
+    def on_sample(s):
+        b = s.payload.to_bytes()
+        if len(b) == wire.SAMPLE_SIZE:
+            run_k[:] = wire.HEADER_RUN_K.unpack_from(b, wire.OFF_RUN)
+    sub = session.declare_subscriber(keys.sample, on_sample)
+    end = time.monotonic() + timeout
+    while not run_k[0] and time.monotonic() < end:
+        time.sleep(0.01)
+    assert run_k[0], "no sample on the bus"
+    return sub, run_k
+
+
+def _flood(session, keys, run: int, k: int, n: int) -> float:
+    """n unsigned messages as fast as they go, on every key the processes listen to; returns /s."""
+    msgs = [(keys.sample, wire.encode_sample(run, k + 5, np.zeros(wire.N_SENSOR))),
+            (keys.command, wire.encode_command(run, k + 5, np.zeros(wire.N_COMMAND))),
+            (keys.fault, wire.encode_fault(wire.FaultCommand(immediate=True, d_thrust=-5.0), run, 7)),
+            (keys.plant_status, wire.encode_status(wire.Status(Source.PLANT, State.THRUST_CUT, run, k, text="x"))),
+            (keys.fc_status, wire.encode_status(wire.Status(Source.FC, State.DONE, run, k, text="x")))]
+    puts = [(session.declare_publisher(key).put, msg) for key, msg in msgs]
+    t0 = time.monotonic()
+    for i in range(n):
+        put, msg = puts[i % len(puts)]
+        put(msg)
+    return n / (time.monotonic() - t0)
+
+
+def test_a_200k_unsigned_flood_leaves_a_lockstep_flight_bit_identical(spawn, tmp_path):
+    """Item 1 with real processes: 200,000 unsigned messages from a third session on the open
+    bus during a 4 s lockstep flight paced at real time. Both processes keep answering (the
+    flight ends on time, neither freezes), every flood message is refused by its tag (counted,
+    reported once per key), and the trajectory is the in-process one to the bit."""
+    up, port, vehicle, log = _lockstep_flight(spawn, tmp_path, 4)
+    keys = wire.Keys(vehicle)
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+        truth = s.declare_subscriber(keys.truth, lambda _s: None)
+        sub, run_k = _wait_run(s, keys, START_TIMEOUT)
+        time.sleep(0.3)
+        rate = _flood(s, keys, run_k[0], run_k[1], 200_000)
+        print(f"flood: 200,000 unsigned messages at {rate:,.0f}/s")
+        assert up.wait(60) == 0, up.output[-3000:]
+        sub.undeclare()
+        truth.undeclare()
+    assert_bit_identical(reference("surveillance", "lmi", 4000), np.load(log))
+    out = up.output
+    assert f"[autopilot] dropped a bad message on {keys.sample} (tag" in out
+    assert f"[plant] dropped a bad message on {keys.command} (tag" in out
+    assert "[plant] fault:" not in out and "FAILSAFE" not in out
+    bad = int(re.search(r"\[plant\] .*bad messages (\d+)", out).group(1))
+    print(f"flood: the plant counted {bad} bad messages")
+    assert bad > 1000
+
+
+@pytest.mark.parametrize("secure", [False, True], ids=["open", "secure"])
+def test_a_subscriber_that_stops_reading_does_not_stop_lockstep(spawn, tmp_path, secure):
+    """Item 2 with real processes: a process subscribed to every key of the vehicle (the observer
+    login under --secure) is SIGSTOPped 1 s into a 4 s lockstep flight paced at real time, so
+    its socket fills. The flight still ends in about 4 s of wall time (before: frozen 5-22 s),
+    bit-identical to the in-process run."""
+    up, port, vehicle, log = _lockstep_flight(spawn, tmp_path, 4, *(["--secure"] if secure else []))
+    conf = None
+    if secure:
+        _, m = up.wait_line(r"\[sitl\] secure: .* observers use (\S+observer\.json5)", 60)
+        conf = m.group(1)
+        connect = (f"tls/127.0.0.1:{port}", f"tls/127.0.0.1:{port + 1}")
+    else:
+        connect = transport.observer_endpoints(port).connect
+    code = (f"import sys, zenoh\nsys.path.insert(0, {ROOT!r})\nfrom quadwire import transport, wire\n"
+            f"conf = transport.make_config(transport.Endpoints(connect={connect!r}), {conf!r})\n"
+            f"s = transport.open_session(conf)\n"
+            f"sub = s.declare_subscriber(wire.Keys({vehicle!r}).everything, zenoh.handlers.FifoChannel(16))\n"
+            f"print('reading', flush=True)\nwhile True:\n    sub.recv()\n")
+    reader = subprocess.Popen([PY, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert reader.stdout.readline().strip() == "reading"
+        up.wait_line(r"\[plant\] autopilot ready after", START_TIMEOUT)
+        time.sleep(1.0)
+        os.kill(reader.pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        assert up.wait(30) == 0, up.output[-3000:]
+        took = time.monotonic() - t_stop
+    finally:
+        reader.kill()
+        reader.wait()
+    wall = float(re.search(r"\[plant\] lockstep at 1x: 4000 steps \(4\.000 s simulated\) in ([\d.]+) s wall",
+                           up.output).group(1))
+    print(f"slow reader ({'secure' if secure else 'open'}): flight of 4 s simulated in {wall:.2f} s wall; "
+          f"done {took:.2f} s after the reader stopped")
+    assert wall < 5.5, up.output[-2000:]
+    assert_bit_identical(reference("surveillance", "lmi", 4000), np.load(log))
+
+
+def _realtime_scenario(spawn, seconds: float):
+    port = free_port_pair()
+    vehicle = f"r{port}"
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--scenario", "surveillance", "--controller", "lmi",
+                "--duration", str(seconds), "--port", str(port), "--vehicle", vehicle])
+    return up, port, vehicle
+
+
+def test_a_replayed_thrust_cut_status_is_refused(spawn):
+    """Item 8: a real THRUST_CUT status (signed by the plant: the autopilot SIGSTOPped past the
+    hold time) recorded by a third session and replayed 6 s later, when the autopilot's step is
+    ~6000 past it, is refused as stale (counted, reported once); the autopilot does not believe
+    a second thrust cut."""
+    up, port, vehicle = _realtime_scenario(spawn, 12)
+    keys = wire.Keys(vehicle)
+    recorded = []
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+        def on_status(m):
+            b = m.payload.to_bytes()
+            try:
+                if wire.decode_status(b).state == State.THRUST_CUT:
+                    recorded.append(b)
+            except wire.WireError:
+                pass
+        sub = s.declare_subscriber(keys.plant_status, on_status)
+        pub = s.declare_publisher(keys.plant_status)
+        up.wait_line(r"\[plant\] autopilot ready after", START_TIMEOUT)
+        time.sleep(1.0)
+        fc = up.child_pids()["autopilot"]
+        os.kill(fc, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(fc, signal.SIGCONT)
+        up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust", 5)
+        end = time.monotonic() + 2
+        while not recorded and time.monotonic() < end:
+            time.sleep(0.01)
+        assert recorded, "no THRUST_CUT status heard"
+        time.sleep(6.0)
+        for _ in range(5):
+            pub.put(recorded[0])
+            time.sleep(0.05)
+        up.wait_line(rf"\[autopilot\] dropped a bad message on {keys.plant_status} \(stale: STATUS THRUST_CUT", 5)
+        time.sleep(0.5)
+        sub.undeclare()
+    assert up.output.count("FAILSAFE: the plant cut the thrust") == 1, up.output[-3000:]
+    up.proc.send_signal(signal.SIGINT)
+    up.wait(30)
+
+
+def test_an_outsider_liveliness_token_does_not_hide_a_plant_kill(spawn):
+    """Item 10: a third session holds a liveliness token on alive/sitl (so the token never
+    vanishes); the plant is SIGKILLed in a real-time flight. The autopilot declares it lost
+    from the absence of its samples (PLANT_LOST_S of silence) and exits 3."""
+    up, port, vehicle = _realtime_scenario(spawn, 30)
+    keys = wire.Keys(vehicle)
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+        token = s.liveliness().declare_token(keys.plant_alive)
+        up.wait_line(r"\[plant\] autopilot ready after", START_TIMEOUT)
+        time.sleep(1.0)
+        os.kill(up.child_pids()["plant"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        t_lost, _ = up.wait_line(r"\[autopilot\] FAILSAFE: plant lost \(no sensor sample for 1\.\d s\)", 5)
+        assert up.wait(20) == 1
+        token.undeclare()
+    print(f"plant lost {t_lost - t_kill:.2f} s after the kill")
+    assert t_lost - t_kill < 1.0 + step_sync.STATUS_WINDOW * 1e-3, up.output[-2000:]
+    assert "autopilot then exited with status 3" in up.output
+
+
+@pytest.mark.slow
+def test_a_200k_unsigned_flood_does_not_stop_a_real_time_hover(spawn):
+    """Item 1 as filed: 200,000 unsigned messages from a third session on the open bus while a
+    real-time vehicle hovers at 10 m: the altitude stays within 0.5 m, both processes run, the
+    GCS still gets answers (before: attitude failure 1.9 s after the flood started, 4 of 4)."""
+    from sitl_process import GroundStation, M, free_port
+    from test_hardening_split import altitudes_during, hover, sitl_up_realtime
+
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up_realtime(gcs_port, api_port, port))
+    keys = wire.Keys(f"v{port}")
+    try:
+        alt0 = hover(gcs)
+        with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
+            sub, run_k = _wait_run(s, keys, 10)
+            rates = []
+            alts = altitudes_during(gcs, 4.0, lambda: rates.append(_flood(s, keys, run_k[0], run_k[1], 200_000)))
+            sub.undeclare()
+        err = max(abs(a - alt0) for a in alts)
+        print(f"real-time flood: 200,000 at {rates[0]:,.0f}/s, altitude error {err:.3f} m")
+        assert err < 0.5, (min(alts), max(alts))
+        assert up.proc.poll() is None
+        assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148).result == M.MAV_RESULT_ACCEPTED
+        assert "thrust cut" not in up.output and not math.isnan(err)
+    finally:
+        gcs.close()
