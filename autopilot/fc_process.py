@@ -1010,7 +1010,7 @@ def serve(args, make_shell, what: str) -> int:
     conf = transport.make_config(endpoints, args.zenoh_config)
     transport.raise_on_interrupt()
     try:
-        with transport.open_session(conf) as session:
+        with transport.shell_session(conf, "autopilot") as session:
             shell = make_shell(session, keys)
             shell.key = bus_key
             print(f"autopilot: {what}, vehicle {args.vehicle}, "

@@ -62,6 +62,7 @@ about 20 % of the round-trip rate, and an indirect one queues in a blocking FIFO
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -157,6 +158,22 @@ def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = No
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """Open a session; use it as a context manager (`with open_session(conf) as session:`)."""
     return zenoh.open(conf)
+
+
+@contextlib.contextmanager
+def shell_session(conf: zenoh.Config, who: str):
+    """A shell's session (`with shell_session(conf, "plant") as session:`): closing it when a
+    peer has stopped reading cannot flush that link and times out after Zenoh's 10 s; that is
+    said on stderr, not raised, so the shell still exits with the flight's status."""
+    session = zenoh.open(conf)
+    try:
+        yield session
+    finally:
+        try:
+            session.close()
+        except zenoh.ZError as e:
+            print(f"{who}: warning: the Zenoh session did not close cleanly ({e}); a peer had stopped "
+                  f"reading", file=sys.stderr, flush=True)
 
 
 def control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -61,8 +61,8 @@ def test_a_subscriber_that_never_reads_never_holds_a_put():
     80 MB in all) still return at once. With the low-latency transport the first few hundred
     filled the socket and the put never returned."""
     a, b = _pair()
+    sub = b.declare_subscriber("t/slow", zenoh.handlers.FifoChannel(4))
     try:
-        sub = b.declare_subscriber("t/slow", zenoh.handlers.FifoChannel(4))
         pubs = [transport.control_publisher(a, "t/slow"), transport.data_publisher(a, "t/slow")]
         end = time.monotonic() + 10
         while sub.try_recv() is None:  # until the route is up (then never read again)
@@ -82,8 +82,13 @@ def test_a_subscriber_that_never_reads_never_holds_a_put():
         assert done, "a put blocked on a subscriber that does not read"
         assert worst < 0.2, worst
     finally:
-        a.close()
+        end = time.monotonic() + 1.0  # read again: the reader's Zenoh thread, blocked on its FIFO, is free
+        while time.monotonic() < end:
+            if sub.try_recv() is None:
+                time.sleep(0.001)
+        sub.undeclare()
         b.close()
+        a.close()
 
 
 def test_inbox_rings_drop_and_drain_a_bounded_number():
