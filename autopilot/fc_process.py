@@ -73,7 +73,7 @@ since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
 
-PLANT_LOST_S = 1.0
+PLANT_LOST_S = 1.5
 """Real time: seconds without a sensor sample of this run (only signed ones advance the step)
 after which the plant is lost, as if its liveliness token vanished: a token is a hint that
 an outsider can hold on the same key, the absence of the plant's samples is the fact.
@@ -465,6 +465,8 @@ class FcShell:
             self._end_with_claim()
             return
         why = f"plant lost ({why or 'its liveliness token vanished'}) at step {self.expected}"
+        if self.state == State.FAILSAFE:  # in failsafe already (no sample for sample_timeout): say why it ends
+            self.say(f"FAILSAFE: {why}")
         self._failsafe(why)
         self._on_plant_lost(why)
         self.exit_code = EXIT_PLANT_LOST

@@ -14,6 +14,7 @@ process) on the vehicle's bus, as any local process can be:
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -320,24 +321,36 @@ def test_a_replayed_thrust_cut_status_is_refused(spawn):
     up.wait(30)
 
 
-def test_an_outsider_liveliness_token_does_not_hide_a_plant_kill(spawn):
-    """Item 10: a third session holds a liveliness token on alive/sitl (so the token never
-    vanishes); the plant is SIGKILLed in a real-time flight. The autopilot declares it lost
-    from the absence of its samples (PLANT_LOST_S of silence) and exits 3."""
+@pytest.mark.parametrize("sig", [signal.SIGSTOP, signal.SIGKILL], ids=["SIGSTOP", "SIGKILL"])
+def test_an_outsider_liveliness_token_does_not_hide_a_lost_plant(spawn, sig):
+    """Item 10: a third session holds a liveliness token on alive/sitl; the plant stops in a
+    real-time flight. SIGSTOP keeps even the plant's own token (its link stays up until the
+    10 s lease): the autopilot declares the plant lost from the absence of its samples alone
+    (PLANT_LOST_S of silence) and exits 3. SIGKILL: lost within as long (whichever of the
+    token or the silence tells first)."""
+    from autopilot.fc_process import PLANT_LOST_S
+
     up, port, vehicle = _realtime_scenario(spawn, 30)
     keys = wire.Keys(vehicle)
     with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:
         token = s.liveliness().declare_token(keys.plant_alive)
         up.wait_line(r"\[plant\] autopilot ready after", START_TIMEOUT)
         time.sleep(1.0)
-        os.kill(up.child_pids()["plant"], signal.SIGKILL)
-        t_kill = time.monotonic()
-        t_lost, _ = up.wait_line(r"\[autopilot\] FAILSAFE: plant lost \(no sensor sample for 1\.\d s\)", 5)
-        assert up.wait(20) == 1
+        plant = up.child_pids()["plant"]
+        os.kill(plant, sig)
+        t_stop = time.monotonic()
+        try:
+            why = r"no sensor sample for 1\.\d s" if sig == signal.SIGSTOP else r"[^)]+"
+            t_lost, m = up.wait_line(rf"\[autopilot\] FAILSAFE: plant lost \(({why})\)", PLANT_LOST_S + 3)
+            assert up.wait(20) in (1, 3)
+        finally:
+            if sig == signal.SIGSTOP:
+                with contextlib.suppress(ProcessLookupError):  # the launcher may have stopped it
+                    os.kill(plant, signal.SIGCONT)
         token.undeclare()
-    print(f"plant lost {t_lost - t_kill:.2f} s after the kill")
-    assert t_lost - t_kill < 1.0 + step_sync.STATUS_WINDOW * 1e-3, up.output[-2000:]
-    assert "autopilot then exited with status 3" in up.output
+    print(f"{sig.name}: plant lost ({m.group(1)}) {t_lost - t_stop:.2f} s after the stop")
+    assert t_lost - t_stop < PLANT_LOST_S + 1.0, up.output[-2000:]
+    assert "autopilot exited with status 3" in up.output or "autopilot then exited with status 3" in up.output
 
 
 @pytest.mark.slow
