@@ -192,7 +192,7 @@ class FcShell:
         (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
         self._plant_claim = None
-        """(state, text, expected step) of a plant end status not yet confirmed by the plant's
+        """(state, text, the status's step) of a plant end status not yet confirmed by the plant's
         liveliness token vanishing: a status alone never stops this process."""
         self._answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         """The COMMAND message this shell answers with, rewritten each step; a repeat of the
@@ -417,7 +417,7 @@ class FcShell:
             # Believed only when the plant's liveliness token vanishes (a third session can
             # publish any status, not remove another session's token); samples that keep
             # coming prove it false (`_tick`).
-            self._plant_claim = (st.state, st.text, self.expected)
+            self._plant_claim = (st.state, st.text, st.k)  # the plant's last step: samples beyond it disprove it
             if st.state == State.DONE:  # the plant waits for this acknowledgement before it exits
                 self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
 

@@ -153,29 +153,36 @@ def wait_for(pred, timeout, what):
     raise SystemExit(f"fuzz: timed out waiting for {what}")
 
 
-def hover(gcs: Gcs, alt: float) -> None:
+def hover(gcs: Gcs, alt: float, attempts: int = 3) -> None:
+    """Arm, take off to `alt` and wait until settled. On a loaded machine the first arming may
+    stall the autopilot past the plant's hold time (thrust cut, LAND): then try again."""
     wait_for(lambda: gcs.heartbeats > 0, 60, "the first heartbeat")
     time.sleep(2.0)  # pre-arm checks pass once samples flow
-    for _ in range(10):
-        a = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        if a is not None and a.result == M.MAV_RESULT_ACCEPTED:
-            break
-        time.sleep(1.0)
-    else:
-        raise SystemExit("fuzz: arming refused")
-    for _ in range(5):  # a loaded machine may stall the start (the vehicle then refuses for a while)
-        a = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
-        if a is not None and a.result == M.MAV_RESULT_ACCEPTED:
-            break
-        time.sleep(2.0)
-        gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    else:
-        raise SystemExit("fuzz: take-off refused")
 
     def settled():
         recent = [z for t, z in gcs.alts if t > time.monotonic() - 2.0]
         return len(recent) > 5 and max(abs(z - alt) for z in recent) < 0.2
-    wait_for(settled, 90, f"a settled hover at {alt} m")
+    for attempt in range(attempts):
+        for _ in range(20):
+            a = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            if a is not None and a.result == M.MAV_RESULT_ACCEPTED:
+                break
+            time.sleep(1.0)
+        else:
+            raise SystemExit("fuzz: arming refused")
+        time.sleep(3.0)  # a stall at arming (logs opening) lands the vehicle before it flies
+        a = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
+        if a is None or a.result != M.MAV_RESULT_ACCEPTED:
+            time.sleep(5.0)
+            continue
+        end = time.monotonic() + 45
+        while time.monotonic() < end and not settled():
+            time.sleep(0.1)
+        if settled():
+            return
+        print(f"fuzz: no settled hover on attempt {attempt + 1}; again", flush=True)
+        time.sleep(10.0)  # LAND, disarm
+    raise SystemExit(f"fuzz: timed out waiting for a settled hover at {alt} m")
 
 
 # --------------------------------------------------------------------------- MAVLink mutations

@@ -255,8 +255,8 @@ class Inbox:
         def take():
             while (m := try_recv()) is not None:
                 payload = m.payload.to_bytes()
-                if msg_type is None or (len(payload) >= header and payload[offset] == msg_type):
-                    return payload
+                if msg_type is None or len(payload) < header or payload[offset] == msg_type:
+                    return payload  # one too short for a header: the shell's decoder says why
                 self.refused += 1
             return None
 
@@ -287,7 +287,7 @@ class Inbox:
                     out.append((key, alive if m.kind == zenoh.SampleKind.PUT else lost))
                     continue
                 payload = m.payload.to_bytes()
-                if msg_type is not None and not (len(payload) >= header and payload[offset] == msg_type):
+                if msg_type is not None and len(payload) >= header and payload[offset] != msg_type:
                     self.refused += 1
                     continue
                 out.append((key, payload))
