@@ -1,0 +1,341 @@
+"""The commander: arming with pre-arm checks, flight modes, failsafes, land detection (pure).
+
+A state machine driven by simulation time, like PX4's commander: it decides whether the
+vehicle may arm, which mode it is in and what a failsafe does; the navigator and the offboard
+part decide where the reference goes. The failsafes themselves (GCS, offboard, manual-control
+and sensor loss, the attitude failure) are :class:`~autopilot.vehicle.failsafes.Failsafes`, the
+MANUAL_CONTROL sticks :class:`~autopilot.vehicle.manual_control.ManualControl`; both are the
+commander's parts.
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.authority_monitor import AuthorityMonitor
+from autopilot.vehicle.failsafes import Failsafes
+from autopilot.vehicle.manual_control import ManualControl
+from autopilot.vehicle.messages import heartbeat_message, home_position_message
+
+__all__ = ["Commander"]
+
+PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
+"""PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
+ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
+
+
+class Commander:
+    """Arming, modes and failsafes of one vehicle.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+        Its armed, mode, landed_state and flying fields are the commander's to write.
+    controller : ControllerAssembly
+    navigator : Navigator
+    offboard : Offboard
+    failures : FailureInjector
+        Motor failures make the system status an emergency.
+    land_detector : LandDetector
+    quad : QuadrotorParams
+        Mass and gravity, for the land detector's thrust threshold.
+
+    Attributes
+    ----------
+    manual : ManualControl
+        MANUAL_CONTROL's sticks, flown in POSCTL / ALTCTL.
+    failsafes : Failsafes
+        The failsafe conditions (GCS, offboard, manual control, sensors, attitude) and their
+        actions; `gcs_link`, `gcs_lost`, `offboard_lost`, `sensor_lost`, `manual_lost`,
+        `failsafe_events`, `failure_detector` and `terminated` are read through to it.
+    pending_takeoff_alt : float or None
+        Altitude [m] a NAV_TAKEOFF command asked for before arming (TAKEOFF mode).
+    """
+
+    def __init__(self, params, status, controller, navigator, offboard, failures, land_detector, quad):
+        self.params = params
+        self.status = status
+        self.controller = controller
+        self.navigator = navigator
+        self.offboard = offboard
+        self.failures = failures
+        self.land_detector = land_detector
+        self.quad = quad
+        self.pending_takeoff_alt: float | None = None
+        self._t_armed = 0.0
+        self.manual = ManualControl(params, status, controller, navigator)
+        self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
+                                   self.enter, self.heartbeat)
+        self.authority = AuthorityMonitor(params, quad)
+        """Whether the rotors realise the command (`autopilot.vehicle.authority_monitor`, issue 22)."""
+        self.shell_alert = False
+        """Set by the process shell while it reports a control failure of its own (the plant
+        cut the thrust after an autopilot stall, a non-finite controller output): system_status
+        CRITICAL and SYS_STATUS's control bits unhealthy."""
+
+    def check_authority(self, t: float) -> None:
+        """A fault (or manoeuvre) beyond the rotors: reported once it lasted QP_SAT_TTRI."""
+        fc = self.controller.fc
+        if fc is None:
+            return
+        st = self.status
+        self.authority.update(t, fc.command, self.controller.rotor_limit,
+                              st.armed and st.flying and not self.terminated, st.text)
+
+    # -- the failsafes' state, read through (the vehicle, the shells and tests read it here) ----
+    gcs_link = property(lambda self: self.failsafes.gcs_link)
+    gcs_lost = property(lambda self: self.failsafes.gcs_lost)
+    offboard_lost = property(lambda self: self.failsafes.offboard_lost)
+    failsafe_events = property(lambda self: self.failsafes.failsafe_events)
+    failure_detector = property(lambda self: self.failsafes.failure_detector)
+    terminated = property(lambda self: self.failsafes.terminated)
+    manual_lost = property(lambda self: self.manual.lost)
+
+    @property
+    def sensor_lost(self) -> bool:
+        return self.failsafes.sensor_lost
+
+    @sensor_lost.setter
+    def sensor_lost(self, lost: bool) -> None:
+        # The process shell declares the sensors lost when the plant stops answering.
+        self.failsafes.sensor_lost = lost
+
+    # -- what the vehicle reports -----------------------------------------------------------------
+    @property
+    def motor_failure(self) -> bool:
+        return self.failures.motor_failure
+
+    @property
+    def system_status(self) -> int:
+        """MAV_STATE: EMERGENCY on sensor or motor failure and after an attitude failure (until
+        armed again), CRITICAL in a link failsafe."""
+        st = self.status
+        if self.sensor_lost or self.motor_failure or self.failure_detector.triggered:
+            return M.MAV_STATE_EMERGENCY
+        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost) or self.shell_alert:
+            return M.MAV_STATE_CRITICAL
+        return M.MAV_STATE_ACTIVE if st.armed else M.MAV_STATE_STANDBY
+
+    @property
+    def armable(self) -> bool:
+        """SYS_STATUS's pre-arm bit: controller available, samples arriving."""
+        return not self.controller.error and self.status.sample is not None and not self.sensor_lost
+
+    def heartbeat(self):
+        """HEARTBEAT now."""
+        return heartbeat_message(self.status.mode, self.status.armed, self.system_status)
+
+    def prearm_failures(self, t_sim: float) -> list[str]:
+        """Reasons arming is refused now (empty: armable)."""
+        st = self.status
+        reasons = []
+        if st.sample is None:
+            reasons.append("no sensor data")
+        if self.sensor_lost:
+            reasons.append("sensor data lost")
+        if self.controller.error:
+            reasons.append(self.controller.error)
+        if st.flying:
+            reasons.append("vehicle not landed")
+        if st.mode == Mode.MISSION and not self.navigator.mission.items:
+            reasons.append("no mission")
+        if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
+            reasons.append("no offboard setpoints")
+        return reasons
+
+    # -- arming ---------------------------------------------------------------------------------
+    def arm(self, t: float, force: bool) -> tuple[int, str]:
+        """Arm (`force`: skip the pre-arm checks); home is set here. -> (MAV_RESULT, reason)."""
+        st = self.status
+        if st.armed:
+            return M.MAV_RESULT_ACCEPTED, ""
+        self.controller.try_build()
+        if not force:
+            reasons = self.prearm_failures(t)
+            if reasons:
+                for r in reasons:
+                    st.text(M.MAV_SEVERITY_CRITICAL, f"Preflight Fail: {r}")
+                return M.MAV_RESULT_DENIED, reasons[0]
+        if self.controller.fc is None:
+            return M.MAV_RESULT_FAILED, self.controller.error
+        st.armed = True
+        self._t_armed = t
+        self.failsafes.failure_detector.reset()
+        self.failsafes.terminated = False
+        self.land_detector.t_landed = None
+        x, y, z = st.position
+        st.home = (x, y, max(z, 0.0))
+        st.text(M.MAV_SEVERITY_INFO, "Armed")
+        st.send(home_position_message(st.origin, st.home))
+        # Armed in an auto mode: that mode's action starts now.
+        if st.mode == Mode.MISSION:
+            self.navigator.missions.start_mission(t)
+        elif st.mode == Mode.TAKEOFF:
+            alt = self.pending_takeoff_alt
+            self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+        elif st.mode == Mode.OFFBOARD:
+            self.offboard.apply(t, new=True)
+        return M.MAV_RESULT_ACCEPTED, ""
+
+    def disarm(self, t: float, why: str, force: bool = False) -> tuple[int, str]:
+        """Disarm (in the air only with `force`). -> (MAV_RESULT, reason)."""
+        st = self.status
+        if not st.armed:
+            return M.MAV_RESULT_ACCEPTED, ""
+        if st.flying and not force:
+            st.text(M.MAV_SEVERITY_WARNING, "Disarm refused: in air")
+            return M.MAV_RESULT_DENIED, "in air"
+        st.armed = False
+        st.flying = False
+        self.navigator.clear()
+        self.land_detector.t_landed = None
+        st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+        st.text(M.MAV_SEVERITY_INFO, f"Disarmed ({why})")
+        return M.MAV_RESULT_ACCEPTED, ""
+
+    # -- modes ----------------------------------------------------------------------------------
+    def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
+        """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
+        st = self.status
+        # The same mode again is accepted without action, except MISSION (restarts the current
+        # item) and LOITER (a hold asked for during a go-to, which flies in LOITER: brake).
+        if mode == st.mode and mode not in (Mode.MISSION, Mode.LOITER):
+            return M.MAV_RESULT_ACCEPTED, ""
+        if mode in (Mode.MANUAL,):
+            return M.MAV_RESULT_UNSUPPORTED, ATTITUDE_MODES_REFUSED
+        if mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, t_wall):
+            return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
+        if mode == Mode.MISSION and not self.navigator.mission.items:
+            return M.MAV_RESULT_DENIED, "no mission uploaded"
+        if mode == Mode.RTL and not st.flying and st.armed:
+            return M.MAV_RESULT_DENIED, "RTL: landed"
+        self.enter(mode, t_sim)
+        return M.MAV_RESULT_ACCEPTED, ""
+
+    def on_set_mode(self, msg, t_sim: float, t_wall: float) -> list:
+        """SET_MODE (no COMMAND_ACK exists for it: refusals go out as STATUSTEXT)."""
+        custom = int(msg.custom_mode)
+        mode = mode_from_custom((custom >> 16) & 0xFF, (custom >> 24) & 0xFF)
+        if mode is None or not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            attitude = (custom >> 16) & 0xFF in PX4_ATTITUDE_MAIN_MODES
+            return [statustext(M.MAV_SEVERITY_WARNING, ATTITUDE_MODES_REFUSED if attitude else "mode unsupported")]
+        _result, why = self.set_mode(mode, t_sim, t_wall)
+        return [statustext(M.MAV_SEVERITY_WARNING, f"mode change refused: {why}")] if why else []
+
+    def enter(self, mode: Mode, t: float) -> None:
+        """Enter `mode` and start its action (no checks; HEARTBEAT to every link)."""
+        st, nav = self.status, self.navigator
+        previous = st.mode
+        st.mode = mode
+        nav.rtl_pending_land = False
+        nav.heading.keep()  # a yaw rate (sticks, offboard) stops; a heading being turned to stays
+        self.manual.release()
+        if mode != Mode.OFFBOARD:
+            self.failsafes.offboard_lost = False
+        if mode in (Mode.LOITER, Mode.POSCTL, Mode.ALTCTL):
+            if st.flying and (previous != mode or mode == Mode.LOITER):
+                nav.hold(t)
+        elif mode == Mode.TAKEOFF:
+            self.pending_takeoff_alt = None
+            if st.armed:
+                if st.flying:
+                    nav.hold(t)
+                else:
+                    nav.takeoff(t, st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+        elif mode == Mode.LAND:
+            if st.flying:
+                nav.land(t)
+        elif mode == Mode.RTL:
+            if st.flying:
+                nav.rtl(t)
+        elif mode == Mode.MISSION:
+            if st.armed:
+                nav.missions.start_mission(t)
+        elif mode == Mode.OFFBOARD:
+            if st.armed:
+                self.offboard.apply(t, new=True)
+        st.send(self.heartbeat())
+
+    def takeoff(self, t: float, z: float) -> None:
+        """NAV_TAKEOFF to `z` [m]: TAKEOFF mode, climbing now if armed (else when armed)."""
+        st = self.status
+        st.mode = Mode.TAKEOFF
+        self.pending_takeoff_alt = z
+        if st.armed:
+            self.navigator.takeoff(t, z)
+        st.send(self.heartbeat())
+
+    def goto(self, t: float, target, yaw: float = math.nan) -> None:
+        """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4), turning to the
+        core heading `yaw` [rad] on the way (NaN: keep it)."""
+        self.status.mode = Mode.LOITER
+        self.navigator.fly_through([target], t, "goto", yaw=yaw)
+        self.status.send(self.heartbeat())
+
+    # -- one step while armed ---------------------------------------------------------------------
+    def update(self, t: float, dt: float) -> None:
+        """Armed: auto-disarm on the ground; in the air the mode's navigation, land detection."""
+        st = self.status
+        if not st.flying:
+            if self.terminated and self.land_detector.t_landed is None:
+                self._detect_crash_landing(t)
+                return
+            self._auto_disarm(t)
+            return
+        nav = self.navigator
+        if st.landed_state == M.MAV_LANDED_STATE_TAKEOFF and nav.leg is not None and \
+                nav.leg.kind == "takeoff" and nav.arrived(t):
+            st.landed_state = M.MAV_LANDED_STATE_IN_AIR
+            if st.mode == Mode.TAKEOFF:
+                self.enter(Mode.LOITER, t)
+        mode = st.mode
+        if mode == Mode.MISSION:
+            nav.missions.mission_update(t)
+        elif mode == Mode.RTL:
+            nav.rtl_update(t)
+        elif mode == Mode.OFFBOARD:
+            self.offboard.update(t)
+        elif mode in (Mode.POSCTL, Mode.ALTCTL):
+            self.manual.update(t)
+        self._detect_landing(t)
+
+    def _auto_disarm(self, t: float) -> None:
+        # Armed on the ground: disarm after COM_DISARM_LAND since landing, COM_DISARM_PRFLT
+        # since arming without a take-off (0 disables either).
+        p, t_landed = self.params, self.land_detector.t_landed
+        limit = p["COM_DISARM_LAND"] if t_landed is not None else p["COM_DISARM_PRFLT"]
+        since = t_landed if t_landed is not None else self._t_armed
+        if limit > 0 and t - since >= limit:
+            self.disarm(t, "auto-disarm on the ground")
+
+    def _detect_crash_landing(self, t: float) -> None:
+        st = self.status
+        vx, vy, vz = st.velocity
+        if self.land_detector.update_unpowered(t, st.position[2], math.sqrt(vx * vx + vy * vy + vz * vz)):
+            self.land_detector.t_landed = t
+            st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+            st.text(M.MAV_SEVERITY_CRITICAL, "Crash: on the ground")
+
+    def _detect_landing(self, t: float) -> None:
+        leg = self.navigator.leg
+        if leg is None or leg.kind != "land":
+            self.land_detector.not_landing()
+            return
+        fc = self.controller.fc
+        _, _, z = self.status.position
+        verdict = self.land_detector.update(t, z, self.status.velocity[2], fc.command[0], self.quad)
+        if verdict:
+            # Maybe landed: keep the estimator from integrating the ground's reaction.
+            fc.reset_integrators()
+        if verdict == "landed":
+            self._on_landed(t)
+
+    def _on_landed(self, t: float) -> None:
+        st = self.status
+        st.flying = False
+        self.land_detector.t_landed = t
+        st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+        st.text(M.MAV_SEVERITY_INFO, "Landing detected")
+        self.navigator.on_landed(t)

@@ -1,0 +1,204 @@
+"""Offboard control: SET_POSITION_TARGET_* targets and the liveness of their stream (pure).
+
+As in PX4, OFFBOARD needs a setpoint stream before it can be entered, and the commander falls
+back (COM_OBL_ACT) when the stream stops for COM_OF_LOSS_T on both clocks. Position targets
+are flown as Bernstein legs by the navigator; velocity targets as a jerk-limited change of
+velocity then constant velocity (`Navigator.fly_velocity`); both start from the current
+reference state, so switching between them (or into OFFBOARD) keeps the reference continuous.
+
+Frames: MAVLink NED in, the core's (x East, y North, z Up) inside [m, m/s]; the type_mask
+bits follow their components (:func:`swap_xy_mask`).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot import frames
+from autopilot.mavlink.dialect import LinkTimer, Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.navigator import position_error
+
+__all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
+
+MAX_TARGET_SPEED = 20.0
+"""Largest offboard velocity target accepted [m/s] (also the largest DO_REPOSITION speed)."""
+MAX_YAW_RATE = 4.0 * math.pi
+"""Largest offboard yaw-rate target kept [rad/s] (the reference is capped at MPC_YAWRAUTO_MAX)."""
+REJECT_TEXT_INTERVAL = 1.0
+"""At most one "target refused" STATUSTEXT per this much simulation time [s]: a bad stream
+at 50 Hz must not flood the link."""
+
+_IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+_IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+_IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+_GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL,
+                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+_RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+
+
+def swap_xy_mask(mask: int) -> int:
+    """type_mask with the x/y (and vx/vy, ax/ay) ignore bits swapped: NED's x is North, the
+    core's x is East, so the bits must follow the components they describe."""
+    out = mask & ~0b111111111
+    for base in (0, 3, 6):
+        bx, by, bz = (mask >> base) & 1, (mask >> (base + 1)) & 1, (mask >> (base + 2)) & 1
+        out |= (by << base) | (bx << (base + 1)) | (bz << (base + 2))
+    return out
+
+
+class Offboard:
+    """The latest offboard target and its stream.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+    navigator : Navigator
+
+    Attributes
+    ----------
+    link : LinkTimer
+        When the last accepted target arrived (both clocks).
+    position : tuple of 3 float or None
+        The position target (core frame [m]), None if the target is a velocity.
+    velocity : tuple of 3 float or None
+        The velocity target (core frame [m/s]), None if the target is a position.
+    rejected_targets : int
+        Targets refused so far.
+    """
+
+    def __init__(self, params, status, navigator):
+        self.params = params
+        self.status = status
+        self.navigator = navigator
+        self.link = LinkTimer()
+        self.position = None
+        self.velocity = None
+        self.mask = 0
+        self.yaw = math.nan
+        """Heading target (core psi [rad]), NaN if none."""
+        self.yaw_rate = math.nan
+        """Yaw-rate target (core, counter-clockwise [rad/s]), NaN if none."""
+        self.rejected_targets = 0
+        self._flown_velocity = (math.nan,) * 3
+        self._t_last_reject_text = -math.inf
+
+    def alive(self, t_sim: float, t_wall: float | None) -> bool:
+        """A target arrived within COM_OF_LOSS_T [s] (on both clocks; t_wall None: simulation
+        time only)."""
+        if not self.link.seen:
+            return False
+        timeout = self.params["COM_OF_LOSS_T"]
+        if t_wall is None:
+            return (t_sim - self.link.t_sim) <= timeout
+        return not self.link.expired(t_sim, t_wall, timeout)
+
+    # -- incoming targets -------------------------------------------------------------------------
+    def on_local_ned(self, msg, t_sim: float, t_wall: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED only)."""
+        pos = frames.ned_to_enu(msg.x, msg.y, msg.z)
+        vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
+        mask = swap_xy_mask(msg.type_mask)
+        self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED,
+                    msg.yaw, msg.yaw_rate)
+
+    def on_global_int(self, msg, t_sim: float, t_wall: float) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (global frames, AMSL or above home)."""
+        ok = msg.coordinate_frame in _GLOBAL_FRAMES
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        pos = (math.nan,) * 3  # refused by the position check unless it converts
+        if ok and abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(msg.alt):
+            alt = msg.alt + (self.status.home_alt_amsl if msg.coordinate_frame in _RELATIVE_FRAMES else 0.0)
+            pos = self.status.origin.to_local(lat, lon, alt)
+        vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
+        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok, msg.yaw, msg.yaw_rate)
+
+    def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool,
+               yaw_ned: float = math.nan, yaw_rate_ned: float = math.nan) -> None:
+        """A target in the core frame (unused fields as the core-frame `mask` says); `yaw_ned`
+        [rad] and `yaw_rate_ned` [rad/s] are MAVLink's (from North, clockwise), used as the yaw
+        bits of `mask` say: a yaw is flown as a heading, else a yaw rate, else the heading is
+        kept."""
+        if not frame_ok:
+            self._reject(t_sim, "frame unsupported")
+            return
+        use_pos = (mask & _IGNORE_POS) != _IGNORE_POS
+        use_vel = (mask & _IGNORE_VEL) != _IGNORE_VEL
+        use_acc = (mask & _IGNORE_ACC) != _IGNORE_ACC
+        if not use_pos and not use_vel:
+            self._reject(t_sim, "acceleration targets unsupported" if use_acc else "empty type_mask")
+            return
+        if use_pos:
+            # Ignored components keep the reference's (in the air) or the position's.
+            base = self.navigator.here(t_sim)
+            p = tuple(base[i] if mask & (1 << i) else position[i] for i in range(3))
+            why = position_error(p, self.params)
+            if why:
+                self._reject(t_sim, why)
+                return
+            self.position, self.velocity = p, None
+        else:
+            v = tuple(0.0 if mask & (8 << i) else velocity[i] for i in range(3))
+            if not all(math.isfinite(c) for c in v) or math.sqrt(sum(c * c for c in v)) > MAX_TARGET_SPEED:
+                self._reject(t_sim, "velocity out of range")
+                return
+            self.velocity, self.position = v, None
+        self.mask = mask
+        self.yaw = self.yaw_rate = math.nan
+        if not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(yaw_ned):
+            self.yaw = frames.psi_from_yaw_ned(yaw_ned)
+        elif not mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE and math.isfinite(yaw_rate_ned):
+            self.yaw_rate = max(-MAX_YAW_RATE, min(-yaw_rate_ned, MAX_YAW_RATE))
+        self.link.mark(t_sim, t_wall)
+        if self.status.mode == Mode.OFFBOARD and self.status.armed:
+            self.apply(t_sim)
+
+    def _reject(self, t: float, why: str) -> None:
+        self.rejected_targets += 1
+        if t - self._t_last_reject_text >= REJECT_TEXT_INTERVAL:
+            self._t_last_reject_text = t
+            self.status.text(M.MAV_SEVERITY_WARNING, f"target refused: {why}")
+
+    # -- flying them ------------------------------------------------------------------------------
+    def apply(self, t: float, new: bool = False) -> None:
+        """Fly the target (`new`: just entered OFFBOARD or armed in it, re-plan even if the same).
+
+        A position target at least 0.3 m up takes off from the ground; a velocity target only
+        acts in the air.
+        """
+        nav = self.navigator
+        if self.position is not None:
+            p = self.position
+            if not self.status.flying:
+                if p[2] < 0.3 or not nav.start_flying(t):
+                    return
+            if new or nav.leg is None or max(abs(a - b) for a, b in zip(p, nav.leg.target)) > 0.01:
+                nav.fly_through([p], t, "offboard")
+        elif self.velocity is not None and self.status.flying:
+            if new or nav.leg is None or nav.leg.kind != "velocity" or \
+                    max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > 1e-3:
+                nav.fly_velocity(t, self.velocity)
+                self._flown_velocity = self.velocity
+        self._apply_yaw()
+
+    def _apply_yaw(self) -> None:
+        """The target's heading (shortest way, MPC_YAWRAUTO_* limits) or yaw rate (capped at
+        MPC_YAWRAUTO_MAX); neither: keep the heading."""
+        fc, nav = self.navigator.controller.fc, self.navigator
+        if fc is None or not self.status.flying:
+            return
+        if math.isfinite(self.yaw):
+            nav.heading.turn(self.yaw)
+        elif math.isfinite(self.yaw_rate):
+            nav.heading.auto_yaw_limits()
+            fc.set_yaw_rate(self.yaw_rate)
+        else:
+            nav.heading.keep()
+
+    def update(self, t: float) -> None:
+        """Keep a velocity target's leg going (`Navigator.velocity_update`) at time t [s]."""
+        if self.velocity is not None:
+            self.navigator.velocity_update(t)

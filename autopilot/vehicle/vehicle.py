@@ -1,0 +1,354 @@
+"""The vehicle: a PX4-like multicopter on MAVLink around the flight controller (pure).
+
+:class:`Vehicle` is a thin façade that wires the parts PX4 also keeps apart:
+
+* :mod:`autopilot.vehicle.commander`: arming with pre-arm checks, flight modes, land detection
+  (:mod:`autopilot.vehicle.land_detector`); its failsafes (:mod:`autopilot.vehicle.failsafes`) and the
+  MANUAL_CONTROL sticks (:mod:`autopilot.vehicle.manual_control`);
+* :mod:`autopilot.vehicle.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
+  segments (15)-(18) and their heading (:mod:`autopilot.vehicle.heading`); missions
+  (:mod:`autopilot.vehicle.mission_sequencer`, the lemniscate (19) as a mission pattern);
+* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* targets and their stream;
+* :mod:`autopilot.vehicle.commands`: the command table (command id -> handler);
+* :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
+* :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
+* :mod:`autopilot.vehicle.failure_injection`: injected faults, as requests for the plant;
+* :mod:`autopilot.vehicle.vehicle_status`: the state they share (sample, armed, mode, home, ...).
+
+It owns no clock and no socket. The shell calls
+
+* ``step(sample) -> command`` every 1 ms step (the hot path: no allocation, no telemetry);
+* ``handle(msg, t_sim, t_wall, link) -> replies`` for each incoming MAVLink message, at step
+  boundaries; the replies go back on the link the message came from;
+* ``poll(t_sim, t_wall) -> [(link or None, msg)]`` every few ms of simulation time (10 ms is
+  the design point): failsafes, navigation, and due telemetry (None: every link);
+* ``take_fault_requests()`` to forward injected faults to the plant.
+
+Times: ``t_sim`` is simulation time [s] (the sample clock), ``t_wall`` wall-clock time [s]
+(any monotonic origin). Internal timeouts run on simulation time; links to the outside (GCS
+heartbeat, offboard stream, mission transfer) count as lost only when their timeout passed on
+both clocks.
+
+Frames: the core's (x East, y North, z Up, origin on the ground at the boot home); MAVLink's
+NED/FRD only through :mod:`autopilot.frames`. The ground is flat at z = 0. The heading is
+commanded: psi_d is an input of the cascade (set-point conversion (10) rotated into it), a
+rate- and acceleration-limited reference in the outer step (MPC_YAWRAUTO_MAX / _ACC) from item
+yaw, MPC_YAW_MODE, DO_REPOSITION, DO_CONDITION_YAW, offboard yaw / yaw rate and the yaw stick of
+MANUAL_CONTROL (POSCTL / ALTCTL).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot import frames
+from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.ftp import FtpServer, vehicle_tree
+from autopilot.mavlink.log_transfer import LogTransfer
+from autopilot.mavlink.params import ParamProtocol
+from autopilot.mavlink.telemetry import TelemetryScheduler
+from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.commander import Commander
+from autopilot.vehicle.commands import handle_command
+from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
+from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
+from autopilot.vehicle.land_detector import LandDetector
+from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
+from autopilot.vehicle.navigator import Navigator
+from autopilot.vehicle.offboard import Offboard
+from autopilot.vehicle.vehicle_status import VehicleStatus
+from quadwire.airframe import TABLE2, QuadrotorParams
+
+__all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
+
+
+class Vehicle:
+    """The MAVLink vehicle around one flight controller.
+
+    Parameters
+    ----------
+    params : ParameterRegistry, optional
+        The parameter table (defaults of `autopilot.parameters`). MAV_SYS_ID and the home
+        parameters are read at construction.
+    capabilities : iterable of str
+        What the plant can apply: "motor_efficiency" (per-rotor efficiency, needs a plant
+        with rotor limits) and/or "additive" (the paper's additive fault).
+    quad : QuadrotorParams
+        Mass and gravity, for the land detector's thrust threshold.
+    inner_loop_factory : callable
+        ``factory(kind, prefilter, tuning) -> InnerLoop`` (`ControllerAssembly`).
+
+    Attributes
+    ----------
+    status, controller, failures, land_detector, navigator, offboard, commander, messages
+        The parts (see the module docstring); tests and tools may read them.
+    param_protocol : ParamProtocol
+    telemetry : TelemetryScheduler
+    """
+
+    def __init__(self, params: ParameterRegistry | None = None,
+                 capabilities=("motor_efficiency", "additive"), quad: QuadrotorParams = TABLE2,
+                 inner_loop_factory=default_inner_loop_factory):
+        self.params = p = params if params is not None else ParameterRegistry()
+        self.quad = quad
+        self.sysid = p.get_int("MAV_SYS_ID")
+        self.compid = M.MAV_COMP_ID_AUTOPILOT1
+        self.origin = frames.GeodeticOrigin(p["QP_HOME_LAT"], p["QP_HOME_LON"], p["QP_HOME_ALT"])
+        self.status = VehicleStatus(self.origin)
+        self.controller = ControllerAssembly(p, quad, inner_loop_factory)
+        self.failures = FailureInjector(p, capabilities)
+        self.land_detector = LandDetector()
+        self.navigator = Navigator(p, self.status, self.controller, self.land_detector)
+        self.offboard = Offboard(p, self.status, self.navigator)
+        self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
+                                   self.failures, self.land_detector, quad)
+        self.messages = MessageBuilder(self.status, self.commander, self.navigator, self.controller,
+                                       quad, self.sysid)
+        self.param_protocol = ParamProtocol(p)
+        self.telemetry = TelemetryScheduler()
+        self.link = 0
+        """The link of the message being handled (per-link commands read it)."""
+        self._text_ids = ChunkIds()
+        self.ftp = FtpServer(vehicle_tree(p), self.sysid)
+        """MAVLink FTP over the virtual tree (`@PARAM/param.pck`; `log/` once a log store is attached)."""
+        self.log_transfer = LogTransfer(_NoLogs(), self.sysid)
+        self._idle = np.zeros(4)
+        self.controller.try_build()
+
+    # =========================================================================================
+    # 1 kHz path
+    # =========================================================================================
+    def step(self, sample: np.ndarray) -> np.ndarray:
+        """Command answering the sensor sample of one step (layout `quadwire.signals`).
+
+        Returns the flight controller's command array while flying, a zero command (motors
+        idle) on the ground; either array is overwritten by later calls.
+        """
+        status = self.status
+        status.sample = sample
+        if status.flying:
+            return self.controller.fc.step(sample)
+        return self._idle
+
+    # =========================================================================================
+    # Incoming messages
+    # =========================================================================================
+    def attach_shell(self, unix_time: float | None = None, links=None, log_store=None) -> None:
+        """What only the shell knows: `unix_time` [s] at simulation time 0 (SYSTEM_TIME,
+        FLIGHT_INFORMATION), the indices of its links (per-link telemetry), and a log store
+        (`autopilot.logs.log_store.DirectoryLogStore` or any object with entries() and
+        read(id, offset, n)) served by log download and FTP's ``log/``."""
+        self.messages.unix_epoch_s = unix_time
+        self.telemetry.links = None if links is None else list(links)
+        if log_store is not None:
+            self.log_transfer = LogTransfer(log_store, self.sysid)
+            self.ftp.tree = vehicle_tree(self.params, log_store)
+
+    def handle(self, msg, t_sim: float, t_wall: float, link: int = 0) -> list:
+        """Replies to one incoming MAVLink message (for the link it came on); a STATUSTEXT
+        longer than 50 characters goes out as chunks."""
+        self.link = link
+        self.telemetry.seen(link)
+        return expand_statustexts(self._handle(msg, t_sim, t_wall, link), self._text_ids)
+
+    def _handle(self, msg, t_sim: float, t_wall: float, link: int) -> list:
+        t = msg.get_type()
+        if t == "BAD_DATA":
+            return []
+        if hasattr(msg, "target_system") and msg.target_system not in (0, self.sysid):
+            return []
+        if t == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:
+                self.commander.failsafes.on_gcs_heartbeat(t_sim, t_wall)
+            return []
+        if t == "SET_MODE":
+            return self.commander.on_set_mode(msg, t_sim, t_wall)
+        if t == "TIMESYNC":
+            return timesync_reply(msg, t_sim)
+        if getattr(msg, "target_component", 0) not in (0, self.compid):
+            return []
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            return handle_command(self, msg, t_sim, t_wall)
+        if t == "FILE_TRANSFER_PROTOCOL":
+            return self.ftp.handle(msg)
+        if t.startswith("LOG_"):
+            return self.log_transfer.handle(msg, link)
+        if t.startswith("PARAM_"):
+            return self.param_protocol.handle(msg) or []
+        if t == "MISSION_SET_CURRENT":
+            return self._set_current(msg.seq, t_sim)
+        if t.startswith("MISSION_"):
+            return self.navigator.mission.handle(msg, t_sim, t_wall, link) or []
+        if t == "MANUAL_CONTROL":
+            if msg.target in (0, self.sysid):
+                self.commander.manual.on_manual_control(msg, t_sim, t_wall)
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self.offboard.on_local_ned(msg, t_sim, t_wall)
+        elif t == "SET_POSITION_TARGET_GLOBAL_INT":
+            self.offboard.on_global_int(msg, t_sim, t_wall)
+        return []
+
+    def _set_current(self, seq: int, t: float) -> list:
+        if not self.navigator.missions.set_current(seq, t):
+            return [statustext(M.MAV_SEVERITY_WARNING, f"mission item {seq} does not exist")]
+        return [self.navigator.missions.mission_current()]
+
+    # =========================================================================================
+    # poll: failsafes, navigation, telemetry
+    # =========================================================================================
+    def poll(self, t_sim: float, t_wall: float) -> list:
+        """Run the commander at simulation time t_sim [s]; returns [(link or None, msg)]."""
+        status = self.status
+        dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
+        status.t_last_poll = t_sim
+        self.commander.failsafes.check(t_sim, t_wall)
+        self.commander.check_authority(t_sim)
+        if status.armed:
+            self.commander.update(t_sim, dt)
+        out = status.take_outbox()
+        out.extend(self.navigator.mission.poll(t_sim, t_wall))
+        if self.log_transfer.busy:
+            out.extend(self.log_transfer.poll())
+        self.messages.observe(t_sim)
+        for link, mid in self.telemetry.due(t_sim):
+            msg = self.messages.build(mid, t_sim)
+            if msg is not None:
+                out.append((link, msg))
+        return expand_statustexts(out, self._text_ids, pairs=True)
+
+    def take_fault_requests(self) -> list[FaultRequest]:
+        """Faults injected since the last call, for the shell to apply to the plant."""
+        return self.failures.take()
+
+    def prearm_failures(self, t_sim: float) -> list[str]:
+        """Reasons arming is refused now (empty: armable)."""
+        return self.commander.prearm_failures(t_sim)
+
+    def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
+        """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
+        return self.commander.set_mode(mode, t_sim, t_wall)
+
+    # =========================================================================================
+    # State, read through the parts
+    # =========================================================================================
+    @property
+    def capabilities(self) -> frozenset:
+        """What the plant can apply ("motor_efficiency", "additive"); the split shell sets it
+        from the plant's handshake."""
+        return self.failures.capabilities
+
+    @capabilities.setter
+    def capabilities(self, value) -> None:
+        self.failures.capabilities = frozenset(value)
+
+    @property
+    def rotor_limit(self) -> float:
+        """The plant's rotor speed limit [rad/s] (inf: none), which the inner loop's estimator
+        models (`autopilot.vehicle.controller_assembly.ControllerAssembly.rotor_limit`); the host sets
+        it from the plant it flies (the split shell from the plant's handshake)."""
+        return self.controller.rotor_limit
+
+    @rotor_limit.setter
+    def rotor_limit(self, value: float) -> None:
+        self.controller.rotor_limit = float(value)
+
+    @property
+    def controller_error(self) -> str:
+        """Why the flight controller cannot be built now (arming is refused), empty if it can."""
+        return self.controller.error
+
+    @property
+    def armed(self) -> bool:
+        return self.status.armed
+
+    @property
+    def mode(self) -> Mode:
+        return self.status.mode
+
+    @mode.setter
+    def mode(self, mode: Mode) -> None:
+        """Set the mode without its entry action (tests use it to reach pre-arm states)."""
+        self.status.mode = mode
+
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE_*."""
+        return self.status.landed_state
+
+    @property
+    def in_air(self) -> bool:
+        return self.status.flying
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        """Home (core frame) [m]."""
+        return self.status.home
+
+    @property
+    def home_alt_amsl(self) -> float:
+        return self.status.home_alt_amsl
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """Measured position (core frame) [m]; the origin before the first sample."""
+        return self.status.position
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """Measured velocity (core frame) [m/s]; zero before the first sample."""
+        return self.status.velocity
+
+    @property
+    def system_status(self) -> int:
+        return self.commander.system_status
+
+    @property
+    def mission(self):
+        """The mission protocol and its accepted items (`MissionTransfer`)."""
+        return self.navigator.mission
+
+    @property
+    def mission_seq(self) -> int:
+        return self.navigator.missions.mission_seq
+
+    @property
+    def reached(self) -> list[int]:
+        """Mission items reported with MISSION_ITEM_REACHED, in order."""
+        return self.navigator.missions.reached
+
+    @property
+    def failsafe_events(self) -> list[str]:
+        return self.commander.failsafe_events
+
+    @property
+    def gcs_lost(self) -> bool:
+        return self.commander.gcs_lost
+
+    @property
+    def offboard_lost(self) -> bool:
+        return self.commander.offboard_lost
+
+    @property
+    def sensor_lost(self) -> bool:
+        return self.commander.sensor_lost
+
+    @property
+    def motor_failure(self) -> bool:
+        return self.failures.motor_failure
+
+    @property
+    def rejected_targets(self) -> int:
+        """Offboard targets refused so far."""
+        return self.offboard.rejected_targets
+
+
+class _NoLogs:
+    """The log store of a vehicle without one: no logs (LOG_REQUEST_LIST says num_logs 0)."""
+
+    @staticmethod
+    def entries() -> list:
+        return []
+
+    @staticmethod
+    def read(log_id: int, offset: int, n: int) -> bytes:
+        return b""
