@@ -66,9 +66,19 @@ sitl/fault             flight controller (vehicle  plant
 sitl/truth             plant                       loggers, tests
 sitl/status            plant                       flight controller, launcher, tools
 fc/status              flight controller           plant, tools
-alive/sitl, alive/fc   liveliness tokens of the    the other process (a killed process
-                       two processes               loses its token at once)
+alive/sitl, alive/fc   liveliness tokens of the    the other process: a hint only (an
+                       two processes               outsider may hold a token on the same
+                                                   key); the plant is lost when its signed
+                                                   samples stop (real time, 1.5 s)
 =====================  ==========================  =====================================
+
+Anyone on the bus may subscribe to any of these keys, so every one is published with drop
+congestion control (`quadwire.transport`): none needs BLOCK, because the one link whose losses
+matter, lockstep's sample/command pair, already recovers a lost message by retransmitting the
+sample (the answer to a repeat is the same command), and a blocking put would hand the loop to
+whichever subscriber reads slowest. STATUS messages act only when fresh (`quadwire.step_sync.
+status_fresh`: no older than the newest taken from their sender, within 2,000 steps of the
+receiver's step), as SAMPLE/COMMAND act only for their step and FAULT once per nonce.
 """
 from __future__ import annotations
 
