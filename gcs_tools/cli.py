@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from quadwire import cli as qcli
+
 # The parser imports nothing heavy (numba, scipy, the shells): `gcs --help` is fast and each
 # subcommand imports its modules when it runs. The preset names are the keys of
 # `autopilot.control.outer_loop.PAPER_GAINS` (tests/test_cli_startup.py checks they agree).
@@ -158,7 +160,7 @@ def cmd_cascade(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gcs", description=__doc__,
+    parser = qcli.ArgumentParser(prog="gcs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 

@@ -56,6 +56,7 @@ from quadwire.wire import Clock, PlantMode, Source, State
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
+MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = mavlink2.MAV_SEVERITY_WARNING, mavlink2.MAV_SEVERITY_INFO
 
 MAVLINK_PER_BOUNDARY = 16
 """Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
@@ -73,6 +74,11 @@ since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
 
+PLANT_LOST_S = 1.5
+"""Real time: seconds without a sensor sample of this run (only signed ones advance the step)
+after which the plant is lost, as if its liveliness token vanished: a token is a hint that
+an outsider can hold on the same key, the absence of the plant's samples is the fact.
+Counted on the wall clock only while this process runs (`FcShell._count_silence`)."""
 TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
@@ -179,9 +185,15 @@ class FcShell:
         self.spoofed = 0
         """Plant end statuses (DONE, STOPPED, ERROR) ignored because samples kept coming."""
         self._thrust_cut_said = -1e9
+        self._plant_status_k = -1
+        """Step of the newest plant status taken in this run (`step_sync.status_fresh`)."""
+        self._silent_s = 0.0
+        self._last_tick = None
+        """Real time: wall seconds without a new sample counted while this process ran
+        (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
         self._plant_claim = None
-        """(state, text, expected step) of a plant end status not yet confirmed by the plant's
+        """(state, text, the status's step) of a plant end status not yet confirmed by the plant's
         liveliness token vanishing: a status alone never stops this process."""
         self._answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         """The COMMAND message this shell answers with, rewritten each step; a repeat of the
@@ -292,9 +304,21 @@ class FcShell:
     # ----------------------------------------------------------------- everything else
 
     def _other(self, buf, msg) -> None:
+        """Everything in the hot ring that is not a sample to answer (msg: the zenoh sample)."""
+        self._handle(buf, self.inbox.origin(msg), self.inbox.is_local(msg))
+
+    def _drain(self) -> None:
+        """The other keys' rings (plant status, truth, liveliness), a bounded number each."""
+        for origin, buf in self.inbox.drain():
+            self._handle(buf, origin, True)
+
+    def _handle(self, buf, origin: str, routed: bool) -> None:
+        """A message that is not a sample to answer; `routed`: it came on its own key's ring
+        (of that key's type) or is this session's own tick, not something published on the
+        sample key."""
         try:
             kind = wire.message_type(buf)
-            if kind != wire.MsgType.SAMPLE and not self.inbox.is_local(msg):
+            if kind != wire.MsgType.SAMPLE and not routed:
                 raise wire.WireError("type", f"{kind.name} published on {self.keys.sample}")
             if kind != wire.MsgType.WAKE and not self.key.check(buf):
                 raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
@@ -316,7 +340,7 @@ class FcShell:
             else:
                 raise wire.WireError("type", f"{kind.name} does not belong on {self.keys.sample}")
         except wire.WireError as e:
-            line = self.bad.note(self.inbox.origin(msg), e)
+            line = self.bad.note(origin, e)
             if line:
                 self.say(line)
 
@@ -384,13 +408,17 @@ class FcShell:
             return
         if st.run != self.run_id or self.run_id == 0:
             return
+        if not step_sync.status_fresh(st.k, self.expected, self._plant_status_k):
+            raise wire.WireError("stale", f"STATUS {st.state.name} of step {st.k}: not fresh at step "
+                                          f"{self.expected} (newest taken: {self._plant_status_k})")
+        self._plant_status_k = st.k
         if st.state == State.THRUST_CUT:
             self._thrust_cut(st.text)
         if st.state in (State.DONE, State.STOPPED, State.ERROR) and self._plant_claim is None:
             # Believed only when the plant's liveliness token vanishes (a third session can
             # publish any status, not remove another session's token); samples that keep
             # coming prove it false (`_tick`).
-            self._plant_claim = (st.state, st.text, self.expected)
+            self._plant_claim = (st.state, st.text, st.k)  # the plant's last step: samples beyond it disprove it
             if st.state == State.DONE:  # the plant waits for this acknowledgement before it exits
                 self.publish_status(State.DONE, f"plant done at step {st.k}: {st.text}")
 
@@ -428,14 +456,18 @@ class FcShell:
     def _plant_offer(self, st: wire.Status) -> None:
         """The plant's handshake (its fields say what it flies); vehicle mode reads it."""
 
-    def _plant_lost(self) -> None:
+    def _plant_lost(self, why: str | None = None) -> None:
+        """The plant is gone: its liveliness token vanished (`why` None), or, in real time, no
+        sample of it came for PLANT_LOST_S (`why` says so)."""
         self.plant_alive = False
         if self.run_id == 0 or self.exit_code is not None:
             return
         if self._plant_claim is not None:
             self._end_with_claim()
             return
-        why = f"plant lost (its liveliness token vanished) at step {self.expected}"
+        why = f"plant lost ({why or 'its liveliness token vanished'}) at step {self.expected}"
+        if self.state == State.FAILSAFE:  # in failsafe already (no sample for sample_timeout): say why it ends
+            self.say(f"FAILSAFE: {why}")
         self._failsafe(why)
         self._on_plant_lost(why)
         self.exit_code = EXIT_PLANT_LOST
@@ -450,9 +482,16 @@ class FcShell:
         self.publish_status(State.FAILSAFE, why)
 
     def _tick(self) -> None:
+        self._drain()
+        if self.exit_code is not None:
+            return
         now = time.perf_counter()
         if self.inbox.refused and (line := self.inbox.report_refused()):
             self.say(line)
+        self._count_silence(now)
+        if self._silent_s > PLANT_LOST_S:
+            self._plant_lost(f"no sensor sample for {self._silent_s:.1f} s")
+            return
         claim = self._plant_claim
         if claim is not None and self.expected > claim[2] + 1:
             self.spoofed += 1
@@ -481,6 +520,19 @@ class FcShell:
                          f"({self.clock.name.lower()}: the plant is waiting or paused)")
         if now - self._last_status >= 0.5 and self.state in (State.RUNNING, State.FAILSAFE, State.READY):
             self.publish_status(text=self._status_text())
+
+    def _count_silence(self, now: float) -> None:
+        """Real time, running: add the wall time since the last tick to the plant's silence
+        (reset by any new sample), at most two tick periods a tick, so that a pause of this
+        process itself (SIGSTOP, a swap storm) is not counted against the plant: its timeout
+        passes on the wall clock only while this process listens, and in real time the
+        plant's simulation clock runs with the wall clock (in lockstep it stands still while
+        no sample comes: a silent plant is paused, never lost by silence)."""
+        last, self._last_tick = self._last_tick, now
+        if self.expected != self._seen_expected or last is None:
+            self._silent_s = 0.0
+        elif self.clock == Clock.REALTIME and self.state in (State.RUNNING, State.FAILSAFE):
+            self._silent_s += min(now - last, 2.0 * (self.inbox.tick_period or TICK_REALTIME))
 
     def _status_text(self) -> str:
         return (f"answered {self.expected}, repeats {self.repeats}, missing {self.missing}, "
@@ -525,11 +577,11 @@ class VehicleShell(FcShell):
         self.logger = logger
         self._rows_key = self._rows = None
         if logger is not None:
-            self.inbox.forward(keys.truth, wire.MsgType.TRUTH)
+            self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
-        self.pub_fault = transport.control_publisher(session, keys.fault, block=True)
+        self.pub_fault = transport.control_publisher(session, keys.fault)
         self.faults_sent = 0
         self.invalid_commands = 0
         self._invalid_k = -10**9
@@ -617,6 +669,7 @@ class VehicleShell(FcShell):
         except Interrupted as e:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
             self.say(f"interrupted ({e}) at step {self.expected}")
+            self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Autopilot stopped ({e})"[:50]))
             return EXIT_INTERRUPTED
         return self.exit_code
 
@@ -673,7 +726,9 @@ class VehicleShell(FcShell):
         if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
             self._paused_link()
         elif self._paused_since is not None:
-            self.say(f"plant running again after {time.monotonic() - self._paused_since:.1f} s paused")
+            paused_s = time.monotonic() - self._paused_since
+            self.say(f"plant running again after {paused_s:.1f} s paused")
+            self.vehicle.status.text(MAV_SEVERITY_INFO, f"Simulation running again after {paused_s:.1f} s")
             self._paused_since = None
 
     def _paused_link(self) -> None:
@@ -683,6 +738,8 @@ class VehicleShell(FcShell):
         if self._paused_since is None:
             self._paused_since, self._paused_beat, self._paused_told = now, -math.inf, False
             self.say("plant paused or not started (no sample for 0.5 s): commands are refused until it runs")
+            if self.expected > 0:  # a simulation that ran and stopped: the GCS is told at once
+                ep.send(None, statustext(MAV_SEVERITY_WARNING, "Simulation on hold: no sensor sample for 0.5 s"))
         self._take_mavlink(self.expected * self.Ts, now, paused=True)  # the simulation time stands still
         if now - self._paused_beat >= 1.0:
             self._paused_beat = now
@@ -698,6 +755,14 @@ class VehicleShell(FcShell):
             self._paused_told = True
             what = "Arming denied" if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM else "Command refused"
             self.endpoint.send(link, statustext(MAV_SEVERITY_CRITICAL, f"{what}: simulation paused"))
+
+    def _end_with_claim(self) -> None:
+        """As `FcShell`'s, and a GCS told when the simulator stopped before its flight ended
+        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop."""
+        state, text, _k = self._plant_claim
+        if state == State.STOPPED:
+            self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Simulator stopped: {text}"[:50]))
+        super()._end_with_claim()
 
     def _on_plant_lost(self, why: str) -> None:
         """Tell every GCS the simulator is gone: a STATUSTEXT, then PLANT_LOST_LINGER seconds of
@@ -930,6 +995,7 @@ def main(argv=None) -> int:
     finally:
         if logger is not None:
             logger.close()  # an armed flight's pending block and frames (disarm closes it otherwise)
+            logger.files.wait()  # the writer threads' last bytes reach the disk
         endpoint.close()
         st = endpoint.stats
         print(f"autopilot: MAVLink received {st.received}, sent {st.sent}, bad {st.bad_packets}, "
@@ -961,7 +1027,7 @@ def serve(args, make_shell, what: str) -> int:
     conf = transport.make_config(endpoints, args.zenoh_config)
     transport.raise_on_interrupt()
     try:
-        with transport.open_session(conf) as session:
+        with transport.shell_session(conf, "autopilot") as session:
             shell = make_shell(session, keys)
             shell.key = bus_key
             print(f"autopilot: {what}, vehicle {args.vehicle}, "
@@ -977,6 +1043,9 @@ def serve(args, make_shell, what: str) -> int:
     except Interrupted as e:
         print(f"autopilot: interrupted ({e}) before the flight", flush=True)
         return EXIT_INTERRUPTED
+    except transport.SessionError as e:
+        print(f"autopilot: error: {e}", file=sys.stderr, flush=True)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":
