@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from quadwire.transport import free_port_pair
+
 HERE = Path(__file__).resolve().parent.parent
 
 
@@ -42,27 +44,12 @@ def _free_udp() -> socket.socket:
     return s
 
 
-def _free_tcp_pair() -> int:
-    for _ in range(200):
-        with socket.socket() as a:
-            a.bind(("127.0.0.1", 0))
-            p = a.getsockname()[1]
-        if p < 65000:
-            try:
-                with socket.socket() as b:
-                    b.bind(("127.0.0.1", p + 1))
-                return p
-            except OSError:
-                pass
-    raise RuntimeError("no free port pair")
-
-
 def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> float:
     """Seconds from starting `sitl up` to its first HEARTBEAT datagram on the GCS link."""
     sock = _free_udp()
     port = sock.getsockname()[1]
     argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--gcs", f"127.0.0.1:{port}", "--api", "",
-            "--no-log", "--port", str(_free_tcp_pair())]
+            "--no-log", "--port", str(free_port_pair())]
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, env=_env(tree), cwd=tree, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)

@@ -201,7 +201,8 @@ class TelemetryScheduler:
                         out.append((link, mid))
                         t_l += iv
                         t_l = self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
-                    earliest = min(earliest, t_l)
+                    if t_l < earliest:
+                        earliest = t_l
                 continue
             if t_sim >= t_next:
                 iv = self.interval[mid]
@@ -211,6 +212,7 @@ class TelemetryScheduler:
                 out.append((None, mid))
                 t_next += iv
                 t_next = self._next[mid] = t_next if t_next > t_sim else t_sim + iv
-            earliest = min(earliest, t_next)
+            if t_next < earliest:
+                earliest = t_next
         self._earliest = earliest
         return out
