@@ -5,6 +5,10 @@ back (COM_OBL_ACT) when the stream stops for COM_OF_LOSS_T on both clocks. Posit
 are flown as Bernstein legs by the navigator; velocity targets as a jerk-limited change of
 velocity then constant velocity (`Navigator.fly_velocity`); both start from the current
 reference state, so switching between them (or into OFFBOARD) keeps the reference continuous.
+Acceleration targets, alone or as a velocity target's feed-forward, are integrated into the
+reference (:mod:`autopilot.vehicle.offboard_acceleration`); with a position target the
+acceleration is accepted and, like its velocity, not used (the leg plans its own). As PX4, an
+acceleration flagged as a force (POSITION_TARGET_TYPEMASK_FORCE_SET) is refused.
 
 Frames: MAVLink NED in, the core's (x East, y North, z Up) inside [m, m/s]; the type_mask
 bits follow their components (:func:`swap_xy_mask`).
@@ -17,6 +21,7 @@ from autopilot import frames
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.navigator import position_error
+from autopilot.vehicle.offboard_acceleration import MAX_TARGET_ACCEL, AccelerationTargets
 
 __all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
 
@@ -66,6 +71,8 @@ class Offboard:
         The position target (core frame [m]), None if the target is a velocity.
     velocity : tuple of 3 float or None
         The velocity target (core frame [m/s]), None if the target is a position.
+    acceleration : tuple of 3 float or None
+        The acceleration target (core frame [m/s^2]), None if the target has none.
     rejected_targets : int
         Targets refused so far.
     """
@@ -77,6 +84,8 @@ class Offboard:
         self.link = LinkTimer()
         self.position = None
         self.velocity = None
+        self.acceleration = None
+        self.accel_targets = AccelerationTargets(params, navigator)
         self.mask = 0
         self.yaw = math.nan
         """Heading target (core psi [rad]), NaN if none."""
@@ -103,7 +112,7 @@ class Offboard:
         vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
         mask = swap_xy_mask(msg.type_mask)
         self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED,
-                    msg.yaw, msg.yaw_rate)
+                    msg.yaw, msg.yaw_rate, acceleration=frames.ned_to_enu(msg.afx, msg.afy, msg.afz))
 
     def on_global_int(self, msg, t_sim: float, t_wall: float) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT (global frames, AMSL or above home)."""
@@ -114,23 +123,33 @@ class Offboard:
             alt = msg.alt + (self.status.home_alt_amsl if msg.coordinate_frame in _RELATIVE_FRAMES else 0.0)
             pos = self.status.origin.to_local(lat, lon, alt)
         vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
-        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok, msg.yaw, msg.yaw_rate)
+        self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok, msg.yaw, msg.yaw_rate,
+                    acceleration=frames.ned_to_enu(msg.afx, msg.afy, msg.afz))
 
     def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool,
-               yaw_ned: float = math.nan, yaw_rate_ned: float = math.nan) -> None:
+               yaw_ned: float = math.nan, yaw_rate_ned: float = math.nan, acceleration=None) -> None:
         """A target in the core frame (unused fields as the core-frame `mask` says); `yaw_ned`
         [rad] and `yaw_rate_ned` [rad/s] are MAVLink's (from North, clockwise), used as the yaw
         bits of `mask` say: a yaw is flown as a heading, else a yaw rate, else the heading is
-        kept."""
+        kept. `acceleration` (core frame [m/s^2]) is used as the acceleration bits say."""
         if not frame_ok:
             self._reject(t_sim, "frame unsupported")
             return
         use_pos = (mask & _IGNORE_POS) != _IGNORE_POS
         use_vel = (mask & _IGNORE_VEL) != _IGNORE_VEL
-        use_acc = (mask & _IGNORE_ACC) != _IGNORE_ACC
-        if not use_pos and not use_vel:
-            self._reject(t_sim, "acceleration targets unsupported" if use_acc else "empty type_mask")
+        use_acc = (mask & _IGNORE_ACC) != _IGNORE_ACC and acceleration is not None
+        if not use_pos and not use_vel and not use_acc:
+            self._reject(t_sim, "empty type_mask")
             return
+        acc = None
+        if use_acc:
+            if mask & M.POSITION_TARGET_TYPEMASK_FORCE_SET:   # PX4's answer, word for word
+                self._reject(t_sim, "force not supported")
+                return
+            acc = tuple(0.0 if mask & (64 << i) else float(acceleration[i]) for i in range(3))
+            if not all(math.isfinite(c) for c in acc) or math.sqrt(sum(c * c for c in acc)) > MAX_TARGET_ACCEL:
+                self._reject(t_sim, "acceleration out of range")
+                return
         if use_pos:
             # Ignored components keep the reference's (in the air) or the position's.
             base = self.navigator.here(t_sim)
@@ -140,12 +159,15 @@ class Offboard:
                 self._reject(t_sim, why)
                 return
             self.position, self.velocity = p, None
+        elif not use_vel:
+            self.position = self.velocity = None
         else:
             v = tuple(0.0 if mask & (8 << i) else velocity[i] for i in range(3))
             if not all(math.isfinite(c) for c in v) or math.sqrt(sum(c * c for c in v)) > MAX_TARGET_SPEED:
                 self._reject(t_sim, "velocity out of range")
                 return
             self.velocity, self.position = v, None
+        self.acceleration = acc
         self.mask = mask
         self.yaw = self.yaw_rate = math.nan
         if not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(yaw_ned):
@@ -166,8 +188,8 @@ class Offboard:
     def apply(self, t: float, new: bool = False) -> None:
         """Fly the target (`new`: just entered OFFBOARD or armed in it, re-plan even if the same).
 
-        A position target at least 0.3 m up takes off from the ground; a velocity target only
-        acts in the air.
+        A position target at least 0.3 m up takes off from the ground; a velocity or
+        acceleration target only acts in the air.
         """
         nav = self.navigator
         if self.position is not None:
@@ -177,6 +199,9 @@ class Offboard:
                     return
             if new or nav.leg is None or max(abs(a - b) for a, b in zip(p, nav.leg.target)) > 0.01:
                 nav.fly_through([p], t, "offboard")
+        elif self.acceleration is not None and self.status.flying:
+            self.accel_targets.fly(t, self.acceleration, self.velocity, new)
+            self._flown_velocity = (math.nan,) * 3
         elif self.velocity is not None and self.status.flying:
             if new or nav.leg is None or nav.leg.kind != "velocity" or \
                     max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > 1e-3:
@@ -199,6 +224,9 @@ class Offboard:
             nav.heading.keep()
 
     def update(self, t: float) -> None:
-        """Keep a velocity target's leg going (`Navigator.velocity_update`) at time t [s]."""
-        if self.velocity is not None:
+        """Keep a velocity or acceleration target's leg going (`Navigator.velocity_update`,
+        `AccelerationTargets.update`) at time t [s]."""
+        if self.position is None and self.acceleration is not None:
+            self.accel_targets.update(t)
+        elif self.velocity is not None:
             self.navigator.velocity_update(t)
