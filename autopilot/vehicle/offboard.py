@@ -192,6 +192,8 @@ class Offboard:
         acceleration target only acts in the air.
         """
         nav = self.navigator
+        if self.acceleration is None and self.status.flying:
+            self.accel_targets.drop_feedforward(t)
         if self.position is not None:
             p = self.position
             if not self.status.flying:

@@ -16,10 +16,17 @@ error on a constant acceleration) and its acceleration follows the commanded one
 loop's lag. Unlike PX4 (open-loop: wind blows an acceleration-only vehicle away) the vehicle
 closes the loop on the integrated reference, so it keeps the integrated velocity in wind too.
 
-With a velocity target the acceleration is its feed-forward: the reference is brought to the
-velocity (the navigator's jerk-limited velocity transition, skipped when the reference is
-already within VELOCITY_MATCH of it, as in a consistent stream) and accelerates at a from
-there, with (v - v_ref) / VELOCITY_CATCH_T added so a stream's velocity is not drifted from.
+With a velocity target the acceleration is its feed-forward, the rate at which the sender's
+velocity changes: when the reference is within VELOCITY_MATCH of the target velocity v (a
+stream that the reference follows), every target re-starts the reference at v (a velocity step
+of at most VELOCITY_MATCH; the position reference stays continuous) accelerating at a for at
+most FEEDFORWARD_T, then at constant velocity. A consistent stream (v_k+1 = v_k + a_k dt) is
+so followed without lag, and a stream that repeats one (v, a) is flown at v (the sawtooth of
+a dt between targets averages v + a dt / 2), as PX4's velocity loop ends at v with its
+integral. A target without a feed-forward that follows one starts from the reference's position
+and velocity without its acceleration (`drop_feedforward`): the feed-forward's acceleration
+was the sender's, it ends with its stream. A target farther than VELOCITY_MATCH is first reached by the navigator's
+jerk-limited velocity transition (`Navigator.fly_velocity`), its feed-forward unused.
 
 Bounds: the horizontal acceleration is scaled to min(MPC_ACC_HOR, g tan MPC_TILTMAX_AIR), the
 vertical one clipped to [-MPC_ACC_DOWN_MAX, MPC_ACC_UP_MAX]; once the reference velocity
@@ -34,7 +41,7 @@ import math
 
 import numpy as np
 
-from autopilot.control.trajectories import LinearSegment, Segment, Trajectory, plan_from_state
+from autopilot.control.trajectories import LinearSegment, Segment, Trajectory
 from autopilot.vehicle.navigator import Leg
 from quadwire.airframe import TABLE2
 
@@ -47,8 +54,9 @@ ACCEL_HORIZON = 5.0
 """An acceleration target is flown this long [s], extended while the stream keeps it."""
 VELOCITY_MATCH = 0.1
 """A velocity target this close to the reference's velocity [m/s] needs no transition."""
-VELOCITY_CATCH_T = 1.0
-"""Time constant [s] with which a feed-forward leg closes the rest of its velocity gap."""
+FEEDFORWARD_T = 0.5
+"""Longest a velocity target's acceleration feed-forward is extrapolated [s] (PX4 needs a
+stream faster than 2 Hz)."""
 SATURATION_GRID = 0.01
 """Time grid on which the velocity cap is found [s] (the outer loop's step)."""
 
@@ -118,16 +126,17 @@ def _first_over_cap(seg: AccelerationSegment, params) -> float | None:
     return None if idx.size == 0 else float(times[idx[0]])
 
 
-def acceleration_trajectory(t: float, state, accel, params) -> Trajectory:
+def acceleration_trajectory(t: float, state, accel, params, horizon: float = ACCEL_HORIZON) -> Trajectory:
     """The reference from `state` (p, v, a, j) at t [s] accelerating at `accel` [m/s^2]
-    (already bounded): ramp at MPC_JERK_MAX, constant for ACCEL_HORIZON, at constant velocity
-    from where the velocity cap is reached."""
+    (already bounded): ramp at MPC_JERK_MAX, constant for `horizon` [s], at constant velocity
+    after it (for ACCEL_HORIZON) or from where the velocity cap is reached."""
     a = np.asarray(accel, dtype=float)
     t_ramp = float(np.linalg.norm(a - np.asarray(state[2], dtype=float))) / params["MPC_JERK_MAX"]
-    seg = AccelerationSegment(t, t + t_ramp + ACCEL_HORIZON, state, a, t_ramp)
+    seg = AccelerationSegment(t, t + t_ramp + horizon, state, a, t_ramp)
     t_cap = _first_over_cap(seg, params)
     if t_cap is None:
-        return Trajectory([seg])
+        p_end, v_end, _ = seg.sample(seg.t1)
+        return Trajectory([seg, LinearSegment(seg.t1, seg.t1 + ACCEL_HORIZON, p_end, v_end)])
     if t_cap <= t + 1e-9:   # already at the cap: fly on at the reference's velocity
         v = np.asarray(state[1], dtype=float)
         return Trajectory([LinearSegment(t, t + ACCEL_HORIZON, state[0], v)])
@@ -153,42 +162,58 @@ class AccelerationTargets:
         """(acceleration, velocity or None) of the leg being flown, as targeted."""
         self.floor = False
         """A descent was stopped above the ground; the same target does not resume it."""
+        self.feedforward = False
+        """The leg flown is a velocity target's feed-forward extrapolation."""
 
     def fly(self, t: float, accel, velocity=None, new: bool = False) -> None:
-        """Fly `accel` [m/s^2] (with the velocity target `velocity` [m/s] if given) from the
-        current reference state; a target equal to the one flown (and `new` False) keeps its leg."""
+        """Fly `accel` [m/s^2] (the feed-forward of the velocity target `velocity` [m/s] if
+        given) from the current reference state. An acceleration alone equal to the one flown
+        (and `new` False) keeps its leg; a velocity target re-starts the feed-forward."""
         nav = self.navigator
         key = (tuple(accel), None if velocity is None else tuple(velocity))
         leg = nav.leg
-        if not new and leg is not None and leg.kind == "acceleration" and self._same(key):
-            return
-        self.floor = self.floor and self._same(key)
+        same = self._same(key)
+        if not new and same and velocity is None and leg is not None and leg.kind == "acceleration":
+            return   # the same acceleration in progress
+        self.floor = self.floor and same
         self.flown = key
+        self.feedforward = False
         a = bound_acceleration(accel, self.params)
         if self.floor:   # stopped above the ground: no descent until the target changes
             a[2] = max(a[2], 0.0)
             if velocity is not None:
                 velocity = (velocity[0], velocity[1], max(velocity[2], 0.0))
         state = nav.start_state(t)
-        segments = []
-        if velocity is not None:
-            v = np.asarray(velocity, dtype=float)
-            gap = v - state[1]
-            if float(np.linalg.norm(gap)) > VELOCITY_MATCH:
-                p = self.params
-                lim = nav.limits((p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]),
-                                 jerk="MPC_JERK_MAX")
-                seg = plan_from_state(t, state, lim, velocity=v, t_min=0.2)[0]
-                segments.append(seg)
-                z = np.zeros(3)
-                state = (seg.end_point, v, z, z)
-                t = seg.t1
-            else:
-                a = bound_acceleration(a + gap / VELOCITY_CATCH_T, self.params)
-        traj = acceleration_trajectory(t, state, a, self.params)
-        for seg in traj.segments:
-            segments.append(seg)
-        self._follow(Trajectory(segments), t)
+        if velocity is None:
+            self._follow(acceleration_trajectory(t, state, a, self.params), t)
+            return
+        v = self._capped(velocity)
+        if float(np.linalg.norm(v - state[1])) > VELOCITY_MATCH:
+            if new or not same or leg is None or leg.kind != "velocity":
+                nav.fly_velocity(t, v)   # (the same target's transition in progress: kept)
+            return
+        start = (state[0], v, a, np.zeros(3))
+        self._follow(acceleration_trajectory(t, start, a, self.params, FEEDFORWARD_T), t)
+        self.feedforward = True
+
+    def drop_feedforward(self, t: float) -> None:
+        """If a feed-forward leg is flown, continue from the reference's position and velocity
+        at t [s] without its acceleration (before a target without one is planned)."""
+        if not self.feedforward:
+            return
+        self.feedforward = False
+        self.flown = None
+        p, v, _, _ = self.navigator.ref_state(t)
+        self._follow(Trajectory([LinearSegment(t, t + ACCEL_HORIZON, p, v)]), t)
+
+    def _capped(self, velocity) -> np.ndarray:
+        p = self.params
+        v = np.array(velocity, dtype=float)
+        sp = math.hypot(v[0], v[1])
+        if sp > p["MPC_XY_VEL_MAX"]:
+            v[:2] *= p["MPC_XY_VEL_MAX"] / sp
+        v[2] = min(max(v[2], -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
+        return v
 
     def _same(self, key) -> bool:
         if self.flown is None or (key[1] is None) != (self.flown[1] is None):
@@ -210,6 +235,8 @@ class AccelerationTargets:
         (the vertical acceleration dropped and the vertical velocity braked to zero)."""
         nav = self.navigator
         leg, traj = nav.leg, nav.traj
+        if leg is not None and leg.kind == "velocity":
+            nav.velocity_update(t)
         if leg is None or leg.kind != "acceleration" or traj is None or self.flown is None:
             return
         p, v, _, _ = nav.ref_state(t)

@@ -3,7 +3,7 @@ description: Offboard at 20 Hz - a position target 5 m up (take-off), then veloc
 duration: 60
 plant: {position_noise_var: 1.0e-4, velocity_noise_var: 1.0e-4}
 points:
-  end: {north: 10.9, east: 9.1}
+  end: {north: 10.9, east: 9.23}  # the feed-forward of a repeated (v, a): +a dt / 2 on average, ~6 cm east
 offboard:
   rate_hz: 20
   setpoints:
@@ -18,7 +18,7 @@ timeline:
 checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
-  final_position: {point: end, within_m: 0.11}  # worst 0.054 m (+5 cm)
+  final_position: {point: end, within_m: 0.11}  # worst 0.045 m (+5 cm: 0.095; kept 0.11)
   mode_changes: {only: [OFFBOARD, AUTO.LAND], after_event: armed}
   altitude_overshoot: {max_m: 0.33}            # worst 0.220 m above the take-off target's 5 m
   landed_disarmed: {by_s: 55}                  # worst 45.51 s; +20 %: the land command is the GCS's (as offboard_box)
