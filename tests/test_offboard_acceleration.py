@@ -11,6 +11,7 @@ import pytest
 from mavlink_helpers import Driver
 from sitl_process import GroundStation, M, standalone
 
+from autopilot.mavlink.dialect import Mode
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.offboard_acceleration import acceleration_trajectory, bound_acceleration
 
@@ -65,6 +66,51 @@ def test_force_flag_and_bad_accelerations_are_refused_as_px4_does():
                                                                0, 0, 0, 0, 0, 0, 0.5, 0, 0, 0, 0))
         d.run(0.1)
     assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+
+
+def _target(mask, vel=(0, 0, 0), acc=(0, 0, 0)):
+    return M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, *vel,
+                                                          *acc, 0, 0)
+
+
+def test_velocity_feedforward_follows_a_consistent_stream_and_a_repeated_one_flies_its_velocity():
+    d = Driver({"COM_OF_LOSS_T": 0.5}, speed=20.0)
+    d.run(0.5)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 491.0)
+    d.run_until(lambda: d.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
+    d.run(2.0)
+    for _ in range(5):
+        d.send(_target(VEL_ONLY))
+        d.run(0.05)
+    assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+    nav = d.vehicle.offboard.navigator
+    # A ramp 0 -> 2 m/s north at 1 m/s^2, sent as (v_k, a) at 20 Hz: the reference is on it.
+    lag = []
+    for k in range(40):
+        d.send(_target(0b110000000111, (0.05 * k, 0, 0), (1.0, 0, 0)))
+        d.run(0.05)
+        lag.append(0.05 * (k + 1) - nav.ref_state(d.t)[1][1])   # the stream's velocity now - the reference's
+    for _ in range(80):
+        d.send(_target(VEL_ONLY, (2.0, 0, 0)))
+        d.run(0.05)
+    print(f"consistent stream: reference lag max {max(np.abs(lag)):.4f} m/s; vehicle {d.vehicle.velocity[1]:.3f} m/s")
+    assert max(np.abs(lag)) < 0.01
+    assert d.vehicle.velocity[1] == pytest.approx(2.0, abs=0.1)
+    # One (v, a) repeated for 3 s: flown at v (+ a dt / 2 on average), not accelerated away.
+    y0 = nav.ref(d.t)[1]
+    for _ in range(60):
+        d.send(_target(0b110000000111, (2.0, 0, 0), (0.5, 0, 0)))
+        d.run(0.05)
+    mean_v = (nav.ref(d.t)[1] - y0) / 3.0
+    print(f"repeated (2 m/s, 0.5 m/s^2): reference mean {mean_v:.4f} m/s, vehicle {d.vehicle.velocity[1]:.3f} m/s")
+    assert mean_v == pytest.approx(2.0 + 0.5 * 0.05 / 2, abs=0.01)
+    assert d.vehicle.velocity[1] == pytest.approx(2.0, abs=0.15)
+    # A target without the feed-forward starts from the reference without its acceleration.
+    d.send(_target(VEL_ONLY, (2.0, 0, 0)))
+    d.run(0.01)
+    assert abs(nav.ref_state(d.t)[2][1]) < 0.05
+    assert d.vehicle.mode == Mode.OFFBOARD and not d.vehicle.offboard_lost
 
 
 # -- pymavlink over UDP -----------------------------------------------------------------------
