@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from mavlink_helpers import Driver
 from sitl_process import GroundStation, M, standalone
+from test_mavlink_faults import _hover_udp
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.parameters import ParameterRegistry
@@ -114,15 +115,6 @@ def test_velocity_feedforward_follows_a_consistent_stream_and_a_repeated_one_fli
 
 
 # -- pymavlink over UDP -----------------------------------------------------------------------
-def _hover_udp(gcs, altitude):
-    gcs.connect()
-    gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 10)
-    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-    ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + altitude)
-    assert ack.result == M.MAV_RESULT_ACCEPTED
-    gcs.recv("EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR, 30)
-
-
 def _stream(gcs, seconds, mask, vel=(0, 0, 0), acc=(0, 0, 0), t_from=None):
     """Send the target at ~20 Hz (wall) until `seconds` of simulation time passed from `t_from`
     (default: the next LOCAL_POSITION_NED); returns [(t [s], vn, ve, vd [m/s])]."""
@@ -145,6 +137,7 @@ def test_pymavlink_acceleration_only_target_changes_the_velocity_by_its_integral
         gcs = GroundStation(gcs_port)
         try:
             _hover_udp(gcs, 3.0)
+            gcs.recv("EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR, 30)
             _stream(gcs, 1.0, ACC_ONLY)
             assert gcs.set_mode(6).result == M.MAV_RESULT_ACCEPTED
             before = _stream(gcs, 1.0, ACC_ONLY)

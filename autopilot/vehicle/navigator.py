@@ -40,7 +40,8 @@ from autopilot.vehicle.heading import Heading
 from autopilot.vehicle.mission_sequencer import MissionSequencer
 from quadwire.signals import S_PSI
 
-__all__ = ["Navigator", "Leg", "position_error", "SPEED_FACTOR", "LAND_TARGET_BELOW", "TAKEOFF_DONE_TOL"]
+__all__ = ["Navigator", "Leg", "position_error", "cap_velocity", "SPEED_FACTOR", "LAND_TARGET_BELOW",
+           "TAKEOFF_DONE_TOL"]
 
 SPEED_FACTOR = midpoint_speed_factor()
 """Peak speed of a 5/5 degree-9 Bernstein segment is SPEED_FACTOR * distance / duration."""
@@ -82,6 +83,17 @@ def position_error(p, params) -> str:
     if not (-0.5 <= p[2] <= params["QP_ALT_MAX"]):
         return "altitude out of range"
     return ""
+
+
+def cap_velocity(velocity, params) -> np.ndarray:
+    """`velocity` [m/s] within MPC_XY_VEL_MAX (horizontal speed, direction kept) and
+    MPC_Z_VEL_MAX_UP / _DN."""
+    v = np.array(velocity, dtype=float)
+    sp = math.hypot(v[0], v[1])
+    if sp > params["MPC_XY_VEL_MAX"]:
+        v[:2] *= params["MPC_XY_VEL_MAX"] / sp
+    v[2] = min(max(v[2], -params["MPC_Z_VEL_MAX_DN"]), params["MPC_Z_VEL_MAX_UP"])
+    return v
 
 
 class Navigator:
@@ -272,11 +284,7 @@ class Navigator:
         (MPC_ACC_*, MPC_JERK_MAX; the speed capped at MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*), then fly
         it for VELOCITY_HORIZON (`velocity_update` extends it)."""
         p = self.params
-        v = np.array(velocity, dtype=float)
-        sp = math.hypot(v[0], v[1])
-        if sp > p["MPC_XY_VEL_MAX"]:
-            v[:2] *= p["MPC_XY_VEL_MAX"] / sp
-        v[2] = min(max(v[2], -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
+        v = cap_velocity(velocity, p)
         lim = self.limits((p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]), jerk="MPC_JERK_MAX")
         state = self.start_state(t)
         seg = plan_from_state(t, state, lim, velocity=v, t_min=REPLAN_T_MIN)[0]

@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from autopilot.control.trajectories import LinearSegment, Segment, Trajectory
-from autopilot.vehicle.navigator import Leg
+from autopilot.vehicle.navigator import Leg, cap_velocity
 from quadwire.airframe import TABLE2
 
 __all__ = ["AccelerationSegment", "AccelerationTargets", "bound_acceleration", "MAX_TARGET_ACCEL"]
@@ -187,7 +187,7 @@ class AccelerationTargets:
         if velocity is None:
             self._follow(acceleration_trajectory(t, state, a, self.params), t)
             return
-        v = self._capped(velocity)
+        v = cap_velocity(velocity, self.params)
         if float(np.linalg.norm(v - state[1])) > VELOCITY_MATCH:
             if new or not same or leg is None or leg.kind != "velocity":
                 nav.fly_velocity(t, v)   # (the same target's transition in progress: kept)
@@ -205,15 +205,6 @@ class AccelerationTargets:
         self.flown = None
         p, v, _, _ = self.navigator.ref_state(t)
         self._follow(Trajectory([LinearSegment(t, t + ACCEL_HORIZON, p, v)]), t)
-
-    def _capped(self, velocity) -> np.ndarray:
-        p = self.params
-        v = np.array(velocity, dtype=float)
-        sp = math.hypot(v[0], v[1])
-        if sp > p["MPC_XY_VEL_MAX"]:
-            v[:2] *= p["MPC_XY_VEL_MAX"] / sp
-        v[2] = min(max(v[2], -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
-        return v
 
     def _same(self, key) -> bool:
         if self.flown is None or (key[1] is None) != (self.flown[1] is None):
