@@ -114,6 +114,32 @@ def test_velocity_feedforward_follows_a_consistent_stream_and_a_repeated_one_fli
     assert d.vehicle.mode == Mode.OFFBOARD and not d.vehicle.offboard_lost
 
 
+def test_a_downward_acceleration_stops_above_the_ground_until_the_target_changes():
+    d = Driver({"COM_OF_LOSS_T": 0.5}, speed=20.0)
+    d.run(0.5)
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 491.0)
+    d.run_until(lambda: d.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
+    d.run(2.0)
+    for _ in range(5):
+        d.send(_target(ACC_ONLY))
+        d.run(0.05)
+    assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+    z, vz = [], []
+    for _ in range(140):   # 1 m/s^2 down for 7 s: capped at MPC_Z_VEL_MAX_DN, stopped above 0.5 m
+        d.send(_target(ACC_ONLY, acc=(0, 0, 1.0)))
+        d.run(0.05)
+        z.append(d.vehicle.position[2])
+        vz.append(d.vehicle.velocity[2])
+    print(f"descent: lowest {min(z):.3f} m, fastest {min(vz):.3f} m/s, end {z[-1]:.3f} m")
+    assert min(vz) > -d.vehicle.params["MPC_Z_VEL_MAX_DN"] - 0.15
+    assert 0.5 < min(z) and abs(vz[-1]) < 0.05 and d.vehicle.in_air
+    for _ in range(30):
+        d.send(_target(ACC_ONLY, acc=(0, 0, -1.0)))
+        d.run(0.05)
+    assert d.vehicle.velocity[2] > 0.5 and d.vehicle.mode == Mode.OFFBOARD
+
+
 # -- pymavlink over UDP -----------------------------------------------------------------------
 def _stream(gcs, seconds, mask, vel=(0, 0, 0), acc=(0, 0, 0), t_from=None):
     """Send the target at ~20 Hz (wall) until `seconds` of simulation time passed from `t_from`
