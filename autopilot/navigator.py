@@ -34,6 +34,7 @@ from autopilot.trajectories import (
     KinematicLimits,
     LinearSegment,
     Trajectory,
+    cruise_segments,
     midpoint_speed_factor,
     plan_from_state,
     rest_to_rest_duration,
@@ -194,22 +195,33 @@ class Navigator:
             return tuple(float(c) for c in state[0])
         return tuple(float(c) for c in self._stop_segment(t, state, self.limits()).end_point)
 
+    def _rest_to_rest(self, t: float, a, b, limits: KinematicLimits) -> list:
+        """Segments from rest at `a` to rest at `b` [m] from `t` [s]: accelerate, cruise, brake
+        (`cruise_segments`, as PX4 flies a leg); with the paper's tuning (QP_TUNING 0) the
+        paper's one 5/5 segment (15)-(18), so the paper's scenarios fly the paper's paths."""
+        if self.params.get_int("QP_TUNING") == 0:
+            T = rest_to_rest_duration(a, b, limits, self.params["QP_SEG_T_MIN"])
+            return [BernsteinSegment.point_to_point(t, t + T, a, b)]
+        segments = cruise_segments(t, a, b, limits, t_min=REPLAN_T_MIN)
+        if not segments:   # no distance: a standing segment of the shortest duration
+            T = self.params["QP_SEG_T_MIN"]
+            return [BernsteinSegment.point_to_point(t, t + T, a, b)]
+        return segments
+
     def _first_segments(self, t: float, state, b, limits: KinematicLimits) -> list:
         """Segments from `state` to rest at `b`: one segment from the moving state, or a stop
-        and a rest-to-rest segment, whichever ends sooner; rest-to-rest from rest."""
-        t_min = self.params["QP_SEG_T_MIN"]
+        and a rest-to-rest leg, whichever ends sooner; a rest-to-rest leg from rest."""
         if not self._moving(state):
-            T = rest_to_rest_duration(state[0], b, limits, t_min)
-            return [BernsteinSegment.point_to_point(t, t + T, state[0], b)]
+            return self._rest_to_rest(t, state[0], b, limits)
         direct, feasible = plan_from_state(t, state, limits, target=b, t_min=REPLAN_T_MIN)
         stop = self._stop_segment(t, state, limits)
         s = stop.end_point
         if float(np.linalg.norm(np.asarray(b) - s)) < 0.01:
             return [direct] if feasible and direct.t1 < stop.t1 else [stop]
-        T = rest_to_rest_duration(s, b, limits, t_min)
-        if feasible and direct.t1 <= stop.t1 + T:
+        rest = self._rest_to_rest(stop.t1, s, b, limits)
+        if feasible and direct.t1 <= rest[-1].t1:
             return [direct]
-        return [stop, BernsteinSegment.point_to_point(stop.t1, stop.t1 + T, s, b)]
+        return [stop, *rest]
 
     def _follow(self, traj: Trajectory, t: float, leg: Leg) -> None:
         self.traj = traj
@@ -219,8 +231,8 @@ class Navigator:
 
     def fly_through(self, points, t: float, kind: str = "goto", acceptance: float | None = None,
                     speeds=None, last_speeds=None, yaw: float | None = math.nan) -> None:
-        """Bernstein segments (15)-(18) from the current state (`start_state`) through `points`
-        [m], at rest at each.
+        """Legs from the current state (`start_state`) through `points` [m], at rest at each
+        (`_first_segments`, `_rest_to_rest`).
 
         `speeds` (xy, up, down) [m/s] limit every segment, `last_speeds` the last one;
         `acceptance` [m] defaults to NAV_ACC_RAD. `yaw` [rad, core]: the heading to turn to on
@@ -238,9 +250,8 @@ class Navigator:
                 for seg in self._first_segments(t, state, b, use):
                     traj.append(seg)
             else:
-                a = traj.end_point
-                T = rest_to_rest_duration(a, b, use, self.params["QP_SEG_T_MIN"])
-                traj.append(BernsteinSegment.point_to_point(traj.t_end, traj.t_end + T, a, b))
+                for seg in self._rest_to_rest(traj.t_end, traj.end_point, b, use):
+                    traj.append(seg)
             times.append(traj.t_end)
         acc = self.params["NAV_ACC_RAD"] if acceptance is None else acceptance
         self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
@@ -350,15 +361,18 @@ class Navigator:
         return True
 
     def takeoff(self, t: float, altitude: float, xy=None, yaw: float = math.nan) -> bool:
-        """Climb to `altitude` [m above the ground] (at `xy` or here) at MPC_TKO_SPEED, turning
-        to `yaw` [rad, core] if finite."""
+        """Climb to `altitude` [m above the ground] at MPC_TKO_SPEED, turning to `yaw` [rad,
+        core] if finite; with `xy` [m] away from here, climb vertically first and then fly
+        there at that altitude (as PX4's mission climbs before it flies to the take-off point:
+        no diagonal lift-off, no tilt near the ground)."""
         if not self.status.flying and not self.start_flying(t):
             return False
         x, y, _ = self.ref(t)
-        if xy is not None:
-            x, y = xy
+        points = [(x, y, altitude)]
+        if xy is not None and math.hypot(xy[0] - x, xy[1] - y) > TAKEOFF_DONE_TOL:
+            points.append((xy[0], xy[1], altitude))
         speeds = (self.speeds()[0], self.params["MPC_TKO_SPEED"], self.speeds()[2])
-        self.fly_through([(x, y, altitude)], t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
+        self.fly_through(points, t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
         return True
 
     def land(self, t: float, xy=None, yaw: float | None = None) -> None:

@@ -48,6 +48,7 @@ __all__ = [
     "within_limits",
     "plan_from_state",
     "rest_to_rest_duration",
+    "cruise_segments",
 ]
 
 #: Degree ``n_b`` of the Bernstein polynomials used in the paper (Section 3.4).
@@ -1018,3 +1019,74 @@ class Trajectory:
         if not self._segments:
             return "Trajectory([])"
         return f"Trajectory({len(self._segments)} segments, {self.t_start} s .. {self.t_end} s)"
+
+
+# ---------------------------------------------------------------------------------------------
+# Cruise legs: accelerate, hold the cruise speed, brake (the vehicle's legs; not in the paper)
+# ---------------------------------------------------------------------------------------------
+def _speed_along(u: np.ndarray, v_xy: float, v_up: float, v_dn: float) -> float:
+    """Largest speed [m/s] along the unit direction u within the horizontal, climb and descent
+    limits."""
+    s = math.inf
+    h = math.hypot(u[0], u[1])
+    if h > 1e-12:
+        s = min(s, v_xy / h)
+    if u[2] > 1e-12:
+        s = min(s, v_up / u[2])
+    elif u[2] < -1e-12:
+        s = min(s, v_dn / -u[2])
+    return s
+
+
+def cruise_segments(t0: float, p0, p1, limits: KinematicLimits, t_min: float = 0.2) -> list[Segment]:
+    """A rest-to-rest leg from p0 to p1 [m] flown as PX4 flies one: accelerate to the cruise
+    speed, hold it, brake to rest at p1.
+
+    The acceleration is a degree-9 Bernstein segment from rest to the cruise velocity along the
+    leg (`plan_from_state`, within the speed, acceleration and jerk limits), the cruise a
+    :class:`LinearSegment`, the braking the acceleration mirrored in time (the same duration and
+    peaks; vertically the smaller of the upward and downward acceleration limits applies to
+    both). The junctions are C3 (zero acceleration, jerk and snap at cruise speed). A leg too
+    short to reach the cruise speed accelerates to the highest speed it can still brake from
+    (bisection, 0.1 %), with no cruise between. Starts at t0 [s].
+    """
+    p0, p1 = _as_point(p0, "p0"), _as_point(p1, "p1")
+    d = p1 - p0
+    D = float(np.linalg.norm(d))
+    if D < 1e-9:
+        return []
+    u = d / D
+    a_z = min(limits.a_up, limits.a_dn)
+    lim = KinematicLimits(limits.v_xy, limits.v_up, limits.v_dn, limits.a_xy, a_z, a_z, limits.j_xy, limits.j_z)
+    rest = (p0, np.zeros(3), np.zeros(3), np.zeros(3))
+
+    def accelerate(speed):
+        seg, _ = plan_from_state(t0, rest, lim, velocity=speed * u, t_min=t_min)
+        return seg, float(np.dot(seg.end_point - p0, u))
+
+    v_c = _speed_along(u, lim.v_xy, lim.v_up, lim.v_dn)
+    acc, d_a = accelerate(v_c)
+    if 2.0 * d_a > D:
+        lo, hi = 0.0, v_c
+        best = None
+        while hi - lo > 1e-3 * v_c:
+            mid = 0.5 * (lo + hi)
+            seg, dist = accelerate(mid)
+            if 2.0 * dist <= D:
+                lo, best = mid, (seg, dist)
+            else:
+                hi = mid
+        if best is None:
+            T = rest_to_rest_duration(p0, p1, limits, t_min)
+            return [BernsteinSegment.point_to_point(t0, t0 + T, p0, p1)]
+        v_c, (acc, d_a) = lo, best
+    T_a = acc.t1 - acc.t0
+    t_c = (D - 2.0 * d_a) / v_c
+    segments: list[Segment] = [acc]
+    t = acc.t1
+    if t_c > 1e-6:
+        segments.append(LinearSegment(t, t + t_c, acc.end_point, v_c * u))
+        t += t_c
+    brake_start = p1 - d_a * u
+    segments.append(state_segment(t, T_a, (brake_start, v_c * u, np.zeros(3), np.zeros(3)), target=p1))
+    return segments
