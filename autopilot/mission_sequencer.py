@@ -77,10 +77,11 @@ class MissionSequencer:
                       self.params["QP_ALT_MAX"])
 
     def _on_new_mission(self, items) -> None:
-        """A complete upload replaced the mission (atomic swap)."""
+        """A complete upload replaced the mission (atomic swap): the current item is the first
+        again (PX4 resets it on upload), so starting the new mission flies it from item 0."""
         n = len(items)
         st = self.status
-        self.mission_seq = min(self.mission_seq, max(n - 1, 0)) if n else 0
+        self.mission_seq = 0
         self.mission_phase = "idle"
         st.send(self.mission_current())
         if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
