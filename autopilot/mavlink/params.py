@@ -9,7 +9,9 @@
   was refused (out of range, not finite, wrong type); the reason goes out as STATUSTEXT. An
   unknown name is answered with STATUSTEXT only (there is no value to send). A param_type
   that is not a MAV_PARAM_TYPE a 4-byte field can carry (INT8 .. REAL32; not 64-bit types,
-  not unknown numbers) is refused the same way, never taken as a float.
+  not unknown numbers) is refused the same way, never taken as a float; so is a type that is
+  not the parameter's (REAL32 for an INT32 parameter, an integer type for a REAL32 one: PX4's
+  "param types mismatch"), and nothing is set.
 
 INT32 values travel PX4-style, bytewise in the float field (MAV_PROTOCOL_CAPABILITY_PARAM_
 ENCODE_BYTEWISE, advertised in AUTOPILOT_VERSION); REAL32 as the float itself.
@@ -55,6 +57,17 @@ CARRIED_TYPES = frozenset((mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYP
 """param_type values a PARAM_SET may carry; anything else is refused."""
 
 
+INTEGER_TYPES = CARRIED_TYPES - {mavlink2.MAV_PARAM_TYPE_REAL32}
+
+
+def type_matches(spec_type: str, param_type: int) -> bool:
+    """A PARAM_SET's param_type fits the parameter: REAL32 for a float one, an integer type
+    (bytewise) for an INT32 one."""
+    if spec_type == INT32:
+        return param_type in INTEGER_TYPES
+    return param_type == mavlink2.MAV_PARAM_TYPE_REAL32
+
+
 def _name(param_id) -> str:
     if isinstance(param_id, bytes):
         param_id = param_id.decode("ascii", "replace")
@@ -94,6 +107,12 @@ class ParamProtocol:
             if msg.param_type not in CARRIED_TYPES:
                 replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING,
                                           f"param {name}: type {msg.param_type} refused"))
+                return replies
+            if not type_matches(self.registry.spec(name).type, msg.param_type):
+                # PX4's "param types mismatch": nothing is set; the PARAM_VALUE with the
+                # parameter's own type tells the client (MAVSDK: WRONG_TYPE).
+                replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING,
+                                          f"param {name}: types mismatch, is {self.registry.spec(name).type}"))
                 return replies
             result = self.registry.set(name, decode_value(msg.param_value, msg.param_type))
             replies = [self.value_message(self.registry.index_of(name))]

@@ -20,7 +20,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
+from autopilot.mavlink.params import decode_value, encode_value, param_type_of  # noqa: E402
+from autopilot.parameters import PARAMETERS, REAL32  # noqa: E402
 from gcs_tools.link import PlanItem, mode_name, parse_mode  # noqa: E402
+
+_PARAM_TYPES = {spec.name: spec.type for spec in PARAMETERS}
 
 __all__ = ["GroundStation", "Record"]
 
@@ -110,13 +114,17 @@ class _ParamSet(_Txn):
         self.value = float(value)
 
     def send(self, gs, t):
-        ptype = M.MAV_PARAM_TYPE_REAL32
-        gs.send(M.MAVLink_param_set_message(gs.target, 1, self.name.encode(), self.value, ptype))
+        # The parameter's own type (the vehicle refuses another one, as PX4 does).
+        spec_type = _PARAM_TYPES.get(self.name, REAL32)
+        gs.send(M.MAVLink_param_set_message(gs.target, 1, self.name.encode(),
+                                            encode_value(self.value, spec_type), param_type_of(spec_type)))
 
     def on_message(self, gs, msg, t):
         if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == self.name:
-            ok = math.isclose(msg.param_value, self.value, rel_tol=1e-6, abs_tol=1e-6)
-            self.finish(gs, t, "ACCEPTED" if ok else f"value {msg.param_value:g}")
+            got = decode_value(msg.param_value, msg.param_type)
+            ok = math.isclose(got, self.value, rel_tol=1e-6, abs_tol=1e-6)
+            self.finish(gs, t, "ACCEPTED" if ok else f"value {got:g}")
+
 
 
 class _MissionUpload(_Txn):
