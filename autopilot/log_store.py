@@ -7,6 +7,7 @@ server, the flight-controller process) builds a :class:`DirectoryLogStore` and h
 """
 from __future__ import annotations
 
+import calendar
 import os
 import time
 from pathlib import Path
@@ -14,10 +15,22 @@ from pathlib import Path
 from autopilot.logger import FlightLogger
 from autopilot.mavlink.log_transfer import LogEntry
 
-__all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "DatedLogFiles", "attach_flight_logs"]
+__all__ = ["DirectoryLogStore", "opened_utc", "LOG_SUFFIXES", "DatedLogFiles", "attach_flight_logs"]
 
 LOG_SUFFIXES = (".ulg", ".tlog", ".bin", ".log")
 """Files listed as logs."""
+
+
+def opened_utc(path: Path) -> int:
+    """When the log at `path` opened [s since 1970, UTC]: from PX4's ``YYYY-MM-DD/HH_MM_SS``
+    name (`DatedLogFiles`), as PX4's LOG_ENTRY time_utc; other files: their modification
+    time."""
+    stem = path.stem.split("_")
+    try:
+        stamp = time.strptime(f"{path.parent.name} {'_'.join(stem[:3])}", "%Y-%m-%d %H_%M_%S")
+    except ValueError:
+        return int(path.stat().st_mtime)
+    return calendar.timegm(stamp)
 
 
 class DirectoryLogStore:
@@ -44,9 +57,10 @@ class DirectoryLogStore:
                     p = Path(dirpath) / n
                     if p.suffix.lower() in LOG_SUFFIXES and p.is_file():
                         files.append(p)
-        files.sort(key=lambda p: (p.stat().st_mtime, str(p)))
+        opened = {p: opened_utc(p) for p in files}
+        files.sort(key=lambda p: (opened[p], str(p)))
         self._paths = files
-        return [LogEntry(i, p.name, p.stat().st_size, int(p.stat().st_mtime)) for i, p in enumerate(files)]
+        return [LogEntry(i, p.name, p.stat().st_size, opened[p]) for i, p in enumerate(files)]
 
     def read(self, log_id: int, offset: int, n: int) -> bytes:
         if not self._paths:

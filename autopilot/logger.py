@@ -96,6 +96,8 @@ class FlightLogger:
         self._backlog: deque[bytes] = deque()
         self._backlog_size = 0
         self._last_text = None
+        self._last_out = None
+        """The last message sent (the object): a message sent on every link is one record."""
         self._additive = (0.0, 0.0, 0.0, 0.0)
         self._efficiency = (1.0, 1.0, 1.0, 1.0)
         self._no_setpoints = np.full(9, np.nan)
@@ -220,8 +222,12 @@ class FlightLogger:
         self.frame(link, data)
 
     def sent(self, link: int, msg, data: bytes) -> None:
-        """The endpoint's tap for a frame it sent; a STATUSTEXT is also logged once (a message
-        sent on every link is one text)."""
+        """The endpoint's tap for a frame it sent: a message sent on every link (the same
+        object, once per link) is one .tlog record and one ULog text, as a ground station's
+        .tlog has it once."""
+        if msg is self._last_out:
+            return
+        self._last_out = msg
         self.frame(link, data)
         if self.recorder is not None and msg.msgname == "STATUSTEXT" and msg is not self._last_text:
             self._text(msg)
@@ -234,6 +240,10 @@ class FlightLogger:
     def tap(self, link: int, msg, data: bytes, incoming: bool) -> None:
         """`autopilot.mavlink_endpoint.MavlinkEndpoint.tap`: every frame in and out (the
         open log's path inlined: it runs for every frame)."""
+        if not incoming:
+            if msg is self._last_out:
+                return   # the same message on the next link: logged once (`sent`)
+            self._last_out = msg
         tlog = self.tlog
         if tlog is None:
             self.frame(link, data)  # the backlog

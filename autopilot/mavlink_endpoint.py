@@ -4,7 +4,9 @@ Links
 -----
 * GCS link: UDP, sends to 127.0.0.1:14550, where QGroundControl or
   ``mavproxy.py --master udpin:127.0.0.1:14550`` listens, and receives their answers on the
-  same socket (so the GCS answers to the address our packets came from, as with PX4).
+  same socket (so the GCS answers to the address our packets came from, as with PX4). A peer
+  that sends a valid frame from another address becomes the link's partner: everything goes
+  there from then on (PX4 answers the source of its UDP partner's packets).
 * API link: UDP, sends to 127.0.0.1:14540, where MAVSDK listens (``udpin://0.0.0.0:14540``).
 * TCP server (optional): accepts any number of clients on a port; each gets everything.
 
@@ -137,6 +139,9 @@ class MavlinkEndpoint:
         """``tap(link, msg, frame_bytes, incoming)`` for every frame accepted and sent (a logger), or None."""
         self.signing_key = None
         self._udp_version: dict[int, int] = {}
+        self.udp_remote: dict[int, tuple] = {}
+        """link -> where its UDP packets go: the configured remote until a peer sends a valid
+        frame, then the address that sent the latest (PX4 answers its UDP partner's source)."""
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
@@ -152,6 +157,7 @@ class MavlinkEndpoint:
                 self._udp[i] = s
                 self._udp_parsers[i] = self._new_mav()
                 self._udp_version[i] = 0
+                self.udp_remote[i] = tuple(cfg.remote)
             elif cfg.kind == "tcp":
                 s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -294,13 +300,16 @@ class MavlinkEndpoint:
         for i, s in udp:
             while budget > 0 and len(out) < max_messages:
                 try:
-                    data, _addr = s.recvfrom(MAX_DATAGRAM)
+                    data, addr = s.recvfrom(MAX_DATAGRAM)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:  # e.g. ICMP port unreachable reported on a later recv
                     break
                 budget -= 1
-                out.extend((i, m) for m in self._parse(self._udp_parsers[i], data, datagram=True, link=i))
+                msgs = self._parse(self._udp_parsers[i], data, datagram=True, link=i)
+                if msgs:  # only a valid (and, when signing, signed) frame moves the partner
+                    self.udp_remote[i] = addr[:2]
+                out.extend((i, m) for m in msgs)
             if budget <= 0 or len(out) >= max_messages:
                 self.stats.deferred_polls += 1
                 return out
@@ -348,7 +357,7 @@ class MavlinkEndpoint:
                 if self.tap is not None:
                     self.tap(i, msg, buf, False)
                 try:
-                    self._udp[i].sendto(buf, self.configs[i].remote)
+                    self._udp[i].sendto(buf, self.udp_remote[i])
                     self.stats.sent += 1
                 except OSError as err:
                     # Nobody listening yet (ECONNREFUSED) or a full buffer: drop, as UDP does.

@@ -290,6 +290,7 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_HEARTBEAT: self.commander.heartbeat,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             M.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
             M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self.navigator.missions.mission_current,
@@ -354,6 +355,13 @@ class MessageBuilder:
     def home_position(self):
         r = self.record
         return home_position_message(self.status.origin, self.status.home, r.home_yaw, int(r.t_home * 1e6))
+
+    def gps_global_origin(self):
+        """GPS_GLOBAL_ORIGIN: the local NED frame's origin [deg x 1e7, mm] (PX4 sends it on
+        request; MAVSDK's get_gps_global_origin asks with MAV_CMD_REQUEST_MESSAGE)."""
+        o = self.status.origin
+        return M.MAVLink_gps_global_origin_message(int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)),
+                                                   int(round(o.alt_m * 1000)), 0)
 
     def sys_status(self):
         c = self.commander

@@ -17,6 +17,7 @@ from autopilot import frames
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.navigator import position_error
+from quadwire.signals import S_PSI
 
 __all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
 
@@ -36,6 +37,9 @@ _IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_
     M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 _GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL,
                   M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+_LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                 M.MAV_FRAME_BODY_OFFSET_NED)
+"""SET_POSITION_TARGET_LOCAL_NED frames PX4's mavlink receiver accepts."""
 _RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
 
 
@@ -98,12 +102,27 @@ class Offboard:
 
     # -- incoming targets -------------------------------------------------------------------------
     def on_local_ned(self, msg, t_sim: float, t_wall: float) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED only)."""
-        pos = frames.ned_to_enu(msg.x, msg.y, msg.z)
-        vel = frames.ned_to_enu(msg.vx, msg.vy, msg.vz)
+        """SET_POSITION_TARGET_LOCAL_NED in the frames PX4 accepts: LOCAL_NED; LOCAL_OFFSET_NED
+        (position relative to the vehicle's, velocity NED); BODY_NED (position LOCAL_NED,
+        velocity in the heading's frame: forward, right, down; MAVSDK's set_velocity_body);
+        BODY_OFFSET_NED (position relative to the vehicle's and velocity, both in the heading's
+        frame)."""
+        f = msg.coordinate_frame
+        x, y, z = msg.x, msg.y, msg.z
+        vx, vy = msg.vx, msg.vy
+        if f in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            yaw = frames.yaw_ned_from_psi(float(self.status.sample[S_PSI])) if self.status.sample is not None else 0.0
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx, vy = c * msg.vx - s * msg.vy, s * msg.vx + c * msg.vy
+            if f == M.MAV_FRAME_BODY_OFFSET_NED:
+                x, y = c * msg.x - s * msg.y, s * msg.x + c * msg.y
+        if f in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+            n, e, d = frames.enu_to_ned(*self.status.position)
+            x, y, z = x + n, y + e, z + d
+        pos = frames.ned_to_enu(x, y, z)
+        vel = frames.ned_to_enu(vx, vy, msg.vz)
         mask = swap_xy_mask(msg.type_mask)
-        self.target(t_sim, t_wall, mask, pos, vel, msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED,
-                    msg.yaw, msg.yaw_rate)
+        self.target(t_sim, t_wall, mask, pos, vel, f in _LOCAL_FRAMES, msg.yaw, msg.yaw_rate)
 
     def on_global_int(self, msg, t_sim: float, t_wall: float) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT (global frames, AMSL or above home)."""

@@ -261,6 +261,16 @@ class MissionTransfer:
                 return [M.MAVLink_mission_count_message(partner[0], partner[1], 0, mission_type)]
             result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
             return [self._ack(partner, result, mission_type)]
+        if t == "MISSION_CLEAR_ALL" and mission_type in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY):
+            # None stored, so nothing to clear: accepted, as PX4 answers (MAVSDK clear_geofence).
+            return [self._ack(partner, M.MAV_MISSION_ACCEPTED, mission_type)]
+        if t == "MISSION_CLEAR_ALL" and mission_type == M.MAV_MISSION_TYPE_ALL:
+            if self.uploading and partner != self._partner:
+                return [self._ack(partner, M.MAV_MISSION_DENIED, mission_type)]
+            self._upload = None
+            self.items = ()
+            self.on_complete([])
+            return [self._ack(partner, M.MAV_MISSION_ACCEPTED, mission_type)]
         if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL") and \
                 mission_type != M.MAV_MISSION_TYPE_MISSION:
             # Fence and rally are not supported: say so instead of pretending to store them.

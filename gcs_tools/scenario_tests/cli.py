@@ -28,7 +28,8 @@ def add_subcommand(sub) -> None:
     p = sub.add_parser("scenario", help="automated scenario tests (YAML files; see SCENARIOS.md)")
     ssub = p.add_subparsers(dest="scenario_command", required=True)
     r = ssub.add_parser("run", help="run scenario files and print a pass/fail table")
-    r.add_argument("files", nargs="*", metavar="FILE", help="scenario files (.yaml)")
+    r.add_argument("files", nargs="*", metavar="FILE",
+                   help="scenario files (.yaml) or shipped scenario names (gcs scenario list)")
     r.add_argument("--all", action="store_true", help="every scenario shipped with quadpilot")
     r.add_argument("--jobs", "-j", type=int, default=None, help="parallel processes (default: the cores)")
     r.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
@@ -74,9 +75,19 @@ def cmd_list(args) -> int:
     return 0
 
 
+def _scenario_path(arg: str, shipped) -> Path:
+    """A FILE argument: a path, or the name of a shipped scenario as `gcs scenario list`
+    prints it (a file of that name that exists wins)."""
+    path = Path(arg)
+    if path.exists() or path.suffix:
+        return path
+    return next((f for f in shipped if f.stem == arg), path)
+
+
 def cmd_run(args) -> int:
     from gcs_tools.scenario_tests import runner
-    files = [Path(f) for f in args.files]
+    given = [_scenario_path(f, runner.shipped_files()) for f in args.files]
+    files = list(given)
     if args.all:
         files += runner.shipped_files()
     if not files:
@@ -94,7 +105,7 @@ def cmd_run(args) -> int:
     except OSError as e:
         print(f"gcs scenario run: {e}", file=sys.stderr)
         return 2
-    explicit = {str(f) for f in args.files}
+    explicit = {str(f) for f in given}
     sweep_files = {s.file for s in specs if s.point and (s.file in explicit or args.results)}
     results_path = None
     done: dict = {}
