@@ -16,6 +16,13 @@ Over MAVLink (a running `sitl up` or `python -m gcs_tools.standalone`; --url, de
     gcs arm | disarm | mode NAME | takeoff ALT | land | rtl | goto N E D | param NAME [VALUE]
     gcs fault additive F TAU_PHI TAU_THETA TAU_PSI [--at T] | motor INSTANCE FRACTION | clear
     gcs telemetry [--seconds S] [--plot FILE]
+    gcs offboard position N E D | velocity VN VE VD | trajectory CSV    stream targets, then OFFBOARD
+    gcs watch [--once]                  a live terminal view of the vehicle
+
+Files and scenario tests (no vehicle needed):
+
+    gcs plot LOG [--out DIR] [--html]   the paper's figures from a flight log (.ulg, .tlog)
+    gcs scenario run NAME|FILE... [--all] | check FILE... | list    scenario tests (SCENARIOS.md)
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
     sitl up                         # the MAVLink vehicle, lockstep paced to 1x (GCS link
                                     # 127.0.0.1:14550, API link 127.0.0.1:14540), until Ctrl-C
-    sitl up --realtime              # the same, free-running real time (delay margin 18 ms)
+    sitl up --realtime              # the same, free-running real time (delay margin 25 ms)
     sitl up --speed 10              # lockstep paced to 10x real time
     sitl up --lockstep              # lockstep, as fast as possible
     sitl up --controller ekf-lqr --scenario lemniscate   # a scenario flight, then exit
@@ -207,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
                                 "processes over Zenoh.")
     sub = p.add_subparsers(dest="command", required=True)
-    up = sub.add_parser("up", help="start the plant and the autopilot (real time unless --speed/--lockstep)",
+    up = sub.add_parser("up", help="start the plant and the autopilot (lockstep paced to 1x unless --speed, "
+                        "--lockstep or --realtime)",
                         description="Start `sitl plant` and `autopilot`; stop both when either exits or on Ctrl-C.")
     up.add_argument("--scenario", default=None,
                     help="fly this scenario (name or file) and exit; default: vehicle mode (MAVLink)")
@@ -224,8 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the CPU to pin both to (implies --pin; default: the last one)")
     up.add_argument("--realtime", action="store_true",
                     help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
-                         "(as PX4 SITL); commands later than the delay margin (18 ms LMI, 12 ms EKF-LQR) "
-                         "make the vehicle oscillate or flip")
+                         "(as PX4 SITL); commands later than the delay margin (25 ms with either inner loop "
+                         "in the vehicle's tuning QP_TUNING 1; 18 ms LMI, 12 ms EKF-LQR with the paper's, "
+                         "QP_TUNING 0) make the vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")
