@@ -51,7 +51,7 @@ def _broken(tmp_path: Path, stem: str, old: str, new: str, name: str) -> Path:
 
 
 def test_broken_copies_fail_with_their_numbers(tmp_path):
-    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 0.36}", "path_deviation: {max_m: 0.02}",
+    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 1.02}", "path_deviation: {max_m: 0.02}",
                     "square_too_tight")
     short = _broken(tmp_path, "takeoff_hover_land", "duration: 40", "duration: 12", "never_lands")
     out = gcs(str(tight), str(short), "--jobs", "2", "-q", "--junit", str(tmp_path / "j.xml"), cwd=tmp_path)
@@ -60,12 +60,12 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
     m = re.search(r"path_deviation: max distance to the planned path (\d+\.\d+) m at t = (\d+\.\d+) s \(> 0.02 m\)",
                   out.stdout)
     assert m, out.stdout
-    assert 0.05 < float(m.group(1)) < 0.36 and 0 < float(m.group(2)) < 150
+    assert 0.05 < float(m.group(1)) < 1.02 and 0 < float(m.group(2)) < 150
     m = re.search(r"items_reached: reached \[0\] \(at (\d+\.\d+) s\), expected \[0, 1, 2\]: item 1 never reached",
                   out.stdout)
     assert m, out.stdout
     assert 5 < float(m.group(1)) < 12
-    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 34 s\)", out.stdout)
+    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 24 s\)", out.stdout)
     fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
     assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
     assert "item 1 never reached" in fails["never_lands [embedded]"].text

@@ -15,10 +15,10 @@ checks:
   # Limits: the worst value measured (embedded, both controllers, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.29}      # worst 0.191 m
-  landed_disarmed: {by_s: 82}      # worst 74.01 s
+  path_deviation: {max_m: 0.83}      # worst 0.553 m (seed 0, legs at cruise speed #26; was 0.191 m)
+  landed_disarmed: {by_s: 46}      # worst 41.01 s (seed 0, legs at cruise speed #26; was 74.01 s)
   failsafe: none
-  max_tilt_deg: 6.5                # worst 4.15 deg (QP_TUNING 1; was 5.50 deg)
+  max_tilt_deg: 25                # worst 16.47 deg (seed 0, legs at cruise speed #26; was 4.15 deg)
   max_rate: {design_fraction: 0.040}  # worst 56.9 deg/s of the design bound's 2160 deg/s (was 81.8 deg/s)
 sweep:
   controller: [lmi, ekf_lqr]

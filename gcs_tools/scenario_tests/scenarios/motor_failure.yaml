@@ -16,5 +16,5 @@ checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   failsafe: {expect: attitude_failure, after_event: motor_off, within_s: 1.5}   # worst 0.81 s (QP_TUNING 1; was 0.67 s); FD_FAIL_*_TTRI 0.3 s + the roll-over
-  landed_disarmed: {by_s: 26}      # worst 23.51 s
+  landed_disarmed: {by_s: 18}      # worst 16.01 s (seed 0, legs at cruise speed #26; was 23.51 s)
   statustext: {allow: ["Attitude failure", "Flight termination", "Crash", "[Mm]otor"]}

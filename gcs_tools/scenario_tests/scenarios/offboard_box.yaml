@@ -19,6 +19,6 @@ checks:
   landed_disarmed: {by_s: 57}      # worst 47.01 s embedded; +20 %: split measured 46.5-52.1 s (the land command is
                                     # the GCS's, and lands later when the GCS process is starved of CPU)
   failsafe: none
-  max_tilt_deg: 14.5                # worst 9.64 deg (QP_TUNING 1; was 9.35 deg)
-  max_rate: {design_fraction: 0.019}  # worst 26.8 deg/s of the design bound's 2160 deg/s (was 51.7 deg/s)
+  max_tilt_deg: 23.5                # worst 15.52 deg (seed 0, legs at cruise speed #26; was 9.64 deg)
+  max_rate: {design_fraction: 0.032}  # worst 45.4 deg/s of the design bound's 2160 deg/s (seed 0, legs at cruise speed #26; was 26.8 deg/s)
   final_position: {within_m: 0.5}     # worst 0.002 m (0.5 m floor: landing precision)

@@ -15,9 +15,9 @@ checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.36}      # worst 0.237 m (QP_TUNING 1; was 0.164 m)
-  landed_disarmed: {by_s: 158}      # worst 143.51 s
+  path_deviation: {max_m: 1.02}      # worst 0.678 m (seed 0, legs at cruise speed #26; was 0.237 m)
+  landed_disarmed: {by_s: 81}      # worst 73.51 s (seed 0, legs at cruise speed #26; was 143.51 s)
   failsafe: none
-  max_tilt_deg: 5.5                # worst 3.15 deg (was 4.35 deg)
+  max_tilt_deg: 23.5                # worst 15.69 deg (seed 0, legs at cruise speed #26; was 3.15 deg)
   max_rate: {design_fraction: 0.039}  # worst 55.6 deg/s of the design bound's 2160 deg/s (was 63.9 deg/s)
   final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)

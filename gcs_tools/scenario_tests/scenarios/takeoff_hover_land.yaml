@@ -13,8 +13,8 @@ checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.30}      # worst 0.194 m (QP_TUNING 1's gentler outer gains; was 0.053 m)
-  landed_disarmed: {by_s: 34}      # worst 30.01 s (was 29.51 s)
+  path_deviation: {max_m: 0.52}      # worst 0.347 m (seed 0, legs at cruise speed #26; was 0.194 m)
+  landed_disarmed: {by_s: 24}      # worst 21.51 s (seed 0, legs at cruise speed #26; was 30.01 s)
   failsafe: none
   max_tilt_deg: 3.5                # worst 1.47 deg (was 6.99 deg)
   max_rate: {design_fraction: 0.016}  # worst 21.7 deg/s of the design bound's 2160 deg/s (was 272.5 deg/s)
