@@ -45,7 +45,7 @@ import sys
 import threading
 import time
 
-from autopilot.fc_process import PLANT_LOST_LINGER, mavlink_argv
+from autopilot.shells.fc_process import PLANT_LOST_LINGER, mavlink_argv
 from quadwire import cli, transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
@@ -201,7 +201,7 @@ def supervise(children: list[Child], grace: float, out) -> int:
 # --------------------------------------------------------------------------- command line
 
 def build_parser() -> argparse.ArgumentParser:
-    from autopilot.fc_process import add_fc_arguments
+    from autopilot.shells.fc_process import add_fc_arguments
     from sitl.plant_process import add_plant_arguments
 
     p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
@@ -225,9 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the CPU to pin both to (implies --pin; default: the last one)")
     up.add_argument("--realtime", action="store_true",
                     help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
-                         "(as PX4 SITL); commands later than the delay margin (25 ms with either inner loop "
-                         "in the vehicle's tuning QP_TUNING 1; 18 ms LMI, 12 ms EKF-LQR with the paper's, "
-                         "QP_TUNING 0) make the vehicle oscillate or flip")
+                         "(as PX4 SITL); commands later than the delay margin (default tuning: 25 ms for both "
+                         "inner loops, LMI certified for 0..20 ms; paper's tuning QP_TUNING=0: 17 ms LMI, "
+                         "12 ms EKF-LQR) make the vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")
@@ -270,7 +270,7 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         fc_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "autopilot"]
     else:
         plant_cmd = [sys.executable, "-m", "sitl.plant_process"]
-        fc_cmd = [sys.executable, "-m", "autopilot.fc_process"]
+        fc_cmd = [sys.executable, "-m", "autopilot.shells.fc_process"]
     plant = plant_cmd + common + [
         "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--retransmit", str(args.retransmit),
         "--truth-every", str(args.truth_every)]
@@ -282,6 +282,9 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant.append("--no-rotor-limits")
     if args.omega_max != VEHICLE_OMEGA_MAX:
         plant += ["--omega-max", str(args.omega_max)]
+    for name in ("angle", "position", "velocity"):
+        if getattr(args, f"{name}_noise_var", None) is not None:
+            plant += [f"--{name}-noise-var", repr(getattr(args, f"{name}_noise_var"))]
     if args.speed is not None:
         plant += ["--speed", str(args.speed)]
     elif args.lockstep:

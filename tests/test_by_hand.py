@@ -21,7 +21,7 @@ import pytest
 from mavlink_helpers import Driver, item_int, upload
 from sitl_process import REPO, GroundStation, M, free_port, standalone
 
-from autopilot.trajectories import (
+from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
     LinearSegment,

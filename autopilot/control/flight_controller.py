@@ -1,0 +1,330 @@
+"""The cascade of Figure 2 as one pure object: planner -> PI position -> P velocity ->
+set-point conversion (10) -> inner loop (7) at 1 kHz.
+
+`FlightController.step(sample)` takes the sensor sample of step k and returns the actuator
+command that answers it. It owns no clock and no transport: the in-process runner and the
+flight-controller process call the same object, so both fly the same trajectory to the bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from autopilot.control.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
+from autopilot.control.outer_loop import (
+    MIN_VERTICAL_ACCEL,
+    O_ANGLE_RATE,
+    O_FOLLOW,
+    O_G,
+    O_HOLD,
+    O_K_I2,
+    O_K_P1,
+    O_K_P2,
+    O_M,
+    O_MIN_ACCEL,
+    O_PI,
+    O_PSI_RATE,
+    O_PSI_REF,
+    O_PSI_SP,
+    O_SATURATED,
+    O_SIZE,
+    O_T0,
+    O_T_O,
+    O_THRUST_MAX,
+    O_TILT_MAX,
+    O_YAW_ACC_MAX,
+    O_YAW_KD,
+    O_YAW_KP,
+    O_YAW_MODE,
+    O_YAW_RATE_MAX,
+    OuterGains,
+    outer_step,
+)
+from autopilot.frames import wrap_pi
+from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.signals import COMMAND_FIELDS
+
+SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
+"""Internal set-points the controller exposes for logs: angles [rad], position reference [m],
+velocity set-point of the PI loop [m/s]."""
+
+
+def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarray:
+    """A trajectory's position [m] on the outer-loop grid t0 + j T_o up to t_end, one row a
+    step; `outer_step` holds the last row after it.
+
+    Sampling a planner at 100 Hz inside the loop would cost more than the loop itself, so
+    the reference is tabulated once when a trajectory is set.
+    """
+    n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
+    P, _V, _A = trajectory.sample_grid(t0 + T_o * np.arange(n))
+    return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+
+
+def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, inner_step, inner_args):
+    """Step k of the cascade of Figure 2, the one statement of its order: on every
+    `outer_every`-th step (k = 0 first) the outer loops, eqs. (12), (11), (10) (`outer_step`:
+    reference, position PI, velocity P, set-point conversion, writing F~_t into command[0] and
+    the angle set-points into setpoints[0:3]); then, every step, the inner loop (7).
+
+    Written once and run two ways: as this Python function by `FlightController.step` (with
+    the inner loop's `InnerLoop.cascade_kernel`, a compiled step for both the LMI loop and the
+    EKF-LQR, `python_inner_step` otherwise), and compiled (`_cascade_step_compiled`) inside
+    `observer_cascade_step`, the controller shell's path.
+
+    Parameters
+    ----------
+    k : int
+        Step index since the last reset.
+    outer_every : int
+        Inner steps per outer step.
+    sample : ndarray
+        Sensor sample of step k (layout `quadwire.signals.SENSOR_FIELDS`).
+    outer_mem, table : ndarray
+        `outer_step`'s memory (layout `autopilot.control.outer_loop.O_*`) and reference table.
+    command : ndarray (4,)
+        Written with (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
+    setpoints : ndarray (9,)
+        SETPOINT_FIELDS, written by the outer loops.
+    inner_step, inner_args : callable, object
+        `InnerLoop.cascade_kernel()`: ``inner_step(sample, setpoints, command, *inner_args)`` is
+        one step of the inner loop, reading the angle set-points setpoints[0:3] and the thrust
+        command[0], writing the torques command[1:4] (`autopilot.control.inner_loop.python_inner_step`).
+    """
+    if k % outer_every == 0:
+        outer_step(sample, outer_mem, table, command, setpoints)
+    inner_step(sample, setpoints, command, *inner_args)
+
+
+_cascade_step_compiled = numba.njit(cache=True, inline="always")(cascade_step)
+"""`cascade_step` compiled, for compiled inner steps. Inlined into its caller at numba's IR level,
+so the inner step is bound when the caller compiles: a dispatcher passed as a run-time value would
+make the caller uncachable (numba stores it as a pointer to the Python object)."""
+
+
+@numba.njit(cache=True)
+def observer_cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, z, obs, law, work):
+    """Step k of the cascade whose inner loop is the observer-based feedback (6)-(7), as
+    compiled code: `cascade_step` (its one order) with `observer_inner_step` as the inner step,
+    the kernels `FlightController.step` calls for this loop, so the same command to the bit. For
+    compiled callers (the controller shell's answer cycle); the arrays are
+    `FlightController.compiled_step_arrays()` (work: `autopilot.control.inner_loop.N_WORK` entries, with
+    the clock and rotors of the missed-step and rotor-limit predictions). numba's on-disk cache
+    of this function checks only this file: a change of `autopilot.control.inner_loop`'s kernels needs a
+    change here (or a cleared __pycache__) to be compiled in."""
+    _cascade_step_compiled(k, outer_every, sample, outer_mem, table, command, setpoints,
+                           observer_inner_step, (z, obs, law, work))
+
+
+class FlightController:
+    """Outer loops every `outer_every` steps, inner loop every step.
+
+    Parameters
+    ----------
+    inner : InnerLoop
+        The attitude loop (LMI observer-based feedback or EKF-LQR).
+    gains : OuterGains
+        k_p1, k_p2, k_i2 of eqs. (11) and (12).
+    trajectory : object, optional
+        Planner with `sample_grid(times) -> (P, V, A)` and `t_end` [s]; without one the
+        vehicle holds the origin.
+    params : QuadrotorParams
+        m and g for eq. (10).
+    Ts : float
+        Inner-loop step [s].
+    outer_every : int
+        Inner steps per outer step (T_o = outer_every Ts = 10 ms in the paper).
+    min_thrust : float, optional
+        Floor of the thrust command [N] (PX4's MPC_THR_MIN): with rotors, a thrust near zero
+        leaves no torque authority. Default: the paper's loop, floored only at 0.1 m/s^2.
+    """
+
+    def __init__(self, inner: InnerLoop, gains: OuterGains, trajectory=None,
+                 params: QuadrotorParams = TABLE2, Ts: float = 1e-3, outer_every: int = 10,
+                 min_thrust: float | None = None):
+        self.params = params
+        self._min_accel = MIN_VERTICAL_ACCEL if min_thrust is None else min_thrust / params.m
+        self.Ts = Ts
+        self.outer_every = outer_every
+        self.T_o = outer_every * Ts
+        self.command = np.zeros(len(COMMAND_FIELDS))
+        self.setpoints = np.zeros(len(SETPOINT_FIELDS))
+        self.k = 0
+        """Steps taken; the outer loops run on every `outer_every`-th (k = 0 first)."""
+        self._outer_mem = np.zeros(O_SIZE)
+        """Gains, constants, reference mode and PI state of `outer_step` (layout O_*)."""
+        mem = self._outer_mem
+        mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
+        mem[O_TILT_MAX] = mem[O_THRUST_MAX] = mem[O_ANGLE_RATE] = math.inf  # the paper's loop: no limits
+        self._pi = mem[O_PI:O_PI + 6]
+        self._table = np.zeros((1, 3))
+        self.inner = inner
+        self.set_gains(gains)
+        if trajectory is not None:
+            self.set_trajectory(trajectory, 0.0)
+
+    def bind_command(self, out: np.ndarray) -> None:
+        """Write the command into `out` (4 float64, e.g. a view of an outgoing message) from
+        now on: `command` and what `step` returns become that array."""
+        if out.shape != self.command.shape or out.dtype != np.float64:
+            raise ValueError(f"the command buffer must be {len(self.command)} float64")
+        out[:] = self.command
+        self.command = out
+
+    @property
+    def inner(self) -> InnerLoop:
+        """The attitude loop; setting it selects how `step` runs it (compiled or not)."""
+        return self._inner
+
+    @inner.setter
+    def inner(self, inner: InnerLoop) -> None:
+        self._inner = inner
+        self._inner_step, self._inner_args = inner.cascade_kernel()
+        # psi~_d of x_d so that the yaw axis settles on psi_d and follows its rate: the yaw row
+        # of (7) is then K_psi (psi_d - psi^) + K_psidot (psi_dot_d - psi_dot^) (K is per-axis).
+        K, M = inner.K, getattr(inner, "M", np.eye(3))
+        self._outer_mem[O_YAW_KP] = K[2, 4] / M[2, 2]
+        self._outer_mem[O_YAW_KD] = K[2, 5] / M[2, 2]
+
+    def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
+        """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
+        steps after (k, outer_every, sample, ..., command), or None if the inner loop has no
+        compiled step. The caller advances `k`. Valid until `set_trajectory` (a new table)."""
+        if not isinstance(self._inner, ObserverStateFeedback):
+            return None
+        return (self._outer_mem, self._table, self.setpoints) + self._inner.kernel_arrays()
+
+    def set_limits(self, tilt_max: float = math.inf, thrust_max: float = math.inf,
+                   angle_rate_max: float = math.inf) -> None:
+        """Limits the paper omits (`autopilot.control.outer_loop.outer_step`): tilt set-point [rad],
+        thrust [N], angle set-point rate [rad/s], with clamping anti-windup of the PI integral;
+        inf (the default) disables each."""
+        mem = self._outer_mem
+        mem[O_TILT_MAX], mem[O_THRUST_MAX], mem[O_ANGLE_RATE] = tilt_max, thrust_max, angle_rate_max
+
+    # -- heading (psi_d, an input of the cascade; the paper's flights hold 0) ------------------
+    def start_heading(self, psi: float, rate_max: float, acc_max: float) -> None:
+        """Command the heading from now on, starting at the measured psi [rad] (continuous, the
+        plant's branch) and at rest, with the reference's rate and acceleration limits [rad/s,
+        rad/s^2]; the inner loop's yaw estimate starts there too (an estimate at 0 with the
+        vehicle at psi would kick the yaw torque at take-off)."""
+        mem = self._outer_mem
+        mem[O_PSI_SP] = mem[O_PSI_REF] = psi
+        mem[O_PSI_RATE] = 0.0
+        mem[O_YAW_MODE] = 1.0
+        self.set_yaw_limits(rate_max, acc_max)
+        self._seed_psi(psi)
+
+    def _seed_psi(self, psi: float) -> None:
+        """Set the inner loop's yaw estimate psi^ [rad] (after a reset of its estimator)."""
+        inner = self._inner
+        if isinstance(inner, ObserverStateFeedback):
+            inner.kernel_arrays()[0][4] = psi
+        elif hasattr(inner, "ekf"):  # EkfLqr: its prior z^ (a view of the kernel's buffer)
+            inner.ekf.x[4, 0] = psi
+
+    def set_yaw_limits(self, rate_max: float, acc_max: float) -> None:
+        """Largest rate [rad/s] and acceleration [rad/s^2] of the heading reference."""
+        self._outer_mem[O_YAW_RATE_MAX], self._outer_mem[O_YAW_ACC_MAX] = rate_max, acc_max
+
+    def set_heading(self, psi: float, direction: int = 0) -> float:
+        """Turn to the heading psi [rad] (any branch): direction 0 the shortest way, +1
+        counter-clockwise (psi increasing), -1 clockwise. Returns the target on the
+        reference's branch [rad]."""
+        mem = self._outer_mem
+        ref = float(mem[O_PSI_REF])
+        delta = wrap_pi(psi - ref)
+        if direction > 0 and delta < 0.0:
+            delta += 2.0 * math.pi
+        elif direction < 0 and delta > 0.0:
+            delta -= 2.0 * math.pi
+        self.turn_to(ref + delta)
+        return ref + delta
+
+    def turn_to(self, psi: float) -> None:
+        """Turn to psi [rad] exactly as given (continuous: psi - heading may exceed pi)."""
+        self._outer_mem[O_PSI_SP] = psi
+        self._outer_mem[O_YAW_MODE] = 1.0
+
+    def set_yaw_rate(self, rate: float) -> None:
+        """Turn at `rate` [rad/s] (counter-clockwise positive, within the limits); 0 stops
+        smoothly and keeps the heading reached."""
+        self._outer_mem[O_PSI_SP] = rate
+        self._outer_mem[O_YAW_MODE] = 2.0
+
+    @property
+    def heading(self) -> float:
+        """The heading reference psi_d [rad] (continuous)."""
+        return float(self._outer_mem[O_PSI_REF])
+
+    @property
+    def heading_rate(self) -> float:
+        """Its rate [rad/s]."""
+        return float(self._outer_mem[O_PSI_RATE])
+
+    @property
+    def heading_target(self) -> float | None:
+        """The heading being turned to [rad] (continuous), None while a yaw rate is flown."""
+        mem = self._outer_mem
+        return None if mem[O_YAW_MODE] == 2.0 else float(mem[O_PSI_SP])
+
+    @property
+    def saturated(self) -> float:
+        """What the last outer step limited: 0 nothing, +1 the angle set-points, +2 the thrust."""
+        return float(self._outer_mem[O_SATURATED])
+
+    def set_gains(self, gains: OuterGains) -> None:
+        """Replace the outer gains; the position integrator starts from zero."""
+        self.gains = gains
+        self._outer_mem[[O_K_P1, O_K_P2, O_K_I2]] = gains.k_p1, gains.k_p2, gains.k_i2
+        self._pi[:] = 0.0
+
+    def set_trajectory(self, trajectory, t_now: float) -> None:
+        """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
+        t_end = max(float(trajectory.t_end), t_now)
+        self._table = reference_table(trajectory, t_now, t_end, self.T_o)
+        self._outer_mem[O_T0] = t_now
+        self._outer_mem[O_FOLLOW] = 1.0
+
+    def hold(self, position) -> None:
+        """Drop the trajectory and hold a position [m]."""
+        self._outer_mem[O_HOLD:O_HOLD + 3] = [float(c) for c in position]
+        self._outer_mem[O_FOLLOW] = 0.0
+
+    def reset_integrators(self) -> None:
+        """Restart the inner loop's estimator (fault estimate included) and the PI integral.
+
+        For ground contact: the ground's reaction torque looks like an actuator fault, and an
+        estimator integrating it winds up and tips the vehicle over as it leaves or touches
+        the ground. PX4 resets its integrators while landed for the same reason. The yaw estimate
+        is kept (psi is where the vehicle points, not a wound-up integral: zeroing it would kick
+        the yaw).
+        """
+        psi = float(self.inner.estimate[4])
+        self.inner.reset()
+        self._seed_psi(psi)
+        self._pi[:] = 0.0
+
+    def reset(self) -> None:
+        self.k = 0
+        self.inner.reset()
+        self._pi[:] = 0.0
+        self._outer_mem[[O_YAW_MODE, O_PSI_SP, O_PSI_REF, O_PSI_RATE]] = 0.0
+        self.command[:] = 0.0
+        self.setpoints[:] = 0.0
+
+    def step(self, sample: np.ndarray) -> np.ndarray:
+        """Command answering one sensor sample (layout `quadwire.signals.SENSOR_FIELDS`).
+
+        Returns
+        -------
+        command : ndarray (4,)
+            (F_t [N], tau_phi, tau_theta, tau_psi [N m]); the controller's own array,
+            overwritten by the next step.
+        """
+        cascade_step(self.k, self.outer_every, sample, self._outer_mem, self._table, self.command, self.setpoints,
+                     self._inner_step, self._inner_args)
+        self.k += 1
+        return self.command
