@@ -85,7 +85,7 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
                   r"item 2 never reached", out.stdout)
     assert m, out.stdout
     assert 5 < float(m.group(1)) < float(m.group(2)) < 12
-    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 34 s\)", out.stdout)
+    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 26 s\)", out.stdout)
     fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
     assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
     assert "item 2 never reached" in fails["never_lands [embedded]"].text
@@ -97,7 +97,7 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
                      "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
     _edit(limits, ("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
           ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
-          ("altitude_overshoot: {max_m: 0.27}", "altitude_overshoot: {max_m: 0.05}"))
+          ("altitude_overshoot: {max_m: 0.55}", "altitude_overshoot: {max_m: 0.05}"))
     off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
                        "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
     mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 41.5}",
@@ -127,7 +127,7 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert 0.2 < fp < 0.5
     (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 6 m \(> 0.05 m\)")
-    assert 0.1 < alt < 0.27
+    assert 0.1 < alt < 0.55
     # a condition that never holds: the event and every one waiting on it never fire, and say so
     assert re.search(r"timeline: event brake never fired \(near: \{within_m: 1, point: mid\}, event: go\); "
                      r"event stopped never fired \(speed_below: 0.2, event: brake, after: 3\); event there never "

@@ -18,7 +18,7 @@ checks:
   braking: {after_event: brake, max_distance_m: 3.1, max_overshoot_m: 0.47, settle_s: 4}   # worst 2.025 m and 0.310 m from 1.81 m/s (split 2.082 m: the hold lands a boundary later)
   mode_changes: {only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]}
   final_position: {point: pad, within_m: 0.5}  # worst 0.307 m (arrived: within NAV_ACC_RAD 1 m and slower than 0.2 m/s; 0.5 m floor)
-  altitude_overshoot: {max_m: 0.27}            # worst 0.179 m above the take-off's 6 m
+  altitude_overshoot: {max_m: 0.55}            # worst 0.364 m above the take-off's 6 m (seed 0, legs at cruise speed #26; was 0.179 m)
   landed_disarmed: {by_s: 83}                  # worst 69.01 s; +20 %: every event is the GCS's (split 69.03 s)
   failsafe: none
   max_tilt_deg: 23                             # worst 15.20 deg (the brake)

@@ -20,7 +20,7 @@ checks:
   time_to_item: {item: 2, max_s: 41.5}         # worst 37.66 s (8 m climb, 40 m at 4 m/s)
   mode_changes: {none: true, after_event: start}
   altitude_overshoot: {max_m: 0.32}            # worst 0.209 m above the loiter's 12 m
-  path_deviation: {max_m: 0.51}                # worst 0.339 m
+  path_deviation: {max_m: 1.29}                # worst 0.859 m (seed 0, legs at cruise speed #26; was 0.339 m)
   landed_disarmed: {by_s: 118}                 # worst 107.01 s
   failsafe: none
-  max_tilt_deg: 7.5                            # worst 4.92 deg
+  max_tilt_deg: 21                             # worst 13.91 deg (seed 0, legs at cruise speed #26; was 4.92 deg)

@@ -20,7 +20,7 @@ checks:
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   final_position: {point: end, within_m: 0.11}  # worst 0.054 m (+5 cm)
   mode_changes: {only: [OFFBOARD, AUTO.LAND], after_event: armed}
-  altitude_overshoot: {max_m: 0.33}            # worst 0.220 m above the take-off target's 5 m
+  altitude_overshoot: {max_m: 0.56}            # worst 0.370 m above the take-off target's 5 m (seed 0, legs at cruise speed #26; was 0.220 m)
   landed_disarmed: {by_s: 55}                  # worst 45.51 s; +20 %: the land command is the GCS's (as offboard_box)
   failsafe: none
   max_tilt_deg: 23.5                           # worst 15.37 deg

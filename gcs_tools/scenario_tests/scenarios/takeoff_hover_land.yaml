@@ -14,7 +14,7 @@ checks:
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
   path_deviation: {max_m: 0.52}      # worst 0.347 m (seed 0, legs at cruise speed #26; was 0.194 m)
-  landed_disarmed: {by_s: 24}      # worst 21.51 s (seed 0, legs at cruise speed #26; was 30.01 s)
+  landed_disarmed: {by_s: 26}      # worst 23.01 s (seed 0, legs at cruise speed #26; was 31.01 s)
   failsafe: none
   max_tilt_deg: 3.5                # worst 1.47 deg (was 6.99 deg)
   max_rate: {design_fraction: 0.016}  # worst 21.7 deg/s of the design bound's 2160 deg/s (was 272.5 deg/s)
