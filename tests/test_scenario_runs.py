@@ -43,7 +43,7 @@ def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
     props = {c.get("name"): {p.get("name"): p.get("value") for p in c.iter("property")} for c in cases}
     msl = props["mission_speed_loiter [embedded]"]
     assert msl["items_reached.value"] == "0 2 3 4 5" and msl["items_reached.passed"] == "true"
-    assert msl["time_to_item.limit"] == "41.5" and 30 < float(msl["time_to_item.value"]) < 41.5
+    assert msl["time_to_item.limit"] == "24" and 15 < float(msl["time_to_item.value"]) < 24
     assert float(props["square [embedded]"]["max_tilt.value"]) < float(props["square [embedded]"]["max_tilt.limit"])
     for name, p in props.items():
         assert p["timeline.passed"] == "true", name
@@ -100,8 +100,8 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
           ("altitude_overshoot: {max_m: 0.55}", "altitude_overshoot: {max_m: 0.05}"))
     off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
                        "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
-    mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 41.5}",
-                      "time_to_item: {item: 2, max_s: 30}", "mission_too_slow")
+    mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 24}",
+                      "time_to_item: {item: 2, max_s: 15}", "mission_too_slow")
     _edit(mission, ("optional: true, ", ""),
           ("mode_changes: {none: true, after_event: start}", "mode_changes: {none: true, after_event: guard}"),
           ("loiter_time: {seconds: 4, alt: 12}", "loiter_time: {seconds: 4, alt: 14}"),
@@ -138,8 +138,8 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert "timeline: event guard never fired (altitude_above: 30)" in text
     assert "mode_changes: event guard never happened: no window to check" in text
     (dt,) = number(r"time_to_item: item 2 reached at t = \d+\.\d+ s, (\d+\.\d+) s after the mission's start "
-                   r"\(> 30 s\)")
-    assert 30 < dt < 41.5
+                   r"\(> 15 s\)")
+    assert 15 < dt < 24
     # the loiter's altitude is flown: 2 m above the 12 m the check still expects
     (alt,) = number(r"altitude_overshoot: highest altitude 14\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 12 m \(> 0.32 m\)")

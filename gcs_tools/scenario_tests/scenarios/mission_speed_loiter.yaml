@@ -17,7 +17,7 @@ checks:
   # Limits: the worst value measured (embedded, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all                           # [0, 2, 3, 4, 5]: item 1 (DO_CHANGE_SPEED) is not reported, as in PX4
-  time_to_item: {item: 2, max_s: 41.5}         # worst 37.66 s (8 m climb, 40 m at 4 m/s)
+  time_to_item: {item: 2, max_s: 24}           # worst 21.77 s (8 m climb, 40 m at 4 m/s; seed 0, legs at cruise speed #26; was 37.66 s)
   mode_changes: {none: true, after_event: start}
   altitude_overshoot: {max_m: 0.32}            # worst 0.209 m above the loiter's 12 m
   path_deviation: {max_m: 1.29}                # worst 0.859 m (seed 0, legs at cruise speed #26; was 0.339 m)
