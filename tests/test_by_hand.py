@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mavlink_helpers import Driver, item_int, upload
-from sitl_process import REPO, GroundStation, M, free_port, standalone
+from sitl_process import REPO, GroundStation, M, standalone
 
 from autopilot.control.trajectories import (
     BernsteinSegment,
@@ -34,10 +34,10 @@ from quadwire.signals import S_PHI, S_THETA
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # the package's notice that 4.x is a different binding
     mavsdk = pytest.importorskip("mavsdk")
-    from mavsdk import System
     from mavsdk.mission_raw import MissionItem as RawItem
     from mavsdk.offboard import VelocityBodyYawspeed
     from mavsdk.param import ParamError
+    from test_mavlink_mavsdk import _connect, _first  # MAVSDK's connection and stream helpers
 
 
 def _tilt_deg(d) -> float:
@@ -182,21 +182,6 @@ def sitl(tmp_path_factory):
             yield {"proc": proc, "gcs": gcs, "gcs_port": gcs_port, "api_port": api_port, "log_dir": log_dir}
         finally:
             gcs.close()
-
-
-async def _first(aiter, predicate, timeout):
-    async def scan():
-        async for x in aiter:
-            if predicate(x):
-                return x
-    return await asyncio.wait_for(scan(), timeout)
-
-
-async def _connect(api_port):
-    drone = System(port=free_port(kind=socket.SOCK_STREAM))
-    await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
-    return drone
 
 
 def _with_drone(api_port, body):
