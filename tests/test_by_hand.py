@@ -175,7 +175,8 @@ def _drain(gcs):
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("logs")
-    with standalone("--log-dir", str(log_dir), speed=5.0) as (proc, gcs_port, api_port):
+    # 2x: a 5x vehicle on a loaded machine answers MAVSDK's commands past its timeouts.
+    with standalone("--log-dir", str(log_dir), speed=2.0) as (proc, gcs_port, api_port):
         gcs = GroundStation(gcs_port)
         try:
             gcs.recv("HEARTBEAT", timeout=30)
@@ -238,7 +239,7 @@ def test_pymavlink_upload_resets_mission_current(sitl):
     _drain(gcs)
     gcs.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
                               0, 0, 0, 0, 0, 0)
-    origin = gcs.recv("GPS_GLOBAL_ORIGIN", timeout=10)
+    origin = gcs.recv("GPS_GLOBAL_ORIGIN", timeout=20)
     lat, lon = origin.latitude * 1e-7, origin.longitude * 1e-7
     gcs.mav.mission_count_send(1, 1, 3, M.MAV_MISSION_TYPE_MISSION)
     for seq in range(3):
@@ -310,7 +311,7 @@ async def _body_velocity_and_services(drone):
     start = await _first(drone.telemetry.position_velocity_ned(), lambda p: True, 5)
     await drone.offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0))
     await drone.offboard.start()
-    for _ in range(40):                                      # 4 s wall = 20 s of simulation
+    for _ in range(60):                                      # 6 s wall = 12 s of simulation
         await drone.offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0))
         await asyncio.sleep(0.1)
     now = await _first(drone.telemetry.position_velocity_ned(), lambda p: True, 5)

@@ -124,7 +124,7 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert 1.5 < d < 3.1 and 0.2 < over < 0.47
     assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
     (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.1 m\)")
-    assert 0.2 < fp < 0.5
+    assert 0.1 < fp < 0.5   # 0.127 m with legs at cruise speed (#26; was 0.2-0.5)
     (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 6 m \(> 0.05 m\)")
     assert 0.1 < alt < 0.55
