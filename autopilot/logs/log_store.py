@@ -18,6 +18,7 @@ still-open descriptor, so nothing is lost.
 from __future__ import annotations
 
 import atexit
+import calendar
 import errno
 import os
 import threading
@@ -29,7 +30,7 @@ from pathlib import Path
 from autopilot.logs.logger import FlightLogger
 from autopilot.mavlink.log_transfer import LogEntry
 
-__all__ = ["DirectoryLogStore", "LOG_SUFFIXES", "LogFile", "DatedLogFiles", "attach_flight_logs"]
+__all__ = ["DirectoryLogStore", "opened_utc", "LOG_SUFFIXES", "LogFile", "DatedLogFiles", "attach_flight_logs"]
 
 MAX_PENDING_BYTES = 16 << 20
 """Most bytes a log file holds in memory while its disk does not take them [bytes] (about a
@@ -42,6 +43,18 @@ _OPEN_FLAGS = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 
 LOG_SUFFIXES = (".ulg", ".tlog", ".bin", ".log")
 """Files listed as logs."""
+
+
+def opened_utc(path: Path, mtime: float) -> int:
+    """When the log at `path` opened [s since 1970, UTC]: from PX4's ``YYYY-MM-DD/HH_MM_SS``
+    name (`DatedLogFiles`), as PX4's LOG_ENTRY time_utc; other files: `mtime`, their
+    modification time [s]."""
+    stem = path.stem.split("_")
+    try:
+        stamp = time.strptime(f"{path.parent.name} {'_'.join(stem[:3])}", "%Y-%m-%d %H_%M_%S")
+    except ValueError:
+        return int(mtime)
+    return calendar.timegm(stamp)
 
 
 class DirectoryLogStore:
@@ -72,10 +85,10 @@ class DirectoryLogStore:
                         st = p.stat()
                     except OSError:
                         continue
-                    found.append((st.st_mtime, str(p), p, st.st_size))
+                    found.append((opened_utc(p, st.st_mtime), str(p), p, st.st_size))
         found.sort(key=lambda f: f[:2])
         self._paths = [f[2] for f in found]
-        return [LogEntry(i, p.name, size, int(mtime)) for i, (mtime, _s, p, size) in enumerate(found)]
+        return [LogEntry(i, p.name, size, opened) for i, (opened, _s, p, size) in enumerate(found)]
 
     def read(self, log_id: int, offset: int, n: int) -> bytes:
         if not self._paths:
