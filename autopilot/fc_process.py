@@ -36,6 +36,7 @@ Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 inter
 from __future__ import annotations
 
 import argparse
+import collections
 import gc
 import math
 import os
@@ -48,7 +49,7 @@ import numpy as np
 from autopilot.flight_controller import observer_cascade_step
 from autopilot.mavlink.dialect import Mode, command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
-from autopilot.mavlink_endpoint import add_link_arguments
+from autopilot.mavlink_endpoint import MESSAGES_PER_BOUNDARY, add_link_arguments
 from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
@@ -57,9 +58,13 @@ from quadwire.wire import Clock, PlantMode, Source, State
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
 
-MAVLINK_PER_BOUNDARY = 16
-"""Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
-of simulation time: 1,600/s); a flood waits in the socket, whose buffer drops the excess."""
+MAVLINK_PER_BOUNDARY = MESSAGES_PER_BOUNDARY
+"""Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in
+(`autopilot.mavlink_endpoint.MESSAGES_PER_BOUNDARY`)."""
+MAVLINK_WALL_BUDGET_S = 0.002
+"""Vehicle mode: wall time after which a boundary handles no further incoming message [s]: a
+handler of bounded cost times MAVLINK_PER_BOUNDARY cannot stretch the boundary past it
+(the requests whose work grows with a file are sliced by their protocol machines)."""
 STALL_ALERT_S = 5.0
 """Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust."""
 PLANT_LOST_LINGER = 3.0
@@ -539,6 +544,11 @@ class VehicleShell(FcShell):
         self.boundaries = 0
         self.boundary_wall = 0.0
         """Wall time spent in boundaries [s]."""
+        self.boundary_worst = 0.0
+        """The longest boundary so far [s, wall]."""
+        self._mavlink_pending: collections.deque = collections.deque()
+        self.mavlink_deferred = 0
+        """Boundaries that left taken-in messages for the next one (MAVLINK_WALL_BUDGET_S)."""
         self._next_boundary = self.steps_per_poll
         self._paused_since: float | None = None
         self._paused_beat, self._paused_told = -math.inf, False
@@ -740,15 +750,25 @@ class VehicleShell(FcShell):
             log.observe(t, vehicle)  # opens a log on arming, closes it on disarm
             rows = None if sample is None else self._log_rows(sample)
         self.boundaries += 1
-        self.boundary_wall += time.monotonic() - now
+        took = time.monotonic() - now
+        self.boundary_wall += took
+        if took > self.boundary_worst:
+            self.boundary_worst = took
         return rows
 
     def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
         """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
-        time `now`), their replies sent, the parameter lists streamed on; `paused`: commands
-        are refused (`_refuse_paused`) instead of handled."""
-        vehicle, ep, lists = self.vehicle, self.endpoint, self.param_lists
-        for link, msg in ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY):
+        time `now`), and no more once MAVLINK_WALL_BUDGET_S of wall time went by (the messages
+        taken in but not handled wait for the next boundary), their replies sent, the parameter
+        lists streamed on; `paused`: commands are refused (`_refuse_paused`) instead of handled."""
+        vehicle, ep, lists, pending = self.vehicle, self.endpoint, self.param_lists, self._mavlink_pending
+        if not pending:
+            pending.extend(ep.poll(max_messages=MAVLINK_PER_BOUNDARY, max_datagrams=MAVLINK_PER_BOUNDARY, t_sim=t))
+        while pending:
+            if time.monotonic() - now > MAVLINK_WALL_BUDGET_S:
+                self.mavlink_deferred += 1  # the rest at the next boundary
+                break
+            link, msg = pending.popleft()
             kind = msg.get_type()
             if kind == "PARAM_REQUEST_LIST" and msg.target_system in (0, vehicle.sysid):
                 lists.request(link)
@@ -797,7 +817,8 @@ class VehicleShell(FcShell):
     def _status_text(self) -> str:
         st = self.endpoint.stats
         per = self.boundary_wall / self.boundaries * 1e6 if self.boundaries else 0.0
-        return (super()._status_text() + f"; boundaries {self.boundaries} ({per:.0f} us each), "
+        return (super()._status_text() + f"; boundaries {self.boundaries} ({per:.0f} us each, worst "
+                f"{self.boundary_worst * 1e3:.2f} ms), "
                 f"mavlink in {st.received} out {st.sent} bad {st.bad_packets}, faults {self.faults_sent}")
 
 
@@ -844,6 +865,8 @@ def mavlink_argv(args) -> list[str]:
         out += ["--params", args.params]
     if args.signing_key:
         out += ["--signing-key", args.signing_key]
+    if getattr(args, "signing_setup_link", None):
+        out += ["--signing-setup-link", args.signing_setup_link]
     for item in args.param:
         out += ["--param", item]
     return out

@@ -22,21 +22,39 @@ LOG_SUFFIXES = (".ulg", ".tlog", ".bin", ".log")
 
 class DirectoryLogStore:
     """Log files of one directory (and its sub-directories, as PX4's log/<date>/ layout), oldest
-    first, ids 0, 1, ...; the listing is re-read on each entries() call so new logs appear.
+    first, ids 0, 1, ...; the listing is re-read when it is older than `max_age_s` so new logs
+    appear (a flood of LOG_REQUEST_DATA or FTP opens walks the folder at most once per
+    `max_age_s`, not once per request). Reads keep the last file open (a download's 20 reads a
+    boundary cost no open each).
 
     Parameters
     ----------
     root : path
     erasable : bool
         LOG_ERASE deletes the files (off by default: a simulation's logs are worth keeping).
+    max_age_s : float
+        Wall seconds a listing is reused.
+    clock : callable
+        Monotonic wall time [s].
     """
 
-    def __init__(self, root, erasable: bool = False):
+    def __init__(self, root, erasable: bool = False, max_age_s: float = 0.5, clock=time.monotonic):
         self.root = Path(root)
         self.erasable = erasable
+        self.max_age_s = max_age_s
+        self.clock = clock
         self._paths: list[Path] = []
+        self._listed: list[LogEntry] | None = None
+        self._listed_at = -float("inf")
+        self._open: tuple | None = None  # (path, file object)
 
     def entries(self) -> list[LogEntry]:
+        now = self.clock()
+        if self._listed is None or now - self._listed_at >= self.max_age_s:
+            self._listed, self._listed_at = self._walk(), now
+        return list(self._listed)
+
+    def _walk(self) -> list[LogEntry]:
         files = []
         if self.root.is_dir():
             for dirpath, _dirs, names in os.walk(self.root):
@@ -44,25 +62,42 @@ class DirectoryLogStore:
                     p = Path(dirpath) / n
                     if p.suffix.lower() in LOG_SUFFIXES and p.is_file():
                         files.append(p)
-        files.sort(key=lambda p: (p.stat().st_mtime, str(p)))
+        stats = {}
+        for p in files:
+            try:
+                stats[p] = p.stat()
+            except OSError:  # removed meanwhile
+                pass
+        files = sorted(stats, key=lambda p: (stats[p].st_mtime, str(p)))
         self._paths = files
-        return [LogEntry(i, p.name, p.stat().st_size, int(p.stat().st_mtime)) for i, p in enumerate(files)]
+        return [LogEntry(i, p.name, stats[p].st_size, int(stats[p].st_mtime)) for i, p in enumerate(files)]
 
     def read(self, log_id: int, offset: int, n: int) -> bytes:
         if not self._paths:
             self.entries()
         if not 0 <= log_id < len(self._paths):
             return b""
-        with open(self._paths[log_id], "rb") as f:
-            f.seek(offset)
-            return f.read(n)
+        path = self._paths[log_id]
+        if self._open is None or self._open[0] != path:
+            self._close()
+            self._open = (path, open(path, "rb"))
+        f = self._open[1]
+        f.seek(offset)
+        return f.read(n)
+
+    def _close(self) -> None:
+        if self._open is not None:
+            self._open[1].close()
+            self._open = None
 
     def erase(self) -> None:
         if not self.erasable:
             return
+        self._close()
         for p in self._paths:
             p.unlink(missing_ok=True)
         self._paths = []
+        self._listed = None
 
 
 class DatedLogFiles:

@@ -19,38 +19,128 @@ answered in MAVLink 1 until it sends MAVLink 2 (QGroundControl starts that way);
 its link is MAVLink 2 only, and MAVLink 1 frames are counted and dropped. Messages that MAVLink 1
 cannot carry (id > 255) are not sent to a MAVLink 1 peer.
 
-Signing (MAVLink 2, as PX4/ArduPilot): with a secret key (`signing_key`, e.g. from
-``--signing-key FILE``, or set over the link by SETUP_SIGNING) every frame sent is signed and
-every frame received must carry a valid signature with a fresh timestamp: unsigned and badly
-signed frames are refused and counted (`Stats.unsigned_refused`, `Stats.bad_signature`). A
-SETUP_SIGNING is accepted while signing is off, or when it is itself validly signed; an
-all-zero key turns signing off. The key is never logged.
+Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html, as PX4): with a secret key
+(`signing_key`, e.g. from ``--signing-key FILE``) every frame sent is signed and every frame
+received must carry a valid signature with a fresh timestamp: unsigned and badly signed frames are
+refused and counted (`Stats.unsigned_refused`, `Stats.bad_signature`).
+
+* Per link, as the spec's C library keeps a ``mavlink_signing_t`` per channel: its own link id
+  in what it signs and its own send timestamp. One stream table for all links (PX4's global
+  ``signing_streams``): the last timestamp of each stream (link id, sysid, compid) of the
+  *sender*, so a signed frame replayed on another link (UDP -> API, a fresh TCP connection)
+  is as old there as on the link it was captured from, and refused.
+* The signature is checked before its timestamp moves the stream on (pymavlink moves it first:
+  one forged frame with a far-future timestamp would lock the real GCS out).
+* SETUP_SIGNING only over a secure channel (PX4: USB only): it is accepted when it arrives signed
+  with the current key (a GCS that holds the key rotates it, or turns signing off with the
+  all-zero key), or on a link configured ``secure`` (`LinkConfig.secure`, ``--signing-setup-link``:
+  a channel only the owner can reach). Anything else is refused, counted
+  (`Stats.setup_signing_refused`) and answered with a STATUSTEXT: an unsigned sender on the
+  network links can neither set a key nor turn signing off.
+* The key is never logged: the `tap` (the .tlog) gets SETUP_SIGNING with its key zeroed
+  (`redact_setup_signing`).
+
+TCP: at most `MAX_TCP_CLIENTS` clients per server; one more is accepted only by closing the
+client idle longest if it has been idle `TCP_EVICT_IDLE_S`, else it is closed at once (counted).
+A client silent for `TCP_IDLE_TIMEOUT_S` on both the wall and the simulation clock (`poll`'s
+``t_sim``) is closed. `poll` accepts at most `MAX_ACCEPTS_PER_POLL` connections, so a connect
+flood costs a bounded number of file descriptors and of work per boundary.
 """
 from __future__ import annotations
 
 import errno
 import hashlib
+import hmac
 import socket
+import struct
 import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot.mavlink.dialect import statustext
 from quadwire import cli
 
-__all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target", "read_signing_key"]
+__all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target", "read_signing_key", "redact_setup_signing",
+           "MESSAGES_PER_BOUNDARY", "MAX_TCP_CLIENTS", "TCP_IDLE_TIMEOUT_S"]
 
 MAX_DATAGRAM = 65535
 MAX_DATAGRAMS_PER_POLL = 64
 """Datagrams (or TCP reads) one `poll` takes in at most, over all links."""
 MAX_MESSAGES_PER_POLL = 64
 """Messages one `poll` returns at most; the rest stay in the sockets for the next one."""
+MESSAGES_PER_BOUNDARY = 16
+"""Most MAVLink datagrams (and messages) a vehicle shell takes in at one step boundary (every
+10 ms of simulation time: 1,600/s); a flood waits in the socket, whose buffer drops the excess."""
 _SIGNING_EPOCH = 1420070400
 """MAVLink signing timestamps count 10 us units from 2015-01-01 00:00:00 UTC."""
+_NEW_STREAM_AGE = 6000 * 1000
+"""A new signing stream is accepted if its timestamp is at most one minute (10 us units) behind ours."""
+MAX_STREAMS = 256
+"""Signing streams remembered (only a key holder can add one: the signature is checked first)."""
+MAX_TCP_CLIENTS = 8
+"""TCP clients served at once per TCP link."""
+TCP_IDLE_TIMEOUT_S = 10.0
+"""A TCP client that sent no valid frame for this long (wall and simulation time) is closed."""
+TCP_EVICT_IDLE_S = 2.0
+"""With every TCP slot taken, a new client takes the slot of the one idle longest if that one
+has been idle at least this long [s, wall]."""
+MAX_ACCEPTS_PER_POLL = 8
+"""TCP connections one `poll` accepts at most (the rest wait in the listen backlog)."""
+_KEY_OFFSET = 10
+"""Byte offset of secret_key in SETUP_SIGNING's payload (after initial_timestamp u64, target
+system and component u8)."""
 
 
 def _refuse_unsigned(_mav, _msg_id) -> bool:
     return False
+
+
+class _Parser(mavlink2.MAVLink):
+    """pymavlink's parser with the spec's signature check: the signature first, then the
+    timestamp against the endpoint's shared stream table (`streams`: (link id, sysid, compid)
+    -> last timestamp), which only a valid frame moves on."""
+
+    streams: dict = None
+
+    def check_signature(self, msgbuf, srcSystem, srcComponent) -> bool:
+        sg = self.signing
+        digest = hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        key = (msgbuf[-13], srcSystem, srcComponent)
+        streams = self.streams
+        last = streams.get(key)
+        if last is not None:
+            if timestamp <= last:
+                return False  # replayed or reordered
+        elif timestamp + _NEW_STREAM_AGE < sg.timestamp:
+            return False  # a new stream more than a minute old
+        elif len(streams) >= MAX_STREAMS:
+            del streams[min(streams, key=streams.get)]  # the stream silent longest
+        streams[key] = timestamp
+        sg.timestamp = max(sg.timestamp, timestamp)
+        return True
+
+
+def redact_setup_signing(frame: bytes) -> bytes:
+    """`frame` with the secret key of a SETUP_SIGNING (v2, any other frame is returned as it is)
+    zeroed and its CRC recomputed, so a log never holds a key (the signature, if any, no longer
+    verifies; log readers do not check it)."""
+    if len(frame) < 12 or frame[0] != mavlink2.PROTOCOL_MARKER_V2:
+        return frame
+    if int.from_bytes(frame[7:10], "little") != mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
+        return frame
+    n = frame[1]
+    out = bytearray(frame)
+    payload = 10
+    out[payload + _KEY_OFFSET:payload + min(n, _KEY_OFFSET + 32)] = bytes(max(0, min(n, _KEY_OFFSET + 32) - _KEY_OFFSET))
+    crc = mavlink2.x25crc(out[1:payload + n])
+    crc.accumulate(bytes((mavlink2.MAVLink_setup_signing_message.crc_extra,)))
+    out[payload + n:payload + n + 2] = struct.pack("<H", crc.crc)
+    return bytes(out)
 
 
 def read_signing_key(path: str) -> bytes:
@@ -86,12 +176,16 @@ class LinkConfig:
         UDP: where to send. Unused for TCP.
     local : (host, port)
         UDP: where to bind (port 0: any free port). TCP: where to listen.
+    secure : bool
+        A channel only the vehicle's owner can reach (PX4: USB): SETUP_SIGNING is accepted on it
+        unsigned. Network links are not (the default).
     """
 
     name: str
     kind: str = "udp"
     remote: tuple = ("127.0.0.1", 14550)
     local: tuple = ("127.0.0.1", 0)
+    secure: bool = False
 
 
 @dataclass
@@ -106,6 +200,12 @@ class Stats:
     bad_signature: int = 0
     deferred_polls: int = 0
     """Polls that stopped at their budget with data left in the sockets."""
+    setup_signing_refused: int = 0
+    """SETUP_SIGNING refused: unsigned, on a link that is not secure."""
+    tcp_refused: int = 0
+    """TCP connections closed at once: every slot taken by clients active recently."""
+    tcp_idle_closed: int = 0
+    """TCP clients closed for idling (`TCP_IDLE_TIMEOUT_S`) or evicted for a new client."""
 
 
 @dataclass
@@ -117,6 +217,9 @@ class _Peer:
     buf: bytearray = field(default_factory=bytearray)
     version: int = 0
     """MAVLink version the peer speaks: 0 not heard yet (we send 2), 1, or 2 (final)."""
+    heard_wall: float = 0.0
+    heard_sim: float | None = None
+    """When its last valid frame came [s, wall monotonic; simulation time or None]."""
 
 
 class MavlinkEndpoint:
@@ -134,8 +237,12 @@ class MavlinkEndpoint:
         self.sysid, self.compid = sysid, compid
         self.stats = Stats()
         self.tap = None
-        """``tap(link, msg, frame_bytes, incoming)`` for every frame accepted and sent (a logger), or None."""
+        """``tap(link, msg, frame_bytes, incoming)`` for every frame accepted and sent (a logger), or
+        None; SETUP_SIGNING comes with its key zeroed."""
         self.signing_key = None
+        self.streams: dict = {}
+        """The signing streams of every link: (sender link id, sysid, compid) -> last timestamp."""
+        self._refusal_said = -1e9
         self._udp_version: dict[int, int] = {}
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
@@ -144,19 +251,19 @@ class MavlinkEndpoint:
         self._udp_parsers: dict[int, object] = {}
         self._packers: dict[int, object] = {}
         for i, cfg in enumerate(self.configs):
-            self._packers[i] = self._new_mav()
+            self._packers[i] = self._new_mav(i)
             if cfg.kind == "udp":
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 s.setblocking(False)
                 s.bind(cfg.local)
                 self._udp[i] = s
-                self._udp_parsers[i] = self._new_mav()
+                self._udp_parsers[i] = self._new_mav(i)
                 self._udp_version[i] = 0
             elif cfg.kind == "tcp":
                 s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 s.bind(cfg.local)
-                s.listen(4)
+                s.listen(MAX_TCP_CLIENTS)
                 s.setblocking(False)
                 self._tcp_listen[i] = s
                 self._tcp_peers[i] = []
@@ -166,8 +273,11 @@ class MavlinkEndpoint:
             self.set_signing_key(signing_key)
 
     def _new_mav(self, link_id: int = 0):
-        mav = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+        """A parser (and packer) for link `link_id`, with that link's signing state and the
+        endpoint's shared stream table."""
+        mav = _Parser(None, srcSystem=self.sysid, srcComponent=self.compid)
         mav.robust_parsing = True  # bad bytes come back as BAD_DATA, never as exceptions
+        mav.streams = self.streams
         if getattr(self, "signing_key", None) is not None:
             self._sign(mav, link_id)
         return mav
@@ -179,8 +289,7 @@ class MavlinkEndpoint:
         sg.link_id = link_id & 0xFF
         sg.sign_outgoing = self.signing_key is not None
         sg.allow_unsigned_callback = _refuse_unsigned  # nothing unsigned passes (and pymavlink counts it)
-        if sg.timestamp <= 1:
-            sg.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+        sg.timestamp = max(sg.timestamp, int((time.time() - _SIGNING_EPOCH) * 1e5))
 
     def _all_mavs(self):
         yield from self._packers.items()
@@ -190,7 +299,8 @@ class MavlinkEndpoint:
                 yield i, p.parser
 
     def set_signing_key(self, key: bytes | None) -> None:
-        """Sign and require signatures with `key` (32 bytes) on every link; None or all zero: off."""
+        """Sign and require signatures with `key` (32 bytes) on every link; None or all zero: off.
+        The shell's own call (a key file); over MAVLink only through `_setup_signing`'s rules."""
         if key is not None and (len(key) != 32 or not any(key)):
             key = None
         self.signing_key = key
@@ -210,10 +320,25 @@ class MavlinkEndpoint:
         self.stats.bad_signature += sg.badsig_count - before[0]
         self.stats.unsigned_refused += sg.reject_count - before[1] - (sg.badsig_count - before[0])
 
-    def _setup_signing(self, msg) -> None:
+    def _setup_signing(self, msg, link: int) -> None:
+        """A SETUP_SIGNING received on `link`: applied if signed with the current key (signing
+        on: nothing unsigned gets this far) or on a secure link; refused and told otherwise."""
         if msg.target_system not in (0, self.sysid):
             return
-        self.set_signing_key(bytes(msg.secret_key))
+        key = bytes(msg.secret_key)
+        if self.signing and msg.get_signed():
+            self.set_signing_key(key)  # rotation, or the all-zero key: off (PX4: signed only)
+            return
+        if self.configs[link].secure:
+            if any(key):
+                self.set_signing_key(key)
+            return
+        self.stats.setup_signing_refused += 1
+        now = time.monotonic()
+        if now - self._refusal_said >= 1.0:  # told at most once a second (a flood costs nothing)
+            self._refusal_said = now
+            self.send(link, statustext(mavlink2.MAV_SEVERITY_WARNING,
+                                       "SETUP_SIGNING refused: not over a secure channel"))
 
     def local_address(self, link: int) -> tuple:
         sock = self._udp.get(link) or self._tcp_listen.get(link)
@@ -267,10 +392,15 @@ class MavlinkEndpoint:
             else:
                 peer.version = version
             self.stats.received += 1
+            if peer is not None:
+                peer.heard_wall, peer.heard_sim = self._now_wall, self._now_sim
+            if m.id == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING:
+                if self.tap is not None:
+                    self.tap(link, m, redact_setup_signing(raw), True)
+                self._setup_signing(m, link)
+                continue  # the endpoint's business: the vehicle never sees a key
             if self.tap is not None:
                 self.tap(link, m, raw, True)
-            if m.get_type() == "SETUP_SIGNING":
-                self._setup_signing(m)
             out.append(m)
         return out
 
@@ -279,11 +409,13 @@ class MavlinkEndpoint:
         return self._udp_version.get(link, 0)
 
     def poll(self, max_messages: int = MAX_MESSAGES_PER_POLL,
-             max_datagrams: int = MAX_DATAGRAMS_PER_POLL) -> list[tuple[int, object]]:
+             max_datagrams: int = MAX_DATAGRAMS_PER_POLL, t_sim: float | None = None) -> list[tuple[int, object]]:
         """Messages that arrived since the last call, [(link index, message)]: at most
         `max_datagrams` datagrams (or TCP reads) taken in and about `max_messages` messages
         (a datagram's messages are returned together); the rest waits for the next call.
-        The links take turns being read first."""
+        The links take turns being read first. `t_sim`: the simulation time [s] (TCP idle
+        timeouts need it to have passed on both clocks; None: the wall clock alone)."""
+        self._now_wall, self._now_sim = time.monotonic(), t_sim
         out = []
         budget = max_datagrams
         udp = list(self._udp.items())
@@ -305,15 +437,9 @@ class MavlinkEndpoint:
                 self.stats.deferred_polls += 1
                 return out
         for i, listen in self._tcp_listen.items():
-            while True:
-                try:
-                    conn, _addr = listen.accept()
-                except (BlockingIOError, InterruptedError):
-                    break
-                conn.setblocking(False)
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self._tcp_peers[i].append(_Peer(self._new_mav(i), conn))
-            for peer in list(self._tcp_peers[i]):
+            self._accept(i, listen)
+            peers = self._tcp_peers[i]
+            for peer in list(peers):
                 while budget > 0 and len(out) < max_messages:
                     budget -= 1
                     try:
@@ -323,11 +449,56 @@ class MavlinkEndpoint:
                     except OSError:
                         data = b""
                     if not data:
-                        peer.sock.close()
-                        self._tcp_peers[i].remove(peer)
+                        self._drop_peer(i, peer)
                         break
                     out.extend((i, m) for m in self._parse(peer.parser, data, peer=peer, link=i))
+            for peer in [p for p in peers if self._idle(p, TCP_IDLE_TIMEOUT_S)]:
+                self.stats.tcp_idle_closed += 1
+                self._drop_peer(i, peer)
         return out
+
+    # -- TCP clients --------------------------------------------------------------------------
+    _now_wall, _now_sim = 0.0, None
+
+    def _idle(self, peer: _Peer, limit: float) -> bool:
+        """Whether `peer` has sent no valid frame for `limit` seconds on the wall clock and, when
+        the shell gives it, on the simulation clock too (the Time rule)."""
+        if self._now_wall - peer.heard_wall < limit:
+            return False
+        return self._now_sim is None or peer.heard_sim is None or self._now_sim - peer.heard_sim >= limit
+
+    def _accept(self, link: int, listen: socket.socket) -> None:
+        """At most MAX_ACCEPTS_PER_POLL new connections; beyond MAX_TCP_CLIENTS the client idle
+        longest gives its slot if idle TCP_EVICT_IDLE_S, else the newcomer is closed at once."""
+        peers = self._tcp_peers[link]
+        for _ in range(MAX_ACCEPTS_PER_POLL):
+            try:
+                conn, _addr = listen.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # EMFILE and the like: try again at the next poll
+                return
+            if len(peers) >= MAX_TCP_CLIENTS:
+                oldest = min(peers, key=lambda p: p.heard_wall)
+                if self._idle(oldest, TCP_EVICT_IDLE_S):
+                    self.stats.tcp_idle_closed += 1
+                    self._drop_peer(link, oldest)
+                else:
+                    self.stats.tcp_refused += 1
+                    conn.close()
+                    continue
+            conn.setblocking(False)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            peers.append(_Peer(self._new_mav(link), conn, heard_wall=self._now_wall, heard_sim=self._now_sim))
+
+    def _drop_peer(self, link: int, peer: _Peer) -> None:
+        peer.sock.close()
+        if peer in self._tcp_peers[link]:
+            self._tcp_peers[link].remove(peer)
+
+    def tcp_clients(self, link: int) -> int:
+        """TCP clients connected now on `link`."""
+        return len(self._tcp_peers.get(link, ()))
 
     # -- send ---------------------------------------------------------------------------------
     def send(self, link: int | None, msg) -> None:
@@ -376,8 +547,7 @@ class MavlinkEndpoint:
                     except BlockingIOError:  # a slow reader: drop this packet, keep the client
                         self.stats.send_errors += 1
                     except OSError:
-                        peer.sock.close()
-                        self._tcp_peers[i].remove(peer)
+                        self._drop_peer(i, peer)
 
     def send_all(self, pairs) -> None:
         """Send [(link or None, msg)]."""
@@ -407,6 +577,9 @@ def add_link_arguments(group) -> None:
     group.add_argument("--signing-key", default=None, metavar="FILE", type=cli.existing_file,
                        help="MAVLink 2 signing: the 32-byte key (64 hex digits, or a passphrase hashed with SHA-256); "
                             "unsigned and badly signed frames are then refused")
+    group.add_argument("--signing-setup-link", default=None, metavar="LINK", choices=("gcs", "api", "tcp"),
+                       help="the one link on which an unsigned SETUP_SIGNING is accepted (as PX4's USB; default "
+                            "none: only one signed with the current key)")
     group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=cli.param_assignment,
                        help="set a parameter (repeatable)")
 
@@ -414,10 +587,11 @@ def add_link_arguments(group) -> None:
 def links_from_args(args) -> list:
     """The LinkConfigs that the options of `add_link_arguments` ask for."""
     links = []
+    secure = getattr(args, "signing_setup_link", None)
     if args.gcs:
-        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0)))
+        links.append(LinkConfig("gcs", "udp", parse_udp_target(args.gcs), (args.bind, 0), secure == "gcs"))
     if args.api:
-        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0)))
+        links.append(LinkConfig("api", "udp", parse_udp_target(args.api), (args.bind, 0), secure == "api"))
     if args.tcp is not None:
-        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp)))
+        links.append(LinkConfig("tcp", "tcp", local=(args.bind, args.tcp), secure=secure == "tcp"))
     return links

@@ -170,11 +170,14 @@ class Vehicle:
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return handle_command(self, msg, t_sim, t_wall)
         if t == "FILE_TRANSFER_PROTOCOL":
-            return self.ftp.handle(msg)
+            return self.ftp.handle(msg, link)
         if t.startswith("LOG_"):
             return self.log_transfer.handle(msg, link)
         if t.startswith("PARAM_"):
-            return self.param_protocol.handle(msg) or []
+            replies = self.param_protocol.handle(msg) or []
+            if t == "PARAM_SET":
+                self._announce_param(replies, link)
+            return replies
         if t == "MISSION_SET_CURRENT":
             return self._set_current(msg.seq, t_sim)
         if t.startswith("MISSION_"):
@@ -187,6 +190,14 @@ class Vehicle:
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             self.offboard.on_global_int(msg, t_sim, t_wall)
         return []
+
+    def _announce_param(self, replies: list, link: int) -> None:
+        """A PARAM_SET's PARAM_VALUE goes to every other link too (as PX4 broadcasts it), so a
+        second GCS learns what the first one changed."""
+        others = [k for k in self.telemetry.all_links() if k != link]
+        for msg in replies:
+            if msg.get_type() == "PARAM_VALUE":
+                self.status.outbox.extend((k, msg) for k in others)
 
     def _set_current(self, seq: int, t: float) -> list:
         if not self.navigator.missions.set_current(seq, t):
@@ -208,6 +219,8 @@ class Vehicle:
         out.extend(self.navigator.mission.poll(t_sim, t_wall))
         if self.log_transfer.busy:
             out.extend(self.log_transfer.poll())
+        if self.ftp.busy:
+            out.extend(self.ftp.poll())  # CRCs and bursts, a budget per boundary
         self.messages.observe(t_sim)
         for link, mid in self.telemetry.due(t_sim):
             msg = self.messages.build(mid, t_sim)

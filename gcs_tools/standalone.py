@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 from autopilot.log_store import DirectoryLogStore, attach_flight_logs
-from autopilot.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
+from autopilot.mavlink_endpoint import (MESSAGES_PER_BOUNDARY, MavlinkEndpoint, add_link_arguments, links_from_args,
+                                       read_signing_key)
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from gcs_tools.simulate import Runner
@@ -134,6 +135,8 @@ class StandaloneServer:
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / sim.plant.config.Ts)))
         self.running = True
         self.late_s = 0.0
+        self.boundary_worst_s = 0.0
+        """The longest step boundary (MAVLink in, poll, replies out) so far [s, wall]."""
 
     def run(self, duration: float | None = None) -> None:
         """Run until `duration` [s of simulation time] or stop()."""
@@ -146,12 +149,13 @@ class StandaloneServer:
             now = time.monotonic()
             if log is not None:
                 log.t_s = sim.t  # the time of this boundary's frames
-            for link, msg in ep.poll():
+            for link, msg in ep.poll(MESSAGES_PER_BOUNDARY, MESSAGES_PER_BOUNDARY, t_sim=sim.t):
                 for reply in sim.handle(msg, now, link):
                     ep.send(link, reply)
             ep.send_all(sim.poll(now))
             if log is not None:
                 log.observe(sim.t, sim.vehicle)  # opens a log on arming, closes it on disarm
+            self.boundary_worst_s = max(self.boundary_worst_s, time.monotonic() - now)
             if math.isfinite(self.speed):
                 target = wall0 + (sim.t - t0) / self.speed
                 delay = target - time.monotonic()
@@ -228,7 +232,8 @@ def main(argv=None) -> int:
         endpoint.close()
         st = endpoint.stats
         print(f"quadpilot standalone: stopped at t = {sim.t:.3f} s; received {st.received}, sent {st.sent}, "
-              f"bad {st.bad_packets}, mavlink1 dropped {st.mavlink1_dropped}", flush=True)
+              f"bad {st.bad_packets}, mavlink1 dropped {st.mavlink1_dropped}, worst boundary "
+              f"{server.boundary_worst_s * 1e3:.2f} ms", flush=True)
     return 0
 
 

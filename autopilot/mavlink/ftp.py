@@ -23,6 +23,14 @@ Burst reads send up to :data:`BURST_PACKETS` data packets for one request (the l
 burst_complete = 1; the client asks for the next burst from where it ended), and a NAK EndOfFile
 when the file ends on a packet boundary, as PX4 does.
 
+Work per step boundary is bounded (issue 24): what grows with a file is sliced across
+boundaries. CalcFileCRC32 and BurstReadFile are *jobs*: `handle` queues them (at most
+:data:`MAX_JOBS`; more: NAK Fail; a retry of a queued request is absorbed) and `poll`, called
+once a boundary, advances them by at most :data:`BYTES_PER_POLL` bytes read and
+:data:`PACKETS_PER_POLL` replies, so one request, or a burst of 16 on a 28 MB log, costs a
+boundary what a 256 kB read costs, never the whole file. The other requests read at most one
+payload (239 bytes) or one directory listing and are answered at once.
+
 Files are :class:`VirtualFile` objects (size and ``read(offset, n)``): the shell or the
 vehicle supplies them (`@PARAM/param.pck` from the parameter registry, log files through an
 injected reader); nothing here touches a disk.
@@ -38,7 +46,8 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import INT32
 
 __all__ = ["FtpServer", "VirtualFile", "VirtualTree", "param_pack", "Header", "parse_payload", "build_payload",
-           "OP", "ERR", "MAX_DATA", "MAX_SESSIONS", "BURST_PACKETS", "vehicle_tree"]
+           "OP", "ERR", "MAX_DATA", "MAX_SESSIONS", "BURST_PACKETS", "vehicle_tree", "BYTES_PER_POLL",
+           "PACKETS_PER_POLL", "MAX_JOBS"]
 
 MAX_DATA = 239
 """Data bytes in one payload."""
@@ -46,6 +55,15 @@ MAX_SESSIONS = 4
 BURST_PACKETS = 64
 """Data packets sent for one BurstReadFile request (~15 kB)."""
 HEADER = struct.Struct("<HBBBBBBI")
+BYTES_PER_POLL = 256 * 1024
+"""File bytes the jobs read per `FtpServer.poll` (a boundary every 10 ms: 25 MB/s; zlib's CRC
+and a page-cache read of this take ~0.2 ms)."""
+CRC_CHUNK = 64 * 1024
+"""Bytes one read of a CRC job asks for."""
+PACKETS_PER_POLL = 16
+"""Burst data packets sent per `FtpServer.poll` over all jobs (1,600/s, ~380 kB/s)."""
+MAX_JOBS = 4
+"""CRC and burst jobs queued at once."""
 
 
 class OP:
@@ -181,10 +199,28 @@ def _as_file(x) -> VirtualFile | None:
     return VirtualFile.of_bytes(x)
 
 
+def _message(to, h: Header):
+    return M.MAVLink_file_transfer_protocol_message(0, to[0], to[1], build_payload(h))
+
+
 @dataclass
 class _Session:
     path: str
     file: VirtualFile
+
+
+@dataclass
+class _Job:
+    """A request whose work grows with a file, advanced by `FtpServer.poll`."""
+
+    req: Header
+    link: int
+    to: tuple
+    file: VirtualFile
+    offset: int
+    crc: int = 0
+    sent: int = 0
+    """Burst packets sent so far."""
 
 
 class FtpServer:
@@ -201,19 +237,39 @@ class FtpServer:
         self.tree = tree
         self.sysid = sysid
         self.sessions: dict[int, _Session] = {}
+        self.jobs: list[_Job] = []
+        """CRC and burst jobs in progress, oldest first."""
+        self.bytes_read = 0
+        """File bytes the jobs read at the last `poll` (what the budget bounds)."""
 
-    def handle(self, msg) -> list:
-        """Replies (FILE_TRANSFER_PROTOCOL messages to the sender) to one request."""
+    def handle(self, msg, link: int = 0) -> list:
+        """Immediate replies (FILE_TRANSFER_PROTOCOL messages to the sender) to one request;
+        a CRC or a burst is queued and answered from `poll`, on `link`."""
         if msg.target_system not in (0, self.sysid):
             return []
         req = parse_payload(msg.payload)
         to = (msg.get_srcSystem(), msg.get_srcComponent())
-        return [M.MAVLink_file_transfer_protocol_message(0, to[0], to[1], build_payload(h))
-                for h in self.respond(req)]
+        return [_message(to, h) for h in self._answer(req, link, to)]
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.jobs)
+
+    def poll(self) -> list:
+        """[(link, FILE_TRANSFER_PROTOCOL)] of the jobs, advanced by at most BYTES_PER_POLL bytes
+        read and PACKETS_PER_POLL burst packets."""
+        return [(job.link, _message(job.to, h)) for job, h in self._advance(BYTES_PER_POLL, PACKETS_PER_POLL)]
 
     # -- the protocol machine on decoded headers (what the tests drive) ----------------------
     def respond(self, req: Header) -> list[Header]:
-        """Reply headers to one request header."""
+        """Every reply header to one request, its job (if any) run to its end (for tests and
+        tools; the vehicle answers through `handle` and `poll`)."""
+        out = self._answer(req, -1, None)
+        while any(j.link == -1 for j in self.jobs):
+            out.extend(h for job, h in self._advance(1 << 62, 1 << 30) if job.link == -1)
+        return out
+
+    def _answer(self, req: Header, link: int, to) -> list[Header]:
         if req.size > MAX_DATA:
             return [self._nak(req, ERR.INVALID_DATA_SIZE)]
         op = req.opcode
@@ -225,21 +281,115 @@ class FtpServer:
             if op == OP.READ_FILE:
                 return [self._read(req)]
             if op == OP.BURST_READ_FILE:
-                return self._burst(req)
+                return self._queue_burst(req, link, to)
             if op == OP.TERMINATE_SESSION:
+                self._cancel(req.session)
                 if self.sessions.pop(req.session, None) is None:
                     return [self._nak(req, ERR.INVALID_SESSION)]
                 return [self._ack(req)]
             if op == OP.RESET_SESSIONS:
                 self.sessions.clear()
+                self.jobs = [j for j in self.jobs if j.req.opcode != OP.BURST_READ_FILE]
                 return [self._ack(req)]
             if op == OP.CALC_FILE_CRC32:
-                return [self._crc(req)]
+                return self._queue_crc(req, link, to)
             if op in WRITE_OPS:
                 return [self._nak(req, ERR.FILE_PROTECTED)]
             return [self._nak(req, ERR.UNKNOWN_COMMAND)]
         except Exception:  # noqa: BLE001 - a provider's failure is a NAK, never a dead vehicle
             return [self._nak(req, ERR.FAIL)]
+
+    # -- jobs ---------------------------------------------------------------------------------
+    def _cancel(self, session: int) -> None:
+        self.jobs = [j for j in self.jobs if not (j.req.opcode == OP.BURST_READ_FILE and j.req.session == session)]
+
+    def _queued(self, req: Header, link: int, to) -> bool:
+        """A retry of a queued request (same sender, seq, opcode, session): absorbed."""
+        return any(j.link == link and j.to == to and j.req.seq == req.seq and j.req.opcode == req.opcode
+                   and j.req.session == req.session for j in self.jobs)
+
+    def _queue(self, job: _Job) -> list[Header]:
+        if len(self.jobs) >= MAX_JOBS:
+            return [self._nak(job.req, ERR.FAIL)]
+        self.jobs.append(job)
+        return []
+
+    def _queue_crc(self, req: Header, link: int, to) -> list[Header]:
+        if self._queued(req, link, to):
+            return []
+        f = self.tree.open(self._path(req))
+        if f is None:
+            return [self._nak(req, ERR.FILE_NOT_FOUND)]
+        return self._queue(_Job(req, link, to, f, 0))
+
+    def _queue_burst(self, req: Header, link: int, to) -> list[Header]:
+        s = self.sessions.get(req.session)
+        if s is None:
+            return [self._nak(req, ERR.INVALID_SESSION)]
+        if req.offset >= s.file.size:
+            return [self._nak(req, ERR.EOF, burst_complete=1)]
+        if self._queued(req, link, to):
+            return []
+        self._cancel(req.session)  # a new burst on a session replaces the one in progress
+        return self._queue(_Job(req, link, to, s.file, req.offset))
+
+    def _advance(self, byte_budget: int, packet_budget: int) -> list[tuple[_Job, Header]]:
+        """Run the jobs, oldest first, within the budgets; finished jobs leave the queue."""
+        out: list[tuple[_Job, Header]] = []
+        spent = 0
+        for job in list(self.jobs):
+            if spent >= byte_budget or packet_budget <= 0:
+                break
+            try:
+                if job.req.opcode == OP.CALC_FILE_CRC32:
+                    done, n, replies = self._crc_step(job, byte_budget - spent)
+                else:
+                    done, n, replies = self._burst_step(job, packet_budget)
+                    packet_budget -= len(replies)
+            except Exception:  # noqa: BLE001 - a provider's failure is a NAK
+                done, n, replies = True, 0, [self._nak(job.req, ERR.FAIL)]
+            spent += n
+            out.extend((job, h) for h in replies)
+            if done:
+                self.jobs.remove(job)
+        self.bytes_read = spent
+        return out
+
+    def _crc_step(self, job: _Job, budget: int) -> tuple[bool, int, list[Header]]:
+        f, n = job.file, 0
+        while job.offset < f.size and n < budget:
+            chunk = bytes(f.read(job.offset, min(CRC_CHUNK, budget - n, f.size - job.offset)))
+            if not chunk:
+                break
+            job.crc = zlib.crc32(chunk, job.crc)
+            job.offset += len(chunk)
+            n += len(chunk)
+        if job.offset < f.size and n > 0:
+            return False, n, []
+        return True, n, [self._ack(job.req, struct.pack("<I", job.crc & 0xFFFFFFFF))]
+
+    def _burst_step(self, job: _Job, budget: int) -> tuple[bool, int, list[Header]]:
+        """Up to `budget` packets of the burst (BURST_PACKETS in all), as PX4 sends them: the
+        last with burst_complete = 1, a NAK EndOfFile after a file that ends on a packet boundary."""
+        req, size = job.req, job.file.size
+        n = req.size if 0 < req.size <= MAX_DATA else MAX_DATA
+        out, nbytes = [], 0
+        while len(out) < budget:
+            off = job.offset
+            chunk = bytes(job.file.read(off, min(n, size - off)))
+            job.sent += 1
+            nbytes += len(chunk)
+            job.offset += len(chunk)
+            end = job.offset >= size or not chunk
+            last = job.sent >= BURST_PACKETS or end
+            if end and len(chunk) == n:  # ends on a packet boundary: say EOF after it
+                out.append(self._ack(req, chunk, offset=off, seq_add=job.sent))
+                out.append(self._nak(req, ERR.EOF, offset=job.offset, seq_add=job.sent + 1, burst_complete=1))
+                return True, nbytes, out
+            out.append(self._ack(req, chunk, offset=off, seq_add=job.sent, burst_complete=int(last)))
+            if last:
+                return True, nbytes, out
+        return False, nbytes, out
 
     @staticmethod
     def _path(req: Header) -> str:
@@ -292,42 +442,6 @@ class FtpServer:
             return self._nak(req, ERR.EOF)
         n = req.size if 0 < req.size <= MAX_DATA else MAX_DATA
         return self._ack(req, bytes(s.file.read(req.offset, min(n, s.file.size - req.offset))))
-
-    def _burst(self, req: Header) -> list[Header]:
-        s = self.sessions.get(req.session)
-        if s is None:
-            return [self._nak(req, ERR.INVALID_SESSION)]
-        size = s.file.size
-        if req.offset >= size:
-            return [self._nak(req, ERR.EOF, burst_complete=1)]
-        n = req.size if 0 < req.size <= MAX_DATA else MAX_DATA
-        out = []
-        off = req.offset
-        for k in range(BURST_PACKETS):
-            chunk = bytes(s.file.read(off, min(n, size - off)))
-            last = k == BURST_PACKETS - 1 or off + len(chunk) >= size or not chunk
-            out.append(self._ack(req, chunk, offset=off, seq_add=k + 1, burst_complete=int(last)))
-            off += len(chunk)
-            if last:
-                break
-        if off >= size and len(out[-1].data) == n:
-            # Ends on a packet boundary: say EOF (a short last packet says it by itself).
-            out[-1].burst_complete = 0
-            out.append(self._nak(req, ERR.EOF, offset=off, seq_add=len(out) + 1, burst_complete=1))
-        return out
-
-    def _crc(self, req: Header) -> Header:
-        f = self.tree.open(self._path(req))
-        if f is None:
-            return self._nak(req, ERR.FILE_NOT_FOUND)
-        crc, off = 0, 0
-        while off < f.size:
-            chunk = bytes(f.read(off, min(4096, f.size - off)))
-            if not chunk:
-                break
-            crc = zlib.crc32(chunk, crc)
-            off += len(chunk)
-        return self._ack(req, struct.pack("<I", crc & 0xFFFFFFFF))
 
 
 # -- @PARAM/param.pck ------------------------------------------------------------------------------

@@ -99,6 +99,10 @@ class TelemetryScheduler:
         """Note a link a message came in on."""
         self._seen.add(link)
 
+    def all_links(self) -> list[int]:
+        """The links the vehicle talks on (the shell's, else those heard from)."""
+        return self._all_links()
+
     def _all_links(self) -> list[int]:
         return sorted(set(self.links) if self.links is not None else self._seen)
 
