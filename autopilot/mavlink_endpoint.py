@@ -136,7 +136,8 @@ def redact_setup_signing(frame: bytes) -> bytes:
     n = frame[1]
     out = bytearray(frame)
     payload = 10
-    out[payload + _KEY_OFFSET:payload + min(n, _KEY_OFFSET + 32)] = bytes(max(0, min(n, _KEY_OFFSET + 32) - _KEY_OFFSET))
+    key_end = payload + min(n, _KEY_OFFSET + 32)  # MAVLink 2 trims trailing zeros
+    out[payload + _KEY_OFFSET:key_end] = bytes(max(0, key_end - payload - _KEY_OFFSET))
     crc = mavlink2.x25crc(out[1:payload + n])
     crc.accumulate(bytes((mavlink2.MAVLink_setup_signing_message.crc_extra,)))
     out[payload + n:payload + n + 2] = struct.pack("<H", crc.crc)

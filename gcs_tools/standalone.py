@@ -20,8 +20,13 @@ import time
 import numpy as np
 
 from autopilot.log_store import DirectoryLogStore, attach_flight_logs
-from autopilot.mavlink_endpoint import (MESSAGES_PER_BOUNDARY, MavlinkEndpoint, add_link_arguments, links_from_args,
-                                       read_signing_key)
+from autopilot.mavlink_endpoint import (
+    MESSAGES_PER_BOUNDARY,
+    MavlinkEndpoint,
+    add_link_arguments,
+    links_from_args,
+    read_signing_key,
+)
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.vehicle import Vehicle
 from gcs_tools.simulate import Runner
