@@ -4,6 +4,7 @@ Zenoh messages on every key of its bus, while a GCS watches the altitude.
     python bench/fuzz.py                      # 100,000 + 100,000, real time, hover at 10 m
     python bench/fuzz.py --mavlink 20000 --zenoh 20000 --alt 5
     python bench/fuzz.py --signed             # the Zenoh mutations signed with the run key
+    python bench/fuzz.py --crc                # FTP CRC32 of a 28 MB log while hovering, 3 runs
 
 Starts `sitl up --realtime` on free ports, arms and takes off over MAVLink, waits until the
 hover settles, then floods: first MAVLink (valid frames of the messages a GCS sends, then
@@ -47,13 +48,13 @@ HOME_ALT = 488.0
 class Vehicle:
     """`sitl up --realtime` on free ports, its output kept."""
 
-    def __init__(self, controller: str):
+    def __init__(self, controller: str, extra=()):
         self.gcs_port, self.api_port = transport.free_port(), transport.free_port()
         self.port = transport.free_port_pair()
         self.vehicle = f"fuzz{self.port}"
         argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--realtime", "--controller", controller,
                 "--port", str(self.port), "--vehicle", self.vehicle, "--gcs", f"127.0.0.1:{self.gcs_port}",
-                "--api", f"127.0.0.1:{self.api_port}"]
+                "--api", f"127.0.0.1:{self.api_port}", *extra]
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      start_new_session=True)
         self.lines: list[str] = []
@@ -86,6 +87,7 @@ class Gcs:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         self.alts: list[tuple[float, float]] = []
         self.acks: list = []
+        self.ftp: list = []
         self.heartbeats = 0
         self._stop = False
         self._lock = threading.Lock()
@@ -110,6 +112,8 @@ class Gcs:
                 self.alts.append((time.monotonic(), -m.z))
             elif t == "COMMAND_ACK":
                 self.acks.append(m)
+            elif t == "FILE_TRANSFER_PROTOCOL":
+                self.ftp.append((time.monotonic(), m))
             elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.heartbeats += 1
 
@@ -311,6 +315,87 @@ def altitude_error(gcs: Gcs, t0: float, t1: float, alt: float) -> tuple[float, i
     return (max(abs(z - alt) for z in zs) if zs else math.inf), len(zs)
 
 
+# --------------------------------------------------------------------------- FTP CRC (issue 24)
+
+CRC_LOG_BYTES = 28 * 1024 * 1024
+
+
+def crc_case(args) -> bool:
+    """`--crc`: a 28 MB log in the vehicle's log folder; while it hovers, one CalcFileCRC32 of it,
+    then bursts of 16 for `--crc-seconds`; prints per run the time to the first CRC, the replies,
+    the altitude error and the autopilot's worst step boundary. Goal: within 0.5 m every run."""
+    import shutil
+    import tempfile
+    import zlib
+
+    from autopilot.mavlink import ftp
+
+    ok = True
+    for run in range(args.runs):
+        root = tempfile.mkdtemp(prefix="fuzz_crc_")
+        day = os.path.join(root, "2026-01-01")
+        os.makedirs(day)
+        data = os.urandom(CRC_LOG_BYTES)
+        with open(os.path.join(day, "00_00_00.ulg"), "wb") as f:
+            f.write(data)
+        want = zlib.crc32(data) & 0xFFFFFFFF
+        path = b"log/00_00_00.ulg"
+        v = Vehicle(args.controller, ("--log-dir", root))
+        gcs = Gcs(v.gcs_port)
+        gcs.start()
+        try:
+            try:
+                hover(gcs, args.alt)
+            except SystemExit as e:
+                recent = [round(z, 2) for _t, z in gcs.alts[-20:]]
+                print(f"fuzz crc run {run + 1}: {e}; last altitudes {recent}; load {os.getloadavg()[0]:.1f}")
+                for line in v.lines:
+                    if "FAILSAFE" in line or "Traceback" in line or "Error" in line or "stalled" in line:
+                        print(f"  {line[:200]}")
+                ok = False
+                continue
+            load = os.getloadavg()[0]
+            seq = [0]
+
+            def ask(n):
+                for _ in range(n):
+                    seq[0] += 2
+                    payload = ftp.build_payload(ftp.Header(seq[0], 0, ftp.OP.CALC_FILE_CRC32, len(path), data=path))
+                    with gcs._lock:
+                        gcs.conn.mav.file_transfer_protocol_send(0, 1, 1, payload)
+            t0 = time.monotonic()
+            n0 = len(gcs.ftp)
+            ask(1)
+            wait_for(lambda: len(gcs.ftp) > n0, 30, "the first CRC")
+            first_s = gcs.ftp[n0][0] - t0
+            h = ftp.parse_payload(gcs.ftp[n0][1].payload)
+            crc_ok = h.opcode == ftp.OP.ACK and struct.unpack("<I", h.data[:4])[0] == want
+            asked = 1
+            while time.monotonic() - t0 < args.crc_seconds:
+                ask(16)
+                asked += 16
+                before = len(gcs.ftp)
+                end = time.monotonic() + 5
+                while len(gcs.ftp) - before < 16 and time.monotonic() < end:
+                    time.sleep(0.05)
+            time.sleep(2.0)
+            err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
+            heads = [ftp.parse_payload(m.payload) for _t, m in gcs.ftp[n0:]]
+            good = sum(1 for x in heads if x.opcode == ftp.OP.ACK and struct.unpack("<I", x.data[:4])[0] == want)
+            naks = sum(1 for x in heads if x.opcode == ftp.OP.NAK)
+        finally:
+            gcs.close()
+            code = v.stop()
+            shutil.rmtree(root, ignore_errors=True)
+        worst = next((x for x in v.lines if "worst" in x and "boundaries" in x), "")
+        worst = worst[worst.find("boundaries"):].split("),")[0] + ")" if worst else "(no status line)"
+        print(f"fuzz crc run {run + 1}: load {load:.1f}; first CRC of 28 MB in {first_s:.2f} s "
+              f"({'right' if crc_ok else 'WRONG'}); {asked} requests, {good} right CRCs, {naks} NAKs (busy); "
+              f"altitude error {err:.3f} m ({n} positions); autopilot {worst}; exit {code}", flush=True)
+        ok &= crc_ok and err < 0.5
+    return ok
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--mavlink", type=int, default=100_000, help="mutated MAVLink datagrams (default 100000)")
@@ -320,7 +405,14 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="ekf-lqr", choices=("lmi", "ekf-lqr"))
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--signed", action="store_true", help="sign the Zenoh mutations with the run key (an insider)")
+    ap.add_argument("--crc", action="store_true", help="only the FTP CRC case (issue 24): CRCs of a 28 MB log")
+    ap.add_argument("--crc-seconds", type=float, default=10.0, help="--crc: seconds of bursts of 16 (default 10)")
+    ap.add_argument("--runs", type=int, default=3, help="--crc: runs (default 3)")
     args = ap.parse_args(argv)
+    if args.crc:
+        ok = crc_case(args)
+        print("fuzz: PASS" if ok else "fuzz: FAIL")
+        return 0 if ok else 1
     v = Vehicle(args.controller)
     gcs = Gcs(v.gcs_port)
     gcs.start()

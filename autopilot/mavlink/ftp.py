@@ -482,7 +482,15 @@ def vehicle_tree(registry, logs=None) -> VirtualTree:
     """The vehicle's FTP tree: ``@PARAM/param.pck`` (``?withdefaults=1`` for the defaults
     form) and, with a log store (`autopilot.mavlink.log_transfer`), ``log/`` with its files."""
     tree = VirtualTree()
-    tree.add_file("@PARAM/param.pck", lambda query: param_pack(registry, "withdefaults=1" in query))
+    packs: dict = {}
+
+    def pack(query):  # rebuilt only when a value changed (an open or a listing costs no pack)
+        key = ("withdefaults=1" in query, tuple(registry.get(n) for n in registry.names))
+        if key not in packs:
+            packs.clear()
+            packs[key] = param_pack(registry, key[0])
+        return packs[key]
+    tree.add_file("@PARAM/param.pck", pack)
     if logs is not None:
         def list_logs():
             return [(e.name, e.size) for e in logs.entries()]
