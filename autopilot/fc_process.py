@@ -65,6 +65,8 @@ MAVLINK_WALL_BUDGET_S = 0.002
 """Vehicle mode: wall time after which a boundary handles no further incoming message [s]: a
 handler of bounded cost times MAVLINK_PER_BOUNDARY cannot stretch the boundary past it
 (the requests whose work grows with a file are sliced by their protocol machines)."""
+SLOW_BOUNDARY_S = 0.02
+"""Vehicle mode: a step boundary longer than this [s, wall] is counted and reported."""
 STALL_ALERT_S = 5.0
 """Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust."""
 PLANT_LOST_LINGER = 3.0
@@ -548,6 +550,9 @@ class VehicleShell(FcShell):
         """The longest boundary so far [s, wall]."""
         self._mavlink_pending: collections.deque = collections.deque()
         self.mavlink_deferred = 0
+        self.slow_boundaries = 0
+        """Boundaries longer than SLOW_BOUNDARY_S."""
+        self._slow_said = -math.inf
         """Boundaries that left taken-in messages for the next one (MAVLINK_WALL_BUDGET_S)."""
         self._next_boundary = self.steps_per_poll
         self._paused_since: float | None = None
@@ -743,18 +748,33 @@ class VehicleShell(FcShell):
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
         self._take_mavlink(t, now)
+        t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
         self._forward_faults(t)
+        t_poll = time.monotonic()
         rows = None
         if log is not None:
             log.observe(t, vehicle)  # opens a log on arming, closes it on disarm
             rows = None if sample is None else self._log_rows(sample)
         self.boundaries += 1
-        took = time.monotonic() - now
+        end = time.monotonic()
+        took = end - now
         self.boundary_wall += took
         if took > self.boundary_worst:
             self.boundary_worst = took
+        if took > SLOW_BOUNDARY_S:
+            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
         return rows
+
+    def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
+        """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
+        where its time went (MAVLink in, vehicle poll and replies out, the logger)."""
+        self.slow_boundaries += 1
+        now = time.monotonic()
+        if now - self._slow_said >= 5.0:
+            self._slow_said = now
+            self.say(f"slow boundary {took * 1e3:.1f} ms at t = {t:.2f} s (MAVLink in {parts[0] * 1e3:.1f}, "
+                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; {self.slow_boundaries} so far)")
 
     def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
         """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
@@ -818,7 +838,7 @@ class VehicleShell(FcShell):
         st = self.endpoint.stats
         per = self.boundary_wall / self.boundaries * 1e6 if self.boundaries else 0.0
         return (super()._status_text() + f"; boundaries {self.boundaries} ({per:.0f} us each, worst "
-                f"{self.boundary_worst * 1e3:.2f} ms), "
+                f"{self.boundary_worst * 1e3:.2f} ms, {self.slow_boundaries} over {SLOW_BOUNDARY_S * 1e3:g} ms), "
                 f"mavlink in {st.received} out {st.sent} bad {st.bad_packets}, faults {self.faults_sent}")
 
 

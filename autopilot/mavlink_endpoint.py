@@ -231,10 +231,16 @@ class MavlinkEndpoint:
     links : list of LinkConfig
     sysid, compid : int
         Our system and component id in every packet sent.
+    signing_key : bytes, optional
+        32 bytes: sign and require signatures from the start.
+    tcp_idle_timeout_s : float
+        A TCP client silent this long [s, wall and simulation time] is closed.
     """
 
-    def __init__(self, links: list[LinkConfig], sysid: int = 1, compid: int = 1, signing_key: bytes | None = None):
+    def __init__(self, links: list[LinkConfig], sysid: int = 1, compid: int = 1, signing_key: bytes | None = None,
+                 tcp_idle_timeout_s: float = TCP_IDLE_TIMEOUT_S):
         self.configs = list(links)
+        self.tcp_idle_timeout_s = tcp_idle_timeout_s
         self.sysid, self.compid = sysid, compid
         self.stats = Stats()
         self.tap = None
@@ -453,7 +459,7 @@ class MavlinkEndpoint:
                         self._drop_peer(i, peer)
                         break
                     out.extend((i, m) for m in self._parse(peer.parser, data, peer=peer, link=i))
-            for peer in [p for p in peers if self._idle(p, TCP_IDLE_TIMEOUT_S)]:
+            for peer in [p for p in peers if self._idle(p, self.tcp_idle_timeout_s)]:
                 self.stats.tcp_idle_closed += 1
                 self._drop_peer(i, peer)
         return out

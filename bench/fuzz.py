@@ -323,77 +323,81 @@ CRC_LOG_BYTES = 28 * 1024 * 1024
 def crc_case(args) -> bool:
     """`--crc`: a 28 MB log in the vehicle's log folder; while it hovers, one CalcFileCRC32 of it,
     then bursts of 16 for `--crc-seconds`; prints per run the time to the first CRC, the replies,
-    the altitude error and the autopilot's worst step boundary. Goal: within 0.5 m every run."""
+    the altitude error and the autopilot's boundary figures. Goal: within 0.5 m every run."""
+    ok = True
+    for run in range(args.runs):
+        ok &= _crc_run(args, run)
+    return ok
+
+
+def _ask_crc(gcs: Gcs, seq: int, path: bytes, n: int) -> int:
+    """n CalcFileCRC32 requests of `path` from seq on; returns the next seq."""
+    from autopilot.mavlink import ftp
+
+    for _ in range(n):
+        payload = ftp.build_payload(ftp.Header(seq, 0, ftp.OP.CALC_FILE_CRC32, len(path), data=path))
+        with gcs._lock:
+            gcs.conn.mav.file_transfer_protocol_send(0, 1, 1, payload)
+        seq += 2
+    return seq
+
+
+def _crc_run(args, run: int) -> bool:
     import shutil
     import tempfile
     import zlib
 
     from autopilot.mavlink import ftp
 
-    ok = True
-    for run in range(args.runs):
-        root = tempfile.mkdtemp(prefix="fuzz_crc_")
-        day = os.path.join(root, "2026-01-01")
-        os.makedirs(day)
-        data = os.urandom(CRC_LOG_BYTES)
-        with open(os.path.join(day, "00_00_00.ulg"), "wb") as f:
-            f.write(data)
-        want = zlib.crc32(data) & 0xFFFFFFFF
-        path = b"log/00_00_00.ulg"
-        v = Vehicle(args.controller, ("--log-dir", root))
-        gcs = Gcs(v.gcs_port)
-        gcs.start()
+    root = tempfile.mkdtemp(prefix="fuzz_crc_")
+    os.makedirs(os.path.join(root, "2026-01-01"))
+    data = os.urandom(CRC_LOG_BYTES)
+    with open(os.path.join(root, "2026-01-01", "00_00_00.ulg"), "wb") as f:
+        f.write(data)
+    want, path = zlib.crc32(data) & 0xFFFFFFFF, b"log/00_00_00.ulg"
+    v = Vehicle(args.controller, ("--log-dir", root))
+    gcs = Gcs(v.gcs_port)
+    gcs.start()
+    try:
         try:
-            try:
-                hover(gcs, args.alt)
-            except SystemExit as e:
-                recent = [round(z, 2) for _t, z in gcs.alts[-20:]]
-                print(f"fuzz crc run {run + 1}: {e}; last altitudes {recent}; load {os.getloadavg()[0]:.1f}")
-                for line in v.lines:
-                    if "FAILSAFE" in line or "Traceback" in line or "Error" in line or "stalled" in line:
-                        print(f"  {line[:200]}")
-                ok = False
-                continue
-            load = os.getloadavg()[0]
-            seq = [0]
-
-            def ask(n):
-                for _ in range(n):
-                    seq[0] += 2
-                    payload = ftp.build_payload(ftp.Header(seq[0], 0, ftp.OP.CALC_FILE_CRC32, len(path), data=path))
-                    with gcs._lock:
-                        gcs.conn.mav.file_transfer_protocol_send(0, 1, 1, payload)
-            t0 = time.monotonic()
-            n0 = len(gcs.ftp)
-            ask(1)
-            wait_for(lambda: len(gcs.ftp) > n0, 30, "the first CRC")
-            first_s = gcs.ftp[n0][0] - t0
-            h = ftp.parse_payload(gcs.ftp[n0][1].payload)
-            crc_ok = h.opcode == ftp.OP.ACK and struct.unpack("<I", h.data[:4])[0] == want
-            asked = 1
-            while time.monotonic() - t0 < args.crc_seconds:
-                ask(16)
-                asked += 16
-                before = len(gcs.ftp)
-                end = time.monotonic() + 5
-                while len(gcs.ftp) - before < 16 and time.monotonic() < end:
-                    time.sleep(0.05)
-            time.sleep(2.0)
-            err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
-            heads = [ftp.parse_payload(m.payload) for _t, m in gcs.ftp[n0:]]
-            good = sum(1 for x in heads if x.opcode == ftp.OP.ACK and struct.unpack("<I", x.data[:4])[0] == want)
-            naks = sum(1 for x in heads if x.opcode == ftp.OP.NAK)
-        finally:
-            gcs.close()
-            code = v.stop()
-            shutil.rmtree(root, ignore_errors=True)
-        worst = next((x for x in v.lines if "worst" in x and "boundaries" in x), "")
-        worst = worst[worst.find("boundaries"):].split("),")[0] + ")" if worst else "(no status line)"
-        print(f"fuzz crc run {run + 1}: load {load:.1f}; first CRC of 28 MB in {first_s:.2f} s "
-              f"({'right' if crc_ok else 'WRONG'}); {asked} requests, {good} right CRCs, {naks} NAKs (busy); "
-              f"altitude error {err:.3f} m ({n} positions); autopilot {worst}; exit {code}", flush=True)
-        ok &= crc_ok and err < 0.5
-    return ok
+            hover(gcs, args.alt)
+        except SystemExit as e:
+            recent = [round(z, 2) for _t, z in gcs.alts[-20:]]
+            print(f"fuzz crc run {run + 1}: {e}; last altitudes {recent}; load {os.getloadavg()[0]:.1f}")
+            for line in v.lines:
+                if "FAILSAFE" in line or "Traceback" in line or "Error" in line or "slow boundary" in line:
+                    print(f"  {line[:200]}")
+            return False
+        load = os.getloadavg()[0]
+        t0, n0 = time.monotonic(), len(gcs.ftp)
+        seq = _ask_crc(gcs, 2, path, 1)
+        wait_for(lambda: len(gcs.ftp) > n0, 30, "the first CRC")
+        first_s = gcs.ftp[n0][0] - t0
+        asked = 1
+        while time.monotonic() - t0 < args.crc_seconds:
+            before = len(gcs.ftp)
+            seq = _ask_crc(gcs, seq, path, 16)
+            asked += 16
+            end = time.monotonic() + 5
+            while len(gcs.ftp) - before < 16 and time.monotonic() < end:
+                time.sleep(0.05)
+        time.sleep(2.0)
+        err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
+        heads = [ftp.parse_payload(m.payload) for _t, m in gcs.ftp[n0:]]
+    finally:
+        gcs.close()
+        code = v.stop()
+        shutil.rmtree(root, ignore_errors=True)
+    crcs = [struct.unpack("<I", x.data[:4])[0] for x in heads if x.opcode == ftp.OP.ACK]
+    naks = sum(1 for x in heads if x.opcode == ftp.OP.NAK)
+    status = next((x for x in reversed(v.lines) if "boundaries" in x and "worst" in x), "")
+    status = status[status.find("boundaries"):].split(", mavlink")[0] if status else "(no status line)"
+    slow = [x.split("slow boundary", 1)[1][:60] for x in v.lines if "slow boundary" in x]
+    print(f"fuzz crc run {run + 1}: load {load:.1f}; first CRC of 28 MB in {first_s:.2f} s; {asked} requests: "
+          f"{crcs.count(want)} right CRCs, {len(crcs) - crcs.count(want)} wrong, {naks} NAKs (queue full); "
+          f"altitude error {err:.3f} m ({n} positions); autopilot {status}; slow boundaries {slow}; exit {code}",
+          flush=True)
+    return bool(crcs) and crcs.count(want) == len(crcs) and err < 0.5
 
 
 def main(argv=None) -> int:

@@ -171,3 +171,23 @@ def test_the_log_store_walks_its_folder_at_most_once_per_max_age(tmp_path):
     assert [e.name for e in store.entries()] == ["a.ulg", "b.ulg"]
     assert store.read(0, 98, 10) == b"xx" and store.read(1, 0, 3) == b"yyy"
 
+
+
+def test_a_silent_tcp_client_is_closed_only_when_both_clocks_passed_the_timeout():
+    """The Time rule: a TCP client silent for the idle timeout on the wall clock while the
+    simulation stood still (paused) is kept; once simulation time passed it too, it is closed."""
+    ep = MavlinkEndpoint([LinkConfig("tcp", "tcp", local=("127.0.0.1", 0))], tcp_idle_timeout_s=0.3)
+    try:
+        client = socket.create_connection(ep.local_address(0), 2)
+        ep.poll(t_sim=0.0)
+        assert ep.tcp_clients(0) == 1
+        time.sleep(0.4)
+        ep.poll(t_sim=0.1)  # wall 0.4 s, simulation 0.1 s: kept
+        assert ep.tcp_clients(0) == 1
+        ep.poll(t_sim=0.5)
+        assert ep.tcp_clients(0) == 0 and ep.stats.tcp_idle_closed == 1
+        client.settimeout(2)
+        assert client.recv(100) == b""  # the vehicle closed it
+        client.close()
+    finally:
+        ep.close()
