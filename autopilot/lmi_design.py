@@ -63,6 +63,7 @@ Findings worth knowing:
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -226,6 +227,10 @@ class LmiDesignSpec:
         return rate_vertices(self.rate_bound)
 
 
+_LOADED: dict = {}
+"""Designs read by `LmiDesign.load`: (path, size, mtime) -> LmiDesign."""
+
+
 @dataclass
 class LmiDesign:
     """A certified joint design and its certificate.
@@ -286,7 +291,20 @@ class LmiDesign:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> LmiDesign:
-        """Read a design written by `save`; checks that the stored key matches the spec."""
+        """Read a design written by `save`; checks that the stored key matches the spec. A file
+        read before (same path, size and modification time) comes from memory, as a copy: the
+        vehicle rebuilds its controller at each arming, inside a step boundary, and the .npz
+        read took 15 ms idle, 140 ms on a loaded machine (issue 24: a real-time arming cut)."""
+        st = os.stat(path)
+        memo = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+        if memo not in _LOADED:
+            if len(_LOADED) >= 8:  # a few designs are in use at once
+                _LOADED.clear()
+            _LOADED[memo] = cls._read(path)
+        return copy.deepcopy(_LOADED[memo])
+
+    @classmethod
+    def _read(cls, path: str | os.PathLike) -> LmiDesign:
         with np.load(path, allow_pickle=False) as f:
             spec = LmiDesignSpec.from_dict(json.loads(str(f["spec_json"])))
             if str(f["key"]) != spec.key():
