@@ -21,9 +21,9 @@ import zlib
 
 from sitl_process import GroundStation, M, free_port, standalone
 
-from autopilot.log_store import DirectoryLogStore
+from autopilot.logs.log_store import DirectoryLogStore
 from autopilot.mavlink import ftp
-from autopilot.mavlink_endpoint import MAX_TCP_CLIENTS, MESSAGES_PER_BOUNDARY, LinkConfig, MavlinkEndpoint
+from autopilot.shells.mavlink_endpoint import MAX_TCP_CLIENTS, MESSAGES_PER_BOUNDARY, LinkConfig, MavlinkEndpoint
 from gcs_tools.standalone import make_simulation
 
 LOG_BYTES = 28 * 1024 * 1024
