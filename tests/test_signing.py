@@ -140,7 +140,18 @@ def _signed_command(key: bytes, link_id: int, timestamp: int | None = None, sysi
     return msg.pack(mav)
 
 
+def _drain(gcs: GroundStation) -> None:
+    """Drop what waits in the client's socket unread (seconds of telemetry at 5x real time
+    parse slower than the ack's timeout)."""
+    try:
+        while True:
+            gcs.conn.port.recv(65535)  # pymavlink's UDP socket is non-blocking
+    except OSError:  # BlockingIOError: empty
+        pass
+
+
 def _acks_after(gcs: GroundStation, frame: bytes, timeout: float = 1.5) -> int:
+    _drain(gcs)
     gcs.conn.write(frame)
     try:
         gcs.recv("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_REQUEST_MESSAGE, timeout)
@@ -227,6 +238,7 @@ def test_the_tlog_holds_no_signing_key(tmp_path):
             _setup_signing(gcs, KEY)
             time.sleep(0.3)
             _sign(gcs, KEY)
+            _drain(gcs)  # the telemetry that came while the API link was read
             assert gcs.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
             assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
             gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and gcs.armed(m), 10)
