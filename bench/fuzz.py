@@ -7,6 +7,7 @@ Zenoh messages on every key of its bus, while a GCS watches the altitude.
     python bench/fuzz.py --case flood         # 200,000 unsigned messages as fast as they go, 3 runs
     python bench/fuzz.py --case slow-reader   # a subscriber to every key that stops reading, 3 runs
     python bench/fuzz.py --case slow-reader-secure   # the same with the observer login of --secure
+    python bench/fuzz.py --crc                # FTP CRC32 of a 28 MB log while hovering, 3 runs
 
 Starts `sitl up --realtime` on free ports, arms and takes off over MAVLink, waits until the
 hover settles, then floods: first MAVLink (valid frames of the messages a GCS sends, then
@@ -95,6 +96,7 @@ class Gcs:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         self.alts: list[tuple[float, float]] = []
         self.acks: list = []
+        self.ftp: list = []
         self.heartbeats = 0
         self._stop = False
         self._lock = threading.Lock()
@@ -119,6 +121,8 @@ class Gcs:
                 self.alts.append((time.monotonic(), -m.z))
             elif t == "COMMAND_ACK":
                 self.acks.append(m)
+            elif t == "FILE_TRANSFER_PROTOCOL":
+                self.ftp.append((time.monotonic(), m))
             elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.heartbeats += 1
 
@@ -461,6 +465,91 @@ def altitude_error(gcs: Gcs, t0: float, t1: float, alt: float) -> tuple[float, i
     return (max(abs(z - alt) for z in zs) if zs else math.inf), len(zs)
 
 
+# --------------------------------------------------------------------------- FTP CRC (issue 24)
+
+CRC_LOG_BYTES = 28 * 1024 * 1024
+
+
+def crc_case(args) -> bool:
+    """`--crc`: a 28 MB log in the vehicle's log folder; while it hovers, one CalcFileCRC32 of it,
+    then bursts of 16 for `--crc-seconds`; prints per run the time to the first CRC, the replies,
+    the altitude error and the autopilot's boundary figures. Goal: within 0.5 m every run."""
+    ok = True
+    for run in range(args.runs):
+        ok &= _crc_run(args, run)
+    return ok
+
+
+def _ask_crc(gcs: Gcs, seq: int, path: bytes, n: int) -> int:
+    """n CalcFileCRC32 requests of `path` from seq on; returns the next seq."""
+    from autopilot.mavlink import ftp
+
+    for _ in range(n):
+        payload = ftp.build_payload(ftp.Header(seq, 0, ftp.OP.CALC_FILE_CRC32, len(path), data=path))
+        with gcs._lock:
+            gcs.conn.mav.file_transfer_protocol_send(0, 1, 1, payload)
+        seq += 2
+    return seq
+
+
+def _crc_run(args, run: int) -> bool:
+    import shutil
+    import tempfile
+    import zlib
+
+    from autopilot.mavlink import ftp
+
+    root = tempfile.mkdtemp(prefix="fuzz_crc_")
+    os.makedirs(os.path.join(root, "2026-01-01"))
+    data = os.urandom(CRC_LOG_BYTES)
+    with open(os.path.join(root, "2026-01-01", "00_00_00.ulg"), "wb") as f:
+        f.write(data)
+    want, path = zlib.crc32(data) & 0xFFFFFFFF, b"log/00_00_00.ulg"
+    v = Vehicle(args.controller, "--log-dir", root)
+    gcs = Gcs(v.gcs_port)
+    gcs.start()
+    try:
+        try:
+            hover(gcs, args.alt)
+        except SystemExit as e:
+            recent = [round(z, 2) for _t, z in gcs.alts[-20:]]
+            print(f"fuzz crc run {run + 1}: {e}; last altitudes {recent}; load {os.getloadavg()[0]:.1f}")
+            for line in v.lines:
+                if "FAILSAFE" in line or "Traceback" in line or "Error" in line or "slow boundary" in line:
+                    print(f"  {line[:200]}")
+            return False
+        load = os.getloadavg()[0]
+        t0, n0 = time.monotonic(), len(gcs.ftp)
+        seq = _ask_crc(gcs, 2, path, 1)
+        wait_for(lambda: len(gcs.ftp) > n0, 30, "the first CRC")
+        first_s = gcs.ftp[n0][0] - t0
+        asked = 1
+        while time.monotonic() - t0 < args.crc_seconds:
+            before = len(gcs.ftp)
+            seq = _ask_crc(gcs, seq, path, 16)
+            asked += 16
+            end = time.monotonic() + 5
+            while len(gcs.ftp) - before < 16 and time.monotonic() < end:
+                time.sleep(0.05)
+        time.sleep(2.0)
+        err, n = altitude_error(gcs, t0, time.monotonic(), args.alt)
+        heads = [ftp.parse_payload(m.payload) for _t, m in gcs.ftp[n0:]]
+    finally:
+        gcs.close()
+        code = v.stop()
+        shutil.rmtree(root, ignore_errors=True)
+    crcs = [struct.unpack("<I", x.data[:4])[0] for x in heads if x.opcode == ftp.OP.ACK]
+    naks = sum(1 for x in heads if x.opcode == ftp.OP.NAK)
+    status = next((x for x in reversed(v.lines) if "boundaries" in x and "worst" in x), "")
+    status = status[status.find("boundaries"):].split(", mavlink")[0] if status else "(no status line)"
+    slow = [x.split("slow boundary", 1)[1][:60] for x in v.lines if "slow boundary" in x]
+    print(f"fuzz crc run {run + 1}: load {load:.1f}; first CRC of 28 MB in {first_s:.2f} s; {asked} requests: "
+          f"{crcs.count(want)} right CRCs, {len(crcs) - crcs.count(want)} wrong, {naks} NAKs (queue full); "
+          f"altitude error {err:.3f} m ({n} positions); autopilot {status}; slow boundaries {slow}; exit {code}",
+          flush=True)
+    return bool(crcs) and crcs.count(want) == len(crcs) and err < 0.5
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--mavlink", type=int, default=100_000, help="mutated MAVLink datagrams (default 100000)")
@@ -472,12 +561,15 @@ def main(argv=None) -> int:
     ap.add_argument("--signed", action="store_true", help="sign the Zenoh mutations with the run key (an insider)")
     ap.add_argument("--case", choices=("flood", "slow-reader", "slow-reader-secure"), default=None,
                     help="instead of the mutations: the issue-24 case, against a fresh hover each run")
-    ap.add_argument("--runs", type=int, default=3, help="runs of --case (default 3)")
+    ap.add_argument("--runs", type=int, default=3, help="runs of --case or --crc (default 3)")
     ap.add_argument("--flood", type=int, default=200_000, help="messages of --case flood (default 200000)")
     ap.add_argument("--stopped", type=float, default=10.0, help="seconds the slow reader stops reading (default 10)")
+    ap.add_argument("--crc", action="store_true", help="only the FTP CRC case (issue 24): CRCs of a 28 MB log")
+    ap.add_argument("--crc-seconds", type=float, default=10.0, help="--crc: seconds of bursts of 16 (default 10)")
     args = ap.parse_args(argv)
-    if args.case is not None:
-        ok = run_case(args.case, args.runs, args.alt, args.controller, args.flood, args.stopped)
+    if args.crc or args.case is not None:
+        ok = crc_case(args) if args.crc else run_case(args.case, args.runs, args.alt, args.controller, args.flood,
+                                                       args.stopped)
         print("fuzz: PASS" if ok else "fuzz: FAIL")
         return 0 if ok else 1
     v = Vehicle(args.controller)
