@@ -43,7 +43,7 @@ def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
     props = {c.get("name"): {p.get("name"): p.get("value") for p in c.iter("property")} for c in cases}
     msl = props["mission_speed_loiter [embedded]"]
     assert msl["items_reached.value"] == "0 2 3 4 5" and msl["items_reached.passed"] == "true"
-    assert msl["time_to_item.limit"] == "41.5" and 30 < float(msl["time_to_item.value"]) < 41.5
+    assert msl["time_to_item.limit"] == "24" and 15 < float(msl["time_to_item.value"]) < 24
     assert float(props["square [embedded]"]["max_tilt.value"]) < float(props["square [embedded]"]["max_tilt.limit"])
     for name, p in props.items():
         assert p["timeline.passed"] == "true", name
@@ -70,7 +70,7 @@ def _edit(path: Path, *replacements: tuple[str, str]) -> None:
 
 
 def test_broken_copies_fail_with_their_numbers(tmp_path):
-    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 0.36}", "path_deviation: {max_m: 0.02}",
+    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 1.02}", "path_deviation: {max_m: 0.02}",
                     "square_too_tight")
     short = _broken(tmp_path, "takeoff_hover_land", "duration: 40", "duration: 12", "never_lands")
     out = gcs(str(tight), str(short), "--jobs", "2", "-q", "--junit", str(tmp_path / "j.xml"), cwd=tmp_path)
@@ -79,13 +79,13 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
     m = re.search(r"path_deviation: max distance to the planned path (\d+\.\d+) m at t = (\d+\.\d+) s \(> 0.02 m\)",
                   out.stdout)
     assert m, out.stdout
-    assert 0.05 < float(m.group(1)) < 0.36 and 0 < float(m.group(2)) < 150
+    assert 0.05 < float(m.group(1)) < 1.02 and 0 < float(m.group(2)) < 150
     # the loiter holds at the take-off's altitude (it is reached at once), the landing never comes
     m = re.search(r"items_reached: reached \[0, 1\] \(at (\d+\.\d+), (\d+\.\d+) s\), expected \[0, 1, 2\]: "
                   r"item 2 never reached", out.stdout)
     assert m, out.stdout
     assert 5 < float(m.group(1)) < float(m.group(2)) < 12
-    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 34 s\)", out.stdout)
+    assert re.search(r"landed_disarmed: not landed and disarmed by the end \(t = 12.00 s; limit 26 s\)", out.stdout)
     fails = {c.get("name"): c.find("failure") for c in ET.parse(tmp_path / "j.xml").getroot().findall("testcase")}
     assert fails["square_too_tight [embedded]"].get("message").startswith("path_deviation: max distance")
     assert "item 2 never reached" in fails["never_lands [embedded]"].text
@@ -97,11 +97,11 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
                      "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
     _edit(limits, ("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
           ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
-          ("altitude_overshoot: {max_m: 0.27}", "altitude_overshoot: {max_m: 0.05}"))
+          ("altitude_overshoot: {max_m: 0.55}", "altitude_overshoot: {max_m: 0.05}"))
     off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
                        "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
-    mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 41.5}",
-                      "time_to_item: {item: 2, max_s: 30}", "mission_too_slow")
+    mission = _broken(tmp_path, "mission_speed_loiter", "time_to_item: {item: 2, max_s: 24}",
+                      "time_to_item: {item: 2, max_s: 15}", "mission_too_slow")
     _edit(mission, ("optional: true, ", ""),
           ("mode_changes: {none: true, after_event: start}", "mode_changes: {none: true, after_event: guard}"),
           ("loiter_time: {seconds: 4, alt: 12}", "loiter_time: {seconds: 4, alt: 14}"),
@@ -124,10 +124,10 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert 1.5 < d < 3.1 and 0.2 < over < 0.47
     assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
     (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.1 m\)")
-    assert 0.2 < fp < 0.5
+    assert 0.1 < fp < 0.5   # 0.127 m with legs at cruise speed (#26; was 0.2-0.5)
     (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 6 m \(> 0.05 m\)")
-    assert 0.1 < alt < 0.27
+    assert 0.1 < alt < 0.55
     # a condition that never holds: the event and every one waiting on it never fire, and say so
     assert re.search(r"timeline: event brake never fired \(near: \{within_m: 1, point: mid\}, event: go\); "
                      r"event stopped never fired \(speed_below: 0.2, event: brake, after: 3\); event there never "
@@ -138,8 +138,8 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert "timeline: event guard never fired (altitude_above: 30)" in text
     assert "mode_changes: event guard never happened: no window to check" in text
     (dt,) = number(r"time_to_item: item 2 reached at t = \d+\.\d+ s, (\d+\.\d+) s after the mission's start "
-                   r"\(> 30 s\)")
-    assert 30 < dt < 41.5
+                   r"\(> 15 s\)")
+    assert 15 < dt < 24
     # the loiter's altitude is flown: 2 m above the 12 m the check still expects
     (alt,) = number(r"altitude_overshoot: highest altitude 14\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 12 m \(> 0.32 m\)")
