@@ -126,20 +126,15 @@ class TelemetryScheduler:
             self._seen.add(link)
             self._changed()
 
-<<<<<<< HEAD
+    def all_links(self) -> list[int]:
+        """The links the vehicle talks on (the shell's, else those heard from), sorted."""
+        return sorted(self._all_links())
+
     def _all_links(self) -> set[int]:
         if self._link_set is None:
             # from the sorted list, as the plain pass built it: the same set iteration order
             self._link_set = set(sorted(set(self._links) if self._links is not None else self._seen))
         return self._link_set
-=======
-    def all_links(self) -> list[int]:
-        """The links the vehicle talks on (the shell's, else those heard from)."""
-        return self._all_links()
-
-    def _all_links(self) -> list[int]:
-        return sorted(set(self.links) if self.links is not None else self._seen)
->>>>>>> main
 
     @staticmethod
     def _parse(interval_us: float, default: float) -> float | None:
