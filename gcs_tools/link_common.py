@@ -3,7 +3,7 @@ PX4 mode names, local NED <-> geodetic (pure; no connection)."""
 from __future__ import annotations
 
 from autopilot import frames
-from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE, Mode, mode_from_custom
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, QP_CMD_LEMNISCATE, Mode, mode_from_custom, parse_mode
 from autopilot.mavlink.dialect import mavlink2 as M
 
 __all__ = ["LinkError", "LinkTimeout", "CommandRefused", "MissionError", "ParamError", "enum_name", "command_name",
@@ -76,36 +76,9 @@ def command_name(command: int) -> str:
 # =============================================================================================
 # Pure helpers: modes, frames
 # =============================================================================================
-_MODE_ALIASES = {"HOLD": Mode.LOITER, "RETURN": Mode.RTL, "POSITION": Mode.POSCTL,
-                 "ALTITUDE": Mode.ALTCTL}
-
-
 def mode_display_name(mode: Mode) -> str:
-    """PX4's name of a mode: "AUTO.MISSION", "POSCTL", "OFFBOARD", ..."""
-    main, _ = mode.value
-    return f"AUTO.{mode.name}" if main == Mode.MISSION.value[0] else mode.name
-
-
-def parse_mode(name: str) -> Mode:
-    """The PX4 mode of a name, case-insensitive: "AUTO.MISSION" or "MISSION", "AUTO.LOITER",
-    "LOITER" or "HOLD", "RTL" or "RETURN", "LAND", "TAKEOFF", "POSCTL", "ALTCTL", "OFFBOARD".
-
-    Raises
-    ------
-    ValueError
-        Unknown name (the message lists the known ones).
-    """
-    key = name.strip().upper().replace("-", "_")
-    for prefix in ("AUTO.", "AUTO_"):
-        if key.startswith(prefix):
-            key = key[len(prefix):]
-    if key in _MODE_ALIASES:
-        return _MODE_ALIASES[key]
-    try:
-        return Mode[key]
-    except KeyError:
-        known = ", ".join(mode_display_name(m) for m in Mode)
-        raise ValueError(f"unknown mode {name!r}; known: {known}") from None
+    """PX4's name of a mode: "AUTO.MISSION", "POSCTL", "OFFBOARD", ... (`Mode.display_name`)."""
+    return mode.display_name
 
 
 def mode_name(custom_mode: int) -> str:

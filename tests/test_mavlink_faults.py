@@ -6,7 +6,7 @@ import numpy as np
 from mavlink_helpers import Driver
 from sitl_process import GroundStation, M, standalone
 
-QP_CMD_ADDITIVE_FAULT = 31010
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
 
 
 def _hover_udp(gcs, altitude):

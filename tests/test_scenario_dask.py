@@ -16,22 +16,17 @@ from pathlib import Path
 import pytest
 
 from gcs_tools.scenario_tests.runner import expand, run_all, shipped_files
+from quadwire.transport import free_port
 
 pytestmark = pytest.mark.skipif(shutil.which("dask") is None, reason="the dask CLI is not installed")
 
 FILES = [f for f in shipped_files() if f.stem in ("motor_failure", "mid_mission_fault", "paper_lemniscate_fault")]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """`dask scheduler` and two `dask worker` processes (one thread each) on loopback."""
-    port = _free_port()
+    port = free_port(kind=socket.SOCK_STREAM)
     address = f"tcp://127.0.0.1:{port}"
     cwd = tmp_path_factory.mktemp("dask")
     # The workers import this checkout (the one the test runs from), whatever is installed.

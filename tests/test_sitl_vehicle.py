@@ -18,12 +18,12 @@ import pytest
 from sitl_process import GroundStation, M, free_port
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
 from quadwire.transport import free_port_pair
 
 PY = sys.executable
 HOME = (47.397742, 8.545594, 488.0)
 START_TIMEOUT = 60.0
-QP_CMD_ADDITIVE_FAULT = 31010
 
 
 @pytest.fixture

@@ -45,6 +45,7 @@ import numba
 import numpy as np
 
 from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
+from autopilot.mavlink.dialect import Mode
 from quadwire.compiled import bound
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
@@ -213,9 +214,8 @@ PX4_LOG_INTERVAL_MS = {"vehicle_local_position": 100, "vehicle_attitude": 50, "v
 add_default_topics and its SITL/HITL ground-truth block): a row is logged when the interval has
 passed since the last one logged. The quadpilot_* topics are logged at every step."""
 
-NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
-             "TAKEOFF": 17, "LAND": 18}
-"""PX4's vehicle_status NAVIGATION_STATE_* by the name of an autopilot.mavlink.dialect.Mode."""
+NAV_STATE = {mode.name: mode.nav_state for mode in Mode}
+"""PX4's vehicle_status NAVIGATION_STATE_* by the name of a Mode (the mode table's column)."""
 ARMING_STATE_DISARMED = 1
 ARMING_STATE_ARMED = 2
 VEHICLE_TYPE_ROTARY_WING = 1

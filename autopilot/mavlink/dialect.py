@@ -11,7 +11,8 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["mavlink2", "Mode", "mode_from_custom", "statustext", "statustext_chunks", "expand_statustexts",
+__all__ = ["mavlink2", "Mode", "mode_from_custom", "parse_mode", "mode_key", "MODE_BY_NAME",
+           "statustext", "statustext_chunks", "expand_statustexts",
            "command_ack", "LinkTimer", "QP_CMD_ADDITIVE_FAULT", "QP_CMD_LEMNISCATE",
            "MAVLINK_MSG_ID_PROTOCOL_VERSION", "MAVLink_protocol_version_message", "STATUSTEXT_LEN", "ChunkIds"]
 
@@ -38,17 +39,34 @@ time T_r [s] (0: the paper's form, a step in the velocity reference). Position f
 
 
 class Mode(Enum):
-    """Flight modes with their PX4 (main, sub) numbers."""
+    """The flight modes: the one table of a mode's numbers and names (PX4 commander's
+    px4_custom_mode.h and vehicle_status NAVIGATION_STATE_*).
 
-    MANUAL = (PX4_MAIN_MANUAL, 0)
-    ALTCTL = (PX4_MAIN_ALTCTL, 0)
-    POSCTL = (PX4_MAIN_POSCTL, 0)
-    TAKEOFF = (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF)
-    LOITER = (PX4_MAIN_AUTO, PX4_SUB_LOITER)
-    MISSION = (PX4_MAIN_AUTO, PX4_SUB_MISSION)
-    RTL = (PX4_MAIN_AUTO, PX4_SUB_RTL)
-    LAND = (PX4_MAIN_AUTO, PX4_SUB_LAND)
-    OFFBOARD = (PX4_MAIN_OFFBOARD, 0)
+    A row is ``(main, sub, nav_state, aliases, manual)``: PX4 main and AUTO sub-mode (the
+    HEARTBEAT's custom_mode), PX4's vehicle_status.nav_state (the ULog), other names a
+    ground station may type ("HOLD"), and whether the mode flies on stick input (base_mode
+    MANUAL_INPUT). A member's ``value`` is ``(main, sub)``. A new mode is one row here plus
+    its behaviour (the commander's transitions, the navigator's set-points).
+    """
+
+    #          main              sub               nav_state  aliases         manual
+    MANUAL = (PX4_MAIN_MANUAL, 0, 0, (), True)
+    ALTCTL = (PX4_MAIN_ALTCTL, 0, 1, ("ALTITUDE",), True)
+    POSCTL = (PX4_MAIN_POSCTL, 0, 2, ("POSITION",), True)
+    TAKEOFF = (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF, 17, (), False)
+    LOITER = (PX4_MAIN_AUTO, PX4_SUB_LOITER, 4, ("HOLD",), False)
+    MISSION = (PX4_MAIN_AUTO, PX4_SUB_MISSION, 3, (), False)
+    RTL = (PX4_MAIN_AUTO, PX4_SUB_RTL, 5, ("RETURN",), False)
+    LAND = (PX4_MAIN_AUTO, PX4_SUB_LAND, 18, (), False)
+    OFFBOARD = (PX4_MAIN_OFFBOARD, 0, 14, (), False)
+
+    def __new__(cls, main: int, sub: int, nav_state: int, aliases: tuple, manual: bool):
+        mode = object.__new__(cls)
+        mode._value_ = (main, sub)
+        mode.nav_state = nav_state
+        mode.aliases = aliases
+        mode.manual = manual
+        return mode
 
     @property
     def custom_mode(self) -> int:
@@ -56,10 +74,15 @@ class Mode(Enum):
         return (main << 16) | (sub << 24)
 
     @property
+    def display_name(self) -> str:
+        """PX4's name of the mode: "AUTO.MISSION", "POSCTL", "OFFBOARD", ..."""
+        return f"AUTO.{self.name}" if self.value[0] == PX4_MAIN_AUTO else self.name
+
+    @property
     def base_mode_flags(self) -> int:
         """base_mode bits describing the mode (without SAFETY_ARMED)."""
         f = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self in (Mode.MANUAL, Mode.ALTCTL, Mode.POSCTL):
+        if self.manual:
             return f | mavlink2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         return f | mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
 
@@ -72,6 +95,35 @@ def mode_from_custom(main: int, sub: int) -> Mode | None:
         if m == main and (s == sub or main != PX4_MAIN_AUTO):
             return mode
     return None
+
+
+def mode_key(name: str) -> str:
+    """A mode name as typed, normalised: upper case, "-" as "_", no "AUTO." / "AUTO_" prefix."""
+    key = str(name).strip().upper().replace("-", "_")
+    for prefix in ("AUTO.", "AUTO_"):
+        if key.startswith(prefix):
+            key = key[len(prefix):]
+    return key
+
+
+MODE_BY_NAME = {key: mode for mode in Mode for key in (mode.name,) + mode.aliases}
+"""Mode by every name a ground station may use for it (`mode_key` form): "MISSION", "HOLD", ..."""
+
+
+def parse_mode(name: str) -> Mode:
+    """The PX4 mode of a name, case-insensitive: "AUTO.MISSION" or "MISSION", "AUTO.LOITER",
+    "LOITER" or "HOLD", "RTL" or "RETURN", "LAND", "TAKEOFF", "POSCTL", "ALTCTL", "OFFBOARD".
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists the known ones).
+    """
+    mode = MODE_BY_NAME.get(mode_key(name))
+    if mode is None:
+        known = ", ".join(m.display_name for m in Mode)
+        raise ValueError(f"unknown mode {name!r}; known: {known}")
+    return mode
 
 
 STATUSTEXT_LEN = 50

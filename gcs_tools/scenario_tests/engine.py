@@ -19,14 +19,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from autopilot import frames
+from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE
 from gcs_tools.link import PlanItem, parse_mode, read_mission
 from gcs_tools.scenario_tests import checks
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import Scenario
 
 __all__ = ["RunResult", "run_scenario", "mission_items", "planned_path"]
-
-QP_CMD_LEMNISCATE = 31011
 
 
 @dataclass

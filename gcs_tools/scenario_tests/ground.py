@@ -20,11 +20,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT  # noqa: E402
 from gcs_tools.link import PlanItem, mode_name, parse_mode  # noqa: E402
 
 __all__ = ["GroundStation", "Record"]
 
-QP_CMD_ADDITIVE_FAULT = 31010
 POSITION_ONLY_MASK = 0b0000_1111_1111_1000
 
 

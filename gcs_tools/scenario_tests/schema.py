@@ -8,7 +8,7 @@ condition first holds) and the **checks** the flight must pass. SCENARIOS.md sho
 Errors: :func:`load_file` raises :class:`ScenarioFileError` whose lines name the field (its
 path in the file), the line of the file and what was expected, e.g.::
 
-    square.yaml:14: timeline[2].do.mode: expected a PX4 mode name (AUTO.MISSION, ...), got 'MISION'
+    square.yaml:14: timeline[2].do.mode: expected a PX4 mode name (MANUAL, ALTCTL, ...), got 'MISION'
 
 Units: metres, seconds, degrees; positions are local NED about home (``north``, ``east``) with
 ``alt`` in metres above home (up).
@@ -22,6 +22,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from autopilot.mavlink.dialect import MODE_BY_NAME, Mode, mode_key
+
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
 
 FAILSAFE_KINDS = ("gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", "termination", "motor_failure")
@@ -30,8 +32,6 @@ FAILSAFE_KINDS = ("gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure"
 SEVERITIES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 """MAV_SEVERITY names in their numeric order (0 = EMERGENCY)."""
 
-_MODES = ("AUTO.MISSION", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL",
-          "ALTCTL", "MANUAL", "MISSION", "LOITER", "HOLD", "RTL", "RETURN", "LAND", "TAKEOFF")
 _PARAM_NAME = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
 
 
@@ -41,8 +41,8 @@ class _Model(BaseModel):
 
 def _mode_name(v: str) -> str:
     key = str(v).strip().upper()
-    if key not in _MODES:
-        raise ValueError(f"expected a PX4 mode name ({', '.join(_MODES[:6])}, ...), got {v!r}")
+    if mode_key(key) not in MODE_BY_NAME:  # the one mode table (autopilot.mavlink.dialect.Mode)
+        raise ValueError(f"expected a PX4 mode name ({', '.join(m.display_name for m in Mode)}), got {v!r}")
     return key
 
 

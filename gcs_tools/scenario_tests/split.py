@@ -26,35 +26,14 @@ import sys
 import time
 from pathlib import Path
 
+from quadwire.transport import free_port, free_port_pair
+
 __all__ = ["SplitBackend"]
 
 STARTUP_TIMEOUT_S = 90.0
 """Wall seconds to wait for the vehicle's first HEARTBEAT (both processes warm up numba)."""
 SILENCE_TIMEOUT_S = 30.0
 """Wall seconds without a datagram from a running vehicle before the run fails."""
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _free_tcp_pair() -> int:
-    """A base port p with p and p + 1 free on loopback (Zenoh: plant on p, autopilot on p + 1)."""
-    for _ in range(50):
-        with socket.socket() as a:
-            a.bind(("127.0.0.1", 0))
-            p = a.getsockname()[1]
-            if p >= 65534:
-                continue
-            try:
-                with socket.socket() as b:
-                    b.bind(("127.0.0.1", p + 1))
-                return p
-            except OSError:
-                continue
-    raise RuntimeError("no free pair of loopback ports")
 
 
 class SplitBackend:
@@ -69,8 +48,8 @@ class SplitBackend:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         gcs_port = self.sock.getsockname()[1]
-        api_port = _free_udp_port()
-        zport = _free_tcp_pair()
+        api_port = free_port()
+        zport = free_port_pair()
         argv = [sys.executable, "-m", "gcs_tools.launcher", "up",
                 "--vehicle", f"scen{os.getpid()}x{gcs_port}", "--port", str(zport),
                 "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}", "--seed", str(sc.seed)]
