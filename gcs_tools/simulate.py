@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from autopilot.control.flight_controller import SETPOINT_FIELDS, FlightController
-from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+from autopilot.control.flight_controller import FlightController
+from quadwire import log_row
 from sitl.ground import ground_contact
 from sitl.plant import MEM_OMEGA_D, MEM_STATE, Plant, bounds_status, describe_divergence
 
@@ -128,16 +128,17 @@ class Runner:
         return n, 0
 
 
-# Columns of the one array `simulate` records a step into (FlightLog's arrays are views of it):
-# one array keeps the recording kernel's call to a few arguments (numba's dispatch costs ~50 ns
-# an argument).
-_R_STATE = 0
-_R_SAMPLE = _R_STATE + len(STATE_FIELDS)
-_R_COMMAND = _R_SAMPLE + len(SENSOR_FIELDS)
-_R_SETPOINTS = _R_COMMAND + len(COMMAND_FIELDS)
-_R_WRENCH = _R_SETPOINTS + len(SETPOINT_FIELDS)
-_R_OMEGA_D = _R_WRENCH + 4
-_R_SIZE = _R_OMEGA_D + 1
+# Columns of the one array `simulate` records a step into (FlightLog's arrays are views of it): the
+# in-process prefix of the one step-row layout (`quadwire.log_row`; its time column is left unset,
+# FlightLog.t is k Ts). One array keeps the recording kernel's call to a few arguments (numba's
+# dispatch costs ~50 ns an argument).
+_R_STATE = log_row.ROW_STATE
+_R_SAMPLE = log_row.ROW_SAMPLE
+_R_COMMAND = log_row.ROW_COMMAND
+_R_SETPOINTS = log_row.ROW_SETPOINTS
+_R_WRENCH = log_row.ROW_WRENCH
+_R_OMEGA_D = log_row.ROW_OMEGA_D
+_R_SIZE = log_row.FLIGHT_WIDTH
 
 
 @numba.njit(cache=True)
@@ -190,8 +191,9 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
         rows[n - 1, _R_OMEGA_D] = plant.omega_d
     t = plant.config.Ts * np.arange(n)
     rows = rows[:n]
-    log = FlightLog(t, rows[:, _R_STATE:_R_SAMPLE], rows[:, _R_SAMPLE:_R_COMMAND], rows[:, _R_COMMAND:_R_SETPOINTS],
-                    rows[:, _R_SETPOINTS:_R_WRENCH], rows[:, _R_WRENCH:_R_OMEGA_D], rows[:, _R_OMEGA_D],
+    log = FlightLog(t, rows[:, _R_STATE:_R_STATE + 12], rows[:, _R_SAMPLE:_R_SAMPLE + 10],
+                    rows[:, _R_COMMAND:_R_COMMAND + 4], rows[:, _R_SETPOINTS:_R_SETPOINTS + 9],
+                    rows[:, _R_WRENCH:_R_WRENCH + 4], rows[:, _R_OMEGA_D],
                     log_estimate[: (n + outer_every - 1) // outer_every])
     if status:
         log.diverged = True

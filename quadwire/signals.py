@@ -18,3 +18,7 @@ STATE_FIELDS = ("x", "y", "z", "vx", "vy", "vz",
                 "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot")
 """Plant state (ground truth): position [m], velocity [m/s], angles [rad], Euler rates [rad/s]."""
 X_X, X_Y, X_Z, X_VX, X_VY, X_VZ, X_PHI, X_THETA, X_PSI, X_PHI_DOT, X_THETA_DOT, X_PSI_DOT = range(12)
+
+SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
+"""The flight controller's set-points, logged with each step (`quadwire.log_row`): attitude
+set-points [rad], position reference [m], velocity set-point [m/s]."""

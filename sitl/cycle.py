@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from quadwire import mac, step_sync, wire
+from quadwire import log_row, mac, step_sync, wire
 from quadwire.faults import ActuatorFault
 from quadwire.signals import STATE_FIELDS, X_Z
 from sitl.ground import ground_contact
@@ -39,12 +39,12 @@ from sitl.plant import (
 
 N_STATE = len(STATE_FIELDS)
 
-# Columns of a recorder block: the TRUTH_FIELDS first (so a block slice is a TRUTH message),
-# then the sample and the command of the step.
-COL_T, COL_STATE, COL_WRENCH, COL_OMEGA_D = wire.TRUTH_T, wire.TRUTH_STATE, wire.TRUTH_WRENCH, wire.TRUTH_OMEGA_D
-COL_SAMPLE = wire.N_TRUTH
-COL_COMMAND = COL_SAMPLE + wire.N_SENSOR
-N_COLS = COL_COMMAND + wire.N_COMMAND
+# Columns of a recorder block: the plant's prefix of the one step-row layout (`quadwire.log_row`):
+# the TRUTH_FIELDS first (so a block slice is a TRUTH message), then the sample and the command.
+COL_T, COL_STATE, COL_WRENCH, COL_OMEGA_D = log_row.ROW_T, log_row.ROW_STATE, log_row.ROW_WRENCH, log_row.ROW_OMEGA_D
+COL_SAMPLE = log_row.ROW_SAMPLE
+COL_COMMAND = log_row.ROW_COMMAND
+N_COLS = log_row.PLANT_WIDTH
 
 NOT_A_COMMAND, STALE_COMMAND, REFUSED_COMMAND, BAD_TAG_COMMAND = -2, -1, -3, -4
 """`command_cycle` results other than a bounds status (>= 0): nothing was done (REFUSED: a

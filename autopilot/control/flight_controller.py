@@ -44,11 +44,7 @@ from autopilot.control.outer_loop import (
 )
 from autopilot.frames import wrap_pi
 from quadwire.airframe import TABLE2, QuadrotorParams
-from quadwire.signals import COMMAND_FIELDS
-
-SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy_d", "vz_d")
-"""Internal set-points the controller exposes for logs: angles [rad], position reference [m],
-velocity set-point of the PI loop [m/s]."""
+from quadwire.signals import COMMAND_FIELDS, SETPOINT_FIELDS  # noqa: F401  (SETPOINT_FIELDS: the log row's)
 
 
 def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarray:

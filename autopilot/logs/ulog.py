@@ -46,6 +46,7 @@ import numpy as np
 
 from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
 from autopilot.mavlink.dialect import Mode
+from quadwire import log_row
 from quadwire.compiled import bound
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
@@ -514,16 +515,15 @@ class ULogWriter:
 # =============================================================================================
 # The vehicle's log
 # =============================================================================================
-_N_SAMPLE, _N_STATE, _N_CMD, _N_SP, _N_EST = len(SENSOR_FIELDS), len(STATE_FIELDS), len(COMMAND_FIELDS), 9, 9
-# Column offsets of one step's row in the recorder's block.
-_B_T = 0
-_B_SAMPLE = 1
-_B_STATE = _B_SAMPLE + _N_SAMPLE
-_B_CMD = _B_STATE + _N_STATE
-_B_WRENCH = _B_CMD + _N_CMD
-_B_SP = _B_WRENCH + _N_CMD
-_B_OMEGA = _B_SP + _N_SP
-_B_WIDTH = _B_OMEGA + 4
+# Column offsets of one step's row in the recorder's block: the one step-row layout (`quadwire.log_row`).
+_B_T = log_row.ROW_T
+_B_SAMPLE = log_row.ROW_SAMPLE
+_B_STATE = log_row.ROW_STATE
+_B_CMD = log_row.ROW_COMMAND
+_B_WRENCH = log_row.ROW_WRENCH
+_B_SP = log_row.ROW_SETPOINTS
+_B_OMEGA = log_row.ROW_ROTORS
+_B_WIDTH = log_row.WIDTH
 
 
 @numba.njit(cache=True)
@@ -547,12 +547,11 @@ def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega
     """One step's arrays into the next block row (a compiled loop: ~0.6 us against ~4 us of
     slices); returns `_row_due`."""
     row = block[clock[0]]
-    row[0] = t_s
-    j = 1
-    for a in (sample, state, command, wrench, setpoints, omega):
+    row[_B_T] = t_s
+    for c0, a in ((_B_SAMPLE, sample), (_B_STATE, state), (_B_CMD, command), (_B_WRENCH, wrench),
+                  (_B_SP, setpoints), (_B_OMEGA, omega)):
         for i in range(a.shape[0]):
-            row[j] = a[i]
-            j += 1
+            row[c0 + i] = a[i]
     return _row_due(block, clock, t_s)
 
 
@@ -561,7 +560,7 @@ def _add_measured(block, clock, sample, command, setpoints, t_s):
     """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
     applied-wrench columns keep their NaN)."""
     row = block[clock[0]]
-    row[0] = t_s
+    row[_B_T] = t_s
     for i in range(sample.shape[0]):
         row[_B_SAMPLE + i] = sample[i]
     for i in range(command.shape[0]):
@@ -731,8 +730,8 @@ class FlightRecorder:
         self.truth_in_rows = truth_in_rows
         self._block = np.zeros((max_rows, _B_WIDTH))
         if not truth_in_rows:
-            self._block[:, _B_STATE:_B_CMD] = np.nan
-            self._block[:, _B_WRENCH:_B_SP] = np.nan
+            self._block[:, _B_STATE:_B_STATE + len(STATE_FIELDS)] = np.nan
+            self._block[:, _B_WRENCH:_B_WRENCH + len(COMMAND_FIELDS)] = np.nan
         self._no_omega = np.zeros(4)
         self._rotors = None if rotors is None else np.array(rotors, dtype=float)
         self._clock = np.array([0, 0, 0, self.block_us], np.int64)
@@ -812,9 +811,16 @@ class FlightRecorder:
         kernel(b, self._rows, m, ts, *cols, *views)
         self.writer.write_frames(frames[:m])
 
-    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
+    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int, c1: int = -1) -> None:
+        """Every row of a topic of doubles from columns c0.. of `b` (with c1: its first half from
+        c0.., its second half from c1..)."""
         frames, (ts, mat) = self._views[name]
-        _fill_matrix(b, n, c0, ts, mat)
+        if c1 < 0:
+            _fill_matrix(b, n, c0, ts, mat)
+        else:
+            k = mat.shape[1] // 2
+            _fill_matrix(b, n, c0, ts, mat[:, :k])
+            _fill_matrix(b, n, c1, ts, mat[:, k:])
         self.writer.write_frames(frames[:n])
 
     def write_block(self) -> None:
@@ -834,7 +840,7 @@ class FlightRecorder:
         self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
         self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
         self._matrix("quadpilot_reference", b, n, _B_SP)
-        self._matrix("quadpilot_wrench", b, n, _B_CMD)
+        self._matrix("quadpilot_wrench", b, n, _B_CMD, _B_WRENCH)
         self.writer.flush()
 
     def _write_truth(self, b: np.ndarray, n: int, cx: int) -> None:
