@@ -13,7 +13,7 @@ import argparse
 import time
 
 from gcs_tools.paper import retuned_gains
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import simulate
 
 

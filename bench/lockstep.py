@@ -347,7 +347,7 @@ def run_interleaved(steps: int, cpu: int | None, scenario: str, controller: str,
 
 def run_in_process(steps: int, scenario: str, controller: str) -> float:
     """Steps per second of the same flight in one process (`gcs_tools.simulate`), no transport."""
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
 
     sc = load_scenario(scenario)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from autopilot.shells.fc_process import _answer_cycle
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from quadwire import mac, wire
 from quadwire.compiled import bound
 from sitl.cycle import FlightRecorder, command_cycle

@@ -64,7 +64,7 @@ def cmd_paper(args) -> int:
 
 def cmd_sweep(args) -> int:
     from gcs_tools import plots
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.sweep import fault_sweep
     scenario = load_scenario(args.scenario)
     results = {}
@@ -90,7 +90,7 @@ def _retuned(scenario, controller, args) -> OuterGains:
 def cmd_fly(args) -> int:
     from gcs_tools import plots
     from gcs_tools.metrics import table3
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
     scenario = load_scenario(args.scenario)
     logs = {}
@@ -120,7 +120,7 @@ def cmd_fly(args) -> int:
 
 def cmd_tune(args) -> int:
     from gcs_tools.paper import inner_key
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.tuning import TuningSpec, tune
     scenario = load_scenario(args.scenario)
     controller = args.controller[0]
@@ -137,7 +137,7 @@ def cmd_tune(args) -> int:
 
 
 def cmd_cascade(args) -> int:
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     scenario = load_scenario(args.scenario)
     unstable = 0
     for controller in args.controller:

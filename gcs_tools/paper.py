@@ -34,7 +34,7 @@ from autopilot.control.cascade import check_at_fault, check_cascade, fault_opera
 from autopilot.control.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
-from gcs_tools.scenario import PAPER_SCENARIOS, load_scenario
+from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
 from gcs_tools.simulate import simulate
 from gcs_tools.sweep import fault_sweep
 from gcs_tools.tuning import TuningResult, TuningSpec, load_or_tune

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from gcs_tools.metrics import TABLE3_COLUMNS
 from gcs_tools.paper import CONTROLLERS, GAIN_SETS, OMEGA_D_NOTE, PaperRun, figure9_lines, width_lines
+from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
 from gcs_tools.plots import png_data_uri
-from gcs_tools.scenario import PAPER_SCENARIOS, load_scenario
 
 _STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:0 1em}"
           "table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #bbb;padding:2px 6px;"

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 
 from autopilot.shells import fc_process
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from quadwire import wire
 from sitl import plant_process
 

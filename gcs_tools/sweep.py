@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs_tools.metrics import max_rate_violation, table3
-from gcs_tools.scenario import Scenario
+from gcs_tools.paper_flights import Scenario
 from gcs_tools.simulate import simulate
 
 

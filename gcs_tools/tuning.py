@@ -27,7 +27,7 @@ import scipy.optimize
 from autopilot.control.cascade import check_cascade
 from autopilot.control.outer_loop import OuterGains
 from gcs_tools.metrics import cost_J
-from gcs_tools.scenario import Scenario
+from gcs_tools.paper_flights import Scenario
 from gcs_tools.simulate import simulate
 
 UNSTABLE_COST = 1e6

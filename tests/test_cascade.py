@@ -114,7 +114,7 @@ def test_thrust_cut_scales_only_the_horizontal_setpoints():
 
 def _tuned(controller, gain_set):
     from gcs_tools.paper import retuned_gains
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     scenario = load_scenario("surveillance")
     gains = retuned_gains(scenario, controller, gain_set, progress=lambda *a: None)
     return scenario, scenario.inner_factory(controller)(), gains
@@ -154,7 +154,7 @@ def test_inner_omega_d_limit_of_the_lmi_design():
 
 
 def test_fault_operating_point_of_scenario_1():
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     fault = load_scenario("surveillance").fault
     cut, omega_d = fault_operating_point(fault, 1.0, "command")
     assert cut == pytest.approx(0.4498, abs=1e-4)
@@ -168,7 +168,7 @@ def test_check_at_fault_with_ekf_models_omega_d():
     # The EKF predicts with omega_d, so its inner loop alone stays stable well past the LMI's limit.
     _, inner, _ = _tuned("ekf_lqr", "retuned_gains")
     assert omega_d_limit(inner) > 1.5 * 10941.0
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     fault = load_scenario("surveillance").fault
     report = check_at_fault(inner, OuterGains(36.4212, 2.041, 1.9147), fault, 1.0, "command")
     assert report.spectral_radius < 1.0

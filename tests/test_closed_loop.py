@@ -9,7 +9,7 @@ import pytest
 from autopilot.control.cascade import check_cascade
 from gcs_tools import paper
 from gcs_tools.metrics import table3
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import simulate
 
 CONTROLLERS = ("lmi", "ekf_lqr")

@@ -5,7 +5,7 @@ import pytest
 
 from autopilot.control.flight_controller import observer_cascade_step
 from autopilot.control.trajectories import BernsteinSegment, Trajectory
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from quadwire import wire
 from quadwire.compiled import bound, entry_point
 

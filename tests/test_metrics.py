@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gcs_tools.metrics import cost_J, max_rate_violation, table3
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import FlightLog
 
 

@@ -5,7 +5,7 @@ import pytest
 from autopilot.control.ekf_lqr import EkfLqr
 from autopilot.control.flight_controller import cascade_step
 from autopilot.control.inner_loop import control_law, python_inner_step
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import Runner, simulate
 from gcs_tools.standalone import make_simulation
 from sitl.ground import ground_contact

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs_tools.scenario import load_scenario
+from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import simulate
 from quadwire import mac, transport, wire
 from quadwire.faults import ActuatorFault

@@ -1,6 +1,8 @@
-"""Scenario files: the trajectory, the fault, the noise and the paper's reference numbers.
+"""The paper's flights: the trajectory, the fault, the noise and the paper's reference numbers.
 
-A scenario is a JSON file (see `gcs_tools/scenarios/`). Segments are flown in order from
+Not the YAML scenario tests of the MAVLink vehicle (`gcs_tools.scenario_tests`): these are the
+paper's own scenarios (surveillance, lemniscate), flown in process by `gcs paper`, the tuning
+and the sweeps. A paper flight is a JSON file (see `gcs_tools/paper_flights/`). Segments are flown in order from
 `start` (paper frame, z up, metres, seconds):
 
     {"type": "point_to_point", "t0": 1.0, "t1": 10.0, "to": [0, 0, 20]}        eqs. (15)-(18)
@@ -21,7 +23,8 @@ from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
 from quadwire.faults import NO_FAULT, ActuatorFault
 from sitl.plant import Plant, PlantConfig
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
+PAPER_FLIGHT_DIR = Path(__file__).with_name("paper_flights")
+SCENARIO_DIR = PAPER_FLIGHT_DIR
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,7 @@ class Scenario:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario by name (a file in `gcs_tools/scenarios/`) or by path."""
+    """Load a scenario by name (a file in `gcs_tools/paper_flights/`) or by path."""
     path = Path(name_or_path)
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.json"
@@ -134,3 +137,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 
 PAPER_SCENARIOS = ("surveillance", "lemniscate")
+
+PaperFlight = Scenario
+load_paper_flight = load_scenario
+"""The names that say which kind of scenario: a paper flight (the JSON files here)."""
