@@ -22,6 +22,7 @@ import numpy as np
 from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.shells.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
+from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.simulate import Runner
 from quadwire import cli
@@ -46,8 +47,14 @@ class Simulation:
     def __init__(self, vehicle: Vehicle, plant: Plant):
         self.vehicle = vehicle
         self.plant = plant
-        self.runner = Runner(plant, vehicle.step, ground=True)
+        self.runner = Runner(plant, self._answer, ground=True)
         self.sample = self.runner.sample
+        self.invalid_commands = 0
+        """Steps whose command was not finite (the last finite one was held), as the split shell."""
+        self._held = np.zeros(4)
+        self._invalid_k = -10**9
+        self._invalid_pending: int | None = None
+        self._alert_until = -math.inf
         self.applied_faults = []
         self.logger = None
         """An `autopilot.logs.logger.FlightLogger` given the 1 kHz rows and the faults while a log is
@@ -59,6 +66,32 @@ class Simulation:
     def t(self) -> float:
         """Simulation time of the next step [s]."""
         return self.plant.t
+
+    def _answer(self, sample: np.ndarray) -> np.ndarray:
+        """The vehicle's command; a command that is not finite is not flown: the last finite one
+        is held and the vehicle told at the next boundary (`report_events`), as the split shell."""
+        command = self.vehicle.step(sample)
+        if math.isfinite(math.fsum(command.tolist())):
+            self._held[:] = command
+            return command
+        k = self.plant.k
+        self.invalid_commands += 1
+        if self.invalid_commands == 1 or k - self._invalid_k > 1000:  # once an episode
+            self._invalid_pending = k
+        self._invalid_k = k
+        return self._held
+
+    def report_events(self, t_wall: float) -> None:
+        """Tell the vehicle what this host saw since the last boundary (`Vehicle.report`): the
+        failsafe room decides; the alert (CRITICAL, control unhealthy) lasts SHELL_ALERT_S of wall time."""
+        if self._invalid_pending is not None:
+            k, self._invalid_pending = self._invalid_pending, None
+            self.vehicle.report("output_invalid", k * self.plant.config.Ts, t_wall)
+            self.vehicle.commander.shell_alert = True
+            self._alert_until = t_wall + SHELL_ALERT_S
+        elif self._alert_until < t_wall and self._alert_until > -math.inf:
+            self._alert_until = -math.inf
+            self.vehicle.commander.shell_alert = False
 
     def run_steps(self, n: int) -> None:
         """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`);
@@ -90,6 +123,7 @@ class Simulation:
                 self.logger.fault(self.t, req)
 
     def poll(self, t_wall: float) -> list:
+        self.report_events(t_wall)
         self.apply_faults()
         out = self.vehicle.poll(self.t, t_wall)
         self.apply_faults()

@@ -46,9 +46,10 @@ import numba
 import numpy as np
 
 from autopilot.control.flight_controller import observer_cascade_step
-from autopilot.mavlink.dialect import Mode, command_ack, mavlink2, statustext
+from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.shells.mavlink_endpoint import add_link_arguments
+from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
@@ -60,8 +61,9 @@ MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY,
 MAVLINK_PER_BOUNDARY = 16
 """Vehicle mode: most MAVLink datagrams (and messages) one step boundary takes in (every 10 ms
 of simulation time: 1,600/s); a flood waits in the socket, whose buffer drops the excess."""
-STALL_ALERT_S = 5.0
-"""Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust."""
+STALL_ALERT_S = SHELL_ALERT_S
+"""Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust (the
+failsafe room's `SHELL_ALERT_S`)."""
 PLANT_LOST_LINGER = 3.0
 """Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
 EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished."""
@@ -641,13 +643,8 @@ class VehicleShell(FcShell):
         """The vehicle's command for step k is not finite: the last finite one is held (the
         answer message still carries it), the vehicle lands, the GCS is told (once per episode)."""
         self.invalid_commands += 1
-        if self.invalid_commands == 1 or k - self._invalid_k > 1000:
-            text = f"Failsafe: controller output invalid at t = {k * self.Ts:.3f} s, landing"
-            self.say(text)
-            st = self.vehicle.status
-            st.text(MAV_SEVERITY_EMERGENCY, text[:50])
-            if self.vehicle.in_air:
-                self.vehicle.set_mode(Mode.LAND, k * self.Ts, time.monotonic())
+        if self.invalid_commands == 1 or k - self._invalid_k > 1000:  # reported once an episode
+            self.say(self.vehicle.report("output_invalid", k * self.Ts, time.monotonic()))
         self._invalid_k = k
         self._raise_alert()
 
@@ -659,9 +656,7 @@ class VehicleShell(FcShell):
     def _thrust_cut(self, text: str) -> bool:
         said = super()._thrust_cut(text)
         if said:
-            self.vehicle.status.text(MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
-            if self.vehicle.in_air and self.vehicle.mode != Mode.LAND:  # the failsafe action: land
-                self.vehicle.set_mode(Mode.LAND, self.expected * self.Ts, time.monotonic())
+            self.vehicle.report("thrust_cut", self.expected * self.Ts, time.monotonic())
         self._raise_alert()
         return said
 
@@ -705,7 +700,7 @@ class VehicleShell(FcShell):
         (the heartbeat stops only after that, so the vehicle does not just vanish)."""
         vehicle, ep = self.vehicle, self.endpoint
         commander = vehicle.commander
-        commander.sensor_lost = True  # EMERGENCY, sensors unhealthy, not armable
+        vehicle.report("plant_lost", self.expected * self.Ts, time.monotonic())  # the failsafe room decides
         ep.send(None, statustext(MAV_SEVERITY_EMERGENCY, "Plant lost: simulator gone"))
         end = time.monotonic() + self.plant_lost_linger
         next_beat = 0.0

@@ -66,7 +66,7 @@ class Commander:
         self._t_armed = 0.0
         self.manual = ManualControl(params, status, controller, navigator)
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
-                                   self.enter, self.heartbeat)
+                                   self.enter, self.heartbeat, self.set_mode)
         self.shell_alert = False
         """Set by the process shell while it reports a control failure of its own (the plant
         cut the thrust after an autopilot stall, a non-finite controller output): system_status
@@ -87,7 +87,7 @@ class Commander:
 
     @sensor_lost.setter
     def sensor_lost(self, lost: bool) -> None:
-        # The process shell declares the sensors lost when the plant stops answering.
+        # Set by the failsafe room (a shell reported "plant_lost"); tests set it directly too.
         self.failsafes.sensor_lost = lost
 
     # -- what the vehicle reports -----------------------------------------------------------------

@@ -5,6 +5,10 @@ manual-control loss (NAV_RCL_ACT), sensor loss (land) and the failure detector's
 failure (QP_FD_ACT: flight termination). Links to the outside (GCS heartbeat, offboard stream,
 MANUAL_CONTROL) count as lost only when their timeout passed on both clocks (`LinkTimer`); the
 sensor stream is internal and runs on simulation time alone.
+
+The process shells only report what they saw (`SHELL_EVENTS`, through `Vehicle.report`): the
+plant is gone, the plant cut the thrust after an autopilot stall, the controller's command was
+not finite. What the vehicle does about it is decided here (`on_shell_event`).
 """
 from __future__ import annotations
 
@@ -15,7 +19,13 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import FailureDetector
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
-__all__ = ["Failsafes"]
+__all__ = ["Failsafes", "SHELL_EVENTS", "SHELL_ALERT_S"]
+
+SHELL_EVENTS = ("plant_lost", "thrust_cut", "output_invalid")
+"""Events a process shell reports to the vehicle (`Failsafes.on_shell_event`)."""
+SHELL_ALERT_S = 5.0
+"""Wall seconds a shell's reported control failure (a stall, a non-finite command) keeps the
+heartbeat CRITICAL and SYS_STATUS's control bits unhealthy (`Commander.shell_alert`)."""
 
 # COM_OBL_ACT (offboard loss) -> failsafe action: 0 land, 1 hold, 2 RTL.
 _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
@@ -42,6 +52,9 @@ class Failsafes:
         ``enter(mode, t)``: the commander enters a mode with its action (`Commander.enter`).
     heartbeat : callable
         ``heartbeat()``: the commander's HEARTBEAT now.
+    set_mode : callable, optional
+        ``set_mode(mode, t_sim, t_wall)``: a mode change with the commander's checks
+        (`Commander.set_mode`), the action of a shell's event.
 
     Attributes
     ----------
@@ -59,7 +72,7 @@ class Failsafes:
         and armed again; landed and disarmable once on the ground.
     """
 
-    def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat):
+    def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat, set_mode=None):
         self.params = params
         self.status = status
         self.navigator = navigator
@@ -68,6 +81,7 @@ class Failsafes:
         self.land_detector = land_detector
         self._enter = enter
         self._heartbeat = heartbeat
+        self._set_mode = set_mode
         self.gcs_link = LinkTimer()
         self.gcs_lost = False
         self.offboard_lost = False
@@ -184,3 +198,27 @@ class Failsafes:
             st.text(M.MAV_SEVERITY_NOTICE, "Sensor data regained")
             if st.mode == Mode.LAND and st.flying:
                 self.navigator.land(t_sim)
+
+    # -- events the process shells report (they report; the decision is here) ------------------
+    def on_shell_event(self, event: str, t_sim: float, t_wall: float) -> str:
+        """Act on an event a shell saw (`SHELL_EVENTS`); returns the line the shell may print
+        (what the GCS was told, or "")."""
+        st = self.status
+        if event == "plant_lost":
+            # The simulator is gone: EMERGENCY, sensors unhealthy, not armable. The shell keeps
+            # the links beating a while; there is no vehicle left to fly.
+            self.sensor_lost = True
+            return ""
+        if event == "thrust_cut":
+            st.text(M.MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+            if st.flying and st.mode != Mode.LAND:  # the failsafe action: land
+                self._set_mode(Mode.LAND, t_sim, t_wall)
+            return "Autopilot stalled: plant cut thrust"
+        if event == "output_invalid":
+            # The shell holds the last finite command; the vehicle lands on it.
+            text = f"Failsafe: controller output invalid at t = {t_sim:.3f} s, landing"
+            st.text(M.MAV_SEVERITY_EMERGENCY, text[:50])
+            if st.flying:
+                self._set_mode(Mode.LAND, t_sim, t_wall)
+            return text
+        raise ValueError(f"unknown shell event {event!r} (known: {', '.join(SHELL_EVENTS)})")

@@ -223,6 +223,12 @@ class Vehicle:
         """Reasons arming is refused now (empty: armable)."""
         return self.commander.prearm_failures(t_sim)
 
+    def report(self, event: str, t_sim: float, t_wall: float) -> str:
+        """An event a process shell saw (`autopilot.vehicle.failsafes.SHELL_EVENTS`: "plant_lost",
+        "thrust_cut", "output_invalid"); the failsafe room decides what the vehicle does.
+        Returns the line the shell may print ("" if none)."""
+        return self.commander.failsafes.on_shell_event(event, t_sim, t_wall)
+
     def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
         """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
         return self.commander.set_mode(mode, t_sim, t_wall)
