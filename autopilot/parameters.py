@@ -1,8 +1,10 @@
 """The one parameter registry of the vehicle: name, type, default, range, unit, description.
 
-Every tunable of the MAVLink vehicle is declared once in :data:`PARAMETERS`; the parameter
-protocol, the commander and the shells read values from a :class:`ParameterRegistry` built on
-it. Names follow PX4 where PX4 has the same parameter (``MAV_SYS_ID``, ``COM_DL_LOSS_T``,
+Every tunable of the MAVLink vehicle is declared once here, with its default, range and unit;
+each declaration is a module constant of the parameter's name, its handle (:class:`Param`), and
+:data:`PARAMETERS` lists them in order. The parameter protocol, the commander and the shells
+read values from a :class:`ParameterRegistry` built on it, through the handles
+(``params[P.MPC_XY_CRUISE]``). Names follow PX4 where PX4 has the same parameter (``MAV_SYS_ID``, ``COM_DL_LOSS_T``,
 ``NAV_DLL_ACT``, ``MIS_TAKEOFF_ALT``, ...) and start with ``QP_`` where the meaning is
 quadpilot's own. Names are at most 16 characters (MAVLink's ``param_id``), enforced.
 
@@ -27,8 +29,8 @@ from pathlib import Path
 
 from autopilot.control.outer_loop import PAPER_GAINS
 
-__all__ = ["ParamSpec", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
-           "NAME_MAX_LEN", "float32"]
+__all__ = ["ParamSpec", "Param", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
+           "NAME_MAX_LEN", "float32"]  # and one handle (Param) per parameter, named as the parameter
 
 NAME_MAX_LEN = 16
 """Longest parameter name MAVLink can carry (param_id is char[16])."""
@@ -106,99 +108,169 @@ class SetResult:
         return self.status is SetStatus.OK
 
 
+class Param(str):
+    """The handle of one declared parameter: its name (a ``str``, so a registry, a parameter
+    file and the MAVLink param_id take it as they take the name) with its declaration.
+
+    Code reads a parameter through its handle, ``params[P.MPC_XY_CRUISE]`` with
+    ``from autopilot import parameters as P``, so a search for the handle finds every use and
+    a misspelt name fails at import, not at the first read in flight.
+    """
+
+    spec: ParamSpec
+
+    def __new__(cls, spec: ParamSpec):
+        handle = super().__new__(cls, spec.name)
+        handle.spec = spec
+        return handle
+
+    def __reduce__(self):  # pickled (Dask, multiprocessing) as the plain name
+        return str, (str(self),)
+
+    @property
+    def unit(self) -> str:
+        return self.spec.unit
+
+    @property
+    def default(self) -> float:
+        return self.spec.default
+
+    @property
+    def range(self) -> tuple[float, float]:
+        return self.spec.min, self.spec.max
+
+
+_DECLARED: list[ParamSpec] = []
+
+
+def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
+             type: str = REAL32) -> Param:
+    """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
+    spec = ParamSpec(name, default, lo, hi, unit, description, type)
+    _DECLARED.append(spec)
+    return Param(spec)
+
+
 _EKF = PAPER_GAINS["ekf_lqr_surveillance"]
 
-PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id of the vehicle (applied at restart; PX4's range)", INT32),
-    ParamSpec("SYS_AUTOSTART", 4001, 0, 9_999_999, "",
-              "Airframe id shown to ground stations (4001: generic quadcopter)", INT32),
-    ParamSpec("QP_CTRL", 0, 0, 1, "",
-              "Inner loop: 0 LMI observer-based feedback, 1 EKF-LQR (applied when arming)", INT32),
-    ParamSpec("QP_PREFILTER", 1, 0, 1, "",
-              "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when arming)",
-              INT32),
-    ParamSpec("QP_TUNING", 1, 0, 1, "",
-              "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
-              "(25 ms of command delay in hover; applied when arming)", INT32),
-    ParamSpec("QP_GAINS", 0, 0, 1, "",
-              "Outer gains: 0 QP_TUNING's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
-              INT32),
-    ParamSpec("QP_VEL_P", _EKF.k_p1, 0.0, 1000.0, "1/s", "Velocity P gain k_p1 of eq. (11), with QP_GAINS = 1"),
-    ParamSpec("QP_POS_P", _EKF.k_p2, 0.0, 1000.0, "1/s", "Position P gain k_p2 of eq. (12), with QP_GAINS = 1"),
-    ParamSpec("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gain k_i2 of eq. (12), with QP_GAINS = 1"),
-    ParamSpec("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm",
-              "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the ground)"),
-    ParamSpec("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s", "Peak horizontal speed of mission and reposition segments"),
-    ParamSpec("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments"),
-    ParamSpec("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments"),
-    ParamSpec("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent"),
-    ParamSpec("MPC_TKO_SPEED", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of a take-off"),
-    ParamSpec("QP_SEG_T_MIN", 1.0, 0.1, 60.0, "s", "Shortest duration of a Bernstein segment"),
-    ParamSpec("MPC_XY_VEL_MAX", 12.0, 0.5, 20.0, "m/s", "Largest horizontal speed of any leg or velocity target"),
-    ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "Largest climb speed of any leg or velocity target"),
-    ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "Largest descent speed of any leg or velocity target"),
-    ParamSpec("MPC_ACC_HOR", 2.0, 0.5, 5.0, "m/s^2", "Largest horizontal acceleration of a planned leg"),
-    ParamSpec("MPC_ACC_UP_MAX", 2.0, 0.5, 8.0, "m/s^2", "Largest upward acceleration of a planned leg"),
-    ParamSpec("MPC_ACC_DOWN_MAX", 1.5, 0.5, 5.0, "m/s^2", "Largest downward acceleration of a planned leg"),
-    ParamSpec("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "m/s^3", "Largest jerk of automatic legs (missions, go-to, RTL, hold)"),
-    ParamSpec("MPC_JERK_MAX", 4.0, 0.5, 500.0, "m/s^3", "Largest jerk of offboard velocity targets"),
-    ParamSpec("QP_REPLAN_ERR", 2.0, 0.1, 100.0, "m",
-              "A re-plan starts from the measured state (not the reference) beyond this tracking error"),
-    ParamSpec("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m", "Take-off altitude above home when a command gives none"),
-    ParamSpec("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint"),
-    ParamSpec("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m",
-              "Farthest horizontal distance of a mission item or target from home"),
-    ParamSpec("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m", "Highest altitude above home of a mission item or target"),
-    ParamSpec("RTL_RETURN_ALT", 10.0, 0.0, 500.0, "m", "Lowest altitude above home for the return leg of RTL"),
-    ParamSpec("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "Disarm this long after landing (0: never automatically)"),
-    ParamSpec("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s",
-              "Disarm when armed on the ground this long without taking off (0: never)"),
-    ParamSpec("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s",
-              "GCS heartbeat loss timeout (both simulation and wall-clock time; PX4's range)"),
-    ParamSpec("NAV_DLL_ACT", 0, 0, 3, "",
-              "Action on GCS link loss in flight: 0 none (PX4's default), 1 hold, 2 return, 3 land", INT32),
-    ParamSpec("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-point stream loss timeout (both clocks)"),
-    ParamSpec("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32),
-    ParamSpec("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s", "Sensor-sample loss timeout (simulation time); then land"),
-    ParamSpec("SYS_FAILURE_EN", 1, 0, 1, "", "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32),
-    ParamSpec("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure"),
-    ParamSpec("FD_FAIL_P", 60.0, 60.0, 180.0, "deg", "Failure detector: pitch beyond this is an attitude failure"),
-    ParamSpec("FD_FAIL_R_TTRI", 0.3, 0.02, 5.0, "s", "Failure detector: roll beyond FD_FAIL_R this long triggers"),
-    ParamSpec("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s", "Failure detector: pitch beyond FD_FAIL_P this long triggers"),
-    ParamSpec("QP_FD_ACT", 1, 0, 1, "",
-              "Action on an attitude failure: 0 report only, 1 flight termination (motors off)", INT32),
-    ParamSpec("MPC_TILTMAX_AIR", 30.0, 20.0, 89.0, "deg",
-              "Largest tilt set-point in flight (PX4: 45; 30 holds an 80-100 ms autopilot stall here)"),
-    ParamSpec("QP_THR_MAX", 3.0, 1.1, 5.0, "norm",
-              "Largest thrust command, times the hover thrust m g (rotor limits give 2.4; the paper's -6 N needs 2.2)"),
-    ParamSpec("QP_ATT_SP_RATE", 20.0, 0.2, 100.0, "rad/s",
-              "Largest rate of change of the roll/pitch set-points (normal flight: below 1 rad/s)"),
-    ParamSpec("MPC_YAWRAUTO_MAX", 45.0, 5.0, 180.0, "deg/s",
-              "Largest yaw rate of the heading reference in auto modes and offboard (LMI polytope: 2160 deg/s)"),
-    ParamSpec("MPC_YAWRAUTO_ACC", 20.0, 5.0, 360.0, "deg/s^2", "Largest yaw acceleration of the heading reference"),
-    ParamSpec("MPC_YAW_MODE", 0, 0, 1, "",
-              "Heading along legs without an item yaw: 0 towards the waypoint (PX4's default), 1 keep the heading "
-              "(quadpilot's; PX4's 1-4 are not offered)", INT32),
-    ParamSpec("MPC_MAN_Y_MAX", 90.0, 5.0, 180.0, "deg/s",
-              "Yaw rate at full yaw stick (MANUAL_CONTROL r) in POSCTL/ALTCTL"),
-    ParamSpec("QP_MAN_Y_ACC", 90.0, 5.0, 360.0, "deg/s^2",
-              "Largest yaw acceleration of the heading reference on the sticks"),
-    ParamSpec("MPC_VEL_MANUAL", 5.0, 0.5, 12.0, "m/s",
-              "Horizontal speed at full stick (MANUAL_CONTROL x/y) in POSCTL/ALTCTL (PX4: 10)"),
-    ParamSpec("MPC_HOLD_DZ", 0.1, 0.0, 1.0, "norm", "Stick dead zone (fraction of full deflection)"),
-    ParamSpec("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)"),
-    ParamSpec("NAV_RCL_ACT", 1, 0, 3, "",
-              "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32),
-    ParamSpec("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)"),
-    ParamSpec("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)"),
-    ParamSpec("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m", "Altitude (AMSL) of the local origin, the ground level"),
-    ParamSpec("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
-              "Simulation speed factor (1 real time), read by the SITL shell at start"),
-    ParamSpec("QP_LOG_FULL", 0, 0, 1, "",
-              "Flight log (.ulg) rates of PX4's topics: 0 PX4's logger intervals (vehicle_local_position 100 ms, "
-              "...), 1 every step (1 kHz); quadpilot_* topics always every step", INT32),
-)
-"""Every parameter of the vehicle, in the order PARAM_REQUEST_LIST streams them."""
+# -- the declarations: each is the parameter's handle (`Param`), read as ``params[P.NAME]`` ------
+MAV_SYS_ID = _declare("MAV_SYS_ID", 1, 1, 250, "",
+                      "MAVLink system id of the vehicle (applied at restart; PX4's range)", INT32)
+SYS_AUTOSTART = _declare("SYS_AUTOSTART", 4001, 0, 9_999_999, "",
+                         "Airframe id shown to ground stations (4001: generic quadcopter)", INT32)
+QP_CTRL = _declare("QP_CTRL", 0, 0, 1, "",
+                   "Inner loop: 0 LMI observer-based feedback, 1 EKF-LQR (applied when arming)", INT32)
+QP_PREFILTER = _declare("QP_PREFILTER", 1, 0, 1, "",
+                        "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when "
+                        "arming)",
+                        INT32)
+QP_TUNING = _declare("QP_TUNING", 1, 0, 1, "",
+                     "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
+                     "(25 ms of command delay in hover; applied when arming)", INT32)
+QP_GAINS = _declare("QP_GAINS", 0, 0, 1, "",
+                    "Outer gains: 0 QP_TUNING's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
+                    INT32)
+QP_VEL_P = _declare("QP_VEL_P", _EKF.k_p1, 0.0, 1000.0, "1/s", "Velocity P gain k_p1 of eq. (11), with QP_GAINS = 1")
+QP_POS_P = _declare("QP_POS_P", _EKF.k_p2, 0.0, 1000.0, "1/s", "Position P gain k_p2 of eq. (12), with QP_GAINS = 1")
+QP_POS_I = _declare("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gain k_i2 of eq. (12), with QP_GAINS = 1")
+MPC_THR_MIN = _declare("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm",
+                       "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the "
+                       "ground)")
+MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s",
+                         "Peak horizontal speed of mission and reposition segments")
+MPC_Z_V_AUTO_UP = _declare("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments")
+MPC_Z_V_AUTO_DN = _declare("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments")
+MPC_LAND_SPEED = _declare("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent")
+MPC_TKO_SPEED = _declare("MPC_TKO_SPEED", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of a take-off")
+QP_SEG_T_MIN = _declare("QP_SEG_T_MIN", 1.0, 0.1, 60.0, "s", "Shortest duration of a Bernstein segment")
+MPC_XY_VEL_MAX = _declare("MPC_XY_VEL_MAX", 12.0, 0.5, 20.0, "m/s",
+                          "Largest horizontal speed of any leg or velocity target")
+MPC_Z_VEL_MAX_UP = _declare("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s",
+                            "Largest climb speed of any leg or velocity target")
+MPC_Z_VEL_MAX_DN = _declare("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s",
+                            "Largest descent speed of any leg or velocity target")
+MPC_ACC_HOR = _declare("MPC_ACC_HOR", 2.0, 0.5, 5.0, "m/s^2", "Largest horizontal acceleration of a planned leg")
+MPC_ACC_UP_MAX = _declare("MPC_ACC_UP_MAX", 2.0, 0.5, 8.0, "m/s^2", "Largest upward acceleration of a planned leg")
+MPC_ACC_DOWN_MAX = _declare("MPC_ACC_DOWN_MAX", 1.5, 0.5, 5.0, "m/s^2",
+                            "Largest downward acceleration of a planned leg")
+MPC_JERK_AUTO = _declare("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "m/s^3",
+                         "Largest jerk of automatic legs (missions, go-to, RTL, hold)")
+MPC_JERK_MAX = _declare("MPC_JERK_MAX", 4.0, 0.5, 500.0, "m/s^3", "Largest jerk of offboard velocity targets")
+QP_REPLAN_ERR = _declare("QP_REPLAN_ERR", 2.0, 0.1, 100.0, "m",
+                         "A re-plan starts from the measured state (not the reference) beyond this tracking error")
+MIS_TAKEOFF_ALT = _declare("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m",
+                           "Take-off altitude above home when a command gives none")
+NAV_ACC_RAD = _declare("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint")
+MIS_DIST_MAX = _declare("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m",
+                        "Farthest horizontal distance of a mission item or target from home")
+QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",
+                      "Highest altitude above home of a mission item or target")
+RTL_RETURN_ALT = _declare("RTL_RETURN_ALT", 10.0, 0.0, 500.0, "m",
+                          "Lowest altitude above home for the return leg of RTL")
+COM_DISARM_LAND = _declare("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s",
+                           "Disarm this long after landing (0: never automatically)")
+COM_DISARM_PRFLT = _declare("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s",
+                            "Disarm when armed on the ground this long without taking off (0: never)")
+COM_DL_LOSS_T = _declare("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s",
+                         "GCS heartbeat loss timeout (both simulation and wall-clock time; PX4's range)")
+NAV_DLL_ACT = _declare("NAV_DLL_ACT", 0, 0, 3, "",
+                       "Action on GCS link loss in flight: 0 none (PX4's default), 1 hold, 2 return, 3 land", INT32)
+COM_OF_LOSS_T = _declare("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-point stream loss timeout (both clocks)")
+COM_OBL_ACT = _declare("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32)
+QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
+                          "Sensor-sample loss timeout (simulation time); then land")
+SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 1, 0, 1, "",
+                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32)
+FD_FAIL_R = _declare("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure")
+FD_FAIL_P = _declare("FD_FAIL_P", 60.0, 60.0, 180.0, "deg",
+                     "Failure detector: pitch beyond this is an attitude failure")
+FD_FAIL_R_TTRI = _declare("FD_FAIL_R_TTRI", 0.3, 0.02, 5.0, "s",
+                          "Failure detector: roll beyond FD_FAIL_R this long triggers")
+FD_FAIL_P_TTRI = _declare("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s",
+                          "Failure detector: pitch beyond FD_FAIL_P this long triggers")
+QP_FD_ACT = _declare("QP_FD_ACT", 1, 0, 1, "",
+                     "Action on an attitude failure: 0 report only, 1 flight termination (motors off)", INT32)
+MPC_TILTMAX_AIR = _declare("MPC_TILTMAX_AIR", 30.0, 20.0, 89.0, "deg",
+                           "Largest tilt set-point in flight (PX4: 45; 30 holds an 80-100 ms autopilot stall here)")
+QP_THR_MAX = _declare("QP_THR_MAX", 3.0, 1.1, 5.0, "norm",
+                      "Largest thrust command, times the hover thrust m g (rotor limits give 2.4; the paper's -6 N "
+                      "needs 2.2)")
+QP_ATT_SP_RATE = _declare("QP_ATT_SP_RATE", 20.0, 0.2, 100.0, "rad/s",
+                          "Largest rate of change of the roll/pitch set-points (normal flight: below 1 rad/s)")
+MPC_YAWRAUTO_MAX = _declare("MPC_YAWRAUTO_MAX", 45.0, 5.0, 180.0, "deg/s",
+                            "Largest yaw rate of the heading reference in auto modes and offboard (LMI polytope: 2160 "
+                            "deg/s)")
+MPC_YAWRAUTO_ACC = _declare("MPC_YAWRAUTO_ACC", 20.0, 5.0, 360.0, "deg/s^2",
+                            "Largest yaw acceleration of the heading reference")
+MPC_YAW_MODE = _declare("MPC_YAW_MODE", 0, 0, 1, "",
+                        "Heading along legs without an item yaw: 0 towards the waypoint (PX4's default), 1 keep the "
+                        "heading "
+                        "(quadpilot's; PX4's 1-4 are not offered)", INT32)
+MPC_MAN_Y_MAX = _declare("MPC_MAN_Y_MAX", 90.0, 5.0, 180.0, "deg/s",
+                         "Yaw rate at full yaw stick (MANUAL_CONTROL r) in POSCTL/ALTCTL")
+QP_MAN_Y_ACC = _declare("QP_MAN_Y_ACC", 90.0, 5.0, 360.0, "deg/s^2",
+                        "Largest yaw acceleration of the heading reference on the sticks")
+MPC_VEL_MANUAL = _declare("MPC_VEL_MANUAL", 5.0, 0.5, 12.0, "m/s",
+                          "Horizontal speed at full stick (MANUAL_CONTROL x/y) in POSCTL/ALTCTL (PX4: 10)")
+MPC_HOLD_DZ = _declare("MPC_HOLD_DZ", 0.1, 0.0, 1.0, "norm", "Stick dead zone (fraction of full deflection)")
+COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
+                         "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
+NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
+                       "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
+QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)")
+QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)")
+QP_HOME_ALT = _declare("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m",
+                       "Altitude (AMSL) of the local origin, the ground level")
+QP_SIM_SPEED = _declare("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
+                        "Simulation speed factor (1 real time), read by the SITL shell at start")
+QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",
+                       "Flight log (.ulg) rates of PX4's topics: 0 PX4's logger intervals (vehicle_local_position 100 "
+                       "ms, "
+                       "...), 1 every step (1 kHz); quadpilot_* topics always every step", INT32)
+
+PARAMETERS: tuple[ParamSpec, ...] = tuple(_DECLARED)
+"""Every parameter of the vehicle, in the order PARAM_REQUEST_LIST streams them (the order of
+the declarations above)."""
 
 
 class ParameterRegistry:
