@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from gcs_tools.launcher import die_with_parent
 from gcs_tools.link import LinkError, LinkTimeout, MavlinkLink, PlanItem, Telemetry, mode_name, ned_to_global, write_wpl
@@ -484,8 +485,8 @@ def _fly(link, waypoints, controller: str, speed: float, out: Path, tel: Telemet
     emit(f"demo: connected to system {link.target_system} (autopilot {hb.autopilot}, type {hb.type}), "
          f"mode {link.mode}")
     params = {name: link.param_get(name) for name in
-              ("QP_CTRL", "MPC_XY_CRUISE", "MPC_TKO_SPEED", "NAV_ACC_RAD", "RTL_RETURN_ALT")}
-    flown = "lmi" if params["QP_CTRL"] == 0 else "ekf_lqr"
+              (P.QP_CTRL, P.MPC_XY_CRUISE, P.MPC_TKO_SPEED, P.NAV_ACC_RAD, P.RTL_RETURN_ALT)}
+    flown = "lmi" if params[P.QP_CTRL] == 0 else "ekf_lqr"
     if flown != controller:
         raise DemoError(f"the vehicle flies {flown}, asked for {controller}")
     emit("demo: parameters " + ", ".join(f"{k} = {v:g}" for k, v in params.items()))

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.shells.mavlink_endpoint import MavlinkEndpoint, add_link_arguments, links_from_args, read_signing_key
@@ -227,8 +228,8 @@ def main(argv=None) -> int:
         print(f"standalone: {e}", file=sys.stderr)
         return 2
     if args.controller:
-        params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
-    speed = params["QP_SIM_SPEED"] if args.speed is None else args.speed
+        params.set(P.QP_CTRL, 0 if args.controller == "lmi" else 1)
+    speed = params[P.QP_SIM_SPEED] if args.speed is None else args.speed
     speed = math.inf if speed == 0 else speed
     links = links_from_args(args)
     sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
@@ -249,7 +250,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, server.stop)
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
-    ctrl = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
+    ctrl = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
     print(f"quadpilot standalone: sysid {sim.vehicle.sysid}, controller {ctrl}, speed {speed:g}, "
           f"links: {names}, logs: {args.log_dir or 'off'}", flush=True)
     if sim.vehicle.controller_error:

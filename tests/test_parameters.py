@@ -96,3 +96,31 @@ def test_param_set_with_an_unknown_param_type_is_refused_not_taken_as_a_float():
     replies = proto.handle(mavlink2.MAVLink_param_set_message(1, 1, b"MPC_XY_CRUISE", 3.0,
                                                               mavlink2.MAV_PARAM_TYPE_REAL32))
     assert [r.get_type() for r in replies] == ["PARAM_VALUE"] and reg["MPC_XY_CRUISE"] == 3.0
+
+
+def test_parameters_are_read_through_their_handles_not_by_string():
+    """A walk of a parameter reaches every use (issue 19): no source file names a declared
+    parameter in a string literal (it reads ``params[P.NAME]``); every handle is used."""
+    import io
+    import re
+    import tokenize
+    from pathlib import Path
+
+    from autopilot import parameters as P
+
+    root = Path(P.__file__).resolve().parents[1]
+    names = {s.name for s in P.PARAMETERS}
+    by_string, used = [], set()
+    for path in sorted([*root.glob("autopilot/**/*.py"), *root.glob("gcs_tools/**/*.py")]):
+        if path.name == "parameters.py" and path.parent.name == "autopilot":
+            continue
+        src = path.read_text()
+        used.update(re.findall(r"\bP\.([A-Z][A-Z0-9_]+)\b", src))
+        for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+            if tok.type == tokenize.STRING and tok.string[1:-1] in names and tok.string[0] in "\"'":
+                by_string.append(f"{path.relative_to(root)}:{tok.start[0]}: {tok.string}")
+    assert by_string == []
+    assert isinstance(P.MPC_XY_CRUISE, P.Param) and P.MPC_XY_CRUISE == "MPC_XY_CRUISE"
+    assert P.MPC_XY_CRUISE.unit == "m/s" and P.MPC_XY_CRUISE.range == (0.2, 10.0)
+    assert [n for n in used if n not in names] == []  # no handle that is not a declaration
+    assert sorted(names - used) == ["SYS_AUTOSTART"]  # read by the registry's users as a list only

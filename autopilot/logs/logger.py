@@ -37,6 +37,7 @@ from typing import BinaryIO
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.logs.tlog import TlogWriter, tlog_record
 from autopilot.logs.ulog import FlightRecorder
 from autopilot.mavlink.dialect import mavlink2 as M
@@ -44,7 +45,7 @@ from quadwire.airframe import TABLE2, QuadrotorParams
 
 __all__ = ["FlightLogger", "LOG_FULL_PARAM"]
 
-LOG_FULL_PARAM = "QP_LOG_FULL"
+LOG_FULL_PARAM = P.QP_LOG_FULL
 """Parameter: 1 logs PX4's topics at every step, 0 (default) at PX4's logger intervals."""
 
 

@@ -45,6 +45,7 @@ import time
 import numba
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.control.flight_controller import observer_cascade_step
 from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
@@ -869,12 +870,12 @@ def _vehicle(args):
     except ValueError as e:
         raise UsageError(str(e)) from None
     if args.controller:
-        params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
+        params.set(P.QP_CTRL, 0 if args.controller == "lmi" else 1)
     links = links_from_args(args)
     # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
     vehicle = Vehicle(params)
-    kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
-    _warm_up_vehicle(kind, bool(params.get_int("QP_PREFILTER")))
+    kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
+    _warm_up_vehicle(kind, bool(params.get_int(P.QP_PREFILTER)))
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:

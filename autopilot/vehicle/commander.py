@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failsafes import Failsafes
@@ -162,7 +163,7 @@ class Commander:
             self.navigator.missions.start_mission(t)
         elif st.mode == Mode.TAKEOFF:
             alt = self.pending_takeoff_alt
-            self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+            self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params[P.MIS_TAKEOFF_ALT])
         elif st.mode == Mode.OFFBOARD:
             self.offboard.apply(t, new=True)
         return M.MAV_RESULT_ACCEPTED, ""
@@ -231,7 +232,7 @@ class Commander:
                 if st.flying:
                     nav.hold(t)
                 else:
-                    nav.takeoff(t, st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+                    nav.takeoff(t, st.home[2] + self.params[P.MIS_TAKEOFF_ALT])
         elif mode == Mode.LAND:
             if st.flying:
                 nav.land(t)
@@ -293,7 +294,7 @@ class Commander:
         # Armed on the ground: disarm after COM_DISARM_LAND since landing, COM_DISARM_PRFLT
         # since arming without a take-off (0 disables either).
         p, t_landed = self.params, self.land_detector.t_landed
-        limit = p["COM_DISARM_LAND"] if t_landed is not None else p["COM_DISARM_PRFLT"]
+        limit = p[P.COM_DISARM_LAND] if t_landed is not None else p[P.COM_DISARM_PRFLT]
         since = t_landed if t_landed is not None else self._t_armed
         if limit > 0 and t - since >= limit:
             self.disarm(t, "auto-disarm on the ground")

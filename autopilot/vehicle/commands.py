@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.commander import ATTITUDE_MODES_REFUSED, PX4_ATTITUDE_MAIN_MODES
@@ -116,14 +117,14 @@ def _takeoff(v, p, frame, t, t_wall):
     home_z = v.status.home[2]
     alt = p[6]
     if alt != alt:
-        z = home_z + v.params["MIS_TAKEOFF_ALT"]
+        z = home_z + v.params[P.MIS_TAKEOFF_ALT]
     elif not math.isfinite(alt):
         return D, "takeoff altitude not finite", []
     elif frame in _RELATIVE_FRAMES:
         z = alt + home_z
     else:  # COMMAND_LONG: AMSL, as PX4 reads param7
         z = alt - v.status.origin.alt_m
-    if not (0.5 <= z - home_z <= v.params["QP_ALT_MAX"]):
+    if not (0.5 <= z - home_z <= v.params[P.QP_ALT_MAX]):
         return D, f"takeoff altitude {z - home_z:.1f} m out of range", []
     if v.status.flying:
         return D, "already flying", []
@@ -199,9 +200,9 @@ def _condition_yaw(v, p, frame, t, t_wall):
     if not math.isfinite(rate) or rate < 0.0:
         return D, "condition yaw: rate out of range", []
     v.navigator.heading.auto_yaw_limits()
-    rate_max = math.radians(v.params["MPC_YAWRAUTO_MAX"])
+    rate_max = math.radians(v.params[P.MPC_YAWRAUTO_MAX])
     if rate > 0.0:
-        fc.set_yaw_limits(min(math.radians(rate), rate_max), math.radians(v.params["MPC_YAWRAUTO_ACC"]))
+        fc.set_yaw_limits(min(math.radians(rate), rate_max), math.radians(v.params[P.MPC_YAWRAUTO_ACC]))
     # core psi turns counter-clockwise: NED clockwise (direction 1) is psi decreasing
     if relative == 1:
         delta = math.radians(angle) * (direction if direction != 0 else 1)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.control.cascade import check_cascade
 from autopilot.control.flight_controller import FlightController
 from autopilot.control.outer_loop import PAPER_GAINS, VEHICLE_GAINS, OuterGains
@@ -53,15 +54,15 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
 
 def controller_key(params: ParameterRegistry) -> tuple[str, bool, OuterGains, int]:
     """(inner-loop kind, pre-filter on, outer gains, tuning) the parameters ask for now."""
-    kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
-    tuning = params.get_int("QP_TUNING")
-    if params.get_int("QP_GAINS") == 1:
-        gains = OuterGains(params["QP_VEL_P"], params["QP_POS_P"], params["QP_POS_I"])
+    kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
+    tuning = params.get_int(P.QP_TUNING)
+    if params.get_int(P.QP_GAINS) == 1:
+        gains = OuterGains(params[P.QP_VEL_P], params[P.QP_POS_P], params[P.QP_POS_I])
     elif tuning == 1:
         gains = VEHICLE_GAINS[kind]
     else:
         gains = PAPER_GAINS[f"{kind}_surveillance"]
-    return kind, bool(params.get_int("QP_PREFILTER")), gains, tuning
+    return kind, bool(params.get_int(P.QP_PREFILTER)), gains, tuning
 
 
 class ControllerAssembly:
@@ -120,7 +121,7 @@ class ControllerAssembly:
             self.error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
         hover = self.quad.m * self.quad.g
-        self.fc = FlightController(inner, gains, min_thrust=self.params["MPC_THR_MIN"] * hover)
+        self.fc = FlightController(inner, gains, min_thrust=self.params[P.MPC_THR_MIN] * hover)
         self._key = key
         self.error = ""
         return True

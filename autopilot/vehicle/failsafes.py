@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import FailureDetector
@@ -109,13 +110,13 @@ class Failsafes:
         st, manual = self.status, self.manual
         if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not manual.link.seen or manual.lost:
             return
-        if not manual.link.expired(t_sim, t_wall, self.params["COM_RC_LOSS_T"]):
+        if not manual.link.expired(t_sim, t_wall, self.params[P.COM_RC_LOSS_T]):
             return
         manual.lost = True
         manual.sticks = (0.0, 0.0, 0.0, 0.0)
         if not (st.armed and st.flying):
             return
-        act = self.params.get_int("NAV_RCL_ACT")
+        act = self.params.get_int(P.NAV_RCL_ACT)
         mode = _FAILSAFE_MODE.get(act)
         st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
         self.failsafe_events.append("manual_lost")
@@ -135,7 +136,7 @@ class Failsafes:
         if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
             self.failsafe_events.append("attitude_failure")
             st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
-            if self.params.get_int("QP_FD_ACT") == 1:
+            if self.params.get_int(P.QP_FD_ACT) == 1:
                 self.terminate(t_sim)
             st.send(self._heartbeat())
 
@@ -153,13 +154,13 @@ class Failsafes:
         # Only once a GCS has been seen: a vehicle flown by a script alone has no GCS to lose.
         if not self.gcs_link.seen:
             return
-        lost = self.gcs_link.expired(t_sim, t_wall, self.params["COM_DL_LOSS_T"])
+        lost = self.gcs_link.expired(t_sim, t_wall, self.params[P.COM_DL_LOSS_T])
         if lost and not self.gcs_lost:
             self.gcs_lost = True
             self.status.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: GCS connection lost")
             if self.status.armed and self.status.flying:
                 self.failsafe_events.append("gcs_lost")
-                mode = _FAILSAFE_MODE.get(self.params.get_int("NAV_DLL_ACT"))
+                mode = _FAILSAFE_MODE.get(self.params.get_int(P.NAV_DLL_ACT))
                 if mode is not None:
                     self._enter(mode, t_sim)
 
@@ -169,7 +170,7 @@ class Failsafes:
             return
         self.offboard_lost = True
         st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost")
-        mode = _OFFBOARD_LOSS_MODE[self.params.get_int("COM_OBL_ACT")]
+        mode = _OFFBOARD_LOSS_MODE[self.params.get_int(P.COM_OBL_ACT)]
         self.failsafe_events.append("offboard_lost")
         if st.flying:
             # The mode changes without its entry action (offboard_lost stays set: CRITICAL).
@@ -186,7 +187,7 @@ class Failsafes:
         s = st.sample
         if s is None or not st.flying:
             return
-        stale = t_sim - float(s[0]) > self.params["QP_SENS_LOSS_T"]
+        stale = t_sim - float(s[0]) > self.params[P.QP_SENS_LOSS_T]
         bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
         if (stale or bad) and not self.sensor_lost:
             self.sensor_lost = True

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
+
 __all__ = ["FailureDetector", "canonical_euler"]
 
 
@@ -70,14 +72,14 @@ class FailureDetector:
             return False
         roll, pitch, _ = canonical_euler(phi, theta, psi)
         p = self.params
-        beyond_r = abs(roll) > math.radians(p["FD_FAIL_R"])
-        beyond_p = abs(pitch) > math.radians(p["FD_FAIL_P"])
+        beyond_r = abs(roll) > math.radians(p[P.FD_FAIL_R])
+        beyond_p = abs(pitch) > math.radians(p[P.FD_FAIL_P])
         if not (beyond_r or beyond_p):
             self._since = None
             return False
         if self._since is None:
             self._since = t
-            self._ttri = p["FD_FAIL_R_TTRI"] if beyond_r else p["FD_FAIL_P_TTRI"]
+            self._ttri = p[P.FD_FAIL_R_TTRI] if beyond_r else p[P.FD_FAIL_P_TTRI]
         if t - self._since < self._ttri - 1e-6:   # float32 parameters
             return False
         self.triggered = True

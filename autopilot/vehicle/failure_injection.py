@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
 from quadwire.faults import ActuatorFault
@@ -78,7 +79,7 @@ class FailureInjector:
         (MAV_RESULT, text); t is simulation time [s].
         """
         A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
-        if self.params.get_int("SYS_FAILURE_EN") != 1:
+        if self.params.get_int(P.SYS_FAILURE_EN) != 1:
             return D, _DISABLED
         unit, ftype = int(p[0]), int(p[1])
         instance = int(p[2]) if math.isfinite(p[2]) else 0
@@ -112,7 +113,7 @@ class FailureInjector:
         A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
         if "additive" not in self.capabilities:
             return U, ""
-        if self.params.get_int("SYS_FAILURE_EN") != 1:
+        if self.params.get_int(P.SYS_FAILURE_EN) != 1:
             return D, _DISABLED
         comps = p[0:4]
         if not all(math.isfinite(c) and abs(c) <= MAX_FAULT for c in comps):

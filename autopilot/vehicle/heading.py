@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
+
 __all__ = ["Heading"]
 
 
@@ -36,7 +38,7 @@ class Heading:
         fc = self.controller.fc
         if fc is not None:
             p = self.params
-            fc.set_yaw_limits(math.radians(p["MPC_YAWRAUTO_MAX"]), math.radians(p["MPC_YAWRAUTO_ACC"]))
+            fc.set_yaw_limits(math.radians(p[P.MPC_YAWRAUTO_MAX]), math.radians(p[P.MPC_YAWRAUTO_ACC]))
 
     def turn(self, psi: float, direction: int = 0) -> None:
         """Turn to the core heading psi [rad] (from East, counter-clockwise) at the auto limits;
@@ -57,11 +59,11 @@ class Heading:
         finite; NaN keeps it; None: MPC_YAW_MODE (0: face the first point more than NAV_ACC_RAD
         away horizontally, 1: keep)."""
         if yaw is None:
-            if self.params.get_int("MPC_YAW_MODE") != 0:
+            if self.params.get_int(P.MPC_YAW_MODE) != 0:
                 return
             for b in points:
                 dx, dy = b[0] - float(start[0]), b[1] - float(start[1])
-                if math.hypot(dx, dy) > max(self.params["NAV_ACC_RAD"], 1.0):
+                if math.hypot(dx, dy) > max(self.params[P.NAV_ACC_RAD], 1.0):
                     yaw = math.atan2(dy, dx)
                     break
             else:

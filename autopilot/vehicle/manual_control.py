@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer
 from autopilot.mavlink.dialect import mavlink2 as M
 
@@ -79,19 +80,19 @@ class ManualControl:
         nav, fc, p = self.navigator, self.controller.fc, self.params
         if fc is None or not self.link.seen or self.lost:
             return
-        dz = p["MPC_HOLD_DZ"]
+        dz = p[P.MPC_HOLD_DZ]
 
         def shaped(s):
             return 0.0 if abs(s) <= dz else math.copysign((abs(s) - dz) / (1.0 - dz), s)
         fwd, right, thr, yaw = (shaped(s) for s in self.sticks)
         # the heading frame: forward (cos psi, sin psi), right (sin psi, -cos psi) in the core's ENU
         c, sn = math.cos(fc.heading), math.sin(fc.heading)
-        vh = p["MPC_VEL_MANUAL"]
+        vh = p[P.MPC_VEL_MANUAL]
         v = (vh * (fwd * c + right * sn), vh * (fwd * sn - right * c),
-             thr * (p["MPC_Z_VEL_MAX_UP"] if thr > 0 else p["MPC_Z_VEL_MAX_DN"]))
+             thr * (p[P.MPC_Z_VEL_MAX_UP] if thr > 0 else p[P.MPC_Z_VEL_MAX_DN]))
         if yaw != 0.0:
-            fc.set_yaw_limits(math.radians(p["MPC_MAN_Y_MAX"]), math.radians(p["QP_MAN_Y_ACC"]))
-            fc.set_yaw_rate(-yaw * math.radians(p["MPC_MAN_Y_MAX"]))  # r right = clockwise = psi decreasing
+            fc.set_yaw_limits(math.radians(p[P.MPC_MAN_Y_MAX]), math.radians(p[P.QP_MAN_Y_ACC]))
+            fc.set_yaw_rate(-yaw * math.radians(p[P.MPC_MAN_Y_MAX]))  # r right = clockwise = psi decreasing
             self._yawing = True
         elif self._yawing:
             fc.set_yaw_rate(0.0)

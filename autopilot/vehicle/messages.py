@@ -18,6 +18,7 @@ from importlib import metadata
 import numpy as np
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
@@ -359,7 +360,7 @@ class MessageBuilder:
         c = self.commander
         x, y, z = self.status.position
         p = self.navigator.params
-        breached = math.hypot(x, y) > p["MIS_DIST_MAX"] or z > p["QP_ALT_MAX"]
+        breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX]
         return sys_status_message(c.motor_failure, c.sensor_lost, c.armable, breached, c.shell_alert)
 
     def extended_sys_state(self):

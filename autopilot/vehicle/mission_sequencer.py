@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
@@ -73,8 +74,8 @@ class MissionSequencer:
                                        st.mode, st.armed)
 
     def _validate_item(self, item: MissionItem) -> None:
-        validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params["MIS_DIST_MAX"],
-                      self.params["QP_ALT_MAX"])
+        validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
+                      self.params[P.QP_ALT_MAX])
 
     def _on_new_mission(self, items) -> None:
         """A complete upload replaced the mission (atomic swap)."""
@@ -142,7 +143,7 @@ class MissionSequencer:
         if not self.status.flying:
             # A mission started on the ground climbs first, as PX4 does.
             alt = max(self._item_position(item, t)[2] if c != M.MAV_CMD_NAV_LAND else 0.0,
-                      self.status.home[2] + self.params["MIS_TAKEOFF_ALT"])
+                      self.status.home[2] + self.params[P.MIS_TAKEOFF_ALT])
             self.mission_phase = "climb" if nav.takeoff(t, alt) else "idle"
             return
         if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
@@ -77,9 +78,9 @@ def position_error(p, params) -> str:
     origin, altitude in [-0.5, QP_ALT_MAX]; empty if it may."""
     if not all(math.isfinite(c) for c in p):
         return "position not finite"
-    if math.hypot(p[0], p[1]) > params["MIS_DIST_MAX"]:
+    if math.hypot(p[0], p[1]) > params[P.MIS_DIST_MAX]:
         return "too far from home"
-    if not (-0.5 <= p[2] <= params["QP_ALT_MAX"]):
+    if not (-0.5 <= p[2] <= params[P.QP_ALT_MAX]):
         return "altitude out of range"
     return ""
 
@@ -152,7 +153,7 @@ class Navigator:
         jerk (a reference far from the vehicle is no state worth continuing)."""
         state = self.ref_state(t)
         measured = np.array(self.status.position, dtype=float)
-        if self.status.flying and float(np.linalg.norm(state[0] - measured)) > self.params["QP_REPLAN_ERR"]:
+        if self.status.flying and float(np.linalg.norm(state[0] - measured)) > self.params[P.QP_REPLAN_ERR]:
             z = np.zeros(3)
             return measured, np.array(self.status.velocity, dtype=float), z, z.copy()
         return state
@@ -168,18 +169,18 @@ class Navigator:
     def speeds(self) -> tuple[float, float, float]:
         """(cruise, climb, descent) speed limits now [m/s]."""
         p = self.params
-        return (self.speed_xy or p["MPC_XY_CRUISE"], self.speed_up or p["MPC_Z_V_AUTO_UP"],
-                self.speed_dn or p["MPC_Z_V_AUTO_DN"])
+        return (self.speed_xy or p[P.MPC_XY_CRUISE], self.speed_up or p[P.MPC_Z_V_AUTO_UP],
+                self.speed_dn or p[P.MPC_Z_V_AUTO_DN])
 
-    def limits(self, speeds=None, jerk: str = "MPC_JERK_AUTO") -> KinematicLimits:
+    def limits(self, speeds=None, jerk: str = P.MPC_JERK_AUTO) -> KinematicLimits:
         """Kinematic limits of a leg: `speeds` (xy, up, down) [m/s] (default `speeds()`) capped
         by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, the accelerations MPC_ACC_HOR,
         MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and the jerk parameter `jerk`."""
         p = self.params
         v_xy, v_up, v_dn = speeds or self.speeds()
-        return KinematicLimits(min(v_xy, p["MPC_XY_VEL_MAX"]), min(v_up, p["MPC_Z_VEL_MAX_UP"]),
-                               min(v_dn, p["MPC_Z_VEL_MAX_DN"]), p["MPC_ACC_HOR"], p["MPC_ACC_UP_MAX"],
-                               p["MPC_ACC_DOWN_MAX"], p[jerk], p[jerk])
+        return KinematicLimits(min(v_xy, p[P.MPC_XY_VEL_MAX]), min(v_up, p[P.MPC_Z_VEL_MAX_UP]),
+                               min(v_dn, p[P.MPC_Z_VEL_MAX_DN]), p[P.MPC_ACC_HOR], p[P.MPC_ACC_UP_MAX],
+                               p[P.MPC_ACC_DOWN_MAX], p[jerk], p[jerk])
 
     def _stop_segment(self, t: float, state, limits: KinematicLimits) -> BernsteinSegment:
         # A stop that cannot meet the limits (a state that is no plan's: after QP_REPLAN_ERR)
@@ -197,7 +198,7 @@ class Navigator:
     def _first_segments(self, t: float, state, b, limits: KinematicLimits) -> list:
         """Segments from `state` to rest at `b`: one segment from the moving state, or a stop
         and a rest-to-rest segment, whichever ends sooner; rest-to-rest from rest."""
-        t_min = self.params["QP_SEG_T_MIN"]
+        t_min = self.params[P.QP_SEG_T_MIN]
         if not self._moving(state):
             T = rest_to_rest_duration(state[0], b, limits, t_min)
             return [BernsteinSegment.point_to_point(t, t + T, state[0], b)]
@@ -239,10 +240,10 @@ class Navigator:
                     traj.append(seg)
             else:
                 a = traj.end_point
-                T = rest_to_rest_duration(a, b, use, self.params["QP_SEG_T_MIN"])
+                T = rest_to_rest_duration(a, b, use, self.params[P.QP_SEG_T_MIN])
                 traj.append(BernsteinSegment.point_to_point(traj.t_end, traj.t_end + T, a, b))
             times.append(traj.t_end)
-        acc = self.params["NAV_ACC_RAD"] if acceptance is None else acceptance
+        acc = self.params[P.NAV_ACC_RAD] if acceptance is None else acceptance
         self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
         self.heading.for_leg(state[0], points, yaw)
 
@@ -274,10 +275,10 @@ class Navigator:
         p = self.params
         v = np.array(velocity, dtype=float)
         sp = math.hypot(v[0], v[1])
-        if sp > p["MPC_XY_VEL_MAX"]:
-            v[:2] *= p["MPC_XY_VEL_MAX"] / sp
-        v[2] = min(max(v[2], -p["MPC_Z_VEL_MAX_DN"]), p["MPC_Z_VEL_MAX_UP"])
-        lim = self.limits((p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]), jerk="MPC_JERK_MAX")
+        if sp > p[P.MPC_XY_VEL_MAX]:
+            v[:2] *= p[P.MPC_XY_VEL_MAX] / sp
+        v[2] = min(max(v[2], -p[P.MPC_Z_VEL_MAX_DN]), p[P.MPC_Z_VEL_MAX_UP])
+        lim = self.limits((p[P.MPC_XY_VEL_MAX], p[P.MPC_Z_VEL_MAX_UP], p[P.MPC_Z_VEL_MAX_DN]), jerk=P.MPC_JERK_MAX)
         state = self.start_state(t)
         seg = plan_from_state(t, state, lim, velocity=v, t_min=REPLAN_T_MIN)[0]
         traj = Trajectory([seg, LinearSegment(seg.t1, seg.t1 + VELOCITY_HORIZON, seg.end_point, v)])
@@ -335,11 +336,11 @@ class Navigator:
         # The limits the paper omits (`FlightController.set_limits`); the paper's scenario
         # flights (gcs_tools.simulate) fly without them.
         p, quad = self.params, controller.quad
-        controller.fc.set_limits(math.radians(p["MPC_TILTMAX_AIR"]), p["QP_THR_MAX"] * quad.m * quad.g,
-                                 p["QP_ATT_SP_RATE"])
+        controller.fc.set_limits(math.radians(p[P.MPC_TILTMAX_AIR]), p[P.QP_THR_MAX] * quad.m * quad.g,
+                                 p[P.QP_ATT_SP_RATE])
         # The heading is commanded from take-off on, starting where the vehicle points.
         psi = float(self.status.sample[S_PSI]) if self.status.sample is not None else 0.0
-        controller.fc.start_heading(psi, math.radians(p["MPC_YAWRAUTO_MAX"]), math.radians(p["MPC_YAWRAUTO_ACC"]))
+        controller.fc.start_heading(psi, math.radians(p[P.MPC_YAWRAUTO_MAX]), math.radians(p[P.MPC_YAWRAUTO_ACC]))
         x, y, z = self.status.position
         self.hold_point = (x, y, max(z, 0.0))
         self.traj = None
@@ -357,7 +358,7 @@ class Navigator:
         x, y, _ = self.ref(t)
         if xy is not None:
             x, y = xy
-        speeds = (self.speeds()[0], self.params["MPC_TKO_SPEED"], self.speeds()[2])
+        speeds = (self.speeds()[0], self.params[P.MPC_TKO_SPEED], self.speeds()[2])
         self.fly_through([(x, y, altitude)], t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
         return True
 
@@ -373,7 +374,7 @@ class Navigator:
         # The last metre (to below the ground) at the landing speed.
         points.append((x, y, -LAND_TARGET_BELOW))
         sp = self.speeds()
-        self.fly_through(points, t, "land", last_speeds=(sp[0], sp[1], self.params["MPC_LAND_SPEED"]), yaw=yaw)
+        self.fly_through(points, t, "land", last_speeds=(sp[0], sp[1], self.params[P.MPC_LAND_SPEED]), yaw=yaw)
         self.status.landed_state = M.MAV_LANDED_STATE_LANDING
 
     def rtl(self, t: float) -> None:
@@ -381,7 +382,7 @@ class Navigator:
         geometry from where a brake now would stop."""
         x, y, z = self.stop_point(t)
         hx, hy, hz = self.status.home
-        alt = max(z, hz + self.params["RTL_RETURN_ALT"])
+        alt = max(z, hz + self.params[P.RTL_RETURN_ALT])
         points = []
         if alt > z + 0.1:
             points.append((x, y, alt))
@@ -429,7 +430,7 @@ class Navigator:
         self.traj.append_lemniscate(size, periods=periods, rate=rate if rate else 1.0, ramp=ramp)
         self.hold_point = tuple(float(c) for c in self.traj.end_point)
         self.controller.fc.set_trajectory(self.traj, t)
-        self.leg = Leg(self.hold_point, self.traj.t_end, "lemniscate", self.params["NAV_ACC_RAD"])
+        self.leg = Leg(self.hold_point, self.traj.t_end, "lemniscate", self.params[P.NAV_ACC_RAD])
 
     def on_landed(self, t: float) -> None:
         """The land detector fired: no leg; a mission's landing item is reached and the mission

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.navigator import position_error
@@ -91,7 +92,7 @@ class Offboard:
         time only)."""
         if not self.link.seen:
             return False
-        timeout = self.params["COM_OF_LOSS_T"]
+        timeout = self.params[P.COM_OF_LOSS_T]
         if t_wall is None:
             return (t_sim - self.link.t_sim) <= timeout
         return not self.link.expired(t_sim, t_wall, timeout)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.ftp import FtpServer, vehicle_tree
@@ -91,9 +92,9 @@ class Vehicle:
                  inner_loop_factory=default_inner_loop_factory):
         self.params = p = params if params is not None else ParameterRegistry()
         self.quad = quad
-        self.sysid = p.get_int("MAV_SYS_ID")
+        self.sysid = p.get_int(P.MAV_SYS_ID)
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
-        self.origin = frames.GeodeticOrigin(p["QP_HOME_LAT"], p["QP_HOME_LON"], p["QP_HOME_ALT"])
+        self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE
 from gcs_tools.link import PlanItem, parse_mode, read_mission
 from gcs_tools.scenario_tests import checks
@@ -99,7 +100,7 @@ def planned_path(sc: Scenario, items: list[PlanItem]) -> list[tuple[float, float
     """The mission's path as a polyline in local NED [m], from home: the planner's picture
     (take-off straight up, straight legs, the lemniscate (19) sampled, RTL up-over-down)."""
     origin = _origin(sc)
-    rtl_alt = sc.vehicle.params.get("RTL_RETURN_ALT", 10.0)
+    rtl_alt = sc.vehicle.params.get(P.RTL_RETURN_ALT, 10.0)
     pts = [(0.0, 0.0, 0.0)]
     for it in items:
         n, e, d = pts[-1]

@@ -22,6 +22,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import MODE_BY_NAME, Mode, mode_key
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
@@ -440,8 +441,8 @@ class Scenario(_Model):
     def parameters(self) -> dict[str, float]:
         """The vehicle's parameter overrides: the file's, the controller and home."""
         p = dict(self.vehicle.params)
-        p["QP_CTRL"] = 0 if self.vehicle.controller == "lmi" else 1
-        p["QP_HOME_LAT"], p["QP_HOME_LON"], p["QP_HOME_ALT"] = (self.vehicle.home.lat, self.vehicle.home.lon,
+        p[P.QP_CTRL] = 0 if self.vehicle.controller == "lmi" else 1
+        p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT] = (self.vehicle.home.lat, self.vehicle.home.lon,
                                                                 self.vehicle.home.alt)
         return p
 
