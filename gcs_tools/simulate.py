@@ -16,7 +16,15 @@ import numba
 import numpy as np
 
 from autopilot.control.flight_controller import FlightController
-from quadwire import log_row
+from quadwire.log_row import (
+    FLIGHT_WIDTH,
+    ROW_COMMAND,
+    ROW_OMEGA_D,
+    ROW_SAMPLE,
+    ROW_SETPOINTS,
+    ROW_STATE,
+    ROW_WRENCH,
+)
 from sitl.ground import ground_contact
 from sitl.plant import MEM_OMEGA_D, MEM_STATE, Plant, bounds_status, describe_divergence
 
@@ -132,33 +140,26 @@ class Runner:
 # in-process prefix of the one step-row layout (`quadwire.log_row`; its time column is left unset,
 # FlightLog.t is k Ts). One array keeps the recording kernel's call to a few arguments (numba's
 # dispatch costs ~50 ns an argument).
-_R_STATE = log_row.ROW_STATE
-_R_SAMPLE = log_row.ROW_SAMPLE
-_R_COMMAND = log_row.ROW_COMMAND
-_R_SETPOINTS = log_row.ROW_SETPOINTS
-_R_WRENCH = log_row.ROW_WRENCH
-_R_OMEGA_D = log_row.ROW_OMEGA_D
-_R_SIZE = log_row.FLIGHT_WIDTH
 
 
 @numba.njit(cache=True)
 def _record(k, plant_memory, wrench_at, sample, command, setpoints, rows):
-    """Copy step k into row k (columns _R_*): the plant's state (of `Plant.memory`), the sample,
+    """Copy step k into row k (columns ROW_*): the plant's state (of `Plant.memory`), the sample,
     the command and the set-points; and into row k - 1 the wrench (at plant_memory[wrench_at:])
     and omega_d that acted in step k - 1 (known only once the plant has stepped). Return the
     state's `bounds_status`."""
     if k > 0:
         for i in range(4):
-            rows[k - 1, _R_WRENCH + i] = plant_memory[wrench_at + i]
-        rows[k - 1, _R_OMEGA_D] = plant_memory[MEM_OMEGA_D]
+            rows[k - 1, ROW_WRENCH + i] = plant_memory[wrench_at + i]
+        rows[k - 1, ROW_OMEGA_D] = plant_memory[MEM_OMEGA_D]
     for i in range(12):
-        rows[k, _R_STATE + i] = plant_memory[MEM_STATE + i]
+        rows[k, ROW_STATE + i] = plant_memory[MEM_STATE + i]
     for i in range(10):
-        rows[k, _R_SAMPLE + i] = sample[i]
+        rows[k, ROW_SAMPLE + i] = sample[i]
     for i in range(4):
-        rows[k, _R_COMMAND + i] = command[i]
+        rows[k, ROW_COMMAND + i] = command[i]
     for i in range(9):
-        rows[k, _R_SETPOINTS + i] = setpoints[i]
+        rows[k, ROW_SETPOINTS + i] = setpoints[i]
     return bounds_status(plant_memory[MEM_STATE:MEM_STATE + 12])
 
 
@@ -171,7 +172,7 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
     and including the one that left the bounds.
     """
     outer_every = controller.outer_every
-    rows = np.empty((n_steps, _R_SIZE))
+    rows = np.empty((n_steps, FLIGHT_WIDTH))
     log_estimate = np.empty(((n_steps + outer_every - 1) // outer_every, 9))
     runner = Runner(plant, controller.step)
     memory, sample, setpoints, inner = plant.memory, runner.sample, controller.setpoints, controller.inner
@@ -187,13 +188,13 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
 
     n, status = runner.run_steps(n_steps, record)
     if n:
-        rows[n - 1, _R_WRENCH:_R_WRENCH + 4] = plant.wrench
-        rows[n - 1, _R_OMEGA_D] = plant.omega_d
+        rows[n - 1, ROW_WRENCH:ROW_WRENCH + 4] = plant.wrench
+        rows[n - 1, ROW_OMEGA_D] = plant.omega_d
     t = plant.config.Ts * np.arange(n)
     rows = rows[:n]
-    log = FlightLog(t, rows[:, _R_STATE:_R_STATE + 12], rows[:, _R_SAMPLE:_R_SAMPLE + 10],
-                    rows[:, _R_COMMAND:_R_COMMAND + 4], rows[:, _R_SETPOINTS:_R_SETPOINTS + 9],
-                    rows[:, _R_WRENCH:_R_WRENCH + 4], rows[:, _R_OMEGA_D],
+    log = FlightLog(t, rows[:, ROW_STATE:ROW_STATE + 12], rows[:, ROW_SAMPLE:ROW_SAMPLE + 10],
+                    rows[:, ROW_COMMAND:ROW_COMMAND + 4], rows[:, ROW_SETPOINTS:ROW_SETPOINTS + 9],
+                    rows[:, ROW_WRENCH:ROW_WRENCH + 4], rows[:, ROW_OMEGA_D],
                     log_estimate[: (n + outer_every - 1) // outer_every])
     if status:
         log.diverged = True

@@ -83,6 +83,16 @@ class Driver:
         return [m.text for m in self.of_type("STATUSTEXT")]
 
 
+def hover(driver: Driver, alt: float = 3.0) -> None:
+    """Arm, take off to `alt` [m] above home and hover a second (LOITER)."""
+    d = driver
+    d.run(0.5)
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + alt)
+    d.run_until(lambda: d.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
+    d.run(1.0)
+
+
 def item_int(seq, lat_deg, lon_deg, rel_alt, command=M.MAV_CMD_NAV_WAYPOINT, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
              p1=0.0, p2=0.0, p3=0.0, p4=math.nan):
     return M.MAVLink_mission_item_int_message(1, 1, seq, frame, command, 0, 1, p1, p2, p3, p4,

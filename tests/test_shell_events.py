@@ -1,22 +1,17 @@
 """The shells report, the failsafe room decides (issue 19 item 4): the events a process shell
 reports (`Vehicle.report`) and what the vehicle does about them, in the socket-free simulation;
 the one-process SITL's guard against a non-finite controller output."""
-import math
 
 import numpy as np
 import pytest
-from mavlink_helpers import Driver, M
+from mavlink_helpers import Driver, M, hover
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.vehicle.failsafes import SHELL_EVENTS
 
 
 def _hover(d, alt=3.0):
-    d.run(0.5)
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + alt)
-    d.run_until(lambda: d.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
-    d.run(1.0)
+    hover(d, alt)
     assert d.vehicle.mode == Mode.LOITER
 
 

@@ -5,16 +5,9 @@ import math
 import numpy as np
 import pytest
 from mavlink_helpers import Driver, M, item_int, upload
+from mavlink_helpers import hover as _hover
 
 from autopilot.mavlink.dialect import Mode
-
-
-def _hover(d, alt=3.0):
-    d.run(0.5)
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + alt)
-    d.run_until(lambda: d.vehicle.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
-    d.run(1.0)
 
 
 def _hb(d):

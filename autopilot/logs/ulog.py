@@ -46,8 +46,17 @@ import numpy as np
 
 from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
 from autopilot.mavlink.dialect import Mode
-from quadwire import log_row
 from quadwire.compiled import bound
+from quadwire.log_row import (
+    ROW_COMMAND,
+    ROW_ROTORS,
+    ROW_SAMPLE,
+    ROW_SETPOINTS,
+    ROW_STATE,
+    ROW_T,
+    ROW_WRENCH,
+)
+from quadwire.log_row import WIDTH as ROW_WIDTH
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
@@ -515,17 +524,7 @@ class ULogWriter:
 # =============================================================================================
 # The vehicle's log
 # =============================================================================================
-# Column offsets of one step's row in the recorder's block: the one step-row layout (`quadwire.log_row`).
-_B_T = log_row.ROW_T
-_B_SAMPLE = log_row.ROW_SAMPLE
-_B_STATE = log_row.ROW_STATE
-_B_CMD = log_row.ROW_COMMAND
-_B_WRENCH = log_row.ROW_WRENCH
-_B_SP = log_row.ROW_SETPOINTS
-_B_OMEGA = log_row.ROW_ROTORS
-_B_WIDTH = log_row.WIDTH
-
-
+# A block row is one step in the one step-row layout (`quadwire.log_row`, all its columns).
 @numba.njit(cache=True)
 def _row_due(block, clock, t_s):
     """Book a row at t_s [s] in `clock` (int64: rows, first row's [us], last row's [us],
@@ -547,9 +546,9 @@ def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega
     """One step's arrays into the next block row (a compiled loop: ~0.6 us against ~4 us of
     slices); returns `_row_due`."""
     row = block[clock[0]]
-    row[_B_T] = t_s
-    for c0, a in ((_B_SAMPLE, sample), (_B_STATE, state), (_B_CMD, command), (_B_WRENCH, wrench),
-                  (_B_SP, setpoints), (_B_OMEGA, omega)):
+    row[ROW_T] = t_s
+    for c0, a in ((ROW_SAMPLE, sample), (ROW_STATE, state), (ROW_COMMAND, command), (ROW_WRENCH, wrench),
+                  (ROW_SETPOINTS, setpoints), (ROW_ROTORS, omega)):
         for i in range(a.shape[0]):
             row[c0 + i] = a[i]
     return _row_due(block, clock, t_s)
@@ -560,13 +559,13 @@ def _add_measured(block, clock, sample, command, setpoints, t_s):
     """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
     applied-wrench columns keep their NaN)."""
     row = block[clock[0]]
-    row[_B_T] = t_s
+    row[ROW_T] = t_s
     for i in range(sample.shape[0]):
-        row[_B_SAMPLE + i] = sample[i]
+        row[ROW_SAMPLE + i] = sample[i]
     for i in range(command.shape[0]):
-        row[_B_CMD + i] = command[i]
+        row[ROW_COMMAND + i] = command[i]
     for i in range(setpoints.shape[0]):
-        row[_B_SP + i] = setpoints[i]
+        row[ROW_SETPOINTS + i] = setpoints[i]
     return _row_due(block, clock, t_s)
 
 
@@ -728,10 +727,10 @@ class FlightRecorder:
         """Indices of the block rows a topic logs (`_on_grid`), reused by every topic."""
         self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
         self.truth_in_rows = truth_in_rows
-        self._block = np.zeros((max_rows, _B_WIDTH))
+        self._block = np.zeros((max_rows, ROW_WIDTH))
         if not truth_in_rows:
-            self._block[:, _B_STATE:_B_STATE + len(STATE_FIELDS)] = np.nan
-            self._block[:, _B_WRENCH:_B_WRENCH + len(COMMAND_FIELDS)] = np.nan
+            self._block[:, ROW_STATE:ROW_STATE + len(STATE_FIELDS)] = np.nan
+            self._block[:, ROW_WRENCH:ROW_WRENCH + len(COMMAND_FIELDS)] = np.nan
         self._no_omega = np.zeros(4)
         self._rotors = None if rotors is None else np.array(rotors, dtype=float)
         self._clock = np.array([0, 0, 0, self.block_us], np.int64)
@@ -831,16 +830,16 @@ class FlightRecorder:
         self._clock[0] = 0
         b = self._block
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
-        self._px4("vehicle_local_position", _fill_position, b, n, _B_SAMPLE + 4, _B_SAMPLE + 3)
-        self._px4("vehicle_attitude", _fill_attitude, b, n, _B_SAMPLE + 1)
+        self._px4("vehicle_local_position", _fill_position, b, n, ROW_SAMPLE + 4, ROW_SAMPLE + 3)
+        self._px4("vehicle_attitude", _fill_attitude, b, n, ROW_SAMPLE + 1)
         if self.truth_in_rows:
-            self._write_truth(b, n, _B_STATE)
+            self._write_truth(b, n, ROW_STATE)
         if self._rotors is not None:
-            _demanded_rotor_speeds(b, n, _B_CMD, _B_OMEGA, self._rotors)
-        self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
-        self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
-        self._matrix("quadpilot_reference", b, n, _B_SP)
-        self._matrix("quadpilot_wrench", b, n, _B_CMD, _B_WRENCH)
+            _demanded_rotor_speeds(b, n, ROW_COMMAND, ROW_ROTORS, self._rotors)
+        self._px4("actuator_outputs", _fill_outputs, b, n, ROW_ROTORS)
+        self._matrix("quadpilot_sensor", b, n, ROW_SAMPLE + 1)
+        self._matrix("quadpilot_reference", b, n, ROW_SETPOINTS)
+        self._matrix("quadpilot_wrench", b, n, ROW_COMMAND, ROW_WRENCH)
         self.writer.flush()
 
     def _write_truth(self, b: np.ndarray, n: int, cx: int) -> None:
