@@ -1,0 +1,37 @@
+"""What the whole suite shares: the helpers on the import path, and processes started once
+per module where a module's tests can share them.
+
+Tests are grouped by layer (tests/quadwire, tests/sitl, tests/autopilot/{control, vehicle,
+mavlink, logs}, tests/gcs_tools, tests/system for the process and split tests); the helpers
+(tests/helpers: `mavlink_helpers`, `sitl_process`) and every test folder are importable by
+bare name, as they were when tests/ was flat (``from mavlink_helpers import Driver``,
+``from test_split import spawn``).
+
+Fixtures
+--------
+standalone_sitl
+    One one-process SITL (``python -m gcs_tools.standalone``, speed 5, EKF-LQR, no logs) for
+    the tests of one module that fly it one after the other, each from the ground disarmed;
+    yields ``(process, gcs_port, api_port)`` and kills the process after the module. Starting
+    it costs a few seconds of numba warm-up, paid once a module instead of once a test.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+for _folder in [TESTS / "helpers", *sorted(p for p in TESTS.rglob("*") if p.is_dir()
+                                            and not p.name.startswith((".", "__")) and p.name != "helpers")]:
+    if str(_folder) not in sys.path:
+        sys.path.append(str(_folder))
+
+
+@pytest.fixture(scope="module")
+def standalone_sitl():
+    from sitl_process import standalone
+
+    with standalone(speed=5.0) as server:
+        yield server
