@@ -87,14 +87,17 @@ class Mode(Enum):
         return f | mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
 
 
+_MODE_BY_NUMBERS = {mode.value: mode for mode in Mode}
+
+
 def mode_from_custom(main: int, sub: int) -> Mode | None:
-    """The Mode of PX4 (main, sub) numbers; None if unknown. AUTO needs a sub-mode; other main
-    modes ignore it (QGC sends 0)."""
-    for mode in Mode:
-        m, s = mode.value
-        if m == main and (s == sub or main != PX4_MAIN_AUTO):
-            return mode
-    return None
+    """The Mode of PX4 (main, sub) numbers; None if unknown. AUTO needs a sub-mode; another main
+    mode is the row of its exact sub-mode if there is one (POSCTL's ORBIT would be), else the
+    row of the main mode whatever the sub-mode (QGC sends 0)."""
+    exact = _MODE_BY_NUMBERS.get((main, sub))
+    if exact is not None or main == PX4_MAIN_AUTO:
+        return exact
+    return _MODE_BY_NUMBERS.get((main, 0))
 
 
 def mode_key(name: str) -> str:
