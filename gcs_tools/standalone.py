@@ -48,11 +48,10 @@ class Simulation:
     def __init__(self, vehicle: Vehicle, plant: Plant):
         self.vehicle = vehicle
         self.plant = plant
-        self.runner = Runner(plant, self._answer, ground=True)
+        self.runner = Runner(plant, self._guarded(vehicle.step), ground=True)
         self.sample = self.runner.sample
         self.invalid_commands = 0
         """Steps whose command was not finite (the last finite one was held), as the split shell."""
-        self._held = np.zeros(4)
         self._invalid_k = -10**9
         self._invalid_pending: int | None = None
         self._alert_until = -math.inf
@@ -68,19 +67,29 @@ class Simulation:
         """Simulation time of the next step [s]."""
         return self.plant.t
 
-    def _answer(self, sample: np.ndarray) -> np.ndarray:
-        """The vehicle's command; a command that is not finite is not flown: the last finite one
-        is held and the vehicle told at the next boundary (`report_events`), as the split shell."""
-        command = self.vehicle.step(sample)
-        if math.isfinite(math.fsum(command.tolist())):
-            self._held[:] = command
-            return command
+    def _guarded(self, step):
+        """``step`` (the vehicle's) with the split shell's guard: a command that is not finite is
+        not flown, the last finite one is held, and the vehicle told at the next boundary
+        (`report_events`). The finite path is one list, one sum, one test (~0.4 us a step)."""
+        isfinite, fsum = math.isfinite, math.fsum
+        last = [[0.0, 0.0, 0.0, 0.0]]
+
+        def answer(sample: np.ndarray) -> np.ndarray:
+            command = step(sample)
+            values = command.tolist()
+            if isfinite(fsum(values)):
+                last[0] = values
+                return command
+            return self._invalid(np.array(last[0]))
+        return answer
+
+    def _invalid(self, held: np.ndarray) -> np.ndarray:
         k = self.plant.k
         self.invalid_commands += 1
         if self.invalid_commands == 1 or k - self._invalid_k > 1000:  # once an episode
             self._invalid_pending = k
         self._invalid_k = k
-        return self._held
+        return held
 
     def report_events(self, t_wall: float) -> None:
         """Tell the vehicle what this host saw since the last boundary (`Vehicle.report`): the
