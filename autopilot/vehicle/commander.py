@@ -12,7 +12,14 @@ from __future__ import annotations
 import math
 
 from autopilot import parameters as P
-from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
+from autopilot.mavlink.dialect import (
+    PX4_MAIN_ACRO,
+    PX4_MAIN_MANUAL,
+    PX4_MAIN_STABILIZED,
+    Mode,
+    mode_from_custom,
+    statustext,
+)
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
@@ -21,7 +28,7 @@ from autopilot.vehicle.messages import heartbeat_message, home_position_message
 
 __all__ = ["Commander"]
 
-PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
+PX4_ATTITUDE_MAIN_MODES = (PX4_MAIN_MANUAL, PX4_MAIN_ACRO, PX4_MAIN_STABILIZED)
 """PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
 ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
 
@@ -72,6 +79,9 @@ class Commander:
         self.authority = AuthorityMonitor(params, quad)
         """Whether the rotors realise the command (`autopilot.vehicle.authority_monitor`, issue 22)."""
         self.shell_alert = False
+        self.logging_healthy: bool | None = None
+        """The flight log's state, set by the shell's logger (None: no logger): SYS_STATUS's
+        logging bit (present with a logger, unhealthy while the log cannot be written)."""
         """Set by the process shell while it reports a control failure of its own (the plant
         cut the thrust after an autopilot stall, a non-finite controller output): system_status
         CRITICAL and SYS_STATUS's control bits unhealthy."""
