@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 TABLE = Path(__file__).with_name("module_moves.txt")
+REPO = Path(__file__).resolve().parents[1]
 
 
 def load_moves(path: Path = TABLE) -> dict[str, str]:
@@ -61,8 +62,11 @@ class Rewriter:
         self.path = re.compile(rf"(?<![\w/.]){root}/(?P<leaf>{leaves})(?P<end>\.py\b|/|(?![\w.]))")
 
     def _is_new(self, name: str) -> bool:
+        """A name of the new layout: a moved module's new name, or a module that exists in a room
+        (one added after the move, e.g. ``autopilot.vehicle.authority_monitor``)."""
         parts = name.split(".")
-        return any(".".join(parts[:i]) in self.new_names for i in range(3, len(parts) + 1))
+        return any(".".join(parts[:i]) in self.new_names or ".".join(parts[:i - 1]) in self.rooms
+                   and (REPO / Path(*parts[:i])).with_suffix(".py").is_file() for i in range(3, len(parts) + 1))
 
     def _dotted(self, m: re.Match) -> str:
         name = m.group(0)
