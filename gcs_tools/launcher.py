@@ -207,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
                                 "processes over Zenoh.")
     sub = p.add_subparsers(dest="command", required=True)
-    up = sub.add_parser("up", help="start the plant and the autopilot (real time unless --speed/--lockstep)",
+    up = sub.add_parser("up", help="start the plant and the autopilot (lockstep paced to 1x unless --speed, "
+                        "--lockstep or --realtime)",
                         description="Start `sitl plant` and `autopilot`; stop both when either exits or on Ctrl-C.")
     up.add_argument("--scenario", default=None,
                     help="fly this scenario (name or file) and exit; default: vehicle mode (MAVLink)")
