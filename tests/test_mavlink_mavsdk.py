@@ -1,8 +1,8 @@
 """MAVSDK-Python (3.x, asyncio API with its bundled mavsdk_server) against the SITL server over
 real UDP: health and armable, a mission through the Mission plugin, in_air, and take-off and
-landing through Action. The mission and the action flight share one SITL (`standalone_sitl`,
-tests/conftest.py), the second starting on the ground disarmed where the first landed; the
-telemetry test has its own at speed 2 (it reads the vehicle at rest at home)."""
+landing through Action. The three flights share one SITL (`standalone_sitl`, tests/conftest.py),
+each starting on the ground disarmed where the one before landed; the telemetry test has its
+own at speed 2 (it reads the vehicle at rest at home)."""
 import asyncio
 import math
 import socket
@@ -171,8 +171,6 @@ async def _heading_flight(api_port):
         del drone
 
 
-def test_mavsdk_mission_item_yaw_and_goto_location_yaw():
-    # Its own SITL: after the shared flights its mission did not finish within 60 s (the second
-    # mission flown on one vehicle through MAVSDK; not looked into yet).
-    with standalone(speed=5.0) as (_proc, _gcs, api_port):
-        asyncio.run(_heading_flight(api_port))
+def test_mavsdk_mission_item_yaw_and_goto_location_yaw(standalone_sitl):
+    _proc, _gcs, api_port = standalone_sitl  # a second mission on the vehicle: starts at item 0 (#26)
+    asyncio.run(_heading_flight(api_port))
