@@ -481,7 +481,7 @@ def tradeoff(delays=(20, 25, 30, 32), torque_noise_max: float = 0.3, k_angle_max
 VEHICLE_DELAY_FILE = DESIGN_DIR / "delay_vehicle.npz"
 """The delay certificate of the MAVLink vehicle's LMI loop (QP_TUNING 1, the gains of
 `autopilot.control.lmi_design.VEHICLE_SPEC`), made by `python -m autopilot.control.delay_design`, re-checked by
-tests/test_delay_design.py."""
+tests/autopilot/vehicle/test_delay_design.py."""
 
 VEHICLE_H = 20
 """Delays certified for the vehicle [steps of 1 ms] (the functional finds none for 22 steps)."""

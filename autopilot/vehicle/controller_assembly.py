@@ -9,7 +9,7 @@ paper's scenarios fly. QP_TUNING 1, the vehicle's default, is a deviation from t
 (which has no transport delay) for a vehicle whose commands reach the motors late:
 `autopilot.control.lmi_design.VEHICLE_SPEC` and `autopilot.control.ekf_lqr.VEHICLE_Q_D` with slower fault
 estimates, and `autopilot.control.outer_loop.VEHICLE_GAINS`. Delay margins in hover
-(`autopilot.control.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
+(`autopilot.control.cascade.delay_margin`, tests/autopilot/control/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
 12 -> 25 ms. The price is a slower rejection of a torque fault (module text of the test: the
 paper's full fault in hover peaks at 39 deg instead of 32 (LMI), 90 instead of 19 (EKF-LQR)).
 

@@ -34,7 +34,7 @@ from quadwire.transport import free_port_pair
 from quadwire.wire import Source, State
 
 PY = sys.executable
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _pair():

@@ -30,7 +30,7 @@ def cluster(tmp_path_factory):
     address = f"tcp://127.0.0.1:{port}"
     cwd = tmp_path_factory.mktemp("dask")
     # The workers import this checkout (the one the test runs from), whatever is installed.
-    paths = [str(Path(__file__).resolve().parents[1])] + [p for p in os.environ.get("PYTHONPATH", "").split(":") if p]
+    paths = [str(Path(__file__).resolve().parents[2])] + [p for p in os.environ.get("PYTHONPATH", "").split(":") if p]
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False", PYTHONPATH=":".join(paths))
     procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--dashboard-address", ":0", "--no-show"], cwd=cwd, env=env,

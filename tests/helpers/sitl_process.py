@@ -15,7 +15,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from quadwire.transport import free_port  # noqa: E402,F401  (re-exported for the tests)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 M = mavutil.mavlink
 
 

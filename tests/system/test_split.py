@@ -629,7 +629,7 @@ def test_bench_interleaves_the_pairs_and_ends_with_the_ratio():
     # pair ran, so both are real round-trip rates (tens of us); the last line is the ratio
     # of the fast ends (10th percentile of the per-block step times).
     from pathlib import Path
-    bench = Path(__file__).resolve().parents[1] / "bench" / "lockstep.py"
+    bench = Path(__file__).resolve().parents[2] / "bench" / "lockstep.py"
     out = subprocess.run([sys.executable, str(bench), "--repeat", "1", "--steps", "2000", "--slice-ms", "5"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -181,7 +181,7 @@ def test_planned_path_of_square_and_lemniscate():
 
 def test_the_scenarios_md_example_is_a_valid_file():
     from pathlib import Path
-    text = (Path(__file__).resolve().parents[1] / "SCENARIOS.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "SCENARIOS.md").read_text()
     example = text.split("## A complete example", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
     sc = parse_text(example, "SCENARIOS.md")
     assert sc.name == "survey_with_fault" and len(sweep_points(sc.sweep)) == 6
@@ -337,7 +337,7 @@ def test_every_scenarios_md_example_is_a_valid_file_and_lists_every_field():
     from pathlib import Path
 
     from gcs_tools.scenario_tests.schema import Action, Checks, MissionItem, Setpoint, When
-    text = (Path(__file__).resolve().parents[1] / "SCENARIOS.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "SCENARIOS.md").read_text()
     blocks = [b.split("```", 1)[0] for b in text.split("```yaml\n")[1:]]
     assert len(blocks) >= 4
     names = [parse_text(b, "SCENARIOS.md").name for b in blocks]

@@ -1,6 +1,6 @@
 """The ground-station link and scripts against a real standalone SITL over real UDP (no mocks).
 
-Every test starts its own server on free ports (tests/sitl_process.py) and always stops it.
+Every test starts its own server on free ports (tests/helpers/sitl_process.py) and always stops it.
 """
 import math
 import os

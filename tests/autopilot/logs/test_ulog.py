@@ -28,7 +28,7 @@ from autopilot.logs.ulog import (
     ULogWriter,
 )
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 
 def read(data: bytes) -> ULog:
