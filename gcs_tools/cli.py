@@ -77,7 +77,7 @@ def cmd_paper(args) -> int:
 
 def cmd_sweep(args) -> int:
     from gcs_tools import plots
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.sweep import fault_sweep
     scenario = load_scenario(args.scenario)
     results = {}
@@ -104,7 +104,7 @@ def cmd_fly(args) -> int:
     from autopilot.control.cascade import check_cascade
     from gcs_tools import plots
     from gcs_tools.metrics import table3
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
     scenario = load_scenario(args.scenario)
     logs = {}
@@ -134,7 +134,7 @@ def cmd_fly(args) -> int:
 
 def cmd_tune(args) -> int:
     from gcs_tools.paper import inner_key
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.tuning import TuningSpec, tune
     scenario = load_scenario(args.scenario)
     controller = args.controller[0]
@@ -153,7 +153,7 @@ def cmd_tune(args) -> int:
 def cmd_cascade(args) -> int:
     from autopilot.control.cascade import check_cascade
     from autopilot.control.outer_loop import PAPER_GAINS
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     scenario = load_scenario(args.scenario)
     unstable = 0
     for controller in args.controller:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
+from autopilot import parameters as P
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.standalone import make_simulation
 from quadwire.faults import ActuatorFault
@@ -85,7 +86,7 @@ def hover_fault(ctrl: int, params: dict | None = None, seconds: float = 10.0, sc
                 rotor_limits: bool = False, seed: int = 0) -> FlightFigures:
     """The paper's full fault (times `scale`) switched on in a 10 m hold; rotors unlimited by
     default (the paper's plant: the fault cannot be rejected by rotors of Table 2)."""
-    p = {"QP_CTRL": ctrl, **(params or {})}
+    p = {P.QP_CTRL: ctrl, **(params or {})}
     st, sim = hovering(p, rotor_limits=rotor_limits, seed=seed)
     hold = sim.plant.state[0:3].copy()
     mode = sim.vehicle.commander.heartbeat().custom_mode
@@ -115,7 +116,7 @@ def hover_delay(ctrl: int, delay_steps: int, params: dict | None = None, seconds
                 seed: int = 0) -> float:
     """Peak tilt [deg] of a 10 m hold with the command reaching the plant `delay_steps` ms late
     (default vehicle: rotor limits on); stops at 90 deg."""
-    st, sim = hovering({"QP_CTRL": ctrl, **(params or {})}, seed=seed)
+    st, sim = hovering({P.QP_CTRL: ctrl, **(params or {})}, seed=seed)
     sim.runner.answer = _delayed(sim.vehicle.step, delay_steps)
     tilt = 0.0
     for _ in range(int(round(seconds / 0.01))):
@@ -129,7 +130,7 @@ def hover_delay(ctrl: int, delay_steps: int, params: dict | None = None, seconds
 def tuning_gains(controller: str, tuning: int):
     """The outer gains QP_TUNING `tuning` flies `controller` ("lmi", "ekf_lqr") with."""
     from autopilot.vehicle.controller_assembly import controller_key
-    params = ParameterRegistry(overrides={"QP_CTRL": 0 if controller == "lmi" else 1, "QP_TUNING": tuning})
+    params = ParameterRegistry(overrides={P.QP_CTRL: 0 if controller == "lmi" else 1, P.QP_TUNING: tuning})
     return controller_key(params)[2]
 
 
@@ -140,7 +141,7 @@ def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0) -> Fligh
     from autopilot.control.flight_controller import FlightController
     from autopilot.vehicle.controller_assembly import default_inner_loop_factory
     from gcs_tools.metrics import position_reference
-    from gcs_tools.scenario import load_scenario
+    from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
     sc = load_scenario("surveillance")
     inner = default_inner_loop_factory(controller, True, tuning)

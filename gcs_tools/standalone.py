@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
 from autopilot.parameters import ParameterRegistry, registry_from_args
 from autopilot.shells.mavlink_endpoint import (
@@ -28,6 +29,7 @@ from autopilot.shells.mavlink_endpoint import (
     links_from_args,
     read_signing_key,
 )
+from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.simulate import Runner
 from quadwire import cli
@@ -52,8 +54,13 @@ class Simulation:
     def __init__(self, vehicle: Vehicle, plant: Plant):
         self.vehicle = vehicle
         self.plant = plant
-        self.runner = Runner(plant, vehicle.step, ground=True)
+        self.runner = Runner(plant, self._guarded(vehicle.step), ground=True)
         self.sample = self.runner.sample
+        self.invalid_commands = 0
+        """Steps whose command was not finite (the last finite one was held), as the split shell."""
+        self._invalid_k = -10**9
+        self._invalid_pending: int | None = None
+        self._alert_until = -math.inf
         self.applied_faults = []
         self.logger = None
         """An `autopilot.logs.logger.FlightLogger` given the 1 kHz rows and the faults while a log is
@@ -65,6 +72,42 @@ class Simulation:
     def t(self) -> float:
         """Simulation time of the next step [s]."""
         return self.plant.t
+
+    def _guarded(self, step):
+        """``step`` (the vehicle's) with the split shell's guard: a command that is not finite is
+        not flown, the last finite one is held, and the vehicle told at the next boundary
+        (`report_events`). The finite path is one list, one sum, one test (~0.7 us a step)."""
+        isfinite, fsum = math.isfinite, math.fsum
+        last = [[0.0, 0.0, 0.0, 0.0]]
+
+        def answer(sample: np.ndarray) -> np.ndarray:
+            command = step(sample)
+            values = command.tolist()
+            if isfinite(fsum(values)):
+                last[0] = values
+                return command
+            return self._invalid(np.array(last[0]))
+        return answer
+
+    def _invalid(self, held: np.ndarray) -> np.ndarray:
+        k = self.plant.k
+        self.invalid_commands += 1
+        if self.invalid_commands == 1 or k - self._invalid_k > 1000:  # once an episode
+            self._invalid_pending = k
+        self._invalid_k = k
+        return held
+
+    def report_events(self, t_wall: float) -> None:
+        """Tell the vehicle what this host saw since the last boundary (`Vehicle.report`): the
+        failsafe room decides; the alert (CRITICAL, control unhealthy) lasts SHELL_ALERT_S of wall time."""
+        if self._invalid_pending is not None:
+            k, self._invalid_pending = self._invalid_pending, None
+            self.vehicle.report("output_invalid", k * self.plant.config.Ts, t_wall)
+            self.vehicle.commander.shell_alert = True
+            self._alert_until = t_wall + SHELL_ALERT_S
+        elif self._alert_until < t_wall and self._alert_until > -math.inf:
+            self._alert_until = -math.inf
+            self.vehicle.commander.shell_alert = False
 
     def run_steps(self, n: int) -> None:
         """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`);
@@ -96,6 +139,7 @@ class Simulation:
                 self.logger.fault(self.t, req)
 
     def poll(self, t_wall: float) -> list:
+        self.report_events(t_wall)
         self.apply_faults()
         out = self.vehicle.poll(self.t, t_wall)
         self.apply_faults()
@@ -202,8 +246,8 @@ def main(argv=None) -> int:
         print(f"standalone: {e}", file=sys.stderr)
         return 2
     if args.controller:
-        params.set("QP_CTRL", 0 if args.controller == "lmi" else 1)
-    speed = params["QP_SIM_SPEED"] if args.speed is None else args.speed
+        params.set(P.QP_CTRL, 0 if args.controller == "lmi" else 1)
+    speed = params[P.QP_SIM_SPEED] if args.speed is None else args.speed
     speed = math.inf if speed == 0 else speed
     links = links_from_args(args)
     sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
@@ -224,7 +268,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, server.stop)
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)
-    ctrl = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
+    ctrl = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
     print(f"quadpilot standalone: sysid {sim.vehicle.sysid}, controller {ctrl}, speed {speed:g}, "
           f"links: {names}, logs: {args.log_dir or 'off'}", flush=True)
     if sim.vehicle.controller_error:

@@ -46,7 +46,18 @@ import numba
 import numpy as np
 
 from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
+from autopilot.mavlink.dialect import Mode
 from quadwire.compiled import bound
+from quadwire.log_row import (
+    ROW_COMMAND,
+    ROW_ROTORS,
+    ROW_SAMPLE,
+    ROW_SETPOINTS,
+    ROW_STATE,
+    ROW_T,
+    ROW_WRENCH,
+)
+from quadwire.log_row import WIDTH as ROW_WIDTH
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
@@ -238,9 +249,8 @@ mode (~10 rad/s); the 145 s demo flight's log is then ~4.4 MB instead of 55 MB (
 LOG_INTERVAL_MS = {**PX4_LOG_INTERVAL_MS, **QUADPILOT_LOG_INTERVAL_MS}
 """The default profile: every 1 kHz topic's interval [ms]."""
 
-NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "OFFBOARD": 14,
-             "TAKEOFF": 17, "LAND": 18}
-"""PX4's vehicle_status NAVIGATION_STATE_* by the name of an autopilot.mavlink.dialect.Mode."""
+NAV_STATE = {mode.name: mode.nav_state for mode in Mode}
+"""PX4's vehicle_status NAVIGATION_STATE_* by the name of a Mode (the mode table's column)."""
 ARMING_STATE_DISARMED = 1
 ARMING_STATE_ARMED = 2
 VEHICLE_TYPE_ROTARY_WING = 1
@@ -539,18 +549,7 @@ class ULogWriter:
 # =============================================================================================
 # The vehicle's log
 # =============================================================================================
-_N_SAMPLE, _N_STATE, _N_CMD, _N_SP, _N_EST = len(SENSOR_FIELDS), len(STATE_FIELDS), len(COMMAND_FIELDS), 9, 9
-# Column offsets of one step's row in the recorder's block.
-_B_T = 0
-_B_SAMPLE = 1
-_B_STATE = _B_SAMPLE + _N_SAMPLE
-_B_CMD = _B_STATE + _N_STATE
-_B_WRENCH = _B_CMD + _N_CMD
-_B_SP = _B_WRENCH + _N_CMD
-_B_OMEGA = _B_SP + _N_SP
-_B_WIDTH = _B_OMEGA + 4
-
-
+# A block row is one step in the one step-row layout (`quadwire.log_row`, all its columns).
 @numba.njit(cache=True)
 def _row_due(block, clock, t_s):
     """Book a row at t_s [s] in `clock` (int64: rows, first row's [us], last row's [us],
@@ -572,12 +571,11 @@ def _add_row(block, clock, t_s, sample, state, command, wrench, setpoints, omega
     """One step's arrays into the next block row (a compiled loop: ~0.6 us against ~4 us of
     slices); returns `_row_due`."""
     row = block[clock[0]]
-    row[0] = t_s
-    j = 1
-    for a in (sample, state, command, wrench, setpoints, omega):
+    row[ROW_T] = t_s
+    for c0, a in ((ROW_SAMPLE, sample), (ROW_STATE, state), (ROW_COMMAND, command), (ROW_WRENCH, wrench),
+                  (ROW_SETPOINTS, setpoints), (ROW_ROTORS, omega)):
         for i in range(a.shape[0]):
-            row[j] = a[i]
-            j += 1
+            row[c0 + i] = a[i]
     return _row_due(block, clock, t_s)
 
 
@@ -586,13 +584,13 @@ def _add_measured(block, clock, sample, command, setpoints, t_s):
     """`_add_row` of what the split vehicle has: sample, command, set-points (the state and
     applied-wrench columns keep their NaN)."""
     row = block[clock[0]]
-    row[0] = t_s
+    row[ROW_T] = t_s
     for i in range(sample.shape[0]):
-        row[_B_SAMPLE + i] = sample[i]
+        row[ROW_SAMPLE + i] = sample[i]
     for i in range(command.shape[0]):
-        row[_B_CMD + i] = command[i]
+        row[ROW_COMMAND + i] = command[i]
     for i in range(setpoints.shape[0]):
-        row[_B_SP + i] = setpoints[i]
+        row[ROW_SETPOINTS + i] = setpoints[i]
     return _row_due(block, clock, t_s)
 
 
@@ -760,10 +758,10 @@ class FlightRecorder:
         """Indices of the block rows a topic logs (`_on_grid`), reused by every topic."""
         self._views = {t.name: self._field_views(t.name, depth) for t in PX4_TOPICS[:7] + QUADPILOT_TOPICS[:4]}
         self.truth_in_rows = truth_in_rows
-        self._block = np.zeros((max_rows, _B_WIDTH))
+        self._block = np.zeros((max_rows, ROW_WIDTH))
         if not truth_in_rows:
-            self._block[:, _B_STATE:_B_CMD] = np.nan
-            self._block[:, _B_WRENCH:_B_SP] = np.nan
+            self._block[:, ROW_STATE:ROW_STATE + len(STATE_FIELDS)] = np.nan
+            self._block[:, ROW_WRENCH:ROW_WRENCH + len(COMMAND_FIELDS)] = np.nan
         self._no_omega = np.zeros(4)
         self._rotors = None if rotors is None else np.array(rotors, dtype=float)
         self._clock = np.array([0, 0, 0, self.block_us], np.int64)
@@ -844,11 +842,17 @@ class FlightRecorder:
         kernel(b, self._rows, m, ts, *cols, *views)
         self.writer.write_frames(frames[:m])
 
-    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int) -> None:
-        """One quadpilot_* topic of the first n rows of `b` at its interval, from column c0 on."""
+    def _matrix(self, name: str, b: np.ndarray, n: int, c0: int, c1: int = -1) -> None:
+        """One quadpilot_* topic of the first n rows of `b` at its interval, from column c0 on
+        (with c1: its first half from c0.., its second half from c1..)."""
         frames, (ts, mat) = self._views[name]
         m, self._last_q[name] = _on_grid(b, n, self._interval_us.get(name, 0), self._last_q[name], ts, self._rows)
-        _fill_matrix(b, self._rows, m, c0, mat)
+        if c1 < 0:
+            _fill_matrix(b, self._rows, m, c0, mat)
+        else:
+            k = mat.shape[1] // 2
+            _fill_matrix(b, self._rows, m, c0, mat[:, :k])
+            _fill_matrix(b, self._rows, m, c1, mat[:, k:])
         self.writer.write_frames(frames[:m])
 
     def write_block(self) -> None:
@@ -859,16 +863,16 @@ class FlightRecorder:
         self._clock[0] = 0
         b = self._block
         # Measured (the sensor sample) and true, as PX4 SITL logs both.
-        self._px4("vehicle_local_position", _fill_position, b, n, _B_SAMPLE + 4, _B_SAMPLE + 3)
-        self._px4("vehicle_attitude", _fill_attitude, b, n, _B_SAMPLE + 1)
+        self._px4("vehicle_local_position", _fill_position, b, n, ROW_SAMPLE + 4, ROW_SAMPLE + 3)
+        self._px4("vehicle_attitude", _fill_attitude, b, n, ROW_SAMPLE + 1)
         if self.truth_in_rows:
-            self._write_truth(b, n, _B_STATE)
+            self._write_truth(b, n, ROW_STATE)
         if self._rotors is not None:
-            _demanded_rotor_speeds(b, n, _B_CMD, _B_OMEGA, self._rotors)
-        self._px4("actuator_outputs", _fill_outputs, b, n, _B_OMEGA)
-        self._matrix("quadpilot_sensor", b, n, _B_SAMPLE + 1)
-        self._matrix("quadpilot_reference", b, n, _B_SP)
-        self._matrix("quadpilot_wrench", b, n, _B_CMD)
+            _demanded_rotor_speeds(b, n, ROW_COMMAND, ROW_ROTORS, self._rotors)
+        self._px4("actuator_outputs", _fill_outputs, b, n, ROW_ROTORS)
+        self._matrix("quadpilot_sensor", b, n, ROW_SAMPLE + 1)
+        self._matrix("quadpilot_reference", b, n, ROW_SETPOINTS)
+        self._matrix("quadpilot_wrench", b, n, ROW_COMMAND, ROW_WRENCH)
         self.writer.flush()
 
     def _write_truth(self, b: np.ndarray, n: int, cx: int) -> None:

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from autopilot import parameters as P
 from quadwire.airframe import QuadrotorParams
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 
@@ -78,7 +79,7 @@ class AuthorityMonitor:
             self._since = t
             self.worst[:] = 0.0
         np.maximum(self.worst, miss, out=self.worst)
-        if not self.saturated and t - self._since >= self.params["QP_SAT_TTRI"] - 1e-6:
+        if not self.saturated and t - self._since >= self.params[P.QP_SAT_TTRI] - 1e-6:
             self.saturated = True
             self.events += 1
             axis = ("thrust", "roll", "pitch", "yaw")[int(np.argmax(self.worst / (THRUST_TOLERANCE, 0.1, 0.1, 0.1)))]

@@ -11,7 +11,15 @@ from __future__ import annotations
 
 import math
 
-from autopilot.mavlink.dialect import Mode, mode_from_custom, statustext
+from autopilot import parameters as P
+from autopilot.mavlink.dialect import (
+    PX4_MAIN_ACRO,
+    PX4_MAIN_MANUAL,
+    PX4_MAIN_STABILIZED,
+    Mode,
+    mode_from_custom,
+    statustext,
+)
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
@@ -20,7 +28,7 @@ from autopilot.vehicle.messages import heartbeat_message, home_position_message
 
 __all__ = ["Commander"]
 
-PX4_ATTITUDE_MAIN_MODES = (1, 5, 7)
+PX4_ATTITUDE_MAIN_MODES = (PX4_MAIN_MANUAL, PX4_MAIN_ACRO, PX4_MAIN_STABILIZED)
 """PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
 ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
 
@@ -67,7 +75,7 @@ class Commander:
         self._t_armed = 0.0
         self.manual = ManualControl(params, status, controller, navigator)
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
-                                   self.enter, self.heartbeat)
+                                   self.enter, self.heartbeat, self.set_mode)
         self.authority = AuthorityMonitor(params, quad)
         """Whether the rotors realise the command (`autopilot.vehicle.authority_monitor`, issue 22)."""
         self.shell_alert = False
@@ -102,7 +110,7 @@ class Commander:
 
     @sensor_lost.setter
     def sensor_lost(self, lost: bool) -> None:
-        # The process shell declares the sensors lost when the plant stops answering.
+        # Set by the failsafe room (a shell reported "plant_lost"); tests set it directly too.
         self.failsafes.sensor_lost = lost
 
     # -- what the vehicle reports -----------------------------------------------------------------
@@ -177,7 +185,7 @@ class Commander:
             self.navigator.missions.start_mission(t)
         elif st.mode == Mode.TAKEOFF:
             alt = self.pending_takeoff_alt
-            self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+            self.navigator.takeoff(t, alt if alt is not None else st.home[2] + self.params[P.MIS_TAKEOFF_ALT])
         elif st.mode == Mode.OFFBOARD:
             self.offboard.apply(t, new=True)
         return M.MAV_RESULT_ACCEPTED, ""
@@ -246,7 +254,7 @@ class Commander:
                 if st.flying:
                     nav.hold(t)
                 else:
-                    nav.takeoff(t, st.home[2] + self.params["MIS_TAKEOFF_ALT"])
+                    nav.takeoff(t, st.home[2] + self.params[P.MIS_TAKEOFF_ALT])
         elif mode == Mode.LAND:
             if st.flying:
                 nav.land(t)
@@ -308,7 +316,7 @@ class Commander:
         # Armed on the ground: disarm after COM_DISARM_LAND since landing, COM_DISARM_PRFLT
         # since arming without a take-off (0 disables either).
         p, t_landed = self.params, self.land_detector.t_landed
-        limit = p["COM_DISARM_LAND"] if t_landed is not None else p["COM_DISARM_PRFLT"]
+        limit = p[P.COM_DISARM_LAND] if t_landed is not None else p[P.COM_DISARM_PRFLT]
         since = t_landed if t_landed is not None else self._t_armed
         if limit > 0 and t - since >= limit:
             self.disarm(t, "auto-disarm on the ground")

@@ -9,7 +9,7 @@ paper's scenarios fly. QP_TUNING 1, the vehicle's default, is a deviation from t
 (which has no transport delay) for a vehicle whose commands reach the motors late:
 `autopilot.control.lmi_design.VEHICLE_SPEC` and `autopilot.control.ekf_lqr.VEHICLE_Q_D` with slower fault
 estimates, and `autopilot.control.outer_loop.VEHICLE_GAINS`. Delay margins in hover
-(`autopilot.control.cascade.delay_margin`, tests/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
+(`autopilot.control.cascade.delay_margin`, tests/autopilot/control/test_delay_margin.py): LMI 18 -> 25 ms, EKF-LQR
 12 -> 25 ms. The price is a slower rejection of a torque fault (module text of the test: the
 paper's full fault in hover peaks at 39 deg instead of 32 (LMI), 90 instead of 19 (EKF-LQR)).
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.control.cascade import check_cascade
 from autopilot.control.flight_controller import FlightController
 from autopilot.control.outer_loop import PAPER_GAINS, VEHICLE_GAINS, OuterGains
@@ -53,15 +54,15 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
 
 def controller_key(params: ParameterRegistry) -> tuple[str, bool, OuterGains, int]:
     """(inner-loop kind, pre-filter on, outer gains, tuning) the parameters ask for now."""
-    kind = "lmi" if params.get_int("QP_CTRL") == 0 else "ekf_lqr"
-    tuning = params.get_int("QP_TUNING")
-    if params.get_int("QP_GAINS") == 1:
-        gains = OuterGains(params["QP_VEL_P"], params["QP_POS_P"], params["QP_POS_I"])
+    kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
+    tuning = params.get_int(P.QP_TUNING)
+    if params.get_int(P.QP_GAINS) == 1:
+        gains = OuterGains(params[P.QP_VEL_P], params[P.QP_POS_P], params[P.QP_POS_I])
     elif tuning == 1:
         gains = VEHICLE_GAINS[kind]
     else:
         gains = PAPER_GAINS[f"{kind}_surveillance"]
-    return kind, bool(params.get_int("QP_PREFILTER")), gains, tuning
+    return kind, bool(params.get_int(P.QP_PREFILTER)), gains, tuning
 
 
 class ControllerAssembly:
@@ -120,7 +121,7 @@ class ControllerAssembly:
             self.error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
         hover = self.quad.m * self.quad.g
-        self.fc = FlightController(inner, gains, min_thrust=self.params["MPC_THR_MIN"] * hover)
+        self.fc = FlightController(inner, gains, min_thrust=self.params[P.MPC_THR_MIN] * hover)
         self._key = key
         self.error = ""
         return True

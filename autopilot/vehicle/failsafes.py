@@ -5,17 +5,28 @@ manual-control loss (NAV_RCL_ACT), sensor loss (land) and the failure detector's
 failure (QP_FD_ACT: flight termination). Links to the outside (GCS heartbeat, offboard stream,
 MANUAL_CONTROL) count as lost only when their timeout passed on both clocks (`LinkTimer`); the
 sensor stream is internal and runs on simulation time alone.
+
+The process shells only report what they saw (`SHELL_EVENTS`, through `Vehicle.report`): the
+plant is gone, the plant cut the thrust after an autopilot stall, the controller's command was
+not finite. What the vehicle does about it is decided here (`on_shell_event`).
 """
 from __future__ import annotations
 
 import math
 
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import FailureDetector
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
-__all__ = ["Failsafes"]
+__all__ = ["Failsafes", "SHELL_EVENTS", "SHELL_ALERT_S"]
+
+SHELL_EVENTS = ("plant_lost", "thrust_cut", "output_invalid")
+"""Events a process shell reports to the vehicle (`Failsafes.on_shell_event`)."""
+SHELL_ALERT_S = 5.0
+"""Wall seconds a shell's reported control failure (a stall, a non-finite command) keeps the
+heartbeat CRITICAL and SYS_STATUS's control bits unhealthy (`Commander.shell_alert`)."""
 
 # COM_OBL_ACT (offboard loss) -> failsafe action: 0 land, 1 hold, 2 RTL.
 _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
@@ -42,6 +53,9 @@ class Failsafes:
         ``enter(mode, t)``: the commander enters a mode with its action (`Commander.enter`).
     heartbeat : callable
         ``heartbeat()``: the commander's HEARTBEAT now.
+    set_mode : callable, optional
+        ``set_mode(mode, t_sim, t_wall)``: a mode change with the commander's checks
+        (`Commander.set_mode`), the action of a shell's event.
 
     Attributes
     ----------
@@ -59,7 +73,7 @@ class Failsafes:
         and armed again; landed and disarmable once on the ground.
     """
 
-    def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat):
+    def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat, set_mode=None):
         self.params = params
         self.status = status
         self.navigator = navigator
@@ -68,6 +82,7 @@ class Failsafes:
         self.land_detector = land_detector
         self._enter = enter
         self._heartbeat = heartbeat
+        self._set_mode = set_mode
         self.gcs_link = LinkTimer()
         self.gcs_lost = False
         self.offboard_lost = False
@@ -95,13 +110,13 @@ class Failsafes:
         st, manual = self.status, self.manual
         if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not manual.link.seen or manual.lost:
             return
-        if not manual.link.expired(t_sim, t_wall, self.params["COM_RC_LOSS_T"]):
+        if not manual.link.expired(t_sim, t_wall, self.params[P.COM_RC_LOSS_T]):
             return
         manual.lost = True
         manual.sticks = (0.0, 0.0, 0.0, 0.0)
         if not (st.armed and st.flying):
             return
-        act = self.params.get_int("NAV_RCL_ACT")
+        act = self.params.get_int(P.NAV_RCL_ACT)
         mode = _FAILSAFE_MODE.get(act)
         st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
         self.failsafe_events.append("manual_lost")
@@ -121,7 +136,7 @@ class Failsafes:
         if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
             self.failsafe_events.append("attitude_failure")
             st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
-            if self.params.get_int("QP_FD_ACT") == 1:
+            if self.params.get_int(P.QP_FD_ACT) == 1:
                 self.terminate(t_sim)
             st.send(self._heartbeat())
 
@@ -139,13 +154,13 @@ class Failsafes:
         # Only once a GCS has been seen: a vehicle flown by a script alone has no GCS to lose.
         if not self.gcs_link.seen:
             return
-        lost = self.gcs_link.expired(t_sim, t_wall, self.params["COM_DL_LOSS_T"])
+        lost = self.gcs_link.expired(t_sim, t_wall, self.params[P.COM_DL_LOSS_T])
         if lost and not self.gcs_lost:
             self.gcs_lost = True
             self.status.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: GCS connection lost")
             if self.status.armed and self.status.flying:
                 self.failsafe_events.append("gcs_lost")
-                mode = _FAILSAFE_MODE.get(self.params.get_int("NAV_DLL_ACT"))
+                mode = _FAILSAFE_MODE.get(self.params.get_int(P.NAV_DLL_ACT))
                 if mode is not None:
                     self._enter(mode, t_sim)
 
@@ -155,7 +170,7 @@ class Failsafes:
             return
         self.offboard_lost = True
         st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost")
-        mode = _OFFBOARD_LOSS_MODE[self.params.get_int("COM_OBL_ACT")]
+        mode = _OFFBOARD_LOSS_MODE[self.params.get_int(P.COM_OBL_ACT)]
         self.failsafe_events.append("offboard_lost")
         if st.flying:
             # The mode changes without its entry action (offboard_lost stays set: CRITICAL).
@@ -172,7 +187,7 @@ class Failsafes:
         s = st.sample
         if s is None or not st.flying:
             return
-        stale = t_sim - float(s[0]) > self.params["QP_SENS_LOSS_T"]
+        stale = t_sim - float(s[0]) > self.params[P.QP_SENS_LOSS_T]
         bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
         if (stale or bad) and not self.sensor_lost:
             self.sensor_lost = True
@@ -184,3 +199,27 @@ class Failsafes:
             st.text(M.MAV_SEVERITY_NOTICE, "Sensor data regained")
             if st.mode == Mode.LAND and st.flying:
                 self.navigator.land(t_sim)
+
+    # -- events the process shells report (they report; the decision is here) ------------------
+    def on_shell_event(self, event: str, t_sim: float, t_wall: float) -> str:
+        """Act on an event a shell saw (`SHELL_EVENTS`); returns the line the shell may print
+        (what the GCS was told, or "")."""
+        st = self.status
+        if event == "plant_lost":
+            # The simulator is gone: EMERGENCY, sensors unhealthy, not armable. The shell keeps
+            # the links beating a while; there is no vehicle left to fly.
+            self.sensor_lost = True
+            return ""
+        if event == "thrust_cut":
+            st.text(M.MAV_SEVERITY_CRITICAL, "Autopilot stalled: plant cut thrust")
+            if st.flying and st.mode != Mode.LAND:  # the failsafe action: land
+                self._set_mode(Mode.LAND, t_sim, t_wall)
+            return "Autopilot stalled: plant cut thrust"
+        if event == "output_invalid":
+            # The shell holds the last finite command; the vehicle lands on it.
+            text = f"Failsafe: controller output invalid at t = {t_sim:.3f} s, landing"
+            st.text(M.MAV_SEVERITY_EMERGENCY, text[:50])
+            if st.flying:
+                self._set_mode(Mode.LAND, t_sim, t_wall)
+            return text
+        raise ValueError(f"unknown shell event {event!r} (known: {', '.join(SHELL_EVENTS)})")

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from autopilot import parameters as P
 from autopilot.control.trajectories import LinearSegment, Segment, Trajectory
 from autopilot.vehicle.navigator import Leg, cap_velocity
 from quadwire.airframe import TABLE2
@@ -66,11 +67,11 @@ def bound_acceleration(accel, params) -> np.ndarray:
     min(MPC_ACC_HOR, g tan(MPC_TILTMAX_AIR)), vertically clipped to [-MPC_ACC_DOWN_MAX,
     MPC_ACC_UP_MAX]."""
     a = np.array(accel, dtype=float)
-    a_xy_max = min(params["MPC_ACC_HOR"], TABLE2.g * math.tan(math.radians(params["MPC_TILTMAX_AIR"])))
+    a_xy_max = min(params[P.MPC_ACC_HOR], TABLE2.g * math.tan(math.radians(params[P.MPC_TILTMAX_AIR])))
     h = math.hypot(a[0], a[1])
     if h > a_xy_max:
         a[:2] *= a_xy_max / h
-    a[2] = min(max(a[2], -params["MPC_ACC_DOWN_MAX"]), params["MPC_ACC_UP_MAX"])
+    a[2] = min(max(a[2], -params[P.MPC_ACC_DOWN_MAX]), params[P.MPC_ACC_UP_MAX])
     return a
 
 
@@ -120,8 +121,8 @@ def _first_over_cap(seg: AccelerationSegment, params) -> float | None:
     MPC_Z_VEL_MAX_UP / _DN (None: never within it)."""
     times = np.arange(seg.t0, seg.t1 + 1e-9, SATURATION_GRID)
     v = seg.derivatives(times, 1)[1]
-    over = (np.hypot(v[:, 0], v[:, 1]) > params["MPC_XY_VEL_MAX"]) | \
-        (v[:, 2] > params["MPC_Z_VEL_MAX_UP"]) | (v[:, 2] < -params["MPC_Z_VEL_MAX_DN"])
+    over = (np.hypot(v[:, 0], v[:, 1]) > params[P.MPC_XY_VEL_MAX]) | \
+        (v[:, 2] > params[P.MPC_Z_VEL_MAX_UP]) | (v[:, 2] < -params[P.MPC_Z_VEL_MAX_DN])
     idx = np.flatnonzero(over)
     return None if idx.size == 0 else float(times[idx[0]])
 
@@ -131,7 +132,7 @@ def acceleration_trajectory(t: float, state, accel, params, horizon: float = ACC
     (already bounded): ramp at MPC_JERK_MAX, constant for `horizon` [s], at constant velocity
     after it (for ACCEL_HORIZON) or from where the velocity cap is reached."""
     a = np.asarray(accel, dtype=float)
-    t_ramp = float(np.linalg.norm(a - np.asarray(state[2], dtype=float))) / params["MPC_JERK_MAX"]
+    t_ramp = float(np.linalg.norm(a - np.asarray(state[2], dtype=float))) / params[P.MPC_JERK_MAX]
     seg = AccelerationSegment(t, t + t_ramp + horizon, state, a, t_ramp)
     t_cap = _first_over_cap(seg, params)
     if t_cap is None:

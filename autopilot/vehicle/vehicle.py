@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot import frames
+from autopilot import parameters as P
 from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.ftp import FtpServer, vehicle_tree
@@ -92,9 +93,9 @@ class Vehicle:
         frames.compile_signatures()  # before any loop: no compilation in flight
         self.params = p = params if params is not None else ParameterRegistry()
         self.quad = quad
-        self.sysid = p.get_int("MAV_SYS_ID")
+        self.sysid = p.get_int(P.MAV_SYS_ID)
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
-        self.origin = frames.GeodeticOrigin(p["QP_HOME_LAT"], p["QP_HOME_LON"], p["QP_HOME_ALT"])
+        self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
@@ -237,6 +238,12 @@ class Vehicle:
     def prearm_failures(self, t_sim: float) -> list[str]:
         """Reasons arming is refused now (empty: armable)."""
         return self.commander.prearm_failures(t_sim)
+
+    def report(self, event: str, t_sim: float, t_wall: float) -> str:
+        """An event a process shell saw (`autopilot.vehicle.failsafes.SHELL_EVENTS`: "plant_lost",
+        "thrust_cut", "output_invalid"); the failsafe room decides what the vehicle does.
+        Returns the line the shell may print ("" if none)."""
+        return self.commander.failsafes.on_shell_event(event, t_sim, t_wall)
 
     def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
         """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""

@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from autopilot import frames
+from autopilot import parameters as P
+from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.link import PlanItem, parse_mode, read_mission
 from gcs_tools.scenario_tests import checks
@@ -27,7 +29,6 @@ from gcs_tools.scenario_tests.schema import Scenario
 
 __all__ = ["RunResult", "run_scenario", "mission_items", "planned_path", "reported_items", "commanded_altitude"]
 
-QP_CMD_LEMNISCATE = 31011
 MAV_CMD_NAV_LAST = 95
 """NAV commands are numbered below this (MAVLink's MAV_CMD_NAV_LAST); DO and CONDITION ones above."""
 
@@ -109,7 +110,7 @@ def planned_path(sc: Scenario, items: list[PlanItem]) -> list[tuple[float, float
     """The mission's path as a polyline in local NED [m], from home: the planner's picture
     (take-off straight up, straight legs, the lemniscate (19) sampled, RTL up-over-down)."""
     origin = _origin(sc)
-    rtl_alt = sc.vehicle.params.get("RTL_RETURN_ALT", 10.0)
+    rtl_alt = sc.vehicle.params.get(P.RTL_RETURN_ALT, 10.0)
     pts = [(0.0, 0.0, 0.0)]
     for it in items:
         n, e, d = pts[-1]
@@ -195,7 +196,7 @@ class Timeline:
         self.fired_at: dict[int, float] = {}
         self.deferred: list[tuple[float, str]] = []
         self.goto_target: tuple[float, float, float] | None = None   # NED [m]
-        self.acceptance_m = sc.vehicle.params.get("NAV_ACC_RAD", ParameterRegistry()["NAV_ACC_RAD"])
+        self.acceptance_m = sc.vehicle.params.get(P.NAV_ACC_RAD, ParameterRegistry()[P.NAV_ACC_RAD])
 
     def _distance(self, north, east, alt=None) -> float:
         p = self.gs.last_position

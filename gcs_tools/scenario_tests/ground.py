@@ -20,6 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT  # noqa: E402
 from autopilot.mavlink.params import decode_value, encode_value, param_type_of  # noqa: E402
 from autopilot.parameters import PARAMETERS, REAL32  # noqa: E402
 from gcs_tools.link import PlanItem, mode_name, parse_mode  # noqa: E402
@@ -28,7 +29,6 @@ _PARAM_TYPES = {spec.name: spec.type for spec in PARAMETERS}
 
 __all__ = ["GroundStation", "Record"]
 
-QP_CMD_ADDITIVE_FAULT = 31010
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111 << 3, 0b111 << 6 | 1 << 9   # (bit 9: acceleration is force)
 _IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
 

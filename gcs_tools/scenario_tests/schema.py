@@ -9,7 +9,7 @@ Errors: :func:`load_file` raises :class:`ScenarioFileError` with every error of 
 once, in line order, each naming the line of the file, the field (its path in the file) and
 what was expected, e.g.::
 
-    square.yaml:14: timeline[2].do.mode: expected a PX4 mode name (AUTO.MISSION, ...), got 'MISION'
+    square.yaml:14: timeline[2].do.mode: expected a PX4 mode name (MANUAL, ALTCTL, ...), got 'MISION'
     square.yaml:15: timeline[3].when.event: unknown event 'cut' (known: go)
 
 The fields are checked by pydantic (its messages put in our words, `_field_message`), the
@@ -37,6 +37,8 @@ from pydantic import (
     model_validator,
 )
 
+from autopilot import parameters as P
+from autopilot.mavlink.dialect import MODE_BY_NAME, Mode, mode_key
 from gcs_tools.input_files import InputFileError, check_yaml, read_text
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
@@ -49,8 +51,6 @@ MAX_SCENARIO_BYTES = 1 << 20
 SEVERITIES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 """MAV_SEVERITY names in their numeric order (0 = EMERGENCY)."""
 
-_MODES = ("AUTO.MISSION", "AUTO.LOITER", "AUTO.RTL", "AUTO.LAND", "AUTO.TAKEOFF", "OFFBOARD", "POSCTL",
-          "ALTCTL", "MANUAL", "MISSION", "LOITER", "HOLD", "RTL", "RETURN", "LAND", "TAKEOFF")
 _PARAM_NAME = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
 
 
@@ -60,8 +60,8 @@ class _Model(BaseModel):
 
 def _mode_name(v: str) -> str:
     key = str(v).strip().upper()
-    if key not in _MODES:
-        raise ValueError(f"expected a PX4 mode name ({', '.join(_MODES[:6])}, ...), got {v!r}")
+    if mode_key(key) not in MODE_BY_NAME:  # the one mode table (autopilot.mavlink.dialect.Mode)
+        raise ValueError(f"expected a PX4 mode name ({', '.join(m.display_name for m in Mode)}), got {v!r}")
     return key
 
 
@@ -579,8 +579,8 @@ class Scenario(_Model):
     def parameters(self) -> dict[str, float]:
         """The vehicle's parameter overrides: the file's, the controller and home."""
         p = dict(self.vehicle.params)
-        p["QP_CTRL"] = 0 if self.vehicle.controller == "lmi" else 1
-        p["QP_HOME_LAT"], p["QP_HOME_LON"], p["QP_HOME_ALT"] = (self.vehicle.home.lat, self.vehicle.home.lon,
+        p[P.QP_CTRL] = 0 if self.vehicle.controller == "lmi" else 1
+        p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT] = (self.vehicle.home.lat, self.vehicle.home.lon,
                                                                 self.vehicle.home.alt)
         return p
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gcs_tools import paper, tuning
-from gcs_tools.scenario import PAPER_SCENARIOS, load_scenario
+from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
 
 
 def _refuse_tuning(line):
