@@ -297,7 +297,9 @@ class FlightLogger:
 
     # -- end ---------------------------------------------------------------------------------
     def close(self) -> None:
-        """End the open log (disarm, shutdown): pending rows and frames written, files closed."""
+        """End the open log (disarm, shutdown): pending rows and frames handed to the files, which
+        are closed. A shell's files (`log_store.LogFile`) finish on their own threads, so this never
+        waits for the disk; a host that reads the log next waits for them (`DatedLogFiles.wait`)."""
         rec, tlog = self.recorder, self.tlog
         self.recorder = self.tlog = None
         self._last_text = None

@@ -272,6 +272,7 @@ def test_logging_changes_no_trajectory(tmp_path):
         states.append(sim.plant.state.copy())
         if sim.logger is not None:
             sim.logger.close()
+            assert sim.logger.files.wait()  # the writer threads' last bytes, as the shells wait for them
     assert states[1][2] > 1.0 and states[0].tobytes() == states[1].tobytes()
     (ulg, _tlog), = _pairs(tmp_path / "logs")
     truth = _topic(ULog(str(ulg)), "quadpilot_truth")
