@@ -113,6 +113,10 @@ def test_bad_mission_items_and_targets_are_refused_and_the_vehicle_keeps_flying(
         try:
             _hover_udp(gcs, 3.0)
             gcs.recv("EXTENDED_SYS_STATE", lambda m: m.landed_state == M.MAV_LANDED_STATE_IN_AIR, 20)
+            # The take-off overshoots by about 0.27 m and settles slowly (3.09 m 1 s after IN_AIR,
+            # 3.05 m after 3 s). Since #26's cruise-leg take-off IN_AIR comes 0.8 s sooner, so the
+            # check below came earlier in that settling (3.106 m): start from a settled hover.
+            gcs.recv("LOCAL_POSITION_NED", lambda m: abs(m.z + 3.0) < 0.05, 20)
             good = [M.MAVLink_mission_item_int_message(1, 1, 0, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT,
                                                        0, 1, 0, 0, 0, math.nan, 20000, 0, -3.0, 0)]
             assert gcs.upload(good).type == M.MAV_MISSION_ACCEPTED

@@ -159,8 +159,16 @@ def test_an_80_ms_stall_and_a_150_ms_one_are_recovered_and_a_400_ms_one_is_detec
     the LMI loop's observer resumed stale, its fault estimate d^ kicked (0.7 N m at once, 4.6
     N m within 0.1 s, wound up on torques the rotors could not give): an 80 ms stall peaked at
     54 deg and left a +-30 deg oscillation at the tilt limit, 150 ms flipped it. Now 80 ms
-    peaks at 7 deg, 150 ms at 25 deg, both back to hover; 400 ms still flips it: the failure
-    detector sees it and cuts the motors."""
+    peaks at 3 deg, 150 ms at 11 deg, both back to hover; 400 ms in the settled hover still
+    flips it: the failure detector sees it and cuts the motors.
+
+    Since #26 the take-off is a cruise leg at MPC_TKO_SPEED (0.8 s sooner at 3 m, 5.6 s at 8 m),
+    so `_hover` returns earlier in the take-off's overshoot (8.15 m, was 8.06 m) and the stalls
+    start in another state: the peaks were 7 and 25 deg. Whether a 400 ms stall flips the
+    vehicle depends on the state it starts in (measured, stall 0, 1, 2, 4, 6, 10 s after
+    `_hover`: flips at 2 and 10 s, detected 1.1 s after the stall began; recovered with a 32-52
+    deg peak at the others; before #26 the 0 s one flipped, the 10 s one recovered at 50 deg),
+    so the 400 ms one starts 10 s later, in the settled hover, where it flips."""
     tilts = {}
     for steps in (80, 150):
         d = _hover(0)
@@ -171,6 +179,7 @@ def test_an_80_ms_stall_and_a_150_ms_one_are_recovered_and_a_400_ms_one_is_detec
     print("LMI stalls: " + ", ".join(f"{k} ms peak {a:.1f} deg, then {b:.2f} deg" for k, (a, b) in tilts.items()))
     assert tilts[80][0] < 12.0 and tilts[150][0] < 35.0 and max(tilts[80][1], tilts[150][1]) < 1.0
     d = _hover(0)
+    d.run(10.0)  # the take-off's overshoot settled (see above)
     d.sim.runner.answer = _stalled(d.vehicle.step, 500, 400)
     d.run_until(lambda: d.vehicle.commander.failure_detector.triggered, 3.0)
     assert d.vehicle.commander.failure_detector.triggered and d.vehicle.commander.terminated
@@ -189,8 +198,13 @@ def test_the_lmi_loop_recovers_from_an_80_ms_stall():
 
 def test_the_ekf_lqr_lands_cleanly_after_a_300_ms_stall_in_land():
     """Before: the EKF resumed from a 0.3 s old prediction and flipped (151 deg), the failure
-    detector cut the motors, and it crashed 6 m from the landing point. Now it keeps within
-    1 deg and lands on the spot."""
+    detector cut the motors, and it crashed 6 m from the landing point. Now it stays within a
+    few degrees and lands on the spot.
+
+    Since #26 LAND descends as a cruise leg (1.0 m/s after 4 s, disarmed 9.0 s after the stall;
+    was 18.7 s): the same stall at that speed peaks at 3.3 deg (was 0.9 deg at the slower
+    descent; 1.3-6.2 deg for stalls 2-6 s into the descent), still on the spot (1 mm) and
+    without the failure detector. The bound is 5 deg (was 3), far from the 151 deg flip."""
     d = _hover(1)
     d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 488.0)
     d.run(4.0)
@@ -202,7 +216,7 @@ def test_the_ekf_lqr_lands_cleanly_after_a_300_ms_stall_in_land():
     print(f"EKF-LQR: 300 ms stall in LAND, max tilt {tilt:.1f} deg, disarmed after {d.t - t0:.1f} s")
     assert not d.vehicle.armed and d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
     assert not d.vehicle.commander.failure_detector.triggered
-    assert tilt < 3.0 and math.hypot(*d.vehicle.position[:2]) < 0.05
+    assert tilt < 5.0 and math.hypot(*d.vehicle.position[:2]) < 0.05  # 3.3 deg since #26 (above)
 
 
 def test_missed_steps_counts_the_samples_a_stall_skipped():
