@@ -195,8 +195,9 @@ def zenoh_config_file(text: str) -> str:
 def shell_session(conf: zenoh.Config, who: str):
     """A shell's session (`with shell_session(conf, "plant") as session:`): closing it when a
     peer has stopped reading cannot flush that link and times out after Zenoh's 10 s; that is
-    said on stderr, not raised, so the shell still exits with the flight's status."""
-    session = zenoh.open(conf)
+    said on stderr, not raised, so the shell still exits with the flight's status. One that
+    cannot open raises `SessionError` (`open_session`), which the shells report as a usage error."""
+    session = open_session(conf)
     try:
         yield session
     finally:
