@@ -181,11 +181,13 @@ def _fly_and_watch(gcs, timeout: float = 60.0) -> None:
 
 
 def test_full_disk_is_told_once_and_the_vehicle_flies_on(tmp_path):
-    """The log folder on a 1 MB tmpfs (the .ulg fills it in a few seconds of flight): the
+    """The log folder on a 256 kB tmpfs (the .ulg fills it in a few seconds of flight): the
     standalone vehicle flies its whole mission and disarms, alive; "Logging failed: No space left
     on device" comes once, SYS_STATUS's logging bit turns unhealthy (present from the start)."""
     from sitl_process import GroundStation, standalone
-    disk = _tmpfs(tmp_path / "logs", "1m")
+    # 256 kB, not the 1 MB of #24: since #23's 50 Hz float32 quadpilot_* topics this flight's
+    # whole .ulg is ~470 kB (it was ~6 MB) and its .tlog ~110 kB, so 1 MB never filled.
+    disk = _tmpfs(tmp_path / "logs", "256k")
     try:
         with standalone("--log-dir", str(disk), speed=10) as (proc, gcs_port, _api):
             gcs = GroundStation(gcs_port)
@@ -205,12 +207,14 @@ def test_full_disk_is_told_once_and_the_vehicle_flies_on(tmp_path):
 
 
 def test_file_size_limit_is_told_and_the_vehicle_flies_on(tmp_path):
-    """RLIMIT_FSIZE of 512 kB on the vehicle (``ulimit -f``): EFBIG ("File too large") is told
+    """RLIMIT_FSIZE of 256 kB on the vehicle (``ulimit -f``): EFBIG ("File too large") is told
     once and the mission is flown to the end; the .ulg ends at the limit."""
     from sitl_process import GroundStation, free_port
     logs = tmp_path / "logs"
     gcs_port, api_port = free_port(), free_port()
-    limit = 512 << 10
+    # 256 kB, not the 512 kB of #24: since #23's 50 Hz float32 quadpilot_* topics this flight's
+    # whole .ulg is ~470 kB (it was ~6 MB), so 512 kB was never reached.
+    limit = 256 << 10
 
     def limited():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
