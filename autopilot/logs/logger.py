@@ -24,8 +24,8 @@ Unix time of boot (dated records, as MAVExplorer expects). A log's .tlog opens w
 traffic since the previous log closed (or since boot), at most `backlog_bytes` of it, so a
 mission uploaded before arming is in the log of the flight that flies it.
 
-Both files are flushed every 100 ms of simulation time (the ULog's blocks, the tlog's flush
-interval): a SIGKILL loses at most the last 100 ms. :meth:`close` (disarm, shutdown) writes
+The .ulg is flushed every `ULOG_BLOCK_S` (80 ms) of simulation time (the recorder's blocks),
+the .tlog every 100 ms (its flush interval): a SIGKILL loses at most the last 100 ms. :meth:`close` (disarm, shutdown) writes
 what is pending and closes the files.
 
 A log that cannot be written never stops the vehicle: the shell's files
@@ -54,6 +54,14 @@ __all__ = ["FlightLogger", "LOG_FULL_PARAM"]
 
 LOG_FULL_PARAM = P.QP_LOG_FULL
 """Parameter: 1 logs PX4's topics at every step, 0 (default) at PX4's logger intervals."""
+ULOG_BLOCK_S = 0.08
+"""Simulation time a block of the vehicle's .ulg spans [s] (`FlightRecorder`'s ``block_s``).
+Not the recorder's 0.1 s, so that a SIGKILL still loses less than 100 ms of the flight before
+the vehicle's last telemetry: the block handed over in the last boundary before the kill may
+still sit in the file's writer thread (`autopilot.logs.log_store.LogFile`: the loop never
+waits for the disk), so the file can end a whole block earlier, and at the last row of the
+fastest topic (every 10 ms, `autopilot.logs.ulog.LOG_INTERVAL_MS`) up to 9 ms before that
+block's end: 10 ms (one boundary) + 80 ms + 9 ms < 100 ms."""
 
 
 class FlightLogger:
@@ -184,7 +192,8 @@ class FlightLogger:
         full = LOG_FULL_PARAM in p and p.get_int(LOG_FULL_PARAM) == 1
         self.recorder = FlightRecorder(
             ulg, [(n, p[n], p.spec(n).type) for n in p.names], info=self.info, origin=self.origin,
-            start_us=int(round(t_s * 1e6)), intervals_ms={} if full else None, full_precision=full,
+            start_us=int(round(t_s * 1e6)), block_s=ULOG_BLOCK_S,
+            intervals_ms={} if full else None, full_precision=full,
             truth_in_rows=self.truth_in_rows,
             rotors=(self.airframe.b, self.airframe.d, self.rotor_limit))
         self.tlog = TlogWriter(tlog_file)
