@@ -25,8 +25,8 @@ traffic since the previous log closed (or since boot), at most `backlog_bytes` o
 mission uploaded before arming is in the log of the flight that flies it.
 
 The .ulg is flushed every `ULOG_BLOCK_S` (80 ms) of simulation time (the recorder's blocks),
-the .tlog every 100 ms (its flush interval): a SIGKILL loses at most the last 100 ms. :meth:`close` (disarm, shutdown) writes
-what is pending and closes the files.
+the .tlog every 100 ms (its flush interval): a SIGKILL loses at most the last 100 ms.
+:meth:`close` (disarm, shutdown) writes what is pending and closes the files.
 
 A log that cannot be written never stops the vehicle: the shell's files
 (`autopilot.logs.log_store.LogFile`) queue the bytes and never raise; their ``error`` (a full disk, a
