@@ -31,6 +31,12 @@ MAX_TARGET_SPEED = 20.0
 """Largest offboard velocity target accepted [m/s] (also the largest DO_REPOSITION speed)."""
 MAX_YAW_RATE = 4.0 * math.pi
 """Largest offboard yaw-rate target kept [rad/s] (the reference is capped at MPC_YAWRAUTO_MAX)."""
+VELOCITY_REPLAN_TOL = 0.05
+"""A velocity target closer than this [m/s] (per axis) to the one flown keeps its leg. A
+body-frame target (MAVSDK's set_velocity_body) is rotated by the measured heading, whose
+jitter (~0.5 deg) moves a 1 m/s target by ~0.01 m/s from one message to the next; re-planned
+at each (10-20 Hz), every new segment started from the last one's accelerating reference and
+the vehicle ran away to ~10 m/s, in any direction (test_by_hand's body-frame flight)."""
 REJECT_TEXT_INTERVAL = 1.0
 """At most one "target refused" STATUSTEXT per this much simulation time [s]: a bad stream
 at 50 Hz must not flood the link."""
@@ -229,7 +235,7 @@ class Offboard:
             self._flown_velocity = (math.nan,) * 3
         elif self.velocity is not None and self.status.flying:
             if new or nav.leg is None or nav.leg.kind != "velocity" or \
-                    max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > 1e-3:
+                    max(abs(a - b) for a, b in zip(self.velocity, self._flown_velocity)) > VELOCITY_REPLAN_TOL:
                 nav.fly_velocity(t, self.velocity)
                 self._flown_velocity = self.velocity
         self._apply_yaw()
