@@ -4,9 +4,10 @@ Links
 -----
 * GCS link: UDP, sends to 127.0.0.1:14550, where QGroundControl or
   ``mavproxy.py --master udpin:127.0.0.1:14550`` listens, and receives their answers on the
-  same socket (so the GCS answers to the address our packets came from, as with PX4). A peer
-  that sends a valid frame from another address becomes the link's partner: everything goes
-  there from then on (PX4 answers the source of its UDP partner's packets).
+  same socket (so the GCS answers to the address our packets came from, as with PX4). The
+  first peer that sends a valid frame becomes the link's partner: everything goes there from
+  then on, and it stays the partner (PX4's client source address, set once: a later sender,
+  e.g. a flood of PARAM_REQUEST_LIST from another socket, does not take the GCS's link).
 * API link: UDP, sends to 127.0.0.1:14540, where MAVSDK listens (``udpin://0.0.0.0:14540``).
 * TCP server (optional): accepts any number of clients on a port; each gets everything.
 
@@ -255,7 +256,9 @@ class MavlinkEndpoint:
         self._udp_version: dict[int, int] = {}
         self.udp_remote: dict[int, tuple] = {}
         """link -> where its UDP packets go: the configured remote until a peer sends a valid
-        frame, then the address that sent the latest (PX4 answers its UDP partner's source)."""
+        frame, then the address that sent the first one (PX4's partner, set once)."""
+        self._udp_partnered: set[int] = set()
+        """UDP links whose partner is set (a later sender does not move it)."""
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
@@ -446,8 +449,12 @@ class MavlinkEndpoint:
                     break
                 budget -= 1
                 msgs = self._parse(self._udp_parsers[i], data, datagram=True, link=i)
-                if msgs:  # only a valid (and, when signing, signed) frame moves the partner
+                if msgs and i not in self._udp_partnered:
+                    # Only a valid (and, when signing, signed) frame sets the partner, once: the
+                    # latest sender moved it, and a flood from another socket took the GCS's
+                    # replies (the PARAM_VALUE list streamed to the flooder).
                     self.udp_remote[i] = addr[:2]
+                    self._udp_partnered.add(i)
                 out.extend((i, m) for m in msgs)
             if budget <= 0 or len(out) >= max_messages:
                 self.stats.deferred_polls += 1

@@ -54,6 +54,38 @@ def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
         gcs.close()
 
 
+def test_udp_partner_is_the_first_valid_sender_and_a_later_one_does_not_take_the_link():
+    """PX4's UDP partner is set once: a GCS that sends from another port than the configured one
+    gets everything from then on, and a valid frame from a third socket (a PARAM_REQUEST_LIST
+    flood) does not move the link there (it did: the flood got the GCS's parameter list)."""
+    gcs_port = free_port()
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        partner, flooder = socks
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.5)
+        tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        vehicle = ep.local_address(0)
+        partner.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx), vehicle)
+        assert len(_wait(ep, 1)) == 1
+        flooder.sendto(M.MAVLink_param_request_list_message(7, 1).pack(tx), vehicle)
+        assert len(_wait(ep, 1)) == 1
+        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        msg = M.MAVLink(None).parse_buffer(partner.recvfrom(1024)[0])[0]
+        assert msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 7
+        try:
+            flooder.recvfrom(1024)
+            raise AssertionError("the later sender took the link")
+        except TimeoutError:
+            pass
+    finally:
+        ep.close()
+        for s in socks:
+            s.close()
+
+
 def test_tcp_server_serves_every_client():
     port = free_port(kind=socket.SOCK_STREAM)
     ep = MavlinkEndpoint([LinkConfig("tcp", "tcp", local=("127.0.0.1", port))])
