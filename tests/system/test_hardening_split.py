@@ -279,10 +279,15 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         # What the flight does after the stall is the controller's. Before its estimator predicted
         # through the missed samples (`autopilot.control.inner_loop.missed_steps`) and with the torques
         # the rotors realise, the EKF-LQR loop climbed away in LAND (10.1 m -> 15 m, then down to
-        # the ground within 6 s); now it descends from about where it was (10.1 m -> 8.9-10.3 m).
+        # the ground within 6 s); now it descends from about where it was. Since #26 the LAND leg
+        # flies at the descent speed MPC_Z_V_AUTO_DN (1 m/s) instead of the paper's one slow 5/5
+        # segment (10.1 m -> 8.9-10.3 m in 6 s then): an ordinary LAND from a 10 m EKF-LQR hover
+        # is at 4.7 m after 6 s and 3.7 m after 7 s in lockstep (9.5 m after 6 s with QP_TUNING 0),
+        # and this stall's 6 s window (opened up to ~1 s into the descent) ended at 3.65 m. So: no
+        # faster than that leg (7 s at 1 m/s, 0.5 m margin); a fall reaches the ground in 1.4 s.
         alts = altitudes_during(gcs, 6.0)
         print(f"stall: altitude {alt0:.2f} m -> {min(alts):.2f} .. {max(alts):.2f} m, last {alts[-1]:.2f} m")
-        assert max(alts) < alt0 + 1.0 and min(alts) > alt0 - 4.0, alts
+        assert max(alts) < alt0 + 1.0 and min(alts) > alt0 - 7.5, alts
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert hb.system_status != M.MAV_STATE_CRITICAL or time.monotonic() - t_text < 5.5  # the alert ends
     finally:
