@@ -6,8 +6,10 @@ Links
   ``mavproxy.py --master udpin:127.0.0.1:14550`` listens, and receives their answers on the
   same socket (so the GCS answers to the address our packets came from, as with PX4). The
   first peer that sends a valid frame becomes the link's partner: everything goes there from
-  then on, and it stays the partner (PX4's client source address, set once: a later sender,
-  e.g. a flood of PARAM_REQUEST_LIST from another socket, does not take the GCS's link).
+  then on (PX4's client source address). Another address takes the link only once the partner
+  sent no valid frame for `UDP_PARTNER_TIMEOUT_S` (wall and simulation time): a peer on another
+  port is answered when the GCS went quiet, and a flood of PARAM_REQUEST_LIST from another
+  socket does not take a live GCS's link (the latest sender did: the list went to the flood).
 * API link: UDP, sends to 127.0.0.1:14540, where MAVSDK listens (``udpin://0.0.0.0:14540``).
 * TCP server (optional): accepts any number of clients on a port; each gets everything.
 
@@ -85,6 +87,9 @@ MAX_TCP_CLIENTS = 8
 """TCP clients served at once per TCP link."""
 TCP_IDLE_TIMEOUT_S = 10.0
 """A TCP client that sent no valid frame for this long (wall and simulation time) is closed."""
+UDP_PARTNER_TIMEOUT_S = 3.0
+"""A UDP link's partner that sent no valid frame for this long (wall and simulation time) gives
+the link to the next valid sender (a GCS heartbeats at 1 Hz)."""
 TCP_EVICT_IDLE_S = 2.0
 """With every TCP slot taken, a new client takes the slot of the one idle longest if that one
 has been idle at least this long [s, wall]."""
@@ -256,9 +261,9 @@ class MavlinkEndpoint:
         self._udp_version: dict[int, int] = {}
         self.udp_remote: dict[int, tuple] = {}
         """link -> where its UDP packets go: the configured remote until a peer sends a valid
-        frame, then the address that sent the first one (PX4's partner, set once)."""
-        self._udp_partnered: set[int] = set()
-        """UDP links whose partner is set (a later sender does not move it)."""
+        frame, then that partner's address (another one after UDP_PARTNER_TIMEOUT_S of its silence)."""
+        self._udp_heard: dict[int, tuple] = {}
+        """link -> (wall, simulation) time of its partner's latest valid frame; absent: no partner yet."""
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
@@ -449,12 +454,8 @@ class MavlinkEndpoint:
                     break
                 budget -= 1
                 msgs = self._parse(self._udp_parsers[i], data, datagram=True, link=i)
-                if msgs and i not in self._udp_partnered:
-                    # Only a valid (and, when signing, signed) frame sets the partner, once: the
-                    # latest sender moved it, and a flood from another socket took the GCS's
-                    # replies (the PARAM_VALUE list streamed to the flooder).
-                    self.udp_remote[i] = addr[:2]
-                    self._udp_partnered.add(i)
+                if msgs:  # only a valid (and, when signing, signed) frame sets the partner
+                    self._udp_partner(i, addr[:2])
                 out.extend((i, m) for m in msgs)
             if budget <= 0 or len(out) >= max_messages:
                 self.stats.deferred_polls += 1
@@ -480,8 +481,22 @@ class MavlinkEndpoint:
                 self._drop_peer(i, peer)
         return out
 
-    # -- TCP clients --------------------------------------------------------------------------
+    # -- UDP partners and TCP clients ---------------------------------------------------------
     _now_wall, _now_sim = 0.0, None
+
+    def _udp_partner(self, link: int, addr: tuple) -> None:
+        """A valid frame from `addr` on UDP `link`: the partner's refreshes it; another address
+        becomes the partner if there is none yet or the partner was silent UDP_PARTNER_TIMEOUT_S
+        on both clocks (the Time rule), else the link stays with its partner."""
+        heard = self._udp_heard.get(link)
+        if heard is not None and addr != self.udp_remote[link]:
+            wall, sim = heard
+            if self._now_wall - wall < UDP_PARTNER_TIMEOUT_S:
+                return
+            if self._now_sim is not None and sim is not None and self._now_sim - sim < UDP_PARTNER_TIMEOUT_S:
+                return
+        self.udp_remote[link] = addr
+        self._udp_heard[link] = (self._now_wall, self._now_sim)
 
     def _idle(self, peer: _Peer, limit: float) -> bool:
         """Whether `peer` has sent no valid frame for `limit` seconds on the wall clock and, when

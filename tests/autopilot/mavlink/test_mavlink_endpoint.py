@@ -7,7 +7,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl_process import free_port
 
-from autopilot.shells.mavlink_endpoint import LinkConfig, MavlinkEndpoint
+from autopilot.shells.mavlink_endpoint import UDP_PARTNER_TIMEOUT_S, LinkConfig, MavlinkEndpoint
 
 M = mavlink2
 
@@ -54,10 +54,11 @@ def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
         gcs.close()
 
 
-def test_udp_partner_is_the_first_valid_sender_and_a_later_one_does_not_take_the_link():
-    """PX4's UDP partner is set once: a GCS that sends from another port than the configured one
-    gets everything from then on, and a valid frame from a third socket (a PARAM_REQUEST_LIST
-    flood) does not move the link there (it did: the flood got the GCS's parameter list)."""
+def test_udp_partner_is_the_first_valid_sender_and_a_later_one_does_not_take_a_live_link():
+    """PX4's UDP partner: a GCS that sends from another port than the configured one gets
+    everything from then on, and a valid frame from a third socket (a PARAM_REQUEST_LIST flood)
+    does not move the link there while the partner speaks (it did: the flood got the GCS's
+    parameter list); after UDP_PARTNER_TIMEOUT_S of the partner's silence it does."""
     gcs_port = free_port()
     ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7)
     socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
@@ -80,6 +81,12 @@ def test_udp_partner_is_the_first_valid_sender_and_a_later_one_does_not_take_the
             raise AssertionError("the later sender took the link")
         except TimeoutError:
             pass
+        # The partner silent past the timeout (the wall clock moved on, no simulation time given).
+        ep._udp_heard[0] = (time.monotonic() - UDP_PARTNER_TIMEOUT_S - 0.1, None)
+        flooder.sendto(M.MAVLink_param_request_list_message(7, 1).pack(tx), vehicle)
+        assert len(_wait(ep, 1)) == 1
+        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        assert M.MAVLink(None).parse_buffer(flooder.recvfrom(1024)[0])[0].get_type() == "HEARTBEAT"
     finally:
         ep.close()
         for s in socks:
