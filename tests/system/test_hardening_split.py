@@ -282,12 +282,23 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         # the ground within 6 s); now it descends from about where it was. Since #26 the LAND leg
         # flies at the descent speed MPC_Z_V_AUTO_DN (1 m/s) instead of the paper's one slow 5/5
         # segment (10.1 m -> 8.9-10.3 m in 6 s then): an ordinary LAND from a 10 m EKF-LQR hover
-        # is at 4.7 m after 6 s and 3.7 m after 7 s in lockstep (9.5 m after 6 s with QP_TUNING 0),
-        # and this stall's 6 s window (opened up to ~1 s into the descent) ended at 3.65 m. So: no
-        # faster than that leg (7 s at 1 m/s, 0.5 m margin); a fall reaches the ground in 1.4 s.
-        alts = altitudes_during(gcs, 6.0)
-        print(f"stall: altitude {alt0:.2f} m -> {min(alts):.2f} .. {max(alts):.2f} m, last {alts[-1]:.2f} m")
-        assert max(alts) < alt0 + 1.0 and min(alts) > alt0 - 7.5, alts
+        # is at 4.7 m after 6 s and 3.7 m after 7 s in lockstep (9.5 m after 6 s with QP_TUNING 0);
+        # after this stall, real time: 9.8 m at 1.3 s, then 1.02-1.07 m/s down (3.65-4.15 m at the
+        # end of the 6 s window, which opens 0.5-3 s after the stall; up to 1.5 m/s in the first
+        # second as it catches the leg after the thrust cut's dip). So the floor is that leg's: over
+        # the window's own vehicle time (time_boot_ms) no more than 1.1 m/s (1 m/s tracked within
+        # 10 %) plus 1 m (the catch-up), and off the ground (a fall reaches it in 1.4 s).
+        window = []
+        end = time.monotonic() + 6.0
+        while time.monotonic() < end:
+            m = gcs.recv("LOCAL_POSITION_NED", timeout=5)
+            window.append((m.time_boot_ms * 1e-3, -m.z))
+        alts = [a for _t, a in window]
+        span = window[-1][0] - window[0][0]
+        print(f"stall: altitude {alt0:.2f} m -> {min(alts):.2f} .. {max(alts):.2f} m, last {alts[-1]:.2f} m "
+              f"in {span:.2f} s")
+        assert max(alts) < alt0 + 1.0 and min(alts) > min(alt0, alts[0]) - 1.1 * span - 1.0, alts
+        assert min(alts) > 1.0, alts
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert hb.system_status != M.MAV_STATE_CRITICAL or time.monotonic() - t_text < 5.5  # the alert ends
     finally:
