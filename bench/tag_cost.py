@@ -1,6 +1,6 @@
 """Per-step cost of message authentication in the two compiled 1 kHz cycles, in one process
 (no Zenoh, no scheduler): the plant's `sitl.cycle.command_cycle` (checks the COMMAND's tag,
-signs the next SAMPLE) and the controller's `autopilot.shells.fc_process._answer_cycle` (checks the
+signs the next SAMPLE) and the controller's `autopilot.shells.fc_shell._answer_cycle` (checks the
 SAMPLE's tag, signs the COMMAND), each called through its entry point as the shells do,
 without a key and with one, taking turns; best of 15 runs of 20,000 steps each.
 
@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from autopilot.shells.fc_process import _answer_cycle
+from autopilot.shells.fc_shell import _answer_cycle
 from gcs_tools.paper_flights import load_scenario
 from quadwire import mac, wire
 from quadwire.compiled import bound

@@ -45,7 +45,8 @@ import sys
 import threading
 import time
 
-from autopilot.shells.fc_process import PLANT_LOST_LINGER, mavlink_argv
+from autopilot.shells.fc_process import mavlink_argv
+from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER
 from quadwire import cli, transport
 from sitl.plant_process import VEHICLE_OMEGA_MAX
 
@@ -263,11 +264,11 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         common += ["--zenoh-config", args.zenoh_config]
     if cpu is not None:
         common += ["--cpu", str(cpu)]
-    # A scenario flight composes plant and controller from one file: its processes are the
-    # scenario host's (gcs_tools.split_scenario); the vehicle mode's are the shells themselves.
+    # A paper flight composes plant and controller from one file: its processes are the
+    # paper flight's host's (gcs_tools.split_paper_flight); the vehicle mode's are the shells themselves.
     if args.scenario is not None:
-        plant_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "plant"]
-        fc_cmd = [sys.executable, "-m", "gcs_tools.split_scenario", "autopilot"]
+        plant_cmd = [sys.executable, "-m", "gcs_tools.split_paper_flight", "plant"]
+        fc_cmd = [sys.executable, "-m", "gcs_tools.split_paper_flight", "autopilot"]
     else:
         plant_cmd = [sys.executable, "-m", "sitl.plant_process"]
         fc_cmd = [sys.executable, "-m", "autopilot.shells.fc_process"]

@@ -16,7 +16,7 @@ of two words (`BusKey.words`). A process given no key holds an empty array: it s
 Why SipHash: a keyed PRF made for short messages. In numba it costs ~0.1 us over the ~100
 bytes of a SAMPLE, so the shells' compiled 1 kHz cycles verify and sign inside the compiled
 call (`quadwire.step_sync.header_sync`, `sitl.cycle.command_cycle`,
-`autopilot.shells.fc_process._answer_cycle`); Python paths call the same compiled functions.
+`autopilot.shells.fc_shell._answer_cycle`); Python paths call the same compiled functions.
 Pure: no zenoh, no clock, no I/O.
 """
 from __future__ import annotations

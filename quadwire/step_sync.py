@@ -29,7 +29,7 @@ reported). These checks are the trust boundary of the 1 kHz keys: whatever publi
 bus, a NaN, an absurd value or a step far ahead never reaches a controller or the plant.
 
 `classify` is compiled (numba) and called by the compiled cycles of both shells
-(`sitl.cycle.command_cycle`, `autopilot.shells.fc_process._accept_sample`) through `header_sync`;
+(`sitl.cycle.command_cycle`, `autopilot.shells.fc_shell._accept_sample`) through `header_sync`;
 the shells' Python paths call `message_sync`, the same rule on a `bytes` message (the same
 function body: `classify.py_func`). Pure: no zenoh, no clock.
 

@@ -215,7 +215,7 @@ class PlantMode(IntEnum):
     VEHICLE = 1
     """The MAVLink vehicle's plant (`sitl plant`): ground at z = 0, until stopped."""
     SCENARIO = 2
-    """A scenario file's plant (`gcs_tools.split_scenario`): no ground, the scenario's duration."""
+    """A paper flight's plant (`gcs_tools.split_paper_flight`): no ground, the scenario's duration."""
 
 
 STATUS_ROTOR_LIMITS = 1

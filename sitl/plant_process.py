@@ -21,7 +21,7 @@ marked immediate. Ground truth goes out on `sitl/truth` in blocks of `truth_ever
 
 Two things to fly:
 
-scenario (`serve` with a scenario's plant, from `gcs_tools.split_scenario`)
+paper flight (`serve` with a paper flight's plant, from `gcs_tools.split_paper_flight`)
     the scenario's plant (initial state, fault, no ground), for its duration: the paper's
     flights, bit-identical with the in-process runner in lockstep.
 vehicle (`sitl plant`)
@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadwire import cli, mac, step_sync, transport, wire
+from quadwire import cli, mac, routing, step_sync, transport, wire
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 from sitl.cycle import (
@@ -124,7 +124,7 @@ class PlantRunConfig:
 
 # --------------------------------------------------------------------------- the shell
 
-class PlantShell(FlightLoops):
+class PlantShell(FlightLoops, routing.InboxRouting):
     """Steps a `Plant` against a flight controller on the other side of Zenoh.
 
     Parameters
@@ -141,6 +141,9 @@ class PlantShell(FlightLoops):
         The run key: every message sent is signed, every one received checked (None:
         unauthenticated).
     """
+
+    HOT_TYPE = wire.MsgType.COMMAND
+    """What the hot key carries (`quadwire.routing.InboxRouting`): the controller's answers."""
 
     def __init__(self, session, keys: wire.Keys, plant: Plant, config: PlantRunConfig,
                  log_path: str | None = None, out=None, key: mac.BusKey | None = None):
@@ -198,6 +201,8 @@ class PlantShell(FlightLoops):
         """Step of the newest autopilot status taken in this run (`step_sync.status_fresh`)."""
         self.inbox.watch_liveliness(keys.fc_alive)
         self.token = session.liveliness().declare_token(keys.plant_alive)
+        self.routes = {wire.MsgType.STATUS: lambda buf: self._fc_status(wire.decode_status(buf)),
+                       wire.MsgType.FAULT: self._fault, wire.MsgType.COMMAND: self._stale_command}
         self.stream = RowStream(stream_path(log_path)) if log_path else None
         """The flight streamed to disk as it is flown (`sitl.cycle.RowStream`): bounded memory,
         a SIGKILL loses at most the unfinished block; `write_log` turns it into the .npz."""
@@ -222,57 +227,31 @@ class PlantShell(FlightLoops):
 
     # ----------------------------------------------------------------- messages other than commands
 
-    def _other(self, buf, msg) -> None:
-        """Everything in the hot ring that is not the awaited command (msg: the zenoh sample)."""
-        self._handle(buf, self.inbox.origin(msg), self.inbox.is_local(msg))
-
-    def _drain(self) -> None:
-        """The other keys' rings (status, faults, liveliness), a bounded number each."""
-        for origin, buf in self.inbox.drain():
-            self._handle(buf, origin, True)
-
     def _fault_in(self, buf) -> None:
         """A FAULT taken at a step (`_take_fault`)."""
-        self._handle(buf, self.keys.fault, True)
+        self._route(buf, self.keys.fault, True)
 
-    def _handle(self, buf, origin: str, routed: bool) -> None:
-        """A message that is not the awaited command; `routed`: it came on its own key's ring
-        (of that key's type) or is this session's own tick, not something published on the
-        command key."""
-        try:
-            kind = wire.message_type(buf)
-            if kind != wire.MsgType.COMMAND and not routed:
-                raise wire.WireError("type", f"{kind.name} published on {self.keys.command}")
-            if kind != wire.MsgType.WAKE and not self.key.check(buf):
-                raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
-            if kind == wire.MsgType.WAKE:
-                what = wire.decode_wake(buf)
-                if what == wire.WAKE_TICK:
-                    self._tick()
-                elif what == wire.WAKE_PEER_ALIVE:
-                    self.fc_alive = self.fc_seen = True
-                elif what == wire.WAKE_PEER_LOST:
-                    if self.fc_alive:
-                        self.say(f"autopilot gone (its liveliness token vanished) at step {self._k}")
-                    self.fc_alive = False
-            elif kind == wire.MsgType.STATUS:
-                self._fc_status(wire.decode_status(buf))
-            elif kind == wire.MsgType.FAULT:
-                run, fault = wire.decode_fault(buf)
-                if run in (0, self.run_id):
-                    self._check_fault_nonce(buf)
-                    self.say(self.faults.apply(fault))
-                else:
-                    self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
-            elif kind == wire.MsgType.COMMAND:
-                wire.decode_command(buf)  # validates; a command for another step
-                self.stale += 1
-            else:
-                raise wire.WireError("type", f"{kind.name} does not belong on the plant's inbox")
-        except wire.WireError as e:
-            line = self.bad.note(origin, e)
-            if line:
-                self.say(line)
+    def _fault(self, buf) -> None:
+        """A FAULT (signed): applied if it is addressed to this run (or to any, run 0)."""
+        run, fault = wire.decode_fault(buf)
+        if run in (0, self.run_id):
+            self._check_fault_nonce(buf)
+            self.say(self.faults.apply(fault))
+        else:
+            self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
+
+    def _stale_command(self, buf) -> None:
+        """A COMMAND for another step than the awaited one (validated, then counted)."""
+        wire.decode_command(buf)
+        self.stale += 1
+
+    def _peer_alive(self) -> None:
+        self.fc_alive = self.fc_seen = True
+
+    def _peer_lost(self) -> None:
+        if self.fc_alive:
+            self.say(f"autopilot gone (its liveliness token vanished) at step {self._k}")
+        self.fc_alive = False
 
     def _check_fault_nonce(self, buf) -> None:
         """Authenticated: each FAULT nonce (its k) acts once a run; WireError("replay") else."""
@@ -283,13 +262,6 @@ class PlantShell(FlightLoops):
             raise wire.WireError("replay", f"FAULT with nonce {nonce:#x}, applied already in this run")
         self._fault_nonces.add(nonce)
 
-    def _bad_tag(self, msg) -> None:
-        """A COMMAND not signed under the run key: dropped, counted, reported once."""
-        line = self.bad.note(self.inbox.origin(msg), wire.WireError(
-            "tag", "COMMAND not signed with this run's key"))
-        if line:
-            self.say(line)
-
     def _refused(self, buf, msg, k: int) -> None:
         """A COMMAND of this run that fails the trust checks (`step_sync`): dropped, counted,
         reported once per kind; never applied, never held."""
@@ -299,9 +271,7 @@ class PlantShell(FlightLoops):
         else:
             e = wire.WireError("invalid", f"COMMAND for step {kc} with a value that is not finite or beyond "
                                           f"{step_sync.VALUE_LIMIT:g}")
-        line = self.bad.note(self.inbox.origin(msg), e)
-        if line:
-            self.say(line)
+        self._note_bad(self.inbox.origin(msg), e)
 
     def _fc_status(self, st: wire.Status) -> None:
         """An autopilot status: one of another run (its STARTING, before the handshake) only
@@ -570,7 +540,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     Parameters
     ----------
     plant : Plant
-        The plant to fly (a scenario host builds its own, `gcs_tools.split_scenario`).
+        The plant to fly (a paper flight's host builds its own, `gcs_tools.split_paper_flight`).
     n_steps : int or None
         Steps to fly (None: until stopped); `args.duration` overrides it.
     mode : PlantMode

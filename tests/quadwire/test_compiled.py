@@ -96,7 +96,7 @@ def test_observer_cascade_step_is_the_flight_controllers_step():
 def test_the_controllers_answer_cycle_answers_only_samples_of_its_run():
     # The controller shell's compiled answer: the header checks, the command of the cascade
     # step to the bit, the answer's header set to the sample's run and step.
-    from autopilot.shells.fc_process import _answer_cycle
+    from autopilot.shells.fc_shell import _answer_cycle
     from quadwire import mac, wire
     from quadwire.step_sync import FOREIGN, NOT_THIS_TYPE, REPEAT, STALE
     sc = load_scenario("surveillance")

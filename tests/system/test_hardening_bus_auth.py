@@ -168,7 +168,7 @@ def test_a_forged_handshake_before_the_real_one_does_not_take_the_run(spawn, tmp
     _key, path = transport.write_bus_key(str(tmp_path / "run"))
     other = mac.BusKey(os.urandom(16))
     common = ["--scenario", "surveillance", "--vehicle", vehicle, "--port", str(port), "--bus-key", path]
-    plant_argv = [PY, "-m", "gcs_tools.split_scenario", "plant", "--lockstep", "--duration", "0.5", *common]
+    plant_argv = [PY, "-m", "gcs_tools.split_paper_flight", "plant", "--lockstep", "--duration", "0.5", *common]
     keys = wire.Keys(vehicle)
     att = Listener(port, vehicle)
     att.pubs["fc_status"] = att.session.declare_publisher(keys.fc_status)
@@ -191,7 +191,7 @@ def test_a_forged_handshake_before_the_real_one_does_not_take_the_run(spawn, tmp
         fake_run = run ^ 0x5A5A5A5A
         offer = wire.encode_status(wire.Status(Source.PLANT, State.HANDSHAKE, fake_run, clock=wire.Clock.LOCKSTEP,
                                                text=wire.PLANT_OFFER, mode=wire.PlantMode.SCENARIO, Ts=1e-3))
-        fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", *common])
+        fc = spawn([PY, "-m", "gcs_tools.split_paper_flight", "autopilot", *common])
         plant2 = None
         end = time.monotonic() + START_TIMEOUT
         while time.monotonic() < end and "flying run" not in fc.output:  # forged offers first, and all along

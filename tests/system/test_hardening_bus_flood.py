@@ -330,7 +330,7 @@ def test_an_outsider_liveliness_token_does_not_hide_a_lost_plant(spawn, sig):
     10 s lease): the autopilot declares the plant lost from the absence of its samples alone
     (PLANT_LOST_S of silence) and exits 3. SIGKILL: lost within as long (whichever of the
     token or the silence tells first)."""
-    from autopilot.shells.fc_process import PLANT_LOST_S
+    from autopilot.shells.fc_shell import PLANT_LOST_S
 
     up, port, vehicle = _realtime_scenario(spawn, 30)
     keys = wire.Keys(vehicle)

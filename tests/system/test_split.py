@@ -522,7 +522,7 @@ def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
 
 
 def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(spawn, site):
-    """The scenario halves (`gcs_tools.split_scenario plant|autopilot`) started separately, as on two
+    """The paper flight's halves (`gcs_tools.split_paper_flight plant|autopilot`) started separately, as on two
     machines: the plant from a Zenoh config file of the user's, the autopilot with explicit
     --listen/--connect."""
     port = site["port"]
@@ -530,9 +530,9 @@ def test_the_halves_run_alone_with_explicit_endpoints_and_a_zenoh_config_file(sp
     conf.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } },\n'
                     f'  listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},\n'
                     '  transport: { link: { tx: { queue: { size: { data: 8 } } } } } }\n')
-    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep",
+    plant = spawn([PY, "-m", "gcs_tools.split_paper_flight", "plant", "--scenario", "surveillance", "--lockstep",
                    "--duration", "1", "--vehicle", site["vehicle"], "--zenoh-config", str(conf), "--log", site["log"]])
-    fc = spawn([PY, "-m", "gcs_tools.split_scenario", "autopilot", "--scenario", "surveillance",
+    fc = spawn([PY, "-m", "gcs_tools.split_paper_flight", "autopilot", "--scenario", "surveillance",
                 "--vehicle", site["vehicle"], "--connect", f"tcp/127.0.0.1:{port}",
                 "--listen", f"tcp/127.0.0.1:{port + 1}"])
     assert plant.wait(START_TIMEOUT) == 0, plant.output
@@ -563,7 +563,7 @@ def test_a_pinned_shell_is_batch_on_one_cpu_with_one_zenoh_thread(spawn, site, u
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if user_runtime:
         env["ZENOH_RUNTIME"] = user_runtime
-    plant = spawn([PY, "-m", "gcs_tools.split_scenario", "plant", "--scenario", "surveillance", "--lockstep",
+    plant = spawn([PY, "-m", "gcs_tools.split_paper_flight", "plant", "--scenario", "surveillance", "--lockstep",
                    "--cpu", str(cpu), "--port", str(site["port"]), "--vehicle", site["vehicle"]], env=env)
     plant.wait_line(r"listening on", START_TIMEOUT)  # the session is open: Zenoh's threads exist
     pid = plant.proc.pid

@@ -1,0 +1,92 @@
+"""The routing of a shell's inbox: what a process does with a message that is not the one its
+hot loop awaits.
+
+Both process shells (`sitl.plant_process.PlantShell`, `autopilot.shells.fc_shell.FcShell`) take
+their hot key's messages (the COMMAND, the SAMPLE) in a compiled fast path; everything else, a
+message of another type on the hot key or one of the rings `quadwire.transport.Inbox` forwards
+(status, truth, faults, its own WAKE ticks and liveliness changes), comes here. The rules are
+the wire contract's, so they are one piece of code for both:
+
+1. only the hot key's own type may travel on the hot key (a STATUS published on
+   ``fc/command`` is refused, reason "type");
+2. every message but the session-local WAKE is signed under the run key (reason "tag");
+3. a WAKE is a tick, the peer alive, or the peer lost; every other type goes to the shell's
+   handler for it; a type without one does not belong on this inbox (reason "type").
+
+What is refused is counted in the shell's `wire.BadMessages` and said once per (key, reason);
+the shell carries on. `InboxRouting` is the piece both shells inherit; it touches the Zenoh
+inbox only through `quadwire.transport.Inbox`'s methods (no zenoh import, no clock).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from quadwire import wire
+
+
+class InboxRouting:
+    """What a process shell does with the messages its fast path did not take (a mixin).
+
+    The shell provides
+    ``HOT_TYPE`` (class attribute, wire.MsgType)
+        the type its hot key carries (the plant: COMMAND; the autopilot: SAMPLE);
+    ``inbox`` (quadwire.transport.Inbox), ``key`` (quadwire.mac.BusKey), ``bad`` (wire.BadMessages), ``say(line)``
+        its inbox on the hot key, the run key messages must be signed under, the refusal
+        counts, where the first refusal of each kind is reported;
+    ``routes`` (dict of wire.MsgType to callable(bytes))
+        what it does with each type it takes (checked and signed already); a handler may raise
+        `wire.WireError`, counted like any refusal; a type without a route is refused;
+    ``_tick()``, ``_peer_alive()``, ``_peer_lost()``
+        its WAKE handlers: its liveness tick, the other process's liveliness token appearing,
+        vanishing.
+    """
+
+    HOT_TYPE: wire.MsgType
+    routes: dict[wire.MsgType, Callable[[bytes], None]]
+
+    def _other(self, buf: bytes, msg) -> None:
+        """A message of the hot ring that the fast path did not take (msg: the zenoh sample)."""
+        self._route(buf, self.inbox.origin(msg), self.inbox.is_local(msg))
+
+    def _drain(self) -> None:
+        """The inbox's other rings (status, faults, truth, liveliness), a bounded number each."""
+        for origin, buf in self.inbox.drain():
+            self._route(buf, origin, True)
+
+    def _route(self, buf: bytes, origin: str, routed: bool) -> None:
+        """One message from `origin` (a key expression); `routed`: it came on its own key's ring
+        (of that key's type) or is this session's own WAKE, not something published on the hot
+        key."""
+        try:
+            kind = wire.message_type(buf)
+            if kind != self.HOT_TYPE and not routed:
+                raise wire.WireError("type", f"{kind.name} published on {self.inbox.key}")
+            if kind == wire.MsgType.WAKE:
+                what = wire.decode_wake(buf)
+                if what == wire.WAKE_TICK:
+                    self._tick()
+                elif what == wire.WAKE_PEER_ALIVE:
+                    self._peer_alive()
+                elif what == wire.WAKE_PEER_LOST:
+                    self._peer_lost()
+                return
+            if not self.key.check(buf):
+                raise wire.WireError("tag", f"{kind.name} not signed with this run's key")
+            route = self.routes.get(kind)
+            if route is None:
+                raise wire.WireError("type", f"{kind.name} does not belong on {self.inbox.key}'s inbox")
+            route(buf)
+        except wire.WireError as e:
+            self._note_bad(origin, e)
+
+    def _bad_tag(self, msg) -> None:
+        """A message of the hot type not signed under the run key (the fast path said so):
+        dropped, counted, reported once."""
+        self._note_bad(self.inbox.origin(msg), wire.WireError(
+            "tag", f"{self.HOT_TYPE.name} not signed with this run's key"))
+
+    def _note_bad(self, origin: str, error: wire.WireError) -> None:
+        """Count a refused message from `origin`; say the first of its kind."""
+        line = self.bad.note(origin, error)
+        if line:
+            self.say(line)
