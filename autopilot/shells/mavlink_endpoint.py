@@ -257,6 +257,8 @@ class MavlinkEndpoint:
         self.signing_key = None
         self.streams: dict = {}
         """The signing streams of every link: (sender link id, sysid, compid) -> last timestamp."""
+        self._signing_clock_at = -1e9
+        """When `_signing_clock` last moved the signing timestamps up [s, time.time()]."""
         self._refusal_said = -1e9
         self._udp_version: dict[int, int] = {}
         self.udp_remote: dict[int, tuple] = {}
@@ -311,6 +313,19 @@ class MavlinkEndpoint:
         sg.sign_outgoing = self.signing_key is not None
         sg.allow_unsigned_callback = _refuse_unsigned  # nothing unsigned passes (and pymavlink counts it)
         sg.timestamp = max(sg.timestamp, int((time.time() - _SIGNING_EPOCH) * 1e5))
+
+    def _signing_clock(self) -> None:
+        """Signing on: every link's timestamp moved up to the wall clock (10 us since 2015, the
+        spec's source, as PX4's), at most once a second. pymavlink only counts it up by one a
+        frame sent, which falls behind the clock: a minute later a GCS opening a new stream
+        refused every frame as older than a minute, and the vehicle new streams as newer."""
+        now = time.time()
+        if getattr(self, "signing_key", None) is None or now < self._signing_clock_at + 1.0:
+            return
+        self._signing_clock_at = now
+        timestamp = int((now - _SIGNING_EPOCH) * 1e5)
+        for _i, mav in self._all_mavs():
+            mav.signing.timestamp = max(mav.signing.timestamp, timestamp)
 
     def _all_mavs(self):
         yield from self._packers.items()
@@ -437,6 +452,7 @@ class MavlinkEndpoint:
         The links take turns being read first. `t_sim`: the simulation time [s] (TCP idle
         timeouts need it to have passed on both clocks; None: the wall clock alone)."""
         self._now_wall, self._now_sim = time.monotonic(), t_sim
+        self._signing_clock()
         out = []
         budget = max_datagrams
         udp = list(self._udp.items())

@@ -175,3 +175,38 @@ def test_poll_takes_in_a_bounded_number_of_datagrams():
     finally:
         ep.close()
         s.close()
+
+
+def test_signed_frames_carry_the_wall_clock_so_a_gcs_joining_later_accepts_them():
+    """Signing timestamps follow the clock (10 us since 2015, as PX4's): pymavlink only counts its
+    own up by one a frame sent, which falls behind the wall clock (a vehicle at 5x sends ~0.01 s
+    of timestamp a second); after a minute a GCS opening a new stream refused every frame as more
+    than a minute old (a SITL up for 70 s: 9,099 BAD_DATA, no HEARTBEAT). Here the endpoint's
+    timestamps are set two minutes back, the state that drift leaves them in: the next poll
+    moves them up to the clock, and a fresh signed GCS takes the next heartbeat."""
+    import hashlib
+    key = hashlib.sha256(b"the clock test").digest()
+    gcs_port = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(2.0)
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7, signing_key=key)
+    try:
+        now = int((time.time() - 1420070400) * 1e5)
+        for _i, mav in ep._all_mavs():
+            mav.signing.timestamp = now - 120 * 100_000  # two minutes behind the clock
+        time.sleep(1.1)  # the endpoint refreshes at most once a second
+        ep.poll()
+        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+        data, _addr = gcs.recvfrom(1024)
+        rx = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        rx.signing.secret_key = key
+        rx.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        rx.signing.allow_unsigned_callback = lambda *_: False
+        rx.robust_parsing = True
+        (msg,) = rx.parse_buffer(data)
+        assert msg.get_type() == "HEARTBEAT", msg
+        assert rx.signing.goodsig_count == 1 and rx.signing.badsig_count == 0
+    finally:
+        ep.close()
+        gcs.close()
