@@ -1,8 +1,8 @@
 """MAVSDK-Python (3.x, asyncio API with its bundled mavsdk_server) against the SITL server over
 real UDP: health and armable, a mission through the Mission plugin, in_air, and take-off and
-landing through Action. The three flights share one SITL (`standalone_sitl`, tests/conftest.py),
-each starting on the ground disarmed where the one before landed; the telemetry test has its
-own at speed 2 (it reads the vehicle at rest at home)."""
+landing through Action. The module shares one SITL (`standalone_sitl`, tests/conftest.py): the
+telemetry test first (it reads the vehicle at rest at home, as booted), then the three flights,
+each starting on the ground disarmed where the one before landed."""
 import asyncio
 import math
 import socket
@@ -10,7 +10,7 @@ import time
 import warnings
 
 import pytest
-from sitl_process import free_port, standalone
+from sitl_process import free_port
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # the package's notice that 4.x is a different binding
@@ -97,16 +97,6 @@ async def _action_flight(api_port):
         del drone
 
 
-def test_mavsdk_mission_plugin_flight(standalone_sitl):
-    _proc, _gcs, api_port = standalone_sitl  # one SITL for the module's flights (tests/conftest.py)
-    asyncio.run(_mission_flight(api_port))
-
-
-def test_mavsdk_action_takeoff_and_land(standalone_sitl):
-    _proc, _gcs, api_port = standalone_sitl
-    asyncio.run(_action_flight(api_port))
-
-
 async def _telemetry_and_info(api_port):
     drone = await _connect(api_port)
     try:
@@ -130,9 +120,20 @@ async def _telemetry_and_info(api_port):
         del drone
 
 
-def test_mavsdk_telemetry_streams_and_info_arrive():
-    with standalone(speed=2.0) as (_proc, _gcs, api_port):
-        asyncio.run(_telemetry_and_info(api_port))
+def test_mavsdk_telemetry_streams_and_info_arrive(standalone_sitl):
+    """The module's first use of its SITL: the vehicle as booted (on the ground, nose East)."""
+    _proc, _gcs, api_port = standalone_sitl
+    asyncio.run(_telemetry_and_info(api_port))
+
+
+def test_mavsdk_mission_plugin_flight(standalone_sitl):
+    _proc, _gcs, api_port = standalone_sitl  # one SITL for the module's flights (tests/conftest.py)
+    asyncio.run(_mission_flight(api_port))
+
+
+def test_mavsdk_action_takeoff_and_land(standalone_sitl):
+    _proc, _gcs, api_port = standalone_sitl
+    asyncio.run(_action_flight(api_port))
 
 
 def _heading_error(heading_deg, want_deg):

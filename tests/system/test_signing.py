@@ -1,7 +1,12 @@
 """MAVLink 2 signing (issue 13, break 4) against the real one-process SITL: the key from a file
 (`--signing-key`) or set over the link (SETUP_SIGNING); pymavlink's signing on the client side.
 With signing on, an unsigned or badly signed COMMAND_LONG is refused (no COMMAND_ACK, counted)
-and a validly signed one is answered."""
+and a validly signed one is answered.
+
+The tests that only send on a vehicle keyed from a file (never changing its key) share one
+(`keyed_sitl`, with a TCP link too; the three run one after the other): every signed frame
+carries the wall-clock timestamp, so the streams each test opens move forward from the ones
+before; the key rotation and the set-up links start their own."""
 from __future__ import annotations
 
 import hashlib
@@ -9,11 +14,24 @@ import os
 import socket
 import time
 
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl_process import GroundStation, M, free_port, standalone
 
 KEY = hashlib.sha256(b"quadpilot test passphrase").digest()
+
+
+@pytest.fixture(scope="module")
+def keyed_sitl(tmp_path_factory):
+    """One SITL with signing on from a key file and a TCP link: (process, gcs_port, api_port,
+    tcp_port). Its key never changes (the rotation test has its own)."""
+    key_file = tmp_path_factory.mktemp("signing") / "key"
+    key_file.write_text(KEY.hex())
+    os.chmod(key_file, 0o600)
+    port = free_port()
+    with standalone("--signing-key", str(key_file), "--tcp", str(port), speed=5.0) as (proc, gcs_port, api_port):
+        yield proc, gcs_port, api_port, port
 
 
 def _sign(gcs: GroundStation, key: bytes | None, link_id: int = 1) -> None:
@@ -30,28 +48,6 @@ def _acked(gcs: GroundStation, timeout: float = 1.5) -> bool:
         return ack.result == M.MAV_RESULT_ACCEPTED
     except TimeoutError:
         return False
-
-
-def test_signing_key_from_a_file_refuses_unsigned_and_badly_signed_commands(tmp_path):
-    key_file = tmp_path / "key"
-    key_file.write_text(KEY.hex())
-    os.chmod(key_file, 0o600)
-    with standalone("--signing-key", str(key_file), speed=5.0) as (proc, gcs_port, _api):
-        gcs = GroundStation(gcs_port)
-        try:
-            _sign(gcs, KEY)
-            hb = gcs.connect(60)
-            assert gcs.mav.signing.goodsig_count > 0  # the vehicle signs what it sends
-            assert hb.autopilot == M.MAV_AUTOPILOT_PX4
-            assert _acked(gcs)                        # signed with the key: answered
-            _sign(gcs, None)
-            assert not _acked(gcs)                    # unsigned: refused
-            _sign(gcs, hashlib.sha256(b"wrong").digest(), link_id=2)
-            assert not _acked(gcs)                    # badly signed: refused
-            _sign(gcs, KEY, link_id=3)
-            assert _acked(gcs)
-        finally:
-            gcs.close()
 
 
 def _statustext(gcs: GroundStation, needle: str, timeout: float = 3.0) -> str:
@@ -177,48 +173,63 @@ def _tcp_acks(port: int, frame: bytes, timeout: float = 1.5) -> int:
     return 0
 
 
-def test_a_signed_frame_replayed_on_another_link_is_refused(tmp_path):
+def test_signing_key_from_a_file_refuses_unsigned_and_badly_signed_commands(keyed_sitl):
+    _proc, gcs_port, _api, _tcp = keyed_sitl
+    gcs = GroundStation(gcs_port)
+    try:
+        _sign(gcs, KEY)
+        hb = gcs.connect(60)
+        assert gcs.mav.signing.goodsig_count > 0  # the vehicle signs what it sends
+        assert hb.autopilot == M.MAV_AUTOPILOT_PX4
+        assert _acked(gcs)                        # signed with the key: answered
+        _sign(gcs, None)
+        assert not _acked(gcs)                    # unsigned: refused
+        _sign(gcs, hashlib.sha256(b"wrong").digest(), link_id=2)
+        assert not _acked(gcs)                    # badly signed: refused
+        _sign(gcs, KEY, link_id=3)
+        assert _acked(gcs)
+    finally:
+        gcs.close()
+
+
+def test_a_signed_frame_replayed_on_another_link_is_refused(keyed_sitl):
     """Issue 24, item 7: one stream table for every link (PX4's, the spec's streams): the GCS's
     signed command, answered on the GCS link, is refused when replayed on the API link or a
     fresh TCP connection; a fresh frame is answered there."""
-    key_file = tmp_path / "key"
-    key_file.write_text(KEY.hex())
-    port = free_port()
-    with standalone("--signing-key", str(key_file), "--tcp", str(port), speed=5.0) as (proc, gcs_port, api_port):
-        gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
-        try:
-            _sign(gcs, KEY)
-            gcs.connect(60)
-            api.connect(60)  # reads the vehicle's signed heartbeats without a key
-            frame = _signed_command(KEY, link_id=7)
-            assert _acks_after(gcs, frame, 4.0) == 1
-            assert _acks_after(gcs, frame) == 0  # the same link: replay
-            assert _acks_after(api, frame) == 0  # another link: still the same stream, as old
-            assert _tcp_acks(port, frame) == 0
-            assert _tcp_acks(port, _signed_command(KEY, link_id=7), 4.0) == 1  # a fresh one is fine
-            assert _acks_after(api, _signed_command(KEY, link_id=7), 4.0) == 1
-        finally:
-            gcs.close()
-            api.close()
+    _proc, gcs_port, api_port, port = keyed_sitl
+    gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
+    try:
+        _sign(gcs, KEY)
+        gcs.connect(60)
+        api.connect(60)  # reads the vehicle's signed heartbeats without a key
+        frame = _signed_command(KEY, link_id=7)
+        assert _acks_after(gcs, frame, 4.0) == 1
+        assert _acks_after(gcs, frame) == 0  # the same link: replay
+        assert _acks_after(api, frame) == 0  # another link: still the same stream, as old
+        assert _tcp_acks(port, frame) == 0
+        assert _tcp_acks(port, _signed_command(KEY, link_id=7), 4.0) == 1  # a fresh one is fine
+        assert _acks_after(api, _signed_command(KEY, link_id=7), 4.0) == 1
+    finally:
+        gcs.close()
+        api.close()
 
 
-def test_a_forged_frame_with_a_future_timestamp_does_not_lock_the_gcs_out(tmp_path):
+def test_a_forged_frame_with_a_future_timestamp_does_not_lock_the_gcs_out(keyed_sitl):
     """A badly signed frame naming the GCS's stream with a far-future timestamp must not move that
     stream on (pymavlink's own check does, before it checks the signature)."""
-    key_file = tmp_path / "key"
-    key_file.write_text(KEY.hex())
-    with standalone("--signing-key", str(key_file), speed=5.0) as (proc, gcs_port, _api):
-        gcs = GroundStation(gcs_port)
-        try:
-            gcs.conn.setup_signing(KEY, sign_outgoing=True, link_id=1, allow_unsigned_callback=lambda *_: False)
-            gcs.connect(60)
-            assert _acked(gcs)
-            future = int((time.time() - 1420070400) * 1e5) + 10**12
-            gcs.conn.write(_signed_command(hashlib.sha256(b"wrong").digest(), link_id=1, timestamp=future))
-            time.sleep(0.3)
-            assert _acked(gcs)
-        finally:
-            gcs.close()
+    _proc, gcs_port, _api, _tcp = keyed_sitl
+    gcs = GroundStation(gcs_port)
+    try:
+        gcs.conn.setup_signing(KEY, sign_outgoing=True, link_id=1, allow_unsigned_callback=lambda *_: False)
+        gcs.connect(60)
+        _drain(gcs)  # the telemetry queued since the module's earlier tests
+        assert _acked(gcs)
+        future = int((time.time() - 1420070400) * 1e5) + 10**12
+        gcs.conn.write(_signed_command(hashlib.sha256(b"wrong").digest(), link_id=1, timestamp=future))
+        time.sleep(0.3)
+        assert _acked(gcs)
+    finally:
+        gcs.close()
 
 
 def test_the_tlog_holds_no_signing_key(tmp_path):
