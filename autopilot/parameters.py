@@ -88,6 +88,7 @@ class SetStatus(Enum):
     NOT_FINITE = "value is not finite"
     OUT_OF_RANGE = "value out of range"
     NOT_INTEGER = "integer parameter given a fractional value"
+    READ_ONLY = "parameter is read-only"
 
 
 @dataclass(frozen=True)
@@ -270,6 +271,22 @@ QP_HOME_ALT = _declare("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m",
                        "Altitude (AMSL) of the local origin, the ground level")
 QP_SIM_SPEED = _declare("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
                         "Simulation speed factor (1 real time), read by the SITL shell at start")
+# -- simulated world: wind (issue 21; ArduPilot SITL's names). The plant's world is fixed when it
+# starts (`sitl up --wind-speed ...`, `--param SIM_WIND_SPD=...`, a scenario's `environment:`):
+# these say what it is (the handshake's `quadwire.plant_config.PlantConfig`) and are read-only in
+# flight; a PARAM_SET is refused with a STATUSTEXT naming where to set it (`ParameterRegistry.lock`).
+SIM_WIND_SPD = _declare("SIM_WIND_SPD", 0.0, 0.0, 50.0, "m/s", "Simulated mean wind speed (set at plant start)")
+SIM_WIND_DIR = _declare("SIM_WIND_DIR", 0.0, 0.0, 360.0, "deg",
+                        "Simulated wind direction it comes FROM, clockwise from North (set at plant start)")
+SIM_WIND_DIR_Z = _declare("SIM_WIND_DIR_Z", 0.0, -90.0, 90.0, "deg",
+                          "Simulated wind vertical angle, 90 pure updraft (set at plant start)")
+SIM_WIND_TURB = _declare("SIM_WIND_TURB", 0.0, 0.0, 50.0, "m/s",
+                         "Simulated Dryden turbulence: wind speed at 6 m (W20) setting its intensity, 0 none "
+                         "(set at plant start)")
+SIM_PARAMS = (SIM_WIND_SPD, SIM_WIND_DIR, SIM_WIND_DIR_Z, SIM_WIND_TURB)
+"""The simulated world's parameters (`quadwire.plant_config.SIM_PARAMETERS` maps them to its fields)."""
+# -- end simulated world
+
 QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",
                        "Flight log (.ulg) profile: 0 PX4's logger intervals (vehicle_local_position 100 ms, ...), "
                        "quadpilot_* at 50 Hz in float32; 1 every topic at every step (1 kHz), quadpilot_* in double",
@@ -300,6 +317,7 @@ class ParameterRegistry:
             self._index[s.name] = i
         self._values = [self._coerce(s, s.default) for s in self._specs]
         self._listeners: list[Callable[[str, float], None]] = []
+        self._locked: dict[str, str] = {}
         for name, value in (overrides or {}).items():
             result = self.set(name, value)
             if not result.ok:
@@ -345,8 +363,13 @@ class ParameterRegistry:
     def _coerce(spec: ParamSpec, value: float) -> float:
         return float(int(value)) if spec.type == INT32 else float32(float(value))
 
-    def set(self, name: str, value: float) -> SetResult:
-        """Set a parameter, refusing unknown names, non-finite and out-of-range values.
+    def lock(self, name: str, reason: str) -> None:
+        """Make `name` read-only: `set` refuses it (READ_ONLY, `reason` in the message) unless forced."""
+        self._locked[name] = reason
+
+    def set(self, name: str, value: float, force: bool = False) -> SetResult:
+        """Set a parameter, refusing unknown names, non-finite and out-of-range values, and
+        (unless `force`: the host's own write) a locked one.
 
         Returns
         -------
@@ -358,6 +381,8 @@ class ParameterRegistry:
             return SetResult(SetStatus.UNKNOWN, None, f"unknown parameter {name}")
         i = self._index[name]
         spec = self._specs[i]
+        if name in self._locked and not force:
+            return SetResult(SetStatus.READ_ONLY, self._values[i], f"{name} is read-only: {self._locked[name]}")
         try:
             value = float(value)
         except (TypeError, ValueError):

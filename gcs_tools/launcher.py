@@ -47,7 +47,8 @@ import time
 
 from autopilot.shells.fc_process import PLANT_LOST_LINGER, mavlink_argv
 from quadwire import cli, transport
-from sitl.plant_process import VEHICLE_OMEGA_MAX
+from quadwire.plant_config import PlantConfig
+from quadwire.plant_options import config_from_args
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
 
@@ -249,6 +250,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def world_config(args) -> PlantConfig:
+    """The vehicle plant's configuration of `sitl up`'s options: the world options, with the
+    SIM_* parameters of ``--params`` / ``--param`` (ArduPilot's names) under them
+    (`quadwire.plant_options.config_from_args`). Raises PlantConfigError or ValueError."""
+    from autopilot import parameters as P
+    from autopilot.parameters import registry_from_args
+
+    params = registry_from_args(args.params, args.param, lambda _line: None)
+    sim = {str(h): params[h] for h in P.SIM_PARAMS if params[h] != h.default}
+    return config_from_args(args, sim_parameters=sim)
+
+
 def child_commands(args) -> tuple[list[str], list[str], int | None]:
     """argv of the plant and of the autopilot for `sitl up`, and the CPU they share (or None)."""
     if args.scenario is None and args.speed is None and not args.lockstep and not getattr(args, "realtime", False):
@@ -278,13 +291,8 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant += ["--duration", str(args.duration)]
     if args.no_fault:
         plant.append("--no-fault")
-    if args.no_rotor_limits:
-        plant.append("--no-rotor-limits")
-    if args.omega_max != VEHICLE_OMEGA_MAX:
-        plant += ["--omega-max", str(args.omega_max)]
-    for name in ("angle", "position", "velocity"):
-        if getattr(args, f"{name}_noise_var", None) is not None:
-            plant += [f"--{name}-noise-var", repr(getattr(args, f"{name}_noise_var"))]
+    if args.scenario is None:  # the vehicle's plant: its whole configuration, checked here once
+        plant += ["--plant-config", world_config(args).to_json()]
     if args.speed is not None:
         plant += ["--speed", str(args.speed)]
     elif args.lockstep:
@@ -482,6 +490,7 @@ def main(argv=None) -> int:
             from autopilot.parameters import registry_from_args
             try:
                 registry_from_args(args.params, args.param, lambda line: out_err(f"sitl up: {line}"))
+                world_config(args)
             except (ValueError, OSError) as e:
                 out_err(f"sitl up: error: {e}")
                 return EXIT_USAGE

@@ -33,6 +33,8 @@ from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.simulate import Runner
 from quadwire import cli
+from quadwire.plant_config import PlantConfig, PlantConfigError, vehicle_config
+from quadwire.plant_options import add_world_arguments, config_from_args, with_sim_parameters
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 
 __all__ = ["Simulation", "StandaloneServer", "main"]
@@ -152,16 +154,28 @@ class Simulation:
 
 
 def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool = True,
-                    omega_max: float = DEFAULT_OMEGA_MAX, seed: int = 0, **plant_config) -> Simulation:
+                    omega_max: float = DEFAULT_OMEGA_MAX, seed: int = 0, config: PlantConfig | None = None,
+                    **plant_config) -> Simulation:
     """A vehicle on the ground at the origin with the plant it can fault.
+
+    The plant's configuration is `config` (it wins over `rotor_limits`, `omega_max` and
+    `plant_config`), else `vehicle_config(rotor_limits, omega_max, **plant_config)`; ArduPilot's
+    SIM_* parameters set in `params` (e.g. a scenario's ``SIM_WIND_SPD: 5``) override its
+    environment. The vehicle's SIM_* parameters then say the plant's world and are read-only:
+    the world is fixed when the plant starts (`Vehicle.mirror_world`).
 
     ``rotor_limits=False`` is the paper's reproduction mode: commands act as given, so the
     paper's large additive faults can be flown, and motor-efficiency faults are UNSUPPORTED.
     """
-    caps = ("motor_efficiency", "additive") if rotor_limits else ("additive",)
-    vehicle = Vehicle(params, capabilities=caps)
-    vehicle.rotor_limit = omega_max if rotor_limits else math.inf
-    return Simulation(vehicle, vehicle_plant(seed, rotor_limits, omega_max, **plant_config))
+    if config is None:
+        config = vehicle_config(rotor_limits=rotor_limits, omega_max=omega_max, **plant_config)
+    vehicle = Vehicle(params)
+    config = with_sim_parameters(config, vehicle.sim_parameters_set())
+    rotor_limits = config.rotor_limits
+    vehicle.capabilities = frozenset(("motor_efficiency", "additive") if rotor_limits else ("additive",))
+    vehicle.rotor_limit = config.omega_max if rotor_limits else math.inf
+    vehicle.mirror_world(config)
+    return Simulation(vehicle, vehicle_plant(seed, config))
 
 
 class StandaloneServer:
@@ -224,10 +238,7 @@ def _parse_args(argv=None):
     ap.add_argument("--controller", choices=("lmi", "ekf_lqr", "ekf-lqr"), default=None,
                     help="inner loop (sets QP_CTRL)")
     add_link_arguments(ap)
-    ap.add_argument("--no-rotor-limits", action="store_true",
-                    help="paper mode: no rotor saturation (large additive faults; no motor faults)")
-    ap.add_argument("--omega-max", type=cli.number(0, 1e5, lo_open=True, unit="rad/s"), default=DEFAULT_OMEGA_MAX,
-                    help="rotor speed limit [rad/s]")
+    add_world_arguments(ap)
     ap.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="sensor-noise seed")
     ap.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                     help="stop after this much simulation time [s]")
@@ -250,8 +261,12 @@ def main(argv=None) -> int:
     speed = params[P.QP_SIM_SPEED] if args.speed is None else args.speed
     speed = math.inf if speed == 0 else speed
     links = links_from_args(args)
-    sim = make_simulation(params, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max,
-                          seed=args.seed)
+    try:
+        config = config_from_args(args)
+    except PlantConfigError as e:
+        print(f"standalone: {e}", file=sys.stderr)
+        return 2
+    sim = make_simulation(params, seed=args.seed, config=config)
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:

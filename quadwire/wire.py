@@ -43,13 +43,17 @@ FAULT    96   a nonce (random per   t_on [s], d_F_t [N], d_tau x3 [N m], rotor e
 TRUTH    32+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n rows of
                                     `TRUTH_FIELDS`: t, the 12 states, the acting wrench (4,
                                     faults included) and omega_d of steps k0 .. k0+n-1
-STATUS   84+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
+STATUS   86+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
                                     each), late, missing, dropped, retransmits, n_steps (u32
                                     each), Ts [s], omega_max [rad/s] (f64 each), plant flags
                                     (u8: ROTOR_LIMITS, GROUND), 1 spare byte, text length
-                                    (u16), UTF-8 text. The plant's vehicle facts (mode, Ts,
-                                    rotor limits) are fields, not text: its handshake carries
-                                    them, the autopilot reads them.
+                                    (u16), world length (u16), UTF-8 text, then the world: the
+                                    plant's whole configuration as JSON
+                                    (`quadwire.plant_config.PlantConfig.to_json`; in the
+                                    plant's HANDSHAKE, empty otherwise). The plant's vehicle
+                                    facts (mode, Ts, rotor limits) are fields, not text: its
+                                    handshake carries them, the autopilot reads them, and
+                                    checks the world with `PlantConfig.from_json`.
 WAKE     24   0                     local only (never leaves a session): wakes a shell that
                                     blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
 
@@ -91,10 +95,11 @@ import numpy as np
 
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 """Version byte of every message; bump it when any layout below changes (2: the STATUS
 carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground; 3: the
-header carries an authentication tag at OFF_TAG, FAULT's k is a nonce)."""
+header carries an authentication tag at OFF_TAG, FAULT's k is a nonce; 4: the STATUS carries the
+plant's configuration, `quadwire.plant_config.PlantConfig.to_json`, after its text)."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""
@@ -160,10 +165,12 @@ _TRUTH_COUNTS = struct.Struct("<II")
 TRUTH_MAX_ROWS = 4096
 """Most rows in one ground-truth message (the plant sends far fewer)."""
 
-_STATUS_BODY = struct.Struct("<ddBBBBIIIIIddBBH")
+_STATUS_BODY = struct.Struct("<ddBBBBIIIIIddBBHH")
 STATUS_MIN_SIZE = HEADER_SIZE + _STATUS_BODY.size
 STATUS_MAX_TEXT = 1024
 """Longest status text [bytes of UTF-8]; longer texts are cut."""
+STATUS_MAX_WORLD = 16384
+"""Longest plant configuration a STATUS carries [bytes of UTF-8 JSON]; a longer one is refused."""
 
 
 class Source(IntEnum):
@@ -504,6 +511,9 @@ class Status:
         Plant: rotor speeds saturate to [0, omega_max] (motor faults act).
     ground : bool
         Plant: flat ground at z = 0.
+    world : str
+        Plant, HANDSHAKE: its configuration as JSON (`quadwire.plant_config.PlantConfig.to_json`;
+        "" otherwise). Read it with `PlantConfig.from_json`, which checks it.
     """
 
     source: Source
@@ -524,6 +534,7 @@ class Status:
     omega_max: float = math.inf
     rotor_limits: bool = False
     ground: bool = False
+    world: str = ""
 
 
 PLANT_OFFER = "offering a run"
@@ -533,12 +544,15 @@ what a controller acts on are the status fields (mode, rotor_limits, omega_max, 
 
 def encode_status(s: Status) -> bytes:
     text = s.text.encode("utf-8", "replace")[:STATUS_MAX_TEXT]
+    world = s.world.encode("utf-8")
+    if len(world) > STATUS_MAX_WORLD:
+        raise ValueError(f"a plant configuration of {len(world)} bytes is longer than {STATUS_MAX_WORLD}")
     flags = (STATUS_ROTOR_LIMITS if s.rotor_limits else 0) | (STATUS_GROUND if s.ground else 0)
     return (HEADER.pack(WIRE_VERSION, MsgType.STATUS, 0, s.run, s.k)
             + _STATUS_BODY.pack(s.t, s.speed, int(s.source), int(s.state), int(s.clock), int(s.mode),
                                 s.late, s.missing, s.dropped, s.retransmits, s.n_steps, s.Ts, s.omega_max,
-                                flags, 0, len(text))
-            + text)
+                                flags, 0, len(text), len(world))
+            + text + world)
 
 
 def decode_status(buf) -> Status:
@@ -546,18 +560,19 @@ def decode_status(buf) -> Status:
     if len(buf) < STATUS_MIN_SIZE:
         raise WireError("size", f"STATUS of {len(buf)} bytes is shorter than {STATUS_MIN_SIZE}")
     (t, speed, source, state, clock, mode, late, missing, dropped, retransmits, n_steps, Ts, omega_max,
-     flags, _spare, n_text) = _STATUS_BODY.unpack_from(buf, HEADER_SIZE)
-    if len(buf) != STATUS_MIN_SIZE + n_text or n_text > STATUS_MAX_TEXT:
-        raise WireError("size", f"STATUS of {len(buf)} bytes, expected {STATUS_MIN_SIZE + n_text}")
+     flags, _spare, n_text, n_world) = _STATUS_BODY.unpack_from(buf, HEADER_SIZE)
+    if len(buf) != STATUS_MIN_SIZE + n_text + n_world or n_text > STATUS_MAX_TEXT or n_world > STATUS_MAX_WORLD:
+        raise WireError("size", f"STATUS of {len(buf)} bytes, expected {STATUS_MIN_SIZE + n_text + n_world}")
     try:
         src, st, clk, md = Source(source), State(state), Clock(clock), PlantMode(mode)
     except ValueError as e:
         raise WireError("content", f"STATUS with {e}") from None
     if not (math.isfinite(t) and 0.0 <= speed <= 1e6 and 0.0 <= Ts <= 1.0 and omega_max > 0.0):  # NaN fails
         raise WireError("content", f"STATUS with t {t!r}, speed {speed!r}, Ts {Ts!r}, omega_max {omega_max!r}")
-    text = bytes(buf[STATUS_MIN_SIZE:]).decode("utf-8", "replace")
+    text = bytes(buf[STATUS_MIN_SIZE:STATUS_MIN_SIZE + n_text]).decode("utf-8", "replace")
+    world = bytes(buf[STATUS_MIN_SIZE + n_text:]).decode("utf-8", "replace")
     return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text, md, Ts,
-                  omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND))
+                  omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND), world)
 
 
 # --------------------------------------------------------------------------- wake

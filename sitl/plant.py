@@ -15,7 +15,6 @@ reproduction mode, whose faults no real rotor could produce).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -23,12 +22,15 @@ import numpy as np
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.faults import NO_FAULT, ActuatorFault
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
+from quadwire.plant_config import OMEGA_D_SOURCES, VEHICLE_OMEGA_MAX, PlantConfig, vehicle_config
 from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS
+from sitl.environment import ENV_ON, ENV_SIZE, EnvironmentModel, environment_accel
+
+__all__ = ["Plant", "PlantConfig", "OMEGA_D_SOURCES", "VEHICLE_OMEGA_MAX", "vehicle_plant", "dynamics",
+           "bounds_status", "describe_divergence"]
 
 DEFAULT_ANGLE_NOISE_VAR = PAPER_ANGLE_NOISE_VAR
 """Variance of the Gaussian noise on each measured angle [rad^2] (paper, scenario 1)."""
-
-OMEGA_D_SOURCES = ("acting", "command")
 
 DIVERGENCE_POSITION = 1e4
 """|position| [m] beyond which a flight counts as diverged and stops."""
@@ -61,48 +63,13 @@ def describe_divergence(status: int, t: float) -> str:
 
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """How the plant is simulated.
-
-    Attributes
-    ----------
-    Ts : float
-        Step [s]; the paper's ODE1 at 1 ms.
-    omega_d_source : {"acting", "command"}
-        Rotor speeds for the gyroscopic term: from the wrench acting on the plant (faults
-        included) or from the commanded wrench alone. Every report says which.
-    rotor_limits : bool
-        Realise the commanded wrench with rotor speeds saturated to [0, omega_max].
-    omega_max : float
-        Upper rotor speed [rad/s] (inf: unlimited, the paper's reproduction).
-    angle_noise_var : float
-        Variance of the noise on each measured angle [rad^2].
-    position_noise_var, velocity_noise_var : float
-        Variances of the noise on the measured position [m^2] and velocity [m^2/s^2].
-    """
-
-    Ts: float = 1e-3
-    omega_d_source: str = "acting"
-    rotor_limits: bool = False
-    omega_max: float = math.inf
-    angle_noise_var: float = DEFAULT_ANGLE_NOISE_VAR
-    position_noise_var: float = 0.0
-    velocity_noise_var: float = 0.0
-
-    def __post_init__(self):
-        if self.omega_d_source not in OMEGA_D_SOURCES:
-            raise ValueError(f"omega_d_source must be one of {OMEGA_D_SOURCES}, not {self.omega_d_source!r}")
-        if not self.Ts > 0:
-            raise ValueError("Ts must be positive")
-
-
 # Layout of the kernel's constant vector: Table 2 parameters, then the configuration.
 _K_PARAMS = 9
 _K_TS, _K_OMEGA_MAX, _K_ROTOR_LIMITS, _K_OMEGA_D_ACTING = range(_K_PARAMS, _K_PARAMS + 4)
 # Layout of the kernel's input vector: the fault [t_on, dF, dtau_phi, dtau_theta, dtau_psi],
-# then the four rotor efficiencies.
-_I_FAULT, _I_EFFICIENCY = 0, 5
+# then the four rotor efficiencies, then the environment (`sitl.environment`, layout ENV_*).
+_I_FAULT, _I_EFFICIENCY, _I_ENV = 0, 5, 9
+_N_INPUTS = _I_ENV + ENV_SIZE
 # Layout of the kernel's output vector: rotor speeds, acting wrench, state derivative.
 _O_OMEGA, _O_WRENCH, _O_XDOT = 0, 4, 8
 _N_OUT = 20
@@ -173,6 +140,8 @@ def _plant_step(x, command, k, consts, inputs, out):
         omega_d = omega_d_cmd
     xdot = out[_O_XDOT:_O_XDOT + 12]
     dynamics(x, wrench, omega_d, consts, xdot)
+    if inputs[_I_ENV + ENV_ON] != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
+        environment_accel(x, k, Ts, consts[5], inputs[_I_ENV:_N_INPUTS], xdot)
     for i in range(12):
         x[i] += Ts * xdot[i]
     return omega_d
@@ -183,7 +152,7 @@ def _plant_step(x, command, k, consts, inputs, out):
 MEM_STATE = 0
 MEM_CONSTS = MEM_STATE + len(STATE_FIELDS)
 MEM_INPUTS = MEM_CONSTS + _K_PARAMS + 4
-MEM_OUT = MEM_INPUTS + 9
+MEM_OUT = MEM_INPUTS + _N_INPUTS
 MEM_SIGMA = MEM_OUT + _N_OUT
 MEM_OMEGA_D = MEM_SIGMA + 3
 MEM_SIZE = MEM_OMEGA_D + 1
@@ -236,7 +205,10 @@ class Plant:
         self._consts[:] = np.concatenate([params.as_array(), [config.Ts, config.omega_max,
                                           float(config.rotor_limits), float(config.omega_d_source == "acting")]])
         self._inputs = mem[MEM_INPUTS:MEM_OUT]
-        self._inputs[:] = np.concatenate([fault.as_array(), np.ones(4)])
+        self.environment = EnvironmentModel(config.environment, params.m, config.Ts, seed)
+        """The environment (wind, turbulence, gusts, drag) as the kernel reads it."""
+        self._inputs[:] = np.concatenate([fault.as_array(), np.ones(4), self.environment.vector])
+        self.environment.vector = self._inputs[_I_ENV:_N_INPUTS]  # the kernel's copy from now on
         self._out = mem[MEM_OUT:MEM_SIGMA]
         self._sigma = mem[MEM_SIGMA:MEM_OMEGA_D]
         self._sigma[:] = np.sqrt([config.angle_noise_var, config.position_noise_var, config.velocity_noise_var])
@@ -257,6 +229,12 @@ class Plant:
     def omega_d(self) -> float:
         """Gyroscopic speed sum of the last step [rad/s]."""
         return float(self.memory[MEM_OMEGA_D])
+
+    @property
+    def air_velocity(self) -> np.ndarray:
+        """The air's velocity of the last step, ENU [m/s] (0 in the paper's still air)."""
+        from sitl.environment import ENV_AIR
+        return self.environment.vector[ENV_AIR:ENV_AIR + 3]
 
     @property
     def t(self) -> float:
@@ -308,15 +286,8 @@ class Plant:
         return np.zeros(len(SENSOR_FIELDS))
 
 
-VEHICLE_OMEGA_MAX = 1000.0
-"""Rotor speed limit of the MAVLink vehicle's plant [rad/s]: thrust-to-weight about 2.4 with
-Table 2 (hover at 648 rad/s), so motor faults act through saturation as on a real vehicle."""
-
-
-def vehicle_plant(seed: int = 0, rotor_limits: bool = True, omega_max: float = VEHICLE_OMEGA_MAX,
-                  **config) -> Plant:
+def vehicle_plant(seed: int = 0, config: PlantConfig | None = None) -> Plant:
     """The plant of the MAVLink vehicle (`gcs_tools.standalone` in one process, `sitl plant` split):
-    at rest at the origin, no fault, rotor limits at `omega_max` unless the paper's mode
-    (``rotor_limits=False``: commands act as given). `config`: other `PlantConfig` fields."""
-    return Plant(config=PlantConfig(rotor_limits=rotor_limits,
-                                    omega_max=omega_max if rotor_limits else math.inf, **config), seed=seed)
+    at rest at the origin, no fault, the configuration `config` (default
+    `quadwire.plant_config.vehicle_config()`: rotor limits at VEHICLE_OMEGA_MAX, still air)."""
+    return Plant(config=config if config is not None else vehicle_config(), seed=seed)

@@ -48,7 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadwire import cli, mac, step_sync, transport, wire
+from quadwire import cli, mac, plant_options, step_sync, transport, wire
+from quadwire.plant_config import PlantConfigError
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 from sitl.cycle import (
@@ -217,7 +218,8 @@ class PlantShell(FlightLoops):
             Source.PLANT, self.state, self.run_id, self._k, self._k * pc.Ts,
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
             self.bad.total, self.retransmits, self.cfg.n_steps or 0, text, self.cfg.mode, pc.Ts,
-            pc.omega_max, pc.rotor_limits, self.cfg.ground))))
+            pc.omega_max, pc.rotor_limits, self.cfg.ground,
+            pc.to_json() if self.state == State.HANDSHAKE else ""))))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -494,16 +496,6 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="seed of the sensor noise (default 0)")
     g.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                    help="seconds to fly (default: the scenario's; vehicle mode: until stopped)")
-    g.add_argument("--no-rotor-limits", action="store_true",
-                   help="vehicle mode: the paper's plant (no rotor saturation: large additive faults, no motor faults)")
-    g.add_argument("--omega-max", type=cli.number(0, 1e5, lo_open=True, unit="rad/s"), default=VEHICLE_OMEGA_MAX,
-                   metavar="RAD_S",
-                   help=f"vehicle mode: rotor speed limit [rad/s] (default {VEHICLE_OMEGA_MAX:g})")
-    for name, what in (("angle", "angle measurement [rad^2]"), ("position", "position measurement [m^2]"),
-                       ("velocity", "velocity measurement [(m/s)^2]")):
-        g.add_argument(f"--{name}-noise-var", type=cli.number(0, 1e3, unit=what.split("[")[1].rstrip("]")),
-                       default=None, metavar="VAR",
-                       help=f"vehicle mode: noise variance of the {what} (default: the plant's)")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
     g.add_argument("--speed", type=cli.number(0, 1000, lo_open=True, unit="times real time"), default=None,
@@ -520,6 +512,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
                    help="start only once something subscribes to the ground truth")
     g.add_argument("--log", default=None, metavar="FILE.npz", type=cli.writable_path,
                    help="write the flight's arrays to this file")
+    plant_options.add_world_arguments(parser, "plant world (vehicle mode)")
 
 
 def clock_from_args(args) -> tuple[Clock, float]:
@@ -545,23 +538,15 @@ def build_parser(prog: str = "sitl plant") -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """`sitl plant`: the vehicle's plant (on the ground, rotor limits) served over Zenoh."""
-    args = build_parser().parse_args(argv)
-    noise = noise_options(args)
-    plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max, **noise)
-    limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else "no rotor limits"
-    noise_s = "".join(f", {k} {v:g}" for k, v in noise.items())
-    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({limits}{noise_s}, ground at z = 0)",
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = plant_options.config_from_args(args)
+    except PlantConfigError as e:
+        parser.error(str(e))
+    plant = vehicle_plant(args.seed, config)
+    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({config.describe()}, ground at z = 0)",
                  ground=True)
-
-
-def noise_options(args) -> dict[str, float]:
-    """The `PlantConfig` noise variances given on the command line (``--*-noise-var``)."""
-    out = {}
-    for name in ("angle", "position", "velocity"):
-        v = getattr(args, f"{name}_noise_var", None)
-        if v is not None:
-            out[f"{name}_noise_var"] = float(v)
-    return out
 
 
 def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool) -> int:

@@ -54,6 +54,7 @@ from autopilot.shells.mavlink_endpoint import MESSAGES_PER_BOUNDARY, add_link_ar
 from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import cli, mac, step_sync, transport, wire
 from quadwire.compiled import bound
+from quadwire.plant_config import PlantConfig, PlantConfigError
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, Source, State
 
@@ -894,6 +895,15 @@ class VehicleShell(FcShell):
         self.vehicle.capabilities = frozenset({"additive", "motor_efficiency"} if motor else {"additive"})
         # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
         self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
+        # The world it flies in (wind, turbulence, drag, noise): checked, said, kept, and shown in SIM_*.
+        try:
+            world = PlantConfig.from_json(st.world) if st.world else None
+        except PlantConfigError as e:
+            self.say(f"warning: the plant's configuration refused ({e}); SIM_* parameters left as they are")
+            world = None
+        if world is not None:
+            self.vehicle.mirror_world(world)
+            self.say(f"plant world: {world.describe()}")
 
     def _status_text(self) -> str:
         st = self.endpoint.stats

@@ -59,8 +59,14 @@ from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
 from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
+
+
+WORLD_FIXED = ("the simulated world is fixed when the plant starts: set it with sitl up --wind-speed/"
+               "--wind-dir/--turbulence (or --param SIM_WIND_...=V), or a scenario's environment: section")
+"""Why the SIM_* parameters refuse a PARAM_SET."""
 
 
 class Vehicle:
@@ -115,6 +121,8 @@ class Vehicle:
         """MAVLink FTP over the virtual tree (`@PARAM/param.pck`; `log/` once a log store is attached)."""
         self.log_transfer = LogTransfer(_NoLogs(), self.sysid)
         self._idle = np.zeros(4)
+        self.world: PlantConfig | None = None
+        """The plant's configuration (the world it flies in), once the host said it (`mirror_world`)."""
         self.controller.try_build()
 
     # =========================================================================================
@@ -248,6 +256,25 @@ class Vehicle:
     def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
         """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
         return self.commander.set_mode(mode, t_sim, t_wall)
+
+    # =========================================================================================
+    # The simulated world (the plant's configuration, from the host or the handshake)
+    # =========================================================================================
+    def sim_parameters_set(self) -> dict[str, float]:
+        """The SIM_* parameters given a value other than their default (name -> value): the
+        host builds the plant's environment from them (`quadwire.plant_options.with_sim_parameters`)."""
+        p = self.params
+        return {str(h): p[h] for h in P.SIM_PARAMS if p[h] != p.spec(h).default}
+
+    def mirror_world(self, config: PlantConfig) -> None:
+        """The plant's world is `config`: kept (`world`), said in the SIM_* parameters, which
+        become read-only (the plant's world is fixed when it starts)."""
+        self.world = config
+        env = config.environment
+        p = self.params
+        for handle in P.SIM_PARAMS:
+            p.set(handle, getattr(env, SIM_PARAMETERS[handle]), force=True)
+            p.lock(handle, WORLD_FIXED)
 
     # =========================================================================================
     # State, read through the parts

@@ -24,7 +24,7 @@ from pathlib import Path
 from autopilot.logs.logger import FlightLogger
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.scenario_tests.ground import M
-from gcs_tools.standalone import DEFAULT_OMEGA_MAX, make_simulation
+from gcs_tools.standalone import make_simulation
 
 __all__ = ["EmbeddedBackend"]
 
@@ -36,11 +36,7 @@ class EmbeddedBackend:
 
     def __init__(self, sc, ulog_path: Path | None = None):
         params = ParameterRegistry(overrides=sc.parameters())
-        kw = {"position_noise_var": sc.plant.position_noise_var, "velocity_noise_var": sc.plant.velocity_noise_var}
-        if sc.plant.angle_noise_var is not None:
-            kw["angle_noise_var"] = sc.plant.angle_noise_var
-        self.sim = make_simulation(params, rotor_limits=sc.plant.rotor_limits,
-                                   omega_max=sc.plant.omega_max or DEFAULT_OMEGA_MAX, seed=sc.seed, **kw)
+        self.sim = make_simulation(params, seed=sc.seed, config=sc.plant_config())
         v = self.sim.vehicle
         if v.controller_error:
             raise RuntimeError(f"the vehicle cannot fly: {v.controller_error}")

@@ -40,6 +40,8 @@ from pydantic import (
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import MODE_BY_NAME, Mode, mode_key
 from gcs_tools.input_files import InputFileError, check_yaml, read_text
+from quadwire.plant_config import PlantConfig, PlantConfigError, vehicle_config
+from quadwire.plant_options import with_sim_parameters
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
 
@@ -88,6 +90,7 @@ class VehicleSpec(_Model):
 
 
 class PlantSpec(_Model):
+    """The plant's options (`quadwire.plant_config.PlantConfig` fields; the environment is its own section)."""
     rotor_limits: bool = True
     omega_max: float | None = Field(None, gt=0, description="rotor speed limit [rad/s]")
     angle_noise_var: float | None = Field(None, ge=0, le=1e3, description="angle noise variance [rad^2]")
@@ -558,12 +561,23 @@ class Scenario(_Model):
     end_when_disarmed: bool = Field(True, description="stop 1 s after disarming, once the timeline is done")
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
     plant: PlantSpec = Field(default_factory=PlantSpec)
+    environment: dict[str, Any] = Field(default_factory=dict, description="wind, turbulence, gusts, drag: "
+                                        "`quadwire.plant_config.Environment` fields, checked by its from_dict")
     mission: Mission | None = None
     offboard: Offboard | None = None
     points: dict[str, Point] = Field(default_factory=dict, description="named points (goto, near, final_position)")
     timeline: list[Event] = Field(default_factory=list)
     checks: Checks = Field(default_factory=Checks)
     sweep: Sweep | None = None
+
+    @field_validator("environment")
+    @classmethod
+    def _environment(cls, v):
+        try:
+            PlantConfig.from_dict({"environment": v})  # the one declaration's checks
+        except PlantConfigError as e:
+            raise ValueError(str(e)) from None
+        return v
 
     @model_validator(mode="after")
     def _consistent(self, info: ValidationInfo):
@@ -583,6 +597,20 @@ class Scenario(_Model):
         p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT] = (self.vehicle.home.lat, self.vehicle.home.lon,
                                                                 self.vehicle.home.alt)
         return p
+
+    def plant_config(self) -> PlantConfig:
+        """The plant's one configuration (`quadwire.plant_config.PlantConfig`), as both backends
+        fly it: the vehicle's plant with this file's ``plant:`` options, its ``environment:``,
+        and ArduPilot's SIM_* parameters of ``vehicle.params`` over that (sweeps set them)."""
+        pl = self.plant
+        data: dict[str, Any] = {"rotor_limits": pl.rotor_limits, "position_noise_var": pl.position_noise_var,
+                                "velocity_noise_var": pl.velocity_noise_var, "environment": dict(self.environment)}
+        if pl.omega_max is not None:
+            data["omega_max"] = pl.omega_max
+        if pl.angle_noise_var is not None:
+            data["angle_noise_var"] = pl.angle_noise_var
+        base = vehicle_config(rotor_limits=pl.rotor_limits)
+        return with_sim_parameters(PlantConfig.from_dict(data, base), self.parameters())
 
 
 # ------------------------------------------------------------------------------------- loading

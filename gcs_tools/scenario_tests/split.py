@@ -57,16 +57,8 @@ class SplitBackend:
         # A run paced to real time has slack and is left to the scheduler.
         cpus = sorted(os.sched_getaffinity(0))
         argv += ["--no-pin"] if self.speed or len(cpus) < 2 else ["--cpu", str(cpus[os.getpid() % len(cpus)])]
-        if not sc.plant.rotor_limits:
-            argv.append("--no-rotor-limits")
-        if sc.plant.omega_max:
-            argv += ["--omega-max", repr(sc.plant.omega_max)]
-        # The plant's noise as the embedded backend's (`EmbeddedBackend`): the angle noise only
-        # when given (else the plant's default), position and velocity always (default 0).
-        if sc.plant.angle_noise_var is not None:
-            argv += ["--angle-noise-var", repr(sc.plant.angle_noise_var)]
-        argv += ["--position-noise-var", repr(sc.plant.position_noise_var),
-                 "--velocity-noise-var", repr(sc.plant.velocity_noise_var)]
+        # The plant's one configuration, as the embedded backend flies it (`Scenario.plant_config`).
+        argv += ["--plant-config", sc.plant_config().to_json()]
         for name, value in sc.parameters().items():
             argv += ["--param", f"{name}={value!r}"]
         # The vehicle's own flight logs (a .ulg + .tlog pair per arming, ground truth from the

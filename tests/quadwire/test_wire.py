@@ -22,7 +22,7 @@ def test_sizes_are_the_documented_ones():
     assert wire.SAMPLE_SIZE == 24 + 8 * len(SENSOR_FIELDS) == 104
     assert wire.COMMAND_SIZE == 24 + 8 * len(COMMAND_FIELDS) == 56
     assert wire.FAULT_SIZE == 96
-    assert wire.STATUS_MIN_SIZE == 84
+    assert wire.STATUS_MIN_SIZE == 86
     assert wire.WAKE_SIZE == 24
     assert wire.N_TRUTH == 18
     assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 32 + 3 * 144
@@ -32,7 +32,7 @@ def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
     version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
     assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
-    assert wire.WIRE_VERSION == 3
+    assert wire.WIRE_VERSION == 4
     assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (0xDEADBEEF, 123456789012)
     assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_TAG,
             wire.OFF_PAYLOAD) == (0, 1, 2, 4, 8, 16, 24)
