@@ -283,8 +283,6 @@ SIM_WIND_DIR_Z = _declare("SIM_WIND_DIR_Z", 0.0, -90.0, 90.0, "deg",
 SIM_WIND_TURB = _declare("SIM_WIND_TURB", 0.0, 0.0, 50.0, "m/s",
                          "Simulated Dryden turbulence: wind speed at 6 m (W20) setting its intensity, 0 none "
                          "(set at plant start)")
-SIM_PARAMS = (SIM_WIND_SPD, SIM_WIND_DIR, SIM_WIND_DIR_Z, SIM_WIND_TURB)
-"""The simulated world's parameters (`quadwire.plant_config.SIM_PARAMETERS` maps them to its fields)."""
 # -- end simulated world
 
 QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",

@@ -47,7 +47,7 @@ import time
 
 from autopilot.shells.fc_process import PLANT_LOST_LINGER, mavlink_argv
 from quadwire import cli, transport
-from quadwire.plant_config import PlantConfig
+from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
 from quadwire.plant_options import config_from_args
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
@@ -254,11 +254,10 @@ def world_config(args) -> PlantConfig:
     """The vehicle plant's configuration of `sitl up`'s options: the world options, with the
     SIM_* parameters of ``--params`` / ``--param`` (ArduPilot's names) under them
     (`quadwire.plant_options.config_from_args`). Raises PlantConfigError or ValueError."""
-    from autopilot import parameters as P
     from autopilot.parameters import registry_from_args
 
     params = registry_from_args(args.params, args.param, lambda _line: None)
-    sim = {str(h): params[h] for h in P.SIM_PARAMS if params[h] != h.default}
+    sim = {n: params[n] for n in SIM_PARAMETERS if params[n] != params.spec(n).default}
     return config_from_args(args, sim_parameters=sim)
 
 

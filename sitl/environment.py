@@ -32,7 +32,7 @@ the correlations (D3, D4) at every lag, not only as Ts -> 0. The filters are fix
 flight: h is `Environment.turbulence_alt` (not the vehicle's altitude), V the mean wind speed.
 
 The white noise is the plant's own seeded stream: a counter-based generator (SplitMix64 of the
-seed and the step, Box-Muller), so step k's noise is a function of (seed, k) alone: the same in
+seed and the step, Box-Muller pairs), so step k's noise is a function of (seed, k) alone: the same in
 the in-process and the split runs, whatever the order of the calls, bit for bit.
 
 Gusts g_i: the "1-cosine" discrete gust (`quadwire.plant_config.Gust`).
@@ -207,14 +207,16 @@ def _splitmix(x):
 
 
 @numba.njit(cache=True)
-def _normal(seed, k, i):
-    """Standard normal number i of step k of the stream `seed` (Box-Muller of two uniforms)."""
-    base = _U64(seed) * _U64(0x100000001B3) + _U64(k) * _U64(8) + _U64(i)
+def _normal_pair(seed, k, i):
+    """Standard normal numbers 2i and 2i+1 of step k of the stream `seed` (Box-Muller of two
+    SplitMix64 uniforms: both its outputs, independent)."""
+    base = _U64(seed) * _U64(0x100000001B3) + _U64(k) * _U64(4) + _U64(i)
     h1 = _splitmix(base)
     h2 = _splitmix(h1 ^ _U64(0xD1B54A32D192ED03))
     u1 = (float(h1 >> _U64(11)) + 1.0) * (1.0 / 9007199254740992.0)  # (0, 1]
-    u2 = float(h2 >> _U64(11)) * (1.0 / 9007199254740992.0)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    angle = float(h2 >> _U64(11)) * (2.0 * math.pi / 9007199254740992.0)
+    r = math.sqrt(-2.0 * math.log(u1))
+    return r * math.cos(angle), r * math.sin(angle)
 
 
 @numba.njit(cache=True)
@@ -241,16 +243,24 @@ def air_velocity(env, k, Ts):
 
 
 @numba.njit(cache=True)
+def _advance_filter(env, at, x, n1, n2):
+    """x <- Phi x + L n of the second-order filter whose coefficients start at `at`."""
+    x0, x1 = env[x], env[x + 1]
+    env[x] = env[at] * x0 + env[at + 1] * x1 + env[at + 4] * n1
+    env[x + 1] = env[at + 2] * x0 + env[at + 3] * x1 + env[at + 5] * n1 + env[at + 6] * n2
+
+
+@numba.njit(cache=True)
 def _advance_turbulence(env, k):
-    """The shaping filters from step k to k+1 (exact discretisation, noise of step k)."""
+    """The shaping filters from step k to k+1 (exact discretisation, noise of step k: five of
+    the six normal numbers of three Box-Muller pairs)."""
     seed = int(env[ENV_SEED])
-    env[ENV_X_U] = env[ENV_AU] * env[ENV_X_U] + env[ENV_BU] * _normal(seed, k, 0)
-    for at, x, i in ((ENV_PHI_V, ENV_X_V, 1), (ENV_PHI_W, ENV_X_W, 3)):
-        n1 = _normal(seed, k, i)
-        n2 = _normal(seed, k, i + 1)
-        x0, x1 = env[x], env[x + 1]
-        env[x] = env[at] * x0 + env[at + 1] * x1 + env[at + 4] * n1
-        env[x + 1] = env[at + 2] * x0 + env[at + 3] * x1 + env[at + 5] * n1 + env[at + 6] * n2
+    a, b = _normal_pair(seed, k, 0)
+    c, d = _normal_pair(seed, k, 1)
+    e, _f = _normal_pair(seed, k, 2)
+    env[ENV_X_U] = env[ENV_AU] * env[ENV_X_U] + env[ENV_BU] * a
+    _advance_filter(env, ENV_PHI_V, ENV_X_V, b, c)
+    _advance_filter(env, ENV_PHI_W, ENV_X_W, d, e)
 
 
 @numba.njit(cache=True)

@@ -67,6 +67,8 @@ __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_V
 WORLD_FIXED = ("the simulated world is fixed when the plant starts: set it with sitl up --wind-speed/"
                "--wind-dir/--turbulence (or --param SIM_WIND_...=V), or a scenario's environment: section")
 """Why the SIM_* parameters refuse a PARAM_SET."""
+WORLD_PARAMS = (P.SIM_WIND_SPD, P.SIM_WIND_DIR, P.SIM_WIND_DIR_Z, P.SIM_WIND_TURB)
+"""The simulated world's parameters (`quadwire.plant_config.SIM_PARAMETERS` maps them to its fields)."""
 
 
 class Vehicle:
@@ -264,7 +266,7 @@ class Vehicle:
         """The SIM_* parameters given a value other than their default (name -> value): the
         host builds the plant's environment from them (`quadwire.plant_options.with_sim_parameters`)."""
         p = self.params
-        return {str(h): p[h] for h in P.SIM_PARAMS if p[h] != p.spec(h).default}
+        return {str(h): p[h] for h in WORLD_PARAMS if p[h] != h.default}
 
     def mirror_world(self, config: PlantConfig) -> None:
         """The plant's world is `config`: kept (`world`), said in the SIM_* parameters, which
@@ -272,7 +274,7 @@ class Vehicle:
         self.world = config
         env = config.environment
         p = self.params
-        for handle in P.SIM_PARAMS:
+        for handle in WORLD_PARAMS:
             p.set(handle, getattr(env, SIM_PARAMETERS[handle]), force=True)
             p.lock(handle, WORLD_FIXED)
 

@@ -326,6 +326,23 @@ def check_time_to_item(spec, f: _Flight) -> CheckResult:
                        f"mission's start ({'<=' if ok else '>'} {spec.max_s:g} s)", round(dt, 3), spec.max_s, t_item)
 
 
+def check_position_hold(spec, f: _Flight) -> CheckResult:
+    """The largest distance (3-D) of LOCAL_POSITION_NED from the named point between from_s and to_s."""
+    pos = f.pos
+    mask = (pos[:, 0] >= spec.from_s) & (pos[:, 0] <= spec.to_s) if len(pos) else np.zeros(0, bool)
+    if not mask.any():
+        return CheckResult("position_hold", False, f"no LOCAL_POSITION_NED between {spec.from_s:g} and "
+                                                   f"{spec.to_s:g} s")
+    p = f.sc.points[spec.point]
+    d = np.linalg.norm(pos[mask, 1:4] - np.array([p.north, p.east, -p.alt]), axis=1)
+    i = int(np.argmax(d))
+    v, t = float(d[i]), float(pos[mask, 0][i])
+    ok = v <= spec.within_m
+    return CheckResult("position_hold", ok, f"max distance from point {spec.point} {v:.3f} m at t = {t:.2f} s "
+                       f"over {spec.from_s:g}-{spec.to_s:g} s ({'<=' if ok else '>'} {spec.within_m:g} m)",
+                       round(v, 4), spec.within_m, t)
+
+
 _CHECKS = {
     "items_reached": check_items_reached,
     "path_deviation": check_path_deviation,
@@ -340,6 +357,7 @@ _CHECKS = {
     "braking": check_braking,
     "altitude_overshoot": check_altitude_overshoot,
     "time_to_item": check_time_to_item,
+    "position_hold": check_position_hold,
 }
 """Each field of `Checks` and its check, in the order of the results (a field left None is not checked)."""
 

@@ -496,6 +496,21 @@ class AltitudeOvershoot(_Model):
     target_m: float | None = Field(None, gt=0, le=500)
 
 
+class PositionHold(_Model):
+    """From `from_s` to `to_s` [s of simulation time] the position (3-D) stays within `within_m`
+    of the named `point` (a hover held, e.g. in wind)."""
+    point: str
+    within_m: float = Field(gt=0)
+    from_s: float = Field(ge=0)
+    to_s: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _window(self):
+        if self.to_s <= self.from_s:
+            raise ValueError("position_hold needs from_s < to_s")
+        return self
+
+
 class TimeToItem(_Model):
     """Mission item `item` reached within `max_s` of the mission's start (first AUTO.MISSION)."""
     item: int = Field(ge=0)
@@ -533,6 +548,7 @@ class Checks(_Model):
     braking: Braking | None = None
     altitude_overshoot: AltitudeOvershoot | None = None
     time_to_item: TimeToItem | None = None
+    position_hold: PositionHold | None = None
 
 
 # ------------------------------------------------------------------------------------- sweep
@@ -760,10 +776,11 @@ def cross_reference_errors(d: dict, base_dir: Path | None = None) -> list[tuple[
         why = item_error(seq)
         if why:
             errs.append((("checks", "time_to_item", "item") if seq is not None else ("checks", "time_to_item"), why))
-    pt = _mapping(checks, "final_position").get("point")
-    if isinstance(pt, str) and pt not in points:
-        errs.append((("checks", "final_position", "point"), f"unknown point {pt!r} (points: "
-                     f"{', '.join(points) or 'none'})"))
+    for check in ("final_position", "position_hold"):
+        pt = _mapping(checks, check).get("point")
+        if isinstance(pt, str) and pt not in points:
+            errs.append((("checks", check, "point"), f"unknown point {pt!r} (points: "
+                         f"{', '.join(points) or 'none'})"))
     file = mission.get("file") if isinstance(mission, dict) else None
     if base_dir is not None and isinstance(file, str) and not (base_dir / file).exists():
         errs.append((("mission", "file"), f"no such file {str(base_dir / file)!r}"))

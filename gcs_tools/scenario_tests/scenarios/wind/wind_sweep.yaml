@@ -1,0 +1,19 @@
+name: wind_sweep
+description: Hover at 5 m in a mean wind from the West of 0 to 10 m/s with light Dryden turbulence (W20 15 kt) and PX4 SIH's drag, both controllers. Measures the position held and the tilt against the hover target of issue 21 (1 m, 25 deg); 10 m/s needs a steady tilt of 45.5 deg with this drag, beyond MPC_TILTMAX_AIR.
+duration: 45
+environment:
+  wind_dir_deg: 270
+  turbulence: light
+points:
+  hover: {north: 0, east: 0, alt: 5}
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.05, do: {takeoff: 5}}
+checks:
+  position_hold: {point: hover, within_m: 1.0, from_s: 15, to_s: 45}
+  max_tilt_deg: 25
+  failsafe: none
+sweep:
+  controller: [lmi, ekf_lqr]
+  params:
+    SIM_WIND_SPD: [0, 2.5, 5, 7.5, 10]
