@@ -201,6 +201,8 @@ class PlantConfig:
                          + (f" ({env.wind_dir_z_deg:g} deg up)" if env.wind_dir_z_deg else "")
                          + (f", Dryden turbulence W20 {env.turbulence:.3g} m/s" if env.turbulence else "")
                          + (f", {len(env.gusts)} gust(s)" if env.gusts else ""))
+        parts.append(f"angle_noise_var {self.angle_noise_var:g}, position_noise_var {self.position_noise_var:g}, "
+                     f"velocity_noise_var {self.velocity_noise_var:g}")
         lin, quad = env.drag_linear, env.drag_quadratic
         if lin or quad:
             parts.append(f"drag {lin or 0:g} N/(m/s) + {quad or 0:g} N/(m/s)^2")

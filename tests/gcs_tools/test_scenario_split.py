@@ -11,6 +11,7 @@ from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.runner import expand, run_all, shipped_files
 from gcs_tools.scenario_tests.schema import load_file
 from gcs_tools.scenario_tests.split import SplitBackend
+from quadwire.plant_config import PlantConfig
 
 SHIPPED = {f.stem: f for f in shipped_files()}
 
@@ -50,8 +51,9 @@ def test_motor_failure_with_plant_noise_split_has_the_embedded_verdicts():
     assert {c["name"]: c["passed"] for c in s.checks} == {c["name"]: c["passed"] for c in e.checks}
     assert e.passed and s.passed, (e.failures(), s.failures())
     (b,) = backends
-    argv = " ".join(b.argv)
-    assert "--angle-noise-var 4e-06 --position-noise-var 0.0001 --velocity-noise-var 0.0001" in argv
+    world = PlantConfig.from_json(b.argv[b.argv.index("--plant-config") + 1])  # the one configuration
+    assert (world.angle_noise_var, world.position_noise_var, world.velocity_noise_var) == (4e-6, 1e-4, 1e-4)
+    assert world == sc.plant_config()
     line = next(x for x in b.output if "plant: vehicle mode" in x)
     assert "angle_noise_var 4e-06, position_noise_var 0.0001, velocity_noise_var 0.0001" in line, line
     assert abs(s.values["failsafe"] - e.values["failsafe"]) < 0.1
