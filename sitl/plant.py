@@ -286,8 +286,8 @@ class Plant:
         return np.zeros(len(SENSOR_FIELDS))
 
 
-def vehicle_plant(seed: int = 0, config: PlantConfig | None = None) -> Plant:
+def vehicle_plant(seed: int = 0, config: PlantConfig | None = None, **overrides) -> Plant:
     """The plant of the MAVLink vehicle (`gcs_tools.standalone` in one process, `sitl plant` split):
     at rest at the origin, no fault, the configuration `config` (default
-    `quadwire.plant_config.vehicle_config()`: rotor limits at VEHICLE_OMEGA_MAX, still air)."""
-    return Plant(config=config if config is not None else vehicle_config(), seed=seed)
+    `quadwire.plant_config.vehicle_config(**overrides)`: rotor limits at VEHICLE_OMEGA_MAX, still air)."""
+    return Plant(config=config if config is not None else vehicle_config(**overrides), seed=seed)
