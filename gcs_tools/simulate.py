@@ -142,6 +142,9 @@ class Runner:
 # dispatch costs ~50 ns an argument).
 
 
+# numba's cache (cache=True) checks only the file a kernel is defined in: the kernels here
+# compile in sitl.plant's MEM_* layout and its _plant_step, so a change of those (the
+# environment block, issue 21) must touch this file, or its cached kernels go stale.
 @numba.njit(cache=True)
 def _record(k, plant_memory, wrench_at, sample, command, setpoints, rows):
     """Copy step k into row k (columns ROW_*): the plant's state (of `Plant.memory`), the sample,

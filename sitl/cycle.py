@@ -38,6 +38,9 @@ from sitl.plant import (
 )
 
 N_STATE = len(STATE_FIELDS)
+# numba's cache (cache=True) checks only the file a kernel is defined in: the kernels here
+# compile in sitl.plant's MEM_* layout and its _plant_step, so a change of those (the
+# environment block, issue 21) must touch this file, or its cached kernels go stale.
 
 # Columns of a recorder block: the plant's prefix of the one step-row layout (`quadwire.log_row`):
 # the TRUTH_FIELDS first (so a block slice is a TRUTH message), then the sample and the command.
