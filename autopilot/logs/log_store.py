@@ -378,6 +378,8 @@ def attach_flight_logs(vehicle, endpoint, root, boot_unix_s: float, truth_in_row
     logger = FlightLogger(files, vehicle.params, boot_unix_us=int(boot_unix_s * 1e6),
                           origin=(o.lat_deg, o.lon_deg, o.alt_m), info={"sys_uuid": f"quadpilot-{vehicle.sysid}"},
                           truth_in_rows=truth_in_rows)
+    if vehicle.world is not None:  # the one-process SITL knows its plant's world now; the split shell at the handshake
+        logger.info["sim_world"] = vehicle.world.to_json()
     logger.files = files
     endpoint.tap = logger.tap
     vehicle.commander.logging_healthy = logger.healthy  # SYS_STATUS's logging bit from the first message

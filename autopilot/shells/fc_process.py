@@ -904,6 +904,8 @@ class VehicleShell(FcShell):
         if world is not None:
             self.vehicle.mirror_world(world)
             self.say(f"plant world: {world.describe()}")
+            if self.logger is not None:  # every .ulg from now on says the world it was flown in
+                self.logger.info["sim_world"] = world.to_json()
 
     def _status_text(self) -> str:
         st = self.endpoint.stats

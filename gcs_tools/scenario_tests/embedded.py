@@ -52,7 +52,8 @@ class EmbeddedBackend:
             self.ulog_path = Path(ulog_path)
             o = v.origin
             self.logger = self.sim.logger = FlightLogger(self._open_log, params, boot_unix_us=0,
-                                                         origin=(o.lat_deg, o.lon_deg, o.alt_m))
+                                                         origin=(o.lat_deg, o.lon_deg, o.alt_m),
+                                                         info={"sim_world": v.world.to_json()})
 
     def _open_log(self, _t_s: float):
         n = self.logger.logs_opened
