@@ -32,7 +32,7 @@ the correlations (D3, D4) at every lag, not only as Ts -> 0. The filters are fix
 flight: h is `Environment.turbulence_alt` (not the vehicle's altitude), V the mean wind speed.
 
 The white noise is the plant's own seeded stream: a counter-based generator (SplitMix64 of the
-seed and the step, Box-Muller pairs), so step k's noise is a function of (seed, k) alone: the same in
+seed and the step, Marsaglia's polar method), so step k's noise is a function of (seed, k) alone: the same in
 the in-process and the split runs, whatever the order of the calls, bit for bit.
 
 Gusts g_i: the "1-cosine" discrete gust (`quadwire.plant_config.Gust`).
@@ -207,16 +207,27 @@ def _splitmix(x):
 
 
 @numba.njit(cache=True)
+def _uniform(h):
+    """A SplitMix64 output as a float in [-1, 1) (53 bits; the signed conversion is one instruction)."""
+    return float(np.int64(h >> _U64(11))) * (2.0 / 9007199254740992.0) - 1.0
+
+
+@numba.njit(cache=True)
 def _normal_pair(seed, k, i):
-    """Standard normal numbers 2i and 2i+1 of step k of the stream `seed` (Box-Muller of two
-    SplitMix64 uniforms: both its outputs, independent)."""
-    base = _U64(seed) * _U64(0x100000001B3) + _U64(k) * _U64(4) + _U64(i)
-    h1 = _splitmix(base)
-    h2 = _splitmix(h1 ^ _U64(0xD1B54A32D192ED03))
-    u1 = (float(h1 >> _U64(11)) + 1.0) * (1.0 / 9007199254740992.0)  # (0, 1]
-    angle = float(h2 >> _U64(11)) * (2.0 * math.pi / 9007199254740992.0)
-    r = math.sqrt(-2.0 * math.log(u1))
-    return r * math.cos(angle), r * math.sin(angle)
+    """Standard normal numbers 2i and 2i+1 of step k of the stream `seed`: Marsaglia's polar
+    method (1964) on SplitMix64 uniforms, both outputs independent. No trigonometry: ~3x cheaper
+    than Box-Muller here; the rejection loop (21 % of pairs) is a function of (seed, k, i) too."""
+    h = _splitmix(_U64(seed) * _U64(0x100000001B3) + _U64(k) * _U64(4) + _U64(i))
+    while True:
+        h = _splitmix(h)
+        u = _uniform(h)
+        h = _splitmix(h)
+        v = _uniform(h)
+        s = u * u + v * v
+        if 0.0 < s < 1.0:
+            break
+    f = math.sqrt(-2.0 * math.log(s) / s)
+    return u * f, v * f
 
 
 @numba.njit(cache=True)
@@ -253,7 +264,7 @@ def _advance_filter(env, at, x, n1, n2):
 @numba.njit(cache=True)
 def _advance_turbulence(env, k):
     """The shaping filters from step k to k+1 (exact discretisation, noise of step k: five of
-    the six normal numbers of three Box-Muller pairs)."""
+    the six normal numbers of three polar-method pairs)."""
     seed = int(env[ENV_SEED])
     a, b = _normal_pair(seed, k, 0)
     c, d = _normal_pair(seed, k, 1)
