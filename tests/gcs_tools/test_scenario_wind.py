@@ -5,8 +5,9 @@ sweep over wind speed. The default vehicle does not meet the target: with PX4 SI
 MPC_TILTMAX_AIR is 30 deg, which turbulence gusts (sigma_u 3 m/s at 5 m for W20 = 30 kt) exceed.
 Measured, seeds 0-3: LMI 12.1 / 6.2 / 9.9 / 24.4 m, EKF-LQR 12.2 / 6.2 / 10.0 / 24.8 m off the point,
 the tilt 30.9-31.1 deg (LMI) and 30.9-51.7 deg (EKF-LQR), no failsafe; in mean wind alone the
-position holds to 0.008 / 0.009 m, the tilt peaks at 30.6 / 44.3 deg leaving the
-ground). The target test is strict-xfail: it says so the day it passes."""
+position holds to 0.008 / 0.009 m, the tilt peaks at 30.6 / 44.3 deg leaving the ground; with
+MPC_TILTMAX_AIR = 45 (PX4's default) and light turbulence it holds to 0.24 / 0.25 m at 38 / 67 deg).
+The target test is strict-xfail: it says so the day it passes."""
 from pathlib import Path
 
 import pytest
