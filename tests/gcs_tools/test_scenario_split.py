@@ -54,6 +54,8 @@ def test_motor_failure_with_plant_noise_split_has_the_embedded_verdicts():
     world = PlantConfig.from_json(b.argv[b.argv.index("--plant-config") + 1])  # the one configuration
     assert (world.angle_noise_var, world.position_noise_var, world.velocity_noise_var) == (4e-6, 1e-4, 1e-4)
     assert world == sc.plant_config()
+    said = next(x for x in b.output if "plant world:" in x)  # the autopilot got it in the handshake
+    assert "angle_noise_var 4e-06, position_noise_var 0.0001, velocity_noise_var 0.0001" in said, said
     line = next(x for x in b.output if "plant: vehicle mode" in x)
     assert "angle_noise_var 4e-06, position_noise_var 0.0001, velocity_noise_var 0.0001" in line, line
     assert abs(s.values["failsafe"] - e.values["failsafe"]) < 0.1
