@@ -43,6 +43,7 @@ import pymap3d
 
 __all__ = [
     "wrap_pi",
+    "rotate_ned_to_frd",
     "enu_to_ned",
     "ned_to_enu",
     "euler_core_to_frd",
@@ -154,6 +155,17 @@ def body_rates_frd(phi: float, theta: float, phi_dot: float, theta_dot: float,
     """Body rates (rollspeed, pitchspeed, yawspeed) in FRD [rad/s], as ATTITUDE carries them."""
     p, q, r = body_rates_flu(phi, theta, phi_dot, theta_dot, psi_dot)
     return p, -q, -r
+
+
+def rotate_ned_to_frd(q, v) -> tuple[float, float, float]:
+    """Vector `v` in NED -> body FRD, with the attitude quaternion q = (w, x, y, z) (NED <- FRD):
+    v_b = q* v q = R(q)^T v (a rotation by the attitude, not a change of the frame convention)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return (r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz)
 
 
 @_scalar_map("UniTuple(float64, 4)(float64, float64, float64)")

@@ -223,8 +223,42 @@ COM_OF_LOSS_T = _declare("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-poi
 COM_OBL_ACT = _declare("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32)
 QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
                           "Sensor-sample loss timeout (simulation time); then land")
-SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 1, 0, 1, "",
-                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32)
+SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
+                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
+                          "DENIED, and MAVSDK reports DISABLED)", INT32)
+# -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------
+# Each one acts as in PX4, or is fixed at the one value that says what quadpilot does: a set to
+# any other value is refused with the current PARAM_VALUE and a STATUSTEXT naming the reason
+# (never accepted and ignored). An unknown name gets PARAM_ERROR (DOES_NOT_EXIST).
+COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
+                          "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
+                          "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
+COM_RC_IN_MODE = _declare("COM_RC_IN_MODE", 1, 1, 1, "",
+                          "Manual control input: fixed at 1, MAVLink MANUAL_CONTROL only (no RC receiver)", INT32)
+EKF2_HGT_REF = _declare("EKF2_HGT_REF", 1, 1, 1, "",
+                        "Height reference: fixed at 1, GNSS (the estimator fuses the position fix, not the baro)",
+                        INT32)
+SENS_BAR_AUTOCAL = _declare("SENS_BAR_AUTOCAL", 0, 0, 0, "",
+                            "Baro offset calibration against GNSS: fixed at 0 (no baro offset to calibrate)", INT32)
+MC_AIRMODE = _declare("MC_AIRMODE", 0, 0, 0, "",
+                      "Airmode: fixed at 0 (the allocation eq. (4) has no airmode; the LMI design keeps authority)",
+                      INT32)
+CA_FAILURE_MODE = _declare("CA_FAILURE_MODE", 0, 0, 0, "",
+                           "Control allocation on a motor failure: fixed at 0 (eq. (4) is not re-allocated; the "
+                           "observer estimates the fault)", INT32)
+FD_ACT_EN = _declare("FD_ACT_EN", 0, 0, 0, "",
+                     "Actuator (ESC current) failure detection: fixed at 0 (no ESC telemetry; QP_SAT_TTRI reports a "
+                     "fault beyond rotor authority)", INT32)
+MPC_XY_P = _declare("MPC_XY_P", 0.95, 0.95, 0.95, "1/s",
+                    "PX4's horizontal position gain: fixed (the position loop is eq. (12), gains QP_POS_P / QP_POS_I "
+                    "with QP_GAINS 1)")
+RTL_TYPE = _declare("RTL_TYPE", 0, 0, 0, "",
+                    "Return type: fixed at 0, straight to home (no rally points or mission landing)", INT32)
+RTL_APPR_FORCE = _declare("RTL_APPR_FORCE", 0, 0, 0, "",
+                          "Force approaches on return: fixed at 0 (no rally-point approaches)", INT32)
+MIS_TKO_LAND_REQ = _declare("MIS_TKO_LAND_REQ", 0, 0, 0, "",
+                            "Mission take-off/landing requirement: fixed at 0, none", INT32)
+
 FD_FAIL_R = _declare("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure")
 FD_FAIL_P = _declare("FD_FAIL_P", 60.0, 60.0, 180.0, "deg",
                      "Failure detector: pitch beyond this is an attitude failure")
@@ -370,6 +404,9 @@ class ParameterRegistry:
         # rounded) is never refused at a range end.
         coerced = self._coerce(spec, value)
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
+        if lo == hi and coerced != lo:
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name} is fixed at {spec.min:g} in quadpilot: {spec.description}")
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())

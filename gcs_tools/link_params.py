@@ -24,15 +24,18 @@ class ParamClient:
         Raises
         ------
         ParamError
-            No answer: the vehicle has no such parameter (the protocol has no error reply).
+            The vehicle has no such parameter (PARAM_ERROR, as PX4 answers; or no answer).
         """
         self._require_target()
         for _ in range(retries + 1):
             self.mav.param_request_read_send(self.target_system, self.target_component, name.encode("ascii"), -1)
             try:
-                m = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+                m = self.wait_for(("PARAM_VALUE", "PARAM_ERROR"), lambda m: m.param_id == name, timeout_s)
             except LinkTimeout:
                 continue
+            if m.get_type() == "PARAM_ERROR":
+                raise ParamError(f"parameter {name}: the vehicle has no such parameter (unknown parameter, "
+                                 f"PARAM_ERROR {m.error})")
             self._param_types[name] = m.param_type
             return decode_value(m.param_value, m.param_type)
         raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} requests (unknown parameter?)")

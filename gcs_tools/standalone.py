@@ -141,6 +141,7 @@ class Simulation:
     def poll(self, t_wall: float) -> list:
         self.report_events(t_wall)
         self.apply_faults()
+        self.vehicle.ground_truth(self.t, self.plant.state)   # HIL_STATE_QUATERNION
         out = self.vehicle.poll(self.t, t_wall)
         self.apply_faults()
         return out
@@ -260,7 +261,8 @@ def main(argv=None) -> int:
     endpoint = MavlinkEndpoint(links, sysid=sim.vehicle.sysid, compid=sim.vehicle.compid, signing_key=key)
     boot = time.time()
     sim.vehicle.attach_shell(unix_time=boot, links=range(len(links)),
-                             log_store=DirectoryLogStore(args.log_dir) if args.log_dir else None)
+                             log_store=DirectoryLogStore(args.log_dir) if args.log_dir else None,
+                             onboard_links=[i for i, c in enumerate(links) if c.name == "api"])
     if args.log_dir:
         sim.logger = attach_flight_logs(sim.vehicle, endpoint, args.log_dir, boot)
     server = StandaloneServer(sim, endpoint, speed=speed)

@@ -3,11 +3,14 @@
 * PARAM_REQUEST_LIST: every PARAM_VALUE, with param_count and param_index, in registry order
   (`ParamProtocol.handle` all at once; the process shells stream it at a rate with
   `ParamListStreams`, so a flood of requests cannot stall them).
-* PARAM_REQUEST_READ: by name (param_index = -1) or by index; unknown ones are not answered
-  (the protocol has no error reply for a read; the client times out, as with PX4).
+* PARAM_REQUEST_READ: by name (param_index = -1) or by index. An unknown name or index is
+  answered with PARAM_ERROR (345) MAV_PARAM_ERROR_DOES_NOT_EXIST to the sender, as PX4's
+  mavlink_parameters.cpp does (QGroundControl and MAVSDK end the request on it instead of
+  retrying until their timeout), and a STATUSTEXT for a human reading the console.
 * PARAM_SET: always answered with the parameter's current PARAM_VALUE, also when the value
-  was refused (out of range, not finite, wrong type); the reason goes out as STATUSTEXT. An
-  unknown name is answered with STATUSTEXT only (there is no value to send). A param_type
+  was refused (out of range, not finite, wrong type, a parameter fixed at one value); the
+  reason goes out as STATUSTEXT. An unknown name is answered with PARAM_ERROR
+  DOES_NOT_EXIST and a STATUSTEXT (there is no value to send). A param_type
   that is not a MAV_PARAM_TYPE a 4-byte field can carry (INT8 .. REAL32; not 64-bit types,
   not unknown numbers) is refused the same way, never taken as a float; so is a type that is
   not the parameter's (REAL32 for an INT32 parameter, an integer type for a REAL32 one: PX4's
@@ -68,6 +71,14 @@ def type_matches(spec_type: str, param_type: int) -> bool:
     return param_type == mavlink2.MAV_PARAM_TYPE_REAL32
 
 
+def does_not_exist(request, name: str, index: int, text: str) -> list:
+    """PARAM_ERROR DOES_NOT_EXIST to the request's sender, and a STATUSTEXT saying it."""
+    error = mavlink2.MAVLink_param_error_message(
+        request.get_srcSystem(), request.get_srcComponent(), name.encode("ascii", "replace")[:16],
+        index, mavlink2.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+    return [error, statustext(mavlink2.MAV_SEVERITY_WARNING, text)]
+
+
 def _name(param_id) -> str:
     if isinstance(param_id, bytes):
         param_id = param_id.decode("ascii", "replace")
@@ -96,13 +107,15 @@ class ParamProtocol:
             if msg.param_index >= 0:
                 if msg.param_index < len(self.registry):
                     return [self.value_message(msg.param_index)]
-                return []
+                return does_not_exist(msg, "", msg.param_index, f"param read: no index {msg.param_index}")
             name = _name(msg.param_id)
-            return [self.value_message(self.registry.index_of(name))] if name in self.registry else []
+            if name not in self.registry:
+                return does_not_exist(msg, name, -1, f"param read: unknown {name}")
+            return [self.value_message(self.registry.index_of(name))]
         if t == "PARAM_SET":
             name = _name(msg.param_id)
             if name not in self.registry:
-                return [statustext(mavlink2.MAV_SEVERITY_WARNING, f"param set: unknown {name}")]
+                return does_not_exist(msg, name, -1, f"param set: unknown {name}")
             replies = [self.value_message(self.registry.index_of(name))]
             if msg.param_type not in CARRIED_TYPES:
                 replies.append(statustext(mavlink2.MAV_SEVERITY_WARNING,

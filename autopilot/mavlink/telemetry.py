@@ -17,7 +17,7 @@ import math
 
 from autopilot.mavlink.dialect import mavlink2 as M
 
-__all__ = ["DEFAULT_RATES_HZ", "PX4_RATES_HZ", "TelemetryScheduler"]
+__all__ = ["DEFAULT_RATES_HZ", "ONBOARD_RATES_HZ", "PX4_RATES_HZ", "TelemetryScheduler"]
 
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -46,6 +46,9 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
     M.MAVLINK_MSG_ID_VIBRATION: 0.5,
     M.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
+    # Issue 20: off until asked (MAVSDK set_rate_ground_truth / set_rate_actuator_output_status).
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0,
+    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
 }
 """Default stream rates [Hz of simulation time] (0: off until SET_MESSAGE_INTERVAL asks); every
 id here can also be requested once with MAV_CMD_REQUEST_MESSAGE. MAVLINK.md compares them with
@@ -65,6 +68,32 @@ PX4_RATES_HZ = {
 """PX4's rates on a GCS link in its "normal" mode (mavlink_main.cpp configure_streams_to_default),
 for the table in MAVLINK.md. SYSTEM_TIME (1 Hz), ODOMETRY (30 Hz) and HIGHRES_IMU (50 Hz) PX4
 streams on its onboard (API) link only; MISSION_CURRENT comes from its mission manager."""
+
+
+ONBOARD_RATES_HZ = {
+    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
+    M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 10.0,
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 10.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
+}
+"""PX4's onboard profile (mavlink_main.cpp, MAVLINK_MODE_ONBOARD, the mode of its API link
+14540), for the streams quadpilot has: a link given it (`TelemetryScheduler.use_profile`)
+sends these rates, the rest at `DEFAULT_RATES_HZ`. Differences: ATTITUDE 50 Hz (PX4: 100; the
+boundary budget, and MAVSDK's attitude comes from ATTITUDE_QUATERNION), GPS_RAW_INT 10 Hz
+(PX4: every GNSS sample), as the GNSS model's rate."""
 
 
 class TelemetryScheduler:
@@ -103,6 +132,7 @@ class TelemetryScheduler:
         self._seen: set[int] = set()
         self._link_set: set[int] | None = None                  # _all_links() as a set, cached
         self._earliest = -math.inf                              # no call before this has work
+        self._profile: dict[int, dict[int, float]] = {}         # link -> {mid: its default interval}
 
     @property
     def links(self):
@@ -148,6 +178,16 @@ class TelemetryScheduler:
             return interval_us * 1e-6
         return None
 
+    def use_profile(self, link: int, rates_hz: dict) -> None:
+        """Give `link` its own default rates (PX4's per-mode stream sets, e.g. the onboard
+        profile of the API link): they are that link's rates until a SET_MESSAGE_INTERVAL,
+        and what interval 0 restores there."""
+        profile = self._profile.setdefault(link, {})
+        for mid, hz in rates_hz.items():
+            if mid in self.default_interval:
+                profile[mid] = 1.0 / hz if hz > 0 else math.inf
+                self.set_interval(mid, profile[mid] * 1e6 if hz > 0 else -1, 0.0, link)
+
     def set_interval(self, msg_id: int, interval_us: float, t_sim: float, link: int | None = None) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default, > 0 sets [us].
 
@@ -166,7 +206,9 @@ class TelemetryScheduler:
             return True
         self.seen(link)
         per = self._link_interval.setdefault(msg_id, {})
-        if interval_us == 0:
+        if interval_us == 0 and msg_id in self._profile.get(link, {}):
+            per[link] = self._profile[link][msg_id]     # the link's own default
+        elif interval_us == 0:
             per.pop(link, None)
             if not per:
                 del self._link_interval[msg_id]

@@ -361,10 +361,8 @@ class FcShell:
             self.say(line)
 
     def _truth(self, buf) -> None:
-        """Ground-truth rows of the plant (forwarded only when logging: `VehicleShell`)."""
-        run, _k0, rows = wire.decode_truth(buf)
-        if self.logger is not None and run == self.run_id:
-            self.logger.truth(rows)
+        """Ground-truth rows of the plant: only `VehicleShell` subscribes to them."""
+        wire.decode_truth(buf)
 
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
@@ -586,8 +584,8 @@ class VehicleShell(FcShell):
         self.endpoint = endpoint
         self.logger = logger
         self._rows_key = self._rows = None
-        if logger is not None:
-            self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
+        # The plant's truth rows: HIL_STATE_QUATERNION (and, when logging, the logs' truth).
+        self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
@@ -614,6 +612,17 @@ class VehicleShell(FcShell):
         self._paused_beat, self._paused_told = -math.inf, False
         self.paused_refused = 0
         """Commands refused while the plant was paused."""
+
+    def _truth(self, buf) -> None:
+        """Ground-truth rows of the plant: the latest to the vehicle (HIL_STATE_QUATERNION;
+        the two last rows, a step apart, give its acceleration), all to the logger when logging."""
+        run, _k0, rows = wire.decode_truth(buf)
+        if run != self.run_id or len(rows) == 0:
+            return
+        for row in rows[-2:]:
+            self.vehicle.ground_truth(float(row[wire.TRUTH_T]), row[wire.TRUTH_STATE:wire.TRUTH_WRENCH])
+        if self.logger is not None:
+            self.logger.truth(rows)
 
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
@@ -992,7 +1001,8 @@ def _vehicle(args):
     boot = time.time()
     log_dir = getattr(args, "log_dir", "")
     vehicle.attach_shell(unix_time=boot, links=range(len(links)),  # SYSTEM_TIME, per-link rates, logs
-                         log_store=DirectoryLogStore(log_dir) if log_dir else None)
+                         log_store=DirectoryLogStore(log_dir) if log_dir else None,
+                         onboard_links=[i for i, c in enumerate(links) if c.name == "api"])
     logger = attach_flight_logs(vehicle, endpoint, log_dir, boot, truth_in_rows=False) if log_dir else None
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)

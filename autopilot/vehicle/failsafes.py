@@ -33,6 +33,10 @@ _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
 # NAV_DLL_ACT (GCS loss), NAV_RCL_ACT (manual-control loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
 _FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
 _RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
+# COM_RCL_EXCEPT: the bit that exempts an automatic mode from the manual-control loss failsafe
+# (PX4's); POSCTL/ALTCTL always act on it, RTL / land / take-off never do.
+_RCL_EXCEPT_BIT = {Mode.MISSION: 1, Mode.LOITER: 2, Mode.OFFBOARD: 4}
+_STICK_MODES = (Mode.POSCTL, Mode.ALTCTL)
 
 
 class Failsafes:
@@ -106,9 +110,16 @@ class Failsafes:
         self._check_sensors(t_sim)
         self._check_attitude(t_sim)
 
+    def _manual_loss_acts(self, mode: Mode) -> bool:
+        """Whether a manual-control loss is a failsafe in `mode` (COM_RCL_EXCEPT, as PX4)."""
+        if mode in _STICK_MODES:
+            return True
+        bit = _RCL_EXCEPT_BIT.get(mode)
+        return bit is not None and not self.params.get_int(P.COM_RCL_EXCEPT) & bit
+
     def _check_manual(self, t_sim: float, t_wall: float) -> None:
         st, manual = self.status, self.manual
-        if st.mode not in (Mode.POSCTL, Mode.ALTCTL) or not manual.link.seen or manual.lost:
+        if not self._manual_loss_acts(st.mode) or not manual.link.seen or manual.lost:
             return
         if not manual.link.expired(t_sim, t_wall, self.params[P.COM_RC_LOSS_T]):
             return
@@ -121,8 +132,9 @@ class Failsafes:
         st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
         self.failsafe_events.append("manual_lost")
         if mode is not None:
-            self._enter(mode, t_sim)
-        else:  # 0: stay in the mode, sticks centred (brake and hold)
+            if mode != st.mode:
+                self._enter(mode, t_sim)
+        elif st.mode in _STICK_MODES:  # 0: stay in the mode, sticks centred (brake and hold)
             self.navigator.hold(t_sim)
             self.navigator.heading.keep()
             manual.release()

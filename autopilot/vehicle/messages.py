@@ -22,6 +22,7 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
+from autopilot.vehicle.ground_truth import GroundTruth
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
@@ -288,6 +289,8 @@ class MessageBuilder:
         """Unix time [s] at simulation time 0, given by the shell (None: unknown, SYSTEM_TIME
         then says time_unix_usec = 0 and FLIGHT_INFORMATION's UTC times are 0)."""
         self.record = FlightRecord()
+        self.truth = GroundTruth(status, quad.g)
+        """The plant's true state, from the shell (`Vehicle.ground_truth`): HIL_STATE_QUATERNION."""
         self._rotors = np.zeros(4)
         self._omega_ref = 2.0 * math.sqrt(quad.m * quad.g / (4.0 * quad.b))
         # Messages about the vehicle's state (no sample needed) and about its motion.
@@ -306,6 +309,7 @@ class MessageBuilder:
         self._timed_builders = {
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             M.MAVLINK_MSG_ID_FLIGHT_INFORMATION: self.flight_information,
+            M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: lambda _t: self.truth.message(),
         }
         self._motion_builders = {
             M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
@@ -325,6 +329,7 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
             M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: self._nav_controller_output,
             M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             M.MAVLINK_MSG_ID_VIBRATION: self._vibration,
         }
 
@@ -600,16 +605,26 @@ class MessageBuilder:
         The vehicle does not see the plant's rotor speeds: these are eq. (4)
         (`quadwire.mixing.rotor_speeds`) applied to the commanded wrench, unsaturated, so a motor
         fault in the plant does not show here."""
-        if not self.status.armed:
-            pwm = [900] * 4
-        elif not self.status.flying:
-            pwm = [1000] * 4
-        else:
-            c = self.controller.fc.command
-            rotor_speeds(float(c[0]), float(c[1]), float(c[2]), float(c[3]), self.quad.b, self.quad.d, math.inf,
-                         self._rotors)
-            pwm = [max(1000, min(2000, int(round(1000 + 1000 * w / self._omega_ref)))) for w in self._rotors]
+        pwm = self._pwm()
         return M.MAVLink_servo_output_raw_message(int(float(s[0]) * 1e6) & 0xFFFFFFFF, 0, *pwm, *([0] * 12))
+
+    def _pwm(self) -> list[int]:
+        """The four motor outputs [us] of SERVO_OUTPUT_RAW (see there)."""
+        if not self.status.armed:
+            return [900] * 4
+        if not self.status.flying:
+            return [1000] * 4
+        c = self.controller.fc.command
+        rotor_speeds(float(c[0]), float(c[1]), float(c[2]), float(c[3]), self.quad.b, self.quad.d, math.inf,
+                     self._rotors)
+        return [max(1000, min(2000, int(round(1000 + 1000 * w / self._omega_ref)))) for w in self._rotors]
+
+    def _actuator_output_status(self, mid, s, t, requested):
+        """ACTUATOR_OUTPUT_STATUS (375, on request: MAVSDK's set_rate_actuator_output_status):
+        the four motor outputs of SERVO_OUTPUT_RAW [us], active = 4 (PX4: the output count)."""
+        pwm = self._pwm()
+        return M.MAVLink_actuator_output_status_message(int(float(s[0]) * 1e6), len(pwm),
+                                                        [float(v) for v in pwm] + [0.0] * 28)
 
     def _vibration(self, mid, s, t, requested):
         """VIBRATION: no vibration model (the plant's sensor noise is on angles and positions,
@@ -618,12 +633,5 @@ class MessageBuilder:
 
 
 def _rotate_to_body(q, v):
-    """Vector `v` in NED -> body FRD, with the attitude quaternion q = (w, x, y, z) (NED <- FRD):
-    v_b = q* v q (a rotation by the attitude, not a change of the frame convention)."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # R(q)^T v, R the rotation matrix of q.
-    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    return (r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz)
+    """Vector `v` in NED -> body FRD, with the attitude quaternion q = (w, x, y, z) (NED <- FRD)."""
+    return frames.rotate_ned_to_frd(q, v)

@@ -47,7 +47,7 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.ftp import FtpServer, vehicle_tree
 from autopilot.mavlink.log_transfer import LogTransfer
 from autopilot.mavlink.params import ParamProtocol
-from autopilot.mavlink.telemetry import TelemetryScheduler
+from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.commands import handle_command
@@ -135,13 +135,17 @@ class Vehicle:
     # =========================================================================================
     # Incoming messages
     # =========================================================================================
-    def attach_shell(self, unix_time: float | None = None, links=None, log_store=None) -> None:
+    def attach_shell(self, unix_time: float | None = None, links=None, log_store=None,
+                     onboard_links=()) -> None:
         """What only the shell knows: `unix_time` [s] at simulation time 0 (SYSTEM_TIME,
-        FLIGHT_INFORMATION), the indices of its links (per-link telemetry), and a log store
+        FLIGHT_INFORMATION), the indices of its links (per-link telemetry), the links that get
+        PX4's onboard stream profile (`onboard_links`: the API link), and a log store
         (`autopilot.logs.log_store.DirectoryLogStore` or any object with entries() and
         read(id, offset, n)) served by log download and FTP's ``log/``."""
         self.messages.unix_epoch_s = unix_time
         self.telemetry.links = None if links is None else list(links)
+        for link in onboard_links:
+            self.telemetry.use_profile(link, ONBOARD_RATES_HZ)
         if log_store is not None:
             self.log_transfer = LogTransfer(log_store, self.sysid)
             self.ftp.tree = vehicle_tree(self.params, log_store)
@@ -238,6 +242,11 @@ class Vehicle:
     def prearm_failures(self, t_sim: float) -> list[str]:
         """Reasons arming is refused now (empty: armable)."""
         return self.commander.prearm_failures(t_sim)
+
+    def ground_truth(self, t_sim: float, state) -> None:
+        """The plant's true state (`quadwire.signals.STATE_FIELDS`, core frame) at simulation
+        time t_sim [s], from the shell: reported as HIL_STATE_QUATERNION, never flown on."""
+        self.messages.truth.observe(t_sim, state)
 
     def report(self, event: str, t_sim: float, t_wall: float) -> str:
         """An event a process shell saw (`autopilot.vehicle.failsafes.SHELL_EVENTS`: "plant_lost",

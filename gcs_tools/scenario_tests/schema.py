@@ -582,6 +582,10 @@ class Scenario(_Model):
         p[P.QP_CTRL] = 0 if self.vehicle.controller == "lmi" else 1
         p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT] = (self.vehicle.home.lat, self.vehicle.home.lon,
                                                                 self.vehicle.home.alt)
+        if any(ev.do.kind == "fault" for ev in self.timeline):
+            # Injection is off by default (PX4's SYS_FAILURE_EN 0); a scenario that injects faults
+            # turns it on, as PX4's failure tests do, unless its file says otherwise.
+            p.setdefault(P.SYS_FAILURE_EN, 1)
         return p
 
 

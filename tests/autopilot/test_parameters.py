@@ -123,4 +123,7 @@ def test_parameters_are_read_through_their_handles_not_by_string():
     assert isinstance(P.MPC_XY_CRUISE, P.Param) and P.MPC_XY_CRUISE == "MPC_XY_CRUISE"
     assert P.MPC_XY_CRUISE.unit == "m/s" and P.MPC_XY_CRUISE.range == (0.2, 10.0)
     assert [n for n in used if n not in names] == []  # no handle that is not a declaration
-    assert sorted(names - used) == ["SYS_AUTOSTART"]  # read by the registry's users as a list only
+    # SYS_AUTOSTART is read by the registry's users as a list only; a PX4 parameter fixed at
+    # one value (min == max: issue 20) is declared to answer clients, and no code reads it.
+    fixed = {s.name for s in P.PARAMETERS if s.min == s.max}
+    assert sorted(names - used - fixed) == ["SYS_AUTOSTART"]

@@ -182,6 +182,7 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
     with standalone(speed=10.0) as (_proc, gcs_port, api_port):
         with MavlinkLink(f"udpin:127.0.0.1:{api_port}") as link, link.recording() as tel:
             link.connect(timeout_s=20)
+            link.param_set("SYS_FAILURE_EN", 1)   # PX4's default 0: injection denied
             link.wait_prearm()
             link.takeoff(altitude)          # disarmed: AUTO.TAKEOFF, flown at arming
             link.arm()

@@ -73,6 +73,7 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
             gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and gcs.armed(m), 10)
             gcs.mav.param_set_send(gcs.conn.target_system, 1, b"COM_DL_LOSS_T", 20.0, M.MAV_PARAM_TYPE_REAL32)
             gcs.recv("PARAM_VALUE", lambda m: m.param_id == "COM_DL_LOSS_T" and m.param_value == 20.0, 10)
+            gcs.enable_failure_injection()
             ack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_SLOW, 2, 0.5)
             assert ack.result == M.MAV_RESULT_ACCEPTED
             gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not gcs.armed(m), 20)

@@ -11,6 +11,7 @@ from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
 
 def _hover_udp(gcs, altitude):
     gcs.connect()
+    gcs.enable_failure_injection()
     gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 10)
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + altitude)
@@ -34,7 +35,7 @@ def _record(gcs, t_from, t_to):
 
 def _reference(altitude, t_takeoff, t_end, fault=None, **kw):
     """The same flight in process: take-off at (about) the same time, fault as given."""
-    d = Driver(**kw)
+    d = Driver(params={"SYS_FAILURE_EN": 1}, **kw)
     d.run(max(t_takeoff - 0.02, 0.0))
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + altitude)

@@ -65,6 +65,7 @@ def test_split_vehicle_flies_a_mission_over_mavlink(spawn, gcs_ports):
         t_start = time.monotonic()
         hb = gcs.connect(START_TIMEOUT)
         t_connect = time.monotonic() - t_start
+        gcs.enable_failure_injection()   # PX4's default SYS_FAILURE_EN is 0
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 == 12 and hb.type == M.MAV_TYPE_QUADROTOR
         assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert _px4_main_sub(hb)[0] in range(1, 9)  # a PX4 main mode
@@ -128,6 +129,7 @@ def test_paper_additive_fault_over_mavlink_reaches_the_plant_through_the_wire(sp
     up = spawn(sitl_up(gcs_port, api_port, "--no-rotor-limits"))
     try:
         gcs.connect(START_TIMEOUT)
+        gcs.enable_failure_injection()
         gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 20)
         # Motor faults need rotor limits: the autopilot learnt from the plant that it has none.
         nack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1)

@@ -92,7 +92,7 @@ def _goto(d: Driver, x, y, z):
 def _setup(controller: str, phase: str):
     """A vehicle in `phase`; returns (driver, recorder)."""
     kw = {"rotor_limits": False} if phase == "fault" else {}
-    d = Driver({"QP_CTRL": 0 if controller == "lmi" else 1}, speed=20.0, **kw)
+    d = Driver({"QP_CTRL": 0 if controller == "lmi" else 1, "SYS_FAILURE_EN": 1}, speed=20.0, **kw)
     rec = Recorder(d)
     d.run(0.5)
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED

@@ -48,7 +48,7 @@ def test_detector_triggers_after_the_trigger_time_only():
 
 
 def test_motor_failure_flip_is_detected_terminated_and_disarmed_on_the_ground():
-    d = Driver({"QP_CTRL": 0}, speed=20.0)
+    d = Driver({"QP_CTRL": 0, "SYS_FAILURE_EN": 1}, speed=20.0)
     d.run(0.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 8.0)
@@ -86,7 +86,7 @@ def test_motor_failure_flip_is_detected_terminated_and_disarmed_on_the_ground():
 
 
 def test_report_only_keeps_flying_and_a_disarm_in_the_air_names_the_reason():
-    d = Driver({"QP_CTRL": 0, "QP_FD_ACT": 0}, speed=20.0)
+    d = Driver({"QP_CTRL": 0, "QP_FD_ACT": 0, "SYS_FAILURE_EN": 1}, speed=20.0)
     d.run(0.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 8.0)

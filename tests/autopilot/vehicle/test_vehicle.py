@@ -335,7 +335,8 @@ def test_message_interval_in_simulation_time():
 def test_param_protocol_answers_every_set():
     d = Driver()
     r = d.send(M.MAVLink_param_set_message(1, 1, b"NO_SUCH", 1.0, M.MAV_PARAM_TYPE_REAL32))
-    assert r[0].get_type() == "STATUSTEXT" and "unknown" in r[0].text
+    assert r[0].get_type() == "PARAM_ERROR" and r[0].error == M.MAV_PARAM_ERROR_DOES_NOT_EXIST
+    assert r[1].get_type() == "STATUSTEXT" and "unknown" in r[1].text
     import struct
     as_float = struct.unpack("<f", struct.pack("<i", 3))[0]
     r = d.send(M.MAVLink_param_set_message(1, 1, b"NAV_DLL_ACT", as_float, M.MAV_PARAM_TYPE_INT32))
@@ -343,7 +344,7 @@ def test_param_protocol_answers_every_set():
     r = d.send(M.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", math.nan, M.MAV_PARAM_TYPE_REAL32))
     assert r[0].param_value == pytest.approx(1.0) and "not finite" in r[1].text
     r = d.send(M.MAVLink_param_request_read_message(1, 1, b"", 999))
-    assert r == []
+    assert r[0].get_type() == "PARAM_ERROR" and (r[0].param_index, r[0].param_id) == (999, "")
 
 
 def test_attitude_and_position_telemetry_signs_through_the_vehicle():

@@ -1,0 +1,245 @@
+"""Run PX4's MAVSDK integration tests against `sitl up`, one fresh vehicle per test case.
+
+    python tools/px4_mavsdk_tests.py /work/px4_mavsdk_tests                # every test case
+    python tools/px4_mavsdk_tests.py DIR -k offboard --speed 2 --timeout 600
+    python tools/px4_mavsdk_tests.py DIR --markdown results.md             # also a table file
+
+PX4's tests (PX4-Autopilot ``test/mavsdk_tests``, the Python files) are not ours: fetch them into
+a folder outside the project and point this script at it. They need the native MAVSDK 4 binding
+(``mavsdk==4.0.6``, import name ``mavsdk`` like the gRPC 3.x one, so it lives in its own venv:
+``--python /work/venv-px4/bin/python``). Like PX4's ``mavsdk_test_runner.py``, each test case
+gets its own vehicle: `sitl up` on a free Zenoh port and a free API port, the test connects with
+``--url udpin://0.0.0.0:PORT``, the vehicle is stopped after it. A test case that runs longer
+than ``--timeout`` wall seconds is stopped and counted as a timeout. A script-style test (no
+pytest test functions, a ``--url`` option: ``test_mavlink_param_validation.py``) is run as a
+script with this interpreter, which has pymavlink.
+
+Test cases of airframes or hardware quadpilot does not simulate are listed as excluded, with
+the reason, and not run (``--all`` runs them too). The table printed at the end has one row per
+test case: result (passed, failed, error, timeout, excluded) and the first failure's message.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from quadwire.transport import free_port_pair
+
+HERE = Path(__file__).resolve().parent.parent
+
+# (substring of the test id, reason): airframes, sensors and simulators quadpilot does not have.
+EXCLUDED = (
+    ("test_vtol_", "VTOL airframe"),
+    ("test_sih_xvert", "VTOL (tailsitter) airframe"),
+    ("test_fw_", "fixed-wing airframe"),
+    ("test_multicopter_control_allocation", "hexarotor control allocation (SIH/typhoon hexa)"),
+    ("test_detected_motor_failure", "hexarotor control allocation (6 motors, CA_FAILURE_MODE)"),
+    ("test_undetected_motor_failure", "hexarotor control allocation (6 motors)"),
+    ("test_multicopter_optical_flow", "optical flow sensor"),
+    ("test_multicopter_takeoff_local", "optical flow vehicle without GNSS (sihsim_quadx_flow)"),
+    ("test_calibration", "SIH sensor calibration (simulator_sih orient over the MAVLink shell)"),
+    ("test_blind_descent", "SIH thrust parameter SIH_T_MAX"),
+    ("test_home_yaw_captured", "SIH GNSS parameters (SIM_GPS_USED, EKF2_SENS_EN)"),
+    ("test_sih_", "SIH simulator internals"),
+    ("test_precision_land", "landing target sensor (vision target)"),
+    ("test_multicopter_terrain", "SIH synthetic terrain and a rangefinder"),
+    ("test_multicopter_ekf_failover", "two IMUs and two estimator instances (SIH)"),
+    ("test_multicopter_gnss_failover", "two GNSS receivers (SIH)"),
+)
+
+FAIL_LINE = re.compile(r"^(FAILED|ERROR) (\S+)(?: - (.*))?$")
+
+
+def excluded_reason(test_id: str) -> str | None:
+    for key, reason in EXCLUDED:
+        if key in test_id:
+            return reason
+    return None
+
+
+def collect(python: str, folder: Path, keyword: str | None) -> tuple[list[str], dict[str, str]]:
+    """Test ids of the pytest tests and of the script-style tests in `folder`, and the modules
+    that failed to import, with pytest's reason."""
+    argv = [python, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+            "--continue-on-collection-errors", str(folder)]
+    if keyword:
+        argv += ["-k", keyword]
+    out = subprocess.run(argv, cwd=folder, capture_output=True, text=True)
+    ids = [line.strip() for line in out.stdout.splitlines() if "::" in line and " " not in line.strip()]
+    errors = {}
+    for block in out.stdout.split("ERROR collecting ")[1:]:
+        module = block.split()[0]
+        reason = next((line[1:].strip() for line in block.splitlines() if line.startswith("E ")), "")
+        errors[module] = "collection: " + reason
+    if not ids and not errors and out.returncode not in (0, 5):
+        raise SystemExit(f"collection failed:\n{out.stdout}\n{out.stderr}")
+    for path in sorted(folder.glob("test_*.py")):
+        text = path.read_text(errors="replace")
+        if "def test_" not in text and "--url" in text and (not keyword or keyword in path.name):
+            ids.append(path.name)
+    return sorted(set(ids)), errors
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_heartbeat(port: int, timeout_s: float) -> bool:
+    """Wait for the vehicle's first MAVLink 2 HEARTBEAT on the API port, then free the port
+    for the test. PX4 boots in seconds; a cold `sitl up` (numba compiling) can take longer
+    than the tester's 25 s connection timeout, which would fail every first test."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("0.0.0.0", port))
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            s.settimeout(left)
+            try:
+                data = s.recv(2048)
+            except TimeoutError:
+                return False
+            if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
+                return True
+    return False
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        return
+    for sig, wait_s in ((signal.SIGINT, 10), (signal.SIGTERM, 5), (signal.SIGKILL, 5)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(wait_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def first_failure(output: str) -> str:
+    """The first failure's message: pytest's short summary line, else the first `E` line."""
+    for line in output.splitlines():
+        m = FAIL_LINE.match(line.strip())
+        if m and m.group(3):
+            return m.group(3).strip()
+    for line in output.splitlines():
+        if line.startswith("E "):
+            return line[1:].strip()
+    for line in output.splitlines():
+        if "[\x1b[31mFAIL" in line or "FAIL\x1b" in line:
+            return re.sub(r"\x1b\[\d+m", "", line).strip()
+    tail = [line for line in output.splitlines() if line.strip()]
+    return tail[-1].strip() if tail else ""
+
+
+def run_one(test_id: str, args, folder: Path, log_dir: Path) -> tuple[str, str, float]:
+    """Run one test case against a fresh `sitl up`; (result, first failure, wall seconds)."""
+    api_port = _free_udp_port()
+    sitl_argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--api", f"127.0.0.1:{api_port}",
+                 "--gcs", "", "--no-log", "--port", str(free_port_pair())]
+    if args.speed is not None:
+        sitl_argv += ["--speed", f"{args.speed:g}"]
+    env = dict(os.environ, PYTHONPATH=str(HERE), PYTHONUNBUFFERED="1")
+    safe = re.sub(r"[^\w.-]+", "_", test_id)
+    with open(log_dir / f"{safe}.sitl.log", "w") as sitl_log:
+        sitl = subprocess.Popen(sitl_argv, cwd=HERE, env=env, stdout=sitl_log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    if not wait_for_heartbeat(api_port, args.boot_timeout):
+        _stop(sitl)
+        return "error", f"no HEARTBEAT from sitl up on the API link in {args.boot_timeout:g} s", 0.0
+    if "::" in test_id:
+        argv = [args.python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--tb=short", "-rfE",
+                test_id, "--url", f"udpin://0.0.0.0:{api_port}"]
+        if args.speed is not None:
+            argv += ["--speed-factor", f"{args.speed:g}"]
+    else:
+        argv = [sys.executable, str(folder / test_id), "--url", f"udpin:0.0.0.0:{api_port}"]
+    t0 = time.monotonic()
+    result = "error"
+    try:
+        test = subprocess.Popen(argv, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                start_new_session=True)
+        try:
+            output, _ = test.communicate(timeout=args.timeout)
+            if "::" in test_id:
+                result = {0: "passed", 1: "failed"}.get(test.returncode, "error")
+                if test.returncode == 0 and " skipped" in output and " passed" not in output:
+                    result = "skipped"
+            else:
+                result = "passed" if test.returncode == 0 else "failed"
+        except subprocess.TimeoutExpired:
+            _stop(test)
+            output, _ = test.communicate()
+            result = "timeout"
+    finally:
+        _stop(sitl)
+    wall_s = time.monotonic() - t0
+    (log_dir / f"{safe}.test.log").write_text(output)
+    reason = "" if result == "passed" else first_failure(output)
+    if result == "timeout":
+        reason = f"no result in {args.timeout:g} s; last: {reason}"
+    return result, reason, wall_s
+
+
+def table(rows: list[tuple[str, str, str]]) -> str:
+    lines = ["| test case | result | first failure / reason |", "| --- | --- | --- |"]
+    for test_id, result, reason in rows:
+        reason = reason.replace("|", "\\|")
+        if len(reason) > 220:
+            reason = reason[:217] + "..."
+        lines.append(f"| `{test_id}` | {result} | {reason} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder", type=Path, help="PX4's test/mavsdk_tests Python files (outside the project)")
+    ap.add_argument("--python", default="/work/venv-px4/bin/python",
+                    help="interpreter with mavsdk 4.x and pytest (default /work/venv-px4/bin/python)")
+    ap.add_argument("-k", dest="keyword", default=None, help="pytest -k expression of the cases to run")
+    ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds per test case (default 900)")
+    ap.add_argument("--boot-timeout", type=float, default=180.0,
+                    help="wall seconds for `sitl up` to send its first HEARTBEAT (default 180)")
+    ap.add_argument("--speed", type=float, default=None, help="sitl up --speed N (default: 1x)")
+    ap.add_argument("--all", action="store_true", help="run the excluded cases too")
+    ap.add_argument("--logs", type=Path, default=Path("px4_mavsdk_logs"),
+                    help="logs per case (default ./px4_mavsdk_logs)")
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the table to this file")
+    args = ap.parse_args(argv)
+    folder = args.folder.resolve()
+    args.logs.mkdir(parents=True, exist_ok=True)
+    ids, errors = collect(args.python, folder, args.keyword)
+    print(f"{len(ids)} test cases in {folder}, {len(errors)} modules that do not import", flush=True)
+    rows = [(module, "error", reason) for module, reason in sorted(errors.items())]
+    for i, test_id in enumerate(ids, 1):
+        reason = excluded_reason(test_id)
+        if reason is not None and not args.all:
+            rows.append((test_id, "excluded", reason))
+            print(f"[{i}/{len(ids)}] {test_id}: excluded ({reason})", flush=True)
+            continue
+        result, first, wall_s = run_one(test_id, args, folder, args.logs.resolve())
+        rows.append((test_id, result, first))
+        print(f"[{i}/{len(ids)}] {test_id}: {result} in {wall_s:.0f} s {first}", flush=True)
+        if args.markdown:
+            args.markdown.write_text(table(rows) + "\n")
+    counts = {r: sum(1 for row in rows if row[1] == r) for r in ("passed", "failed", "error", "timeout",
+                                                               "skipped", "excluded")}
+    print(table(rows))
+    print(", ".join(f"{n} {r}" for r, n in counts.items() if n))
+    if args.markdown:
+        args.markdown.write_text(table(rows) + "\n")
+    return 0 if counts["failed"] + counts["error"] + counts["timeout"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
