@@ -95,7 +95,8 @@ class Vehicle:
         self.quad = quad
         self.sysid = p.get_int(P.MAV_SYS_ID)
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
-        self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
+        # In doubles, as given (`ParameterRegistry.exact`), not the float32 of PARAM_VALUE.
+        self.origin = frames.GeodeticOrigin(p.exact(P.QP_HOME_LAT), p.exact(P.QP_HOME_LON), p.exact(P.QP_HOME_ALT))
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
@@ -198,12 +199,15 @@ class Vehicle:
         return []
 
     def _announce_param(self, replies: list, link: int) -> None:
-        """A PARAM_SET's PARAM_VALUE goes to every other link too (as PX4 broadcasts it), so a
-        second GCS learns what the first one changed."""
-        others = [k for k in self.telemetry.all_links() if k != link]
+        """A PARAM_SET's PARAM_VALUE goes to every link at the next boundary too, as PX4
+        broadcasts a changed parameter after its reply (mavlink_parameters.cpp,
+        send_untransmitted): a second GCS learns what the first one changed, and a client
+        that watches a parameter (MAVSDK's Failure plugin and SYS_FAILURE_EN) sees it change
+        outside its own set request."""
+        links = sorted(set(self.telemetry.all_links()) | {link})
         for msg in replies:
             if msg.get_type() == "PARAM_VALUE":
-                self.status.outbox.extend((k, msg) for k in others)
+                self.status.outbox.extend((k, msg) for k in links)
 
     def _set_current(self, seq: int, t: float) -> list:
         if not self.navigator.missions.set_current(seq, t):
