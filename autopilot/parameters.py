@@ -155,6 +155,12 @@ def _declare(name: str, default: float, lo: float, hi: float, unit: str, descrip
     return Param(spec)
 
 
+def _fixed(name: str, value: float, unit: str, why: str, type: str = INT32) -> Param:
+    """A PX4 parameter quadpilot has at one value only (range [value, value]); `why` says what
+    quadpilot does, and a set of another value is refused with it."""
+    return _declare(name, value, value, value, unit, f"fixed at {value:g}: {why}", type)
+
+
 _EKF = PAPER_GAINS["ekf_lqr_surveillance"]
 
 # -- the declarations: each is the parameter's handle (`Param`), read as ``params[P.NAME]`` ------
@@ -233,31 +239,19 @@ SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
 COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
                           "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
                           "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
-COM_RC_IN_MODE = _declare("COM_RC_IN_MODE", 1, 1, 1, "",
-                          "Manual control input: fixed at 1, MAVLink MANUAL_CONTROL only (no RC receiver)", INT32)
-EKF2_HGT_REF = _declare("EKF2_HGT_REF", 1, 1, 1, "",
-                        "Height reference: fixed at 1, GNSS (the estimator fuses the position fix, not the baro)",
-                        INT32)
-SENS_BAR_AUTOCAL = _declare("SENS_BAR_AUTOCAL", 0, 0, 0, "",
-                            "Baro offset calibration against GNSS: fixed at 0 (no baro offset to calibrate)", INT32)
-MC_AIRMODE = _declare("MC_AIRMODE", 0, 0, 0, "",
-                      "Airmode: fixed at 0 (the allocation eq. (4) has no airmode; the LMI design keeps authority)",
-                      INT32)
-CA_FAILURE_MODE = _declare("CA_FAILURE_MODE", 0, 0, 0, "",
-                           "Control allocation on a motor failure: fixed at 0 (eq. (4) is not re-allocated; the "
-                           "observer estimates the fault)", INT32)
-FD_ACT_EN = _declare("FD_ACT_EN", 0, 0, 0, "",
-                     "Actuator (ESC current) failure detection: fixed at 0 (no ESC telemetry; QP_SAT_TTRI reports a "
-                     "fault beyond rotor authority)", INT32)
-MPC_XY_P = _declare("MPC_XY_P", 0.95, 0.95, 0.95, "1/s",
-                    "PX4's horizontal position gain: fixed (the position loop is eq. (12), gains QP_POS_P / QP_POS_I "
-                    "with QP_GAINS 1)")
-RTL_TYPE = _declare("RTL_TYPE", 0, 0, 0, "",
-                    "Return type: fixed at 0, straight to home (no rally points or mission landing)", INT32)
-RTL_APPR_FORCE = _declare("RTL_APPR_FORCE", 0, 0, 0, "",
-                          "Force approaches on return: fixed at 0 (no rally-point approaches)", INT32)
-MIS_TKO_LAND_REQ = _declare("MIS_TKO_LAND_REQ", 0, 0, 0, "",
-                            "Mission take-off/landing requirement: fixed at 0, none", INT32)
+COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
+EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
+SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
+MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
+CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "
+                         "estimates the fault)")
+FD_ACT_EN = _fixed("FD_ACT_EN", 0, "", "no ESC telemetry to detect a motor failure (QP_SAT_TTRI reports a fault "
+                   "beyond rotor authority)")
+MPC_XY_P = _fixed("MPC_XY_P", 0.95, "1/s", "the position loop is eq. (12), gains QP_POS_P / QP_POS_I with QP_GAINS 1",
+                  REAL32)
+RTL_TYPE = _fixed("RTL_TYPE", 0, "", "return straight to home (no rally points, no mission landing)")
+RTL_APPR_FORCE = _fixed("RTL_APPR_FORCE", 0, "", "no rally-point approaches")
+MIS_TKO_LAND_REQ = _fixed("MIS_TKO_LAND_REQ", 0, "", "no mission take-off / landing requirement")
 
 FD_FAIL_R = _declare("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure")
 FD_FAIL_P = _declare("FD_FAIL_P", 60.0, 60.0, 180.0, "deg",
@@ -414,7 +408,7 @@ class ParameterRegistry:
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
         if lo == hi and coerced != lo:
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
-                             f"{name} is fixed at {spec.min:g} in quadpilot: {spec.description}")
+                             f"{name} {spec.description}")
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())

@@ -127,14 +127,15 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def first_failure(output: str) -> str:
-    """The first failure's message: pytest's short summary line, else the first `E` line."""
+    """The first failure's message: the first `E` line of pytest's report (the exception), else
+    its short summary line."""
+    for line in output.splitlines():
+        if line.startswith("E ") and line[1:].strip():
+            return line[1:].strip()
     for line in output.splitlines():
         m = FAIL_LINE.match(line.strip())
         if m and m.group(3):
             return m.group(3).strip()
-    for line in output.splitlines():
-        if line.startswith("E "):
-            return line[1:].strip()
     for line in output.splitlines():
         if "[\x1b[31mFAIL" in line or "FAIL\x1b" in line:
             return re.sub(r"\x1b\[\d+m", "", line).strip()
@@ -168,7 +169,7 @@ def run_one(test_id: str, args, folder: Path, log_dir: Path) -> tuple[str, str, 
     result = "error"
     try:
         test = subprocess.Popen(argv, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
+                                start_new_session=True, env=dict(os.environ, COLUMNS="400"))
         try:
             output, _ = test.communicate(timeout=args.timeout)
             if "::" in test_id:

@@ -16,6 +16,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from mavsdk_helpers import first
 from sitl_process import GroundStation, M, free_port, standalone
 
 with warnings.catch_warnings():
@@ -29,19 +30,11 @@ HOME = (47.397742, 8.545594, 488.0)
 MAVSDK4_PYTHON = os.environ.get("QP_MAVSDK4_PYTHON", "/work/venv-px4/bin/python")
 
 
-async def _first(aiter, predicate, timeout):
-    async def scan():
-        async for x in aiter:
-            if predicate(x):
-                return x
-    return await asyncio.wait_for(scan(), timeout)
-
-
 async def _px4_wire(api_port):
     drone = System(port=free_port(kind=socket.SOCK_STREAM))
     await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
-    await _first(drone.telemetry.health(), lambda h: h.is_armable, 30)
+    await first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    await first(drone.telemetry.health(), lambda h: h.is_armable, 30)
     out = {}
     # 1. Unknown names: PARAM_ERROR ends MAVSDK's request at once (it retried until its timeout).
     for name, call in (("get", lambda: drone.param.get_param_float("COM_OBL_RC_ACT")),
@@ -57,7 +50,7 @@ async def _px4_wire(api_port):
     assert await drone.param.get_param_int("EKF2_HGT_REF") == 1
     # 2. Ground truth at rest on the ground: home.
     await drone.telemetry.set_rate_ground_truth(15.0)
-    gt = await _first(drone.telemetry.ground_truth(), lambda g: math.isfinite(g.latitude_deg), 10)
+    gt = await first(drone.telemetry.ground_truth(), lambda g: math.isfinite(g.latitude_deg), 10)
     out["truth"] = (gt.latitude_deg, gt.longitude_deg, gt.absolute_altitude_m)
     n, t0 = 0, time.monotonic()
     async for _g in drone.telemetry.ground_truth():
@@ -66,7 +59,7 @@ async def _px4_wire(api_port):
             break
     out["truth_wall_s"] = time.monotonic() - t0
     await drone.telemetry.set_rate_actuator_output_status(20.0)
-    aos = await _first(drone.telemetry.actuator_output_status(), lambda a: len(a.actuator) >= 4, 10)
+    aos = await first(drone.telemetry.actuator_output_status(), lambda a: len(a.actuator) >= 4, 10)
     out["outputs"] = (aos.active, list(aos.actuator[:4]))
     # 3. SYS_FAILURE_EN 0 (default): MAVSDK reports DISABLED (its Failure plugin reads the
     # parameter once, when it starts; the vehicle answers DENIED, as PX4). Set to 1 here, the

@@ -116,7 +116,7 @@ def test_a_fixed_px4_parameter_refuses_another_value_with_its_reason():
     one = M.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", _int_bits(1), M.MAV_PARAM_TYPE_INT32)
     r = d.send(one)
     assert r[0].get_type() == "PARAM_VALUE" and _int_value(r[0].param_value) == 0
-    assert any("MC_AIRMODE is fixed at 0" in m.text for m in r[1:] if m.get_type() == "STATUSTEXT")
+    assert any("MC_AIRMODE fixed at 0" in m.text for m in r[1:] if m.get_type() == "STATUSTEXT")
     r = d.send(M.MAVLink_param_set_message(1, 1, b"MC_AIRMODE", _int_bits(0), M.MAV_PARAM_TYPE_INT32))
     assert [m.get_type() for m in r] == ["PARAM_VALUE"]   # its one value is accepted
 
