@@ -73,13 +73,10 @@ streams on its onboard (API) link only; MISSION_CURRENT comes from its mission m
 ONBOARD_RATES_HZ = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 30.0,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
-    M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
     M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
     M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
     M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
@@ -91,9 +88,11 @@ ONBOARD_RATES_HZ = {
 }
 """PX4's onboard profile (mavlink_main.cpp, MAVLINK_MODE_ONBOARD, the mode of its API link
 14540), for the streams quadpilot has: a link given it (`TelemetryScheduler.use_profile`)
-sends these rates, the rest at `DEFAULT_RATES_HZ`. Differences: ATTITUDE 50 Hz (PX4: 100; the
-boundary budget, and MAVSDK's attitude comes from ATTITUDE_QUATERNION), GPS_RAW_INT 10 Hz
-(PX4: every GNSS sample), as the GNSS model's rate."""
+sends these rates, the rest at `DEFAULT_RATES_HZ`. Kept below PX4's for the boundary budget
+(PX4's full set doubled the cost of a boundary's telemetry): ATTITUDE 20 Hz (PX4: 100; MAVSDK's
+attitude and the tester's clock come from ATTITUDE_QUATERNION, 50 as PX4), GLOBAL_POSITION_INT
+30 (PX4: 50), HIGHRES_IMU and ODOMETRY 10 (PX4: 50, 30), GPS_RAW_INT 10 (PX4: every GNSS
+sample). A client asks for more with SET_MESSAGE_INTERVAL."""
 
 
 class TelemetryScheduler:
