@@ -18,10 +18,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from autopilot.frames import GeodeticOrigin, ned_to_enu
+from autopilot.mavlink.command_params import INT32_UNSET, MISSION_SLOTS, first_unused_slot_set
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, LinkTimer, mavlink2, statustext
 
 __all__ = ["MissionItem", "validate_item", "MissionTransfer", "ItemError", "GLOBAL_FRAMES",
-           "RELATIVE_ALT_FRAMES", "SUPPORTED_COMMANDS", "MAX_ITEMS"]
+           "RELATIVE_ALT_FRAMES", "SUPPORTED_COMMANDS", "DO_COMMANDS", "MAX_ITEMS"]
 
 M = mavlink2
 MAX_ITEMS = 500
@@ -34,9 +35,13 @@ GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAM
 RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 NAV_POSITION_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_LAND,
                          M.MAV_CMD_NAV_TAKEOFF)
-SUPPORTED_COMMANDS = NAV_POSITION_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_DO_CHANGE_SPEED,
-                                              QP_CMD_LEMNISCATE)
-NAV_COMMANDS = NAV_POSITION_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, QP_CMD_LEMNISCATE)
+DO_COMMANDS = (M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_JUMP, M.MAV_CMD_COMPONENT_ARM_DISARM)
+"""Items applied on the way to the next navigation item (never reported reached)."""
+SUPPORTED_COMMANDS = NAV_POSITION_COMMANDS + DO_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_DELAY,
+                                                            QP_CMD_LEMNISCATE)
+NAV_COMMANDS = NAV_POSITION_COMMANDS + (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_DELAY, QP_CMD_LEMNISCATE)
+MAX_JUMP_REPEATS = 65535
+"""Largest DO_JUMP repeat count (PX4 keeps it in 16 bits)."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,7 @@ class MissionItem:
         Command parameters, units as the MAVLink command defines them.
     x, y : int
         Global frames: latitude, longitude [deg x 1e7]; MAV_FRAME_LOCAL_NED: north, east
-        [m x 1e4].
+        [m x 1e4]; MAV_FRAME_MISSION: param5, param6 as sent (INT32_MAX: not used).
     z : float
         Altitude [m] (AMSL or above home, by frame) or down [m] in MAV_FRAME_LOCAL_NED.
     """
@@ -100,7 +105,7 @@ class MissionItem:
             self.z, M.MAV_MISSION_TYPE_MISSION)
 
     def to_float_message(self, target_system: int, target_component: int, current: int):
-        scale = 1e-4 if self.frame == M.MAV_FRAME_LOCAL_NED else 1e-7
+        scale = {M.MAV_FRAME_LOCAL_NED: 1e-4, M.MAV_FRAME_MISSION: 1.0}.get(self.frame, 1e-7)
         return M.MAVLink_mission_item_message(
             target_system, target_component, self.seq, self.frame, self.command, current,
             self.autocontinue, self.param1, self.param2, self.param3, self.param4,
@@ -119,27 +124,79 @@ class ItemError(Exception):
 def item_from_message(msg) -> MissionItem:
     """MissionItem from MISSION_ITEM_INT or MISSION_ITEM (floats converted to integers).
 
-    Raises ItemError for non-finite or out-of-range x / y in the float form.
+    Raises ItemError for non-finite or out-of-range x / y in the float form (NaN is "not used",
+    INT32_MAX, in an item without a position).
     """
     if msg.get_type() == "MISSION_ITEM_INT":
         x, y = int(msg.x), int(msg.y)
     else:
-        scale = 1e4 if msg.frame == M.MAV_FRAME_LOCAL_NED else 1e7
-        if not math.isfinite(msg.x):
+        scale = {M.MAV_FRAME_LOCAL_NED: 1e4, M.MAV_FRAME_MISSION: 1.0}.get(msg.frame, 1e7)
+        positional = msg.command in NAV_POSITION_COMMANDS
+        if not math.isfinite(msg.x) and (positional or not math.isnan(msg.x)):
             raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: x not finite")
-        if not math.isfinite(msg.y):
+        if not math.isfinite(msg.y) and (positional or not math.isnan(msg.y)):
             raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"item {msg.seq}: y not finite")
-        if abs(msg.x * scale) >= 2**31 or abs(msg.y * scale) >= 2**31:
+        mx, my = (v if math.isfinite(v) else INT32_UNSET[0] / scale for v in (msg.x, msg.y))
+        if abs(mx * scale) > INT32_UNSET[0] or abs(my * scale) > INT32_UNSET[0]:
             raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {msg.seq}: x/y out of range")
-        x, y = int(round(msg.x * scale)), int(round(msg.y * scale))
+        x, y = int(round(mx * scale)), int(round(my * scale))
     return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), int(msg.autocontinue),
                        float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
                        x, y, float(msg.z))
 
 
+def _unused_slot(item: MissionItem) -> int:
+    """The first parameter slot the item's command does not use but that holds a value (0:
+    none), as PX4 checks it: param1..4 always; in MAV_FRAME_MISSION also x, y, z (params 5-7),
+    which in a global or local frame are the item's coordinates."""
+    mask = MISSION_SLOTS.get(item.command)
+    if mask is None:
+        return 0
+    floats = (item.param1, item.param2, item.param3, item.param4)
+    ints = (item.x, item.y, item.z) if item.frame == M.MAV_FRAME_MISSION else ()
+    return first_unused_slot_set(mask, floats, ints)
+
+
+_SLOT_RESULTS = (None, M.MAV_MISSION_INVALID_PARAM1, M.MAV_MISSION_INVALID_PARAM2, M.MAV_MISSION_INVALID_PARAM3,
+                 M.MAV_MISSION_INVALID_PARAM4, M.MAV_MISSION_INVALID_PARAM5_X, M.MAV_MISSION_INVALID_PARAM6_Y,
+                 M.MAV_MISSION_INVALID_PARAM7)
+
+
+def _validate_do_item(item: MissionItem, count: int | None) -> None:
+    """DO_CHANGE_SPEED, DO_JUMP, COMPONENT_ARM_DISARM, NAV_DELAY: their parameters."""
+    c, s = item.command, item.seq
+    p1, p2 = item.param1, item.param2
+    if item.frame not in GLOBAL_FRAMES + (M.MAV_FRAME_MISSION,):
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {s}: frame {item.frame} unsupported")
+    if c == M.MAV_CMD_DO_CHANGE_SPEED:
+        if not (math.isfinite(p1) and int(p1) in (0, 1, 2, 3)):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: speed type {p1}")
+        if not (math.isfinite(p2) and (p2 == -1 or 0.0 < p2 <= 20.0)):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: speed {p2} m/s")
+    elif c == M.MAV_CMD_DO_JUMP:
+        # PX4 refuses a jump to itself or past the mission (its feasibility check)
+        target_ok = math.isfinite(p1) and p1 == int(p1) and 0 <= p1 != s and (count is None or p1 < count)
+        if not target_ok:
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: DO_JUMP to item {p1}")
+        if not (math.isfinite(p2) and p2 == int(p2) and 0 <= p2 <= MAX_JUMP_REPEATS):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: DO_JUMP repeat count {p2}")
+    elif c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        if p1 not in (0.0, 1.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: arm must be 0 or 1, got {p1}")
+    elif c == M.MAV_CMD_NAV_DELAY:
+        # param1 < 0 asks for a time of day (params 2-4, UTC): the simulation has no UTC clock
+        if not (math.isfinite(p1) and 0.0 <= p1 <= 3600.0):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: delay {p1} s (0-3600; no time of day)")
+
+
 def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
-                  max_distance: float, max_altitude: float) -> None:
+                  max_distance: float, max_altitude: float, count: int | None = None) -> str:
     """Refuse an item the vehicle cannot fly, with the MAV_MISSION_RESULT naming the field.
+
+    As PX4: a value in a parameter slot the command does not use is refused
+    (MAV_MISSION_INVALID_PARAMn, :mod:`autopilot.mavlink.command_params`); a waypoint below home
+    is accepted with a warning (PX4's feasibility check only warns), and flown at the lowest
+    altitude the navigator allows.
 
     Parameters
     ----------
@@ -151,6 +208,13 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
         Largest horizontal distance from the origin [m] (MIS_DIST_MAX).
     max_altitude : float
         Highest altitude above the ground [m] (QP_ALT_MAX).
+    count : int, optional
+        Items in the mission being uploaded (checks a DO_JUMP's target).
+
+    Returns
+    -------
+    str
+        A warning to send (empty: none).
 
     Raises
     ------
@@ -159,15 +223,15 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
     c, s = item.command, item.seq
     if c not in SUPPORTED_COMMANDS:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"item {s}: command {c} unsupported")
+    slot = _unused_slot(item)
+    if slot:
+        raise ItemError(_SLOT_RESULTS[slot], f"item {s}: command {c} does not use param{slot}")
     p1, p2, p3, p4 = item.param1, item.param2, item.param3, item.param4
-    if c == M.MAV_CMD_DO_CHANGE_SPEED:
-        if not (math.isfinite(p1) and int(p1) in (0, 1, 2, 3)):
-            raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: speed type {p1}")
-        if not (math.isfinite(p2) and (p2 == -1 or 0.0 < p2 <= 20.0)):
-            raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: speed {p2} m/s")
-        return
+    if c in DO_COMMANDS or c == M.MAV_CMD_NAV_DELAY:
+        _validate_do_item(item, count)
+        return ""
     if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-        return
+        return ""
     if c == QP_CMD_LEMNISCATE:
         if not (math.isfinite(p1) and 0.1 <= p1 <= 100.0):
             raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: half-width {p1} m")
@@ -177,7 +241,7 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
             raise ItemError(M.MAV_MISSION_INVALID_PARAM3, f"item {s}: rate {p3} rad/s")
         if not (math.isfinite(p4) and 0.0 <= p4 <= 60.0):
             raise ItemError(M.MAV_MISSION_INVALID_PARAM4, f"item {s}: ramp {p4} s")
-        return
+        return ""
     # Positional NAV items.
     if item.frame not in GLOBAL_FRAMES + (M.MAV_FRAME_LOCAL_NED,):
         raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {s}: frame {item.frame} unsupported")
@@ -200,8 +264,13 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
                             f"item {s}: {math.hypot(x, y):.0f} m from home > {max_distance:.0f}")
     else:  # "here": only the altitude matters
         z = (item.z + home_alt if item.frame in RELATIVE_ALT_FRAMES else item.z) - origin.alt_m
-    if c != M.MAV_CMD_NAV_LAND and not (0.0 <= z <= max_altitude):
+    if c == M.MAV_CMD_NAV_LAND:
+        return ""
+    if z > max_altitude:
         raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"item {s}: altitude {z:.1f} m above ground")
+    if z < home_alt - origin.alt_m:
+        return f"Waypoint {s} below home ({z - (home_alt - origin.alt_m):.1f} m)"
+    return ""
 
 
 class MissionTransfer:
@@ -210,7 +279,8 @@ class MissionTransfer:
     Parameters
     ----------
     validate : callable
-        ``validate(item)`` raising ItemError for an item the vehicle refuses.
+        ``validate(item, count)`` raising ItemError for an item the vehicle refuses (`count`:
+        the items announced); it may return a warning (str) to send with the final ACK.
     on_complete : callable
         ``on_complete(items)`` with the complete list after a successful upload (or [] for a
         count of 0 or MISSION_CLEAR_ALL). Called before the final MISSION_ACK is returned.
@@ -224,6 +294,7 @@ class MissionTransfer:
         self.current = current
         self.items: tuple[MissionItem, ...] = ()
         self._upload: list[MissionItem] | None = None
+        self._warnings: list[str] = []
         self._count = 0
         self._partner = (0, 0)
         self._link = 0
@@ -286,6 +357,7 @@ class MissionTransfer:
             if msg.count > MAX_ITEMS:
                 return [self._ack(partner, M.MAV_MISSION_NO_SPACE)]
             self._upload, self._count, self._partner, self._link = [], int(msg.count), partner, link
+            self._warnings = []
             self._use_int = True
             self._retries = 0
             self._timer.mark(t_sim, t_wall)
@@ -304,12 +376,14 @@ class MissionTransfer:
                 return [self._request(expected)]
             try:
                 item = item_from_message(msg)
-                self.validate(item)
+                warning = self.validate(item, self._count)
             except ItemError as err:
                 self._upload = None
                 return [self._ack(partner, err.result),
                         statustext(M.MAV_SEVERITY_WARNING, f"mission refused: {err.reason}")]
             self._upload.append(item)
+            if warning:
+                self._warnings.append(warning)
             self._retries = 0
             self._timer.mark(t_sim, t_wall)
             if len(self._upload) < self._count:
@@ -318,7 +392,8 @@ class MissionTransfer:
             self._upload = None
             self.items = items
             self.on_complete(list(items))
-            return [self._ack(partner, M.MAV_MISSION_ACCEPTED)]
+            return [self._ack(partner, M.MAV_MISSION_ACCEPTED)] + \
+                [statustext(M.MAV_SEVERITY_WARNING, f"Warning: {w}") for w in self._warnings]
         if t == "MISSION_REQUEST_LIST":
             return [M.MAVLink_mission_count_message(partner[0], partner[1], len(self.items),
                                                     M.MAV_MISSION_TYPE_MISSION)]

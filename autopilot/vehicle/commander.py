@@ -73,6 +73,7 @@ class Commander:
         self.quad = quad
         self.pending_takeoff_alt: float | None = None
         self._t_armed = 0.0
+        navigator.missions.arm_disarm = self._mission_arm_disarm
         self.manual = ManualControl(params, status, controller, navigator)
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat, self.set_mode)
@@ -206,6 +207,11 @@ class Commander:
         st.text(M.MAV_SEVERITY_INFO, f"Disarmed ({why})")
         return M.MAV_RESULT_ACCEPTED, ""
 
+    def _mission_arm_disarm(self, t: float, arm: bool, force: bool) -> tuple[int, str]:
+        """A COMPONENT_ARM_DISARM mission item, answered as the command is (PX4 issues the item
+        as a command): arming when armed is nothing; disarming in the air is refused."""
+        return self.arm(t, force) if arm else self.disarm(t, "mission", force)
+
     # -- modes ----------------------------------------------------------------------------------
     def set_mode(self, mode: Mode, t_sim: float, t_wall: float) -> tuple[int, str]:
         """Switch to `mode` if allowed now; returns (MAV_RESULT, reason)."""
@@ -220,8 +226,6 @@ class Commander:
             return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
         if mode == Mode.MISSION and not self.navigator.mission.items:
             return M.MAV_RESULT_DENIED, "no mission uploaded"
-        if mode == Mode.RTL and not st.flying and st.armed:
-            return M.MAV_RESULT_DENIED, "RTL: landed"
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 

@@ -17,6 +17,7 @@ import math
 
 from autopilot import frames
 from autopilot import parameters as P
+from autopilot.mavlink.command_params import COMMAND_SLOTS, first_unused_slot_set
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode, command_ack, mode_from_custom, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.commander import ATTITUDE_MODES_REFUSED, PX4_ATTITUDE_MAIN_MODES
@@ -24,7 +25,7 @@ from autopilot.vehicle.messages import autopilot_version_message, protocol_versi
 from autopilot.vehicle.navigator import position_error
 from autopilot.vehicle.offboard import MAX_TARGET_SPEED
 
-__all__ = ["COMMANDS", "ARM_FORCE_MAGIC", "handle_command", "command_params"]
+__all__ = ["COMMANDS", "ARM_FORCE_MAGIC", "handle_command", "command_params", "unused_param"]
 
 ARM_FORCE_MAGIC = 21196.0
 """param2 of COMPONENT_ARM_DISARM that skips the checks (PX4 and ArduPilot convention)."""
@@ -49,12 +50,30 @@ def command_params(msg) -> tuple[list, int]:
     return [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7], M.MAV_FRAME_GLOBAL
 
 
+def unused_param(msg) -> int:
+    """The first parameter slot (1-7) the command does not use but that holds a value (0:
+    none): PX4 denies such a command (:mod:`autopilot.mavlink.command_params`)."""
+    mask = COMMAND_SLOTS.get(int(msg.command))
+    if mask is None:
+        return 0
+    floats = (msg.param1, msg.param2, msg.param3, msg.param4)
+    if msg.get_type() == "COMMAND_INT":
+        return first_unused_slot_set(mask, floats, (msg.x, msg.y, msg.z))
+    return first_unused_slot_set(mask, floats + (msg.param5, msg.param6, msg.param7))
+
+
 def handle_command(v, msg, t_sim: float, t_wall: float) -> list:
     """COMMAND_ACK (to the sender), a STATUSTEXT if there is something to say, then any replies."""
     cmd = int(msg.command)
     p, frame = command_params(msg)
     handler = COMMANDS.get(cmd)
-    result, why, extra = handler(v, p, frame, t_sim, t_wall) if handler is not None else (U, "", [])
+    slot = unused_param(msg)
+    if slot:
+        result, why, extra = D, f"command {cmd}: param{slot} is not used and must be 0 or NaN", []
+    elif handler is None:
+        result, why, extra = U, "", []
+    else:
+        result, why, extra = handler(v, p, frame, t_sim, t_wall)
     replies = [command_ack(cmd, result, msg.get_srcSystem(), msg.get_srcComponent())]
     if why:
         sev = M.MAV_SEVERITY_WARNING if result != A else M.MAV_SEVERITY_INFO
@@ -138,8 +157,8 @@ def _land(v, p, frame, t, t_wall):
 
 
 def _return_to_launch(v, p, frame, t, t_wall):
-    if not (v.status.armed and v.status.flying):
-        return D, "RTL: not flying", []
+    # On the ground PX4 accepts it too (a mode change is always allowed while disarmed; landed,
+    # RTL stays on the ground): the mode becomes RTL and nothing flies.
     r, why = v.commander.set_mode(Mode.RTL, t, t_wall)
     return r, why, []
 

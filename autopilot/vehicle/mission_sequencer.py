@@ -1,9 +1,11 @@
 """Mission sequencing (pure): which mission item the navigator flies, and when it is reached.
 
 Missions come from :class:`MissionTransfer` (upload is atomic) and are sequenced here, as
-PX4's mission module does: DO items are applied on the way, NAV items are handed to the
-navigator as legs, each reported with MISSION_ITEM_REACHED once flown (and held for its hold
-time), MISSION_CURRENT on every change of item.
+PX4's mission module does: DO items are applied on the way (DO_CHANGE_SPEED; DO_JUMP, which
+jumps back its repeat count of times, then goes on; COMPONENT_ARM_DISARM, handed to the
+commander as the command would be), NAV items are handed to the navigator as legs, each
+reported with MISSION_ITEM_REACHED once flown (and held for its hold time; NAV_DELAY holds
+where the vehicle is for its delay), MISSION_CURRENT on every change of item.
 
 Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
 """
@@ -18,7 +20,10 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
 from autopilot.vehicle.messages import mission_current_message
 
-__all__ = ["MissionSequencer", "item_yaw"]
+__all__ = ["MissionSequencer", "item_yaw", "MIN_ALTITUDE"]
+
+MIN_ALTITUDE = 0.5
+"""Lowest altitude [m] above the ground a waypoint is flown at (the take-off's floor)."""
 
 _YAW_ITEMS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
 """Items whose param4 is a yaw (NAV_LOITER_TIME's is the exit's cross-track location)."""
@@ -50,11 +55,16 @@ class MissionSequencer:
         The current mission item.
     mission_phase : str
         "idle", "climb" (a mission started on the ground), "leg", "hold" (after an item, for
-        its hold time) or "done".
+        its hold time), "delay" (a NAV_DELAY) or "done".
     hold_until : float
         Simulation time [s] the "hold" phase ends.
     reached : list of int
         Every item reported with MISSION_ITEM_REACHED, in order.
+    jumps : dict
+        DO_JUMP item -> jumps made (reset by an upload and by a restart of a finished mission).
+    arm_disarm : callable or None
+        ``arm_disarm(t, arm, force) -> (MAV_RESULT, reason)``: the commander's answer to a
+        COMPONENT_ARM_DISARM item (set by the vehicle).
     """
 
     def __init__(self, params, status, navigator):
@@ -66,6 +76,8 @@ class MissionSequencer:
         self.mission_phase = "idle"
         self.hold_until = 0.0
         self.reached: list[int] = []
+        self.jumps: dict[int, int] = {}
+        self.arm_disarm = None
 
     def mission_current(self):
         """MISSION_CURRENT now."""
@@ -73,9 +85,9 @@ class MissionSequencer:
         return mission_current_message(len(self.mission.items), self.mission_phase, self.mission_seq,
                                        st.mode, st.armed)
 
-    def _validate_item(self, item: MissionItem) -> None:
-        validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
-                      self.params[P.QP_ALT_MAX])
+    def _validate_item(self, item: MissionItem, count: int | None = None) -> str:
+        return validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
+                             self.params[P.QP_ALT_MAX], count)
 
     def _on_new_mission(self, items) -> None:
         """A complete upload replaced the mission (atomic swap): the current item is the first
@@ -84,6 +96,7 @@ class MissionSequencer:
         st = self.status
         self.mission_seq = 0
         self.mission_phase = "idle"
+        self.jumps = {}
         st.send(self.mission_current())
         if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
             if n:
@@ -95,6 +108,7 @@ class MissionSequencer:
         """Fly the mission from the current item (from the first once it was finished)."""
         if self.mission_phase == "done":
             self.mission_seq = 0
+            self.jumps = {}
         self.start_item(t)
 
     def set_current(self, seq: int, t: float) -> bool:
@@ -117,17 +131,51 @@ class MissionSequencer:
         alt = item.z + st.home_alt_amsl if item.frame in RELATIVE_ALT_FRAMES else item.z
         return x, y, alt - st.origin.alt_m
 
+    def _target(self, item: MissionItem, t: float) -> tuple[float, float, float]:
+        """Where a waypoint-like item is flown: its position, no lower than MIN_ALTITUDE above
+        the ground (a waypoint below home was accepted with a warning, as PX4 does)."""
+        x, y, z = self._item_position(item, t)
+        return x, y, max(z, MIN_ALTITUDE)
+
+    def _apply_do_items(self, t: float) -> bool:
+        """Apply the DO items at the current one, up to the next NAV item; False if DO_JUMPs
+        loop without one (the mission cannot go on)."""
+        items = self.mission.items
+        budget = 2 * len(items) + 2   # a jump loop with no NAV item in it would never end
+        while self.mission_seq < len(items) and budget > 0:
+            item = items[self.mission_seq]
+            c = item.command
+            if c == M.MAV_CMD_DO_CHANGE_SPEED:
+                self.nav.change_speed(int(item.param1), item.param2)
+            elif c == M.MAV_CMD_COMPONENT_ARM_DISARM and self.arm_disarm is not None:
+                result, why = self.arm_disarm(t, item.param1 == 1.0, item.param2 == 21196.0)
+                if why:
+                    self.status.text(M.MAV_SEVERITY_WARNING, f"Mission item {self.mission_seq}: {why}")
+            elif c == M.MAV_CMD_DO_JUMP:
+                done = self.jumps.get(self.mission_seq, 0)
+                if done < int(item.param2):
+                    self.jumps[self.mission_seq] = done + 1
+                    self.mission_seq = int(item.param1)
+                    self.status.send(self.mission_current())
+                    budget -= 1
+                    continue
+            else:
+                return True
+            self._advance(t, report=False)
+            budget -= 1
+        return budget > 0
+
     def start_item(self, t: float) -> None:
         """Begin the current item (skipping DO items, applying them on the way)."""
         nav = self.nav
         items = self.mission.items
-        while self.mission_seq < len(items):
-            item = items[self.mission_seq]
-            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
-                nav.change_speed(int(item.param1), item.param2)
-                self._advance(t, report=False)
-                continue
-            break
+        if not self._apply_do_items(t):
+            self.status.text(M.MAV_SEVERITY_CRITICAL, "Mission: DO_JUMP loop without a navigation item")
+            self.mission_seq = min(self.mission_seq, len(items) - 1)
+            self.mission_phase = "done"
+            if self.status.flying:
+                nav.hold(t)
+            return
         if self.mission_seq >= len(items):
             self._mission_done(t)
             return
@@ -143,7 +191,8 @@ class MissionSequencer:
             return
         if not self.status.flying:
             # A mission started on the ground climbs first, as PX4 does.
-            alt = max(self._item_position(item, t)[2] if c != M.MAV_CMD_NAV_LAND else 0.0,
+            here = c in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_DELAY, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, QP_CMD_LEMNISCATE)
+            alt = max(self._target(item, t)[2] if not here else 0.0,
                       self.status.home[2] + self.params[P.MIS_TAKEOFF_ALT])
             self.mission_phase = "climb" if nav.takeoff(t, alt) else "idle"
             return
@@ -151,7 +200,7 @@ class MissionSequencer:
             acc = item.param2 if (c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2)
                                   and item.param2 > 0) else None
             yaw = item_yaw(item)
-            nav.fly_through([self._item_position(item, t)], t, "goto", acceptance=acc,
+            nav.fly_through([self._target(item, t)], t, "goto", acceptance=acc,
                             yaw=yaw if math.isfinite(yaw) else None)
         elif c == M.MAV_CMD_NAV_LAND:
             yaw = item_yaw(item)
@@ -160,6 +209,10 @@ class MissionSequencer:
             nav.rtl(t)
         elif c == QP_CMD_LEMNISCATE:
             nav.fly_lemniscate(t, item.param1, item.param2, item.param3, item.param4)
+        elif c == M.MAV_CMD_NAV_DELAY:
+            nav.hold(t)
+            self.mission_phase = "delay"
+            self.hold_until = t + item.param1
 
     def _advance(self, t: float, report: bool = True) -> None:
         """On to the next item (MISSION_ITEM_REACHED for this one if `report`)."""
@@ -192,6 +245,9 @@ class MissionSequencer:
             self._leg_update(t)
         elif phase == "hold" and t >= self.hold_until:
             self.start_item(t)
+        elif phase == "delay" and t >= self.hold_until:
+            self._advance(t)
+            self.start_item(t)
 
     def _leg_update(self, t: float) -> None:
         item = self.mission.items[self.mission_seq]
@@ -220,4 +276,5 @@ class MissionSequencer:
         finished."""
         if self.status.mode == Mode.MISSION and self.mission_phase == "leg":
             self._advance(t)
+            self._apply_do_items(t)   # e.g. a COMPONENT_ARM_DISARM after the landing
             self._mission_done(t)

@@ -20,7 +20,7 @@ def _item(seq):
 
 def test_clear_all_from_another_client_does_not_abort_an_upload():
     done = []
-    mt = MissionTransfer(lambda item: None, done.append, lambda: 0)
+    mt = MissionTransfer(lambda item, count: None, done.append, lambda: 0)
     (req,) = mt.handle(_from(255, M.MAVLink_mission_count_message(1, 1, 2, 0)), 0.0, 0.0)
     assert req.get_type() == "MISSION_REQUEST_INT" and req.seq == 0
     (ack,) = mt.handle(_from(254, M.MAVLink_mission_clear_all_message(1, 1, 0)), 0.1, 0.1)
