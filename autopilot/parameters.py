@@ -10,7 +10,10 @@ quadpilot's own. Names are at most 16 characters (MAVLink's ``param_id``), enfor
 
 Types: ``REAL32`` values are stored rounded to float32, so the value a client reads back is
 exactly the value the vehicle uses; ``INT32`` values are integers (sent PX4-style, bytewise in
-the float field of PARAM_VALUE).
+the float field of PARAM_VALUE). The home's coordinates are the exception (``exact``): kept in
+double precision, as PX4 keeps home (float32 steps of latitude are 3.8e-6 deg, 0.4 m: every
+global waypoint would land up to 0.2 m off); PARAM_VALUE carries them rounded to float32, and a
+PARAM_SET of that rounded value (a client writing back what it read) leaves them unchanged.
 
 Parameter files
 ---------------
@@ -63,6 +66,8 @@ class ParamSpec:
     description : str
         One line, with the meaning of enumeration values.
     type : {"REAL32", "INT32"}
+    exact : bool
+        A REAL32 kept in double precision (see the module notes).
     """
 
     name: str
@@ -72,6 +77,7 @@ class ParamSpec:
     unit: str
     description: str
     type: str = REAL32
+    exact: bool = False
 
     def __post_init__(self):
         if not self.name or len(self.name) > NAME_MAX_LEN:
@@ -148,9 +154,9 @@ _DECLARED: list[ParamSpec] = []
 
 
 def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-             type: str = REAL32) -> Param:
+             type: str = REAL32, exact: bool = False) -> Param:
     """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
-    spec = ParamSpec(name, default, lo, hi, unit, description, type)
+    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact)
     _DECLARED.append(spec)
     return Param(spec)
 
@@ -264,10 +270,13 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
-QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)")
-QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)")
+# -- home (the local origin): in double precision (`exact`), as PX4 keeps home ----------------
+QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)",
+                       exact=True)
+QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)",
+                       exact=True)
 QP_HOME_ALT = _declare("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m",
-                       "Altitude (AMSL) of the local origin, the ground level")
+                       "Altitude (AMSL) of the local origin, the ground level", exact=True)
 QP_SIM_SPEED = _declare("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
                         "Simulation speed factor (1 real time), read by the SITL shell at start")
 QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",
@@ -343,7 +352,9 @@ class ParameterRegistry:
 
     @staticmethod
     def _coerce(spec: ParamSpec, value: float) -> float:
-        return float(int(value)) if spec.type == INT32 else float32(float(value))
+        if spec.type == INT32:
+            return float(int(value))
+        return float(value) if spec.exact else float32(float(value))
 
     def set(self, name: str, value: float) -> SetResult:
         """Set a parameter, refusing unknown names, non-finite and out-of-range values.
@@ -369,6 +380,9 @@ class ParameterRegistry:
         # Compare after float32 rounding so a client that sends back the value it read (itself
         # rounded) is never refused at a range end.
         coerced = self._coerce(spec, value)
+        if spec.exact and float32(coerced) == float32(self._values[i]):
+            # The float32 it was read as, written back: the exact value stays.
+            return SetResult(SetStatus.OK, self._values[i], f"{name} = {self._values[i]:.9g}")
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],

@@ -35,10 +35,12 @@ def test_set_checks_range_finiteness_and_type():
 
 def test_real32_values_are_stored_as_float32():
     reg = ParameterRegistry()
-    r = reg.set("QP_HOME_LAT", 47.123456789)
-    assert r.ok and reg["QP_HOME_LAT"] == float32(47.123456789) != 47.123456789
-    # The rounded value sent back by a client is accepted at the range end.
-    assert reg.set("QP_HOME_LAT", float32(90.0)).ok
+    r = reg.set("MPC_XY_CRUISE", 3.123456789)
+    assert r.ok and reg["MPC_XY_CRUISE"] == float32(3.123456789) != 3.123456789
+    # The rounded value sent back by a client is accepted at the range end (0.2).
+    assert float32(0.2) != 0.2 and reg.set("MPC_XY_CRUISE", float32(0.2)).ok
+    # The home's coordinates are the exception: doubles (tests/autopilot/mavlink/test_home_precision.py).
+    assert reg.set("QP_HOME_LAT", 47.123456789).ok and reg["QP_HOME_LAT"] == 47.123456789
 
 
 def test_listeners_see_accepted_changes_only():
