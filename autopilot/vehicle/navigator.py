@@ -42,8 +42,8 @@ from autopilot.vehicle.heading import Heading
 from autopilot.vehicle.mission_sequencer import MissionSequencer
 from quadwire.signals import S_PSI
 
-__all__ = ["Navigator", "Leg", "position_error", "cap_velocity", "SPEED_FACTOR", "LAND_TARGET_BELOW",
-           "TAKEOFF_DONE_TOL"]
+__all__ = ["Navigator", "Leg", "position_error", "cap_velocity", "stays_between", "SPEED_FACTOR",
+           "LAND_TARGET_BELOW", "TAKEOFF_DONE_TOL"]
 
 SPEED_FACTOR = midpoint_speed_factor()
 """Peak speed of a 5/5 degree-9 Bernstein segment is SPEED_FACTOR * distance / duration."""
@@ -59,6 +59,8 @@ MOVING = 1e-3
 VELOCITY_HORIZON = 5.0
 """An offboard velocity target is flown as a constant-velocity segment this long [s], extended
 when half of it is left."""
+OVERSHOOT_TOL = 0.02
+"""How far [m] a segment from a moving state may pass its start, stop and target (`stays_between`)."""
 
 
 @dataclass
@@ -85,6 +87,18 @@ def position_error(p, params) -> str:
     if not (-0.5 <= p[2] <= params[P.QP_ALT_MAX]):
         return "altitude out of range"
     return ""
+
+
+def stays_between(segment, points, tol: float = OVERSHOOT_TOL, n: int = 64) -> bool:
+    """Whether `segment`'s path stays, axis by axis, within the box the `points` span (plus
+    `tol` [m]): a segment from a moving state goes no further than its start, the stop its
+    velocity forces and its target. A single segment from a climb to a target a few metres
+    away carries the climb speed over the whole (longer) segment: its control points after the
+    start lie v0 T / 9 above it, 1-3 m over a take-off's altitude."""
+    pts = np.asarray(points, dtype=float)
+    lo, hi = pts.min(axis=0) - tol, pts.max(axis=0) + tol
+    path = segment.derivatives(np.linspace(segment.t0, segment.t1, n), 0)[0]
+    return bool(np.all(path >= lo) and np.all(path <= hi))
 
 
 def cap_velocity(velocity, params) -> np.ndarray:
@@ -232,7 +246,7 @@ class Navigator:
         if float(np.linalg.norm(np.asarray(b) - s)) < 0.01:
             return [direct] if feasible and direct.t1 < stop.t1 else [stop]
         rest = self._rest_to_rest(stop.t1, s, b, limits)
-        if feasible and direct.t1 <= rest[-1].t1:
+        if feasible and direct.t1 <= rest[-1].t1 and stays_between(direct, (state[0], s, b)):
             return [direct]
         return [stop, *rest]
 
