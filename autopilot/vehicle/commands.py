@@ -182,6 +182,8 @@ def _set_mission_current(v, p, frame, t, t_wall):
     seq = _int_or(p[0], -1)
     if not v.navigator.missions.set_current(seq, t):
         return D, f"mission item {seq} does not exist", []
+    if p[1] == 1:  # param2: reset the DO_JUMP counters (PX4)
+        v.navigator.missions.jumps = {}
     return A, "", [v.navigator.missions.mission_current()]
 
 

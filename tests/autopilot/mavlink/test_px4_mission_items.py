@@ -155,6 +155,9 @@ def test_do_jump_repeats_its_loop_and_nav_delay_holds():
     assert 3.0 <= t_delay - t_b < 3.3           # held for its 3 s (reported within 0.1 s polling)
     assert sum(n > 3.7 for n in norths) > 0 and d.vehicle.mission_seq == 5
     assert d.vehicle.navigator.missions.jumps == {3: 2}
+    # DO_SET_MISSION_CURRENT's param2 1 resets the jump counters (PX4)
+    assert d.command(M.MAV_CMD_DO_SET_MISSION_CURRENT, 1, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    assert d.vehicle.navigator.missions.jumps == {} and d.vehicle.mission_seq == 1
 
 
 def test_arm_disarm_items_answer_as_the_command_and_below_home_is_flown_at_the_floor():
