@@ -8,6 +8,7 @@ from mavlink_helpers import Driver, M, item_int, upload
 from mavlink_helpers import hover as _hover
 
 from autopilot.mavlink.dialect import Mode
+from autopilot.parameters import float32
 
 
 def _hb(d):
@@ -209,10 +210,12 @@ def test_mission_out_of_order_duplicates_and_deprecated_items():
     r = d.send(item_int(1, lat, lon, 4.0))
     assert r[0].get_type() == "MISSION_ACK" and r[0].type == M.MAV_MISSION_ACCEPTED
     assert len(d.vehicle.mission.items) == 2
-    assert d.vehicle.mission.items[0].x == int(round(lat * 1e7))
+    # MISSION_ITEM's x is a float32: the latitude it carries is float32(lat), 0.14 m from lat here
+    lat32 = float32(lat)
+    assert d.vehicle.mission.items[0].x == int(round(lat32 * 1e7)) != int(round(lat * 1e7))
     # Deprecated MISSION_REQUEST download gives float items back.
     r = d.send(M.MAVLink_mission_request_message(1, 1, 0, 0))
-    assert r[0].get_type() == "MISSION_ITEM" and r[0].x == pytest.approx(lat, abs=1e-7)
+    assert r[0].get_type() == "MISSION_ITEM" and r[0].x == pytest.approx(lat32, abs=1e-7)
     # Invalid sequence on download; count 0 clears.
     assert d.send(M.MAVLink_mission_request_int_message(1, 1, 7, 0))[0].type == M.MAV_MISSION_INVALID_SEQUENCE
     assert d.send(M.MAVLink_mission_count_message(1, 1, 0, 0))[0].type == M.MAV_MISSION_ACCEPTED
