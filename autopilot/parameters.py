@@ -180,8 +180,8 @@ QP_POS_I = _declare("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gai
 MPC_THR_MIN = _declare("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm",
                        "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the "
                        "ground)")
-MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s",
-                         "Peak horizontal speed of mission and reposition segments")
+MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 5.0, 0.2, 10.0, "m/s",
+                         "Peak horizontal speed of mission and reposition segments (PX4's default)")
 MPC_Z_V_AUTO_UP = _declare("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments")
 MPC_Z_V_AUTO_DN = _declare("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments")
 MPC_LAND_SPEED = _declare("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent")
@@ -205,6 +205,12 @@ QP_REPLAN_ERR = _declare("QP_REPLAN_ERR", 2.0, 0.1, 100.0, "m",
 MIS_TAKEOFF_ALT = _declare("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m",
                            "Take-off altitude above home when a command gives none")
 NAV_ACC_RAD = _declare("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint")
+# -- fly-through waypoints (issue 20): PX4's corner speed at a waypoint with hold time 0 ----------
+MPC_XY_TRAJ_P = _declare("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "norm",
+                         "Share of MPC_ACC_HOR a fly-through corner's speed is computed with (PX4's "
+                         "sqrt(P a R tan(alpha/2)))")
+NAV_MC_ALT_RAD = _declare("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m",
+                          "Vertical acceptance radius; a corner climbing or descending more is flown as a stop")
 MIS_DIST_MAX = _declare("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m",
                         "Farthest horizontal distance of a mission item or target from home")
 QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",

@@ -147,6 +147,12 @@ class MissionSequencer:
                       self.status.home[2] + self.params[P.MIS_TAKEOFF_ALT])
             self.mission_phase = "climb" if nav.takeoff(t, alt) else "idle"
             return
+        if c == M.MAV_CMD_NAV_WAYPOINT and nav.next_in_chain(self._item_position(item, t), t):
+            return   # flown through from the previous waypoint: the chain goes on
+        chain = self._chain(t) if c == M.MAV_CMD_NAV_WAYPOINT else []
+        if len(chain) > 1:
+            nav.fly_chain([p for p, _ in chain], [r for _, r in chain], t)
+            return
         if c in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME):
             acc = item.param2 if (c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param2)
                                   and item.param2 > 0) else None
@@ -160,6 +166,32 @@ class MissionSequencer:
             nav.rtl(t)
         elif c == QP_CMD_LEMNISCATE:
             nav.fly_lemniscate(t, item.param1, item.param2, item.param3, item.param4)
+
+    def _flies_through(self, item: MissionItem) -> bool:
+        """A waypoint the vehicle flies through (PX4: hold time 0 and no yaw to wait for)."""
+        hold = item.param1 if math.isfinite(item.param1) else 0.0
+        return item.command == M.MAV_CMD_NAV_WAYPOINT and hold <= 0.0 and not math.isfinite(item_yaw(item))
+
+    def _chain(self, t: float) -> list:
+        """(position [m], acceptance radius [m]) of the current waypoint and of the waypoints
+        after it that a fly-through chain reaches: each next item a waypoint with a position,
+        until the first that stops (hold time, yaw, or no waypoint after it). Empty with the
+        paper's tuning (QP_TUNING 0: the paper's legs, at rest at each waypoint)."""
+        if self.params.get_int(P.QP_TUNING) == 0:
+            return []
+        items = self.mission.items
+        chain = []
+        j = self.mission_seq
+        while j < len(items):
+            item = items[j]
+            if item.command != M.MAV_CMD_NAV_WAYPOINT or (chain and not item.has_position):
+                break
+            ok = math.isfinite(item.param2) and item.param2 > 0
+            chain.append((self._item_position(item, t), item.param2 if ok else self.params[P.NAV_ACC_RAD]))
+            if not self._flies_through(item):
+                break
+            j += 1
+        return chain
 
     def _advance(self, t: float, report: bool = True) -> None:
         """On to the next item (MISSION_ITEM_REACHED for this one if `report`)."""
@@ -199,6 +231,11 @@ class MissionSequencer:
         if c in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH):
             self.nav.rtl_update(t)
             return  # reached when the land detector fires (`on_landed`)
+        if self.nav.pass_missed(t):
+            # Not passed within its radius: flown back to, as PX4 keeps a waypoint until reached.
+            leg = self.nav.leg
+            self.nav.fly_through([self._item_position(item, t)], t, "goto", acceptance=leg.radii[leg.index])
+            return
         if self.nav.arrived(t) and self._heading_done(item):
             if c == M.MAV_CMD_NAV_TAKEOFF:
                 self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR

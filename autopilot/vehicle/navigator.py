@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopilot import parameters as P
+from autopilot.control.corners import CornerSettings, chain_segments
 from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
@@ -56,6 +57,9 @@ REPLAN_T_MIN = 0.2
 """Shortest segment that starts from a moving state [s] (its limits set the duration)."""
 MOVING = 1e-3
 """A reference state with |v| [m/s], |a| [m/s^2] or |j| [m/s^3] above this is moving."""
+PASS_GRACE_S = 2.0
+"""A fly-through waypoint not passed within its radius this long [s] after the reference passed
+it is flown back to (as PX4 keeps the waypoint until it is reached)."""
 VELOCITY_HORIZON = 5.0
 """An offboard velocity target is flown as a constant-velocity segment this long [s], extended
 when half of it is left."""
@@ -73,6 +77,11 @@ class Leg:
     points: list = field(default_factory=list)
     """The leg's waypoints [m] and (`times`) when the reference reaches each [s]."""
     times: list = field(default_factory=list)
+    through: bool = False
+    """A chain of mission waypoints flown through (`Navigator.fly_chain`): `points[index]` is the
+    one flown to now, passed once within its radius of `radii` [m]; the last is a stop."""
+    radii: list = field(default_factory=list)
+    index: int = 0
 
 
 def position_error(p, params) -> str:
@@ -270,6 +279,48 @@ class Navigator:
         self._follow(traj, t, Leg(points[-1], traj.t_end, kind, acc, points, times))
         self.heading.for_leg(state[0], points, yaw)
 
+    def fly_chain(self, points, radii, t: float) -> None:
+        """Mission waypoints flown through at speed (`autopilot.control.corners.chain_segments`:
+        PX4's corner speed at each of `points` [m] but the last, passed within its radius of
+        `radii` [m], at rest at the last), from the current state (after a brake to a stop if it
+        moves); the heading by MPC_YAW_MODE."""
+        p = self.params
+        lim = self.limits()
+        state = self.start_state(t)
+        first = []
+        if self._moving(state):
+            first = [self._stop_segment(t, state, lim)]
+        start, t0 = (first[0].end_point, first[0].t1) if first else (state[0], t)
+        points = [tuple(float(c) for c in b) for b in points]
+        chain = chain_segments(t0, start, points, radii, lim, CornerSettings(p[P.MPC_XY_TRAJ_P], p[P.NAV_MC_ALT_RAD]),
+                               t_min=REPLAN_T_MIN)
+        traj = Trajectory(first + chain.segments)
+        if not len(traj):   # no distance: a standing segment of the shortest duration
+            traj.append(BernsteinSegment.point_to_point(t0, t0 + p[P.QP_SEG_T_MIN], start, start))
+        leg = Leg(points[-1], traj.t_end, "goto", radii[-1], points, chain.pass_times, through=True,
+                  radii=list(radii))
+        self._follow(traj, t, leg)
+        self.heading.for_leg(state[0], points, None)
+
+    def next_in_chain(self, point, t: float) -> bool:
+        """The chain flown goes on to `point` [m] next: it becomes the one flown to (the heading
+        turns to it by MPC_YAW_MODE) and True; False if the leg is no chain or goes elsewhere."""
+        leg = self.leg
+        if leg is None or not leg.through or leg.index + 1 >= len(leg.points):
+            return False
+        if math.dist(leg.points[leg.index + 1], point) > 1e-6:
+            return False
+        leg.index += 1
+        self.heading.for_leg(self.ref(t), leg.points[leg.index:], None)
+        return True
+
+    def pass_missed(self, t: float) -> bool:
+        """A fly-through waypoint of the chain was not passed within its radius PASS_GRACE_S
+        after the reference passed it."""
+        leg = self.leg
+        return (leg is not None and leg.through and leg.index < len(leg.points) - 1
+                and t > leg.times[leg.index] + PASS_GRACE_S and not self.arrived(t))
+
     def hold(self, t: float, point=None) -> None:
         """Hold `point` [m]; without one, brake smoothly to a stop (within the limits) and hold
         there (at once if the reference is at rest)."""
@@ -322,6 +373,9 @@ class Navigator:
         leg = self.leg
         if leg is None or leg.kind not in ("goto", "rtl", "offboard") or t >= leg.t_end:
             return
+        if leg.through:
+            self.fly_chain(leg.points[leg.index:], leg.radii[leg.index:], t)
+            return
         rest = [p for p, te in zip(leg.points, leg.times) if te > t]
         if rest:
             self.fly_through(rest, t, leg.kind, leg.acceptance)
@@ -333,13 +387,19 @@ class Navigator:
 
     def arrived(self, t: float) -> bool:
         """The leg's trajectory has ended and the vehicle is within its acceptance radius
-        (horizontally; vertically within max(radius, 0.3 m))."""
+        (horizontally; vertically within max(radius, 0.3 m)); in a chain (`fly_chain`), the
+        vehicle is within the radius of the waypoint flown through now, at any time."""
         leg = self.leg
-        if leg is None or t < leg.t_end:
+        if leg is None:
             return False
+        if leg.through and leg.index < len(leg.points) - 1:   # a fly-through waypoint: when passed
+            target, r = leg.points[leg.index], leg.radii[leg.index]
+        elif t < leg.t_end:
+            return False
+        else:
+            target, r = leg.target, leg.acceptance
         x, y, z = self.status.position
-        tx, ty, tz = leg.target
-        r = leg.acceptance
+        tx, ty, tz = target
         return math.hypot(x - tx, y - ty) <= r and abs(z - tz) <= max(r, 0.3)
 
     def start_flying(self, t: float) -> bool:

@@ -101,7 +101,7 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
 
     u = ULog(str(ulg))
     assert not u.file_corruption
-    assert u.initial_parameters["MPC_XY_CRUISE"] == pytest.approx(2.0)
+    assert u.initial_parameters["MPC_XY_CRUISE"] == pytest.approx(5.0)
     lp, gt = _topic(u, "vehicle_local_position"), _topic(u, "vehicle_local_position_groundtruth")
     t = lp["timestamp"] * 1e-6
     assert set(np.diff(lp["timestamp"])[1:].tolist()) == {100_000}  # PX4's logger interval, on its grid

@@ -51,7 +51,7 @@ def test_mavlink1_start_up_then_the_switch_to_mavlink2():
             assert len(got) > 5 and all(d[0] == 0xFE for d, _ in got)  # then everything in MAVLink 1
             msgs = [m for d, _ in got for m in (rx1.parse_buffer(d) or [])]
             value = [m for m in msgs if m.get_type() == "PARAM_VALUE"]
-            assert value and value[0].param_id == "MPC_XY_CRUISE" and abs(value[0].param_value - 2.0) < 1e-6
+            assert value and value[0].param_id == "MPC_XY_CRUISE" and abs(value[0].param_value - 5.0) < 1e-6
             assert any(m.get_type() == "HEARTBEAT" and m.autopilot == 12 for m in msgs)
             # The switch: one MAVLink 2 heartbeat, then MAVLink 2 only, both ways.
             tx2 = mavlink2.MAVLink(None, 255, 190)

@@ -54,7 +54,7 @@ def test_pymavlink_params_mission_flight(gcs_and_server):
     sysid = by_name["MAV_SYS_ID"]
     assert sysid.param_type == M.MAV_PARAM_TYPE_INT32
     assert struct.unpack("<i", struct.pack("<f", sysid.param_value))[0] == 1
-    assert by_name["MPC_XY_CRUISE"].param_value == pytest.approx(2.0)
+    assert by_name["MPC_XY_CRUISE"].param_value == pytest.approx(5.0)
     # Read by index and by name; set, and a refused set answered with the current value.
     gcs.mav.param_request_read_send(1, 1, b"", 3)
     assert gcs.recv("PARAM_VALUE").param_index == 3

@@ -71,7 +71,7 @@ def test_split_vehicle_flies_a_mission_over_mavlink(spawn, gcs_ports):
         assert not gcs.armed(hb)
 
         gcs.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
-        assert gcs.recv("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(2.0)
+        assert gcs.recv("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_CRUISE").param_value == pytest.approx(5.0)
 
         gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 20)
         wps = [(4.0, 0.0, 3.0), (4.0, 4.0, 3.5), (0.0, 4.0, 3.0)]

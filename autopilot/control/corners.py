@@ -1,0 +1,327 @@
+"""Legs through waypoints at speed (not in the paper): PX4's corner speed and a corner blend.
+
+A mission waypoint with hold time 0 is flown through, as PX4's multicopter flies it: the
+vehicle arrives at the corner at the speed PX4's `computeMaxSpeedInWaypoint` gives for the angle
+between the legs,
+
+    v_corner = sqrt(MPC_XY_TRAJ_P * MPC_ACC_HOR * R * tan(alpha / 2)),
+
+``alpha`` the angle at the waypoint between the incoming and the outgoing leg (pi straight on, 0
+a U-turn) and ``R`` the waypoint's acceptance radius, capped by the cruise speed and by the speed
+it can still brake from on the next leg (PX4's `computeMaxSpeedFromDistance`); a corner that
+climbs or descends more than the vertical acceptance radius, or whose next waypoint lies within
+the radius, is a stop (speed 0), as in PX4's `computeStartXYSpeedFromWaypoints`.
+
+PX4 computes this online; here the whole chain of legs is planned when it starts, from segments
+of the core's kinds (`autopilot.control.trajectories`):
+
+* straight pieces along each leg: speed up from the entry speed to the cruise speed, cruise,
+  slow down to the exit speed (degree-9 Bernstein segments within the speed, acceleration and
+  jerk limits, a :class:`LinearSegment`, the mirrored slow-down); rest-to-rest pieces are
+  `cruise_segments`, the legs flown today;
+* a corner blend at each fly-through waypoint: the degree-9 Bernstein segment (scipy's
+  ``BPoly.from_derivatives``) from the incoming leg at distance ``d`` before the waypoint to the
+  outgoing leg ``d`` after it, at the corner speed with zero acceleration, jerk and snap at both
+  ends (so the chain is C4), flown in the time the two straight pieces would take
+  (``T = 2 d / v``). Its shape scales with ``d``: its peak acceleration is ``A v^2 / d``, its
+  peak jerk ``J v^3 / d^2`` and its closest approach to the waypoint ``e d`` (A, J, e of the
+  angle only), so ``d`` is the shortest within MPC_ACC_HOR and MPC_JERK_AUTO, and the corner
+  speed is lowered where the blend would pass farther than half the acceptance radius from the
+  waypoint (the other half is the tracking error's).
+
+Where a straight piece is too short for its entry and exit speeds, the faster of its two
+corners is slowed (by 15 % a step, to a stop) until every piece fits.
+
+Frames: the core's (x East, y North, z Up) [m]; times [s].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.interpolate import BPoly
+
+from autopilot.control.trajectories import (
+    BernsteinSegment,
+    KinematicLimits,
+    LinearSegment,
+    Segment,
+    cruise_segments,
+    plan_from_state,
+    segment_peaks,
+)
+
+__all__ = ["CornerSettings", "corner_speed", "max_speed_from_distance", "corner_blend", "chain_segments",
+           "Chain"]
+
+V_STOP = 0.1
+"""A corner slower than this [m/s] is flown as a stop."""
+DEVIATION_SHARE = 0.5
+"""Share of the acceptance radius the blend may pass from the waypoint (the rest is the
+tracking error's)."""
+MIN_HALF_LENGTH = 0.2
+"""Shortest corner blend half-length [m] (a nearly straight corner needs none; this keeps the
+blend's duration well above the rounding of its high derivatives)."""
+SLOW_DOWN = 0.85
+"""Factor a corner's speed is lowered by when a straight piece next to it cannot fit."""
+
+
+@dataclass(frozen=True)
+class CornerSettings:
+    """How corners are flown (PX4's parameters).
+
+    Attributes
+    ----------
+    traj_gain : float
+        MPC_XY_TRAJ_P: share of MPC_ACC_HOR a corner's speed is computed with [-].
+    alt_radius : float
+        NAV_MC_ALT_RAD: a corner whose legs climb or descend more than this [m] is a stop.
+    """
+
+    traj_gain: float = 0.5
+    alt_radius: float = 0.8
+
+
+def max_speed_from_distance(jerk: float, accel: float, distance: float, final_speed: float) -> float:
+    """PX4's `computeMaxSpeedFromDistance`: the highest speed [m/s] from which a vehicle braking
+    at `accel` [m/s^2] (reached after 2 accel / jerk [s]) is at `final_speed` [m/s] after
+    `distance` [m]: the root of ``v^2 + (4 a^2 / j) v - (2 a D + v_f^2) = 0``."""
+    b = 4.0 * accel**2 / jerk
+    c = -2.0 * accel * max(distance, 0.0) - final_speed**2
+    return 0.5 * (-b + math.sqrt(b * b - 4.0 * c))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-12 else np.zeros_like(v)
+
+
+def corner_speed(start, corner, after, radius: float, limits: KinematicLimits,
+                 settings: CornerSettings) -> float:
+    """Speed [m/s] at `corner` [m] on the way from `start` to `after` (PX4's
+    `computeStartXYSpeedFromWaypoints` for the corner): sqrt(MPC_XY_TRAJ_P a R tan(alpha/2))
+    within the cruise speed and the braking speed over the next leg; 0 where PX4 stops (the
+    legs climb or descend more than `settings.alt_radius`, or `after` lies within `radius`)."""
+    start, corner, after = (np.asarray(x, dtype=float) for x in (start, corner, after))
+    next_xy = float(np.hypot(*(after - corner)[:2]))
+    if (next_xy <= 1e-3 or next_xy < radius or abs(corner[2] - start[2]) >= settings.alt_radius
+            or abs(after[2] - corner[2]) >= settings.alt_radius):
+        return 0.0
+    cos_alpha = float(np.clip(np.dot(_unit((corner - start)[:2]), _unit((corner - after)[:2])), -1.0, 1.0))
+    alpha = min(max(math.acos(cos_alpha), 0.0), math.pi - 1e-6)
+    v_turn = math.sqrt(settings.traj_gain * limits.a_xy * radius * math.tan(alpha / 2.0))
+    v_exit = max_speed_from_distance(limits.j_xy, limits.a_xy, next_xy, 0.0)
+    return min(v_turn, v_exit, limits.v_xy)
+
+
+def corner_blend(t0: float, corner, u_in, u_out, speed: float, half_length: float,
+                 duration: float | None = None) -> BernsteinSegment:
+    """The corner blend from ``corner - d u_in`` to ``corner + d u_out`` [m] (``d`` =
+    `half_length`) at `speed` [m/s] along the unit directions of the legs, zero acceleration, jerk
+    and snap at both ends, on ``[t0, t0 + duration]`` [s] (default ``2 d / v``, the straight
+    pieces' time): the degree-9 Bernstein polynomial matching those derivatives at both ends
+    (``BPoly.from_derivatives``)."""
+    c, u1, u2 = (np.asarray(x, dtype=float) for x in (corner, u_in, u_out))
+    T = 2.0 * half_length / speed if duration is None else float(duration)
+    z = np.zeros(3)
+    bp = BPoly.from_derivatives([0.0, T], [[c - half_length * u1, speed * u1, z, z, z],
+                                           [c + half_length * u2, speed * u2, z, z, z]])
+    return BernsteinSegment(t0, t0 + T, bp.c[:, 0, :])
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """The unit blend (v = 1 m/s, d = 1 m) of one turn: its duration factor k (T = 2 k d / v),
+    peak horizontal speed, acceleration and jerk and closest approach to the corner; the rest
+    scale as v, v^2 / d, v^3 / d^2 and d."""
+
+    k: float
+    speed: float
+    accel: float
+    jerk: float
+    approach: float
+
+
+_K_GRID = np.arange(1.0, 0.449, -0.01)
+_T_GRID = np.linspace(0.0, 1.0, 201)
+
+
+@lru_cache(maxsize=512)
+def _blend_shape(cos_turn: float) -> _Shape:
+    """The unit blend of the turn whose cosine is `cos_turn`, with the largest duration factor
+    k in [0.45, 1] whose speed stays above 0.95 v (the corner flown at about its speed: k = 1
+    dips to 0.71 v in a right angle, a shorter blend swings faster through its middle); the
+    smallest k if none does (turns sharper than about 150 deg, whose PX4 speed is low anyway)."""
+    th = math.acos(cos_turn)
+    u_out = (math.cos(th), math.sin(th), 0.0)
+    for k in _K_GRID:
+        seg = corner_blend(0.0, np.zeros(3), (1.0, 0.0, 0.0), u_out, 1.0, 1.0, 2.0 * k)
+        d = seg.derivatives(_T_GRID * seg.duration, 1)
+        if float(np.min(np.linalg.norm(d[1], axis=1))) >= 0.95:
+            break
+    pk = segment_peaks(seg.coeffs, seg.duration)
+    approach = float(np.min(np.linalg.norm(d[0], axis=1)))
+    return _Shape(float(k), float(pk[0]), float(pk[3]), float(pk[6]), approach)
+
+
+def _shape(u_in, u_out) -> _Shape:
+    return _blend_shape(round(float(np.clip(np.dot(u_in, u_out), -1.0, 1.0)), 4))
+
+
+def _half_length(shape: _Shape, speed: float, limits: KinematicLimits) -> float:
+    """Shortest blend half-length [m] at `speed` within the acceleration and jerk limits
+    (at least MIN_HALF_LENGTH)."""
+    return max(shape.accel * speed**2 / limits.a_xy, math.sqrt(shape.jerk * speed**3 / limits.j_xy),
+               MIN_HALF_LENGTH)
+
+
+def _highest_speed(shape: _Shape, radius: float, limits: KinematicLimits) -> float:
+    """Highest corner speed [m/s] whose shortest blend passes within DEVIATION_SHARE * radius of
+    the waypoint and stays within the cruise speed (closed forms of `_half_length`)."""
+    v = limits.v_xy / shape.speed
+    if shape.approach > 1e-9:
+        d_max = DEVIATION_SHARE * radius / shape.approach
+        v = min(v, math.sqrt(d_max * limits.a_xy / max(shape.accel, 1e-12)),
+                (limits.j_xy * d_max**2 / max(shape.jerk, 1e-12)) ** (1.0 / 3.0))
+    return v
+
+
+def _line_piece(t0: float, p, u, length: float, s0: float, s1: float, limits: KinematicLimits,
+                t_min: float) -> list[Segment] | None:
+    """Segments along the line from `p` (speed `s0`) to ``p + length u`` (speed `s1`) [m, m/s]
+    through the highest speed within `limits`, or None if `length` is too short to change from
+    `s0` to `s1`."""
+    p, u = np.asarray(p, dtype=float), np.asarray(u, dtype=float)
+    if s0 < V_STOP and s1 < V_STOP:
+        return cruise_segments(t0, p, p + length * u, limits, t_min=t_min)
+    v_top = limits.v_xy / max(math.hypot(u[0], u[1]), 1e-9)
+
+    memo: dict = {}
+
+    def speed_up(sa, sb):
+        """(segment from speed sa to sb along u from the origin, its length); None if sb <= sa."""
+        if sb - sa < 1e-6:
+            return None, 0.0
+        if (sa, sb) in memo:
+            return memo[sa, sb]
+        # No segment changes the speed by sb - sa faster than at the acceleration limit: the
+        # search for the shortest starts there.
+        a = limits.a_xy / max(math.hypot(u[0], u[1]), 1e-9)
+        seg, _ = plan_from_state(0.0, (np.zeros(3), sa * u, np.zeros(3), np.zeros(3)), limits,
+                                 velocity=sb * u, t_min=max(t_min, (sb - sa) / a))
+        memo[sa, sb] = seg, float(np.dot(seg.end_point, u))
+        return memo[sa, sb]
+
+    def fits(v):
+        up, d_up = speed_up(s0, v)
+        dn, d_dn = speed_up(s1, v)
+        return d_up + d_dn <= length, (up, d_up, dn, d_dn)
+
+    lo = max(s0, s1)
+    ok, parts = fits(lo)
+    if not ok:
+        return None
+    v = v_top
+    ok_top, top = fits(v_top)
+    if ok_top:
+        parts = top
+    else:
+        hi = v_top
+        v = lo
+        while hi - v > 1e-2 * v_top:   # 1 % of the cruise speed
+            mid = 0.5 * (v + hi)
+            ok_mid, mid_parts = fits(mid)
+            if ok_mid:
+                v, parts = mid, mid_parts
+            else:
+                hi = mid
+    up, d_up, dn, d_dn = parts
+    segments: list[Segment] = []
+    t = t0
+    if up is not None:
+        segments.append(BernsteinSegment(t, t + up.duration, up.coeffs + p))
+        t += up.duration
+    cruise = length - d_up - d_dn
+    if cruise > 1e-6:
+        segments.append(LinearSegment(t, t + cruise / v, p + d_up * u, v * u))
+        t += cruise / v
+    if dn is not None:
+        # The speed-up from s1 mirrored in time: h_k = Q + (end of the speed-up) - g_{9-k}.
+        q = p + (length - d_dn) * u
+        segments.append(BernsteinSegment(t, t + dn.duration, q + dn.end_point - dn.coeffs[::-1]))
+    return segments
+
+
+@dataclass
+class Chain:
+    """A planned chain: its segments in time order and, for each waypoint, the time [s] the
+    reference passes it (the middle of its blend; for the last, the end)."""
+
+    segments: list
+    pass_times: list
+    speeds: list
+    """The speed [m/s] the reference passes each waypoint at (0: a stop)."""
+
+
+def chain_segments(t0: float, start, points, radii, limits: KinematicLimits, settings: CornerSettings,
+                   t_min: float = 0.2) -> Chain:
+    """Legs from rest at `start` through `points` [m] (each passed within its radius of `radii`
+    [m]) to rest at the last, from `t0` [s] (module docstring: corner speeds, blends, pieces)."""
+    pts = [np.asarray(start, dtype=float)] + [np.asarray(b, dtype=float) for b in points]
+    n = len(pts) - 1
+    lengths = [float(np.linalg.norm(pts[i] - pts[i - 1])) for i in range(1, n + 1)]
+    dirs = [_unit(pts[i] - pts[i - 1]) for i in range(1, n + 1)]   # dirs[i-1]: leg into point i
+    speeds = [0.0] * (n + 1)
+    for i in range(1, n):
+        if lengths[i - 1] < 1e-6 or lengths[i] < 1e-6:
+            continue
+        v = corner_speed(pts[i - 1], pts[i], pts[i + 1], radii[i - 1], limits, settings)
+        v = min(v, _highest_speed(_shape(dirs[i - 1], dirs[i]), radii[i - 1], limits))
+        speeds[i] = v if v >= V_STOP else 0.0
+
+    def half(i):
+        if 0 < i < n and speeds[i] > 0:
+            return _half_length(_shape(dirs[i - 1], dirs[i]), speeds[i], limits)
+        return 0.0
+
+    while True:
+        halves = [half(i) for i in range(n + 1)]
+        pieces = []
+        bad = None
+        t = t0
+        for i in range(1, n + 1):
+            length = lengths[i - 1] - halves[i - 1] - halves[i]
+            p = pts[i - 1] + halves[i - 1] * dirs[i - 1]
+            segs = None
+            if length >= 0.0:
+                segs = ([] if length < 1e-6 and abs(speeds[i - 1] - speeds[i]) < 1e-6 else
+                        _line_piece(t, p, dirs[i - 1], length, speeds[i - 1], speeds[i], limits, t_min))
+            if segs is None:
+                bad = i
+                break
+            pieces.append(segs)
+            t = segs[-1].t1 if segs else t
+            if 0 < i < n and speeds[i] > 0:
+                T = 2.0 * _shape(dirs[i - 1], dirs[i]).k * halves[i] / speeds[i]
+                blend = corner_blend(t, pts[i], dirs[i - 1], dirs[i], speeds[i], halves[i], T)
+                pieces.append([blend])
+                t = blend.t1
+        if bad is None:
+            break
+        j = bad - 1 if speeds[bad - 1] >= speeds[bad] else bad   # the faster end of the piece
+        speeds[j] = speeds[j] * SLOW_DOWN if speeds[j] * SLOW_DOWN >= V_STOP else 0.0
+    segments = [s for group in pieces for s in group]
+    pass_times = []
+    k = 0
+    for i in range(1, n + 1):
+        k += 1   # the piece into point i
+        if 0 < i < n and speeds[i] > 0:
+            blend = pieces[k][0]
+            pass_times.append(0.5 * (blend.t0 + blend.t1))
+            k += 1
+        else:
+            before = [s for group in pieces[:k] for s in group]
+            pass_times.append(before[-1].t1 if before else t0)
+    return Chain(segments, pass_times, speeds[1:])
