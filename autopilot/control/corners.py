@@ -15,10 +15,11 @@ the radius, is a stop (speed 0), as in PX4's `computeStartXYSpeedFromWaypoints`.
 PX4 computes this online; here the whole chain of legs is planned when it starts, from segments
 of the core's kinds (`autopilot.control.trajectories`):
 
-* straight pieces along each leg: speed up from the entry speed to the cruise speed, cruise,
-  slow down to the exit speed (degree-9 Bernstein segments within the speed, acceleration and
-  jerk limits, a :class:`LinearSegment`, the mirrored slow-down); rest-to-rest pieces are
-  `cruise_segments`, the legs flown today;
+* straight pieces along each leg: change the speed from the entry speed to the cruise speed,
+  cruise, change it to the exit speed; each change jerk-limited as PX4's VelocitySmoothing
+  profiles it (`speed_change`: acceleration ramp, constant acceleration, ramp, within
+  MPC_ACC_HOR and MPC_JERK_AUTO), so a 20 m leg reaches 5 m/s where a single degree-9 speed-up
+  segment (`cruise_segments`, the go-to legs) takes about twice as long and far to get there;
 * a corner blend at each fly-through waypoint: the degree-9 Bernstein segment (scipy's
   ``BPoly.from_derivatives``) from the incoming leg at distance ``d`` before the waypoint to the
   outgoing leg ``d`` after it, at the corner speed with zero acceleration, jerk and snap at both
@@ -48,8 +49,7 @@ from autopilot.control.trajectories import (
     KinematicLimits,
     LinearSegment,
     Segment,
-    cruise_segments,
-    plan_from_state,
+    _speed_along,
     segment_peaks,
 )
 
@@ -188,69 +188,94 @@ def _highest_speed(shape: _Shape, radius: float, limits: KinematicLimits) -> flo
     return v
 
 
-def _line_piece(t0: float, p, u, length: float, s0: float, s1: float, limits: KinematicLimits,
-                t_min: float) -> list[Segment] | None:
-    """Segments along the line from `p` (speed `s0`) to ``p + length u`` (speed `s1`) [m, m/s]
-    through the highest speed within `limits`, or None if `length` is too short to change from
-    `s0` to `s1`."""
+_S_JERK = 35.0 / 16.0
+"""Peak of the smooth step's derivative: the acceleration ramps as S(tau) = 35 tau^4 - 84 tau^5 +
+70 tau^6 - 20 tau^7 (zero jerk and snap at both ends), whose derivative 140 tau^3 (1 - tau)^3
+peaks at 35/16 in the middle."""
+_S_DRIFT = 5.0 / 36.0
+"""int_0^1 (1 - tau) S(tau) dtau: the ramp's distance beyond v0 T is a T^2 times this."""
+
+
+def _ramp(dv: float, accel: float, jerk: float) -> tuple[float, float, float]:
+    """(ramp time T_j [s], constant-acceleration time T_c [s], acceleration [m/s^2]) of a speed
+    change by `dv` > 0 [m/s] within `accel` [m/s^2] and `jerk` [m/s^3]: the acceleration ramps up
+    in T_j = 35/16 a / j, holds, ramps down; a change smaller than a T_j ramps to a lower peak."""
+    t_j = _S_JERK * accel / jerk
+    if dv < accel * t_j:
+        accel = math.sqrt(dv * jerk / _S_JERK)
+        t_j = _S_JERK * accel / jerk
+    return t_j, max(dv - accel * t_j, 0.0) / accel, accel
+
+
+def _change_time(dv: float, accel: float, jerk: float) -> float:
+    """Duration [s] of a speed change by |dv| [m/s] (`speed_change`)."""
+    if abs(dv) < 1e-9:
+        return 0.0
+    t_j, t_c, _ = _ramp(abs(dv), accel, jerk)
+    return 2.0 * t_j + t_c
+
+
+def speed_change(t0: float, p, u, s0: float, s1: float, accel: float, jerk: float) -> list[Segment]:
+    """A jerk-limited speed change along the unit direction `u` from `s0` to `s1` [m/s], from `p`
+    [m] at `t0` [s], as PX4's VelocitySmoothing profiles it (ramp, constant acceleration, ramp;
+    here the ramps are smooth steps, so the acceleration is C2): the ramps are degree-9 Bernstein
+    segments (``BPoly.from_derivatives``), the constant acceleration a degree-2 one. Its velocity is
+    point-symmetric about its middle, so it covers (s0 + s1)/2 times its duration [m]."""
+    dv = s1 - s0
+    if abs(dv) < 1e-9:
+        return []
     p, u = np.asarray(p, dtype=float), np.asarray(u, dtype=float)
-    if s0 < V_STOP and s1 < V_STOP:
-        return cruise_segments(t0, p, p + length * u, limits, t_min=t_min)
-    v_top = limits.v_xy / max(math.hypot(u[0], u[1]), 1e-9)
+    t_j, t_c, a = _ramp(abs(dv), accel, jerk)
+    a = math.copysign(a, dv)
+    z = np.zeros(3)
+    v1 = s0 + 0.5 * a * t_j
+    p1 = p + (s0 * t_j + a * t_j**2 * _S_DRIFT) * u
+    ramp_in = BPoly.from_derivatives([0.0, t_j], [[p, s0 * u, z, z, z], [p1, v1 * u, a * u, z, z]])
+    segments: list[Segment] = [BernsteinSegment(t0, t0 + t_j, ramp_in.c[:, 0, :])]
+    t, p2, v2 = t0 + t_j, p1, v1
+    if t_c > 1e-9:
+        g = np.array([p1, p1 + 0.5 * v1 * t_c * u, p1 + (v1 * t_c + 0.5 * a * t_c**2) * u])
+        segments.append(BernsteinSegment(t, t + t_c, g))
+        t, p2, v2 = t + t_c, g[2], v1 + a * t_c
+    p3 = p2 + (v2 * t_j + a * t_j**2 * (0.5 - _S_DRIFT)) * u
+    ramp_out = BPoly.from_derivatives([0.0, t_j], [[p2, v2 * u, a * u, z, z], [p3, s1 * u, z, z, z]])
+    segments.append(BernsteinSegment(t, t + t_j, ramp_out.c[:, 0, :]))
+    return segments
 
-    memo: dict = {}
 
-    def speed_up(sa, sb):
-        """(segment from speed sa to sb along u from the origin, its length); None if sb <= sa."""
-        if sb - sa < 1e-6:
-            return None, 0.0
-        if (sa, sb) in memo:
-            return memo[sa, sb]
-        # No segment changes the speed by sb - sa faster than at the acceleration limit: the
-        # search for the shortest starts there.
-        a = limits.a_xy / max(math.hypot(u[0], u[1]), 1e-9)
-        seg, _ = plan_from_state(0.0, (np.zeros(3), sa * u, np.zeros(3), np.zeros(3)), limits,
-                                 velocity=sb * u, t_min=max(t_min, (sb - sa) / a))
-        memo[sa, sb] = seg, float(np.dot(seg.end_point, u))
-        return memo[sa, sb]
+def _line_piece(t0: float, p, u, length: float, s0: float, s1: float, limits: KinematicLimits) -> list[Segment] | None:
+    """Segments along the line from `p` (speed `s0`) to ``p + length u`` (speed `s1`) [m, m/s]:
+    `speed_change` to the highest speed the line allows within `limits` (bisection where it is
+    too short to reach the cruise speed), cruise, `speed_change` to `s1`; None if `length` is
+    too short to change from `s0` to `s1`."""
+    p, u = np.asarray(p, dtype=float), np.asarray(u, dtype=float)
+    a_z = min(limits.a_up, limits.a_dn)
+    v_top = _speed_along(u, limits.v_xy, limits.v_up, limits.v_dn)
+    accel = _speed_along(u, limits.a_xy, a_z, a_z)
+    jerk = _speed_along(u, limits.j_xy, limits.j_z, limits.j_z)
 
-    def fits(v):
-        up, d_up = speed_up(s0, v)
-        dn, d_dn = speed_up(s1, v)
-        return d_up + d_dn <= length, (up, d_up, dn, d_dn)
+    def distance(v):
+        return (0.5 * (s0 + v) * _change_time(v - s0, accel, jerk)
+                + 0.5 * (v + s1) * _change_time(v - s1, accel, jerk))
 
     lo = max(s0, s1)
-    ok, parts = fits(lo)
-    if not ok:
+    if distance(lo) > length + 1e-9:
         return None
-    v = v_top
-    ok_top, top = fits(v_top)
-    if ok_top:
-        parts = top
-    else:
-        hi = v_top
-        v = lo
-        while hi - v > 1e-2 * v_top:   # 1 % of the cruise speed
+    v = max(v_top, lo)
+    if distance(v) > length:
+        hi, v = v, lo
+        for _ in range(40):
             mid = 0.5 * (v + hi)
-            ok_mid, mid_parts = fits(mid)
-            if ok_mid:
-                v, parts = mid, mid_parts
-            else:
-                hi = mid
-    up, d_up, dn, d_dn = parts
-    segments: list[Segment] = []
-    t = t0
-    if up is not None:
-        segments.append(BernsteinSegment(t, t + up.duration, up.coeffs + p))
-        t += up.duration
+            v, hi = (mid, hi) if distance(mid) <= length else (v, mid)
+    segments = speed_change(t0, p, u, s0, v, accel, jerk)
+    t = segments[-1].t1 if segments else t0
+    d_up = 0.5 * (s0 + v) * _change_time(v - s0, accel, jerk)
+    d_dn = 0.5 * (v + s1) * _change_time(v - s1, accel, jerk)
     cruise = length - d_up - d_dn
-    if cruise > 1e-6:
+    if cruise > 1e-6 and v > 1e-9:
         segments.append(LinearSegment(t, t + cruise / v, p + d_up * u, v * u))
         t += cruise / v
-    if dn is not None:
-        # The speed-up from s1 mirrored in time: h_k = Q + (end of the speed-up) - g_{9-k}.
-        q = p + (length - d_dn) * u
-        segments.append(BernsteinSegment(t, t + dn.duration, q + dn.end_point - dn.coeffs[::-1]))
+    segments += speed_change(t, p + (length - d_dn) * u, u, v, s1, accel, jerk)
     return segments
 
 
@@ -265,8 +290,7 @@ class Chain:
     """The speed [m/s] the reference passes each waypoint at (0: a stop)."""
 
 
-def chain_segments(t0: float, start, points, radii, limits: KinematicLimits, settings: CornerSettings,
-                   t_min: float = 0.2) -> Chain:
+def chain_segments(t0: float, start, points, radii, limits: KinematicLimits, settings: CornerSettings) -> Chain:
     """Legs from rest at `start` through `points` [m] (each passed within its radius of `radii`
     [m]) to rest at the last, from `t0` [s] (module docstring: corner speeds, blends, pieces)."""
     pts = [np.asarray(start, dtype=float)] + [np.asarray(b, dtype=float) for b in points]
@@ -297,7 +321,7 @@ def chain_segments(t0: float, start, points, radii, limits: KinematicLimits, set
             segs = None
             if length >= 0.0:
                 segs = ([] if length < 1e-6 and abs(speeds[i - 1] - speeds[i]) < 1e-6 else
-                        _line_piece(t, p, dirs[i - 1], length, speeds[i - 1], speeds[i], limits, t_min))
+                        _line_piece(t, p, dirs[i - 1], length, speeds[i - 1], speeds[i], limits))
             if segs is None:
                 bad = i
                 break

@@ -292,8 +292,7 @@ class Navigator:
             first = [self._stop_segment(t, state, lim)]
         start, t0 = (first[0].end_point, first[0].t1) if first else (state[0], t)
         points = [tuple(float(c) for c in b) for b in points]
-        chain = chain_segments(t0, start, points, radii, lim, CornerSettings(p[P.MPC_XY_TRAJ_P], p[P.NAV_MC_ALT_RAD]),
-                               t_min=REPLAN_T_MIN)
+        chain = chain_segments(t0, start, points, radii, lim, CornerSettings(p[P.MPC_XY_TRAJ_P], p[P.NAV_MC_ALT_RAD]))
         traj = Trajectory(first + chain.segments)
         if not len(traj):   # no distance: a standing segment of the shortest duration
             traj.append(BernsteinSegment.point_to_point(t0, t0 + p[P.QP_SEG_T_MIN], start, start))

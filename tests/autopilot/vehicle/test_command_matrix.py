@@ -25,7 +25,9 @@ from test_split import spawn  # noqa: F401  (the fixture: launched processes, al
 from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
 
 CRUISE_ALT = 10.0
-LEG_NORTH = 30.0
+LEG_NORTH = 50.0
+"""The go-to of the cruising phases [m]: long enough to reach MPC_XY_CRUISE (5 m/s since issue
+20; a 30 m leg brakes before its single degree-9 speed-up segment reaches it)."""
 PAPER_FAULT = (-6.0, 0.0, -10.0, -13.0)
 """The paper's additive fault (dF [N], tau_phi, tau_theta, tau_psi [N m]), scenario 1."""
 TILT_MARGIN = math.radians(5.0)
