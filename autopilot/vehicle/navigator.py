@@ -12,7 +12,9 @@ speed, acceleration and jerk (checked on the derivative polynomials,
 by MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN, MPC_ACC_HOR, MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and
 MPC_JERK_AUTO (offboard velocity: MPC_JERK_MAX). A leg started while moving either flies one
 segment from the moving state to its target or brakes to a stop first and flies a rest-to-rest
-segment from there, whichever arrives sooner. Hold brakes smoothly to a stop. The lemniscate
+segment from there, whichever arrives sooner. Mission waypoints with hold time 0 are flown
+through (`fly_chain`: PX4's corner speed, `autopilot.control.corners`). Hold brakes smoothly to
+a stop. The lemniscate
 (19) is a mission pattern. Missions are sequenced by
 :class:`~autopilot.vehicle.mission_sequencer.MissionSequencer`, the heading of the legs is
 :class:`~autopilot.vehicle.heading.Heading`'s.

@@ -70,7 +70,7 @@ def _edit(path: Path, *replacements: tuple[str, str]) -> None:
 
 
 def test_broken_copies_fail_with_their_numbers(tmp_path):
-    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 1.02}", "path_deviation: {max_m: 0.02}",
+    tight = _broken(tmp_path, "square", "path_deviation: {max_m: 1.36}", "path_deviation: {max_m: 0.02}",
                     "square_too_tight")
     short = _broken(tmp_path, "takeoff_hover_land", "duration: 40", "duration: 12", "never_lands")
     out = gcs(str(tight), str(short), "--jobs", "2", "-q", "--junit", str(tmp_path / "j.xml"), cwd=tmp_path)
@@ -79,7 +79,7 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
     m = re.search(r"path_deviation: max distance to the planned path (\d+\.\d+) m at t = (\d+\.\d+) s \(> 0.02 m\)",
                   out.stdout)
     assert m, out.stdout
-    assert 0.05 < float(m.group(1)) < 1.02 and 0 < float(m.group(2)) < 150
+    assert 0.05 < float(m.group(1)) < 1.36 and 0 < float(m.group(2)) < 150
     # the loiter holds at the take-off's altitude (it is reached at once), the landing never comes
     m = re.search(r"items_reached: reached \[0, 1\] \(at (\d+\.\d+), (\d+\.\d+) s\), expected \[0, 1, 2\]: "
                   r"item 2 never reached", out.stdout)
@@ -93,7 +93,7 @@ def test_broken_copies_fail_with_their_numbers(tmp_path):
 
 def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     """Issue 25: each new condition, plan and check in a copy of its shipped scenario that must fail."""
-    limits = _broken(tmp_path, "goto_brake_hold", "max_distance_m: 3.1, max_overshoot_m: 0.47",
+    limits = _broken(tmp_path, "goto_brake_hold", "max_distance_m: 18.7, max_overshoot_m: 0.47",
                      "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
     _edit(limits, ("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
           ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
@@ -119,9 +119,10 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
         return [float(x) for x in m.groups()]
 
     # braking: the numbers, against the tightened limits
-    d, over = number(r"braking: from \d\.\d+ m/s at t = \d+\.\d+ s: braking distance (\d\.\d+) m \(> 1 m\), "
-                     r"overshoot (\d\.\d+) m at t = \d+\.\d+ s \(> 0.1 m\)")
-    assert 1.5 < d < 3.1 and 0.2 < over < 0.47
+    # From 5 m/s (MPC_XY_CRUISE since #20): 12.5 m and no overshoot (2.0 m and 0.31 m from 1.8 m/s before)
+    d, over = number(r"braking: from \d\.\d+ m/s at t = \d+\.\d+ s: braking distance (\d+\.\d+) m \(> 1 m\), "
+                     r"overshoot (\d\.\d+) m at t = \d+\.\d+ s \(<= 0.1 m\)")
+    assert 8.0 < d < 18.7 and over < 0.1
     assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
     (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.1 m\)")
     assert 0.1 < fp < 0.5   # 0.127 m with legs at cruise speed (#26; was 0.2-0.5)

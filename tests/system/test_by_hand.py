@@ -131,7 +131,9 @@ def _goto(d, north_m):
 
 
 def test_goto_30_m_accelerates_to_cruise_and_arrives_in_half_the_old_time():
-    d = Driver({"QP_CTRL": 1})
+    # Issue 26's cruise speed, 2 m/s (the default is PX4's 5 m/s since issue 20: a 30 m go-to's
+    # degree-9 speed-up and brake need 34 m to reach it, so the leg has no cruise to hold).
+    d = Driver({"QP_CTRL": 1, "MPC_XY_CRUISE": 2.0})
     _hover(d)
     _goto(d, 30.0)
     t0, peak, y3 = d.t, 0.0, None

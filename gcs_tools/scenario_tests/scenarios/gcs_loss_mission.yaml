@@ -19,7 +19,7 @@ checks:
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: [0, 1]
   failsafe: {expect: gcs_lost, after_event: cut, within_s: 6, mode: AUTO.RTL}   # worst 4.77 s; COM_DL_LOSS_T 5 s + one heartbeat period
-  landed_disarmed: {by_s: 79}      # worst 71.51 s (seed 0, legs at cruise speed #26; was 127.51 s)
-  max_tilt_deg: 23                # worst 15.29 deg (seed 0, legs at cruise speed #26; was 5.97 deg)
+  landed_disarmed: {by_s: 67}      # worst 60.51 s (seed 0, 5 m/s fly-through #20; 71.51 s #26, 127.51 s before)
+  max_tilt_deg: 23                # worst 16.55 deg (seed 0, 5 m/s #20; 15.29 deg #26, 5.97 deg before)
   final_position: {within_m: 0.5}     # worst 0.001 m (0.5 m floor: landing precision)
   statustext: {allow: ["GCS connection lost"]}

@@ -15,10 +15,10 @@ checks:
   # Limits: the worst value measured (embedded, both controllers, seeds 0-5) with a stated margin, so a
   # regression fails: distances and angles 1.5x (at least +5 cm / +2 deg), rates 1.5x, times +10 %.
   items_reached: all
-  path_deviation: {max_m: 0.83}      # worst 0.553 m (seed 0, legs at cruise speed #26; was 0.191 m)
-  landed_disarmed: {by_s: 46}      # worst 41.01 s (seed 0, legs at cruise speed #26; was 74.01 s)
+  path_deviation: {max_m: 0.99}      # worst 0.658 m (seed 0, the corner flown through at 5 m/s #20; 0.553 m at 2 m/s #26, 0.191 m before)
+  landed_disarmed: {by_s: 39}      # worst 35.51 s (seed 0, 5 m/s fly-through #20; 41.01 s at 2 m/s #26, 74.01 s before)
   failsafe: none
-  max_tilt_deg: 25                # worst 16.47 deg (seed 0, legs at cruise speed #26; was 4.15 deg)
+  max_tilt_deg: 25                # worst 18.59 deg (EKF-LQR, seed 0, 5 m/s #20; 16.47 deg #26, 4.15 deg before)
   max_rate: {design_fraction: 0.040}  # worst 56.9 deg/s of the design bound's 2160 deg/s (was 81.8 deg/s)
 sweep:
   controller: [lmi, ekf_lqr]
