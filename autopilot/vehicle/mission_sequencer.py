@@ -147,8 +147,10 @@ class MissionSequencer:
                       self.status.home[2] + self.params[P.MIS_TAKEOFF_ALT])
             self.mission_phase = "climb" if nav.takeoff(t, alt) else "idle"
             return
-        if c == M.MAV_CMD_NAV_WAYPOINT and nav.next_in_chain(self._item_position(item, t), t):
-            return   # flown through from the previous waypoint: the chain goes on
+        yaw = item_yaw(item)
+        if c == M.MAV_CMD_NAV_WAYPOINT and nav.next_in_chain(self._item_position(item, t), t,
+                                                             yaw if math.isfinite(yaw) else None):
+            return   # flown through from the previous waypoint: the chain goes on (a yaw ends it)
         chain = self._chain(t) if c == M.MAV_CMD_NAV_WAYPOINT else []
         if len(chain) > 1:
             nav.fly_chain([p for p, _ in chain], [r for _, r in chain], t)

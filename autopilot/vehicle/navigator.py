@@ -303,16 +303,17 @@ class Navigator:
         self._follow(traj, t, leg)
         self.heading.for_leg(state[0], points, None)
 
-    def next_in_chain(self, point, t: float) -> bool:
+    def next_in_chain(self, point, t: float, yaw: float | None = None) -> bool:
         """The chain flown goes on to `point` [m] next: it becomes the one flown to (the heading
-        turns to it by MPC_YAW_MODE) and True; False if the leg is no chain or goes elsewhere."""
+        turns to `yaw` [rad, core], None: by MPC_YAW_MODE) and True; False if the leg is no chain
+        or goes elsewhere."""
         leg = self.leg
         if leg is None or not leg.through or leg.index + 1 >= len(leg.points):
             return False
         if math.dist(leg.points[leg.index + 1], point) > 1e-6:
             return False
         leg.index += 1
-        self.heading.for_leg(self.ref(t), leg.points[leg.index:], None)
+        self.heading.for_leg(self.ref(t), leg.points[leg.index:], yaw)
         return True
 
     def pass_missed(self, t: float) -> bool:
