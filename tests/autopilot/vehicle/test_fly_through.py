@@ -73,12 +73,14 @@ def test_square_mission_passes_each_corner_within_its_radius_without_stopping(sq
 def test_square_mission_is_quicker_than_stop_and_go(square):
     d, samples = square
     t_through = next(s[0] for s in reversed(samples) if s[1] == 3) - next(s[0] for s in samples if s[1] == 1)
-    ctrl = d.vehicle.params.get_int(P.QP_CTRL)
-    _, stops = _fly(SQUARE, hold_s=0.5, params={"QP_CTRL": ctrl})
+    assert t_through < 26.0
+    if d.vehicle.params.get_int(P.QP_CTRL) == 0:
+        return   # the stop-and-go flight once (EKF-LQR): the legs are the navigator's, not the loop's
+    _, stops = _fly(SQUARE, hold_s=0.5, params={"QP_CTRL": 1})
     t_stops = next(s[0] for s in reversed(stops) if s[1] == 3) - next(s[0] for s in stops if s[1] == 1)
     # Measured (EKF-LQR): 23.5 s through, 29.6 s with MAVSDK's 0.5 s hold; 36.3 s before (2 m/s).
+    print(f"square: {t_through:.1f} s through, {t_stops:.1f} s with 0.5 s holds")
     assert t_through < t_stops - 4.0
-    assert t_through < 26.0
     # With a hold the vehicle stops at each corner (and holds it).
     for n, e in SQUARE[1:3]:
         assert min(s[4] for s in stops if math.hypot(s[2] - e, s[3] - n) <= 1.0) < 0.1
