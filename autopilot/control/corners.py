@@ -50,6 +50,7 @@ from autopilot.control.trajectories import (
     LinearSegment,
     Segment,
     _speed_along,
+    _state_coefficients,
     segment_peaks,
 )
 
@@ -215,6 +216,19 @@ def _change_time(dv: float, accel: float, jerk: float) -> float:
     return 2.0 * t_j + t_c
 
 
+def _ramp_coefficients(start, end, T: float) -> np.ndarray:
+    """The (10, 3) Bernstein coefficients of the degree-9 segment on [0, T] [s] from position,
+    velocity and acceleration `start` to `end` with zero jerk and snap at both ends: the first
+    five from the start state, the last five from the end state in reversed time (the k-th
+    derivative changes sign by (-1)^k); what ``BPoly.from_derivatives`` gives, without its
+    solve (the chain plans dozens of these at once)."""
+    z = np.zeros(3)
+    (p0, v0, a0), (p1, v1, a1) = start, end
+    head = _state_coefficients((p0, v0, a0, z), T)
+    tail = _state_coefficients((p1, -v1, a1, z), T)[::-1]
+    return np.vstack([head, tail])
+
+
 def speed_change(t0: float, p, u, s0: float, s1: float, accel: float, jerk: float) -> list[Segment]:
     """A jerk-limited speed change along the unit direction `u` from `s0` to `s1` [m/s], from `p`
     [m] at `t0` [s], as PX4's VelocitySmoothing profiles it (ramp, constant acceleration, ramp;
@@ -230,17 +244,29 @@ def speed_change(t0: float, p, u, s0: float, s1: float, accel: float, jerk: floa
     z = np.zeros(3)
     v1 = s0 + 0.5 * a * t_j
     p1 = p + (s0 * t_j + a * t_j**2 * _S_DRIFT) * u
-    ramp_in = BPoly.from_derivatives([0.0, t_j], [[p, s0 * u, z, z, z], [p1, v1 * u, a * u, z, z]])
-    segments: list[Segment] = [BernsteinSegment(t0, t0 + t_j, ramp_in.c[:, 0, :])]
+    ramp_in = _ramp_coefficients((p, s0 * u, z), (p1, v1 * u, a * u), t_j)
+    segments: list[Segment] = [BernsteinSegment(t0, t0 + t_j, ramp_in)]
     t, p2, v2 = t0 + t_j, p1, v1
     if t_c > 1e-9:
         g = np.array([p1, p1 + 0.5 * v1 * t_c * u, p1 + (v1 * t_c + 0.5 * a * t_c**2) * u])
         segments.append(BernsteinSegment(t, t + t_c, g))
         t, p2, v2 = t + t_c, g[2], v1 + a * t_c
     p3 = p2 + (v2 * t_j + a * t_j**2 * (0.5 - _S_DRIFT)) * u
-    ramp_out = BPoly.from_derivatives([0.0, t_j], [[p2, v2 * u, a * u, z, z], [p3, s1 * u, z, z, z]])
-    segments.append(BernsteinSegment(t, t + t_j, ramp_out.c[:, 0, :]))
+    segments.append(BernsteinSegment(t, t + t_j, _ramp_coefficients((p2, v2 * u, a * u), (p3, s1 * u, z), t_j)))
     return segments
+
+
+def _fits(u, length: float, s0: float, s1: float, limits: KinematicLimits) -> bool:
+    """A line of `length` [m] along `u` can change the speed from `s0` to `s1` [m/s] (through
+    the larger of the two)."""
+    if length < 0.0:
+        return False
+    a_z = min(limits.a_up, limits.a_dn)
+    accel = _speed_along(u, limits.a_xy, a_z, a_z)
+    jerk = _speed_along(u, limits.j_xy, limits.j_z, limits.j_z)
+    lo = max(s0, s1)
+    d = 0.5 * (s0 + lo) * _change_time(lo - s0, accel, jerk) + 0.5 * (lo + s1) * _change_time(lo - s1, accel, jerk)
+    return d <= length + 1e-9
 
 
 def _line_piece(t0: float, p, u, length: float, s0: float, s1: float, limits: KinematicLimits) -> list[Segment] | None:
@@ -259,7 +285,7 @@ def _line_piece(t0: float, p, u, length: float, s0: float, s1: float, limits: Ki
                 + 0.5 * (v + s1) * _change_time(v - s1, accel, jerk))
 
     lo = max(s0, s1)
-    if distance(lo) > length + 1e-9:
+    if not _fits(u, length, s0, s1, limits):
         return None
     v = max(v_top, lo)
     if distance(v) > length:
@@ -310,32 +336,29 @@ def chain_segments(t0: float, start, points, radii, limits: KinematicLimits, set
             return _half_length(_shape(dirs[i - 1], dirs[i]), speeds[i], limits)
         return 0.0
 
-    while True:
+    while True:   # slow the corners until every straight piece fits (cheap: closed forms)
         halves = [half(i) for i in range(n + 1)]
-        pieces = []
-        bad = None
-        t = t0
-        for i in range(1, n + 1):
-            length = lengths[i - 1] - halves[i - 1] - halves[i]
-            p = pts[i - 1] + halves[i - 1] * dirs[i - 1]
-            segs = None
-            if length >= 0.0:
-                segs = ([] if length < 1e-6 and abs(speeds[i - 1] - speeds[i]) < 1e-6 else
-                        _line_piece(t, p, dirs[i - 1], length, speeds[i - 1], speeds[i], limits))
-            if segs is None:
-                bad = i
-                break
-            pieces.append(segs)
-            t = segs[-1].t1 if segs else t
-            if 0 < i < n and speeds[i] > 0:
-                T = 2.0 * _shape(dirs[i - 1], dirs[i]).k * halves[i] / speeds[i]
-                blend = corner_blend(t, pts[i], dirs[i - 1], dirs[i], speeds[i], halves[i], T)
-                pieces.append([blend])
-                t = blend.t1
+        bad = next((i for i in range(1, n + 1)
+                    if not _fits(dirs[i - 1], lengths[i - 1] - halves[i - 1] - halves[i], speeds[i - 1], speeds[i],
+                                 limits)), None)
         if bad is None:
             break
         j = bad - 1 if speeds[bad - 1] >= speeds[bad] else bad   # the faster end of the piece
         speeds[j] = speeds[j] * SLOW_DOWN if speeds[j] * SLOW_DOWN >= V_STOP else 0.0
+    pieces = []
+    t = t0
+    for i in range(1, n + 1):
+        length = lengths[i - 1] - halves[i - 1] - halves[i]
+        p = pts[i - 1] + halves[i - 1] * dirs[i - 1]
+        segs = ([] if length < 1e-6 and abs(speeds[i - 1] - speeds[i]) < 1e-6 else
+                _line_piece(t, p, dirs[i - 1], length, speeds[i - 1], speeds[i], limits))
+        pieces.append(segs)
+        t = segs[-1].t1 if segs else t
+        if 0 < i < n and speeds[i] > 0:
+            T = 2.0 * _shape(dirs[i - 1], dirs[i]).k * halves[i] / speeds[i]
+            blend = corner_blend(t, pts[i], dirs[i - 1], dirs[i], speeds[i], halves[i], T)
+            pieces.append([blend])
+            t = blend.t1
     segments = [s for group in pieces for s in group]
     pass_times = []
     k = 0
