@@ -84,6 +84,8 @@ class MissionSequencer:
         st = self.status
         self.mission_seq = 0
         self.mission_phase = "idle"
+        if self.nav.leg is not None and self.nav.leg.through:
+            self.nav.leg.through = False   # the old mission's chain goes on to none of the new items
         st.send(self.mission_current())
         if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
             if n:
