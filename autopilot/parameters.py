@@ -357,7 +357,6 @@ class ParameterRegistry:
                 raise ValueError(f"duplicate parameter {s.name}")
             self._index[s.name] = i
         self._values = [self._coerce(s, s.default) for s in self._specs]
-        self._given = [float(s.default) for s in self._specs]   # as set, before float32 rounding
         self._listeners: list[Callable[[str, float], None]] = []
         self._locked: dict[str, str] = {}
         for name, value in (overrides or {}).items():
@@ -395,13 +394,6 @@ class ParameterRegistry:
 
     def get_int(self, name: str) -> int:
         return int(self.get(name))
-
-    def exact(self, name: str) -> float:
-        """The value as it was given (default, file, command line: a double), not rounded to
-        float32 as `get` and PARAM_VALUE have it. The local origin (QP_HOME_LAT / _LON / _ALT)
-        is built from it: float32 keeps a latitude of 47.397742 deg only to 1.2e-6 deg, which
-        put every global position 0.13 m off the home that was asked for (issue 20)."""
-        return self._given[self._index[name]]
 
     # -- change -------------------------------------------------------------------------------
     def on_change(self, listener: Callable[[str, float], None]) -> None:
@@ -456,7 +448,6 @@ class ParameterRegistry:
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
         self._values[i] = coerced
-        self._given[i] = value if spec.type != INT32 else coerced
         for listener in self._listeners:
             listener(name, coerced)
         return SetResult(SetStatus.OK, coerced, f"{name} = {coerced:g}")

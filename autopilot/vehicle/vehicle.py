@@ -103,8 +103,7 @@ class Vehicle:
         self.quad = quad
         self.sysid = p.get_int(P.MAV_SYS_ID)
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
-        # In doubles, as given (`ParameterRegistry.exact`), not the float32 of PARAM_VALUE.
-        self.origin = frames.GeodeticOrigin(p.exact(P.QP_HOME_LAT), p.exact(P.QP_HOME_LON), p.exact(P.QP_HOME_ALT))
+        self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)

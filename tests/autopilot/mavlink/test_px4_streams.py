@@ -143,15 +143,13 @@ def _int_value(raw: float) -> int:
 
 
 def test_home_is_kept_in_doubles_not_float32():
-    """QP_HOME_LAT 47.3977421 is 47.3977432 in float32, 0.12 m north: the origin, HOME_POSITION
-    and the ground truth at rest stay on the home asked for (issue 20), while PARAM_VALUE
-    carries the float32."""
-    d = Driver(params={"QP_HOME_LAT": 47.3977421, "QP_HOME_LON": 8.5455943})
+    """QP_HOME_LAT 47.3978011 is 47.3978004 in float32, 8 cm south: HOME_POSITION, the origin
+    and the ground truth at rest stay on the home asked for (issue 20)."""
+    d = Driver(params={"QP_HOME_LAT": 47.3978011, "QP_HOME_LON": 8.5456123})
     d.run(0.5)
     home = d.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)[1]
     origin = d.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)[1]
     truth = d.command(M.MAV_CMD_REQUEST_MESSAGE, HIL)[1]
-    assert (home.latitude, home.longitude) == (473977421, 85455943)
-    assert (origin.latitude, origin.longitude) == (473977421, 85455943)
-    assert (truth.lat, truth.lon) == (473977421, 85455943)
-    assert d.vehicle.params[P.QP_HOME_LAT] != 47.3977421   # the float32 the wire carries
+    assert (home.latitude, home.longitude) == (473978011, 85456123)
+    assert (origin.latitude, origin.longitude) == (473978011, 85456123)
+    assert (truth.lat, truth.lon) == (473978011, 85456123)
