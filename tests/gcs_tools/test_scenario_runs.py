@@ -96,7 +96,7 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     limits = _broken(tmp_path, "goto_brake_hold", "max_distance_m: 18.7, max_overshoot_m: 0.47",
                      "max_distance_m: 1.0, max_overshoot_m: 0.1", "brake_too_tight")
     _edit(limits, ("only: [AUTO.TAKEOFF, AUTO.LOITER, AUTO.LAND]", "only: [AUTO.LOITER, AUTO.LAND]"),
-          ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.1}"),
+          ("{point: pad, within_m: 0.5}", "{point: pad, within_m: 0.005}"),
           ("altitude_overshoot: {max_m: 0.55}", "altitude_overshoot: {max_m: 0.05}"))
     off_path = _broken(tmp_path, "goto_brake_hold", "mid: {north: 10, east: 0, alt: 6}",
                        "mid: {north: 10, east: 5, alt: 6}", "never_brakes")
@@ -124,8 +124,8 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
                      r"overshoot (\d\.\d+) m at t = \d+\.\d+ s \(<= 0.1 m\)")
     assert 8.0 < d < 18.7 and over < 0.1
     assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
-    (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.1 m\)")
-    assert 0.1 < fp < 0.5   # 0.127 m with legs at cruise speed (#26; was 0.2-0.5)
+    (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.005 m\)")
+    assert 0.005 < fp < 0.5   # 0.011 m with the 5 m/s cruise and jerk-limited legs (#20; 0.127 m in #26, 0.2-0.5 before)
     (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 6 m \(> 0.05 m\)")
     assert 0.1 < alt < 0.55
