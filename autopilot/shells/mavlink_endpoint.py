@@ -4,12 +4,18 @@ Links
 -----
 * GCS link: UDP, sends to 127.0.0.1:14550, where QGroundControl or
   ``mavproxy.py --master udpin:127.0.0.1:14550`` listens, and receives their answers on the
-  same socket (so the GCS answers to the address our packets came from, as with PX4). The
-  first peer that sends a valid frame becomes the link's partner: everything goes there from
-  then on (PX4's client source address). Another address takes the link only once the partner
-  sent no valid frame for `UDP_PARTNER_TIMEOUT_S` (wall and simulation time): a peer on another
-  port is answered when the GCS went quiet, and a flood of PARAM_REQUEST_LIST from another
-  socket does not take a live GCS's link (the latest sender did: the list went to the flood).
+  same socket (so the GCS answers to the address our packets came from, as with PX4). Once a
+  peer sent a valid frame, everything goes to the link's peers instead of the configured
+  remote: every address that sent one, up to `MAX_UDP_PEERS`, as pymavlink's ``udpin`` (and so
+  MAVProxy's outputs) serves its clients. PX4 keeps one partner, the first sender, for good; a
+  user with two ground stations, or a GCS and a script, on other ports expects both answered,
+  and a single partner that changes hands answers one of them to the other's port (a request
+  sent while the link belonged to a peer that had just left went unanswered). A new address
+  takes a free slot; with every slot taken, the slot of the peer silent longest if it sent
+  no valid frame for `UDP_PEER_TIMEOUT_S` on the wall and the simulation clock, else it is
+  handled but not served (`Stats.udp_peers_refused`): a flood from other sockets shares the
+  stream at most and never takes a live GCS's (the latest sender did: its parameter list
+  went to the flood). A peer's MAVLink version is the link's.
 * API link: UDP, sends to 127.0.0.1:14540, where MAVSDK listens (``udpin://0.0.0.0:14540``).
 * TCP server (optional): accepts any number of clients on a port; each gets everything.
 
@@ -67,7 +73,7 @@ from autopilot.mavlink.dialect import statustext
 from quadwire import cli
 
 __all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target", "read_signing_key", "redact_setup_signing",
-           "MESSAGES_PER_BOUNDARY", "MAX_TCP_CLIENTS", "TCP_IDLE_TIMEOUT_S"]
+           "MESSAGES_PER_BOUNDARY", "MAX_TCP_CLIENTS", "MAX_UDP_PEERS", "TCP_IDLE_TIMEOUT_S", "UDP_PEER_TIMEOUT_S"]
 
 MAX_DATAGRAM = 65535
 MAX_DATAGRAMS_PER_POLL = 64
@@ -87,9 +93,11 @@ MAX_TCP_CLIENTS = 8
 """TCP clients served at once per TCP link."""
 TCP_IDLE_TIMEOUT_S = 10.0
 """A TCP client that sent no valid frame for this long (wall and simulation time) is closed."""
-UDP_PARTNER_TIMEOUT_S = 3.0
-"""A UDP link's partner that sent no valid frame for this long (wall and simulation time) gives
-the link to the next valid sender (a GCS heartbeats at 1 Hz)."""
+MAX_UDP_PEERS = 4
+"""Addresses a UDP link sends to at once (each gets everything)."""
+UDP_PEER_TIMEOUT_S = 3.0
+"""A UDP peer that sent no valid frame for this long (wall and simulation time) gives its slot
+to a new sender when every slot is taken (a GCS heartbeats at 1 Hz)."""
 TCP_EVICT_IDLE_S = 2.0
 """With every TCP slot taken, a new client takes the slot of the one idle longest if that one
 has been idle at least this long [s, wall]."""
@@ -215,6 +223,8 @@ class Stats:
     """TCP connections closed at once: every slot taken by clients active recently."""
     tcp_idle_closed: int = 0
     """TCP clients closed for idling (`TCP_IDLE_TIMEOUT_S`) or evicted for a new client."""
+    udp_peers_refused: int = 0
+    """Valid UDP frames from a new address not served: every peer slot held by a live peer."""
 
 
 @dataclass
@@ -243,11 +253,14 @@ class MavlinkEndpoint:
         32 bytes: sign and require signatures from the start.
     tcp_idle_timeout_s : float
         A TCP client silent this long [s, wall and simulation time] is closed.
+    wall_clock : callable
+        The wall clock of the link timeouts [s] (``time.monotonic``; tests step their own).
     """
 
     def __init__(self, links: list[LinkConfig], sysid: int = 1, compid: int = 1, signing_key: bytes | None = None,
-                 tcp_idle_timeout_s: float = TCP_IDLE_TIMEOUT_S):
+                 tcp_idle_timeout_s: float = TCP_IDLE_TIMEOUT_S, wall_clock=time.monotonic):
         self.configs = list(links)
+        self._wall_clock = wall_clock
         self.tcp_idle_timeout_s = tcp_idle_timeout_s
         self.sysid, self.compid = sysid, compid
         self.stats = Stats()
@@ -259,11 +272,11 @@ class MavlinkEndpoint:
         """The signing streams of every link: (sender link id, sysid, compid) -> last timestamp."""
         self._refusal_said = -1e9
         self._udp_version: dict[int, int] = {}
-        self.udp_remote: dict[int, tuple] = {}
-        """link -> where its UDP packets go: the configured remote until a peer sends a valid
-        frame, then that partner's address (another one after UDP_PARTNER_TIMEOUT_S of its silence)."""
-        self._udp_heard: dict[int, tuple] = {}
-        """link -> (wall, simulation) time of its partner's latest valid frame; absent: no partner yet."""
+        self._udp_remote: dict[int, tuple] = {}
+        """link -> its configured remote: where its UDP packets go until a peer sends a valid frame."""
+        self.udp_peers: dict[int, dict[tuple, tuple]] = {}
+        """link -> {address: (wall, simulation) time of its latest valid frame}: where the link's
+        UDP packets go once a peer spoke (at most MAX_UDP_PEERS, `_udp_peer`)."""
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
@@ -279,7 +292,8 @@ class MavlinkEndpoint:
                 self._udp[i] = s
                 self._udp_parsers[i] = self._new_mav(i)
                 self._udp_version[i] = 0
-                self.udp_remote[i] = tuple(cfg.remote)
+                self._udp_remote[i] = tuple(cfg.remote)
+                self.udp_peers[i] = {}
             elif cfg.kind == "tcp":
                 s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -436,7 +450,7 @@ class MavlinkEndpoint:
         (a datagram's messages are returned together); the rest waits for the next call.
         The links take turns being read first. `t_sim`: the simulation time [s] (TCP idle
         timeouts need it to have passed on both clocks; None: the wall clock alone)."""
-        self._now_wall, self._now_sim = time.monotonic(), t_sim
+        self._now_wall, self._now_sim = self._wall_clock(), t_sim
         out = []
         budget = max_datagrams
         udp = list(self._udp.items())
@@ -454,8 +468,8 @@ class MavlinkEndpoint:
                     break
                 budget -= 1
                 msgs = self._parse(self._udp_parsers[i], data, datagram=True, link=i)
-                if msgs:  # only a valid (and, when signing, signed) frame sets the partner
-                    self._udp_partner(i, addr[:2])
+                if msgs:  # only a valid (and, when signing, signed) frame makes a peer
+                    self._udp_peer(i, addr[:2])
                 out.extend((i, m) for m in msgs)
             if budget <= 0 or len(out) >= max_messages:
                 self.stats.deferred_polls += 1
@@ -484,19 +498,21 @@ class MavlinkEndpoint:
     # -- UDP partners and TCP clients ---------------------------------------------------------
     _now_wall, _now_sim = 0.0, None
 
-    def _udp_partner(self, link: int, addr: tuple) -> None:
-        """A valid frame from `addr` on UDP `link`: the partner's refreshes it; another address
-        becomes the partner if there is none yet or the partner was silent UDP_PARTNER_TIMEOUT_S
-        on both clocks (the Time rule), else the link stays with its partner."""
-        heard = self._udp_heard.get(link)
-        if heard is not None and addr != self.udp_remote[link]:
-            wall, sim = heard
-            if self._now_wall - wall < UDP_PARTNER_TIMEOUT_S:
+    def _udp_peer(self, link: int, addr: tuple) -> None:
+        """A valid frame from `addr` on UDP `link`: a peer's refreshes it; a new address takes a
+        free slot, else the slot of the peer silent longest if that one was silent
+        UDP_PEER_TIMEOUT_S on both clocks (the Time rule), else it is not served (counted)."""
+        peers = self.udp_peers[link]
+        now = (self._now_wall, self._now_sim)
+        if addr not in peers and len(peers) >= MAX_UDP_PEERS:
+            oldest = min(peers, key=lambda a: peers[a][0])
+            wall, sim = peers[oldest]
+            if (self._now_wall - wall < UDP_PEER_TIMEOUT_S or
+                    (self._now_sim is not None and sim is not None and self._now_sim - sim < UDP_PEER_TIMEOUT_S)):
+                self.stats.udp_peers_refused += 1
                 return
-            if self._now_sim is not None and sim is not None and self._now_sim - sim < UDP_PARTNER_TIMEOUT_S:
-                return
-        self.udp_remote[link] = addr
-        self._udp_heard[link] = (self._now_wall, self._now_sim)
+            del peers[oldest]
+        peers[addr] = now
 
     def _idle(self, peer: _Peer, limit: float) -> bool:
         """Whether `peer` has sent no valid frame for `limit` seconds on the wall clock and, when
@@ -556,13 +572,15 @@ class MavlinkEndpoint:
                 mav.seq = (mav.seq + 1) % 256
                 if self.tap is not None:
                     self.tap(i, msg, buf, False)
-                try:
-                    self._udp[i].sendto(buf, self.udp_remote[i])
-                    self.stats.sent += 1
-                except OSError as err:
-                    # Nobody listening yet (ECONNREFUSED) or a full buffer: drop, as UDP does.
-                    if err.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
-                        self.stats.send_errors += 1
+                sock = self._udp[i]
+                for addr in self.udp_peers[i] or (self._udp_remote[i],):
+                    try:
+                        sock.sendto(buf, addr)
+                        self.stats.sent += 1
+                    except OSError as err:
+                        # Nobody listening (ECONNREFUSED) or a full buffer: drop, as UDP does.
+                        if err.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
+                            self.stats.send_errors += 1
             else:
                 packed = {}
                 for peer in list(self._tcp_peers[i]):

@@ -343,7 +343,10 @@ def test_mavlink_clear_all_fence_rally_all_accepted(sitl):
         assert ack.type == M.MAV_MISSION_ACCEPTED
 
 
-def test_raw_udp_peer_on_another_port_gets_replies_then_the_gcs_again(sitl):
+def test_raw_udp_peer_on_another_port_gets_replies_and_the_gcs_too(sitl):
+    """A second peer on the GCS link (a raw socket, as a script or a second GCS) is answered at
+    once, while the GCS keeps its stream; after it left, the GCS's own request is answered at
+    once (its reply, not a heartbeat queued before: the clean-clone LOG_ENTRY failure)."""
     gcs = sitl["gcs"]
     _drain(gcs)
     gcs.recv("HEARTBEAT", timeout=10)
@@ -355,23 +358,25 @@ def test_raw_udp_peer_on_another_port_gets_replies_then_the_gcs_again(sitl):
     rx = M.MAVLink(None)
     try:
         got = []
-        deadline = time.monotonic() + 15
-        while not any(m.get_type() == "PARAM_VALUE" for m in got) and time.monotonic() < deadline:
+        t0 = time.monotonic()
+        while not any(m.get_type() == "PARAM_VALUE" for m in got) and time.monotonic() < t0 + 15:
             raw.sendto(tx.param_request_read_encode(1, 1, b"MPC_XY_CRUISE", -1).pack(tx), vehicle)
             try:
                 got.extend(rx.parse_buffer(raw.recv(65535)) or [])
             except TimeoutError:
                 pass
+        answered = time.monotonic() - t0
         assert any(m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_XY_CRUISE" for m in got)
+        assert answered < 2.5  # not after the GCS's 3 s of silence (the one-partner rule)
     finally:
         raw.close()
-    # The GCS speaks again (its heartbeat): the link answers it again.
-    gcs.recv("HEARTBEAT", timeout=15)
+    _drain(gcs)
+    gcs.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+    t0 = time.monotonic()
+    assert gcs.recv("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_CRUISE", timeout=10)
+    assert time.monotonic() - t0 < 2.0
 
 
-@pytest.mark.xfail(strict=False, reason="known: failed once in the final clean-clone suite (no LOG_ENTRY within 10 s) "
-                   "after the UDP-partner rule (first valid sender, 3 s takeover) met this module's shared SITL; "
-                   "passed in the suite before it; cause not found in this session")
 def test_tlog_has_each_statustext_and_item_reached_once_and_log_entry_time_is_the_opening(sitl):
     # After the flights above (at least one log closed).
     from pymavlink import mavutil

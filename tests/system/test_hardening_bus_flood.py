@@ -280,14 +280,29 @@ def _realtime_scenario(spawn, seconds: float):
     return up, port, vehicle
 
 
-@pytest.mark.xfail(strict=False, reason="known: failed once in the final clean-clone suite (the plant exited with "
-                   "status 4 after 5 s before the replay was refused); passed in every run before; not yet understood")
+def _realtime_vehicle_on_the_ground(spawn):
+    """`sitl up --realtime`, the vehicle disarmed on the ground: a thrust cut costs it nothing."""
+    from sitl_process import free_port
+    from test_hardening_split import sitl_up_realtime
+
+    port = free_port_pair()
+    up = spawn(sitl_up_realtime(free_port(), free_port(), port))
+    return up, port, f"v{port}"
+
+
 def test_a_replayed_thrust_cut_status_is_refused(spawn):
     """Item 8: a real THRUST_CUT status (signed by the plant: the autopilot SIGSTOPped past the
     hold time) recorded by a third session and replayed 6 s later, when the autopilot's step is
     ~6000 past it, is refused as stale (counted, reported once); the autopilot does not believe
-    a second thrust cut."""
-    up, port, vehicle = _realtime_scenario(spawn, 12)
+    a second thrust cut.
+
+    On a vehicle disarmed on the ground, not the paper's surveillance flight: that plant has no
+    ground and no rotor limits, and this SIGSTOP sat at the edge of what the paper's LMI cascade
+    recovers from (in process, a stall at t = 0.9, 1.0 or 1.1 s, 0.1 s held then cut: 0.28 s
+    recovers at all three, 0.30 s diverges at two, 0.35 s at all; split, a 0.6 s stall diverged
+    0.45 s after it). A loaded machine stretches the 0.3 s stall, the flight diverged and the
+    plant stopped it (exit 4, `EXIT_DIVERGED`) before the replay: the clean-clone failure."""
+    up, port, vehicle = _realtime_vehicle_on_the_ground(spawn)
     keys = wire.Keys(vehicle)
     recorded = []
     with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as s:

@@ -7,7 +7,7 @@ from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 from sitl_process import free_port
 
-from autopilot.shells.mavlink_endpoint import UDP_PARTNER_TIMEOUT_S, LinkConfig, MavlinkEndpoint
+from autopilot.shells.mavlink_endpoint import MAX_UDP_PEERS, UDP_PEER_TIMEOUT_S, LinkConfig, MavlinkEndpoint
 
 M = mavlink2
 
@@ -54,39 +54,101 @@ def test_udp_link_sends_to_the_gcs_port_and_hears_its_answers():
         gcs.close()
 
 
-def test_udp_partner_is_the_first_valid_sender_and_a_later_one_does_not_take_a_live_link():
-    """PX4's UDP partner: a GCS that sends from another port than the configured one gets
-    everything from then on, and a valid frame from a third socket (a PARAM_REQUEST_LIST flood)
-    does not move the link there while the partner speaks (it did: the flood got the GCS's
-    parameter list); after UDP_PARTNER_TIMEOUT_S of the partner's silence it does."""
-    gcs_port = free_port()
-    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7)
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+def _udp_peers(n):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.3)
+    return socks
+
+
+def _heard(sock) -> bool:
+    """Whether `sock` gets the vehicle's next datagram (a HEARTBEAT of sysid 7)."""
     try:
-        partner, flooder = socks
+        msg = M.MAVLink(None).parse_buffer(sock.recvfrom(1024)[0])[0]
+    except TimeoutError:
+        return False
+    return msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 7
+
+
+BEAT = M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+
+
+def _say(sock, ep, msg, n=1, t_sim=None):
+    """`sock` sends `msg` to the vehicle's link; the endpoint takes it in (n messages)."""
+    sock.sendto(msg.pack(M.MAVLink(None, srcSystem=255, srcComponent=190)), ep.local_address(0))
+    got, deadline = [], time.monotonic() + 2.0
+    while len(got) < n and time.monotonic() < deadline:
+        got += ep.poll(t_sim=t_sim)
+        time.sleep(0.005)
+    assert len(got) == n
+
+
+def test_every_udp_peer_is_answered_and_one_that_spoke_before_is_answered_at_once_again():
+    """Two GCS on one UDP link (as pymavlink's udpin and MAVProxy's outputs serve theirs): each
+    peer that sent a valid frame gets everything; the configured remote only until one did.
+    The clean-clone failure of test_by_hand's LOG_ENTRY test, replayed: the GCS silent > 3 s,
+    a raw peer on another port took the link (one partner) and closed; the GCS's next request
+    was answered to the dead port (the GCS got the link back only after 3 s), no LOG_ENTRY."""
+    gcs_port = free_port()
+    configured = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    configured.bind(("127.0.0.1", gcs_port))
+    configured.settimeout(0.3)
+    wall = [1000.0]
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", gcs_port))], sysid=7, wall_clock=lambda: wall[0])
+    gcs, raw = _udp_peers(2)
+    try:
+        ep.send(None, BEAT)
+        assert _heard(configured)  # nobody spoke yet: the configured remote
+        _say(gcs, ep, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        ep.send(None, BEAT)
+        assert _heard(gcs) and not _heard(configured)
+        wall[0] += UDP_PEER_TIMEOUT_S + 1  # the GCS quiet (a script not reading)
+        _say(raw, ep, M.MAVLink_param_request_read_message(7, 1, b"MPC_XY_CRUISE", -1))
+        ep.send(None, BEAT)
+        assert _heard(raw) and _heard(gcs)  # the new peer at once, the first one still
+        raw.close()
+        _say(gcs, ep, M.MAVLink_log_request_list_message(7, 1, 0, 0xFFFF))  # at once after
+        ep.send(None, BEAT)
+        assert _heard(gcs)
+    finally:
+        ep.close()
+        for s in (configured, gcs, raw):
+            s.close()
+
+
+def test_a_udp_flood_from_other_sockets_never_takes_a_live_peers_stream():
+    """At most MAX_UDP_PEERS addresses are served. With every slot held by a live peer a new
+    sender (a flood from one more socket) is handled but not served (counted), and the peers
+    keep everything (before: the latest sender took the one partner's link and its parameter
+    list). A peer silent UDP_PEER_TIMEOUT_S on both clocks gives its slot to the next newcomer;
+    silent on the wall clock alone (the simulation paused), it keeps it (the Time rule)."""
+    wall = [1000.0]
+    ep = MavlinkEndpoint([LinkConfig("gcs", "udp", ("127.0.0.1", free_port()))], sysid=7, wall_clock=lambda: wall[0])
+    socks = _udp_peers(MAX_UDP_PEERS + 1)
+    peers, newcomer = socks[:-1], socks[-1]
+    flood = M.MAVLink_param_request_list_message(7, 1)
+    hb = M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+    try:
         for s in socks:
-            s.bind(("127.0.0.1", 0))
-            s.settimeout(0.5)
-        tx = M.MAVLink(None, srcSystem=255, srcComponent=190)
-        vehicle = ep.local_address(0)
-        partner.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(tx), vehicle)
-        assert len(_wait(ep, 1)) == 1
-        flooder.sendto(M.MAVLink_param_request_list_message(7, 1).pack(tx), vehicle)
-        assert len(_wait(ep, 1)) == 1
-        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
-        msg = M.MAVLink(None).parse_buffer(partner.recvfrom(1024)[0])[0]
-        assert msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 7
-        try:
-            flooder.recvfrom(1024)
-            raise AssertionError("the later sender took the link")
-        except TimeoutError:
-            pass
-        # The partner silent past the timeout (the wall clock moved on, no simulation time given).
-        ep._udp_heard[0] = (time.monotonic() - UDP_PARTNER_TIMEOUT_S - 0.1, None)
-        flooder.sendto(M.MAVLink_param_request_list_message(7, 1).pack(tx), vehicle)
-        assert len(_wait(ep, 1)) == 1
-        ep.send(None, M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
-        assert M.MAVLink(None).parse_buffer(flooder.recvfrom(1024)[0])[0].get_type() == "HEARTBEAT"
+            _say(s, ep, flood, t_sim=100.0)  # every sender's frame is handled
+        ep.send(None, BEAT)
+        assert all(_heard(s) for s in peers) and not _heard(newcomer)
+        assert ep.stats.udp_peers_refused == 1
+        # Peer 0 silent 4 s of wall time, the simulation paused meanwhile: it keeps its slot.
+        wall[0] += UDP_PEER_TIMEOUT_S + 1
+        for s in peers[1:]:
+            _say(s, ep, hb, t_sim=100.5)
+        _say(newcomer, ep, flood, t_sim=100.5)
+        ep.send(None, BEAT)
+        assert _heard(peers[0]) and not _heard(newcomer) and ep.stats.udp_peers_refused == 2
+        # Silent on both clocks: the newcomer takes its slot; the live peers keep theirs.
+        wall[0] += 0.5
+        for s in peers[1:]:
+            _say(s, ep, hb, t_sim=100.0 + UDP_PEER_TIMEOUT_S + 1)
+        _say(newcomer, ep, flood, t_sim=100.0 + UDP_PEER_TIMEOUT_S + 1)
+        ep.send(None, BEAT)
+        assert _heard(newcomer) and not _heard(peers[0]) and all(_heard(s) for s in peers[1:])
     finally:
         ep.close()
         for s in socks:
