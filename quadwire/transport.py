@@ -37,6 +37,9 @@ ring that drops the oldest on overflow, every output drops rather than waits.
   with the same command: `quadwire.step_sync`), so a dropped message costs a retransmit
   period, never a step. Real time holds the last command (`--hold-time`) and counts the
   missing ones.
+* No close lingers: Zenoh sets SO_LINGER 10 s on its TCP and TLS links, so closing the link
+  of a peer that stopped reading (its lease expired) blocked Zenoh's one thread for up to
+  10 s; every shell session turns it off (`LingerGuard`, `clear_socket_linger`).
 * Not Zenoh's low-latency transport: it writes each message straight to the socket in the
   caller's thread and has no queue, so it ignores congestion control and a reader that stops
   reading blocks the writer's put until the link's lease expires (measured: forever, with a
@@ -64,11 +67,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import json
 import os
 import re
 import signal
 import socket
+import stat
+import struct
 import sys
 import threading
 import time
@@ -193,19 +199,88 @@ def zenoh_config_file(text: str) -> str:
 
 @contextlib.contextmanager
 def shell_session(conf: zenoh.Config, who: str):
-    """A shell's session (`with shell_session(conf, "plant") as session:`): closing it when a
-    peer has stopped reading cannot flush that link and times out after Zenoh's 10 s; that is
-    said on stderr, not raised, so the shell still exits with the flight's status. One that
-    cannot open raises `SessionError` (`open_session`), which the shells report as a usage error."""
+    """A shell's session (`with shell_session(conf, "plant") as session:`), with a
+    `LingerGuard` for as long as it is open: no socket close blocks Zenoh's thread. Closing it
+    when a peer has stopped reading cannot flush that link and may time out; that is said on
+    stderr, not raised, so the shell still exits with the flight's status. One that cannot
+    open raises `SessionError` (`open_session`), which the shells report as a usage error."""
     session = open_session(conf)
+    guard = LingerGuard()
     try:
         yield session
     finally:
+        guard.stop()
         try:
             session.close()
         except zenoh.ZError as e:
             print(f"{who}: warning: the Zenoh session did not close cleanly ({e}); a peer had stopped "
                   f"reading", file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- lingering sockets
+
+LINGER_GUARD_PERIOD = 0.5
+"""Wall seconds between two `clear_socket_linger` passes of a `LingerGuard` [s]."""
+_LINGER_OFF = struct.pack("ii", 0, 0)
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
+def clear_socket_linger() -> int:
+    """Turn SO_LINGER off on every socket of this process that has it on; returns how many.
+
+    Zenoh (1.10, `zenoh-link-tcp` and `-tls`) sets SO_LINGER to 10 s on every link it opens
+    or accepts, so close() of a link whose peer stopped reading blocks the calling thread
+    until that peer reads again, up to 10 s. The close runs on Zenoh's runtime thread (our
+    shells run one, `use_one_zenoh_thread`) when the lease of a silent peer expires: a
+    subscriber SIGSTOPped for 10 s stopped every message of the process for 5-10 s, and a
+    real-time hover fell (strace: ``close(12) = 0 <4.566051>``, 10.0 s after the reader
+    stopped, until it was continued). Without SO_LINGER, close() returns at once and the
+    kernel still sends what is queued (the system default). Works on file descriptors
+    (ctypes), never wraps one in a Python socket that could close it."""
+    n = 0
+    value = ctypes.create_string_buffer(8)
+    size = ctypes.c_uint32(8)
+    for name in os.listdir("/proc/self/fd"):
+        fd = int(name)
+        try:
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+        except OSError:  # closed meanwhile (or the listing's own descriptor)
+            continue
+        size.value = 8
+        if _libc.getsockopt(fd, socket.SOL_SOCKET, socket.SO_LINGER, value, ctypes.byref(size)) != 0:
+            continue
+        if struct.unpack("ii", value.raw)[0] and \
+                _libc.setsockopt(fd, socket.SOL_SOCKET, socket.SO_LINGER, _LINGER_OFF, 8) == 0:
+            n += 1
+    return n
+
+
+class LingerGuard:
+    """A daemon thread that runs `clear_socket_linger` every `period` seconds while a shell's
+    session is open: a link gets its SO_LINGER at most `period` after Zenoh opened it, long
+    before a silent peer's lease (10 s) can close it. ~0.1 ms a pass (Linux; elsewhere off)."""
+
+    def __init__(self, period: float = LINGER_GUARD_PERIOD):
+        self.cleared = 0
+        """Sockets whose SO_LINGER this guard turned off."""
+        self._stop = threading.Event()
+        self._thread = None
+        if os.path.isdir("/proc/self/fd"):
+            self.cleared = clear_socket_linger()
+            self._thread = threading.Thread(target=self._run, args=(period,), name="linger-guard", daemon=True)
+            self._thread.start()
+
+    def _run(self, period: float) -> None:
+        while not self._stop.wait(period):
+            self.cleared += clear_socket_linger()
+
+    def stop(self) -> None:
+        """Stop the thread, after one last pass (the session's close then never lingers)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+            self.cleared += clear_socket_linger()
 
 
 def control_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -233,6 +233,83 @@ def test_a_200k_unsigned_flood_leaves_a_lockstep_flight_bit_identical(spawn, tmp
     assert bad > 1000
 
 
+_PUBLISHER = """
+import sys, time
+sys.path.insert(0, {root!r})
+from quadwire import transport
+transport.use_one_zenoh_thread()  # as the shells: Zenoh on one thread
+conf = transport.make_config(transport.Endpoints(listen=("tcp/127.0.0.1:{port}",)))
+with transport.{opener}(conf{who}) as s:
+    pub = transport.data_publisher(s, "t/linger/x")
+    payload = bytes(4000)
+    print("publishing", flush=True)
+    t0, k = time.perf_counter(), 0
+    while time.perf_counter() - t0 < {seconds}:
+        k += 1
+        pub.put(payload)
+        time.sleep(max(0.0, t0 + k * 1e-3 - time.perf_counter()))
+"""
+
+_READER = """
+import sys, zenoh
+sys.path.insert(0, {root!r})
+from quadwire import transport
+s = transport.open_session(transport.make_config(transport.Endpoints(connect=("tcp/127.0.0.1:{port}",))))
+sub = s.declare_subscriber("t/linger/**", zenoh.handlers.FifoChannel(16))
+print("reading", flush=True)
+while True:
+    sub.recv()
+"""
+
+
+def _gap_while_a_reader_sleeps_past_its_lease(opener: str, stopped_s: float = 15.0) -> float:
+    """A one-thread Zenoh process publishes 4 kB at 1 kHz to this test's session and to a reader
+    process, which is SIGSTOPped for `stopped_s` (past the 10 s lease, after which the publisher
+    closes its link); returns the longest gap [s] in what this session received meanwhile."""
+    port = free_port_pair()
+    pub = subprocess.Popen([PY, "-c", _PUBLISHER.format(root=ROOT, port=port, seconds=stopped_s + 6, opener=opener,
+                                                        who=', "pub"' if opener == "shell_session" else "")],
+                           stdout=subprocess.PIPE, text=True)
+    reader = None
+    arrivals = []
+    try:
+        assert pub.stdout.readline().strip() == "publishing"
+        conf = transport.make_config(transport.Endpoints(connect=(f"tcp/127.0.0.1:{port}",)))
+        with transport.open_session(conf) as s:
+            sub = s.declare_subscriber("t/linger/x", lambda _m: arrivals.append(time.perf_counter()))
+            reader = subprocess.Popen([PY, "-c", _READER.format(root=ROOT, port=port)], stdout=subprocess.PIPE,
+                                      text=True)
+            assert reader.stdout.readline().strip() == "reading"
+            time.sleep(1.0)
+            os.kill(reader.pid, signal.SIGSTOP)
+            t_stop = time.perf_counter()
+            time.sleep(stopped_s)
+            t_cont = time.perf_counter()
+            os.kill(reader.pid, signal.SIGCONT)
+            time.sleep(0.5)
+            sub.undeclare()
+    finally:
+        for p in (reader, pub):
+            if p is not None:
+                p.kill()
+                p.wait()
+    during = [t for t in arrivals if t_stop <= t <= t_cont]
+    assert len(during) > 100, "the publisher's messages did not come"
+    return max(np.diff([t_stop, *during, t_cont]))
+
+
+def test_a_reader_stopped_past_its_lease_does_not_stall_a_shell_session():
+    """Item 2, past the lease: a subscriber process SIGSTOPped for 15 s. 10 s in, the lease
+    closes its link, and Zenoh's close() of a TCP link (SO_LINGER 10 s, set by zenoh-link-tcp)
+    blocked the one Zenoh thread until the reader ran again: nothing reached any other session
+    from then on (3.5 s of the 15 here, up to the 10 s linger; strace: close() = 0 <4.566051>),
+    and a real-time hover fell. A shell session (`transport.shell_session`: its `LingerGuard`
+    turns SO_LINGER off) keeps sending (15-17 ms)."""
+    gap = _gap_while_a_reader_sleeps_past_its_lease("shell_session")
+    print(f"a reader SIGSTOPped 15 s: the longest gap at another session {gap * 1e3:.0f} ms")
+    assert gap < 1.0
+
+
 @pytest.mark.parametrize("secure", [False, True], ids=["open", "secure"])
 def test_a_subscriber_that_stops_reading_does_not_stop_lockstep(spawn, tmp_path, secure):
     """Item 2 with real processes: a process subscribed to every key of the vehicle (the observer
