@@ -142,8 +142,9 @@ def stop_all(children: list[Child], grace: float) -> None:
         c.poll()
 
 
-def supervise(children: list[Child], grace: float, out) -> int:
-    """Wait for the first exit, give the others `grace` s, stop them; return the exit status."""
+def supervise(children: list[Child], grace: float, out, on_lost=None) -> int:
+    """Wait for the first exit, give the others `grace` s, stop them; return the exit status.
+    `on_lost(child, text)`: called at once (before the grace) when the first to exit failed."""
     interrupted = []
 
     def on_signal(signum, _frame):
@@ -167,9 +168,11 @@ def supervise(children: list[Child], grace: float, out) -> int:
         else:
             others = [c for c in children if c is not first]
             if first.proc.returncode != 0:
-                out(f"[sitl] {first.name} {describe_exit(first.proc.returncode)} after "
-                    f"{first.exited_at - t_start:.1f} s; giving {', '.join(c.name for c in others)} "
+                how = f"{describe_exit(first.proc.returncode)} after {first.exited_at - t_start:.1f} s"
+                out(f"[sitl] {first.name} lost: it {how}; giving {', '.join(c.name for c in others)} "
                     f"{grace:g} s to stop")
+                if on_lost is not None:
+                    on_lost(first, f"{first.name.capitalize()} lost: {describe_exit(first.proc.returncode)}")
             deadline = time.monotonic() + grace + max((c.linger for c in others), default=0.0)
             while time.monotonic() < deadline and any(c.poll() is None for c in others) and not interrupted:
                 time.sleep(0.02)
@@ -431,12 +434,50 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
         for c in children:
             c.stop(0.5)
         raise
+    on_lost = None
     if args.scenario is None:
         children[1].linger = PLANT_LOST_LINGER
+        on_lost = _tell_ground_stations(args, out)
     for c in children:
         c.start_forwarding()
     out(f"[sitl] plant pid {children[0].pid}, autopilot pid {children[1].pid}")
-    return supervise(children, args.grace, out)
+    return supervise(children, args.grace, out, on_lost)
+
+
+def _tell_ground_stations(args, out):
+    """Vehicle mode: `on_lost` for `supervise`. A dead autopilot cannot say why its heartbeat
+    stopped (a plant's death it reports itself, `PLANT_LOST_LINGER`), so the launcher sends
+    a STATUSTEXT EMERGENCY in its name (its system id, component 1; signed with
+    ``--signing-key`` if given) to the GCS and API link targets: what a GCS saw was heartbeat
+    silence only, "link lost" seconds later."""
+    from autopilot.mavlink.dialect import mavlink2, statustext
+    from autopilot.shells.mavlink_endpoint import parse_udp_target, read_signing_key
+
+    sysid = next((int(float(p.partition("=")[2])) for p in reversed(args.param)
+                  if p.partition("=")[0].strip() == "MAV_SYS_ID"), 1)
+    targets = [parse_udp_target(t) for t in (args.gcs, args.api) if t]
+
+    def on_lost(child, text):
+        if child.name != "autopilot" or not targets:
+            return
+        import socket
+
+        mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        if args.signing_key:
+            mav.signing.secret_key = read_signing_key(args.signing_key)
+            mav.signing.link_id = 0
+            mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+            mav.signing.sign_outgoing = True
+        frame = statustext(mavlink2.MAV_SEVERITY_EMERGENCY, text[:50]).pack(mav)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for target in targets:
+                try:
+                    sock.sendto(frame, target)
+                except OSError as e:
+                    out(f"[sitl] could not tell {target[0]}:{target[1]} ({e.strerror})")
+        out(f"[sitl] told the ground stations: {text!r}")
+
+    return on_lost
 
 
 def _ports_in_use(args) -> str | None:

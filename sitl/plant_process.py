@@ -252,8 +252,8 @@ class PlantShell(FlightLoops):
                 elif what == wire.WAKE_PEER_ALIVE:
                     self.fc_alive = self.fc_seen = True
                 elif what == wire.WAKE_PEER_LOST:
-                    if self.fc_alive:
-                        self.say(f"autopilot gone (its liveliness token vanished) at step {self._k}")
+                    if self.fc_alive and self.state in (State.RUNNING, State.THRUST_CUT):
+                        self.say(self._autopilot_lost_text())
                     self.fc_alive = False
             elif kind == wire.MsgType.STATUS:
                 self._fc_status(wire.decode_status(buf))
@@ -273,6 +273,15 @@ class PlantShell(FlightLoops):
             line = self.bad.note(origin, e)
             if line:
                 self.say(line)
+
+    def _autopilot_lost_text(self) -> str:
+        """What the plant says, and does, when the autopilot's liveliness token vanishes in flight
+        (its process died, or a token of another session on the key went): the rule of its
+        clock, the same as for an autopilot that went silent (only its commands count)."""
+        t = self._k * self.plant.config.Ts
+        rule = ("the simulation holds at this step until a command answers it" if self.lockstep else
+                f"its last command is held {self.cfg.hold_time:g} s, then the thrust cut until it speaks again")
+        return f"autopilot lost (its liveliness token vanished) at t = {t:.3f} s, step {self._k}: {rule}"
 
     def _check_fault_nonce(self, buf) -> None:
         """Authenticated: each FAULT nonce (its k) acts once a run; WireError("replay") else."""

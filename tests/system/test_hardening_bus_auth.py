@@ -253,7 +253,7 @@ def test_forged_commands_and_faults_leave_a_lockstep_flight_bit_identical(spawn,
         assert up.output.count(f"[plant] dropped a bad message on {keys.command} (tag:") == 1
         assert up.output.count(f"[plant] dropped a bad message on {keys.fault} (tag:") == 1
         assert "[plant] fault:" not in up.output
-        assert "plant lost" not in up.output and "autopilot gone" not in up.output
+        assert "plant lost" not in up.output and "autopilot lost" not in up.output
     finally:
         truth.undeclare()
         att.close()

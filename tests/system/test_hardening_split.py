@@ -245,6 +245,40 @@ def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_
         gcs.close()
 
 
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_a_killed_autopilot_is_reported_to_the_gcs_the_launcher_and_the_plant_within_1_s(spawn, clock):
+    """Issue 24, the kill matrix's autopilot:KILL cell: a GCS saw heartbeat silence only. Now,
+    within 1 s of a SIGKILL: the GCS gets "Autopilot lost: was killed by SIGKILL" (EMERGENCY,
+    sent by the launcher in the vehicle's name), the launcher says "autopilot lost", and the
+    plant says so with its rule (real time: hold, then cut; lockstep: the simulation holds)."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    argv = sitl_up_realtime(gcs_port, api_port, port)
+    if clock == "lockstep":
+        argv = [a for a in argv if a != "--realtime"] + ["--speed", "1"]
+    up = spawn(argv)
+    try:
+        gcs.connect(60)
+        up.wait_line(r"\[plant\] autopilot ready after", 30)
+        gcs.recv("HEARTBEAT", timeout=10)
+        os.kill(up.child_pids()["autopilot"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        text = gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Autopilot lost"), 5)
+        t_gcs = time.monotonic() - t_kill
+        t_up, _ = up.wait_line(r"\[sitl\] autopilot lost: it was killed by SIGKILL", 5)
+        rule = "then the thrust cut" if clock == "realtime" else "the simulation holds at this step"
+        t_plant, m = up.wait_line(r"\[plant\] (autopilot lost \(its liveliness token vanished\).*)", 5)
+        assert up.wait(20) == 1
+    finally:
+        gcs.close()
+    print(f"autopilot SIGKILL ({clock}): GCS told after {t_gcs:.3f} s, launcher {t_up - t_kill:.3f} s, "
+          f"plant {t_plant - t_kill:.3f} s: {m.group(1)!r}")
+    assert text.severity == M.MAV_SEVERITY_EMERGENCY and text.text == "Autopilot lost: was killed by SIGKILL (signal 9)"
+    assert rule in m.group(1)
+    assert max(t_gcs, t_up - t_kill, t_plant - t_kill) < 1.0
+    assert "[sitl] FAILED: autopilot was killed by SIGKILL" in up.output
+
+
 def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
     """Break 3: the autopilot stalled (SIGSTOP) 0.3 s during a 10 m hover in real time: the
     plant cuts the thrust after its hold time, and when the autopilot runs again the GCS gets a
