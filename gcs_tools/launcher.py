@@ -458,8 +458,8 @@ def _tell_ground_stations(args, out):
     targets = [parse_udp_target(t) for t in (args.gcs, args.api) if t]
 
     def on_lost(child, text):
-        if child.name != "autopilot" or not targets:
-            return
+        if child.name != "autopilot" or not targets or child.proc.returncode == EXIT_INTERRUPTED:
+            return  # interrupted, it said "Autopilot stopped" itself
         import socket
 
         mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
