@@ -4,10 +4,12 @@ Links
 -----
 * GCS link: UDP, sends to 127.0.0.1:14550, where QGroundControl or
   ``mavproxy.py --master udpin:127.0.0.1:14550`` listens, and receives their answers on the
-  same socket (so the GCS answers to the address our packets came from, as with PX4). Once a
-  peer sent a valid frame, everything goes to the link's peers instead of the configured
-  remote: every address that sent one, up to `MAX_UDP_PEERS`, as pymavlink's ``udpin`` (and so
-  MAVProxy's outputs) serves its clients. PX4 keeps one partner, the first sender, for good; a
+  same socket (so the GCS answers to the address our packets came from, as with PX4).
+  Everything goes to the configured remote (where the user said a GCS listens) and to the
+  link's peers: every other address that sent a valid frame, up to `MAX_UDP_PEERS`, as
+  pymavlink's ``udpin`` (and so MAVProxy's outputs) serves its clients (a script that speaks
+  before the GCS's first heartbeat no longer takes its stream, nor its parameter list, for
+  that second). PX4 keeps one partner, the first sender, for good; a
   user with two ground stations, or a GCS and a script, on other ports expects both answered,
   and a single partner that changes hands answers one of them to the other's port (a request
   sent while the link belonged to a peer that had just left went unanswered). A new address
@@ -273,10 +275,10 @@ class MavlinkEndpoint:
         self._refusal_said = -1e9
         self._udp_version: dict[int, int] = {}
         self._udp_remote: dict[int, tuple] = {}
-        """link -> its configured remote: where its UDP packets go until a peer sends a valid frame."""
+        """link -> its configured remote: its UDP packets always go there."""
         self.udp_peers: dict[int, dict[tuple, tuple]] = {}
-        """link -> {address: (wall, simulation) time of its latest valid frame}: where the link's
-        UDP packets go once a peer spoke (at most MAX_UDP_PEERS, `_udp_peer`)."""
+        """link -> {address: (wall, simulation) time of its latest valid frame}: the other
+        addresses its UDP packets go to (at most MAX_UDP_PEERS, `_udp_peer`)."""
         self._next_link = 0
         self._udp: dict[int, socket.socket] = {}
         self._tcp_listen: dict[int, socket.socket] = {}
@@ -504,6 +506,8 @@ class MavlinkEndpoint:
         UDP_PEER_TIMEOUT_S on both clocks (the Time rule), else it is not served (counted)."""
         peers = self.udp_peers[link]
         now = (self._now_wall, self._now_sim)
+        if addr == self._udp_remote[link]:
+            return  # served always
         if addr not in peers and len(peers) >= MAX_UDP_PEERS:
             oldest = min(peers, key=lambda a: peers[a][0])
             wall, sim = peers[oldest]
@@ -573,7 +577,7 @@ class MavlinkEndpoint:
                 if self.tap is not None:
                     self.tap(i, msg, buf, False)
                 sock = self._udp[i]
-                for addr in self.udp_peers[i] or (self._udp_remote[i],):
+                for addr in (self._udp_remote[i], *self.udp_peers[i]):
                     try:
                         sock.sendto(buf, addr)
                         self.stats.sent += 1

@@ -86,7 +86,7 @@ def _say(sock, ep, msg, n=1, t_sim=None):
 
 def test_every_udp_peer_is_answered_and_one_that_spoke_before_is_answered_at_once_again():
     """Two GCS on one UDP link (as pymavlink's udpin and MAVProxy's outputs serve theirs): each
-    peer that sent a valid frame gets everything; the configured remote only until one did.
+    peer that sent a valid frame gets everything, and the configured remote always.
     The clean-clone failure of test_by_hand's LOG_ENTRY test, replayed: the GCS silent > 3 s,
     a raw peer on another port took the link (one partner) and closed; the GCS's next request
     was answered to the dead port (the GCS got the link back only after 3 s), no LOG_ENTRY."""
@@ -102,11 +102,11 @@ def test_every_udp_peer_is_answered_and_one_that_spoke_before_is_answered_at_onc
         assert _heard(configured)  # nobody spoke yet: the configured remote
         _say(gcs, ep, M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         ep.send(None, BEAT)
-        assert _heard(gcs) and not _heard(configured)
+        assert _heard(gcs) and _heard(configured)  # the configured remote always
         wall[0] += UDP_PEER_TIMEOUT_S + 1  # the GCS quiet (a script not reading)
         _say(raw, ep, M.MAVLink_param_request_read_message(7, 1, b"MPC_XY_CRUISE", -1))
         ep.send(None, BEAT)
-        assert _heard(raw) and _heard(gcs)  # the new peer at once, the first one still
+        assert _heard(raw) and _heard(gcs) and _heard(configured)  # the new peer at once, the others still
         raw.close()
         _say(gcs, ep, M.MAVLink_log_request_list_message(7, 1, 0, 0xFFFF))  # at once after
         ep.send(None, BEAT)
