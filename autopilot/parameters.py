@@ -10,7 +10,10 @@ quadpilot's own. Names are at most 16 characters (MAVLink's ``param_id``), enfor
 
 Types: ``REAL32`` values are stored rounded to float32, so the value a client reads back is
 exactly the value the vehicle uses; ``INT32`` values are integers (sent PX4-style, bytewise in
-the float field of PARAM_VALUE).
+the float field of PARAM_VALUE). The home's coordinates are the exception (``exact``): kept in
+double precision, as PX4 keeps home (float32 steps of latitude are 3.8e-6 deg, 0.4 m: every
+global waypoint would land up to 0.2 m off); PARAM_VALUE carries them rounded to float32, and a
+PARAM_SET of that rounded value (a client writing back what it read) leaves them unchanged.
 
 Parameter files
 ---------------
@@ -63,6 +66,8 @@ class ParamSpec:
     description : str
         One line, with the meaning of enumeration values.
     type : {"REAL32", "INT32"}
+    exact : bool
+        A REAL32 kept in double precision (see the module notes).
     """
 
     name: str
@@ -72,6 +77,7 @@ class ParamSpec:
     unit: str
     description: str
     type: str = REAL32
+    exact: bool = False
 
     def __post_init__(self):
         if not self.name or len(self.name) > NAME_MAX_LEN:
@@ -88,6 +94,7 @@ class SetStatus(Enum):
     NOT_FINITE = "value is not finite"
     OUT_OF_RANGE = "value out of range"
     NOT_INTEGER = "integer parameter given a fractional value"
+    READ_ONLY = "parameter is read-only"
 
 
 @dataclass(frozen=True)
@@ -148,9 +155,9 @@ _DECLARED: list[ParamSpec] = []
 
 
 def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-             type: str = REAL32) -> Param:
+             type: str = REAL32, exact: bool = False) -> Param:
     """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
-    spec = ParamSpec(name, default, lo, hi, unit, description, type)
+    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact)
     _DECLARED.append(spec)
     return Param(spec)
 
@@ -180,8 +187,8 @@ QP_POS_I = _declare("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gai
 MPC_THR_MIN = _declare("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm",
                        "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the "
                        "ground)")
-MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s",
-                         "Peak horizontal speed of mission and reposition segments")
+MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 5.0, 0.2, 10.0, "m/s",
+                         "Peak horizontal speed of mission and reposition segments (PX4's default)")
 MPC_Z_V_AUTO_UP = _declare("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments")
 MPC_Z_V_AUTO_DN = _declare("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments")
 MPC_LAND_SPEED = _declare("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent")
@@ -205,6 +212,12 @@ QP_REPLAN_ERR = _declare("QP_REPLAN_ERR", 2.0, 0.1, 100.0, "m",
 MIS_TAKEOFF_ALT = _declare("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m",
                            "Take-off altitude above home when a command gives none")
 NAV_ACC_RAD = _declare("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint")
+# -- fly-through waypoints (issue 20): PX4's corner speed at a waypoint with hold time 0 ----------
+MPC_XY_TRAJ_P = _declare("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "norm",
+                         "Share of MPC_ACC_HOR a fly-through corner's speed is computed with (PX4's "
+                         "sqrt(P a R tan(alpha/2)))")
+NAV_MC_ALT_RAD = _declare("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m",
+                          "Vertical acceptance radius; a corner climbing or descending more is flown as a stop")
 MIS_DIST_MAX = _declare("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m",
                         "Farthest horizontal distance of a mission item or target from home")
 QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",
@@ -264,12 +277,29 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
-QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)")
-QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)")
+# -- home (the local origin): in double precision (`exact`), as PX4 keeps home ----------------
+QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)",
+                       exact=True)
+QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)",
+                       exact=True)
 QP_HOME_ALT = _declare("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m",
-                       "Altitude (AMSL) of the local origin, the ground level")
+                       "Altitude (AMSL) of the local origin, the ground level", exact=True)
 QP_SIM_SPEED = _declare("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
                         "Simulation speed factor (1 real time), read by the SITL shell at start")
+# -- simulated world: wind (issue 21; ArduPilot SITL's names). The plant's world is fixed when it
+# starts (`sitl up --wind-speed ...`, `--param SIM_WIND_SPD=...`, a scenario's `environment:`):
+# these say what it is (the handshake's `quadwire.plant_config.PlantConfig`) and are read-only in
+# flight; a PARAM_SET is refused with a STATUSTEXT naming where to set it (`ParameterRegistry.lock`).
+SIM_WIND_SPD = _declare("SIM_WIND_SPD", 0.0, 0.0, 50.0, "m/s", "Simulated mean wind speed (set at plant start)")
+SIM_WIND_DIR = _declare("SIM_WIND_DIR", 0.0, 0.0, 360.0, "deg",
+                        "Simulated wind direction it comes FROM, clockwise from North (set at plant start)")
+SIM_WIND_DIR_Z = _declare("SIM_WIND_DIR_Z", 0.0, -90.0, 90.0, "deg",
+                          "Simulated wind vertical angle, 90 pure updraft (set at plant start)")
+SIM_WIND_TURB = _declare("SIM_WIND_TURB", 0.0, 0.0, 50.0, "m/s",
+                         "Simulated Dryden turbulence: wind speed at 6 m (W20) setting its intensity, 0 none "
+                         "(set at plant start)")
+# -- end simulated world
+
 QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",
                        "Flight log (.ulg) profile: 0 PX4's logger intervals (vehicle_local_position 100 ms, ...), "
                        "quadpilot_* at 50 Hz in float32; 1 every topic at every step (1 kHz), quadpilot_* in double",
@@ -300,6 +330,7 @@ class ParameterRegistry:
             self._index[s.name] = i
         self._values = [self._coerce(s, s.default) for s in self._specs]
         self._listeners: list[Callable[[str, float], None]] = []
+        self._locked: dict[str, str] = {}
         for name, value in (overrides or {}).items():
             result = self.set(name, value)
             if not result.ok:
@@ -343,10 +374,17 @@ class ParameterRegistry:
 
     @staticmethod
     def _coerce(spec: ParamSpec, value: float) -> float:
-        return float(int(value)) if spec.type == INT32 else float32(float(value))
+        if spec.type == INT32:
+            return float(int(value))
+        return float(value) if spec.exact else float32(float(value))
 
-    def set(self, name: str, value: float) -> SetResult:
-        """Set a parameter, refusing unknown names, non-finite and out-of-range values.
+    def lock(self, name: str, reason: str) -> None:
+        """Make `name` read-only: `set` refuses it (READ_ONLY, `reason` in the message) unless forced."""
+        self._locked[name] = reason
+
+    def set(self, name: str, value: float, force: bool = False) -> SetResult:
+        """Set a parameter, refusing unknown names, non-finite and out-of-range values, and
+        (unless `force`: the host's own write) a locked one.
 
         Returns
         -------
@@ -358,6 +396,8 @@ class ParameterRegistry:
             return SetResult(SetStatus.UNKNOWN, None, f"unknown parameter {name}")
         i = self._index[name]
         spec = self._specs[i]
+        if name in self._locked and not force:
+            return SetResult(SetStatus.READ_ONLY, self._values[i], f"{name} is read-only: {self._locked[name]}")
         try:
             value = float(value)
         except (TypeError, ValueError):
@@ -369,6 +409,9 @@ class ParameterRegistry:
         # Compare after float32 rounding so a client that sends back the value it read (itself
         # rounded) is never refused at a range end.
         coerced = self._coerce(spec, value)
+        if spec.exact and float32(coerced) == float32(self._values[i]):
+            # The float32 it was read as, written back: the exact value stays.
+            return SetResult(SetStatus.OK, self._values[i], f"{name} = {self._values[i]:.9g}")
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
