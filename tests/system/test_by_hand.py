@@ -21,6 +21,7 @@ import pytest
 from mavlink_helpers import Driver, item_int, upload
 from sitl_process import REPO, GroundStation, M, standalone
 
+from autopilot import parameters as P
 from autopilot.control.trajectories import (
     BernsteinSegment,
     KinematicLimits,
@@ -294,7 +295,7 @@ def test_pymavlink_param_set_wrong_type_is_answered_with_the_unchanged_value(sit
     assert "mismatch" in gcs.recv("STATUSTEXT", lambda m: "QP_CTRL" in m.text, timeout=10).text
     gcs.mav.param_set_send(1, 1, b"MPC_XY_CRUISE", 99.0, M.MAV_PARAM_TYPE_REAL32)
     v = gcs.recv("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_CRUISE", timeout=10)
-    assert v.param_value == pytest.approx(2.0)
+    assert v.param_value == pytest.approx(P.MPC_XY_CRUISE.default)  # unchanged (5 m/s since the fly-through merge)
     assert "outside" in gcs.recv("STATUSTEXT", lambda m: "MPC_XY_CRUISE" in m.text, timeout=10).text
 
 
