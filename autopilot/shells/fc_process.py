@@ -134,7 +134,8 @@ def _vehicle(args):
     boot = time.time()
     log_dir = getattr(args, "log_dir", "")
     vehicle.attach_shell(unix_time=boot, links=range(len(links)),  # SYSTEM_TIME, per-link rates, logs
-                         log_store=DirectoryLogStore(log_dir) if log_dir else None)
+                         log_store=DirectoryLogStore(log_dir) if log_dir else None,
+                         onboard_links=[i for i, c in enumerate(links) if c.name == "api"])
     logger = attach_flight_logs(vehicle, endpoint, log_dir, boot, truth_in_rows=False) if log_dir else None
     names = ", ".join(f"{c.name} {c.kind} " + (f"-> {c.remote[0]}:{c.remote[1]}" if c.kind == "udp"
                                                else f"on {c.local[0]}:{c.local[1]}") for c in links)

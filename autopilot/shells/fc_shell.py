@@ -279,10 +279,8 @@ class FcShell(routing.InboxRouting):
         self._plant_lost()
 
     def _truth(self, buf) -> None:
-        """Ground-truth rows of the plant (forwarded only when logging: `VehicleShell`)."""
-        run, _k0, rows = wire.decode_truth(buf)
-        if self.logger is not None and run == self.run_id:
-            self.logger.truth(rows)
+        """Ground-truth rows of the plant: only `VehicleShell` subscribes to them."""
+        wire.decode_truth(buf)
 
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,

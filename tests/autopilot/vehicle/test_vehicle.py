@@ -8,6 +8,7 @@ from mavlink_helpers import Driver, M, item_int, upload
 from mavlink_helpers import hover as _hover
 
 from autopilot.mavlink.dialect import Mode
+from autopilot.parameters import float32
 
 
 def _hb(d):
@@ -209,10 +210,12 @@ def test_mission_out_of_order_duplicates_and_deprecated_items():
     r = d.send(item_int(1, lat, lon, 4.0))
     assert r[0].get_type() == "MISSION_ACK" and r[0].type == M.MAV_MISSION_ACCEPTED
     assert len(d.vehicle.mission.items) == 2
-    assert d.vehicle.mission.items[0].x == int(round(lat * 1e7))
+    # MISSION_ITEM's x is a float32: the latitude it carries is float32(lat), 0.14 m from lat here
+    lat32 = float32(lat)
+    assert d.vehicle.mission.items[0].x == int(round(lat32 * 1e7)) != int(round(lat * 1e7))
     # Deprecated MISSION_REQUEST download gives float items back.
     r = d.send(M.MAVLink_mission_request_message(1, 1, 0, 0))
-    assert r[0].get_type() == "MISSION_ITEM" and r[0].x == pytest.approx(lat, abs=1e-7)
+    assert r[0].get_type() == "MISSION_ITEM" and r[0].x == pytest.approx(lat32, abs=1e-7)
     # Invalid sequence on download; count 0 clears.
     assert d.send(M.MAVLink_mission_request_int_message(1, 1, 7, 0))[0].type == M.MAV_MISSION_INVALID_SEQUENCE
     assert d.send(M.MAVLink_mission_count_message(1, 1, 0, 0))[0].type == M.MAV_MISSION_ACCEPTED
@@ -335,7 +338,8 @@ def test_message_interval_in_simulation_time():
 def test_param_protocol_answers_every_set():
     d = Driver()
     r = d.send(M.MAVLink_param_set_message(1, 1, b"NO_SUCH", 1.0, M.MAV_PARAM_TYPE_REAL32))
-    assert r[0].get_type() == "STATUSTEXT" and "unknown" in r[0].text
+    assert r[0].get_type() == "PARAM_ERROR" and r[0].error == M.MAV_PARAM_ERROR_DOES_NOT_EXIST
+    assert r[1].get_type() == "STATUSTEXT" and "unknown" in r[1].text
     import struct
     as_float = struct.unpack("<f", struct.pack("<i", 3))[0]
     r = d.send(M.MAVLink_param_set_message(1, 1, b"NAV_DLL_ACT", as_float, M.MAV_PARAM_TYPE_INT32))
@@ -343,7 +347,7 @@ def test_param_protocol_answers_every_set():
     r = d.send(M.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", math.nan, M.MAV_PARAM_TYPE_REAL32))
     assert r[0].param_value == pytest.approx(1.0) and "not finite" in r[1].text
     r = d.send(M.MAVLink_param_request_read_message(1, 1, b"", 999))
-    assert r == []
+    assert r[0].get_type() == "PARAM_ERROR" and (r[0].param_index, r[0].param_id) == (999, "")
 
 
 def test_attitude_and_position_telemetry_signs_through_the_vehicle():
