@@ -125,7 +125,7 @@ def test_broken_copies_of_the_new_checks_fail_with_their_numbers(tmp_path):
     assert 8.0 < d < 18.7 and over < 0.1
     assert re.search(r"mode_changes: mode AUTO.TAKEOFF at t = 2.01 s is not in \['AUTO.LOITER', 'AUTO.LAND'\]", text)
     (fp,) = number(r"final_position: final position (\d\.\d+) m from point pad at t = \d+\.\d+ s .*> 0.005 m\)")
-    assert 0.005 < fp < 0.5   # 0.011 m with the 5 m/s cruise and jerk-limited legs (#20; 0.127 m in #26, 0.2-0.5 before)
+    assert 0.005 < fp < 0.5  # 0.011 m with the 5 m/s cruise and jerk-limited legs (#20; 0.127 m in #26, 0.2-0.5 before)
     (alt,) = number(r"altitude_overshoot: highest altitude 6\.\d+ m at t = \d+\.\d+ s: (\d\.\d+) m above the "
                     r"target 6 m \(> 0.05 m\)")
     assert 0.1 < alt < 0.55
