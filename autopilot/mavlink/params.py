@@ -79,7 +79,7 @@ def does_not_exist(request, name: str, index: int, text: str) -> list:
     return [error, statustext(mavlink2.MAV_SEVERITY_WARNING, text)]
 
 
-def _name(param_id) -> str:
+def param_name(param_id) -> str:
     if isinstance(param_id, bytes):
         param_id = param_id.decode("ascii", "replace")
     return param_id.split("\x00", 1)[0].strip()
@@ -108,12 +108,12 @@ class ParamProtocol:
                 if msg.param_index < len(self.registry):
                     return [self.value_message(msg.param_index)]
                 return does_not_exist(msg, "", msg.param_index, f"param read: no index {msg.param_index}")
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             if name not in self.registry:
                 return does_not_exist(msg, name, -1, f"param read: unknown {name}")
             return [self.value_message(self.registry.index_of(name))]
         if t == "PARAM_SET":
-            name = _name(msg.param_id)
+            name = param_name(msg.param_id)
             if name not in self.registry:
                 return does_not_exist(msg, name, -1, f"param set: unknown {name}")
             replies = [self.value_message(self.registry.index_of(name))]

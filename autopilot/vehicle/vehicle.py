@@ -46,7 +46,7 @@ from autopilot.mavlink.dialect import ChunkIds, Mode, expand_statustexts, status
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.ftp import FtpServer, vehicle_tree
 from autopilot.mavlink.log_transfer import LogTransfer
-from autopilot.mavlink.params import ParamProtocol
+from autopilot.mavlink.params import ParamProtocol, param_name
 from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.commander import Commander
@@ -190,8 +190,9 @@ class Vehicle:
         if t.startswith("LOG_"):
             return self.log_transfer.handle(msg, link)
         if t.startswith("PARAM_"):
+            before = self._param_now(msg) if t == "PARAM_SET" else None
             replies = self.param_protocol.handle(msg) or []
-            if t == "PARAM_SET":
+            if before is not None and self._param_now(msg) != before:
                 self._announce_param(replies, link)
             return replies
         if t == "MISSION_SET_CURRENT":
@@ -207,12 +208,19 @@ class Vehicle:
             self.offboard.on_global_int(msg, t_sim, t_wall)
         return []
 
+    def _param_now(self, msg) -> float | None:
+        """The value of the parameter a PARAM_SET names (None: not one of ours)."""
+        name = param_name(msg.param_id)
+        return self.params.get(name) if name in self.params else None
+
     def _announce_param(self, replies: list, link: int) -> None:
         """A PARAM_SET's PARAM_VALUE goes to every link at the next boundary too, as PX4
         broadcasts a changed parameter after its reply (mavlink_parameters.cpp,
         send_untransmitted): a second GCS learns what the first one changed, and a client
         that watches a parameter (MAVSDK's Failure plugin and SYS_FAILURE_EN) sees it change
-        outside its own set request."""
+        outside its own set request. Only a change is announced, as PX4 (a refused or same-value
+        set is answered to its sender alone: a second PARAM_VALUE with the old value makes
+        MAVSDK retry the refused set)."""
         links = sorted(set(self.telemetry.all_links()) | {link})
         for msg in replies:
             if msg.get_type() == "PARAM_VALUE":

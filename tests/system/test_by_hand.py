@@ -38,7 +38,8 @@ with warnings.catch_warnings():
     from mavsdk.mission_raw import MissionItem as RawItem
     from mavsdk.offboard import VelocityBodyYawspeed
     from mavsdk.param import ParamError
-    from test_mavlink_mavsdk import _connect, _first  # MAVSDK's connection and stream helpers
+    from mavsdk_helpers import first as _first
+    from test_mavlink_mavsdk import _connect  # MAVSDK's connection helper
 
 
 def _tilt_deg(d) -> float:

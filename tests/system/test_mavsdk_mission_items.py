@@ -14,7 +14,8 @@ with warnings.catch_warnings():
     mavsdk = pytest.importorskip("mavsdk")
     from mavsdk.mission_raw import MissionItem as RawItem
     from mavsdk.mission_raw import MissionRawError
-    from test_mavlink_mavsdk import _connect, _first  # MAVSDK's connection and stream helpers
+    from mavsdk_helpers import first as _first
+    from test_mavlink_mavsdk import _connect
 
 INT32_MAX = 2**31 - 1
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

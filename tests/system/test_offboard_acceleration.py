@@ -196,7 +196,8 @@ def test_pymavlink_acceleration_only_target_changes_the_velocity_by_its_integral
 # -- MAVSDK 3.x -------------------------------------------------------------------------------
 async def _mavsdk_acceleration_flight(api_port):
     from mavsdk.offboard import AccelerationNed
-    from test_mavlink_mavsdk import _connect, _first
+    from mavsdk_helpers import first as _first
+    from test_mavlink_mavsdk import _connect
     drone = await _connect(api_port)
     try:
         await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_home_position_ok, 30)
