@@ -215,6 +215,16 @@ COM_DISARM_LAND = _declare("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s",
                            "Disarm this long after landing (0: never automatically)")
 COM_DISARM_PRFLT = _declare("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s",
                             "Disarm when armed on the ground this long without taking off (0: never)")
+# -- Land detector and manual / attitude take-off (PX4's, issue 20: px4modes) -----------------
+LNDMC_TRIG_TIME = _declare("LNDMC_TRIG_TIME", 1.0, 0.1, 10.0, "s",
+                           "Land detector: ground contact, maybe landed and landed each follow the one before "
+                           "after a third of this")
+LNDMC_Z_VEL_MAX = _declare("LNDMC_Z_VEL_MAX", 0.25, 0.1, 2.0, "m/s",
+                           "Land detector: largest vertical speed on the ground (2.5 times while maybe landed)")
+LNDMC_XY_VEL_MAX = _declare("LNDMC_XY_VEL_MAX", 1.5, 0.1, 5.0, "m/s",
+                            "Land detector: largest horizontal speed on the ground")
+MPC_THR_HOVER = _declare("MPC_THR_HOVER", 0.5, 0.1, 0.8, "norm",
+                         "Normalised thrust that carries the vehicle: SET_ATTITUDE_TARGET's thrust times m g / this")
 COM_DL_LOSS_T = _declare("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s",
                          "GCS heartbeat loss timeout (both simulation and wall-clock time; PX4's range)")
 NAV_DLL_ACT = _declare("NAV_DLL_ACT", 0, 0, 3, "",

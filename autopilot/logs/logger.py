@@ -167,8 +167,9 @@ class FlightLogger:
         loop's estimate (the outer rate)."""
         on_ground = vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
         failsafe = vehicle.gcs_lost or vehicle.offboard_lost or vehicle.sensor_lost
+        det = vehicle.land_detector
         self.update(t_s, vehicle.armed, vehicle.mode.name, failsafe, on_ground,
-                    vehicle.land_detector.since is not None, on_ground)
+                    on_ground or det.maybe_landed.state, on_ground or det.ground_contact.state)
         for severity, text in self.texts:
             vehicle.status.text(severity, text)
         self.texts.clear()

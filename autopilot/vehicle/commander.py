@@ -23,6 +23,7 @@ from autopilot.mavlink.dialect import (
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
+from autopilot.vehicle.land_detector import GROUND_HEIGHT
 from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
 
@@ -30,6 +31,10 @@ __all__ = ["Commander"]
 
 PX4_ATTITUDE_MAIN_MODES = (PX4_MAIN_MANUAL, PX4_MAIN_ACRO, PX4_MAIN_STABILIZED)
 """PX4 main modes that fly attitude (or rates) from the sticks: MANUAL, ACRO, STABILIZED."""
+DESCENT_VZ = 0.1
+"""A reference sinking faster than this [m/s] commands a descent (the land detector's)."""
+DESCENT_DZ = 0.1
+"""... as does a reference this far [m] below the vehicle (a landing leg's end under the ground)."""
 ATTITUDE_MODES_REFUSED = "MANUAL/STABILIZED/ACRO unsupported: the cascade takes no attitude sticks; use POSCTL"
 
 
@@ -287,14 +292,18 @@ class Commander:
 
     # -- one step while armed ---------------------------------------------------------------------
     def update(self, t: float, dt: float) -> None:
-        """Armed: auto-disarm on the ground; in the air the mode's navigation, land detection."""
+        """Armed: on the ground a stick take-off (POSCTL / ALTCTL) or the auto-disarm; in the
+        air the mode's navigation, land detection (every mode) and the landed state."""
         st = self.status
         if not st.flying:
             if self.terminated and self.land_detector.t_landed is None:
                 self._detect_crash_landing(t)
                 return
-            self._auto_disarm(t)
-            return
+            if not (st.mode in (Mode.POSCTL, Mode.ALTCTL) and not self.terminated
+                    and self.manual.wants_takeoff() and self.manual.takeoff(t)):
+                self._auto_disarm(t)
+                return
+            st.text(M.MAV_SEVERITY_INFO, "Takeoff detected")
         nav = self.navigator
         if st.landed_state == M.MAV_LANDED_STATE_TAKEOFF and nav.leg is not None and \
                 nav.leg.kind == "takeoff" and nav.arrived(t):
@@ -311,6 +320,20 @@ class Commander:
         elif mode in (Mode.POSCTL, Mode.ALTCTL):
             self.manual.update(t)
         self._detect_landing(t)
+        self._update_landed_state()
+
+    def _update_landed_state(self) -> None:
+        """TAKEOFF and LANDING last only as long as their leg (PX4 reports them for an automatic
+        take-off or landing set-point): any other leg (a go-to during the take-off, a hold during
+        a landing, offboard, sticks) is IN_AIR."""
+        st = self.status
+        if not st.flying:
+            return
+        leg = self.navigator.leg
+        kind = None if leg is None else leg.kind
+        if (st.landed_state == M.MAV_LANDED_STATE_TAKEOFF and kind != "takeoff") or \
+                (st.landed_state == M.MAV_LANDED_STATE_LANDING and kind != "land"):
+            st.landed_state = M.MAV_LANDED_STATE_IN_AIR
 
     def _auto_disarm(self, t: float) -> None:
         # Armed on the ground: disarm after COM_DISARM_LAND since landing, COM_DISARM_PRFLT
@@ -329,15 +352,21 @@ class Commander:
             st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
             st.text(M.MAV_SEVERITY_CRITICAL, "Crash: on the ground")
 
+    def _descending(self, t: float, z: float) -> bool:
+        """A descent is commanded: the reference moves down or lies below the vehicle (PX4's
+        "in descend" of its trajectory set-point)."""
+        p, v, _, _ = self.navigator.ref_state(t)
+        return float(v[2]) < -DESCENT_VZ or float(p[2]) < z - DESCENT_DZ
+
     def _detect_landing(self, t: float) -> None:
-        leg = self.navigator.leg
-        if leg is None or leg.kind != "land":
-            self.land_detector.not_landing()
+        """PX4's land detector (`autopilot.vehicle.land_detector`) in every mode."""
+        fc, st, det = self.controller.fc, self.status, self.land_detector
+        z = st.position[2]
+        if z >= GROUND_HEIGHT:
+            det.reset()
             return
-        fc = self.controller.fc
-        _, _, z = self.status.position
-        verdict = self.land_detector.update(t, z, self.status.velocity[2], fc.command[0], self.quad)
-        if verdict:
+        verdict = det.update(t, z, st.velocity, fc.command[0], self.quad.m * self.quad.g, self._descending(t, z))
+        if verdict in ("maybe_landed", "landed"):
             # Maybe landed: keep the estimator from integrating the ground's reaction.
             fc.reset_integrators()
         if verdict == "landed":
@@ -349,4 +378,5 @@ class Commander:
         self.land_detector.t_landed = t
         st.landed_state = M.MAV_LANDED_STATE_ON_GROUND
         st.text(M.MAV_SEVERITY_INFO, "Landing detected")
+        self.manual.release()
         self.navigator.on_landed(t)

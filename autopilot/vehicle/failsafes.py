@@ -147,7 +147,7 @@ class Failsafes:
         self.terminated = True
         st.flying = False
         self.navigator.clear()
-        self.land_detector.since = None
+        self.land_detector.reset()
         st.text(M.MAV_SEVERITY_EMERGENCY, "Flight termination: motors off")
 
     def _check_gcs(self, t_sim: float, t_wall: float) -> None:

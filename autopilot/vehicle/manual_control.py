@@ -12,12 +12,15 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer
 from autopilot.mavlink.dialect import mavlink2 as M
 
-__all__ = ["ManualControl", "MANUAL_REPLAN_DV", "MANUAL_REPLAN_DT"]
+__all__ = ["ManualControl", "MANUAL_REPLAN_DV", "MANUAL_REPLAN_DT", "TAKEOFF_STICK"]
 
 MANUAL_REPLAN_DV = 0.05
 """A stick velocity this far [m/s] from the one being flown is re-planned (finer changes wait)..."""
 MANUAL_REPLAN_DT = 0.05
 """... at most once per this much simulation time [s] (a re-plan costs ~2 ms of Python)."""
+TAKEOFF_STICK = 0.3
+"""On the ground, a throttle stick above this (zero-centred, [-1, 1]: 65 % throttle) takes
+off, as PX4's FlightTaskManualAltitude::_checkTakeoff."""
 
 
 class ManualControl:
@@ -66,6 +69,20 @@ class ManualControl:
             self.lost = False
             self.status.text(M.MAV_SEVERITY_NOTICE, "Manual control regained")
 
+    def wants_takeoff(self) -> bool:
+        """The throttle stick asks for a take-off (live link, above TAKEOFF_STICK)."""
+        return self.link.seen and not self.lost and self.sticks[2] > TAKEOFF_STICK
+
+    def takeoff(self, t: float) -> bool:
+        """Leave the ground on the sticks at time t [s] (`wants_takeoff`): the navigator starts
+        flying from where the vehicle stands and `update` flies the sticks from there. False if
+        the controller cannot be built."""
+        self.release()
+        if not self.navigator.start_flying(t):
+            return False
+        self.update(t)
+        return True
+
     def release(self) -> None:
         """Forget the velocity and yaw rate being flown (a mode change or a failsafe took over)."""
         self._flown = None
@@ -76,7 +93,8 @@ class ManualControl:
         and y right at MPC_VEL_MANUAL, throttle up / down at MPC_Z_VEL_MAX_UP / _DN) flown by
         the navigator's jerk-limited velocity legs; centred sticks brake and hold the position
         and altitude; r turns at up to MPC_MAN_Y_MAX. Both modes fly the same (the cascade has
-        no attitude input: ALTCTL holds position too)."""
+        no attitude input: ALTCTL holds position too). A descent is flown to the ground, where
+        the land detector lands the vehicle."""
         nav, fc, p = self.navigator, self.controller.fc, self.params
         if fc is None or not self.link.seen or self.lost:
             return

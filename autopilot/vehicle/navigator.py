@@ -306,13 +306,15 @@ class Navigator:
         self._follow(traj, t, Leg(end, math.inf, "velocity"))
 
     def velocity_update(self, t: float) -> None:
-        """Extend a velocity leg when half its horizon is left; stop descending 0.5 m above
-        the ground."""
+        """Extend a velocity leg when half its horizon is left. A descent goes on to the
+        ground (the land detector lands the vehicle there, as PX4's), but its reference stops
+        LAND_TARGET_BELOW under it: a vehicle standing on the ground then sees a bounded
+        position error, as at the end of a landing leg."""
         leg, traj = self.leg, self.traj
         if leg is None or leg.kind != "velocity" or traj is None:
             return
         v = self.velocity_target
-        if v[2] < 0 and self.ref(t)[2] + 2.0 * v[2] < 0.5:
+        if v[2] < 0 and self.ref(t)[2] < -LAND_TARGET_BELOW:
             self.fly_velocity(t, (v[0], v[1], 0.0))
         elif traj.t_end - t < 0.5 * VELOCITY_HORIZON:
             self.fly_velocity(t, v)
@@ -366,7 +368,8 @@ class Navigator:
         controller.fc.hold(self.hold_point)
         self.status.flying = True
         self.land_detector.liftoff()
-        self.status.landed_state = M.MAV_LANDED_STATE_TAKEOFF
+        # PX4 reports TAKEOFF only for an automatic take-off (`takeoff`); otherwise in the air.
+        self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
         return True
 
     def takeoff(self, t: float, altitude: float, xy=None, yaw: float = math.nan) -> bool:
@@ -382,6 +385,7 @@ class Navigator:
             points.append((xy[0], xy[1], altitude))
         speeds = (self.speeds()[0], self.params[P.MPC_TKO_SPEED], self.speeds()[2])
         self.fly_through(points, t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
+        self.status.landed_state = M.MAV_LANDED_STATE_TAKEOFF
         return True
 
     def land(self, t: float, xy=None, yaw: float | None = None) -> None:

@@ -99,7 +99,7 @@ class Vehicle:
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
-        self.land_detector = LandDetector()
+        self.land_detector = LandDetector(p)
         self.navigator = Navigator(p, self.status, self.controller, self.land_detector)
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,

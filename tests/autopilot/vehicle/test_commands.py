@@ -3,8 +3,10 @@ import math
 
 from mavlink_helpers import Gcs, M
 
+from autopilot import parameters as P
+from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.commands import COMMANDS, command_params, handle_command
-from autopilot.vehicle.land_detector import LAND_DETECT_TIME, LandDetector
+from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.offboard import swap_xy_mask
 from autopilot.vehicle.vehicle import Vehicle
 from quadwire.airframe import TABLE2
@@ -35,14 +37,30 @@ def test_command_int_global_xy_in_degrees_and_unset_as_nan():
     assert abs(p[4] - 47.397742) < 1e-9 and math.isnan(p[5]) and p[6] == 3.5
 
 
-def test_land_detector_needs_the_ground_for_a_while():
-    d = LandDetector()
+def test_land_detector_passes_px4s_three_states_a_third_of_lndmc_trig_time_apart():
+    params = ParameterRegistry()
+    d = LandDetector(params)
     hover = TABLE2.m * TABLE2.g
-    assert d.update(0.0, 0.1, 0.0, 0.5 * hover, TABLE2) == "maybe"
-    assert d.update(LAND_DETECT_TIME / 2, 0.1, 0.0, 0.5 * hover, TABLE2) == "maybe"
-    assert d.update(LAND_DETECT_TIME / 2, 0.1, 0.0, hover, TABLE2) == ""  # thrust back: not landed
-    assert d.update(1.0, 0.1, 0.0, 0.5 * hover, TABLE2) == "maybe"
-    assert d.update(1.0 + LAND_DETECT_TIME, 0.1, 0.0, 0.5 * hover, TABLE2) == "landed"
+    third = params[P.LNDMC_TRIG_TIME] / 3.0
+    still = (0.0, 0.0, 0.0)
+
+    def at(t, thrust=0.5 * hover, z=0.1, v=still, descending=True):
+        return d.update(t, z, v, thrust, hover, descending)
+    assert at(0.0) == ""
+    assert at(third) == "ground_contact"
+    assert at(2 * third) == "maybe_landed"
+    assert at(3 * third - 0.01) == "maybe_landed"
+    assert at(3 * third) == "landed"
+    assert at(3 * third + 0.01, thrust=hover) == ""  # thrust back: every state drops at once
+    # no descent commanded (a climb not yet lifted off): no ground contact, however long
+    assert all(at(2.0 + 0.1 * k, descending=False) == "" for k in range(30))
+    # moving vertically or horizontally, or high: no ground contact
+    assert all(at(6.0 + 0.1 * k, v=(0.0, 0.0, -0.3)) == "" for k in range(20))
+    assert all(at(9.0 + 0.1 * k, v=(1.6, 0.0, 0.0)) == "" for k in range(20))
+    assert all(at(12.0 + 0.1 * k, z=0.5) == "" for k in range(20))
+    # once maybe landed, a descent is no longer needed and v_z may reach 2.5 LNDMC_Z_VEL_MAX
+    at(20.0), at(20.0 + third), at(20.0 + 2 * third)
+    assert at(20.0 + 3 * third, v=(0.0, 0.0, 0.5), descending=False) == "landed"
 
 
 def test_type_mask_bits_follow_the_components():
