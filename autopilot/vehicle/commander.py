@@ -366,8 +366,8 @@ class Commander:
             det.reset()
             return
         verdict = det.update(t, z, st.velocity, fc.command[0], self.quad.m * self.quad.g, self._descending(t, z))
-        if verdict in ("maybe_landed", "landed"):
-            # Maybe landed: keep the estimator from integrating the ground's reaction.
+        if verdict:
+            # On the ground: keep the estimator from integrating the ground's reaction.
             fc.reset_integrators()
         if verdict == "landed":
             self._on_landed(t)
