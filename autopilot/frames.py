@@ -46,6 +46,7 @@ __all__ = [
     "enu_to_ned",
     "ned_to_enu",
     "euler_core_to_frd",
+    "euler_from_quaternion",
     "euler_frd_to_core",
     "yaw_ned_from_psi",
     "psi_from_yaw_ned",
@@ -169,6 +170,16 @@ def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float,
             sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy)
+
+
+def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion (w, x, y, z), the inverse
+    of `quaternion_from_euler` (pitch clipped to [-pi/2, pi/2] at the singularity); for a
+    MAVLink FRD/NED quaternion (SET_ATTITUDE_TARGET) the MAVLink angles."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(2.0 * (w * y - z * x), 1.0)))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 @dataclass(frozen=True)

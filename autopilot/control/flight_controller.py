@@ -16,6 +16,7 @@ from autopilot.control.inner_loop import InnerLoop, ObserverStateFeedback, obser
 from autopilot.control.outer_loop import (
     MIN_VERTICAL_ACCEL,
     O_ANGLE_RATE,
+    O_ATT,
     O_FOLLOW,
     O_G,
     O_HOLD,
@@ -288,6 +289,23 @@ class FlightController:
         """Drop the trajectory and hold a position [m]."""
         self._outer_mem[O_HOLD:O_HOLD + 3] = [float(c) for c in position]
         self._outer_mem[O_FOLLOW] = 0.0
+
+    def set_attitude(self, phi_d: float, theta_d: float, thrust: float) -> None:
+        """Fly an attitude target: roll and pitch set-points [rad] (core frame) and the thrust
+        [N] as given (offboard's SET_ATTITUDE_TARGET), within the tilt, angle-rate and thrust
+        limits (`set_limits`); the heading stays the heading reference's (`turn_to`,
+        `set_yaw_rate`). `set_trajectory` or `hold` returns to the position loops."""
+        mem = self._outer_mem
+        mem[O_ATT], mem[O_ATT + 1], mem[O_ATT + 2] = phi_d, theta_d, thrust
+        if mem[O_FOLLOW] != 2.0:
+            self._pi[:] = 0.0   # the position loops resume from rest after the attitude target
+        mem[O_FOLLOW] = 2.0
+
+    @property
+    def attitude_target(self) -> tuple[float, float, float] | None:
+        """(phi_d, theta_d [rad], thrust [N]) of the attitude target flown, None without one."""
+        mem = self._outer_mem
+        return (float(mem[O_ATT]), float(mem[O_ATT + 1]), float(mem[O_ATT + 2])) if mem[O_FOLLOW] == 2.0 else None
 
     def reset_integrators(self) -> None:
         """Restart the inner loop's estimator (fault estimate included) and the PI integral.

@@ -214,7 +214,7 @@ def heading_step(mem, psi_meas):
 # Layout of `outer_step`'s parameter/state vector (`FlightController` keeps it).
 O_K_P1, O_K_P2, O_K_I2, O_T_O, O_M, O_G, O_MIN_ACCEL = range(7)
 O_FOLLOW = 7
-"""1.0: follow the reference table; 0.0: hold O_HOLD."""
+"""1.0: follow the reference table; 0.0: hold O_HOLD; 2.0: fly the attitude target O_ATT."""
 O_T0 = 8
 """Time of the table's first row [s]."""
 O_HOLD = 9
@@ -247,7 +247,10 @@ O_YAW_KP = 28
 settle on psi_d and follow the reference's rate (K_psi / M_psi and K_psidot / M_psi: 1 and the
 loop's lag with the pre-filter M*); see `FlightController.set_yaw_gains`."""
 O_YAW_KD = 29
-O_SIZE = 30
+O_ATT = 30
+"""With O_FOLLOW 2.0 (an attitude target, offboard's SET_ATTITUDE_TARGET): phi_d, theta_d [rad] and
+the thrust [N] (3) flown as given, within the limits; the position loops rest."""
+O_SIZE = 33
 
 
 @numba.njit(cache=True)
@@ -282,18 +285,26 @@ def outer_step(sample, mem, table, command, setpoints):
     setpoints : ndarray (9,)
         Written with (phi_d, theta_d, psi_d [rad], p_d [m], v_d [m/s]).
     """
-    if mem[O_FOLLOW] != 0.0:
-        p_d = table[reference_row(sample[S_T], mem[O_T0], mem[O_T_O], table.shape[0])]
-    else:
-        p_d = mem[O_HOLD:O_HOLD + 3]
     v_d = setpoints[6:9]
     pi = mem[O_PI:O_PI + 6]
     i_x, i_y, i_z = pi[0], pi[1], pi[2]
-    position_pi_step(pi, mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
-    u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
-    psi_ref = heading_step(mem, sample[S_PSI])
-    thrust, phi_d, theta_d, psi_ref = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL],
-                                                             psi_ref)
+    if mem[O_FOLLOW] == 2.0:
+        # An attitude target: the angles and the thrust as given (the thrust floored as (10) floors it).
+        p_d = sample[S_X:S_X + 3]
+        v_d[:] = sample[S_VX:S_VX + 3]
+        psi_ref = heading_step(mem, sample[S_PSI])
+        phi_d, theta_d = mem[O_ATT], mem[O_ATT + 1]
+        thrust = max(mem[O_ATT + 2], mem[O_M] * mem[O_MIN_ACCEL])
+    else:
+        if mem[O_FOLLOW] != 0.0:
+            p_d = table[reference_row(sample[S_T], mem[O_T0], mem[O_T_O], table.shape[0])]
+        else:
+            p_d = mem[O_HOLD:O_HOLD + 3]
+        position_pi_step(pi, mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d)
+        u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
+        psi_ref = heading_step(mem, sample[S_PSI])
+        thrust, phi_d, theta_d, psi_ref = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL],
+                                                                 psi_ref)
     # The inner loop's yaw set-point psi~_d of x_d (method.md section 3).
     psi_d = mem[O_YAW_KP] * psi_ref + mem[O_YAW_KD] * mem[O_PSI_RATE]
     saturated = 0.0

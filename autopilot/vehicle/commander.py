@@ -355,6 +355,8 @@ class Commander:
     def _descending(self, t: float, z: float) -> bool:
         """A descent is commanded: the reference moves down or lies below the vehicle (PX4's
         "in descend" of its trajectory set-point)."""
+        if self.controller.fc.attitude_target is not None:
+            return True   # no climb-rate control (attitude targets): PX4 needs no commanded descent
         p, v, _, _ = self.navigator.ref_state(t)
         return float(v[2]) < -DESCENT_VZ or float(p[2]) < z - DESCENT_DZ
 

@@ -68,7 +68,7 @@ class Leg:
 
     target: tuple
     t_end: float
-    kind: str = "goto"   # goto | takeoff | land | hold | lemniscate | rtl | offboard | velocity
+    kind: str = "goto"   # goto | takeoff | land | hold | lemniscate | rtl | offboard | velocity | attitude
     acceptance: float = 1.0
     points: list = field(default_factory=list)
     """The leg's waypoints [m] and (`times`) when the reference reaches each [s]."""
@@ -166,7 +166,9 @@ class Navigator:
         jerk (a reference far from the vehicle is no state worth continuing)."""
         state = self.ref_state(t)
         measured = np.array(self.status.position, dtype=float)
-        if self.status.flying and float(np.linalg.norm(state[0] - measured)) > self.params[P.QP_REPLAN_ERR]:
+        attitude = self.leg is not None and self.leg.kind == "attitude"   # no position reference was flown
+        far = float(np.linalg.norm(state[0] - measured)) > self.params[P.QP_REPLAN_ERR]
+        if self.status.flying and (attitude or far):
             z = np.zeros(3)
             return measured, np.array(self.status.velocity, dtype=float), z, z.copy()
         return state

@@ -23,6 +23,7 @@ from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.navigator import position_error
 from autopilot.vehicle.offboard_acceleration import MAX_TARGET_ACCEL, AccelerationTargets
+from autopilot.vehicle.offboard_attitude import AttitudeTargets
 from quadwire.signals import S_PSI
 
 __all__ = ["Offboard", "swap_xy_mask", "MAX_TARGET_SPEED"]
@@ -97,6 +98,8 @@ class Offboard:
         self.velocity = None
         self.acceleration = None
         self.accel_targets = AccelerationTargets(params, navigator)
+        self.attitude = AttitudeTargets(params, status, navigator)
+        """SET_ATTITUDE_TARGET's attitude or body rates and thrust (`offboard_attitude`)."""
         self.mask = 0
         self.yaw = math.nan
         """Heading target (core psi [rad]), NaN if none."""
@@ -155,6 +158,18 @@ class Offboard:
         self.target(t_sim, t_wall, swap_xy_mask(msg.type_mask), pos, vel, ok, msg.yaw, msg.yaw_rate,
                     acceleration=frames.ned_to_enu(msg.afx, msg.afy, msg.afz))
 
+    def on_attitude_target(self, msg, t_sim: float, t_wall: float) -> None:
+        """SET_ATTITUDE_TARGET: an attitude (or body rates) and a thrust, flown through the
+        outer loop's attitude command (`autopilot.vehicle.offboard_attitude`)."""
+        why = self.attitude.target(msg)
+        if why:
+            self._reject(t_sim, why)
+            return
+        self.position = self.velocity = self.acceleration = None
+        self.link.mark(t_sim, t_wall)
+        if self.status.mode == Mode.OFFBOARD and self.status.armed:
+            self.apply(t_sim)
+
     def target(self, t_sim, t_wall, mask: int, position, velocity, frame_ok: bool,
                yaw_ned: float = math.nan, yaw_rate_ned: float = math.nan, acceleration=None) -> None:
         """A target in the core frame (unused fields as the core-frame `mask` says); `yaw_ned`
@@ -197,6 +212,7 @@ class Offboard:
                 return
             self.velocity, self.position = v, None
         self.acceleration = acc
+        self.attitude.active = False
         self.mask = mask
         self.yaw = self.yaw_rate = math.nan
         if not mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(yaw_ned):
@@ -221,6 +237,9 @@ class Offboard:
         acceleration target only acts in the air.
         """
         nav = self.navigator
+        if self.attitude.active:
+            self.attitude.apply(t, new)
+            return
         if self.acceleration is None and self.status.flying:
             self.accel_targets.drop_feedforward(t)
         if self.position is not None:
@@ -257,7 +276,9 @@ class Offboard:
     def update(self, t: float) -> None:
         """Keep a velocity or acceleration target's leg going (`Navigator.velocity_update`,
         `AccelerationTargets.update`) at time t [s]."""
-        if self.position is None and self.acceleration is not None:
+        if self.attitude.active:
+            self.attitude.update(t)
+        elif self.position is None and self.acceleration is not None:
             self.accel_targets.update(t)
         elif self.velocity is not None:
             self.navigator.velocity_update(t)

@@ -8,7 +8,7 @@
 * :mod:`autopilot.vehicle.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
   segments (15)-(18) and their heading (:mod:`autopilot.vehicle.heading`); missions
   (:mod:`autopilot.vehicle.mission_sequencer`, the lemniscate (19) as a mission pattern);
-* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* targets and their stream;
+* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* and SET_ATTITUDE_TARGET targets and their stream;
 * :mod:`autopilot.vehicle.commands`: the command table (command id -> handler);
 * :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
 * :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
@@ -191,6 +191,8 @@ class Vehicle:
             self.offboard.on_local_ned(msg, t_sim, t_wall)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             self.offboard.on_global_int(msg, t_sim, t_wall)
+        elif t == "SET_ATTITUDE_TARGET":
+            self.offboard.on_attitude_target(msg, t_sim, t_wall)
         return []
 
     def _announce_param(self, replies: list, link: int) -> None:

@@ -1,11 +1,15 @@
 """PX4's multicopter modes around the ground, socket-free in lockstep: a stick take-off and
 landing in POSCTL / ALTCTL, an offboard descent to touchdown, the land detector in every mode,
 EXTENDED_SYS_STATE's landed state and the auto-disarm (COM_DISARM_LAND) after touchdown."""
+import math
+
 import pytest
 from mavlink_helpers import Driver, M
 
+from autopilot import frames
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import Mode
+from quadwire.signals import S_PHI, S_PSI, S_THETA
 
 ON_GROUND, IN_AIR, TAKEOFF = M.MAV_LANDED_STATE_ON_GROUND, M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF
 POSITION_ONLY = 0b0000_1111_1111_1000
@@ -142,3 +146,59 @@ def test_a_goto_during_the_take_off_is_in_air():
     f.run(0.2)
     assert d.vehicle.landed_state == IN_AIR and d.vehicle.mode == Mode.LOITER
     assert f.landed_states() == [ON_GROUND, TAKEOFF, IN_AIR]
+
+
+def _attitude(f, seconds, roll=0.0, pitch=0.0, yaw=0.0, thrust=0.0, mask=0b0000_0111, rates=(0, 0, 0), **kw):
+    """SET_ATTITUDE_TARGET at 50 Hz (MAVLink angles [deg], thrust [0, 1])."""
+    q = frames.quaternion_from_euler(math.radians(roll), math.radians(pitch), math.radians(yaw))
+    f.run(seconds, lambda: M.MAVLink_set_attitude_target_message(0, 1, 1, mask, q, *rates, thrust), **kw)
+
+
+def _frd_deg(d):
+    s = d.vehicle.status.sample
+    return [math.degrees(a) for a in frames.euler_core_to_frd(s[S_PHI], s[S_THETA], s[S_PSI])]
+
+
+def test_offboard_attitude_targets_climb_pitch_and_land():
+    f = Flight()
+    d = f.d
+    _attitude(f, 0.5)
+    assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    _attitude(f, 1.0)                     # thrust 0: stays on the ground
+    assert not d.vehicle.in_air
+    # thrust 0.6 = 1.2 m g (MPC_THR_HOVER 0.5): 0.2 g up, so 4 m in sqrt(2 4 / 1.96) = 2.0 s (+ spool-up)
+    t0 = d.t
+    _attitude(f, 10.0, thrust=0.6, until=lambda: d.vehicle.position[2] > 4.0)
+    assert 1.9 < d.t - t0 < 2.6
+    _attitude(f, 2.0, pitch=-15.0, thrust=0.5)
+    roll, pitch, yaw = _frd_deg(d)
+    assert abs(pitch + 15.0) < 2.0 and abs(roll) < 2.0 and abs(yaw) < 3.0
+    assert d.vehicle.velocity[1] > 3.0    # nose down, heading north: flies north (core y)
+    # body rates with the attitude ignored: roll rate 0.2 rad/s for 1 s -> 11.5 deg of roll set-point
+    _attitude(f, 1.0, thrust=0.5, mask=0b1000_0110, rates=(0.2, 0, 0))
+    _attitude(f, 0.3, thrust=0.5, mask=0b1000_0110)
+    assert abs(_frd_deg(d)[0] - math.degrees(0.2 * 1.0)) < 2.5
+    # 0.8 m g down to touchdown (not a landing: 0.8 m g is no low thrust), then PX4's thrust 0 lands
+    _attitude(f, 60.0, thrust=0.4, until=lambda: f.t_touchdown is not None)
+    _attitude(f, 2.0, thrust=0.4)
+    assert d.vehicle.in_air and f.t_touchdown is not None
+    _attitude(f, 3.0, thrust=0.0, until=lambda: not d.vehicle.in_air)
+    assert f.t_landed is not None and f.landed_states() == [ON_GROUND, IN_AIR, ON_GROUND]
+    t_landed = f.t_landed
+    _attitude(f, 3.0, thrust=0.0, until=lambda: not d.vehicle.armed)
+    assert not d.vehicle.armed and abs(d.t - t_landed - d.vehicle.params[P.COM_DISARM_LAND]) <= 0.03
+    print(f"attitude: pitch {pitch:.2f} deg for -15, touchdown after {f.t_touchdown - t0:.1f} s")
+
+
+def test_attitude_targets_are_checked():
+    f = Flight()
+    d = f.d
+    f.run(0.5)
+    bad = [((2.0, 0, 0, 0), 0.5, 0b0000_0111), ((1, 0, 0, 0), 1.5, 0b0000_0111), ((1, 0, 0, 0), 0.5, 0b1000_0111),
+           ((1, 0, 0, 0), 0.5, 0b0010_0111), ((math.nan, 0, 0, 0), 0.5, 0)]
+    for q, thrust, mask in bad:
+        d.send(M.MAVLink_set_attitude_target_message(0, 1, 1, mask, q, 0, 0, 0, thrust))
+    assert d.vehicle.rejected_targets == len(bad) and not d.vehicle.offboard.attitude.active
+    d.send(M.MAVLink_set_attitude_target_message(0, 1, 1, 0b0000_0111, (1, 0, 0, 0), 0, 0, 0, 0.5))
+    assert d.vehicle.offboard.attitude.active and d.vehicle.rejected_targets == len(bad)
