@@ -99,13 +99,18 @@ def test_stick_take_off_climb_forward_and_descend_to_an_auto_disarm(mode, custom
           f"landing detected {detect:.2f} s after touchdown, disarmed {after:.2f} s later")
 
 
-def test_offboard_velocity_down_descends_to_touchdown_and_disarms():
+def _offboard_up(alt, seconds):
+    """A flight armed in OFFBOARD on a position target `alt` [m] up, flown for `seconds`."""
     f = Flight()
-    d = f.d
-    f.offboard(0.5, POSITION_ONLY, pos=(0, 0, -3))
-    assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    f.offboard(8.0, POSITION_ONLY, pos=(0, 0, -3))
+    f.offboard(0.5, POSITION_ONLY, pos=(0, 0, -alt))
+    assert f.d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0].result == M.MAV_RESULT_ACCEPTED
+    assert f.d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    f.offboard(seconds, POSITION_ONLY, pos=(0, 0, -alt))
+    return f, f.d
+
+
+def test_offboard_velocity_down_descends_to_touchdown_and_disarms():
+    f, d = _offboard_up(3.0, 8.0)
     assert abs(d.vehicle.position[2] - 3.0) < 0.1
     t_down = d.t
     # 1 m/s down (PX4's offboard_land): no floor above the ground
@@ -121,12 +126,7 @@ def test_offboard_velocity_down_descends_to_touchdown_and_disarms():
 
 
 def test_a_hover_low_over_the_ground_is_not_a_landing():
-    f = Flight()
-    d = f.d
-    f.offboard(0.5, POSITION_ONLY, pos=(0, 0, -1.0))
-    d.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0)
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    f.offboard(4.0, POSITION_ONLY, pos=(0, 0, -1.0))
+    f, d = _offboard_up(1.0, 4.0)
     f.offboard(6.0, POSITION_ONLY, pos=(0, 0, -0.2))   # down to 0.2 m, below GROUND_HEIGHT, and hover
     assert d.vehicle.in_air and abs(d.vehicle.position[2] - 0.2) < 0.05
     assert d.vehicle.landed_state == IN_AIR and d.vehicle.land_detector.ground_contact.state is False
