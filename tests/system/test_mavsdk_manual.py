@@ -91,7 +91,9 @@ def test_mavsdk_manual_take_off_landing_and_auto_disarm(standalone_sitl):
     assert LandedState.TAKING_OFF not in seen["states"]     # PX4 reports TAKEOFF only for auto take-offs
     wall = seen["t_disarmed"] - seen["t_ground"]
     # COM_DISARM_LAND 2 s of simulation time: 0.4 s of wall clock at speed 5, more when the machine
-    # lags (the vehicle's clock is simulation time), never less (+ telemetry rate jitter)
-    assert 2.0 / SPEED - 0.15 < wall < 2.0
+    # lags (the vehicle's clock is simulation time); EXTENDED_SYS_STATE's rate delays the ON_GROUND
+    # seen here by up to its period, so only the order and a bound are checked (the exact 2.00 s of
+    # simulation time: tests/autopilot/vehicle/test_px4_modes.py)
+    assert 0.0 < wall < 3.0
     print(f"MAVSDK manual: landed states {[s.name for s in seen['states']]}; disarmed {wall:.2f} s of wall "
           f"clock after ON_GROUND (2 s of simulation at x{SPEED:g})")
