@@ -10,7 +10,10 @@ quadpilot's own. Names are at most 16 characters (MAVLink's ``param_id``), enfor
 
 Types: ``REAL32`` values are stored rounded to float32, so the value a client reads back is
 exactly the value the vehicle uses; ``INT32`` values are integers (sent PX4-style, bytewise in
-the float field of PARAM_VALUE).
+the float field of PARAM_VALUE). The home's coordinates are the exception (``exact``): kept in
+double precision, as PX4 keeps home (float32 steps of latitude are 3.8e-6 deg, 0.4 m: every
+global waypoint would land up to 0.2 m off); PARAM_VALUE carries them rounded to float32, and a
+PARAM_SET of that rounded value (a client writing back what it read) leaves them unchanged.
 
 Parameter files
 ---------------
@@ -63,6 +66,8 @@ class ParamSpec:
     description : str
         One line, with the meaning of enumeration values.
     type : {"REAL32", "INT32"}
+    exact : bool
+        A REAL32 kept in double precision (see the module notes).
     """
 
     name: str
@@ -72,6 +77,7 @@ class ParamSpec:
     unit: str
     description: str
     type: str = REAL32
+    exact: bool = False
 
     def __post_init__(self):
         if not self.name or len(self.name) > NAME_MAX_LEN:
@@ -149,11 +155,17 @@ _DECLARED: list[ParamSpec] = []
 
 
 def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-             type: str = REAL32) -> Param:
+             type: str = REAL32, exact: bool = False) -> Param:
     """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
-    spec = ParamSpec(name, default, lo, hi, unit, description, type)
+    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact)
     _DECLARED.append(spec)
     return Param(spec)
+
+
+def _fixed(name: str, value: float, unit: str, why: str, type: str = INT32) -> Param:
+    """A PX4 parameter quadpilot has at one value only (range [value, value]); `why` says what
+    quadpilot does, and a set of another value is refused with it."""
+    return _declare(name, value, value, value, unit, f"fixed at {value:g}: {why}", type)
 
 
 _EKF = PAPER_GAINS["ekf_lqr_surveillance"]
@@ -181,8 +193,8 @@ QP_POS_I = _declare("QP_POS_I", _EKF.k_i2, 0.0, 1000.0, "1/s^2", "Position I gai
 MPC_THR_MIN = _declare("MPC_THR_MIN", 0.25, 0.0, 0.75, "norm",
                        "Thrust floor in flight, fraction of the hover thrust m g (keeps torque authority near the "
                        "ground)")
-MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 2.0, 0.2, 10.0, "m/s",
-                         "Peak horizontal speed of mission and reposition segments")
+MPC_XY_CRUISE = _declare("MPC_XY_CRUISE", 5.0, 0.2, 10.0, "m/s",
+                         "Peak horizontal speed of mission and reposition segments (PX4's default)")
 MPC_Z_V_AUTO_UP = _declare("MPC_Z_V_AUTO_UP", 1.5, 0.2, 5.0, "m/s", "Peak climb speed of automatic segments")
 MPC_Z_V_AUTO_DN = _declare("MPC_Z_V_AUTO_DN", 1.0, 0.2, 5.0, "m/s", "Peak descent speed of automatic segments")
 MPC_LAND_SPEED = _declare("MPC_LAND_SPEED", 0.7, 0.2, 3.0, "m/s", "Peak speed of the final landing descent")
@@ -206,6 +218,12 @@ QP_REPLAN_ERR = _declare("QP_REPLAN_ERR", 2.0, 0.1, 100.0, "m",
 MIS_TAKEOFF_ALT = _declare("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m",
                            "Take-off altitude above home when a command gives none")
 NAV_ACC_RAD = _declare("NAV_ACC_RAD", 1.0, 0.05, 50.0, "m", "Default acceptance radius of a waypoint")
+# -- fly-through waypoints (issue 20): PX4's corner speed at a waypoint with hold time 0 ----------
+MPC_XY_TRAJ_P = _declare("MPC_XY_TRAJ_P", 0.5, 0.1, 1.0, "norm",
+                         "Share of MPC_ACC_HOR a fly-through corner's speed is computed with (PX4's "
+                         "sqrt(P a R tan(alpha/2)))")
+NAV_MC_ALT_RAD = _declare("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m",
+                          "Vertical acceptance radius; a corner climbing or descending more is flown as a stop")
 MIS_DIST_MAX = _declare("MIS_DIST_MAX", 5000.0, 10.0, 100_000.0, "m",
                         "Farthest horizontal distance of a mission item or target from home")
 QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",
@@ -234,8 +252,30 @@ COM_OF_LOSS_T = _declare("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-poi
 COM_OBL_ACT = _declare("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32)
 QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
                           "Sensor-sample loss timeout (simulation time); then land")
-SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 1, 0, 1, "",
-                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32)
+SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
+                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
+                          "DENIED, and MAVSDK reports DISABLED)", INT32)
+# -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------
+# Each one acts as in PX4, or is fixed at the one value that says what quadpilot does: a set to
+# any other value is refused with the current PARAM_VALUE and a STATUSTEXT naming the reason
+# (never accepted and ignored). An unknown name gets PARAM_ERROR (DOES_NOT_EXIST).
+COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
+                          "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
+                          "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
+COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
+EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
+SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
+MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
+CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "
+                         "estimates the fault)")
+FD_ACT_EN = _fixed("FD_ACT_EN", 0, "", "no ESC telemetry to detect a motor failure (QP_SAT_TTRI reports a fault "
+                   "beyond rotor authority)")
+MPC_XY_P = _fixed("MPC_XY_P", 0.95, "1/s", "the position loop is eq. (12), gains QP_POS_P / QP_POS_I with QP_GAINS 1",
+                  REAL32)
+RTL_TYPE = _fixed("RTL_TYPE", 0, "", "return straight to home (no rally points, no mission landing)")
+RTL_APPR_FORCE = _fixed("RTL_APPR_FORCE", 0, "", "no rally-point approaches")
+MIS_TKO_LAND_REQ = _fixed("MIS_TKO_LAND_REQ", 0, "", "no mission take-off / landing requirement")
+
 FD_FAIL_R = _declare("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure")
 FD_FAIL_P = _declare("FD_FAIL_P", 60.0, 60.0, 180.0, "deg",
                      "Failure detector: pitch beyond this is an attitude failure")
@@ -275,10 +315,13 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
-QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)")
-QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)")
+# -- home (the local origin): in double precision (`exact`), as PX4 keeps home ----------------
+QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)",
+                       exact=True)
+QP_HOME_LON = _declare("QP_HOME_LON", 8.545594, -180.0, 180.0, "deg", "Longitude of the local origin (home at boot)",
+                       exact=True)
 QP_HOME_ALT = _declare("QP_HOME_ALT", 488.0, -500.0, 9000.0, "m",
-                       "Altitude (AMSL) of the local origin, the ground level")
+                       "Altitude (AMSL) of the local origin, the ground level", exact=True)
 QP_SIM_SPEED = _declare("QP_SIM_SPEED", 1.0, 0.05, 100.0, "",
                         "Simulation speed factor (1 real time), read by the SITL shell at start")
 # -- simulated world: wind (issue 21; ArduPilot SITL's names). The plant's world is fixed when it
@@ -369,7 +412,9 @@ class ParameterRegistry:
 
     @staticmethod
     def _coerce(spec: ParamSpec, value: float) -> float:
-        return float(int(value)) if spec.type == INT32 else float32(float(value))
+        if spec.type == INT32:
+            return float(int(value))
+        return float(value) if spec.exact else float32(float(value))
 
     def lock(self, name: str, reason: str) -> None:
         """Make `name` read-only: `set` refuses it (READ_ONLY, `reason` in the message) unless forced."""
@@ -402,7 +447,13 @@ class ParameterRegistry:
         # Compare after float32 rounding so a client that sends back the value it read (itself
         # rounded) is never refused at a range end.
         coerced = self._coerce(spec, value)
+        if spec.exact and float32(coerced) == float32(self._values[i]):
+            # The float32 it was read as, written back: the exact value stays.
+            return SetResult(SetStatus.OK, self._values[i], f"{name} = {self._values[i]:.9g}")
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
+        if lo == hi and coerced != lo:
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name} {spec.description}")
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
