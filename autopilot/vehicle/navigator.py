@@ -76,7 +76,7 @@ class Leg:
 
     target: tuple
     t_end: float
-    kind: str = "goto"   # goto | takeoff | land | hold | lemniscate | rtl | offboard | velocity
+    kind: str = "goto"   # goto | takeoff | land | hold | lemniscate | rtl | offboard | velocity | attitude
     acceptance: float = 1.0
     points: list = field(default_factory=list)
     """The leg's waypoints [m] and (`times`) when the reference reaches each [s]."""
@@ -191,7 +191,9 @@ class Navigator:
         jerk (a reference far from the vehicle is no state worth continuing)."""
         state = self.ref_state(t)
         measured = np.array(self.status.position, dtype=float)
-        if self.status.flying and float(np.linalg.norm(state[0] - measured)) > self.params[P.QP_REPLAN_ERR]:
+        attitude = self.leg is not None and self.leg.kind == "attitude"   # no position reference was flown
+        far = float(np.linalg.norm(state[0] - measured)) > self.params[P.QP_REPLAN_ERR]
+        if self.status.flying and (attitude or far):
             z = np.zeros(3)
             return measured, np.array(self.status.velocity, dtype=float), z, z.copy()
         return state
@@ -373,13 +375,15 @@ class Navigator:
         self._follow(traj, t, Leg(end, math.inf, "velocity"))
 
     def velocity_update(self, t: float) -> None:
-        """Extend a velocity leg when half its horizon is left; stop descending 0.5 m above
-        the ground."""
+        """Extend a velocity leg when half its horizon is left. A descent goes on to the
+        ground (the land detector lands the vehicle there, as PX4's), but its reference stops
+        LAND_TARGET_BELOW under it: a vehicle standing on the ground then sees a bounded
+        position error, as at the end of a landing leg."""
         leg, traj = self.leg, self.traj
         if leg is None or leg.kind != "velocity" or traj is None:
             return
         v = self.velocity_target
-        if v[2] < 0 and self.ref(t)[2] + 2.0 * v[2] < 0.5:
+        if v[2] < 0 and self.ref(t)[2] < -LAND_TARGET_BELOW:
             self.fly_velocity(t, (v[0], v[1], 0.0))
         elif traj.t_end - t < 0.5 * VELOCITY_HORIZON:
             self.fly_velocity(t, v)
@@ -442,7 +446,8 @@ class Navigator:
         controller.fc.hold(self.hold_point)
         self.status.flying = True
         self.land_detector.liftoff()
-        self.status.landed_state = M.MAV_LANDED_STATE_TAKEOFF
+        # PX4 reports TAKEOFF only for an automatic take-off (`takeoff`); otherwise in the air.
+        self.status.landed_state = M.MAV_LANDED_STATE_IN_AIR
         return True
 
     def takeoff(self, t: float, altitude: float, xy=None, yaw: float = math.nan) -> bool:
@@ -458,6 +463,7 @@ class Navigator:
             points.append((xy[0], xy[1], altitude))
         speeds = (self.speeds()[0], self.params[P.MPC_TKO_SPEED], self.speeds()[2])
         self.fly_through(points, t, "takeoff", acceptance=TAKEOFF_DONE_TOL, speeds=speeds, yaw=yaw)
+        self.status.landed_state = M.MAV_LANDED_STATE_TAKEOFF
         return True
 
     def land(self, t: float, xy=None, yaw: float | None = None) -> None:

@@ -8,7 +8,7 @@
 * :mod:`autopilot.vehicle.navigator`: legs (take-off, land, RTL, hold, go to) as the core's Bernstein
   segments (15)-(18) and their heading (:mod:`autopilot.vehicle.heading`); missions
   (:mod:`autopilot.vehicle.mission_sequencer`, the lemniscate (19) as a mission pattern);
-* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* targets and their stream;
+* :mod:`autopilot.vehicle.offboard`: SET_POSITION_TARGET_* and SET_ATTITUDE_TARGET targets and their stream;
 * :mod:`autopilot.vehicle.commands`: the command table (command id -> handler);
 * :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
 * :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
@@ -107,7 +107,7 @@ class Vehicle:
         self.status = VehicleStatus(self.origin)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
-        self.land_detector = LandDetector()
+        self.land_detector = LandDetector(p)
         self.navigator = Navigator(p, self.status, self.controller, self.land_detector)
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
@@ -206,6 +206,8 @@ class Vehicle:
             self.offboard.on_local_ned(msg, t_sim, t_wall)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             self.offboard.on_global_int(msg, t_sim, t_wall)
+        elif t == "SET_ATTITUDE_TARGET":
+            self.offboard.on_attitude_target(msg, t_sim, t_wall)
         return []
 
     def _param_now(self, msg) -> float | None:
