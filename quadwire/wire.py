@@ -46,10 +46,15 @@ TRUTH    32+n*144  first step k0    n_rows (u32), n_cols (u32, = 18), then n row
 STATUS   84+len    sender's step    t [s], speed (f64), source, state, clock, mode (u8
                                     each), late, missing, dropped, retransmits, n_steps (u32
                                     each), Ts [s], omega_max [rad/s] (f64 each), plant flags
-                                    (u8: ROTOR_LIMITS, GROUND), 1 spare byte, text length
+                                    (u8: ROTOR_LIMITS, GROUND, SENSORS), 1 spare byte, text length
                                     (u16), UTF-8 text. The plant's vehicle facts (mode, Ts,
                                     rotor limits) are fields, not text: its handshake carries
                                     them, the autopilot reads them.
+SENSORS  232  step k of the plant   the raw sensors of step k, layout
+                                    `quadwire.signals.RAW_SENSOR_FIELDS` (IMU, mag, baro, GNSS;
+                                    core frame), published after the SAMPLE of the same step
+SENSOR_FAULT 32  a nonce (as FAULT)  unit (u8, SensorUnit), failure (u8, SensorFailure), 6
+                                    spare bytes, t_on [s] (f64; flag IMMEDIATE: from the next step)
 WAKE     24   0                     local only (never leaves a session): wakes a shell that
                                     blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
 
@@ -64,6 +69,9 @@ sitl/fault             flight controller (vehicle  plant
                        mode: MAVLink fault
                        commands), tools, tests
 sitl/truth             plant                       loggers, tests
+sitl/sensors           plant                       flight controller (vehicle), loggers
+sitl/sensor_fault      flight controller (vehicle  plant
+                       mode), tools, tests
 sitl/status            plant                       flight controller, launcher, tools
 fc/status              flight controller           plant, tools
 alive/sitl, alive/fc   liveliness tokens of the    the other process: a hint only (an
@@ -89,12 +97,13 @@ from enum import IntEnum
 
 import numpy as np
 
-from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, STATE_FIELDS
+from quadwire.signals import COMMAND_FIELDS, RAW_SENSOR_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 """Version byte of every message; bump it when any layout below changes (2: the STATUS
 carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground; 3: the
-header carries an authentication tag at OFF_TAG, FAULT's k is a nonce)."""
+header carries an authentication tag at OFF_TAG, FAULT's k is a nonce; 4: SENSORS and
+SENSOR_FAULT, the STATUS plant flag SENSORS)."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""
@@ -126,6 +135,8 @@ class MsgType(IntEnum):
     TRUTH = 4
     STATUS = 5
     WAKE = 6
+    SENSORS = 7
+    SENSOR_FAULT = 8
 
 
 # Flags, per message type.
@@ -148,6 +159,10 @@ COMMAND_SIZE = HEADER_SIZE + 8 * N_COMMAND
 _FAULT_BODY = struct.Struct("<9d")
 FAULT_SIZE = HEADER_SIZE + _FAULT_BODY.size
 WAKE_SIZE = HEADER_SIZE
+N_RAW_SENSOR = len(RAW_SENSOR_FIELDS)
+SENSORS_SIZE = HEADER_SIZE + 8 * N_RAW_SENSOR
+_SENSOR_FAULT_BODY = struct.Struct("<BB6xd")
+SENSOR_FAULT_SIZE = HEADER_SIZE + _SENSOR_FAULT_BODY.size
 
 TRUTH_FIELDS = ("t",) + STATE_FIELDS + ("F_t", "tau_phi", "tau_theta", "tau_psi", "omega_d")
 """Columns of a ground-truth row: time [s], state (STATE_FIELDS), acting wrench [N, N m]
@@ -223,6 +238,31 @@ STATUS_ROTOR_LIMITS = 1
 (motor efficiency faults act)."""
 STATUS_GROUND = 2
 """STATUS plant flag: the vehicle rests on flat ground at z = 0."""
+STATUS_SENSORS = 4
+"""STATUS plant flag: the plant publishes its raw sensors (SENSORS) and takes SENSOR_FAULTs."""
+
+
+class SensorUnit(IntEnum):
+    """A sensor of the plant, numbered as MAVLink's FAILURE_UNIT (MAV_CMD_INJECT_FAILURE param1)."""
+
+    GYRO = 0
+    ACCEL = 1
+    MAG = 2
+    BARO = 3
+    GPS = 4
+
+
+class SensorFailure(IntEnum):
+    """A sensor failure, numbered as MAVLink's FAILURE_TYPE (MAV_CMD_INJECT_FAILURE param2)."""
+
+    OK = 0
+    OFF = 1
+    STUCK = 2
+    GARBAGE = 3
+    WRONG = 4
+    SLOW = 5
+    DELAYED = 6
+    INTERMITTENT = 7
 
 
 class WireError(ValueError):
@@ -287,6 +327,14 @@ class Keys:
         return f"{self.prefix}/sitl/truth"
 
     @property
+    def sensors(self) -> str:
+        return f"{self.prefix}/sitl/sensors"
+
+    @property
+    def sensor_fault(self) -> str:
+        return f"{self.prefix}/sitl/sensor_fault"
+
+    @property
     def plant_status(self) -> str:
         return f"{self.prefix}/sitl/status"
 
@@ -309,7 +357,7 @@ class Keys:
 
     def all(self) -> dict[str, str]:
         """Name -> key expression, for listings and tests."""
-        names = ("sample", "command", "fault", "truth", "plant_status", "fc_status",
+        names = ("sample", "command", "fault", "truth", "sensors", "sensor_fault", "plant_status", "fc_status",
                  "plant_alive", "fc_alive")
         return {name: getattr(self, name) for name in names}
 
@@ -438,6 +486,73 @@ def decode_fault(buf) -> tuple[int, FaultCommand]:
                              not flags & FAULT_KEEP_ADDITIVE)
 
 
+# --------------------------------------------------------------------------- sensors
+
+_SENSORS_HEAD = HEADER.pack(WIRE_VERSION, MsgType.SENSORS, 0, 0, 0)[:2]
+
+
+def encode_sensors(run: int, k: int, raw: np.ndarray) -> bytes:
+    """SENSORS of step k: `raw` is a float64 array of the RAW_SENSOR_FIELDS layout."""
+    body = np.ascontiguousarray(raw, dtype="<f8").tobytes()
+    if len(body) != 8 * N_RAW_SENSOR:
+        raise ValueError(f"a raw sensor sample has {N_RAW_SENSOR} float64 values")
+    return _SENSORS_HEAD + _TAIL.pack(0, run, k) + body
+
+
+def decode_sensors(buf) -> tuple[int, int, np.ndarray]:
+    """(run, k, raw) of a SENSORS message; `raw` is a read-only float64 view of buf.
+    WireError("content") unless t_imu is finite (the plant always stamps the IMU) and the
+    valid mask is one of VALID_* bits (values of an invalid sensor may be NaN)."""
+    _flags, run, k = _expect(buf, MsgType.SENSORS, SENSORS_SIZE)
+    raw = np.frombuffer(buf, dtype="<f8", count=N_RAW_SENSOR, offset=HEADER_SIZE)
+    if not math.isfinite(raw[0]) or not 0 <= raw[-1] < 32:
+        raise WireError("content", f"SENSORS with t_imu {raw[0]!r}, valid mask {raw[-1]!r}")
+    return run, k, raw
+
+
+@dataclass(frozen=True)
+class SensorFaultCommand:
+    """A sensor failure for the plant's sensor model (`sitl.sensors.SensorModel.inject`).
+
+    Attributes
+    ----------
+    unit : SensorUnit
+    failure : SensorFailure
+        OK clears the unit's failure.
+    t_on : float
+        Simulation time from which it acts [s] (ignored if immediate).
+    immediate : bool
+        From the plant's next step on.
+    """
+
+    unit: SensorUnit
+    failure: SensorFailure
+    t_on: float = 0.0
+    immediate: bool = True
+
+
+def encode_sensor_fault(fault: SensorFaultCommand, run: int = 0, nonce: int = 0) -> bytes:
+    """SENSOR_FAULT message (run 0: whatever run the plant is in; nonce as `encode_fault`)."""
+    flags = FAULT_IMMEDIATE if fault.immediate else 0
+    return HEADER.pack(WIRE_VERSION, MsgType.SENSOR_FAULT, flags, run, nonce) + _SENSOR_FAULT_BODY.pack(
+        int(fault.unit), int(fault.failure), fault.t_on)
+
+
+def decode_sensor_fault(buf) -> tuple[int, SensorFaultCommand]:
+    """(run, fault) of a SENSOR_FAULT; WireError("content") for an unknown unit or failure, or
+    a t_on that is not >= 0 (unless immediate)."""
+    flags, run, _k = _expect(buf, MsgType.SENSOR_FAULT, SENSOR_FAULT_SIZE)
+    unit, failure, t_on = _SENSOR_FAULT_BODY.unpack_from(buf, HEADER_SIZE)
+    try:
+        u, f = SensorUnit(unit), SensorFailure(failure)
+    except ValueError as e:
+        raise WireError("content", f"SENSOR_FAULT with {e}") from None
+    immediate = bool(flags & FAULT_IMMEDIATE)
+    if not (immediate or (t_on >= 0.0 and math.isfinite(t_on))):
+        raise WireError("content", f"SENSOR_FAULT with t_on {t_on!r}")
+    return run, SensorFaultCommand(u, f, t_on, immediate)
+
+
 # --------------------------------------------------------------------------- truth
 
 def encode_truth(run: int, k0: int, rows: np.ndarray) -> bytes:
@@ -504,6 +619,8 @@ class Status:
         Plant: rotor speeds saturate to [0, omega_max] (motor faults act).
     ground : bool
         Plant: flat ground at z = 0.
+    sensors : bool
+        Plant: publishes SENSORS and takes SENSOR_FAULTs.
     """
 
     source: Source
@@ -524,6 +641,7 @@ class Status:
     omega_max: float = math.inf
     rotor_limits: bool = False
     ground: bool = False
+    sensors: bool = False
 
 
 PLANT_OFFER = "offering a run"
@@ -533,7 +651,8 @@ what a controller acts on are the status fields (mode, rotor_limits, omega_max, 
 
 def encode_status(s: Status) -> bytes:
     text = s.text.encode("utf-8", "replace")[:STATUS_MAX_TEXT]
-    flags = (STATUS_ROTOR_LIMITS if s.rotor_limits else 0) | (STATUS_GROUND if s.ground else 0)
+    flags = (STATUS_ROTOR_LIMITS if s.rotor_limits else 0) | (STATUS_GROUND if s.ground else 0) \
+        | (STATUS_SENSORS if s.sensors else 0)
     return (HEADER.pack(WIRE_VERSION, MsgType.STATUS, 0, s.run, s.k)
             + _STATUS_BODY.pack(s.t, s.speed, int(s.source), int(s.state), int(s.clock), int(s.mode),
                                 s.late, s.missing, s.dropped, s.retransmits, s.n_steps, s.Ts, s.omega_max,
@@ -557,7 +676,8 @@ def decode_status(buf) -> Status:
         raise WireError("content", f"STATUS with t {t!r}, speed {speed!r}, Ts {Ts!r}, omega_max {omega_max!r}")
     text = bytes(buf[STATUS_MIN_SIZE:]).decode("utf-8", "replace")
     return Status(src, st, run, k, t, clk, speed, late, missing, dropped, retransmits, n_steps, text, md, Ts,
-                  omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND))
+                  omega_max, bool(flags & STATUS_ROTOR_LIMITS), bool(flags & STATUS_GROUND),
+                  bool(flags & STATUS_SENSORS))
 
 
 # --------------------------------------------------------------------------- wake

@@ -1,0 +1,508 @@
+"""The plant's sensors: IMU, magnetometer, barometer and GNSS, with their noise and failures.
+
+What a flight controller would read, computed from the plant's true state at every 1 kHz step
+(`SensorModel.update`, one compiled call) into the layout `quadwire.signals.RAW_SENSOR_FIELDS`
+(core frame: body Forward-Left-Up, world East-North-Up about the plant's origin). The noise has
+a random stream of its own (`SENSOR_STREAM` spawned from the plant's seed), so switching the
+sensors on or off leaves the paper's measurement noise (`sitl.plant.Plant`) untouched, bit for bit.
+
+Models and where their numbers come from (`SensorConfig` holds them):
+
+IMU (1 kHz)
+    gyro = body rates + bias + white noise; accel = specific force R^T (a - g) + bias + white
+    noise, a the mean acceleration of the last step ((v_k - v_{k-1}) / Ts: ground contact
+    included, so the vehicle at rest reads +g up). White noise per sample: PX4's gz model
+    x500_base/model.sdf (after the IIM-42653): gyro 8.7266e-4 rad/s (0.05 deg/s), accel
+    6.37e-3 m/s^2 (x, y) and 6.86e-3 (z). Bias: a constant turn-on bias drawn once per run
+    (sigma a third of the IIM-42653 data-sheet offsets, +-0.5 deg/s and +-20 mg) plus a random
+    walk b_{k+1} = b_k + sigma_walk sqrt(Ts) w_k, with sigma_walk from PX4's EKF2 bias process
+    noise defaults (EKF2_GYR_B_NOISE 1e-3 rad/s^2, EKF2_ACC_B_NOISE 3e-3 m/s^3) divided by 10
+    (EKF2 tunes them conservatively high).
+magnetometer (100 Hz)
+    the fixed Earth field (NED 0.21, 0.015, 0.43 gauss, as the autopilot's messages assume)
+    rotated into the body, white noise 1e-4 gauss (x500_base/model.sdf, after the IIS2MDC).
+barometer (50 Hz)
+    ISA troposphere (`isa_pressure`) at the true altitude AMSL, white noise 3 Pa
+    (x500_base/model.sdf) and a drift growing at a constant rate (PX4's SensorBaroSim model,
+    `baro_drift_pa_s`, 0 by default as there); temperature ISA at the altitude.
+GNSS (8 Hz, 0.1 s latency)
+    PX4's SensorGpsSim: first-order Gauss-Markov noise on position (x_{n+1} = 0.76 x_n +
+    0.02 * 0.8 w_n [m] per sample, down 1.5x) and velocity (0.54, 0.4 * 0.05 [m/s], down 1.2x),
+    3D fix, eph 0.9 m, epv 1.78 m, 10 satellites; latency of ArduPilot's SIM_GPS_LAG_MS (100 ms).
+
+Failures (`SensorModel.inject`; MAV_CMD_INJECT_FAILURE's types, `quadwire.wire.SensorFailure`):
+OFF no new samples (valid bit cleared, GNSS no fix); STUCK the last values, still arriving;
+GARBAGE Gaussian junk of `GARBAGE_SCALE`; WRONG a constant offset (`WRONG_OFFSET`; GNSS as
+PX4's failure injection: +1 deg lat/lon, +100 m, velocity +5 N, -8 E, +2 D m/s); SLOW one
+sample in ten; DELAYED (GNSS only) 0.5 s more latency; INTERMITTENT off every second half
+second. Pure: no clock, no transport.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from quadwire.signals import (
+    R_ACCEL,
+    R_EPH,
+    R_EPV,
+    R_FIX_TYPE,
+    R_GNSS_POS,
+    R_GNSS_VEL,
+    R_GYRO,
+    R_MAG,
+    R_PRESSURE,
+    R_SATELLITES,
+    R_T_BARO,
+    R_T_GNSS,
+    R_T_IMU,
+    R_T_MAG,
+    R_TEMPERATURE,
+    R_VALID,
+    RAW_SENSOR_FIELDS,
+)
+from quadwire.wire import SensorFailure, SensorUnit
+
+__all__ = ["SensorConfig", "SensorModel", "isa_pressure", "isa_temperature", "SENSOR_STREAM", "NO_SENSORS"]
+
+SENSOR_STREAM = 0x5E45
+"""Spawn key of the sensors' random stream: `np.random.SeedSequence([seed, SENSOR_STREAM])`,
+independent of the plant's `PCG64(seed)` (the paper's noise)."""
+
+ISA_P0, ISA_T0, ISA_LAPSE = 101325.0, 288.15, 0.0065
+"""ISA sea-level pressure [Pa], temperature [K], tropospheric lapse rate [K/m]."""
+ISA_EXPONENT = 9.80665 * 0.0289644 / (8.31432 * ISA_LAPSE)
+"""g0 M / (R L) = 5.25588 (US Standard Atmosphere 1976 constants)."""
+EARTH_RADIUS = 6371000.0
+"""Mean Earth radius [m] (PX4's CONSTANTS_RADIUS_OF_EARTH), for WRONG's 1 deg offsets."""
+MAG_NED_GAUSS = (0.21, 0.015, 0.43)
+"""The Earth's field at the origin [gauss] (NED; roughly Zurich's, PX4 SITL's home)."""
+GARBAGE_SCALE = (10.0, 50.0, 1.0, 2.0e4, 1.0e4, 30.0)
+"""Standard deviation of GARBAGE per unit: gyro [rad/s], accel [m/s^2], mag [gauss],
+baro [Pa], GNSS position [m] and velocity [m/s]."""
+WRONG_OFFSET = (0.5, 3.0, 0.3, 1200.0)
+"""WRONG's offset on every axis of gyro [rad/s], accel [m/s^2], mag [gauss] and on baro [Pa]
+(about 100 m of altitude); GNSS: PX4's offsets (module docstring)."""
+SLOW_FACTOR = 10
+"""SLOW: one sample in this many."""
+DELAYED_S = 0.5
+"""DELAYED: extra GNSS latency [s]."""
+INTERMITTENT_PERIOD_S = 1.0
+"""INTERMITTENT: off during the second half of every period [s] after the onset."""
+N_NOISE = 24
+"""Standard normals drawn per step (all of them, whatever the rates and faults: the stream's
+position is the step)."""
+_N_UNITS = len(SensorUnit)
+_GNSS_RING = 256
+
+
+def isa_temperature(alt_amsl: float) -> float:
+    """ISA troposphere temperature [K] at altitude `alt_amsl` [m]: T0 - L h."""
+    return ISA_T0 - ISA_LAPSE * alt_amsl
+
+
+def isa_pressure(alt_amsl: float) -> float:
+    """ISA troposphere static pressure [Pa] at `alt_amsl` [m]: p0 (1 - L h / T0)^(g0 M / (R L))."""
+    return ISA_P0 * (1.0 - ISA_LAPSE * alt_amsl / ISA_T0) ** ISA_EXPONENT
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The plant's sensors (module docstring: sources of the defaults).
+
+    Attributes
+    ----------
+    enabled : bool
+        Publish raw sensors at all (False: the paper's plant, no SENSORS messages).
+    gyro_noise, accel_noise_xy, accel_noise_z : float
+        White noise per IMU sample [rad/s], [m/s^2].
+    gyro_bias, accel_bias : float
+        Standard deviation of the constant turn-on bias per axis [rad/s], [m/s^2].
+    gyro_bias_walk, accel_bias_walk : float
+        Bias random-walk density [rad/s/sqrt(s)], [m/s^2/sqrt(s)].
+    mag_noise : float
+        [gauss] per sample.
+    mag_rate, baro_rate, gnss_rate : float
+        Sample rates [Hz] (divisors of 1 / Ts).
+    baro_noise : float
+        [Pa] per sample.
+    baro_drift_pa_s : float
+        Constant drift rate of the pressure [Pa/s].
+    origin_alt_m : float
+        Altitude AMSL of the plant's origin [m] (the barometer's ISA; the autopilot's QP_HOME_ALT).
+    gnss_pos_markov, gnss_pos_noise, gnss_vel_markov, gnss_vel_noise : float
+        Gauss-Markov coefficient per sample [-] and driving noise per sample [m], [m/s]
+        (horizontal; down 1.5x and 1.2x).
+    gnss_latency : float
+        [s] from measurement to output.
+    gnss_eph, gnss_epv : float
+        Reported accuracies [m].
+    gnss_satellites : int
+    """
+
+    enabled: bool = True
+    gyro_noise: float = 8.726646e-4
+    accel_noise_xy: float = 6.37e-3
+    accel_noise_z: float = 6.86e-3
+    gyro_bias: float = math.radians(0.5) / 3.0
+    accel_bias: float = 0.020 * 9.80665 / 3.0
+    gyro_bias_walk: float = 1.0e-4
+    accel_bias_walk: float = 3.0e-4
+    mag_noise: float = 1.0e-4
+    mag_rate: float = 100.0
+    baro_noise: float = 3.0
+    baro_rate: float = 50.0
+    baro_drift_pa_s: float = 0.0
+    origin_alt_m: float = 488.0
+    gnss_rate: float = 8.0
+    gnss_pos_markov: float = 0.76
+    gnss_pos_noise: float = 0.02 * 0.8
+    gnss_vel_markov: float = 0.54
+    gnss_vel_noise: float = 0.4 * 0.05
+    gnss_latency: float = 0.1
+    gnss_eph: float = 0.9
+    gnss_epv: float = 1.78
+    gnss_satellites: int = 10
+
+    def __post_init__(self):
+        for name in ("gyro_noise", "accel_noise_xy", "accel_noise_z", "gyro_bias", "accel_bias", "gyro_bias_walk",
+                     "accel_bias_walk", "mag_noise", "baro_noise", "gnss_pos_noise", "gnss_vel_noise"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, not {v!r}")
+        for name in ("gnss_pos_markov", "gnss_vel_markov"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in [0, 1)")
+        for name in ("mag_rate", "baro_rate", "gnss_rate"):
+            if not 0.0 < getattr(self, name) <= 1000.0:
+                raise ValueError(f"{name} must be in (0, 1000] Hz")
+        if not 0.0 <= self.gnss_latency <= 10.0:
+            raise ValueError("gnss_latency must be in [0, 10] s")
+
+
+NO_SENSORS = SensorConfig(enabled=False)
+"""The paper's plant: no raw sensors."""
+
+# Layout of `SensorModel.memory` (one float64 buffer: one argument for the compiled step).
+_C_TS, _C_G = 0, 1
+_C_SIG_GYRO, _C_SIG_AXY, _C_SIG_AZ, _C_WALK_GYRO, _C_WALK_ACC = 2, 3, 4, 5, 6
+_C_SIG_MAG, _C_SIG_BARO, _C_DRIFT, _C_ALT0 = 7, 8, 9, 10
+_C_GM_PA, _C_GM_PS, _C_GM_VA, _C_GM_VS = 11, 12, 13, 14
+_C_EVERY_MAG, _C_EVERY_BARO, _C_EVERY_GNSS, _C_LAG_GNSS = 15, 16, 17, 18
+_C_EPH, _C_EPV, _C_SATS = 19, 20, 21
+_C_FIELD = 22  # 3: Earth field ENU [gauss]
+_S_V_PREV = 25  # 3: velocity of the previous step
+_S_B_GYRO = 28  # 3
+_S_B_ACC = 31  # 3
+_S_GM_POS = 34  # 3: Gauss-Markov position noise ENU
+_S_GM_VEL = 37  # 3
+_S_HAVE_PREV = 40
+_S_RING_HEAD = 41  # next ring slot to write
+_S_RING_TAIL = 42  # oldest pending ring slot
+_F_TYPE = 43  # 5: SensorFailure per unit
+_F_K0 = 48  # 5: step of the onset
+_M_RING = 53  # _GNSS_RING x 8: release step, t_meas, position ENU, velocity ENU
+_M_SIZE = _M_RING + 8 * _GNSS_RING
+
+OK, OFF, STUCK, GARBAGE, WRONG, SLOW, DELAYED, INTERMITTENT = (int(f) for f in SensorFailure)
+GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
+
+
+@numba.njit(cache=True)
+def _rotation(phi, theta, psi, R):
+    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world ENU (the thrust axis of eq. (2) is R[:, 2])."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    R[0, 0] = cpsi * cth
+    R[0, 1] = cpsi * sth * sphi - spsi * cphi
+    R[0, 2] = cpsi * sth * cphi + spsi * sphi
+    R[1, 0] = spsi * cth
+    R[1, 1] = spsi * sth * sphi + cpsi * cphi
+    R[1, 2] = spsi * sth * cphi - cpsi * sphi
+    R[2, 0] = -sth
+    R[2, 1] = cth * sphi
+    R[2, 2] = cth * cphi
+
+
+@numba.njit(cache=True)
+def _to_body(R, wx, wy, wz, out, at):
+    """out[at:at+3] = R^T w (world ENU -> body FLU)."""
+    for i in range(3):
+        out[at + i] = R[0, i] * wx + R[1, i] * wy + R[2, i] * wz
+
+
+@numba.njit(cache=True)
+def _alive(mem, unit, k):
+    """Whether `unit` works at step k: not OFF, nor in the off half of an INTERMITTENT period."""
+    f = int(mem[_F_TYPE + unit])
+    if f == OFF:
+        return False
+    if f == INTERMITTENT:
+        period = int(round(INTERMITTENT_PERIOD_S / mem[_C_TS]))
+        return (k - int(mem[_F_K0 + unit])) % period < period // 2
+    return True
+
+
+@numba.njit(cache=True)
+def _sampling(mem, unit, k, every):
+    """Whether `unit` delivers a sample at step k (its rate, SLOW, OFF, INTERMITTENT)."""
+    if not _alive(mem, unit, k):
+        return False
+    if int(mem[_F_TYPE + unit]) == SLOW:
+        every *= SLOW_FACTOR
+    return k % every == 0
+
+
+@numba.njit(cache=True)
+def _vector(out, at, mem, unit, noise, col, sig_x, sig_y, sig_z, garbage, wrong):
+    """Noise and a GARBAGE / WRONG failure onto out[at:at+3] (the true value already there)."""
+    f = int(mem[_F_TYPE + unit])
+    if f == GARBAGE:
+        for i in range(3):
+            out[at + i] = garbage * noise[col + i]
+        return
+    out[at] += sig_x * noise[col]
+    out[at + 1] += sig_y * noise[col + 1]
+    out[at + 2] += sig_z * noise[col + 2]
+    if f == WRONG:
+        for i in range(3):
+            out[at + i] += wrong
+
+
+@numba.njit(cache=True)
+def sensor_step(x, k, mem, noise, out):
+    """The raw sensors of step k from the true state x (`quadwire.signals.STATE_FIELDS`) into
+    `out` (RAW_SENSOR_FIELDS), advancing the biases, drifts, Gauss-Markov states and the GNSS
+    latency ring in `mem`; `noise` is this step's N_NOISE standard normals.
+
+    Values of a sensor that delivers no sample this step (its rate, OFF, SLOW, INTERMITTENT)
+    or that is STUCK are left as they are in `out`; its t_* field says when it last sampled.
+    """
+    Ts, g = mem[_C_TS], mem[_C_G]
+    t = k * Ts
+    valid = 0
+    R = np.empty((3, 3))
+    _rotation(x[6], x[7], x[8], R)
+    # Bias random walk (every step, whatever the faults: the stream stays the step's).
+    for i in range(3):
+        mem[_S_B_GYRO + i] += mem[_C_WALK_GYRO] * math.sqrt(Ts) * noise[6 + i]
+        mem[_S_B_ACC + i] += mem[_C_WALK_ACC] * math.sqrt(Ts) * noise[9 + i]
+    # IMU: gyro
+    if _sampling(mem, GYRO, k, 1):
+        if int(mem[_F_TYPE + GYRO]) != STUCK:
+            sphi, cphi = math.sin(x[6]), math.cos(x[6])
+            sth, cth = math.sin(x[7]), math.cos(x[7])
+            out[R_GYRO] = x[9] - x[11] * sth + mem[_S_B_GYRO]
+            out[R_GYRO + 1] = x[10] * cphi + x[11] * sphi * cth + mem[_S_B_GYRO + 1]
+            out[R_GYRO + 2] = -x[10] * sphi + x[11] * cphi * cth + mem[_S_B_GYRO + 2]
+            s = mem[_C_SIG_GYRO]
+            _vector(out, R_GYRO, mem, GYRO, noise, 0, s, s, s, GARBAGE_SCALE[0], WRONG_OFFSET[0])
+        out[R_T_IMU] = t
+    if _alive(mem, GYRO, k):
+        valid |= 1
+    # IMU: accelerometer, the specific force of the last step
+    if mem[_S_HAVE_PREV] != 0.0:
+        ax = (x[3] - mem[_S_V_PREV]) / Ts
+        ay = (x[4] - mem[_S_V_PREV + 1]) / Ts
+        az = (x[5] - mem[_S_V_PREV + 2]) / Ts
+    else:
+        ax = ay = az = 0.0
+    for i in range(3):
+        mem[_S_V_PREV + i] = x[3 + i]
+    mem[_S_HAVE_PREV] = 1.0
+    if _sampling(mem, ACCEL, k, 1):
+        if int(mem[_F_TYPE + ACCEL]) != STUCK:
+            _to_body(R, ax, ay, az + g, out, R_ACCEL)
+            for i in range(3):
+                out[R_ACCEL + i] += mem[_S_B_ACC + i]
+            sxy = mem[_C_SIG_AXY]
+            _vector(out, R_ACCEL, mem, ACCEL, noise, 3, sxy, sxy, mem[_C_SIG_AZ], GARBAGE_SCALE[1], WRONG_OFFSET[1])
+        out[R_T_IMU] = t
+    if _alive(mem, ACCEL, k):
+        valid |= 2
+    # magnetometer
+    if _sampling(mem, MAG, k, int(mem[_C_EVERY_MAG])):
+        if int(mem[_F_TYPE + MAG]) != STUCK:
+            _to_body(R, mem[_C_FIELD], mem[_C_FIELD + 1], mem[_C_FIELD + 2], out, R_MAG)
+            s = mem[_C_SIG_MAG]
+            _vector(out, R_MAG, mem, MAG, noise, 12, s, s, s, GARBAGE_SCALE[2], WRONG_OFFSET[2])
+        out[R_T_MAG] = t
+    if _alive(mem, MAG, k) and out[R_T_MAG] == out[R_T_MAG]:  # sampled, and current between samples
+        valid |= 4
+    # barometer
+    if _sampling(mem, BARO, k, int(mem[_C_EVERY_BARO])):
+        f = int(mem[_F_TYPE + BARO])
+        if f != STUCK:
+            alt = mem[_C_ALT0] + x[2]
+            if f == GARBAGE:
+                p = ISA_P0 + GARBAGE_SCALE[3] * noise[15]
+            else:
+                p = ISA_P0 * (1.0 - ISA_LAPSE * alt / ISA_T0) ** ISA_EXPONENT + mem[_C_SIG_BARO] * noise[15] \
+                    + mem[_C_DRIFT] * t
+                if f == WRONG:
+                    p += WRONG_OFFSET[3]
+            out[R_PRESSURE] = p
+            out[R_TEMPERATURE] = ISA_T0 - ISA_LAPSE * alt - 273.15
+        out[R_T_BARO] = t
+    if _alive(mem, BARO, k) and out[R_T_BARO] == out[R_T_BARO]:
+        valid |= 8
+    valid |= _gnss(x, k, t, mem, noise, out)
+    out[R_VALID] = valid
+
+
+@numba.njit(cache=True)
+def _gnss(x, k, t, mem, noise, out):
+    """GNSS: measure at its rate into the latency ring, publish what is due; returns VALID_GNSS or 0."""
+    f = int(mem[_F_TYPE + GPS])
+    every = int(mem[_C_EVERY_GNSS])
+    a_p, s_p, a_v, s_v = mem[_C_GM_PA], mem[_C_GM_PS], mem[_C_GM_VA], mem[_C_GM_VS]
+    if k % every == 0:  # the receiver's noise evolves per fix, whatever the faults
+        scale = (1.0, 1.0, 1.5)
+        vscale = (1.0, 1.0, 1.2)
+        for i in range(3):
+            mem[_S_GM_POS + i] = a_p * mem[_S_GM_POS + i] + s_p * scale[i] * noise[16 + i]
+            mem[_S_GM_VEL + i] = a_v * mem[_S_GM_VEL + i] + s_v * vscale[i] * noise[19 + i]
+    if _sampling(mem, GPS, k, every):
+        head = int(mem[_S_RING_HEAD])
+        slot = _M_RING + 8 * (head % _GNSS_RING)
+        lag = mem[_C_LAG_GNSS] + (round(DELAYED_S / mem[_C_TS]) if f == DELAYED else 0.0)
+        mem[slot] = k + lag
+        mem[slot + 1] = t
+        if f == GARBAGE:
+            for i in range(3):
+                mem[slot + 2 + i] = GARBAGE_SCALE[4] * noise[16 + i]
+                mem[slot + 5 + i] = GARBAGE_SCALE[5] * noise[19 + i]
+        else:
+            for i in range(3):
+                mem[slot + 2 + i] = x[i] + mem[_S_GM_POS + i] * (-1.0 if i == 2 else 1.0)
+                mem[slot + 5 + i] = x[3 + i] + mem[_S_GM_VEL + i] * (-1.0 if i == 2 else 1.0)
+            if f == WRONG:  # PX4: lat +1 deg, lon +1 deg, alt +100 m; v_n +5, v_e -8, v_d +2 m/s
+                deg = EARTH_RADIUS * math.pi / 180.0
+                mem[slot + 2] += deg
+                mem[slot + 3] += deg
+                mem[slot + 4] += 100.0
+                mem[slot + 5] += -8.0
+                mem[slot + 6] += 5.0
+                mem[slot + 7] += -2.0
+        mem[_S_RING_HEAD] = head + 1
+        if head + 1 - int(mem[_S_RING_TAIL]) > _GNSS_RING:
+            mem[_S_RING_TAIL] = head + 1 - _GNSS_RING  # the oldest overwritten (a long delay)
+    tail, head = int(mem[_S_RING_TAIL]), int(mem[_S_RING_HEAD])
+    while tail < head and mem[_M_RING + 8 * (tail % _GNSS_RING)] <= k:
+        slot = _M_RING + 8 * (tail % _GNSS_RING)
+        if f != STUCK:
+            out[R_T_GNSS] = mem[slot + 1]
+            for i in range(3):
+                out[R_GNSS_POS + i] = mem[slot + 2 + i]
+                out[R_GNSS_VEL + i] = mem[slot + 5 + i]
+        else:
+            out[R_T_GNSS] = mem[slot + 1]
+        tail += 1
+    mem[_S_RING_TAIL] = tail
+    if not _alive(mem, GPS, k) or out[R_T_GNSS] != out[R_T_GNSS]:  # no fix (PX4's no-fix accuracies)
+        out[R_FIX_TYPE] = 0.0
+        out[R_SATELLITES] = 0.0
+        out[R_EPH] = out[R_EPV] = 100.0
+        return 0
+    out[R_FIX_TYPE] = 3.0
+    out[R_SATELLITES] = mem[_C_SATS]
+    out[R_EPH] = mem[_C_EPH]
+    out[R_EPV] = mem[_C_EPV]
+    return 16
+
+
+class SensorModel:
+    """The plant's sensors, stepped with it: `update(state, k)` after the plant measured step k.
+
+    Parameters
+    ----------
+    config : SensorConfig
+    seed : int
+        The plant's seed; the sensors draw from their own stream of it (`SENSOR_STREAM`).
+    Ts : float
+        The plant's step [s].
+    g : float
+        Gravity [m/s^2] (Table 2's).
+
+    Attributes
+    ----------
+    raw : ndarray (N_RAW_SENSOR,)
+        The sensors of the last `update` (RAW_SENSOR_FIELDS); NaN until a sensor first sampled.
+    """
+
+    NOISE_BLOCK = 1024
+    """Steps of noise drawn at once (the stream does not depend on it)."""
+
+    def __init__(self, config: SensorConfig = SensorConfig(), seed: int = 0, Ts: float = 1e-3, g: float = 9.81):
+        self.config = config
+        self.Ts = Ts
+        c = config
+        self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, SENSOR_STREAM])))
+        mem = self.memory = np.zeros(_M_SIZE)
+        every = [self._every(rate) for rate in (c.mag_rate, c.baro_rate, c.gnss_rate)]
+        mem[:_S_V_PREV] = [Ts, g, c.gyro_noise, c.accel_noise_xy, c.accel_noise_z, c.gyro_bias_walk,
+                           c.accel_bias_walk, c.mag_noise, c.baro_noise, c.baro_drift_pa_s, c.origin_alt_m,
+                           c.gnss_pos_markov, c.gnss_pos_noise, c.gnss_vel_markov, c.gnss_vel_noise, *every,
+                           round(c.gnss_latency / Ts), c.gnss_eph, c.gnss_epv, c.gnss_satellites,
+                           MAG_NED_GAUSS[1], MAG_NED_GAUSS[0], -MAG_NED_GAUSS[2]]
+        turn_on = self.rng.standard_normal(6)  # the first draws of the stream: the turn-on biases
+        mem[_S_B_GYRO:_S_B_GYRO + 3] = c.gyro_bias * turn_on[:3]
+        mem[_S_B_ACC:_S_B_ACC + 3] = c.accel_bias * turn_on[3:]
+        self.raw = np.full(len(RAW_SENSOR_FIELDS), np.nan)
+        self.raw[R_VALID] = 0.0
+        self._noise = np.empty((0, N_NOISE))
+        self._row = 0
+        self._pending: list[tuple[float, int, int]] = []
+        """Failures not yet due: (t_on, unit, failure), sorted by time."""
+
+    def _every(self, rate: float) -> int:
+        n = round(1.0 / (rate * self.Ts))
+        if n < 1 or abs(n * rate * self.Ts - 1.0) > 1e-9:
+            raise ValueError(f"sensor rate {rate:g} Hz is not the step rate divided by an integer")
+        return n
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """The gyro bias now [rad/s] (FLU), turn-on bias plus walk."""
+        return self.memory[_S_B_GYRO:_S_B_GYRO + 3]
+
+    @property
+    def accel_bias(self) -> np.ndarray:
+        """The accelerometer bias now [m/s^2] (FLU)."""
+        return self.memory[_S_B_ACC:_S_B_ACC + 3]
+
+    def failure(self, unit: SensorUnit) -> SensorFailure:
+        """The failure acting on `unit` now."""
+        return SensorFailure(int(self.memory[_F_TYPE + int(unit)]))
+
+    def inject(self, unit: SensorUnit, failure: SensorFailure, k: int, t_on: float | None = None) -> str:
+        """Set `unit`'s failure (OK clears it) from step k (now) or from time t_on [s]; returns
+        the line that reports it. DELAYED acts on the GNSS only (ValueError otherwise)."""
+        unit, failure = SensorUnit(unit), SensorFailure(failure)
+        if failure == SensorFailure.DELAYED and unit != SensorUnit.GPS:
+            raise ValueError("DELAYED is a GNSS failure")
+        if t_on is not None and t_on > k * self.Ts:
+            self._pending.append((t_on, int(unit), int(failure)))
+            self._pending.sort()
+            return f"sensor failure: {unit.name} {failure.name} from t = {t_on:.3f} s"
+        self.memory[_F_TYPE + int(unit)] = int(failure)
+        self.memory[_F_K0 + int(unit)] = k
+        return f"sensor failure: {unit.name} {failure.name} at t = {k * self.Ts:.3f} s"
+
+    def update(self, state: np.ndarray, k: int) -> np.ndarray:
+        """The sensors of step k from the true state of step k; returns `raw` (updated in place)."""
+        if self._pending:
+            while self._pending and self._pending[0][0] <= k * self.Ts + 1e-12:
+                _t, unit, failure = self._pending.pop(0)
+                self.memory[_F_TYPE + unit] = failure
+                self.memory[_F_K0 + unit] = k
+        if self._row >= len(self._noise):
+            self._noise = self.rng.standard_normal((self.NOISE_BLOCK, N_NOISE))
+            self._row = 0
+        sensor_step(state, k, self.memory, self._noise[self._row], self.raw)
+        self._row += 1
+        return self.raw
