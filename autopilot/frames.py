@@ -50,6 +50,7 @@ __all__ = [
     "yaw_ned_from_psi",
     "psi_from_yaw_ned",
     "body_rates_flu",
+    "flu_to_frd",
     "body_rates_frd",
     "quaternion_from_euler",
     "GeodeticOrigin",
@@ -100,6 +101,12 @@ def enu_to_ned(x: float, y: float, z: float) -> tuple[float, float, float]:
 def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:
     """(North, East, Down) vector -> core (x = East, y = North, z = Up)."""
     return east, north, -down
+
+
+@_scalar_map("UniTuple(float64, 3)(float64, float64, float64)")
+def flu_to_frd(forward: float, left: float, up: float) -> tuple[float, float, float]:
+    """Body vector Forward-Left-Up (the core's, the plant's raw sensors) -> Forward-Right-Down."""
+    return forward, -left, -up
 
 
 @_scalar_map("float64(float64)")

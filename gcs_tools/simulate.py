@@ -89,12 +89,17 @@ class Runner:
         ``answer(sample) -> command``: `FlightController.step`, `autopilot.vehicle.vehicle.Vehicle.step`.
     ground : bool
         Apply ground contact after each plant step (flights that take off and land).
+    sensors : sitl.sensors.SensorModel, optional
+        The plant's raw sensors, updated right after each step's measurement (as the split
+        plant does before publishing them); None: none (the paper's flights).
     """
 
-    def __init__(self, plant: Plant, answer: Callable[[np.ndarray], np.ndarray], ground: bool = False):
+    def __init__(self, plant: Plant, answer: Callable[[np.ndarray], np.ndarray], ground: bool = False,
+                 sensors=None):
         self.plant = plant
         self.answer = answer
         self.ground = ground
+        self.sensors = sensors
         self.sample = plant.new_sample()
         """The sensor sample of the current step (SENSOR_FIELDS), reused every step."""
 
@@ -120,9 +125,12 @@ class Runner:
         """
         plant, answer, sample, state, ground = self.plant, self.answer, self.sample, self.plant.state, self.ground
         measure, step = plant.measure, plant.step
+        sense = self.sensors.update if self.sensors is not None else None
         status = 0
         for k in range(n):
             measure(sample)
+            if sense is not None:
+                sense(state, plant.k)
             command = answer(sample)
             if record is not None:
                 status = record(k, command)

@@ -34,6 +34,7 @@ from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.simulate import Runner
 from quadwire import cli
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
+from sitl.sensors import SensorModel, vehicle_sensors
 
 __all__ = ["Simulation", "StandaloneServer", "main"]
 
@@ -51,10 +52,12 @@ class Simulation:
     plant : Plant
     """
 
-    def __init__(self, vehicle: Vehicle, plant: Plant):
+    def __init__(self, vehicle: Vehicle, plant: Plant, sensors: SensorModel | None = None):
         self.vehicle = vehicle
         self.plant = plant
-        self.runner = Runner(plant, self._guarded(vehicle.step), ground=True)
+        self.sensors = sensors
+        """The plant's raw sensors (`sitl.sensors`; None: none), the split plant's model."""
+        self.runner = Runner(plant, self._guarded(vehicle.step), ground=True, sensors=sensors)
         self.sample = self.runner.sample
         self.invalid_commands = 0
         """Steps whose command was not finite (the last finite one was held), as the split shell."""
@@ -134,12 +137,16 @@ class Simulation:
                 self.plant.efficiency[:] = req.efficiency
             elif req.kind == "additive":
                 self.plant.set_fault(req.additive)
+            elif req.kind == "sensor" and self.sensors is not None:
+                self.sensors.inject(*req.sensor, self.plant.k)
             self.applied_faults.append((self.t, req))
             if self.logger is not None:
                 self.logger.fault(self.t, req)
 
     def poll(self, t_wall: float) -> list:
         self.report_events(t_wall)
+        if self.sensors is not None and self.plant.k > 0:  # the newest: of the step last measured
+            self.vehicle.status.sensors.take(self.plant.k - 1, self.sensors.raw)
         self.apply_faults()
         out = self.vehicle.poll(self.t, t_wall)
         self.apply_faults()
@@ -152,16 +159,24 @@ class Simulation:
 
 
 def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool = True,
-                    omega_max: float = DEFAULT_OMEGA_MAX, seed: int = 0, **plant_config) -> Simulation:
+                    omega_max: float = DEFAULT_OMEGA_MAX, seed: int = 0, sensors: bool = True,
+                    **plant_config) -> Simulation:
     """A vehicle on the ground at the origin with the plant it can fault.
 
     ``rotor_limits=False`` is the paper's reproduction mode: commands act as given, so the
     paper's large additive faults can be flown, and motor-efficiency faults are UNSUPPORTED.
+    `sensors`: the plant's raw sensors (`sitl.sensors.vehicle_sensors`, as `sitl plant` has
+    them), which sensor failures act on (UNSUPPORTED without).
     """
     caps = ("motor_efficiency", "additive") if rotor_limits else ("additive",)
+    caps += ("sensors",) if sensors else ()
     vehicle = Vehicle(params, capabilities=caps)
     vehicle.rotor_limit = omega_max if rotor_limits else math.inf
-    return Simulation(vehicle, vehicle_plant(seed, rotor_limits, omega_max, **plant_config))
+    plant = vehicle_plant(seed, rotor_limits, omega_max, **plant_config)
+    model = vehicle_sensors(plant, seed) if sensors else None
+    if model is not None:
+        model.warm_up()
+    return Simulation(vehicle, plant, model)
 
 
 class StandaloneServer:

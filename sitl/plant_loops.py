@@ -37,6 +37,29 @@ class FlightLoops:
         msg = bytearray(wire.encode_sample(self.run_id, 0, np.zeros(wire.N_SENSOR)))
         return msg, np.frombuffer(msg, _F8, wire.N_SENSOR, wire.OFF_PAYLOAD)
 
+    def _sensor_sender(self):
+        """``send(k)``: the raw sensors of step k (`sitl.sensors.SensorModel.update` on the
+        plant's state, measured into a SENSORS message in place), signed and published; None
+        without sensors."""
+        model = self.sensors
+        if model is None:
+            return None
+        msg = bytearray(wire.encode_sensors(self.run_id, 0, model.raw))
+        model.attach(np.frombuffer(msg, _F8, wire.N_RAW_SENSOR, wire.OFF_PAYLOAD))
+        update, state, put = model.update, self.plant.state, self.pub_sensors.put
+        set_k, sign = wire.HEADER_K.pack_into, self.key.sign_in_place
+        take = self._take_sensor_fault
+
+        def send(k: int) -> None:
+            while (fault := take()) is not None:  # one sent before this step's command came first
+                self._k = k
+                self._handle(fault, self.keys.sensor_fault, True)
+            update(state, k)
+            set_k(msg, wire.OFF_K, k)
+            sign(msg)
+            put(msg)
+        return send
+
     def _fly_lockstep(self) -> None:
         plant, rec, cfg = self.plant, self.recorder, self.cfg
         msg, sample = self._sample_buffer()
@@ -65,12 +88,15 @@ class FlightLoops:
         k = n = 0
         noise, row, rows_left = take_noise_rows()
         pending_eff, efficiencies_due = self.faults.pending, self.faults.due  # queued in place
+        send_sensors = self._sensor_sender()
         try:
             for k in self._steps():
                 if pending_eff:
                     plant.k = self._k = k
                     efficiencies_due()
                 put(msg)
+                if send_sensors is not None:
+                    send_sensors(k)
                 if not rows_left:
                     noise, row, rows_left = take_noise_rows()
                 while True:
@@ -147,6 +173,7 @@ class FlightLoops:
         self._cut = False
         next_tick = t_start + 0.05
         k = n = 0
+        send_sensors = self._sensor_sender()
         try:
             for k in self._steps():
                 plant.k = self._k = k
@@ -155,6 +182,8 @@ class FlightLoops:
                 set_k(msg, wire.OFF_K, k)
                 sign()
                 put(msg)
+                if send_sensors is not None:
+                    send_sensors(k)
                 if not rows_left:
                     noise, row, rows_left = take_noise_rows()
                 deadline = t0 + (k + 1) * Ts

@@ -61,9 +61,10 @@ from sitl.cycle import (
 )
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 from sitl.plant_loops import FlightLoops
+from sitl.sensors import SensorModel, vehicle_sensors
 
 __all__ = ["VEHICLE_OMEGA_MAX", "PlantRunConfig", "PlantShell", "add_plant_arguments", "build_parser",
-           "main", "serve", "vehicle_plant"]
+           "main", "serve", "vehicle_plant", "vehicle_sensors"]
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
@@ -140,11 +141,16 @@ class PlantShell(FlightLoops):
     key : quadwire.mac.BusKey, optional
         The run key: every message sent is signed, every one received checked (None:
         unauthenticated).
+    sensors : sitl.sensors.SensorModel, optional
+        The plant's raw sensors, published each step on `sitl/sensors` (SENSORS) after the
+        sample; SENSOR_FAULTs act on them (None: no raw sensors, the paper's plant).
     """
 
     def __init__(self, session, keys: wire.Keys, plant: Plant, config: PlantRunConfig,
-                 log_path: str | None = None, out=None, key: mac.BusKey | None = None):
+                 log_path: str | None = None, out=None, key: mac.BusKey | None = None,
+                 sensors: SensorModel | None = None):
         self.session = session
+        self.sensors = sensors
         self.key = key or mac.BusKey(None)
         self._fault_nonces: set[int] = set()
         """Nonces of the FAULTs applied in this run (authenticated: a replay is refused)."""
@@ -187,12 +193,15 @@ class PlantShell(FlightLoops):
         self.pub_sample = transport.control_publisher(session, keys.sample)
         self.pub_truth = transport.data_publisher(session, keys.truth)
         self.pub_status = transport.data_publisher(session, keys.plant_status)
+        self.pub_sensors = transport.data_publisher(session, keys.sensors) if sensors is not None else None
         # Inbox first, forwarders after: a controller that hears our handshake has our
         # command subscription declared already (declarations travel in order).
         self.inbox = transport.Inbox(session, keys.command)
         self._take_fault = self.inbox.forward(keys.fault, wire.MsgType.FAULT)
         """The next FAULT waiting, or None: both loops look at every step, before it is
         integrated (a fault sent with a command arrives before it, on the same link)."""
+        self._take_sensor_fault = self.inbox.forward(keys.sensor_fault, wire.MsgType.SENSOR_FAULT)
+        """The next SENSOR_FAULT waiting, or None (taken at every step, as FAULTs)."""
         self.inbox.forward(keys.fc_status, wire.MsgType.STATUS)
         self._fc_status_k = -1
         """Step of the newest autopilot status taken in this run (`step_sync.status_fresh`)."""
@@ -217,7 +226,7 @@ class PlantShell(FlightLoops):
             Source.PLANT, self.state, self.run_id, self._k, self._k * pc.Ts,
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
             self.bad.total, self.retransmits, self.cfg.n_steps or 0, text, self.cfg.mode, pc.Ts,
-            pc.omega_max, pc.rotor_limits, self.cfg.ground))))
+            pc.omega_max, pc.rotor_limits, self.cfg.ground, self.sensors is not None))))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -264,6 +273,8 @@ class PlantShell(FlightLoops):
                     self.say(self.faults.apply(fault))
                 else:
                     self.say(f"ignored a fault addressed to run {run:08x} (this is run {self.run_id:08x})")
+            elif kind == wire.MsgType.SENSOR_FAULT:
+                self._sensor_fault(buf)
             elif kind == wire.MsgType.COMMAND:
                 wire.decode_command(buf)  # validates; a command for another step
                 self.stale += 1
@@ -273,6 +284,20 @@ class PlantShell(FlightLoops):
             line = self.bad.note(origin, e)
             if line:
                 self.say(line)
+
+    def _sensor_fault(self, buf) -> None:
+        """A SENSOR_FAULT: the sensor model's failure set from the next step (or its t_on)."""
+        run, fault = wire.decode_sensor_fault(buf)
+        if run not in (0, self.run_id):
+            self.say(f"ignored a sensor fault addressed to run {run:08x} (this is run {self.run_id:08x})")
+            return
+        if self.sensors is None:
+            raise wire.WireError("content", "SENSOR_FAULT for a plant without sensors")
+        self._check_fault_nonce(buf)
+        try:
+            self.say(self.sensors.inject(fault.unit, fault.failure, self._k, None if fault.immediate else fault.t_on))
+        except ValueError as e:
+            raise wire.WireError("content", f"SENSOR_FAULT refused: {e}") from None
 
     def _check_fault_nonce(self, buf) -> None:
         """Authenticated: each FAULT nonce (its k) acts once a run; WireError("replay") else."""
@@ -504,6 +529,8 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
         g.add_argument(f"--{name}-noise-var", type=cli.number(0, 1e3, unit=what.split("[")[1].rstrip("]")),
                        default=None, metavar="VAR",
                        help=f"vehicle mode: noise variance of the {what} (default: the plant's)")
+    g.add_argument("--no-sensors", action="store_true",
+                   help="vehicle mode: no raw sensors (IMU, GNSS, baro, mag: `sitl.sensors`) published")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
     g.add_argument("--speed", type=cli.number(0, 1000, lo_open=True, unit="times real time"), default=None,
@@ -550,8 +577,11 @@ def main(argv=None) -> int:
     plant = vehicle_plant(args.seed, rotor_limits=not args.no_rotor_limits, omega_max=args.omega_max, **noise)
     limits = f"rotor limits {args.omega_max:g} rad/s" if not args.no_rotor_limits else "no rotor limits"
     noise_s = "".join(f", {k} {v:g}" for k, v in noise.items())
-    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({limits}{noise_s}, ground at z = 0)",
-                 ground=True)
+    sensors = vehicle_sensors(plant, args.seed) if not args.no_sensors else None
+    sensors_s = ", raw sensors" if sensors is not None else ""
+    return serve(args, plant, None, PlantMode.VEHICLE,
+                 f"vehicle mode ({limits}{noise_s}{sensors_s}, ground at z = 0)", ground=True, sensors=sensors)
+
 
 
 def noise_options(args) -> dict[str, float]:
@@ -564,7 +594,8 @@ def noise_options(args) -> dict[str, float]:
     return out
 
 
-def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool) -> int:
+def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool,
+          sensors: SensorModel | None = None) -> int:
     """Serve `plant` over Zenoh with the options of `build_parser` until the flight ends.
 
     Parameters
@@ -580,11 +611,15 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
         The start-up line's description, also the handshake's text.
     ground : bool
         Rest the vehicle on flat ground at z = 0 after each step.
+    sensors : SensorModel, optional
+        Raw sensors to publish (`PlantShell`).
     """
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()
     warm_up(plant, args.truth_every)
+    if sensors is not None:
+        sensors.warm_up()
     Ts = plant.config.Ts
     if args.duration is not None:
         n_steps = int(round(args.duration / Ts))
@@ -600,7 +635,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     transport.raise_on_interrupt()
     try:
         with transport.shell_session(conf, "plant") as session:
-            shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key)
+            shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key, sensors=sensors)
             transport.say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
                      f"listening on {', '.join(endpoints.listen) or '(config file)'}, "
                      + ("messages signed and checked (run key)" if bus_key.authenticated else "bus UNAUTHENTICATED")

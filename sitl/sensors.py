@@ -66,7 +66,8 @@ from quadwire.signals import (
 )
 from quadwire.wire import SensorFailure, SensorUnit
 
-__all__ = ["SensorConfig", "SensorModel", "isa_pressure", "isa_temperature", "SENSOR_STREAM", "NO_SENSORS"]
+__all__ = ["SensorConfig", "SensorModel", "isa_pressure", "isa_temperature", "vehicle_sensors", "SENSOR_STREAM",
+           "NO_SENSORS"]
 
 SENSOR_STREAM = 0x5E45
 """Spawn key of the sensors' random stream: `np.random.SeedSequence([seed, SENSOR_STREAM])`,
@@ -493,6 +494,19 @@ class SensorModel:
         self.memory[_F_K0 + int(unit)] = k
         return f"sensor failure: {unit.name} {failure.name} at t = {k * self.Ts:.3f} s"
 
+    def attach(self, out: np.ndarray) -> None:
+        """Measure into `out` from now on (a message's payload, written in place): it takes the
+        current values (a STUCK sensor keeps them) and becomes `raw`."""
+        out[:] = self.raw
+        self.raw = out
+
+    def warm_up(self) -> None:
+        """Load the compiled step (a few hundred ms the first time) on a throwaway twin, with the
+        argument types of the shells' calls, so that it does not fall inside a flight."""
+        twin = SensorModel(self.config, 0, self.Ts, float(self.memory[_C_G]))
+        twin.attach(np.frombuffer(bytearray(8 * len(self.raw)), "<f8"))
+        twin.update(np.zeros(12), 0)
+
     def update(self, state: np.ndarray, k: int) -> np.ndarray:
         """The sensors of step k from the true state of step k; returns `raw` (updated in place)."""
         if self._pending:
@@ -506,3 +520,10 @@ class SensorModel:
         sensor_step(state, k, self.memory, self._noise[self._row], self.raw)
         self._row += 1
         return self.raw
+
+
+def vehicle_sensors(plant, seed: int, config: SensorConfig = SensorConfig()) -> SensorModel:
+    """The MAVLink vehicle's raw sensors for `plant` (a `sitl.plant.Plant`): the same model in
+    `sitl plant` and in the one-process SITL (`gcs_tools.standalone`), so both publish the same
+    stream for the same seed and states."""
+    return SensorModel(config, seed=seed, Ts=plant.config.Ts, g=plant.params.g)

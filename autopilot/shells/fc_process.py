@@ -91,6 +91,8 @@ an outsider can hold on the same key, the absence of the plant's samples is the 
 Counted on the wall clock only while this process runs (`FcShell._count_silence`)."""
 TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
+SENSORS_CAPACITY = 32
+"""Depth of the ring of raw-sensor messages (1 kHz; taken every boundary, 10 steps)."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
 
@@ -344,6 +346,8 @@ class FcShell:
                 self._plant_status(wire.decode_status(buf))
             elif kind == wire.MsgType.TRUTH:
                 self._truth(buf)
+            elif kind == wire.MsgType.SENSORS:
+                self._sensors_in(buf)
             elif kind == wire.MsgType.SAMPLE:
                 wire.decode_sample(buf)  # the fast path refused it: say why
                 raise wire.WireError("content", "SAMPLE refused")
@@ -359,6 +363,10 @@ class FcShell:
         line = self.bad.note(self.inbox.origin(msg), wire.WireError("tag", "SAMPLE not signed with this run's key"))
         if line:
             self.say(line)
+
+    def _sensors_in(self, buf) -> None:
+        """The plant's raw sensors (forwarded only to a vehicle: `VehicleShell`)."""
+        wire.decode_sensors(buf)
 
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant (forwarded only when logging: `VehicleShell`)."""
@@ -588,6 +596,10 @@ class VehicleShell(FcShell):
         self._rows_key = self._rows = None
         if logger is not None:
             self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
+        self._take_sensors = self.inbox.forward(keys.sensors, wire.MsgType.SENSORS, SENSORS_CAPACITY)
+        """The next SENSORS message waiting, or None: taken at every boundary (bounded ring:
+        a burst drops the oldest)."""
+        self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
@@ -808,6 +820,7 @@ class VehicleShell(FcShell):
         now = time.monotonic()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
+        self._take_sensor_messages()
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -826,6 +839,21 @@ class VehicleShell(FcShell):
         if took > SLOW_BOUNDARY_S:
             self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
         return rows
+
+    def _take_sensor_messages(self) -> None:
+        """The SENSORS messages waiting (at most SENSORS_CAPACITY), the newest to the vehicle."""
+        take, handle, origin = self._take_sensors, self._handle, self.keys.sensors
+        for _ in range(SENSORS_CAPACITY):
+            buf = take()
+            if buf is None:
+                break
+            handle(buf, origin, True)
+
+    def _sensors_in(self, buf) -> None:
+        """A SENSORS message of this run: its values to the vehicle (`SensorReadings.take`)."""
+        run, k, raw = wire.decode_sensors(buf)
+        if run == self.run_id:
+            self.vehicle.status.sensors.take(k, raw)
 
     def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
@@ -876,6 +904,13 @@ class VehicleShell(FcShell):
             elif req.kind == "efficiency":
                 fault = wire.FaultCommand(t_on=t, efficiency=tuple(req.efficiency), additive=False)
                 what = f"rotor efficiency {tuple(req.efficiency)} from t = {t:.3f} s"
+            elif req.kind == "sensor":
+                unit, failure = req.sensor
+                self.pub_sensor_fault.put(self.key.sign(wire.encode_sensor_fault(
+                    wire.SensorFaultCommand(unit, failure), self.run_id, transport.fault_nonce())))
+                self.faults_sent += 1
+                self.say(f"sensor failure to the plant: {unit.name} {failure.name} at t = {t:.3f} s")
+                continue
             else:
                 continue
             self.pub_fault.put(self.key.sign(wire.encode_fault(fault, self.run_id, transport.fault_nonce())))
@@ -891,7 +926,8 @@ class VehicleShell(FcShell):
             self.say(f"warning: the plant flies {what}, not the vehicle's plant (start it in vehicle mode)")
         # Motor (efficiency) faults act only through rotor limits.
         motor = st.rotor_limits and not scenario
-        self.vehicle.capabilities = frozenset({"additive", "motor_efficiency"} if motor else {"additive"})
+        caps = {"additive", "motor_efficiency"} if motor else {"additive"}
+        self.vehicle.capabilities = frozenset(caps | ({"sensors"} if st.sensors else set()))
         # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
         self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
 

@@ -1,8 +1,10 @@
 """Failure injection: MAV_CMD_INJECT_FAILURE and the paper's additive fault, as plant requests (pure).
 
 PX4's commander keeps a failure injector that turns MAV_CMD_INJECT_FAILURE into simulated
-failures; quadpilot's turns them into :class:`FaultRequest` objects the shell forwards to the
-plant (`take`), and answers UNSUPPORTED whatever the plant cannot apply.
+failures (its simulator's sensor modules apply the sensor ones); quadpilot's turns them into
+:class:`FaultRequest` objects the shell forwards to the plant (`take`: motor efficiencies,
+the additive fault, SENSOR_FAULTs for the plant's raw sensors), and answers UNSUPPORTED
+whatever the plant cannot apply.
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
 from quadwire.faults import ActuatorFault
+from quadwire.wire import SensorFailure, SensorUnit
 
 __all__ = ["FaultRequest", "FailureInjector", "MAX_FAULT"]
 
@@ -20,6 +23,8 @@ MAX_FAULT = 50.0
 """Largest additive fault component accepted [N or N m]."""
 
 _DISABLED = "failure injection disabled (SYS_FAILURE_EN)"
+SENSOR_UNITS = frozenset(int(u) for u in SensorUnit)
+"""MAVLink FAILURE_UNIT values of the plant's raw sensors (gyro, accel, mag, baro, GPS)."""
 
 
 @dataclass(frozen=True)
@@ -28,17 +33,20 @@ class FaultRequest:
 
     Attributes
     ----------
-    kind : {"efficiency", "additive"}
+    kind : {"efficiency", "additive", "sensor"}
     efficiency : tuple of 4 float
         Per-rotor thrust efficiency in [0, 1] (`Plant.efficiency`), for kind "efficiency".
     additive : ActuatorFault
         The paper's additive fault (`Plant.set_fault`), for kind "additive"; its t_on is an
         absolute simulation time [s].
+    sensor : (SensorUnit, SensorFailure) or None
+        A failure of the plant's raw sensors (`sitl.sensors`), for kind "sensor" (OK clears it).
     """
 
     kind: str
     efficiency: tuple = (1.0, 1.0, 1.0, 1.0)
     additive: ActuatorFault | None = None
+    sensor: tuple | None = None
 
 
 class FailureInjector:
@@ -48,7 +56,8 @@ class FailureInjector:
     ----------
     params : ParameterRegistry
     capabilities : iterable of str
-        What the plant can apply: "motor_efficiency" and/or "additive" (see `Vehicle`).
+        What the plant can apply: "motor_efficiency", "additive" and/or "sensors" (raw
+        sensors with failures, see `Vehicle`).
 
     Attributes
     ----------
@@ -60,6 +69,8 @@ class FailureInjector:
         self.params = params
         self.capabilities = frozenset(capabilities)
         self.efficiency = (1.0, 1.0, 1.0, 1.0)
+        self.sensor_failures: dict[SensorUnit, SensorFailure] = {}
+        """The sensor failures injected and not cleared (unit -> failure)."""
         self._requests: list[FaultRequest] = []
 
     @property
@@ -73,16 +84,19 @@ class FailureInjector:
         return out
 
     def inject_failure(self, p, t: float) -> tuple[int, str]:
-        """MAV_CMD_INJECT_FAILURE: p[0] unit, p[1] type, p[2] motor (0: all), p[3] efficiency left.
+        """MAV_CMD_INJECT_FAILURE: p[0] unit, p[1] type, p[2] instance (0: all), p[3] efficiency left.
 
-        Only motors (FAILURE_UNIT_SYSTEM_MOTOR) with OK, OFF and SLOW; returns
-        (MAV_RESULT, text); t is simulation time [s].
+        Motors (FAILURE_UNIT_SYSTEM_MOTOR) with OK, OFF and SLOW; with a plant that has raw
+        sensors, gyro, accel, mag, baro and GPS (`sensor_failure`); returns (MAV_RESULT, text);
+        t is simulation time [s].
         """
         A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
         if self.params.get_int(P.SYS_FAILURE_EN) != 1:
             return D, _DISABLED
         unit, ftype = int(p[0]), int(p[1])
         instance = int(p[2]) if math.isfinite(p[2]) else 0
+        if unit in SENSOR_UNITS:
+            return self.sensor_failure(SensorUnit(unit), ftype, instance, t)
         if unit != M.FAILURE_UNIT_SYSTEM_MOTOR or "motor_efficiency" not in self.capabilities:
             return U, ""
         if ftype == M.FAILURE_TYPE_OK:
@@ -104,6 +118,31 @@ class FailureInjector:
         self._requests.append(FaultRequest("efficiency", efficiency=self.efficiency))
         which = "all motors" if instance == 0 else f"motor {instance}"
         return A, f"Failure: {which} efficiency {eff:.2f} at t={t:.3f} s"
+
+    def sensor_failure(self, unit: SensorUnit, ftype: int, instance: int, t: float) -> tuple[int, str]:
+        """A failure of one of the plant's raw sensors (one instance each: 0 or 1 names it).
+
+        Supported, as PX4's simulator answers (ACCEPTED, else UNSUPPORTED): OK, OFF, STUCK,
+        GARBAGE, WRONG, SLOW, INTERMITTENT for every unit, DELAYED for the GPS (its latency;
+        an IMU, a baro or a mag that delivers late is not modelled). Without raw sensors in the
+        plant every sensor unit is UNSUPPORTED. Returns (MAV_RESULT, text)."""
+        A, D, U = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED
+        if "sensors" not in self.capabilities:
+            return U, ""
+        try:
+            failure = SensorFailure(ftype)
+        except ValueError:
+            return U, ""
+        if failure == SensorFailure.DELAYED and unit != SensorUnit.GPS:
+            return U, ""
+        if instance not in (0, 1):
+            return D, f"{unit.name.lower()} {instance} does not exist"
+        if failure == SensorFailure.OK:
+            self.sensor_failures.pop(unit, None)
+        else:
+            self.sensor_failures[unit] = failure
+        self._requests.append(FaultRequest("sensor", sensor=(unit, failure)))
+        return A, f"Failure: {unit.name.lower()} {failure.name.lower()} at t={t:.3f} s"
 
     def additive(self, p, t: float) -> tuple[int, str]:
         """QP_CMD_ADDITIVE_FAULT (31010): p[0] dF [N], p[1:4] torques [N m], p[4] t_on [s].

@@ -23,7 +23,34 @@ from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
 from quadwire.mixing import rotor_speeds
-from quadwire.signals import S_PHI, S_PSI, S_THETA, S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
+from quadwire.signals import (
+    R_ACCEL,
+    R_EPH,
+    R_EPV,
+    R_FIX_TYPE,
+    R_GNSS_POS,
+    R_GNSS_VEL,
+    R_GYRO,
+    R_MAG,
+    R_PRESSURE,
+    R_SATELLITES,
+    R_T_GNSS,
+    R_TEMPERATURE,
+    R_VALID,
+    S_PHI,
+    S_PSI,
+    S_THETA,
+    S_VX,
+    S_VY,
+    S_VZ,
+    S_X,
+    S_Y,
+    S_Z,
+    VALID_ACCEL,
+    VALID_BARO,
+    VALID_GYRO,
+    VALID_MAG,
+)
 
 __all__ = ["FLIGHT_SW_VERSION", "SENSORS", "VERSION", "MessageBuilder", "FlightRecord", "heartbeat_message",
            "autopilot_version_message", "home_position_message", "mission_current_message",
@@ -159,15 +186,16 @@ def mission_current_message(n_items: int, phase: str, seq: int, mode: Mode, arme
 
 
 def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fence_breached: bool = False,
-                       control_failure: bool = False, logging: bool | None = None):
+                       control_failure: bool = False, logging: bool | None = None, sensors_unhealthy: int = 0):
     """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
     (present, enabled, healthy: no battery model, a full pack), the geofence (the navigator's
     MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them) and,
     on a control failure the process shell reports (a stall the plant cut the thrust for, a
     non-finite controller output), rate control, attitude stabilisation and motor outputs
     unhealthy; with a flight logger (`logging` not None) the logging bit, unhealthy while the
-    log cannot be written (PX4's MAV_SYS_STATUS_LOGGING)."""
-    health = SENSORS
+    log cannot be written (PX4's MAV_SYS_STATUS_LOGGING); `sensors_unhealthy`: the bits of raw
+    sensors that are off, failed or silent (`SensorReadings.unhealthy_bits`)."""
+    health = SENSORS & ~sensors_unhealthy
     if motor_failure:
         health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     if control_failure:
@@ -198,6 +226,21 @@ def timesync_reply(msg, t_sim: float) -> list:
 def pressure_hpa(alt_amsl: float) -> float:
     """Static pressure [hPa] of the standard atmosphere (ISA troposphere) at `alt_amsl` [m]."""
     return ISA_P0_HPA * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+
+
+def pressure_altitude(p_hpa: float) -> float:
+    """Altitude [m] of the ISA troposphere at static pressure `p_hpa` (`pressure_hpa` inverted;
+    NaN for a pressure that is not positive)."""
+    if not p_hpa > 0.0:
+        return math.nan
+    return (1.0 - (p_hpa / ISA_P0_HPA) ** (1.0 / 5.25588)) / 2.25577e-5
+
+
+def _milli(value: float) -> int:
+    """value x 1000 as an int16 field, 0 for NaN (a sensor without a value), clipped to the range."""
+    if value != value:
+        return 0
+    return max(-32768, min(32767, int(round(value * 1000))))
 
 
 def _battery_status():
@@ -373,8 +416,10 @@ class MessageBuilder:
         x, y, z = self.status.position
         p = self.navigator.params
         breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX]
+        readings, s = self.status.sensors, self.status.sample
+        unhealthy = readings.unhealthy_bits(float(s[0])) if readings.present and s is not None else 0
         return sys_status_message(c.motor_failure or c.authority.saturated, c.sensor_lost, c.armable, breached,
-                                  c.shell_alert, c.logging_healthy)
+                                  c.shell_alert, c.logging_healthy, unhealthy)
 
     def extended_sys_state(self):
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, self.status.landed_state)
@@ -439,7 +484,11 @@ class MessageBuilder:
             int(round(heading * 100)) % 36000)
 
     def _gps_raw(self, mid, s, t, requested):
-        """GPS_RAW_INT: a 3D fix with 12 satellites; course over ground unknown below 0.2 m/s."""
+        """GPS_RAW_INT: with the plant's raw sensors their GNSS (`_gnss_raw`); else a 3D fix with
+        12 satellites at the measured position; course over ground unknown below 0.2 m/s."""
+        readings = self.status.sensors
+        if readings.present:
+            return self._gnss_raw(readings, float(s[0]))
         lat, lon, alt, _heading, (vn, ve, _vd) = self._geodetic(s)
         ground = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) if ground > 0.2 else 65535
@@ -447,6 +496,26 @@ class MessageBuilder:
             int(float(s[0]) * 1e6), M.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
             int(round(lon * 1e7)), int(round(alt * 1000)), 80, 120, int(round(ground * 100)),
             cog, 12, int(round(alt * 1000)), 300, 500, 100, 0, 0)
+
+    def _gnss_raw(self, readings, t: float):
+        """GPS_RAW_INT of the plant's GNSS: its fix type (NO_FIX once it is off, failed or silent
+        for `sensor_readings.TIMEOUT_S`), satellites, eph / epv [cm], position (geodetic about
+        the origin) and NED velocity at the fix's time."""
+        r = readings.raw
+        fix = readings.gnss_fix(t)
+        x, y, z = float(r[R_GNSS_POS]), float(r[R_GNSS_POS + 1]), float(r[R_GNSS_POS + 2])
+        if not (fix and math.isfinite(x + y + z)):
+            return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
+                                                 65535, 0, 0, 0, 0, 0, 0, 0)
+        lat, lon, alt = self.status.origin.to_global(x, y, z)
+        vn, ve, _vd = frames.enu_to_ned(float(r[R_GNSS_VEL]), float(r[R_GNSS_VEL + 1]), float(r[R_GNSS_VEL + 2]))
+        ground = math.hypot(vn, ve)
+        cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) if ground > 0.2 else 65535
+        eph, epv = (min(int(round(float(r[i]) * 100)), 65535) for i in (R_EPH, R_EPV))
+        return M.MAVLink_gps_raw_int_message(
+            int(float(r[R_T_GNSS]) * 1e6), int(r[R_FIX_TYPE]), int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), eph, epv, int(round(ground * 100)), cog, int(r[R_SATELLITES]),
+            int(round(alt * 1000)), int(float(r[R_EPH]) * 1000), int(float(r[R_EPV]) * 1000), 300, 0, 0)
 
     def _vfr_hud(self, mid, s, t, requested):
         """VFR_HUD: speeds [m/s], heading [deg], throttle [%] of twice the hover thrust."""
@@ -501,8 +570,13 @@ class MessageBuilder:
 
     def _imu_values(self, s):
         """(specific force FRD [m/s^2], rates FRD [rad/s], field FRD [gauss], pressure [hPa],
-        altitude AMSL [m]). There is no accelerometer model: the specific force is the
-        commanded thrust over the mass along body -z in flight, and -g (at rest) on the ground."""
+        altitude AMSL [m], temperature [deg C], HIGHRES_IMU fields_updated). With the plant's
+        raw sensors (`_raw_imu_values`) theirs; else no accelerometer model: the specific force
+        is the commanded thrust over the mass along body -z in flight, and -g (at rest) on the
+        ground, the rates the observer's, the field and the pressure the models' at the
+        measured attitude and altitude."""
+        if self.status.sensors.present:
+            return self._raw_imu_values(self.status.sensors.raw)
         quad = self.quad
         q = self._quaternion(s)
         if self.status.flying:
@@ -511,29 +585,51 @@ class MessageBuilder:
             acc = _rotate_to_body(q, (0.0, 0.0, -quad.g))
         mag = _rotate_to_body(q, MAG_NED_GAUSS)
         alt = self.status.origin.alt_m + float(s[S_Z])
-        return acc, self._rates_frd(s), mag, pressure_hpa(alt), alt
+        return acc, self._rates_frd(s), mag, pressure_hpa(alt), alt, ISA_T0_C - 0.0065 * alt, 0x1FFF
+
+    @staticmethod
+    def _raw_imu_values(r):
+        """`_imu_values` of the plant's raw sensors (body FLU -> FRD); the pressure altitude of
+        the ISA; fields_updated without the bits of sensors not valid (off, failed)."""
+        acc = frames.flu_to_frd(float(r[R_ACCEL]), float(r[R_ACCEL + 1]), float(r[R_ACCEL + 2]))
+        gyro = frames.flu_to_frd(float(r[R_GYRO]), float(r[R_GYRO + 1]), float(r[R_GYRO + 2]))
+        mag = frames.flu_to_frd(float(r[R_MAG]), float(r[R_MAG + 1]), float(r[R_MAG + 2]))
+        p = float(r[R_PRESSURE]) / 100.0
+        valid = int(r[R_VALID])
+        updated = 0
+        for bit, fields in ((VALID_ACCEL, 0x7), (VALID_GYRO, 0x38), (VALID_MAG, 0x1C0), (VALID_BARO, 0x1A00)):
+            if valid & bit:
+                updated |= fields
+        return acc, gyro, mag, p, pressure_altitude(p), float(r[R_TEMPERATURE]), updated
 
     def _highres_imu(self, mid, s, t, requested):
-        """HIGHRES_IMU: see `_imu_values`; temperature the ISA's at the altitude."""
-        acc, gyro, mag, p, alt = self._imu_values(s)
-        temp = ISA_T0_C - 0.0065 * alt
+        """HIGHRES_IMU: see `_imu_values`."""
+        acc, gyro, mag, p, alt, temp, updated = self._imu_values(s)
         return M.MAVLink_highres_imu_message(int(float(s[0]) * 1e6), *acc, *gyro, *mag, p, 0.0, alt, temp,
-                                             0x1FFF, 0)
+                                             updated, 0)
 
     def _scaled_imu(self, mid, s, t, requested):
-        """SCALED_IMU: the HIGHRES_IMU values in [mG], [mrad/s], [mgauss]."""
-        acc, gyro, mag, _p, alt = self._imu_values(s)
-        mg = [int(round(a / 9.80665 * 1000)) for a in acc]
-        mr = [int(round(w * 1000)) for w in gyro]
-        mga = [int(round(m * 1000)) for m in mag]
+        """SCALED_IMU: the HIGHRES_IMU values in [mG], [mrad/s], [mgauss] (0 for a sensor not valid)."""
+        acc, gyro, mag, _p, _alt, temp, _updated = self._imu_values(s)
+        mg = [_milli(a / 9.80665) for a in acc]
+        mr = [_milli(w) for w in gyro]
+        mga = [_milli(m) for m in mag]
         return M.MAVLink_scaled_imu_message(_time_boot_ms(float(s[0])), *mg, *mr, *mga,
-                                            int(round((ISA_T0_C - 0.0065 * alt) * 100)))
+                                            int(round(temp * 100)) if temp == temp else 0)
 
     def _scaled_pressure(self, mid, s, t, requested):
-        """SCALED_PRESSURE: ISA static pressure at the altitude [hPa], no airspeed sensor."""
-        alt = self.status.origin.alt_m + float(s[S_Z])
-        return M.MAVLink_scaled_pressure_message(_time_boot_ms(float(s[0])), pressure_hpa(alt), 0.0,
-                                                 int(round((ISA_T0_C - 0.0065 * alt) * 100)), 0)
+        """SCALED_PRESSURE: the plant's barometer (pressure [hPa], temperature [cdeg C]) if it
+        has raw sensors, else the ISA static pressure at the measured altitude; no airspeed sensor."""
+        readings = self.status.sensors
+        if readings.present:
+            r = readings.raw
+            p, temp = float(r[R_PRESSURE]) / 100.0, float(r[R_TEMPERATURE])
+            if not int(r[R_VALID]) & VALID_BARO or not math.isfinite(p + temp):
+                return None  # no barometer to report (off)
+        else:
+            alt = self.status.origin.alt_m + float(s[S_Z])
+            p, temp = pressure_hpa(alt), ISA_T0_C - 0.0065 * alt
+        return M.MAVLink_scaled_pressure_message(_time_boot_ms(float(s[0])), p, 0.0, int(round(temp * 100)), 0)
 
     def _altitude(self, mid, s, t, requested):
         """ALTITUDE [m]: AMSL, local (up from the origin), above home, above the flat ground."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.sensor_readings import SensorReadings
 from quadwire.signals import S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
 __all__ = ["VehicleStatus"]
@@ -47,6 +48,8 @@ class VehicleStatus:
         Simulation time of the latest `Vehicle.poll` [s]; None before the first.
     outbox : list of (None, MAVLink message)
         Messages for every link, sent with the next poll's output.
+    sensors : SensorReadings
+        The plant's raw sensors as last received (`SensorReadings.present` False: none).
     """
 
     def __init__(self, origin: frames.GeodeticOrigin):
@@ -59,6 +62,7 @@ class VehicleStatus:
         self.home = (0.0, 0.0, 0.0)
         self.t_last_poll: float | None = None
         self.outbox: list = []
+        self.sensors = SensorReadings()
 
     @property
     def position(self) -> tuple[float, float, float]:

@@ -24,6 +24,8 @@ def test_sizes_are_the_documented_ones():
     assert wire.FAULT_SIZE == 96
     assert wire.STATUS_MIN_SIZE == 84
     assert wire.WAKE_SIZE == 24
+    assert wire.SENSORS_SIZE == 24 + 8 * 26 == 232
+    assert wire.SENSOR_FAULT_SIZE == 40
     assert wire.N_TRUTH == 18
     assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 32 + 3 * 144
 
@@ -32,7 +34,7 @@ def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
     version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
     assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
-    assert wire.WIRE_VERSION == 3
+    assert wire.WIRE_VERSION == 4
     assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (0xDEADBEEF, 123456789012)
     assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_TAG,
             wire.OFF_PAYLOAD) == (0, 1, 2, 4, 8, 16, 24)
@@ -187,6 +189,8 @@ def test_keys_live_under_the_vehicle_prefix():
         "command": "quadpilot/alpha/fc/command",
         "fault": "quadpilot/alpha/sitl/fault",
         "truth": "quadpilot/alpha/sitl/truth",
+        "sensors": "quadpilot/alpha/sitl/sensors",
+        "sensor_fault": "quadpilot/alpha/sitl/sensor_fault",
         "plant_status": "quadpilot/alpha/sitl/status",
         "fc_status": "quadpilot/alpha/fc/status",
         "plant_alive": "quadpilot/alpha/alive/sitl",
@@ -224,3 +228,58 @@ def test_fault_carries_its_nonce_as_k():
     buf = wire.encode_fault(FaultCommand(immediate=True, d_thrust=1.0), 7, 0x1234_5678_9ABC)
     assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (7, 0x1234_5678_9ABC)
     assert wire.decode_fault(buf)[0] == 7
+
+
+def test_sensors_round_trip_is_bit_exact_and_checked():
+    raw = np.arange(wire.N_RAW_SENSOR, dtype=float) * 0.1
+    raw[-1] = 31.0  # every sensor valid
+    raw[1] = math.nan  # values of a sensor that has not sampled may be NaN
+    buf = wire.encode_sensors(7, 42, raw)
+    assert len(buf) == wire.SENSORS_SIZE and buf[wire.OFF_TYPE] == MsgType.SENSORS
+    run, k, back = wire.decode_sensors(buf)
+    assert (run, k) == (7, 42)
+    np.testing.assert_array_equal(bits(back), bits(raw))
+    for i, bad in ((0, math.nan), (wire.N_RAW_SENSOR - 1, 32.0)):
+        mangled = raw.copy()
+        mangled[i] = bad
+        with pytest.raises(WireError) as e:
+            wire.decode_sensors(wire.encode_sensors(7, 42, mangled))
+        assert e.value.reason == "content"
+    with pytest.raises(WireError) as e:
+        wire.decode_sensors(buf[:-8])
+    assert e.value.reason == "size"
+
+
+def test_sensor_fault_round_trip_and_checks():
+    f = wire.SensorFaultCommand(wire.SensorUnit.GPS, wire.SensorFailure.OFF)
+    buf = wire.encode_sensor_fault(f, run=3, nonce=99)
+    assert len(buf) == wire.SENSOR_FAULT_SIZE and buf[wire.OFF_PAYLOAD:wire.OFF_PAYLOAD + 2] == bytes([4, 1])
+    assert wire.decode_sensor_fault(buf) == (3, f)
+    assert wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] == 99
+    later = wire.SensorFaultCommand(wire.SensorUnit.BARO, wire.SensorFailure.STUCK, t_on=12.5, immediate=False)
+    assert wire.decode_sensor_fault(wire.encode_sensor_fault(later))[1] == later
+    for offset, value in ((0, 9), (1, 8)):  # no such unit, no such failure
+        bad = bytearray(buf)
+        bad[wire.OFF_PAYLOAD + offset] = value
+        with pytest.raises(WireError) as e:
+            wire.decode_sensor_fault(bytes(bad))
+        assert e.value.reason == "content"
+    with pytest.raises(WireError):
+        wire.decode_sensor_fault(wire.encode_sensor_fault(wire.SensorFaultCommand(
+            wire.SensorUnit.GYRO, wire.SensorFailure.OFF, t_on=math.nan, immediate=False)))
+
+
+def test_mavlink_numbers_of_the_sensor_units_and_failures():
+    from pymavlink.dialects.v20 import common as M
+
+    for unit in wire.SensorUnit:
+        assert getattr(M, f"FAILURE_UNIT_SENSOR_{unit.name}") == unit
+    for failure in wire.SensorFailure:
+        assert getattr(M, f"FAILURE_TYPE_{failure.name}") == failure
+
+
+def test_status_carries_the_sensors_flag():
+    s = Status(Source.PLANT, State.HANDSHAKE, mode=wire.PlantMode.VEHICLE, Ts=1e-3, sensors=True)
+    buf = wire.encode_status(s)
+    assert buf[wire.OFF_PAYLOAD + 56] == wire.STATUS_SENSORS
+    assert wire.decode_status(buf).sensors
