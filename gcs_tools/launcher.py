@@ -280,6 +280,8 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant.append("--no-fault")
     if args.no_rotor_limits:
         plant.append("--no-rotor-limits")
+    if getattr(args, "no_sensors", False) and args.scenario is None:
+        plant.append("--no-sensors")
     if args.omega_max != VEHICLE_OMEGA_MAX:
         plant += ["--omega-max", str(args.omega_max)]
     for name in ("angle", "position", "velocity"):
