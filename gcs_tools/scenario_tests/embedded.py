@@ -40,7 +40,8 @@ class EmbeddedBackend:
         if sc.plant.angle_noise_var is not None:
             kw["angle_noise_var"] = sc.plant.angle_noise_var
         self.sim = make_simulation(params, rotor_limits=sc.plant.rotor_limits,
-                                   omega_max=sc.plant.omega_max or DEFAULT_OMEGA_MAX, seed=sc.seed, **kw)
+                                   omega_max=sc.plant.omega_max or DEFAULT_OMEGA_MAX, seed=sc.seed,
+                                   sensors=sc.plant.sensors, **kw)
         v = self.sim.vehicle
         if v.controller_error:
             raise RuntimeError(f"the vehicle cannot fly: {v.controller_error}")

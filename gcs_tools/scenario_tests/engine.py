@@ -294,6 +294,8 @@ class Timeline:
                 gs.additive_fault(x.thrust, x.tau_phi, x.tau_theta, x.tau_psi, x.at)
             elif f.motor:
                 gs.motor_fault(f.motor.instance, f.motor.fraction)
+            elif f.sensor:
+                gs.sensor_fault(f.sensor.unit, f.sensor.failure)
             else:
                 gs.clear_faults()
         elif k == "link":

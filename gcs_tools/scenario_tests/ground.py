@@ -356,6 +356,12 @@ class GroundStation:
         self.command(f"fault motor {instance} {fraction:g}", M.MAV_CMD_INJECT_FAILURE,
                      M.FAILURE_UNIT_SYSTEM_MOTOR, ftype, instance, fraction)
 
+    def sensor_fault(self, unit: str, failure: str) -> None:
+        """MAV_CMD_INJECT_FAILURE on a raw sensor: `unit` gyro/accel/mag/baro/gps, `failure`
+        a FAILURE_TYPE name (ok, off, stuck, ...), instance 0 (all)."""
+        self.command(f"fault {unit} {failure}", M.MAV_CMD_INJECT_FAILURE,
+                     getattr(M, f"FAILURE_UNIT_SENSOR_{unit.upper()}"), getattr(M, f"FAILURE_TYPE_{failure.upper()}"), 0)
+
     def clear_faults(self) -> None:
         self.command("fault clear", QP_CMD_ADDITIVE_FAULT, 0, 0, 0, 0, math.nan)
         self.command("fault clear motors", M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR,

@@ -93,6 +93,7 @@ class PlantSpec(_Model):
     angle_noise_var: float | None = Field(None, ge=0, le=1e3, description="angle noise variance [rad^2]")
     position_noise_var: float = Field(0.0, ge=0, le=1e3, description="[m^2]")
     velocity_noise_var: float = Field(0.0, ge=0, le=1e3, description="[(m/s)^2]")
+    sensors: bool = Field(True, description="the plant's raw sensors (IMU, GNSS, baro, mag: sitl.sensors)")
 
 
 # ------------------------------------------------------------------------------------- mission
@@ -315,9 +316,32 @@ class Motor(_Model):
     fraction: float = Field(0.0, ge=0, le=1)
 
 
+SENSOR_UNITS = ("gyro", "accel", "mag", "baro", "gps")
+SENSOR_FAILURES = ("ok", "off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent")
+
+
+class Sensor(_Model):
+    """MAV_CMD_INJECT_FAILURE on a raw sensor of the plant: FAILURE_UNIT_SENSOR_<unit> with
+    FAILURE_TYPE_<failure> (`sitl.sensors`: what each means; delayed: gps only)."""
+    unit: Literal[SENSOR_UNITS]
+    failure: Literal[SENSOR_FAILURES]
+
+    @field_validator("failure", mode="before")
+    @classmethod
+    def _yaml_off(cls, v):
+        return "off" if v is False else v  # YAML 1.1 reads a bare `off` as false
+
+    @model_validator(mode="after")
+    def _delayed_is_gnss(self):
+        if self.failure == "delayed" and self.unit != "gps":
+            raise ValueError("failure delayed is a gps failure (the simulator answers UNSUPPORTED otherwise)")
+        return self
+
+
 class Fault(_Model):
     additive: Additive | None = None
     motor: Motor | None = None
+    sensor: Sensor | None = None
     clear: bool | None = None
 
     @model_validator(mode="before")
@@ -327,9 +351,9 @@ class Fault(_Model):
 
     @model_validator(mode="after")
     def _one(self):
-        n = sum(getattr(self, k) is not None for k in ("additive", "motor", "clear"))
+        n = sum(getattr(self, k) is not None for k in ("additive", "motor", "sensor", "clear"))
         if n != 1:
-            raise ValueError("a fault is exactly one of additive, motor, clear")
+            raise ValueError("a fault is exactly one of additive, motor, sensor, clear")
         return self
 
 

@@ -59,6 +59,8 @@ class SplitBackend:
         argv += ["--no-pin"] if self.speed or len(cpus) < 2 else ["--cpu", str(cpus[os.getpid() % len(cpus)])]
         if not sc.plant.rotor_limits:
             argv.append("--no-rotor-limits")
+        if not sc.plant.sensors:
+            argv.append("--no-sensors")
         if sc.plant.omega_max:
             argv += ["--omega-max", repr(sc.plant.omega_max)]
         # The plant's noise as the embedded backend's (`EmbeddedBackend`): the angle noise only
