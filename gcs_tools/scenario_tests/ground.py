@@ -359,7 +359,8 @@ class GroundStation:
     def sensor_fault(self, unit: str, failure: str) -> None:
         """MAV_CMD_INJECT_FAILURE on a raw sensor: `unit` gyro/accel/mag/baro/gps, `failure`
         a FAILURE_TYPE name (ok, off, stuck, ...), instance 0 (all)."""
-        unit_id, failure_id = getattr(M, f"FAILURE_UNIT_SENSOR_{unit.upper()}"), getattr(M, f"FAILURE_TYPE_{failure.upper()}")
+        unit_id = getattr(M, f"FAILURE_UNIT_SENSOR_{unit.upper()}")
+        failure_id = getattr(M, f"FAILURE_TYPE_{failure.upper()}")
         self.command(f"fault {unit} {failure}", M.MAV_CMD_INJECT_FAILURE, unit_id, failure_id, 0)
 
     def clear_faults(self) -> None:
