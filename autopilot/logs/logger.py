@@ -178,6 +178,9 @@ class FlightLogger:
         self.setpoints = self._no_setpoints if fc is None else fc.setpoints
         if fc is not None and self.recorder is not None:
             self.recorder.estimate(t_s, fc.inner.estimate)
+        readings = vehicle.status.sensors
+        if readings.present and self.recorder is not None:
+            self.recorder.raw_sensors(t_s, readings.raw)
 
     def _open(self, t_s: float) -> None:
         try:

@@ -45,7 +45,15 @@ from typing import BinaryIO
 import numba
 import numpy as np
 
-from autopilot.frames import body_rates_frd, enu_to_ned, euler_core_to_frd, quaternion_from_euler, yaw_ned_from_psi
+from autopilot.frames import (
+    GeodeticOrigin,
+    body_rates_frd,
+    enu_to_ned,
+    euler_core_to_frd,
+    quaternion_from_euler,
+    yaw_ned_from_psi,
+)
+from autopilot.logs.sensor_topics import SENSOR_TOPICS, SensorLog
 from autopilot.mavlink.dialect import Mode
 from quadwire.compiled import bound
 from quadwire.log_row import (
@@ -195,6 +203,9 @@ VEHICLE_LAND_DETECTED = _fixed("vehicle_land_detected", "bool freefall", "bool g
 PX4_TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, ACTUATOR_OUTPUTS,
               VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE_GROUNDTRUTH,
               VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH, VEHICLE_STATUS, VEHICLE_LAND_DETECTED)
+PX4_SENSOR_TOPICS = tuple(_fixed(name, *fields) for name, fields in SENSOR_TOPICS.items())
+"""The plant's raw sensors (`autopilot.logs.sensor_topics`): sensor_combined, sensor_gps,
+vehicle_gps_position, vehicle_air_data, vehicle_magnetometer; rows only with raw sensors."""
 
 # quadpilot's own, core frame: float32 at 50 Hz by default, double at every step in full
 # (QP_LOG_FULL 1: the paper's figures from a log to the bit).
@@ -744,12 +755,15 @@ class FlightRecorder:
             w.parameter(name, value, {"INT32": "int32_t", "REAL32": "float"}.get(ptype, ptype))
         ours = QUADPILOT_TOPICS_FULL if full_precision else QUADPILOT_TOPICS
         self._real = "<f8" if full_precision else "<f4"
-        topics = PX4_TOPICS + ours
+        topics = PX4_TOPICS + ours + PX4_SENSOR_TOPICS
         for topic in topics:
             w.add_topic(topic)
         self._id = {t.name: w.subscribe(t) for t in topics}
         w.flush()  # the definitions are on disk before the first row
         self.origin = origin or (math.nan, math.nan, math.nan)
+        geodetic = GeodeticOrigin(*origin) if origin is not None and all(map(math.isfinite, origin)) else None
+        self.sensor_log = SensorLog(w, {name: self._id[name] for name in SENSOR_TOPICS}, geodetic)
+        """The raw-sensor topics (`raw_sensors`)."""
         iv = LOG_INTERVAL_MS if intervals_ms is None else intervals_ms
         self._interval_us = {name: int(round(ms * 1e3)) for name, ms in iv.items() if ms > 0}
         self._last_q = {t.name: -1 for t in PX4_TOPICS[:7] + ours[:4]}
@@ -896,6 +910,10 @@ class FlightRecorder:
     @staticmethod
     def _us(t_s: float) -> int:
         return int(round(t_s * 1e6))
+
+    def raw_sensors(self, t_s: float, raw: np.ndarray) -> None:
+        """The plant's newest raw sensors (RAW_SENSOR_FIELDS, core frame) at a boundary (`SensorLog.write`)."""
+        self.sensor_log.write(t_s, raw)
 
     def estimate(self, t_s: float, z: np.ndarray) -> None:
         """The inner loop's estimate z^ = [x^ (6); d^ (3)] (e.g. at each outer step)."""
