@@ -1,0 +1,60 @@
+"""The same raw-sensor stream in every host: the split plant (`sitl up`, lockstep) publishes on
+`sitl/sensors` exactly what `sitl.sensors.SensorModel` computes from its ground truth, and the
+one-process SITL (`gcs_tools.standalone.make_simulation`, the embedded scenario backend's)
+measures the same bits for the same seed."""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from sitl_process import free_port
+from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
+
+from gcs_tools.standalone import make_simulation
+from quadwire import transport, wire
+from sitl.plant import vehicle_plant
+from sitl.sensors import vehicle_sensors
+
+SEED, DURATION = 5, 2.0
+
+
+def test_split_and_one_process_publish_the_same_sensor_stream(spawn):
+    port = transport.free_port_pair()
+    vehicle = f"s{port}"
+    keys = wire.Keys(vehicle)
+    got: dict[int, bytes] = {}
+    truth: dict[int, np.ndarray] = {}
+
+    def on_sensors(sample):
+        _run, k, raw = wire.decode_sensors(sample.payload.to_bytes())
+        got[k] = raw.tobytes()
+
+    def on_truth(sample):
+        _run, k0, rows = wire.decode_truth(sample.payload.to_bytes())
+        for i, row in enumerate(rows):
+            truth[k0 + i] = row[wire.TRUTH_STATE:wire.TRUTH_STATE + 12].copy()
+
+    with transport.open_session(transport.make_config(transport.observer_endpoints(port))) as session:
+        subs = [session.declare_subscriber(keys.sensors, on_sensors), session.declare_subscriber(keys.truth, on_truth)]
+        up = spawn([sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--port", str(port),
+                    "--vehicle", vehicle, "--seed", str(SEED), "--duration", str(DURATION), "--await-truth",
+                    "--gcs", f"127.0.0.1:{free_port()}", "--api", f"127.0.0.1:{free_port()}", "--no-log"])
+        assert up.wait(90) == 0, up.output
+        time.sleep(0.3)
+        del subs
+    n = int(round(DURATION / 1e-3))
+    assert len(got) > 0.9 * n, f"{len(got)} of {n} SENSORS messages"  # published with drop congestion
+    # The split plant's messages are SensorModel.update of its ground truth, step by step.
+    model = vehicle_sensors(vehicle_plant(SEED), SEED)
+    same = 0
+    for k in range(n):
+        raw = model.update(truth[k], k)
+        if k in got:
+            assert got[k] == raw.tobytes(), f"step {k}"
+            same += 1
+    # The one-process SITL (the vehicle at rest on the ground, as the split one here) measures the same.
+    sim = make_simulation(seed=SEED)
+    sim.run_steps(n)
+    assert sim.sensors.raw.tobytes() == got[n - 1]
+    print(f"{same} SENSORS messages of {n} steps checked to the bit")
