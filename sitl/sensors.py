@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from quadwire.compiled import bound
 from quadwire.signals import (
     R_ACCEL,
     R_EPH,
@@ -213,27 +214,22 @@ GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
 
 
 @numba.njit(cache=True)
-def _rotation(phi, theta, psi, R):
-    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world ENU (the thrust axis of eq. (2) is R[:, 2])."""
+def _rotation(phi, theta, psi):
+    """R = Rz(psi) Ry(theta) Rx(phi) row by row: body FLU -> world ENU (the thrust axis of eq.
+    (2) is its last column). A tuple: no allocation in the 1 kHz call."""
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    R[0, 0] = cpsi * cth
-    R[0, 1] = cpsi * sth * sphi - spsi * cphi
-    R[0, 2] = cpsi * sth * cphi + spsi * sphi
-    R[1, 0] = spsi * cth
-    R[1, 1] = spsi * sth * sphi + cpsi * cphi
-    R[1, 2] = spsi * sth * cphi - cpsi * sphi
-    R[2, 0] = -sth
-    R[2, 1] = cth * sphi
-    R[2, 2] = cth * cphi
+    return (cpsi * cth, cpsi * sth * sphi - spsi * cphi, cpsi * sth * cphi + spsi * sphi,
+            spsi * cth, spsi * sth * sphi + cpsi * cphi, spsi * sth * cphi - cpsi * sphi,
+            -sth, cth * sphi, cth * cphi)
 
 
 @numba.njit(cache=True)
 def _to_body(R, wx, wy, wz, out, at):
-    """out[at:at+3] = R^T w (world ENU -> body FLU)."""
+    """out[at:at+3] = R^T w (world ENU -> body FLU); R as `_rotation` gives it."""
     for i in range(3):
-        out[at + i] = R[0, i] * wx + R[1, i] * wy + R[2, i] * wz
+        out[at + i] = R[i] * wx + R[3 + i] * wy + R[6 + i] * wz
 
 
 @numba.njit(cache=True)
@@ -275,19 +271,19 @@ def _vector(out, at, mem, unit, noise, col, sig_x, sig_y, sig_z, garbage, wrong)
 
 
 @numba.njit(cache=True)
-def sensor_step(x, k, mem, noise, out):
+def sensor_step(mem, out, noise_block, row, x, k):
     """The raw sensors of step k from the true state x (`quadwire.signals.STATE_FIELDS`) into
     `out` (RAW_SENSOR_FIELDS), advancing the biases, drifts, Gauss-Markov states and the GNSS
-    latency ring in `mem`; `noise` is this step's N_NOISE standard normals.
+    latency ring in `mem`; row `row` of `noise_block` holds this step's N_NOISE standard normals.
 
     Values of a sensor that delivers no sample this step (its rate, OFF, SLOW, INTERMITTENT)
     or that is STUCK are left as they are in `out`; its t_* field says when it last sampled.
     """
+    noise = noise_block[row]
     Ts, g = mem[_C_TS], mem[_C_G]
     t = k * Ts
     valid = 0
-    R = np.empty((3, 3))
-    _rotation(x[6], x[7], x[8], R)
+    R = _rotation(x[6], x[7], x[8])
     # Bias random walk (every step, whatever the faults: the stream stays the step's).
     for i in range(3):
         mem[_S_B_GYRO + i] += mem[_C_WALK_GYRO] * math.sqrt(Ts) * noise[6 + i]
@@ -455,10 +451,17 @@ class SensorModel:
         mem[_S_B_ACC:_S_B_ACC + 3] = c.accel_bias * turn_on[3:]
         self.raw = np.full(len(RAW_SENSOR_FIELDS), np.nan)
         self.raw[R_VALID] = 0.0
-        self._noise = np.empty((0, N_NOISE))
-        self._row = 0
+        self._noise = np.empty((self.NOISE_BLOCK, N_NOISE))
+        self._row = self.NOISE_BLOCK  # drawn at the first update
         self._pending: list[tuple[float, int, int]] = []
         """Failures not yet due: (t_on, unit, failure), sorted by time."""
+        self._bind()
+
+    def _bind(self) -> None:
+        """The compiled step with this model's memory and output bound (`quadwire.compiled.bound`:
+        no dispatch per call); the noise block, its row, the state and k are each call's."""
+        self._step = bound(sensor_step, self.memory, self.raw,
+                           then=(np.zeros((1, N_NOISE)), 0, np.zeros(12), 0))
 
     def _every(self, rate: float) -> int:
         n = round(1.0 / (rate * self.Ts))
@@ -499,6 +502,7 @@ class SensorModel:
         current values (a STUCK sensor keeps them) and becomes `raw`."""
         out[:] = self.raw
         self.raw = out
+        self._bind()
 
     def warm_up(self) -> None:
         """Load the compiled step (a few hundred ms the first time) on a throwaway twin, with the
@@ -510,16 +514,21 @@ class SensorModel:
     def update(self, state: np.ndarray, k: int) -> np.ndarray:
         """The sensors of step k from the true state of step k; returns `raw` (updated in place)."""
         if self._pending:
-            while self._pending and self._pending[0][0] <= k * self.Ts + 1e-12:
-                _t, unit, failure = self._pending.pop(0)
-                self.memory[_F_TYPE + unit] = failure
-                self.memory[_F_K0 + unit] = k
-        if self._row >= len(self._noise):
+            self._due(k)
+        row = self._row
+        if row == self.NOISE_BLOCK:
             self._noise = self.rng.standard_normal((self.NOISE_BLOCK, N_NOISE))
-            self._row = 0
-        sensor_step(state, k, self.memory, self._noise[self._row], self.raw)
-        self._row += 1
+            row = 0
+        self._step(self._noise, row, state, k)
+        self._row = row + 1
         return self.raw
+
+    def _due(self, k: int) -> None:
+        """Failures whose time has come at step k act from it."""
+        while self._pending and self._pending[0][0] <= k * self.Ts + 1e-12:
+            _t, unit, failure = self._pending.pop(0)
+            self.memory[_F_TYPE + unit] = failure
+            self.memory[_F_K0 + unit] = k
 
 
 def vehicle_sensors(plant, seed: int, config: SensorConfig = SensorConfig()) -> SensorModel:
