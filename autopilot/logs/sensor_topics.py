@@ -13,27 +13,7 @@ from __future__ import annotations
 import math
 
 from autopilot import frames
-from quadwire.signals import (
-    R_ACCEL,
-    R_EPH,
-    R_EPV,
-    R_FIX_TYPE,
-    R_GNSS_POS,
-    R_GNSS_VEL,
-    R_GYRO,
-    R_MAG,
-    R_PRESSURE,
-    R_SATELLITES,
-    R_T_BARO,
-    R_T_GNSS,
-    R_T_IMU,
-    R_T_MAG,
-    R_TEMPERATURE,
-    R_VALID,
-    VALID_BARO,
-    VALID_GNSS,
-    VALID_MAG,
-)
+from quadwire import signals as sig
 
 __all__ = ["SENSOR_TOPICS", "SensorLog"]
 
@@ -82,7 +62,7 @@ class SensorLog:
         self.ids = ids
         self.origin = origin
         self.imu_dt_us = imu_dt_us
-        self._last = {R_T_GNSS: math.nan, R_T_BARO: math.nan, R_T_MAG: math.nan}
+        self._last = {sig.R_T_GNSS: math.nan, sig.R_T_BARO: math.nan, sig.R_T_MAG: math.nan}
 
     def _new(self, raw, t_field: int) -> bool:
         t = float(raw[t_field])
@@ -94,29 +74,34 @@ class SensorLog:
     def write(self, t_s: float, raw) -> None:
         """Rows of the raw sensors `raw` (RAW_SENSOR_FIELDS) at boundary time t_s [s]."""
         w, ids = self.writer, self.ids
-        valid = int(raw[R_VALID])
-        t_imu = float(raw[R_T_IMU])
+        valid = int(raw[sig.R_VALID])
+        t_imu = float(raw[sig.R_T_IMU])
         if t_imu == t_imu:
-            gyro = frames.flu_to_frd(float(raw[R_GYRO]), float(raw[R_GYRO + 1]), float(raw[R_GYRO + 2]))
-            acc = frames.flu_to_frd(float(raw[R_ACCEL]), float(raw[R_ACCEL + 1]), float(raw[R_ACCEL + 2]))
+            gyro = frames.flu_to_frd(*_triple(raw, sig.R_GYRO))
+            acc = frames.flu_to_frd(*_triple(raw, sig.R_ACCEL))
             w.write(ids["sensor_combined"], _us(t_imu), *gyro, self.imu_dt_us, 0, *acc, self.imu_dt_us)
-        if self._new(raw, R_T_GNSS) and self.origin is not None:
-            self._gps(raw, _us(t_s), bool(valid & VALID_GNSS))
-        if self._new(raw, R_T_BARO) and valid & VALID_BARO:
-            p, temp = float(raw[R_PRESSURE]), float(raw[R_TEMPERATURE])
+        if self._new(raw, sig.R_T_GNSS) and self.origin is not None:
+            self._gps(raw, _us(t_s), bool(valid & sig.VALID_GNSS))
+        if self._new(raw, sig.R_T_BARO) and valid & sig.VALID_BARO:
+            p, temp = float(raw[sig.R_PRESSURE]), float(raw[sig.R_TEMPERATURE])
             alt = (1.0 - (p / 101325.0) ** (1.0 / 5.25588)) / 2.25577e-5 if p > 0 else math.nan
-            w.write(ids["vehicle_air_data"], _us(t_s), _us(float(raw[R_T_BARO])), alt, temp, p,
+            w.write(ids["vehicle_air_data"], _us(t_s), _us(float(raw[sig.R_T_BARO])), alt, temp, p,
                     p / (_R_AIR * (temp + 273.15)))
-        if self._new(raw, R_T_MAG) and valid & VALID_MAG:
-            mag = frames.flu_to_frd(float(raw[R_MAG]), float(raw[R_MAG + 1]), float(raw[R_MAG + 2]))
-            w.write(ids["vehicle_magnetometer"], _us(t_s), _us(float(raw[R_T_MAG])), *mag)
+        if self._new(raw, sig.R_T_MAG) and valid & sig.VALID_MAG:
+            mag = frames.flu_to_frd(*_triple(raw, sig.R_MAG))
+            w.write(ids["vehicle_magnetometer"], _us(t_s), _us(float(raw[sig.R_T_MAG])), *mag)
 
     def _gps(self, raw, t_us: int, fix: bool) -> None:
-        x, y, z = (float(raw[R_GNSS_POS + i]) for i in range(3))
+        x, y, z = _triple(raw, sig.R_GNSS_POS)
         lat, lon, alt = self.origin.to_global(x, y, z)
-        vn, ve, vd = frames.enu_to_ned(float(raw[R_GNSS_VEL]), float(raw[R_GNSS_VEL + 1]), float(raw[R_GNSS_VEL + 2]))
-        row = (_us(float(raw[R_T_GNSS])), lat, lon, alt, alt, float(raw[R_EPH]), float(raw[R_EPV]),
-               math.hypot(vn, ve), vn, ve, vd, math.atan2(ve, vn), fix, int(raw[R_FIX_TYPE]) if fix else 0,
-               int(raw[R_SATELLITES]) if fix else 0)
+        vn, ve, vd = frames.enu_to_ned(*_triple(raw, sig.R_GNSS_VEL))
+        row = (_us(float(raw[sig.R_T_GNSS])), lat, lon, alt, alt, float(raw[sig.R_EPH]), float(raw[sig.R_EPV]),
+               math.hypot(vn, ve), vn, ve, vd, math.atan2(ve, vn), fix, int(raw[sig.R_FIX_TYPE]) if fix else 0,
+               int(raw[sig.R_SATELLITES]) if fix else 0)
         for name in ("sensor_gps", "vehicle_gps_position"):
             self.writer.write(self.ids[name], t_us, *row)
+
+
+def _triple(raw, at: int) -> tuple[float, float, float]:
+    """raw[at:at+3] as three floats (a vector of the raw sensors)."""
+    return float(raw[at]), float(raw[at + 1]), float(raw[at + 2])

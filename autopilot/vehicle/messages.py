@@ -22,21 +22,9 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
+from quadwire import signals as sig
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import (
-    R_ACCEL,
-    R_EPH,
-    R_EPV,
-    R_FIX_TYPE,
-    R_GNSS_POS,
-    R_GNSS_VEL,
-    R_GYRO,
-    R_MAG,
-    R_PRESSURE,
-    R_SATELLITES,
-    R_T_GNSS,
-    R_TEMPERATURE,
-    R_VALID,
     S_PHI,
     S_PSI,
     S_THETA,
@@ -46,10 +34,6 @@ from quadwire.signals import (
     S_X,
     S_Y,
     S_Z,
-    VALID_ACCEL,
-    VALID_BARO,
-    VALID_GYRO,
-    VALID_MAG,
 )
 
 __all__ = ["FLIGHT_SW_VERSION", "SENSORS", "VERSION", "MessageBuilder", "FlightRecord", "heartbeat_message",
@@ -113,6 +97,8 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL |
            M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL |
            M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS)
 """SYS_STATUS sensor bits present, enabled and (unless failed) healthy."""
+_HIGHRES_FIELDS = ((sig.VALID_ACCEL, 0x7), (sig.VALID_GYRO, 0x38), (sig.VALID_MAG, 0x1C0), (sig.VALID_BARO, 0x1A00))
+"""HIGHRES_IMU fields_updated bits of each raw sensor (acc, gyro, mag; abs pressure, pressure alt, temperature)."""
 CONTROL = (M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION |
            M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 """The bits a control failure clears (the loop that makes the rotor commands)."""
@@ -503,19 +489,19 @@ class MessageBuilder:
         the origin) and NED velocity at the fix's time."""
         r = readings.raw
         fix = readings.gnss_fix(t)
-        x, y, z = float(r[R_GNSS_POS]), float(r[R_GNSS_POS + 1]), float(r[R_GNSS_POS + 2])
+        x, y, z = _triple(r, sig.R_GNSS_POS)
         if not (fix and math.isfinite(x + y + z)):
             return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
                                                  65535, 0, 0, 0, 0, 0, 0, 0)
         lat, lon, alt = self.status.origin.to_global(x, y, z)
-        vn, ve, _vd = frames.enu_to_ned(float(r[R_GNSS_VEL]), float(r[R_GNSS_VEL + 1]), float(r[R_GNSS_VEL + 2]))
+        vn, ve, _vd = frames.enu_to_ned(*_triple(r, sig.R_GNSS_VEL))
         ground = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) if ground > 0.2 else 65535
-        eph, epv = (min(int(round(float(r[i]) * 100)), 65535) for i in (R_EPH, R_EPV))
+        eph, epv = (min(int(round(float(r[i]) * 100)), 65535) for i in (sig.R_EPH, sig.R_EPV))
         return M.MAVLink_gps_raw_int_message(
-            int(float(r[R_T_GNSS]) * 1e6), int(r[R_FIX_TYPE]), int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000)), eph, epv, int(round(ground * 100)), cog, int(r[R_SATELLITES]),
-            int(round(alt * 1000)), int(float(r[R_EPH]) * 1000), int(float(r[R_EPV]) * 1000), 300, 0, 0)
+            int(float(r[sig.R_T_GNSS]) * 1e6), int(r[sig.R_FIX_TYPE]), int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), eph, epv, int(round(ground * 100)), cog, int(r[sig.R_SATELLITES]),
+            int(round(alt * 1000)), int(float(r[sig.R_EPH]) * 1000), int(float(r[sig.R_EPV]) * 1000), 300, 0, 0)
 
     def _vfr_hud(self, mid, s, t, requested):
         """VFR_HUD: speeds [m/s], heading [deg], throttle [%] of twice the hover thrust."""
@@ -591,16 +577,16 @@ class MessageBuilder:
     def _raw_imu_values(r):
         """`_imu_values` of the plant's raw sensors (body FLU -> FRD); the pressure altitude of
         the ISA; fields_updated without the bits of sensors not valid (off, failed)."""
-        acc = frames.flu_to_frd(float(r[R_ACCEL]), float(r[R_ACCEL + 1]), float(r[R_ACCEL + 2]))
-        gyro = frames.flu_to_frd(float(r[R_GYRO]), float(r[R_GYRO + 1]), float(r[R_GYRO + 2]))
-        mag = frames.flu_to_frd(float(r[R_MAG]), float(r[R_MAG + 1]), float(r[R_MAG + 2]))
-        p = float(r[R_PRESSURE]) / 100.0
-        valid = int(r[R_VALID])
+        acc = frames.flu_to_frd(*_triple(r, sig.R_ACCEL))
+        gyro = frames.flu_to_frd(*_triple(r, sig.R_GYRO))
+        mag = frames.flu_to_frd(*_triple(r, sig.R_MAG))
+        p = float(r[sig.R_PRESSURE]) / 100.0
+        valid = int(r[sig.R_VALID])
         updated = 0
-        for bit, fields in ((VALID_ACCEL, 0x7), (VALID_GYRO, 0x38), (VALID_MAG, 0x1C0), (VALID_BARO, 0x1A00)):
+        for bit, fields in _HIGHRES_FIELDS:
             if valid & bit:
                 updated |= fields
-        return acc, gyro, mag, p, pressure_altitude(p), float(r[R_TEMPERATURE]), updated
+        return acc, gyro, mag, p, pressure_altitude(p), float(r[sig.R_TEMPERATURE]), updated
 
     def _highres_imu(self, mid, s, t, requested):
         """HIGHRES_IMU: see `_imu_values`."""
@@ -623,8 +609,8 @@ class MessageBuilder:
         readings = self.status.sensors
         if readings.present:
             r = readings.raw
-            p, temp = float(r[R_PRESSURE]) / 100.0, float(r[R_TEMPERATURE])
-            if not int(r[R_VALID]) & VALID_BARO or not math.isfinite(p + temp):
+            p, temp = float(r[sig.R_PRESSURE]) / 100.0, float(r[sig.R_TEMPERATURE])
+            if not int(r[sig.R_VALID]) & sig.VALID_BARO or not math.isfinite(p + temp):
                 return None  # no barometer to report (off)
         else:
             alt = self.status.origin.alt_m + float(s[S_Z])
@@ -723,3 +709,8 @@ def _rotate_to_body(q, v):
     r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
     return (r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz, r02 * vx + r12 * vy + r22 * vz)
+
+
+def _triple(raw, at: int) -> tuple[float, float, float]:
+    """raw[at:at+3] as three floats (a vector of the raw sensors)."""
+    return float(raw[at]), float(raw[at + 1]), float(raw[at + 2])

@@ -15,29 +15,18 @@ import math
 import numpy as np
 
 from autopilot.mavlink.dialect import mavlink2 as M
-from quadwire.signals import (
-    R_T_BARO,
-    R_T_GNSS,
-    R_T_IMU,
-    R_T_MAG,
-    R_VALID,
-    RAW_SENSOR_FIELDS,
-    VALID_ACCEL,
-    VALID_BARO,
-    VALID_GNSS,
-    VALID_GYRO,
-    VALID_MAG,
-)
+from quadwire import signals as sig
+from quadwire.signals import RAW_SENSOR_FIELDS
 
 __all__ = ["SensorReadings", "SYS_STATUS_BITS", "TIMEOUT_S"]
 
-SYS_STATUS_BITS = ((VALID_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, R_T_IMU),
-                   (VALID_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, R_T_IMU),
-                   (VALID_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG, R_T_MAG),
-                   (VALID_BARO, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, R_T_BARO),
-                   (VALID_GNSS, M.MAV_SYS_STATUS_SENSOR_GPS, R_T_GNSS))
+SYS_STATUS_BITS = ((sig.VALID_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, sig.R_T_IMU),
+                   (sig.VALID_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, sig.R_T_IMU),
+                   (sig.VALID_MAG, M.MAV_SYS_STATUS_SENSOR_3D_MAG, sig.R_T_MAG),
+                   (sig.VALID_BARO, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, sig.R_T_BARO),
+                   (sig.VALID_GNSS, M.MAV_SYS_STATUS_SENSOR_GPS, sig.R_T_GNSS))
 """(valid bit, SYS_STATUS sensor bit, time field) of each raw sensor."""
-TIMEOUT_S = {R_T_IMU: 0.1, R_T_MAG: 0.5, R_T_BARO: 0.5, R_T_GNSS: 1.0}
+TIMEOUT_S = {sig.R_T_IMU: 0.1, sig.R_T_MAG: 0.5, sig.R_T_BARO: 0.5, sig.R_T_GNSS: 1.0}
 """A sensor whose newest sample is older than this [s, simulation time] is unhealthy (GNSS:
 latency included)."""
 
@@ -57,7 +46,7 @@ class SensorReadings:
 
     def __init__(self):
         self.raw = np.full(len(RAW_SENSOR_FIELDS), math.nan)
-        self.raw[R_VALID] = 0.0
+        self.raw[sig.R_VALID] = 0.0
         self.k = -1
         self.received = 0
 
@@ -76,7 +65,7 @@ class SensorReadings:
 
     def current(self, bit: int, t_field: int, t: float) -> bool:
         """Sensor `bit` valid in the newest message and its sample at most TIMEOUT_S old at time t [s]."""
-        if not int(self.raw[R_VALID]) & bit:
+        if not int(self.raw[sig.R_VALID]) & bit:
             return False
         t_sample = self.raw[t_field]
         return t_sample == t_sample and t - t_sample <= TIMEOUT_S[t_field]
@@ -91,4 +80,4 @@ class SensorReadings:
 
     def gnss_fix(self, t: float) -> bool:
         """The GNSS has a current fix at time t [s] (GPS_RAW_INT reports NO_FIX otherwise)."""
-        return self.current(VALID_GNSS, R_T_GNSS, t)
+        return self.current(sig.VALID_GNSS, sig.R_T_GNSS, t)

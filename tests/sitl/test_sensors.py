@@ -8,27 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from quadwire.signals import (
-    R_ACCEL,
-    R_FIX_TYPE,
-    R_GNSS_POS,
-    R_GNSS_VEL,
-    R_GYRO,
-    R_MAG,
-    R_PRESSURE,
-    R_SATELLITES,
-    R_T_BARO,
-    R_T_GNSS,
-    R_T_IMU,
-    R_T_MAG,
-    R_TEMPERATURE,
-    R_VALID,
-    VALID_ACCEL,
-    VALID_BARO,
-    VALID_GNSS,
-    VALID_GYRO,
-    VALID_MAG,
-)
+from quadwire import signals as sig
 from quadwire.wire import SensorFailure as F
 from quadwire.wire import SensorUnit as U
 from sitl.plant import Plant, PlantConfig
@@ -67,7 +47,7 @@ def test_isa_closed_form():
 def test_imu_white_noise_matches_the_configured_variances():
     cfg = SensorConfig(**QUIET)
     rows = run(SensorModel(cfg, seed=3), 200_000)[1:]
-    gyro, acc = rows[:, R_GYRO:R_GYRO + 3], rows[:, R_ACCEL:R_ACCEL + 3]
+    gyro, acc = rows[:, sig.R_GYRO:sig.R_GYRO + 3], rows[:, sig.R_ACCEL:sig.R_ACCEL + 3]
     # 200k samples: the variance's relative standard error is sqrt(2/n) = 0.3 %.
     np.testing.assert_allclose(gyro.var(axis=0), cfg.gyro_noise ** 2, rtol=0.02)
     np.testing.assert_allclose(acc.var(axis=0), [cfg.accel_noise_xy ** 2] * 2 + [cfg.accel_noise_z ** 2], rtol=0.02)
@@ -79,19 +59,19 @@ def test_imu_white_noise_matches_the_configured_variances():
 def test_mag_and_baro_noise_and_isa_mean():
     cfg = SensorConfig(**QUIET)
     rows = run(SensorModel(cfg, seed=4), 100_000)
-    mag = rows[::10, R_MAG:R_MAG + 3]  # 100 Hz: one new sample every 10 steps
-    baro = rows[::20, R_PRESSURE]  # 50 Hz
+    mag = rows[::10, sig.R_MAG:sig.R_MAG + 3]  # 100 Hz: one new sample every 10 steps
+    baro = rows[::20, sig.R_PRESSURE]  # 50 Hz
     np.testing.assert_allclose(mag.var(axis=0), cfg.mag_noise ** 2, rtol=0.05)
     assert baro.var() == pytest.approx(cfg.baro_noise ** 2, rel=0.05)
     assert baro.mean() == pytest.approx(isa_pressure(cfg.origin_alt_m), abs=4 * cfg.baro_noise / math.sqrt(len(baro)))
-    assert rows[-1, R_TEMPERATURE] == pytest.approx(isa_temperature(cfg.origin_alt_m) - 273.15)
+    assert rows[-1, sig.R_TEMPERATURE] == pytest.approx(isa_temperature(cfg.origin_alt_m) - 273.15)
 
 
 def test_bias_walk_grows_as_the_square_root_of_time():
     cfg = SensorConfig(gyro_noise=0.0, accel_noise_xy=0.0, accel_noise_z=0.0, gyro_bias=0.0, accel_bias=0.0)
     n = 400_000  # 400 s
     rows = run(SensorModel(cfg, seed=5), n)
-    bias = rows[:, R_GYRO:R_GYRO + 3]
+    bias = rows[:, sig.R_GYRO:sig.R_GYRO + 3]
     stds = []
     for tau_s in (1.0, 4.0):
         step = int(tau_s * 1000)
@@ -104,8 +84,8 @@ def test_bias_walk_grows_as_the_square_root_of_time():
 
 def test_turn_on_bias_is_drawn_once_per_seed():
     cfg = SensorConfig(gyro_noise=0.0, gyro_bias_walk=0.0)
-    a = run(SensorModel(cfg, seed=6), 10)[:, R_GYRO]
-    b = run(SensorModel(cfg, seed=7), 10)[:, R_GYRO]
+    a = run(SensorModel(cfg, seed=6), 10)[:, sig.R_GYRO]
+    b = run(SensorModel(cfg, seed=7), 10)[:, sig.R_GYRO]
     assert np.all(a == a[0]) and a[0] != b[0] and abs(a[0]) < 5 * cfg.gyro_bias
 
 
@@ -131,14 +111,14 @@ def test_gyro_and_mag_in_the_body_frame():
     x[8] = math.pi / 2
     raw = run(SensorModel(cfg), 1, x)[-1]
     n, e, d = MAG_NED_GAUSS
-    np.testing.assert_allclose(raw[R_MAG:R_MAG + 3], [n, -e, -d], atol=1e-12)
+    np.testing.assert_allclose(raw[sig.R_MAG:sig.R_MAG + 3], [n, -e, -d], atol=1e-12)
     # Euler rates -> body rates (ZYX kinematics), at phi = 0.2, theta = -0.1.
     x = np.array([0, 0, 0, 0, 0, 0, 0.2, -0.1, 0.3, 0.5, -0.4, 0.7])
     raw = run(SensorModel(cfg), 1, x)[-1]
     p = 0.5 - 0.7 * math.sin(-0.1)
     q = -0.4 * math.cos(0.2) + 0.7 * math.sin(0.2) * math.cos(-0.1)
     r = 0.4 * math.sin(0.2) + 0.7 * math.cos(0.2) * math.cos(-0.1)
-    np.testing.assert_allclose(raw[R_GYRO:R_GYRO + 3], [p, q, r], atol=1e-12)
+    np.testing.assert_allclose(raw[sig.R_GYRO:sig.R_GYRO + 3], [p, q, r], atol=1e-12)
 
 
 def test_accelerometer_reads_the_acceleration_of_the_last_step():
@@ -148,7 +128,7 @@ def test_accelerometer_reads_the_acceleration_of_the_last_step():
     model.update(x, 0)
     x[3] = 0.002  # +2 m/s^2 East over one 1 ms step, level, nose East (psi = 0: FLU forward = East)
     raw = model.update(x, 1)
-    np.testing.assert_allclose(raw[R_ACCEL:R_ACCEL + 3], [2.0, 0.0, G], atol=1e-9)
+    np.testing.assert_allclose(raw[sig.R_ACCEL:sig.R_ACCEL + 3], [2.0, 0.0, G], atol=1e-9)
 
 
 def test_gnss_rate_latency_and_markov_noise():
@@ -162,21 +142,21 @@ def test_gnss_rate_latency_and_markov_noise():
         return x
 
     rows = run(SensorModel(quiet), 3000, moving=moving)
-    t_fix = rows[:, R_T_GNSS]
-    assert np.isnan(t_fix[99]) and rows[99, R_FIX_TYPE] == 0  # nothing before the first fix's latency
-    assert t_fix[100] == 0.0 and rows[100, R_FIX_TYPE] == 3 and rows[100, R_SATELLITES] == 10
+    t_fix = rows[:, sig.R_T_GNSS]
+    assert np.isnan(t_fix[99]) and rows[99, sig.R_FIX_TYPE] == 0  # nothing before the first fix's latency
+    assert t_fix[100] == 0.0 and rows[100, sig.R_FIX_TYPE] == 3 and rows[100, sig.R_SATELLITES] == 10
     new = np.flatnonzero(np.diff(np.nan_to_num(t_fix, nan=-1.0)) != 0) + 1
     np.testing.assert_array_equal(np.diff(new), 125)  # 8 Hz
     k = new[5]
     assert k * 1e-3 - t_fix[k] == pytest.approx(cfg.gnss_latency)  # 100 ms latency
-    assert rows[k, R_GNSS_POS] == pytest.approx(v * t_fix[k])  # the position when measured
+    assert rows[k, sig.R_GNSS_POS] == pytest.approx(v * t_fix[k])  # the position when measured
     # Gauss-Markov: stationary variance sigma^2 / (1 - a^2) per axis, down 1.5x (position).
     rows = run(SensorModel(cfg, seed=8), 1_000_000)
     fixes = rows[100::125]
-    pos = fixes[:, R_GNSS_POS:R_GNSS_POS + 3]
+    pos = fixes[:, sig.R_GNSS_POS:sig.R_GNSS_POS + 3]
     var = cfg.gnss_pos_noise ** 2 / (1 - cfg.gnss_pos_markov ** 2)
     np.testing.assert_allclose(pos.var(axis=0), [var, var, 2.25 * var], rtol=0.12)
-    vel = fixes[:, R_GNSS_VEL:R_GNSS_VEL + 3]
+    vel = fixes[:, sig.R_GNSS_VEL:sig.R_GNSS_VEL + 3]
     vvar = cfg.gnss_vel_noise ** 2 / (1 - cfg.gnss_vel_markov ** 2)
     np.testing.assert_allclose(vel.var(axis=0), [vvar, vvar, 1.44 * vvar], rtol=0.12)
 
@@ -191,21 +171,21 @@ def _with_failure(unit, failure, n_before=1000, n_after=2000, cfg=SensorConfig()
 
 
 @pytest.mark.parametrize("unit, cols, bit, t_col", [
-    (U.GYRO, slice(R_GYRO, R_GYRO + 3), VALID_GYRO, R_T_IMU),
-    (U.MAG, slice(R_MAG, R_MAG + 3), VALID_MAG, R_T_MAG),
-    (U.BARO, slice(R_PRESSURE, R_PRESSURE + 1), VALID_BARO, R_T_BARO),
-    (U.GPS, slice(R_GNSS_POS, R_GNSS_POS + 3), VALID_GNSS, R_T_GNSS),
+    (U.GYRO, slice(sig.R_GYRO, sig.R_GYRO + 3), sig.VALID_GYRO, sig.R_T_IMU),
+    (U.MAG, slice(sig.R_MAG, sig.R_MAG + 3), sig.VALID_MAG, sig.R_T_MAG),
+    (U.BARO, slice(sig.R_PRESSURE, sig.R_PRESSURE + 1), sig.VALID_BARO, sig.R_T_BARO),
+    (U.GPS, slice(sig.R_GNSS_POS, sig.R_GNSS_POS + 3), sig.VALID_GNSS, sig.R_T_GNSS),
 ])
 def test_off_stuck_and_ok(unit, cols, bit, t_col):
     before, after, model = _with_failure(unit, F.OFF)
-    assert int(before[-1, R_VALID]) & bit and not int(after[-1, R_VALID]) & bit
+    assert int(before[-1, sig.R_VALID]) & bit and not int(after[-1, sig.R_VALID]) & bit
     if unit == U.GPS:
-        assert after[-1, R_FIX_TYPE] == 0 and after[-1, R_SATELLITES] == 0
+        assert after[-1, sig.R_FIX_TYPE] == 0 and after[-1, sig.R_SATELLITES] == 0
     elif unit != U.GYRO:
         assert after[-1, t_col] == after[0, t_col]  # no new samples
     before, after, model = _with_failure(unit, F.STUCK)
     np.testing.assert_array_equal(after[-1, cols], before[-1, cols])
-    assert int(after[-1, R_VALID]) & bit and after[-1, t_col] > before[-1, t_col]  # still arriving
+    assert int(after[-1, sig.R_VALID]) & bit and after[-1, t_col] > before[-1, t_col]  # still arriving
     model.inject(unit, F.OK, 3000)
     again = run(model, 500, k0=3000)
     assert not np.array_equal(again[-1, cols], before[-1, cols])
@@ -213,21 +193,21 @@ def test_off_stuck_and_ok(unit, cols, bit, t_col):
 
 def test_garbage_wrong_slow_intermittent_delayed():
     _b, after, _m = _with_failure(U.ACCEL, F.GARBAGE)
-    assert after[:, R_ACCEL:R_ACCEL + 3].std() > 10.0  # 50 m/s^2 junk, not 0.006 of noise
+    assert after[:, sig.R_ACCEL:sig.R_ACCEL + 3].std() > 10.0  # 50 m/s^2 junk, not 0.006 of noise
     before, after, _m = _with_failure(U.BARO, F.WRONG, cfg=SensorConfig(baro_noise=0.0))
-    assert after[-1, R_PRESSURE] - before[-1, R_PRESSURE] == pytest.approx(1200.0)
+    assert after[-1, sig.R_PRESSURE] - before[-1, sig.R_PRESSURE] == pytest.approx(1200.0)
     before, after, _m = _with_failure(U.GPS, F.WRONG, cfg=SensorConfig(gnss_pos_noise=0.0, gnss_vel_noise=0.0))
-    assert after[-1, R_GNSS_POS + 2] == pytest.approx(100.0)  # +100 m altitude, as PX4's
-    assert after[-1, R_GNSS_VEL + 1] == pytest.approx(5.0)  # +5 m/s North
+    assert after[-1, sig.R_GNSS_POS + 2] == pytest.approx(100.0)  # +100 m altitude, as PX4's
+    assert after[-1, sig.R_GNSS_VEL + 1] == pytest.approx(5.0)  # +5 m/s North
     _b, after, _m = _with_failure(U.GYRO, F.SLOW)
-    changes = np.flatnonzero(np.diff(after[:, R_GYRO]) != 0)
+    changes = np.flatnonzero(np.diff(after[:, sig.R_GYRO]) != 0)
     np.testing.assert_array_equal(np.diff(changes), 10)  # 100 Hz instead of 1 kHz
     _b, after, _m = _with_failure(U.MAG, F.INTERMITTENT, n_after=2000)
-    valid = after[:, R_VALID].astype(int) & VALID_MAG
+    valid = after[:, sig.R_VALID].astype(int) & sig.VALID_MAG
     assert valid[:500].all() and not valid[500:1000].any() and valid[1000:1500].all()
     _b, after, _m = _with_failure(U.GPS, F.DELAYED, n_after=3000)
     k = 1000 + 2999
-    assert k * 1e-3 - after[-1, R_T_GNSS] >= 0.1 + DELAYED_S - 1e-9
+    assert k * 1e-3 - after[-1, sig.R_T_GNSS] >= 0.1 + DELAYED_S - 1e-9
 
 
 def test_delayed_is_a_gnss_failure_only():
@@ -239,6 +219,6 @@ def test_a_failure_from_a_later_time():
     model = SensorModel()
     model.inject(U.BARO, F.OFF, 0, t_on=0.5)
     rows = run(model, 1000)
-    assert int(rows[499, R_VALID]) & VALID_BARO and not int(rows[500, R_VALID]) & VALID_BARO
+    assert int(rows[499, sig.R_VALID]) & sig.VALID_BARO and not int(rows[500, sig.R_VALID]) & sig.VALID_BARO
     assert model.failure(U.BARO) == F.OFF
-    assert int(rows[-1, R_VALID]) & VALID_ACCEL
+    assert int(rows[-1, sig.R_VALID]) & sig.VALID_ACCEL
