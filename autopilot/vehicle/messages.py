@@ -484,14 +484,14 @@ class MessageBuilder:
             cog, 12, int(round(alt * 1000)), 300, 500, 100, 0, 0)
 
     def _gnss_raw(self, readings, t: float):
-        """GPS_RAW_INT of the plant's GNSS: its fix type (NO_FIX once it is off, failed or silent
+        """GPS_RAW_INT of the plant's GNSS: its fix type (0, NO_GPS, once it is off, failed or silent
         for `sensor_readings.TIMEOUT_S`), satellites, eph / epv [cm], position (geodetic about
         the origin) and NED velocity at the fix's time."""
         r = readings.raw
         fix = readings.gnss_fix(t)
         x, y, z = _triple(r, sig.R_GNSS_POS)
         if not (fix and math.isfinite(x + y + z)):
-            return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
+            return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 0,
                                                  65535, 0, 0, 0, 0, 0, 0, 0)
         lat, lon, alt = self.status.origin.to_global(x, y, z)
         vn, ve, _vd = frames.enu_to_ned(*_triple(r, sig.R_GNSS_VEL))

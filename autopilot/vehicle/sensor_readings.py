@@ -79,5 +79,6 @@ class SensorReadings:
         return out
 
     def gnss_fix(self, t: float) -> bool:
-        """The GNSS has a current fix at time t [s] (GPS_RAW_INT reports NO_FIX otherwise)."""
+        """The GNSS has a current fix at time t [s] (GPS_RAW_INT reports fix_type 0, NO_GPS, otherwise:
+        nothing comes from the receiver, as PX4 has no sensor_gps then)."""
         return self.current(sig.VALID_GNSS, sig.R_T_GNSS, t)

@@ -32,15 +32,15 @@ def test_gps_off_over_mavlink_gives_no_fix_in_gps_raw_int(spawn):
         assert st.onboard_control_sensors_present & GPS
         ack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        lost = gcs.recv("GPS_RAW_INT", lambda m: m.fix_type == M.GPS_FIX_TYPE_NO_FIX, 10)
-        assert lost.satellites_visible == 0
+        lost = gcs.recv("GPS_RAW_INT", lambda m: m.fix_type == M.GPS_FIX_TYPE_NO_GPS, 10)
+        assert lost.fix_type == 0 and lost.satellites_visible == 0
         st = gcs.recv("SYS_STATUS", lambda m: not m.onboard_control_sensors_health & GPS, 10)
         assert st.onboard_control_sensors_present & GPS  # present, not healthy
         # Not yet back: every GPS_RAW_INT for the next second of simulation says no fix.
         t_end = _sim_s(lost) + 1.0
         while True:
             m = gcs.recv("GPS_RAW_INT", timeout=10)
-            assert m.fix_type == M.GPS_FIX_TYPE_NO_FIX
+            assert m.fix_type == M.GPS_FIX_TYPE_NO_GPS
             if _sim_s(m) > t_end:
                 break
         ack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0)

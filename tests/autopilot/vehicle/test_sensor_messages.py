@@ -77,7 +77,7 @@ def test_gps_off_then_ok_in_gps_raw_int_and_sys_status():
         == M.MAV_RESULT_ACCEPTED
     d.run(1.2)  # SYS_STATUS at 1 Hz
     after = [m for m in d.out[n:] if m.get_type() == "GPS_RAW_INT"]
-    assert after[-1].fix_type == M.GPS_FIX_TYPE_NO_FIX and after[-1].satellites_visible == 0
+    assert after[-1].fix_type == M.GPS_FIX_TYPE_NO_GPS and after[-1].satellites_visible == 0
     st = [m for m in d.out[n:] if m.get_type() == "SYS_STATUS"][-1]
     assert st.onboard_control_sensors_present & GPS and not st.onboard_control_sensors_health & GPS
     assert _ack(d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0)) \
