@@ -280,15 +280,25 @@ def sensor_step(mem, out, noise_block, row, x, k):
     or that is STUCK are left as they are in `out`; its t_* field says when it last sampled.
     """
     noise = noise_block[row]
-    Ts, g = mem[_C_TS], mem[_C_G]
-    t = k * Ts
-    valid = 0
+    t = k * mem[_C_TS]
     R = _rotation(x[6], x[7], x[8])
-    # Bias random walk (every step, whatever the faults: the stream stays the step's).
+    valid = _imu(mem, out, noise, x, k, t, R)
+    valid |= _mag(mem, out, noise, k, t, R)
+    valid |= _baro(mem, out, noise, x, k, t)
+    valid |= _gnss(x, k, t, mem, noise, out)
+    out[R_VALID] = valid
+
+
+@numba.njit(cache=True)
+def _imu(mem, out, noise, x, k, t, R):
+    """Gyro (ZYX kinematics: Euler rates -> body rates) and accelerometer (the specific force of
+    the last step, rotated into the body), each with its bias; the biases walk every step
+    (whatever the faults: the stream stays the step's). Returns their VALID_* bits."""
+    Ts, g = mem[_C_TS], mem[_C_G]
     for i in range(3):
         mem[_S_B_GYRO + i] += mem[_C_WALK_GYRO] * math.sqrt(Ts) * noise[6 + i]
         mem[_S_B_ACC + i] += mem[_C_WALK_ACC] * math.sqrt(Ts) * noise[9 + i]
-    # IMU: gyro
+    valid = 0
     if _sampling(mem, GYRO, k, 1):
         if int(mem[_F_TYPE + GYRO]) != STUCK:
             sphi, cphi = math.sin(x[6]), math.cos(x[6])
@@ -301,7 +311,6 @@ def sensor_step(mem, out, noise_block, row, x, k):
         out[R_T_IMU] = t
     if _alive(mem, GYRO, k):
         valid |= 1
-    # IMU: accelerometer, the specific force of the last step
     if mem[_S_HAVE_PREV] != 0.0:
         ax = (x[3] - mem[_S_V_PREV]) / Ts
         ay = (x[4] - mem[_S_V_PREV + 1]) / Ts
@@ -321,7 +330,12 @@ def sensor_step(mem, out, noise_block, row, x, k):
         out[R_T_IMU] = t
     if _alive(mem, ACCEL, k):
         valid |= 2
-    # magnetometer
+    return valid
+
+
+@numba.njit(cache=True)
+def _mag(mem, out, noise, k, t, R):
+    """Magnetometer: the Earth field rotated into the body, at its rate; returns VALID_MAG or 0."""
     if _sampling(mem, MAG, k, int(mem[_C_EVERY_MAG])):
         if int(mem[_F_TYPE + MAG]) != STUCK:
             _to_body(R, mem[_C_FIELD], mem[_C_FIELD + 1], mem[_C_FIELD + 2], out, R_MAG)
@@ -329,8 +343,14 @@ def sensor_step(mem, out, noise_block, row, x, k):
             _vector(out, R_MAG, mem, MAG, noise, 12, s, s, s, GARBAGE_SCALE[2], WRONG_OFFSET[2])
         out[R_T_MAG] = t
     if _alive(mem, MAG, k) and out[R_T_MAG] == out[R_T_MAG]:  # sampled, and current between samples
-        valid |= 4
-    # barometer
+        return 4
+    return 0
+
+
+@numba.njit(cache=True)
+def _baro(mem, out, noise, x, k, t):
+    """Barometer: ISA pressure at the true altitude AMSL, noise and drift, at its rate; ISA
+    temperature; returns VALID_BARO or 0."""
     if _sampling(mem, BARO, k, int(mem[_C_EVERY_BARO])):
         f = int(mem[_F_TYPE + BARO])
         if f != STUCK:
@@ -346,9 +366,8 @@ def sensor_step(mem, out, noise_block, row, x, k):
             out[R_TEMPERATURE] = ISA_T0 - ISA_LAPSE * alt - 273.15
         out[R_T_BARO] = t
     if _alive(mem, BARO, k) and out[R_T_BARO] == out[R_T_BARO]:
-        valid |= 8
-    valid |= _gnss(x, k, t, mem, noise, out)
-    out[R_VALID] = valid
+        return 8
+    return 0
 
 
 @numba.njit(cache=True)
