@@ -124,6 +124,14 @@ classify_py = classify.py_func
 dispatch (~0.3 us) on every call of the compiled one."""
 
 
+COMPILED_FOR_WIRE_VERSION = 5
+"""The wire version this file's compiled functions were last edited for. numba freezes
+`wire.WIRE_VERSION` into their machine code and keys its on-disk cache on this file's
+modification time only, so a version bump in `quadwire/wire.py` alone leaves a cache that
+refuses every message of the new version (a lockstep flight then hangs at step 0): bump this
+constant with it (tests/quadwire/test_wire.py checks they agree), which edits this file."""
+
+
 @numba.njit(cache=True)
 def header_sync(msg, msg_type, size, run_id, expected, key):
     """`classify` of a message in place (uint8 array), or NOT_THIS_TYPE if it is not a

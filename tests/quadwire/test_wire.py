@@ -35,6 +35,9 @@ def test_header_layout():
     version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
     assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
     assert wire.WIRE_VERSION == 5
+    # numba's cache of step_sync is keyed on that file only: a version bump must edit it too.
+    from quadwire import step_sync
+    assert step_sync.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
     assert wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN) == (0xDEADBEEF, 123456789012)
     assert (wire.OFF_VERSION, wire.OFF_TYPE, wire.OFF_FLAGS, wire.OFF_RUN, wire.OFF_K, wire.OFF_TAG,
             wire.OFF_PAYLOAD) == (0, 1, 2, 4, 8, 16, 24)
