@@ -162,6 +162,12 @@ def _declare(name: str, default: float, lo: float, hi: float, unit: str, descrip
     return Param(spec)
 
 
+def _fixed(name: str, value: float, unit: str, why: str, type: str = INT32) -> Param:
+    """A PX4 parameter quadpilot has at one value only (range [value, value]); `why` says what
+    quadpilot does, and a set of another value is refused with it."""
+    return _declare(name, value, value, value, unit, f"fixed at {value:g}: {why}", type)
+
+
 _EKF = PAPER_GAINS["ekf_lqr_surveillance"]
 
 # -- the declarations: each is the parameter's handle (`Param`), read as ``params[P.NAME]`` ------
@@ -236,8 +242,30 @@ COM_OF_LOSS_T = _declare("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-poi
 COM_OBL_ACT = _declare("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32)
 QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
                           "Sensor-sample loss timeout (simulation time); then land")
-SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 1, 0, 1, "",
-                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command", INT32)
+SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
+                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
+                          "DENIED, and MAVSDK reports DISABLED)", INT32)
+# -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------
+# Each one acts as in PX4, or is fixed at the one value that says what quadpilot does: a set to
+# any other value is refused with the current PARAM_VALUE and a STATUSTEXT naming the reason
+# (never accepted and ignored). An unknown name gets PARAM_ERROR (DOES_NOT_EXIST).
+COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
+                          "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
+                          "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
+COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
+EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
+SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
+MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
+CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "
+                         "estimates the fault)")
+FD_ACT_EN = _fixed("FD_ACT_EN", 0, "", "no ESC telemetry to detect a motor failure (QP_SAT_TTRI reports a fault "
+                   "beyond rotor authority)")
+MPC_XY_P = _fixed("MPC_XY_P", 0.95, "1/s", "the position loop is eq. (12), gains QP_POS_P / QP_POS_I with QP_GAINS 1",
+                  REAL32)
+RTL_TYPE = _fixed("RTL_TYPE", 0, "", "return straight to home (no rally points, no mission landing)")
+RTL_APPR_FORCE = _fixed("RTL_APPR_FORCE", 0, "", "no rally-point approaches")
+MIS_TKO_LAND_REQ = _fixed("MIS_TKO_LAND_REQ", 0, "", "no mission take-off / landing requirement")
+
 FD_FAIL_R = _declare("FD_FAIL_R", 60.0, 60.0, 180.0, "deg", "Failure detector: roll beyond this is an attitude failure")
 FD_FAIL_P = _declare("FD_FAIL_P", 60.0, 60.0, 180.0, "deg",
                      "Failure detector: pitch beyond this is an attitude failure")
@@ -413,6 +441,9 @@ class ParameterRegistry:
             # The float32 it was read as, written back: the exact value stays.
             return SetResult(SetStatus.OK, self._values[i], f"{name} = {self._values[i]:.9g}")
         lo, hi = self._coerce(spec, spec.min), self._coerce(spec, spec.max)
+        if lo == hi and coerced != lo:
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name} {spec.description}")
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())

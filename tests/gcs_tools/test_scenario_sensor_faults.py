@@ -12,6 +12,7 @@ from gcs_tools.scenario_tests.schema import ScenarioFileError, parse_text
 HOVER = """\
 name: sensor_faults_hover
 duration: 14
+vehicle: {params: {SYS_FAILURE_EN: 1}}
 plant: {sensors: %s}
 timeline:
   - {at: 1.0, do: arm}

@@ -20,7 +20,7 @@ def _sim_s(m) -> float:
 def test_gps_off_over_mavlink_gives_no_fix_in_gps_raw_int(spawn):
     gcs_port, api_port = free_port(), free_port()
     gcs = GroundStation(gcs_port)
-    up = spawn(sitl_up(gcs_port, api_port, speed="2"))
+    up = spawn(sitl_up(gcs_port, api_port, "--param", "SYS_FAILURE_EN=1", speed="2"))
     try:
         gcs.connect(START_TIMEOUT)
         gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SCALED_PRESSURE, 1e5)

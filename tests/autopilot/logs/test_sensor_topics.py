@@ -10,6 +10,7 @@ from pyulog import ULog
 
 from autopilot.logs.log_store import attach_flight_logs
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.parameters import ParameterRegistry
 from gcs_tools.standalone import make_simulation
 from sitl.sensors import isa_pressure
 
@@ -22,7 +23,7 @@ class NoEndpoint:
 def ulog(tmp_path_factory):
     """Armed on the ground at 0.5 s, GPS off from 1.5 s, 2.5 s logged."""
     root = tmp_path_factory.mktemp("logs")
-    sim = make_simulation(seed=2)
+    sim = make_simulation(ParameterRegistry(overrides={"SYS_FAILURE_EN": 1}), seed=2)
     sim.logger = attach_flight_logs(sim.vehicle, NoEndpoint(), root, 0.0)
     for b in range(300):
         if b == 50:

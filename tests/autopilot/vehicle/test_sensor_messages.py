@@ -67,8 +67,11 @@ def _ack(replies, cmd=M.MAV_CMD_INJECT_FAILURE):
     return next(m for m in replies if m.get_type() == "COMMAND_ACK" and m.command == cmd).result
 
 
+ENABLED = {"SYS_FAILURE_EN": 1}  # PX4's default is 0: injection refused
+
+
 def test_gps_off_then_ok_in_gps_raw_int_and_sys_status():
-    d = Driver()
+    d = Driver(params=ENABLED)
     _stream(d, M.MAVLINK_MSG_ID_GPS_RAW_INT, 10.0)
     d.run(1.0)
     assert d.of_type("GPS_RAW_INT")[-1].fix_type == M.GPS_FIX_TYPE_3D_FIX
@@ -87,7 +90,7 @@ def test_gps_off_then_ok_in_gps_raw_int_and_sys_status():
 
 
 def test_baro_stuck_and_gyro_garbage_show_in_the_stream():
-    d = Driver()
+    d = Driver(params=ENABLED)
     for mid in (M.MAVLINK_MSG_ID_SCALED_PRESSURE, M.MAVLINK_MSG_ID_HIGHRES_IMU):
         _stream(d, mid)
     d.run(0.5)
@@ -103,7 +106,7 @@ def test_baro_stuck_and_gyro_garbage_show_in_the_stream():
 
 
 def test_failure_types_answered_as_px4s_simulator():
-    d = Driver()
+    d = Driver(params=ENABLED)
     inject = M.MAV_CMD_INJECT_FAILURE
     assert _ack(d.command(inject, M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_DELAYED, 0)) == M.MAV_RESULT_UNSUPPORTED
     assert _ack(d.command(inject, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_DELAYED, 0)) == M.MAV_RESULT_ACCEPTED
@@ -112,7 +115,7 @@ def test_failure_types_answered_as_px4s_simulator():
     for ftype in (M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK, M.FAILURE_TYPE_GARBAGE, M.FAILURE_TYPE_WRONG,
                   M.FAILURE_TYPE_SLOW, M.FAILURE_TYPE_INTERMITTENT, M.FAILURE_TYPE_OK):
         assert _ack(d.command(inject, M.FAILURE_UNIT_SENSOR_ACCEL, ftype, 1)) == M.MAV_RESULT_ACCEPTED
-    without = Driver(sensors=False)
+    without = Driver(params=ENABLED, sensors=False)
     assert _ack(without.command(inject, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0)) == M.MAV_RESULT_UNSUPPORTED
     # Without raw sensors the vehicle keeps its synthetic GPS_RAW_INT (a 3D fix at the position).
     _stream(without, M.MAVLINK_MSG_ID_GPS_RAW_INT, 10.0)
