@@ -296,6 +296,8 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant.append("--no-fault")
     if args.scenario is None:  # the vehicle's plant: its whole configuration, checked here once
         plant += ["--plant-config", world_config(args).to_json()]
+    if getattr(args, "no_sensors", False) and args.scenario is None:
+        plant.append("--no-sensors")
     if args.speed is not None:
         plant += ["--speed", str(args.speed)]
     elif args.lockstep:

@@ -62,9 +62,10 @@ from sitl.cycle import (
 )
 from sitl.plant import VEHICLE_OMEGA_MAX, Plant, vehicle_plant
 from sitl.plant_loops import FlightLoops
+from sitl.sensors import SensorModel, vehicle_sensors
 
 __all__ = ["VEHICLE_OMEGA_MAX", "PlantRunConfig", "PlantShell", "add_plant_arguments", "build_parser",
-           "main", "serve", "vehicle_plant"]
+           "main", "serve", "vehicle_plant", "vehicle_sensors"]
 
 EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 4, 130
 
@@ -141,14 +142,19 @@ class PlantShell(FlightLoops, routing.InboxRouting):
     key : quadwire.mac.BusKey, optional
         The run key: every message sent is signed, every one received checked (None:
         unauthenticated).
+    sensors : sitl.sensors.SensorModel, optional
+        The plant's raw sensors, published each step on `sitl/sensors` (SENSORS) after the
+        sample; SENSOR_FAULTs act on them (None: no raw sensors, the paper's plant).
     """
 
     HOT_TYPE = wire.MsgType.COMMAND
     """What the hot key carries (`quadwire.routing.InboxRouting`): the controller's answers."""
 
     def __init__(self, session, keys: wire.Keys, plant: Plant, config: PlantRunConfig,
-                 log_path: str | None = None, out=None, key: mac.BusKey | None = None):
+                 log_path: str | None = None, out=None, key: mac.BusKey | None = None,
+                 sensors: SensorModel | None = None):
         self.session = session
+        self.sensors = sensors
         self.key = key or mac.BusKey(None)
         self._fault_nonces: set[int] = set()
         """Nonces of the FAULTs applied in this run (authenticated: a replay is refused)."""
@@ -191,19 +197,23 @@ class PlantShell(FlightLoops, routing.InboxRouting):
         self.pub_sample = transport.control_publisher(session, keys.sample)
         self.pub_truth = transport.data_publisher(session, keys.truth)
         self.pub_status = transport.data_publisher(session, keys.plant_status)
+        self.pub_sensors = transport.data_publisher(session, keys.sensors) if sensors is not None else None
         # Inbox first, forwarders after: a controller that hears our handshake has our
         # command subscription declared already (declarations travel in order).
         self.inbox = transport.Inbox(session, keys.command)
         self._take_fault = self.inbox.forward(keys.fault, wire.MsgType.FAULT)
         """The next FAULT waiting, or None: both loops look at every step, before it is
         integrated (a fault sent with a command arrives before it, on the same link)."""
+        self._take_sensor_fault = self.inbox.forward(keys.sensor_fault, wire.MsgType.SENSOR_FAULT)
+        """The next SENSOR_FAULT waiting, or None (taken at every step, as FAULTs)."""
         self.inbox.forward(keys.fc_status, wire.MsgType.STATUS)
         self._fc_status_k = -1
         """Step of the newest autopilot status taken in this run (`step_sync.status_fresh`)."""
         self.inbox.watch_liveliness(keys.fc_alive)
         self.token = session.liveliness().declare_token(keys.plant_alive)
         self.routes = {wire.MsgType.STATUS: lambda buf: self._fc_status(wire.decode_status(buf)),
-                       wire.MsgType.FAULT: self._fault, wire.MsgType.COMMAND: self._stale_command}
+                       wire.MsgType.FAULT: self._fault, wire.MsgType.SENSOR_FAULT: self._sensor_fault,
+                       wire.MsgType.COMMAND: self._stale_command}
         self.stream = RowStream(stream_path(log_path)) if log_path else None
         """The flight streamed to disk as it is flown (`sitl.cycle.RowStream`): bounded memory,
         a SIGKILL loses at most the unfinished block; `write_log` turns it into the .npz."""
@@ -224,7 +234,7 @@ class PlantShell(FlightLoops, routing.InboxRouting):
             self.cfg.clock, self.cfg.speed if self.lockstep else 1.0, self.late, self.missing,
             self.bad.total, self.retransmits, self.cfg.n_steps or 0, text, self.cfg.mode, pc.Ts,
             pc.omega_max, pc.rotor_limits, self.cfg.ground,
-            pc.to_json() if self.state == State.HANDSHAKE else ""))))
+            pc.to_json() if self.state == State.HANDSHAKE else "", self.sensors is not None))))
         self._last_status = time.perf_counter()
 
     # ----------------------------------------------------------------- messages other than commands
@@ -254,6 +264,20 @@ class PlantShell(FlightLoops, routing.InboxRouting):
         if self.fc_alive and self.state in (State.RUNNING, State.THRUST_CUT):
             self.say(self._autopilot_lost_text())
         self.fc_alive = False
+
+    def _sensor_fault(self, buf) -> None:
+        """A SENSOR_FAULT: the sensor model's failure set from the next step (or its t_on)."""
+        run, fault = wire.decode_sensor_fault(buf)
+        if run not in (0, self.run_id):
+            self.say(f"ignored a sensor fault addressed to run {run:08x} (this is run {self.run_id:08x})")
+            return
+        if self.sensors is None:
+            raise wire.WireError("content", "SENSOR_FAULT for a plant without sensors")
+        self._check_fault_nonce(buf)
+        try:
+            self.say(self.sensors.inject(fault.unit, fault.failure, self._k, None if fault.immediate else fault.t_on))
+        except ValueError as e:
+            raise wire.WireError("content", f"SENSOR_FAULT refused: {e}") from None
 
     def _autopilot_lost_text(self) -> str:
         """What the plant says, and does, when the autopilot's liveliness token vanishes in flight
@@ -475,6 +499,8 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=cli.integer(0, 2**32 - 1), default=0, help="seed of the sensor noise (default 0)")
     g.add_argument("--duration", type=cli.number(0, 1e7, lo_open=True, unit="s"), default=None,
                    help="seconds to fly (default: the scenario's; vehicle mode: until stopped)")
+    g.add_argument("--no-sensors", action="store_true",
+                   help="vehicle mode: no raw sensors (IMU, GNSS, baro, mag: `sitl.sensors`) published")
     g.add_argument("--lockstep", action="store_true",
                    help="lockstep, as fast as possible (with --speed: paced lockstep)")
     g.add_argument("--speed", type=cli.number(0, 1000, lo_open=True, unit="times real time"), default=None,
@@ -524,11 +550,14 @@ def main(argv=None) -> int:
     except PlantConfigError as e:
         parser.error(str(e))
     plant = vehicle_plant(args.seed, config)
-    return serve(args, plant, None, PlantMode.VEHICLE, f"vehicle mode ({config.describe()}, ground at z = 0)",
-                 ground=True)
+    sensors = vehicle_sensors(plant, args.seed) if not args.no_sensors else None
+    sensors_s = ", raw sensors" if sensors is not None else ""
+    return serve(args, plant, None, PlantMode.VEHICLE,
+                 f"vehicle mode ({config.describe()}{sensors_s}, ground at z = 0)", ground=True, sensors=sensors)
 
 
-def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool) -> int:
+def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, ground: bool,
+          sensors: SensorModel | None = None) -> int:
     """Serve `plant` over Zenoh with the options of `build_parser` until the flight ends.
 
     Parameters
@@ -544,11 +573,15 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
         The start-up line's description, also the handshake's text.
     ground : bool
         Rest the vehicle on flat ground at z = 0 after each step.
+    sensors : SensorModel, optional
+        Raw sensors to publish (`PlantShell`).
     """
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()
     warm_up(plant, args.truth_every)
+    if sensors is not None:
+        sensors.warm_up()
     Ts = plant.config.Ts
     if args.duration is not None:
         n_steps = int(round(args.duration / Ts))
@@ -564,7 +597,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     transport.raise_on_interrupt()
     try:
         with transport.shell_session(conf, "plant") as session:
-            shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key)
+            shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key, sensors=sensors)
             transport.say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "
                      f"listening on {', '.join(endpoints.listen) or '(config file)'}, "
                      + ("messages signed and checked (run key)" if bus_key.authenticated else "bus UNAUTHENTICATED")

@@ -175,7 +175,8 @@ class FcShell(routing.InboxRouting):
         self.inbox.watch_liveliness(keys.plant_alive)
         self.token = session.liveliness().declare_token(keys.fc_alive)
         self.routes = {wire.MsgType.STATUS: lambda buf: self._plant_status(wire.decode_status(buf)),
-                       wire.MsgType.TRUTH: self._truth, wire.MsgType.SAMPLE: self._sample_refused}
+                       wire.MsgType.TRUTH: self._truth, wire.MsgType.SENSORS: self._sensors_in,
+                       wire.MsgType.SAMPLE: self._sample_refused}
 
     def say(self, line: str) -> None:
         self.out(line)
@@ -277,6 +278,10 @@ class FcShell(routing.InboxRouting):
 
     def _peer_lost(self) -> None:
         self._plant_lost()
+
+    def _sensors_in(self, buf) -> None:
+        """The plant's raw sensors (forwarded only to a vehicle: `VehicleShell`)."""
+        wire.decode_sensors(buf)
 
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant: only `VehicleShell` subscribes to them."""

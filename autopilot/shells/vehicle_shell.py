@@ -57,6 +57,8 @@ of wall time; parameters and missions answered) and refuses every command TEMPOR
 since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
+SENSORS_CAPACITY = 32
+"""Depth of the ring of raw-sensor messages (1 kHz; taken every boundary, 10 steps)."""
 
 
 
@@ -95,6 +97,10 @@ class VehicleShell(FcShell):
         self._rows_key = self._rows = None
         # The plant's truth rows: HIL_STATE_QUATERNION (and, when logging, the logs' truth).
         self.inbox.forward(keys.truth, wire.MsgType.TRUTH, transport.TRUTH_CAPACITY)
+        self._take_sensors = self.inbox.forward(keys.sensors, wire.MsgType.SENSORS, SENSORS_CAPACITY)
+        """The next SENSORS message waiting, or None: taken at every boundary (bounded ring:
+        a burst drops the oldest)."""
+        self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
         # command of the step it acts from (same session, same link: delivered in order).
@@ -326,6 +332,7 @@ class VehicleShell(FcShell):
         now = time.monotonic()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
+        self._take_sensor_messages()
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -344,6 +351,21 @@ class VehicleShell(FcShell):
         if took > SLOW_BOUNDARY_S:
             self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
         return rows
+
+    def _take_sensor_messages(self) -> None:
+        """The SENSORS messages waiting (at most SENSORS_CAPACITY), the newest to the vehicle."""
+        take, route, origin = self._take_sensors, self._route, self.keys.sensors
+        for _ in range(SENSORS_CAPACITY):
+            buf = take()
+            if buf is None:
+                break
+            route(buf, origin, True)
+
+    def _sensors_in(self, buf) -> None:
+        """A SENSORS message of this run: its values to the vehicle (`SensorReadings.take`)."""
+        run, k, raw = wire.decode_sensors(buf)
+        if run == self.run_id:
+            self.vehicle.status.sensors.take(k, raw)
 
     def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
@@ -394,6 +416,13 @@ class VehicleShell(FcShell):
             elif req.kind == "efficiency":
                 fault = wire.FaultCommand(t_on=t, efficiency=tuple(req.efficiency), additive=False)
                 what = f"rotor efficiency {tuple(req.efficiency)} from t = {t:.3f} s"
+            elif req.kind == "sensor":
+                unit, failure = req.sensor
+                self.pub_sensor_fault.put(self.key.sign(wire.encode_sensor_fault(
+                    wire.SensorFaultCommand(unit, failure), self.run_id, transport.fault_nonce())))
+                self.faults_sent += 1
+                self.say(f"sensor failure to the plant: {unit.name} {failure.name} at t = {t:.3f} s")
+                continue
             else:
                 continue
             self.pub_fault.put(self.key.sign(wire.encode_fault(fault, self.run_id, transport.fault_nonce())))
@@ -409,7 +438,8 @@ class VehicleShell(FcShell):
             self.say(f"warning: the plant flies {what}, not the vehicle's plant (start it in vehicle mode)")
         # Motor (efficiency) faults act only through rotor limits.
         motor = st.rotor_limits and not scenario
-        self.vehicle.capabilities = frozenset({"additive", "motor_efficiency"} if motor else {"additive"})
+        caps = {"additive", "motor_efficiency"} if motor else {"additive"}
+        self.vehicle.capabilities = frozenset(caps | ({"sensors"} if st.sensors else set()))
         # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
         self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
         # The world it flies in (wind, turbulence, drag, noise): checked, said, kept, and shown in SIM_*.

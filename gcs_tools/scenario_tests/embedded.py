@@ -36,7 +36,8 @@ class EmbeddedBackend:
 
     def __init__(self, sc, ulog_path: Path | None = None):
         params = ParameterRegistry(overrides=sc.parameters())
-        self.sim = make_simulation(params, seed=sc.seed, config=sc.plant_config())
+        self.sim = make_simulation(params, seed=sc.seed, config=sc.plant_config(),
+                                   sensors=sc.plant.sensors)
         v = self.sim.vehicle
         if v.controller_error:
             raise RuntimeError(f"the vehicle cannot fly: {v.controller_error}")

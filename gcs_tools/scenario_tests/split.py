@@ -59,6 +59,8 @@ class SplitBackend:
         argv += ["--no-pin"] if self.speed or len(cpus) < 2 else ["--cpu", str(cpus[os.getpid() % len(cpus)])]
         # The plant's one configuration, as the embedded backend flies it (`Scenario.plant_config`).
         argv += ["--plant-config", sc.plant_config().to_json()]
+        if not sc.plant.sensors:
+            argv.append("--no-sensors")
         for name, value in sc.parameters().items():
             argv += ["--param", f"{name}={value!r}"]
         # The vehicle's own flight logs (a .ulg + .tlog pair per arming, ground truth from the
