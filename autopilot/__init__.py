@@ -23,5 +23,3 @@ frames
 
 The sub-packages import nothing when imported themselves: import the module you need.
 """
-
-import quadwire  # noqa: E402,F401  (first: numba's cache keyed by the source tree, quadwire.numba_cache)

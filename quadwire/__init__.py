@@ -12,13 +12,7 @@
   input (the plant its truth, the controller its nominal model), so a model-mismatch study
   changes one argument, not a shared object.
 - `quadwire.compiled`: calling compiled kernels from the 1 kHz loops at the kernel's cost.
-- `quadwire.numba_cache`: numba's on-disk cache keyed by the whole source tree (set here, on
-  the first import of any of our packages, before numba is imported).
 
 Neither `sitl` nor `autopilot` imports the other; both import this package
 (import-linter contracts in `pyproject.toml`).
 """
-
-from quadwire import numba_cache as _numba_cache
-
-_numba_cache.configure()
