@@ -460,11 +460,12 @@ def _tell_ground_stations(args, out):
     a STATUSTEXT EMERGENCY in its name (its system id, component 1; signed with
     ``--signing-key`` if given) to the GCS and API link targets: what a GCS saw was heartbeat
     silence only, "link lost" seconds later."""
+    from autopilot import parameters as P
     from autopilot.mavlink.dialect import mavlink2, statustext
     from autopilot.shells.mavlink_endpoint import parse_udp_target, read_signing_key
 
     sysid = next((int(float(p.partition("=")[2])) for p in reversed(args.param)
-                  if p.partition("=")[0].strip() == "MAV_SYS_ID"), 1)
+                  if p.partition("=")[0].strip() == P.MAV_SYS_ID), 1)
     targets = [parse_udp_target(t) for t in (args.gcs, args.api) if t]
 
     def on_lost(child, text):

@@ -216,14 +216,15 @@ class Vehicle:
         return self.params.get(name) if name in self.params else None
 
     def _announce_param(self, replies: list, link: int) -> None:
-        """A PARAM_SET's PARAM_VALUE goes to every link at the next boundary too, as PX4
+        """A PARAM_SET's PARAM_VALUE goes to every other link at the next boundary too, as PX4
         broadcasts a changed parameter after its reply (mavlink_parameters.cpp,
         send_untransmitted): a second GCS learns what the first one changed, and a client
         that watches a parameter (MAVSDK's Failure plugin and SYS_FAILURE_EN) sees it change
-        outside its own set request. Only a change is announced, as PX4 (a refused or same-value
-        set is answered to its sender alone: a second PARAM_VALUE with the old value makes
+        outside its own set request; the sender has its reply already (PX4 sends one PARAM_VALUE
+        a link: a second one, after a later set, reads as stale). Only a change is announced, as
+        PX4 (a refused or same-value set is answered to its sender alone: a second PARAM_VALUE with the old value makes
         MAVSDK retry the refused set)."""
-        links = sorted(set(self.telemetry.all_links()) | {link})
+        links = [k for k in self.telemetry.all_links() if k != link]   # the sender has its reply
         for msg in replies:
             if msg.get_type() == "PARAM_VALUE":
                 self.status.outbox.extend((k, msg) for k in links)

@@ -27,7 +27,8 @@ def test_frames_import_compiles_nothing():
     code = ("import json; from autopilot import frames; "
             "print(json.dumps([len(d.signatures) for d, _ in frames._SIGNATURES]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert json.loads(out) == [0] * 10
+    counts = json.loads(out)
+    assert len(counts) >= 10 and set(counts) == {0}   # every scalar map declared, none compiled
 
 
 def test_compiled_signatures_are_frozen_and_take_ints_as_floats():

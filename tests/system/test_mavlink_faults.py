@@ -84,8 +84,9 @@ def test_motor_fault_matches_in_process_run_and_unsupported_are_nacked():
         try:
             t_takeoff = _hover_udp(gcs, 3.0)
             gcs.recv("LOCAL_POSITION_NED", lambda m: m.time_boot_ms * 1e-3 > t_takeoff + 9.0, 20)
-            for unit, ftype in ((M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF),
-                                (M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_TYPE_STUCK),
+            # (GPS OFF and gyro STUCK act on the plant's sensors since issue 21: ACCEPTED now)
+            for unit, ftype in ((M.FAILURE_UNIT_SENSOR_AIRSPEED, M.FAILURE_TYPE_OFF),
+                                (M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_DELAYED),
                                 (M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_STUCK)):
                 assert gcs.command(M.MAV_CMD_INJECT_FAILURE, unit, ftype, 0).result == M.MAV_RESULT_UNSUPPORTED
             ack = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_SLOW, 1, 0.6)
