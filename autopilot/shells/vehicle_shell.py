@@ -353,13 +353,16 @@ class VehicleShell(FcShell):
         return rows
 
     def _take_sensor_messages(self) -> None:
-        """The SENSORS messages waiting (at most SENSORS_CAPACITY), the newest to the vehicle."""
-        take, route, origin = self._take_sensors, self._route, self.keys.sensors
+        """The SENSORS messages waiting (at most SENSORS_CAPACITY): only the newest is checked
+        and handed to the vehicle (it keeps only the newest), not ten a boundary."""
+        take, newest = self._take_sensors, None
         for _ in range(SENSORS_CAPACITY):
             buf = take()
             if buf is None:
                 break
-            route(buf, origin, True)
+            newest = buf
+        if newest is not None:
+            self._route(newest, self.keys.sensors, True)
 
     def _sensors_in(self, buf) -> None:
         """A SENSORS message of this run: its values to the vehicle (`SensorReadings.take`)."""
