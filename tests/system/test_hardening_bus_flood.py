@@ -310,7 +310,9 @@ def test_a_reader_stopped_past_its_lease_does_not_stall_a_shell_session():
     assert gap < 1.0
 
 
-@pytest.mark.parametrize("secure", [False, True], ids=["open", "secure"])
+# slow (secure): the same stopped reader under --secure; the observer login is what differs, and
+# test_hardening_zenoh_auth / _acl fly the secure logins in the default suite (~20 s a case).
+@pytest.mark.parametrize("secure", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["open", "secure"])
 def test_a_subscriber_that_stops_reading_does_not_stop_lockstep(spawn, tmp_path, secure):
     """Item 2 with real processes: a process subscribed to every key of the vehicle (the observer
     login under --secure) is SIGSTOPped 1 s into a 4 s lockstep flight paced at real time, so
@@ -415,7 +417,10 @@ def test_a_replayed_thrust_cut_status_is_refused(spawn):
     up.wait(30)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGSTOP, signal.SIGKILL], ids=["SIGSTOP", "SIGKILL"])
+# slow (SIGKILL): the token or the silence tells, as in the SIGSTOP case where only the silence can;
+# a SIGKILLed plant is also test_split's failsafe-within-0.5-s test in the default suite.
+@pytest.mark.parametrize("sig", [signal.SIGSTOP, pytest.param(signal.SIGKILL, marks=pytest.mark.slow)],
+                         ids=["SIGSTOP", "SIGKILL"])
 def test_an_outsider_liveliness_token_does_not_hide_a_lost_plant(spawn, sig):
     """Item 10: a third session holds a liveliness token on alive/sitl; the plant stops in a
     real-time flight. SIGSTOP keeps even the plant's own token (its link stays up until the

@@ -12,6 +12,7 @@ and the low item on PARAM_VALUE).
 """
 from __future__ import annotations
 
+import errno
 import os
 import socket
 import struct
@@ -118,10 +119,15 @@ def test_500_idle_tcp_clients_cost_a_bounded_number_of_fds_and_a_later_gcs_is_se
         idle = []
         try:
             for _ in range(500):
-                try:
-                    idle.append(socket.create_connection(("127.0.0.1", port), 2))
-                except OSError:  # the listen backlog full: the kernel refuses, which is fine
-                    pass
+                # Non-blocking: a connect the full listen backlog holds back (the kernel drops
+                # its SYN and retries it 1 s later) no longer blocks the loop for its timeout
+                # (that was ~60 s of this test); it completes or is refused on its own.
+                s = socket.socket()
+                s.setblocking(False)
+                if s.connect_ex(("127.0.0.1", port)) in (0, errno.EINPROGRESS):
+                    idle.append(s)
+                else:
+                    s.close()
             time.sleep(1.0)
             held = _fds(proc.pid) - base
             print(f"500 idle TCP clients: the vehicle holds {held} more descriptors (cap {MAX_TCP_CLIENTS})")

@@ -199,7 +199,8 @@ def _flood(port: int, n: int, rate_hz: float | None = None) -> float:
 @pytest.mark.xfail(strict=False, reason="known since session 7 (not found yet): a real-time split vehicle's first "
                    "boundaries stall 0.1-1.2 s (logger, MAVLink in), the plant cuts the thrust, and after arming "
                    "'Failsafe: sensor data lost, landing' ends the take-off; failed on a quiet clean-clone CI run")
-@pytest.mark.parametrize("n", [500, 5000])
+# slow (5000): the same flood path as the 500 case, one more real-time hover (60-75 s under load).
+@pytest.mark.parametrize("n", [500, pytest.param(5000, marks=pytest.mark.slow)])
 def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_reaches_the_gcs(spawn, n):
     """The break-2 flood (500 and 5,000 PARAM_REQUEST_LIST datagrams at once) during a 10 m hover
     in real time: no thrust cut, altitude within 0.5 m, and the lists still streamed (every

@@ -264,7 +264,10 @@ def designs_cached():
 
 # --------------------------------------------------------------------------- lockstep = in-process
 
-@pytest.mark.parametrize("scenario, controller", [("surveillance", "lmi"), ("lemniscate", "ekf-lqr")])
+# slow (lemniscate, EKF-LQR): the same lockstep path as the surveillance/LMI case (one more
+# `sitl up`, ~30 s under load); the EKF-LQR autopilot flies split in test_sitl_vehicle by default.
+@pytest.mark.parametrize("scenario, controller", [("surveillance", "lmi"),
+                                                  pytest.param("lemniscate", "ekf-lqr", marks=pytest.mark.slow)])
 def test_split_lockstep_flight_is_bit_identical_to_in_process(spawn, observe, site, scenario, controller):
     """10 s of flight, split over Zenoh in lockstep: the plant's trajectory, the samples, the
     commands and the acting wrench are the in-process runner's, bit for bit; so is the
