@@ -121,6 +121,11 @@ def test_split_vehicle_flies_a_mission_over_mavlink(spawn, gcs_ports):
     assert _stop(up) == 130, up.output
 
 
+# slow: one more split vehicle (~35 s under load) for what the default suite covers in parts: the
+# same MAVLink command on the one-process SITL (test_mavlink_faults, against the in-process run),
+# a fault forwarded to the split plant over MAVLink (the mission test above) and a timed additive
+# fault over the wire (test_split.test_a_fault_for_a_given_time_acts_then_exactly).
+@pytest.mark.slow
 def test_paper_additive_fault_over_mavlink_reaches_the_plant_through_the_wire(spawn, gcs_ports):
     """31010 (the paper's -6 N, -10 N m, -13 N m) in the paper's plant mode: the plant applies it
     from the simulation time asked for, and the altitude dips in LOCAL_POSITION_NED."""
