@@ -14,6 +14,15 @@ standalone_sitl
     the tests of one module that fly it one after the other, each from the ground disarmed;
     yields ``(process, gcs_port, api_port)`` and kills the process after the module. Starting
     it costs a few seconds of numba warm-up, paid once a module instead of once a test.
+
+The default suite and `slow`
+----------------------------
+The default run (`python -m pytest -q`, pyproject's ``-m 'not slow'``) keeps every feature
+covered at least once; a test is marked ``slow`` only when a faster default test covers its
+behaviour, with the reason in a comment beside the mark (``python -m pytest -m slow`` runs them).
+Of a parametrised sweep one representative case stays in the default run. A process is
+shared through a module-scoped fixture unless its tests kill, pause or fault it; tests that
+share one leave the vehicle on the ground, disarmed.
 """
 from __future__ import annotations
 
