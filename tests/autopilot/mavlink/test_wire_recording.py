@@ -1,0 +1,86 @@
+"""Same bytes on the wire as before the cheap boundary (issue 23 item 2): a recorded session.
+
+A lockstep MAVLink session of the embedded backend (plant and vehicle in this process, no
+sockets, no clock) is recorded as a .tlog: every frame both ways with its simulation time.
+Its sha256 is compared with the digest recorded by the code before the boundary work
+(`REFERENCE_SHA256`, made on main at 333bc9c, 2026-12-23). The session streams everything
+the vehicle streams: the ground station turns no stream off, asks for the ground truth
+(HIL_STATE_QUATERNION), SCALED_IMU and ACTUATOR_OUTPUT_STATUS too, and a second link has
+PX4's onboard profile (the API link of `sitl up`), so per-link streams, GLOBAL_POSITION_INT
+and the other geodetic fields all go out while the vehicle takes off, flies a leg and lands.
+(Both links' frames reach the one ground station: the recording is what the vehicle sent.)
+
+The digest changes whenever what the vehicle sends changes on purpose (a new field, a new
+stream, other dynamics). Then check that the change is the intended one, and regenerate:
+
+    PYTHONPATH=$PWD python tests/autopilot/mavlink/test_wire_recording.py
+
+prints the digest of this tree; paste it into `REFERENCE_SHA256` with a line saying why it
+moved. A change that should not touch the wire (a faster scheduler, a cheaper conversion)
+must keep the digest.
+"""
+import sys
+
+import pytest
+
+from gcs_tools.scenario_tests import engine
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.ground import M, GroundStation
+from gcs_tools.scenario_tests.schema import parse_text
+
+REFERENCE_SHA256 = "d2fb9fa6fb524b8a00f58e695ae88712cc6d13971dfebe29882ac12361967f9f"
+"""sha256 of the session's .tlog on main at 333bc9c (before the boundary work)."""
+
+SESSION = """\
+name: wire_recording
+duration: 40
+mission:
+  items:
+    - takeoff: {alt: 5}
+    - waypoint: {north: 8, east: 3, alt: 6}
+    - land
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.1, do: mission}
+"""
+
+
+class EveryStreamStation(GroundStation):
+    """A ground station that turns nothing off and asks for the streams that are off by default."""
+
+    STREAMS_HZ = {**GroundStation.STREAMS_HZ, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 25.0,
+                  M.MAVLINK_MSG_ID_SCALED_IMU: 5.0, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
+                  M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 20.0}
+    STREAMS_OFF = ()
+
+
+class TwoLinkBackend(EmbeddedBackend):
+    """The embedded backend with the links of `sitl up`: 0 the GCS link, 1 the API link (onboard profile)."""
+
+    def __init__(self, sc, ulog_path=None):
+        super().__init__(sc, ulog_path)
+        self.sim.vehicle.attach_shell(links=[0, 1], onboard_links=[1])
+
+
+def record():
+    """The RunResult of the session (its `digest`: the sha256 of the .tlog)."""
+    saved = engine.GroundStation
+    engine.GroundStation = EveryStreamStation
+    try:
+        res = engine.run_scenario(parse_text(SESSION), TwoLinkBackend)
+    finally:
+        engine.GroundStation = saved
+    return res
+
+
+def test_the_session_sends_the_recorded_bytes():
+    res = record()
+    assert not res.error, res.error
+    assert res.digest == REFERENCE_SHA256, (
+        "the bytes on the wire changed; if on purpose, regenerate (see the module's docstring)")
+
+
+if __name__ == "__main__":
+    r = record()
+    print(r.digest, "error:", r.error or "none", "t_end", r.t_end)
+    sys.exit(0)
