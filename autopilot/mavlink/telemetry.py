@@ -13,6 +13,7 @@ declared none, the links seen so far.
 """
 from __future__ import annotations
 
+import heapq
 import math
 
 from autopilot.mavlink.dialect import mavlink2 as M
@@ -110,13 +111,16 @@ class TelemetryScheduler:
 
     Notes
     -----
-    `due` is called at every step boundary (100 Hz) but the fastest default stream is 20 Hz:
-    most calls have nothing due. The scheduler keeps the earliest time at which a call could
-    send or change anything (`_earliest`, recomputed by the pass that does) and answers
-    earlier calls with no work; what a pass sends, in what order, and how it reschedules are
-    the same as a pass at every call (tests/test_boundary.py checks that against
-    the plain pass). A per-link stream disabled on one link (-1) is re-stamped at every call
-    (its phase when re-enabled), so while one exists every call runs the pass.
+    `due` is called at every step boundary (100 Hz) but most calls have nothing due. The
+    scheduler keeps a plan: the streams in the order the plain pass visits them (message ids in
+    table order; per-link streams by link, as the set of links iterates) and a heap of their
+    next due times. A call pops what is due, sends it in plan order and pushes it back one
+    interval on; a call before the heap's top returns at once. The plan is rebuilt after any
+    change (`set_interval`, `links`, a new link). What is sent, in what order, and the phases
+    are the plain pass's at every call (tests/autopilot/mavlink/test_boundary.py checks that
+    against the plain pass). A per-link stream disabled on one link (-1) was re-stamped with
+    the call's time at every call (its phase when re-enabled): the plan remembers those
+    streams and the last call's time, and stamps them when something changes.
     """
 
     def __init__(self, rates_hz: dict | None = None):
@@ -130,7 +134,10 @@ class TelemetryScheduler:
         self._links = None
         self._seen: set[int] = set()
         self._link_set: set[int] | None = None                  # _all_links() as a set, cached
-        self._earliest = -math.inf                              # no call before this has work
+        self._heap: list[tuple] = []                            # (next due, plan order, link, mid, interval)
+        self._stamped: list[tuple[int, int]] = []               # (mid, link) off on a link: stamped at each call
+        self._dirty = True                                      # the plan needs rebuilding
+        self._t_call = -math.inf                                # the last call's t_sim
         self._profile: dict[int, dict[int, float]] = {}         # link -> {mid: its default interval}
 
     @property
@@ -143,8 +150,13 @@ class TelemetryScheduler:
         self._changed()
 
     def _changed(self) -> None:
+        """Before a change: stamp the disabled per-link streams as the plain pass would have
+        at the last call, and have the plan rebuilt."""
+        for key in self._stamped:
+            self._link_next[key] = self._t_call
+        self._stamped = []
         self._link_set = None
-        self._earliest = -math.inf
+        self._dirty = True
 
     def known(self, msg_id: int) -> bool:
         return msg_id in self.default_interval
@@ -224,40 +236,57 @@ class TelemetryScheduler:
         iv = self._link_interval.get(msg_id, {}).get(link, self.interval[msg_id])
         return -1 if math.isinf(iv) else int(round(iv * 1e6))
 
+    def _rebuild(self) -> None:
+        """The plan and its heap from the schedule's state (the plain pass's visit order)."""
+        heap, stamped, order = [], [], 0
+        for mid, t_next in self._next.items():
+            per = self._link_interval.get(mid)
+            if per is None:
+                if t_next < math.inf:     # an infinite interval fires once: marks the stream off
+                    heap.append((t_next, order, None, mid, self.interval[mid]))
+                order += 1
+                continue
+            for link in self._all_links().union(per):
+                key = (mid, link)
+                iv = per.get(link, self.interval[mid])
+                t_l = self._link_next.get(key, t_next)  # a link new to the per-link stream keeps the phase
+                if math.isinf(iv):
+                    stamped.append(key)
+                elif t_l < math.inf:
+                    heap.append((t_l, order, link, mid, iv))
+                order += 1
+        heapq.heapify(heap)
+        self._heap, self._stamped, self._dirty = heap, stamped, False
+
     def due(self, t_sim: float) -> list[tuple[int | None, int]]:
         """(link or None, id) of the streams due at t_sim [s]; each is rescheduled one interval
         on (or from t_sim if it fell behind by more than an interval, so no bursts after a pause)."""
-        if t_sim < self._earliest:
+        self._t_call = t_sim
+        if self._dirty:
+            self._rebuild()
+        heap = self._heap
+        if not heap or heap[0][0] > t_sim:
             return []
+        fired = []
+        while heap and heap[0][0] <= t_sim:
+            fired.append(heapq.heappop(heap))
+        fired.sort(key=_plan_order)
         out = []
-        earliest = math.inf
-        for mid, t_next in self._next.items():
-            per = self._link_interval.get(mid)
-            if per is not None:
-                for link in self._all_links().union(per):
-                    key = (mid, link)
-                    iv = per.get(link, self.interval[mid])
-                    t_l = self._link_next.get(key, t_next)  # a link new to the per-link stream keeps the phase
-                    if math.isinf(iv):
-                        self._link_next[key] = t_sim
-                        earliest = -math.inf                # re-stamped at every call
-                        continue
-                    if t_sim >= t_l:
-                        out.append((link, mid))
-                        t_l += iv
-                        t_l = self._link_next[key] = t_l if t_l > t_sim else t_sim + iv
-                    if t_l < earliest:
-                        earliest = t_l
+        for t_next, order, link, mid, iv in fired:
+            if iv == math.inf:
+                self._next[mid] = math.inf
                 continue
-            if t_sim >= t_next:
-                iv = self.interval[mid]
-                if math.isinf(iv):
-                    self._next[mid] = math.inf
-                    continue
-                out.append((None, mid))
-                t_next += iv
-                t_next = self._next[mid] = t_next if t_next > t_sim else t_sim + iv
-            if t_next < earliest:
-                earliest = t_next
-        self._earliest = earliest
+            out.append((link, mid))
+            t_next += iv
+            if t_next <= t_sim:
+                t_next = t_sim + iv
+            if link is None:
+                self._next[mid] = t_next
+            else:
+                self._link_next[(mid, link)] = t_next
+            heapq.heappush(heap, (t_next, order, link, mid, iv))
         return out
+
+
+def _plan_order(entry: tuple) -> int:
+    return entry[1]

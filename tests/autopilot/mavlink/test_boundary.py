@@ -1,7 +1,7 @@
 """The cheap 10 ms boundary (issue 23 item 2) sends the bytes the plain implementations sent.
 
-* The telemetry scheduler's next-due gate: the same streams, links, order and phases as the
-  plain pass at every boundary (the oracle below, the pass before the gate).
+* The telemetry scheduler's plan and heap: the same streams, links, order and phases as the
+  plain pass at every boundary (the oracle below, the pass before the gate and the heap).
 * An embedded mission flown with the gated scheduler and the closed-form geodetic conversions,
   and again with the plain pass and pymap3d, gives the same MAVLink log (both directions, every
   frame, its simulation time) to the byte.
@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from autopilot import frames
 from autopilot.mavlink import telemetry
-from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, TelemetryScheduler
+from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, ONBOARD_RATES_HZ, TelemetryScheduler
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.schema import parse_text
@@ -59,6 +59,7 @@ op = st.one_of(
     st.tuples(st.just("seen"), st.sampled_from([0, 1, 2, 3])),
     st.tuples(st.just("links"), st.sampled_from([None, (0,), (0, 1), (1, 3)])),
     st.tuples(st.just("pause"), st.integers(1, 300)),
+    st.tuples(st.just("profile"), st.sampled_from([0, 1, 2])),
 )
 
 
@@ -72,6 +73,8 @@ def _run(sched, script, steps_between=37):
             sent.append(sched.set_interval(o[1], o[2], t, o[3]))
         elif o[0] == "seen":
             sched.seen(o[1])
+        elif o[0] == "profile":
+            sched.use_profile(o[1], ONBOARD_RATES_HZ)
         elif o[0] == "links":
             sched.links = None if o[1] is None else list(o[1])
         else:
@@ -82,9 +85,9 @@ def _run(sched, script, steps_between=37):
     return sent, [sched.interval_us(m, link) for m in MIDS for link in (None, 0, 1, 2, 3)]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(st.lists(op, max_size=12))
-def test_gated_scheduler_sends_what_the_plain_pass_sent(script):
+def test_heap_scheduler_sends_what_the_plain_pass_sent(script):
     assert _run(TelemetryScheduler(), script) == _run(PlainScheduler(), script)
 
 
@@ -94,7 +97,7 @@ def test_default_streams_at_100_hz_boundaries():
     calls = [sched.due(k * 0.01) for k in range(1000)]
     heartbeat = [k for k, c in enumerate(calls) if (None, 0) in c]
     assert len(heartbeat) == 10 and np.all(np.diff(heartbeat) == 100)
-    assert sum(1 for c in calls if not c) >= 750  # answered by the gate, no pass
+    assert sum(1 for c in calls if not c) >= 750  # answered from the heap's top, no pass
 
 
 MISSION = """\
@@ -130,3 +133,25 @@ def test_embedded_mission_bytes_equal_the_reference_implementations(monkeypatch)
     monkeypatch.setattr(frames.GeodeticOrigin, "to_local", _pymap3d_to_local)
     reference = run_scenario(sc, EmbeddedBackend)
     assert reference.passed and reference.digest == fast.digest
+
+
+def test_sitl_up_streams_answered_from_the_heap():
+    """`sitl up`'s links (the API link on the onboard profile) with a ground station's per-link
+    rates and streams turned off (-1), as the scenario ground station sets them: the plain
+    pass's messages, and most calls pop nothing (the disabled streams are not re-stamped at
+    every call but when something changes)."""
+    def make(cls):
+        s = cls()
+        s.links = [0, 1]
+        s.use_profile(1, ONBOARD_RATES_HZ)
+        s.set_interval(30, 20_000, 0.0, link=0)
+        for mid in (331, 105, 33, 31):
+            s.set_interval(mid, -1, 0.0, link=0)
+        return s
+    fast, plain = make(TelemetryScheduler), make(PlainScheduler)
+    calls = [fast.due(k * 0.01) for k in range(3000)]
+    assert calls == [plain.due(k * 0.01) for k in range(3000)]
+    fast.set_interval(331, 0, 30.0, link=0)     # re-enabled: the phase of the last call, as the pass had it
+    plain.set_interval(331, 0, 30.0, link=0)
+    assert [fast.due(30.0 + k * 0.01) for k in range(500)] == [plain.due(30.0 + k * 0.01) for k in range(500)]
+    assert sum(1 for c in calls if not c) > 500

@@ -21,11 +21,9 @@ must keep the digest.
 """
 import sys
 
-import pytest
-
 from gcs_tools.scenario_tests import engine
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
-from gcs_tools.scenario_tests.ground import M, GroundStation
+from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
 REFERENCE_SHA256 = "d2fb9fa6fb524b8a00f58e695ae88712cc6d13971dfebe29882ac12361967f9f"
