@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from autopilot import parameters as P
+from autopilot.mavlink.dialect import mavlink2 as M
 from quadwire.airframe import QuadrotorParams
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 
@@ -62,13 +63,26 @@ class AuthorityMonitor:
         self.events = 0
         self.worst = np.zeros(4)
         self._since: float | None = None
+        self._omega, self._wrench = np.zeros(4), np.zeros(4)   # the kernels' outputs, reused
+
+    def _miss(self, command: np.ndarray, omega_max: float) -> list[float]:
+        """`unrealised_wrench` as floats (the same arithmetic, no arrays made: this runs at
+        every boundary)."""
+        f, tp, tt, ts = np.asarray(command[:4], float).tolist()
+        if not omega_max < math.inf:
+            return [0.0, 0.0, 0.0, 0.0]
+        quad, w = self.quad, self._wrench
+        rotor_speeds(f, tp, tt, ts, quad.b, quad.d, omega_max, self._omega)
+        wrench_from_rotor_speeds(self._omega, quad.b, quad.d, w)
+        w0, w1, w2, w3 = w.tolist()
+        return [abs(f - w0), abs(tp - w1), abs(tt - w2), abs(ts - w3)]
 
     def update(self, t: float, command: np.ndarray, omega_max: float, flying: bool, text) -> None:
         """One check at simulation time t [s] of the last command; `text(severity, str)` sends
         a STATUSTEXT."""
-        from pymavlink.dialects.v20 import common as M
-        miss = unrealised_wrench(command, self.quad, omega_max) if flying else np.zeros(4)
-        short = miss[0] > THRUST_TOLERANCE or bool(np.any(miss[1:] > TORQUE_TOLERANCE))
+        miss = self._miss(command, omega_max) if flying else [0.0, 0.0, 0.0, 0.0]
+        short = (miss[0] > THRUST_TOLERANCE or miss[1] > TORQUE_TOLERANCE or miss[2] > TORQUE_TOLERANCE
+                 or miss[3] > TORQUE_TOLERANCE)
         if not short:
             self._since = None
             if self.saturated:
@@ -78,7 +92,7 @@ class AuthorityMonitor:
         if self._since is None:
             self._since = t
             self.worst[:] = 0.0
-        np.maximum(self.worst, miss, out=self.worst)
+        np.maximum(self.worst, np.array(miss), out=self.worst)
         if not self.saturated and t - self._since >= self.params[P.QP_SAT_TTRI] - 1e-6:
             self.saturated = True
             self.events += 1

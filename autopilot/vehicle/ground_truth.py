@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from autopilot import frames
 from autopilot.mavlink.dialect import mavlink2 as M
 from quadwire.signals import X_PHI, X_PHI_DOT, X_PSI, X_PSI_DOT, X_THETA, X_THETA_DOT, X_VX, X_VY, X_VZ, X_X, X_Y, X_Z
@@ -54,14 +56,14 @@ class GroundTruth:
 
     def observe(self, t: float, state) -> None:
         """The plant's state (`quadwire.signals.STATE_FIELDS`) at simulation time t [s]."""
-        v = (float(state[X_VX]), float(state[X_VY]), float(state[X_VZ]))
+        s = tuple(np.asarray(state[:12], float).tolist())   # every boundary: one conversion, no loop
         if self.t is not None and 0.0 < t - self.t <= ACCEL_MAX_DT_S:
-            dt = t - self.t
-            self.accel_enu = tuple((a - b) / dt for a, b in zip(v, self.state[X_VX:X_VZ + 1]))
+            dt, last = t - self.t, self.state
+            self.accel_enu = ((s[X_VX] - last[X_VX]) / dt, (s[X_VY] - last[X_VY]) / dt, (s[X_VZ] - last[X_VZ]) / dt)
         elif self.t is None or t != self.t:
             self.accel_enu = (0.0, 0.0, 0.0)
         self.t = float(t)
-        self.state = tuple(float(x) for x in state[:12])
+        self.state = s
 
     def message(self):
         """HIL_STATE_QUATERNION of the latest state, or None before the first."""
