@@ -233,13 +233,16 @@ class GeodeticOrigin:
         """Core position (East, North, Up) [m] -> (lat [deg], lon [deg], alt [m]).
 
         pymap3d.enu2geodetic's operations (enu2uvw, enu2ecef, ecef2geodetic), the origin's part
-        precomputed."""
+        precomputed, with Python's hypot (C's, as numpy calls it, costs 2-5 us a call on
+        scalars): within an ulp or two of pymap3d, so the int32 1e-7 deg and mm fields, and
+        float32 altitudes, it fills are pymap3d's (tests/autopilot/mavlink/test_geodetic.py).
+        `to_local`, whose output is flown, keeps C's hypot and pymap3d's bits."""
         slat0, clat0, slon0, clon0, x0, y0, z0 = self._c
         t = clat0 * z - slat0 * y
         w = slat0 * z + clat0 * y
         u = clon0 * t - slon0 * x
         v = slon0 * t + clon0 * x
-        return _ecef_to_geodetic(x0 + u, y0 + v, z0 + w)
+        return _ecef_to_geodetic(x0 + u, y0 + v, z0 + w, math.hypot)
 
     def to_local(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(lat [deg], lon [deg], alt [m]) -> core position (East, North, Up) [m].
@@ -273,21 +276,22 @@ def _geodetic_to_ecef(lat: float, lon: float, alt: float) -> tuple[float, float,
             (n * (_B / _A) ** 2 + alt) * math.sin(lat))
 
 
-def _ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
+def _ecef_to_geodetic(x: float, y: float, z: float, hypot=_hypot) -> tuple[float, float, float]:
     """pymap3d.ecef2geodetic (You 2000, eqs. 4a-4c, 7, 13) for a point off the axis and the
-    centre; (lat [deg], lon [deg], alt [m]). On the polar axis pymap3d itself answers."""
+    centre; (lat [deg], lon [deg], alt [m]). On the polar axis pymap3d itself answers.
+    `hypot`: C's (pymap3d's bits) or Python's (faster, an ulp apart in a few % of calls)."""
     r = math.sqrt(x**2 + y**2 + z**2)
-    u = math.sqrt(0.5 * (r**2 - _E**2) + 0.5 * _hypot(r**2 - _E**2, 2 * _E * z))
-    hxy = _hypot(x, y)
+    u = math.sqrt(0.5 * (r**2 - _E**2) + 0.5 * hypot(r**2 - _E**2, 2 * _E * z))
+    hxy = hypot(x, y)
     if math.isclose(u, 0, abs_tol=1e-8) or math.isclose(hxy, 0, abs_tol=1e-8):  # numpy.isclose's atol
         lat, lon, alt = pymap3d.ecef2geodetic(x, y, z)
         return float(lat), float(lon), float(alt)
-    hue = _hypot(u, _E)
+    hue = hypot(u, _E)
     beta = math.atan(hue / u * z / hxy)
     beta += ((_B * u - _A * hue + _E**2) * math.sin(beta)) / (_A * hue * 1 / math.cos(beta) - _E**2 * math.cos(beta))
     lat = math.atan(_A / _B * math.tan(beta))
     lon = math.atan2(y, x)
-    alt = _hypot(z - _B * math.sin(beta), hxy - _A * math.cos(beta))
+    alt = hypot(z - _B * math.sin(beta), hxy - _A * math.cos(beta))
     if x**2 / _A**2 + y**2 / _A**2 + z**2 / _B**2 < 1:  # inside the ellipsoid
         alt = -alt
     return math.degrees(lat), math.degrees(lon), alt

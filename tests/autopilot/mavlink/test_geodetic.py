@@ -1,5 +1,6 @@
 """GeodeticOrigin's closed form against pymap3d, the reference (issue 23 item 2): agreement to
-1e-9 deg and 1 mm, GLOBAL_POSITION_INT's integers equal, to_local equal to the bit."""
+1e-9 deg and 1 mm, what the wire carries equal (GLOBAL_POSITION_INT's integers, the float32
+altitudes of VFR_HUD and POSITION_TARGET_GLOBAL_INT), to_local equal to the bit."""
 import math
 
 import numpy as np
@@ -16,19 +17,22 @@ def _ints(lat, lon, alt):
     return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))   # GLOBAL_POSITION_INT
 
 
+def _wire(lat, lon, alt):
+    """What the messages carry: the integers and the float32 altitude."""
+    return _ints(lat, lon, alt) + (float(np.float32(alt)),)
+
+
 @pytest.mark.parametrize("origin", ORIGINS)
 def test_to_global_agrees_with_pymap3d(origin):
     o = GeodeticOrigin(*origin)
     rng = np.random.default_rng(7)
     pts = np.column_stack([rng.uniform(-3000, 3000, 2000), rng.uniform(-3000, 3000, 2000), rng.uniform(-50, 600, 2000)])
-    exact = 0
     for e, n, u in pts:
         ours = o.to_global(float(e), float(n), float(u))
         ref = tuple(float(v) for v in pymap3d.enu2geodetic(e, n, u, *origin))
-        assert abs(ours[0] - ref[0]) < 1e-9 and abs(ours[1] - ref[1]) < 1e-9 and abs(ours[2] - ref[2]) < 1e-3
-        assert _ints(*ours) == _ints(*ref)
-        exact += ours == ref
-    assert exact >= 0.999 * len(pts)       # the rest one ulp of the angle apart (C's atan vs numpy's)
+        # a few ulps of the angles apart, 1e-8 m of the height (Python's hypot, C's atan)
+        assert abs(ours[0] - ref[0]) < 1e-13 and abs(ours[1] - ref[1]) < 1e-13 and abs(ours[2] - ref[2]) < 1e-8
+        assert _wire(*ours) == _wire(*ref)
 
 
 @pytest.mark.parametrize("origin", ORIGINS)
