@@ -3,13 +3,19 @@
     python bench/boundary.py                        # this tree
     python bench/boundary.py --against /work/main   # and main, in turns, side by side
 
-Per tree, in a fresh interpreter (PYTHONPATH the tree): the 3-minute embedded mission of
-bench/scenarios.py (after its warm-up flight): real-time factor and wall time per boundary,
-and the sha256 of its MAVLink log (both directions, every frame and its simulation time:
-the same digest in both trees = the same bytes on the wire); then the parts the issue
-names, per call: `TelemetryScheduler.due` at 100 Hz boundaries with the default streams on two links, two of
-them at a per-link rate (SET_MESSAGE_INTERVAL, as MAVSDK sends),
-`GeodeticOrigin.to_global` (pymap3d on main) and the embedded backend's finiteness check.
+Per tree, in a fresh interpreter (PYTHONPATH the tree):
+
+* the 3-minute embedded mission of bench/scenarios.py (after its warm-up flight): real-time
+  factor, wall time per boundary, and the sha256 of its MAVLink log (both directions, every
+  frame and its simulation time: the same digest in both trees = the same bytes on the wire);
+* the session of tests/autopilot/mavlink/test_wire_recording.py: every stream on, the links of
+  `sitl up` (the API link on PX4's onboard profile), so the boundary a user of `sitl up` with
+  QGC and MAVSDK pays: wall time per boundary and the session's digest;
+* the parts the issue names, per call: `TelemetryScheduler.due` at 100 Hz boundaries with
+  `sitl up`'s links and the rates the scenario ground station asks for on the GCS link (some
+  faster, most off), `GeodeticOrigin.to_global` (pymap3d before issue 23) and the embedded
+  backend's finiteness check.
+
 Medians over --rounds; the trees take turns so a swing of the host's load hits both.
 """
 from __future__ import annotations
@@ -47,22 +53,36 @@ def per_call(fn, n):
         fn(k)
     return (time.perf_counter() - t0) / n * 1e6
 
-sched = TelemetryScheduler()
+sys.path.insert(0, sys.argv[2])
+from test_wire_recording import record
+from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ
+from gcs_tools.scenario_tests.ground import GroundStation
+record()
+t0 = time.perf_counter()
+session = record()
+session_wall = time.perf_counter() - t0
+
+sched = TelemetryScheduler()            # sitl up's links: 0 GCS, 1 API (onboard profile)
 sched.links = [0, 1]
-for mid, iv_us in ((30, 20000), (32, 50000)):   # a ground station's per-link rates (ATTITUDE, LOCAL_POSITION_NED)
-    sched.set_interval(mid, iv_us, 0.0, link=1)
+sched.use_profile(1, ONBOARD_RATES_HZ)
+for mid, hz in GroundStation.STREAMS_HZ.items():   # what a ground station asks on its link
+    sched.set_interval(mid, 1e6 / hz, 0.0, link=0)
+for mid in GroundStation.STREAMS_OFF:
+    sched.set_interval(mid, -1, 0.0, link=0)
 o = GeodeticOrigin(47.397742, 8.545594, 488.0)
 state = np.linspace(0.0, 1.0, 12)
 check_old = lambda k: np.all(np.isfinite(state))
 check_new = lambda k: all(map(math.isfinite, state.tolist()))
 print(json.dumps({"factor": res.t_end / wall, "us_per_boundary": wall / (res.t_end / 0.01) * 1e6,
                   "digest": res.digest[:16],
+                  "session_us": session_wall / (session.t_end / 0.01) * 1e6, "session_digest": session.digest[:16],
                   "due_us": per_call(lambda k: sched.due(k * 0.01), 20000),
                   "to_global_us": per_call(lambda k: o.to_global(0.1 * k, 5.0, 10.0), 2000),
                   "isfinite_numpy_us": per_call(check_old, 20000), "isfinite_scalar_us": per_call(check_new, 20000)}))
 """
 
 ROWS = (("3-min mission, x real time", "factor", "{:.0f}"), ("us per 10 ms boundary", "us_per_boundary", "{:.0f}"),
+        ("every stream, 2 links [us/bnd]", "session_us", "{:.0f}"),
         ("TelemetryScheduler.due [us]", "due_us", "{:.2f}"),
         ("GeodeticOrigin.to_global [us]", "to_global_us", "{:.2f}"),
         ("np.all(np.isfinite(x)) [us]", "isfinite_numpy_us", "{:.2f}"),
@@ -70,7 +90,8 @@ ROWS = (("3-min mission, x real time", "factor", "{:.0f}"), ("us per 10 ms bound
 
 
 def measure(tree: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(HERE / "bench")], env=dict(os.environ, PYTHONPATH=str(tree)),
+    out = subprocess.run([sys.executable, "-c", CHILD, str(HERE / "bench"), str(HERE / "tests/autopilot/mavlink")],
+                         env=dict(os.environ, PYTHONPATH=str(tree)),
                          cwd=tree, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -89,10 +110,13 @@ def main(argv=None) -> int:
     print(f"{'':32s}" + "".join(f"{str(t):>20s}" for t in trees))
     for label, key, fmt in ROWS:
         print(f"{label:32s}" + "".join(f"{fmt.format(statistics.median(r[key] for r in runs[t])):>20s}" for t in trees))
-    digests = [sorted({r["digest"] for r in runs[t]}) for t in trees]
-    print(f"{'MAVLink log sha256 (16 hex)':32s}" + "".join(f"{','.join(d):>20s}" for d in digests))
+    same = True
+    for label, key in (("mission log sha256 (16 hex)", "digest"), ("session log sha256 (16 hex)", "session_digest")):
+        digests = [sorted({r[key] for r in runs[t]}) for t in trees]
+        print(f"{label:32s}" + "".join(f"{','.join(d):>20s}" for d in digests))
+        same = same and all(d == digests[0] for d in digests)
     if len(trees) > 1:
-        print("same bytes on the wire: " + ("yes" if digests[0] == digests[1] else "NO"))
+        print("same bytes on the wire: " + ("yes" if same else "NO"))
     return 0
 
 

@@ -4,6 +4,7 @@
     python bench/lockstep.py --sequential     # pinned, the ping-pong, then the flight
     python bench/lockstep.py --no-pin         # left to the scheduler (sequential)
     python bench/lockstep.py --repeat 15 --steps 10000
+    python bench/lockstep.py --transports     # the ping-pong over Zenoh's same-host links, in turns
 
 Each round runs, with the same Zenoh settings (`quadwire.transport`: peer, loopback, the queued
 transport with drop congestion control, express publishers, ring inboxes, one Zenoh worker thread, SCHED_BATCH) and the
@@ -32,6 +33,13 @@ Before it: the 10/50/90th percentiles of both, the median rates and their ratio,
 median of the per-round rate ratios (these move by +-0.1 between runs here), the CPU time
 of the two processes (all threads) per step, and the same flight in one process
 (`gcs_tools.simulate`): what the transport costs.
+
+`--transports` (issue 23) runs the bare ping-pong only, over each of Zenoh's same-host links
+in turns, round by round: today's `tcp/127.0.0.1` link, a `unixsock-stream` socket, and the
+TCP link carrying the messages in shared memory (`zenoh.shm`: each put a buffer of a
+`ShmProvider`, only its descriptor on the link; Zenoh's implicit shared memory starts at
+3 kB, so our 56-104 byte messages never use it unasked). It prints each link's
+10/50/90th-percentile round trip and its ratio to TCP.
 """
 from __future__ import annotations
 
@@ -58,14 +66,39 @@ BLOCK = 100
 
 
 # --------------------------------------------------------------------------- ping-pong roles
+LINKS = ("tcp", "unixsock-stream", "shm")
+"""Zenoh's same-host links measured by --transports (shm: TCP carrying shared-memory buffers)."""
 
-def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | None = None) -> None:
+
+def link_endpoints(link: str, port: int, plant: bool) -> transport.Endpoints:
+    """The plant's (listening) or the controller's (connecting) endpoints over `link`."""
+    if link == "unixsock-stream":
+        path = os.path.join(tempfile.gettempdir(), f"qp-bench-{port}.sock")
+        return transport.Endpoints(listen=(f"unixsock-stream/{path}",)) if plant else \
+            transport.Endpoints(connect=(f"unixsock-stream/{path}",))
+    return transport.plant_endpoints(port) if plant else transport.fc_endpoints(port)
+
+
+def shm_put(put):
+    """`put` with each message copied into a shared-memory buffer first (one provider a process)."""
+    import zenoh.shm
+    provider = zenoh.shm.ShmProvider.default_backend(1 << 20)
+
+    def put_shm(msg) -> None:
+        buf = provider.alloc(len(msg))
+        buf[:] = bytes(msg)
+        put(buf)
+    return put_shm
+
+
+def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | None = None,
+         link: str = "tcp") -> None:
     """The plant's side: 104-byte sample out, wait for the 56-byte answer, n times."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
     transport.use_one_zenoh_thread()  # as the shells do
     keys = wire.Keys(vehicle)
-    with transport.open_session(transport.make_config(transport.plant_endpoints(port))) as session:
+    with transport.open_session(transport.make_config(link_endpoints(link, port, True))) as session:
         pub = transport.control_publisher(session, keys.sample)
         inbox = transport.Inbox(session, keys.command)
         inbox.start_ticker(0.05)
@@ -82,7 +115,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
             pass
         # The shells' own transport code, without their computation: one preallocated
         # message rewritten in place, plain int compares, the garbage collector off.
-        recv, put = inbox.recv, pub.put
+        recv, put = inbox.recv, (shm_put(pub.put) if link == "shm" else pub.put)
         msg = bytearray(wire.encode_sample(1, 0, sample))
         set_run_k = wire.HEADER_RUN_K.pack_into
         command_type = int(wire.MsgType.COMMAND)
@@ -112,16 +145,16 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
         print(f"pingpong {n} {dt:.6f} {cpu:.6f} {t0:.6f}", flush=True)
 
 
-def pong(port: int, cpu: int | None, vehicle: str) -> None:
+def pong(port: int, cpu: int | None, vehicle: str, link: str = "tcp") -> None:
     """The controller's side: answer each sample with a 56-byte command."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
     transport.use_one_zenoh_thread()  # as the shells do
     keys = wire.Keys(vehicle)
-    with transport.open_session(transport.make_config(transport.fc_endpoints(port))) as session:
+    with transport.open_session(transport.make_config(link_endpoints(link, port, False))) as session:
         pub = transport.control_publisher(session, keys.command)
         inbox = transport.Inbox(session, keys.sample)
-        recv, put = inbox.recv, pub.put
+        recv, put = inbox.recv, (shm_put(pub.put) if link == "shm" else pub.put)
         answer = bytearray(wire.encode_command(0, 0, np.zeros(wire.N_COMMAND)))
         run_k, set_run_k = wire.HEADER_RUN_K.unpack_from, wire.HEADER_RUN_K.pack_into
         sample_type, wake_type = int(wire.MsgType.SAMPLE), int(wire.MsgType.WAKE)
@@ -147,8 +180,9 @@ def pong(port: int, cpu: int | None, vehicle: str) -> None:
         print(f"pong {n} {cpu:.6f}", flush=True)
 
 
-def pingpong_argv(role: str, port: int, n: int, cpu: int | None, marks: str | None = None) -> list[str]:
-    argv = [sys.executable, HERE, "--role", role, "--port", str(port), "--vehicle", f"pp{port}"]
+def pingpong_argv(role: str, port: int, n: int, cpu: int | None, marks: str | None = None,
+                  link: str = "tcp") -> list[str]:
+    argv = [sys.executable, HERE, "--role", role, "--port", str(port), "--vehicle", f"pp{port}", "--link", link]
     argv += ["--n", str(n)] + (["--marks", marks] if marks else []) if role == "ping" else []
     return argv + (["--cpu", str(cpu)] if cpu is not None else [])
 
@@ -178,14 +212,14 @@ def pingpong_result(ping_out: str, pong_out: str, marks: str, ran=None):
             blocks)
 
 
-def run_pingpong(n: int, cpu: int | None):
-    """`pingpong_result` of a fresh pair, run alone."""
+def run_pingpong(n: int, cpu: int | None, link: str = "tcp"):
+    """`pingpong_result` of a fresh pair, run alone (over `link`, one of `LINKS`)."""
     port = free_port_pair()
     with tempfile.TemporaryDirectory() as tmp:
         marks = os.path.join(tmp, "marks.npy")
-        pong_p = subprocess.Popen(pingpong_argv("pong", port, n, cpu), stdout=subprocess.PIPE, text=True)
+        pong_p = subprocess.Popen(pingpong_argv("pong", port, n, cpu, link=link), stdout=subprocess.PIPE, text=True)
         try:
-            out = subprocess.run(pingpong_argv("ping", port, n, cpu, marks), capture_output=True, text=True,
+            out = subprocess.run(pingpong_argv("ping", port, n, cpu, marks, link), capture_output=True, text=True,
                                  timeout=300)
             pong_out, _ = pong_p.communicate(timeout=10)
         finally:
@@ -359,6 +393,28 @@ def run_in_process(steps: int, scenario: str, controller: str) -> float:
     return log.n / (time.perf_counter() - t0)
 
 
+def compare_transports(steps: int, repeat: int, cpu: int | None) -> None:
+    """The ping-pong over each of `LINKS`, the links taking turns round by round, both
+    processes pinned to one CPU as in the lockstep rounds."""
+    print(f"Zenoh same-host links: ping-pong of {steps} round trips, {repeat} rounds, links in turns, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    blocks = {link: [] for link in LINKS}
+    for r in range(repeat):
+        where = cpu if cpu is not None else transport.default_cpu()
+        line = []
+        for link in LINKS:
+            rate, _cpu_s, b = run_pingpong(steps, where, link)
+            blocks[link].append(b)
+            line.append(f"{link} {1e6 / rate:5.1f} us")
+        print(f"round {r + 1} (CPU {where}): " + ", ".join(line), flush=True)
+    q = {link: np.percentile(np.concatenate(b), (10, 50, 90)) * 1e6 for link, b in blocks.items()}
+    for link in LINKS:
+        print(f"{link:16s} round trip 10/50/90th percentile {q[link][0]:5.1f} / {q[link][1]:5.1f} / "
+              f"{q[link][2]:5.1f} us; over tcp {q[link][0] / q['tcp'][0]:.3f} / {q[link][1] / q['tcp'][1]:.3f}")
+    best = min(LINKS, key=lambda link: q[link][1])
+    print(f"fastest (median): {best}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=20000, help="flight steps and ping-pong round trips per round")
@@ -377,11 +433,16 @@ def main() -> None:
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--marks", help=argparse.SUPPRESS)
     ap.add_argument("--vehicle", default="pp", help=argparse.SUPPRESS)
+    ap.add_argument("--link", default="tcp", choices=LINKS, help=argparse.SUPPRESS)
+    ap.add_argument("--transports", action="store_true",
+                    help="only the ping-pong, over each of Zenoh's same-host links in turns (tcp, unixsock, shm)")
     args = ap.parse_args()
     if args.role == "ping":
-        return ping(args.port, args.n, args.cpu, args.vehicle, args.marks)
+        return ping(args.port, args.n, args.cpu, args.vehicle, args.marks, args.link)
     if args.role == "pong":
-        return pong(args.port, args.cpu, args.vehicle)
+        return pong(args.port, args.cpu, args.vehicle, args.link)
+    if args.transports:
+        return compare_transports(args.steps, args.repeat, args.cpu)
 
     pin = not args.no_pin
     interleave = pin and not args.sequential  # taking turns needs both pairs on one CPU
