@@ -16,7 +16,9 @@ Per tree, in a fresh interpreter (PYTHONPATH the tree):
   faster, most off), `GeodeticOrigin.to_global` (pymap3d before issue 23) and the embedded
   backend's finiteness check.
 
-Medians over --rounds; the trees take turns so a swing of the host's load hits both.
+Medians over --rounds; the trees take turns so a swing of the host's load hits both. On a
+loaded host the wall figures move with the load; the CPU figures (the process's CPU time per
+boundary) move less.
 """
 from __future__ import annotations
 
@@ -42,9 +44,9 @@ from autopilot.frames import GeodeticOrigin
 from autopilot.mavlink.telemetry import TelemetryScheduler
 
 run_scenario(parse_text(WARMUP), EmbeddedBackend)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 res = run_scenario(parse_text(MISSION_3MIN), EmbeddedBackend)
-wall = time.perf_counter() - t0
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 assert res.passed, res.failures()
 
 def per_call(fn, n):
@@ -58,9 +60,9 @@ from test_wire_recording import record
 from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ
 from gcs_tools.scenario_tests.ground import GroundStation
 record()
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 session = record()
-session_wall = time.perf_counter() - t0
+session_wall, session_cpu = time.perf_counter() - t0, time.process_time() - c0
 
 sched = TelemetryScheduler()            # sitl up's links: 0 GCS, 1 API (onboard profile)
 sched.links = [0, 1]
@@ -74,6 +76,8 @@ state = np.linspace(0.0, 1.0, 12)
 check_old = lambda k: np.all(np.isfinite(state))
 check_new = lambda k: all(map(math.isfinite, state.tolist()))
 print(json.dumps({"factor": res.t_end / wall, "us_per_boundary": wall / (res.t_end / 0.01) * 1e6,
+                  "cpu_factor": res.t_end / cpu, "cpu_us_per_boundary": cpu / (res.t_end / 0.01) * 1e6,
+                  "session_cpu_us": session_cpu / (session.t_end / 0.01) * 1e6,
                   "digest": res.digest[:16],
                   "session_us": session_wall / (session.t_end / 0.01) * 1e6, "session_digest": session.digest[:16],
                   "due_us": per_call(lambda k: sched.due(k * 0.01), 20000),
@@ -82,7 +86,10 @@ print(json.dumps({"factor": res.t_end / wall, "us_per_boundary": wall / (res.t_e
 """
 
 ROWS = (("3-min mission, x real time", "factor", "{:.0f}"), ("us per 10 ms boundary", "us_per_boundary", "{:.0f}"),
+        ("  per CPU second, x real time", "cpu_factor", "{:.0f}"),
+        ("  CPU us per boundary", "cpu_us_per_boundary", "{:.0f}"),
         ("every stream, 2 links [us/bnd]", "session_us", "{:.0f}"),
+        ("  CPU us per boundary", "session_cpu_us", "{:.0f}"),
         ("TelemetryScheduler.due [us]", "due_us", "{:.2f}"),
         ("GeodeticOrigin.to_global [us]", "to_global_us", "{:.2f}"),
         ("np.all(np.isfinite(x)) [us]", "isfinite_numpy_us", "{:.2f}"),
