@@ -106,6 +106,16 @@ class Child:
     def pid(self) -> int:
         return self.proc.pid
 
+    def frozen(self) -> bool:
+        """Stopped by a signal (SIGSTOP, SIGTSTP; state T in /proc/<pid>/stat) or traced (t).
+        False where /proc cannot tell (not Linux, the process already gone)."""
+        try:
+            with open(f"/proc/{self.proc.pid}/stat", "rb") as f:
+                stat = f.read()
+        except OSError:
+            return False
+        return stat[stat.rfind(b")") + 2:][:1] in (b"T", b"t")
+
     def poll(self):
         code = self.proc.poll()
         if code is not None and self.exited_at is None:
@@ -144,10 +154,52 @@ def stop_all(children: list[Child], grace: float) -> None:
         c.poll()
 
 
-def supervise(children: list[Child], grace: float, out, on_lost=None) -> int:
+FROZEN_REPORT_S = 0.3
+"""A child stopped by a signal this long [wall s] is reported frozen: longer than any stop a
+debugger's attach makes, well inside issue 24's 1 s to tell a GCS."""
+
+
+class FreezeWatch:
+    """Tells when a supervised child is stopped by a signal and when it runs again: a stopped
+    autopilot cannot say so itself, and in lockstep the whole simulation holds with it, so
+    a GCS would see heartbeat silence only (issue 24, the kill matrix's STOP cells)."""
+
+    def __init__(self, children: list[Child], out, on_frozen=None):
+        self.children = children
+        self.out = out
+        self.on_frozen = on_frozen
+        self._since: dict[str, float] = {}
+        self._told: dict[str, float] = {}
+        self._next_check = 0.0
+
+    def check(self, now: float) -> None:
+        if now < self._next_check:
+            return
+        self._next_check = now + 0.05
+        for c in self.children:
+            if c.frozen():
+                since = self._since.setdefault(c.name, now)
+                if c.name not in self._told and now - since >= FROZEN_REPORT_S:
+                    self._told[c.name] = since
+                    self.out(f"[sitl] {c.name} frozen (pid {c.pid}): stopped by a signal")
+                    if self.on_frozen is not None:
+                        self.on_frozen(c, f"{c.name.capitalize()} frozen: stopped by a signal", True)
+            elif c.name in self._since:
+                since = self._since.pop(c.name)
+                if self._told.pop(c.name, None) is not None:
+                    text = f"{c.name.capitalize()} running again after {now - since:.1f} s"
+                    self.out(f"[sitl] {text[0].lower()}{text[1:]}")
+                    if self.on_frozen is not None:
+                        self.on_frozen(c, text, False)
+
+
+def supervise(children: list[Child], grace: float, out, on_lost=None, on_frozen=None) -> int:
     """Wait for the first exit, give the others `grace` s, stop them; return the exit status.
-    `on_lost(child, text)`: called at once (before the grace) when the first to exit failed."""
+    `on_lost(child, text)`: called at once (before the grace) when the first to exit failed.
+    `on_frozen(child, text, frozen)`: called when a child was stopped by a signal for
+    FROZEN_REPORT_S, and again when it runs again (`FreezeWatch`)."""
     interrupted = []
+    watch = FreezeWatch(children, out, on_frozen)
 
     def on_signal(signum, _frame):
         interrupted.append(signum)
@@ -162,6 +214,7 @@ def supervise(children: list[Child], grace: float, out, on_lost=None) -> int:
                     first = c
                     break
             else:
+                watch.check(time.monotonic())
                 time.sleep(0.02)
         if interrupted:
             name = signal.Signals(interrupted[0]).name
@@ -444,22 +497,22 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
         for c in children:
             c.stop(0.5)
         raise
-    on_lost = None
+    on_lost = on_frozen = None
     if args.scenario is None:
         children[1].linger = PLANT_LOST_LINGER
-        on_lost = _tell_ground_stations(args, out)
+        on_lost, on_frozen = _tell_ground_stations(args, out)
     for c in children:
         c.start_forwarding()
     out(f"[sitl] plant pid {children[0].pid}, autopilot pid {children[1].pid}")
-    return supervise(children, args.grace, out, on_lost)
+    return supervise(children, args.grace, out, on_lost, on_frozen)
 
 
 def _tell_ground_stations(args, out):
-    """Vehicle mode: `on_lost` for `supervise`. A dead autopilot cannot say why its heartbeat
-    stopped (a plant's death it reports itself, `PLANT_LOST_LINGER`), so the launcher sends
-    a STATUSTEXT EMERGENCY in its name (its system id, component 1; signed with
-    ``--signing-key`` if given) to the GCS and API link targets: what a GCS saw was heartbeat
-    silence only, "link lost" seconds later."""
+    """Vehicle mode: `on_lost` and `on_frozen` for `supervise`. A dead or stopped autopilot
+    cannot say why its heartbeat stopped (a plant's death or hold it reports itself,
+    `PLANT_LOST_LINGER`), so the launcher sends a STATUSTEXT in its name (its system id,
+    component 1; signed with ``--signing-key`` if given) to the GCS and API link targets:
+    what a GCS saw was heartbeat silence only, "link lost" seconds later."""
     from autopilot import parameters as P
     from autopilot.mavlink.dialect import mavlink2, statustext
     from autopilot.shells.mavlink_endpoint import parse_udp_target, read_signing_key
@@ -468,9 +521,7 @@ def _tell_ground_stations(args, out):
                   if p.partition("=")[0].strip() == P.MAV_SYS_ID), 1)
     targets = [parse_udp_target(t) for t in (args.gcs, args.api) if t]
 
-    def on_lost(child, text):
-        if child.name != "autopilot" or not targets or child.proc.returncode == EXIT_INTERRUPTED:
-            return  # interrupted, it said "Autopilot stopped" itself
+    def tell(text, severity):
         import socket
 
         mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
@@ -479,7 +530,7 @@ def _tell_ground_stations(args, out):
             mav.signing.link_id = 0
             mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
             mav.signing.sign_outgoing = True
-        frame = statustext(mavlink2.MAV_SEVERITY_EMERGENCY, text[:50]).pack(mav)
+        frame = statustext(severity, text[:50]).pack(mav)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             for target in targets:
                 try:
@@ -488,7 +539,17 @@ def _tell_ground_stations(args, out):
                     out(f"[sitl] could not tell {target[0]}:{target[1]} ({e.strerror})")
         out(f"[sitl] told the ground stations: {text!r}")
 
-    return on_lost
+    def on_lost(child, text):
+        if child.name != "autopilot" or not targets or child.proc.returncode == EXIT_INTERRUPTED:
+            return  # interrupted, it said "Autopilot stopped" itself
+        tell(text, mavlink2.MAV_SEVERITY_EMERGENCY)
+
+    def on_frozen(child, text, frozen):
+        if child.name != "autopilot" or not targets:
+            return  # a held plant the autopilot reports itself ("Simulation on hold")
+        tell(text, mavlink2.MAV_SEVERITY_EMERGENCY if frozen else mavlink2.MAV_SEVERITY_NOTICE)
+
+    return on_lost, on_frozen
 
 
 def _ports_in_use(args) -> str | None:
