@@ -204,6 +204,7 @@ def run_cell(cell: str, work: str, clock: tuple = ()) -> dict:
                 shutil.rmtree(log_dir)
             else:
                 _fill(filler)
+                t0 = time.monotonic()  # the disk is full when the filler's last write failed
         else:
             os.kill(pids[who], getattr(signal, f"SIG{what}"))
         if what in ("STOP", "full"):
