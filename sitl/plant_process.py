@@ -166,6 +166,7 @@ class PlantShell(FlightLoops, routing.InboxRouting):
         self.run_id = int.from_bytes(os.urandom(4), "little") or 1
         self.lockstep = config.clock == Clock.LOCKSTEP
         self.state = State.STARTING
+        self._state_text = ""
         self.bad = wire.BadMessages()
         self.late = self.missing = self.retransmits = self.stale = self.overruns = 0
         self.fc_alive = False
@@ -226,8 +227,14 @@ class PlantShell(FlightLoops, routing.InboxRouting):
         self.out(line)
 
     def publish_status(self, state: State | None = None, text: str = "") -> None:
+        """Publish the plant's STATUS; a periodic one (`state` None) repeats the text of the
+        last change of state, so a reader that first hears a THRUST_CUT periodically still
+        learns why."""
         if state is not None:
             self.state = state
+            self._state_text = text
+        else:
+            text = text or self._state_text
         pc = self.plant.config
         self.pub_status.put(self.key.sign(wire.encode_status(wire.Status(
             Source.PLANT, self.state, self.run_id, self._k, self._k * pc.Ts,
@@ -352,7 +359,7 @@ class PlantShell(FlightLoops, routing.InboxRouting):
                             f"{self._k} (t = {self._k * self.plant.config.Ts:.3f} s); autopilot {who}")
                     self.say(text)
                     self.publish_status(State.WAITING, text)
-                    self.state = State.RUNNING
+                    self.state, self._state_text = State.RUNNING, ""
                     return
         if now - self._last_status >= self.cfg.status_every and self.state in (State.RUNNING, State.THRUST_CUT):
             self.publish_status()

@@ -313,7 +313,7 @@ def test_an_autopilot_stall_in_real_time_reaches_the_gcs(spawn):
         assert sys_status.onboard_control_sensors_health & control == 0  # the control loop failed
         assert sys_status.onboard_control_sensors_present & control == control
         up.wait_line(r"\[plant\] autopilot silent for 0\.1\d+ s \(> hold time 0\.1 s\): thrust cut", 5)
-        up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust", 5)
+        up.wait_line(r"\[autopilot\] FAILSAFE: the plant cut the thrust \(autopilot silent for", 5)
         hb = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5)
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 6  # AUTO.LAND
         # What the flight does after the stall is the controller's. Before its estimator predicted
