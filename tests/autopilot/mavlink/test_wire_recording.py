@@ -29,18 +29,10 @@ from gcs_tools.scenario_tests.schema import parse_text
 REFERENCE_SHA256 = "d2fb9fa6fb524b8a00f58e695ae88712cc6d13971dfebe29882ac12361967f9f"
 """sha256 of the session's .tlog on main at 333bc9c (before the boundary work)."""
 
-SESSION = """\
-name: wire_recording
-duration: 40
-mission:
-  items:
-    - takeoff: {alt: 5}
-    - waypoint: {north: 8, east: 3, alt: 6}
-    - land
-timeline:
-  - {at: 1.0, do: arm}
-  - {at: 1.1, do: mission}
-"""
+SESSION = ("name: wire_recording\nduration: 40\n"
+           "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
+           "timeline: [{at: 1.0, do: arm}, {at: 1.1, do: mission}]\n")
+"""Take off to 5 m, one leg, land (ends 1 s after the disarm, at 25.5 s)."""
 
 
 class EveryStreamStation(GroundStation):
