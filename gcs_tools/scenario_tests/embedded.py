@@ -62,17 +62,18 @@ class EmbeddedBackend:
         path.parent.mkdir(parents=True, exist_ok=True)
         return open(path, "wb"), io.BytesIO()
 
-    def _pack(self, msgs, t_us: bytes) -> bytes:
-        out = bytearray()
+    def _pack(self, msgs, t_us: bytes) -> list[bytes]:
+        """The frames of `msgs`, logged."""
+        frames = []
         tx = self.tx
         for m in msgs:
             frame = m.pack(tx)
             tx.seq = (tx.seq + 1) % 256
-            out += frame
+            frames.append(frame)
             self.log += t_us + frame
             if self.logger is not None:
                 self.logger.sent(0, m, frame)
-        return bytes(out)
+        return frames
 
     def boundary(self, gs, hook) -> float:
         sim = self.sim
@@ -82,8 +83,8 @@ class EmbeddedBackend:
             self.logger.t_s = t
         t_us = struct.pack(">Q", int(round(t * 1e6)))
         down = self._pack([m for _link, m in sim.poll(t)], t_us)
-        self.bytes_down += len(down)
-        gs.receive(down, t)
+        self.bytes_down += sum(map(len, down))
+        gs.receive_frames(down, t)
         gs.tick(t)
         hook(t)
         for _ in range(self.max_rounds):
@@ -96,8 +97,8 @@ class EmbeddedBackend:
                 self.log += t_us + bytes(msg.get_msgbuf())
                 replies.extend(sim.handle(msg, t, 0))
             down = self._pack(replies, t_us)
-            self.bytes_down += len(down)
-            gs.receive(down, t)
+            self.bytes_down += sum(map(len, down))
+            gs.receive_frames(down, t)
             gs.tick(t)
         if self.logger is not None:
             self.logger.observe(t, sim.vehicle)

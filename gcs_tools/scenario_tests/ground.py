@@ -226,6 +226,19 @@ class GroundStation:
         for msg in self.rx.parse_buffer(data) or []:
             self.dispatch(msg, t)
 
+    def receive_frames(self, frames, t: float) -> None:
+        """`receive` of whole frames one at a time (the embedded backend packs them): decoded
+        without the byte parser's framing, which cost as much again as the decoding; a frame
+        that does not decode is BAD_DATA, as the parser makes it."""
+        decode = self.rx.decode
+        for frame in frames:
+            frame = bytearray(frame)          # as the parser hands it (decode appends to a copy)
+            try:
+                msg = decode(frame)
+            except M.MAVError as reason:
+                msg = M.MAVLink_bad_data(frame, reason.message)
+            self.dispatch(msg, t)
+
     # -- incoming ---------------------------------------------------------------------------
     def dispatch(self, msg, t: float) -> None:
         tp = msg.get_type()
