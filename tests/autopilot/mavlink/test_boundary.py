@@ -16,9 +16,12 @@ from hypothesis import strategies as st
 from autopilot import frames
 from autopilot.mavlink import telemetry
 from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, ONBOARD_RATES_HZ, TelemetryScheduler
+from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.authority_monitor import AuthorityMonitor, unrealised_wrench
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.schema import parse_text
+from quadwire.airframe import TABLE2
 
 
 class PlainScheduler(TelemetryScheduler):
@@ -155,3 +158,13 @@ def test_sitl_up_streams_answered_from_the_heap():
     plain.set_interval(331, 0, 30.0, link=0)
     assert [fast.due(30.0 + k * 0.01) for k in range(500)] == [plain.due(30.0 + k * 0.01) for k in range(500)]
     assert sum(1 for c in calls if not c) > 500
+
+
+def test_authority_miss_is_unrealised_wrench_to_the_bit():
+    """The boundary's scalar miss (AuthorityMonitor._miss) is `unrealised_wrench`'s arrays, bit
+    for bit, for commands within and far beyond the rotors."""
+    mon = AuthorityMonitor(ParameterRegistry(), TABLE2)
+    rng = np.random.default_rng(3)
+    for omega_max in (600.0, 1000.0, math.inf):
+        for cmd in np.column_stack([rng.uniform(-5, 60, 300), rng.uniform(-3, 3, (300, 3))]):
+            assert mon._miss(cmd, omega_max) == unrealised_wrench(cmd, TABLE2, omega_max).tolist()
