@@ -504,8 +504,8 @@ def test_ctrl_c_stops_both_and_the_launcher_returns_130(spawn, observe, site):
     assert re.search(r"\[sitl\] interrupted; plant exited with status 130; autopilot exited with status 130", up.output)
 
 
-# slow: the kill matrix's launcher:KILL cell (test_hardening_logs, default suite) asserts the same:
-# no plant or autopilot outlives a SIGKILLed launcher (one more `sitl up`, ~10 s under load).
+# slow: the kill matrix's launcher:KILL cell (test_hardening_logs, default suite) asserts that no
+# plant or autopilot outlives a SIGKILLed launcher (within 30 s there, 5 s here; ~10 s under load).
 @pytest.mark.slow
 def test_a_killed_launcher_leaves_no_orphans(spawn, observe, site):
     obs = observe(site["port"], site["vehicle"])
