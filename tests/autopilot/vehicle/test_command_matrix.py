@@ -204,9 +204,15 @@ def _limits(d_params):
 
 
 FAST = [(c, ph, cmd) for c in CONTROLLERS for ph in PHASES for cmd in COMMANDS]
+"""Every cell of the matrix (all of them run with `-m slow`)."""
+DEFAULT = {(CONTROLLERS[(PHASES.index(ph) + COMMANDS.index(cmd)) % 2], ph, cmd) for ph in PHASES for cmd in COMMANDS}
+"""The cells of the default suite: every command in every phase once, the inner loop alternating
+(each loop meets every command and every phase); the other 36 cells fly the same code with the
+other inner loop, and are slow."""
 
 
-@pytest.mark.parametrize("controller, phase, command", FAST)
+@pytest.mark.parametrize("controller, phase, command",
+                         [c if c in DEFAULT else pytest.param(*c, marks=pytest.mark.slow) for c in FAST])
 def test_command_matrix(controller, phase, command):
     from autopilot.parameters import ParameterRegistry
     params = ParameterRegistry()
@@ -223,7 +229,9 @@ def test_command_matrix(controller, phase, command):
 
 
 # -- a few cells against `sitl up` (plant and autopilot over Zenoh, pymavlink on UDP) -------------
-@pytest.mark.parametrize("controller", ["lmi", "ekf-lqr"])
+# slow (lmi): one more split flight (~40 s of flight at 5x); the LMI loop flies RTL and HOLD while
+# moving in the matrix cells above, the EKF-LQR case keeps this test in the default suite.
+@pytest.mark.parametrize("controller", [pytest.param("lmi", marks=pytest.mark.slow), "ekf-lqr"])
 def test_rtl_and_hold_while_moving_against_sitl_up(spawn, controller):
     """The issue's reproduction: take off to 10 m, DO_REPOSITION 20 m north, RTL 5 s later (it
     flipped at 0.34 m/s): lands at home with the tilt under MPC_TILTMAX_AIR + 5 deg."""
