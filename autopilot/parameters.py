@@ -181,9 +181,10 @@ QP_PREFILTER = _declare("QP_PREFILTER", 1, 0, 1, "",
                         "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when "
                         "arming)",
                         INT32)
-QP_TUNING = _declare("QP_TUNING", 1, 0, 1, "",
+QP_TUNING = _declare("QP_TUNING", 1, 0, 2, "",
                      "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
-                     "(25 ms of command delay in hover; applied when arming)", INT32)
+                     "(25 ms of command delay in hover), 2 LMI with the delay in its model (delay line, certified "
+                     "0..30 ms; EKF-LQR as 1); applied when arming", INT32)
 QP_GAINS = _declare("QP_GAINS", 0, 0, 1, "",
                     "Outer gains: 0 QP_TUNING's for the controller, 1 QP_VEL_P/QP_POS_P/QP_POS_I (applied when arming)",
                     INT32)

@@ -70,8 +70,30 @@ def axis_gains_of(K: np.ndarray, H_e: np.ndarray) -> tuple[AxisGains, AxisGains]
     return rp, yaw
 
 
+def predictor_law(K: np.ndarray, D: int, model: AttitudeModel) -> tuple[np.ndarray, np.ndarray]:
+    """(K_z (3x9), K_l (3x3D)) of the delay-line law (docs/delay_design.md, eq. (D9)),
+
+        u_k = M x_d - K x^_{k+D|k} - d^_k = M x_d - K_z z^_k - K_l [u_{k-1}; ..; u_{k-D}]
+        x^_{k+D|k} = A~^D x^_k + sum_{j=0}^{D-1} A~^{D-1-j} B (u_{k-D+j} + d^_k)
+
+    the state feedback (7) on the state predicted over the D steps the commands issued but
+    not yet acting take (the observer's model A~ = A(0), B). D = 0: K_z = [K, I], K_l empty."""
+    A, B = model.A_nom, model.B
+    Kz = np.zeros((N_U, N_Z))
+    Kl = np.zeros((N_U, N_U * D))
+    Kz[:, :N_X] = K @ np.linalg.matrix_power(A, D)
+    Kz[:, N_X:] = np.eye(N_U)
+    for j in range(D):
+        c = K @ np.linalg.matrix_power(A, D - 1 - j) @ B
+        lag = D - j                                   # the term of u_{k-lag}
+        Kl[:, N_U * (lag - 1):N_U * lag] += c
+        Kz[:, N_X:] += c
+    return Kz, Kl
+
+
 def delayed_loop_matrix(K: np.ndarray, H_e: np.ndarray, rates, delay: int, D: int,
-                        model: AttitudeModel, params: QuadrotorParams = TABLE2) -> np.ndarray:
+                        model: AttitudeModel, params: QuadrotorParams = TABLE2,
+                        model_delay: int = 0) -> np.ndarray:
     """cal_A(x, tau) of the loop w = [x; z^; u_{k-1} .. u_{k-D}] (module text), set-points 0.
 
     Parameters
@@ -83,31 +105,39 @@ def delayed_loop_matrix(K: np.ndarray, H_e: np.ndarray, rates, delay: int, D: in
     delay : int
         Steps tau in 0..D the plant's command is late.
     D : int
-        Length of the delay line (states).
+        Length of the delay line (states), >= model_delay.
     model : AttitudeModel
         The nominal model (6) at Ts.
+    model_delay : int
+        The delay D_m of the flight controller's model (eqs. (D8)-(D9)): the observer predicts
+        with u_{k-D_m} and the law feeds back the state predicted D_m steps ahead. 0: the
+        paper's loop (the observer predicts with the newest command).
 
     Returns
     -------
     ndarray (15 + 3 D, 15 + 3 D)
     """
-    if not 0 <= delay <= D:
-        raise ValueError(f"delay {delay} outside 0..{D}")
+    if not 0 <= delay <= D or not 0 <= model_delay <= D:
+        raise ValueError(f"delays {delay}, {model_delay} outside 0..{D}")
     n = N_X + N_Z + N_U * D
     x, z, buf = slice(0, N_X), slice(N_X, N_X + N_Z), N_X + N_Z
-    Ke = np.hstack([K, np.eye(N_U)])
-    U = np.zeros((N_U, n))                     # u_k = -[K, I] z^
-    U[:, z] = -Ke
+    Kz, Kl = predictor_law(K, model_delay, model)
+    U = np.zeros((N_U, n))                     # u_k = -K_z z^ - K_l line
+    U[:, z] = -Kz
+    U[:, buf:buf + N_U * model_delay] = -Kl
+
+    def acting(lag):                           # u_{k-lag} as rows over w
+        if lag == 0:
+            return U
+        E = np.zeros((N_U, n))
+        E[:, buf + N_U * (lag - 1):buf + N_U * lag] = np.eye(N_U)
+        return E
     M = np.zeros((n, n))
     M[x, x] = discrete_A(np.asarray(rates, float), model.Ts, params)
-    if delay == 0:
-        M[x] += model.B @ U
-    else:
-        j = buf + N_U * (delay - 1)
-        M[x, j:j + N_U] += model.B
-    # observer (6): z^+ = A~_e z^ + B~_e u_k + H_e (C x - C_e z^)
+    M[x] += model.B @ acting(delay)
+    # observer (D8): z^+ = A~_e z^ + B~_e u_{k-D_m} + H_e (C x - C_e z^)
     M[z, z] = model.A_e - H_e @ model.C_e
-    M[z] += model.B_e @ U
+    M[z] += model.B_e @ acting(model_delay)
     M[z, x] += H_e @ model.C
     if D > 0:
         M[buf:buf + N_U] = U
@@ -120,24 +150,30 @@ def delayed_loop_matrix(K: np.ndarray, H_e: np.ndarray, rates, delay: int, D: in
 # Certificate: a Lyapunov-Krasovskii functional over the rate vertices and delays 0..h
 # --------------------------------------------------------------------------------------------
 def delay_split(K: np.ndarray, H_e: np.ndarray, rates, model: AttitudeModel,
-                params: QuadrotorParams = TABLE2) -> tuple[np.ndarray, np.ndarray]:
-    """(A0, A1) of w_{k+1} = A0 w_k + A1 w_{k-tau}, w = [x; z^] (15): the loop without the
-    delay line; A1 carries the plant's delayed command -B [K, I] z^_{k-tau}."""
-    n = N_X + N_Z
-    x, z = slice(0, N_X), slice(N_X, n)
-    Ke = np.hstack([K, np.eye(N_U)])
-    A0, A1 = np.zeros((n, n)), np.zeros((n, n))
-    A0[x, x] = discrete_A(np.asarray(rates, float), model.Ts, params)
-    A0[z, x] = H_e @ model.C
-    A0[z, z] = model.A_e - H_e @ model.C_e - model.B_e @ Ke
-    A1[x, z] = -model.B @ Ke
+                params: QuadrotorParams = TABLE2, model_delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(A0, A1) of w_{k+1} = A0 w_k + A1 w_{k-tau} (eq. (D2), (D10)): w = [x; z^] (15) for the
+    paper's loop, w = [x; z^; u_{k-1}; ..; u_{k-D_m}] (15 + 3 D_m) with the delay in the model;
+    A1 carries the plant's delayed command B u_{k-tau}, a linear function of w_{k-tau}."""
+    n = N_X + N_Z + N_U * model_delay
+    A0 = delayed_loop_matrix(K, H_e, rates, 0, model_delay, model, params, model_delay)
+    U = np.zeros((N_U, n))
+    Kz, Kl = predictor_law(K, model_delay, model)
+    U[:, N_X:N_X + N_Z] = -Kz
+    U[:, N_X + N_Z:] = -Kl
+    A0[:N_X] = 0.0                              # the plant's command is the delayed one
+    A0[:N_X, :N_X] = discrete_A(np.asarray(rates, float), model.Ts, params)
+    A1 = np.zeros((n, n))
+    A1[:N_X] = model.B @ U
     return A0, A1
 
 
-def axis_blocks(n_w: int = N_X + N_Z) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of w = [x; z^] in the roll/pitch block and in the yaw block."""
-    return (np.array([0, 1, 2, 3, N_X + 0, N_X + 1, N_X + 2, N_X + 3, N_X + 6, N_X + 7]),
-            np.array([4, 5, N_X + 4, N_X + 5, N_X + 8]))
+def axis_blocks(model_delay: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of w = [x; z^; line] in the roll/pitch block and in the yaw block."""
+    line = N_X + N_Z + N_U * np.arange(model_delay)
+    rp = [0, 1, 2, 3, N_X + 0, N_X + 1, N_X + 2, N_X + 3, N_X + 6, N_X + 7]
+    yaw = [4, 5, N_X + 4, N_X + 5, N_X + 8]
+    return (np.array(rp + sorted(list(line) + list(line + 1)), dtype=int),
+            np.array(yaw + list(line + 2), dtype=int))
 
 
 def lkf_matrix(A0, A1, P, S, R, S12, h: int, lam: float) -> np.ndarray:
@@ -243,14 +279,14 @@ def certify_block(pairs, h: int, tol: float = 1e-4, progress=None):
     return lam, dict(P=P / c, S=S / c, R=R / c, S12=S12 / c)
 
 
-def block_pairs(K, H_e, vertices, model, params=TABLE2):
+def block_pairs(K, H_e, vertices, model, params=TABLE2, model_delay: int = 0):
     """Distinct (A0, A1) pairs of the roll/pitch and yaw blocks over the vertices, and the
     largest entry coupling the blocks (0 when the loop splits)."""
-    rp, yaw = axis_blocks()
+    rp, yaw = axis_blocks(model_delay)
     out = {"rp": [], "yaw": []}
     leak = 0.0
     for v in vertices:
-        A0, A1 = delay_split(K, H_e, v, model, params)
+        A0, A1 = delay_split(K, H_e, v, model, params, model_delay)
         for X in (A0, A1):
             leak = max(leak, np.abs(X[np.ix_(rp, yaw)]).max(), np.abs(X[np.ix_(yaw, rp)]).max())
         for key, idx in (("rp", rp), ("yaw", yaw)):
@@ -281,6 +317,8 @@ class DelayDesign:
         Rate vertices checked [rad/s].
     notes : dict
         Figures of the search and of the checks, for the docs.
+    model_delay : int
+        D_m of the flight controller's model [steps] (eqs. (D8)-(D9)); 0: the paper's loop.
     """
 
     rp: AxisGains
@@ -292,15 +330,29 @@ class DelayDesign:
     decay: dict
     vertices: np.ndarray
     notes: dict = field(default_factory=dict)
+    model_delay: int = 0
 
     def gains(self) -> tuple[np.ndarray, np.ndarray]:
         return gains_matrices(self.rp, self.yaw)
+
+    def inner_loop(self, prefilter: bool = True):
+        """The inner loop that flies these gains: `autopilot.control.predictor_loop.PredictorStateFeedback`
+        with model_delay >= 1, the paper's `ObserverStateFeedback` with 0."""
+        from autopilot.control.inner_loop import ObserverStateFeedback
+        from autopilot.control.predictor_loop import PredictorStateFeedback
+        K, H = self.gains()
+        model = AttitudeModel.from_params(self.Ts)
+        key = f"delay-line-{self.model_delay}-{K[1, 2]:.6g}"
+        if self.model_delay == 0:
+            return ObserverStateFeedback(K, H, model, prefilter, name="lmi", design_key=key)
+        return PredictorStateFeedback(K, H, self.model_delay, model, prefilter, name="lmi", design_key=key)
 
     def save(self, path) -> None:
         path = Path(path)
         K, H = self.gains()
         arrays = dict(K=K, H_e=H, h=np.int64(self.h), rate_bound=self.rate_bound, Ts=self.Ts,
-                      vertices=self.vertices, decay_rp=self.decay["rp"], decay_yaw=self.decay["yaw"],
+                      vertices=self.vertices, model_delay=np.int64(self.model_delay),
+                      decay_rp=self.decay.get("rp", np.nan), decay_yaw=self.decay.get("yaw", np.nan),
                       gains_json=np.array(json.dumps({"rp": asdict(self.rp), "yaw": asdict(self.yaw)})),
                       notes_json=np.array(json.dumps(self.notes)))
         for blk, mats in self.lkf.items():
@@ -314,30 +366,34 @@ class DelayDesign:
     def load(cls, path) -> DelayDesign:
         with np.load(path, allow_pickle=False) as f:
             g = json.loads(str(f["gains_json"]))
-            lkf = {blk: {n: f[f"{n}_{blk}"].copy() for n in ("P", "S", "R", "S12")} for blk in ("rp", "yaw")}
+            lkf = {blk: {n: f[f"{n}_{blk}"].copy() for n in ("P", "S", "R", "S12")} for blk in ("rp", "yaw")
+                   if f"P_{blk}" in f.files}
             return cls(rp=AxisGains(**g["rp"]), yaw=AxisGains(**g["yaw"]), h=int(f["h"]),
                        rate_bound=float(f["rate_bound"]), Ts=float(f["Ts"]), lkf=lkf,
-                       decay={"rp": float(f["decay_rp"]), "yaw": float(f["decay_yaw"])},
-                       vertices=f["vertices"].copy(), notes=json.loads(str(f["notes_json"])))
+                       decay={b: float(f[f"decay_{b}"]) for b in ("rp", "yaw") if f"P_{b}" in f.files},
+                       vertices=f["vertices"].copy(), notes=json.loads(str(f["notes_json"])),
+                       model_delay=int(f["model_delay"]) if "model_delay" in f.files else 0)
 
 
 def certify(rp: AxisGains, yaw: AxisGains, h: int, rate_bound: float = 2 * np.pi, Ts: float = 1e-3,
-            params: QuadrotorParams = TABLE2, progress=print, notes: dict | None = None) -> DelayDesign:
-    """The LKF certificate of per-axis gains over the rate box and the delays 0..h."""
+            params: QuadrotorParams = TABLE2, progress=print, notes: dict | None = None,
+            model_delay: int = 0, tol: float = 1e-4) -> DelayDesign:
+    """The LKF certificate of per-axis gains over the rate box and the delays 0..h, for the
+    loop with `model_delay` steps in the flight controller's model (0: the paper's loop)."""
     model = AttitudeModel.from_params(Ts, params)
     K, H = gains_matrices(rp, yaw)
     V = rate_vertices(rate_bound)
-    pairs, leak = block_pairs(K, H, V, model, params)
+    pairs, leak = block_pairs(K, H, V, model, params, model_delay)
     if leak != 0.0:
         raise ValueError("the loop does not split into roll/pitch and yaw (I_3 != 0 or gains not per axis)")
     lkf, decay = {}, {}
     for blk in ("rp", "yaw"):
         progress(f"[delay] {blk}: {len(pairs[blk])} vertex LMIs of size {3 * pairs[blk][0][0].shape[0]}, h = {h}")
-        decay[blk], lkf[blk] = certify_block(pairs[blk], h, progress=progress)
+        decay[blk], lkf[blk] = certify_block(pairs[blk], h, tol=tol, progress=progress)
         if lkf[blk] is None:
             raise RuntimeError(f"no delay certificate for the {blk} block up to {h} steps")
         progress(f"[delay] {blk}: decay rate {decay[blk]:.6f}")
-    return DelayDesign(rp, yaw, h, rate_bound, Ts, lkf, decay, V, notes or {})
+    return DelayDesign(rp, yaw, h, rate_bound, Ts, lkf, decay, V, notes or {}, model_delay)
 
 
 @dataclass
@@ -346,7 +402,10 @@ class DelayCertificateReport:
 
     lkf_margin: smallest relative margin of the LKF conditions over the vertices (> 0 holds);
     max_spectral_radius: of the delay-line loop (`delayed_loop_matrix`) over the vertices and
-    every constant delay 0..h (< 1 required: an independent check of the conclusion)."""
+    every constant delay 0..h (< 1 required: an independent check of the conclusion).
+    certified: the blocks with a stored functional; ok needs both ("rp", "yaw") and the check.
+    A design without a functional (QP_TUNING 2's roll/pitch block, whose SDP did not solve on
+    the project's machine, docs/delay_design.md sec. 5) is reported with ok = False."""
 
     decay: dict
     lkf_margin: float
@@ -354,12 +413,13 @@ class DelayCertificateReport:
     n_vertices: int
     h: int
     ok: bool
+    certified: tuple = ("rp", "yaw")
 
     def __str__(self) -> str:
+        rates = ", ".join(f"{'roll/pitch' if b == 'rp' else b} {self.decay[b]:.6f}" for b in self.certified)
         return (f"delay certificate, delays 0..{self.h} steps, {self.n_vertices} rate vertices: decay rate "
-                f"roll/pitch {self.decay['rp']:.6f}, yaw {self.decay['yaw']:.6f}; LKF margin "
-                f"{self.lkf_margin:.3e}; max spectral radius at constant delays {self.max_spectral_radius:.6f}; "
-                f"ok = {self.ok}")
+                f"{rates or 'none (no functional stored)'}; LKF margin {self.lkf_margin:.3e}; max spectral "
+                f"radius at constant delays {self.max_spectral_radius:.6f}; ok = {self.ok}")
 
 
 def verify_delay_certificate(design: DelayDesign, params: QuadrotorParams = TABLE2) -> DelayCertificateReport:
@@ -368,17 +428,20 @@ def verify_delay_certificate(design: DelayDesign, params: QuadrotorParams = TABL
     the spectral radius of the delay-line loop at every constant delay 0..h."""
     model = AttitudeModel.from_params(design.Ts, params)
     K, H = design.gains()
-    pairs, leak = block_pairs(K, H, design.vertices, model, params)
-    margin = -np.inf if leak != 0.0 else min(
+    D = design.model_delay
+    pairs, leak = block_pairs(K, H, design.vertices, model, params, D)
+    certified = tuple(b for b in ("rp", "yaw") if b in design.lkf)
+    margin = -np.inf if leak != 0.0 or not certified else min(
         _lkf_check(pairs[b], design.h, design.decay[b], *(design.lkf[b][n] for n in ("P", "S", "R", "S12")))
-        for b in ("rp", "yaw"))
+        for b in certified)
     srad = 0.0
     for v in design.vertices:
         for tau in range(design.h + 1):
-            M = delayed_loop_matrix(K, H, v, tau, design.h, model, params)
+            M = delayed_loop_matrix(K, H, v, tau, max(design.h, D), model, params, D)
             srad = max(srad, float(np.abs(np.linalg.eigvals(M)).max()))
-    ok = bool(margin > 0 and srad < 1.0 and max(design.decay.values()) < 1.0)
-    return DelayCertificateReport(dict(design.decay), float(margin), srad, len(design.vertices), design.h, ok)
+    ok = bool(len(certified) == 2 and margin > 0 and srad < 1.0 and max(design.decay.values()) < 1.0)
+    return DelayCertificateReport(dict(design.decay), float(margin), srad, len(design.vertices), design.h, ok,
+                                  certified)
 
 
 # --------------------------------------------------------------------------------------------
@@ -476,6 +539,85 @@ def tradeoff(delays=(20, 25, 30, 32), torque_noise_max: float = 0.3, k_angle_max
 
 
 # --------------------------------------------------------------------------------------------
+# Gain search with the delay in the model (docs/delay_design.md sec. 5)
+# --------------------------------------------------------------------------------------------
+def line_axis_figures(g, model_delay: int, fault: float = -10.0, params: QuadrotorParams = TABLE2,
+                      noise_var: float = PAPER_ANGLE_NOISE_VAR, seconds: float = 1.0) -> dict:
+    """The pitch axis of the loop (D8)-(D9) at hover with the plant on time (the vehicle's actual
+    delay, 0): peak angle [deg] after the fault torque step [N m] and the torque noise std [N m]
+    of the angle noise; the roll/pitch gains g, yaw as the vehicle's."""
+    model = AttitudeModel.from_params(1e-3, params)
+    K, H = gains_matrices(AxisGains(*g), AxisGains(*g))
+    rp, _ = axis_blocks(model_delay)
+    M = delayed_loop_matrix(K, H, np.zeros(3), 0, model_delay, model, params, model_delay)[np.ix_(rp, rp)]
+    b = model.B[3, 1]
+    x = np.zeros(M.shape[0])
+    peak = 0.0
+    for _ in range(int(seconds / model.Ts)):
+        x = M @ x
+        x[3] += b * fault                       # pitch rate row of the block
+        peak = max(peak, abs(x[2]))
+    Kz, Kl = predictor_law(K, model_delay, model)
+    n = N_X + N_Z + N_U * model_delay
+    U, G = np.zeros((N_U, n)), np.zeros(n)
+    U[:, N_X:N_X + N_Z], U[:, N_X + N_Z:] = -Kz, -Kl
+    G[N_X:N_X + N_Z] = H[:, 1]                  # the pitch angle's noise through the observer
+    u, G = U[1, rp], G[rp]
+    S = sla.solve_discrete_lyapunov(M, noise_var * np.outer(G, G))
+    return {"peak_deg": float(np.degrees(peak)), "torque_noise": float(np.sqrt(max(0.0, u @ S @ u)))}
+
+
+def line_spectral_radius(g, model_delay: int, delay: int, psi_dot: float, params: QuadrotorParams = TABLE2) -> float:
+    """Spectral radius of the roll/pitch block of (D8)-(D9) at a constant delay and psi_dot [rad/s]."""
+    model = AttitudeModel.from_params(1e-3, params)
+    K, H = gains_matrices(AxisGains(*g), AxisGains(*g))
+    L = max(delay, model_delay)
+    idx = np.concatenate([axis_blocks(0)[0], N_X + N_Z + N_U * np.repeat(np.arange(L), 2) + np.tile([0, 1], L)])
+    M = delayed_loop_matrix(K, H, (0.0, 0.0, psi_dot), delay, L, model, params, model_delay)
+    return float(np.abs(np.linalg.eigvals(M[np.ix_(idx, idx)])).max())
+
+
+def search_line_gains(starts, model_delay: int, h: int = 30, torque_noise_max: float = 0.45,
+                      k_angle_max: float = 150.0, rate_bound: float = 2 * np.pi, rho_max: float = 0.9995,
+                      max_evaluations: int = 700) -> np.ndarray:
+    """Roll/pitch gains of (D8)-(D9) minimising the pitch peak after -10 N m (`line_axis_figures`)
+    with the spectral radius below rho_max at the delays 0..h (every third and h) at hover and at
+    psi_dot = rate_bound, the torque noise and k_angle bounded (Nelder-Mead in log(gains))."""
+    import scipy.optimize
+    taus = sorted(set(range(0, h + 1, 3)) | {h})
+
+    def cost(log_g):
+        g = np.exp(log_g)
+        if g[0] > k_angle_max:
+            return 300.0 + g[0]
+        r = max(max(line_spectral_radius(g, model_delay, t, 0.0) for t in taus),
+                max(line_spectral_radius(g, model_delay, t, rate_bound) for t in taus[1::2] + [h]))
+        if r > rho_max:
+            return 100.0 + 1000.0 * (r - rho_max)
+        fig = line_axis_figures(g, model_delay, seconds=0.3)
+        return fig["peak_deg"] + 100.0 * max(0.0, fig["torque_noise"] - torque_noise_max)
+
+    best = None
+    for start in starts:
+        x0 = np.log(np.minimum(np.asarray(start, float), [0.9 * k_angle_max, np.inf, np.inf, np.inf, np.inf]))
+        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
+                                      options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-5, adaptive=True))
+        if best is None or res.fun < best.fun:
+            best = res
+    return np.exp(best.x)
+
+
+PREDICTOR_MODEL_DELAY = 14
+"""D_m of QP_TUNING 2's model [steps]: not the vehicle's delay (0 in lockstep), the place that
+puts the checked range 0..30 ms inside the loop's stable range (docs/delay_design.md sec. 5)."""
+PREDICTOR_H = 30
+"""Delays QP_TUNING 2's design is checked for [steps of 1 ms]."""
+PREDICTOR_RP = AxisGains(137.3478, 2.346, 0.2256, 1.3818, 1.323)
+"""QP_TUNING 2's roll/pitch gains: `search_line_gains` from the paper's and the vehicle's gains
+(D_m 14, h 30, noise <= 0.45 N m, k_angle <= 150 N m/rad; rounded to 4 digits)."""
+
+
+# --------------------------------------------------------------------------------------------
 # The vehicle's design (QP_TUNING 1)
 # --------------------------------------------------------------------------------------------
 VEHICLE_DELAY_FILE = DESIGN_DIR / "delay_vehicle.npz"
@@ -487,6 +629,16 @@ VEHICLE_H = 20
 """Delays certified for the vehicle [steps of 1 ms] (the functional finds none for 22 steps)."""
 VEHICLE_RATE_BOUND = 2 * np.pi
 """Rate box of the delay certificate [rad/s] (twice the largest yaw rate any parameter asks)."""
+
+
+PREDICTOR_DELAY_FILE = DESIGN_DIR / "delay_predictor.npz"
+"""QP_TUNING 2's LMI loop: the gains, the delay D_m of the model and the certificate over the
+delays 0..h (docs/delay_design.md sec. 5), made by ``python -m autopilot.control.delay_design --predictor``."""
+
+
+def predictor_delay_design() -> DelayDesign:
+    """QP_TUNING 2's delay-line design, from the shipped file."""
+    return DelayDesign.load(PREDICTOR_DELAY_FILE)
 
 
 def vehicle_delay_design() -> DelayDesign:
@@ -503,7 +655,19 @@ def _main() -> None:
     parser.add_argument("--tradeoff", action="store_true",
                         help="instead: the pitch axis's best fault peak per delay target (sec. 4 of the doc)")
     parser.add_argument("--k-angle-max", type=float, default=np.inf, help="with --tradeoff: cap on k_angle [N m/rad]")
+    parser.add_argument("--predictor", action="store_true",
+                        help=f"instead: write {PREDICTOR_DELAY_FILE.name}, QP_TUNING 2's delay-line design (sec. 5)")
     args = parser.parse_args()
+    if args.predictor:
+        from autopilot.control.lmi_design import vehicle_design
+        _, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
+        notes = {"rp": line_axis_figures(PREDICTOR_RP.as_array(), PREDICTOR_MODEL_DELAY)}
+        design = DelayDesign(PREDICTOR_RP, yaw, PREDICTOR_H, VEHICLE_RATE_BOUND, 1e-3, {}, {},
+                             rate_vertices(VEHICLE_RATE_BOUND), notes, PREDICTOR_MODEL_DELAY)
+        print(verify_delay_certificate(design))
+        design.save(PREDICTOR_DELAY_FILE)
+        print(f"wrote {PREDICTOR_DELAY_FILE}")
+        return
     if args.tradeoff:
         tradeoff(k_angle_max=args.k_angle_max)
         return

@@ -219,6 +219,8 @@ class FlightController:
         inner = self._inner
         if isinstance(inner, ObserverStateFeedback):
             inner.kernel_arrays()[0][4] = psi
+        elif hasattr(inner, "seed_yaw"):  # PredictorStateFeedback (docs/delay_design.md sec. 5)
+            inner.seed_yaw(psi)
         elif hasattr(inner, "ekf"):  # EkfLqr: its prior z^ (a view of the kernel's buffer)
             inner.ekf.x[4, 0] = psi
 

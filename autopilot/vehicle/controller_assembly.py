@@ -46,7 +46,10 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
             raise RuntimeError("LMI design not cached")
         if tuning == 1:
             return make_inner_loop(kind, prefilter=prefilter, design=lmi_design.vehicle_design())
-    if kind == "ekf_lqr" and tuning == 1:
+        if tuning == 2:
+            from autopilot.control.delay_design import predictor_delay_design
+            return predictor_delay_design().inner_loop(prefilter)
+    if kind == "ekf_lqr" and tuning in (1, 2):
         from autopilot.control.ekf_lqr import VEHICLE_Q_D, VEHICLE_Q_D_PSI
         return make_inner_loop(kind, prefilter=prefilter, q_d=VEHICLE_Q_D, q_d_psi=VEHICLE_Q_D_PSI)
     return make_inner_loop(kind, prefilter=prefilter)
@@ -58,7 +61,7 @@ def controller_key(params: ParameterRegistry) -> tuple[str, bool, OuterGains, in
     tuning = params.get_int(P.QP_TUNING)
     if params.get_int(P.QP_GAINS) == 1:
         gains = OuterGains(params[P.QP_VEL_P], params[P.QP_POS_P], params[P.QP_POS_I])
-    elif tuning == 1:
+    elif tuning in (1, 2):
         gains = VEHICLE_GAINS[kind]
     else:
         gains = PAPER_GAINS[f"{kind}_surveillance"]

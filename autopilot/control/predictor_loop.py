@@ -1,0 +1,190 @@
+"""The observer-based feedback with the command delay in its model (docs/delay_design.md sec. 5).
+
+The paper's loop (`autopilot.control.inner_loop.ObserverStateFeedback`) predicts with the newest
+command u_k while, on a vehicle whose commands reach the rotors D_m steps late, u_{k-D_m} acts.
+This loop keeps the commands it issued in a delay line [u_{k-1}; ..; u_{k-D_m}] (it knows them:
+it issued them) and
+
+- predicts with the command that acts, eq. (D8):
+  z^_{k+1} = A~_e z^_k + B~_e u_{k-D_m} + H_e (y_k - C_e z^_k);
+- feeds back the state predicted over the D_m steps still in the line, eq. (D9):
+  u_k = M x_d - K x^_{k+D_m|k} - d^_k = M x_d - K_z z^_k - K_l line_k
+  (`autopilot.control.delay_design.predictor_law`).
+
+The line holds the torques the rotors realise (`acting_torques`), as the paper loop's
+prediction does. Missed samples are predicted through with the held command entering the line.
+D_m = 0 is not this class (it is the paper's loop).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from autopilot.control.attitude_model import AttitudeModel
+from autopilot.control.inner_loop import (
+    N_WORK,
+    W_ROTORS,
+    W_SCRATCH,
+    W_T_LAST,
+    W_TS,
+    W_U_ACT,
+    InnerLoop,
+    LinearInnerLoop,
+    acting_torques,
+    missed_steps,
+    setpoint_matrix,
+)
+from quadwire.airframe import QuadrotorParams
+from quadwire.signals import S_ANGLES, S_T
+
+
+@numba.njit(cache=True)
+def _observer_update(z, obs, u_acting, innovation, work):
+    """z^+ = A~_e z^ + B~_e u_acting + H_e innovation (eq. (D8)); work[3:12] scratch."""
+    for i in range(9):
+        acc = 0.0
+        for j in range(9):
+            acc += obs[i, j] * z[j]
+        for j in range(3):
+            acc += obs[i, 9 + j] * u_acting[j] + obs[i, 12 + j] * innovation[j]
+        work[3 + i] = acc
+    for i in range(9):
+        z[i] = work[3 + i]
+
+
+@numba.njit(cache=True)
+def _line_push(line, u):
+    """The line moves one step on: [u; u_{k-1}; ..; u_{k-D+1}]."""
+    for i in range(line.shape[0] - 1, 2, -1):
+        line[i] = line[i - 3]
+    for i in range(3):
+        line[i] = u[i]
+
+
+@numba.njit(cache=True)
+def predictor_feedback_step(z, line, sample, angle_sp, thrust, obs, law, u_out, work):
+    """Eqs. (D9) then (D8). obs = [A~_e | B~_e | H_e] (9x15), law = [K_z | M | K_l] (3x(12+3D)),
+    line (3D) the acting torques of the last D steps, newest first [N m]."""
+    D3 = line.shape[0]
+    zero = work[0:3]
+    n = missed_steps(sample[S_T], work[W_T_LAST], work[W_TS])
+    u_act = work[W_U_ACT:W_U_ACT + 3]
+    for _ in range(n):          # the plant held u_act; the observer sees no measurement
+        for i in range(3):
+            zero[i] = 0.0
+        _observer_update(z, obs, line[D3 - 3:D3], zero, work)
+        _line_push(line, u_act)
+    work[W_T_LAST] = sample[S_T]
+    # (D9): u = M x_d - K_z z^ - K_l line
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += law[i, 9 + j] * angle_sp[j]
+        for j in range(9):
+            acc -= law[i, j] * z[j]
+        for j in range(D3):
+            acc -= law[i, 12 + j] * line[j]
+        u_out[i] = acc
+    acting_torques(thrust, u_out, work[W_ROTORS:W_ROTORS + 3], u_act, work[W_SCRATCH:W_SCRATCH + 8])
+    work[0] = sample[S_ANGLES] - z[0]
+    work[1] = sample[S_ANGLES + 1] - z[2]
+    work[2] = sample[S_ANGLES + 2] - z[4]
+    _observer_update(z, obs, line[D3 - 3:D3], work[0:3], work)   # (D8): u_{k-D} acts
+    _line_push(line, u_act)
+
+
+@numba.njit(cache=True)
+def predictor_inner_step(sample, setpoints, command, z, line, obs, law, work):
+    """`predictor_feedback_step` in the form of `InnerLoop.cascade_kernel`."""
+    predictor_feedback_step(z, line, sample, setpoints[0:3], command[0], obs, law, command[1:4], work)
+
+
+class PredictorStateFeedback(InnerLoop):
+    """Observer-based state feedback with fault estimation and the delay D_m in the model.
+
+    Parameters
+    ----------
+    K : ndarray (3, 6)
+        State-feedback gain on the predicted state [N m/rad, N m s/rad].
+    H_e : ndarray (9, 3)
+        Observer gain.
+    model_delay : int
+        D_m >= 1 [steps of Ts].
+    model : AttitudeModel
+    prefilter : bool
+        Exact pre-filter M* (`setpoint_matrix`); its unit steady-state gain holds with the
+        prediction (at rest x^_{k+D|k} = x^_k).
+    """
+
+    def __init__(self, K: np.ndarray, H_e: np.ndarray, model_delay: int, model: AttitudeModel,
+                 prefilter: bool = False, name: str = "lmi", design_key: str = ""):
+        from autopilot.control.delay_design import predictor_law
+        if int(model_delay) < 1:
+            raise ValueError("model_delay must be >= 1 (0 is the paper's loop)")
+        self.model_delay = int(model_delay)
+        self._K = np.ascontiguousarray(K, dtype=float)
+        self.H_e = np.ascontiguousarray(H_e, dtype=float)
+        self.model = model
+        self.name = name
+        self.design_key = design_key
+        self.M = setpoint_matrix(self._K, prefilter)
+        self.K_z, self.K_l = predictor_law(self._K, self.model_delay, model)
+        self._obs = np.hstack([model.A_e, model.B_e, self.H_e])
+        self._law = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
+        self._z = np.zeros(9)
+        self._line = np.zeros(3 * self.model_delay)
+        self._work = np.zeros(N_WORK)
+        self._work[W_TS] = model.Ts
+        self._work[W_ROTORS:W_ROTORS + 3] = 0.0, 0.0, math.inf
+        self.reset()
+
+    def reset(self) -> None:
+        self._z[:] = 0.0
+        self._line[:] = 0.0
+        self._work[W_T_LAST] = np.nan
+        self._work[W_U_ACT:W_U_ACT + 3] = 0.0
+
+    def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
+        self._work[W_ROTORS:W_ROTORS + 3] = params.b, params.d, omega_max
+
+    def step(self, sample, angle_sp, thrust, torque_out):
+        predictor_feedback_step(self._z, self._line, sample, angle_sp, float(thrust), self._obs, self._law,
+                                torque_out, self._work)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """(z, line, obs, law, work), stepped in place by `predictor_feedback_step`."""
+        return self._z, self._line, self._obs, self._law, self._work
+
+    def cascade_kernel(self):
+        return predictor_inner_step, self.kernel_arrays()
+
+    def seed_yaw(self, psi: float) -> None:
+        """Set the yaw estimate psi^ [rad] (the flight controller's heading start)."""
+        self._z[4] = psi
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._z.copy()
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K
+
+    def linearization(self) -> LinearInnerLoop:
+        """s = [z^ (9); line (3 D_m)]: s+ = Phi s + Gam_y y + Gam_r a_d, u = -H_u s + D_r a_d."""
+        m, D = self.model, self.model_delay
+        n = 9 + 3 * D
+        H_u = np.hstack([self.K_z, self.K_l])
+        Phi = np.zeros((n, n))
+        Phi[:9, :9] = m.A_e - self.H_e @ m.C_e
+        Phi[:9, n - 3:] = m.B_e                 # the oldest command acts (D8)
+        Phi[9:12] = -H_u                        # the newest enters the line
+        for i in range(1, D):
+            Phi[9 + 3 * i:12 + 3 * i, 9 + 3 * (i - 1):12 + 3 * (i - 1)] = np.eye(3)
+        Gam_y = np.zeros((n, 3))
+        Gam_y[:9] = self.H_e
+        Gam_r = np.zeros((n, 3))
+        Gam_r[9:12] = self.M
+        return LinearInnerLoop(Phi=Phi, Gam_y=Gam_y, Gam_r=Gam_r, H_u=H_u, D_y=np.zeros((3, 3)), D_r=self.M.copy())
