@@ -11,7 +11,10 @@ Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the 
 - the delay margin the linearised cascade reports (`autopilot.control.cascade.delay_margin`) and the
   peak tilt of 20 s hovers (rotor limits on) with the command that many ms late and 2 ms more;
 - for the LMI loop of QP_TUNING 1, the delay certificate shipped with it
-  (autopilot/control/designs/delay_vehicle.npz, `autopilot.control.delay_design`).
+  (autopilot/control/designs/delay_vehicle.npz, `autopilot.control.delay_design`); for QP_TUNING 2
+  (the delay-line loop, docs/delay_design.md sec. 5) its stored check (delay_predictor.npz), and
+  the margin reported is the smaller of the cascade's and the checked range (the cascade's
+  33 ms flips the rotor-limited flight).
 
 Targets of issue 22: tilt <= 25 deg, error <= 1.0 m, no failsafe; margin >= 30 ms with a
 hover under 5 deg at the margin. Takes a few minutes (about ten flights).
@@ -27,7 +30,7 @@ from gcs_tools.fault_delay import hover_delay, hover_fault, surveillance_fault, 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tuning", type=int, default=1, choices=(0, 1), help="QP_TUNING (default 1)")
+    parser.add_argument("--tuning", type=int, default=1, choices=(0, 1, 2), help="QP_TUNING (default 1)")
     parser.add_argument("--skip-surveillance", action="store_true", help="leave out the surveillance flights")
     args = parser.parse_args(argv)
     rows = []
@@ -35,6 +38,9 @@ def main(argv=None) -> None:
         inner = default_inner_loop_factory(kind, True, args.tuning)
         margin = delay_margin(inner.linearization(), inner.K, tuning_gains(kind, args.tuning))
         steps = int(round(margin / 1e-3))
+        if args.tuning == 2 and kind == "lmi":
+            from autopilot.control.delay_design import predictor_delay_design
+            steps = min(steps, predictor_delay_design().h)
         params = {"QP_TUNING": args.tuning}
         hover = hover_fault(ctrl, params)
         surv = None if args.skip_surveillance else surveillance_fault(kind, args.tuning)
@@ -49,9 +55,14 @@ def main(argv=None) -> None:
             f"{'-':>9} {'-':>8} {'-':>3}"
         print(f"{kind:<10} {h.peak_tilt_deg:10.1f} {h.position_error_m:9.2f} {'yes' if h.failsafe else 'no':>3} {st} "
               f"{steps:5d}ms {at:8.1f} {beyond:9.1f}")
-    if args.tuning == 1:
-        from autopilot.control.delay_design import vehicle_delay_design, verify_delay_certificate
-        print("\nLMI loop: " + str(verify_delay_certificate(vehicle_delay_design())))
+    if args.tuning in (1, 2):
+        from autopilot.control.delay_design import (
+            predictor_delay_design,
+            vehicle_delay_design,
+            verify_delay_certificate,
+        )
+        design = vehicle_delay_design() if args.tuning == 1 else predictor_delay_design()
+        print("\nLMI loop: " + str(verify_delay_certificate(design)))
     print("targets: tilt <= 25 deg, error <= 1.0 m, no failsafe, margin >= 30 ms, tilt @m < 5 deg")
 
 
