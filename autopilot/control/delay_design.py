@@ -662,8 +662,15 @@ def _main() -> None:
         from autopilot.control.lmi_design import vehicle_design
         _, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
         notes = {"rp": line_axis_figures(PREDICTOR_RP.as_array(), PREDICTOR_MODEL_DELAY)}
-        design = DelayDesign(PREDICTOR_RP, yaw, PREDICTOR_H, VEHICLE_RATE_BOUND, 1e-3, {}, {},
-                             rate_vertices(VEHICLE_RATE_BOUND), notes, PREDICTOR_MODEL_DELAY)
+        V = rate_vertices(VEHICLE_RATE_BOUND)
+        pairs, _ = block_pairs(*gains_matrices(PREDICTOR_RP, yaw), V, AttitudeModel.from_params(1e-3),
+                               model_delay=PREDICTOR_MODEL_DELAY)
+        # the yaw block (19 states) solves in minutes; the roll/pitch block's LMIs of size 114 do
+        # not on the project's machine (docs/delay_design.md sec. 5): no functional is stored for it
+        lam, mats = certify_block(pairs["yaw"], PREDICTOR_H, tol=1e-3, progress=print)
+        lkf, decay = ({"yaw": mats}, {"yaw": lam}) if mats is not None else ({}, {})
+        design = DelayDesign(PREDICTOR_RP, yaw, PREDICTOR_H, VEHICLE_RATE_BOUND, 1e-3, lkf, decay, V, notes,
+                             PREDICTOR_MODEL_DELAY)
         print(verify_delay_certificate(design))
         design.save(PREDICTOR_DELAY_FILE)
         print(f"wrote {PREDICTOR_DELAY_FILE}")

@@ -80,14 +80,17 @@ def test_linearization_has_the_loops_eigenvalues(design):
 
 def test_the_shipped_gains_are_stable_over_the_delays_and_vertices(design):
     """From the stored file: the loop (D8)-(D9) with D_m in the model is stable at every constant
-    command delay 0..h (h >= 30 ms) and every vertex of the 2 pi rate box. No Lyapunov-Krasovskii
-    functional is stored (its SDP, LMIs of size 114 for the roll/pitch block, did not solve on the
+    command delay 0..h (h >= 30 ms) and every vertex of the 2 pi rate box. The Lyapunov-Krasovskii
+    functional (D3)-(D6) with the line in w is stored for the yaw block (19 states) and holds from
+    the stored matrices; none for roll/pitch (its SDP, LMIs of size 114, did not solve on the
     project's machine): the report says so and is not ok."""
     assert design.model_delay >= 1 and design.h >= 30 and design.rate_bound >= 2 * np.pi - 1e-12
     rep = DD.verify_delay_certificate(design)
     print(rep)
     assert rep.max_spectral_radius < 1.0
-    assert rep.certified == () and not rep.ok
+    assert rep.certified == ("yaw",) and not rep.ok
+    assert rep.lkf_margin > 0 and 0.99 < design.decay["yaw"] < 1.0
+    assert design.lkf["yaw"]["P"].shape == (5 + design.model_delay,) * 2
     # one step beyond: the first unstable constant delay at the rate vertex is close (a tight margin)
     K, H = design.gains()
     v = (0.0, 0.0, 2 * np.pi)
