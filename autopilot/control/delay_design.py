@@ -492,13 +492,25 @@ def axis_figures(g, b: float, fault: float, noise_var: float = PAPER_ANGLE_NOISE
     return {"peak_deg": float(np.degrees(peak)), "torque_noise": float(np.sqrt(u @ S @ u)), "margin_steps": margin}
 
 
+def _best_of_starts(cost, starts, k_angle_max: float, max_evaluations: int, fatol: float) -> np.ndarray:
+    """Nelder-Mead on log(gains) from each start (k_angle capped below k_angle_max): the best gains."""
+    import scipy.optimize
+    best = None
+    for start in starts:
+        x0 = np.log(np.minimum(np.asarray(start, float), [0.9 * k_angle_max, np.inf, np.inf, np.inf, np.inf]))
+        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
+                                      options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=fatol, adaptive=True))
+        if best is None or res.fun < best.fun:
+            best = res
+    return np.exp(best.x)
+
+
 def search_gains(starts, b: float, fault: float, D: int, torque_noise_max: float, k_angle_max: float = np.inf,
                  rho_max: float = 0.9995, Ts: float = 1e-3, max_evaluations: int = 1200) -> np.ndarray:
     """Per-axis gains minimising the peak angle after the fault torque (`axis_figures`) with
     the spectral radius below rho_max at the delays 0..D (every D/8-th), the torque noise
     below torque_noise_max [N m] and k_angle below k_angle_max [N m/rad] (Nelder-Mead in
     log(gains) from each start; the best result)."""
-    import scipy.optimize
 
     def cost(log_g):
         g = np.exp(log_g)
@@ -510,14 +522,7 @@ def search_gains(starts, b: float, fault: float, D: int, torque_noise_max: float
         fig = axis_figures(g, b, fault, seconds=0.5, Ts=Ts)
         return fig["peak_deg"] + 100.0 * max(0.0, fig["torque_noise"] - torque_noise_max)
 
-    best = None
-    for start in starts:
-        x0 = np.log(np.minimum(np.asarray(start, float), [0.9 * k_angle_max, np.inf, np.inf, np.inf, np.inf]))
-        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
-                                      options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-6, adaptive=True))
-        if best is None or res.fun < best.fun:
-            best = res
-    return np.exp(best.x)
+    return _best_of_starts(cost, starts, k_angle_max, max_evaluations, 1e-6)
 
 
 def tradeoff(delays=(20, 25, 30, 32), torque_noise_max: float = 0.3, k_angle_max: float = np.inf,
@@ -583,7 +588,6 @@ def search_line_gains(starts, model_delay: int, h: int = 30, torque_noise_max: f
     """Roll/pitch gains of (D8)-(D9) minimising the pitch peak after -10 N m (`line_axis_figures`)
     with the spectral radius below rho_max at the delays 0..h (every third and h) at hover and at
     psi_dot = rate_bound, the torque noise and k_angle bounded (Nelder-Mead in log(gains))."""
-    import scipy.optimize
     taus = sorted(set(range(0, h + 1, 3)) | {h})
 
     def cost(log_g):
@@ -597,14 +601,7 @@ def search_line_gains(starts, model_delay: int, h: int = 30, torque_noise_max: f
         fig = line_axis_figures(g, model_delay, seconds=0.3)
         return fig["peak_deg"] + 100.0 * max(0.0, fig["torque_noise"] - torque_noise_max)
 
-    best = None
-    for start in starts:
-        x0 = np.log(np.minimum(np.asarray(start, float), [0.9 * k_angle_max, np.inf, np.inf, np.inf, np.inf]))
-        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
-                                      options=dict(maxfev=max_evaluations, xatol=1e-4, fatol=1e-5, adaptive=True))
-        if best is None or res.fun < best.fun:
-            best = res
-    return np.exp(best.x)
+    return _best_of_starts(cost, starts, k_angle_max, max_evaluations, 1e-5)
 
 
 PREDICTOR_MODEL_DELAY = 14

@@ -274,24 +274,11 @@ def observer_inner_step(sample, setpoints, command, z, obs, law, work):
     observer_feedback_step(z, sample, setpoints[0:3], command[0], obs, law, command[1:4], work)
 
 
-class ObserverStateFeedback(InnerLoop):
-    """Observer-based state feedback with fault estimation, eqs. (6) and (7).
-
-    Parameters
-    ----------
-    K : ndarray, shape (3, 6)
-        State-feedback gain [N m/rad, N m s/rad].
-    H_e : ndarray, shape (9, 3)
-        Observer gain [H_i; H_f].
-    model : AttitudeModel
-        Nominal model (A~_e, B~_e, C_e) at the inner-loop sampling time.
-    prefilter : bool
-        Use the exact pre-filter M* instead of the paper's selector M (see `setpoint_matrix`).
-    name : str
-        Label in reports.
-    design_key : str
-        Cache key of the design the gains come from (what tuned outer gains depend on).
-    """
+class ObserverLoopBase(InnerLoop):
+    """What the observer-based loops share (this module's `ObserverStateFeedback` and
+    `autopilot.control.predictor_loop.PredictorStateFeedback`): the gains, the model, the set-point
+    matrix, the packed observer [A~_e | B~_e | H_e], the estimate z^ and the work array (clock,
+    rotors, acting torques). Parameters as `ObserverStateFeedback`'s."""
 
     def __init__(self, K: np.ndarray, H_e: np.ndarray, model: AttitudeModel,
                  prefilter: bool = False, name: str = "lmi", design_key: str = ""):
@@ -317,6 +304,34 @@ class ObserverStateFeedback(InnerLoop):
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
         self._work[W_ROTORS:W_ROTORS + 3] = params.b, params.d, omega_max
 
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._z.copy()
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K
+
+
+class ObserverStateFeedback(ObserverLoopBase):
+    """Observer-based state feedback with fault estimation, eqs. (6) and (7).
+
+    Parameters
+    ----------
+    K : ndarray, shape (3, 6)
+        State-feedback gain [N m/rad, N m s/rad].
+    H_e : ndarray, shape (9, 3)
+        Observer gain [H_i; H_f].
+    model : AttitudeModel
+        Nominal model (A~_e, B~_e, C_e) at the inner-loop sampling time.
+    prefilter : bool
+        Use the exact pre-filter M* instead of the paper's selector M (see `setpoint_matrix`).
+    name : str
+        Label in reports.
+    design_key : str
+        Cache key of the design the gains come from (what tuned outer gains depend on).
+    """
+
     def step(self, sample, angle_sp, thrust, torque_out):
         observer_feedback_step(self._z, sample, angle_sp, float(thrust), self._obs, self._law, torque_out,
                                self._work)
@@ -329,14 +344,6 @@ class ObserverStateFeedback(InnerLoop):
 
     def cascade_kernel(self):
         return observer_inner_step, self.kernel_arrays()
-
-    @property
-    def estimate(self) -> np.ndarray:
-        return self._z.copy()
-
-    @property
-    def K(self) -> np.ndarray:
-        return self._K
 
     def linearization(self) -> LinearInnerLoop:
         m = self.model

@@ -17,26 +17,22 @@ D_m = 0 is not this class (it is the paper's loop).
 """
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
 from autopilot.control.attitude_model import AttitudeModel
 from autopilot.control.inner_loop import (
-    N_WORK,
     W_ROTORS,
     W_SCRATCH,
     W_T_LAST,
     W_TS,
     W_U_ACT,
-    InnerLoop,
     LinearInnerLoop,
+    ObserverLoopBase,
     acting_torques,
     missed_steps,
-    setpoint_matrix,
+    observer_predict,
 )
-from quadwire.airframe import QuadrotorParams
 from quadwire.signals import S_ANGLES, S_T
 
 
@@ -68,13 +64,10 @@ def predictor_feedback_step(z, line, sample, angle_sp, thrust, obs, law, u_out, 
     """Eqs. (D9) then (D8). obs = [A~_e | B~_e | H_e] (9x15), law = [K_z | M | K_l] (3x(12+3D)),
     line (3D) the acting torques of the last D steps, newest first [N m]."""
     D3 = line.shape[0]
-    zero = work[0:3]
     n = missed_steps(sample[S_T], work[W_T_LAST], work[W_TS])
     u_act = work[W_U_ACT:W_U_ACT + 3]
     for _ in range(n):          # the plant held u_act; the observer sees no measurement
-        for i in range(3):
-            zero[i] = 0.0
-        _observer_update(z, obs, line[D3 - 3:D3], zero, work)
+        observer_predict(z, obs, line[D3 - 3:D3], work)
         _line_push(line, u_act)
     work[W_T_LAST] = sample[S_T]
     # (D9): u = M x_d - K_z z^ - K_l line
@@ -101,7 +94,7 @@ def predictor_inner_step(sample, setpoints, command, z, line, obs, law, work):
     predictor_feedback_step(z, line, sample, setpoints[0:3], command[0], obs, law, command[1:4], work)
 
 
-class PredictorStateFeedback(InnerLoop):
+class PredictorStateFeedback(ObserverLoopBase):
     """Observer-based state feedback with fault estimation and the delay D_m in the model.
 
     Parameters
@@ -124,30 +117,14 @@ class PredictorStateFeedback(InnerLoop):
         if int(model_delay) < 1:
             raise ValueError("model_delay must be >= 1 (0 is the paper's loop)")
         self.model_delay = int(model_delay)
-        self._K = np.ascontiguousarray(K, dtype=float)
-        self.H_e = np.ascontiguousarray(H_e, dtype=float)
-        self.model = model
-        self.name = name
-        self.design_key = design_key
-        self.M = setpoint_matrix(self._K, prefilter)
-        self.K_z, self.K_l = predictor_law(self._K, self.model_delay, model)
-        self._obs = np.hstack([model.A_e, model.B_e, self.H_e])
-        self._law = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
-        self._z = np.zeros(9)
         self._line = np.zeros(3 * self.model_delay)
-        self._work = np.zeros(N_WORK)
-        self._work[W_TS] = model.Ts
-        self._work[W_ROTORS:W_ROTORS + 3] = 0.0, 0.0, math.inf
-        self.reset()
+        super().__init__(K, H_e, model, prefilter, name, design_key)
+        self.K_z, self.K_l = predictor_law(self._K, self.model_delay, model)
+        self._law = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
 
     def reset(self) -> None:
-        self._z[:] = 0.0
+        super().reset()
         self._line[:] = 0.0
-        self._work[W_T_LAST] = np.nan
-        self._work[W_U_ACT:W_U_ACT + 3] = 0.0
-
-    def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
-        self._work[W_ROTORS:W_ROTORS + 3] = params.b, params.d, omega_max
 
     def step(self, sample, angle_sp, thrust, torque_out):
         predictor_feedback_step(self._z, self._line, sample, angle_sp, float(thrust), self._obs, self._law,
@@ -163,14 +140,6 @@ class PredictorStateFeedback(InnerLoop):
     def seed_yaw(self, psi: float) -> None:
         """Set the yaw estimate psi^ [rad] (the flight controller's heading start)."""
         self._z[4] = psi
-
-    @property
-    def estimate(self) -> np.ndarray:
-        return self._z.copy()
-
-    @property
-    def K(self) -> np.ndarray:
-        return self._K
 
     def linearization(self) -> LinearInnerLoop:
         """s = [z^ (9); line (3 D_m)]: s+ = Phi s + Gam_y y + Gam_r a_d, u = -H_u s + D_r a_d."""
