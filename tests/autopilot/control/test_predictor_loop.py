@@ -108,3 +108,28 @@ def test_tuning_2_builds_the_delay_line_loop_and_leaves_0_and_1():
     assert controller_key(ParameterRegistry(overrides={P.QP_TUNING: 2}))[2] == VEHICLE_GAINS["lmi"]
     margin = delay_margin(lmi2.linearization(), lmi2.K, VEHICLE_GAINS["lmi"])
     assert margin >= 0.030          # the linearised cascade with the vehicle's outer gains
+
+
+def test_missed_samples_enter_the_line_as_the_held_command(design):
+    """A stall: the plant held the last command for the 5 samples the loop did not answer; the
+    loop predicts through them with that command entering the line (module text), so after the
+    next answer the line reads [u_new; u_held x 5; older ...] and the estimate moved by the
+    observer's prediction A~_e z^ + B~_e u_{k-D_m} five times."""
+    inner = design.inner_loop(prefilter=False)
+    z, line, obs, _, _ = inner.kernel_arrays()
+    sample, u = np.zeros(len(SENSOR_FIELDS)), np.zeros(3)
+    for k in range(40):
+        sample[S_T] = k * MODEL.Ts
+        sample[S_ANGLES:S_ANGLES + 3] = (0.02, -0.01, 0.0)
+        inner.step(sample, np.zeros(3), 5.0, u)
+    held, before, zb = u.copy(), line.copy(), z.copy()
+    ref_line, ref_z = before.copy(), zb.copy()
+    for _ in range(5):
+        ref_z = obs[:, :9] @ ref_z + obs[:, 9:12] @ ref_line[-3:]
+        ref_line = np.concatenate([held, ref_line[:-3]])
+    sample[S_T] = 45 * MODEL.Ts                    # samples 40..44 missed
+    inner.step(sample, np.zeros(3), 5.0, u)
+    assert np.allclose(line[3:18], np.tile(held, 5)) and np.allclose(line[:3], u)
+    assert np.allclose(line[18:], ref_line[15:-3])
+    Kz, Kl = DD.predictor_law(design.gains()[0], design.model_delay, MODEL)
+    assert np.allclose(u, -Kz @ ref_z - Kl @ ref_line)
