@@ -219,13 +219,12 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
     assert np.abs(late - altitude).max() < 0.06  # and recovers
 
 
-@pytest.fixture
-def demo_out(tmp_path):
-    return tmp_path / "demo"
-
-
-def test_gcs_demo_end_to_end(demo_out):
-    """`gcs demo` as a user runs it (a child process of its own), at 25x real time."""
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    """One `gcs demo` as a user runs it (a child process of its own, the default controller, the
+    LMI design), at 25x real time, for the two tests below: (returncode, stdout, stderr, out
+    folder, wall s). One flight instead of two of the same command (~70-90 s each under load)."""
+    demo_out = tmp_path_factory.mktemp("demo") / "demo"
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "gcs_tools.cli", "demo", "--speed", "25", "--out", str(demo_out)]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -235,9 +234,14 @@ def test_gcs_demo_end_to_end(demo_out):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    wall = time.monotonic() - t0
+    return proc.returncode, out, err, demo_out, time.monotonic() - t0
+
+
+def test_gcs_demo_end_to_end(demo_run):
+    """`gcs demo` as a user runs it (a child process of its own), at 25x real time."""
+    returncode, out, err, demo_out, wall = demo_run
     print(out[-1500:], err[-1500:], f"gcs demo: {wall:.1f} s wall", sep="\n")
-    assert proc.returncode == 0, err
+    assert returncode == 0, err
     reached = [int(s) for s in re.findall(r"MISSION_ITEM_REACHED (\d+)", out)]
     assert reached == [0, 1, 2, 3, 4]
     assert "landed and disarmed" in out and "Disarmed" in out
@@ -262,16 +266,16 @@ def test_gcs_demo_end_to_end(demo_out):
     assert "Landing detected" in list(rec["statustext"])
 
 
-def test_gcs_demo_with_the_lmi_design_flies_the_square(tmp_path):
+def test_gcs_demo_with_the_lmi_design_flies_the_square(demo_run):
     """The demo's default, the LMI design: the square to centimetres and a level landing (before
     the vehicle's thrust floor and landed integrator reset, 11 of 16 touchdowns tumbled)."""
-    cmd = [sys.executable, "-m", "gcs_tools.cli", "demo", "--speed", "25", "--controller", "lmi",
-           "--out", str(tmp_path)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=90)
-    print(proc.stdout[-1500:], proc.stderr, sep="\n")
-    assert [int(s) for s in re.findall(r"MISSION_ITEM_REACHED (\d+)", proc.stdout)] == [0, 1, 2, 3, 4]
-    pos = np.load(tmp_path / "telemetry.npz")["position"]
+    from gcs_tools.demo_args import DEFAULT_CONTROLLER
+    assert DEFAULT_CONTROLLER == "lmi"     # the shared run (no --controller) is the LMI design's
+    returncode, out, err, out_dir, _wall = demo_run
+    print(out[-1500:], err, sep="\n")
+    assert [int(s) for s in re.findall(r"MISSION_ITEM_REACHED (\d+)", out)] == [0, 1, 2, 3, 4]
+    pos = np.load(out_dir / "telemetry.npz")["position"]
     for n, e in SQUARE_NED[:4]:
         assert np.hypot(pos[:, 1] - n, pos[:, 2] - e).min() < 0.5
-    assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "path_top.png").exists()      # written also when the flight failed
+    assert returncode == 0, err
+    assert (out_dir / "path_top.png").exists()      # written also when the flight failed
