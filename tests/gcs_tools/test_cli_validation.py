@@ -174,7 +174,10 @@ def test_a_session_that_cannot_open_is_one_line():
     assert len(err) == 1 and "cannot open the Zenoh session" in err[0] and ".rs:" not in err[0], err
 
 
-@pytest.mark.parametrize("entry", ["MPC_XY_VEL_MAX 1e99", "MPC_XY_VEL_MAX -1e99", "NO_SUCH_PARAM 1", "COM_DL_LOSS_T 1"])
+# slow (all but the first): the same --params / --param path with another refusal (two `sitl up`
+# starts a case, ~15 s under load); the registry's own refusals are tests/autopilot/test_parameters.
+@pytest.mark.parametrize("entry", ["MPC_XY_VEL_MAX 1e99"] + [pytest.param(e, marks=pytest.mark.slow) for e in (
+    "MPC_XY_VEL_MAX -1e99", "NO_SUCH_PARAM 1", "COM_DL_LOSS_T 1")])
 def test_bad_params_file_entries_exit_2_like_param(tmp_path, entry):
     """A refused entry of --params stops `sitl up` (exit 2, one line) as the same --param does."""
     f = tmp_path / "p.params"
