@@ -27,6 +27,7 @@ class ParamClient:
             The vehicle has no such parameter (PARAM_ERROR, as PX4 answers; or no answer).
         """
         self._require_target()
+        self._drain_received()
         for _ in range(retries + 1):
             self.mav.param_request_read_send(self.target_system, self.target_component, name.encode("ascii"), -1)
             try:
@@ -57,6 +58,7 @@ class ParamClient:
             raise ParamError(f"parameter {name} is an integer, got {value}")
         raw = encode_value(value, "INT32" if is_int else "REAL32")
         mark = self._arrivals
+        self._drain_received()
         for _ in range(retries + 1):
             self.mav.param_set_send(self.target_system, self.target_component, name.encode("ascii"), raw, ptype)
             try:
@@ -65,12 +67,26 @@ class ParamClient:
                 continue
             got = decode_value(m.param_value, m.param_type)
             if got != np.float32(value) and got != value:
+                # PX4 sends a changed parameter once more to every link after its reply
+                # (send_untransmitted): an earlier set's broadcast may arrive before this reply.
+                with contextlib.suppress(LinkTimeout):
+                    m = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name and decode_value(
+                        m.param_value, m.param_type) in (np.float32(value), value), 0.3)
+                    return decode_value(m.param_value, m.param_type)
                 with contextlib.suppress(LinkTimeout):
                     self.wait_for("STATUSTEXT", timeout_s=0.3)
                 why = "; ".join(self._texts_after(mark))
                 raise ParamError(f"parameter {name} = {value} refused, still {got:g}" + (f" ({why})" if why else ""))
             return got
         raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} PARAM_SETs")
+
+    def _drain_received(self) -> None:
+        """Dispatch what already arrived, so the next PARAM_VALUE read answers the next
+        request: PX4 broadcasts every change to every link once more after its reply
+        (send_untransmitted), and an earlier change's broadcast would read as the answer."""
+        while (msg := self.conn.recv_match(blocking=False)) is not None:  # pump(0) reads nothing:
+            if msg.get_type() != "BAD_DATA" and self._from_vehicle(msg):  # pymavlink's timeout=0
+                self._dispatch(msg)                                        # is over at once
 
     def param_list(self, timeout_s: float = 1.0, retries: int = 3) -> dict[str, float]:
         """Every parameter: PARAM_REQUEST_LIST, then the missing indices one by one

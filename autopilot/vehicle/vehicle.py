@@ -220,11 +220,12 @@ class Vehicle:
         broadcasts a changed parameter after its reply (mavlink_parameters.cpp,
         send_untransmitted): a second GCS learns what the first one changed, and a client
         that watches a parameter (MAVSDK's Failure plugin and SYS_FAILURE_EN) sees it change
-        outside its own set request; the sender has its reply already (PX4 sends one PARAM_VALUE
-        a link: a second one, after a later set, reads as stale). Only a change is announced, as
-        PX4 (a refused or same-value set is answered to its sender alone: a second PARAM_VALUE with the old value makes
-        MAVSDK retry the refused set)."""
-        links = [k for k in self.telemetry.all_links() if k != link]   # the sender has its reply
+        outside its own set request (the sender's link too: MAVSDK completes its set request
+        with the reply and tells the plugins watching the parameter only of the broadcast, so
+        PX4's failure-injection tests see SYS_FAILURE_EN 1 only through it). Only a change is
+        announced, as PX4 (a refused or same-value set is answered to its sender alone: a
+        second PARAM_VALUE with the old value makes MAVSDK retry the refused set)."""
+        links = sorted(set(self.telemetry.all_links()) | {link})
         for msg in replies:
             if msg.get_type() == "PARAM_VALUE":
                 self.status.outbox.extend((k, msg) for k in links)
