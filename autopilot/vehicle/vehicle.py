@@ -323,7 +323,12 @@ class Vehicle:
 
     @rotor_limit.setter
     def rotor_limit(self, value: float) -> None:
+        # Built now, before the flight, not at the first arming: the design (the EKF-LQR's
+        # Riccati equations: 0.1-0.3 s) inside a real-time vehicle's first boundaries after
+        # arming stalled it past the plant's hold time. Take-off resets the controller
+        # (`Navigator.start_flying`), so when it was built changes nothing of a flight.
         self.controller.rotor_limit = float(value)
+        self.controller.try_build()
 
     @property
     def controller_error(self) -> str:
