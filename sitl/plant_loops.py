@@ -263,8 +263,10 @@ class FlightLoops:
     def _hold_or_cut(self, k: int, silent: float, latest_k: int) -> bool:
         """Real time: whether step k applies the held command (True) or zero thrust: a
         controller silent for more than `hold_time` [s, wall] with no command for step k
-        gets its thrust cut until it speaks again; both changes are said and published."""
-        cut = silent > self.cfg.hold_time and latest_k < k
+        gets its thrust cut until it speaks again; both changes are said and published. Not
+        before its first answer: the held command is zero until then (nothing to cut), and a
+        cut said then would only raise the autopilot's stall alarm at the start of the run."""
+        cut = silent > self.cfg.hold_time and 0 <= latest_k < k
         if cut != self._cut:
             self._cut = cut
             t = k * self.plant.config.Ts

@@ -125,7 +125,7 @@ def _vehicle(args):
     # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
     vehicle = Vehicle(params)
     kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
-    _warm_up_vehicle(kind, bool(params.get_int(P.QP_PREFILTER)))
+    _warm_up_vehicle(params)
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:
@@ -146,18 +146,18 @@ def _vehicle(args):
     return vehicle, endpoint, logger, text
 
 
-def _warm_up_vehicle(kind: str, prefilter: bool) -> None:
-    """Load the compiled kernels of the vehicle's inner loop before the flight (its first arming
-    would otherwise stall a real-time run for a few hundred ms)."""
-    from autopilot.control.flight_controller import FlightController
-    from autopilot.control.outer_loop import PAPER_GAINS
-    from autopilot.vehicle.vehicle import default_inner_loop_factory
+def _warm_up_vehicle(params) -> None:
+    """Fly a twin of the vehicle for a moment before the handshake (`vehicle_warm_up`): the
+    compiled kernels and first-use paths of arming, take-off, logging and landing load now,
+    not inside the first boundaries of a real-time flight, where the plant cuts the thrust
+    of an autopilot silent for 0.1 s."""
+    from autopilot.shells.vehicle_warm_up import warm_up_vehicle
 
     try:
-        warm_up(lambda: FlightController(default_inner_loop_factory(kind, prefilter),
-                                         PAPER_GAINS[f"{kind}_surveillance"]))
-    except Exception:  # noqa: BLE001 - the vehicle reports an unavailable controller itself
-        pass
+        warm_up_vehicle(params)
+    except Exception as e:  # noqa: BLE001 - a warm-up never stops the vehicle; it reports its own errors
+        print(f"autopilot: warning: the warm-up flight failed ({type(e).__name__}: {e}); "
+              "the first boundaries may be slow", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:
