@@ -125,7 +125,6 @@ def _vehicle(args):
     # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
     vehicle = Vehicle(params)
     kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
-    _warm_up_vehicle(params)
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:
@@ -147,7 +146,7 @@ def _vehicle(args):
 
 
 def _warm_up_vehicle(params) -> None:
-    """Fly a twin of the vehicle for a moment before the handshake (`vehicle_warm_up`): the
+    """Fly a twin of the vehicle for a moment at the plant's handshake, before READY (`vehicle_warm_up`): the
     compiled kernels and first-use paths of arming, take-off, logging and landing load now,
     not inside the first boundaries of a real-time flight, where the plant cuts the thrust
     of an autopilot silent for 0.1 s."""
@@ -171,7 +170,8 @@ def main(argv=None) -> int:
 
     def make_shell(session, keys):
         return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms, logger=logger,
-                            sample_timeout=args.sample_timeout, wait_report=args.wait_report)
+                            sample_timeout=args.sample_timeout, wait_report=args.wait_report,
+                            warm_up=lambda: _warm_up_vehicle(vehicle.params))
     try:
         return serve(args, make_shell, what)
     finally:

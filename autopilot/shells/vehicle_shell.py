@@ -89,8 +89,11 @@ class VehicleShell(FcShell):
     """
 
     def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
-                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, **kwargs):
+                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, warm_up=None, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
+        self._warm_up = warm_up
+        """Called once at the plant's handshake, before READY (`autopilot.shells.vehicle_warm_up`):
+        the links heartbeat from the start, the first-use work is done before the flight."""
         self.vehicle = vehicle
         self.endpoint = endpoint
         self.logger = logger
@@ -258,7 +261,8 @@ class VehicleShell(FcShell):
         if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
             self._alert_since = None
             self.vehicle.commander.shell_alert = False
-        if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
+        # Before the handshake the plant has not started: heartbeats at once, not PAUSED_AFTER_S later.
+        if self.exit_code is None and (self.run_id == 0 or time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S):
             self._paused_link()
         elif self._paused_since is not None:
             paused_s = time.monotonic() - self._paused_since
@@ -435,6 +439,9 @@ class VehicleShell(FcShell):
             self.say(f"fault to the plant: {what}")
 
     def _plant_offer(self, st: wire.Status) -> None:
+        if self._warm_up is not None:
+            warm_up, self._warm_up = self._warm_up, None
+            warm_up()
         scenario = st.mode == PlantMode.SCENARIO
         if scenario:
             what = st.text.partition(": ")[2] or "a scenario"
