@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from autopilot.control.outer_loop import PAPER_GAINS
+from autopilot.control.gains import PAPER_GAINS
 
 __all__ = ["ParamSpec", "Param", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
            "NAME_MAX_LEN", "float32"]  # and one handle (Param) per parameter, named as the parameter

@@ -9,11 +9,16 @@ HEARTBEAT figure starts `sitl up` (vehicle mode, lockstep at 1x, no logs, free p
 times the first MAVLink 2 HEARTBEAT on its GCS link (a UDP socket bound where it sends), then
 stops it with SIGINT. With ``--against`` the trees run in turns, so a swing of the host's load
 hits both alike. Goals (issue 23): `gcs --help` <= 0.5 s, first HEARTBEAT <= 2 s.
+
+Next to each wall time the CPU seconds the processes spent until then (user + system, the
+launcher and its children read from /proc at the HEARTBEAT): on a loaded host the wall time
+grows with the load, the CPU time much less, so it says what a quiet host would show.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import signal
 import socket
 import statistics
@@ -31,11 +36,36 @@ def _env(tree: Path) -> dict:
     return dict(os.environ, PYTHONPATH=str(tree), PYTHONUNBUFFERED="1")
 
 
-def time_help(tree: Path, module: str, *argv: str) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def time_help(tree: Path, module: str, *argv: str) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``python -m module argv --help``."""
+    c0, t0 = _children_cpu(), time.perf_counter()
     subprocess.run([sys.executable, "-m", module, *argv, "--help"], env=_env(tree), cwd=tree,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu() - c0
+
+
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def _tree_cpu(pid: int) -> float:
+    """User + system CPU seconds of process `pid` and its descendants now (/proc)."""
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            stat = Path(f"/proc/{p}/stat").read_text()
+            fields = stat[stat.rindex(")") + 2:].split()
+            total += (int(fields[11]) + int(fields[12])) * _TICK_S   # utime, stime
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except (OSError, ValueError):
+            continue
+    return total
 
 
 def _free_udp() -> socket.socket:
@@ -44,8 +74,8 @@ def _free_udp() -> socket.socket:
     return s
 
 
-def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> float:
-    """Seconds from starting `sitl up` to its first HEARTBEAT datagram on the GCS link."""
+def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> tuple[float, float]:
+    """(wall, CPU) seconds from starting `sitl up` to its first HEARTBEAT datagram on the GCS link."""
     sock = _free_udp()
     port = sock.getsockname()[1]
     argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--gcs", f"127.0.0.1:{port}", "--api", "",
@@ -62,7 +92,7 @@ def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> float:
             data = sock.recv(2048)
             # MAVLink 2: 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes LE)
             if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
-                return time.perf_counter() - t0
+                return time.perf_counter() - t0, _tree_cpu(proc.pid)
     finally:
         sock.close()
         os.killpg(proc.pid, signal.SIGINT)
@@ -89,12 +119,15 @@ def main(argv=None) -> int:
         for name, fn in FIGURES:
             for t in trees:
                 times[name, t].append(fn(t))
-    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds [s]")
-    print(f"{'':24s}" + "".join(f"{str(t):>22s}" for t in trees) + ("   ratio" if len(trees) > 1 else ""))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds, "
+          "wall [s] (CPU [s])")
+    print(f"{'':24s}" + "".join(f"{str(t):>26s}" for t in trees) + ("   ratio" if len(trees) > 1 else ""))
     for name, _ in FIGURES:
-        med = [statistics.median(times[name, t]) for t in trees]
-        ratio = f"   {med[1] / med[0]:5.1f}x" if len(med) > 1 else ""
-        print(f"{name:24s}" + "".join(f"{m:22.2f}" for m in med) + ratio)
+        wall = [statistics.median(w for w, _ in times[name, t]) for t in trees]
+        cpu = [statistics.median(c for _, c in times[name, t]) for t in trees]
+        ratio = f"   {wall[1] / wall[0]:5.1f}x" if len(wall) > 1 else ""
+        print(f"{name:24s}" + "".join(f"{w:17.2f} ({c:5.2f})" for w, c in zip(wall, cpu)) + ratio)
+    print("goals (issue 23): gcs --help <= 0.5 s, sitl up -> HEARTBEAT <= 2 s (wall, quiet host)")
     return 0
 
 

@@ -45,8 +45,7 @@ import sys
 import threading
 import time
 
-from autopilot.shells.fc_process import mavlink_argv
-from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER
+from autopilot.shells.fc_args import mavlink_argv
 from quadwire import cli, transport
 from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
 from quadwire.plant_options import config_from_args
@@ -206,8 +205,8 @@ def supervise(children: list[Child], grace: float, out, on_lost=None) -> int:
 # --------------------------------------------------------------------------- command line
 
 def build_parser() -> argparse.ArgumentParser:
-    from autopilot.shells.fc_process import add_fc_arguments
-    from sitl.plant_process import add_plant_arguments
+    from autopilot.shells.fc_args import add_fc_arguments
+    from sitl.plant_args import add_plant_arguments
 
     p = cli.ArgumentParser(prog="sitl", description="The split SITL: plant and autopilot as two "
                                 "processes over Zenoh.")
@@ -446,6 +445,7 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
         raise
     on_lost = None
     if args.scenario is None:
+        from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER  # after the spawn: not on the start-up path
         children[1].linger = PLANT_LOST_LINGER
         on_lost = _tell_ground_stations(args, out)
     for c in children:

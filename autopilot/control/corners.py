@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.interpolate import BPoly
 
 from autopilot.control.trajectories import (
     BernsteinSegment,
@@ -124,6 +123,9 @@ def corner_blend(t0: float, corner, u_in, u_out, speed: float, half_length: floa
     and snap at both ends, on ``[t0, t0 + duration]`` [s] (default ``2 d / v``, the straight
     pieces' time): the degree-9 Bernstein polynomial matching those derivatives at both ends
     (``BPoly.from_derivatives``)."""
+    from scipy.interpolate import BPoly  # 0.3 s of imports: not on every start-up's path (the
+    # split vehicle's warm-up loads it before its flight, `autopilot.shells.vehicle_warm_up`)
+
     c, u1, u2 = (np.asarray(x, dtype=float) for x in (corner, u_in, u_out))
     T = 2.0 * half_length / speed if duration is None else float(duration)
     z = np.zeros(3)

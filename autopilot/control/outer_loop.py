@@ -9,64 +9,12 @@ functions.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from autopilot.control.gains import PAPER_GAINS, VEHICLE_GAINS, OuterGains  # noqa: F401  (re-exported)
 from quadwire.signals import S_PSI, S_T, S_VX, S_X
-
-
-@dataclass(frozen=True)
-class OuterGains:
-    """Gains of the outer loops, the same on x, y and z.
-
-    Attributes
-    ----------
-    k_p1 : float
-        Velocity P gain of eq. (11) [1/s].
-    k_p2 : float
-        Position P gain of eq. (12) [1/s].
-    k_i2 : float
-        Position I gain of eq. (12) [1/s^2].
-    """
-
-    k_p1: float
-    k_p2: float
-    k_i2: float
-
-    def __post_init__(self):
-        for name in ("k_p1", "k_p2", "k_i2"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be finite, got {value}")
-
-    def as_tuple(self) -> tuple[float, float, float]:
-        return (self.k_p1, self.k_p2, self.k_i2)
-
-
-PAPER_GAINS = {
-    # Section 4, first scenario, gamma = 0.
-    "lmi_surveillance": OuterGains(k_p1=18.7167, k_p2=10.9001, k_i2=4.1586),
-    "ekf_lqr_surveillance": OuterGains(k_p1=3.4475, k_p2=3.5987, k_i2=1.3123),
-    # Section 4, first scenario re-optimised with gamma = 100 (Figure 10).
-    "lmi_surveillance_gamma100": OuterGains(k_p1=3.1066, k_p2=17.1209, k_i2=6.3371),
-    # Section 4, lemniscate, gamma = 100.
-    "lmi_lemniscate": OuterGains(k_p1=24.9408, k_p2=8.5967, k_i2=7.0966),
-    "ekf_lqr_lemniscate": OuterGains(k_p1=38.7325, k_p2=3.5048, k_i2=14.5782),
-}
-"""The outer gains published in the paper, by controller and scenario."""
-
-VEHICLE_GAINS = {
-    "lmi": PAPER_GAINS["ekf_lqr_surveillance"],
-    "ekf_lqr": PAPER_GAINS["ekf_lqr_surveillance"],
-}
-"""The MAVLink vehicle's default outer gains with its delay-tolerant inner loops (QP_TUNING = 1,
-`autopilot.vehicle.controller_assembly`): for both controllers the paper's surveillance gains of the
-EKF-LQR. The LMI loop's (k_p1 18.7 1/s) do not fit the vehicle's LMI design (cascade
-unstable), and on the rotor-limited vehicle they hold a 20 deg kick or an 80 ms stall in hover
-in a +-30 deg oscillation at the tilt limit (the velocity loop is too fast for the rotors'
-torque: a large-signal limit cycle the linear check does not see)."""
 
 
 @numba.njit(cache=True)

@@ -145,6 +145,7 @@ class VehicleShell(FcShell):
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
         self.publish_status(State.STARTING, "waiting for a plant")
+        self._paused_link()  # the first HEARTBEAT now, before a handshake's warm-up
         recv = self.inbox.recv
         put = self.pub_command.put
         step = self.vehicle.step

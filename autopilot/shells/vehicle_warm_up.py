@@ -56,8 +56,10 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     """Fly a throwaway twin of the vehicle of `params` for `n_steps` steps of `Ts` [s] with an
     in-memory flight log, so that every compiled kernel and first-use path of arming, take-off,
     logging and landing is loaded before the real flight. Returns the steps flown."""
+    from autopilot.control.corners import corner_blend
     from autopilot.vehicle.vehicle import Vehicle
 
+    corner_blend(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 1.0, 1.0)  # a mission's corners: scipy's BPoly
     twin = Vehicle(_twin_params(params))
     twin.rotor_limit = ROTOR_LIMIT
     twin.capabilities = frozenset({"additive", "motor_efficiency", "sensors"})
