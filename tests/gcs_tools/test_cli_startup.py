@@ -38,3 +38,15 @@ def test_compiled_signatures_are_frozen_and_take_ints_as_floats():
     assert all(not d._can_compile and len(d.nopython_signatures) >= 1 for d, _ in frames._SIGNATURES)
     assert all(any(all(str(a) == "float64" for a in s.args) for s in d.nopython_signatures)
                for d, _ in frames._SIGNATURES)
+
+
+def test_sitl_up_parses_its_options_without_numba_scipy_or_either_process():
+    """`sitl up`'s launcher stands between the user and both processes: it parses and checks
+    the command line (parameters included) without the heavy imports the processes need."""
+    heavy = ("numba", "scipy", "autopilot.shells.fc_process", "sitl.plant_process", "autopilot.vehicle.vehicle",
+             "autopilot.control.outer_loop")
+    code = ("import sys, json; from gcs_tools.launcher import build_parser, world_config; "
+            "world_config(build_parser().parse_args(['up', '--param', 'MPC_XY_VEL_MAX=5', '--wind-speed', '3'])); "
+            f"print(json.dumps([m for m in {list(heavy)!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []
