@@ -335,6 +335,7 @@ class VehicleShell(FcShell):
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
         vehicle, ep, log = self.vehicle, self.endpoint, self.logger
         now = time.monotonic()
+        cpu = time.thread_time()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
         self._take_sensor_messages()
@@ -354,7 +355,7 @@ class VehicleShell(FcShell):
         if took > self.boundary_worst:
             self.boundary_worst = took
         if took > SLOW_BOUNDARY_S:
-            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
+            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll), time.thread_time() - cpu)
         return rows
 
     def _take_sensor_messages(self) -> None:
@@ -375,15 +376,18 @@ class VehicleShell(FcShell):
         if run == self.run_id:
             self.vehicle.status.sensors.take(k, raw)
 
-    def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
+    def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
-        where its time went (MAVLink in, vehicle poll and replies out, the logger)."""
+        where its time went (MAVLink in, vehicle poll and replies out, the logger) and the CPU
+        time this thread spent in it (`cpu` [s]: far below the wall time, the process waited
+        for a CPU, as on a loaded host; close to it, the boundary's own work was slow)."""
         self.slow_boundaries += 1
         now = time.monotonic()
         if now - self._slow_said >= 5.0:
             self._slow_said = now
             self.say(f"slow boundary {took * 1e3:.1f} ms at t = {t:.2f} s (MAVLink in {parts[0] * 1e3:.1f}, "
-                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; {self.slow_boundaries} so far)")
+                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; CPU {cpu * 1e3:.1f} ms; "
+                     f"{self.slow_boundaries} so far)")
 
     def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
         """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
