@@ -10,9 +10,10 @@ times the first MAVLink 2 HEARTBEAT on its GCS link (a UDP socket bound where it
 stops it with SIGINT. With ``--against`` the trees run in turns, so a swing of the host's load
 hits both alike. Goals (issue 23): `gcs --help` <= 0.5 s, first HEARTBEAT <= 2 s.
 
-Next to each wall time the CPU seconds the processes spent until then (user + system, the
-launcher and its children read from /proc at the HEARTBEAT): on a loaded host the wall time
-grows with the load, the CPU time much less, so it says what a quiet host would show.
+Next to each wall time the CPU seconds spent on its path (user + system; for the HEARTBEAT
+the launcher's and the autopilot's, read from /proc when it arrives: the plant starts beside
+them): on a loaded host the wall time grows with the load, the CPU time much less, so it says
+what a quiet host would show.
 """
 from __future__ import annotations
 
@@ -52,12 +53,15 @@ def time_help(tree: Path, module: str, *argv: str) -> tuple[float, float]:
 _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
 
 
-def _tree_cpu(pid: int) -> float:
-    """User + system CPU seconds of process `pid` and its descendants now (/proc)."""
+def _path_cpu(pid: int) -> float:
+    """User + system CPU seconds now of the launcher `pid` and of its descendants but the plant
+    (/proc): the HEARTBEAT's path (launcher, then the autopilot; the plant starts beside it)."""
     total, todo = 0.0, [pid]
     while todo:
         p = todo.pop()
         try:
+            if b"plant_process" in Path(f"/proc/{p}/cmdline").read_bytes():
+                continue
             stat = Path(f"/proc/{p}/stat").read_text()
             fields = stat[stat.rindex(")") + 2:].split()
             total += (int(fields[11]) + int(fields[12])) * _TICK_S   # utime, stime
@@ -92,7 +96,7 @@ def time_first_heartbeat(tree: Path, timeout_s: float = 60.0) -> tuple[float, fl
             data = sock.recv(2048)
             # MAVLink 2: 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes LE)
             if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
-                return time.perf_counter() - t0, _tree_cpu(proc.pid)
+                return time.perf_counter() - t0, _path_cpu(proc.pid)
     finally:
         sock.close()
         os.killpg(proc.pid, signal.SIGINT)
@@ -121,7 +125,7 @@ def main(argv=None) -> int:
                 times[name, t].append(fn(t))
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds, "
           "wall [s] (CPU [s])")
-    print(f"{'':24s}" + "".join(f"{str(t):>26s}" for t in trees) + ("   ratio" if len(trees) > 1 else ""))
+    print(f"{'':24s}" + "".join(f"{str(t):>26s}" for t in trees) + ("   other/this" if len(trees) > 1 else ""))
     for name, _ in FIGURES:
         wall = [statistics.median(w for w, _ in times[name, t]) for t in trees]
         cpu = [statistics.median(c for _, c in times[name, t]) for t in trees]
