@@ -114,9 +114,11 @@ def _nan_sample(run, k):
     return wire.encode_sample(run, k, v)
 
 
-@pytest.mark.xfail(strict=False, reason="known since session 7 (not found yet): a real-time split vehicle's first "
-                   "boundaries stall 0.1-1.2 s (logger, MAVLink in), the plant cuts the thrust, and after arming "
-                   "'Failsafe: sensor data lost, landing' ends the take-off; failed on a quiet clean-clone CI run")
+@pytest.mark.xfail(strict=False, reason="session 7: the first boundaries after arming stalled 0.1-1.2 s "
+                   "(the EKF-LQR designed at arming, numba kernels loaded in flight); session 8 builds the "
+                   "controller at the handshake and flies a warm-up twin (first boundary 2-3 ms CPU), unvalidated: "
+                   "at load 13-20 on 2 cores the boundaries take 25-50 ms wall for 1-3 ms CPU and the 1 kHz loop "
+                   "falls behind")
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
     check): NaN samples, a sample and a zero-thrust command for step 2^62, a NaN command,
@@ -196,9 +198,11 @@ def _flood(port: int, n: int, rate_hz: float | None = None) -> float:
     return n / dt if dt > 0 else math.inf
 
 
-@pytest.mark.xfail(strict=False, reason="known since session 7 (not found yet): a real-time split vehicle's first "
-                   "boundaries stall 0.1-1.2 s (logger, MAVLink in), the plant cuts the thrust, and after arming "
-                   "'Failsafe: sensor data lost, landing' ends the take-off; failed on a quiet clean-clone CI run")
+@pytest.mark.xfail(strict=False, reason="session 7: the first boundaries after arming stalled 0.1-1.2 s "
+                   "(the EKF-LQR designed at arming, numba kernels loaded in flight); session 8 builds the "
+                   "controller at the handshake and flies a warm-up twin (first boundary 2-3 ms CPU), unvalidated: "
+                   "at load 13-20 on 2 cores the boundaries take 25-50 ms wall for 1-3 ms CPU and the 1 kHz loop "
+                   "falls behind")
 @pytest.mark.parametrize("n", [500, 5000])
 def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_reaches_the_gcs(spawn, n):
     """The break-2 flood (500 and 5,000 PARAM_REQUEST_LIST datagrams at once) during a 10 m hover

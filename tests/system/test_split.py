@@ -315,7 +315,9 @@ def test_pausing_either_process_changes_nothing(spawn, observe, site):
 
 
 @pytest.mark.xfail(strict=False, reason="wall-time bounds of paced runs: failed in the session-7 clean-clone run "
-                   "(the unpaced run 0.52 s against speed 5's 0.42 s); the bit-identity it checks first passed")
+                   "(the unpaced run 0.52 s against speed 5's 0.42 s); the bit-identity it checks first passed. Not "
+                   "a start-up stall (session 8: the truth blocks' wall times show none; each step's round trip "
+                   "is the time, ~1 ms at load 15, and speed 5 needs < 0.2 ms)")
 def test_speed_factors_1_and_5_and_unpaced_give_identical_trajectories(spawn, site):
     logs = {}
     for speed in ("1", "5", None):
