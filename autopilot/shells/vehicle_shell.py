@@ -89,8 +89,11 @@ class VehicleShell(FcShell):
     """
 
     def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
-                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, **kwargs):
+                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, warm_up=None, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
+        self._warm_up = warm_up
+        """Called once at the plant's handshake, before READY (`autopilot.shells.vehicle_warm_up`):
+        the links heartbeat from the start, the first-use work is done before the flight."""
         self.vehicle = vehicle
         self.endpoint = endpoint
         self.logger = logger
@@ -142,6 +145,7 @@ class VehicleShell(FcShell):
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
         self.publish_status(State.STARTING, "waiting for a plant")
+        self._paused_link()  # the first HEARTBEAT now, before a handshake's warm-up
         recv = self.inbox.recv
         put = self.pub_command.put
         step = self.vehicle.step
@@ -258,7 +262,8 @@ class VehicleShell(FcShell):
         if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
             self._alert_since = None
             self.vehicle.commander.shell_alert = False
-        if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
+        # Before the handshake the plant has not started: heartbeats at once, not PAUSED_AFTER_S later.
+        if self.exit_code is None and (self.run_id == 0 or time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S):
             self._paused_link()
         elif self._paused_since is not None:
             paused_s = time.monotonic() - self._paused_since
@@ -330,6 +335,7 @@ class VehicleShell(FcShell):
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
         vehicle, ep, log = self.vehicle, self.endpoint, self.logger
         now = time.monotonic()
+        cpu = time.thread_time()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
         self._take_sensor_messages()
@@ -349,7 +355,7 @@ class VehicleShell(FcShell):
         if took > self.boundary_worst:
             self.boundary_worst = took
         if took > SLOW_BOUNDARY_S:
-            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
+            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll), time.thread_time() - cpu)
         return rows
 
     def _take_sensor_messages(self) -> None:
@@ -370,15 +376,18 @@ class VehicleShell(FcShell):
         if run == self.run_id:
             self.vehicle.status.sensors.take(k, raw)
 
-    def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
+    def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
-        where its time went (MAVLink in, vehicle poll and replies out, the logger)."""
+        where its time went (MAVLink in, vehicle poll and replies out, the logger) and the CPU
+        time this thread spent in it (`cpu` [s]: far below the wall time, the process waited
+        for a CPU, as on a loaded host; close to it, the boundary's own work was slow)."""
         self.slow_boundaries += 1
         now = time.monotonic()
         if now - self._slow_said >= 5.0:
             self._slow_said = now
             self.say(f"slow boundary {took * 1e3:.1f} ms at t = {t:.2f} s (MAVLink in {parts[0] * 1e3:.1f}, "
-                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; {self.slow_boundaries} so far)")
+                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; CPU {cpu * 1e3:.1f} ms; "
+                     f"{self.slow_boundaries} so far)")
 
     def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
         """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
@@ -435,6 +444,9 @@ class VehicleShell(FcShell):
             self.say(f"fault to the plant: {what}")
 
     def _plant_offer(self, st: wire.Status) -> None:
+        if self._warm_up is not None:
+            warm_up, self._warm_up = self._warm_up, None
+            warm_up()
         scenario = st.mode == PlantMode.SCENARIO
         if scenario:
             what = st.text.partition(": ")[2] or "a scenario"
