@@ -255,6 +255,18 @@ QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
 SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
                           "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
                           "DENIED, and MAVSDK reports DISABLED)", INT32)
+# -- failsafes on estimate loss (issue 21): PX4's commander and EKF2 names and meanings --------
+COM_POS_FS_DELAY = _declare("COM_POS_FS_DELAY", 1.0, 1.0, 100.0, "s",
+                            "Position (or height) estimate invalid this long: position-loss failsafe (PX4's "
+                            "activation delay)")
+COM_POSCTL_NAVL = _declare("COM_POSCTL_NAVL", 0, 0, 1, "",
+                           "Position lost in POSCTL: 0 altitude mode (if height valid), 1 land (descend without "
+                           "position); auto modes always land or descend", INT32)
+EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5_000_000, 500_000, 10_000_000, "us",
+                           "Horizontal (and height) estimate valid this long after its last aiding "
+                           "(dead reckoning)", INT32)
+EKF2_HGT_REF = _declare("EKF2_HGT_REF", 1, 0, 1, "",
+                        "Height reference: 0 baro, 1 GNSS; the other one is the fallback when it fails", INT32)
 # -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------
 # Each one acts as in PX4, or is fixed at the one value that says what quadpilot does: a set to
 # any other value is refused with the current PARAM_VALUE and a STATUSTEXT naming the reason
@@ -263,7 +275,6 @@ COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
                           "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
                           "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
 COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
-EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
 SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
 MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
 CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "

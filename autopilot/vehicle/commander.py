@@ -131,14 +131,17 @@ class Commander:
         st = self.status
         if self.sensor_lost or self.motor_failure or self.failure_detector.triggered:
             return M.MAV_STATE_EMERGENCY
-        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost) or self.shell_alert:
+        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost or self.failsafes.estimate.intended) \
+                or self.shell_alert:
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if st.armed else M.MAV_STATE_STANDBY
 
     @property
     def armable(self) -> bool:
-        """SYS_STATUS's pre-arm bit: controller available, samples arriving."""
-        return not self.controller.error and self.status.sample is not None and not self.sensor_lost
+        """SYS_STATUS's pre-arm bit: controller available, samples arriving, the estimate the
+        mode needs valid."""
+        return not self.controller.error and self.status.sample is not None and not self.sensor_lost \
+            and not self.failsafes.estimate.refusal(self.status.mode)
 
     def heartbeat(self):
         """HEARTBEAT now."""
@@ -160,6 +163,9 @@ class Commander:
             reasons.append("no mission")
         if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
             reasons.append("no offboard setpoints")
+        estimate = self.failsafes.estimate.refusal(st.mode)   # PX4's mode checks
+        if estimate:
+            reasons.append(estimate)
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------
@@ -231,6 +237,10 @@ class Commander:
             return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
         if mode == Mode.MISSION and not self.navigator.mission.items:
             return M.MAV_RESULT_DENIED, "no mission uploaded"
+        estimate = self.failsafes.estimate
+        if estimate.refusal(mode):   # PX4's mode checks: the estimate the mode needs
+            return M.MAV_RESULT_DENIED, estimate.refusal(mode)
+        estimate.on_user_mode()
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 

@@ -147,6 +147,9 @@ def _takeoff(v, p, frame, t, t_wall):
         return D, f"takeoff altitude {z - home_z:.1f} m out of range", []
     if v.status.flying:
         return D, "already flying", []
+    why = v.commander.failsafes.estimate.refusal(Mode.TAKEOFF)
+    if why:
+        return D, why, []
     v.commander.takeoff(t, z)
     return A, "", []
 
@@ -191,6 +194,9 @@ def _set_mission_current(v, p, frame, t, t_wall):
 def _reposition(v, p, frame, t, t_wall):
     if not (v.status.armed and v.status.flying):
         return D, "reposition: not flying", []
+    why = v.commander.failsafes.estimate.refusal(Mode.LOITER)
+    if why:
+        return D, why, []
     target, why = global_to_core(v, p[4], p[5], p[6], frame, t)
     if target is None:
         return D, f"reposition refused: {why}", []

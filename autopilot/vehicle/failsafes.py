@@ -1,10 +1,12 @@
 """Failsafes (pure): what the commander does when a link, the sensors or the attitude fail.
 
 As PX4's commander: GCS heartbeat loss (NAV_DLL_ACT), offboard setpoint loss (COM_OBL_ACT),
-manual-control loss (NAV_RCL_ACT), sensor loss (land) and the failure detector's attitude
-failure (QP_FD_ACT: flight termination). Links to the outside (GCS heartbeat, offboard stream,
-MANUAL_CONTROL) count as lost only when their timeout passed on both clocks (`LinkTimer`); the
-sensor stream is internal and runs on simulation time alone.
+manual-control loss (NAV_RCL_ACT), sensor loss (land), the failure detector's attitude
+failure (QP_FD_ACT: flight termination) and the loss of the position or height estimate
+(`autopilot.vehicle.estimate_failsafe`: descend, or altitude mode from POSCTL). Links to the
+outside (GCS heartbeat, offboard stream, MANUAL_CONTROL) count as lost only when their timeout
+passed on both clocks (`LinkTimer`); the sensor stream is internal and runs on simulation time
+alone.
 
 The process shells only report what they saw (`SHELL_EVENTS`, through `Vehicle.report`): the
 plant is gone, the plant cut the thrust after an autopilot stall, the controller's command was
@@ -17,6 +19,7 @@ import math
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.estimate_failsafe import EstimateFailsafe
 from autopilot.vehicle.failure_detector import FailureDetector
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
@@ -75,6 +78,8 @@ class Failsafes:
     terminated : bool
         Flight termination (QP_FD_ACT = 1 on an attitude failure): motors off until disarmed
         and armed again; landed and disarmable once on the ground.
+    estimate : EstimateFailsafe
+        Position and height loss (`VehicleStatus.estimate_validity`) and the fused sensors' reports.
     """
 
     def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat, set_mode=None):
@@ -94,6 +99,7 @@ class Failsafes:
         self.failsafe_events: list[str] = []
         self.failure_detector = FailureDetector(params)
         self.terminated = False
+        self.estimate = EstimateFailsafe(params, status, navigator, enter)
 
     def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
         self.gcs_link.mark(t_sim, t_wall)
@@ -102,13 +108,14 @@ class Failsafes:
             self.status.text(M.MAV_SEVERITY_NOTICE, "GCS connection regained")
 
     def check(self, t_sim: float, t_wall: float) -> None:
-        """GCS heartbeat, offboard stream, manual control, sensor samples and attitude; acts on
-        a loss."""
+        """GCS heartbeat, offboard stream, manual control, sensor samples, attitude and the
+        estimate; acts on a loss."""
         self._check_gcs(t_sim, t_wall)
         self._check_offboard(t_sim, t_wall)
         self._check_manual(t_sim, t_wall)
         self._check_sensors(t_sim)
         self._check_attitude(t_sim)
+        self.estimate.check(t_sim)
 
     def _manual_loss_acts(self, mode: Mode) -> bool:
         """Whether a manual-control loss is a failsafe in `mode` (COM_RCL_EXCEPT, as PX4)."""

@@ -7,6 +7,12 @@ its valid bit is set and its newest sample is younger than its timeout (simulati
 sensor that went quiet reads unhealthy even if no message says so (PX4's sensor timeouts).
 Without a plant that publishes sensors (`present` False) the vehicle keeps its synthetic
 messages of the paper's measurement (angles, position and velocity).
+
+A sensor whose new samples repeat the same values for STALE_S is stale (STUCK): unhealthy too,
+as PX4's sensor voter flags a sensor whose value stops changing (DataValidator's
+ERROR_FLAG_STALE_DATA; the sensors here all carry noise, so an exact repeat is a stuck sensor).
+`lost_for` says how long a sensor has been unhealthy: the estimate validity of the vehicle
+without an estimator (`autopilot.vehicle.estimate_validity.from_sensor_health`) reads it.
 """
 from __future__ import annotations
 
@@ -18,7 +24,7 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from quadwire import signals as sig
 from quadwire.signals import RAW_SENSOR_FIELDS
 
-__all__ = ["SensorReadings", "SYS_STATUS_BITS", "TIMEOUT_S"]
+__all__ = ["SensorReadings", "SYS_STATUS_BITS", "TIMEOUT_S", "STALE_S", "VALUE_FIELDS"]
 
 SYS_STATUS_BITS = ((sig.VALID_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, sig.R_T_IMU),
                    (sig.VALID_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, sig.R_T_IMU),
@@ -29,6 +35,16 @@ SYS_STATUS_BITS = ((sig.VALID_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, sig.R_T_IMU
 TIMEOUT_S = {sig.R_T_IMU: 0.1, sig.R_T_MAG: 0.5, sig.R_T_BARO: 0.5, sig.R_T_GNSS: 1.0}
 """A sensor whose newest sample is older than this [s, simulation time] is unhealthy (GNSS:
 latency included)."""
+STALE_S = 1.0
+"""New samples with the very same values this long [s]: the sensor is stale (stuck). PX4's
+DataValidator counts 100 equal samples, 1 s at the 100 Hz the vehicle sees the IMU and mag."""
+VALUE_FIELDS = {sig.VALID_GYRO: slice(sig.R_GYRO, sig.R_GYRO + 3),
+                sig.VALID_ACCEL: slice(sig.R_ACCEL, sig.R_ACCEL + 3),
+                sig.VALID_MAG: slice(sig.R_MAG, sig.R_MAG + 3),
+                sig.VALID_BARO: slice(sig.R_PRESSURE, sig.R_PRESSURE + 1),
+                sig.VALID_GNSS: slice(sig.R_GNSS_POS, sig.R_GNSS_POS + 6)}
+"""The values of each sensor (valid bit -> slice of `RAW_SENSOR_FIELDS`) the stale check compares."""
+_T_FIELD = {bit: t_field for bit, _status_bit, t_field in SYS_STATUS_BITS}
 
 
 class SensorReadings:
@@ -42,6 +58,9 @@ class SensorReadings:
         Step of the newest message (-1: none yet).
     received : int
         Messages taken.
+    t_good : dict of int to float
+        Per sensor (valid bit), the sample time [s] of its newest sample that was valid and
+        changed (NaN: none yet).
     """
 
     def __init__(self):
@@ -49,6 +68,7 @@ class SensorReadings:
         self.raw[sig.R_VALID] = 0.0
         self.k = -1
         self.received = 0
+        self.t_good = {bit: math.nan for bit in VALUE_FIELDS}
 
     @property
     def present(self) -> bool:
@@ -59,6 +79,12 @@ class SensorReadings:
         """The values of the SENSORS message of step k (older messages than the newest are ignored)."""
         if k <= self.k:
             return
+        valid = int(raw[sig.R_VALID])
+        for bit, values in VALUE_FIELDS.items():
+            t_field = _T_FIELD[bit]
+            new_sample = raw[t_field] != self.raw[t_field]   # NaN before the first: new
+            if valid & bit and new_sample and not np.array_equal(raw[values], self.raw[values]):
+                self.t_good[bit] = float(raw[t_field])
         self.raw[:] = raw
         self.k = k
         self.received += 1
@@ -70,11 +96,28 @@ class SensorReadings:
         t_sample = self.raw[t_field]
         return t_sample == t_sample and t - t_sample <= TIMEOUT_S[t_field]
 
+    def stale(self, bit: int) -> bool:
+        """Sensor `bit` delivers new samples, but with the same values for STALE_S (stuck)."""
+        t_good = self.t_good[bit]
+        return t_good == t_good and self.raw[_T_FIELD[bit]] - t_good >= STALE_S
+
+    def healthy(self, bit: int, t: float) -> bool:
+        """Sensor `bit` current at time t [s] and not stale."""
+        return self.current(bit, _T_FIELD[bit], t) and not self.stale(bit)
+
+    def lost_for(self, bit: int, t: float) -> float:
+        """How long [s] sensor `bit` has been unhealthy at time t [s]: 0 while healthy, since
+        its last good sample otherwise (inf: never had one)."""
+        if self.healthy(bit, t):
+            return 0.0
+        t_good = self.t_good[bit]
+        return t - t_good if t_good == t_good else math.inf
+
     def unhealthy_bits(self, t: float) -> int:
-        """SYS_STATUS sensor bits of the raw sensors that are not current at time t [s]."""
+        """SYS_STATUS sensor bits of the raw sensors that are not current, or stale, at time t [s]."""
         out = 0
-        for bit, status_bit, t_field in SYS_STATUS_BITS:
-            if not self.current(bit, t_field, t):
+        for bit, status_bit, _t_field in SYS_STATUS_BITS:
+            if not self.healthy(bit, t):
                 out |= status_bit
         return out
 

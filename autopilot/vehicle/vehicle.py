@@ -52,6 +52,7 @@ from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
+from autopilot.vehicle.estimate_validity import from_sensor_health
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
 from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
@@ -242,6 +243,9 @@ class Vehicle:
         status = self.status
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
+        # What the estimate is good for: the one place it is set (without an estimator, from
+        # the raw sensors' health; EKF2_NOAID_TOUT is in microseconds, as PX4's).
+        status.estimate_validity = from_sensor_health(status.sensors, t_sim, self.params[P.EKF2_NOAID_TOUT] * 1e-6)
         self.commander.failsafes.check(t_sim, t_wall)
         self.commander.check_authority(t_sim)
         if status.armed:

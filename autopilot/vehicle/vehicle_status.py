@@ -12,6 +12,7 @@ from __future__ import annotations
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
 from autopilot.vehicle.sensor_readings import SensorReadings
 from quadwire.signals import S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
@@ -50,6 +51,10 @@ class VehicleStatus:
         Messages for every link, sent with the next poll's output.
     sensors : SensorReadings
         The plant's raw sensors as last received (`SensorReadings.present` False: none).
+    estimate_validity : EstimateValidity
+        What the navigation estimate is good for, set by `Vehicle.poll` every boundary (the
+        estimator's, or `estimate_validity.from_sensor_health` without one); the commander's
+        failsafes and pre-arm checks read it.
     """
 
     def __init__(self, origin: frames.GeodeticOrigin):
@@ -63,6 +68,7 @@ class VehicleStatus:
         self.t_last_poll: float | None = None
         self.outbox: list = []
         self.sensors = SensorReadings()
+        self.estimate_validity: EstimateValidity = PERFECT
 
     @property
     def position(self) -> tuple[float, float, float]:
