@@ -158,12 +158,12 @@ class EstimateFailsafe:
         if self.intended is None:
             self.intended = st.mode
         if st.mode == Mode.POSCTL and self.params.get_int(P.COM_POSCTL_NAVL) == 0 and self.can_run(Mode.ALTCTL):
-            st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: Autopilot disengaged, switching to Altitude")
+            st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: switching to Altitude")
             self._enter(Mode.ALTCTL, t)
             return
         # PX4 tries RTL, then Land, then Descend; RTL and Land need the position and the height,
         # one of which is lost here (or the current mode could run): Descend.
-        st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: Autopilot disengaged, switching to Descend")
+        st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: switching to Descend")
         self._enter(Mode.LAND, t)   # PX4's DESCEND is AUTO.LAND on the wire
         self.descending = True
 
