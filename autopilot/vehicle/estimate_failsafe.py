@@ -41,6 +41,9 @@ PROBATION_S = 1.0
 NO_POSITION = "No valid local position estimate"
 NO_HEIGHT = "No valid altitude estimate"
 _FAILED = {sig.VALID_BARO: "BARO", sig.VALID_MAG: "MAG"}
+FAILED_TEXT_EVERY_S = 3.0
+"""A sensor's failure is said at most this often [s] (PX4's sensors module: an intermittent
+sensor fails again and again)."""
 _HEIGHT_SOURCE = {0: (sig.VALID_BARO, "baro"), 1: (sig.VALID_GNSS, "GNSS")}
 
 
@@ -75,6 +78,8 @@ class EstimateFailsafe:
         Flies the descent.
     enter : callable
         ``enter(mode, t)``: the commander enters a mode with its action.
+    failsafe_events : list of str, optional
+        The commander's list of failsafes: "position_lost" and "height_lost" are added to it too.
 
     Attributes
     ----------
@@ -88,8 +93,9 @@ class EstimateFailsafe:
         "position_lost", "height_lost", "estimate_regained", in order.
     """
 
-    def __init__(self, params, status, navigator, enter):
+    def __init__(self, params, status, navigator, enter, failsafe_events=None):
         self.params = params
+        self._failsafe_events = failsafe_events if failsafe_events is not None else []
         self.status = status
         self.navigator = navigator
         self._enter = enter
@@ -100,6 +106,7 @@ class EstimateFailsafe:
         self.events: list[str] = []
         self._rejected = 0
         self._healthy = {bit: True for bit in _FAILED}
+        self._t_said = {bit: -FAILED_TEXT_EVERY_S for bit in _FAILED}
 
     @property
     def position_ok(self) -> bool:
@@ -142,15 +149,18 @@ class EstimateFailsafe:
         if not st.flying:
             return
         if had_height and not self.height_ok:
-            self.events.append("height_lost")
-            st.text(M.MAV_SEVERITY_CRITICAL, NO_HEIGHT)
+            self._lost("height_lost", NO_HEIGHT)
         elif had_position and not self.position_ok and st.mode in NEEDS_POSITION and not self.descending:
-            self.events.append("position_lost")
-            st.text(M.MAV_SEVERITY_CRITICAL, NO_POSITION)
+            self._lost("position_lost", NO_POSITION)
         if not self.can_run(st.mode) and not self.descending:
             self._fall_back(t)
         elif self.intended is not None and self.can_run(self.intended):
             self._regained(t)
+
+    def _lost(self, event: str, text: str) -> None:
+        self.events.append(event)
+        self._failsafe_events.append(event)
+        self.status.text(M.MAV_SEVERITY_CRITICAL, text)
 
     def _fall_back(self, t: float) -> None:
         """PX4's checkModeFallback and getSelectedAction for the current mode."""
@@ -190,9 +200,11 @@ class EstimateFailsafe:
             for bit, name in _FAILED.items():
                 healthy = readings.healthy(bit, t)
                 if self._healthy[bit] and not healthy:
-                    why = "STALE" if readings.stale(bit) else "TIMEOUT"
-                    st.text(M.MAV_SEVERITY_EMERGENCY, f"{name} #0 failed:  {why}!")
-                    self._report_height_source(bit, t)
+                    if t - self._t_said[bit] > FAILED_TEXT_EVERY_S:
+                        why = "STALE" if readings.stale(bit) else "TIMEOUT"
+                        st.text(M.MAV_SEVERITY_EMERGENCY, f"{name} #0 failed:  {why}!")
+                        self._t_said[bit] = t
+                        self._report_height_source(bit, t)
                 self._healthy[bit] = healthy
         self._rejected = rejected
 

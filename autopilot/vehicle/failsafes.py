@@ -71,8 +71,8 @@ class Failsafes:
     gcs_lost, offboard_lost, sensor_lost : bool
         The failsafe conditions now.
     failsafe_events : list of str
-        "gcs_lost", "offboard_lost", "manual_lost", "sensor_lost", "attitude_failure", in the
-        order they happened.
+        "gcs_lost", "offboard_lost", "manual_lost", "sensor_lost", "attitude_failure",
+        "position_lost", "height_lost", in the order they happened.
     failure_detector : FailureDetector
         Roll/pitch beyond FD_FAIL_R / FD_FAIL_P for FD_FAIL_*_TTRI while flying.
     terminated : bool
@@ -99,7 +99,7 @@ class Failsafes:
         self.failsafe_events: list[str] = []
         self.failure_detector = FailureDetector(params)
         self.terminated = False
-        self.estimate = EstimateFailsafe(params, status, navigator, enter)
+        self.estimate = EstimateFailsafe(params, status, navigator, enter, self.failsafe_events)
 
     def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
         self.gcs_link.mark(t_sim, t_wall)

@@ -29,6 +29,7 @@ FAILSAFE_TEXTS = {
     "attitude_failure": r"Attitude failure",
     "termination": r"Flight termination",
     "motor_failure": r"[Mm]otor \d* ?fail|motor failure",
+    "estimate_lost": r"Failsafe activated: switching to",
 }
 """STATUSTEXT patterns of each failsafe (PX4's wording)."""
 HEARTBEAT_SETTLE_S = 1.0

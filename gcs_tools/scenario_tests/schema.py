@@ -45,7 +45,8 @@ from quadwire.plant_options import with_sim_parameters
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
 
-FAILSAFE_KINDS = ("gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", "termination", "motor_failure")
+FAILSAFE_KINDS = ("gcs_lost", "offboard_lost", "sensor_lost", "attitude_failure", "termination", "motor_failure",
+                  "estimate_lost")
 """The failsafes a check can expect (recognised from STATUSTEXT / HEARTBEAT, see `checks`)."""
 
 MAX_SCENARIO_BYTES = 1 << 20

@@ -24,6 +24,7 @@ timeline:
   - {at: 9.0, do: {fault: {sensor: {unit: gps, failure: ok}}}}
 checks:
   failsafe: none
+  statustext: {allow: ["#0 failed"]}     # PX4's sensor failure reports (EMERGENCY)
 """
 
 
