@@ -74,10 +74,9 @@ class EstimateFailsafe:
     ----------
     params : ParameterRegistry
     status : VehicleStatus
-    navigator : Navigator
-        Flies the descent.
     enter : callable
-        ``enter(mode, t)``: the commander enters a mode with its action.
+        ``enter(mode, t)``: the commander enters a mode with its action (LAND: the navigator's
+        landing, which is the descent).
     failsafe_events : list of str, optional
         The commander's list of failsafes: "position_lost" and "height_lost" are added to it too.
 
@@ -93,11 +92,10 @@ class EstimateFailsafe:
         "position_lost", "height_lost", "estimate_regained", in order.
     """
 
-    def __init__(self, params, status, navigator, enter, failsafe_events=None):
+    def __init__(self, params, status, enter, failsafe_events=None):
         self.params = params
         self._failsafe_events = failsafe_events if failsafe_events is not None else []
         self.status = status
-        self.navigator = navigator
         self._enter = enter
         self._position = _Hysteresis()
         self._height = _Hysteresis()

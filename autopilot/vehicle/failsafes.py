@@ -99,7 +99,7 @@ class Failsafes:
         self.failsafe_events: list[str] = []
         self.failure_detector = FailureDetector(params)
         self.terminated = False
-        self.estimate = EstimateFailsafe(params, status, navigator, enter, self.failsafe_events)
+        self.estimate = EstimateFailsafe(params, status, enter, self.failsafe_events)
 
     def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
         self.gcs_link.mark(t_sim, t_wall)
