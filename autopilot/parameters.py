@@ -262,9 +262,9 @@ COM_POS_FS_DELAY = _declare("COM_POS_FS_DELAY", 1.0, 1.0, 100.0, "s",
 COM_POSCTL_NAVL = _declare("COM_POSCTL_NAVL", 0, 0, 1, "",
                            "Position lost in POSCTL: 0 altitude mode (if height valid), 1 land (descend without "
                            "position); auto modes always land or descend", INT32)
-EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5_000_000, 500_000, 10_000_000, "us",
-                           "Horizontal (and height) estimate valid this long after its last aiding "
-                           "(dead reckoning)", INT32)
+EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5.0, 0.5, 10.0, "s",
+                           "Dead reckoning this long without a fused position (height, heading) and it is invalid; "
+                           "the next measurement resets it")
 EKF2_HGT_REF = _declare("EKF2_HGT_REF", 1, 0, 1, "",
                         "Height reference: 0 baro, 1 GNSS; the other one is the fallback when it fails", INT32)
 # -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------

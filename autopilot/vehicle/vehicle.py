@@ -244,8 +244,8 @@ class Vehicle:
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
         # What the estimate is good for: the one place it is set (without an estimator, from
-        # the raw sensors' health; EKF2_NOAID_TOUT is in microseconds, as PX4's).
-        status.estimate_validity = from_sensor_health(status.sensors, t_sim, self.params[P.EKF2_NOAID_TOUT] * 1e-6)
+        # the raw sensors' health).
+        status.estimate_validity = from_sensor_health(status.sensors, t_sim, self.params[P.EKF2_NOAID_TOUT])
         self.commander.failsafes.check(t_sim, t_wall)
         self.commander.check_authority(t_sim)
         if status.armed:
