@@ -228,3 +228,28 @@ def test_hold_altitude_through_imu_failure(unit):
     status = [m for m in d.out if m.get_type() == "SYS_STATUS"][-1]
     bit = M.MAV_SYS_STATUS_SENSOR_3D_GYRO if unit == GYRO else M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     assert status.onboard_control_sensors_health & bit      # healthy again after OK
+
+
+@pytest.mark.parametrize("unit, ftype", [(MAG, OFF), (MAG, STUCK), (BARO, OFF), (BARO, STUCK)],
+                         ids=["mag-off", "mag-stuck", "baro-off", "baro-stuck"])
+def test_mag_or_baro_lost_in_hover_holds_position(unit, ftype):
+    d = Driver(params=ENABLED)
+    hover(d, 5.0)
+    p0 = d.vehicle.position
+    _inject(d, unit, ftype)
+    d.run(15.0)
+    assert math.dist(d.vehicle.position, p0) < 0.5 and d.vehicle.mode == Mode.LOITER
+    assert d.vehicle.commander.failsafes.estimate.events == [] and d.vehicle.failsafe_events == []
+    bit = M.MAV_SYS_STATUS_SENSOR_3D_MAG if unit == MAG else M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    status = [m for m in d.out if m.get_type() == "SYS_STATUS"][-1]
+    assert status.onboard_control_sensors_present & bit and not status.onboard_control_sensors_health & bit
+
+
+@pytest.mark.parametrize("unit", [GYRO, pytest.param(ACCEL, marks=SLOW)], ids=["gyro", "accel"])
+def test_imu_garbage_during_mission_finishes_it(unit):
+    d = Driver(params=ENABLED)
+    _square_mission(d)
+    _inject(d, unit, GARBAGE)
+    _disarmed_within(d, 150.0)
+    assert d.vehicle.reached == [0, 1, 2, 3] and math.hypot(*d.vehicle.position[:2]) < 1.0
+    assert d.vehicle.failsafe_events == []
