@@ -1,6 +1,6 @@
 name: gps_loss_mission
 description: The GPS is switched off during a mission (after item 1), as PX4's test_land_on_gps_lost_during_mission. Expected - EKF2 dead-reckons EKF2_NOAID_TOUT (5 s), the commander waits COM_POS_FS_DELAY (1 s), then PX4's Descend (AUTO.LAND) straight down where the vehicle is, landed and disarmed; the mission is not finished.
-duration: 60
+duration: 46
 vehicle:
   params: {SYS_FAILURE_EN: 1}
 mission:
