@@ -15,6 +15,9 @@ mavlink
     The MAVLink protocol core: dialect, PX4 modes, parameter/mission/FTP/log protocol machines.
 parameters
     The one parameter registry (module `autopilot.parameters`).
+estimation
+    The navigation EKF, pure (beside control, neither importing the other): position, velocity,
+    attitude and IMU biases from the raw sensors (issue 21).
 control
     The paper's mathematics, pure: attitude model, LMI design, inner and outer loops, the
     cascade, trajectories, the EKF-LQR baseline, the shipped designs.

@@ -263,7 +263,6 @@ COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
                           "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
                           "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
 COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
-EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
 SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
 MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
 CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "
@@ -315,6 +314,35 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
+# -- navigation estimator (issue 21: autopilot.estimation, PX4 EKF2's names, defaults and units) --
+# What the outer loops fly on and the EKF's noises, gates and timeouts; read when the vehicle
+# starts and again at every boundary (a PARAM_SET acts from the next IMU window).
+QP_NAV_SRC = _declare("QP_NAV_SRC", 1, 0, 1, "",
+                      "Position and velocity the outer loops fly on: 0 the plant's exact ones (the paper's "
+                      "measurement), 1 the EKF on the raw sensors (needs a plant with sensors; else 0)", INT32)
+EKF2_HGT_REF = _declare("EKF2_HGT_REF", 0, 0, 1, "",
+                        "Height reference: 0 baro (GNSS height fused beside it), 1 GNSS (baro not fused)", INT32)
+EKF2_GYR_NOISE = _declare("EKF2_GYR_NOISE", 1.5e-2, 1e-4, 1.0, "rad/s", "Rate gyro noise for covariance prediction")
+EKF2_ACC_NOISE = _declare("EKF2_ACC_NOISE", 3.5e-1, 1e-2, 1.0, "m/s^2",
+                          "Accelerometer noise for covariance prediction")
+EKF2_GYR_B_NOISE = _declare("EKF2_GYR_B_NOISE", 1e-3, 0.0, 0.01, "rad/s^2", "Process noise of the gyro bias")
+EKF2_ACC_B_NOISE = _declare("EKF2_ACC_B_NOISE", 3e-3, 0.0, 0.01, "m/s^3", "Process noise of the accelerometer bias")
+EKF2_GPS_P_NOISE = _declare("EKF2_GPS_P_NOISE", 0.5, 0.01, 10.0, "m",
+                            "GNSS horizontal position noise (vertical: 1.5 times)")
+EKF2_GPS_V_NOISE = _declare("EKF2_GPS_V_NOISE", 0.3, 0.01, 5.0, "m/s", "GNSS velocity noise")
+EKF2_BARO_NOISE = _declare("EKF2_BARO_NOISE", 3.5, 0.01, 15.0, "m", "Barometric height noise")
+EKF2_HEAD_NOISE = _declare("EKF2_HEAD_NOISE", 0.3, 0.01, 1.0, "rad", "Magnetic heading noise")
+EKF2_GPS_P_GATE = _declare("EKF2_GPS_P_GATE", 5.0, 1.0, 10.0, "SD",
+                           "Gate of the GNSS position innovation check (standard deviations)")
+EKF2_GPS_V_GATE = _declare("EKF2_GPS_V_GATE", 5.0, 1.0, 10.0, "SD", "Gate of the GNSS velocity innovation check")
+EKF2_BARO_GATE = _declare("EKF2_BARO_GATE", 5.0, 1.0, 10.0, "SD", "Gate of the baro height innovation check")
+EKF2_HDG_GATE = _declare("EKF2_HDG_GATE", 2.6, 1.0, 10.0, "SD", "Gate of the magnetic heading innovation check")
+EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5.0, 0.5, 10.0, "s",
+                           "Dead reckoning this long without a fused position (height, heading) and it is invalid; "
+                           "the next measurement resets it")
+EKF2_REQ_EPH = _declare("EKF2_REQ_EPH", 3.0, 2.0, 100.0, "m", "Largest GNSS eph the EKF fuses")
+EKF2_REQ_NSATS = _declare("EKF2_REQ_NSATS", 6, 4, 12, "", "Fewest GNSS satellites the EKF fuses", INT32)
+# -- end navigation estimator
 # -- home (the local origin): in double precision (`exact`), as PX4 keeps home ----------------
 QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)",
                        exact=True)

@@ -148,7 +148,7 @@ class Simulation:
     def poll(self, t_wall: float) -> list:
         self.report_events(t_wall)
         if self.sensors is not None and self.plant.k > 0:  # the newest: of the step last measured
-            self.vehicle.status.sensors.take(self.plant.k - 1, self.sensors.raw)
+            self.vehicle.take_sensors(self.plant.k - 1, self.sensors.raw)
         self.apply_faults()
         self.vehicle.ground_truth(self.t, self.plant.state)   # HIL_STATE_QUATERNION
         out = self.vehicle.poll(self.t, t_wall)

@@ -24,6 +24,7 @@ SETPOINT_FIELDS = ("phi_d", "theta_d", "psi_d", "x_d", "y_d", "z_d", "vx_d", "vy
 set-points [rad], position reference [m], velocity set-point [m/s]."""
 
 RAW_SENSOR_FIELDS = ("t_imu", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z",
+                     "dt_ang", "dang_x", "dang_y", "dang_z", "dt_vel", "dvel_x", "dvel_y", "dvel_z",
                      "t_mag", "mag_x", "mag_y", "mag_z",
                      "t_baro", "pressure", "temperature",
                      "t_gnss", "gnss_x", "gnss_y", "gnss_z", "gnss_vx", "gnss_vy", "gnss_vz",
@@ -33,13 +34,21 @@ here: body axes Forward-Left-Up, world East-North-Up about the plant's origin (t
 turns them into FRD / NED / geodetic in `autopilot.frames`).
 
 t_imu [s]: time of the newest IMU sample; gyro [rad/s] body rates; accel [m/s^2] specific
-force (gravity included: +g along body up at rest); t_mag [s], mag [gauss]; t_baro [s],
+force (gravity included: +g along body up at rest); dt_ang [s], dang [rad]: the gyro
+integrated over the samples of the current integration window (PX4's vehicle_imu delta_angle_dt
+and delta_angle; the windows are IMU_INTEG_STEPS steps aligned on k % IMU_INTEG_STEPS == 0, so
+the message of a step k with (k + 1) % IMU_INTEG_STEPS == 0 carries a whole window); dt_vel [s],
+dvel [m/s]: the accelerometer likewise (delta_velocity_dt, delta_velocity); t_mag [s], mag [gauss]; t_baro [s],
 pressure [Pa], temperature [deg C]; t_gnss [s] (time the fix is valid for, latency not
 included), gnss position [m] and velocity [m/s] (ENU), eph / epv [m], fix_type (GPS_FIX_TYPE),
 satellites; valid: bit mask VALID_* of the sensors whose values are current. A t_* field that
 stops advancing: no new sample of that sensor (off, intermittent)."""
-(R_T_IMU, R_GYRO, _R_GY, _R_GZ, R_ACCEL, _R_AY, _R_AZ, R_T_MAG, R_MAG, _R_MY, _R_MZ, R_T_BARO, R_PRESSURE,
+(R_T_IMU, R_GYRO, _R_GY, _R_GZ, R_ACCEL, _R_AY, _R_AZ, R_DT_ANG, R_DANG, _R_DAY, _R_DAZ, R_DT_VEL, R_DVEL,
+ _R_DVY, _R_DVZ, R_T_MAG, R_MAG, _R_MY, _R_MZ, R_T_BARO, R_PRESSURE,
  R_TEMPERATURE, R_T_GNSS, R_GNSS_POS, _R_GNY, _R_GNZ, R_GNSS_VEL, _R_GVY, _R_GVZ, R_EPH, R_EPV, R_FIX_TYPE,
  R_SATELLITES, R_VALID) = range(len(RAW_SENSOR_FIELDS))
+IMU_INTEG_STEPS = 10
+"""Plant steps per IMU integration window (10 ms at 1 kHz: the estimator's prediction period,
+PX4's EKF2_PREDICT_US 10000 us and its IMU down-sampling to it)."""
 VALID_GYRO, VALID_ACCEL, VALID_MAG, VALID_BARO, VALID_GNSS = 1, 2, 4, 8, 16
 """Bits of the `valid` field, one per sensor (the order of `quadwire.wire.SensorUnit`)."""

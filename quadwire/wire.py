@@ -54,7 +54,7 @@ STATUS   86+len    sender's step    t [s], speed (f64), source, state, clock, mo
                                     facts (mode, Ts, rotor limits) are fields, not text: its
                                     handshake carries them, the autopilot reads them, and
                                     checks the world with `PlantConfig.from_json`.
-SENSORS  232  step k of the plant   the raw sensors of step k, layout
+SENSORS  296  step k of the plant   the raw sensors of step k, layout
                                     `quadwire.signals.RAW_SENSOR_FIELDS` (IMU, mag, baro, GNSS;
                                     core frame), published after the SAMPLE of the same step
 SENSOR_FAULT 40  a nonce (as FAULT)  unit (u8, SensorUnit), failure (u8, SensorFailure), 6
@@ -103,12 +103,13 @@ import numpy as np
 
 from quadwire.signals import COMMAND_FIELDS, RAW_SENSOR_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 5
+WIRE_VERSION = 6
 """Version byte of every message; bump it when any layout below changes (2: the STATUS
 carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground; 3: the
 header carries an authentication tag at OFF_TAG, FAULT's k is a nonce; 4: the STATUS carries the
 plant's configuration, `quadwire.plant_config.PlantConfig.to_json`, after its text; 5: SENSORS and
-SENSOR_FAULT, the STATUS plant flag SENSORS)."""
+SENSOR_FAULT, the STATUS plant flag SENSORS; 6: SENSORS carries the integrated IMU window,
+dt_ang, dang, dt_vel, dvel)."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""

@@ -47,7 +47,12 @@ import numpy as np
 
 from quadwire.compiled import bound
 from quadwire.signals import (
+    IMU_INTEG_STEPS,
     R_ACCEL,
+    R_DANG,
+    R_DT_ANG,
+    R_DT_VEL,
+    R_DVEL,
     R_EPH,
     R_EPV,
     R_FIX_TYPE,
@@ -207,7 +212,8 @@ _S_RING_TAIL = 42  # oldest pending ring slot
 _F_TYPE = 43  # 5: SensorFailure per unit
 _F_K0 = 48  # 5: step of the onset
 _M_RING = 53  # _GNSS_RING x 8: release step, t_meas, position ENU, velocity ENU
-_M_SIZE = _M_RING + 8 * _GNSS_RING
+_C_EVERY_INTEG = _M_RING + 8 * _GNSS_RING  # steps of an IMU integration window
+_M_SIZE = _C_EVERY_INTEG + 1
 
 OK, OFF, STUCK, GARBAGE, WRONG, SLOW, DELAYED, INTERMITTENT = (int(f) for f in SensorFailure)
 GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
@@ -330,7 +336,28 @@ def _imu(mem, out, noise, x, k, t, R):
         out[R_T_IMU] = t
     if _alive(mem, ACCEL, k):
         valid |= 2
+    _integrate(mem, out, k, Ts)
     return valid
+
+
+@numba.njit(cache=True)
+def _integrate(mem, out, k, Ts):
+    """The IMU window (PX4's vehicle_imu): gyro and accelerometer readings summed times Ts over
+    the samples delivered since the window began (k % IMU_INTEG_STEPS == 0 starts one); a
+    sensor that delivered none (OFF) leaves its dt at 0, a SLOW one integrates the samples it
+    gave (its dt says how long that is)."""
+    if k % int(mem[_C_EVERY_INTEG]) == 0:
+        out[R_DT_ANG] = out[R_DT_VEL] = 0.0
+        for i in range(3):
+            out[R_DANG + i] = out[R_DVEL + i] = 0.0
+    if _sampling(mem, GYRO, k, 1):
+        out[R_DT_ANG] += Ts
+        for i in range(3):
+            out[R_DANG + i] += out[R_GYRO + i] * Ts
+    if _sampling(mem, ACCEL, k, 1):
+        out[R_DT_VEL] += Ts
+        for i in range(3):
+            out[R_DVEL + i] += out[R_ACCEL + i] * Ts
 
 
 @numba.njit(cache=True)
@@ -468,8 +495,10 @@ class SensorModel:
         turn_on = self.rng.standard_normal(6)  # the first draws of the stream: the turn-on biases
         mem[_S_B_GYRO:_S_B_GYRO + 3] = c.gyro_bias * turn_on[:3]
         mem[_S_B_ACC:_S_B_ACC + 3] = c.accel_bias * turn_on[3:]
+        mem[_C_EVERY_INTEG] = IMU_INTEG_STEPS
         self.raw = np.full(len(RAW_SENSOR_FIELDS), np.nan)
         self.raw[R_VALID] = 0.0
+        self.raw[R_DT_ANG:R_DVEL + 3] = 0.0
         self._noise = np.empty((self.NOISE_BLOCK, N_NOISE))
         self._row = self.NOISE_BLOCK  # drawn at the first update
         self._pending: list[tuple[float, int, int]] = []

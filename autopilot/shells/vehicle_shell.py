@@ -100,6 +100,11 @@ class VehicleShell(FcShell):
         self._take_sensors = self.inbox.forward(keys.sensors, wire.MsgType.SENSORS, SENSORS_CAPACITY)
         """The next SENSORS message waiting, or None: taken at every boundary (bounded ring:
         a burst drops the oldest)."""
+        self._sensors_held: collections.deque = collections.deque(maxlen=SENSORS_CAPACITY)
+        """SENSORS messages taken for a later boundary, oldest first: of step k or later at the
+        boundary before k, or drained by a tick between boundaries (`_sensors_in`)."""
+        self._sensors_now = False
+        """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
@@ -332,7 +337,7 @@ class VehicleShell(FcShell):
         now = time.monotonic()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
-        self._take_sensor_messages()
+        self._take_sensor_messages(self.expected)
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -352,23 +357,37 @@ class VehicleShell(FcShell):
             self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
         return rows
 
-    def _take_sensor_messages(self) -> None:
-        """The SENSORS messages waiting (at most SENSORS_CAPACITY): only the newest is checked
-        and handed to the vehicle (it keeps only the newest), not ten a boundary."""
-        take, newest = self._take_sensors, None
+    def _take_sensor_messages(self, k: int) -> None:
+        """The SENSORS messages waiting (at most SENSORS_CAPACITY) at the boundary before step
+        k: the newest of a step before k is checked and handed to the vehicle (it keeps only the
+        newest), as `gcs_tools.standalone` hands it the sensors of step k - 1; one of step k or
+        later (the plant publishes SENSORS(k) right after SAMPLE(k)) waits for the next
+        boundary, so the navigation EKF sees the same windows in both hosts."""
+        take, newest, held = self._take_sensors, None, self._sensors_held
         for _ in range(SENSORS_CAPACITY):
-            buf = take()
+            buf = held.popleft() if held else take()
             if buf is None:
+                break
+            if len(buf) >= wire.HEADER_SIZE and wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] >= k:
+                held.appendleft(buf)  # and all after it: checked when their boundary comes
                 break
             newest = buf
         if newest is not None:
-            self._route(newest, self.keys.sensors, True)
+            self._sensors_now = True
+            try:
+                self._route(newest, self.keys.sensors, True)
+            finally:
+                self._sensors_now = False
 
     def _sensors_in(self, buf) -> None:
-        """A SENSORS message of this run: its values to the vehicle (`SensorReadings.take`)."""
+        """A SENSORS message of this run: its values to the vehicle (`Vehicle.take_sensors`) at a
+        boundary; one a tick drained between boundaries waits for the next boundary (in order)."""
+        if not self._sensors_now:
+            self._sensors_held.append(buf)
+            return
         run, k, raw = wire.decode_sensors(buf)
         if run == self.run_id:
-            self.vehicle.status.sensors.take(k, raw)
+            self.vehicle.take_sensors(k, raw)
 
     def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with

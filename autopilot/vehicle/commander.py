@@ -70,6 +70,9 @@ class Commander:
     def __init__(self, params, status, controller, navigator, offboard, failures, land_detector, quad):
         self.params = params
         self.status = status
+        self.estimator_checks = lambda t: []
+        """``checks(t) -> [reason]``: why the navigation estimate forbids arming at time t [s]
+        (`Navigation.prearm_failures`, set by the vehicle)."""
         self.controller = controller
         self.navigator = navigator
         self.offboard = offboard
@@ -160,6 +163,7 @@ class Commander:
             reasons.append("no mission")
         if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
             reasons.append("no offboard setpoints")
+        reasons.extend(self.estimator_checks(t_sim))
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------

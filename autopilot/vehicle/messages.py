@@ -19,6 +19,7 @@ import numpy as np
 
 from autopilot import frames
 from autopilot import parameters as P
+from autopilot.estimation import ekf
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
@@ -307,8 +308,11 @@ class MessageBuilder:
     sysid : int
     """
 
-    def __init__(self, status, commander, navigator, controller, quad, sysid: int):
+    def __init__(self, status, commander, navigator, controller, quad, sysid: int, navigation=None):
         self.status = status
+        self.navigation = navigation
+        """The navigation estimate (`autopilot.vehicle.navigation.Navigation`; None: the paper's
+        exact state only): ESTIMATOR_STATUS, LOCAL_POSITION_NED's validity."""
         self.commander = commander
         self.navigator = navigator
         self.controller = controller
@@ -409,6 +413,10 @@ class MessageBuilder:
         breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX]
         readings, s = self.status.sensors, self.status.sample
         unhealthy = readings.unhealthy_bits(float(s[0])) if readings.present and s is not None else 0
+        v = self.status.estimate_validity
+        unhealthy |= v.rejected_sensors  # the EKF refuses them (PX4: the estimator's sensor checks)
+        if not v.heading_valid or not (v.xy_valid or v.z_valid):
+            unhealthy |= M.MAV_SYS_STATUS_AHRS
         return sys_status_message(c.motor_failure or c.authority.saturated, c.sensor_lost, c.armable, breached,
                                   c.shell_alert, c.logging_healthy, unhealthy)
 
@@ -454,7 +462,12 @@ class MessageBuilder:
         return M.MAVLink_attitude_quaternion_message(tb, *q, *rates, [0.0, 0.0, 0.0, 0.0])
 
     def _local_position(self, mid, s, t, requested):
-        """LOCAL_POSITION_NED [m, m/s]."""
+        """LOCAL_POSITION_NED [m, m/s]: the position flown on (the EKF's with QP_NAV_SRC 1), not
+        sent while its horizontal position or velocity is invalid (PX4's stream sends it only
+        with xy_valid and v_xy_valid)."""
+        v = self.status.estimate_validity
+        if not (v.xy_valid and v.v_xy_valid):
+            return None
         n, e, d = frames.enu_to_ned(float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
         vn, ve, vd = frames.enu_to_ned(float(s[S_VX]), float(s[S_VY]), float(s[S_VZ]))
         return M.MAVLink_local_position_ned_message(_time_boot_ms(float(s[0])), n, e, d, vn, ve, vd)
@@ -630,13 +643,32 @@ class MessageBuilder:
                                           max(z, 0.0))
 
     def _estimator_status(self, mid, s, t, requested):
-        """ESTIMATOR_STATUS: every solution flag good unless the sensors are lost; small ratios."""
-        ok = not self.commander.sensor_lost
-        flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT |
-                 M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS |
-                 M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS) if ok else M.ESTIMATOR_ATTITUDE
-        return M.MAVLink_estimator_status_message(int(float(s[0]) * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0,
-                                                  0.8, 1.2)
+        """ESTIMATOR_STATUS: the EKF's solution flags, test ratios (innovation^2 / (gate^2 S), as
+        EKF2's) and 1-sigma accuracies [m] when the plant publishes sensors (the EKF runs
+        whatever QP_NAV_SRC says); without sensors (the paper's exact state) every flag good
+        unless the sensors are lost, small ratios."""
+        nav = self.navigation
+        tu = int(float(s[0]) * 1e6)
+        if nav is None or not self.status.sensors.present:
+            ok = not self.commander.sensor_lost
+            flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT |
+                     M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS |
+                     M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS) if ok else M.ESTIMATOR_ATTITUDE
+            return M.MAVLink_estimator_status_message(tu, flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0, 0.8, 1.2)
+        e, v = nav.ekf, nav.validity(t)
+        st = e.st
+        flags = M.ESTIMATOR_ATTITUDE if e.initialised and v.heading_valid else 0
+        flags |= M.ESTIMATOR_VELOCITY_HORIZ if v.v_xy_valid else 0
+        flags |= M.ESTIMATOR_VELOCITY_VERT if v.v_z_valid else 0
+        if v.xy_valid:
+            flags |= (M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL
+                      | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
+        flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
+        flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
+        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] else 0
+        return M.MAVLink_estimator_status_message(
+            tu, flags, float(st[ekf.ST_RATIO_VEL]), float(st[ekf.ST_RATIO_POS]), float(st[ekf.ST_RATIO_HGT]),
+            float(st[ekf.ST_RATIO_MAG]), 0.0, 0.0, e.sigma_horizontal(), e.sigma_vertical())
 
     def _attitude_target(self, mid, s, t, requested):
         """ATTITUDE_TARGET: the set-point conversion's (10) angles (the outer loop's phi_d,

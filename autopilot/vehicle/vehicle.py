@@ -13,6 +13,8 @@
 * :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
 * :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
 * :mod:`autopilot.vehicle.failure_injection`: injected faults, as requests for the plant;
+* :mod:`autopilot.vehicle.navigation`: the EKF of the raw sensors (`autopilot.estimation`) and
+  what the outer loops fly on (QP_NAV_SRC), its validity for the commander;
 * :mod:`autopilot.vehicle.vehicle_status`: the state they share (sample, armed, mode, home, ...).
 
 It owns no clock and no socket. The shell calls
@@ -22,6 +24,7 @@ It owns no clock and no socket. The shell calls
   boundaries; the replies go back on the link the message came from;
 * ``poll(t_sim, t_wall) -> [(link or None, msg)]`` every few ms of simulation time (10 ms is
   the design point): failsafes, navigation, and due telemetry (None: every link);
+* ``take_sensors(k, raw)`` with the newest raw sensors at each boundary, before ``poll``;
 * ``take_fault_requests()`` to forward injected faults to the plant.
 
 Times: ``t_sim`` is simulation time [s] (the sample clock), ``t_wall`` wall-clock time [s]
@@ -55,6 +58,7 @@ from autopilot.vehicle.controller_assembly import ControllerAssembly, default_in
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
 from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
+from autopilot.vehicle.navigation import Navigation
 from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
@@ -105,6 +109,7 @@ class Vehicle:
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
         self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
+        self.navigation = Navigation(p, self.status, g=quad.g)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
         self.land_detector = LandDetector(p)
@@ -112,8 +117,9 @@ class Vehicle:
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
                                    self.failures, self.land_detector, quad)
+        self.commander.estimator_checks = self.navigation.prearm_failures
         self.messages = MessageBuilder(self.status, self.commander, self.navigator, self.controller,
-                                       quad, self.sysid)
+                                       quad, self.sysid, self.navigation)
         self.param_protocol = ParamProtocol(p)
         self.telemetry = TelemetryScheduler()
         self.link = 0
@@ -137,6 +143,8 @@ class Vehicle:
         idle) on the ground; either array is overwritten by later calls.
         """
         status = self.status
+        if self.navigation.active:
+            self.navigation.apply(sample)
         status.sample = sample
         if status.flying:
             return self.controller.fc.step(sample)
@@ -242,6 +250,7 @@ class Vehicle:
         status = self.status
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
+        self.navigation.boundary(t_sim)  # the estimate's validity, before anyone decides on it
         self.commander.failsafes.check(t_sim, t_wall)
         self.commander.check_authority(t_sim)
         if status.armed:
@@ -258,6 +267,12 @@ class Vehicle:
             if msg is not None:
                 out.append((link, msg))
         return expand_statustexts(out, self._text_ids, pairs=True)
+
+    def take_sensors(self, k: int, raw) -> None:
+        """The plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`), the newest
+        at a boundary, from the shell (split and in one process alike: the boundary before step
+        k + 1 takes those of step k): kept, and fused by the navigation EKF."""
+        self.navigation.take(k, raw)
 
     def take_fault_requests(self) -> list[FaultRequest]:
         """Faults injected since the last call, for the shell to apply to the plant."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
 from autopilot.vehicle.sensor_readings import SensorReadings
 from quadwire.signals import S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
 
@@ -50,6 +51,10 @@ class VehicleStatus:
         Messages for every link, sent with the next poll's output.
     sensors : SensorReadings
         The plant's raw sensors as last received (`SensorReadings.present` False: none).
+    estimate_validity : EstimateValidity
+        What the navigation estimate is good for, written at each boundary by
+        `autopilot.vehicle.navigation.Navigation.boundary` (PERFECT while the vehicle flies on
+        the plant's exact state: QP_NAV_SRC 0 or no raw sensors).
     """
 
     def __init__(self, origin: frames.GeodeticOrigin):
@@ -63,10 +68,12 @@ class VehicleStatus:
         self.t_last_poll: float | None = None
         self.outbox: list = []
         self.sensors = SensorReadings()
+        self.estimate_validity: EstimateValidity = PERFECT
 
     @property
     def position(self) -> tuple[float, float, float]:
-        """Measured position (core frame) [m]; the origin before the first sample."""
+        """Position flown on (core frame) [m]: the sample's, the EKF's estimate with QP_NAV_SRC 1;
+        the origin before the first sample."""
         s = self.sample
         return (0.0, 0.0, 0.0) if s is None else (float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
 

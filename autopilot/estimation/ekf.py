@@ -1,0 +1,565 @@
+"""The navigation EKF: PX4 EKF2's model, states and checks, compiled for the vehicle's boundary.
+
+An error-state extended Kalman filter (Sola, "Quaternion kinematics for the error-state Kalman
+filter", 2017, sections 5 and 7; PX4 EKF2's states without wind, terrain and the magnetic field):
+
+* nominal state x (16): position p (NED) [m], velocity v (NED) [m/s], attitude q (unit
+  quaternion, body FRD -> NED, scalar first), gyro bias b_g (FRD) [rad/s], accelerometer bias
+  b_a (FRD) [m/s^2];
+* error state (15) and its covariance P: dp, dv, dtheta (the attitude error as a rotation
+  vector in the body, q_true = q (x) exp(dtheta / 2)), db_g, db_a.
+
+Prediction (`predict`), once per IMU window of the plant (`quadwire.signals.IMU_INTEG_STEPS`
+steps, 10 ms: EKF2_PREDICT_US; the plant integrates its 1 kHz gyro and accelerometer into the
+window's delta angle and delta velocity as PX4's vehicle_imu does, so no sample is lost):
+
+    dtheta' = dtheta_m - b_g dt,    dv' = dv_m - b_a dt                      (Sola 5.4)
+    v+ = v + R(q) dv' + g dt,       p+ = p + (v + v+) dt / 2,     q+ = q (x) q{dtheta'}
+    P+ = F P F^T + Q,   F = I + G:  dp/dv = I dt,  dv/dtheta = -R [dv']x,  dv/db_a = -R dt,
+                                    dtheta/dtheta = I - [dtheta']x,  dtheta/db_g = -I dt
+    Q = diag((s_gyr dt)^2, (s_acc dt)^2, (s_bg dt)^2, (s_ba dt)^2)          (EKF2_*_NOISE)
+
+Fusion (`fuse_*`), sequential scalar updates x = x + K nu, P = (I - K H) P, K = P H^T / S,
+S = H P H^T + r (Sola 7.2), the error injected into the nominal state (Sola 7.3):
+
+* GNSS position (N, E, D) and velocity (N, E, D), 8 Hz, measured `gnss_latency` (100 ms) before
+  they arrive: the innovation is taken against the state at the fix's time of validity (a
+  ring of the predicted p, v at every window, linearly interpolated; every correction is also
+  applied to the ring, so a later delayed fix does not count it again), the correction applied
+  now (the state-buffer form of EKF2's delayed fusion horizon, with the current P);
+* barometric height (ISA), D, against its reference taken at the first sample;
+* magnetic heading: yaw of the tilt-compensated field minus the declination, H = dpsi/dtheta.
+
+Innovation checks as EKF2's: test ratio nu^2 / (gate^2 S) per axis; horizontal position
+(N, E) and the three velocities are accepted or rejected together, as EKF2 does. A rejected
+measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused for
+EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
+when aiding starts): that is also how the filter initialises position, height and yaw.
+
+The one entry point, `ekf_window(x, P, cfg, st, hist, raw, k)`, takes the plant's raw sensors
+in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them
+into FRD / NED through `autopilot.frames`; the output is read from x (NED) and st.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from autopilot.frames import enu_to_ned, flu_to_frd
+from quadwire import signals as sig
+
+__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "ST_FIELDS"]
+
+N_X, N_ERR = 16, 15
+X_P, X_V, X_Q, X_BG, X_BA = 0, 3, 6, 10, 13
+E_P, E_V, E_TH, E_BG, E_BA = 0, 3, 6, 9, 12
+
+CFG_FIELDS = ("ts", "window", "g", "gyr_noise", "acc_noise", "gyr_b_noise", "acc_b_noise",
+              "gps_p_noise", "gps_v_noise", "baro_noise", "head_noise",
+              "gps_p_gate", "gps_v_gate", "baro_gate", "hdg_gate", "noaid_tout",
+              "req_eph", "req_nsats", "hgt_ref", "mag_decl",
+              "gbias_init", "abias_init", "angerr_init")
+"""The filter's configuration (`cfg`), from the EKF2_* parameters (`autopilot.vehicle.navigation`):
+ts [s] the plant step; window the steps of an IMU window; g [m/s^2]; noises as EKF2's
+(gyro [rad/s], accel [m/s^2], gyro bias [rad/s^2], accel bias [m/s^3], GNSS position [m] and
+velocity [m/s], baro [m], heading [rad]); gates [sigma]; noaid_tout [s]; req_eph [m];
+req_nsats; hgt_ref (0 baro and GNSS height, 1 GNSS height only); mag_decl [rad] (declination,
+east positive); initial sigmas of the gyro bias [rad/s], accel bias [m/s^2], angle [rad]."""
+(C_TS, C_WINDOW, C_G, C_GYR_NOISE, C_ACC_NOISE, C_GYR_B_NOISE, C_ACC_B_NOISE, C_GPS_P_NOISE, C_GPS_V_NOISE,
+ C_BARO_NOISE, C_HEAD_NOISE, C_GPS_P_GATE, C_GPS_V_GATE, C_BARO_GATE, C_HDG_GATE, C_NOAID_TOUT, C_REQ_EPH,
+ C_REQ_NSATS, C_HGT_REF, C_MAG_DECL, C_GBIAS_INIT, C_ABIAS_INIT, C_ANGERR_INIT) = range(len(CFG_FIELDS))
+
+ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg", "t_baro_fused",
+             "t_gnss_fused", "t_mag_seen", "t_baro_seen", "t_gnss_seen", "baro_ref", "have_baro_ref",
+             "rej_gps_pos", "rej_gps_vel", "rej_baro", "rej_mag", "rej_gps_quality",
+             "ratio_pos", "ratio_vel", "ratio_hgt", "ratio_mag",
+             "innov_pn", "innov_pe", "innov_pd", "innov_vn", "innov_ve", "innov_vd", "innov_hgt", "innov_hdg",
+             "rate_x", "rate_y", "rate_z", "fsp_x", "fsp_y", "fsp_z", "imu_gap", "hist_head",
+             "resets_pos", "resets_hgt", "resets_yaw", "windows")
+"""The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
+window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
+height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
+mag, baro, GNSS; the baro height reference [m]; rej_* 1 when the last check of that
+measurement failed (rej_gps_quality: the fix failed EKF2_REQ_*); the test ratios of the last
+checks and the innovations (NED [m], [m/s], height [m], heading [rad]); the last IMU rate
+[rad/s] and specific force [m/s^2] (FRD, held when the IMU delivers nothing); imu_gap 1 when
+the last window had no gyro or accelerometer sample; the history ring's head; reset counts;
+windows predicted."""
+(ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
+ ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
+ ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
+ ST_INNOV_PE, ST_INNOV_PD, ST_INNOV_VN, ST_INNOV_VE, ST_INNOV_VD, ST_INNOV_HGT, ST_INNOV_HDG, ST_RATE,
+ _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
+ ST_RESETS_YAW, ST_WINDOWS) = range(len(ST_FIELDS))
+
+N_HIST = 64
+"""Windows of predicted (t, p, v) kept for delayed fusion (0.64 s: GNSS latency and its
+DELAYED failure, 0.6 s, fit)."""
+H_T, H_P, H_V = 0, 1, 4
+
+ISA_P0, ISA_T0, ISA_LAPSE, ISA_EXPONENT = 101325.0, 288.15, 0.0065, 9.80665 * 0.0289644 / (8.31432 * 0.0065)
+"""ISA troposphere (US Standard Atmosphere 1976): sea-level pressure [Pa] and temperature [K],
+lapse rate [K/m], g0 M / (R L)."""
+
+
+def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(x, P, st, hist) of a filter that has not initialised (the first window aligns it)."""
+    x = np.zeros(N_X)
+    x[X_Q] = 1.0
+    P = np.zeros((N_ERR, N_ERR))
+    st = np.zeros(len(ST_FIELDS))
+    for i in (ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN, ST_T_BARO_SEEN,
+              ST_T_GNSS_SEEN, ST_T):
+        st[i] = -math.inf
+    st[ST_K_LAST] = -1.0
+    hist = np.full((N_HIST, 7), math.nan)
+    return x, P, st, hist
+
+
+# ----------------------------------------------------------------------------- rotations
+@numba.njit(cache=True)
+def _rot(q, R):
+    """R (3x3) = the rotation of unit quaternion q (w, x, y, z): body FRD -> NED."""
+    w, a, b, c = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1.0 - 2.0 * (b * b + c * c)
+    R[0, 1] = 2.0 * (a * b - w * c)
+    R[0, 2] = 2.0 * (a * c + w * b)
+    R[1, 0] = 2.0 * (a * b + w * c)
+    R[1, 1] = 1.0 - 2.0 * (a * a + c * c)
+    R[1, 2] = 2.0 * (b * c - w * a)
+    R[2, 0] = 2.0 * (a * c - w * b)
+    R[2, 1] = 2.0 * (b * c + w * a)
+    R[2, 2] = 1.0 - 2.0 * (a * a + b * b)
+
+
+@numba.njit(cache=True)
+def _rotate_by(x, tx, ty, tz):
+    """q = q (x) exp(theta / 2) for the body rotation vector theta [rad], renormalised."""
+    angle = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if angle > 1e-12:
+        s = math.sin(0.5 * angle) / angle
+        dw, dx, dy, dz = math.cos(0.5 * angle), tx * s, ty * s, tz * s
+    else:
+        dw, dx, dy, dz = 1.0, 0.5 * tx, 0.5 * ty, 0.5 * tz
+    w, a, b, c = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
+    nw = w * dw - a * dx - b * dy - c * dz
+    na = w * dx + a * dw + b * dz - c * dy
+    nb = w * dy - a * dz + b * dw + c * dx
+    nc = w * dz + a * dy - b * dx + c * dw
+    n = math.sqrt(nw * nw + na * na + nb * nb + nc * nc)
+    x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3] = nw / n, na / n, nb / n, nc / n
+
+
+@numba.njit(cache=True)
+def _set_euler(x, roll, pitch, yaw):
+    """q of ZYX Euler angles (roll, pitch, yaw) [rad], NED/FRD."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    x[X_Q] = cr * cp * cy + sr * sp * sy
+    x[X_Q + 1] = sr * cp * cy - cr * sp * sy
+    x[X_Q + 2] = cr * sp * cy + sr * cp * sy
+    x[X_Q + 3] = cr * cp * sy - sr * sp * cy
+
+
+@numba.njit(cache=True)
+def euler(x):
+    """(roll, pitch, yaw) [rad] of the attitude in x (ZYX, NED/FRD)."""
+    w, a, b, c = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
+    roll = math.atan2(2.0 * (w * a + b * c), 1.0 - 2.0 * (a * a + b * b))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * b - c * a))))
+    yaw = math.atan2(2.0 * (w * c + a * b), 1.0 - 2.0 * (b * b + c * c))
+    return roll, pitch, yaw
+
+
+@numba.njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# ----------------------------------------------------------------------------- prediction
+@numba.njit(cache=True)
+def predict(x, P, cfg, dtheta, dvel, dt):
+    """One window: nominal state and covariance (module docstring), IMU delta angle `dtheta`
+    [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]."""
+    g = cfg[C_G]
+    tx, ty, tz = dtheta[0] - x[X_BG] * dt, dtheta[1] - x[X_BG + 1] * dt, dtheta[2] - x[X_BG + 2] * dt
+    ux, uy, uz = dvel[0] - x[X_BA] * dt, dvel[1] - x[X_BA + 1] * dt, dvel[2] - x[X_BA + 2] * dt
+    R = np.empty((3, 3))
+    _rot(x[X_Q:X_Q + 4], R)
+    for i in range(3):
+        dv = R[i, 0] * ux + R[i, 1] * uy + R[i, 2] * uz + (g * dt if i == 2 else 0.0)
+        v_old = x[X_V + i]
+        x[X_V + i] = v_old + dv
+        x[X_P + i] += (v_old + x[X_V + i]) * 0.5 * dt
+    _rotate_by(x, tx, ty, tz)
+    # F's blocks (F = I + G): A = -R [u]x (dv/dtheta), B = -R dt (dv/db_a), C = -[t]x (dtheta/dtheta)
+    A = np.empty((3, 3))
+    for i in range(3):
+        A[i, 0] = -(R[i, 1] * uz - R[i, 2] * uy)
+        A[i, 1] = -(R[i, 2] * ux - R[i, 0] * uz)
+        A[i, 2] = -(R[i, 0] * uy - R[i, 1] * ux)
+    C = np.zeros((3, 3))
+    C[0, 1], C[0, 2], C[1, 0], C[1, 2], C[2, 0], C[2, 1] = tz, -ty, -tz, tx, ty, -tx
+    FP = P.copy()  # F P, row by row (G is sparse: rows of p, v and theta)
+    for j in range(N_ERR):
+        for i in range(3):
+            FP[E_P + i, j] += dt * P[E_V + i, j]
+            s = 0.0
+            c = 0.0
+            for m in range(3):
+                s += A[i, m] * P[E_TH + m, j] - R[i, m] * dt * P[E_BA + m, j]
+                c += C[i, m] * P[E_TH + m, j]
+            FP[E_V + i, j] += s
+            FP[E_TH + i, j] += c - dt * P[E_BG + i, j]
+    out = FP.copy()  # (F P) F^T, column by column
+    for i in range(N_ERR):
+        for j in range(3):
+            out[i, E_P + j] += dt * FP[i, E_V + j]
+            s = 0.0
+            c = 0.0
+            for m in range(3):
+                s += A[j, m] * FP[i, E_TH + m] - R[j, m] * dt * FP[i, E_BA + m]
+                c += C[j, m] * FP[i, E_TH + m]
+            out[i, E_V + j] += s
+            out[i, E_TH + j] += c - dt * FP[i, E_BG + j]
+    q_th = (cfg[C_GYR_NOISE] * dt) ** 2
+    q_v = (cfg[C_ACC_NOISE] * dt) ** 2
+    q_bg = (cfg[C_GYR_B_NOISE] * dt) ** 2
+    q_ba = (cfg[C_ACC_B_NOISE] * dt) ** 2
+    for i in range(N_ERR):
+        for j in range(i, N_ERR):
+            s = 0.5 * (out[i, j] + out[j, i])
+            P[i, j] = s
+            P[j, i] = s
+    for i in range(3):
+        P[E_V + i, E_V + i] += q_v
+        P[E_TH + i, E_TH + i] += q_th
+        P[E_BG + i, E_BG + i] += q_bg
+        P[E_BA + i, E_BA + i] += q_ba
+
+
+# ----------------------------------------------------------------------------- fusion
+@numba.njit(cache=True)
+def _inject(x, hist, st, dx):
+    """The error dx (15) into the nominal state (Sola 7.3) and into the history ring (p, v)."""
+    for i in range(3):
+        x[X_P + i] += dx[E_P + i]
+        x[X_V + i] += dx[E_V + i]
+        x[X_BG + i] += dx[E_BG + i]
+        x[X_BA + i] += dx[E_BA + i]
+    _rotate_by(x, dx[E_TH], dx[E_TH + 1], dx[E_TH + 2])
+    for r in range(N_HIST):
+        for i in range(3):
+            hist[r, H_P + i] += dx[E_P + i]
+            hist[r, H_V + i] += dx[E_V + i]
+
+
+@numba.njit(cache=True)
+def _fuse(x, P, hist, st, H, nu, r):
+    """One scalar measurement: innovation nu, row H (15), noise variance r; returns S."""
+    PH = np.zeros(N_ERR)
+    S = r
+    for i in range(N_ERR):
+        for j in range(N_ERR):
+            PH[i] += P[i, j] * H[j]
+    for i in range(N_ERR):
+        S += H[i] * PH[i]
+    K = PH / S
+    _inject(x, hist, st, K * nu)
+    for i in range(N_ERR):
+        for j in range(N_ERR):
+            P[i, j] -= K[i] * PH[j]
+    for i in range(N_ERR):
+        for j in range(i + 1, N_ERR):
+            s = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = s
+            P[j, i] = s
+        if P[i, i] < 1e-12:
+            P[i, i] = 1e-12
+    return S
+
+
+@numba.njit(cache=True)
+def _past(hist, st, t, out):
+    """p, v (NED) at time t [s] from the history ring, interpolated, into out (6); False if t
+    is older than the ring (or no entry)."""
+    head = int(st[ST_HIST_HEAD])
+    newer = -1
+    for back in range(N_HIST):
+        r = (head - 1 - back) % N_HIST
+        tr = hist[r, H_T]
+        if tr != tr:
+            return False
+        if tr <= t:
+            if newer < 0:
+                for i in range(6):
+                    out[i] = hist[r, H_P + i]
+                return True
+            tn = hist[newer, H_T]
+            a = (t - tr) / (tn - tr) if tn > tr else 0.0
+            for i in range(6):
+                out[i] = hist[r, H_P + i] + a * (hist[newer, H_P + i] - hist[r, H_P + i])
+            return True
+        newer = r
+    return False
+
+
+@numba.njit(cache=True)
+def _reset_block(P, e0, n, var):
+    """Rows and columns e0..e0+n of P cleared, their diagonal `var` (a state reset)."""
+    for i in range(e0, e0 + n):
+        for j in range(N_ERR):
+            P[i, j] = 0.0
+            P[j, i] = 0.0
+        P[i, i] = var
+
+
+@numba.njit(cache=True)
+def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now):
+    """GNSS position z_p [m] and velocity z_v [m/s] (NED) valid at t_meas [s]: delayed fusion
+    against the state then, EKF2's checks; a reset when horizontal aiding had stopped."""
+    past = np.empty(6)
+    if not _past(hist, st, t_meas, past):
+        return
+    r_p = cfg[C_GPS_P_NOISE] ** 2
+    r_pd = (1.5 * cfg[C_GPS_P_NOISE]) ** 2  # EKF2: vertical GNSS noise 1.5x the horizontal
+    r_v = cfg[C_GPS_V_NOISE] ** 2
+    if t_now - st[ST_T_HPOS] > cfg[C_NOAID_TOUT]:  # (re)start of GNSS aiding: reset p_N, p_E, v
+        for i in range(5):  # x_new = z + (x - x(t_meas)): the fix moved to now; the ring shifted alike
+            at, z, was = (X_V + i, z_v[i], past[3 + i]) if i < 3 else (X_P + i - 3, z_p[i - 3], past[i - 3])
+            shift = z - was
+            x[at] += shift
+            for r in range(N_HIST):
+                hist[r, 1 + at] += shift
+        _reset_block(P, E_P, 2, r_p)
+        _reset_block(P, E_V, 3, r_v)
+        st[ST_T_HPOS] = st[ST_T_VEL] = st[ST_T_GNSS] = t_now
+        st[ST_RESETS_POS] += 1
+        st[ST_REJ_GPS_POS] = st[ST_REJ_GPS_VEL] = 0.0
+        return
+    H = np.zeros(N_ERR)
+    # the checks first: every component against the state at t_meas
+    ratio_pos = 0.0
+    for i in range(2):
+        nu = z_p[i] - past[i]
+        st[ST_INNOV_PN + i] = nu
+        ratio_pos = max(ratio_pos, nu * nu / (cfg[C_GPS_P_GATE] ** 2 * (P[E_P + i, E_P + i] + r_p)))
+    ratio_vel = 0.0
+    for i in range(3):
+        nu = z_v[i] - past[3 + i]
+        st[ST_INNOV_VN + i] = nu
+        ratio_vel = max(ratio_vel, nu * nu / (cfg[C_GPS_V_GATE] ** 2 * (P[E_V + i, E_V + i] + r_v)))
+    nu_d = z_p[2] - past[2]
+    st[ST_INNOV_PD] = nu_d
+    ratio_hgt = nu_d * nu_d / (cfg[C_GPS_P_GATE] ** 2 * (P[E_P + 2, E_P + 2] + r_pd))
+    st[ST_RATIO_POS], st[ST_RATIO_VEL] = ratio_pos, ratio_vel
+    if cfg[C_HGT_REF] == 1.0:
+        st[ST_RATIO_HGT] = ratio_hgt
+    st[ST_REJ_GPS_POS] = 1.0 if ratio_pos > 1.0 else 0.0
+    st[ST_REJ_GPS_VEL] = 1.0 if ratio_vel > 1.0 else 0.0
+    if ratio_vel <= 1.0:
+        for i in range(3):
+            _past(hist, st, t_meas, past)  # the ring carries the corrections so far
+            H[:] = 0.0
+            H[E_V + i] = 1.0
+            _fuse(x, P, hist, st, H, z_v[i] - past[3 + i], r_v)
+        st[ST_T_VEL] = t_now
+    if ratio_pos <= 1.0:
+        for i in range(2):
+            _past(hist, st, t_meas, past)
+            H[:] = 0.0
+            H[E_P + i] = 1.0
+            _fuse(x, P, hist, st, H, z_p[i] - past[i], r_p)
+        st[ST_T_HPOS] = t_now
+    if ratio_hgt <= 1.0:
+        _past(hist, st, t_meas, past)
+        H[:] = 0.0
+        H[E_P + 2] = 1.0
+        _fuse(x, P, hist, st, H, z_p[2] - past[2], r_pd)
+        st[ST_T_VPOS] = t_now
+    if ratio_pos <= 1.0 or ratio_vel <= 1.0:
+        st[ST_T_GNSS] = t_now
+
+
+@numba.njit(cache=True)
+def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at):
+    """A height measurement z_d [m] (down, NED) valid at t_meas [s], noise variance r [m^2]:
+    EKF2's check with `gate` (ratio written to st[ratio_at]); a reset when no height was
+    fused for EKF2_NOAID_TOUT. Returns True if fused (or reset)."""
+    past = np.empty(6)
+    if not _past(hist, st, t_meas, past):
+        return False
+    nu = z_d - past[2]
+    if t_now - st[ST_T_VPOS] > cfg[C_NOAID_TOUT]:
+        x[X_P + 2] += nu
+        for row in range(N_HIST):
+            hist[row, H_P + 2] += nu
+        _reset_block(P, E_P + 2, 1, r)
+        st[ST_T_VPOS] = t_now
+        st[ST_RESETS_HGT] += 1
+        return True
+    st[ST_INNOV_HGT] = nu
+    ratio = nu * nu / (gate * gate * (P[E_P + 2, E_P + 2] + r))
+    st[ratio_at] = ratio
+    if ratio > 1.0:
+        return False
+    H = np.zeros(N_ERR)
+    H[E_P + 2] = 1.0
+    _fuse(x, P, hist, st, H, nu, r)
+    st[ST_T_VPOS] = t_now
+    return True
+
+
+@numba.njit(cache=True)
+def fuse_heading(x, P, cfg, st, hist, m_frd, t_now):
+    """The magnetometer's heading: the field m_frd [gauss] (FRD) levelled with the estimated
+    roll and pitch, yaw = declination - atan2(m_y, m_x) (NED); H = dyaw/dtheta of the 321 yaw
+    atan2(R10, R00). A reset when no heading was fused for EKF2_NOAID_TOUT."""
+    roll, pitch, yaw = euler(x)
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    mx = cp * m_frd[0] + sp * sr * m_frd[1] + sp * cr * m_frd[2]
+    my = cr * m_frd[1] - sr * m_frd[2]
+    if mx * mx + my * my < 1e-8:
+        st[ST_REJ_MAG] = 1.0
+        return
+    yaw_m = cfg[C_MAG_DECL] - math.atan2(my, mx)
+    nu = _wrap(yaw_m - yaw)
+    r = cfg[C_HEAD_NOISE] ** 2
+    if t_now - st[ST_T_HDG] > cfg[C_NOAID_TOUT]:
+        _set_euler(x, roll, pitch, yaw_m)
+        _reset_block(P, E_TH + 2, 1, r)
+        st[ST_T_HDG] = t_now
+        st[ST_RESETS_YAW] += 1
+        st[ST_REJ_MAG] = 0.0
+        return
+    R = np.empty((3, 3))
+    _rot(x[X_Q:X_Q + 4], R)
+    den = R[0, 0] * R[0, 0] + R[1, 0] * R[1, 0]
+    H = np.zeros(N_ERR)
+    H[E_TH + 1] = (R[1, 0] * R[0, 2] - R[0, 0] * R[1, 2]) / den
+    H[E_TH + 2] = (R[0, 0] * R[1, 1] - R[1, 0] * R[0, 1]) / den
+    S = r + H[E_TH + 1] ** 2 * P[E_TH + 1, E_TH + 1] + H[E_TH + 2] ** 2 * P[E_TH + 2, E_TH + 2] \
+        + 2.0 * H[E_TH + 1] * H[E_TH + 2] * P[E_TH + 1, E_TH + 2]
+    st[ST_INNOV_HDG] = nu
+    ratio = nu * nu / (cfg[C_HDG_GATE] ** 2 * S)
+    st[ST_RATIO_MAG] = ratio
+    if ratio > 1.0:
+        st[ST_REJ_MAG] = 1.0
+        return
+    st[ST_REJ_MAG] = 0.0
+    _fuse(x, P, hist, st, H, nu, r)
+    st[ST_T_HDG] = t_now
+
+
+@numba.njit(cache=True)
+def baro_height(pressure):
+    """ISA altitude [m] of a static pressure [Pa] (the inverse of the plant's barometer model)."""
+    return ISA_T0 / ISA_LAPSE * (1.0 - (pressure / ISA_P0) ** (1.0 / ISA_EXPONENT))
+
+
+# ----------------------------------------------------------------------------- one window
+@numba.njit(cache=True)
+def _imu(raw, st, at_dt, at, rate_at, dt):
+    """The window's mean rate (FRD) of the gyro (at = R_DANG) or accelerometer (R_DVEL), times
+    dt: its delta; held from the last window when the sensor gave no sample (returns False)."""
+    d = raw[at_dt]
+    if d > 0.0 and d == d:
+        fx, fy, fz = flu_to_frd(raw[at] / d, raw[at + 1] / d, raw[at + 2] / d)
+        st[rate_at], st[rate_at + 1], st[rate_at + 2] = fx, fy, fz
+        ok = True
+    else:
+        ok = False
+    return (st[rate_at] * dt, st[rate_at + 1] * dt, st[rate_at + 2] * dt), ok
+
+
+@numba.njit(cache=True)
+def _align(x, P, cfg, st, raw):
+    """Roll and pitch from the window's specific force (at rest it is -g along body down), yaw
+    from the magnetometer when it sampled (0 otherwise, fused later); biases 0 with EKF2's
+    initial sigmas; position and height unknown until GNSS and baro reset them."""
+    d = raw[sig.R_DT_VEL]
+    if not d > 0.0:
+        return
+    fx, fy, fz = flu_to_frd(raw[sig.R_DVEL] / d, raw[sig.R_DVEL + 1] / d, raw[sig.R_DVEL + 2] / d)
+    roll = math.atan2(-fy, -fz)
+    pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
+    _set_euler(x, roll, pitch, 0.0)
+    for i in range(N_ERR):
+        for j in range(N_ERR):
+            P[i, j] = 0.0
+    for i in range(3):
+        P[E_P + i, E_P + i] = 100.0
+        P[E_V + i, E_V + i] = 1.0
+        P[E_TH + i, E_TH + i] = cfg[C_ANGERR_INIT] ** 2
+        P[E_BG + i, E_BG + i] = cfg[C_GBIAS_INIT] ** 2
+        P[E_BA + i, E_BA + i] = cfg[C_ABIAS_INIT] ** 2
+    st[ST_FSP], st[ST_FSP + 1], st[ST_FSP + 2] = fx, fy, fz
+    st[ST_INIT] = 1.0
+
+
+@numba.njit(cache=True)
+def ekf_window(x, P, cfg, st, hist, raw, k):
+    """The filter after the IMU window that ends with step k (raw: the SENSORS of step k,
+    `quadwire.signals.RAW_SENSOR_FIELDS`, core frame): predict, then fuse what is new
+    (heading, baro height, GNSS). A k that is not the end of a window, or not after the last
+    one, is ignored (returns False)."""
+    window = int(cfg[C_WINDOW])
+    if (k + 1) % window != 0 or k <= st[ST_K_LAST]:
+        return False
+    t_now = k * cfg[C_TS]  # the IMU of step k measured the state of step k: the window ends there
+    dt = (k - st[ST_K_LAST]) * cfg[C_TS] if st[ST_K_LAST] >= 0 else 0.0
+    st[ST_K_LAST] = k
+    if st[ST_INIT] == 0.0:
+        _align(x, P, cfg, st, raw)
+        dt = 0.0
+    if st[ST_INIT] == 0.0:
+        return True
+    dtheta, ok_g = _imu(raw, st, sig.R_DT_ANG, sig.R_DANG, ST_RATE, dt)
+    dvel, ok_a = _imu(raw, st, sig.R_DT_VEL, sig.R_DVEL, ST_FSP, dt)
+    st[ST_IMU_GAP] = 0.0 if ok_g and ok_a else 1.0
+    if dt > 0.0:
+        predict(x, P, cfg, dtheta, dvel, dt)
+    st[ST_T] = t_now
+    st[ST_WINDOWS] += 1
+    head = int(st[ST_HIST_HEAD])
+    hist[head % N_HIST, H_T] = t_now
+    for i in range(3):
+        hist[head % N_HIST, H_P + i] = x[X_P + i]
+        hist[head % N_HIST, H_V + i] = x[X_V + i]
+    st[ST_HIST_HEAD] = (head + 1) % N_HIST
+    valid = int(raw[sig.R_VALID])
+    t_mag = raw[sig.R_T_MAG]
+    if valid & sig.VALID_MAG and t_mag > st[ST_T_MAG_SEEN]:
+        st[ST_T_MAG_SEEN] = t_mag
+        m = np.empty(3)
+        m[0], m[1], m[2] = flu_to_frd(raw[sig.R_MAG], raw[sig.R_MAG + 1], raw[sig.R_MAG + 2])
+        fuse_heading(x, P, cfg, st, hist, m, t_now)
+    t_baro = raw[sig.R_T_BARO]
+    if valid & sig.VALID_BARO and t_baro > st[ST_T_BARO_SEEN]:
+        st[ST_T_BARO_SEEN] = t_baro
+        h = baro_height(raw[sig.R_PRESSURE])
+        if st[ST_HAVE_BARO_REF] == 0.0:
+            st[ST_BARO_REF] = h + x[X_P + 2]  # the height now is the estimate's (0 on the ground at start)
+            st[ST_HAVE_BARO_REF] = 1.0
+        if cfg[C_HGT_REF] == 0.0:
+            fused = fuse_height(x, P, cfg, st, hist, -(h - st[ST_BARO_REF]), t_baro, t_now,
+                                cfg[C_BARO_NOISE] ** 2, cfg[C_BARO_GATE], ST_RATIO_HGT)
+            st[ST_REJ_BARO] = 0.0 if fused else 1.0
+            if fused:
+                st[ST_T_BARO] = t_now
+    t_gnss = raw[sig.R_T_GNSS]
+    if valid & sig.VALID_GNSS and t_gnss > st[ST_T_GNSS_SEEN]:
+        st[ST_T_GNSS_SEEN] = t_gnss
+        good = (raw[sig.R_FIX_TYPE] >= 3.0 and raw[sig.R_SATELLITES] >= cfg[C_REQ_NSATS]
+                and raw[sig.R_EPH] <= cfg[C_REQ_EPH])
+        st[ST_REJ_GPS_QUALITY] = 0.0 if good else 1.0
+        if good:
+            zp = np.empty(3)
+            zv = np.empty(3)
+            zp[0], zp[1], zp[2] = enu_to_ned(raw[sig.R_GNSS_POS], raw[sig.R_GNSS_POS + 1], raw[sig.R_GNSS_POS + 2])
+            zv[0], zv[1], zv[2] = enu_to_ned(raw[sig.R_GNSS_VEL], raw[sig.R_GNSS_VEL + 1], raw[sig.R_GNSS_VEL + 2])
+            fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now)
+    return True

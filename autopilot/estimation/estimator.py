@@ -1,0 +1,130 @@
+"""The navigation EKF as an object: its configuration, one call per IMU window, its output.
+
+`NavigationEkf.window(k, raw)` runs the compiled `autopilot.estimation.ekf.ekf_window` on the
+plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`, core frame) through its
+entry point (`quadwire.compiled.bound`: no dispatch per call). The output is read in the core
+frame (`position`, `velocity`: ENU [m], [m/s]) for the outer loops, and in NED for MAVLink
+and the log (`x`, `P`, `st`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from autopilot.estimation import ekf
+from autopilot.frames import ned_to_enu
+from quadwire.compiled import bound
+from quadwire.signals import IMU_INTEG_STEPS, RAW_SENSOR_FIELDS
+
+__all__ = ["EkfConfig", "NavigationEkf"]
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """The filter's numbers (`autopilot.estimation.ekf.CFG_FIELDS` says each one's meaning and
+    unit); the defaults are PX4 EKF2's parameter defaults, the vehicle's from EKF2_* parameters."""
+
+    ts: float = 1e-3
+    window: int = IMU_INTEG_STEPS
+    g: float = 9.81
+    gyr_noise: float = 1.5e-2
+    acc_noise: float = 3.5e-1
+    gyr_b_noise: float = 1.0e-3
+    acc_b_noise: float = 3.0e-3
+    gps_p_noise: float = 0.5
+    gps_v_noise: float = 0.3
+    baro_noise: float = 3.5
+    head_noise: float = 0.3
+    gps_p_gate: float = 5.0
+    gps_v_gate: float = 5.0
+    baro_gate: float = 5.0
+    hdg_gate: float = 2.6
+    noaid_tout: float = 5.0
+    req_eph: float = 3.0
+    req_nsats: float = 6.0
+    hgt_ref: float = 0.0
+    mag_decl: float = 0.0
+    gbias_init: float = 0.1
+    abias_init: float = 0.2
+    angerr_init: float = 0.1
+
+    def array(self) -> np.ndarray:
+        """The values in the order of `ekf.CFG_FIELDS`."""
+        names = [f.name for f in fields(self)]
+        assert tuple(names) == ekf.CFG_FIELDS, "EkfConfig and ekf.CFG_FIELDS must list the same fields"
+        return np.array([float(getattr(self, n)) for n in names])
+
+
+class NavigationEkf:
+    """One filter: the compiled arrays and the bound window call.
+
+    Parameters
+    ----------
+    config : EkfConfig
+
+    Attributes
+    ----------
+    x : ndarray (16,)
+        Nominal state (NED, FRD; layout `ekf.X_*`).
+    P : ndarray (15, 15)
+        Error covariance.
+    st : ndarray
+        Status (layout `ekf.ST_FIELDS`).
+    """
+
+    def __init__(self, config: EkfConfig = EkfConfig()):
+        self.config = config
+        self.cfg = config.array()
+        self.x, self.P, self.st, self.hist = ekf.new_arrays(self.cfg)
+        self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.st, self.hist,
+                             then=(np.zeros(len(RAW_SENSOR_FIELDS)), 0))
+
+    def reconfigure(self, config: EkfConfig) -> None:
+        """New noises, gates and timeouts from now on (the state is kept)."""
+        self.config = config
+        self.cfg[:] = config.array()
+
+    def window(self, k: int, raw: np.ndarray) -> bool:
+        """The filter after the IMU window ending with step k (`raw`: the SENSORS of step k, a
+        float64 array); False if k ends no new window (nothing done)."""
+        return self._window(raw, k)
+
+    @property
+    def initialised(self) -> bool:
+        """Aligned (roll and pitch from the first IMU window)."""
+        return self.st[ekf.ST_INIT] != 0.0
+
+    @property
+    def t(self) -> float:
+        """Time of the estimate [s] (-inf before the first window)."""
+        return float(self.st[ekf.ST_T])
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """Estimated position, core frame (ENU) [m]."""
+        return ned_to_enu(*self.x[ekf.X_P:ekf.X_P + 3])
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """Estimated velocity, core frame (ENU) [m/s]."""
+        return ned_to_enu(*self.x[ekf.X_V:ekf.X_V + 3])
+
+    @property
+    def euler_ned(self) -> tuple[float, float, float]:
+        """Estimated (roll, pitch, yaw) [rad], NED/FRD."""
+        return ekf.euler(self.x)
+
+    def since(self, field: int, t: float) -> float:
+        """Seconds from st[field] (a time) to t (inf if never)."""
+        v = self.st[field]
+        return math.inf if v == -math.inf else t - float(v)
+
+    def sigma_horizontal(self) -> float:
+        """1-sigma horizontal position accuracy [m] (sqrt(P_NN + P_EE))."""
+        return math.sqrt(self.P[0, 0] + self.P[1, 1])
+
+    def sigma_vertical(self) -> float:
+        """1-sigma vertical position accuracy [m]."""
+        return math.sqrt(self.P[2, 2])

@@ -1,0 +1,172 @@
+"""What the vehicle flies on: the EKF of the raw sensors, or the plant's exact state (pure).
+
+PX4's ekf2 module in one object. The shells hand every boundary's newest SENSORS to
+:meth:`Navigation.take` (in one process and split, at the same place: the boundary before
+step k takes the sensors of step k - 1); when they end an IMU window the EKF
+(`autopilot.estimation`) predicts and fuses. With QP_NAV_SRC = 1 and a plant that publishes
+sensors, :meth:`Navigation.apply` writes the estimate's position and velocity into every
+sample before the flight controller answers it, so the outer loops (10)-(12), the navigator,
+the land detector and the telemetry see the estimate; the inner loop keeps its own observer of
+the measured angles (the paper's). :meth:`Navigation.boundary` gives the commander its one view
+of the estimate, `VehicleStatus.estimate_validity` (PX4's vehicle_local_position flags).
+
+Frames: the estimate is NED inside the EKF; `position` / `velocity` here are the core's ENU.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot import parameters as P
+from autopilot.estimation import ekf
+from autopilot.estimation.estimator import EkfConfig, NavigationEkf
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
+from autopilot.vehicle.messages import MAG_NED_GAUSS
+from quadwire.signals import S_X
+
+__all__ = ["Navigation", "SOURCE_TRUTH", "SOURCE_EKF", "FUSION_TIMEOUT_S"]
+
+SOURCE_TRUTH, SOURCE_EKF = 0, 1
+"""QP_NAV_SRC values."""
+FUSION_TIMEOUT_S = {M.MAV_SYS_STATUS_SENSOR_GPS: 1.0, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: 0.5,
+                    M.MAV_SYS_STATUS_SENSOR_3D_MAG: 0.5}
+"""A sensor the EKF has not fused for this long [s] counts as rejected (timed out)."""
+
+
+def ekf_config(params, Ts: float, g: float) -> EkfConfig:
+    """The EKF's numbers from the EKF2_* parameters; the declination of the field the vehicle
+    assumes (`messages.MAG_NED_GAUSS`, PX4's world magnetic model at home)."""
+    p = params
+    return EkfConfig(ts=Ts, g=g, gyr_noise=p[P.EKF2_GYR_NOISE], acc_noise=p[P.EKF2_ACC_NOISE],
+                     gyr_b_noise=p[P.EKF2_GYR_B_NOISE], acc_b_noise=p[P.EKF2_ACC_B_NOISE],
+                     gps_p_noise=p[P.EKF2_GPS_P_NOISE], gps_v_noise=p[P.EKF2_GPS_V_NOISE],
+                     baro_noise=p[P.EKF2_BARO_NOISE], head_noise=p[P.EKF2_HEAD_NOISE],
+                     gps_p_gate=p[P.EKF2_GPS_P_GATE], gps_v_gate=p[P.EKF2_GPS_V_GATE],
+                     baro_gate=p[P.EKF2_BARO_GATE], hdg_gate=p[P.EKF2_HDG_GATE], noaid_tout=p[P.EKF2_NOAID_TOUT],
+                     req_eph=p[P.EKF2_REQ_EPH], req_nsats=p[P.EKF2_REQ_NSATS], hgt_ref=p[P.EKF2_HGT_REF],
+                     mag_decl=math.atan2(MAG_NED_GAUSS[1], MAG_NED_GAUSS[0]))
+
+
+class Navigation:
+    """The navigation estimate and the source the outer loops fly on.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+        Its `sensors` are taken here; its `estimate_validity` written at each boundary.
+    Ts, g : float
+        The step [s] and gravity [m/s^2].
+
+    Attributes
+    ----------
+    ekf : NavigationEkf
+    output : ndarray (6,)
+        The estimate's position [m] and velocity [m/s] (ENU) as of the last window.
+    """
+
+    def __init__(self, params, status, Ts: float = 1e-3, g: float = 9.81):
+        self.params = params
+        self.status = status
+        self.Ts, self.g = Ts, g
+        self._config = ekf_config(params, Ts, g)
+        self.ekf = NavigationEkf(self._config)
+        self.output = np.zeros(6)
+        self.active = False
+        """The samples carry the estimate (QP_NAV_SRC 1 and the plant publishes sensors)."""
+        self._reconfigure = False
+        params.on_change(self._param_changed)
+
+    def _param_changed(self, name: str, _value: float) -> None:
+        if name.startswith("EKF2_"):
+            self._reconfigure = True  # at the next window, in both hosts alike
+
+    @property
+    def source(self) -> int:
+        """QP_NAV_SRC."""
+        return self.params.get_int(P.QP_NAV_SRC)
+
+    def take(self, k: int, raw) -> None:
+        """The SENSORS of step k (the newest at this boundary): kept (`SensorReadings.take`),
+        and, if they end an IMU window, the EKF's predict and fusion."""
+        readings = self.status.sensors
+        if k <= readings.k:
+            return
+        readings.take(k, raw)
+        if self._reconfigure:
+            self._reconfigure = False
+            self._config = ekf_config(self.params, self.Ts, self.g)
+            self.ekf.reconfigure(self._config)
+        if self.ekf.window(k, readings.raw):
+            e = self.ekf
+            self.output[0:3] = e.position
+            self.output[3:6] = e.velocity
+        self.active = self.source == SOURCE_EKF and self.ekf.initialised
+
+    def apply(self, sample: np.ndarray) -> None:
+        """Position and velocity of `sample` (SENSOR_FIELDS) replaced by the estimate's, when
+        the vehicle flies on the EKF (the 1 kHz path: one slice copy)."""
+        sample[S_X:S_X + 6] = self.output
+
+    def boundary(self, t: float) -> EstimateValidity:
+        """The estimate's validity at time t [s] (PERFECT when the vehicle flies on the exact
+        state), written into the status."""
+        v = self.validity(t) if self.flies_on_ekf else PERFECT
+        self.status.estimate_validity = v
+        return v
+
+    @property
+    def flies_on_ekf(self) -> bool:
+        """QP_NAV_SRC asks for the EKF and the plant publishes sensors."""
+        return self.source == SOURCE_EKF and self.status.sensors.present
+
+    def validity(self, t: float) -> EstimateValidity:
+        """EKF2's flags at time t [s]: a quantity is valid while its aiding was fused within
+        EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
+        e, tout = self.ekf, self.params[P.EKF2_NOAID_TOUT]
+        if not e.initialised:
+            return EstimateValidity(False, False, False, False, False, self.rejected(t))
+        hpos = e.since(ekf.ST_T_HPOS, t) <= tout
+        vel = e.since(ekf.ST_T_VEL, t) <= tout
+        vpos = e.since(ekf.ST_T_VPOS, t) <= tout
+        return EstimateValidity(xy_valid=hpos, z_valid=vpos, v_xy_valid=vel, v_z_valid=vel or vpos,
+                                heading_valid=e.since(ekf.ST_T_HDG, t) <= tout, rejected_sensors=self.rejected(t))
+
+    def rejected(self, t: float) -> int:
+        """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,
+        or it was not fused for FUSION_TIMEOUT_S; the IMU when its last window had no sample."""
+        e, st = self.ekf, self.ekf.st
+        bits = 0
+        gps = M.MAV_SYS_STATUS_SENSOR_GPS
+        if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] or st[ekf.ST_REJ_GPS_QUALITY] \
+                or e.since(ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
+            bits |= gps
+        baro = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        if self.params.get_int(P.EKF2_HGT_REF) == 0 and (st[ekf.ST_REJ_BARO]
+                                                         or e.since(ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
+            bits |= baro
+        mag = M.MAV_SYS_STATUS_SENSOR_3D_MAG
+        if st[ekf.ST_REJ_MAG] or e.since(ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
+            bits |= mag
+        if st[ekf.ST_IMU_GAP]:
+            bits |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        return bits
+
+    def prearm_failures(self, t: float) -> list[str]:
+        """Why the estimate forbids arming now (PX4's estimator checks), empty if it does not."""
+        if not self.flies_on_ekf:
+            return []
+        v = self.status.estimate_validity
+        out = []
+        if not self.ekf.initialised:
+            out.append("ekf2 not aligned (no IMU data)")
+            return out
+        if not (v.xy_valid and v.v_xy_valid):
+            out.append("horizontal position estimate not valid (no GNSS fused)")
+        if not (v.z_valid and v.v_z_valid):
+            out.append("height estimate not valid")
+        if not v.heading_valid:
+            out.append("heading estimate not valid (no mag fused)")
+        return out
