@@ -182,6 +182,10 @@ class FlightLogger:
         readings = vehicle.status.sensors
         if readings.present and self.recorder is not None:
             self.recorder.raw_sensors(t_s, readings.raw)
+        nav = getattr(vehicle, "navigation", None)
+        if self.recorder is not None:
+            solution = nav.solution(t_s) if nav is not None and readings.present else None
+            self.recorder.navigation(t_s, vehicle.status.estimate_validity, solution)
 
     def _open(self, t_s: float) -> None:
         try:

@@ -199,10 +199,18 @@ VEHICLE_STATUS = _fixed("vehicle_status", "uint8_t arming_state", "uint8_t nav_s
 """Arming (1 disarmed, 2 armed) and navigation state (PX4's NAVIGATION_STATE_* numbers)."""
 VEHICLE_LAND_DETECTED = _fixed("vehicle_land_detected", "bool freefall", "bool ground_contact",
                                "bool maybe_landed", "bool landed")
+ESTIMATOR_STATUS = _fixed("estimator_status", "uint64_t timestamp_sample", "float vel_test_ratio",
+                          "float pos_test_ratio", "float hgt_test_ratio", "float hdg_test_ratio",
+                          "float pos_horiz_accuracy", "float pos_vert_accuracy", "uint16_t solution_status_flags",
+                          "uint16_t innovation_check_flags", "uint8_t reset_count_pos_ne", "uint8_t reset_count_pos_d",
+                          "uint8_t reset_count_quat")
+"""The navigation EKF (PX4's estimator_status, the fields quadpilot fills): test ratios, 1-sigma
+accuracies [m], ESTIMATOR_STATUS's solution flags, EKF2's innovation-check bits, reset counts;
+at each boundary while the plant publishes sensors."""
 
 PX4_TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, ACTUATOR_OUTPUTS,
               VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE_GROUNDTRUTH,
-              VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH, VEHICLE_STATUS, VEHICLE_LAND_DETECTED)
+              VEHICLE_ANGULAR_VELOCITY_GROUNDTRUTH, VEHICLE_STATUS, VEHICLE_LAND_DETECTED, ESTIMATOR_STATUS)
 PX4_SENSOR_TOPICS = tuple(_fixed(name, *fields) for name, fields in SENSOR_TOPICS.items())
 """The plant's raw sensors (`autopilot.logs.sensor_topics`): sensor_combined, sensor_gps,
 vehicle_gps_position, vehicle_air_data, vehicle_magnetometer; rows only with raw sensors."""
@@ -914,6 +922,19 @@ class FlightRecorder:
     def raw_sensors(self, t_s: float, raw: np.ndarray) -> None:
         """The plant's newest raw sensors (RAW_SENSOR_FIELDS, core frame) at a boundary (`SensorLog.write`)."""
         self.sensor_log.write(t_s, raw)
+
+    def navigation(self, t_s: float, validity, solution: tuple | None) -> None:
+        """The navigation estimate at a boundary: vehicle_local_position's validity flags from
+        now on (the position it logs is the sample's: the EKF's with QP_NAV_SRC 1), and an
+        estimator_status row (`autopilot.vehicle.navigation.Navigation.solution`; None: no EKF runs)."""
+        row = self._views["vehicle_local_position"][0]["row"]
+        for f in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
+            row[f] = bool(getattr(validity, f))
+        if solution is not None:
+            flags, vel, pos, hgt, hdg, sh, sv, checks, r_pos, r_hgt, r_yaw = solution
+            us = self._us(t_s)
+            self.writer.write(self._id["estimator_status"], us, us, vel, pos, hgt, hdg, sh, sv, flags & 0xFFFF,
+                              checks, min(r_pos, 255), min(r_hgt, 255), min(r_yaw, 255))
 
     def estimate(self, t_s: float, z: np.ndarray) -> None:
         """The inner loop's estimate z^ = [x^ (6); d^ (3)] (e.g. at each outer step)."""

@@ -19,7 +19,6 @@ import numpy as np
 
 from autopilot import frames
 from autopilot import parameters as P
-from autopilot.estimation import ekf
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.failure_detector import canonical_euler
@@ -655,20 +654,8 @@ class MessageBuilder:
                      M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS |
                      M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS) if ok else M.ESTIMATOR_ATTITUDE
             return M.MAVLink_estimator_status_message(tu, flags, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0, 0.8, 1.2)
-        e, v = nav.ekf, nav.validity(t)
-        st = e.st
-        flags = M.ESTIMATOR_ATTITUDE if e.initialised and v.heading_valid else 0
-        flags |= M.ESTIMATOR_VELOCITY_HORIZ if v.v_xy_valid else 0
-        flags |= M.ESTIMATOR_VELOCITY_VERT if v.v_z_valid else 0
-        if v.xy_valid:
-            flags |= (M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL
-                      | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
-        flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
-        flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
-        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] else 0
-        return M.MAVLink_estimator_status_message(
-            tu, flags, float(st[ekf.ST_RATIO_VEL]), float(st[ekf.ST_RATIO_POS]), float(st[ekf.ST_RATIO_HGT]),
-            float(st[ekf.ST_RATIO_MAG]), 0.0, 0.0, e.sigma_horizontal(), e.sigma_vertical())
+        flags, vel, pos, hgt, mag, sigma_h, sigma_v = nav.solution(t)[:7]
+        return M.MAVLink_estimator_status_message(tu, flags, vel, pos, hgt, mag, 0.0, 0.0, sigma_h, sigma_v)
 
     def _attitude_target(self, mid, s, t, requested):
         """ATTITUDE_TARGET: the set-point conversion's (10) angles (the outer loop's phi_d,

@@ -154,6 +154,29 @@ class Navigation:
             bits |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         return bits
 
+    def solution(self, t: float) -> tuple:
+        """The EKF at time t [s] as ESTIMATOR_STATUS says it (whatever QP_NAV_SRC flies on):
+        (flags ESTIMATOR_*, velocity, horizontal position, height and heading test ratios
+        (innovation^2 / (gate^2 S), EKF2's), 1-sigma horizontal and vertical accuracy [m],
+        innovation-check failure bits (EKF2's innovation_check_flags: 1 velocity, 2 and 4
+        horizontal position, 8 height, 16 heading), resets of position, height and yaw)."""
+        e, v = self.ekf, self.validity(t)
+        st = e.st
+        flags = M.ESTIMATOR_ATTITUDE if e.initialised and v.heading_valid else 0
+        flags |= M.ESTIMATOR_VELOCITY_HORIZ if v.v_xy_valid else 0
+        flags |= M.ESTIMATOR_VELOCITY_VERT if v.v_z_valid else 0
+        if v.xy_valid:
+            flags |= (M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL
+                      | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
+        flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
+        flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
+        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] else 0
+        checks = ((1 if st[ekf.ST_REJ_GPS_VEL] else 0) | (6 if st[ekf.ST_REJ_GPS_POS] else 0)
+                  | (8 if st[ekf.ST_REJ_BARO] else 0) | (16 if st[ekf.ST_REJ_MAG] else 0))
+        return (flags, float(st[ekf.ST_RATIO_VEL]), float(st[ekf.ST_RATIO_POS]), float(st[ekf.ST_RATIO_HGT]),
+                float(st[ekf.ST_RATIO_MAG]), e.sigma_horizontal(), e.sigma_vertical(), checks,
+                int(st[ekf.ST_RESETS_POS]), int(st[ekf.ST_RESETS_HGT]), int(st[ekf.ST_RESETS_YAW]))
+
     def prearm_failures(self, t: float) -> list[str]:
         """Why the estimate forbids arming now (PX4's estimator checks), empty if it does not."""
         if not self.flies_on_ekf:

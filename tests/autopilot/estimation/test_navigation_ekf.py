@@ -1,0 +1,177 @@
+"""The navigation EKF against closed forms: a vehicle at rest converges, known IMU biases are
+estimated, GNSS latency is compensated, the innovation gates reject a 50 m GNSS jump and a
+wrong barometer, and report it; the plant's own sensor model (`sitl.sensors`) as input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.estimation import ekf as E
+from autopilot.estimation.estimator import EkfConfig, NavigationEkf
+from quadwire import signals as sig
+from sitl.sensors import MAG_NED_GAUSS, SensorConfig, SensorModel, isa_pressure
+
+TS, W = 1e-3, sig.IMU_INTEG_STEPS
+G = 9.81
+DECL = math.atan2(MAG_NED_GAUSS[1], MAG_NED_GAUSS[0])
+CONFIG = EkfConfig(g=G, mag_decl=DECL)
+
+
+class Synthetic:
+    """Exact raw sensors (core frame) of a vehicle moving at constant velocity, level, heading
+    `psi` (core yaw) with given gyro and accelerometer biases (FLU); GNSS at 8 Hz with
+    `latency` [s], baro at 50 Hz, mag at 100 Hz; no noise, so the filter's answer is a closed form."""
+
+    def __init__(self, velocity_enu=(0.0, 0.0, 0.0), psi=0.0, gyro_bias=(0.0, 0.0, 0.0), accel_bias=(0.0, 0.0, 0.0),
+                 latency=0.1, alt0=488.0):
+        self.v = np.array(velocity_enu, float)
+        self.psi = psi
+        self.bg = np.array(gyro_bias, float)
+        self.ba = np.array(accel_bias, float)
+        self.latency = latency
+        self.alt0 = alt0
+        self.gnss_offset = np.zeros(3)
+        self.baro_offset_pa = 0.0
+        self.raw = np.full(len(sig.RAW_SENSOR_FIELDS), math.nan)
+        # Earth field in the body (FLU) of a level vehicle at heading psi: ENU field rotated by -psi.
+        n, e, d = MAG_NED_GAUSS
+        fe, fn, fu = e, n, -d
+        c, s = math.cos(psi), math.sin(psi)
+        self.mag = (c * fe + s * fn, -s * fe + c * fn, fu)
+
+    def position(self, t):
+        return self.v * t
+
+    def step(self, k):
+        """The raw sensors of step k (a copy)."""
+        t = k * TS
+        r = self.raw
+        r[sig.R_T_IMU] = t
+        r[sig.R_GYRO:sig.R_GYRO + 3] = self.bg
+        r[sig.R_ACCEL:sig.R_ACCEL + 3] = self.ba + (0.0, 0.0, G)
+        if k % W == 0:
+            r[sig.R_DT_ANG] = r[sig.R_DT_VEL] = 0.0
+            r[sig.R_DANG:sig.R_DANG + 3] = 0.0
+            r[sig.R_DVEL:sig.R_DVEL + 3] = 0.0
+        r[sig.R_DT_ANG] += TS
+        r[sig.R_DT_VEL] += TS
+        r[sig.R_DANG:sig.R_DANG + 3] += self.bg * TS
+        r[sig.R_DVEL:sig.R_DVEL + 3] += (self.ba + (0.0, 0.0, G)) * TS
+        if k % 10 == 0:
+            r[sig.R_T_MAG] = t
+            r[sig.R_MAG:sig.R_MAG + 3] = self.mag
+        if k % 20 == 0:
+            r[sig.R_T_BARO] = t
+            r[sig.R_PRESSURE] = isa_pressure(self.alt0 + self.position(t)[2]) + self.baro_offset_pa
+        lag = int(round(self.latency / TS))
+        if k >= lag and (k - lag) % 125 == 0:
+            tm = (k - lag) * TS
+            r[sig.R_T_GNSS] = tm
+            r[sig.R_GNSS_POS:sig.R_GNSS_POS + 3] = self.position(tm) + self.gnss_offset
+            r[sig.R_GNSS_VEL:sig.R_GNSS_VEL + 3] = self.v
+            r[sig.R_EPH], r[sig.R_EPV], r[sig.R_FIX_TYPE], r[sig.R_SATELLITES] = 0.9, 1.8, 3.0, 10.0
+        r[sig.R_VALID] = 31.0 if r[sig.R_T_GNSS] == r[sig.R_T_GNSS] else 15.0
+        return r.copy()
+
+
+def fly(source, seconds, f=None, k0=0, each=None):
+    """Windows of `source` (Synthetic or a SensorModel with a true state) for `seconds`."""
+    f = f if f is not None else NavigationEkf(CONFIG)
+    for k in range(k0, k0 + int(round(seconds / TS))):
+        raw = source.step(k)
+        if f.window(k, raw) and each is not None:
+            each(k, f)
+    return f
+
+
+def test_a_vehicle_at_rest_converges_with_the_plants_sensors():
+    """At rest at the origin, heading 30 deg from East (NED yaw 60 deg), the plant's noisy and
+    biased sensors: after 20 s position within 5 cm, velocity 2 cm/s, roll and pitch within
+    the tilt an unobservable horizontal accel bias gives (asin(0.07 / g) = 0.4 deg), yaw within
+    the heading error that tilt makes through the field's 64 deg inclination (~1.5 deg)."""
+    model = SensorModel(SensorConfig(), seed=3)
+    x = np.zeros(12)
+    x[8] = math.radians(30.0)
+
+    class Source:
+        @staticmethod
+        def step(k):
+            return model.update(x, k).copy()
+
+    f = fly(Source, 20.0)
+    assert f.initialised
+    assert np.hypot(*f.position[:2]) < 0.05 and abs(f.position[2]) < 0.05
+    assert np.linalg.norm(f.velocity) < 0.02
+    roll, pitch, yaw = f.euler_ned
+    assert abs(math.degrees(roll)) < 0.6 and abs(math.degrees(pitch)) < 0.6
+    assert math.degrees(yaw) == pytest.approx(60.0, abs=2.0)
+    assert f.sigma_horizontal() < 0.5 and f.sigma_vertical() < 0.6   # converged from 10 m
+    assert f.st[E.ST_RESETS_POS] == 1 and f.st[E.ST_RESETS_HGT] == 1 and f.st[E.ST_RESETS_YAW] == 1
+
+
+def test_known_gyro_biases_and_the_vertical_accel_bias_are_estimated():
+    """Exact sensors with gyro bias (0.01, -0.02, 0.005) rad/s (FLU) and accel bias 0.15 m/s^2
+    along body up: the estimates converge to them (FRD: y and z change sign) within 5 % after
+    60 s at rest; roll and pitch stay level to 0.05 deg (the bias is not mistaken for tilt)."""
+    bg, ba = (0.01, -0.02, 0.005), (0.0, 0.0, 0.15)
+    f = fly(Synthetic(gyro_bias=bg, accel_bias=ba), 60.0)
+    np.testing.assert_allclose(f.x[E.X_BG:E.X_BG + 3], (bg[0], -bg[1], -bg[2]), rtol=0.05, atol=2e-4)
+    assert f.x[E.X_BA + 2] == pytest.approx(-ba[2], rel=0.05)
+    roll, pitch, _ = f.euler_ned
+    assert abs(math.degrees(roll)) < 0.05 and abs(math.degrees(pitch)) < 0.05
+
+
+def test_gnss_latency_is_compensated_at_constant_velocity():
+    """At 5 m/s East the fix arrives 100 ms late, i.e. 0.5 m behind: fused against the state at
+    the fix's time the estimate has no lag (within 2 cm); the delay bookkeeping is all that
+    differs from a fix of no latency."""
+    src = Synthetic(velocity_enu=(5.0, 0.0, 0.0))
+    errors = []
+    fly(src, 20.0, each=lambda k, f: errors.append(f.position[0] - src.position(k * TS)[0]) if k * TS > 10 else None)
+    assert np.max(np.abs(errors)) < 0.02
+
+
+def test_the_gate_rejects_a_50_m_gnss_jump_and_says_so():
+    """Converged at rest, the fixes jump 50 m North: every one is rejected (test ratio >> 1,
+    rej_gps_pos), the estimate stays home; when they come back they are fused again. A jump
+    that lasts beyond EKF2_NOAID_TOUT (5 s) is taken by a reset, as EKF2 restarts GNSS aiding."""
+    src = Synthetic()
+    f = fly(src, 10.0)
+    src.gnss_offset[1] = 50.0
+    ratios = []
+    fly(src, 2.0, f, k0=10000, each=lambda k, f: ratios.append(f.st[E.ST_RATIO_POS]))
+    assert f.st[E.ST_REJ_GPS_POS] == 1.0 and max(ratios) > 100.0
+    assert np.hypot(*f.position[:2]) < 0.01
+    assert f.since(E.ST_T_HPOS, f.t) > 1.8    # no position fused since the jump
+    src.gnss_offset[1] = 0.0
+    fly(src, 1.0, f, k0=12000)
+    assert f.st[E.ST_REJ_GPS_POS] == 0.0 and f.since(E.ST_T_HPOS, f.t) < 0.2
+    src.gnss_offset[1] = 50.0
+    fly(src, 6.0, f, k0=13000)
+    assert f.st[E.ST_RESETS_POS] == 2 and f.position[1] == pytest.approx(50.0, abs=0.01)
+
+
+def test_a_wrong_barometer_is_rejected_and_gnss_height_carries_on():
+    """A +1200 Pa baro offset (about -100 m): rejected by EKF2_BARO_GATE, the height stays on
+    GNSS within 5 cm."""
+    src = Synthetic()
+    f = fly(src, 10.0)
+    src.baro_offset_pa = 1200.0
+    fly(src, 3.0, f, k0=10000)
+    assert f.st[E.ST_REJ_BARO] == 1.0
+    assert abs(f.position[2]) < 0.05 and f.since(E.ST_T_VPOS, f.t) < 0.2
+
+
+def test_one_window_costs_microseconds():
+    """The compiled window runs without allocation of Python objects: its time is printed by
+    bench/estimator_cost.py; here only that it is a compiled call (well under 1 ms)."""
+    import time
+    src = Synthetic()
+    f = fly(src, 1.0)
+    raw = src.step(1009)
+    t0 = time.perf_counter()
+    for j in range(1000):
+        f.window(1019 + 10 * j, raw)
+    assert (time.perf_counter() - t0) / 1000 < 1e-3
