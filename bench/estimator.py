@@ -54,8 +54,8 @@ def accuracy(scenario: str) -> None:
     h = np.hypot(dn, de)
     print(f"accuracy ({scenario}, {'passed' if res.passed else 'FAILED'}, {len(pairs)} samples of "
           f"{(truth['timestamp'][-1] - truth['timestamp'][0]) * 1e-6:.0f} s armed): horizontal RMS "
-          f"{math.sqrt(np.mean(h ** 2)):.3f} m, worst {h.max():.3f} m; vertical RMS {math.sqrt(np.mean(dd ** 2)):.3f} m, "
-          f"worst {np.abs(dd).max():.3f} m")
+          f"{math.sqrt(np.mean(h ** 2)):.3f} m, worst {h.max():.3f} m; vertical RMS "
+          f"{math.sqrt(np.mean(dd ** 2)):.3f} m, worst {np.abs(dd).max():.3f} m")
 
 
 def _stream(seconds: float):
