@@ -178,18 +178,19 @@ class Navigation:
                 int(st[ekf.ST_RESETS_POS]), int(st[ekf.ST_RESETS_HGT]), int(st[ekf.ST_RESETS_YAW]))
 
     def prearm_failures(self, t: float) -> list[str]:
-        """Why the estimate forbids arming now (PX4's estimator checks), empty if it does not."""
+        """Why the estimate forbids arming now (PX4's estimator checks), empty if it does not;
+        each fits a STATUSTEXT after "Preflight Fail: "."""
         if not self.flies_on_ekf:
             return []
         v = self.status.estimate_validity
         out = []
         if not self.ekf.initialised:
-            out.append("ekf2 not aligned (no IMU data)")
+            out.append("ekf2 not aligned (no IMU)")
             return out
         if not (v.xy_valid and v.v_xy_valid):
-            out.append("horizontal position estimate not valid (no GNSS fused)")
+            out.append("no position estimate (no GNSS)")
         if not (v.z_valid and v.v_z_valid):
-            out.append("height estimate not valid")
+            out.append("no height estimate")
         if not v.heading_valid:
-            out.append("heading estimate not valid (no mag fused)")
+            out.append("no heading estimate (no mag)")
         return out

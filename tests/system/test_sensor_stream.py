@@ -58,3 +58,48 @@ def test_split_and_one_process_publish_the_same_sensor_stream(spawn):
     sim.run_steps(n)
     assert sim.sensors.raw.tobytes() == got[n - 1]
     print(f"{same} SENSORS messages of {n} steps checked to the bit")
+
+
+def _local_positions(msgs) -> dict[int, tuple]:
+    """time_boot_ms -> the float32 fields (as on the wire) of each LOCAL_POSITION_NED."""
+    return {m.time_boot_ms: tuple(np.float32(v) for v in (m.x, m.y, m.z, m.vx, m.vy, m.vz))
+            for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+
+
+def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
+    """The navigation EKF runs at the same place in both hosts (the boundary before step k
+    takes the sensors of step k - 1): the split vehicle's LOCAL_POSITION_NED (its estimate,
+    at rest on the ground, noisy sensors) equals the one-process vehicle's at every time."""
+    import socket
+
+    from autopilot.mavlink.dialect import mavlink2 as M
+
+    port, gcs = transport.free_port_pair(), free_port()
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", gcs))
+    rx.settimeout(0.2)
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    got = []
+    up = spawn([sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--port", str(port),
+                "--vehicle", f"e{port}", "--seed", str(SEED), "--duration", "3", "--gcs", f"127.0.0.1:{gcs}",
+                "--api", f"127.0.0.1:{free_port()}", "--no-log"])
+    end = time.monotonic() + 120
+    while up.proc.poll() is None and time.monotonic() < end:
+        try:
+            got.extend(parser.parse_buffer(rx.recv(65536)) or [])
+        except TimeoutError:
+            pass
+    rx.close()
+    assert up.wait(30) == 0, up.output
+    split = _local_positions(got)
+    sim = make_simulation(seed=SEED)
+    local = []
+    while sim.t < 3.0 - 1e-9:
+        sim.run_steps(10)
+        local.extend(m for _link, m in sim.poll(sim.t))
+    one = _local_positions(local)
+    common = sorted(set(split) & set(one))
+    assert len(common) > 20, (len(split), len(one))
+    assert all(split[t] == one[t] for t in common), [(t, split[t], one[t]) for t in common if split[t] != one[t]][:3]
+    assert len({one[t] for t in common}) > 10  # the estimate moves (noise): equal values are not a constant
