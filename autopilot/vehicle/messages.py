@@ -642,13 +642,13 @@ class MessageBuilder:
                                           max(z, 0.0))
 
     def _estimator_status(self, mid, s, t, requested):
-        """ESTIMATOR_STATUS: the EKF's solution flags, test ratios (innovation^2 / (gate^2 S), as
-        EKF2's) and 1-sigma accuracies [m] when the plant publishes sensors (the EKF runs
-        whatever QP_NAV_SRC says); without sensors (the paper's exact state) every flag good
-        unless the sensors are lost, small ratios."""
+        """ESTIMATOR_STATUS of the solution flown on: with QP_NAV_SRC 1 the EKF's solution flags,
+        test ratios (innovation^2 / (gate^2 S), as EKF2's) and 1-sigma accuracies [m]; on the
+        plant's exact state (QP_NAV_SRC 0, or no raw sensors) every flag good unless the sensors
+        are lost, small ratios (the EKF that runs beside is in the log's estimator_status)."""
         nav = self.navigation
         tu = int(float(s[0]) * 1e6)
-        if nav is None or not self.status.sensors.present:
+        if nav is None or not nav.flies_on_ekf:
             ok = not self.commander.sensor_lost
             flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT |
                      M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS |

@@ -43,11 +43,11 @@ async def _px4_wire(api_port):
         with pytest.raises(ParamError) as err:
             await call()
         out[name] = (time.monotonic() - t0, err.value._result.result.name)
-    # A PX4 parameter PX4's tests set, and one fixed at its value: both read back.
+    # PX4 parameters PX4's tests set: they read back (EKF2_HGT_REF: the EKF's height reference, PX4's default 0).
     assert await drone.param.get_param_int("COM_RCL_EXCEPT") == 0
     await drone.param.set_param_int("COM_RCL_EXCEPT", 4)
     assert await drone.param.get_param_int("COM_RCL_EXCEPT") == 4
-    assert await drone.param.get_param_int("EKF2_HGT_REF") == 1
+    assert await drone.param.get_param_int("EKF2_HGT_REF") == 0
     # 2. Ground truth at rest on the ground: home.
     await drone.telemetry.set_rate_ground_truth(15.0)
     gt = await first(drone.telemetry.ground_truth(), lambda g: math.isfinite(g.latitude_deg), 10)

@@ -67,7 +67,7 @@ def _local_positions(msgs) -> dict[int, tuple]:
 
 
 def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
-    """The navigation EKF runs at the same place in both hosts (the boundary before step k
+    """With QP_NAV_SRC 1 the navigation EKF runs at the same place in both hosts (the boundary before step k
     takes the sensors of step k - 1): the split vehicle's LOCAL_POSITION_NED (its estimate,
     at rest on the ground, noisy sensors) equals the one-process vehicle's at every time."""
     import socket
@@ -83,7 +83,7 @@ def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
     got = []
     up = spawn([sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--port", str(port),
                 "--vehicle", f"e{port}", "--seed", str(SEED), "--duration", "3", "--gcs", f"127.0.0.1:{gcs}",
-                "--api", f"127.0.0.1:{free_port()}", "--no-log"])
+                "--api", f"127.0.0.1:{free_port()}", "--no-log", "--param", "QP_NAV_SRC=1"])
     end = time.monotonic() + 120
     while up.proc.poll() is None and time.monotonic() < end:
         try:
@@ -93,7 +93,8 @@ def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
     rx.close()
     assert up.wait(30) == 0, up.output
     split = _local_positions(got)
-    sim = make_simulation(seed=SEED)
+    from autopilot.parameters import ParameterRegistry
+    sim = make_simulation(ParameterRegistry(overrides={"QP_NAV_SRC": 1}), seed=SEED)
     local = []
     while sim.t < 3.0 - 1e-9:
         sim.run_steps(10)
