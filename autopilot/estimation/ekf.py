@@ -36,7 +36,7 @@ measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused fo
 EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
 when aiding starts): that is also how the filter initialises position, height and yaw.
 
-The one entry point, `ekf_window(x, P, cfg, st, hist, raw, k)`, takes the plant's raw sensors
+The one entry point, `ekf_window(x, P, cfg, st, hist, work, raw, k)`, takes the plant's raw sensors
 in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them
 into FRD / NED through `autopilot.frames`; the output is read from x (NED) and st.
 """
@@ -99,13 +99,23 @@ N_HIST = 64
 DELAYED failure, 0.6 s, fit)."""
 H_T, H_P, H_V = 0, 1, 4
 
+N_WORK = 2 * N_ERR * N_ERR + 3 * 9 + 3 * N_ERR + 6 + 9
+"""Scratch of one window (`work`): F P and (F P) F^T, R, the F blocks, P H^T, H, K, a past
+state, three vectors; preallocated so that a window allocates nothing."""
+W_FP, W_OUT = 0, N_ERR * N_ERR
+W_R = 2 * N_ERR * N_ERR
+W_A, W_C = W_R + 9, W_R + 18
+W_PH, W_H, W_K = W_R + 27, W_R + 27 + N_ERR, W_R + 27 + 2 * N_ERR
+W_PAST = W_K + N_ERR
+W_VEC = W_PAST + 6
+
 ISA_P0, ISA_T0, ISA_LAPSE, ISA_EXPONENT = 101325.0, 288.15, 0.0065, 9.80665 * 0.0289644 / (8.31432 * 0.0065)
 """ISA troposphere (US Standard Atmosphere 1976): sea-level pressure [Pa] and temperature [K],
 lapse rate [K/m], g0 M / (R L)."""
 
 
-def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(x, P, st, hist) of a filter that has not initialised (the first window aligns it)."""
+def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(x, P, st, hist, work) of a filter that has not initialised (the first window aligns it)."""
     x = np.zeros(N_X)
     x[X_Q] = 1.0
     P = np.zeros((N_ERR, N_ERR))
@@ -115,7 +125,7 @@ def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
         st[i] = -math.inf
     st[ST_K_LAST] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
-    return x, P, st, hist
+    return x, P, st, hist, np.zeros(N_WORK)
 
 
 # ----------------------------------------------------------------------------- rotations
@@ -181,13 +191,13 @@ def _wrap(a):
 
 # ----------------------------------------------------------------------------- prediction
 @numba.njit(cache=True)
-def predict(x, P, cfg, dtheta, dvel, dt):
+def predict(x, P, cfg, dtheta, dvel, dt, work):
     """One window: nominal state and covariance (module docstring), IMU delta angle `dtheta`
-    [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]."""
+    [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]; `work` (N_WORK) scratch."""
     g = cfg[C_G]
     tx, ty, tz = dtheta[0] - x[X_BG] * dt, dtheta[1] - x[X_BG + 1] * dt, dtheta[2] - x[X_BG + 2] * dt
     ux, uy, uz = dvel[0] - x[X_BA] * dt, dvel[1] - x[X_BA + 1] * dt, dvel[2] - x[X_BA + 2] * dt
-    R = np.empty((3, 3))
+    R = work[W_R:W_R + 9].reshape((3, 3))
     _rot(x[X_Q:X_Q + 4], R)
     for i in range(3):
         dv = R[i, 0] * ux + R[i, 1] * uy + R[i, 2] * uz + (g * dt if i == 2 else 0.0)
@@ -196,14 +206,16 @@ def predict(x, P, cfg, dtheta, dvel, dt):
         x[X_P + i] += (v_old + x[X_V + i]) * 0.5 * dt
     _rotate_by(x, tx, ty, tz)
     # F's blocks (F = I + G): A = -R [u]x (dv/dtheta), B = -R dt (dv/db_a), C = -[t]x (dtheta/dtheta)
-    A = np.empty((3, 3))
+    A = work[W_A:W_A + 9].reshape((3, 3))
     for i in range(3):
         A[i, 0] = -(R[i, 1] * uz - R[i, 2] * uy)
         A[i, 1] = -(R[i, 2] * ux - R[i, 0] * uz)
         A[i, 2] = -(R[i, 0] * uy - R[i, 1] * ux)
-    C = np.zeros((3, 3))
+    C = work[W_C:W_C + 9].reshape((3, 3))
+    C[0, 0] = C[1, 1] = C[2, 2] = 0.0
     C[0, 1], C[0, 2], C[1, 0], C[1, 2], C[2, 0], C[2, 1] = tz, -ty, -tz, tx, ty, -tx
-    FP = P.copy()  # F P, row by row (G is sparse: rows of p, v and theta)
+    FP = work[W_FP:W_FP + N_ERR * N_ERR].reshape((N_ERR, N_ERR))  # F P, row by row (G is sparse: rows of p, v, theta)
+    FP[:, :] = P
     for j in range(N_ERR):
         for i in range(3):
             FP[E_P + i, j] += dt * P[E_V + i, j]
@@ -214,7 +226,8 @@ def predict(x, P, cfg, dtheta, dvel, dt):
                 c += C[i, m] * P[E_TH + m, j]
             FP[E_V + i, j] += s
             FP[E_TH + i, j] += c - dt * P[E_BG + i, j]
-    out = FP.copy()  # (F P) F^T, column by column
+    out = work[W_OUT:W_OUT + N_ERR * N_ERR].reshape((N_ERR, N_ERR))  # (F P) F^T, column by column
+    out[:, :] = FP
     for i in range(N_ERR):
         for j in range(3):
             out[i, E_P + j] += dt * FP[i, E_V + j]
@@ -258,17 +271,23 @@ def _inject(x, hist, st, dx):
 
 
 @numba.njit(cache=True)
-def _fuse(x, P, hist, st, H, nu, r):
+def _fuse(x, P, hist, st, H, nu, r, work):
     """One scalar measurement: innovation nu, row H (15), noise variance r; returns S."""
-    PH = np.zeros(N_ERR)
+    PH = work[W_PH:W_PH + N_ERR]
+    K = work[W_K:W_K + N_ERR]
     S = r
     for i in range(N_ERR):
+        s = 0.0
         for j in range(N_ERR):
-            PH[i] += P[i, j] * H[j]
+            s += P[i, j] * H[j]
+        PH[i] = s
     for i in range(N_ERR):
         S += H[i] * PH[i]
-    K = PH / S
-    _inject(x, hist, st, K * nu)
+    for i in range(N_ERR):
+        K[i] = PH[i] / S * nu
+    _inject(x, hist, st, K)
+    for i in range(N_ERR):
+        K[i] = PH[i] / S
     for i in range(N_ERR):
         for j in range(N_ERR):
             P[i, j] -= K[i] * PH[j]
@@ -318,10 +337,10 @@ def _reset_block(P, e0, n, var):
 
 
 @numba.njit(cache=True)
-def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now):
+def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     """GNSS position z_p [m] and velocity z_v [m/s] (NED) valid at t_meas [s]: delayed fusion
     against the state then, EKF2's checks; a reset when horizontal aiding had stopped."""
-    past = np.empty(6)
+    past = work[W_PAST:W_PAST + 6]
     if not _past(hist, st, t_meas, past):
         return
     r_p = cfg[C_GPS_P_NOISE] ** 2
@@ -340,7 +359,7 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now):
         st[ST_RESETS_POS] += 1
         st[ST_REJ_GPS_POS] = st[ST_REJ_GPS_VEL] = 0.0
         return
-    H = np.zeros(N_ERR)
+    H = work[W_H:W_H + N_ERR]
     # the checks first: every component against the state at t_meas
     ratio_pos = 0.0
     for i in range(2):
@@ -365,31 +384,31 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now):
             _past(hist, st, t_meas, past)  # the ring carries the corrections so far
             H[:] = 0.0
             H[E_V + i] = 1.0
-            _fuse(x, P, hist, st, H, z_v[i] - past[3 + i], r_v)
+            _fuse(x, P, hist, st, H, z_v[i] - past[3 + i], r_v, work)
         st[ST_T_VEL] = t_now
     if ratio_pos <= 1.0:
         for i in range(2):
             _past(hist, st, t_meas, past)
             H[:] = 0.0
             H[E_P + i] = 1.0
-            _fuse(x, P, hist, st, H, z_p[i] - past[i], r_p)
+            _fuse(x, P, hist, st, H, z_p[i] - past[i], r_p, work)
         st[ST_T_HPOS] = t_now
     if ratio_hgt <= 1.0:
         _past(hist, st, t_meas, past)
         H[:] = 0.0
         H[E_P + 2] = 1.0
-        _fuse(x, P, hist, st, H, z_p[2] - past[2], r_pd)
+        _fuse(x, P, hist, st, H, z_p[2] - past[2], r_pd, work)
         st[ST_T_VPOS] = t_now
     if ratio_pos <= 1.0 or ratio_vel <= 1.0:
         st[ST_T_GNSS] = t_now
 
 
 @numba.njit(cache=True)
-def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at):
+def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work):
     """A height measurement z_d [m] (down, NED) valid at t_meas [s], noise variance r [m^2]:
     EKF2's check with `gate` (ratio written to st[ratio_at]); a reset when no height was
     fused for EKF2_NOAID_TOUT. Returns True if fused (or reset)."""
-    past = np.empty(6)
+    past = work[W_PAST:W_PAST + 6]
     if not _past(hist, st, t_meas, past):
         return False
     nu = z_d - past[2]
@@ -406,15 +425,16 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at):
     st[ratio_at] = ratio
     if ratio > 1.0:
         return False
-    H = np.zeros(N_ERR)
+    H = work[W_H:W_H + N_ERR]
+    H[:] = 0.0
     H[E_P + 2] = 1.0
-    _fuse(x, P, hist, st, H, nu, r)
+    _fuse(x, P, hist, st, H, nu, r, work)
     st[ST_T_VPOS] = t_now
     return True
 
 
 @numba.njit(cache=True)
-def fuse_heading(x, P, cfg, st, hist, m_frd, t_now):
+def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
     """The magnetometer's heading: the field m_frd [gauss] (FRD) levelled with the estimated
     roll and pitch, yaw = declination - atan2(m_y, m_x) (NED); H = dyaw/dtheta of the 321 yaw
     atan2(R10, R00). A reset when no heading was fused for EKF2_NOAID_TOUT."""
@@ -435,10 +455,11 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now):
         st[ST_RESETS_YAW] += 1
         st[ST_REJ_MAG] = 0.0
         return
-    R = np.empty((3, 3))
+    R = work[W_R:W_R + 9].reshape((3, 3))
     _rot(x[X_Q:X_Q + 4], R)
     den = R[0, 0] * R[0, 0] + R[1, 0] * R[1, 0]
-    H = np.zeros(N_ERR)
+    H = work[W_H:W_H + N_ERR]
+    H[:] = 0.0
     H[E_TH + 1] = (R[1, 0] * R[0, 2] - R[0, 0] * R[1, 2]) / den
     H[E_TH + 2] = (R[0, 0] * R[1, 1] - R[1, 0] * R[0, 1]) / den
     S = r + H[E_TH + 1] ** 2 * P[E_TH + 1, E_TH + 1] + H[E_TH + 2] ** 2 * P[E_TH + 2, E_TH + 2] \
@@ -450,7 +471,7 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now):
         st[ST_REJ_MAG] = 1.0
         return
     st[ST_REJ_MAG] = 0.0
-    _fuse(x, P, hist, st, H, nu, r)
+    _fuse(x, P, hist, st, H, nu, r, work)
     st[ST_T_HDG] = t_now
 
 
@@ -501,7 +522,7 @@ def _align(x, P, cfg, st, raw):
 
 
 @numba.njit(cache=True)
-def ekf_window(x, P, cfg, st, hist, raw, k):
+def ekf_window(x, P, cfg, st, hist, work, raw, k):
     """The filter after the IMU window that ends with step k (raw: the SENSORS of step k,
     `quadwire.signals.RAW_SENSOR_FIELDS`, core frame): predict, then fuse what is new
     (heading, baro height, GNSS). A k that is not the end of a window, or not after the last
@@ -521,7 +542,7 @@ def ekf_window(x, P, cfg, st, hist, raw, k):
     dvel, ok_a = _imu(raw, st, sig.R_DT_VEL, sig.R_DVEL, ST_FSP, dt)
     st[ST_IMU_GAP] = 0.0 if ok_g and ok_a else 1.0
     if dt > 0.0:
-        predict(x, P, cfg, dtheta, dvel, dt)
+        predict(x, P, cfg, dtheta, dvel, dt, work)
     st[ST_T] = t_now
     st[ST_WINDOWS] += 1
     head = int(st[ST_HIST_HEAD])
@@ -534,9 +555,9 @@ def ekf_window(x, P, cfg, st, hist, raw, k):
     t_mag = raw[sig.R_T_MAG]
     if valid & sig.VALID_MAG and t_mag > st[ST_T_MAG_SEEN]:
         st[ST_T_MAG_SEEN] = t_mag
-        m = np.empty(3)
+        m = work[W_VEC:W_VEC + 3]
         m[0], m[1], m[2] = flu_to_frd(raw[sig.R_MAG], raw[sig.R_MAG + 1], raw[sig.R_MAG + 2])
-        fuse_heading(x, P, cfg, st, hist, m, t_now)
+        fuse_heading(x, P, cfg, st, hist, m, t_now, work)
     t_baro = raw[sig.R_T_BARO]
     if valid & sig.VALID_BARO and t_baro > st[ST_T_BARO_SEEN]:
         st[ST_T_BARO_SEEN] = t_baro
@@ -546,7 +567,7 @@ def ekf_window(x, P, cfg, st, hist, raw, k):
             st[ST_HAVE_BARO_REF] = 1.0
         if cfg[C_HGT_REF] == 0.0:
             fused = fuse_height(x, P, cfg, st, hist, -(h - st[ST_BARO_REF]), t_baro, t_now,
-                                cfg[C_BARO_NOISE] ** 2, cfg[C_BARO_GATE], ST_RATIO_HGT)
+                                cfg[C_BARO_NOISE] ** 2, cfg[C_BARO_GATE], ST_RATIO_HGT, work)
             st[ST_REJ_BARO] = 0.0 if fused else 1.0
             if fused:
                 st[ST_T_BARO] = t_now
@@ -557,9 +578,9 @@ def ekf_window(x, P, cfg, st, hist, raw, k):
                 and raw[sig.R_EPH] <= cfg[C_REQ_EPH])
         st[ST_REJ_GPS_QUALITY] = 0.0 if good else 1.0
         if good:
-            zp = np.empty(3)
-            zv = np.empty(3)
+            zp = work[W_VEC + 3:W_VEC + 6]
+            zv = work[W_VEC + 6:W_VEC + 9]
             zp[0], zp[1], zp[2] = enu_to_ned(raw[sig.R_GNSS_POS], raw[sig.R_GNSS_POS + 1], raw[sig.R_GNSS_POS + 2])
             zv[0], zv[1], zv[2] = enu_to_ned(raw[sig.R_GNSS_VEL], raw[sig.R_GNSS_VEL + 1], raw[sig.R_GNSS_VEL + 2])
-            fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now)
+            fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now, work)
     return True

@@ -77,8 +77,8 @@ class NavigationEkf:
     def __init__(self, config: EkfConfig = EkfConfig()):
         self.config = config
         self.cfg = config.array()
-        self.x, self.P, self.st, self.hist = ekf.new_arrays(self.cfg)
-        self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.st, self.hist,
+        self.x, self.P, self.st, self.hist, self._work = ekf.new_arrays(self.cfg)
+        self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.st, self.hist, self._work,
                              then=(np.zeros(len(RAW_SENSOR_FIELDS)), 0))
 
     def reconfigure(self, config: EkfConfig) -> None:
