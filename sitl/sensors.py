@@ -17,7 +17,10 @@ IMU (1 kHz)
     (sigma a third of the IIM-42653 data-sheet offsets, +-0.5 deg/s and +-20 mg) plus a random
     walk b_{k+1} = b_k + sigma_walk sqrt(Ts) w_k, with sigma_walk from PX4's EKF2 bias process
     noise defaults (EKF2_GYR_B_NOISE 1e-3 rad/s^2, EKF2_ACC_B_NOISE 3e-3 m/s^3) divided by 10
-    (EKF2 tunes them conservatively high).
+    (EKF2 tunes them conservatively high). The IMU window (PX4's vehicle_imu): delta angle and
+    delta velocity, the readings summed times Ts over the samples since the window began
+    (windows of `quadwire.signals.IMU_INTEG_STEPS` steps, k % 10 == 0 starts one), with their
+    dt: what the autopilot's EKF predicts with at 100 Hz although it takes one SENSORS a boundary.
 magnetometer (100 Hz)
     the fixed Earth field (NED 0.21, 0.015, 0.43 gauss, as the autopilot's messages assume)
     rotated into the body, white noise 1e-4 gauss (x500_base/model.sdf, after the IIS2MDC).

@@ -222,3 +222,27 @@ def test_a_failure_from_a_later_time():
     assert int(rows[499, sig.R_VALID]) & sig.VALID_BARO and not int(rows[500, sig.R_VALID]) & sig.VALID_BARO
     assert model.failure(U.BARO) == F.OFF
     assert int(rows[-1, sig.R_VALID]) & sig.VALID_ACCEL
+
+
+def test_the_imu_window_integrates_every_sample_of_its_ten_steps():
+    """dang / dvel are the gyro / accelerometer readings summed times Ts since the window began
+    (k % IMU_INTEG_STEPS == 0), dt counts the samples; a gyro OFF adds nothing to its window."""
+    m = SensorModel(SensorConfig(), seed=2)
+    x = np.zeros(12)
+    x[9] = 0.3  # a roll rate
+    gyro, acc = [], []
+    for k in range(20):
+        raw = m.update(x, k)
+        gyro.append(raw[sig.R_GYRO:sig.R_GYRO + 3].copy())
+        acc.append(raw[sig.R_ACCEL:sig.R_ACCEL + 3].copy())
+        if k == 14:
+            np.testing.assert_allclose(raw[sig.R_DANG:sig.R_DANG + 3], np.sum(gyro[10:15], axis=0) * 1e-3, rtol=1e-12)
+            assert raw[sig.R_DT_ANG] == pytest.approx(5e-3)
+    np.testing.assert_allclose(raw[sig.R_DANG:sig.R_DANG + 3], np.sum(gyro[10:20], axis=0) * 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(raw[sig.R_DVEL:sig.R_DVEL + 3], np.sum(acc[10:20], axis=0) * 1e-3, rtol=1e-12)
+    assert raw[sig.R_DT_ANG] == pytest.approx(0.010) and raw[sig.R_DT_VEL] == pytest.approx(0.010)
+    assert raw[sig.R_DANG] == pytest.approx(0.3 * 0.010, rel=0.05)
+    m.inject(U.GYRO, F.OFF, 20)
+    for k in range(20, 30):
+        raw = m.update(x, k)
+    assert raw[sig.R_DT_ANG] == 0.0 and raw[sig.R_DT_VEL] == pytest.approx(0.010)
