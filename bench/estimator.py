@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sensor_cost import _sim_round  # bench/: the one-process SITL's round, boundaries every 10 ms
 
 
 def accuracy(scenario: str) -> None:
@@ -86,14 +87,6 @@ def _ekf_round(stream) -> float:
     return (time.perf_counter() - t0) / len(stream)
 
 
-def _sim_round(sim, n: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(n // 10):
-        sim.run_steps(10)
-        sim.poll(0.0)
-    return (time.perf_counter() - t0) / n
-
-
 def _hovering(nav_src: int, sensors: bool):
     from autopilot.mavlink.dialect import mavlink2 as M
     from autopilot.parameters import ParameterRegistry
@@ -116,9 +109,10 @@ def cost(rounds: int, steps: int) -> None:
     stream = _stream(10.0)
     _ekf_round(stream)
     alone = [_ekf_round(stream) for _ in range(rounds)]
-    w = statistics.median(alone)
+    w, best = statistics.median(alone), min(alone)
     print(f"EKF window (compiled, predict + fusions due, {len(stream)} windows of a recorded stream): "
-          f"{w * 1e6:.2f} us a window (10 ms), {w * 1e5:.3f} us a 1 kHz step; median of {rounds} rounds")
+          f"{w * 1e6:.2f} us a window (10 ms), {w * 1e5:.3f} us a 1 kHz step; median of {rounds} rounds "
+          f"(fastest round {best * 1e6:.2f} us a window: the host's load shows in the median)")
     sims = {"sensors + EKF flown": _hovering(1, True), "sensors, QP_NAV_SRC 0": _hovering(0, True),
             "no sensors": _hovering(0, False)}
     times = {name: [] for name in sims}

@@ -206,7 +206,8 @@ ESTIMATOR_STATUS = _fixed("estimator_status", "uint64_t timestamp_sample", "floa
                           "uint8_t reset_count_quat")
 """The navigation EKF (PX4's estimator_status, the fields quadpilot fills): test ratios, 1-sigma
 accuracies [m], ESTIMATOR_STATUS's solution flags, EKF2's innovation-check bits, reset counts;
-at each boundary while the plant publishes sensors."""
+every 200 ms while the plant publishes sensors (PX4's logger interval)."""
+ESTIMATOR_STATUS_INTERVAL_US = 200_000
 
 PX4_TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, ACTUATOR_OUTPUTS,
               VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE_GROUNDTRUTH,
@@ -790,6 +791,8 @@ class FlightRecorder:
         """Rows pending, first row's time, last row's time [us], block span [us] (`_row_due`)."""
         self._status: tuple | None = None
         self._land: tuple | None = None
+        self._estimator_us = -10**18
+        """When estimator_status was last written [us]."""
 
     # -- 1 kHz -------------------------------------------------------------------------------
     def step(self, t_s: float, sample: np.ndarray, state: np.ndarray, command: np.ndarray,
@@ -926,13 +929,15 @@ class FlightRecorder:
     def navigation(self, t_s: float, validity, solution: tuple | None) -> None:
         """The navigation estimate at a boundary: vehicle_local_position's validity flags from
         now on (the position it logs is the sample's: the EKF's with QP_NAV_SRC 1), and an
-        estimator_status row (`autopilot.vehicle.navigation.Navigation.solution`; None: no EKF runs)."""
+        estimator_status row every ESTIMATOR_STATUS_INTERVAL_US
+        (`autopilot.vehicle.navigation.Navigation.solution`; None: no EKF runs)."""
         row = self._views["vehicle_local_position"][0]["row"]
         for f in ("xy_valid", "z_valid", "v_xy_valid", "v_z_valid"):
             row[f] = bool(getattr(validity, f))
-        if solution is not None:
+        us = self._us(t_s)
+        if solution is not None and us - self._estimator_us >= ESTIMATOR_STATUS_INTERVAL_US:
+            self._estimator_us = us
             flags, vel, pos, hgt, hdg, sh, sv, checks, r_pos, r_hgt, r_yaw = solution
-            us = self._us(t_s)
             self.writer.write(self._id["estimator_status"], us, us, vel, pos, hgt, hdg, sh, sv, flags & 0xFFFF,
                               checks, min(r_pos, 255), min(r_hgt, 255), min(r_yaw, 255))
 
