@@ -24,7 +24,7 @@ def test_sizes_are_the_documented_ones():
     assert wire.FAULT_SIZE == 96
     assert wire.STATUS_MIN_SIZE == 86
     assert wire.WAKE_SIZE == 24
-    assert wire.SENSORS_SIZE == 24 + 8 * 26 == 232
+    assert wire.SENSORS_SIZE == 24 + 8 * 34 == 296  # wire 6: the IMU window (dt_ang, dang, dt_vel, dvel)
     assert wire.SENSOR_FAULT_SIZE == 40
     assert wire.N_TRUTH == 18
     assert len(wire.encode_truth(1, 0, np.zeros((3, 18)))) == 32 + 3 * 144
@@ -34,7 +34,7 @@ def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
     version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
     assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
-    assert wire.WIRE_VERSION == 5
+    assert wire.WIRE_VERSION == 6
     # numba's cache of step_sync is keyed on that file only: a version bump must edit it too.
     from quadwire import step_sync
     assert step_sync.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
