@@ -1,6 +1,6 @@
 """The navigation EKF (`autopilot.estimation`): its accuracy in a shipped mission and its cost.
 
-    python bench/estimator.py                       # square mission, 9 rounds of cost
+    python bench/estimator.py                       # the ekf_square mission, 9 rounds of cost
     python bench/estimator.py --scenario takeoff_hover_land --rounds 5 --skip-cost
 
 1. Accuracy: the shipped scenario flown by the embedded backend (the one-process SITL, default
@@ -105,7 +105,28 @@ def _hovering(nav_src: int, sensors: bool):
     return sim
 
 
+def _reference_round(n: int = 20_000) -> float:
+    """A compiled call that reads a 15 x 15 array once (the host's speed, to read the others by)."""
+    import numba
+
+    @numba.njit
+    def touch(P):
+        s = 0.0
+        for i in range(15):
+            for j in range(15):
+                s += P[i, j]
+        return s
+    P = np.eye(15)
+    touch(P)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        touch(P)
+    return (time.perf_counter() - t0) / n
+
+
 def cost(rounds: int, steps: int) -> None:
+    ref = min(_reference_round() for _ in range(rounds))
+    print(f"host reference: a compiled call summing a 15 x 15 array {ref * 1e6:.2f} us (fastest of {rounds})")
     stream = _stream(10.0)
     _ekf_round(stream)
     alone = [_ekf_round(stream) for _ in range(rounds)]
@@ -129,7 +150,7 @@ def cost(rounds: int, steps: int) -> None:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", default="square")
+    p.add_argument("--scenario", default="ekf_square")
     p.add_argument("--rounds", type=int, default=9)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--skip-accuracy", action="store_true")
