@@ -17,7 +17,10 @@ IMU (1 kHz)
     (sigma a third of the IIM-42653 data-sheet offsets, +-0.5 deg/s and +-20 mg) plus a random
     walk b_{k+1} = b_k + sigma_walk sqrt(Ts) w_k, with sigma_walk from PX4's EKF2 bias process
     noise defaults (EKF2_GYR_B_NOISE 1e-3 rad/s^2, EKF2_ACC_B_NOISE 3e-3 m/s^3) divided by 10
-    (EKF2 tunes them conservatively high).
+    (EKF2 tunes them conservatively high). The IMU window (PX4's vehicle_imu): delta angle and
+    delta velocity, the readings summed times Ts over the samples since the window began
+    (windows of `quadwire.signals.IMU_INTEG_STEPS` steps, k % 10 == 0 starts one), with their
+    dt: what the autopilot's EKF predicts with at 100 Hz although it takes one SENSORS a boundary.
 magnetometer (100 Hz)
     the fixed Earth field (NED 0.21, 0.015, 0.43 gauss, as the autopilot's messages assume)
     rotated into the body, white noise 1e-4 gauss (x500_base/model.sdf, after the IIS2MDC).
@@ -47,7 +50,12 @@ import numpy as np
 
 from quadwire.compiled import bound
 from quadwire.signals import (
+    IMU_INTEG_STEPS,
     R_ACCEL,
+    R_DANG,
+    R_DT_ANG,
+    R_DT_VEL,
+    R_DVEL,
     R_EPH,
     R_EPV,
     R_FIX_TYPE,
@@ -207,7 +215,8 @@ _S_RING_TAIL = 42  # oldest pending ring slot
 _F_TYPE = 43  # 5: SensorFailure per unit
 _F_K0 = 48  # 5: step of the onset
 _M_RING = 53  # _GNSS_RING x 8: release step, t_meas, position ENU, velocity ENU
-_M_SIZE = _M_RING + 8 * _GNSS_RING
+_C_EVERY_INTEG = _M_RING + 8 * _GNSS_RING  # steps of an IMU integration window
+_M_SIZE = _C_EVERY_INTEG + 1
 
 OK, OFF, STUCK, GARBAGE, WRONG, SLOW, DELAYED, INTERMITTENT = (int(f) for f in SensorFailure)
 GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
@@ -330,7 +339,28 @@ def _imu(mem, out, noise, x, k, t, R):
         out[R_T_IMU] = t
     if _alive(mem, ACCEL, k):
         valid |= 2
+    _integrate(mem, out, k, Ts)
     return valid
+
+
+@numba.njit(cache=True)
+def _integrate(mem, out, k, Ts):
+    """The IMU window (PX4's vehicle_imu): gyro and accelerometer readings summed times Ts over
+    the samples delivered since the window began (k % IMU_INTEG_STEPS == 0 starts one); a
+    sensor that delivered none (OFF) leaves its dt at 0, a SLOW one integrates the samples it
+    gave (its dt says how long that is)."""
+    if k % int(mem[_C_EVERY_INTEG]) == 0:
+        out[R_DT_ANG] = out[R_DT_VEL] = 0.0
+        for i in range(3):
+            out[R_DANG + i] = out[R_DVEL + i] = 0.0
+    if _sampling(mem, GYRO, k, 1):
+        out[R_DT_ANG] += Ts
+        for i in range(3):
+            out[R_DANG + i] += out[R_GYRO + i] * Ts
+    if _sampling(mem, ACCEL, k, 1):
+        out[R_DT_VEL] += Ts
+        for i in range(3):
+            out[R_DVEL + i] += out[R_ACCEL + i] * Ts
 
 
 @numba.njit(cache=True)
@@ -468,8 +498,10 @@ class SensorModel:
         turn_on = self.rng.standard_normal(6)  # the first draws of the stream: the turn-on biases
         mem[_S_B_GYRO:_S_B_GYRO + 3] = c.gyro_bias * turn_on[:3]
         mem[_S_B_ACC:_S_B_ACC + 3] = c.accel_bias * turn_on[3:]
+        mem[_C_EVERY_INTEG] = IMU_INTEG_STEPS
         self.raw = np.full(len(RAW_SENSOR_FIELDS), np.nan)
         self.raw[R_VALID] = 0.0
+        self.raw[R_DT_ANG:R_DVEL + 3] = 0.0
         self._noise = np.empty((self.NOISE_BLOCK, N_NOISE))
         self._row = self.NOISE_BLOCK  # drawn at the first update
         self._pending: list[tuple[float, int, int]] = []

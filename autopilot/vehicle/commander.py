@@ -70,6 +70,9 @@ class Commander:
     def __init__(self, params, status, controller, navigator, offboard, failures, land_detector, quad):
         self.params = params
         self.status = status
+        self.estimator_checks = lambda t: []
+        """``checks(t) -> [reason]``: why the navigation estimate forbids arming at time t [s]
+        (`Navigation.prearm_failures`, set by the vehicle)."""
         self.controller = controller
         self.navigator = navigator
         self.offboard = offboard
@@ -166,6 +169,7 @@ class Commander:
         estimate = self.failsafes.estimate.refusal(st.mode)   # PX4's mode checks
         if estimate:
             reasons.append(estimate)
+        reasons.extend(self.estimator_checks(t_sim))
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------

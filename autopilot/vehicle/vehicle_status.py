@@ -52,8 +52,9 @@ class VehicleStatus:
     sensors : SensorReadings
         The plant's raw sensors as last received (`SensorReadings.present` False: none).
     estimate_validity : EstimateValidity
-        What the navigation estimate is good for, set by `Vehicle.poll` every boundary (the
-        estimator's, or `estimate_validity.from_sensor_health` without one); the commander's
+        What the navigation estimate is good for, set by `Vehicle.poll` every boundary: the
+        EKF's flags (`autopilot.vehicle.navigation.Navigation.boundary`) when the vehicle flies
+        on it (QP_NAV_SRC 1), else `estimate_validity.from_sensor_health`; the commander's
         failsafes and pre-arm checks read it.
     """
 
@@ -72,7 +73,8 @@ class VehicleStatus:
 
     @property
     def position(self) -> tuple[float, float, float]:
-        """Measured position (core frame) [m]; the origin before the first sample."""
+        """Position flown on (core frame) [m]: the sample's, the EKF's estimate with QP_NAV_SRC 1;
+        the origin before the first sample."""
         s = self.sample
         return (0.0, 0.0, 0.0) if s is None else (float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
 
