@@ -78,6 +78,8 @@ class ParamSpec:
     description: str
     type: str = REAL32
     exact: bool = False
+    values: tuple | None = None
+    """The values offered within [min, max] (None: all); another is refused, naming them."""
 
     def __post_init__(self):
         if not self.name or len(self.name) > NAME_MAX_LEN:
@@ -86,6 +88,8 @@ class ParamSpec:
             raise ValueError(f"{self.name}: type must be REAL32 or INT32")
         if not (self.min <= self.default <= self.max):
             raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+        if self.values is not None and self.default not in self.values:
+            raise ValueError(f"{self.name}: default {self.default} not one of {self.values}")
 
 
 class SetStatus(Enum):
@@ -155,9 +159,9 @@ _DECLARED: list[ParamSpec] = []
 
 
 def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-             type: str = REAL32, exact: bool = False) -> Param:
+             type: str = REAL32, exact: bool = False, values: tuple | None = None) -> Param:
     """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
-    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact)
+    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact, values)
     _DECLARED.append(spec)
     return Param(spec)
 
@@ -230,6 +234,22 @@ QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",
                       "Highest altitude above home of a mission item or target")
 RTL_RETURN_ALT = _declare("RTL_RETURN_ALT", 10.0, 0.0, 500.0, "m",
                           "Lowest altitude above home for the return leg of RTL")
+# -- geofence and rally points (issue 20): PX4's navigator geofence (GF_*) and RTL destination ---
+# `autopilot.vehicle.geofence`, `autopilot.vehicle.rally_points`; MAVLINK.md "Geofence and rally".
+GF_ACTION = _declare("GF_ACTION", 2, 0, 5, "",
+                     "Geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land (PX4's)", INT32)
+GF_MAX_HOR_DIST = _declare("GF_MAX_HOR_DIST", 0.0, 0.0, 10_000.0, "m",
+                           "Geofence: largest horizontal distance from home (0: no limit)")
+GF_MAX_VER_DIST = _declare("GF_MAX_VER_DIST", 0.0, 0.0, 10_000.0, "m",
+                           "Geofence: largest height above home (0: no limit)")
+GF_PREDICT = _declare("GF_PREDICT", 0, 0, 1, "",
+                      "Geofence breach on 0 the position, 1 the point a brake now would stop at (PX4's pre-emptive "
+                      "trigger; hold stops inside)", INT32)
+RTL_TYPE = _declare("RTL_TYPE", 0, 0, 6, "",
+                    "Return destination: 0, 3, 6 the closest of home and the rally points; 1, 5 the closest rally "
+                    "point (home if none); 2, 4 (mission paths) not offered", INT32, values=(0, 1, 3, 5, 6))
+RTL_LAND_DELAY = _fixed("RTL_LAND_DELAY", 0.0, "s", "lands on arrival at the destination (no loiter first)", REAL32)
+# -- end geofence and rally points
 COM_DISARM_LAND = _declare("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s",
                            "Disarm this long after landing (0: never automatically)")
 COM_DISARM_PRFLT = _declare("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s",
@@ -272,7 +292,6 @@ FD_ACT_EN = _fixed("FD_ACT_EN", 0, "", "no ESC telemetry to detect a motor failu
                    "beyond rotor authority)")
 MPC_XY_P = _fixed("MPC_XY_P", 0.95, "1/s", "the position loop is eq. (12), gains QP_POS_P / QP_POS_I with QP_GAINS 1",
                   REAL32)
-RTL_TYPE = _fixed("RTL_TYPE", 0, "", "return straight to home (no rally points, no mission landing)")
 RTL_APPR_FORCE = _fixed("RTL_APPR_FORCE", 0, "", "no rally-point approaches")
 MIS_TKO_LAND_REQ = _fixed("MIS_TKO_LAND_REQ", 0, "", "no mission take-off / landing requirement")
 
@@ -457,6 +476,8 @@ class ParameterRegistry:
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
+        if spec.values is not None and coerced not in spec.values:
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i], f"{name}: {value:g} not offered ({spec.description})")
         self._values[i] = coerced
         for listener in self._listeners:
             listener(name, coerced)

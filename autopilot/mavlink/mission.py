@@ -98,18 +98,20 @@ class MissionItem:
         alt = self.z + home_alt if self.frame in RELATIVE_ALT_FRAMES else self.z
         return origin.to_local(self.x * 1e-7, self.y * 1e-7, alt)
 
-    def to_int_message(self, target_system: int, target_component: int, current: int):
+    def to_int_message(self, target_system: int, target_component: int, current: int,
+                       mission_type: int = M.MAV_MISSION_TYPE_MISSION):
         return M.MAVLink_mission_item_int_message(
             target_system, target_component, self.seq, self.frame, self.command, current,
             self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
-            self.z, M.MAV_MISSION_TYPE_MISSION)
+            self.z, mission_type)
 
-    def to_float_message(self, target_system: int, target_component: int, current: int):
+    def to_float_message(self, target_system: int, target_component: int, current: int,
+                         mission_type: int = M.MAV_MISSION_TYPE_MISSION):
         scale = {M.MAV_FRAME_LOCAL_NED: 1e-4, M.MAV_FRAME_MISSION: 1.0}.get(self.frame, 1e-7)
         return M.MAVLink_mission_item_message(
             target_system, target_component, self.seq, self.frame, self.command, current,
             self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x * scale, self.y * scale, self.z, M.MAV_MISSION_TYPE_MISSION)
+            self.x * scale, self.y * scale, self.z, mission_type)
 
 
 class ItemError(Exception):
@@ -274,7 +276,7 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
 
 
 class MissionTransfer:
-    """Upload and download state machine for the mission (mission_type MISSION only).
+    """Upload and download state machine of one mission type (mission, fence or rally points).
 
     Parameters
     ----------
@@ -286,12 +288,21 @@ class MissionTransfer:
         count of 0 or MISSION_CLEAR_ALL). Called before the final MISSION_ACK is returned.
     current : callable
         ``current()`` -> index of the current item (for the download's `current` flag).
+    mission_type : int
+        The MAV_MISSION_TYPE this transfer carries; messages of another type are not its own
+        (`handle` returns None), except MISSION_CLEAR_ALL of MAV_MISSION_TYPE_ALL.
+    validate_all : callable, optional
+        ``validate_all(items)`` raising ItemError for a complete upload the vehicle refuses as
+        a whole (a fence that leaves home out); called before `on_complete`.
     """
 
-    def __init__(self, validate: Callable, on_complete: Callable, current: Callable[[], int]):
+    def __init__(self, validate: Callable, on_complete: Callable, current: Callable[[], int],
+                 mission_type: int = M.MAV_MISSION_TYPE_MISSION, validate_all: Callable | None = None):
         self.validate = validate
         self.on_complete = on_complete
         self.current = current
+        self.mission_type = mission_type
+        self.validate_all = validate_all
         self.items: tuple[MissionItem, ...] = ()
         self._upload: list[MissionItem] | None = None
         self._warnings: list[str] = []
@@ -307,34 +318,30 @@ class MissionTransfer:
     def uploading(self) -> bool:
         return self._upload is not None
 
-    def _ack(self, partner, result: int, mission_type: int = M.MAV_MISSION_TYPE_MISSION):
-        return M.MAVLink_mission_ack_message(partner[0], partner[1], result, mission_type)
+    def _ack(self, partner, result: int, mission_type: int | None = None):
+        mt = self.mission_type if mission_type is None else mission_type
+        return M.MAVLink_mission_ack_message(partner[0], partner[1], result, mt)
 
     def _request(self, seq: int):
         if self._use_int:
-            return M.MAVLink_mission_request_int_message(*self._partner, seq, M.MAV_MISSION_TYPE_MISSION)
-        return M.MAVLink_mission_request_message(*self._partner, seq, M.MAV_MISSION_TYPE_MISSION)
+            return M.MAVLink_mission_request_int_message(*self._partner, seq, self.mission_type)
+        return M.MAVLink_mission_request_message(*self._partner, seq, self.mission_type)
 
     def set_items(self, items) -> None:
         self.items = tuple(items)
 
+    def _refused(self, partner, err: ItemError) -> list:
+        self._upload = None
+        # MAV_MISSION_ERROR carries PX4's own sentence (a geofence refusal), sent as it is
+        text = err.reason if err.result == M.MAV_MISSION_ERROR else f"mission refused: {err.reason}"
+        return [self._ack(partner, err.result), statustext(M.MAV_SEVERITY_WARNING, text)]
+
     def handle(self, msg, t_sim: float, t_wall: float, link: int = 0) -> list | None:
-        """Replies to a mission message, or None if `msg` is not one this class handles."""
+        """Replies to a mission message of this transfer's type, or None if `msg` is not one
+        this transfer handles."""
         t = msg.get_type()
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
         mission_type = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
-        if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST") and mission_type in (M.MAV_MISSION_TYPE_FENCE,
-                                                                           M.MAV_MISSION_TYPE_RALLY):
-            # None stored: a download gets a count of 0 (PX4's answer when none is stored), an
-            # empty upload is accepted (nothing to store), a non-empty one is refused UNSUPPORTED
-            # at once (PX4 would store it; quadpilot has no fence or rally points to fly).
-            if t == "MISSION_REQUEST_LIST":
-                return [M.MAVLink_mission_count_message(partner[0], partner[1], 0, mission_type)]
-            result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-            return [self._ack(partner, result, mission_type)]
-        if t == "MISSION_CLEAR_ALL" and mission_type in (M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY):
-            # None stored, so nothing to clear: accepted, as PX4 answers (MAVSDK clear_geofence).
-            return [self._ack(partner, M.MAV_MISSION_ACCEPTED, mission_type)]
         if t == "MISSION_CLEAR_ALL" and mission_type == M.MAV_MISSION_TYPE_ALL:
             if self.uploading and partner != self._partner:
                 return [self._ack(partner, M.MAV_MISSION_DENIED, mission_type)]
@@ -342,10 +349,8 @@ class MissionTransfer:
             self.items = ()
             self.on_complete([])
             return [self._ack(partner, M.MAV_MISSION_ACCEPTED, mission_type)]
-        if t in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL") and \
-                mission_type != M.MAV_MISSION_TYPE_MISSION:
-            # Fence and rally are not supported: say so instead of pretending to store them.
-            return [self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mission_type)]
+        if mission_type != self.mission_type:
+            return None
         if t == "MISSION_COUNT":
             if self.uploading and partner != self._partner:
                 return [self._ack(partner, M.MAV_MISSION_DENIED)]
@@ -365,8 +370,6 @@ class MissionTransfer:
         if t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             if not self.uploading or partner != self._partner:
                 return []
-            if mission_type != M.MAV_MISSION_TYPE_MISSION:
-                return []
             if t == "MISSION_ITEM":
                 self._use_int = False  # answer a legacy client in its own dialect
             expected = len(self._upload)
@@ -378,9 +381,7 @@ class MissionTransfer:
                 item = item_from_message(msg)
                 warning = self.validate(item, self._count)
             except ItemError as err:
-                self._upload = None
-                return [self._ack(partner, err.result),
-                        statustext(M.MAV_SEVERITY_WARNING, f"mission refused: {err.reason}")]
+                return self._refused(partner, err)
             self._upload.append(item)
             if warning:
                 self._warnings.append(warning)
@@ -389,6 +390,11 @@ class MissionTransfer:
             if len(self._upload) < self._count:
                 return [self._request(len(self._upload))]
             items = tuple(self._upload)
+            if self.validate_all is not None:
+                try:
+                    self.validate_all(items)
+                except ItemError as err:
+                    return self._refused(partner, err)
             self._upload = None
             self.items = items
             self.on_complete(list(items))
@@ -396,17 +402,15 @@ class MissionTransfer:
                 [statustext(M.MAV_SEVERITY_WARNING, f"Warning: {w}") for w in self._warnings]
         if t == "MISSION_REQUEST_LIST":
             return [M.MAVLink_mission_count_message(partner[0], partner[1], len(self.items),
-                                                    M.MAV_MISSION_TYPE_MISSION)]
+                                                    self.mission_type)]
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if mission_type != M.MAV_MISSION_TYPE_MISSION:
-                return [self._ack(partner, M.MAV_MISSION_UNSUPPORTED, mission_type)]
             if not 0 <= msg.seq < len(self.items):
                 return [self._ack(partner, M.MAV_MISSION_INVALID_SEQUENCE)]
             item = self.items[msg.seq]
             cur = int(msg.seq == self.current())
             if t == "MISSION_REQUEST_INT":
-                return [item.to_int_message(partner[0], partner[1], cur)]
-            return [item.to_float_message(partner[0], partner[1], cur)]
+                return [item.to_int_message(partner[0], partner[1], cur, self.mission_type)]
+            return [item.to_float_message(partner[0], partner[1], cur, self.mission_type)]
         if t == "MISSION_CLEAR_ALL":
             if self.uploading and partner != self._partner:
                 # Another client's upload is in progress: refused, as a second MISSION_COUNT is

@@ -23,6 +23,7 @@ from autopilot.mavlink.dialect import (
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
+from autopilot.vehicle.geofence import CHECK_INTERVAL_S
 from autopilot.vehicle.land_detector import GROUND_HEIGHT
 from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
@@ -160,6 +161,8 @@ class Commander:
             reasons.append("no mission")
         if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
             reasons.append("no offboard setpoints")
+        if self.navigator.geofence.action != 0 and self.navigator.geofence.violation(st.position):
+            reasons.append("Geofence violation")   # PX4's arming check
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------
@@ -182,6 +185,7 @@ class Commander:
         self.failsafes.failure_detector.reset()
         self.failsafes.terminated = False
         self.land_detector.t_landed = None
+        self.navigator.geofence.reset()
         x, y, z = st.position
         st.home = (x, y, max(z, 0.0))
         st.text(M.MAV_SEVERITY_INFO, "Armed")
@@ -323,8 +327,43 @@ class Commander:
             self.offboard.update(t)
         elif mode in (Mode.POSCTL, Mode.ALTCTL):
             self.manual.update(t)
+        self._check_geofence(t)
         self._detect_landing(t)
         self._update_landed_state()
+
+    def _check_geofence(self, t: float) -> None:
+        """A new geofence breach in the air: PX4's STATUSTEXT, then GF_ACTION (1 warning only,
+        2 hold, 3 return, 4 flight termination, 5 land). Hold on a breach at the position
+        (GF_PREDICT 0) flies back to where the breach was seen (PX4 repositions there); on a
+        predicted one (GF_PREDICT 1) it brakes, stopping before the fence."""
+        st, nav = self.status, self.navigator
+        if self.terminated:
+            return
+        def predicted():
+            # where a brake would stop if it began at the next check (the breach must be seen
+            # one check early for the stop to stay inside)
+            return tuple(p + v * CHECK_INTERVAL_S for p, v in zip(nav.stop_point(t), st.velocity))
+        reason = nav.geofence.check(t, st.position, predicted)
+        if not reason:
+            return
+        action = nav.geofence.action
+        if action == 0:
+            return   # none: only SYS_STATUS's geofence bit says it
+        self.failsafes.failsafe_events.append("geofence_breach")
+        severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
+        st.text(severity, f"Geofence violation: {reason}")
+        if action == 2:
+            breach_point = st.position
+            self.enter(Mode.LOITER, t)
+            if not self.params.get_int(P.GF_PREDICT):
+                nav.fly_through([breach_point], t, "goto")
+        elif action == 3 and st.mode != Mode.RTL:
+            self.enter(Mode.RTL, t)
+        elif action == 4:
+            self.failsafes.terminate(t)
+            st.send(self.heartbeat())
+        elif action == 5 and st.mode != Mode.LAND:
+            self.enter(Mode.LAND, t)
 
     def _update_landed_state(self) -> None:
         """TAKEOFF and LANDING last only as long as their leg (PX4 reports them for an automatic

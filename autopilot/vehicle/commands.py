@@ -105,6 +105,8 @@ def global_to_core(v, lat, lon, alt, frame, t):
     elif not (alt != alt):
         return None, "altitude not finite"
     why = position_error((x, y, z), v.params)
+    if not why and v.navigator.geofence.violation((x, y, z)):
+        why = "Reposition is outside geofence"   # PX4's navigator refuses it too
     return ((x, y, z), "") if not why else (None, why)
 
 

@@ -406,7 +406,7 @@ class MessageBuilder:
         c = self.commander
         x, y, z = self.status.position
         p = self.navigator.params
-        breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX]
+        breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX] or bool(self.navigator.geofence.breached)
         readings, s = self.status.sensors, self.status.sample
         unhealthy = readings.unhealthy_bits(float(s[0])) if readings.present and s is not None else 0
         return sys_status_message(c.motor_failure or c.authority.saturated, c.sensor_lost, c.armable, breached,

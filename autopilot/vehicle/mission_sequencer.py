@@ -17,7 +17,7 @@ from autopilot import frames
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, MissionItem, MissionTransfer, validate_item
+from autopilot.mavlink.mission import RELATIVE_ALT_FRAMES, ItemError, MissionItem, MissionTransfer, validate_item
 from autopilot.vehicle.messages import mission_current_message
 
 __all__ = ["MissionSequencer", "item_yaw", "MIN_ALTITUDE"]
@@ -86,8 +86,14 @@ class MissionSequencer:
                                        st.mode, st.armed)
 
     def _validate_item(self, item: MissionItem, count: int | None = None) -> str:
-        return validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
-                             self.params[P.QP_ALT_MAX], count)
+        warning = validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
+                                self.params[P.QP_ALT_MAX], count)
+        if item.has_position or item.frame == M.MAV_FRAME_LOCAL_NED:
+            # PX4's feasibility check: every position of the mission inside the geofence
+            reason = self.nav.geofence.violation(item.position(self.status.origin, self.status.home_alt_amsl))
+            if reason:
+                raise ItemError(M.MAV_MISSION_ERROR, f"Geofence violation for waypoint {item.seq + 1}")
+        return warning
 
     def _on_new_mission(self, items) -> None:
         """A complete upload replaced the mission (atomic swap): the current item is the first

@@ -41,8 +41,10 @@ from autopilot.control.trajectories import (
     rest_to_rest_duration,
 )
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.geofence import Geofence
 from autopilot.vehicle.heading import Heading
 from autopilot.vehicle.mission_sequencer import MissionSequencer
+from autopilot.vehicle.rally_points import RallyPoints
 from quadwire.signals import S_PSI
 
 __all__ = ["Navigator", "Leg", "position_error", "cap_velocity", "stays_between", "SPEED_FACTOR",
@@ -165,6 +167,10 @@ class Navigator:
         self.velocity_target = (0.0, 0.0, 0.0)
         self.rtl_pending_land = False
         self.heading = Heading(params, status, controller)
+        self.geofence = Geofence(params, status)
+        self.rally = RallyPoints(params, status)
+        self.rtl_destination = -1
+        """The rally point the last RTL went to (-1: home)."""
         self.missions = MissionSequencer(params, status, self)
 
     # -- reference and legs ---------------------------------------------------------------------
@@ -482,10 +488,13 @@ class Navigator:
         self.status.landed_state = M.MAV_LANDED_STATE_LANDING
 
     def rtl(self, t: float) -> None:
-        """Climb to RTL_RETURN_ALT above home if lower, fly home, then land (`rtl_update`); the
-        geometry from where a brake now would stop."""
+        """Climb to RTL_RETURN_ALT above the destination if lower, fly there, then land
+        (`rtl_update`); the geometry from where a brake now would stop. The destination is home
+        or a rally point, by RTL_TYPE (`RallyPoints.destination`)."""
         x, y, z = self.stop_point(t)
-        hx, hy, hz = self.status.home
+        (hx, hy, hz), self.rtl_destination = self.rally.destination((x, y, z))
+        if self.rtl_destination >= 0:
+            self.status.text(M.MAV_SEVERITY_INFO, f"RTL: return to rally point {self.rtl_destination + 1}")
         alt = max(z, hz + self.params[P.RTL_RETURN_ALT])
         points = []
         if alt > z + 0.1:

@@ -198,7 +198,7 @@ class Vehicle:
         if t == "MISSION_SET_CURRENT":
             return self._set_current(msg.seq, t_sim)
         if t.startswith("MISSION_"):
-            return self.navigator.mission.handle(msg, t_sim, t_wall, link) or []
+            return self._mission_protocol(msg, t_sim, t_wall, link)
         if t == "MANUAL_CONTROL":
             if msg.target in (0, self.sysid):
                 self.commander.manual.on_manual_control(msg, t_sim, t_wall)
@@ -229,6 +229,29 @@ class Vehicle:
             if msg.get_type() == "PARAM_VALUE":
                 self.status.outbox.extend((k, msg) for k in links)
 
+    def _mission_protocol(self, msg, t_sim: float, t_wall: float, link: int) -> list:
+        """A mission-protocol message to the transfer of its mission type (mission, fence,
+        rally points); MISSION_CLEAR_ALL of MAV_MISSION_TYPE_ALL clears all three (one ACK).
+        Another type is answered MAV_MISSION_UNSUPPORTED."""
+        nav = self.navigator
+        transfers = (nav.mission, nav.geofence.transfer, nav.rally.transfer)
+        mission_type = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
+        if msg.get_type() == "MISSION_CLEAR_ALL" and mission_type == M.MAV_MISSION_TYPE_ALL:
+            if any(tr.uploading for tr in transfers):   # one denies for all: none is cleared
+                busy = next(tr for tr in transfers if tr.uploading)
+                return busy.handle(msg, t_sim, t_wall, link) or []
+            replies = [tr.handle(msg, t_sim, t_wall, link) for tr in transfers]
+            return replies[0] or []
+        for tr in transfers:
+            replies = tr.handle(msg, t_sim, t_wall, link)
+            if replies is not None:
+                return replies
+        if msg.get_type() in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL",
+                              "MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return [M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                  M.MAV_MISSION_UNSUPPORTED, mission_type)]
+        return []
+
     def _set_current(self, seq: int, t: float) -> list:
         if not self.navigator.missions.set_current(seq, t):
             return [statustext(M.MAV_SEVERITY_WARNING, f"mission item {seq} does not exist")]
@@ -247,7 +270,9 @@ class Vehicle:
         if status.armed:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()
-        out.extend(self.navigator.mission.poll(t_sim, t_wall))
+        nav = self.navigator
+        for transfer in (nav.mission, nav.geofence.transfer, nav.rally.transfer):
+            out.extend(transfer.poll(t_sim, t_wall))
         if self.log_transfer.busy:
             out.extend(self.log_transfer.poll())
         if self.ftp.busy:

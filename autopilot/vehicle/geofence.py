@@ -1,0 +1,219 @@
+"""The geofence (pure): the fence a ground station uploads, and when the vehicle breaches it.
+
+As PX4's navigator geofence (``geofence.cpp``, ``navigator_main.cpp`` geofence_breach_check):
+
+* The fence is MAV_MISSION_TYPE_FENCE items: inclusion and exclusion polygons (a run of
+  MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION items, param1 the vertex count) and
+  circles (MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION / _EXCLUSION, param1 the radius [m]), global frames.
+  A point is inside the fence when it is inside every inclusion shape and outside every
+  exclusion shape (PX4's ``isInsidePolygonOrCircle``); an empty fence holds every point.
+  GF_MAX_HOR_DIST and GF_MAX_VER_DIST (0: off) bound the distance from home and the height
+  above it.
+* A fence is checked whole when its upload ends: a polygon of fewer than 3 vertices, or whose
+  run is not param1 items long, is refused; so is a shape that leaves home out ("Geofence
+  invalid, doesn't contain Home position") or, in the air with GF_ACTION not 0, the vehicle
+  ("... doesn't contain current vehicle position"). PX4 drops such a shape with that message;
+  quadpilot refuses the upload with it (MAV_MISSION_ERROR), as an accepted fence that is not
+  flown would be worse.
+* Mission items outside the fence are refused at upload ("Geofence violation for waypoint N",
+  PX4's feasibility check).
+* Every 0.2 s of simulation time the position is checked (GF_PREDICT 0), or the point a brake
+  now would stop at (GF_PREDICT 1, PX4's pre-emptive trigger); a new breach is reported once
+  ("Geofence violation: <reason>", PX4's event) and its GF_ACTION is the commander's to fly.
+
+Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot import parameters as P
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.mission import GLOBAL_FRAMES, ItemError, MissionItem, MissionTransfer
+
+__all__ = ["FenceShape", "Geofence", "FENCE_COMMANDS", "CHECK_INTERVAL_S", "shapes_from_items",
+           "validate_fence_item"]
+
+POLYGON_COMMANDS = (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
+CIRCLE_COMMANDS = (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
+FENCE_COMMANDS = POLYGON_COMMANDS + CIRCLE_COMMANDS
+INCLUSION = (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
+CHECK_INTERVAL_S = 0.2
+"""How often the breach check runs [s of simulation time] (PX4's GEOFENCE_CHECK_INTERVAL_US)."""
+MAX_VERTICES = 500
+"""Largest vertex count of one polygon (the mission protocol's MAX_ITEMS)."""
+
+# PX4's geofence_violation_reason_t texts.
+DIST_TO_HOME = "maximum distance to Home exceeded"
+MAX_ALTITUDE = "maximum altitude exceeded"
+FENCE = "approaching or outside geofence"
+
+
+@dataclass(frozen=True)
+class FenceShape:
+    """One inclusion or exclusion area.
+
+    Attributes
+    ----------
+    command : int
+        The MAV_CMD_NAV_FENCE_* of its items.
+    points : tuple of (x, y)
+        Polygon vertices, or the circle's centre alone (core frame [m]).
+    radius : float
+        Circle radius [m] (0 for a polygon).
+    """
+
+    command: int
+    points: tuple
+    radius: float = 0.0
+
+    @property
+    def inclusion(self) -> bool:
+        return self.command in INCLUSION
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether (x, y) [m] is inside the area (even-odd rule for polygons, as PX4's PNPOLY)."""
+        if self.command in CIRCLE_COMMANDS:
+            cx, cy = self.points[0]
+            return math.hypot(x - cx, y - cy) < self.radius
+        inside = False
+        pts = self.points
+        j = len(pts) - 1
+        for i in range(len(pts)):
+            (xi, yi), (xj, yj) = pts[i], pts[j]
+            if (yi > y) != (yj > y) and x < (xj - xi) * (y - yi) / (yj - yi) + xi:
+                inside = not inside
+            j = i
+        return inside
+
+    def allows(self, x: float, y: float) -> bool:
+        """Inside an inclusion area, outside an exclusion area."""
+        return self.contains(x, y) == self.inclusion
+
+
+def validate_fence_item(item: MissionItem) -> str:
+    """One fence item on its own (the shapes are checked when the upload ends)."""
+    c, s = item.command, item.seq
+    if c not in FENCE_COMMANDS:
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"fence item {s}: command {c} unsupported")
+    if item.frame not in GLOBAL_FRAMES:
+        raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"fence item {s}: frame {item.frame} unsupported")
+    if not -900_000_000 <= item.x <= 900_000_000:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"fence item {s}: latitude {item.x * 1e-7} deg")
+    if not -1_800_000_000 <= item.y <= 1_800_000_000:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"fence item {s}: longitude {item.y * 1e-7} deg")
+    p1 = item.param1
+    if c in POLYGON_COMMANDS and not (math.isfinite(p1) and p1 == int(p1) and 3 <= p1 <= MAX_VERTICES):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"fence item {s}: polygon of {p1} vertices (at least 3)")
+    if c in CIRCLE_COMMANDS and not (math.isfinite(p1) and 0.0 < p1 <= 100_000.0):
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"fence item {s}: circle radius {p1} m")
+    return ""
+
+
+def shapes_from_items(items, origin) -> list[FenceShape]:
+    """The shapes of a complete fence upload; a polygon whose run of items is not param1 long
+    raises ItemError (MAV_MISSION_INVALID_PARAM1)."""
+    shapes = []
+    i = 0
+    while i < len(items):
+        item = items[i]
+        if item.command in CIRCLE_COMMANDS:
+            x, y, _ = origin.to_local(item.x * 1e-7, item.y * 1e-7, origin.alt_m)
+            shapes.append(FenceShape(item.command, ((x, y),), float(item.param1)))
+            i += 1
+            continue
+        n = int(item.param1)
+        run = items[i:i + n]
+        if len(run) < n or any(v.command != item.command or int(v.param1) != n for v in run):
+            raise ItemError(M.MAV_MISSION_INVALID_PARAM1,
+                            f"fence item {item.seq}: polygon of {n} vertices has {len(run)} items")
+        pts = tuple(origin.to_local(v.x * 1e-7, v.y * 1e-7, origin.alt_m)[:2] for v in run)
+        shapes.append(FenceShape(item.command, pts))
+        i += n
+    return shapes
+
+
+class Geofence:
+    """The stored fence, its limits and its breach state.
+
+    Parameters
+    ----------
+    params : ParameterRegistry
+    status : VehicleStatus
+
+    Attributes
+    ----------
+    transfer : MissionTransfer
+        The fence protocol (MAV_MISSION_TYPE_FENCE) and its accepted items.
+    shapes : list of FenceShape
+    breached : str
+        Why the last check found the vehicle outside ("" inside).
+    breaches : int
+        New breaches so far.
+    """
+
+    def __init__(self, params, status):
+        self.params = params
+        self.status = status
+        self.shapes: list[FenceShape] = []
+        self.breached = ""
+        self.breaches = 0
+        self._t_check: float | None = None
+        self._pending: list[FenceShape] = []
+        self.transfer = MissionTransfer(lambda item, count: validate_fence_item(item), self._on_fence,
+                                        lambda: -1, M.MAV_MISSION_TYPE_FENCE, self._validate_fence)
+
+    @property
+    def action(self) -> int:
+        return self.params.get_int(P.GF_ACTION)
+
+    def _validate_fence(self, items) -> None:
+        """The whole fence: shapes well formed, home (and, in the air, the vehicle) inside."""
+        shapes = shapes_from_items(items, self.status.origin)
+        hx, hy, _ = self.status.home
+        if not all(s.allows(hx, hy) for s in shapes):
+            raise ItemError(M.MAV_MISSION_ERROR, "Geofence invalid, doesn't contain Home position")
+        x, y, _ = self.status.position
+        if self.status.flying and self.action != 0 and not all(s.allows(x, y) for s in shapes):
+            raise ItemError(M.MAV_MISSION_ERROR, "Geofence invalid, doesn't contain current vehicle position")
+        self._pending = shapes
+
+    def _on_fence(self, items) -> None:
+        self.shapes = self._pending if items else []
+        self._pending = []
+
+    def violation(self, p) -> str:
+        """Why the point `p` (core frame [m]) is outside the fence ("" inside): GF_MAX_HOR_DIST,
+        GF_MAX_VER_DIST from home, the shapes (PX4's order)."""
+        x, y, z = p
+        hx, hy, hz = self.status.home
+        hor, ver = self.params[P.GF_MAX_HOR_DIST], self.params[P.GF_MAX_VER_DIST]
+        if hor > 0.0 and math.hypot(x - hx, y - hy) >= hor:
+            return DIST_TO_HOME
+        if ver > 0.0 and z - hz >= ver:
+            return MAX_ALTITUDE
+        if not all(s.allows(x, y) for s in self.shapes):
+            return FENCE
+        return ""
+
+    def check(self, t: float, position, stop_point) -> str:
+        """The breach check, every CHECK_INTERVAL_S [s]: the position (GF_PREDICT 0) or
+        ``stop_point()`` (1) [m], where a brake now would stop. Returns the reason of a new breach ("" none: inside, or outside
+        since an earlier check)."""
+        if self._t_check is not None and t - self._t_check < CHECK_INTERVAL_S - 1e-9:
+            return ""
+        self._t_check = t
+        test = stop_point() if self.params.get_int(P.GF_PREDICT) else position
+        reason = self.violation(test)
+        new = reason and not self.breached
+        self.breached = reason
+        if new:
+            self.breaches += 1
+            return reason
+        return ""
+
+    def reset(self) -> None:
+        """A new flight: no breach latched."""
+        self.breached = ""
+        self._t_check = None
