@@ -143,8 +143,11 @@ def test_bad_mission_items_and_targets_are_refused_and_the_vehicle_keeps_flying(
             assert gcs.recv("MISSION_COUNT").count == 1
             gcs.mav.mission_request_int_send(1, 1, 0, 0)
             assert gcs.recv("MISSION_ITEM_INT").x == 20000
-            # Fence is not supported: a clear refusal.
+            # A fence item of a command quadpilot does not fly (a breach return point): a clear refusal.
             gcs.mav.mission_count_send(1, 1, 1, M.MAV_MISSION_TYPE_FENCE)
+            assert gcs.recv("MISSION_REQUEST_INT").mission_type == M.MAV_MISSION_TYPE_FENCE
+            gcs.mav.mission_item_int_send(1, 1, 0, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_RETURN_POINT, 0, 0,
+                                          0, 0, 0, 0, 473977420, 85455940, 0.0, M.MAV_MISSION_TYPE_FENCE)
             ack = gcs.recv("MISSION_ACK")
             assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == M.MAV_MISSION_TYPE_FENCE
             # Commands with bad targets.

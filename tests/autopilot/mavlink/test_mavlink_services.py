@@ -99,14 +99,16 @@ def test_statustext_from_a_command_is_chunked_on_the_wire():
 
 
 @pytest.mark.parametrize("mission_type", [M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY])
-def test_fence_and_rally_lists_are_empty(mission_type):
+def test_fence_and_rally_lists_start_empty(mission_type):
+    """None stored at boot (count 0); an upload asks for its items in its own mission type
+    (the fence and rally protocols: tests/autopilot/vehicle/test_geofence.py)."""
     d = Driver()
     (count,) = d.send(M.MAVLink_mission_request_list_message(1, 1, mission_type))
     assert count.get_type() == "MISSION_COUNT" and count.count == 0 and count.mission_type == mission_type
     (ack,) = d.send(M.MAVLink_mission_count_message(1, 1, 0, mission_type))
     assert ack.type == M.MAV_MISSION_ACCEPTED and ack.mission_type == mission_type
-    (ack,) = d.send(M.MAVLink_mission_count_message(1, 1, 3, mission_type))
-    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mission_type
+    (req,) = d.send(M.MAVLink_mission_count_message(1, 1, 3, mission_type))
+    assert req.get_type() == "MISSION_REQUEST_INT" and req.seq == 0 and req.mission_type == mission_type
 
 
 def test_protocol_version_over_udp():
