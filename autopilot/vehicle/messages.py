@@ -176,7 +176,8 @@ def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fe
                        control_failure: bool = False, logging: bool | None = None, sensors_unhealthy: int = 0):
     """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
     (present, enabled, healthy: no battery model, a full pack), the geofence (the navigator's
-    MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them) and,
+    MIS_DIST_MAX / QP_ALT_MAX limits and the uploaded fence: present and enabled, unhealthy while
+    outside them) and,
     on a control failure the process shell reports (a stall the plant cut the thrust for, a
     non-finite controller output), rate control, attitude stabilisation and motor outputs
     unhealthy; with a flight logger (`logging` not None) the logging bit, unhealthy while the
