@@ -477,7 +477,8 @@ class ParameterRegistry:
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
         if spec.values is not None and coerced not in spec.values:
-            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i], f"{name}: {value:g} not offered ({spec.description})")
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name}: {value:g} not offered ({spec.description})")
         self._values[i] = coerced
         for listener in self._listeners:
             listener(name, coerced)

@@ -1,4 +1,5 @@
-"""Mission items and the mission transfer protocol (upload, download, clear, set current).
+"""Mission items and the mission transfer protocol (upload, download, clear, set current), one
+:class:`MissionTransfer` per mission type (the mission, the geofence, the rally points).
 
 Items are stored as the integer form of MISSION_ITEM_INT (global frames: degrees x 1e7 in x/y;
 MAV_FRAME_LOCAL_NED: metres x 1e4 in x/y, z in metres), whichever message brought them
@@ -21,7 +22,7 @@ from autopilot.frames import GeodeticOrigin, ned_to_enu
 from autopilot.mavlink.command_params import INT32_UNSET, MISSION_SLOTS, first_unused_slot_set
 from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, LinkTimer, mavlink2, statustext
 
-__all__ = ["MissionItem", "validate_item", "MissionTransfer", "ItemError", "GLOBAL_FRAMES",
+__all__ = ["MissionItem", "validate_item", "check_lat_lon", "MissionTransfer", "ItemError", "GLOBAL_FRAMES",
            "RELATIVE_ALT_FRAMES", "SUPPORTED_COMMANDS", "DO_COMMANDS", "MAX_ITEMS"]
 
 M = mavlink2
@@ -191,6 +192,14 @@ def _validate_do_item(item: MissionItem, count: int | None) -> None:
             raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"item {s}: delay {p1} s (0-3600; no time of day)")
 
 
+def check_lat_lon(item: MissionItem, what: str = "item") -> None:
+    """Latitude and longitude of a global-frame item within [-90, 90] and [-180, 180] deg."""
+    if not -900_000_000 <= item.x <= 900_000_000:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"{what} {item.seq}: latitude {item.x * 1e-7} deg")
+    if not -1_800_000_000 <= item.y <= 1_800_000_000:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"{what} {item.seq}: longitude {item.y * 1e-7} deg")
+
+
 def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
                   max_distance: float, max_altitude: float, count: int | None = None) -> str:
     """Refuse an item the vehicle cannot fly, with the MAV_MISSION_RESULT naming the field.
@@ -253,10 +262,7 @@ def validate_item(item: MissionItem, origin: GeodeticOrigin, home_alt: float,
     if c == M.MAV_CMD_NAV_WAYPOINT and math.isfinite(p2) and p2 < 0.0:
         raise ItemError(M.MAV_MISSION_INVALID_PARAM2, f"item {s}: acceptance radius {p2} m")
     if item.frame in GLOBAL_FRAMES:
-        if not -900_000_000 <= item.x <= 900_000_000:
-            raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"item {s}: latitude {item.x * 1e-7} deg")
-        if not -1_800_000_000 <= item.y <= 1_800_000_000:
-            raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"item {s}: longitude {item.y * 1e-7} deg")
+        check_lat_lon(item)
     if not math.isfinite(item.z):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"item {s}: altitude not finite")
     if item.frame == M.MAV_FRAME_LOCAL_NED or item.has_position:

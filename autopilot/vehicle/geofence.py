@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.mavlink.mission import GLOBAL_FRAMES, ItemError, MissionItem, MissionTransfer
+from autopilot.mavlink.mission import GLOBAL_FRAMES, ItemError, MissionItem, MissionTransfer, check_lat_lon
 
 __all__ = ["FenceShape", "Geofence", "FENCE_COMMANDS", "CHECK_INTERVAL_S", "shapes_from_items",
            "validate_fence_item"]
@@ -99,10 +99,7 @@ def validate_fence_item(item: MissionItem) -> str:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"fence item {s}: command {c} unsupported")
     if item.frame not in GLOBAL_FRAMES:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"fence item {s}: frame {item.frame} unsupported")
-    if not -900_000_000 <= item.x <= 900_000_000:
-        raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"fence item {s}: latitude {item.x * 1e-7} deg")
-    if not -1_800_000_000 <= item.y <= 1_800_000_000:
-        raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"fence item {s}: longitude {item.y * 1e-7} deg")
+    check_lat_lon(item, "fence item")
     p1 = item.param1
     if c in POLYGON_COMMANDS and not (math.isfinite(p1) and p1 == int(p1) and 3 <= p1 <= MAX_VERTICES):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"fence item {s}: polygon of {p1} vertices (at least 3)")
@@ -199,8 +196,8 @@ class Geofence:
 
     def check(self, t: float, position, stop_point) -> str:
         """The breach check, every CHECK_INTERVAL_S [s]: the position (GF_PREDICT 0) or
-        ``stop_point()`` (1) [m], where a brake now would stop. Returns the reason of a new breach ("" none: inside, or outside
-        since an earlier check)."""
+        ``stop_point()`` (1) [m], where a brake would stop. Returns the reason of a new breach
+        ("" none: inside, or outside since an earlier check)."""
         if self._t_check is not None and t - self._t_check < CHECK_INTERVAL_S - 1e-9:
             return ""
         self._t_check = t

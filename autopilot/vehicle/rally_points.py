@@ -16,7 +16,14 @@ import math
 
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.mavlink.mission import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, ItemError, MissionItem, MissionTransfer
+from autopilot.mavlink.mission import (
+    GLOBAL_FRAMES,
+    RELATIVE_ALT_FRAMES,
+    ItemError,
+    MissionItem,
+    MissionTransfer,
+    check_lat_lon,
+)
 
 __all__ = ["RallyPoints", "validate_rally_item"]
 
@@ -31,10 +38,7 @@ def validate_rally_item(item: MissionItem, origin, max_distance: float) -> str:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED, f"rally item {s}: command {c} unsupported (no approaches)")
     if item.frame not in GLOBAL_FRAMES:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"rally item {s}: frame {item.frame} unsupported")
-    if not -900_000_000 <= item.x <= 900_000_000:
-        raise ItemError(M.MAV_MISSION_INVALID_PARAM5_X, f"rally item {s}: latitude {item.x * 1e-7} deg")
-    if not -1_800_000_000 <= item.y <= 1_800_000_000:
-        raise ItemError(M.MAV_MISSION_INVALID_PARAM6_Y, f"rally item {s}: longitude {item.y * 1e-7} deg")
+    check_lat_lon(item, "rally item")
     if not math.isfinite(item.z):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM7, f"rally item {s}: altitude not finite")
     x, y, _ = origin.to_local(item.x * 1e-7, item.y * 1e-7, origin.alt_m)

@@ -234,7 +234,6 @@ def test_breach_return_and_land():
     assert math.hypot(*d.vehicle.position[:2]) < 1.0
     d = _fly_at_fence(5)
     d.run_until(lambda: d.vehicle.status.mode == Mode.LAND, 30)
-    north = _north(d)
     d.run_until(lambda: not d.vehicle.armed, 60)
     assert 20.0 < _north(d) < 36.0 and "Landing detected" in _said(d)   # braked, landed short of the goal
 
