@@ -248,7 +248,11 @@ class Offboard:
                 if p[2] < 0.3 or not nav.start_flying(t):
                     return
             if new or nav.leg is None or max(abs(a - b) for a, b in zip(p, nav.leg.target)) > 0.01:
-                nav.fly_through([p], t, "offboard")
+                # as PX4's position controller flies a bare position set-point: at up to the
+                # velocity limits, not the mission cruise speed
+                prm = self.params
+                nav.fly_through([p], t, "offboard",
+                                speeds=(prm[P.MPC_XY_VEL_MAX], prm[P.MPC_Z_VEL_MAX_UP], prm[P.MPC_Z_VEL_MAX_DN]))
         elif self.acceleration is not None and self.status.flying:
             self.accel_targets.fly(t, self.acceleration, self.velocity, new)
             self._flown_velocity = (math.nan,) * 3

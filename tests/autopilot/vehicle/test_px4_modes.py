@@ -125,6 +125,20 @@ def test_offboard_velocity_down_descends_to_touchdown_and_disarms():
           f"landed {f.t_landed - f.t_touchdown:.2f} s later, disarmed {d.t - t_landed:.2f} s after that")
 
 
+def test_offboard_position_target_flies_at_the_velocity_limit():
+    """A bare position target 200 m north is flown as PX4's position controller does, at up to
+    MPC_XY_VEL_MAX (12 m/s), not the mission cruise speed (PX4's test_rtl_type_6_home_is_not_closest
+    goes 400 m in under 60 s)."""
+    f, d = _offboard_up(3.0, 6.0)
+    t0, vmax = d.t, [0.0]
+
+    def track():
+        vmax[0] = max(vmax[0], math.hypot(*d.vehicle.velocity[:2]))
+        return abs(d.vehicle.position[1] - 200.0) < 0.3
+    f.offboard(60.0, POSITION_ONLY, pos=(200.0, 0, -3.0), until=track)
+    assert 11.0 < vmax[0] <= 12.3 and d.t - t0 < 26.0   # 200 / 12 + the ramps
+
+
 def test_a_hover_low_over_the_ground_is_not_a_landing():
     f, d = _offboard_up(1.0, 4.0)
     f.offboard(6.0, POSITION_ONLY, pos=(0, 0, -0.2))   # down to 0.2 m, below GROUND_HEIGHT, and hover
