@@ -176,7 +176,8 @@ def sys_status_message(motor_failure: bool, sensor_lost: bool, armable: bool, fe
                        control_failure: bool = False, logging: bool | None = None, sensors_unhealthy: int = 0):
     """SYS_STATUS: sensor health, the pre-arm-check bit MAVSDK reads as is_armable, the battery
     (present, enabled, healthy: no battery model, a full pack), the geofence (the navigator's
-    MIS_DIST_MAX / QP_ALT_MAX limits: present and enabled, unhealthy while outside them) and,
+    MIS_DIST_MAX / QP_ALT_MAX limits and the uploaded fence: present and enabled, unhealthy while
+    outside them) and,
     on a control failure the process shell reports (a stall the plant cut the thrust for, a
     non-finite controller output), rate control, attitude stabilisation and motor outputs
     unhealthy; with a flight logger (`logging` not None) the logging bit, unhealthy while the
@@ -409,7 +410,7 @@ class MessageBuilder:
         c = self.commander
         x, y, z = self.status.position
         p = self.navigator.params
-        breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX]
+        breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX] or bool(self.navigator.geofence.breached)
         readings, s = self.status.sensors, self.status.sample
         unhealthy = readings.unhealthy_bits(float(s[0])) if readings.present and s is not None else 0
         v = self.status.estimate_validity
