@@ -87,7 +87,11 @@ def test_arming_is_refused_until_gnss_is_fused():
     assert "Preflight Fail: no position estimate (no GNSS)" in d.texts()
     assert not d.vehicle.armed
     d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OK, 0)
+    # The commander takes a regained position after COM_POS_FS_DELAY (1 s) valid, as PX4's
+    # position-loss hysteresis (autopilot.vehicle.estimate_failsafe): 0.5 s is too early.
     d.run(0.5)
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_DENIED
+    d.run(1.0)
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
 
 
@@ -101,7 +105,7 @@ def test_without_the_ekf_the_vehicle_flies_the_exact_state(params, sensors):
     hover(d, 3.0)
     assert not d.vehicle.navigation.active
     assert max(_estimate_error(d)) < 1e-4   # the exact state of the step (the plant moved on one step since)
-    assert d.vehicle.status.estimate_validity is PERFECT
+    assert d.vehicle.status.estimate_validity == PERFECT
     assert d.of_type("ESTIMATOR_STATUS")[-1].pos_horiz_accuracy == pytest.approx(0.8)
     if sensors:
         assert d.vehicle.navigation.ekf.initialised and d.vehicle.navigation.ekf.sigma_horizontal() < 0.5
