@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from autopilot.control.outer_loop import PAPER_GAINS
+from autopilot.control.gains import PAPER_GAINS
 
 __all__ = ["ParamSpec", "Param", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
            "NAME_MAX_LEN", "float32"]  # and one handle (Param) per parameter, named as the parameter
@@ -78,6 +78,8 @@ class ParamSpec:
     description: str
     type: str = REAL32
     exact: bool = False
+    values: tuple | None = None
+    """The values offered within [min, max] (None: all); another is refused, naming them."""
 
     def __post_init__(self):
         if not self.name or len(self.name) > NAME_MAX_LEN:
@@ -86,6 +88,8 @@ class ParamSpec:
             raise ValueError(f"{self.name}: type must be REAL32 or INT32")
         if not (self.min <= self.default <= self.max):
             raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+        if self.values is not None and self.default not in self.values:
+            raise ValueError(f"{self.name}: default {self.default} not one of {self.values}")
 
 
 class SetStatus(Enum):
@@ -155,9 +159,9 @@ _DECLARED: list[ParamSpec] = []
 
 
 def _declare(name: str, default: float, lo: float, hi: float, unit: str, description: str,
-             type: str = REAL32, exact: bool = False) -> Param:
+             type: str = REAL32, exact: bool = False, values: tuple | None = None) -> Param:
     """Declare a parameter (its place in PARAMETERS is the declaration's) and return its handle."""
-    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact)
+    spec = ParamSpec(name, default, lo, hi, unit, description, type, exact, values)
     _DECLARED.append(spec)
     return Param(spec)
 
@@ -231,6 +235,22 @@ QP_ALT_MAX = _declare("QP_ALT_MAX", 500.0, 1.0, 10_000.0, "m",
                       "Highest altitude above home of a mission item or target")
 RTL_RETURN_ALT = _declare("RTL_RETURN_ALT", 10.0, 0.0, 500.0, "m",
                           "Lowest altitude above home for the return leg of RTL")
+# -- geofence and rally points (issue 20): PX4's navigator geofence (GF_*) and RTL destination ---
+# `autopilot.vehicle.geofence`, `autopilot.vehicle.rally_points`; MAVLINK.md "Geofence and rally".
+GF_ACTION = _declare("GF_ACTION", 2, 0, 5, "",
+                     "Geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land (PX4's)", INT32)
+GF_MAX_HOR_DIST = _declare("GF_MAX_HOR_DIST", 0.0, 0.0, 10_000.0, "m",
+                           "Geofence: largest horizontal distance from home (0: no limit)")
+GF_MAX_VER_DIST = _declare("GF_MAX_VER_DIST", 0.0, 0.0, 10_000.0, "m",
+                           "Geofence: largest height above home (0: no limit)")
+GF_PREDICT = _declare("GF_PREDICT", 0, 0, 1, "",
+                      "Geofence breach on 0 the position, 1 the point a brake now would stop at (PX4's pre-emptive "
+                      "trigger; hold stops inside)", INT32)
+RTL_TYPE = _declare("RTL_TYPE", 0, 0, 6, "",
+                    "Return destination: 0, 3, 6 the closest of home and the rally points; 1, 5 the closest rally "
+                    "point (home if none); 2, 4 (mission paths) not offered", INT32, values=(0, 1, 3, 5, 6))
+RTL_LAND_DELAY = _fixed("RTL_LAND_DELAY", 0.0, "s", "lands on arrival at the destination (no loiter first)", REAL32)
+# -- end geofence and rally points
 COM_DISARM_LAND = _declare("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s",
                            "Disarm this long after landing (0: never automatically)")
 COM_DISARM_PRFLT = _declare("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s",
@@ -256,6 +276,14 @@ QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
 SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
                           "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
                           "DENIED, and MAVSDK reports DISABLED)", INT32)
+# -- failsafes on estimate loss (issue 21): PX4's commander and EKF2 names and meanings --------
+COM_POS_FS_DELAY = _declare("COM_POS_FS_DELAY", 1.0, 1.0, 100.0, "s",
+                            "Position (or height) estimate invalid this long: position-loss failsafe (PX4's "
+                            "activation delay)")
+COM_POSCTL_NAVL = _declare("COM_POSCTL_NAVL", 0, 0, 1, "",
+                           "Position lost in POSCTL: 0 altitude mode (if height valid), 1 land (descend without "
+                           "position); auto modes always land or descend", INT32)
+# EKF2_NOAID_TOUT and EKF2_HGT_REF: in the navigation estimator's block below.
 # -- PX4 parameters that PX4's MAVSDK tests and QGroundControl read or set (issue 20) ---------
 # Each one acts as in PX4, or is fixed at the one value that says what quadpilot does: a set to
 # any other value is refused with the current PARAM_VALUE and a STATUSTEXT naming the reason
@@ -264,7 +292,6 @@ COM_RCL_EXCEPT = _declare("COM_RCL_EXCEPT", 0, 0, 7, "",
                           "Modes where manual-control loss is ignored, bitmask: 1 mission, 2 hold, 4 offboard "
                           "(POSCTL/ALTCTL always act; RTL, land and take-off never do)", INT32)
 COM_RC_IN_MODE = _fixed("COM_RC_IN_MODE", 1, "", "MAVLink MANUAL_CONTROL only (no RC receiver)")
-EKF2_HGT_REF = _fixed("EKF2_HGT_REF", 1, "", "GNSS height (the estimator fuses the position fix, not the baro)")
 SENS_BAR_AUTOCAL = _fixed("SENS_BAR_AUTOCAL", 0, "", "no baro offset to calibrate against GNSS")
 MC_AIRMODE = _fixed("MC_AIRMODE", 0, "", "the allocation eq. (4) has no airmode")
 CA_FAILURE_MODE = _fixed("CA_FAILURE_MODE", 0, "", "eq. (4) is not re-allocated on a motor failure (the observer "
@@ -273,7 +300,6 @@ FD_ACT_EN = _fixed("FD_ACT_EN", 0, "", "no ESC telemetry to detect a motor failu
                    "beyond rotor authority)")
 MPC_XY_P = _fixed("MPC_XY_P", 0.95, "1/s", "the position loop is eq. (12), gains QP_POS_P / QP_POS_I with QP_GAINS 1",
                   REAL32)
-RTL_TYPE = _fixed("RTL_TYPE", 0, "", "return straight to home (no rally points, no mission landing)")
 RTL_APPR_FORCE = _fixed("RTL_APPR_FORCE", 0, "", "no rally-point approaches")
 MIS_TKO_LAND_REQ = _fixed("MIS_TKO_LAND_REQ", 0, "", "no mission take-off / landing requirement")
 
@@ -316,6 +342,36 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
+# -- navigation estimator (issue 21: autopilot.estimation, PX4 EKF2's names, defaults and units) --
+# What the outer loops fly on and the EKF's noises, gates and timeouts; read when the vehicle
+# starts and again at every boundary (a PARAM_SET acts from the next IMU window).
+QP_NAV_SRC = _declare("QP_NAV_SRC", 0, 0, 1, "",
+                      "Position and velocity the outer loops fly on: 0 the plant's exact ones (the paper's "
+                      "measurement), 1 the EKF on the raw sensors (needs a plant with sensors; else 0)", INT32)
+EKF2_HGT_REF = _declare("EKF2_HGT_REF", 0, 0, 1, "",
+                        "Height reference: 0 baro (GNSS height fused beside it), 1 GNSS (baro not fused); without "
+                        "the EKF, the other source is the fallback when the reference fails", INT32)
+EKF2_GYR_NOISE = _declare("EKF2_GYR_NOISE", 1.5e-2, 1e-4, 1.0, "rad/s", "Rate gyro noise for covariance prediction")
+EKF2_ACC_NOISE = _declare("EKF2_ACC_NOISE", 3.5e-1, 1e-2, 1.0, "m/s^2",
+                          "Accelerometer noise for covariance prediction")
+EKF2_GYR_B_NOISE = _declare("EKF2_GYR_B_NOISE", 1e-3, 0.0, 0.01, "rad/s^2", "Process noise of the gyro bias")
+EKF2_ACC_B_NOISE = _declare("EKF2_ACC_B_NOISE", 3e-3, 0.0, 0.01, "m/s^3", "Process noise of the accelerometer bias")
+EKF2_GPS_P_NOISE = _declare("EKF2_GPS_P_NOISE", 0.5, 0.01, 10.0, "m",
+                            "GNSS horizontal position noise (vertical: 1.5 times)")
+EKF2_GPS_V_NOISE = _declare("EKF2_GPS_V_NOISE", 0.3, 0.01, 5.0, "m/s", "GNSS velocity noise")
+EKF2_BARO_NOISE = _declare("EKF2_BARO_NOISE", 3.5, 0.01, 15.0, "m", "Barometric height noise")
+EKF2_HEAD_NOISE = _declare("EKF2_HEAD_NOISE", 0.3, 0.01, 1.0, "rad", "Magnetic heading noise")
+EKF2_GPS_P_GATE = _declare("EKF2_GPS_P_GATE", 5.0, 1.0, 10.0, "SD",
+                           "Gate of the GNSS position innovation check (standard deviations)")
+EKF2_GPS_V_GATE = _declare("EKF2_GPS_V_GATE", 5.0, 1.0, 10.0, "SD", "Gate of the GNSS velocity innovation check")
+EKF2_BARO_GATE = _declare("EKF2_BARO_GATE", 5.0, 1.0, 10.0, "SD", "Gate of the baro height innovation check")
+EKF2_HDG_GATE = _declare("EKF2_HDG_GATE", 2.6, 1.0, 10.0, "SD", "Gate of the magnetic heading innovation check")
+EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5.0, 0.5, 10.0, "s",
+                           "Dead reckoning this long without a fused position (height, heading) and it is invalid; "
+                           "the next measurement resets it")
+EKF2_REQ_EPH = _declare("EKF2_REQ_EPH", 3.0, 2.0, 100.0, "m", "Largest GNSS eph the EKF fuses")
+EKF2_REQ_NSATS = _declare("EKF2_REQ_NSATS", 6, 4, 12, "", "Fewest GNSS satellites the EKF fuses", INT32)
+# -- end navigation estimator
 # -- home (the local origin): in double precision (`exact`), as PX4 keeps home ----------------
 QP_HOME_LAT = _declare("QP_HOME_LAT", 47.397742, -90.0, 90.0, "deg", "Latitude of the local origin (home at boot)",
                        exact=True)
@@ -458,6 +514,9 @@ class ParameterRegistry:
         if not (lo <= coerced <= hi):
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}] {spec.unit}".rstrip())
+        if spec.values is not None and coerced not in spec.values:
+            return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
+                             f"{name}: {value:g} not offered ({spec.description})")
         self._values[i] = coerced
         for listener in self._listeners:
             listener(name, coerced)

@@ -89,8 +89,11 @@ class VehicleShell(FcShell):
     """
 
     def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
-                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, **kwargs):
+                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, warm_up=None, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
+        self._warm_up = warm_up
+        """Called once at the plant's handshake, before READY (`autopilot.shells.vehicle_warm_up`):
+        the links heartbeat from the start, the first-use work is done before the flight."""
         self.vehicle = vehicle
         self.endpoint = endpoint
         self.logger = logger
@@ -100,6 +103,11 @@ class VehicleShell(FcShell):
         self._take_sensors = self.inbox.forward(keys.sensors, wire.MsgType.SENSORS, SENSORS_CAPACITY)
         """The next SENSORS message waiting, or None: taken at every boundary (bounded ring:
         a burst drops the oldest)."""
+        self._sensors_held: collections.deque = collections.deque(maxlen=SENSORS_CAPACITY)
+        """SENSORS messages taken for a later boundary, oldest first: of step k or later at the
+        boundary before k, or drained by a tick between boundaries (`_sensors_in`)."""
+        self._sensors_now = False
+        """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
@@ -142,6 +150,7 @@ class VehicleShell(FcShell):
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
         self.publish_status(State.STARTING, "waiting for a plant")
+        self._paused_link()  # the first HEARTBEAT now, before a handshake's warm-up
         recv = self.inbox.recv
         put = self.pub_command.put
         step = self.vehicle.step
@@ -258,7 +267,8 @@ class VehicleShell(FcShell):
         if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
             self._alert_since = None
             self.vehicle.commander.shell_alert = False
-        if self.exit_code is None and time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S:
+        # Before the handshake the plant has not started: heartbeats at once, not PAUSED_AFTER_S later.
+        if self.exit_code is None and (self.run_id == 0 or time.perf_counter() - self._progress_wall >= PAUSED_AFTER_S):
             self._paused_link()
         elif self._paused_since is not None:
             paused_s = time.monotonic() - self._paused_since
@@ -330,9 +340,10 @@ class VehicleShell(FcShell):
         sockets), parameter lists go out PARAMS_PER_POLL values a boundary (`ParamListStreams`)."""
         vehicle, ep, log = self.vehicle, self.endpoint, self.logger
         now = time.monotonic()
+        cpu = time.thread_time()
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
-        self._take_sensor_messages()
+        self._take_sensor_messages(self.expected)
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -349,36 +360,53 @@ class VehicleShell(FcShell):
         if took > self.boundary_worst:
             self.boundary_worst = took
         if took > SLOW_BOUNDARY_S:
-            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll))
+            self._slow_boundary(t, took, (t_in - now, t_poll - t_in, end - t_poll), time.thread_time() - cpu)
         return rows
 
-    def _take_sensor_messages(self) -> None:
-        """The SENSORS messages waiting (at most SENSORS_CAPACITY): only the newest is checked
-        and handed to the vehicle (it keeps only the newest), not ten a boundary."""
-        take, newest = self._take_sensors, None
+    def _take_sensor_messages(self, k: int) -> None:
+        """The SENSORS messages waiting (at most SENSORS_CAPACITY) at the boundary before step
+        k: the newest of a step before k is checked and handed to the vehicle (it keeps only the
+        newest), as `gcs_tools.standalone` hands it the sensors of step k - 1; one of step k or
+        later (the plant publishes SENSORS(k) right after SAMPLE(k)) waits for the next
+        boundary, so the navigation EKF sees the same windows in both hosts."""
+        take, newest, held = self._take_sensors, None, self._sensors_held
         for _ in range(SENSORS_CAPACITY):
-            buf = take()
+            buf = held.popleft() if held else take()
             if buf is None:
+                break
+            if len(buf) >= wire.HEADER_SIZE and wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] >= k:
+                held.appendleft(buf)  # and all after it: checked when their boundary comes
                 break
             newest = buf
         if newest is not None:
-            self._route(newest, self.keys.sensors, True)
+            self._sensors_now = True
+            try:
+                self._route(newest, self.keys.sensors, True)
+            finally:
+                self._sensors_now = False
 
     def _sensors_in(self, buf) -> None:
-        """A SENSORS message of this run: its values to the vehicle (`SensorReadings.take`)."""
+        """A SENSORS message of this run: its values to the vehicle (`Vehicle.take_sensors`) at a
+        boundary; one a tick drained between boundaries waits for the next boundary (in order)."""
+        if not self._sensors_now:
+            self._sensors_held.append(buf)
+            return
         run, k, raw = wire.decode_sensors(buf)
         if run == self.run_id:
-            self.vehicle.status.sensors.take(k, raw)
+            self.vehicle.take_sensors(k, raw)
 
-    def _slow_boundary(self, t: float, took: float, parts: tuple) -> None:
+    def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
-        where its time went (MAVLink in, vehicle poll and replies out, the logger)."""
+        where its time went (MAVLink in, vehicle poll and replies out, the logger) and the CPU
+        time this thread spent in it (`cpu` [s]: far below the wall time, the process waited
+        for a CPU, as on a loaded host; close to it, the boundary's own work was slow)."""
         self.slow_boundaries += 1
         now = time.monotonic()
         if now - self._slow_said >= 5.0:
             self._slow_said = now
             self.say(f"slow boundary {took * 1e3:.1f} ms at t = {t:.2f} s (MAVLink in {parts[0] * 1e3:.1f}, "
-                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; {self.slow_boundaries} so far)")
+                     f"poll {parts[1] * 1e3:.1f}, logger {parts[2] * 1e3:.1f} ms; CPU {cpu * 1e3:.1f} ms; "
+                     f"{self.slow_boundaries} so far)")
 
     def _take_mavlink(self, t: float, now: float, paused: bool = False) -> None:
         """At most MAVLINK_PER_BOUNDARY incoming messages handled at simulation time t (wall
@@ -435,6 +463,9 @@ class VehicleShell(FcShell):
             self.say(f"fault to the plant: {what}")
 
     def _plant_offer(self, st: wire.Status) -> None:
+        if self._warm_up is not None:
+            warm_up, self._warm_up = self._warm_up, None
+            warm_up()
         scenario = st.mode == PlantMode.SCENARIO
         if scenario:
             what = st.text.partition(": ")[2] or "a scenario"

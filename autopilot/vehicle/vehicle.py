@@ -13,6 +13,8 @@
 * :mod:`autopilot.vehicle.messages`: HEARTBEAT, SYS_STATUS, ATTITUDE, GLOBAL_POSITION_INT, ...;
 * :mod:`autopilot.vehicle.controller_assembly`: the flight controller the parameters ask for;
 * :mod:`autopilot.vehicle.failure_injection`: injected faults, as requests for the plant;
+* :mod:`autopilot.vehicle.navigation`: the EKF of the raw sensors (`autopilot.estimation`) and
+  what the outer loops fly on (QP_NAV_SRC), its validity for the commander;
 * :mod:`autopilot.vehicle.vehicle_status`: the state they share (sample, armed, mode, home, ...).
 
 It owns no clock and no socket. The shell calls
@@ -22,6 +24,7 @@ It owns no clock and no socket. The shell calls
   boundaries; the replies go back on the link the message came from;
 * ``poll(t_sim, t_wall) -> [(link or None, msg)]`` every few ms of simulation time (10 ms is
   the design point): failsafes, navigation, and due telemetry (None: every link);
+* ``take_sensors(k, raw)`` with the newest raw sensors at each boundary, before ``poll``;
 * ``take_fault_requests()`` to forward injected faults to the plant.
 
 Times: ``t_sim`` is simulation time [s] (the sample clock), ``t_wall`` wall-clock time [s]
@@ -52,9 +55,11 @@ from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
+from autopilot.vehicle.estimate_validity import from_sensor_health
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
 from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
+from autopilot.vehicle.navigation import Navigation
 from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
@@ -105,6 +110,7 @@ class Vehicle:
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
         self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
+        self.navigation = Navigation(p, self.status, g=quad.g)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
         self.land_detector = LandDetector(p)
@@ -112,8 +118,9 @@ class Vehicle:
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
                                    self.failures, self.land_detector, quad)
+        self.commander.estimator_checks = self.navigation.prearm_failures
         self.messages = MessageBuilder(self.status, self.commander, self.navigator, self.controller,
-                                       quad, self.sysid)
+                                       quad, self.sysid, self.navigation)
         self.param_protocol = ParamProtocol(p)
         self.telemetry = TelemetryScheduler()
         self.link = 0
@@ -137,6 +144,8 @@ class Vehicle:
         idle) on the ground; either array is overwritten by later calls.
         """
         status = self.status
+        if self.navigation.active:
+            self.navigation.apply(sample)
         status.sample = sample
         if status.flying:
             return self.controller.fc.step(sample)
@@ -198,7 +207,7 @@ class Vehicle:
         if t == "MISSION_SET_CURRENT":
             return self._set_current(msg.seq, t_sim)
         if t.startswith("MISSION_"):
-            return self.navigator.mission.handle(msg, t_sim, t_wall, link) or []
+            return self._mission_protocol(msg, t_sim, t_wall, link)
         if t == "MANUAL_CONTROL":
             if msg.target in (0, self.sysid):
                 self.commander.manual.on_manual_control(msg, t_sim, t_wall)
@@ -220,14 +229,38 @@ class Vehicle:
         broadcasts a changed parameter after its reply (mavlink_parameters.cpp,
         send_untransmitted): a second GCS learns what the first one changed, and a client
         that watches a parameter (MAVSDK's Failure plugin and SYS_FAILURE_EN) sees it change
-        outside its own set request; the sender has its reply already (PX4 sends one PARAM_VALUE
-        a link: a second one, after a later set, reads as stale). Only a change is announced, as
-        PX4 (a refused or same-value set is answered to its sender alone: a second PARAM_VALUE with the old value makes
-        MAVSDK retry the refused set)."""
-        links = [k for k in self.telemetry.all_links() if k != link]   # the sender has its reply
+        outside its own set request (the sender's link too: MAVSDK completes its set request
+        with the reply and tells the plugins watching the parameter only of the broadcast, so
+        PX4's failure-injection tests see SYS_FAILURE_EN 1 only through it). Only a change is
+        announced, as PX4 (a refused or same-value set is answered to its sender alone: a
+        second PARAM_VALUE with the old value makes MAVSDK retry the refused set)."""
+        links = sorted(set(self.telemetry.all_links()) | {link})
         for msg in replies:
             if msg.get_type() == "PARAM_VALUE":
                 self.status.outbox.extend((k, msg) for k in links)
+
+    def _mission_protocol(self, msg, t_sim: float, t_wall: float, link: int) -> list:
+        """A mission-protocol message to the transfer of its mission type (mission, fence,
+        rally points); MISSION_CLEAR_ALL of MAV_MISSION_TYPE_ALL clears all three (one ACK).
+        Another type is answered MAV_MISSION_UNSUPPORTED."""
+        nav = self.navigator
+        transfers = (nav.mission, nav.geofence.transfer, nav.rally.transfer)
+        mission_type = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
+        if msg.get_type() == "MISSION_CLEAR_ALL" and mission_type == M.MAV_MISSION_TYPE_ALL:
+            if any(tr.uploading for tr in transfers):   # one denies for all: none is cleared
+                busy = next(tr for tr in transfers if tr.uploading)
+                return busy.handle(msg, t_sim, t_wall, link) or []
+            replies = [tr.handle(msg, t_sim, t_wall, link) for tr in transfers]
+            return replies[0] or []
+        for tr in transfers:
+            replies = tr.handle(msg, t_sim, t_wall, link)
+            if replies is not None:
+                return replies
+        if msg.get_type() in ("MISSION_COUNT", "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL",
+                              "MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return [M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                  M.MAV_MISSION_UNSUPPORTED, mission_type)]
+        return []
 
     def _set_current(self, seq: int, t: float) -> list:
         if not self.navigator.missions.set_current(seq, t):
@@ -242,12 +275,20 @@ class Vehicle:
         status = self.status
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
+        # What the estimate is good for: the one place it is set (the EKF's flags when the
+        # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.
+        if self.navigation.flies_on_ekf:
+            self.navigation.boundary(t_sim)
+        else:
+            status.estimate_validity = from_sensor_health(status.sensors, t_sim, self.params[P.EKF2_NOAID_TOUT])
         self.commander.failsafes.check(t_sim, t_wall)
         self.commander.check_authority(t_sim)
         if status.armed:
             self.commander.update(t_sim, dt)
         out = status.take_outbox()
-        out.extend(self.navigator.mission.poll(t_sim, t_wall))
+        nav = self.navigator
+        for transfer in (nav.mission, nav.geofence.transfer, nav.rally.transfer):
+            out.extend(transfer.poll(t_sim, t_wall))
         if self.log_transfer.busy:
             out.extend(self.log_transfer.poll())
         if self.ftp.busy:
@@ -258,6 +299,12 @@ class Vehicle:
             if msg is not None:
                 out.append((link, msg))
         return expand_statustexts(out, self._text_ids, pairs=True)
+
+    def take_sensors(self, k: int, raw) -> None:
+        """The plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`), the newest
+        at a boundary, from the shell (split and in one process alike: the boundary before step
+        k + 1 takes those of step k): kept, and fused by the navigation EKF."""
+        self.navigation.take(k, raw)
 
     def take_fault_requests(self) -> list[FaultRequest]:
         """Faults injected since the last call, for the shell to apply to the plant."""
