@@ -273,9 +273,9 @@ COM_OF_LOSS_T = _declare("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "Offboard set-poi
 COM_OBL_ACT = _declare("COM_OBL_ACT", 1, 0, 2, "", "Action on offboard loss: 0 land, 1 hold, 2 return", INT32)
 QP_SENS_LOSS_T = _declare("QP_SENS_LOSS_T", 0.1, 0.005, 10.0, "s",
                           "Sensor-sample loss timeout (simulation time); then land")
-SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 0, 0, 1, "",
-                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4's default 0: "
-                          "DENIED, and MAVSDK reports DISABLED)", INT32)
+SYS_FAILURE_EN = _declare("SYS_FAILURE_EN", 1, 0, 1, "",
+                          "Accept MAV_CMD_INJECT_FAILURE and the quadpilot fault command (PX4 SITL's default 1, "
+                          "set by its rcS; 0, the firmware's default: DENIED, and MAVSDK reports DISABLED)", INT32)
 # -- failsafes on estimate loss (issue 21): PX4's commander and EKF2 names and meanings --------
 COM_POS_FS_DELAY = _declare("COM_POS_FS_DELAY", 1.0, 1.0, 100.0, "s",
                             "Position (or height) estimate invalid this long: position-loss failsafe (PX4's "

@@ -129,9 +129,9 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     assert flying.sum() > 50 and np.median(rotors[:, flying]) == pytest.approx(hover, rel=0.05)
     u2 = ULog(str(ulg2))
     assert len(_topic(u2, "vehicle_status")["timestamp"]) >= 2
-    # SYS_FAILURE_EN: enable_failure_injection (PX4 default 0 since #20)
+    # enable_failure_injection sets SYS_FAILURE_EN 1, already its value (PX4 SITL's default): no change
     changed = [(name, value) for _t, name, value in u2.changed_parameters]
-    assert changed == [("COM_DL_LOSS_T", 20.0), ("SYS_FAILURE_EN", 1)]
+    assert changed == [("COM_DL_LOSS_T", 20.0)]
     fault = _topic(u2, "quadpilot_fault")  # the state at arming, then the injected motor fault
     assert fault["motor_efficiency[1]"].tolist() == [1.0, 0.5] and fault["thrust"].tolist() == [0.0, 0.0]
 

@@ -61,7 +61,7 @@ async def _px4_wire(api_port):
     await drone.telemetry.set_rate_actuator_output_status(20.0)
     aos = await first(drone.telemetry.actuator_output_status(), lambda a: len(a.actuator) >= 4, 10)
     out["outputs"] = (aos.active, list(aos.actuator[:4]))
-    # 3. SYS_FAILURE_EN 0 (default): MAVSDK reports DISABLED (its Failure plugin reads the
+    # 3. SYS_FAILURE_EN 0 (PX4 firmware's default; the test's vehicle starts with it): MAVSDK reports DISABLED (its Failure plugin reads the
     # parameter once, when it starts; the vehicle answers DENIED, as PX4). Set to 1 here, the
     # command is accepted (sent below on the GCS link).
     with pytest.raises(FailureError) as err:
@@ -72,7 +72,7 @@ async def _px4_wire(api_port):
 
 
 def test_mavsdk3_unknown_parameter_ground_truth_and_failure_gate():
-    with standalone(speed=2.0) as (_proc, gcs_port, api_port):
+    with standalone("--param", "SYS_FAILURE_EN=0", speed=2.0) as (_proc, gcs_port, api_port):
         gcs = GroundStation(gcs_port)
         try:
             gcs.connect(30)

@@ -65,7 +65,7 @@ def test_split_vehicle_flies_a_mission_over_mavlink(spawn, gcs_ports):
         t_start = time.monotonic()
         hb = gcs.connect(START_TIMEOUT)
         t_connect = time.monotonic() - t_start
-        gcs.enable_failure_injection()   # PX4's default SYS_FAILURE_EN is 0
+        gcs.enable_failure_injection()   # as PX4's failure tests do (already 1 by default, as PX4 SITL)
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 == 12 and hb.type == M.MAV_TYPE_QUADROTOR
         assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert _px4_main_sub(hb)[0] in range(1, 9)  # a PX4 main mode

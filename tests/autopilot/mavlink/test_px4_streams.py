@@ -122,11 +122,11 @@ def test_a_fixed_px4_parameter_refuses_another_value_with_its_reason():
 
 
 def test_failure_injection_is_denied_until_sys_failure_en_is_set():
-    d = Driver()
+    assert Driver().vehicle.params[P.SYS_FAILURE_EN] == 1   # PX4 SITL's default (its rcS sets it)
+    d = Driver(params={"SYS_FAILURE_EN": 0})               # PX4 firmware's default
     hover(d, 2.0)
     r = d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1)
     assert r[0].result == M.MAV_RESULT_DENIED and "SYS_FAILURE_EN" in " ".join(d.texts())
-    assert d.vehicle.params[P.SYS_FAILURE_EN] == 0   # PX4's default
     d.send(M.MAVLink_param_set_message(1, 1, b"SYS_FAILURE_EN", _int_bits(1), M.MAV_PARAM_TYPE_INT32))
     r = d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_SLOW, 1, 0.8)
     assert r[0].result == M.MAV_RESULT_ACCEPTED
