@@ -110,7 +110,7 @@ class GroundStation:
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def enable_failure_injection(self, timeout: float = 5.0):
-        """SYS_FAILURE_EN 1 (PX4 SITL's default; a test may have started the vehicle with 0), as PX4's failure tests set it; its PARAM_VALUE."""
+        """SYS_FAILURE_EN 1 (PX4 SITL's default; a test may start with 0), as PX4's tests set it; its PARAM_VALUE."""
         one = struct.unpack("<f", struct.pack("<i", 1))[0]  # INT32, bytewise
         self.mav.param_set_send(self.conn.target_system, 1, b"SYS_FAILURE_EN", one, M.MAV_PARAM_TYPE_INT32)
         m = self.recv("PARAM_VALUE", lambda m: m.param_id == "SYS_FAILURE_EN", timeout)
