@@ -61,7 +61,8 @@ async def _px4_wire(api_port):
     await drone.telemetry.set_rate_actuator_output_status(20.0)
     aos = await first(drone.telemetry.actuator_output_status(), lambda a: len(a.actuator) >= 4, 10)
     out["outputs"] = (aos.active, list(aos.actuator[:4]))
-    # 3. SYS_FAILURE_EN 0 (PX4 firmware's default; the test's vehicle starts with it): MAVSDK reports DISABLED (its Failure plugin reads the
+    # 3. SYS_FAILURE_EN 0 (PX4 firmware's default; this vehicle starts with it): MAVSDK reports
+    # DISABLED (its Failure plugin reads the
     # parameter once, when it starts; the vehicle answers DENIED, as PX4). Set to 1 here, the
     # command is accepted (sent below on the GCS link).
     with pytest.raises(FailureError) as err:
