@@ -26,8 +26,11 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "d2fb9fa6fb524b8a00f58e695ae88712cc6d13971dfebe29882ac12361967f9f"
-"""sha256 of the session's .tlog on main at 333bc9c (before the boundary work)."""
+REFERENCE_SHA256 = "1b7854e4bd9dadc52a06e9ea4ec5375af39e9b4c9d4d7499bc6ed60b07839608"
+"""sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
+which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
+(ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
+(SYS_STATUS's fence bit, new parameters) and SYS_FAILURE_EN 1 (session 8 merges)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
