@@ -1,32 +1,41 @@
-"""In-process real-time factor of the closed loop, both inner loops, one run.
+"""In-process real-time factor of the closed loop, both inner loops, both runners, one run.
 
     python bench/closed_loop.py [--scenario surveillance] [--repeat 3]
 
-Flies the scenario (65 s of simulated time for the paper's) with each controller and prints
-the real-time factor (simulated seconds per wall second), best of --repeat runs, after one
-warm-up flight that compiles the kernels. Targets on the 2-core CI machine: LMI >= 200x,
-EKF-LQR >= 40x. The last line gives the LMI/EKF-LQR speed ratio measured in this run.
+Flies the scenario (65 s of simulated time for the paper's) with each controller, once on the
+fused compiled loop (`gcs_tools.flight_loop`, what `simulate` runs) and once on the per-step
+runner (`simulate(..., fused=False)`, today's path before issue 23), and prints the real-time
+factor (simulated seconds per wall second, best of --repeat runs, after one warm-up flight that
+compiles or loads the kernels), the fused/per-step ratio and whether both logs are the same to
+the bit. Targets on the 2-core CI machine (issue 23): LMI >= 1,500x, EKF-LQR >= 800x on the
+fused loop. The first line gives the machine's load (the figures scale with it).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
+
+import numpy as np
 
 from gcs_tools.paper import retuned_gains
 from gcs_tools.paper_flights import load_scenario
 from gcs_tools.simulate import simulate
 
+TARGETS = {"lmi": 1500.0, "ekf_lqr": 800.0}
+LOG_ARRAYS = ("t", "state", "sample", "command", "setpoints", "wrench", "omega_d", "estimate")
 
-def flight_seconds(scenario, controller: str) -> float:
-    """Wall time of one flight with the shipped retuned gains and the scenario's fault."""
+
+def flight(scenario, controller: str, fused: bool):
+    """(wall time [s], log) of one flight with the shipped retuned gains and the scenario's fault."""
     fc = scenario.flight_controller(controller, gains=retuned_gains(scenario, controller))
     plant = scenario.plant(seed=0)
     t0 = time.perf_counter()
-    log = simulate(plant, fc, scenario.n_steps())
+    log = simulate(plant, fc, scenario.n_steps(), fused=fused)
     elapsed = time.perf_counter() - t0
     if log.diverged:
         raise RuntimeError(f"{controller} diverged in the benchmark flight: {log.divergence}")
-    return elapsed
+    return elapsed, log
 
 
 def main(argv=None) -> None:
@@ -35,15 +44,23 @@ def main(argv=None) -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     factors = {}
-    for controller, target in (("lmi", 200.0), ("ekf_lqr", 40.0)):
-        flight_seconds(scenario, controller)  # warm-up: numba kernels, design cache
-        best = min(flight_seconds(scenario, controller) for _ in range(args.repeat))
-        factors[controller] = scenario.duration / best
-        verdict = "meets" if factors[controller] >= target else "MISSES"
-        print(f"{controller:8s} {scenario.duration:.0f} s flight in {best:.3f} s: "
-              f"{factors[controller]:.0f}x real time ({verdict} the {target:.0f}x target)")
-    print(f"lmi/ekf_lqr speed ratio: {factors['lmi'] / factors['ekf_lqr']:.2f}")
+    for controller, target in TARGETS.items():
+        per = {}
+        logs = {}
+        for fused in (True, False):
+            flight(scenario, controller, fused)  # warm-up: numba kernels, design cache
+            runs = [flight(scenario, controller, fused) for _ in range(args.repeat)]
+            per[fused] = scenario.duration / min(t for t, _ in runs)
+            logs[fused] = runs[0][1]
+        same = all(np.array_equal(getattr(logs[True], a), getattr(logs[False], a)) for a in LOG_ARRAYS)
+        factors[controller] = per[True]
+        verdict = "meets" if per[True] >= target else "MISSES"
+        print(f"{controller:8s} {scenario.duration:.0f} s flight: fused {per[True]:6.0f}x real time ({verdict} the "
+              f"{target:.0f}x target), per-step {per[False]:4.0f}x, fused/per-step {per[True] / per[False]:.2f}, "
+              f"logs {'bit-identical' if same else 'DIFFER'}")
+    print(f"lmi/ekf_lqr speed ratio (fused): {factors['lmi'] / factors['ekf_lqr']:.2f}")
 
 
 if __name__ == "__main__":

@@ -12,10 +12,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from autopilot.control.flight_controller import FlightController
+from gcs_tools import flight_loop
+from gcs_tools.flight_loop import WRENCH_AT, record_row
 from quadwire.log_row import (
     FLIGHT_WIDTH,
     ROW_COMMAND,
@@ -26,7 +27,7 @@ from quadwire.log_row import (
     ROW_WRENCH,
 )
 from sitl.ground import ground_contact
-from sitl.plant import MEM_OMEGA_D, MEM_STATE, Plant, bounds_status, describe_divergence
+from sitl.plant import Plant, describe_divergence
 
 
 @dataclass
@@ -55,6 +56,8 @@ class FlightLog:
         True if the flight left the bounds (or went non-finite) and was stopped.
     divergence : str
         Why and when, empty if it did not diverge.
+    runner : str
+        "fused" (`gcs_tools.flight_loop`) or "per-step (why)" (`Runner`), see `simulate`.
     """
 
     t: np.ndarray
@@ -67,6 +70,7 @@ class FlightLog:
     estimate: np.ndarray
     diverged: bool = False
     divergence: str = ""
+    runner: str = ""
 
     @property
     def n(self) -> int:
@@ -144,60 +148,26 @@ class Runner:
         return n, 0
 
 
-# Columns of the one array `simulate` records a step into (FlightLog's arrays are views of it): the
-# in-process prefix of the one step-row layout (`quadwire.log_row`; its time column is left unset,
-# FlightLog.t is k Ts). One array keeps the recording kernel's call to a few arguments (numba's
-# dispatch costs ~50 ns an argument).
-
-
-# numba's cache (cache=True) checks only the file a kernel is defined in: the kernels here
-# compile in sitl.plant's MEM_* layout and its _plant_step, so a change of those (the
-# environment block, issue 21) must touch this file, or its cached kernels go stale.
-@numba.njit(cache=True)
-def _record(k, plant_memory, wrench_at, sample, command, setpoints, rows):
-    """Copy step k into row k (columns ROW_*): the plant's state (of `Plant.memory`), the sample,
-    the command and the set-points; and into row k - 1 the wrench (at plant_memory[wrench_at:])
-    and omega_d that acted in step k - 1 (known only once the plant has stepped). Return the
-    state's `bounds_status`."""
-    if k > 0:
-        for i in range(4):
-            rows[k - 1, ROW_WRENCH + i] = plant_memory[wrench_at + i]
-        rows[k - 1, ROW_OMEGA_D] = plant_memory[MEM_OMEGA_D]
-    for i in range(12):
-        rows[k, ROW_STATE + i] = plant_memory[MEM_STATE + i]
-    for i in range(10):
-        rows[k, ROW_SAMPLE + i] = sample[i]
-    for i in range(4):
-        rows[k, ROW_COMMAND + i] = command[i]
-    for i in range(9):
-        rows[k, ROW_SETPOINTS + i] = setpoints[i]
-    return bounds_status(plant_memory[MEM_STATE:MEM_STATE + 12])
-
-
-def simulate(plant: Plant, controller: FlightController, n_steps: int) -> FlightLog:
-    """Step plant and controller together for n_steps of Ts (with `Runner`).
+def simulate(plant: Plant, controller: FlightController, n_steps: int, fused: bool = True) -> FlightLog:
+    """Step plant and controller together for n_steps of Ts.
 
     Each step: the plant measures (step k), the controller answers, the plant applies the
     answer and integrates to k+1; the log row k holds the state before the command acts.
     A flight that diverges stops early with `diverged` set; its log holds the steps up to
     and including the one that left the bounds.
+
+    The steps run in the fused compiled loop (`gcs_tools.flight_loop`) when the plant and the
+    controller allow it (`flight_loop.fallback_reason`), else (or with fused=False) one step
+    at a time with `Runner`; both give the same log to the bit. `FlightLog.runner` says which.
     """
     outer_every = controller.outer_every
     rows = np.empty((n_steps, FLIGHT_WIDTH))
     log_estimate = np.empty(((n_steps + outer_every - 1) // outer_every, 9))
-    runner = Runner(plant, controller.step)
-    memory, sample, setpoints, inner = plant.memory, runner.sample, controller.setpoints, controller.inner
-    wrench_at = (plant.wrench.ctypes.data - memory.ctypes.data) // memory.itemsize
-    if not np.shares_memory(plant.wrench, memory[wrench_at:wrench_at + 4]):
-        raise ValueError("the plant's wrench is not a view of Plant.memory")
-
-    def record(k, command):
-        # the estimate once per outer step; then step k before the plant moves it to k+1
-        if k % outer_every == 0:
-            log_estimate[k // outer_every] = inner.estimate
-        return _record(k, memory, wrench_at, sample, command, setpoints, rows)
-
-    n, status = runner.run_steps(n_steps, record)
+    reason = flight_loop.fallback_reason(plant, controller) if fused else "fused=False"
+    if not reason:
+        n, status = flight_loop.fly(plant, controller, rows, log_estimate, plant.new_sample(), n_steps)
+    else:
+        n, status = _run_per_step(plant, controller, n_steps, rows, log_estimate)
     if n:
         rows[n - 1, ROW_WRENCH:ROW_WRENCH + 4] = plant.wrench
         rows[n - 1, ROW_OMEGA_D] = plant.omega_d
@@ -206,8 +176,28 @@ def simulate(plant: Plant, controller: FlightController, n_steps: int) -> Flight
     log = FlightLog(t, rows[:, ROW_STATE:ROW_STATE + 12], rows[:, ROW_SAMPLE:ROW_SAMPLE + 10],
                     rows[:, ROW_COMMAND:ROW_COMMAND + 4], rows[:, ROW_SETPOINTS:ROW_SETPOINTS + 9],
                     rows[:, ROW_WRENCH:ROW_WRENCH + 4], rows[:, ROW_OMEGA_D],
-                    log_estimate[: (n + outer_every - 1) // outer_every])
+                    log_estimate[: (n + outer_every - 1) // outer_every],
+                    runner="fused" if not reason else f"per-step ({reason})")
     if status:
         log.diverged = True
         log.divergence = describe_divergence(status, t[-1])
     return log
+
+
+def _run_per_step(plant: Plant, controller: FlightController, n_steps: int, rows: np.ndarray,
+                  log_estimate: np.ndarray) -> tuple[int, int]:
+    """`simulate`'s steps one at a time (`Runner.run_steps`), recording with the fused loop's
+    `flight_loop.record_row`: any plant and controller."""
+    outer_every = controller.outer_every
+    runner = Runner(plant, controller.step)
+    memory, sample, setpoints, inner = plant.memory, runner.sample, controller.setpoints, controller.inner
+    if not np.shares_memory(plant.wrench, memory[WRENCH_AT:WRENCH_AT + 4]):
+        raise ValueError("the plant's wrench is not a view of Plant.memory")
+
+    def record(k, command):
+        # the estimate once per outer step; then step k before the plant moves it to k+1
+        if k % outer_every == 0:
+            log_estimate[k // outer_every] = inner.estimate
+        return record_row(k, memory, sample, command, setpoints, rows)
+
+    return runner.run_steps(n_steps, record)

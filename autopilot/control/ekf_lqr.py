@@ -556,6 +556,10 @@ class EkfLqr(InnerLoop):
             return _ekf_inner_step, (self._buf, self._cst)
         return python_inner_step, (self,)
 
+    def estimate_buffer(self) -> np.ndarray | None:
+        """z^_{k|k} in the kernel's buffer (the numba backend; None for filterpy's, which rebinds)."""
+        return self._buf[_B_ZP:_B_ZP + N_Z] if self.backend == "numba" else None
+
     def _step_filterpy(self, sample, angle_sp, thrust, torque_out):
         """The same step with filterpy's own update() and predict() (reference, allocates)."""
         e, C_e = self.ekf, self.model.C_e

@@ -193,6 +193,12 @@ class FlightController:
             return None
         return (self._outer_mem, self._table, self.setpoints) + self._inner.kernel_arrays()
 
+    def cascade_arrays(self) -> tuple:
+        """(inner_step, inner_args, outer_mem, table): what `cascade_step` steps, for compiled
+        callers that run many steps in one call (`gcs_tools.flight_loop`). The caller advances
+        `k`. Valid until `set_trajectory` (a new table) or a new inner loop."""
+        return self._inner_step, self._inner_args, self._outer_mem, self._table
+
     def set_limits(self, tilt_max: float = math.inf, thrust_max: float = math.inf,
                    angle_rate_max: float = math.inf) -> None:
         """Limits the paper omits (`autopilot.control.outer_loop.outer_step`): tilt set-point [rad],

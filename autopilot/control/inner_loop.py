@@ -116,6 +116,11 @@ class InnerLoop(abc.ABC):
         """
         return python_inner_step, (self,)
 
+    def estimate_buffer(self) -> np.ndarray | None:
+        """The array `estimate` copies, updated in place by the compiled step (for compiled
+        callers that log it, `gcs_tools.flight_loop`); None for a loop without one."""
+        return None
+
 
 def python_inner_step(sample: np.ndarray, setpoints: np.ndarray, command: np.ndarray, inner: InnerLoop) -> None:
     """One step of `inner` in the form of `InnerLoop.cascade_kernel`: it reads the angle
@@ -329,6 +334,9 @@ class ObserverStateFeedback(InnerLoop):
 
     def cascade_kernel(self):
         return observer_inner_step, self.kernel_arrays()
+
+    def estimate_buffer(self) -> np.ndarray:
+        return self._z
 
     @property
     def estimate(self) -> np.ndarray:
