@@ -208,19 +208,33 @@ def _process_noise(z, cst, Q):
     Q[3, 3] += s2 * g3 * g3
 
 
+_F_COLUMNS = np.array([[0, 1, -1, -1], [1, 3, 5, 6], [2, 3, -1, -1], [1, 3, 5, 7], [4, 5, -1, -1],
+                       [1, 3, 5, 8], [6, -1, -1, -1], [7, -1, -1, -1], [8, -1, -1, -1]])
+"""Per row of the Jacobian F (`_jacobian`), the columns it may hold non-zero, ascending (-1: none
+more); every other entry is set to exactly 0."""
+_F_COUNT = np.array([2, 4, 2, 4, 2, 4, 1, 1, 1])
+
+
 @numba.njit(cache=True)
 def _covariance_predict(F, P_in, Q, W1, P_out):
-    """P_out = F P_in F^T + Q (W1: 9x9 scratch; P_out may be P_in)."""
+    """P_out = F P_in F^T + Q (W1: 9x9 scratch; P_out may be P_in).
+
+    Each sum runs over the entries of F that `_jacobian` may set (`_F_COLUMNS`) in ascending
+    order, the dense sum's order: a structural zero of F adds an exact +-0 to a sum that
+    started at +0, which changes nothing while P is finite, so this is the dense product to the
+    bit at a third of its cost (tests/autopilot/control/test_ekf_lqr.py compares both)."""
     for i in range(9):
         for j in range(9):
             acc = 0.0
-            for m in range(9):
+            for t in range(_F_COUNT[i]):
+                m = _F_COLUMNS[i, t]
                 acc += F[i, m] * P_in[m, j]
             W1[i, j] = acc
     for i in range(9):
         for j in range(9):
             acc = Q[i, j]
-            for m in range(9):
+            for t in range(_F_COUNT[j]):
+                m = _F_COLUMNS[j, t]
                 acc += W1[i, m] * F[j, m]
             P_out[i, j] = acc
 

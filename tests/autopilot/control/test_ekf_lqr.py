@@ -7,8 +7,11 @@ import pytest
 
 from autopilot.control.attitude_model import AttitudeModel
 from autopilot.control.ekf_lqr import (
+    _F_COLUMNS,
+    _F_COUNT,
     DEFAULT_NOISE_VARIANCE,
     EkfLqr,
+    _covariance_predict,
     _jacobian,
     _predict_state,
     _process_noise,
@@ -158,6 +161,45 @@ def test_jacobian_is_the_plants_derivative_and_section8s_closed_form(params):
         assert abs(F[1, 3]) > 1e-4 and abs(F[3, 1]) > 1e-4 and abs(F[1, 5]) > 1e-4
         if params is ASYMMETRIC:
             assert F[5, 1] != 0.0 and F[5, 3] != 0.0
+
+
+def _dense_covariance_predict(F, P, Q):
+    """F P F^T + Q summed over every m in ascending order (the kernel's order before it skipped
+    the Jacobian's structural zeros)."""
+    W = np.zeros((9, 9))
+    out = np.zeros((9, 9))
+    for i in range(9):
+        for j in range(9):
+            acc = 0.0
+            for m in range(9):
+                acc += F[i, m] * P[m, j]
+            W[i, j] = acc
+    for i in range(9):
+        for j in range(9):
+            acc = Q[i, j]
+            for m in range(9):
+                acc += W[i, m] * F[j, m]
+            out[i, j] = acc
+    return out
+
+
+@AIRFRAMES
+def test_covariance_prediction_is_the_dense_product_to_the_bit(params):
+    loop = _ekf_for(params)
+    rng = np.random.default_rng(7)
+    F, Q, W1, P_out = (np.zeros((9, 9)) for _ in range(4))
+    for z, u, omega_d in _random_points(5, 10):
+        _jacobian(z, omega_d, loop._cst, F)
+        _process_noise(z, loop._cst, Q)
+        A = rng.standard_normal((9, 9))
+        P = A @ A.T
+        P[0, 6] = P[6, 0] = 0.0  # exact zeros in P as well
+        _covariance_predict(F, P, Q, W1, P_out)
+        assert np.array_equal(P_out, _dense_covariance_predict(F, P, Q))
+        covered = np.zeros((9, 9), dtype=bool)
+        for i in range(9):
+            covered[i, _F_COLUMNS[i, :_F_COUNT[i]]] = True
+        assert np.all(F[~covered] == 0.0)  # every entry the Jacobian sets is summed over
 
 
 @AIRFRAMES
