@@ -2,7 +2,8 @@
 
 In-process simulator (no vehicle needed):
 
-    gcs paper [--out DIR] [--json]      reproduce Section 4: Table 3, plots, fault sweep
+    gcs paper [--out DIR] [--json] [--jobs N] [--scheduler ADDRESS]
+                                        reproduce Section 4: Table 3, plots, fault sweep
     gcs report [--out DIR]              the same as one self-contained HTML page (DIR/report.html)
     gcs sweep [--scenario S]            the fault sweep of Figure 9
     gcs fly SCENARIO [--controller C]   one flight, its Table 3 row and plots
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -59,8 +61,12 @@ def cmd_paper(args) -> int:
     from gcs_tools.paper import format_report, json_tables, run_paper
     progress = _progress(args.json)
     t0 = time.perf_counter()
+    if args.jobs is not None and args.jobs < 1:
+        print(f"gcs {args.command}: --jobs must be at least 1, got {args.jobs}", file=sys.stderr)
+        return 2
     run = run_paper(None if args.no_plots else Path(args.out), omega_d_source=args.omega_d,
-                    tune_budget=args.budget, sweep=not args.no_sweep, progress=progress)
+                    tune_budget=args.budget, sweep=not args.no_sweep, progress=progress,
+                    jobs=args.jobs or os.cpu_count() or 1, scheduler=args.scheduler)
     page = None
     if args.command == "report":
         from gcs_tools.report import write_report
@@ -194,6 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--budget", type=int, default=80, help="Nelder-Mead flights per tuned gain set (if not cached)")
         p.add_argument("--no-sweep", action="store_true")
         p.add_argument("--no-plots", action="store_true")
+        p.add_argument("--jobs", "-j", type=int, default=None,
+                       help="fly the independent flights in this many processes (default: the cores; 1: in this one)")
+        p.add_argument("--scheduler", metavar="ADDRESS",
+                       help="fly them on a Dask distributed scheduler instead (tcp://host:8786)")
         p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("sweep", help="fault sweep of Figure 9")

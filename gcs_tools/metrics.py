@@ -5,7 +5,9 @@ All positions in the paper's frame [m]; errors are reference minus ground truth 
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import pickle
 
 import numpy as np
 
@@ -15,9 +17,25 @@ TABLE3_COLUMNS = ("max_e_x", "max_e_y", "max_e_z", "rms_x", "rms_y", "rms_z")
 
 
 def position_reference(log: FlightLog, trajectory) -> np.ndarray:
-    """The planner's position at every logged step, shape (N, 3) [m]."""
-    P, _V, _A = trajectory.sample_grid(log.t)
+    """The planner's position at every logged step, shape (N, 3) [m] (read-only).
+
+    Sampling a 65 s trajectory at 1 kHz costs more than flying it, and `gcs paper` measures a
+    few hundred flights of a handful of trajectories on the same grids: the samples are kept
+    by the trajectory's pickled bytes and the grid (`_REFERENCE_CACHE`, a few entries)."""
+    t = np.ascontiguousarray(log.t, dtype=float)
+    key = (pickle.dumps(trajectory), hashlib.sha256(t.tobytes()).digest())
+    P = _REFERENCE_CACHE.pop(key, None)
+    if P is None:
+        P, _V, _A = trajectory.sample_grid(t)
+        P.flags.writeable = False
+    _REFERENCE_CACHE[key] = P  # the newest last
+    while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:
+        del _REFERENCE_CACHE[next(iter(_REFERENCE_CACHE))]
     return P
+
+
+_REFERENCE_CACHE: dict = {}
+_REFERENCE_CACHE_SIZE = 8
 
 
 def table3(log: FlightLog, trajectory) -> dict:

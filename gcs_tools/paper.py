@@ -24,7 +24,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from autopilot.control.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
 from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
+from gcs_tools.paper_pool import FlightPool, PlotTask, PointTask, RowTask
 from gcs_tools.simulate import simulate
 from gcs_tools.sweep import fault_sweep
 from gcs_tools.tuning import TuningResult, TuningSpec, load_or_tune
@@ -104,7 +104,8 @@ class PaperRun:
     sweep: dict = field(default_factory=dict)
     lemniscate_width: dict = field(default_factory=dict)
     plots: list = field(default_factory=list)
-    logs: dict = field(default_factory=dict)
+    flights: FlightPool = field(default_factory=FlightPool)
+    """The flights' results (flown ahead in parallel processes, or one by one as asked for)."""
 
     @property
     def main(self) -> dict:
@@ -162,7 +163,7 @@ def _tuning_json(result) -> dict | None:
             "evaluations": result.evaluations}
 
 
-def run_gain_set(gain_set: str, omega_d_source: str, budget: int, progress, logs: dict) -> dict:
+def run_gain_set(gain_set: str, omega_d_source: str, budget: int, progress, flights: FlightPool) -> dict:
     """Table 3 of one gain set in one mode: gains, tuning outcome, cascade checks, flights."""
     out = {"gains": {}, "tuning": {}, "cascade": {}, "flights": {}}
     for name in PAPER_SCENARIOS:
@@ -180,13 +181,11 @@ def run_gain_set(gain_set: str, omega_d_source: str, budget: int, progress, logs
                                                                              omega_d_source)
             for with_fault in (True, False):
                 key = f"{name}_fault" if with_fault else name
-                t0 = time.perf_counter()
-                row, log = fly(scenario, controller, gains, omega_d_source, with_fault)
+                row, seconds = flights.get(RowTask(scenario, controller, gains, omega_d_source, with_fault))
                 out["flights"].setdefault(key, {})[controller] = row
-                logs[(omega_d_source, gain_set, key, controller)] = log
-                status = f"DIVERGED: {log.divergence}" if log.diverged else "bounded"
+                status = f"DIVERGED: {row.get('divergence')}" if row["diverged"] else "bounded"
                 progress(f"  [{omega_d_source:7s}] {gain_set:16s} {key:19s} {controller:7s} gains {_fmt_gains(gains)}: "
-                         f"max|e| = {row['max_error']:.3f} m, {status} ({time.perf_counter() - t0:.2f} s)")
+                         f"max|e| = {row['max_error']:.3f} m, {status} ({seconds:.2f} s)")
     return out
 
 
@@ -196,7 +195,7 @@ def fault_parts(fault) -> dict:
             "torques_only": replace(fault, d_thrust=0.0)}
 
 
-def run_decomposition(mode_result: dict, omega_d_source: str, progress) -> dict:
+def run_decomposition(mode_result: dict, omega_d_source: str, progress, flights: FlightPool) -> dict:
     """The headline flight (surveillance, HEADLINE_SET) with each part of the fault alone."""
     base = load_scenario("surveillance")
     out = {}
@@ -204,7 +203,7 @@ def run_decomposition(mode_result: dict, omega_d_source: str, progress) -> dict:
         scenario = replace(base, fault=fault)
         for controller in CONTROLLERS:
             gains = OuterGains(*mode_result[HEADLINE_SET]["gains"]["surveillance"][controller])
-            row, _ = fly(scenario, controller, gains, omega_d_source)
+            row, _ = flights.get(RowTask(scenario, controller, gains, omega_d_source))
             out.setdefault(part, {})[controller] = {k: row[k] for k in ("max_error", "bounded", "diverged_at")
                                                     if k in row}
             progress(f"  [{omega_d_source:7s}] {HEADLINE_SET} surveillance, {part:12s} {controller:7s}: "
@@ -212,11 +211,11 @@ def run_decomposition(mode_result: dict, omega_d_source: str, progress) -> dict:
     return out
 
 
-def run_mode(omega_d_source: str, budget: int = TUNE_BUDGET, progress=print, logs: dict | None = None) -> dict:
+def run_mode(omega_d_source: str, budget: int = TUNE_BUDGET, progress=print, flights: FlightPool | None = None) -> dict:
     """Table 3 in every gain set, the fault decomposition and the headline, in one omega_d mode."""
-    logs = {} if logs is None else logs
-    out = {gain_set: run_gain_set(gain_set, omega_d_source, budget, progress, logs) for gain_set in GAIN_SETS}
-    out["decomposition"] = run_decomposition(out, omega_d_source, progress)
+    flights = FlightPool() if flights is None else flights
+    out = {gain_set: run_gain_set(gain_set, omega_d_source, budget, progress, flights) for gain_set in GAIN_SETS}
+    out["decomposition"] = run_decomposition(out, omega_d_source, progress, flights)
     out["headline"] = headline(out, omega_d_source)
     return out
 
@@ -338,7 +337,8 @@ SWEEP_SETS = (HEADLINE_SET, "retuned_gains")
 """Gain sets of Figure 9: the paper's procedure and, for contrast, the gains tuned with the fault."""
 
 
-def run_sweep(mode_result: dict, omega_d_source: str, scales=SWEEP_SCALES, progress=print) -> dict:
+def run_sweep(mode_result: dict, omega_d_source: str, scales=SWEEP_SCALES, progress=print,
+              flights: FlightPool | None = None) -> dict:
     """Figure 9 in one omega_d mode, per gain set of SWEEP_SETS, and what the design predicts.
 
     Returns
@@ -350,6 +350,7 @@ def run_sweep(mode_result: dict, omega_d_source: str, scales=SWEEP_SCALES, progr
         first_divergence {controller: scale or None}, cascade_scale {controller: first scale
         whose check at the fault's operating point grows fast enough to diverge (`_fast`)}}}.
     """
+    flights = FlightPool() if flights is None else flights
     scenario = load_scenario("surveillance")
     needed = [fault_operating_point(scenario.fault, s, omega_d_source)[1] for s in scales]
     out = {"scales": list(scales), "omega_d_needed": needed, "rate_bound": RATE_BOUND,
@@ -363,8 +364,11 @@ def run_sweep(mode_result: dict, omega_d_source: str, scales=SWEEP_SCALES, progr
         for controller in CONTROLLERS:
             gains = OuterGains(*mode_result[gain_set]["gains"]["surveillance"][controller])
             factory = scenario.inner_factory(controller, omega_d_source)
+
+            def point(scale, controller=controller, gains=gains):
+                return flights.get(PointTask(scenario, controller, gains, omega_d_source, scale, RATE_BOUND))[0]
             points = fault_sweep(scenario, controller, gains, scales=scales, rate_bound=RATE_BOUND,
-                                 inner_factory=factory, progress=progress, omega_d_source=omega_d_source)
+                                 inner_factory=factory, progress=progress, point=point, omega_d_source=omega_d_source)
             res["gains"][controller] = list(gains.as_tuple())
             res["points"][controller] = [p.to_json() for p in points]
             res["first_divergence"][controller] = _first_scale([p.diverged for p in points], scales)
@@ -445,8 +449,10 @@ def lemniscate_with_width(scenario, n_a: float):
     return replace(scenario, segments=(climb, {**lem, "half_width": n_a}))
 
 
-def run_width_sweep(mode_result: dict, omega_d_source: str, widths=LEMNISCATE_WIDTHS, progress=print) -> dict:
+def run_width_sweep(mode_result: dict, omega_d_source: str, widths=LEMNISCATE_WIDTHS, progress=print,
+                    flights: FlightPool | None = None) -> dict:
     """Max errors and RMS columns of the faulty lemniscate against n_a, headline gains."""
+    flights = FlightPool() if flights is None else flights
     base = load_scenario("lemniscate")
     paper = base.paper_table3["fault"]
     out = {"gain_set": HEADLINE_SET, "chosen_n_a": base.segments[1]["half_width"], "points": [],
@@ -456,7 +462,7 @@ def run_width_sweep(mode_result: dict, omega_d_source: str, widths=LEMNISCATE_WI
         point = {"n_a": n_a}
         for c in CONTROLLERS:
             gains = OuterGains(*mode_result[HEADLINE_SET]["gains"]["lemniscate"][c])
-            row, _ = fly(scenario, c, gains, omega_d_source)
+            row, _ = flights.get(RowTask(scenario, c, gains, omega_d_source))
             point[c] = {k: row[k] for k in (*TABLE3_COLUMNS, "max_error", "bounded")}
         progress(f"  lemniscate n_a = {n_a:.2f} m: max|e| LMI {point['lmi']['max_error']:.3f} m, "
                  f"EKF-LQR {point['ekf_lqr']['max_error']:.3f} m")
@@ -487,35 +493,99 @@ def width_lines(width: dict) -> list[str]:
 # --- the whole run -----------------------------------------------------------------------
 
 def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_budget: int = TUNE_BUDGET,
-              sweep: bool = True, progress=print, modes=OMEGA_D_MODES, width: bool = True) -> PaperRun:
-    """Fly the reproduction in every omega_d mode of `modes`; see the module docstring."""
+              sweep: bool = True, progress=print, modes=OMEGA_D_MODES, width: bool = True, jobs: int = 1,
+              scheduler: str | None = None) -> PaperRun:
+    """Fly the reproduction in every omega_d mode of `modes`; see the module docstring.
+
+    With jobs > 1 (local processes) or a Dask `scheduler` address, every flight (and the flight
+    plots) is flown ahead in parallel (`gcs_tools.paper_pool`), once the gains are known
+    (tuned first where the cache lacks them); the report is then assembled in its usual order
+    from the same results it would have flown one by one."""
     modes = (omega_d_source,) + tuple(m for m in modes if m != omega_d_source)
     run = PaperRun(omega_d_source=omega_d_source)
+    ahead = jobs > 1 or bool(scheduler)
+    if ahead:
+        tasks = paper_tasks(modes, tune_budget, progress, sweep, width, out_dir)
+        run.flights.run(tasks, jobs, scheduler, progress)
     for mode in modes:
-        run.modes[mode] = run_mode(mode, tune_budget, progress, run.logs)
+        run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
         if sweep:
-            run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress)
+            run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
     if width:
-        run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress)
+        run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress, flights=run.flights)
     if out_dir is not None:
         write_plots(run, Path(out_dir))
+    if ahead and run.flights.flown_here:
+        progress(f"  {run.flights.flown_here} flights were not in paper_tasks and were flown one by one")
     return run
+
+
+def _gains(gain_set: str, scenario, controller: str, omega_d_source: str, budget: int, progress) -> OuterGains:
+    """The outer gains `run_gain_set` flies (tuned now if not cached)."""
+    if GAIN_SETS[gain_set] is None:
+        return scenario.gains(controller)
+    return tuned(scenario, controller, gain_set, omega_d_source, budget, progress).gains
+
+
+def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir: Path | None) -> list:
+    """Every flight `run_paper` will ask for (`gcs_tools.paper_pool` tasks), in the order of the
+    report: Table 3 per mode and gain set, the fault decomposition, Figure 9, the n_a sweep, the
+    flight plots. A flight missing here is only flown later, one by one."""
+    tasks = []
+    scenarios = {name: load_scenario(name) for name in PAPER_SCENARIOS}
+    for mode in modes:
+        gains = {(gs, name, c): _gains(gs, scenarios[name], c, mode, budget, progress)
+                 for gs in GAIN_SETS for name in PAPER_SCENARIOS for c in CONTROLLERS}
+        for (_gs, name, c), g in gains.items():
+            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)]
+        for fault in fault_parts(scenarios["surveillance"].fault).values():
+            scenario = replace(scenarios["surveillance"], fault=fault)
+            tasks += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
+        if sweep:
+            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND)
+                      for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
+        if mode == modes[0] and width:
+            tasks += [RowTask(lemniscate_with_width(scenarios["lemniscate"], n_a), c,
+                              gains[(HEADLINE_SET, "lemniscate", c)], mode)
+                      for n_a in LEMNISCATE_WIDTHS for c in CONTROLLERS]
+        if mode == modes[0] and out_dir is not None:
+            tasks += [PlotTask(name, gs, mode, tuple((c, gains[(gs, name, c)]) for c in CONTROLLERS), str(out_dir))
+                      for gs in PLOTTED_SETS for name in PAPER_SCENARIOS]
+    return tasks
+
+
+PLOTTED_SETS = (HEADLINE_SET, "retuned_gains")
+"""Gain sets whose flights with the fault are plotted (positions, attitude, inputs, 3-D path)."""
+
+
+def plot_flights(name: str, gain_set: str, omega_d_source: str, gains: dict, out_dir: Path) -> list[Path]:
+    """The four plots of one scenario's flights with the fault in one gain set, both controllers
+    (flown here: a flight is cheaper to fly again than its log to ship between processes)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scenario = load_scenario(name)
+    logs = {}
+    for c in CONTROLLERS:
+        fc = scenario.flight_controller(c, gains=gains[c], inner=scenario.inner_factory(c, omega_d_source)())
+        logs[c] = simulate(scenario.plant(seed=0, with_fault=True, omega_d_source=omega_d_source), fc,
+                           scenario.n_steps())
+    traj = scenario.trajectory()
+    title = f"{name} with fault, {gain_set.replace('_', ' ')} (omega_d: {omega_d_source})"
+    stem = out_dir / f"{name}_{gain_set}"
+    return [plots.plot_positions(logs, traj, Path(f"{stem}_positions.png"), title),
+            plots.plot_attitude(logs, Path(f"{stem}_attitude.png"), title),
+            plots.plot_inputs(logs, Path(f"{stem}_inputs.png"), title),
+            plots.plot_path_3d(logs, traj, Path(f"{stem}_path3d.png"), title)]
 
 
 def write_plots(run: PaperRun, out_dir: Path) -> None:
     """Flight plots of the headline and retuned gains (main mode), Figure 9 per mode, n_a sweep."""
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = run.omega_d_source
-    for gain_set in (HEADLINE_SET, "retuned_gains"):
+    for gain_set in PLOTTED_SETS:
         for name in PAPER_SCENARIOS:
-            logs = {c: run.logs[(mode, gain_set, f"{name}_fault", c)] for c in CONTROLLERS}
-            traj = load_scenario(name).trajectory()
-            title = f"{name} with fault, {gain_set.replace('_', ' ')} (omega_d: {mode})"
-            stem = out_dir / f"{name}_{gain_set}"
-            run.plots.append(plots.plot_positions(logs, traj, Path(f"{stem}_positions.png"), title))
-            run.plots.append(plots.plot_attitude(logs, Path(f"{stem}_attitude.png"), title))
-            run.plots.append(plots.plot_inputs(logs, Path(f"{stem}_inputs.png"), title))
-            run.plots.append(plots.plot_path_3d(logs, traj, Path(f"{stem}_path3d.png"), title))
+            gains = tuple((c, OuterGains(*run.main[gain_set]["gains"][name][c])) for c in CONTROLLERS)
+            paths, _ = run.flights.get(PlotTask(name, gain_set, mode, gains, str(out_dir)))
+            run.plots.extend(paths)
     for m, sw in run.sweep.items():
         run.plots.append(plots.plot_paper_sweep(sw, out_dir / f"fault_sweep_{m}.png",
                                                 f"Figure 9, surveillance (omega_d: {m})"))

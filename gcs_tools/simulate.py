@@ -1,11 +1,14 @@
 """The in-process runner: plant and flight controller stepped together at 1 kHz, no transport.
 
 `Runner` is the one loop that hosts a plant and a controller in one process: each step
-`plant.measure` -> `answer(sample)` -> (recording) -> `plant.step` (-> ground contact). `simulate`
-flies a `FlightController` with it and records a `FlightLog` (tuning, sweeps, the paper
-reproduction and most tests); `gcs_tools.standalone.Simulation` flies the MAVLink vehicle with it
-(the one-process SITL). Deterministic for a given seed: the plant's noise is its only randomness;
-the split processes step the same objects through Zenoh and give the same arrays.
+`plant.measure` -> `answer(sample)` -> (recording) -> `plant.step` (-> ground contact);
+`gcs_tools.standalone.Simulation` flies the MAVLink vehicle with it (the one-process SITL).
+`simulate` flies a `FlightController` and records a `FlightLog` (tuning, sweeps, the paper
+reproduction, `gcs fly` and most tests) in the fused compiled loop of `gcs_tools.flight_loop`
+(the same kernels in the same order, many steps a call), or with `Runner` where that loop does
+not apply (`FlightLog.runner` says which and why). Deterministic for a given seed: the plant's
+noise is its only randomness; the split processes step the same objects through Zenoh and give
+the same arrays.
 """
 from __future__ import annotations
 

@@ -51,37 +51,47 @@ class SweepPoint:
 
 
 def fault_sweep(scenario: Scenario, controller: str, gains, scales=None, rate_bound: float = 12 * np.pi,
-                seed: int = 0, inner_factory=None, progress=print, **plant_overrides) -> list[SweepPoint]:
+                seed: int = 0, inner_factory=None, progress=print, point=None, **plant_overrides) -> list[SweepPoint]:
     """Fly the scenario once per fault scale (default 0, 5, ..., 100 %).
 
     Parameters
     ----------
     inner_factory : callable, optional
         Returns a fresh inner loop; default: the scenario's, modelling omega_d like the plant.
+    point : callable, optional
+        ``point(scale) -> SweepPoint`` instead of flying here (`sweep_point`): `gcs paper` hands
+        in the points its worker processes flew.
     **plant_overrides
         PlantConfig fields, e.g. omega_d_source.
     """
     scales = np.linspace(0.0, 1.0, 21) if scales is None else np.asarray(scales, dtype=float)
+    if point is None:
+        def point(scale):
+            return sweep_point(scenario, controller, gains, scale, rate_bound, seed, inner_factory, **plant_overrides)
+    points = []
+    for i, scale in enumerate(scales):
+        p = point(float(scale))
+        points.append(p)
+        status = f"diverged ({p.divergence})" if p.diverged else "bounded"
+        progress(f"  sweep {controller} [{i + 1:2d}/{len(scales)}] fault {100 * scale:5.1f} %: "
+                 f"max rate {p.max_rate:9.2f} rad/s, violation {p.max_violation:9.2f} rad/s, "
+                 f"max error {p.max_error:9.3f} m, omega_d {p.omega_d:7.0f} rad/s, {status}")
+    return points
+
+
+def sweep_point(scenario: Scenario, controller: str, gains, scale: float, rate_bound: float = 12 * np.pi,
+                seed: int = 0, inner_factory=None, **plant_overrides) -> SweepPoint:
+    """One flight of `fault_sweep`: the scenario with its fault scaled by `scale`."""
     if inner_factory is None:
         inner_factory = scenario.inner_factory(controller, plant_overrides.get("omega_d_source", "acting"))
     traj = scenario.trajectory()
-    points = []
-    for i, scale in enumerate(scales):
-        fc = scenario.flight_controller(controller, gains=gains, inner=inner_factory())
-        log = simulate(scenario.plant(seed=seed, fault_scale=float(scale), **plant_overrides), fc,
-                       scenario.n_steps())
-        t_on = scenario.fault.t_on
-        after = log.t >= t_on
-        max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0
-        row = table3(log, traj)
-        held = log.t >= t_on + 0.5
-        omega_d = float(np.median(np.abs(log.omega_d[held]))) if np.any(held) else float("nan")
-        point = SweepPoint(float(scale), max_rate_violation(log, rate_bound, t_on), max_rate,
-                           max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence,
-                           omega_d)
-        points.append(point)
-        status = f"diverged ({log.divergence})" if log.diverged else "bounded"
-        progress(f"  sweep {controller} [{i + 1:2d}/{len(scales)}] fault {100 * scale:5.1f} %: "
-                 f"max rate {max_rate:9.2f} rad/s, violation {point.max_violation:9.2f} rad/s, "
-                 f"max error {point.max_error:9.3f} m, omega_d {omega_d:7.0f} rad/s, {status}")
-    return points
+    fc = scenario.flight_controller(controller, gains=gains, inner=inner_factory())
+    log = simulate(scenario.plant(seed=seed, fault_scale=float(scale), **plant_overrides), fc, scenario.n_steps())
+    t_on = scenario.fault.t_on
+    after = log.t >= t_on
+    max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0
+    row = table3(log, traj)
+    held = log.t >= t_on + 0.5
+    omega_d = float(np.median(np.abs(log.omega_d[held]))) if np.any(held) else float("nan")
+    return SweepPoint(float(scale), max_rate_violation(log, rate_bound, t_on), max_rate,
+                      max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence, omega_d)

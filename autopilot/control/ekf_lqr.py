@@ -410,12 +410,21 @@ def steady_state_kalman(model: AttitudeModel, Q: np.ndarray, R: np.ndarray
     L : ndarray, shape (9, 3)
         Update gain L = P C^T (C P C^T + R)^-1: z^_{k|k} = z^_{k|k-1} + L (y_k - C_e z^_{k|k-1}).
     """
-    # the filter DARE is the control DARE of the dual pair (A^T, C^T)
-    P = scipy.linalg.solve_discrete_are(model.A_e.T, model.C_e.T, Q, R)
-    P = 0.5 * (P + P.T)
-    C = model.C_e
-    L = scipy.linalg.solve(C @ P @ C.T + R, C @ P, assume_a="pos").T
-    return P, L
+    key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (model.A_e, model.C_e, Q, R))
+    if key not in _KALMAN_CACHE:
+        # the filter DARE is the control DARE of the dual pair (A^T, C^T)
+        P = scipy.linalg.solve_discrete_are(model.A_e.T, model.C_e.T, Q, R)
+        P = 0.5 * (P + P.T)
+        C = model.C_e
+        L = scipy.linalg.solve(C @ P @ C.T + R, C @ P, assume_a="pos").T
+        _KALMAN_CACHE[key] = (P, L)
+    P, L = _KALMAN_CACHE[key]
+    return P.copy(), L.copy()
+
+
+_KALMAN_CACHE: dict = {}
+"""`steady_state_kalman`'s solutions by their inputs' bytes: `gcs paper` builds a few hundred EKF-LQR
+loops of a handful of designs, and each DARE took ~30 ms (a third of its flight)."""
 
 
 class EkfLqr(InnerLoop):

@@ -107,8 +107,16 @@ def design_lqr(weights: LqrWeights = LqrWeights(), model: AttitudeModel | None =
     """
     if model is None:
         model = AttitudeModel.from_params()
-    K, _S, _eig = dlqr(model.A_nom, model.B, weights.Q_u, weights.R_u)
-    # The hover model decouples the axes exactly; zero the rounding-level cross terms so the
-    # gain is exactly block diagonal, as the per-axis reading of method.md assumes.
-    K[np.abs(K) < 1e-12 * np.abs(K).max()] = 0.0
-    return K
+    key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes()
+                   for a in (model.A_nom, model.B, weights.Q_u, weights.R_u))
+    if key not in _GAIN_CACHE:
+        K, _S, _eig = dlqr(model.A_nom, model.B, weights.Q_u, weights.R_u)
+        # The hover model decouples the axes exactly; zero the rounding-level cross terms so the
+        # gain is exactly block diagonal, as the per-axis reading of method.md assumes.
+        K[np.abs(K) < 1e-12 * np.abs(K).max()] = 0.0
+        _GAIN_CACHE[key] = K
+    return _GAIN_CACHE[key].copy()
+
+
+_GAIN_CACHE: dict = {}
+"""`design_lqr`'s gains by their inputs' bytes (`gcs paper` designs the same gain a few hundred times)."""

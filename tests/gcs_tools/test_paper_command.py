@@ -5,6 +5,7 @@ One run of `gcs report --json` (`gcs paper`'s run and JSON, plus the HTML page: 
 modes, Figure 9 in both, the n_a sweep; about 1-2 minutes on two cores) feeds every test here.
 """
 import json
+import os
 import subprocess
 import sys
 
@@ -22,6 +23,9 @@ def paper_json(tmp_path_factory):
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "tuning outer gains" not in proc.stderr, "tuned gains were not taken from the shipped cache"
+    assert "flown one by one" not in proc.stderr, "paper_tasks missed flights the report asked for"
+    if (os.cpu_count() or 1) > 1:
+        assert "flights ahead on" in proc.stderr  # the default: in parallel processes, one a core
     return json.loads(proc.stdout), out
 
 

@@ -1,0 +1,164 @@
+"""`gcs paper`'s independent flights in parallel processes (issue 23).
+
+`gcs paper` flies about 250 flights of 65 s whose gains are all known before the first one
+takes off (from the tuned-gain cache, or tuned first). `FlightPool.run` flies a list of them
+(`RowTask`, `PointTask`, `PlotTask`) in `jobs` local processes or on a Dask cluster
+(`scheduler`, as `gcs scenario run --scheduler` does) and keeps the results by what was flown;
+the report then asks for each flight in its own order (`row`, `point`) and gets the kept result,
+or flies it there and then if it was not in the list. Every flight is deterministic (seeded
+noise, no clock), so a result from another process is the same to the bit as one flown here;
+only the small results travel (a Table 3 row, a sweep point, the paths of written plots), never
+a 25 MB log.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from autopilot.control.outer_loop import OuterGains
+
+
+def scenario_key(scenario) -> str:
+    """What a scenario flies (trajectory, fault, noise), as text."""
+    return json.dumps(asdict(scenario), sort_keys=True, default=str)
+
+
+@dataclass(frozen=True)
+class RowTask:
+    """One flight measured as a Table 3 row (`gcs_tools.paper.fly`)."""
+
+    scenario: object
+    controller: str
+    gains: OuterGains
+    omega_d_source: str
+    with_fault: bool = True
+
+    def key(self) -> tuple:
+        return ("row", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
+                bool(self.with_fault))
+
+    def __call__(self):
+        from gcs_tools.paper import fly
+        t0 = time.perf_counter()
+        row, _log = fly(self.scenario, self.controller, self.gains, self.omega_d_source, self.with_fault)
+        return row, time.perf_counter() - t0
+
+
+@dataclass(frozen=True)
+class PointTask:
+    """One flight of the fault sweep (`gcs_tools.sweep.sweep_point`)."""
+
+    scenario: object
+    controller: str
+    gains: OuterGains
+    omega_d_source: str
+    scale: float
+    rate_bound: float
+
+    def key(self) -> tuple:
+        return ("point", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
+                float(self.scale), float(self.rate_bound))
+
+    def __call__(self):
+        from gcs_tools.sweep import sweep_point
+        t0 = time.perf_counter()
+        factory = self.scenario.inner_factory(self.controller, self.omega_d_source)
+        point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
+                            inner_factory=factory, omega_d_source=self.omega_d_source)
+        return point, time.perf_counter() - t0
+
+
+@dataclass(frozen=True)
+class PlotTask:
+    """The four flight plots of one scenario and gain set with the fault, both controllers
+    (`gcs_tools.paper.plot_flights`: flown again where they are drawn, not shipped)."""
+
+    name: str
+    gain_set: str
+    omega_d_source: str
+    gains: tuple  # ((controller, OuterGains), ...)
+    out_dir: str
+
+    def key(self) -> tuple:
+        return ("plot", self.name, self.gain_set, self.omega_d_source, self.gains, self.out_dir)
+
+    def __call__(self):
+        from gcs_tools.paper import plot_flights
+        t0 = time.perf_counter()
+        paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir))
+        return paths, time.perf_counter() - t0
+
+
+def _call(task):
+    return task()
+
+
+def _init_worker() -> None:
+    # One thread per worker process: the cores are the processes'
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+class FlightPool:
+    """Results of flights flown ahead, by what was flown (see the module text)."""
+
+    def __init__(self):
+        self._done: dict = {}
+        self.flown_here = 0
+        """Flights `get` had to fly itself (none after a `run` of `gcs_tools.paper.paper_tasks`)."""
+
+    def __len__(self) -> int:
+        return len(self._done)
+
+    def run(self, tasks: list, jobs: int = 1, scheduler: str | None = None, progress=print) -> None:
+        """Fly `tasks` (the costliest first) in `jobs` processes, or on the Dask scheduler at
+        `scheduler`; a line of progress at every tenth done."""
+        todo = {t.key(): t for t in tasks if t.key() not in self._done}
+        if not todo:
+            return
+        order = sorted(todo.values(), key=_cost, reverse=True)
+        t0 = time.perf_counter()
+        total, every = len(order), max(1, len(order) // 10)
+        where = f"the Dask scheduler {scheduler}" if scheduler else f"{jobs} processes"
+
+        def done(task, result):
+            self._done[task.key()] = result
+            n = len(self._done)
+            if n % every == 0 or n == total:
+                progress(f"  flights ahead on {where}: {n}/{total} ({time.perf_counter() - t0:.1f} s)")
+
+        if scheduler:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+            with Client(scheduler, timeout="20s") as client:
+                futures = {client.submit(_call, t, key=f"paper-{i}-{time.time_ns()}", pure=False,
+                                         priority=total - i): t for i, t in enumerate(order)}
+                for fut in dask_completed(list(futures)):
+                    done(futures[fut], fut.result())
+        elif jobs <= 1:
+            for t in order:
+                done(t, t())
+        else:
+            with ProcessPoolExecutor(max_workers=min(jobs, total), initializer=_init_worker) as pool:
+                futures = {pool.submit(_call, t): t for t in order}
+                for fut in as_completed(futures):
+                    done(futures[fut], fut.result())
+
+    def get(self, task):
+        """The result of `task` (flown now if it was not flown ahead)."""
+        key = task.key()
+        if key not in self._done:
+            self._done[key] = task()
+            self.flown_here += 1
+        return self._done[key]
+
+
+def _cost(task) -> float:
+    """Relative cost: plots most, then EKF-LQR flights (about twice an LMI flight's)."""
+    if isinstance(task, PlotTask):
+        return 10.0
+    return 2.0 if task.controller == "ekf_lqr" else 1.0

@@ -1,0 +1,69 @@
+"""`gcs paper`'s flights flown ahead in other processes (`gcs_tools.paper_pool`, issue 23): local
+worker processes and a real Dask cluster (the `cluster` fixture of test_scenario_dask: a
+`dask scheduler` and two `dask worker` processes) give the results of flying here, to the bit."""
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+from test_scenario_dask import cluster  # noqa: F401  (the fixture)
+
+from gcs_tools import paper, tuning
+from gcs_tools.paper_flights import load_scenario
+from gcs_tools.paper_pool import FlightPool, PointTask, RowTask
+
+
+def _refuse_tuning(line):
+    raise AssertionError(f"not in the shipped cache gcs_tools/tuned/: {line}")
+
+
+@pytest.fixture
+def tasks(monkeypatch, tmp_path):
+    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
+    sc = load_scenario("surveillance")
+    out = []
+    for c in paper.CONTROLLERS:
+        g = paper.retuned_gains(sc, c, "fault_free_gains", "command", progress=_refuse_tuning)
+        out += [RowTask(sc, c, g, "command", True), PointTask(sc, c, g, "command", 0.6, paper.RATE_BOUND)]
+    return out
+
+
+def _same(a, b):
+    """Results equal to the bit (NaN where the other has NaN)."""
+    ra, rb = a[0], b[0]
+    da = ra if isinstance(ra, dict) else ra.to_json()
+    db = rb if isinstance(rb, dict) else rb.to_json()
+    return set(da) == set(db) and all(da[k] == db[k] or (da[k] != da[k] and db[k] != db[k]) for k in da)
+
+
+def test_local_processes_fly_what_this_process_flies(tasks):
+    pool = FlightPool()
+    lines = []
+    pool.run(tasks, jobs=2, progress=lines.append)
+    assert len(pool) == len(tasks) and lines[-1].startswith(f"  flights ahead on 2 processes: {len(tasks)}/")
+    for t in tasks:
+        assert _same(pool.get(t), t())
+    assert pool.flown_here == 0
+    diverged = [pool.get(t)[0] for t in tasks if isinstance(t, RowTask)]
+    assert any(r["diverged"] for r in diverged)  # fault-free gains with the fault: a flight that stops early
+
+
+@pytest.mark.skipif(shutil.which("dask") is None, reason="the dask CLI is not installed")
+def test_a_dask_cluster_flies_what_this_process_flies(tasks, cluster):  # noqa: F811
+    address, worker_pids = cluster
+    pool = FlightPool()
+    pool.run(tasks, scheduler=address, progress=lambda line: None)
+    assert os.getpid() not in worker_pids
+    for t in tasks:
+        assert _same(pool.get(t), t())
+    assert pool.flown_here == 0
+
+
+def test_paper_tasks_cover_every_flight_of_the_report():
+    # The report without the sweeps and plots asks for 2 modes x (24 Table 3 flights + 4 of the
+    # decomposition) + 8 of the n_a sweep; with them 2 x 84 sweep points and 4 plot sets more.
+    small = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, False, True, None)
+    assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small)
+    full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
+    assert len(full) == len(small) + 2 * 84 + 4
