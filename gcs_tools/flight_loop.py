@@ -14,10 +14,13 @@ the digests taken on the per-step runner). The Python side (`fly`) hands it the 
 one block at a time (`Plant.take_noise_rows`, 1024 steps) and afterwards advances the plant's
 and the controller's step counters and returns the unused noise rows.
 
-The loop's state is named: `FlightParts`, a NamedTuple of the arrays (numba passes a namedtuple
-of arrays as one argument and reads its fields by name at no run-time cost; it stays cacheable,
-which a jitclass is not, and a numba structref costs a boxed object per call). The flat layouts
-inside the arrays are the kernels' own (`sitl.plant.MEM_*`, `autopilot.control.outer_loop.O_*`).
+The loop's state is named: `FlightParts`, a NamedTuple of the arrays. Measured (numba 0.68, a
+loaded 2-core machine): a field read inside the loop costs what a positional array's does (0.95 ns
+an iteration either way), the call 2.5 us against 1.2 us for 14 positional arrays, paid once per
+1024-step block (2.5 ns a step, under 0.5 % of a step); it stays cacheable (cache=True), which a
+jitclass is not, and a structref would be a boxed object to build per call for no gain. The
+flat layouts inside the arrays are the kernels' own (`sitl.plant.MEM_*`,
+`autopilot.control.outer_loop.O_*`), shared with the split shells' compiled cycles.
 
 Two inner loops have a compiled step and take this path: the LMI observer-based feedback
 (`observer_inner_step`) and the EKF-LQR with its numba kernel (`_ekf_inner_step`). Any other

@@ -62,8 +62,10 @@ def test_a_dask_cluster_flies_what_this_process_flies(tasks, cluster):  # noqa: 
 
 def test_paper_tasks_cover_every_flight_of_the_report():
     # The report without the sweeps and plots asks for 2 modes x (24 Table 3 flights + 4 of the
-    # decomposition) + 8 of the n_a sweep; with them 2 x 84 sweep points and 4 plot sets more.
+    # decomposition) + 8 of the n_a sweep, of which the scenario file's own width (2 flights) is
+    # Table 3's lemniscate with the fault, flown once; with them 2 x 84 sweep points and 4 plot
+    # sets more.
     small = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, False, True, None)
-    assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small)
+    assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small) - 2
     full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
-    assert len(full) == len(small) + 2 * 84 + 4
+    assert len({t.key() for t in full}) == len(small) - 2 + 2 * 84 + 4
