@@ -120,7 +120,7 @@ class FlightPool:
         todo = {t.key(): t for t in tasks if t.key() not in self._done}
         if not todo:
             return
-        order = sorted(todo.values(), key=_cost, reverse=True)
+        order = _first_one_per_controller(sorted(todo.values(), key=_cost, reverse=True))
         t0 = time.perf_counter()
         total, every = len(order), max(1, len(order) // 10)
         where = f"the Dask scheduler {scheduler}" if scheduler else f"{jobs} processes"
@@ -155,6 +155,18 @@ class FlightPool:
             self._done[key] = task()
             self.flown_here += 1
         return self._done[key]
+
+
+def _first_one_per_controller(order: list) -> list:
+    """`order` with a flight of each controller first: on a fresh clone each process compiles the
+    kernels its first flight needs (LMI ~9 s, EKF-LQR ~8 s of CPU) and finds the other's in numba's
+    cache once the other process wrote it, so the two compile side by side instead of both in each."""
+    firsts = []
+    for controller in ("ekf_lqr", "lmi"):
+        task = next((t for t in order if getattr(t, "controller", None) == controller), None)
+        if task is not None:
+            firsts.append(task)
+    return firsts + [t for t in order if all(t is not f for f in firsts)]
 
 
 def _cost(task) -> float:

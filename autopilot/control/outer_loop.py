@@ -291,7 +291,8 @@ def outer_step(sample, mem, table, command, setpoints):
     if mem[O_FOLLOW] == 2.0:
         # An attitude target: the angles and the thrust as given (the thrust floored as (10) floors it).
         p_d = sample[S_X:S_X + 3]
-        v_d[:] = sample[S_VX:S_VX + 3]
+        for i in range(3):  # (a loop: `v_d[:] = ...` compiles numba's shape-mismatch message, ~3 s)
+            v_d[i] = sample[S_VX + i]
         psi_ref = heading_step(mem, sample[S_PSI])
         phi_d, theta_d = mem[O_ATT], mem[O_ATT + 1]
         thrust = max(mem[O_ATT + 2], mem[O_M] * mem[O_MIN_ACCEL])
