@@ -142,3 +142,33 @@ def test_a_plant_without_noise_rows_left_over():
     assert np.array_equal(a.sample, np.vstack([b1.sample, b2.sample]))
     assert np.array_equal(a.state, np.vstack([b1.state, b2.state]))
     assert isinstance(one, Plant)
+
+
+LOG_ARRAYS = ("t", "state", "sample", "command", "setpoints", "wrench", "omega_d", "estimate")
+
+
+def _predictor_flight(fused):
+    from autopilot.control.attitude_model import AttitudeModel
+    from autopilot.control.predictor_loop import PredictorStateFeedback
+    scenario = load_scenario("surveillance")
+    lmi = scenario.inner_factory("lmi")()
+    inner = PredictorStateFeedback(lmi.K, lmi.H_e, 3, AttitudeModel.from_params(), prefilter=True)
+    fc = FlightController(inner, scenario.gains("ekf_lqr"), scenario.trajectory())
+    return simulate(scenario.plant(seed=1), fc, 4000, fused=fused)
+
+
+def test_the_delay_predicting_loop_flies_the_fused_loop_to_the_bit():
+    fused, per_step = _predictor_flight(True), _predictor_flight(False)
+    assert fused.runner == "fused" and per_step.runner.startswith("per-step")
+    assert all(np.array_equal(getattr(fused, a), getattr(per_step, a)) for a in LOG_ARRAYS)
+
+
+def test_a_python_inner_loop_falls_back_to_the_per_step_runner_explicitly():
+    scenario = load_scenario("surveillance")
+    inner = scenario.inner_factory("ekf_lqr", backend="filterpy")()
+    log = simulate(scenario.plant(seed=0), scenario.flight_controller("ekf_lqr", inner=inner), 50)
+    assert log.runner == "per-step (the inner loop 'ekf_lqr' has no compiled step)"
+    numba_inner = scenario.inner_factory("ekf_lqr")()
+    ref = simulate(scenario.plant(seed=0), scenario.flight_controller("ekf_lqr", inner=numba_inner), 50)
+    assert ref.runner == "fused"
+    assert np.allclose(log.command, ref.command, rtol=1e-9, atol=1e-12)  # filterpy's own arithmetic
