@@ -23,6 +23,7 @@ from autopilot.mavlink.dialect import (
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
+from autopilot.vehicle.geofence import CHECK_INTERVAL_S
 from autopilot.vehicle.land_detector import GROUND_HEIGHT
 from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
@@ -70,6 +71,9 @@ class Commander:
     def __init__(self, params, status, controller, navigator, offboard, failures, land_detector, quad):
         self.params = params
         self.status = status
+        self.estimator_checks = lambda t: []
+        """``checks(t) -> [reason]``: why the navigation estimate forbids arming at time t [s]
+        (`Navigation.prearm_failures`, set by the vehicle)."""
         self.controller = controller
         self.navigator = navigator
         self.offboard = offboard
@@ -131,14 +135,17 @@ class Commander:
         st = self.status
         if self.sensor_lost or self.motor_failure or self.failure_detector.triggered:
             return M.MAV_STATE_EMERGENCY
-        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost) or self.shell_alert:
+        if st.armed and ((self.gcs_lost and st.flying) or self.offboard_lost or self.failsafes.estimate.intended) \
+                or self.shell_alert:
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if st.armed else M.MAV_STATE_STANDBY
 
     @property
     def armable(self) -> bool:
-        """SYS_STATUS's pre-arm bit: controller available, samples arriving."""
-        return not self.controller.error and self.status.sample is not None and not self.sensor_lost
+        """SYS_STATUS's pre-arm bit: controller available, samples arriving, the estimate the
+        mode needs valid."""
+        return not self.controller.error and self.status.sample is not None and not self.sensor_lost \
+            and not self.failsafes.estimate.refusal(self.status.mode)
 
     def heartbeat(self):
         """HEARTBEAT now."""
@@ -160,6 +167,12 @@ class Commander:
             reasons.append("no mission")
         if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
             reasons.append("no offboard setpoints")
+        estimate = self.failsafes.estimate.refusal(st.mode)   # PX4's mode checks
+        if estimate:
+            reasons.append(estimate)
+        reasons.extend(self.estimator_checks(t_sim))
+        if self.navigator.geofence.action != 0 and self.navigator.geofence.violation(st.position):
+            reasons.append("Geofence violation")   # PX4's arming check
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------
@@ -182,6 +195,7 @@ class Commander:
         self.failsafes.failure_detector.reset()
         self.failsafes.terminated = False
         self.land_detector.t_landed = None
+        self.navigator.geofence.reset()
         x, y, z = st.position
         st.home = (x, y, max(z, 0.0))
         st.text(M.MAV_SEVERITY_INFO, "Armed")
@@ -231,6 +245,10 @@ class Commander:
             return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
         if mode == Mode.MISSION and not self.navigator.mission.items:
             return M.MAV_RESULT_DENIED, "no mission uploaded"
+        estimate = self.failsafes.estimate
+        if estimate.refusal(mode):   # PX4's mode checks: the estimate the mode needs
+            return M.MAV_RESULT_DENIED, estimate.refusal(mode)
+        estimate.on_user_mode()
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 
@@ -323,8 +341,43 @@ class Commander:
             self.offboard.update(t)
         elif mode in (Mode.POSCTL, Mode.ALTCTL):
             self.manual.update(t)
+        self._check_geofence(t)
         self._detect_landing(t)
         self._update_landed_state()
+
+    def _check_geofence(self, t: float) -> None:
+        """A new geofence breach in the air: PX4's STATUSTEXT, then GF_ACTION (1 warning only,
+        2 hold, 3 return, 4 flight termination, 5 land). Hold on a breach at the position
+        (GF_PREDICT 0) flies back to where the breach was seen (PX4 repositions there); on a
+        predicted one (GF_PREDICT 1) it brakes, stopping before the fence."""
+        st, nav = self.status, self.navigator
+        if self.terminated:
+            return
+        def predicted():
+            # where a brake would stop if it began at the next check (the breach must be seen
+            # one check early for the stop to stay inside)
+            return tuple(p + v * CHECK_INTERVAL_S for p, v in zip(nav.stop_point(t), st.velocity))
+        reason = nav.geofence.check(t, st.position, predicted)
+        if not reason:
+            return
+        action = nav.geofence.action
+        if action == 0:
+            return   # none: only SYS_STATUS's geofence bit says it
+        self.failsafes.failsafe_events.append("geofence_breach")
+        severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
+        st.text(severity, f"Geofence violation: {reason}")
+        if action == 2:
+            breach_point = st.position
+            self.enter(Mode.LOITER, t)
+            if not self.params.get_int(P.GF_PREDICT):
+                nav.fly_through([breach_point], t, "goto")
+        elif action == 3 and st.mode != Mode.RTL:
+            self.enter(Mode.RTL, t)
+        elif action == 4:
+            self.failsafes.terminate(t)
+            st.send(self.heartbeat())
+        elif action == 5 and st.mode != Mode.LAND:
+            self.enter(Mode.LAND, t)
 
     def _update_landed_state(self) -> None:
         """TAKEOFF and LANDING last only as long as their leg (PX4 reports them for an automatic
