@@ -517,9 +517,11 @@ class ParameterRegistry:
         if spec.values is not None and coerced not in spec.values:
             return SetResult(SetStatus.OUT_OF_RANGE, self._values[i],
                              f"{name}: {value:g} not offered ({spec.description})")
+        changed = coerced != self._values[i]
         self._values[i] = coerced
-        for listener in self._listeners:
-            listener(name, coerced)
+        if changed:  # as PX4's param_set: a set to the value it has is no change (no log entry)
+            for listener in self._listeners:
+                listener(name, coerced)
         return SetResult(SetStatus.OK, coerced, f"{name} = {coerced:g}")
 
     def reset(self) -> None:

@@ -114,11 +114,11 @@ def _nan_sample(run, k):
     return wire.encode_sample(run, k, v)
 
 
-@pytest.mark.xfail(strict=False, reason="session 7: the first boundaries after arming stalled 0.1-1.2 s "
-                   "(the EKF-LQR designed at arming, numba kernels loaded in flight); session 8 builds the "
-                   "controller at the handshake and flies a warm-up twin (first boundary 2-3 ms CPU), unvalidated: "
-                   "at load 13-20 on 2 cores the boundaries take 25-50 ms wall for 1-3 ms CPU and the 1 kHz loop "
-                   "falls behind")
+# slow: a real-time 10 m hover on 2 cores. The session-7 start-up stall is fixed (the controller built at
+# the handshake, a warm-up twin before READY) and it passes on a quiet machine (session 8 clean clone:
+# XPASS); on a loaded one the 1 kHz loop falls behind (25-50 ms wall boundaries for 1-3 ms CPU). The same
+# attacks in lockstep stay in the default suite (test_hardening_bus_*); bench/fuzz.py runs them in real time.
+@pytest.mark.slow
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
     check): NaN samples, a sample and a zero-thrust command for step 2^62, a NaN command,
@@ -198,13 +198,12 @@ def _flood(port: int, n: int, rate_hz: float | None = None) -> float:
     return n / dt if dt > 0 else math.inf
 
 
-@pytest.mark.xfail(strict=False, reason="session 7: the first boundaries after arming stalled 0.1-1.2 s "
-                   "(the EKF-LQR designed at arming, numba kernels loaded in flight); session 8 builds the "
-                   "controller at the handshake and flies a warm-up twin (first boundary 2-3 ms CPU), unvalidated: "
-                   "at load 13-20 on 2 cores the boundaries take 25-50 ms wall for 1-3 ms CPU and the 1 kHz loop "
-                   "falls behind")
-# slow (5000): the same flood path as the 500 case, one more real-time hover (60-75 s under load).
-@pytest.mark.parametrize("n", [500, pytest.param(5000, marks=pytest.mark.slow)])
+# slow: a real-time 10 m hover on 2 cores. The session-7 start-up stall is fixed (the controller built at
+# the handshake, a warm-up twin before READY) and it passes on a quiet machine (session 8 clean clone:
+# XPASS); on a loaded one the 1 kHz loop falls behind (25-50 ms wall boundaries for 1-3 ms CPU). The same
+# attacks in lockstep stay in the default suite (test_hardening_bus_*); bench/fuzz.py runs them in real time.
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [500, 5000])
 def test_param_request_list_flood_during_a_hover_keeps_altitude_then_plant_kill_reaches_the_gcs(spawn, n):
     """The break-2 flood (500 and 5,000 PARAM_REQUEST_LIST datagrams at once) during a 10 m hover
     in real time: no thrust cut, altitude within 0.5 m, and the lists still streamed (every

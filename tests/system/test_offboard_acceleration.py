@@ -157,6 +157,9 @@ def _stream(gcs, seconds, mask, vel=(0, 0, 0), acc=(0, 0, 0), t_from=None):
             return np.array(out)
 
 
+# slow: 15 s of real-time streaming (25 s on a quiet machine); the MAVSDK acceleration test below keeps
+# acceleration targets in the default suite.
+@pytest.mark.slow
 def test_pymavlink_acceleration_only_target_changes_the_velocity_by_its_integral():
     # Real time, so the 20 Hz stream's switch lands within ~0.05 s of simulation time.
     with standalone(speed=1.0) as (_p, gcs_port, _a):
