@@ -106,14 +106,9 @@ class Child:
         return self.proc.pid
 
     def frozen(self) -> bool:
-        """Stopped by a signal (SIGSTOP, SIGTSTP; state T in /proc/<pid>/stat) or traced (t).
-        False where /proc cannot tell (not Linux, the process already gone)."""
-        try:
-            with open(f"/proc/{self.proc.pid}/stat", "rb") as f:
-                stat = f.read()
-        except OSError:
-            return False
-        return stat[stat.rfind(b")") + 2:][:1] in (b"T", b"t")
+        """Stopped by a signal or traced (`autopilot.shells.process_state.process_stopped`)."""
+        from autopilot.shells.process_state import process_stopped
+        return process_stopped(self.proc.pid)
 
     def poll(self):
         code = self.proc.poll()

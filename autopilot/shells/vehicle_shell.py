@@ -17,6 +17,7 @@ from __future__ import annotations
 import collections
 import gc
 import math
+import os
 import time
 
 import numpy as np
@@ -25,6 +26,7 @@ from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.shells.fc_shell import EXIT_INTERRUPTED, TICK_LOCKSTEP, FcShell
 from autopilot.shells.mavlink_endpoint import MESSAGES_PER_BOUNDARY
+from autopilot.shells.process_state import process_stopped
 from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
@@ -44,6 +46,13 @@ handler of bounded cost times MAVLINK_PER_BOUNDARY cannot stretch the boundary p
 (the requests whose work grows with a file are sliced by their protocol machines)."""
 SLOW_BOUNDARY_S = 0.02
 """Vehicle mode: a step boundary longer than this [s, wall] is counted and reported."""
+LAUNCHER_CHECK_S = 0.1
+"""Wall time between looks at the launcher's process state [s]."""
+LAUNCHER_FROZEN_S = 0.3
+"""A launcher stopped this long [wall s] is told to the GCS (as the launcher tells a frozen
+autopilot: `gcs_tools.launcher.FROZEN_REPORT_S`)."""
+
+
 STALL_ALERT_S = SHELL_ALERT_S
 """Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust (the
 failsafe room's `SHELL_ALERT_S`)."""
@@ -118,6 +127,7 @@ class VehicleShell(FcShell):
         self._invalid_k = -10**9
         self.plant_lost_linger = plant_lost_linger
         self._alert_since = None
+        self._launcher_check_at, self._launcher_stopped_since, self._launcher_told = 0.0, None, False
         self.param_lists = ParamListStreams(vehicle.param_protocol)
         self.boundaries = 0
         self.boundary_wall = 0.0
@@ -264,6 +274,7 @@ class VehicleShell(FcShell):
 
     def _tick(self) -> None:
         super()._tick()
+        self._watch_launcher(time.monotonic())
         if self._alert_since is not None and time.perf_counter() - self._alert_since > STALL_ALERT_S:
             self._alert_since = None
             self.vehicle.commander.shell_alert = False
@@ -275,6 +286,25 @@ class VehicleShell(FcShell):
             self.say(f"plant running again after {paused_s:.1f} s paused")
             self.vehicle.status.text(MAV_SEVERITY_INFO, f"Simulation running again after {paused_s:.1f} s")
             self._paused_since = None
+
+    def _watch_launcher(self, now: float) -> None:
+        """The launcher (this process's parent) stopped by a signal: the vehicle flies on without
+        it, but Ctrl-C and the output forwarding are gone, so the GCS is told (issue 24's
+        launcher:STOP cell), and again when it runs. Checked every LAUNCHER_CHECK_S [wall s]."""
+        if now < self._launcher_check_at:
+            return
+        self._launcher_check_at = now + LAUNCHER_CHECK_S
+        stopped = process_stopped(os.getppid())
+        if stopped and self._launcher_stopped_since is None:
+            self._launcher_stopped_since = now
+        elif stopped and not self._launcher_told and now - self._launcher_stopped_since >= LAUNCHER_FROZEN_S:
+            self._launcher_told = True
+            self.vehicle.status.text(MAV_SEVERITY_WARNING, "Launcher frozen: stopped by a signal")
+        elif not stopped and self._launcher_stopped_since is not None:
+            if self._launcher_told:
+                self.vehicle.status.text(
+                    MAV_SEVERITY_INFO, f"Launcher running again after {now - self._launcher_stopped_since:.1f} s")
+            self._launcher_stopped_since, self._launcher_told = None, False
 
     def _paused_link(self) -> None:
         """The links while the plant is paused: bounded MAVLink work each tick, commands refused."""

@@ -46,3 +46,31 @@ def test_a_stopped_autopilot_is_reported_to_the_gcs_within_1_s_and_so_is_its_ret
     assert back.text.endswith(" s") and 1.0 <= float(back.text.split()[-2]) < 3.0
     assert t_frozen < 1.0 and t_back < 1.0
     assert "[sitl] autopilot frozen (pid" in up.output
+
+
+def test_a_stopped_launcher_is_reported_to_the_gcs_by_the_autopilot(spawn):
+    """The kill matrix's launcher:STOP cell: the vehicle flies on (its processes do not need the
+    launcher), but Ctrl-C and the output forwarding are gone, so the autopilot says so."""
+    gcs_port, port = free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--controller", "ekf-lqr",
+                "--port", str(port), "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}"])
+    try:
+        gcs.connect(60)
+        up.wait_line(r"\[plant\] autopilot ready after", 30)
+        gcs.recv("HEARTBEAT", timeout=10)
+        os.kill(up.proc.pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        try:
+            frozen = gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Launcher frozen"), 5)
+            t_frozen = time.monotonic() - t_stop
+            time.sleep(1.0)
+        finally:
+            os.kill(up.proc.pid, signal.SIGCONT)
+        back = gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Launcher running again"), 5)
+    finally:
+        gcs.close()
+    print(f"launcher SIGSTOP: GCS told after {t_frozen:.3f} s ({frozen.text!r}); then {back.text!r}")
+    assert frozen.severity == M.MAV_SEVERITY_WARNING and frozen.text == "Launcher frozen: stopped by a signal"
+    assert back.severity == M.MAV_SEVERITY_INFO and 1.0 <= float(back.text.split()[-2]) < 3.0
+    assert t_frozen < 1.0
