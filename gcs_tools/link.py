@@ -292,7 +292,9 @@ class MavlinkLink(ParamClient, MissionClient, OffboardClient):
         while True:
             left = deadline - time.monotonic()
             try:
-                msg = self.conn.recv_match(blocking=left > 0, timeout=max(min(left, 0.1), 0.0))
+                # timeout None when the time is up: one non-blocking read (pymavlink's timeout 0
+                # ends before reading anything, so pump(0) read nothing).
+                msg = self.conn.recv_match(blocking=left > 0, timeout=min(left, 0.1) if left > 0 else None)
             except OSError:
                 # A udp link to a port nobody listens on reports ECONNREFUSED; that is not data.
                 if time.monotonic() >= deadline:

@@ -84,9 +84,8 @@ class ParamClient:
         """Dispatch what already arrived, so the next PARAM_VALUE read answers the next
         request: PX4 broadcasts every change to every link once more after its reply
         (send_untransmitted), and an earlier change's broadcast would read as the answer."""
-        while (msg := self.conn.recv_match(blocking=False)) is not None:  # pump(0) reads nothing:
-            if msg.get_type() != "BAD_DATA" and self._from_vehicle(msg):  # pymavlink's timeout=0
-                self._dispatch(msg)                                        # is over at once
+        while self.pump(0.0) is not None:
+            pass
 
     def param_list(self, timeout_s: float = 1.0, retries: int = 3) -> dict[str, float]:
         """Every parameter: PARAM_REQUEST_LIST, then the missing indices one by one
