@@ -17,15 +17,21 @@ from quadwire.transport import free_port_pair
 PY = sys.executable
 
 
-def test_a_stopped_autopilot_is_reported_to_the_gcs_within_1_s_and_so_is_its_return(spawn):
+def _paced_vehicle(spawn):
+    """`sitl up` paced to 1x with a GCS link, ready and heartbeating: (launched, ground station)."""
     gcs_port, port = free_port(), free_port_pair()
     gcs = GroundStation(gcs_port)
     up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--controller", "ekf-lqr",
                 "--port", str(port), "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}"])
+    gcs.connect(60)
+    up.wait_line(r"\[plant\] autopilot ready after", 30)
+    gcs.recv("HEARTBEAT", timeout=10)
+    return up, gcs
+
+
+def test_a_stopped_autopilot_is_reported_to_the_gcs_within_1_s_and_so_is_its_return(spawn):
+    up, gcs = _paced_vehicle(spawn)
     try:
-        gcs.connect(60)
-        up.wait_line(r"\[plant\] autopilot ready after", 30)
-        gcs.recv("HEARTBEAT", timeout=10)
         pid = up.child_pids()["autopilot"]
         os.kill(pid, signal.SIGSTOP)
         t_stop = time.monotonic()
@@ -51,14 +57,8 @@ def test_a_stopped_autopilot_is_reported_to_the_gcs_within_1_s_and_so_is_its_ret
 def test_a_stopped_launcher_is_reported_to_the_gcs_by_the_autopilot(spawn):
     """The kill matrix's launcher:STOP cell: the vehicle flies on (its processes do not need the
     launcher), but Ctrl-C and the output forwarding are gone, so the autopilot says so."""
-    gcs_port, port = free_port(), free_port_pair()
-    gcs = GroundStation(gcs_port)
-    up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--controller", "ekf-lqr",
-                "--port", str(port), "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}"])
+    up, gcs = _paced_vehicle(spawn)
     try:
-        gcs.connect(60)
-        up.wait_line(r"\[plant\] autopilot ready after", 30)
-        gcs.recv("HEARTBEAT", timeout=10)
         os.kill(up.proc.pid, signal.SIGSTOP)
         t_stop = time.monotonic()
         try:
