@@ -36,6 +36,16 @@ measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused fo
 EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
 when aiding starts): that is also how the filter initialises position, height and yaw.
 
+Without an IMU window (gyro or accelerometer off, or withheld as stale by the caller: its valid
+bit cleared) the filter coasts (`coast`): constant velocity, attitude and biases held, the
+covariance widened by an unknown acceleration and rate (COAST_ACC_NOISE, COAST_GYR_NOISE),
+nothing fused (GNSS velocity fused against a held attitude was taken as a tilt error: the outer
+loops then shook the vehicle off in a hover, measured). PX4's EKF2 is driven by the IMU's samples and stops instead; the
+vehicle counts this estimate invalid once the IMU has been gone for as long as PX4's commander
+takes to find EKF2's output stale (`autopilot.vehicle.navigation.LPOS_STALE_S`), so a lost IMU
+ends as PX4's does, while a short gap (INTERMITTENT: 0.5 s) neither freezes the estimate under a
+moving vehicle nor integrates a rate that is no longer measured (both lost it, measured).
+
 The one entry point, `ekf_window(x, P, cfg, st, hist, work, raw, k)`, takes the plant's raw sensors
 in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them
 into FRD / NED through `autopilot.frames`; the output is read from x (NED) and st.
@@ -81,7 +91,7 @@ ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg",
              "rate_x", "rate_y", "rate_z", "fsp_x", "fsp_y", "fsp_z", "imu_gap", "hist_head",
              "resets_pos", "resets_hgt", "resets_yaw", "windows",
              "gyr_power", "gyr_cross", "gyr_dx", "gyr_dy", "gyr_dz",
-             "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy")
+             "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu")
 """The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
 window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
 height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
@@ -89,17 +99,19 @@ mag, baro, GNSS; the baro height reference [m]; rej_* 1 when the last check of t
 measurement failed (rej_gps_quality: the fix failed EKF2_REQ_*); the test ratios of the last
 checks and the innovations (NED [m], [m/s], height [m], heading [rad]); the last IMU rate
 [rad/s] and specific force [m/s^2] (FRD, held when the IMU delivers nothing); imu_gap 1 when
-the last window had no gyro or accelerometer sample; the history ring's head; reset counts;
+the last window had no gyro or accelerometer sample or one's valid bit was cleared (withheld
+as stale): that window coasted (`coast`); the history ring's head; reset counts;
 windows predicted; per IMU sensor (gyro, then accelerometer) its noise metrics
 (`_vibration`): the power and the cross product of the changes between windows, and the last
-change; imu_noisy: 1 the gyro, 2 the accelerometer is judged noisy now (`_imu_sigma`)."""
+change; imu_noisy: 1 the gyro, 2 the accelerometer is judged noisy now (`_imu_sigma`); t_imu [s]
+the last window with an IMU (-inf: never)."""
 (ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
  ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
  ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
  ST_INNOV_PE, ST_INNOV_PD, ST_INNOV_VN, ST_INNOV_VE, ST_INNOV_VD, ST_INNOV_HGT, ST_INNOV_HDG, ST_RATE,
  _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
  ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
- _ST_ADZ, ST_IMU_NOISY) = range(len(ST_FIELDS))
+ _ST_ADZ, ST_IMU_NOISY, ST_T_IMU) = range(len(ST_FIELDS))
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -117,6 +129,15 @@ vehicle that really turns fast: under the paper's additive fault (-10 N m, -13 N
 healthy gyro's changes reach 20 rad/s, far more than a GARBAGE gyro's (`sitl.sensors`), but
 they are smooth (positively correlated); an attitude prediction that stopped trusting that
 gyro lost the vehicle (EKF-LQR flew off, tests/autopilot/vehicle/test_command_matrix.py)."""
+
+
+COAST_ACC_NOISE = 4.9
+"""The acceleration noise [m/s^2] of a window without the IMU (`coast`): PX4 EKF2's
+BADACC_BIAS_PNOISE, the process noise it falls back to when it cannot trust its accelerometer."""
+COAST_GYR_NOISE = 0.5
+"""The rate noise [rad/s] of a window without the IMU: the attitude is held, and may turn by
+this much unseen (the inner loop holds the vehicle's attitude on the paper's angles; about
+7 EKF2_GYR_NOISE, a little past the widest Q a gyro's own noise gets: `VIB_NOISY`)."""
 
 
 N_HIST = 64
@@ -146,7 +167,7 @@ def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     P = np.zeros((N_ERR, N_ERR))
     st = np.zeros(len(ST_FIELDS))
     for i in (ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN, ST_T_BARO_SEEN,
-              ST_T_GNSS_SEEN, ST_T):
+              ST_T_GNSS_SEEN, ST_T, ST_T_IMU):
         st[i] = -math.inf
     st[ST_K_LAST] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
@@ -278,6 +299,22 @@ def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
         P[E_TH + i, E_TH + i] += q_th
         P[E_BG + i, E_BG + i] += q_bg
         P[E_BA + i, E_BA + i] += q_ba
+
+
+@numba.njit(cache=True)
+def _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel):
+    """The IMU delta angle and delta velocity the window predicts with when a sensor gave none
+    (`gyro_in`, `accel_in` False): the gyro's is the estimated bias alone (no rotation: the
+    attitude held), the accelerometer's the specific force of flight at constant velocity
+    (R^T (0, 0, -g), plus the estimated bias), so the prediction coasts on what it knows."""
+    if not gyro_in:
+        dtheta = (x[X_BG] * dt, x[X_BG + 1] * dt, x[X_BG + 2] * dt)
+    if not accel_in:
+        R = work[W_R:W_R + 9].reshape((3, 3))
+        _rot(x[X_Q:X_Q + 4], R)
+        g = cfg[C_G]
+        dvel = ((-g * R[2, 0] + x[X_BA]) * dt, (-g * R[2, 1] + x[X_BA + 1]) * dt, (-g * R[2, 2] + x[X_BA + 2]) * dt)
+    return dtheta, dvel
 
 
 # ----------------------------------------------------------------------------- fusion
@@ -628,8 +665,18 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
     prev_a = (st[ST_FSP], st[ST_FSP + 1], st[ST_FSP + 2])
     dtheta, ok_g = _imu(raw, st, sig.R_DT_ANG, sig.R_DANG, ST_RATE, dt)
     dvel, ok_a = _imu(raw, st, sig.R_DT_VEL, sig.R_DVEL, ST_FSP, dt)
-    st[ST_IMU_GAP] = 0.0 if ok_g and ok_a else 1.0
-    if dt > 0.0:
+    valid = int(raw[sig.R_VALID])
+    gyro_in = ok_g and valid & sig.VALID_GYRO != 0
+    accel_in = ok_a and valid & sig.VALID_ACCEL != 0
+    st[ST_IMU_GAP] = 0.0 if gyro_in and accel_in else 1.0
+    if st[ST_IMU_GAP] == 0.0:
+        st[ST_T_IMU] = t_now
+    if dt > 0.0 and st[ST_IMU_GAP] != 0.0:
+        # no IMU window from a sensor (off, or withheld as stale): coast on what is known
+        dtheta, dvel = _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel)
+        predict(x, P, cfg, dtheta, dvel, dt, work, cfg[C_GYR_NOISE] if gyro_in else COAST_GYR_NOISE,
+                cfg[C_ACC_NOISE] if accel_in else COAST_ACC_NOISE)
+    elif dt > 0.0:
         _vibration(st, ST_VIB_GYR, ST_RATE, prev_g)
         _vibration(st, ST_VIB_ACC, ST_FSP, prev_a)
         gyr_sigma, gyr_noisy = _imu_sigma(cfg[C_GYR_NOISE], st, ST_VIB_GYR)
@@ -648,7 +695,6 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
         hist[head % N_HIST, H_P + i] = x[X_P + i]
         hist[head % N_HIST, H_V + i] = x[X_V + i]
     st[ST_HIST_HEAD] = (head + 1) % N_HIST
-    valid = int(raw[sig.R_VALID])
     t_mag = raw[sig.R_T_MAG]
     if valid & sig.VALID_MAG and t_mag > st[ST_T_MAG_SEEN]:
         st[ST_T_MAG_SEEN] = t_mag

@@ -19,10 +19,11 @@ failsafe/failsafe.cpp and framework.cpp), on the flags of `VehicleStatus.estimat
   (a mission continues at its current item). A mode the user selects meanwhile ends it too,
   and a mode that cannot run now is refused with the reason (`refusal`).
 * **Sensors.** The fused sensors' failures are said as PX4 says them: "GNSS data fusion stopped"
-  / "started" (commander, armed), "BARO #0 failed:  TIMEOUT!" or "... STALE!" (the sensors
-  module's voter, EMERGENCY), and the height reference (EKF2_HGT_REF) falling back to the other
-  source. Mag or baro lost with GNSS fine: no failsafe, the vehicle flies on (PX4's
-  test_multicopter_failsafe.py).
+  / "started" (commander, armed), "BARO #0 failed:  TIMEOUT!" or "... STALE!", "Gyro #0 fail:
+  TIMEOUT!" or "Accel #0 fail:  STALE!" (the sensors module's voters, EMERGENCY), and the height
+  reference (EKF2_HGT_REF) falling back to the other source. Mag or baro lost with GNSS fine: no
+  failsafe, the vehicle flies on (PX4's test_multicopter_failsafe.py). A gyro or accelerometer
+  lost stops the EKF (no IMU window): position and height go invalid together, so Descend.
 """
 from __future__ import annotations
 
@@ -40,7 +41,11 @@ PROBATION_S = 1.0
 """A lost estimate counts as regained once valid this long [s] (PX4's checkPosVelValidity)."""
 NO_POSITION = "No valid local position estimate"
 NO_HEIGHT = "No valid altitude estimate"
-_FAILED = {sig.VALID_BARO: "BARO", sig.VALID_MAG: "MAG"}
+_FAILED = {sig.VALID_BARO: "BARO #0 failed", sig.VALID_MAG: "MAG #0 failed",
+           sig.VALID_GYRO: "Gyro #0 fail", sig.VALID_ACCEL: "Accel #0 fail"}
+"""The start of each sensor's failure text, as PX4 words it (vehicle_air_data and
+vehicle_magnetometer: "BARO #0 failed: ..."; the IMU voter, voted_sensors_update: "Accel #0
+fail: ...")."""
 FAILED_TEXT_EVERY_S = 3.0
 """A sensor's failure is said at most this often [s] (PX4's sensors module: an intermittent
 sensor fails again and again)."""
@@ -200,7 +205,7 @@ class EstimateFailsafe:
                 if self._healthy[bit] and not healthy:
                     if t - self._t_said[bit] > FAILED_TEXT_EVERY_S:
                         why = "STALE" if readings.stale(bit) else "TIMEOUT"
-                        st.text(M.MAV_SEVERITY_EMERGENCY, f"{name} #0 failed:  {why}!")
+                        st.text(M.MAV_SEVERITY_EMERGENCY, f"{name}:  {why}!")
                         self._t_said[bit] = t
                         self._report_height_source(bit, t)
                 self._healthy[bit] = healthy

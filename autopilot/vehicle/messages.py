@@ -426,6 +426,8 @@ class MessageBuilder:
         breached = math.hypot(x, y) > p[P.MIS_DIST_MAX] or z > p[P.QP_ALT_MAX] or bool(self.navigator.geofence.breached)
         readings, s = self.status.sensors, self.status.sample
         unhealthy = readings.unhealthy_bits(float(s[0])) if readings.present and s is not None else 0
+        if readings.present and self.navigation is not None:
+            unhealthy |= self.navigation.imu_noisy_bits()   # the EKF's IMU noise check, on either source
         v = self.status.estimate_validity
         unhealthy |= v.rejected_sensors  # the EKF refuses them (PX4: the estimator's sensor checks)
         if not v.heading_valid or not (v.xy_valid or v.z_valid):

@@ -34,8 +34,21 @@ SOURCE_TRUTH, SOURCE_EKF = 0, 1
 FUSION_TIMEOUT_S = {M.MAV_SYS_STATUS_SENSOR_GPS: 1.0, M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: 0.5,
                     M.MAV_SYS_STATUS_SENSOR_3D_MAG: 0.5}
 """A sensor the EKF has not fused for this long [s] counts as rejected (timed out)."""
-STALE_WITHHELD = (sig.VALID_GNSS, sig.VALID_BARO, sig.VALID_MAG)
+STALE_WITHHELD = (sig.VALID_GYRO, sig.VALID_ACCEL, sig.VALID_GNSS, sig.VALID_BARO, sig.VALID_MAG)
 """Sensors the EKF is not given while stale (`SensorReadings.stale`)."""
+LPOS_STALE_S = 1.0
+"""The IMU missing this long [s] in one outage (a gyro or accelerometer off, stuck and found
+stale, or dropping out again and again: `IMU_PROBATION_S`), the estimate is invalid in every
+field: PX4's EKF2 stops without the IMU, and its commander takes a vehicle_local_position older
+than 1 s as stale (checkPosVelValidity). The EKF here coasts meanwhile
+(`autopilot.estimation.ekf`), so a shorter dropout is ridden through."""
+IMU_PROBATION_S = 1.0
+"""An IMU outage (the EKF without an IMU window) ends once the IMU has delivered for this long
+[s] without a gap; the time it was missing meanwhile adds up (`Navigation.imu_missing_s`), so an
+IMU that keeps dropping out (INTERMITTENT) is lost as one that stopped, while a single short
+dropout is coasted through. PX4's sensor voter likewise keeps a sensor whose errors come densely
+failed (DataValidator ERROR_FLAG_HIGH_ERRDENSITY)."""
+IMU_BITS = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 
 
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
@@ -80,6 +93,9 @@ class Navigation:
         self._masked = np.zeros(len(sig.RAW_SENSOR_FIELDS))
         self.active = False
         """The samples carry the estimate (QP_NAV_SRC 1 and the plant publishes sensors)."""
+        self.imu_missing_s = 0.0
+        """IMU time missing [s] in the current outage (0: none; `IMU_PROBATION_S`)."""
+        self._imu_back_t: float | None = None   # start of the IMU's current run without a gap
         self._reconfigure = False
         params.on_change(self._param_changed)
 
@@ -107,12 +123,29 @@ class Navigation:
             e = self.ekf
             self.output[0:3] = e.position
             self.output[3:6] = e.velocity
+            self._imu_outage(k * self.Ts)
         self.active = self.source == SOURCE_EKF and self.ekf.initialised
+
+    def _imu_outage(self, t: float) -> None:
+        """Count the IMU's missing time after the window ending at t [s] (`IMU_PROBATION_S`)."""
+        if not self.ekf.initialised:
+            return
+        window_s = self._config.window * self.Ts
+        if self.ekf.st[ekf.ST_IMU_GAP]:
+            self.imu_missing_s += window_s
+            self._imu_back_t = None
+        elif self.imu_missing_s > 0.0:
+            if self._imu_back_t is None:
+                self._imu_back_t = t
+            elif t - self._imu_back_t >= IMU_PROBATION_S:
+                self.imu_missing_s = 0.0
+                self._imu_back_t = None
 
     def _fusable(self, readings) -> np.ndarray:
         """The raw sensors the EKF may fuse: a stale (stuck) GNSS, baro or mag is withheld (its
         valid bit cleared), as PX4's sensor voter drops a sensor whose DataValidator flags
-        ERROR_FLAG_STALE_DATA, so the estimator sees no data from it; the IMU always goes in."""
+        ERROR_FLAG_STALE_DATA, so the estimator sees no data from it (a stale gyro or
+        accelerometer: no IMU window, the EKF stops, as EKF2 without vehicle_imu)."""
         raw = readings.raw
         stale = 0
         for bit in STALE_WITHHELD:
@@ -145,7 +178,7 @@ class Navigation:
         """EKF2's flags at time t [s]: a quantity is valid while its aiding was fused within
         EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
         e, tout = self.ekf, self.params[P.EKF2_NOAID_TOUT]
-        if not e.initialised:
+        if not e.initialised or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
             return EstimateValidity(False, False, False, False, False, self.rejected(t))
         hpos = e.since(ekf.ST_T_HPOS, t) <= tout
         vel = e.since(ekf.ST_T_VEL, t) <= tout
@@ -155,7 +188,8 @@ class Navigation:
 
     def rejected(self, t: float) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,
-        or it was not fused for FUSION_TIMEOUT_S; the IMU when its last window had no sample."""
+        or it was not fused for FUSION_TIMEOUT_S; the IMU (gyro and accelerometer) during an outage:
+        from a window without it until it has delivered for IMU_PROBATION_S again."""
         e, st = self.ekf, self.ekf.st
         bits = 0
         gps = M.MAV_SYS_STATUS_SENSOR_GPS
@@ -169,9 +203,17 @@ class Navigation:
         mag = M.MAV_SYS_STATUS_SENSOR_3D_MAG
         if st[ekf.ST_REJ_MAG] or e.since(ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
             bits |= mag
-        if st[ekf.ST_IMU_GAP]:
-            bits |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-        return bits
+        if st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # the IMU out, or not yet back for IMU_PROBATION_S
+            bits |= IMU_BITS
+        return bits | self.imu_noisy_bits()
+
+    def imu_noisy_bits(self) -> int:
+        """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a
+        vibrating mount: `ekf._imu_sigma`), whatever the vehicle flies on (the EKF always runs):
+        unhealthy in SYS_STATUS, as PX4's health checks clear the bit of an IMU its checks flag."""
+        noisy = int(self.ekf.st[ekf.ST_IMU_NOISY])
+        return ((M.MAV_SYS_STATUS_SENSOR_3D_GYRO if noisy & 1 else 0)
+                | (M.MAV_SYS_STATUS_SENSOR_3D_ACCEL if noisy & 2 else 0))
 
     def solution(self, t: float) -> tuple:
         """The EKF at time t [s] as ESTIMATOR_STATUS says it (whatever QP_NAV_SRC flies on):

@@ -8,7 +8,7 @@ sensor that went quiet reads unhealthy even if no message says so (PX4's sensor 
 Without a plant that publishes sensors (`present` False) the vehicle keeps its synthetic
 messages of the paper's measurement (angles, position and velocity).
 
-A sensor whose new samples repeat the same values for STALE_S is stale (STUCK): unhealthy too,
+A sensor whose new samples repeat the same values for STALE_S (the IMU: IMU_STALE_S) is stale (STUCK): unhealthy too,
 as PX4's sensor voter flags a sensor whose value stops changing (DataValidator's
 ERROR_FLAG_STALE_DATA; the sensors here all carry noise, so an exact repeat is a stuck sensor).
 `lost_for` says how long a sensor has been unhealthy: the estimate validity of the vehicle
@@ -24,7 +24,7 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from quadwire import signals as sig
 from quadwire.signals import RAW_SENSOR_FIELDS
 
-__all__ = ["SensorReadings", "SYS_STATUS_BITS", "TIMEOUT_S", "STALE_S", "VALUE_FIELDS"]
+__all__ = ["SensorReadings", "SYS_STATUS_BITS", "TIMEOUT_S", "STALE_S", "IMU_STALE_S", "stale_after", "VALUE_FIELDS"]
 
 SYS_STATUS_BITS = ((sig.VALID_GYRO, M.MAV_SYS_STATUS_SENSOR_3D_GYRO, sig.R_T_IMU),
                    (sig.VALID_ACCEL, M.MAV_SYS_STATUS_SENSOR_3D_ACCEL, sig.R_T_IMU),
@@ -37,7 +37,11 @@ TIMEOUT_S = {sig.R_T_IMU: 0.1, sig.R_T_MAG: 0.5, sig.R_T_BARO: 0.5, sig.R_T_GNSS
 latency included)."""
 STALE_S = 1.0
 """New samples with the very same values this long [s]: the sensor is stale (stuck). PX4's
-DataValidator counts 100 equal samples, 1 s at the 100 Hz the vehicle sees the IMU and mag."""
+DataValidator counts 100 equal samples, 1 s at the 100 Hz the vehicle sees the mag."""
+IMU_STALE_S = 0.5
+"""The same for the gyro and the accelerometer [s]: PX4's IMU voter takes vehicle_imu at
+IMU_INTEG_RATE (200 Hz by default), so its 100 equal samples last 0.5 s. A stale IMU stops the
+navigation EKF (`autopilot.vehicle.navigation`), so it is found as early as PX4 finds it."""
 AT_REST_FORCE = 0.2
 """At rest: the specific force within this fraction of g (free fall reads 0, an impact far more)."""
 AT_REST_RATE = 0.3
@@ -49,6 +53,11 @@ VALUE_FIELDS = {sig.VALID_GYRO: slice(sig.R_GYRO, sig.R_GYRO + 3),
                 sig.VALID_GNSS: slice(sig.R_GNSS_POS, sig.R_GNSS_POS + 6)}
 """The values of each sensor (valid bit -> slice of `RAW_SENSOR_FIELDS`) the stale check compares."""
 _T_FIELD = {bit: t_field for bit, _status_bit, t_field in SYS_STATUS_BITS}
+
+
+def stale_after(bit: int) -> float:
+    """How long [s] sensor `bit` must repeat its values to be stale (IMU_STALE_S or STALE_S)."""
+    return IMU_STALE_S if bit in (sig.VALID_GYRO, sig.VALID_ACCEL) else STALE_S
 
 
 class SensorReadings:
@@ -101,9 +110,9 @@ class SensorReadings:
         return t_sample == t_sample and t - t_sample <= TIMEOUT_S[t_field]
 
     def stale(self, bit: int) -> bool:
-        """Sensor `bit` delivers new samples, but with the same values for STALE_S (stuck)."""
+        """Sensor `bit` delivers new samples, but with the same values for `stale_after(bit)` (stuck)."""
         t_good = self.t_good[bit]
-        return t_good == t_good and self.raw[_T_FIELD[bit]] - t_good >= STALE_S
+        return t_good == t_good and self.raw[_T_FIELD[bit]] - t_good >= stale_after(bit)
 
     def healthy(self, bit: int, t: float) -> bool:
         """Sensor `bit` current at time t [s] and not stale."""

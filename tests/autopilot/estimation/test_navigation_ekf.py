@@ -175,3 +175,46 @@ def test_one_window_costs_microseconds():
     for j in range(1000):
         f.window(1019 + 10 * j, raw)
     assert (time.perf_counter() - t0) / 1000 < 1e-3
+
+
+class Dropout(Synthetic):
+    """Synthetic sensors whose gyro and accelerometer give nothing from `t_off` for `off_s`
+    (the plant's IMU OFF: no samples in the window, the valid bits cleared)."""
+
+    def __init__(self, t_off, off_s, **kw):
+        super().__init__(**kw)
+        self.t_off, self.off_s = t_off, off_s
+
+    def step(self, k):
+        r = super().step(k)
+        if self.t_off <= k * TS < self.t_off + self.off_s:
+            r[sig.R_DT_ANG] = r[sig.R_DT_VEL] = 0.0
+            r[sig.R_DANG:sig.R_DANG + 3] = r[sig.R_DVEL:sig.R_DVEL + 3] = 0.0
+            r[sig.R_VALID] = float(int(r[sig.R_VALID]) & ~(sig.VALID_GYRO | sig.VALID_ACCEL))
+        return r
+
+
+def test_without_the_imu_the_filter_coasts_at_constant_velocity_and_says_so():
+    """At 5 m/s East, 0.5 s without the IMU: the filter predicts on constant velocity (the
+    attitude held), so the position keeps up with the vehicle within 2 cm; its velocity variance
+    grows by the unknown acceleration (COAST_ACC_NOISE), the gap is flagged and t_imu stays at
+    the last IMU window. Once the IMU is back, the gap flag clears."""
+    src = Dropout(t_off=20.0, off_s=0.5, velocity_enu=(5.0, 0.0, 0.0))
+    seen = {}
+
+    def each(k, f):
+        t = k * TS
+        if 19.99 < t < 20.0:
+            seen["before"] = (f.P[E.E_V, E.E_V], f.euler_ned)
+        if 20.0 <= t < 20.5:
+            seen.setdefault("error", []).append(abs(f.position[0] - src.position(t)[0]))
+            seen["during"] = (f.P[E.E_V, E.E_V], f.euler_ned, f.st[E.ST_IMU_GAP], f.st[E.ST_T_IMU])
+    f = fly(src, 21.5, each=each)
+    p_before, euler_before = seen["before"]
+    p_during, euler_during, gap, t_imu = seen["during"]
+    assert gap == 1.0 and t_imu == pytest.approx(19.999, abs=1e-6)
+    assert max(seen["error"]) < 0.02
+    assert p_during > 5.0 * p_before          # widened by COAST_ACC_NOISE (and GNSS fused meanwhile)
+    np.testing.assert_allclose(euler_during, euler_before, atol=1e-3)   # no gyro: held (mag, GNSS fused: < 0.06 deg)
+    assert f.st[E.ST_IMU_GAP] == 0.0 and f.st[E.ST_T_IMU] == pytest.approx(21.499, abs=1e-6)
+    assert abs(f.position[0] - src.position(21.499)[0]) < 0.02

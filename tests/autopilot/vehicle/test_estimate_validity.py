@@ -8,7 +8,7 @@ import pytest
 
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.estimate_validity import PERFECT, from_sensor_health
-from autopilot.vehicle.sensor_readings import STALE_S, SensorReadings
+from autopilot.vehicle.sensor_readings import SensorReadings, stale_after
 from quadwire import signals as sig
 from quadwire.signals import RAW_SENSOR_FIELDS
 
@@ -87,9 +87,11 @@ def test_a_stuck_sensor_is_stale_after_stale_s(bit, status_bit):
     r = SensorReadings()
     t = _feed(r, 0.0, 1.0)
     t_stuck = t
-    t = _feed(r, t, t + STALE_S - 0.05, stuck=bit)
+    stale_s = stale_after(bit)     # PX4's 100 equal samples: 1 s of the mag, 0.5 s of the IMU
+    assert stale_s == (0.5 if bit == sig.VALID_GYRO else 1.0)
+    t = _feed(r, t, t + stale_s - 0.05, stuck=bit)
     assert not r.stale(bit) and r.unhealthy_bits(t) == 0
-    t = _feed(r, t, t_stuck + STALE_S + 0.05, stuck=bit)
+    t = _feed(r, t, t_stuck + stale_s + 0.05, stuck=bit)
     assert r.stale(bit) and r.unhealthy_bits(t) == status_bit
     assert r.lost_for(bit, t) == pytest.approx(t - t_stuck + 0.01, abs=0.02)
     t = _feed(r, t, t + 0.02)

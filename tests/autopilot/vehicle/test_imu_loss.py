@@ -1,0 +1,180 @@
+"""A gyro or accelerometer lost, slow or intermittent on the default vehicle (the EKF flies the
+outer loops, QP_NAV_SRC 1; the LMI inner loop, QP_CTRL 0), lockstep (`Driver`, seed 0), in a
+hover at 10 m and during PX4's square mission, each failure type injected with
+MAV_CMD_INJECT_FAILURE.
+
+What PX4 does and what the vehicle does (MAVLINK.md, *Failsafes on estimate loss*):
+
+* OFF, STUCK (found stale after IMU_STALE_S, 0.5 s), INTERMITTENT (off half of every second):
+  PX4's sensors module says "Gyro #0 fail:  TIMEOUT!" / "Accel #0 fail:  STALE!" (EMERGENCY)
+  and EKF2, which runs on the IMU, stops; the commander finds its local position stale after
+  1 s. Here the EKF coasts without the IMU and its estimate is invalid once the IMU has been
+  missing 1 s in one outage (LPOS_STALE_S; an intermittent IMU's outage does not end), then
+  COM_POS_FS_DELAY (1 s): position and height lost together, "No valid altitude estimate",
+  Descend (AUTO.LAND): PX4's blind descent, level, at a thrust below hover. PX4 with its only
+  IMU gone has no attitude left; this vehicle's inner loop flies on the paper's measured angles,
+  so it still holds itself level on the way down. Landed, it stays armed (the land detector
+  needs a vertical velocity), as in the GNSS-and-baro loss.
+* SLOW (one sample in ten, 100 Hz): one sample per EKF window is enough; nothing is said, SYS_STATUS
+  stays healthy, the hover and the mission fly as healthy (PX4's vehicle_imu reconfigures its
+  integrator to the new rate and says nothing).
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+from mavlink_helpers import Driver, hover
+from test_estimate_failsafes import _inject, _run_until_text, _square_mission, _texts_since
+
+from autopilot.mavlink.dialect import Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+
+ENABLED = {"SYS_FAILURE_EN": 1, "QP_CTRL": 0}
+GYRO, ACCEL = M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_UNIT_SENSOR_ACCEL
+OFF, STUCK, SLOW, INTERMITTENT = (M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK, M.FAILURE_TYPE_SLOW,
+                                  M.FAILURE_TYPE_INTERMITTENT)
+NAME = {GYRO: "Gyro", ACCEL: "Accel"}
+BIT = {GYRO: M.MAV_SYS_STATUS_SENSOR_3D_GYRO, ACCEL: M.MAV_SYS_STATUS_SENSOR_3D_ACCEL}
+DESCEND_TEXT = "Failsafe activated: switching to Descend"
+DESCEND_AT_S = {OFF: 2.0, STUCK: 2.5, INTERMITTENT: 3.0}
+"""Injection to Descend [s]: found (OFF at once, STUCK after IMU_STALE_S 0.5 s), missing for
+LPOS_STALE_S 1 s (INTERMITTENT: 1 s missing takes 1.5 s of its half-off seconds, plus the window
+in which it first drops), then COM_POS_FS_DELAY 1 s."""
+WHY = {OFF: "TIMEOUT", STUCK: "STALE", INTERMITTENT: "TIMEOUT"}
+LOST = [pytest.param(u, f, id=f"{NAME[u].lower()}-{n}") for u in (GYRO, ACCEL)
+        for f, n in ((OFF, "off"), (STUCK, "stuck"), (INTERMITTENT, "intermittent"))]
+SLOW_MARK = pytest.mark.slow   # the same code path as a faster case; `pytest -m slow` runs them
+
+
+def _health(d) -> int:
+    return d.of_type("SYS_STATUS")[-1].onboard_control_sensors_health
+
+
+def _hovering(alt=10.0) -> Driver:
+    d = Driver(params=ENABLED)
+    hover(d, alt)
+    d.run(3.0)
+    return d
+
+
+def _lost_then_descend(d, unit, ftype) -> float:
+    """Inject; the sensor's failure text and the Descend at their times; returns the time of
+    the Descend after the injection [s]."""
+    n = len(d.out)
+    _inject(d, unit, ftype)
+    t = _run_until_text(d, DESCEND_TEXT, 5.0)
+    assert t == pytest.approx(DESCEND_AT_S[ftype], abs=0.06)
+    texts = _texts_since(d, n)
+    failed = f"{NAME[unit]} #0 fail:  {WHY[ftype]}!"
+    assert texts.index(failed) < texts.index("No valid altitude estimate") < texts.index(DESCEND_TEXT), texts
+    assert d.vehicle.mode == Mode.LAND and d.vehicle.commander.failsafes.estimate.events == ["height_lost"]
+    assert d.vehicle.system_status == M.MAV_STATE_CRITICAL
+    assert not _health(d) & BIT[unit]            # unhealthy for the whole outage (INTERMITTENT too)
+    return t
+
+
+@pytest.mark.parametrize("unit, ftype", LOST)
+def test_imu_lost_in_hover_descends_level_to_the_ground(unit, ftype):
+    d = _hovering()
+    x0, y0, z0 = d.true_position
+    _lost_then_descend(d, unit, ftype)
+    z_peak = d.true_position[2]
+    t = d.run_until(lambda: d.true_position[2] < 0.02, 15.0)
+    x, y, _ = d.true_position
+    # Measured (seed 0): down 5.8-10.3 s after the Descend (the blind descent's thrust is 0.3 m/s^2
+    # short of hover), 0.1-4.4 m from where it hovered (it flew on an estimate that coasted
+    # without its IMU until the Descend); limits ~1.5x.
+    print(f"{NAME[unit]} {ftype}: on the ground {t:.1f} s after the Descend, {math.hypot(x - x0, y - y0):.2f} m away")
+    assert z_peak < z0 + 0.5 and t < 15.0 and math.hypot(x - x0, y - y0) < 6.5
+    d.run(3.0)
+    assert d.true_position[2] < 0.02 and d.vehicle.armed and d.vehicle.mode == Mode.LAND
+
+
+@pytest.mark.parametrize("unit", [GYRO, pytest.param(ACCEL, marks=SLOW_MARK)], ids=["gyro", "accel"])
+def test_imu_back_during_the_descent_returns_to_the_hold(unit):
+    d = _hovering()
+    _lost_then_descend(d, unit, OFF)
+    d.run(2.0)
+    n = len(d.out)
+    _inject(d, unit, M.FAILURE_TYPE_OK)
+    # IMU_PROBATION_S (1 s without a gap ends the outage) + the commander's 1 s probation
+    t = _run_until_text(d, "Estimate regained: back to AUTO.LOITER", 3.0)
+    assert 2.0 <= t < 2.1, _texts_since(d, n)
+    assert d.vehicle.mode == Mode.LOITER and _health(d) & BIT[unit]
+    z = d.true_position[2]
+    d.run(10.0)
+    # holds where it came back to (measured: 8.1 m gyro, 6.0 m accel, after 2-5 m of descent)
+    assert z > 4.0 and abs(d.true_position[2] - z) < 2.5 and d.vehicle.armed
+    assert d.vehicle.commander.failsafes.estimate.events == ["height_lost", "estimate_regained"]
+
+
+@pytest.mark.parametrize("unit", [GYRO, ACCEL], ids=["gyro", "accel"])
+def test_imu_slow_in_hover_is_ridden_through_silently(unit):
+    d = _hovering()
+    p0 = d.true_position
+    n = len(d.out)
+    _inject(d, unit, SLOW)
+    worst = 0.0
+    for _ in range(200):                                    # 20 s
+        d.run(0.1)
+        worst = max(worst, math.dist(d.true_position, p0))
+    assert worst < 0.3                                      # measured 0.10 m (healthy: the same)
+    assert _texts_since(d, n) == [f"Failure: {NAME[unit].lower()} slow at t={d.t - 20.0:.3f} s"]
+    assert _health(d) & BIT[unit] and d.vehicle.mode == Mode.LOITER
+    assert d.vehicle.failsafe_events == []
+
+
+MISSION_LOST = [p if p.id.endswith("off") else pytest.param(*p.values, id=p.id, marks=SLOW_MARK) for p in LOST]
+
+
+@pytest.mark.parametrize("unit, ftype", MISSION_LOST)
+def test_imu_lost_during_mission_descends_where_it_is(unit, ftype):
+    d = Driver(params=ENABLED)
+    _square_mission(d)
+    x0, y0, _ = d.true_position
+    _lost_then_descend(d, unit, ftype)
+    d.run_until(lambda: d.true_position[2] < 0.02, 15.0)
+    x, y, _ = d.true_position
+    # Level on the way down, so it keeps much of the 5 m/s it flew the leg with: measured
+    # 13-24 m from where the IMU failed (PX4's Descend has no horizontal correction either).
+    print(f"{NAME[unit]} {ftype}: down {math.hypot(x - x0, y - y0):.1f} m from the failure")
+    assert math.hypot(x - x0, y - y0) < 36.0
+    assert 3 not in d.vehicle.reached and d.vehicle.mode == Mode.LAND   # never returned
+
+
+@pytest.mark.parametrize("unit", [GYRO, pytest.param(ACCEL, marks=SLOW_MARK)], ids=["gyro", "accel"])
+def test_imu_slow_during_mission_finishes_it(unit):
+    d = Driver(params=ENABLED)
+    _square_mission(d)
+    _inject(d, unit, SLOW)
+    worst = 0.0
+    while d.vehicle.armed:
+        d.run(0.1)
+        worst = max(worst, math.dist(d.true_position, d.vehicle.position))
+        assert d.t < 120.0
+    assert d.vehicle.reached == [0, 1, 2, 3] and math.hypot(*d.true_position[:2]) < 1.0
+    assert worst < 0.3                                      # the estimate's error; measured 0.09-0.14 m
+    assert d.vehicle.failsafe_events == []
+
+
+# -- SYS_STATUS tells the truth about a noisy IMU ------------------------------------------------
+
+@pytest.mark.parametrize("unit", [GYRO, ACCEL], ids=["gyro", "accel"])
+@pytest.mark.parametrize("nav_src", [1, pytest.param(0, marks=SLOW_MARK)], ids=["ekf", "exact"])
+def test_a_garbage_imu_is_unhealthy_in_sys_status_while_it_lasts(unit, nav_src):
+    """PX4 clears the health bit of an IMU its checks flag; here the EKF's IMU noise check
+    (`ekf._imu_sigma`, which runs whatever the vehicle flies on) judges the GARBAGE one noisy."""
+    d = Driver(params={**ENABLED, "QP_NAV_SRC": nav_src})
+    hover(d, 10.0)
+    other = BIT[ACCEL if unit == GYRO else GYRO]
+    assert _health(d) & BIT[unit] and _health(d) & other
+    _inject(d, unit, M.FAILURE_TYPE_GARBAGE)
+    t = d.run_until(lambda: not _health(d) & BIT[unit], 2.0)
+    assert t <= 1.1 and _health(d) & other                  # SYS_STATUS at 1 Hz; judged within windows
+    for _ in range(30):
+        d.run(0.1)
+        assert not _health(d) & BIT[unit]                   # for as long as it lasts
+    _inject(d, unit, M.FAILURE_TYPE_OK)
+    assert d.run_until(lambda: _health(d) & BIT[unit], 2.0) <= 1.1
+    assert d.vehicle.failsafe_events == []
