@@ -38,7 +38,8 @@ OFF no new samples (valid bit cleared, GNSS no fix); STUCK the last values, stil
 GARBAGE Gaussian junk of `GARBAGE_SCALE` (on the IMU: that noise added to the reading); WRONG a
 constant offset (`WRONG_OFFSET`; GNSS as
 PX4's failure injection: +1 deg lat/lon, +100 m, velocity +5 N, -8 E, +2 D m/s); SLOW one
-sample in ten; DELAYED (GNSS only) 0.5 s more latency; INTERMITTENT off every second half
+sample in ten (the IMU's: the mean of its ten, `SLOW_FACTOR`); DELAYED (GNSS only) 0.5 s more
+latency; INTERMITTENT off every second half
 second; DRIFT a bias growing at a constant rate from the onset, b(t) = rate (t - t_on), on every
 axis (`DRIFT_RATE`; GNSS: North), gone when the failure is cleared. Pure: no clock, no transport.
 
@@ -134,7 +135,10 @@ DRIFT_RATE = (1.0e-3, 3.0e-3, 0.5 / 20.0, 5.0, 0.5)
 height [m/s] (the pressure falls by it times the ISA gradient at the origin), GNSS position
 North [m/s] with its velocity North [m/s] (module docstring: the sources)."""
 SLOW_FACTOR = 10
-"""SLOW: one sample in this many."""
+"""SLOW: one sample in this many. A SLOW gyro or accelerometer still samples at the step
+internally and outputs the mean of its samples since its last output (the decimation filter of
+an IMU at a lower output data rate): a single ground-contact spike read as a whole output
+period's acceleration took the EKF's velocity off at touchdown (EKF-LQR landing, measured)."""
 DELAYED_S = 0.5
 """DELAYED: extra GNSS latency [s]."""
 INTERMITTENT_PERIOD_S = 1.0
@@ -259,7 +263,11 @@ _F_K0 = 48  # 5: step of the onset
 _M_RING = 53  # _GNSS_RING x 8: release step, t_meas, position ENU, velocity ENU
 _C_EVERY_INTEG = _M_RING + 8 * _GNSS_RING  # steps of an IMU integration window
 _C_DRIFT_BARO = _C_EVERY_INTEG + 1  # DRIFT's pressure rate [Pa/s] (negative: the height climbs)
-_M_SIZE = _C_DRIFT_BARO + 1
+_S_SLOW_GYRO = _C_DRIFT_BARO + 1  # 3: a SLOW gyro's reading of this step (its internal sample)
+_S_SLOW_ACC = _S_SLOW_GYRO + 3  # 3: the same, accelerometer
+_S_SLOW_SUM = _S_SLOW_ACC + 3  # 6: the sums of those since its last output (gyro, accel)
+_S_SLOW_N = _S_SLOW_SUM + 6  # 2: how many (gyro, accel)
+_M_SIZE = _S_SLOW_N + 2
 
 OK, OFF, STUCK, GARBAGE, WRONG, SLOW, DELAYED, INTERMITTENT, DRIFT = (int(f) for f in SensorFailure)
 GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
@@ -369,15 +377,16 @@ def _imu(mem, out, noise, x, k, t, R):
         mem[_S_B_GYRO + i] += mem[_C_WALK_GYRO] * math.sqrt(Ts) * noise[6 + i]
         mem[_S_B_ACC + i] += mem[_C_WALK_ACC] * math.sqrt(Ts) * noise[9 + i]
     valid = 0
-    if _sampling(mem, GYRO, k, 1):
+    if int(mem[_F_TYPE + GYRO]) == SLOW:
+        if _alive(mem, GYRO, k):
+            _gyro(mem, mem, _S_SLOW_GYRO, noise, x, k)
+            _slow_sum(mem, 0, _S_SLOW_GYRO)
+        if _sampling(mem, GYRO, k, 1):
+            _slow_out(mem, 0, out, R_GYRO)
+            out[R_T_IMU] = t
+    elif _sampling(mem, GYRO, k, 1):
         if int(mem[_F_TYPE + GYRO]) != STUCK:
-            sphi, cphi = math.sin(x[6]), math.cos(x[6])
-            sth, cth = math.sin(x[7]), math.cos(x[7])
-            out[R_GYRO] = x[9] - x[11] * sth + mem[_S_B_GYRO]
-            out[R_GYRO + 1] = x[10] * cphi + x[11] * sphi * cth + mem[_S_B_GYRO + 1]
-            out[R_GYRO + 2] = -x[10] * sphi + x[11] * cphi * cth + mem[_S_B_GYRO + 2]
-            s = mem[_C_SIG_GYRO]
-            _vector(out, R_GYRO, mem, GYRO, k, noise, 0, s, s, s, GARBAGE_SCALE[0], WRONG_OFFSET[0])
+            _gyro(mem, out, R_GYRO, noise, x, k)
         out[R_T_IMU] = t
     if _alive(mem, GYRO, k):
         valid |= 1
@@ -390,18 +399,64 @@ def _imu(mem, out, noise, x, k, t, R):
     for i in range(3):
         mem[_S_V_PREV + i] = x[3 + i]
     mem[_S_HAVE_PREV] = 1.0
-    if _sampling(mem, ACCEL, k, 1):
+    if int(mem[_F_TYPE + ACCEL]) == SLOW:
+        if _alive(mem, ACCEL, k):
+            _accel(mem, mem, _S_SLOW_ACC, noise, R, ax, ay, az + g, k)
+            _slow_sum(mem, 1, _S_SLOW_ACC)
+        if _sampling(mem, ACCEL, k, 1):
+            _slow_out(mem, 1, out, R_ACCEL)
+            out[R_T_IMU] = t
+    elif _sampling(mem, ACCEL, k, 1):
         if int(mem[_F_TYPE + ACCEL]) != STUCK:
-            _to_body(R, ax, ay, az + g, out, R_ACCEL)
-            for i in range(3):
-                out[R_ACCEL + i] += mem[_S_B_ACC + i]
-            sxy = mem[_C_SIG_AXY]
-            _vector(out, R_ACCEL, mem, ACCEL, k, noise, 3, sxy, sxy, mem[_C_SIG_AZ], GARBAGE_SCALE[1], WRONG_OFFSET[1])
+            _accel(mem, out, R_ACCEL, noise, R, ax, ay, az + g, k)
         out[R_T_IMU] = t
     if _alive(mem, ACCEL, k):
         valid |= 2
     _integrate(mem, out, k, Ts)
     return valid
+
+
+@numba.njit(cache=True)
+def _gyro(mem, out, at, noise, x, k):
+    """The gyro's reading of step k into out[at:at+3]: ZYX kinematics (Euler rates -> body
+    rates), its bias, noise and failure."""
+    sphi, cphi = math.sin(x[6]), math.cos(x[6])
+    sth, cth = math.sin(x[7]), math.cos(x[7])
+    out[at] = x[9] - x[11] * sth + mem[_S_B_GYRO]
+    out[at + 1] = x[10] * cphi + x[11] * sphi * cth + mem[_S_B_GYRO + 1]
+    out[at + 2] = -x[10] * sphi + x[11] * cphi * cth + mem[_S_B_GYRO + 2]
+    s = mem[_C_SIG_GYRO]
+    _vector(out, at, mem, GYRO, k, noise, 0, s, s, s, GARBAGE_SCALE[0], WRONG_OFFSET[0])
+
+
+@numba.njit(cache=True)
+def _accel(mem, out, at, noise, R, fx, fy, fz, k):
+    """The accelerometer's reading of step k into out[at:at+3]: the world specific force
+    (fx, fy, fz) ENU rotated into the body, its bias, noise and failure."""
+    _to_body(R, fx, fy, fz, out, at)
+    for i in range(3):
+        out[at + i] += mem[_S_B_ACC + i]
+    sxy = mem[_C_SIG_AXY]
+    _vector(out, at, mem, ACCEL, k, noise, 3, sxy, sxy, mem[_C_SIG_AZ], GARBAGE_SCALE[1], WRONG_OFFSET[1])
+
+
+@numba.njit(cache=True)
+def _slow_sum(mem, which, at):
+    """A SLOW IMU sensor's internal sample mem[at:at+3] into its sums (which: 0 gyro, 1 accel)."""
+    for i in range(3):
+        mem[_S_SLOW_SUM + 3 * which + i] += mem[at + i]
+    mem[_S_SLOW_N + which] += 1.0
+
+
+@numba.njit(cache=True)
+def _slow_out(mem, which, out, at):
+    """A SLOW IMU sensor's output: the mean of its samples since the last, into out[at:at+3]."""
+    n = mem[_S_SLOW_N + which]
+    if n > 0.0:
+        for i in range(3):
+            out[at + i] = mem[_S_SLOW_SUM + 3 * which + i] / n
+            mem[_S_SLOW_SUM + 3 * which + i] = 0.0
+    mem[_S_SLOW_N + which] = 0.0
 
 
 @numba.njit(cache=True)
@@ -611,9 +666,16 @@ class SensorModel:
             self._pending.append((t_on, int(unit), int(failure)))
             self._pending.sort()
             return f"sensor failure: {unit.name} {failure.name} from t = {t_on:.3f} s"
-        self.memory[_F_TYPE + int(unit)] = int(failure)
-        self.memory[_F_K0 + int(unit)] = k
+        self._set(int(unit), int(failure), k)
         return f"sensor failure: {unit.name} {failure.name} at t = {k * self.Ts:.3f} s"
+
+    def _set(self, unit: int, failure: int, k: int) -> None:
+        """`unit`'s failure from step k (a SLOW IMU sensor's output period starts afresh)."""
+        self.memory[_F_TYPE + unit] = failure
+        self.memory[_F_K0 + unit] = k
+        if unit in (GYRO, ACCEL):
+            self.memory[_S_SLOW_SUM + 3 * unit:_S_SLOW_SUM + 3 * unit + 3] = 0.0
+            self.memory[_S_SLOW_N + unit] = 0.0
 
     def attach(self, out: np.ndarray) -> None:
         """Measure into `out` from now on (a message's payload, written in place): it takes the
@@ -645,8 +707,7 @@ class SensorModel:
         """Failures whose time has come at step k act from it."""
         while self._pending and self._pending[0][0] <= k * self.Ts + 1e-12:
             _t, unit, failure = self._pending.pop(0)
-            self.memory[_F_TYPE + unit] = failure
-            self.memory[_F_K0 + unit] = k
+            self._set(unit, failure, k)
 
 
 def vehicle_sensors(plant, seed: int, config: SensorConfig = SensorConfig()) -> SensorModel:

@@ -295,3 +295,32 @@ def test_the_imu_window_integrates_every_sample_of_its_ten_steps():
     for k in range(20, 30):
         raw = m.update(x, k)
     assert raw[sig.R_DT_ANG] == 0.0 and raw[sig.R_DT_VEL] == pytest.approx(0.010)
+
+
+@pytest.mark.parametrize("unit, cols", [(U.GYRO, slice(sig.R_GYRO, sig.R_GYRO + 3)),
+                                        (U.ACCEL, slice(sig.R_ACCEL, sig.R_ACCEL + 3))])
+def test_a_slow_imu_outputs_the_mean_of_its_samples(unit, cols):
+    """SLOW on the IMU against a healthy twin of the same seed, on a vehicle that turns and
+    accelerates: every tenth step it outputs the mean of the twin's readings of the ten steps
+    before it (the sensor's decimation filter at the lower output rate), and holds it between;
+    cleared, the twins agree again."""
+    def moving(k):
+        x = np.zeros(12)
+        x[3], x[9] = 2.0 * math.sin(0.01 * k), 0.5 * math.cos(0.02 * k)   # a swaying velocity and roll rate
+        return x
+    k0, n = 1003, 400
+    twin, model = SensorModel(seed=6), SensorModel(seed=6)
+    run(twin, k0, moving=moving), run(model, k0, moving=moving)
+    model.inject(unit, F.SLOW, k0)
+    healthy, slow = run(twin, n, k0=k0, moving=moving), run(model, n, k0=k0, moving=moving)
+    k = k0 + np.arange(n)
+    outputs = np.flatnonzero(k % 10 == 0)
+    first = outputs[0]                     # the first output averages only the steps since the onset
+    np.testing.assert_allclose(slow[first, cols], healthy[:first + 1, cols].mean(axis=0), rtol=0, atol=1e-12)
+    for i in outputs[1:]:
+        np.testing.assert_allclose(slow[i, cols], healthy[i - 9:i + 1, cols].mean(axis=0), rtol=0, atol=1e-12)
+        held = slow[i:i + 10, cols]
+        np.testing.assert_array_equal(held, np.repeat(held[:1], len(held), axis=0))   # held between outputs
+    model.inject(unit, F.OK, k0 + n), twin.inject(unit, F.OK, k0 + n)
+    after, after_twin = run(model, 20, k0=k0 + n, moving=moving), run(twin, 20, k0=k0 + n, moving=moving)
+    np.testing.assert_array_equal(after[-1], after_twin[-1])

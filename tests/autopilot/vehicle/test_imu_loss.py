@@ -143,9 +143,14 @@ def test_imu_lost_during_mission_descends_where_it_is(unit, ftype):
     assert 3 not in d.vehicle.reached and d.vehicle.mode == Mode.LAND   # never returned
 
 
-@pytest.mark.parametrize("unit", [GYRO, pytest.param(ACCEL, marks=SLOW_MARK)], ids=["gyro", "accel"])
-def test_imu_slow_during_mission_finishes_it(unit):
-    d = Driver(params=ENABLED)
+@pytest.mark.parametrize("unit, ctrl", [pytest.param(GYRO, 0, id="gyro"),
+                                        pytest.param(ACCEL, 0, id="accel", marks=SLOW_MARK),
+                                        pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=SLOW_MARK)])
+def test_imu_slow_during_mission_finishes_it(unit, ctrl):
+    # EKF-LQR's touchdown once flew it off: its accelerometer's one sample in ten caught the
+    # ground-contact spike and the EKF took it for 10 ms of acceleration; the slow sensor
+    # outputs the mean of its samples now (`sitl.sensors.SLOW_FACTOR`).
+    d = Driver(params={**ENABLED, "QP_CTRL": ctrl})
     _square_mission(d)
     _inject(d, unit, SLOW)
     worst = 0.0
