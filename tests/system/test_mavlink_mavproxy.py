@@ -41,12 +41,15 @@ def test_mavproxy_headless_loads_wpl_arms_and_flies(tmp_path):
     with standalone(speed=5.0) as (_proc, gcs_port, api_port):
         observer = GroundStation(api_port)  # listens on the API link; MAVProxy is the GCS
         observer.heartbeat = False
+        # The vehicle beats before MAVProxy starts: its `wp load` at 3 s must find the vehicle
+        # detected (on a loaded host the vehicle's start-up took longer than that, the upload
+        # went out before the link was up and the mission was never on the vehicle).
+        observer.connect()
         mp = subprocess.Popen([MAVPROXY, f"--master=udpin:127.0.0.1:{gcs_port}", "--non-interactive",
                                "--no-state", "--mav20", f"--state-basedir={tmp_path}", "--cmd", cmd],
                               cwd=tmp_path, stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.log", "w"),
                               stderr=subprocess.STDOUT)
         try:
-            observer.connect()
             observer.recv("HEARTBEAT", lambda m: observer.armed(m) and m.custom_mode == (4 << 16 | 4 << 24),
                                timeout=40)
             reached = []
