@@ -36,15 +36,16 @@ measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused fo
 EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
 when aiding starts): that is also how the filter initialises position, height and yaw.
 
-Without an IMU window (gyro or accelerometer off, or withheld as stale by the caller: its valid
-bit cleared) the filter coasts (`coast`): constant velocity, attitude and biases held, the
-covariance widened by an unknown acceleration and rate (COAST_ACC_NOISE, COAST_GYR_NOISE),
-nothing fused (GNSS velocity fused against a held attitude was taken as a tilt error: the outer
-loops then shook the vehicle off in a hover, measured). PX4's EKF2 is driven by the IMU's samples and stops instead; the
-vehicle counts this estimate invalid once the IMU has been gone for as long as PX4's commander
-takes to find EKF2's output stale (`autopilot.vehicle.navigation.LPOS_STALE_S`), so a lost IMU
-ends as PX4's does, while a short gap (INTERMITTENT: 0.5 s) neither freezes the estimate under a
-moving vehicle nor integrates a rate that is no longer measured (both lost it, measured).
+Without an IMU window from a sensor (the gyro or the accelerometer off, or withheld as stale
+by the caller: its valid bit cleared) the filter coasts (`_unmeasured`): it predicts with what
+the missing sensor would read in flight at constant velocity and attitude (the bias alone, or
+R^T (0, 0, -g)), its process noise widened to an unknown acceleration or rate (COAST_ACC_NOISE,
+COAST_GYR_NOISE), and fuses on. PX4's EKF2 is driven by the IMU's samples and stops instead;
+the vehicle counts this estimate invalid once the IMU has been missing for as long as PX4's
+commander takes to find EKF2's output stale (`autopilot.vehicle.navigation.LPOS_STALE_S`), so a
+lost IMU ends as PX4's does, while a short dropout neither freezes the estimate under a moving
+vehicle nor integrates a rate that is no longer measured (the former prediction on the last
+values flew the vehicle off in a hover, measured).
 
 The one entry point, `ekf_window(x, P, cfg, st, hist, work, raw, k)`, takes the plant's raw sensors
 in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them
@@ -100,7 +101,7 @@ measurement failed (rej_gps_quality: the fix failed EKF2_REQ_*); the test ratios
 checks and the innovations (NED [m], [m/s], height [m], heading [rad]); the last IMU rate
 [rad/s] and specific force [m/s^2] (FRD, held when the IMU delivers nothing); imu_gap 1 when
 the last window had no gyro or accelerometer sample or one's valid bit was cleared (withheld
-as stale): that window coasted (`coast`); the history ring's head; reset counts;
+as stale): that window coasted (`_unmeasured`); the history ring's head; reset counts;
 windows predicted; per IMU sensor (gyro, then accelerometer) its noise metrics
 (`_vibration`): the power and the cross product of the changes between windows, and the last
 change; imu_noisy: 1 the gyro, 2 the accelerometer is judged noisy now (`_imu_sigma`); t_imu [s]
@@ -132,12 +133,13 @@ gyro lost the vehicle (EKF-LQR flew off, tests/autopilot/vehicle/test_command_ma
 
 
 COAST_ACC_NOISE = 4.9
-"""The acceleration noise [m/s^2] of a window without the IMU (`coast`): PX4 EKF2's
-BADACC_BIAS_PNOISE, the process noise it falls back to when it cannot trust its accelerometer."""
+"""The acceleration noise [m/s^2] of a window without the accelerometer (`_unmeasured`): PX4
+EKF2's BADACC_BIAS_PNOISE, the process noise it falls back to when it cannot trust its
+accelerometer."""
 COAST_GYR_NOISE = 0.5
-"""The rate noise [rad/s] of a window without the IMU: the attitude is held, and may turn by
-this much unseen (the inner loop holds the vehicle's attitude on the paper's angles; about
-7 EKF2_GYR_NOISE, a little past the widest Q a gyro's own noise gets: `VIB_NOISY`)."""
+"""The rate noise [rad/s] of a window without the gyro, whose attitude is held: the turn it may
+miss (0.1 rad/s left an intermittent gyro's hover shaking off; with the outage rule of
+`autopilot.vehicle.navigation` the value matters for the first second only)."""
 
 
 N_HIST = 64

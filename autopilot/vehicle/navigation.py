@@ -145,7 +145,7 @@ class Navigation:
         """The raw sensors the EKF may fuse: a stale (stuck) GNSS, baro or mag is withheld (its
         valid bit cleared), as PX4's sensor voter drops a sensor whose DataValidator flags
         ERROR_FLAG_STALE_DATA, so the estimator sees no data from it (a stale gyro or
-        accelerometer: no IMU window, the EKF stops, as EKF2 without vehicle_imu)."""
+        accelerometer: no IMU window, the EKF coasts, and EKF2 without vehicle_imu stops)."""
         raw = readings.raw
         stale = 0
         for bit in STALE_WITHHELD:
