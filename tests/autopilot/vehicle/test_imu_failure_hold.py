@@ -73,6 +73,12 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
          # Holds the altitude (estimate 0.14 m) but fails the cleared-std relation of PX4's test: its
          # healthy hover is calm (5 mG std on z against LMI's 38), and after the garbage clears the
          # vehicle's vertical acceleration bumps by 60 mG within 0.5 s (cleared std 19.6 mG > 10).
+         # Why: under the garbage accelerometer the vertical velocity estimate random-walks (+-0.3
+         # m/s, inside the filter's own 1-sigma of 0.19 m/s: consistent); it is 0.21 m/s off at the
+         # clear, GNSS velocity (8 Hz, EKF2_GPS_V_NOISE 0.3 m/s: K ~ 0.3 a fix) takes ~1 s to remove
+         # it, and EKF-LQR's outer loop follows the estimate. Tried and worse: predicting at
+         # constant velocity while the accelerometer is judged noisy (162 mG), its specific force
+         # low-passed (31 mG). PX4's EKF2 parameters leave no cleaner lever.
          pytest.param(ACCEL, 1, id="accel-ekf_lqr",
                       marks=[pytest.mark.slow, pytest.mark.xfail(strict=True, reason="settles after the clear")])]
 
