@@ -327,15 +327,23 @@ class MissionTransfer:
     validate_all : callable, optional
         ``validate_all(items)`` raising ItemError for a complete upload the vehicle refuses as
         a whole (a fence that leaves home out); called before `on_complete`.
+    normalize : callable, optional
+        ``normalize(item) -> item``: the item as stored, once `validate` accepted it (a fence
+        vertex count rounded to the integer PX4 stores).
+    max_items : int
+        The most items this type stores; a larger MISSION_COUNT is MAV_MISSION_NO_SPACE.
     """
 
     def __init__(self, validate: Callable, on_complete: Callable, current: Callable[[], int],
-                 mission_type: int = M.MAV_MISSION_TYPE_MISSION, validate_all: Callable | None = None):
+                 mission_type: int = M.MAV_MISSION_TYPE_MISSION, validate_all: Callable | None = None,
+                 normalize: Callable | None = None, max_items: int = MAX_ITEMS):
         self.validate = validate
         self.on_complete = on_complete
         self.current = current
         self.mission_type = mission_type
         self.validate_all = validate_all
+        self.normalize = normalize
+        self.max_items = max_items
         self.items: tuple[MissionItem, ...] = ()
         self._upload: list[MissionItem] | None = None
         self._warnings: list[str] = []
@@ -392,7 +400,7 @@ class MissionTransfer:
                 self.items = ()
                 self.on_complete([])
                 return [self._ack(partner, M.MAV_MISSION_ACCEPTED)]
-            if msg.count > MAX_ITEMS:
+            if msg.count > self.max_items:
                 return [self._ack(partner, M.MAV_MISSION_NO_SPACE)]
             self._upload, self._count, self._partner, self._link = [], int(msg.count), partner, link
             self._warnings = []
@@ -415,6 +423,8 @@ class MissionTransfer:
                 warning = self.validate(item, self._count)
             except ItemError as err:
                 return self._refused(partner, err)
+            if self.normalize is not None:
+                item = self.normalize(item)
             self._upload.append(item)
             if warning:
                 self._warnings.append(warning)

@@ -9,12 +9,16 @@ As PX4's navigator geofence (``geofence.cpp``, ``navigator_main.cpp`` geofence_b
   exclusion shape (PX4's ``isInsidePolygonOrCircle``); an empty fence holds every point.
   GF_MAX_HOR_DIST and GF_MAX_VER_DIST (0: off) bound the distance from home and the height
   above it.
-* A fence is checked whole when its upload ends: a polygon of fewer than 3 vertices, or whose
-  run is not param1 items long, is refused; so is a shape that leaves home out ("Geofence
-  invalid, doesn't contain Home position") or, in the air with GF_ACTION not 0, the vehicle
-  ("... doesn't contain current vehicle position"). PX4 drops such a shape with that message;
-  quadpilot refuses the upload with it (MAV_MISSION_ERROR), as an accepted fence that is not
-  flown would be worse.
+* At most MAX_FENCE_ITEMS (64) items, PX4's store (a longer MISSION_COUNT: NO_SPACE). A vertex
+  count (param1) is rounded to the nearest integer, halves away from zero, and stored so; one
+  that is not finite or not 3 to 64 is refused at its item (MAV_MISSION_INVALID_PARAM1).
+* A fence is checked whole when its upload ends: a polygon whose run is not param1 items of
+  its command and its count long (a vertex of another kind, another count, a circle inside the
+  run) is refused (MAV_MISSION_INVALID_PARAM1), and the stored fence stays; so is a shape
+  that leaves home out ("Geofence invalid, doesn't contain Home position") or, in the air
+  with GF_ACTION not 0, the vehicle ("... doesn't contain current vehicle position"). PX4
+  drops such a shape with that message; quadpilot refuses the upload with it
+  (MAV_MISSION_ERROR), as an accepted fence that is not flown would be worse.
 * Mission items outside the fence are refused at upload ("Geofence violation for waypoint N",
   PX4's feasibility check).
 * Every 0.2 s of simulation time the position is checked (GF_PREDICT 0), or the point a brake
@@ -25,6 +29,7 @@ Frames: the core's (x East, y North, z Up, origin on the ground at the boot home
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -41,8 +46,9 @@ FENCE_COMMANDS = POLYGON_COMMANDS + CIRCLE_COMMANDS
 INCLUSION = (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
 CHECK_INTERVAL_S = 0.2
 """How often the breach check runs [s of simulation time] (PX4's GEOFENCE_CHECK_INTERVAL_US)."""
-MAX_VERTICES = 500
-"""Largest vertex count of one polygon (the mission protocol's MAX_ITEMS)."""
+MAX_FENCE_ITEMS = 64
+"""Fence items stored (PX4's dataman DM_KEY_FENCE_POINTS_MAX): the longest fence upload, and
+so the largest polygon."""
 
 # PX4's geofence_violation_reason_t texts.
 DIST_TO_HOME = "maximum distance to Home exceeded"
@@ -101,11 +107,29 @@ def validate_fence_item(item: MissionItem) -> str:
         raise ItemError(M.MAV_MISSION_UNSUPPORTED_FRAME, f"fence item {s}: frame {item.frame} unsupported")
     check_lat_lon(item, "fence item")
     p1 = item.param1
-    if c in POLYGON_COMMANDS and not (math.isfinite(p1) and p1 == int(p1) and 3 <= p1 <= MAX_VERTICES):
-        raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"fence item {s}: polygon of {p1} vertices (at least 3)")
+    if c in POLYGON_COMMANDS and not 3 <= vertex_count(p1) <= MAX_FENCE_ITEMS:
+        raise ItemError(M.MAV_MISSION_INVALID_PARAM1,
+                        f"fence item {s}: polygon of {p1} vertices (3 to {MAX_FENCE_ITEMS})")
     if c in CIRCLE_COMMANDS and not (math.isfinite(p1) and 0.0 < p1 <= 100_000.0):
         raise ItemError(M.MAV_MISSION_INVALID_PARAM1, f"fence item {s}: circle radius {p1} m")
     return ""
+
+
+def vertex_count(p1: float) -> int:
+    """A polygon vertex's param1 as its vertex count: rounded to the nearest integer, halves
+    away from zero (C's roundf, as PX4 stores it; Python's round would take 2.5 to 2); -1 for a
+    value that is not finite."""
+    if not math.isfinite(p1):
+        return -1
+    return int(math.copysign(math.floor(abs(p1) + 0.5), p1))
+
+
+def stored_fence_item(item: MissionItem) -> MissionItem:
+    """The item as stored: a polygon vertex with its rounded vertex count (a download returns
+    3.0 for an upload of 2.5 or 3.4)."""
+    if item.command in POLYGON_COMMANDS:
+        return dataclasses.replace(item, param1=float(vertex_count(item.param1)))
+    return item
 
 
 def shapes_from_items(items, origin) -> list[FenceShape]:
@@ -161,7 +185,8 @@ class Geofence:
         self.listeners = []
         """Called with the new shapes when a fence upload or clear is accepted."""
         self.transfer = MissionTransfer(lambda item, count: validate_fence_item(item), self._on_fence,
-                                        lambda: -1, M.MAV_MISSION_TYPE_FENCE, self._validate_fence)
+                                        lambda: -1, M.MAV_MISSION_TYPE_FENCE, self._validate_fence,
+                                        normalize=stored_fence_item, max_items=MAX_FENCE_ITEMS)
 
     @property
     def action(self) -> int:

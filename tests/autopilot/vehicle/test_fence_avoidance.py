@@ -252,23 +252,23 @@ def test_the_graph_is_built_a_share_per_boundary():
     assert early.pending == 0 and early._edges == whole._edges
 
 
-def test_a_96_vertex_fence_upload_leaves_the_graph_to_the_boundaries():
+def test_a_64_vertex_fence_upload_leaves_the_graph_to_the_boundaries():
     """In the lockstep vehicle: the upload's answer (MISSION_ACK) does not wait on the graph of a
-    96-gon exclusion zone; the boundaries after it check PAIRS_PER_BOUNDARY pairs each, the
-    4,560 pairs in ceil(4560 / 256) = 18 boundaries."""
+    64-gon exclusion zone (the largest fence PX4 stores, MAX_FENCE_ITEMS); the boundaries after
+    it check PAIRS_PER_BOUNDARY pairs each, the 2,016 pairs in ceil(2016 / 256) = 8 boundaries."""
     d = Driver({"GF_AVOID_NODES": 100})
     d.run(0.3)
-    ring = [(60.0 + 30.0 * math.cos(2 * math.pi * i / 96), 30.0 * math.sin(2 * math.pi * i / 96)) for i in range(96)]
-    items = [_fence_item(d, i, POLY_OUT, n, e, 96.0) for i, (n, e) in enumerate(ring)]
+    ring = [(60.0 + 30.0 * math.cos(2 * math.pi * i / 64), 30.0 * math.sin(2 * math.pi * i / 64)) for i in range(64)]
+    items = [_fence_item(d, i, POLY_OUT, n, e, 64.0) for i, (n, e) in enumerate(ring)]
     assert _ack(d, items).type == M.MAV_MISSION_ACCEPTED
     planner = d.vehicle.navigator.fence_planner
-    assert planner.status == "ok" and len(planner.nodes) == 96
-    assert planner.pending == 96 * 95 // 2
+    assert planner.status == "ok" and len(planner.nodes) == 64
+    assert planner.pending == 64 * 63 // 2
     boundaries = 0
     while planner.pending:
         d.run(0.01)
         boundaries += 1
-    assert boundaries == math.ceil(96 * 95 / 2 / PAIRS_PER_BOUNDARY)
+    assert boundaries == math.ceil(64 * 63 / 2 / PAIRS_PER_BOUNDARY)
 
 
 # -- flown in the lockstep vehicle ------------------------------------------------------------

@@ -19,6 +19,8 @@ from autopilot.vehicle.geofence import CIRCLE_COMMANDS, FenceShape
 FENCE, RALLY = M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY
 POLY_IN, POLY_OUT = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 CIRCLE_IN, CIRCLE_OUT = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+INVALID_RESULTS = (M.MAV_MISSION_INVALID, *range(M.MAV_MISSION_INVALID_PARAM1, M.MAV_MISSION_INVALID_PARAM7 + 1))
+"""What MAVSDK reports as INVALID_ARGUMENT: MAV_MISSION_INVALID and _INVALID_PARAM1 to 7."""
 
 
 def _fence_item(d, seq, command, north, east, p1, mission_type=FENCE):
@@ -124,6 +126,62 @@ def test_fence_refusals_keep_the_stored_fence(ground):
     assert "Geofence invalid, doesn't contain Home position" in _said(d)
     (shape,) = d.vehicle.navigator.geofence.shapes
     assert shape.radius == 100.0
+
+
+def _triangle(d, count=3.0, radius=3000.0):
+    """An inclusion triangle around home, `radius` [m] to each vertex, every vertex saying `count`."""
+    return [_fence_item(d, i, POLY_IN, radius * math.cos(a), radius * math.sin(a), count)
+            for i, a in enumerate((0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0))]
+
+
+def _stored(d):
+    return [(m.command, m.param1, m.x, m.y) for m in _download(d, FENCE)]
+
+
+def test_fence_polygon_vertex_count_checked_and_rounded(ground):
+    """PX4's fence upload checks (its test_fence_upload.py): every vertex of a polygon says the
+    polygon's command and vertex count; the count is finite, 3 to 64 (PX4 stores 64 fence items)
+    after rounding to the nearest integer, and stored rounded; an item that is not a fence item
+    is UNSUPPORTED. A refused upload leaves the stored fence as it was, and the next upload
+    starts clean."""
+    d = ground
+    triangle = _triangle(d)
+    assert _ack(d, triangle).type == M.MAV_MISSION_ACCEPTED
+    want = [(m.command, m.param1, m.x, m.y) for m in triangle]
+    assert [p1 for _, p1, _, _ in want] == [3.0, 3.0, 3.0]
+    assert _stored(d) == want
+
+    def _with(i, item):
+        return [item if j == i else m for j, m in enumerate(triangle)]
+
+    def _copy(m, command=None, p1=None):
+        """Item `m` with another command or param1."""
+        return M.MAVLink_mission_item_int_message(1, 1, m.seq, m.frame, m.command if command is None else command,
+                                                  0, 0, m.param1 if p1 is None else p1, 0.0, 0.0, 0.0, m.x, m.y, 0.0,
+                                                  FENCE)
+
+    malformed = [_with(1, _copy(triangle[1], command=POLY_OUT)), _with(1, _copy(triangle[1], p1=4.0)),
+                 _with(1, _fence_item(d, 1, CIRCLE_OUT, 500.0, -500.0, 50.0))]
+    for items in malformed:
+        assert _ack(d, items).type in INVALID_RESULTS
+        assert _stored(d) == want
+        assert _ack(d, triangle).type == M.MAV_MISSION_ACCEPTED    # no half polygon left over
+    for count in (4.0, math.nan, math.inf, -math.inf, -1.0, 2.0, 64.5, 65536.0):
+        assert _ack(d, [_copy(m, p1=count) for m in triangle]).type in INVALID_RESULTS, count
+        assert _stored(d) == want, count
+    for count in (2.5, 3.4):
+        assert _ack(d, [_copy(m, p1=count) for m in triangle]).type == M.MAV_MISSION_ACCEPTED, count
+        assert _stored(d) == want, count
+    waypoint = _copy(triangle[0], command=M.MAV_CMD_NAV_WAYPOINT, p1=0.0)
+    assert _ack(d, [waypoint]).type == M.MAV_MISSION_UNSUPPORTED
+    assert _stored(d) == want
+    # 64 fence items fit (a 64-gon), 65 do not (MAV_MISSION_NO_SPACE at the count)
+    gon = [_fence_item(d, i, POLY_IN, 100.0 * math.cos(2 * math.pi * i / 64), 100.0 * math.sin(2 * math.pi * i / 64),
+                       64.0) for i in range(64)]
+    assert _ack(d, gon).type == M.MAV_MISSION_ACCEPTED and len(_stored(d)) == 64
+    (ack,) = d.send(M.MAVLink_mission_count_message(1, 1, 65, FENCE))
+    assert ack.get_type() == "MISSION_ACK" and ack.type == M.MAV_MISSION_NO_SPACE
+    assert len(_stored(d)) == 64
 
 
 def test_mission_and_goto_outside_the_fence_are_refused(ground):
