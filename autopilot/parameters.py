@@ -289,6 +289,11 @@ LNDMC_XY_VEL_MAX = _declare("LNDMC_XY_VEL_MAX", 1.5, 0.1, 5.0, "m/s",
                             "Land detector: largest horizontal speed on the ground")
 MPC_THR_HOVER = _declare("MPC_THR_HOVER", 0.5, 0.1, 0.8, "norm",
                          "Normalised thrust that carries the vehicle: SET_ATTITUDE_TARGET's thrust times m g / this")
+# -- failsafe action delay (issue 20: PX4's COM_FAIL_ACT_T; `autopilot.vehicle.failsafe_delay`) ----
+COM_FAIL_ACT_T = _declare("COM_FAIL_ACT_T", 5.0, 0.0, 25.0, "s",
+                          "Hold this long before a failsafe's return or landing, so a user can take over (0.1 or "
+                          "less: at once; PX4's default)")
+# -- end failsafe action delay
 COM_DL_LOSS_T = _declare("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s",
                          "GCS heartbeat loss timeout (both simulation and wall-clock time; PX4's range)")
 NAV_DLL_ACT = _declare("NAV_DLL_ACT", 0, 0, 3, "",

@@ -276,6 +276,7 @@ class Commander:
         if estimate.refusal(mode):   # PX4's mode checks: the estimate the mode needs
             return M.MAV_RESULT_DENIED, estimate.refusal(mode)
         estimate.on_user_mode()
+        self.failsafes.delay.on_user_mode()   # PX4's user takeover: a failsafe's hold ends
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 
@@ -340,6 +341,7 @@ class Commander:
     def goto(self, t: float, target, yaw: float = math.nan) -> None:
         """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4), turning to the
         core heading `yaw` [rad] on the way (NaN: keep it)."""
+        self.failsafes.delay.on_user_mode()   # a go-to takes over from a failsafe's hold (PX4)
         self.status.mode = Mode.LOITER
         self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
@@ -412,7 +414,8 @@ class Commander:
 
     def _check_geofence(self, t: float) -> None:
         """A new geofence breach in the air: PX4's STATUSTEXT, then GF_ACTION (1 warning only,
-        2 hold, 3 return, 4 flight termination, 5 land). Hold on a breach at the position
+        2 hold, 3 return, 4 flight termination, 5 land; return and land after COM_FAIL_ACT_T's
+        hold). Hold on a breach at the position
         (GF_PREDICT 0) flies back to where the breach was seen (PX4 repositions there); on a
         predicted one (GF_PREDICT 1) it brakes, stopping before the fence."""
         st, nav = self.status, self.navigator
@@ -436,13 +439,13 @@ class Commander:
             self.enter(Mode.LOITER, t)
             if not self.params.get_int(P.GF_PREDICT):
                 nav.fly_through([breach_point], t, "goto")
-        elif action == 3 and st.mode != Mode.RTL:
-            self.enter(Mode.RTL, t)
+        elif action == 3:
+            self.failsafes.act(Mode.RTL, t)   # after COM_FAIL_ACT_T's hold
         elif action == 4:
             self.failsafes.terminate(t)
             st.send(self.heartbeat())
-        elif action == 5 and st.mode != Mode.LAND:
-            self.enter(Mode.LAND, t)
+        elif action == 5:
+            self.failsafes.act(Mode.LAND, t)
 
     def _auto_disarm(self, t: float) -> None:
         # Armed on the ground: disarm after COM_DISARM_LAND since landing, COM_DISARM_PRFLT

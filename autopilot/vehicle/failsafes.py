@@ -3,7 +3,9 @@
 As PX4's commander: GCS heartbeat loss (NAV_DLL_ACT), offboard setpoint loss (COM_OBL_ACT),
 manual-control loss (NAV_RCL_ACT), sensor loss (land), the failure detector's attitude
 failure (QP_FD_ACT: flight termination) and the loss of the position or height estimate
-(`autopilot.vehicle.estimate_failsafe`: descend, or altitude mode from POSCTL). Links to the
+(`autopilot.vehicle.estimate_failsafe`: descend, or altitude mode from POSCTL). A return or
+landing of the GCS or manual-control loss (and of a geofence breach) comes after COM_FAIL_ACT_T's
+hold (`autopilot.vehicle.failsafe_delay`); the other actions are taken at once. Links to the
 outside (GCS heartbeat, offboard stream, MANUAL_CONTROL) count as lost only when their timeout
 passed on both clocks (`LinkTimer`); the sensor stream is internal and runs on simulation time
 alone.
@@ -20,6 +22,7 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.estimate_failsafe import EstimateFailsafe
+from autopilot.vehicle.failsafe_delay import DELAYED_ACTIONS, FailsafeDelay
 from autopilot.vehicle.failure_detector import FailureDetector
 from quadwire.signals import S_PHI, S_PSI, S_THETA, S_X, S_Y, S_Z
 
@@ -84,6 +87,8 @@ class Failsafes:
         and armed again; landed and disarmable once on the ground.
     estimate : EstimateFailsafe
         Position and height loss (`VehicleStatus.estimate_validity`) and the fused sensors' reports.
+    delay : FailsafeDelay
+        COM_FAIL_ACT_T's hold before a link-loss or geofence failsafe returns or lands (`act`).
     """
 
     def __init__(self, params, status, navigator, offboard, manual, land_detector, enter, heartbeat, set_mode=None):
@@ -104,6 +109,7 @@ class Failsafes:
         self.failure_detector = FailureDetector(params)
         self.terminated = False
         self.estimate = EstimateFailsafe(params, status, enter, self.failsafe_events)
+        self.delay = FailsafeDelay(params, status, enter, lambda: not self.estimate.refusal(Mode.LOITER))
 
     def on_gcs_heartbeat(self, t_sim: float, t_wall: float) -> None:
         self.gcs_link.mark(t_sim, t_wall)
@@ -120,6 +126,15 @@ class Failsafes:
         self._check_sensors(t_sim)
         self._check_attitude(t_sim)
         self.estimate.check(t_sim)
+        self.delay.update(t_sim)
+
+    def act(self, mode: Mode, t: float) -> None:
+        """A link-loss or geofence failsafe's action: Return and Land after COM_FAIL_ACT_T's hold
+        (`FailsafeDelay`), Hold at once."""
+        if mode in DELAYED_ACTIONS:
+            self.delay.act(mode, t)
+        elif mode != self.status.mode:
+            self._enter(mode, t)
 
     def _manual_loss_acts(self, mode: Mode) -> bool:
         """Whether a manual-control loss is a failsafe in `mode` (COM_RCL_EXCEPT, as PX4)."""
@@ -143,8 +158,7 @@ class Failsafes:
         st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
         self.failsafe_events.append("manual_lost")
         if mode is not None:
-            if mode != st.mode:
-                self._enter(mode, t_sim)
+            self.act(mode, t_sim)
         elif st.mode in (Mode.POSCTL, Mode.ALTCTL):  # 0: stay in the mode, sticks centred (brake and hold)
             self.navigator.hold(t_sim)
             self.navigator.heading.keep()
@@ -185,7 +199,7 @@ class Failsafes:
                 self.failsafe_events.append("gcs_lost")
                 mode = _FAILSAFE_MODE.get(self.params.get_int(P.NAV_DLL_ACT))
                 if mode is not None:
-                    self._enter(mode, t_sim)
+                    self.act(mode, t_sim)
 
     def _check_offboard(self, t_sim: float, t_wall: float) -> None:
         st = self.status

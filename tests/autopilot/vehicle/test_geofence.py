@@ -4,8 +4,8 @@
   their refusals: a malformed polygon, a fence that leaves home out, a mission waypoint or a
   go-to outside the fence;
 - point-in-shape against closed forms (a square, a concave L, a circle);
-- a breach flown with each GF_ACTION (warning, hold at and before the fence, return, land,
-  terminate), and RTL_TYPE choosing home or the closest rally point.
+- a breach flown with each GF_ACTION (warning, hold at and before the fence, return and land
+  after COM_FAIL_ACT_T's hold, terminate), and RTL_TYPE choosing home or the closest rally point.
 """
 import math
 
@@ -288,13 +288,23 @@ def test_breach_hold_at_the_fence_and_before_it():
     assert seen1 < 10.0 and 18.5 < end1 < 20.0 and v1 < 0.2   # ~13 m of braking from 5 m/s
 
 
+def _held_then(d, action):
+    """The breach holds for COM_FAIL_ACT_T (5 s, PX4's) before `action`, taken on time."""
+    d.run_until(lambda: d.vehicle.navigator.geofence.breaches == 1, 30)
+    assert d.vehicle.status.mode == Mode.LOITER and "Failsafe activated: entering Hold for 5 seconds" in _said(d)
+    t_hold, t_action, pending = d.vehicle.commander.failsafes.delay.holds[-1]
+    assert (t_action - t_hold, pending) == (pytest.approx(5.0), action)
+    d.run_until(lambda: d.vehicle.status.mode == action, 6)
+    assert 0.0 <= d.t - t_action < 0.11 and "Failsafe activated" in _said(d)
+
+
 def test_breach_return_and_land():
     d = _fly_at_fence(3)
-    d.run_until(lambda: d.vehicle.status.mode == Mode.RTL, 30)
+    _held_then(d, Mode.RTL)
     d.run_until(lambda: not d.vehicle.armed, 90)
     assert math.hypot(*d.vehicle.position[:2]) < 1.0
     d = _fly_at_fence(5)
-    d.run_until(lambda: d.vehicle.status.mode == Mode.LAND, 30)
+    _held_then(d, Mode.LAND)
     d.run_until(lambda: not d.vehicle.armed, 60)
     assert 20.0 < _north(d) < 36.0 and "Landing detected" in _said(d)   # braked, landed short of the goal
 

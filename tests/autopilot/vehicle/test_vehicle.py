@@ -31,8 +31,15 @@ def test_gcs_loss_needs_both_clocks_and_triggers_rtl():
     # Now both exceed 5 s.
     d.run(5.1, heartbeat=False)
     assert d.t_wall - t_last_hb_wall > 5.0
-    assert d.vehicle.gcs_lost and d.vehicle.mode == Mode.RTL
+    # PX4's COM_FAIL_ACT_T (5 s): the vehicle holds first, then returns
+    assert d.vehicle.gcs_lost and d.vehicle.mode == Mode.LOITER
     assert "Failsafe: GCS connection lost" in d.texts()
+    assert "Failsafe activated: entering Hold for 5 seconds" in d.texts()
+    t_hold, t_action, action = d.vehicle.commander.failsafes.delay.holds[-1]
+    assert (t_action - t_hold, action) == (pytest.approx(5.0), Mode.RTL)
+    while d.vehicle.mode != Mode.RTL and d.t < t_action + 1.0:
+        d.run(0.01, heartbeat=False)
+    assert d.t == pytest.approx(t_action, abs=0.011) and "Failsafe activated" in d.texts()
     assert _hb(d).system_status == M.MAV_STATE_CRITICAL
     assert _hb(d).custom_mode == Mode.RTL.custom_mode
     # RTL lands at home and disarms.
