@@ -13,7 +13,7 @@ import math
 
 import pytest
 from mavlink_helpers import Driver, M, hover
-from test_geofence import _fly_at_fence
+from test_geofence import _fly_at_fence, _goto
 from test_manual_control import _sticks
 
 from autopilot import frames
@@ -148,11 +148,7 @@ def test_a_go_to_during_the_hold_takes_over():
     d.run_until(lambda: d.vehicle.navigator.geofence.breaches == 1, 30)
     assert d.vehicle.mode == Mode.LOITER and HOLD.format(5) in d.texts()
     d.run(2.0)
-    lat, lon, _ = d.vehicle.origin.to_global(0.0, 5.0, 0.0)
-    r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
-                                             0, 0, -1, 1, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                             3.0))
-    assert r[0].result == M.MAV_RESULT_ACCEPTED
+    assert _goto(d, 5.0) == M.MAV_RESULT_ACCEPTED
     d.run(20.0)
     assert d.vehicle.mode == Mode.LOITER and d.vehicle.in_air and "Failsafe activated" not in d.texts()
     assert abs(d.vehicle.position[1] - 5.0) < 0.5

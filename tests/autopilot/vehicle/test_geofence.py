@@ -233,17 +233,22 @@ def test_rtl_type_values_offered():
 
 
 # -- breaches flown ------------------------------------------------------------------------
+def _goto(d, north: float, alt: float = 3.0) -> int:
+    """DO_REPOSITION to `north` [m] north of home at `alt` [m] above it; the COMMAND_ACK's result."""
+    lat, lon, _ = d.vehicle.origin.to_global(0.0, north, 0.0)
+    r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
+                                             0, 0, -1, 1, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                             alt))
+    return r[0].result
+
+
 def _fly_at_fence(action: int, predict: int = 0, radius: float = 20.0, **after):
     """Hover at 3 m, go to 40 m north at cruise speed (5 m/s), then upload a circle of
     `radius` around home (and set the parameters `after`): the vehicle breaches it at `radius`
     north."""
     d = Driver({"GF_ACTION": action, "GF_PREDICT": predict})
     hover(d, 3.0)
-    lat, lon, _ = d.vehicle.origin.to_global(0.0, 40.0, 0.0)
-    r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
-                                             0, 0, -1, 1, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                             3.0))
-    assert r[0].result == M.MAV_RESULT_ACCEPTED
+    assert _goto(d, 40.0) == M.MAV_RESULT_ACCEPTED
     d.run(0.2)
     assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, radius)]).type == M.MAV_MISSION_ACCEPTED
     for name, value in after.items():
