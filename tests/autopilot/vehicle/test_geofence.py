@@ -4,8 +4,8 @@
   their refusals: a malformed polygon, a fence that leaves home out, a mission waypoint or a
   go-to outside the fence;
 - point-in-shape against closed forms (a square, a concave L, a circle);
-- a breach flown with each GF_ACTION (warning, hold at and before the fence, return, land,
-  terminate), and RTL_TYPE choosing home or the closest rally point.
+- a breach flown with each GF_ACTION (warning, hold at and before the fence, return and land
+  after COM_FAIL_ACT_T's hold, terminate), and RTL_TYPE choosing home or the closest rally point.
 """
 import math
 
@@ -19,6 +19,8 @@ from autopilot.vehicle.geofence import CIRCLE_COMMANDS, FenceShape
 FENCE, RALLY = M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY
 POLY_IN, POLY_OUT = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 CIRCLE_IN, CIRCLE_OUT = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+INVALID_RESULTS = (M.MAV_MISSION_INVALID, *range(M.MAV_MISSION_INVALID_PARAM1, M.MAV_MISSION_INVALID_PARAM7 + 1))
+"""What MAVSDK reports as INVALID_ARGUMENT: MAV_MISSION_INVALID and _INVALID_PARAM1 to 7."""
 
 
 def _fence_item(d, seq, command, north, east, p1, mission_type=FENCE):
@@ -126,6 +128,62 @@ def test_fence_refusals_keep_the_stored_fence(ground):
     assert shape.radius == 100.0
 
 
+def _triangle(d, count=3.0, radius=3000.0):
+    """An inclusion triangle around home, `radius` [m] to each vertex, every vertex saying `count`."""
+    return [_fence_item(d, i, POLY_IN, radius * math.cos(a), radius * math.sin(a), count)
+            for i, a in enumerate((0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0))]
+
+
+def _stored(d):
+    return [(m.command, m.param1, m.x, m.y) for m in _download(d, FENCE)]
+
+
+def test_fence_polygon_vertex_count_checked_and_rounded(ground):
+    """PX4's fence upload checks (its test_fence_upload.py): every vertex of a polygon says the
+    polygon's command and vertex count; the count is finite, 3 to 64 (PX4 stores 64 fence items)
+    after rounding to the nearest integer, and stored rounded; an item that is not a fence item
+    is UNSUPPORTED. A refused upload leaves the stored fence as it was, and the next upload
+    starts clean."""
+    d = ground
+    triangle = _triangle(d)
+    assert _ack(d, triangle).type == M.MAV_MISSION_ACCEPTED
+    want = [(m.command, m.param1, m.x, m.y) for m in triangle]
+    assert [p1 for _, p1, _, _ in want] == [3.0, 3.0, 3.0]
+    assert _stored(d) == want
+
+    def _with(i, item):
+        return [item if j == i else m for j, m in enumerate(triangle)]
+
+    def _copy(m, command=None, p1=None):
+        """Item `m` with another command or param1."""
+        return M.MAVLink_mission_item_int_message(1, 1, m.seq, m.frame, m.command if command is None else command,
+                                                  0, 0, m.param1 if p1 is None else p1, 0.0, 0.0, 0.0, m.x, m.y, 0.0,
+                                                  FENCE)
+
+    malformed = [_with(1, _copy(triangle[1], command=POLY_OUT)), _with(1, _copy(triangle[1], p1=4.0)),
+                 _with(1, _fence_item(d, 1, CIRCLE_OUT, 500.0, -500.0, 50.0))]
+    for items in malformed:
+        assert _ack(d, items).type in INVALID_RESULTS
+        assert _stored(d) == want
+        assert _ack(d, triangle).type == M.MAV_MISSION_ACCEPTED    # no half polygon left over
+    for count in (4.0, math.nan, math.inf, -math.inf, -1.0, 2.0, 64.5, 65536.0):
+        assert _ack(d, [_copy(m, p1=count) for m in triangle]).type in INVALID_RESULTS, count
+        assert _stored(d) == want, count
+    for count in (2.5, 3.4):
+        assert _ack(d, [_copy(m, p1=count) for m in triangle]).type == M.MAV_MISSION_ACCEPTED, count
+        assert _stored(d) == want, count
+    waypoint = _copy(triangle[0], command=M.MAV_CMD_NAV_WAYPOINT, p1=0.0)
+    assert _ack(d, [waypoint]).type == M.MAV_MISSION_UNSUPPORTED
+    assert _stored(d) == want
+    # 64 fence items fit (a 64-gon), 65 do not (MAV_MISSION_NO_SPACE at the count)
+    gon = [_fence_item(d, i, POLY_IN, 100.0 * math.cos(2 * math.pi * i / 64), 100.0 * math.sin(2 * math.pi * i / 64),
+                       64.0) for i in range(64)]
+    assert _ack(d, gon).type == M.MAV_MISSION_ACCEPTED and len(_stored(d)) == 64
+    (ack,) = d.send(M.MAVLink_mission_count_message(1, 1, 65, FENCE))
+    assert ack.get_type() == "MISSION_ACK" and ack.type == M.MAV_MISSION_NO_SPACE
+    assert len(_stored(d)) == 64
+
+
 def test_mission_and_goto_outside_the_fence_are_refused(ground):
     d = ground
     o = d.vehicle.origin
@@ -175,17 +233,22 @@ def test_rtl_type_values_offered():
 
 
 # -- breaches flown ------------------------------------------------------------------------
+def _goto(d, north: float, alt: float = 3.0) -> int:
+    """DO_REPOSITION to `north` [m] north of home at `alt` [m] above it; the COMMAND_ACK's result."""
+    lat, lon, _ = d.vehicle.origin.to_global(0.0, north, 0.0)
+    r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
+                                             0, 0, -1, 1, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                             alt))
+    return r[0].result
+
+
 def _fly_at_fence(action: int, predict: int = 0, radius: float = 20.0, **after):
     """Hover at 3 m, go to 40 m north at cruise speed (5 m/s), then upload a circle of
     `radius` around home (and set the parameters `after`): the vehicle breaches it at `radius`
     north."""
     d = Driver({"GF_ACTION": action, "GF_PREDICT": predict})
     hover(d, 3.0)
-    lat, lon, _ = d.vehicle.origin.to_global(0.0, 40.0, 0.0)
-    r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
-                                             0, 0, -1, 1, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                             3.0))
-    assert r[0].result == M.MAV_RESULT_ACCEPTED
+    assert _goto(d, 40.0) == M.MAV_RESULT_ACCEPTED
     d.run(0.2)
     assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, radius)]).type == M.MAV_MISSION_ACCEPTED
     for name, value in after.items():
@@ -230,13 +293,23 @@ def test_breach_hold_at_the_fence_and_before_it():
     assert seen1 < 10.0 and 18.5 < end1 < 20.0 and v1 < 0.2   # ~13 m of braking from 5 m/s
 
 
+def _held_then(d, action):
+    """The breach holds for COM_FAIL_ACT_T (5 s, PX4's) before `action`, taken on time."""
+    d.run_until(lambda: d.vehicle.navigator.geofence.breaches == 1, 30)
+    assert d.vehicle.status.mode == Mode.LOITER and "Failsafe activated: entering Hold for 5 seconds" in _said(d)
+    t_hold, t_action, pending = d.vehicle.commander.failsafes.delay.holds[-1]
+    assert (t_action - t_hold, pending) == (pytest.approx(5.0), action)
+    d.run_until(lambda: d.vehicle.status.mode == action, 6)
+    assert 0.0 <= d.t - t_action < 0.11 and "Failsafe activated" in _said(d)
+
+
 def test_breach_return_and_land():
     d = _fly_at_fence(3)
-    d.run_until(lambda: d.vehicle.status.mode == Mode.RTL, 30)
+    _held_then(d, Mode.RTL)
     d.run_until(lambda: not d.vehicle.armed, 90)
     assert math.hypot(*d.vehicle.position[:2]) < 1.0
     d = _fly_at_fence(5)
-    d.run_until(lambda: d.vehicle.status.mode == Mode.LAND, 30)
+    _held_then(d, Mode.LAND)
     d.run_until(lambda: not d.vehicle.armed, 60)
     assert 20.0 < _north(d) < 36.0 and "Landing detected" in _said(d)   # braked, landed short of the goal
 
