@@ -23,6 +23,7 @@ from autopilot.estimation import ekf
 from autopilot.estimation.estimator import EkfConfig, NavigationEkf
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
+from autopilot.vehicle.land_detector import GROUND_HEIGHT
 from autopilot.vehicle.messages import MAG_NED_GAUSS
 from quadwire import signals as sig
 from quadwire.signals import S_X
@@ -210,8 +211,13 @@ class Navigation:
     def imu_noisy_bits(self) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a
         vibrating mount: `ekf._imu_sigma`), whatever the vehicle flies on (the EKF always runs):
-        unhealthy in SYS_STATUS, as PX4's health checks clear the bit of an IMU its checks flag."""
+        unhealthy in SYS_STATUS, as PX4's health checks clear the bit of an IMU its checks flag.
+        Not while armed below the land detector's GROUND_HEIGHT: the ground's jolts at touchdown
+        and lift-off look white from window to window (0.7 s of it at a landing), and the EKF
+        rightly widens its noise for them, but they are not a fault of the IMU."""
         noisy = int(self.ekf.st[ekf.ST_IMU_NOISY])
+        if noisy and self.status.armed and self.status.position[2] < GROUND_HEIGHT:
+            return 0
         return ((M.MAV_SYS_STATUS_SENSOR_3D_GYRO if noisy & 1 else 0)
                 | (M.MAV_SYS_STATUS_SENSOR_3D_ACCEL if noisy & 2 else 0))
 
@@ -231,8 +237,9 @@ class Navigation:
                       | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
         flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
         flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
-        # ACCEL_ERROR also while the IMU is judged noisy (EKF2 reports its bad_acc_vertical so)
-        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] or st[ekf.ST_IMU_NOISY] else 0
+        # ACCEL_ERROR also while the IMU is judged noisy (EKF2 reports its bad_acc_vertical so),
+        # as SYS_STATUS says it (not for a touchdown's jolts: `imu_noisy_bits`)
+        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] or self.imu_noisy_bits() else 0
         checks = ((1 if st[ekf.ST_REJ_GPS_VEL] else 0) | (6 if st[ekf.ST_REJ_GPS_POS] else 0)
                   | (8 if st[ekf.ST_REJ_BARO] else 0) | (16 if st[ekf.ST_REJ_MAG] else 0))
         return (flags, float(st[ekf.ST_RATIO_VEL]), float(st[ekf.ST_RATIO_POS]), float(st[ekf.ST_RATIO_HGT]),

@@ -27,6 +27,7 @@ import pytest
 from mavlink_helpers import Driver, hover
 from test_estimate_failsafes import _inject, _run_until_text, _square_mission, _texts_since
 
+from autopilot.estimation import ekf
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 
@@ -183,3 +184,22 @@ def test_a_garbage_imu_is_unhealthy_in_sys_status_while_it_lasts(unit, nav_src):
     _inject(d, unit, M.FAILURE_TYPE_OK)
     assert d.run_until(lambda: _health(d) & BIT[unit], 2.0) <= 1.1
     assert d.vehicle.failsafe_events == []
+
+
+@pytest.mark.parametrize("ctrl", [0, 1], ids=["lmi", "ekf_lqr"])
+def test_a_touchdown_is_not_an_unhealthy_imu(ctrl):
+    """The ground's jolts at touchdown look like white noise to the EKF's window-to-window IMU
+    check (it widens its process noise for them, which is right), but they are not a fault of the
+    IMU: SYS_STATUS keeps both IMU bits healthy through a landing (PX4's health checks do not
+    clear them at a touchdown). Found in the recorded wire session: 0.8 s of accel unhealthy."""
+    d = Driver(params={"QP_CTRL": ctrl})
+    hover(d, 5.0)
+    d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    judged, reported = 0, 0
+    while d.vehicle.status.armed:
+        d.run(0.01)
+        assert d.t < 60.0
+        judged += int(d.vehicle.navigation.ekf.st[ekf.ST_IMU_NOISY]) != 0
+        reported += d.vehicle.navigation.imu_noisy_bits() != 0
+    print(f"QP_CTRL {ctrl}: judged noisy {judged * 10} ms, reported {reported * 10} ms")
+    assert reported == 0 and _health(d) & BIT[GYRO] and _health(d) & BIT[ACCEL]
