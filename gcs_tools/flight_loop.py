@@ -30,7 +30,8 @@ delay-predicting LMI and EKF-LQR loops (`predictor_inner_step`, `ekf_predictor_i
 None and says why in `FALLBACK_REASON`).
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in (the
-plant's, the cascade's, the inner loops') needs a change here or cleared caches.
+plant's, the cascade's, the inner loops') needs a change here or cleared caches (the last: the
+EKF kernels on constant offsets of their buffer, issue 23).
 """
 from __future__ import annotations
 

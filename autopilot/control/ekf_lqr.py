@@ -46,7 +46,9 @@ with f); its arrays x, P, F, Q, R, K, y, S, SI, x_post, P_post are views into on
 numba kernel updates in place, so the 1 kHz path calls filterpy's own methods never and
 allocates nothing. filterpy's update()/predict() allocate a dozen arrays and invert S with
 scipy, about 70 us a step; the kernel does the same arithmetic (Joseph-form covariance update
-included) in about 1.6 us, 0.4 us of it numba's call overhead (`python -m autopilot.control.ekf_lqr`).
+included) in about 0.5 us inside the fused loop, 1.5 us called from Python (numba's call overhead;
+`python -m autopilot.control.ekf_lqr`). Its matrices are read at constant offsets of the buffer
+(`_ekf_update`), which halved the kernel against reshaped views (issue 23).
 `EkfLqr(backend="filterpy")` runs filterpy's own update() and predict() instead, as the
 reference the tests compare the kernel with.
 """
@@ -166,46 +168,47 @@ def _predict_state(z, u, omega_d, cst, out):
 
 @numba.njit(cache=True)
 def _jacobian(z, omega_d, cst, F):
-    """F = df/dz at z for a given omega_d (method.md section 8), written into F (9x9)."""
+    """F = df/dz at z for a given omega_d (method.md section 8), written into F (81,: the 9x9
+    matrix row-major, F(i, j) at 9 i + j)."""
     Ts = cst[_C_TS]
     phi_dot, theta_dot, psi_dot = z[1], z[3], z[5]
+    for i in range(81):
+        F[i] = 0.0
     for i in range(9):
-        for j in range(9):
-            F[i, j] = 0.0
-        F[i, i] = 1.0
-    F[0, 1] = Ts
-    F[2, 3] = Ts
-    F[4, 5] = Ts
-    F[1, 3] = Ts * (cst[_C_I1] * psi_dot - cst[_C_JRX] * omega_d)
-    F[1, 5] = Ts * cst[_C_I1] * theta_dot
-    F[3, 1] = Ts * (cst[_C_I2] * psi_dot + cst[_C_JRY] * omega_d)
-    F[3, 5] = Ts * cst[_C_I2] * phi_dot
-    F[5, 1] = Ts * cst[_C_I3] * theta_dot
-    F[5, 3] = Ts * cst[_C_I3] * phi_dot
-    F[1, 6] = Ts * cst[_C_LX]
-    F[3, 7] = Ts * cst[_C_LY]
-    F[5, 8] = Ts * cst[_C_LZ]
+        F[10 * i] = 1.0
+    F[1] = Ts                                                  # (0, 1)
+    F[21] = Ts                                                 # (2, 3)
+    F[41] = Ts                                                 # (4, 5)
+    F[12] = Ts * (cst[_C_I1] * psi_dot - cst[_C_JRX] * omega_d)  # (1, 3)
+    F[14] = Ts * cst[_C_I1] * theta_dot                        # (1, 5)
+    F[28] = Ts * (cst[_C_I2] * psi_dot + cst[_C_JRY] * omega_d)  # (3, 1)
+    F[32] = Ts * cst[_C_I2] * phi_dot                          # (3, 5)
+    F[46] = Ts * cst[_C_I3] * theta_dot                        # (5, 1)
+    F[48] = Ts * cst[_C_I3] * phi_dot                          # (5, 3)
+    F[15] = Ts * cst[_C_LX]                                    # (1, 6)
+    F[34] = Ts * cst[_C_LY]                                    # (3, 7)
+    F[53] = Ts * cst[_C_LZ]                                    # (5, 8)
 
 
 @numba.njit(cache=True)
 def _process_noise(z, cst, Q):
-    """Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p G_p^T, q_d I3), G_p of eq. (5)."""
+    """Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p G_p^T, q_d I3), G_p of eq. (5), written into
+    Q (81,: row-major, Q(i, j) at 9 i + j)."""
     Ts = cst[_C_TS]
-    for i in range(9):
-        for j in range(9):
-            Q[i, j] = 0.0
+    for i in range(81):
+        Q[i] = 0.0
     for i in range(6):
-        Q[i, i] = cst[_C_QX]
-    Q[6, 6] = cst[_C_QD]
-    Q[7, 7] = cst[_C_QD]
-    Q[8, 8] = cst[_C_QD_PSI]
+        Q[10 * i] = cst[_C_QX]
+    Q[60] = cst[_C_QD]
+    Q[70] = cst[_C_QD]
+    Q[80] = cst[_C_QD_PSI]
     g1 = -Ts * cst[_C_JRX] * z[3]   # G_p[1] = -Ts (J_R/I_x) theta_dot
     g3 = Ts * cst[_C_JRY] * z[1]    # G_p[3] =  Ts (J_R/I_y) phi_dot
     s2 = cst[_C_SIG2]
-    Q[1, 1] += s2 * g1 * g1
-    Q[1, 3] += s2 * g1 * g3
-    Q[3, 1] += s2 * g1 * g3
-    Q[3, 3] += s2 * g3 * g3
+    Q[10] += s2 * g1 * g1           # (1, 1)
+    Q[12] += s2 * g1 * g3           # (1, 3)
+    Q[28] += s2 * g1 * g3           # (3, 1)
+    Q[30] += s2 * g3 * g3           # (3, 3)
 
 
 _F_COLUMNS = np.array([[0, 1, -1, -1], [1, 3, 5, 6], [2, 3, -1, -1], [1, 3, 5, 7], [4, 5, -1, -1],
@@ -216,27 +219,52 @@ _F_COUNT = np.array([2, 4, 2, 4, 2, 4, 1, 1, 1])
 
 
 @numba.njit(cache=True)
-def _covariance_predict(F, P_in, Q, W1, P_out):
-    """P_out = F P_in F^T + Q (W1: 9x9 scratch; P_out may be P_in).
+def _covariance_predict(buf, src, dst):
+    """P_out = F P_in F^T + Q in `buf`: F at _B_F, Q at _B_Q, P_in at offset src, P_out at dst
+    (may be src), all 9x9 row-major; W1 (_B_W1) is scratch.
 
     Each sum runs over the entries of F that `_jacobian` may set (`_F_COLUMNS`) in ascending
     order, the dense sum's order: a structural zero of F adds an exact +-0 to a sum that
     started at +0, which changes nothing while P is finite, so this is the dense product to the
-    bit at a third of its cost (tests/autopilot/control/test_ekf_lqr.py compares both)."""
+    bit at a third of its cost (tests/autopilot/control/test_ekf_lqr.py compares both). The
+    structure is written out rather than looked up, so that the compiler sees constant offsets.
+    """
+    f00, f01 = buf[_B_F + 0], buf[_B_F + 1]
+    f11, f13, f15, f16 = buf[_B_F + 10], buf[_B_F + 12], buf[_B_F + 14], buf[_B_F + 15]
+    f22, f23 = buf[_B_F + 20], buf[_B_F + 21]
+    f31, f33, f35, f37 = buf[_B_F + 28], buf[_B_F + 30], buf[_B_F + 32], buf[_B_F + 34]
+    f44, f45 = buf[_B_F + 40], buf[_B_F + 41]
+    f51, f53, f55, f58 = buf[_B_F + 46], buf[_B_F + 48], buf[_B_F + 50], buf[_B_F + 53]
+    f66, f77, f88 = buf[_B_F + 60], buf[_B_F + 70], buf[_B_F + 80]
+    # W1 = F P_in, column by column: W1(i, j) = 0 + sum over m of F(i, m) P(m, j)
+    for j in range(9):
+        p0, p1, p2 = buf[src + j], buf[src + 9 + j], buf[src + 18 + j]
+        p3, p4, p5 = buf[src + 27 + j], buf[src + 36 + j], buf[src + 45 + j]
+        p6, p7, p8 = buf[src + 54 + j], buf[src + 63 + j], buf[src + 72 + j]
+        buf[_B_W1 + j] = (0.0 + f00 * p0) + f01 * p1
+        buf[_B_W1 + 9 + j] = (((0.0 + f11 * p1) + f13 * p3) + f15 * p5) + f16 * p6
+        buf[_B_W1 + 18 + j] = (0.0 + f22 * p2) + f23 * p3
+        buf[_B_W1 + 27 + j] = (((0.0 + f31 * p1) + f33 * p3) + f35 * p5) + f37 * p7
+        buf[_B_W1 + 36 + j] = (0.0 + f44 * p4) + f45 * p5
+        buf[_B_W1 + 45 + j] = (((0.0 + f51 * p1) + f53 * p3) + f55 * p5) + f58 * p8
+        buf[_B_W1 + 54 + j] = 0.0 + f66 * p6
+        buf[_B_W1 + 63 + j] = 0.0 + f77 * p7
+        buf[_B_W1 + 72 + j] = 0.0 + f88 * p8
+    # P_out = W1 F^T + Q, row by row: P_out(i, j) = Q(i, j) + sum over m of W1(i, m) F(j, m)
     for i in range(9):
-        for j in range(9):
-            acc = 0.0
-            for t in range(_F_COUNT[i]):
-                m = _F_COLUMNS[i, t]
-                acc += F[i, m] * P_in[m, j]
-            W1[i, j] = acc
-    for i in range(9):
-        for j in range(9):
-            acc = Q[i, j]
-            for t in range(_F_COUNT[j]):
-                m = _F_COLUMNS[j, t]
-                acc += W1[i, m] * F[j, m]
-            P_out[i, j] = acc
+        w = _B_W1 + 9 * i
+        w0, w1, w2, w3, w4 = buf[w], buf[w + 1], buf[w + 2], buf[w + 3], buf[w + 4]
+        w5, w6, w7, w8 = buf[w + 5], buf[w + 6], buf[w + 7], buf[w + 8]
+        q, o = _B_Q + 9 * i, dst + 9 * i
+        buf[o] = (buf[q] + w0 * f00) + w1 * f01
+        buf[o + 1] = (((buf[q + 1] + w1 * f11) + w3 * f13) + w5 * f15) + w6 * f16
+        buf[o + 2] = (buf[q + 2] + w2 * f22) + w3 * f23
+        buf[o + 3] = (((buf[q + 3] + w1 * f31) + w3 * f33) + w5 * f35) + w7 * f37
+        buf[o + 4] = (buf[q + 4] + w4 * f44) + w5 * f45
+        buf[o + 5] = (((buf[q + 5] + w1 * f51) + w3 * f53) + w5 * f55) + w8 * f58
+        buf[o + 6] = buf[q + 6] + w6 * f66
+        buf[o + 7] = buf[q + 7] + w7 * f77
+        buf[o + 8] = buf[q + 8] + w8 * f88
 
 
 @numba.njit(cache=True)
@@ -248,19 +276,15 @@ def _predict_held(buf, cst, u_acting):
     """
     z = buf[_B_Z:_B_Z + 9]
     zs = buf[_B_ZP:_B_ZP + 9]
-    P = buf[_B_P:_B_P + 81].reshape((9, 9))
-    F = buf[_B_F:_B_F + 81].reshape((9, 9))
-    Q = buf[_B_Q:_B_Q + 81].reshape((9, 9))
-    W1 = buf[_B_W1:_B_W1 + 81].reshape((9, 9))
     for i in range(9):
         zs[i] = z[i]
     u = buf[_B_U_LAST + 1:_B_U_LAST + 4]
     omega_d = _omega_d(buf[_B_U_LAST], u, zs[6:9], cst, buf[_B_ROT:_B_ROT + 4])
     buf[_B_OMEGA_D] = omega_d
     _predict_state(zs, u_acting, omega_d, cst, z)
-    _jacobian(zs, omega_d, cst, F)
-    _process_noise(zs, cst, Q)
-    _covariance_predict(F, P, Q, W1, P)
+    _jacobian(zs, omega_d, cst, buf[_B_F:_B_F + 81])
+    _process_noise(zs, cst, buf[_B_Q:_B_Q + 81])
+    _covariance_predict(buf, _B_P, _B_P)
 
 
 @numba.njit(cache=True)
@@ -298,65 +322,79 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
 @numba.njit(cache=True)
 def _ekf_update(buf, cst, sample):
     """The EKF's update with the measured angles of `sample`: z^_{k|k} and P_{k|k} (the
-    posterior slots of buf) from the prior, the Joseph form as filterpy."""
-    z = buf[_B_Z:_B_Z + 9]
-    zp = buf[_B_ZP:_B_ZP + 9]
-    P = buf[_B_P:_B_P + 81].reshape((9, 9))
-    Pp = buf[_B_PP:_B_PP + 81].reshape((9, 9))
-    L = buf[_B_L:_B_L + 27].reshape((9, 3))
-    nu = buf[_B_NU:_B_NU + 3]
-    S = buf[_B_S:_B_S + 9].reshape((3, 3))
-    SI = buf[_B_SI:_B_SI + 9].reshape((3, 3))
-    W1 = buf[_B_W1:_B_W1 + 81].reshape((9, 9))
-    W2 = buf[_B_W2:_B_W2 + 81].reshape((9, 9))
+    posterior slots of buf) from the prior, the Joseph form as filterpy.
+
+    Every matrix is read and written in `buf` at the constant offsets _B_* (row-major, P(i, j)
+    at _B_P + 9 i + j), not through reshaped views: the compiler then knows which entries
+    are which, keeps them in registers and vectorises the loops (about three times faster
+    than the views, the same operations in the same order)."""
+    r00, r01, r02 = cst[_C_R], cst[_C_R + 1], cst[_C_R + 2]
+    r10, r11, r12 = cst[_C_R + 3], cst[_C_R + 4], cst[_C_R + 5]
+    r20, r21, r22 = cst[_C_R + 6], cst[_C_R + 7], cst[_C_R + 8]
     # --- update: C_e picks the angle states (0, 2, 4), so H P and P H^T are index selections
-    nu[0] = sample[S_ANGLES] - z[0]
-    nu[1] = sample[S_ANGLES + 1] - z[2]
-    nu[2] = sample[S_ANGLES + 2] - z[4]
-    for i in range(3):
-        for j in range(3):
-            S[i, j] = P[2 * i, 2 * j] + cst[_C_R + 3 * i + j]
+    nu0 = sample[S_ANGLES] - buf[_B_Z]
+    nu1 = sample[S_ANGLES + 1] - buf[_B_Z + 2]
+    nu2 = sample[S_ANGLES + 2] - buf[_B_Z + 4]
+    buf[_B_NU], buf[_B_NU + 1], buf[_B_NU + 2] = nu0, nu1, nu2
+    # S = C P C^T + R
+    s00 = buf[_B_P + 0] + r00
+    s01 = buf[_B_P + 2] + r01
+    s02 = buf[_B_P + 4] + r02
+    s10 = buf[_B_P + 18] + r10
+    s11 = buf[_B_P + 20] + r11
+    s12 = buf[_B_P + 22] + r12
+    s20 = buf[_B_P + 36] + r20
+    s21 = buf[_B_P + 38] + r21
+    s22 = buf[_B_P + 40] + r22
+    buf[_B_S + 0], buf[_B_S + 1], buf[_B_S + 2] = s00, s01, s02
+    buf[_B_S + 3], buf[_B_S + 4], buf[_B_S + 5] = s10, s11, s12
+    buf[_B_S + 6], buf[_B_S + 7], buf[_B_S + 8] = s20, s21, s22
     # explicit 3x3 inverse by cofactors: S = C P C^T + R is symmetric positive definite and
     # well conditioned (R > 0), and this is far cheaper than a LAPACK call
-    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
-    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
-    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
-    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+    c00 = s11 * s22 - s12 * s21
+    c01 = s12 * s20 - s10 * s22
+    c02 = s10 * s21 - s11 * s20
+    det = s00 * c00 + s01 * c01 + s02 * c02
     inv_det = 1.0 / det
-    SI[0, 0] = c00 * inv_det
-    SI[1, 0] = c01 * inv_det
-    SI[2, 0] = c02 * inv_det
-    SI[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) * inv_det
-    SI[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) * inv_det
-    SI[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) * inv_det
-    SI[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) * inv_det
-    SI[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) * inv_det
-    SI[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) * inv_det
-    # L = P C^T S^-1, z^_{k|k} = z^_{k|k-1} + L nu
+    si00 = c00 * inv_det
+    si10 = c01 * inv_det
+    si20 = c02 * inv_det
+    si01 = (s02 * s21 - s01 * s22) * inv_det
+    si11 = (s00 * s22 - s02 * s20) * inv_det
+    si21 = (s01 * s20 - s00 * s21) * inv_det
+    si02 = (s01 * s12 - s02 * s11) * inv_det
+    si12 = (s02 * s10 - s00 * s12) * inv_det
+    si22 = (s00 * s11 - s01 * s10) * inv_det
+    buf[_B_SI + 0], buf[_B_SI + 1], buf[_B_SI + 2] = si00, si01, si02
+    buf[_B_SI + 3], buf[_B_SI + 4], buf[_B_SI + 5] = si10, si11, si12
+    buf[_B_SI + 6], buf[_B_SI + 7], buf[_B_SI + 8] = si20, si21, si22
+    # L = P C^T S^-1 (9x3 at _B_L), z^_{k|k} = z^_{k|k-1} + L nu
     for i in range(9):
-        for j in range(3):
-            acc = 0.0
-            for m in range(3):
-                acc += P[i, 2 * m] * SI[m, j]
-            L[i, j] = acc
-    for i in range(9):
-        zp[i] = z[i] + L[i, 0] * nu[0] + L[i, 1] * nu[1] + L[i, 2] * nu[2]
+        p0, p2, p4 = buf[_B_P + 9 * i], buf[_B_P + 9 * i + 2], buf[_B_P + 9 * i + 4]
+        l0 = ((0.0 + p0 * si00) + p2 * si10) + p4 * si20
+        l1 = ((0.0 + p0 * si01) + p2 * si11) + p4 * si21
+        l2 = ((0.0 + p0 * si02) + p2 * si12) + p4 * si22
+        buf[_B_L + 3 * i], buf[_B_L + 3 * i + 1], buf[_B_L + 3 * i + 2] = l0, l1, l2
+        buf[_B_ZP + i] = buf[_B_Z + i] + l0 * nu0 + l1 * nu1 + l2 * nu2
+        # W2 = L R (9x3, rows of 3 at _B_W2)
+        buf[_B_W2 + 3 * i] = l0 * r00 + l1 * r10 + l2 * r20
+        buf[_B_W2 + 3 * i + 1] = l0 * r01 + l1 * r11 + l2 * r21
+        buf[_B_W2 + 3 * i + 2] = l0 * r02 + l1 * r12 + l2 * r22
     # Joseph form, as filterpy: P+ = (I - L C) P (I - L C)^T + L R L^T
     # W1 = (I - L C) P = P - L (C P)
     for i in range(9):
+        l0, l1, l2 = buf[_B_L + 3 * i], buf[_B_L + 3 * i + 1], buf[_B_L + 3 * i + 2]
         for j in range(9):
-            W1[i, j] = P[i, j] - (L[i, 0] * P[0, j] + L[i, 1] * P[2, j] + L[i, 2] * P[4, j])
-    # W2 = L R
-    for i in range(9):
-        for j in range(3):
-            W2[i, j] = (L[i, 0] * cst[_C_R + j] + L[i, 1] * cst[_C_R + 3 + j]
-                        + L[i, 2] * cst[_C_R + 6 + j])
+            buf[_B_W1 + 9 * i + j] = buf[_B_P + 9 * i + j] - (l0 * buf[_B_P + j] + l1 * buf[_B_P + 18 + j]
+                                                              + l2 * buf[_B_P + 36 + j])
     # P+ = W1 - (W1 C^T) L^T + (L R) L^T
     for i in range(9):
+        w0, w2, w4 = buf[_B_W1 + 9 * i], buf[_B_W1 + 9 * i + 2], buf[_B_W1 + 9 * i + 4]
+        v0, v1, v2 = buf[_B_W2 + 3 * i], buf[_B_W2 + 3 * i + 1], buf[_B_W2 + 3 * i + 2]
         for j in range(9):
-            Pp[i, j] = (W1[i, j]
-                        - (W1[i, 0] * L[j, 0] + W1[i, 2] * L[j, 1] + W1[i, 4] * L[j, 2])
-                        + (W2[i, 0] * L[j, 0] + W2[i, 1] * L[j, 1] + W2[i, 2] * L[j, 2]))
+            lj0, lj1, lj2 = buf[_B_L + 3 * j], buf[_B_L + 3 * j + 1], buf[_B_L + 3 * j + 2]
+            buf[_B_PP + 9 * i + j] = (buf[_B_W1 + 9 * i + j] - (w0 * lj0 + w2 * lj1 + w4 * lj2)
+                                      + (v0 * lj0 + v1 * lj1 + v2 * lj2))
 
 
 @numba.njit(cache=True)
@@ -364,14 +402,11 @@ def _ekf_predict(buf, cst, u_acting, omega_d):
     """The EKF's prediction to k+1 from the posterior with the torques acting over the step
     [N m] and omega_d [rad/s]: z^_{k+1|k} = f(z^_{k|k}, u), P_{k+1|k} = F P_{k|k} F^T + Q."""
     zp = buf[_B_ZP:_B_ZP + 9]
-    F = buf[_B_F:_B_F + 81].reshape((9, 9))
-    Q = buf[_B_Q:_B_Q + 81].reshape((9, 9))
     buf[_B_OMEGA_D] = omega_d
     _predict_state(zp, u_acting, omega_d, cst, buf[_B_Z:_B_Z + 9])
-    _jacobian(zp, omega_d, cst, F)
-    _process_noise(zp, cst, Q)
-    _covariance_predict(F, buf[_B_PP:_B_PP + 81].reshape((9, 9)), Q, buf[_B_W1:_B_W1 + 81].reshape((9, 9)),
-                        buf[_B_P:_B_P + 81].reshape((9, 9)))   # P = F P+ F^T + Q
+    _jacobian(zp, omega_d, cst, buf[_B_F:_B_F + 81])
+    _process_noise(zp, cst, buf[_B_Q:_B_Q + 81])
+    _covariance_predict(buf, _B_PP, _B_P)   # P = F P+ F^T + Q
 
 
 @numba.njit(cache=True)
@@ -609,9 +644,9 @@ class EkfLqr(InnerLoop):
         rot = np.zeros(4)
         omega_d = _omega_d(thrust, torque_out, zp[6:9], self._cst, rot)
         F = np.zeros((N_Z, N_Z))
-        _jacobian(zp, omega_d, self._cst, F)
+        _jacobian(zp, omega_d, self._cst, F.reshape(N_Z * N_Z))
         Q = np.zeros((N_Z, N_Z))
-        _process_noise(zp, self._cst, Q)
+        _process_noise(zp, self._cst, Q.reshape(N_Z * N_Z))
         e.F, e.Q = F, Q
         e.predict(u=(torque_out.copy(), omega_d))
         # write filterpy's results into the buffer and view it again, so that both backends
