@@ -32,6 +32,36 @@ def save_png(fig, path) -> Path:
     return Path(path)
 
 
+DRAWN_POINTS = 1500
+"""Runs a long series is cut into for drawing (`envelope`): two points a run, a few per pixel
+of a plot column (660 px at 6 in and 110 dpi)."""
+
+
+def envelope(t: np.ndarray, y: np.ndarray, runs: int = DRAWN_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """The series (t, y) thinned for drawing to the minimum and maximum of each of `runs`
+    consecutive runs of samples, in time order (the last partial run kept whole).
+
+    A 65 s flight has 65,000 samples a line, a hundred per pixel: drawn as its envelope it
+    looks the same (every peak of the noise stays), and matplotlib draws it and places the
+    legend ("best") in a fraction of the time (`gcs paper` spent half its CPU time on plots)."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(y)
+    width = n // runs
+    if width <= 2:
+        return t, y
+    m = width * runs
+    blocks = y[:m].reshape(runs, width)
+    start = np.arange(0, m, width)
+    lo, hi = start + np.argmin(blocks, axis=1), start + np.argmax(blocks, axis=1)
+    idx = np.concatenate([np.sort(np.stack([lo, hi], axis=1), axis=1).ravel(), np.arange(m, n)])
+    return t[idx], y[idx]
+
+
+def _line(ax, t, y, *args, **kwargs):
+    """ax.plot of the series' `envelope`."""
+    return ax.plot(*envelope(t, y), *args, **kwargs)
+
+
 def _grid(logs: dict, rows: int, path: Path, title: str, draw, height: float = 3.0) -> Path:
     """A rows x controllers grid; draw(axes_column, name, log) fills one column."""
     cols = list(logs.items())
@@ -52,8 +82,8 @@ def plot_positions(logs: dict, trajectory, path: Path, title: str) -> Path:
     def draw(axes, name, log):
         ref = position_reference(log, trajectory)
         for i, axis in enumerate("xyz"):
-            axes[i].plot(log.t, ref[:, i], "k--", lw=1, label=f"{axis}_d")
-            axes[i].plot(log.t, log.state[:, i], lw=1.2, label=axis)
+            _line(axes[i], log.t, ref[:, i], "k--", lw=1, label=f"{axis}_d")
+            _line(axes[i], log.t, log.state[:, i], lw=1.2, label=axis)
             axes[i].set_ylabel(f"{axis} [m]")
     return _grid(logs, 3, path, title, draw, height=2.4)
 
@@ -62,8 +92,8 @@ def plot_attitude(logs: dict, path: Path, title: str, rate_bound: float = 12 * n
     """Figure 4: angles and angular rates (with the polytope's rate bound)."""
     def draw(axes, name, log):
         for i, n in enumerate(("phi", "theta", "psi")):
-            axes[0].plot(log.t, log.state[:, 6 + i], lw=1, label=n)
-            axes[1].plot(log.t, log.state[:, 9 + i], lw=1, label=f"{n}_dot")
+            _line(axes[0], log.t, log.state[:, 6 + i], lw=1, label=n)
+            _line(axes[1], log.t, log.state[:, 9 + i], lw=1, label=f"{n}_dot")
         for b in (rate_bound, -rate_bound):
             axes[1].axhline(b, color="r", ls=":", lw=1)
         axes[0].set_ylabel("angle [rad]")
@@ -74,9 +104,9 @@ def plot_attitude(logs: dict, path: Path, title: str, rate_bound: float = 12 * n
 def plot_inputs(logs: dict, path: Path, title: str) -> Path:
     """Figure 5: commanded thrust and torques."""
     def draw(axes, name, log):
-        axes[0].plot(log.t, log.command[:, 0], lw=1, label="F_t")
+        _line(axes[0], log.t, log.command[:, 0], lw=1, label="F_t")
         for i, n in enumerate(("tau_phi", "tau_theta", "tau_psi")):
-            axes[1].plot(log.t, log.command[:, 1 + i], lw=1, label=n)
+            _line(axes[1], log.t, log.command[:, 1 + i], lw=1, label=n)
         axes[0].set_ylabel("thrust [N]")
         axes[1].set_ylabel("torque [N m]")
     return _grid(logs, 2, path, title, draw)
@@ -89,8 +119,11 @@ def plot_path_3d(logs: dict, trajectory, path: Path, title: str) -> Path:
     for j, (name, log) in enumerate(cols):
         ax = fig.add_subplot(1, len(cols), j + 1, projection="3d")
         ref = position_reference(log, trajectory)
-        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1, label="reference")
-        ax.plot(log.state[:, 0], log.state[:, 1], log.state[:, 2], lw=1.2, label="flown")
+        # a path in space: every few samples (about 10 ms) and the last
+        idx = np.unique(np.r_[0:len(ref):max(1, len(ref) // (4 * DRAWN_POINTS)), len(ref) - 1])
+        r, p = ref[idx], log.state[idx]
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], "k--", lw=1, label="reference")
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], lw=1.2, label="flown")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")

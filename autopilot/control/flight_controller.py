@@ -8,6 +8,7 @@ flight-controller process call the same object, so both fly the same trajectory 
 from __future__ import annotations
 
 import math
+import pickle
 
 import numba
 import numpy as np
@@ -55,11 +56,26 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
     step; `outer_step` holds the last row after it.
 
     Sampling a planner at 100 Hz inside the loop would cost more than the loop itself, so
-    the reference is tabulated once when a trajectory is set.
+    the reference is tabulated once when a trajectory is set; and since `gcs paper` and the
+    tuner build hundreds of controllers for a handful of trajectories, the last few tables
+    are kept by the trajectory's pickled bytes and the grid (`_TABLES`; a fresh copy each call).
     """
     n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
-    P, _V, _A = trajectory.sample_grid(t0 + T_o * np.arange(n))
-    return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+    try:
+        key = (pickle.dumps(trajectory), float(t0), float(T_o), n)
+    except (pickle.PicklingError, TypeError, AttributeError):  # a planner that does not pickle: no cache
+        key = None
+    table = _TABLES.pop(key, None)
+    if table is None:
+        table = np.ascontiguousarray(trajectory.positions(t0 + T_o * np.arange(n)), dtype=float).reshape(n, 3)
+    if key is not None:
+        _TABLES[key] = table  # the newest last
+    while len(_TABLES) > 8:
+        del _TABLES[next(iter(_TABLES))]
+    return table.copy()
+
+
+_TABLES: dict = {}
 
 
 def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, inner_step, inner_args):

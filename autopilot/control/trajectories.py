@@ -1013,6 +1013,11 @@ class Trajectory:
         d = self.evaluate(times, 2)
         return d[0], d[1], d[2]
 
+    def positions(self, times: np.ndarray) -> np.ndarray:
+        """Positions alone on a time grid, shape (N, 3) [m]: `sample_grid`'s P to the bit (every
+        segment computes its position independently of the derivatives) at a third of its cost."""
+        return self.evaluate(times, 0)[0]
+
     def __len__(self) -> int:
         return len(self._segments)
 
