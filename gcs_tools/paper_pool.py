@@ -12,14 +12,55 @@ a 25 MB log.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from autopilot.control.outer_loop import OuterGains
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock, each process compiles what it lacks
+    fcntl = None
+
+_READY: set = set()
+"""The controllers whose fused loop this process has flown (compiled or loaded from numba's cache)."""
+
+
+@contextlib.contextmanager
+def kernels_ready(*controllers: str):
+    """Hold, for the first flight of each controller in this process, a lock per controller
+    shared by every process of this checkout, so that on a fresh clone one process compiles a
+    controller's fused loop (EKF-LQR ~7 s, LMI ~8 s of CPU with the plant's kernels) and writes
+    it into numba's cache while the others wait for it and then load it (~0.3 s), instead of
+    compiling it again each (a worker that finished the LMI compile took a plot task and
+    compiled the EKF-LQR a second time)."""
+    todo = [c for c in controllers if c not in _READY]
+    with contextlib.ExitStack() as stack:
+        if fcntl is not None:
+            for c in sorted(todo):  # one order for every process: no deadlock
+                stack.enter_context(_flock(c))
+        yield
+    _READY.update(todo)
+
+
+@contextlib.contextmanager
+def _flock(controller: str):
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    tag = hashlib.sha256(root.encode()).hexdigest()[:12]
+    path = os.path.join(tempfile.gettempdir(), f"quadpilot-numba-{tag}-{controller}.lock")
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def scenario_key(scenario) -> str:
@@ -44,7 +85,8 @@ class RowTask:
     def __call__(self):
         from gcs_tools.paper import fly
         t0 = time.perf_counter()
-        row, _log = fly(self.scenario, self.controller, self.gains, self.omega_d_source, self.with_fault)
+        with kernels_ready(self.controller):
+            row, _log = fly(self.scenario, self.controller, self.gains, self.omega_d_source, self.with_fault)
         return row, time.perf_counter() - t0
 
 
@@ -67,8 +109,9 @@ class PointTask:
         from gcs_tools.sweep import sweep_point
         t0 = time.perf_counter()
         factory = self.scenario.inner_factory(self.controller, self.omega_d_source)
-        point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
-                            inner_factory=factory, omega_d_source=self.omega_d_source)
+        with kernels_ready(self.controller):
+            point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
+                                inner_factory=factory, omega_d_source=self.omega_d_source)
         return point, time.perf_counter() - t0
 
 
@@ -89,7 +132,8 @@ class PlotTask:
     def __call__(self):
         from gcs_tools.paper import plot_flights
         t0 = time.perf_counter()
-        paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir))
+        with kernels_ready(*(c for c, _ in self.gains)):
+            paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir))
         return paths, time.perf_counter() - t0
 
 
@@ -158,15 +202,18 @@ class FlightPool:
 
 
 def _first_one_per_controller(order: list) -> list:
-    """`order` with a flight of each controller first: on a fresh clone each process compiles the
-    kernels its first flight needs (LMI ~9 s, EKF-LQR ~8 s of CPU) and finds the other's in numba's
-    cache once the other process wrote it, so the two compile side by side instead of both in each."""
+    """`order` with a flight of each controller first, then the other LMI flights, then the
+    rest: on a fresh clone the two processes compile the two fused loops side by side
+    (`kernels_ready`), and the one done first (LMI) flies LMI flights until the EKF-LQR's is in
+    numba's cache, rather than wait for it."""
     firsts = []
     for controller in ("ekf_lqr", "lmi"):
         task = next((t for t in order if getattr(t, "controller", None) == controller), None)
         if task is not None:
             firsts.append(task)
-    return firsts + [t for t in order if all(t is not f for f in firsts)]
+    rest = [t for t in order if all(t is not f for f in firsts)]
+    lmi = [t for t in rest if getattr(t, "controller", None) == "lmi"]
+    return firsts + lmi + [t for t in rest if getattr(t, "controller", None) != "lmi"]
 
 
 def _cost(task) -> float:
