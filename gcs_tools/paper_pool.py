@@ -44,10 +44,28 @@ def kernels_ready(*controllers: str):
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
         if fcntl is not None:
-            for c in sorted(todo):  # one order for every process: no deadlock
+            for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi"): no deadlock
                 stack.enter_context(_flock(c))
+        if "ekf_lqr" in todo:
+            # the EKF-LQR's own kernels first (~7 s), while the LMI's process compiles the plant's
+            # and the cascade's with its loop (~7 s); then wait for those in the cache, so that
+            # the EKF-LQR's fused loop loads them (its own compile: ~1.6 s; 12.7 s alone)
+            _compile_ekf_step()
+            if "lmi" not in todo and "lmi" not in _READY and fcntl is not None:
+                with _flock("lmi"):
+                    pass
         yield
     _READY.update(todo)
+
+
+def _compile_ekf_step() -> None:
+    """Compile (or load) the EKF-LQR's inner step for the fused loop's argument types."""
+    import numpy as np
+
+    from autopilot.control.ekf_lqr import EkfLqr
+    from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, SETPOINT_FIELDS
+    step, args = EkfLqr().cascade_kernel()
+    step(np.zeros(len(SENSOR_FIELDS)), np.zeros(len(SETPOINT_FIELDS)), np.zeros(len(COMMAND_FIELDS)), *args)
 
 
 @contextlib.contextmanager
