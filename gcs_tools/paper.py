@@ -34,7 +34,7 @@ from autopilot.control.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
 from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
-from gcs_tools.paper_pool import FlightPool, PlotTask, PointTask, RowTask
+from gcs_tools.paper_pool import FigureTask, FlightPool, PlotTask, PointTask, RowTask
 from gcs_tools.simulate import simulate
 from gcs_tools.sweep import fault_sweep
 from gcs_tools.tuning import TuningResult, TuningSpec, load_or_tune
@@ -504,17 +504,21 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
     modes = (omega_d_source,) + tuple(m for m in modes if m != omega_d_source)
     run = PaperRun(omega_d_source=omega_d_source)
     ahead = jobs > 1 or bool(scheduler)
-    if ahead:
+    if ahead:  # the report is assembled here while they fly (`FlightPool.start`)
         tasks = paper_tasks(modes, tune_budget, progress, sweep, width, out_dir)
-        run.flights.run(tasks, jobs, scheduler, progress)
-    for mode in modes:
-        run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
-        if sweep:
-            run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
-    if width:
-        run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress, flights=run.flights)
-    if out_dir is not None:
-        write_plots(run, Path(out_dir))
+        run.flights.start(tasks, jobs, scheduler, progress)
+    try:
+        for mode in modes:
+            run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
+            if sweep:
+                run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
+        if width:
+            run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
+                                                   flights=run.flights)
+        if out_dir is not None:
+            write_plots(run, Path(out_dir))
+    finally:
+        run.flights.close()
     if ahead and run.flights.flown_here:
         progress(f"  {run.flights.flown_here} flights were not in paper_tasks and were flown one by one")
     return run
@@ -586,12 +590,14 @@ def write_plots(run: PaperRun, out_dir: Path) -> None:
             gains = tuple((c, OuterGains(*run.main[gain_set]["gains"][name][c])) for c in CONTROLLERS)
             paths, _ = run.flights.get(PlotTask(name, gain_set, mode, gains, str(out_dir)))
             run.plots.extend(paths)
-    for m, sw in run.sweep.items():
-        run.plots.append(plots.plot_paper_sweep(sw, out_dir / f"fault_sweep_{m}.png",
-                                                f"Figure 9, surveillance (omega_d: {m})"))
+    figures = [FigureTask("plot_paper_sweep", (sw, str(out_dir / f"fault_sweep_{m}.png"),
+                                               f"Figure 9, surveillance (omega_d: {m})"))
+               for m, sw in run.sweep.items()]
     if run.lemniscate_width:
-        run.plots.append(plots.plot_width_sweep(run.lemniscate_width, out_dir / "lemniscate_width.png",
-                                                f"Lemniscate with fault against n_a (omega_d: {mode})"))
+        figures.append(FigureTask("plot_width_sweep", (run.lemniscate_width, str(out_dir / "lemniscate_width.png"),
+                                                       f"Lemniscate with fault against n_a (omega_d: {mode})")))
+    run.flights.submit(figures)  # drawn side by side in the flights' processes, if they run
+    run.plots.extend(run.flights.get(f)[0] for f in figures)
 
 
 def _fmt_gains(gains) -> str:

@@ -4,8 +4,11 @@
 takes off (from the tuned-gain cache, or tuned first). `FlightPool.run` flies a list of them
 (`RowTask`, `PointTask`, `PlotTask`) in `jobs` local processes or on a Dask cluster
 (`scheduler`, as `gcs scenario run --scheduler` does) and keeps the results by what was flown;
-the report then asks for each flight in its own order (`row`, `point`) and gets the kept result,
-or flies it there and then if it was not in the list. Every flight is deterministic (seeded
+the report then asks for each flight in its own order (`row`, `point`) and gets the kept result
+(`FlightPool.start`: waiting for it while it still flies, the report assembled meanwhile), or
+flies it there and then if it was not in the list. The figures drawn from the report's results
+(`FigureTask`) go to the same processes at the end. On a fresh clone one process compiles each
+fused loop while the others wait for numba's cache (`kernels_ready`). Every flight is deterministic (seeded
 noise, no clock), so a result from another process is the same to the bit as one flown here;
 only the small results travel (a Table 3 row, a sweep point, the paths of written plots), never
 a 25 MB log.
@@ -18,7 +21,7 @@ import json
 import os
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -155,6 +158,25 @@ class PlotTask:
         return paths, time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class FigureTask:
+    """One figure of `gcs_tools.plots` drawn from a report's results (no flight): `function`
+    of that module called with `args` (a path among them); returns the PNG's path."""
+
+    function: str
+    args: tuple
+
+    def key(self) -> tuple:
+        return ("figure", self.function, json.dumps(self.args, sort_keys=True, default=str))
+
+    def __call__(self):
+        from gcs_tools import plots
+        t0 = time.perf_counter()
+        fn = getattr(plots, self.function)
+        path = fn(*(Path(a) if isinstance(a, str) and a.endswith(".png") else a for a in self.args))
+        return path, time.perf_counter() - t0
+
+
 def _call(task):
     return task()
 
@@ -170,6 +192,9 @@ class FlightPool:
 
     def __init__(self):
         self._done: dict = {}
+        self._futures: dict = {}
+        self._executor = None
+        self._client = None
         self.flown_here = 0
         """Flights `get` had to fly itself (none after a `run` of `gcs_tools.paper.paper_tasks`)."""
 
@@ -178,41 +203,88 @@ class FlightPool:
 
     def run(self, tasks: list, jobs: int = 1, scheduler: str | None = None, progress=print) -> None:
         """Fly `tasks` (the costliest first) in `jobs` processes, or on the Dask scheduler at
-        `scheduler`; a line of progress at every tenth done."""
+        `scheduler`, and wait for them all; a line of progress at every tenth done."""
+        if jobs <= 1 and not scheduler:
+            order = [t for t in tasks if t.key() not in self._done]
+            t0, every = time.perf_counter(), max(1, len(order) // 10)
+            for n, t in enumerate(order, 1):
+                self._done[t.key()] = t()
+                if n % every == 0 or n == len(order):
+                    progress(f"  flights ahead on 1 process: {n}/{len(order)} ({time.perf_counter() - t0:.1f} s)")
+            return
+        self.start(tasks, jobs, scheduler, progress)
+        try:
+            for key in list(self._futures):
+                self._collect(key)
+        finally:
+            self.close()
+
+    def start(self, tasks: list, jobs: int = 1, scheduler: str | None = None, progress=print) -> None:
+        """`run` without the waiting: the flights go to the processes (or the scheduler) and
+        `get` waits for each as it is asked for, so that the report is assembled here while
+        they fly; `submit` adds more, `close` ends the processes. jobs 1 and no scheduler:
+        nothing is started (`get` flies each flight when asked)."""
         todo = {t.key(): t for t in tasks if t.key() not in self._done}
-        if not todo:
+        if not todo or (jobs <= 1 and not scheduler):
             return
         order = _first_one_per_controller(sorted(todo.values(), key=_cost, reverse=True))
-        t0 = time.perf_counter()
-        total, every = len(order), max(1, len(order) // 10)
-        where = f"the Dask scheduler {scheduler}" if scheduler else f"{jobs} processes"
-
-        def done(task, result):
-            self._done[task.key()] = result
-            n = len(self._done)
-            if n % every == 0 or n == total:
-                progress(f"  flights ahead on {where}: {n}/{total} ({time.perf_counter() - t0:.1f} s)")
-
+        self._t0 = time.perf_counter()
+        self._total, self._every = 0, max(1, len(order) // 10)
+        self._where = f"the Dask scheduler {scheduler}" if scheduler else f"{jobs} processes"
+        self._progress, self._finished, self._shown = progress, 0, 0
         if scheduler:
             from distributed import Client
-            from distributed import as_completed as dask_completed
-            with Client(scheduler, timeout="20s") as client:
-                futures = {client.submit(_call, t, key=f"paper-{i}-{time.time_ns()}", pure=False,
-                                         priority=total - i): t for i, t in enumerate(order)}
-                for fut in dask_completed(list(futures)):
-                    done(futures[fut], fut.result())
-        elif jobs <= 1:
-            for t in order:
-                done(t, t())
+            self._client = Client(scheduler, timeout="20s")
         else:
-            with ProcessPoolExecutor(max_workers=min(jobs, total), initializer=_init_worker) as pool:
-                futures = {pool.submit(_call, t): t for t in order}
-                for fut in as_completed(futures):
-                    done(futures[fut], fut.result())
+            self._executor = ProcessPoolExecutor(max_workers=min(jobs, len(order)), initializer=_init_worker)
+        self.submit(order)
+
+    def submit(self, tasks: list) -> None:
+        """More tasks to the running processes (after `start`; else nothing: `get` runs them)."""
+        for t in tasks:
+            key = t.key()
+            if key in self._done or key in self._futures:
+                continue
+            if self._client is not None:
+                fut = self._client.submit(_call, t, key=f"paper-{len(self._futures)}-{time.time_ns()}", pure=False,
+                                          priority=-len(self._futures))
+            elif self._executor is not None:
+                fut = self._executor.submit(_call, t)
+            else:
+                return
+            fut.add_done_callback(self._count)
+            self._futures[key] = fut
+            self._total += 1
+
+    def _count(self, _fut) -> None:
+        self._finished += 1  # in the executor's (or the Dask client's) thread: count only
+
+    def _collect(self, key) -> None:
+        fut = self._futures.pop(key)
+        self._done[key] = fut.result()
+        # a line of progress (from this thread) at every tenth done
+        n = self._finished if self._futures else self._total
+        if n // self._every > self._shown // self._every or (n == self._total and self._shown < n):
+            self._shown = n
+            self._progress(f"  flights ahead on {self._where}: {n}/{self._total} "
+                           f"({time.perf_counter() - self._t0:.1f} s)")
+
+    def close(self) -> None:
+        """Wait for what is still flying and end the processes (or the scheduler's client)."""
+        for key in list(self._futures):
+            self._collect(key)
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
 
     def get(self, task):
-        """The result of `task` (flown now if it was not flown ahead)."""
+        """The result of `task`: flown ahead (waited for if still flying), or flown now."""
         key = task.key()
+        if key in self._futures:
+            self._collect(key)
         if key not in self._done:
             self._done[key] = task()
             self.flown_here += 1
@@ -236,6 +308,6 @@ def _first_one_per_controller(order: list) -> list:
 
 def _cost(task) -> float:
     """Relative cost: plots most, then EKF-LQR flights (about twice an LMI flight's)."""
-    if isinstance(task, PlotTask):
+    if isinstance(task, (PlotTask, FigureTask)):
         return 10.0
     return 2.0 if task.controller == "ekf_lqr" else 1.0
