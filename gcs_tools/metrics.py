@@ -26,7 +26,7 @@ def position_reference(log: FlightLog, trajectory) -> np.ndarray:
     key = (pickle.dumps(trajectory), hashlib.sha256(t.tobytes()).digest())
     P = _REFERENCE_CACHE.pop(key, None)
     if P is None:
-        P = trajectory.positions(t)
+        P = trajectory.positions(t) if hasattr(trajectory, "positions") else trajectory.sample_grid(t)[0]
         P.flags.writeable = False
     _REFERENCE_CACHE[key] = P  # the newest last
     while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:

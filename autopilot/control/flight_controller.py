@@ -67,7 +67,9 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
         key = None
     table = _TABLES.pop(key, None)
     if table is None:
-        table = np.ascontiguousarray(trajectory.positions(t0 + T_o * np.arange(n)), dtype=float).reshape(n, 3)
+        t = t0 + T_o * np.arange(n)
+        P = trajectory.positions(t) if hasattr(trajectory, "positions") else trajectory.sample_grid(t)[0]
+        table = np.ascontiguousarray(P, dtype=float).reshape(n, 3)
     if key is not None:
         _TABLES[key] = table  # the newest last
     while len(_TABLES) > 8:
