@@ -59,7 +59,6 @@ import math
 import numba
 import numpy as np
 import scipy.linalg
-from filterpy.kalman import ExtendedKalmanFilter
 
 from autopilot.control.attitude_model import N_U, N_X, N_Y, AttitudeModel
 from autopilot.control.inner_loop import (
@@ -416,29 +415,52 @@ def _ekf_inner_step(sample, setpoints, command, buf, cst):
     _ekf_lqr_step(buf, cst, sample, setpoints[0:3], command[0], command[1:4])
 
 
-class AttitudeEkf(ExtendedKalmanFilter):
-    """filterpy's EKF on z = [x; d] whose prediction is the nonlinear f of the module docstring.
+def attitude_ekf(cst: np.ndarray):
+    """A new `AttitudeEkf` on the kernels' constant vector `cst` (imports filterpy)."""
+    return _attitude_ekf_class()(cst)
 
-    `predict(u)` takes u = (torques u_k (3,) [N m], omega_d [rad/s]); set `F` and `Q` at the
-    posterior estimate before calling it (`EkfLqr` does). Used as the container of the filter's
-    arrays by the numba path, and run with its own update()/predict() by the reference path.
 
-    Parameters
-    ----------
-    cst : ndarray
-        The kernels' constant vector (built by `EkfLqr`).
-    """
+_CLASS: list = []
 
-    def __init__(self, cst: np.ndarray):
-        super().__init__(dim_x=N_Z, dim_z=N_Y, dim_u=N_U)
-        self._cst = cst
-        self._znext = np.zeros(N_Z)
 
-    def predict_x(self, u=0):
-        torques, omega_d = u
-        _predict_state(self.x[:, 0], np.asarray(torques, dtype=float), float(omega_d), self._cst,
-                       self._znext)
-        self.x = self._znext.reshape(N_Z, 1).copy()
+def _attitude_ekf_class():
+    if not _CLASS:
+        from filterpy.kalman import ExtendedKalmanFilter
+
+        class AttitudeEkf(ExtendedKalmanFilter):
+            """filterpy's EKF on z = [x; d] whose prediction is the nonlinear f of the module
+            docstring.
+
+            `predict(u)` takes u = (torques u_k (3,) [N m], omega_d [rad/s]); set `F` and `Q` at
+            the posterior estimate before calling it (`EkfLqr` does). Used as the container of
+            the filter's arrays by the numba path, and run with its own update()/predict() by the
+            reference path.
+
+            Parameters
+            ----------
+            cst : ndarray
+                The kernels' constant vector (built by `EkfLqr`).
+            """
+
+            def __init__(self, cst: np.ndarray):
+                super().__init__(dim_x=N_Z, dim_z=N_Y, dim_u=N_U)
+                self._cst = cst
+                self._znext = np.zeros(N_Z)
+
+            def predict_x(self, u=0):
+                torques, omega_d = u
+                _predict_state(self.x[:, 0], np.asarray(torques, dtype=float), float(omega_d), self._cst,
+                               self._znext)
+                self.x = self._znext.reshape(N_Z, 1).copy()
+
+        _CLASS.append(AttitudeEkf)
+    return _CLASS[0]
+
+
+def __getattr__(name):
+    if name == "AttitudeEkf":  # the class, made (and filterpy imported) when first asked for
+        return _attitude_ekf_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def steady_state_kalman(model: AttitudeModel, Q: np.ndarray, R: np.ndarray
@@ -581,17 +603,25 @@ class EkfLqr(InnerLoop):
 
         self._buf = np.zeros(_N_BUF)
         self._u = np.zeros(N_U)
-        self.ekf = AttitudeEkf(cst)
-        """The filterpy filter; its arrays view the kernel's buffer (read them, do not rebind)."""
-        self._bind_views()
+        self._ekf = None
         self.reset()
+
+    @property
+    def ekf(self):
+        """The filterpy filter (`AttitudeEkf`); its arrays view the kernel's buffer (read them, do
+        not rebind). Made on first use: filterpy (with scipy.stats) takes 0.7 s to import, which
+        the numba kernel, and so every in-process flight, does without."""
+        if self._ekf is None:
+            self._ekf = attitude_ekf(self._cst)
+            self._bind_views()
+        return self._ekf
 
     # -- filterpy arrays as views of the buffer ---------------------------------------------
     def _view(self, start: int, shape: tuple[int, ...]) -> np.ndarray:
         return self._buf[start:start + int(np.prod(shape))].reshape(shape)
 
     def _bind_views(self) -> None:
-        e = self.ekf
+        e = self._ekf
         e.x = e.x_prior = self._view(_B_Z, (N_Z, 1))
         e.x_post = self._view(_B_ZP, (N_Z, 1))
         e.P = e.P_prior = self._view(_B_P, (N_Z, N_Z))
@@ -608,10 +638,10 @@ class EkfLqr(InnerLoop):
         """Hover, no fault: z^ = 0 and the initial covariance P0."""
         self._buf[:] = 0.0
         self._buf[_B_T_LAST] = np.nan
-        self.ekf.P[:] = self._P0
-        self.ekf.P_post[:] = self._P0
-        self.ekf.F[:] = np.eye(N_Z)
-        self.ekf.Q[:] = self.Q_hover
+        self._view(_B_P, (N_Z, N_Z))[:] = self._P0       # ekf.P
+        self._view(_B_PP, (N_Z, N_Z))[:] = self._P0      # ekf.P_post
+        self._view(_B_F, (N_Z, N_Z))[:] = np.eye(N_Z)    # ekf.F
+        self._view(_B_Q, (N_Z, N_Z))[:] = self.Q_hover   # ekf.Q
 
     # -- the 1 kHz step --------------------------------------------------------------------
     def step(self, sample, angle_sp, thrust, torque_out):
