@@ -38,22 +38,25 @@ of a plot column (660 px at 6 in and 110 dpi)."""
 
 
 def envelope(t: np.ndarray, y: np.ndarray, runs: int = DRAWN_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """The series (t, y) thinned for drawing to the minimum and maximum of each of `runs`
-    consecutive runs of samples, in time order (the last partial run kept whole).
+    """The series (t, y) thinned for drawing to the minimum and maximum of each of (at most)
+    `runs` consecutive runs of samples, in time order.
 
     A 65 s flight has 65,000 samples a line, a hundred per pixel: drawn as its envelope it
     looks the same (every peak of the noise stays), and matplotlib draws it and places the
     legend ("best") in a fraction of the time (`gcs paper` spent half its CPU time on plots)."""
     t, y = np.asarray(t), np.asarray(y)
     n = len(y)
-    width = n // runs
+    width = -(-n // runs)  # samples a run (the last one may be shorter)
     if width <= 2:
         return t, y
-    m = width * runs
-    blocks = y[:m].reshape(runs, width)
+    m = n // width * width
     start = np.arange(0, m, width)
+    blocks = y[:m].reshape(-1, width)
     lo, hi = start + np.argmin(blocks, axis=1), start + np.argmax(blocks, axis=1)
-    idx = np.concatenate([np.sort(np.stack([lo, hi], axis=1), axis=1).ravel(), np.arange(m, n)])
+    if m < n:
+        lo = np.append(lo, m + np.argmin(y[m:]))
+        hi = np.append(hi, m + np.argmax(y[m:]))
+    idx = np.sort(np.stack([lo, hi], axis=1), axis=1).ravel()
     return t[idx], y[idx]
 
 

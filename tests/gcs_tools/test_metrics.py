@@ -98,3 +98,21 @@ def test_scenarios_match_the_paper_text():
 def test_unknown_scenario_is_a_clear_error():
     with pytest.raises(FileNotFoundError, match="known: lemniscate, surveillance"):
         load_scenario("moon_landing")
+
+
+def test_the_drawn_envelope_keeps_every_peak_in_time_order():
+    from gcs_tools.plots import envelope
+    rng = np.random.default_rng(5)
+    t = np.arange(65_001) * 1e-3
+    y = np.sin(t) + 0.01 * rng.standard_normal(t.size)
+    y[12_345], y[54_321] = 3.0, -2.0  # single-sample spikes
+    te, ye = envelope(t, y, runs=1500)
+    assert len(te) <= 2 * 1500 and np.all(np.diff(te) >= 0)
+    assert ye.max() == 3.0 and ye.min() == -2.0 and te[np.argmax(ye)] == t[12_345]
+    # every run of samples keeps its own extremes (the line covers what the full one covers)
+    width = -(-t.size // 1500)
+    for k in rng.integers(0, t.size // width, 50):
+        run = slice(k * width, (k + 1) * width)
+        inside = (te >= t[run][0]) & (te <= t[run][-1])
+        assert ye[inside].max() == y[run].max() and ye[inside].min() == y[run].min()
+    assert np.array_equal(envelope(t[:2000], y[:2000])[1], y[:2000])  # short series drawn whole

@@ -199,6 +199,16 @@ def test_sample_grid_equals_sample_pointwise():
         np.testing.assert_allclose(A[i], a, rtol=0, atol=1e-12)
 
 
+def test_positions_are_sample_grids_to_the_bit():
+    # what table3 and the controller's reference table use instead of sample_grid (a third of it)
+    tr = Trajectory.from_waypoints(WP_TIMES[:3], WP_POINTS[:3])
+    tr.append_lemniscate(4.0, periods=1.5, t0=23.0, ramp=2.0)
+    tr.append_point_to_point(tr.t_end + 6.0, [0, 0, 5])
+    times = np.concatenate([np.arange(0.0, tr.t_end + 2.0, 1e-3), tr.knots])
+    P, _V, _A = tr.sample_grid(times)
+    assert np.array_equal(tr.positions(times), P)
+
+
 def test_sample_grid_is_fast():
     tr = Trajectory.from_waypoints([0, 6, 18, 24], [[0, 0, 0], [0, 0, 20], [32, 32, 20],
                                                      [32, 32, 20]])
