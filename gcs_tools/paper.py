@@ -512,6 +512,8 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
             run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
             if sweep:
                 run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
+                if out_dir is not None:  # drawn in the pool while the other mode's flights fly
+                    run.flights.submit(figure_tasks(run, Path(out_dir)))
         if width:
             run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
                                                    flights=run.flights)
@@ -590,14 +592,21 @@ def write_plots(run: PaperRun, out_dir: Path) -> None:
             gains = tuple((c, OuterGains(*run.main[gain_set]["gains"][name][c])) for c in CONTROLLERS)
             paths, _ = run.flights.get(PlotTask(name, gain_set, mode, gains, str(out_dir)))
             run.plots.extend(paths)
+    figures = figure_tasks(run, out_dir)
+    run.flights.submit(figures)  # drawn side by side in the flights' processes, if they run
+    run.plots.extend(run.flights.get(f)[0] for f in figures)
+
+
+def figure_tasks(run: PaperRun, out_dir: Path) -> list:
+    """The figures drawn from the results so far: Figure 9 per mode swept, the n_a sweep."""
     figures = [FigureTask("plot_paper_sweep", (sw, str(out_dir / f"fault_sweep_{m}.png"),
                                                f"Figure 9, surveillance (omega_d: {m})"))
                for m, sw in run.sweep.items()]
     if run.lemniscate_width:
         figures.append(FigureTask("plot_width_sweep", (run.lemniscate_width, str(out_dir / "lemniscate_width.png"),
-                                                       f"Lemniscate with fault against n_a (omega_d: {mode})")))
-    run.flights.submit(figures)  # drawn side by side in the flights' processes, if they run
-    run.plots.extend(run.flights.get(f)[0] for f in figures)
+                                                       f"Lemniscate with fault against n_a (omega_d: "
+                                                       f"{run.omega_d_source})")))
+    return figures
 
 
 def _fmt_gains(gains) -> str:

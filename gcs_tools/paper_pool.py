@@ -173,7 +173,11 @@ class FigureTask:
         from gcs_tools import plots
         t0 = time.perf_counter()
         fn = getattr(plots, self.function)
-        path = fn(*(Path(a) if isinstance(a, str) and a.endswith(".png") else a for a in self.args))
+        args = [Path(a) if isinstance(a, str) and a.endswith(".png") else a for a in self.args]
+        for a in args:
+            if isinstance(a, Path):
+                a.parent.mkdir(parents=True, exist_ok=True)
+        path = fn(*args)
         return path, time.perf_counter() - t0
 
 
