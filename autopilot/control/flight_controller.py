@@ -61,10 +61,12 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
     are kept by the trajectory's pickled bytes and the grid (`_TABLES`; a fresh copy each call).
     """
     n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
-    try:
-        key = (pickle.dumps(trajectory), float(t0), float(T_o), n)
-    except (pickle.PicklingError, TypeError, AttributeError):  # a planner that does not pickle: no cache
-        key = None
+    key = None
+    if n <= _TABLE_ROWS_KEPT:
+        try:
+            key = (pickle.dumps(trajectory), float(t0), float(T_o), n)
+        except (pickle.PicklingError, TypeError, AttributeError):  # a planner that does not pickle: no cache
+            key = None
     table = _TABLES.pop(key, None)
     if table is None:
         t = t0 + T_o * np.arange(n)
@@ -78,6 +80,8 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
 
 
 _TABLES: dict = {}
+_TABLE_ROWS_KEPT = 100_000
+"""Longest table `reference_table` keeps (1,000 s at 100 Hz, 2.4 MB; a vehicle's long mission is not kept)."""
 
 
 def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, inner_step, inner_args):

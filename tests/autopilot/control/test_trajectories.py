@@ -467,3 +467,14 @@ def test_brake_is_the_jerk_limited_stop_of_least_time(v0, expect_hold):
     for a, b in zip(segs, segs[1:]):   # C2 at the joints
         assert np.allclose(a.derivatives(a.t1, 2)[:, 0], b.derivatives(b.t0, 2)[:, 0], atol=1e-9)
     assert brake_segments(0.0, (p0, np.zeros(3), np.zeros(3), np.zeros(3)), lim) == []
+
+
+def test_reference_tables_are_kept_and_handed_out_as_copies():
+    from autopilot.control.flight_controller import reference_table
+    tr = Trajectory.from_waypoints(WP_TIMES[:3], WP_POINTS[:3])
+    a = reference_table(tr, 0.0, tr.t_end, 0.01)
+    P, _V, _A = tr.sample_grid(0.01 * np.arange(len(a)))
+    assert np.array_equal(a, P)
+    a[:] = np.nan  # a controller's own table: writing it changes no other
+    b = reference_table(tr, 0.0, tr.t_end, 0.01)
+    assert np.array_equal(b, P) and not np.shares_memory(a, b)
