@@ -274,11 +274,13 @@ class FlightPool:
                            f"({time.perf_counter() - self._t0:.1f} s)")
 
     def close(self) -> None:
-        """Wait for what is still flying and end the processes (or the scheduler's client)."""
-        for key in list(self._futures):
-            self._collect(key)
+        """End the processes (or the scheduler's client); flights not asked for yet are dropped
+        (the report asked for all it needs; after an error or Ctrl-C nothing waits for them)."""
+        for fut in self._futures.values():
+            fut.cancel()
+        self._futures.clear()
         if self._executor is not None:
-            self._executor.shutdown(wait=True)
+            self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
         if self._client is not None:
             self._client.close()

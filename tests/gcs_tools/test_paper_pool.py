@@ -70,3 +70,14 @@ def test_paper_tasks_cover_every_flight_of_the_report():
     assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small) - 2
     full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
     assert len({t.key() for t in full}) == len(small) - 2 + 2 * 84 + 4
+
+
+def test_started_flights_are_waited_for_when_asked_and_dropped_at_close(tasks):
+    # `gcs paper` assembles its report while the flights fly: get waits for each one asked for
+    pool = FlightPool()
+    pool.start(tasks, jobs=2, progress=lambda line: None)
+    first = tasks[0]
+    assert _same(pool.get(first), first())
+    pool.close()  # the others were never asked for: dropped, the processes ended
+    assert pool._executor is None and not pool._futures
+    assert pool.flown_here == 0 and len(pool) >= 1
