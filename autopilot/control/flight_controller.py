@@ -8,6 +8,7 @@ flight-controller process call the same object, so both fly the same trajectory 
 from __future__ import annotations
 
 import math
+import pickle
 
 import numba
 import numpy as np
@@ -55,11 +56,32 @@ def reference_table(trajectory, t0: float, t_end: float, T_o: float) -> np.ndarr
     step; `outer_step` holds the last row after it.
 
     Sampling a planner at 100 Hz inside the loop would cost more than the loop itself, so
-    the reference is tabulated once when a trajectory is set.
+    the reference is tabulated once when a trajectory is set; and since `gcs paper` and the
+    tuner build hundreds of controllers for a handful of trajectories, the last few tables
+    are kept by the trajectory's pickled bytes and the grid (`_TABLES`; a fresh copy each call).
     """
     n = max(1, int(math.ceil((t_end - t0) / T_o - 1e-9)) + 1)
-    P, _V, _A = trajectory.sample_grid(t0 + T_o * np.arange(n))
-    return np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+    key = None
+    if n <= _TABLE_ROWS_KEPT:
+        try:
+            key = (pickle.dumps(trajectory), float(t0), float(T_o), n)
+        except (pickle.PicklingError, TypeError, AttributeError):  # a planner that does not pickle: no cache
+            key = None
+    table = _TABLES.pop(key, None)
+    if table is None:
+        t = t0 + T_o * np.arange(n)
+        P = trajectory.positions(t) if hasattr(trajectory, "positions") else trajectory.sample_grid(t)[0]
+        table = np.ascontiguousarray(P, dtype=float).reshape(n, 3)
+    if key is not None:
+        _TABLES[key] = table  # the newest last
+    while len(_TABLES) > 8:
+        del _TABLES[next(iter(_TABLES))]
+    return table.copy()
+
+
+_TABLES: dict = {}
+_TABLE_ROWS_KEPT = 100_000
+"""Longest table `reference_table` keeps (1,000 s at 100 Hz, 2.4 MB; a vehicle's long mission is not kept)."""
 
 
 def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, inner_step, inner_args):
