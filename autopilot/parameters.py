@@ -378,6 +378,14 @@ COM_RC_LOSS_T = _declare("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s",
                          "Manual-control (MANUAL_CONTROL) loss timeout (both clocks)")
 NAV_RCL_ACT = _declare("NAV_RCL_ACT", 1, 0, 3, "",
                        "Action on manual-control loss in POSCTL/ALTCTL: 0 none, 1 hold, 2 return, 3 land", INT32)
+# -- stick override (issue 20: PX4's COM_RC_OVERRIDE; `autopilot.vehicle.stick_override`) ------
+COM_RC_OVERRIDE = _declare("COM_RC_OVERRIDE", 1, 0, 3, "",
+                           "Sticks moved in the air take over (POSCTL, ALTCTL without a position), bitmask: 1 in "
+                           "auto modes (and their failsafe actions), 2 in offboard (PX4's default 1)", INT32)
+COM_RC_STICK_OV = _declare("COM_RC_STICK_OV", 30.0, 5.0, 80.0, "%",
+                           "Stick override threshold: a stick's rate of change (0.1 s low-pass, PX4's MovingDiff) "
+                           "beyond this fraction of full travel per second")
+# -- end stick override
 # -- STABILIZED and the manual takeover (issue 20: actuator; PX4's mc_manual_attitude and commander) --
 # `autopilot.vehicle.stabilized` (its `takeover_refused`); MAVLINK.md "Flight modes".
 MPC_MAN_TILT_MAX = _declare("MPC_MAN_TILT_MAX", 35.0, 0.0, 90.0, "deg",

@@ -30,6 +30,7 @@ from autopilot.vehicle.landing import Landing
 from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
 from autopilot.vehicle.stabilized import Stabilized
+from autopilot.vehicle.stick_override import StickOverride
 
 __all__ = ["Commander"]
 
@@ -66,6 +67,9 @@ class Commander:
         The sticks as attitude and thrust in STABILIZED, and PX4's manual-takeover check.
     follow : FollowTarget
         AUTO.FOLLOW_TARGET (`autopilot.vehicle.follow_target`).
+    override : StickOverride
+        Sticks moved in an auto mode or offboard take over (COM_RC_OVERRIDE,
+        `autopilot.vehicle.stick_override`).
     failsafes : Failsafes
         The failsafe conditions (GCS, offboard, manual control, sensors, attitude) and their
         actions; `gcs_link`, `gcs_lost`, `offboard_lost`, `sensor_lost`, `manual_lost`,
@@ -98,6 +102,7 @@ class Commander:
         """AUTO.FOLLOW_TARGET: the FOLLOW_TARGET fixes and the vehicle following them."""
         self.failsafes = Failsafes(params, status, navigator, offboard, self.manual, land_detector,
                                    self.enter, self.heartbeat, self.set_mode)
+        self.override = StickOverride(params, status, self.manual, self.failsafes, self.set_mode)
         self.landing = Landing(status, controller, navigator, land_detector, self.manual, quad,
                                lambda: self.flies_on_estimate())
         """Land detection in every mode, the landed state, a crash (`autopilot.vehicle.landing`)."""
@@ -352,6 +357,7 @@ class Commander:
         air the mode's navigation, land detection (every mode) and the landed state (`t_wall`
         [s]: the wall clock, for the timeouts of links to the outside; None: simulation time)."""
         st = self.status
+        self.override.check(t, t_wall)   # PX4: armed, in the air or not
         if not st.flying:
             if self.terminated and self.land_detector.t_landed is None:
                 self.landing.crash_update(t)

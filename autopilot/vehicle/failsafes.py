@@ -130,10 +130,11 @@ class Failsafes:
 
     def act(self, mode: Mode, t: float) -> None:
         """A link-loss or geofence failsafe's action: Return and Land after COM_FAIL_ACT_T's hold
-        (`FailsafeDelay`), Hold at once."""
+        (`FailsafeDelay`), Hold at once (not while a failsafe's Return or Land is flown)."""
         if mode in DELAYED_ACTIONS:
             self.delay.act(mode, t)
-        elif mode != self.status.mode:
+        elif mode != self.status.mode and self.delay.active is None:
+            # a Hold does not interrupt a failsafe's return or landing (PX4 flies the worst action)
             self._enter(mode, t)
 
     def _manual_loss_acts(self, mode: Mode) -> bool:
@@ -198,7 +199,8 @@ class Failsafes:
             if self.status.armed and self.status.flying:
                 self.failsafe_events.append("gcs_lost")
                 mode = _FAILSAFE_MODE.get(self.params.get_int(P.NAV_DLL_ACT))
-                if mode is not None:
+                # PX4 ignores the GCS loss while landing (failsafe.cpp: gcs_connection_loss_ignored)
+                if mode is not None and self.status.mode != Mode.LAND:
                     self.act(mode, t_sim)
 
     def _check_offboard(self, t_sim: float, t_wall: float) -> None:

@@ -11,6 +11,7 @@ import math
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import LinkTimer
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.stick_override import StickMotion
 
 __all__ = ["ManualControl", "shaped", "MANUAL_REPLAN_DV", "MANUAL_REPLAN_DT", "TAKEOFF_STICK"]
 
@@ -52,6 +53,8 @@ class ManualControl:
     sticks : tuple of 4 float
         The latest sticks (x forward, y right, throttle, r yaw right), each in [-1, 1]
         (throttle 0: hold the altitude).
+    motion : StickMotion
+        The sticks' filtered rates of change, for the stick override (`autopilot.vehicle.stick_override`).
     """
 
     def __init__(self, params, status, controller, navigator):
@@ -62,6 +65,7 @@ class ManualControl:
         self.link = LinkTimer()
         self.lost = False
         self.sticks = (0.0, 0.0, 0.0, 0.0)
+        self.motion = StickMotion()
         self._flown = None
         self._yawing = False
         self._t_plan = -math.inf
@@ -72,6 +76,7 @@ class ManualControl:
         def unit(v):
             return max(-1.0, min(float(v) / 1000.0, 1.0)) if math.isfinite(v) else 0.0
         self.sticks = (unit(msg.x), unit(msg.y), unit(2.0 * msg.z - 1000.0), unit(msg.r))
+        self.motion.update(self.sticks, t_sim)
         self.link.mark(t_sim, t_wall)
         if self.lost:
             self.lost = False
