@@ -9,7 +9,8 @@ As PX4 for a multicopter (COM_RC_OVERRIDE, COM_RC_STICK_OV):
   r reaches r (1 - (1 - alpha)^n) after n steps, so one slower than the threshold never does;
   a stick held off centre does not move.
 * **Where** (PX4's commander manual_control_check): armed, in a mode not flown on the sticks;
-  an auto mode (mission, hold, return, land, take-off, follow target) with COM_RC_OVERRIDE bit 0,
+  an auto mode (mission, hold, return, land, take-off; not follow target, whose sticks adjust
+  the follow, as PX4) with COM_RC_OVERRIDE bit 0,
   offboard with bit 1. The vehicle switches to POSCTL (ALTCTL without a position estimate) and
   says "Pilot took over using sticks".
 * **Failsafe actions** (PX4's failsafe framework, getSelectedAction): a failsafe's return or
@@ -120,7 +121,9 @@ class StickOverride:
             return False   # flown on the sticks already
         if mode == Mode.OFFBOARD:
             return bool(bits & _BIT_OFFBOARD)
-        return mode.value[0] == PX4_MAIN_AUTO and bool(bits & _BIT_AUTO)
+        # PX4's auto modes (flag_control_auto_enabled); follow target is not one: its sticks
+        # adjust the follow (PX4's RC adjustment, control_mode.cpp)
+        return mode.value[0] == PX4_MAIN_AUTO and mode != Mode.FOLLOW_TARGET and bool(bits & _BIT_AUTO)
 
     def _failsafe_allows(self) -> bool:
         """PX4's user takeover of a failsafe: not during COM_FAIL_ACT_T's hold, and only by a mode

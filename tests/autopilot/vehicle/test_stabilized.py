@@ -123,7 +123,9 @@ def test_leaving_stabilized_fast_brakes_within_the_limits(name, mode_cmd):
     m/s^2, j = MPC_JERK_AUTO = 4 m/s^3: 23.6 m at 8.1 m/s), the vehicle within QP_REPLAN_ERR
     (2 m: the tracking error the navigator still calls tracking) of it. Before, one smooth
     segment to rest flew 46.5 m (about twice v^2 / (2 a))."""
-    d = Driver({"COM_RC_LOSS_T": 0.5}, speed=2.0)
+    # COM_RC_OVERRIDE 0: the throttle back to centre after the switch is a stick movement, which
+    # in HOLD would take over to POSCTL (PX4's stick override); the brake is the subject here.
+    d = Driver({"COM_RC_LOSS_T": 0.5, "COM_RC_OVERRIDE": 0}, speed=2.0)
     v, z0, top = _climb_and_leave(d, 8.0, mode_cmd)
     p = d.vehicle.params
     a, j = min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"]), p["MPC_JERK_AUTO"]
