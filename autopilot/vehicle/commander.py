@@ -222,6 +222,7 @@ class Commander:
             return M.MAV_RESULT_FAILED, self.controller.error
         st.armed = True
         self._t_armed = t
+        self.override.on_arm()
         self.failsafes.failure_detector.reset()
         self.failsafes.terminated = False
         self.land_detector.t_landed = None

@@ -133,6 +133,11 @@ class StickOverride:
             return False
         return delay.active is None or self.params[P.COM_FAIL_ACT_T] > P.float32(MIN_DELAY_S)
 
+    def on_arm(self) -> None:
+        """Arming: the sticks' movement so far was a disarmed vehicle's (the override looks only
+        while armed), so the next boundary does not judge the last disarmed message."""
+        self.manual.motion.fresh = False
+
     def check(self, t: float, t_wall: float | None) -> bool:
         """Every boundary at `t` [s], armed: take over if the sticks move; True if they did."""
         st, manual = self.status, self.manual

@@ -196,3 +196,19 @@ def test_gcs_loss_hold_does_not_interrupt_a_failsafe_return():
     d.wall_offset += 30.0
     d.run_until(lambda: d.vehicle.gcs_lost, 10, heartbeat=False)
     assert d.vehicle.in_air and d.vehicle.mode == Mode.RTL
+
+
+def test_sticks_moved_while_disarmed_are_not_a_takeover_after_arming():
+    """Each message's movement is looked at once, on the boundary after it, by an armed vehicle:
+    a movement from before arming is not one of the armed vehicle's (the override looked at the
+    last disarmed message on the first boundary after arming and left the mission at once)."""
+    d = Driver()
+    d.run(0.5)
+    o = d.vehicle.origin
+    upload(d, [item_int(i, *o.to_global(0.0, n, 0.0)[:2], 10.0) for i, n in enumerate((0.0, 80.0))])
+    _ramp(d, 2.0, 5)                       # fast, well past COM_RC_STICK_OV, while disarmed
+    assert d.vehicle.commander.override.manual.motion.moving(0.3)
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.command(M.MAV_CMD_MISSION_START, 0, 0)
+    d.run(0.2)
+    assert d.vehicle.mode == Mode.MISSION and TAKEOVER_TEXT not in d.texts()
