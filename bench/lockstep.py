@@ -83,9 +83,12 @@ def shm_put(put):
     """`put` with each message copied into a shared-memory buffer first (one provider a process)."""
     import zenoh.shm
     provider = zenoh.shm.ShmProvider.default_backend(1 << 20)
+    # the pool reclaims buffers only when an allocation asks it to: without the policy 1 MiB of
+    # 104-byte puts ran out ("out of memory") after ~10,000 round trips and the pong hung
+    reclaim = zenoh.shm.GarbageCollect()
 
     def put_shm(msg) -> None:
-        buf = provider.alloc(len(msg))
+        buf = provider.alloc(len(msg), policy=reclaim)
         buf[:] = bytes(msg)
         put(buf)
     return put_shm
