@@ -212,3 +212,18 @@ def test_sticks_moved_while_disarmed_are_not_a_takeover_after_arming():
     d.command(M.MAV_CMD_MISSION_START, 0, 0)
     d.run(0.2)
     assert d.vehicle.mode == Mode.MISSION and TAKEOVER_TEXT not in d.texts()
+
+
+def test_a_geofence_hold_does_not_interrupt_a_failsafe_return():
+    """A GCS loss returns (NAV_DLL_ACT 2, at once with COM_FAIL_ACT_T 0); the return climbs to
+    RTL_RETURN_ALT 10 m through the fence's GF_MAX_VER_DIST 8 m, whose GF_ACTION 2 asks for a
+    hold: PX4 flies the worse action, the return goes on (as for the GCS loss's own hold)."""
+    d = Driver({"COM_DL_LOSS_T": 5.0, "NAV_DLL_ACT": 2, "COM_FAIL_ACT_T": 0.0, "GF_ACTION": 2,
+                "GF_MAX_VER_DIST": 8.0, "RTL_RETURN_ALT": 10.0})
+    hover(d, 4.0)
+    d.wall_offset += 30.0
+    d.run_until(lambda: d.vehicle.gcs_lost, 10, heartbeat=False)
+    assert d.vehicle.mode == Mode.RTL
+    d.run_until(lambda: d.vehicle.commander.navigator.geofence.breached, 20, heartbeat=False)
+    d.run(1.0, heartbeat=False)
+    assert d.vehicle.mode == Mode.RTL and d.vehicle.in_air
