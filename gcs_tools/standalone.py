@@ -265,6 +265,20 @@ def _parse_args(argv=None):
     return ap.parse_args(argv)
 
 
+def _warm_up(params) -> None:
+    """Fly a twin of the vehicle for a moment before serving MAVLink, as the split autopilot does
+    at its handshake (`autopilot.shells.vehicle_warm_up`): the kernels and first-use paths of the
+    first arming and take-off load now, not inside the boundary that answers the take-off (1.1 s
+    with numba's cache warm, 2.8 s on a fresh clone: MAVSDK's take-off timed out)."""
+    from autopilot.shells.vehicle_warm_up import warm_up_vehicle
+
+    try:
+        warm_up_vehicle(params)
+    except Exception as e:  # noqa: BLE001 - a warm-up never stops the vehicle; it reports its own errors
+        print(f"standalone: warning: the warm-up flight failed ({type(e).__name__}: {e}); "
+              "the first boundaries may be slow", file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     args = _parse_args(argv)
     try:
@@ -283,6 +297,7 @@ def main(argv=None) -> int:
         print(f"standalone: {e}", file=sys.stderr)
         return 2
     sim = make_simulation(params, seed=args.seed, config=config)
+    _warm_up(sim.vehicle.params)
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:
