@@ -436,10 +436,13 @@ def test_killing_the_autopilot_in_real_time_cuts_the_thrust(spawn, observe, site
 
 def test_bad_messages_are_dropped_counted_and_reported_once(spawn, observe, site):
     obs = observe(site["port"], site["vehicle"])
-    up = spawn(sitl_up(site, "--speed", "4", "--duration", "3", "--await-truth"))
-    obs.wait_sim_time(0.2, START_TIMEOUT)
+    # 1x: the 3 s flight lasts 3 s of wall time. At 4x (0.75 s) a loaded host (pytest-xdist's
+    # other worker) took longer than the flight to declare and match the three publishers below,
+    # the flight ended first and counted 0 bad messages.
+    up = spawn(sitl_up(site, "--speed", "1", "--duration", "3", "--await-truth"))
     keys = obs.keys
-    to_plant, to_fc, to_fault = obs.publisher(keys.command), obs.publisher(keys.sample), obs.publisher(keys.fault)
+    to_plant, to_fc, to_fault = (obs.publisher(k, START_TIMEOUT) for k in (keys.command, keys.sample, keys.fault))
+    obs.wait_sim_time(0.2, START_TIMEOUT)
     good_cmd = wire.encode_command(1, 0, np.zeros(4))
     good_sample = wire.encode_sample(1, 0, np.zeros(10))
     sign = up.bus_key().sign  # a broken legitimate party: signed, malformed
