@@ -442,9 +442,8 @@ class Commander:
         severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
         st.text(severity, f"Geofence violation: {reason}")
         if action == 2:
-            delay = self.failsafes.delay
-            if delay.active is not None or delay.pending is not None:
-                return   # a failsafe's Return or Land, or its hold before it, goes on (PX4: the worse action)
+            if self.failsafes.returning:
+                return   # the failsafe's Return or Land goes on (`Failsafes.act`'s rule for a Hold)
             breach_point = st.position
             self.enter(Mode.LOITER, t)
             if not self.params.get_int(P.GF_PREDICT):

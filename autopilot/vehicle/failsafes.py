@@ -128,13 +128,18 @@ class Failsafes:
         self.estimate.check(t_sim)
         self.delay.update(t_sim)
 
+    @property
+    def returning(self) -> bool:
+        """A failsafe's Return or Land is flown, or COM_FAIL_ACT_T's hold before one runs: a Hold
+        asked for now does not interrupt it (PX4 flies the worse action)."""
+        return self.delay.active is not None or self.delay.pending is not None
+
     def act(self, mode: Mode, t: float) -> None:
         """A link-loss or geofence failsafe's action: Return and Land after COM_FAIL_ACT_T's hold
-        (`FailsafeDelay`), Hold at once (not while a failsafe's Return or Land is flown)."""
+        (`FailsafeDelay`), Hold at once (not while `returning`)."""
         if mode in DELAYED_ACTIONS:
             self.delay.act(mode, t)
-        elif mode != self.status.mode and self.delay.active is None:
-            # a Hold does not interrupt a failsafe's return or landing (PX4 flies the worst action)
+        elif mode != self.status.mode and not self.returning:
             self._enter(mode, t)
 
     def _manual_loss_acts(self, mode: Mode) -> bool:
