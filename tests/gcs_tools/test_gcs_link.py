@@ -262,7 +262,12 @@ def test_gcs_demo_end_to_end(demo_run):
     for n, e in SQUARE_NED:
         assert np.hypot(pos[:, 1] - n, pos[:, 2] - e).min() < 2.0, (n, e)
     assert (-pos[:, 3]).max() > 9.5                             # it flew at 10 m
-    assert abs(pos[-1, 3]) < 0.05 and math.hypot(pos[-1, 1], pos[-1, 2]) < 1.0   # on the ground at home
+    # On the ground at home. LOCAL_POSITION_NED is the estimate, fused from a 3 Pa (0.25 m)
+    # barometer: on the ground it wanders by a few centimetres (runs: -0.048..+0.031 m over the
+    # last 3 s; one CI run ended at -0.052 m), so the last 2 s are averaged and allowed 0.1 m.
+    last = pos[pos[:, 0] > pos[-1, 0] - 2.0]
+    assert abs(last[:, 3].mean()) < 0.1 and np.abs(last[:, 3]).max() < 0.15
+    assert math.hypot(pos[-1, 1], pos[-1, 2]) < 1.0
     hb = rec["heartbeat"]
     assert hb[-1, 2] == 0                                       # last HEARTBEAT: disarmed
     assert "Landing detected" in list(rec["statustext"])
