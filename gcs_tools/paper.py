@@ -505,6 +505,7 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
     run = PaperRun(omega_d_source=omega_d_source)
     ahead = jobs > 1 or bool(scheduler)
     if ahead:  # the report is assembled here while they fly (`FlightPool.start`)
+        run.flights.warm_up(CONTROLLERS, jobs, scheduler)  # they compile while the gains are looked up
         tasks = paper_tasks(modes, tune_budget, progress, sweep, width, out_dir)
         run.flights.start(tasks, jobs, scheduler, progress)
     try:

@@ -33,42 +33,72 @@ except ImportError:  # not POSIX: no lock, each process compiles what it lacks
     fcntl = None
 
 _READY: set = set()
-"""The controllers whose fused loop this process has flown (compiled or loaded from numba's cache)."""
+"""What this process has compiled (or loaded from numba's cache): "plant" (the plant's step and
+measurement), "lmi", "ekf_lqr" (that controller's fused loop)."""
 
 
 @contextlib.contextmanager
 def kernels_ready(*controllers: str):
-    """Hold, for the first flight of each controller in this process, a lock per controller
-    shared by every process of this checkout, so that on a fresh clone one process compiles a
-    controller's fused loop (EKF-LQR ~7 s, LMI ~8 s of CPU with the plant's kernels) and writes
-    it into numba's cache while the others wait for it and then load it (~0.3 s), instead of
-    compiling it again each (a worker that finished the LMI compile took a plot task and
-    compiled the EKF-LQR a second time)."""
+    """Hold, for the first flight of each controller in this process, the locks that make the
+    processes of this checkout split numba's compilation on a fresh clone, each part compiled
+    once and loaded from numba's cache by the others (~0.3 s) instead of compiled again.
+
+    Three parts, one lock each (taken in the order "ekf_lqr" < "lmi" < "plant", "plant" never
+    held while waiting for another: no deadlock), in CPU seconds on a quiet machine about:
+    the plant's step and measurement 2.5 s; the LMI inner step and the outer loops 3 s (then its
+    fused loop ~1 s); the EKF-LQR inner step 5 s (then its fused loop ~1 s). The first EKF-LQR
+    process compiles the plant first, then its inner step, and then waits for the LMI's (its
+    outer loops); the first LMI process compiles its inner step and the outer loops and then
+    waits for the plant: two processes are each busy about 6-7 s, and neither waits on a quiet
+    machine (before: the LMI's process compiled the plant too, 8 s, while the EKF-LQR's waited
+    for it 3 s). Then the caller's flight compiles the fused loop, loading its parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
-        if fcntl is not None:
-            for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi"): no deadlock
+        for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi"): no deadlock
+            if fcntl is not None:
                 stack.enter_context(_flock(c))
-        if "ekf_lqr" in todo:
-            # the EKF-LQR's own kernels first (~7 s), while the LMI's process compiles the plant's
-            # and the cascade's with its loop (~7 s); then wait for those in the cache, so that
-            # the EKF-LQR's fused loop loads them (its own compile: ~1.6 s; 12.7 s alone)
-            _compile_ekf_step()
-            if "lmi" not in todo and "lmi" not in _READY and fcntl is not None:
-                with _flock("lmi"):
-                    pass
+            if c == "ekf_lqr":
+                _plant_ready()
+                _compile_inner("ekf_lqr")
+                if "lmi" not in todo and "lmi" not in _READY and fcntl is not None:
+                    with _flock("lmi"):  # the LMI's process has its outer loops in the cache
+                        pass
+            else:
+                _compile_inner(c)
+                _plant_ready()
         yield
     _READY.update(todo)
 
 
-def _compile_ekf_step() -> None:
-    """Compile (or load) the EKF-LQR's inner step for the fused loop's argument types."""
+def _plant_ready() -> None:
+    """Compile (or load) the plant's step and measurement, under the "plant" lock."""
+    if "plant" in _READY:
+        return
+    with _flock("plant") if fcntl is not None else contextlib.nullcontext():
+        import numpy as np
+
+        from gcs_tools.paper_flights import load_scenario
+        plant = load_scenario("surveillance").plant(seed=0)
+        sample = plant.new_sample()
+        plant.measure(sample)
+        plant.step(np.zeros(4))
+    _READY.add("plant")
+
+
+def _compile_inner(controller: str) -> None:
+    """Compile (or load) one step of a controller's cascade with the argument types of the fused
+    loop: the LMI's inner step and outer loops (`FlightController.step`), the EKF-LQR's inner
+    step alone (its outer loops are the LMI's)."""
     import numpy as np
 
-    from autopilot.control.ekf_lqr import EkfLqr
-    from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, SETPOINT_FIELDS
-    step, args = EkfLqr().cascade_kernel()
-    step(np.zeros(len(SENSOR_FIELDS)), np.zeros(len(SETPOINT_FIELDS)), np.zeros(len(COMMAND_FIELDS)), *args)
+    from gcs_tools.paper_flights import load_scenario
+    from quadwire.signals import SENSOR_FIELDS
+    fc = load_scenario("surveillance").flight_controller(controller)
+    if controller == "ekf_lqr":
+        step, args = fc.inner.cascade_kernel()
+        step(np.zeros(len(SENSOR_FIELDS)), fc.setpoints, fc.command, *args)
+    else:
+        fc.step(np.zeros(len(SENSOR_FIELDS)))
 
 
 @contextlib.contextmanager
@@ -181,6 +211,28 @@ class FigureTask:
         return path, time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class CompileTask:
+    """The fused loops of `controllers` compiled (or loaded from numba's cache) with
+    `kernels_ready`, by a flight of two steps each: sent to every local process first
+    (`FlightPool.warm_up`), so that they compile while this process still looks up the gains."""
+
+    controllers: tuple
+
+    def key(self) -> tuple:
+        return ("compile", self.controllers)
+
+    def __call__(self):
+        from gcs_tools.paper_flights import load_scenario
+        from gcs_tools.simulate import simulate
+        t0 = time.perf_counter()
+        scenario = load_scenario("surveillance")
+        with kernels_ready(*self.controllers):
+            for c in self.controllers:
+                simulate(scenario.plant(seed=0), scenario.flight_controller(c), 2)
+        return None, time.perf_counter() - t0
+
+
 def _call(task):
     return task()
 
@@ -199,6 +251,7 @@ class FlightPool:
         self._futures: dict = {}
         self._executor = None
         self._client = None
+        self._warm: list = []
         self.flown_here = 0
         """Flights `get` had to fly itself (none after a `run` of `gcs_tools.paper.paper_tasks`)."""
 
@@ -223,6 +276,17 @@ class FlightPool:
         finally:
             self.close()
 
+    def warm_up(self, controllers: tuple, jobs: int = 1, scheduler: str | None = None) -> None:
+        """Start the `jobs` local processes now and have them compile the fused loops of
+        `controllers` (a `CompileTask` each, "ekf_lqr" first: see `kernels_ready`), while this
+        process finds the flights' gains; `start` then sends the flights to them. Nothing for
+        one process or a Dask scheduler (its workers compile at their first flights)."""
+        if jobs <= 1 or scheduler or self._executor is not None:
+            return
+        self._executor = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker)
+        for c in sorted(controllers):
+            self._warm.append(self._executor.submit(_call, CompileTask((c,))))
+
     def start(self, tasks: list, jobs: int = 1, scheduler: str | None = None, progress=print) -> None:
         """`run` without the waiting: the flights go to the processes (or the scheduler) and
         `get` waits for each as it is asked for, so that the report is assembled here while
@@ -239,7 +303,7 @@ class FlightPool:
         if scheduler:
             from distributed import Client
             self._client = Client(scheduler, timeout="20s")
-        else:
+        elif self._executor is None:
             self._executor = ProcessPoolExecutor(max_workers=min(jobs, len(order)), initializer=_init_worker)
         self.submit(order)
 
@@ -282,6 +346,7 @@ class FlightPool:
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
+        self._warm.clear()  # (a compilation that failed failed the flights too: they said why)
         if self._client is not None:
             self._client.close()
             self._client = None

@@ -27,6 +27,10 @@ def png_data_uri(path) -> str:
 def save_png(fig, path) -> Path:
     """Lay out, write `fig` as a PNG at `path` and close it."""
     fig.tight_layout()
+    # tight_layout leaves a placeholder layout engine, for which savefig draws the whole figure
+    # once more without rendering (a quarter of a plot's CPU); without an engine it draws once
+    # (the same PNG to the byte)
+    fig.set_layout_engine(None)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
