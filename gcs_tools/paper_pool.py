@@ -16,6 +16,7 @@ a 25 MB log.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -130,6 +131,10 @@ class RowTask:
     with_fault: bool = True
 
     def key(self) -> tuple:
+        return self._key
+
+    @functools.cached_property
+    def _key(self) -> tuple:  # (asked for ~4 times a flight; the scenario's text costs ~1 ms)
         return ("row", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
                 bool(self.with_fault))
 
@@ -153,6 +158,10 @@ class PointTask:
     rate_bound: float
 
     def key(self) -> tuple:
+        return self._key
+
+    @functools.cached_property
+    def _key(self) -> tuple:
         return ("point", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
                 float(self.scale), float(self.rate_bound))
 
