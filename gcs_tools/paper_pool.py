@@ -30,12 +30,13 @@ from autopilot.control.outer_loop import OuterGains
 
 try:
     import fcntl
-except ImportError:  # not POSIX: no lock, each process compiles what it lacks
+except ImportError:  # not POSIX: no lock (`_flock`)
     fcntl = None
 
 _READY: set = set()
-"""What this process has compiled (or loaded from numba's cache): "plant" (the plant's step and
-measurement), "lmi", "ekf_lqr" (that controller's fused loop)."""
+"""What this process has compiled (or loaded from numba's cache): "cascade" (the outer loops and
+the LMI's inner step), "plant" (the plant's step and measurement), "lmi", "ekf_lqr" (that
+controller's fused loop)."""
 
 
 @contextlib.contextmanager
@@ -44,38 +45,40 @@ def kernels_ready(*controllers: str):
     processes of this checkout split numba's compilation on a fresh clone, each part compiled
     once and loaded from numba's cache by the others (~0.3 s) instead of compiled again.
 
-    Three parts, one lock each (taken in the order "ekf_lqr" < "lmi" < "plant", "plant" never
-    held while waiting for another: no deadlock), in CPU seconds on a quiet machine about:
-    the plant's step and measurement 2.5 s; the LMI inner step and the outer loops 3 s (then its
-    fused loop ~1 s); the EKF-LQR inner step 5 s (then its fused loop ~1 s). The first EKF-LQR
-    process compiles the plant first, then its inner step, and then waits for the LMI's (its
-    outer loops); the first LMI process compiles its inner step and the outer loops and then
-    waits for the plant: two processes are each busy about 6-7 s, and neither waits on a quiet
-    machine (before: the LMI's process compiled the plant too, 8 s, while the EKF-LQR's waited
-    for it 3 s). Then the caller's flight compiles the fused loop, loading its parts."""
+    The parts, one lock each, in CPU seconds on a loaded 2-core machine (`bench/paper_fresh_clone.py`):
+    the LMI's inner step with the outer loops ("cascade", 3.0 s), the plant's step and
+    measurement ("plant", 4.3 s), the EKF-LQR's inner step (7.3 s) and each fused loop (1.6 s).
+    The first LMI process compiles the cascade, then the plant; the first EKF-LQR process its
+    inner step meanwhile, then loads the other two (waiting for them if they are still being
+    compiled): 8.9 s and 9.0 s, where the LMI's process compiled everything but the EKF-LQR's
+    inner step (8.9 s) while the EKF-LQR's waited for it, 10.6 s. Locks are taken in the
+    order "ekf_lqr" < "lmi" < "cascade" < "plant", and the last two are held only while
+    compiling: no deadlock. Then the caller's flight compiles the fused loop from the parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
-        for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi"): no deadlock
-            if fcntl is not None:
-                stack.enter_context(_flock(c))
+        for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi")
+            stack.enter_context(_flock(c))
             if c == "ekf_lqr":
-                _plant_ready()
                 _compile_inner("ekf_lqr")
-                if "lmi" not in todo and "lmi" not in _READY and fcntl is not None:
-                    with _flock("lmi"):  # the LMI's process has its outer loops in the cache
-                        pass
-            else:
-                _compile_inner(c)
-                _plant_ready()
+            _cascade_ready()
+            _plant_ready()
         yield
     _READY.update(todo)
+
+
+def _cascade_ready() -> None:
+    """Compile (or load) the outer loops and the LMI's inner step, under the "cascade" lock."""
+    if "cascade" not in _READY:
+        with _flock("cascade"):
+            _compile_inner("lmi")
+        _READY.add("cascade")
 
 
 def _plant_ready() -> None:
     """Compile (or load) the plant's step and measurement, under the "plant" lock."""
     if "plant" in _READY:
         return
-    with _flock("plant") if fcntl is not None else contextlib.nullcontext():
+    with _flock("plant"):
         import numpy as np
 
         from gcs_tools.paper_flights import load_scenario
@@ -104,6 +107,9 @@ def _compile_inner(controller: str) -> None:
 
 @contextlib.contextmanager
 def _flock(controller: str):
+    if fcntl is None:  # not POSIX: no lock, each process compiles what it lacks
+        yield
+        return
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     tag = hashlib.sha256(root.encode()).hexdigest()[:12]
     path = os.path.join(tempfile.gettempdir(), f"quadpilot-numba-{tag}-{controller}.lock")
@@ -304,7 +310,8 @@ class FlightPool:
         todo = {t.key(): t for t in tasks if t.key() not in self._done}
         if not todo or (jobs <= 1 and not scheduler):
             return
-        order = _first_one_per_controller(sorted(todo.values(), key=_cost, reverse=True))
+        order = sorted(todo.values(), key=_cost, reverse=True)
+        order = _lmi_first(order) if self._warm else _first_one_per_controller(order)
         self._t0 = time.perf_counter()
         self._total, self._every = 0, max(1, len(order) // 10)
         self._where = f"the Dask scheduler {scheduler}" if scheduler else f"{jobs} processes"
@@ -369,6 +376,13 @@ class FlightPool:
             self._done[key] = task()
             self.flown_here += 1
         return self._done[key]
+
+
+def _lmi_first(order: list) -> list:
+    """`order` with the LMI flights first: the processes compiled both loops (`warm_up`), the
+    LMI's a little sooner, and a flight of the other controller waits for its compilation."""
+    lmi = [t for t in order if getattr(t, "controller", None) == "lmi"]
+    return lmi + [t for t in order if getattr(t, "controller", None) != "lmi"]
 
 
 def _first_one_per_controller(order: list) -> list:
