@@ -298,6 +298,9 @@ class FlightPool:
         one process or a Dask scheduler (its workers compile at their first flights)."""
         if jobs <= 1 or scheduler or self._executor is not None:
             return
+        # numba's compiler set up once here, before the fork, rather than in each process (~0.5 s)
+        from numba.core.registry import cpu_target
+        cpu_target.target_context.refresh()
         self._executor = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker)
         for c in sorted(controllers):
             self._warm.append(self._executor.submit(_call, CompileTask((c,))))
