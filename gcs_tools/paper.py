@@ -34,7 +34,7 @@ from autopilot.control.outer_loop import OuterGains
 from gcs_tools import plots
 from gcs_tools.metrics import TABLE3_COLUMNS, table3
 from gcs_tools.paper_flights import PAPER_SCENARIOS, load_scenario
-from gcs_tools.paper_pool import FigureTask, FlightPool, PlotTask, PointTask, RowTask
+from gcs_tools.paper_pool import FigureTask, FlightPool, PlotTask, PointTask, RowTask, scenario_key
 from gcs_tools.simulate import simulate
 from gcs_tools.sweep import fault_sweep
 from gcs_tools.tuning import TuningResult, TuningSpec, load_or_tune
@@ -71,10 +71,21 @@ the fault (it grows less than GROWTH_TO_DIVERGE): 3.1 s."""
 def tuned(scenario, controller: str, gain_set: str, omega_d_source: str = "acting",
           budget: int = TUNE_BUDGET, progress=print) -> TuningResult:
     """The tuning result of a tuned gain set (`GAIN_SETS`), from the cache or tuned now."""
+    memo_key = (scenario_key(scenario), controller, gain_set, omega_d_source, budget)
+    if _TUNED_IN_RUN is not None and memo_key in _TUNED_IN_RUN:
+        return _TUNED_IN_RUN[memo_key]
     factory = scenario.inner_factory(controller, omega_d_source)
     spec = TuningSpec(scenario.name, controller, max_evaluations=budget, gamma=scenario.gamma,
                       omega_d_source=omega_d_source, **GAIN_SETS[gain_set])
-    return load_or_tune(scenario, spec, factory, inner_key(factory()), progress)
+    result = load_or_tune(scenario, spec, factory, inner_key(factory()), progress)
+    if _TUNED_IN_RUN is not None:
+        _TUNED_IN_RUN[memo_key] = result
+    return result
+
+
+_TUNED_IN_RUN: dict | None = None
+"""The tunings looked up during a `run_paper` (each is asked for twice: for the flights flown
+ahead and for the report; a look-up builds the inner loop and checks the cascade, ~30 ms)."""
 
 
 def retuned_gains(scenario, controller: str, gain_set: str = "retuned_gains", omega_d_source: str = "acting",
@@ -501,6 +512,15 @@ def run_paper(out_dir: Path | None = None, omega_d_source: str = "acting", tune_
     plots) is flown ahead in parallel (`gcs_tools.paper_pool`), once the gains are known
     (tuned first where the cache lacks them); the report is then assembled in its usual order
     from the same results it would have flown one by one."""
+    global _TUNED_IN_RUN
+    _TUNED_IN_RUN = {}
+    try:
+        return _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, width, jobs, scheduler)
+    finally:
+        _TUNED_IN_RUN = None
+
+
+def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, width, jobs, scheduler) -> PaperRun:
     modes = (omega_d_source,) + tuple(m for m in modes if m != omega_d_source)
     run = PaperRun(omega_d_source=omega_d_source)
     ahead = jobs > 1 or bool(scheduler)

@@ -122,8 +122,19 @@ def _flock(controller: str):
 
 
 def scenario_key(scenario) -> str:
-    """What a scenario flies (trajectory, fault, noise), as text."""
-    return json.dumps(asdict(scenario), sort_keys=True, default=str)
+    """What a scenario flies (trajectory, fault, noise), as text (kept for the last scenarios
+    asked about: the report asks ~2 times a flight, and the text costs ~1 ms)."""
+    kept = _SCENARIO_KEYS.get(id(scenario))
+    if kept is not None and kept[0] is scenario:
+        return kept[1]
+    key = json.dumps(asdict(scenario), sort_keys=True, default=str)
+    _SCENARIO_KEYS[id(scenario)] = (scenario, key)  # the scenario kept alive: its id stays its own
+    while len(_SCENARIO_KEYS) > 64:
+        del _SCENARIO_KEYS[next(iter(_SCENARIO_KEYS))]
+    return key
+
+
+_SCENARIO_KEYS: dict = {}
 
 
 @dataclass(frozen=True)
