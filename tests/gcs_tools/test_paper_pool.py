@@ -37,9 +37,15 @@ def _same(a, b):
     return set(da) == set(db) and all(da[k] == db[k] or (da[k] != da[k] and db[k] != db[k]) for k in da)
 
 
-def test_local_processes_fly_what_this_process_flies(tasks):
+@pytest.mark.parametrize("warm_up", [False, True], ids=["first-flights-compile", "warm-up-first"])
+def test_local_processes_fly_what_this_process_flies(tasks, warm_up):
+    # warm_up: `gcs paper`'s way, the processes started and compiling (`CompileTask`, the locks
+    # of `kernels_ready`) before the flights are known
     pool = FlightPool()
     lines = []
+    if warm_up:
+        pool.warm_up(paper.CONTROLLERS, jobs=2)
+        assert pool._executor is not None and len(pool._warm) == 2
     pool.run(tasks, jobs=2, progress=lines.append)
     assert len(pool) == len(tasks) and lines[-1].startswith(f"  flights ahead on 2 processes: {len(tasks)}/")
     for t in tasks:
@@ -47,6 +53,7 @@ def test_local_processes_fly_what_this_process_flies(tasks):
     assert pool.flown_here == 0
     diverged = [pool.get(t)[0] for t in tasks if isinstance(t, RowTask)]
     assert any(r["diverged"] for r in diverged)  # fault-free gains with the fault: a flight that stops early
+    assert pool._executor is None and not pool._warm  # run ends the processes
 
 
 @pytest.mark.skipif(shutil.which("dask") is None, reason="the dask CLI is not installed")
@@ -59,6 +66,13 @@ def test_a_dask_cluster_flies_what_this_process_flies(tasks, cluster):  # noqa: 
     for t in tasks:
         assert _same(pool.get(t), t())
     assert pool.flown_here == 0
+
+
+def test_one_process_or_a_scheduler_starts_nothing_ahead():
+    pool = FlightPool()
+    pool.warm_up(paper.CONTROLLERS, jobs=1)
+    pool.warm_up(paper.CONTROLLERS, jobs=2, scheduler="tcp://127.0.0.1:1")  # its workers compile at their first flight
+    assert pool._executor is None and not pool._warm
 
 
 def test_paper_tasks_cover_every_flight_of_the_report():
