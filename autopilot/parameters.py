@@ -444,6 +444,17 @@ EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5.0, 0.5, 10.0, "s",
                            "the next measurement resets it")
 EKF2_REQ_EPH = _declare("EKF2_REQ_EPH", 3.0, 2.0, 100.0, "m", "Largest GNSS eph the EKF fuses")
 EKF2_REQ_NSATS = _declare("EKF2_REQ_NSATS", 6, 4, 12, "", "Fewest GNSS satellites the EKF fuses", INT32)
+# -- EKF2_SENS_EN (issue 21: home yaw with local position invalid): PX4's bitmask of the sources
+# EKF2 may fuse. Bit 0 (GNSS0) acts: cleared, the EKF fuses no GNSS (`autopilot.vehicle.navigation`),
+# so local position goes invalid EKF2_NOAID_TOUT after the last fix fused, as PX4's. The other
+# bits stay as they are (a change is refused: `_sens_en_other_bits`): this vehicle has one GNSS
+# and switches no other source off. Default: every source of PX4's EstimatorFusionControl (13 bits).
+SENS_EN_GNSS0 = 1
+"""EKF2_SENS_EN's bit of the (first) GNSS receiver."""
+EKF2_SENS_EN = _declare("EKF2_SENS_EN", 8191, 0, 8191, "",
+                        "Sources the EKF may fuse (bitmask): bit 0 GNSS0 (cleared: no GNSS fused, local position "
+                        "invalid after EKF2_NOAID_TOUT); the other bits are kept as they are", INT32)
+# -- end EKF2_SENS_EN
 # -- end navigation estimator
 # -- actuator outputs (issue 20: actuator; PX4's PWM_MAIN_* of its output driver) -------------------
 # `autopilot.vehicle.actuator_outputs`. Outputs 1-4 are the four rotors of eq. (4), fixed; outputs
@@ -494,6 +505,14 @@ SIM_WIND_DIR_Z = _declare("SIM_WIND_DIR_Z", 0.0, -90.0, 90.0, "deg",
 SIM_WIND_TURB = _declare("SIM_WIND_TURB", 0.0, 0.0, 50.0, "m/s",
                          "Simulated Dryden turbulence: wind speed at 6 m (W20) setting its intensity, 0 none "
                          "(set at plant start)")
+# -- simulated GNSS (issue 21: PX4 SIH's SIM_GPS_USED): satellites the plant's receiver uses, at its
+# start (`sitl up --gps-used N`, `--param SIM_GPS_USED=N`) and at runtime: a PARAM_SET goes to the
+# plant as a SENSOR_FAULT (`quadwire.wire.SensorFaultCommand.gnss_satellites`); refused without
+# a plant that has sensors.
+SIM_GPS_USED = _declare("SIM_GPS_USED", 10, 0, 50, "",
+                        "Simulated GNSS satellites used (PX4 SIH): 0-3 no fix, 4 or more a 3D fix (the EKF wants "
+                        "EKF2_REQ_NSATS); acts at once", INT32)
+# -- end simulated GNSS
 # -- end simulated world
 
 QP_LOG_FULL = _declare("QP_LOG_FULL", 0, 0, 1, "",
@@ -519,6 +538,15 @@ def outer_gains_fly(value_of: Callable[[str], float]) -> bool:
     """Whether QP_VEL_P, MPC_XY_P, MPC_Z_P and QP_POS_I are the outer gains flown: always, but
     under QP_TUNING 0 with QP_GAINS 0 (the paper's published set of the controller)."""
     return int(value_of(QP_TUNING)) != 0 or int(value_of(QP_GAINS)) == 1
+
+
+def _sens_en_other_bits(value_of: Callable[[str], float]) -> str:
+    """EKF2_SENS_EN: only bit 0 (GNSS0) may change; the reason to refuse another bit's change."""
+    changed = (int(value_of(EKF2_SENS_EN)) ^ int(EKF2_SENS_EN.default)) & ~SENS_EN_GNSS0
+    if changed:
+        return (f"only bit 0 (GNSS0) acts here; bits {changed:#x} would change, and this vehicle has one "
+                f"GNSS and switches no other source off (keep them as {int(EKF2_SENS_EN.default)} has them)")
+    return ""
 
 
 def _gains_not_flown(value_of: Callable[[str], float]) -> str:
@@ -568,6 +596,8 @@ class ParameterRegistry:
         if _OUTER_GAINS | {QP_TUNING, QP_GAINS} <= self._index.keys():
             self.add_rule(_OUTER_GAINS, _gains_not_flown)
             self.add_rule((QP_TUNING, QP_GAINS), _gains_left_unflown)
+        if EKF2_SENS_EN in self._index:
+            self.add_rule((EKF2_SENS_EN,), _sens_en_other_bits)
         overrides = overrides or {}
         for name, value in overrides.items():   # judged together, in any order
             result = self.check(name, value, pending=overrides)

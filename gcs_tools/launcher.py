@@ -47,7 +47,7 @@ import time
 
 from autopilot.shells.fc_args import mavlink_argv
 from quadwire import cli, transport
-from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
+from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
 from quadwire.plant_options import config_from_args
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
@@ -309,7 +309,7 @@ def world_config(args) -> PlantConfig:
     from autopilot.parameters import registry_from_args
 
     params = registry_from_args(args.params, args.param, lambda _line: None)
-    sim = {n: params[n] for n in SIM_PARAMETERS if params[n] != params.spec(n).default}
+    sim = {n: params[n] for n in (*SIM_PARAMETERS, *SIM_START_PARAMETERS) if params[n] != params.spec(n).default}
     return config_from_args(args, sim_parameters=sim)
 
 

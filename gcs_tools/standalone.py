@@ -141,6 +141,8 @@ class Simulation:
                 self.plant.set_fault(req.additive)
             elif req.kind == "sensor" and self.sensors is not None:
                 self.sensors.inject(*req.sensor, self.plant.k)
+            elif req.kind == "gnss_satellites" and self.sensors is not None:
+                self.sensors.set_satellites(req.satellites)
             self.applied_faults.append((self.t, req))
             if self.logger is not None:
                 self.logger.fault(self.t, req)

@@ -26,7 +26,8 @@ from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2
 
 __all__ = ["PlantConfig", "Environment", "Gust", "PlantConfigError", "OMEGA_D_SOURCES",
            "TURBULENCE_LEVELS", "SIH_DRAG_PER_KG", "DRAG_PER_KG", "DRAG_CDA",
-           "AIR_DENSITY", "DRAG_MODELS", "VEHICLE_OMEGA_MAX", "vehicle_config", "SIM_PARAMETERS"]
+           "AIR_DENSITY", "DRAG_MODELS", "VEHICLE_OMEGA_MAX", "vehicle_config", "SIM_PARAMETERS",
+           "SIM_START_PARAMETERS", "GNSS_FIX_SATELLITES", "HEADING_EAST_DEG", "start_psi"]
 
 OMEGA_D_SOURCES = ("acting", "command")
 
@@ -169,6 +170,22 @@ class Environment:
 SIM_PARAMETERS = {"SIM_WIND_SPD": "wind_speed", "SIM_WIND_DIR": "wind_dir_deg", "SIM_WIND_DIR_Z": "wind_dir_z_deg",
                   "SIM_WIND_TURB": "turbulence"}
 """ArduPilot SITL parameter name -> `Environment` field (`autopilot.parameters` declares them)."""
+SIM_START_PARAMETERS = {"SIM_GPS_USED": "gnss_satellites"}
+"""PX4 SIH parameter name -> `PlantConfig` field: its value at the plant's start (SIM_GPS_USED
+also acts at runtime: `quadwire.wire.SensorFaultCommand.gnss_satellites`)."""
+GNSS_FIX_SATELLITES = 4
+"""Fewest satellites used that give the GNSS receiver a 3D fix (PX4 SIH's sensor_gps_sim:
+SIM_GPS_USED >= 4 a 3D fix, below no fix)."""
+HEADING_EAST_DEG = 90.0
+"""The vehicle plant's default start heading [deg, clockwise from North]: the core frame's
+psi = 0 faces East."""
+
+
+def start_psi(heading_deg: float) -> float:
+    """Core yaw psi [rad] (from East, counter-clockwise, in (-pi, pi]) of a start heading
+    [deg, clockwise from North]; exactly 0.0 for HEADING_EAST_DEG."""
+    psi = math.radians(HEADING_EAST_DEG - heading_deg)
+    return psi - 2.0 * math.pi if psi > math.pi else (psi + 2.0 * math.pi if psi <= -math.pi else psi)
 
 
 @dataclass(frozen=True)
@@ -192,6 +209,12 @@ class PlantConfig:
         Variances of the noise on the measured position [m^2] and velocity [m^2/s^2].
     environment : Environment
         Wind, turbulence, gusts and drag (default: none, the paper's plant).
+    heading_deg : float
+        Start heading [deg, clockwise from North] of the vehicle's plant (`start_psi`; default
+        90: facing East, psi = 0, the paper's start). PX4 SITL's PX4_HOME_YAW.
+    gnss_satellites : int
+        Satellites the GNSS receiver uses at the start (PX4 SIH's SIM_GPS_USED; a 3D fix from
+        GNSS_FIX_SATELLITES on, none below; changed at runtime by a SENSOR_FAULT).
     """
 
     Ts: float = field(default=1e-3, metadata=_meta("s", 0.0, 0.1, "step", lo_open=True))
@@ -203,6 +226,10 @@ class PlantConfig:
     position_noise_var: float = field(default=0.0, metadata=_meta("m^2", 0.0, 1e3))
     velocity_noise_var: float = field(default=0.0, metadata=_meta("(m/s)^2", 0.0, 1e3))
     environment: Environment = field(default_factory=Environment)
+    heading_deg: float = field(default=HEADING_EAST_DEG, metadata=_meta("deg", 0.0, 360.0,
+                                                                      "start heading, clockwise from North"))
+    gnss_satellites: int = field(default=10, metadata=_meta("", 0, 50, "GNSS satellites used at the start "
+                                                                      "(0-3: no fix)", "SIM_GPS_USED"))
     # Further sections go here, each a frozen dataclass with `_meta` fields (e.g. the sensors').
 
     def __post_init__(self):
@@ -245,6 +272,11 @@ class PlantConfig:
                          + (f" ({env.wind_dir_z_deg:g} deg up)" if env.wind_dir_z_deg else "")
                          + (f", Dryden turbulence W20 {env.turbulence:.3g} m/s" if env.turbulence else "")
                          + (f", {len(env.gusts)} gust(s)" if env.gusts else ""))
+        if self.heading_deg != HEADING_EAST_DEG:
+            parts.append(f"start heading {self.heading_deg:g} deg")
+        if self.gnss_satellites != PlantConfig.gnss_satellites:
+            fix = "3D fix" if self.gnss_satellites >= GNSS_FIX_SATELLITES else "no fix"
+            parts.append(f"GNSS {self.gnss_satellites} satellites at start ({fix})")
         parts.append(f"angle_noise_var {self.angle_noise_var:g}, position_noise_var {self.position_noise_var:g}, "
                      f"velocity_noise_var {self.velocity_noise_var:g}")
         lin, quad = env.drag(TABLE2.m)
@@ -311,6 +343,11 @@ def _from_dict(cls, data, base, prefix: str):
             changes[key] = str(value)
         elif value is None and "None" in str(f.type):
             changes[key] = None
+        elif f.type in ("int",):
+            number = _check_number(name, f, value)
+            if number != int(number):
+                raise PlantConfigError(f"{name}: expected an integer, got {value!r}")
+            changes[key] = int(number)
         else:
             changes[key] = _check_number(name, f, value)
     try:

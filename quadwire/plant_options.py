@@ -16,7 +16,9 @@ import os
 from quadwire import cli
 from quadwire.plant_config import (
     DRAG_MODELS,
+    GNSS_FIX_SATELLITES,
     SIM_PARAMETERS,
+    SIM_START_PARAMETERS,
     TURBULENCE_LEVELS,
     VEHICLE_OMEGA_MAX,
     PlantConfig,
@@ -84,6 +86,12 @@ def add_world_arguments(parser: argparse.ArgumentParser, group_title: str = "pla
     g.add_argument("--drag-model", choices=DRAG_MODELS, default=None,
                    help="drag defaults with wind: measured (rotor drag of Faessler et al. 2018 and the airframe's "
                         "C_D A, the default) or sih (PX4 SIH's 1 N/(m/s) per kg, no quadratic term)")
+    g.add_argument("--heading-deg", "--yaw-deg", dest="heading_deg", type=cli.number(0, 360, unit="deg"), default=None,
+                   metavar="DEG", help="start heading of the vehicle, clockwise from North [deg] (default 90: "
+                                       "facing East; PX4 SITL's PX4_HOME_YAW)")
+    g.add_argument("--gps-used", type=cli.integer(0, 50), default=None, metavar="N",
+                   help=f"GNSS satellites used at the start (SIM_GPS_USED, PX4 SIH's; default 10; below "
+                        f"{GNSS_FIX_SATELLITES}: no fix; SIM_GPS_USED changes it in flight)")
 
 
 def _read_config_text(text: str) -> dict:
@@ -126,6 +134,10 @@ def options_dict(args) -> dict:
         v = getattr(args, f"{name}_noise_var", None)
         if v is not None:
             out[f"{name}_noise_var"] = float(v)
+    if getattr(args, "heading_deg", None) is not None:
+        out["heading_deg"] = float(args.heading_deg)
+    if getattr(args, "gps_used", None) is not None:
+        out["gnss_satellites"] = int(args.gps_used)
     env = {}
     for opt, key in (("wind_speed", "wind_speed"), ("wind_dir", "wind_dir_deg"), ("wind_dir_z", "wind_dir_z_deg"),
                      ("turbulence", "turbulence"), ("turbulence_alt", "turbulence_alt"),
@@ -165,7 +177,10 @@ def config_from_args(args, base: PlantConfig | None = None, sim_parameters: dict
 
 
 def with_sim_parameters(config: PlantConfig, values: dict) -> PlantConfig:
-    """`config` with the environment fields of the ArduPilot SIM_* parameters in `values`
-    (name -> value; other names are ignored)."""
+    """`config` with the environment fields of the ArduPilot SIM_* parameters in `values` and
+    the start fields of PX4 SIH's (SIM_GPS_USED) (name -> value; other names are ignored)."""
+    data: dict = {SIM_START_PARAMETERS[name]: v for name, v in values.items() if name in SIM_START_PARAMETERS}
     env = {SIM_PARAMETERS[name]: float(v) for name, v in values.items() if name in SIM_PARAMETERS}
-    return PlantConfig.from_dict({"environment": env}, config) if env else config
+    if env:
+        data["environment"] = env
+    return PlantConfig.from_dict(data, config) if data else config

@@ -124,7 +124,7 @@ classify_py = classify.py_func
 dispatch (~0.3 us) on every call of the compiled one."""
 
 
-COMPILED_FOR_WIRE_VERSION = 7
+COMPILED_FOR_WIRE_VERSION = 8
 """The wire version this file's compiled functions were last edited for. numba freezes
 `wire.WIRE_VERSION` into their machine code and keys its on-disk cache on this file's
 modification time only, so a version bump in `quadwire/wire.py` alone leaves a cache that

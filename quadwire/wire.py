@@ -57,8 +57,12 @@ STATUS   86+len    sender's step    t [s], speed (f64), source, state, clock, mo
 SENSORS  296  step k of the plant   the raw sensors of step k, layout
                                     `quadwire.signals.RAW_SENSOR_FIELDS` (IMU, mag, baro, GNSS;
                                     core frame), published after the SAMPLE of the same step
-SENSOR_FAULT 40  a nonce (as FAULT)  unit (u8, SensorUnit), failure (u8, SensorFailure), 6
-                                    spare bytes, t_on [s] (f64; flag IMMEDIATE: from the next step)
+SENSOR_FAULT 40  a nonce (as FAULT)  unit (u8, SensorUnit), failure (u8, SensorFailure),
+                                    satellites (u8), 5 spare bytes, t_on [s] (f64; flag
+                                    IMMEDIATE: from the next step); flag SATELLITES (unit GPS,
+                                    failure OK): the GNSS receiver's satellites used become
+                                    `satellites` (PX4 SIH's SIM_GPS_USED: a 3D fix from 4, no
+                                    fix below), its failure left as it is
 WAKE     24   0                     local only (never leaves a session): wakes a shell that
                                     blocks on its inbox; flags TICK, PEER_ALIVE, PEER_LOST
 
@@ -103,14 +107,15 @@ import numpy as np
 
 from quadwire.signals import COMMAND_FIELDS, RAW_SENSOR_FIELDS, SENSOR_FIELDS, STATE_FIELDS
 
-WIRE_VERSION = 7
+WIRE_VERSION = 8
 """Version byte of every message; bump it when any layout below changes (2: the STATUS
 carries the plant's vehicle facts as fields: mode, rotor limits, omega_max, Ts, ground; 3: the
 header carries an authentication tag at OFF_TAG, FAULT's k is a nonce; 4: the STATUS carries the
 plant's configuration, `quadwire.plant_config.PlantConfig.to_json`, after its text; 5: SENSORS and
 SENSOR_FAULT, the STATUS plant flag SENSORS; 6: SENSORS carries the integrated IMU window,
 dt_ang, dang, dt_vel, dvel; 7: SENSOR_FAULT's failure may be SensorFailure.DRIFT (8), which a
-version-6 plant refuses as content)."""
+version-6 plant refuses as content; 8: SENSOR_FAULT's flag SATELLITES and its satellites byte, the
+GNSS degraded at runtime (SIM_GPS_USED))."""
 
 ROOT = "quadpilot"
 """First chunk of every key expression."""
@@ -155,6 +160,11 @@ FAULT_EFFICIENCY = 2
 """Set the per-rotor efficiencies as well (effective with rotor limits)."""
 FAULT_KEEP_ADDITIVE = 4
 """Leave the plant's additive fault as it is (with EFFICIENCY: an efficiency-only fault)."""
+SENSOR_FAULT_SATELLITES = 2
+"""SENSOR_FAULT: set the GNSS receiver's satellites used to the message's `satellites` (unit
+GPS, failure OK; the GNSS failure is left as it is)."""
+MAX_SATELLITES = 50
+"""Most GNSS satellites used a SENSOR_FAULT may set (PX4's SIM_GPS_USED range: 0-50)."""
 WAKE_TICK = 0
 WAKE_PEER_ALIVE = 1
 WAKE_PEER_LOST = 2
@@ -168,7 +178,7 @@ FAULT_SIZE = HEADER_SIZE + _FAULT_BODY.size
 WAKE_SIZE = HEADER_SIZE
 N_RAW_SENSOR = len(RAW_SENSOR_FIELDS)
 SENSORS_SIZE = HEADER_SIZE + 8 * N_RAW_SENSOR
-_SENSOR_FAULT_BODY = struct.Struct("<BB6xd")
+_SENSOR_FAULT_BODY = struct.Struct("<BBB5xd")
 SENSOR_FAULT_SIZE = HEADER_SIZE + _SENSOR_FAULT_BODY.size
 
 TRUTH_FIELDS = ("t",) + STATE_FIELDS + ("F_t", "tau_phi", "tau_theta", "tau_psi", "omega_d")
@@ -524,7 +534,8 @@ def decode_sensors(buf) -> tuple[int, int, np.ndarray]:
 
 @dataclass(frozen=True)
 class SensorFaultCommand:
-    """A sensor failure for the plant's sensor model (`sitl.sensors.SensorModel.inject`).
+    """A sensor failure for the plant's sensor model (`sitl.sensors.SensorModel.inject`), or
+    the GNSS receiver's satellites used (`satellites`, `SensorModel.set_satellites`).
 
     Attributes
     ----------
@@ -535,26 +546,37 @@ class SensorFaultCommand:
         Simulation time from which it acts [s] (ignored if immediate).
     immediate : bool
         From the plant's next step on.
+    satellites : int or None
+        Not None: this message sets the satellites the GNSS receiver uses, 0..MAX_SATELLITES
+        (unit GPS, failure OK; PX4 SIH's SIM_GPS_USED), and no failure.
     """
 
     unit: SensorUnit
     failure: SensorFailure
     t_on: float = 0.0
     immediate: bool = True
+    satellites: int | None = None
+
+    @classmethod
+    def gnss_satellites(cls, n: int) -> SensorFaultCommand:
+        """The GNSS receiver uses `n` satellites from the plant's next step on."""
+        return cls(SensorUnit.GPS, SensorFailure.OK, satellites=int(n))
 
 
 def encode_sensor_fault(fault: SensorFaultCommand, run: int = 0, nonce: int = 0) -> bytes:
     """SENSOR_FAULT message (run 0: whatever run the plant is in; nonce as `encode_fault`)."""
-    flags = FAULT_IMMEDIATE if fault.immediate else 0
+    flags = (FAULT_IMMEDIATE if fault.immediate else 0) | (SENSOR_FAULT_SATELLITES if fault.satellites is not None
+                                                          else 0)
     return HEADER.pack(WIRE_VERSION, MsgType.SENSOR_FAULT, flags, run, nonce) + _SENSOR_FAULT_BODY.pack(
-        int(fault.unit), int(fault.failure), fault.t_on)
+        int(fault.unit), int(fault.failure), fault.satellites or 0, fault.t_on)
 
 
 def decode_sensor_fault(buf) -> tuple[int, SensorFaultCommand]:
-    """(run, fault) of a SENSOR_FAULT; WireError("content") for an unknown unit or failure, or
-    a t_on that is not >= 0 (unless immediate)."""
+    """(run, fault) of a SENSOR_FAULT; WireError("content") for an unknown unit or failure, a
+    t_on that is not >= 0 (unless immediate), satellites set without the flag, or the flag on
+    another unit than GPS, with a failure, or above MAX_SATELLITES."""
     flags, run, _k = _expect(buf, MsgType.SENSOR_FAULT, SENSOR_FAULT_SIZE)
-    unit, failure, t_on = _SENSOR_FAULT_BODY.unpack_from(buf, HEADER_SIZE)
+    unit, failure, satellites, t_on = _SENSOR_FAULT_BODY.unpack_from(buf, HEADER_SIZE)
     try:
         u, f = SensorUnit(unit), SensorFailure(failure)
     except ValueError as e:
@@ -562,7 +584,14 @@ def decode_sensor_fault(buf) -> tuple[int, SensorFaultCommand]:
     immediate = bool(flags & FAULT_IMMEDIATE)
     if not (immediate or (t_on >= 0.0 and math.isfinite(t_on))):
         raise WireError("content", f"SENSOR_FAULT with t_on {t_on!r}")
-    return run, SensorFaultCommand(u, f, t_on, immediate)
+    if not flags & SENSOR_FAULT_SATELLITES:
+        if satellites:
+            raise WireError("content", f"SENSOR_FAULT with satellites {satellites} but no SATELLITES flag")
+        return run, SensorFaultCommand(u, f, t_on, immediate)
+    if u != SensorUnit.GPS or f != SensorFailure.OK or satellites > MAX_SATELLITES:
+        raise WireError("content", f"SENSOR_FAULT setting {satellites} satellites on {u.name} with {f.name} "
+                                   f"(GPS, OK and at most {MAX_SATELLITES} expected)")
+    return run, SensorFaultCommand(u, f, t_on, immediate, int(satellites))
 
 
 # --------------------------------------------------------------------------- truth

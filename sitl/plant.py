@@ -22,8 +22,8 @@ import numpy as np
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 from quadwire.faults import NO_FAULT, ActuatorFault
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
-from quadwire.plant_config import OMEGA_D_SOURCES, VEHICLE_OMEGA_MAX, PlantConfig, vehicle_config
-from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS
+from quadwire.plant_config import OMEGA_D_SOURCES, VEHICLE_OMEGA_MAX, PlantConfig, start_psi, vehicle_config
+from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS, X_PSI
 from sitl.environment import ENV_ON, ENV_SIZE, EnvironmentModel, environment_accel
 
 __all__ = ["Plant", "PlantConfig", "OMEGA_D_SOURCES", "VEHICLE_OMEGA_MAX", "vehicle_plant", "dynamics",
@@ -288,6 +288,12 @@ class Plant:
 
 def vehicle_plant(seed: int = 0, config: PlantConfig | None = None, **overrides) -> Plant:
     """The plant of the MAVLink vehicle (`gcs_tools.standalone` in one process, `sitl plant` split):
-    at rest at the origin, no fault, the configuration `config` (default
+    at rest at the origin facing the configuration's start heading (`PlantConfig.heading_deg`,
+    default East: psi = 0), no fault, the configuration `config` (default
     `quadwire.plant_config.vehicle_config(**overrides)`: rotor limits at VEHICLE_OMEGA_MAX, still air)."""
-    return Plant(config=config if config is not None else vehicle_config(**overrides), seed=seed)
+    config = config if config is not None else vehicle_config(**overrides)
+    psi = start_psi(config.heading_deg)
+    initial = None if psi == 0.0 else np.zeros(len(STATE_FIELDS))
+    if initial is not None:
+        initial[X_PSI] = psi
+    return Plant(config=config, seed=seed, initial_state=initial)

@@ -283,6 +283,9 @@ class PlantShell(FlightLoops, routing.InboxRouting):
             raise wire.WireError("content", "SENSOR_FAULT for a plant without sensors")
         self._check_fault_nonce(buf)
         try:
+            if fault.satellites is not None:   # SIM_GPS_USED: the receiver's satellites, from the next step
+                self.say(self.sensors.set_satellites(fault.satellites))
+                return
             self.say(self.sensors.inject(fault.unit, fault.failure, self._k, None if fault.immediate else fault.t_on))
         except ValueError as e:
             raise wire.WireError("content", f"SENSOR_FAULT refused: {e}") from None

@@ -81,6 +81,7 @@ import numba
 import numpy as np
 
 from quadwire.compiled import bound
+from quadwire.plant_config import GNSS_FIX_SATELLITES
 from quadwire.signals import (
     IMU_INTEG_STEPS,
     R_ACCEL,
@@ -197,6 +198,9 @@ class SensorConfig:
     gnss_eph, gnss_epv : float
         Reported accuracies [m].
     gnss_satellites : int
+        Satellites used (PX4 SIH's SIM_GPS_USED): a 3D fix from
+        `quadwire.plant_config.GNSS_FIX_SATELLITES` on, no fix below (`SensorModel.set_satellites`
+        changes it in flight).
     """
 
     enabled: bool = True
@@ -237,6 +241,8 @@ class SensorConfig:
                 raise ValueError(f"{name} must be in (0, 1000] Hz")
         if not 0.0 <= self.gnss_latency <= 10.0:
             raise ValueError("gnss_latency must be in [0, 10] s")
+        if not 0 <= self.gnss_satellites <= 50:
+            raise ValueError("gnss_satellites must be in [0, 50]")
 
 
 NO_SENSORS = SensorConfig(enabled=False)
@@ -575,6 +581,11 @@ def _gnss(x, k, t, mem, noise, out):
         out[R_SATELLITES] = 0.0
         out[R_EPH] = out[R_EPV] = 100.0
         return 0
+    if mem[_C_SATS] < GNSS_FIX_SATELLITES:  # too few satellites for a fix (PX4 SIH's SIM_GPS_USED < 4)
+        out[R_FIX_TYPE] = 0.0
+        out[R_SATELLITES] = mem[_C_SATS]
+        out[R_EPH] = out[R_EPV] = 100.0
+        return 0
     out[R_FIX_TYPE] = 3.0
     out[R_SATELLITES] = mem[_C_SATS]
     out[R_EPH] = mem[_C_EPH]
@@ -652,6 +663,21 @@ class SensorModel:
         """The accelerometer bias now [m/s^2] (FLU)."""
         return self.memory[_S_B_ACC:_S_B_ACC + 3]
 
+    @property
+    def satellites(self) -> int:
+        """The satellites the GNSS receiver uses now."""
+        return int(self.memory[_C_SATS])
+
+    def set_satellites(self, n: int) -> str:
+        """The GNSS receiver uses `n` satellites from the next step on (PX4 SIH's SIM_GPS_USED:
+        a 3D fix from GNSS_FIX_SATELLITES on, no fix below; fixes already in the latency ring
+        are reported with the new count); returns the line that reports it."""
+        if not 0 <= int(n) <= 50 or n != int(n):
+            raise ValueError(f"GNSS satellites {n!r} not an integer in [0, 50]")
+        self.memory[_C_SATS] = int(n)
+        fix = "3D fix" if n >= GNSS_FIX_SATELLITES else "no fix"
+        return f"GNSS: {int(n)} satellites used ({fix})"
+
     def failure(self, unit: SensorUnit) -> SensorFailure:
         """The failure acting on `unit` now."""
         return SensorFailure(int(self.memory[_F_TYPE + int(unit)]))
@@ -710,8 +736,11 @@ class SensorModel:
             self._set(unit, failure, k)
 
 
-def vehicle_sensors(plant, seed: int, config: SensorConfig = SensorConfig()) -> SensorModel:
+def vehicle_sensors(plant, seed: int, config: SensorConfig | None = None) -> SensorModel:
     """The MAVLink vehicle's raw sensors for `plant` (a `sitl.plant.Plant`): the same model in
     `sitl plant` and in the one-process SITL (`gcs_tools.standalone`), so both publish the same
-    stream for the same seed and states."""
+    stream for the same seed and states. Default `config`: `SensorConfig` with the satellites
+    the plant's configuration starts with (`PlantConfig.gnss_satellites`)."""
+    if config is None:
+        config = SensorConfig(gnss_satellites=plant.config.gnss_satellites)
     return SensorModel(config, seed=seed, Ts=plant.config.Ts, g=plant.params.g)

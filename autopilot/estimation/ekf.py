@@ -92,7 +92,8 @@ ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg",
              "rate_x", "rate_y", "rate_z", "fsp_x", "fsp_y", "fsp_z", "imu_gap", "hist_head",
              "resets_pos", "resets_hgt", "resets_yaw", "windows",
              "gyr_power", "gyr_cross", "gyr_dx", "gyr_dy", "gyr_dz",
-             "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu")
+             "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu",
+             "fake_pos", "fake_pos_n", "fake_pos_e")
 """The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
 window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
 height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
@@ -105,14 +106,15 @@ as stale): that window coasted (`_unmeasured`); the history ring's head; reset c
 windows predicted; per IMU sensor (gyro, then accelerometer) its noise metrics
 (`_vibration`): the power and the cross product of the changes between windows, and the last
 change; imu_noisy: 1 the gyro, 2 the accelerometer is judged noisy now (`_imu_sigma`); t_imu [s]
-the last window with an IMU (-inf: never)."""
+the last window with an IMU (-inf: never); fake_pos 1 while the fake position is fused (no
+horizontal aiding: `_fake_position`), fake_pos_n, fake_pos_e [m] the position it holds (NED)."""
 (ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
  ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
  ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
  ST_INNOV_PE, ST_INNOV_PD, ST_INNOV_VN, ST_INNOV_VE, ST_INNOV_VD, ST_INNOV_HGT, ST_INNOV_HDG, ST_RATE,
  _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
  ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
- _ST_ADZ, ST_IMU_NOISY, ST_T_IMU) = range(len(ST_FIELDS))
+ _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E) = range(len(ST_FIELDS))
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -621,6 +623,31 @@ def _inhibit_bias(P, e0):
                 P[j, i] = 0.0
 
 
+NOAID_NOISE = 10.0
+"""Standard deviation [m] of the fake position (PX4's EKF2_NOAID_NOISE default)."""
+
+
+@numba.njit(cache=True)
+def _fake_position(x, P, cfg, st, hist, t_now, work):
+    """PX4 EKF2's fake position (controlFakePosFusion): without horizontal aiding (no position
+    fused for EKF2_NOAID_TOUT, or never), the last known horizontal position is fused every
+    window with NOAID_NOISE, so the velocity and the tilt stay observable and bounded while
+    the vehicle waits for a fix (without it the filter at rest ran off at tens of m/s within
+    10 s, measured). It aids nothing: horizontal position and velocity stay invalid (t_hpos,
+    t_vel are not touched), and the next GNSS fix resets them (`fuse_gnss`)."""
+    if t_now - st[ST_T_HPOS] <= cfg[C_NOAID_TOUT]:
+        st[ST_FAKE_POS] = 0.0
+        return
+    if st[ST_FAKE_POS] == 0.0:   # the position when aiding stopped (or at alignment)
+        st[ST_FAKE_POS] = 1.0
+        st[ST_FAKE_N], st[ST_FAKE_N + 1] = x[X_P], x[X_P + 1]
+    H = work[W_H:W_H + N_ERR]
+    for i in range(2):
+        H[:] = 0.0
+        H[E_P + i] = 1.0
+        _fuse(x, P, hist, st, H, st[ST_FAKE_N + i] - x[X_P + i], NOAID_NOISE ** 2, work)
+
+
 @numba.njit(cache=True)
 def _align(x, P, cfg, st, raw):
     """Roll and pitch from the window's specific force (at rest it is -g along body down), yaw
@@ -730,4 +757,5 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
             zp[0], zp[1], zp[2] = enu_to_ned(raw[sig.R_GNSS_POS], raw[sig.R_GNSS_POS + 1], raw[sig.R_GNSS_POS + 2])
             zv[0], zv[1], zv[2] = enu_to_ned(raw[sig.R_GNSS_VEL], raw[sig.R_GNSS_VEL + 1], raw[sig.R_GNSS_VEL + 2])
             fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now, work)
+    _fake_position(x, P, cfg, st, hist, t_now, work)
     return True

@@ -484,6 +484,12 @@ class VehicleShell(FcShell):
                 self.faults_sent += 1
                 self.say(f"sensor failure to the plant: {unit.name} {failure.name} at t = {t:.3f} s")
                 continue
+            elif req.kind == "gnss_satellites":   # SIM_GPS_USED: on the sensor-fault path (signed, once per nonce)
+                self.pub_sensor_fault.put(self.key.sign(wire.encode_sensor_fault(
+                    wire.SensorFaultCommand.gnss_satellites(req.satellites), self.run_id, transport.fault_nonce())))
+                self.faults_sent += 1
+                self.say(f"GNSS satellites used to the plant: {req.satellites} at t = {t:.3f} s")
+                continue
             else:
                 continue
             self.pub_fault.put(self.key.sign(wire.encode_fault(fault, self.run_id, transport.fault_nonce())))

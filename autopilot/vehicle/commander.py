@@ -229,6 +229,7 @@ class Commander:
         self.navigator.geofence.reset()
         x, y, z = st.position
         st.home = (x, y, max(z, 0.0))
+        st.home_valid = True
         st.text(M.MAV_SEVERITY_INFO, "Armed")
         st.send(home_position_message(st.origin, st.home))
         # Armed in an auto mode: that mode's action starts now.

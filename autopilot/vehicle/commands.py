@@ -257,6 +257,7 @@ def _set_home(v, p, frame, t, t_wall):
         if target is None or not all(math.isfinite(c) for c in p[4:7]):
             return D, f"home refused: {why or 'position missing'}", []
         st.home = target
+    st.home_valid = True
     v.messages.observe(t)  # the new home's time and heading
     st.send(v.messages.home_position())  # on change, to every link
     return A, "", []
@@ -284,14 +285,21 @@ def _get_message_interval(v, p, frame, t, t_wall):
 
 
 def _request_message(v, p, frame, t, t_wall):
-    msg = v.messages.build(_int_or(p[0], -1), t, requested=True)
+    mid = _int_or(p[0], -1)
+    msg = v.messages.build(mid, t, requested=True)
+    if msg is None and mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+        return D, _NO_HOME, []   # PX4: its HOME_POSITION stream has nothing to send yet
     if msg is None:
         return U, "", []
     return A, "", [msg]
 
 
+_NO_HOME = "no home position yet (GNSS not usable)"
+
+
 def _get_home_position(v, p, frame, t, t_wall):  # deprecated, still sent by MAVProxy
-    return A, "", [v.messages.home_position()]
+    msg = v.messages.home_position()
+    return (A, "", [msg]) if msg is not None else (D, _NO_HOME, [])
 
 
 def _request_protocol_version(v, p, frame, t, t_wall):  # 519: ACK, then PROTOCOL_VERSION

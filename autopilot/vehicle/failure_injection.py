@@ -33,7 +33,7 @@ class FaultRequest:
 
     Attributes
     ----------
-    kind : {"efficiency", "additive", "sensor"}
+    kind : {"efficiency", "additive", "sensor", "gnss_satellites"}
     efficiency : tuple of 4 float
         Per-rotor thrust efficiency in [0, 1] (`Plant.efficiency`), for kind "efficiency".
     additive : ActuatorFault
@@ -41,12 +41,16 @@ class FaultRequest:
         absolute simulation time [s].
     sensor : (SensorUnit, SensorFailure) or None
         A failure of the plant's raw sensors (`sitl.sensors`), for kind "sensor" (OK clears it).
+    satellites : int or None
+        The satellites the plant's GNSS receiver uses from now on (SIM_GPS_USED), for kind
+        "gnss_satellites" (`quadwire.wire.SensorFaultCommand.gnss_satellites`).
     """
 
     kind: str
     efficiency: tuple = (1.0, 1.0, 1.0, 1.0)
     additive: ActuatorFault | None = None
     sensor: tuple | None = None
+    satellites: int | None = None
 
 
 class FailureInjector:
@@ -144,6 +148,11 @@ class FailureInjector:
             self.sensor_failures[unit] = failure
         self._requests.append(FaultRequest("sensor", sensor=(unit, failure)))
         return A, f"Failure: {unit.name.lower()} {failure.name.lower()} at t={t:.3f} s"
+
+    def gnss_satellites(self, n: int) -> None:
+        """SIM_GPS_USED changed: the plant's GNSS receiver uses `n` satellites from now on (a
+        simulator setting, not a failure: SYS_FAILURE_EN does not gate it)."""
+        self._requests.append(FaultRequest("gnss_satellites", satellites=int(n)))
 
     def additive(self, p, t: float) -> tuple[int, str]:
         """QP_CMD_ADDITIVE_FAULT (31010): p[0] dF [N], p[1:4] torques [N m], p[4] t_on [s].

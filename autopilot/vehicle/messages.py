@@ -253,7 +253,7 @@ class FlightRecord:
     flights : int
         Armings since boot (the flight number in the uuid).
     t_home : float
-        When home was last set, by arming or DO_SET_HOME (0: the boot home).
+        When home was last set, by arming, DO_SET_HOME or the GNSS once usable (0: the boot home).
     home_yaw : float
         NED yaw [rad] of the vehicle when home was last set (its take-off heading).
     """
@@ -280,13 +280,14 @@ class FlightRecord:
         if self._in_air and not in_air:
             self.t_landed = t
         self._in_air = in_air
-        if status.home != self._home or armed_now:
+        home = (status.home, status.home_valid)
+        if home != self._home or armed_now:
             s = status.sample
             if s is not None:
                 self.home_yaw = frames.yaw_ned_from_psi(float(s[S_PSI]))
             if self._home is not None:
                 self.t_home = t
-            self._home = status.home
+            self._home = home
 
 
 class MessageBuilder:
@@ -409,6 +410,9 @@ class MessageBuilder:
         return autopilot_version_message(self.sysid)
 
     def home_position(self):
+        """HOME_POSITION, or None while home is unknown (`VehicleStatus.home_valid`)."""
+        if not self.status.home_valid:
+            return None
         r = self.record
         return home_position_message(self.status.origin, self.status.home, r.home_yaw, int(r.t_home * 1e6))
 

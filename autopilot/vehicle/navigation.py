@@ -146,12 +146,16 @@ class Navigation:
         """The raw sensors the EKF may fuse: a stale (stuck) GNSS, baro or mag is withheld (its
         valid bit cleared), as PX4's sensor voter drops a sensor whose DataValidator flags
         ERROR_FLAG_STALE_DATA, so the estimator sees no data from it (a stale gyro or
-        accelerometer: no IMU window, the EKF coasts, and EKF2 without vehicle_imu stops)."""
+        accelerometer: no IMU window, the EKF coasts, and EKF2 without vehicle_imu stops);
+        the GNSS is withheld too while EKF2_SENS_EN's bit 0 (GNSS0) is cleared (EKF2 then
+        does not intend to fuse it: its local position goes invalid after EKF2_NOAID_TOUT)."""
         raw = readings.raw
         stale = 0
         for bit in STALE_WITHHELD:
             if readings.stale(bit):
                 stale |= bit
+        if not self.params.get_int(P.EKF2_SENS_EN) & P.SENS_EN_GNSS0:
+            stale |= sig.VALID_GNSS
         if not stale:
             return raw
         self._masked[:] = raw

@@ -61,6 +61,7 @@ from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
 from autopilot.vehicle.estimate_validity import from_sensor_health
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
+from autopilot.vehicle.home_position import HomePosition
 from autopilot.vehicle.land_detector import LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
 from autopilot.vehicle.navigation import Navigation
@@ -68,7 +69,7 @@ from autopilot.vehicle.navigator import Navigator
 from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
 from quadwire.airframe import TABLE2, QuadrotorParams
-from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
+from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
 
@@ -78,6 +79,11 @@ WORLD_FIXED = ("the simulated world is fixed when the plant starts: set it with 
 """Why the SIM_* parameters refuse a PARAM_SET."""
 WORLD_PARAMS = (P.SIM_WIND_SPD, P.SIM_WIND_DIR, P.SIM_WIND_DIR_Z, P.SIM_WIND_TURB)
 """The simulated world's parameters (`quadwire.plant_config.SIM_PARAMETERS` maps them to its fields)."""
+START_PARAMS = (P.SIM_GPS_USED,)
+"""The simulated world's parameters that also act in flight (`SIM_START_PARAMETERS`: their start
+value): SIM_GPS_USED goes to the plant (`FailureInjector.gnss_satellites`)."""
+NO_SENSORS = "the plant has no raw sensors (sitl up without --no-sensors has them)"
+"""Why SIM_GPS_USED refuses a change on a plant without sensors."""
 
 
 class Vehicle:
@@ -117,6 +123,10 @@ class Vehicle:
         self.navigation = Navigation(p, self.status, g=quad.g)
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
+        self.home_position = HomePosition(p, self.status)
+        self._mirroring = False
+        p.on_change(self._sim_parameter_changed)
+        p.lock(P.SIM_GPS_USED, lambda: "" if "sensors" in self.failures.capabilities else NO_SENSORS)
         self.land_detector = LandDetector(p)
         self.navigator = Navigator(p, self.status, self.controller, self.land_detector)
         self.offboard = Offboard(p, self.status, self.navigator)
@@ -315,7 +325,10 @@ class Vehicle:
             out.extend(self.log_transfer.poll())
         if self.ftp.busy:
             out.extend(self.ftp.poll(t_sim, t_wall))  # CRCs and bursts, a budget per boundary; idle sessions
+        home_set = self.home_position.update(t_sim)   # a boot without a usable fix: home once the GNSS is usable
         self.messages.observe(t_sim)
+        if home_set:   # PX4 sends HOME_POSITION on change, with the heading now
+            out.append((None, self.messages.home_position()))
         for link, mid in self.telemetry.due(t_sim):
             out.extend((link, msg) for msg in self.messages.build_stream(mid, t_sim))
         return expand_statustexts(out, self._text_ids, pairs=True)
@@ -356,7 +369,7 @@ class Vehicle:
         """The SIM_* parameters given a value other than their default (name -> value): the
         host builds the plant's environment from them (`quadwire.plant_options.with_sim_parameters`)."""
         p = self.params
-        return {str(h): p[h] for h in WORLD_PARAMS if p[h] != h.default}
+        return {str(h): p[h] for h in WORLD_PARAMS + START_PARAMS if p[h] != h.default}
 
     def mirror_world(self, config: PlantConfig) -> None:
         """The plant's world is `config`: kept (`world`), said in the SIM_* parameters, which
@@ -367,6 +380,19 @@ class Vehicle:
         for handle in WORLD_PARAMS:
             p.set(handle, getattr(env, SIM_PARAMETERS[handle]), force=True)
             p.lock(handle, WORLD_FIXED)
+        self._mirroring = True   # the plant starts with these: nothing to send it
+        try:
+            for handle in START_PARAMS:
+                p.set(handle, getattr(config, SIM_START_PARAMETERS[handle]), force=True)
+        finally:
+            self._mirroring = False
+        if config.gnss_satellites < p[P.EKF2_REQ_NSATS]:   # no usable fix at boot: no home until there is
+            self.home_position.unknown_at_boot()
+
+    def _sim_parameter_changed(self, name: str, value: float) -> None:
+        """SIM_GPS_USED set (PARAM_SET, a file): the plant's GNSS receiver follows."""
+        if name == P.SIM_GPS_USED and not self._mirroring:
+            self.failures.gnss_satellites(int(value))
 
     # =========================================================================================
     # State, read through the parts

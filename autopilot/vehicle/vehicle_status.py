@@ -45,6 +45,9 @@ class VehicleStatus:
         ON_GROUND.
     home : tuple of 3 float
         Home in the core frame [m]; set on arming and by MAV_CMD_DO_SET_HOME.
+    home_valid : bool
+        Home is known (HOME_POSITION is sent): from boot, unless the plant's GNSS starts
+        without a usable fix; then once the GNSS is usable (`autopilot.vehicle.home_position`).
     t_last_poll : float or None
         Simulation time of the latest `Vehicle.poll` [s]; None before the first.
     outbox : list of (None, MAVLink message)
@@ -66,6 +69,7 @@ class VehicleStatus:
         self.mode = Mode.LOITER
         self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
         self.home = (0.0, 0.0, 0.0)
+        self.home_valid = True
         self.t_last_poll: float | None = None
         self.outbox: list = []
         self.sensors = SensorReadings()

@@ -34,7 +34,7 @@ def test_header_layout():
     buf = wire.encode_sample(0xDEADBEEF, 123456789012, np.zeros(10), flags=wire.SAMPLE_RETRANSMIT)
     version, kind, flags, run, k, tag = struct.unpack_from("<BBHIQQ", buf)
     assert (version, kind, flags, run, k, tag) == (wire.WIRE_VERSION, MsgType.SAMPLE, 1, 0xDEADBEEF, 123456789012, 0)
-    assert wire.WIRE_VERSION == 7
+    assert wire.WIRE_VERSION == 8
     # numba's cache of step_sync is keyed on that file only: a version bump must edit it too.
     from quadwire import step_sync
     assert step_sync.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
