@@ -449,8 +449,8 @@ EKF2_REQ_NSATS = _declare("EKF2_REQ_NSATS", 6, 4, 12, "", "Fewest GNSS satellite
 # so local position goes invalid EKF2_NOAID_TOUT after the last fix fused, as PX4's. The other
 # bits stay as they are (a change is refused: `_sens_en_other_bits`): this vehicle has one GNSS
 # and switches no other source off. Default: every source of PX4's EstimatorFusionControl (13 bits).
-SENS_EN_GNSS0 = 1
-"""EKF2_SENS_EN's bit of the (first) GNSS receiver."""
+_SENS_EN_GNSS0 = 1
+"""EKF2_SENS_EN's bit of the (first) GNSS receiver (`autopilot.vehicle.navigation.SENS_EN_GNSS0`)."""
 EKF2_SENS_EN = _declare("EKF2_SENS_EN", 8191, 0, 8191, "",
                         "Sources the EKF may fuse (bitmask): bit 0 GNSS0 (cleared: no GNSS fused, local position "
                         "invalid after EKF2_NOAID_TOUT); the other bits are kept as they are", INT32)
@@ -542,7 +542,7 @@ def outer_gains_fly(value_of: Callable[[str], float]) -> bool:
 
 def _sens_en_other_bits(value_of: Callable[[str], float]) -> str:
     """EKF2_SENS_EN: only bit 0 (GNSS0) may change; the reason to refuse another bit's change."""
-    changed = (int(value_of(EKF2_SENS_EN)) ^ int(EKF2_SENS_EN.default)) & ~SENS_EN_GNSS0
+    changed = (int(value_of(EKF2_SENS_EN)) ^ int(EKF2_SENS_EN.default)) & ~_SENS_EN_GNSS0
     if changed:
         return (f"only bit 0 (GNSS0) acts here; bits {changed:#x} would change, and this vehicle has one "
                 f"GNSS and switches no other source off (keep them as {int(EKF2_SENS_EN.default)} has them)")

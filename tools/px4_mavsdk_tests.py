@@ -17,7 +17,8 @@ autopilot clock) is stopped 30 s later and counted as failed, with the vehicle's
 script-style test (no pytest test functions, a ``--url`` option: ``test_mavlink_param_validation.py``) is run as a
 script with this interpreter, which has pymavlink.
 
-Test cases of airframes or hardware quadpilot does not simulate are listed as excluded, with
+A test case that PX4's CI starts on a vehicle of its own (a start heading, no GNSS fix at boot:
+its configs/sih-sitl.json) gets the same from `sitl up` (CASE_OPTIONS). Test cases of airframes or hardware quadpilot does not simulate are listed as excluded, with
 the reason, and not run (``--all`` runs them too). The table printed at the end has one row per
 test case: result (passed, failed, error, timeout, excluded) and the first failure's message.
 """
@@ -53,7 +54,6 @@ EXCLUDED = (
     ("test_multicopter_takeoff_local", "optical flow vehicle without GNSS (sihsim_quadx_flow)"),
     ("test_calibration", "SIH sensor calibration (simulator_sih orient over the MAVLink shell)"),
     ("test_blind_descent", "SIH thrust parameter SIH_T_MAX"),
-    ("test_home_yaw_captured", "SIH GNSS parameters (SIM_GPS_USED, EKF2_SENS_EN)"),
     ("test_sih_", "SIH simulator internals"),
     ("test_precision_land", "landing target sensor (vision target)"),
     ("test_multicopter_terrain", "SIH synthetic terrain and a rangefinder"),
@@ -61,7 +61,19 @@ EXCLUDED = (
     ("test_multicopter_gnss_failover", "two GNSS receivers (SIH)"),
 )
 
+# (substring of the test id, sitl up options): how PX4's CI starts the vehicle for that test
+# (test/mavsdk_tests/configs/sih-sitl.json, the sih_home_yaw filter: PX4_HOME_YAW 2.3562 rad and
+# PX4_SIM_GPS_USED 0 in the environment: no GNSS fix at boot, heading 135 deg).
+CASE_OPTIONS = (
+    ("test_home_yaw_captured", ("--heading-deg", "135", "--param", "SIM_GPS_USED=0")),
+)
+
 FAIL_LINE = re.compile(r"^(FAILED|ERROR) (\S+)(?: - (.*))?$")
+
+
+def case_options(test_id: str) -> list[str]:
+    """The `sitl up` options PX4's CI starts this test case's vehicle with (CASE_OPTIONS)."""
+    return [opt for key, opts in CASE_OPTIONS if key in test_id for opt in opts]
 
 
 def excluded_reason(test_id: str) -> str | None:
@@ -171,6 +183,7 @@ def run_one(test_id: str, args, folder: Path, log_dir: Path) -> tuple[str, str, 
         sitl_argv += ["--payload", str(PAYLOAD_PORT)]
     for assignment in args.param:
         sitl_argv += ["--param", assignment]
+    sitl_argv += case_options(test_id)
     env = dict(os.environ, PYTHONPATH=str(HERE), PYTHONUNBUFFERED="1")
     safe = re.sub(r"[^\w.-]+", "_", test_id)
     with open(log_dir / f"{safe}.sitl.log", "w") as sitl_log:

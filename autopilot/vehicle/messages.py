@@ -24,6 +24,7 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.batteries import Batteries, own_battery
 from autopilot.vehicle.failure_detector import canonical_euler
 from autopilot.vehicle.ground_truth import GroundTruth
+from autopilot.vehicle.sensor_readings import TIMEOUT_S
 from quadwire import signals as sig
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import (
@@ -522,14 +523,19 @@ class MessageBuilder:
 
     def _gnss_raw(self, readings, t: float):
         """GPS_RAW_INT of the plant's GNSS: its fix type (0, NO_GPS, once it is off, failed or silent
-        for `sensor_readings.TIMEOUT_S`), satellites, eph / epv [cm], position (geodetic about
-        the origin) and NED velocity at the fix's time."""
+        for `sensor_readings.TIMEOUT_S`, or with too few satellites for a fix, whose count it
+        still reports, as PX4 SIH's SIM_GPS_USED below 4), satellites, eph / epv [cm], position
+        (geodetic about the origin) and NED velocity at the fix's time."""
         r = readings.raw
         fix = readings.gnss_fix(t)
         x, y, z = _triple(r, sig.R_GNSS_POS)
         if not (fix and math.isfinite(x + y + z)):
+            t_fix = float(r[sig.R_T_GNSS])
+            talking = (t_fix == t_fix and t - t_fix <= TIMEOUT_S[sig.R_T_GNSS]
+                       and math.isfinite(float(r[sig.R_SATELLITES])))
+            sats = int(r[sig.R_SATELLITES]) if talking else 0
             return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 0,
-                                                 65535, 0, 0, 0, 0, 0, 0, 0)
+                                                 65535, sats, 0, 0, 0, 0, 0, 0)
         lat, lon, alt = self.status.origin.to_global(x, y, z)
         vn, ve, _vd = frames.enu_to_ned(*_triple(r, sig.R_GNSS_VEL))
         ground = math.hypot(vn, ve)

@@ -50,6 +50,8 @@ IMU that keeps dropping out (INTERMITTENT) is lost as one that stopped, while a 
 dropout is coasted through. PX4's sensor voter likewise keeps a sensor whose errors come densely
 failed (DataValidator ERROR_FLAG_HIGH_ERRDENSITY)."""
 IMU_BITS = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+SENS_EN_GNSS0 = 1
+"""EKF2_SENS_EN's bit 0: the EKF may fuse the (first) GNSS receiver (PX4's GNSS0)."""
 
 
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
@@ -154,7 +156,7 @@ class Navigation:
         for bit in STALE_WITHHELD:
             if readings.stale(bit):
                 stale |= bit
-        if not self.params.get_int(P.EKF2_SENS_EN) & P.SENS_EN_GNSS0:
+        if not self.params.get_int(P.EKF2_SENS_EN) & SENS_EN_GNSS0:
             stale |= sig.VALID_GNSS
         if not stale:
             return raw

@@ -59,3 +59,27 @@ def test_bad_values_are_refused_by_name(tmp_path):
             config_from_args(_args("--plant-config", text))
     with pytest.raises(argparse.ArgumentTypeError):
         cli.number(0, 50)("nan")
+
+
+def test_start_heading_and_gnss_satellites():
+    """--heading-deg (alias --yaw-deg) and --gps-used, and SIM_GPS_USED among the SIM_* parameters;
+    the default heading is East (psi = 0 exactly), and the start psi wraps into (-pi, pi]."""
+    import math
+
+    from quadwire.plant_config import HEADING_EAST_DEG, start_psi
+
+    c = config_from_args(_args())
+    assert (c.heading_deg, c.gnss_satellites) == (HEADING_EAST_DEG, 10) and start_psi(c.heading_deg) == 0.0
+    c = config_from_args(_args("--yaw-deg", "135", "--gps-used", "0"))
+    assert (c.heading_deg, c.gnss_satellites) == (135.0, 0)
+    assert start_psi(135.0) == pytest.approx(-math.pi / 4) and start_psi(0.0) == pytest.approx(math.pi / 2)
+    assert start_psi(270.0) == pytest.approx(math.pi) and start_psi(300.0) == pytest.approx(5 * math.pi / 6)
+    assert "start heading 135 deg" in c.describe() and "no fix" in c.describe()
+    assert config_from_args(_args(), sim_parameters={"SIM_GPS_USED": 3}).gnss_satellites == 3
+    assert config_from_args(_args("--gps-used", "8"), sim_parameters={"SIM_GPS_USED": 3}).gnss_satellites == 8
+    assert PlantConfig.from_json(c.to_json()) == c
+    for bad in ({"gnss_satellites": 2.5}, {"gnss_satellites": 51}, {"heading_deg": 361}):
+        with pytest.raises(PlantConfigError):
+            PlantConfig.from_dict(bad)
+    with pytest.raises(SystemExit):
+        _args("--gps-used", "-1")

@@ -289,3 +289,37 @@ def test_status_carries_the_sensors_flag():
     buf = wire.encode_status(s)
     assert buf[wire.OFF_PAYLOAD + 56] == wire.STATUS_SENSORS
     assert wire.decode_status(buf).sensors
+
+
+def test_sensor_fault_carries_the_gnss_satellites_used():
+    """Wire 8: SENSOR_FAULT's SATELLITES flag and byte set the receiver's satellites (SIM_GPS_USED);
+    the byte without the flag, the flag on another unit or with a failure, or above 50 is refused."""
+    sats = wire.SensorFaultCommand.gnss_satellites(7)
+    buf = wire.encode_sensor_fault(sats, run=5, nonce=11)
+    assert len(buf) == wire.SENSOR_FAULT_SIZE == 40
+    assert wire.HEADER_FLAGS.unpack_from(buf, wire.OFF_FLAGS)[0] == wire.FAULT_IMMEDIATE | wire.SENSOR_FAULT_SATELLITES
+    assert buf[wire.OFF_PAYLOAD:wire.OFF_PAYLOAD + 3] == bytes([4, 0, 7])
+    assert wire.decode_sensor_fault(buf) == (5, sats) and sats.satellites == 7
+    zero = wire.decode_sensor_fault(wire.encode_sensor_fault(wire.SensorFaultCommand.gnss_satellites(0)))[1]
+    assert zero.satellites == 0   # 0 satellites is a value, not "no satellites field"
+    plain = wire.encode_sensor_fault(wire.SensorFaultCommand(wire.SensorUnit.GPS, wire.SensorFailure.OFF))
+    assert wire.decode_sensor_fault(plain)[1].satellites is None
+    flags_at = wire.OFF_FLAGS
+    bad_cases = []
+    b = bytearray(plain)
+    b[wire.OFF_PAYLOAD + 2] = 7            # a count without the flag
+    bad_cases.append(b)
+    b = bytearray(buf)
+    b[wire.OFF_PAYLOAD] = int(wire.SensorUnit.BARO)   # the flag on another unit
+    bad_cases.append(b)
+    b = bytearray(buf)
+    b[wire.OFF_PAYLOAD + 1] = int(wire.SensorFailure.OFF)   # the flag with a failure
+    bad_cases.append(b)
+    b = bytearray(buf)
+    b[wire.OFF_PAYLOAD + 2] = wire.MAX_SATELLITES + 1
+    bad_cases.append(b)
+    for bad in bad_cases:
+        with pytest.raises(WireError) as e:
+            wire.decode_sensor_fault(bytes(bad))
+        assert e.value.reason == "content"
+    assert flags_at == 2

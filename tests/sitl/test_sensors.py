@@ -324,3 +324,36 @@ def test_a_slow_imu_outputs_the_mean_of_its_samples(unit, cols):
     model.inject(unit, F.OK, k0 + n), twin.inject(unit, F.OK, k0 + n)
     after, after_twin = run(model, 20, k0=k0 + n, moving=moving), run(twin, 20, k0=k0 + n, moving=moving)
     np.testing.assert_array_equal(after[-1], after_twin[-1])
+
+
+def test_gnss_satellites_used_set_the_fix_as_px4_sih():
+    """PX4 SIH's SIM_GPS_USED: a 3D fix from 4 satellites, no fix (fix type 0, eph 100 m, the
+    valid bit cleared) below; the count is reported either way; `set_satellites` acts in flight."""
+    model = SensorModel(SensorConfig(gnss_satellites=0), seed=1)
+    rows = run(model, 1000)
+    assert rows[-1, sig.R_FIX_TYPE] == 0.0 and rows[-1, sig.R_SATELLITES] == 0.0
+    assert rows[-1, sig.R_EPH] == 100.0 and not int(rows[-1, sig.R_VALID]) & sig.VALID_GNSS
+    assert "10 satellites used (3D fix)" in model.set_satellites(10)
+    rows = run(model, 300, k0=1000)
+    assert rows[-1, sig.R_FIX_TYPE] == 3.0 and rows[-1, sig.R_SATELLITES] == 10.0
+    assert rows[-1, sig.R_EPH] == SensorConfig().gnss_eph and int(rows[-1, sig.R_VALID]) & sig.VALID_GNSS
+    for n, fix in ((3, 0.0), (4, 3.0), (5, 3.0)):
+        model.set_satellites(n)
+        row = run(model, 200, k0=1300 + 200 * n)[-1]
+        assert (row[sig.R_FIX_TYPE], row[sig.R_SATELLITES]) == (fix, n)
+    with pytest.raises(ValueError):
+        model.set_satellites(51)
+    with pytest.raises(ValueError):
+        model.set_satellites(2.5)
+
+
+def test_the_vehicle_plant_starts_at_its_heading():
+    from quadwire.plant_config import vehicle_config
+    from sitl.plant import vehicle_plant
+    from sitl.sensors import vehicle_sensors
+
+    east = vehicle_plant(0)
+    assert np.array_equal(east.state, np.zeros(12))   # the default: psi = 0, bit for bit as before
+    plant = vehicle_plant(0, vehicle_config(heading_deg=135.0, gnss_satellites=0))
+    assert plant.state[sig.X_PSI] == pytest.approx(-math.pi / 4) and not plant.state[:8].any()
+    assert vehicle_sensors(plant, 0).satellites == 0 and vehicle_sensors(east, 0).satellites == 10
