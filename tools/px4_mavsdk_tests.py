@@ -18,7 +18,8 @@ script-style test (no pytest test functions, a ``--url`` option: ``test_mavlink_
 script with this interpreter, which has pymavlink.
 
 A test case that PX4's CI starts on a vehicle of its own (a start heading, no GNSS fix at boot:
-its configs/sih-sitl.json) gets the same from `sitl up` (CASE_OPTIONS). Test cases of airframes or hardware quadpilot does not simulate are listed as excluded, with
+its configs/sih-sitl.json) gets the same from `sitl up` (CASE_OPTIONS). Test cases of airframes
+or hardware quadpilot does not simulate are listed as excluded, with
 the reason, and not run (``--all`` runs them too). The table printed at the end has one row per
 test case: result (passed, failed, error, timeout, excluded) and the first failure's message.
 """
