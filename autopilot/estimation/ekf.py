@@ -634,8 +634,11 @@ def _fake_position(x, P, cfg, st, hist, t_now, work):
     window with NOAID_NOISE, so the velocity and the tilt stay observable and bounded while
     the vehicle waits for a fix (without it the filter at rest ran off at tens of m/s within
     10 s, measured). It aids nothing: horizontal position and velocity stay invalid (t_hpos,
-    t_vel are not touched), and the next GNSS fix resets them (`fuse_gnss`)."""
-    if t_now - st[ST_T_HPOS] <= cfg[C_NOAID_TOUT]:
+    t_vel are not touched), and the next GNSS fix resets them (`fuse_gnss`). A filter never
+    aided starts it EKF2_NOAID_TOUT after its alignment (PX4 at once): a vehicle whose first fix
+    comes within that time flies the filter it flew before, to the bit."""
+    noaid = cfg[C_NOAID_TOUT]
+    if t_now - st[ST_T_HPOS] <= noaid or st[ST_WINDOWS] * cfg[C_WINDOW] * cfg[C_TS] <= noaid:
         st[ST_FAKE_POS] = 0.0
         return
     if st[ST_FAKE_POS] == 0.0:   # the position when aiding stopped (or at alignment)
