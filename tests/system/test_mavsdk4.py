@@ -157,6 +157,16 @@ def test_mavsdk4_geofence_refuses_a_goto_into_it_and_rtl_lands_at_home(vehicle, 
     assert abs(alt) < 0.3 and r["after_clear"] == 0
 
 
+def test_mavsdk4_sim_gps_used_and_ekf2_sens_en(vehicle, mavsdk4):
+    """SIM_GPS_USED in flight (PX4 SIH's): 0 satellites no fix, 10 a 3D fix again; EKF2_SENS_EN's
+    bit 0 cleared and set back through the Param plugin, another bit refused."""
+    r = mavsdk4.run("gnss_satellites", _url(vehicle))
+    assert r["used"] == 10 and r["before"] == ["FIX_3D", 10]
+    assert r["lost"] == ["NO_GPS", 0] and r["unhealthy"] and r["back"] == ["FIX_3D", 10]
+    assert (r["sens_en"], r["cleared"], r["after"]) == (8191, 8190, 8191)
+    assert r["other_bit"] != "SUCCESS"
+
+
 def test_mavsdk4_gps_failure_injected_and_cleared(vehicle, mavsdk4):
     """Last on the module's vehicle: it leaves it on the ground with its GPS back."""
     r = mavsdk4.run("failure_sensor", _url(vehicle))
