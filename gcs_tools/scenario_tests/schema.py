@@ -40,7 +40,7 @@ from pydantic import (
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import MODE_BY_NAME, Mode, mode_key
 from gcs_tools.input_files import InputFileError, check_yaml, read_text
-from quadwire.plant_config import PlantConfig, PlantConfigError, vehicle_config
+from quadwire.plant_config import HEADING_EAST_DEG, PlantConfig, PlantConfigError, vehicle_config
 from quadwire.plant_options import with_sim_parameters
 
 __all__ = ["Scenario", "ScenarioFileError", "load_file", "parse_text", "FAILSAFE_KINDS", "SEVERITIES"]
@@ -98,6 +98,8 @@ class PlantSpec(_Model):
     position_noise_var: float = Field(0.0, ge=0, le=1e3, description="[m^2]")
     velocity_noise_var: float = Field(0.0, ge=0, le=1e3, description="[(m/s)^2]")
     sensors: bool = Field(True, description="the plant's raw sensors (IMU, GNSS, baro, mag: sitl.sensors)")
+    heading_deg: float = Field(90.0, ge=0, le=360, description="start heading, clockwise from North [deg] "
+                                                             "(default 90: East)")
 
 
 # ------------------------------------------------------------------------------------- mission
@@ -654,6 +656,8 @@ class Scenario(_Model):
             data["omega_max"] = pl.omega_max
         if pl.angle_noise_var is not None:
             data["angle_noise_var"] = pl.angle_noise_var
+        if pl.heading_deg != HEADING_EAST_DEG:
+            data["heading_deg"] = pl.heading_deg
         base = vehicle_config(rotor_limits=pl.rotor_limits)
         return with_sim_parameters(PlantConfig.from_dict(data, base), self.parameters())
 
