@@ -354,3 +354,15 @@ def test_every_scenarios_md_example_is_a_valid_file_and_lists_every_field():
             assert f"`{field}" in text or f"{{{field}:" in text, (model.__name__, field)
     for field in Setpoint.model_fields:
         assert field in text, field
+
+
+def test_plant_heading_and_sim_gps_used_reach_the_plant_config():
+    """``plant: {heading_deg}`` and the SIM_GPS_USED parameter set the plant's start (heading,
+    satellites used); the defaults are the vehicle's (East, 10 satellites)."""
+    sc = parse_text("name: h\nduration: 5\nplant: {heading_deg: 135}\nvehicle: {params: {SIM_GPS_USED: 0}}\n")
+    c = sc.plant_config()
+    assert (c.heading_deg, c.gnss_satellites) == (135.0, 0)
+    c = parse_text("name: h\nduration: 5\n").plant_config()
+    assert (c.heading_deg, c.gnss_satellites) == (90.0, 10)
+    with pytest.raises(ScenarioFileError):
+        parse_text("name: h\nduration: 5\nplant: {heading_deg: 400}\n")
