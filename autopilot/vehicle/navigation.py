@@ -243,6 +243,8 @@ class Navigation:
                       | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
         flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
         flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
+        # EKF2's fake position (no horizontal aiding): MAVLink's constant position mode
+        flags |= M.ESTIMATOR_CONST_POS_MODE if e.initialised and st[ekf.ST_FAKE_POS] else 0
         # ACCEL_ERROR also while the IMU is judged noisy (EKF2 reports its bad_acc_vertical so),
         # as SYS_STATUS says it (not for a touchdown's jolts: `imu_noisy_bits`)
         flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] or self.imu_noisy_bits() else 0

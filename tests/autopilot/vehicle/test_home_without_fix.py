@@ -51,6 +51,7 @@ def no_fix():
     d = Driver(params={"QP_NAV_SRC": 1}, heading_deg=HEADING, gnss_satellites=0)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 1e5)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e5)
+    d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 1e5)
     d.run(10.0)
     return d
 
@@ -71,6 +72,8 @@ def test_no_fix_at_boot_no_home_and_no_local_position(no_fix):
     # Without a fix the EKF holds its fake position (EKF2's), so it does not run off (it did at tens of m/s)
     assert max(abs(c) for c in d.vehicle.navigation.ekf.velocity) < 0.2
     assert d.vehicle.navigation.ekf.st[E.ST_FAKE_POS] == 1.0
+    flags = d.of_type("ESTIMATOR_STATUS")[-1].flags
+    assert flags & M.ESTIMATOR_CONST_POS_MODE and not flags & M.ESTIMATOR_POS_HORIZ_ABS
 
 
 def test_home_from_the_gnss_once_usable_with_the_heading_while_lpos_stays_invalid(no_fix):
