@@ -139,10 +139,11 @@ def test_sim_gps_used_at_runtime_and_ekf2_sens_en_on_the_default_vehicle():
     assert "no raw sensors" in said(refused)
 
 
-def test_a_start_heading_takes_off_and_hovers_on_the_estimate():
+@pytest.mark.parametrize("ctrl", [0, 1], ids=["lmi", "ekf_lqr"])
+def test_a_start_heading_takes_off_and_hovers_on_the_estimate(ctrl):
     """Heading 135 deg with a fix at boot: the boot home carries the heading, and the vehicle arms,
-    takes off and hovers on its EKF with that heading kept."""
-    d = Driver(params={"QP_NAV_SRC": 1}, heading_deg=HEADING)
+    takes off and hovers on its EKF with that heading kept (both inner loops)."""
+    d = Driver(params={"QP_NAV_SRC": 1, "QP_CTRL": ctrl}, heading_deg=HEADING)
     hover(d, 3.0)
     d.run(3.0)
     x, y, z = d.true_position
