@@ -60,7 +60,7 @@ SENSORS  296  step k of the plant   the raw sensors of step k, layout
 SENSOR_FAULT 40  a nonce (as FAULT)  unit (u8, SensorUnit), failure (u8, SensorFailure),
                                     satellites (u8), 5 spare bytes, t_on [s] (f64; flag
                                     IMMEDIATE: from the next step); flag SATELLITES (unit GPS,
-                                    failure OK): the GNSS receiver's satellites used become
+                                    failure OK, IMMEDIATE): the GNSS receiver's satellites used become
                                     `satellites` (PX4 SIH's SIM_GPS_USED: a 3D fix from 4, no
                                     fix below), its failure left as it is
 WAKE     24   0                     local only (never leaves a session): wakes a shell that
@@ -548,7 +548,8 @@ class SensorFaultCommand:
         From the plant's next step on.
     satellites : int or None
         Not None: this message sets the satellites the GNSS receiver uses, 0..MAX_SATELLITES
-        (unit GPS, failure OK; PX4 SIH's SIM_GPS_USED), and no failure.
+        (unit GPS, failure OK, immediate: from the plant's next step; PX4 SIH's SIM_GPS_USED),
+        and no failure.
     """
 
     unit: SensorUnit
@@ -588,9 +589,9 @@ def decode_sensor_fault(buf) -> tuple[int, SensorFaultCommand]:
         if satellites:
             raise WireError("content", f"SENSOR_FAULT with satellites {satellites} but no SATELLITES flag")
         return run, SensorFaultCommand(u, f, t_on, immediate)
-    if u != SensorUnit.GPS or f != SensorFailure.OK or satellites > MAX_SATELLITES:
+    if u != SensorUnit.GPS or f != SensorFailure.OK or satellites > MAX_SATELLITES or not immediate:
         raise WireError("content", f"SENSOR_FAULT setting {satellites} satellites on {u.name} with {f.name} "
-                                   f"(GPS, OK and at most {MAX_SATELLITES} expected)")
+                                   f"(GPS, OK, at most {MAX_SATELLITES} and IMMEDIATE expected)")
     return run, SensorFaultCommand(u, f, t_on, immediate, int(satellites))
 
 

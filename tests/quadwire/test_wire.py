@@ -318,6 +318,8 @@ def test_sensor_fault_carries_the_gnss_satellites_used():
     b = bytearray(buf)
     b[wire.OFF_PAYLOAD + 2] = wire.MAX_SATELLITES + 1
     bad_cases.append(b)
+    bad_cases.append(wire.encode_sensor_fault(wire.SensorFaultCommand(   # a later t_on: not offered
+        wire.SensorUnit.GPS, wire.SensorFailure.OK, t_on=3.0, immediate=False, satellites=4)))
     for bad in bad_cases:
         with pytest.raises(WireError) as e:
             wire.decode_sensor_fault(bytes(bad))
