@@ -13,7 +13,8 @@ same CPU:
 1. a bare two-process ping-pong: 104-byte "samples" answered by 56-byte "commands" (the
    wire sizes of SAMPLE and COMMAND; not signed: the flight's signing and checking is part of
    what the ratio measures), with the shells' own transport code (one
-   preallocated message rewritten in place, the garbage collector off) and no computation;
+   preallocated message rewritten in place, the garbage collector off) and no computation,
+   over the flight's own link (`DEFAULT_LINK`: the plant's unix socket, `sitl up`'s default);
 2. the split lockstep flight: `sitl up --lockstep` of the scenario for the same number of
    steps, timed by the plant from its first sample to its last command.
 
@@ -35,7 +36,8 @@ of the two processes (all threads) per step, and the same flight in one process
 (`gcs_tools.simulate`): what the transport costs.
 
 `--transports` (issue 23) runs the bare ping-pong only, over each of Zenoh's same-host links
-in turns, round by round: today's `tcp/127.0.0.1` link, a `unixsock-stream` socket, and the
+in turns, round by round: the `tcp/127.0.0.1` link (`sitl up`'s before issue 23), the
+`unixsock-stream` socket (`sitl up`'s now: the shells' default endpoints), and the
 TCP link carrying the messages in shared memory (`zenoh.shm`: each put a buffer of a
 `ShmProvider`, only its descriptor on the link; Zenoh's implicit shared memory starts at
 3 kB, so our 56-104 byte messages never use it unasked). It prints each link's
@@ -68,15 +70,20 @@ BLOCK = 100
 # --------------------------------------------------------------------------- ping-pong roles
 LINKS = ("tcp", "unixsock-stream", "shm")
 """Zenoh's same-host links measured by --transports (shm: TCP carrying shared-memory buffers)."""
+DEFAULT_LINK = "unixsock-stream"
+"""The link of `sitl up` on one host (`transport.plant_endpoints`): the lockstep rounds' ping-pong
+runs over it, as the flight does."""
 
 
 def link_endpoints(link: str, port: int, plant: bool) -> transport.Endpoints:
-    """The plant's (listening) or the controller's (connecting) endpoints over `link`."""
+    """The plant's (listening) or the controller's (connecting) endpoints over `link`: the
+    shells' defaults for the unix socket, explicit TCP endpoints (as before issue 23) for TCP
+    and shared memory."""
     if link == "unixsock-stream":
-        path = os.path.join(tempfile.gettempdir(), f"qp-bench-{port}.sock")
-        return transport.Endpoints(listen=(f"unixsock-stream/{path}",)) if plant else \
-            transport.Endpoints(connect=(f"unixsock-stream/{path}",))
-    return transport.plant_endpoints(port) if plant else transport.fc_endpoints(port)
+        return transport.plant_endpoints(port) if plant else transport.fc_endpoints(port)
+    host = transport.DEFAULT_HOST
+    return transport.Endpoints(listen=(f"tcp/{host}:{port}",)) if plant else \
+        transport.Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(f"tcp/{host}:{port}",))
 
 
 def shm_put(put):
@@ -95,13 +102,15 @@ def shm_put(put):
 
 
 def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | None = None,
-         link: str = "tcp") -> None:
+         link: str = DEFAULT_LINK) -> None:
     """The plant's side: 104-byte sample out, wait for the 56-byte answer, n times."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
     transport.use_one_zenoh_thread()  # as the shells do
     keys = wire.Keys(vehicle)
-    with transport.open_session(transport.make_config(link_endpoints(link, port, True))) as session:
+    endpoints = link_endpoints(link, port, True)
+    transport.prepare_listen(endpoints)
+    with transport.open_session(transport.make_config(endpoints)) as session:
         pub = transport.control_publisher(session, keys.sample)
         inbox = transport.Inbox(session, keys.command)
         inbox.start_ticker(0.05)
@@ -148,7 +157,7 @@ def ping(port: int, n: int, cpu: int | None, vehicle: str, marks_path: str | Non
         print(f"pingpong {n} {dt:.6f} {cpu:.6f} {t0:.6f}", flush=True)
 
 
-def pong(port: int, cpu: int | None, vehicle: str, link: str = "tcp") -> None:
+def pong(port: int, cpu: int | None, vehicle: str, link: str = DEFAULT_LINK) -> None:
     """The controller's side: answer each sample with a 56-byte command."""
     if cpu is not None:
         transport.pin_to_cpu(cpu)
@@ -184,7 +193,7 @@ def pong(port: int, cpu: int | None, vehicle: str, link: str = "tcp") -> None:
 
 
 def pingpong_argv(role: str, port: int, n: int, cpu: int | None, marks: str | None = None,
-                  link: str = "tcp") -> list[str]:
+                  link: str = DEFAULT_LINK) -> list[str]:
     argv = [sys.executable, HERE, "--role", role, "--port", str(port), "--vehicle", f"pp{port}", "--link", link]
     argv += ["--n", str(n)] + (["--marks", marks] if marks else []) if role == "ping" else []
     return argv + (["--cpu", str(cpu)] if cpu is not None else [])
@@ -215,7 +224,7 @@ def pingpong_result(ping_out: str, pong_out: str, marks: str, ran=None):
             blocks)
 
 
-def run_pingpong(n: int, cpu: int | None, link: str = "tcp"):
+def run_pingpong(n: int, cpu: int | None, link: str = DEFAULT_LINK):
     """`pingpong_result` of a fresh pair, run alone (over `link`, one of `LINKS`)."""
     port = free_port_pair()
     with tempfile.TemporaryDirectory() as tmp:
@@ -436,7 +445,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--marks", help=argparse.SUPPRESS)
     ap.add_argument("--vehicle", default="pp", help=argparse.SUPPRESS)
-    ap.add_argument("--link", default="tcp", choices=LINKS, help=argparse.SUPPRESS)
+    ap.add_argument("--link", default=DEFAULT_LINK, choices=LINKS, help=argparse.SUPPRESS)
     ap.add_argument("--transports", action="store_true",
                     help="only the ping-pong, over each of Zenoh's same-host links in turns (tcp, unixsock, shm)")
     args = ap.parse_args()

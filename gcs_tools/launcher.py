@@ -287,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--vehicle", default="quad0", type=cli.vehicle_name,
                    help="vehicle name: keys under quadpilot/<vehicle>/")
     g.add_argument("--port", type=cli.integer(1, 65534), default=transport.DEFAULT_PORT,
-                   help=f"loopback base port: plant on it, autopilot on port+1 (default {transport.DEFAULT_PORT})")
+                   help="base port: the plant on a unix socket named after it (the autopilot's link) and on TCP "
+                        f"loopback port, the autopilot on TCP port+1 (observers) (default {transport.DEFAULT_PORT})")
     g.add_argument("--secure", action="store_true",
                    help="Zenoh with user/password logins and TLS (quadwire/zenoh/secure.json5): fresh passwords, "
                         "CA and certificate in a private temporary directory, one login per process and one "
@@ -471,6 +472,9 @@ def up(args, out=None) -> int:
         os.close(key_fd)
         if secure_dir is not None:
             shutil.rmtree(secure_dir, ignore_errors=True)
+        if not args.zenoh_config and secure_dir is None:
+            # a plant that exits closes its socket; one that was killed leaves it behind
+            transport.remove_stale_socket(transport.plant_socket(args.port))
 
 
 def _up(args, out, plant_argv, fc_argv, cpu) -> int:
@@ -481,8 +485,9 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
     what = f"scenario {args.scenario}" if args.scenario is not None else \
         f"vehicle mode (MAVLink: gcs {args.gcs or 'off'}, api {args.api or 'off'}" + \
         (f", tcp {args.bind}:{args.tcp}" if args.tcp is not None else "") + ")"
+    link = "" if args.zenoh_config or getattr(args, "secure", False) else f" (link {transport.plant_socket_locator(args.port)})"
     out(f"[sitl] {clock}; {what}, controller {args.controller or 'default'}; vehicle {args.vehicle}, "
-        f"port {args.port}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
+        f"port {args.port}{link}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
     children = []
     try:
         # Spawn both before any thread starts (preexec_fn and threads do not mix).
@@ -562,6 +567,9 @@ def _ports_in_use(args) -> str | None:
             except OSError as e:
                 return (f"--port {args.port}: {transport.DEFAULT_HOST}:{p} is in use ({e.strerror}); another "
                         "sitl up on this port? choose another --port")
+    path = transport.plant_socket(args.port)
+    if transport.socket_in_use(path):
+        return f"--port {args.port}: the plant socket {path} is in use; another sitl up on this port? choose another --port"
     return None
 
 

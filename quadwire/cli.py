@@ -107,15 +107,26 @@ def host_port(text: str) -> str:
 
 
 _LOCATOR = re.compile(r"(tcp|udp|tls|quic|unixsock-stream|ws)/[^\s]+")
+SOCKET_PATH_MAX = 107
+"""Bytes of a unix socket's path (Linux: sun_path holds 108 with the terminating NUL)."""
 
 
 def locator(text: str) -> str:
-    """A Zenoh locator, e.g. tcp/127.0.0.1:7450 or tls/host:7450: for the IP protocols a
-    HOST:PORT whose port is in [1, 65535] and whose host, if dotted digits, is an IPv4 address
-    (tcp/999.0.0.1:1 is refused here, not by Zenoh with a traceback)."""
+    """A Zenoh locator, e.g. tcp/127.0.0.1:7450, tls/host:7450 or unixsock-stream/PATH: for
+    the IP protocols a HOST:PORT whose port is in [1, 65535] and whose host, if dotted digits,
+    is an IPv4 address (tcp/999.0.0.1:1 is refused here, not by Zenoh with a traceback); for a
+    unix socket a path of at most SOCKET_PATH_MAX bytes."""
     m = _LOCATOR.fullmatch(text)
     if not m:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh locator (PROTO/ADDRESS, e.g. tcp/127.0.0.1:7450)")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a Zenoh locator (PROTO/ADDRESS with PROTO one of tcp, "
+                                         "udp, tls, quic, ws, unixsock-stream; e.g. tcp/127.0.0.1:7450)")
+    if m.group(1) == "unixsock-stream":
+        path = text.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0]
+        n = len(path.encode())
+        if not path or n > SOCKET_PATH_MAX or path.endswith("/"):
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a unix socket locator: unixsock-stream/PATH with a file path of at most "
+                f"{SOCKET_PATH_MAX} bytes" + (f" (this one has {n})" if n > SOCKET_PATH_MAX else ""))
     if m.group(1) in ("tcp", "udp", "tls", "quic", "ws"):
         address = text.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0]
         try:

@@ -4,13 +4,16 @@ Only the shells (`sitl.plant_process`, `autopilot.shells.fc_process`, the bench 
 observers) import this module; the core never sees zenoh.
 
 Configuration (`make_config`): peer mode, multicast scouting off, explicit listen/connect
-endpoints, loopback by default, so two processes find each other with nothing else
+endpoints, on this host by default, so two processes find each other with nothing else
 installed and tests on different ports cannot hear each other. By default the plant listens
-on tcp/127.0.0.1:<port> and the controller on <port>+1 and connects to the plant; an
-observer (logger, test) connects to both. `--listen/--connect` put the two processes on
-different machines; `--zenoh-config FILE` uses a user's own Zenoh configuration (e.g. to go
-through a router they run): the file is authoritative and only endpoints given explicitly are
-added to it.
+on a unix socket named after <port> (`plant_socket`: `unixsock-stream`, in a private 0700
+directory of this user) and on tcp/127.0.0.1:<port>, the controller listens on
+tcp/127.0.0.1:<port>+1 and connects to the plant's socket: the link of the lockstep round trip
+is the unix socket (issue 23: 0.86-0.87 of TCP's round trip, `bench/lockstep.py --transports`);
+an observer (logger, test) connects to both TCP ports. `--listen/--connect` put the two
+processes on different machines (`tcp/...`, exactly as before); `--zenoh-config FILE` uses a
+user's own Zenoh configuration (e.g. to go through a router they run): the file is
+authoritative and only endpoints given explicitly are added to it.
 
 Nothing the 1 kHz loops touch blocks them (issue 24): every Zenoh input is a bounded
 ring that drops the oldest on overflow, every output drops rather than waits.
@@ -120,16 +123,140 @@ class Endpoints:
 
 
 def plant_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
-    return Endpoints(listen=(f"tcp/{host}:{port}",))
+    """The plant's default: its unix socket (the autopilot's link) and TCP `port` (observers)."""
+    return Endpoints(listen=(plant_socket_locator(port), f"tcp/{host}:{port}"))
 
 
 def fc_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
-    return Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(f"tcp/{host}:{port}",))
+    """The autopilot's default: TCP `port`+1 (observers), connected to the plant's unix socket."""
+    return Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(plant_socket_locator(port),))
 
 
 def observer_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
     """An observer (logger, test) connects to both processes and listens on nothing."""
     return Endpoints(connect=(f"tcp/{host}:{port}", f"tcp/{host}:{port + 1}"))
+
+
+# --------------------------------------------------------------------------- the plant's socket
+
+UNIXSOCK = "unixsock-stream"
+"""Zenoh's unix-socket link (in eclipse-zenoh's default build, Linux and macOS)."""
+SOCKET_DIR_NAME = "quadpilot"
+
+
+def _socket_dirs() -> list[str]:
+    """Where this user's plant sockets may live, best first: $XDG_RUNTIME_DIR/quadpilot (the
+    per-user runtime directory, emptied at logout), else quadpilot-<uid> in the temporary
+    directory, else in /tmp (when $TMPDIR is too long for a socket path)."""
+    dirs = []
+    runtime = os.environ.get("XDG_RUNTIME_DIR", "")
+    if os.path.isabs(runtime) and os.path.isdir(runtime):
+        dirs.append(os.path.join(runtime, SOCKET_DIR_NAME))
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    import tempfile
+
+    dirs += [os.path.join(tempfile.gettempdir(), f"{SOCKET_DIR_NAME}-{uid}"), f"/tmp/{SOCKET_DIR_NAME}-{uid}"]
+    return dirs
+
+
+def plant_socket(port: int = DEFAULT_PORT) -> str:
+    """The path of the plant's default unix socket for base port `port` (one per instance: two
+    `sitl up` on one host have different ports): ``<socket dir>/plant-<port>.sock``, in the
+    first of `_socket_dirs` whose path fits a unix socket address (`cli.SOCKET_PATH_MAX`).
+    Only the path: `private_socket_dir` makes the directory."""
+    name = f"plant-{int(port)}.sock"
+    for d in _socket_dirs():
+        path = os.path.join(d, name)
+        if len(path.encode()) <= cli.SOCKET_PATH_MAX:
+            return path
+    return path  # /tmp/quadpilot-<uid>/plant-<port>.sock always fits
+
+
+def plant_socket_locator(port: int = DEFAULT_PORT) -> str:
+    return f"{UNIXSOCK}/{plant_socket(port)}"
+
+
+def private_socket_dir(directory: str) -> str:
+    """Make `directory` (one level) mode 0700, or check it is: a real directory (not a link),
+    this user's, closed to others (made so if it is ours and was not). Anyone who can reach
+    a socket can join the bus as a peer, as anyone on this host can on a loopback TCP port;
+    in a private directory only this user can.
+
+    Raises
+    ------
+    SessionError
+        It cannot be made, or it is not ours (one line for the user)."""
+    try:
+        os.mkdir(directory, 0o700)
+    except FileExistsError:
+        pass
+    except OSError as e:
+        raise SessionError(f"cannot make the socket directory {directory}: {e.strerror}") from None
+    st = os.lstat(directory)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+        raise SessionError(f"{directory} is not a directory of this user; remove it or use --listen/--connect")
+    if st.st_mode & 0o077:
+        os.chmod(directory, 0o700)
+    return directory
+
+
+def prepare_listen(endpoints: Endpoints) -> None:
+    """Before a session listens: the private directory of each default plant socket among
+    `endpoints.listen` (a socket path of the user's own is theirs to provide). A stale socket
+    of a killed run is no obstacle: Zenoh's listener takes the socket over when the lock file
+    beside it (``<path>.lock``, held by a live listener) is free, and removes both on close."""
+    default_dirs = set(_socket_dirs())
+    for loc in endpoints.listen:
+        if loc.startswith(UNIXSOCK + "/"):
+            directory = os.path.dirname(loc[len(UNIXSOCK) + 1:].split("?", 1)[0].split("#", 1)[0])
+            if directory in default_dirs:
+                private_socket_dir(directory)
+
+
+def _socket_lock(path: str):
+    """The lock file of a Zenoh unix-socket listener on `path`, open, or None if there is none."""
+    try:
+        return os.open(path + ".lock", os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+
+
+def socket_in_use(path: str) -> bool:
+    """Whether a live Zenoh listener holds the unix socket `path` (its lock file is locked)."""
+    import fcntl
+
+    fd = _socket_lock(path)
+    if fd is None:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # releases the lock if this took it
+
+
+def remove_stale_socket(path: str) -> bool:
+    """Remove the socket `path` and its lock file if no live listener holds them (a plant
+    that was killed leaves both); returns whether anything was removed."""
+    import fcntl
+
+    fd = _socket_lock(path)
+    if fd is None:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return False  # a live listener
+    try:
+        for p in (path, path + ".lock"):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(p)
+    finally:
+        os.close(fd)
+    return True
 
 
 def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = None) -> zenoh.Config:
@@ -540,13 +667,14 @@ def add_zenoh_arguments(parser, default_port: int = DEFAULT_PORT) -> None:
     g.add_argument("--vehicle", default="quad0", type=cli.vehicle_name,
                    help="vehicle name: keys live under quadpilot/<vehicle>/ (default quad0)")
     g.add_argument("--port", type=cli.integer(1, 65534), default=default_port,
-                   help=f"loopback base port: plant listens on it, the autopilot on port+1 (default {default_port})")
+                   help="base port: the plant listens on a unix socket named after it and on TCP loopback "
+                        f"port, the autopilot on TCP port+1 and connects to the socket (default {default_port})")
     g.add_argument("--listen", action="append", default=None, metavar="LOCATOR", type=cli.locator,
-                   help="listen on this Zenoh locator instead of the loopback default (repeatable), "
+                   help="listen on this Zenoh locator instead of the same-host default (repeatable), "
                         "e.g. tcp/0.0.0.0:7450")
     g.add_argument("--connect", action="append", default=None, metavar="LOCATOR", type=cli.locator,
-                   help="connect to this Zenoh locator instead of the loopback default (repeatable), "
-                        "e.g. tcp/10.0.0.2:7450")
+                   help="connect to this Zenoh locator instead of the same-host default (repeatable), "
+                        "e.g. tcp/10.0.0.2:7450 (the plant's --listen)")
     g.add_argument("--zenoh-config", default=None, metavar="FILE", type=zenoh_config_file,
                    help="a Zenoh JSON5 config file of your own (e.g. to use your router); it decides mode, "
                         "scouting and transport, --listen/--connect are added to it")

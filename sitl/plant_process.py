@@ -577,6 +577,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     conf = transport.make_config(endpoints, args.zenoh_config)
     transport.raise_on_interrupt()
     try:
+        transport.prepare_listen(endpoints)
         with transport.shell_session(conf, "plant") as session:
             shell = PlantShell(session, keys, plant, cfg, log_path=args.log, key=bus_key, sensors=sensors)
             transport.say_line(f"plant: {what}, seed {args.seed}, vehicle {args.vehicle}, "

@@ -55,6 +55,9 @@ FC_BAD = [
     ("--param", "X=nan", "is not NAME=VALUE"),
     ("--listen", "nonsense", "is not a Zenoh locator"),
     ("--listen", "tcp/999.0.0.1:1", "is not a Zenoh locator"),
+    ("--listen", "shm/plant", "PROTO one of tcp, udp, tls, quic, ws, unixsock-stream"),
+    ("--listen", "unixsock-stream//tmp/" + "p" * 103, "a file path of at most 107 bytes (this one has 108)"),
+    ("--listen", "unixsock-stream//tmp/qp/", "is not a unix socket locator"),
     ("--bind", "8.8.8.8", "is not an address of this machine"),
 ]
 
@@ -114,6 +117,8 @@ def _run(*argv, timeout=60):
     (["-m", "gcs_tools.launcher", "up", "--params", "/nonexistent/p"], "argument --params"),
     (["-m", "sitl.plant_process", "--speed", "inf"], "argument --speed: inf is not in (0, 1000]"),
     (["-m", "sitl.plant_process", "--listen", "tcp/999.0.0.1:1"], "argument --listen: 'tcp/999.0.0.1:1' is not"),
+    (["-m", "autopilot.shells.fc_process", "--connect", "unixsock-stream/" + "s" * 108],
+     "argument --connect: 'unixsock-stream/sss"),
     (["-m", "gcs_tools.launcher", "up", "--bind", "8.8.8.8"], "argument --bind: '8.8.8.8' is not an address"),
     (["-m", "autopilot.shells.fc_process", "--poll-ms", "nan"], "argument --poll-ms: nan is not in [1, 1000] ms"),
     (["-m", "gcs_tools.standalone", "--gcs", "nonsense"], "argument --gcs: 'nonsense' is not HOST:PORT"),

@@ -1,0 +1,106 @@
+"""The plant's default unix socket (issue 23): where it lives, who may reach it, what a killed
+run leaves. Real Zenoh sessions and real sockets."""
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import tempfile
+
+import pytest
+
+from quadwire import cli, transport
+
+
+@pytest.fixture
+def runtime_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    return tmp_path
+
+
+def test_the_default_link_is_the_plants_socket_one_per_port(runtime_dir):
+    a, b = transport.plant_socket(7450), transport.plant_socket(7452)
+    assert a == str(runtime_dir / "quadpilot" / "plant-7450.sock") and b != a
+    assert transport.plant_endpoints(7450) == transport.Endpoints(
+        listen=(f"unixsock-stream/{a}", "tcp/127.0.0.1:7450"))
+    assert transport.fc_endpoints(7450) == transport.Endpoints(
+        listen=("tcp/127.0.0.1:7451",), connect=(f"unixsock-stream/{a}",))
+    assert transport.observer_endpoints(7450).connect == ("tcp/127.0.0.1:7450", "tcp/127.0.0.1:7451")
+
+
+def test_without_a_runtime_dir_or_with_a_long_tmpdir_the_path_still_fits(monkeypatch, tmp_path):
+    monkeypatch.delenv("XDG_RUNTIME_DIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert transport.plant_socket(7450) == str(tmp_path / f"quadpilot-{os.getuid()}" / "plant-7450.sock")
+    long_dir = tmp_path / ("d" * 100)
+    monkeypatch.setattr(tempfile, "tempdir", str(long_dir))
+    path = transport.plant_socket(65534)
+    assert path == f"/tmp/quadpilot-{os.getuid()}/plant-65534.sock"
+    assert len(path.encode()) <= cli.SOCKET_PATH_MAX
+
+
+def test_the_socket_directory_is_made_private(runtime_dir):
+    d = runtime_dir / "quadpilot"
+    transport.prepare_listen(transport.plant_endpoints(7450))
+    assert d.is_dir() and d.stat().st_mode & 0o777 == 0o700
+    d.chmod(0o755)  # ours but open: closed again
+    transport.prepare_listen(transport.plant_endpoints(7450))
+    assert d.stat().st_mode & 0o777 == 0o700
+
+
+def test_a_linked_socket_directory_is_refused(runtime_dir):
+    (runtime_dir / "other").mkdir()
+    os.symlink(runtime_dir / "other", runtime_dir / "quadpilot")
+    with pytest.raises(transport.SessionError, match="is not a directory of this user"):
+        transport.prepare_listen(transport.plant_endpoints(7450))
+
+
+def test_a_users_own_socket_path_is_left_to_them(runtime_dir):
+    transport.prepare_listen(transport.Endpoints(listen=(f"unixsock-stream/{runtime_dir}/mine/p.sock",)))
+    assert not (runtime_dir / "mine").exists()
+
+
+def test_a_live_listener_holds_its_socket_and_a_closed_one_leaves_nothing(runtime_dir):
+    port = transport.free_port_pair()
+    path = transport.plant_socket(port)
+    endpoints = transport.Endpoints(listen=(transport.plant_socket_locator(port),))
+    transport.prepare_listen(endpoints)
+    with transport.open_session(transport.make_config(endpoints)):
+        assert transport.socket_in_use(path)
+        assert not transport.remove_stale_socket(path)  # a live one is not touched
+        with pytest.raises(transport.SessionError, match="Unable to acquire lock"):
+            transport.open_session(transport.make_config(endpoints))  # a second plant on this port
+        assert os.path.exists(path)
+    assert not os.path.exists(path) and not os.path.exists(path + ".lock")
+    assert not transport.socket_in_use(path) and not transport.remove_stale_socket(path)
+
+
+def test_a_stale_socket_is_taken_over_or_removed(runtime_dir):
+    """What a SIGKILLed listener leaves: the socket file and an unlocked lock file."""
+    port = transport.free_port_pair()
+    path = transport.plant_socket(port)
+    endpoints = transport.Endpoints(listen=(transport.plant_socket_locator(port),))
+
+    def leave_stale():
+        transport.prepare_listen(endpoints)
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.bind(path)  # closed without unlink: the file stays, nobody listens
+        open(path + ".lock", "w").close()
+
+    leave_stale()
+    assert not transport.socket_in_use(path)
+    with transport.open_session(transport.make_config(endpoints)):
+        assert transport.socket_in_use(path)
+    leave_stale()
+    assert transport.remove_stale_socket(path)
+    assert not os.path.exists(path) and not os.path.exists(path + ".lock")
+
+
+@pytest.mark.parametrize("n, ok", [(107, True), (108, False)])
+def test_a_socket_locator_holds_at_most_107_bytes_of_path(n, ok):
+    text = "unixsock-stream/" + "/tmp/" + "x" * (n - 5)
+    if ok:
+        assert cli.locator(text) == text
+    else:
+        with pytest.raises(argparse.ArgumentTypeError, match=f"at most 107 bytes \\(this one has {n}\\)"):
+            cli.locator(text)
