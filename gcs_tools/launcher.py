@@ -485,7 +485,8 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
     what = f"scenario {args.scenario}" if args.scenario is not None else \
         f"vehicle mode (MAVLink: gcs {args.gcs or 'off'}, api {args.api or 'off'}" + \
         (f", tcp {args.bind}:{args.tcp}" if args.tcp is not None else "") + ")"
-    link = "" if args.zenoh_config or getattr(args, "secure", False) else f" (link {transport.plant_socket_locator(args.port)})"
+    link = "" if args.zenoh_config or getattr(args, "secure", False) else \
+        f" (link {transport.plant_socket_locator(args.port)})"
     out(f"[sitl] {clock}; {what}, controller {args.controller or 'default'}; vehicle {args.vehicle}, "
         f"port {args.port}{link}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
     children = []
@@ -569,7 +570,8 @@ def _ports_in_use(args) -> str | None:
                         "sitl up on this port? choose another --port")
     path = transport.plant_socket(args.port)
     if transport.socket_in_use(path):
-        return f"--port {args.port}: the plant socket {path} is in use; another sitl up on this port? choose another --port"
+        return (f"--port {args.port}: the plant socket {path} is in use; another sitl up on this port? "
+                "choose another --port")
     return None
 
 
