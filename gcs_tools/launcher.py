@@ -555,8 +555,9 @@ def _tell_ground_stations(args, out):
 
 
 def _ports_in_use(args) -> str | None:
-    """Why the loopback ports of `--port` cannot be listened on (another `sitl up` holds them),
-    or None: checked before anything starts, so a second run on the same port is one line."""
+    """Why the loopback ports of `--port` or the plant's socket named after it cannot be
+    listened on (another `sitl up` holds them), or None: checked before anything starts, so a
+    second run on the same port is one line. A socket a killed plant left is not in use."""
     if args.zenoh_config:
         return None  # the user's config decides the endpoints
     import socket

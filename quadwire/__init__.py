@@ -4,8 +4,9 @@
   every key expression.
 - `quadwire.signals`: the layouts of the sensor sample, the actuator command and the plant
   state that cross between the two every 1 ms step.
-- `quadwire.transport`: the one Zenoh configuration (peer mode, loopback, explicit endpoints,
-  scouting off) and the process plumbing both shells use.
+- `quadwire.transport`: the one Zenoh configuration (peer mode, explicit endpoints on this
+  host: the plant's unix socket and TCP loopback, scouting off) and the process plumbing both
+  shells use.
 - `quadwire.airframe`, `quadwire.mixing`, `quadwire.faults`: the vehicle description both
   sides are built from: Table 2's parameter type and values, the rotor mixing (3)-(4), and
   the actuator-fault type a FAULT message carries. Each side takes its parameters as an

@@ -88,7 +88,8 @@ import zenoh
 from quadwire import cli, wire
 
 DEFAULT_PORT = 7450
-"""Plant listens here, the controller on DEFAULT_PORT + 1 (loopback)."""
+"""Plant listens on its socket named after this port and on it (TCP loopback, observers), the controller on
+DEFAULT_PORT + 1 (TCP loopback)."""
 DEFAULT_HOST = "127.0.0.1"
 INBOX_CAPACITY = 128
 """Ring depth of an inbox's hot key: a few more than the one or two messages in flight
