@@ -9,7 +9,8 @@ installed and tests on different ports cannot hear each other. By default the pl
 on a unix socket named after <port> (`plant_socket`: `unixsock-stream`, in a private 0700
 directory of this user) and on tcp/127.0.0.1:<port>, the controller listens on
 tcp/127.0.0.1:<port>+1 and connects to the plant's socket: the link of the lockstep round trip
-is the unix socket (issue 23: 0.86-0.87 of TCP's round trip, `bench/lockstep.py --transports`);
+is the unix socket (issue 23: 0.86-0.90 of TCP's bare round trip, `bench/lockstep.py
+--transports`; 0.92 of the split flight's step time, `bench/ab_split.py`, sitl/README.md);
 an observer (logger, test) connects to both TCP ports. `--listen/--connect` put the two
 processes on different machines (`tcp/...`, exactly as before); `--zenoh-config FILE` uses a
 user's own Zenoh configuration (e.g. to go through a router they run): the file is
@@ -79,6 +80,7 @@ import socket
 import stat
 import struct
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -88,8 +90,8 @@ import zenoh
 from quadwire import cli, wire
 
 DEFAULT_PORT = 7450
-"""Plant listens on its socket named after this port and on it (TCP loopback, observers), the controller on
-DEFAULT_PORT + 1 (TCP loopback)."""
+"""Base port: the plant listens on TCP loopback here and on the unix socket named after it
+(`plant_socket`), the controller on DEFAULT_PORT + 1 (TCP loopback)."""
 DEFAULT_HOST = "127.0.0.1"
 INBOX_CAPACITY = 128
 """Ring depth of an inbox's hot key: a few more than the one or two messages in flight
@@ -154,8 +156,6 @@ def _socket_dirs() -> list[str]:
     if os.path.isabs(runtime) and os.path.isdir(runtime):
         dirs.append(os.path.join(runtime, SOCKET_DIR_NAME))
     uid = os.getuid() if hasattr(os, "getuid") else 0
-    import tempfile
-
     dirs += [os.path.join(tempfile.gettempdir(), f"{SOCKET_DIR_NAME}-{uid}"), f"/tmp/{SOCKET_DIR_NAME}-{uid}"]
     return dirs
 
