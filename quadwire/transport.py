@@ -10,7 +10,7 @@ on a unix socket named after <port> (`plant_socket`: `unixsock-stream`, in a pri
 directory of this user) and on tcp/127.0.0.1:<port>, the controller listens on
 tcp/127.0.0.1:<port>+1 and connects to the plant's socket: the link of the lockstep round trip
 is the unix socket (issue 23: 0.86-0.90 of TCP's bare round trip, `bench/lockstep.py
---transports`; 0.92 of the split flight's step time, `bench/ab_split.py`, sitl/README.md);
+--transports`; 0.92-0.94 of the split flight's step time, `bench/ab_split.py`, sitl/README.md);
 an observer (logger, test) connects to both TCP ports. `--listen/--connect` put the two
 processes on different machines (`tcp/...`, exactly as before); `--zenoh-config FILE` uses a
 user's own Zenoh configuration (e.g. to go through a router they run): the file is
