@@ -486,7 +486,7 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
         f"vehicle mode (MAVLink: gcs {args.gcs or 'off'}, api {args.api or 'off'}" + \
         (f", tcp {args.bind}:{args.tcp}" if args.tcp is not None else "") + ")"
     link = "" if args.zenoh_config or getattr(args, "secure", False) else \
-        f" (link {transport.plant_socket_locator(args.port)})"
+        f" (link {transport.fc_endpoints(args.port).connect[0]})"
     out(f"[sitl] {clock}; {what}, controller {args.controller or 'default'}; vehicle {args.vehicle}, "
         f"port {args.port}{link}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
     children = []

@@ -125,14 +125,21 @@ class Endpoints:
     connect: tuple = ()
 
 
+UNIX_SOCKETS = hasattr(socket, "AF_UNIX")
+"""Whether this host has unix sockets (Zenoh builds its `unixsock-stream` link on unix systems
+only); without them the defaults are TCP loopback, as before issue 23."""
+
+
 def plant_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
     """The plant's default: its unix socket (the autopilot's link) and TCP `port` (observers)."""
-    return Endpoints(listen=(plant_socket_locator(port), f"tcp/{host}:{port}"))
+    tcp = f"tcp/{host}:{port}"
+    return Endpoints(listen=(plant_socket_locator(port), tcp) if UNIX_SOCKETS else (tcp,))
 
 
 def fc_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:
     """The autopilot's default: TCP `port`+1 (observers), connected to the plant's unix socket."""
-    return Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(plant_socket_locator(port),))
+    plant = plant_socket_locator(port) if UNIX_SOCKETS else f"tcp/{host}:{port}"
+    return Endpoints(listen=(f"tcp/{host}:{port + 1}",), connect=(plant,))
 
 
 def observer_endpoints(port: int = DEFAULT_PORT, host: str = DEFAULT_HOST) -> Endpoints:

@@ -104,3 +104,10 @@ def test_a_socket_locator_holds_at_most_107_bytes_of_path(n, ok):
     else:
         with pytest.raises(argparse.ArgumentTypeError, match=f"at most 107 bytes \\(this one has {n}\\)"):
             cli.locator(text)
+
+
+def test_without_unix_sockets_the_defaults_are_tcp_loopback_as_before(monkeypatch):
+    monkeypatch.setattr(transport, "UNIX_SOCKETS", False)
+    assert transport.plant_endpoints(7450) == transport.Endpoints(listen=("tcp/127.0.0.1:7450",))
+    assert transport.fc_endpoints(7450) == transport.Endpoints(listen=("tcp/127.0.0.1:7451",),
+                                                               connect=("tcp/127.0.0.1:7450",))
