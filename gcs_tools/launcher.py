@@ -569,6 +569,7 @@ def _ports_in_use(args) -> str | None:
             except OSError as e:
                 return (f"--port {args.port}: {transport.DEFAULT_HOST}:{p} is in use ({e.strerror}); another "
                         "sitl up on this port? choose another --port")
+    transport.remove_stale_sockets(args.port)
     path = transport.plant_socket(args.port)
     if transport.socket_in_use(path):
         return (f"--port {args.port}: the plant socket {path} is in use; another sitl up on this port? "

@@ -267,6 +267,35 @@ def remove_stale_socket(path: str) -> bool:
     return True
 
 
+STALE_SOCKET_AGE = 60.0
+"""Wall seconds a free lock file must be old before `remove_stale_sockets` removes it: a plant
+that is starting makes its lock file and locks it a moment later; never in that moment."""
+
+
+def remove_stale_sockets(port: int = DEFAULT_PORT) -> int:
+    """Remove the plant sockets that killed runs left in this user's socket directory (the
+    one of `plant_socket(port)`): each whose lock file is free and older than STALE_SOCKET_AGE.
+    `sitl up` calls it at start, so SIGKILLed launchers (no cleanup of their own) do not pile
+    up files. Returns how many."""
+    directory = os.path.dirname(plant_socket(port))
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return 0
+    now, n = time.time(), 0
+    for name in names:
+        lock = os.path.join(directory, name)
+        if not (name.startswith("plant-") and name.endswith(".sock.lock")):
+            continue
+        try:
+            if now - os.lstat(lock).st_mtime < STALE_SOCKET_AGE:
+                continue
+        except OSError:
+            continue
+        n += remove_stale_socket(lock[:-len(".lock")])
+    return n
+
+
 def make_config(endpoints: Endpoints = Endpoints(), config_file: str | None = None) -> zenoh.Config:
     """The Zenoh configuration of every quadpilot session.
 

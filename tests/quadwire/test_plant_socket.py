@@ -111,3 +111,25 @@ def test_without_unix_sockets_the_defaults_are_tcp_loopback_as_before(monkeypatc
     assert transport.plant_endpoints(7450) == transport.Endpoints(listen=("tcp/127.0.0.1:7450",))
     assert transport.fc_endpoints(7450) == transport.Endpoints(listen=("tcp/127.0.0.1:7451",),
                                                                connect=("tcp/127.0.0.1:7450",))
+
+
+def test_old_stale_sockets_are_swept_and_live_or_fresh_ones_kept(runtime_dir):
+    """`sitl up` at start: what SIGKILLed runs left (free lock, older than a minute) goes; a
+    live listener's socket and a lock file just made (a plant starting) stay."""
+    live, fresh, old = (transport.free_port_pair() for _ in range(3))
+    transport.prepare_listen(transport.plant_endpoints(live))
+    for port in (fresh, old):
+        path = transport.plant_socket(port)
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.bind(path)
+        open(path + ".lock", "w").close()
+    t = os.path.getmtime(transport.plant_socket(old) + ".lock") - 2 * transport.STALE_SOCKET_AGE
+    os.utime(transport.plant_socket(old) + ".lock", (t, t))
+    endpoints = transport.Endpoints(listen=(transport.plant_socket_locator(live),))
+    with transport.open_session(transport.make_config(endpoints)):
+        t = os.path.getmtime(transport.plant_socket(live) + ".lock") - 2 * transport.STALE_SOCKET_AGE
+        os.utime(transport.plant_socket(live) + ".lock", (t, t))
+        assert transport.remove_stale_sockets(live) == 1
+        assert transport.socket_in_use(transport.plant_socket(live))
+    assert not os.path.exists(transport.plant_socket(old))
+    assert os.path.exists(transport.plant_socket(fresh)) and os.path.exists(transport.plant_socket(fresh) + ".lock")
