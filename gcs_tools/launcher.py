@@ -27,7 +27,7 @@ on one CPU, as SCHED_BATCH processes. A lockstep step is a round trip plant -> a
 plant, so its rate is set by wake-ups and context switches, not by computation. Measured on
 the 2-core development machine (zenoh 1.10.2, ~100-byte payloads): with the processes on
 different cores a round trip costs ~120-200 us (the cross-core wake-up dominates); on the
-same core, with FIFO channels, express publishers, the low-latency transport, one Zenoh
+same core, with FIFO channels, express publishers, one Zenoh
 runtime thread per process and no wake-up preemption (SCHED_BATCH), ~29-38 us. Busy-polling
 instead of blocking would keep both cores hot and starve Zenoh's own threads (tails of 100+
 ms), so the processes block and share one core. In free-running real time the 1 ms deadline
