@@ -49,7 +49,7 @@ def test_the_square_flies_through_gyro_and_accel_drift_on_the_ekf(tmp_path):
 @pytest.mark.slow
 def test_the_drift_crosses_the_wire_split_with_the_embedded_verdicts():
     """Split (`sitl plant` and the autopilot over Zenoh): the DRIFTs reach the plant as
-    SENSOR_FAULTs (wire version 7) and the mission passes as embedded (real time: ~90 s, slow)."""
+    SENSOR_FAULTs (wire version 8) and the mission passes as embedded (real time: ~90 s, slow)."""
     from gcs_tools.scenario_tests.split import SplitBackend
 
     (path,) = [f for f in shipped_files() if f.stem == "imu_drift_mission"]
