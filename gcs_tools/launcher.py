@@ -27,7 +27,7 @@ on one CPU, as SCHED_BATCH processes. A lockstep step is a round trip plant -> a
 plant, so its rate is set by wake-ups and context switches, not by computation. Measured on
 the 2-core development machine (zenoh 1.10.2, ~100-byte payloads): with the processes on
 different cores a round trip costs ~120-200 us (the cross-core wake-up dominates); on the
-same core, with FIFO channels, express publishers, the low-latency transport, one Zenoh
+same core, with FIFO channels, express publishers, one Zenoh
 runtime thread per process and no wake-up preemption (SCHED_BATCH), ~29-38 us. Busy-polling
 instead of blocking would keep both cores hot and starve Zenoh's own threads (tails of 100+
 ms), so the processes block and share one core. In free-running real time the 1 ms deadline
@@ -47,7 +47,7 @@ import time
 
 from autopilot.shells.fc_args import mavlink_argv
 from quadwire import cli, transport
-from quadwire.plant_config import SIM_PARAMETERS, PlantConfig
+from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
 from quadwire.plant_options import config_from_args
 
 PINNING = __doc__[__doc__.index("CPU pinning"):]
@@ -287,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--vehicle", default="quad0", type=cli.vehicle_name,
                    help="vehicle name: keys under quadpilot/<vehicle>/")
     g.add_argument("--port", type=cli.integer(1, 65534), default=transport.DEFAULT_PORT,
-                   help=f"loopback base port: plant on it, autopilot on port+1 (default {transport.DEFAULT_PORT})")
+                   help="base port: the plant on a unix socket named after it (the autopilot's link) and on TCP "
+                        f"loopback port, the autopilot on TCP port+1 (observers) (default {transport.DEFAULT_PORT})")
     g.add_argument("--secure", action="store_true",
                    help="Zenoh with user/password logins and TLS (quadwire/zenoh/secure.json5): fresh passwords, "
                         "CA and certificate in a private temporary directory, one login per process and one "
@@ -309,7 +310,7 @@ def world_config(args) -> PlantConfig:
     from autopilot.parameters import registry_from_args
 
     params = registry_from_args(args.params, args.param, lambda _line: None)
-    sim = {n: params[n] for n in SIM_PARAMETERS if params[n] != params.spec(n).default}
+    sim = {n: params[n] for n in (*SIM_PARAMETERS, *SIM_START_PARAMETERS) if params[n] != params.spec(n).default}
     return config_from_args(args, sim_parameters=sim)
 
 
@@ -471,6 +472,9 @@ def up(args, out=None) -> int:
         os.close(key_fd)
         if secure_dir is not None:
             shutil.rmtree(secure_dir, ignore_errors=True)
+        if not args.zenoh_config and secure_dir is None:
+            # a plant that exits closes its socket; one that was killed leaves it behind
+            transport.remove_stale_socket(transport.plant_socket(args.port))
 
 
 def _up(args, out, plant_argv, fc_argv, cpu) -> int:
@@ -481,8 +485,10 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
     what = f"scenario {args.scenario}" if args.scenario is not None else \
         f"vehicle mode (MAVLink: gcs {args.gcs or 'off'}, api {args.api or 'off'}" + \
         (f", tcp {args.bind}:{args.tcp}" if args.tcp is not None else "") + ")"
+    link = "" if args.zenoh_config or getattr(args, "secure", False) else \
+        f" (link {transport.fc_endpoints(args.port).connect[0]})"
     out(f"[sitl] {clock}; {what}, controller {args.controller or 'default'}; vehicle {args.vehicle}, "
-        f"port {args.port}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
+        f"port {args.port}{link}; " + (f"both pinned to CPU {cpu}" if cpu is not None else "not pinned"))
     children = []
     try:
         # Spawn both before any thread starts (preexec_fn and threads do not mix).
@@ -549,8 +555,9 @@ def _tell_ground_stations(args, out):
 
 
 def _ports_in_use(args) -> str | None:
-    """Why the loopback ports of `--port` cannot be listened on (another `sitl up` holds them),
-    or None: checked before anything starts, so a second run on the same port is one line."""
+    """Why the loopback ports of `--port` or the plant's socket named after it cannot be
+    listened on (another `sitl up` holds them), or None: checked before anything starts, so a
+    second run on the same port is one line. A socket a killed plant left is not in use."""
     if args.zenoh_config:
         return None  # the user's config decides the endpoints
     import socket
@@ -562,6 +569,11 @@ def _ports_in_use(args) -> str | None:
             except OSError as e:
                 return (f"--port {args.port}: {transport.DEFAULT_HOST}:{p} is in use ({e.strerror}); another "
                         "sitl up on this port? choose another --port")
+    transport.remove_stale_sockets(args.port)
+    path = transport.plant_socket(args.port)
+    if transport.socket_in_use(path):
+        return (f"--port {args.port}: the plant socket {path} is in use; another sitl up on this port? "
+                "choose another --port")
     return None
 
 

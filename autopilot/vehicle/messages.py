@@ -24,6 +24,7 @@ from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.vehicle.batteries import Batteries, own_battery
 from autopilot.vehicle.failure_detector import canonical_euler
 from autopilot.vehicle.ground_truth import GroundTruth
+from autopilot.vehicle.sensor_readings import TIMEOUT_S
 from quadwire import signals as sig
 from quadwire.mixing import rotor_speeds
 from quadwire.signals import (
@@ -253,7 +254,7 @@ class FlightRecord:
     flights : int
         Armings since boot (the flight number in the uuid).
     t_home : float
-        When home was last set, by arming or DO_SET_HOME (0: the boot home).
+        When home was last set, by arming, DO_SET_HOME or the GNSS once usable (0: the boot home).
     home_yaw : float
         NED yaw [rad] of the vehicle when home was last set (its take-off heading).
     """
@@ -280,13 +281,14 @@ class FlightRecord:
         if self._in_air and not in_air:
             self.t_landed = t
         self._in_air = in_air
-        if status.home != self._home or armed_now:
+        home = (status.home, status.home_valid)
+        if home != self._home or armed_now:
             s = status.sample
             if s is not None:
                 self.home_yaw = frames.yaw_ned_from_psi(float(s[S_PSI]))
             if self._home is not None:
                 self.t_home = t
-            self._home = status.home
+            self._home = home
 
 
 class MessageBuilder:
@@ -409,6 +411,9 @@ class MessageBuilder:
         return autopilot_version_message(self.sysid)
 
     def home_position(self):
+        """HOME_POSITION, or None while home is unknown (`VehicleStatus.home_valid`)."""
+        if not self.status.home_valid:
+            return None
         r = self.record
         return home_position_message(self.status.origin, self.status.home, r.home_yaw, int(r.t_home * 1e6))
 
@@ -518,14 +523,19 @@ class MessageBuilder:
 
     def _gnss_raw(self, readings, t: float):
         """GPS_RAW_INT of the plant's GNSS: its fix type (0, NO_GPS, once it is off, failed or silent
-        for `sensor_readings.TIMEOUT_S`), satellites, eph / epv [cm], position (geodetic about
-        the origin) and NED velocity at the fix's time."""
+        for `sensor_readings.TIMEOUT_S`, or with too few satellites for a fix, whose count it
+        still reports, as PX4 SIH's SIM_GPS_USED below 4), satellites, eph / epv [cm], position
+        (geodetic about the origin) and NED velocity at the fix's time."""
         r = readings.raw
         fix = readings.gnss_fix(t)
         x, y, z = _triple(r, sig.R_GNSS_POS)
         if not (fix and math.isfinite(x + y + z)):
+            t_fix = float(r[sig.R_T_GNSS])
+            talking = (t_fix == t_fix and t - t_fix <= TIMEOUT_S[sig.R_T_GNSS]
+                       and math.isfinite(float(r[sig.R_SATELLITES])))
+            sats = int(r[sig.R_SATELLITES]) if talking else 0
             return M.MAVLink_gps_raw_int_message(int(t * 1e6), M.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 0,
-                                                 65535, 0, 0, 0, 0, 0, 0, 0)
+                                                 65535, sats, 0, 0, 0, 0, 0, 0)
         lat, lon, alt = self.status.origin.to_global(x, y, z)
         vn, ve, _vd = frames.enu_to_ned(*_triple(r, sig.R_GNSS_VEL))
         ground = math.hypot(vn, ve)

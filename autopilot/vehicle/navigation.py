@@ -50,6 +50,8 @@ IMU that keeps dropping out (INTERMITTENT) is lost as one that stopped, while a 
 dropout is coasted through. PX4's sensor voter likewise keeps a sensor whose errors come densely
 failed (DataValidator ERROR_FLAG_HIGH_ERRDENSITY)."""
 IMU_BITS = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+SENS_EN_GNSS0 = 1
+"""EKF2_SENS_EN's bit 0: the EKF may fuse the (first) GNSS receiver (PX4's GNSS0)."""
 
 
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
@@ -146,12 +148,16 @@ class Navigation:
         """The raw sensors the EKF may fuse: a stale (stuck) GNSS, baro or mag is withheld (its
         valid bit cleared), as PX4's sensor voter drops a sensor whose DataValidator flags
         ERROR_FLAG_STALE_DATA, so the estimator sees no data from it (a stale gyro or
-        accelerometer: no IMU window, the EKF coasts, and EKF2 without vehicle_imu stops)."""
+        accelerometer: no IMU window, the EKF coasts, and EKF2 without vehicle_imu stops);
+        the GNSS is withheld too while EKF2_SENS_EN's bit 0 (GNSS0) is cleared (EKF2 then
+        does not intend to fuse it: its local position goes invalid after EKF2_NOAID_TOUT)."""
         raw = readings.raw
         stale = 0
         for bit in STALE_WITHHELD:
             if readings.stale(bit):
                 stale |= bit
+        if not self.params.get_int(P.EKF2_SENS_EN) & SENS_EN_GNSS0:
+            stale |= sig.VALID_GNSS
         if not stale:
             return raw
         self._masked[:] = raw
@@ -237,6 +243,8 @@ class Navigation:
                       | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
         flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
         flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
+        # EKF2's fake position (no horizontal aiding): MAVLink's constant position mode
+        flags |= M.ESTIMATOR_CONST_POS_MODE if e.initialised and st[ekf.ST_FAKE_POS] else 0
         # ACCEL_ERROR also while the IMU is judged noisy (EKF2 reports its bad_acc_vertical so),
         # as SYS_STATUS says it (not for a touchdown's jolts: `imu_noisy_bits`)
         flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] or self.imu_noisy_bits() else 0
