@@ -533,8 +533,10 @@ def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, wid
             run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
             if sweep:
                 run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
-                if out_dir is not None:  # drawn in the pool while the other mode's flights fly
-                    run.flights.submit(figure_tasks(run, Path(out_dir)))
+                if out_dir is not None and mode != modes[-1]:
+                    # drawn here while the processes fly the next mode (sent to them, it waited
+                    # behind every flight sent before it and ended the run with the last mode's)
+                    run.flights.run_here(figure_tasks(run, Path(out_dir)))
         if width:
             run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
                                                    flights=run.flights)

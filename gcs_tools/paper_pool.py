@@ -381,6 +381,14 @@ class FlightPool:
             self._client.close()
             self._client = None
 
+    def run_here(self, tasks: list) -> None:
+        """Run `tasks` in this process now, unless flown or sent already (for what this process
+        can do while it waits for the flights: the figure of a mode whose flights are all in)."""
+        for t in tasks:
+            key = t.key()
+            if key not in self._done and key not in self._futures:
+                self._done[key] = t()
+
     def get(self, task):
         """The result of `task`: flown ahead (waited for if still flying), or flown now."""
         key = task.key()
