@@ -7,8 +7,10 @@ takes off (from the tuned-gain cache, or tuned first). `FlightPool.run` flies a 
 the report then asks for each flight in its own order (`row`, `point`) and gets the kept result
 (`FlightPool.start`: waiting for it while it still flies, the report assembled meanwhile), or
 flies it there and then if it was not in the list. The figures drawn from the report's results
-(`FigureTask`) go to the same processes at the end. On a fresh clone one process compiles each
-fused loop while the others wait for numba's cache (`kernels_ready`). Every flight is deterministic (seeded
+(`FigureTask`) go to the same processes at the end. On a fresh clone the local processes start
+before the flights are known and compile numba's kernels in parts, each part once, side by side
+(`FlightPool.warm_up`, `CompileTask`, `kernels_ready`); the others load it from numba's cache.
+Every flight is deterministic (seeded
 noise, no clock), so a result from another process is the same to the bit as one flown here;
 only the small results travel (a Table 3 row, a sweep point, the paths of written plots), never
 a 25 MB log.
@@ -409,9 +411,9 @@ def _lmi_first(order: list) -> list:
 
 def _first_one_per_controller(order: list) -> list:
     """`order` with a flight of each controller first, then the other LMI flights, then the
-    rest: on a fresh clone the two processes compile the two fused loops side by side
-    (`kernels_ready`), and the one done first (LMI) flies LMI flights until the EKF-LQR's is in
-    numba's cache, rather than wait for it."""
+    rest (without a `warm_up`: a Dask cluster): on a fresh clone the first two processes compile
+    the two controllers' parts side by side (`kernels_ready`), and the one done first (LMI) flies
+    LMI flights until the EKF-LQR's is in numba's cache, rather than wait for it."""
     firsts = []
     for controller in ("ekf_lqr", "lmi"):
         task = next((t for t in order if getattr(t, "controller", None) == controller), None)
