@@ -89,3 +89,48 @@ def test_mavsdk3_unknown_parameter_ground_truth_and_failure_gate():
     assert out["truth_wall_s"] < 5.0
     assert out["outputs"] == (4, [900.0] * 4)
     assert out["disabled"] in ("DISABLED", "DENIED")
+
+
+def _yaw_deg(q) -> float:
+    """Yaw [deg] of a quaternion (w, x, y, z): ZYX Euler, clockwise from North in NED."""
+    w, x, y, z = q
+    return math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+async def _home_without_fix(api_port):
+    """PX4's test_home_yaw_captured_when_local_position_invalid in our words, MAVSDK 3.x: the
+    heading on the ground with no fix, then a fix the EKF does not fuse (EKF2_SENS_EN bit 0
+    off) and home appearing; (yaw on the ground [deg], home seen before the fix, home, position ok)."""
+    drone = System(port=free_port(kind=socket.SOCK_STREAM))
+    await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
+    await first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    gps = await first(drone.telemetry.gps_info(), lambda g: True, 10)
+    health = await first(drone.telemetry.health(), lambda h: True, 10)
+    await asyncio.sleep(5.0)   # 10 s of the vehicle's time at 2x
+    yaw = (await first(drone.telemetry.attitude_euler(), lambda a: True, 10)).yaw_deg
+    sens_en = await drone.param.get_param_int("EKF2_SENS_EN")
+    await drone.param.set_param_int("EKF2_SENS_EN", sens_en & ~1)
+    await drone.param.set_param_int("SIM_GPS_USED", 10)
+    home = await first(drone.telemetry.home(), lambda p: math.isfinite(p.latitude_deg), 20)
+    position_ok = (await first(drone.telemetry.health(), lambda h: True, 10)).is_local_position_ok
+    return dict(yaw=yaw, fix=gps.fix_type.name, sats=gps.num_satellites, home_ok=health.is_home_position_ok,
+                home=(home.latitude_deg, home.longitude_deg), position_ok=position_ok)
+
+
+def test_mavsdk3_home_is_set_with_the_heading_once_a_fix_comes_though_unfused():
+    """Started as PX4's CI starts its home-yaw test (heading 135 deg, SIM_GPS_USED 0 at boot):
+    no fix and no home at first; the fix arrives while the EKF does not fuse it, and home is set
+    from the receiver with the vehicle's heading (HOME_POSITION's quaternion on the GCS link)."""
+    with standalone("--heading-deg", "135", "--param", "SIM_GPS_USED=0", speed=2.0) as (_proc, gcs_port, api_port):
+        gcs = GroundStation(gcs_port)
+        try:
+            gcs.connect(30)
+            r = asyncio.run(_home_without_fix(api_port))
+            hp = gcs.recv("HOME_POSITION", timeout=10)
+        finally:
+            gcs.close()
+    assert r["fix"] == "NO_GPS" and r["sats"] == 0 and not r["home_ok"], r
+    assert abs(r["yaw"] - 135.0) < 2.0, r
+    assert abs(_yaw_deg(hp.q) - r["yaw"]) < 2.0, (list(hp.q), r)          # PX4's test allows 20 deg
+    assert abs(r["home"][0] - HOME[0]) < 1e-5 and abs(r["home"][1] - HOME[1]) < 1e-5, r
+    assert not r["position_ok"], r                                           # unfused: local position invalid
