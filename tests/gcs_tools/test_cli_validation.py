@@ -77,10 +77,9 @@ def test_plant_options_are_checked(capsys, option, value, expect):
     _one_line_error(capsys, plant_process.build_parser().parse_args, [option, value], option, expect)
 
 
-@pytest.mark.parametrize("option,value,expect", BAD + FC_BAD)
+@pytest.mark.parametrize("option,value,expect", [b for b in BAD + FC_BAD if b[0] != "--listen"])
 def test_sitl_up_options_are_checked(capsys, option, value, expect):
-    if option == "--listen":
-        pytest.skip("--listen is an option of the processes, not of sitl up")
+    """Every option `sitl up` shares with the processes (--listen is theirs alone)."""
     _one_line_error(capsys, lambda a: launcher.build_parser().parse_args(["up", *a]), [option, value], option, expect)
 
 
