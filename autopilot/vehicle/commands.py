@@ -162,7 +162,12 @@ def _takeoff(v, p, frame, t, t_wall):
 
 def _land(v, p, frame, t, t_wall):
     r, why = v.commander.set_mode(Mode.LAND, t, t_wall)
+    if r == A and not why:   # PX4's commander says so on every accepted NAV_LAND (also in LAND)
+        why = LANDING_HERE
     return r, why, []
+
+
+LANDING_HERE = "Landing at current position"
 
 
 def _return_to_launch(v, p, frame, t, t_wall):

@@ -68,3 +68,23 @@ def test_type_mask_bits_follow_the_components():
     assert swap_xy_mask(0b001) == 0b010
     assert swap_xy_mask(0b100_001_000) == 0b100_010_000
     assert swap_xy_mask(0b1_1100_0000_0000) == 0b1_1100_0000_0000
+
+
+def test_nav_land_says_landing_at_current_position_also_when_landing_already():
+    """PX4's commander answers every accepted NAV_LAND with "Landing at current position"
+    (INFO), also one sent in LAND, where the landing goes on where it is (no new descent)."""
+    from mavlink_helpers import Driver, hover
+
+    d = Driver()
+    hover(d, 5.0)
+    first = d.command(M.MAV_CMD_NAV_LAND)
+    d.run(1.0)
+    z_before = d.vehicle.position[2]
+    again = d.command(M.MAV_CMD_NAV_LAND)
+    d.run(0.5)
+    for replies in (first, again):
+        assert replies[0].get_type() == "COMMAND_ACK" and replies[0].result == M.MAV_RESULT_ACCEPTED
+        texts = [(m.severity, m.text) for m in replies[1:] if m.get_type() == "STATUSTEXT"]
+        assert texts == [(M.MAV_SEVERITY_INFO, "Landing at current position")], texts
+    assert d.vehicle.position[2] < z_before                      # still descending
+    d.run_until(lambda: not d.vehicle.armed, 30)                 # and lands, disarms
