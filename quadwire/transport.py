@@ -221,50 +221,45 @@ def prepare_listen(endpoints: Endpoints) -> None:
                 private_socket_dir(directory)
 
 
-def _socket_lock(path: str):
-    """The lock file of a Zenoh unix-socket listener on `path`, open, or None if there is none."""
+@contextlib.contextmanager
+def _free_socket_lock(path: str):
+    """The lock file of a Zenoh unix-socket listener on `path` (``<path>.lock``, held by a live
+    listener): yields None if there is none, False if a live listener holds it, True if it was
+    free (then held here until the block ends)."""
+    import fcntl
+
     try:
-        return os.open(path + ".lock", os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path + ".lock", os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
     except OSError:
-        return None
+        yield None
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)  # releases the lock if this took it
 
 
 def socket_in_use(path: str) -> bool:
     """Whether a live Zenoh listener holds the unix socket `path` (its lock file is locked)."""
-    import fcntl
-
-    fd = _socket_lock(path)
-    if fd is None:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        return False
-    except OSError:
-        return True
-    finally:
-        os.close(fd)  # releases the lock if this took it
+    with _free_socket_lock(path) as free:
+        return free is False
 
 
 def remove_stale_socket(path: str) -> bool:
     """Remove the socket `path` and its lock file if no live listener holds them (a plant
     that was killed leaves both); returns whether anything was removed."""
-    import fcntl
-
-    fd = _socket_lock(path)
-    if fd is None:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return False  # a live listener
-    try:
+    with _free_socket_lock(path) as free:
+        if not free:
+            return False
         for p in (path, path + ".lock"):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(p)
-    finally:
-        os.close(fd)
-    return True
+        return True
 
 
 STALE_SOCKET_AGE = 60.0
