@@ -74,6 +74,7 @@ import contextlib
 import ctypes
 import json
 import os
+import random
 import re
 import signal
 import socket
@@ -831,19 +832,32 @@ def free_port(host: str = "127.0.0.1", kind: int = socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
+def ephemeral_port_range() -> tuple[int, int]:
+    """The ports this host gives to bind(0) and to outgoing connections (Linux's
+    ip_local_port_range; IANA's 49152-65535 where it cannot be read)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            low, high = (int(v) for v in f.read().split())
+        return low, high
+    except (OSError, ValueError):
+        return 49152, 65535
+
+
 def free_port_pair(host: str = "127.0.0.1") -> int:
-    """A port p with p and p+1 free on `host`: the plant listens on p, the autopilot on p+1."""
+    """A port p with p and p+1 free on `host`: the plant listens on p, the autopilot on p+1.
+
+    Drawn below the ephemeral range: a pair inside it could lose p+1 to another process's
+    outgoing connection (its local port) between this check and the bind of `sitl up`."""
+    low = ephemeral_port_range()[0]
+    rng = random.SystemRandom()
     for _ in range(200):
-        with socket.socket() as s:
-            s.bind((host, 0))
-            p = s.getsockname()[1]
-        if p >= 65000:
+        p = rng.randrange(max(1024, low - 20000), low - 1)
+        try:
+            for q in (p, p + 1):
+                with socket.socket() as s:
+                    s.bind((host, q))
+        except OSError:
             continue
-        with socket.socket() as s2:
-            try:
-                s2.bind((host, p + 1))
-            except OSError:
-                continue
         return p
     raise RuntimeError("no free port pair")
 

@@ -133,3 +133,13 @@ def test_old_stale_sockets_are_swept_and_live_or_fresh_ones_kept(runtime_dir):
         assert transport.socket_in_use(transport.plant_socket(live))
     assert not os.path.exists(transport.plant_socket(old))
     assert os.path.exists(transport.plant_socket(fresh)) and os.path.exists(transport.plant_socket(fresh) + ".lock")
+
+
+def test_free_port_pairs_lie_below_the_ephemeral_range():
+    """A pair from the ephemeral range can lose its second port to any outgoing connection's
+    local port before `sitl up` binds it (CI: "127.0.0.1:p+1 is in use" once); below the
+    range only an explicit bind takes a port."""
+    low, _high = transport.ephemeral_port_range()
+    for _ in range(20):
+        p = transport.free_port_pair()
+        assert 1024 <= p and p + 1 < low, (p, low)
