@@ -268,6 +268,19 @@ RTL_TYPE = _declare("RTL_TYPE", 0, 0, 6, "",
                     "point (home if none); 2, 4 (mission paths) not offered", INT32, values=(0, 1, 3, 5, 6))
 RTL_LAND_DELAY = _fixed("RTL_LAND_DELAY", 0.0, "s", "lands on arrival at the destination (no loiter first)", REAL32)
 # -- end geofence and rally points
+# -- the contingency geofence and the fence position source (issue 20: contfence) ----------------
+# `autopilot.vehicle.geofence`; MAVLINK.md "Geofence and rally points", *Contingency geofence*.
+GF_CONT_H_MARGIN = _declare("GF_CONT_H_MARGIN", 0.0, 0.0, 10_000.0, "m",
+                            "Contingency geofence: horizontal margin inside the fence and GF_MAX_HOR_DIST; "
+                            "coming within it acts by GF_CONT_ACTION, arming and targets there are refused "
+                            "(0: off)")
+GF_CONT_ACTION = _declare("GF_CONT_ACTION", 2, 0, 5, "",
+                          "Contingency geofence action: 0 none, 1 warning, 2 hold, 3 return, 5 land (PX4's)",
+                          INT32, values=(0, 1, 2, 3, 5))
+GF_SOURCE = _declare("GF_SOURCE", 0, 0, 1, "",
+                     "Geofence breach check on 0 the position estimate, 1 the raw GNSS position (the estimate "
+                     "while GNSS has no current fix)", INT32)
+# -- end the contingency geofence
 # -- the return around the geofence (issue 20): PX4's RTL planner (`autopilot.vehicle.fence_avoidance`)
 GF_AVOID_NODES = _declare("GF_AVOID_NODES", 100, 0, 200, "",
                           "Most fence vertices the return's geofence avoidance plans over (0: the return flies "

@@ -31,6 +31,7 @@ from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
 from autopilot.vehicle.stabilized import Stabilized
 from autopilot.vehicle.stick_override import StickOverride
+from quadwire import signals as sig
 
 __all__ = ["Commander"]
 
@@ -201,8 +202,14 @@ class Commander:
         if estimate:
             reasons.append(estimate)
         reasons.extend(self.estimator_checks(t_sim))
-        if self.navigator.geofence.action != 0 and self.navigator.geofence.violation(st.position):
-            reasons.append("Geofence violation")   # PX4's arming check
+        fence, here = self.navigator.geofence, self.fence_position()
+        if fence.action != 0 and fence.violation(here):
+            reasons.append("Emergency geofence breach")   # PX4's arming check
+        if self.params.get_int(P.GF_CONT_ACTION) != 0 and fence.contingency_violation(here):
+            reasons.append("Contingency geofence breach")
+        infeasible = self.navigator.missions.infeasible
+        if st.mode == Mode.MISSION and infeasible:
+            reasons.append(f"Mission rejected: {infeasible}")
         return reasons
 
     # -- arming ---------------------------------------------------------------------------------
@@ -217,7 +224,7 @@ class Commander:
             if reasons:
                 for r in reasons:
                     st.text(M.MAV_SEVERITY_CRITICAL, f"Preflight Fail: {r}")
-                return M.MAV_RESULT_DENIED, reasons[0]
+                return M.MAV_RESULT_TEMPORARILY_REJECTED, reasons[0]   # PX4's answer to a failed check
         if self.controller.fc is None:
             return M.MAV_RESULT_FAILED, self.controller.error
         st.armed = True
@@ -279,6 +286,8 @@ class Commander:
             return M.MAV_RESULT_DENIED, "offboard: no setpoint stream"
         if mode == Mode.MISSION and not self.navigator.mission.items:
             return M.MAV_RESULT_DENIED, "no mission uploaded"
+        if mode == Mode.MISSION and st.flying and self.navigator.missions.infeasible:
+            return M.MAV_RESULT_DENIED, f"Mission rejected: {self.navigator.missions.infeasible}"
         estimate = self.failsafes.estimate
         if estimate.refusal(mode):   # PX4's mode checks: the estimate the mode needs
             return M.MAV_RESULT_DENIED, estimate.refusal(mode)
@@ -420,32 +429,57 @@ class Commander:
             return self.manual.wants_takeoff() and self.manual.takeoff(t)
         return mode == Mode.STABILIZED and self.stabilized.wants_takeoff() and self.stabilized.takeoff(t)
 
+    def fence_position(self) -> tuple[float, float, float]:
+        """Where the geofence checks the vehicle [m]: the estimate (GF_SOURCE 0), or the raw
+        GNSS position (1) while GNSS has a current sample (the estimate otherwise, so a GNSS
+        loss does not blind the fence)."""
+        st = self.status
+        if self.params.get_int(P.GF_SOURCE) and st.sensors.present and \
+                st.sensors.current(sig.VALID_GNSS, sig.R_T_GNSS, float(st.sensors.raw[sig.R_T_GNSS])):
+            return tuple(float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
+        return st.position
+
     def _check_geofence(self, t: float) -> None:
         """A new geofence breach in the air: PX4's STATUSTEXT, then GF_ACTION (1 warning only,
         2 hold, 3 return, 4 flight termination, 5 land; return and land after COM_FAIL_ACT_T's
-        hold). Hold on a breach at the position
-        (GF_PREDICT 0) flies back to where the breach was seen (PX4 repositions there); on a
-        predicted one (GF_PREDICT 1) it brakes, stopping before the fence."""
+        hold); a new contingency breach (within GF_CONT_H_MARGIN) likewise by GF_CONT_ACTION,
+        unless the fence's own action (hold or worse) took over in the same check. Hold on a
+        breach at the position (GF_PREDICT 0) flies back to where the breach was seen (PX4
+        repositions there); on a predicted one (GF_PREDICT 1) it brakes, stopping before it."""
         st, nav = self.status, self.navigator
         if self.terminated:
             return
+        position = self.fence_position()
         def predicted():
             # where a brake would stop if it began at the next check (the breach must be seen
             # one check early for the stop to stay inside)
-            return tuple(p + v * CHECK_INTERVAL_S for p, v in zip(nav.stop_point(t), st.velocity))
-        reason = nav.geofence.check(t, st.position, predicted)
-        if not reason:
-            return
+            offset = tuple(p - q for p, q in zip(position, st.position))
+            return tuple(p + v * CHECK_INTERVAL_S + o for p, v, o in zip(nav.stop_point(t), st.velocity, offset))
+        reason, cont = nav.geofence.check(t, position, predicted)
         action = nav.geofence.action
-        if action == 0:
-            return   # none: only SYS_STATUS's geofence bit says it
-        self.failsafes.failsafe_events.append("geofence_breach")
-        severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
-        st.text(severity, f"Geofence violation: {reason}")
+        if reason and action != 0:   # 0: only SYS_STATUS's geofence bit says it
+            self.failsafes.failsafe_events.append("geofence_breach")
+            severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
+            st.text(severity, f"Geofence violation: {reason}")
+            if action == 1:
+                st.text(M.MAV_SEVERITY_WARNING, "Failsafe warning: Emergency geofence breach")
+            self._fence_action(action, t, st.position)
+            if action >= 2:
+                return
+        cont_action = self.params.get_int(P.GF_CONT_ACTION)
+        if cont and cont_action != 0:
+            self.failsafes.failsafe_events.append("contingency_geofence_breach")
+            severity = M.MAV_SEVERITY_WARNING if cont_action <= 1 else M.MAV_SEVERITY_CRITICAL
+            st.text(severity, f"Contingency geofence breach: {cont}")
+            self._fence_action(cont_action, t, st.position)
+
+    def _fence_action(self, action: int, t: float, breach_point) -> None:
+        """GF_ACTION's or GF_CONT_ACTION's answer to a breach seen with the vehicle at
+        `breach_point` [m] (its estimate: where a hold flies back to)."""
+        nav, st = self.navigator, self.status
         if action == 2:
             if self.failsafes.returning:
                 return   # the failsafe's Return or Land goes on (`Failsafes.act`'s rule for a Hold)
-            breach_point = st.position
             self.enter(Mode.LOITER, t)
             if not self.params.get_int(P.GF_PREDICT):
                 nav.fly_through([breach_point], t, "goto")

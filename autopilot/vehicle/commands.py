@@ -90,10 +90,11 @@ def _int_or(x: float, default: int) -> int:
     return int(x) if math.isfinite(x) else default
 
 
-def global_to_core(v, lat, lon, alt, frame, t):
+def global_to_core(v, lat, lon, alt, frame, t, fence: bool = True):
     """Command position (NaN: keep the current one) -> (core position [m], "") or (None, why).
 
-    lat, lon [deg]; alt [m] AMSL, or above home in the relative frames.
+    lat, lon [deg]; alt [m] AMSL, or above home in the relative frames; `fence`: a position
+    outside the geofence is refused too.
     """
     st = v.status
     x, y, z = v.navigator.here(t)
@@ -109,7 +110,7 @@ def global_to_core(v, lat, lon, alt, frame, t):
     elif not (alt != alt):
         return None, "altitude not finite"
     why = position_error((x, y, z), v.params)
-    if not why and v.navigator.geofence.violation((x, y, z)):
+    if not why and fence and v.navigator.geofence.violation((x, y, z)):
         why = "Reposition is outside geofence"   # PX4's navigator refuses it too
     return ((x, y, z), "") if not why else (None, why)
 
@@ -208,9 +209,16 @@ def _reposition(v, p, frame, t, t_wall):
     why = v.commander.failsafes.estimate.refusal(Mode.LOITER)
     if why:
         return D, why, []
-    target, why = global_to_core(v, p[4], p[5], p[6], frame, t)
+    target, why = global_to_core(v, p[4], p[5], p[6], frame, t, fence=False)
     if target is None:
         return D, f"reposition refused: {why}", []
+    if v.navigator.geofence.path_violation(v.commander.fence_position(), target):
+        # PX4: the commander accepts the Go-to and switches to Hold, the navigator refuses the
+        # target (outside the fence or within its contingency margin, or across either)
+        v.status.text(M.MAV_SEVERITY_CRITICAL, "Reposition is outside geofence")
+        if v.status.mode != Mode.LOITER:
+            v.commander.set_mode(Mode.LOITER, t, t_wall)
+        return A, "", []
     if math.isfinite(p[0]) and p[0] > 0:  # param1: ground speed [m/s], -1 keeps it
         if p[0] > MAX_TARGET_SPEED:
             return D, "reposition speed out of range", []

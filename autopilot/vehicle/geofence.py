@@ -24,6 +24,12 @@ As PX4's navigator geofence (``geofence.cpp``, ``navigator_main.cpp`` geofence_b
 * Every 0.2 s of simulation time the position is checked (GF_PREDICT 0), or the point a brake
   now would stop at (GF_PREDICT 1, PX4's pre-emptive trigger); a new breach is reported once
   ("Geofence violation: <reason>", PX4's event) and its GF_ACTION is the commander's to fly.
+* The contingency geofence (GF_CONT_H_MARGIN, 0: off): the points at least that far inside the
+  fence (every shape's edge) and inside GF_MAX_HOR_DIST; horizontal only (GF_MAX_VER_DIST has no
+  margin), a margin wider than the room left is breached everywhere. Coming within the margin is
+  a contingency breach, flown by GF_CONT_ACTION; a mission leg or a Go-to into it, or across the
+  fence, is refused (`path_violation`, PX4's path checker: a vehicle outside the fence may fly
+  back in, one within the margin is checked against the fence only).
 
 Frames: the core's (x East, y North, z Up, origin on the ground at the boot home) [m].
 """
@@ -54,6 +60,12 @@ so the largest polygon."""
 DIST_TO_HOME = "maximum distance to Home exceeded"
 MAX_ALTITUDE = "maximum altitude exceeded"
 FENCE = "approaching or outside geofence"
+# The contingency geofence's reasons (PX4's geofence_result cont_max_dist / cont_custom_fence).
+CONT_DIST_TO_HOME = "within GF_CONT_H_MARGIN of the maximum distance to Home"
+CONT_FENCE = "within GF_CONT_H_MARGIN of the geofence"
+PATH_STEP_M = 1.0
+"""Spacing [m] of the points a straight leg is checked at (at most MAX_PATH_POINTS of them)."""
+MAX_PATH_POINTS = 2000
 
 
 @dataclass(frozen=True)
@@ -96,6 +108,25 @@ class FenceShape:
     def allows(self, x: float, y: float) -> bool:
         """Inside an inclusion area, outside an exclusion area."""
         return self.contains(x, y) == self.inclusion
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance [m] from (x, y) to the area's edge, positive on its allowed side."""
+        if self.command in CIRCLE_COMMANDS:
+            cx, cy = self.points[0]
+            edge = abs(math.hypot(x - cx, y - cy) - self.radius)
+        else:
+            pts = self.points
+            edge = min(_segment_distance(x, y, pts[i - 1], pts[i]) for i in range(len(pts)))
+        return edge if self.allows(x, y) else -edge
+
+
+def _segment_distance(x: float, y: float, a, b) -> float:
+    """Distance [m] from (x, y) to the segment a-b."""
+    (ax, ay), (bx, by) = a, b
+    dx, dy = bx - ax, by - ay
+    length2 = dx * dx + dy * dy
+    f = 0.0 if length2 == 0.0 else min(max(((x - ax) * dx + (y - ay) * dy) / length2, 0.0), 1.0)
+    return math.hypot(x - ax - f * dx, y - ay - f * dy)
 
 
 def validate_fence_item(item: MissionItem) -> str:
@@ -180,6 +211,9 @@ class Geofence:
         self.shapes: list[FenceShape] = []
         self.breached = ""
         self.breaches = 0
+        self.cont_breached = ""
+        """Why the last check found the vehicle within the contingency margin ("" not)."""
+        self.cont_breaches = 0
         self._t_check: float | None = None
         self._pending: list[FenceShape] = []
         self.listeners = []
@@ -223,23 +257,61 @@ class Geofence:
             return FENCE
         return ""
 
-    def check(self, t: float, position, stop_point) -> str:
-        """The breach check, every CHECK_INTERVAL_S [s]: the position (GF_PREDICT 0) or
-        ``stop_point()`` (1) [m], where a brake would stop. Returns the reason of a new breach
-        ("" none: inside, or outside since an earlier check)."""
-        if self._t_check is not None and t - self._t_check < CHECK_INTERVAL_S - 1e-9:
+    def contingency_violation(self, p) -> str:
+        """Why the point `p` (core frame [m]) is within GF_CONT_H_MARGIN of the fence ("" not,
+        or the margin 0): of GF_MAX_HOR_DIST, of a shape's edge or outside it."""
+        margin = self.params[P.GF_CONT_H_MARGIN]
+        if margin <= 0.0:
             return ""
+        x, y, _ = p
+        hx, hy, _ = self.status.home
+        hor = self.params[P.GF_MAX_HOR_DIST]
+        if hor > 0.0 and math.hypot(x - hx, y - hy) >= hor - margin:
+            return CONT_DIST_TO_HOME
+        if any(s.clearance(x, y) < margin for s in self.shapes):
+            return CONT_FENCE
+        return ""
+
+    def allows(self, p) -> bool:
+        """`p` (core frame [m]) is inside the fence and outside the contingency margin."""
+        return not self.violation(p) and not self.contingency_violation(p)
+
+    def path_violation(self, start, end) -> str:
+        """Why the straight leg from `start` to `end` (core frame [m]) is refused ("" flown):
+        `end` outside the fence or within the margin, or a point of the leg so, as PX4's path
+        checker. A start outside the fence is a recovery (only `end` counts); a start within
+        the margin is checked against the fence alone, so a vehicle there may still leave."""
+        reason = self.violation(end) or self.contingency_violation(end)
+        if reason or self.violation(start):
+            return reason
+        margin_too = not self.contingency_violation(start)
+        n = min(MAX_PATH_POINTS, max(2, math.ceil(math.dist(start[:2], end[:2]) / PATH_STEP_M) + 1))
+        for i in range(1, n - 1):
+            f = i / (n - 1)
+            p = tuple(a + f * (b - a) for a, b in zip(start, end))
+            reason = self.violation(p) or (margin_too and self.contingency_violation(p))
+            if reason:
+                return reason
+        return ""
+
+    def check(self, t: float, position, stop_point) -> tuple[str, str]:
+        """The breach check, every CHECK_INTERVAL_S [s]: the position (GF_PREDICT 0) or
+        ``stop_point()`` (1) [m], where a brake would stop. Returns the reasons of a new breach
+        of the fence and of a new contingency breach ("" none: clear, or breached since an
+        earlier check)."""
+        if self._t_check is not None and t - self._t_check < CHECK_INTERVAL_S - 1e-9:
+            return "", ""
         self._t_check = t
         test = stop_point() if self.params.get_int(P.GF_PREDICT) else position
-        reason = self.violation(test)
-        new = reason and not self.breached
-        self.breached = reason
-        if new:
-            self.breaches += 1
-            return reason
-        return ""
+        reason, cont = self.violation(test), self.contingency_violation(test)
+        new, new_cont = reason and not self.breached, cont and not self.cont_breached
+        self.breached, self.cont_breached = reason, cont
+        self.breaches += bool(new)
+        self.cont_breaches += bool(new_cont)
+        return (reason if new else ""), (cont if new_cont else "")
 
     def reset(self) -> None:
         """A new flight: no breach latched."""
         self.breached = ""
+        self.cont_breached = ""
         self._t_check = None

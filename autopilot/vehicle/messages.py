@@ -700,9 +700,10 @@ class MessageBuilder:
         return M.MAVLink_attitude_target_message(_time_boot_ms(float(s[0])), mask, list(q), 0.0, 0.0, 0.0, thrust)
 
     def _position_target_global(self, mid, s, t, requested):
-        """POSITION_TARGET_GLOBAL_INT: the position reference now, in every mode (the measured
-        position on the ground); altitude AMSL."""
-        tx, ty, tz = self.navigator.ref(t) if self.status.flying else self.status.position
+        """POSITION_TARGET_GLOBAL_INT: where the navigator is taking the vehicle, in every mode
+        (PX4's current position set-point: the leg's end or the hold point, not the reference
+        moving along the leg; the measured position on the ground); altitude AMSL."""
+        tx, ty, tz = self.navigator.hold_point if self.status.flying else self.status.position
         lat, lon, alt = self.status.origin.to_global(tx, ty, tz)
         return M.MAVLink_position_target_global_int_message(
             _time_boot_ms(float(s[0])), M.MAV_FRAME_GLOBAL_INT, _POSITION_ONLY, int(round(lat * 1e7)),

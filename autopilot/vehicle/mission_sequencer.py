@@ -19,7 +19,6 @@ from autopilot.mavlink.dialect import QP_CMD_LEMNISCATE, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import (
     RELATIVE_ALT_FRAMES,
-    ItemError,
     MissionItem,
     MissionTransfer,
     actuator_values,
@@ -89,6 +88,8 @@ class MissionSequencer:
         self.jumps: dict[int, int] = {}
         self.arm_disarm = None
         self.set_actuators = None
+        self.infeasible = ""
+        """Why the stored mission fails the geofence feasibility check ("" feasible)."""
 
     def mission_current(self):
         """MISSION_CURRENT now."""
@@ -97,20 +98,36 @@ class MissionSequencer:
                                        st.mode, st.armed)
 
     def _validate_item(self, item: MissionItem, count: int | None = None) -> str:
-        warning = validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
-                                self.params[P.QP_ALT_MAX], count)
-        if item.has_position or item.frame == M.MAV_FRAME_LOCAL_NED:
-            # PX4's feasibility check: every position of the mission inside the geofence
-            reason = self.nav.geofence.violation(item.position(self.status.origin, self.status.home_alt_amsl))
-            if reason:
-                raise ItemError(M.MAV_MISSION_ERROR, f"Geofence violation for waypoint {item.seq + 1}")
-        return warning
+        return validate_item(item, self.status.origin, self.status.home_alt_amsl, self.params[P.MIS_DIST_MAX],
+                             self.params[P.QP_ALT_MAX], count)
+
+    def _geofence_feasibility(self, items) -> str:
+        """PX4's feasibility check against the geofence: every position of the mission inside
+        the fence and outside the contingency margin, and every leg between them too (a leg
+        across an exclusion area fails although both its ends are allowed). "" feasible."""
+        fence, st = self.nav.geofence, self.status
+        previous = None
+        for item in items:
+            if not (item.has_position or item.frame == M.MAV_FRAME_LOCAL_NED):
+                continue
+            p = item.position(st.origin, st.home_alt_amsl)
+            if fence.violation(p) or fence.contingency_violation(p):
+                return f"Geofence violation for waypoint {item.seq + 1}"
+            if previous is not None and fence.path_violation(previous, p):
+                return f"Geofence violation on the way to waypoint {item.seq + 1}"
+            previous = p
+        return ""
 
     def _on_new_mission(self, items) -> None:
         """A complete upload replaced the mission (atomic swap): the current item is the first
         again (PX4 resets it on upload), so starting the new mission flies it from item 0."""
         n = len(items)
         st = self.status
+        # Accepted, as PX4's upload is; an infeasible mission is not flown (no arming in
+        # Mission mode, no switch to it in the air). A mission being flown keeps its verdict.
+        self.infeasible = self._geofence_feasibility(items)
+        if self.infeasible:
+            st.text(M.MAV_SEVERITY_CRITICAL, self.infeasible)
         self.mission_seq = 0
         self.mission_phase = "idle"
         self.jumps = {}
@@ -118,7 +135,7 @@ class MissionSequencer:
             self.nav.leg.through = False   # the old mission's chain goes on to none of the new items
         st.send(self.mission_current())
         if st.mode == Mode.MISSION and st.flying and st.t_last_poll is not None:
-            if n:
+            if n and not self.infeasible:
                 self.start_item(st.t_last_poll)
             else:
                 self.nav.hold(st.t_last_poll)

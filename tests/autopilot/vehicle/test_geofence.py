@@ -10,7 +10,7 @@
 import math
 
 import pytest
-from mavlink_helpers import Driver, M, hover, item_int, upload
+from mavlink_helpers import Driver, M, hover, item_int, upload, wait_for_health
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.parameters import ParameterRegistry
@@ -185,6 +185,9 @@ def test_fence_polygon_vertex_count_checked_and_rounded(ground):
 
 
 def test_mission_and_goto_outside_the_fence_are_refused(ground):
+    """As PX4: a mission with a waypoint outside is accepted at upload but fails the
+    feasibility check (said, not armed in Mission mode); a go-to outside is acknowledged and
+    not flown ("Reposition is outside geofence", the vehicle holds where it is)."""
     d = ground
     o = d.vehicle.origin
     assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0, 0, 30.0)]).type == M.MAV_MISSION_ACCEPTED
@@ -192,19 +195,33 @@ def test_mission_and_goto_outside_the_fence_are_refused(ground):
     far_lat, far_lon, _ = o.to_global(0, 40, 0)
     inside = [item_int(0, lat, lon, 5.0, M.MAV_CMD_NAV_TAKEOFF), item_int(1, lat, lon, 5.0)]
     assert upload(d, inside)[-1].type == M.MAV_MISSION_ACCEPTED
+    assert d.vehicle.navigator.missions.infeasible == ""
     d.out.clear()
     outside = inside + [item_int(2, far_lat, far_lon, 5.0)]
-    assert upload(d, outside)[-1].type == M.MAV_MISSION_ERROR
+    assert upload(d, outside)[-1].type == M.MAV_MISSION_ACCEPTED
+    d.run(0.1)
     assert "Geofence violation for waypoint 3" in _said(d)
-    assert len(d.vehicle.mission.items) == 2
+    assert len(d.vehicle.mission.items) == 3
+    d.run(0.5)
+    wait_for_health(d)
+    assert d.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 4, 0, 0, 0, 0))[0].result == \
+        M.MAV_RESULT_ACCEPTED   # Mission mode, disarmed: accepted
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    d.run(0.1)
+    assert "Preflight Fail: Mission rejected: Geofence violation for waypoint 3" in _said(d)
     # GF_MAX_VER_DIST bounds the mission too
     d.vehicle.params.set("GF_MAX_VER_DIST", 4.0)
-    assert upload(d, inside)[-1].type == M.MAV_MISSION_ERROR
+    assert upload(d, inside)[-1].type == M.MAV_MISSION_ACCEPTED and d.vehicle.navigator.missions.infeasible
     d.vehicle.params.set("GF_MAX_VER_DIST", 0.0)
+    assert upload(d, inside)[-1].type == M.MAV_MISSION_ACCEPTED and not d.vehicle.navigator.missions.infeasible
+    d.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0))   # Hold
     hover(d, 3.0)
+    d.out.clear()
     r = d.send(M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
                                              0, 0, -1, 1, 0, math.nan, int(far_lat * 1e7), int(far_lon * 1e7), 3.0))
-    assert r[0].result == M.MAV_RESULT_DENIED
+    d.run(3.0)
+    assert r[0].result == M.MAV_RESULT_ACCEPTED and "Reposition is outside geofence" in _said(d)
+    assert math.hypot(*d.vehicle.position[:2]) < 0.5 and d.vehicle.status.mode == Mode.LOITER
 
 
 def test_rally_upload_download_and_refusals(ground):
