@@ -147,7 +147,8 @@ def test_mavsdk4_geofence_refuses_a_goto_into_it_and_rtl_lands_at_home(vehicle, 
     assert all(t == M.MAV_MISSION_TYPE_FENCE for _c, _p1, t in r["fence"])
     assert [p1 for c, p1, _t in r["fence"] if c == M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION] == [4.0] * 4
     assert [p1 for c, p1, _t in r["fence"] if c == M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION] == [80.0]
-    assert r["into_exclusion"] == "COMMAND_DENIED"
+    # the go-to into the exclusion is acknowledged (PX4's commander) and not flown (its navigator)
+    assert r["into_exclusion"] == "ACCEPTED" and math.hypot(*r["stayed"]) < 1.5
     # (north, east) from where the vehicle stood: home is where it armed (PX4's), 15 m away
     assert math.dist(r["reached"], (15.0, 0.0)) < 1.0 and r["rtl"] == "RETURN_TO_LAUNCH"
     assert math.hypot(*r["home"]) < 0.5

@@ -56,6 +56,10 @@ async def _flight(api_port):
             await drone.action.goto_location(*_at(origin, 0.0, 25.0), home.absolute_altitude_m + 5.0, math.nan)
         except ActionError as err:
             refused = err
+        await asyncio.sleep(2.0)   # acknowledged and not flown (PX4: "Reposition is outside geofence")
+        stayed = await _first(drone.telemetry.position(), lambda p: True, 5)
+        east = (stayed.longitude_deg - origin[1]) * 111_200.0 * math.cos(math.radians(origin[0]))
+        refused = (refused, east)
         goal = _at(origin, 40.0, 0.0)
         await drone.action.goto_location(*goal, home.absolute_altitude_m + 5.0, math.nan)
         await _first(drone.telemetry.position(), lambda p: abs(p.latitude_deg - goal[0]) * 111_200 < 1.0, 60)
@@ -80,7 +84,8 @@ def test_mavsdk_geofence_upload_and_rtl_to_a_rally_point(standalone_sitl):
     circle = next(i for i in items if i.command == M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
     assert circle.param1 == pytest.approx(80.0)
     assert [i.command for i in rally] == [M.MAV_CMD_NAV_RALLY_POINT]
-    assert refused is not None   # the go-to into the exclusion polygon
+    error, east = refused   # the go-to into the exclusion polygon: accepted, not flown
+    assert error is None and abs(east) < 1.5, refused
     north = (landed.latitude_deg - origin[0]) * 111_200.0
     east = (landed.longitude_deg - origin[1]) * 111_200.0 * math.cos(math.radians(origin[0]))
     # from 40 m north the rally point (30 m north) is closer than home: RTL landed on it

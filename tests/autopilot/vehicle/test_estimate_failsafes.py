@@ -177,7 +177,7 @@ def test_no_position_refuses_arming_in_a_position_mode_and_position_modes():
     _inject(d, GPS, OFF)
     d.run(DETECT_S + 0.2)
     ack = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0]
-    assert ack.result == M.MAV_RESULT_DENIED
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(0.05)
     assert "Preflight Fail: No valid local position estimate" in d.texts()
     sys_status = [m for m in d.out if m.get_type() == "SYS_STATUS"]

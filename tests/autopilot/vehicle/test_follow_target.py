@@ -184,7 +184,7 @@ def test_arming_in_follow_target_and_bad_fixes_are_refused():
     d.run(0.5)
     _follow_mode(d)   # a mode change on the ground is allowed, as PX4
     (ack,) = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[:1]
-    assert ack.result == M.MAV_RESULT_DENIED and not d.vehicle.armed
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED and not d.vehicle.armed
     assert any("AUTO.FOLLOW_TARGET does not arm" in t for t in d.texts())
     d.send(M.MAVLink_follow_target_message(0, 1, 95 * 10**7, 0, 500.0, NAN3, NAN3, [1, 0, 0, 0], NAN3, NAN3, 0))
     d.send(M.MAVLink_follow_target_message(0, 1, 0, 0, 500.0, [math.inf, 0.0, 0.0], NAN3, [1, 0, 0, 0], NAN3, NAN3, 0))

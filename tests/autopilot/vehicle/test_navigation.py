@@ -83,7 +83,7 @@ def test_arming_is_refused_until_gnss_is_fused():
     d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0)
     d.run(1.0)
     ack = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0]
-    assert ack.result == M.MAV_RESULT_DENIED
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(0.1)
     assert "Preflight Fail: no position estimate (no GNSS)" in d.texts()
     assert not d.vehicle.armed
@@ -91,7 +91,7 @@ def test_arming_is_refused_until_gnss_is_fused():
     # The commander takes a regained position after COM_POS_FS_DELAY (1 s) valid, as PX4's
     # position-loss hysteresis (autopilot.vehicle.estimate_failsafe): 0.5 s is too early.
     d.run(0.5)
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_DENIED
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(1.0)
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
 
@@ -126,7 +126,7 @@ def test_the_default_vehicle_flies_on_the_ekf_and_says_armable_only_once_gnss_is
     d.run(0.01)
     first = d.of_type("SYS_STATUS")[0]
     assert first.onboard_control_sensors_health & HEALTH_BITS == 0          # no GNSS fused at t = 0
-    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_DENIED
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
     waited = wait_for_health(d)
     assert waited <= 1.1 and d.vehicle.status.estimate_validity.xy_valid
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED

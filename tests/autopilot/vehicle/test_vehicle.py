@@ -145,11 +145,11 @@ def test_a_control_alert_clears_the_control_health_bits_and_is_critical():
 def test_prearm_failures_are_reported_and_force_arms():
     d = Driver()
     r = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert r[0].result == M.MAV_RESULT_DENIED  # no sensor sample yet
+    assert r[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED  # no sensor sample yet
     d.run(0.2)
     d.vehicle.mode = Mode.MISSION  # no mission uploaded
     r = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert r[0].result == M.MAV_RESULT_DENIED
+    assert r[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(0.1)
     assert "Preflight Fail: no mission" in d.texts()
     r = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196)
@@ -188,7 +188,7 @@ def test_unstable_cascade_refuses_to_arm():
     d = Driver(params={"QP_CTRL": 0, "QP_PREFILTER": 0, "QP_TUNING": 0})
     d.run(0.2)
     r = d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert r[0].result == M.MAV_RESULT_DENIED
+    assert r[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(0.1)
     assert any("lmi cascade unstable" in t for t in d.texts())
     # The same gains with the exact pre-filter fit the inner loop: armable.

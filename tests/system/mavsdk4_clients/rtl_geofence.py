@@ -7,6 +7,7 @@ reported as (north, east) [m] from home.
 usage: rtl_geofence.py URL"""
 import math
 import sys
+import time
 
 from common4 import connect, landed_and_disarmed, north_east, offset, report, sim_time, take_off, wait
 from mavsdk.plugins.action import Action, ActionError
@@ -35,6 +36,8 @@ try:
     into_exclusion = "ACCEPTED"
 except ActionError as e:
     into_exclusion = e.result.name
+time.sleep(2.0)   # an accepted target is not flown (PX4: "Reposition is outside geofence")
+stayed = telemetry.position()
 action.goto_location(*offset(centre, 15.0, 0.0), home.absolute_altitude_m + 5.0, math.nan)
 reached = wait("15 m north", telemetry.position,
                lambda p: math.dist(north_east(centre, p.latitude_deg, p.longitude_deg), (15.0, 0.0)) < 1.0, 60)
@@ -47,6 +50,7 @@ geofence.clear_geofence()
 after_clear = raw.download_geofence()
 report(telemetry=telemetry, sim_from=sim_from,
        fence=[[i.command, i.param1, i.mission_type] for i in fence], into_exclusion=into_exclusion,
+       stayed=list(north_east(centre, stayed.latitude_deg, stayed.longitude_deg)),
        reached=list(north_east(centre, reached.latitude_deg, reached.longitude_deg)), rtl=rtl.name,
        home=list(north_east(centre, home.latitude_deg, home.longitude_deg)),
        end=list(north_east(centre, end.latitude_deg, end.longitude_deg)) + [end.relative_altitude_m],
