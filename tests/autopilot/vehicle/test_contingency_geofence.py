@@ -56,7 +56,8 @@ def test_clearance_and_margin_closed_forms(fence):
     p.set("GF_MAX_HOR_DIST", 100.0)
     p.set("GF_CONT_H_MARGIN", 30.0)
     p.set("GF_MAX_VER_DIST", 50.0)
-    assert fence.contingency_violation((0, 71, 5)) == CONT_DIST_TO_HOME and fence.contingency_violation((0, 69, 5)) == ""
+    assert fence.contingency_violation((0, 71, 5)) == CONT_DIST_TO_HOME
+    assert fence.contingency_violation((0, 69, 5)) == ""
     assert fence.contingency_violation((0, 0, 49.9)) == "" and fence.violation((0, 0, 50.1))
     assert fence.violation((0, 100.1, 5)) == DIST_TO_HOME
     p.set("GF_CONT_H_MARGIN", 150.0)                                   # no room left: breached everywhere
