@@ -212,9 +212,12 @@ def _reposition(v, p, frame, t, t_wall):
     target, why = global_to_core(v, p[4], p[5], p[6], frame, t, fence=False)
     if target is None:
         return D, f"reposition refused: {why}", []
-    if v.navigator.geofence.path_violation(v.commander.fence_position(), target):
+    fence, params = v.navigator.geofence, v.params
+    if fence.path_violation(v.commander.fence_position(), target, fence=fence.action >= 2,
+                            margin=params.get_int(P.GF_CONT_ACTION) >= 2):
         # PX4: the commander accepts the Go-to and switches to Hold, the navigator refuses the
-        # target (outside the fence or within its contingency margin, or across either)
+        # target (outside the fence or within its contingency margin, or across either) when
+        # that breach would be held, returned or landed (GF_ACTION / GF_CONT_ACTION 2 and up)
         v.status.text(M.MAV_SEVERITY_CRITICAL, "Reposition is outside geofence")
         if v.status.mode != Mode.LOITER:
             v.commander.set_mode(Mode.LOITER, t, t_wall)

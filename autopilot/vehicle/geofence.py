@@ -276,20 +276,22 @@ class Geofence:
         """`p` (core frame [m]) is inside the fence and outside the contingency margin."""
         return not self.violation(p) and not self.contingency_violation(p)
 
-    def path_violation(self, start, end) -> str:
+    def path_violation(self, start, end, fence: bool = True, margin: bool = True) -> str:
         """Why the straight leg from `start` to `end` (core frame [m]) is refused ("" flown):
-        `end` outside the fence or within the margin, or a point of the leg so, as PX4's path
-        checker. A start outside the fence is a recovery (only `end` counts); a start within
-        the margin is checked against the fence alone, so a vehicle there may still leave."""
-        reason = self.violation(end) or self.contingency_violation(end)
+        `end` outside the fence (`fence`) or within the margin (`margin`), or a point of the
+        leg so, as PX4's path checker. A start outside the fence is a recovery (only `end`
+        counts); a start within the margin is checked against the fence alone, so a vehicle
+        there may still leave."""
+        def why(p, with_margin):
+            return (fence and self.violation(p)) or (with_margin and self.contingency_violation(p))
+        reason = why(end, margin)
         if reason or self.violation(start):
             return reason
-        margin_too = not self.contingency_violation(start)
+        margin_too = margin and not self.contingency_violation(start)
         n = min(MAX_PATH_POINTS, max(2, math.ceil(math.dist(start[:2], end[:2]) / PATH_STEP_M) + 1))
         for i in range(1, n - 1):
             f = i / (n - 1)
-            p = tuple(a + f * (b - a) for a, b in zip(start, end))
-            reason = self.violation(p) or (margin_too and self.contingency_violation(p))
+            reason = why(tuple(a + f * (b - a) for a, b in zip(start, end)), margin_too)
             if reason:
                 return reason
         return ""

@@ -236,3 +236,14 @@ def test_gf_source_checks_the_raw_gnss_position():
     assert commander.fence_position() == gnss and gnss != st.position
     d.vehicle.params.set("GF_SOURCE", 0)
     assert commander.fence_position() == st.position
+
+
+def test_goto_refusals_follow_the_actions():
+    """As PX4's navigator: a target is refused only for a breach that would be held, returned
+    or landed (GF_ACTION / GF_CONT_ACTION 2 and up); with a warning only it is flown."""
+    d = Driver({"GF_ACTION": 1, "GF_CONT_ACTION": 1, "GF_CONT_H_MARGIN": 5.0})
+    hover(d, 3.0)
+    assert _ack(d, [_fence_item(d, 0, CIRCLE_OUT, 10.0, 0.0, 3.0)]).type == M.MAV_MISSION_ACCEPTED
+    assert _goto(d, 10.0) == M.MAV_RESULT_ACCEPTED
+    d.run_until(lambda: _north(d) > 9.5, 15)
+    assert "Geofence violation: approaching or outside geofence" in _said(d)
