@@ -232,6 +232,7 @@ class Commander:
         self.override.on_arm()
         self.failsafes.failure_detector.reset()
         self.failsafes.terminated = False
+        self.failsafes.fence_hold = False
         self.land_detector.t_landed = None
         self.navigator.geofence.reset()
         x, y, z = st.position
@@ -293,6 +294,7 @@ class Commander:
             return M.MAV_RESULT_DENIED, estimate.refusal(mode)
         estimate.on_user_mode()
         self.failsafes.delay.on_user_mode()   # PX4's user takeover: a failsafe's hold ends
+        self.failsafes.fence_hold = False
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 
@@ -358,6 +360,7 @@ class Commander:
         """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4), turning to the
         core heading `yaw` [rad] on the way (NaN: keep it)."""
         self.failsafes.delay.on_user_mode()   # a go-to takes over from a failsafe's hold (PX4)
+        self.failsafes.fence_hold = False
         self.status.mode = Mode.LOITER
         self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
@@ -481,6 +484,7 @@ class Commander:
             if self.failsafes.returning:
                 return   # the failsafe's Return or Land goes on (`Failsafes.act`'s rule for a Hold)
             self.enter(Mode.LOITER, t)
+            self.failsafes.fence_hold = True
             if not self.params.get_int(P.GF_PREDICT):
                 nav.fly_through([breach_point], t, "goto")
         elif action == 3:

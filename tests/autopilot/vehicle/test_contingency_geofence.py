@@ -186,7 +186,8 @@ def test_contingency_warning_then_the_fence_holds():
 def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
     """GF_ACTION 2: held at the breach point outside; a Go-to home from there is flown, and
     crossing back in starts no new hold; a pilot flying out again (POSCTL) is held where the
-    vehicle crossed, and POSITION_TARGET_GLOBAL_INT says so."""
+    vehicle crossed, POSITION_TARGET_GLOBAL_INT says so, and centring the sticks keeps the Hold
+    (no stick takeover of a breach's Hold, as PX4's tests fly it)."""
     d = Driver({"GF_ACTION": 2})
     hover(d, 3.0)
     assert _goto(d, 40.0) == M.MAV_RESULT_ACCEPTED
@@ -204,7 +205,10 @@ def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
         d.run(0.05)
     assert fence.breaches == 2 and d.vehicle.status.mode == Mode.LOITER
     crossed = d.vehicle.position[:2]
-    d.run(10.0)
+    for _ in range(200):   # the sticks back to centre: a movement, but the breach's Hold stays
+        d.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+        d.run(0.05)
+    assert d.vehicle.status.mode == Mode.LOITER
     target = d.vehicle.messages.build(M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, d.t)
     held = d.vehicle.origin.to_local(target.lat_int * 1e-7, target.lon_int * 1e-7, target.alt)[:2]
     # the crossing seen within a 0.2 s check (forward flies the heading, here east) and held
