@@ -67,10 +67,11 @@ EXCLUDED = (
 # PX4_SIM_GPS_USED 0 in the environment: no GNSS fix at boot, heading 135 deg).
 CASE_OPTIONS = (
     ("test_home_yaw_captured", ("--heading-deg", "135", "--param", "SIM_GPS_USED=0")),
-    # PX4's SIH vehicle starts facing North (quadpilot's default is the paper's East): the
-    # geofence tests fly "forward, north after the take-off at Home" towards a fence there.
-    ("test_multicopter_emergency_geofence.py", ("--heading-deg", "0")),
-    ("test_multicopter_contingency_geofence.py", ("--heading-deg", "0")),
+    # PX4's SIH vehicle starts facing North (quadpilot's default is the paper's East) and flies
+    # PX4's MPC_VEL_MANUAL default, 10 m/s at full stick (quadpilot's default: 5): the geofence
+    # tests fly "forward, north after the take-off at Home", at 5 m/s on half stick.
+    ("test_multicopter_emergency_geofence.py", ("--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10")),
+    ("test_multicopter_contingency_geofence.py", ("--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10")),
 )
 
 FAIL_LINE = re.compile(r"^(FAILED|ERROR) (\S+)(?: - (.*))?$")

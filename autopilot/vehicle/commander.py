@@ -360,7 +360,6 @@ class Commander:
         """DO_REPOSITION: fly to `target` [m] and hold there (LOITER, as PX4), turning to the
         core heading `yaw` [rad] on the way (NaN: keep it)."""
         self.failsafes.delay.on_user_mode()   # a go-to takes over from a failsafe's hold (PX4)
-        self.failsafes.fence_hold = False
         self.status.mode = Mode.LOITER
         self.navigator.fly_through([target], t, "goto", yaw=yaw)
         self.status.send(self.heartbeat())
@@ -459,6 +458,8 @@ class Commander:
             offset = tuple(p - q for p, q in zip(position, st.position))
             return tuple(p + v * CHECK_INTERVAL_S + o for p, v, o in zip(nav.stop_point(t), st.velocity, offset))
         reason, cont = nav.geofence.check(t, position, predicted)
+        if not (nav.geofence.breached or nav.geofence.cont_breached):
+            self.failsafes.fence_hold = False   # back inside: the sticks may take over again
         action = nav.geofence.action
         if reason and action != 0:   # 0: only SYS_STATUS's geofence bit says it
             self.failsafes.failsafe_events.append("geofence_breach")

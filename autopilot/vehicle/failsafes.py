@@ -109,8 +109,9 @@ class Failsafes:
         self.failure_detector = FailureDetector(params)
         self.terminated = False
         self.fence_hold = False
-        """A geofence breach's Hold (GF_ACTION or GF_CONT_ACTION 2) is flown: the sticks do not
-        take it over (PX4: a mode switch or a Go-to ends it)."""
+        """A geofence breach's Hold (GF_ACTION or GF_CONT_ACTION 2) is flown and the breach
+        lasts: the sticks do not take it over (PX4's failsafe while its breach flag is set; a
+        mode switch ends it, a Go-to flies in it)."""
         self.estimate = EstimateFailsafe(params, status, enter, self.failsafe_events)
         self.delay = FailsafeDelay(params, status, enter, lambda: not self.estimate.refusal(Mode.LOITER))
 

@@ -307,6 +307,8 @@ class MissionSequencer:
         st.text(M.MAV_SEVERITY_INFO, "Mission finished")
         if st.flying and (self.nav.leg is None or self.nav.leg.kind != "land"):
             self.nav.hold(t)
+            if st.mode == Mode.MISSION:
+                st.mode = Mode.LOITER   # PX4's commander holds after a finished mission (PR 20564)
 
     def mission_update(self, t: float) -> None:
         """One navigation step of a mission in flight at simulation time t [s]."""

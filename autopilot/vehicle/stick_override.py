@@ -16,9 +16,10 @@ As PX4 for a multicopter (COM_RC_OVERRIDE, COM_RC_STICK_OV):
 * **Failsafe actions** (PX4's failsafe framework, getSelectedAction): a failsafe's return or
   landing (after the COM_FAIL_ACT_T hold) is taken over the same way. Not during that hold (PX4
   allows only a mode switch then), and not when COM_FAIL_ACT_T is 0.1 s or less (PX4 then allows
-  the user takeover by mode switch only), nor a geofence breach's Hold (a mode switch or a Go-to
-  ends it, as PX4's geofence tests fly: the pilot's sticks centred after the breach keep the
-  Hold). A flight termination is never taken over (the vehicle
+  the user takeover by mode switch only), nor a geofence breach's Hold while the breach lasts
+  (a mode switch ends it; a Go-to from outside flies in it until back inside; as PX4's
+  geofence tests fly: the pilot's sticks centred after the breach keep the Hold). A flight
+  termination is never taken over (the vehicle
   is no longer flying). PX4's other exception, the critical-battery reaction, has no counterpart
   here (the battery model has no failsafe).
 

@@ -123,7 +123,7 @@ def test_mission_item_yaw_and_facing_the_waypoint():
     d.run_until(lambda: 2 in d.vehicle.reached, 40)
     d.run(1.0)
     assert _angle_diff_deg(_yaw_deg(d), -120.0) < 5.0
-    assert d.vehicle.mode == Mode.MISSION
+    assert d.vehicle.mode == Mode.LOITER   # PX4 holds after a finished mission
     print(f"mission yaw: {at_wp1:.1f} deg at item 1 (towards it), {_yaw_deg(d):.1f} deg at item 2 (-120)")
 
 
