@@ -183,32 +183,47 @@ def test_contingency_warning_then_the_fence_holds():
     assert 59.5 < _north(d) < 61.2 and d.vehicle.status.mode == Mode.LOITER
 
 
-def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
-    """GF_ACTION 2: held at the breach point outside; a Go-to home from there is flown, and
-    crossing back in starts no new hold; a pilot flying out again (POSCTL) is held where the
-    vehicle crossed, POSITION_TARGET_GLOBAL_INT says so, and centring the sticks keeps the Hold
-    (no stick takeover of a breach's Hold, as PX4's tests fly it)."""
-    d = Driver({"GF_ACTION": 2})
-    hover(d, 3.0)
-    assert _goto(d, 40.0) == M.MAV_RESULT_ACCEPTED
-    d.run(0.2)
-    fence = d.vehicle.navigator.geofence
-    assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, 20.0)]).type == M.MAV_MISSION_ACCEPTED
-    d.run_until(lambda: fence.breaches == 1, 20)
-    assert _goto(d, 0.0) == M.MAV_RESULT_ACCEPTED and _north(d) > 20.0   # from outside
-    d.run_until(lambda: abs(_north(d)) < 0.3, 30)
-    assert fence.breaches == 1 and fence.breached == "" and d.vehicle.status.mode == Mode.LOITER
+def _fly_out(d, fence, breaches):
+    """POSCTL, half forward stick (20 Hz) until the `breaches`-th breach."""
     assert d.command(M.MAV_CMD_DO_SET_MODE, 1, 2, 0)[0].result == M.MAV_RESULT_ACCEPTED   # POSCTL
     t0 = d.t
-    while fence.breaches == 1 and d.t - t0 < 30:
-        d.send(M.MAVLink_manual_control_message(1, 500, 0, 500, 0, 0))   # half forward
+    while fence.breaches < breaches and d.t - t0 < 30:
+        d.send(M.MAVLink_manual_control_message(1, 500, 0, 500, 0, 0))
         d.run(0.05)
-    assert fence.breaches == 2 and d.vehicle.status.mode == Mode.LOITER
-    crossed = d.vehicle.position[:2]
-    for _ in range(200):   # the sticks back to centre: a movement, but the breach's Hold stays
+
+
+def _centred(d, seconds, until=lambda: False):
+    """Centred sticks at 20 Hz for `seconds` (or until `until()`), the mode each time."""
+    modes = []
+    for _ in range(int(round(seconds / 0.05))):
         d.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
         d.run(0.05)
-    assert d.vehicle.status.mode == Mode.LOITER
+        modes.append(d.vehicle.status.mode)
+        if until():
+            break
+    return modes
+
+
+def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
+    """GF_ACTION 2, as PX4's test flies it: a pilot flies out (POSCTL) and is held; the sticks
+    centred and a Go-to home at once: flown back in Hold (centring is a stick movement, but no
+    takeover while the breach lasts), crossing back in starts no new hold; flying out again
+    holds where the vehicle crossed, POSITION_TARGET_GLOBAL_INT says so, and the Hold stays."""
+    d = Driver({"GF_ACTION": 2})
+    hover(d, 3.0)
+    fence = d.vehicle.navigator.geofence
+    assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, 20.0)]).type == M.MAV_MISSION_ACCEPTED
+    _fly_out(d, fence, 1)
+    assert fence.breaches == 1 and d.vehicle.status.mode == Mode.LOITER
+    d.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+    assert _goto(d, 0.0) == M.MAV_RESULT_ACCEPTED and math.hypot(*d.vehicle.position[:2]) > 20.0   # outside
+    modes = _centred(d, 30.0, lambda: math.hypot(*d.vehicle.position[:2]) < 0.3)
+    assert set(modes) == {Mode.LOITER} and math.hypot(*d.vehicle.position[:2]) < 0.3
+    assert fence.breaches == 1 and fence.breached == "" and not d.vehicle.commander.failsafes.fence_hold
+    _fly_out(d, fence, 2)
+    assert fence.breaches == 2 and d.vehicle.status.mode == Mode.LOITER
+    crossed = d.vehicle.position[:2]
+    assert set(_centred(d, 10.0)) == {Mode.LOITER}
     target = d.vehicle.messages.build(M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, d.t)
     held = d.vehicle.origin.to_local(target.lat_int * 1e-7, target.lon_int * 1e-7, target.alt)[:2]
     # the crossing seen within a 0.2 s check (forward flies the heading, here east) and held
