@@ -232,7 +232,7 @@ class Commander:
         self.override.on_arm()
         self.failsafes.failure_detector.reset()
         self.failsafes.terminated = False
-        self.failsafes.fence_hold = False
+        self.failsafes.fence_failsafe = False
         self.land_detector.t_landed = None
         self.navigator.geofence.reset()
         x, y, z = st.position
@@ -294,7 +294,7 @@ class Commander:
             return M.MAV_RESULT_DENIED, estimate.refusal(mode)
         estimate.on_user_mode()
         self.failsafes.delay.on_user_mode()   # PX4's user takeover: a failsafe's hold ends
-        self.failsafes.fence_hold = False
+        self.failsafes.fence_failsafe = False
         self.enter(mode, t_sim)
         return M.MAV_RESULT_ACCEPTED, ""
 
@@ -459,7 +459,7 @@ class Commander:
             return tuple(p + v * CHECK_INTERVAL_S + o for p, v, o in zip(nav.stop_point(t), st.velocity, offset))
         reason, cont = nav.geofence.check(t, position, predicted)
         if not (nav.geofence.breached or nav.geofence.cont_breached):
-            self.failsafes.fence_hold = False   # back inside: the sticks may take over again
+            self.failsafes.fence_failsafe = False   # back inside: the sticks may take over again
         action = nav.geofence.action
         if reason and action != 0:   # 0: only SYS_STATUS's geofence bit says it
             self.failsafes.failsafe_events.append("geofence_breach")
@@ -481,11 +481,12 @@ class Commander:
         """GF_ACTION's or GF_CONT_ACTION's answer to a breach seen with the vehicle at
         `breach_point` [m] (its estimate: where a hold flies back to)."""
         nav, st = self.navigator, self.status
+        if action in (2, 3, 5):
+            self.failsafes.fence_failsafe = True   # no stick takeover while the breach lasts
         if action == 2:
             if self.failsafes.returning:
                 return   # the failsafe's Return or Land goes on (`Failsafes.act`'s rule for a Hold)
             self.enter(Mode.LOITER, t)
-            self.failsafes.fence_hold = True
             if not self.params.get_int(P.GF_PREDICT):
                 nav.fly_through([breach_point], t, "goto")
         elif action == 3:

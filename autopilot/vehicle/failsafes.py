@@ -108,10 +108,10 @@ class Failsafes:
         self.failsafe_events: list[str] = []
         self.failure_detector = FailureDetector(params)
         self.terminated = False
-        self.fence_hold = False
-        """A geofence breach's Hold (GF_ACTION or GF_CONT_ACTION 2) is flown and the breach
-        lasts: the sticks do not take it over (PX4's failsafe while its breach flag is set; a
-        mode switch ends it, a Go-to flies in it)."""
+        self.fence_failsafe = False
+        """A geofence breach's action (GF_ACTION or GF_CONT_ACTION hold, return or land) was
+        taken and the breach lasts: the sticks do not take over (PX4's failsafe while its breach
+        flag is set); a mode switch ends it, a Go-to flies in it."""
         self.estimate = EstimateFailsafe(params, status, enter, self.failsafe_events)
         self.delay = FailsafeDelay(params, status, enter, lambda: not self.estimate.refusal(Mode.LOITER))
 

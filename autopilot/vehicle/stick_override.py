@@ -16,10 +16,10 @@ As PX4 for a multicopter (COM_RC_OVERRIDE, COM_RC_STICK_OV):
 * **Failsafe actions** (PX4's failsafe framework, getSelectedAction): a failsafe's return or
   landing (after the COM_FAIL_ACT_T hold) is taken over the same way. Not during that hold (PX4
   allows only a mode switch then), and not when COM_FAIL_ACT_T is 0.1 s or less (PX4 then allows
-  the user takeover by mode switch only), nor a geofence breach's Hold while the breach lasts
-  (a mode switch ends it; a Go-to from outside flies in it until back inside; as PX4's
-  geofence tests fly: the pilot's sticks centred after the breach keep the Hold). A flight
-  termination is never taken over (the vehicle
+  the user takeover by mode switch only), nor a geofence breach's Hold, Return or Land while
+  the breach lasts (a mode switch ends it; a Go-to from outside flies until back inside; as
+  PX4's geofence tests fly: the pilot's sticks centred after the breach keep the action). A
+  flight termination is never taken over (the vehicle
   is no longer flying). PX4's other exception, the critical-battery reaction, has no counterpart
   here (the battery model has no failsafe).
 
@@ -132,7 +132,7 @@ class StickOverride:
         """PX4's user takeover of a failsafe: not during COM_FAIL_ACT_T's hold, and only by a mode
         switch when that hold is off."""
         delay, fs = self.failsafes.delay, self.failsafes
-        if fs.terminated or (fs.fence_hold and self.status.mode == Mode.LOITER) or delay.pending is not None:
+        if fs.terminated or fs.fence_failsafe or delay.pending is not None:
             return False
         return delay.active is None or self.params[P.COM_FAIL_ACT_T] > P.float32(MIN_DELAY_S)
 

@@ -168,7 +168,7 @@ def test_contingency_return_flies_out_of_the_margin_and_lands_at_home():
     assert math.hypot(*d.vehicle.position[:2]) < 1.0 and d.vehicle.navigator.geofence.breaches == 0
 
 
-def test_contingency_warning_then_the_fence_holds():
+def test_contingency_warning_then_the_fence_failsafes():
     """GF_CONT_ACTION 1 only says it; the fence's own breach (GF_ACTION 2) holds at 60 m."""
     d = Driver({"GF_CONT_ACTION": 1})
     hover(d, 3.0)
@@ -219,7 +219,7 @@ def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
     assert _goto(d, 0.0) == M.MAV_RESULT_ACCEPTED and math.hypot(*d.vehicle.position[:2]) > 20.0   # outside
     modes = _centred(d, 30.0, lambda: math.hypot(*d.vehicle.position[:2]) < 0.3)
     assert set(modes) == {Mode.LOITER} and math.hypot(*d.vehicle.position[:2]) < 0.3
-    assert fence.breaches == 1 and fence.breached == "" and not d.vehicle.commander.failsafes.fence_hold
+    assert fence.breaches == 1 and fence.breached == "" and not d.vehicle.commander.failsafes.fence_failsafe
     _fly_out(d, fence, 2)
     assert fence.breaches == 2 and d.vehicle.status.mode == Mode.LOITER
     crossed = d.vehicle.position[:2]
@@ -230,6 +230,21 @@ def test_goto_recovery_from_outside_then_hold_where_it_crossed_again():
     # there, outside (`crossed` is up to one 0.05 s chunk later than the check)
     assert 20.0 <= math.hypot(*held) < 21.0 and math.dist(held, crossed) < 0.3
     assert math.dist(d.vehicle.position[:2], held) < 0.6
+
+
+def test_a_landing_breach_recovered_by_a_goto_keeps_the_sticks_out():
+    """GF_ACTION 5 at once (COM_FAIL_ACT_T 0): the pilot's centred sticks and a Go-to home sent as
+    the landing starts outside: flown home in Hold, not taken over by the sticks."""
+    d = Driver({"GF_ACTION": 5, "COM_FAIL_ACT_T": 0.0})
+    hover(d, 3.0)
+    fence = d.vehicle.navigator.geofence
+    assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, 20.0)]).type == M.MAV_MISSION_ACCEPTED
+    _fly_out(d, fence, 1)
+    assert d.vehicle.status.mode == Mode.LAND
+    d.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+    assert _goto(d, 0.0) == M.MAV_RESULT_ACCEPTED
+    modes = _centred(d, 30.0, lambda: math.hypot(*d.vehicle.position[:2]) < 0.3)
+    assert set(modes) == {Mode.LOITER} and math.hypot(*d.vehicle.position[:2]) < 0.3 and d.vehicle.armed
 
 
 def test_a_landing_outside_refuses_arming():
