@@ -444,6 +444,11 @@ EKF2_NOAID_TOUT = _declare("EKF2_NOAID_TOUT", 5.0, 0.5, 10.0, "s",
                            "the next measurement resets it")
 EKF2_REQ_EPH = _declare("EKF2_REQ_EPH", 3.0, 2.0, 100.0, "m", "Largest GNSS eph the EKF fuses")
 EKF2_REQ_NSATS = _declare("EKF2_REQ_NSATS", 6, 4, 12, "", "Fewest GNSS satellites the EKF fuses", INT32)
+# -- GNSS_REQ_TIME (issue 21): PX4's required GNSS health time (EKF2_REQ_GPS_H before PX4 moved its GNSS
+# checks to the sensors module). Here it gates home from the receiver on a vehicle that booted without
+# a fix (`autopilot.vehicle.home_position`); the navigation EKF fuses a passing fix at once.
+GNSS_REQ_TIME = _declare("GNSS_REQ_TIME", 10.0, 0.1, 100.0, "s",
+                         "How long the GNSS passes its checks before home is set from it")
 # -- EKF2_SENS_EN (issue 21: home yaw with local position invalid): PX4's bitmask of the sources
 # EKF2 may fuse. Bit 0 (GNSS0) acts: cleared, the EKF fuses no GNSS (`autopilot.vehicle.navigation`),
 # so local position goes invalid EKF2_NOAID_TOUT after the last fix fused, as PX4's. The other

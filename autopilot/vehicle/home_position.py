@@ -16,7 +16,8 @@ without one (`sitl up --gps-used 0`, ``--param SIM_GPS_USED=0``) starts with hom
 
 The GNSS checks here are the estimator's own quality checks (a 3D fix, at least EKF2_REQ_NSATS
 satellites, eph at most EKF2_REQ_EPH: PX4's GNSS_REQ_NSATS and GNSS_REQ_EPH defaults are the
-same, 6 and 3 m) held without a break for GNSS_REQ_TIME_S. Frames: the core's (ENU [m]).
+same, 6 and 3 m) held without a break for GNSS_REQ_TIME [s, simulation time] (PX4's parameter, 10 s;
+EKF2_REQ_GPS_H before PX4 moved its GNSS checks to the sensors module). Frames: the core's (ENU [m]).
 """
 from __future__ import annotations
 
@@ -25,12 +26,7 @@ import math
 from autopilot import parameters as P
 from quadwire import signals as sig
 
-__all__ = ["HomePosition", "GNSS_REQ_TIME_S"]
-
-GNSS_REQ_TIME_S = 10.0
-"""How long [s, simulation time] the GNSS must pass its checks before home is set from it: PX4's
-GNSS_REQ_TIME default (EKF2_REQ_GPS_H in PX4 before its GNSS checks moved to the sensors module).
-A constant, not a parameter: the navigation EKF here starts fusing a fix at once."""
+__all__ = ["HomePosition"]
 
 
 class HomePosition:
@@ -71,7 +67,7 @@ class HomePosition:
 
     def update(self, t: float) -> bool:
         """At simulation time t [s]: while home is unknown and the vehicle on the ground, set it
-        at the GNSS position once the GNSS has passed its checks for GNSS_REQ_TIME_S. Returns
+        at the GNSS position once the GNSS has passed its checks for GNSS_REQ_TIME. Returns
         True when home was set now (the caller sends HOME_POSITION, whose heading is the
         vehicle's at this boundary: `messages.FlightRecord`)."""
         st = self.status
@@ -83,7 +79,7 @@ class HomePosition:
             return False
         if self.usable_since is None:
             self.usable_since = t
-        if t - self.usable_since < GNSS_REQ_TIME_S or st.flying:
+        if t - self.usable_since < self.params[P.GNSS_REQ_TIME] or st.flying:
             return False
         x, y, z = (float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
         if not all(math.isfinite(c) for c in (x, y, z)):

@@ -13,7 +13,9 @@ import pytest
 from mavlink_helpers import Driver, M, hover
 
 from autopilot.estimation import ekf as E
-from autopilot.vehicle.home_position import GNSS_REQ_TIME_S
+
+GNSS_REQ_TIME_S = 10.0
+"""PX4's GNSS_REQ_TIME default [s]: how long the GNSS passes its checks before home is set from it."""
 
 HEADING = 135.0
 """PX4's CI start heading for that test (PX4_HOME_YAW 2.3562 rad) [deg]."""
@@ -137,6 +139,20 @@ def test_sim_gps_used_at_runtime_and_ekf2_sens_en_on_the_default_vehicle():
     refused = set_int(bare, "SIM_GPS_USED", 0)
     assert bare.vehicle.params["SIM_GPS_USED"] == 10
     assert "no raw sensors" in said(refused)
+
+
+def test_gnss_req_time_sets_how_long_the_gnss_passes_before_home():
+    """GNSS_REQ_TIME is PX4's parameter (EKF2_REQ_GPS_H before): 3 s makes home come 3 s after
+    the fix; below its 0.1 s minimum it is refused."""
+    d = Driver(params={"QP_NAV_SRC": 1, "GNSS_REQ_TIME": 3.0}, gnss_satellites=0)
+    d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GPS_RAW_INT, 1e5)
+    d.run(1.0)
+    set_int(d, "SIM_GPS_USED", 10)
+    t_fix = d.t
+    d.run_until(lambda: d.of_type("HOME_POSITION"), 6.0)
+    assert 3.0 < d.t - t_fix < 3.5   # the fix's latency (0.1 s) and a boundary
+    refused = d.send(M.MAVLink_param_set_message(1, 1, b"GNSS_REQ_TIME", 0.05, M.MAV_PARAM_TYPE_REAL32))
+    assert d.vehicle.params["GNSS_REQ_TIME"] == 3.0 and "GNSS_REQ_TIME" in said(refused)
 
 
 @pytest.mark.parametrize("ctrl", [0, 1], ids=["lmi", "ekf_lqr"])
