@@ -39,6 +39,8 @@ import time
 
 from pymavlink import mavutil
 
+from quadwire.transport import free_port_pair
+
 M = mavutil.mavlink
 PY = sys.executable
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -48,18 +50,6 @@ CELLS = [f"{w}:{s}" for w in TARGETS for s in SIGNALS] + ["disk:full", "disk:rem
 FAULT_WATCH_S = 6.0
 STOP_S = 3.0
 STATES = {getattr(M, n): n.removeprefix("MAV_STATE_") for n in dir(M) if n.startswith("MAV_STATE_")}
-
-
-def free_port_pair() -> int:
-    while True:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        if p < 65000:
-            with contextlib.suppress(OSError), socket.socket() as a, socket.socket() as b:
-                a.bind(("127.0.0.1", p))
-                b.bind(("127.0.0.1", p + 1))
-                return p
 
 
 def free_udp_port() -> int:
