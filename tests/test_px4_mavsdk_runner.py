@@ -66,7 +66,9 @@ def test_timeout_still_stops_a_test_whose_vehicle_runs(tmp_path):
 
 def test_geofence_cases_start_as_px4_s_vehicle():
     """PX4's geofence tests fly "forward, north after the take-off" at 5 m/s on half stick: their
-    vehicles start facing North with PX4's MPC_VEL_MANUAL (10 m/s); other cases keep the defaults."""
+    vehicles start facing North with PX4's MPC_VEL_MANUAL (10 m/s) and ground truth in 10 ms
+    blocks; other cases keep the defaults."""
     for case in ("test_multicopter_emergency_geofence.py::test_x", "test_multicopter_contingency_geofence.py::y"):
-        assert runner.case_options(case) == ["--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10"]
+        assert runner.case_options(case) == ["--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10",
+                                             "--truth-every", "10"]
     assert runner.case_options("test_multicopter_rtl_with_geofence.py::test_return_direct") == []

@@ -65,13 +65,17 @@ EXCLUDED = (
 # (substring of the test id, sitl up options): how PX4's CI starts the vehicle for that test
 # (test/mavsdk_tests/configs/sih-sitl.json, the sih_home_yaw filter: PX4_HOME_YAW 2.3562 rad and
 # PX4_SIM_GPS_USED 0 in the environment: no GNSS fix at boot, heading 135 deg).
+GEOFENCE_CASE_OPTIONS = ("--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10", "--truth-every", "10")
 CASE_OPTIONS = (
     ("test_home_yaw_captured", ("--heading-deg", "135", "--param", "SIM_GPS_USED=0")),
     # PX4's SIH vehicle starts facing North (quadpilot's default is the paper's East) and flies
     # PX4's MPC_VEL_MANUAL default, 10 m/s at full stick (quadpilot's default: 5): the geofence
-    # tests fly "forward, north after the take-off at Home", at 5 m/s on half stick.
-    ("test_multicopter_emergency_geofence.py", ("--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10")),
-    ("test_multicopter_contingency_geofence.py", ("--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10")),
+    # tests fly "forward, north after the take-off at Home", at 5 m/s on half stick. They read
+    # the ground truth the moment the breach's mode shows (quadpilot sends that HEARTBEAT at
+    # once), so it comes in 10 ms blocks (default 100 ms: up to 0.5 m old at 5 m/s), as fresh
+    # as SIH's.
+    ("test_multicopter_emergency_geofence.py", GEOFENCE_CASE_OPTIONS),
+    ("test_multicopter_contingency_geofence.py", GEOFENCE_CASE_OPTIONS),
 )
 
 FAIL_LINE = re.compile(r"^(FAILED|ERROR) (\S+)(?: - (.*))?$")
