@@ -568,10 +568,16 @@ class Navigator:
         else:
             self.land(t)
 
+    def avoidance_margin(self) -> float:
+        """How far the return's path keeps from the fence [m]: QP_GF_AVOID_MRG plus
+        GF_CONT_H_MARGIN, so the return does not come within the contingency margin (PX4's
+        geofence_avoidance_margin)."""
+        return self.params[P.QP_GF_AVOID_MRG] + self.params[P.GF_CONT_H_MARGIN]
+
     def _plan_fence(self, shapes) -> None:
         nodes = self.params.get_int(P.GF_AVOID_NODES)
         if nodes:
-            self.fence_planner.update_fence(shapes, self.params[P.QP_GF_AVOID_MRG], nodes)
+            self.fence_planner.update_fence(shapes, self.avoidance_margin(), nodes)
 
     def plan_step(self) -> None:
         """A boundary's share of the fence's visibility graph (`FencePlanner.advance`): its
@@ -588,7 +594,7 @@ class Navigator:
         if nodes == 0 or not self.geofence.shapes:
             self.rtl_path = [tuple(destination)]
             return self.rtl_path
-        self.fence_planner.update_fence(self.geofence.shapes, p[P.QP_GF_AVOID_MRG], nodes)
+        self.fence_planner.update_fence(self.geofence.shapes, self.avoidance_margin(), nodes)
         path = self.fence_planner.path(start, destination)
         if path is None:
             self.status.text(M.MAV_SEVERITY_WARNING,

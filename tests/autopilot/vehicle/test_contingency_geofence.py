@@ -281,3 +281,19 @@ def test_goto_refusals_follow_the_actions():
     assert _goto(d, 10.0) == M.MAV_RESULT_ACCEPTED
     d.run_until(lambda: _north(d) > 9.5, 15)
     assert "Geofence violation: approaching or outside geofence" in _said(d)
+
+
+def test_the_return_keeps_the_contingency_margin_too():
+    """The return's path keeps QP_GF_AVOID_MRG + GF_CONT_H_MARGIN from the fence (PX4's
+    geofence_avoidance_margin), so it does not come within the margin: round a 40 m wall 20-30 m
+    north over its corners grown by 10 + 5 m, (+-35, 45) and (+-35, 5)."""
+    d = Driver({"GF_CONT_H_MARGIN": 5.0})
+    d.run(0.3)
+    wall = [_fence_item(d, i, POLY_OUT, n, e, 4.0) for i, (n, e) in
+            enumerate(((20.0, -20.0), (20.0, 20.0), (30.0, 20.0), (30.0, -20.0)))]
+    assert _ack(d, wall).type == M.MAV_MISSION_ACCEPTED
+    nav = d.vehicle.navigator
+    assert nav.avoidance_margin() == 15.0
+    path = nav._around_fence((0.0, 50.0, 5.0), (0.0, 0.0, 5.0))
+    side = math.copysign(1.0, path[0][0])
+    assert path[:2] == [pytest.approx((side * 35.0, 45.0), abs=0.01), pytest.approx((side * 35.0, 5.0), abs=0.01)]
