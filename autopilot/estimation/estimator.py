@@ -86,9 +86,12 @@ class NavigationEkf:
         self.config = config
         self.cfg[:] = config.array()
 
-    def window(self, k: int, raw: np.ndarray) -> bool:
+    def window(self, k: int, raw: np.ndarray, f_thrust: float = math.nan) -> bool:
         """The filter after the IMU window ending with step k (`raw`: the SENSORS of step k, a
-        float64 array); False if k ends no new window (nothing done)."""
+        float64 array); False if k ends no new window (nothing done). `f_thrust` [m/s^2]: the
+        specific force of the collective thrust commanded now (T / m; NaN: not known), which the
+        prediction leans on while the accelerometer is judged noisy (`ekf._thrust_blend`)."""
+        self.st[ekf.ST_F_THRUST] = f_thrust
         return self._window(raw, k)
 
     @property

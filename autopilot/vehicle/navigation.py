@@ -111,9 +111,10 @@ class Navigation:
         """QP_NAV_SRC."""
         return self.params.get_int(P.QP_NAV_SRC)
 
-    def take(self, k: int, raw) -> None:
+    def take(self, k: int, raw, f_thrust: float = math.nan) -> None:
         """The SENSORS of step k (the newest at this boundary): kept (`SensorReadings.take`),
-        and, if they end an IMU window, the EKF's predict and fusion."""
+        and, if they end an IMU window, the EKF's predict and fusion; `f_thrust` [m/s^2] the
+        specific force of the thrust commanded (T / m; NaN: none), for a noisy accelerometer."""
         readings = self.status.sensors
         if k <= readings.k:
             return
@@ -122,7 +123,7 @@ class Navigation:
             self._reconfigure = False
             self._config = ekf_config(self.params, self.Ts, self.g)
             self.ekf.reconfigure(self._config)
-        if self.ekf.window(k, self._fusable(readings)):
+        if self.ekf.window(k, self._fusable(readings), f_thrust):
             e = self.ekf
             self.output[0:3] = e.position
             self.output[3:6] = e.velocity

@@ -44,6 +44,8 @@ MANUAL_CONTROL (POSCTL / ALTCTL).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autopilot import frames
@@ -70,6 +72,7 @@ from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
 from quadwire.airframe import TABLE2, QuadrotorParams
 from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
+from quadwire.signals import C_THRUST
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
 
@@ -336,8 +339,12 @@ class Vehicle:
     def take_sensors(self, k: int, raw) -> None:
         """The plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`), the newest
         at a boundary, from the shell (split and in one process alike: the boundary before step
-        k + 1 takes those of step k): kept, and fused by the navigation EKF."""
-        self.navigation.take(k, raw)
+        k + 1 takes those of step k): kept, and fused by the navigation EKF, with the specific
+        force of the thrust the flight controller commands now (NaN on the ground: a noisy
+        accelerometer's prediction leans on it, `autopilot.estimation.ekf._thrust_blend`)."""
+        fc = self.controller.fc
+        f_thrust = fc.command[C_THRUST] / self.quad.m if self.status.flying and fc is not None else math.nan
+        self.navigation.take(k, raw, f_thrust)
 
     def take_fault_requests(self) -> list[FaultRequest]:
         """Faults injected since the last call, for the shell to apply to the plant."""

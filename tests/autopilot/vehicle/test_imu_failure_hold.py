@@ -6,7 +6,8 @@ one, and back below it once cleared), then WRONG for 20 s, then DRIFT for 20 s, 
 
 What makes the EKF ride through them (`autopilot.estimation.ekf`): the IMU's vibration metrics
 widen its process noise to the noise the IMU shows (PX4 EKF2's bad-accelerometer answer), and
-its bias states stop learning while the IMU is that noisy. The magnitudes: `sitl.sensors`."""
+its bias states stop learning while the IMU is that noisy, and a noisy accelerometer's
+prediction leans on the thrust the vehicle commands. The magnitudes: `sitl.sensors`."""
 from __future__ import annotations
 
 import numpy as np
@@ -70,17 +71,13 @@ def _fly_px4_sequence(unit: int, ctrl: int) -> dict:
 
 CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-lmi"),
          pytest.param(GYRO, 1, id="gyro-ekf_lqr", marks=pytest.mark.slow),
-         # Holds the altitude (estimate 0.14 m) but fails the cleared-std relation of PX4's test: its
-         # healthy hover is calm (5 mG std on z against LMI's 38), and after the garbage clears the
-         # vehicle's vertical acceleration bumps by 60 mG within 0.5 s (cleared std 19.6 mG > 10).
-         # Why: under the garbage accelerometer the vertical velocity estimate random-walks (+-0.3
-         # m/s, inside the filter's own 1-sigma of 0.19 m/s: consistent); it is 0.21 m/s off at the
-         # clear, GNSS velocity (8 Hz, EKF2_GPS_V_NOISE 0.3 m/s: K ~ 0.3 a fix) takes ~1 s to remove
-         # it, and EKF-LQR's outer loop follows the estimate. Tried and worse: predicting at
-         # constant velocity while the accelerometer is judged noisy (162 mG), its specific force
-         # low-passed (31 mG). PX4's EKF2 parameters leave no cleaner lever.
-         pytest.param(ACCEL, 1, id="accel-ekf_lqr",
-                      marks=[pytest.mark.slow, pytest.mark.xfail(strict=True, reason="settles after the clear")])]
+         # The tightest case: EKF-LQR's healthy hover is calm (5.0 mG std on z against LMI's 38), so
+         # the 3 s after the garbage clears must be as calm. With widened process noise alone the
+         # vertical velocity estimate random-walked with the junk (rms error 0.135 m/s), the vehicle
+         # flew on it and settled after the clear with a 60 mG bump (cleared std 19.6 mG > 10);
+         # leaning the prediction on the commanded thrust while the accelerometer is judged noisy
+         # (`ekf._thrust_blend`) keeps it at 0.032 m/s, cleared std 4.9 mG (seed 0).
+         pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("unit, ctrl", CASES)
