@@ -98,7 +98,7 @@ ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg",
              "resets_pos", "resets_hgt", "resets_yaw", "windows",
              "gyr_power", "gyr_cross", "gyr_dx", "gyr_dy", "gyr_dz",
              "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu",
-             "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust")
+             "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust", "f_off_x", "f_off_y", "f_off_z")
 """The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
 window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
 height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
@@ -115,14 +115,16 @@ the last window with an IMU (-inf: never); fake_pos 1 while the fake position is
 horizontal aiding: `_fake_position`), fake_pos_n, fake_pos_e [m] the position it holds (NED);
 f_thrust [m/s^2] the specific force of the collective thrust the vehicle commands (T / m along
 body up), written by the caller before each window (NaN: not known, e.g. on the ground): what
-the prediction leans on while the accelerometer is judged noisy (`_thrust_blend`)."""
+the prediction leans on while the accelerometer is judged noisy (`_thrust_blend`); f_off_* [m/s^2]
+what the accelerometer reads beyond that thrust model (FRD), learnt while it is not noisy."""
 (ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
  ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
  ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
  ST_INNOV_PE, ST_INNOV_PD, ST_INNOV_VN, ST_INNOV_VE, ST_INNOV_VD, ST_INNOV_HGT, ST_INNOV_HDG, ST_RATE,
  _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
  ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
- _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E, ST_F_THRUST) = range(len(ST_FIELDS))
+ _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E, ST_F_THRUST, ST_F_OFFSET, _ST_FOY,
+ _ST_FOZ) = range(len(ST_FIELDS))
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -634,24 +636,38 @@ def _inhibit_bias(P, e0):
 
 THRUST_MODEL_NOISE = 1.0
 """Standard deviation [m/s^2] of the thrust model's specific force per window (`_thrust_blend`):
-what it misses, rotor lag behind the command, drag (wind), a thrust curve off the vehicle's.
-Under PX4's IMU sequence (seed 0, EKF-LQR) 0.5, 1 and 2 m/s^2 gave a cleared vertical SCALED_IMU
-std of 4.0, 4.9 and 5.8 mG (healthy 5.0); 1 keeps a margin for a model that errs more."""
+what its learnt offset misses, rotor lag behind the command, gusts. Under PX4's IMU sequence
+(seed 0, EKF-LQR) 0.5, 1 and 2 m/s^2 gave a cleared vertical SCALED_IMU std of 4.0, 4.9 and
+5.8 mG (healthy 5.0) before the offset was learnt; 1 keeps a margin."""
+THRUST_OFFSET_TAU = 2.0
+"""Time constant [s] over which the thrust model's offset is learnt (`_learn_thrust_offset`):
+longer than the rotors' lag behind the command and the windows before a GARBAGE accelerometer
+is judged noisy (a few, whose junk it averages away)."""
 
 
 @numba.njit(cache=True)
-def _thrust_blend(x, st, dvel, acc_sigma, dt):
+def _learn_thrust_offset(st, dt):
+    """Low-pass (THRUST_OFFSET_TAU) the accelerometer's window mean (FRD) minus the multirotor's
+    specific-force model (0, 0, -st[ST_F_THRUST]) into st[ST_F_OFFSET:+3]: the accel bias, the
+    drag of the wind, a thrust curve off the vehicle's; PX4's mc_hover_thrust_estimator learns
+    the same relation (thrust against vertical acceleration) for its hover thrust."""
+    a = min(1.0, dt / THRUST_OFFSET_TAU)
+    for i in range(3):
+        model = -st[ST_F_THRUST] if i == 2 else 0.0
+        st[ST_F_OFFSET + i] += a * (st[ST_FSP + i] - model - st[ST_F_OFFSET + i])
+
+
+@numba.njit(cache=True)
+def _thrust_blend(st, dvel, acc_sigma, dt):
     """The window's delta velocity (FRD) [m/s] and its noise [m/s^2] while the accelerometer is
     judged noisy: the inverse-variance combination, per axis, of the accelerometer's window
     (noise acc_sigma, `_imu_sigma`) and the multirotor's specific-force model, the commanded
-    collective thrust along body up and no drag, f = (0, 0, -st[ST_F_THRUST]) (FRD, noise
-    THRUST_MODEL_NOISE):
+    collective thrust along body up, no drag, plus the offset learnt while the accelerometer was
+    clean (`_learn_thrust_offset`), f = (0, 0, -st[ST_F_THRUST]) + st[ST_F_OFFSET:+3] (FRD,
+    noise s_m = THRUST_MODEL_NOISE):
 
-        w = s_m^2 / (s_m^2 + s_a^2),  dv = w dv_acc + (1 - w) (f + b_a) dt,
+        w = s_m^2 / (s_m^2 + s_a^2),  dv = w dv_acc + (1 - w) f dt,
         sigma = s_a s_m / sqrt(s_a^2 + s_m^2).
-
-    The model carries the estimated accel bias b_a (frozen while the accelerometer is noisy:
-    `_inhibit_bias`) so that `predict`, which removes it, flies f itself.
 
     Why: widened process noise alone (PX4 EKF2's BADACC_BIAS_PNOISE answer) keeps the estimate
     consistent, but its velocity then random-walks with the junk (+-0.3 m/s under a GARBAGE
@@ -663,10 +679,10 @@ def _thrust_blend(x, st, dvel, acc_sigma, dt):
     s_m2 = THRUST_MODEL_NOISE * THRUST_MODEL_NOISE
     s_a2 = acc_sigma * acc_sigma
     w = s_m2 / (s_m2 + s_a2)
-    f_z = -st[ST_F_THRUST]
-    blended = (w * dvel[0] + (1.0 - w) * x[X_BA] * dt,
-               w * dvel[1] + (1.0 - w) * x[X_BA + 1] * dt,
-               w * dvel[2] + (1.0 - w) * (f_z + x[X_BA + 2]) * dt)
+    f_z = -st[ST_F_THRUST] + st[ST_F_OFFSET + 2]
+    blended = (w * dvel[0] + (1.0 - w) * st[ST_F_OFFSET] * dt,
+               w * dvel[1] + (1.0 - w) * st[ST_F_OFFSET + 1] * dt,
+               w * dvel[2] + (1.0 - w) * f_z * dt)
     return blended, math.sqrt(s_a2 * s_m2 / (s_a2 + s_m2))
 
 
@@ -760,8 +776,11 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
         _vibration(st, ST_VIB_ACC, ST_FSP, prev_a)
         gyr_sigma, gyr_noisy = _imu_sigma(cfg[C_GYR_NOISE], st, ST_VIB_GYR)
         acc_sigma, acc_noisy = _imu_sigma(cfg[C_ACC_NOISE], st, ST_VIB_ACC)
-        if acc_noisy and st[ST_F_THRUST] == st[ST_F_THRUST]:
-            dvel, acc_sigma = _thrust_blend(x, st, dvel, acc_sigma, dt)
+        if st[ST_F_THRUST] == st[ST_F_THRUST]:
+            if acc_noisy:
+                dvel, acc_sigma = _thrust_blend(st, dvel, acc_sigma, dt)
+            else:
+                _learn_thrust_offset(st, dt)
         predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma)
         st[ST_IMU_NOISY] = (1.0 if gyr_noisy else 0.0) + (2.0 if acc_noisy else 0.0)
         if gyr_noisy:

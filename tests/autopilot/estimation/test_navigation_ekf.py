@@ -218,3 +218,49 @@ def test_without_the_imu_the_filter_coasts_at_constant_velocity_and_says_so():
     np.testing.assert_allclose(euler_during, euler_before, atol=1e-3)   # no gyro: held (mag, GNSS fused: < 0.06 deg)
     assert f.st[E.ST_IMU_GAP] == 0.0 and f.st[E.ST_T_IMU] == pytest.approx(21.499, abs=1e-6)
     assert abs(f.position[0] - src.position(21.499)[0]) < 0.02
+
+
+class GarbageAccel(Synthetic):
+    """Synthetic sensors of a vehicle at rest whose accelerometer reads, from `t_on` [s], white
+    noise of `sigma` [m/s^2] per 1 kHz sample on top of the true specific force (the plant's
+    GARBAGE)."""
+
+    def __init__(self, t_on=10.0, sigma=10.0, seed=0, **kw):
+        super().__init__(**kw)
+        self.t_on, self.sigma = t_on, sigma
+        self.rng = np.random.default_rng(seed)
+
+    def step(self, k):
+        r = super().step(k)
+        if k * TS >= self.t_on:
+            n = self.sigma * self.rng.standard_normal(3)
+            self.raw[sig.R_DVEL:sig.R_DVEL + 3] += n * TS   # the window's sum carries every sample's junk
+            r[sig.R_DVEL:sig.R_DVEL + 3] = self.raw[sig.R_DVEL:sig.R_DVEL + 3]
+            r[sig.R_ACCEL:sig.R_ACCEL + 3] += n
+        return r
+
+
+@pytest.mark.parametrize("f_thrust, rms_max", [(math.nan, None), (G, 0.04), (G + 0.5, 0.04)],
+                         ids=["no-thrust", "hover-thrust", "thrust-curve-off-by-0.5"])
+def test_a_noisy_accelerometer_leans_on_the_commanded_thrust(f_thrust, rms_max):
+    """At rest, from 10 s an accelerometer with 10 m/s^2 of junk per sample (GARBAGE): judged
+    noisy, and without the thrust the vertical velocity random-walks with the junk inside GNSS
+    velocity's 0.3 m/s (rms error over 0.1 m/s); with the hover's thrust (T / m = g) the
+    prediction leans on it (`ekf._thrust_blend`), error rms within 0.04 m/s, and as well with a
+    thrust 0.5 m/s^2 off the truth: the offset learnt before the junk (`_learn_thrust_offset`)
+    takes it out (without it the error was 0.49 m/s rms)."""
+    src = GarbageAccel()
+    f = NavigationEkf(CONFIG)
+    errors, noisy = [], []
+    for k in range(int(round(20.0 / TS))):
+        if f.window(k, src.step(k), f_thrust) and k * TS >= 12.0:
+            errors.append(f.x[E.X_V + 2])
+            noisy.append(int(f.st[E.ST_IMU_NOISY]) & 2)
+    rms = float(np.sqrt(np.mean(np.square(errors))))
+    assert np.mean(noisy) > 0.95
+    if rms_max is None:
+        assert rms > 0.1, rms
+    else:
+        assert rms < rms_max, rms
+    if f_thrust == f_thrust:
+        assert f.st[E.ST_F_OFFSET + 2] == pytest.approx(f_thrust - G, abs=0.05)   # FRD: reads -g, model -f_thrust
