@@ -64,7 +64,7 @@ from autopilot.vehicle.controller_assembly import ControllerAssembly, default_in
 from autopilot.vehicle.estimate_validity import from_sensor_health
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
 from autopilot.vehicle.home_position import HomePosition
-from autopilot.vehicle.land_detector import LandDetector
+from autopilot.vehicle.land_detector import GROUND_HEIGHT, LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
 from autopilot.vehicle.navigation import Navigation
 from autopilot.vehicle.navigator import Navigator
@@ -340,11 +340,21 @@ class Vehicle:
         """The plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`), the newest
         at a boundary, from the shell (split and in one process alike: the boundary before step
         k + 1 takes those of step k): kept, and fused by the navigation EKF, with the specific
-        force of the thrust the flight controller commands now (NaN on the ground: a noisy
-        accelerometer's prediction leans on it, `autopilot.estimation.ekf._thrust_blend`)."""
+        force of the thrust the flight controller commands now (`_thrust_specific_force`)."""
+        self.navigation.take(k, raw, self._thrust_specific_force())
+
+    def _thrust_specific_force(self) -> float:
+        """T / m [m/s^2] of the thrust commanded now, which a noisy accelerometer's prediction
+        leans on (`autopilot.estimation.ekf._thrust_blend`); NaN where the thrust alone does not
+        say the acceleration: not flying, on ground contact, or below the land detector's
+        GROUND_HEIGHT, where a touchdown's ground force acts before the detector sees it and its
+        jolts make the accelerometer look noisy (with the model there, three landings in
+        tests/autopilot/vehicle/test_imu_loss.py and test_estimate_failsafes.py did not end)."""
         fc = self.controller.fc
-        f_thrust = fc.command[C_THRUST] / self.quad.m if self.status.flying and fc is not None else math.nan
-        self.navigation.take(k, raw, f_thrust)
+        st = self.status
+        if fc is None or not st.flying or fc.ground_contact or st.position[2] < GROUND_HEIGHT:
+            return math.nan
+        return fc.command[C_THRUST] / self.quad.m
 
     def take_fault_requests(self) -> list[FaultRequest]:
         """Faults injected since the last call, for the shell to apply to the plant."""
