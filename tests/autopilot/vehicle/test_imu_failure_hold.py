@@ -90,3 +90,23 @@ def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl):
     healthy, garbage, _cleared, wrong, drift, _after = r["judged"]
     assert healthy == wrong == drift == 0.0 and garbage > 0.9, r   # only the garbage is judged noise
     assert r["armed"] and r["events"] == []
+
+
+def test_the_ekf_gets_the_thrust_in_the_air_only():
+    """The specific force of the commanded thrust (T / m) the EKF leans on while its accelerometer
+    is noisy: NaN on the ground before take-off, g within 3 % in a hover (EKF-LQR, the default
+    airframe: its thrust carries m g), NaN again below GROUND_HEIGHT in the landing (the ground's
+    force is in no thrust model), and the offset learnt from the clean accelerometer small (< 0.2
+    m/s^2 on each axis: bias and thrust curve agree with the plant's)."""
+    d = Driver(params={"QP_CTRL": 1})
+    d.run(1.0)
+    st = d.vehicle.navigation.ekf.st
+    assert np.isnan(st[ekf.ST_F_THRUST])
+    hover(d, 5.0)
+    d.run(5.0)
+    assert st[ekf.ST_F_THRUST] == pytest.approx(d.vehicle.quad.g, rel=0.03)
+    assert np.all(np.abs(st[ekf.ST_F_OFFSET:ekf.ST_F_OFFSET + 3]) < 0.2), st[ekf.ST_F_OFFSET:ekf.ST_F_OFFSET + 3]
+    d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, np.nan, np.nan, np.nan, np.nan)
+    d.run_until(lambda: d.vehicle.position[2] < 0.2, 30)
+    d.run(0.1)
+    assert np.isnan(st[ekf.ST_F_THRUST])
