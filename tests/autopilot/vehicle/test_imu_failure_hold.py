@@ -76,7 +76,10 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
          # vertical velocity estimate random-walked with the junk (rms error 0.135 m/s), the vehicle
          # flew on it and settled after the clear with a 60 mG bump (cleared std 19.6 mG > 10);
          # leaning the prediction on the commanded thrust while the accelerometer is judged noisy
-         # (`ekf._thrust_blend`) keeps it at 0.032 m/s, cleared std 4.9 mG (seed 0).
+         # (`ekf._thrust_blend`) keeps it at 0.032 m/s, cleared std 4.9 mG (seed 0). The margin is
+         # thin: seeds 1-6 give 5.7-9.2 mG against a healthy 3.3-7.4, and seed 1 fails (8.3 > 2 x
+         # 3.3): what is left is the vehicle's return from the garbage's first ~80 ms, integrated
+         # before the EKF's noise metrics judge the accelerometer noisy.
          pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=pytest.mark.slow)]
 
 
