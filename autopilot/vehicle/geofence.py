@@ -43,8 +43,8 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.mission import GLOBAL_FRAMES, ItemError, MissionItem, MissionTransfer, check_lat_lon
 
-__all__ = ["FenceShape", "Geofence", "FENCE_COMMANDS", "CHECK_INTERVAL_S", "shapes_from_items",
-           "validate_fence_item"]
+__all__ = ["FenceShape", "Geofence", "FENCE_COMMANDS", "CHECK_INTERVAL_S", "CONT_DIST_TO_HOME", "CONT_FENCE",
+           "shapes_from_items", "validate_fence_item"]
 
 POLYGON_COMMANDS = (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
 CIRCLE_COMMANDS = (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION)
@@ -282,8 +282,8 @@ class Geofence:
         leg so, as PX4's path checker. A start outside the fence is a recovery (only `end`
         counts); a start within the margin is checked against the fence alone, so a vehicle
         there may still leave."""
-        def why(p, with_margin):
-            return (fence and self.violation(p)) or (with_margin and self.contingency_violation(p))
+        def why(p, with_margin) -> str:
+            return (fence and self.violation(p)) or (with_margin and self.contingency_violation(p)) or ""
         reason = why(end, margin)
         if reason or self.violation(start):
             return reason
