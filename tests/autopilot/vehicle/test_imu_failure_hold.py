@@ -113,3 +113,39 @@ def test_the_ekf_gets_the_thrust_in_the_air_only():
     d.run_until(lambda: d.vehicle.position[2] < 0.2, 30)
     d.run(0.1)
     assert np.isnan(st[ekf.ST_F_THRUST])
+
+
+LANDED_WITHIN_S = 60.0
+"""The RTL from the 10 m hover after a cleared WRONG accelerometer: 20 s (seed 0, both
+controllers); PX4's test waits 180 s. Before the accel bias check (`ekf._vertical_bias_check`)
+EKF-LQR hovered at 0.2 m believing it descended and was still armed after 180 s, LMI landed after
+125 s."""
+HEIGHT_ERROR_M = 0.5
+"""The estimate's height error after the clear (before: 0.5-0.6 m for a minute, then, EKF-LQR on
+the ground, a divergence of hundreds of metres)."""
+
+
+@pytest.mark.parametrize("ctrl", [pytest.param(0, id="lmi"), pytest.param(1, id="ekf_lqr")])
+def test_the_vehicle_lands_after_a_wrong_accelerometer_is_cleared(ctrl):
+    """PX4's WRONG phase alone (0.4 m/s^2 on every axis for 20 s), cleared, then RTL, as PX4's
+    test ends: the EKF's vertical accel bias, learnt under WRONG, must be un-learnt within
+    seconds, not at EKF2_ACC_B_NOISE's pace (minutes), or the vertical velocity sits 0.35 m/s off
+    and the landing never touches down. The check resets the bias covariance at the onset and
+    after the clear (at least twice), the estimate's height stays within HEIGHT_ERROR_M of the
+    vehicle's, and it disarms within LANDED_WITHIN_S."""
+    d = Driver(params={"QP_CTRL": ctrl, "SYS_FAILURE_EN": 1})
+    hover(d, 10.0)
+    d.run(5.0)
+    st = d.vehicle.navigation.ekf.st
+    assert st[ekf.ST_RESETS_ABIAS] == 0                    # a healthy flight never trips the check
+    for failure in (SensorFailure.WRONG, SensorFailure.OK):
+        assert d.command(M.MAV_CMD_INJECT_FAILURE, ACCEL, int(failure), 1)[0].result == M.MAV_RESULT_ACCEPTED
+        d.run(DURATION_S if failure == SensorFailure.WRONG else 1.0)
+    assert d.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)[0].result == M.MAV_RESULT_ACCEPTED
+    t0, worst = d.t, 0.0
+    while d.vehicle.armed and d.t - t0 < LANDED_WITHIN_S:
+        d.run(0.1)
+        worst = max(worst, abs(d.vehicle.position[2] - d.true_position[2]))
+    assert not d.vehicle.armed, (d.t - t0, d.vehicle.position[2], d.true_position[2], st[ekf.ST_RESETS_ABIAS])
+    assert worst < HEIGHT_ERROR_M, worst
+    assert st[ekf.ST_RESETS_ABIAS] >= 2
