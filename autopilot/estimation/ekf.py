@@ -98,7 +98,9 @@ ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg",
              "resets_pos", "resets_hgt", "resets_yaw", "windows",
              "gyr_power", "gyr_cross", "gyr_dx", "gyr_dy", "gyr_dz",
              "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu",
-             "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust", "f_off_x", "f_off_y", "f_off_z")
+             "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust", "f_off_x", "f_off_y", "f_off_z",
+             "vert_mean_v", "vert_mean_h", "t_vert_check", "resets_abias", "resets_vel", "vel_d_reset",
+             "t_abias_reset")
 """The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
 window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
 height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
@@ -116,7 +118,12 @@ horizontal aiding: `_fake_position`), fake_pos_n, fake_pos_e [m] the position it
 f_thrust [m/s^2] the specific force of the collective thrust the vehicle commands (T / m along
 body up), written by the caller before each window (NaN: not known, e.g. on the ground): what
 the prediction leans on while the accelerometer is judged noisy (`_thrust_blend`); f_off_* [m/s^2]
-what the accelerometer reads beyond that thrust model (FRD), learnt while it is not noisy."""
+what the accelerometer reads beyond that thrust model (FRD), learnt while it is not noisy;
+vert_mean_v, vert_mean_h the low-passed normalised vertical GNSS velocity and height innovations
+and t_vert_check [s] the fix they last took (`_vertical_bias_check`); resets_abias the accel bias
+covariance resets it made; resets_vel the vertical velocity resets to GNSS after the height's
+fusion failed, vel_d_reset 1 while one is due at the next fix (`fuse_height`); t_abias_reset [s]
+the last accel bias covariance reset (-inf: never)."""
 (ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
  ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
  ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
@@ -124,7 +131,8 @@ what the accelerometer reads beyond that thrust model (FRD), learnt while it is 
  _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
  ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
  _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E, ST_F_THRUST, ST_F_OFFSET, _ST_FOY,
- _ST_FOZ) = range(len(ST_FIELDS))
+ _ST_FOZ, ST_VERT_MEAN_V, ST_VERT_MEAN_H, ST_T_VERT_CHECK, ST_RESETS_ABIAS, ST_RESETS_VEL,
+ ST_VEL_D_RESET, ST_T_ABIAS_RESET) = range(len(ST_FIELDS))
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -181,7 +189,7 @@ def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     P = np.zeros((N_ERR, N_ERR))
     st = np.zeros(len(ST_FIELDS))
     for i in (ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN, ST_T_BARO_SEEN,
-              ST_T_GNSS_SEEN, ST_T, ST_T_IMU):
+              ST_T_GNSS_SEEN, ST_T, ST_T_IMU, ST_T_VERT_CHECK, ST_T_ABIAS_RESET):
         st[i] = -math.inf
     st[ST_K_LAST] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
@@ -414,6 +422,45 @@ def _reset_block(P, e0, n, var):
         P[i, i] = var
 
 
+VERT_BIAS_TAU = 4.0
+"""Time constant [s] of the vertical innovations' means (`_vertical_bias_check`)."""
+VERT_BIAS_LIM, VERT_BIAS_MIN = 0.5, 0.25
+"""The accel bias covariance is reset when the mean normalised vertical velocity innovation
+passes VERT_BIAS_LIM and the height's, of the same sign, VERT_BIAS_MIN. White innovations low-
+passed over VERT_BIAS_TAU at 8 Hz have a mean of std 0.125: 0.75 is 6 of them."""
+
+
+@numba.njit(cache=True)
+def _vertical_bias_check(P, cfg, st, nu_vd, s_vd, nu_hd, s_hd, t_meas):
+    """PX4 EKF2's accel bias check (checkVerticalAccelerationBias) with its answer, the accel
+    bias covariance reset to EKF2_ABIAS_INIT (resetAccelBiasCov), so the bias learns again.
+
+    The trigger: the means of the GNSS vertical velocity and height innovations, each over its
+    sigma (nu / sqrt(S)), low-passed over VERT_BIAS_TAU, agree in sign and are far from zero
+    (`VERT_BIAS_LIM`, `VERT_BIAS_MIN`): the filter's vertical acceleration is off, each innovation
+    within its gate but all on one side. EKF2 fires when the learnt bias sits at EKF2_ABL_LIM
+    against the innovations; here a bias learnt and then gone (an accelerometer WRONG cleared)
+    left 0.15 m/s^2 of error at 30 sigma of a bias variance that had shrunk to 0.005 m/s^2:
+    un-learning at EKF2_ACC_B_NOISE's pace took minutes with the vertical velocity 0.35 m/s off,
+    and the landing hovered believing it descended (seed 0, EKF-LQR). Not while the
+    accelerometer is judged noisy (its bias states are frozen then)."""
+    a = 1.0 if st[ST_T_VERT_CHECK] == -math.inf else min(1.0, (t_meas - st[ST_T_VERT_CHECK]) / VERT_BIAS_TAU)
+    st[ST_T_VERT_CHECK] = t_meas
+    if int(st[ST_IMU_NOISY]) & 2:
+        return
+    st[ST_VERT_MEAN_V] += a * (nu_vd / math.sqrt(s_vd) - st[ST_VERT_MEAN_V])
+    st[ST_VERT_MEAN_H] += a * (nu_hd / math.sqrt(s_hd) - st[ST_VERT_MEAN_H])
+    m_v, m_h = st[ST_VERT_MEAN_V], st[ST_VERT_MEAN_H]
+    if t_meas - st[ST_T_ABIAS_RESET] < VERT_BIAS_TAU:   # one reset at a time: let the bias learn
+        return
+    if abs(m_v) > VERT_BIAS_LIM and abs(m_h) > VERT_BIAS_MIN and m_v * m_h > 0.0:
+        _reset_block(P, E_BA, 3, cfg[C_ABIAS_INIT] ** 2)
+        _reset_block(P, E_V + 2, 1, cfg[C_GPS_V_NOISE] ** 2)
+        st[ST_VERT_MEAN_V] = st[ST_VERT_MEAN_H] = 0.0
+        st[ST_T_ABIAS_RESET] = t_meas
+        st[ST_RESETS_ABIAS] += 1
+
+
 @numba.njit(cache=True)
 def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     """GNSS position z_p [m] and velocity z_v [m/s] (NED) valid at t_meas [s]: delayed fusion
@@ -435,8 +482,17 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
         _reset_block(P, E_V, 3, r_v)
         st[ST_T_HPOS] = st[ST_T_VEL] = st[ST_T_GNSS] = t_now
         st[ST_RESETS_POS] += 1
-        st[ST_REJ_GPS_POS] = st[ST_REJ_GPS_VEL] = 0.0
+        st[ST_REJ_GPS_POS] = st[ST_REJ_GPS_VEL] = st[ST_VEL_D_RESET] = 0.0
         return
+    if st[ST_VEL_D_RESET] != 0.0:   # the height was reset after its fusion failed: v_d too
+        shift = z_v[2] - past[5]
+        x[X_V + 2] += shift
+        for r in range(N_HIST):
+            hist[r, H_V + 2] += shift
+        _reset_block(P, E_V + 2, 1, r_v)
+        past[5] = z_v[2]
+        st[ST_VEL_D_RESET] = 0.0
+        st[ST_RESETS_VEL] += 1
     H = work[W_H:W_H + N_ERR]
     # the checks first: every component against the state at t_meas
     ratio_pos = 0.0
@@ -453,6 +509,8 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     st[ST_INNOV_PD] = nu_d
     ratio_hgt = nu_d * nu_d / (cfg[C_GPS_P_GATE] ** 2 * (P[E_P + 2, E_P + 2] + r_pd))
     st[ST_RATIO_POS], st[ST_RATIO_VEL] = ratio_pos, ratio_vel
+    _vertical_bias_check(P, cfg, st, st[ST_INNOV_VD], P[E_V + 2, E_V + 2] + r_v, nu_d, P[E_P + 2, E_P + 2] + r_pd,
+                         t_meas)
     if cfg[C_HGT_REF] == 1.0:
         st[ST_RATIO_HGT] = ratio_hgt
     st[ST_REJ_GPS_POS] = 1.0 if ratio_pos > 1.0 else 0.0
@@ -485,7 +543,15 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
 def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work):
     """A height measurement z_d [m] (down, NED) valid at t_meas [s], noise variance r [m^2]:
     EKF2's check with `gate` (ratio written to st[ratio_at]); a reset when no height was
-    fused for EKF2_NOAID_TOUT. Returns True if fused (or reset)."""
+    fused for EKF2_NOAID_TOUT. Returns True if fused (or reset).
+
+    A reset after the height's fusion had failed (not the first, the initialisation) also asks
+    for the vertical velocity's reset to the next GNSS fix (`fuse_gnss`), as EKF2 does
+    (isHeightResetRequired: resetVerticalVelocityTo the GNSS's): an estimate whose vertical
+    velocity is off rejects GNSS velocity and height by their gates, and a height reset alone
+    was left by it again (a landing after a cleared accelerometer WRONG, EKF-LQR, seed 0: the
+    height reset four times in 30 s, the estimate hundreds of metres off and the vehicle at
+    450 m)."""
     past = work[W_PAST:W_PAST + 6]
     if not _past(hist, st, t_meas, past):
         return False
@@ -496,6 +562,8 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work
             hist[row, H_P + 2] += nu
         _reset_block(P, E_P + 2, 1, r)
         st[ST_T_VPOS] = t_now
+        if st[ST_RESETS_HGT] > 0.0:
+            st[ST_VEL_D_RESET] = 1.0
         st[ST_RESETS_HGT] += 1
         return True
     st[ST_INNOV_HGT] = nu

@@ -264,3 +264,41 @@ def test_a_noisy_accelerometer_leans_on_the_commanded_thrust(f_thrust, rms_max):
         assert rms < rms_max, rms
     if f_thrust == f_thrust:
         assert f.st[E.ST_F_OFFSET + 2] == pytest.approx(f_thrust - G, abs=0.05)   # FRD: reads -g, model -f_thrust
+
+
+def test_a_vertical_velocity_gone_wrong_is_reset_with_the_height():
+    """Converged at rest, the vertical velocity estimate knocked 20 m/s off (what a landing on a
+    wrong estimate left, EKF-LQR after a cleared accelerometer WRONG): GNSS velocity and, within
+    a second, every height is rejected by its gate. EKF2_NOAID_TOUT (5 s) after the last height
+    fused the height is reset, and with it, as EKF2 does (isHeightResetRequired), the vertical
+    velocity to the next GNSS fix: the
+    estimate is back on the vehicle (5 cm, 1 cm/s) and stays there. A height reset alone left
+    the wrong velocity in place and the estimate ran off again after every reset."""
+    src = Synthetic()
+    f = fly(src, 10.0)
+    f.x[E.X_V + 2] += 20.0
+    fly(src, 12.0, f, k0=10000)
+    resets = f.st[E.ST_RESETS_HGT], f.st[E.ST_RESETS_VEL]
+    fly(src, 10.0, f, k0=22000)
+    assert abs(f.position[2]) < 0.05 and abs(f.velocity[2]) < 0.01, (f.position, f.velocity)
+    assert resets == (2, 1) and f.st[E.ST_RESETS_HGT] == 2 and f.st[E.ST_REJ_GPS_VEL] == 0.0
+
+
+def test_an_accel_bias_learnt_and_gone_is_unlearnt_within_seconds():
+    """Converged at rest, the accelerometer reads 0.4 m/s^2 more along body up for 20 s (PX4's
+    WRONG), then is right again. The bias variance has shrunk (EKF2_ACC_B_NOISE), so the
+    vertical innovations stay on one side for many seconds: the check
+    (`ekf._vertical_bias_check`) resets the bias covariance to EKF2_ABIAS_INIT at the onset and
+    after the end, and 10 s after it the bias is back within 0.03 m/s^2 and the vertical
+    velocity within 0.05 m/s (measured -0.014 m/s^2, 0.005 m/s; without the check 0.25 m/s^2
+    is learnt under WRONG, un-learnt over minutes)."""
+    src = Synthetic()
+    f = fly(src, 10.0)
+    assert f.st[E.ST_RESETS_ABIAS] == 0
+    src.ba[2] = 0.4
+    fly(src, 20.0, f, k0=10000)
+    assert f.x[E.X_BA + 2] == pytest.approx(-0.4, abs=0.03) and f.st[E.ST_RESETS_ABIAS] == 1
+    src.ba[2] = 0.0
+    fly(src, 10.0, f, k0=30000)
+    assert abs(f.x[E.X_BA + 2]) < 0.03 and abs(f.velocity[2]) < 0.05, (f.x[E.X_BA + 2], f.velocity)
+    assert f.st[E.ST_RESETS_ABIAS] == 2
