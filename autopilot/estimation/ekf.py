@@ -34,7 +34,11 @@ Innovation checks as EKF2's: test ratio nu^2 / (gate^2 S) per axis; horizontal p
 (N, E) and the three velocities are accepted or rejected together, as EKF2 does. A rejected
 measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused for
 EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
-when aiding starts): that is also how the filter initialises position, height and yaw.
+when aiding starts): that is also how the filter initialises position, height and yaw. A
+height reset after its fusion failed also resets the vertical velocity to the next GNSS fix,
+and vertical innovations that stay on one side (within their gates) reset the accelerometer
+bias covariance so a bias learnt and gone is un-learnt in seconds (`_vertical_bias_check`), as
+EKF2 resets them (isHeightResetRequired, resetAccelBiasCov).
 
 Without an IMU window from a sensor (the gyro or the accelerometer off, or withheld as stale
 by the caller: its valid bit cleared) the filter coasts (`_unmeasured`): it predicts with what

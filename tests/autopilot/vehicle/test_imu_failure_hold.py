@@ -20,10 +20,12 @@ from quadwire.wire import SensorFailure
 
 GYRO, ACCEL = M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_UNIT_SENSOR_ACCEL
 TOLERANCE_M, WINDOW_S, DURATION_S = 1.0, 3.0, 20.0
-TRUTH_M = 1.5
-"""The vehicle's own altitude (the plant's) may leave the hover by more: an accelerometer WRONG
-(0.4 m/s^2 up) makes the estimate climb until its bias state has learnt it, so the vehicle
-sinks below the height the estimate holds (1.19 m, seed 0, LMI; gyro 0.19 m)."""
+TRUTH_M = TOLERANCE_M
+"""The vehicle's own altitude (the plant's) may leave the hover by more than the estimate: an
+accelerometer WRONG (0.4 m/s^2 up) makes the estimate climb until its bias state has learnt it,
+so the vehicle sinks below the height the estimate holds: 0.75 m (LMI), 0.77 m (EKF-LQR), seed
+0, the bias learnt within ~5 s after the accel bias check (`ekf._vertical_bias_check`) reset its
+covariance; 1.17 m before, at EKF2_ACC_B_NOISE's pace (the gyro: 0.17 m, 0.21 m)."""
 
 
 def _fly_px4_sequence(unit: int, ctrl: int) -> dict:
