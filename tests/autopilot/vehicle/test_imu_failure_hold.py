@@ -118,13 +118,14 @@ def test_the_ekf_gets_the_thrust_in_the_air_only():
 
 
 LANDED_WITHIN_S = 60.0
-"""The RTL from the 10 m hover after a cleared WRONG accelerometer: 20 s (seed 0, both
-controllers); PX4's test waits 180 s. Before the accel bias check (`ekf._vertical_bias_check`)
+"""The RTL from the 10 m hover after a cleared WRONG accelerometer: 15.5 s (seed 0, both
+controllers; seeds 1-3 15.5-15.6 s); PX4's test waits 180 s. Before the accel bias check (`ekf._vertical_bias_check`)
 EKF-LQR hovered at 0.2 m believing it descended and was still armed after 180 s, LMI landed after
 125 s."""
 HEIGHT_ERROR_M = TOLERANCE_M
-"""The estimate's height error from the RTL on: PX4's ALTITUDE_TOLERANCE_M. Measured 0.90 m
-(seed 0, both controllers), in the descent, before the check has seen the bias gone; before the
+"""The estimate's height error from the RTL on: PX4's ALTITUDE_TOLERANCE_M. Measured 0.69 m
+(LMI) and 0.72 m (EKF-LQR), seed 0 (seeds 1-3: 0.64-0.78 m), in the descent, before the check
+has seen the bias gone; before the
 check 0.5-0.6 m for a minute and, EKF-LQR then on the ground, a divergence of hundreds of metres."""
 
 
