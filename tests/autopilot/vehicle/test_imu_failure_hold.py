@@ -125,8 +125,8 @@ EKF-LQR hovered at 0.2 m believing it descended and was still armed after 180 s,
 HEIGHT_ERROR_M = TOLERANCE_M
 """The estimate's height error from the RTL on: PX4's ALTITUDE_TOLERANCE_M. Measured 0.69 m
 (LMI) and 0.72 m (EKF-LQR), seed 0 (seeds 1-3: 0.64-0.78 m), in the descent, before the check
-has seen the bias gone; before the
-check 0.5-0.6 m for a minute and, EKF-LQR then on the ground, a divergence of hundreds of metres."""
+has seen the bias gone; before the check 0.5-0.6 m for a minute and, EKF-LQR then on the
+ground, a divergence of hundreds of metres."""
 
 
 @pytest.mark.parametrize("ctrl", [pytest.param(0, id="lmi"), pytest.param(1, id="ekf_lqr")])
