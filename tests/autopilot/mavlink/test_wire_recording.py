@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "38b53f75fea8c8b29a7253d01b8e807f6034f3191d820f0545f62001f4356c64"
+REFERENCE_SHA256 = "84d66b15576edf0e8fe0dc8d1b0f22065a81a66ebb702beab369cfcf4f4088c9"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -36,7 +36,10 @@ parameters (PWM_MAIN_*, FLW_TGT_*, MPC_XY_P / MPC_Z_P ...), MPC_TILTMAX_AIR 45 a
 actuator outputs in SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS; moved in session 10 by the
 EKF's IMU noise metrics (the vehicle's EKF predicts with the gyro noise it measures, so the
 default vehicle's flight differs; found by bisecting the session's merges: only the imu merge
-moves it)."""
+moves it); moved in session 13 by POSITION_TARGET_GLOBAL_INT, which now carries the navigator's
+target (PX4's position set-point: the take-off altitude, the leg's end) instead of the reference
+moving along the leg (the contfence merge; decoded before and after, it is the only message that
+differs: 282 of them, from the take-off on)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
