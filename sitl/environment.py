@@ -273,13 +273,15 @@ def _advance_filter(env, at, x, n1, n2):
 def _advance_turbulence(env, k):
     """The shaping filters from step k to k+1 (exact discretisation, noise of step k: five of
     the six normal numbers of three polar-method pairs)."""
+    # np.int64(...): a literal argument would compile one specialization per value (numba
+    # specializes a call on a literal), three of `_normal_pair` and two of `_advance_filter`
     seed = int(env[ENV_SEED])
-    a, b = _normal_pair(seed, k, 0)
-    c, d = _normal_pair(seed, k, 1)
-    e, _f = _normal_pair(seed, k, 2)
+    a, b = _normal_pair(seed, k, np.int64(0))
+    c, d = _normal_pair(seed, k, np.int64(1))
+    e, _f = _normal_pair(seed, k, np.int64(2))
     env[ENV_X_U] = env[ENV_AU] * env[ENV_X_U] + env[ENV_BU] * a
-    _advance_filter(env, ENV_PHI_V, ENV_X_V, b, c)
-    _advance_filter(env, ENV_PHI_W, ENV_X_W, d, e)
+    _advance_filter(env, np.int64(ENV_PHI_V), np.int64(ENV_X_V), b, c)
+    _advance_filter(env, np.int64(ENV_PHI_W), np.int64(ENV_X_W), d, e)
 
 
 @numba.njit(cache=True)

@@ -271,7 +271,10 @@ def _predict_held(buf, cst, u_acting):
     """One prediction of the prior through a step whose sample was missed (the plant held the
     last command, buf[_B_U_LAST], acting with the torques u_acting: buf[_B_U_ACT], or the delay
     line's oldest in `autopilot.control.ekf_predictor`): z^ = f(z^, u), P = F P F^T + Q at the
-    prior, no update. The posterior slot serves as scratch (the next update rewrites it).
+    prior, no update. The posterior slots serve as scratch (the next update rewrites them):
+    P is copied to P_{k|k}'s slot and predicted from there, as `_ekf_predict` does, so that
+    both compile one `_covariance_predict` (numba compiles one per literal offset; the result
+    is the same to the bit, since the product reads all of its source before it writes).
     """
     z = buf[_B_Z:_B_Z + 9]
     zs = buf[_B_ZP:_B_ZP + 9]
@@ -283,7 +286,9 @@ def _predict_held(buf, cst, u_acting):
     _predict_state(zs, u_acting, omega_d, cst, z)
     _jacobian(zs, omega_d, cst, buf[_B_F:_B_F + 81])
     _process_noise(zs, cst, buf[_B_Q:_B_Q + 81])
-    _covariance_predict(buf, _B_P, _B_P)
+    for i in range(81):
+        buf[_B_PP + i] = buf[_B_P + i]
+    _covariance_predict(buf, _B_PP, _B_P)
 
 
 @numba.njit(cache=True)
