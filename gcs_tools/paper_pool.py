@@ -36,59 +36,63 @@ except ImportError:  # not POSIX: no lock (`_flock`)
     fcntl = None
 
 _READY: set = set()
-"""What this process has compiled (or loaded from numba's cache): "cascade" (the outer loops and
-the LMI's inner step), "plant" (the plant's step and measurement), "lmi", "ekf_lqr" (that
-controller's fused loop)."""
+"""What this process has compiled (or loaded from numba's cache): the parts of `_PARTS`
+("cascade", "plant", "ekf_inner") and the controllers whose fused loop is ready ("lmi",
+"ekf_lqr")."""
+
+_PARTS = {"lmi": ("cascade", "plant"), "ekf_lqr": ("plant", "ekf_inner", "cascade")}
+"""The parts of numba's compilation a controller's fused loop is built from, in the order its
+first process compiles them: "cascade" (the outer loops and the LMI's inner step), "plant"
+(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step alone)."""
 
 
 @contextlib.contextmanager
 def kernels_ready(*controllers: str):
     """Hold, for the first flight of each controller in this process, the locks that make the
     processes of this checkout split numba's compilation on a fresh clone, each part compiled
-    once and loaded from numba's cache by the others (~0.3 s) instead of compiled again.
+    once and loaded from numba's cache by the others (~0.1 s) instead of compiled again.
 
-    The parts, one lock each, in CPU seconds on a loaded 2-core machine (`bench/paper_fresh_clone.py`):
-    the LMI's inner step with the outer loops ("cascade", 3.0 s), the plant's step and
-    measurement ("plant", 4.3 s), the EKF-LQR's inner step (7.3 s) and each fused loop (1.6 s).
-    The first LMI process compiles the cascade, then the plant; the first EKF-LQR process its
-    inner step meanwhile, then loads the other two (waiting for them if they are still being
-    compiled): 8.9 s and 9.0 s, where the LMI's process compiled everything but the EKF-LQR's
-    inner step (8.9 s) while the EKF-LQR's waited for it, 10.6 s. Locks are taken in the
-    order "ekf_lqr" < "lmi" < "cascade" < "plant", and the last two are held only while
-    compiling: no deadlock. Then the caller's flight compiles the fused loop from the parts."""
+    The parts (`_PARTS`), one lock each, in CPU seconds on a quiet 2-core machine: "cascade"
+    3.6 s, "plant" 2.7 s, "ekf_inner" 4.3 s, of which 0.8 s are the kernels it shares with the
+    other two (the mixing, the control law (7), the acting torques); each fused loop 1.2 s. The
+    first LMI process compiles the cascade while the first EKF-LQR process compiles the plant
+    (whose mixing the cascade then loads), the LMI process loads the plant and compiles its
+    fused loop (~5 s, then it flies), the EKF-LQR process compiles its inner step (loading
+    what the cascade shares with it), loads the cascade and compiles its fused loop (~8 s):
+    nothing compiled twice, neither process waiting. Locks are taken in the order "ekf_lqr" <
+    "lmi" < the parts, and a part's lock is held only while compiling it: no deadlock. Then the
+    caller's flight compiles the fused loop from the parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
         for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi")
             stack.enter_context(_flock(c))
-            if c == "ekf_lqr":
-                _compile_inner("ekf_lqr")
-            _cascade_ready()
-            _plant_ready()
+            for part in _PARTS[c]:
+                _part_ready(part)
         yield
     _READY.update(todo)
 
 
-def _cascade_ready() -> None:
-    """Compile (or load) the outer loops and the LMI's inner step, under the "cascade" lock."""
-    if "cascade" not in _READY:
-        with _flock("cascade"):
-            _compile_inner("lmi")
-        _READY.add("cascade")
-
-
-def _plant_ready() -> None:
-    """Compile (or load) the plant's step and measurement, under the "plant" lock."""
-    if "plant" in _READY:
+def _part_ready(part: str) -> None:
+    """Compile (or load) one part of `_PARTS` under its lock."""
+    if part in _READY:
         return
-    with _flock("plant"):
-        import numpy as np
+    with _flock(part):
+        if part == "plant":
+            _compile_plant()
+        else:
+            _compile_inner("lmi" if part == "cascade" else "ekf_lqr")
+    _READY.add(part)
 
-        from gcs_tools.paper_flights import load_scenario
-        plant = load_scenario("surveillance").plant(seed=0)
-        sample = plant.new_sample()
-        plant.measure(sample)
-        plant.step(np.zeros(4))
-    _READY.add("plant")
+
+def _compile_plant() -> None:
+    """Compile (or load) the plant's step and measurement."""
+    import numpy as np
+
+    from gcs_tools.paper_flights import load_scenario
+    plant = load_scenario("surveillance").plant(seed=0)
+    sample = plant.new_sample()
+    plant.measure(sample)
+    plant.step(np.zeros(4))
 
 
 def _compile_inner(controller: str) -> None:
