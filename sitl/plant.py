@@ -25,6 +25,7 @@ from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 from quadwire.plant_config import OMEGA_D_SOURCES, VEHICLE_OMEGA_MAX, PlantConfig, start_psi, vehicle_config
 from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS, X_PSI
 from sitl.environment import ENV_ON, ENV_SIZE, EnvironmentModel, environment_accel
+from sitl.noise_blocks import NoiseStream
 
 __all__ = ["Plant", "PlantConfig", "OMEGA_D_SOURCES", "VEHICLE_OMEGA_MAX", "vehicle_plant", "dynamics",
            "bounds_status", "describe_divergence"]
@@ -212,7 +213,7 @@ class Plant:
         self._out = mem[MEM_OUT:MEM_SIGMA]
         self._sigma = mem[MEM_SIGMA:MEM_OMEGA_D]
         self._sigma[:] = np.sqrt([config.angle_noise_var, config.position_noise_var, config.velocity_noise_var])
-        self._rng = np.random.Generator(np.random.PCG64(seed))
+        self._noise_stream = NoiseStream(seed, 9)
         self._noise = np.empty((0, 9))
         self._noise_row = 0
         self.k = 0
@@ -255,7 +256,7 @@ class Plant:
         """(block, row): the noise row of the next measurement, now used (for `measure` and
         compiled callers that measure with `_measure` themselves)."""
         if self._noise_row >= len(self._noise):
-            self._noise = self._rng.standard_normal((self.NOISE_BLOCK, 9))
+            self._noise = self._noise_stream.next_block(self.NOISE_BLOCK)  # (shared: only read)
             self._noise_row = 0
         row = self._noise_row
         self._noise_row += 1
