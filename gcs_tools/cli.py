@@ -239,6 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    # Before numba is imported: numba formats a message, coloured by colorama, for every
+    # typing template it tries and rejects while it compiles; uncoloured they cost less (3-5 %
+    # of a fresh clone's compilation), and an error shown to a user reads the same.
+    os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError) as exc:

@@ -22,7 +22,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import scipy.optimize
 
 from autopilot.control.cascade import check_cascade
 from autopilot.control.outer_loop import OuterGains
@@ -195,6 +194,8 @@ def tune(scenario: Scenario, spec: TuningSpec, inner_factory, progress=print) ->
         progress(f"  tune {spec.scenario}/{spec.controller} [{len(history):3d}/{spec.max_evaluations}] "
                  f"k_p1={k[0]:8.4f} k_p2={k[1]:8.4f} k_i2={k[2]:8.4f}  J={J:.6g}  best={best:.6g}")
         return J
+
+    import scipy.optimize  # here: a run whose gains are all cached never tunes (0.3 s of gcs paper's start)
 
     scipy.optimize.minimize(objective, np.log(spec.start), method="Nelder-Mead",
                             options={"maxfev": spec.max_evaluations, "xatol": 1e-3, "fatol": 1e-9,
