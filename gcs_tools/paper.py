@@ -610,13 +610,16 @@ def write_plots(run: PaperRun, out_dir: Path) -> None:
     """Flight plots of the headline and retuned gains (main mode), Figure 9 per mode, n_a sweep."""
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = run.omega_d_source
+    figures = figure_tasks(run, out_dir)
+    # drawn here while the processes may still draw the flight plots: this process drew the
+    # first mode's Figure 9 already, and a process's first symlog axis costs ~0.5 s more
+    # (matplotlib builds its mathtext parser and finds its fonts once a process)
+    run.flights.run_here(figures)
     for gain_set in PLOTTED_SETS:
         for name in PAPER_SCENARIOS:
             gains = tuple((c, OuterGains(*run.main[gain_set]["gains"][name][c])) for c in CONTROLLERS)
             paths, _ = run.flights.get(PlotTask(name, gain_set, mode, gains, str(out_dir)))
             run.plots.extend(paths)
-    figures = figure_tasks(run, out_dir)
-    run.flights.submit(figures)  # drawn side by side in the flights' processes, if they run
     run.plots.extend(run.flights.get(f)[0] for f in figures)
 
 

@@ -7,7 +7,8 @@ takes off (from the tuned-gain cache, or tuned first). `FlightPool.run` flies a 
 the report then asks for each flight in its own order (`row`, `point`) and gets the kept result
 (`FlightPool.start`: waiting for it while it still flies, the report assembled meanwhile), or
 flies it there and then if it was not in the list. The figures drawn from the report's results
-(`FigureTask`) go to the same processes at the end. On a fresh clone the local processes start
+(`FigureTask`) are drawn in the report's process as their results come in (`run_here`: one
+process builds matplotlib's mathtext parser for their symlog axes). On a fresh clone the local processes start
 before the flights are known and compile numba's kernels in parts, each part once, side by side
 (`FlightPool.warm_up`, `CompileTask`, `kernels_ready`); the others load it from numba's cache.
 Every flight is deterministic (seeded
