@@ -533,13 +533,13 @@ def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, wid
             run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
             if sweep:
                 run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
-                if out_dir is not None and mode != modes[-1]:
-                    # drawn here while the processes fly the next mode (sent to them, it waited
-                    # behind every flight sent before it and ended the run with the last mode's)
-                    run.flights.run_here(figure_tasks(run, Path(out_dir)))
-        if width:
-            run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
-                                                   flights=run.flights)
+            if width and mode == modes[0]:  # its flights are flown before the next mode's
+                run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
+                                                       flights=run.flights)
+            if out_dir is not None and mode != modes[-1]:
+                # drawn here while the processes fly the next mode (Figure 9 and the n_a sweep),
+                # so that only the last mode's Figure 9 is left after the last flight
+                run.flights.run_here(figure_tasks(run, Path(out_dir)))
         if out_dir is not None:
             write_plots(run, Path(out_dir))
     finally:
@@ -612,7 +612,7 @@ def write_plots(run: PaperRun, out_dir: Path) -> None:
     mode = run.omega_d_source
     figures = figure_tasks(run, out_dir)
     # drawn here while the processes may still draw the flight plots: this process drew the
-    # first mode's Figure 9 already, and a process's first symlog axis costs ~0.5 s more
+    # first mode's figures already, and a process's first symlog axis costs ~0.5 s more
     # (matplotlib builds its mathtext parser and finds its fonts once a process)
     run.flights.run_here(figures)
     for gain_set in PLOTTED_SETS:
