@@ -27,7 +27,9 @@ Four inner loops have a compiled step and take this path: the LMI observer-based
 delay-predicting LMI and EKF-LQR loops (`predictor_inner_step`, `ekf_predictor_inner_step`). Any other
 (the EKF's filterpy reference backend, an `InnerLoop` written in Python) and any subclass of
 `Plant` or `FlightController` fall back to `Runner.run_steps` explicitly (`fused_parts` returns
-None and says why in `FALLBACK_REASON`).
+None and says why in `FALLBACK_REASON`). The paper's two (LMI, EKF-LQR) also have a loop in
+still air (`STILL_AIR_KERNELS`, `sitl.plant.still_air_step`), taken when the plant's environment
+is off: the same flight, with the wind's kernels not compiled in (a fresh clone's `gcs paper`).
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in (the
 plant's, the cascade's, the inner loops') needs a change here or cleared caches (the last: the
@@ -46,6 +48,7 @@ from autopilot.control.flight_controller import FlightController, _cascade_step_
 from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
 from quadwire.log_row import ROW_COMMAND, ROW_OMEGA_D, ROW_SAMPLE, ROW_SETPOINTS, ROW_STATE, ROW_WRENCH
+from sitl.environment import ENV_ON
 from sitl.plant import (
     _K_TS,
     _O_WRENCH,
@@ -57,6 +60,7 @@ from sitl.plant import (
     _measure,
     _plant_step,
     bounds_status,
+    still_air_step,
 )
 
 WRENCH_AT = MEM_OUT + _O_WRENCH
@@ -126,7 +130,7 @@ def record_row(k, memory, sample, command, setpoints, rows):
 
 
 @numba.njit(cache=True, inline="always")
-def _fly_block(p, inner_step, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
+def _fly_block(p, inner_step, inner_args, plant_step, k_plant, k_control, k_log, n, outer_every, noise, row):
     """n steps from plant step k_plant, controller step k_control and log row k_log, with the
     noise rows row .. row + n - 1 of `noise`. Returns (steps taken, bounds status): a status
     other than 0 stops the loop after the plant step of the step that left the bounds, as
@@ -143,7 +147,7 @@ def _fly_block(p, inner_step, inner_args, k_plant, k_control, k_log, n, outer_ev
             for i in range(9):
                 e[i] = p.estimate[i]
         status = record_row(k, p.memory, p.sample, p.command, p.setpoints, p.rows)
-        p.memory[MEM_OMEGA_D] = _plant_step(p.state, p.command, kp, p.consts, p.inputs, p.out)
+        p.memory[MEM_OMEGA_D] = plant_step(p.state, p.command, kp, p.consts, p.inputs, p.out)
         if status:
             return j + 1, status
     return n, 0
@@ -152,31 +156,51 @@ def _fly_block(p, inner_step, inner_args, k_plant, k_control, k_log, n, outer_ev
 @numba.njit(cache=True)
 def _fly_lmi(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
     """`_fly_block` with the LMI observer-based feedback as the inner step."""
-    return _fly_block(p, observer_inner_step, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row)
+    return _fly_block(p, observer_inner_step, inner_args, _plant_step, k_plant, k_control, k_log, n, outer_every,
+                      noise, row)
 
 
 @numba.njit(cache=True)
 def _fly_ekf(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
     """`_fly_block` with the EKF-LQR kernel as the inner step."""
-    return _fly_block(p, _ekf_inner_step, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row)
+    return _fly_block(p, _ekf_inner_step, inner_args, _plant_step, k_plant, k_control, k_log, n, outer_every,
+                      noise, row)
 
 
 @numba.njit(cache=True)
 def _fly_predictor(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
     """`_fly_block` with the vehicle's delay-predicting LMI loop as the inner step."""
-    return _fly_block(p, predictor_inner_step, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row)
+    return _fly_block(p, predictor_inner_step, inner_args, _plant_step, k_plant, k_control, k_log, n, outer_every,
+                      noise, row)
 
 
 @numba.njit(cache=True)
 def _fly_ekf_predictor(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
     """`_fly_block` with the vehicle's delay-predicting EKF-LQR as the inner step."""
-    return _fly_block(p, ekf_predictor_inner_step, inner_args, k_plant, k_control, k_log, n, outer_every, noise,
-                      row)
+    return _fly_block(p, ekf_predictor_inner_step, inner_args, _plant_step, k_plant, k_control, k_log, n,
+                      outer_every, noise, row)
+
+
+@numba.njit(cache=True)
+def _fly_lmi_still_air(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
+    """`_fly_lmi` in still air (`sitl.plant.still_air_step`): the paper's flights."""
+    return _fly_block(p, observer_inner_step, inner_args, still_air_step, k_plant, k_control, k_log, n,
+                      outer_every, noise, row)
+
+
+@numba.njit(cache=True)
+def _fly_ekf_still_air(p, inner_args, k_plant, k_control, k_log, n, outer_every, noise, row):
+    """`_fly_ekf` in still air (`sitl.plant.still_air_step`): the paper's flights."""
+    return _fly_block(p, _ekf_inner_step, inner_args, still_air_step, k_plant, k_control, k_log, n, outer_every,
+                      noise, row)
 
 
 KERNELS = {observer_inner_step: _fly_lmi, _ekf_inner_step: _fly_ekf, predictor_inner_step: _fly_predictor,
            ekf_predictor_inner_step: _fly_ekf_predictor}
 """The fused loop for each compiled inner step."""
+STILL_AIR_KERNELS = {observer_inner_step: _fly_lmi_still_air, _ekf_inner_step: _fly_ekf_still_air}
+"""The fused loop in still air (the plant's environment off), where there is one: the paper's
+inner loops. Bit-identical to `KERNELS`' loop; it only compiles less (not the wind's kernels)."""
 
 
 def fallback_reason(plant, controller) -> str:
@@ -202,6 +226,8 @@ def fly(plant: Plant, controller: FlightController, rows: np.ndarray, estimates:
     """
     inner_step, inner_args, outer_mem, table = controller.cascade_arrays()
     kernel = KERNELS[inner_step]
+    if plant.environment.vector[ENV_ON] == 0.0:
+        kernel = STILL_AIR_KERNELS.get(inner_step, kernel)
     mem = plant.memory
     parts = FlightParts(mem, plant.state, plant._consts, plant._inputs, plant._out, plant._sigma, sample,
                         outer_mem, table, controller.command, controller.setpoints, rows, estimates,

@@ -86,14 +86,16 @@ def _part_ready(part: str) -> None:
 
 
 def _compile_plant() -> None:
-    """Compile (or load) the plant's step and measurement."""
+    """Compile (or load) the plant's measurement and its step in still air (the paper's plant:
+    `gcs_tools.flight_loop.STILL_AIR_KERNELS`)."""
     import numpy as np
 
     from gcs_tools.paper_flights import load_scenario
+    from sitl.plant import still_air_step
     plant = load_scenario("surveillance").plant(seed=0)
     sample = plant.new_sample()
     plant.measure(sample)
-    plant.step(np.zeros(4))
+    still_air_step(plant.state, np.zeros(4), 0, plant._consts, plant._inputs, plant._out)
 
 
 def _compile_inner(controller: str) -> None:

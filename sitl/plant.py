@@ -119,6 +119,25 @@ def dynamics(x, wrench, omega_d, p, xdot):
 @numba.njit(cache=True)
 def _plant_step(x, command, k, consts, inputs, out):
     """One Euler step of Ts from step k; returns omega_d. See the layouts above."""
+    return _plant_step_with(environment_accel, x, command, k, consts, inputs, out)
+
+
+@numba.njit(cache=True)
+def _no_environment(x, k, Ts, mass, env, xdot):
+    raise ValueError("still_air_step: the plant's environment is on (wind, drag): step it with _plant_step")
+
+
+@numba.njit(cache=True)
+def still_air_step(x, command, k, consts, inputs, out):
+    """`_plant_step` of a plant whose environment is off (ENV_ON 0: the paper's still air), the
+    same step to the bit, without the environment's kernels compiled in (wind, turbulence,
+    drag: 1.1 s of CPU of a fresh clone's compilation, for flights that never call them)."""
+    return _plant_step_with(_no_environment, x, command, k, consts, inputs, out)
+
+
+@numba.njit(cache=True, inline="always")
+def _plant_step_with(environment, x, command, k, consts, inputs, out):
+    """`_plant_step` with the environment's acceleration (`environment_accel`) as an argument."""
     b, d = consts[8], consts[7]
     omega_max = consts[_K_OMEGA_MAX]
     omega = out[_O_OMEGA:_O_OMEGA + 4]
@@ -142,7 +161,7 @@ def _plant_step(x, command, k, consts, inputs, out):
     xdot = out[_O_XDOT:_O_XDOT + 12]
     dynamics(x, wrench, omega_d, consts, xdot)
     if inputs[_I_ENV + ENV_ON] != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
-        environment_accel(x, k, Ts, consts[5], inputs[_I_ENV:_N_INPUTS], xdot)
+        environment(x, k, Ts, consts[5], inputs[_I_ENV:_N_INPUTS], xdot)
     for i in range(12):
         x[i] += Ts * xdot[i]
     return omega_d

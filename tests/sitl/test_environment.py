@@ -193,3 +193,17 @@ def test_the_handshake_status_carries_the_world():
     back = wire.decode_status(wire.encode_status(st))
     assert back == st and PlantConfig.from_json(back.world).environment.turbulence == 3.0
     assert wire.decode_status(wire.encode_status(wire.Status(wire.Source.FC, wire.State.READY))).world == ""
+
+
+def test_the_still_air_step_is_the_plant_step_to_the_bit_and_refuses_wind():
+    from sitl.plant import MEM_OMEGA_D, still_air_step
+    a, b = Plant(seed=1), Plant(seed=1)
+    command = np.array([1.02 * TABLE2.m * TABLE2.g, 0.01, -0.02, 0.003])
+    for _ in range(200):
+        a.step(command)
+        b.memory[MEM_OMEGA_D] = still_air_step(b.state, command, b.k, b._consts, b._inputs, b._out)
+        b.k += 1
+    assert np.array_equal(a.memory, b.memory)
+    windy = Plant(config=PlantConfig(environment=Environment(wind_speed=2.0)))
+    with pytest.raises(ValueError, match="environment is on"):
+        still_air_step(windy.state, command, 0, windy._consts, windy._inputs, windy._out)
