@@ -565,13 +565,17 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
     for mode in modes:
         gains = {(gs, name, c): _gains(gs, scenarios[name], c, mode, budget, progress)
                  for gs in GAIN_SETS for name in PAPER_SCENARIOS for c in CONTROLLERS}
-        for (_gs, name, c), g in gains.items():
-            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)]
+        for (gs, name, c), g in gains.items():
+            # the full fault's flight of a swept gain set is flown with its sweep point (scale 1)
+            carried = sweep and gs in SWEEP_SETS and name == "surveillance"
+            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)
+                      if not (with_fault and carried)]
         for fault in fault_parts(scenarios["surveillance"].fault).values():
             scenario = replace(scenarios["surveillance"], fault=fault)
             tasks += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
         if sweep:
-            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND)
+            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
+                                row=s == 1.0)
                       for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
         if mode == modes[0] and width:
             tasks += [RowTask(lemniscate_with_width(scenarios["lemniscate"], n_a), c,

@@ -182,6 +182,9 @@ class PointTask:
     omega_d_source: str
     scale: float
     rate_bound: float
+    row: bool = False
+    """Also measure the flight as the Table 3 row of the full fault (`row_task`; scale 1 only: that
+    row's flight to the bit), so that it is flown once for both (`carries`). Not in the key."""
 
     def key(self) -> tuple:
         return self._key
@@ -191,14 +194,37 @@ class PointTask:
         return ("point", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
                 float(self.scale), float(self.rate_bound))
 
+    def row_task(self) -> RowTask:
+        return RowTask(self.scenario, self.controller, self.gains, self.omega_d_source)
+
+    def carries(self) -> tuple:
+        """Keys of the other tasks whose results this one returns too (see `Carried`)."""
+        return (self.row_task().key(),) if self.row else ()
+
     def __call__(self):
-        from gcs_tools.sweep import sweep_point
+        from gcs_tools.sweep import point_of_flight, sweep_point
         t0 = time.perf_counter()
         factory = self.scenario.inner_factory(self.controller, self.omega_d_source)
         with kernels_ready(self.controller):
-            point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
-                                inner_factory=factory, omega_d_source=self.omega_d_source)
-        return point, time.perf_counter() - t0
+            if not self.row:
+                point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
+                                    inner_factory=factory, omega_d_source=self.omega_d_source)
+                return point, time.perf_counter() - t0
+            if self.scale != 1.0:
+                raise ValueError(f"a sweep point carries the row of the full fault only (scale {self.scale})")
+            from gcs_tools.paper import fly
+            row, log = fly(self.scenario, self.controller, self.gains, self.omega_d_source)
+            point = point_of_flight(self.scenario, self.scale, self.rate_bound, log)
+        seconds = time.perf_counter() - t0
+        return Carried((point, seconds), {self.row_task().key(): (row, seconds)})
+
+
+@dataclass(frozen=True)
+class Carried:
+    """A task's result with the results of other tasks measured from the same flight, by key."""
+
+    result: object
+    others: dict
 
 
 @dataclass(frozen=True)
@@ -284,6 +310,8 @@ class FlightPool:
     def __init__(self):
         self._done: dict = {}
         self._futures: dict = {}
+        self._carried_by: dict = {}
+        """Key of a task -> key of the submitted task that returns its result too (`Carried`)."""
         self._executor = None
         self._client = None
         self._warm: list = []
@@ -300,7 +328,7 @@ class FlightPool:
             order = [t for t in tasks if t.key() not in self._done]
             t0, every = time.perf_counter(), max(1, len(order) // 10)
             for n, t in enumerate(order, 1):
-                self._done[t.key()] = t()
+                self._keep(t.key(), t())
                 if n % every == 0 or n == len(order):
                     progress(f"  flights ahead on 1 process: {n}/{len(order)} ({time.perf_counter() - t0:.1f} s)")
             return
@@ -361,14 +389,25 @@ class FlightPool:
                 return
             fut.add_done_callback(self._count)
             self._futures[key] = fut
+            for other in getattr(t, "carries", tuple)():
+                self._carried_by[other] = key
             self._total += 1
 
     def _count(self, _fut) -> None:
         self._finished += 1  # in the executor's (or the Dask client's) thread: count only
 
+    def _keep(self, key, result) -> None:
+        """Keep a task's result, and those it carries for other tasks (`Carried`)."""
+        if isinstance(result, Carried):
+            for other, r in result.others.items():
+                self._done.setdefault(other, r)
+                self._carried_by.pop(other, None)
+            result = result.result
+        self._done[key] = result
+
     def _collect(self, key) -> None:
         fut = self._futures.pop(key)
-        self._done[key] = fut.result()
+        self._keep(key, fut.result())
         # a line of progress (from this thread) at every tenth done
         n = self._finished if self._futures else self._total
         if n // self._every > self._shown // self._every or (n == self._total and self._shown < n):
@@ -382,6 +421,7 @@ class FlightPool:
         for fut in self._futures.values():
             fut.cancel()
         self._futures.clear()
+        self._carried_by.clear()
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
@@ -396,15 +436,17 @@ class FlightPool:
         for t in tasks:
             key = t.key()
             if key not in self._done and key not in self._futures:
-                self._done[key] = t()
+                self._keep(key, t())
 
     def get(self, task):
         """The result of `task`: flown ahead (waited for if still flying), or flown now."""
         key = task.key()
+        if key in self._carried_by and self._carried_by[key] in self._futures:
+            self._collect(self._carried_by[key])  # flown as part of another task
         if key in self._futures:
             self._collect(key)
         if key not in self._done:
-            self._done[key] = task()
+            self._keep(key, task())
             self.flown_here += 1
         return self._done[key]
 

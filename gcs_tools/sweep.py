@@ -84,9 +84,14 @@ def sweep_point(scenario: Scenario, controller: str, gains, scale: float, rate_b
     """One flight of `fault_sweep`: the scenario with its fault scaled by `scale`."""
     if inner_factory is None:
         inner_factory = scenario.inner_factory(controller, plant_overrides.get("omega_d_source", "acting"))
-    traj = scenario.trajectory()
     fc = scenario.flight_controller(controller, gains=gains, inner=inner_factory())
     log = simulate(scenario.plant(seed=seed, fault_scale=float(scale), **plant_overrides), fc, scenario.n_steps())
+    return point_of_flight(scenario, scale, rate_bound, log)
+
+
+def point_of_flight(scenario: Scenario, scale: float, rate_bound: float, log) -> SweepPoint:
+    """The `SweepPoint` of a flight of the scenario with its fault scaled by `scale` (`log`)."""
+    traj = scenario.trajectory()
     t_on = scenario.fault.t_on
     after = log.t >= t_on
     max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0

@@ -79,11 +79,15 @@ def test_paper_tasks_cover_every_flight_of_the_report():
     # The report without the sweeps and plots asks for 2 modes x (24 Table 3 flights + 4 of the
     # decomposition) + 8 of the n_a sweep, of which the scenario file's own width (2 flights) is
     # Table 3's lemniscate with the fault, flown once; with them 2 x 84 sweep points and 4 plot
-    # sets more.
+    # sets more, less the 2 x 4 rows of the full fault in the swept gain sets: their sweep points
+    # at scale 1 fly them and carry their rows (one flight for both).
     small = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, False, True, None)
     assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small) - 2
     full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
-    assert len({t.key() for t in full}) == len(small) - 2 + 2 * 84 + 4
+    keys = {t.key() for t in full}
+    carried = {k for t in full for k in getattr(t, "carries", tuple)()}
+    assert len(keys) == len(small) - 2 + 2 * 84 + 4 - 8 and len(carried) == 8
+    assert {t.key() for t in small} <= keys | carried and not keys & carried
 
 
 def test_started_flights_are_waited_for_when_asked_and_dropped_at_close(tasks):
@@ -95,3 +99,23 @@ def test_started_flights_are_waited_for_when_asked_and_dropped_at_close(tasks):
     pool.close()  # the others were never asked for: dropped, the processes ended
     assert pool._executor is None and not pool._futures
     assert pool.flown_here == 0 and len(pool) >= 1
+
+
+def test_a_sweep_point_of_the_full_fault_carries_its_table3_row(monkeypatch, tmp_path):
+    # one flight for both: the row and the point equal those flown apart, to the bit, and a
+    # started pool hands out the row from the point's process (nothing flown here)
+    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
+    sc = load_scenario("surveillance")
+    g = paper.retuned_gains(sc, "lmi", "fault_free_gains", "acting", progress=_refuse_tuning)
+    carrier = PointTask(sc, "lmi", g, "acting", 1.0, paper.RATE_BOUND, row=True)
+    row_task, point_task = carrier.row_task(), PointTask(sc, "lmi", g, "acting", 1.0, paper.RATE_BOUND)
+    assert carrier.key() == point_task.key() and carrier.carries() == (row_task.key(),)
+    carried = carrier()
+    assert _same(carried.result, point_task()) and _same(carried.others[row_task.key()], row_task())
+    pool = FlightPool()
+    pool.start([carrier], jobs=2, progress=lambda line: None)
+    assert _same(pool.get(row_task), row_task()) and _same(pool.get(point_task), point_task())
+    pool.close()
+    assert pool.flown_here == 0
+    with pytest.raises(ValueError, match="full fault"):
+        PointTask(sc, "lmi", g, "acting", 0.5, paper.RATE_BOUND, row=True)()
