@@ -53,9 +53,10 @@ def kernels_ready(*controllers: str):
     processes of this checkout split numba's compilation on a fresh clone, each part compiled
     once and loaded from numba's cache by the others (~0.1 s) instead of compiled again.
 
-    The parts (`_PARTS`), one lock each, in CPU seconds on a quiet 2-core machine: "cascade"
-    3.6 s, "plant" 2.7 s, "ekf_inner" 4.3 s, of which 0.8 s are the kernels it shares with the
-    other two (the mixing, the control law (7), the acting torques); each fused loop 1.2 s. The
+    The parts (`_PARTS`), one lock each, in CPU seconds compiled alone (load 1-4): "cascade"
+    3.6-4.1 s, "plant" 2.1 s (its measurement and `sitl.plant.still_air_step`), "ekf_inner"
+    4.3 s, of which 0.8 s are the kernels it shares with the other two (the mixing, the control
+    law (7), the acting torques); each fused loop 1.1-1.2 s. The
     first LMI process compiles the cascade while the first EKF-LQR process compiles the plant
     (whose mixing the cascade then loads), the LMI process loads the plant and compiles its
     fused loop (~5 s, then it flies), the EKF-LQR process compiles its inner step (loading
