@@ -140,12 +140,17 @@ def fly(scenario, controller: str, gains: OuterGains, omega_d_source: str, with_
     fc = scenario.flight_controller(controller, gains=gains, inner=scenario.inner_factory(controller, omega_d_source)())
     log = simulate(scenario.plant(seed=0, with_fault=with_fault, omega_d_source=omega_d_source), fc,
                    scenario.n_steps())
+    return row_of_flight(scenario, log), log
+
+
+def row_of_flight(scenario, log) -> dict:
+    """The Table 3 row of a flight of `scenario` (`fly`), with `bounded` and `max_error` [m]."""
     row = table3(log, scenario.trajectory())
     row["bounded"] = not log.diverged
     row["max_error"] = max(row["max_e_x"], row["max_e_y"], row["max_e_z"])
     if log.diverged:
         row["diverged_at"] = float(log.t[-1])
-    return row, log
+    return row
 
 
 def _report_json(report, omega_d: float = 0.0) -> dict:
@@ -565,15 +570,12 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
     for mode in modes:
         gains = {(gs, name, c): _gains(gs, scenarios[name], c, mode, budget, progress)
                  for gs in GAIN_SETS for name in PAPER_SCENARIOS for c in CONTROLLERS}
-        for (gs, name, c), g in gains.items():
-            # the full fault's flight of a swept gain set is flown with its sweep point (scale 1)
-            carried = sweep and gs in SWEEP_SETS and name == "surveillance"
-            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)
-                      if not (with_fault and carried)]
+        for (_gs, name, c), g in gains.items():
+            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)]
         for fault in fault_parts(scenarios["surveillance"].fault).values():
             scenario = replace(scenarios["surveillance"], fault=fault)
             tasks += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
-        if sweep:
+        if sweep:  # the full fault's point is that row's flight: it measures both
             tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
                                 row=s == 1.0)
                       for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
@@ -581,22 +583,35 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
             tasks += [RowTask(lemniscate_with_width(scenarios["lemniscate"], n_a), c,
                               gains[(HEADLINE_SET, "lemniscate", c)], mode)
                       for n_a in LEMNISCATE_WIDTHS for c in CONTROLLERS]
-        if mode == modes[0] and out_dir is not None:
-            tasks += [PlotTask(name, gs, mode, tuple((c, gains[(gs, name, c)]) for c in CONTROLLERS), str(out_dir))
+        if mode == modes[0] and out_dir is not None:  # the plots' flights are those rows' (and points') too
+            tasks += [PlotTask(name, gs, mode, tuple((c, gains[(gs, name, c)]) for c in CONTROLLERS), str(out_dir),
+                               rows=True, point=(1.0, RATE_BOUND) if sweep and gs in SWEEP_SETS
+                               and name == "surveillance" else ())
                       for gs in PLOTTED_SETS for name in PAPER_SCENARIOS]
-    return tasks
+    return _without_carried(tasks)
+
+
+def _without_carried(tasks: list) -> list:
+    """`tasks` without those whose result another returns from the same flight (`carries`): a
+    carrier carried itself (a sweep point a plot's flight measures too) gives way to the other."""
+    carriers = [t for t in tasks if getattr(t, "carries", tuple)()]
+    inner = {k for t in carriers for k in t.carries()}
+    carried = {k for t in carriers if t.key() not in inner for k in t.carries()}
+    return [t for t in tasks if t.key() not in carried]
 
 
 PLOTTED_SETS = (HEADLINE_SET, "retuned_gains")
 """Gain sets whose flights with the fault are plotted (positions, attitude, inputs, 3-D path)."""
 
 
-def plot_flights(name: str, gain_set: str, omega_d_source: str, gains: dict, out_dir: Path) -> list[Path]:
+def plot_flights(name: str, gain_set: str, omega_d_source: str, gains: dict, out_dir: Path,
+                 logs: dict | None = None) -> list[Path]:
     """The four plots of one scenario's flights with the fault in one gain set, both controllers
-    (flown here: a flight is cheaper to fly again than its log to ship between processes)."""
+    (flown here: a flight is cheaper to fly again than its log to ship between processes);
+    `logs`, if given, gets the flights' logs by controller (to measure them too)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(name)
-    logs = {}
+    logs = {} if logs is None else logs
     for c in CONTROLLERS:
         fc = scenario.flight_controller(c, gains=gains[c], inner=scenario.inner_factory(c, omega_d_source)())
         logs[c] = simulate(scenario.plant(seed=0, with_fault=True, omega_d_source=omega_d_source), fc,

@@ -238,16 +238,43 @@ class PlotTask:
     omega_d_source: str
     gains: tuple  # ((controller, OuterGains), ...)
     out_dir: str
+    rows: bool = False
+    """Also measure its flights as their Table 3 rows (`carries`: those rows' flights to the bit).
+    Not in the key, as `point`."""
+    point: tuple = ()
+    """(1.0, rate bound): also measure them as the full fault's sweep points; () not."""
 
     def key(self) -> tuple:
         return ("plot", self.name, self.gain_set, self.omega_d_source, self.gains, self.out_dir)
 
+    def carried(self) -> list:
+        """The tasks whose results this one returns too (`Carried`)."""
+        if self.point and self.point[0] != 1.0:
+            raise ValueError(f"a plot's flights are the full fault's sweep points only (scale {self.point[0]})")
+        from gcs_tools.paper_flights import load_scenario
+        scenario = load_scenario(self.name)
+        rows = [RowTask(scenario, c, g, self.omega_d_source) for c, g in self.gains if self.rows]
+        points = [PointTask(scenario, c, g, self.omega_d_source, *self.point) for c, g in self.gains if self.point]
+        return rows + points
+
+    def carries(self) -> tuple:
+        return tuple(t.key() for t in self.carried())
+
     def __call__(self):
-        from gcs_tools.paper import plot_flights
+        from gcs_tools.paper import plot_flights, row_of_flight
+        from gcs_tools.sweep import point_of_flight
         t0 = time.perf_counter()
+        carried, logs = self.carried(), {}
         with kernels_ready(*(c for c, _ in self.gains)):
-            paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir))
-        return paths, time.perf_counter() - t0
+            paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir),
+                                 logs)
+        seconds = time.perf_counter() - t0
+        if not carried:
+            return paths, seconds
+        others = {t.key(): (row_of_flight(t.scenario, logs[t.controller]) if isinstance(t, RowTask) else
+                            point_of_flight(t.scenario, t.scale, t.rate_bound, logs[t.controller]), seconds)
+                  for t in carried}
+        return Carried((paths, seconds), others)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from test_scenario_dask import cluster  # noqa: F401  (the fixture)
 
 from gcs_tools import paper, tuning
 from gcs_tools.paper_flights import load_scenario
-from gcs_tools.paper_pool import FlightPool, PointTask, RowTask
+from gcs_tools.paper_pool import FlightPool, PlotTask, PointTask, RowTask
 
 
 def _refuse_tuning(line):
@@ -79,14 +79,15 @@ def test_paper_tasks_cover_every_flight_of_the_report():
     # The report without the sweeps and plots asks for 2 modes x (24 Table 3 flights + 4 of the
     # decomposition) + 8 of the n_a sweep, of which the scenario file's own width (2 flights) is
     # Table 3's lemniscate with the fault, flown once; with them 2 x 84 sweep points and 4 plot
-    # sets more, less the 2 x 4 rows of the full fault in the swept gain sets: their sweep points
-    # at scale 1 fly them and carry their rows (one flight for both).
+    # sets more, less the flights measured twice: the 2 x 4 rows of the full fault in the swept
+    # gain sets (their sweep points at scale 1 carry them, one flight for both) and the plot sets'
+    # 8 rows, 4 of them also sweep points (the plots' flights carry them).
     small = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, False, True, None)
     assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small) - 2
     full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
     keys = {t.key() for t in full}
     carried = {k for t in full for k in getattr(t, "carries", tuple)()}
-    assert len(keys) == len(small) - 2 + 2 * 84 + 4 - 8 and len(carried) == 8
+    assert len(keys) == len(small) - 2 + 2 * 84 + 4 - 8 - 4 - 4 and len(carried) == 16
     assert {t.key() for t in small} <= keys | carried and not keys & carried
 
 
@@ -119,3 +120,19 @@ def test_a_sweep_point_of_the_full_fault_carries_its_table3_row(monkeypatch, tmp
     assert pool.flown_here == 0
     with pytest.raises(ValueError, match="full fault"):
         PointTask(sc, "lmi", g, "acting", 0.5, paper.RATE_BOUND, row=True)()
+
+
+def test_a_plot_set_carries_the_rows_and_points_of_its_flights(monkeypatch, tmp_path):
+    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
+    sc = load_scenario("surveillance")
+    gains = tuple((c, paper.retuned_gains(sc, c, "fault_free_gains", "acting", progress=_refuse_tuning))
+                  for c in paper.CONTROLLERS)
+    plot = PlotTask("surveillance", "fault_free_gains", "acting", gains, str(tmp_path), rows=True,
+                    point=(1.0, paper.RATE_BOUND))
+    carried = plot()
+    apart = [RowTask(sc, c, g, "acting") for c, g in gains] + [PointTask(sc, c, g, "acting", 1.0, paper.RATE_BOUND)
+                                                                for c, g in gains]
+    assert set(carried.others) == {t.key() for t in apart} == set(plot.carries())
+    assert all(_same(carried.others[t.key()], t()) for t in apart)
+    assert [p.name for p in carried.result[0]] == [f"surveillance_fault_free_gains_{k}.png"
+                                                   for k in ("positions", "attitude", "inputs", "path3d")]
