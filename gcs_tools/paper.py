@@ -140,12 +140,17 @@ def fly(scenario, controller: str, gains: OuterGains, omega_d_source: str, with_
     fc = scenario.flight_controller(controller, gains=gains, inner=scenario.inner_factory(controller, omega_d_source)())
     log = simulate(scenario.plant(seed=0, with_fault=with_fault, omega_d_source=omega_d_source), fc,
                    scenario.n_steps())
+    return row_of_flight(scenario, log), log
+
+
+def row_of_flight(scenario, log) -> dict:
+    """The Table 3 row of a flight of `scenario` (`fly`), with `bounded` and `max_error` [m]."""
     row = table3(log, scenario.trajectory())
     row["bounded"] = not log.diverged
     row["max_error"] = max(row["max_e_x"], row["max_e_y"], row["max_e_z"])
     if log.diverged:
         row["diverged_at"] = float(log.t[-1])
-    return row, log
+    return row
 
 
 def _report_json(report, omega_d: float = 0.0) -> dict:
@@ -533,13 +538,13 @@ def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, wid
             run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
             if sweep:
                 run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
-                if out_dir is not None and mode != modes[-1]:
-                    # drawn here while the processes fly the next mode (sent to them, it waited
-                    # behind every flight sent before it and ended the run with the last mode's)
-                    run.flights.run_here(figure_tasks(run, Path(out_dir)))
-        if width:
-            run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
-                                                   flights=run.flights)
+            if width and mode == modes[0]:  # its flights are flown before the next mode's
+                run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
+                                                       flights=run.flights)
+            if out_dir is not None and mode != modes[-1]:
+                # drawn here while the processes fly the next mode (Figure 9 and the n_a sweep),
+                # so that only the last mode's Figure 9 is left after the last flight
+                run.flights.run_here(figure_tasks(run, Path(out_dir)))
         if out_dir is not None:
             write_plots(run, Path(out_dir))
     finally:
@@ -570,29 +575,43 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
         for fault in fault_parts(scenarios["surveillance"].fault).values():
             scenario = replace(scenarios["surveillance"], fault=fault)
             tasks += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
-        if sweep:
-            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND)
+        if sweep:  # the full fault's point is that row's flight: it measures both
+            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
+                                row=s == 1.0)
                       for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
         if mode == modes[0] and width:
             tasks += [RowTask(lemniscate_with_width(scenarios["lemniscate"], n_a), c,
                               gains[(HEADLINE_SET, "lemniscate", c)], mode)
                       for n_a in LEMNISCATE_WIDTHS for c in CONTROLLERS]
-        if mode == modes[0] and out_dir is not None:
-            tasks += [PlotTask(name, gs, mode, tuple((c, gains[(gs, name, c)]) for c in CONTROLLERS), str(out_dir))
+        if mode == modes[0] and out_dir is not None:  # the plots' flights are those rows' (and points') too
+            tasks += [PlotTask(name, gs, mode, tuple((c, gains[(gs, name, c)]) for c in CONTROLLERS), str(out_dir),
+                               rows=True, point=(1.0, RATE_BOUND) if sweep and gs in SWEEP_SETS
+                               and name == "surveillance" else ())
                       for gs in PLOTTED_SETS for name in PAPER_SCENARIOS]
-    return tasks
+    return _without_carried(tasks)
+
+
+def _without_carried(tasks: list) -> list:
+    """`tasks` without those whose result another returns from the same flight (`carries`): a
+    carrier carried itself (a sweep point a plot's flight measures too) gives way to the other."""
+    carriers = [t for t in tasks if getattr(t, "carries", tuple)()]
+    inner = {k for t in carriers for k in t.carries()}
+    carried = {k for t in carriers if t.key() not in inner for k in t.carries()}
+    return [t for t in tasks if t.key() not in carried]
 
 
 PLOTTED_SETS = (HEADLINE_SET, "retuned_gains")
 """Gain sets whose flights with the fault are plotted (positions, attitude, inputs, 3-D path)."""
 
 
-def plot_flights(name: str, gain_set: str, omega_d_source: str, gains: dict, out_dir: Path) -> list[Path]:
+def plot_flights(name: str, gain_set: str, omega_d_source: str, gains: dict, out_dir: Path,
+                 logs: dict | None = None) -> list[Path]:
     """The four plots of one scenario's flights with the fault in one gain set, both controllers
-    (flown here: a flight is cheaper to fly again than its log to ship between processes)."""
+    (flown here: a flight is cheaper to fly again than its log to ship between processes);
+    `logs`, if given, gets the flights' logs by controller (to measure them too)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(name)
-    logs = {}
+    logs = {} if logs is None else logs
     for c in CONTROLLERS:
         fc = scenario.flight_controller(c, gains=gains[c], inner=scenario.inner_factory(c, omega_d_source)())
         logs[c] = simulate(scenario.plant(seed=0, with_fault=True, omega_d_source=omega_d_source), fc,
@@ -610,13 +629,16 @@ def write_plots(run: PaperRun, out_dir: Path) -> None:
     """Flight plots of the headline and retuned gains (main mode), Figure 9 per mode, n_a sweep."""
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = run.omega_d_source
+    figures = figure_tasks(run, out_dir)
+    # drawn here while the processes may still draw the flight plots: this process drew the
+    # first mode's figures already, and a process's first symlog axis costs ~0.5 s more
+    # (matplotlib builds its mathtext parser and finds its fonts once a process)
+    run.flights.run_here(figures)
     for gain_set in PLOTTED_SETS:
         for name in PAPER_SCENARIOS:
             gains = tuple((c, OuterGains(*run.main[gain_set]["gains"][name][c])) for c in CONTROLLERS)
             paths, _ = run.flights.get(PlotTask(name, gain_set, mode, gains, str(out_dir)))
             run.plots.extend(paths)
-    figures = figure_tasks(run, out_dir)
-    run.flights.submit(figures)  # drawn side by side in the flights' processes, if they run
     run.plots.extend(run.flights.get(f)[0] for f in figures)
 
 

@@ -7,7 +7,8 @@ takes off (from the tuned-gain cache, or tuned first). `FlightPool.run` flies a 
 the report then asks for each flight in its own order (`row`, `point`) and gets the kept result
 (`FlightPool.start`: waiting for it while it still flies, the report assembled meanwhile), or
 flies it there and then if it was not in the list. The figures drawn from the report's results
-(`FigureTask`) go to the same processes at the end. On a fresh clone the local processes start
+(`FigureTask`) are drawn in the report's process as their results come in (`run_here`: one
+process builds matplotlib's mathtext parser for their symlog axes). On a fresh clone the local processes start
 before the flights are known and compile numba's kernels in parts, each part once, side by side
 (`FlightPool.warm_up`, `CompileTask`, `kernels_ready`); the others load it from numba's cache.
 Every flight is deterministic (seeded
@@ -36,59 +37,66 @@ except ImportError:  # not POSIX: no lock (`_flock`)
     fcntl = None
 
 _READY: set = set()
-"""What this process has compiled (or loaded from numba's cache): "cascade" (the outer loops and
-the LMI's inner step), "plant" (the plant's step and measurement), "lmi", "ekf_lqr" (that
-controller's fused loop)."""
+"""What this process has compiled (or loaded from numba's cache): the parts of `_PARTS`
+("cascade", "plant", "ekf_inner") and the controllers whose fused loop is ready ("lmi",
+"ekf_lqr")."""
+
+_PARTS = {"lmi": ("cascade", "plant"), "ekf_lqr": ("plant", "ekf_inner", "cascade")}
+"""The parts of numba's compilation a controller's fused loop is built from, in the order its
+first process compiles them: "cascade" (the outer loops and the LMI's inner step), "plant"
+(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step alone)."""
 
 
 @contextlib.contextmanager
 def kernels_ready(*controllers: str):
     """Hold, for the first flight of each controller in this process, the locks that make the
     processes of this checkout split numba's compilation on a fresh clone, each part compiled
-    once and loaded from numba's cache by the others (~0.3 s) instead of compiled again.
+    once and loaded from numba's cache by the others (~0.1 s) instead of compiled again.
 
-    The parts, one lock each, in CPU seconds on a loaded 2-core machine (`bench/paper_fresh_clone.py`):
-    the LMI's inner step with the outer loops ("cascade", 3.0 s), the plant's step and
-    measurement ("plant", 4.3 s), the EKF-LQR's inner step (7.3 s) and each fused loop (1.6 s).
-    The first LMI process compiles the cascade, then the plant; the first EKF-LQR process its
-    inner step meanwhile, then loads the other two (waiting for them if they are still being
-    compiled): 8.9 s and 9.0 s, where the LMI's process compiled everything but the EKF-LQR's
-    inner step (8.9 s) while the EKF-LQR's waited for it, 10.6 s. Locks are taken in the
-    order "ekf_lqr" < "lmi" < "cascade" < "plant", and the last two are held only while
-    compiling: no deadlock. Then the caller's flight compiles the fused loop from the parts."""
+    The parts (`_PARTS`), one lock each, in CPU seconds compiled alone (load 1-4): "cascade"
+    3.6-4.1 s, "plant" 2.1 s (its measurement and `sitl.plant.still_air_step`), "ekf_inner"
+    4.3 s, of which 0.8 s are the kernels it shares with the other two (the mixing, the control
+    law (7), the acting torques); each fused loop 1.1-1.2 s. The
+    first LMI process compiles the cascade while the first EKF-LQR process compiles the plant
+    (whose mixing the cascade then loads), the LMI process loads the plant and compiles its
+    fused loop (~5 s, then it flies), the EKF-LQR process compiles its inner step (loading
+    what the cascade shares with it), loads the cascade and compiles its fused loop (~8 s):
+    nothing compiled twice, neither process waiting. Locks are taken in the order "ekf_lqr" <
+    "lmi" < the parts, and a part's lock is held only while compiling it: no deadlock. Then the
+    caller's flight compiles the fused loop from the parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
         for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi")
             stack.enter_context(_flock(c))
-            if c == "ekf_lqr":
-                _compile_inner("ekf_lqr")
-            _cascade_ready()
-            _plant_ready()
+            for part in _PARTS[c]:
+                _part_ready(part)
         yield
     _READY.update(todo)
 
 
-def _cascade_ready() -> None:
-    """Compile (or load) the outer loops and the LMI's inner step, under the "cascade" lock."""
-    if "cascade" not in _READY:
-        with _flock("cascade"):
-            _compile_inner("lmi")
-        _READY.add("cascade")
-
-
-def _plant_ready() -> None:
-    """Compile (or load) the plant's step and measurement, under the "plant" lock."""
-    if "plant" in _READY:
+def _part_ready(part: str) -> None:
+    """Compile (or load) one part of `_PARTS` under its lock."""
+    if part in _READY:
         return
-    with _flock("plant"):
-        import numpy as np
+    with _flock(part):
+        if part == "plant":
+            _compile_plant()
+        else:
+            _compile_inner("lmi" if part == "cascade" else "ekf_lqr")
+    _READY.add(part)
 
-        from gcs_tools.paper_flights import load_scenario
-        plant = load_scenario("surveillance").plant(seed=0)
-        sample = plant.new_sample()
-        plant.measure(sample)
-        plant.step(np.zeros(4))
-    _READY.add("plant")
+
+def _compile_plant() -> None:
+    """Compile (or load) the plant's measurement and its step in still air (the paper's plant:
+    `gcs_tools.flight_loop.STILL_AIR_KERNELS`)."""
+    import numpy as np
+
+    from gcs_tools.paper_flights import load_scenario
+    from sitl.plant import still_air_step
+    plant = load_scenario("surveillance").plant(seed=0)
+    sample = plant.new_sample()
+    plant.measure(sample)
+    still_air_step(plant.state, np.zeros(4), 0, plant._consts, plant._inputs, plant._out)
 
 
 def _compile_inner(controller: str) -> None:
@@ -175,6 +183,9 @@ class PointTask:
     omega_d_source: str
     scale: float
     rate_bound: float
+    row: bool = False
+    """Also measure the flight as the Table 3 row of the full fault (`row_task`; scale 1 only: that
+    row's flight to the bit), so that it is flown once for both (`carries`). Not in the key."""
 
     def key(self) -> tuple:
         return self._key
@@ -184,14 +195,37 @@ class PointTask:
         return ("point", scenario_key(self.scenario), self.controller, self.gains.as_tuple(), self.omega_d_source,
                 float(self.scale), float(self.rate_bound))
 
+    def row_task(self) -> RowTask:
+        return RowTask(self.scenario, self.controller, self.gains, self.omega_d_source)
+
+    def carries(self) -> tuple:
+        """Keys of the other tasks whose results this one returns too (see `Carried`)."""
+        return (self.row_task().key(),) if self.row else ()
+
     def __call__(self):
-        from gcs_tools.sweep import sweep_point
+        from gcs_tools.sweep import point_of_flight, sweep_point
         t0 = time.perf_counter()
         factory = self.scenario.inner_factory(self.controller, self.omega_d_source)
         with kernels_ready(self.controller):
-            point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
-                                inner_factory=factory, omega_d_source=self.omega_d_source)
-        return point, time.perf_counter() - t0
+            if not self.row:
+                point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
+                                    inner_factory=factory, omega_d_source=self.omega_d_source)
+                return point, time.perf_counter() - t0
+            if self.scale != 1.0:
+                raise ValueError(f"a sweep point carries the row of the full fault only (scale {self.scale})")
+            from gcs_tools.paper import fly
+            row, log = fly(self.scenario, self.controller, self.gains, self.omega_d_source)
+            point = point_of_flight(self.scenario, self.scale, self.rate_bound, log)
+        seconds = time.perf_counter() - t0
+        return Carried((point, seconds), {self.row_task().key(): (row, seconds)})
+
+
+@dataclass(frozen=True)
+class Carried:
+    """A task's result with the results of other tasks measured from the same flight, by key."""
+
+    result: object
+    others: dict
 
 
 @dataclass(frozen=True)
@@ -204,16 +238,43 @@ class PlotTask:
     omega_d_source: str
     gains: tuple  # ((controller, OuterGains), ...)
     out_dir: str
+    rows: bool = False
+    """Also measure its flights as their Table 3 rows (`carries`: those rows' flights to the bit).
+    Not in the key, as `point`."""
+    point: tuple = ()
+    """(1.0, rate bound): also measure them as the full fault's sweep points; () not."""
 
     def key(self) -> tuple:
         return ("plot", self.name, self.gain_set, self.omega_d_source, self.gains, self.out_dir)
 
+    def carried(self) -> list:
+        """The tasks whose results this one returns too (`Carried`)."""
+        if self.point and self.point[0] != 1.0:
+            raise ValueError(f"a plot's flights are the full fault's sweep points only (scale {self.point[0]})")
+        from gcs_tools.paper_flights import load_scenario
+        scenario = load_scenario(self.name)
+        rows = [RowTask(scenario, c, g, self.omega_d_source) for c, g in self.gains if self.rows]
+        points = [PointTask(scenario, c, g, self.omega_d_source, *self.point) for c, g in self.gains if self.point]
+        return rows + points
+
+    def carries(self) -> tuple:
+        return tuple(t.key() for t in self.carried())
+
     def __call__(self):
-        from gcs_tools.paper import plot_flights
+        from gcs_tools.paper import plot_flights, row_of_flight
+        from gcs_tools.sweep import point_of_flight
         t0 = time.perf_counter()
+        carried, logs = self.carried(), {}
         with kernels_ready(*(c for c, _ in self.gains)):
-            paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir))
-        return paths, time.perf_counter() - t0
+            paths = plot_flights(self.name, self.gain_set, self.omega_d_source, dict(self.gains), Path(self.out_dir),
+                                 logs)
+        seconds = time.perf_counter() - t0
+        if not carried:
+            return paths, seconds
+        others = {t.key(): (row_of_flight(t.scenario, logs[t.controller]) if isinstance(t, RowTask) else
+                            point_of_flight(t.scenario, t.scale, t.rate_bound, logs[t.controller]), seconds)
+                  for t in carried}
+        return Carried((paths, seconds), others)
 
 
 @dataclass(frozen=True)
@@ -277,6 +338,8 @@ class FlightPool:
     def __init__(self):
         self._done: dict = {}
         self._futures: dict = {}
+        self._carried_by: dict = {}
+        """Key of a task -> key of the submitted task that returns its result too (`Carried`)."""
         self._executor = None
         self._client = None
         self._warm: list = []
@@ -293,7 +356,7 @@ class FlightPool:
             order = [t for t in tasks if t.key() not in self._done]
             t0, every = time.perf_counter(), max(1, len(order) // 10)
             for n, t in enumerate(order, 1):
-                self._done[t.key()] = t()
+                self._keep(t.key(), t())
                 if n % every == 0 or n == len(order):
                     progress(f"  flights ahead on 1 process: {n}/{len(order)} ({time.perf_counter() - t0:.1f} s)")
             return
@@ -354,14 +417,25 @@ class FlightPool:
                 return
             fut.add_done_callback(self._count)
             self._futures[key] = fut
+            for other in getattr(t, "carries", tuple)():
+                self._carried_by[other] = key
             self._total += 1
 
     def _count(self, _fut) -> None:
         self._finished += 1  # in the executor's (or the Dask client's) thread: count only
 
+    def _keep(self, key, result) -> None:
+        """Keep a task's result, and those it carries for other tasks (`Carried`)."""
+        if isinstance(result, Carried):
+            for other, r in result.others.items():
+                self._done.setdefault(other, r)
+                self._carried_by.pop(other, None)
+            result = result.result
+        self._done[key] = result
+
     def _collect(self, key) -> None:
         fut = self._futures.pop(key)
-        self._done[key] = fut.result()
+        self._keep(key, fut.result())
         # a line of progress (from this thread) at every tenth done
         n = self._finished if self._futures else self._total
         if n // self._every > self._shown // self._every or (n == self._total and self._shown < n):
@@ -375,6 +449,7 @@ class FlightPool:
         for fut in self._futures.values():
             fut.cancel()
         self._futures.clear()
+        self._carried_by.clear()
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
@@ -389,15 +464,17 @@ class FlightPool:
         for t in tasks:
             key = t.key()
             if key not in self._done and key not in self._futures:
-                self._done[key] = t()
+                self._keep(key, t())
 
     def get(self, task):
         """The result of `task`: flown ahead (waited for if still flying), or flown now."""
         key = task.key()
+        if key in self._carried_by and self._carried_by[key] in self._futures:
+            self._collect(self._carried_by[key])  # flown as part of another task
         if key in self._futures:
             self._collect(key)
         if key not in self._done:
-            self._done[key] = task()
+            self._keep(key, task())
             self.flown_here += 1
         return self._done[key]
 
