@@ -31,7 +31,6 @@ from autopilot.vehicle.manual_control import ManualControl
 from autopilot.vehicle.messages import heartbeat_message, home_position_message
 from autopilot.vehicle.stabilized import Stabilized
 from autopilot.vehicle.stick_override import StickOverride
-from quadwire import signals as sig
 
 __all__ = ["Commander"]
 
@@ -202,7 +201,7 @@ class Commander:
         if estimate:
             reasons.append(estimate)
         reasons.extend(self.estimator_checks(t_sim))
-        fence, here = self.navigator.geofence, self.fence_position()
+        fence, here = self.navigator.geofence, self.fence_position(t_sim)
         if fence.action != 0 and fence.violation(here):
             reasons.append("Emergency geofence breach")   # PX4's arming check
         if self.params.get_int(P.GF_CONT_ACTION) != 0 and fence.contingency_violation(here):
@@ -431,14 +430,13 @@ class Commander:
             return self.manual.wants_takeoff() and self.manual.takeoff(t)
         return mode == Mode.STABILIZED and self.stabilized.wants_takeoff() and self.stabilized.takeoff(t)
 
-    def fence_position(self) -> tuple[float, float, float]:
-        """Where the geofence checks the vehicle [m]: the estimate (GF_SOURCE 0), or the raw
-        GNSS position (1) while GNSS has a current sample (the estimate otherwise, so a GNSS
-        loss does not blind the fence)."""
+    def fence_position(self, t: float) -> tuple[float, float, float]:
+        """Where the geofence checks the vehicle at simulation time t [s] [m]: the estimate
+        (GF_SOURCE 0), or the raw GNSS position (1) while the GNSS has a current fix (the
+        estimate otherwise, so a GNSS loss does not blind the fence)."""
         st = self.status
-        if self.params.get_int(P.GF_SOURCE) and st.sensors.present and \
-                st.sensors.current(sig.VALID_GNSS, sig.R_T_GNSS, float(st.sensors.raw[sig.R_T_GNSS])):
-            return tuple(float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
+        if self.params.get_int(P.GF_SOURCE) and st.sensors.present and st.sensors.gnss_fix(t):
+            return st.sensors.gnss_position()
         return st.position
 
     def _check_geofence(self, t: float) -> None:
@@ -451,7 +449,7 @@ class Commander:
         st, nav = self.status, self.navigator
         if self.terminated:
             return
-        position = self.fence_position()
+        position = self.fence_position(t)
         def predicted():
             # where a brake would stop if it began at the next check (the breach must be seen
             # one check early for the stop to stay inside)

@@ -213,7 +213,7 @@ def _reposition(v, p, frame, t, t_wall):
     if target is None:
         return D, f"reposition refused: {why}", []
     fence, params = v.navigator.geofence, v.params
-    if fence.path_violation(v.commander.fence_position(), target, fence=fence.action >= 2,
+    if fence.path_violation(v.commander.fence_position(t), target, fence=fence.action >= 2,
                             margin=params.get_int(P.GF_CONT_ACTION) >= 2):
         # PX4: the commander accepts the Go-to and switches to Hold, the navigator refuses the
         # target (outside the fence or within its contingency margin, or across either) when

@@ -81,7 +81,7 @@ class HomePosition:
             self.usable_since = t
         if t - self.usable_since < self.params[P.GNSS_REQ_TIME] or st.flying:
             return False
-        x, y, z = (float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
+        x, y, z = st.sensors.gnss_position()
         if not all(math.isfinite(c) for c in (x, y, z)):
             return False
         st.home = (x, y, max(z, 0.0))

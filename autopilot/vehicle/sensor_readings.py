@@ -148,6 +148,10 @@ class SensorReadings:
         w = math.sqrt(r[sig.R_DANG] ** 2 + r[sig.R_DANG + 1] ** 2 + r[sig.R_DANG + 2] ** 2) / dt_a
         return abs(f - g) < AT_REST_FORCE * g and w < AT_REST_RATE
 
+    def gnss_position(self) -> tuple[float, float, float]:
+        """The newest GNSS position (core frame, ENU [m]; NaN before the first fix)."""
+        return tuple(float(v) for v in self.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
+
     def gnss_fix(self, t: float) -> bool:
         """The GNSS has a current fix at time t [s] (GPS_RAW_INT reports fix_type 0, NO_GPS, otherwise:
         nothing comes from the receiver, as PX4 has no sensor_gps then)."""

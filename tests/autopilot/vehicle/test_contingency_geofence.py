@@ -266,10 +266,13 @@ def test_gf_source_checks_the_raw_gnss_position():
     d = Driver({"GF_SOURCE": 1})
     hover(d, 3.0)
     commander, st = d.vehicle.commander, d.vehicle.status
-    gnss = tuple(float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
-    assert commander.fence_position() == gnss and gnss != st.position
+    gnss = st.sensors.gnss_position()
+    assert gnss == tuple(float(v) for v in st.sensors.raw[sig.R_GNSS_POS:sig.R_GNSS_POS + 3])
+    assert commander.fence_position(d.t) == gnss and gnss != st.position
+    # a sample older than the GNSS timeout (1 s) is no current fix: the estimate is checked
+    assert commander.fence_position(float(st.sensors.raw[sig.R_T_GNSS]) + 1.5) == st.position
     d.vehicle.params.set("GF_SOURCE", 0)
-    assert commander.fence_position() == st.position
+    assert commander.fence_position(d.t) == st.position
 
 
 def test_goto_refusals_follow_the_actions():
