@@ -1,6 +1,7 @@
 """`gcs paper --json` on a fresh clone: its wall and CPU time, and that it tunes nothing.
 
     python bench/paper_fresh_clone.py [--jobs N] [--scheduler ADDRESS] [--rev HEAD] [--against REV] [--rounds N]
+                                      [--phases]
 
 Clones this checkout (`git clone`, so no numba cache comes along; HOME is a fresh folder, so
 no user tuning cache either, matplotlib's font cache kept) into a temporary folder, runs `gcs paper --json` there and
@@ -11,10 +12,16 @@ after, whether any tuning ran and whether the JSON equals a second, warm run's. 
 `--against REV` measures another commit in turns with `--rev` (`--rounds` each, a fresh clone
 every time: on a shared machine the load changes between runs), says whether both print the
 same JSON, and ends with the best fresh and warm wall time of each and their ratio.
+
+`--phases` runs each `gcs paper` through `bench/paper_phases.py` (this checkout's) and prints
+where the CPU seconds went per process: numba's compilation, the flights, the flight plots (with
+their two flights each), the figures, the report's process before its workers start and the rest;
+the sum of the fresh runs' compilation and the PNGs' digests (the same in every run?).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -25,17 +32,24 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+import paper_phases  # noqa: E402  (this checkout's, whatever commit is measured)
 
 
-def run_paper(clone: Path, home: Path, extra: list[str]) -> tuple[float, float, str, str]:
-    """(wall [s], CPU of it and its children [s], stdout, stderr) of one `gcs paper --json`."""
+def run_paper(clone: Path, home: Path, extra: list[str], trace: Path | None = None) -> tuple[float, float, str, str]:
+    """(wall [s], CPU of it and its children [s], stdout, stderr) of one `gcs paper --json`
+    (through `paper_phases.py`, recording into `trace`, if given)."""
     env = dict(os.environ, PYTHONPATH=str(clone), HOME=str(home))
     fonts = Path.home() / ".cache" / "matplotlib"  # a user's own font cache (not the clone's business)
     if fonts.is_dir():
         env.setdefault("MPLCONFIGDIR", str(fonts))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "paper", "--json", *extra], cwd=clone, env=env,
+    program = ["-m", "gcs_tools.cli"]
+    if trace is not None:
+        env["QP_PAPER_TRACE"] = str(trace)
+        program = [str(ROOT / "bench" / "paper_phases.py")]
+    proc = subprocess.run([sys.executable, *program, "paper", "--json", *extra], cwd=clone, env=env,
                           capture_output=True, text=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -45,8 +59,9 @@ def run_paper(clone: Path, home: Path, extra: list[str]) -> tuple[float, float, 
     return wall, cpu, proc.stdout, proc.stderr
 
 
-def measure(rev: str, extra: list[str]) -> dict:
-    """One fresh-clone run of `rev` and a warm one in the same clone: their figures and JSON."""
+def measure(rev: str, extra: list[str], phases: bool = False) -> dict:
+    """One fresh-clone run of `rev` and a warm one in the same clone: their figures, JSON and
+    (with `phases`) the CPU split of each."""
     with tempfile.TemporaryDirectory() as tmp:
         clone, home = Path(tmp) / "clone", Path(tmp) / "home"
         home.mkdir()
@@ -54,13 +69,32 @@ def measure(rev: str, extra: list[str]) -> dict:
                              text=True).stdout.strip()  # of this checkout (committed work only)
         subprocess.run(["git", "clone", "-q", "--no-checkout", str(ROOT), str(clone)], check=True)
         subprocess.run(["git", "-C", str(clone), "checkout", "-q", sha], check=True)
+        traces = [Path(tmp) / "fresh.trace", Path(tmp) / "warm.trace"] if phases else [None, None]
         load0 = os.getloadavg()
-        wall, cpu, out, err = run_paper(clone, home, extra)
+        wall, cpu, out, err = run_paper(clone, home, extra, traces[0])
         load1 = os.getloadavg()
-        warm_wall, warm_cpu, warm_out, _ = run_paper(clone, home, extra)
+        pngs = png_digests(clone / "out" / "paper")  # gcs paper's default --out
+        warm_wall, warm_cpu, warm_out, _ = run_paper(clone, home, extra, traces[1])
+        split = [paper_phases.phases(t) for t in traces] if phases else None
     return {"rev": rev, "sha": sha[:10], "load": (load0[0], load1[0]), "wall": wall, "cpu": cpu,
             "tuned": "tuning outer gains" in err, "warm_wall": warm_wall, "warm_cpu": warm_cpu,
-            "json": json.loads(out), "same": json.loads(out) == json.loads(warm_out)}
+            "json": json.loads(out), "same": json.loads(out) == json.loads(warm_out), "pngs": pngs,
+            "phases": split}
+
+
+def png_digests(folder: Path) -> dict:
+    """{file name: SHA-256} of the PNGs in `folder`."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.png"))}
+
+
+def phase_line(split: dict) -> str:
+    """One run's CPU split, e.g. 'parent 3.7 (before pool 1.6, figures 1.6) | worker 17.9 (compile 4.9, ...)'."""
+    def fmt(d: dict) -> str:
+        return ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in sorted(d.items(), key=lambda kv: -kv[1])
+                         if k != "total" and abs(v) >= 0.05)
+    parts = [f"parent {split['parent'].get('total', 0.0):.1f} ({fmt(split['parent'])})"]
+    parts += [f"worker {sum(w.values()):.1f} ({fmt(w)})" for w in split["workers"]]
+    return " | ".join(parts)
 
 
 def report(m: dict) -> None:
@@ -71,6 +105,9 @@ def report(m: dict) -> None:
           f"{'meets' if m['wall'] <= 20.0 else 'MISSES'} the 20 s target")
     print(f"  warm (numba cache): {m['warm_wall']:.1f} s wall, {m['warm_cpu']:.1f} s CPU; same JSON: {m['same']}",
           flush=True)
+    if m["phases"]:
+        for what, split in zip(("fresh", "warm"), m["phases"]):
+            print(f"  CPU s, {what}: {phase_line(split)}", flush=True)
 
 
 def main(argv=None) -> None:
@@ -80,6 +117,7 @@ def main(argv=None) -> None:
     parser.add_argument("--rev", default="HEAD", help="the commit to clone")
     parser.add_argument("--against", default=None, help="another commit, measured in turns with --rev")
     parser.add_argument("--rounds", type=int, default=1, help="runs of each commit (in turns with --against)")
+    parser.add_argument("--phases", action="store_true", help="where the CPU went, per process (paper_phases.py)")
     args = parser.parse_args(argv)
     extra = ["--jobs", str(args.jobs)] if args.jobs else []
     extra += ["--scheduler", args.scheduler] if args.scheduler else []
@@ -87,15 +125,20 @@ def main(argv=None) -> None:
     runs = {rev: [] for rev in revs}
     for _ in range(max(1, args.rounds)):
         for rev in revs:
-            m = measure(rev, extra)
+            m = measure(rev, extra, args.phases)
             runs[rev].append(m)
             report(m)
     if args.against:
         a, b = runs[args.rev], runs[args.against]
-        print(f"same JSON from both: {all(m['json'] == b[0]['json'] for m in a + b)}")
+        print(f"same JSON from both: {all(m['json'] == b[0]['json'] for m in a + b)}; "
+              f"same PNGs to the byte: {all(m['pngs'] == b[0]['pngs'] for m in a + b)} ({len(b[0]['pngs'])} files)")
         for key, what in (("wall", "fresh"), ("warm_wall", "warm")):
             best_a, best_b = min(m[key] for m in a), min(m[key] for m in b)
             print(f"best {what} wall: {args.rev} {best_a:.1f} s, {args.against} {best_b:.1f} s "
+                  f"(ratio {best_b / best_a:.2f})")
+        for key, what in (("cpu", "fresh"), ("warm_cpu", "warm")):
+            best_a, best_b = min(m[key] for m in a), min(m[key] for m in b)
+            print(f"best {what} CPU: {args.rev} {best_a:.1f} s, {args.against} {best_b:.1f} s "
                   f"(ratio {best_b / best_a:.2f})")
 
 

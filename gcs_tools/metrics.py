@@ -21,14 +21,18 @@ def position_reference(log: FlightLog, trajectory) -> np.ndarray:
 
     Sampling a 65 s trajectory at 1 kHz costs more than flying it, and `gcs paper` measures a
     few hundred flights of a handful of trajectories on the same grids: the samples are kept
-    by the trajectory's pickled bytes and the grid (`_REFERENCE_CACHE`, a few entries)."""
+    by the trajectory's pickled bytes and the grid (`_REFERENCE_CACHE`, a few entries; a kept
+    grid is compared with the flight's element by element, cheaper than hashing it)."""
     t = np.ascontiguousarray(log.t, dtype=float)
-    key = (pickle.dumps(trajectory), hashlib.sha256(t.tobytes()).digest())
-    P = _REFERENCE_CACHE.pop(key, None)
-    if P is None:
+    key = (pickle.dumps(trajectory), len(t), float(t[0]) if len(t) else 0.0, float(t[-1]) if len(t) else 0.0)
+    kept = _REFERENCE_CACHE.pop(key, None)
+    if kept is not None and np.array_equal(kept[0], t):
+        P = kept[1]
+    else:
         P = trajectory.positions(t) if hasattr(trajectory, "positions") else trajectory.sample_grid(t)[0]
         P.flags.writeable = False
-    _REFERENCE_CACHE[key] = P  # the newest last
+        t = t.copy() if t is log.t else t  # the kept grid is ours (log.t may be written later)
+    _REFERENCE_CACHE[key] = (t, P)  # the newest last
     while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:
         del _REFERENCE_CACHE[next(iter(_REFERENCE_CACHE))]
     return P
@@ -36,6 +40,13 @@ def position_reference(log: FlightLog, trajectory) -> np.ndarray:
 
 _REFERENCE_CACHE: dict = {}
 _REFERENCE_CACHE_SIZE = 8
+
+
+def _max_abs_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| of two series [same unit], NaN if either holds one (as np.max(np.abs(a - b)),
+    to the bit: one column at a time is ~10x cheaper than the (N, 3) difference of a strided log)."""
+    d = np.subtract(a, b)
+    return float(np.abs(d, out=d).max())
 
 
 def table3(log: FlightLog, trajectory) -> dict:
@@ -51,10 +62,10 @@ def table3(log: FlightLog, trajectory) -> dict:
         flew before it was stopped.
     """
     p = log.state[:, 0:3]
-    e = position_reference(log, trajectory) - p
+    ref = position_reference(log, trajectory)
     row = {}
     for i, axis in enumerate("xyz"):
-        row[f"max_e_{axis}"] = float(np.max(np.abs(e[:, i])))
+        row[f"max_e_{axis}"] = _max_abs_difference(ref[:, i], p[:, i])
     for i, axis in enumerate("xyz"):
         row[f"rms_{axis}"] = float(np.sqrt(np.mean(p[:, i] ** 2)))
     row["diverged"] = bool(log.diverged)
@@ -106,7 +117,27 @@ def cost_J(log: FlightLog, trajectory, kappa: float = 1.0, beta: float = 1.0,
 
 def max_rate_violation(log: FlightLog, rate_bound: float, t_from: float = 0.0) -> float:
     """Largest excess of any Euler rate over its bound after t_from [rad/s] (Figure 9)."""
+    return excess_of(max_abs_rate(log, t_from), rate_bound)
+
+
+def max_abs_rate(log: FlightLog, t_from: float = 0.0) -> float | None:
+    """Largest |Euler rate| at the steps from t_from on [rad/s] (NaN if one is; None if no step
+    is), as np.abs(rates[mask]).max() to the bit: the steps after t_from are the log's last ones
+    (a slice, not a copy), and max |x| = max(max x, -min x)."""
     mask = log.t >= t_from
     if not np.any(mask):
+        return None
+    k = int(np.argmax(mask))
+    if not mask[k:].all():  # times out of order: the steps by the mask
+        return float(np.abs(log.state[mask, 9:12]).max())
+    rates = log.state[k:, 9:12]
+    # NaN propagates through both; + 0.0 makes the -0.0 of all-zero rates the 0.0 abs gives
+    return max(float(rates.max()), -float(rates.min())) + 0.0
+
+
+def excess_of(max_rate: float | None, rate_bound: float) -> float:
+    """max(max_rate - rate_bound, 0) [rad/s], 0 for None (no steps): the largest of the excesses
+    `rate_excess` gives, to the bit (a rounded difference grows with its first term)."""
+    if max_rate is None:
         return 0.0
-    return float(rate_excess(log, rate_bound)[mask].max())
+    return float(np.maximum(np.float64(max_rate) - rate_bound, 0.0))

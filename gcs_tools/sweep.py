@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs_tools.metrics import max_rate_violation, table3
+from gcs_tools.metrics import excess_of, max_abs_rate, table3
 from gcs_tools.paper_flights import Scenario
 from gcs_tools.simulate import simulate
 
@@ -93,10 +93,9 @@ def point_of_flight(scenario: Scenario, scale: float, rate_bound: float, log) ->
     """The `SweepPoint` of a flight of the scenario with its fault scaled by `scale` (`log`)."""
     traj = scenario.trajectory()
     t_on = scenario.fault.t_on
-    after = log.t >= t_on
-    max_rate = float(np.abs(log.state[after, 9:12]).max()) if np.any(after) else 0.0
+    max_rate = max_abs_rate(log, t_on)
     row = table3(log, traj)
     held = log.t >= t_on + 0.5
     omega_d = float(np.median(np.abs(log.omega_d[held]))) if np.any(held) else float("nan")
-    return SweepPoint(float(scale), max_rate_violation(log, rate_bound, t_on), max_rate,
+    return SweepPoint(float(scale), excess_of(max_rate, rate_bound), 0.0 if max_rate is None else max_rate,
                       max(row["max_e_x"], row["max_e_y"], row["max_e_z"]), log.diverged, log.divergence, omega_d)
