@@ -5,7 +5,6 @@ All positions in the paper's frame [m]; errors are reference minus ground truth 
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import pickle
 
