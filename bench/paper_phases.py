@@ -57,6 +57,7 @@ def _install() -> None:
               "w0": w0 - _T0, "w1": time.time() - _T0})
         return result
 
+    _call.__module__, _call.__qualname__ = pool.__name__, "_call"  # pickled by that name (the pool's)
     pool._call = _call
     run_here, warm_up = pool.FlightPool.run_here, pool.FlightPool.warm_up
 
