@@ -535,8 +535,15 @@ def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, wid
         run.flights.start(tasks, jobs, scheduler, progress)
     try:
         for mode in modes:
+            if sweep and _sweep_first(mode, modes):
+                # the last mode's Figure 9 before its Table 3: drawn here while the processes fly
+                # those rows (sent last, `paper_tasks`), not after the last flight
+                run.sweep[mode] = run_sweep(_sweep_gains(mode, tune_budget, progress), mode, progress=progress,
+                                            flights=run.flights)
+                if out_dir is not None:
+                    run.flights.run_here(figure_tasks(run, Path(out_dir)))
             run.modes[mode] = run_mode(mode, tune_budget, progress, run.flights)
-            if sweep:
+            if sweep and mode not in run.sweep:
                 run.sweep[mode] = run_sweep(run.modes[mode], mode, progress=progress, flights=run.flights)
             if width and mode == modes[0]:  # its flights are flown before the next mode's
                 run.lemniscate_width = run_width_sweep(run.main, omega_d_source, progress=progress,
@@ -552,6 +559,19 @@ def _run_paper(out_dir, omega_d_source, tune_budget, sweep, progress, modes, wid
     if ahead and run.flights.flown_here:
         progress(f"  {run.flights.flown_here} flights were not in paper_tasks and were flown one by one")
     return run
+
+
+def _sweep_first(mode: str, modes: tuple) -> bool:
+    """Whether `mode`'s Figure 9 is swept before its Table 3 (the last of two or more modes)."""
+    return len(modes) > 1 and mode == modes[-1]
+
+
+def _sweep_gains(omega_d_source: str, budget: int, progress) -> dict:
+    """The gains `run_sweep` reads from a `run_mode` result, without flying it."""
+    scenario = load_scenario("surveillance")
+    gains = {gs: {c: list(_gains(gs, scenario, c, omega_d_source, budget, progress).as_tuple()) for c in CONTROLLERS}
+             for gs in SWEEP_SETS}
+    return {gs: {"gains": {"surveillance": per}} for gs, per in gains.items()}
 
 
 def _gains(gain_set: str, scenario, controller: str, omega_d_source: str, budget: int, progress) -> OuterGains:
@@ -570,15 +590,18 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
     for mode in modes:
         gains = {(gs, name, c): _gains(gs, scenarios[name], c, mode, budget, progress)
                  for gs in GAIN_SETS for name in PAPER_SCENARIOS for c in CONTROLLERS}
-        for (_gs, name, c), g in gains.items():
-            tasks += [RowTask(scenarios[name], c, g, mode, with_fault) for with_fault in (True, False)]
+        rows = [RowTask(scenarios[name], c, g, mode, with_fault) for (_gs, name, c), g in gains.items()
+                for with_fault in (True, False)]
         for fault in fault_parts(scenarios["surveillance"].fault).values():
             scenario = replace(scenarios["surveillance"], fault=fault)
-            tasks += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
+            rows += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
+        points = []
         if sweep:  # the full fault's point is that row's flight: it measures both
-            tasks += [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
+            points = [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
                                 row=s == 1.0)
                       for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
+        # in the order `_run_paper` asks for them (a controller's flights stay in this order)
+        tasks += points + rows if _sweep_first(mode, modes) else rows + points
         if mode == modes[0] and width:
             tasks += [RowTask(lemniscate_with_width(scenarios["lemniscate"], n_a), c,
                               gains[(HEADLINE_SET, "lemniscate", c)], mode)

@@ -91,8 +91,12 @@ def _compile_plant() -> None:
     `gcs_tools.flight_loop.STILL_AIR_KERNELS`)."""
     import numpy as np
 
+    from autopilot.control.inner_loop import missed_steps
     from gcs_tools.paper_flights import load_scenario
     from sitl.plant import still_air_step
+    # the one kernel both inner steps call, compiled first here: else both processes compile it
+    # side by side ("cascade" and "ekf_inner" reach it at about the same time)
+    missed_steps(0.0, 0.0, 1e-3)
     plant = load_scenario("surveillance").plant(seed=0)
     sample = plant.new_sample()
     plant.measure(sample)
