@@ -29,6 +29,12 @@ import numpy as np
 import scipy.linalg as sla
 
 from autopilot.control.attitude_model import N_U, N_X, AttitudeModel, discrete_A, rate_vertices
+from autopilot.control.constant_delay import (
+    ConstantDelayCertificate,
+    ConstantDelayReport,
+    certify_constant_delays,
+    constant_delay_report,
+)
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 
 DESIGN_DIR = Path(__file__).resolve().parent / "designs"
@@ -319,6 +325,9 @@ class DelayDesign:
         Figures of the search and of the checks, for the docs.
     model_delay : int
         D_m of the flight controller's model [steps] (eqs. (D8)-(D9)); 0: the paper's loop.
+    constant : ConstantDelayCertificate or None
+        Per constant delay, P_tau and lam_tau of the delay-line loop over the rate box
+        (`autopilot.control.constant_delay`, doc eq. (C1)): constant delays, any rate trajectory.
     """
 
     rp: AxisGains
@@ -331,6 +340,7 @@ class DelayDesign:
     vertices: np.ndarray
     notes: dict = field(default_factory=dict)
     model_delay: int = 0
+    constant: ConstantDelayCertificate | None = None
 
     def gains(self) -> tuple[np.ndarray, np.ndarray]:
         return gains_matrices(self.rp, self.yaw)
@@ -358,6 +368,8 @@ class DelayDesign:
         for blk, mats in self.lkf.items():
             for name, X in mats.items():
                 arrays[f"{name}_{blk}"] = X
+        if self.constant is not None:
+            arrays.update(self.constant.arrays())
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, path)
@@ -372,7 +384,9 @@ class DelayDesign:
                        rate_bound=float(f["rate_bound"]), Ts=float(f["Ts"]), lkf=lkf,
                        decay={b: float(f[f"decay_{b}"]) for b in ("rp", "yaw") if f"P_{b}" in f.files},
                        vertices=f["vertices"].copy(), notes=json.loads(str(f["notes_json"])),
-                       model_delay=int(f["model_delay"]) if "model_delay" in f.files else 0)
+                       model_delay=int(f["model_delay"]) if "model_delay" in f.files else 0,
+                       constant=ConstantDelayCertificate.from_arrays(
+                           {k: f[k] for k in f.files if k.startswith("cd_")}))
 
 
 def certify(rp: AxisGains, yaw: AxisGains, h: int, rate_bound: float = 2 * np.pi, Ts: float = 1e-3,
@@ -401,11 +415,15 @@ class DelayCertificateReport:
     """Outcome of `verify_delay_certificate` (plain numpy, from the stored matrices).
 
     lkf_margin: smallest relative margin of the LKF conditions over the vertices (> 0 holds);
+    certified: the blocks with a stored functional (time-varying delays 0..h);
+    constant: the per-delay certificate's check (`constant_delay.ConstantDelayReport`; None
+    when none is stored): constant delays, any rate trajectory in the box;
     max_spectral_radius: of the delay-line loop (`delayed_loop_matrix`) over the vertices and
     every constant delay 0..h (< 1 required: an independent check of the conclusion).
-    certified: the blocks with a stored functional; ok needs both ("rp", "yaw") and the check.
-    A design without a functional (QP_TUNING 2's roll/pitch block, whose SDP did not solve on
-    the project's machine, docs/delay_design.md sec. 5) is reported with ok = False."""
+    ok: every stored matrix checks, the spectral radius is below 1, and each block is
+    certified over 0..h, by the functional or, for constant delays, by P_tau: QP_TUNING 2's
+    roll/pitch block (its functional holds only to h = 10, docs/delay_design.md sec. 5) is
+    certified for constant delays 0..30, not for delays that change from step to step."""
 
     decay: dict
     lkf_margin: float
@@ -414,18 +432,28 @@ class DelayCertificateReport:
     h: int
     ok: bool
     certified: tuple = ("rp", "yaw")
+    constant: ConstantDelayReport | None = None
+
+    @property
+    def time_varying(self) -> tuple:
+        """The blocks certified for delays that change from step to step (the functional)."""
+        return self.certified if self.lkf_margin > 0 else ()
 
     def __str__(self) -> str:
         rates = ", ".join(f"{'roll/pitch' if b == 'rp' else b} {self.decay[b]:.6f}" for b in self.certified)
-        return (f"delay certificate, delays 0..{self.h} steps, {self.n_vertices} rate vertices: decay rate "
-                f"{rates or 'none (no functional stored)'}; LKF margin {self.lkf_margin:.3e}; max spectral "
-                f"radius at constant delays {self.max_spectral_radius:.6f}; ok = {self.ok}")
+        const = f"; {self.constant}" if self.constant is not None else "; no per-delay certificate"
+        return (f"delay certificate, delays 0..{self.h} steps, {self.n_vertices} rate vertices: time-varying "
+                f"delays (functional): decay rate {rates or 'none (no functional stored)'}, LKF margin "
+                f"{self.lkf_margin:.3e}{const}; max spectral radius at constant delays "
+                f"{self.max_spectral_radius:.6f}; ok = {self.ok}")
 
 
 def verify_delay_certificate(design: DelayDesign, params: QuadrotorParams = TABLE2) -> DelayCertificateReport:
     """Rebuild (A0, A1) at every stored vertex from the stored gains and check the stored
-    functional's conditions (`lkf_matrix`) at the stored decay rates; then, independently,
-    the spectral radius of the delay-line loop at every constant delay 0..h."""
+    functional's conditions (`lkf_matrix`) at the stored decay rates; the stored per-delay
+    certificate (`constant_delay.check_constant_delays`: P_tau > 0 and ||M(v)||_P < lam_tau
+    at both rate vertices of each delay's box, the whole loop); then, independently, the
+    spectral radius of the delay-line loop at every constant delay 0..h."""
     model = AttitudeModel.from_params(design.Ts, params)
     K, H = design.gains()
     D = design.model_delay
@@ -434,14 +462,20 @@ def verify_delay_certificate(design: DelayDesign, params: QuadrotorParams = TABL
     margin = -np.inf if leak != 0.0 or not certified else min(
         _lkf_check(pairs[b], design.h, design.decay[b], *(design.lkf[b][n] for n in ("P", "S", "R", "S12")))
         for b in certified)
+    const = None
+    if design.constant is not None:
+        const = constant_delay_report(design.constant, line_blocks(K, H, D, model, params), design.rate_bound)
     srad = 0.0
     for v in design.vertices:
         for tau in range(design.h + 1):
             M = delayed_loop_matrix(K, H, v, tau, max(design.h, D), model, params, D)
             srad = max(srad, float(np.abs(np.linalg.eigvals(M)).max()))
-    ok = bool(len(certified) == 2 and margin > 0 and srad < 1.0 and max(design.decay.values()) < 1.0)
+    functional_ok = not certified or (margin > 0 and max(design.decay[b] for b in certified) < 1.0)
+    constant_ok = const is None or not const.failed
+    covered = len(certified) == 2 or (const is not None and const.covers(design.h))
+    ok = bool(functional_ok and constant_ok and covered and srad < 1.0)
     return DelayCertificateReport(dict(design.decay), float(margin), srad, len(design.vertices), design.h, ok,
-                                  certified)
+                                  certified, const)
 
 
 # --------------------------------------------------------------------------------------------
@@ -572,6 +606,19 @@ def line_axis_figures(g, model_delay: int, fault: float = -10.0, params: Quadrot
     return {"peak_deg": float(np.degrees(peak)), "torque_noise": float(np.sqrt(max(0.0, u @ S @ u)))}
 
 
+def line_blocks(K: np.ndarray, H_e: np.ndarray, model_delay: int, model: AttitudeModel,
+                params: QuadrotorParams = TABLE2):
+    """(tau, psi_dot) -> (roll/pitch block, yaw block, L) of `delayed_loop_matrix` at the constant
+    delay tau with the line L = max(tau, model_delay) long (`constant_delay.BlockMatrices`)."""
+    def blocks(tau: int, psi_dot: float):
+        L = max(int(tau), model_delay)
+        M = delayed_loop_matrix(K, H_e, (0.0, 0.0, psi_dot), int(tau), L, model, params, model_delay)
+        rp, yaw = axis_blocks(L)
+        both = np.concatenate([rp, yaw])
+        return M[np.ix_(rp, rp)], M[np.ix_(yaw, yaw)], L, M[np.ix_(both, both)]
+    return blocks
+
+
 def line_spectral_radius(g, model_delay: int, delay: int, psi_dot: float, params: QuadrotorParams = TABLE2) -> float:
     """Spectral radius of the roll/pitch block of (D8)-(D9) at a constant delay and psi_dot [rad/s]."""
     model = AttitudeModel.from_params(1e-3, params)
@@ -626,6 +673,9 @@ VEHICLE_H = 20
 """Delays certified for the vehicle [steps of 1 ms] (the functional finds none for 22 steps)."""
 VEHICLE_RATE_BOUND = 2 * np.pi
 """Rate box of the delay certificate [rad/s] (twice the largest yaw rate any parameter asks)."""
+VEHICLE_CONSTANT_H = 25
+"""Constant delays the vehicle's per-delay certificate covers [steps of 1 ms]: QP_TUNING 1's
+flown margin (25 ms; docs/delay_design.md sec. 3)."""
 
 
 PREDICTOR_DELAY_FILE = DESIGN_DIR / "delay_predictor.npz"
@@ -643,6 +693,25 @@ def vehicle_delay_design() -> DelayDesign:
     return DelayDesign.load(VEHICLE_DELAY_FILE)
 
 
+def constant_certificate(design: DelayDesign, delays, progress=print, params: QuadrotorParams = TABLE2):
+    """The per-delay certificate (doc eq. (C1), `constant_delay.certify_constant_delays`) of a
+    design's loop over its rate box, one SDP bisection per delay; (certificate, seconds)."""
+    import time
+    t0 = time.perf_counter()
+    K, H = design.gains()
+    blocks = line_blocks(K, H, design.model_delay, AttitudeModel.from_params(design.Ts, params), params)
+    cert = certify_constant_delays(blocks, delays, design.rate_bound, progress)
+    return cert, time.perf_counter() - t0
+
+
+def _kept_functional(path, rp: AxisGains, yaw: AxisGains, model_delay: int):
+    """(lkf, decay, notes) of the stored design at path if its gains are these; else SystemExit."""
+    old = DelayDesign.load(path)
+    if (old.rp, old.yaw, old.model_delay) != (rp, yaw, model_delay):
+        raise SystemExit(f"--keep-functional: {path.name} holds other gains")
+    return old.lkf, old.decay, old.notes
+
+
 def _main() -> None:
     import argparse
     import time
@@ -654,42 +723,62 @@ def _main() -> None:
     parser.add_argument("--k-angle-max", type=float, default=np.inf, help="with --tradeoff: cap on k_angle [N m/rad]")
     parser.add_argument("--predictor", action="store_true",
                         help=f"instead: write {PREDICTOR_DELAY_FILE.name}, QP_TUNING 2's delay-line design (sec. 5)")
+    parser.add_argument("--ekf", action="store_true",
+                        help="instead: write QP_TUNING 2's EKF-LQR per-delay certificate (sec. 6)")
+    parser.add_argument("--keep-functional", action="store_true",
+                        help="keep the stored Lyapunov-Krasovskii functional (same gains) and only redo the "
+                             "per-delay certificate (the functional's SDPs take minutes)")
     args = parser.parse_args()
-    if args.predictor:
-        from autopilot.control.lmi_design import vehicle_design
-        _, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
-        notes = {"rp": line_axis_figures(PREDICTOR_RP.as_array(), PREDICTOR_MODEL_DELAY)}
-        V = rate_vertices(VEHICLE_RATE_BOUND)
-        pairs, _ = block_pairs(*gains_matrices(PREDICTOR_RP, yaw), V, AttitudeModel.from_params(1e-3),
-                               model_delay=PREDICTOR_MODEL_DELAY)
-        # the yaw block (19 states) solves in minutes; the roll/pitch block's LMIs of size 114 do
-        # not on the project's machine (docs/delay_design.md sec. 5): no functional is stored for it
-        lam, mats = certify_block(pairs["yaw"], PREDICTOR_H, tol=1e-3, progress=print)
-        lkf, decay = ({"yaw": mats}, {"yaw": lam}) if mats is not None else ({}, {})
-        design = DelayDesign(PREDICTOR_RP, yaw, PREDICTOR_H, VEHICLE_RATE_BOUND, 1e-3, lkf, decay, V, notes,
-                             PREDICTOR_MODEL_DELAY)
-        print(verify_delay_certificate(design))
-        design.save(PREDICTOR_DELAY_FILE)
-        print(f"wrote {PREDICTOR_DELAY_FILE}")
+    if args.ekf:
+        from autopilot.control import ekf_predictor
+        ekf_predictor.certify_tuning2_constant(ekf_predictor.TUNING2_CONSTANT_FILE)
         return
     if args.tradeoff:
         tradeoff(k_angle_max=args.k_angle_max)
         return
     from autopilot.control.lmi_design import vehicle_design
-    t0 = time.perf_counter()
-    rp, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
-    notes = {}
-    for name, g, I, fault in (("rp", rp, TABLE2.I_y, -10.0), ("yaw", yaw, TABLE2.I_z, -13.0)):
-        notes[name] = axis_figures(g.as_array(), 1e-3 * TABLE2.l / I, fault)
-        print(f"[delay] {name}: {notes[name]}")
-    design = certify(rp, yaw, args.steps, VEHICLE_RATE_BOUND, notes=notes)
+    V = rate_vertices(VEHICLE_RATE_BOUND)
+    if args.predictor:
+        _, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
+        if args.keep_functional:
+            lkf, decay, notes = _kept_functional(PREDICTOR_DELAY_FILE, PREDICTOR_RP, yaw, PREDICTOR_MODEL_DELAY)
+        else:
+            notes = {"rp": line_axis_figures(PREDICTOR_RP.as_array(), PREDICTOR_MODEL_DELAY)}
+            pairs, _ = block_pairs(*gains_matrices(PREDICTOR_RP, yaw), V, AttitudeModel.from_params(1e-3),
+                                   model_delay=PREDICTOR_MODEL_DELAY)
+            # the yaw block (19 states) solves in minutes; the roll/pitch block's functional holds
+            # only to h = 10 (docs/delay_design.md sec. 5): roll/pitch is certified per constant delay
+            t0 = time.perf_counter()
+            lam, mats = certify_block(pairs["yaw"], PREDICTOR_H, tol=1e-3, progress=print)
+            lkf, decay = ({"yaw": mats}, {"yaw": lam}) if mats is not None else ({}, {})
+            notes["yaw_solve_time_s"] = time.perf_counter() - t0
+        design = DelayDesign(PREDICTOR_RP, yaw, PREDICTOR_H, VEHICLE_RATE_BOUND, 1e-3, lkf, decay, V, notes,
+                             PREDICTOR_MODEL_DELAY)
+        design.constant, sec = constant_certificate(design, range(PREDICTOR_H + 1))
+        design.notes["constant_solve_time_s"] = sec
+        path = PREDICTOR_DELAY_FILE
+    else:
+        t0 = time.perf_counter()
+        rp, yaw = axis_gains_of(vehicle_design().K, vehicle_design().H_e)
+        if args.keep_functional:
+            lkf, decay, notes = _kept_functional(VEHICLE_DELAY_FILE, rp, yaw, 0)
+            design = DelayDesign(rp, yaw, args.steps, VEHICLE_RATE_BOUND, 1e-3, lkf, decay, V, notes)
+        else:
+            notes = {}
+            for name, g, I, fault in (("rp", rp, TABLE2.I_y, -10.0), ("yaw", yaw, TABLE2.I_z, -13.0)):
+                notes[name] = axis_figures(g.as_array(), 1e-3 * TABLE2.l / I, fault)
+                print(f"[delay] {name}: {notes[name]}")
+            design = certify(rp, yaw, args.steps, VEHICLE_RATE_BOUND, notes=notes)
+            design.notes["solve_time_s"] = time.perf_counter() - t0
+        design.constant, sec = constant_certificate(design, range(VEHICLE_CONSTANT_H + 1))
+        design.notes["constant_solve_time_s"] = sec
+        path = VEHICLE_DELAY_FILE
     report = verify_delay_certificate(design)
     print(report)
     if not report.ok:
         raise SystemExit("the certificate failed its independent check")
-    design.notes["solve_time_s"] = time.perf_counter() - t0
-    design.save(VEHICLE_DELAY_FILE)
-    print(f"wrote {VEHICLE_DELAY_FILE} ({design.notes['solve_time_s']:.0f} s)")
+    design.save(path)
+    print(f"wrote {path} (per-delay certificate {design.notes['constant_solve_time_s']:.0f} s)")
 
 
 if __name__ == "__main__":

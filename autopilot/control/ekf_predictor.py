@@ -16,6 +16,8 @@ predicted through with the line's oldest command while the held one enters the l
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numba
 import numpy as np
 
@@ -131,6 +133,51 @@ class EkfLqrPredictor(EkfLqr):
         Gam_r[9:12] = self.M
         return LinearInnerLoop(Phi=Phi, Gam_y=Gam_y, Gam_r=Gam_r, H_u=H_u, D_y=D_y, D_r=self.M.copy())
 
+    def delayed_loop_matrix(self, rates, delay: int, params=None) -> np.ndarray:
+        """The loop with the plant `delay` steps late at the rates (phi_dot, theta_dot, psi_dot)
+        [rad/s], w = [x (6); z^_{k|k-1} (9); u_{k-1} .. u_{k-L}], L = max(delay, D_m): the filter
+        as in `linearization` (steady-state gain L_ss, model A(0): the filter linearised at
+        hover), the plant A(x) of eq. (5) with the coupling at the rates
+        (`delay_design.delayed_loop_matrix`'s layout, so `delay_design.axis_blocks(L)` splits it)."""
+        from autopilot.control.attitude_model import discrete_A
+        from quadwire.airframe import TABLE2
+        m, D = self.model, self.model_delay
+        L = max(int(delay), D)
+        n = 15 + 3 * L
+        Zkk = np.zeros((9, n))                   # z^_{k|k} = (I - L C_e) z^_{k|k-1} + L C x
+        Zkk[:, :6] = self.L_ss @ m.C
+        Zkk[:, 6:15] = np.eye(9) - self.L_ss @ m.C_e
+        U = -self.K_z @ Zkk                      # (D9) on the filtered estimate and the line
+        U[:, 15:15 + 3 * D] -= self.K_l
+
+        def acting(lag):                         # u_{k-lag} as rows over w
+            if lag == 0:
+                return U
+            E = np.zeros((3, n))
+            E[:, 15 + 3 * (lag - 1):15 + 3 * lag] = np.eye(3)
+            return E
+        M = np.zeros((n, n))
+        M[:6, :6] = discrete_A(np.asarray(rates, float), m.Ts, params or TABLE2)
+        M[:6] += m.B @ acting(int(delay))
+        M[6:15] = m.A_e @ Zkk + m.B_e @ acting(D)     # (D8): the prediction with u_{k-D_m}
+        M[15:18] = U
+        for i in range(1, L):
+            M[15 + 3 * i:18 + 3 * i, 15 + 3 * (i - 1):15 + 3 * i] = np.eye(3)
+        return M
+
+    def line_blocks(self, params=None):
+        """(tau, psi_dot) -> (roll/pitch block, yaw block, L) of `delayed_loop_matrix`
+        (`constant_delay.BlockMatrices`)."""
+        from autopilot.control.delay_design import axis_blocks
+
+        def blocks(tau: int, psi_dot: float):
+            M = self.delayed_loop_matrix((0.0, 0.0, psi_dot), tau, params)
+            L = max(int(tau), self.model_delay)
+            rp, yaw = axis_blocks(L)
+            both = np.concatenate([rp, yaw])
+            return M[np.ix_(rp, rp)], M[np.ix_(yaw, yaw)], L, M[np.ix_(both, both)]
+        return blocks
+
 
 # --------------------------------------------------------------------------------------------
 # QP_TUNING 2's EKF-LQR (docs/delay_design.md sec. 6)
@@ -159,3 +206,57 @@ def tuning2_ekf_lqr(prefilter: bool, **options) -> EkfLqrPredictor:
     K = design_lqr(LqrWeights(q_u_diag=TUNING2_Q_U), model)
     return EkfLqrPredictor(TUNING2_MODEL_DELAY, K=K, model=model, q_d=TUNING2_Q_D, q_d_psi=TUNING2_Q_D_PSI,
                            q_x=TUNING2_Q_X, prefilter=prefilter, **options)
+
+
+TUNING2_CHECKED_H = 36
+"""Constant delays QP_TUNING 2's EKF-LQR gains were searched stable for [steps of 1 ms] (sec. 6);
+its per-delay certificate is computed over 0..TUNING2_CHECKED_H."""
+TUNING2_RATE_BOUND = 2 * np.pi
+"""Rate box of its per-delay certificate [rad/s] (the LMI loops' `delay_design.VEHICLE_RATE_BOUND`)."""
+
+
+TUNING2_CONSTANT_FILE = Path(__file__).resolve().parent / "designs" / "ekf_tuning2_constant.npz"
+"""Its per-delay certificate, made by ``python -m autopilot.control.delay_design --ekf``."""
+
+
+def certify_tuning2_constant(path, progress=print):
+    """Write the per-delay certificate (docs/delay_design.md eq. (C1)) of QP_TUNING 2's EKF-LQR
+    linearised at hover with the steady-state gain (`EkfLqrPredictor.delayed_loop_matrix`: the
+    plant's coupling at the rate vertices, the filter's model A(0)), delays 0..TUNING2_CHECKED_H,
+    with the gains it was computed for (K_z, K_l, L_ss)."""
+    import json
+    import os
+    import time
+
+    from autopilot.control.constant_delay import certify_constant_delays
+    inner = tuning2_ekf_lqr(prefilter=True)
+    t0 = time.perf_counter()
+    cert = certify_constant_delays(inner.line_blocks(), range(TUNING2_CHECKED_H + 1), TUNING2_RATE_BOUND, progress)
+    sec = time.perf_counter() - t0
+    arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
+                  rate_bound=np.float64(TUNING2_RATE_BOUND), h=np.int64(TUNING2_H),
+                  notes_json=np.array(json.dumps({"constant_solve_time_s": sec})), **cert.arrays())
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    report = verify_tuning2_constant(path)
+    progress(f"{report}\nwrote {path} ({sec:.0f} s)")
+    return report
+
+
+def verify_tuning2_constant(path=TUNING2_CONSTANT_FILE, params=None):
+    """Re-check the stored per-delay certificate of QP_TUNING 2's EKF-LQR in numpy on the loop
+    rebuilt from the code (`constant_delay.constant_delay_report`); ValueError when the stored
+    gains are not the ones the code builds (the certificate is then of another loop)."""
+    from autopilot.control.constant_delay import ConstantDelayCertificate, constant_delay_report
+    inner = tuning2_ekf_lqr(prefilter=True)
+    with np.load(path, allow_pickle=False) as f:
+        for name, X in (("K_z", inner.K_z), ("K_l", inner.K_l), ("L_ss", inner.L_ss)):
+            if f[name].shape != X.shape or not np.allclose(f[name], X, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
+                raise ValueError(f"the stored certificate is of other gains ({name})")
+        cert = ConstantDelayCertificate.from_arrays({k: f[k] for k in f.files if k.startswith("cd_")})
+        rate_bound = float(f["rate_bound"])
+    if cert is None:
+        raise ValueError("no per-delay certificate stored")
+    return constant_delay_report(cert, inner.line_blocks(params), rate_bound)
