@@ -3,6 +3,10 @@ docs/delay_design.md sec. 5): the kernel is the linear loop (D8)-(D9), its linea
 the cascade checks, and the shipped gains' stability over the delays is re-checked from the file."""
 from __future__ import annotations
 
+import dataclasses
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -80,22 +84,69 @@ def test_linearization_has_the_loops_eigenvalues(design):
 
 def test_the_shipped_gains_are_stable_over_the_delays_and_vertices(design):
     """From the stored file: the loop (D8)-(D9) with D_m in the model is stable at every constant
-    command delay 0..h (h >= 30 ms) and every vertex of the 2 pi rate box. The Lyapunov-Krasovskii
-    functional (D3)-(D6) with the line in w is stored for the yaw block (19 states) and holds from
-    the stored matrices; none for roll/pitch (its SDP, LMIs of size 114, did not solve on the
-    project's machine): the report says so and is not ok."""
+    command delay 0..h (h >= 30 ms) and every vertex of the 2 pi rate box, and certified: per
+    constant delay 0..30 by P_tau over the whole box (eq. (C1): any rate trajectory in the box,
+    the delay constant), both blocks; for delays that change from step to step by the functional
+    (D3)-(D6) for the yaw block only (19 states); the roll/pitch functional holds only to h = 10
+    (docs/delay_design.md sec. 5) and none is stored for it."""
     assert design.model_delay >= 1 and design.h >= 30 and design.rate_bound >= 2 * np.pi - 1e-12
     rep = DD.verify_delay_certificate(design)
     print(rep)
-    assert rep.max_spectral_radius < 1.0
-    assert rep.certified == ("yaw",) and not rep.ok
+    assert rep.ok and rep.max_spectral_radius < 1.0
+    assert rep.certified == ("yaw",) and rep.time_varying == ("yaw",)
     assert rep.lkf_margin > 0 and 0.99 < design.decay["yaw"] < 1.0
     assert design.lkf["yaw"]["P"].shape == (5 + design.model_delay,) * 2
-    # one step beyond: the first unstable constant delay at the rate vertex is close (a tight margin)
+    c = rep.constant
+    assert c.range == (0, design.h) and c.covers(design.h) and not c.failed and not c.reduced
+    assert c.margin > 1e-7 and c.rate_bound == design.rate_bound
+    assert 0.998 < c.lam_rp < 0.9997 and 0.99 < c.lam_yaw < 0.997
+    cert = design.constant
+    assert list(cert.delays) == list(range(design.h + 1)) and np.all(cert.rate_bound == design.rate_bound)
+    assert [P.shape[0] for P in cert.P_rp] == [5 + max(t, design.model_delay) for t in cert.delays]
+    # the decay rate is that of the slowest vertex mode, up to the bisection's resolution
     K, H = design.gains()
+    blocks = DD.line_blocks(K, H, design.model_delay, MODEL)
+    rho = max(np.abs(np.linalg.eigvals(blocks(design.h, v)[0])).max() for v in (-2 * np.pi, 2 * np.pi))
+    assert rho < cert.lam_rp[-1] < rho + 0.5 * (1 - rho)
+    # one step beyond: the first unstable constant delay at the rate vertex is close (a tight margin)
     v = (0.0, 0.0, 2 * np.pi)
     beyond = DD.delayed_loop_matrix(K, H, v, design.h + 3, design.h + 3, MODEL, model_delay=design.model_delay)
     assert np.abs(np.linalg.eigvals(beyond)).max() > 1.0
+
+
+def _with_constant(design, **change):
+    return dataclasses.replace(design, constant=dataclasses.replace(design.constant, **change))
+
+
+def test_a_perturbed_or_missing_per_delay_matrix_is_refused(design):
+    """The check can fail: one P_tau bent by a congruence
+    T P T^T with T = I + 1e-5 N(0, 1) (still > 0; P's condition number is 1e7), one missing from
+    the file, one decay rate quoted faster than holds, the fault gain changed: each is reported
+    (not ok, the delay named) and the certified range ends before it."""
+    cert = design.constant
+    rng = np.random.default_rng(0)
+    P = cert.P_rp[17]
+    T = np.eye(P.shape[0]) + 1e-5 * rng.standard_normal(P.shape)
+    bent = T @ P @ T.T
+    assert np.linalg.eigvalsh(bent)[0] > 0
+    lam = cert.lam_rp.copy()
+    lam[25] -= 0.5 * (1.0 - lam[25])
+    cases = {17: _with_constant(design, P_rp=cert.P_rp[:17] + [bent] + cert.P_rp[18:]),
+             25: _with_constant(design, lam_rp=lam)}
+    with tempfile.TemporaryDirectory() as tmp:
+        f = Path(tmp) / "d.npz"
+        design.save(f)
+        with np.load(f) as z:
+            arrays = {k: z[k] for k in z.files if k != "cd_P_yaw_9"}
+        np.savez(f, **arrays)
+        cases[9] = DD.DelayDesign.load(f)
+    for tau, bad in cases.items():
+        rep = DD.verify_delay_certificate(bad)
+        assert not rep.ok and rep.constant.failed == (tau,) and rep.constant.range == (0, tau - 1), (tau, rep)
+    g = design.rp
+    hot = DD.AxisGains(g.k_angle, g.k_rate, g.h_angle, g.h_rate, 1.5 * g.h_fault)
+    rep = DD.verify_delay_certificate(dataclasses.replace(design, rp=hot, lkf={}, decay={}))
+    assert not rep.ok and rep.constant.failed
 
 
 def test_tuning_2_builds_the_delay_line_loop_and_leaves_0_and_1():
