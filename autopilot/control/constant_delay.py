@@ -89,12 +89,14 @@ def _scaling(M_hover: np.ndarray) -> np.ndarray:
 
 
 def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.ndarray, L: int,
-                       iterations: int = 6, eps: float = 1e-8) -> tuple[float, np.ndarray | None, float]:
+                       iterations: int = 6, eps: float = 1e-8,
+                       last_try: float | None = None) -> tuple[float, np.ndarray | None, float]:
     """(lam, P_r, seconds) of (C1) for the roll/pitch block, P = blkdiag(P_r, P_r) (module text).
 
     Bisection of lam in (rho, 1), rho the largest spectral radius at the two vertices, on the
     fraction of the gap 1 - rho (`iterations` halvings); a candidate counts only when numpy
-    confirms ||M||_P < lam at both vertices. (inf, None, s) when lam < 1 is not found."""
+    confirms ||M||_P < lam at both vertices; when none did, one last try at the fraction
+    last_try (default 1 - 2^-(iterations + 2)). (inf, None, s) when lam < 1 is not found."""
     import warnings
 
     import cvxpy as cp
@@ -144,7 +146,7 @@ def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.nd
         else:
             lo = mid
     if best is None:
-        g = 1.0 - 0.5 ** (iterations + 2)
+        g = 1.0 - 0.5 ** (iterations + 2) if last_try is None else last_try
         best = attempt(rho + g * (1.0 - rho))
         if best is None:
             return np.inf, None, time.perf_counter() - t0
@@ -239,21 +241,49 @@ class ConstantDelayCertificate:
         return (0, top) if top >= 0 else None
 
 
+def _largest_box(blocks: BlockMatrices, tau: int, rate_bound: float, steps: int) -> tuple[float, float]:
+    """(largest certified rate bound found, seconds): a feasibility SDP (lam at 15/16 of the gap)
+    per candidate, bisection on [0, rate_bound] after hover; -1 when not even hover certifies."""
+    sec = 0.0
+
+    def holds(r):
+        nonlocal sec
+        Mp, _, L, _ = blocks(tau, r)
+        Mm, _, _, _ = blocks(tau, -r)
+        Mh, _, _, _ = blocks(tau, 0.0)
+        _, Pr, s = certify_roll_pitch(Mp, Mm, Mh, L, iterations=0, last_try=15 / 16)
+        sec += s
+        return Pr is not None
+    if not holds(0.0):
+        return -1.0, sec
+    lo, hi = 0.0, rate_bound
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo, sec
+
+
 def certify_constant_delays(blocks: BlockMatrices, delays, rate_bound: float, progress=print,
-                            iterations: int = 6, fallback=(0.5, 0.25, 0.125, 0.0)) -> ConstantDelayCertificate:
+                            iterations: int = 6, box_steps: int = 4) -> ConstantDelayCertificate:
     """(C1) for each delay (module text) over the box +-rate_bound; where that fails, over the
-    boxes fallback * rate_bound in turn (the first that certifies is stored with its bound).
-    A delay without any certificate gets lam inf, P NaN."""
+    largest box found by `box_steps` halvings of [0, rate_bound] (stored with its bound: 0 is
+    hover only). A delay without any certificate gets lam inf, P NaN."""
     out = dict(line=[], lam_rp=[], lam_yaw=[], P_rp=[], P_yaw=[], solve_s=[], rate_bound=[])
     for tau in delays:
-        sec = 0.0
-        for r in (rate_bound,) + tuple(f * rate_bound for f in fallback):
-            Mp, My, L, _ = blocks(int(tau), r)
-            Mm, _, _, _ = blocks(int(tau), -r)
-            Mh, _, _, _ = blocks(int(tau), 0.0)
+        tau = int(tau)
+        sec, r = 0.0, rate_bound
+        while True:
+            Mp, My, L, _ = blocks(tau, r)
+            Mm, _, _, _ = blocks(tau, -r)
+            Mh, _, _, _ = blocks(tau, 0.0)
             lam, Pr, s = certify_roll_pitch(Mp, Mm, Mh, L, iterations)
             sec += s
-            if Pr is not None:
+            if Pr is not None or r < rate_bound:
+                break
+            r, s = _largest_box(blocks, tau, rate_bound, box_steps)
+            sec += s
+            if r < 0:
+                r = 0.0
                 break
         out["rate_bound"].append(r)
         lam_y, Py = certify_yaw(My)

@@ -38,6 +38,23 @@ def test_the_shipped_certificate_holds_from_the_stored_matrices(design):
         assert np.linalg.eigvalsh(mats["P"])[0] == pytest.approx(1.0, rel=1e-9)
 
 
+def test_the_flown_margin_is_certified_per_constant_delay(design):
+    """The per-delay certificate (eq. (C1)) of QP_TUNING 1 up to its flown margin, 25 ms: over the
+    2 pi rate box for constant delays 0..22 (the loop is unstable at the 2 pi vertex from 23 on,
+    spectral radius 1.0007), over smaller boxes at 23 and 24, at hover only at 25, where the
+    hover loop's spectral radius is 0.99986 (the first unstable constant delay is 26)."""
+    rep = DD.verify_delay_certificate(design)
+    c = rep.constant
+    assert c is not None and not c.failed and c.range == (0, 22) and c.margin > 1e-7
+    boxes = dict(c.reduced)
+    assert sorted(boxes) == [23, 24, 25] and 2 * np.pi > boxes[23] > boxes[24] > boxes[25] == 0.0
+    assert list(design.constant.delays) == list(range(DD.VEHICLE_CONSTANT_H + 1))
+    K, H = design.gains()
+    blocks = DD.line_blocks(K, H, 0, MODEL)
+    assert np.abs(np.linalg.eigvals(blocks(23, 2 * np.pi)[0])).max() > 1.0
+    assert np.abs(np.linalg.eigvals(blocks(26, 0.0)[0])).max() > 1.0 > design.constant.lam_rp[25]
+
+
 def test_a_perturbed_certificate_is_refused(design):
     """The check can fail: the same matrices at a faster decay rate than certified, or with
     the fault gain doubled (the loop then loses stability within the delay range)."""
