@@ -12,7 +12,8 @@ Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the 
   peak tilt of 20 s hovers (rotor limits on) with the command that many ms late and 3 ms more;
 - for the LMI loop of QP_TUNING 1, the delay certificate shipped with it
   (autopilot/control/designs/delay_vehicle.npz, `autopilot.control.delay_design`); for QP_TUNING 2
-  (the delay-line loop, docs/delay_design.md sec. 5) its stored check (delay_predictor.npz), and
+  (the delay-line loop, docs/delay_design.md sec. 5) its stored certificate (delay_predictor.npz:
+  per constant delay over the rate box, eq. (C1); the EKF-LQR's in ekf_tuning2_constant.npz), and
   the margin reported is the smaller of the cascade's and the checked range (the cascade's
   33 ms flips the rotor-limited flight); the EKF-LQR of QP_TUNING 2 is the delay-line one
   (`autopilot.control.ekf_predictor`, checked range 30 ms), and QP_TUNING 2 flies issue 22's
@@ -66,6 +67,9 @@ def main(argv=None) -> None:
         )
         design = vehicle_delay_design() if args.tuning == 1 else predictor_delay_design()
         print("\nLMI loop: " + str(verify_delay_certificate(design)))
+        if args.tuning == 2:
+            from autopilot.control.ekf_predictor import verify_tuning2_constant
+            print("EKF-LQR loop: " + str(verify_tuning2_constant()))
     print("targets: tilt <= 25 deg, error <= 1.0 m, no failsafe, margin >= 30 ms, tilt @m < 5 deg")
 
 

@@ -278,8 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--realtime", action="store_true",
                     help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
                          "(as PX4 SITL); commands later than the delay margin (default tuning: 25 ms for both "
-                         "inner loops, LMI certified for 0..20 ms; QP_TUNING=2, the delay line "
-                         "in both inner loops' models: 30 ms for both; paper's tuning QP_TUNING=0: 17 ms LMI, "
+                         "inner loops, LMI certified for 0..20 ms, constant delays 0..22 ms over the rate box; "
+                         "QP_TUNING=2, the delay line in both inner loops' models: 30 ms for both, certified "
+                         "per constant delay; paper's tuning QP_TUNING=0: 17 ms LMI, "
                          "12 ms EKF-LQR) make the vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")

@@ -79,6 +79,21 @@ def p_norm(M: np.ndarray, P: np.ndarray) -> float:
     return float(np.linalg.norm(C.T @ M @ np.linalg.inv(C.T), 2))
 
 
+def solved(prob) -> bool:
+    """Solve a cvxpy feasibility problem with Clarabel; True when it reports an optimum (also an
+    inaccurate one: the callers re-check the solution in numpy)."""
+    import warnings
+
+    import cvxpy as cp
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError:
+        return False
+    return prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+
 def _scaling(M_hover: np.ndarray) -> np.ndarray:
     """sqrt(diag) of the Lyapunov matrix of the hover block, normalised to min 1 (as
     `delay_design.certify_block`): the LMI's states in comparable units."""
@@ -97,8 +112,6 @@ def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.nd
     fraction of the gap 1 - rho (`iterations` halvings); a candidate counts only when numpy
     confirms ||M||_P < lam at both vertices; when none did, one last try at the fraction
     last_try (default 1 - 2^-(iterations + 2)). (inf, None, s) when lam < 1 is not found."""
-    import warnings
-
     import cvxpy as cp
     t0 = time.perf_counter()
     X, Y = rotation_parts(M_vertex, L)
@@ -119,13 +132,7 @@ def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.nd
 
     def attempt(lam):
         lam2.value = lam ** 2
-        try:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-                prob.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError:
-            return None
-        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P_r.value is None:
+        if not solved(prob) or P_r.value is None:
             return None
         Pr = Si @ (0.5 * (P_r.value + P_r.value.T)) @ Si      # original units
         Pr = Pr / np.linalg.eigvalsh(Pr)[0]

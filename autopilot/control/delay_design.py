@@ -34,6 +34,7 @@ from autopilot.control.constant_delay import (
     ConstantDelayReport,
     certify_constant_delays,
     constant_delay_report,
+    solved,
 )
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2, QuadrotorParams
 
@@ -210,7 +211,6 @@ def lkf_matrix(A0, A1, P, S, R, S12, h: int, lam: float) -> np.ndarray:
 
 def _lkf_feasible(pairs, h: int, lam: float, eps: float = 1e-7):
     """Solve the LKF LMIs for the (A0, A1) pairs (scaled states); (P, S, R, S12) or None."""
-    import warnings
 
     import cvxpy as cp
     n = pairs[0][0].shape[0]
@@ -224,13 +224,7 @@ def _lkf_feasible(pairs, h: int, lam: float, eps: float = 1e-7):
         Psi = lkf_matrix(A0, A1, P, S, R, S12, h, lam)
         cons.append(0.5 * (Psi + Psi.T) << -eps * np.eye(3 * n))
     prob = cp.Problem(cp.Minimize(0), cons)
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-            prob.solve(solver=cp.CLARABEL)
-    except cp.error.SolverError:
-        return None
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or P.value is None:
+    if not solved(prob) or P.value is None:
         return None
     sol = tuple(0.5 * (v.value + v.value.T) for v in (P, S, R)) + (S12.value,)
     return sol if _lkf_check(pairs, h, lam, *sol) > 0 else None

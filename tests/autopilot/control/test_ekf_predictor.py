@@ -8,7 +8,14 @@ import pytest
 
 from autopilot.control.attitude_model import AttitudeModel
 from autopilot.control.cascade import check_cascade, delay_margin
-from autopilot.control.ekf_predictor import TUNING2_MODEL_DELAY, EkfLqrPredictor, tuning2_ekf_lqr
+from autopilot.control.ekf_predictor import (
+    TUNING2_CONSTANT_FILE,
+    TUNING2_H,
+    TUNING2_MODEL_DELAY,
+    EkfLqrPredictor,
+    tuning2_ekf_lqr,
+    verify_tuning2_constant,
+)
 from autopilot.control.outer_loop import VEHICLE_GAINS, OuterGains
 from autopilot.vehicle.controller_assembly import default_inner_loop_factory
 from quadwire.signals import S_ANGLES, S_T, SENSOR_FIELDS
@@ -77,3 +84,57 @@ def test_model_delay_0_is_refused():
         EkfLqrPredictor(0)
     with pytest.raises(ValueError, match="numba"):
         EkfLqrPredictor(3, backend="filterpy")
+
+
+def test_the_delay_line_loop_matrix_is_the_cascades_inner_loop():
+    """`delayed_loop_matrix` at delay 0 and hover has the eigenvalues of the plant closed by
+    `linearization()` (the form the cascade checks); with the plant tau steps late the command
+    in line slot tau reaches the rates."""
+    inner = tuning2_ekf_lqr(prefilter=True)
+    lin = inner.linearization()
+    n_s = lin.Phi.shape[0]
+    A = np.zeros((6 + n_s, 6 + n_s))
+    A[:6, :6] = MODEL.A_nom + MODEL.B @ lin.D_y @ MODEL.C
+    A[:6, 6:] = -MODEL.B @ lin.H_u
+    A[6:, :6] = lin.Gam_y @ MODEL.C
+    A[6:, 6:] = lin.Phi
+    M = inner.delayed_loop_matrix((0.0, 0.0, 0.0), 0)
+    assert np.allclose(np.sort(np.abs(np.linalg.eigvals(A))), np.sort(np.abs(np.linalg.eigvals(M))), atol=1e-9)
+    M = inner.delayed_loop_matrix((0.0, 0.0, 2 * np.pi), 25)
+    assert M.shape == (15 + 75,) * 2
+    w = np.zeros(M.shape[0])
+    w[15 + 3 * 24 + 1] = 1.0                       # u_{k-25} of pitch
+    assert (M @ w)[3] == pytest.approx(MODEL.B[3, 1])
+
+
+def test_its_margin_is_certified_per_constant_delay():
+    """The stored per-delay certificate (docs/delay_design.md eq. (C1)) re-checked on the loop the
+    code builds: constant delays 0..32 over the 2 pi rate box (QP_TUNING 2's 30 ms margin
+    inside), 33..36 over smaller boxes (the loop is unstable at the 2 pi vertex from 33 on)."""
+    rep = verify_tuning2_constant()
+    print(rep)
+    assert rep.covers(TUNING2_H) and rep.range == (0, 32) and not rep.failed and rep.margin > 1e-7
+    assert rep.rate_bound == 2 * np.pi and 0.99 < rep.lam_rp < 1.0
+    assert [t for t, _ in rep.reduced] == [33, 34, 35, 36]
+    inner = tuning2_ekf_lqr(prefilter=True)
+    blocks = inner.line_blocks()
+    assert np.abs(np.linalg.eigvals(blocks(33, 2 * np.pi)[0])).max() > 1.0
+
+
+def test_a_tampered_ekf_certificate_is_refused(tmp_path):
+    """Other gains in the file: ValueError; one P_tau bent by a congruence (I + 1e-5 N(0, 1)) or
+    missing: that delay fails and the certified range ends before it."""
+    with np.load(TUNING2_CONSTANT_FILE) as f:
+        arrays = {k: f[k] for k in f.files}
+    bad = dict(arrays, L_ss=1.01 * arrays["L_ss"])
+    np.savez(tmp_path / "gains.npz", **bad)
+    with pytest.raises(ValueError, match="other gains"):
+        verify_tuning2_constant(tmp_path / "gains.npz")
+    P = arrays["cd_P_rp_20"]
+    T = np.eye(P.shape[0]) + 1e-5 * np.random.default_rng(1).standard_normal(P.shape)
+    np.savez(tmp_path / "bent.npz", **dict(arrays, cd_P_rp_20=T @ P @ T.T))
+    rep = verify_tuning2_constant(tmp_path / "bent.npz")
+    assert rep.failed == (20,) and rep.range == (0, 19) and not rep.covers(TUNING2_H)
+    np.savez(tmp_path / "missing.npz", **{k: v for k, v in arrays.items() if k != "cd_P_yaw_5"})
+    rep = verify_tuning2_constant(tmp_path / "missing.npz")
+    assert rep.failed == (5,) and rep.range == (0, 4)
