@@ -13,8 +13,13 @@ block, solved apart. `verify_delay_certificate` re-checks the stored matrices in
 then the conclusion on the delay-line form (`delayed_loop_matrix`: the last h commands as
 states, one matrix per constant delay).
 
+Per constant delay (`constant_certificate`, doc eq. (C1), `autopilot.control.constant_delay`):
+P_tau and lam_tau of the delay-line loop over the rate box, one small SDP per delay: constant
+delays, any rate trajectory in the box; what certifies QP_TUNING 2's roll/pitch block to 30 ms.
+
 Shipped: the certificate of the vehicle's LMI loop (`lmi_design.VEHICLE_SPEC`, QP_TUNING 1),
-`VEHICLE_DELAY_FILE`, made by ``python -m autopilot.control.delay_design``. The per-axis
+`VEHICLE_DELAY_FILE`, made by ``python -m autopilot.control.delay_design``; QP_TUNING 2's,
+`PREDICTOR_DELAY_FILE` (``--predictor``); its EKF-LQR's (``--ekf``, `ekf_predictor`). The per-axis
 search `search_gains` / `tradeoff` (``--tradeoff``) measures how much fault rejection a delay
 margin costs: the doc's sec. 4, where the targets of issue 22 are shown to conflict.
 """
