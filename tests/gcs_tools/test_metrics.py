@@ -116,3 +116,40 @@ def test_the_drawn_envelope_keeps_every_peak_in_time_order():
         inside = (te >= t[run][0]) & (te <= t[run][-1])
         assert ye[inside].max() == y[run].max() and ye[inside].min() == y[run].min()
     assert np.array_equal(envelope(t[:2000], y[:2000])[1], y[:2000])  # short series drawn whole
+
+
+def _strided_log(rng, n=5000):
+    """A log whose arrays are views of one row-major buffer (as `simulate` records them)."""
+    rows = rng.standard_normal((n, 41)) * 30.0
+    log = synthetic_log(n)
+    log.state, log.omega_d = rows[:, 3:15], rows[:, 20]
+    return log
+
+
+@pytest.mark.parametrize("case", ["plain", "nan", "inf", "zeros", "negative", "unordered"])
+def test_the_sweep_points_measures_equal_the_plain_expressions_to_the_bit(case):
+    """`max_abs_rate`, `excess_of` and table3's max errors, computed column by column and on
+    the last steps as a slice, give what the masked (N, 3) expressions gave, bit for bit."""
+    from gcs_tools.metrics import _max_abs_difference, excess_of, max_abs_rate, rate_excess
+    rng = np.random.default_rng(7)
+    log, t_on, bound = _strided_log(rng), 2.2, 12 * math.pi
+    if case == "nan":
+        log.state[4000, 10] = np.nan
+    elif case == "inf":
+        log.state[3000, 9] = -np.inf
+    elif case == "zeros":
+        log.state[:, 9:12] = -0.0
+    elif case == "negative":
+        log.state[:, 9:12] = -np.abs(log.state[:, 9:12])
+    elif case == "unordered":
+        log.t = log.t[::-1].copy()
+    mask = log.t >= t_on
+    rate = max_abs_rate(log, t_on)
+    plain = float(np.abs(log.state[mask, 9:12]).max())
+    assert str(rate) == str(plain)  # NaN, inf and the sign of zero too
+    assert str(excess_of(rate, bound)) == str(float(rate_excess(log, bound)[mask].max()))
+    assert max_abs_rate(log, 1e9) is None and excess_of(None, bound) == 0.0
+    ref = rng.standard_normal((len(log.t), 3))
+    for i in range(3):
+        assert str(_max_abs_difference(ref[:, i], log.state[:, i])) == \
+            str(float(np.max(np.abs((ref - log.state[:, 0:3])[:, i]))))
