@@ -91,6 +91,19 @@ def test_paper_tasks_cover_every_flight_of_the_report():
     assert {t.key() for t in small} <= keys | carried and not keys & carried
 
 
+def test_the_last_modes_sweep_is_sent_before_its_table3():
+    # `_run_paper` sweeps the last mode and draws its Figure 9 before its Table 3, so that the
+    # figure is drawn while the processes fly those rows, sent last; the first mode as before
+    full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
+    first, last = paper.OMEGA_D_MODES
+    kinds = {m: [type(t).__name__ for t in full if getattr(t, "omega_d_source", None) == m] for m in (first, last)}
+    assert kinds[first].index("PointTask") > kinds[first].index("RowTask")
+    n_points = kinds[last].count("PointTask")
+    assert n_points == 84 and kinds[last][:n_points] == ["PointTask"] * n_points
+    assert paper._sweep_first(last, paper.OMEGA_D_MODES) and not paper._sweep_first(first, paper.OMEGA_D_MODES)
+    assert not paper._sweep_first(first, (first,))
+
+
 def test_started_flights_are_waited_for_when_asked_and_dropped_at_close(tasks):
     # `gcs paper` assembles its report while the flights fly: get waits for each one asked for
     pool = FlightPool()
