@@ -93,7 +93,8 @@ def phase_line(split: dict) -> str:
         return ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in sorted(d.items(), key=lambda kv: -kv[1])
                          if k != "total" and abs(v) >= 0.05)
     parts = [f"parent {split['parent'].get('total', 0.0):.1f} ({fmt(split['parent'])})"]
-    parts += [f"worker {sum(w.values()):.1f} ({fmt(w)})" for w in split["workers"]]
+    parts += [f"worker {sum(v for k, v in w.items() if k != 'lock_wait_wall'):.1f} ({fmt(w)})"
+              for w in split["workers"]]
     return " | ".join(parts)
 
 

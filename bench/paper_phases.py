@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import contextlib
 import json
 import os
 import sys
@@ -72,6 +73,16 @@ def _install() -> None:
         return warm_up(self, *args, **kwargs)
 
     pool.FlightPool.run_here, pool.FlightPool.warm_up = run_here_logged, warm_up_logged
+    flock = pool._flock
+
+    @contextlib.contextmanager
+    def flock_logged(name):
+        w0 = time.time()
+        with flock(name):
+            _log({"pid": os.getpid(), "kind": "lock_wait", "what": name, "wall": time.time() - w0})
+            yield
+
+    pool._flock = flock_logged
     parent = os.getpid()
 
     def at_exit():
@@ -91,7 +102,8 @@ def phases(path) -> dict:
     compilation apart from the task it happened in, "flights" (Table 3 rows, sweep points),
     "plots" (the flight plots with their two flights), "figures", "compile_task" (the rest of
     the compile tasks: scenarios and inner loops built, numba's cache loaded); for the report's
-    process also "before_pool" (imports before the workers start) and "rest"."""
+    process also "before_pool" (imports before the workers start) and "rest"; for a worker also
+    "lock_wait_wall": the wall seconds it waited for numba's compilation locks (`kernels_ready`)."""
     records = [json.loads(line) for line in open(path)]
     parent = next((r["pid"] for r in records if r["kind"] == "parent_total"), None)
     compiles = [r for r in records if r["kind"] == "compile"]
@@ -114,6 +126,9 @@ def phases(path) -> dict:
     out["parent"].update(p)
     if "total" in out["parent"]:
         out["parent"]["rest"] = out["parent"]["total"] - out["parent"].get("before_pool", 0.0) - sum(p.values())
+    for r in records:
+        if r["kind"] == "lock_wait" and r["pid"] in by_pid:
+            by_pid[r["pid"]]["lock_wait_wall"] += r["wall"]
     out["workers"] = [dict(v) for _, v in sorted(by_pid.items())]
     return out
 
