@@ -20,18 +20,22 @@ def position_reference(log: FlightLog, trajectory) -> np.ndarray:
 
     Sampling a 65 s trajectory at 1 kHz costs more than flying it, and `gcs paper` measures a
     few hundred flights of a handful of trajectories on the same grids: the samples are kept
-    by the trajectory's pickled bytes and the grid (`_REFERENCE_CACHE`, a few entries; a kept
-    grid is compared with the flight's element by element, cheaper than hashing it)."""
+    by the trajectory's pickled bytes with their grid (`_REFERENCE_CACHE`, a few entries). A
+    flight whose grid is the start of a kept one (a flight stopped early: a third of the paper's
+    sweep points) gets the start of its samples: each time's position is computed from that time
+    alone, so the same numbers to the bit (`tests/gcs_tools/test_metrics.py` checks the paper's
+    trajectories); a grid is compared element by element, cheaper than hashing it."""
     t = np.ascontiguousarray(log.t, dtype=float)
-    key = (pickle.dumps(trajectory), len(t), float(t[0]) if len(t) else 0.0, float(t[-1]) if len(t) else 0.0)
+    key = pickle.dumps(trajectory)
     kept = _REFERENCE_CACHE.pop(key, None)
-    if kept is not None and np.array_equal(kept[0], t):
-        P = kept[1]
+    n = len(t)
+    if kept is not None and n <= len(kept[0]) and np.array_equal(kept[0][:n], t):
+        P = kept[1][:n]
     else:
         P = trajectory.positions(t) if hasattr(trajectory, "positions") else trajectory.sample_grid(t)[0]
         P.flags.writeable = False
-        t = t.copy() if t is log.t else t  # the kept grid is ours (log.t may be written later)
-    _REFERENCE_CACHE[key] = (t, P)  # the newest last
+        kept = (t.copy() if t is log.t else t, P)  # the kept grid is ours (log.t may be written later)
+    _REFERENCE_CACHE[key] = kept  # the newest last
     while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:
         del _REFERENCE_CACHE[next(iter(_REFERENCE_CACHE))]
     return P

@@ -153,3 +153,20 @@ def test_the_sweep_points_measures_equal_the_plain_expressions_to_the_bit(case):
     for i in range(3):
         assert str(_max_abs_difference(ref[:, i], log.state[:, i])) == \
             str(float(np.max(np.abs((ref - log.state[:, 0:3])[:, i]))))
+
+
+@pytest.mark.parametrize("name", ["surveillance", "lemniscate"])
+def test_a_flight_stopped_early_gets_the_start_of_the_kept_reference_to_the_bit(name):
+    """`position_reference` hands a shorter grid the start of a longer one's samples: the same
+    numbers as sampling it alone (each time's position from that time alone), tile edges of
+    the matrix products included."""
+    from gcs_tools import metrics
+    traj, Ts, n_full = load_scenario(name).trajectory(), 1e-3, 65000
+    full = synthetic_log(n_full)
+    kept = metrics.position_reference(full, traj)
+    for n in (1, 2, 3, 5, 8, 13, 17, 1023, 24912, 24972, 63401):
+        short = synthetic_log(n)
+        assert short.t.tobytes() == full.t[:n].tobytes()
+        alone = traj.positions(Ts * np.arange(n))
+        got = metrics.position_reference(short, traj)
+        assert got.tobytes() == alone.tobytes() and np.shares_memory(got, kept) and not got.flags.writeable
