@@ -41,10 +41,12 @@ _READY: set = set()
 ("cascade", "plant", "ekf_inner") and the controllers whose fused loop is ready ("lmi",
 "ekf_lqr")."""
 
-_PARTS = {"lmi": ("cascade", "plant"), "ekf_lqr": ("plant", "ekf_inner", "cascade")}
+_PARTS = {"lmi": ("ekf_update", "cascade", "plant"), "ekf_lqr": ("plant", "ekf_update", "ekf_inner", "cascade")}
 """The parts of numba's compilation a controller's fused loop is built from, in the order its
 first process compiles them: "cascade" (the outer loops and the LMI's inner step), "plant"
-(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step alone)."""
+(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step), "ekf_update" (the
+EKF's update alone: a part of "ekf_inner" the first LMI process compiles first, so that the
+EKF-LQR's longer chain is shared out; the LMI process needs none of it itself)."""
 
 
 @contextlib.contextmanager
@@ -81,6 +83,8 @@ def _part_ready(part: str) -> None:
     with _flock(part):
         if part == "plant":
             _compile_plant()
+        elif part == "ekf_update":
+            _compile_ekf_update()
         else:
             _compile_inner("lmi" if part == "cascade" else "ekf_lqr")
     _READY.add(part)
@@ -101,6 +105,18 @@ def _compile_plant() -> None:
     sample = plant.new_sample()
     plant.measure(sample)
     still_air_step(plant.state, np.zeros(4), 0, plant._consts, plant._inputs, plant._out)
+
+
+def _compile_ekf_update() -> None:
+    """Compile (or load) the EKF-LQR's measurement update with the argument types its inner
+    step calls it with (`autopilot.control.ekf_lqr._ekf_update`, on a throwaway filter)."""
+    import numpy as np
+
+    from autopilot.control.ekf_lqr import _ekf_update
+    from gcs_tools.paper_flights import load_scenario
+    from quadwire.signals import SENSOR_FIELDS
+    _, (buf, cst) = load_scenario("surveillance").inner_factory("ekf_lqr")().cascade_kernel()
+    _ekf_update(buf, cst, np.zeros(len(SENSOR_FIELDS)))
 
 
 def _compile_inner(controller: str) -> None:
