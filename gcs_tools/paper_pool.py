@@ -500,10 +500,17 @@ class FlightPool:
 
 
 def _lmi_first(order: list) -> list:
-    """`order` with the LMI flights first: the processes compiled both loops (`warm_up`), the
-    LMI's a little sooner, and a flight of the other controller waits for its compilation."""
-    lmi = [t for t in order if getattr(t, "controller", None) == "lmi"]
-    return lmi + [t for t in order if getattr(t, "controller", None) != "lmi"]
+    """`order` by omega_d mode (the report's order), and in each mode the LMI flights first,
+    then the plots, then the EKF-LQR flights: the processes compiled both loops (`warm_up`),
+    the LMI's a little sooner, and a flight of the other controller waits for its compilation;
+    a mode's results all in before the next mode's flights, the report draws that mode's figures
+    while the processes fly the next (the same order within each group as `order`)."""
+    modes = list(dict.fromkeys(getattr(t, "omega_d_source", None) for t in order))
+
+    def rank(task):
+        controller = getattr(task, "controller", None)
+        return modes.index(getattr(task, "omega_d_source", None)), {"lmi": 0, None: 1}.get(controller, 2)
+    return sorted(order, key=rank)
 
 
 def _first_one_per_controller(order: list) -> list:
