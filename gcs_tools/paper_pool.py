@@ -500,16 +500,22 @@ class FlightPool:
 
 
 def _lmi_first(order: list) -> list:
-    """`order` by omega_d mode (the report's order), and in each mode the LMI flights first,
-    then the plots, then the EKF-LQR flights: the processes compiled both loops (`warm_up`),
-    the LMI's a little sooner, and a flight of the other controller waits for its compilation;
-    a mode's results all in before the next mode's flights, the report draws that mode's figures
-    while the processes fly the next (the same order within each group as `order`)."""
+    """`order` by omega_d mode (the report's order): in the first mode the LMI flights first,
+    then the plots, then the EKF-LQR flights (the processes compiled both loops (`warm_up`),
+    the LMI's a little sooner, and a flight of the other controller waits for its compilation);
+    in a later mode by kind of flight in the order they come (the last mode's sweep points before
+    its Table 3, `gcs_tools.paper.paper_tasks`), LMI first in each. A mode's results are all in
+    before the next mode's flights, so the report draws that mode's figures while the processes
+    fly the next one's (the same order within each group as `order`)."""
     modes = list(dict.fromkeys(getattr(t, "omega_d_source", None) for t in order))
+    kinds = {m: list(dict.fromkeys(type(t).__name__ for t in order if getattr(t, "omega_d_source", None) == m))
+             for m in modes}
 
     def rank(task):
-        controller = getattr(task, "controller", None)
-        return modes.index(getattr(task, "omega_d_source", None)), {"lmi": 0, None: 1}.get(controller, 2)
+        mode = getattr(task, "omega_d_source", None)
+        controller = {"lmi": 0, None: 1}.get(getattr(task, "controller", None), 2)
+        kind = 0 if mode == modes[0] else kinds[mode].index(type(task).__name__)
+        return modes.index(mode), kind, controller
     return sorted(order, key=rank)
 
 
