@@ -58,14 +58,16 @@ def kernels_ready(*controllers: str):
     The parts (`_PARTS`), one lock each, in CPU seconds compiled alone (load 1-4): "cascade"
     3.6-4.1 s, "plant" 2.1 s (its measurement and `sitl.plant.still_air_step`), "ekf_inner"
     4.3 s, of which 0.8 s are the kernels it shares with the other two (the mixing, the control
-    law (7), the acting torques); each fused loop 1.1-1.2 s. The
-    first LMI process compiles the cascade while the first EKF-LQR process compiles the plant
-    (whose mixing the cascade then loads), the LMI process loads the plant and compiles its
-    fused loop (~5 s, then it flies), the EKF-LQR process compiles its inner step (loading
-    what the cascade shares with it), loads the cascade and compiles its fused loop (~8 s):
-    nothing compiled twice, neither process waiting. Locks are taken in the order "ekf_lqr" <
-    "lmi" < the parts, and a part's lock is held only while compiling it: no deadlock. Then the
-    caller's flight compiles the fused loop from the parts."""
+    law (7), the acting torques), 1.5 s of it the EKF's update ("ekf_update"); each fused loop
+    1.1-1.2 s. The first LMI process compiles the EKF's update and the cascade while the first
+    EKF-LQR process compiles the plant (whose mixing the cascade then loads), the LMI process
+    loads the plant and compiles its fused loop (~7 s, then it flies), the EKF-LQR process
+    loads the update, compiles the rest of its inner step (loading what the cascade shares with
+    it), loads the cascade and compiles its fused loop (~7 s): nothing compiled twice, neither
+    process waiting (before "ekf_update" the LMI process, ready at ~5 s, waited at its first
+    plot for the EKF-LQR's loop, ready at ~9 s, once its LMI flights were flown). Locks are
+    taken in the order "ekf_lqr" < "lmi" < the parts, and a part's lock is held only while
+    compiling it: no deadlock. Then the caller's flight compiles the fused loop from the parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
         for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi")
