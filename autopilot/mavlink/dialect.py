@@ -11,6 +11,8 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from autopilot.mavlink import event_messages  # noqa: F401  (EVENT 410-413, COMPONENT_METADATA: registered)
+
 __all__ = ["mavlink2", "Mode", "mode_from_custom", "parse_mode", "mode_key", "MODE_BY_NAME",
            "statustext", "statustext_chunks", "expand_statustexts",
            "command_ack", "LinkTimer", "QP_CMD_ADDITIVE_FAULT", "QP_CMD_LEMNISCATE",

@@ -63,6 +63,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from autopilot.mavlink.component_metadata import metadata_files
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.dialect import statustext
 from autopilot.mavlink.param_ftp import ParamUpload, registry_pack
@@ -605,8 +606,11 @@ def vehicle_tree(registry, logs=None, announce=None) -> VirtualTree:
     """The vehicle's FTP tree: ``@PARAM/param.pck`` (`autopilot.mavlink.param_ftp`: downloads
     with PX4's ``?withdefaults=1&start=N&count=N``, uploads that set parameters; `announce(names)`
     hears what an upload changed) and, with a log store (`autopilot.mavlink.log_transfer`),
-    ``log/`` with its files."""
+    ``log/`` with its files; ``etc/extras/`` holds the component metadata files a ground station
+    decodes events with (`autopilot.mavlink.component_metadata`)."""
     tree = VirtualTree()
+    for path, data in metadata_files().items():
+        tree.add_file(path, lambda query, data=data: data)
     packs: dict = {}
 
     def pack(query):  # rebuilt only when a value changed (an open or a listing costs no pack)

@@ -21,10 +21,18 @@ from autopilot.mavlink.dialect import (
     statustext,
 )
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.event_catalog import ARMING_REASONS
 from autopilot.vehicle.authority_monitor import AuthorityMonitor
 from autopilot.vehicle.failsafes import Failsafes
 from autopilot.vehicle.follow_target import FollowTarget
-from autopilot.vehicle.geofence import CHECK_INTERVAL_S
+from autopilot.vehicle.geofence import (
+    CHECK_INTERVAL_S,
+    CONT_DIST_TO_HOME,
+    CONT_FENCE,
+    DIST_TO_HOME,
+    FENCE,
+    MAX_ALTITUDE,
+)
 from autopilot.vehicle.land_detector import GROUND_HEIGHT
 from autopilot.vehicle.landing import Landing
 from autopilot.vehicle.manual_control import ManualControl
@@ -33,6 +41,12 @@ from autopilot.vehicle.stabilized import Stabilized
 from autopilot.vehicle.stick_override import StickOverride
 
 __all__ = ["Commander"]
+
+# A breach's reason -> its geofence_violation_reason_t entry (the event's argument).
+FENCE_REASONS = {DIST_TO_HOME: "dist_to_home_exceeded", MAX_ALTITUDE: "max_altitude_exceeded", FENCE: "fence_violation",
+                 CONT_DIST_TO_HOME: "cont_dist_to_home", CONT_FENCE: "cont_fence"}
+# GF_ACTION / GF_CONT_ACTION -> the failsafe_action_t entry the failsafe event names.
+_FENCE_ACTIONS = {1: "warn", 2: "hold", 3: "rtl", 4: "terminate", 5: "land"}
 
 PX4_ATTITUDE_MAIN_MODES = (PX4_MAIN_MANUAL, PX4_MAIN_ACRO)
 """PX4 main modes that fly rates (or the actuators) from the sticks: MANUAL, ACRO (refused)."""
@@ -223,6 +237,7 @@ class Commander:
             if reasons:
                 for r in reasons:
                     st.text(M.MAV_SEVERITY_CRITICAL, f"Preflight Fail: {r}")
+                self._arming_denied_events(reasons)
                 return M.MAV_RESULT_TEMPORARILY_REJECTED, reasons[0]   # PX4's answer to a failed check
         if self.controller.fc is None:
             return M.MAV_RESULT_FAILED, self.controller.error
@@ -248,6 +263,15 @@ class Commander:
         elif st.mode == Mode.OFFBOARD:
             self.offboard.apply(t, new=True)
         return M.MAV_RESULT_ACCEPTED, ""
+
+    def _arming_denied_events(self, reasons: list[str]) -> None:
+        """An arming refusal's events: "Arming denied: <reason>" for each reason the catalogue
+        names, PX4's "Arming denied: Resolve system health failures first" once for the others."""
+        named = [ARMING_REASONS[r] for r in reasons if r in ARMING_REASONS]
+        for reason in named:
+            self.status.event("commander_arm_denied_reason", reason)
+        if len(named) < len(reasons):
+            self.status.event("commander_arm_denied_resolve_failures")
 
     def disarm(self, t: float, why: str, force: bool = False) -> tuple[int, str]:
         """Disarm (in the air only with `force`). -> (MAV_RESULT, reason)."""
@@ -463,9 +487,12 @@ class Commander:
             self.failsafes.failsafe_events.append("geofence_breach")
             severity = M.MAV_SEVERITY_WARNING if action <= 1 else M.MAV_SEVERITY_CRITICAL
             st.text(severity, f"Geofence violation: {reason}")
+            st.event("navigator_geofence_violation", FENCE_REASONS[reason])
             if action == 1:
                 st.text(M.MAV_SEVERITY_WARNING, "Failsafe warning: Emergency geofence breach")
+            user_mode = st.mode
             self._fence_action(action, t, st.position)
+            self.failsafes.notify("emergency_geofence_breach", _FENCE_ACTIONS[action], user_mode, t)
             if action >= 2:
                 return
         cont_action = self.params.get_int(P.GF_CONT_ACTION)
@@ -473,7 +500,10 @@ class Commander:
             self.failsafes.failsafe_events.append("contingency_geofence_breach")
             severity = M.MAV_SEVERITY_WARNING if cont_action <= 1 else M.MAV_SEVERITY_CRITICAL
             st.text(severity, f"Contingency geofence breach: {cont}")
+            st.event("navigator_geofence_violation", FENCE_REASONS[cont])
+            user_mode = st.mode
             self._fence_action(cont_action, t, st.position)
+            self.failsafes.notify("contingency_geofence_breach", _FENCE_ACTIONS[cont_action], user_mode, t)
 
     def _fence_action(self, action: int, t: float, breach_point) -> None:
         """GF_ACTION's or GF_CONT_ACTION's answer to a breach seen with the vehicle at

@@ -38,6 +38,8 @@ heartbeat CRITICAL and SYS_STATUS's control bits unhealthy (`Commander.shell_ale
 _OFFBOARD_LOSS_MODE = {0: Mode.LAND, 1: Mode.LOITER, 2: Mode.RTL}
 # NAV_DLL_ACT (GCS loss), NAV_RCL_ACT (manual-control loss) -> mode entered: 1 hold, 2 RTL, 3 land (0: nothing).
 _FAILSAFE_MODE = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}
+# The mode a failsafe enters -> its failsafe_action_t entry (the event's argument).
+_ACTION_OF_MODE = {Mode.LOITER: "hold", Mode.RTL: "rtl", Mode.LAND: "land"}
 _RCL_WORDS = {0: "holding position", 1: "holding", 2: "returning", 3: "landing"}
 # COM_RCL_EXCEPT: the bit that exempts an automatic mode from the manual-control loss failsafe
 # (PX4's); POSCTL/ALTCTL always act on it, RTL / land / take-off never do.
@@ -146,6 +148,23 @@ class Failsafes:
         elif mode != self.status.mode and not self.returning:
             self._enter(mode, t)
 
+    def notify(self, cause: str, action: str, user_mode: Mode, t: float) -> None:
+        """The failsafe event (PX4's FailsafeBase::notifyUser) once a failsafe acted: `cause`
+        and `action` are failsafe_cause_t and failsafe_action_t entries, `user_mode` the mode
+        flown before. A warning is "Failsafe warning: <cause>"; an action held back by
+        COM_FAIL_ACT_T "<cause>: switching to <action> in N seconds"; any other "<cause>:
+        switching to <action>"."""
+        mode = user_mode.custom_mode
+        delay = self.delay
+        if action == "warn":
+            self.status.event("commander_failsafe_enter_warn", mode, cause)
+        elif delay.pending is not None and delay.holds and delay.holds[-1][0] == t:
+            held = _ACTION_OF_MODE[delay.pending]
+            seconds = int(delay.t_action - t + 0.5)
+            self.status.event("commander_failsafe_enter_hold", mode, held, seconds, cause)
+        else:
+            self.status.event("commander_failsafe_enter", mode, action, cause)
+
     def _manual_loss_acts(self, mode: Mode) -> bool:
         """Whether a manual-control loss is a failsafe in `mode` (COM_RCL_EXCEPT, as PX4)."""
         if mode in _RCL_ALWAYS:
@@ -167,12 +186,14 @@ class Failsafes:
         mode = _FAILSAFE_MODE.get(act)
         st.text(M.MAV_SEVERITY_CRITICAL, f"Failsafe: manual control lost, {_RCL_WORDS[act]}")
         self.failsafe_events.append("manual_lost")
+        user_mode = st.mode
         if mode is not None:
             self.act(mode, t_sim)
         elif st.mode in (Mode.POSCTL, Mode.ALTCTL):  # 0: stay in the mode, sticks centred (brake and hold)
             self.navigator.hold(t_sim)
             self.navigator.heading.keep()
             manual.release()
+        self.notify("manual_control_loss", _ACTION_OF_MODE.get(mode, "warn"), user_mode, t_sim)
 
     def _check_attitude(self, t_sim: float) -> None:
         st = self.status
@@ -209,8 +230,12 @@ class Failsafes:
                 self.failsafe_events.append("gcs_lost")
                 mode = _FAILSAFE_MODE.get(self.params.get_int(P.NAV_DLL_ACT))
                 # PX4 ignores the GCS loss while landing (failsafe.cpp: gcs_connection_loss_ignored)
-                if mode is not None and self.status.mode != Mode.LAND:
+                user_mode = self.status.mode
+                if mode is not None and user_mode != Mode.LAND:
                     self.act(mode, t_sim)
+                    self.notify("gcs_connection_loss", _ACTION_OF_MODE[mode], user_mode, t_sim)
+                else:
+                    self.notify("gcs_connection_loss", "warn", user_mode, t_sim)
 
     def _check_offboard(self, t_sim: float, t_wall: float) -> None:
         st = self.status
@@ -221,6 +246,7 @@ class Failsafes:
         mode = _OFFBOARD_LOSS_MODE[self.params.get_int(P.COM_OBL_ACT)]
         self.failsafe_events.append("offboard_lost")
         if st.flying:
+            self.notify("offboard_loss", _ACTION_OF_MODE[mode], st.mode, t_sim)
             # The mode changes without its entry action (offboard_lost stays set: CRITICAL).
             st.mode = mode
             if mode == Mode.LOITER:

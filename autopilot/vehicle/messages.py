@@ -19,8 +19,10 @@ import numpy as np
 
 from autopilot import frames
 from autopilot import parameters as P
+from autopilot.mavlink.component_metadata import component_metadata_message
 from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.event_messages import MAVLINK_MSG_ID_COMPONENT_METADATA
 from autopilot.vehicle.batteries import Batteries, own_battery
 from autopilot.vehicle.failure_detector import canonical_euler
 from autopilot.vehicle.ground_truth import GroundTruth
@@ -347,6 +349,7 @@ class MessageBuilder:
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
             M.MAVLINK_MSG_ID_FLIGHT_INFORMATION: self.flight_information,
             M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: lambda _t: self.truth.message(),
+            MAVLINK_MSG_ID_COMPONENT_METADATA: component_metadata_message,   # where the events' metadata is
         }
         self._motion_builders = {
             M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,

@@ -218,6 +218,8 @@ class Vehicle:
             return []
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return handle_command(self, msg, t_sim, t_wall)
+        if t == "REQUEST_EVENT":   # the events protocol: re-send, or say what is gone
+            return self.status.events.handle_request(msg)
         if t == "FILE_TRANSFER_PROTOCOL":
             return self.ftp.handle(msg, link, t_sim, t_wall)
         if t.startswith("LOG_"):
@@ -320,6 +322,7 @@ class Vehicle:
         if status.armed:
             self.commander.update(t_sim, dt, t_wall)
         out = status.take_outbox()
+        out.extend((None, msg) for msg in status.events.poll(t_sim))   # EVENT, CURRENT_EVENT_SEQUENCE
         nav = self.navigator
         for transfer in (nav.mission, nav.geofence.transfer, nav.rally.transfer):
             out.extend(transfer.poll(t_sim, t_wall))

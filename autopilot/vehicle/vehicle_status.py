@@ -12,6 +12,8 @@ from __future__ import annotations
 from autopilot import frames
 from autopilot.mavlink.dialect import Mode, statustext
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.event_catalog import encode
+from autopilot.mavlink.events import EventSender
 from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
 from autopilot.vehicle.sensor_readings import SensorReadings
 from quadwire.signals import S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
@@ -52,6 +54,9 @@ class VehicleStatus:
         Simulation time of the latest `Vehicle.poll` [s]; None before the first.
     outbox : list of (None, MAVLink message)
         Messages for every link, sent with the next poll's output.
+    events : EventSender
+        The events protocol's buffer (`autopilot.mavlink.events`): :meth:`event` raises one,
+        `Vehicle.poll` sends it (EVENT to every link) and answers REQUEST_EVENT from it.
     sensors : SensorReadings
         The plant's raw sensors as last received (`SensorReadings.present` False: none).
     estimate_validity : EstimateValidity
@@ -72,6 +77,7 @@ class VehicleStatus:
         self.home_valid = True
         self.t_last_poll: float | None = None
         self.outbox: list = []
+        self.events = EventSender()
         self.sensors = SensorReadings()
         self.estimate_validity: EstimateValidity = PERFECT
 
@@ -100,6 +106,12 @@ class VehicleStatus:
     def text(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT (MAV_SEVERITY_*) for every link."""
         self.outbox.append((None, statustext(severity, text)))
+
+    def event(self, name: str, *arguments) -> None:
+        """Raise the event `name` of `autopilot.mavlink.event_catalog` (its arguments, an enum's
+        by entry name), stamped with the latest boundary's simulation time; sent at the next
+        poll to every link, beside the STATUSTEXT that says the same to MAVLink 1 readers."""
+        self.events.emit(self.t_last_poll or 0.0, *encode(name, *arguments))
 
     def take_outbox(self) -> list:
         """The queued messages, oldest first; the outbox is empty afterwards."""
