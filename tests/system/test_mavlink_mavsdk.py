@@ -11,12 +11,15 @@ import warnings
 
 import pytest
 from mavsdk_helpers import first
+from pymavlink.dialects.v20 import common as M
 from sitl_process import free_port
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # the package's notice that 4.x is a different binding
     mavsdk = pytest.importorskip("mavsdk")
     from mavsdk import System
+    from mavsdk.action import ActionError
+    from mavsdk.events import LogLevel
     from mavsdk.mission import MissionItem, MissionPlan
 
 HOME = (47.397742, 8.545594)
@@ -170,3 +173,68 @@ async def _heading_flight(api_port):
 def test_mavsdk_mission_item_yaw_and_goto_location_yaw(standalone_sitl):
     _proc, _gcs, api_port = standalone_sitl  # a second mission on the vehicle: starts at item 0 (#26)
     asyncio.run(_heading_flight(api_port))
+
+
+# -- the events protocol (issue 20): an arming denial as MAVSDK's Events plugin decodes it -----
+FOLLOW_TARGET_DENIAL = "Arming denied: AUTO.FOLLOW_TARGET does not arm: take off first"
+
+
+async def _events_after_an_arming_denial(api_port):
+    """Follow-target on the ground, then arm: denied (PX4 arms Follow-target only in the air);
+    the Events plugin downloads the metadata (COMPONENT_METADATA, MAVLink FTP) and shows the
+    EVENT with its decoded message, PX4's namespace and the event's name."""
+    drone = await _connect(api_port)
+    try:
+        await first(drone.telemetry.armed(), lambda a: not a, 30)
+        events = drone.events.events()
+        first_event = asyncio.ensure_future(first(events, lambda e: "Arming denied" in e.message, 30))
+        await asyncio.sleep(1.0)   # the stream is subscribed before the denial
+        await drone.follow_me.start()
+        with pytest.raises(ActionError):
+            await drone.action.arm()
+        event = await first_event
+        assert event.message == FOLLOW_TARGET_DENIAL
+        assert (event.event_namespace, event.event_name) == ("px4", "commander_arm_denied_reason")
+        assert event.log_level == LogLevel.CRITICAL
+        await drone.follow_me.stop()
+        await drone.action.hold()
+    finally:
+        del drone
+
+
+def test_mavsdk_events_plugin_decodes_an_arming_denial(standalone_sitl):
+    _proc, _gcs, api_port = standalone_sitl
+    asyncio.run(_events_after_an_arming_denial(api_port))
+
+
+def test_events_protocol_replies_over_udp_to_pymavlink(standalone_sitl):
+    """A pymavlink ground station on the GCS link: COMPONENT_METADATA on request, the 3 s
+    CURRENT_EVENT_SEQUENCE naming the latest event (the denial above), that event again on
+    REQUEST_EVENT, RESPONSE_EVENT_ERROR for one not raised yet."""
+    from sitl_process import GroundStation
+
+    from autopilot.mavlink import event_catalog as C
+    from autopilot.mavlink import event_messages as E  # registers EVENT... in the common dialect
+
+    _proc, gcs_port, _api = standalone_sitl
+    gcs = GroundStation(gcs_port)
+    try:
+        gcs.connect(30)
+        assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, E.MAVLINK_MSG_ID_COMPONENT_METADATA).result == \
+            M.MAV_RESULT_ACCEPTED
+        cm = gcs.recv("COMPONENT_METADATA", timeout=5)
+        assert cm.uri == "mftp://etc/extras/component_general.json" and cm.file_crc != 0
+        current = gcs.recv("CURRENT_EVENT_SEQUENCE", timeout=10)
+        assert current.flags == 0   # events were raised: no reset
+        gcs.mav.send(E.MAVLink_request_event_message(1, 1, current.sequence, current.sequence))
+        ev = gcs.recv("EVENT", lambda m: m.sequence == current.sequence, timeout=5)
+        assert ev.id == C.event_id("commander_arm_denied_reason")
+        reason = C.ENUMS["arming_check_t"].value_of("follow_target_takeoff")
+        assert ev.arguments[0] == reason and ev.get_srcComponent() == 1
+        ahead = (current.sequence + 3) & 0xFFFF
+        gcs.mav.send(E.MAVLink_request_event_message(1, 1, ahead, ahead))
+        err = gcs.recv("RESPONSE_EVENT_ERROR", timeout=5)
+        assert (err.sequence, err.target_system, err.target_component) == (ahead, 255, 190)
+        assert err.reason == E.MAV_EVENT_ERROR_REASON_UNAVAILABLE
+    finally:
+        gcs.close()

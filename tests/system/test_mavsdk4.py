@@ -177,6 +177,15 @@ def test_mavsdk4_gps_failure_injected_and_cleared(vehicle, mavsdk4):
 
 
 # -- the harness itself ---------------------------------------------------------------------------
+def test_mavsdk4_events_plugin_decodes_an_arming_denial(vehicle, mavsdk4):
+    """The events protocol (issue 20): the denial's EVENT, decoded by MAVSDK 4.x from the
+    vehicle's metadata, reads as the STATUSTEXT's reason says it, in PX4's namespace."""
+    r = mavsdk4.run("events_denial", _url(vehicle))
+    assert r["refused"] == "COMMAND_DENIED" and r["denied"]
+    assert r["events"] == [["Arming denied: AUTO.FOLLOW_TARGET does not arm: take off first", "px4",
+                            "commander_arm_denied_reason", "CRITICAL"]]
+
+
 def test_mavsdk4_install_without_the_registry_fails_with_pip_s_words(tmp_path, monkeypatch):
     """An unreachable registry (a closed loopback port) is an error with pip's reason, not a pass
     or a skip; only pip told to be offline (PIP_NO_INDEX) marks it as offline (the fixture skips)."""

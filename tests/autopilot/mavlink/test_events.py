@@ -100,7 +100,7 @@ def test_sender_sequences_current_sequence_and_reset_flag():
     s.emit(2.5, 0x01000001, 0x64, b"\x07")
     s.emit(2.5, 0x01000002, 0x64)
     out = s.poll(CURRENT_SEQUENCE_INTERVAL_S)
-    assert [(m.get_type(), getattr(m, "sequence")) for m in out] == \
+    assert [(m.get_type(), m.sequence) for m in out] == \
         [("EVENT", 0), ("EVENT", 1), ("CURRENT_EVENT_SEQUENCE", 1)]
     assert out[0].event_time_boot_ms == 2500 and out[0].arguments[:2] == [7, 0] and len(out[0].arguments) == 40
     assert (out[0].destination_system, out[0].destination_component) == (0, 0)   # broadcast, as PX4
@@ -146,7 +146,8 @@ def test_catalogue_ids_are_px4_s_and_arguments_pack_little_endian():
     eid, levels, args = C.encode("commander_failsafe_enter_warn", 0x03000000 | 3 << 16, "emergency_geofence_breach")
     assert levels == C.LOG["warning"] << 4 | C.LOG["warning"]
     assert args == struct.pack("<IB", 0x03030000, 7)
-    assert C.encode("commander_failsafe_enter_hold", 0, "rtl", 5, "gcs_connection_loss")[2] == struct.pack("<IBHB", 0, 6, 5, 2)
+    hold = C.encode("commander_failsafe_enter_hold", 0, "rtl", 5, "gcs_connection_loss")[2]
+    assert hold == struct.pack("<IBHB", 0, 6, 5, 2)
     with pytest.raises(KeyError):
         C.encode("commander_failsafe_enter_warn", 0, "no_such_cause")
     with pytest.raises(ValueError, match="takes 1 arguments"):

@@ -1,0 +1,38 @@
+"""MAVSDK 4.x Events: follow-target on the ground, then arm: denied (PX4 arms Follow-target
+only in the air); the Events plugin (metadata from COMPONENT_METADATA and MAVLink FTP) hands
+over the EVENT with its decoded message. Back to Hold afterwards.
+
+usage: events_denial.py URL"""
+import sys
+import threading
+
+from common4 import connect, log, report, wait
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.events import Events
+from mavsdk.plugins.follow_me import FollowMe
+from mavsdk.plugins.telemetry import Telemetry
+
+sdk, system = connect(sys.argv[1])
+events, action, telemetry = Events(system), Action(system), Telemetry(system)
+seen, denied = [], threading.Event()
+
+
+def on_event(event, _user_data):
+    seen.append([event.message, event.event_namespace, event.event_name, event.log_level.name])
+    if "Arming denied" in event.message:
+        denied.set()
+
+
+events.subscribe_events(on_event)
+wait("disarmed", telemetry.armed, lambda armed: not armed, 30)
+FollowMe(system).start()
+try:
+    action.arm()
+    refused = ""
+except ActionError as e:
+    refused = str(e).split(";")[0]
+got = denied.wait(30)
+log("events", seen)
+action.hold()
+report(refused=refused, denied=got, events=[e for e in seen if "Arming denied" in e[0]])
+sdk.destroy()
