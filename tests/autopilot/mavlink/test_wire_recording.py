@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "84d66b15576edf0e8fe0dc8d1b0f22065a81a66ebb702beab369cfcf4f4088c9"
+REFERENCE_SHA256 = "f43e43c360275cec7ba1df694ba42921a07a762038f56dc8ee68c20aad8c30bb"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -39,7 +39,9 @@ default vehicle's flight differs; found by bisecting the session's merges: only 
 moves it); moved in session 13 by POSITION_TARGET_GLOBAL_INT, which now carries the navigator's
 target (PX4's position set-point: the take-off altitude, the leg's end) instead of the reference
 moving along the leg (the contfence merge; decoded before and after, it is the only message that
-differs: 282 of them, from the take-off on)."""
+differs: 282 of them, from the take-off on); moved in session 14 by the events protocol's
+CURRENT_EVENT_SEQUENCE every 3 s (decoded before and after: 9 of them added, sequence 65535 with
+the RESET flag, as the session raises no event; the 10,765 other messages are the same)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
