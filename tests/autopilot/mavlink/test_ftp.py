@@ -193,7 +193,9 @@ def test_vehicle_tree_lists_and_serves_logs():
             return DATA[offset:offset + n]
     srv = FtpServer(vehicle_tree(ParameterRegistry(), Store()), 1)
     (r,) = srv.respond(_req(OP.LIST_DIRECTORY, data=b"/"))
-    assert r.data.split(b"\0")[:-1] == [b"D@PARAM", b"Dlog"]
+    assert r.data.split(b"\0")[:-1] == [b"D@PARAM", b"Detc", b"Dlog"]   # etc/extras: the component metadata
+    (r,) = srv.respond(_req(OP.LIST_DIRECTORY, data=b"etc/extras"))
+    assert [e.split(b"\t")[0] for e in r.data.split(b"\0")[:-1]] == [b"Fcomponent_general.json", b"Fall_events.json"]
     (r,) = srv.respond(_req(OP.LIST_DIRECTORY, data=b"log"))
     assert r.data == b"Fa.ulg\t1796\0"
     size, got, _ = _download_burst(srv, "log/a.ulg")
