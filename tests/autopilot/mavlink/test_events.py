@@ -256,3 +256,19 @@ def test_geofence_warning_and_arming_denial_are_events_with_px4_s_texts():
     assert d.of_type("CURRENT_EVENT_SEQUENCE")[-1].sequence == denied.sequence
     again = d.send(E.MAVLink_request_event_message(1, 1, denied.sequence, denied.sequence))
     assert [(m.get_type(), m.sequence, m.id) for m in again] == [("EVENT", denied.sequence, denied.id)]
+
+
+def test_gcs_loss_failsafe_is_an_event_with_its_hold_delay():
+    """NAV_DLL_ACT 2 (return) after COM_DL_LOSS_T 5 s without a GCS heartbeat (the fake wall clock
+    at the simulation's pace): PX4's "GCS connection loss: switching to RTL in 5 seconds"
+    (COM_FAIL_ACT_T's hold first), its arguments the user's mode (Hold), RTL, 5 s, the cause."""
+    d = Driver({"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5.0}, speed=1.0)
+    hover(d, 3.0)
+    doc = json.loads(C.events_json())
+    d.out.clear()
+    d.run(6.0, heartbeat=False)
+    (ev,) = d.of_type("EVENT")
+    assert _decode(doc, ev) == ("px4/commander_failsafe_enter_hold",
+                                "GCS connection loss: switching to RTL in 5 seconds", 2)
+    assert struct.unpack_from("<I", bytes(ev.arguments))[0] == (4 << 16 | 3 << 24)   # AUTO.LOITER
+    assert "Failsafe: GCS connection lost" in _said(d)
