@@ -18,4 +18,8 @@ mission
     Mission items (validation, frames), upload/download state machine.
 telemetry
     Per-message rates in simulation time (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE).
+events, event_messages, event_catalog, component_metadata
+    PX4's events protocol (EVENT, CURRENT_EVENT_SEQUENCE, REQUEST_EVENT, RESPONSE_EVENT_ERROR),
+    its messages (registered in the common dialect), the events quadpilot raises and their
+    libevents JSON, and the COMPONENT_METADATA / FTP files a ground station decodes them with.
 """
