@@ -172,11 +172,13 @@ class EstimateFailsafe:
             self.intended = st.mode
         if st.mode == Mode.POSCTL and self.params.get_int(P.COM_POSCTL_NAVL) == 0 and self.can_run(Mode.ALTCTL):
             st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: switching to Altitude")
+            st.event("commander_failsafe_enter_autopilot_disengaged", self.intended.custom_mode, "fallback_altctrl")
             self._enter(Mode.ALTCTL, t)
             return
         # PX4 tries RTL, then Land, then Descend; RTL and Land need the position and the height,
         # one of which is lost here (or the current mode could run): Descend.
         st.text(M.MAV_SEVERITY_CRITICAL, "Failsafe activated: switching to Descend")
+        st.event("commander_failsafe_enter_autopilot_disengaged", self.intended.custom_mode, "descend")
         self._enter(Mode.LAND, t)   # PX4's DESCEND is AUTO.LAND on the wire
         self.descending = True
 

@@ -8,12 +8,14 @@ dead-reckoning (EKF2_NOAID_TOUT) and the commander's delay (COM_POS_FS_DELAY); m
 lost or stuck -> the mission finishes and the vehicle lands at home; gyro or accel wrong or
 garbage -> the altitude is held within 1 m."""
 import math
+import struct
 
 import pytest
 from mavlink_helpers import Driver, hover, item_int, upload
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.mavlink.event_catalog import event_id
 
 ENABLED = {"SYS_FAILURE_EN": 1}
 DETECT_S = 5.0 + 1.0   # EKF2_NOAID_TOUT + COM_POS_FS_DELAY (the defaults)
@@ -162,6 +164,9 @@ def test_gps_lost_in_position_mode_follows_com_posctl_navl(navl, mode):
     _inject(d, GPS, OFF)
     d.run(DETECT_S + 0.2)
     assert d.vehicle.mode == mode
+    # PX4's event beside the text: commander_failsafe_enter_autopilot_disengaged, (POSCTL, action)
+    (event,) = [m for m in d.of_type("EVENT") if m.id == event_id("commander_failsafe_enter_autopilot_disengaged")]
+    assert bytes(event.arguments[:5]) == struct.pack("<IB", 3 << 16, 3 if mode == Mode.ALTCTL else 8)
     if mode == Mode.ALTCTL:
         assert "Failsafe activated: switching to Altitude" in d.texts()
         z = d.vehicle.position[2]
