@@ -10,7 +10,7 @@ from common4 import connect, log, report, wait
 from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.events import Events
 from mavsdk.plugins.follow_me import FollowMe
-from mavsdk.plugins.telemetry import Telemetry
+from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
 sdk, system = connect(sys.argv[1])
 events, action, telemetry = Events(system), Action(system), Telemetry(system)
@@ -25,10 +25,13 @@ def on_event(event, _user_data):
 
 events.subscribe_events(on_event)
 wait("disarmed", telemetry.armed, lambda armed: not armed, 30)
+wait("armable", telemetry.health, lambda h: h.is_armable, 30)
 FollowMe(system).start()
+wait("follow-target mode", telemetry.flight_mode, lambda m: m == FlightMode.FOLLOW_ME, 10)
 try:
     action.arm()
     refused = ""
+    action.disarm()   # not expected: leave the vehicle as found
 except ActionError as e:
     refused = str(e).split(";")[0]
 got = denied.wait(30)
