@@ -5,6 +5,7 @@ over the EVENT with its decoded message. Back to Hold afterwards.
 usage: events_denial.py URL"""
 import sys
 import threading
+import time
 
 from common4 import connect, log, report, wait
 from mavsdk.plugins.action import Action, ActionError
@@ -26,6 +27,10 @@ def on_event(event, _user_data):
 events.subscribe_events(on_event)
 wait("disarmed", telemetry.armed, lambda armed: not armed, 30)
 wait("armable", telemetry.health, lambda h: h.is_armable, 30)
+# MAVSDK 4.1 crashed (SIGSEGV in Action.arm, 2 runs of about 20) when arm() was called within
+# ~20 ms of the reply to the MAV_CMD_RUN_PREARM_CHECKS its Events plugin sends once the metadata
+# is loaded (here from its cache, at connect); a second's pause lets that command finish first.
+time.sleep(1.0)
 FollowMe(system).start()
 wait("follow-target mode", telemetry.flight_mode, lambda m: m == FlightMode.FOLLOW_ME, 10)
 try:
