@@ -31,6 +31,7 @@ from autopilot.shells.mavlink_endpoint import (
 )
 from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from autopilot.vehicle.vehicle import Vehicle
+from gcs_tools import vehicle_loop
 from gcs_tools.simulate import Runner
 from quadwire import cli
 from quadwire.plant_config import PlantConfig, PlantConfigError, vehicle_config
@@ -59,8 +60,17 @@ class Simulation:
         self.plant = plant
         self.sensors = sensors
         """The plant's raw sensors (`sitl.sensors`; None: none), the split plant's model."""
-        self.runner = Runner(plant, self._guarded(vehicle.step), ground=True, sensors=sensors)
+        self._last = [0.0, 0.0, 0.0, 0.0]
+        """The last finite command the guard saw (flown in place of one that is not finite)."""
+        self.held = np.zeros(4)
+        """Its array in the fused loop (`gcs_tools.vehicle_loop`), synchronised around each call."""
+        self.answer = self._guarded(vehicle.step)
+        self.runner = Runner(plant, self.answer, ground=True, sensors=sensors)
         self.sample = self.runner.sample
+        self.fused = None
+        """The fused loop's parts and entry point for this simulation (`vehicle_loop`), once bound."""
+        self.fallback = ""
+        """Why the last `run_steps` stepped one step at a time (`vehicle_loop.fallback_reason`; "" fused)."""
         self.invalid_commands = 0
         """Steps whose command was not finite (the last finite one was held), as the split shell."""
         self._invalid_k = -10**9
@@ -83,19 +93,18 @@ class Simulation:
         not flown, the last finite one is held, and the vehicle told at the next boundary
         (`report_events`). The finite path is one list, one sum, one test (~0.7 us a step)."""
         isfinite, fsum = math.isfinite, math.fsum
-        last = [[0.0, 0.0, 0.0, 0.0]]
 
         def answer(sample: np.ndarray) -> np.ndarray:
             command = step(sample)
             values = command.tolist()
             if isfinite(fsum(values)):
-                last[0] = values
+                self._last = values
                 return command
-            return self._invalid(np.array(last[0]))
+            return self._invalid(np.array(self._last), self.plant.k)
         return answer
 
-    def _invalid(self, held: np.ndarray) -> np.ndarray:
-        k = self.plant.k
+    def _invalid(self, held: np.ndarray, k: int) -> np.ndarray:
+        """Count step k's command that was not finite (`held` flown instead)."""
         self.invalid_commands += 1
         if self.invalid_commands == 1 or k - self._invalid_k > 1000:  # once an episode
             self._invalid_pending = k
@@ -117,7 +126,13 @@ class Simulation:
     def run_steps(self, n: int) -> None:
         """n steps of Ts: measure, vehicle.step, plant.step, ground contact (`Runner.run_steps`);
         with a log open, each step's row goes to the logger after the plant stepped (the
-        same arithmetic: logging changes no trajectory)."""
+        same arithmetic: logging changes no trajectory). The steps run in one compiled call
+        (`gcs_tools.vehicle_loop`, the same kernels in the same order) where it applies, else
+        one at a time (`fallback`: why)."""
+        self.fallback = vehicle_loop.fallback_reason(self)
+        if not self.fallback:
+            self._run_fused(n)
+            return
         if self.logger is None or self.logger.recorder is None:
             self.runner.run_steps(n)
             return
@@ -131,6 +146,18 @@ class Simulation:
         def after(k, command):
             rec_step((k0 + k) * Ts, sample, x, command, plant.wrench, log.setpoints)
         self.runner.run_steps(n, record, after)
+
+    def _run_fused(self, n: int) -> None:
+        """n steps of `vehicle_loop.run`; a step whose command was not finite (it flew the held
+        one) is counted as the guard counts it."""
+        self.held[:] = self._last
+        done = 0
+        while done < n:
+            steps, invalid = vehicle_loop.run(self, n - done)
+            done += steps
+            if invalid:
+                self._invalid(self.held, self.plant.k - 1)
+        self._last = self.held.tolist()
 
     def apply_faults(self) -> None:
         """Forward the vehicle's fault requests to the plant."""

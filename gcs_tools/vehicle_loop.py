@@ -1,0 +1,266 @@
+"""The MAVLink vehicle's 1 kHz steps between two 10 ms boundaries in one compiled call (issue 23).
+
+`gcs_tools.standalone.Simulation.run_steps` (the one-process SITL and the embedded scenario
+backend) runs `Runner.run_steps` with the vehicle's guarded answer: per step seven to ten Python
+calls (`Plant.measure`, `SensorModel.update`, the guard, `Vehicle.step`, `Navigation.apply`,
+`FlightController.step`, `Plant.step`, ground contact), ~20 us of interpreter and dispatch
+around ~1 us of arithmetic. `run(sim, n)` runs the same kernels in the same order in one
+compiled loop, step k:
+
+    _measure -> sensor_step (the raw sensors of step k) -> the estimate's position and
+    velocity into the sample (`Navigation.apply`, when it is active) -> while flying the cascade
+    (`cascade_step`: outer loops every outer_every-th step, the inner step), else the idle
+    command -> the guard (a command that is not finite is not flown: the last finite one is)
+    -> _plant_step -> ground_contact below z = 0
+
+so the same flight to the bit (the flight-hash, embedded-digest and wire-recording tests hold
+it). Between two boundaries nothing of the vehicle's Python state changes (flying, the
+navigation source and its output, the controller, the faults are set at boundaries only), so
+the loop reads them once a call. The split shells step the same kernels (`sitl.cycle`, the
+controller shell's compiled answer), one step a message.
+
+`fallback_reason` says when the per-step path is taken instead (explicitly): a flight log
+recording 1 kHz rows, a sensor failure due later (`SensorModel`'s pending list), an answer or a
+controller step replaced (tests, `gcs_tools.fault_delay`), an inner loop without a compiled
+step, any subclass of the parts.
+
+numba's on-disk cache checks only this file: a change of a kernel this loop compiles in needs
+a change here or cleared caches.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from autopilot.control.ekf_lqr import _ekf_inner_step
+from autopilot.control.ekf_predictor import ekf_predictor_inner_step
+from autopilot.control.flight_controller import FlightController, _cascade_step_compiled
+from autopilot.control.inner_loop import observer_inner_step
+from autopilot.control.predictor_loop import predictor_inner_step
+from autopilot.vehicle.vehicle import Vehicle
+from gcs_tools.flight_loop import TS_AT
+from quadwire.compiled import entry_point
+from quadwire.signals import S_X
+from sitl.ground import ground_contact
+from sitl.plant import MEM_OMEGA_D, Plant, _measure, _plant_step
+from sitl.sensors import N_NOISE, SensorModel, sensor_step
+
+__all__ = ["VehicleParts", "fallback_reason", "run"]
+
+
+class VehicleParts(NamedTuple):
+    """What the vehicle's fused loop reads and writes, by name (views of their owners' arrays).
+
+    Attributes
+    ----------
+    memory, state, consts, inputs, out, sigma : ndarray
+        `Plant.memory` and its views (`gcs_tools.flight_loop.FlightParts`).
+    sample : ndarray (10,)
+        The sensor sample of the step (SENSOR_FIELDS), `Runner.sample`.
+    sensor_mem, raw : ndarray
+        `SensorModel.memory` and `SensorModel.raw` (RAW_SENSOR_FIELDS); unused without sensors.
+    nav_output : ndarray (6,)
+        `Navigation.output`: position and velocity (ENU) written into the sample when active.
+    outer_mem, table, command, setpoints : ndarray
+        The flight controller's (`FlightController.cascade_arrays`).
+    held : ndarray (4,)
+        The guard's last finite command, flown instead of one that is not finite.
+    idle : ndarray (4,)
+        The vehicle's command on the ground (motors idle).
+    """
+
+    memory: np.ndarray
+    state: np.ndarray
+    consts: np.ndarray
+    inputs: np.ndarray
+    out: np.ndarray
+    sigma: np.ndarray
+    sample: np.ndarray
+    sensor_mem: np.ndarray
+    raw: np.ndarray
+    nav_output: np.ndarray
+    outer_mem: np.ndarray
+    table: np.ndarray
+    command: np.ndarray
+    setpoints: np.ndarray
+    held: np.ndarray
+    idle: np.ndarray
+
+
+@numba.njit(cache=True, inline="always")
+def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active,
+                   noise, row, sensor_noise, sensor_row):
+    """n steps from plant step k_plant and controller step k_control (`run`'s order). Returns
+    (steps taken, invalid): invalid True when the last step's command was not finite (that
+    step flew `held`; the loop stops there for the caller to report it)."""
+    Ts = p.memory[TS_AT]
+    for j in range(n):
+        kp = k_plant + j
+        _measure(p.state, kp * Ts, noise, row + j, p.sigma, p.sample)
+        if sensing:
+            sensor_step(p.sensor_mem, p.raw, sensor_noise, sensor_row + j, p.state, kp)
+        if nav_active:
+            for i in range(6):
+                p.sample[S_X + i] = p.nav_output[i]
+        command = p.idle
+        if flying:
+            _cascade_step_compiled(k_control + j, outer_every, p.sample, p.outer_mem, p.table, p.command,
+                                   p.setpoints, inner_step, inner_args)
+            command = p.command
+        finite = True
+        for i in range(4):
+            if not np.isfinite(command[i]):
+                finite = False
+        if finite:
+            for i in range(4):
+                p.held[i] = command[i]
+        else:
+            command = p.held
+        p.memory[MEM_OMEGA_D] = _plant_step(p.state, command, kp, p.consts, p.inputs, p.out)
+        if p.state[2] <= 0.0:
+            ground_contact(p.state)
+        if not finite:
+            return j + 1, True
+    return n, False
+
+
+@numba.njit(cache=True)
+def _run_lmi(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
+             sensor_noise, sensor_row):
+    """`_vehicle_block` with the LMI observer-based feedback as the inner step."""
+    return _vehicle_block(p, observer_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
+                          nav_active, noise, row, sensor_noise, sensor_row)
+
+
+@numba.njit(cache=True)
+def _run_ekf(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
+             sensor_noise, sensor_row):
+    """`_vehicle_block` with the EKF-LQR kernel as the inner step."""
+    return _vehicle_block(p, _ekf_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
+                          nav_active, noise, row, sensor_noise, sensor_row)
+
+
+@numba.njit(cache=True)
+def _run_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
+                   sensor_noise, sensor_row):
+    """`_vehicle_block` with the delay-predicting LMI loop (QP_TUNING 2) as the inner step."""
+    return _vehicle_block(p, predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
+                          nav_active, noise, row, sensor_noise, sensor_row)
+
+
+@numba.njit(cache=True)
+def _run_ekf_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise,
+                       row, sensor_noise, sensor_row):
+    """`_vehicle_block` with the delay-predicting EKF-LQR (QP_TUNING 2) as the inner step."""
+    return _vehicle_block(p, ekf_predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying,
+                          sensing, nav_active, noise, row, sensor_noise, sensor_row)
+
+
+KERNELS = {observer_inner_step: _run_lmi, _ekf_inner_step: _run_ekf, predictor_inner_step: _run_predictor,
+           ekf_predictor_inner_step: _run_ekf_predictor}
+"""The fused loop for each compiled inner step."""
+
+FUSED = True
+"""False: every `Simulation` steps one step at a time (tests and bench/ compare both paths)."""
+_NO_SENSORS = np.zeros(1)
+_NO_SENSOR_NOISE = np.zeros((1, N_NOISE))
+
+
+def fallback_reason(sim) -> str:
+    """Why `sim` (a `gcs_tools.standalone.Simulation`) steps one step at a time now ("" if the
+    fused loop applies)."""
+    vehicle, plant, sensors = sim.vehicle, sim.plant, sim.sensors
+    if not FUSED:
+        return "switched off (vehicle_loop.FUSED)"
+    if sim.logger is not None and sim.logger.recorder is not None:
+        return "a flight log records the 1 kHz rows"
+    if sim.runner.answer is not sim.answer:
+        return "the runner's answer was replaced"
+    if type(vehicle) is not Vehicle or type(plant) is not Plant:
+        return "the vehicle or the plant is a subclass"
+    if sensors is not None and (type(sensors) is not SensorModel or sensors._pending):
+        return "a sensor failure is due later" if sensors._pending else "the sensors are a subclass"
+    fc = vehicle.controller.fc
+    if fc is None:
+        return "no flight controller is built"
+    if type(fc) is not FlightController or "step" in vars(fc):
+        return "the flight controller's step was replaced"
+    if fc.cascade_arrays()[0] not in KERNELS:
+        return f"the inner loop {fc.inner.name!r} has no compiled step"
+    return ""
+
+
+class _Bound:
+    """The parts of one `Simulation` and the kernel's entry point for them, rebuilt when an
+    array they view is replaced (a new controller, trajectory table, command buffer or sensor
+    output). Building the 16-array tuple and resolving the kernel's types cost ~15 us a call,
+    more than the ten steps' arithmetic."""
+
+    __slots__ = ("key", "parts", "inner_args", "entry")
+
+    def __init__(self, key, parts, inner_args, entry):
+        self.key, self.parts, self.inner_args, self.entry = key, parts, inner_args, entry
+
+    def fits(self, key) -> bool:
+        return all(a is b for a, b in zip(self.key, key))
+
+
+def _bind(sim, fc, args):
+    vehicle, plant, sensors = sim.vehicle, sim.plant, sim.sensors
+    inner_step, inner_args, outer_mem, table = args
+    sensing = sensors is not None
+    parts = VehicleParts(plant.memory, plant.state, plant._consts, plant._inputs, plant._out, plant._sigma,
+                         sim.sample, sensors.memory if sensing else _NO_SENSORS,
+                         sensors.raw if sensing else _NO_SENSORS, vehicle.navigation.output, outer_mem, table,
+                         fc.command, fc.setpoints, sim.held, vehicle._idle)
+    example = (parts, inner_args, 0, 0, 1, 1, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0)
+    entry = entry_point(KERNELS[inner_step], *example)
+    return _Bound(_key(sim, fc, args), parts, inner_args, entry)
+
+
+def _key(sim, fc, args) -> tuple:
+    sensors = sim.sensors
+    return (fc, fc.command, args[0], args[1], args[2], args[3], sim.sample, sim.held,
+            sim.vehicle.navigation.output, None if sensors is None else sensors.raw)
+
+
+def run(sim, n: int) -> tuple[int, bool]:
+    """Up to n steps of `sim` in the fused loop (the caller checked `fallback_reason`). Returns
+    (steps taken, invalid): invalid True when the last step's command was not finite (that step
+    flew `sim.held`; the caller reports it, as the guard does, and goes on)."""
+    vehicle, plant, sensors = sim.vehicle, sim.plant, sim.sensors
+    status, fc = vehicle.status, vehicle.controller.fc
+    args = fc.cascade_arrays()
+    bound = sim.fused
+    key = _key(sim, fc, args)
+    if bound is None or not bound.fits(key):
+        bound = sim.fused = _bind(sim, fc, args)
+    parts, inner_args, kernel = bound.parts, bound.inner_args, bound.entry
+    status.sample = sim.sample
+    flying, nav_active, sensing = bool(status.flying), bool(vehicle.navigation.active), sensors is not None
+    outer_every = int(fc.outer_every)
+    done = 0
+    while done < n:
+        noise, row, available = plant.take_noise_rows()
+        m = min(available, n - done)
+        sensor_noise, sensor_row = _NO_SENSOR_NOISE, 0
+        if sensing:
+            if sensors._row == sensors.NOISE_BLOCK:
+                sensors._noise = sensors.rng.standard_normal((sensors.NOISE_BLOCK, N_NOISE))
+                sensors._row = 0
+            sensor_noise, sensor_row = sensors._noise, sensors._row
+            m = min(m, sensors.NOISE_BLOCK - sensor_row)
+        steps, invalid = kernel(parts, inner_args, int(plant.k), int(fc.k), m, outer_every, flying, sensing,
+                                nav_active, noise, row, sensor_noise, sensor_row)
+        plant.give_back_noise(available - steps)
+        plant.k += steps
+        if flying:
+            fc.k += steps
+        if sensing:
+            sensors._row += steps
+        done += steps
+        if invalid:
+            return done, True
+    return done, False

@@ -1,0 +1,137 @@
+"""The vehicle's fused 1 kHz loop (`gcs_tools.vehicle_loop`, issue 23) flies what the per-step
+runner flies, to the bit: plant, sensors, controller, estimate and every message sent, in the
+socket-free simulation and the embedded scenario backend; its guard holds a non-finite command
+as the per-step guard does; and it says when it is not taken."""
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+from mavlink_helpers import Driver, M, hover
+
+from autopilot.control.outer_loop import O_M
+from gcs_tools import vehicle_loop
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.engine import run_scenario
+from gcs_tools.scenario_tests.schema import parse_text
+from quadwire.wire import SensorFailure, SensorUnit
+
+
+@pytest.fixture
+def per_step():
+    """`vehicle_loop.FUSED` off for the test's flights made inside `with per_step():`."""
+    class Switch:
+        def __enter__(self):
+            vehicle_loop.FUSED = False
+
+        def __exit__(self, *_exc):
+            vehicle_loop.FUSED = True
+    yield Switch()
+    vehicle_loop.FUSED = True
+
+
+def _digest(d: Driver) -> str:
+    sim, fc = d.sim, d.vehicle.controller.fc
+    h = hashlib.sha256()
+    for a in (sim.plant.memory, sim.sensors.memory, sim.sensors.raw, sim.sample, fc._outer_mem, fc.command,
+              fc.setpoints, np.asarray(fc.inner.estimate), d.vehicle.navigation.output):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(f"{sim.plant.k} {fc.k} {sim.invalid_commands}".encode())
+    h.update(repr([m.to_dict() for m in d.out]).encode())
+    return h.hexdigest()
+
+
+def _mission(params: dict) -> tuple[str, str]:
+    d = Driver(params)
+    hover(d)
+    lat, lon, _ = d.vehicle.origin.to_global(3.0, 2.0, 0.0)
+    assert d.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, 492.0)[0].result == M.MAV_RESULT_ACCEPTED
+    d.run(1.5)
+    d.command(M.MAV_CMD_NAV_LAND)
+    d.run(1.0)
+    return _digest(d), d.sim.fallback
+
+
+@pytest.mark.parametrize("params", [{"QP_CTRL": 0}, {"QP_CTRL": 1}, {"QP_CTRL": 0, "QP_NAV_SRC": 0}],
+                         ids=["lmi", "ekf_lqr", "lmi-truth"])
+def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params):
+    fused, why = _mission(params)
+    assert why == ""
+    with per_step:
+        stepped, why_not = _mission(params)
+    assert why_not == "switched off (vehicle_loop.FUSED)"
+    assert fused == stepped
+
+
+def _nan_episode() -> tuple[str, int, bool]:
+    d = Driver({"QP_CTRL": 0})
+    hover(d)
+    fc = d.vehicle.controller.fc
+    mass = fc._outer_mem[O_M]
+    fc._outer_mem[O_M] = math.nan   # the compiled cascade answers NaN thrust from the next outer step
+    d.run(0.05)
+    fc._outer_mem[O_M] = mass
+    finite = bool(np.all(np.isfinite(d.sim.plant.state)))
+    d.run(0.5)
+    return _digest(d), d.sim.invalid_commands, finite
+
+
+def test_the_fused_guard_holds_a_non_finite_command_as_the_per_step_guard(per_step):
+    fused = _nan_episode()
+    with per_step:
+        stepped = _nan_episode()
+    assert fused[1] >= 40 and fused[2]   # the plant never flew the NaN
+    assert fused == stepped
+
+
+def test_a_sensor_failure_due_later_steps_per_step_until_it_acts():
+    d = Driver({"QP_CTRL": 0})
+    d.run(0.2)
+    assert d.sim.fallback == ""
+    d.sim.sensors.inject(SensorUnit.BARO, SensorFailure.OFF, d.sim.plant.k, t_on=d.t + 0.05)
+    d.run(0.01)
+    assert d.sim.fallback == "a sensor failure is due later"
+    d.run(0.1)
+    assert d.sim.fallback == "" and d.sim.sensors.failure(SensorUnit.BARO) == SensorFailure.OFF
+
+
+def test_a_replaced_answer_is_flown_per_step():
+    d = Driver({"QP_CTRL": 0})
+    seen = []
+    answer = d.sim.runner.answer
+    d.sim.runner.answer = lambda sample: (seen.append(sample[0]), answer(sample))[1]
+    d.run(0.02)
+    assert d.sim.fallback == "the runner's answer was replaced" and len(seen) == 20
+
+
+TAKEOFF_LAND = """\
+name: fused_takeoff_land
+duration: 20
+mission:
+  items:
+    - takeoff: {alt: 4}
+    - waypoint: {north: 3, east: 2, alt: 4}
+    - land
+timeline:
+  - {at: 1.0, do: arm}
+  - {at: 1.1, do: mission}
+checks:
+  items_reached: all
+"""
+
+
+def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step):
+    backends = []
+
+    class Kept(EmbeddedBackend):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            backends.append(self)
+    fused = run_scenario(parse_text(TAKEOFF_LAND), Kept)
+    with per_step:
+        stepped = run_scenario(parse_text(TAKEOFF_LAND), Kept)
+    assert fused.passed and stepped.passed
+    assert backends[0].sim.fallback == "" and backends[1].sim.fallback != ""
+    assert len(backends[0].log) > 10_000 and backends[0].digest() == backends[1].digest()
+    assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
