@@ -11,7 +11,8 @@ compiled loop, step k:
     velocity into the sample (`Navigation.apply`, when it is active) -> while flying the cascade
     (`cascade_step`: outer loops every outer_every-th step, the inner step), else the idle
     command -> the guard (a command that is not finite is not flown: the last finite one is)
-    -> _plant_step -> ground_contact below z = 0
+    -> _plant_step -> ground_contact below z = 0 -> with a flight log open, the step's row
+    (`autopilot.logs.ulog._add_row`; the block is written in Python when it is due)
 
 so the same flight to the bit (the flight-hash, embedded-digest and wire-recording tests hold
 it). Between two boundaries nothing of the vehicle's Python state changes (flying, the
@@ -19,10 +20,10 @@ navigation source and its output, the controller, the faults are set at boundari
 the loop reads them once a call. The split shells step the same kernels (`sitl.cycle`, the
 controller shell's compiled answer), one step a message.
 
-`fallback_reason` says when the per-step path is taken instead (explicitly): a flight log
-recording 1 kHz rows, a sensor failure due later (`SensorModel`'s pending list), an answer or a
-controller step replaced (tests, `gcs_tools.fault_delay`), an inner loop without a compiled
-step, any subclass of the parts.
+`fallback_reason` says when the per-step path is taken instead (explicitly, `Simulation.fallback`):
+a sensor failure due later (`SensorModel`'s pending list), an answer, a controller step or a
+recorder replaced (tests, `gcs_tools.fault_delay`), an inner loop without a compiled step, no
+flight controller built, any subclass of the parts.
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in needs
 a change here or cleared caches.
@@ -39,12 +40,13 @@ from autopilot.control.ekf_predictor import ekf_predictor_inner_step
 from autopilot.control.flight_controller import FlightController, _cascade_step_compiled
 from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
+from autopilot.logs.ulog import FlightRecorder, _add_row
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.flight_loop import TS_AT
 from quadwire.compiled import entry_point
 from quadwire.signals import S_X
 from sitl.ground import ground_contact
-from sitl.plant import MEM_OMEGA_D, Plant, _measure, _plant_step
+from sitl.plant import _O_WRENCH, MEM_OMEGA_D, Plant, _measure, _plant_step
 from sitl.sensors import N_NOISE, SensorModel, sensor_step
 
 __all__ = ["VehicleParts", "fallback_reason", "run"]
@@ -89,12 +91,38 @@ class VehicleParts(NamedTuple):
     idle: np.ndarray
 
 
+class LogParts(NamedTuple):
+    """The flight log's 1 kHz rows (`autopilot.logs.ulog.FlightRecorder`), when `on`.
+
+    Attributes
+    ----------
+    on : bool
+    block, clock : ndarray
+        The recorder's pending rows and their clock (`_add_row`).
+    state : ndarray (12,)
+        The state of the step before its command acts (`Simulation`'s copy).
+    setpoints, omega : ndarray (9,), (4,)
+        What the rows log as set-points (`FlightLogger.setpoints`) and demanded rotor speeds.
+    """
+
+    on: bool
+    block: np.ndarray
+    clock: np.ndarray
+    state: np.ndarray
+    setpoints: np.ndarray
+    omega: np.ndarray
+
+
+_NO_LOG = LogParts(False, np.zeros((1, 1)), np.zeros(4, np.int64), np.zeros(12), np.zeros(9), np.zeros(4))
+
+
 @numba.njit(cache=True, inline="always")
 def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active,
-                   noise, row, sensor_noise, sensor_row):
+                   noise, row, sensor_noise, sensor_row, log):
     """n steps from plant step k_plant and controller step k_control (`run`'s order). Returns
-    (steps taken, invalid): invalid True when the last step's command was not finite (that
-    step flew `held`; the loop stops there for the caller to report it)."""
+    (steps taken, invalid, due): invalid True when the last step's command was not finite (that
+    step flew `held`), due True when the flight log's block is to be written (`_add_row`); the
+    loop stops after such a step for the caller to act."""
     Ts = p.memory[TS_AT]
     for j in range(n):
         kp = k_plant + j
@@ -118,44 +146,51 @@ def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every
                 p.held[i] = command[i]
         else:
             command = p.held
+        if log.on:
+            for i in range(12):
+                log.state[i] = p.state[i]   # the state of step k, before the command acts
         p.memory[MEM_OMEGA_D] = _plant_step(p.state, command, kp, p.consts, p.inputs, p.out)
         if p.state[2] <= 0.0:
             ground_contact(p.state)
-        if not finite:
-            return j + 1, True
-    return n, False
+        due = False
+        if log.on:
+            due = _add_row(log.block, log.clock, kp * Ts, p.sample, log.state, command, p.out[_O_WRENCH:_O_WRENCH + 4],
+                           log.setpoints, log.omega)
+        if not finite or due:
+            return j + 1, not finite, due
+    return n, False, False
 
 
 @numba.njit(cache=True)
 def _run_lmi(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-             sensor_noise, sensor_row):
+             sensor_noise, sensor_row, log):
     """`_vehicle_block` with the LMI observer-based feedback as the inner step."""
     return _vehicle_block(p, observer_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row)
+                          nav_active, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
 def _run_ekf(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-             sensor_noise, sensor_row):
+             sensor_noise, sensor_row, log):
     """`_vehicle_block` with the EKF-LQR kernel as the inner step."""
     return _vehicle_block(p, _ekf_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row)
+                          nav_active, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
 def _run_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-                   sensor_noise, sensor_row):
+                   sensor_noise, sensor_row, log):
     """`_vehicle_block` with the delay-predicting LMI loop (QP_TUNING 2) as the inner step."""
     return _vehicle_block(p, predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row)
+                          nav_active, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
 def _run_ekf_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise,
-                       row, sensor_noise, sensor_row):
+                       row, sensor_noise, sensor_row, log):
     """`_vehicle_block` with the delay-predicting EKF-LQR (QP_TUNING 2) as the inner step."""
     return _vehicle_block(p, ekf_predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying,
-                          sensing, nav_active, noise, row, sensor_noise, sensor_row)
+                          sensing, nav_active, noise, row, sensor_noise, sensor_row, log)
 
 
 KERNELS = {observer_inner_step: _run_lmi, _ekf_inner_step: _run_ekf, predictor_inner_step: _run_predictor,
@@ -174,8 +209,9 @@ def fallback_reason(sim) -> str:
     vehicle, plant, sensors = sim.vehicle, sim.plant, sim.sensors
     if not FUSED:
         return "switched off (vehicle_loop.FUSED)"
-    if sim.logger is not None and sim.logger.recorder is not None:
-        return "a flight log records the 1 kHz rows"
+    recorder = None if sim.logger is None else sim.logger.recorder
+    if recorder is not None and (type(recorder) is not FlightRecorder or "step" in vars(recorder)):
+        return "the flight log's recorder is not a FlightRecorder"
     if sim.runner.answer is not sim.answer:
         return "the runner's answer was replaced"
     if type(vehicle) is not Vehicle or type(plant) is not Plant:
@@ -215,7 +251,7 @@ def _bind(sim, fc, args):
                          sim.sample, sensors.memory if sensing else _NO_SENSORS,
                          sensors.raw if sensing else _NO_SENSORS, vehicle.navigation.output, outer_mem, table,
                          fc.command, fc.setpoints, sim.held, vehicle._idle)
-    example = (parts, inner_args, 0, 0, 1, 1, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0)
+    example = (parts, inner_args, 0, 0, 1, 1, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0, _NO_LOG)
     entry = entry_point(KERNELS[inner_step], *example)
     return _Bound(_key(sim, fc, args), parts, inner_args, entry)
 
@@ -241,6 +277,9 @@ def run(sim, n: int) -> tuple[int, bool]:
     status.sample = sim.sample
     flying, nav_active, sensing = bool(status.flying), bool(vehicle.navigation.active), sensors is not None
     outer_every = int(fc.outer_every)
+    recorder = None if sim.logger is None else sim.logger.recorder
+    log = _NO_LOG if recorder is None else LogParts(True, recorder._block, recorder._clock, sim._x,
+                                                    sim.logger.setpoints, recorder._no_omega)
     done = 0
     while done < n:
         noise, row, available = plant.take_noise_rows()
@@ -252,8 +291,8 @@ def run(sim, n: int) -> tuple[int, bool]:
                 sensors._row = 0
             sensor_noise, sensor_row = sensors._noise, sensors._row
             m = min(m, sensors.NOISE_BLOCK - sensor_row)
-        steps, invalid = kernel(parts, inner_args, int(plant.k), int(fc.k), m, outer_every, flying, sensing,
-                                nav_active, noise, row, sensor_noise, sensor_row)
+        steps, invalid, due = kernel(parts, inner_args, int(plant.k), int(fc.k), m, outer_every, flying, sensing,
+                                     nav_active, noise, row, sensor_noise, sensor_row, log)
         plant.give_back_noise(available - steps)
         plant.k += steps
         if flying:
@@ -261,6 +300,8 @@ def run(sim, n: int) -> tuple[int, bool]:
         if sensing:
             sensors._row += steps
         done += steps
+        if due:
+            recorder.write_block()
         if invalid:
             return done, True
     return done, False

@@ -135,3 +135,32 @@ def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step):
     assert backends[0].sim.fallback == "" and backends[1].sim.fallback != ""
     assert len(backends[0].log) > 10_000 and backends[0].digest() == backends[1].digest()
     assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
+
+
+def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step, tmp_path, monkeypatch):
+    backends, recording = [], []
+    run = vehicle_loop.run
+    monkeypatch.setattr(vehicle_loop, "run", lambda sim, n: (recording.append(sim.logger.recorder is not None),
+                                                             run(sim, n))[1])
+
+    class Kept(EmbeddedBackend):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            backends.append(self)
+    for name, switch in (("fused", None), ("stepped", per_step)):
+        with switch or _Nothing():
+            res = run_scenario(parse_text(TAKEOFF_LAND), lambda sc, name=name: Kept(sc, tmp_path / f"{name}.ulg"))
+        backends[-1].close()
+        assert res.passed
+    fused, stepped = (tmp_path / "fused.ulg").read_bytes(), (tmp_path / "stepped.ulg").read_bytes()
+    assert len(fused) > 100_000 and fused == stepped
+    assert recording.count(True) > 1000   # the armed flight's steps and rows ran fused
+    assert backends[0].digest() == backends[1].digest()
+
+
+class _Nothing:
+    def __enter__(self):
+        pass
+
+    def __exit__(self, *_exc):
+        pass
