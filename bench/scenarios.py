@@ -1,10 +1,12 @@
 """Scenario-test speed (issue 11), in one run.
 
-    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask]
+    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only]
 
 1. The embedded real-time factor of a 3-minute mission (simulated seconds per wall second, best
    of --repeat after a warm-up flight that compiles the kernels and loads the LMI design).
-   Goal: at least 100x (ArduPilot autotest's SIM_SPEEDUP).
+   Goal: at least 100x (ArduPilot autotest's SIM_SPEEDUP). The same mission with the vehicle's
+   1 kHz steps one at a time (`gcs_tools.vehicle_loop.FUSED` off), in turns with the fused loop:
+   the fused loop's speed-up per CPU second, and the CPU the steps take a boundary in each.
 2. The shipped scenarios (`gcs scenario run --all`) run in --jobs parallel processes, over the
    same runs one after another on this machine: the ratio of wall times. Goal: at most 0.6 on
    2 cores.
@@ -58,20 +60,37 @@ timeline:
 """
 
 
-def realtime_factor(repeat: int) -> tuple[float, float, float, float]:
+def realtime_factor(repeat: int, fused: bool = True) -> tuple[float, float, float, float, float]:
     """(best factor, simulated seconds, wall seconds of the best run, simulated seconds per CPU
-    second of that run) of the 3-minute mission."""
+    second of that run, CPU seconds of its 1 kHz steps a boundary) of the 3-minute mission, with
+    the vehicle's steps fused (`gcs_tools.vehicle_loop`) or one at a time."""
+    from gcs_tools import standalone, vehicle_loop
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
     sc = parse_text(MISSION_3MIN)
     best = None
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = run_scenario(sc, EmbeddedBackend)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        if not res.passed:
-            raise RuntimeError(f"the benchmark mission failed: {res.failures()}")
-        if best is None or wall < best[2]:
-            best = (res.t_end / wall, res.t_end, wall, res.t_end / cpu)
+    steps_cpu = [0.0, 0]
+    run_steps = standalone.Simulation.run_steps
+
+    def timed_steps(sim, n):
+        c = time.process_time()
+        run_steps(sim, n)
+        steps_cpu[0] += time.process_time() - c
+        steps_cpu[1] += 1
+    vehicle_loop.FUSED = fused
+    standalone.Simulation.run_steps = timed_steps
+    try:
+        for _ in range(repeat):
+            steps_cpu[:] = [0.0, 0]
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = run_scenario(sc, EmbeddedBackend)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            if not res.passed:
+                raise RuntimeError(f"the benchmark mission failed: {res.failures()}")
+            if best is None or wall < best[2]:
+                best = (res.t_end / wall, res.t_end, wall, res.t_end / cpu, steps_cpu[0] / max(steps_cpu[1], 1))
+    finally:
+        vehicle_loop.FUSED = True
+        standalone.Simulation.run_steps = run_steps
     return best
 
 
@@ -90,14 +109,21 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--mission-only", action="store_true", help="only 1. (the 3-minute mission, fused and not)")
     args = ap.parse_args(argv)
     print(f"cores: {os.cpu_count()} (allowed {len(os.sched_getaffinity(0))}); jobs {args.jobs}")
 
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the cores "
           "slows every figure below)")
-    factor, sim_s, wall_s, cpu_factor = realtime_factor(args.repeat)
+    stepped = realtime_factor(args.repeat, fused=False)
+    factor, sim_s, wall_s, cpu_factor, steps_s = realtime_factor(args.repeat)
     print(f"1. embedded 3-minute mission: {sim_s:.1f} s simulated in {wall_s:.2f} s = {factor:.0f}x real time "
           f"(goal >= 100x: {'met' if factor >= 100 else 'NOT met'}); per CPU second {cpu_factor:.0f}x")
+    print(f"   its 1 kHz steps fused (gcs_tools.vehicle_loop): {steps_s * 1e6:.0f} us of CPU a boundary, one at a "
+          f"time {stepped[4] * 1e6:.0f} us ({stepped[4] / steps_s:.1f}x); the mission per CPU second "
+          f"{cpu_factor:.0f}x fused against {stepped[3]:.0f}x one step at a time ({cpu_factor / stepped[3]:.2f}x)")
+    if args.mission_only:
+        return 0
 
     specs = expand(shipped_files())
     sim_total = 0.0
