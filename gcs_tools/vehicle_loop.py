@@ -234,13 +234,14 @@ class _Bound:
     output). Building the 16-array tuple and resolving the kernel's types cost ~15 us a call,
     more than the ten steps' arithmetic."""
 
-    __slots__ = ("key", "parts", "inner_args", "entry")
+    __slots__ = ("key", "ids", "parts", "inner_args", "entry")
 
     def __init__(self, key, parts, inner_args, entry):
         self.key, self.parts, self.inner_args, self.entry = key, parts, inner_args, entry
+        self.ids = tuple(map(id, key))   # of objects `key` keeps alive: equal ids, the same objects
 
     def fits(self, key) -> bool:
-        return all(a is b for a, b in zip(self.key, key))
+        return self.ids == tuple(map(id, key))
 
 
 def _bind(sim, fc, args):

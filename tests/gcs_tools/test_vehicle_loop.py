@@ -42,7 +42,7 @@ def _digest(d: Driver) -> str:
     return h.hexdigest()
 
 
-def _mission(params: dict) -> tuple[str, str]:
+def _mission(params: dict) -> tuple[str, str, str]:
     d = Driver(params)
     hover(d)
     lat, lon, _ = d.vehicle.origin.to_global(3.0, 2.0, 0.0)
@@ -50,16 +50,20 @@ def _mission(params: dict) -> tuple[str, str]:
     d.run(1.5)
     d.command(M.MAV_CMD_NAV_LAND)
     d.run(1.0)
-    return _digest(d), d.sim.fallback
+    fc = d.vehicle.controller.fc
+    return _digest(d), d.sim.fallback, vehicle_loop.KERNELS[fc.cascade_arrays()[0]].__name__
 
 
-@pytest.mark.parametrize("params", [{"QP_CTRL": 0}, {"QP_CTRL": 1}, {"QP_CTRL": 0, "QP_NAV_SRC": 0}],
-                         ids=["lmi", "ekf_lqr", "lmi-truth"])
-def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params):
-    fused, why = _mission(params)
-    assert why == ""
+@pytest.mark.parametrize("params", [{"QP_CTRL": 0}, {"QP_CTRL": 1}, {"QP_CTRL": 0, "QP_NAV_SRC": 0},
+                                    {"QP_CTRL": 0, "QP_TUNING": 2}, {"QP_CTRL": 1, "QP_TUNING": 2}],
+                         ids=["lmi", "ekf_lqr", "lmi-truth", "predictor", "ekf_predictor"])
+def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params, request):
+    ident = request.node.callspec.id
+    fused, why, kernel = _mission(params)
+    assert why == "" and kernel == {"lmi": "_run_lmi", "ekf_lqr": "_run_ekf", "lmi-truth": "_run_lmi",
+                                    "predictor": "_run_predictor", "ekf_predictor": "_run_ekf_predictor"}[ident]
     with per_step:
-        stepped, why_not = _mission(params)
+        stepped, why_not, _ = _mission(params)
     assert why_not == "switched off (vehicle_loop.FUSED)"
     assert fused == stepped
 
