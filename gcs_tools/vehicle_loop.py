@@ -20,6 +20,14 @@ navigation source and its output, the controller, the faults are set at boundari
 the loop reads them once a call. The split shells step the same kernels (`sitl.cycle`, the
 controller shell's compiled answer), one step a message.
 
+Measured (a loaded 2-core host, hover, one step at a time against fused): `Plant.measure` 1.1 us,
+`SensorModel.update` 1.4, the guard 0.6, `Vehicle.step` 0.8 around `Navigation.apply` 0.4 and
+`FlightController.step` 1.6 (the outer loops every tenth), `Plant.step` 0.9, the loop and the
+ground 0.3: 6.6 us a step, 66 us a boundary; fused 21 us a boundary (1.4 us a step of kernels,
+3 us the call, the rest this module's Python). The 3-minute embedded mission: the steps 104-108
+us of CPU a boundary one at a time, 44-49 fused; the boundary 403-415 us against 330-365 (the
+rest is `Vehicle.poll`, the sensors' boundary and the ground station: bench/scenarios.py).
+
 `fallback_reason` says when the per-step path is taken instead (explicitly, `Simulation.fallback`):
 a sensor failure due later (`SensorModel`'s pending list), an answer, a controller step or a
 recorder replaced (tests, `gcs_tools.fault_delay`), an inner loop without a compiled step, no

@@ -125,13 +125,18 @@ checks:
 """
 
 
-def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step):
-    backends = []
-
+def _kept(backends: list):
+    """An `EmbeddedBackend` class whose instances are appended to `backends`."""
     class Kept(EmbeddedBackend):
         def __init__(self, *args, **kw):
             super().__init__(*args, **kw)
             backends.append(self)
+    return Kept
+
+
+def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step):
+    backends = []
+    Kept = _kept(backends)
     fused = run_scenario(parse_text(TAKEOFF_LAND), Kept)
     with per_step:
         stepped = run_scenario(parse_text(TAKEOFF_LAND), Kept)
@@ -146,11 +151,7 @@ def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step,
     run = vehicle_loop.run
     monkeypatch.setattr(vehicle_loop, "run", lambda sim, n: (recording.append(sim.logger.recorder is not None),
                                                              run(sim, n))[1])
-
-    class Kept(EmbeddedBackend):
-        def __init__(self, *args, **kw):
-            super().__init__(*args, **kw)
-            backends.append(self)
+    Kept = _kept(backends)
     for name, switch in (("fused", None), ("stepped", per_step)):
         with switch or _Nothing():
             res = run_scenario(parse_text(TAKEOFF_LAND), lambda sc, name=name: Kept(sc, tmp_path / f"{name}.ulg"))
