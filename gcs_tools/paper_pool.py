@@ -41,10 +41,12 @@ _READY: set = set()
 ("cascade", "plant", "ekf_inner") and the controllers whose fused loop is ready ("lmi",
 "ekf_lqr")."""
 
-_PARTS = {"lmi": ("cascade", "plant"), "ekf_lqr": ("plant", "ekf_inner", "cascade")}
+_PARTS = {"lmi": ("ekf_update", "cascade", "plant"), "ekf_lqr": ("plant", "ekf_update", "ekf_inner", "cascade")}
 """The parts of numba's compilation a controller's fused loop is built from, in the order its
 first process compiles them: "cascade" (the outer loops and the LMI's inner step), "plant"
-(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step alone)."""
+(the plant's step and measurement), "ekf_inner" (the EKF-LQR's inner step), "ekf_update" (the
+EKF's update alone: a part of "ekf_inner" the first LMI process compiles first, so that the
+EKF-LQR's longer chain is shared out; the LMI process needs none of it itself)."""
 
 
 @contextlib.contextmanager
@@ -56,14 +58,16 @@ def kernels_ready(*controllers: str):
     The parts (`_PARTS`), one lock each, in CPU seconds compiled alone (load 1-4): "cascade"
     3.6-4.1 s, "plant" 2.1 s (its measurement and `sitl.plant.still_air_step`), "ekf_inner"
     4.3 s, of which 0.8 s are the kernels it shares with the other two (the mixing, the control
-    law (7), the acting torques); each fused loop 1.1-1.2 s. The
-    first LMI process compiles the cascade while the first EKF-LQR process compiles the plant
-    (whose mixing the cascade then loads), the LMI process loads the plant and compiles its
-    fused loop (~5 s, then it flies), the EKF-LQR process compiles its inner step (loading
-    what the cascade shares with it), loads the cascade and compiles its fused loop (~8 s):
-    nothing compiled twice, neither process waiting. Locks are taken in the order "ekf_lqr" <
-    "lmi" < the parts, and a part's lock is held only while compiling it: no deadlock. Then the
-    caller's flight compiles the fused loop from the parts."""
+    law (7), the acting torques), 1.5 s of it the EKF's update ("ekf_update"); each fused loop
+    1.1-1.2 s. The first LMI process compiles the EKF's update and the cascade while the first
+    EKF-LQR process compiles the plant (whose mixing the cascade then loads), the LMI process
+    loads the plant and compiles its fused loop (~7 s, then it flies), the EKF-LQR process
+    loads the update, compiles the rest of its inner step (loading what the cascade shares with
+    it), loads the cascade and compiles its fused loop (~7 s): nothing compiled twice, neither
+    process waiting (before "ekf_update" the LMI process, ready at ~5 s, waited at its first
+    plot for the EKF-LQR's loop, ready at ~9 s, once its LMI flights were flown). Locks are
+    taken in the order "ekf_lqr" < "lmi" < the parts, and a part's lock is held only while
+    compiling it: no deadlock. Then the caller's flight compiles the fused loop from the parts."""
     todo = [c for c in controllers if c not in _READY]
     with contextlib.ExitStack() as stack:
         for c in sorted(todo):  # one order for every process ("ekf_lqr" < "lmi")
@@ -81,6 +85,8 @@ def _part_ready(part: str) -> None:
     with _flock(part):
         if part == "plant":
             _compile_plant()
+        elif part == "ekf_update":
+            _compile_ekf_update()
         else:
             _compile_inner("lmi" if part == "cascade" else "ekf_lqr")
     _READY.add(part)
@@ -91,12 +97,28 @@ def _compile_plant() -> None:
     `gcs_tools.flight_loop.STILL_AIR_KERNELS`)."""
     import numpy as np
 
+    from autopilot.control.inner_loop import missed_steps
     from gcs_tools.paper_flights import load_scenario
     from sitl.plant import still_air_step
+    # the one kernel both inner steps call, compiled first here: else both processes compile it
+    # side by side ("cascade" and "ekf_inner" reach it at about the same time)
+    missed_steps(0.0, 0.0, 1e-3)
     plant = load_scenario("surveillance").plant(seed=0)
     sample = plant.new_sample()
     plant.measure(sample)
     still_air_step(plant.state, np.zeros(4), 0, plant._consts, plant._inputs, plant._out)
+
+
+def _compile_ekf_update() -> None:
+    """Compile (or load) the EKF-LQR's measurement update with the argument types its inner
+    step calls it with (`autopilot.control.ekf_lqr._ekf_update`, on a throwaway filter)."""
+    import numpy as np
+
+    from autopilot.control.ekf_lqr import _ekf_update
+    from gcs_tools.paper_flights import load_scenario
+    from quadwire.signals import SENSOR_FIELDS
+    _, (buf, cst) = load_scenario("surveillance").inner_factory("ekf_lqr")().cascade_kernel()
+    _ekf_update(buf, cst, np.zeros(len(SENSOR_FIELDS)))
 
 
 def _compile_inner(controller: str) -> None:
@@ -480,10 +502,23 @@ class FlightPool:
 
 
 def _lmi_first(order: list) -> list:
-    """`order` with the LMI flights first: the processes compiled both loops (`warm_up`), the
-    LMI's a little sooner, and a flight of the other controller waits for its compilation."""
-    lmi = [t for t in order if getattr(t, "controller", None) == "lmi"]
-    return lmi + [t for t in order if getattr(t, "controller", None) != "lmi"]
+    """`order` by omega_d mode (the report's order): in the first mode the LMI flights first,
+    then the plots, then the EKF-LQR flights (the processes compiled both loops (`warm_up`),
+    the LMI's a little sooner, and a flight of the other controller waits for its compilation);
+    in a later mode by kind of flight in the order they come (the last mode's sweep points before
+    its Table 3, `gcs_tools.paper.paper_tasks`), LMI first in each. A mode's results are all in
+    before the next mode's flights, so the report draws that mode's figures while the processes
+    fly the next one's (the same order within each group as `order`)."""
+    modes = list(dict.fromkeys(getattr(t, "omega_d_source", None) for t in order))
+    kinds = {m: list(dict.fromkeys(type(t).__name__ for t in order if getattr(t, "omega_d_source", None) == m))
+             for m in modes}
+
+    def rank(task):
+        mode = getattr(task, "omega_d_source", None)
+        controller = {"lmi": 0, None: 1}.get(getattr(task, "controller", None), 2)
+        kind = 0 if mode == modes[0] else kinds[mode].index(type(task).__name__)
+        return modes.index(mode), kind, controller
+    return sorted(order, key=rank)
 
 
 def _first_one_per_controller(order: list) -> list:
