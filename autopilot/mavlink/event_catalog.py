@@ -30,6 +30,8 @@ import json
 import struct
 from dataclasses import dataclass, field
 
+from autopilot.mavlink.dialect import Mode
+
 __all__ = ["EventDef", "EnumDef", "EVENTS", "ENUMS", "COMPONENT_ID", "NAMESPACE", "event_id", "sub_id",
            "encode", "events_json", "LOG", "ARMING_REASONS", "describe"]
 
@@ -53,6 +55,13 @@ class EnumDef:
     type: str
     description: str
     entries: dict[int, tuple[str, str]]
+    bitfield: bool = False   # a value is an OR of entries (libevents' "is_bitfield")
+
+    def check(self, value: int) -> bool:
+        """`value` is an entry (a bitfield: an OR of entries)."""
+        if self.bitfield:
+            return value & ~sum(self.entries) == 0
+        return value in self.entries
 
     def value_of(self, name: str) -> int:
         for value, (entry, _) in self.entries.items():
@@ -116,7 +125,42 @@ ENUMS: dict[str, EnumDef] = {
         7: ("no_local_position", "No valid local position estimate"),
         8: ("no_altitude", "No valid altitude estimate"),
         9: ("follow_target_takeoff", "AUTO.FOLLOW_TARGET does not arm: take off first"),
+        # the estimator checks (`Navigation.prearm_failures`, QP_NAV_SRC 1)
+        10: ("ekf_not_aligned", "ekf2 not aligned (no IMU)"),
+        11: ("no_position_estimate", "no position estimate (no GNSS)"),
+        12: ("no_height_estimate", "no height estimate"),
+        13: ("no_heading_estimate", "no heading estimate (no mag)"),
+        14: ("mission_rejected", "Mission rejected"),
+        15: ("controller_not_built", "Flight controller not built"),
     }),
+    # PX4's (src/lib/events/enums.json): the health and arming check protocol's bitfields. A
+    # mode group is one PX4 nav_state (bit 1 << vehicle_status.nav_state).
+    "navigation_mode_group_t": EnumDef(
+        "uint32_t", "Navigation/flight mode group bits. All modes within a group share the same arming "
+        "checks. For now we directly map group == mode.", {
+            1 << 0: ("manual", "Fully manual mode (w/o any controller support)"),
+            1 << 1: ("altctl", "Altitude mode"), 1 << 2: ("posctl", "Position mode"),
+            1 << 3: ("mission", "Mission mode"), 1 << 4: ("loiter", "Loiter"), 1 << 5: ("rtl", "RTL"),
+            1 << 10: ("acro", "Acro"), 1 << 14: ("offboard", "Offboard"), 1 << 15: ("stab", "Stabilized"),
+            1 << 17: ("takeoff", "Takeoff"), 1 << 18: ("land", "Land"),
+            1 << 19: ("follow_target", "Follow Target"), 1 << 20: ("precland", "Precision Land"),
+            1 << 21: ("orbit", "Orbit"), 1 << 22: ("vtol_takeoff", "VTOL Takeoff"),
+        }, bitfield=True),
+    "health_component_t": EnumDef("uint32_t", "Bitfield for subsystems & components", {
+        1 << k: entry for k, entry in enumerate((
+            ("none", "None"), ("absolute_pressure", "Absolute pressure"),
+            ("differential_pressure", "Differential pressure"), ("gps", "GPS"), ("optical_flow", "Optical flow"),
+            ("vision_position", "Vision position estimate"), ("distance_sensor", "Distance sensor"),
+            ("remote_control", "Remote Control (RC or Joystick)"), ("motors_escs", "Motors/ESCs"),
+            ("utm", "UTM"), ("logging", "Logging"), ("battery", "Battery"),
+            ("communication_links", "Communication links"), ("rate_controller", "Rate controller"),
+            ("attitude_controller", "Attitude controller"), ("position_controller", "Position controller"),
+            ("attitude_estimate", "Attitude estimate"), ("local_position_estimate", "Local position estimate"),
+            ("mission", "Mission"), ("avoidance", "Avoidance"), ("system", "System"), ("camera", "Camera"),
+            ("gimbal", "Gimbal"), ("payload", "Payload"), ("global_position_estimate", "Global position estimate"),
+            ("storage", "Storage"), ("parachute", "Parachute"), ("magnetometer", "Magnetometer"),
+            ("accel", "Accelerometer"), ("gyro", "Gyroscope"), ("open_drone_id", "Open Drone ID system")))
+    }, bitfield=True),
 }
 
 ARMING_REASONS = {desc: name for name, desc in ENUMS["arming_check_t"].entries.values()}
@@ -146,6 +190,25 @@ EVENTS: dict[str, EventDef] = {
         description="Failsafe actions that disengage the autopilot (remove position control)"),
     "navigator_geofence_violation": EventDef(
         "Geofence violation: {1}", "warning", "info", (("reason", "geofence_violation_reason_t"),)),
+    # The health and arming check protocol (PX4's HealthAndArmingChecks/Common.cpp Report::report;
+    # libevents' parse/health_and_arming_checks): the arming summary, one event per failing
+    # check, the health summary, in that order (`autopilot.vehicle.health_report`).
+    "commander_arming_check_summary": EventDef(
+        "Arming check summary event", "protocol", "protocol",
+        (("chunk_idx", "uint8_t"), ("error", "health_component_t"), ("warning", "health_component_t"),
+         ("can_arm", "navigation_mode_group_t"), ("can_run", "navigation_mode_group_t")),
+        group="arming_check", extra={"type": "summary"}),
+    "commander_arming_check_failed": EventDef(
+        "{3}", "error", "info",
+        (("modes", "navigation_mode_group_t"), ("health_component_index", "uint8_t"), ("reason", "arming_check_t")),
+        description="A pre-arm check fails for the modes named (the same reason as the STATUSTEXT "
+                    "\"Preflight Fail: <reason>\" when arming).",
+        group="arming_check", ours=True),
+    "commander_health_summary": EventDef(
+        "Health report summary event", "protocol", "protocol",
+        (("chunk_idx", "uint8_t"), ("is_present", "health_component_t"), ("error", "health_component_t"),
+         ("warning", "health_component_t")),
+        group="health", extra={"type": "summary"}),
 }
 
 
@@ -179,7 +242,7 @@ def encode(name: str, *values) -> tuple[int, int, bytes]:
         enum = ENUMS.get(kind)
         if enum is not None:
             value = enum.value_of(value) if isinstance(value, str) else int(value)
-            if value not in enum.entries:
+            if not enum.check(value):
                 raise ValueError(f"{name}: {arg} = {value} is not a {kind}")
             kind = enum.type
         packed += struct.pack("<" + _FORMATS[kind], value)
@@ -204,6 +267,9 @@ def events_json() -> bytes:
     enums = {name: {"type": e.type, "description": e.description,
                     "entries": {str(v): {"name": n, "description": d} for v, (n, d) in e.entries.items()}}
              for name, e in ENUMS.items()}
+    for name, e in ENUMS.items():
+        if e.bitfield:
+            enums[name]["is_bitfield"] = True
     groups: dict[str, dict] = {}
     for name, ev in EVENTS.items():
         entry = {"name": name, "message": ev.message}
@@ -213,6 +279,11 @@ def events_json() -> bytes:
             entry["arguments"] = [{"name": a, "type": t} for a, t in ev.arguments]
         entry.update(ev.extra)
         groups.setdefault(ev.group, {"events": {}})["events"][str(sub_id(name))] = entry
+    # The modes of each mode group (a group is PX4's nav_state): MAVSDK and QGC find the
+    # heartbeat's custom_mode here to say whether the current mode can arm.
+    mode_groups = {str(m.nav_state): [m.custom_mode] for m in sorted(Mode, key=lambda m: m.nav_state)}
     doc = {"version": 2, "components": {str(COMPONENT_ID): {
-        "namespace": NAMESPACE, "enums": enums, "event_groups": groups}}}
+        "namespace": NAMESPACE, "enums": enums, "event_groups": groups,
+        "supported_protocols": ["health_and_arming_check"],
+        "navigation_mode_groups": {"groups": mode_groups}}}}
     return json.dumps(doc, indent=1, sort_keys=True).encode()

@@ -193,9 +193,11 @@ class Commander:
         """HEARTBEAT now."""
         return heartbeat_message(self.status.mode, self.status.armed, self.system_status)
 
-    def prearm_failures(self, t_sim: float) -> list[str]:
-        """Reasons arming is refused now (empty: armable)."""
+    def prearm_failures(self, t_sim: float, mode: Mode | None = None) -> list[str]:
+        """Reasons arming in `mode` (None: the current mode) is refused now (empty: armable);
+        the health and arming check report asks it for every mode."""
         st = self.status
+        mode = st.mode if mode is None else mode
         reasons = []
         if st.sample is None:
             reasons.append("no sensor data")
@@ -205,13 +207,13 @@ class Commander:
             reasons.append(self.controller.error)
         if st.flying:
             reasons.append("vehicle not landed")
-        if st.mode == Mode.MISSION and not self.navigator.mission.items:
+        if mode == Mode.MISSION and not self.navigator.mission.items:
             reasons.append("no mission")
-        if st.mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
+        if mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
             reasons.append("no offboard setpoints")
-        if st.mode == Mode.FOLLOW_TARGET:   # PX4's mode_req_prevent_arming
+        if mode == Mode.FOLLOW_TARGET:   # PX4's mode_req_prevent_arming
             reasons.append("AUTO.FOLLOW_TARGET does not arm: take off first")
-        estimate = self.failsafes.estimate.refusal(st.mode)   # PX4's mode checks
+        estimate = self.failsafes.estimate.refusal(mode)   # PX4's mode checks
         if estimate:
             reasons.append(estimate)
         reasons.extend(self.estimator_checks(t_sim))
@@ -221,7 +223,7 @@ class Commander:
         if self.params.get_int(P.GF_CONT_ACTION) != 0 and fence.contingency_violation(here):
             reasons.append("Contingency geofence breach")
         infeasible = self.navigator.missions.infeasible
-        if st.mode == Mode.MISSION and infeasible:
+        if mode == Mode.MISSION and infeasible:
             reasons.append(f"Mission rejected: {infeasible}")
         return reasons
 

@@ -116,6 +116,13 @@ def global_to_core(v, lat, lon, alt, frame, t, fence: bool = True):
 
 
 # -- arming and modes ----------------------------------------------------------------------------
+def _run_prearm_checks(v, p, frame, t, t_wall):
+    """MAV_CMD_RUN_PREARM_CHECKS: accepted, armed or not, as PX4's commander does; the checks
+    run again and their report (`autopilot.vehicle.health_report`) goes out as events."""
+    v.health_report.request()
+    return A, "", []
+
+
 def _arm_disarm(v, p, frame, t, t_wall):
     force = p[1] == ARM_FORCE_MAGIC
     if p[0] == 1:
@@ -350,6 +357,7 @@ def _set_actuator(v, p, frame, t, t_wall):
 
 COMMANDS = {
     M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
+    M.MAV_CMD_RUN_PREARM_CHECKS: _run_prearm_checks,
     M.MAV_CMD_DO_SET_MODE: _set_mode,
     M.MAV_CMD_NAV_TAKEOFF: _takeoff,
     M.MAV_CMD_NAV_LAND: _land,

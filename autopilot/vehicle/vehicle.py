@@ -63,6 +63,7 @@ from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
 from autopilot.vehicle.estimate_validity import from_sensor_health
 from autopilot.vehicle.failure_injection import FailureInjector, FaultRequest
+from autopilot.vehicle.health_report import HealthReport
 from autopilot.vehicle.home_position import HomePosition
 from autopilot.vehicle.land_detector import GROUND_HEIGHT, LandDetector
 from autopilot.vehicle.messages import FLIGHT_SW_VERSION, MessageBuilder, timesync_reply
@@ -137,6 +138,8 @@ class Vehicle:
                                    self.failures, self.land_detector, quad)
         self.commander.estimator_checks = self.navigation.prearm_failures
         self.commander.flies_on_estimate = lambda: self.navigation.flies_on_ekf
+        self.health_report = HealthReport(self.commander, self.status)
+        """PX4's health and arming check report (events), on change and on RUN_PREARM_CHECKS."""
         self.outputs = ActuatorOutputs(p, lambda: self.status.armed)
         self.navigator.missions.set_actuators = self.outputs.set_actuators
         self.messages = MessageBuilder(self.status, self.commander, self.navigator, self.controller,
@@ -321,6 +324,7 @@ class Vehicle:
         self.commander.check_authority(t_sim)
         if status.armed:
             self.commander.update(t_sim, dt, t_wall)
+        self.health_report.update(t_sim)
         out = status.take_outbox()
         out.extend((None, msg) for msg in status.events.poll(t_sim))   # EVENT, CURRENT_EVENT_SEQUENCE
         nav = self.navigator
