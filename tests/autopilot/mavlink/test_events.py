@@ -159,8 +159,10 @@ def test_events_json_is_what_libevents_reads():
     assert doc["version"] >= 1
     comp = doc["components"]["1"]
     assert comp["namespace"] == "px4"
-    events = comp["event_groups"]["default"]["events"]
+    events = {k: ev for g in comp["event_groups"].values() for k, ev in g["events"].items()}
     assert set(events) == {str(C.sub_id(n)) for n in C.EVENTS}
+    assert set(comp["event_groups"]["default"]["events"]) == {str(C.sub_id(n)) for n, e in C.EVENTS.items()
+                                                              if e.group == "default"}
     for key, ev in events.items():
         assert 0 < int(key) < 1 << 24
         n_args = len(ev.get("arguments", []))
@@ -185,6 +187,13 @@ def _decode(events_doc, msg):
         offset += struct.calcsize(fmt)
         text = text.replace(f"{{{k}}}", enum["entries"][str(value)]["description"] if enum else str(value))
     return f"{comp['namespace']}/{ev['name']}", text, msg.log_levels & 0xF
+
+
+def _shown(events_doc, d):
+    """The EVENTs a ground station shows as messages: those of the "default" group (the health
+    and arming check report's groups are shown apart, tests/autopilot/mavlink/test_health_report.py)."""
+    shown = events_doc["components"]["1"]["event_groups"]["default"]["events"]
+    return [m for m in d.of_type("EVENT") if str(m.id & 0xFFFFFF) in shown]
 
 
 def _ftp_download(d, path: str) -> bytes:
@@ -238,7 +247,7 @@ def test_geofence_warning_and_arming_denial_are_events_with_px4_s_texts():
     assert _ack(d, [_fence_item(d, 0, CIRCLE_IN, 0.0, 0.0, 20.0)]).type == M.MAV_MISSION_ACCEPTED
     d.out.clear()
     d.run_until(lambda: _north(d) > 29.0, 30)
-    said = [_decode(doc, m) for m in d.of_type("EVENT")]
+    said = [_decode(doc, m) for m in _shown(doc, d)]
     assert said == [("px4/navigator_geofence_violation", "Geofence violation: approaching or outside geofence", 4),
                     ("px4/commander_failsafe_enter_warn", "Failsafe warning: Emergency geofence breach", 4)]
     assert "Failsafe warning: Emergency geofence breach" in _said(d)   # the STATUSTEXT stays
@@ -248,7 +257,7 @@ def test_geofence_warning_and_arming_denial_are_events_with_px4_s_texts():
     d.out.clear()
     assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
     d.run(0.02)
-    (denied,) = d.of_type("EVENT")
+    (denied,) = _shown(doc, d)
     assert _decode(doc, denied) == ("px4/commander_arm_denied_reason", "Arming denied: Emergency geofence breach", 2)
     assert "Preflight Fail: Emergency geofence breach" in _said(d)
     # CURRENT_EVENT_SEQUENCE says the latest; a receiver that missed it asks again
@@ -267,7 +276,7 @@ def test_gcs_loss_failsafe_is_an_event_with_its_hold_delay():
     doc = json.loads(C.events_json())
     d.out.clear()
     d.run(6.0, heartbeat=False)
-    (ev,) = d.of_type("EVENT")
+    (ev,) = _shown(doc, d)
     assert _decode(doc, ev) == ("px4/commander_failsafe_enter_hold",
                                 "GCS connection loss: switching to RTL in 5 seconds", 2)
     assert struct.unpack_from("<I", bytes(ev.arguments))[0] == (4 << 16 | 3 << 24)   # AUTO.LOITER

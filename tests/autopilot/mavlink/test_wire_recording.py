@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "f43e43c360275cec7ba1df694ba42921a07a762038f56dc8ee68c20aad8c30bb"
+REFERENCE_SHA256 = "f880d54e3b974e4d0a4c5d21de54d2b8f47b93663350e13f9f61e0bba12b4483"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -41,7 +41,11 @@ target (PX4's position set-point: the take-off altitude, the leg's end) instead 
 moving along the leg (the contfence merge; decoded before and after, it is the only message that
 differs: 282 of them, from the take-off on); moved in session 14 by the events protocol's
 CURRENT_EVENT_SEQUENCE every 3 s (decoded before and after: 9 of them added, sequence 65535 with
-the RESET flag, as the session raises no event; the 10,765 other messages are the same)."""
+the RESET flag, as the session raises no event; the 10,765 other messages are the same); moved
+in session 14 by the health and arming check report (decoded before and after: 11 EVENTs added,
+the boot report (7 events: the estimate not yet converged, no mission, offboard, follow-target)
+and the one after the estimate converged (4 events); the 9 CURRENT_EVENT_SEQUENCE now name
+those events instead of the RESET flag; the 10,765 other messages are the same)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
