@@ -207,6 +207,56 @@ def test_mavsdk_events_plugin_decodes_an_arming_denial(standalone_sitl):
     asyncio.run(_events_after_an_arming_denial(api_port))
 
 
+async def _health_report(drone, predicate, timeout=30.0):
+    """The Events plugin's health and arming check report once `predicate` holds (NOT_AVAILABLE
+    until the first report is decoded)."""
+    from mavsdk.events import EventsError
+    t_end = time.monotonic() + timeout
+    while True:
+        try:
+            report = await drone.events.get_health_and_arming_checks_report()
+            if predicate(report):
+                return report
+        except EventsError:
+            pass
+        assert time.monotonic() < t_end, "no such health and arming check report"
+        await asyncio.sleep(0.2)
+
+
+async def _health_and_arming_checks(api_port):
+    """MAVSDK's Events plugin sends MAV_CMD_RUN_PREARM_CHECKS once the metadata is loaded; the
+    report that follows says, for the heartbeat's mode, whether it can arm and why not: Hold
+    can; Follow Me (AUTO.FOLLOW_TARGET, armed only in the air) cannot, with that problem; Hold
+    again can. Every mode's problems are in all_problems (Offboard's: no set-points)."""
+    drone = await _connect(api_port)
+    try:
+        await first(drone.telemetry.armed(), lambda a: not a, 30)
+        await drone.action.hold()
+        hold = await _health_report(drone, lambda r: r.current_mode_intention.mode_name == "Hold")
+        assert hold.current_mode_intention.can_arm_or_run and hold.current_mode_intention.problems == []
+        assert "no offboard setpoints" in [p.message for p in hold.all_problems]
+        await drone.follow_me.start()
+        follow = await _health_report(drone, lambda r: r.current_mode_intention.mode_name == "Follow Me")
+        assert not follow.current_mode_intention.can_arm_or_run
+        (problem,) = follow.current_mode_intention.problems
+        assert problem.message == "AUTO.FOLLOW_TARGET does not arm: take off first"
+        assert problem.log_level == LogLevel.ERROR and problem.health_component == ""
+        await drone.follow_me.stop()
+        await drone.action.hold()
+        again = await _health_report(drone, lambda r: r.current_mode_intention.mode_name == "Hold")
+        assert again.current_mode_intention.can_arm_or_run
+        names = {c.name for c in again.health_components}
+        assert {"gps", "accel", "mission"} <= names
+        assert [c.is_present for c in again.health_components if c.name == "gps"] == [True]
+    finally:
+        del drone
+
+
+def test_mavsdk_events_health_and_arming_checks_report(standalone_sitl):
+    _proc, _gcs, api_port = standalone_sitl
+    asyncio.run(_health_and_arming_checks(api_port))
+
+
 def test_events_protocol_replies_over_udp_to_pymavlink(standalone_sitl):
     """A pymavlink ground station on the GCS link: COMPONENT_METADATA on request, the 3 s
     CURRENT_EVENT_SEQUENCE naming the latest event (the denial above), that event again on
@@ -226,9 +276,13 @@ def test_events_protocol_replies_over_udp_to_pymavlink(standalone_sitl):
         assert cm.uri == "mftp://etc/extras/component_general.json" and cm.file_crc != 0
         current = gcs.recv("CURRENT_EVENT_SEQUENCE", timeout=10)
         assert current.flags == 0   # events were raised: no reset
+        # the latest is the health and arming check report's (its health summary last)
         gcs.mav.send(E.MAVLink_request_event_message(1, 1, current.sequence, current.sequence))
         ev = gcs.recv("EVENT", lambda m: m.sequence == current.sequence, timeout=5)
-        assert ev.id == C.event_id("commander_arm_denied_reason")
+        assert ev.id == C.event_id("commander_health_summary")
+        first_seq = (current.sequence - 19) & 0xFFFF   # the whole buffer: the denial is in it
+        gcs.mav.send(E.MAVLink_request_event_message(1, 1, first_seq, current.sequence))
+        ev = gcs.recv("EVENT", lambda m: m.id == C.event_id("commander_arm_denied_reason"), timeout=5)
         reason = C.ENUMS["arming_check_t"].value_of("follow_target_takeoff")
         assert ev.arguments[0] == reason and ev.get_srcComponent() == 1
         ahead = (current.sequence + 3) & 0xFFFF
