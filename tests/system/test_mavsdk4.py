@@ -186,6 +186,16 @@ def test_mavsdk4_events_plugin_decodes_an_arming_denial(vehicle, mavsdk4):
                             "commander_arm_denied_reason", "CRITICAL"]]
 
 
+def test_mavsdk4_events_health_and_arming_checks_report(vehicle, mavsdk4):
+    """PX4's health and arming check report (issue 20) as MAVSDK 4.x decodes it: Hold can arm,
+    Follow Me cannot, with its problem; every mode's problems in all_problems."""
+    r = mavsdk4.run("health_report", _url(vehicle))
+    assert r["hold"]["can_arm"] and r["hold"]["problems"] == []
+    assert "no offboard setpoints" in r["hold"]["all"]
+    assert r["follow"]["mode"] == "Follow Me" and not r["follow"]["can_arm"]
+    assert r["follow"]["problems"] == ["AUTO.FOLLOW_TARGET does not arm: take off first"]
+
+
 def test_mavsdk4_install_without_the_registry_fails_with_pip_s_words(tmp_path, monkeypatch):
     """An unreachable registry (a closed loopback port) is an error with pip's reason, not a pass
     or a skip; only pip told to be offline (PIP_NO_INDEX) marks it as offline (the fixture skips)."""
