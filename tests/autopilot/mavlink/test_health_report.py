@@ -8,7 +8,6 @@ arming summary, the checks, the health summary. MAVSDK 3.x's Events plugin readi
 tests/system/test_mavlink_mavsdk.py.
 """
 import json
-import math
 import struct
 
 from mavlink_helpers import Driver, M, item_int, upload, wait_for_health
@@ -133,4 +132,23 @@ def test_reports_stay_bounded_under_a_command_flood_and_while_armed():
     assert d.command(M.MAV_CMD_RUN_PREARM_CHECKS)[0].result == M.MAV_RESULT_ACCEPTED   # PX4: armed too
     d.run(0.6)
     (armed,) = _reports(d.out)
-    assert armed["can_run"] & _group_bit(Mode.LOITER) and not math.isnan(armed["can_arm"])
+    hold = _group_bit(Mode.LOITER)
+    assert armed["can_run"] & hold and armed["can_arm"] & hold
+
+
+def test_boot_report_names_the_missing_gnss_position_then_clears_it():
+    """At boot the EKF has no GNSS position yet: the first report (unasked: a change from
+    nothing) says no mode can arm, the problem on the GPS component; once the estimate
+    converges a new report says Hold can arm."""
+    d = Driver()
+    d.run(0.1)
+    (boot,) = _reports(d.out)
+    checks = {text: (modes, index) for text, modes, index in boot["checks"]}
+    every = sum(_group_bit(m) for m in Mode)
+    assert checks["no position estimate (no GNSS)"] == (every, 3)   # GPS: bit 3 of health_component_t
+    assert boot["can_arm"] == 0 and boot["error"] & _health_bit("gps")
+    wait_for_health(d)
+    d.run(MIN_INTERVAL_S + 0.6)
+    later = _reports(d.out)[-1]
+    assert later["can_arm"] & _group_bit(Mode.LOITER)
+    assert "no position estimate (no GNSS)" not in [text for text, _, _ in later["checks"]]
