@@ -152,32 +152,19 @@ def statustext(severity: int, text: str) -> mavlink2.MAVLink_statustext_message:
     return msg
 
 
-def _split_words(text: str, n: int) -> list[str]:
-    """`text` in pieces of at most n characters, broken after a space where there is one."""
-    out = []
-    while len(text) > n:
-        cut = text.rfind(" ", 0, n + 1)
-        cut = n if cut <= 0 else cut + 1  # keep the space with the first piece
-        out.append(text[:cut])
-        text = text[cut:]
-    out.append(text)
-    return out
-
-
 def statustext_chunks(severity: int, text: str, chunk_id: int) -> list:
-    """STATUSTEXT chunks of a long text (MAVLink 2 ``id`` / ``chunk_seq``), split at word boundaries.
+    """STATUSTEXT chunks of a long text (MAVLink 2 ``id`` / ``chunk_seq``), cut every 50 characters.
 
     A text of at most 50 characters is one message with id 0. Longer text gets the non-zero
     `chunk_id` in every chunk, chunk_seq 0, 1, ... The protocol ends a sequence at the first
-    chunk with a NUL, so every chunk but the last is exactly 50 characters: a chunk broken at a
-    space is padded with spaces (a receiver that joins chunks sees extra spaces there, one that
-    shows chunks as lines sees whole words). A last chunk of exactly 50 characters is followed
-    by an empty one (the NUL that ends the text).
+    chunk with a NUL, so every chunk but the last is exactly 50 characters; PX4 cuts the text
+    there, whatever the character, so a receiver that joins the chunks (MAVSDK, QGroundControl,
+    MAVProxy) shows the text as it was. A last chunk of exactly 50 characters is followed by an
+    empty one (the NUL that ends the text).
     """
     if len(text) <= STATUSTEXT_LEN:
         return [statustext(severity, text)]
-    pieces = _split_words(text, STATUSTEXT_LEN)
-    pieces = [p.ljust(STATUSTEXT_LEN) for p in pieces[:-1]] + pieces[-1:]
+    pieces = [text[i:i + STATUSTEXT_LEN] for i in range(0, len(text), STATUSTEXT_LEN)]
     if len(pieces[-1]) == STATUSTEXT_LEN:
         pieces.append("")
     return [mavlink2.MAVLink_statustext_message(severity, p.encode("ascii", "replace"), chunk_id, i)

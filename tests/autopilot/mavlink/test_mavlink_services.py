@@ -3,7 +3,7 @@ FLIGHT_INFORMATION, TIMESYNC, SYSTEM_TIME, chunked STATUSTEXT, fence and rally t
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from mavlink_helpers import Driver, M
 
@@ -68,17 +68,19 @@ def test_timesync_answers_requests_with_simulation_time():
 
 
 def test_long_statustext_goes_out_in_chunks():
-    text = "mission refused: item 3: 1234 m from home > 1000, and the rest of a long reason"
+    text = "AUTO.FOLLOW_TARGET does not arm: take off first; mission refused: item 3 too far from home"
     msgs = expand_statustexts([statustext(M.MAV_SEVERITY_WARNING, text)])
     assert len(msgs) == 2 and {m.id for m in msgs} == {1} and [m.chunk_seq for m in msgs] == [0, 1]
     assert all(len(m.text) == 50 for m in msgs[:-1])                  # no NUL before the last chunk
-    assert " ".join("".join(m.text for m in msgs).split()) == text    # word-split, padded at the break
-    assert msgs[0].text.rstrip().endswith("1000,")
+    assert "".join(m.text for m in msgs) == text    # as MAVSDK, QGC and MAVProxy join them
+    assert msgs[0].text == text[:50]                 # PX4's cut: every 50 characters
     short = statustext(M.MAV_SEVERITY_INFO, "short")
     assert expand_statustexts([short]) == [short] and short.id == 0
 
 
 @given(st.text(alphabet="abc de", min_size=0, max_size=300))
+@example("abc " * 12 + "abcdefghijklmnopqrstuvwxyz" * 2)   # a space at 47: the old word split padded it
+@example("ab " * 40)                                           # a space at 50: the old split cut 51
 def test_chunks_rejoin_to_the_text(text):
     chunks = statustext_chunks(6, text, 9)
     if len(text) <= 50:
@@ -86,8 +88,7 @@ def test_chunks_rejoin_to_the_text(text):
         return
     assert all(len(c.text) == 50 for c in chunks[:-1]) and len(chunks[-1].text) < 50
     assert [c.chunk_seq for c in chunks] == list(range(len(chunks)))
-    joined = "".join(c.text for c in chunks)
-    assert joined.replace(" ", "") == text.replace(" ", "")
+    assert "".join(c.text for c in chunks) == text
 
 
 def test_statustext_from_a_command_is_chunked_on_the_wire():

@@ -59,8 +59,8 @@ def _said(d) -> list[str]:
             if m.id not in chunks:
                 chunks[m.id] = []
                 out.append(m.id)
-            chunks[m.id].append(m.text.strip())
-    return [" ".join(chunks[t]) if isinstance(t, int) else t for t in out]
+            chunks[m.id].append(m.text)
+    return ["".join(chunks[t]) if isinstance(t, int) else t for t in out]
 
 
 def _download(d, mission_type):
