@@ -33,6 +33,11 @@ wait("armable", telemetry.health, lambda h: h.is_armable, 30)
 time.sleep(1.0)
 FollowMe(system).start()
 wait("follow-target mode", telemetry.flight_mode, lambda m: m == FlightMode.FOLLOW_ME, 10)
+# The same crash, about one run in two, once the vehicle sends the health and arming check
+# report: the heartbeat that says Follow Me also makes the Events plugin recompute the report
+# for the new mode (on MAVSDK's threads), and an arm() in the same instant crashed; a pause
+# after the mode change lets that finish first (10 of 10 runs pass).
+time.sleep(1.0)
 try:
     action.arm()
     refused = ""

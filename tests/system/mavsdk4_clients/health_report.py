@@ -14,6 +14,7 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
 sdk, system = connect(sys.argv[1])
 events, telemetry = Events(system), Telemetry(system)
+action, follow_me = Action(system), FollowMe(system)   # one instance of each plugin
 
 
 def current():
@@ -34,12 +35,13 @@ def summary(r):
 
 
 wait("disarmed", telemetry.armed, lambda armed: not armed, 30)
+action.hold()   # whatever mode a client before left
 hold = wait("report in Hold", current, mode_is("Hold"), 30)
-FollowMe(system).start()
+follow_me.start()
 wait("follow-target mode", telemetry.flight_mode, lambda m: m == FlightMode.FOLLOW_ME, 10)
 follow = wait("report in Follow Me", current, mode_is("Follow Me"), 10)
-FollowMe(system).stop()
-Action(system).hold()
+follow_me.stop()
+action.hold()
 log("reports", summary(hold), summary(follow))
 report(hold=summary(hold), follow=summary(follow))
 sdk.destroy()
