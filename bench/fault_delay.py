@@ -17,7 +17,9 @@ Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the 
   the margin reported is the smaller of the cascade's and the checked range (the cascade's
   33 ms flips the rotor-limited flight); the EKF-LQR of QP_TUNING 2 is the delay-line one
   (`autopilot.control.ekf_predictor`, checked range 30 ms), and QP_TUNING 2 flies issue 22's
-  vehicle tuning `gcs_tools.fault_delay.TUNING_2` (MPC_Z_P 5: docs/delay_design.md sec. 6).
+  vehicle tuning `gcs_tools.fault_delay.TUNING_2` (MPC_Z_P 5: docs/delay_design.md sec. 6);
+  QP_TUNING 3 flies `gcs_tools.fault_delay.TUNING_3` (QP_TUNING 3 on the filtered angles of
+  QP_ATT_SRC 1, docs/fault_tilt.md), margin checked at 30 ms as QP_TUNING 2's.
 
 Targets of issue 22: tilt <= 25 deg, error <= 1.0 m, no failsafe; margin >= 30 ms with a
 hover under 5 deg at the margin. Takes a few minutes (about ten flights).
@@ -28,21 +30,22 @@ import argparse
 
 from autopilot.control.cascade import delay_margin
 from autopilot.vehicle.controller_assembly import default_inner_loop_factory
-from gcs_tools.fault_delay import TUNING_2, hover_delay, hover_fault, surveillance_fault, tuning_gains
+from gcs_tools.fault_delay import TUNING_2, TUNING_3, hover_delay, hover_fault, surveillance_fault, tuning_gains
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tuning", type=int, default=1, choices=(0, 1, 2), help="QP_TUNING (default 1)")
+    parser.add_argument("--tuning", type=int, default=1, choices=(0, 1, 2, 3), help="QP_TUNING (default 1)")
     parser.add_argument("--skip-surveillance", action="store_true", help="leave out the surveillance flights")
     args = parser.parse_args(argv)
     rows = []
     for ctrl, kind in ((0, "lmi"), (1, "ekf_lqr")):
-        params = dict(TUNING_2) if args.tuning == 2 else {"QP_TUNING": args.tuning}
+        params = dict(TUNING_2) if args.tuning == 2 else dict(TUNING_3) if args.tuning == 3 else \
+            {"QP_TUNING": args.tuning}
         inner = default_inner_loop_factory(kind, True, args.tuning)
         margin = delay_margin(inner.linearization(), inner.K, tuning_gains(kind, args.tuning, params))
         steps = int(round(margin / 1e-3))
-        if args.tuning == 2:
+        if args.tuning in (2, 3):
             from autopilot.control.delay_design import predictor_delay_design
             from autopilot.control.ekf_predictor import TUNING2_H
             steps = min(steps, predictor_delay_design().h if kind == "lmi" else TUNING2_H)
@@ -59,17 +62,18 @@ def main(argv=None) -> None:
             f"{'-':>9} {'-':>8} {'-':>3}"
         print(f"{kind:<10} {h.peak_tilt_deg:10.1f} {h.position_error_m:9.2f} {'yes' if h.failsafe else 'no':>3} {st} "
               f"{steps:5d}ms {at:8.1f} {beyond:9.1f}")
-    if args.tuning in (1, 2):
+    if args.tuning in (1, 2, 3):
         from autopilot.control.delay_design import (
             predictor_delay_design,
+            tuning3_delay_design,
             vehicle_delay_design,
             verify_delay_certificate,
         )
-        design = vehicle_delay_design() if args.tuning == 1 else predictor_delay_design()
+        design = {1: vehicle_delay_design, 2: predictor_delay_design, 3: tuning3_delay_design}[args.tuning]()
         print("\nLMI loop: " + str(verify_delay_certificate(design)))
-        if args.tuning == 2:
-            from autopilot.control.ekf_predictor import verify_tuning2_constant
-            print("EKF-LQR loop: " + str(verify_tuning2_constant()))
+        if args.tuning in (2, 3):
+            from autopilot.control.ekf_predictor import verify_tuning2_constant, verify_tuning3_constant
+            print("EKF-LQR loop: " + str(verify_tuning2_constant() if args.tuning == 2 else verify_tuning3_constant()))
     print("targets: tilt <= 25 deg, error <= 1.0 m, no failsafe, margin >= 30 ms, tilt @m < 5 deg")
 
 

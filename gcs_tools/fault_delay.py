@@ -25,6 +25,11 @@ TUNING_2 = {P.QP_TUNING: 2, P.MPC_Z_P: 5.0}
 QP_TUNING 2 and a vertical position gain MPC_Z_P of 5 1/s (default 3.6), which holds the -6 N
 thrust loss within 0.85 m instead of 1.07 m."""
 
+TUNING_3 = {P.QP_TUNING: 3, P.MPC_Z_P: 5.0, P.QP_ATT_SRC: 1}
+"""Issue 22's vehicle tuning on the filtered angles (docs/fault_tilt.md): QP_TUNING 3's faster
+fault estimates flown on the complementary attitude filter (QP_ATT_SRC 1, QP_ATT_TAU default),
+MPC_Z_P 5 as TUNING_2."""
+
 PAPER_FULL_FAULT = dict(d_thrust=-6.0, d_tau_phi=0.0, d_tau_theta=-10.0, d_tau_psi=-13.0)
 """The paper's scenario-1 fault [N, N m]."""
 
@@ -56,9 +61,18 @@ class _Station:
             self.sim.poll(self.sim.t)
 
 
-def hovering(params: dict | None = None, altitude: float = 10.0, rotor_limits: bool = True, seed: int = 0):
-    """(station, simulation) with the vehicle holding `altitude` [m] above home after a take-off."""
-    sim = make_simulation(ParameterRegistry(overrides=params or {}), rotor_limits=rotor_limits, seed=seed)
+def hovering(params: dict | None = None, altitude: float = 10.0, rotor_limits: bool = True, seed: int = 0,
+             plant: dict | None = None, inner=None):
+    """(station, simulation) with the vehicle holding `altitude` [m] above home after a take-off.
+
+    `plant`: further plant configuration (`quadwire.plant_config.PlantConfig` fields, e.g.
+    ``angle_noise_var``); `inner`: an inner loop factory ``(kind, prefilter, tuning) -> InnerLoop``
+    in place of the vehicle's (gains not shipped, for measurements: docs/fault_tilt.md)."""
+    sim = make_simulation(ParameterRegistry(overrides=params or {}), rotor_limits=rotor_limits, seed=seed,
+                          **(plant or {}))
+    if inner is not None:
+        sim.vehicle.controller.inner_loop_factory = inner
+        sim.vehicle.controller.fc = None
     st = _Station(sim)
     st.run(0.5)
     st.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -88,11 +102,12 @@ class FlightFigures:
 
 
 def hover_fault(ctrl: int, params: dict | None = None, seconds: float = 10.0, scale: float = 1.0,
-                rotor_limits: bool = False, seed: int = 0) -> FlightFigures:
+                rotor_limits: bool = False, seed: int = 0, plant: dict | None = None, inner=None) -> FlightFigures:
     """The paper's full fault (times `scale`) switched on in a 10 m hold; rotors unlimited by
-    default (the paper's plant: the fault cannot be rejected by rotors of Table 2)."""
+    default (the paper's plant: the fault cannot be rejected by rotors of Table 2); `plant`,
+    `inner` as `hovering`."""
     p = {P.QP_CTRL: ctrl, **(params or {})}
-    st, sim = hovering(p, rotor_limits=rotor_limits, seed=seed)
+    st, sim = hovering(p, rotor_limits=rotor_limits, seed=seed, plant=plant, inner=inner)
     hold = sim.plant.state[0:3].copy()
     mode = sim.vehicle.commander.heartbeat().custom_mode
     fault = {k: scale * v for k, v in PAPER_FULL_FAULT.items()}
@@ -118,10 +133,10 @@ def _delayed(answer, steps: int):
 
 
 def hover_delay(ctrl: int, delay_steps: int, params: dict | None = None, seconds: float = 20.0,
-                seed: int = 0) -> float:
+                seed: int = 0, plant: dict | None = None, inner=None) -> float:
     """Peak tilt [deg] of a 10 m hold with the command reaching the plant `delay_steps` ms late
-    (default vehicle: rotor limits on); stops at 90 deg."""
-    st, sim = hovering({P.QP_CTRL: ctrl, **(params or {})}, seed=seed)
+    (default vehicle: rotor limits on); stops at 90 deg; `plant`, `inner` as `hovering`."""
+    st, sim = hovering({P.QP_CTRL: ctrl, **(params or {})}, seed=seed, plant=plant, inner=inner)
     sim.runner.answer = _delayed(sim.vehicle.step, delay_steps)
     tilt = 0.0
     for _ in range(int(round(seconds / 0.01))):
@@ -141,22 +156,56 @@ def tuning_gains(controller: str, tuning: int, params: dict | None = None):
     return controller_key(params)[2]
 
 
-def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0, params: dict | None = None) -> FlightFigures:
+def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0, params: dict | None = None,
+                       plant: dict | None = None, inner=None, attitude_tau: float | None = None) -> FlightFigures:
     """The paper's surveillance flight with its full fault at 22 s, flown with the vehicle's
     inner loop and outer gains of `tuning` (QP_TUNING; `params`: further parameter values, e.g.
     MPC_Z_P), rotors unlimited (the paper's plant);
-    position error = largest distance from the reference after the fault."""
+    position error = largest distance from the reference after the fault. `plant`: further
+    plant configuration (e.g. ``angle_noise_var``); `inner`: an inner loop factory as `hovering`'s;
+    `attitude_tau` [s]: the inner loop flies the complementary filter's angles (QP_ATT_SRC 1 with
+    QP_ATT_TAU = attitude_tau, on the plant's raw sensors, one step at a time); by default the
+    filter of `params` when they set QP_ATT_SRC 1."""
     from autopilot.control.flight_controller import FlightController
     from autopilot.vehicle.controller_assembly import default_inner_loop_factory
     from gcs_tools.metrics import position_reference
     from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
     sc = load_scenario("surveillance")
-    inner = default_inner_loop_factory(controller, True, tuning)
-    fc = FlightController(inner, tuning_gains(controller, tuning, params), sc.trajectory())
-    log = simulate(sc.plant(seed=seed), fc, sc.n_steps())
+    if attitude_tau is None and (params or {}).get(P.QP_ATT_SRC, 0) == 1:
+        attitude_tau = (params or {}).get(P.QP_ATT_TAU, P.QP_ATT_TAU.default)
+    loop = (inner or default_inner_loop_factory)(controller, True, tuning)
+    fc = FlightController(loop, tuning_gains(controller, tuning, params), sc.trajectory())
+    flown = sc.plant(seed=seed, **(plant or {}))
+    log = simulate(flown, fc, sc.n_steps()) if attitude_tau is None else _filtered_flight(flown, fc, sc.n_steps(),
+                                                                                        seed, attitude_tau)
     ref = position_reference(log, sc.trajectory())
     after = log.t >= sc.fault.t_on
     err = float(np.linalg.norm(log.state[after, 0:3] - ref[after], axis=1).max())
     tilt = float(max(tilt_deg(s) for s in log.state[::5]))
     return FlightFigures(tilt, err, bool(log.diverged))
+
+
+def _filtered_flight(plant, fc, n_steps: int, seed: int, tau: float):
+    """`simulate`'s flight with the angles of every sample filtered (`AttitudeFilter`, the
+    vehicle's QP_ATT_SRC 1) on the plant's raw sensors (`sitl.sensors.vehicle_sensors`):
+    (t, state, diverged) as a namespace."""
+    from types import SimpleNamespace
+
+    from autopilot.estimation.attitude_filter import AttitudeFilter
+    from gcs_tools.simulate import Runner
+    from sitl.plant import bounds_status
+    from sitl.sensors import vehicle_sensors
+    sensors = vehicle_sensors(plant, seed)
+    filt = AttitudeFilter(tau, plant.config.Ts)
+
+    def answer(sample):
+        filt.step(sample, sensors.raw)
+        return fc.step(sample)
+    states = np.empty((n_steps, 12))
+
+    def record(k, _command):
+        states[k] = plant.state
+        return bounds_status(plant.state)
+    n, status = Runner(plant, answer, sensors=sensors).run_steps(n_steps, record)
+    return SimpleNamespace(t=plant.config.Ts * np.arange(n), state=states[:n], diverged=bool(status))

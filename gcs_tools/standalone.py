@@ -220,6 +220,7 @@ def make_simulation(params: ParameterRegistry | None = None, rotor_limits: bool 
     model = vehicle_sensors(plant, seed) if sensors else None
     if model is not None:
         model.warm_up()
+        vehicle.attitude.attach_imu(model.raw)   # written each step before the answer (Runner)
     return Simulation(vehicle, plant, model)
 
 

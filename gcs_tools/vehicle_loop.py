@@ -226,6 +226,8 @@ def fallback_reason(sim) -> str:
         return "the vehicle or the plant is a subclass"
     if sensors is not None and (type(sensors) is not SensorModel or sensors._pending):
         return "a sensor failure is due later" if sensors._pending else "the sensors are a subclass"
+    if vehicle.attitude.active:
+        return "the attitude filter is on (QP_ATT_SRC 1)"
     fc = vehicle.controller.fc
     if fc is None:
         return "no flight controller is built"

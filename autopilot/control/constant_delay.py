@@ -56,9 +56,12 @@ def rotation_parts(M_rp: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) with the block = [[X, Y], [-Y, X]] in [roll; pitch] order; ValueError if not."""
     roll, pitch = roll_pitch_order(L)
     X, Y = M_rp[np.ix_(roll, roll)], M_rp[np.ix_(roll, pitch)]
+    # 1e-10 relative: the EKF's Riccati gains leave ~1.5e-12 of asymmetry at QP_TUNING 3's noise
+    # ratio (I_x != I_y would leave O(1)); the solution is checked on the whole loop without the
+    # symmetry (`check_constant_delays`), so the tolerance only decides whether to try it
     scale = max(1.0, np.abs(M_rp).max())
-    if (np.abs(M_rp[np.ix_(pitch, pitch)] - X).max() > 1e-12 * scale
-            or np.abs(M_rp[np.ix_(pitch, roll)] + Y).max() > 1e-12 * scale):
+    if (np.abs(M_rp[np.ix_(pitch, pitch)] - X).max() > 1e-10 * scale
+            or np.abs(M_rp[np.ix_(pitch, roll)] + Y).max() > 1e-10 * scale):
         raise ValueError("the roll/pitch block is not rotation invariant (I_x != I_y or gains not shared)")
     return X, Y
 

@@ -660,6 +660,38 @@ PREDICTOR_RP = AxisGains(137.3478, 2.346, 0.2256, 1.3818, 1.323)
 (D_m 14, h 30, noise <= 0.45 N m, k_angle <= 150 N m/rad; rounded to 4 digits)."""
 
 
+TUNING3_RP = AxisGains(250.0, 3.2877, 0.1979, 1.1192, 1.598)
+"""QP_TUNING 3's roll/pitch gains (docs/fault_tilt.md): `search_line_gains` with the vehicle's
+lower-noise angles (QP_ATT_SRC 1: no torque-noise bound binds, 3.0 N m), D_m 14, h 32, k_angle
+<= 250 N m/rad, rate box pi rad/s, from gain set B and QP_TUNING 2's (rounded to 4 digits);
+yaw as QP_TUNING 2's."""
+TUNING3_RATE_BOUND = 1.25 * np.pi
+"""Rate box of QP_TUNING 3's per-delay certificate [rad/s] (225 deg/s, above the 180 deg/s any yaw
+parameter asks; over the 2 pi box its loop is unstable from 20 ms at the vertex)."""
+TUNING3_DELAY_FILE = DESIGN_DIR / "delay_tuning3.npz"
+"""QP_TUNING 3's LMI loop: gains, D_m and the per-delay certificate over 0..30 ms and
+|psi_dot| <= TUNING3_RATE_BOUND (the yaw block's functional kept from QP_TUNING 2's: the same
+yaw gains), made by ``python -m autopilot.control.delay_design --tuning3``."""
+
+
+def tuning3_delay_design() -> DelayDesign:
+    """QP_TUNING 3's delay-line design, from the shipped file."""
+    return DelayDesign.load(TUNING3_DELAY_FILE)
+
+
+def _write_tuning3() -> DelayDesign:
+    """Certify QP_TUNING 3's LMI loop per constant delay 0..PREDICTOR_H over TUNING3_RATE_BOUND."""
+    from dataclasses import replace
+    base = predictor_delay_design()
+    notes = {"rp": line_axis_figures(TUNING3_RP.as_array(), base.model_delay),
+             "yaw_solve_time_s": base.notes.get("yaw_solve_time_s")}
+    design = replace(base, rp=TUNING3_RP, rate_bound=TUNING3_RATE_BOUND, vertices=rate_vertices(TUNING3_RATE_BOUND),
+                     notes=notes, constant=None)
+    design.constant, sec = constant_certificate(design, range(base.h + 1))
+    design.notes["constant_solve_time_s"] = sec
+    return design
+
+
 # --------------------------------------------------------------------------------------------
 # The vehicle's design (QP_TUNING 1)
 # --------------------------------------------------------------------------------------------
@@ -724,6 +756,9 @@ def _main() -> None:
                         help=f"instead: write {PREDICTOR_DELAY_FILE.name}, QP_TUNING 2's delay-line design (sec. 5)")
     parser.add_argument("--ekf", action="store_true",
                         help="instead: write QP_TUNING 2's EKF-LQR per-delay certificate (sec. 6)")
+    parser.add_argument("--tuning3", action="store_true",
+                        help=f"instead: write {TUNING3_DELAY_FILE.name} and QP_TUNING 3's EKF-LQR per-delay "
+                             "certificate (docs/fault_tilt.md)")
     parser.add_argument("--keep-functional", action="store_true",
                         help="keep the stored Lyapunov-Krasovskii functional (same gains) and only redo the "
                              "per-delay certificate (the functional's SDPs take minutes)")
@@ -731,6 +766,16 @@ def _main() -> None:
     if args.ekf:
         from autopilot.control import ekf_predictor
         ekf_predictor.certify_tuning2_constant(ekf_predictor.TUNING2_CONSTANT_FILE)
+        return
+    if args.tuning3:
+        design = _write_tuning3()
+        report = verify_delay_certificate(design)
+        print(report)
+        if not report.ok:
+            raise SystemExit("the certificate failed its independent check")
+        design.save(TUNING3_DELAY_FILE)
+        from autopilot.control import ekf_predictor
+        ekf_predictor.certify_tuning3_constant(ekf_predictor.TUNING3_CONSTANT_FILE)
         return
     if args.tradeoff:
         tradeoff(k_angle_max=args.k_angle_max)

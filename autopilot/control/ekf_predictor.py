@@ -224,23 +224,30 @@ def certify_tuning2_constant(path, progress=print):
     linearised at hover with the steady-state gain (`EkfLqrPredictor.delayed_loop_matrix`: the
     plant's coupling at the rate vertices, the filter's model A(0)), delays 0..TUNING2_CHECKED_H,
     with the gains it was computed for (K_z, K_l, L_ss)."""
+    return _certify_constant(path, tuning2_ekf_lqr, TUNING2_CHECKED_H, TUNING2_RATE_BOUND, TUNING2_H, progress,
+                             verify_tuning2_constant)
+
+
+def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, progress, verify):
+    """Per-delay certificate of the EKF-LQR `build(prefilter=True)` over delays 0..checked_h,
+    written to path with the gains (K_z, K_l, L_ss), re-checked by `verify(path)`."""
     import json
     import os
     import time
 
     from autopilot.control.constant_delay import certify_constant_delays
-    inner = tuning2_ekf_lqr(prefilter=True)
+    inner = build(prefilter=True)
     t0 = time.perf_counter()
-    cert = certify_constant_delays(inner.line_blocks(), range(TUNING2_CHECKED_H + 1), TUNING2_RATE_BOUND, progress)
+    cert = certify_constant_delays(inner.line_blocks(), range(checked_h + 1), rate_bound, progress)
     sec = time.perf_counter() - t0
     arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
-                  rate_bound=np.float64(TUNING2_RATE_BOUND), h=np.int64(TUNING2_H),
+                  rate_bound=np.float64(rate_bound), h=np.int64(h),
                   notes_json=np.array(json.dumps({"constant_solve_time_s": sec})), **cert.arrays())
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, path)
-    report = verify_tuning2_constant(path)
+    report = verify(path)
     progress(f"{report}\nwrote {path} ({sec:.0f} s)")
     return report
 
@@ -249,8 +256,13 @@ def verify_tuning2_constant(path=TUNING2_CONSTANT_FILE, params=None):
     """Re-check the stored per-delay certificate of QP_TUNING 2's EKF-LQR in numpy on the loop
     rebuilt from the code (`constant_delay.constant_delay_report`); ValueError when the stored
     gains are not the ones the code builds (the certificate is then of another loop)."""
+    return _verify_constant(path, tuning2_ekf_lqr, params)
+
+
+def _verify_constant(path, build, params=None):
+    """`verify_tuning2_constant` for the EKF-LQR `build(prefilter=True)`."""
     from autopilot.control.constant_delay import ConstantDelayCertificate, constant_delay_report
-    inner = tuning2_ekf_lqr(prefilter=True)
+    inner = build(prefilter=True)
     with np.load(path, allow_pickle=False) as f:
         for name, X in (("K_z", inner.K_z), ("K_l", inner.K_l), ("L_ss", inner.L_ss)):
             if f[name].shape != X.shape or not np.allclose(f[name], X, rtol=1e-9, atol=1e-12 * np.abs(X).max()):
@@ -260,3 +272,47 @@ def verify_tuning2_constant(path=TUNING2_CONSTANT_FILE, params=None):
     if cert is None:
         raise ValueError("no per-delay certificate stored")
     return constant_delay_report(cert, inner.line_blocks(params), rate_bound)
+
+
+# --------------------------------------------------------------------------------------------
+# QP_TUNING 3's EKF-LQR (docs/fault_tilt.md): QP_TUNING 2's delay line on the filtered angles
+# --------------------------------------------------------------------------------------------
+TUNING3_Q_U = (1.0e5, 30.0, 1.0e5, 30.0, 1.276e4, 10.42)
+"""Diagonal of QP_TUNING 3's LQR state weight Q_u (R_u = I) [1/rad^2, s^2/rad^2]: roll and pitch
+8.4 and 3.1 times QP_TUNING 2's, yaw as QP_TUNING 2's."""
+TUNING3_Q_D = 1.5e-4
+"""q_d of the roll and pitch faults in QP_TUNING 3 [(N m)^2] (3.8 times QP_TUNING 2's)."""
+TUNING3_Q_D_PSI = 1.0e-3
+"""q_d of the yaw fault in QP_TUNING 3 [(N m)^2] (10 times QP_TUNING 2's)."""
+TUNING3_NOISE_VARIANCE = 1.0e-7
+"""The angle noise variance QP_TUNING 3's EKF is designed for [rad^2]: about three times the
+white-noise part the complementary filter leaves (QP_ATT_SRC 1, QP_ATT_TAU 0.5 s: (1.9e-4 rad)^2
+= 3.5e-8; `autopilot.estimation.attitude_filter.filtered_noise_std`), against the paper's 3.5e-5."""
+TUNING3_H = 30
+"""Delays QP_TUNING 3's EKF-LQR is checked and flown for [steps of 1 ms] (its linear cascade's margin)."""
+TUNING3_CONSTANT_FILE = Path(__file__).resolve().parent / "designs" / "ekf_tuning3_constant.npz"
+"""Its per-delay certificate, made by ``python -m autopilot.control.delay_design --tuning3``."""
+
+
+def tuning3_ekf_lqr(prefilter: bool, **options) -> EkfLqrPredictor:
+    """QP_TUNING 3's EKF-LQR: the delay line of QP_TUNING 2 (D_m = TUNING2_MODEL_DELAY) with the LQR
+    of TUNING3_Q_U, the fault noise TUNING3_Q_D, TUNING3_Q_D_PSI and the measurement noise
+    TUNING3_NOISE_VARIANCE of the filtered angles (QP_ATT_SRC 1); `options` to `EkfLqr`."""
+    from autopilot.control.attitude_model import AttitudeModel
+    from autopilot.control.lqr import LqrWeights, design_lqr
+    model = AttitudeModel.from_params(1e-3)
+    K = design_lqr(LqrWeights(q_u_diag=TUNING3_Q_U), model)
+    return EkfLqrPredictor(TUNING2_MODEL_DELAY, K=K, model=model, q_d=TUNING3_Q_D, q_d_psi=TUNING3_Q_D_PSI,
+                           q_x=TUNING2_Q_X, noise_variance=TUNING3_NOISE_VARIANCE, prefilter=prefilter, **options)
+
+
+def certify_tuning3_constant(path, progress=print):
+    """`certify_tuning2_constant` for QP_TUNING 3's EKF-LQR, delays 0..TUNING3_H over the 2 pi box
+    (shrunk per delay where the loop is unstable at its vertex)."""
+    return _certify_constant(path, tuning3_ekf_lqr, TUNING3_H, TUNING2_RATE_BOUND, TUNING3_H, progress,
+                             verify_tuning3_constant)
+
+
+def verify_tuning3_constant(path=TUNING3_CONSTANT_FILE, params=None):
+    """`verify_tuning2_constant` for QP_TUNING 3's EKF-LQR."""
+    return _verify_constant(path, tuning3_ekf_lqr, params)

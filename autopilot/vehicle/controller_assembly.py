@@ -26,7 +26,9 @@ paper's full fault in hover peaks at 39 deg instead of 32 (LMI), 90 instead of 1
 QP_TUNING 2 (not the default) flies both inner loops with the delay in their model
 (`autopilot.control.predictor_loop.PredictorStateFeedback`, docs/delay_design.md sec. 5: 30 ms,
 the paper's fault at 29 deg; `autopilot.control.ekf_predictor.EkfLqrPredictor`, sec. 6: 30 ms,
-64 deg) with the vehicle's outer gains.
+64 deg) with the vehicle's outer gains. QP_TUNING 3 (not the default) is QP_TUNING 2 with faster
+fault estimates, made for the vehicle's filtered angles (QP_ATT_SRC 1, docs/fault_tilt.md: LMI
+24 deg, EKF-LQR 24 deg at the paper's fault, 30 ms flown with the filter).
 
 The assembly builds that :class:`~autopilot.control.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).
@@ -48,7 +50,7 @@ __all__ = ["ControllerAssembly", "controller_key", "default_inner_loop_factory",
 
 def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
     """An inner loop by name and tuning (QP_TUNING: 0 the paper's, 1 the vehicle's, 2 the loops
-    with the delay in their model), without
+    with the delay in their model, 3 those with faster fault estimates), without
     ever starting an LMI solve at arming time.
 
     Raises RuntimeError when the LMI design is not cached (solving takes a minute; do it with
@@ -66,9 +68,15 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
         if tuning == 2:
             from autopilot.control.delay_design import predictor_delay_design
             return predictor_delay_design().inner_loop(prefilter)
+        if tuning == 3:
+            from autopilot.control.delay_design import tuning3_delay_design
+            return tuning3_delay_design().inner_loop(prefilter)
     if kind == "ekf_lqr" and tuning == 2:
         from autopilot.control.ekf_predictor import tuning2_ekf_lqr
         return tuning2_ekf_lqr(prefilter, omega_d_source="acting")
+    if kind == "ekf_lqr" and tuning == 3:
+        from autopilot.control.ekf_predictor import tuning3_ekf_lqr
+        return tuning3_ekf_lqr(prefilter, omega_d_source="acting")
     if kind == "ekf_lqr" and tuning == 1:
         from autopilot.control.ekf_lqr import VEHICLE_Q_D, VEHICLE_Q_D_PSI
         return make_inner_loop(kind, prefilter=prefilter, q_d=VEHICLE_Q_D, q_d_psi=VEHICLE_Q_D_PSI)

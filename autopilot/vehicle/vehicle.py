@@ -58,6 +58,7 @@ from autopilot.mavlink.params import ParamProtocol, param_name
 from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.actuator_outputs import ActuatorOutputs
+from autopilot.vehicle.attitude import AttitudeSource
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
@@ -125,6 +126,8 @@ class Vehicle:
         self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.navigation = Navigation(p, self.status, g=quad.g)
+        self.attitude = AttitudeSource(p)
+        """The angles the inner loop flies on (QP_ATT_SRC)."""
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
         self.home_position = HomePosition(p, self.status)
@@ -170,6 +173,8 @@ class Vehicle:
         status = self.status
         if self.navigation.active:
             self.navigation.apply(sample)
+        if self.attitude.active:
+            self.attitude.apply(sample)
         status.sample = sample
         if status.flying:
             return self.controller.fc.step(sample)

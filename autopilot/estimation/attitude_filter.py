@@ -1,0 +1,105 @@
+"""A complementary attitude filter of the 1 kHz gyro and the measured angles (not in the paper).
+
+The paper's inner loop (6)-(7) measures the Euler angles with white noise (0.34 deg std,
+scenario 1). A real vehicle's attitude estimate is gyro-integrated and far less noisy at high
+frequency; issue 22's fault-estimator speed is bounded by that noise (docs/fault_tilt.md). This
+filter gives the vehicle such an estimate from what the plant measures: the gyro (body rates,
+bias and white noise, `sitl.sensors`) and the paper's noisy angles, one compiled step a sample:
+
+    e_k^-  = e_{k-1} + Ts W(e_{k-1})^-1 omega_{k-1}                                   (F1)
+    e_k    = e_k^- + g (y_k - e_k^-),   g = Ts / tau_c                                (F2)
+
+e the filtered ZYX angles (phi, theta, psi) [rad], omega_{k-1} the gyro reading of the step
+before (body FLU [rad/s]; the newest one a step's answer may use, as the plant integrates
+x_k = x_{k-1} + Ts xdot_{k-1} by forward Euler), W^-1 the ZYX kinematics (body rates -> Euler
+rates, the inverse of `sitl.sensors._gyro`'s map), y_k the measured angles, tau_c [s] the
+crossover time constant. The angles' white noise sigma leaves e with the low-passed part,
+std sigma sqrt(g / (2 - g)) (0.024 deg at tau_c 0.1 s), above the crossover the gyro's:
+its white noise integrates to 1.2e-5 rad over 0.1 s, its bias b to a static offset b tau_c
+(0.03 deg at the turn-on bias's 1 sigma). A gyro that is not valid (its R_VALID bit clear)
+restarts the filter on the measured angles.
+
+Pure: no clock, no transport. The vehicle runs it (`autopilot.vehicle.attitude`) with QP_ATT_SRC 1.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
+
+__all__ = ["AttitudeFilter", "attitude_filter_step", "filtered_noise_std", "M_SIZE"]
+
+M_EST, M_GYRO, M_READY, M_GAIN, M_TS = 0, 3, 6, 7, 8
+"""Layout of the filter's memory: estimate (3), previous gyro (3), ready flag, gain g, Ts."""
+M_SIZE = 9
+
+
+@numba.njit(cache=True)
+def attitude_filter_step(mem, sample, raw):
+    """(F1)-(F2) for one sample: the angles of `sample` (SENSOR_FIELDS) replaced in place by the
+    filtered ones; `raw` the plant's raw sensors of the step (RAW_SENSOR_FIELDS), its gyro kept
+    for the next step. Before the first valid gyro reading the angles pass unchanged."""
+    if mem[M_READY] != 0.0:
+        phi, theta = mem[M_EST], mem[M_EST + 1]
+        p, q, r = mem[M_GYRO], mem[M_GYRO + 1], mem[M_GYRO + 2]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        cth = math.cos(theta)
+        s_qr = q * sphi + r * cphi
+        Ts, g = mem[M_TS], mem[M_GAIN]
+        mem[M_EST] += Ts * (p + s_qr * math.sin(theta) / cth)
+        mem[M_EST + 1] += Ts * (q * cphi - r * sphi)
+        mem[M_EST + 2] += Ts * s_qr / cth
+        for i in range(3):
+            mem[M_EST + i] += g * (sample[S_ANGLES + i] - mem[M_EST + i])
+    else:
+        for i in range(3):
+            mem[M_EST + i] = sample[S_ANGLES + i]
+    if int(raw[R_VALID]) & VALID_GYRO:
+        for i in range(3):
+            mem[M_GYRO + i] = raw[R_GYRO + i]
+        mem[M_READY] = 1.0
+    else:
+        mem[M_READY] = 0.0
+    for i in range(3):
+        sample[S_ANGLES + i] = mem[M_EST + i]
+
+
+def filtered_noise_std(sigma: float, tau_c: float, Ts: float = 1e-3) -> float:
+    """Std of white angle noise `sigma` after (F2) with g = Ts / tau_c: sigma sqrt(g / (2 - g))."""
+    g = Ts / tau_c
+    return float(sigma * math.sqrt(g / (2.0 - g)))
+
+
+class AttitudeFilter:
+    """(F1)-(F2) with its memory (`attitude_filter_step`).
+
+    Parameters
+    ----------
+    tau_c : float
+        Crossover time constant [s] (> Ts): below 1 / tau_c the measured angles, above it the gyro.
+    Ts : float
+        Step [s].
+    """
+
+    def __init__(self, tau_c: float = 0.5, Ts: float = 1e-3):
+        if not tau_c > Ts:
+            raise ValueError(f"tau_c {tau_c} s must exceed the step {Ts} s")
+        self.memory = np.zeros(M_SIZE)
+        self.memory[M_GAIN] = Ts / tau_c
+        self.memory[M_TS] = Ts
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The filtered angles (phi, theta, psi) [rad] of the last step."""
+        return self.memory[M_EST:M_EST + 3]
+
+    def reset(self) -> None:
+        """Start again on the next measured angles."""
+        self.memory[M_READY] = 0.0
+
+    def step(self, sample: np.ndarray, raw: np.ndarray) -> None:
+        """The sample's angles replaced by the filtered ones (`attitude_filter_step`)."""
+        attitude_filter_step(self.memory, sample, raw)

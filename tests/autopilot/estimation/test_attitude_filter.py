@@ -1,0 +1,85 @@
+"""The complementary attitude filter (autopilot/estimation/attitude_filter.py, eqs. (F1)-(F2)):
+exact on noise-free data (the gyro map inverted, forward Euler as the plant integrates), the
+white angle noise left at sigma sqrt(g / (2 - g)), an invalid gyro passes the measured angles."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.estimation.attitude_filter import AttitudeFilter, filtered_noise_std
+from quadwire.signals import R_GYRO, R_VALID, RAW_SENSOR_FIELDS, S_ANGLES, SENSOR_FIELDS, VALID_GYRO
+
+TS = 1e-3
+
+
+def body_rates(x):
+    """`sitl.sensors._gyro`'s ZYX kinematics without bias and noise (Euler rates -> body FLU)."""
+    sphi, cphi, sth, cth = math.sin(x[6]), math.cos(x[6]), math.sin(x[7]), math.cos(x[7])
+    return np.array([x[9] - x[11] * sth, x[10] * cphi + x[11] * sphi * cth, -x[10] * sphi + x[11] * cphi * cth])
+
+
+def fly(filt, states, angle_noise=None, gyro_valid=True):
+    """Filter the states' angles (plus angle_noise rows) with their exact gyro; the estimates."""
+    sample, raw = np.zeros(len(SENSOR_FIELDS)), np.zeros(len(RAW_SENSOR_FIELDS))
+    raw[R_VALID] = VALID_GYRO if gyro_valid else 0
+    out = np.empty((len(states), 3))
+    for k, x in enumerate(states):
+        sample[S_ANGLES:S_ANGLES + 3] = x[6:9] + (0.0 if angle_noise is None else angle_noise[k])
+        raw[R_GYRO:R_GYRO + 3] = body_rates(x)
+        filt.step(sample, raw)
+        out[k] = sample[S_ANGLES:S_ANGLES + 3]
+    return out
+
+
+def euler_states(n, rates_of_k):
+    """States integrated by forward Euler as the plant does: angles_{k+1} = angles_k + Ts rates_k."""
+    x = np.zeros(12)
+    x[6:9] = (0.3, -0.4, 1.0)
+    out = []
+    for k in range(n):
+        x[9:12] = rates_of_k(k)
+        out.append(x.copy())
+        x[6:9] += TS * x[9:12]
+    return np.array(out)
+
+
+def test_noise_free_attitude_is_tracked_exactly_through_large_angles_and_rates():
+    states = euler_states(3000, lambda k: (2.0 * math.sin(7e-3 * k), -1.5 * math.cos(5e-3 * k), 12.0))
+    est = fly(AttitudeFilter(0.5, TS), states)
+    assert np.abs(est - states[:, 6:9]).max() < 1e-12
+
+
+def test_the_angle_noise_left_is_sigma_sqrt_g_over_2_minus_g():
+    sigma, tau = math.sqrt(math.pi / 9 * 1e-4), 0.1            # the paper's 0.34 deg
+    noise = sigma * np.random.default_rng(1).standard_normal((60000, 3))
+    est = fly(AttitudeFilter(tau, TS), np.zeros((60000, 12)), noise)
+    expected = filtered_noise_std(sigma, tau, TS)
+    assert expected == pytest.approx(sigma * math.sqrt(0.01 / 1.99))
+    measured = est[5000:].std(axis=0)
+    assert np.all(np.abs(measured / expected - 1.0) < 0.1)      # 0.024 deg of the paper's 0.34
+    assert math.degrees(expected) == pytest.approx(0.0240, abs=1e-4)
+
+
+def test_a_gyro_bias_leaves_a_static_offset_of_bias_times_tau():
+    filt = AttitudeFilter(0.5, TS)
+    sample, raw = np.zeros(len(SENSOR_FIELDS)), np.zeros(len(RAW_SENSOR_FIELDS))
+    raw[R_VALID] = VALID_GYRO
+    raw[R_GYRO + 1] = 0.0029                                    # the turn-on bias's 1 sigma [rad/s]
+    for _ in range(20000):
+        sample[S_ANGLES:S_ANGLES + 3] = 0.0
+        filt.step(sample, raw)
+    assert sample[S_ANGLES + 1] == pytest.approx(0.0029 * (0.5 - TS), rel=1e-6)
+
+
+def test_without_a_valid_gyro_the_measured_angles_pass():
+    states = euler_states(50, lambda k: (1.0, 1.0, 1.0))
+    noise = 0.01 * np.random.default_rng(2).standard_normal((50, 3))
+    est = fly(AttitudeFilter(0.5, TS), states, noise, gyro_valid=False)
+    assert np.array_equal(est, states[:, 6:9] + noise)
+
+
+def test_a_time_constant_not_above_the_step_is_refused():
+    with pytest.raises(ValueError):
+        AttitudeFilter(TS, TS)
