@@ -85,6 +85,33 @@ def hovering(params: dict | None = None, altitude: float = 10.0, rotor_limits: b
     return st, sim
 
 
+GAIN_SET_B = (205.8, 2.738, 0.1665, 1.215, 1.427)
+"""Gain set B of docs/delay_design.md sec. 6 (roll/pitch k_angle, k_rate, h_angle, h_rate,
+h_fault): `search_line_gains` over the pi rate box, torque noise <= 0.6 N m, k_angle <= 250."""
+
+
+def lmi_gains(rp) -> callable:
+    """An inner loop factory (`hovering`'s `inner`) flying QP_TUNING 2's delay-line LMI loop with
+    the roll/pitch gains `rp` (AxisGains or 5 numbers) in place of its own (yaw, D_m as QP_TUNING 2;
+    not certified: for measurements); the EKF-LQR as the vehicle builds it."""
+    from dataclasses import replace
+
+    from autopilot.control.delay_design import AxisGains, predictor_delay_design
+    from autopilot.vehicle.controller_assembly import default_inner_loop_factory
+    design = replace(predictor_delay_design(), rp=rp if isinstance(rp, AxisGains) else AxisGains(*rp))
+
+    def make(kind, prefilter, tuning):
+        return design.inner_loop(prefilter) if kind == "lmi" else default_inner_loop_factory(kind, prefilter, tuning)
+    return make
+
+
+def noise_of(std_deg: float) -> dict:
+    """The plant configuration with white angle noise of `std_deg` [deg] std, scaled from the paper's
+    variance (0.34 deg: `PAPER_ANGLE_NOISE_VAR` to the bit)."""
+    from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
+    return {"angle_noise_var": PAPER_ANGLE_NOISE_VAR * (std_deg / 0.34) ** 2}
+
+
 def tilt_deg(state) -> float:
     """Angle between the body z axis and the vertical [deg]."""
     return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(state[6]) * math.cos(state[7])))))

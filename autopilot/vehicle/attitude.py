@@ -7,8 +7,8 @@ written into every sample before the cascade answers it, as the navigation room 
 estimate's position. The filter needs the gyro reading of every step: the host hands the
 array the plant's sensor model writes each step before the vehicle answers it
 (`attach_imu`: the one-process hosts, `gcs_tools.standalone.make_simulation`). The split
-shells receive the raw sensors once a boundary, so there QP_ATT_SRC 1 has no IMU and the
-measured angles are flown (`active` False).
+shells receive the raw sensors once a boundary, so there QP_ATT_SRC 1 has no IMU: the vehicle
+refuses to arm (`prearm_failures`) rather than fly the measured angles it was told not to.
 """
 from __future__ import annotations
 
@@ -53,6 +53,12 @@ class AttitudeSource:
     def active(self) -> bool:
         """QP_ATT_SRC 1 with a 1 kHz IMU attached."""
         return self.imu is not None and self.params.get_int(P.QP_ATT_SRC) == 1
+
+    def prearm_failures(self) -> list[str]:
+        """Why QP_ATT_SRC forbids arming (it fits a STATUSTEXT after "Preflight Fail: ")."""
+        if self.params.get_int(P.QP_ATT_SRC) == 1 and self.imu is None:
+            return ["QP_ATT_SRC 1: no 1 kHz gyro"]
+        return []
 
     def apply(self, sample: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (one compiled call)."""

@@ -139,7 +139,7 @@ class Vehicle:
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
                                    self.failures, self.land_detector, quad)
-        self.commander.estimator_checks = self.navigation.prearm_failures
+        self.commander.estimator_checks = self._estimator_checks
         self.commander.flies_on_estimate = lambda: self.navigation.flies_on_ekf
         self.health_report = HealthReport(self.commander, self.status)
         """PX4's health and arming check report (events), on change and on RUN_PREARM_CHECKS."""
@@ -160,6 +160,10 @@ class Vehicle:
         self.world: PlantConfig | None = None
         """The plant's configuration (the world it flies in), once the host said it (`mirror_world`)."""
         self.controller.try_build()
+
+    def _estimator_checks(self, t_sim: float) -> list[str]:
+        """The navigation estimate's pre-arm failures and the attitude source's."""
+        return self.navigation.prearm_failures(t_sim) + self.attitude.prearm_failures()
 
     # =========================================================================================
     # 1 kHz path

@@ -1,0 +1,66 @@
+"""QP_TUNING 3 (docs/fault_tilt.md): QP_TUNING 2's delay-line loops with faster fault estimates for
+the vehicle's filtered angles (QP_ATT_SRC 1). What the parameters build, the linear figures and
+the shipped per-constant-delay certificates (doc eq. (C1) of docs/delay_design.md), re-checked
+in numpy from the stored matrices:
+
+- LMI: delays 0..30 ms over |psi_dot| <= 1.25 pi rad/s, roll/pitch lam <= 0.999804; the linear
+  pitch peak after -10 N m 32.8 deg (QP_TUNING 2: 41.8); the cascade's margin 32 ms;
+- EKF-LQR: 0..27 ms over the 2 pi box, 28 ms over pi, 29 over pi / 2, 30 over 0.393 rad/s only
+  (the loop is unstable at larger rate vertices there); its cascade's margin 30 ms.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autopilot import parameters as P
+from autopilot.control import delay_design as DD
+from autopilot.control import ekf_predictor as E
+from autopilot.control.cascade import delay_margin
+from autopilot.control.ekf_predictor import EkfLqrPredictor
+from autopilot.control.predictor_loop import PredictorStateFeedback
+from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.controller_assembly import controller_key, default_inner_loop_factory
+
+
+def gains(kind):
+    params = ParameterRegistry(overrides={P.QP_TUNING: 3, P.MPC_Z_P: 5.0, P.QP_CTRL: 0 if kind == "lmi" else 1})
+    return controller_key(params)[2]
+
+
+def test_the_parameters_build_tuning_3():
+    lmi = default_inner_loop_factory("lmi", True, 3)
+    assert isinstance(lmi, PredictorStateFeedback) and lmi.model_delay == 14
+    assert lmi.K[1, 2] == DD.TUNING3_RP.k_angle == 250.0
+    ekf = default_inner_loop_factory("ekf_lqr", True, 3)
+    assert isinstance(ekf, EkfLqrPredictor) and ekf.model_delay == 18
+    assert ekf.noise_variance == E.TUNING3_NOISE_VARIANCE and ekf.q_d == E.TUNING3_Q_D
+
+
+def test_its_linear_figures():
+    f = DD.line_axis_figures(DD.TUNING3_RP.as_array(), 14)
+    assert f["peak_deg"] == pytest.approx(32.78, abs=0.01)           # QP_TUNING 2: 41.8
+    assert f["torque_noise"] == pytest.approx(0.748, abs=0.001)      # at the paper's noise
+    for kind, ms in (("lmi", 32), ("ekf_lqr", 30)):
+        inner = default_inner_loop_factory(kind, True, 3)
+        assert delay_margin(inner.linearization(), inner.K, gains(kind)) == pytest.approx(ms * 1e-3)
+
+
+def test_the_lmi_loop_is_certified_0_to_30_ms_over_a_1_25_pi_box():
+    design = DD.tuning3_delay_design()
+    assert design.rp == DD.TUNING3_RP and design.rate_bound == DD.TUNING3_RATE_BOUND
+    report = DD.verify_delay_certificate(design)
+    print(report)
+    assert report.ok and report.constant.range == (0, 30) and not report.constant.reduced
+    assert report.constant.lam_rp == pytest.approx(0.999804, abs=2e-6)
+    assert report.max_spectral_radius < 0.99981
+
+
+def test_the_ekf_lqr_is_certified_0_to_27_ms_over_the_2_pi_box_and_30_over_0_39_rad_s():
+    report = E.verify_tuning3_constant()
+    print(report)
+    assert not report.failed and report.range == (0, 27) and report.rate_bound == pytest.approx(2 * np.pi)
+    boxes = dict(report.reduced)
+    assert set(boxes) == {28, 29, 30}
+    assert boxes[28] == pytest.approx(np.pi) and boxes[29] == pytest.approx(np.pi / 2)
+    assert boxes[30] == pytest.approx(np.pi / 8)
