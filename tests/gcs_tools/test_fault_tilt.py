@@ -12,7 +12,10 @@ SITL in lockstep (seed 0: the figures are reproducible to the bit):
   a 10 m hold LMI 24.1 deg / 0.85 m, EKF-LQR 24.4 / 0.84; in the surveillance flight LMI 23.6 /
   0.88, EKF-LQR 23.4 / 0.87; no failsafe; the margin 30 ms flown (LMI 2.1 deg, EKF-LQR 2.9) and
   flipped at 33 ms (the EKF-LQR already at 31);
-- QP_TUNING 3's LMI loop without the filter, on the paper's noise: 5.6 deg at 30 ms, flipped at 31.
+- QP_TUNING 3's LMI loop without the filter, on the paper's noise: 5.6 deg at 30 ms, flipped at 31;
+- over the noise draws of seeds 0..9 the 30 ms hover of TUNING_3 stays under 5 deg (LMI worst
+  4.9, EKF-LQR 2.9), QP_TUNING 2's on the measured angles does not (LMI 7.3 at seed 9, its
+  EKF-LQR flips at seed 5), on the filter it does (2.4, 1.7).
 """
 from __future__ import annotations
 
@@ -98,3 +101,13 @@ def test_tuning_3_needs_the_filter_for_its_margin():
     print(f"QP_TUNING 3 on the measured angles: {at:.1f} deg at 30 ms, {beyond:.1f} at 31")
     assert 5.0 < at < 6.2
     assert beyond > 45.0
+
+
+@pytest.mark.parametrize("params, ctrl, worst_lo, worst_hi", [
+    (TUNING_3, 0, 4.6, 5.0), (TUNING_3, 1, 2.6, 3.2),
+    (TUNING_2, 0, 7.0, 7.6), (TUNING_2, 1, 45.0, 180.0),
+    (FILTER_05, 0, 2.1, 2.7), (FILTER_05, 1, 1.4, 2.0)])
+def test_the_30_ms_hover_over_ten_noise_draws(params, ctrl, worst_lo, worst_hi):
+    tilts = [hover_delay(ctrl, 30, params, seed=seed) for seed in range(10)]
+    print([round(t, 1) for t in tilts])
+    assert worst_lo < max(tilts) < worst_hi
