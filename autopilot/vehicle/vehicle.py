@@ -58,6 +58,7 @@ from autopilot.mavlink.params import ParamProtocol, param_name
 from autopilot.mavlink.telemetry import ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.actuator_outputs import ActuatorOutputs
+from autopilot.vehicle.attitude import AttitudeSource
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.commands import handle_command
 from autopilot.vehicle.controller_assembly import ControllerAssembly, default_inner_loop_factory
@@ -125,6 +126,8 @@ class Vehicle:
         self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.navigation = Navigation(p, self.status, g=quad.g)
+        self.attitude = AttitudeSource(p)
+        """The angles the inner loop flies on (QP_ATT_SRC)."""
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)
         self.home_position = HomePosition(p, self.status)
@@ -136,7 +139,7 @@ class Vehicle:
         self.offboard = Offboard(p, self.status, self.navigator)
         self.commander = Commander(p, self.status, self.controller, self.navigator, self.offboard,
                                    self.failures, self.land_detector, quad)
-        self.commander.estimator_checks = self.navigation.prearm_failures
+        self.commander.estimator_checks = self._estimator_checks
         self.commander.flies_on_estimate = lambda: self.navigation.flies_on_ekf
         self.health_report = HealthReport(self.commander, self.status)
         """PX4's health and arming check report (events), on change and on RUN_PREARM_CHECKS."""
@@ -158,6 +161,10 @@ class Vehicle:
         """The plant's configuration (the world it flies in), once the host said it (`mirror_world`)."""
         self.controller.try_build()
 
+    def _estimator_checks(self, t_sim: float) -> list[str]:
+        """The navigation estimate's pre-arm failures and the attitude source's."""
+        return self.navigation.prearm_failures(t_sim) + self.attitude.prearm_failures()
+
     # =========================================================================================
     # 1 kHz path
     # =========================================================================================
@@ -170,6 +177,8 @@ class Vehicle:
         status = self.status
         if self.navigation.active:
             self.navigation.apply(sample)
+        if self.attitude.active:
+            self.attitude.apply(sample)
         status.sample = sample
         if status.flying:
             return self.controller.fc.step(sample)
