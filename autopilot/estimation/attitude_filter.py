@@ -30,7 +30,7 @@ import numpy as np
 
 from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
 
-__all__ = ["AttitudeFilter", "attitude_filter_step", "filtered_noise_std", "M_SIZE"]
+__all__ = ["AttitudeFilter", "attitude_filter_step", "attitude_filter_step_after", "filtered_noise_std", "M_SIZE"]
 
 M_EST, M_GYRO, M_READY, M_GAIN, M_TS = 0, 3, 6, 7, 8
 """Layout of the filter's memory: estimate (3), previous gyro (3), ready flag, gain g, Ts."""
@@ -38,10 +38,8 @@ M_SIZE = 9
 
 
 @numba.njit(cache=True)
-def attitude_filter_step(mem, sample, raw):
-    """(F1)-(F2) for one sample: the angles of `sample` (SENSOR_FIELDS) replaced in place by the
-    filtered ones; `raw` the plant's raw sensors of the step (RAW_SENSOR_FIELDS), its gyro kept
-    for the next step. Before the first valid gyro reading the angles pass unchanged."""
+def _predict_correct(mem, sample):
+    """(F1)-(F2) on the filter's memory, the result written into `sample`'s angles."""
     if mem[M_READY] != 0.0:
         phi, theta = mem[M_EST], mem[M_EST + 1]
         p, q, r = mem[M_GYRO], mem[M_GYRO + 1], mem[M_GYRO + 2]
@@ -57,14 +55,41 @@ def attitude_filter_step(mem, sample, raw):
     else:
         for i in range(3):
             mem[M_EST + i] = sample[S_ANGLES + i]
+    for i in range(3):
+        sample[S_ANGLES + i] = mem[M_EST + i]
+
+
+@numba.njit(cache=True)
+def _keep_gyro(mem, raw):
+    """The gyro of `raw` kept for the next step's (F1), or the filter restarted if it is not valid."""
     if int(raw[R_VALID]) & VALID_GYRO:
         for i in range(3):
             mem[M_GYRO + i] = raw[R_GYRO + i]
         mem[M_READY] = 1.0
     else:
         mem[M_READY] = 0.0
-    for i in range(3):
-        sample[S_ANGLES + i] = mem[M_EST + i]
+
+
+@numba.njit(cache=True)
+def attitude_filter_step(mem, sample, raw):
+    """(F1)-(F2) for one sample: the angles of `sample` (SENSOR_FIELDS) replaced in place by the
+    filtered ones; `raw` the plant's raw sensors of the step (RAW_SENSOR_FIELDS), its gyro kept
+    for the next step. Before the first valid gyro reading the angles pass unchanged. The host
+    that has each step's raw sensors when it answers that step (one process)."""
+    _predict_correct(mem, sample)
+    _keep_gyro(mem, raw)
+
+
+@numba.njit(cache=True)
+def attitude_filter_step_after(mem, sample, raw_before, have):
+    """The same filter for a host that has, when it answers step k, the raw sensors of step
+    k - 1 only (`raw_before`; the split shells): their gyro kept first (`have`; False: not
+    there, the gyro kept before and its validity stay), then (F1)-(F2) for `sample`. Over a run
+    this is `attitude_filter_step`'s sequence of operations (keep k - 1, filter k, keep k, ...)
+    shifted by half a step: the same estimates, to the bit, when every step's raw sensors come."""
+    if have:
+        _keep_gyro(mem, raw_before)
+    _predict_correct(mem, sample)
 
 
 def filtered_noise_std(sigma: float, tau_c: float, Ts: float = 1e-3) -> float:
@@ -103,3 +128,7 @@ class AttitudeFilter:
     def step(self, sample: np.ndarray, raw: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (`attitude_filter_step`)."""
         attitude_filter_step(self.memory, sample, raw)
+
+    def step_after(self, sample: np.ndarray, raw_before: np.ndarray, have: bool) -> None:
+        """The same with the raw sensors of the step before (`attitude_filter_step_after`)."""
+        attitude_filter_step_after(self.memory, sample, raw_before, have)

@@ -31,6 +31,7 @@ from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.plant_config import PlantConfig, PlantConfigError
+from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_GYRO
 from quadwire.transport import Interrupted
 from quadwire.wire import PlantMode, State
 
@@ -69,6 +70,16 @@ PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 SENSORS_CAPACITY = 32
 """Depth of the ring of raw-sensor messages (1 kHz; taken every boundary, 10 steps)."""
 
+
+
+def _raw_usable(raw) -> bool:
+    """Whether the raw sensors of a SENSORS message (float64s) may reach the attitude filter:
+    `wire.decode_sensors`'s content rule (t_imu finite, the valid mask one of VALID_* bits) and,
+    with its VALID_GYRO bit set, a finite gyro."""
+    valid = raw[R_VALID]
+    if not (math.isfinite(raw[R_T_IMU]) and 0 <= valid < 32):
+        return False
+    return not int(valid) & VALID_GYRO or all(math.isfinite(raw[R_GYRO + i]) for i in range(3))
 
 
 class VehicleShell(FcShell):
@@ -117,6 +128,9 @@ class VehicleShell(FcShell):
         boundary before k, or drained by a tick between boundaries (`_sensors_in`)."""
         self._sensors_now = False
         """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
+        self._sensors_routed = b""
+        """The SENSORS message the last boundary routed (of the step before it)."""
+        self._gyro_held_said = False
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
@@ -176,12 +190,14 @@ class VehicleShell(FcShell):
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
         log_row = None  # the open log's row adder (`_log_rows`), from each boundary
+        gyro_feed = self._gyro_feed
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
             while self.exit_code is None:
                 run_id, expected = self.run_id, self.expected
                 next_boundary = self._next_boundary
+                gyro = gyro_feed()  # what a message may have changed (QP_ATT_SRC, the plant's offer)
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
@@ -194,7 +210,10 @@ class VehicleShell(FcShell):
                             self.expected = k
                             log_row = boundary(k * Ts, sample)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
+                            gyro = gyro_feed()
                         sample_bytes[:] = memoryview(buf)[off_payload:]
+                        if gyro is not None:  # QP_ATT_SRC 1: the gyro of step k - 1 first
+                            gyro(k)
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
                             answer_command[:] = command
@@ -333,8 +352,13 @@ class VehicleShell(FcShell):
 
     def _end_with_claim(self) -> None:
         """As `FcShell`'s, and a GCS told when the simulator stopped before its flight ended
-        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop."""
+        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop. With QP_ATT_SRC 1
+        the attitude filter's figures are said (steps held without the gyro of the step before)."""
         state, text, _k = self._plant_claim
+        attitude = self.vehicle.attitude
+        if attitude.imu_before and attitude.active:
+            self.say(f"attitude filter: {attitude.gyro_held} steps held without SENSORS(k - 1), "
+                     f"{attitude.gyro_restarts} restarts")
         if state == State.STOPPED:
             self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Simulator stopped: {text}"[:50]))
         super()._end_with_claim()
@@ -374,6 +398,10 @@ class VehicleShell(FcShell):
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
         self._take_sensor_messages(self.expected)
+        if self.vehicle.attitude.gyro_held and not self._gyro_held_said:
+            self._gyro_held_said = True
+            self.say(f"attitude filter: the gyro of the step before was not there at a step before "
+                     f"t = {t:.3f} s; the one kept before held (counted, said once)")
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -409,6 +437,7 @@ class VehicleShell(FcShell):
                 break
             newest = buf
         if newest is not None:
+            self._sensors_routed = newest  # SENSORS(k - 1): the attitude filter's at step k (`_offer_gyro`)
             self._sensors_now = True
             try:
                 self._route(newest, self.keys.sensors, True)
@@ -424,6 +453,44 @@ class VehicleShell(FcShell):
         run, k, raw = wire.decode_sensors(buf)
         if run == self.run_id:
             self.vehicle.take_sensors(k, raw)
+
+    def _gyro_feed(self):
+        """`_offer_gyro` while the vehicle's attitude filter takes the raw sensors of the step
+        before each sample from this shell (QP_ATT_SRC 1 on a plant with sensors), else None.
+        Read again at every boundary and after every other message (what may change it)."""
+        attitude = self.vehicle.attitude
+        return self._offer_gyro if attitude.imu_before and attitude.active else None
+
+    def _offer_gyro(self, k: int) -> None:
+        """Before SAMPLE(k) is answered: the raw sensors of SENSORS(k - 1) to the attitude filter
+        (`AttitudeSource.offer`), or that they are not there (it holds the gyro it kept). Never
+        waits. What waits in the SENSORS ring moves, in order, to the messages held for the
+        boundaries (`_sensors_held`), so the navigation EKF gets the windows it gets without
+        this (`_take_sensor_messages`; at the step of a boundary, SENSORS(k - 1) is the one it
+        routed). Only a message that passes the checks counts: this run's SENSORS of the right
+        size and version, signed, t_imu finite, the valid mask one of VALID_* bits and, with
+        its VALID_GYRO bit, a finite gyro; newest first."""
+        take, held = self._take_sensors, self._sensors_held
+        for _ in range(SENSORS_CAPACITY):
+            buf = take()
+            if buf is None:
+                break
+            held.append(buf)
+        run_id, check, size = self.run_id, self.key.check, wire.SENSORS_SIZE
+        for buf in (*reversed(held), self._sensors_routed):  # newest first; a boundary took the oldest
+            if (len(buf) != size or buf[wire.OFF_VERSION] != wire.WIRE_VERSION
+                    or buf[wire.OFF_TYPE] != wire.MsgType.SENSORS or not check(buf)):
+                continue
+            run, kb = wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN)
+            if run != run_id or kb >= k:
+                continue
+            if kb == k - 1:
+                payload = memoryview(buf)[wire.OFF_PAYLOAD:]
+                if _raw_usable(payload.cast("d")):
+                    self.vehicle.attitude.offer(payload)
+                    return
+            break
+        self.vehicle.attitude.offer(None)
 
     def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
@@ -510,6 +577,8 @@ class VehicleShell(FcShell):
         motor = st.rotor_limits and not scenario
         caps = {"additive", "motor_efficiency"} if motor else {"additive"}
         self.vehicle.capabilities = frozenset(caps | ({"sensors"} if st.sensors else set()))
+        # QP_ATT_SRC 1's filter: the gyro of the step before each sample, from the plant's SENSORS.
+        self.vehicle.attitude.expect_imu_before(bool(st.sensors))
         # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
         self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
         # The world it flies in (wind, turbulence, drag, noise): checked, said, kept, and shown in SIM_*.

@@ -61,6 +61,8 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
 
     corner_blend(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 1.0, 1.0)  # a mission's corners: scipy's BPoly
     twin = Vehicle(_twin_params(params))
+    twin.attitude.expect_imu_before()  # as the shell's vehicle on a plant with sensors (QP_ATT_SRC 1)
+    twin.attitude.filter.step_after(np.zeros(wire.N_SENSOR), np.zeros(wire.N_RAW_SENSOR), True)  # QP_ATT_SRC 0 too
     twin.rotor_limit = ROTOR_LIMIT
     twin.capabilities = frozenset({"additive", "motor_efficiency", "sensors"})
     logger = FlightLogger(lambda _t: (io.BytesIO(), io.BytesIO()), twin.params, boot_unix_us=0,
@@ -106,6 +108,8 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
                 rows_key = key
                 rows = None if rec is None else rec.measured_rows(sample, answer, logger.setpoints)
         sample[0] = t
+        if twin.attitude.active:  # the shell's `_offer_gyro`
+            twin.attitude.offer(memoryview(raw).cast("B"))
         answer[:] = twin.step(sample)
         if rows is not None and logger.recorder is not None and rows(t):
             logger.recorder.write_block()

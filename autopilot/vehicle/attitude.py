@@ -4,20 +4,40 @@ QP_ATT_SRC 0 (default): the plant's measured angles as they come (the paper's me
 white noise of 0.34 deg std). QP_ATT_SRC 1: the complementary filter of the 1 kHz gyro and
 those angles (`autopilot.estimation.attitude_filter`, crossover time constant QP_ATT_TAU),
 written into every sample before the cascade answers it, as the navigation room writes the
-estimate's position. The filter needs the gyro reading of every step: the host hands the
-array the plant's sensor model writes each step before the vehicle answers it
-(`attach_imu`: the one-process hosts, `gcs_tools.standalone.make_simulation`). The split
-shells receive the raw sensors once a boundary, so there QP_ATT_SRC 1 has no IMU: the vehicle
-refuses to arm (`prearm_failures`) rather than fly the measured angles it was told not to.
+estimate's position. The filter's step k uses the gyro of step k - 1 (F1). Two kinds of host
+give it:
+
+* one process (`attach_imu`: `gcs_tools.standalone.make_simulation`): the array the plant's
+  sensor model writes each step before the vehicle answers it; the filter keeps its gyro after
+  answering, for the next step (`attitude_filter_step`).
+* the split shells (`expect_imu_before`: `autopilot.shells.vehicle_shell`, when the plant
+  offers sensors): before answering SAMPLE(k) the shell hands the raw sensors of SENSORS(k - 1)
+  (`offer`; the plant publishes SENSORS(k - 1) before SAMPLE(k), so in lockstep it is there),
+  and the filter keeps that gyro first, then filters step k (`attitude_filter_step_after`):
+  the same operations in the same order, so both hosts fly the same trajectory to the bit.
+  The shell never waits for it: a step whose SENSORS(k - 1) is not there holds the gyro kept
+  before (counted in `gyro_held`, said once); after HOLD_STEPS such steps in a row the filter
+  restarts on the measured angles, as on an invalid gyro, until a gyro comes again.
+
+A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) refuses to arm on
+QP_ATT_SRC 1 (`prearm_failures`) rather than fly the measured angles it was told not to.
 """
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
 from autopilot import parameters as P
-from autopilot.estimation.attitude_filter import AttitudeFilter
+from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter
+from quadwire.signals import RAW_SENSOR_FIELDS
 
-__all__ = ["AttitudeSource"]
+__all__ = ["AttitudeSource", "HOLD_STEPS"]
+
+HOLD_STEPS = 10
+"""Split shells: most steps in a row the filter predicts on the gyro kept before when the raw
+sensors of the step before are not there (10 ms: a boundary); then it restarts on the measured
+angles until a gyro comes again."""
 
 
 class AttitudeSource:
@@ -28,38 +48,90 @@ class AttitudeSource:
     params : ParameterRegistry
     Ts : float
         Step [s].
+    tell : callable, optional
+        ``tell(text)``: say something to the operator (the vehicle's STATUSTEXT, WARNING).
     """
 
-    def __init__(self, params, Ts: float = 1e-3):
+    def __init__(self, params, Ts: float = 1e-3, tell: Callable[[str], None] | None = None):
         self.params = params
         self.Ts = Ts
+        self.tell = tell
         self.filter = AttitudeFilter(params[P.QP_ATT_TAU], Ts)
         self.imu: np.ndarray | None = None
-        """The raw sensors of the current step (RAW_SENSOR_FIELDS), written by the host before each
-        answer (None: no 1 kHz IMU, the split shells)."""
+        """One process: the raw sensors of the current step (RAW_SENSOR_FIELDS), written by the
+        host before each answer (None: not this kind of host)."""
+        self.imu_before = False
+        """Split shells: the host offers the raw sensors of the step before each answer (`offer`)."""
+        self._before = np.zeros(len(RAW_SENSOR_FIELDS))
+        self._have = False
+        """`_before` holds the raw sensors of the step before the next sample (`offer`)."""
+        self._owed = False
+        """The last step filtered owes its gyro to the next one (split: kept at the next step)."""
+        self._held_run = 0
+        self.gyro_held = 0
+        """Split shells: steps answered without the raw sensors of the step before (the gyro
+        kept before predicted on)."""
+        self.gyro_restarts = 0
+        """Split shells: restarts on the measured angles after HOLD_STEPS held steps in a row."""
         params.on_change(self._param_changed)
 
     def _param_changed(self, name: str, value: float) -> None:
         if name == P.QP_ATT_TAU:
             self.filter = AttitudeFilter(float(value), self.Ts)
+            self._owed = False
         elif name == P.QP_ATT_SRC:
             self.filter.reset()
+            self._owed = False  # the gyro kept before the restart is not the one after it
 
     def attach_imu(self, raw: np.ndarray) -> None:
         """The host's array of each step's raw sensors (`sitl.sensors.SensorModel.raw`)."""
         self.imu = raw
 
+    def expect_imu_before(self, offered: bool = True) -> None:
+        """The host offers, before each sample, the raw sensors of the step before (`offer`)."""
+        self.imu_before = offered
+
     @property
     def active(self) -> bool:
-        """QP_ATT_SRC 1 with a 1 kHz IMU attached."""
-        return self.imu is not None and self.params.get_int(P.QP_ATT_SRC) == 1
+        """QP_ATT_SRC 1 with a 1 kHz IMU (attached or offered)."""
+        return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
 
     def prearm_failures(self) -> list[str]:
         """Why QP_ATT_SRC forbids arming (it fits a STATUSTEXT after "Preflight Fail: ")."""
-        if self.params.get_int(P.QP_ATT_SRC) == 1 and self.imu is None:
+        if self.params.get_int(P.QP_ATT_SRC) == 1 and self.imu is None and not self.imu_before:
             return ["QP_ATT_SRC 1: no 1 kHz gyro"]
         return []
 
+    def offer(self, payload) -> None:
+        """Split shells, before the vehicle answers a sample: the raw sensors of the step before
+        it, as the float64 bytes of a SENSORS message's payload (checked by the shell), or None:
+        not there."""
+        if payload is None:
+            self._have = False
+            return
+        memoryview(self._before).cast("B")[:] = payload
+        self._have = True
+
     def apply(self, sample: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (one compiled call)."""
-        self.filter.step(sample, self.imu)
+        if self.imu is not None:
+            self.filter.step(sample, self.imu)
+            return
+        have, self._have = self._have and self._owed, False
+        if self._owed and not have:
+            self._held(sample)
+        else:
+            self._held_run = 0
+        self.filter.step_after(sample, self._before, have)
+        self._owed = True
+
+    def _held(self, sample: np.ndarray) -> None:
+        """A step without the raw sensors of the step before: the gyro kept before is held, for
+        HOLD_STEPS steps in a row at most, then the filter restarts on the measured angles."""
+        self.gyro_held += 1
+        self._held_run += 1
+        if self.gyro_held == 1 and self.tell is not None:
+            self.tell(f"Attitude filter: gyro late at t={sample[0]:.3f} s, held")
+        if self._held_run > HOLD_STEPS and self.filter.memory[M_READY] != 0.0:
+            self.filter.reset()
+            self.gyro_restarts += 1

@@ -126,7 +126,7 @@ class Vehicle:
         self.origin = frames.GeodeticOrigin(p[P.QP_HOME_LAT], p[P.QP_HOME_LON], p[P.QP_HOME_ALT])
         self.status = VehicleStatus(self.origin)
         self.navigation = Navigation(p, self.status, g=quad.g)
-        self.attitude = AttitudeSource(p)
+        self.attitude = AttitudeSource(p, tell=lambda text: self.status.text(M.MAV_SEVERITY_WARNING, text))
         """The angles the inner loop flies on (QP_ATT_SRC)."""
         self.controller = ControllerAssembly(p, quad, inner_loop_factory)
         self.failures = FailureInjector(p, capabilities)

@@ -12,9 +12,11 @@ import math
 import numpy as np
 
 from autopilot import parameters as P
+from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.vehicle import Vehicle
-from gcs_tools.fault_delay import hovering
+from gcs_tools.fault_delay import TUNING_3, hovering
+from gcs_tools.standalone import make_simulation
 
 
 def angle_errors_deg(sim, st, seconds=3.0):
@@ -57,3 +59,74 @@ def test_a_new_time_constant_acts_at_once():
     assert vehicle.attitude.filter.memory[7] == 1e-3 / 0.5
     vehicle.params.set(P.QP_ATT_TAU, 0.25)
     assert math.isclose(vehicle.attitude.filter.memory[7], 1e-3 / 0.25, rel_tol=1e-6)
+
+
+# --- the split shells' order: the raw sensors of step k - 1 offered before step k is answered ---------
+
+def _cmd(c, *p):
+    return M.MAVLink_command_long_message(1, 1, c, 0, *(list(p) + [0.0] * (7 - len(p))))
+
+
+SCRIPT = {100: lambda v: v.handle(_cmd(M.MAV_CMD_DO_SET_MODE, 1, 4, 2), 0.1, 0.0)[0].result,  # AUTO.TAKEOFF
+          300: lambda v: v.handle(_cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.3, 0.0)[0].result,
+          900: lambda v: v.params.set(P.QP_ATT_TAU, 0.3) and 0,
+          1400: lambda v: v.params.set(P.QP_ATT_SRC, 0) and 0,
+          1500: lambda v: v.params.set(P.QP_ATT_SRC, 1) and 0}
+"""Boundary step -> what happens there: take-off, a new time constant, the filter off and on."""
+
+
+def fly_tuning3(split: bool, n_steps: int = 2500, missing=()):
+    """QP_TUNING 3 on the filter (`TUNING_3`, seed 0) taking off at step 300 in one process; with
+    `split`, the vehicle is given the raw sensors as the split shell gives them (`offer` of
+    step k - 1's before step k; none at the steps of `missing`). The states of every step, the
+    vehicle and the STATUSTEXTs it sent."""
+    sim = make_simulation(ParameterRegistry(overrides=dict(TUNING_3)), seed=0)
+    vehicle, attitude = sim.vehicle, sim.vehicle.attitude
+    if split:
+        attitude.imu = None
+        attitude.expect_imu_before()
+        before = np.zeros(len(sim.sensors.raw))
+        answer = sim.answer
+
+        def offered(sample):
+            attitude.offer(None if sim.plant.k in missing else memoryview(before).cast("B"))
+            command = answer(sample)
+            before[:] = sim.sensors.raw   # step k's raw sensors: published after SAMPLE(k)
+            return command
+        sim.runner.answer = offered
+    assert attitude.active and not attitude.prearm_failures()
+    states, texts = np.empty((n_steps, 12)), []
+
+    def record(k, _command):
+        states[sim.plant.k] = sim.plant.state
+        return 0
+    while sim.plant.k < n_steps:
+        sim.runner.run_steps(10, record)
+        what = SCRIPT.get(sim.plant.k)
+        if what is not None:
+            assert what(vehicle) in (None, 0)
+        texts += [m.text for _link, m in sim.poll(0.0) if m.get_type() == "STATUSTEXT"]
+    return states, vehicle, texts
+
+
+def test_the_split_order_flies_the_one_process_trajectory_to_the_bit():
+    one, _, _ = fly_tuning3(False)
+    split, vehicle, texts = fly_tuning3(True)
+    assert one[-1, 2] > 0.5                                      # in the air, on the filter again
+    assert one.tobytes() == split.tobytes()
+    assert vehicle.attitude.gyro_held == 0 and vehicle.attitude.gyro_restarts == 0
+    assert "Armed" in texts and not any("gyro" in t for t in texts)
+
+
+def test_a_missing_gyro_is_held_counted_said_once_and_restarts_after_ten_steps():
+    one, _, _ = fly_tuning3(False, 1800)
+    states, vehicle, texts = fly_tuning3(True, 1800, missing={1000, 1001, 1002} | set(range(1600, 1615)))
+    first = int(np.flatnonzero(np.any(one != states, axis=1))[0])
+    # Step 1000 filtered on the gyro of 998 (its angles differ by 6.5e-5 rad); the inner loop's
+    # command answers a sample from the next step on (its observer predicts from y_{k-1}), so
+    # the command of 1001 differs and the states from 1002.
+    assert first == 1002
+    att = vehicle.attitude
+    assert att.gyro_held == 3 + 15 and att.gyro_restarts == 1    # the 11th step in a row restarts
+    assert [t for t in texts if "gyro" in t] == ["Attitude filter: gyro late at t=1.000 s, held"]
+    assert np.degrees(np.abs(states[-1, 6:8] - one[-1, 6:8])).max() < 1.0   # still flying the same hover
