@@ -83,3 +83,22 @@ def test_without_a_valid_gyro_the_measured_angles_pass():
 def test_a_time_constant_not_above_the_step_is_refused():
     with pytest.raises(ValueError):
         AttitudeFilter(TS, TS)
+
+
+def test_given_the_raw_sensors_of_the_step_before_it_gives_the_same_estimates_to_the_bit():
+    """The split shells' order (`step_after`: keep the gyro of step k - 1, then filter k) against
+    the one-process order (`step`: filter k, then keep the gyro of k), on random angles, rates
+    and an invalid gyro now and then: the same operations, so the same bits."""
+    rng = np.random.default_rng(3)
+    n = 5000
+    samples = rng.normal(0.0, 0.3, (n, len(SENSOR_FIELDS)))
+    raws = np.zeros((n, len(RAW_SENSOR_FIELDS)))
+    raws[:, R_GYRO:R_GYRO + 3] = rng.normal(0.0, 2.0, (n, 3))
+    raws[:, R_VALID] = np.where(rng.random(n) < 0.01, 0, VALID_GYRO)
+    one, split = AttitudeFilter(0.5, TS), AttitudeFilter(0.5, TS)
+    a, b = samples.copy(), samples.copy()
+    for k in range(n):
+        one.step(a[k], raws[k])
+        split.step_after(b[k], raws[k - 1], k > 0)
+    assert a.tobytes() == b.tobytes()
+    assert not np.array_equal(a[:, S_ANGLES:S_ANGLES + 3], samples[:, S_ANGLES:S_ANGLES + 3])

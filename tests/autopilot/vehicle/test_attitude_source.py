@@ -3,8 +3,10 @@ leaves the samples as measured and the fused loop runs; 1 writes the complementa
 angles into every sample (one-process hosts, where the plant's gyro of each step is attached),
 measured in a 10 m hold (seed 0): filtered minus true 0.008-0.015 deg std against the plant's
 0.34 deg of white noise, and a static offset of the gyro's bias times QP_ATT_TAU (-0.058 and
-+0.062 deg in roll and pitch: seed 0's turn-on bias of the simulated gyro); a vehicle without a
-1 kHz IMU (the split shells) refuses to arm with QP_ATT_SRC 1."""
++0.062 deg in roll and pitch: seed 0's turn-on bias of the simulated gyro); a vehicle given the
+raw sensors of the step before each sample (the split shells' order) flies the one-process
+trajectory to the bit, holds a gyro that did not come (counted, said once) and restarts after
+HOLD_STEPS; a vehicle without a 1 kHz IMU refuses to arm with QP_ATT_SRC 1."""
 from __future__ import annotations
 
 import math
@@ -52,6 +54,18 @@ def test_without_a_1khz_imu_the_vehicle_refuses_to_arm_on_the_filter():
     assert "QP_ATT_SRC 1: no 1 kHz gyro" in vehicle.commander.prearm_failures(0.0)
     vehicle.params.set(P.QP_ATT_SRC, 0)
     assert "QP_ATT_SRC 1: no 1 kHz gyro" not in vehicle.commander.prearm_failures(0.0)
+
+
+def test_offered_the_gyro_of_the_step_before_the_vehicle_arms_on_the_filter():
+    """The split shell on a plant with sensors (`VehicleShell._plant_offer`: expect_imu_before)
+    arms on QP_ATT_SRC 1; on a plant without them (``sitl up --no-sensors``) it still refuses."""
+    vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
+    vehicle.attitude.expect_imu_before(True)
+    assert vehicle.attitude.active and vehicle.attitude.imu is None
+    assert not any("QP_ATT_SRC" in r for r in vehicle.commander.prearm_failures(0.0))
+    vehicle.attitude.expect_imu_before(False)
+    assert not vehicle.attitude.active
+    assert "QP_ATT_SRC 1: no 1 kHz gyro" in vehicle.commander.prearm_failures(0.0)
 
 
 def test_a_new_time_constant_acts_at_once():
