@@ -25,13 +25,13 @@ import numpy as np
 from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.shells.fc_shell import EXIT_INTERRUPTED, TICK_LOCKSTEP, FcShell
+from autopilot.shells.imu_feed import ImuFeed
 from autopilot.shells.mavlink_endpoint import MESSAGES_PER_BOUNDARY
 from autopilot.shells.process_state import process_stopped
 from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.plant_config import PlantConfig, PlantConfigError
-from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_GYRO
 from quadwire.transport import Interrupted
 from quadwire.wire import PlantMode, State
 
@@ -70,16 +70,6 @@ PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 SENSORS_CAPACITY = 32
 """Depth of the ring of raw-sensor messages (1 kHz; taken every boundary, 10 steps)."""
 
-
-
-def _raw_usable(raw) -> bool:
-    """Whether the raw sensors of a SENSORS message (float64s) may reach the attitude filter:
-    `wire.decode_sensors`'s content rule (t_imu finite, the valid mask one of VALID_* bits) and,
-    with its VALID_GYRO bit set, a finite gyro."""
-    valid = raw[R_VALID]
-    if not (math.isfinite(raw[R_T_IMU]) and 0 <= valid < 32):
-        return False
-    return not int(valid) & VALID_GYRO or all(math.isfinite(raw[R_GYRO + i]) for i in range(3))
 
 
 class VehicleShell(FcShell):
@@ -128,8 +118,9 @@ class VehicleShell(FcShell):
         boundary before k, or drained by a tick between boundaries (`_sensors_in`)."""
         self._sensors_now = False
         """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
-        self._sensors_routed = b""
-        """The SENSORS message the last boundary routed (of the step before it)."""
+        self.imu_feed = ImuFeed(self._take_sensors, self._sensors_held, vehicle.attitude, self.key.words,
+                                SENSORS_CAPACITY)
+        """QP_ATT_SRC 1: the raw sensors of SENSORS(k - 1) to the attitude filter before SAMPLE(k)."""
         self._gyro_held_said = False
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
@@ -213,7 +204,7 @@ class VehicleShell(FcShell):
                             gyro = gyro_feed()
                         sample_bytes[:] = memoryview(buf)[off_payload:]
                         if gyro is not None:  # QP_ATT_SRC 1: the gyro of step k - 1 first
-                            gyro(k)
+                            gyro(k, run_id)
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
                             answer_command[:] = command
@@ -437,7 +428,7 @@ class VehicleShell(FcShell):
                 break
             newest = buf
         if newest is not None:
-            self._sensors_routed = newest  # SENSORS(k - 1): the attitude filter's at step k (`_offer_gyro`)
+            self.imu_feed.routed = newest  # SENSORS(k - 1): the attitude filter's at step k
             self._sensors_now = True
             try:
                 self._route(newest, self.keys.sensors, True)
@@ -455,42 +446,11 @@ class VehicleShell(FcShell):
             self.vehicle.take_sensors(k, raw)
 
     def _gyro_feed(self):
-        """`_offer_gyro` while the vehicle's attitude filter takes the raw sensors of the step
+        """`ImuFeed.offer` while the vehicle's attitude filter takes the raw sensors of the step
         before each sample from this shell (QP_ATT_SRC 1 on a plant with sensors), else None.
         Read again at every boundary and after every other message (what may change it)."""
         attitude = self.vehicle.attitude
-        return self._offer_gyro if attitude.imu_before and attitude.active else None
-
-    def _offer_gyro(self, k: int) -> None:
-        """Before SAMPLE(k) is answered: the raw sensors of SENSORS(k - 1) to the attitude filter
-        (`AttitudeSource.offer`), or that they are not there (it holds the gyro it kept). Never
-        waits. What waits in the SENSORS ring moves, in order, to the messages held for the
-        boundaries (`_sensors_held`), so the navigation EKF gets the windows it gets without
-        this (`_take_sensor_messages`; at the step of a boundary, SENSORS(k - 1) is the one it
-        routed). Only a message that passes the checks counts: this run's SENSORS of the right
-        size and version, signed, t_imu finite, the valid mask one of VALID_* bits and, with
-        its VALID_GYRO bit, a finite gyro; newest first."""
-        take, held = self._take_sensors, self._sensors_held
-        for _ in range(SENSORS_CAPACITY):
-            buf = take()
-            if buf is None:
-                break
-            held.append(buf)
-        run_id, check, size = self.run_id, self.key.check, wire.SENSORS_SIZE
-        for buf in (*reversed(held), self._sensors_routed):  # newest first; a boundary took the oldest
-            if (len(buf) != size or buf[wire.OFF_VERSION] != wire.WIRE_VERSION
-                    or buf[wire.OFF_TYPE] != wire.MsgType.SENSORS or not check(buf)):
-                continue
-            run, kb = wire.HEADER_RUN_K.unpack_from(buf, wire.OFF_RUN)
-            if run != run_id or kb >= k:
-                continue
-            if kb == k - 1:
-                payload = memoryview(buf)[wire.OFF_PAYLOAD:]
-                if _raw_usable(payload.cast("d")):
-                    self.vehicle.attitude.offer(payload)
-                    return
-            break
-        self.vehicle.attitude.offer(None)
+        return self.imu_feed.offer if attitude.imu_before and attitude.active else None
 
     def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with

@@ -16,8 +16,10 @@ links or the disk.
 """
 from __future__ import annotations
 
+import collections
 import io
 import math
+import os
 
 import numpy as np
 
@@ -25,7 +27,8 @@ from autopilot import parameters as P
 from autopilot.logs.logger import FlightLogger
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
-from quadwire import wire
+from autopilot.shells.imu_feed import ImuFeed
+from quadwire import mac, wire
 
 __all__ = ["warm_up_vehicle", "WARM_UP_STEPS"]
 
@@ -62,7 +65,11 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     corner_blend(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 1.0, 1.0)  # a mission's corners: scipy's BPoly
     twin = Vehicle(_twin_params(params))
     twin.attitude.expect_imu_before()  # as the shell's vehicle on a plant with sensors (QP_ATT_SRC 1)
-    twin.attitude.filter.step_after(np.zeros(wire.N_SENSOR), np.zeros(wire.N_RAW_SENSOR), True)  # QP_ATT_SRC 0 too
+    raw, twin_key = np.zeros(wire.N_RAW_SENSOR), mac.BusKey(os.urandom(mac.KEY_SIZE))
+    feed = ImuFeed(lambda: None, collections.deque(), twin.attitude, twin_key.words)
+    feed.routed = twin_key.sign(wire.encode_sensors(1, 0, raw))
+    feed.offer(1, 1)  # its compiled check loaded, QP_ATT_SRC 0 too (a parameter may switch the filter on)
+    twin.attitude.filter.step_after(np.zeros(wire.N_SENSOR), raw, True)
     twin.rotor_limit = ROTOR_LIMIT
     twin.capabilities = frozenset({"additive", "motor_efficiency", "sensors"})
     logger = FlightLogger(lambda _t: (io.BytesIO(), io.BytesIO()), twin.params, boot_unix_us=0,
@@ -70,7 +77,6 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     packer = M.MAVLink(None, twin.sysid, twin.compid)
     sample = np.zeros(wire.N_SENSOR)
     truth = np.zeros((_POLL_STEPS, wire.N_TRUTH))
-    raw = np.zeros(wire.N_RAW_SENSOR)
     answer = np.zeros(wire.N_COMMAND)
     home_alt = twin.params[P.QP_HOME_ALT]
     # Forced (21196): the synthetic samples give the navigation EKF no GNSS fix, so its pre-arm
@@ -108,8 +114,9 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
                 rows_key = key
                 rows = None if rec is None else rec.measured_rows(sample, answer, logger.setpoints)
         sample[0] = t
-        if twin.attitude.active:  # the shell's `_offer_gyro`
-            twin.attitude.offer(memoryview(raw).cast("B"))
+        if twin.attitude.active and k > 0:  # the shell's `ImuFeed.offer`
+            feed.routed = twin_key.sign(wire.encode_sensors(1, k - 1, raw))
+            feed.offer(k, 1)
         answer[:] = twin.step(sample)
         if rows is not None and logger.recorder is not None and rows(t):
             logger.recorder.write_block()

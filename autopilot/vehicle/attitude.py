@@ -11,9 +11,10 @@ give it:
   sensor model writes each step before the vehicle answers it; the filter keeps its gyro after
   answering, for the next step (`attitude_filter_step`).
 * the split shells (`expect_imu_before`: `autopilot.shells.vehicle_shell`, when the plant
-  offers sensors): before answering SAMPLE(k) the shell hands the raw sensors of SENSORS(k - 1)
-  (`offer`; the plant publishes SENSORS(k - 1) before SAMPLE(k), so in lockstep it is there),
-  and the filter keeps that gyro first, then filters step k (`attitude_filter_step_after`):
+  offers sensors): before answering SAMPLE(k) the shell writes the raw sensors of SENSORS(k - 1)
+  into `before` (`autopilot.shells.imu_feed`; the plant publishes SENSORS(k - 1) before
+  SAMPLE(k), so in lockstep it is there) and says whether it did (`offer`); the filter keeps
+  that gyro first, then filters step k (`attitude_filter_step_after`):
   the same operations in the same order, so both hosts fly the same trajectory to the bit.
   The shell never waits for it: a step whose SENSORS(k - 1) is not there holds the gyro kept
   before (counted in `gyro_held`, said once); after HOLD_STEPS such steps in a row the filter
@@ -29,8 +30,9 @@ from collections.abc import Callable
 import numpy as np
 
 from autopilot import parameters as P
-from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter
-from quadwire.signals import RAW_SENSOR_FIELDS
+from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter, attitude_filter_step_after
+from quadwire.compiled import bound
+from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
 __all__ = ["AttitudeSource", "HOLD_STEPS"]
 
@@ -62,9 +64,10 @@ class AttitudeSource:
         host before each answer (None: not this kind of host)."""
         self.imu_before = False
         """Split shells: the host offers the raw sensors of the step before each answer (`offer`)."""
-        self._before = np.zeros(len(RAW_SENSOR_FIELDS))
+        self.before = np.zeros(len(RAW_SENSOR_FIELDS))
+        """Split shells: the raw sensors of the step before the next sample (RAW_SENSOR_FIELDS),
+        written by the host before it says so (`offer`)."""
         self._have = False
-        """`_before` holds the raw sensors of the step before the next sample (`offer`)."""
         self._owed = False
         """The last step filtered owes its gyro to the next one (split: kept at the next step)."""
         self._held_run = 0
@@ -73,11 +76,19 @@ class AttitudeSource:
         kept before predicted on)."""
         self.gyro_restarts = 0
         """Split shells: restarts on the measured angles after HOLD_STEPS held steps in a row."""
+        self._step_after = self._bound()
         params.on_change(self._param_changed)
+
+    def _bound(self):
+        """`attitude_filter_step_after` on this filter's memory and `before`, through its entry
+        point (`quadwire.compiled.bound`: the samples are float64 arrays of SENSOR_FIELDS)."""
+        return bound(attitude_filter_step_after, self.filter.memory,
+                     then=(np.zeros(len(SENSOR_FIELDS)), self.before, True))
 
     def _param_changed(self, name: str, value: float) -> None:
         if name == P.QP_ATT_TAU:
             self.filter = AttitudeFilter(float(value), self.Ts)
+            self._step_after = self._bound()
             self._owed = False
         elif name == P.QP_ATT_SRC:
             self.filter.reset()
@@ -102,15 +113,10 @@ class AttitudeSource:
             return ["QP_ATT_SRC 1: no 1 kHz gyro"]
         return []
 
-    def offer(self, payload) -> None:
-        """Split shells, before the vehicle answers a sample: the raw sensors of the step before
-        it, as the float64 bytes of a SENSORS message's payload (checked by the shell), or None:
-        not there."""
-        if payload is None:
-            self._have = False
-            return
-        memoryview(self._before).cast("B")[:] = payload
-        self._have = True
+    def offer(self, have: bool) -> None:
+        """Split shells, before the vehicle answers a sample: whether `before` holds the raw
+        sensors of the step before it (checked by the shell: `autopilot.shells.imu_feed`)."""
+        self._have = have
 
     def apply(self, sample: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (one compiled call)."""
@@ -122,7 +128,7 @@ class AttitudeSource:
             self._held(sample)
         else:
             self._held_run = 0
-        self.filter.step_after(sample, self._before, have)
+        self._step_after(sample, self.before, have)
         self._owed = True
 
     def _held(self, sample: np.ndarray) -> None:

@@ -103,7 +103,9 @@ def fly_tuning3(split: bool, n_steps: int = 2500, missing=()):
         answer = sim.answer
 
         def offered(sample):
-            attitude.offer(None if sim.plant.k in missing else memoryview(before).cast("B"))
+            if sim.plant.k not in missing:
+                attitude.before[:] = before
+            attitude.offer(sim.plant.k not in missing)
             command = answer(sample)
             before[:] = sim.sensors.raw   # step k's raw sensors: published after SAMPLE(k)
             return command

@@ -1,0 +1,98 @@
+"""The split vehicle's gyro feed (autopilot/shells/imu_feed.py): before SAMPLE(k) the raw sensors
+of a checked SENSORS(k - 1) reach the attitude filter, nothing else does, and the messages the
+boundaries hand the navigation EKF stay where they were, in order."""
+from __future__ import annotations
+
+import collections
+import math
+import os
+
+import numpy as np
+import pytest
+
+from autopilot import parameters as P
+from autopilot.parameters import ParameterRegistry
+from autopilot.shells import imu_feed
+from autopilot.shells.imu_feed import OLDER, OTHER, USED, ImuFeed, raw_before
+from autopilot.vehicle.vehicle import Vehicle
+from quadwire import mac, wire
+from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_ACCEL, VALID_GYRO
+
+RUN = 0x5EED
+KEY = mac.BusKey(os.urandom(mac.KEY_SIZE))
+
+
+def raw_of(k: int, gyro=(0.1, -0.2, 0.3), valid=VALID_GYRO | VALID_ACCEL) -> np.ndarray:
+    raw = np.full(wire.N_RAW_SENSOR, math.nan)   # an invalid sensor's values may be NaN
+    raw[R_T_IMU], raw[R_GYRO:R_GYRO + 3], raw[R_VALID] = k * 1e-3, gyro, valid
+    return raw
+
+
+def sensors(k: int, run: int = RUN, key: mac.BusKey = KEY, **kw) -> bytes:
+    return key.sign(wire.encode_sensors(run, k, raw_of(k, **kw)))
+
+
+def check(buf: bytes, k_before: int, out=None) -> int:
+    out = np.zeros(wire.N_RAW_SENSOR) if out is None else out
+    return raw_before(KEY.words, out, np.frombuffer(buf, np.uint8), RUN, k_before)
+
+
+def test_only_a_checked_sensors_message_of_the_step_before_is_copied():
+    out = np.zeros(wire.N_RAW_SENSOR)
+    assert check(sensors(41), 41, out) == USED
+    assert out.tobytes() == raw_of(41).tobytes()                # NaN of the invalid sensors too
+    assert check(sensors(42), 41) == OTHER                      # SENSORS(k): a later step's
+    assert check(sensors(40), 41) == OLDER
+    assert check(sensors(41, run=RUN + 1), 41) == OTHER          # another run
+    assert check(sensors(41, key=mac.BusKey(os.urandom(16))), 41) == OTHER   # not signed with the run key
+    assert check(sensors(41)[:-8], 41) == OTHER                 # short
+    assert check(sensors(41, gyro=(0.0, math.nan, 0.0)), 41) == OTHER      # a valid gyro that is not finite
+    assert check(sensors(41, gyro=(0.0, math.inf, 0.0), valid=VALID_ACCEL), 41) == USED  # an invalid one may be
+    bad = raw_of(41)
+    bad[R_T_IMU] = math.nan
+    assert check(KEY.sign(wire.encode_sensors(RUN, 41, bad)), 41) == OTHER
+    bad = raw_of(41, valid=32)
+    assert check(KEY.sign(wire.encode_sensors(RUN, 41, bad)), 41) == OTHER
+    garbage = bytearray(sensors(41))
+    garbage[wire.OFF_VERSION] ^= 0xFF
+    assert check(bytes(garbage), 41) == OTHER
+
+
+def _feed(ring: list):
+    vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
+    vehicle.attitude.expect_imu_before()
+    held = collections.deque(maxlen=32)
+    ring = collections.deque(ring)
+    return ImuFeed(lambda: ring.popleft() if ring else None, held, vehicle.attitude, KEY.words), held, vehicle
+
+
+def test_the_feed_offers_step_k_minus_1_and_leaves_the_boundaries_their_messages():
+    forged = mac.BusKey(os.urandom(16))
+    msgs = [sensors(8), sensors(9), sensors(10), sensors(9, key=forged)]   # SENSORS(10) came, and a forgery
+    feed, held, vehicle = _feed(msgs)
+    feed.offer(10, RUN)
+    assert list(held) == msgs                                   # all moved, in order, for the boundary
+    assert vehicle.attitude._have
+    assert vehicle.attitude.before.tobytes() == raw_of(9).tobytes()
+    feed.offer(11, RUN)                                          # SENSORS(10) had come early
+    assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(10).tobytes()
+    # Nothing of step 11 at step 12: not offered; the filter holds the gyro it kept.
+    feed.offer(12, RUN)
+    assert not vehicle.attitude._have
+    # At a boundary's step the message of step k - 1 is the one it routed.
+    held.clear()
+    feed.routed = sensors(19)
+    feed.offer(20, RUN)
+    assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(19).tobytes()
+
+
+def test_a_checked_older_message_ends_the_search():
+    feed, held, vehicle = _feed([sensors(3), sensors(5)])
+    feed.routed = sensors(6)                                     # never reached: 5 is older than 6
+    feed.offer(7, RUN)
+    assert not vehicle.attitude._have
+
+
+@pytest.mark.parametrize("module", [imu_feed])
+def test_the_compiled_check_was_edited_for_this_wire_version(module):
+    assert module.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
