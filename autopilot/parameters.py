@@ -437,8 +437,8 @@ QP_NAV_SRC = _declare("QP_NAV_SRC", 1, 0, 1, "",
                       "measurement), 1 the EKF on the raw sensors (needs a plant with sensors; else 0)", INT32)
 QP_ATT_SRC = _declare("QP_ATT_SRC", 0, 0, 1, "",
                       "Angles the inner loop flies on: 0 the plant's measured ones (the paper's, 0.34 deg noise), 1 "
-                      "a complementary filter of the 1 kHz gyro and them (needs a one-process host with sensors; "
-                      "else 0)", INT32)
+                      "a complementary filter of the 1 kHz gyro and them (needs a plant with sensors: refuses to arm "
+                      "without)", INT32)
 QP_ATT_TAU = _declare("QP_ATT_TAU", 0.5, 0.01, 5.0, "s",
                       "Crossover time constant of the QP_ATT_SRC 1 filter: the measured angles below 1 / tau, the "
                       "gyro above")

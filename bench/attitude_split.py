@@ -102,7 +102,7 @@ def _split(src: int, seconds: float, cpu: int) -> tuple[float, float]:
     out = subprocess.run(argv, capture_output=True, text=True, timeout=600,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
     cpu_us = re.search(r"autopilot CPU ([0-9.]+) us/step", out)
-    rate = re.search(r"\[plant\] lockstep: \d+ steps .* ([0-9]+) steps/s", out)
+    rate = re.search(r"\[plant\] lockstep[^:]*: \d+ steps .* ([0-9]+) steps/s", out)
     held = re.search(r"attitude filter: (\d+) steps held", out)
     if not (cpu_us and rate) or (src and not (held and held.group(1) == "0")):
         raise RuntimeError(f"QP_ATT_SRC {src}: the split run did not report\n{out[-3000:]}")

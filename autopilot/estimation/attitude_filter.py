@@ -19,6 +19,12 @@ its white noise integrates to 1.2e-5 rad over 0.1 s, its bias b to a static offs
 (0.03 deg at the turn-on bias's 1 sigma). A gyro that is not valid (its R_VALID bit clear)
 restarts the filter on the measured angles.
 
+A host that has step k's raw sensors when it answers step k (one process) filters k, then keeps
+that gyro (`attitude_filter_step`); one that has only step k - 1's then (the split shells:
+SENSORS(k - 1) comes before SAMPLE(k), SENSORS(k) after it) keeps the gyro of k - 1, then
+filters k (`attitude_filter_step_after`): the same operations in the same order over a run,
+so the same estimates to the bit.
+
 Pure: no clock, no transport. The vehicle runs it (`autopilot.vehicle.attitude`) with QP_ATT_SRC 1.
 """
 from __future__ import annotations

@@ -7,7 +7,9 @@ a TCP server), as `gcs_tools.standalone` hosts them in one process: each sample 
 before the sample of that time is stepped, incoming MAVLink is applied, the replies and due
 telemetry go out, and the vehicle's fault requests go to the plant as FAULT messages
 (`sitl/fault`) at the simulation time they name. In lockstep the vehicle therefore answers in
-simulation time, paused when the plant pauses.
+simulation time, paused when the plant pauses. With QP_ATT_SRC 1 each SAMPLE(k) is answered
+after the attitude filter was given the raw sensors of SENSORS(k - 1) (`autopilot.shells.imu_feed`),
+as the one-process host gives it those of each step.
 
 The step matching, liveness and exit codes are `autopilot.shells.fc_shell.FcShell`'s, which this
 shell extends with the step boundaries; the process around it is `autopilot.shells.fc_process`.
@@ -79,7 +81,8 @@ class VehicleShell(FcShell):
     The boundary at simulation time t = k Ts comes when sample k arrives, before it is
     stepped: the vehicle has seen the samples up to k - 1, as `gcs_tools.standalone` polls after
     stepping k - 1; what the messages change (mode, targets, faults) acts from step k on. The
-    1 kHz path is `FcShell`'s plus one integer comparison.
+    1 kHz path is `FcShell`'s plus one integer comparison and one test of None (with QP_ATT_SRC
+    1: `ImuFeed.offer`, the gyro of the step before).
 
     Parameters
     ----------
