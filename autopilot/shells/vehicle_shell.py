@@ -7,7 +7,9 @@ a TCP server), as `gcs_tools.standalone` hosts them in one process: each sample 
 before the sample of that time is stepped, incoming MAVLink is applied, the replies and due
 telemetry go out, and the vehicle's fault requests go to the plant as FAULT messages
 (`sitl/fault`) at the simulation time they name. In lockstep the vehicle therefore answers in
-simulation time, paused when the plant pauses.
+simulation time, paused when the plant pauses. With QP_ATT_SRC 1 each SAMPLE(k) is answered
+after the attitude filter was given the raw sensors of SENSORS(k - 1) (`autopilot.shells.imu_feed`),
+as the one-process host gives it those of each step.
 
 The step matching, liveness and exit codes are `autopilot.shells.fc_shell.FcShell`'s, which this
 shell extends with the step boundaries; the process around it is `autopilot.shells.fc_process`.
@@ -25,6 +27,7 @@ import numpy as np
 from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
 from autopilot.shells.fc_shell import EXIT_INTERRUPTED, TICK_LOCKSTEP, FcShell
+from autopilot.shells.imu_feed import ImuFeed
 from autopilot.shells.mavlink_endpoint import MESSAGES_PER_BOUNDARY
 from autopilot.shells.process_state import process_stopped
 from autopilot.vehicle.failsafes import SHELL_ALERT_S
@@ -78,7 +81,8 @@ class VehicleShell(FcShell):
     The boundary at simulation time t = k Ts comes when sample k arrives, before it is
     stepped: the vehicle has seen the samples up to k - 1, as `gcs_tools.standalone` polls after
     stepping k - 1; what the messages change (mode, targets, faults) acts from step k on. The
-    1 kHz path is `FcShell`'s plus one integer comparison.
+    1 kHz path is `FcShell`'s plus one integer comparison and one test of None (with QP_ATT_SRC
+    1: `ImuFeed.offer`, the gyro of the step before).
 
     Parameters
     ----------
@@ -117,6 +121,10 @@ class VehicleShell(FcShell):
         boundary before k, or drained by a tick between boundaries (`_sensors_in`)."""
         self._sensors_now = False
         """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
+        self.imu_feed = ImuFeed(self._take_sensors, self._sensors_held, vehicle.attitude, self.key.words,
+                                SENSORS_CAPACITY)
+        """QP_ATT_SRC 1: the raw sensors of SENSORS(k - 1) to the attitude filter before SAMPLE(k)."""
+        self._gyro_held_said = False
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
         self.steps_per_poll = max(1, int(round(poll_ms * 1e-3 / self.Ts)))
         # Express like the commands, so a fault sent at a boundary reaches the plant before the
@@ -176,12 +184,14 @@ class VehicleShell(FcShell):
         answer, answer_command = self._answer, self._answer_command  # the vehicle's command array changes
         isfinite, fsum = math.isfinite, math.fsum
         log_row = None  # the open log's row adder (`_log_rows`), from each boundary
+        gyro_feed = self._gyro_feed
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
             while self.exit_code is None:
                 run_id, expected = self.run_id, self.expected
                 next_boundary = self._next_boundary
+                gyro = gyro_feed()  # what a message may have changed (QP_ATT_SRC, the plant's offer)
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
@@ -194,7 +204,10 @@ class VehicleShell(FcShell):
                             self.expected = k
                             log_row = boundary(k * Ts, sample)  # the sample buffer still holds step k - 1
                             next_boundary = (k // spp + 1) * spp
+                            gyro = gyro_feed()
                         sample_bytes[:] = memoryview(buf)[off_payload:]
+                        if gyro is not None:  # QP_ATT_SRC 1: the gyro of step k - 1 first
+                            gyro(k, run_id)
                         command = step(sample)
                         if isfinite(fsum(command.tolist())):
                             answer_command[:] = command
@@ -333,8 +346,13 @@ class VehicleShell(FcShell):
 
     def _end_with_claim(self) -> None:
         """As `FcShell`'s, and a GCS told when the simulator stopped before its flight ended
-        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop."""
+        (SIGTERM, Ctrl-C of the plant): otherwise its heartbeats just stop. With QP_ATT_SRC 1
+        the attitude filter's figures are said (steps held without the gyro of the step before)."""
         state, text, _k = self._plant_claim
+        attitude = self.vehicle.attitude
+        if attitude.imu_before and attitude.active:
+            self.say(f"attitude filter: {attitude.gyro_held} steps held without SENSORS(k - 1), "
+                     f"{attitude.gyro_restarts} restarts")
         if state == State.STOPPED:
             self.endpoint.send(None, statustext(MAV_SEVERITY_CRITICAL, f"Simulator stopped: {text}"[:50]))
         super()._end_with_claim()
@@ -374,6 +392,10 @@ class VehicleShell(FcShell):
         if log is not None:
             log.t_s = t  # the time of this boundary's frames
         self._take_sensor_messages(self.expected)
+        if self.vehicle.attitude.gyro_held and not self._gyro_held_said:
+            self._gyro_held_said = True
+            self.say(f"attitude filter: the gyro of the step before was not there at a step before "
+                     f"t = {t:.3f} s; the one kept before held (counted, said once)")
         self._take_mavlink(t, now)
         t_in = time.monotonic()
         ep.send_all(vehicle.poll(t, now))
@@ -409,6 +431,7 @@ class VehicleShell(FcShell):
                 break
             newest = buf
         if newest is not None:
+            self.imu_feed.routed = newest  # SENSORS(k - 1): the attitude filter's at step k
             self._sensors_now = True
             try:
                 self._route(newest, self.keys.sensors, True)
@@ -424,6 +447,13 @@ class VehicleShell(FcShell):
         run, k, raw = wire.decode_sensors(buf)
         if run == self.run_id:
             self.vehicle.take_sensors(k, raw)
+
+    def _gyro_feed(self):
+        """`ImuFeed.offer` while the vehicle's attitude filter takes the raw sensors of the step
+        before each sample from this shell (QP_ATT_SRC 1 on a plant with sensors), else None.
+        Read again at every boundary and after every other message (what may change it)."""
+        attitude = self.vehicle.attitude
+        return self.imu_feed.offer if attitude.imu_before and attitude.active else None
 
     def _slow_boundary(self, t: float, took: float, parts: tuple, cpu: float) -> None:
         """A boundary longer than SLOW_BOUNDARY_S: counted, said at most every 5 s (wall) with
@@ -510,6 +540,8 @@ class VehicleShell(FcShell):
         motor = st.rotor_limits and not scenario
         caps = {"additive", "motor_efficiency"} if motor else {"additive"}
         self.vehicle.capabilities = frozenset(caps | ({"sensors"} if st.sensors else set()))
+        # QP_ATT_SRC 1's filter: the gyro of the step before each sample, from the plant's SENSORS.
+        self.vehicle.attitude.expect_imu_before(bool(st.sensors))
         # The estimators predict with the torques the rotors realise (ControllerAssembly.rotor_limit).
         self.vehicle.rotor_limit = st.omega_max if st.rotor_limits else math.inf
         # The world it flies in (wind, turbulence, drag, noise): checked, said, kept, and shown in SIM_*.
