@@ -19,8 +19,10 @@ loaded 2-core machine): a field read inside the loop costs what a positional arr
 an iteration either way), the call 2.5 us against 1.2 us for 14 positional arrays, paid once per
 1024-step block (2.5 ns a step, under 0.5 % of a step); it stays cacheable (cache=True), which a
 jitclass is not, and a structref would be a boxed object to build per call for no gain. The
-flat layouts inside the arrays are the kernels' own (`sitl.plant.MEM_*`,
-`autopilot.control.outer_loop.O_*`), shared with the split shells' compiled cycles.
+outer loops' state is a named record (`autopilot.control.outer_loop.OUTER_STATE`, a numpy
+record dtype: a field compiles to the flat array's constant-offset load, and stays cacheable);
+the plant's memory keeps its flat layout (`sitl.plant.MEM_*`), shared with the split shells'
+compiled cycles.
 
 Four inner loops have a compiled step and take this path: the LMI observer-based feedback
 (`observer_inner_step`), the EKF-LQR with its numba kernel (`_ekf_inner_step`) and the vehicle's
@@ -82,7 +84,7 @@ class FlightParts(NamedTuple):
     sample : ndarray (10,)
         The sensor sample of the step (SENSOR_FIELDS).
     outer_mem, table : ndarray
-        `outer_step`'s memory (layout O_*) and reference table.
+        `outer_step`'s state (one OUTER_STATE record) and reference table.
     command, setpoints : ndarray (4,), (9,)
         The controller's command and set-points.
     rows : ndarray (n, FLIGHT_WIDTH)

@@ -15,35 +15,15 @@ import numpy as np
 
 from autopilot.control.inner_loop import InnerLoop, ObserverStateFeedback, observer_inner_step
 from autopilot.control.outer_loop import (
+    FOLLOW_ATTITUDE,
+    FOLLOW_HOLD,
+    FOLLOW_TABLE,
     MIN_VERTICAL_ACCEL,
-    O_ANGLE_RATE,
-    O_ATT,
-    O_FOLLOW,
-    O_G,
-    O_GROUND,
-    O_HOLD,
-    O_K_I2,
-    O_K_P1,
-    O_K_P2,
-    O_K_P2_Z,
-    O_M,
-    O_MIN_ACCEL,
-    O_PI,
-    O_PSI_RATE,
-    O_PSI_REF,
-    O_PSI_SP,
-    O_SATURATED,
-    O_SIZE,
-    O_T0,
-    O_T_O,
-    O_THRUST_MAX,
-    O_TILT_MAX,
-    O_YAW_ACC_MAX,
-    O_YAW_KD,
-    O_YAW_KP,
-    O_YAW_MODE,
-    O_YAW_RATE_MAX,
+    YAW_AS_GIVEN,
+    YAW_HEADING,
+    YAW_RATE,
     OuterGains,
+    new_outer_state,
     outer_step,
 )
 from autopilot.frames import wrap_pi
@@ -104,7 +84,7 @@ def cascade_step(k, outer_every, sample, outer_mem, table, command, setpoints, i
     sample : ndarray
         Sensor sample of step k (layout `quadwire.signals.SENSOR_FIELDS`).
     outer_mem, table : ndarray
-        `outer_step`'s memory (layout `autopilot.control.outer_loop.O_*`) and reference table.
+        `outer_step`'s state (one `autopilot.control.outer_loop.OUTER_STATE` record) and reference table.
     command : ndarray (4,)
         Written with (F_t [N], tau_phi, tau_theta, tau_psi [N m]).
     setpoints : ndarray (9,)
@@ -174,12 +154,12 @@ class FlightController:
         self.setpoints = np.zeros(len(SETPOINT_FIELDS))
         self.k = 0
         """Steps taken; the outer loops run on every `outer_every`-th (k = 0 first)."""
-        self._outer_mem = np.zeros(O_SIZE)
-        """Gains, constants, reference mode and PI state of `outer_step` (layout O_*)."""
-        mem = self._outer_mem
-        mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = self.T_o, params.m, params.g, self._min_accel
-        mem[O_TILT_MAX] = mem[O_THRUST_MAX] = mem[O_ANGLE_RATE] = math.inf  # the paper's loop: no limits
-        self._pi = mem[O_PI:O_PI + 6]
+        self._outer_mem = new_outer_state(self.T_o, params.m, params.g, self._min_accel)
+        """Gains, constants, reference mode and PI state of `outer_step` (one OUTER_STATE record;
+        no limits: the paper's loop)."""
+        self._o = self._outer_mem[0]
+        """Its record (a view: o["k_p1"] reads and writes the kernels' array)."""
+        self._pi = self._o["pi"]
         self._table = np.zeros((1, 3))
         self.inner = inner
         self.set_gains(gains)
@@ -206,8 +186,8 @@ class FlightController:
         # psi~_d of x_d so that the yaw axis settles on psi_d and follows its rate: the yaw row
         # of (7) is then K_psi (psi_d - psi^) + K_psidot (psi_dot_d - psi_dot^) (K is per-axis).
         K, M = inner.K, getattr(inner, "M", np.eye(3))
-        self._outer_mem[O_YAW_KP] = K[2, 4] / M[2, 2]
-        self._outer_mem[O_YAW_KD] = K[2, 5] / M[2, 2]
+        self._o["yaw_kp"] = K[2, 4] / M[2, 2]
+        self._o["yaw_kd"] = K[2, 5] / M[2, 2]
 
     def compiled_step_arrays(self) -> tuple[np.ndarray, ...] | None:
         """(outer_mem, table, setpoints, z, obs, law, work): the arrays `observer_cascade_step`
@@ -228,12 +208,12 @@ class FlightController:
         """Limits the paper omits (`autopilot.control.outer_loop.outer_step`): tilt set-point [rad],
         thrust [N], angle set-point rate [rad/s], with clamping anti-windup of the PI integral;
         inf (the default) disables each."""
-        mem = self._outer_mem
-        mem[O_TILT_MAX], mem[O_THRUST_MAX], mem[O_ANGLE_RATE] = tilt_max, thrust_max, angle_rate_max
+        o = self._o
+        o["tilt_max"], o["thrust_max"], o["angle_rate"] = tilt_max, thrust_max, angle_rate_max
 
     def set_tilt_max(self, tilt_max: float) -> None:
         """The tilt set-point limit alone [rad] (`set_limits`), e.g. the take-off ramp's."""
-        self._outer_mem[O_TILT_MAX] = tilt_max
+        self._o["tilt_max"] = tilt_max
 
     # -- heading (psi_d, an input of the cascade; the paper's flights hold 0) ------------------
     def start_heading(self, psi: float, rate_max: float, acc_max: float) -> None:
@@ -241,10 +221,10 @@ class FlightController:
         plant's branch) and at rest, with the reference's rate and acceleration limits [rad/s,
         rad/s^2]; the inner loop's yaw estimate starts there too (an estimate at 0 with the
         vehicle at psi would kick the yaw torque at take-off)."""
-        mem = self._outer_mem
-        mem[O_PSI_SP] = mem[O_PSI_REF] = psi
-        mem[O_PSI_RATE] = 0.0
-        mem[O_YAW_MODE] = 1.0
+        o = self._o
+        o["psi_sp"] = o["psi_ref"] = psi
+        o["psi_rate"] = 0.0
+        o["yaw_mode"] = YAW_HEADING
         self.set_yaw_limits(rate_max, acc_max)
         self._seed_psi(psi)
 
@@ -260,14 +240,13 @@ class FlightController:
 
     def set_yaw_limits(self, rate_max: float, acc_max: float) -> None:
         """Largest rate [rad/s] and acceleration [rad/s^2] of the heading reference."""
-        self._outer_mem[O_YAW_RATE_MAX], self._outer_mem[O_YAW_ACC_MAX] = rate_max, acc_max
+        self._o["yaw_rate_max"], self._o["yaw_acc_max"] = rate_max, acc_max
 
     def set_heading(self, psi: float, direction: int = 0) -> float:
         """Turn to the heading psi [rad] (any branch): direction 0 the shortest way, +1
         counter-clockwise (psi increasing), -1 clockwise. Returns the target on the
         reference's branch [rad]."""
-        mem = self._outer_mem
-        ref = float(mem[O_PSI_REF])
+        ref = float(self._o["psi_ref"])
         delta = wrap_pi(psi - ref)
         if direction > 0 and delta < 0.0:
             delta += 2.0 * math.pi
@@ -278,35 +257,35 @@ class FlightController:
 
     def turn_to(self, psi: float) -> None:
         """Turn to psi [rad] exactly as given (continuous: psi - heading may exceed pi)."""
-        self._outer_mem[O_PSI_SP] = psi
-        self._outer_mem[O_YAW_MODE] = 1.0
+        self._o["psi_sp"] = psi
+        self._o["yaw_mode"] = YAW_HEADING
 
     def set_yaw_rate(self, rate: float) -> None:
         """Turn at `rate` [rad/s] (counter-clockwise positive, within the limits); 0 stops
         smoothly and keeps the heading reached."""
-        self._outer_mem[O_PSI_SP] = rate
-        self._outer_mem[O_YAW_MODE] = 2.0
+        self._o["psi_sp"] = rate
+        self._o["yaw_mode"] = YAW_RATE
 
     @property
     def heading(self) -> float:
         """The heading reference psi_d [rad] (continuous)."""
-        return float(self._outer_mem[O_PSI_REF])
+        return float(self._o["psi_ref"])
 
     @property
     def heading_rate(self) -> float:
         """Its rate [rad/s]."""
-        return float(self._outer_mem[O_PSI_RATE])
+        return float(self._o["psi_rate"])
 
     @property
     def heading_target(self) -> float | None:
         """The heading being turned to [rad] (continuous), None while a yaw rate is flown."""
-        mem = self._outer_mem
-        return None if mem[O_YAW_MODE] == 2.0 else float(mem[O_PSI_SP])
+        o = self._o
+        return None if o["yaw_mode"] == YAW_RATE else float(o["psi_sp"])
 
     @property
     def saturated(self) -> float:
         """What the last outer step limited: 0 nothing, +1 the angle set-points, +2 the thrust."""
-        return float(self._outer_mem[O_SATURATED])
+        return float(self._o["saturated"])
 
     def set_gains(self, gains: OuterGains) -> None:
         """Replace the outer gains; the position integrator starts from zero."""
@@ -330,48 +309,48 @@ class FlightController:
 
     def _write_gains(self, gains: OuterGains) -> None:
         self.gains = gains
-        mem = self._outer_mem
-        mem[O_K_P1], mem[O_K_P2], mem[O_K_I2], mem[O_K_P2_Z] = gains.k_p1, gains.k_p2, gains.k_i2, gains.k_p2_z
+        o = self._o
+        o["k_p1"], o["k_p2"], o["k_i2"], o["k_p2_z"] = gains.k_p1, gains.k_p2, gains.k_i2, gains.k_p2_z
 
     def set_trajectory(self, trajectory, t_now: float) -> None:
         """Follow `trajectory` from time t_now [s] on (tabulated on the outer grid)."""
         t_end = max(float(trajectory.t_end), t_now)
         self._table = reference_table(trajectory, t_now, t_end, self.T_o)
-        self._outer_mem[O_T0] = t_now
-        self._outer_mem[O_FOLLOW] = 1.0
+        self._o["t0"] = t_now
+        self._o["follow"] = FOLLOW_TABLE
 
     def hold(self, position) -> None:
         """Drop the trajectory and hold a position [m]."""
-        self._outer_mem[O_HOLD:O_HOLD + 3] = [float(c) for c in position]
-        self._outer_mem[O_FOLLOW] = 0.0
+        self._o["hold"] = [float(c) for c in position]
+        self._o["follow"] = FOLLOW_HOLD
 
     def set_attitude(self, phi_d: float, theta_d: float, thrust: float) -> None:
         """Fly an attitude target: roll and pitch set-points [rad] (core frame) and the thrust
         [N] as given (offboard's SET_ATTITUDE_TARGET), within the tilt, angle-rate and thrust
         limits (`set_limits`); the heading stays the heading reference's (`turn_to`,
         `set_yaw_rate`). `set_trajectory` or `hold` returns to the position loops."""
-        mem = self._outer_mem
-        mem[O_ATT], mem[O_ATT + 1], mem[O_ATT + 2] = phi_d, theta_d, thrust
-        if mem[O_FOLLOW] != 2.0:
+        o = self._o
+        o["att"] = phi_d, theta_d, thrust
+        if o["follow"] != FOLLOW_ATTITUDE:
             self._pi[:] = 0.0   # the position loops resume from rest after the attitude target
-        mem[O_FOLLOW] = 2.0
+        o["follow"] = FOLLOW_ATTITUDE
 
     @property
     def attitude_target(self) -> tuple[float, float, float] | None:
         """(phi_d, theta_d [rad], thrust [N]) of the attitude target flown, None without one."""
-        mem = self._outer_mem
-        return (float(mem[O_ATT]), float(mem[O_ATT + 1]), float(mem[O_ATT + 2])) if mem[O_FOLLOW] == 2.0 else None
+        o = self._o
+        return tuple(float(v) for v in o["att"]) if o["follow"] == FOLLOW_ATTITUDE else None
 
     @property
     def ground_contact(self) -> bool:
         """The flying vehicle touches the ground (the land detector's ground contact or more):
         the outer loops command level angles at the thrust floor and hold their integral at
         zero (`outer_step`, PX4's mc_pos_control on ground contact) until it is cleared."""
-        return bool(self._outer_mem[O_GROUND])
+        return bool(self._o["ground"])
 
     @ground_contact.setter
     def ground_contact(self, contact: bool) -> None:
-        self._outer_mem[O_GROUND] = 1.0 if contact else 0.0
+        self._o["ground"] = bool(contact)
 
     def reset_integrators(self) -> None:
         """Restart the inner loop's estimator (fault estimate included) and the PI integral.
@@ -391,7 +370,8 @@ class FlightController:
         self.k = 0
         self.inner.reset()
         self._pi[:] = 0.0
-        self._outer_mem[[O_YAW_MODE, O_PSI_SP, O_PSI_REF, O_PSI_RATE, O_GROUND]] = 0.0
+        o = self._o
+        o["yaw_mode"], o["psi_sp"], o["psi_ref"], o["psi_rate"], o["ground"] = YAW_AS_GIVEN, 0.0, 0.0, 0.0, False
         self.command[:] = 0.0
         self.setpoints[:] = 0.0
 

@@ -121,97 +121,104 @@ def setpoints_from_virtual(u1: float, u2: float, u3: float, m: float, g: float,
 
 
 @numba.njit(cache=True)
-def heading_step(mem, psi_meas):
-    """One outer step of the heading reference psi_d (mem[O_PSI_REF], rate mem[O_PSI_RATE]).
+def heading_step(o, psi_meas):
+    """One outer step of the heading reference psi_d (o.psi_ref, rate o.psi_rate) of the
+    OUTER_STATE record `o`.
 
-    Mode mem[O_YAW_MODE] 0: psi_d = mem[O_PSI_SP] as given (the paper's loop: 0, no dynamics).
-    1: towards the heading mem[O_PSI_SP], 2: at the yaw rate mem[O_PSI_SP]; both with
-    |rate| <= mem[O_YAW_RATE_MAX] and |acceleration| <= mem[O_YAW_ACC_MAX], braking on the
-    curve sqrt(2 A |e|) so the reference stops at the target. The reference is kept on the
-    measured psi's branch (the plant's psi is continuous; a reference more than pi away is
-    moved by whole turns, its target with it), so the psi error the inner loop sees is in
-    (-pi, pi] and a 2 pi step never reaches it. Returns psi_d [rad].
+    o.yaw_mode YAW_AS_GIVEN: psi_d = o.psi_sp as given (the paper's loop: 0, no dynamics).
+    YAW_HEADING: towards the heading o.psi_sp, YAW_RATE: at the yaw rate o.psi_sp; both with
+    |rate| <= o.yaw_rate_max and |acceleration| <= o.yaw_acc_max, braking on the curve
+    sqrt(2 A |e|) so the reference stops at the target. The reference is kept on the measured
+    psi's branch (the plant's psi is continuous; a reference more than pi away is moved by whole
+    turns, its target with it), so the psi error the inner loop sees is in (-pi, pi] and a 2 pi
+    step never reaches it. Returns psi_d [rad].
     """
-    if mem[O_YAW_MODE] == 0.0:
-        mem[O_PSI_REF] = mem[O_PSI_SP]
-        mem[O_PSI_RATE] = 0.0
-        return mem[O_PSI_REF]
-    T = mem[O_T_O]
-    psi = mem[O_PSI_REF]
-    r = mem[O_PSI_RATE]
+    if o.yaw_mode == YAW_AS_GIVEN:
+        o.psi_ref = o.psi_sp
+        o.psi_rate = 0.0
+        return o.psi_ref
+    T = o.T_o
+    psi = o.psi_ref
+    r = o.psi_rate
     d = psi - psi_meas
     if d > math.pi or d < -math.pi:
         shift = 2.0 * math.pi * math.floor(-d / (2.0 * math.pi) + 0.5)
         psi += shift
-        if mem[O_YAW_MODE] == 1.0:
-            mem[O_PSI_SP] += shift
-    r_max = mem[O_YAW_RATE_MAX]
-    dv = mem[O_YAW_ACC_MAX] * T
-    if mem[O_YAW_MODE] == 1.0:
-        e = mem[O_PSI_SP] - psi
+        if o.yaw_mode == YAW_HEADING:
+            o.psi_sp += shift
+    r_max = o.yaw_rate_max
+    dv = o.yaw_acc_max * T
+    if o.yaw_mode == YAW_HEADING:
+        e = o.psi_sp - psi
         # the discrete braking curve: from this speed, slowing by dv a step stops at e
-        v = min(r_max, math.sqrt(0.25 * dv * dv + 2.0 * mem[O_YAW_ACC_MAX] * abs(e)) - 0.5 * dv)
+        v = min(r_max, math.sqrt(0.25 * dv * dv + 2.0 * o.yaw_acc_max * abs(e)) - 0.5 * dv)
         v_des = v if e > 0.0 else -v
     else:
-        v_des = min(max(mem[O_PSI_SP], -r_max), r_max)
+        v_des = min(max(o.psi_sp, -r_max), r_max)
     r_prev = r
     r += min(max(v_des - r, -dv), dv)
     psi += r * T
-    if mem[O_YAW_MODE] == 1.0 and abs(mem[O_PSI_SP] - psi) <= dv * T and abs(r_prev) <= dv:
-        psi = mem[O_PSI_SP]
+    if o.yaw_mode == YAW_HEADING and abs(o.psi_sp - psi) <= dv * T and abs(r_prev) <= dv:
+        psi = o.psi_sp
         r = 0.0
-    mem[O_PSI_REF] = psi
-    mem[O_PSI_RATE] = r
+    o.psi_ref = psi
+    o.psi_rate = r
     return psi
 
 
-# Layout of `outer_step`'s parameter/state vector (`FlightController` keeps it).
-O_K_P1, O_K_P2, O_K_I2, O_T_O, O_M, O_G, O_MIN_ACCEL = range(7)
-O_FOLLOW = 7
-"""1.0: follow the reference table; 0.0: hold O_HOLD; 2.0: fly the attitude target O_ATT."""
-O_T0 = 8
-"""Time of the table's first row [s]."""
-O_HOLD = 9
-"""Position held without a reference [m] (3)."""
-O_PI = 12
-"""`position_pi_step` state (6)."""
-O_TILT_MAX = 18
-"""Largest tilt set-point sqrt(phi_d^2 + theta_d^2) [rad]; inf: none (the paper's loop)."""
-O_THRUST_MAX = 19
-"""Largest thrust command [N]; inf: none."""
-O_ANGLE_RATE = 20
-"""Largest change of phi_d or theta_d per second [rad/s]; inf: none."""
-O_SATURATED = 21
-"""1.0 when the last outer step limited something (horizontal: +1, thrust: +2), else 0."""
-O_YAW_MODE = 22
-"""Heading reference: 0 psi_d = O_PSI_SP as given (the paper's flights: 0); 1 towards the heading
-O_PSI_SP, 2 at the yaw rate O_PSI_SP, both rate- and acceleration-limited (`heading_step`)."""
-O_PSI_SP = 23
-"""Heading target [rad] (continuous, on the branch the vehicle chose) or yaw-rate target [rad/s]."""
-O_PSI_REF = 24
-"""Heading reference psi_d [rad] (continuous: on the measured psi's branch)."""
-O_PSI_RATE = 25
-"""Its rate [rad/s]."""
-O_YAW_RATE_MAX = 26
-"""Largest |rate| of the heading reference [rad/s] (MPC_YAWRAUTO_MAX / MPC_MAN_Y_MAX)."""
-O_YAW_ACC_MAX = 27
-"""Largest |acceleration| of the heading reference [rad/s^2] (MPC_YAWRAUTO_ACC)."""
-O_YAW_KP = 28
-"""psi~_d = O_YAW_KP psi_d + O_YAW_KD psi_dot_d: the inner loop's yaw set-point that makes it
-settle on psi_d and follow the reference's rate (K_psi / M_psi and K_psidot / M_psi: 1 and the
-loop's lag with the pre-filter M*); see `FlightController.set_yaw_gains`."""
-O_YAW_KD = 29
-O_ATT = 30
-"""With O_FOLLOW 2.0 (an attitude target, offboard's SET_ATTITUDE_TARGET): phi_d, theta_d [rad] and
-the thrust [N] (3) flown as given, within the limits; the position loops rest."""
-O_K_P2_Z = 33
-"""Position P gain of z [1/s] (O_K_P2: of x and y)."""
-O_GROUND = 34
-"""1.0 while the flying vehicle has ground contact (the land detector): level set-points at the
-thrust floor and the PI integral held at zero, as PX4's mc_pos_control (a high downward
-acceleration set-point and resetIntegral), so the loops do not push against the ground with
-the estimate's error; 0.0 in the air (the paper's flights: always)."""
-O_SIZE = 35
+# `outer_step`'s state, one record (`FlightController` keeps it): named fields the compiled
+# kernels read as `o.k_p1` (a record field compiles to the same constant-offset load as a flat
+# array's element: measured in `bench/closed_loop.py`), the modes as integers.
+FOLLOW_HOLD, FOLLOW_TABLE, FOLLOW_ATTITUDE = 0, 1, 2
+"""`follow`: hold `hold`; follow the reference table; fly the attitude target `att`."""
+YAW_AS_GIVEN, YAW_HEADING, YAW_RATE = 0, 1, 2
+"""`yaw_mode`: psi_d = psi_sp as given (the paper's flights: 0); towards the heading psi_sp; at the
+yaw rate psi_sp; the last two rate- and acceleration-limited (`heading_step`)."""
+SATURATED_HORIZONTAL, SATURATED_THRUST = 1, 2
+"""Bits of `saturated`: the last outer step limited the angle set-points / the thrust."""
+
+OUTER_STATE = np.dtype([
+    ("k_p1", np.float64),          # velocity P gain of (11) [1/s]
+    ("k_p2", np.float64),          # position P gain of (12), x and y [1/s]
+    ("k_i2", np.float64),          # position I gain of (12) [1/s^2]
+    ("k_p2_z", np.float64),        # position P gain of z [1/s] (the paper's: k_p2)
+    ("T_o", np.float64),           # outer step [s]
+    ("m", np.float64),             # mass [kg], for (10)
+    ("g", np.float64),             # gravity [m/s^2]
+    ("min_accel", np.float64),     # floor of u~_3 + g in (10) [m/s^2]
+    ("follow", np.int64),          # FOLLOW_*
+    ("t0", np.float64),            # time of the reference table's first row [s]
+    ("hold", np.float64, (3,)),    # position held without a reference [m]
+    ("pi", np.float64, (6,)),      # `position_pi_step` state: integral (3) [m s], previous error (3) [m]
+    ("tilt_max", np.float64),      # largest tilt set-point sqrt(phi_d^2 + theta_d^2) [rad]; inf: none (the paper's)
+    ("thrust_max", np.float64),    # largest thrust command [N]; inf: none
+    ("angle_rate", np.float64),    # largest change of phi_d or theta_d per second [rad/s]; inf: none
+    ("saturated", np.int64),       # SATURATED_* bits of the last outer step
+    ("yaw_mode", np.int64),        # YAW_*
+    ("psi_sp", np.float64),        # heading target [rad] (continuous, the vehicle's branch) or yaw-rate target [rad/s]
+    ("psi_ref", np.float64),       # heading reference psi_d [rad] (continuous: on the measured psi's branch)
+    ("psi_rate", np.float64),      # its rate [rad/s]
+    ("yaw_rate_max", np.float64),  # largest |rate| of the heading reference [rad/s] (MPC_YAWRAUTO_MAX / MPC_MAN_Y_MAX)
+    ("yaw_acc_max", np.float64),   # largest |acceleration| of it [rad/s^2] (MPC_YAWRAUTO_ACC)
+    ("yaw_kp", np.float64),        # psi~_d = yaw_kp psi_d + yaw_kd psi_dot_d: the inner loop's yaw set-point
+    ("yaw_kd", np.float64),        #   (K_psi / M_psi, K_psidot / M_psi; `FlightController.inner`)
+    ("att", np.float64, (3,)),     # the attitude target of FOLLOW_ATTITUDE: phi_d, theta_d [rad], thrust [N]
+    ("ground", np.bool_),          # ground contact (the land detector): level set-points at the thrust floor,
+                                   #   the PI integral held at zero, as PX4's mc_pos_control (the paper's: never)
+], align=True)
+"""`outer_step`'s gains, constants, reference mode and PI state: a one-element array of this
+dtype (`new_outer_state`); the kernels take the array and work on its record."""
+
+
+def new_outer_state(T_o: float, m: float, g: float, min_accel: float | None = None) -> np.ndarray:
+    """A one-record OUTER_STATE array: no gains yet, FOLLOW_HOLD at the origin, no limits
+    (inf: the paper's loop), the heading as given (0)."""
+    state = np.zeros(1, OUTER_STATE)
+    o = state[0]
+    o["T_o"], o["m"], o["g"] = T_o, m, g
+    o["min_accel"] = MIN_VERTICAL_ACCEL if min_accel is None else min_accel
+    o["tilt_max"] = o["thrust_max"] = o["angle_rate"] = math.inf
+    return state
 
 
 @numba.njit(cache=True)
@@ -222,13 +229,13 @@ def reference_row(t, t0, T_o, n):
 
 
 @numba.njit(cache=True)
-def outer_step(sample, mem, table, command, setpoints):
+def outer_step(sample, state, table, command, setpoints):
     """One outer step: (12), (11) and (10) from a sensor sample, then the limits the paper omits.
 
     Deviations from the paper (none acts while its limit is inf, the default: the paper's
-    flights are unchanged to the bit): the thrust is capped at mem[O_THRUST_MAX]; the angle
-    set-points are scaled down to the tilt mem[O_TILT_MAX] (MPC_TILTMAX_AIR) and rate-limited
-    to mem[O_ANGLE_RATE] [rad/s] from the previous outer step's (so the attitude loop stays
+    flights are unchanged to the bit): the thrust is capped at o.thrust_max; the angle
+    set-points are scaled down to the tilt o.tilt_max (MPC_TILTMAX_AIR) and rate-limited
+    to o.angle_rate [rad/s] from the previous outer step's (so the attitude loop stays
     inside the small-angle range of (10) and, with the rates it answers with, inside the rate
     polytope its LMI certificate covers); and while a horizontal (vertical) limit acts, the
     PI integral (12) of x and y (z) keeps its previous value (clamping anti-windup).
@@ -237,58 +244,63 @@ def outer_step(sample, mem, table, command, setpoints):
     ----------
     sample : ndarray
         Sensor sample, layout `quadwire.signals.SENSOR_FIELDS` (t, angles, position, velocity).
-    mem : ndarray (O_SIZE,)
-        Gains, T_o, m, g, the thrust floor, the reference mode and the PI state (layout O_*).
+    state : ndarray (1,) of OUTER_STATE
+        Gains, T_o, m, g, the thrust floor, the reference mode and the PI state; its record `o`.
     table : ndarray (n, 3)
-        Position reference on the outer grid from mem[O_T0] on [m].
+        Position reference on the outer grid from o.t0 on [m].
     command : ndarray (4,)
         command[0] is written with the thrust F~_t [N].
     setpoints : ndarray (9,)
         Written with (phi_d, theta_d, psi_d [rad], p_d [m], v_d [m/s]).
     """
+    o = state[0]
+    p_d = setpoints[3:6]
     v_d = setpoints[6:9]
-    pi = mem[O_PI:O_PI + 6]
+    pi = o.pi
     i_x, i_y, i_z = pi[0], pi[1], pi[2]
-    if mem[O_FOLLOW] == 2.0:
+    # (loops, not `p_d[:] = ...`: a slice assignment compiles numba's shape-mismatch message, ~3 s)
+    if o.follow == FOLLOW_ATTITUDE:
         # An attitude target: the angles and the thrust as given (the thrust floored as (10) floors it).
-        p_d = sample[S_X:S_X + 3]
-        for i in range(3):  # (a loop: `v_d[:] = ...` compiles numba's shape-mismatch message, ~3 s)
+        for i in range(3):
+            p_d[i] = sample[S_X + i]
             v_d[i] = sample[S_VX + i]
-        psi_ref = heading_step(mem, sample[S_PSI])
-        phi_d, theta_d = mem[O_ATT], mem[O_ATT + 1]
-        thrust = max(mem[O_ATT + 2], mem[O_M] * mem[O_MIN_ACCEL])
+        psi_ref = heading_step(o, sample[S_PSI])
+        phi_d, theta_d = o.att[0], o.att[1]
+        thrust = max(o.att[2], o.m * o.min_accel)
     else:
-        if mem[O_FOLLOW] != 0.0:
-            p_d = table[reference_row(sample[S_T], mem[O_T0], mem[O_T_O], table.shape[0])]
+        if o.follow == FOLLOW_TABLE:
+            row = table[reference_row(sample[S_T], o.t0, o.T_o, table.shape[0])]
+            for i in range(3):
+                p_d[i] = row[i]
         else:
-            p_d = mem[O_HOLD:O_HOLD + 3]
-        position_pi_step(pi, mem[O_K_P2], mem[O_K_I2], mem[O_T_O], p_d, sample[S_X:S_X + 3], v_d, mem[O_K_P2_Z])
-        u1, u2, u3 = velocity_p(mem[O_K_P1], v_d, sample[S_VX:S_VX + 3])
-        psi_ref = heading_step(mem, sample[S_PSI])
-        thrust, phi_d, theta_d, psi_ref = setpoints_from_virtual(u1, u2, u3, mem[O_M], mem[O_G], mem[O_MIN_ACCEL],
-                                                                 psi_ref)
-    if mem[O_GROUND] != 0.0:
+            for i in range(3):
+                p_d[i] = o.hold[i]
+        position_pi_step(pi, o.k_p2, o.k_i2, o.T_o, p_d, sample[S_X:S_X + 3], v_d, o.k_p2_z)
+        u1, u2, u3 = velocity_p(o.k_p1, v_d, sample[S_VX:S_VX + 3])
+        psi_ref = heading_step(o, sample[S_PSI])
+        thrust, phi_d, theta_d, psi_ref = setpoints_from_virtual(u1, u2, u3, o.m, o.g, o.min_accel, psi_ref)
+    if o.ground:
         # Ground contact: no corrections (PX4: the set-point emptied, thrust to its minimum).
         for i in range(6):
             pi[i] = 0.0
         i_x = i_y = i_z = 0.0
         phi_d = 0.0
         theta_d = 0.0
-        thrust = mem[O_M] * mem[O_MIN_ACCEL]
+        thrust = o.m * o.min_accel
     # The inner loop's yaw set-point psi~_d of x_d (method.md section 3).
-    psi_d = mem[O_YAW_KP] * psi_ref + mem[O_YAW_KD] * mem[O_PSI_RATE]
-    saturated = 0.0
-    if thrust > mem[O_THRUST_MAX]:
-        thrust = mem[O_THRUST_MAX]
+    psi_d = o.yaw_kp * psi_ref + o.yaw_kd * o.psi_rate
+    saturated = 0
+    if thrust > o.thrust_max:
+        thrust = o.thrust_max
         pi[2] = i_z
-        saturated += 2.0
+        saturated |= SATURATED_THRUST
     tilt = math.sqrt(phi_d * phi_d + theta_d * theta_d)
     horizontal = False
-    if tilt > mem[O_TILT_MAX]:
-        phi_d *= mem[O_TILT_MAX] / tilt
-        theta_d *= mem[O_TILT_MAX] / tilt
+    if tilt > o.tilt_max:
+        phi_d *= o.tilt_max / tilt
+        theta_d *= o.tilt_max / tilt
         horizontal = True
-    step = mem[O_ANGLE_RATE] * mem[O_T_O]
+    step = o.angle_rate * o.T_o
     if abs(phi_d - setpoints[0]) > step:
         phi_d = setpoints[0] + (step if phi_d > setpoints[0] else -step)
         horizontal = True
@@ -298,11 +310,9 @@ def outer_step(sample, mem, table, command, setpoints):
     if horizontal:
         pi[0] = i_x
         pi[1] = i_y
-        saturated += 1.0
-    mem[O_SATURATED] = saturated
+        saturated |= SATURATED_HORIZONTAL
+    o.saturated = saturated
     command[0] = thrust
     setpoints[0] = phi_d
     setpoints[1] = theta_d
     setpoints[2] = psi_d
-    for i in range(3):
-        setpoints[3 + i] = p_d[i]

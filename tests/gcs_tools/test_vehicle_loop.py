@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from mavlink_helpers import Driver, M, hover
 
-from autopilot.control.outer_loop import O_M
 from gcs_tools import vehicle_loop
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
@@ -36,7 +35,7 @@ def _digest(d: Driver) -> str:
     h = hashlib.sha256()
     for a in (sim.plant.memory, sim.sensors.memory, sim.sensors.raw, sim.sample, fc._outer_mem, fc.command,
               fc.setpoints, np.asarray(fc.inner.estimate), d.vehicle.navigation.output):
-        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        h.update(np.ascontiguousarray(a).tobytes())
     h.update(f"{sim.plant.k} {fc.k} {sim.invalid_commands}".encode())
     h.update(repr([m.to_dict() for m in d.out]).encode())
     return h.hexdigest()
@@ -72,10 +71,10 @@ def _nan_episode() -> tuple[str, int, bool]:
     d = Driver({"QP_CTRL": 0})
     hover(d)
     fc = d.vehicle.controller.fc
-    mass = fc._outer_mem[O_M]
-    fc._outer_mem[O_M] = math.nan   # the compiled cascade answers NaN thrust from the next outer step
+    mass = fc._o["m"]
+    fc._o["m"] = math.nan   # the compiled cascade answers NaN thrust from the next outer step
     d.run(0.05)
-    fc._outer_mem[O_M] = mass
+    fc._o["m"] = mass
     finite = bool(np.all(np.isfinite(d.sim.plant.state)))
     d.run(0.5)
     return _digest(d), d.sim.invalid_commands, finite

@@ -17,24 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.control.outer_loop import (
-    MIN_VERTICAL_ACCEL,
-    O_ANGLE_RATE,
-    O_G,
-    O_HOLD,
-    O_K_I2,
-    O_K_P1,
-    O_K_P2,
-    O_K_P2_Z,
-    O_M,
-    O_MIN_ACCEL,
-    O_SIZE,
-    O_T_O,
-    O_THRUST_MAX,
-    O_TILT_MAX,
-    OuterGains,
-    outer_step,
-)
+from autopilot.control.outer_loop import FOLLOW_HOLD, OUTER_STATE, OuterGains, new_outer_state, outer_step
 from quadwire.airframe import TABLE2
 from quadwire.signals import S_T, S_VX, S_X, SENSOR_FIELDS
 
@@ -58,11 +41,11 @@ def closed_form_error(k_p1: float, k_p2: float, e0: float, k: np.ndarray) -> np.
 def fly_point_mass(gains: OuterGains, step, n: int) -> np.ndarray:
     """Positions [m] (n + 1, 3) of the point mass from rest at 0 after a hold-point step."""
     m, g = TABLE2.m, TABLE2.g
-    mem = np.zeros(O_SIZE)
-    mem[O_K_P1], mem[O_K_P2], mem[O_K_I2], mem[O_K_P2_Z] = gains.k_p1, gains.k_p2, gains.k_i2, gains.k_p2_z
-    mem[O_T_O], mem[O_M], mem[O_G], mem[O_MIN_ACCEL] = T_O, m, g, MIN_VERTICAL_ACCEL
-    mem[O_TILT_MAX] = mem[O_THRUST_MAX] = mem[O_ANGLE_RATE] = math.inf
-    mem[O_HOLD:O_HOLD + 3] = step            # O_FOLLOW 0: hold this point
+    state = new_outer_state(T_O, m, g)      # no limits (inf), the paper's thrust floor
+    assert state.dtype == OUTER_STATE
+    o = state[0]
+    o["k_p1"], o["k_p2"], o["k_i2"], o["k_p2_z"] = gains.k_p1, gains.k_p2, gains.k_i2, gains.k_p2_z
+    o["hold"], o["follow"] = step, FOLLOW_HOLD
     sample = np.zeros(len(SENSOR_FIELDS))
     command, setpoints = np.zeros(4), np.zeros(9)
     p, v = np.zeros(3), np.zeros(3)
@@ -70,7 +53,7 @@ def fly_point_mass(gains: OuterGains, step, n: int) -> np.ndarray:
     for k in range(n):
         sample[S_T] = k * T_O
         sample[S_X:S_X + 3], sample[S_VX:S_VX + 3] = p, v
-        outer_step(sample, mem, np.zeros((1, 3)), command, setpoints)
+        outer_step(sample, state, np.zeros((1, 3)), command, setpoints)
         f = command[0] / m
         acc = np.array([setpoints[1] * f, -setpoints[0] * f, f - g])
         p = p + T_O * v + 0.5 * T_O * T_O * acc

@@ -7,18 +7,7 @@ import numpy as np
 from mavlink_helpers import Driver, M, item_int, upload, wait_for_health
 
 from autopilot import frames
-from autopilot.control.outer_loop import (
-    O_PSI_RATE,
-    O_PSI_REF,
-    O_PSI_SP,
-    O_SIZE,
-    O_T_O,
-    O_YAW_ACC_MAX,
-    O_YAW_MODE,
-    O_YAW_RATE_MAX,
-    heading_step,
-    setpoints_from_virtual,
-)
+from autopilot.control.outer_loop import YAW_HEADING, heading_step, new_outer_state, setpoints_from_virtual
 from autopilot.mavlink.dialect import Mode
 from quadwire.airframe import TABLE2
 from quadwire.signals import S_PSI
@@ -148,9 +137,9 @@ def test_conversion_rotates_into_the_heading_and_the_reference_stays_on_the_meas
     a_y = (theta * math.sin(psi) - phi * math.cos(psi)) * TABLE2.g
     assert abs(a_x - u1) < 1e-12 and abs(a_y - u2) < 1e-12
     # a reference on another branch than the measured psi moves by whole turns, its target with it
-    mem = np.zeros(O_SIZE)
-    mem[O_T_O], mem[O_YAW_MODE], mem[O_YAW_RATE_MAX], mem[O_YAW_ACC_MAX] = 0.01, 1.0, 0.8, 0.35
-    mem[O_PSI_REF] = mem[O_PSI_SP] = 0.1
-    heading_step(mem, 0.1 + 4.0 * math.pi)
-    assert abs(mem[O_PSI_REF] - (0.1 + 4.0 * math.pi)) < 1e-12 and mem[O_PSI_SP] == mem[O_PSI_REF]
-    assert mem[O_PSI_RATE] == 0.0
+    o = new_outer_state(0.01, TABLE2.m, TABLE2.g)[0]
+    o["yaw_mode"], o["yaw_rate_max"], o["yaw_acc_max"] = YAW_HEADING, 0.8, 0.35
+    o["psi_ref"] = o["psi_sp"] = 0.1
+    heading_step(o, 0.1 + 4.0 * math.pi)   # the record from Python: its fields written in place
+    assert abs(o["psi_ref"] - (0.1 + 4.0 * math.pi)) < 1e-12 and o["psi_sp"] == o["psi_ref"]
+    assert o["psi_rate"] == 0.0
