@@ -111,8 +111,8 @@ def observer_cascade_step(k, outer_every, sample, outer_mem, table, command, set
     compiled code: `cascade_step` (its one order) with `observer_inner_step` as the inner step,
     the kernels `FlightController.step` calls for this loop, so the same command to the bit. For
     compiled callers (the controller shell's answer cycle); the arrays are
-    `FlightController.compiled_step_arrays()` (work: `autopilot.control.inner_loop.N_WORK` entries, with
-    the clock and rotors of the missed-step and rotor-limit predictions). numba's on-disk cache
+    `FlightController.compiled_step_arrays()` (work: one `autopilot.control.inner_loop.INNER_WORK`
+    record, with the clock and rotors of the missed-step and rotor-limit predictions). numba's on-disk cache
     of this function checks only this file: a change of `autopilot.control.inner_loop`'s kernels needs a
     change here (or a cleared __pycache__) to be compiled in."""
     _cascade_step_compiled(k, outer_every, sample, outer_mem, table, command, setpoints,

@@ -159,19 +159,28 @@ MAX_CATCH_UP_STEPS = 2000
 """Most missed steps an estimator predicts through (`missed_steps`): 2 s of samples [steps].
 A longer gap (the failsafes act long before) is taken as no gap."""
 
-# Layout of the LMI loop's `work` array: scratch, then its clock and the rotors it assumes.
-W_T_LAST = 12
-"""Time of the last sample answered [s] (NaN after a reset: no gap is counted)."""
-W_TS = 13
-"""Sampling time Ts [s]."""
-W_ROTORS = 14
-"""(b, d, omega_max) of the rotors the plant realises the command with (`acting_torques`);
-omega_max = inf (the default, the paper's plant): the commanded torques act as given."""
-W_U_ACT = 17
-"""The torques that acted at the last step (`acting_torques`) [N m] (3)."""
-W_SCRATCH = 20
-"""Rotor speeds and wrench of `acting_torques` (8)."""
-N_WORK = 28
+INNER_WORK = np.dtype([
+    ("innovation", np.float64, (3,)),  # y - C_e z^ of the step [rad]
+    ("z_next", np.float64, (9,)),      # z^+ before it replaces z^ (scratch)
+    ("t_last", np.float64),            # time of the last sample answered [s] (NaN after a reset: no gap counted)
+    ("Ts", np.float64),                # sampling time [s]
+    ("rotors", np.float64, (3,)),      # (b, d, omega_max) the plant realises the command with (`acting_torques`);
+                                       #   omega_max = inf (the default, the paper's plant): torques act as given
+    ("u_act", np.float64, (3,)),       # the torques that acted at the last step [N m]
+    ("acting", np.float64, (8,)),      # rotor speeds and wrench of `acting_torques` (scratch)
+], align=True)
+"""The observer loops' work record (one-element array; `new_inner_work`): their clock, the rotors
+they assume, the torques that acted and their scratch, by name."""
+
+
+def new_inner_work(Ts: float) -> np.ndarray:
+    """A one-record INNER_WORK array at sampling time Ts [s], rotors unlimited, no sample yet."""
+    work = np.zeros(1, INNER_WORK)
+    w = work[0]
+    w["Ts"] = Ts
+    w["rotors"] = 0.0, 0.0, math.inf
+    w["t_last"] = np.nan
+    return work
 
 
 @numba.njit(cache=True)
@@ -220,19 +229,20 @@ def acting_torques(thrust, u, rotors, out, scratch):
 
 
 @numba.njit(cache=True)
-def observer_predict(z, obs, u, work):
+def observer_predict(z, obs, u, w):
     """Observer (6) without a measurement, z^+ = A~_e z^ + B~_e u, for a step whose sample was
-    missed while the plant held the command acting with the torques u [N m] (work[3:12] is
-    scratch)."""
+    missed while the plant held the command acting with the torques u [N m] (w: the INNER_WORK
+    record, its z_next the scratch)."""
+    z_next = w.z_next
     for i in range(9):
         acc = 0.0
         for j in range(9):
             acc += obs[i, j] * z[j]
         for j in range(3):
             acc += obs[i, 9 + j] * u[j]
-        work[3 + i] = acc
+        z_next[i] = acc
     for i in range(9):
-        z[i] = work[3 + i]
+        z[i] = z_next[i]
 
 
 @numba.njit(cache=True)
@@ -243,33 +253,36 @@ def observer_feedback_step(z, sample, angle_sp, thrust, obs, law, u_out, work):
     Two additions, neither acting in the paper's flights (bit for bit the paper's eqs.):
 
     - samples missed since the last one (`missed_steps` from the sample's time t,
-      work[W_T_LAST] and work[W_TS]) are first predicted through with the torques that acted
+      w.t_last and w.Ts of the INNER_WORK record work[0]) are first predicted through with the torques that acted
       meanwhile, the held command's (`observer_predict`): correcting the stale prediction
       with the one innovation of the whole gap would load it onto d^ (an 80 ms stall in
       hover: d^ 0.7 N m off at once, 4.6 N m within 0.1 s);
-    - eq. (6) predicts with the torques the rotors realise (`acting_torques`, work[W_ROTORS]).
+    - eq. (6) predicts with the torques the rotors realise (`acting_torques`, w.rotors).
     """
-    n = missed_steps(sample[S_T], work[W_T_LAST], work[W_TS])
-    u_act = work[W_U_ACT:W_U_ACT + 3]
+    w = work[0]
+    n = missed_steps(sample[S_T], w.t_last, w.Ts)
+    u_act = w.u_act
     for _ in range(n):
-        observer_predict(z, obs, u_act, work)
-    work[W_T_LAST] = sample[S_T]
+        observer_predict(z, obs, u_act, w)
+    w.t_last = sample[S_T]
     control_law(z, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, work[W_ROTORS:W_ROTORS + 3], u_act, work[W_SCRATCH:W_SCRATCH + 8])
+    acting_torques(thrust, u_out, w.rotors, u_act, w.acting)
     # innovation y - C_e z^ (C selects the angles)
-    work[0] = sample[S_ANGLES] - z[0]
-    work[1] = sample[S_ANGLES + 1] - z[2]
-    work[2] = sample[S_ANGLES + 2] - z[4]
+    nu = w.innovation
+    nu[0] = sample[S_ANGLES] - z[0]
+    nu[1] = sample[S_ANGLES + 1] - z[2]
+    nu[2] = sample[S_ANGLES + 2] - z[4]
     # z^+ = A~_e z^ + B~_e u + H_e (y - C_e z^)   (eq. 6)
+    z_next = w.z_next
     for i in range(9):
         acc = 0.0
         for j in range(9):
             acc += obs[i, j] * z[j]
         for j in range(3):
-            acc += obs[i, 9 + j] * u_act[j] + obs[i, 12 + j] * work[j]
-        work[3 + i] = acc
+            acc += obs[i, 9 + j] * u_act[j] + obs[i, 12 + j] * nu[j]
+        z_next[i] = acc
     for i in range(9):
-        z[i] = work[3 + i]
+        z[i] = z_next[i]
 
 
 @numba.njit(cache=True)
@@ -296,18 +309,18 @@ class ObserverLoopBase(InnerLoop):
         self._obs = np.hstack([model.A_e, model.B_e, self.H_e])
         self._law = np.hstack([self._K, self.M])
         self._z = np.zeros(9)
-        self._work = np.zeros(N_WORK)
-        self._work[W_TS] = model.Ts
-        self._work[W_ROTORS:W_ROTORS + 3] = 0.0, 0.0, math.inf
+        self._work = new_inner_work(model.Ts)
+        """Clock, rotors, acting torques and scratch (one INNER_WORK record)."""
         self.reset()
 
     def reset(self) -> None:
         self._z[:] = 0.0
-        self._work[W_T_LAST] = np.nan
-        self._work[W_U_ACT:W_U_ACT + 3] = 0.0
+        w = self._work[0]
+        w["t_last"] = np.nan
+        w["u_act"] = 0.0
 
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
-        self._work[W_ROTORS:W_ROTORS + 3] = params.b, params.d, omega_max
+        self._work[0]["rotors"] = params.b, params.d, omega_max
 
     @property
     def estimate(self) -> np.ndarray:
@@ -347,7 +360,7 @@ class ObserverStateFeedback(ObserverLoopBase):
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """(z, obs, law, work): the arrays `observer_feedback_step` steps in place, for
         compiled callers (the cascade's `observer_cascade_step`); `reset` zeroes z in place
-        (and forgets the last sample's time, work[W_T_LAST])."""
+        (and forgets the last sample's time, t_last of the INNER_WORK record)."""
         return self._z, self._obs, self._law, self._work
 
     def cascade_kernel(self):

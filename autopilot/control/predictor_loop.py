@@ -22,11 +22,6 @@ import numpy as np
 
 from autopilot.control.attitude_model import AttitudeModel
 from autopilot.control.inner_loop import (
-    W_ROTORS,
-    W_SCRATCH,
-    W_T_LAST,
-    W_TS,
-    W_U_ACT,
     LinearInnerLoop,
     ObserverLoopBase,
     acting_torques,
@@ -37,17 +32,17 @@ from quadwire.signals import S_ANGLES, S_T
 
 
 @numba.njit(cache=True)
-def _observer_update(z, obs, u_acting, innovation, work):
-    """z^+ = A~_e z^ + B~_e u_acting + H_e innovation (eq. (D8)); work[3:12] scratch."""
+def _observer_update(z, obs, u_acting, innovation, z_next):
+    """z^+ = A~_e z^ + B~_e u_acting + H_e innovation (eq. (D8)); z_next (9) scratch."""
     for i in range(9):
         acc = 0.0
         for j in range(9):
             acc += obs[i, j] * z[j]
         for j in range(3):
             acc += obs[i, 9 + j] * u_acting[j] + obs[i, 12 + j] * innovation[j]
-        work[3 + i] = acc
+        z_next[i] = acc
     for i in range(9):
-        z[i] = work[3 + i]
+        z[i] = z_next[i]
 
 
 @numba.njit(cache=True)
@@ -78,18 +73,20 @@ def predictor_feedback_step(z, line, sample, angle_sp, thrust, obs, law, u_out, 
     """Eqs. (D9) then (D8). obs = [A~_e | B~_e | H_e] (9x15), law = [K_z | M | K_l] (3x(12+3D)),
     line (3D) the acting torques of the last D steps, newest first [N m]."""
     D3 = line.shape[0]
-    n = missed_steps(sample[S_T], work[W_T_LAST], work[W_TS])
-    u_act = work[W_U_ACT:W_U_ACT + 3]
+    w = work[0]                 # the INNER_WORK record
+    n = missed_steps(sample[S_T], w.t_last, w.Ts)
+    u_act = w.u_act
     for _ in range(n):          # the plant held u_act; the observer sees no measurement
-        observer_predict(z, obs, line[D3 - 3:D3], work)
+        observer_predict(z, obs, line[D3 - 3:D3], w)
         _line_push(line, u_act)
-    work[W_T_LAST] = sample[S_T]
+    w.t_last = sample[S_T]
     predictor_law_step(z, line, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, work[W_ROTORS:W_ROTORS + 3], u_act, work[W_SCRATCH:W_SCRATCH + 8])
-    work[0] = sample[S_ANGLES] - z[0]
-    work[1] = sample[S_ANGLES + 1] - z[2]
-    work[2] = sample[S_ANGLES + 2] - z[4]
-    _observer_update(z, obs, line[D3 - 3:D3], work[0:3], work)   # (D8): u_{k-D} acts
+    acting_torques(thrust, u_out, w.rotors, u_act, w.acting)
+    nu = w.innovation
+    nu[0] = sample[S_ANGLES] - z[0]
+    nu[1] = sample[S_ANGLES + 1] - z[2]
+    nu[2] = sample[S_ANGLES + 2] - z[4]
+    _observer_update(z, obs, line[D3 - 3:D3], nu, w.z_next)   # (D8): u_{k-D} acts
     _line_push(line, u_act)
 
 

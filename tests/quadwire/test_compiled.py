@@ -128,7 +128,6 @@ def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_
     with rotor limits: the shell's compiled path (`observer_cascade_step`) catches up exactly as
     `FlightController.step` (`autopilot.control.inner_loop.missed_steps`); a controller told not to
     (its last sample time forgotten) answers the resumed sample otherwise."""
-    from autopilot.control.inner_loop import W_T_LAST
     from quadwire.airframe import TABLE2
     sc = load_scenario("lemniscate")
     plant = sc.plant(seed=5)
@@ -145,7 +144,7 @@ def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_
             plant.step(u)
             continue
         if k == 780:
-            fc_c.inner.kernel_arrays()[3][W_T_LAST] = np.nan
+            fc_c.inner.kernel_arrays()[3][0]["t_last"] = np.nan
         u = fc_a.step(sample)
         u_c = fc_c.step(sample).copy()
         observer_cascade_step(k_b, fc_b.outer_every, sample, arrays[0], arrays[1], command_b, *arrays[2:])

@@ -236,7 +236,7 @@ def test_the_observer_predicts_through_a_gap_with_the_torques_that_acted():
     held command (realised by the saturated rotors), then the usual step."""
     import numpy as np
 
-    from autopilot.control.inner_loop import acting_torques, observer_predict
+    from autopilot.control.inner_loop import acting_torques, new_inner_work, observer_predict
     from quadwire.airframe import TABLE2
     inner = default_inner_loop_factory("lmi", True, 1)
     inner.set_rotor_limits(TABLE2, 1000.0)
@@ -247,15 +247,15 @@ def test_the_observer_predicts_through_a_gap_with_the_torques_that_acted():
     acting_torques(4.9, u, np.array([TABLE2.b, TABLE2.d, 1000.0]), u_act, np.zeros(8))
     assert np.all(np.abs(u_act[:2]) < np.abs(u[:2]))             # the rotors saturate (2.92 N m)
     z, obs, _law, _work = inner.kernel_arrays()
-    expected, work = z.copy(), np.zeros(12)
+    expected, w = z.copy(), new_inner_work(1e-3)[0]
     for _ in range(49):
-        observer_predict(expected, obs, u_act, work)
+        observer_predict(expected, obs, u_act, w)
     twin = default_inner_loop_factory("lmi", True, 1)
     twin_z = twin.kernel_arrays()[0]
     twin_z[:] = expected
     twin.kernel_arrays()[3][:] = inner.kernel_arrays()[3]
     sample[0] = 0.05                                              # 49 samples missed
-    twin.kernel_arrays()[3][12] = math.nan                        # the twin counts no gap
+    twin.kernel_arrays()[3][0]["t_last"] = math.nan               # the twin counts no gap
     u1, u2 = np.zeros(3), np.zeros(3)
     inner.step(sample, sp, 4.9, u1)
     twin.set_rotor_limits(TABLE2, 1000.0)
