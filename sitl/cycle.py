@@ -20,6 +20,7 @@ import numpy as np
 
 from quadwire import log_row, mac, step_sync, wire
 from quadwire.faults import ActuatorFault
+from quadwire.log_row import ROW_COMMAND, ROW_OMEGA_D, ROW_SAMPLE, ROW_STATE, ROW_T, ROW_WRENCH
 from quadwire.signals import STATE_FIELDS, X_Z
 from sitl.ground import ground_contact
 from sitl.plant import (
@@ -42,11 +43,8 @@ N_STATE = len(STATE_FIELDS)
 # compile in sitl.plant's MEM_* layout and its _plant_step, so a change of those (the
 # environment block, issue 21) must touch this file, or its cached kernels go stale.
 
-# Columns of a recorder block: the plant's prefix of the one step-row layout (`quadwire.log_row`):
-# the TRUTH_FIELDS first (so a block slice is a TRUTH message), then the sample and the command.
-COL_T, COL_STATE, COL_WRENCH, COL_OMEGA_D = log_row.ROW_T, log_row.ROW_STATE, log_row.ROW_WRENCH, log_row.ROW_OMEGA_D
-COL_SAMPLE = log_row.ROW_SAMPLE
-COL_COMMAND = log_row.ROW_COMMAND
+# A recorder block's columns are the plant's prefix of the one step-row layout (`quadwire.log_row`,
+# ROW_*): the TRUTH_FIELDS first (so a block slice is a TRUTH message), then the sample and the command.
 N_COLS = log_row.PLANT_WIDTH
 
 NOT_A_COMMAND, STALE_COMMAND, REFUSED_COMMAND, BAD_TAG_COMMAND = -2, -1, -3, -4
@@ -63,16 +61,16 @@ def record(i, t, sample, command, wrench, omega_d, state_after, block):
 
     Returns `bounds_status(state_after)` (the in-process runner's test, applied one step
     earlier because the state is known one step earlier)."""
-    block[i, COL_T] = t
+    block[i, ROW_T] = t
     for j in range(wire.N_COMMAND):
-        block[i, COL_WRENCH + j] = wrench[j]
-    block[i, COL_OMEGA_D] = omega_d
+        block[i, ROW_WRENCH + j] = wrench[j]
+    block[i, ROW_OMEGA_D] = omega_d
     for j in range(wire.N_SENSOR):
-        block[i, COL_SAMPLE + j] = sample[j]
+        block[i, ROW_SAMPLE + j] = sample[j]
     for j in range(wire.N_COMMAND):
-        block[i, COL_COMMAND + j] = command[j]
+        block[i, ROW_COMMAND + j] = command[j]
     for j in range(N_STATE):
-        block[i + 1, COL_STATE + j] = state_after[j]
+        block[i + 1, ROW_STATE + j] = state_after[j]
     return bounds_status(state_after)
 
 
@@ -135,7 +133,7 @@ def command_cycle(run, key, ground, mem, rows, sample_msg, command_msg, k, n, no
 
 class FlightRecorder:
     """Blocks of rows: the ground truth (`wire.TRUTH_FIELDS`), then the sample and the
-    command of each step (columns COL_*). One compiled call per step, after the plant stepped;
+    command of each step (columns ROW_*). One compiled call per step, after the plant stepped;
     the block has one spare row that carries the next state over to the next block.
 
     With `keep` (a log is wanted) each completed block is copied into preallocated log
@@ -152,7 +150,7 @@ class FlightRecorder:
         self.stream = stream
         """With a `RowStream`, every completed block is appended to it (the log on disk)."""
         self.rows = np.zeros((block + 1, N_COLS))
-        self.rows[0, COL_STATE:COL_STATE + N_STATE] = initial_state
+        self.rows[0, ROW_STATE:ROW_STATE + N_STATE] = initial_state
         self.k0 = 0
         self.n = 0
         self._full = []  # chunks done (keep)
@@ -190,7 +188,7 @@ class FlightRecorder:
             truth = kept[:, :wire.N_TRUTH]
         else:
             truth = self.rows[:n, :wire.N_TRUTH].copy()
-        state = slice(COL_STATE, COL_STATE + N_STATE)
+        state = slice(ROW_STATE, ROW_STATE + N_STATE)
         self.rows[0, state] = self.rows[n, state]
         self.k0 += n
         self.n = 0
@@ -199,11 +197,11 @@ class FlightRecorder:
     def arrays(self) -> dict:
         """The whole flight (its completed blocks), in `gcs_tools.simulate.FlightLog` names."""
         rows = np.concatenate(self._full + [self._chunk[:self._at]]) if self.keep else np.zeros((0, N_COLS))
-        return dict(t=rows[:, COL_T].copy(), state=rows[:, COL_STATE:COL_STATE + N_STATE].copy(),
-                    sample=rows[:, COL_SAMPLE:COL_COMMAND].copy(),
-                    command=rows[:, COL_COMMAND:N_COLS].copy(),
-                    wrench=rows[:, COL_WRENCH:COL_WRENCH + wire.N_COMMAND].copy(),
-                    omega_d=rows[:, COL_OMEGA_D].copy())
+        return dict(t=rows[:, ROW_T].copy(), state=rows[:, ROW_STATE:ROW_STATE + N_STATE].copy(),
+                    sample=rows[:, ROW_SAMPLE:ROW_COMMAND].copy(),
+                    command=rows[:, ROW_COMMAND:N_COLS].copy(),
+                    wrench=rows[:, ROW_WRENCH:ROW_WRENCH + wire.N_COMMAND].copy(),
+                    omega_d=rows[:, ROW_OMEGA_D].copy())
 
 
 LOG_MAGIC = b"QPROWS1\n"
@@ -216,7 +214,7 @@ class RowStream:
 
     File layout: LOG_MAGIC, then a little-endian u32 column count and a u32 length L of the
     column names (UTF-8 JSON list), the names, zero padding to a multiple of 8 bytes, then
-    rows of float64 (recorder columns COL_*) appended one block at a time with one `os.write`
+    rows of float64 (recorder columns ROW_*) appended one block at a time with one `os.write`
     (in the kernel's page cache at once: a SIGKILL of the process loses nothing written; the
     disk gets it at the kernel's pace). `read_rows` reads any prefix of such a file.
     """
@@ -270,11 +268,11 @@ def read_rows(path: str) -> np.ndarray:
 
 def rows_to_arrays(rows: np.ndarray) -> dict:
     """Recorder rows in `gcs_tools.simulate.FlightLog` names (as `FlightRecorder.arrays`)."""
-    return dict(t=rows[:, COL_T].copy(), state=rows[:, COL_STATE:COL_STATE + N_STATE].copy(),
-                sample=rows[:, COL_SAMPLE:COL_COMMAND].copy(),
-                command=rows[:, COL_COMMAND:N_COLS].copy(),
-                wrench=rows[:, COL_WRENCH:COL_WRENCH + wire.N_COMMAND].copy(),
-                omega_d=rows[:, COL_OMEGA_D].copy())
+    return dict(t=rows[:, ROW_T].copy(), state=rows[:, ROW_STATE:ROW_STATE + N_STATE].copy(),
+                sample=rows[:, ROW_SAMPLE:ROW_COMMAND].copy(),
+                command=rows[:, ROW_COMMAND:N_COLS].copy(),
+                wrench=rows[:, ROW_WRENCH:ROW_WRENCH + wire.N_COMMAND].copy(),
+                omega_d=rows[:, ROW_OMEGA_D].copy())
 
 
 class FaultSchedule:

@@ -187,7 +187,8 @@ def test_noise_rows_taken_a_block_at_a_time_are_the_same_stream():
 def test_the_plant_cycle_is_measure_step_ground_in_that_order(ground):
     # sitl.cycle.plant_cycle (both plant shells) against Plant.measure / step / ground_contact
     # (the in-process runners): the same bits, step after step, noise and a fault included.
-    from sitl.cycle import COL_COMMAND, COL_SAMPLE, COL_STATE, COL_WRENCH, FlightRecorder, plant_cycle
+    from quadwire.log_row import ROW_COMMAND, ROW_SAMPLE, ROW_STATE, ROW_WRENCH
+    from sitl.cycle import FlightRecorder, plant_cycle
     from sitl.ground import ground_contact
 
     fault = ActuatorFault(0.005, -2.0, 0.01, 0.0, 0.0)
@@ -209,9 +210,9 @@ def test_the_plant_cycle_is_measure_step_ground_in_that_order(ground):
         status = plant_cycle(b.memory, ground, rec.rows, sample_b, command, k, k, noise, row + k)
         assert status == 0
         assert a.state.tobytes() == b.state.tobytes(), k
-        assert rec.rows[k + 1, COL_STATE:COL_STATE + 12].tobytes() == a.state.tobytes()
-        assert rec.rows[k, COL_WRENCH:COL_WRENCH + 4].tobytes() == a.wrench.tobytes()
-        assert rec.rows[k, COL_SAMPLE:COL_COMMAND].tobytes() == recorded.tobytes()
+        assert rec.rows[k + 1, ROW_STATE:ROW_STATE + 12].tobytes() == a.state.tobytes()
+        assert rec.rows[k, ROW_WRENCH:ROW_WRENCH + 4].tobytes() == a.wrench.tobytes()
+        assert rec.rows[k, ROW_SAMPLE:ROW_COMMAND].tobytes() == recorded.tobytes()
     assert left > 40
 
 
