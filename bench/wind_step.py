@@ -23,10 +23,10 @@ from sitl.plant import Plant, _plant_step
 
 
 @numba.njit(cache=True)
-def _steps(x, command, consts, inputs, out, n):
+def _steps(memory, command, n):
     for k in range(n):
-        _plant_step(x, command, k, consts, inputs, out)
-    return x[0]
+        _plant_step(memory, command, k)
+    return memory[0].state[0]
 
 
 def _plants():
@@ -39,7 +39,7 @@ def _plants():
 
 def _kernel_time(plant, command, n) -> float:
     t = time.perf_counter()
-    _steps(plant.state, command, plant._consts, plant._inputs, plant._out, n)
+    _steps(plant.memory, command, n)
     return (time.perf_counter() - t) / n
 
 

@@ -21,8 +21,8 @@ an iteration either way), the call 2.5 us against 1.2 us for 14 positional array
 jitclass is not, and a structref would be a boxed object to build per call for no gain. The
 outer loops' state is a named record (`autopilot.control.outer_loop.OUTER_STATE`, a numpy
 record dtype: a field compiles to the flat array's constant-offset load, and stays cacheable);
-the plant's memory keeps its flat layout (`sitl.plant.MEM_*`), shared with the split shells'
-compiled cycles.
+so is the plant's memory (`sitl.plant.PLANT_MEMORY`), shared with the split shells' compiled
+cycles.
 
 Four inner loops have a compiled step and take this path: the LMI observer-based feedback
 (`observer_inner_step`), the EKF-LQR with its numba kernel (`_ekf_inner_step`) and the vehicle's
@@ -51,24 +51,7 @@ from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
 from quadwire.log_row import ROW_COMMAND, ROW_OMEGA_D, ROW_SAMPLE, ROW_SETPOINTS, ROW_STATE, ROW_WRENCH
 from sitl.environment import ENV_ON
-from sitl.plant import (
-    _K_TS,
-    _O_WRENCH,
-    MEM_CONSTS,
-    MEM_OMEGA_D,
-    MEM_OUT,
-    MEM_STATE,
-    Plant,
-    _measure,
-    _plant_step,
-    bounds_status,
-    still_air_step,
-)
-
-WRENCH_AT = MEM_OUT + _O_WRENCH
-"""Where the acting wrench sits in `Plant.memory`."""
-TS_AT = MEM_CONSTS + _K_TS
-"""Where Ts [s] sits in `Plant.memory`."""
+from sitl.plant import Plant, _measure, _plant_step, bounds_status, still_air_step
 
 
 class FlightParts(NamedTuple):
@@ -76,11 +59,11 @@ class FlightParts(NamedTuple):
 
     Attributes
     ----------
-    memory : ndarray
-        `Plant.memory` (layout `sitl.plant.MEM_*`).
-    state, consts, inputs, out, sigma : ndarray
-        Its views: the state (STATE_FIELDS), the kernel's constants, inputs (fault, rotor
-        efficiencies, environment), outputs (rotor speeds, wrench, derivative), noise sigmas.
+    memory : ndarray (1,) of PLANT_MEMORY
+        `Plant.memory`: the plant's state, constants, inputs (fault, rotor efficiencies,
+        environment), outputs (rotor speeds, wrench, derivative), noise sigmas, by name.
+    state, sigma : ndarray
+        Its views: the state (STATE_FIELDS) and the noise sigmas, for `_measure`.
     sample : ndarray (10,)
         The sensor sample of the step (SENSOR_FIELDS).
     outer_mem, table : ndarray
@@ -97,9 +80,6 @@ class FlightParts(NamedTuple):
 
     memory: np.ndarray
     state: np.ndarray
-    consts: np.ndarray
-    inputs: np.ndarray
-    out: np.ndarray
     sigma: np.ndarray
     sample: np.ndarray
     outer_mem: np.ndarray
@@ -116,19 +96,21 @@ def record_row(k, memory, sample, command, setpoints, rows):
     """Copy step k into row k (columns ROW_*): the plant's state (of `Plant.memory`), the sample,
     the command and the set-points; and into row k - 1 the wrench and omega_d that acted in step
     k - 1 (known only once the plant has stepped). Return the state's `bounds_status`."""
+    plant = memory[0]
     if k > 0:
         for i in range(4):
-            rows[k - 1, ROW_WRENCH + i] = memory[WRENCH_AT + i]
-        rows[k - 1, ROW_OMEGA_D] = memory[MEM_OMEGA_D]
+            rows[k - 1, ROW_WRENCH + i] = plant.wrench[i]
+        rows[k - 1, ROW_OMEGA_D] = plant.omega_d
+    state = plant.state
     for i in range(12):
-        rows[k, ROW_STATE + i] = memory[MEM_STATE + i]
+        rows[k, ROW_STATE + i] = state[i]
     for i in range(10):
         rows[k, ROW_SAMPLE + i] = sample[i]
     for i in range(4):
         rows[k, ROW_COMMAND + i] = command[i]
     for i in range(9):
         rows[k, ROW_SETPOINTS + i] = setpoints[i]
-    return bounds_status(memory[MEM_STATE:MEM_STATE + 12])
+    return bounds_status(state)
 
 
 @numba.njit(cache=True, inline="always")
@@ -137,7 +119,7 @@ def _fly_block(p, inner_step, inner_args, plant_step, k_plant, k_control, k_log,
     noise rows row .. row + n - 1 of `noise`. Returns (steps taken, bounds status): a status
     other than 0 stops the loop after the plant step of the step that left the bounds, as
     `Runner.run_steps` with `simulate`'s recorder does."""
-    Ts = p.memory[TS_AT]
+    Ts = p.memory[0].Ts
     for j in range(n):
         kp = k_plant + j
         _measure(p.state, kp * Ts, noise, row + j, p.sigma, p.sample)
@@ -149,7 +131,7 @@ def _fly_block(p, inner_step, inner_args, plant_step, k_plant, k_control, k_log,
             for i in range(9):
                 e[i] = p.estimate[i]
         status = record_row(k, p.memory, p.sample, p.command, p.setpoints, p.rows)
-        p.memory[MEM_OMEGA_D] = plant_step(p.state, p.command, kp, p.consts, p.inputs, p.out)
+        plant_step(p.memory, p.command, kp)
         if status:
             return j + 1, status
     return n, 0
@@ -231,10 +213,10 @@ def fly(plant: Plant, controller: FlightController, rows: np.ndarray, estimates:
     if plant.environment.vector[ENV_ON] == 0.0:
         kernel = STILL_AIR_KERNELS.get(inner_step, kernel)
     mem = plant.memory
-    parts = FlightParts(mem, plant.state, plant._consts, plant._inputs, plant._out, plant._sigma, sample,
+    parts = FlightParts(mem, plant.state, plant._sigma, sample,
                         outer_mem, table, controller.command, controller.setpoints, rows, estimates,
                         controller.inner.estimate_buffer())
-    if not np.shares_memory(plant.wrench, mem[WRENCH_AT:WRENCH_AT + 4]):
+    if not np.shares_memory(plant.wrench, mem):
         raise ValueError("the plant's wrench is not where the fused loop reads it in Plant.memory")
     done, status = 0, 0
     while done < n and not status:

@@ -106,7 +106,7 @@ def _compile_plant() -> None:
     plant = load_scenario("surveillance").plant(seed=0)
     sample = plant.new_sample()
     plant.measure(sample)
-    still_air_step(plant.state, np.zeros(4), 0, plant._consts, plant._inputs, plant._out)
+    still_air_step(plant.memory, np.zeros(4), 0)
 
 
 def _compile_ekf_update() -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from autopilot.control.flight_controller import FlightController
 from gcs_tools import flight_loop
-from gcs_tools.flight_loop import WRENCH_AT, record_row
+from gcs_tools.flight_loop import record_row
 from quadwire.log_row import (
     FLIGHT_WIDTH,
     ROW_COMMAND,
@@ -194,7 +194,7 @@ def _run_per_step(plant: Plant, controller: FlightController, n_steps: int, rows
     outer_every = controller.outer_every
     runner = Runner(plant, controller.step)
     memory, sample, setpoints, inner = plant.memory, runner.sample, controller.setpoints, controller.inner
-    if not np.shares_memory(plant.wrench, memory[WRENCH_AT:WRENCH_AT + 4]):
+    if not np.shares_memory(plant.wrench, memory):
         raise ValueError("the plant's wrench is not a view of Plant.memory")
 
     def record(k, command):

@@ -50,11 +50,10 @@ from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
 from autopilot.logs.ulog import FlightRecorder, _add_row
 from autopilot.vehicle.vehicle import Vehicle
-from gcs_tools.flight_loop import TS_AT
 from quadwire.compiled import entry_point
 from quadwire.signals import S_X
 from sitl.ground import ground_contact
-from sitl.plant import _O_WRENCH, MEM_OMEGA_D, Plant, _measure, _plant_step
+from sitl.plant import Plant, _measure, _plant_step
 from sitl.sensors import N_NOISE, SensorModel, sensor_step
 
 __all__ = ["VehicleParts", "fallback_reason", "run"]
@@ -65,8 +64,9 @@ class VehicleParts(NamedTuple):
 
     Attributes
     ----------
-    memory, state, consts, inputs, out, sigma : ndarray
-        `Plant.memory` and its views (`gcs_tools.flight_loop.FlightParts`).
+    memory, state, sigma, wrench : ndarray
+        `Plant.memory` (one PLANT_MEMORY record) and its views (`gcs_tools.flight_loop.FlightParts`;
+        the wrench for the log row, as an array like the row's other parts).
     sample : ndarray (10,)
         The sensor sample of the step (SENSOR_FIELDS), `Runner.sample`.
     sensor_mem, raw : ndarray
@@ -83,10 +83,8 @@ class VehicleParts(NamedTuple):
 
     memory: np.ndarray
     state: np.ndarray
-    consts: np.ndarray
-    inputs: np.ndarray
-    out: np.ndarray
     sigma: np.ndarray
+    wrench: np.ndarray
     sample: np.ndarray
     sensor_mem: np.ndarray
     raw: np.ndarray
@@ -131,7 +129,7 @@ def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every
     (steps taken, invalid, due): invalid True when the last step's command was not finite (that
     step flew `held`), due True when the flight log's block is to be written (`_add_row`); the
     loop stops after such a step for the caller to act."""
-    Ts = p.memory[TS_AT]
+    Ts = p.memory[0].Ts
     for j in range(n):
         kp = k_plant + j
         _measure(p.state, kp * Ts, noise, row + j, p.sigma, p.sample)
@@ -157,12 +155,12 @@ def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every
         if log.on:
             for i in range(12):
                 log.state[i] = p.state[i]   # the state of step k, before the command acts
-        p.memory[MEM_OMEGA_D] = _plant_step(p.state, command, kp, p.consts, p.inputs, p.out)
+        _plant_step(p.memory, command, kp)
         if p.state[2] <= 0.0:
             ground_contact(p.state)
         due = False
         if log.on:
-            due = _add_row(log.block, log.clock, kp * Ts, p.sample, log.state, command, p.out[_O_WRENCH:_O_WRENCH + 4],
+            due = _add_row(log.block, log.clock, kp * Ts, p.sample, log.state, command, p.wrench,
                            log.setpoints, log.omega)
         if not finite or due:
             return j + 1, not finite, due
@@ -258,7 +256,7 @@ def _bind(sim, fc, args):
     vehicle, plant, sensors = sim.vehicle, sim.plant, sim.sensors
     inner_step, inner_args, outer_mem, table = args
     sensing = sensors is not None
-    parts = VehicleParts(plant.memory, plant.state, plant._consts, plant._inputs, plant._out, plant._sigma,
+    parts = VehicleParts(plant.memory, plant.state, plant._sigma, plant.wrench,
                          sim.sample, sensors.memory if sensing else _NO_SENSORS,
                          sensors.raw if sensing else _NO_SENSORS, vehicle.navigation.output, outer_mem, table,
                          fc.command, fc.setpoints, sim.held, vehicle._idle)

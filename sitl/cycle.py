@@ -23,24 +23,11 @@ from quadwire.faults import ActuatorFault
 from quadwire.log_row import ROW_COMMAND, ROW_OMEGA_D, ROW_SAMPLE, ROW_STATE, ROW_T, ROW_WRENCH
 from quadwire.signals import STATE_FIELDS, X_Z
 from sitl.ground import ground_contact
-from sitl.plant import (
-    _K_TS,
-    _O_WRENCH,
-    MEM_CONSTS,
-    MEM_INPUTS,
-    MEM_OMEGA_D,
-    MEM_OUT,
-    MEM_SIGMA,
-    MEM_STATE,
-    Plant,
-    _measure,
-    _plant_step,
-    bounds_status,
-)
+from sitl.plant import Plant, _measure, _plant_step, bounds_status
 
 N_STATE = len(STATE_FIELDS)
 # numba's cache (cache=True) checks only the file a kernel is defined in: the kernels here
-# compile in sitl.plant's MEM_* layout and its _plant_step, so a change of those (the
+# compile in sitl.plant's PLANT_MEMORY record and its _plant_step, so a change of those (the
 # environment block, issue 21) must touch this file, or its cached kernels go stale.
 
 # A recorder block's columns are the plant's prefix of the one step-row layout (`quadwire.log_row`,
@@ -80,20 +67,18 @@ def plant_cycle(mem, ground, rows, sample, command, k, n, noise, noise_row):
     ground if `ground`, record row n of `rows` (`record`), measure the sample of step k+1
     (noise row `noise_row` of `noise`) into `sample`.
 
-    `mem` is `Plant.memory` (the plant's every vector); the plant's `k` is the caller's to
+    `mem` is `Plant.memory` (the plant's every vector, one PLANT_MEMORY record); the plant's `k` is the caller's to
     keep. The same kernels as `Plant.step` then `Plant.measure`. Returns the bounds status of
     the state after the step.
     """
-    x = mem[MEM_STATE:MEM_CONSTS]
-    consts = mem[MEM_CONSTS:MEM_INPUTS]
-    out = mem[MEM_OUT:MEM_SIGMA]
-    omega_d = _plant_step(x, command, k, consts, mem[MEM_INPUTS:MEM_OUT], out)
-    mem[MEM_OMEGA_D] = omega_d
+    p = mem[0]
+    x = p.state
+    omega_d = _plant_step(mem, command, k)
     if ground and x[X_Z] <= 0.0:
         ground_contact(x)
-    Ts = consts[_K_TS]
-    status = record(n, k * Ts, sample, command, out[_O_WRENCH:_O_WRENCH + 4], omega_d, x, rows)
-    _measure(x, (k + 1) * Ts, noise, noise_row, mem[MEM_SIGMA:MEM_OMEGA_D], sample)
+    Ts = p.Ts
+    status = record(n, k * Ts, sample, command, p.wrench, omega_d, x, rows)
+    _measure(x, (k + 1) * Ts, noise, noise_row, p.sigma, sample)
     return status
 
 

@@ -64,18 +64,25 @@ def describe_divergence(status: int, t: float) -> str:
 
 
 
-# Layout of the kernel's constant vector: Table 2 parameters, then the configuration.
-_K_PARAMS = 9
-_K_TS, _K_OMEGA_MAX, _K_ROTOR_LIMITS, _K_OMEGA_D_ACTING = range(_K_PARAMS, _K_PARAMS + 4)
-# Layout of the kernel's input vector: the fault [t_on, dF, dtau_phi, dtau_theta, dtau_psi],
-# then the four rotor efficiencies, then the environment (`sitl.environment`, layout ENV_*).
-_I_FAULT, _I_EFFICIENCY, _I_ENV = 0, 5, 9
-_N_INPUTS = _I_ENV + ENV_SIZE
-# Layout of the kernel's output vector: rotor speeds, acting wrench, state derivative.
-_O_OMEGA, _O_WRENCH, _O_XDOT = 0, 4, 8
-_N_OUT = 20
-# One vector each keeps the 1 kHz call to six arguments: numba's dispatch costs ~50 ns a
-# argument, as much as the arithmetic of a step.
+PLANT_MEMORY = np.dtype([
+    ("state", np.float64, (12,)),        # STATE_FIELDS of the current step, core frame
+    ("params", np.float64, (9,)),        # `QuadrotorParams.as_array()`: l, J_R, I_x, I_y, I_z, m, g, d, b
+    ("Ts", np.float64),                  # step [s]
+    ("omega_max", np.float64),           # rotor speed limit [rad/s]
+    ("rotor_limits", np.bool_),          # realise the command by saturated rotor speeds (else as given)
+    ("omega_d_acting", np.bool_),        # omega_d from the acting wrench (else from the command)
+    ("fault", np.float64, (5,)),         # the additive fault: t_on [s], dF [N], dtau_phi, dtau_theta, dtau_psi [N m]
+    ("efficiency", np.float64, (4,)),    # per-rotor thrust efficiency [-]
+    ("env", np.float64, (ENV_SIZE,)),    # the environment (`sitl.environment`, its ENV_* layout)
+    ("omega", np.float64, (4,)),         # rotor speeds of the last step [rad/s]
+    ("wrench", np.float64, (4,)),        # wrench that acted in the last step, faults included [N, N m]
+    ("xdot", np.float64, (12,)),         # the state derivative of the last step
+    ("sigma", np.float64, (3,)),         # noise std of the measured angles, position, velocity
+    ("omega_d", np.float64),             # gyroscopic speed sum of the last step [rad/s]
+], align=True)
+"""`Plant.memory`: every vector of a plant in one record (a one-element array), so that a compiled
+caller (the plant shell's fused lockstep cycle, the in-process fused loops) gets the whole plant
+as one argument, each part by name."""
 
 
 @numba.njit(cache=True)
@@ -117,9 +124,9 @@ def dynamics(x, wrench, omega_d, p, xdot):
 
 
 @numba.njit(cache=True)
-def _plant_step(x, command, k, consts, inputs, out):
-    """One Euler step of Ts from step k; returns omega_d. See the layouts above."""
-    return _plant_step_with(environment_accel, x, command, k, consts, inputs, out)
+def _plant_step(memory, command, k):
+    """One Euler step of Ts from step k of the plant `memory` (PLANT_MEMORY); returns omega_d."""
+    return _plant_step_with(environment_accel, memory[0], command, k)
 
 
 @numba.njit(cache=True)
@@ -128,54 +135,51 @@ def _no_environment(x, k, Ts, mass, env, xdot):
 
 
 @numba.njit(cache=True)
-def still_air_step(x, command, k, consts, inputs, out):
+def still_air_step(memory, command, k):
     """`_plant_step` of a plant whose environment is off (ENV_ON 0: the paper's still air), the
     same step to the bit, without the environment's kernels compiled in (wind, turbulence,
     drag: 1.1 s of CPU of a fresh clone's compilation, for flights that never call them)."""
-    return _plant_step_with(_no_environment, x, command, k, consts, inputs, out)
+    return _plant_step_with(_no_environment, memory[0], command, k)
 
 
 @numba.njit(cache=True, inline="always")
-def _plant_step_with(environment, x, command, k, consts, inputs, out):
-    """`_plant_step` with the environment's acceleration (`environment_accel`) as an argument."""
-    b, d = consts[8], consts[7]
-    omega_max = consts[_K_OMEGA_MAX]
-    omega = out[_O_OMEGA:_O_OMEGA + 4]
-    wrench = out[_O_WRENCH:_O_WRENCH + 4]
+def _plant_step_with(environment, p, command, k):
+    """`_plant_step` of the PLANT_MEMORY record p with the environment's acceleration
+    (`environment_accel`) as an argument; omega_d also written into p.omega_d."""
+    x = p.state
+    b, d = p.params[8], p.params[7]
+    omega_max = p.omega_max
+    omega = p.omega
+    wrench = p.wrench
     omega_d_cmd = rotor_speeds(command[0], command[1], command[2], command[3], b, d, omega_max, omega)
-    if consts[_K_ROTOR_LIMITS] != 0.0:
+    if p.rotor_limits:
+        efficiency = p.efficiency
         for i in range(4):
-            omega[i] *= math.sqrt(inputs[_I_EFFICIENCY + i])
+            omega[i] *= math.sqrt(efficiency[i])
         wrench_from_rotor_speeds(omega, b, d, wrench)
     else:
         for i in range(4):
             wrench[i] = command[i]
-    Ts = consts[_K_TS]
-    if k * Ts >= inputs[_I_FAULT]:
+    Ts = p.Ts
+    fault = p.fault
+    if k * Ts >= fault[0]:
         for i in range(4):
-            wrench[i] += inputs[_I_FAULT + 1 + i]
-    if consts[_K_OMEGA_D_ACTING] != 0.0:
+            wrench[i] += fault[1 + i]
+    if p.omega_d_acting:
         omega_d = rotor_speeds(wrench[0], wrench[1], wrench[2], wrench[3], b, d, omega_max, omega)
     else:
         omega_d = omega_d_cmd
-    xdot = out[_O_XDOT:_O_XDOT + 12]
-    dynamics(x, wrench, omega_d, consts, xdot)
-    if inputs[_I_ENV + ENV_ON] != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
-        environment(x, k, Ts, consts[5], inputs[_I_ENV:_N_INPUTS], xdot)
+    xdot = p.xdot
+    dynamics(x, wrench, omega_d, p.params, xdot)
+    env = p.env
+    if env[ENV_ON] != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
+        environment(x, k, Ts, p.params[5], env, xdot)
     for i in range(12):
         x[i] += Ts * xdot[i]
+    p.omega_d = omega_d
     return omega_d
 
 
-# `Plant.memory`: every vector of a plant in one float64 buffer, so that a compiled caller
-# (the plant shell's fused lockstep cycle) gets the whole plant as one argument.
-MEM_STATE = 0
-MEM_CONSTS = MEM_STATE + len(STATE_FIELDS)
-MEM_INPUTS = MEM_CONSTS + _K_PARAMS + 4
-MEM_OUT = MEM_INPUTS + _N_INPUTS
-MEM_SIGMA = MEM_OUT + _N_OUT
-MEM_OMEGA_D = MEM_SIGMA + 3
-MEM_SIZE = MEM_OMEGA_D + 1
 
 
 @numba.njit(cache=True)
@@ -214,33 +218,31 @@ class Plant:
                  fault: ActuatorFault = NO_FAULT, seed: int = 0, initial_state=None):
         self.params = params
         self.config = config
-        self.memory = np.zeros(MEM_SIZE)
-        """Every vector of the plant, layout MEM_*; the attributes below are views of it."""
-        mem = self.memory
-        self.state = mem[MEM_STATE:MEM_CONSTS]
+        self.memory = np.zeros(1, PLANT_MEMORY)
+        """Every vector of the plant (one PLANT_MEMORY record); the attributes below are views of it."""
+        m = self._m = self.memory[0]
+        self.state = m["state"]
         """State (STATE_FIELDS) of the current step, core frame."""
         if initial_state is not None:
             self.state[:] = np.asarray(initial_state, dtype=float)
-        self._consts = mem[MEM_CONSTS:MEM_INPUTS]
-        self._consts[:] = np.concatenate([params.as_array(), [config.Ts, config.omega_max,
-                                          float(config.rotor_limits), float(config.omega_d_source == "acting")]])
-        self._inputs = mem[MEM_INPUTS:MEM_OUT]
+        m["params"] = params.as_array()
+        m["Ts"], m["omega_max"] = config.Ts, config.omega_max
+        m["rotor_limits"], m["omega_d_acting"] = bool(config.rotor_limits), config.omega_d_source == "acting"
         self.environment = EnvironmentModel(config.environment, params.m, config.Ts, seed)
         """The environment (wind, turbulence, gusts, drag) as the kernel reads it."""
-        self._inputs[:] = np.concatenate([fault.as_array(), np.ones(4), self.environment.vector])
-        self.environment.vector = self._inputs[_I_ENV:_N_INPUTS]  # the kernel's copy from now on
-        self._out = mem[MEM_OUT:MEM_SIGMA]
-        self._sigma = mem[MEM_SIGMA:MEM_OMEGA_D]
+        m["fault"], m["efficiency"], m["env"] = fault.as_array(), 1.0, self.environment.vector
+        self.environment.vector = m["env"]  # the kernel's copy from now on
+        self._sigma = m["sigma"]
         self._sigma[:] = np.sqrt([config.angle_noise_var, config.position_noise_var, config.velocity_noise_var])
         self._noise_stream = NoiseStream(seed, 9)
         self._noise = np.empty((0, 9))
         self._noise_row = 0
         self.k = 0
-        self.omega = self._out[_O_OMEGA:_O_OMEGA + 4]
+        self.omega = m["omega"]
         """Rotor speeds of the last step [rad/s] (of the acting wrench when omega_d_source is 'acting')."""
-        self.wrench = self._out[_O_WRENCH:_O_WRENCH + 4]
+        self.wrench = m["wrench"]
         """Wrench that acted in the last step (F_t [N], torques [N m]), faults included."""
-        self.efficiency = self._inputs[_I_EFFICIENCY:_I_EFFICIENCY + 4]
+        self.efficiency = m["efficiency"]
         """Per-rotor thrust efficiency in [0, 1] (motor faults; effective with rotor_limits).
         Set it in place (`plant.efficiency[:] = ...`): the kernel reads this buffer."""
         self.fault = fault
@@ -248,7 +250,7 @@ class Plant:
     @property
     def omega_d(self) -> float:
         """Gyroscopic speed sum of the last step [rad/s]."""
-        return float(self.memory[MEM_OMEGA_D])
+        return float(self._m["omega_d"])
 
     @property
     def air_velocity(self) -> np.ndarray:
@@ -264,7 +266,7 @@ class Plant:
     def set_fault(self, fault: ActuatorFault) -> None:
         """Replace the additive actuator fault (takes effect from fault.t_on)."""
         self.fault = fault
-        self._inputs[_I_FAULT:_I_FAULT + 5] = fault.as_array()
+        self._m["fault"] = fault.as_array()
 
     def measure(self, sample_out: np.ndarray) -> None:
         """Write the sensor sample of the current step (layout SENSOR_FIELDS)."""
@@ -298,7 +300,7 @@ class Plant:
 
     def step(self, command: np.ndarray) -> None:
         """Apply the command (F_t [N], tau_phi, tau_theta, tau_psi [N m]) and integrate one Ts."""
-        self.memory[MEM_OMEGA_D] = _plant_step(self.state, command, self.k, self._consts, self._inputs, self._out)
+        _plant_step(self.memory, command, self.k)
         self.k += 1
 
     def new_sample(self) -> np.ndarray:

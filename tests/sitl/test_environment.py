@@ -196,14 +196,14 @@ def test_the_handshake_status_carries_the_world():
 
 
 def test_the_still_air_step_is_the_plant_step_to_the_bit_and_refuses_wind():
-    from sitl.plant import MEM_OMEGA_D, still_air_step
+    from sitl.plant import still_air_step
     a, b = Plant(seed=1), Plant(seed=1)
     command = np.array([1.02 * TABLE2.m * TABLE2.g, 0.01, -0.02, 0.003])
     for _ in range(200):
         a.step(command)
-        b.memory[MEM_OMEGA_D] = still_air_step(b.state, command, b.k, b._consts, b._inputs, b._out)
+        still_air_step(b.memory, command, b.k)
         b.k += 1
-    assert np.array_equal(a.memory, b.memory)
+    assert a.memory.tobytes() == b.memory.tobytes()
     windy = Plant(config=PlantConfig(environment=Environment(wind_speed=2.0)))
     with pytest.raises(ValueError, match="environment is on"):
-        still_air_step(windy.state, command, 0, windy._consts, windy._inputs, windy._out)
+        still_air_step(windy.memory, command, 0)
