@@ -170,14 +170,14 @@ def test_ground_contact_levels_at_the_thrust_floor_and_holds_the_integral_at_zer
         sample[0] = k * 1e-3
         fc.step(sample)
     assert abs(inner.calls[-1][1][0]) > 0.01 and fc.command[0] < TABLE2.m * TABLE2.g   # it corrects
-    assert np.any(fc.cascade_arrays()[2][12:18] != 0.0)                                  # and integrates
+    assert np.any(fc.cascade_arrays()[2][0]["pi"] != 0.0)                                # and integrates
     fc.ground_contact = True
     for k in range(20, 30):
         sample[0] = k * 1e-3
         fc.step(sample)
     phi_d, theta_d, _ = inner.calls[-1][1]
     assert (phi_d, theta_d, fc.command[0]) == (0.0, 0.0, 0.2)      # level, at the floor
-    assert fc.cascade_arrays()[2][12:18].tolist() == [0.0] * 6        # the PI integral held at 0
+    assert fc.cascade_arrays()[2][0]["pi"].tolist() == [0.0] * 6        # the PI integral held at 0
     fc.ground_contact = False
     for k in range(30, 40):
         sample[0] = k * 1e-3
