@@ -38,9 +38,7 @@ import scipy.linalg as sla
 
 from autopilot.control.attitude_model import AttitudeModel, rate_vertices
 from autopilot.control.constant_delay import (
-    ConstantDelayCertificate,
     certify_constant_delays,
-    constant_delay_report,
     p_norm,
     rotation_parts,
     solved,
@@ -89,7 +87,7 @@ class SynthesisSpec:
     noise_var : float
         Angle noise variance [rad^2].
     yaw : tuple
-        Yaw gains (kept: the vehicle's, as QP_TUNING 2).
+        Yaw gains (kept: the vehicle's, `lmi_design.vehicle_design`, as QP_TUNING 2 keeps them).
     Ts : float
     """
 
@@ -101,7 +99,8 @@ class SynthesisSpec:
     k_angle_max: float = 150.0
     fault: float = -10.0
     noise_var: float = PAPER_ANGLE_NOISE_VAR
-    yaw: tuple = (9.8484, 0.97454, 0.068472, 2.5315, 0.35282)
+    yaw: tuple = (8.36078410266211, 0.9914903285292231, 0.12873340051431492, 5.8397827098945925,
+                  1.0755308234140697)
     Ts: float = 1e-3
 
     def model(self, params: QuadrotorParams = TABLE2) -> AttitudeModel:
@@ -281,7 +280,8 @@ def _solve_step(prob) -> bool:
     import warnings
 
     import cvxpy as cp
-    for opts in (dict(equilibrate_enable=False), {}):
+    loose = dict(tol_gap_rel=1e-6, tol_gap_abs=1e-6, tol_feas=1e-7)     # 10 iterations, not 20
+    for opts in (dict(equilibrate_enable=False, **loose), loose):
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate")
@@ -365,8 +365,8 @@ def synthesis_step(it: Iterate, affs: dict, ax: HoverAxis, spec: SynthesisSpec, 
         shifted = lam_c > spec.lam
         # the LMI asks a little more than spec.lam: the solver's tolerance must not put the
         # exact rate of the candidate above it
-        Pw, R_r, c = _delay_lmi(cp, aff, theta, it.P_delay[tau], lam_c if shifted else spec.lam - LAM_SLACK * (1 - spec.lam),
-                                (t - over) if shifted else 0.0)
+        lam_ask = lam_c if shifted else spec.lam - LAM_SLACK * (1 - spec.lam)
+        Pw, R_r, c = _delay_lmi(cp, aff, theta, it.P_delay[tau], lam_ask, (t - over) if shifted else 0.0)
         Pws[tau] = (Pw, R_r)
         cons += c
     Pe, Re, c = _gramian_lmi(cp, ax.A, ax.c, it.P_e, theta)
@@ -432,19 +432,36 @@ def _better(new: Iterate, old: Iterate, spec: SynthesisSpec) -> str:
     return "" if new.ise < old.ise else "ise"
 
 
+def _cutting_plane(it: Iterate, affs: dict, spec: SynthesisSpec, progress) -> np.ndarray:
+    """Add to the synthesis set (at most 2) delays of 0..h where the spectral radius of the
+    accepted gains comes within 20 % of the gap 1 - lam of lam; returns the radii."""
+    rho = spectral_radii(it.theta, spec)
+    extra = [int(t) for t in np.argsort(-rho) if rho[t] > spec.lam - 0.2 * (1 - spec.lam) and int(t) not in affs][:2]
+    for tau in extra:
+        affs[tau] = delay_affine(tau, spec)
+        it.lam_delay[tau], it.P_delay[tau] = analyse_delay(affs[tau](it.theta))
+        progress(f"[synth] cutting plane: delay {tau} added (rho {rho[tau]:.6f}, lam {it.lam_delay[tau]:.6f})")
+    return rho
+
+
 def synthesise(spec: SynthesisSpec, start, taus=(0, 30), max_steps: int = 40, rtol: float = 2e-3,
-               progress=print) -> tuple[Iterate, list]:
+               progress=print, budget_s: float = np.inf) -> tuple[Iterate, list]:
     """Convex-concave steps (`synthesis_step`) from the gains `start` until the relative ISE
-    decrease of an accepted step falls below rtol twice; delays are added to the synthesis set
-    where the spectral radius at 0..h exceeds lam (a cutting plane over tau).
+    decrease of an accepted step falls below rtol twice, max_steps or the time budget [s] is
+    spent; delays are added to the synthesis set where the spectral radius at 0..h comes near
+    lam (a cutting plane over tau, `_cutting_plane`).
     Returns (the last accepted Iterate, the journal: one dict per step)."""
     ax = hover_axis(spec)
     affs: dict = {}
+    t_start = time.perf_counter()
     it = start_iterate(start, taus, spec, ax, affs, progress)
     log, prox, small = [], 1.0, 0
     progress(f"[synth] start: lam {it.lam:.6f}, ISE {it.ise * spec.Ts:.5f} rad^2 s, noise {it.noise:.3f} N m, "
              f"gains {np.round(it.theta, 4)}")
     for k in range(1, max_steps + 1):
+        if time.perf_counter() - t_start > budget_s:
+            progress(f"[synth] time budget of {budget_s:.0f} s spent after {k - 1} steps")
+            break
         t0 = time.perf_counter()
         res = synthesis_step(it, affs, ax, spec, prox)
         why = "solver"
@@ -463,17 +480,12 @@ def synthesise(spec: SynthesisSpec, start, taus=(0, 30), max_steps: int = 40, rt
             continue
         rel = (it.ise - new.ise) / it.ise
         it, prox = new, max(1e-3, prox / 4.0)
-        rho = spectral_radii(it.theta, spec)
-        extra = [int(t) for t in np.argsort(-rho) if rho[t] > spec.lam - 0.2 * (1 - spec.lam) and int(t) not in affs][:2]
+        rho = _cutting_plane(it, affs, spec, progress)
         progress(f"[synth] step {k:2d}: lam {it.lam:.6f}, ISE {it.ise * spec.Ts:.5f}, noise {it.noise:.3f}, "
                  f"peak {line_axis_figures(it.theta, spec.model_delay)['peak_deg']:.2f} deg, rho max "
                  f"{rho.max():.6f} at {int(rho.argmax())}, gains {[float(x) for x in it.theta]} ({dt:.1f} s)")
         log.append(dict(step=k, ok=True, lam=it.lam, ise=it.ise, noise=it.noise, theta=it.theta.tolist(),
                         rho_max=float(rho.max()), seconds=dt, delays=sorted(int(t) for t in affs)))
-        for tau in extra:
-            affs[tau] = delay_affine(tau, spec)
-            it.lam_delay[tau], it.P_delay[tau] = analyse_delay(affs[tau](it.theta))
-            progress(f"[synth] cutting plane: delay {tau} added (rho {rho[tau]:.6f}, lam {it.lam_delay[tau]:.6f})")
         small = small + 1 if 0 <= rel < rtol and it.lam <= spec.lam else 0
         if small >= 2:
             break
@@ -680,10 +692,11 @@ def _main() -> None:
     import argparse
     parser = argparse.ArgumentParser(description="LMI synthesis of QP_TUNING 2's roll/pitch gains with the delay "
                                                  "in the model (docs/delay_synthesis.md)")
-    parser.add_argument("--start", choices=("separated", "search"), default="separated",
-                        help="separated: the convex disk designs of K and H_e apart (S9)-(S10); search: "
-                             "the shipped search gains")
+    parser.add_argument("--start", choices=("separated", "search"), default="search",
+                        help="search: QP_TUNING 2's search gains (the objective can only fall from them); "
+                             "separated: the convex disk designs of K and H_e apart (S9)-(S10)")
     parser.add_argument("--steps", type=int, default=60, help="largest number of convex-concave steps")
+    parser.add_argument("--minutes", type=float, default=30.0, help="time budget of the steps [min]")
     parser.add_argument("--journal", type=Path, default=None, help="write the steps' journal (JSON) here")
     parser.add_argument("--gains", type=float, nargs=N_THETA, default=None,
                         help="skip the synthesis: certify and store these gains")
@@ -694,7 +707,8 @@ def _main() -> None:
     journal: list = []
     if args.gains is None:
         start = separated_start(spec) if args.start == "separated" else PREDICTOR_RP.as_array()
-        it, journal = synthesise(spec, start, max_steps=args.steps)
+        it, journal = synthesise(spec, start, max_steps=args.steps, budget_s=60.0 * args.minutes,
+                                 progress=lambda m: print(m, flush=True))
         theta = it.theta
         if args.journal:
             args.journal.write_text(json.dumps(dict(start=list(map(float, start)), steps=journal), indent=1))

@@ -50,7 +50,8 @@ def test_the_gramians_are_the_simulated_figures():
         w = A @ w
     fig = DD.line_axis_figures(SEARCH, SPEC.model_delay)
     assert S.fault_ise(SEARCH, ax) == pytest.approx(ise, rel=1e-9)
-    assert np.degrees(peak) == pytest.approx(fig["peak_deg"], rel=1e-9) and fig["peak_deg"] == pytest.approx(41.764, abs=1e-3)
+    assert np.degrees(peak) == pytest.approx(fig["peak_deg"], rel=1e-9)
+    assert fig["peak_deg"] == pytest.approx(41.764, abs=1e-3)
     assert S.torque_noise(SEARCH, ax, SPEC.noise_var) == pytest.approx(fig["torque_noise"], rel=1e-9)
 
 
@@ -68,9 +69,12 @@ def test_the_separated_start_is_unstable_at_the_vertex_with_30_ms():
     from autopilot.control.attitude_model import AttitudeModel
     m = AttitudeModel.from_params()
     sep = np.concatenate([np.linalg.eigvals((m.A_nom - m.B @ K)[:2, :2]),
-                          np.linalg.eigvals((m.A_e - H @ m.C_e)[np.ix_([0, 1, 6], [0, 1, 6])]),
-                          np.zeros(SPEC.model_delay)])
-    assert np.abs(np.sort_complex(sep) - ev).max() < 1e-4
+                          np.linalg.eigvals((m.A_e - H @ m.C_e)[np.ix_([0, 1, 6], [0, 1, 6])])])
+    # the line's D_m eigenvalues at 0 form a nilpotent Jordan block: round-off spreads them on a
+    # ring of radius about eps^(1 / D_m) (0.08 here), so they are checked by size only
+    big = ev[np.argsort(-np.abs(ev))[:5]]
+    assert np.abs(np.sort_complex(sep) - np.sort_complex(big)).max() < 1e-6
+    assert np.abs(ev[np.argsort(-np.abs(ev))[5:]]).max() < 0.15
 
 
 def test_a_step_is_conservative():
