@@ -609,7 +609,7 @@ def _gramian_margin(A: np.ndarray, o: np.ndarray, P: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(_sym(M))[0] / np.linalg.norm(P, 2))
 
 
-def noise_certificate(theta, spec: SynthesisSpec, slack: float = 1e-6) -> tuple[np.ndarray, float]:
+def noise_certificate(theta, spec: SynthesisSpec, slack: float = 1e-4) -> tuple[np.ndarray, float]:
     """(P_n, bound): the torque-noise Gramian with a strict slack and the std it certifies [N m]."""
     ax = hover_axis(spec)
     A = ax.A(theta)
@@ -618,7 +618,7 @@ def noise_certificate(theta, spec: SynthesisSpec, slack: float = 1e-6) -> tuple[
     return P, float(np.sqrt(spec.noise_var * G @ P @ G)) * (1 + 1e-9)
 
 
-def objective_certificate(theta, spec: SynthesisSpec, slack: float = 1e-6) -> tuple[np.ndarray, float]:
+def objective_certificate(theta, spec: SynthesisSpec, slack: float = 1e-4) -> tuple[np.ndarray, float]:
     """(P_e, bound): the angle Gramian with a strict slack and the ISE bound w0^T P_e w0 [rad^2 steps]."""
     ax = hover_axis(spec)
     P = gramian_bound(ax.A(theta), ax.c, slack)
@@ -688,6 +688,17 @@ def verify_synthesis(design: SynthesisDesign, params: QuadrotorParams = TABLE2) 
     return SynthesisReport(rep, nm, design.noise_bound, em, design.ise_bound, meets, ok)
 
 
+def journal_summary(start, journal: list, spec: SynthesisSpec) -> dict:
+    """The run for the design's notes: the objective (S6) [rad^2 steps] at the start and after
+    each accepted step (the last is the stored gains'), the gains, the steps' seconds, the
+    rejections and the synthesis delays at the end."""
+    ax = hover_axis(spec)
+    ok = [e for e in journal if e["ok"]]
+    return dict(start=[float(x) for x in start], ise=[fault_ise(start, ax)] + [e["ise"] for e in ok],
+                theta=[e["theta"] for e in ok], seconds=[e["seconds"] for e in journal],
+                rejected=[e["why"] for e in journal if not e["ok"]], delays=ok[-1]["delays"] if ok else [])
+
+
 def _main() -> None:
     import argparse
     parser = argparse.ArgumentParser(description="LMI synthesis of QP_TUNING 2's roll/pitch gains with the delay "
@@ -705,6 +716,7 @@ def _main() -> None:
     spec = SynthesisSpec()
     t0 = time.perf_counter()
     journal: list = []
+    start = np.array(args.gains) if args.gains else PREDICTOR_RP.as_array()
     if args.gains is None:
         start = separated_start(spec) if args.start == "separated" else PREDICTOR_RP.as_array()
         it, journal = synthesise(spec, start, max_steps=args.steps, budget_s=60.0 * args.minutes,
@@ -715,8 +727,9 @@ def _main() -> None:
     else:
         theta = np.array(args.gains)
     print(f"[synth] synthesis {time.perf_counter() - t0:.0f} s; certifying gains {np.round(theta, 5)}")
-    design = certify_synthesis(spec, theta, notes=dict(start=args.start, synthesis_s=time.perf_counter() - t0,
-                                                       steps=len(journal)))
+    notes = dict(start=args.start if args.gains is None else "given", synthesis_s=time.perf_counter() - t0,
+                 steps=len(journal), journal=journal_summary(start, journal, spec))
+    design = certify_synthesis(spec, theta, notes=notes)
     report = verify_synthesis(design)
     print(report)
     if not report.ok:

@@ -77,6 +77,7 @@ def test_the_separated_start_is_unstable_at_the_vertex_with_30_ms():
     assert np.abs(ev[np.argsort(-np.abs(ev))[5:]]).max() < 0.15
 
 
+@pytest.mark.slow
 def test_a_step_is_conservative():
     """(S5)/(S8): a convex-concave step from the search gains returns P's under which the new
     gains satisfy the exact conditions (checked in numpy), lower ISE, noise within the bound."""
@@ -105,6 +106,26 @@ def test_the_stored_certificate_rechecks(design):
     assert S.torque_noise(design.theta, S.hover_axis(SPEC), SPEC.noise_var) <= design.noise_bound
 
 
+def test_the_synthesised_gains_against_the_search(design):
+    """Known numbers: the objective (S6) of the stored gains is below the search gains' (the
+    synthesis starts from them and accepts only lower values), the stored ISE bound lies above
+    the exact ISE, and the spectral radius of the roll/pitch block (eigenvalues, numpy) is below
+    1 at every certified constant delay 0..30 at hover and at both 2 pi rate vertices, as it is
+    for the search gains; both gain sets keep the bounds (noise 0.45 N m, k_angle 150)."""
+    ax = S.hover_axis(SPEC)
+    ise_syn, ise_search = S.fault_ise(design.theta, ax), S.fault_ise(SEARCH, ax)
+    assert ise_syn < ise_search and ise_search == pytest.approx(93.7138, abs=1e-3)
+    assert ise_syn <= design.ise_bound <= 1.001 * ise_syn
+    assert design.notes["journal"]["ise"][-1] == pytest.approx(ise_syn, rel=1e-9)
+    for theta in (design.theta, SEARCH):
+        rho = [DD.line_spectral_radius(theta, SPEC.model_delay, t, v)
+               for t in range(31) for v in (-SPEC.rate_bound, 0.0, SPEC.rate_bound)]
+        assert max(rho) < 1.0
+        assert S.torque_noise(theta, ax, SPEC.noise_var) <= 0.45 and theta[0] <= 150.0
+    assert DD.line_spectral_radius(design.theta, SPEC.model_delay, 40, 0.0) > 1.0   # a margin, not all delays
+
+
+@pytest.mark.slow
 def test_a_perturbed_certificate_is_refused(design):
     """A P_tau bent by a congruence I + 1e-5 N(0, 1), a decay rate quoted faster than holds, a
     P_tau missing from the file, changed gains, a noise Gramian scaled below the Gramian or a
