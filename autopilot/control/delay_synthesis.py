@@ -66,7 +66,7 @@ SYNTHESIS_FILE = DESIGN_DIR / "delay_synthesis.npz"
 
 @dataclass(frozen=True)
 class SynthesisSpec:
-    """Inputs of the synthesis (docs/delay_synthesis.md sec. 1).
+    """Inputs of the synthesis (docs/delay_synthesis.md secs. 1-3).
 
     Attributes
     ----------
@@ -505,7 +505,7 @@ def separated_start(spec: SynthesisSpec, disk_K=(0.95, 0.045), disk_H=(0.97, 0.0
     H: P_o >= I, Z = P_o h (3x1) on the per-axis observer model (angle, rate, fault),
     [[r P_o, (P_o A_e - Z C_e - alpha P_o)^T], [., r P_o]] >= 0, min mu with
     [[mu, Z^T], [Z, P_o]] >= 0. At tau = D_m and hover the predictor loop's eigenvalues are
-    those of A - B K, A~_e - H_e C_e and the line's zeros (docs/delay_synthesis.md sec. 3)."""
+    those of A - B K, A~_e - H_e C_e and the line's zeros (docs/delay_synthesis.md sec. 4)."""
     import cvxpy as cp
     model = spec.model(params)
     from autopilot.control.attitude_model import discrete_A

@@ -58,7 +58,7 @@ def test_the_gramians_are_the_simulated_figures():
 def test_the_separated_start_is_unstable_at_the_vertex_with_30_ms():
     """(S9)-(S10): K and H_e designed apart in their disks give a loop that at tau = D_m and
     hover has the eigenvalues of both, but is unstable at 30 ms at the 2 pi rate vertex: the
-    observer's model misses the coupling (docs/delay_synthesis.md sec. 3)."""
+    observer's model misses the coupling (docs/delay_synthesis.md sec. 4)."""
     theta = S.separated_start(SPEC, (0.5, 0.45), (0.5, 0.48))
     rho = S.spectral_radii(theta, SPEC)
     assert rho[SPEC.model_delay] < 1.0 and rho[30] > 1.003
