@@ -1,6 +1,6 @@
 """Scenario-test speed (issue 11), in one run.
 
-    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only]
+    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only] [--profile]
 
 1. The embedded real-time factor of a 3-minute mission (simulated seconds per wall second, best
    of --repeat after a warm-up flight that compiles the kernels and loads the LMI design).
@@ -14,6 +14,11 @@
    processes of one thread), over the serial time.
 
 Every run must pass (a failing run is reported and makes the exit status 1).
+
+--profile: only the 3-minute mission, once more with a timer around each part of the 10 ms
+boundary (`PARTS`): wall microseconds a boundary per part (inclusive, its sub-parts indented
+below it, "rest" what its sub-parts leave), and calls a boundary. The timers cost ~0.3 us a
+call, so the parts add up to a little more than the untimed boundary.
 """
 from __future__ import annotations
 
@@ -94,6 +99,81 @@ def realtime_factor(repeat: int, fused: bool = True) -> tuple[float, float, floa
     return best
 
 
+PARTS = (
+    (0, "boundary (EmbeddedBackend.boundary)", "gcs_tools.scenario_tests.embedded", "EmbeddedBackend", "boundary"),
+    (1, "1 kHz steps (Simulation.run_steps)", "gcs_tools.standalone", "Simulation", "run_steps"),
+    (2, "fused kernel call (vehicle_loop.run)", "gcs_tools.vehicle_loop", None, "run"),
+    (1, "Simulation.poll", "gcs_tools.standalone", "Simulation", "poll"),
+    (2, "Vehicle.take_sensors", "autopilot.vehicle.vehicle", "Vehicle", "take_sensors"),
+    (3, "SensorReadings.take", "autopilot.vehicle.sensor_readings", "SensorReadings", "take"),
+    (3, "NavigationEkf.window", "autopilot.estimation.estimator", "NavigationEkf", "window"),
+    (3, "Navigation._fusable", "autopilot.vehicle.navigation", "Navigation", "_fusable"),
+    (2, "Simulation.apply_faults", "gcs_tools.standalone", "Simulation", "apply_faults"),
+    (2, "Vehicle.ground_truth", "autopilot.vehicle.vehicle", "Vehicle", "ground_truth"),
+    (2, "Vehicle.poll", "autopilot.vehicle.vehicle", "Vehicle", "poll"),
+    (3, "Navigation.boundary", "autopilot.vehicle.navigation", "Navigation", "boundary"),
+    (3, "Failsafes.check", "autopilot.vehicle.failsafes", "Failsafes", "check"),
+    (3, "Commander.check_authority", "autopilot.vehicle.commander", "Commander", "check_authority"),
+    (3, "Commander.update", "autopilot.vehicle.commander", "Commander", "update"),
+    (3, "HealthReport.update", "autopilot.vehicle.health_report", "HealthReport", "update"),
+    (3, "EventSender.poll", "autopilot.mavlink.events", "EventSender", "poll"),
+    (3, "HomePosition.update", "autopilot.vehicle.home_position", "HomePosition", "update"),
+    (3, "MessageBuilder.observe", "autopilot.vehicle.messages", "MessageBuilder", "observe"),
+    (3, "TelemetryScheduler.due", "autopilot.mavlink.telemetry", "TelemetryScheduler", "due"),
+    (3, "MessageBuilder.build_stream", "autopilot.vehicle.messages", "MessageBuilder", "build_stream"),
+    (1, "EmbeddedBackend._pack", "gcs_tools.scenario_tests.embedded", "EmbeddedBackend", "_pack"),
+    (1, "GroundStation.receive_frames", "gcs_tools.scenario_tests.ground", "GroundStation", "receive_frames"),
+    (1, "GroundStation.tick", "gcs_tools.scenario_tests.ground", "GroundStation", "tick"),
+    (1, "Timeline (the scenario's hook)", "gcs_tools.scenario_tests.engine", "Timeline", "__call__"),
+)
+"""(depth, label, module, class or None for a module function, attribute) of the parts `--profile` times."""
+
+
+def profile_boundary() -> None:
+    """The 3-minute mission once, each of `PARTS` timed (after the warm-up and one untimed run)."""
+    import importlib
+    run_scenario(parse_text(WARMUP), EmbeddedBackend)
+    sc = parse_text(MISSION_3MIN)
+    run_scenario(sc, EmbeddedBackend)
+    totals = [[0.0, 0] for _ in PARTS]
+    saved = []
+
+    def timer(fn, acc):
+        clock = time.perf_counter
+
+        def timed(*a, **kw):
+            t0 = clock()
+            try:
+                return fn(*a, **kw)
+            finally:
+                acc[0] += clock() - t0
+                acc[1] += 1
+        return timed
+    for (_depth, _label, module, cls, attr), acc in zip(PARTS, totals):
+        owner = importlib.import_module(module)
+        owner = owner if cls is None else getattr(owner, cls)
+        saved.append((owner, attr, owner.__dict__[attr]))
+        setattr(owner, attr, timer(getattr(owner, attr), acc))
+    try:
+        t0 = time.perf_counter()
+        res = run_scenario(sc, EmbeddedBackend)
+        wall = time.perf_counter() - t0
+    finally:
+        for owner, attr, fn in reversed(saved):
+            setattr(owner, attr, fn)
+    n = totals[0][1]
+    print(f"--profile: {n} boundaries, {res.t_end:.1f} s simulated in {wall:.2f} s with the timers "
+          f"({wall / n * 1e6:.0f} us a boundary); wall us a boundary, inclusive (calls a boundary):")
+    for i, ((depth, label, *_), (s, calls)) in enumerate(zip(PARTS, totals)):
+        print(f"  {'  ' * depth}{label:{44 - 2 * depth}s} {s / n * 1e6:7.1f}  ({calls / n:.2f})")
+        inner = [j for j in range(i + 1, len(PARTS)) if PARTS[j][0] == depth + 1]
+        stop = next((j for j in range(i + 1, len(PARTS)) if PARTS[j][0] <= depth), len(PARTS))
+        inner = [j for j in inner if j < stop]
+        if inner:
+            rest = s - sum(totals[j][0] for j in inner)
+            print(f"  {'  ' * (depth + 1)}{'rest':{42 - 2 * depth}s} {rest / n * 1e6:7.1f}")
+
+
 def _warm_up() -> None:
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
 
@@ -110,7 +190,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--mission-only", action="store_true", help="only 1. (the 3-minute mission, fused and not)")
+    ap.add_argument("--profile", action="store_true", help="only the mission, each part of its boundary timed")
     args = ap.parse_args(argv)
+    if args.profile:
+        profile_boundary()
+        return 0
     print(f"cores: {os.cpu_count()} (allowed {len(os.sched_getaffinity(0))}); jobs {args.jobs}")
 
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the cores "

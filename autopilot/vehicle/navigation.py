@@ -37,6 +37,7 @@ FUSION_TIMEOUT_S = {M.MAV_SYS_STATUS_SENSOR_GPS: 1.0, M.MAV_SYS_STATUS_SENSOR_AB
 """A sensor the EKF has not fused for this long [s] counts as rejected (timed out)."""
 STALE_WITHHELD = (sig.VALID_GYRO, sig.VALID_ACCEL, sig.VALID_GNSS, sig.VALID_BARO, sig.VALID_MAG)
 """Sensors the EKF is not given while stale (`SensorReadings.stale`)."""
+_STALE_WITHHELD_BITS = sum(STALE_WITHHELD)
 LPOS_STALE_S = 1.0
 """The IMU missing this long [s] in one outage (a gyro or accelerometer off, stuck and found
 stale, or dropping out again and again: `IMU_PROBATION_S`), the estimate is invalid in every
@@ -153,10 +154,7 @@ class Navigation:
         the GNSS is withheld too while EKF2_SENS_EN's bit 0 (GNSS0) is cleared (EKF2 then
         does not intend to fuse it: its local position goes invalid after EKF2_NOAID_TOUT)."""
         raw = readings.raw
-        stale = 0
-        for bit in STALE_WITHHELD:
-            if readings.stale(bit):
-                stale |= bit
+        stale = readings.stale_bits & _STALE_WITHHELD_BITS
         if not self.params.get_int(P.EKF2_SENS_EN) & SENS_EN_GNSS0:
             stale |= sig.VALID_GNSS
         if not stale:

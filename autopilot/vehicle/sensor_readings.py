@@ -60,6 +60,12 @@ def stale_after(bit: int) -> float:
     return IMU_STALE_S if bit in (sig.VALID_GYRO, sig.VALID_ACCEL) else STALE_S
 
 
+_COMPARED = tuple((bit, _T_FIELD[bit], values.start, values.stop, stale_after(bit))
+                  for bit, values in VALUE_FIELDS.items())
+"""Per sensor, in `VALUE_FIELDS` order: (valid bit, time field, values start, stop, stale_after
+[s]), which `SensorReadings.take` walks at every message."""
+
+
 class SensorReadings:
     """The newest raw sensors (core frame) and their health.
 
@@ -82,6 +88,12 @@ class SensorReadings:
         self.k = -1
         self.received = 0
         self.t_good = {bit: math.nan for bit in VALUE_FIELDS}
+        # What `stale` and `healthy` answer depends only on what `take` writes (raw, t_good) and
+        # on t, and they are asked ~15 times a boundary: `take` works out once per message
+        # which sensors are stale and, per sensor, the sample time health is judged on.
+        self.stale_bits = 0
+        """The valid bits of the sensors that are stale now (`stale`)."""
+        self._t_healthy = {bit: None for bit in VALUE_FIELDS}   # t_sample while valid and not stale
 
     @property
     def present(self) -> bool:
@@ -92,12 +104,23 @@ class SensorReadings:
         """The values of the SENSORS message of step k (older messages than the newest are ignored)."""
         if k <= self.k:
             return
-        valid = int(raw[sig.R_VALID])
-        for bit, values in VALUE_FIELDS.items():
-            t_field = _T_FIELD[bit]
-            new_sample = raw[t_field] != self.raw[t_field]   # NaN before the first: new
-            if valid & bit and new_sample and not np.array_equal(raw[values], self.raw[values]):
-                self.t_good[bit] = float(raw[t_field])
+        new = raw.tolist() if isinstance(raw, np.ndarray) else [float(v) for v in raw]
+        old = self.raw.tolist()
+        valid = int(new[sig.R_VALID])
+        t_good = self.t_good
+        stale_bits = 0
+        for bit, t_field, lo, hi, stale_after_s in _COMPARED:
+            t_sample = new[t_field]
+            # a new sample (NaN before the first: new) whose values changed (lists of floats
+            # compare as np.array_equal: a NaN equals nothing)
+            if valid & bit and t_sample != old[t_field] and new[lo:hi] != old[lo:hi]:
+                t_good[bit] = t_sample
+            t_g = t_good[bit]
+            stale = t_g == t_g and t_sample - t_g >= stale_after_s
+            if stale:
+                stale_bits |= bit
+            self._t_healthy[bit] = t_sample if valid & bit and t_sample == t_sample and not stale else None
+        self.stale_bits = stale_bits
         self.raw[:] = raw
         self.k = k
         self.received += 1
@@ -111,12 +134,12 @@ class SensorReadings:
 
     def stale(self, bit: int) -> bool:
         """Sensor `bit` delivers new samples, but with the same values for `stale_after(bit)` (stuck)."""
-        t_good = self.t_good[bit]
-        return t_good == t_good and self.raw[_T_FIELD[bit]] - t_good >= stale_after(bit)
+        return bool(self.stale_bits & bit)
 
     def healthy(self, bit: int, t: float) -> bool:
-        """Sensor `bit` current at time t [s] and not stale."""
-        return self.current(bit, _T_FIELD[bit], t) and not self.stale(bit)
+        """Sensor `bit` current at time t [s] (`current`) and not stale."""
+        t_sample = self._t_healthy[bit]
+        return t_sample is not None and t - t_sample <= TIMEOUT_S[_T_FIELD[bit]]
 
     def lost_for(self, bit: int, t: float) -> float:
         """How long [s] sensor `bit` has been unhealthy at time t [s]: 0 while healthy, since
