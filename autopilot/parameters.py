@@ -608,6 +608,9 @@ class ParameterRegistry:
                 raise ValueError(f"duplicate parameter {s.name}")
             self._index[s.name] = i
         self._values = [self._coerce(s, s.default) for s in self._specs]
+        self._value_of = {s.name: v for s, v in zip(self._specs, self._values)}
+        """name -> value, `_values` by name: the vehicle reads ~40 parameters a boundary, and one
+        dict lookup is half of the index-then-list path (`_assign` keeps both)."""
         self._listeners: list[Callable[[str, float], None]] = []
         self._locked: dict[str, str] = {}
         self._rules: list[tuple[frozenset, Callable[[Callable[[str], float]], str]]] = []
@@ -646,13 +649,13 @@ class ParameterRegistry:
 
     def get(self, name: str) -> float:
         """Current value (a float; an integer value for INT32). KeyError if unknown."""
-        return self._values[self._index[name]]
+        return self._value_of[name]
 
     def __getitem__(self, name: str) -> float:
-        return self.get(name)
+        return self._value_of[name]
 
     def get_int(self, name: str) -> int:
-        return int(self.get(name))
+        return int(self._value_of[name])
 
     # -- change -------------------------------------------------------------------------------
     def on_change(self, listener: Callable[[str, float], None]) -> None:
@@ -709,6 +712,7 @@ class ParameterRegistry:
         i = self._index[name]
         changed = value != self._values[i]
         self._values[i] = value
+        self._value_of[name] = value
         if changed:  # as PX4's param_set: a set to the value it has is no change (no log entry)
             for listener in self._listeners:
                 listener(name, value)

@@ -107,12 +107,12 @@ class NavigationEkf:
     @property
     def position(self) -> tuple[float, float, float]:
         """Estimated position, core frame (ENU) [m]."""
-        return ned_to_enu(*self.x[ekf.X_P:ekf.X_P + 3])
+        return ned_to_enu.py_func(*self.x[ekf.X_P:ekf.X_P + 3].tolist())   # floats: the compiled map's answer
 
     @property
     def velocity(self) -> tuple[float, float, float]:
         """Estimated velocity, core frame (ENU) [m/s]."""
-        return ned_to_enu(*self.x[ekf.X_V:ekf.X_V + 3])
+        return ned_to_enu.py_func(*self.x[ekf.X_V:ekf.X_V + 3].tolist())
 
     @property
     def euler_ned(self) -> tuple[float, float, float]:

@@ -261,8 +261,11 @@ class Failsafes:
         s = st.sample
         if s is None or not st.flying:
             return
-        stale = t_sim - float(s[0]) > self.params[P.QP_SENS_LOSS_T]
-        bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
+        values = s.tolist()   # every boundary: one conversion
+        stale = t_sim - values[0] > self.params[P.QP_SENS_LOSS_T]
+        isfinite = math.isfinite
+        bad = not (isfinite(values[S_X]) and isfinite(values[S_Y]) and isfinite(values[S_Z])
+                   and isfinite(values[S_PHI]) and isfinite(values[S_THETA]))
         if (stale or bad) and not self.sensor_lost:
             self.sensor_lost = True
             st.text(M.MAV_SEVERITY_EMERGENCY, "Failsafe: sensor data lost, landing")

@@ -55,6 +55,20 @@ SENS_EN_GNSS0 = 1
 """EKF2_SENS_EN's bit 0: the EKF may fuse the (first) GNSS receiver (PX4's GNSS0)."""
 
 
+_VALIDITIES: dict[tuple, EstimateValidity] = {}
+
+
+def _validity(xy: bool, z: bool, v_xy: bool, v_z: bool, heading: bool, rejected: int) -> EstimateValidity:
+    """The (frozen, so shareable) `EstimateValidity` of these fields: made once, then looked up,
+    since it is asked at every boundary and takes the same few values (a frozen dataclass
+    costs ~2 us to build)."""
+    key = (bool(xy), bool(z), bool(v_xy), bool(v_z), bool(heading), int(rejected))
+    v = _VALIDITIES.get(key)
+    if v is None:
+        v = _VALIDITIES[key] = EstimateValidity(*key)
+    return v
+
+
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
     """The EKF's numbers from the EKF2_* parameters; the declination of the field the vehicle
     assumes (`messages.MAG_NED_GAUSS`, PX4's world magnetic model at home)."""
@@ -185,12 +199,11 @@ class Navigation:
         EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
         e, tout = self.ekf, self.params[P.EKF2_NOAID_TOUT]
         if not e.initialised or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
-            return EstimateValidity(False, False, False, False, False, self.rejected(t))
+            return _validity(False, False, False, False, False, self.rejected(t))
         hpos = e.since(ekf.ST_T_HPOS, t) <= tout
         vel = e.since(ekf.ST_T_VEL, t) <= tout
         vpos = e.since(ekf.ST_T_VPOS, t) <= tout
-        return EstimateValidity(xy_valid=hpos, z_valid=vpos, v_xy_valid=vel, v_z_valid=vel or vpos,
-                                heading_valid=e.since(ekf.ST_T_HDG, t) <= tout, rejected_sensors=self.rejected(t))
+        return _validity(hpos, vpos, vel, vel or vpos, e.since(ekf.ST_T_HDG, t) <= tout, self.rejected(t))
 
     def rejected(self, t: float) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,

@@ -16,7 +16,7 @@ from autopilot.mavlink.event_catalog import encode
 from autopilot.mavlink.events import EventSender
 from autopilot.vehicle.estimate_validity import PERFECT, EstimateValidity
 from autopilot.vehicle.sensor_readings import SensorReadings
-from quadwire.signals import S_VX, S_VY, S_VZ, S_X, S_Y, S_Z
+from quadwire.signals import S_VX, S_VZ, S_X, S_Z
 
 __all__ = ["VehicleStatus"]
 
@@ -86,13 +86,13 @@ class VehicleStatus:
         """Position flown on (core frame) [m]: the sample's, the EKF's estimate with QP_NAV_SRC 1;
         the origin before the first sample."""
         s = self.sample
-        return (0.0, 0.0, 0.0) if s is None else (float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
+        return (0.0, 0.0, 0.0) if s is None else tuple(s[S_X:S_Z + 1].tolist())   # S_X, S_Y, S_Z adjacent
 
     @property
     def velocity(self) -> tuple[float, float, float]:
         """Measured velocity (core frame) [m/s]; zero before the first sample."""
         s = self.sample
-        return (0.0, 0.0, 0.0) if s is None else (float(s[S_VX]), float(s[S_VY]), float(s[S_VZ]))
+        return (0.0, 0.0, 0.0) if s is None else tuple(s[S_VX:S_VZ + 1].tolist())
 
     @property
     def home_alt_amsl(self) -> float:
