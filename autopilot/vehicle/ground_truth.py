@@ -56,7 +56,8 @@ class GroundTruth:
 
     def observe(self, t: float, state) -> None:
         """The plant's state (`quadwire.signals.STATE_FIELDS`) at simulation time t [s]."""
-        s = tuple(np.asarray(state[:12], float).tolist())   # every boundary: one conversion, no loop
+        s = tuple((state[:12] if type(state) is np.ndarray and state.dtype == np.float64
+                   else np.asarray(state[:12], float)).tolist())   # every boundary: one conversion, no loop
         if self.t is not None and 0.0 < t - self.t <= ACCEL_MAX_DT_S:
             dt, last = t - self.t, self.state
             self.accel_enu = ((s[X_VX] - last[X_VX]) / dt, (s[X_VY] - last[X_VY]) / dt, (s[X_VZ] - last[X_VZ]) / dt)

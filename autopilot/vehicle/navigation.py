@@ -69,6 +69,12 @@ def _validity(xy: bool, z: bool, v_xy: bool, v_z: bool, heading: bool, rejected:
     return v
 
 
+def _since(st: list, field: int, t: float) -> float:
+    """`NavigationEkf.since` on the status as a list: seconds from st[field] to t (inf if never)."""
+    v = st[field]
+    return math.inf if v == -math.inf else t - v
+
+
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
     """The EKF's numbers from the EKF2_* parameters; the declination of the field the vehicle
     assumes (`messages.MAG_NED_GAUSS`, PX4's world magnetic model at home)."""
@@ -197,30 +203,34 @@ class Navigation:
     def validity(self, t: float) -> EstimateValidity:
         """EKF2's flags at time t [s]: a quantity is valid while its aiding was fused within
         EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
-        e, tout = self.ekf, self.params[P.EKF2_NOAID_TOUT]
-        if not e.initialised or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
-            return _validity(False, False, False, False, False, self.rejected(t))
-        hpos = e.since(ekf.ST_T_HPOS, t) <= tout
-        vel = e.since(ekf.ST_T_VEL, t) <= tout
-        vpos = e.since(ekf.ST_T_VPOS, t) <= tout
-        return _validity(hpos, vpos, vel, vel or vpos, e.since(ekf.ST_T_HDG, t) <= tout, self.rejected(t))
+        tout = self.params[P.EKF2_NOAID_TOUT]
+        st = self.ekf.st.tolist()   # every boundary: the status as floats once, not ~15 numpy scalars
+        if st[ekf.ST_INIT] == 0.0 or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
+            return _validity(False, False, False, False, False, self._rejected(t, st))
+        hpos = _since(st, ekf.ST_T_HPOS, t) <= tout
+        vel = _since(st, ekf.ST_T_VEL, t) <= tout
+        vpos = _since(st, ekf.ST_T_VPOS, t) <= tout
+        return _validity(hpos, vpos, vel, vel or vpos, _since(st, ekf.ST_T_HDG, t) <= tout, self._rejected(t, st))
 
     def rejected(self, t: float) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,
         or it was not fused for FUSION_TIMEOUT_S; the IMU (gyro and accelerometer) during an outage:
         from a window without it until it has delivered for IMU_PROBATION_S again."""
-        e, st = self.ekf, self.ekf.st
+        return self._rejected(t, self.ekf.st.tolist())
+
+    def _rejected(self, t: float, st: list) -> int:
+        """`rejected` of the EKF's status `st` (`ekf.st` as a list)."""
         bits = 0
         gps = M.MAV_SYS_STATUS_SENSOR_GPS
         if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] or st[ekf.ST_REJ_GPS_QUALITY] \
-                or e.since(ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
+                or _since(st, ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
             bits |= gps
         baro = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
         if self.params.get_int(P.EKF2_HGT_REF) == 0 and (st[ekf.ST_REJ_BARO]
-                                                         or e.since(ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
+                                                         or _since(st, ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
             bits |= baro
         mag = M.MAV_SYS_STATUS_SENSOR_3D_MAG
-        if st[ekf.ST_REJ_MAG] or e.since(ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
+        if st[ekf.ST_REJ_MAG] or _since(st, ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
             bits |= mag
         if st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # the IMU out, or not yet back for IMU_PROBATION_S
             bits |= IMU_BITS

@@ -326,10 +326,12 @@ class Vehicle:
             self.commander.update(t_sim, dt, t_wall)
         self.health_report.update(t_sim)
         out = status.take_outbox()
-        out.extend((None, msg) for msg in status.events.poll(t_sim))   # EVENT, CURRENT_EVENT_SEQUENCE
+        events = status.events.poll(t_sim)   # EVENT, CURRENT_EVENT_SEQUENCE
+        if events:
+            out.extend((None, msg) for msg in events)
         nav = self.navigator
         for transfer in (nav.mission, nav.geofence.transfer, nav.rally.transfer):
-            out.extend(transfer.poll(t_sim, t_wall))
+            out += transfer.poll(t_sim, t_wall)
         nav.plan_step()   # the fence's visibility graph, a share per boundary
         if self.log_transfer.busy:
             out.extend(self.log_transfer.poll())
@@ -341,7 +343,7 @@ class Vehicle:
             out.append((None, self.messages.home_position()))
         for link, mid in self.telemetry.due(t_sim):
             out.extend((link, msg) for msg in self.messages.build_stream(mid, t_sim))
-        return expand_statustexts(out, self._text_ids, pairs=True)
+        return expand_statustexts(out, self._text_ids, pairs=True) if out else out
 
     def take_sensors(self, k: int, raw) -> None:
         """The plant's raw sensors of step k (`quadwire.signals.RAW_SENSOR_FIELDS`), the newest
