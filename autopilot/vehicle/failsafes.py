@@ -201,7 +201,8 @@ class Failsafes:
         if s is None or not (st.armed and st.flying):
             return
         fd = self.failure_detector
-        if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
+        phi, theta, psi = s[S_PHI:S_PSI + 1].tolist()   # adjacent in the sample
+        if fd.update(t_sim, phi, theta, psi):
             self.failsafe_events.append("attitude_failure")
             st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
             if self.params.get_int(P.QP_FD_ACT) == 1:

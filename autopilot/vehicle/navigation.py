@@ -145,9 +145,10 @@ class Navigation:
             self._config = ekf_config(self.params, self.Ts, self.g)
             self.ekf.reconfigure(self._config)
         if self.ekf.window(k, self._fusable(readings), f_thrust):
-            e = self.ekf
-            self.output[0:3] = e.position
-            self.output[3:6] = e.velocity
+            # e.position and e.velocity (NED -> ENU: east, north, -down) from one list, at every window
+            n, e, d = self.ekf.x[ekf.X_P:ekf.X_P + 3].tolist()
+            vn, ve, vd = self.ekf.x[ekf.X_V:ekf.X_V + 3].tolist()
+            self.output[:] = (e, n, -d, ve, vn, -vd)
             self._imu_outage(k * self.Ts)
         self.active = self.source == SOURCE_EKF and self.ekf.initialised
 
