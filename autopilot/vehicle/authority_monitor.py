@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from autopilot import parameters as P
@@ -72,8 +73,7 @@ class AuthorityMonitor:
         if not omega_max < math.inf:
             return [0.0, 0.0, 0.0, 0.0]
         quad, w = self.quad, self._wrench
-        rotor_speeds(f, tp, tt, ts, quad.b, quad.d, omega_max, self._omega)
-        wrench_from_rotor_speeds(self._omega, quad.b, quad.d, w)
+        _realised(f, tp, tt, ts, quad.b, quad.d, omega_max, self._omega, w)
         w0, w1, w2, w3 = w.tolist()
         return [abs(f - w0), abs(tp - w1), abs(tt - w2), abs(ts - w3)]
 
@@ -100,3 +100,11 @@ class AuthorityMonitor:
             unit = "N" if axis == "thrust" else "Nm"
             text(M.MAV_SEVERITY_CRITICAL, f"Fault beyond rotor authority: {axis} short "
                                           f"{self.worst[('thrust', 'roll', 'pitch', 'yaw').index(axis)]:.1f} {unit}")
+
+
+@numba.njit(cache=True)
+def _realised(thrust, tau_phi, tau_theta, tau_psi, b, d, omega_max, omega, wrench):
+    """`rotor_speeds` into `omega`, then `wrench_from_rotor_speeds` into `wrench`: the same two
+    kernels in one compiled call (the monitor's check at every boundary pays one dispatch)."""
+    rotor_speeds(thrust, tau_phi, tau_theta, tau_psi, b, d, omega_max, omega)
+    wrench_from_rotor_speeds(omega, b, d, wrench)
