@@ -2,6 +2,7 @@
 
     python bench/boundary.py                        # this tree
     python bench/boundary.py --against /work/main   # and main, in turns, side by side
+    python bench/boundary.py --against-rev eb2c538  # and that commit of this repository (git archive)
 
 Per tree, in a fresh interpreter (PYTHONPATH the tree):
 
@@ -25,9 +26,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent.parent
@@ -107,23 +110,41 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--against", type=Path, default=None, help="another tree (e.g. /work/main)")
+    ap.add_argument("--against-rev", default=None, metavar="REV",
+                    help="a commit of this repository instead, unpacked into a temporary tree (git archive)")
     args = ap.parse_args(argv)
-    trees = [HERE] + ([args.against.resolve()] if args.against else [])
+    if args.against_rev is None:
+        return compare([HERE] + ([args.against.resolve()] if args.against else []), args.rounds)
+    tmp = Path(tempfile.mkdtemp(prefix="boundary-"))
+    try:
+        archive = subprocess.run(["git", "-C", str(HERE), "archive", args.against_rev], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
+        print(f"{args.against_rev} unpacked into {tmp}")
+        return compare([HERE, tmp], args.rounds)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def compare(trees: list[Path], rounds: int) -> int:
+    """Every tree measured `rounds` times, in turns; the medians side by side."""
     runs = {t: [] for t in trees}
-    for _ in range(args.rounds):
+    for _ in range(rounds):
         for t in trees:
             runs[t].append(measure(t))
-    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {args.rounds} rounds")
-    print(f"{'':32s}" + "".join(f"{str(t):>20s}" for t in trees))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; medians of {rounds} rounds")
+    print(f"{'':32s}" + "".join(f"{str(t):>26s}" for t in trees))
     for label, key, fmt in ROWS:
-        print(f"{label:32s}" + "".join(f"{fmt.format(statistics.median(r[key] for r in runs[t])):>20s}" for t in trees))
+        print(f"{label:32s}" + "".join(f"{fmt.format(statistics.median(r[key] for r in runs[t])):>26s}" for t in trees))
     same = True
     for label, key in (("mission log sha256 (16 hex)", "digest"), ("session log sha256 (16 hex)", "session_digest")):
         digests = [sorted({r[key] for r in runs[t]}) for t in trees]
-        print(f"{label:32s}" + "".join(f"{','.join(d):>20s}" for d in digests))
+        print(f"{label:32s}" + "".join(f"{','.join(d):>26s}" for d in digests))
         same = same and all(d == digests[0] for d in digests)
     if len(trees) > 1:
         print("same bytes on the wire: " + ("yes" if same else "NO"))
+        a, b = (statistics.median(r["cpu_us_per_boundary"] for r in runs[t]) for t in trees[:2])
+        print(f"CPU us per boundary of the mission, this tree over the other: {a / b:.2f} ({b / a:.2f}x faster)")
     return 0
 
 
