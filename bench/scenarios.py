@@ -18,7 +18,9 @@ Every run must pass (a failing run is reported and makes the exit status 1).
 --profile: only the 3-minute mission, once more with a timer around each part of the 10 ms
 boundary (`PARTS`): wall microseconds a boundary per part (inclusive, its sub-parts indented
 below it, "rest" what its sub-parts leave), and calls a boundary. The timers cost ~0.3 us a
-call, so the parts add up to a little more than the untimed boundary.
+call, so the parts add up to a little more than the untimed boundary. --profile --against TREE
+first times the same parts in TREE (a child process of this script on TREE's code; a part TREE
+lacks reads "-"), then here, side by side with the ratio.
 """
 from __future__ import annotations
 
@@ -129,14 +131,16 @@ PARTS = (
 """(depth, label, module, class or None for a module function, attribute) of the parts `--profile` times."""
 
 
-def profile_boundary() -> None:
-    """The 3-minute mission once, each of `PARTS` timed (after the warm-up and one untimed run)."""
+def measure_parts() -> dict:
+    """The 3-minute mission once, each of `PARTS` timed (after the warm-up and one untimed run):
+    {"boundaries", "t_end", "wall", "us": per part wall us a boundary (None: not in this tree),
+    "calls": per part calls a boundary}."""
     import importlib
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
     sc = parse_text(MISSION_3MIN)
     run_scenario(sc, EmbeddedBackend)
     totals = [[0.0, 0] for _ in PARTS]
-    saved = []
+    saved, missing = [], set()
 
     def timer(fn, acc):
         clock = time.perf_counter
@@ -149,10 +153,13 @@ def profile_boundary() -> None:
                 acc[0] += clock() - t0
                 acc[1] += 1
         return timed
-    for (_depth, _label, module, cls, attr), acc in zip(PARTS, totals):
+    for i, ((_depth, _label, module, cls, attr), acc) in enumerate(zip(PARTS, totals)):
         owner = importlib.import_module(module)
-        owner = owner if cls is None else getattr(owner, cls)
-        saved.append((owner, attr, owner.__dict__[attr]))
+        owner = owner if cls is None else getattr(owner, cls, None)
+        if owner is None or attr not in vars(owner):
+            missing.add(i)   # a part another tree does not have
+            continue
+        saved.append((owner, attr, vars(owner)[attr]))
         setattr(owner, attr, timer(getattr(owner, attr), acc))
     try:
         t0 = time.perf_counter()
@@ -162,16 +169,50 @@ def profile_boundary() -> None:
         for owner, attr, fn in reversed(saved):
             setattr(owner, attr, fn)
     n = totals[0][1]
-    print(f"--profile: {n} boundaries, {res.t_end:.1f} s simulated in {wall:.2f} s with the timers "
-          f"({wall / n * 1e6:.0f} us a boundary); wall us a boundary, inclusive (calls a boundary):")
-    for i, ((depth, label, *_), (s, calls)) in enumerate(zip(PARTS, totals)):
-        print(f"  {'  ' * depth}{label:{44 - 2 * depth}s} {s / n * 1e6:7.1f}  ({calls / n:.2f})")
-        inner = [j for j in range(i + 1, len(PARTS)) if PARTS[j][0] == depth + 1]
+    return {"boundaries": n, "t_end": res.t_end, "wall": wall,
+            "us": [None if i in missing else s / n * 1e6 for i, (s, _c) in enumerate(totals)],
+            "calls": [c / n for _s, c in totals]}
+
+
+def print_parts(columns: list[tuple[str, dict]]) -> None:
+    """`measure_parts` results side by side (the last column's calls a boundary), with each
+    part's "rest" (what its timed sub-parts leave), and the last column over the first."""
+    for name, m in columns:
+        print(f"--profile {name}: {m['boundaries']} boundaries, {m['t_end']:.1f} s simulated in {m['wall']:.2f} s "
+              f"with the timers ({m['wall'] / m['boundaries'] * 1e6:.0f} us a boundary)")
+    head = "".join(f"{os.path.basename(name.rstrip('/'))[-12:]:>13s}" for name, _m in columns)
+    ratio = "  last/first" if len(columns) > 1 else ""
+    print(f"  wall us a boundary, inclusive{'':14s}{head}{ratio}  (calls a boundary)")
+
+    def row(label, depth, values, calls):
+        cells = "".join("            -" if v is None else f"{v:13.1f}" for v in values)
+        r = ""
+        if len(values) > 1 and values[0] and values[-1] is not None:
+            r = f"{values[-1] / values[0]:12.2f}"
+        calls = "" if calls is None else f"  ({calls:.2f})"
+        print(f"  {'  ' * depth}{label:{42 - 2 * depth}s}{cells}{r}{calls}")
+    for i, (depth, label, *_rest) in enumerate(PARTS):
+        row(label, depth, [m["us"][i] for _n, m in columns], columns[-1][1]["calls"][i])
         stop = next((j for j in range(i + 1, len(PARTS)) if PARTS[j][0] <= depth), len(PARTS))
-        inner = [j for j in inner if j < stop]
+        inner = [j for j in range(i + 1, stop) if PARTS[j][0] == depth + 1]
         if inner:
-            rest = s - sum(totals[j][0] for j in inner)
-            print(f"  {'  ' * (depth + 1)}{'rest':{42 - 2 * depth}s} {rest / n * 1e6:7.1f}")
+            rest = [None if m["us"][i] is None else m["us"][i] - sum(m["us"][j] or 0.0 for j in inner)
+                    for _n, m in columns]
+            row("rest", depth + 1, rest, None)
+
+
+def profile_boundary(against=None) -> None:
+    """`--profile`: this tree's parts; with `against` (another tree) that tree's first, in a
+    child process of this script with its PYTHONPATH, then this tree's, side by side."""
+    if against is None:
+        print_parts([("this tree", measure_parts())])
+        return
+    import json
+    import subprocess
+    out = subprocess.run([sys.executable, __file__, "--profile-json"], env=dict(os.environ, PYTHONPATH=str(against)),
+                         cwd=against, capture_output=True, text=True, check=True).stdout
+    other = json.loads(out.strip().splitlines()[-1])
+    print_parts([(str(against), other), ("this tree", measure_parts())])
 
 
 def _warm_up() -> None:
@@ -191,9 +232,16 @@ def main(argv=None) -> int:
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--mission-only", action="store_true", help="only 1. (the 3-minute mission, fused and not)")
     ap.add_argument("--profile", action="store_true", help="only the mission, each part of its boundary timed")
+    ap.add_argument("--against", default=None, metavar="TREE",
+                    help="with --profile: another tree's parts first (e.g. a git archive of an older commit)")
+    ap.add_argument("--profile-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.profile_json:
+        import json
+        print(json.dumps(measure_parts()))
+        return 0
     if args.profile:
-        profile_boundary()
+        profile_boundary(args.against)
         return 0
     print(f"cores: {os.cpu_count()} (allowed {len(os.sched_getaffinity(0))}); jobs {args.jobs}")
 
