@@ -4,9 +4,10 @@
 
 1. The embedded real-time factor of a 3-minute mission (simulated seconds per wall second, best
    of --repeat after a warm-up flight that compiles the kernels and loads the LMI design).
-   Goal: at least 100x (ArduPilot autotest's SIM_SPEEDUP). The same mission with the vehicle's
-   1 kHz steps one at a time (`gcs_tools.vehicle_loop.FUSED` off), in turns with the fused loop:
-   the fused loop's speed-up per CPU second, and the CPU the steps take a boundary in each.
+   Goal: at least 300x (issue 23; issue 11 asked 100x, ArduPilot autotest's SIM_SPEEDUP). The
+   same mission with the vehicle's 1 kHz steps one at a time (`gcs_tools.vehicle_loop.FUSED`
+   off), in turns with the fused loop: the fused loop's speed-up per CPU second, and the CPU the
+   steps take a boundary in each.
 2. The shipped scenarios (`gcs scenario run --all`) run in --jobs parallel processes, over the
    same runs one after another on this machine: the ratio of wall times. Goal: at most 0.6 on
    2 cores.
@@ -54,6 +55,9 @@ checks:
   landed_disarmed: {by_s: 300}
   failsafe: none
 """
+
+GOAL_X = 300
+"""The embedded mission's goal [x real time]: issue 23's (issue 11 asked 100x)."""
 
 WARMUP = """\
 name: bench_warmup
@@ -250,7 +254,7 @@ def main(argv=None) -> int:
     stepped = realtime_factor(args.repeat, fused=False)
     factor, sim_s, wall_s, cpu_factor, steps_s = realtime_factor(args.repeat)
     print(f"1. embedded 3-minute mission: {sim_s:.1f} s simulated in {wall_s:.2f} s = {factor:.0f}x real time "
-          f"(goal >= 100x: {'met' if factor >= 100 else 'NOT met'}); per CPU second {cpu_factor:.0f}x")
+          f"(goal >= {GOAL_X}x: {'met' if factor >= GOAL_X else 'NOT met'}); per CPU second {cpu_factor:.0f}x")
     print(f"   its 1 kHz steps fused (gcs_tools.vehicle_loop): {steps_s * 1e6:.0f} us of CPU a boundary, one at a "
           f"time {stepped[4] * 1e6:.0f} us ({stepped[4] / steps_s:.1f}x); the mission per CPU second "
           f"{cpu_factor:.0f}x fused against {stepped[3]:.0f}x one step at a time ({cpu_factor / stepped[3]:.2f}x)")
