@@ -32,6 +32,13 @@ __all__ = ["GroundStation", "Record"]
 
 _IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111 << 3, 0b111 << 6 | 1 << 9   # (bit 9: acceleration is force)
 _IGNORE_YAW, _IGNORE_YAW_RATE = 1 << 10, 1 << 11
+_V2, _V2_HEADER = M.PROTOCOL_MARKER_V2, 10
+_ROW_SIZE = M.MAVLink_attitude_message.unpacker.size
+_ROWS = {M.MAVLINK_MSG_ID_ATTITUDE: M.MAVLink_attitude_message.unpacker.unpack,
+         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: M.MAVLink_local_position_ned_message.unpacker.unpack}
+"""The streams `receive_frames` takes from the payload: (time_boot_ms, six floats) in field order."""
+assert all(M.mavlink_map[m].unpacker.format == "<Iffffff" and M.mavlink_map[m].orders == list(range(7))
+           for m in _ROWS)
 
 
 def setpoint_message(sp, time_boot_ms: int, target: int):
@@ -185,6 +192,13 @@ class GroundStation:
     """Streams nobody here reads (a GCS turns them off to save the link; MAVLink 2 drops the
     unknown ones with a DENIED ack, which is harmless)."""
 
+    READS = frozenset((M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_HEARTBEAT,
+                       M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,
+                       M.MAVLINK_MSG_ID_STATUSTEXT, M.MAVLINK_MSG_ID_COMMAND_ACK, M.MAVLINK_MSG_ID_PARAM_VALUE,
+                       M.MAVLINK_MSG_ID_MISSION_REQUEST_INT, M.MAVLINK_MSG_ID_MISSION_REQUEST,
+                       M.MAVLINK_MSG_ID_MISSION_ACK))
+    """The ids `dispatch` and the transactions read (the record's and `on_message`'s types)."""
+
     def __init__(self, sysid: int = 255, compid: int = 190):
         self.tx = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.rx = M.MAVLink(None)
@@ -230,15 +244,43 @@ class GroundStation:
     def receive_frames(self, frames, t: float) -> None:
         """`receive` of whole frames one at a time (the embedded backend packs them): decoded
         without the byte parser's framing, which cost as much again as the decoding; a frame
-        that does not decode is BAD_DATA, as the parser makes it."""
+        that does not decode is BAD_DATA, as the parser makes it.
+
+        `dispatch` reads few messages (`READS`); a MAVLink 2 frame of another id is dropped
+        unread, as `dispatch` would drop it decoded (the vehicle's SYS_STATUS, SYSTEM_TIME,
+        EVENTs ... are on the wire and in the log, but nothing here reads them), and the two
+        streams the checks read at 50 Hz (`_ROWS`) go to the record from the payload's bytes,
+        as `decode` and `dispatch` put them there (tests/autopilot/mavlink/test_boundary.py
+        compares the records with this method's plain decoding)."""
         decode = self.rx.decode
+        rows, reads, target = _ROWS, self.READS, self.target
         for frame in frames:
+            if frame[0] == _V2 and len(frame) > _V2_HEADER:
+                mid = frame[7] | frame[8] << 8 | frame[9] << 16
+                row = rows.get(mid)
+                if row is not None and frame[5] == target:
+                    self._row(row, mid, frame)
+                    continue
+                if mid not in reads:
+                    continue
             frame = bytearray(frame)          # as the parser hands it (decode appends to a copy)
             try:
                 msg = decode(frame)
             except M.MAVError as reason:
                 msg = M.MAVLink_bad_data(frame, reason.message)
             self.dispatch(msg, t)
+
+    def _row(self, unpack, mid: int, frame) -> None:
+        """ATTITUDE or LOCAL_POSITION_NED of our own MAVLink 2 `frame` into the record (the
+        payload zero-padded where MAVLink 2 cut its trailing zeros, as `decode` pads it)."""
+        payload = frame[_V2_HEADER:_V2_HEADER + frame[1]]
+        ms, a, b, c, d, e, f = unpack(payload + bytes(_ROW_SIZE - len(payload)))
+        row = (ms * 1e-3, a, b, c, d, e, f)
+        if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+            self.record.attitude.append(row)
+        else:
+            self.record.position.append(row)
+            self.last_position = row
 
     # -- incoming ---------------------------------------------------------------------------
     def dispatch(self, msg, t: float) -> None:

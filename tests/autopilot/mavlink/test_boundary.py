@@ -5,6 +5,8 @@
 * An embedded mission flown with the gated scheduler and the closed-form geodetic conversions,
   and again with the plain pass and pymap3d, gives the same MAVLink log (both directions, every
   frame, its simulation time) to the byte.
+* The scenario ground station's record (what the checks read) is the same whether it decodes
+  every frame (the plain `receive_frames`) or only those it reads, the 50 Hz rows from their bytes.
 """
 import math
 
@@ -18,8 +20,10 @@ from autopilot.mavlink import telemetry
 from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.authority_monitor import AuthorityMonitor, unrealised_wrench
+from gcs_tools.scenario_tests import engine
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
+from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 from quadwire.airframe import TABLE2
 
@@ -136,6 +140,49 @@ def test_embedded_mission_bytes_equal_the_reference_implementations(monkeypatch)
     monkeypatch.setattr(frames.GeodeticOrigin, "to_local", _pymap3d_to_local)
     reference = run_scenario(sc, EmbeddedBackend)
     assert reference.passed and reference.digest == fast.digest
+
+
+def _plain_receive_frames(self, frames, t):
+    """`GroundStation.receive_frames` before issue 23: every frame decoded and dispatched."""
+    for frame in frames:
+        frame = bytearray(frame)
+        try:
+            msg = self.rx.decode(frame)
+        except M.MAVError as reason:
+            msg = M.MAVLink_bad_data(frame, reason.message)
+        self.dispatch(msg, t)
+
+
+def _flown_records(monkeypatch, text):
+    """(RunResult, the ground station's Record, frames it decoded) of the scenario `text`."""
+    stations = []
+
+    class Kept(GroundStation):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            stations.append(self)
+            decode, self.decoded = self.rx.decode, [0]
+
+            def counted(frame):
+                self.decoded[0] += 1
+                return decode(frame)
+            self.rx.decode = counted
+    monkeypatch.setattr(engine, "GroundStation", Kept)
+    res = run_scenario(parse_text(text), EmbeddedBackend)
+    return res, stations[0].record, stations[0].decoded[0]
+
+
+def test_ground_station_record_as_if_every_frame_were_decoded(monkeypatch):
+    text = MISSION.replace("  - {at: 1.1, do: mission}\n", "  - {at: 1.1, do: mission}\n"
+                           "  - {at: 20.0, do: {param: {MPC_XY_VEL_MAX: 4.0}}}\n")
+    fast, fast_record, fast_decoded = _flown_records(monkeypatch, text)
+    monkeypatch.setattr(GroundStation, "receive_frames", _plain_receive_frames)
+    plain, plain_record, plain_decoded = _flown_records(monkeypatch, text)
+    assert fast.passed and plain.passed and fast.digest == plain.digest
+    assert len(plain_record.attitude) > 2000 and len(plain_record.position) > 2000 and plain_record.reached
+    assert any("param MPC_XY_VEL_MAX" in e[1] for e in plain_record.events)
+    assert fast_record == plain_record
+    assert fast_decoded < plain_decoded / 10   # the rows from their bytes, the unread ids dropped
 
 
 def test_sitl_up_streams_answered_from_the_heap():
