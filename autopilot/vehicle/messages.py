@@ -401,7 +401,7 @@ class MessageBuilder:
         make = self._motion_builders.get(mid)
         if s is None or make is None:
             return None
-        if not math.isfinite(float(np.add.reduce(s))):   # np.sum's reduction, no wrappers: a NaN or an inf shows
+        if not math.isfinite(sum(s.tolist())):   # a NaN or an inf anywhere shows (a list's sum: ~2x numpy's)
             self.withheld_nonfinite += 1
             return None
         return make(mid, s, t, requested)
