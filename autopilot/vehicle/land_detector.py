@@ -114,8 +114,10 @@ class LandDetector:
             Commanded total thrust [N].
         hover_thrust : float
             Thrust that carries the vehicle, m g [N].
-        descending : bool
-            A descent is commanded (PX4's in-descend).
+        descending : bool or callable
+            A descent is commanded (PX4's in-descend); a callable returning it is asked only
+            when the answer decides (below GROUND_HEIGHT, low thrust, still, not yet maybe
+            landed): the vehicle's costs a trajectory evaluation.
 
         Returns
         -------
@@ -130,8 +132,10 @@ class LandDetector:
         low_thrust = thrust < LOW_THRUST * hover_thrust
         still = abs(vz) < vz_max and vx * vx + vy * vy < p[P.LNDMC_XY_VEL_MAX] ** 2
         # PX4: a descent is needed to enter ground contact, not to stay in it once maybe landed.
-        descent = descending or self.maybe_landed.state or self.landed.state
-        contact = self.ground_contact.update(t, z < GROUND_HEIGHT and low_thrust and still and descent, dt)
+        held = self.maybe_landed.state or self.landed.state
+        candidate = z < GROUND_HEIGHT and low_thrust and still
+        descent = held or (candidate and (descending() if callable(descending) else descending))
+        contact = self.ground_contact.update(t, candidate and bool(descent), dt)
         maybe = self.maybe_landed.update(t, contact and low_thrust, dt)
         landed = self.landed.update(t, maybe, dt)
         return "landed" if landed else "maybe_landed" if maybe else "ground_contact" if contact else ""

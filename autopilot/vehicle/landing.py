@@ -92,7 +92,8 @@ class Landing:
         vx, vy, vz = st.velocity
         if not st.estimate_validity.v_xy_valid:
             vx = vy = 0.0   # PX4: no horizontal-movement check without a valid horizontal velocity
-        verdict = det.update(t, z, (vx, vy, vz), fc.command[0], self.quad.m * self.quad.g, self.descending(t, z))
+        verdict = det.update(t, z, (vx, vy, vz), fc.command[0], self.quad.m * self.quad.g,
+                             lambda: self.descending(t, z))   # asked only when it decides
         # PX4's mc_pos_control on ground contact: no corrections (level, thrust floor, integral
         # held at 0), so the loops do not push against the ground with the estimate's error.
         fc.ground_contact = bool(verdict) and fc.attitude_target is None

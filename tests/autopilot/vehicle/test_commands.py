@@ -1,6 +1,8 @@
 """The command table and the small parts of the vehicle, without a flight."""
 import math
 
+import numpy as np
+import pytest
 from mavlink_helpers import Gcs, M
 
 from autopilot import parameters as P
@@ -61,6 +63,29 @@ def test_land_detector_passes_px4s_three_states_a_third_of_lndmc_trig_time_apart
     # once maybe landed, a descent is no longer needed and v_z may reach 2.5 LNDMC_Z_VEL_MAX
     at(20.0), at(20.0 + third), at(20.0 + 2 * third)
     assert at(20.0 + 3 * third, v=(0.0, 0.0, 0.5), descending=False) == "landed"
+
+
+def test_land_detector_asks_a_callable_descent_only_when_it_decides():
+    """`descending` as a callable (the vehicle's evaluates the trajectory): the same states as
+    the bool, asked only below GROUND_HEIGHT at low thrust and still, before maybe landed."""
+    params = ParameterRegistry()
+    hover = TABLE2.m * TABLE2.g
+    third = params[P.LNDMC_TRIG_TIME] / 3.0
+    rng = np.random.default_rng(5)
+    asked = []
+    plain, lazy = LandDetector(params), LandDetector(params)
+    for k in range(600):
+        t = k * third / 4
+        z, thrust = (0.1, 0.5 * hover) if k % 97 < 60 else (rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.5) * hover)
+        v = (0.0, 0.0, 0.0) if k % 13 else (0.0, 0.0, -0.5)
+        desc = bool(k % 150 < 110)
+        answer = lazy.update(t, z, v, thrust, hover, lambda desc=desc, k=k: asked.append(k) or desc)
+        assert answer == plain.update(t, z, v, thrust, hover, desc)
+    # asked only when it decides: never in maybe landed or landed, never above or at high thrust
+    assert 0 < len(asked) < 400
+    far = LandDetector(params)
+    far.update(0.0, 0.5, (0.0, 0.0, 0.0), 0.5 * hover, hover, lambda: pytest.fail("asked high"))
+    far.update(0.0, 0.1, (0.0, 0.0, 0.0), hover, hover, lambda: pytest.fail("asked at hover thrust"))
 
 
 def test_type_mask_bits_follow_the_components():
