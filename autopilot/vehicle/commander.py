@@ -194,19 +194,40 @@ class Commander:
         return heartbeat_message(self.status.mode, self.status.armed, self.system_status)
 
     def prearm_failures(self, t_sim: float, mode: Mode | None = None) -> list[str]:
-        """Reasons arming in `mode` (None: the current mode) is refused now (empty: armable);
-        the health and arming check report asks it for every mode."""
+        """Reasons arming in `mode` (None: the current mode) is refused now (empty: armable)."""
+        mode = self.status.mode if mode is None else mode
+        return self._prearm_failures(t_sim, mode, self._mode_free_failures(t_sim))
+
+    def prearm_failures_by_mode(self, t_sim: float, modes) -> list[list[str]]:
+        """`prearm_failures` for each of `modes`, the checks that do not depend on the mode
+        made once (the health and arming check report asks for every mode every 0.5 s)."""
+        shared = self._mode_free_failures(t_sim)
+        return [self._prearm_failures(t_sim, mode, shared) for mode in modes]
+
+    def _mode_free_failures(self, t_sim: float) -> tuple[list[str], list[str]]:
+        """The reasons of `prearm_failures` that no mode changes: those before the mode's own
+        and those after its estimate requirement, in `prearm_failures`' order."""
         st = self.status
-        mode = st.mode if mode is None else mode
-        reasons = []
+        head = []
         if st.sample is None:
-            reasons.append("no sensor data")
+            head.append("no sensor data")
         if self.sensor_lost:
-            reasons.append("sensor data lost")
+            head.append("sensor data lost")
         if self.controller.error:
-            reasons.append(self.controller.error)
+            head.append(self.controller.error)
         if st.flying:
-            reasons.append("vehicle not landed")
+            head.append("vehicle not landed")
+        tail = list(self.estimator_checks(t_sim))
+        fence, here = self.navigator.geofence, self.fence_position(t_sim)
+        if fence.action != 0 and fence.violation(here):
+            tail.append("Emergency geofence breach")   # PX4's arming check
+        if self.params.get_int(P.GF_CONT_ACTION) != 0 and fence.contingency_violation(here):
+            tail.append("Contingency geofence breach")
+        return head, tail
+
+    def _prearm_failures(self, t_sim: float, mode: Mode, shared: tuple[list[str], list[str]]) -> list[str]:
+        head, tail = shared
+        reasons = list(head)
         if mode == Mode.MISSION and not self.navigator.mission.items:
             reasons.append("no mission")
         if mode == Mode.OFFBOARD and not self.offboard.alive(t_sim, None):
@@ -216,12 +237,7 @@ class Commander:
         estimate = self.failsafes.estimate.refusal(mode)   # PX4's mode checks
         if estimate:
             reasons.append(estimate)
-        reasons.extend(self.estimator_checks(t_sim))
-        fence, here = self.navigator.geofence, self.fence_position(t_sim)
-        if fence.action != 0 and fence.violation(here):
-            reasons.append("Emergency geofence breach")   # PX4's arming check
-        if self.params.get_int(P.GF_CONT_ACTION) != 0 and fence.contingency_violation(here):
-            reasons.append("Contingency geofence breach")
+        reasons += tail
         infeasible = self.navigator.missions.infeasible
         if mode == Mode.MISSION and infeasible:
             reasons.append(f"Mission rejected: {infeasible}")

@@ -92,7 +92,7 @@ class HealthReport:
     Parameters
     ----------
     commander : autopilot.vehicle.commander.Commander
-        Its `prearm_failures(t, mode)` are the checks.
+        Its `prearm_failures_by_mode(t, modes)` are the checks.
     status : autopilot.vehicle.vehicle_status.VehicleStatus
         Where the events go (`VehicleStatus.event`).
 
@@ -120,8 +120,8 @@ class HealthReport:
         st = self.status
         problems: dict[tuple[str, str], int] = {}
         can_arm = can_run = 0
-        for mode in Mode:
-            reasons = [r for r in self.commander.prearm_failures(t, mode) if r != _NOT_A_CHECK]
+        for mode, failures in zip(Mode, self.commander.prearm_failures_by_mode(t, Mode)):
+            reasons = [r for r in failures if r != _NOT_A_CHECK]
             if not reasons:
                 can_arm |= _group(mode)
             if not self.commander.failsafes.estimate.refusal(mode):   # PX4: the mode's requirements

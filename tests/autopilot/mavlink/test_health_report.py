@@ -152,3 +152,32 @@ def test_boot_report_names_the_missing_gnss_position_then_clears_it():
     later = _reports(d.out)[-1]
     assert later["can_arm"] & _group_bit(Mode.LOITER)
     assert "no position estimate (no GNSS)" not in [text for text, _, _ in later["checks"]]
+
+
+def test_checks_by_mode_are_each_modes_prearm_failures():
+    """`prearm_failures_by_mode` (the report's, the mode-free checks made once) is
+    `prearm_failures` of each mode, reasons in order: at boot (no estimate), converged without
+    a mission, with one, armed and flying, with the vehicle above a 2 m fence (GF_ACTION 1: a warning)."""
+    d = Driver()
+    c = d.vehicle.commander
+
+    def same():
+        by_mode = c.prearm_failures_by_mode(d.t, Mode)
+        assert by_mode == [c.prearm_failures(d.t, m) for m in Mode]
+        return by_mode
+    d.run(0.1)
+    boot = same()
+    assert all("no position estimate (no GNSS)" in r for r in boot)
+    wait_for_health(d)
+    assert "no mission" in same()[list(Mode).index(Mode.MISSION)]
+    upload(d, [item_int(0, *HOME, 5.0, command=M.MAV_CMD_NAV_TAKEOFF), item_int(1, HOME[0] + 1e-4, HOME[1], 5.0)])
+    assert "no mission" not in same()[list(Mode).index(Mode.MISSION)]
+    assert d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.vehicle.params.set("GF_MAX_VER_DIST", 2.0)
+    d.vehicle.params.set("GF_ACTION", 1)
+    amsl = d.vehicle.status.origin.alt_m + 5.0
+    assert d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), amsl)[0].result \
+        == M.MAV_RESULT_ACCEPTED
+    d.run(4.0)
+    flying = same()
+    assert all(r[:1] == ["vehicle not landed"] and "Emergency geofence breach" in r for r in flying)
