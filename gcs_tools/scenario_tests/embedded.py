@@ -20,6 +20,7 @@ import io
 import math
 import struct
 from pathlib import Path
+from types import MethodType
 
 from autopilot.logs.logger import FlightLogger
 from autopilot.parameters import ParameterRegistry
@@ -27,6 +28,34 @@ from gcs_tools.scenario_tests.ground import M
 from gcs_tools.standalone import make_simulation
 
 __all__ = ["EmbeddedBackend"]
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _unsigned_v2_pack(msg, mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+    """pymavlink's `MAVLink_message._pack` for an unsigned MAVLink 2 frame, without its
+    header object and CRC accumulator (half its cost): the trailing zeros of the payload cut,
+    the header, the payload, the CRC (MCRF4XX over the frame after the magic and the CRC
+    extra), and `_payload`, `_header`, `_msgbuf`, `_crc` set as `_pack` sets them (the
+    header's fields in place). Signed, MAVLink 1 or without fastcrc: pymavlink's own."""
+    if force_mavlink1 or mav.signing.sign_outgoing or M.mcrf4xx is None or M.WIRE_PROTOCOL_VERSION != "2.0":
+        return type(msg)._pack(msg, mav, crc_extra, payload, force_mavlink1)
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    msg._payload = payload = payload[:plen]
+    h = msg._header
+    h.mlen, h.seq, h.srcSystem, h.srcComponent, h.incompat_flags, h.compat_flags = \
+        plen, mav.seq, mav.srcSystem, mav.srcComponent, 0, 0
+    mid = h.msgId
+    buf = bytearray(_HEADER_V2.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                                    mid & 0xFFFF, mid >> 16))
+    buf += payload
+    msg._crc = crc = M.mcrf4xx(bytes(buf[1:]) + bytes((crc_extra,)), 0xFFFF)
+    buf += _CRC.pack(crc)
+    msg._msgbuf = buf
+    return bytes(buf)
 
 
 class EmbeddedBackend:
@@ -67,6 +96,7 @@ class EmbeddedBackend:
         frames = []
         tx = self.tx
         for m in msgs:
+            m._pack = MethodType(_unsigned_v2_pack, m)   # the message's own pack, a cheaper frame
             frame = m.pack(tx)
             tx.seq = (tx.seq + 1) % 256
             frames.append(frame)

@@ -5,6 +5,8 @@
 * An embedded mission flown with the gated scheduler and the closed-form geodetic conversions,
   and again with the plain pass and pymap3d, gives the same MAVLink log (both directions, every
   frame, its simulation time) to the byte.
+* The embedded backend's frames (`_unsigned_v2_pack`) are pymavlink's, and so are the
+  message's payload, CRC, buffer and header after packing.
 * The scenario ground station's record (what the checks read) is the same whether it decodes
   every frame (the plain `receive_frames`) or only those it reads, the 50 Hz rows from their bytes.
 """
@@ -17,11 +19,12 @@ from hypothesis import strategies as st
 
 from autopilot import frames
 from autopilot.mavlink import telemetry
+from autopilot.mavlink.dialect import MAVLink_protocol_version_message, statustext
 from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, ONBOARD_RATES_HZ, TelemetryScheduler
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.authority_monitor import AuthorityMonitor, unrealised_wrench
 from gcs_tools.scenario_tests import engine
-from gcs_tools.scenario_tests.embedded import EmbeddedBackend
+from gcs_tools.scenario_tests.embedded import EmbeddedBackend, _unsigned_v2_pack
 from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
@@ -215,3 +218,32 @@ def test_authority_miss_is_unrealised_wrench_to_the_bit():
     for omega_max in (600.0, 1000.0, math.inf):
         for cmd in np.column_stack([rng.uniform(-5, 60, 300), rng.uniform(-3, 3, (300, 3))]):
             assert mon._miss(cmd, omega_max) == unrealised_wrench(cmd, TABLE2, omega_max).tolist()
+
+
+def _messages():
+    yield M.MAVLink_attitude_message(1234, 0.1, -0.2, 0.3, 0.0, 0.0, 0.0)     # trailing zeros cut
+    yield M.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)        # all zero: one byte kept
+    yield M.MAVLink_local_position_ned_message(2**32 - 1, 1e3, -2.5, 7.0, 0.5, -0.25, 1e-9)
+    yield M.MAVLink_param_value_message(b"MPC_XY_VEL_MAX", 12.0, M.MAV_PARAM_TYPE_REAL32, 1200, 7)
+    yield M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 157, 0x40000, 4, 3)
+    yield M.MAVLink_global_position_int_message(99, 473977420, 85455940, 488000, 5000, -1, 2, 3, 36000)
+    yield MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(range(8)))
+    yield statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: sensor data lost, landing")
+
+
+def test_embedded_frames_are_pymavlinks_to_the_byte():
+    for seq in (0, 1, 255):
+        for sysid, compid in ((1, 1), (42, 200)):
+            plain_mav, fast_mav = (M.MAVLink(None, srcSystem=sysid, srcComponent=compid) for _ in range(2))
+            plain_mav.seq = fast_mav.seq = seq
+            for plain, fast in zip(_messages(), _messages()):
+                fast._pack = _unsigned_v2_pack.__get__(fast)
+                assert fast.pack(fast_mav) == plain.pack(plain_mav)
+                assert (fast._payload, fast._crc, fast._msgbuf) == (plain._payload, plain._crc, plain._msgbuf)
+                assert vars(fast.get_header()) == vars(plain.get_header())
+    signed = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    signed.signing.secret_key, signed.signing.sign_outgoing, signed.signing.timestamp = bytes(32), True, 7
+    m = next(_messages())
+    m._pack = _unsigned_v2_pack.__get__(m)
+    frame = m.pack(signed)
+    assert frame[2] & M.MAVLINK_IFLAG_SIGNED and len(frame) == 10 + frame[1] + 2 + 13   # pymavlink's own
