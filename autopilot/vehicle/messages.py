@@ -32,6 +32,7 @@ from quadwire.mixing import rotor_speeds
 from quadwire.signals import (
     S_PHI,
     S_PSI,
+    S_T,
     S_THETA,
     S_VX,
     S_VY,
@@ -469,16 +470,15 @@ class MessageBuilder:
     # -- from the sample ------------------------------------------------------------------------
     def _attitude(self, mid, s, t, requested):
         """ATTITUDE or ATTITUDE_QUATERNION (FRD body, NED world) [rad, rad/s]."""
-        phi, theta, psi = float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])
+        t_s, phi, theta, psi = s[S_T:S_PSI + 1].tolist()   # adjacent in the sample: one conversion
         fc = self.controller.fc
         if fc is not None and self.status.flying:
             # Rates from the observer's estimate (the sample carries angles only).
-            est = fc.inner.estimate
-            rates = frames.body_rates_frd(phi, theta, float(est[1]), float(est[3]), float(est[5]))
+            rates = frames.body_rates_frd(phi, theta, *fc.inner.estimate[1:6:2].tolist())   # x^ 1, 3, 5
         else:
             rates = (0.0, 0.0, 0.0)
         roll, pitch, yaw = frames.euler_core_to_frd(*canonical_euler(phi, theta, psi))  # wrapped after a flip
-        tb = _time_boot_ms(float(s[0]))
+        tb = _time_boot_ms(t_s)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
             return M.MAVLink_attitude_message(tb, roll, pitch, yaw, *rates)
         q = frames.quaternion_from_euler(roll, pitch, yaw)
@@ -491,9 +491,10 @@ class MessageBuilder:
         v = self.status.estimate_validity
         if not (v.xy_valid and v.v_xy_valid):
             return None
-        n, e, d = frames.enu_to_ned(float(s[S_X]), float(s[S_Y]), float(s[S_Z]))
-        vn, ve, vd = frames.enu_to_ned(float(s[S_VX]), float(s[S_VY]), float(s[S_VZ]))
-        return M.MAVLink_local_position_ned_message(_time_boot_ms(float(s[0])), n, e, d, vn, ve, vd)
+        to_ned = frames.enu_to_ned.py_func   # a permutation and a sign: the compiled map's floats, no dispatch
+        n, e, d = to_ned(*s[S_X:S_Z + 1].tolist())
+        vn, ve, vd = to_ned(*s[S_VX:S_VZ + 1].tolist())
+        return M.MAVLink_local_position_ned_message(_time_boot_ms(float(s[S_T])), n, e, d, vn, ve, vd)
 
     def _geodetic(self, s):
         """(lat [deg], lon [deg], alt [m AMSL], heading [deg from North], (vn, ve, vd) [m/s])."""
