@@ -6,9 +6,12 @@
 
 Per tree, in a fresh interpreter (PYTHONPATH the tree):
 
-* the 3-minute embedded mission of bench/scenarios.py (after its warm-up flight): real-time
-  factor, wall time per boundary, and the sha256 of its MAVLink log (both directions, every
-  frame and its simulation time: the same digest in both trees = the same bytes on the wire);
+* the 3-minute embedded mission of bench/scenarios.py (after its warm-up flight and one
+  untimed run of it, which pays the process's one-offs: the scipy.interpolate import and the
+  corner shapes of its turns, 1-2 s that made up most of the first run's CPU per boundary):
+  real-time factor, wall time per boundary, and the sha256 of its MAVLink log (both
+  directions, every frame and its simulation time: the same digest in both trees = the same
+  bytes on the wire);
 * the session of tests/autopilot/mavlink/test_wire_recording.py: every stream on, the links of
   `sitl up` (the API link on PX4's onboard profile), so the boundary a user of `sitl up` with
   QGC and MAVSDK pays: wall time per boundary and the session's digest;
@@ -47,6 +50,7 @@ from autopilot.frames import GeodeticOrigin
 from autopilot.mavlink.telemetry import TelemetryScheduler
 
 run_scenario(parse_text(WARMUP), EmbeddedBackend)
+run_scenario(parse_text(MISSION_3MIN), EmbeddedBackend)   # its one-offs (scipy.interpolate, the corners' shapes)
 t0, c0 = time.perf_counter(), time.process_time()
 res = run_scenario(parse_text(MISSION_3MIN), EmbeddedBackend)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
