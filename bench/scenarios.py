@@ -1,12 +1,13 @@
 """Scenario-test speed (issue 11), in one run.
 
-    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only]
+    python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only] [--profile]
 
 1. The embedded real-time factor of a 3-minute mission (simulated seconds per wall second, best
    of --repeat after a warm-up flight that compiles the kernels and loads the LMI design).
-   Goal: at least 100x (ArduPilot autotest's SIM_SPEEDUP). The same mission with the vehicle's
-   1 kHz steps one at a time (`gcs_tools.vehicle_loop.FUSED` off), in turns with the fused loop:
-   the fused loop's speed-up per CPU second, and the CPU the steps take a boundary in each.
+   Goal: at least 300x (issue 23; issue 11 asked 100x, ArduPilot autotest's SIM_SPEEDUP). The
+   same mission with the vehicle's 1 kHz steps one at a time (`gcs_tools.vehicle_loop.FUSED`
+   off), in turns with the fused loop: the fused loop's speed-up per CPU second, and the CPU the
+   steps take a boundary in each.
 2. The shipped scenarios (`gcs scenario run --all`) run in --jobs parallel processes, over the
    same runs one after another on this machine: the ratio of wall times. Goal: at most 0.6 on
    2 cores.
@@ -14,6 +15,13 @@
    processes of one thread), over the serial time.
 
 Every run must pass (a failing run is reported and makes the exit status 1).
+
+--profile: only the 3-minute mission, once more with a timer around each part of the 10 ms
+boundary (`PARTS`): wall microseconds a boundary per part (inclusive, its sub-parts indented
+below it, "rest" what its sub-parts leave), and calls a boundary. The timers cost ~0.3 us a
+call, so the parts add up to a little more than the untimed boundary. --profile --against TREE
+first times the same parts in TREE (a child process of this script on TREE's code; a part TREE
+lacks reads "-"), then here, side by side with the ratio.
 """
 from __future__ import annotations
 
@@ -47,6 +55,9 @@ checks:
   landed_disarmed: {by_s: 300}
   failsafe: none
 """
+
+GOAL_X = 300
+"""The embedded mission's goal [x real time]: issue 23's (issue 11 asked 100x)."""
 
 WARMUP = """\
 name: bench_warmup
@@ -94,6 +105,120 @@ def realtime_factor(repeat: int, fused: bool = True) -> tuple[float, float, floa
     return best
 
 
+PARTS = (
+    (0, "boundary (EmbeddedBackend.boundary)", "gcs_tools.scenario_tests.embedded", "EmbeddedBackend", "boundary"),
+    (1, "1 kHz steps (Simulation.run_steps)", "gcs_tools.standalone", "Simulation", "run_steps"),
+    (2, "fused kernel call (vehicle_loop.run)", "gcs_tools.vehicle_loop", None, "run"),
+    (1, "Simulation.poll", "gcs_tools.standalone", "Simulation", "poll"),
+    (2, "Vehicle.take_sensors", "autopilot.vehicle.vehicle", "Vehicle", "take_sensors"),
+    (3, "SensorReadings.take", "autopilot.vehicle.sensor_readings", "SensorReadings", "take"),
+    (3, "NavigationEkf.window", "autopilot.estimation.estimator", "NavigationEkf", "window"),
+    (3, "Navigation._fusable", "autopilot.vehicle.navigation", "Navigation", "_fusable"),
+    (2, "Simulation.apply_faults", "gcs_tools.standalone", "Simulation", "apply_faults"),
+    (2, "Vehicle.ground_truth", "autopilot.vehicle.vehicle", "Vehicle", "ground_truth"),
+    (2, "Vehicle.poll", "autopilot.vehicle.vehicle", "Vehicle", "poll"),
+    (3, "Navigation.boundary", "autopilot.vehicle.navigation", "Navigation", "boundary"),
+    (3, "Failsafes.check", "autopilot.vehicle.failsafes", "Failsafes", "check"),
+    (3, "Commander.check_authority", "autopilot.vehicle.commander", "Commander", "check_authority"),
+    (3, "Commander.update", "autopilot.vehicle.commander", "Commander", "update"),
+    (3, "HealthReport.update", "autopilot.vehicle.health_report", "HealthReport", "update"),
+    (3, "EventSender.poll", "autopilot.mavlink.events", "EventSender", "poll"),
+    (3, "HomePosition.update", "autopilot.vehicle.home_position", "HomePosition", "update"),
+    (3, "MessageBuilder.observe", "autopilot.vehicle.messages", "MessageBuilder", "observe"),
+    (3, "TelemetryScheduler.due", "autopilot.mavlink.telemetry", "TelemetryScheduler", "due"),
+    (3, "MessageBuilder.build_stream", "autopilot.vehicle.messages", "MessageBuilder", "build_stream"),
+    (1, "EmbeddedBackend._pack", "gcs_tools.scenario_tests.embedded", "EmbeddedBackend", "_pack"),
+    (1, "GroundStation.receive_frames", "gcs_tools.scenario_tests.ground", "GroundStation", "receive_frames"),
+    (1, "GroundStation.tick", "gcs_tools.scenario_tests.ground", "GroundStation", "tick"),
+    (1, "Timeline (the scenario's hook)", "gcs_tools.scenario_tests.engine", "Timeline", "__call__"),
+)
+"""(depth, label, module, class or None for a module function, attribute) of the parts `--profile` times."""
+
+
+def measure_parts() -> dict:
+    """The 3-minute mission once, each of `PARTS` timed (after the warm-up and one untimed run):
+    {"boundaries", "t_end", "wall", "us": per part wall us a boundary (None: not in this tree),
+    "calls": per part calls a boundary}."""
+    import importlib
+    run_scenario(parse_text(WARMUP), EmbeddedBackend)
+    sc = parse_text(MISSION_3MIN)
+    run_scenario(sc, EmbeddedBackend)
+    totals = [[0.0, 0] for _ in PARTS]
+    saved, missing = [], set()
+
+    def timer(fn, acc):
+        clock = time.perf_counter
+
+        def timed(*a, **kw):
+            t0 = clock()
+            try:
+                return fn(*a, **kw)
+            finally:
+                acc[0] += clock() - t0
+                acc[1] += 1
+        return timed
+    for i, ((_depth, _label, module, cls, attr), acc) in enumerate(zip(PARTS, totals)):
+        owner = importlib.import_module(module)
+        owner = owner if cls is None else getattr(owner, cls, None)
+        if owner is None or attr not in vars(owner):
+            missing.add(i)   # a part another tree does not have
+            continue
+        saved.append((owner, attr, vars(owner)[attr]))
+        setattr(owner, attr, timer(getattr(owner, attr), acc))
+    try:
+        t0 = time.perf_counter()
+        res = run_scenario(sc, EmbeddedBackend)
+        wall = time.perf_counter() - t0
+    finally:
+        for owner, attr, fn in reversed(saved):
+            setattr(owner, attr, fn)
+    n = totals[0][1]
+    return {"boundaries": n, "t_end": res.t_end, "wall": wall,
+            "us": [None if i in missing else s / n * 1e6 for i, (s, _c) in enumerate(totals)],
+            "calls": [c / n for _s, c in totals]}
+
+
+def print_parts(columns: list[tuple[str, dict]]) -> None:
+    """`measure_parts` results side by side (the last column's calls a boundary), with each
+    part's "rest" (what its timed sub-parts leave), and the last column over the first."""
+    for name, m in columns:
+        print(f"--profile {name}: {m['boundaries']} boundaries, {m['t_end']:.1f} s simulated in {m['wall']:.2f} s "
+              f"with the timers ({m['wall'] / m['boundaries'] * 1e6:.0f} us a boundary)")
+    head = "".join(f"{os.path.basename(name.rstrip('/'))[-12:]:>13s}" for name, _m in columns)
+    ratio = "  last/first" if len(columns) > 1 else ""
+    print(f"  wall us a boundary, inclusive{'':14s}{head}{ratio}  (calls a boundary)")
+
+    def row(label, depth, values, calls):
+        cells = "".join("            -" if v is None else f"{v:13.1f}" for v in values)
+        r = ""
+        if len(values) > 1 and values[0] and values[-1] is not None:
+            r = f"{values[-1] / values[0]:12.2f}"
+        calls = "" if calls is None else f"  ({calls:.2f})"
+        print(f"  {'  ' * depth}{label:{42 - 2 * depth}s}{cells}{r}{calls}")
+    for i, (depth, label, *_rest) in enumerate(PARTS):
+        row(label, depth, [m["us"][i] for _n, m in columns], columns[-1][1]["calls"][i])
+        stop = next((j for j in range(i + 1, len(PARTS)) if PARTS[j][0] <= depth), len(PARTS))
+        inner = [j for j in range(i + 1, stop) if PARTS[j][0] == depth + 1]
+        if inner:
+            rest = [None if m["us"][i] is None else m["us"][i] - sum(m["us"][j] or 0.0 for j in inner)
+                    for _n, m in columns]
+            row("rest", depth + 1, rest, None)
+
+
+def profile_boundary(against=None) -> None:
+    """`--profile`: this tree's parts; with `against` (another tree) that tree's first, in a
+    child process of this script with its PYTHONPATH, then this tree's, side by side."""
+    if against is None:
+        print_parts([("this tree", measure_parts())])
+        return
+    import json
+    import subprocess
+    out = subprocess.run([sys.executable, __file__, "--profile-json"], env=dict(os.environ, PYTHONPATH=str(against)),
+                         cwd=against, capture_output=True, text=True, check=True).stdout
+    other = json.loads(out.strip().splitlines()[-1])
+    print_parts([(str(against), other), ("this tree", measure_parts())])
+
+
 def _warm_up() -> None:
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
 
@@ -110,7 +235,18 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-dask", action="store_true")
     ap.add_argument("--mission-only", action="store_true", help="only 1. (the 3-minute mission, fused and not)")
+    ap.add_argument("--profile", action="store_true", help="only the mission, each part of its boundary timed")
+    ap.add_argument("--against", default=None, metavar="TREE",
+                    help="with --profile: another tree's parts first (e.g. a git archive of an older commit)")
+    ap.add_argument("--profile-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.profile_json:
+        import json
+        print(json.dumps(measure_parts()))
+        return 0
+    if args.profile:
+        profile_boundary(args.against)
+        return 0
     print(f"cores: {os.cpu_count()} (allowed {len(os.sched_getaffinity(0))}); jobs {args.jobs}")
 
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other work on the cores "
@@ -118,7 +254,7 @@ def main(argv=None) -> int:
     stepped = realtime_factor(args.repeat, fused=False)
     factor, sim_s, wall_s, cpu_factor, steps_s = realtime_factor(args.repeat)
     print(f"1. embedded 3-minute mission: {sim_s:.1f} s simulated in {wall_s:.2f} s = {factor:.0f}x real time "
-          f"(goal >= 100x: {'met' if factor >= 100 else 'NOT met'}); per CPU second {cpu_factor:.0f}x")
+          f"(goal >= {GOAL_X}x: {'met' if factor >= GOAL_X else 'NOT met'}); per CPU second {cpu_factor:.0f}x")
     print(f"   its 1 kHz steps fused (gcs_tools.vehicle_loop): {steps_s * 1e6:.0f} us of CPU a boundary, one at a "
           f"time {stepped[4] * 1e6:.0f} us ({stepped[4] / steps_s:.1f}x); the mission per CPU second "
           f"{cpu_factor:.0f}x fused against {stepped[3]:.0f}x one step at a time ({cpu_factor / stepped[3]:.2f}x)")

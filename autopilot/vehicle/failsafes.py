@@ -201,7 +201,8 @@ class Failsafes:
         if s is None or not (st.armed and st.flying):
             return
         fd = self.failure_detector
-        if fd.update(t_sim, float(s[S_PHI]), float(s[S_THETA]), float(s[S_PSI])):
+        phi, theta, psi = s[S_PHI:S_PSI + 1].tolist()   # adjacent in the sample
+        if fd.update(t_sim, phi, theta, psi):
             self.failsafe_events.append("attitude_failure")
             st.text(M.MAV_SEVERITY_EMERGENCY, f"Attitude failure: {fd.reason}")
             if self.params.get_int(P.QP_FD_ACT) == 1:
@@ -261,8 +262,11 @@ class Failsafes:
         s = st.sample
         if s is None or not st.flying:
             return
-        stale = t_sim - float(s[0]) > self.params[P.QP_SENS_LOSS_T]
-        bad = not all(math.isfinite(float(s[i])) for i in (S_X, S_Y, S_Z, S_PHI, S_THETA))
+        values = s.tolist()   # every boundary: one conversion
+        stale = t_sim - values[0] > self.params[P.QP_SENS_LOSS_T]
+        isfinite = math.isfinite
+        bad = not (isfinite(values[S_X]) and isfinite(values[S_Y]) and isfinite(values[S_Z])
+                   and isfinite(values[S_PHI]) and isfinite(values[S_THETA]))
         if (stale or bad) and not self.sensor_lost:
             self.sensor_lost = True
             st.text(M.MAV_SEVERITY_EMERGENCY, "Failsafe: sensor data lost, landing")

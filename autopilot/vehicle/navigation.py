@@ -37,6 +37,7 @@ FUSION_TIMEOUT_S = {M.MAV_SYS_STATUS_SENSOR_GPS: 1.0, M.MAV_SYS_STATUS_SENSOR_AB
 """A sensor the EKF has not fused for this long [s] counts as rejected (timed out)."""
 STALE_WITHHELD = (sig.VALID_GYRO, sig.VALID_ACCEL, sig.VALID_GNSS, sig.VALID_BARO, sig.VALID_MAG)
 """Sensors the EKF is not given while stale (`SensorReadings.stale`)."""
+_STALE_WITHHELD_BITS = sum(STALE_WITHHELD)
 LPOS_STALE_S = 1.0
 """The IMU missing this long [s] in one outage (a gyro or accelerometer off, stuck and found
 stale, or dropping out again and again: `IMU_PROBATION_S`), the estimate is invalid in every
@@ -52,6 +53,26 @@ failed (DataValidator ERROR_FLAG_HIGH_ERRDENSITY)."""
 IMU_BITS = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 SENS_EN_GNSS0 = 1
 """EKF2_SENS_EN's bit 0: the EKF may fuse the (first) GNSS receiver (PX4's GNSS0)."""
+
+
+_VALIDITIES: dict[tuple, EstimateValidity] = {}
+
+
+def _validity(xy: bool, z: bool, v_xy: bool, v_z: bool, heading: bool, rejected: int) -> EstimateValidity:
+    """The (frozen, so shareable) `EstimateValidity` of these fields: made once, then looked up,
+    since it is asked at every boundary and takes the same few values (a frozen dataclass
+    costs ~2 us to build)."""
+    key = (bool(xy), bool(z), bool(v_xy), bool(v_z), bool(heading), int(rejected))
+    v = _VALIDITIES.get(key)
+    if v is None:
+        v = _VALIDITIES[key] = EstimateValidity(*key)
+    return v
+
+
+def _since(st: list, field: int, t: float) -> float:
+    """`NavigationEkf.since` on the status as a list: seconds from st[field] to t (inf if never)."""
+    v = st[field]
+    return math.inf if v == -math.inf else t - v
 
 
 def ekf_config(params, Ts: float, g: float) -> EkfConfig:
@@ -124,9 +145,10 @@ class Navigation:
             self._config = ekf_config(self.params, self.Ts, self.g)
             self.ekf.reconfigure(self._config)
         if self.ekf.window(k, self._fusable(readings), f_thrust):
-            e = self.ekf
-            self.output[0:3] = e.position
-            self.output[3:6] = e.velocity
+            # e.position and e.velocity (NED -> ENU: east, north, -down) from one list, at every window
+            n, e, d = self.ekf.x[ekf.X_P:ekf.X_P + 3].tolist()
+            vn, ve, vd = self.ekf.x[ekf.X_V:ekf.X_V + 3].tolist()
+            self.output[:] = (e, n, -d, ve, vn, -vd)
             self._imu_outage(k * self.Ts)
         self.active = self.source == SOURCE_EKF and self.ekf.initialised
 
@@ -153,10 +175,7 @@ class Navigation:
         the GNSS is withheld too while EKF2_SENS_EN's bit 0 (GNSS0) is cleared (EKF2 then
         does not intend to fuse it: its local position goes invalid after EKF2_NOAID_TOUT)."""
         raw = readings.raw
-        stale = 0
-        for bit in STALE_WITHHELD:
-            if readings.stale(bit):
-                stale |= bit
+        stale = readings.stale_bits & _STALE_WITHHELD_BITS
         if not self.params.get_int(P.EKF2_SENS_EN) & SENS_EN_GNSS0:
             stale |= sig.VALID_GNSS
         if not stale:
@@ -185,31 +204,34 @@ class Navigation:
     def validity(self, t: float) -> EstimateValidity:
         """EKF2's flags at time t [s]: a quantity is valid while its aiding was fused within
         EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
-        e, tout = self.ekf, self.params[P.EKF2_NOAID_TOUT]
-        if not e.initialised or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
-            return EstimateValidity(False, False, False, False, False, self.rejected(t))
-        hpos = e.since(ekf.ST_T_HPOS, t) <= tout
-        vel = e.since(ekf.ST_T_VEL, t) <= tout
-        vpos = e.since(ekf.ST_T_VPOS, t) <= tout
-        return EstimateValidity(xy_valid=hpos, z_valid=vpos, v_xy_valid=vel, v_z_valid=vel or vpos,
-                                heading_valid=e.since(ekf.ST_T_HDG, t) <= tout, rejected_sensors=self.rejected(t))
+        tout = self.params[P.EKF2_NOAID_TOUT]
+        st = self.ekf.st.tolist()   # every boundary: the status as floats once, not ~15 numpy scalars
+        if st[ekf.ST_INIT] == 0.0 or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
+            return _validity(False, False, False, False, False, self._rejected(t, st))
+        hpos = _since(st, ekf.ST_T_HPOS, t) <= tout
+        vel = _since(st, ekf.ST_T_VEL, t) <= tout
+        vpos = _since(st, ekf.ST_T_VPOS, t) <= tout
+        return _validity(hpos, vpos, vel, vel or vpos, _since(st, ekf.ST_T_HDG, t) <= tout, self._rejected(t, st))
 
     def rejected(self, t: float) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,
         or it was not fused for FUSION_TIMEOUT_S; the IMU (gyro and accelerometer) during an outage:
         from a window without it until it has delivered for IMU_PROBATION_S again."""
-        e, st = self.ekf, self.ekf.st
+        return self._rejected(t, self.ekf.st.tolist())
+
+    def _rejected(self, t: float, st: list) -> int:
+        """`rejected` of the EKF's status `st` (`ekf.st` as a list)."""
         bits = 0
         gps = M.MAV_SYS_STATUS_SENSOR_GPS
         if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] or st[ekf.ST_REJ_GPS_QUALITY] \
-                or e.since(ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
+                or _since(st, ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
             bits |= gps
         baro = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
         if self.params.get_int(P.EKF2_HGT_REF) == 0 and (st[ekf.ST_REJ_BARO]
-                                                         or e.since(ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
+                                                         or _since(st, ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
             bits |= baro
         mag = M.MAV_SYS_STATUS_SENSOR_3D_MAG
-        if st[ekf.ST_REJ_MAG] or e.since(ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
+        if st[ekf.ST_REJ_MAG] or _since(st, ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
             bits |= mag
         if st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # the IMU out, or not yet back for IMU_PROBATION_S
             bits |= IMU_BITS
