@@ -106,6 +106,24 @@ def _scaling(M_hover: np.ndarray) -> np.ndarray:
     return t / t.min()
 
 
+def rotation_decay_problem(Q: np.ndarray, s: np.ndarray, eps: float):
+    """(problem, P_r, lam2): the feasibility SDP Q~^T P Q~ - lam^2 P <= -eps I, P_r >= I, with
+    P = blkdiag(P_r, P_r) and Q~ = Q in states scaled by s (per roll or pitch state, repeated for
+    the other axis); lam2 the parameter lam^2 to set before each solve. The candidate in original
+    units is diag(s) P_r diag(s)."""
+    import cvxpy as cp
+    n = Q.shape[0] // 2
+    s2 = np.concatenate([s, s])
+    Qs = Q * s2[:, None] / s2[None, :]
+    P_r = cp.Variable((n, n), symmetric=True)
+    lam2 = cp.Parameter(nonneg=True)
+    Zn = np.zeros((n, n))
+    Pf = cp.bmat([[P_r, Zn], [Zn, P_r]])
+    G = Qs.T @ Pf @ Qs - lam2 * Pf
+    prob = cp.Problem(cp.Minimize(0), [P_r >> np.eye(n), 0.5 * (G + G.T) << -eps * np.eye(2 * n)])
+    return prob, P_r, lam2
+
+
 def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.ndarray, L: int,
                        iterations: int = 6, eps: float = 1e-8,
                        last_try: float | None = None) -> tuple[float, np.ndarray | None, float]:
@@ -115,21 +133,11 @@ def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.nd
     fraction of the gap 1 - rho (`iterations` halvings); a candidate counts only when numpy
     confirms ||M||_P < lam at both vertices; when none did, one last try at the fraction
     last_try (default 1 - 2^-(iterations + 2)). (inf, None, s) when lam < 1 is not found."""
-    import cvxpy as cp
     t0 = time.perf_counter()
     X, Y = rotation_parts(M_vertex, L)
     Xh, _ = rotation_parts(M_hover, L)
-    n = X.shape[0]
     s = _scaling(Xh)
-    Q = np.block([[X, Y], [-Y, X]])
-    s2 = np.concatenate([s, s])
-    Qs = Q * s2[:, None] / s2[None, :]
-    P_r = cp.Variable((n, n), symmetric=True)
-    lam2 = cp.Parameter(nonneg=True)
-    Zn = np.zeros((n, n))
-    Pf = cp.bmat([[P_r, Zn], [Zn, P_r]])
-    G = Qs.T @ Pf @ Qs - lam2 * Pf
-    prob = cp.Problem(cp.Minimize(0), [P_r >> np.eye(n), 0.5 * (G + G.T) << -eps * np.eye(2 * n)])
+    prob, P_r, lam2 = rotation_decay_problem(np.block([[X, Y], [-Y, X]]), s, eps)
     Si = np.diag(s)
     rho = max(np.abs(np.linalg.eigvals(M)).max() for M in (M_vertex, M_other))
 

@@ -40,6 +40,7 @@ from autopilot.control.attitude_model import AttitudeModel, rate_vertices
 from autopilot.control.constant_delay import (
     certify_constant_delays,
     p_norm,
+    rotation_decay_problem,
     rotation_parts,
     solved,
 )
@@ -225,7 +226,6 @@ def analyse_delay(Q: np.ndarray, iterations: int = 7, eps: float = 1e-9) -> tupl
     that the synthesis is to stabilise; one SDP lam^2 P - Q^T P Q >= 0 of size 2 n a halving,
     states scaled by sqrt(diag) of a Lyapunov matrix); the rate returned is ||Q||_P of the best
     P found, in numpy."""
-    import cvxpy as cp
     n2 = Q.shape[0]
     n = n2 // 2
     rho = float(np.abs(np.linalg.eigvals(Q)).max())
@@ -233,14 +233,7 @@ def analyse_delay(Q: np.ndarray, iterations: int = 7, eps: float = 1e-9) -> tupl
     P0 = sla.solve_discrete_lyapunov((Q / (rho + 0.5 * gap)).T, np.eye(n2))
     s = np.sqrt(np.abs(np.diag(P0)[:n]))
     s = s / s.min()
-    s2 = np.concatenate([s, s])
-    Qs = Q * s2[:, None] / s2[None, :]
-    Pr = cp.Variable((n, n), symmetric=True)
-    lam2 = cp.Parameter(nonneg=True)
-    Z = np.zeros((n, n))
-    P = cp.bmat([[Pr, Z], [Z, Pr]])
-    G = Qs.T @ P @ Qs - lam2 * P
-    prob = cp.Problem(cp.Minimize(0), [Pr >> np.eye(n), _sym(G) << -eps * np.eye(n2)])
+    prob, Pr, lam2 = rotation_decay_problem(Q, s, eps)
     lo, hi, best = 0.0, 2.0, None                   # fractions of the gap: lam = rho + g (1 - rho)
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
