@@ -126,13 +126,16 @@ def rotation_decay_problem(Q: np.ndarray, s: np.ndarray, eps: float):
 
 def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.ndarray, L: int,
                        iterations: int = 6, eps: float = 1e-8,
-                       last_try: float | None = None) -> tuple[float, np.ndarray | None, float]:
+                       last_try: float | None = None,
+                       retries: tuple = ()) -> tuple[float, np.ndarray | None, float]:
     """(lam, P_r, seconds) of (C1) for the roll/pitch block, P = blkdiag(P_r, P_r) (module text).
 
     Bisection of lam in (rho, 1), rho the largest spectral radius at the two vertices, on the
     fraction of the gap 1 - rho (`iterations` halvings); a candidate counts only when numpy
     confirms ||M||_P < lam at both vertices; when none did, one last try at the fraction
-    last_try (default 1 - 2^-(iterations + 2)). (inf, None, s) when lam < 1 is not found."""
+    last_try (default 1 - 2^-(iterations + 2)), then the fractions `retries` in order (near
+    the edge the solver's answer is not monotone in lam: a fraction can fail where a smaller
+    one passes; the first confirmed is kept). (inf, None, s) when lam < 1 is not found."""
     t0 = time.perf_counter()
     X, Y = rotation_parts(M_vertex, L)
     Xh, _ = rotation_parts(M_hover, L)
@@ -166,6 +169,11 @@ def certify_roll_pitch(M_vertex: np.ndarray, M_other: np.ndarray, M_hover: np.nd
     if best is None:
         g = 1.0 - 0.5 ** (iterations + 2) if last_try is None else last_try
         best = attempt(rho + g * (1.0 - rho))
+        for g_retry in retries if best is None else ():
+            g = g_retry
+            best = attempt(rho + g * (1.0 - rho))
+            if best is not None:
+                break
         if best is None:
             return np.inf, None, time.perf_counter() - t0
         hi = g
@@ -282,10 +290,12 @@ def _largest_box(blocks: BlockMatrices, tau: int, rate_bound: float, steps: int)
 
 
 def certify_constant_delays(blocks: BlockMatrices, delays, rate_bound: float, progress=print,
-                            iterations: int = 6, box_steps: int = 4) -> ConstantDelayCertificate:
+                            iterations: int = 6, box_steps: int = 4,
+                            retries: tuple = ()) -> ConstantDelayCertificate:
     """(C1) for each delay (module text) over the box +-rate_bound; where that fails, over the
     largest box found by `box_steps` halvings of [0, rate_bound] (stored with its bound: 0 is
-    hover only). A delay without any certificate gets lam inf, P NaN."""
+    hover only). A delay without any certificate gets lam inf, P NaN. `retries`: gap
+    fractions tried at the full box after the bisection (`certify_roll_pitch`)."""
     out = dict(line=[], lam_rp=[], lam_yaw=[], P_rp=[], P_yaw=[], solve_s=[], rate_bound=[])
     for tau in delays:
         tau = int(tau)
@@ -294,7 +304,7 @@ def certify_constant_delays(blocks: BlockMatrices, delays, rate_bound: float, pr
             Mp, My, L, _ = blocks(tau, r)
             Mm, _, _, _ = blocks(tau, -r)
             Mh, _, _, _ = blocks(tau, 0.0)
-            lam, Pr, s = certify_roll_pitch(Mp, Mm, Mh, L, iterations)
+            lam, Pr, s = certify_roll_pitch(Mp, Mm, Mh, L, iterations, retries=retries)
             sec += s
             if Pr is not None or r < rate_bound:
                 break

@@ -759,6 +759,8 @@ def _main() -> None:
     parser.add_argument("--tuning3", action="store_true",
                         help=f"instead: write {TUNING3_DELAY_FILE.name} and QP_TUNING 3's EKF-LQR per-delay "
                              "certificate (docs/fault_tilt.md)")
+    parser.add_argument("--ekf-tuning3", action="store_true",
+                        help="instead: write only QP_TUNING 3's EKF-LQR per-delay certificate (docs/fault_tilt.md)")
     parser.add_argument("--keep-functional", action="store_true",
                         help="keep the stored Lyapunov-Krasovskii functional (same gains) and only redo the "
                              "per-delay certificate (the functional's SDPs take minutes)")
@@ -766,6 +768,10 @@ def _main() -> None:
     if args.ekf:
         from autopilot.control import ekf_predictor
         ekf_predictor.certify_tuning2_constant(ekf_predictor.TUNING2_CONSTANT_FILE)
+        return
+    if args.ekf_tuning3:
+        from autopilot.control import ekf_predictor
+        ekf_predictor.certify_tuning3_constant(ekf_predictor.TUNING3_CONSTANT_FILE)
         return
     if args.tuning3:
         design = _write_tuning3()

@@ -228,9 +228,10 @@ def certify_tuning2_constant(path, progress=print):
                              verify_tuning2_constant)
 
 
-def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, progress, verify):
+def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, progress, verify, retries=()):
     """Per-delay certificate of the EKF-LQR `build(prefilter=True)` over delays 0..checked_h,
-    written to path with the gains (K_z, K_l, L_ss), re-checked by `verify(path)`."""
+    written to path with the gains (K_z, K_l, L_ss), re-checked by `verify(path)`; `retries` to
+    `constant_delay.certify_constant_delays`."""
     import json
     import os
     import time
@@ -238,7 +239,7 @@ def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, pr
     from autopilot.control.constant_delay import certify_constant_delays
     inner = build(prefilter=True)
     t0 = time.perf_counter()
-    cert = certify_constant_delays(inner.line_blocks(), range(checked_h + 1), rate_bound, progress)
+    cert = certify_constant_delays(inner.line_blocks(), range(checked_h + 1), rate_bound, progress, retries=retries)
     sec = time.perf_counter() - t0
     arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
                   rate_bound=np.float64(rate_bound), h=np.int64(h),
@@ -277,40 +278,52 @@ def _verify_constant(path, build, params=None):
 # --------------------------------------------------------------------------------------------
 # QP_TUNING 3's EKF-LQR (docs/fault_tilt.md): QP_TUNING 2's delay line on the filtered angles
 # --------------------------------------------------------------------------------------------
-TUNING3_Q_U = (1.0e5, 30.0, 1.0e5, 30.0, 1.276e4, 10.42)
-"""Diagonal of QP_TUNING 3's LQR state weight Q_u (R_u = I) [1/rad^2, s^2/rad^2]: roll and pitch
-8.4 and 3.1 times QP_TUNING 2's, yaw as QP_TUNING 2's."""
-TUNING3_Q_D = 1.5e-4
-"""q_d of the roll and pitch faults in QP_TUNING 3 [(N m)^2] (3.8 times QP_TUNING 2's)."""
-TUNING3_Q_D_PSI = 1.0e-3
-"""q_d of the yaw fault in QP_TUNING 3 [(N m)^2] (10 times QP_TUNING 2's)."""
-TUNING3_NOISE_VARIANCE = 1.0e-7
-"""The angle noise variance QP_TUNING 3's EKF is designed for [rad^2]: about three times the
+TUNING3_MODEL_DELAY = 19
+"""D_m of QP_TUNING 3's EKF-LQR [steps of 1 ms] (QP_TUNING 2's: 18); weights from
+`bench/ekf_tuning3_search.py` (docs/fault_tilt.md sec. 4)."""
+TUNING3_Q_U = (1.74e5, 104.0, 1.74e5, 104.0, 8.71e3, 3.95)
+"""Diagonal of QP_TUNING 3's LQR state weight Q_u (R_u = I) [1/rad^2, s^2/rad^2]: the roll/pitch
+rate weight 3.5 times that of the hand-tuned set before (1e5, 30, 1e5, 30, 1.276e4, 10.42), which
+with D_m 19 keeps the frozen roll/pitch loop stable at |psi_dot| = pi with 30 ms of delay."""
+TUNING3_Q_D = 1.90e-4
+"""q_d of the roll and pitch faults in QP_TUNING 3 [(N m)^2]."""
+TUNING3_Q_D_PSI = 8.72e-4
+"""q_d of the yaw fault in QP_TUNING 3 [(N m)^2]."""
+TUNING3_Q_X = 1.26e-6
+"""q_x of QP_TUNING 3 [rad^2, rad^2/s^2]."""
+TUNING3_NOISE_VARIANCE = 6.22e-7
+"""The angle noise variance QP_TUNING 3's EKF is designed for [rad^2]: about 18 times the
 white-noise part the complementary filter leaves (QP_ATT_SRC 1, QP_ATT_TAU 0.5 s: (1.9e-4 rad)^2
 = 3.5e-8; `autopilot.estimation.attitude_filter.filtered_noise_std`), against the paper's 3.5e-5."""
 TUNING3_H = 30
 """Delays QP_TUNING 3's EKF-LQR is checked and flown for [steps of 1 ms] (its linear cascade's margin)."""
+TUNING3_RATE_BOUND = np.pi
+"""Rate box of its per-delay certificate [rad/s]: the largest yaw rate a parameter asks
+(MPC_YAWRAUTO_MAX <= 180 deg/s); at 30 ms its frozen loop is unstable beyond about 4.6 rad/s."""
+TUNING3_RETRIES = (0.97, 0.98, 0.99, 0.995, 0.998)
+"""Gap fractions its certificate tries after the bisection (`constant_delay.certify_roll_pitch`:
+near the edge the solver's answer is not monotone in lam)."""
 TUNING3_CONSTANT_FILE = Path(__file__).resolve().parent / "designs" / "ekf_tuning3_constant.npz"
-"""Its per-delay certificate, made by ``python -m autopilot.control.delay_design --tuning3``."""
+"""Its per-delay certificate, made by ``python -m autopilot.control.delay_design --ekf-tuning3``."""
 
 
 def tuning3_ekf_lqr(prefilter: bool, **options) -> EkfLqrPredictor:
-    """QP_TUNING 3's EKF-LQR: the delay line of QP_TUNING 2 (D_m = TUNING2_MODEL_DELAY) with the LQR
-    of TUNING3_Q_U, the fault noise TUNING3_Q_D, TUNING3_Q_D_PSI and the measurement noise
+    """QP_TUNING 3's EKF-LQR: QP_TUNING 2's delay line with D_m = TUNING3_MODEL_DELAY, the LQR
+    of TUNING3_Q_U, the noise TUNING3_Q_D, TUNING3_Q_D_PSI, TUNING3_Q_X and the measurement noise
     TUNING3_NOISE_VARIANCE of the filtered angles (QP_ATT_SRC 1); `options` to `EkfLqr`."""
     from autopilot.control.attitude_model import AttitudeModel
     from autopilot.control.lqr import LqrWeights, design_lqr
     model = AttitudeModel.from_params(1e-3)
     K = design_lqr(LqrWeights(q_u_diag=TUNING3_Q_U), model)
-    return EkfLqrPredictor(TUNING2_MODEL_DELAY, K=K, model=model, q_d=TUNING3_Q_D, q_d_psi=TUNING3_Q_D_PSI,
-                           q_x=TUNING2_Q_X, noise_variance=TUNING3_NOISE_VARIANCE, prefilter=prefilter, **options)
+    return EkfLqrPredictor(TUNING3_MODEL_DELAY, K=K, model=model, q_d=TUNING3_Q_D, q_d_psi=TUNING3_Q_D_PSI,
+                           q_x=TUNING3_Q_X, noise_variance=TUNING3_NOISE_VARIANCE, prefilter=prefilter, **options)
 
 
 def certify_tuning3_constant(path, progress=print):
-    """`certify_tuning2_constant` for QP_TUNING 3's EKF-LQR, delays 0..TUNING3_H over the 2 pi box
-    (shrunk per delay where the loop is unstable at its vertex)."""
-    return _certify_constant(path, tuning3_ekf_lqr, TUNING3_H, TUNING2_RATE_BOUND, TUNING3_H, progress,
-                             verify_tuning3_constant)
+    """`certify_tuning2_constant` for QP_TUNING 3's EKF-LQR, delays 0..TUNING3_H over the pi box
+    TUNING3_RATE_BOUND (shrunk per delay where it fails), with TUNING3_RETRIES."""
+    return _certify_constant(path, tuning3_ekf_lqr, TUNING3_H, TUNING3_RATE_BOUND, TUNING3_H, progress,
+                             verify_tuning3_constant, retries=TUNING3_RETRIES)
 
 
 def verify_tuning3_constant(path=TUNING3_CONSTANT_FILE, params=None):

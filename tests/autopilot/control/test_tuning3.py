@@ -5,8 +5,10 @@ in numpy from the stored matrices:
 
 - LMI: delays 0..30 ms over |psi_dot| <= 1.25 pi rad/s, roll/pitch lam <= 0.999804; the linear
   pitch peak after -10 N m 32.8 deg (QP_TUNING 2: 41.8); the cascade's margin 32 ms;
-- EKF-LQR: 0..27 ms over the 2 pi box, 28 ms over pi, 29 over pi / 2, 30 over 0.393 rad/s only
-  (the loop is unstable at larger rate vertices there); its cascade's margin 30 ms.
+- EKF-LQR (D_m 19, weights of bench/ekf_tuning3_search.py): 0..30 ms over the pi box
+  |psi_dot| <= pi rad/s (its frozen loop at 30 ms is unstable beyond about 5 rad/s, so not over
+  2 pi); its cascade's margin 30 ms; the weights before (D_m 18) were unstable at the pi vertex
+  at 30 ms (frozen roll/pitch spectral radius 1.000616).
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ def test_the_parameters_build_tuning_3():
     assert isinstance(lmi, PredictorStateFeedback) and lmi.model_delay == 14
     assert lmi.K[1, 2] == DD.TUNING3_RP.k_angle == 250.0
     ekf = default_inner_loop_factory("ekf_lqr", True, 3)
-    assert isinstance(ekf, EkfLqrPredictor) and ekf.model_delay == 18
+    assert isinstance(ekf, EkfLqrPredictor) and ekf.model_delay == E.TUNING3_MODEL_DELAY == 19
     assert ekf.noise_variance == E.TUNING3_NOISE_VARIANCE and ekf.q_d == E.TUNING3_Q_D
 
 
@@ -56,11 +58,24 @@ def test_the_lmi_loop_is_certified_0_to_30_ms_over_a_1_25_pi_box():
     assert report.max_spectral_radius < 0.99981
 
 
-def test_the_ekf_lqr_is_certified_0_to_27_ms_over_the_2_pi_box_and_30_over_0_39_rad_s():
+def test_the_ekf_lqr_is_certified_0_to_30_ms_over_the_pi_box():
     report = E.verify_tuning3_constant()
     print(report)
-    assert not report.failed and report.range == (0, 27) and report.rate_bound == pytest.approx(2 * np.pi)
-    boxes = dict(report.reduced)
-    assert set(boxes) == {28, 29, 30}
-    assert boxes[28] == pytest.approx(np.pi) and boxes[29] == pytest.approx(np.pi / 2)
-    assert boxes[30] == pytest.approx(np.pi / 8)
+    assert not report.failed and not report.reduced and report.range == (0, 30) and report.covers(E.TUNING3_H)
+    assert report.rate_bound == pytest.approx(np.pi) and report.margin > 0
+    assert report.lam_rp < 1.0 and report.lam_yaw < 1.0
+
+
+def test_its_frozen_loop_is_stable_over_the_pi_box_at_30_ms_and_the_weights_before_were_not():
+    """Spectral radius of the roll/pitch block at constant psi_dot = pi, 30 ms (no Lyapunov function
+    certifies a loop whose frozen member is unstable)."""
+    blocks = E.tuning3_ekf_lqr(True).line_blocks()
+    rho = max(np.abs(np.linalg.eigvals(blocks(30, v)[0])).max() for v in (0.0, np.pi / 2, np.pi))
+    assert rho == pytest.approx(0.999172, abs=2e-6) and rho < 1.0
+    from autopilot.control.attitude_model import AttitudeModel
+    from autopilot.control.lqr import LqrWeights, design_lqr
+    model = AttitudeModel.from_params(1e-3)
+    before = EkfLqrPredictor(18, K=design_lqr(LqrWeights(q_u_diag=(1e5, 30.0, 1e5, 30.0, 1.276e4, 10.42)), model),
+                             model=model, q_d=1.5e-4, q_d_psi=1e-3, q_x=1.44e-6, noise_variance=1e-7, prefilter=True)
+    rho_before = np.abs(np.linalg.eigvals(before.line_blocks()(30, np.pi)[0])).max()
+    assert rho_before == pytest.approx(1.000616, abs=2e-6)
