@@ -28,7 +28,7 @@ QP_TUNING 2 (not the default) flies both inner loops with the delay in their mod
 the paper's fault at 29 deg; `autopilot.control.ekf_predictor.EkfLqrPredictor`, sec. 6: 30 ms,
 64 deg) with the vehicle's outer gains. QP_TUNING 3 (not the default) is QP_TUNING 2 with faster
 fault estimates, made for the vehicle's filtered angles (QP_ATT_SRC 1, docs/fault_tilt.md: LMI
-24 deg, EKF-LQR 24 deg at the paper's fault, 30 ms flown with the filter).
+24.1 deg, EKF-LQR 24.8 deg at the paper's fault, 30 ms flown and certified over the pi rate box with the filter).
 
 The assembly builds that :class:`~autopilot.control.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).
