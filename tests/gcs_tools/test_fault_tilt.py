@@ -9,12 +9,12 @@ SITL in lockstep (seed 0: the figures are reproducible to the bit):
   B's 30 ms hover as the 0.03 deg noise does (4.4 deg); with QP_ATT_TAU 0.1 s B flips (the
   filter's noise is low-passed at 10 rad/s, not below the loop's 5 Hz resonance);
 - TUNING_3 (QP_TUNING 3 on the filter, MPC_Z_P 5): the paper's full fault (rotors unlimited) in
-  a 10 m hold LMI 24.1 deg / 0.85 m, EKF-LQR 24.4 / 0.84; in the surveillance flight LMI 23.6 /
-  0.88, EKF-LQR 23.4 / 0.87; no failsafe; the margin 30 ms flown (LMI 2.1 deg, EKF-LQR 2.9) and
+  a 10 m hold LMI 24.1 deg / 0.85 m, EKF-LQR 24.8 / 0.84; in the surveillance flight LMI 23.6 /
+  0.88, EKF-LQR 23.8 / 0.87; no failsafe; the margin 30 ms flown (LMI 2.1 deg, EKF-LQR 2.0) and
   flipped at 33 ms (the EKF-LQR already at 31);
 - QP_TUNING 3's LMI loop without the filter, on the paper's noise: 5.6 deg at 30 ms, flipped at 31;
 - over the noise draws of seeds 0..9 the 30 ms hover of TUNING_3 stays under 5 deg (LMI worst
-  4.9, EKF-LQR 2.9), QP_TUNING 2's on the measured angles does not (LMI 7.3 at seed 9, its
+  4.9, EKF-LQR 2.1), QP_TUNING 2's on the measured angles does not (LMI 7.3 at seed 9, its
   EKF-LQR flips at seed 5), on the filter it does (2.4, 1.7).
 """
 from __future__ import annotations
@@ -62,7 +62,7 @@ def test_the_filter_flies_gain_set_b_as_low_noise_does(tau, lo, hi):
 
 FAULT = {                  # controller: (hold tilt, hold error, surveillance tilt, error) as measured
     "lmi": (24.1, 0.85, 23.6, 0.88),
-    "ekf_lqr": (24.4, 0.84, 23.4, 0.87),
+    "ekf_lqr": (24.8, 0.84, 23.8, 0.87),
 }
 
 
@@ -86,7 +86,7 @@ def test_tuning_3_meets_the_fault_targets_in_the_surveillance_flight(kind):
     assert f.position_error_m == pytest.approx(err, abs=0.02) and f.position_error_m <= 1.0
 
 
-@pytest.mark.parametrize("ctrl, at_30", [(0, 2.1), (1, 2.9)])
+@pytest.mark.parametrize("ctrl, at_30", [(0, 2.1), (1, 2.0)])
 def test_tuning_3_flies_its_30_ms_margin_and_flips_beyond(ctrl, at_30):
     at = hover_delay(ctrl, 30, TUNING_3)
     beyond = hover_delay(ctrl, 33, TUNING_3)
@@ -104,7 +104,7 @@ def test_tuning_3_needs_the_filter_for_its_margin():
 
 
 @pytest.mark.parametrize("params, ctrl, worst_lo, worst_hi", [
-    (TUNING_3, 0, 4.6, 5.0), (TUNING_3, 1, 2.6, 3.2),
+    (TUNING_3, 0, 4.6, 5.0), (TUNING_3, 1, 1.8, 2.4),
     (TUNING_2, 0, 7.0, 7.6), (TUNING_2, 1, 45.0, 180.0),
     (FILTER_05, 0, 2.1, 2.7), (FILTER_05, 1, 1.4, 2.0)])
 def test_the_30_ms_hover_over_ten_noise_draws(params, ctrl, worst_lo, worst_hi):
