@@ -1,7 +1,7 @@
 """The angles the inner loop flies on (QP_ATT_SRC; not in the paper; docs/fault_tilt.md).
 
-QP_ATT_SRC 0 (default): the plant's measured angles as they come (the paper's measurement,
-white noise of 0.34 deg std). QP_ATT_SRC 1: the complementary filter of the 1 kHz gyro and
+QP_ATT_SRC 0: the plant's measured angles as they come (the paper's measurement, white noise
+of 0.34 deg std). QP_ATT_SRC 1 (default): the complementary filter of the 1 kHz gyro and
 those angles (`autopilot.estimation.attitude_filter`, crossover time constant QP_ATT_TAU),
 written into every sample before the cascade answers it, as the navigation room writes the
 estimate's position. The filter's step k uses the gyro of step k - 1 (F1). Two kinds of host
@@ -20,8 +20,10 @@ give it:
   before (counted in `gyro_held`, said once); after HOLD_STEPS such steps in a row the filter
   restarts on the measured angles, as on an invalid gyro, until a gyro comes again.
 
-A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) refuses to arm on
-QP_ATT_SRC 1 (`prearm_failures`) rather than fly the measured angles it was told not to.
+A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) flies the measured
+angles on QP_ATT_SRC 1, as QP_NAV_SRC 1 flies the plant's exact position there ("else 0"), and
+says so when it arms (`on_arm`: a WARNING STATUSTEXT): QP_ATT_SRC 1 is the default (issue 22's
+vehicle, QP_TUNING 3), and a default has to arm on every plant, as PX4's do.
 """
 from __future__ import annotations
 
@@ -34,7 +36,10 @@ from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter, attitu
 from quadwire.compiled import bound
 from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
-__all__ = ["AttitudeSource", "HOLD_STEPS"]
+__all__ = ["AttitudeSource", "HOLD_STEPS", "NO_GYRO"]
+
+NO_GYRO = "QP_ATT_SRC 1: no 1 kHz gyro, flying the measured angles"
+"""What the vehicle says when it arms on QP_ATT_SRC 1 without a gyro (the plant has no sensors)."""
 
 HOLD_STEPS = 10
 """Split shells: most steps in a row the filter predicts on the gyro kept before when the raw
@@ -108,10 +113,14 @@ class AttitudeSource:
         return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
 
     def prearm_failures(self) -> list[str]:
-        """Why QP_ATT_SRC forbids arming (it fits a STATUSTEXT after "Preflight Fail: ")."""
-        if self.params.get_int(P.QP_ATT_SRC) == 1 and self.imu is None and not self.imu_before:
-            return ["QP_ATT_SRC 1: no 1 kHz gyro"]
+        """Why QP_ATT_SRC forbids arming: never (without a 1 kHz gyro QP_ATT_SRC 1 flies the
+        measured angles, said at arming: `on_arm`)."""
         return []
+
+    def on_arm(self) -> None:
+        """At arming: QP_ATT_SRC 1 without a 1 kHz gyro says that the measured angles are flown."""
+        if self.params.get_int(P.QP_ATT_SRC) == 1 and not self.active and self.tell is not None:
+            self.tell(NO_GYRO)
 
     def offer(self, have: bool) -> None:
         """Split shells, before the vehicle answers a sample: whether `before` holds the raw

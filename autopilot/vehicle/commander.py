@@ -98,6 +98,9 @@ class Commander:
         self.estimator_checks = lambda t: []
         """``checks(t) -> [reason]``: why the navigation estimate forbids arming at time t [s]
         (`Navigation.prearm_failures`, set by the vehicle)."""
+        self.on_armed = lambda: None
+        """``() -> None``: called once armed, after "Armed" (the attitude source's note, set by
+        the vehicle)."""
         self.flies_on_estimate = lambda: False
         """``() -> bool``: the samples carry the EKF's estimate (`Navigation.flies_on_ekf`, set
         by the vehicle)."""
@@ -271,6 +274,7 @@ class Commander:
         st.home = (x, y, max(z, 0.0))
         st.home_valid = True
         st.text(M.MAV_SEVERITY_INFO, "Armed")
+        self.on_armed()
         st.send(home_position_message(st.origin, st.home))
         # Armed in an auto mode: that mode's action starts now.
         if st.mode == Mode.MISSION:

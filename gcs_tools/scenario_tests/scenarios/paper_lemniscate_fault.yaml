@@ -1,8 +1,8 @@
 name: paper_lemniscate_fault
-description: The paper's scenario 2 as the vehicle flies it (fault) - take off to 3.1 m, four turns of the lemniscate (19) of half-width 0.5 m at 1 rad/s (a 2 s rate ramp) as a mission item, land; the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity) and plant mode and its fault (-3 N, 0, -1, -2 N m) 10 s into the lemniscate
+description: The paper's scenario 2 as the vehicle flies it (fault) - take off to 3.1 m, four turns of the lemniscate (19) of half-width 0.5 m at 1 rad/s (a 2 s rate ramp) as a mission item, land; the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity; QP_ATT_SRC 0, the noisy measured angles) and plant mode and its fault (-3 N, 0, -1, -2 N m) 10 s into the lemniscate
 duration: 60
 vehicle:
-  params: {QP_TUNING: 0, QP_NAV_SRC: 0}
+  params: {QP_TUNING: 0, QP_NAV_SRC: 0, QP_ATT_SRC: 0}
 plant: {rotor_limits: false}
 mission:
   items:

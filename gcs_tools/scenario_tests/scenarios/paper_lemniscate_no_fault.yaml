@@ -1,8 +1,8 @@
 name: paper_lemniscate_no_fault
-description: The paper's scenario 2 as the vehicle flies it (no_fault) - take off to 3.1 m, four turns of the lemniscate (19) of half-width 0.5 m at 1 rad/s (a 2 s rate ramp) as a mission item, land; the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity) and plant mode 
+description: The paper's scenario 2 as the vehicle flies it (no_fault) - take off to 3.1 m, four turns of the lemniscate (19) of half-width 0.5 m at 1 rad/s (a 2 s rate ramp) as a mission item, land; the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity; QP_ATT_SRC 0, the noisy measured angles) and plant mode 
 duration: 60
 vehicle:
-  params: {QP_TUNING: 0, QP_NAV_SRC: 0}
+  params: {QP_TUNING: 0, QP_NAV_SRC: 0, QP_ATT_SRC: 0}
 plant: {rotor_limits: false}
 mission:
   items:

@@ -1,8 +1,8 @@
 name: paper_surveillance_no_fault
-description: The paper's scenario 1 as the vehicle flies it (no_fault) - take off to 20 m, travel to 32 m north / 32 m east, land (cruise 3 m/s, climb 3 m/s, descent 2 m/s); the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity) and plant mode (no rotor limits) 
+description: The paper's scenario 1 as the vehicle flies it (no_fault) - take off to 20 m, travel to 32 m north / 32 m east, land (cruise 3 m/s, climb 3 m/s, descent 2 m/s); the paper's tuning (QP_TUNING 0), measurements (QP_NAV_SRC 0, the exact position and velocity; QP_ATT_SRC 0, the noisy measured angles) and plant mode (no rotor limits) 
 duration: 150
 vehicle:
-  params: {QP_TUNING: 0, QP_NAV_SRC: 0, MPC_XY_CRUISE: 3.0, MPC_TKO_SPEED: 3.0, MPC_Z_V_AUTO_DN: 2.0}
+  params: {QP_TUNING: 0, QP_NAV_SRC: 0, QP_ATT_SRC: 0, MPC_XY_CRUISE: 3.0, MPC_TKO_SPEED: 3.0, MPC_Z_V_AUTO_DN: 2.0}
 plant: {rotor_limits: false}
 mission:
   items:
