@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from autopilot.control.gains import VEHICLE_GAINS, VEHICLE_Z_P
+from autopilot.control.gains import VEHICLE_GAINS
 
 __all__ = ["ParamSpec", "Param", "SetStatus", "SetResult", "ParameterRegistry", "PARAMETERS",
            "NAME_MAX_LEN", "float32"]  # and one handle (Param) per parameter, named as the parameter
@@ -187,29 +187,27 @@ QP_PREFILTER = _declare("QP_PREFILTER", 1, 0, 1, "",
                         "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when "
                         "arming)",
                         INT32)
-QP_TUNING = _declare("QP_TUNING", 3, 0, 3, "",
-                     "Inner-loop design and default outer gains: 0 the paper's, 1 delay-tolerant by slower fault "
-                     "estimates (25 ms of command delay in hover), 2 both loops with the delay in their model "
-                     "(delay line, 30 ms checked and flown), 3 (default) as 2 with faster fault estimates for the "
-                     "filtered angles of QP_ATT_SRC 1 (30 ms flown, the paper's full fault at 24 deg); applied when "
-                     "arming", INT32)
+QP_TUNING = _declare("QP_TUNING", 1, 0, 3, "",
+                     "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
+                     "(25 ms of command delay in hover), 2 both with the delay in their model (delay line, 30 ms "
+                     "checked and flown), 3 as 2 with faster fault estimates for the filtered angles of QP_ATT_SRC "
+                     "1 (30 ms flown with it); applied when arming", INT32)
 # -- outer gains (issue 20: PX4's MPC_XY_P / MPC_Z_P, per-axis position gains) ---------------
 # k_p1, k_p2 (x, y), k_p2 (z), k_i2 of eqs. (11)-(12); defaults: the vehicle's gains
-# (`autopilot.control.gains.VEHICLE_GAINS`; MPC_Z_P `VEHICLE_Z_P`, 5 1/s, issue 22), kept in
-# double precision (exact) so the default vehicle flies them to the bit. Applied in flight at
-# the next step boundary, as PX4 applies its gains at a parameter update; a change the cascade
-# check finds unstable is refused
+# (`autopilot.control.gains.VEHICLE_GAINS`), kept in double precision (exact) so the default
+# vehicle flies them to the bit. Applied in flight at the next step boundary, as PX4 applies its
+# gains at a parameter update; a change the cascade check finds unstable is refused
 # (`autopilot.vehicle.controller_assembly`). QP_POS_P (one position gain) is retired: RETIRED.
 QP_GAINS = _declare("QP_GAINS", 0, 0, 1, "",
                     "Outer gains QP_TUNING 0 flies: 0 the paper's for the controller (the gains below are then "
-                    "refused), 1 QP_VEL_P/MPC_XY_P/MPC_Z_P/QP_POS_I; QP_TUNING 1-3 always fly those (when arming)",
+                    "refused), 1 QP_VEL_P/MPC_XY_P/MPC_Z_P/QP_POS_I; QP_TUNING 1, 2 always fly those (when arming)",
                     INT32)
 QP_VEL_P = _declare("QP_VEL_P", _VEHICLE.k_p1, 0.0, 1000.0, "1/s", "Velocity P gain k_p1 of eq. (11), x, y and z",
                     exact=True)
 MPC_XY_P = _declare("MPC_XY_P", _VEHICLE.k_p2, 0.0, 1000.0, "1/s",
                     "Horizontal position P gain k_p2 of eq. (12): velocity set-point per m of error (PX4: 0.95 in "
                     "0..2)", exact=True)
-MPC_Z_P = _declare("MPC_Z_P", VEHICLE_Z_P, 0.0, 1000.0, "1/s",
+MPC_Z_P = _declare("MPC_Z_P", _VEHICLE.k_p2_z, 0.0, 1000.0, "1/s",
                    "Vertical position P gain of eq. (12): velocity set-point per m of error (PX4: 1 in 0.1..1.5)",
                    exact=True)
 QP_POS_I = _declare("QP_POS_I", _VEHICLE.k_i2, 0.0, 1000.0, "1/s^2", "Position I gain k_i2 of eq. (12), x, y and z",
@@ -437,7 +435,7 @@ FLW_TGT_RS = _declare("FLW_TGT_RS", 0.1, 0.0, 1.0, "norm",
 QP_NAV_SRC = _declare("QP_NAV_SRC", 1, 0, 1, "",
                       "Position and velocity the outer loops fly on: 0 the plant's exact ones (the paper's "
                       "measurement), 1 the EKF on the raw sensors (needs a plant with sensors; else 0)", INT32)
-QP_ATT_SRC = _declare("QP_ATT_SRC", 1, 0, 1, "",
+QP_ATT_SRC = _declare("QP_ATT_SRC", 0, 0, 1, "",
                       "Angles the inner loop flies on: 0 the plant's measured ones (the paper's, 0.34 deg noise), 1 "
                       "a complementary filter of the 1 kHz gyro and them (needs a plant with sensors; else 0, said "
                       "when arming)", INT32)

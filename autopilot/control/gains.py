@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["OuterGains", "PAPER_GAINS", "VEHICLE_GAINS", "VEHICLE_Z_P"]
+__all__ = ["OuterGains", "PAPER_GAINS", "VEHICLE_GAINS"]
 
 
 @dataclass(frozen=True)
@@ -77,13 +77,3 @@ EKF-LQR. The LMI loop's (k_p1 18.7 1/s) do not fit the vehicle's LMI design (cas
 unstable), and on the rotor-limited vehicle they hold a 20 deg kick or an 80 ms stall in hover
 in a +-30 deg oscillation at the tilt limit (the velocity loop is too fast for the rotors'
 torque: a large-signal limit cycle the linear check does not see)."""
-
-VEHICLE_Z_P = 5.0
-"""The vehicle's default vertical position gain MPC_Z_P [1/s] (issue 22; PX4's MPC_Z_P beside
-MPC_XY_P = VEHICLE_GAINS' k_p2 3.5987): with it the paper's -6 N thrust fault drops a 10 m hold
-of QP_TUNING 2 by 0.85 m instead of 1.07 m at k_p2 (docs/delay_design.md sec. 6), of the default
-QP_TUNING 3 by 0.84-0.85 m (docs/fault_tilt.md sec. 5; `gcs_tools.fault_delay.TUNING_3`). It is
-the parameter's default, so every tuning flying the parameters' gains flies it unless MPC_Z_P is
-set (the cascade check accepts it for QP_TUNING 0-3, both loops; the linear delay margins do not
-move: tests/autopilot/control/test_delay_margin.py). VEHICLE_GAINS stays the paper's one-k_p2
-set."""

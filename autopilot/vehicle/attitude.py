@@ -1,7 +1,7 @@
 """The angles the inner loop flies on (QP_ATT_SRC; not in the paper; docs/fault_tilt.md).
 
-QP_ATT_SRC 0: the plant's measured angles as they come (the paper's measurement, white noise
-of 0.34 deg std). QP_ATT_SRC 1 (default): the complementary filter of the 1 kHz gyro and
+QP_ATT_SRC 0 (default): the plant's measured angles as they come (the paper's measurement,
+white noise of 0.34 deg std). QP_ATT_SRC 1: the complementary filter of the 1 kHz gyro and
 those angles (`autopilot.estimation.attitude_filter`, crossover time constant QP_ATT_TAU),
 written into every sample before the cascade answers it, as the navigation room writes the
 estimate's position. The filter's step k uses the gyro of step k - 1 (F1). Two kinds of host
@@ -22,8 +22,8 @@ give it:
 
 A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) flies the measured
 angles on QP_ATT_SRC 1, as QP_NAV_SRC 1 flies the plant's exact position there ("else 0"), and
-says so when it arms (`on_arm`: a WARNING STATUSTEXT): QP_ATT_SRC 1 is the default (issue 22's
-vehicle, QP_TUNING 3), and a default has to arm on every plant, as PX4's do.
+says so when it arms (`on_arm`: a WARNING STATUSTEXT), so that QP_ATT_SRC 1 can be a default
+(issue 22's vehicle, QP_TUNING 3): a default has to arm on every plant, as PX4's do.
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
 __all__ = ["AttitudeSource", "HOLD_STEPS", "NO_GYRO"]
 
-NO_GYRO = "QP_ATT_SRC 1: no 1 kHz gyro, flying the measured angles"
+NO_GYRO = "QP_ATT_SRC 1: no gyro, flying measured angles"
 """What the vehicle says when it arms on QP_ATT_SRC 1 without a gyro (the plant has no sensors)."""
 
 HOLD_STEPS = 10

@@ -6,7 +6,8 @@ measured in a 10 m hold (seed 0): filtered minus true 0.008-0.015 deg std agains
 +0.062 deg in roll and pitch: seed 0's turn-on bias of the simulated gyro); a vehicle given the
 raw sensors of the step before each sample (the split shells' order) flies the one-process
 trajectory to the bit, holds a gyro that did not come (counted, said once) and restarts after
-HOLD_STEPS; a vehicle without a 1 kHz IMU refuses to arm with QP_ATT_SRC 1."""
+HOLD_STEPS; a vehicle without a 1 kHz IMU arms on QP_ATT_SRC 1, flies the measured angles and
+says so when it arms (as QP_NAV_SRC 1 flies the exact state there; it refused to arm before)."""
 from __future__ import annotations
 
 import math
@@ -16,6 +17,7 @@ import numpy as np
 from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
+from autopilot.vehicle.attitude import NO_GYRO
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.fault_delay import TUNING_3, hovering
 from gcs_tools.standalone import make_simulation
@@ -48,24 +50,38 @@ def test_by_default_the_measured_angles_are_flown_in_the_fused_loop():
     assert sim.fallback == ""
 
 
-def test_without_a_1khz_imu_the_vehicle_refuses_to_arm_on_the_filter():
-    vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
+def test_without_a_1khz_imu_the_vehicle_flies_the_measured_angles_and_says_so():
+    """QP_ATT_SRC 1 on a plant without sensors arms on the measured angles (as QP_NAV_SRC 1
+    flies the exact position there) and says so once armed."""
+    vehicle = Vehicle(ParameterRegistry(overrides=TUNING_3))
     assert vehicle.attitude.imu is None and not vehicle.attitude.active
-    assert "QP_ATT_SRC 1: no 1 kHz gyro" in vehicle.commander.prearm_failures(0.0)
+    assert not any("QP_ATT_SRC" in r for r in vehicle.commander.prearm_failures(0.0))
+    assert vehicle.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED
+    texts = [m.text for _link, m in vehicle.status.outbox if m.get_type() == "STATUSTEXT"]
+    assert texts[-2:] == ["Armed", NO_GYRO]
+    said = []
+    vehicle.attitude.tell = said.append
     vehicle.params.set(P.QP_ATT_SRC, 0)
-    assert "QP_ATT_SRC 1: no 1 kHz gyro" not in vehicle.commander.prearm_failures(0.0)
+    vehicle.attitude.on_arm()
+    assert said == []                                          # QP_ATT_SRC 0 asks for no filter
 
 
 def test_offered_the_gyro_of_the_step_before_the_vehicle_arms_on_the_filter():
     """The split shell on a plant with sensors (`VehicleShell._plant_offer`: expect_imu_before)
-    arms on QP_ATT_SRC 1; on a plant without them (``sitl up --no-sensors``) it still refuses."""
+    flies QP_ATT_SRC 1 on the filter and says nothing; on a plant without them (``sitl up
+    --no-sensors``) it flies the measured angles and says so."""
     vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
+    said = []
+    vehicle.attitude.tell = said.append
     vehicle.attitude.expect_imu_before(True)
     assert vehicle.attitude.active and vehicle.attitude.imu is None
-    assert not any("QP_ATT_SRC" in r for r in vehicle.commander.prearm_failures(0.0))
+    vehicle.attitude.on_arm()
+    assert said == []
     vehicle.attitude.expect_imu_before(False)
     assert not vehicle.attitude.active
-    assert "QP_ATT_SRC 1: no 1 kHz gyro" in vehicle.commander.prearm_failures(0.0)
+    assert not any("QP_ATT_SRC" in r for r in vehicle.commander.prearm_failures(0.0))
+    vehicle.attitude.on_arm()
+    assert said == [NO_GYRO]
 
 
 def test_a_new_time_constant_acts_at_once():
