@@ -20,6 +20,12 @@ give it:
   before (counted in `gyro_held`, said once); after HOLD_STEPS such steps in a row the filter
   restarts on the measured angles, as on an invalid gyro, until a gyro comes again.
 
+A gyro the vehicle's sensor checks declare failed ("Gyro #0 fail": not current, or stale, as
+`SensorReadings.healthy` says at each boundary; `Vehicle.poll` tells `gyro_health` after the
+boundary's SENSORS in either host, so at the same step in both) is not filtered: the measured
+angles pass as they come (QP_ATT_SRC 0's), said once (GYRO_FAILED); healthy again for
+GYRO_PROBATION_S, the filter restarts on the measured angles.
+
 A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) flies the measured
 angles on QP_ATT_SRC 1, as QP_NAV_SRC 1 flies the plant's exact position there ("else 0"), and
 says so when it arms (`on_arm`: a WARNING STATUSTEXT), so that QP_ATT_SRC 1 can be a default
@@ -36,10 +42,19 @@ from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter, attitu
 from quadwire.compiled import bound
 from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
-__all__ = ["AttitudeSource", "HOLD_STEPS", "NO_GYRO"]
+__all__ = ["AttitudeSource", "GYRO_FAILED", "GYRO_PROBATION_S", "HOLD_STEPS", "NO_GYRO"]
 
 NO_GYRO = "QP_ATT_SRC 1: no gyro, flying measured angles"
 """What the vehicle says when it arms on QP_ATT_SRC 1 without a gyro (the plant has no sensors)."""
+
+GYRO_FAILED = "Attitude filter: gyro failed, measured angles"
+"""What the vehicle says (WARNING, once a failure) when QP_ATT_SRC 1 drops to the measured angles
+because the vehicle's sensor checks declare the gyro failed (`AttitudeSource.gyro_health`)."""
+
+GYRO_PROBATION_S = 1.0
+"""A gyro declared failed is filtered again once declared healthy this long [s] (boundaries in a
+row; as the EKF's IMU_PROBATION_S), so a check that flickers during a fault does not hand the
+filter a bad gyro between its flags."""
 
 HOLD_STEPS = 10
 """Split shells: most steps in a row the filter predicts on the gyro kept before when the raw
@@ -81,6 +96,10 @@ class AttitudeSource:
         kept before predicted on)."""
         self.gyro_restarts = 0
         """Split shells: restarts on the measured angles after HOLD_STEPS held steps in a row."""
+        self.gyro_failed = False
+        """The vehicle's sensor checks declare the gyro failed (`gyro_health`): the measured
+        angles are flown as they come."""
+        self._healthy_since: float | None = None
         self._step_after = self._bound()
         params.on_change(self._param_changed)
 
@@ -127,8 +146,38 @@ class AttitudeSource:
         sensors of the step before it (checked by the shell: `autopilot.shells.imu_feed`)."""
         self._have = have
 
+    def gyro_health(self, healthy: bool, t: float) -> None:
+        """At each boundary (`Vehicle.poll`, after the boundary's SENSORS in either host, so the
+        same steps in both): whether the vehicle's sensor checks call the gyro healthy at time t
+        [s] (`SensorReadings.healthy`: current and not stale, the rule of "Gyro #0 fail"; a gyro
+        the EKF judges noisy, GARBAGE, is not failed: filtered, its white noise averages out, and
+        TUNING_3's EKF-LQR climbs away on the measured angles). Declared failed,
+        the filter stops and the measured angles pass as they come (QP_ATT_SRC 0's angles),
+        said once (GYRO_FAILED); healthy again for GYRO_PROBATION_S, the filter restarts on the
+        measured angles."""
+        if not healthy:
+            self._healthy_since = None
+            if not self.gyro_failed:
+                self.gyro_failed = True
+                if self.tell is not None:
+                    self.tell(GYRO_FAILED)
+            return
+        if not self.gyro_failed:
+            return
+        if self._healthy_since is None:
+            self._healthy_since = t
+        if t - self._healthy_since >= GYRO_PROBATION_S:
+            self.gyro_failed = False
+            self._healthy_since = None
+            self.filter.reset()
+            self._owed = False   # the first step after the restart keeps no gyro (split), as one process
+
     def apply(self, sample: np.ndarray) -> None:
-        """The sample's angles replaced by the filtered ones (one compiled call)."""
+        """The sample's angles replaced by the filtered ones (one compiled call); unchanged while
+        the gyro is declared failed (`gyro_health`)."""
+        if self.gyro_failed:
+            self._have = False
+            return
         if self.imu is not None:
             self.filter.step(sample, self.imu)
             return

@@ -74,7 +74,7 @@ from autopilot.vehicle.offboard import Offboard
 from autopilot.vehicle.vehicle_status import VehicleStatus
 from quadwire.airframe import TABLE2, QuadrotorParams
 from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
-from quadwire.signals import C_THRUST
+from quadwire.signals import C_THRUST, VALID_GYRO
 
 __all__ = ["Vehicle", "FaultRequest", "default_inner_loop_factory", "FLIGHT_SW_VERSION"]
 
@@ -324,6 +324,8 @@ class Vehicle:
         status = self.status
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
+        if self.attitude.active and status.sensors.present:   # "Gyro #0 fail" (estimate_failsafe)'s rule
+            self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim)
         # What the estimate is good for: the one place it is set (the EKF's flags when the
         # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.
         if self.navigation.flies_on_ekf:

@@ -1,0 +1,150 @@
+"""QP_ATT_SRC 1 does not fly on a gyro the vehicle has declared failed (issue 22; docs/fault_tilt.md
+sec. 2): issue 22's vehicle (`gcs_tools.fault_delay.TUNING_3`: QP_TUNING 3, QP_ATT_SRC 1, MPC_Z_P
+5) hovering at 10 m, lockstep (`Driver`, seed 0), its gyro failed with MAV_CMD_INJECT_FAILURE,
+must do what the default vehicle (QP_TUNING 1, QP_ATT_SRC 0) does in the same flight
+(test_imu_loss.py, test_estimate_failsafes.py):
+
+* STUCK / OFF: "Gyro #0 fail:  STALE!" / "TIMEOUT!", Descend (AUTO.LAND) to the ground, level
+  there, still armed (no failure-detector cut), its peak tilt within 1.5x the default's;
+* GARBAGE (not a failed gyro: the EKF judges it noisy, the filter flies on it): hold the hover.
+
+Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR):
+
+=========  ===================  ======================  ====================================
+failure    default vehicle      TUNING_3 before          TUNING_3 now
+=========  ===================  ======================  ====================================
+STUCK      43.9 / 12.2, landed  157.3 / 161.9, cut       43.5 / 57.0 (climbs away: 290 m)
+OFF        7.8 / 13.1, landed   10.3 / 53.6 (345 m)      the same (the valid bit was enough)
+GARBAGE    4.7 / 5.5, holds     3.7 / 5.4, holds         the same
+=========  ===================  ======================  ====================================
+
+Before, the filter flew a STUCK gyro: without the rate above the crossover the inner loop had the
+angles low-passed at tau_c = 0.5 s, and the vehicle rolled over and was cut. EKF-LQR's cases fail
+still: QP_TUNING 3's EKF-LQR does not fly on the measured angles (TUNING_3 with QP_ATT_SRC 0 does
+not even take off in 20 s); the measured angles are not enough, it needs gains made for them."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mavlink_helpers import Driver, hover
+from test_estimate_failsafes import _inject, _texts_since
+
+from autopilot.mavlink.dialect import Mode
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.vehicle.attitude import GYRO_FAILED
+from gcs_tools.fault_delay import TUNING_3
+
+GYRO = M.FAILURE_UNIT_SENSOR_GYRO
+OFF, STUCK, GARBAGE = M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK, M.FAILURE_TYPE_GARBAGE
+DEFAULT_PEAK_DEG = {STUCK: 43.9, OFF: 13.1, GARBAGE: 5.5}
+"""The default vehicle's peak tilt in the same flight, worse of LMI and EKF-LQR [deg] (seed 0)."""
+LANDED_WITHIN_S = 40.0
+"""Injection to the ground [s] (the default vehicle: 10.3-14.1 s; TUNING_3 with LMI: 21.2-24.9 s)."""
+EKF_LQR = pytest.mark.xfail(strict=True, reason="QP_TUNING 3's EKF-LQR does not fly on the measured "
+                            "angles: it climbs away (290 m STUCK, 345 m OFF, seed 0); needs gains for them")
+
+
+def _tilt_deg(d) -> float:
+    phi, theta = d.sim.plant.state[6:8]
+    return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))))
+
+
+def _fly(ftype: int, ctrl: int, att_src: int = 1, seconds: float = LANDED_WITHIN_S) -> dict:
+    d = Driver(params={**TUNING_3, "QP_ATT_SRC": att_src, "QP_CTRL": ctrl, "SYS_FAILURE_EN": 1})
+    hover(d, 10.0)
+    d.run(3.0)
+    n = len(d.out)
+    _inject(d, GYRO, ftype)
+    peak, t0 = 0.0, d.t
+    while d.t - t0 < (20.0 if ftype == GARBAGE else seconds):
+        d.run(0.01)
+        peak = max(peak, _tilt_deg(d))
+        if ftype != GARBAGE and d.true_position[2] < 0.02:
+            break
+    d.run(2.0)
+    return dict(peak=peak, tilt=_tilt_deg(d), z=d.true_position[2], mode=d.vehicle.mode, armed=d.vehicle.armed,
+                events=list(d.vehicle.failsafe_events), texts=_texts_since(d, n), t=d.t - t0)
+
+
+CASES = [pytest.param(STUCK, 0, id="stuck-lmi"), pytest.param(STUCK, 1, id="stuck-ekf_lqr", marks=EKF_LQR),
+         pytest.param(OFF, 0, id="off-lmi"), pytest.param(OFF, 1, id="off-ekf_lqr", marks=EKF_LQR),
+         pytest.param(GARBAGE, 0, id="garbage-lmi"), pytest.param(GARBAGE, 1, id="garbage-ekf_lqr")]
+
+
+@pytest.mark.parametrize("ftype, ctrl", CASES)
+def test_att_src_1_does_what_the_default_vehicle_does_on_a_failed_gyro(ftype, ctrl):
+    r = _fly(ftype, ctrl)
+    print(f"ftype {ftype} ctrl {ctrl}: peak tilt {r['peak']:.1f} deg, end tilt {r['tilt']:.1f} deg, "
+          f"z {r['z']:.2f} m after {r['t']:.1f} s, {r['mode']}, armed {r['armed']}, {r['events']}")
+    assert r["peak"] < 1.5 * DEFAULT_PEAK_DEG[ftype], r
+    assert r["armed"], r                                     # no failure-detector cut
+    if ftype == GARBAGE:
+        assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
+        return
+    why = "STALE" if ftype == STUCK else "TIMEOUT"
+    assert f"Gyro #0 fail:  {why}!" in r["texts"], r["texts"]
+    assert r["texts"].count(GYRO_FAILED) == 1, r["texts"]   # said once
+    assert r["mode"] == Mode.LAND and r["events"] == ["height_lost"], r
+    assert r["z"] < 0.02 and r["tilt"] < 3.0, r              # on the ground, level
+
+
+def _sources():
+    """The same AttitudeSource in the two kinds of host: one process (`attach_imu`) and split
+    (`expect_imu_before`), each with a list of what it was told."""
+    from autopilot.parameters import ParameterRegistry
+    from autopilot.vehicle.attitude import AttitudeSource
+    from quadwire.signals import RAW_SENSOR_FIELDS
+    out = []
+    for split in (False, True):
+        said = []
+        src = AttitudeSource(ParameterRegistry(overrides={"QP_ATT_SRC": 1}), tell=said.append)
+        if split:
+            src.expect_imu_before()
+        else:
+            src.attach_imu(np.zeros(len(RAW_SENSOR_FIELDS)))
+        out.append((src, said))
+    return out
+
+
+def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
+    """A constant 0.2 rad/s roll-rate gyro against measured angles at 0 (the gyro the filter would
+    follow): healthy, the filtered roll leaves the measured angles; declared failed at a boundary,
+    the measured angles pass unchanged from the next step, said once; healthy again for
+    GYRO_PROBATION_S, the filter restarts on the measured angles (the first step equal to them)
+    and follows the gyro again. One process and split give the same angles to the bit."""
+    from autopilot.vehicle.attitude import GYRO_PROBATION_S
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, SENSOR_FIELDS, VALID_GYRO
+    rng = np.random.default_rng(0)
+    hosts = _sources()
+    raws = []
+    health = {200: False, 260: True}                       # the boundary step -> what the checks say
+    angles = np.zeros((2, 2000))
+    n_probation = int(round(GYRO_PROBATION_S / 1e-3))
+    for k in range(2000):
+        raw = np.zeros(len(hosts[0][0].imu))
+        raw[R_VALID] = VALID_GYRO
+        raw[R_GYRO:R_GYRO + 3] = (0.2, 0.0, 0.0)
+        raws.append(raw)
+        measured = 1e-3 * rng.standard_normal(3)
+        for h, (src, _said) in enumerate(hosts):
+            if k % 10 == 0:
+                healthy = [v for kk, v in sorted(health.items()) if kk <= k]
+                src.gyro_health(healthy[-1] if healthy else True, k * 1e-3)
+            sample = np.zeros(len(SENSOR_FIELDS))
+            sample[0] = k * 1e-3
+            sample[S_ANGLES:S_ANGLES + 3] = measured
+            if src.imu is not None:
+                src.imu[:] = raw
+            elif k > 0:
+                src.before[:] = raws[k - 1]
+                src.offer(True)
+            src.apply(sample)
+            angles[h, k] = sample[S_ANGLES]
+            if 200 <= k < 260 + n_probation or k == 260 + n_probation:
+                assert sample[S_ANGLES] == measured[0], (h, k)   # failed: passed through; then the restart
+    np.testing.assert_array_equal(angles[0], angles[1])
+    assert angles[0, 199] > 0.01 and angles[0, -1] > 0.01    # the gyro followed before and after
+    for _src, said in hosts:
+        assert said == [GYRO_FAILED]
