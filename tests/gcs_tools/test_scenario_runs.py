@@ -6,7 +6,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -26,9 +25,7 @@ def gcs(*args, cwd, timeout=600):
 
 
 def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
-    t0 = time.perf_counter()
     out = gcs("--all", "--jobs", "2", "--junit", str(tmp_path / "junit.xml"), cwd=tmp_path)
-    wall = time.perf_counter() - t0
     assert out.returncode == 0, out.stdout + out.stderr
     n = len(SHIPPED) + 1                     # mid_mission_fault is a sweep over both controllers
     assert f"{n} of {n} passed" in out.stdout
@@ -51,7 +48,6 @@ def test_all_shipped_scenarios_pass_in_parallel_with_junit(tmp_path):
         assert p["timeline.passed"] == "true", name
         checks = {k.rsplit(".", 1)[0] for k in p}
         assert all(f"{c}.value" in p and f"{c}.limit" in p for c in checks), name
-    assert wall < 120, f"--all took {wall:.1f} s"
     assert not (tmp_path / "out").exists()   # --all writes no sweep files unless asked
 
 

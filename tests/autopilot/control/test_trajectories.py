@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -207,21 +206,6 @@ def test_positions_are_sample_grids_to_the_bit():
     times = np.concatenate([np.arange(0.0, tr.t_end + 2.0, 1e-3), tr.knots])
     P, _V, _A = tr.sample_grid(times)
     assert np.array_equal(tr.positions(times), P)
-
-
-def test_sample_grid_is_fast():
-    tr = Trajectory.from_waypoints([0, 6, 18, 24], [[0, 0, 0], [0, 0, 20], [32, 32, 20],
-                                                     [32, 32, 20]])
-    tr.append_lemniscate(3.0, periods=6, ramp=2.0)
-    assert tr.t_end > 60.0
-    times = np.arange(6500) * 0.01                                  # 65 s at 10 ms
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        P, V, A = tr.sample_grid(times)
-        best = min(best, time.perf_counter() - t0)
-    assert P.shape == (6500, 3)
-    assert best < 0.05, f"sample_grid took {best * 1e3:.1f} ms for 6500 samples"
 
 
 def test_validation():

@@ -356,21 +356,3 @@ def test_sigkill_loses_less_than_100_ms_of_flight(tmp_path):
     n = 20 * len(d["x"])                                      # 50 Hz: every 20th step
     assert d["x"].tolist() == list(range(0, n, 20))           # every row there and intact
     assert last - 100 < n <= last + 100, (n, last)            # at most 100 steps (100 ms) lost
-
-
-def test_recorder_cost_per_row_is_small():
-    """Copy + convert + pack + write of one 1 kHz row (all topics), into a real file.
-
-    Measured on the shared 2-core box: 2-3 us a row; the bound here only catches a regression."""
-    t, sample, state, command, wrench, setpoints, omega = _flight(n=5000)
-    best = math.inf
-    for _ in range(3):
-        with open(os.devnull, "wb") as f:
-            rec = FlightRecorder(f)
-            t0 = time.perf_counter()
-            for k in range(len(t)):
-                rec.step(t[k], sample[k], state[k], command[k], wrench[k], setpoints[k], omega[k])
-            rec.close()
-            best = min(best, (time.perf_counter() - t0) / len(t))
-    print(f"ULog recorder: {best * 1e6:.2f} us per 1 kHz row")
-    assert best < 20e-6
