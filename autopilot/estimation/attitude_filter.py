@@ -36,66 +36,87 @@ import numpy as np
 
 from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
 
-__all__ = ["AttitudeFilter", "attitude_filter_step", "attitude_filter_step_after", "filtered_noise_std", "M_SIZE"]
+__all__ = ["AttitudeFilter", "attitude_filter_step", "attitude_filter_step_after", "filtered_noise_std",
+           "FILTER_MEMORY", "new_filter_memory"]
 
-M_EST, M_GYRO, M_READY, M_GAIN, M_TS = 0, 3, 6, 7, 8
-"""Layout of the filter's memory: estimate (3), previous gyro (3), ready flag, gain g, Ts."""
-M_SIZE = 9
+FILTER_MEMORY = np.dtype([
+    ("est", np.float64, (3,)),   # e_k: the filtered angles (phi, theta, psi) [rad]
+    ("gyro", np.float64, (3,)),  # omega_{k-1}: the gyro kept for the next step's (F1), body FLU [rad/s]
+    ("ready", np.bool_),         # a valid gyro is kept (False: the next step restarts on the measured angles)
+    ("gain", np.float64),        # g = Ts / tau_c of (F2)
+    ("Ts", np.float64),          # step [s]
+], align=True)
+"""The filter's memory, one record (a one-element array; `new_filter_memory`), read by name in
+the kernels (`m.est`: a record field compiles to the flat array's constant-offset load)."""
+
+
+def new_filter_memory(tau_c: float, Ts: float) -> np.ndarray:
+    """A one-record FILTER_MEMORY array of crossover tau_c [s] and step Ts [s], no gyro kept yet."""
+    memory = np.zeros(1, FILTER_MEMORY)
+    m = memory[0]
+    m["gain"], m["Ts"] = Ts / tau_c, Ts
+    return memory
 
 
 @numba.njit(cache=True)
-def _predict_correct(mem, sample):
-    """(F1)-(F2) on the filter's memory, the result written into `sample`'s angles."""
-    if mem[M_READY] != 0.0:
-        phi, theta = mem[M_EST], mem[M_EST + 1]
-        p, q, r = mem[M_GYRO], mem[M_GYRO + 1], mem[M_GYRO + 2]
+def _predict_correct(m, sample):
+    """(F1)-(F2) on the filter's memory (its record m), the result written into `sample`'s angles."""
+    est = m.est
+    if m.ready:
+        phi, theta = est[0], est[1]
+        gyro = m.gyro
+        p, q, r = gyro[0], gyro[1], gyro[2]
         sphi, cphi = math.sin(phi), math.cos(phi)
         cth = math.cos(theta)
         s_qr = q * sphi + r * cphi
-        Ts, g = mem[M_TS], mem[M_GAIN]
-        mem[M_EST] += Ts * (p + s_qr * math.sin(theta) / cth)
-        mem[M_EST + 1] += Ts * (q * cphi - r * sphi)
-        mem[M_EST + 2] += Ts * s_qr / cth
+        Ts, g = m.Ts, m.gain
+        est[0] += Ts * (p + s_qr * math.sin(theta) / cth)
+        est[1] += Ts * (q * cphi - r * sphi)
+        est[2] += Ts * s_qr / cth
         for i in range(3):
-            mem[M_EST + i] += g * (sample[S_ANGLES + i] - mem[M_EST + i])
+            est[i] += g * (sample[S_ANGLES + i] - est[i])
     else:
         for i in range(3):
-            mem[M_EST + i] = sample[S_ANGLES + i]
+            est[i] = sample[S_ANGLES + i]
     for i in range(3):
-        sample[S_ANGLES + i] = mem[M_EST + i]
+        sample[S_ANGLES + i] = est[i]
 
 
 @numba.njit(cache=True)
-def _keep_gyro(mem, raw):
+def _keep_gyro(m, raw):
     """The gyro of `raw` kept for the next step's (F1), or the filter restarted if it is not valid."""
     if int(raw[R_VALID]) & VALID_GYRO:
+        gyro = m.gyro
         for i in range(3):
-            mem[M_GYRO + i] = raw[R_GYRO + i]
-        mem[M_READY] = 1.0
+            gyro[i] = raw[R_GYRO + i]
+        m.ready = True
     else:
-        mem[M_READY] = 0.0
+        m.ready = False
 
 
 @numba.njit(cache=True)
-def attitude_filter_step(mem, sample, raw):
-    """(F1)-(F2) for one sample: the angles of `sample` (SENSOR_FIELDS) replaced in place by the
-    filtered ones; `raw` the plant's raw sensors of the step (RAW_SENSOR_FIELDS), its gyro kept
-    for the next step. Before the first valid gyro reading the angles pass unchanged. The host
-    that has each step's raw sensors when it answers that step (one process)."""
-    _predict_correct(mem, sample)
-    _keep_gyro(mem, raw)
+def attitude_filter_step(memory, sample, raw):
+    """(F1)-(F2) for one sample (`memory`: a one-record FILTER_MEMORY array): the angles of
+    `sample` (SENSOR_FIELDS) replaced in place by the filtered ones; `raw` the plant's raw
+    sensors of the step (RAW_SENSOR_FIELDS), its gyro kept for the next step. Before the first
+    valid gyro reading the angles pass unchanged. The host that has each step's raw sensors
+    when it answers that step (one process)."""
+    m = memory[0]
+    _predict_correct(m, sample)
+    _keep_gyro(m, raw)
 
 
 @numba.njit(cache=True)
-def attitude_filter_step_after(mem, sample, raw_before, have):
+def attitude_filter_step_after(memory, sample, raw_before, have):
     """The same filter for a host that has, when it answers step k, the raw sensors of step
     k - 1 only (`raw_before`; the split shells): their gyro kept first (`have`; False: not
     there, the gyro kept before and its validity stay), then (F1)-(F2) for `sample`. Over a run
     this is `attitude_filter_step`'s sequence of operations (keep k - 1, filter k, keep k, ...)
     shifted by half a step: the same estimates, to the bit, when every step's raw sensors come."""
+    m = memory[0]
     if have:
-        _keep_gyro(mem, raw_before)
-    _predict_correct(mem, sample)
+        _keep_gyro(m, raw_before)
+    _predict_correct(m, sample)
 
 
 def filtered_noise_std(sigma: float, tau_c: float, Ts: float = 1e-3) -> float:
@@ -118,18 +139,22 @@ class AttitudeFilter:
     def __init__(self, tau_c: float = 0.5, Ts: float = 1e-3):
         if not tau_c > Ts:
             raise ValueError(f"tau_c {tau_c} s must exceed the step {Ts} s")
-        self.memory = np.zeros(M_SIZE)
-        self.memory[M_GAIN] = Ts / tau_c
-        self.memory[M_TS] = Ts
+        self.memory = new_filter_memory(tau_c, Ts)
+        """The filter's memory, one FILTER_MEMORY record."""
+
+    @property
+    def ready(self) -> bool:
+        """A valid gyro is kept: the next step predicts on it (False: it restarts on the measured angles)."""
+        return bool(self.memory[0]["ready"])
 
     @property
     def estimate(self) -> np.ndarray:
         """The filtered angles (phi, theta, psi) [rad] of the last step."""
-        return self.memory[M_EST:M_EST + 3]
+        return self.memory[0]["est"]
 
     def reset(self) -> None:
         """Start again on the next measured angles."""
-        self.memory[M_READY] = 0.0
+        self.memory[0]["ready"] = False
 
     def step(self, sample: np.ndarray, raw: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (`attitude_filter_step`)."""

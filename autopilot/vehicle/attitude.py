@@ -30,7 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from autopilot import parameters as P
-from autopilot.estimation.attitude_filter import M_READY, AttitudeFilter, attitude_filter_step_after
+from autopilot.estimation.attitude_filter import AttitudeFilter, attitude_filter_step_after
 from quadwire.compiled import bound
 from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
@@ -138,6 +138,6 @@ class AttitudeSource:
         self._held_run += 1
         if self.gyro_held == 1 and self.tell is not None:
             self.tell(f"Attitude filter: gyro late at t={sample[0]:.3f} s, held")
-        if self._held_run > HOLD_STEPS and self.filter.memory[M_READY] != 0.0:
+        if self._held_run > HOLD_STEPS and self.filter.ready:
             self.filter.reset()
             self.gyro_restarts += 1

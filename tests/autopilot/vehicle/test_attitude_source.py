@@ -70,9 +70,9 @@ def test_offered_the_gyro_of_the_step_before_the_vehicle_arms_on_the_filter():
 
 def test_a_new_time_constant_acts_at_once():
     vehicle = Vehicle(ParameterRegistry())
-    assert vehicle.attitude.filter.memory[7] == 1e-3 / 0.5
+    assert vehicle.attitude.filter.memory[0]["gain"] == 1e-3 / 0.5
     vehicle.params.set(P.QP_ATT_TAU, 0.25)
-    assert math.isclose(vehicle.attitude.filter.memory[7], 1e-3 / 0.25, rel_tol=1e-6)
+    assert math.isclose(vehicle.attitude.filter.memory[0]["gain"], 1e-3 / 0.25, rel_tol=1e-6)
 
 
 # --- the split shells' order: the raw sensors of step k - 1 offered before step k is answered ---------
