@@ -54,7 +54,7 @@ from quadwire.compiled import entry_point
 from quadwire.signals import S_X
 from sitl.ground import ground_contact
 from sitl.plant import Plant, _measure, _plant_step
-from sitl.sensors import N_NOISE, SensorModel, sensor_step
+from sitl.sensors import N_NOISE, SENSOR_MEMORY, SensorModel, sensor_step
 
 __all__ = ["VehicleParts", "fallback_reason", "run"]
 
@@ -70,7 +70,8 @@ class VehicleParts(NamedTuple):
     sample : ndarray (10,)
         The sensor sample of the step (SENSOR_FIELDS), `Runner.sample`.
     sensor_mem, raw : ndarray
-        `SensorModel.memory` and `SensorModel.raw` (RAW_SENSOR_FIELDS); unused without sensors.
+        `SensorModel.memory` (one SENSOR_MEMORY record) and `SensorModel.raw` (RAW_SENSOR_FIELDS);
+        unused without sensors.
     nav_output : ndarray (6,)
         `Navigation.output`: position and velocity (ENU) written into the sample when active.
     outer_mem, table, command, setpoints : ndarray
@@ -206,6 +207,7 @@ KERNELS = {observer_inner_step: _run_lmi, _ekf_inner_step: _run_ekf, predictor_i
 FUSED = True
 """False: every `Simulation` steps one step at a time (tests and bench/ compare both paths)."""
 _NO_SENSORS = np.zeros(1)
+_NO_SENSOR_MEMORY = np.zeros(1, SENSOR_MEMORY)
 _NO_SENSOR_NOISE = np.zeros((1, N_NOISE))
 
 
@@ -257,7 +259,7 @@ def _bind(sim, fc, args):
     inner_step, inner_args, outer_mem, table = args
     sensing = sensors is not None
     parts = VehicleParts(plant.memory, plant.state, plant._sigma, plant.wrench,
-                         sim.sample, sensors.memory if sensing else _NO_SENSORS,
+                         sim.sample, sensors.memory if sensing else _NO_SENSOR_MEMORY,
                          sensors.raw if sensing else _NO_SENSORS, vehicle.navigation.output, outer_mem, table,
                          fc.command, fc.setpoints, sim.held, vehicle._idle)
     example = (parts, inner_args, 0, 0, 1, 1, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0, _NO_LOG)

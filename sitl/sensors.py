@@ -248,32 +248,56 @@ class SensorConfig:
 NO_SENSORS = SensorConfig(enabled=False)
 """The paper's plant: no raw sensors."""
 
-# Layout of `SensorModel.memory` (one float64 buffer: one argument for the compiled step).
-_C_TS, _C_G = 0, 1
-_C_SIG_GYRO, _C_SIG_AXY, _C_SIG_AZ, _C_WALK_GYRO, _C_WALK_ACC = 2, 3, 4, 5, 6
-_C_SIG_MAG, _C_SIG_BARO, _C_DRIFT, _C_ALT0 = 7, 8, 9, 10
-_C_GM_PA, _C_GM_PS, _C_GM_VA, _C_GM_VS = 11, 12, 13, 14
-_C_EVERY_MAG, _C_EVERY_BARO, _C_EVERY_GNSS, _C_LAG_GNSS = 15, 16, 17, 18
-_C_EPH, _C_EPV, _C_SATS = 19, 20, 21
-_C_FIELD = 22  # 3: Earth field ENU [gauss]
-_S_V_PREV = 25  # 3: velocity of the previous step
-_S_B_GYRO = 28  # 3
-_S_B_ACC = 31  # 3
-_S_GM_POS = 34  # 3: Gauss-Markov position noise ENU
-_S_GM_VEL = 37  # 3
-_S_HAVE_PREV = 40
-_S_RING_HEAD = 41  # next ring slot to write
-_S_RING_TAIL = 42  # oldest pending ring slot
-_F_TYPE = 43  # 5: SensorFailure per unit
-_F_K0 = 48  # 5: step of the onset
-_M_RING = 53  # _GNSS_RING x 8: release step, t_meas, position ENU, velocity ENU
-_C_EVERY_INTEG = _M_RING + 8 * _GNSS_RING  # steps of an IMU integration window
-_C_DRIFT_BARO = _C_EVERY_INTEG + 1  # DRIFT's pressure rate [Pa/s] (negative: the height climbs)
-_S_SLOW_GYRO = _C_DRIFT_BARO + 1  # 3: a SLOW gyro's reading of this step (its internal sample)
-_S_SLOW_ACC = _S_SLOW_GYRO + 3  # 3: the same, accelerometer
-_S_SLOW_SUM = _S_SLOW_ACC + 3  # 6: the sums of those since its last output (gyro, accel)
-_S_SLOW_N = _S_SLOW_SUM + 6  # 2: how many (gyro, accel)
-_M_SIZE = _S_SLOW_N + 2
+SENSOR_MEMORY = np.dtype([
+    # constants
+    ("Ts", np.float64),                  # step [s]
+    ("g", np.float64),                   # gravity [m/s^2]
+    ("sig_gyro", np.float64),            # gyro white noise std [rad/s]
+    ("sig_axy", np.float64),             # accelerometer white noise std, x and y [m/s^2]
+    ("sig_az", np.float64),              #   z [m/s^2]
+    ("walk_gyro", np.float64),           # gyro bias random walk [rad/s / sqrt(s)]
+    ("walk_acc", np.float64),            # accelerometer bias random walk [m/s^2 / sqrt(s)]
+    ("sig_mag", np.float64),             # magnetometer white noise std [gauss]
+    ("sig_baro", np.float64),            # barometer white noise std [Pa]
+    ("drift", np.float64),               # barometer drift [Pa/s] (`SensorConfig.baro_drift_pa_s`)
+    ("alt0", np.float64),                # origin altitude AMSL [m]
+    ("gm_pa", np.float64),               # GNSS position Gauss-Markov coefficient
+    ("gm_ps", np.float64),               #   its driving noise std [m]
+    ("gm_va", np.float64),               # GNSS velocity Gauss-Markov coefficient
+    ("gm_vs", np.float64),               #   its driving noise std [m/s]
+    ("every_mag", np.int64),             # steps between magnetometer samples
+    ("every_baro", np.int64),            #   barometer
+    ("every_gnss", np.int64),            #   GNSS fixes
+    ("lag_gnss", np.float64),            # GNSS latency [steps]
+    ("eph", np.float64),                 # GNSS accuracies reported with a fix [m]
+    ("epv", np.float64),
+    ("sats", np.int64),                  # satellites used (`SensorModel.set_satellites`)
+    ("field", np.float64, (3,)),         # Earth field ENU [gauss]
+    ("every_integ", np.int64),           # steps of an IMU integration window (IMU_INTEG_STEPS)
+    ("drift_baro", np.float64),          # DRIFT's pressure rate [Pa/s] (negative: the height climbs)
+    # state
+    ("v_prev", np.float64, (3,)),        # velocity of the previous step ENU [m/s]
+    ("have_prev", np.bool_),             # v_prev is there (False before the first step)
+    ("b_gyro", np.float64, (3,)),        # gyro bias FLU [rad/s]
+    ("b_acc", np.float64, (3,)),         # accelerometer bias FLU [m/s^2]
+    ("gm_pos", np.float64, (3,)),        # Gauss-Markov position noise ENU [m]
+    ("gm_vel", np.float64, (3,)),        # Gauss-Markov velocity noise ENU [m/s]
+    ("ring_head", np.int64),             # next GNSS ring slot to write (mod _GNSS_RING)
+    ("ring_tail", np.int64),             # oldest pending ring slot
+    ("ring_due", np.float64, (_GNSS_RING,)),      # GNSS ring: step the fix is released at
+    ("ring_t", np.float64, (_GNSS_RING,)),        #   time it was measured at [s]
+    ("ring_pos", np.float64, (_GNSS_RING, 3)),    #   position ENU [m]
+    ("ring_vel", np.float64, (_GNSS_RING, 3)),    #   velocity ENU [m/s]
+    ("fail", np.int64, (_N_UNITS,)),     # SensorFailure per unit (SensorUnit order)
+    ("fail_k0", np.int64, (_N_UNITS,)),  # step of its onset
+    ("slow_gyro", np.float64, (3,)),     # a SLOW gyro's reading of this step (its internal sample)
+    ("slow_acc", np.float64, (3,)),      # the same, accelerometer
+    ("slow_sum", np.float64, (2, 3)),    # the sums of those since its last output (gyro, accel)
+    ("slow_n", np.float64, (2,)),        # how many (gyro, accel)
+], align=True)
+"""`SensorModel.memory`: the sensor model's constants and state, one record (a one-element array:
+one argument for the compiled step), read by name in the kernels (`m.b_gyro`: a record field
+compiles to the flat array's constant-offset load)."""
 
 OK, OFF, STUCK, GARBAGE, WRONG, SLOW, DELAYED, INTERMITTENT, DRIFT = (int(f) for f in SensorFailure)
 GYRO, ACCEL, MAG, BARO, GPS = (int(u) for u in SensorUnit)
@@ -299,42 +323,43 @@ def _to_body(R, wx, wy, wz, out, at):
 
 
 @numba.njit(cache=True)
-def _alive(mem, unit, k):
-    """Whether `unit` works at step k: not OFF, nor in the off half of an INTERMITTENT period."""
-    f = int(mem[_F_TYPE + unit])
+def _alive(m, unit, k):
+    """Whether `unit` works at step k: not OFF, nor in the off half of an INTERMITTENT period
+    (m: the SENSOR_MEMORY record)."""
+    f = m.fail[unit]
     if f == OFF:
         return False
     if f == INTERMITTENT:
-        period = int(round(INTERMITTENT_PERIOD_S / mem[_C_TS]))
-        return (k - int(mem[_F_K0 + unit])) % period < period // 2
+        period = int(round(INTERMITTENT_PERIOD_S / m.Ts))
+        return (k - m.fail_k0[unit]) % period < period // 2
     return True
 
 
 @numba.njit(cache=True)
-def _sampling(mem, unit, k, every):
+def _sampling(m, unit, k, every):
     """Whether `unit` delivers a sample at step k (its rate, SLOW, OFF, INTERMITTENT)."""
-    if not _alive(mem, unit, k):
+    if not _alive(m, unit, k):
         return False
-    if int(mem[_F_TYPE + unit]) == SLOW:
+    if m.fail[unit] == SLOW:
         every *= SLOW_FACTOR
     return k % every == 0
 
 
 @numba.njit(cache=True)
-def _drifted(mem, unit, k):
+def _drifted(m, unit, k):
     """Time since `unit`'s DRIFT began at step k [s] (0 unless it drifts)."""
-    if int(mem[_F_TYPE + unit]) != DRIFT:
+    if m.fail[unit] != DRIFT:
         return 0.0
-    return (k - mem[_F_K0 + unit]) * mem[_C_TS]
+    return float(k - m.fail_k0[unit]) * m.Ts
 
 
 @numba.njit(cache=True)
-def _vector(out, at, mem, unit, k, noise, col, sig_x, sig_y, sig_z, garbage, wrong):
+def _vector(out, at, m, unit, k, noise, col, sig_x, sig_y, sig_z, garbage, wrong):
     """Noise and a GARBAGE / WRONG / DRIFT failure onto out[at:at+3] (the true value already there).
 
     GARBAGE on the IMU is noise on the reading (PX4's IMU garbage: "noise", the true value still
     in it); on the magnetometer it replaces the reading."""
-    f = int(mem[_F_TYPE + unit])
+    f = m.fail[unit]
     if f == GARBAGE:
         if unit <= ACCEL:
             sig_x, sig_y, sig_z = math.hypot(sig_x, garbage), math.hypot(sig_y, garbage), math.hypot(sig_z, garbage)
@@ -349,247 +374,262 @@ def _vector(out, at, mem, unit, k, noise, col, sig_x, sig_y, sig_z, garbage, wro
         for i in range(3):
             out[at + i] += wrong
     elif f == DRIFT:
-        b = DRIFT_RATE[unit] * _drifted(mem, unit, k)
+        b = DRIFT_RATE[unit] * _drifted(m, unit, k)
         for i in range(3):
             out[at + i] += b
 
 
 @numba.njit(cache=True)
-def sensor_step(mem, out, noise_block, row, x, k):
+def sensor_step(memory, out, noise_block, row, x, k):
     """The raw sensors of step k from the true state x (`quadwire.signals.STATE_FIELDS`) into
     `out` (RAW_SENSOR_FIELDS), advancing the biases, drifts, Gauss-Markov states and the GNSS
-    latency ring in `mem`; row `row` of `noise_block` holds this step's N_NOISE standard normals.
+    latency ring in `memory` (a one-record SENSOR_MEMORY array); row `row` of `noise_block`
+    holds this step's N_NOISE standard normals.
 
     Values of a sensor that delivers no sample this step (its rate, OFF, SLOW, INTERMITTENT)
     or that is STUCK are left as they are in `out`; its t_* field says when it last sampled.
     """
+    m = memory[0]
     noise = noise_block[row]
-    t = k * mem[_C_TS]
+    t = k * m.Ts
     R = _rotation(x[6], x[7], x[8])
-    valid = _imu(mem, out, noise, x, k, t, R)
-    valid |= _mag(mem, out, noise, k, t, R)
-    valid |= _baro(mem, out, noise, x, k, t)
-    valid |= _gnss(x, k, t, mem, noise, out)
+    valid = _imu(m, out, noise, x, k, t, R)
+    valid |= _mag(m, out, noise, k, t, R)
+    valid |= _baro(m, out, noise, x, k, t)
+    valid |= _gnss(x, k, t, m, noise, out)
     out[R_VALID] = valid
 
 
 @numba.njit(cache=True)
-def _imu(mem, out, noise, x, k, t, R):
+def _imu(m, out, noise, x, k, t, R):
     """Gyro (ZYX kinematics: Euler rates -> body rates) and accelerometer (the specific force of
     the last step, rotated into the body), each with its bias; the biases walk every step
     (whatever the faults: the stream stays the step's). Returns their VALID_* bits."""
-    Ts, g = mem[_C_TS], mem[_C_G]
+    Ts, g = m.Ts, m.g
+    b_gyro, b_acc, v_prev = m.b_gyro, m.b_acc, m.v_prev
     for i in range(3):
-        mem[_S_B_GYRO + i] += mem[_C_WALK_GYRO] * math.sqrt(Ts) * noise[6 + i]
-        mem[_S_B_ACC + i] += mem[_C_WALK_ACC] * math.sqrt(Ts) * noise[9 + i]
+        b_gyro[i] += m.walk_gyro * math.sqrt(Ts) * noise[6 + i]
+        b_acc[i] += m.walk_acc * math.sqrt(Ts) * noise[9 + i]
     valid = 0
-    if int(mem[_F_TYPE + GYRO]) == SLOW:
-        if _alive(mem, GYRO, k):
-            _gyro(mem, mem, _S_SLOW_GYRO, noise, x, k)
-            _slow_sum(mem, 0, _S_SLOW_GYRO)
-        if _sampling(mem, GYRO, k, 1):
-            _slow_out(mem, 0, out, R_GYRO)
+    if m.fail[GYRO] == SLOW:
+        if _alive(m, GYRO, k):
+            _gyro(m, m.slow_gyro, 0, noise, x, k)
+            _slow_sum(m, 0, m.slow_gyro)
+        if _sampling(m, GYRO, k, 1):
+            _slow_out(m, 0, out, R_GYRO)
             out[R_T_IMU] = t
-    elif _sampling(mem, GYRO, k, 1):
-        if int(mem[_F_TYPE + GYRO]) != STUCK:
-            _gyro(mem, out, R_GYRO, noise, x, k)
+    elif _sampling(m, GYRO, k, 1):
+        if m.fail[GYRO] != STUCK:
+            _gyro(m, out, R_GYRO, noise, x, k)
         out[R_T_IMU] = t
-    if _alive(mem, GYRO, k):
+    if _alive(m, GYRO, k):
         valid |= 1
-    if mem[_S_HAVE_PREV] != 0.0:
-        ax = (x[3] - mem[_S_V_PREV]) / Ts
-        ay = (x[4] - mem[_S_V_PREV + 1]) / Ts
-        az = (x[5] - mem[_S_V_PREV + 2]) / Ts
+    if m.have_prev:
+        ax = (x[3] - v_prev[0]) / Ts
+        ay = (x[4] - v_prev[1]) / Ts
+        az = (x[5] - v_prev[2]) / Ts
     else:
         ax = ay = az = 0.0
     for i in range(3):
-        mem[_S_V_PREV + i] = x[3 + i]
-    mem[_S_HAVE_PREV] = 1.0
-    if int(mem[_F_TYPE + ACCEL]) == SLOW:
-        if _alive(mem, ACCEL, k):
-            _accel(mem, mem, _S_SLOW_ACC, noise, R, ax, ay, az + g, k)
-            _slow_sum(mem, 1, _S_SLOW_ACC)
-        if _sampling(mem, ACCEL, k, 1):
-            _slow_out(mem, 1, out, R_ACCEL)
+        v_prev[i] = x[3 + i]
+    m.have_prev = True
+    if m.fail[ACCEL] == SLOW:
+        if _alive(m, ACCEL, k):
+            _accel(m, m.slow_acc, 0, noise, R, ax, ay, az + g, k)
+            _slow_sum(m, 1, m.slow_acc)
+        if _sampling(m, ACCEL, k, 1):
+            _slow_out(m, 1, out, R_ACCEL)
             out[R_T_IMU] = t
-    elif _sampling(mem, ACCEL, k, 1):
-        if int(mem[_F_TYPE + ACCEL]) != STUCK:
-            _accel(mem, out, R_ACCEL, noise, R, ax, ay, az + g, k)
+    elif _sampling(m, ACCEL, k, 1):
+        if m.fail[ACCEL] != STUCK:
+            _accel(m, out, R_ACCEL, noise, R, ax, ay, az + g, k)
         out[R_T_IMU] = t
-    if _alive(mem, ACCEL, k):
+    if _alive(m, ACCEL, k):
         valid |= 2
-    _integrate(mem, out, k, Ts)
+    _integrate(m, out, k, Ts)
     return valid
 
 
 @numba.njit(cache=True)
-def _gyro(mem, out, at, noise, x, k):
+def _gyro(m, out, at, noise, x, k):
     """The gyro's reading of step k into out[at:at+3]: ZYX kinematics (Euler rates -> body
     rates), its bias, noise and failure."""
     sphi, cphi = math.sin(x[6]), math.cos(x[6])
     sth, cth = math.sin(x[7]), math.cos(x[7])
-    out[at] = x[9] - x[11] * sth + mem[_S_B_GYRO]
-    out[at + 1] = x[10] * cphi + x[11] * sphi * cth + mem[_S_B_GYRO + 1]
-    out[at + 2] = -x[10] * sphi + x[11] * cphi * cth + mem[_S_B_GYRO + 2]
-    s = mem[_C_SIG_GYRO]
-    _vector(out, at, mem, GYRO, k, noise, 0, s, s, s, GARBAGE_SCALE[0], WRONG_OFFSET[0])
+    b = m.b_gyro
+    out[at] = x[9] - x[11] * sth + b[0]
+    out[at + 1] = x[10] * cphi + x[11] * sphi * cth + b[1]
+    out[at + 2] = -x[10] * sphi + x[11] * cphi * cth + b[2]
+    s = m.sig_gyro
+    _vector(out, at, m, GYRO, k, noise, 0, s, s, s, GARBAGE_SCALE[0], WRONG_OFFSET[0])
 
 
 @numba.njit(cache=True)
-def _accel(mem, out, at, noise, R, fx, fy, fz, k):
+def _accel(m, out, at, noise, R, fx, fy, fz, k):
     """The accelerometer's reading of step k into out[at:at+3]: the world specific force
     (fx, fy, fz) ENU rotated into the body, its bias, noise and failure."""
     _to_body(R, fx, fy, fz, out, at)
+    b = m.b_acc
     for i in range(3):
-        out[at + i] += mem[_S_B_ACC + i]
-    sxy = mem[_C_SIG_AXY]
-    _vector(out, at, mem, ACCEL, k, noise, 3, sxy, sxy, mem[_C_SIG_AZ], GARBAGE_SCALE[1], WRONG_OFFSET[1])
+        out[at + i] += b[i]
+    sxy = m.sig_axy
+    _vector(out, at, m, ACCEL, k, noise, 3, sxy, sxy, m.sig_az, GARBAGE_SCALE[1], WRONG_OFFSET[1])
 
 
 @numba.njit(cache=True)
-def _slow_sum(mem, which, at):
-    """A SLOW IMU sensor's internal sample mem[at:at+3] into its sums (which: 0 gyro, 1 accel)."""
+def _slow_sum(m, which, sample):
+    """A SLOW IMU sensor's internal sample (m.slow_gyro or m.slow_acc) into its sums (which: 0
+    gyro, 1 accel)."""
     for i in range(3):
-        mem[_S_SLOW_SUM + 3 * which + i] += mem[at + i]
-    mem[_S_SLOW_N + which] += 1.0
+        m.slow_sum[which, i] += sample[i]
+    m.slow_n[which] += 1.0
 
 
 @numba.njit(cache=True)
-def _slow_out(mem, which, out, at):
+def _slow_out(m, which, out, at):
     """A SLOW IMU sensor's output: the mean of its samples since the last, into out[at:at+3]."""
-    n = mem[_S_SLOW_N + which]
+    n = m.slow_n[which]
     if n > 0.0:
         for i in range(3):
-            out[at + i] = mem[_S_SLOW_SUM + 3 * which + i] / n
-            mem[_S_SLOW_SUM + 3 * which + i] = 0.0
-    mem[_S_SLOW_N + which] = 0.0
+            out[at + i] = m.slow_sum[which, i] / n
+            m.slow_sum[which, i] = 0.0
+    m.slow_n[which] = 0.0
 
 
 @numba.njit(cache=True)
-def _integrate(mem, out, k, Ts):
+def _integrate(m, out, k, Ts):
     """The IMU window (PX4's vehicle_imu): gyro and accelerometer readings summed times Ts over
     the samples delivered since the window began (k % IMU_INTEG_STEPS == 0 starts one); a
     sensor that delivered none (OFF) leaves its dt at 0, a SLOW one integrates the samples it
     gave (its dt says how long that is)."""
-    if k % int(mem[_C_EVERY_INTEG]) == 0:
+    if k % m.every_integ == 0:
         out[R_DT_ANG] = out[R_DT_VEL] = 0.0
         for i in range(3):
             out[R_DANG + i] = out[R_DVEL + i] = 0.0
-    if _sampling(mem, GYRO, k, 1):
+    if _sampling(m, GYRO, k, 1):
         out[R_DT_ANG] += Ts
         for i in range(3):
             out[R_DANG + i] += out[R_GYRO + i] * Ts
-    if _sampling(mem, ACCEL, k, 1):
+    if _sampling(m, ACCEL, k, 1):
         out[R_DT_VEL] += Ts
         for i in range(3):
             out[R_DVEL + i] += out[R_ACCEL + i] * Ts
 
 
 @numba.njit(cache=True)
-def _mag(mem, out, noise, k, t, R):
+def _mag(m, out, noise, k, t, R):
     """Magnetometer: the Earth field rotated into the body, at its rate; returns VALID_MAG or 0."""
-    if _sampling(mem, MAG, k, int(mem[_C_EVERY_MAG])):
-        if int(mem[_F_TYPE + MAG]) != STUCK:
-            _to_body(R, mem[_C_FIELD], mem[_C_FIELD + 1], mem[_C_FIELD + 2], out, R_MAG)
-            s = mem[_C_SIG_MAG]
-            _vector(out, R_MAG, mem, MAG, k, noise, 12, s, s, s, GARBAGE_SCALE[2], WRONG_OFFSET[2])
+    if _sampling(m, MAG, k, m.every_mag):
+        if m.fail[MAG] != STUCK:
+            field = m.field
+            _to_body(R, field[0], field[1], field[2], out, R_MAG)
+            s = m.sig_mag
+            _vector(out, R_MAG, m, MAG, k, noise, 12, s, s, s, GARBAGE_SCALE[2], WRONG_OFFSET[2])
         out[R_T_MAG] = t
-    if _alive(mem, MAG, k) and out[R_T_MAG] == out[R_T_MAG]:  # sampled, and current between samples
+    if _alive(m, MAG, k) and out[R_T_MAG] == out[R_T_MAG]:  # sampled, and current between samples
         return 4
     return 0
 
 
 @numba.njit(cache=True)
-def _baro(mem, out, noise, x, k, t):
+def _baro(m, out, noise, x, k, t):
     """Barometer: ISA pressure at the true altitude AMSL, noise and drift, at its rate; ISA
     temperature; returns VALID_BARO or 0."""
-    if _sampling(mem, BARO, k, int(mem[_C_EVERY_BARO])):
-        f = int(mem[_F_TYPE + BARO])
+    if _sampling(m, BARO, k, m.every_baro):
+        f = m.fail[BARO]
         if f != STUCK:
-            alt = mem[_C_ALT0] + x[2]
+            alt = m.alt0 + x[2]
             if f == GARBAGE:
                 p = ISA_P0 + GARBAGE_SCALE[3] * noise[15]
             else:
-                p = ISA_P0 * (1.0 - ISA_LAPSE * alt / ISA_T0) ** ISA_EXPONENT + mem[_C_SIG_BARO] * noise[15] \
-                    + mem[_C_DRIFT] * t
+                p = ISA_P0 * (1.0 - ISA_LAPSE * alt / ISA_T0) ** ISA_EXPONENT + m.sig_baro * noise[15] \
+                    + m.drift * t
                 if f == WRONG:
                     p += WRONG_OFFSET[3]
                 elif f == DRIFT:
-                    p += mem[_C_DRIFT_BARO] * _drifted(mem, BARO, k)
+                    p += m.drift_baro * _drifted(m, BARO, k)
             out[R_PRESSURE] = p
             out[R_TEMPERATURE] = ISA_T0 - ISA_LAPSE * alt - 273.15
         out[R_T_BARO] = t
-    if _alive(mem, BARO, k) and out[R_T_BARO] == out[R_T_BARO]:
+    if _alive(m, BARO, k) and out[R_T_BARO] == out[R_T_BARO]:
         return 8
     return 0
 
 
 @numba.njit(cache=True)
-def _gnss(x, k, t, mem, noise, out):
+def _gnss_measure(x, k, t, m, noise, f):
+    """A fix of step k into the latency ring's next slot (released at k + the latency)."""
+    head = m.ring_head
+    slot = head % _GNSS_RING
+    pos, vel = m.ring_pos[slot], m.ring_vel[slot]
+    lag = m.lag_gnss + (round(DELAYED_S / m.Ts) if f == DELAYED else 0.0)
+    m.ring_due[slot] = k + lag
+    m.ring_t[slot] = t
+    if f == GARBAGE:
+        for i in range(3):
+            pos[i] = GARBAGE_SCALE[4] * noise[16 + i]
+            vel[i] = GARBAGE_SCALE[5] * noise[19 + i]
+    else:
+        gm_pos, gm_vel = m.gm_pos, m.gm_vel
+        for i in range(3):
+            pos[i] = x[i] + gm_pos[i] * (-1.0 if i == 2 else 1.0)
+            vel[i] = x[3 + i] + gm_vel[i] * (-1.0 if i == 2 else 1.0)
+        if f == WRONG:  # PX4: lat +1 deg, lon +1 deg, alt +100 m; v_n +5, v_e -8, v_d +2 m/s
+            deg = EARTH_RADIUS * math.pi / 180.0
+            pos[0] += deg
+            pos[1] += deg
+            pos[2] += 100.0
+            vel[0] += -8.0
+            vel[1] += 5.0
+            vel[2] += -2.0
+        elif f == DRIFT:  # PX4's drift of a fix at rest: North at DRIFT_RATE, the velocity with it
+            pos[1] += DRIFT_RATE[GPS] * _drifted(m, GPS, k)
+            vel[1] += DRIFT_RATE[GPS]
+    m.ring_head = head + 1
+    if head + 1 - m.ring_tail > _GNSS_RING:
+        m.ring_tail = head + 1 - _GNSS_RING  # the oldest overwritten (a long delay)
+
+
+@numba.njit(cache=True)
+def _gnss(x, k, t, m, noise, out):
     """GNSS: measure at its rate into the latency ring, publish what is due; returns VALID_GNSS or 0."""
-    f = int(mem[_F_TYPE + GPS])
-    every = int(mem[_C_EVERY_GNSS])
-    a_p, s_p, a_v, s_v = mem[_C_GM_PA], mem[_C_GM_PS], mem[_C_GM_VA], mem[_C_GM_VS]
+    f = m.fail[GPS]
+    every = m.every_gnss
+    a_p, s_p, a_v, s_v = m.gm_pa, m.gm_ps, m.gm_va, m.gm_vs
     if k % every == 0:  # the receiver's noise evolves per fix, whatever the faults
         scale = (1.0, 1.0, 1.5)
         vscale = (1.0, 1.0, 1.2)
+        gm_pos, gm_vel = m.gm_pos, m.gm_vel
         for i in range(3):
-            mem[_S_GM_POS + i] = a_p * mem[_S_GM_POS + i] + s_p * scale[i] * noise[16 + i]
-            mem[_S_GM_VEL + i] = a_v * mem[_S_GM_VEL + i] + s_v * vscale[i] * noise[19 + i]
-    if _sampling(mem, GPS, k, every):
-        head = int(mem[_S_RING_HEAD])
-        slot = _M_RING + 8 * (head % _GNSS_RING)
-        lag = mem[_C_LAG_GNSS] + (round(DELAYED_S / mem[_C_TS]) if f == DELAYED else 0.0)
-        mem[slot] = k + lag
-        mem[slot + 1] = t
-        if f == GARBAGE:
-            for i in range(3):
-                mem[slot + 2 + i] = GARBAGE_SCALE[4] * noise[16 + i]
-                mem[slot + 5 + i] = GARBAGE_SCALE[5] * noise[19 + i]
-        else:
-            for i in range(3):
-                mem[slot + 2 + i] = x[i] + mem[_S_GM_POS + i] * (-1.0 if i == 2 else 1.0)
-                mem[slot + 5 + i] = x[3 + i] + mem[_S_GM_VEL + i] * (-1.0 if i == 2 else 1.0)
-            if f == WRONG:  # PX4: lat +1 deg, lon +1 deg, alt +100 m; v_n +5, v_e -8, v_d +2 m/s
-                deg = EARTH_RADIUS * math.pi / 180.0
-                mem[slot + 2] += deg
-                mem[slot + 3] += deg
-                mem[slot + 4] += 100.0
-                mem[slot + 5] += -8.0
-                mem[slot + 6] += 5.0
-                mem[slot + 7] += -2.0
-            elif f == DRIFT:  # PX4's drift of a fix at rest: North at DRIFT_RATE, the velocity with it
-                mem[slot + 3] += DRIFT_RATE[GPS] * _drifted(mem, GPS, k)
-                mem[slot + 6] += DRIFT_RATE[GPS]
-        mem[_S_RING_HEAD] = head + 1
-        if head + 1 - int(mem[_S_RING_TAIL]) > _GNSS_RING:
-            mem[_S_RING_TAIL] = head + 1 - _GNSS_RING  # the oldest overwritten (a long delay)
-    tail, head = int(mem[_S_RING_TAIL]), int(mem[_S_RING_HEAD])
-    while tail < head and mem[_M_RING + 8 * (tail % _GNSS_RING)] <= k:
-        slot = _M_RING + 8 * (tail % _GNSS_RING)
+            gm_pos[i] = a_p * gm_pos[i] + s_p * scale[i] * noise[16 + i]
+            gm_vel[i] = a_v * gm_vel[i] + s_v * vscale[i] * noise[19 + i]
+    if _sampling(m, GPS, k, every):
+        _gnss_measure(x, k, t, m, noise, f)
+    tail, head = m.ring_tail, m.ring_head
+    while tail < head and m.ring_due[tail % _GNSS_RING] <= k:
+        slot = tail % _GNSS_RING
+        out[R_T_GNSS] = m.ring_t[slot]
         if f != STUCK:
-            out[R_T_GNSS] = mem[slot + 1]
+            pos, vel = m.ring_pos[slot], m.ring_vel[slot]
             for i in range(3):
-                out[R_GNSS_POS + i] = mem[slot + 2 + i]
-                out[R_GNSS_VEL + i] = mem[slot + 5 + i]
-        else:
-            out[R_T_GNSS] = mem[slot + 1]
+                out[R_GNSS_POS + i] = pos[i]
+                out[R_GNSS_VEL + i] = vel[i]
         tail += 1
-    mem[_S_RING_TAIL] = tail
-    if not _alive(mem, GPS, k) or out[R_T_GNSS] != out[R_T_GNSS]:  # no fix (PX4's no-fix accuracies)
+    m.ring_tail = tail
+    if not _alive(m, GPS, k) or out[R_T_GNSS] != out[R_T_GNSS]:  # no fix (PX4's no-fix accuracies)
         out[R_FIX_TYPE] = 0.0
         out[R_SATELLITES] = 0.0
         out[R_EPH] = out[R_EPV] = 100.0
         return 0
-    if mem[_C_SATS] < GNSS_FIX_SATELLITES:  # too few satellites for a fix (PX4 SIH's SIM_GPS_USED < 4)
+    if m.sats < GNSS_FIX_SATELLITES:  # too few satellites for a fix (PX4 SIH's SIM_GPS_USED < 4)
         out[R_FIX_TYPE] = 0.0
-        out[R_SATELLITES] = mem[_C_SATS]
+        out[R_SATELLITES] = m.sats
         out[R_EPH] = out[R_EPV] = 100.0
         return 0
     out[R_FIX_TYPE] = 3.0
-    out[R_SATELLITES] = mem[_C_SATS]
-    out[R_EPH] = mem[_C_EPH]
-    out[R_EPV] = mem[_C_EPV]
+    out[R_SATELLITES] = m.sats
+    out[R_EPH] = m.eph
+    out[R_EPV] = m.epv
     return 16
 
 
@@ -620,18 +660,26 @@ class SensorModel:
         self.Ts = Ts
         c = config
         self.rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, SENSOR_STREAM])))
-        mem = self.memory = np.zeros(_M_SIZE)
-        every = [self._every(rate) for rate in (c.mag_rate, c.baro_rate, c.gnss_rate)]
-        mem[:_S_V_PREV] = [Ts, g, c.gyro_noise, c.accel_noise_xy, c.accel_noise_z, c.gyro_bias_walk,
-                           c.accel_bias_walk, c.mag_noise, c.baro_noise, c.baro_drift_pa_s, c.origin_alt_m,
-                           c.gnss_pos_markov, c.gnss_pos_noise, c.gnss_vel_markov, c.gnss_vel_noise, *every,
-                           round(c.gnss_latency / Ts), c.gnss_eph, c.gnss_epv, c.gnss_satellites,
-                           MAG_NED_GAUSS[1], MAG_NED_GAUSS[0], -MAG_NED_GAUSS[2]]
+        self.memory = np.zeros(1, SENSOR_MEMORY)
+        """The model's constants and state, one SENSOR_MEMORY record."""
+        m = self._m = self.memory[0]
+        m["Ts"], m["g"] = Ts, g
+        m["sig_gyro"], m["sig_axy"], m["sig_az"] = c.gyro_noise, c.accel_noise_xy, c.accel_noise_z
+        m["walk_gyro"], m["walk_acc"] = c.gyro_bias_walk, c.accel_bias_walk
+        m["sig_mag"], m["sig_baro"] = c.mag_noise, c.baro_noise
+        m["drift"], m["alt0"] = c.baro_drift_pa_s, c.origin_alt_m
+        m["gm_pa"], m["gm_ps"] = c.gnss_pos_markov, c.gnss_pos_noise
+        m["gm_va"], m["gm_vs"] = c.gnss_vel_markov, c.gnss_vel_noise
+        m["every_mag"], m["every_baro"], m["every_gnss"] = (self._every(r)
+                                                            for r in (c.mag_rate, c.baro_rate, c.gnss_rate))
+        m["lag_gnss"] = round(c.gnss_latency / Ts)
+        m["eph"], m["epv"], m["sats"] = c.gnss_eph, c.gnss_epv, c.gnss_satellites
+        m["field"] = MAG_NED_GAUSS[1], MAG_NED_GAUSS[0], -MAG_NED_GAUSS[2]
         turn_on = self.rng.standard_normal(6)  # the first draws of the stream: the turn-on biases
-        mem[_S_B_GYRO:_S_B_GYRO + 3] = c.gyro_bias * turn_on[:3]
-        mem[_S_B_ACC:_S_B_ACC + 3] = c.accel_bias * turn_on[3:]
-        mem[_C_EVERY_INTEG] = IMU_INTEG_STEPS
-        mem[_C_DRIFT_BARO] = -DRIFT_RATE[BARO] * isa_pressure_gradient(c.origin_alt_m)
+        m["b_gyro"] = c.gyro_bias * turn_on[:3]
+        m["b_acc"] = c.accel_bias * turn_on[3:]
+        m["every_integ"] = IMU_INTEG_STEPS
+        m["drift_baro"] = -DRIFT_RATE[BARO] * isa_pressure_gradient(c.origin_alt_m)
         self.raw = np.full(len(RAW_SENSOR_FIELDS), np.nan)
         self.raw[R_VALID] = 0.0
         self.raw[R_DT_ANG:R_DVEL + 3] = 0.0
@@ -656,17 +704,17 @@ class SensorModel:
     @property
     def gyro_bias(self) -> np.ndarray:
         """The gyro bias now [rad/s] (FLU), turn-on bias plus walk."""
-        return self.memory[_S_B_GYRO:_S_B_GYRO + 3]
+        return self._m["b_gyro"]
 
     @property
     def accel_bias(self) -> np.ndarray:
         """The accelerometer bias now [m/s^2] (FLU)."""
-        return self.memory[_S_B_ACC:_S_B_ACC + 3]
+        return self._m["b_acc"]
 
     @property
     def satellites(self) -> int:
         """The satellites the GNSS receiver uses now."""
-        return int(self.memory[_C_SATS])
+        return int(self._m["sats"])
 
     def set_satellites(self, n: int) -> str:
         """The GNSS receiver uses `n` satellites from the next step on (PX4 SIH's SIM_GPS_USED:
@@ -674,13 +722,13 @@ class SensorModel:
         are reported with the new count); returns the line that reports it."""
         if not 0 <= int(n) <= 50 or n != int(n):
             raise ValueError(f"GNSS satellites {n!r} not an integer in [0, 50]")
-        self.memory[_C_SATS] = int(n)
+        self._m["sats"] = int(n)
         fix = "3D fix" if n >= GNSS_FIX_SATELLITES else "no fix"
         return f"GNSS: {int(n)} satellites used ({fix})"
 
     def failure(self, unit: SensorUnit) -> SensorFailure:
         """The failure acting on `unit` now."""
-        return SensorFailure(int(self.memory[_F_TYPE + int(unit)]))
+        return SensorFailure(int(self._m["fail"][int(unit)]))
 
     def inject(self, unit: SensorUnit, failure: SensorFailure, k: int, t_on: float | None = None) -> str:
         """Set `unit`'s failure (OK clears it) from step k (now) or from time t_on [s]; returns
@@ -697,11 +745,12 @@ class SensorModel:
 
     def _set(self, unit: int, failure: int, k: int) -> None:
         """`unit`'s failure from step k (a SLOW IMU sensor's output period starts afresh)."""
-        self.memory[_F_TYPE + unit] = failure
-        self.memory[_F_K0 + unit] = k
+        m = self._m
+        m["fail"][unit] = failure
+        m["fail_k0"][unit] = k
         if unit in (GYRO, ACCEL):
-            self.memory[_S_SLOW_SUM + 3 * unit:_S_SLOW_SUM + 3 * unit + 3] = 0.0
-            self.memory[_S_SLOW_N + unit] = 0.0
+            m["slow_sum"][unit] = 0.0
+            m["slow_n"][unit] = 0.0
 
     def attach(self, out: np.ndarray) -> None:
         """Measure into `out` from now on (a message's payload, written in place): it takes the
@@ -713,7 +762,7 @@ class SensorModel:
     def warm_up(self) -> None:
         """Load the compiled step (a few hundred ms the first time) on a throwaway twin, with the
         argument types of the shells' calls, so that it does not fall inside a flight."""
-        twin = SensorModel(self.config, 0, self.Ts, float(self.memory[_C_G]))
+        twin = SensorModel(self.config, 0, self.Ts, float(self._m["g"]))
         twin.attach(np.frombuffer(bytearray(8 * len(self.raw)), "<f8"))
         twin.update(np.zeros(12), 0)
 
