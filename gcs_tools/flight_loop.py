@@ -50,7 +50,6 @@ from autopilot.control.flight_controller import FlightController, _cascade_step_
 from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
 from quadwire.log_row import ROW_COMMAND, ROW_OMEGA_D, ROW_SAMPLE, ROW_SETPOINTS, ROW_STATE, ROW_WRENCH
-from sitl.environment import ENV_ON
 from sitl.plant import Plant, _measure, _plant_step, bounds_status, still_air_step
 
 
@@ -210,7 +209,7 @@ def fly(plant: Plant, controller: FlightController, rows: np.ndarray, estimates:
     """
     inner_step, inner_args, outer_mem, table = controller.cascade_arrays()
     kernel = KERNELS[inner_step]
-    if plant.environment.vector[ENV_ON] == 0.0:
+    if not plant.environment.on:
         kernel = STILL_AIR_KERNELS.get(inner_step, kernel)
     mem = plant.memory
     parts = FlightParts(mem, plant.state, plant._sigma, sample,

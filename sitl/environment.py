@@ -45,8 +45,8 @@ the in-process and the split runs, whatever the order of the calls, bit for bit.
 
 Gusts g_i: the "1-cosine" discrete gust (`quadwire.plant_config.Gust`).
 
-Memory: the environment lives in one float64 vector (layout ENV_*, `EnvironmentModel.vector`),
-part of `sitl.plant.Plant.memory`, so the plant's compiled step reads and advances it in place.
+Memory: the environment lives in one ENV_MEMORY record (`EnvironmentModel.memory`), part of
+`sitl.plant.Plant.memory`, so the plant's compiled step reads and advances it in place, by name.
 """
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ from scipy.linalg import expm, solve_discrete_lyapunov
 
 from quadwire.plant_config import MAX_GUSTS, Environment
 
-__all__ = ["EnvironmentModel", "air_velocity", "dryden_parameters", "environment_accel", "ENV_SIZE",
+__all__ = ["EnvironmentModel", "air_velocity", "dryden_parameters", "environment_accel", "ENV_MEMORY",
            "V_MIN", "FT"]
 
 FT = 0.3048
@@ -66,22 +66,39 @@ FT = 0.3048
 V_MIN = 1.0
 """Smallest airspeed that turns the Dryden spatial correlations into time [m/s]."""
 
-# Layout of the environment vector.
-ENV_ON = 0                      # 1.0: the environment acts (0: the paper's plant, nothing computed)
-ENV_WIND = 1                    # mean wind, ENU [m/s] (3)
-ENV_KLIN, ENV_KQUAD = 4, 5      # drag coefficients [N/(m/s)], [N/(m/s)^2]
-ENV_TURB = 6                    # 1.0: turbulence on
-ENV_SEED = 7                    # the noise stream's seed (an integer < 2^53, as a float)
-ENV_AXES = 8                    # wind axes -> ENU: unit vectors of u and v (horizontal, 2 each)
-ENV_AU, ENV_BU = 12, 13         # u: x <- a x + b n
-ENV_PHI_V, ENV_CHOL_V, ENV_C_V = 14, 18, 21   # v: x <- Phi x + L n (Phi 2x2 row-major, L lower 3), y = C x
-ENV_PHI_W, ENV_CHOL_W, ENV_C_W = 23, 27, 30   # w: likewise
-ENV_X_U, ENV_X_V, ENV_X_W = 32, 33, 35        # filter states (1, 2, 2)
-ENV_AIR = 37                    # the air's velocity of the current step, ENU [m/s] (3): output
-ENV_N_GUSTS = 40
-ENV_GUSTS = 41                  # per gust: t_on, duration, peak E, N, U [s, s, m/s x3]
-GUST_WIDTH = 5
-ENV_SIZE = ENV_GUSTS + GUST_WIDTH * MAX_GUSTS
+GUST = np.dtype([
+    ("t_on", np.float64),           # onset [s]
+    ("duration", np.float64),       # [s]
+    ("peak", np.float64, (3,)),     # peak air velocity ENU [m/s]
+])
+"""One "1-cosine" gust of ENV_MEMORY."""
+FILTER2 = np.dtype([
+    ("phi", np.float64, (2, 2)),    # x <- Phi x + L n
+    ("chol", np.float64, (3,)),     # L lower triangular: L_00, L_10, L_11
+    ("c", np.float64, (2,)),        # y = C x
+])
+"""A second-order Dryden shaping filter's coefficients (v, w)."""
+ENV_MEMORY = np.dtype([
+    ("on", np.float64),             # 1.0: the environment acts (0: the paper's plant, nothing computed)
+    ("wind", np.float64, (3,)),     # mean wind, ENU [m/s]
+    ("k_lin", np.float64),          # drag coefficients [N/(m/s)]
+    ("k_quad", np.float64),         #   [N/(m/s)^2]
+    ("turb", np.float64),           # 1.0: turbulence on
+    ("seed", np.float64),           # the noise stream's seed (an integer < 2^53, as a float)
+    ("axes", np.float64, (4,)),     # wind axes -> ENU: unit vectors of u and v (horizontal: E, N each)
+    ("a_u", np.float64),            # u: x <- a x + b n
+    ("b_u", np.float64),
+    ("filt_v", FILTER2),            # v's shaping filter
+    ("filt_w", FILTER2),            # w's
+    ("x_u", np.float64),            # filter states
+    ("x_v", np.float64, (2,)),
+    ("x_w", np.float64, (2,)),
+    ("air", np.float64, (3,)),      # the air's velocity of the current step, ENU [m/s]: output
+    ("n_gusts", np.float64),        # gusts in use
+    ("gusts", GUST, (MAX_GUSTS,)),
+])
+"""The environment's kernel memory, one record read by name (`e.wind`); float64 throughout, in the
+order of the flat vector it replaced (ENV_*), so the plant's memory keeps its bytes."""
 
 
 def dryden_parameters(w20: float, h: float) -> tuple[float, float, float, float]:
@@ -132,7 +149,7 @@ def _second_order(sigma: float, T: float, Ts: float) -> tuple[np.ndarray, np.nda
 
 
 class EnvironmentModel:
-    """An `Environment` configuration as the kernel's vector.
+    """An `Environment` configuration as the kernel's record (`memory`: one ENV_MEMORY record).
 
     Parameters
     ----------
@@ -147,50 +164,63 @@ class EnvironmentModel:
 
     def __init__(self, env: Environment, mass: float, Ts: float, seed: int):
         self.env = env
-        v = np.zeros(ENV_SIZE)
-        self.vector = v
+        self.memory = np.zeros(1, ENV_MEMORY)
+        """The kernel's record (the plant's copy once a `sitl.plant.Plant` holds it)."""
         if not env.active(mass):
-            return  # the paper's plant: ENV_ON 0, nothing else read
-        v[ENV_ON] = 1.0
-        v[ENV_WIND:ENV_WIND + 3] = _direction_enu(env.wind_speed, env.wind_dir_deg, env.wind_dir_z_deg)
-        v[ENV_KLIN], v[ENV_KQUAD] = env.drag(mass)
+            return  # the paper's plant: on 0, nothing else read
+        e = self.memory[0]
+        e["on"] = 1.0
+        e["wind"] = _direction_enu(env.wind_speed, env.wind_dir_deg, env.wind_dir_z_deg)
+        e["k_lin"], e["k_quad"] = env.drag(mass)
         frm = math.radians(env.wind_dir_deg)
         to_e, to_n = -math.sin(frm), -math.cos(frm)  # where the wind blows to (u axis)
-        v[ENV_AXES:ENV_AXES + 4] = (to_e, to_n, -to_n, to_e)  # u, then v = u turned left (z up)
-        v[ENV_SEED] = float((int(seed) * 0x9E3779B1 + 0x5749_4E44) % (1 << 52))
+        e["axes"] = (to_e, to_n, -to_n, to_e)  # u, then v = u turned left (z up)
+        e["seed"] = float((int(seed) * 0x9E3779B1 + 0x5749_4E44) % (1 << 52))
         if env.turbulence > 0:
-            v[ENV_TURB] = 1.0
+            e["turb"] = 1.0
             s_uv, s_w, L_uv, L_w = dryden_parameters(env.turbulence, env.turbulence_alt)
             V = max(env.wind_speed, V_MIN)
             a = math.exp(-Ts * V / L_uv)
-            v[ENV_AU], v[ENV_BU] = a, s_uv * math.sqrt(1.0 - a * a)
-            for at, sigma, L in ((ENV_PHI_V, s_uv, L_uv), (ENV_PHI_W, s_w, L_w)):
+            e["a_u"], e["b_u"] = a, s_uv * math.sqrt(1.0 - a * a)
+            for name, sigma, L in (("filt_v", s_uv, L_uv), ("filt_w", s_w, L_w)):
                 Phi, chol, C = _second_order(sigma, L / V, Ts)
-                v[at:at + 4] = Phi.ravel()
-                v[at + 4:at + 7] = (chol[0, 0], chol[1, 0], chol[1, 1])
-                v[at + 7:at + 9] = C
+                f = e[name]
+                f["phi"] = Phi
+                f["chol"] = chol[0, 0], chol[1, 0], chol[1, 1]
+                f["c"] = C
             self.sigma = (s_uv, s_uv, s_w)
             self.length = (L_uv, L_uv, L_w)
             self.airspeed = V
             self._start_stationary(seed)
-        v[ENV_N_GUSTS] = len(env.gusts)
+        e["n_gusts"] = len(env.gusts)
         for i, g in enumerate(env.gusts):
-            at = ENV_GUSTS + GUST_WIDTH * i
-            v[at:at + 2] = g.t_on, g.duration
-            v[at + 2:at + 5] = _direction_enu(g.speed, g.dir_deg, 0.0) + np.array([0.0, 0.0, g.up])
-        air_velocity(v, 0, Ts)  # the air of step 0, for readers before the first step
+            gust = e["gusts"][i]
+            gust["t_on"], gust["duration"] = g.t_on, g.duration
+            gust["peak"] = _direction_enu(g.speed, g.dir_deg, 0.0) + np.array([0.0, 0.0, g.up])
+        _air_of_step(self.memory, 0, Ts)  # the air of step 0, for readers before the first step
+
+    @property
+    def on(self) -> bool:
+        """The environment acts (False: the paper's still air, nothing computed)."""
+        return bool(self.memory[0]["on"] != 0.0)
+
+    @property
+    def air(self) -> np.ndarray:
+        """The air's velocity of the current step, ENU [m/s] (a view of the kernel's record)."""
+        return self.memory[0]["air"]
 
     def _start_stationary(self, seed: int) -> None:
         """Draw the filters' initial states from their stationary distribution (seeded), so
         the turbulence has its full intensity from t = 0, not after a transient."""
-        v = self.vector
+        e = self.memory[0]
         rng = np.random.Generator(np.random.PCG64([int(seed), 0x5749_4E44]))
-        v[ENV_X_U] = v[ENV_BU] / math.sqrt(1.0 - v[ENV_AU] ** 2) * rng.standard_normal()
-        for at, x in ((ENV_PHI_V, ENV_X_V), (ENV_PHI_W, ENV_X_W)):
-            Phi = v[at:at + 4].reshape(2, 2)
-            chol = np.array([[v[at + 4], 0.0], [v[at + 5], v[at + 6]]])
-            P = solve_discrete_lyapunov(Phi, chol @ chol.T)
-            v[x:x + 2] = np.linalg.cholesky(P) @ rng.standard_normal(2)
+        e["x_u"] = e["b_u"] / math.sqrt(1.0 - e["a_u"] ** 2) * rng.standard_normal()
+        for filt, x in (("filt_v", "x_v"), ("filt_w", "x_w")):
+            f = e[filt]
+            L = f["chol"]
+            chol = np.array([[L[0], 0.0], [L[1], L[2]]])
+            P = solve_discrete_lyapunov(np.array(f["phi"]), chol @ chol.T)
+            e[x] = np.linalg.cholesky(P) @ rng.standard_normal(2)
 
 
 def _direction_enu(speed: float, from_deg: float, up_deg: float) -> np.ndarray:
@@ -239,53 +269,64 @@ def _normal_pair(seed, k, i):
 
 
 @numba.njit(cache=True)
-def air_velocity(env, k, Ts):
-    """The air's velocity of step k, eq. (E1), into env[ENV_AIR:ENV_AIR+3] (ENU [m/s])."""
-    air = env[ENV_AIR:ENV_AIR + 3]
+def air_velocity(e, k, Ts):
+    """The air's velocity of step k, eq. (E1), into e.air (ENU [m/s]) of the ENV_MEMORY record e."""
+    air = e.air
+    wind = e.wind
     for i in range(3):
-        air[i] = env[ENV_WIND + i]
-    if env[ENV_TURB] != 0.0:
-        u = env[ENV_X_U]
-        lat = env[ENV_C_V] * env[ENV_X_V] + env[ENV_C_V + 1] * env[ENV_X_V + 1]
-        air[0] += u * env[ENV_AXES] + lat * env[ENV_AXES + 2]
-        air[1] += u * env[ENV_AXES + 1] + lat * env[ENV_AXES + 3]
-        air[2] += env[ENV_C_W] * env[ENV_X_W] + env[ENV_C_W + 1] * env[ENV_X_W + 1]
+        air[i] = wind[i]
+    if e.turb != 0.0:
+        u = e.x_u
+        c_v, x_v, axes = e.filt_v.c, e.x_v, e.axes
+        lat = c_v[0] * x_v[0] + c_v[1] * x_v[1]
+        air[0] += u * axes[0] + lat * axes[2]
+        air[1] += u * axes[1] + lat * axes[3]
+        c_w, x_w = e.filt_w.c, e.x_w
+        air[2] += c_w[0] * x_w[0] + c_w[1] * x_w[1]
     t = k * Ts
-    for g in range(int(env[ENV_N_GUSTS])):
-        at = ENV_GUSTS + GUST_WIDTH * g
-        s = t - env[at]
-        if 0.0 <= s <= env[at + 1]:
-            shape = 0.5 * (1.0 - math.cos(2.0 * math.pi * s / env[at + 1]))
+    for g in range(int(e.n_gusts)):
+        gust = e.gusts[g]
+        s = t - gust.t_on
+        if 0.0 <= s <= gust.duration:
+            shape = 0.5 * (1.0 - math.cos(2.0 * math.pi * s / gust.duration))
+            peak = gust.peak
             for i in range(3):
-                air[i] += shape * env[at + 2 + i]
+                air[i] += shape * peak[i]
     return air
 
 
 @numba.njit(cache=True)
-def _advance_filter(env, at, x, n1, n2):
-    """x <- Phi x + L n of the second-order filter whose coefficients start at `at`."""
-    x0, x1 = env[x], env[x + 1]
-    env[x] = env[at] * x0 + env[at + 1] * x1 + env[at + 4] * n1
-    env[x + 1] = env[at + 2] * x0 + env[at + 3] * x1 + env[at + 5] * n1 + env[at + 6] * n2
+def _air_of_step(memory, k, Ts):
+    """`air_velocity` of the one-record ENV_MEMORY array `memory` (for Python callers)."""
+    air_velocity(memory[0], k, Ts)
 
 
 @numba.njit(cache=True)
-def _advance_turbulence(env, k):
+def _advance_filter(f, x, n1, n2):
+    """x <- Phi x + L n of the second-order filter f (a FILTER2 record)."""
+    phi, chol = f.phi, f.chol
+    x0, x1 = x[0], x[1]
+    x[0] = phi[0, 0] * x0 + phi[0, 1] * x1 + chol[0] * n1
+    x[1] = phi[1, 0] * x0 + phi[1, 1] * x1 + chol[1] * n1 + chol[2] * n2
+
+
+@numba.njit(cache=True)
+def _advance_turbulence(e, k):
     """The shaping filters from step k to k+1 (exact discretisation, noise of step k: five of
     the six normal numbers of three polar-method pairs)."""
     # np.int64(...): a literal argument would compile one specialization per value (numba
-    # specializes a call on a literal), three of `_normal_pair` and two of `_advance_filter`
-    seed = int(env[ENV_SEED])
+    # specializes a call on a literal), three of `_normal_pair`
+    seed = int(e.seed)
     a, b = _normal_pair(seed, k, np.int64(0))
     c, d = _normal_pair(seed, k, np.int64(1))
-    e, _f = _normal_pair(seed, k, np.int64(2))
-    env[ENV_X_U] = env[ENV_AU] * env[ENV_X_U] + env[ENV_BU] * a
-    _advance_filter(env, np.int64(ENV_PHI_V), np.int64(ENV_X_V), b, c)
-    _advance_filter(env, np.int64(ENV_PHI_W), np.int64(ENV_X_W), d, e)
+    e_, _f = _normal_pair(seed, k, np.int64(2))
+    e.x_u = e.a_u * e.x_u + e.b_u * a
+    _advance_filter(e.filt_v, e.x_v, b, c)
+    _advance_filter(e.filt_w, e.x_w, d, e_)
 
 
 @numba.njit(cache=True)
-def environment_accel(x, k, Ts, mass, env, xdot):
+def environment_accel(x, k, Ts, mass, e, xdot):
     """Add the drag acceleration of step k, eq. (E2), to xdot[3:6] and advance the turbulence.
 
     Parameters
@@ -296,29 +337,31 @@ def environment_accel(x, k, Ts, mass, env, xdot):
         The step.
     Ts, mass : float
         Step [s], vehicle mass [kg].
-    env : ndarray (ENV_SIZE,)
-        The environment vector (ENV_ON must be 1).
+    e : ENV_MEMORY record
+        The environment (e.on must be 1).
     xdot : ndarray (12,)
         The state derivative of eqs. (1, 2), changed in place.
     """
-    air = air_velocity(env, k, Ts)
+    air = air_velocity(e, k, Ts)
     rx, ry, rz = x[3] - air[0], x[4] - air[1], x[5] - air[2]
-    c = env[ENV_KLIN] + env[ENV_KQUAD] * math.sqrt(rx * rx + ry * ry + rz * rz)
+    c = e.k_lin + e.k_quad * math.sqrt(rx * rx + ry * ry + rz * rz)
     xdot[3] -= c * rx / mass
     xdot[4] -= c * ry / mass
     xdot[5] -= c * rz / mass
-    if env[ENV_TURB] != 0.0:
-        _advance_turbulence(env, k)
+    if e.turb != 0.0:
+        _advance_turbulence(e, k)
 
 
 @numba.njit(cache=True)
-def sample_air(env, k0, n, Ts, out):
+def sample_air(memory, k0, n, Ts, out):
     """The air's velocity of steps k0 .. k0+n-1 into out (n, 3) [m/s, ENU], advancing the
-    turbulence as the plant's steps do (for tests, plots and studies of the model alone)."""
+    turbulence of the one-record ENV_MEMORY array `memory` as the plant's steps do (for tests,
+    plots and studies of the model alone)."""
+    e = memory[0]
     for j in range(n):
-        air = air_velocity(env, k0 + j, Ts)
+        air = air_velocity(e, k0 + j, Ts)
         for i in range(3):
             out[j, i] = air[i]
-        if env[ENV_TURB] != 0.0:
-            _advance_turbulence(env, k0 + j)
+        if e.turb != 0.0:
+            _advance_turbulence(e, k0 + j)
     return out

@@ -24,7 +24,7 @@ from quadwire.faults import NO_FAULT, ActuatorFault
 from quadwire.mixing import rotor_speeds, wrench_from_rotor_speeds
 from quadwire.plant_config import OMEGA_D_SOURCES, VEHICLE_OMEGA_MAX, PlantConfig, start_psi, vehicle_config
 from quadwire.signals import SENSOR_FIELDS, STATE_FIELDS, X_PSI
-from sitl.environment import ENV_ON, ENV_SIZE, EnvironmentModel, environment_accel
+from sitl.environment import ENV_MEMORY, EnvironmentModel, environment_accel
 from sitl.noise_blocks import NoiseStream
 
 __all__ = ["Plant", "PlantConfig", "OMEGA_D_SOURCES", "VEHICLE_OMEGA_MAX", "vehicle_plant", "dynamics",
@@ -73,7 +73,7 @@ PLANT_MEMORY = np.dtype([
     ("omega_d_acting", np.bool_),        # omega_d from the acting wrench (else from the command)
     ("fault", np.float64, (5,)),         # the additive fault: t_on [s], dF [N], dtau_phi, dtau_theta, dtau_psi [N m]
     ("efficiency", np.float64, (4,)),    # per-rotor thrust efficiency [-]
-    ("env", np.float64, (ENV_SIZE,)),    # the environment (`sitl.environment`, its ENV_* layout)
+    ("env", ENV_MEMORY),                 # the environment (`sitl.environment`: wind, turbulence, gusts, drag)
     ("omega", np.float64, (4,)),         # rotor speeds of the last step [rad/s]
     ("wrench", np.float64, (4,)),        # wrench that acted in the last step, faults included [N, N m]
     ("xdot", np.float64, (12,)),         # the state derivative of the last step
@@ -136,7 +136,7 @@ def _no_environment(x, k, Ts, mass, env, xdot):
 
 @numba.njit(cache=True)
 def still_air_step(memory, command, k):
-    """`_plant_step` of a plant whose environment is off (ENV_ON 0: the paper's still air), the
+    """`_plant_step` of a plant whose environment is off (env.on 0: the paper's still air), the
     same step to the bit, without the environment's kernels compiled in (wind, turbulence,
     drag: 1.1 s of CPU of a fresh clone's compilation, for flights that never call them)."""
     return _plant_step_with(_no_environment, memory[0], command, k)
@@ -172,7 +172,7 @@ def _plant_step_with(environment, p, command, k):
     xdot = p.xdot
     dynamics(x, wrench, omega_d, p.params, xdot)
     env = p.env
-    if env[ENV_ON] != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
+    if env.on != 0.0:  # wind and drag (`sitl.environment`); off: the paper's plant
         environment(x, k, Ts, p.params[5], env, xdot)
     for i in range(12):
         x[i] += Ts * xdot[i]
@@ -230,8 +230,8 @@ class Plant:
         m["rotor_limits"], m["omega_d_acting"] = bool(config.rotor_limits), config.omega_d_source == "acting"
         self.environment = EnvironmentModel(config.environment, params.m, config.Ts, seed)
         """The environment (wind, turbulence, gusts, drag) as the kernel reads it."""
-        m["fault"], m["efficiency"], m["env"] = fault.as_array(), 1.0, self.environment.vector
-        self.environment.vector = m["env"]  # the kernel's copy from now on
+        m["fault"], m["efficiency"], m["env"] = fault.as_array(), 1.0, self.environment.memory[0]
+        self.environment.memory = self.memory["env"]  # the kernel's copy from now on (a view)
         self._sigma = m["sigma"]
         self._sigma[:] = np.sqrt([config.angle_noise_var, config.position_noise_var, config.velocity_noise_var])
         self._noise_stream = NoiseStream(seed, 9)
@@ -255,8 +255,7 @@ class Plant:
     @property
     def air_velocity(self) -> np.ndarray:
         """The air's velocity of the last step, ENU [m/s] (0 in the paper's still air)."""
-        from sitl.environment import ENV_AIR
-        return self.environment.vector[ENV_AIR:ENV_AIR + 3]
+        return self.environment.air
 
     @property
     def t(self) -> float:

@@ -22,9 +22,7 @@ from quadwire.plant_config import (
     vehicle_config,
 )
 from sitl.environment import (
-    ENV_C_V,
-    ENV_CHOL_V,
-    ENV_PHI_V,
+    ENV_MEMORY,
     FT,
     EnvironmentModel,
     dryden_parameters,
@@ -98,7 +96,7 @@ def test_directions_follow_ardupilot():
 def test_one_minus_cosine_gust():
     gust = Gust(t_on=1.0, duration=2.0, speed=6.0, dir_deg=180.0, up=-1.0)
     model = EnvironmentModel(Environment(gusts=(gust,), drag_linear=0.0), TABLE2.m, 1e-3, 0)
-    air = sample_air(model.vector, 0, 4000, 1e-3, np.zeros((4000, 3)))
+    air = sample_air(model.memory, 0, 4000, 1e-3, np.zeros((4000, 3)))
     t = np.arange(4000) * 1e-3
     shape = np.where((t >= 1.0) & (t <= 3.0), 0.5 * (1 - np.cos(2 * np.pi * (t - 1.0) / 2.0)), 0.0)
     assert np.allclose(air[:, 1], 6.0 * shape, atol=1e-12)  # from the South: blows North (+y)
@@ -119,10 +117,10 @@ def test_dryden_filters_have_the_spec_correlations_exactly():
     # correlation (1 - xi/(2L)) e^{-xi/L}, xi = V j Ts, at every lag (eq. D4), to rounding.
     Ts, V = 1e-3, 5.0
     model = EnvironmentModel(Environment(wind_speed=V, turbulence=12.0), TABLE2.m, Ts, 0)
-    v = model.vector
-    Phi = v[ENV_PHI_V:ENV_PHI_V + 4].reshape(2, 2)
-    L = np.array([[v[ENV_CHOL_V], 0.0], [v[ENV_CHOL_V + 1], v[ENV_CHOL_V + 2]]])
-    C = v[ENV_C_V:ENV_C_V + 2]
+    f = model.memory[0]["filt_v"]
+    Phi = np.array(f["phi"])
+    L = np.array([[f["chol"][0], 0.0], [f["chol"][1], f["chol"][2]]])
+    C = np.array(f["c"])
     P = solve_discrete_lyapunov(Phi, L @ L.T)
     sigma, length = model.sigma[1], model.length[1]
     assert C @ P @ C == pytest.approx(sigma ** 2, rel=1e-9)
@@ -141,7 +139,7 @@ def test_dryden_long_run_variance_and_correlation():
     Ts, V = 0.01, 20.0
     env = Environment(wind_speed=V, wind_dir_deg=30.0, turbulence=10.0, turbulence_alt=10.0, drag_linear=0.0)
     model = EnvironmentModel(env, TABLE2.m, Ts, 7)
-    air = sample_air(model.vector, 0, 2_000_000, Ts, np.zeros((2_000_000, 3)))
+    air = sample_air(model.memory, 0, 2_000_000, Ts, np.zeros((2_000_000, 3)))
     frm = math.radians(30.0)
     u_axis = np.array([-math.sin(frm), -math.cos(frm)])
     v_axis = np.array([-u_axis[1], u_axis[0]])
@@ -168,7 +166,7 @@ def test_turbulence_is_bit_reproducible_for_a_seed():
 
 def test_still_air_is_the_papers_plant():
     assert not vehicle_config().environment.active(TABLE2.m)
-    assert Plant().environment.vector.max() == 0.0  # nothing on: the kernel takes its old path
+    assert Plant().environment.memory.tobytes() == bytes(ENV_MEMORY.itemsize)  # nothing on: the old path
 
 
 def test_config_checks_and_round_trips():
