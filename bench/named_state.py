@@ -1,0 +1,241 @@
+"""The named compiled state (issue 23 item 1) against a commit's flat offsets: same numbers, same speed.
+
+    python bench/named_state.py --against-rev ef6723a     # the commit before the records
+    python bench/named_state.py --against-rev ef6723a --rounds 9
+
+For the attitude filter (`autopilot.estimation.attitude_filter`), the sensor model
+(`sitl.sensors`) and the environment with the plant (`sitl.environment`, `sitl.plant`), that
+commit's module (`git show REV:path`, loaded under another name in this process) and this tree's
+run the same inputs:
+
+1. bit for bit: the attitude filter's estimates over 200,000 steps; the raw sensors of every
+   unit x failure (and the satellites 10 -> 3 -> 9) over 30,000 steps each; the air
+   (`sample_air`) and 20,000 plant steps of four environments, with the plant's memory bytes;
+2. the kernel's cost in a compiled loop (no dispatch: numba calls the kernel passed in), and
+   the Python-facing call where the project calls it from Python, in alternating rounds (the
+   host's swings hit both alike): the best of each, and this tree / that commit.
+
+Printed: one line per check, one per kernel "old ... ns, new ... ns, new/old ...".
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+HERE = Path(__file__).resolve().parents[1]
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+
+def _load(rev: str, path: str, name: str, tmp: Path, replace: dict | None = None):
+    """Module `path` of commit `rev` as module `name` (other modules it imports as listed in
+    `replace`: {module name: module}, only while it is executed)."""
+    src = subprocess.run(["git", "-C", str(HERE), "show", f"{rev}:{path}"], check=True,
+                         capture_output=True, text=True).stdout
+    file = tmp / f"{name}.py"
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, file)
+    mod = importlib.util.module_from_spec(spec)
+    saved = {k: sys.modules.get(k) for k in (replace or {})}
+    sys.modules.update(replace or {})
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+    return mod
+
+
+def _best_ratio(label: str, old_fn, new_fn, rounds: int, per: int) -> None:
+    a, b = [], []
+    for _ in range(rounds):
+        a.append(old_fn())
+        b.append(new_fn())
+    ta, tb = min(a) / per, min(b) / per
+    print(f"{label}: old {ta * 1e9:.0f} ns, new {tb * 1e9:.0f} ns, new/old {tb / ta:.3f}")
+
+
+@numba.njit
+def _drive_filter(fn, mem, out, raws, reps):
+    for _ in range(reps):
+        for k in range(out.shape[0]):
+            fn(mem, out[k], raws[k])
+
+
+def attitude_filter(old, rounds: int) -> None:
+    from autopilot.estimation import attitude_filter as new
+    from quadwire.signals import R_VALID, RAW_SENSOR_FIELDS, SENSOR_FIELDS, VALID_GYRO
+    n = 200_000
+    rng = np.random.default_rng(1)
+    samples = rng.normal(0, 0.01, (n, len(SENSOR_FIELDS)))
+    raws = rng.normal(0, 0.1, (n, len(RAW_SENSOR_FIELDS)))
+    raws[:, R_VALID] = VALID_GYRO
+    raws[5000:5100, R_VALID] = 0  # a gyro outage: the filter restarts
+
+    def run(mod, reps=1):
+        f = mod.AttitudeFilter(0.3, 1e-3)
+        out = samples.copy()
+        _drive_filter(mod.attitude_filter_step, f.memory, out[:10].copy(), raws[:10], 1)
+        t = time.perf_counter()
+        _drive_filter(mod.attitude_filter_step, f.memory, out, raws, reps)
+        return time.perf_counter() - t, out
+
+    assert run(old)[1].tobytes() == run(new)[1].tobytes(), "attitude filter: not bit-identical"
+    split = []
+    for mod in (old, new):
+        f = mod.AttitudeFilter(0.3, 1e-3)
+        out = samples[:20_000].copy()
+        for k in range(out.shape[0]):
+            f.step_after(out[k], raws[k - 1], k > 0)
+        split.append(out.tobytes())
+    assert split[0] == split[1], "attitude filter (step_after): not bit-identical"
+    print(f"attitude filter: {n} steps (and 20,000 of step_after) bit-identical")
+    _best_ratio("attitude_filter_step, compiled loop", lambda: run(old, 3)[0], lambda: run(new, 3)[0], rounds, 3 * n)
+
+
+@numba.njit
+def _drive_sensors(fn, mem, out, noise, states, reps):
+    for r in range(reps):
+        for k in range(states.shape[0]):
+            fn(mem, out, noise, k % noise.shape[0], states[k], r * states.shape[0] + k)
+
+
+def sensors(old, rounds: int) -> None:
+    from quadwire.wire import SensorFailure, SensorUnit
+    from sitl import sensors as new
+    n = 30_000
+    rng = np.random.default_rng(3)
+    states = np.cumsum(rng.normal(0, 1e-3, (n, 12)), axis=0)
+
+    def flight(mod, unit, failure, k_on=4000):
+        sm = mod.SensorModel(mod.SensorConfig(), seed=7)
+        rows = np.empty((n, len(sm.raw)))
+        for k in range(n):
+            if k == k_on:
+                sm.inject(unit, failure, k)
+            if k in (2 * k_on, 3 * k_on):
+                sm.set_satellites(3 if k == 2 * k_on else 9)
+            rows[k] = sm.update(states[k], k)
+        return rows.tobytes()
+
+    count = 0
+    for unit in SensorUnit:
+        for failure in SensorFailure:
+            if failure == SensorFailure.DELAYED and unit != SensorUnit.GPS:
+                continue
+            assert flight(old, unit, failure) == flight(new, unit, failure), (unit.name, failure.name)
+            count += 1
+    print(f"sensors: {count} flights of {n} steps (every unit x failure, satellites 10 -> 3 -> 9) bit-identical")
+    noise = rng.standard_normal((1024, new.N_NOISE))
+
+    def kernel(mod):
+        sm = mod.SensorModel(mod.SensorConfig(), seed=7)
+        _drive_sensors(mod.sensor_step, sm.memory, sm.raw, noise, states[:10], 1)
+        t = time.perf_counter()
+        _drive_sensors(mod.sensor_step, sm.memory, sm.raw, noise, states, 5)
+        return time.perf_counter() - t
+
+    def update(mod):
+        sm = mod.SensorModel(mod.SensorConfig(), seed=7)
+        sm.update(states[0], 0)
+        t = time.perf_counter()
+        for k in range(1, n):
+            sm.update(states[k], k)
+        return time.perf_counter() - t
+
+    _best_ratio("sensor_step, compiled loop", lambda: kernel(old), lambda: kernel(new), rounds, 5 * n)
+    _best_ratio("SensorModel.update", lambda: update(old), lambda: update(new), rounds, n - 1)
+
+
+@numba.njit
+def _drive_plant(step, memory, cmds, reps):
+    for r in range(reps):
+        for k in range(cmds.shape[0]):
+            step(memory, cmds[k], r * cmds.shape[0] + k)
+
+
+def environment(old_env, old_plant, rounds: int) -> None:
+    from quadwire.plant_config import Environment, Gust, vehicle_config
+    from sitl import environment as new_env
+    from sitl import plant as new_plant
+    gusts = (Gust(t_on=1.0, duration=2.0, speed=6.0, dir_deg=180.0, up=-1.0),
+             Gust(t_on=2.5, duration=1.0, speed=3.0, dir_deg=40.0))
+    envs = {"wind, turbulence, gusts": Environment(wind_speed=5.0, wind_dir_deg=30.0, turbulence=8.0, gusts=gusts),
+            "turbulence": Environment(turbulence=12.0), "gusts": Environment(gusts=gusts, drag_linear=0.0),
+            "still air": Environment()}
+    n = 20_000
+
+    def env_memory(model):
+        return model.memory if hasattr(model, "memory") else model.vector
+
+    for name, env in envs.items():
+        air = [mod.sample_air(env_memory(mod.EnvironmentModel(env, 1.0, 1e-3, 3)), 0, n, 1e-3, np.zeros((n, 3)))
+               for mod in (old_env, new_env)]
+        assert air[0].tobytes() == air[1].tobytes(), name
+        cfg = vehicle_config(environment=env)
+        plants = old_plant.Plant(config=cfg, seed=5), new_plant.Plant(config=cfg, seed=5)
+        cmds = np.array([plants[0].params.m * plants[0].params.g, 0, 0, 0]) \
+            + np.random.default_rng(0).normal(0, 0.05, (n, 4))
+        for k in range(n):
+            for p in plants:
+                p.step(cmds[k])
+        same_bytes = plants[0].memory.tobytes() == plants[1].memory.tobytes()
+        assert np.array_equal(plants[0].state.view(np.uint64), plants[1].state.view(np.uint64)), name
+        print(f"environment, {name}: sample_air and {n} plant steps bit-identical"
+              f"{' (the plant memory bytes too)' if same_bytes else ''}")
+    cfg = vehicle_config(environment=envs["wind, turbulence, gusts"])
+    params = new_plant.Plant(config=cfg).params
+    hover = np.tile([params.m * params.g, 0.0, 0.0, 0.0], (n, 1))
+
+    def plant_kernel(mod):
+        p = mod.Plant(config=cfg, seed=5)
+        p.state[2] = 100.0
+        _drive_plant(mod._plant_step, p.memory, hover[:10], 1)
+        t = time.perf_counter()
+        _drive_plant(mod._plant_step, p.memory, hover, 5)
+        return time.perf_counter() - t
+
+    def air(mod):
+        v = env_memory(mod.EnvironmentModel(envs["wind, turbulence, gusts"], 1.0, 1e-3, 3))
+        out = np.zeros((n, 3))
+        mod.sample_air(v, 0, 10, 1e-3, out)
+        t = time.perf_counter()
+        for r in range(5):
+            mod.sample_air(v, r * n, n, 1e-3, out)
+        return time.perf_counter() - t
+
+    _best_ratio("_plant_step in wind, turbulence, gusts, compiled loop", lambda: plant_kernel(old_plant),
+                lambda: plant_kernel(new_plant), rounds, 5 * n)
+    _best_ratio("sample_air", lambda: air(old_env), lambda: air(new_env), rounds, 5 * n)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--against-rev", required=True, metavar="REV", help="the commit to compare with")
+    ap.add_argument("--rounds", type=int, default=7)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="named_state_") as d:
+        tmp = Path(d)
+        rev = args.against_rev
+        attitude_filter(_load(rev, "autopilot/estimation/attitude_filter.py", "old_attitude_filter", tmp),
+                        args.rounds)
+        sensors(_load(rev, "sitl/sensors.py", "old_sensors", tmp), args.rounds)
+        old_env = _load(rev, "sitl/environment.py", "old_environment", tmp)
+        old_plant = _load(rev, "sitl/plant.py", "old_plant", tmp, {"sitl.environment": old_env})
+        environment(old_env, old_plant, args.rounds)
+
+
+if __name__ == "__main__":
+    main()
