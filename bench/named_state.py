@@ -12,7 +12,8 @@ run the same inputs:
    unit x failure (and the satellites 10 -> 3 -> 9) over 30,000 steps each; the air
    (`sample_air`) and 20,000 plant steps of four environments, with the plant's memory bytes;
 2. the kernel's cost in a compiled loop (no dispatch: numba calls the kernel passed in), and
-   the Python-facing call where the project calls it from Python, in alternating rounds (the
+   the Python-facing call where the project calls it from Python (the navigation EKF's window:
+   its configuration, a one-record EKF_CONFIG against the flat CFG_FIELDS array), in alternating rounds (the
    host's swings hit both alike): the best of each, and this tree / that commit.
 
 Printed: one line per check, one per kernel "old ... ns, new ... ns, new/old ...".
@@ -221,6 +222,50 @@ def environment(old_env, old_plant, rounds: int) -> None:
     _best_ratio("sample_air", lambda: air(old_env), lambda: air(new_env), rounds, 5 * n)
 
 
+def navigation_ekf(old, rounds: int) -> None:
+    from autopilot.estimation import ekf as new
+    from autopilot.estimation.estimator import EkfConfig
+    from quadwire.compiled import bound
+    from quadwire.wire import SensorFailure, SensorUnit
+    from sitl.sensors import SensorConfig, SensorModel
+    n = 20_000
+    rng = np.random.default_rng(5)
+    states = np.zeros((n, 12))
+    states[:, 3:6] = np.cumsum(rng.normal(0, 2e-4, (n, 3)), axis=0)   # a slow random walk in velocity
+    states[:, 0:3] = np.cumsum(states[:, 3:6], axis=0) * 1e-3
+    states[:, 2] += 5.0
+    raws = np.empty((n, 0))
+    for failure in (SensorFailure.OK, SensorFailure.WRONG):
+        sm = SensorModel(SensorConfig(), seed=2)
+        rows = []
+        for k in range(n):
+            if k == n // 2:
+                sm.inject(SensorUnit.GPS if failure else SensorUnit.BARO, failure, k)
+            rows.append(sm.update(states[k], k).copy())
+        raws = np.concatenate([raws, np.array(rows)], axis=1) if raws.size else np.array(rows)
+    streams = np.split(raws, 2, axis=1)
+    values = [float(getattr(EkfConfig(), f)) for f in new.CFG_FIELDS]
+    configs = {old: np.array(values), new: EkfConfig().array()}
+
+    def run(mod, stream, reps=1):
+        cfg = configs[mod]
+        arrays = mod.new_arrays(cfg)
+        x, P, st, hist, work = arrays
+        window = bound(mod.ekf_window, x, P, cfg, st, hist, work, then=(stream[0], 0))  # as NavigationEkf
+        window(stream[0], 0)
+        t = time.perf_counter()
+        for r in range(reps):
+            for k in range(r * n + 9, (r + 1) * n, 10):   # the steps that end a window
+                window(stream[k - r * n], k)
+        return time.perf_counter() - t, b"".join(a.tobytes() for a in arrays)
+
+    for i, stream in enumerate(streams):
+        assert run(old, stream)[1] == run(new, stream)[1], f"navigation EKF, stream {i}: not bit-identical"
+    print(f"navigation EKF: {n} steps of the plant's sensors (healthy; GNSS WRONG at half way) bit-identical")
+    _best_ratio("ekf_window (bound entry point, a window)", lambda: run(old, streams[0])[0],
+                lambda: run(new, streams[0])[0], rounds, n // 10)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--against-rev", required=True, metavar="REV", help="the commit to compare with")
@@ -235,6 +280,7 @@ def main(argv=None) -> None:
         old_env = _load(rev, "sitl/environment.py", "old_environment", tmp)
         old_plant = _load(rev, "sitl/plant.py", "old_plant", tmp, {"sitl.environment": old_env})
         environment(old_env, old_plant, args.rounds)
+        navigation_ekf(_load(rev, "autopilot/estimation/ekf.py", "old_ekf", tmp), args.rounds)
 
 
 if __name__ == "__main__":

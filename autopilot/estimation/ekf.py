@@ -70,7 +70,7 @@ import numpy as np
 from autopilot.frames import enu_to_ned, flu_to_frd
 from quadwire import signals as sig
 
-__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "ST_FIELDS"]
+__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "EKF_CONFIG", "ST_FIELDS"]
 
 N_X, N_ERR = 16, 15
 GNSS_HGT_TIMEOUT = 1.0
@@ -89,9 +89,9 @@ ts [s] the plant step; window the steps of an IMU window; g [m/s^2]; noises as E
 velocity [m/s], baro [m], heading [rad]); gates [sigma]; noaid_tout [s]; req_eph [m];
 req_nsats; hgt_ref (0 baro and GNSS height, 1 GNSS height only); mag_decl [rad] (declination,
 east positive); initial sigmas of the gyro bias [rad/s], accel bias [m/s^2], angle [rad]."""
-(C_TS, C_WINDOW, C_G, C_GYR_NOISE, C_ACC_NOISE, C_GYR_B_NOISE, C_ACC_B_NOISE, C_GPS_P_NOISE, C_GPS_V_NOISE,
- C_BARO_NOISE, C_HEAD_NOISE, C_GPS_P_GATE, C_GPS_V_GATE, C_BARO_GATE, C_HDG_GATE, C_NOAID_TOUT, C_REQ_EPH,
- C_REQ_NSATS, C_HGT_REF, C_MAG_DECL, C_GBIAS_INIT, C_ABIAS_INIT, C_ANGERR_INIT) = range(len(CFG_FIELDS))
+EKF_CONFIG = np.dtype([(name, np.float64) for name in CFG_FIELDS])
+"""`cfg` as the kernels read it: one record of CFG_FIELDS (a one-element array; `ekf_window`
+takes the array, the steps it calls its record), read by name (`cfg.gyr_noise`)."""
 
 ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg", "t_baro_fused",
              "t_gnss_fused", "t_mag_seen", "t_baro_seen", "t_gnss_seen", "baro_ref", "have_baro_ref",
@@ -267,7 +267,7 @@ def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
     """One window: nominal state and covariance (module docstring), IMU delta angle `dtheta`
     [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]; `work` (N_WORK) scratch;
     gyr_sigma [rad/s] and acc_sigma [m/s^2] the IMU noises Q is built with (`_imu_sigma`)."""
-    g = cfg[C_G]
+    g = cfg.g
     tx, ty, tz = dtheta[0] - x[X_BG] * dt, dtheta[1] - x[X_BG + 1] * dt, dtheta[2] - x[X_BG + 2] * dt
     ux, uy, uz = dvel[0] - x[X_BA] * dt, dvel[1] - x[X_BA + 1] * dt, dvel[2] - x[X_BA + 2] * dt
     R = work[W_R:W_R + 9].reshape((3, 3))
@@ -313,8 +313,8 @@ def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
             out[i, E_TH + j] += c - dt * FP[i, E_BG + j]
     q_th = (gyr_sigma * dt) ** 2
     q_v = (acc_sigma * dt) ** 2
-    q_bg = (cfg[C_GYR_B_NOISE] * dt) ** 2
-    q_ba = (cfg[C_ACC_B_NOISE] * dt) ** 2
+    q_bg = (cfg.gyr_b_noise * dt) ** 2
+    q_ba = (cfg.acc_b_noise * dt) ** 2
     for i in range(N_ERR):
         for j in range(i, N_ERR):
             s = 0.5 * (out[i, j] + out[j, i])
@@ -338,7 +338,7 @@ def _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel):
     if not accel_in:
         R = work[W_R:W_R + 9].reshape((3, 3))
         _rot(x[X_Q:X_Q + 4], R)
-        g = cfg[C_G]
+        g = cfg.g
         dvel = ((-g * R[2, 0] + x[X_BA]) * dt, (-g * R[2, 1] + x[X_BA + 1]) * dt, (-g * R[2, 2] + x[X_BA + 2]) * dt)
     return dtheta, dvel
 
@@ -458,8 +458,8 @@ def _vertical_bias_check(P, cfg, st, nu_vd, s_vd, nu_hd, s_hd, t_meas):
     if t_meas - st[ST_T_ABIAS_RESET] < VERT_BIAS_TAU:   # one reset at a time: let the bias learn
         return
     if abs(m_v) > VERT_BIAS_LIM and abs(m_h) > VERT_BIAS_MIN and m_v * m_h > 0.0:
-        _reset_block(P, E_BA, 3, cfg[C_ABIAS_INIT] ** 2)
-        _reset_block(P, E_V + 2, 1, cfg[C_GPS_V_NOISE] ** 2)
+        _reset_block(P, E_BA, 3, cfg.abias_init ** 2)
+        _reset_block(P, E_V + 2, 1, cfg.gps_v_noise ** 2)
         st[ST_VERT_MEAN_V] = st[ST_VERT_MEAN_H] = 0.0
         st[ST_T_ABIAS_RESET] = t_meas
         st[ST_RESETS_ABIAS] += 1
@@ -472,10 +472,10 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     past = work[W_PAST:W_PAST + 6]
     if not _past(hist, st, t_meas, past):
         return
-    r_p = cfg[C_GPS_P_NOISE] ** 2
-    r_pd = (1.5 * cfg[C_GPS_P_NOISE]) ** 2  # EKF2: vertical GNSS noise 1.5x the horizontal
-    r_v = cfg[C_GPS_V_NOISE] ** 2
-    if t_now - st[ST_T_HPOS] > cfg[C_NOAID_TOUT]:  # (re)start of GNSS aiding: reset p_N, p_E, v
+    r_p = cfg.gps_p_noise ** 2
+    r_pd = (1.5 * cfg.gps_p_noise) ** 2  # EKF2: vertical GNSS noise 1.5x the horizontal
+    r_v = cfg.gps_v_noise ** 2
+    if t_now - st[ST_T_HPOS] > cfg.noaid_tout:  # (re)start of GNSS aiding: reset p_N, p_E, v
         for i in range(5):  # x_new = z + (x - x(t_meas)): the fix moved to now; the ring shifted alike
             at, z, was = (X_V + i, z_v[i], past[3 + i]) if i < 3 else (X_P + i - 3, z_p[i - 3], past[i - 3])
             shift = z - was
@@ -503,19 +503,19 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     for i in range(2):
         nu = z_p[i] - past[i]
         st[ST_INNOV_PN + i] = nu
-        ratio_pos = max(ratio_pos, nu * nu / (cfg[C_GPS_P_GATE] ** 2 * (P[E_P + i, E_P + i] + r_p)))
+        ratio_pos = max(ratio_pos, nu * nu / (cfg.gps_p_gate ** 2 * (P[E_P + i, E_P + i] + r_p)))
     ratio_vel = 0.0
     for i in range(3):
         nu = z_v[i] - past[3 + i]
         st[ST_INNOV_VN + i] = nu
-        ratio_vel = max(ratio_vel, nu * nu / (cfg[C_GPS_V_GATE] ** 2 * (P[E_V + i, E_V + i] + r_v)))
+        ratio_vel = max(ratio_vel, nu * nu / (cfg.gps_v_gate ** 2 * (P[E_V + i, E_V + i] + r_v)))
     nu_d = z_p[2] - past[2]
     st[ST_INNOV_PD] = nu_d
-    ratio_hgt = nu_d * nu_d / (cfg[C_GPS_P_GATE] ** 2 * (P[E_P + 2, E_P + 2] + r_pd))
+    ratio_hgt = nu_d * nu_d / (cfg.gps_p_gate ** 2 * (P[E_P + 2, E_P + 2] + r_pd))
     st[ST_RATIO_POS], st[ST_RATIO_VEL] = ratio_pos, ratio_vel
     _vertical_bias_check(P, cfg, st, st[ST_INNOV_VD], P[E_V + 2, E_V + 2] + r_v, nu_d, P[E_P + 2, E_P + 2] + r_pd,
                          t_meas)
-    if cfg[C_HGT_REF] == 1.0:
+    if cfg.hgt_ref == 1.0:
         st[ST_RATIO_HGT] = ratio_hgt
     st[ST_REJ_GPS_POS] = 1.0 if ratio_pos > 1.0 else 0.0
     st[ST_REJ_GPS_VEL] = 1.0 if ratio_vel > 1.0 else 0.0
@@ -560,7 +560,7 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work
     if not _past(hist, st, t_meas, past):
         return False
     nu = z_d - past[2]
-    if t_now - st[ST_T_VPOS] > cfg[C_NOAID_TOUT]:
+    if t_now - st[ST_T_VPOS] > cfg.noaid_tout:
         x[X_P + 2] += nu
         for row in range(N_HIST):
             hist[row, H_P + 2] += nu
@@ -595,10 +595,10 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
     if mx * mx + my * my < 1e-8:
         st[ST_REJ_MAG] = 1.0
         return
-    yaw_m = cfg[C_MAG_DECL] - math.atan2(my, mx)
+    yaw_m = cfg.mag_decl - math.atan2(my, mx)
     nu = _wrap(yaw_m - yaw)
-    r = cfg[C_HEAD_NOISE] ** 2
-    if t_now - st[ST_T_HDG] > cfg[C_NOAID_TOUT]:
+    r = cfg.head_noise ** 2
+    if t_now - st[ST_T_HDG] > cfg.noaid_tout:
         _set_euler(x, roll, pitch, yaw_m)
         _reset_block(P, E_TH + 2, 1, r)
         st[ST_T_HDG] = t_now
@@ -615,7 +615,7 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
     S = r + H[E_TH + 1] ** 2 * P[E_TH + 1, E_TH + 1] + H[E_TH + 2] ** 2 * P[E_TH + 2, E_TH + 2] \
         + 2.0 * H[E_TH + 1] * H[E_TH + 2] * P[E_TH + 1, E_TH + 2]
     st[ST_INNOV_HDG] = nu
-    ratio = nu * nu / (cfg[C_HDG_GATE] ** 2 * S)
+    ratio = nu * nu / (cfg.hdg_gate ** 2 * S)
     st[ST_RATIO_MAG] = ratio
     if ratio > 1.0:
         st[ST_REJ_MAG] = 1.0
@@ -772,8 +772,8 @@ def _fake_position(x, P, cfg, st, hist, t_now, work):
     t_vel are not touched), and the next GNSS fix resets them (`fuse_gnss`). A filter never
     aided starts it EKF2_NOAID_TOUT after its alignment (PX4 at once): a vehicle whose first fix
     comes within that time flies the filter it flew before, to the bit."""
-    noaid = cfg[C_NOAID_TOUT]
-    if t_now - st[ST_T_HPOS] <= noaid or st[ST_WINDOWS] * cfg[C_WINDOW] * cfg[C_TS] <= noaid:
+    noaid = cfg.noaid_tout
+    if t_now - st[ST_T_HPOS] <= noaid or st[ST_WINDOWS] * cfg.window * cfg.ts <= noaid:
         st[ST_FAKE_POS] = 0.0
         return
     if st[ST_FAKE_POS] == 0.0:   # the position when aiding stopped (or at alignment)
@@ -804,24 +804,25 @@ def _align(x, P, cfg, st, raw):
     for i in range(3):
         P[E_P + i, E_P + i] = 100.0
         P[E_V + i, E_V + i] = 1.0
-        P[E_TH + i, E_TH + i] = cfg[C_ANGERR_INIT] ** 2
-        P[E_BG + i, E_BG + i] = cfg[C_GBIAS_INIT] ** 2
-        P[E_BA + i, E_BA + i] = cfg[C_ABIAS_INIT] ** 2
+        P[E_TH + i, E_TH + i] = cfg.angerr_init ** 2
+        P[E_BG + i, E_BG + i] = cfg.gbias_init ** 2
+        P[E_BA + i, E_BA + i] = cfg.abias_init ** 2
     st[ST_FSP], st[ST_FSP + 1], st[ST_FSP + 2] = fx, fy, fz
     st[ST_INIT] = 1.0
 
 
 @numba.njit(cache=True)
-def ekf_window(x, P, cfg, st, hist, work, raw, k):
+def ekf_window(x, P, config, st, hist, work, raw, k):
     """The filter after the IMU window that ends with step k (raw: the SENSORS of step k,
     `quadwire.signals.RAW_SENSOR_FIELDS`, core frame): predict, then fuse what is new
     (heading, baro height, GNSS). A k that is not the end of a window, or not after the last
-    one, is ignored (returns False)."""
-    window = int(cfg[C_WINDOW])
+    one, is ignored (returns False). config: the one-record EKF_CONFIG array."""
+    cfg = config[0]
+    window = int(cfg.window)
     if (k + 1) % window != 0 or k <= st[ST_K_LAST]:
         return False
-    t_now = k * cfg[C_TS]  # the IMU of step k measured the state of step k: the window ends there
-    dt = (k - st[ST_K_LAST]) * cfg[C_TS] if st[ST_K_LAST] >= 0 else 0.0
+    t_now = k * cfg.ts  # the IMU of step k measured the state of step k: the window ends there
+    dt = (k - st[ST_K_LAST]) * cfg.ts if st[ST_K_LAST] >= 0 else 0.0
     st[ST_K_LAST] = k
     if st[ST_INIT] == 0.0:
         _align(x, P, cfg, st, raw)
@@ -841,13 +842,13 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
     if dt > 0.0 and st[ST_IMU_GAP] != 0.0:
         # no IMU window from a sensor (off, or withheld as stale): coast on what is known
         dtheta, dvel = _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel)
-        predict(x, P, cfg, dtheta, dvel, dt, work, cfg[C_GYR_NOISE] if gyro_in else COAST_GYR_NOISE,
-                cfg[C_ACC_NOISE] if accel_in else COAST_ACC_NOISE)
+        predict(x, P, cfg, dtheta, dvel, dt, work, cfg.gyr_noise if gyro_in else COAST_GYR_NOISE,
+                cfg.acc_noise if accel_in else COAST_ACC_NOISE)
     elif dt > 0.0:
         _vibration(st, ST_VIB_GYR, ST_RATE, prev_g)
         _vibration(st, ST_VIB_ACC, ST_FSP, prev_a)
-        gyr_sigma, gyr_noisy = _imu_sigma(cfg[C_GYR_NOISE], st, ST_VIB_GYR)
-        acc_sigma, acc_noisy = _imu_sigma(cfg[C_ACC_NOISE], st, ST_VIB_ACC)
+        gyr_sigma, gyr_noisy = _imu_sigma(cfg.gyr_noise, st, ST_VIB_GYR)
+        acc_sigma, acc_noisy = _imu_sigma(cfg.acc_noise, st, ST_VIB_ACC)
         if st[ST_F_THRUST] == st[ST_F_THRUST]:
             if acc_noisy:
                 dvel, acc_sigma = _thrust_blend(st, dvel, acc_sigma, dt)
@@ -882,17 +883,17 @@ def ekf_window(x, P, cfg, st, hist, work, raw, k):
             st[ST_HAVE_BARO_REF] = 1.0
         # Baro is the height reference (EKF2_HGT_REF 0), or the fallback while the GNSS reference
         # has not been fused for GNSS_HGT_TIMEOUT (EKF2's height-source fallback).
-        if cfg[C_HGT_REF] == 0.0 or t_now - st[ST_T_GNSS] > GNSS_HGT_TIMEOUT:
+        if cfg.hgt_ref == 0.0 or t_now - st[ST_T_GNSS] > GNSS_HGT_TIMEOUT:
             fused = fuse_height(x, P, cfg, st, hist, -(h - st[ST_BARO_REF]), t_baro, t_now,
-                                cfg[C_BARO_NOISE] ** 2, cfg[C_BARO_GATE], ST_RATIO_HGT, work)
+                                cfg.baro_noise ** 2, cfg.baro_gate, ST_RATIO_HGT, work)
             st[ST_REJ_BARO] = 0.0 if fused else 1.0
             if fused:
                 st[ST_T_BARO] = t_now
     t_gnss = raw[sig.R_T_GNSS]
     if valid & sig.VALID_GNSS and t_gnss > st[ST_T_GNSS_SEEN]:
         st[ST_T_GNSS_SEEN] = t_gnss
-        good = (raw[sig.R_FIX_TYPE] >= 3.0 and raw[sig.R_SATELLITES] >= cfg[C_REQ_NSATS]
-                and raw[sig.R_EPH] <= cfg[C_REQ_EPH])
+        good = (raw[sig.R_FIX_TYPE] >= 3.0 and raw[sig.R_SATELLITES] >= cfg.req_nsats
+                and raw[sig.R_EPH] <= cfg.req_eph)
         st[ST_REJ_GPS_QUALITY] = 0.0 if good else 1.0
         if good:
             zp = work[W_VEC + 3:W_VEC + 6]

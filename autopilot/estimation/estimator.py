@@ -51,10 +51,10 @@ class EkfConfig:
     angerr_init: float = 0.1
 
     def array(self) -> np.ndarray:
-        """The values in the order of `ekf.CFG_FIELDS`."""
+        """The values as the kernels read them: a one-record `ekf.EKF_CONFIG` array (CFG_FIELDS)."""
         names = [f.name for f in fields(self)]
         assert tuple(names) == ekf.CFG_FIELDS, "EkfConfig and ekf.CFG_FIELDS must list the same fields"
-        return np.array([float(getattr(self, n)) for n in names])
+        return np.array([tuple(float(getattr(self, n)) for n in names)], dtype=ekf.EKF_CONFIG)
 
 
 class NavigationEkf:
