@@ -4,17 +4,19 @@
     python bench/named_state.py --against-rev ef6723a --rounds 9
 
 For the attitude filter (`autopilot.estimation.attitude_filter`), the sensor model
-(`sitl.sensors`) and the environment with the plant (`sitl.environment`, `sitl.plant`), that
+(`sitl.sensors`), the environment with the plant (`sitl.environment`, `sitl.plant`) and the
+navigation EKF's configuration (`autopilot.estimation.ekf`), that
 commit's module (`git show REV:path`, loaded under another name in this process) and this tree's
 run the same inputs:
 
 1. bit for bit: the attitude filter's estimates over 200,000 steps; the raw sensors of every
    unit x failure (and the satellites 10 -> 3 -> 9) over 30,000 steps each; the air
    (`sample_air`) and 20,000 plant steps of four environments, with the plant's memory bytes;
+   the EKF's arrays over 20,000 steps of the plant's sensors (healthy; GNSS WRONG at half way);
 2. the kernel's cost in a compiled loop (no dispatch: numba calls the kernel passed in), and
-   the Python-facing call where the project calls it from Python (the navigation EKF's window:
-   its configuration, a one-record EKF_CONFIG against the flat CFG_FIELDS array), in alternating rounds (the
-   host's swings hit both alike): the best of each, and this tree / that commit.
+   the Python-facing call where the project calls it from Python (the EKF's window through
+   its bound entry point, as `NavigationEkf`), in alternating rounds (the host's swings hit
+   both alike): the best of each, and this tree / that commit.
 
 Printed: one line per check, one per kernel "old ... ns, new ... ns, new/old ...".
 """
