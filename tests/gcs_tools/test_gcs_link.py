@@ -116,7 +116,7 @@ def test_mission_params_modes_over_udp(tmp_path, capsys):
         gcs_url = f"--url=udpin:127.0.0.1:{gcs_port}"
         # Our link on the API link; the `gcs` commands on the GCS link (one socket per port).
         with MavlinkLink(f"udpin:127.0.0.1:{api_port}") as link:
-            hb = link.connect(timeout_s=20)
+            hb = link.connect(timeout_s=120)
             assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and link.mode == "AUTO.LOITER"
             wps = demo_waypoints()
             plan = demo_plan(wps, link.local_origin())
@@ -183,7 +183,7 @@ def test_fault_additive_drops_the_vehicle_then_it_recovers():
     altitude, d_thrust = 5.0, -3.0
     with standalone(speed=10.0) as (_proc, gcs_port, api_port):
         with MavlinkLink(f"udpin:127.0.0.1:{api_port}") as link, link.recording() as tel:
-            link.connect(timeout_s=20)
+            link.connect(timeout_s=120)
             link.param_set("SYS_FAILURE_EN", 1)   # PX4's default 0: injection denied
             link.wait_prearm()
             link.takeoff(altitude)          # disarmed: AUTO.TAKEOFF, flown at arming

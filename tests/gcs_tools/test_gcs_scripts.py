@@ -83,7 +83,7 @@ def test_plan_params_offboard_watch_against_the_vehicle(tmp_path, capsys):
     with standalone(speed=5.0) as (_proc, gcs_port, api_port):
         url = f"--url=udpin:127.0.0.1:{gcs_port}"
         with MavlinkLink(f"udpin:127.0.0.1:{api_port}") as link:
-            link.connect(timeout_s=20)
+            link.connect(timeout_s=120)
             home = link.local_origin()
             link.wait_prearm(20)
             # .plan upload with `gcs mission upload`, download as .plan: the same items.

@@ -18,6 +18,13 @@ from quadwire.transport import free_port  # noqa: E402,F401  (re-exported for th
 
 REPO = Path(__file__).resolve().parents[2]
 M = mavutil.mavlink
+# [s] of wall clock for a started vehicle's first HEARTBEAT: a cold one compiles (numba) on a
+# fresh clone, 17 s at load 3.5 and past 30 s at load 7; a waiting test costs nothing more on a
+# quiet host. Not a behaviour under test (those keep their own timeouts).
+START_TIMEOUT = 120.0
+# [s] of wall clock for a COMMAND_ACK the test expects: a 2x-5x vehicle on a host at load 7
+# answered past 5 s. A test that expects no answer passes its own, short timeout.
+ACK_TIMEOUT = 15.0
 
 
 def stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
@@ -98,18 +105,18 @@ class GroundStation:
                 continue
             return m
 
-    def connect(self, timeout: float = 30.0):
+    def connect(self, timeout: float = START_TIMEOUT):
         hb = self.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout)
         self.conn.target_system, self.conn.target_component = hb.get_srcSystem(), 1
         return hb
 
-    def command(self, cmd, *params, timeout: float = 5.0):
+    def command(self, cmd, *params, timeout: float = ACK_TIMEOUT):
         """COMMAND_LONG and its COMMAND_ACK (raises TimeoutError if none)."""
         p = list(params) + [0.0] * (7 - len(params))
         self.mav.command_long_send(self.conn.target_system, 1, cmd, 0, *p)
         return self.recv("COMMAND_ACK", lambda m: m.command == cmd, timeout)
 
-    def command_int(self, cmd, frame, p1, p2, p3, p4, x, y, z, timeout: float = 5.0):
+    def command_int(self, cmd, frame, p1, p2, p3, p4, x, y, z, timeout: float = ACK_TIMEOUT):
         self.mav.command_int_send(self.conn.target_system, 1, frame, cmd, 0, 0, p1, p2, p3, p4, x, y, z)
         return self.recv("COMMAND_ACK", lambda m: m.command == cmd, timeout)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mavlink_helpers import Driver, item_int, upload
-from sitl_process import REPO, GroundStation, M, standalone
+from sitl_process import REPO, START_TIMEOUT, GroundStation, M, standalone
 
 from autopilot import parameters as P
 from autopilot.control.trajectories import (
@@ -172,7 +172,7 @@ def sitl(tmp_path_factory):
     with standalone("--log-dir", str(log_dir), speed=2.0) as (proc, gcs_port, api_port):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.recv("HEARTBEAT", timeout=30)
+            gcs.recv("HEARTBEAT", timeout=START_TIMEOUT)
             yield {"proc": proc, "gcs": gcs, "gcs_port": gcs_port, "api_port": api_port, "log_dir": log_dir}
         finally:
             gcs.close()

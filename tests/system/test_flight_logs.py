@@ -65,7 +65,7 @@ def test_standalone_writes_a_pair_per_arming_readable_by_mavlogdump_and_pyulog(t
     with standalone("--log-dir", str(logs), speed=20) as (proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(30)
+            gcs.connect()
             _fly_short_mission(gcs)
             # The second arming, in AUTO.LOITER on the ground: auto-disarmed after COM_DISARM_PRFLT.
             assert gcs.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
@@ -161,7 +161,7 @@ def test_a_killed_standalone_leaves_logs_readable_to_within_100_ms(sig, tmp_path
     with standalone("--log-dir", str(logs), speed=10) as (proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(30)
+            gcs.connect()
             _fly_short_mission(gcs, alt=5.0, wait_disarm=False)
             m = gcs.recv("LOCAL_POSITION_NED", lambda m: m.z < -2.0, 30)
             proc.send_signal(signal.SIGSTOP)
@@ -195,7 +195,7 @@ def test_split_vehicle_writes_its_pair_with_groundtruth(spawn, tmp_path):  # noq
     gcs = GroundStation(gcs_port)
     up = spawn(sitl_up(gcs_port, api_port, "--log-dir", str(logs), speed="10"))
     try:
-        gcs.connect(60)
+        gcs.connect()
         _fly_short_mission(gcs, alt=2.0, north=2.0)
     finally:
         gcs.close()

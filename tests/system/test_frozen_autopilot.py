@@ -24,7 +24,7 @@ def _paced_vehicle(spawn):
     gcs = GroundStation(gcs_port)
     up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--controller", "ekf-lqr",
                 "--port", str(port), "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}"])
-    gcs.connect(60)
+    gcs.connect()
     up.wait_line(r"\[plant\] autopilot ready after", 30)
     gcs.recv("HEARTBEAT", timeout=10)
     return up, gcs

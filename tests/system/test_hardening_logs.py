@@ -193,7 +193,7 @@ def test_full_disk_is_told_once_and_the_vehicle_flies_on(tmp_path):
         with standalone("--log-dir", str(disk), speed=10) as (proc, gcs_port, _api):
             gcs = GroundStation(gcs_port)
             try:
-                gcs.connect(30)
+                gcs.connect()
                 _fly_and_watch(gcs)
                 gcs.recv("SYS_STATUS", timeout=5)
                 assert proc.poll() is None
@@ -225,7 +225,7 @@ def test_file_size_limit_is_told_and_the_vehicle_flies_on(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=limited)
     gcs = GroundStation(gcs_port)
     try:
-        gcs.connect(30)
+        gcs.connect()
         _fly_and_watch(gcs)
         assert proc.poll() is None
     finally:
@@ -250,7 +250,7 @@ def test_removed_log_folder_is_told_within_a_second_and_nothing_is_lost(tmp_path
     with standalone("--log-dir", str(logs), speed=5) as (_proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(30)
+            gcs.connect()
             from test_flight_logs import _fly_short_mission
             _fly_short_mission(gcs, alt=3.0, north=3.0, wait_disarm=False)
             time.sleep(1.0)
@@ -314,7 +314,7 @@ def test_the_gcs_is_told_within_a_second_when_a_process_stops(spawn, who, sig, t
     up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--controller", "ekf-lqr", "--port", str(port),
                 "--vehicle", f"s{port}", "--gcs", f"127.0.0.1:{gcs_port}", "--api", "", "--no-log", "--grace", "1"])
     try:
-        gcs.connect(60)
+        gcs.connect()
         pids = up.child_pids()
         gcs.recv("ATTITUDE", lambda m: m.time_boot_ms > 1000, 30)
         t0 = time.monotonic()

@@ -71,7 +71,7 @@ def test_a_crc_of_a_28_mb_log_is_sliced_across_boundaries(tmp_path):
     loop = threading.Thread(target=_fly_boundaries, args=(sim, ep, stop, times, reads), daemon=True)
     loop.start()
     try:
-        gcs.connect(30)
+        gcs.connect()
         crcs = {}
         for seq in [1] + list(range(10, 26)):  # one, then a burst of 16
             gcs.mav.file_transfer_protocol_send(0, 1, 1, _crc_request(seq, "log/10_00_00.ulg"))
@@ -178,8 +178,8 @@ def test_a_parameter_set_on_one_link_is_announced_on_the_other():
     with standalone(speed=5.0) as (proc, gcs_port, api_port):
         gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
         try:
-            gcs.connect(60)
-            api.connect(60)
+            gcs.connect()
+            api.connect()
             api.mav.param_set_send(1, 1, b"COM_DL_LOSS_T", 17.0, M.MAV_PARAM_TYPE_REAL32)
             api.recv("PARAM_VALUE", lambda m: m.param_id == "COM_DL_LOSS_T", 5)
             m = gcs.recv("PARAM_VALUE", lambda m: m.param_id == "COM_DL_LOSS_T", 5)

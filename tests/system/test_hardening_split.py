@@ -35,7 +35,7 @@ def sitl_up_realtime(gcs_port: int, api_port: int, port: int, *extra):
 
 def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> float:
     """Arm, take off to `alt`, wait until settled within 0.2 m for 2 s; returns the altitude."""
-    gcs.connect(60)
+    gcs.connect()
     gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
@@ -268,7 +268,7 @@ def test_a_killed_autopilot_is_reported_to_the_gcs_the_launcher_and_the_plant_wi
         argv = [a for a in argv if a != "--realtime"] + ["--speed", "1"]
     up = spawn(argv)
     try:
-        gcs.connect(60)
+        gcs.connect()
         up.wait_line(r"\[plant\] autopilot ready after", 30)
         gcs.recv("HEARTBEAT", timeout=10)
         os.kill(up.child_pids()["autopilot"], signal.SIGKILL)
@@ -361,7 +361,7 @@ def test_commands_are_refused_while_the_plant_is_paused(spawn):
     up = spawn([PY, "-m", "gcs_tools.launcher", "up", "--controller", "ekf-lqr", "--port", str(port),
                 "--vehicle", f"v{port}", "--gcs", f"127.0.0.1:{gcs_port}", "--api", f"127.0.0.1:{api_port}"])
     try:
-        gcs.connect(60)
+        gcs.connect()
         gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
         plant = up.child_pids()["plant"]
         os.kill(plant, signal.SIGSTOP)

@@ -38,7 +38,7 @@ def test_sitl_up_secure_logins_and_tls(spawn):
     try:
         _, m = up.wait_line(r"\[sitl\] secure: .* observers use (\S+observer\.json5)", 60)
         observer_conf = m.group(1)
-        hb = gcs.connect(60)  # the vehicle runs over the authenticated TLS bus
+        hb = gcs.connect()  # the vehicle runs over the authenticated TLS bus
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4
         keys = wire.Keys(f"v{port}")
         tls = (f"tls/127.0.0.1:{port}", f"tls/127.0.0.1:{port + 1}")

@@ -44,7 +44,7 @@ def test_memory_is_flat_over_half_an_hour_of_simulated_hover(spawn, tmp_path):
                 "--log", str(tmp_path / "flight.npz")])
     try:
         pids = up.child_pids()
-        gcs.connect(60)
+        gcs.connect()
         gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
         assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 10.0)

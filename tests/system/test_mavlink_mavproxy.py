@@ -51,7 +51,7 @@ def test_mavproxy_headless_loads_wpl_arms_and_flies(tmp_path):
                               stderr=subprocess.STDOUT)
         try:
             observer.recv("HEARTBEAT", lambda m: observer.armed(m) and m.custom_mode == (4 << 16 | 4 << 24),
-                               timeout=40)
+                               timeout=120)   # MAVProxy starts and runs its scripts first
             reached = []
             while len(reached) < len(items):
                 reached.append(observer.recv("MISSION_ITEM_REACHED", timeout=40).seq)

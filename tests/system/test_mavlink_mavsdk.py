@@ -32,7 +32,7 @@ def _offset(e_m, n_m):
 async def _connect(api_port):
     drone = System(port=free_port(kind=socket.SOCK_STREAM))  # gRPC port of its own mavsdk_server
     await drone.connect(system_address=f"udpin://127.0.0.1:{api_port}")
-    await first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    await first(drone.core.connection_state(), lambda s: s.is_connected, 120)   # a cold vehicle: numba compiling
     return drone
 
 
@@ -269,7 +269,7 @@ def test_events_protocol_replies_over_udp_to_pymavlink(standalone_sitl):
     _proc, gcs_port, _api = standalone_sitl
     gcs = GroundStation(gcs_port)
     try:
-        gcs.connect(30)
+        gcs.connect()
         assert gcs.command(M.MAV_CMD_REQUEST_MESSAGE, E.MAVLINK_MSG_ID_COMPONENT_METADATA).result == \
             M.MAV_RESULT_ACCEPTED
         cm = gcs.recv("COMPONENT_METADATA", timeout=5)

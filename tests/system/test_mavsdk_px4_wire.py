@@ -70,7 +70,7 @@ def test_mavsdk3_unknown_parameter_ground_truth_and_failure_gate():
     with standalone("--param", "SYS_FAILURE_EN=0", speed=2.0) as (_proc, gcs_port, api_port):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(30)
+            gcs.connect()
             denied = gcs.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1)
             out = asyncio.run(_px4_wire(api_port))
             gcs.drain()   # CI: the ack waited behind the MAVSDK session's telemetry (5 s timeout)
@@ -124,7 +124,7 @@ def test_mavsdk3_home_is_set_with_the_heading_once_a_fix_comes_though_unfused():
     with standalone("--heading-deg", "135", "--param", "SIM_GPS_USED=0", speed=2.0) as (_proc, gcs_port, api_port):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(30)
+            gcs.connect()
             r = asyncio.run(_home_without_fix(api_port))
             hp = gcs.recv("HOME_POSITION", timeout=10)
         finally:

@@ -66,7 +66,7 @@ def test_an_unsigned_setup_signing_on_a_network_link_is_refused_and_the_gcs_keep
     with standalone(speed=5.0) as (proc, gcs_port, _api):
         gcs = GroundStation(gcs_port)
         try:
-            gcs.connect(60)
+            gcs.connect()
             _setup_signing(gcs, KEY)
             assert "SETUP_SIGNING refused" in _statustext(gcs, "SETUP_SIGNING")
             assert _acked(gcs)  # signing still off: the unsigned GCS is served
@@ -86,7 +86,7 @@ def test_with_a_key_only_a_frame_signed_with_it_rotates_or_clears_the_key(tmp_pa
         gcs = GroundStation(gcs_port)
         try:
             _sign(gcs, KEY)
-            gcs.connect(60)
+            gcs.connect()
             _sign(gcs, None)
             gcs.mav.setup_signing_send(1, 1, bytes(32), 0)  # unsigned, all-zero: refused by the parser
             time.sleep(0.3)
@@ -113,8 +113,8 @@ def test_a_secure_link_takes_an_unsigned_setup_signing_and_the_others_do_not():
     with standalone("--signing-setup-link", "api", speed=5.0) as (proc, gcs_port, api_port):
         gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
         try:
-            gcs.connect(60)
-            api.connect(60)
+            gcs.connect()
+            api.connect()
             _setup_signing(gcs, hashlib.sha256(b"attacker").digest())
             assert "refused" in _statustext(gcs, "SETUP_SIGNING")
             assert _acked(gcs)
@@ -170,7 +170,7 @@ def test_signing_key_from_a_file_refuses_unsigned_and_badly_signed_commands(keye
     gcs = GroundStation(gcs_port)
     try:
         _sign(gcs, KEY)
-        hb = gcs.connect(60)
+        hb = gcs.connect()
         assert gcs.mav.signing.goodsig_count > 0  # the vehicle signs what it sends
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4
         assert _acked(gcs)                        # signed with the key: answered
@@ -193,8 +193,8 @@ def test_a_signed_frame_replayed_on_another_link_is_refused(keyed_sitl):
     gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
     try:
         _sign(gcs, KEY)
-        gcs.connect(60)
-        api.connect(60)  # reads the vehicle's signed heartbeats without a key
+        gcs.connect()
+        api.connect()  # reads the vehicle's signed heartbeats without a key
         frame = _signed_command(KEY, link_id=7)
         assert _acks_after(gcs, frame, 4.0) == 1
         assert _acks_after(gcs, frame) == 0  # the same link: replay
@@ -214,7 +214,7 @@ def test_a_forged_frame_with_a_future_timestamp_does_not_lock_the_gcs_out(keyed_
     gcs = GroundStation(gcs_port)
     try:
         gcs.conn.setup_signing(KEY, sign_outgoing=True, link_id=1, allow_unsigned_callback=lambda *_: False)
-        gcs.connect(60)
+        gcs.connect()
         gcs.drain()  # the telemetry queued since the module's earlier tests
         assert _acked(gcs)
         future = int((time.time() - 1420070400) * 1e5) + 10**12
@@ -235,8 +235,8 @@ def test_the_tlog_holds_no_signing_key(tmp_path):
     with standalone("--log-dir", str(logs), "--signing-setup-link", "gcs", speed=10.0) as (proc, gcs_port, api_port):
         gcs, api = GroundStation(gcs_port), GroundStation(api_port, sysid=245)
         try:
-            gcs.connect(60)
-            api.connect(60)
+            gcs.connect()
+            api.connect()
             gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
             api.drain()  # the API link's telemetry of the wait above (10x): its STATUSTEXT queued past 3 s
             _setup_signing(api, other)  # refused: the API link is not secure

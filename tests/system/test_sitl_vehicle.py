@@ -23,7 +23,7 @@ from quadwire.transport import free_port_pair
 
 PY = sys.executable
 HOME = (47.397742, 8.545594, 488.0)
-START_TIMEOUT = 60.0
+START_TIMEOUT = 120.0   # [s] wall clock for a cold vehicle's first HEARTBEAT (numba compiling on a fresh, loaded host)
 
 
 @pytest.fixture

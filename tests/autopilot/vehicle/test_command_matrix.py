@@ -302,4 +302,4 @@ def test_rtl_and_hold_while_moving_against_sitl_up(spawn, controller):
         gcs.close()
 
 
-START_TIMEOUT = 60.0
+START_TIMEOUT = 120.0   # [s] wall clock for a cold vehicle's first HEARTBEAT (numba compiling on a fresh, loaded host)
