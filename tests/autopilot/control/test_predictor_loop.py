@@ -140,12 +140,16 @@ def test_a_perturbed_or_missing_per_delay_matrix_is_refused(design):
             arrays = {k: z[k] for k in z.files if k != "cd_P_yaw_9"}
         np.savez(f, **arrays)
         cases[9] = DD.DelayDesign.load(f)
+    # The whole checker, with the functional's and the spectral radius' checks on one rate vertex
+    # (half its time for each case: those checks do not see these changes, the per-delay check
+    # has its own rate vertices; the full stored design: test_the_shipped_gains_are_stable_...).
+    one = dict(vertices=design.vertices[:1])
     for tau, bad in cases.items():
-        rep = DD.verify_delay_certificate(bad)
+        rep = DD.verify_delay_certificate(dataclasses.replace(bad, **one))
         assert not rep.ok and rep.constant.failed == (tau,) and rep.constant.range == (0, tau - 1), (tau, rep)
     g = design.rp
     hot = DD.AxisGains(g.k_angle, g.k_rate, g.h_angle, g.h_rate, 1.5 * g.h_fault)
-    rep = DD.verify_delay_certificate(dataclasses.replace(design, rp=hot, lkf={}, decay={}))
+    rep = DD.verify_delay_certificate(dataclasses.replace(design, rp=hot, lkf={}, decay={}, **one))
     assert not rep.ok and rep.constant.failed
 
 
