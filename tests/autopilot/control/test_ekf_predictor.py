@@ -76,7 +76,9 @@ def test_tuning_2_flies_it_and_its_cascade_holds_30_ms():
     for gains in (GAINS, GAINS_Z5):
         for d in range(0, 31, 6):
             assert check_cascade(lin, inner.K, gains, delay_steps=d).stable, (gains, d)
-        assert delay_margin(lin, inner.K, gains) >= 0.030
+        # searched up to 31 ms, not 200: stable at 31 or the bisection's first unstable delay is
+        # below it; the 32-64 steps past 30 ms were most of the time (the full search: test_tuning3)
+        assert delay_margin(lin, inner.K, gains, max_delay=0.031) >= 0.030
 
 
 def test_model_delay_0_is_refused():
