@@ -37,6 +37,7 @@ class Driver:
         self.gcs = Gcs()
         self.speed = speed
         self.out = []        # every outgoing message (replies and telemetry)
+        self._by_type, self._indexed, self._tail = {}, 0, None   # of_type's index of `out`
         self.wall_offset = 0.0
         self._last_hb = -1e9
 
@@ -90,7 +91,20 @@ class Driver:
         raise AssertionError(f"condition not met within {timeout} s of simulation time (t = {self.t:.2f})")
 
     def of_type(self, name):
-        return [m for m in self.out if m.get_type() == name]
+        """The messages of type `name` in `out`, in order (a new list). Indexed by type as `out`
+        grows: a test that asks every 0.1 s over a minutes-long flight scanned all of `out` each
+        time (232 of the drift flight's 383 s). The index is rebuilt when `out` was cleared or
+        filtered (its last indexed message no longer where it was)."""
+        out, n = self.out, self._indexed
+        if n and (len(out) < n or out[n - 1] is not self._tail):
+            self._by_type, n = {}, 0
+        for m in out[n:]:
+            self._by_type.setdefault(m.get_type(), []).append(m)
+        if out:
+            self._indexed, self._tail = len(out), out[-1]
+        else:
+            self._indexed, self._tail = 0, None
+        return list(self._by_type.get(name, ()))
 
     def texts(self):
         return [m.text for m in self.of_type("STATUSTEXT")]
