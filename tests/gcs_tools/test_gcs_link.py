@@ -231,7 +231,7 @@ def demo_run(tmp_path_factory):
     cmd = [sys.executable, "-m", "gcs_tools.cli", "demo", "--speed", "25", "--out", str(demo_out)]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        out, err = proc.communicate(timeout=90)
+        out, err = proc.communicate(timeout=300)   # [s] wall: at load 9 the demo took past 90 s
     finally:
         if proc.poll() is None:
             proc.kill()
