@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "inner loops, LMI certified for 0..20 ms, constant delays 0..22 ms over the rate box; "
                          "QP_TUNING=2, the delay line in both inner loops' models: 30 ms for both, certified "
                          "per constant delay; QP_TUNING=3 with QP_ATT_SRC=1, the gyro-filtered angles: 30 ms "
-                         "flown for both, the paper's full fault at 24 deg; paper's tuning QP_TUNING=0: 17 ms LMI, "
+                         "flown for both and certified per constant delay for yaw rates up to pi rad/s, the "
+                         "paper's full fault at 24-25 deg; paper's tuning QP_TUNING=0: 17 ms LMI, "
                          "12 ms EKF-LQR) make the vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
