@@ -63,13 +63,10 @@ class Weights:
 
     def build(self, prefilter: bool = True):
         """The EKF-LQR of these weights as the vehicle flies QP_TUNING 3's (omega_d 'acting')."""
-        from autopilot.control.attitude_model import AttitudeModel
-        from autopilot.control.ekf_predictor import EkfLqrPredictor
-        from autopilot.control.lqr import LqrWeights, design_lqr
-        model = AttitudeModel.from_params(1e-3)
-        K = design_lqr(LqrWeights(q_u_diag=(self.qa, self.qr, self.qa, self.qr, self.qa_psi, self.qr_psi)), model)
-        return EkfLqrPredictor(self.D_m, K=K, model=model, q_d=self.q_d, q_d_psi=self.q_d_psi, q_x=self.q_x,
-                               noise_variance=self.R, prefilter=prefilter, omega_d_source="acting")
+        from autopilot.control.ekf_predictor import delay_line_ekf_lqr
+        return delay_line_ekf_lqr(self.D_m, (self.qa, self.qr, self.qa, self.qr, self.qa_psi, self.qr_psi), prefilter,
+                                  q_d=self.q_d, q_d_psi=self.q_d_psi, q_x=self.q_x, noise_variance=self.R,
+                                  omega_d_source="acting")
 
     def factory(self):
         """An inner loop factory for `gcs_tools.fault_delay` flights (the LMI loop the vehicle's)."""

@@ -200,12 +200,20 @@ TUNING2_Q_X = 1.44e-6
 def tuning2_ekf_lqr(prefilter: bool, **options) -> EkfLqrPredictor:
     """QP_TUNING 2's EKF-LQR: the delay line with D_m = TUNING2_MODEL_DELAY, the LQR of TUNING2_Q_U
     and the noise TUNING2_Q_D, TUNING2_Q_D_PSI, TUNING2_Q_X; `options` to `EkfLqr` (omega_d_source, ...)."""
+    return delay_line_ekf_lqr(TUNING2_MODEL_DELAY, TUNING2_Q_U, prefilter, q_d=TUNING2_Q_D, q_d_psi=TUNING2_Q_D_PSI,
+                              q_x=TUNING2_Q_X, **options)
+
+
+def delay_line_ekf_lqr(model_delay: int, q_u_diag, prefilter: bool, **options) -> EkfLqrPredictor:
+    """The delay-line EKF-LQR of D_m = `model_delay` steps with the LQR of the state weight
+    diag(`q_u_diag`) (R_u = I) on the vehicle's attitude model at 1 kHz; `options` (q_d,
+    q_d_psi, q_x, noise_variance, omega_d_source, ...) to `EkfLqr`. QP_TUNING 2's and 3's
+    builders, and bench/ekf_tuning3_search.py's candidates."""
     from autopilot.control.attitude_model import AttitudeModel
     from autopilot.control.lqr import LqrWeights, design_lqr
     model = AttitudeModel.from_params(1e-3)
-    K = design_lqr(LqrWeights(q_u_diag=TUNING2_Q_U), model)
-    return EkfLqrPredictor(TUNING2_MODEL_DELAY, K=K, model=model, q_d=TUNING2_Q_D, q_d_psi=TUNING2_Q_D_PSI,
-                           q_x=TUNING2_Q_X, prefilter=prefilter, **options)
+    K = design_lqr(LqrWeights(q_u_diag=tuple(q_u_diag)), model)
+    return EkfLqrPredictor(model_delay, K=K, model=model, prefilter=prefilter, **options)
 
 
 TUNING2_CHECKED_H = 36
@@ -311,12 +319,8 @@ def tuning3_ekf_lqr(prefilter: bool, **options) -> EkfLqrPredictor:
     """QP_TUNING 3's EKF-LQR: QP_TUNING 2's delay line with D_m = TUNING3_MODEL_DELAY, the LQR
     of TUNING3_Q_U, the noise TUNING3_Q_D, TUNING3_Q_D_PSI, TUNING3_Q_X and the measurement noise
     TUNING3_NOISE_VARIANCE of the filtered angles (QP_ATT_SRC 1); `options` to `EkfLqr`."""
-    from autopilot.control.attitude_model import AttitudeModel
-    from autopilot.control.lqr import LqrWeights, design_lqr
-    model = AttitudeModel.from_params(1e-3)
-    K = design_lqr(LqrWeights(q_u_diag=TUNING3_Q_U), model)
-    return EkfLqrPredictor(TUNING3_MODEL_DELAY, K=K, model=model, q_d=TUNING3_Q_D, q_d_psi=TUNING3_Q_D_PSI,
-                           q_x=TUNING3_Q_X, noise_variance=TUNING3_NOISE_VARIANCE, prefilter=prefilter, **options)
+    return delay_line_ekf_lqr(TUNING3_MODEL_DELAY, TUNING3_Q_U, prefilter, q_d=TUNING3_Q_D, q_d_psi=TUNING3_Q_D_PSI,
+                              q_x=TUNING3_Q_X, noise_variance=TUNING3_NOISE_VARIANCE, **options)
 
 
 def certify_tuning3_constant(path, progress=print):
