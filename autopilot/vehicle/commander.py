@@ -134,7 +134,8 @@ class Commander:
         CRITICAL and SYS_STATUS's control bits unhealthy."""
 
     def check_authority(self, t: float) -> None:
-        """A fault (or manoeuvre) beyond the rotors: reported once it lasted QP_SAT_TTRI."""
+        """A fault beyond the rotors: reported once the command was short for QP_SAT_TTRI with
+        its fault part beyond half the reserve (a manoeuvre's saturation is counted only)."""
         fc = self.controller.fc
         if fc is None:
             return
@@ -145,9 +146,11 @@ class Commander:
         # (0.1-0.3 s) the inner loop pushes against a ground that holds the attitude, at
         # touchdown thrust (the square scenario: roll 1.8 N m short 0.26 s after touchdown).
         near_ground = st.position[2] < GROUND_HEIGHT
+        # The fault estimate d^ (z^ 7-9, N m) the inner loop compensates: a saturation is a fault
+        # beyond the rotors only if the fault part of the command is (authority_monitor).
         self.authority.update(t, fc.command, self.controller.rotor_limit,
                               st.armed and st.flying and not self.terminated and not fc.ground_contact
-                              and not near_ground, st.text)
+                              and not near_ground, st.text, lambda: fc.inner.estimate[6:9])
 
     # -- the failsafes' state, read through (the vehicle, the shells and tests read it here) ----
     gcs_link = property(lambda self: self.failsafes.gcs_link)

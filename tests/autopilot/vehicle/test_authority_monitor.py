@@ -59,7 +59,7 @@ def test_a_fault_estimate_taking_more_than_half_the_reserve_is_reported(d_theta,
     0.27 short: CRITICAL at QP_SAT_TTRI (50 ms) after the first short boundary, once."""
     mon, texts = _fly((0.0, d_theta, 0.0))
     if reported:
-        assert texts == [(10.05, M.MAV_SEVERITY_CRITICAL, "Fault beyond rotor authority: pitch short 2.6 Nm")]
+        assert texts == [(10.05, M.MAV_SEVERITY_CRITICAL, "Fault beyond rotor authority: pitch short 2.1 Nm")]
         assert mon.saturated and mon.events == 1
     else:
         assert texts == [] and not mon.saturated and mon.saturation_events == 1
@@ -73,10 +73,10 @@ def test_a_fault_estimated_late_in_a_saturation_is_reported_when_it_is_estimated
     cmd = np.array([F_HOVER, 0.0, 5.0, 0.0])
     for k in range(20):
         t = 1.0 + 0.01 * k
-        d = np.array([0.0, -0.1 * k, 0.0])               # beyond half the reserve from k = 13 (1.3 N m)
+        d = np.array([0.0, -0.1 * k, 0.0])               # beyond from k = 14 (2 x 1.4 = 2.8 N m asked, 0.17 short)
         cmd[2] = 3.0 + 0.5 * k
         mon.update(t, cmd, 1000.0, True, lambda s, x, t=t: texts.append((round(t, 2), s, x)), lambda d=d: d)
-    assert texts == [(1.13, M.MAV_SEVERITY_CRITICAL, "Fault beyond rotor authority: pitch short 7.1 Nm")]
+    assert texts == [(1.14, M.MAV_SEVERITY_CRITICAL, "Fault beyond rotor authority: pitch short 7.1 Nm")]   # 10 - 2.92
     # and it ends: the command realisable again
     mon.update(1.2, np.array([F_HOVER, 0.0, 0.5, 0.0]), 1000.0, True, lambda s, x: texts.append((1.2, s, x)),
                lambda: np.zeros(3))
@@ -115,12 +115,14 @@ PITCH_4 = dict(d_thrust=0.0, d_tau_phi=0.0, d_tau_theta=-4.0, d_tau_psi=0.0)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("tuning, ctrl, fault, by_s", [
-    (1, 0, "full", 0.05), (1, 1, "full", 0.06), (3, 0, "full", 0.05), (3, 1, "full", 0.05),
-    (1, 0, "pitch4", 0.16), (1, 1, "pitch4", 0.12), (3, 0, "pitch4", 0.07), (3, 1, "pitch4", 0.07)])
+    (1, 0, "full", 0.05), (1, 1, "full", 0.07), (3, 0, "full", 0.06), (3, 1, "full", 0.06),
+    (1, 0, "pitch4", 0.16), (1, 1, "pitch4", 0.13), (3, 0, "pitch4", 0.08), (3, 1, "pitch4", 0.07)])
 def test_a_fault_beyond_the_rotors_is_reported_before_the_roll_over(tuning, ctrl, fault, by_s):
-    """Measured: the paper's full fault at 0.05-0.06 s (tilt 28-40 deg), as before the fault-part
-    condition; the pure -4 N m pitch fault at 0.07 s on QP_TUNING 3 (10-12 deg), 0.12-0.16 s on
-    QP_TUNING 1 (50-51 deg: its fault estimate lags; the command alone said so at 0.07-0.12 s)."""
+    """Measured (the STATUSTEXT's time after the onset; the tilt then): the paper's full fault at
+    0.05-0.07 s (28-52 deg), the same boundary as the command-only monitor; the pure -4 N m pitch
+    fault at 0.07-0.08 s on QP_TUNING 3 (10-15 deg, as before) and 0.13 s on QP_TUNING 1's EKF-LQR
+    (57 deg, as before), 0.16 s on its LMI loop (51 deg; the command alone said so at 0.08 s:
+    its fault estimate lags the fault)."""
     from gcs_tools.fault_delay import PAPER_FULL_FAULT, TUNING_3
     params = {"QP_CTRL": ctrl, **(dict(TUNING_3) if tuning == 3 else {})}
     t, text, tilt = _report_time(params, PAPER_FULL_FAULT if fault == "full" else PITCH_4)
