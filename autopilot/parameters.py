@@ -355,8 +355,8 @@ FD_FAIL_P_TTRI = _declare("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s",
 QP_FD_ACT = _declare("QP_FD_ACT", 1, 0, 1, "",
                      "Action on an attitude failure: 0 report only, 1 flight termination (motors off)", INT32)
 QP_SAT_TTRI = _declare("QP_SAT_TTRI", 0.05, 0.02, 10.0, "s",
-                       "Rotors short of the commanded wrench this long: 'fault beyond rotor authority' (STATUSTEXT, "
-                       "health)")
+                       "Rotors short of the commanded wrench this long, the fault estimate taking over half their "
+                       "reserve: 'fault beyond rotor authority' (STATUSTEXT, health); without: plain saturation")
 MPC_TILTMAX_AIR = _declare("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, "deg",
                            "Largest tilt set-point in flight (PX4's default; 10 m/s of wind needs ~22 deg steady "
                            "with the default drag, its gusts and turbulence more)")
