@@ -40,8 +40,9 @@ FAULT_SHARE = 0.5
 """Share of the rotors' reserve the fault estimate may take before a saturation counts as a fault
 beyond rotor authority: its fault part is checked at 1 / FAULT_SHARE times d^. Measured
 (docs/fault_tilt.md sec. 6): TUNING_3's wind hovers saturate with the fault part needing 4.2 times
-d^ or more to be unrealisable (margin 2.1); the -4 N m pitch fault is reported 0.07 s after its
-onset on QP_TUNING 3, 0.12-0.16 s on QP_TUNING 1 (at 1.0: 0.09-0.31 s, the tilt 18-158 deg)."""
+d^ or more to be unrealisable (margin 2.1); the -4 N m pitch fault is reported 0.07-0.08 s after
+its onset on QP_TUNING 3, 0.13-0.16 s on QP_TUNING 1 (with the whole reserve, 1.0: ~0.1-0.3 s, the
+tilt then 18-158 deg); the paper's full fault at the boundary the command alone gives."""
 
 
 def unrealised_wrench(command: np.ndarray, quad: QuadrotorParams, omega_max: float) -> np.ndarray:
