@@ -648,6 +648,25 @@ class EkfLqr(InnerLoop):
         self._view(_B_F, (N_Z, N_Z))[:] = np.eye(N_Z)    # ekf.F
         self._view(_B_Q, (N_Z, N_Z))[:] = self.Q_hover   # ekf.Q
 
+    def seed_from(self, other: EkfLqr) -> None:
+        """Take over the running estimate of `other` (another EKF-LQR, e.g. the delay-line one
+        of `autopilot.control.ekf_predictor`) between two steps, for a switch of gains in flight
+        (`autopilot.vehicle.controller_assembly.ControllerAssembly.fly_measured_angles`): the
+        prior z^_{k+1|k} and the posterior z^_{k|k} (angles, rates, faults), the time of the last
+        sample and the last command and acting torques are copied; the covariance restarts at
+        this filter's own steady state P_ss (`steady_state_kalman`: `other`'s is of other noises),
+        so its gain is the one its cascade check was made with. The next step's torque is then
+        what this loop's law asks of the estimate `other` had (no reset, no step from a restart).
+        Allocates nothing."""
+        src, dst = other._buf, self._buf
+        dst[_B_Z:_B_Z + N_Z] = src[_B_Z:_B_Z + N_Z]
+        dst[_B_ZP:_B_ZP + N_Z] = src[_B_ZP:_B_ZP + N_Z]
+        dst[_B_P:_B_P + N_Z * N_Z] = self._P0.ravel()
+        dst[_B_PP:_B_PP + N_Z * N_Z] = self._P0.ravel()
+        dst[_B_T_LAST] = src[_B_T_LAST]
+        dst[_B_U_LAST:_B_U_LAST + 4] = src[_B_U_LAST:_B_U_LAST + 4]
+        dst[_B_U_ACT:_B_U_ACT + 3] = src[_B_U_ACT:_B_U_ACT + 3]
+
     # -- the 1 kHz step --------------------------------------------------------------------
     def step(self, sample, angle_sp, thrust, torque_out):
         if self.backend == "numba":

@@ -101,6 +101,19 @@ class EkfLqrPredictor(EkfLqr):
         super().reset()
         self._line[:] = 0.0
 
+    def seed_from(self, other: EkfLqr) -> None:
+        """`EkfLqr.seed_from`, and the delay line: `other`'s if it has one of the same length,
+        else each of its D_m entries the torques that acted at `other`'s last step (the commands
+        of the last D_m ms, which a loop without a line did not keep, taken as held)."""
+        super().seed_from(other)
+        line = getattr(other, "_line", None)
+        if line is not None and line.shape == self._line.shape:
+            self._line[:] = line
+            return
+        u_act = other._buf[_B_U_ACT:_B_U_ACT + 3]
+        for i in range(self.model_delay):
+            self._line[3 * i:3 * i + 3] = u_act
+
     def step(self, sample, angle_sp, thrust, torque_out):
         ekf_predictor_step(self._buf, self._cst, self._line, self._plaw, sample, angle_sp, float(thrust),
                            torque_out)

@@ -32,10 +32,23 @@ fault estimates, made for the vehicle's filtered angles (QP_ATT_SRC 1, docs/faul
 
 The assembly builds that :class:`~autopilot.control.flight_controller.FlightController` when the choice
 changed and keeps the reason when it cannot (the pre-arm report shows it).
+
+Gains for the measured angles (issue 22; docs/fault_tilt.md sec. 2): QP_TUNING 3's EKF-LQR is made
+for the filtered angles of QP_ATT_SRC 1 (R 6.22e-7 rad^2 and a stiff LQR: on the measured angles,
+0.34 deg of white noise, its torques are noisy by N m, 3.7 N m RMS even with the paper's R in its
+EKF, the rotors saturate and the vehicle climbs away). When the vehicle declares its gyro failed
+the filter stops and the measured angles are flown, so the assembly builds, with that loop, the
+EKF-LQR of MEASURED_ANGLES_TUNING (QP_TUNING 1's, which the default vehicle flies on the measured
+angles; its cascade checked with the same outer gains) and `fly_measured_angles` switches the
+flying controller to it between two steps, the estimate taken over
+(`autopilot.control.ekf_lqr.EkfLqr.seed_from`), and back once the gyro is filtered again (after
+its probation, GYRO_PROBATION_S).
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from autopilot import parameters as P
 from autopilot.control.cascade import check_cascade
@@ -43,9 +56,21 @@ from autopilot.control.flight_controller import FlightController
 from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.parameters import ParameterRegistry
 from quadwire.airframe import QuadrotorParams
+from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, SETPOINT_FIELDS
 
-__all__ = ["ControllerAssembly", "controller_key", "default_inner_loop_factory", "gains_from_parameters",
-           "parameter_gains"]
+__all__ = ["FILTERED_GAINS", "MEASURED_ANGLES_TUNING", "MEASURED_GAINS", "ControllerAssembly", "controller_key",
+           "default_inner_loop_factory", "gains_from_parameters", "parameter_gains"]
+
+MEASURED_ANGLES_TUNING = {("ekf_lqr", 3): 1}
+"""(inner-loop kind, QP_TUNING) -> the QP_TUNING whose loop of that kind flies while the vehicle
+flies the measured angles (a failed gyro, `ControllerAssembly.fly_measured_angles`): QP_TUNING 3's
+EKF-LQR is made for the filtered angles only; its LMI loop flies the measured ones (43.5 deg with a
+stuck gyro, the default vehicle 43.9), and the other tunings are made for them."""
+
+MEASURED_GAINS = "EKF-LQR: measured angles, QP_TUNING 1 gains"
+"""What the vehicle says (WARNING) when its EKF-LQR switches to the measured angles' gains."""
+FILTERED_GAINS = "EKF-LQR: filtered angles, QP_TUNING 3 gains"
+"""What it says when it switches back (the gyro filtered again)."""
 
 
 def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
@@ -147,6 +172,12 @@ class ControllerAssembly:
         """The built inner loop's linear form and K (the cascade check of a gain change)."""
         self._gains_are_parameters = False
         """Whether the built controller flies the gain parameters (not the paper's set)."""
+        self._primary = None
+        """The inner loop the parameters ask for (the one the controller was built with)."""
+        self._measured = None
+        """(inner loop, (linear form, K)) of MEASURED_ANGLES_TUNING for the built controller, or None."""
+        self.measured_angles = False
+        """The controller flies the measured angles' inner loop (`fly_measured_angles`)."""
         self.rotor_limit = math.inf
         params.add_rule(OUTER_GAIN_PARAMS, self.gain_refusal)
         params.on_change(self._param_changed)
@@ -173,12 +204,55 @@ class ControllerAssembly:
             self.error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
         hover = self.quad.m * self.quad.g
+        measured = self._measured_loop(kind, prefilter, tuning, rotor_limit, gains)
+        if isinstance(measured, str):
+            self.error = measured
+            return False
         self.fc = FlightController(inner, gains, min_thrust=self.params[P.MPC_THR_MIN] * hover)
         self._key = key
         self._linear = linear
+        self._primary, self._measured, self.measured_angles = inner, measured, False
         self._gains_are_parameters = gains_from_parameters(self.params.get)
         self.error = ""
         return True
+
+    # -- the measured angles' inner loop (a failed gyro) ---------------------------------------------
+    def _measured_loop(self, kind: str, prefilter: bool, tuning: int, rotor_limit: float, gains):
+        """(inner loop, (linear form, K)) of MEASURED_ANGLES_TUNING for (kind, tuning), built and
+        its kernel run once on copies of its arrays (no compilation in flight); None without one;
+        the reason (str) when its cascade with `gains` is unstable."""
+        alt = MEASURED_ANGLES_TUNING.get((kind, tuning))
+        if alt is None:
+            return None
+        inner = self.inner_loop_factory(kind, prefilter, alt)
+        if not hasattr(inner, "seed_from"):
+            return None     # a factory's loop that cannot take an estimate over (measurements)
+        if rotor_limit < math.inf:
+            inner.set_rotor_limits(self.quad, rotor_limit)
+        linear = (inner.linearization(), inner.K)
+        report = check_cascade(*linear, gains)
+        if not report.stable:
+            return f"{kind} cascade unstable: retune QP gains (measured angles: {report.describe()})"
+        step, args = inner.cascade_kernel()
+        step(np.zeros(len(SENSOR_FIELDS)), np.zeros(len(SETPOINT_FIELDS)), np.zeros(len(COMMAND_FIELDS)),
+             *(a.copy() for a in args))
+        return inner, linear
+
+    def fly_measured_angles(self, measured: bool) -> str:
+        """At a boundary (`Vehicle.poll`, after `AttitudeSource.gyro_health`, so at the same step
+        in one process and split): whether the inner loop flies the measured angles (the gyro
+        declared failed). A controller built with a loop for them (MEASURED_ANGLES_TUNING)
+        switches to it, or back to the parameters' loop, when that changes: the new loop takes the
+        running estimate over (`EkfLqr.seed_from`: angles, rates, faults; its own steady-state
+        covariance), so the next step's torque is what its law asks of that estimate. Returns
+        what to say (MEASURED_GAINS, FILTERED_GAINS), '' when nothing switched."""
+        if self.fc is None or self._measured is None or measured == self.measured_angles:
+            return ""
+        new = self._measured[0] if measured else self._primary
+        new.seed_from(self.fc.inner)
+        self.fc.inner = new
+        self.measured_angles = measured
+        return MEASURED_GAINS if measured else FILTERED_GAINS
 
     # -- outer gains in flight ----------------------------------------------------------------------
     def _built_for(self, key) -> bool:
@@ -199,8 +273,9 @@ class ControllerAssembly:
         key = controller_key(self.params, value_of)
         if not self._built_for(key):
             return ""
-        report = check_cascade(*self._linear, key[2])
-        if report.stable or not check_cascade(*self._linear, controller_key(self.params)[2]).stable:
+        linears = [self._linear] + ([] if self._measured is None else [self._measured[1]])
+        report = next((r for r in (check_cascade(*lin, key[2]) for lin in linears) if not r.stable), None)
+        if report is None or not all(check_cascade(*lin, controller_key(self.params)[2]).stable for lin in linears):
             return ""
         g = key[2]
         return (f"cascade unstable with k_p1 {g.k_p1:g}, k_p2 xy {g.k_p2:g} z {g.k_p2_z:g}, k_i2 {g.k_i2:g} "

@@ -326,6 +326,9 @@ class Vehicle:
         status.t_last_poll = t_sim
         if self.attitude.active and status.sensors.present:   # "Gyro #0 fail" (estimate_failsafe)'s rule
             self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim)
+            said = self.controller.fly_measured_angles(self.attitude.gyro_failed)
+            if said:
+                status.text(M.MAV_SEVERITY_WARNING, said)
         # What the estimate is good for: the one place it is set (the EKF's flags when the
         # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.
         if self.navigation.flies_on_ekf:

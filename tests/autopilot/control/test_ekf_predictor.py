@@ -140,3 +140,51 @@ def test_a_tampered_ekf_certificate_is_refused(tmp_path):
     np.savez(tmp_path / "missing.npz", **{k: v for k, v in arrays.items() if k != "cd_P_yaw_5"})
     rep = verify_tuning2_constant(tmp_path / "missing.npz")
     assert rep.failed == (5,) and rep.range == (0, 4)
+
+
+def test_a_seeded_loop_takes_the_running_estimate_over():
+    """The switch of issue 22's failed gyro (`ControllerAssembly.fly_measured_angles`): QP_TUNING
+    3's delay-line EKF-LQR runs 300 steps on a tilted noisy hover, then QP_TUNING 1's EKF-LQR is
+    seeded from it (`EkfLqr.seed_from`): the prior and posterior (angles, rates, faults), the last
+    sample's time and the acting torques to the bit, the covariance its own steady state. Its next
+    torque is then its law (7) on its steady-state update of that prior (numpy, to 1e-9 N m): no
+    step beyond what its gains ask; unseeded (reset), the same step asks another torque. Back,
+    QP_TUNING 3's loop takes the estimate and fills its line with the torques that acted last."""
+    from autopilot.control.ekf_lqr import _B_T_LAST, _B_U_ACT
+    from autopilot.control.ekf_predictor import tuning3_ekf_lqr
+    from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2
+    rng = np.random.default_rng(0)
+    t3 = tuning3_ekf_lqr(prefilter=True, omega_d_source="acting")
+    t1 = default_inner_loop_factory("ekf_lqr", True, 1)
+    angles, sp = np.array([0.05, -0.03, 0.1]), np.array([0.04, -0.02, 0.1])
+    sample, u = np.zeros(len(SENSOR_FIELDS)), np.zeros(3)
+    thrust = TABLE2.m * TABLE2.g
+
+    def at(k):
+        sample[S_T] = k * 1e-3
+        sample[S_ANGLES:S_ANGLES + 3] = angles + np.sqrt(PAPER_ANGLE_NOISE_VAR) * rng.standard_normal(3)
+        return sample
+    for k in range(300):
+        t3.step(at(k), sp, thrust, u)
+    t1.seed_from(t3)
+    np.testing.assert_array_equal(t1.prediction, t3.prediction)
+    np.testing.assert_array_equal(t1.estimate, t3.estimate)
+    kept = [_B_T_LAST, _B_U_ACT, _B_U_ACT + 1, _B_U_ACT + 2]
+    np.testing.assert_array_equal(t1._buf[kept], t3._buf[kept])
+    np.testing.assert_array_equal(t1.ekf.P, t1.P_ss)
+    prior = t1.prediction
+    at(300)
+    z = prior + t1.L_ss @ (sample[S_ANGLES:S_ANGLES + 3] - t1.model.C_e @ prior)
+    expected = t1.M @ sp - t1.K @ z[:6] - z[6:]
+    t1.step(sample, sp, thrust, u)
+    np.testing.assert_allclose(u, expected, rtol=0, atol=1e-9)
+    assert abs(z[6:]).max() > 0.5                          # a fault estimate was taken over (0.6-1.3 N m)
+    fresh = default_inner_loop_factory("ekf_lqr", True, 1)
+    u_fresh = np.zeros(3)
+    fresh.step(sample, sp, thrust, u_fresh)
+    assert np.abs(u_fresh - u).max() > 0.5, (u_fresh, u)          # seed 0: 0.7-2.3 N m apart
+    back = tuning3_ekf_lqr(prefilter=True, omega_d_source="acting")
+    back.seed_from(t1)
+    np.testing.assert_array_equal(back.prediction, t1.prediction)
+    np.testing.assert_array_equal(back._line, np.tile(t1._buf[_B_U_ACT:_B_U_ACT + 3], back.model_delay))
+    np.testing.assert_array_equal(back.ekf.P, back.P_ss)

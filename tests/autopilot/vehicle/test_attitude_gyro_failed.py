@@ -8,20 +8,34 @@ must do what the default vehicle (QP_TUNING 1, QP_ATT_SRC 0) does in the same fl
   there, still armed (no failure-detector cut), its peak tilt within 1.5x the default's;
 * GARBAGE (not a failed gyro: the EKF judges it noisy, the filter flies on it): hold the hover.
 
-Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR):
+Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR; "before": session 17's
+filter without `gyro_health`; "switch": flying the measured angles without a gain switch):
 
-=========  ===================  ======================  ====================================
-failure    default vehicle      TUNING_3 before          TUNING_3 now
-=========  ===================  ======================  ====================================
-STUCK      43.9 / 12.2, landed  157.3 / 161.9, cut       43.5 / 57.0 (climbs away: 290 m)
-OFF        7.8 / 13.1, landed   10.3 / 53.6 (345 m)      the same (the valid bit was enough)
-GARBAGE    4.7 / 5.5, holds     3.7 / 5.4, holds         the same
-=========  ===================  ======================  ====================================
+=========  ===================  ======================  ==========================  ======================
+failure    default vehicle      TUNING_3 before          TUNING_3, no gain switch    TUNING_3 now
+=========  ===================  ======================  ==========================  ======================
+STUCK      43.9 / 12.2, landed  157.3 / 161.9, cut       43.5 / 48.9 (1.21 km)       43.5 / 45.1, landed
+OFF        7.8 / 13.1, landed   10.3 / 53.6 (345 m)      10.3 / 48.8 (1.29 km)       10.3 / 9.3, landed
+GARBAGE    4.7 / 5.5, holds     3.7 / 5.4, holds         3.7 / 4.7, holds            the same
+=========  ===================  ======================  ==========================  ======================
 
-Before, the filter flew a STUCK gyro: without the rate above the crossover the inner loop had the
-angles low-passed at tau_c = 0.5 s, and the vehicle rolled over and was cut. EKF-LQR's cases fail
-still: QP_TUNING 3's EKF-LQR does not fly on the measured angles (TUNING_3 with QP_ATT_SRC 0 does
-not even take off in 20 s); the measured angles are not enough, it needs gains made for them."""
+(heights: 40 s after the injection, climbing away; landed: injection to the ground LMI 24.9 /
+21.2 s, EKF-LQR 4.7 / 9.9 s.) Before, the filter flew a STUCK gyro: without the rate above the
+crossover the inner loop had the angles low-passed at tau_c = 0.5 s, and the vehicle rolled over
+and was cut. On the measured angles QP_TUNING 3's EKF-LQR (made for the filtered ones: R 6.22e-7
+rad^2, a stiff LQR: M* 332 N m/rad against QP_TUNING 1's 9.8) puts N m of torque noise on the
+rotors, they saturate and the vehicle climbs away (QP_ATT_SRC 0: 179 m up when the take-off of
+`hover` gives up); the EKF's R alone does not help (R 3.5e-5, the paper's noise: 3.7 N m RMS in a
+15 s hover on QP_ATT_SRC 0, climbing; on the filtered angles 0.12 N m). So a
+controller built for it also builds QP_TUNING 1's EKF-LQR (`controller_assembly.MEASURED_ANGLES_TUNING`)
+and flies it from the boundary the gyro is declared failed (said once: MEASURED_GAINS), the
+estimate taken over (`EkfLqr.seed_from`), back on QP_TUNING 3's after the gyro's probation
+(FILTERED_GAINS). The EKF-LQR's STUCK peak (45.1 deg at 1.5-2 s, the default vehicle's EKF-LQR
+12.2) is TUNING_3's, not the gains': the filter flew the stuck gyro for the 0.5 s before "STALE"
+(the vehicle at 16 deg, its estimate at 4), and the outer loops then command the 45 deg tilt limit
+on the navigation estimate that spoiled, as with the LMI loop (43.5 deg at 2.5 s); it reaches the
+ground at 3.7 m/s (the default vehicle's EKF-LQR, its blind Descend: 2.4 m/s).
+"""
 from __future__ import annotations
 
 import math
@@ -33,7 +47,8 @@ from test_estimate_failsafes import _inject, _texts_since
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.vehicle.attitude import GYRO_FAILED
+from autopilot.vehicle.attitude import GYRO_FAILED, GYRO_PROBATION_S
+from autopilot.vehicle.controller_assembly import FILTERED_GAINS, MEASURED_GAINS
 from gcs_tools.fault_delay import TUNING_3
 
 GYRO = M.FAILURE_UNIT_SENSOR_GYRO
@@ -42,8 +57,6 @@ DEFAULT_PEAK_DEG = {STUCK: 43.9, OFF: 13.1, GARBAGE: 5.5}
 """The default vehicle's peak tilt in the same flight, worse of LMI and EKF-LQR [deg] (seed 0)."""
 LANDED_WITHIN_S = 40.0
 """Injection to the ground [s] (the default vehicle: 10.3-14.1 s; TUNING_3 with LMI: 21.2-24.9 s)."""
-EKF_LQR = pytest.mark.xfail(strict=True, reason="QP_TUNING 3's EKF-LQR does not fly on the measured "
-                            "angles: it climbs away (290 m STUCK, 345 m OFF, seed 0); needs gains for them")
 
 
 def _tilt_deg(d) -> float:
@@ -65,11 +78,12 @@ def _fly(ftype: int, ctrl: int, att_src: int = 1, seconds: float = LANDED_WITHIN
             break
     d.run(2.0)
     return dict(peak=peak, tilt=_tilt_deg(d), z=d.true_position[2], mode=d.vehicle.mode, armed=d.vehicle.armed,
-                events=list(d.vehicle.failsafe_events), texts=_texts_since(d, n), t=d.t - t0)
+                events=list(d.vehicle.failsafe_events), texts=_texts_since(d, n), t=d.t - t0,
+                measured=d.vehicle.controller.measured_angles)
 
 
-CASES = [pytest.param(STUCK, 0, id="stuck-lmi"), pytest.param(STUCK, 1, id="stuck-ekf_lqr", marks=EKF_LQR),
-         pytest.param(OFF, 0, id="off-lmi"), pytest.param(OFF, 1, id="off-ekf_lqr", marks=EKF_LQR),
+CASES = [pytest.param(STUCK, 0, id="stuck-lmi"), pytest.param(STUCK, 1, id="stuck-ekf_lqr"),
+         pytest.param(OFF, 0, id="off-lmi"), pytest.param(OFF, 1, id="off-ekf_lqr"),
          pytest.param(GARBAGE, 0, id="garbage-lmi"), pytest.param(GARBAGE, 1, id="garbage-ekf_lqr")]
 
 
@@ -82,10 +96,13 @@ def test_att_src_1_does_what_the_default_vehicle_does_on_a_failed_gyro(ftype, ct
     assert r["armed"], r                                     # no failure-detector cut
     if ftype == GARBAGE:
         assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
+        assert MEASURED_GAINS not in r["texts"] and not r["measured"], r
         return
     why = "STALE" if ftype == STUCK else "TIMEOUT"
     assert f"Gyro #0 fail:  {why}!" in r["texts"], r["texts"]
     assert r["texts"].count(GYRO_FAILED) == 1, r["texts"]   # said once
+    # the EKF-LQR flies QP_TUNING 1's gains from the failure on (said once), the LMI loop its own
+    assert r["texts"].count(MEASURED_GAINS) == ctrl and r["measured"] == (ctrl == 1), r["texts"]
     assert r["mode"] == Mode.LAND and r["events"] == ["height_lost"], r
     assert r["z"] < 0.02 and r["tilt"] < 3.0, r              # on the ground, level
 
@@ -148,3 +165,35 @@ def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
     assert angles[0, 199] > 0.01 and angles[0, -1] > 0.01    # the gyro followed before and after
     for _src, said in hosts:
         assert said == [GYRO_FAILED]
+
+
+def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
+    """TUNING_3's EKF-LQR, its gyro STUCK for 1 s in the 10 m hover and then restored
+    (FAILURE_TYPE_OK): declared failed at 0.5 s, it flies QP_TUNING 1's gains (MEASURED_GAINS);
+    healthy again for GYRO_PROBATION_S, the filter restarts and the EKF-LQR is back on QP_TUNING
+    3's (FILTERED_GAINS), each said once; the vehicle holds the hover (no Descend: the altitude
+    estimate is back before its failsafe), armed. Seed 0: peak tilt 37.0 deg (the outer loops chase
+    the navigation estimate the stuck gyro spoiled), z 9.90 m 8 s after the restoration."""
+    d = Driver(params={**TUNING_3, "QP_CTRL": 1, "SYS_FAILURE_EN": 1})
+    hover(d, 10.0)
+    d.run(3.0)
+    n = len(d.out)
+    t0 = _inject(d, GYRO, STUCK)
+    peak, switched, t_ok = 0.0, [], None
+    while d.t - t0 < 9.0:
+        if t_ok is None and d.t - t0 >= 1.0 - 1e-9:
+            d.command(M.MAV_CMD_INJECT_FAILURE, GYRO, M.FAILURE_TYPE_OK, 0)
+            t_ok = d.t
+        before = d.vehicle.controller.measured_angles
+        d.run(0.01)
+        if d.vehicle.controller.measured_angles != before:
+            switched.append(round(d.t - t0, 2))
+        peak = max(peak, _tilt_deg(d))
+    texts = _texts_since(d, n)
+    print(f"switched at {switched} s after the injection; peak tilt {peak:.1f} deg, z {d.true_position[2]:.2f} m")
+    assert texts.count(MEASURED_GAINS) == 1 and texts.count(FILTERED_GAINS) == 1, texts
+    assert len(switched) == 2 and 0.49 <= switched[0] <= 0.52, switched            # declared STALE at 0.5 s
+    assert t_ok - t0 + GYRO_PROBATION_S <= switched[1] <= t_ok - t0 + GYRO_PROBATION_S + 0.05, switched
+    assert not d.vehicle.controller.measured_angles
+    assert d.vehicle.armed and d.vehicle.mode == Mode.LOITER and d.vehicle.failsafe_events == [], texts
+    assert abs(d.true_position[2] - 10.0) < 1.0 and peak < 1.5 * DEFAULT_PEAK_DEG[STUCK], peak
