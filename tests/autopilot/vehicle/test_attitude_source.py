@@ -6,8 +6,9 @@ measured in a 10 m hold (seed 0): filtered minus true 0.008-0.015 deg std agains
 +0.062 deg in roll and pitch: seed 0's turn-on bias of the simulated gyro); a vehicle given the
 raw sensors of the step before each sample (the split shells' order) flies the one-process
 trajectory to the bit, holds a gyro that did not come (counted, said once) and restarts after
-HOLD_STEPS; a vehicle without a 1 kHz IMU arms on QP_ATT_SRC 1, flies the measured angles and
-says so when it arms (as QP_NAV_SRC 1 flies the exact state there; it refused to arm before)."""
+HOLD_STEPS, and its EKF-LQR switches gains at a failed gyro at the same step; a vehicle
+without a 1 kHz IMU arms on QP_ATT_SRC 1, flies the measured angles and says so when it arms
+(as QP_NAV_SRC 1 flies the exact state there; it refused to arm before)."""
 from __future__ import annotations
 
 import math
@@ -105,12 +106,14 @@ SCRIPT = {100: lambda v: v.handle(_cmd(M.MAV_CMD_DO_SET_MODE, 1, 4, 2), 0.1, 0.0
 """Boundary step -> what happens there: take-off, a new time constant, the filter off and on."""
 
 
-def fly_tuning3(split: bool, n_steps: int = 2500, missing=()):
+def fly_tuning3(split: bool, n_steps: int = 2500, missing=(), params=None, script=None):
     """QP_TUNING 3 on the filter (`TUNING_3`, seed 0) taking off at step 300 in one process; with
     `split`, the vehicle is given the raw sensors as the split shell gives them (`offer` of
     step k - 1's before step k; none at the steps of `missing`). The states of every step, the
-    vehicle and the STATUSTEXTs it sent."""
-    sim = make_simulation(ParameterRegistry(overrides=dict(TUNING_3)), seed=0)
+    vehicle and the STATUSTEXTs it sent. `params`: further parameter values; `script`: the
+    boundaries' actions (default SCRIPT)."""
+    sim = make_simulation(ParameterRegistry(overrides={**TUNING_3, **(params or {})}), seed=0)
+    script = SCRIPT if script is None else script
     vehicle, attitude = sim.vehicle, sim.vehicle.attitude
     if split:
         attitude.imu = None
@@ -134,9 +137,9 @@ def fly_tuning3(split: bool, n_steps: int = 2500, missing=()):
         return 0
     while sim.plant.k < n_steps:
         sim.runner.run_steps(10, record)
-        what = SCRIPT.get(sim.plant.k)
+        what = script.get(sim.plant.k)
         if what is not None:
-            assert what(vehicle) in (None, 0)
+            assert what(vehicle if what is not _inject_gyro else sim) in (None, 0)
         texts += [m.text for _link, m in sim.poll(0.0) if m.get_type() == "STATUSTEXT"]
     return states, vehicle, texts
 
@@ -162,3 +165,26 @@ def test_a_missing_gyro_is_held_counted_said_once_and_restarts_after_ten_steps()
     assert att.gyro_held == 3 + 15 and att.gyro_restarts == 1    # the 11th step in a row restarts
     assert [t for t in texts if "gyro" in t] == ["Attitude filter: gyro late at t=1.000 s, held"]
     assert np.degrees(np.abs(states[-1, 6:8] - one[-1, 6:8])).max() < 1.0   # still flying the same hover
+
+
+def _inject_gyro(sim):
+    """At a boundary: the gyro STUCK (then OK, the second time), as MAV_CMD_INJECT_FAILURE."""
+    ftype = M.FAILURE_TYPE_OK if sim.applied_faults else M.FAILURE_TYPE_STUCK
+    replies = sim.handle(_cmd(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GYRO, ftype, 0), 0.0)
+    return next(m for m in replies if m.get_type() == "COMMAND_ACK").result
+
+
+def test_the_ekf_lqr_switches_its_gains_at_the_same_step_in_both_orders():
+    """TUNING_3's EKF-LQR taking off, its gyro STUCK at step 3000 and OK again at 4000: declared
+    failed at a boundary (`gyro_health`), it flies QP_TUNING 1's gains from there and QP_TUNING
+    3's again GYRO_PROBATION_S after the gyro is healthy (`ControllerAssembly.fly_measured_angles`,
+    from `Vehicle.poll`); the one-process order and the split shells' fly it to the bit."""
+    from autopilot.vehicle.controller_assembly import FILTERED_GAINS, MEASURED_GAINS
+    script = {100: SCRIPT[100], 300: SCRIPT[300], 3000: _inject_gyro, 4000: _inject_gyro}
+    params = {P.QP_CTRL: 1, P.SYS_FAILURE_EN: 1}
+    one, _, texts_one = fly_tuning3(False, 6000, params=params, script=script)
+    split, vehicle, texts = fly_tuning3(True, 6000, params=params, script=script)
+    said = [t for t in texts if t in (MEASURED_GAINS, FILTERED_GAINS)]
+    assert said == [MEASURED_GAINS, FILTERED_GAINS] and texts == texts_one, texts
+    assert one.tobytes() == split.tobytes()
+    assert abs(one[-1, 2] - 2.5) < 0.1 and not vehicle.controller.measured_angles and vehicle.armed  # seed 0: 2.52 m
