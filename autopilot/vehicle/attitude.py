@@ -24,7 +24,9 @@ A gyro the vehicle's sensor checks declare failed ("Gyro #0 fail": not current, 
 `SensorReadings.healthy` says at each boundary; `Vehicle.poll` tells `gyro_health` after the
 boundary's SENSORS in either host, so at the same step in both) is not filtered: the measured
 angles pass as they come (QP_ATT_SRC 0's), said once (GYRO_FAILED); healthy again for
-GYRO_PROBATION_S, the filter restarts on the measured angles.
+GYRO_PROBATION_S, the filter restarts on the measured angles. While the measured angles are
+flown on QP_ATT_SRC 1 (`measured`), an EKF-LQR made for the filtered ones flies gains made for
+the measured ones (`autopilot.vehicle.controller_assembly.ControllerAssembly.fly_measured_angles`).
 
 A vehicle with neither (a plant without sensors, ``sitl up --no-sensors``) flies the measured
 angles on QP_ATT_SRC 1, as QP_NAV_SRC 1 flies the plant's exact position there ("else 0"), and
@@ -130,6 +132,13 @@ class AttitudeSource:
     def active(self) -> bool:
         """QP_ATT_SRC 1 with a 1 kHz IMU (attached or offered)."""
         return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
+
+    @property
+    def measured(self) -> bool:
+        """QP_ATT_SRC 1 flies the measured angles now: without a 1 kHz gyro (`on_arm` says so), or
+        with the gyro declared failed (`gyro_health`). QP_ATT_SRC 0: False (not the filter's
+        fallback: the parameter's choice)."""
+        return self.params.get_int(P.QP_ATT_SRC) == 1 and (not self.active or self.gyro_failed)
 
     def prearm_failures(self) -> list[str]:
         """Why QP_ATT_SRC forbids arming: never (without a 1 kHz gyro QP_ATT_SRC 1 flies the

@@ -141,7 +141,7 @@ class Vehicle:
                                    self.failures, self.land_detector, quad)
         self.commander.estimator_checks = self._estimator_checks
         self.commander.flies_on_estimate = lambda: self.navigation.flies_on_ekf
-        self.commander.on_armed = self.attitude.on_arm
+        self.commander.on_armed = self._on_armed
         self.health_report = HealthReport(self.commander, self.status)
         """PX4's health and arming check report (events), on change and on RUN_PREARM_CHECKS."""
         self.outputs = ActuatorOutputs(p, lambda: self.status.armed)
@@ -161,6 +161,21 @@ class Vehicle:
         self.world: PlantConfig | None = None
         """The plant's configuration (the world it flies in), once the host said it (`mirror_world`)."""
         self.controller.try_build()
+
+    def _on_armed(self) -> None:
+        """At arming: the attitude source's word (`AttitudeSource.on_arm`), and the inner loop's
+        gains for the angles it flies (`_fly_measured_angles`: without a 1 kHz gyro, QP_ATT_SRC
+        1 flies the measured angles from the start)."""
+        self.attitude.on_arm()
+        self._fly_measured_angles()
+
+    def _fly_measured_angles(self) -> None:
+        """The inner loop's gains for the angles flown (`ControllerAssembly.fly_measured_angles`
+        with `AttitudeSource.measured`), said once a switch (WARNING): at arming and at each
+        boundary after `gyro_health`."""
+        said = self.controller.fly_measured_angles(self.attitude.measured)
+        if said:
+            self.status.text(M.MAV_SEVERITY_WARNING, said)
 
     def _estimator_checks(self, t_sim: float) -> list[str]:
         """The navigation estimate's pre-arm failures and the attitude source's."""
@@ -326,9 +341,7 @@ class Vehicle:
         status.t_last_poll = t_sim
         if self.attitude.active and status.sensors.present:   # "Gyro #0 fail" (estimate_failsafe)'s rule
             self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim)
-            said = self.controller.fly_measured_angles(self.attitude.gyro_failed)
-            if said:
-                status.text(M.MAV_SEVERITY_WARNING, said)
+            self._fly_measured_angles()
         # What the estimate is good for: the one place it is set (the EKF's flags when the
         # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.
         if self.navigation.flies_on_ekf:

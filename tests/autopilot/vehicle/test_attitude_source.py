@@ -67,6 +67,31 @@ def test_without_a_1khz_imu_the_vehicle_flies_the_measured_angles_and_says_so():
     assert said == []                                          # QP_ATT_SRC 0 asks for no filter
 
 
+def test_without_a_1khz_imu_the_ekf_lqr_flies_the_measured_angles_gains_from_arming():
+    """TUNING_3's EKF-LQR on a plant without sensors: QP_ATT_SRC 1 flies the measured angles from
+    arming, so the EKF-LQR flies QP_TUNING 1's gains from there (`Vehicle._on_armed`,
+    MEASURED_GAINS after NO_GYRO) and holds the 10 m hover (seed 0: within 0.01 m, 0.22 deg of
+    tilt over 10 s); on QP_TUNING 3's own gains it climbed away from the take-off (180 m when
+    `hovering` gave up, 403 m 10 s later). The LMI loop keeps its own gains."""
+    from autopilot.control.ekf_lqr import EkfLqr
+    from autopilot.vehicle.controller_assembly import MEASURED_GAINS
+    st, sim = hovering({**TUNING_3, P.QP_CTRL: 1}, plant={"sensors": False})
+    assert sim.sensors is None and not sim.vehicle.attitude.active
+    ca = sim.vehicle.controller
+    assert ca.measured_angles and type(ca.fc.inner) is EkfLqr        # QP_TUNING 1's, no delay line
+    peak = 0.0
+    for _ in range(1000):
+        st.run(0.01)
+        peak = max(peak, math.degrees(math.acos(math.cos(sim.plant.state[6]) * math.cos(sim.plant.state[7]))))
+    assert abs(sim.plant.state[2] - 10.0) < 0.1 and peak < 1.0, (sim.plant.state[2], peak)
+    vehicle = Vehicle(ParameterRegistry(overrides={**TUNING_3, P.QP_CTRL: 1}))
+    assert vehicle.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED
+    texts = [m.text for _link, m in vehicle.status.outbox if m.get_type() == "STATUSTEXT"]
+    assert texts[-3:] == ["Armed", NO_GYRO, MEASURED_GAINS]
+    lmi = Vehicle(ParameterRegistry(overrides=TUNING_3))
+    assert lmi.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED and not lmi.controller.measured_angles
+
+
 def test_offered_the_gyro_of_the_step_before_the_vehicle_arms_on_the_filter():
     """The split shell on a plant with sensors (`VehicleShell._plant_offer`: expect_imu_before)
     flies QP_ATT_SRC 1 on the filter and says nothing; on a plant without them (``sitl up
