@@ -42,7 +42,8 @@ EKF-LQR of MEASURED_ANGLES_TUNING (QP_TUNING 1's, which the default vehicle flie
 angles; its cascade checked with the same outer gains) and `fly_measured_angles` switches the
 flying controller to it between two steps, the estimate taken over
 (`autopilot.control.ekf_lqr.EkfLqr.seed_from`), and back once the gyro is filtered again (after
-its probation, GYRO_PROBATION_S).
+its probation, GYRO_PROBATION_S). Arming and an outer gain change are then checked with both
+loops' cascades (QP_VEL_P 30 keeps QP_TUNING 3's EKF-LQR stable, not QP_TUNING 1's: refused).
 """
 from __future__ import annotations
 

@@ -197,3 +197,19 @@ def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
     assert not d.vehicle.controller.measured_angles
     assert d.vehicle.armed and d.vehicle.mode == Mode.LOITER and d.vehicle.failsafe_events == [], texts
     assert abs(d.true_position[2] - 10.0) < 1.0 and peak < 1.5 * DEFAULT_PEAK_DEG[STUCK], peak
+
+
+def test_outer_gains_must_fly_the_measured_angles_gains_too():
+    """A controller built with the measured angles' EKF-LQR (TUNING_3, QP_CTRL 1) checks an outer
+    gain change against both loops' cascades (`ControllerAssembly.gain_refusal`): QP_VEL_P 30
+    keeps QP_TUNING 3's EKF-LQR stable but not QP_TUNING 1's, so it is refused (it would not fly
+    after a gyro failure); 12 is accepted. The LMI vehicle of TUNING_3 (no switch) takes 30."""
+    from autopilot.parameters import ParameterRegistry
+    from autopilot.vehicle.vehicle import Vehicle
+    vehicle = Vehicle(ParameterRegistry(overrides={**TUNING_3, "QP_CTRL": 1}))
+    assert vehicle.controller.fc is not None and vehicle.controller._measured is not None
+    refused = vehicle.params.set("QP_VEL_P", 30.0)
+    assert not refused.ok and "cascade unstable with k_p1 30" in refused.message, refused
+    assert vehicle.params.set("QP_VEL_P", 12.0).ok
+    lmi = Vehicle(ParameterRegistry(overrides=TUNING_3))
+    assert lmi.controller._measured is None and lmi.params.set("QP_VEL_P", 30.0).ok
