@@ -657,7 +657,7 @@ class EkfLqr(InnerLoop):
         this filter's own steady state P_ss (`steady_state_kalman`: `other`'s is of other noises),
         so its gain is the one its cascade check was made with. The next step's torque is then
         what this loop's law asks of the estimate `other` had (no reset, no step from a restart).
-        Allocates nothing."""
+        Copies in place (no array allocated)."""
         src, dst = other._buf, self._buf
         dst[_B_Z:_B_Z + N_Z] = src[_B_Z:_B_Z + N_Z]
         dst[_B_ZP:_B_ZP + N_Z] = src[_B_ZP:_B_ZP + N_Z]

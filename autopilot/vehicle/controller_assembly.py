@@ -241,12 +241,13 @@ class ControllerAssembly:
 
     def fly_measured_angles(self, measured: bool) -> str:
         """At a boundary (`Vehicle.poll`, after `AttitudeSource.gyro_health`, so at the same step
-        in one process and split): whether the inner loop flies the measured angles (the gyro
-        declared failed). A controller built with a loop for them (MEASURED_ANGLES_TUNING)
-        switches to it, or back to the parameters' loop, when that changes: the new loop takes the
-        running estimate over (`EkfLqr.seed_from`: angles, rates, faults; its own steady-state
-        covariance), so the next step's torque is what its law asks of that estimate. Returns
-        what to say (MEASURED_GAINS, FILTERED_GAINS), '' when nothing switched."""
+        in one process and split) and at arming: whether the inner loop flies the measured angles
+        (`AttitudeSource.measured`: the gyro declared failed, or none). A controller built with
+        a loop for them (MEASURED_ANGLES_TUNING) switches to it, or back to the parameters' loop,
+        when that changes: the new loop takes the running estimate over (`EkfLqr.seed_from`:
+        angles, rates, faults; its own steady-state covariance), so the next step's torque is
+        what its law asks of that estimate. Returns what to say (MEASURED_GAINS, FILTERED_GAINS),
+        '' when nothing switched."""
         if self.fc is None or self._measured is None or measured == self.measured_angles:
             return ""
         new = self._measured[0] if measured else self._primary
