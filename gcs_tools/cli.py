@@ -172,6 +172,11 @@ def cmd_cascade(args) -> int:
     return 0
 
 
+def cmd_warmup(args) -> int:
+    from gcs_tools.warmup import main as warmup_main
+    return warmup_main([] if args.jobs is None else ["--jobs", str(args.jobs)])
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = qcli.ArgumentParser(prog="gcs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -229,6 +234,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("cascade", help="cascade stability of gain sets")
     common(p)
     p.set_defaults(func=cmd_cascade)
+
+    p = sub.add_parser("warmup", help="compile the flight code's kernels once, on every core (a fresh clone: "
+                       "about 2 min of work; the first flight would pay it)")
+    p.add_argument("--jobs", "-j", type=int, default=None, help="processes (default: the cores)")
+    p.set_defaults(func=cmd_warmup)
 
     from gcs_tools.mavlink_cli import add_subcommands
     add_subcommands(sub)  # demo and the MAVLink scripts (mission, arm, mode, goto, fault, telemetry, ...)

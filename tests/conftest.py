@@ -7,6 +7,9 @@ mavlink, logs}, tests/gcs_tools, tests/system for the process and split tests); 
 bare name, as they were when tests/ was flat (``from mavlink_helpers import Driver``,
 ``from test_split import spawn``).
 
+Before the workers start, the flight code's kernels are compiled once on every core
+(`pytest_sessionstart`, `gcs warmup`; ``QP_WARMUP=0`` skips it).
+
 Fixtures
 --------
 standalone_sitl
@@ -31,6 +34,7 @@ share one leave the vehicle on the ground, disarmed.
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -41,6 +45,22 @@ for _folder in [TESTS / "helpers", *sorted(p for p in TESTS.rglob("*") if p.is_d
                                             and not p.name.startswith((".", "__")) and p.name != "helpers")]:
     if str(_folder) not in sys.path:
         sys.path.append(str(_folder))
+
+
+def pytest_sessionstart(session):
+    """Compile the flight code's kernels once, on every core, before xdist's workers start
+    (`gcs_tools.warmup`; runs before xdist's own sessionstart, which is trylast). On a fresh clone
+    the workers compiled the same kernels side by side (the navigation EKF's window, 45-60 s
+    each) and the vehicles they spawned before the cache was written a third time. With the
+    cache warm it costs the import of the flight code (2-3 s). ``QP_WARMUP=0`` skips it."""
+    config = session.config
+    if hasattr(config, "workerinput") or os.environ.get("QP_WARMUP", "1") == "0":
+        return
+    from gcs_tools.warmup import warm_up
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    wall = warm_up(progress=lambda line: reporter.write_line(line) if reporter else None)
+    if reporter is not None and wall > 5.0:
+        reporter.write_line(f"warm-up: the kernels compiled in {wall:.0f} s (gcs warmup)")
 
 
 @pytest.fixture(scope="module")
