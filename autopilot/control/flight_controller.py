@@ -343,7 +343,8 @@ class FlightController:
 
     @property
     def ground_contact(self) -> bool:
-        """The flying vehicle touches the ground (the land detector's ground contact or more):
+        """The flying vehicle touches the ground (from the land detector's ground-contact condition
+        on, `autopilot.vehicle.landing`):
         the outer loops command level angles at the thrust floor and hold their integral at
         zero (`outer_step`, PX4's mc_pos_control on ground contact) until it is cleared."""
         return bool(self._o["ground"])

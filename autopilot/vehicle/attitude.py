@@ -172,6 +172,15 @@ class AttitudeSource:
             self.filter.reset()
             self._owed = False   # the first step after the restart keeps no gyro (split), as one process
 
+    def on_ground(self) -> None:
+        """At touchdown (`Landing`: the first boundary the loops are held on the ground): restart
+        the filter on the measured angles. The plant's ground (`sitl.ground`) levels the vehicle at touchdown in
+        one step, a rotation the gyro never sees, so the filter kept the tilt of touchdown (and
+        of any hop, up to 1.7 deg) for tau_c, and the inner loop pushed the ground to undo it
+        (5 N m, QP_TUNING 3). On the ground the measured angles are the attitude."""
+        self.filter.reset()
+        self._owed = False   # the first step after the restart keeps no gyro (split), as one process
+
     def apply(self, sample: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (one compiled call); unchanged while
         the gyro is declared failed (`gyro_health`)."""

@@ -3,11 +3,11 @@
 PX4's commander reads its land detector whatever the mode (vehicle_land_detected): the
 detector (`autopilot.vehicle.land_detector`) says ground contact, maybe landed and landed from
 the height, the velocity, the thrust and whether a descent is commanded; this part feeds it
-each boundary in the air, acts on its verdict (on ground contact no corrections, the integrals
-held at 0; landed: on the ground, "Landing detected", the navigator told) and keeps
-EXTENDED_SYS_STATE's landed state to the leg flown (TAKEOFF and LANDING only during their
-legs). After a flight termination the vehicle falls unpowered: the crash landing is detected
-at rest (`crash_update`).
+each boundary in the air, acts on its verdict (from touchdown, the ground-contact condition, no
+corrections, the integrals held at 0, the attitude filter restarted; landed: on the ground,
+"Landing detected", the navigator told) and keeps EXTENDED_SYS_STATE's landed state to the leg
+flown (TAKEOFF and LANDING only during their legs). After a flight termination the vehicle
+falls unpowered: the crash landing is detected at rest (`crash_update`).
 """
 from __future__ import annotations
 
@@ -52,6 +52,10 @@ class Landing:
         self.manual = manual
         self.quad = quad
         self.flies_on_estimate = flies_on_estimate
+        self._touching = False
+        self.on_ground = lambda: None
+        """``() -> None``: called once at touchdown, the first boundary the loops are held on the
+        ground (the attitude source's filter restart, `AttitudeSource.on_ground`, set by the vehicle)."""
 
     def update(self, t: float) -> None:
         """One boundary in the air at `t` [s]: the detector, then the landed state."""
@@ -87,19 +91,29 @@ class Landing:
         z = st.position[2]
         if z >= GROUND_HEIGHT:
             det.reset()
-            fc.ground_contact = False
+            fc.ground_contact = self._touching = False
             return
         vx, vy, vz = st.velocity
         if not st.estimate_validity.v_xy_valid:
             vx = vy = 0.0   # PX4: no horizontal-movement check without a valid horizontal velocity
         verdict = det.update(t, z, (vx, vy, vz), fc.command[0], self.quad.m * self.quad.g,
                              lambda: self.descending(t, z))   # asked only when it decides
+        # Touchdown: the ground-contact condition holds (low, still, low thrust, a descent
+        # commanded), from the boundary after the vehicle sits down, before PX4's hysteresis
+        # (LNDMC_TRIG_TIME / 3) says ground contact. The inner loop's estimator integrates the
+        # ground's reaction as a fault from the first step (QP_TUNING 3's in 0.1-0.3 s: its rate
+        # estimate ran to 123 deg/s, its torque to 10 N m, the vehicle hopped; docs/fault_tilt.md
+        # sec. 6), so the loops are held from touchdown; the verdicts keep PX4's times.
+        touching = bool(verdict) or det.ground_contact.since is not None
         # PX4's mc_pos_control on ground contact: no corrections (level, thrust floor, integral
         # held at 0), so the loops do not push against the ground with the estimate's error.
-        fc.ground_contact = bool(verdict) and fc.attitude_target is None
-        if verdict:
+        fc.ground_contact = touching and fc.attitude_target is None
+        if touching:
             # On the ground: keep the estimator from integrating the ground's reaction.
             fc.reset_integrators()
+            if not self._touching:
+                self.on_ground()
+        self._touching = touching
         if verdict == "landed":
             self._on_landed(t)
 

@@ -142,6 +142,7 @@ class Vehicle:
         self.commander.estimator_checks = self._estimator_checks
         self.commander.flies_on_estimate = lambda: self.navigation.flies_on_ekf
         self.commander.on_armed = self.attitude.on_arm
+        self.commander.landing.on_ground = self.attitude.on_ground
         self.health_report = HealthReport(self.commander, self.status)
         """PX4's health and arming check report (events), on change and on RUN_PREARM_CHECKS."""
         self.outputs = ActuatorOutputs(p, lambda: self.status.armed)
