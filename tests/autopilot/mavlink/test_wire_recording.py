@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "f880d54e3b974e4d0a4c5d21de54d2b8f47b93663350e13f9f61e0bba12b4483"
+REFERENCE_SHA256 = "add392d70d7ef33e87ead97037299cecfe78d783687604b8f280ec4a08c2c4bc"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -45,7 +45,11 @@ the RESET flag, as the session raises no event; the 10,765 other messages are th
 in session 14 by the health and arming check report (decoded before and after: 11 EVENTs added,
 the boot report (7 events: the estimate not yet converged, no mission, offboard, follow-target)
 and the one after the estimate converged (4 events); the 9 CURRENT_EVENT_SEQUENCE now name
-those events instead of the RESET flag; the 10,765 other messages are the same)."""
+those events instead of the RESET flag; the 10,765 other messages are the same); moved in
+session 18 by the landing's hold from touchdown (issue 22: the loops held on the ground from
+the land detector's ground-contact condition, not its verdict 0.33 s later; decoded before and
+after: the frames to touchdown at 21.11 s are the same, 1,553 of the 10,785 differ from it to
+the end, ATTITUDE's rates 0 on the ground; "Landing detected" at 22.13 s in both)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
