@@ -22,6 +22,12 @@ EKF-LQR      24.0 / 12.6, 0.0 / 0.0      50.8 / 20.3, 34.4 / 50.6    0.0 / 0.0, 
              (0.9 / 1.5)                 (28.2 / 40.6)               (28.2 / 40.6)
 ===========  ==========================  ==========================  ==========================
 
+The commanded torque on the ground (from IMPACT_S to landed, printed, not checked: the rotors at
+the thrust floor do not realise it, the true rates stay 0) is not yet the default's: [N m] default
+2.49 / 1.59 (LMI), 0.36 / 0.38 (EKF-LQR); TUNING_3 before 8.98 / 9.90, 9.86 / 14.87; now 0.28 /
+3.57, 1.06 / 13.92 (the filter restarted at touchdown still integrates the impact's hop, up to
+1 deg, and the reset estimator re-converges to it every 10 ms).
+
 Before, the observer integrated the ground's reaction from touchdown until PX4's ground-contact
 hysteresis (LNDMC_TRIG_TIME / 3 = 0.33 s) reset it: its pitch-rate estimate ran to -123 deg/s
 with the vehicle at rest, its torque to 10 N m, and the vehicle hopped (true 60 deg/s); after the
@@ -63,6 +69,7 @@ def _land(params: dict, extra: float) -> dict:
     n = len(d.out)
     d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     plant, t_touch, t_landed, true_peak, impact_peak = d.sim.plant, None, None, 0.0, 0.0
+    fc, torque_peak = d.vehicle.controller.fc, 0.0
     while t_landed is None or d.t < t_landed + 1.0:
         for _ in range(10):                      # Driver.run's chunk, the plant read every step
             d.sim.run_steps(1)
@@ -74,6 +81,8 @@ def _land(params: dict, extra: float) -> dict:
                     impact_peak = max(impact_peak, w)
                 else:
                     true_peak = max(true_peak, w)
+                    if d.vehicle.status.flying:
+                        torque_peak = max(torque_peak, float(np.max(np.abs(fc.command[1:4]))))
         d.out.extend(m for _link, m in d.sim.poll(d.t_wall))
         if t_landed is None and t_touch is not None and not d.vehicle.status.flying:
             t_landed = d.t
@@ -81,6 +90,7 @@ def _land(params: dict, extra: float) -> dict:
     att = [max(abs(m.rollspeed), abs(m.pitchspeed), abs(m.yawspeed)) for m in d.out[n:]
            if m.get_type() == "ATTITUDE" and m.time_boot_ms * 1e-3 >= t_touch]
     return dict(att=math.degrees(max(att)), true=math.degrees(true_peak), impact=math.degrees(impact_peak),
+                torque=torque_peak,
                 t_touch=t_touch, t_landed=t_landed, armed=d.vehicle.armed)
 
 
@@ -90,7 +100,7 @@ def _land(params: dict, extra: float) -> dict:
 def test_tuning_3_lands_within_the_default_vehicles_body_rates(ctrl, extra):
     r = _land({**TUNING_3, "QP_CTRL": ctrl}, extra)
     print(f"ctrl {ctrl} extra {extra}: ATTITUDE {r['att']:.1f} deg/s, true {r['true']:.1f} deg/s "
-          f"(impact {r['impact']:.1f}), touchdown {r['t_touch']:.3f} s, landed {r['t_landed']:.3f} s")
+          f"(impact {r['impact']:.1f}), ground torque {r['torque']:.2f} N m, touchdown {r['t_touch']:.3f} s, landed {r['t_landed']:.3f} s")
     assert r["t_landed"] - r["t_touch"] < 1.5, r          # PX4's three states: 1.0-1.1 s
     assert r["att"] < _limit(DEFAULT_ATT_DEG_S[ctrl]), r
     assert r["true"] < _limit(DEFAULT_TRUE_DEG_S[ctrl]), r
