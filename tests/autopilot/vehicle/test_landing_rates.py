@@ -100,7 +100,8 @@ def _land(params: dict, extra: float) -> dict:
 def test_tuning_3_lands_within_the_default_vehicles_body_rates(ctrl, extra):
     r = _land({**TUNING_3, "QP_CTRL": ctrl}, extra)
     print(f"ctrl {ctrl} extra {extra}: ATTITUDE {r['att']:.1f} deg/s, true {r['true']:.1f} deg/s "
-          f"(impact {r['impact']:.1f}), ground torque {r['torque']:.2f} N m, touchdown {r['t_touch']:.3f} s, landed {r['t_landed']:.3f} s")
+          f"(impact {r['impact']:.1f}), ground torque {r['torque']:.2f} N m, "
+          f"touchdown {r['t_touch']:.3f} s, landed {r['t_landed']:.3f} s")
     assert r["t_landed"] - r["t_touch"] < 1.5, r          # PX4's three states: 1.0-1.1 s
     assert r["att"] < _limit(DEFAULT_ATT_DEG_S[ctrl]), r
     assert r["true"] < _limit(DEFAULT_TRUE_DEG_S[ctrl]), r
