@@ -105,3 +105,40 @@ def test_tuning_3_lands_within_the_default_vehicles_body_rates(ctrl, extra):
     assert r["t_landed"] - r["t_touch"] < 1.5, r          # PX4's three states: 1.0-1.1 s
     assert r["att"] < _limit(DEFAULT_ATT_DEG_S[ctrl]), r
     assert r["true"] < _limit(DEFAULT_TRUE_DEG_S[ctrl]), r
+
+
+def test_the_touchdown_restart_is_the_same_in_both_hosts_to_the_bit():
+    """`AttitudeSource.on_ground` at a boundary (step 300) in the two kinds of host (one process,
+    split: `test_attitude_gyro_failed._sources`): the next step's angles are the measured ones
+    (the restart), the filter follows the gyro again after it, and both hosts give the same
+    angles to the bit over the run."""
+    from test_attitude_gyro_failed import _sources
+
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, SENSOR_FIELDS, VALID_GYRO
+    rng = np.random.default_rng(1)
+    hosts = _sources()
+    raws, angles = [], np.zeros((2, 600))
+    for k in range(600):
+        raw = np.zeros(len(hosts[0][0].imu))
+        raw[R_VALID] = VALID_GYRO
+        raw[R_GYRO:R_GYRO + 3] = 0.3 * rng.standard_normal(3)
+        raws.append(raw)
+        measured = 1e-2 * rng.standard_normal(3)
+        for h, (src, _said) in enumerate(hosts):
+            if k == 300:
+                src.on_ground()
+            sample = np.zeros(len(SENSOR_FIELDS))
+            sample[0] = k * 1e-3
+            sample[S_ANGLES:S_ANGLES + 3] = measured
+            if src.imu is not None:
+                src.imu[:] = raw
+            elif k > 0:
+                src.before[:] = raws[k - 1]
+                src.offer(True)
+            src.apply(sample)
+            angles[h, k] = sample[S_ANGLES]
+            if k == 300:
+                assert sample[S_ANGLES] == measured[0], h
+            elif k in (299, 301):
+                assert sample[S_ANGLES] != measured[0], (h, k)
+    np.testing.assert_array_equal(angles[0], angles[1])
