@@ -53,9 +53,10 @@ def _bus() -> None:
 
 def _vehicle(ctrl: int, tuning: int) -> None:
     """The one-process SITL's fused loop (`gcs_tools.vehicle_loop`) for one inner loop."""
+    from autopilot import parameters as P
     from autopilot.parameters import ParameterRegistry
     from gcs_tools.standalone import make_simulation
-    sim = make_simulation(ParameterRegistry(overrides={"QP_CTRL": ctrl, "QP_TUNING": tuning}))
+    sim = make_simulation(ParameterRegistry(overrides={P.QP_CTRL: ctrl, P.QP_TUNING: tuning}))
     for _ in range(3):
         sim.run_steps(10)
         sim.poll(sim.t)
