@@ -125,6 +125,23 @@ def _sources():
     return out
 
 
+def _host_step(src, k: int, raws: list, measured: np.ndarray) -> np.ndarray:
+    """Step k of one host of `_sources`: its gyro (one process: step k's raw sensors in place;
+    split: step k - 1's, as they come after the answer), then the sample with the `measured`
+    angles through the filter. Returns the sample (angles at S_ANGLES)."""
+    from quadwire.signals import S_ANGLES, SENSOR_FIELDS
+    sample = np.zeros(len(SENSOR_FIELDS))
+    sample[0] = k * 1e-3
+    sample[S_ANGLES:S_ANGLES + 3] = measured
+    if src.imu is not None:
+        src.imu[:] = raws[k]
+    elif k > 0:
+        src.before[:] = raws[k - 1]
+        src.offer(True)
+    src.apply(sample)
+    return sample
+
+
 def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
     """A constant 0.2 rad/s roll-rate gyro against measured angles at 0 (the gyro the filter would
     follow): healthy, the filtered roll leaves the measured angles; declared failed at a boundary,
@@ -132,7 +149,7 @@ def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
     GYRO_PROBATION_S, the filter restarts on the measured angles (the first step equal to them)
     and follows the gyro again. One process and split give the same angles to the bit."""
     from autopilot.vehicle.attitude import GYRO_PROBATION_S
-    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, SENSOR_FIELDS, VALID_GYRO
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
     rng = np.random.default_rng(0)
     hosts = _sources()
     raws = []
@@ -149,15 +166,7 @@ def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
             if k % 10 == 0:
                 healthy = [v for kk, v in sorted(health.items()) if kk <= k]
                 src.gyro_health(healthy[-1] if healthy else True, k * 1e-3)
-            sample = np.zeros(len(SENSOR_FIELDS))
-            sample[0] = k * 1e-3
-            sample[S_ANGLES:S_ANGLES + 3] = measured
-            if src.imu is not None:
-                src.imu[:] = raw
-            elif k > 0:
-                src.before[:] = raws[k - 1]
-                src.offer(True)
-            src.apply(sample)
+            sample = _host_step(src, k, raws, measured)
             angles[h, k] = sample[S_ANGLES]
             if 200 <= k < 260 + n_probation or k == 260 + n_probation:
                 assert sample[S_ANGLES] == measured[0], (h, k)   # failed: passed through; then the restart

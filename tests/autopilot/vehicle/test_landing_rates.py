@@ -112,9 +112,9 @@ def test_the_touchdown_restart_is_the_same_in_both_hosts_to_the_bit():
     split: `test_attitude_gyro_failed._sources`): the next step's angles are the measured ones
     (the restart), the filter follows the gyro again after it, and both hosts give the same
     angles to the bit over the run."""
-    from test_attitude_gyro_failed import _sources
+    from test_attitude_gyro_failed import _host_step, _sources
 
-    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, SENSOR_FIELDS, VALID_GYRO
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
     rng = np.random.default_rng(1)
     hosts = _sources()
     raws, angles = [], np.zeros((2, 600))
@@ -127,15 +127,7 @@ def test_the_touchdown_restart_is_the_same_in_both_hosts_to_the_bit():
         for h, (src, _said) in enumerate(hosts):
             if k == 300:
                 src.on_ground()
-            sample = np.zeros(len(SENSOR_FIELDS))
-            sample[0] = k * 1e-3
-            sample[S_ANGLES:S_ANGLES + 3] = measured
-            if src.imu is not None:
-                src.imu[:] = raw
-            elif k > 0:
-                src.before[:] = raws[k - 1]
-                src.offer(True)
-            src.apply(sample)
+            sample = _host_step(src, k, raws, measured)
             angles[h, k] = sample[S_ANGLES]
             if k == 300:
                 assert sample[S_ANGLES] == measured[0], h
