@@ -117,8 +117,7 @@ class AttitudeSource:
             self._step_after = self._bound()
             self._owed = False
         elif name == P.QP_ATT_SRC:
-            self.filter.reset()
-            self._owed = False  # the gyro kept before the restart is not the one after it
+            self._restart()   # the gyro kept before the restart is not the one after it
 
     def attach_imu(self, raw: np.ndarray) -> None:
         """The host's array of each step's raw sensors (`sitl.sensors.SensorModel.raw`)."""
@@ -178,8 +177,12 @@ class AttitudeSource:
         if t - self._healthy_since >= GYRO_PROBATION_S:
             self.gyro_failed = False
             self._healthy_since = None
-            self.filter.reset()
-            self._owed = False   # the first step after the restart keeps no gyro (split), as one process
+            self._restart()
+
+    def _restart(self) -> None:
+        """The filter restarts on the next step's measured angles (its state cleared)."""
+        self.filter.reset()
+        self._owed = False   # the first step after the restart keeps no gyro (split), as one process
 
     def on_ground(self) -> None:
         """At touchdown (`Landing`: the first boundary the loops are held on the ground): restart
@@ -187,8 +190,7 @@ class AttitudeSource:
         one step, a rotation the gyro never sees, so the filter kept the tilt of touchdown (and
         of any hop, up to 1.7 deg) for tau_c, and the inner loop pushed the ground to undo it
         (5 N m, QP_TUNING 3). On the ground the measured angles are the attitude."""
-        self.filter.reset()
-        self._owed = False   # the first step after the restart keeps no gyro (split), as one process
+        self._restart()
 
     def apply(self, sample: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (one compiled call); unchanged while
