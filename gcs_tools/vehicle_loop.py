@@ -8,7 +8,10 @@ around ~1 us of arithmetic. `run(sim, n)` runs the same kernels in the same orde
 compiled loop, step k:
 
     _measure -> sensor_step (the raw sensors of step k) -> the estimate's position and
-    velocity into the sample (`Navigation.apply`, when it is active) -> while flying the cascade
+    velocity into the sample (`Navigation.apply`, when it is active) -> the attitude filter on
+    the sample and the raw sensors of step k (`attitude_filter_step`, as `AttitudeSource.apply`
+    in one process: QP_ATT_SRC 1, not while the gyro is declared failed; on the ground too)
+    -> while flying the cascade
     (`cascade_step`: outer loops every outer_every-th step, the inner step), else the idle
     command -> the guard (a command that is not finite is not flown: the last finite one is)
     -> _plant_step -> ground_contact below z = 0 -> with a flight log open, the step's row
@@ -16,9 +19,15 @@ compiled loop, step k:
 
 so the same flight to the bit (the flight-hash, embedded-digest and wire-recording tests hold
 it). Between two boundaries nothing of the vehicle's Python state changes (flying, the
-navigation source and its output, the controller, the faults are set at boundaries only), so
-the loop reads them once a call. The split shells step the same kernels (`sitl.cycle`, the
-controller shell's compiled answer), one step a message.
+navigation source and its output, the controller, the faults, the attitude filter's choice are
+set at boundaries only), so the loop reads them once a call. What the filter does at a boundary
+stays there, in Python, on the same memory the loop steps: `gyro_health` (declared failed: the
+loop stops filtering from the next call; healthy for the probation: `_restart`), the measured
+angles' gains (`Vehicle._fly_measured_angles`: a new inner loop, so a new binding), the
+touchdown restart (`on_ground`), a new QP_ATT_TAU (a new filter memory, a new binding). A gyro
+whose valid bit is off restarts the filter each step inside the kernel (`_keep_gyro`). The split
+shells step the same kernels (`sitl.cycle`, the controller shell's compiled answer), one step a
+message.
 
 Measured (a loaded 2-core host, hover, one step at a time against fused): `Plant.measure` 1.1 us,
 `SensorModel.update` 1.4, the guard 0.6, `Vehicle.step` 0.8 around `Navigation.apply` 0.4 and
@@ -31,7 +40,9 @@ rest is `Vehicle.poll`, the sensors' boundary and the ground station: bench/scen
 `fallback_reason` says when the per-step path is taken instead (explicitly, `Simulation.fallback`):
 a sensor failure due later (`SensorModel`'s pending list), an answer, a controller step or a
 recorder replaced (tests, `gcs_tools.fault_delay`), an inner loop without a compiled step, no
-flight controller built, any subclass of the parts.
+flight controller built, any subclass of the parts, an attitude filter fed by anything but the
+sensor model's raw sensors of each step (the split shells' order, `expect_imu_before`) or an
+`AttitudeSource.apply` replaced.
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in needs
 a change here or cleared caches.
@@ -48,7 +59,9 @@ from autopilot.control.ekf_predictor import ekf_predictor_inner_step
 from autopilot.control.flight_controller import FlightController, _cascade_step_compiled
 from autopilot.control.inner_loop import observer_inner_step
 from autopilot.control.predictor_loop import predictor_inner_step
+from autopilot.estimation.attitude_filter import AttitudeFilter, attitude_filter_step
 from autopilot.logs.ulog import FlightRecorder, _add_row
+from autopilot.vehicle.attitude import AttitudeSource
 from autopilot.vehicle.vehicle import Vehicle
 from quadwire.compiled import entry_point
 from quadwire.signals import S_X
@@ -80,6 +93,9 @@ class VehicleParts(NamedTuple):
         The guard's last finite command, flown instead of one that is not finite.
     idle : ndarray (4,)
         The vehicle's command on the ground (motors idle).
+    attitude : ndarray
+        The attitude filter's memory (`AttitudeFilter.memory`, one FILTER_MEMORY record), stepped
+        on the sample and `raw` when it filters (QP_ATT_SRC 1, the gyro not declared failed).
     """
 
     memory: np.ndarray
@@ -96,6 +112,7 @@ class VehicleParts(NamedTuple):
     setpoints: np.ndarray
     held: np.ndarray
     idle: np.ndarray
+    attitude: np.ndarray
 
 
 class LogParts(NamedTuple):
@@ -125,7 +142,7 @@ _NO_LOG = LogParts(False, np.zeros((1, 1)), np.zeros(4, np.int64), np.zeros(12),
 
 @numba.njit(cache=True, inline="always")
 def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active,
-                   noise, row, sensor_noise, sensor_row, log):
+                   filtering, noise, row, sensor_noise, sensor_row, log):
     """n steps from plant step k_plant and controller step k_control (`run`'s order). Returns
     (steps taken, invalid, due): invalid True when the last step's command was not finite (that
     step flew `held`), due True when the flight log's block is to be written (`_add_row`); the
@@ -139,6 +156,8 @@ def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every
         if nav_active:
             for i in range(6):
                 p.sample[S_X + i] = p.nav_output[i]
+        if filtering:   # `AttitudeSource.apply` (one process): the sample and the raw sensors of step k
+            attitude_filter_step(p.attitude, p.sample, p.raw)
         command = p.idle
         if flying:
             _cascade_step_compiled(k_control + j, outer_every, p.sample, p.outer_mem, p.table, p.command,
@@ -169,35 +188,35 @@ def _vehicle_block(p, inner_step, inner_args, k_plant, k_control, n, outer_every
 
 
 @numba.njit(cache=True)
-def _run_lmi(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-             sensor_noise, sensor_row, log):
+def _run_lmi(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, filtering,
+             noise, row, sensor_noise, sensor_row, log):
     """`_vehicle_block` with the LMI observer-based feedback as the inner step."""
     return _vehicle_block(p, observer_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row, log)
+                          nav_active, filtering, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
-def _run_ekf(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-             sensor_noise, sensor_row, log):
+def _run_ekf(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, filtering,
+             noise, row, sensor_noise, sensor_row, log):
     """`_vehicle_block` with the EKF-LQR kernel as the inner step."""
     return _vehicle_block(p, _ekf_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row, log)
+                          nav_active, filtering, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
-def _run_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise, row,
-                   sensor_noise, sensor_row, log):
+def _run_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, filtering,
+                   noise, row, sensor_noise, sensor_row, log):
     """`_vehicle_block` with the delay-predicting LMI loop (QP_TUNING 2) as the inner step."""
     return _vehicle_block(p, predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying, sensing,
-                          nav_active, noise, row, sensor_noise, sensor_row, log)
+                          nav_active, filtering, noise, row, sensor_noise, sensor_row, log)
 
 
 @numba.njit(cache=True)
-def _run_ekf_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active, noise,
-                       row, sensor_noise, sensor_row, log):
+def _run_ekf_predictor(p, inner_args, k_plant, k_control, n, outer_every, flying, sensing, nav_active,
+                       filtering, noise, row, sensor_noise, sensor_row, log):
     """`_vehicle_block` with the delay-predicting EKF-LQR (QP_TUNING 2) as the inner step."""
     return _vehicle_block(p, ekf_predictor_inner_step, inner_args, k_plant, k_control, n, outer_every, flying,
-                          sensing, nav_active, noise, row, sensor_noise, sensor_row, log)
+                          sensing, nav_active, filtering, noise, row, sensor_noise, sensor_row, log)
 
 
 KERNELS = {observer_inner_step: _run_lmi, _ekf_inner_step: _run_ekf, predictor_inner_step: _run_predictor,
@@ -226,8 +245,11 @@ def fallback_reason(sim) -> str:
         return "the vehicle or the plant is a subclass"
     if sensors is not None and (type(sensors) is not SensorModel or sensors._pending):
         return "a sensor failure is due later" if sensors._pending else "the sensors are a subclass"
-    if vehicle.attitude.active:
-        return "the attitude filter is on (QP_ATT_SRC 1)"
+    attitude = vehicle.attitude
+    if type(attitude) is not AttitudeSource or type(attitude.filter) is not AttitudeFilter or "apply" in vars(attitude):
+        return "the attitude source or its filter is a subclass"
+    if attitude.active and (sensors is None or attitude.imu is not sensors.raw):
+        return "the attitude filter's gyro is not the sensor model's of each step"
     fc = vehicle.controller.fc
     if fc is None:
         return "no flight controller is built"
@@ -261,8 +283,9 @@ def _bind(sim, fc, args):
     parts = VehicleParts(plant.memory, plant.state, plant._sigma, plant.wrench,
                          sim.sample, sensors.memory if sensing else _NO_SENSOR_MEMORY,
                          sensors.raw if sensing else _NO_SENSORS, vehicle.navigation.output, outer_mem, table,
-                         fc.command, fc.setpoints, sim.held, vehicle._idle)
-    example = (parts, inner_args, 0, 0, 1, 1, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0, _NO_LOG)
+                         fc.command, fc.setpoints, sim.held, vehicle._idle, vehicle.attitude.filter.memory)
+    example = (parts, inner_args, 0, 0, 1, 1, False, False, False, False, np.zeros((1, 9)), 0, _NO_SENSOR_NOISE, 0,
+               _NO_LOG)
     entry = entry_point(KERNELS[inner_step], *example)
     return _Bound(_key(sim, fc, args), parts, inner_args, entry)
 
@@ -270,7 +293,7 @@ def _bind(sim, fc, args):
 def _key(sim, fc, args) -> tuple:
     sensors = sim.sensors
     return (fc, fc.command, args[0], args[1], args[2], args[3], sim.sample, sim.held,
-            sim.vehicle.navigation.output, None if sensors is None else sensors.raw)
+            sim.vehicle.navigation.output, None if sensors is None else sensors.raw, sim.vehicle.attitude.filter.memory)
 
 
 def run(sim, n: int) -> tuple[int, bool]:
@@ -287,6 +310,8 @@ def run(sim, n: int) -> tuple[int, bool]:
     parts, inner_args, kernel = bound.parts, bound.inner_args, bound.entry
     status.sample = sim.sample
     flying, nav_active, sensing = bool(status.flying), bool(vehicle.navigation.active), sensors is not None
+    attitude = vehicle.attitude
+    filtering = bool(attitude.active and not attitude.gyro_failed)   # `AttitudeSource.apply`'s choice
     outer_every = int(fc.outer_every)
     recorder = None if sim.logger is None else sim.logger.recorder
     log = _NO_LOG if recorder is None else LogParts(True, recorder._block, recorder._clock, sim._x,
@@ -303,7 +328,7 @@ def run(sim, n: int) -> tuple[int, bool]:
             sensor_noise, sensor_row = sensors._noise, sensors._row
             m = min(m, sensors.NOISE_BLOCK - sensor_row)
         steps, invalid, due = kernel(parts, inner_args, int(plant.k), int(fc.k), m, outer_every, flying, sensing,
-                                     nav_active, noise, row, sensor_noise, sensor_row, log)
+                                     nav_active, filtering, noise, row, sensor_noise, sensor_row, log)
         plant.give_back_noise(available - steps)
         plant.k += steps
         if flying:

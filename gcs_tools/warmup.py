@@ -56,7 +56,7 @@ def _vehicle(ctrl: int, tuning: int) -> None:
     from autopilot import parameters as P
     from autopilot.parameters import ParameterRegistry
     from gcs_tools.standalone import make_simulation
-    # QP_ATT_SRC 0: the fused loop runs only without the attitude filter (`vehicle_loop.fallback_reason`)
+    # QP_ATT_SRC 0 or 1 compile the same fused loop (the attitude filter steps in it on a flag)
     sim = make_simulation(ParameterRegistry(overrides={P.QP_CTRL: ctrl, P.QP_TUNING: tuning, P.QP_ATT_SRC: 0}))
     for _ in range(3):
         sim.run_steps(10)

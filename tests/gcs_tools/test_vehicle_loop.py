@@ -11,6 +11,7 @@ import pytest
 from mavlink_helpers import Driver, M, hover
 
 from gcs_tools import vehicle_loop
+from gcs_tools.fault_delay import TUNING_3
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.schema import parse_text
@@ -53,18 +54,67 @@ def _mission(params: dict) -> tuple[str, str, str]:
     return _digest(d), d.sim.fallback, vehicle_loop.KERNELS[fc.cascade_arrays()[0]].__name__
 
 
+FILTERED = {**TUNING_3, "QP_TUNING": 1}
+"""The default vehicle's inner loops (QP_TUNING 1) on the attitude filter (QP_ATT_SRC 1, MPC_Z_P 5:
+TUNING_3's, whose own loops are the delay predictors')."""
+
+
 @pytest.mark.parametrize("params", [{"QP_CTRL": 0}, {"QP_CTRL": 1}, {"QP_CTRL": 0, "QP_NAV_SRC": 0},
-                                    {"QP_CTRL": 0, "QP_TUNING": 2}, {"QP_CTRL": 1, "QP_TUNING": 2}],
-                         ids=["lmi", "ekf_lqr", "lmi-truth", "predictor", "ekf_predictor"])
+                                    {"QP_CTRL": 0, "QP_TUNING": 2}, {"QP_CTRL": 1, "QP_TUNING": 2},
+                                    {**TUNING_3, "QP_CTRL": 0}, {**TUNING_3, "QP_CTRL": 1},
+                                    {**FILTERED, "QP_CTRL": 0}, {**FILTERED, "QP_CTRL": 1}],
+                         ids=["lmi", "ekf_lqr", "lmi-truth", "predictor", "ekf_predictor", "lmi-tuning3",
+                              "ekf_lqr-tuning3", "lmi-filtered", "ekf_lqr-filtered"])
 def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params, request):
     ident = request.node.callspec.id
     fused, why, kernel = _mission(params)
     assert why == "" and kernel == {"lmi": "_run_lmi", "ekf_lqr": "_run_ekf", "lmi-truth": "_run_lmi",
-                                    "predictor": "_run_predictor", "ekf_predictor": "_run_ekf_predictor"}[ident]
+                                    "predictor": "_run_predictor", "ekf_predictor": "_run_ekf_predictor",
+                                    "lmi-tuning3": "_run_predictor", "ekf_lqr-tuning3": "_run_ekf_predictor",
+                                    "lmi-filtered": "_run_lmi", "ekf_lqr-filtered": "_run_ekf"}[ident]
     with per_step:
         stepped, why_not, _ = _mission(params)
     assert why_not == "switched off (vehicle_loop.FUSED)"
     assert fused == stepped
+
+
+def _gyro_episode(ftype: int) -> tuple[str, list, list, list]:
+    """TUNING_3's EKF-LQR hovering, its gyro failed (`ftype`) for 1 s then restored, QP_ATT_TAU
+    changed 1 s later: the digest, the fallback reasons met, the boundaries the measured angles'
+    gains were switched (`fly_measured_angles`) and the vehicle's texts."""
+    d = Driver({**TUNING_3, "QP_CTRL": 1, "SYS_FAILURE_EN": 1})
+    hover(d)
+    t0, reasons, switched, n = d.t, set(), [], len(d.out)
+    for k in range(400):
+        if k == 5:
+            d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GYRO, ftype, 0)
+        if k == 105:
+            d.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_TYPE_OK, 0)
+        if k == 300:
+            d.vehicle.params.set("QP_ATT_TAU", 0.3)   # a new filter (its memory replaced)
+        before = d.vehicle.controller.measured_angles
+        d.run(0.01)
+        reasons.add(d.sim.fallback)
+        if d.vehicle.controller.measured_angles != before:
+            switched.append(round(d.t - t0, 2))
+    texts = [m.text for m in d.out[n:] if m.get_type() == "STATUSTEXT"]
+    return _digest(d), sorted(reasons), switched, texts
+
+
+@pytest.mark.parametrize("ftype", [M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK], ids=["off", "stuck"])
+def test_a_gyro_failed_and_restored_under_the_filter_flies_the_per_step_flight_to_the_bit(per_step, ftype):
+    """The filter's cases in the fused loop: a gyro whose valid bit is off (OFF: the filter
+    restarts each step on the measured angles), one declared failed at a boundary (`gyro_health`:
+    the measured angles pass, the EKF-LQR switched to QP_TUNING 1's gains), its probation's restart
+    and the switch back, a new QP_ATT_TAU: the per-step flight to the bit."""
+    fused = _gyro_episode(ftype)
+    with per_step:
+        stepped = _gyro_episode(ftype)
+    assert fused[1] in ([""], ["", "a sensor failure is due later"]), fused[1]
+    assert stepped[1] == ["switched off (vehicle_loop.FUSED)"]
+    assert len(fused[2]) == 2 and fused[2][1] - fused[2][0] > 1.0, fused[2]   # failed, back after the probation
+    assert any("gyro failed" in t for t in fused[3]), fused[3]
+    assert fused == stepped[:1] + (fused[1],) + stepped[2:]
 
 
 def _nan_episode() -> tuple[str, int, bool]:
@@ -108,6 +158,34 @@ def test_a_replaced_answer_is_flown_per_step():
     assert d.sim.fallback == "the runner's answer was replaced" and len(seen) == 20
 
 
+def test_an_attitude_filter_fed_otherwise_or_replaced_is_flown_per_step():
+    """The fused loop steps the filter on the sensor model's raw sensors of each step
+    (`AttitudeSource.attach_imu`, one process) with `AttitudeSource.apply`'s choice: a filter fed
+    another array, or the split shells' order (the raw sensors of the step before), or an
+    `apply` replaced, steps one step at a time."""
+    d = Driver(TUNING_3)
+    d.run(0.02)
+    attitude = d.vehicle.attitude
+    assert attitude.active and d.sim.fallback == ""
+    raw = attitude.imu
+    attitude.attach_imu(raw.copy())
+    d.run(0.01)
+    assert d.sim.fallback == "the attitude filter's gyro is not the sensor model's of each step"
+    attitude.imu = None
+    attitude.expect_imu_before()
+    d.run(0.01)
+    assert d.sim.fallback == "the attitude filter's gyro is not the sensor model's of each step"
+    attitude.expect_imu_before(False)
+    attitude.attach_imu(raw)
+    d.run(0.01)
+    assert d.sim.fallback == ""
+    seen = []
+    apply = attitude.apply
+    attitude.apply = lambda sample: (seen.append(sample[0]), apply(sample))
+    d.run(0.01)
+    assert d.sim.fallback == "the attitude source or its filter is a subclass" and len(seen) == 10
+
+
 TAKEOFF_LAND = """\
 name: fused_takeoff_land
 duration: 20
@@ -133,14 +211,20 @@ def _kept(backends: list):
     return Kept
 
 
-def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step):
+TUNING_3_VEHICLE = "vehicle:\n  params: {" + ", ".join(f"{k}: {v}" for k, v in TUNING_3.items()) + "}\n"
+
+
+@pytest.mark.parametrize("vehicle", ["", TUNING_3_VEHICLE], ids=["default", "tuning3"])
+def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step, vehicle):
+    """The take-off, waypoint and landing (the filter's touchdown restart with TUNING_3)."""
     backends = []
     Kept = _kept(backends)
-    fused = run_scenario(parse_text(TAKEOFF_LAND), Kept)
+    fused = run_scenario(parse_text(TAKEOFF_LAND + vehicle), Kept)
     with per_step:
-        stepped = run_scenario(parse_text(TAKEOFF_LAND), Kept)
+        stepped = run_scenario(parse_text(TAKEOFF_LAND + vehicle), Kept)
     assert fused.passed and stepped.passed
     assert backends[0].sim.fallback == "" and backends[1].sim.fallback != ""
+    assert backends[0].sim.vehicle.attitude.active == bool(vehicle)
     assert len(backends[0].log) > 10_000 and backends[0].digest() == backends[1].digest()
     assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
 

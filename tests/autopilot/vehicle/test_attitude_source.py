@@ -1,6 +1,6 @@
 """QP_ATT_SRC (autopilot/vehicle/attitude.py): the angles the inner loop flies on. 0 (default)
-leaves the samples as measured and the fused loop runs; 1 writes the complementary filter's
-angles into every sample (one-process hosts, where the plant's gyro of each step is attached),
+leaves the samples as measured; 1 writes the complementary filter's angles into every sample
+(one-process hosts, where the plant's gyro of each step is attached); both in the fused loop,
 measured in a 10 m hold (seed 0): filtered minus true 0.008-0.015 deg std against the plant's
 0.34 deg of white noise, and a static offset of the gyro's bias times QP_ATT_TAU (-0.058 and
 +0.062 deg in roll and pitch: seed 0's turn-on bias of the simulated gyro); a vehicle given the
@@ -32,7 +32,7 @@ def angle_errors_deg(sim, st, seconds=3.0):
     return np.degrees(np.array(err))
 
 
-def test_the_filter_flies_on_a_tenth_of_the_noise_and_steps_one_step_at_a_time():
+def test_the_filter_flies_on_a_tenth_of_the_noise_in_the_fused_loop():
     st, sim = hovering({P.QP_ATT_SRC: 1})
     assert sim.vehicle.attitude.active
     err = angle_errors_deg(sim, st)
@@ -40,11 +40,11 @@ def test_the_filter_flies_on_a_tenth_of_the_noise_and_steps_one_step_at_a_time()
     assert np.all(err.std(0) < 0.02)
     bias = np.degrees(sim.sensors.gyro_bias[:2]) * (0.5 - 1e-3)     # roll, pitch: body x, y near hover
     assert np.allclose(err.mean(0)[:2], bias, rtol=0.1, atol=0.005)
-    assert sim.fallback == "the attitude filter is on (QP_ATT_SRC 1)"
+    assert sim.fallback == ""                                   # the filter steps in `gcs_tools.vehicle_loop`
 
 
-def test_by_default_the_measured_angles_are_flown_in_the_fused_loop():
-    st, sim = hovering()
+def test_qp_att_src_0_flies_the_measured_angles_in_the_fused_loop():
+    st, sim = hovering({P.QP_ATT_SRC: 0})
     assert not sim.vehicle.attitude.active
     err = angle_errors_deg(sim, st, 1.0)
     assert 0.25 < err.std() < 0.45                               # the paper's 0.34 deg
