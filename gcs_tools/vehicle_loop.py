@@ -36,6 +36,11 @@ ground 0.3: 6.6 us a step, 66 us a boundary; fused 21 us a boundary (1.4 us a st
 3 us the call, the rest this module's Python). The 3-minute embedded mission: the steps 104-108
 us of CPU a boundary one at a time, 44-49 fused; the boundary 403-415 us against 330-365 (the
 rest is `Vehicle.poll`, the sensors' boundary and the ground station: bench/scenarios.py).
+With the attitude filter (bench/fused_filter.py, that mission with TUNING_3, which lands at
+75.0 s; 3 runs each in turns, the best, the parent tree first in the same run, load ~2): one
+step at a time, as before it was fused, 214 us of CPU a boundary in the steps, 3.68 s the
+mission (20x real time); fused 67.0 us, 2.45 s (31x). Today's default vehicle fused: 65.4 us,
+2.57 s before; 66.3 us, 2.44 s after (the filter's flag off: no change beyond the noise).
 
 `fallback_reason` says when the per-step path is taken instead (explicitly, `Simulation.fallback`):
 a sensor failure due later (`SensorModel`'s pending list), an answer, a controller step or a
