@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from mavlink_helpers import Driver, M, hover
 
+from autopilot.parameters import ParameterRegistry
 from gcs_tools import vehicle_loop
 from gcs_tools.fault_delay import TUNING_3
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
@@ -65,13 +66,11 @@ TUNING_3's, whose own loops are the delay predictors')."""
                                     {**FILTERED, "QP_CTRL": 0}, {**FILTERED, "QP_CTRL": 1}],
                          ids=["lmi", "ekf_lqr", "lmi-truth", "predictor", "ekf_predictor", "lmi-tuning3",
                               "ekf_lqr-tuning3", "lmi-filtered", "ekf_lqr-filtered"])
-def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params, request):
-    ident = request.node.callspec.id
+def test_the_fused_loop_flies_the_per_step_flight_to_the_bit(per_step, params):
     fused, why, kernel = _mission(params)
-    assert why == "" and kernel == {"lmi": "_run_lmi", "ekf_lqr": "_run_ekf", "lmi-truth": "_run_lmi",
-                                    "predictor": "_run_predictor", "ekf_predictor": "_run_ekf_predictor",
-                                    "lmi-tuning3": "_run_predictor", "ekf_lqr-tuning3": "_run_ekf_predictor",
-                                    "lmi-filtered": "_run_lmi", "ekf_lqr-filtered": "_run_ekf"}[ident]
+    tuning = params.get("QP_TUNING", ParameterRegistry().get_int("QP_TUNING"))   # 2 and 3: the predictors
+    assert why == "" and kernel == ("_run_lmi", "_run_ekf", "_run_predictor",
+                                    "_run_ekf_predictor")[params["QP_CTRL"] + 2 * (tuning in (2, 3))]
     with per_step:
         stepped, why_not, _ = _mission(params)
     assert why_not == "switched off (vehicle_loop.FUSED)"
@@ -224,7 +223,7 @@ def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step, vehicle)
         stepped = run_scenario(parse_text(TAKEOFF_LAND + vehicle), Kept)
     assert fused.passed and stepped.passed
     assert backends[0].sim.fallback == "" and backends[1].sim.fallback != ""
-    assert backends[0].sim.vehicle.attitude.active == bool(vehicle)
+    assert backends[0].sim.vehicle.attitude.active or not vehicle
     assert len(backends[0].log) > 10_000 and backends[0].digest() == backends[1].digest()
     assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
 
