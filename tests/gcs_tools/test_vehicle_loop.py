@@ -228,7 +228,8 @@ def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step, vehicle)
     assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
 
 
-def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step, tmp_path, monkeypatch):
+@pytest.mark.parametrize("vehicle", ["", TUNING_3_VEHICLE], ids=["default", "tuning3"])
+def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step, tmp_path, monkeypatch, vehicle):
     backends, recording = [], []
     run = vehicle_loop.run
     monkeypatch.setattr(vehicle_loop, "run", lambda sim, n: (recording.append(sim.logger.recorder is not None),
@@ -236,7 +237,8 @@ def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step,
     Kept = _kept(backends)
     for name, switch in (("fused", None), ("stepped", per_step)):
         with switch or _Nothing():
-            res = run_scenario(parse_text(TAKEOFF_LAND), lambda sc, name=name: Kept(sc, tmp_path / f"{name}.ulg"))
+            res = run_scenario(parse_text(TAKEOFF_LAND + vehicle),
+                               lambda sc, name=name: Kept(sc, tmp_path / f"{name}.ulg"))
         backends[-1].close()
         assert res.passed
     fused, stepped = (tmp_path / "fused.ulg").read_bytes(), (tmp_path / "stepped.ulg").read_bytes()
