@@ -21,8 +21,10 @@ import pytest
 from mavlink_helpers import Driver, M
 
 from autopilot.control.cascade import check_cascade, delay_margin
+from autopilot.control.gains import VEHICLE_GAINS
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.controller_assembly import controller_key, default_inner_loop_factory
+from gcs_tools.fault_delay import TUNING_3
 
 MARGIN_S = {"lmi": 0.025, "ekf_lqr": 0.025}
 PAPER_MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}
@@ -88,9 +90,14 @@ def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(
     assert max(radii) < 0.9962
 
 
-def _hover(ctrl: int) -> Driver:
+TUNING_1 = {"QP_TUNING": 1, "QP_ATT_SRC": 0, "MPC_Z_P": VEHICLE_GAINS["lmi"].k_p2_z}
+"""Today's default vehicle named explicitly (QP_TUNING 1 on the measured angles), so that a test
+of it keeps testing it when the defaults become `gcs_tools.fault_delay.TUNING_3` (issue 22)."""
+
+
+def _hover(ctrl: int, tuning: dict | None = None) -> Driver:
     # The loop's stall recovery on the exact state, not the EKF's noise.
-    d = Driver({"QP_CTRL": ctrl, "QP_NAV_SRC": 0}, speed=20.0)
+    d = Driver({"QP_CTRL": ctrl, "QP_NAV_SRC": 0, **(tuning or {})}, speed=20.0)
     d.run(0.5)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 8.0)
@@ -155,8 +162,42 @@ def test_a_40_ms_stall_in_hover_is_survived(ctrl):
     assert tilt < 10.0 and not d.vehicle.commander.failure_detector.triggered
 
 
+def _stall_peaks(tuning: dict, lengths) -> dict:
+    """Stalls of `lengths` [steps] 0.5 s after `_hover` (LMI), each on its own vehicle: the peak
+    tilt [deg] in the 8 s after the stall began and in the 2 s after those; the vehicle back at
+    its 8 m hover, the failure detector silent."""
+    tilts = {}
+    for steps in lengths:
+        d = _hover(0, tuning)
+        d.sim.runner.answer = _stalled(d.vehicle.step, 500, steps)
+        tilts[steps] = (_max_tilt(d, 8.0), _max_tilt(d, 2.0))
+        assert not d.vehicle.commander.failure_detector.triggered, steps
+        assert d.vehicle.in_air and math.dist(d.vehicle.position, (0.0, 0.0, 8.0)) < 0.05, steps
+    return tilts
+
+
+def _stall_detected(tuning: dict, steps: int, within_s: float) -> float:
+    """A stall of `steps` 10 s after `_hover` (the take-off's overshoot settled), 0.5 s after the
+    answer is wrapped: the failure detector sees it within `within_s` of the stall's start, the
+    motors are cut (MAV_STATE_EMERGENCY) and the vehicle falls to the ground and disarms. Returns
+    when it was detected [s after the stall began]."""
+    d = _hover(0, tuning)
+    d.run(10.0)
+    d.sim.runner.answer = _stalled(d.vehicle.step, 500, steps)
+    t0 = d.t + 0.5
+    d.run_until(lambda: d.vehicle.commander.failure_detector.triggered, 0.5 + within_s)
+    fd = d.vehicle.commander.failure_detector
+    assert fd.triggered and d.vehicle.commander.terminated
+    assert d.vehicle.commander.heartbeat().system_status == M.MAV_STATE_EMERGENCY
+    d.run_until(lambda: not d.vehicle.armed, 20)
+    assert d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    return fd.t_triggered - t0
+
+
 def test_an_80_ms_stall_and_a_150_ms_one_are_recovered_and_a_400_ms_one_is_detected():
-    """Before the estimators predicted through missed samples (and with the rotors' torque),
+    """Today's default vehicle (QP_TUNING 1 on the measured angles, named: `TUNING_1`).
+
+    Before the estimators predicted through missed samples (and with the rotors' torque),
     the LMI loop's observer resumed stale, its fault estimate d^ kicked (0.7 N m at once, 4.6
     N m within 0.1 s, wound up on torques the rotors could not give): an 80 ms stall peaked at
     54 deg and left a +-30 deg oscillation at the tilt limit, 150 ms flipped it. Now 80 ms
@@ -169,24 +210,34 @@ def test_an_80_ms_stall_and_a_150_ms_one_are_recovered_and_a_400_ms_one_is_detec
     vehicle depends on the state it starts in (measured, stall 0, 1, 2, 4, 6, 10 s after
     `_hover`: flips at 2 and 10 s, detected 1.1 s after the stall began; recovered with a 32-52
     deg peak at the others; before #26 the 0 s one flipped, the 10 s one recovered at 50 deg),
-    so the 400 ms one starts 10 s later, in the settled hover, where it flips."""
-    tilts = {}
-    for steps in (80, 150):
-        d = _hover(0)
-        d.sim.runner.answer = _stalled(d.vehicle.step, 500, steps)
-        tilts[steps] = (_max_tilt(d, 8.0), _max_tilt(d, 2.0))
-        assert not d.vehicle.commander.failure_detector.triggered
-        assert d.vehicle.in_air and math.dist(d.vehicle.position, (0.0, 0.0, 8.0)) < 0.05
+    so the 400 ms one starts 10 s later, in the settled hover, where it flips (session 19: 80 and
+    150 ms peak 3.4 and 11.1 deg, back within 0.26 deg; 400 ms detected 0.58 s after it began)."""
+    tilts = _stall_peaks(TUNING_1, (80, 150))
     print("LMI stalls: " + ", ".join(f"{k} ms peak {a:.1f} deg, then {b:.2f} deg" for k, (a, b) in tilts.items()))
     assert tilts[80][0] < 12.0 and tilts[150][0] < 35.0 and max(tilts[80][1], tilts[150][1]) < 1.0
-    d = _hover(0)
-    d.run(10.0)  # the take-off's overshoot settled (see above)
-    d.sim.runner.answer = _stalled(d.vehicle.step, 500, 400)
-    d.run_until(lambda: d.vehicle.commander.failure_detector.triggered, 3.0)
-    assert d.vehicle.commander.failure_detector.triggered and d.vehicle.commander.terminated
-    assert d.vehicle.commander.heartbeat().system_status == M.MAV_STATE_EMERGENCY
-    d.run_until(lambda: not d.vehicle.armed, 20)
-    assert d.vehicle.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    t = _stall_detected(TUNING_1, 400, 2.5)   # within 3 s of the wrap, as before
+    print(f"LMI 400 ms stall detected {t:.2f} s after it began")
+
+
+def test_tuning_3_recovers_from_a_400_ms_stall_and_a_3_s_one_is_detected():
+    """Issue 22's vehicle (`gcs_tools.fault_delay.TUNING_3`: QP_TUNING 3 on the attitude filter):
+    what flips today's default vehicle (400 ms, above) it flies through. The plant keeps the last
+    command while the autopilot answers nothing, and on the filtered angles that command is
+    quiet (docs/fault_tilt.md sec. 2: 0.12 N m of torque noise in hover against N m on the
+    measured angles), so the held command tilts the vehicle slowly and the loop takes it back.
+    Measured (LMI, exact state, seed 0): 80 / 150 / 400 ms peak 0.1 / 0.1 / 0.8 deg, back within
+    0.02 deg. In the settled hover (10 s later, as the 400 ms one above), the peak true tilt in
+    the 4 s from the stall's start: 400 ms 1.8 deg, 800 ms 13, 1.5 s 43, 2.0 s 44, 2.6 s 69 (3.7 m
+    lower, 15 m aside), none detected (FD_FAIL_R / _P 60 deg for FD_FAIL_R_TTRI 0.3 s, PX4's
+    rule: roll and pitch each), all still flying; 2.8 and 3.0 s flip it during the stall itself
+    (roll -77 deg), detected 2.74 s after it began, motors cut, on the ground."""
+    tilts = _stall_peaks(TUNING_3, (80, 400))
+    print("TUNING_3 LMI stalls: "
+          + ", ".join(f"{k} ms peak {a:.1f} deg, then {b:.2f} deg" for k, (a, b) in tilts.items()))
+    assert tilts[80][0] < 1.0 and tilts[400][0] < 4.0 and max(tilts[80][1], tilts[400][1]) < 1.0
+    t = _stall_detected(TUNING_3, 3000, 3.3)
+    print(f"TUNING_3 LMI 3 s stall detected {t:.2f} s after it began")
+    assert 2.5 < t < 3.0          # during the stall: the held command flipped it (2.74 s measured)
 
 
 def test_the_lmi_loop_recovers_from_an_80_ms_stall():
