@@ -11,6 +11,16 @@ the measured angles (the paper's). :meth:`Navigation.boundary` gives the command
 of the estimate, `VehicleStatus.estimate_validity` (PX4's vehicle_local_position flags).
 
 Frames: the estimate is NED inside the EKF; `position` / `velocity` here are the core's ENU.
+
+The output (`Navigation.output`) is the EKF's state after each window, except under QP_TUNING 3
+(`smooths_output`): there a GNSS fix's correction is spread over OUTPUT_TAU_S, as PX4's EKF2
+output predictor applies the delayed horizon's corrections to the published states through a
+complementary filter (EKF2_TAU_VEL, EKF2_TAU_POS, 0.25 s), so the outer loops see no step at 8
+Hz. QP_TUNING 3's inner loop (pre-filter M* 332 N m/rad) turned each step of the outer loop's
+angle set-points at a fix into a torque spike past the rotors (3.8 N m asked in hover, 14 N m
+with a drifting gyro), the body rates then alternated window to window, the EKF judged its gyro
+noisy and froze its bias states (a gyro DRIFT never learnt; docs/fault_tilt.md sec. 6). The
+default vehicle's soft loop (QP_TUNING 1) does not: its flights are unchanged.
 """
 from __future__ import annotations
 
@@ -53,6 +63,14 @@ failed (DataValidator ERROR_FLAG_HIGH_ERRDENSITY)."""
 IMU_BITS = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 SENS_EN_GNSS0 = 1
 """EKF2_SENS_EN's bit 0: the EKF may fuse the (first) GNSS receiver (PX4's GNSS0)."""
+
+
+OUTPUT_TAU_S = 0.25
+"""Time constant [s] over which the output takes a GNSS fix's correction (`smooths_output`):
+PX4's EKF2_TAU_VEL and EKF2_TAU_POS defaults."""
+_RESET_FIELDS = (ekf.ST_INIT, ekf.ST_RESETS_POS, ekf.ST_RESETS_HGT, ekf.ST_RESETS_YAW, ekf.ST_RESETS_VEL)
+"""EKF status fields whose change makes the output take the state as it is (PX4 applies a reset
+to its output predictor at once)."""
 
 
 _VALIDITIES: dict[tuple, EstimateValidity] = {}
@@ -114,6 +132,9 @@ class Navigation:
         self._config = ekf_config(params, Ts, g)
         self.ekf = NavigationEkf(self._config)
         self.output = np.zeros(6)
+        self._smooth: tuple[np.ndarray, np.ndarray] | None = None
+        """QP_TUNING 3 (`smooths_output`): the output (NED position, velocity) and the EKF's last
+        prediction increment of them (a window without a fix)."""
         self._masked = np.zeros(len(sig.RAW_SENSOR_FIELDS))
         self.active = False
         """The samples carry the estimate (QP_NAV_SRC 1 and the plant publishes sensors)."""
@@ -144,13 +165,46 @@ class Navigation:
             self._reconfigure = False
             self._config = ekf_config(self.params, self.Ts, self.g)
             self.ekf.reconfigure(self._config)
+        smooth = self.smooths_output
+        if smooth:
+            st, x = self.ekf.st, self.ekf.x
+            before = x[ekf.X_P:ekf.X_V + 3].copy()
+            seen = (st[ekf.ST_T_GNSS_SEEN], *(st[i] for i in _RESET_FIELDS))
         if self.ekf.window(k, self._fusable(readings), f_thrust):
+            x = self.ekf.x[ekf.X_P:ekf.X_V + 3]   # position and velocity, NED
+            if smooth:
+                x = self._smoothed(x, before, seen)
+            else:
+                self._smooth = None
             # e.position and e.velocity (NED -> ENU: east, north, -down) from one list, at every window
-            n, e, d = self.ekf.x[ekf.X_P:ekf.X_P + 3].tolist()
-            vn, ve, vd = self.ekf.x[ekf.X_V:ekf.X_V + 3].tolist()
+            n, e, d, vn, ve, vd = x.tolist()
             self.output[:] = (e, n, -d, ve, vn, -vd)
             self._imu_outage(k * self.Ts)
         self.active = self.source == SOURCE_EKF and self.ekf.initialised
+
+    @property
+    def smooths_output(self) -> bool:
+        """The output spreads a GNSS fix's correction over OUTPUT_TAU_S (QP_TUNING 3; module notes)."""
+        return self.params.get_int(P.QP_TUNING) == 3
+
+    def _smoothed(self, x: np.ndarray, before: np.ndarray, seen: tuple) -> np.ndarray:
+        """The output (NED position and velocity) after a window that took the EKF's state from
+        `before` to `x`: PX4's output predictor in the EKF's increments. A window without a new
+        fix moves the output by the EKF's prediction (x - before); one with a fix by the last
+        such prediction, the fix's correction left to the complementary term, which pulls the
+        output toward x by T / OUTPUT_TAU_S a window (T the window). The EKF's first window and
+        its resets (`_RESET_FIELDS`) are taken as they are."""
+        st = self.ekf.st
+        if (self._smooth is None or not seen[1]
+                or any(st[i] != v for i, v in zip(_RESET_FIELDS, seen[1:], strict=True))):
+            self._smooth = (x.copy(), np.zeros(6))
+            return self._smooth[0]
+        out, prediction = self._smooth
+        if st[ekf.ST_T_GNSS_SEEN] == seen[0]:
+            prediction[:] = x - before
+        out += prediction
+        out += (self._config.window * self.Ts / OUTPUT_TAU_S) * (x - out)
+        return out
 
     def _imu_outage(self, t: float) -> None:
         """Count the IMU's missing time after the window ending at t [s] (`IMU_PROBATION_S`)."""

@@ -17,7 +17,10 @@ import numpy as np
 import pytest
 from mavlink_helpers import Driver, hover
 
+from autopilot.estimation.ekf import X_BG
 from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.parameters import ParameterRegistry
+from gcs_tools.fault_delay import TUNING_3
 from quadwire.wire import SensorFailure
 from sitl.sensors import DRIFT_RATE, SensorConfig, isa_pressure_gradient
 
@@ -45,8 +48,8 @@ def _readings(d, window_s=3.0):
             "gps": mean("GPS_RAW_INT", ("lat",), 1e-7)}
 
 
-def _fly(nav: int) -> dict:
-    d = Driver(params={"SYS_FAILURE_EN": 1, "QP_NAV_SRC": nav})
+def _fly(nav: int, tuning: dict) -> dict:
+    d = Driver(params={"SYS_FAILURE_EN": 1, "QP_NAV_SRC": nav, **tuning})
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 1e5)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SCALED_PRESSURE, 1e5)
     hover(d, ALT)
@@ -69,23 +72,31 @@ def _fly(nav: int) -> dict:
             ratios = np.maximum(ratios, [es.vel_ratio, es.pos_horiz_ratio, es.pos_vert_ratio, es.mag_ratio])
             health &= d.of_type("SYS_STATUS")[-1].onboard_control_sensors_health if d.of_type("SYS_STATUS") else ~0
         drifted, t_drift = _readings(d), d.t - t_on
+        gyro_bias = d.vehicle.navigation.ekf.x[X_BG:X_BG + 3].copy()   # the EKF's, FRD, at the drift's end
         d.command(M.MAV_CMD_INJECT_FAILURE, i, SensorFailure.OK, 1)
         d.run(SETTLE_S)
         out[name] = dict(ack=ack.result, dz=np.array(dz), dn=np.array(dn), rejected=rejected, ratios=ratios,
                          health=health, change=drifted[name] - before[name], t=t_drift,
-                         settled_dz=float(d.sim.plant.state[2] - z0), texts=d.texts())
+                         settled_dz=float(d.sim.plant.state[2] - z0), texts=d.texts(),
+                         gyro_bias=gyro_bias)
     out["armed"] = d.vehicle.armed
     return out
 
 
-_FLIGHTS: dict[int, dict] = {}
+_FLIGHTS: dict[tuple, dict] = {}
+TUNED = ("QP_TUNING", "QP_ATT_SRC", "MPC_Z_P")
 
 
-def flight(nav: int) -> dict:
-    """The drift sequence flown with QP_NAV_SRC `nav`, once per test session."""
-    if nav not in _FLIGHTS:
-        _FLIGHTS[nav] = _fly(nav)
-    return _FLIGHTS[nav]
+def flight(nav: int, tuning: dict | None = None) -> dict:
+    """The drift sequence flown with QP_NAV_SRC `nav` and the parameter overrides `tuning`
+    (None: the defaults), once per test session and vehicle (the values of TUNED it flies: so
+    `TUNING_3` and the defaults are one flight once the defaults are TUNING_3)."""
+    tuning = dict(tuning or {})
+    registry = ParameterRegistry(overrides=tuning)
+    key = (nav, *(registry[name] for name in TUNED))
+    if key not in _FLIGHTS:
+        _FLIGHTS[key] = _fly(nav, tuning)
+    return _FLIGHTS[key]
 
 
 @pytest.fixture(params=[pytest.param(0, marks=pytest.mark.slow), 1], ids=["exact_state", "ekf"])
@@ -180,3 +191,26 @@ def test_on_the_ekf_a_gnss_drift_passes_the_checks_and_the_vehicle_follows_it():
     u = r["gps"]
     assert u["rejected"] == 0
     assert u["dn"][-1] == pytest.approx(-0.5 * u["t"], abs=1.5)
+
+
+def test_on_the_ekf_tuning_3_learns_a_drifting_gyro_and_judges_it_clean():
+    """Issue 22's vehicle (`TUNING_3`: QP_TUNING 3 on the attitude filter), the gyro drift on the
+    EKF. Before the output's fix corrections were spread (`Navigation.smooths_output`), each GNSS
+    fix stepped the outer loop's angle set-points (0.012 rad in hover, 0.04 rad late in the
+    drift, the EKF's tilt error growing), QP_TUNING 3's stiff inner loop asked up to 14 N m of
+    the rotors' 2.9 at each, the body rates alternated from window to window (0.04 rad/s shown
+    in hover, 0.15 in the drift: VIB_NOISY x EKF2_GYR_NOISE is 0.075), so the EKF judged the gyro
+    noisy (SYS_STATUS gyro unhealthy: rejected 1) and froze its bias states at the turn-on bias
+    (-0.0019, -0.0027, -0.0007 rad/s FRD 1 s before the drift's end, the truth +0.017, -0.021,
+    -0.020), a drift never learnt. Now it is judged clean and learns the drift as today's default
+    vehicle does: at the drift's end +0.0042, -0.0084, -0.0048 (QP_TUNING 1: +0.0018, -0.0062,
+    -0.0050); the largest test ratio 0.16 (velocity; QP_TUNING 1 0.08), 0.64 m North at most."""
+    r = flight(1, TUNING_3)
+    for unit in ("gyro", "accel", "mag", "gps"):
+        assert r[unit]["rejected"] == 0 and r[unit]["ratios"].max() < 1.0, (unit, r[unit]["ratios"])
+    b = r["gyro"]["gyro_bias"]     # FRD, at the drift's end: the drift +rate t on FLU x, y, z
+    assert b[0] > 0.002 and b[1] < -0.005 and b[2] < -0.003, b
+    for unit in ("gyro", "accel", "mag"):
+        assert np.abs(r[unit]["dn"]).max() < 2.0, unit
+    assert r["gps"]["dn"][-1] == pytest.approx(-0.5 * r["gps"]["t"], abs=1.5)
+    assert r["armed"]
