@@ -13,13 +13,13 @@ of the estimate, `VehicleStatus.estimate_validity` (PX4's vehicle_local_position
 Frames: the estimate is NED inside the EKF; `position` / `velocity` here are the core's ENU.
 
 The output (`Navigation.output`) is the EKF's state after each window, except under QP_TUNING 3
-(`smooths_output`): there a GNSS fix's correction is spread over OUTPUT_TAU_S, as PX4's EKF2
-output predictor applies the delayed horizon's corrections to the published states through a
-complementary filter (EKF2_TAU_VEL, EKF2_TAU_POS, 0.25 s), so the outer loops see no step at 8
-Hz. QP_TUNING 3's inner loop (pre-filter M* 332 N m/rad) turned each step of the outer loop's
-angle set-points at a fix into a torque spike past the rotors (3.8 N m asked in hover, 14 N m
-with a drifting gyro), the body rates then alternated window to window, the EKF judged its gyro
-noisy and froze its bias states (a gyro DRIFT never learnt; docs/fault_tilt.md sec. 6). The
+(`smooths_output`): there a GNSS fix's horizontal correction is spread over OUTPUT_TAU_S, as
+PX4's EKF2 output predictor applies the delayed horizon's corrections to the published states
+through a complementary filter (EKF2_TAU_VEL, EKF2_TAU_POS, 0.25 s), so the outer loops' angle
+set-points see no step at 8 Hz. QP_TUNING 3's inner loop (pre-filter M* 332 N m/rad) turned
+each such step into a torque spike past the rotors (3.8 N m asked in hover, 14 N m with a
+drifting gyro), the body rates then alternated window to window, the EKF judged its gyro noisy
+and froze its bias states (a gyro DRIFT never learnt; docs/fault_tilt.md sec. 6). The
 default vehicle's soft loop (QP_TUNING 1) does not: its flights are unchanged.
 """
 from __future__ import annotations
@@ -71,6 +71,8 @@ PX4's EKF2_TAU_VEL and EKF2_TAU_POS defaults."""
 _RESET_FIELDS = (ekf.ST_INIT, ekf.ST_RESETS_POS, ekf.ST_RESETS_HGT, ekf.ST_RESETS_YAW, ekf.ST_RESETS_VEL)
 """EKF status fields whose change makes the output take the state as it is (PX4 applies a reset
 to its output predictor at once)."""
+_VERTICAL = [2, 5]
+"""The down position and velocity (NED) in the output's six: taken as they are (`_smoothed`)."""
 
 
 _VALIDITIES: dict[tuple, EstimateValidity] = {}
@@ -193,7 +195,11 @@ class Navigation:
         fix moves the output by the EKF's prediction (x - before); one with a fix by the last
         such prediction, the fix's correction left to the complementary term, which pulls the
         output toward x by T / OUTPUT_TAU_S a window (T the window). The EKF's first window and
-        its resets (`_RESET_FIELDS`) are taken as they are."""
+        its resets (`_RESET_FIELDS`) are taken as they are, and so is the vertical (`_VERTICAL`):
+        its corrections move the thrust, not the angle set-points, and a touchdown in a window
+        with a fix was spread with it, so the land detector's condition came later and the loops
+        flew against the ground (imu_drift_mission: touched down 4.7 deg tilted, levelled by the
+        plant's ground unseen by the gyro, and the EKF walked 0.5 m on the ground)."""
         st = self.ekf.st
         if (self._smooth is None or not seen[1]
                 or any(st[i] != v for i, v in zip(_RESET_FIELDS, seen[1:], strict=True))):
@@ -204,6 +210,7 @@ class Navigation:
             prediction[:] = x - before
         out += prediction
         out += (self._config.window * self.Ts / OUTPUT_TAU_S) * (x - out)
+        out[_VERTICAL] = x[_VERTICAL]
         return out
 
     def _imu_outage(self, t: float) -> None:

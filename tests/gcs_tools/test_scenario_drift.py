@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from pyulog import ULog
 
+from gcs_tools.fault_delay import TUNING_3
 from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.engine import run_scenario
 from gcs_tools.scenario_tests.runner import shipped_files
-from gcs_tools.scenario_tests.schema import load_file
+from gcs_tools.scenario_tests.schema import apply_sweep_point, load_file
 from sitl.sensors import DRIFT_RATE
 
 
@@ -23,9 +24,19 @@ def _mean(data, field, t0, t1):
     return float(np.mean(data[field][(t >= t0) & (t < t1)]))
 
 
-def test_the_square_flies_through_gyro_and_accel_drift_on_the_ekf(tmp_path):
+@pytest.mark.parametrize("tuning", ["defaults", "tuning_3"])
+def test_the_square_flies_through_gyro_and_accel_drift_on_the_ekf(tmp_path, tuning):
+    """The shipped file (the defaults), and with issue 22's vehicle (`TUNING_3`): before
+    its navigation output spread the GNSS fixes' corrections (`Navigation.smooths_output`), the
+    gyro's log showed -0.0109 rad/s of pitch drift against -0.0185 +- 0.004: its stiff inner loop
+    turned each fix's step of the angle set-points into a saturated torque spike at the boundary,
+    and the log pairs the gyro of the step before each boundary (sensor_combined) with the true
+    rates of the boundary (1 ms later, interpolated at 100 Hz) across the spike. Now (seed 0)
+    +0.0197 / -0.0170 / -0.0190 rad/s on FLU x / y / z (the defaults: +0.0201 / -0.0165 / -0.0191)."""
     (path,) = [f for f in shipped_files() if f.stem == "imu_drift_mission"]
     sc = load_file(path)
+    if tuning == "tuning_3":
+        sc = apply_sweep_point(sc, {f"params.{k}": v for k, v in TUNING_3.items()})
     assert sc.parameters()["QP_NAV_SRC"] == 1
     ulg = tmp_path / "drift.ulg"
     res = run_scenario(sc, lambda s: EmbeddedBackend(s, ulog_path=ulg), file=str(path))
