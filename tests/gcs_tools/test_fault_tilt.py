@@ -86,7 +86,11 @@ def test_tuning_3_meets_the_fault_targets_in_the_surveillance_flight(kind):
     assert f.position_error_m == pytest.approx(err, abs=0.02) and f.position_error_m <= 1.0
 
 
-@pytest.mark.parametrize("ctrl, at_30", [(0, 2.1), (1, 2.0)])
+# TUNING_3's 30 ms hovers since its navigation output spreads the GNSS fixes' horizontal
+# corrections (`Navigation.smooths_output`, session 19): 1.1 / 1.1 deg (were 2.1 / 2.0), ten
+# draws' worst 1.24 / 1.19 (were 4.9 / 2.1), on the measured angles 7.5 (was 5.0-6.2); 33 ms
+# still flips.
+@pytest.mark.parametrize("ctrl, at_30", [(0, 1.1), (1, 1.1)])
 def test_tuning_3_flies_its_30_ms_margin_and_flips_beyond(ctrl, at_30):
     at = hover_delay(ctrl, 30, TUNING_3)
     beyond = hover_delay(ctrl, 33, TUNING_3)
@@ -99,12 +103,12 @@ def test_tuning_3_needs_the_filter_for_its_margin():
     params = {k: v for k, v in TUNING_3.items() if k != P.QP_ATT_SRC}
     at, beyond = hover_delay(0, 30, params), hover_delay(0, 31, params)
     print(f"QP_TUNING 3 on the measured angles: {at:.1f} deg at 30 ms, {beyond:.1f} at 31")
-    assert 5.0 < at < 6.2
+    assert 7.0 < at < 8.0
     assert beyond > 45.0
 
 
 @pytest.mark.parametrize("params, ctrl, worst_lo, worst_hi", [
-    (TUNING_3, 0, 4.6, 5.0), (TUNING_3, 1, 1.8, 2.4),
+    (TUNING_3, 0, 1.0, 1.5), (TUNING_3, 1, 1.0, 1.5),
     (TUNING_2, 0, 7.0, 7.6), (TUNING_2, 1, 45.0, 180.0),
     (FILTER_05, 0, 2.1, 2.7), (FILTER_05, 1, 1.4, 2.0)])
 def test_the_30_ms_hover_over_ten_noise_draws(params, ctrl, worst_lo, worst_hi):
