@@ -194,14 +194,17 @@ class Navigation:
         `before` to `x`: PX4's output predictor in the EKF's increments. A window without a new
         fix moves the output by the EKF's prediction (x - before); one with a fix by the last
         such prediction, the fix's correction left to the complementary term, which pulls the
-        output toward x by T / OUTPUT_TAU_S a window (T the window). The EKF's first window and
-        its resets (`_RESET_FIELDS`) are taken as they are, and so is the vertical (`_VERTICAL`):
+        output toward x by T / OUTPUT_TAU_S a window (T the window). The EKF's first window, its
+        resets (`_RESET_FIELDS`) and its windows without the IMU (coasting, and until the IMU is
+        back for IMU_PROBATION_S: PX4's output predictor runs on the IMU; spread, an accelerometer
+        OFF in the square mission came down 36.9 m from the failure instead of 18.4) are taken as
+        they are, and so is the vertical (`_VERTICAL`):
         its corrections move the thrust, not the angle set-points, and a touchdown in a window
         with a fix was spread with it, so the land detector's condition came later and the loops
         flew against the ground (imu_drift_mission: touched down 4.7 deg tilted, levelled by the
         plant's ground unseen by the gyro, and the EKF walked 0.5 m on the ground)."""
         st = self.ekf.st
-        if (self._smooth is None or not seen[1]
+        if (self._smooth is None or not seen[1] or st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0
                 or any(st[i] != v for i, v in zip(_RESET_FIELDS, seen[1:], strict=True))):
             self._smooth = (x.copy(), np.zeros(6))
             return self._smooth[0]
