@@ -322,6 +322,18 @@ class ObserverLoopBase(InnerLoop):
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
         self._work[0]["rotors"] = params.b, params.d, omega_max
 
+    def seed_from(self, other: ObserverLoopBase) -> None:
+        """Take over the running estimate of `other` (another observer loop, e.g. QP_TUNING 3's
+        `PredictorStateFeedback`) between two steps, for a switch of gains in flight
+        (`autopilot.vehicle.controller_assembly.ControllerAssembly.fly_measured_angles`): z^
+        (angles, rates, faults), the time of the last sample and the torques that acted last are
+        copied, so the next step's torque is this loop's law on `other`'s estimate (no reset).
+        Copies in place."""
+        self._z[:] = other._z
+        w, o = self._work[0], other._work[0]
+        w["t_last"] = o["t_last"]
+        w["u_act"] = o["u_act"]
+
     @property
     def estimate(self) -> np.ndarray:
         return self._z.copy()

@@ -128,6 +128,18 @@ class PredictorStateFeedback(ObserverLoopBase):
         super().reset()
         self._line[:] = 0.0
 
+    def seed_from(self, other) -> None:
+        """`ObserverLoopBase.seed_from`; the delay line from `other`'s if it has one as long,
+        else filled with the torques that acted last (a loop without the delay in its model)."""
+        super().seed_from(other)
+        line = getattr(other, "_line", None)
+        if line is not None and line.shape == self._line.shape:
+            self._line[:] = line
+        else:
+            u = self._work[0]["u_act"]
+            for i in range(self.model_delay):
+                self._line[3 * i:3 * i + 3] = u
+
     def step(self, sample, angle_sp, thrust, torque_out):
         predictor_feedback_step(self._z, self._line, sample, angle_sp, float(thrust), self._obs, self._law,
                                 torque_out, self._work)

@@ -22,7 +22,8 @@ give it:
 
 A gyro the vehicle's sensor checks declare failed ("Gyro #0 fail": not current, or stale, as
 `SensorReadings.healthy` says at each boundary; `Vehicle.poll` tells `gyro_health` after the
-boundary's SENSORS in either host, so at the same step in both) is not filtered: the measured
+boundary's SENSORS in either host, so at the same step in both), or that the navigation EKF
+judges noisy (GARBAGE; said GYRO_NOISY), is not filtered: the measured
 angles pass as they come (QP_ATT_SRC 0's), said once (GYRO_FAILED); healthy again for
 GYRO_PROBATION_S, the filter restarts on the measured angles. While the measured angles are
 flown on QP_ATT_SRC 1 (`measured`), an EKF-LQR made for the filtered ones flies gains made for
@@ -44,7 +45,7 @@ from autopilot.estimation.attitude_filter import AttitudeFilter, attitude_filter
 from quadwire.compiled import bound
 from quadwire.signals import RAW_SENSOR_FIELDS, SENSOR_FIELDS
 
-__all__ = ["AttitudeSource", "GYRO_FAILED", "GYRO_PROBATION_S", "HOLD_STEPS", "NO_GYRO"]
+__all__ = ["AttitudeSource", "GYRO_FAILED", "GYRO_NOISY", "GYRO_NOISY_S", "GYRO_PROBATION_S", "HOLD_STEPS", "NO_GYRO"]
 
 NO_GYRO = "QP_ATT_SRC 1: no gyro, flying measured angles"
 """What the vehicle says when it arms on QP_ATT_SRC 1 without a gyro (the plant has no sensors)."""
@@ -52,6 +53,15 @@ NO_GYRO = "QP_ATT_SRC 1: no gyro, flying measured angles"
 GYRO_FAILED = "Attitude filter: gyro failed, measured angles"
 """What the vehicle says (WARNING, once a failure) when QP_ATT_SRC 1 drops to the measured angles
 because the vehicle's sensor checks declare the gyro failed (`AttitudeSource.gyro_health`)."""
+
+GYRO_NOISY = "Attitude filter: gyro noisy, measured angles"
+"""What it says (WARNING, once an episode) when it drops to the measured angles because the
+navigation EKF judges the gyro noisy (a GARBAGE gyro: `autopilot.estimation.ekf._imu_sigma`)."""
+
+GYRO_NOISY_S = 0.2
+"""The EKF's verdict "noisy" counts once it has held this long [s] (boundaries in a row): a
+single window's verdict at a gyro's return from STUCK, or after a GARBAGE cleared, is not a
+noisy gyro (it made the EKF-LQR switch its gains twice more after a STUCK gyro's return)."""
 
 GYRO_PROBATION_S = 1.0
 """A gyro declared failed is filtered again once declared healthy this long [s] (boundaries in a
@@ -102,6 +112,7 @@ class AttitudeSource:
         """The vehicle's sensor checks declare the gyro failed (`gyro_health`): the measured
         angles are flown as they come."""
         self._healthy_since: float | None = None
+        self._noisy_since: float | None = None
         self._step_after = self._bound()
         params.on_change(self._param_changed)
 
@@ -154,21 +165,32 @@ class AttitudeSource:
         sensors of the step before it (checked by the shell: `autopilot.shells.imu_feed`)."""
         self._have = have
 
-    def gyro_health(self, healthy: bool, t: float) -> None:
+    def gyro_health(self, healthy: bool, t: float, noisy: bool = False) -> None:
         """At each boundary (`Vehicle.poll`, after the boundary's SENSORS in either host, so the
         same steps in both): whether the vehicle's sensor checks call the gyro healthy at time t
-        [s] (`SensorReadings.healthy`: current and not stale, the rule of "Gyro #0 fail"; a gyro
-        the EKF judges noisy, GARBAGE, is not failed: filtered, its white noise averages out, and
-        TUNING_3's EKF-LQR climbs away on the measured angles). Declared failed,
-        the filter stops and the measured angles pass as they come (QP_ATT_SRC 0's angles),
-        said once (GYRO_FAILED); healthy again for GYRO_PROBATION_S, the filter restarts on the
-        measured angles."""
-        if not healthy:
+        [s] (`SensorReadings.healthy`: current and not stale, the rule of "Gyro #0 fail") and
+        whether the navigation EKF judges it noisy (`noisy`: a GARBAGE gyro, the SYS_STATUS bit
+        `Navigation.imu_noisy_bits` clears; counted once held GYRO_NOISY_S). Declared failed or
+        noisy, the filter stops and the
+        measured angles pass as they come (QP_ATT_SRC 0's angles), said once (GYRO_FAILED,
+        GYRO_NOISY); healthy and quiet again for GYRO_PROBATION_S, the filter restarts on the
+        measured angles. A noisy gyro is not filtered on: GARBAGE's 0.5 rad/s per sample
+        integrates, low-passed at tau_c, to 0.45 deg of angle noise below 1 / tau_c (the
+        measured angles' 0.34 deg is white), which TUNING_3's stiff loops fly: the vehicle shook
+        and the EKF's noise check, which tells white junk from motion, took it back as healthy
+        within 3 s (issue 22). Flying the measured angles, the loops of MEASURED_ANGLES_TUNING
+        fly them (`ControllerAssembly.fly_measured_angles`)."""
+        if not noisy:
+            self._noisy_since = None
+        elif self._noisy_since is None:
+            self._noisy_since = t
+        noisy = noisy and t - self._noisy_since >= GYRO_NOISY_S - 1e-9
+        if not healthy or noisy:
             self._healthy_since = None
             if not self.gyro_failed:
                 self.gyro_failed = True
                 if self.tell is not None:
-                    self.tell(GYRO_FAILED)
+                    self.tell(GYRO_FAILED if not healthy else GYRO_NOISY)
             return
         if not self.gyro_failed:
             return

@@ -59,19 +59,28 @@ from autopilot.parameters import ParameterRegistry
 from quadwire.airframe import QuadrotorParams
 from quadwire.signals import COMMAND_FIELDS, SENSOR_FIELDS, SETPOINT_FIELDS
 
-__all__ = ["FILTERED_GAINS", "MEASURED_ANGLES_TUNING", "MEASURED_GAINS", "ControllerAssembly", "controller_key",
+__all__ = ["FILTERED_GAINS", "LMI_FILTERED_GAINS", "LMI_MEASURED_GAINS", "MEASURED_ANGLES_TUNING", "MEASURED_GAINS",
+           "ControllerAssembly", "controller_key",
            "default_inner_loop_factory", "gains_from_parameters", "parameter_gains"]
 
-MEASURED_ANGLES_TUNING = {("ekf_lqr", 3): 1}
+MEASURED_ANGLES_TUNING = {("ekf_lqr", 3): 1, ("lmi", 3): 1}
 """(inner-loop kind, QP_TUNING) -> the QP_TUNING whose loop of that kind flies while the vehicle
 flies the measured angles (a failed gyro, `ControllerAssembly.fly_measured_angles`): QP_TUNING 3's
-EKF-LQR is made for the filtered angles only; its LMI loop flies the measured ones (43.5 deg with a
-stuck gyro, the default vehicle 43.9), and the other tunings are made for them."""
+loops are made for the filtered angles. Its EKF-LQR climbs away on the measured ones; its LMI loop
+flies them, but noisily: 0.69 N m RMS of roll torque against QP_TUNING 1's 0.43 (a gyro OFF in a
+10 m hover, seed 0), which the rotors' saturation rectifies into thrust, so PX4's blind descent
+(thrust m (g - 0.3 m/s^2)) realised 4.85-4.88 N of its 4.755 (hover 4.905) and took 19.3 s to the
+ground instead of the default vehicle's 10.1 s (issue 22). The other tunings are made for them."""
 
 MEASURED_GAINS = "EKF-LQR: measured angles, QP_TUNING 1 gains"
 """What the vehicle says (WARNING) when its EKF-LQR switches to the measured angles' gains."""
 FILTERED_GAINS = "EKF-LQR: filtered angles, QP_TUNING 3 gains"
 """What it says when it switches back (the gyro filtered again)."""
+LMI_MEASURED_GAINS = "LMI: measured angles, QP_TUNING 1 gains"
+"""MEASURED_GAINS for the LMI loop."""
+LMI_FILTERED_GAINS = "LMI: filtered angles, QP_TUNING 3 gains"
+"""FILTERED_GAINS for the LMI loop."""
+_SAID = {"ekf_lqr": (MEASURED_GAINS, FILTERED_GAINS), "lmi": (LMI_MEASURED_GAINS, LMI_FILTERED_GAINS)}
 
 
 def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
@@ -254,7 +263,8 @@ class ControllerAssembly:
         new.seed_from(self.fc.inner)
         self.fc.inner = new
         self.measured_angles = measured
-        return MEASURED_GAINS if measured else FILTERED_GAINS
+        said = _SAID.get(self._key[0], (MEASURED_GAINS, FILTERED_GAINS))
+        return said[0] if measured else said[1]
 
     # -- outer gains in flight ----------------------------------------------------------------------
     def _built_for(self, key) -> bool:

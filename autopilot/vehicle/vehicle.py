@@ -341,7 +341,8 @@ class Vehicle:
         dt = 0.0 if status.t_last_poll is None else max(t_sim - status.t_last_poll, 0.0)
         status.t_last_poll = t_sim
         if self.attitude.active and status.sensors.present:   # "Gyro #0 fail" (estimate_failsafe)'s rule
-            self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim)
+            noisy = bool(self.navigation.imu_noisy_bits() & M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+            self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim, noisy)
             self._fly_measured_angles()
         # What the estimate is good for: the one place it is set (the EKF's flags when the
         # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.

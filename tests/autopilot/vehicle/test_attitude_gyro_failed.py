@@ -6,7 +6,8 @@ must do what the default vehicle (QP_TUNING 1, QP_ATT_SRC 0) does in the same fl
 
 * STUCK / OFF: "Gyro #0 fail:  STALE!" / "TIMEOUT!", Descend (AUTO.LAND) to the ground, level
   there, still armed (no failure-detector cut), its peak tilt within 1.5x the default's;
-* GARBAGE (not a failed gyro: the EKF judges it noisy, the filter flies on it): hold the hover.
+* GARBAGE (not a failed gyro, but the EKF judges it noisy: the measured angles while it is judged
+  so, `AttitudeSource.gyro_health`, said GYRO_NOISY): hold the hover.
 
 Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR; "before": session 17's
 filter without `gyro_health`; "switch": flying the measured angles without a gain switch):
@@ -18,6 +19,13 @@ STUCK      43.9 / 12.2, landed  157.3 / 161.9, cut       43.5 / 48.9 (1.21 km)  
 OFF        7.8 / 13.1, landed   10.3 / 53.6 (345 m)      10.3 / 48.8 (1.29 km)       10.3 / 9.3, landed
 GARBAGE    4.7 / 5.5, holds     3.7 / 5.4, holds         3.7 / 4.7, holds            the same
 =========  ===================  ======================  ==========================  ======================
+
+Since (issue 22): the LMI loop too flies QP_TUNING 1's gains on the measured angles
+(`MEASURED_ANGLES_TUNING`, said LMI_MEASURED_GAINS), and a gyro the EKF judges noisy is flown on the
+measured angles: TUNING_3 STUCK 28.6 / 45.1 deg, OFF 7.2 / 9.3 deg, both landed (injection to the
+ground: LMI 11.2 / 12.0 s, it was 24.9 / 21.2: on QP_TUNING 3's LMI gains the measured angles' torque
+noise saturated the rotors, which rectified the blind descent's thrust), GARBAGE 4.7 / 5.5 deg,
+holds (the default vehicle's figures: the same loops on the same angles).
 
 (heights: 40 s after the injection, climbing away; landed: injection to the ground LMI 24.9 /
 21.2 s, EKF-LQR 4.7 / 9.9 s.) Before, the filter flew a STUCK gyro: without the rate above the
@@ -47,8 +55,8 @@ from test_estimate_failsafes import _inject, _texts_since
 
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.dialect import mavlink2 as M
-from autopilot.vehicle.attitude import GYRO_FAILED, GYRO_PROBATION_S
-from autopilot.vehicle.controller_assembly import FILTERED_GAINS, MEASURED_GAINS
+from autopilot.vehicle.attitude import GYRO_FAILED, GYRO_NOISY, GYRO_PROBATION_S
+from autopilot.vehicle.controller_assembly import FILTERED_GAINS, LMI_MEASURED_GAINS, MEASURED_GAINS
 from gcs_tools.fault_delay import TUNING_3
 
 GYRO = M.FAILURE_UNIT_SENSOR_GYRO
@@ -94,15 +102,17 @@ def test_att_src_1_does_what_the_default_vehicle_does_on_a_failed_gyro(ftype, ct
           f"z {r['z']:.2f} m after {r['t']:.1f} s, {r['mode']}, armed {r['armed']}, {r['events']}")
     assert r["peak"] < 1.5 * DEFAULT_PEAK_DEG[ftype], r
     assert r["armed"], r                                     # no failure-detector cut
+    measured_gains = MEASURED_GAINS if ctrl == 1 else LMI_MEASURED_GAINS
+    # both loops fly QP_TUNING 1's gains on the measured angles from the failure on (said once)
+    assert r["texts"].count(measured_gains) == 1 and r["measured"], r["texts"]
     if ftype == GARBAGE:
+        # judged noisy by the EKF: the measured angles while it lasts (said once: GYRO_NOISY)
         assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
-        assert MEASURED_GAINS not in r["texts"] and not r["measured"], r
+        assert r["texts"].count(GYRO_NOISY) == 1, r["texts"]
         return
     why = "STALE" if ftype == STUCK else "TIMEOUT"
     assert f"Gyro #0 fail:  {why}!" in r["texts"], r["texts"]
     assert r["texts"].count(GYRO_FAILED) == 1, r["texts"]   # said once
-    # the EKF-LQR flies QP_TUNING 1's gains from the failure on (said once), the LMI loop its own
-    assert r["texts"].count(MEASURED_GAINS) == ctrl and r["measured"] == (ctrl == 1), r["texts"]
     assert r["mode"] == Mode.LAND and r["events"] == ["height_lost"], r
     assert r["z"] < 0.02 and r["tilt"] < 3.0, r              # on the ground, level
 
@@ -200,9 +210,16 @@ def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
         peak = max(peak, _tilt_deg(d))
     texts = _texts_since(d, n)
     print(f"switched at {switched} s after the injection; peak tilt {peak:.1f} deg, z {d.true_position[2]:.2f} m")
-    assert texts.count(MEASURED_GAINS) == 1 and texts.count(FILTERED_GAINS) == 1, texts
-    assert len(switched) == 2 and 0.49 <= switched[0] <= 0.52, switched            # declared STALE at 0.5 s
+    assert len(switched) == 4 and 0.49 <= switched[0] <= 0.52, switched            # declared STALE at 0.5 s
     assert t_ok - t0 + GYRO_PROBATION_S <= switched[1] <= t_ok - t0 + GYRO_PROBATION_S + 0.05, switched
+    # Back on QP_TUNING 3's gains, the vehicle still recovering from the stuck gyro's tilt shakes
+    # its gyro (the rotors saturated in turns): the EKF judges it noisy 2.4-3.6 s after the
+    # restoration, so the filter drops to the measured angles and the EKF-LQR to QP_TUNING 1's
+    # gains once more (seed 0: switched at 0.5, 2.01, 5.3, 6.58 s), said once each.
+    assert texts.count(MEASURED_GAINS) == 2 and texts.count(FILTERED_GAINS) == 2, texts
+    assert texts.count(GYRO_FAILED) == 1 and texts.count(GYRO_NOISY) == 1, texts
+    assert texts.index(GYRO_NOISY) < texts.index(MEASURED_GAINS, texts.index(FILTERED_GAINS)), texts
+    assert switched[3] - switched[2] >= GYRO_PROBATION_S, switched
     assert not d.vehicle.controller.measured_angles
     assert d.vehicle.armed and d.vehicle.mode == Mode.LOITER and d.vehicle.failsafe_events == [], texts
     assert abs(d.true_position[2] - 10.0) < 1.0 and peak < 1.5 * DEFAULT_PEAK_DEG[STUCK], peak
@@ -212,7 +229,8 @@ def test_outer_gains_must_fly_the_measured_angles_gains_too():
     """A controller built with the measured angles' EKF-LQR (TUNING_3, QP_CTRL 1) checks an outer
     gain change against both loops' cascades (`ControllerAssembly.gain_refusal`): QP_VEL_P 30
     keeps QP_TUNING 3's EKF-LQR stable but not QP_TUNING 1's, so it is refused (it would not fly
-    after a gyro failure); 12 is accepted. The LMI vehicle of TUNING_3 (no switch) takes 30."""
+    after a gyro failure); 12 is accepted. The LMI vehicle of TUNING_3 (its measured angles' loop
+QP_TUNING 1's LMI, stable with both) takes 30."""
     from autopilot.parameters import ParameterRegistry
     from autopilot.vehicle.vehicle import Vehicle
     vehicle = Vehicle(ParameterRegistry(overrides={**TUNING_3, "QP_CTRL": 1}))
@@ -221,4 +239,4 @@ def test_outer_gains_must_fly_the_measured_angles_gains_too():
     assert not refused.ok and "cascade unstable with k_p1 30" in refused.message, refused
     assert vehicle.params.set("QP_VEL_P", 12.0).ok
     lmi = Vehicle(ParameterRegistry(overrides=TUNING_3))
-    assert lmi.controller._measured is None and lmi.params.set("QP_VEL_P", 30.0).ok
+    assert lmi.controller._measured is not None and lmi.params.set("QP_VEL_P", 30.0).ok

@@ -19,6 +19,7 @@ from autopilot import parameters as P
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.attitude import NO_GYRO
+from autopilot.vehicle.controller_assembly import LMI_MEASURED_GAINS
 from autopilot.vehicle.vehicle import Vehicle
 from gcs_tools.fault_delay import TUNING_3, hovering
 from gcs_tools.standalone import make_simulation
@@ -59,7 +60,7 @@ def test_without_a_1khz_imu_the_vehicle_flies_the_measured_angles_and_says_so():
     assert not any("QP_ATT_SRC" in r for r in vehicle.commander.prearm_failures(0.0))
     assert vehicle.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED
     texts = [m.text for _link, m in vehicle.status.outbox if m.get_type() == "STATUSTEXT"]
-    assert texts[-2:] == ["Armed", NO_GYRO]
+    assert texts[-3:] == ["Armed", NO_GYRO, LMI_MEASURED_GAINS]   # QP_TUNING 1's LMI on the measured angles
     said = []
     vehicle.attitude.tell = said.append
     vehicle.params.set(P.QP_ATT_SRC, 0)
@@ -72,8 +73,9 @@ def test_without_a_1khz_imu_the_ekf_lqr_flies_the_measured_angles_gains_from_arm
     arming, so the EKF-LQR flies QP_TUNING 1's gains from there (`Vehicle._on_armed`,
     MEASURED_GAINS after NO_GYRO) and holds the 10 m hover (seed 0: within 0.01 m, 0.22 deg of
     tilt over 10 s); on QP_TUNING 3's own gains it climbed away from the take-off (180 m when
-    `hovering` gave up, 403 m 10 s later). The LMI loop keeps its own gains."""
+    `hovering` gave up, 403 m 10 s later). The LMI loop flies QP_TUNING 1's LMI there as well."""
     from autopilot.control.ekf_lqr import EkfLqr
+    from autopilot.control.inner_loop import ObserverStateFeedback
     from autopilot.vehicle.controller_assembly import MEASURED_GAINS
     st, sim = hovering({**TUNING_3, P.QP_CTRL: 1}, plant={"sensors": False})
     assert sim.sensors is None and not sim.vehicle.attitude.active
@@ -88,8 +90,9 @@ def test_without_a_1khz_imu_the_ekf_lqr_flies_the_measured_angles_gains_from_arm
     assert vehicle.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED
     texts = [m.text for _link, m in vehicle.status.outbox if m.get_type() == "STATUSTEXT"]
     assert texts[-3:] == ["Armed", NO_GYRO, MEASURED_GAINS]
-    lmi = Vehicle(ParameterRegistry(overrides=TUNING_3))
-    assert lmi.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED and not lmi.controller.measured_angles
+    lmi = Vehicle(ParameterRegistry(overrides=TUNING_3))       # the LMI loop: QP_TUNING 1's too (issue 22)
+    assert lmi.commander.arm(0.0, True)[0] == M.MAV_RESULT_ACCEPTED and lmi.controller.measured_angles
+    assert type(lmi.controller.fc.inner) is ObserverStateFeedback
 
 
 def test_offered_the_gyro_of_the_step_before_the_vehicle_arms_on_the_filter():
@@ -204,12 +207,16 @@ def test_the_ekf_lqr_switches_its_gains_at_the_same_step_in_both_orders():
     failed at a boundary (`gyro_health`), it flies QP_TUNING 1's gains from there and QP_TUNING
     3's again GYRO_PROBATION_S after the gyro is healthy (`ControllerAssembly.fly_measured_angles`,
     from `Vehicle.poll`); the one-process order and the split shells' fly it to the bit."""
+    from autopilot.vehicle.attitude import GYRO_NOISY
     from autopilot.vehicle.controller_assembly import FILTERED_GAINS, MEASURED_GAINS
     script = {100: SCRIPT[100], 300: SCRIPT[300], 3000: _inject_gyro, 4000: _inject_gyro}
     params = {P.QP_CTRL: 1, P.SYS_FAILURE_EN: 1}
     one, _, texts_one = fly_tuning3(False, 6000, params=params, script=script)
     split, vehicle, texts = fly_tuning3(True, 6000, params=params, script=script)
-    said = [t for t in texts if t in (MEASURED_GAINS, FILTERED_GAINS)]
-    assert said == [MEASURED_GAINS, FILTERED_GAINS] and texts == texts_one, texts
+    said = [t for t in texts if t in (MEASURED_GAINS, FILTERED_GAINS, GYRO_NOISY)]
+    # back on QP_TUNING 3's gains, still shaking from the stuck gyro, its gyro is judged noisy by
+    # the EKF: the measured angles and QP_TUNING 1's gains again (`AttitudeSource.gyro_health`),
+    # at the same step in both orders
+    assert said == [MEASURED_GAINS, FILTERED_GAINS, GYRO_NOISY, MEASURED_GAINS] and texts == texts_one, texts
     assert one.tobytes() == split.tobytes()
-    assert abs(one[-1, 2] - 2.5) < 0.1 and not vehicle.controller.measured_angles and vehicle.armed  # seed 0: 2.52 m
+    assert abs(one[-1, 2] - 2.5) < 0.1 and vehicle.controller.measured_angles and vehicle.armed  # seed 0: 2.52 m
