@@ -16,6 +16,7 @@ from mavlink_helpers import Driver, hover
 
 from autopilot.estimation import ekf
 from autopilot.mavlink.dialect import mavlink2 as M
+from gcs_tools.fault_delay import TUNING_3
 from quadwire.wire import SensorFailure
 
 GYRO, ACCEL = M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_UNIT_SENSOR_ACCEL
@@ -28,10 +29,10 @@ so the vehicle sinks below the height the estimate holds: 0.75 m (LMI), 0.77 m (
 covariance; 1.17 m before, at EKF2_ACC_B_NOISE's pace (the gyro: 0.17 m, 0.21 m)."""
 
 
-def _fly_px4_sequence(unit: int, ctrl: int) -> dict:
+def _fly_px4_sequence(unit: int, ctrl: int, params: dict | None = None) -> dict:
     """PX4's sequence; the worst altitude error of the estimate and of the truth [m] and the
     SCALED_IMU std per axis of the healthy, noisy and cleared windows."""
-    d = Driver(params={"QP_CTRL": ctrl, "SYS_FAILURE_EN": 1})   # QP_NAV_SRC: the default, 1
+    d = Driver(params={"QP_CTRL": ctrl, "SYS_FAILURE_EN": 1, **(params or {})})   # QP_NAV_SRC: the default, 1
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SCALED_IMU, 20_000)
     hover(d, 10.0)
     d.run_until(lambda: abs(d.vehicle.position[2] - 10.0) <= 0.5, 30)        # wait_until_altitude
@@ -83,11 +84,21 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
          # 3.3): what is left is the vehicle's return from the garbage's first ~80 ms, integrated
          # before the EKF's noise metrics judge the accelerometer noisy.
          pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=pytest.mark.slow)]
+WRONG_GYRO_TUNING_3 = pytest.mark.xfail(strict=True, reason=(
+    "issue 22, not fixed: TUNING_3 and a WRONG gyro. The gyro's 0.05 rad/s bias (45 sigma of the"
+    " EKF's 0.0011 rad/s bias sigma in a hover) tilts the EKF by 4-6 deg; its horizontal velocity"
+    " runs 0.6-1.0 m/s off in a sawtooth the GNSS fixes pull back by ~0.09 m/s at 8 Hz; TUNING_3's"
+    " stiff loops turn the outer loop's set-point steps into torque spikes (roll RMS 0.3 -> 2.9 N m in"
+    " 4 s), the rotors saturate: Attitude failure, disarmed (QP_NAV_SRC 0: calm; QP_TUNING 1 with the"
+    " filter: holds)"))
+CASES = [pytest.param(*c.values, {}, id=c.id, marks=c.marks) for c in CASES] + [
+    pytest.param(GYRO, 0, TUNING_3, id="gyro-lmi-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3)),
+    pytest.param(GYRO, 1, TUNING_3, id="gyro-ekf_lqr-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3))]
 
 
-@pytest.mark.parametrize("unit, ctrl", CASES)
-def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl):
-    r = _fly_px4_sequence(unit, ctrl)
+@pytest.mark.parametrize("unit, ctrl, params", CASES)
+def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl, params):
+    r = _fly_px4_sequence(unit, ctrl, params)
     assert r["estimate"] < TOLERANCE_M, r                  # what PX4's test checks (LOCAL_POSITION_NED)
     assert r["truth"] < TRUTH_M, r                         # and the vehicle itself
     assert np.all(r["noisy"] > 2.0 * r["healthy"]), r      # the garbage reaches SCALED_IMU
