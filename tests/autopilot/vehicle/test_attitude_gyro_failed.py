@@ -191,8 +191,11 @@ def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
     (FAILURE_TYPE_OK): declared failed at 0.5 s, it flies QP_TUNING 1's gains (MEASURED_GAINS);
     healthy again for GYRO_PROBATION_S, the filter restarts and the EKF-LQR is back on QP_TUNING
     3's (FILTERED_GAINS), each said once; the vehicle holds the hover (no Descend: the altitude
-    estimate is back before its failsafe), armed. Seed 0: peak tilt 37.0 deg (the outer loops chase
-    the navigation estimate the stuck gyro spoiled), z 9.90 m 8 s after the restoration."""
+    estimate is back before its failsafe), armed. Seed 0: peak tilt 14.1 deg, switched at 0.5 and
+    2.01 s after the injection. (Before the navigation output spread a GNSS fix's correction,
+    session 19's drift merge, the outer loops chased the estimate the stuck gyro spoiled in steps:
+    37.0 deg, and the EKF judged the still shaking gyro noisy 2.4-3.6 s after the restoration, so
+    it switched twice more.)"""
     d = Driver(params={**TUNING_3, "QP_CTRL": 1, "SYS_FAILURE_EN": 1})
     hover(d, 10.0)
     d.run(3.0)
@@ -210,19 +213,13 @@ def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
         peak = max(peak, _tilt_deg(d))
     texts = _texts_since(d, n)
     print(f"switched at {switched} s after the injection; peak tilt {peak:.1f} deg, z {d.true_position[2]:.2f} m")
-    assert len(switched) == 4 and 0.49 <= switched[0] <= 0.52, switched            # declared STALE at 0.5 s
+    assert len(switched) == 2 and 0.49 <= switched[0] <= 0.52, switched            # declared STALE at 0.5 s
     assert t_ok - t0 + GYRO_PROBATION_S <= switched[1] <= t_ok - t0 + GYRO_PROBATION_S + 0.05, switched
-    # Back on QP_TUNING 3's gains, the vehicle still recovering from the stuck gyro's tilt shakes
-    # its gyro (the rotors saturated in turns): the EKF judges it noisy 2.4-3.6 s after the
-    # restoration, so the filter drops to the measured angles and the EKF-LQR to QP_TUNING 1's
-    # gains once more (seed 0: switched at 0.5, 2.01, 5.3, 6.58 s), said once each.
-    assert texts.count(MEASURED_GAINS) == 2 and texts.count(FILTERED_GAINS) == 2, texts
-    assert texts.count(GYRO_FAILED) == 1 and texts.count(GYRO_NOISY) == 1, texts
-    assert texts.index(GYRO_NOISY) < texts.index(MEASURED_GAINS, texts.index(FILTERED_GAINS)), texts
-    assert switched[3] - switched[2] >= GYRO_PROBATION_S, switched
+    assert texts.count(MEASURED_GAINS) == 1 and texts.count(FILTERED_GAINS) == 1, texts
+    assert texts.count(GYRO_FAILED) == 1 and texts.count(GYRO_NOISY) == 0, texts
     assert not d.vehicle.controller.measured_angles
     assert d.vehicle.armed and d.vehicle.mode == Mode.LOITER and d.vehicle.failsafe_events == [], texts
-    assert abs(d.true_position[2] - 10.0) < 1.0 and peak < 1.5 * DEFAULT_PEAK_DEG[STUCK], peak
+    assert abs(d.true_position[2] - 10.0) < 1.0 and 10.0 < peak < 20.0, peak
 
 
 def test_outer_gains_must_fly_the_measured_angles_gains_too():
