@@ -270,10 +270,14 @@ def linearization_at(inner, omega_d: float = 0.0, params: QuadrotorParams = TABL
     lin = inner.linearization()
     if omega_d == 0.0 or not hasattr(inner, "L_ss"):
         return lin
-    dA_e = np.zeros((9, 9))
+    # The filter's 9 states lead the loop's state (a delay-line EKF-LQR appends its held
+    # commands after them): the coupling acts on those rows only.
+    dA_e = np.zeros((lin.Phi.shape[0], 9))
     dA_e[:6, :6] = gyro_coupling(omega_d, inner.model.Ts, params)
     L = inner.L_ss
-    return LinearInnerLoop(Phi=lin.Phi + dA_e @ (np.eye(9) - L @ inner.model.C_e), Gam_y=lin.Gam_y + dA_e @ L,
+    Phi = lin.Phi.copy()
+    Phi[:, :9] += dA_e @ (np.eye(9) - L @ inner.model.C_e)
+    return LinearInnerLoop(Phi=Phi, Gam_y=lin.Gam_y + dA_e @ L,
                            Gam_r=lin.Gam_r, H_u=lin.H_u, D_y=lin.D_y, D_r=lin.D_r)
 
 

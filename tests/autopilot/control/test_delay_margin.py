@@ -1,15 +1,23 @@
 """The cascade's delay margin (`autopilot.control.cascade.delay_margin`) for the shipped gains, checked
 against flights with the command delayed in the one-process SITL, and an injected autopilot stall.
 
-Figures (hover, default parameters, both inner loops with the pre-filter): the vehicle's tuning
-(QP_TUNING 1, the default: `autopilot.control.lmi_design.VEHICLE_SPEC`, `autopilot.control.ekf_lqr.VEHICLE_Q_D`,
-`autopilot.control.outer_loop.VEHICLE_GAINS`) LMI 25 ms, EKF-LQR 25 ms; the paper's (QP_TUNING 0, as the
-paper's scenarios fly) LMI 18 ms, EKF-LQR 12 ms. Halving k_p1 or k_p2 changes those by at most
-1 ms: the inner loops' fault estimates (H_f 3.8 for the paper's LMI design, the EKF's q_d 1e-4)
-set the margin, not the outer gains. The slower fault estimates cost fault rejection: the
-paper's full fault (-6 N, -10 N m pitch, -13 N m yaw) in hover without rotor limits peaks at
-39 deg tilt / 1.5 m (LMI; paper's tuning 32 deg / 0.10 m) and 90 deg / 1.6 m (EKF-LQR; 19 deg /
-1.1 m), back within 0.1 m after 8.3 s and 9.0 s (0.4 s and 8.3 s).
+Figures (hover, both inner loops with the pre-filter), by tuning:
+
+- QP_TUNING 1 (`autopilot.control.lmi_design.VEHICLE_SPEC`, `autopilot.control.ekf_lqr.VEHICLE_Q_D`,
+  `autopilot.control.outer_loop.VEHICLE_GAINS`): LMI 25 ms, EKF-LQR 25 ms. Halving k_p1 or k_p2
+  changes those by at most 1 ms: the inner loops' fault estimates (H_f 3.8 for the paper's LMI
+  design, the EKF's q_d 1e-4) set the margin, not the outer gains. The slower fault estimates
+  cost fault rejection: the paper's full fault (-6 N, -10 N m pitch, -13 N m yaw) in hover
+  without rotor limits peaks at 39 deg tilt / 1.5 m (LMI; paper's tuning 32 deg / 0.10 m) and
+  90 deg / 1.6 m (EKF-LQR; 19 deg / 1.1 m), back within 0.1 m after 8.3 s and 9.0 s (0.4 s and
+  8.3 s).
+- TUNING_3 (QP_TUNING 3 with the delay in its model, on QP_ATT_SRC 1's filtered angles, MPC_Z_P
+  5; `gcs_tools.fault_delay.TUNING_3`): LMI 32 ms, EKF-LQR 30 ms (flown: tests/gcs_tools/
+  test_fault_tilt.py for the fault). Its LMI loop is the less robust to the rotors' gyroscopic
+  coupling: the inner loop alone is unstable beyond |omega_d| 1279 rad/s, the cascade beyond about
+  950 rad/s (QP_TUNING 1: 10559 / all of the rotors' 2000 rad/s reach; omega_d stays near 0 in
+  hover, it reaches 2000 rad/s only with the yaw torque saturated).
+- QP_TUNING 0 (the paper's, as the paper's scenarios fly): LMI 18 ms, EKF-LQR 12 ms.
 
 Stalls: the estimators predict through missed samples with the held command and with the
 torques the rotors realise (`autopilot.control.inner_loop.missed_steps`, `acting_torques`).
@@ -17,33 +25,41 @@ torques the rotors realise (`autopilot.control.inner_loop.missed_steps`, `acting
 import collections
 import math
 
+import numpy as np
 import pytest
 from mavlink_helpers import Driver, M
 
-from autopilot.control.cascade import check_cascade, delay_margin
+from autopilot.control.cascade import check_at_fault, check_cascade, delay_margin, linearization_at, omega_d_limit
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.controller_assembly import controller_key, default_inner_loop_factory
+from gcs_tools.fault_delay import TUNING_3
+from quadwire.faults import ActuatorFault
 
-MARGIN_S = {"lmi": 0.025, "ekf_lqr": 0.025}
+TUNINGS = {"tuning1": {"QP_TUNING": 1}, "tuning3": dict(TUNING_3)}
+MARGIN_S = {("tuning1", "lmi"): 0.025, ("tuning1", "ekf_lqr"): 0.025,
+            ("tuning3", "lmi"): 0.032, ("tuning3", "ekf_lqr"): 0.030}
 PAPER_MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}
+CASES = [(t, k) for t in TUNINGS for k in ("lmi", "ekf_lqr")]
 
 
-def _shipped(kind, tuning=None):
-    overrides = {"QP_CTRL": 0 if kind == "lmi" else 1}
-    if tuning is not None:
-        overrides["QP_TUNING"] = tuning
-    params = ParameterRegistry(overrides=overrides)
+def _inner(kind, overrides):
+    params = ParameterRegistry(overrides={**overrides, "QP_CTRL": 0 if kind == "lmi" else 1})
     kind, prefilter, gains, tuning = controller_key(params)
-    inner = default_inner_loop_factory(kind, prefilter, tuning)
+    return default_inner_loop_factory(kind, prefilter, tuning), gains
+
+
+def _shipped(kind, overrides):
+    inner, gains = _inner(kind, overrides)
     return inner.linearization(), inner.K, gains
 
 
-@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
-def test_delay_margin_of_the_shipped_gains(kind):
-    lin, K, gains = _shipped(kind)
+@pytest.mark.parametrize("tuning, kind", CASES)
+def test_delay_margin_of_the_shipped_gains(tuning, kind):
+    lin, K, gains = _shipped(kind, TUNINGS[tuning])
     margin = delay_margin(lin, K, gains)
-    print(f"{kind}: delay margin {margin * 1e3:.0f} ms")
-    assert margin == pytest.approx(MARGIN_S[kind], abs=1.5e-3)
+    print(f"{tuning} {kind}: delay margin {margin * 1e3:.0f} ms")
+    assert margin == pytest.approx(MARGIN_S[tuning, kind], abs=1.5e-3)
+    assert margin >= (0.030 if tuning == "tuning3" else 0.025)  # issue 22: 30 ms; issue 10: 20 with 5 to spare
     steps = int(round(margin / 1e-3))
     assert check_cascade(lin, K, gains, delay_steps=steps).spectral_radius < 1.0
     assert check_cascade(lin, K, gains, delay_steps=steps + 1).spectral_radius >= 1.0
@@ -52,40 +68,41 @@ def test_delay_margin_of_the_shipped_gains(kind):
 
 
 @pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
-def test_shipped_gains_tolerate_20_ms(kind):
-    assert delay_margin(*_shipped(kind)) >= 0.025  # issue 10: 20 ms, with 5 ms to spare
-
-
-@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
 def test_the_papers_tuning_keeps_its_margin(kind):
     """QP_TUNING 0 is what the paper's scenarios fly: its margins are the old ones."""
-    assert delay_margin(*_shipped(kind, tuning=0)) == pytest.approx(PAPER_MARGIN_S[kind], abs=1.5e-3)
+    assert delay_margin(*_shipped(kind, {"QP_TUNING": 0})) == pytest.approx(PAPER_MARGIN_S[kind], abs=1.5e-3)
 
 
-@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
-def test_the_vehicle_tuning_is_robust_over_the_polytope_and_at_the_papers_fault(kind):
-    """The vehicle's inner loops: the gyroscopic limit omega_d beyond the rotors' reach (eq. (4)
-    at omega_max 1000 rad/s: |omega_d| <= 2000 rad/s; LMI 10559 rad/s, EKF-LQR 8534, the paper's
-    tunings 7878 and 17072), the cascade stable over that reach, and at the paper's compensated
-    additive fault (thrust cut 0.45, omega_d of the acting wrench)."""
-    import numpy as np
+# tuning, kind: the inner loop's omega_d limit [rad/s] (+-1), the reach of omega_d over which the
+# cascade is stable [rad/s] and its largest spectral radius there.
+GYRO_ROBUSTNESS = {("tuning1", "lmi"): (10559.0, 2000.0, 0.9962), ("tuning1", "ekf_lqr"): (8534.0, 2000.0, 0.9962),
+                   ("tuning3", "lmi"): (1279.0, 900.0, 0.9993), ("tuning3", "ekf_lqr"): (7750.0, 2000.0, 0.9975)}
 
-    from autopilot.control.cascade import check_at_fault, omega_d_limit
-    from quadwire.faults import ActuatorFault
-    params = ParameterRegistry(overrides={"QP_CTRL": 0 if kind == "lmi" else 1})
-    kind, prefilter, gains, tuning = controller_key(params)
-    inner = default_inner_loop_factory(kind, prefilter, tuning)
+
+@pytest.mark.parametrize("tuning, kind", CASES)
+def test_the_vehicle_tunings_over_the_rotors_reach_and_at_the_papers_fault(tuning, kind):
+    """The vehicle's inner loops against the gyroscopic coupling (eq. (4): at omega_max 1000
+    rad/s the rotors reach |omega_d| <= 2000 rad/s), and the cascade at the paper's compensated
+    additive fault (thrust cut 0.45, omega_d of the acting wrench). The paper's tunings: inner
+    limits 7878 (LMI) and 17072 rad/s (EKF-LQR); its LMI cascade 1.0259 at 2000 rad/s.
+
+    QP_TUNING 1 is stable over the whole reach; TUNING_3's LMI loop only to about 950 rad/s
+    (the cascade 1.0007 at 1000 rad/s, the inner loop alone to 1279); its EKF-LQR (a delay-line
+    filter, 66 states: the coupling acts on the filter's 9) over the whole reach."""
+    inner, gains = _inner(kind, TUNINGS[tuning])
+    limit_want, reach, radius_max = GYRO_ROBUSTNESS[tuning, kind]
     limit = omega_d_limit(inner)
     fault = ActuatorFault(t_on=0.0, d_thrust=-6.0, d_tau_phi=0.0, d_tau_theta=-10.0, d_tau_psi=-13.0)
     report = check_at_fault(inner, gains, fault, 1.0, "acting")
-    print(f"{kind}: omega_d limit {limit:.0f} rad/s; at the paper's fault {report.describe()}")
-    assert limit > 5000.0 and report.stable and report.spectral_radius < 0.998
-    # The cascade over the rotors' whole reach of omega_d (the paper's LMI tuning: 1.0259 at
-    # 2000 rad/s, the vehicle's 0.99596 at most).
-    from autopilot.control.cascade import check_cascade, linearization_at
+    print(f"{tuning} {kind}: omega_d limit {limit:.0f} rad/s; at the paper's fault {report.describe()}")
+    assert limit == pytest.approx(limit_want, abs=1.0)
+    assert report.stable and report.spectral_radius < 0.998
     radii = [check_cascade(linearization_at(inner, w), inner.K, gains, inner.model, omega_d=w).spectral_radius
-             for w in np.linspace(-2000.0, 2000.0, 41)]
-    assert max(radii) < 0.9962
+             for w in np.linspace(-reach, reach, 41)]
+    assert max(radii) < radius_max
+    if reach < 2000.0:  # the reach is tight: 100 rad/s more and the cascade is unstable
+        w = reach + 100.0
+        assert check_cascade(linearization_at(inner, w), inner.K, gains, inner.model, omega_d=w).spectral_radius > 1.0
 
 
 def _hover(ctrl: int) -> Driver:
@@ -119,17 +136,20 @@ def _delayed(answer, steps):
     return answer_late
 
 
-@pytest.mark.parametrize("kind, ctrl", [("lmi", 0), ("ekf_lqr", 1)])
-def test_flights_at_the_reported_margin_hold_and_2_ms_past_it_do_not(kind, ctrl):
-    """A 10 m hold of the default vehicle (rotor limits on) for 20 s with the command the
-    reported margin late stays under 5 deg (LMI 3.2, EKF-LQR 1.1); 2 ms more, the linear
-    instability grows (LMI 13 deg after 20 s, EKF-LQR flips: 92 deg): the margin is tight."""
+@pytest.mark.parametrize("tuning, kind", CASES)
+def test_flights_at_the_reported_margin_hold_and_2_ms_past_it_do_not(tuning, kind):
+    """A 10 m hold (rotor limits on) for 20 s with the command the reported margin late stays
+    under 5 deg; 2 ms more, the linear instability grows: the margin is tight. QP_TUNING 1: LMI
+    3.2 deg at 25 ms, 13 deg after 20 s at 27; EKF-LQR 1.1, flipped (92 deg). TUNING_3: LMI 3.2
+    deg at 32 ms, flipped at 34 (94.4); EKF-LQR 2.0 at 30, flipped at 32 (92.3)."""
     from gcs_tools.fault_delay import hover_delay
-    lin, K, gains = _shipped(kind)
+    overrides = TUNINGS[tuning]
+    lin, K, gains = _shipped(kind, overrides)
     steps = int(round(delay_margin(lin, K, gains) / 1e-3))
-    tilt_at, tilt_past = hover_delay(ctrl, steps), hover_delay(ctrl, steps + 2)
-    print(f"{kind}: {steps} ms delay tilt {tilt_at:.1f} deg, {steps + 2} ms {tilt_past:.1f} deg")
-    assert steps == int(round(MARGIN_S[kind] * 1e3))
+    ctrl = 0 if kind == "lmi" else 1
+    tilt_at, tilt_past = hover_delay(ctrl, steps, overrides), hover_delay(ctrl, steps + 2, overrides)
+    print(f"{tuning} {kind}: {steps} ms delay tilt {tilt_at:.1f} deg, {steps + 2} ms {tilt_past:.1f} deg")
+    assert steps == int(round(MARGIN_S[tuning, kind] * 1e3))
     assert tilt_at < 5.0 and tilt_past > 10.0
 
 
