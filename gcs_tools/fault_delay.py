@@ -16,9 +16,15 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from autopilot import parameters as P
+from autopilot.control.gains import PAPER_GAINS
 from autopilot.parameters import ParameterRegistry
 from gcs_tools.standalone import make_simulation
 from quadwire.faults import ActuatorFault
+
+TUNING_1 = {P.QP_TUNING: 1, P.QP_ATT_SRC: 0, P.MPC_Z_P: PAPER_GAINS["ekf_lqr_surveillance"].k_p2}
+"""The vehicle tuning of issues 10-21 (the default vehicle until issue 22): QP_TUNING 1's
+delay-tolerant inner loops (25 ms) on the measured angles, the paper's EKF-LQR surveillance
+gains for both controllers, MPC_Z_P as MPC_XY_P (3.6 1/s). Tests that pin its figures name it."""
 
 TUNING_2 = {P.QP_TUNING: 2, P.MPC_Z_P: 5.0}
 """The vehicle tuning of issue 22 (docs/delay_design.md sec. 6): the delay-line inner loops of

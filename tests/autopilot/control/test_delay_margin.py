@@ -3,8 +3,9 @@ against flights with the command delayed in the one-process SITL, and an injecte
 
 Figures (hover, both inner loops with the pre-filter), by tuning:
 
-- QP_TUNING 1 (`autopilot.control.lmi_design.VEHICLE_SPEC`, `autopilot.control.ekf_lqr.VEHICLE_Q_D`,
-  `autopilot.control.outer_loop.VEHICLE_GAINS`): LMI 25 ms, EKF-LQR 25 ms. Halving k_p1 or k_p2
+- TUNING_1 (QP_TUNING 1 on the measured angles, `gcs_tools.fault_delay.TUNING_1`:
+  `autopilot.control.lmi_design.VEHICLE_SPEC`, `autopilot.control.ekf_lqr.VEHICLE_Q_D`, the paper's
+  EKF-LQR surveillance gains): LMI 25 ms, EKF-LQR 25 ms. Halving k_p1 or k_p2
   changes those by at most 1 ms: the inner loops' fault estimates (H_f 3.8 for the paper's LMI
   design, the EKF's q_d 1e-4) set the margin, not the outer gains. The slower fault estimates
   cost fault rejection: the paper's full fault (-6 N, -10 N m pitch, -13 N m yaw) in hover
@@ -32,10 +33,10 @@ from mavlink_helpers import Driver, M
 from autopilot.control.cascade import check_at_fault, check_cascade, delay_margin, linearization_at, omega_d_limit
 from autopilot.parameters import ParameterRegistry
 from autopilot.vehicle.controller_assembly import controller_key, default_inner_loop_factory
-from gcs_tools.fault_delay import TUNING_3
+from gcs_tools.fault_delay import TUNING_1, TUNING_3
 from quadwire.faults import ActuatorFault
 
-TUNINGS = {"tuning1": {"QP_TUNING": 1}, "tuning3": dict(TUNING_3)}
+TUNINGS = {"tuning1": dict(TUNING_1), "tuning3": dict(TUNING_3)}
 MARGIN_S = {("tuning1", "lmi"): 0.025, ("tuning1", "ekf_lqr"): 0.025,
             ("tuning3", "lmi"): 0.032, ("tuning3", "ekf_lqr"): 0.030}
 PAPER_MARGIN_S = {"lmi": 0.018, "ekf_lqr": 0.012}

@@ -12,6 +12,7 @@ from autopilot import parameters as P
 from autopilot.control.gains import VEHICLE_GAINS
 from autopilot.mavlink.params import decode_value, encode_value
 from autopilot.parameters import INT32, ParameterRegistry, SetStatus
+from gcs_tools.fault_delay import TUNING_1
 
 STEP = np.array([0.2, 0.0, 0.1])
 """Hold-point step [m] (x, y, z; small: the tilt stays near 7 deg, far from MPC_TILTMAX_AIR)."""
@@ -79,7 +80,7 @@ def test_defaults_are_the_vehicle_gains_to_the_bit():
 
 
 def test_an_unstable_set_is_refused_per_axis_and_a_stable_one_acts_in_flight():
-    d = Driver({"QP_CTRL": 0})
+    d = Driver({**TUNING_1, "QP_CTRL": 0})   # the figures are QP_TUNING 1's LMI loop's
     hover(d, 3.0)
     fc = d.vehicle.controller.fc
     # 12 1/s horizontally: the x/y loops are unstable with the LMI loop's lag (test_cascade)
@@ -119,7 +120,7 @@ def test_a_file_is_checked_whole_against_the_cascade(tmp_path):
     """A file's gains are judged as the set it makes: MPC_XY_P 11 alone is stable (marginal) with
     the vehicle's LMI loop, QP_POS_I 3 alone too, both together are not: both are refused,
     nothing of them set (line by line, the first would have been set and the second refused)."""
-    d = Driver({"QP_CTRL": 0})
+    d = Driver({**TUNING_1, "QP_CTRL": 0})
     params = d.vehicle.params
     assert params.check(P.MPC_XY_P, 11.0).ok and params.check(P.QP_POS_I, 3.0).ok
     both = tmp_path / "both.params"
@@ -145,7 +146,7 @@ def test_every_registry_refuses_a_gain_that_would_not_fly(tmp_path):
     fresh = ParameterRegistry()
     # the gain would not fly, and the switch would leave it unflown: both refused
     assert [r.status for r in fresh.load(f)] == [SetStatus.REFUSED] * 2
-    assert fresh[P.MPC_Z_P] == VEHICLE_GAINS["lmi"].k_p2
+    assert fresh[P.MPC_Z_P] == VEHICLE_GAINS["lmi"].k_p2_z
 
 
 def _param_set_int(d: Driver, name: str, value: int):
@@ -163,9 +164,10 @@ def test_a_switch_that_would_leave_a_set_gain_unflown_is_refused():
     fly is; with the gains at their defaults, or QP_GAINS 1, it is accepted."""
     d = Driver({"QP_CTRL": 0})
     params = d.vehicle.params
-    assert _param_set(d, "MPC_XY_P", 2.0) == (2.0, [])          # flown (QP_TUNING 1)
+    tuning = params[P.QP_TUNING]                                 # the vehicle's (1 or more)
+    assert _param_set(d, "MPC_XY_P", 2.0) == (2.0, [])          # flown
     values, texts = _param_set_int(d, "QP_TUNING", 0)
-    assert values == [1.0] and params[P.QP_TUNING] == 1
+    assert values == [float(tuning)] and params[P.QP_TUNING] == tuning
     reason = " ".join("".join(texts).split())
     assert reason.startswith("param refused: QP_TUNING 0 refused: the paper's outer gains would leave "
                              "MPC_XY_P 2 unflown")
@@ -186,5 +188,5 @@ def test_a_switch_that_would_leave_a_set_gain_unflown_is_refused():
     assert params.set(P.MPC_XY_P, 2.0).status is SetStatus.REFUSED
     # a file judged whole: the switch and the gains' defaults together pass, the switch alone not
     fresh = ParameterRegistry(overrides={"MPC_Z_P": 1.5})
-    assert fresh.set_many({"QP_TUNING": 0}) and fresh[P.QP_TUNING] == 1
+    assert fresh.set_many({"QP_TUNING": 0}) and fresh[P.QP_TUNING] == tuning
     assert fresh.set_many({"QP_TUNING": 0, "MPC_Z_P": VEHICLE_GAINS["lmi"].k_p2_z}) == [] and fresh[P.QP_TUNING] == 0
