@@ -26,10 +26,10 @@ TUNING_1 = {P.QP_TUNING: 1, P.QP_ATT_SRC: 0, P.MPC_Z_P: PAPER_GAINS["ekf_lqr_sur
 delay-tolerant inner loops (25 ms) on the measured angles, the paper's EKF-LQR surveillance
 gains for both controllers, MPC_Z_P as MPC_XY_P (3.6 1/s). Tests that pin its figures name it."""
 
-TUNING_2 = {P.QP_TUNING: 2, P.MPC_Z_P: 5.0}
+TUNING_2 = {P.QP_TUNING: 2, P.MPC_Z_P: 5.0, P.QP_ATT_SRC: 0}
 """The vehicle tuning of issue 22 (docs/delay_design.md sec. 6): the delay-line inner loops of
-QP_TUNING 2 and a vertical position gain MPC_Z_P of 5 1/s (default 3.6), which holds the -6 N
-thrust loss within 0.85 m instead of 1.07 m."""
+QP_TUNING 2 on the measured angles and a vertical position gain MPC_Z_P of 5 1/s (QP_TUNING 1's
+3.6), which holds the -6 N thrust loss within 0.85 m instead of 1.07 m."""
 
 TUNING_3 = {P.QP_TUNING: 3, P.MPC_Z_P: 5.0, P.QP_ATT_SRC: 1}
 """Issue 22's vehicle tuning on the filtered angles (docs/fault_tilt.md): QP_TUNING 3's faster
@@ -189,24 +189,27 @@ def tuning_gains(controller: str, tuning: int, params: dict | None = None):
     return controller_key(params)[2]
 
 
-def surveillance_fault(controller: str, tuning: int = 1, seed: int = 0, params: dict | None = None,
+def surveillance_fault(controller: str, tuning: int | None = None, seed: int = 0, params: dict | None = None,
                        plant: dict | None = None, inner=None, attitude_tau: float | None = None) -> FlightFigures:
     """The paper's surveillance flight with its full fault at 22 s, flown with the vehicle's
-    inner loop and outer gains of `tuning` (QP_TUNING; `params`: further parameter values, e.g.
-    MPC_Z_P), rotors unlimited (the paper's plant);
+    inner loop and outer gains of `tuning` (QP_TUNING, default the vehicle's; `params`: further
+    parameter values, e.g. MPC_Z_P, the others the vehicle's defaults, as `hover_fault` flies
+    them), rotors unlimited (the paper's plant);
     position error = largest distance from the reference after the fault. `plant`: further
     plant configuration (e.g. ``angle_noise_var``); `inner`: an inner loop factory as `hovering`'s;
     `attitude_tau` [s]: the inner loop flies the complementary filter's angles (QP_ATT_SRC 1 with
     QP_ATT_TAU = attitude_tau, on the plant's raw sensors, one step at a time); by default the
-    filter of `params` when they set QP_ATT_SRC 1."""
+    filter when QP_ATT_SRC (of `params`, else its default) is 1."""
     from autopilot.control.flight_controller import FlightController
     from autopilot.vehicle.controller_assembly import default_inner_loop_factory
     from gcs_tools.metrics import position_reference
     from gcs_tools.paper_flights import load_scenario
     from gcs_tools.simulate import simulate
     sc = load_scenario("surveillance")
-    if attitude_tau is None and (params or {}).get(P.QP_ATT_SRC, 0) == 1:
-        attitude_tau = (params or {}).get(P.QP_ATT_TAU, P.QP_ATT_TAU.default)
+    chosen = ParameterRegistry(overrides=params or {})
+    tuning = chosen[P.QP_TUNING] if tuning is None else tuning
+    if attitude_tau is None and chosen[P.QP_ATT_SRC] == 1:
+        attitude_tau = chosen[P.QP_ATT_TAU]
     loop = (inner or default_inner_loop_factory)(controller, True, tuning)
     fc = FlightController(loop, tuning_gains(controller, tuning, params), sc.trajectory())
     flown = sc.plant(seed=seed, **(plant or {}))

@@ -14,10 +14,10 @@ import pytest
 
 from autopilot import parameters as P
 from autopilot.control.delay_design import predictor_delay_design
-from gcs_tools.fault_delay import hover_delay, hover_fault, surveillance_fault
+from gcs_tools.fault_delay import TUNING_1, hover_delay, hover_fault, surveillance_fault
 
 pytestmark = pytest.mark.slow
-TUNING_2 = {P.QP_TUNING: 2}
+TUNING_2 = {P.QP_TUNING: 2, P.QP_ATT_SRC: 0, P.MPC_Z_P: TUNING_1[P.MPC_Z_P]}   # the measured angles, MPC_Z_P 3.6
 
 
 def test_the_reported_margin_is_flown_and_is_tight():
@@ -39,7 +39,7 @@ def test_the_papers_full_fault_in_a_hold():
 
 
 def test_the_papers_full_fault_in_the_surveillance_flight():
-    f = surveillance_fault("lmi", 2)
+    f = surveillance_fault("lmi", 2, params=TUNING_2)
     print(f)
     assert not f.failsafe
     assert f.peak_tilt_deg < 31.0                 # 28.6 deg

@@ -96,7 +96,7 @@ def test_tuning_3_flies_its_30_ms_margin_and_flips_beyond(ctrl, at_30):
 
 
 def test_tuning_3_needs_the_filter_for_its_margin():
-    params = {k: v for k, v in TUNING_3.items() if k != P.QP_ATT_SRC}
+    params = {**TUNING_3, P.QP_ATT_SRC: 0}
     at, beyond = hover_delay(0, 30, params), hover_delay(0, 31, params)
     print(f"QP_TUNING 3 on the measured angles: {at:.1f} deg at 30 ms, {beyond:.1f} at 31")
     assert 5.0 < at < 6.2
