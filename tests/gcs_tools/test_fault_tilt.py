@@ -15,7 +15,9 @@ SITL in lockstep (seed 0: the figures are reproducible to the bit):
 - QP_TUNING 3's LMI loop without the filter, on the paper's noise: 5.6 deg at 30 ms, flipped at 31;
 - over the noise draws of seeds 0..9 the 30 ms hover of TUNING_3 stays under 5 deg (LMI worst
   4.9, EKF-LQR 2.1), QP_TUNING 2's on the measured angles does not (LMI 7.3 at seed 9, its
-  EKF-LQR flips at seed 5), on the filter it does (2.4, 1.7).
+  EKF-LQR 6.65 at seed 8; seed 5 flipped it, 92.0 deg, until the loops were held on the ground
+  from the land detector's ground-contact condition in session 18, which moved the take-off a
+  little: 6.2 deg now, a marginal hover), on the filter it does (2.4, 1.7).
 """
 from __future__ import annotations
 
@@ -105,7 +107,7 @@ def test_tuning_3_needs_the_filter_for_its_margin():
 
 @pytest.mark.parametrize("params, ctrl, worst_lo, worst_hi", [
     (TUNING_3, 0, 4.6, 5.0), (TUNING_3, 1, 1.8, 2.4),
-    (TUNING_2, 0, 7.0, 7.6), (TUNING_2, 1, 45.0, 180.0),
+    (TUNING_2, 0, 7.0, 7.6), (TUNING_2, 1, 6.4, 6.9),
     (FILTER_05, 0, 2.1, 2.7), (FILTER_05, 1, 1.4, 2.0)])
 def test_the_30_ms_hover_over_ten_noise_draws(params, ctrl, worst_lo, worst_hi):
     tilts = [hover_delay(ctrl, 30, params, seed=seed) for seed in range(10)]
