@@ -123,8 +123,8 @@ def test_a_fault_beyond_the_rotors_is_reported_before_the_roll_over(tuning, ctrl
     fault at 0.07-0.08 s on QP_TUNING 3 (10-15 deg, as before) and 0.13 s on QP_TUNING 1's EKF-LQR
     (57 deg, as before), 0.16 s on its LMI loop (51 deg; the command alone said so at 0.08 s:
     its fault estimate lags the fault)."""
-    from gcs_tools.fault_delay import PAPER_FULL_FAULT, TUNING_3
-    params = {"QP_CTRL": ctrl, **(dict(TUNING_3) if tuning == 3 else {})}
+    from gcs_tools.fault_delay import PAPER_FULL_FAULT, TUNING_1, TUNING_3
+    params = {"QP_CTRL": ctrl, **(dict(TUNING_3) if tuning == 3 else dict(TUNING_1))}
     t, text, tilt = _report_time(params, PAPER_FULL_FAULT if fault == "full" else PITCH_4)
     print(tuning, ctrl, fault, t, text, tilt)
     assert t is not None and t <= by_s + 1e-9, (t, text)
