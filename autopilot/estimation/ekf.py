@@ -104,7 +104,8 @@ ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg",
              "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu",
              "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust", "f_off_x", "f_off_y", "f_off_z",
              "vert_mean_v", "vert_mean_h", "t_vert_check", "resets_abias", "resets_vel", "vel_d_reset",
-             "t_abias_reset")
+             "t_abias_reset", "horiz_mean_vn", "horiz_mean_ve", "horiz_mean_pn", "horiz_mean_pe",
+             "t_horiz_check", "resets_gbias", "t_gbias_reset", "tilt_gap")
 """The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
 window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
 height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
@@ -127,7 +128,11 @@ vert_mean_v, vert_mean_h the low-passed normalised vertical GNSS velocity and he
 and t_vert_check [s] the fix they last took (`_vertical_bias_check`); resets_abias the accel bias
 covariance resets it made; resets_vel the vertical velocity resets to GNSS after the height's
 fusion failed, vel_d_reset 1 while one is due at the next fix (`fuse_height`); t_abias_reset [s]
-the last accel bias covariance reset (-inf: never)."""
+the last accel bias covariance reset (-inf: never); horiz_mean_* the low-passed normalised North
+and East GNSS velocity and position innovations, t_horiz_check [s] the fix they last took,
+resets_gbias the gyro bias covariance resets they made and t_gbias_reset [s] the last
+(`_gyro_bias_check`); tilt_gap [rad] how far the attitude filter's roll and pitch are from the
+filter's own, written by the vehicle (`Navigation.tell_tilt`; NaN: no attitude filter runs)."""
 (ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
  ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
  ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
@@ -136,7 +141,8 @@ the last accel bias covariance reset (-inf: never)."""
  ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
  _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E, ST_F_THRUST, ST_F_OFFSET, _ST_FOY,
  _ST_FOZ, ST_VERT_MEAN_V, ST_VERT_MEAN_H, ST_T_VERT_CHECK, ST_RESETS_ABIAS, ST_RESETS_VEL,
- ST_VEL_D_RESET, ST_T_ABIAS_RESET) = range(len(ST_FIELDS))
+ ST_VEL_D_RESET, ST_T_ABIAS_RESET, ST_HORIZ_MEAN_V, _ST_HMVE, ST_HORIZ_MEAN_P, _ST_HMPE, ST_T_HORIZ_CHECK,
+ ST_RESETS_GBIAS, ST_T_GBIAS_RESET, ST_TILT_GAP) = range(len(ST_FIELDS))
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -193,8 +199,10 @@ def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     P = np.zeros((N_ERR, N_ERR))
     st = np.zeros(len(ST_FIELDS))
     for i in (ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN, ST_T_BARO_SEEN,
-              ST_T_GNSS_SEEN, ST_T, ST_T_IMU, ST_T_VERT_CHECK, ST_T_ABIAS_RESET):
+              ST_T_GNSS_SEEN, ST_T, ST_T_IMU, ST_T_VERT_CHECK, ST_T_ABIAS_RESET, ST_T_HORIZ_CHECK,
+              ST_T_GBIAS_RESET):
         st[i] = -math.inf
+    st[ST_TILT_GAP] = math.nan
     st[ST_K_LAST] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
     return x, P, st, hist, np.zeros(N_WORK)
@@ -465,6 +473,56 @@ def _vertical_bias_check(P, cfg, st, nu_vd, s_vd, nu_hd, s_hd, t_meas):
         st[ST_RESETS_ABIAS] += 1
 
 
+TILT_GAP_MIN = math.radians(2.0)
+"""The tilt gap (`ST_TILT_GAP`: the EKF's roll and pitch against the attitude filter's) the gyro
+bias check needs (`_gyro_bias_check`). One-signed horizontal innovations come from a tilt error
+or from an accelerometer bias alike (an accel DRIFT tripped the check without it and moved
+test_sensor_drift's accel figure); a gyro bias tilts the EKF but not the filter, whose angles the
+accelerometer pulls back within tau_c (0.3 deg at 0.05 rad/s and 0.1 s), an accel bias both.
+Measured (TUNING_3, seed 0, a 10 m hover): 0.23 deg before a WRONG gyro, 2.2 / 3.6 / 4.8 deg 1 /
+1.5 / 2 s after it. NaN (no filter runs: QP_ATT_SRC 0, the measured angles flown): never."""
+HORIZ_BIAS_TAU = VERT_BIAS_TAU
+"""Time constant [s] of the horizontal innovations' means (`_gyro_bias_check`)."""
+HORIZ_BIAS_LIM, HORIZ_BIAS_MIN = 0.5, 0.05
+"""The gyro bias and tilt covariances are reset when the mean normalised North or East velocity
+innovation passes HORIZ_BIAS_LIM (4 stds of white innovations' mean, 0.125) and the position's on
+that axis, of the same sign, HORIZ_BIAS_MIN, while the tilt gap passes TILT_GAP_MIN."""
+
+
+@numba.njit(cache=True)
+def _gyro_bias_check(P, cfg, st, nu_v, s_v, nu_p, s_p, t_meas):
+    """The horizontal twin of `_vertical_bias_check`, for the gyro: a gyro bias far outside its
+    variance (an IMU WRONG, 0.05 rad/s on every axis, at 45 sigma of the 0.0011 rad/s the bias
+    variance had shrunk to in a hover) tilts the attitude, the tilt drives the horizontal velocity
+    off and each GNSS fix pulls it back by a tenth (0.6-1.0 m/s off for tens of seconds, 4-6 deg of
+    tilt error, the bias learnt at 0.001 rad/s per second): the velocity estimate is a sawtooth at
+    the fixes' 8 Hz. When the North or East innovations (velocity nu_v[i] / sqrt(s_v[i]) and
+    position, low-passed over HORIZ_BIAS_TAU) sit on one side (`HORIZ_BIAS_LIM`, `HORIZ_BIAS_MIN`),
+    the gyro bias covariance of body x and y is reset to EKF2_GBIAS_INIT and the tilt's (North,
+    East) to the initial angle error (the bias alone reset ran to its 0.15 rad/s limit), so the
+    fixes correct the tilt and the bias learns again. Not while the gyro is judged noisy (its bias
+    states are frozen then), nor unless the attitude filter's tilt disagrees (`TILT_GAP_MIN`)."""
+    a = 1.0 if st[ST_T_HORIZ_CHECK] == -math.inf else min(1.0, (t_meas - st[ST_T_HORIZ_CHECK]) / HORIZ_BIAS_TAU)
+    st[ST_T_HORIZ_CHECK] = t_meas
+    if int(st[ST_IMU_NOISY]) & 1:
+        return
+    trip = False
+    for i in range(2):
+        st[ST_HORIZ_MEAN_V + i] += a * (nu_v[i] / math.sqrt(s_v[i]) - st[ST_HORIZ_MEAN_V + i])
+        st[ST_HORIZ_MEAN_P + i] += a * (nu_p[i] / math.sqrt(s_p[i]) - st[ST_HORIZ_MEAN_P + i])
+        m_v, m_p = st[ST_HORIZ_MEAN_V + i], st[ST_HORIZ_MEAN_P + i]
+        trip = trip or (abs(m_v) > HORIZ_BIAS_LIM and abs(m_p) > HORIZ_BIAS_MIN and m_v * m_p > 0.0)
+    trip = trip and st[ST_TILT_GAP] > TILT_GAP_MIN
+    if not trip or t_meas - st[ST_T_GBIAS_RESET] < HORIZ_BIAS_TAU:   # one reset at a time
+        return
+    _reset_block(P, E_BG, 2, cfg.gbias_init ** 2)   # the body x, y axes: the tilt's in a hover (z: the heading's)
+    _reset_block(P, E_TH, 2, cfg.angerr_init ** 2)  # the tilt (North, East)
+    for i in range(2):
+        st[ST_HORIZ_MEAN_V + i] = st[ST_HORIZ_MEAN_P + i] = 0.0
+    st[ST_T_GBIAS_RESET] = t_meas
+    st[ST_RESETS_GBIAS] += 1
+
+
 @numba.njit(cache=True)
 def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     """GNSS position z_p [m] and velocity z_v [m/s] (NED) valid at t_meas [s]: delayed fusion
@@ -515,6 +573,8 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     st[ST_RATIO_POS], st[ST_RATIO_VEL] = ratio_pos, ratio_vel
     _vertical_bias_check(P, cfg, st, st[ST_INNOV_VD], P[E_V + 2, E_V + 2] + r_v, nu_d, P[E_P + 2, E_P + 2] + r_pd,
                          t_meas)
+    _gyro_bias_check(P, cfg, st, (st[ST_INNOV_VN], st[ST_INNOV_VE]), (P[E_V, E_V] + r_v, P[E_V + 1, E_V + 1] + r_v),
+                     (st[ST_INNOV_PN], st[ST_INNOV_PE]), (P[E_P, E_P] + r_p, P[E_P + 1, E_P + 1] + r_p), t_meas)
     if cfg.hgt_ref == 1.0:
         st[ST_RATIO_HGT] = ratio_hgt
     st[ST_REJ_GPS_POS] = 1.0 if ratio_pos > 1.0 else 0.0

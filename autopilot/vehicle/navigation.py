@@ -301,6 +301,20 @@ class Navigation:
             bits |= IMU_BITS
         return bits | self.imu_noisy_bits()
 
+    def tell_tilt(self, angles) -> None:
+        """The attitude filter's angles (phi, theta, psi) [rad] at a boundary, or None when no
+        filter runs (QP_ATT_SRC 0, the measured angles flown): the EKF's tilt gap (NaN too while the
+        IMU is out or on probation)
+        (`ekf.ST_TILT_GAP`, the roll and pitch between the two), which its gyro bias check needs
+        (`ekf._gyro_bias_check`): a gyro bias tilts the EKF but not the filter, whose angles the
+        accelerometer pulls back within tau_c; an accelerometer bias tilts both alike."""
+        st = self.ekf.st
+        if angles is None or not st[ekf.ST_INIT] or st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # nor the IMU out
+            st[ekf.ST_TILT_GAP] = math.nan
+            return
+        roll, pitch, _ = ekf.euler(self.ekf.x)
+        st[ekf.ST_TILT_GAP] = math.hypot(roll - float(angles[0]), pitch + float(angles[1]))   # theta: of the other sign
+
     def imu_noisy_bits(self) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a
         vibrating mount: `ekf._imu_sigma`), whatever the vehicle flies on (the EKF always runs):

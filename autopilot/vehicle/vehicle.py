@@ -344,6 +344,9 @@ class Vehicle:
             noisy = bool(self.navigation.imu_noisy_bits() & M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
             self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim, noisy)
             self._fly_measured_angles()
+        attitude = self.attitude
+        self.navigation.tell_tilt(attitude.filter.estimate if attitude.active and not attitude.measured
+                                  and attitude.filter.ready else None)
         # What the estimate is good for: the one place it is set (the EKF's flags when the
         # vehicle flies on it, else from the raw sensors' health), before anyone decides on it.
         if self.navigation.flies_on_ekf:

@@ -85,12 +85,12 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
          # before the EKF's noise metrics judge the accelerometer noisy.
          pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=pytest.mark.slow)]
 WRONG_GYRO_TUNING_3 = pytest.mark.xfail(strict=True, reason=(
-    "issue 22, not fixed: TUNING_3 and a WRONG gyro. The gyro's 0.05 rad/s bias (45 sigma of the"
-    " EKF's 0.0011 rad/s bias sigma in a hover) tilts the EKF by 4-6 deg; its horizontal velocity"
-    " runs 0.6-1.0 m/s off in a sawtooth the GNSS fixes pull back by ~0.09 m/s at 8 Hz; TUNING_3's"
-    " stiff loops turn the outer loop's set-point steps into torque spikes (roll RMS 0.3 -> 2.9 N m in"
-    " 4 s), the rotors saturate: Attitude failure, disarmed (QP_NAV_SRC 0: calm; QP_TUNING 1 with the"
-    " filter: holds)"))
+    "issue 22, not fixed: TUNING_3 after a GARBAGE gyro. The WRONG phase holds (the EKF's gyro bias"
+    " check, `ekf._gyro_bias_check`: never judged noisy, estimate within 0.12 m), but the 3 s after"
+    " the clear fail 'the garbage is gone': for ~1.5 s (the EKF's noise verdict ~0.4 s, then"
+    " GYRO_PROBATION_S) the vehicle flies QP_TUNING 1's loop on the measured angles, whose motion"
+    " (60-90 mrad/s roll/pitch, 13-37 yaw) SCALED_IMU shows against TUNING_3's calm healthy hover"
+    " on the filter (seed 0, LMI: cleared std 66 / 93 / 16.6 mrad/s against 2 x 20.7 / 32.3 / 1.8)"))
 CASES = [pytest.param(*c.values, {}, id=c.id, marks=c.marks) for c in CASES] + [
     pytest.param(GYRO, 0, TUNING_3, id="gyro-lmi-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3)),
     pytest.param(GYRO, 1, TUNING_3, id="gyro-ekf_lqr-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3))]
@@ -106,6 +106,52 @@ def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl, pa
     healthy, garbage, _cleared, wrong, drift, _after = r["judged"]
     assert healthy == wrong == drift == 0.0 and garbage > 0.9, r   # only the garbage is judged noise
     assert r["armed"] and r["events"] == []
+
+
+@pytest.mark.parametrize("ctrl", [pytest.param(0, id="lmi"), pytest.param(1, id="ekf_lqr")])
+def test_tuning_3_learns_a_wrong_gyro(ctrl):
+    """PX4's WRONG gyro (0.05 rad/s on every axis, +0.05 / -0.05 / -0.05 FRD) on TUNING_3 in the
+    10 m hover for 20 s: the EKF's gyro bias check (`ekf._gyro_bias_check`: one-signed horizontal
+    innovations while its tilt is off the attitude filter's) resets the x / y bias and tilt
+    covariances, the bias is learnt and the vehicle holds. Seed 0: 2 resets, bias (+0.048, -0.054)
+    / (+0.047, -0.054) rad/s (LMI / EKF-LQR), horizontal velocity error at most 1.40 m/s, height
+    within 0.24 m, peak tilt 24 / 25 deg (the first reset's correction), never judged noisy. Before
+    (main cdf1f6a, EKF-LQR): the bias learnt to (+0.005, -0.009), velocity 22.7 m/s off, judged
+    noisy 10 % of the time, tilt 45 deg, position_lost."""
+    d = Driver(params={"QP_CTRL": ctrl, "SYS_FAILURE_EN": 1, **TUNING_3})
+    hover(d, 10.0)
+    d.run(5.0)
+    e = d.vehicle.navigation.ekf
+    z0, verr, noisy = d.true_position[2], 0.0, 0
+    assert d.command(M.MAV_CMD_INJECT_FAILURE, GYRO, int(SensorFailure.WRONG), 1)[0].result == M.MAV_RESULT_ACCEPTED
+    for _ in range(2000):
+        d.run(0.01)
+        verr = max(verr, np.hypot(*(np.array(d.vehicle.velocity) - np.array(d.true_velocity))[:2]))
+        noisy += int(e.st[ekf.ST_IMU_NOISY]) & 1
+        assert abs(d.true_position[2] - z0) < 0.5
+    bias = e.x[ekf.X_BG:ekf.X_BG + 2]
+    assert e.st[ekf.ST_RESETS_GBIAS] >= 1 and noisy == 0
+    np.testing.assert_allclose(bias, [0.05, -0.05], atol=0.01)
+    assert verr < 2.0, verr
+    assert d.vehicle.armed and list(d.vehicle.failsafe_events) == []
+
+
+def test_an_accel_drift_does_not_trip_the_gyro_bias_check():
+    """PX4's accelerometer DRIFT (3e-3 m/s^3 on every axis, 20 s) on TUNING_3 (EKF-LQR): its
+    one-signed horizontal innovations tilt the attitude filter's angles as much as the EKF's, so
+    the tilt gap stays below TILT_GAP_MIN and the gyro bias check keeps off (without the gap it
+    tripped and moved test_sensor_drift's accel figure). Seed 0: gap at most 0.61 deg (a WRONG gyro: 4.8 deg
+    2 s after its onset)."""
+    d = Driver(params={"QP_CTRL": 1, "SYS_FAILURE_EN": 1, **TUNING_3})
+    hover(d, 10.0)
+    d.run(5.0)
+    st, gap = d.vehicle.navigation.ekf.st, 0.0
+    assert d.command(M.MAV_CMD_INJECT_FAILURE, ACCEL, int(SensorFailure.DRIFT), 1)[0].result == M.MAV_RESULT_ACCEPTED
+    for _ in range(200):
+        d.run(0.1)
+        gap = max(gap, st[ekf.ST_TILT_GAP])
+    assert st[ekf.ST_RESETS_GBIAS] == 0, np.degrees(gap)
+    assert np.degrees(gap) < 1.0, np.degrees(gap)
 
 
 def test_the_ekf_gets_the_thrust_in_the_air_only():
