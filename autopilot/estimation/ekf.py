@@ -473,14 +473,17 @@ def _vertical_bias_check(P, cfg, st, nu_vd, s_vd, nu_hd, s_hd, t_meas):
         st[ST_RESETS_ABIAS] += 1
 
 
-TILT_GAP_MIN = math.radians(2.0)
+TILT_GAP_MIN = math.radians(3.0)
 """The tilt gap (`ST_TILT_GAP`: the EKF's roll and pitch against the attitude filter's) the gyro
 bias check needs (`_gyro_bias_check`). One-signed horizontal innovations come from a tilt error
 or from an accelerometer bias alike (an accel DRIFT tripped the check without it and moved
 test_sensor_drift's accel figure); a gyro bias tilts the EKF but not the filter, whose angles the
 accelerometer pulls back within tau_c (0.3 deg at 0.05 rad/s and 0.1 s), an accel bias both.
 Measured (TUNING_3, seed 0, a 10 m hover): 0.23 deg before a WRONG gyro, 2.2 / 3.6 / 4.8 deg 1 /
-1.5 / 2 s after it. NaN (no filter runs: QP_ATT_SRC 0, the measured angles flown): never."""
+1.5 / 2 s after it; at most 0.61 deg in an accel DRIFT. At 2 deg the drift sequence of
+test_sensor_drift on the EKF with the TUNING_3 defaults tripped it and its accel reading moved
+(+0.138 against -0.056 +- 0.025 m/s^2); at 3 deg it does not, the WRONG gyro's figures the same.
+NaN (no filter runs: QP_ATT_SRC 0, the measured angles flown): never."""
 HORIZ_BIAS_TAU = VERT_BIAS_TAU
 """Time constant [s] of the horizontal innovations' means (`_gyro_bias_check`)."""
 HORIZ_BIAS_LIM, HORIZ_BIAS_MIN = 0.5, 0.05

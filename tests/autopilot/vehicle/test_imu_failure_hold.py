@@ -112,7 +112,7 @@ def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl, pa
 def test_tuning_3_learns_a_wrong_gyro(ctrl):
     """PX4's WRONG gyro (0.05 rad/s on every axis, +0.05 / -0.05 / -0.05 FRD) on TUNING_3 in the
     10 m hover for 20 s: the EKF's gyro bias check (`ekf._gyro_bias_check`: one-signed horizontal
-    innovations while its tilt is off the attitude filter's) resets the x / y bias and tilt
+    innovations while its tilt is 3 deg off the attitude filter's) resets the x / y bias and tilt
     covariances, the bias is learnt and the vehicle holds. Seed 0: 2 resets, bias (+0.048, -0.054)
     / (+0.047, -0.054) rad/s (LMI / EKF-LQR), horizontal velocity error at most 1.40 m/s, height
     within 0.24 m, peak tilt 24 / 25 deg (the first reset's correction), never judged noisy. Before
