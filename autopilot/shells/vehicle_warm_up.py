@@ -71,6 +71,8 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     feed.offer(1, 1)  # its compiled check loaded, QP_ATT_SRC 0 too (a parameter may switch the filter on)
     twin.attitude.filter.step_after(np.zeros(wire.N_SENSOR), raw, True)
     twin.rotor_limit = ROTOR_LIMIT
+    # the rotor-authority check's kernel: it runs only airborne, which the twin's samples never are
+    twin.commander.authority._miss(np.zeros(4), ROTOR_LIMIT)
     twin.capabilities = frozenset({"additive", "motor_efficiency", "sensors"})
     logger = FlightLogger(lambda _t: (io.BytesIO(), io.BytesIO()), twin.params, boot_unix_us=0,
                           truth_in_rows=False)

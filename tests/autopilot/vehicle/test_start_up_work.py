@@ -77,4 +77,6 @@ def test_after_the_warm_up_a_first_flight_loads_no_compiled_kernel_of_the_autopi
     if warm:
         assert loaded == []
     else:
-        assert "autopilot.control.ekf_lqr._ekf_inner_step" in loaded, loaded  # what the warm-up is for
+        # what the warm-up is for: the rotor-authority check's kernel, loaded once airborne (the
+        # inner loop's is loaded when the controller is built, since it runs its kernel once then)
+        assert "autopilot.vehicle.authority_monitor._realised" in loaded, loaded
