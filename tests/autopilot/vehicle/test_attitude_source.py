@@ -214,9 +214,10 @@ def test_the_ekf_lqr_switches_its_gains_at_the_same_step_in_both_orders():
     one, _, texts_one = fly_tuning3(False, 6000, params=params, script=script)
     split, vehicle, texts = fly_tuning3(True, 6000, params=params, script=script)
     said = [t for t in texts if t in (MEASURED_GAINS, FILTERED_GAINS, GYRO_NOISY)]
-    # back on QP_TUNING 3's gains, still shaking from the stuck gyro, its gyro is judged noisy by
-    # the EKF: the measured angles and QP_TUNING 1's gains again (`AttitudeSource.gyro_health`),
-    # at the same step in both orders
-    assert said == [MEASURED_GAINS, FILTERED_GAINS, GYRO_NOISY, MEASURED_GAINS] and texts == texts_one, texts
+    # (Until the navigation output spread a GNSS fix's correction, session 19, the vehicle back on
+    # QP_TUNING 3's gains still shook from the stuck gyro and the EKF judged its gyro noisy: the
+    # measured angles and QP_TUNING 1's gains once more. Now it stays on QP_TUNING 3's.)
+    assert said == [MEASURED_GAINS, FILTERED_GAINS] and texts == texts_one, texts
     assert one.tobytes() == split.tobytes()
-    assert abs(one[-1, 2] - 2.5) < 0.1 and vehicle.controller.measured_angles and vehicle.armed  # seed 0: 2.52 m
+    print(f"z at the end {one[-1, 2]:.3f} m")
+    assert abs(one[-1, 2] - 2.5) < 0.1 and not vehicle.controller.measured_angles and vehicle.armed
