@@ -37,7 +37,7 @@ from autopilot.control.ekf_lqr import (
     _predict_held,
 )
 from autopilot.control.inner_loop import LinearInnerLoop, acting_torques, missed_steps
-from autopilot.control.predictor_loop import _line_push, predictor_law_step
+from autopilot.control.predictor_loop import _line_push, predictor_law_step, seed_line
 from quadwire.signals import S_T
 
 
@@ -102,17 +102,10 @@ class EkfLqrPredictor(EkfLqr):
         self._line[:] = 0.0
 
     def seed_from(self, other: EkfLqr) -> None:
-        """`EkfLqr.seed_from`, and the delay line: `other`'s if it has one of the same length,
-        else each of its D_m entries the torques that acted at `other`'s last step (the commands
-        of the last D_m ms, which a loop without a line did not keep, taken as held)."""
+        """`EkfLqr.seed_from`, and the delay line (`predictor_loop.seed_line`, on the torques that
+        acted at `other`'s last step)."""
         super().seed_from(other)
-        line = getattr(other, "_line", None)
-        if line is not None and line.shape == self._line.shape:
-            self._line[:] = line
-            return
-        u_act = other._buf[_B_U_ACT:_B_U_ACT + 3]
-        for i in range(self.model_delay):
-            self._line[3 * i:3 * i + 3] = u_act
+        seed_line(self._line, other, other._buf[_B_U_ACT:_B_U_ACT + 3])
 
     def step(self, sample, angle_sp, thrust, torque_out):
         ekf_predictor_step(self._buf, self._cst, self._line, self._plaw, sample, angle_sp, float(thrust),

@@ -96,6 +96,19 @@ def predictor_inner_step(sample, setpoints, command, z, line, obs, law, work):
     predictor_feedback_step(z, line, sample, setpoints[0:3], command[0], obs, law, command[1:4], work)
 
 
+def seed_line(line: np.ndarray, other, u_act: np.ndarray) -> None:
+    """A delay line (3 D_m commands) taken over from the loop `other` at a switch of gains in
+    flight: `other`'s own line if it has one as long, else each entry the torques `u_act` [N m]
+    that acted last (the commands of the last D_m ms, which a loop without a line did not keep,
+    taken as held). In place."""
+    theirs = getattr(other, "_line", None)
+    if theirs is not None and theirs.shape == line.shape:
+        line[:] = theirs
+        return
+    for i in range(len(line) // 3):
+        line[3 * i:3 * i + 3] = u_act
+
+
 class PredictorStateFeedback(ObserverLoopBase):
     """Observer-based state feedback with fault estimation and the delay D_m in the model.
 
@@ -129,16 +142,9 @@ class PredictorStateFeedback(ObserverLoopBase):
         self._line[:] = 0.0
 
     def seed_from(self, other) -> None:
-        """`ObserverLoopBase.seed_from`; the delay line from `other`'s if it has one as long,
-        else filled with the torques that acted last (a loop without the delay in its model)."""
+        """`ObserverLoopBase.seed_from`, and the delay line (`seed_line`)."""
         super().seed_from(other)
-        line = getattr(other, "_line", None)
-        if line is not None and line.shape == self._line.shape:
-            self._line[:] = line
-        else:
-            u = self._work[0]["u_act"]
-            for i in range(self.model_delay):
-                self._line[3 * i:3 * i + 3] = u
+        seed_line(self._line, other, self._work[0]["u_act"])
 
     def step(self, sample, angle_sp, thrust, torque_out):
         predictor_feedback_step(self._z, self._line, sample, angle_sp, float(thrust), self._obs, self._law,
