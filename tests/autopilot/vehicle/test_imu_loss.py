@@ -145,16 +145,28 @@ def test_imu_slow_in_hover_is_ridden_through_silently(unit):
 
 
 MISSION_LOST = [p if p.id.endswith("off") else pytest.param(*p.values, id=p.id, marks=SLOW_MARK) for p in LOST]
+MISSION_LOST_TUNING_3 = [pytest.param(*p.values, TUNING_3, id=f"{p.id}-tuning_3", marks=p.marks) for p in LOST_TUNING_3]
+"""TUNING_3 in the mission (issue 22): session 19's switch trial (slow suite, on the switch branch
+before f5aa185 was merged into it) failed the intermittent gyro, not on the ground within 15 s of
+the Descend: the LMI loop flew QP_TUNING 3's own gains on the measured angles, whose torque noise
+the saturating rotors rectify into thrust (the gyro OFF's cause, `MEASURED_ANGLES_TUNING`; seed 0,
+that entry removed: on the ground 20.0 s after the Descend, sinking at 1.3-1.4 m/s at the end
+against 2.0). Since f5aa185 the LMI loop flies QP_TUNING 1's gains on the measured angles
+(`controller_assembly.MEASURED_ANGLES_TUNING`): 6.8 s after the Descend, 21.3 m from the failure
+(the default vehicle: 7.2 s, 24.0 m)."""
 
 
-@pytest.mark.parametrize("unit, ftype", MISSION_LOST)
-def test_imu_lost_during_mission_descends_where_it_is(unit, ftype):
-    d = Driver(params=ENABLED)
+@pytest.mark.parametrize("unit, ftype, params",
+                         [pytest.param(*p.values, {}, id=p.id, marks=p.marks) for p in MISSION_LOST]
+                         + MISSION_LOST_TUNING_3)
+def test_imu_lost_during_mission_descends_where_it_is(unit, ftype, params):
+    d = Driver(params={**ENABLED, **params})
     _square_mission(d)
     x0, y0, _ = d.true_position
     _lost_then_descend(d, unit, ftype)
-    d.run_until(lambda: d.true_position[2] < 0.02, 15.0)
+    t = d.run_until(lambda: d.true_position[2] < 0.02, 15.0)
     x, y, _ = d.true_position
+    print(f"on the ground {t:.1f} s after the Descend")
     # Level on the way down, so it keeps much of the 5 m/s it flew the leg with: measured
     # 13-24 m from where the IMU failed (PX4's Descend has no horizontal correction either).
     print(f"{NAME[unit]} {ftype}: down {math.hypot(x - x0, y - y0):.1f} m from the failure")
