@@ -19,6 +19,26 @@ its white noise integrates to 1.2e-5 rad over 0.1 s, its bias b to a static offs
 (0.03 deg at the turn-on bias's 1 sigma). A gyro that is not valid (its R_VALID bit clear)
 restarts the filter on the measured angles.
 
+A gyro the navigation EKF judges noisy (a GARBAGE gyro: `lean`, set by the vehicle,
+`autopilot.vehicle.attitude.AttitudeSource.gyro_health`) is still filtered, on the gain that
+is optimal for its noise:
+
+    g* = Ts sigma_gyro / sigma_angle,   tau_c* = Ts / g* = sigma_angle / sigma_gyro     (F3)
+    sigma_gyro^2 = s_k / 6,   s_k = s_{k-1} + a (|omega_k - omega_{k-1}|^2 - s_{k-1})
+
+within [Ts / tau_c, LEAN_GAIN_MAX]. For white gyro noise sigma_gyro (per sample) and white angle
+noise sigma_angle, (F1)-(F2)'s error variance is, for g << 1, P = Ts^2 sigma_gyro^2 / (2 g) +
+g sigma_angle^2 / 2 (the gyro's noise integrated and forgotten at rate g, the angles' let through
+by g); dP/dg = 0 gives g*, and P* = Ts sigma_gyro sigma_angle. GARBAGE (0.5 rad/s a sample,
+`sitl.sensors.GARBAGE_SCALE`) against the paper's 0.34 deg: tau_c* = 11.9 ms, 0.10 deg of error
+(on tau_c 0.5 s: 0.45 deg, below 0.3 Hz). sigma_gyro is the gyro's own scatter: two white
+samples differ by 2 sigma^2 an axis, 6 sigma^2 over three (the EKF's window metric, of the same
+form, is low-passed over ~0.2 s, and its verdict clears ~0.3-0.4 s after the noise ends), a =
+SCATTER_ALPHA: the noise's end is seen within ~0.1 s, when the clean gyro's scatter (its 0.9
+mrad/s of white noise, the motion's change in a step) puts the gain back on Ts / tau_c. The
+scatter is kept on every valid gyro and read only while `lean`, so a flight never judged noisy
+flies (F1)-(F2) to the bit.
+
 A host that has step k's raw sensors when it answers step k (one process) filters k, then keeps
 that gyro (`attitude_filter_step`); one that has only step k - 1's then (the split shells:
 SENSORS(k - 1) comes before SAMPLE(k), SENSORS(k) after it) keeps the gyro of k - 1, then
@@ -34,6 +54,7 @@ import math
 import numba
 import numpy as np
 
+from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
 from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
 
 __all__ = ["AttitudeFilter", "attitude_filter_step", "attitude_filter_step_after", "filtered_noise_std",
@@ -45,6 +66,9 @@ FILTER_MEMORY = np.dtype([
     ("ready", np.bool_),         # a valid gyro is kept (False: the next step restarts on the measured angles)
     ("gain", np.float64),        # g = Ts / tau_c of (F2)
     ("Ts", np.float64),          # step [s]
+    ("lean", np.bool_),          # a gyro judged noisy: the gain follows its scatter (`_lean_gain`)
+    ("scatter", np.float64),     # the gyro's step-to-step change |omega_k - omega_{k-1}|^2, low-passed
+    ("sigma_angle", np.float64),  # the measured angles' white noise std [rad]
 ], align=True)
 """The filter's memory, one record (a one-element array; `new_filter_memory`), read by name in
 the kernels (`m.est`: a record field compiles to the flat array's constant-offset load)."""
@@ -55,7 +79,26 @@ def new_filter_memory(tau_c: float, Ts: float) -> np.ndarray:
     memory = np.zeros(1, FILTER_MEMORY)
     m = memory[0]
     m["gain"], m["Ts"] = Ts / tau_c, Ts
+    m["sigma_angle"] = SIGMA_ANGLE
     return memory
+
+
+SIGMA_ANGLE = math.sqrt(PAPER_ANGLE_NOISE_VAR)
+"""The measured angles' white noise std [rad] (the paper's scenario 1: 0.34 deg)."""
+SCATTER_ALPHA = 0.1
+"""Low-pass gain a step of the gyro's scatter (F3) (`_keep_gyro`): ~10 steps, ~60 degrees of
+freedom (18 % on the noise's power), down by e^-5 50 ms after the noise ends."""
+LEAN_GAIN_MAX = 0.1
+"""Most gain (F2) a noisy gyro gives (tau_c* at least 10 steps): a gyro 8.5 times GARBAGE's is
+not trusted more than this."""
+
+
+@numba.njit(cache=True)
+def _lean_gain(m):
+    """(F3): (F2)'s gain while the gyro is judged noisy, g* = Ts sigma_gyro / sigma_angle with
+    sigma_gyro^2 = scatter / 6, within [the gain of tau_c, LEAN_GAIN_MAX]."""
+    g = m.Ts * math.sqrt(m.scatter / 6.0) / m.sigma_angle
+    return min(max(g, m.gain), LEAN_GAIN_MAX)
 
 
 @numba.njit(cache=True)
@@ -69,7 +112,8 @@ def _predict_correct(m, sample):
         sphi, cphi = math.sin(phi), math.cos(phi)
         cth = math.cos(theta)
         s_qr = q * sphi + r * cphi
-        Ts, g = m.Ts, m.gain
+        Ts = m.Ts
+        g = _lean_gain(m) if m.lean else m.gain
         est[0] += Ts * (p + s_qr * math.sin(theta) / cth)
         est[1] += Ts * (q * cphi - r * sphi)
         est[2] += Ts * s_qr / cth
@@ -87,6 +131,12 @@ def _keep_gyro(m, raw):
     """The gyro of `raw` kept for the next step's (F1), or the filter restarted if it is not valid."""
     if int(raw[R_VALID]) & VALID_GYRO:
         gyro = m.gyro
+        if m.ready:
+            d2 = 0.0
+            for i in range(3):
+                d = raw[R_GYRO + i] - gyro[i]
+                d2 += d * d
+            m.scatter += SCATTER_ALPHA * (d2 - m.scatter)
         for i in range(3):
             gyro[i] = raw[R_GYRO + i]
         m.ready = True

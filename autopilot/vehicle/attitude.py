@@ -22,10 +22,13 @@ give it:
 
 A gyro the vehicle's sensor checks declare failed ("Gyro #0 fail": not current, or stale, as
 `SensorReadings.healthy` says at each boundary; `Vehicle.poll` tells `gyro_health` after the
-boundary's SENSORS in either host, so at the same step in both), or that the navigation EKF
-judges noisy (GARBAGE; said GYRO_NOISY), is not filtered: the measured
+boundary's SENSORS in either host, so at the same step in both) is not filtered: the measured
 angles pass as they come (QP_ATT_SRC 0's), said once (GYRO_FAILED); healthy again for
-GYRO_PROBATION_S, the filter restarts on the measured angles. While the measured angles are
+GYRO_PROBATION_S, the filter restarts on the measured angles. A gyro the navigation EKF judges
+noisy (GARBAGE) is still filtered, the filter leaning on the measured angles by the gyro's own
+scatter (`autopilot.estimation.attitude_filter`, (F3)), said once an episode (GYRO_NOISY): the
+same loop, no gain switch, and the filter back on QP_ATT_TAU within ~0.1 s of the gyro's noise
+ending (issue 22). While the measured angles are
 flown on QP_ATT_SRC 1 (`measured`), an EKF-LQR made for the filtered ones flies gains made for
 the measured ones (`autopilot.vehicle.controller_assembly.ControllerAssembly.fly_measured_angles`).
 
@@ -54,14 +57,17 @@ GYRO_FAILED = "Attitude filter: gyro failed, measured angles"
 """What the vehicle says (WARNING, once a failure) when QP_ATT_SRC 1 drops to the measured angles
 because the vehicle's sensor checks declare the gyro failed (`AttitudeSource.gyro_health`)."""
 
-GYRO_NOISY = "Attitude filter: gyro noisy, measured angles"
-"""What it says (WARNING, once an episode) when it drops to the measured angles because the
-navigation EKF judges the gyro noisy (a GARBAGE gyro: `autopilot.estimation.ekf._imu_sigma`)."""
+GYRO_NOISY = "Attitude filter: gyro noisy, leaning on angles"
+"""What it says (WARNING, once an episode: the verdict held GYRO_NOISY_S, then quiet for
+GYRO_PROBATION_S ends it) when the navigation EKF judges the gyro noisy (a GARBAGE gyro:
+`autopilot.estimation.ekf._imu_sigma`) and the filter leans on the measured angles (F3)."""
 
 GYRO_NOISY_S = 0.2
-"""The EKF's verdict "noisy" counts once it has held this long [s] (boundaries in a row): a
-single window's verdict at a gyro's return from STUCK, or after a GARBAGE cleared, is not a
-noisy gyro (it made the EKF-LQR switch its gains twice more after a STUCK gyro's return)."""
+"""The EKF's verdict "noisy" is said (GYRO_NOISY), and keeps a failed gyro in its probation, once
+it has held this long [s] (boundaries in a row): a single window's verdict at a gyro's return
+from STUCK, or after a GARBAGE cleared, is not a noisy gyro. The filter leans (F3) from the
+first window of the verdict: a lean on a clean gyro changes nothing (its scatter is the sensor's
+noise, the gain stays Ts / tau_c)."""
 
 GYRO_PROBATION_S = 1.0
 """A gyro declared failed is filtered again once declared healthy this long [s] (boundaries in a
@@ -113,6 +119,8 @@ class AttitudeSource:
         angles are flown as they come."""
         self._healthy_since: float | None = None
         self._noisy_since: float | None = None
+        self._quiet_since: float | None = None
+        self._told_noisy = False
         self._step_after = self._bound()
         params.on_change(self._param_changed)
 
@@ -170,27 +178,50 @@ class AttitudeSource:
         same steps in both): whether the vehicle's sensor checks call the gyro healthy at time t
         [s] (`SensorReadings.healthy`: current and not stale, the rule of "Gyro #0 fail") and
         whether the navigation EKF judges it noisy (`noisy`: a GARBAGE gyro, the SYS_STATUS bit
-        `Navigation.imu_noisy_bits` clears; counted once held GYRO_NOISY_S). Declared failed or
-        noisy, the filter stops and the
-        measured angles pass as they come (QP_ATT_SRC 0's angles), said once (GYRO_FAILED,
-        GYRO_NOISY); healthy and quiet again for GYRO_PROBATION_S, the filter restarts on the
-        measured angles. A noisy gyro is not filtered on: GARBAGE's 0.5 rad/s per sample
-        integrates, low-passed at tau_c, to 0.45 deg of angle noise below 1 / tau_c (the
-        measured angles' 0.34 deg is white), which TUNING_3's stiff loops fly: the vehicle shook
-        and the EKF's noise check, which tells white junk from motion, took it back as healthy
-        within 3 s (issue 22). Flying the measured angles, the loops of MEASURED_ANGLES_TUNING
-        fly them (`ControllerAssembly.fly_measured_angles`)."""
+        `Navigation.imu_noisy_bits` clears). Declared failed, the filter stops and the measured
+        angles pass as they come (QP_ATT_SRC 0's angles), said once (GYRO_FAILED); healthy and
+        quiet again for GYRO_PROBATION_S, the filter restarts on the measured angles, and the loops
+        of MEASURED_ANGLES_TUNING fly in between (`ControllerAssembly.fly_measured_angles`).
+
+        Judged noisy, the filter keeps running and leans on the measured angles while the gyro's
+        own step-to-step scatter says it is noisy (`attitude_filter`'s (F3): tau_c* = sigma_angle /
+        sigma_gyro, 12 ms for GARBAGE's 0.5 rad/s against the angles' 0.34 deg: 0.10 deg of error
+        instead of 0.45 deg on QP_ATT_TAU's crossover), said once an episode (GYRO_NOISY). The
+        scatter falls within ~0.1 s of the noise's end, the gain with it, so the filter is back on
+        QP_ATT_TAU while the EKF's low-passed verdict still says noisy (~0.3-0.4 s), with no gain
+        switch and no probation. Before (session 19), a noisy gyro was a failed one: QP_TUNING 1's
+        loop on the measured angles for the verdict plus GYRO_PROBATION_S, as rough in the 3 s after
+        PX4's GARBAGE as QP_TUNING 1's hover (seed 0, LMI: SCALED_IMU std 66 / 93 / 16.6 mrad/s
+        against PX4's 2 x healthy 41.5 / 64.6 / 3.6); leaning: 34.8 / 31.8 / 2.2 (EKF-LQR 29.2 /
+        34.6 / 4.0 against 41.4 / 68.2 / 4.8). Filtering on QP_ATT_TAU's crossover (session 17) the
+        0.45 deg of low-passed noise shook TUNING_3 until the EKF called the gyro healthy again."""
         if not noisy:
             self._noisy_since = None
         elif self._noisy_since is None:
             self._noisy_since = t
-        noisy = noisy and t - self._noisy_since >= GYRO_NOISY_S - 1e-9
+        held = noisy and t - self._noisy_since >= GYRO_NOISY_S - 1e-9
+        if healthy and not self.gyro_failed:
+            # a noisy gyro is filtered on, the filter leaning on the measured angles (F3)
+            self.filter.memory[0]["lean"] = noisy
+            if noisy:
+                self._quiet_since = None
+            elif self._quiet_since is None:
+                self._quiet_since = t
+            if held and not self._told_noisy:
+                self._told_noisy = True
+                if self.tell is not None:
+                    self.tell(GYRO_NOISY)
+            elif self._told_noisy and not noisy and t - self._quiet_since >= GYRO_PROBATION_S - 1e-9:
+                self._told_noisy = False
+            return
+        noisy = held
         if not healthy or noisy:
             self._healthy_since = None
             if not self.gyro_failed:
                 self.gyro_failed = True
+                self.filter.memory[0]["lean"] = False
                 if self.tell is not None:
-                    self.tell(GYRO_FAILED if not healthy else GYRO_NOISY)
+                    self.tell(GYRO_FAILED)
             return
         if not self.gyro_failed:
             return

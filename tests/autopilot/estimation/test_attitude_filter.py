@@ -62,6 +62,42 @@ def test_the_angle_noise_left_is_sigma_sqrt_g_over_2_minus_g():
     assert math.degrees(expected) == pytest.approx(0.0240, abs=1e-4)
 
 
+def test_a_noisy_gyro_leans_on_the_angles_at_the_optimal_gain_and_back_once_clean():
+    """(F3), issue 22: GARBAGE's 0.5 rad/s of white gyro noise a sample against the paper's 0.34
+    deg, hovering level. On tau_c 0.5 s the filter's error is 0.45 deg; leaning (`lean`, the gain
+    from the gyro's own scatter) 0.10 deg, within 10 % of sqrt(Ts sigma_gyro sigma_angle), the
+    optimum's P* (tau_c* = 11.9 ms). 0.2 s after the noise ends the gain is Ts / tau_c again, to
+    the bit, though the flag is still set; a flight that never leans is not changed (the first
+    2 s, to the bit, against a filter without the flag)."""
+    sigma_a, sigma_g, n = math.sqrt(math.pi / 9 * 1e-4), 0.5, 20000
+    rng = np.random.default_rng(2)
+    noise_a = sigma_a * rng.standard_normal((n, 3))
+    noise_g = sigma_g * rng.standard_normal((n, 3))
+    errors = {}
+    for lean in (False, True):
+        filt = AttitudeFilter(0.5, TS)
+        sample, raw = np.zeros(len(SENSOR_FIELDS)), np.zeros(len(RAW_SENSOR_FIELDS))
+        raw[R_VALID] = VALID_GYRO
+        est = np.empty((n, 3))
+        for k in range(n):
+            filt.memory[0]["lean"] = lean and k >= 2000
+            sample[S_ANGLES:S_ANGLES + 3] = noise_a[k]
+            raw[R_GYRO:R_GYRO + 3] = noise_g[k] if k < n - 200 else 8.7e-4 * noise_g[k] / sigma_g
+            filt.step(sample, raw)
+            est[k] = sample[S_ANGLES:S_ANGLES + 3]
+        errors[lean] = est
+    assert errors[True][:2000].tobytes() == errors[False][:2000].tobytes()
+    plain = math.degrees(errors[False][4000:n - 200].std())
+    leaned = math.degrees(errors[True][4000:n - 200].std())
+    optimum = math.degrees(math.sqrt(TS * sigma_g * sigma_a))
+    assert plain == pytest.approx(0.45, abs=0.05) and optimum == pytest.approx(0.099, abs=1e-3)
+    assert leaned == pytest.approx(optimum, rel=0.1), (plain, leaned, optimum)
+    filt_gain = TS / 0.5
+    m = filt.memory[0]
+    g = TS * math.sqrt(m["scatter"] / 6.0) / m["sigma_angle"]
+    assert m["lean"] and g < filt_gain                           # 0.2 s after: the gain of tau_c
+
+
 def test_a_gyro_bias_leaves_a_static_offset_of_bias_times_tau():
     filt = AttitudeFilter(0.5, TS)
     sample, raw = np.zeros(len(SENSOR_FIELDS)), np.zeros(len(RAW_SENSOR_FIELDS))

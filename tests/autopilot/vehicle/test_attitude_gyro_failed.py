@@ -6,8 +6,9 @@ must do what the default vehicle (QP_TUNING 1, QP_ATT_SRC 0) does in the same fl
 
 * STUCK / OFF: "Gyro #0 fail:  STALE!" / "TIMEOUT!", Descend (AUTO.LAND) to the ground, level
   there, still armed (no failure-detector cut), its peak tilt within 1.5x the default's;
-* GARBAGE (not a failed gyro, but the EKF judges it noisy: the measured angles while it is judged
-  so, `AttitudeSource.gyro_health`, said GYRO_NOISY): hold the hover.
+* GARBAGE (not a failed gyro, but the EKF judges it noisy: still filtered, the filter leaning on
+  the measured angles by the gyro's scatter, `attitude_filter` (F3), said GYRO_NOISY, QP_TUNING
+  3's gains kept): hold the hover.
 
 Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR; "before": session 17's
 filter without `gyro_health`; "switch": flying the measured angles without a gain switch):
@@ -25,7 +26,10 @@ Since (issue 22): the LMI loop too flies QP_TUNING 1's gains on the measured ang
 measured angles: TUNING_3 STUCK 28.6 / 45.1 deg, OFF 7.2 / 9.3 deg, both landed (injection to the
 ground: LMI 11.2 / 12.0 s, it was 24.9 / 21.2: on QP_TUNING 3's LMI gains the measured angles' torque
 noise saturated the rotors, which rectified the blind descent's thrust), GARBAGE 4.7 / 5.5 deg,
-holds (the default vehicle's figures: the same loops on the same angles).
+holds (the default vehicle's figures: the same loops on the same angles). Since (issue 22,
+session 20): GARBAGE is filtered on, leaning (F3), on QP_TUNING 3's gains: 4.8 / 4.0 deg, holds
+(the EKF-LQR reports a fault beyond rotor authority, and its end, in the 20 s: the
+stiff loop's torque on the leaning filter's 0.10 deg saturates the rotors for moments: 18 times, seed 0).
 
 (heights: 40 s after the injection, climbing away; landed: injection to the ground LMI 24.9 /
 21.2 s, EKF-LQR 4.7 / 9.9 s.) Before, the filter flew a STUCK gyro: without the rate above the
@@ -103,13 +107,13 @@ def test_att_src_1_does_what_the_default_vehicle_does_on_a_failed_gyro(ftype, ct
     assert r["peak"] < 1.5 * DEFAULT_PEAK_DEG[ftype], r
     assert r["armed"], r                                     # no failure-detector cut
     measured_gains = MEASURED_GAINS if ctrl == 1 else LMI_MEASURED_GAINS
+    if ftype == GARBAGE:
+        # judged noisy by the EKF: filtered on, leaning (said once: GYRO_NOISY), no gain switch
+        assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
+        assert r["texts"].count(GYRO_NOISY) == 1 and measured_gains not in r["texts"] and not r["measured"], r
+        return
     # both loops fly QP_TUNING 1's gains on the measured angles from the failure on (said once)
     assert r["texts"].count(measured_gains) == 1 and r["measured"], r["texts"]
-    if ftype == GARBAGE:
-        # judged noisy by the EKF: the measured angles while it lasts (said once: GYRO_NOISY)
-        assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
-        assert r["texts"].count(GYRO_NOISY) == 1, r["texts"]
-        return
     why = "STALE" if ftype == STUCK else "TIMEOUT"
     assert f"Gyro #0 fail:  {why}!" in r["texts"], r["texts"]
     assert r["texts"].count(GYRO_FAILED) == 1, r["texts"]   # said once

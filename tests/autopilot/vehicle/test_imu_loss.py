@@ -207,8 +207,9 @@ def test_a_garbage_imu_is_unhealthy_in_sys_status_while_it_lasts(unit, nav_src, 
     (`ekf._imu_sigma`, which runs whatever the vehicle flies on) judges the GARBAGE one noisy.
     TUNING_3: the attitude filter flew the garbage gyro (0.45 deg of low-passed angle noise), its
     stiff loops shook the vehicle, and the check, which tells white junk from motion, called the
-    gyro healthy again within the 3 s; the filter now drops to the measured angles while the EKF
-    judges its gyro noisy (`AttitudeSource.gyro_health`)."""
+    gyro healthy again within the 3 s; session 19 dropped to the measured angles while the EKF
+    judged its gyro noisy; now (issue 22) the filter leans on the measured angles by the gyro's
+    scatter (`attitude_filter` (F3), 0.10 deg of error) and the check keeps the gyro unhealthy."""
     d = Driver(params={**ENABLED, "QP_NAV_SRC": nav_src, **params})
     hover(d, 10.0)
     other = BIT[ACCEL if unit == GYRO else GYRO]
