@@ -84,16 +84,18 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
          # 3.3): what is left is the vehicle's return from the garbage's first ~80 ms, integrated
          # before the EKF's noise metrics judge the accelerometer noisy.
          pytest.param(ACCEL, 1, id="accel-ekf_lqr", marks=pytest.mark.slow)]
-WRONG_GYRO_TUNING_3 = pytest.mark.xfail(strict=True, reason=(
-    "issue 22, not fixed: TUNING_3 after a GARBAGE gyro. The WRONG phase holds (the EKF's gyro bias"
-    " check, `ekf._gyro_bias_check`: never judged noisy, estimate within 0.12 m), but the 3 s after"
-    " the clear fail 'the garbage is gone': for ~1.5 s (the EKF's noise verdict ~0.4 s, then"
-    " GYRO_PROBATION_S) the vehicle flies QP_TUNING 1's loop on the measured angles, whose motion"
-    " (60-90 mrad/s roll/pitch, 13-37 yaw) SCALED_IMU shows against TUNING_3's calm healthy hover"
-    " on the filter (seed 0, LMI: cleared std 66 / 93 / 16.6 mrad/s against 2 x 20.7 / 32.3 / 1.8)"))
+# TUNING_3 (issue 22): a GARBAGE gyro is filtered on, the attitude filter leaning on the measured
+# angles by the gyro's scatter (`attitude_filter` (F3)), back on QP_ATT_TAU within ~0.1 s of the
+# OK. Seed 0, cleared SCALED_IMU std against 2 x healthy (mrad/s, roll / pitch / yaw): LMI 34.8 /
+# 31.8 / 2.2 against 41.5 / 64.6 / 3.6, EKF-LQR 29.2 / 34.6 / 4.0 against 41.4 / 68.2 / 4.8.
+# Before (session 19: QP_TUNING 1's loop on the measured angles for the EKF's verdict plus
+# GYRO_PROBATION_S): LMI 66 / 93 / 16.6. The margin is seed 0's: seeds 1-3 fail the cleared check
+# on 1-3 axes (the first ~0.1 s carry the garbage phase's motion, 27-44 mrad/s yaw on TUNING_3's
+# stiff loops, and the outer loops fly back the EKF's velocity error, up to 0.3 m/s), as the default
+# vehicle's EKF-LQR does on seeds 2 and 3.
 CASES = [pytest.param(*c.values, {}, id=c.id, marks=c.marks) for c in CASES] + [
-    pytest.param(GYRO, 0, TUNING_3, id="gyro-lmi-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3)),
-    pytest.param(GYRO, 1, TUNING_3, id="gyro-ekf_lqr-tuning_3", marks=(pytest.mark.slow, WRONG_GYRO_TUNING_3))]
+    pytest.param(GYRO, 0, TUNING_3, id="gyro-lmi-tuning_3", marks=pytest.mark.slow),
+    pytest.param(GYRO, 1, TUNING_3, id="gyro-ekf_lqr-tuning_3", marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("unit, ctrl, params", CASES)
