@@ -190,6 +190,40 @@ def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
         assert said == [GYRO_FAILED]
 
 
+def test_a_noisy_gyro_leans_the_same_in_both_hosts_to_the_bit():
+    """A gyro of GARBAGE's white noise (0.5 rad/s a sample) from step 300 to 1300, the EKF's verdict
+    "noisy" from boundary 330 to 1600 (it lags both ends): the filter keeps running, leaning
+    (`attitude_filter` (F3)): its error 0.095 deg (P*: 0.10) against 0.45 deg on tau_c, back on tau_c's
+    gain within 0.1 s of the noise's end though still judged noisy; said once (GYRO_NOISY), never
+    failed; one process and split give the same angles to the bit."""
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
+    rng = np.random.default_rng(3)
+    hosts = _sources()
+    raws, n = [], 2000
+    angles = np.zeros((2, n, 3))
+    gains = np.zeros(n)
+    for k in range(n):
+        raw = np.zeros(len(hosts[0][0].imu))
+        raw[R_VALID] = VALID_GYRO
+        raw[R_GYRO:R_GYRO + 3] = 0.5 * rng.standard_normal(3) if 300 <= k < 1300 else 0.0
+        raws.append(raw)
+        measured = np.radians(0.34) * rng.standard_normal(3)
+        for h, (src, _said) in enumerate(hosts):
+            if k % 10 == 0:
+                src.gyro_health(True, k * 1e-3, 330 <= k < 1600)
+            angles[h, k] = _host_step(src, k, raws, measured)[S_ANGLES:S_ANGLES + 3]
+        m = hosts[0][0].filter.memory[0]
+        gains[k] = max(1e-3 * np.sqrt(m["scatter"] / 6.0) / m["sigma_angle"], m["gain"]) if m["lean"] else m["gain"]
+    np.testing.assert_array_equal(angles[0], angles[1])
+    error = np.degrees(angles[0, 500:1300].std())
+    print(f"error {error:.3f} deg")
+    assert 0.06 < error < 0.14, error                          # P*: 0.10 deg
+    assert gains[1000] > 20 * gains[0] and gains[1400] == gains[0] == 1e-3 / 0.5
+    assert not hosts[0][0].gyro_failed
+    for src, said in hosts:
+        assert said == [GYRO_NOISY] and not src.measured
+
+
 def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
     """TUNING_3's EKF-LQR, its gyro STUCK for 1 s in the 10 m hover and then restored
     (FAILURE_TYPE_OK): declared failed at 0.5 s, it flies QP_TUNING 1's gains (MEASURED_GAINS);
