@@ -6,8 +6,9 @@ must do what the default vehicle (QP_TUNING 1, QP_ATT_SRC 0) does in the same fl
 
 * STUCK / OFF: "Gyro #0 fail:  STALE!" / "TIMEOUT!", Descend (AUTO.LAND) to the ground, level
   there, still armed (no failure-detector cut), its peak tilt within 1.5x the default's;
-* GARBAGE (not a failed gyro, but the EKF judges it noisy: the measured angles while it is judged
-  so, `AttitudeSource.gyro_health`, said GYRO_NOISY): hold the hover.
+* GARBAGE (not a failed gyro, but the EKF judges it noisy: still filtered, the filter leaning on
+  the measured angles by the gyro's scatter, `attitude_filter` (F3), said GYRO_NOISY, QP_TUNING
+  3's gains kept): hold the hover.
 
 Measured (seed 0; peak tilt after the injection [deg], LMI / EKF-LQR; "before": session 17's
 filter without `gyro_health`; "switch": flying the measured angles without a gain switch):
@@ -25,7 +26,10 @@ Since (issue 22): the LMI loop too flies QP_TUNING 1's gains on the measured ang
 measured angles: TUNING_3 STUCK 28.6 / 45.1 deg, OFF 7.2 / 9.3 deg, both landed (injection to the
 ground: LMI 11.2 / 12.0 s, it was 24.9 / 21.2: on QP_TUNING 3's LMI gains the measured angles' torque
 noise saturated the rotors, which rectified the blind descent's thrust), GARBAGE 4.7 / 5.5 deg,
-holds (the default vehicle's figures: the same loops on the same angles).
+holds (the default vehicle's figures: the same loops on the same angles). Since (issue 22,
+session 20): GARBAGE is filtered on, leaning (F3), on QP_TUNING 3's gains: 4.8 / 4.0 deg, holds
+(the EKF-LQR reports a fault beyond rotor authority, and its end, in the 20 s: the
+stiff loop's torque on the leaning filter's 0.10 deg saturates the rotors for moments: 18 times, seed 0).
 
 (heights: 40 s after the injection, climbing away; landed: injection to the ground LMI 24.9 /
 21.2 s, EKF-LQR 4.7 / 9.9 s.) Before, the filter flew a STUCK gyro: without the rate above the
@@ -103,13 +107,13 @@ def test_att_src_1_does_what_the_default_vehicle_does_on_a_failed_gyro(ftype, ct
     assert r["peak"] < 1.5 * DEFAULT_PEAK_DEG[ftype], r
     assert r["armed"], r                                     # no failure-detector cut
     measured_gains = MEASURED_GAINS if ctrl == 1 else LMI_MEASURED_GAINS
+    if ftype == GARBAGE:
+        # judged noisy by the EKF: filtered on, leaning (said once: GYRO_NOISY), no gain switch
+        assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
+        assert r["texts"].count(GYRO_NOISY) == 1 and measured_gains not in r["texts"] and not r["measured"], r
+        return
     # both loops fly QP_TUNING 1's gains on the measured angles from the failure on (said once)
     assert r["texts"].count(measured_gains) == 1 and r["measured"], r["texts"]
-    if ftype == GARBAGE:
-        # judged noisy by the EKF: the measured angles while it lasts (said once: GYRO_NOISY)
-        assert abs(r["z"] - 10.0) < 1.0 and r["events"] == [] and GYRO_FAILED not in r["texts"], r
-        assert r["texts"].count(GYRO_NOISY) == 1, r["texts"]
-        return
     why = "STALE" if ftype == STUCK else "TIMEOUT"
     assert f"Gyro #0 fail:  {why}!" in r["texts"], r["texts"]
     assert r["texts"].count(GYRO_FAILED) == 1, r["texts"]   # said once
@@ -184,6 +188,40 @@ def test_failed_then_healthy_gyro_the_same_in_both_hosts_to_the_bit():
     assert angles[0, 199] > 0.01 and angles[0, -1] > 0.01    # the gyro followed before and after
     for _src, said in hosts:
         assert said == [GYRO_FAILED]
+
+
+def test_a_noisy_gyro_leans_the_same_in_both_hosts_to_the_bit():
+    """A gyro of GARBAGE's white noise (0.5 rad/s a sample) from step 300 to 1300, the EKF's verdict
+    "noisy" from boundary 330 to 1600 (it lags both ends): the filter keeps running, leaning
+    (`attitude_filter` (F3)): its error 0.095 deg (P*: 0.10) against 0.45 deg on tau_c, back on tau_c's
+    gain within 0.1 s of the noise's end though still judged noisy; said once (GYRO_NOISY), never
+    failed; one process and split give the same angles to the bit."""
+    from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
+    rng = np.random.default_rng(3)
+    hosts = _sources()
+    raws, n = [], 2000
+    angles = np.zeros((2, n, 3))
+    gains = np.zeros(n)
+    for k in range(n):
+        raw = np.zeros(len(hosts[0][0].imu))
+        raw[R_VALID] = VALID_GYRO
+        raw[R_GYRO:R_GYRO + 3] = 0.5 * rng.standard_normal(3) if 300 <= k < 1300 else 0.0
+        raws.append(raw)
+        measured = np.radians(0.34) * rng.standard_normal(3)
+        for h, (src, _said) in enumerate(hosts):
+            if k % 10 == 0:
+                src.gyro_health(True, k * 1e-3, 330 <= k < 1600)
+            angles[h, k] = _host_step(src, k, raws, measured)[S_ANGLES:S_ANGLES + 3]
+        m = hosts[0][0].filter.memory[0]
+        gains[k] = max(1e-3 * np.sqrt(m["scatter"] / 6.0) / m["sigma_angle"], m["gain"]) if m["lean"] else m["gain"]
+    np.testing.assert_array_equal(angles[0], angles[1])
+    error = np.degrees(angles[0, 500:1300].std())
+    print(f"error {error:.3f} deg")
+    assert 0.06 < error < 0.14, error                          # P*: 0.10 deg
+    assert gains[1000] > 20 * gains[0] and gains[1400] == gains[0] == 1e-3 / 0.5
+    assert not hosts[0][0].gyro_failed
+    for src, said in hosts:
+        assert said == [GYRO_NOISY] and not src.measured
 
 
 def test_ekf_lqr_back_on_its_gains_once_the_gyro_passes_its_probation():
