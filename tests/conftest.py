@@ -40,6 +40,14 @@ from pathlib import Path
 
 import pytest
 
+# One BLAS thread a process (issue 23): the suite runs a process per core (xdist's workers, the
+# vehicles they start), and OpenBLAS's own threads, one per core in each, spin against them: the
+# control tests' eigenvalue and design work took 80.6 s with them and 48.6 s without on this
+# 2-core host (tests/autopilot/control, -n 2). Set before numpy is first imported; the workers
+# and every subprocess inherit it. An explicit setting is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 TESTS = Path(__file__).resolve().parent
 for _folder in [TESTS / "helpers", *sorted(p for p in TESTS.rglob("*") if p.is_dir()
                                             and not p.name.startswith((".", "__")) and p.name != "helpers")]:
