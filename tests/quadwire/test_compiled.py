@@ -152,3 +152,45 @@ def test_the_compiled_cascade_predicts_through_a_stall_as_the_flight_controller_
         assert u.tobytes() == command_b.tobytes(), k
         assert (u_c.tobytes() == u.tobytes()) == (k < 780), k
         plant.step(u)
+
+
+def test_kept_argument_types_are_numbas_and_the_vehicle_binds_faster():
+    """`_typeof` (an array's type kept by dtype, ndim, layout and read-only flag) is
+    `numba.typeof` for the vehicle fused loop's bind (16 arrays, four of them structured, in a
+    named tuple) and for the layouts a kept type must tell apart; binding again costs a
+    fraction of typing the records (issue 23: 14 ms a bind under load before)."""
+    import collections
+    import time
+
+    from mavlink_helpers import Driver
+
+    from gcs_tools import vehicle_loop
+    from quadwire import compiled
+
+    d = Driver()
+    d.run(0.1)
+    sim, fc = d.sim, d.sim.vehicle.controller.fc
+    bind = vehicle_loop._bind(sim, fc, fc.cascade_arrays())
+    record = np.zeros(3, np.dtype([("a", "<f8"), ("b", "<i4")]))
+    aligned = np.zeros(3, np.dtype([("a", "<f8"), ("b", "<i4")], align=True))
+    frozen = np.zeros(4)
+    frozen.flags.writeable = False
+    grid = np.zeros((3, 4))
+    Pair = collections.namedtuple("Pair", "x y")
+    examples = [bind.parts, bind.inner_args, record, record[::2], aligned, frozen, grid, grid.T, grid[:, 1:],
+                np.zeros((1, 1)), Pair(grid, 3), (grid, 1.5, True), 2**63, 0, np.float32(1.0)]
+    for a in examples:
+        assert compiled._typeof(a) == numba.typeof(a), a
+        assert compiled._typeof(a) == numba.typeof(a), a   # kept, and still the same
+    assert numba.typeof(record) != numba.typeof(aligned)
+    assert numba.typeof(grid.T) != numba.typeof(grid) != numba.typeof(grid[:, 1:])
+    t0 = time.perf_counter()
+    for _ in range(10):
+        vehicle_loop._bind(sim, fc, fc.cascade_arrays())
+    kept = (time.perf_counter() - t0) / 10
+    t0 = time.perf_counter()
+    for _ in range(10):
+        numba.typeof((bind.parts, bind.inner_args))
+    typed = (time.perf_counter() - t0) / 10
+    print(f"bind {kept * 1e3:.2f} ms; typing its arguments by numba {typed * 1e3:.2f} ms")
+    assert kept < 0.5 * typed
