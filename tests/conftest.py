@@ -10,6 +10,13 @@ bare name, as they were when tests/ was flat (``from mavlink_helpers import Driv
 Before the workers start, the flight code's kernels are compiled once on every core
 (`pytest_sessionstart`, `gcs warmup`; ``QP_WARMUP=0`` skips it).
 
+The files run longest first (`pytest_collection_modifyitems`, with pyproject's
+``--no-loadscope-reorder``): xdist hands out whole files (``--dist loadfile``) in collection
+order, and by its own order (most tests first) the one-test system files that run 15-35 s each
+came last, one worker idling while the other ran them. A file's seconds are those of
+tests/file_seconds.json (the sum of its tests in session 20's ``--durations=200``, under load:
+only the order matters), else 0.18 s a test; re-measure when a file's cost moves.
+
 Fixtures
 --------
 standalone_sitl
@@ -69,6 +76,26 @@ def pytest_sessionstart(session):
     wall = warm_up(progress=lambda line: reporter.write_line(line) if reporter else None)
     if reporter is not None and wall > 5.0:
         reporter.write_line(f"warm-up: the kernels compiled in {wall:.0f} s (gcs warmup)")
+
+
+SECONDS_A_TEST = 0.18
+"""[s] the cost of a test of a file not in tests/file_seconds.json (that run's average beyond its
+200 slowest, same load)."""
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The files longest first, each file's tests in their order (a stable sort)."""
+    import json
+
+    listed = json.loads((TESTS / "file_seconds.json").read_text())
+    count: dict[str, int] = {}
+    for item in items:
+        count[item.location[0]] = count.get(item.location[0], 0) + 1
+
+    def seconds(item) -> float:
+        path = item.location[0]   # relative to the rootdir: "tests/..."
+        return listed.get(path.removeprefix("tests/"), SECONDS_A_TEST * count[path])
+    items.sort(key=lambda item: -seconds(item))
 
 
 @pytest.fixture(scope="module")
