@@ -83,6 +83,7 @@ SECONDS_A_TEST = 0.18
 200 slowest, same load)."""
 
 
+@pytest.hookimpl(trylast=True)   # after `-m`/`-k` deselected: the counts are of the tests that run
 def pytest_collection_modifyitems(session, config, items):
     """The files longest first, each file's tests in their order (a stable sort)."""
     import json
