@@ -3,8 +3,9 @@
 In real time the plant holds an autopilot's last command for 0.1 s of silence, then cuts the
 thrust. What a vehicle does for the first time on its first arming and take-off happened
 inside its first step boundaries: numba loading the compiled kernels of the authority
-monitor, the flight recorder, the log rows and the trajectories from its cache (20-60 ms
-each), the flight log's first header and block, the first trajectory plans. Together they
+monitor, the flight recorder, the log rows, the log's truth rows (read-only as the wire decodes
+them: numba compiles and caches another specialisation for them) and the trajectories from its
+cache (15-60 ms each), the flight log's first header and block, the first trajectory plans. Together they
 stalled the first boundaries 0.1-1.2 s, the plant cut the thrust, and the take-off ended in
 "Failsafe: sensor data lost, landing".
 
@@ -73,6 +74,11 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     twin.rotor_limit = ROTOR_LIMIT
     # the rotor-authority check's kernel: it runs only airborne, which the twin's samples never are
     twin.commander.authority._miss(np.zeros(4), ROTOR_LIMIT)
+    # SERVO_OUTPUT_RAW's motor outputs in the air (`mixing.rotor_speeds` into a plain array)
+    st = twin.status
+    st.armed, st.flying = True, True
+    twin.messages._pwm()
+    st.armed, st.flying = False, False
     twin.capabilities = frozenset({"additive", "motor_efficiency", "sensors"})
     logger = FlightLogger(lambda _t: (io.BytesIO(), io.BytesIO()), twin.params, boot_unix_us=0,
                           truth_in_rows=False)
@@ -107,9 +113,12 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
             twin.take_fault_requests()
             logger.observe(t, twin)
             truth[:, wire.TRUTH_T] = t
-            for row in truth[-2:]:
+            # as `VehicleShell._truth` has them: decoded from a TRUTH message, read-only (a type of
+            # its own to numba: writable rows loaded the log's kernels of another signature)
+            _run, _k0, rows_in = wire.decode_truth(wire.encode_truth(1, k, truth))
+            for row in rows_in[-2:]:
                 twin.ground_truth(float(row[wire.TRUTH_T]), row[wire.TRUTH_STATE:wire.TRUTH_WRENCH])
-            logger.truth(truth)
+            logger.truth(rows_in)
             rec = logger.recorder
             key = None if rec is None else (rec, logger.setpoints)
             if key is None or rows_key is None or any(a is not b for a, b in zip(key, rows_key)):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import socket
 import sys
@@ -51,6 +52,45 @@ def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> floa
         else:
             settled_since = None
     raise AssertionError(f"did not settle at {alt} m")
+
+
+def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn):
+    """What stalled the real-time hovers above ("did not settle at 10.0 m"): the split autopilot's
+    first logged boundary after arming loaded from numba's cache the flight log's kernels for the
+    plant's truth rows, which `quadwire.wire.decode_truth` gives read-only, a type of their own to
+    numba (the warm-up twin had logged writable rows): `ulog._on_grid`, `_fill_position`,
+    `_fill_attitude`, `_fill_rates`, `_fill_matrix`, 15-35 ms each (measured at load 4: 0.14 s in
+    the arming's boundaries; 3.7 s where they were not cached yet, compiled), past the plant's hold
+    time (0.1 s): the thrust cut, "Failsafe: sensor data lost, landing", and the vehicle landed
+    where it stood (since the warm-up's take-off with writable truth rows, b4c0a13).
+    The first SERVO_OUTPUT_RAW in the air loaded `mixing.rotor_speeds` for a plain array the same way.
+    In lockstep (5x) nothing stalls, so the loads are counted: numba's cache log of the
+    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 5 m and a LAND."""
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    argv = [a for a in sitl_up_realtime(gcs_port, api_port, port) if a != "--realtime"] + ["--speed", "5"]
+    up = spawn(argv, dict(os.environ, NUMBA_DEBUG_CACHE="1"))
+    try:
+        gcs.connect()
+        gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + 5.0)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z > 4.5, 30)
+        gcs.recv("SERVO_OUTPUT_RAW", timeout=5)
+        assert gcs.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result \
+            == M.MAV_RESULT_ACCEPTED
+        gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z < 3.0, 30)
+    finally:
+        gcs.close()
+    lines = [line for _, line in up.lines if line.startswith("[autopilot] ")]
+    ready = next(i for i, line in enumerate(lines) if line.startswith("[autopilot] plant world:"))
+    warm = [line for line in lines[:ready] if "[cache] data loaded" in line]
+    in_flight = [re.sub(r".*\[cache\] (.*) (?:from|to) '.*/(.*)'", r"\1 \2", line) for line in lines[ready:]
+                 if "[cache]" in line]
+    print(f"split first flight: {len(warm)} kernels loaded before READY, {len(in_flight)} cache lines after")
+    assert len(warm) > 10  # numba's cache log is on (the warm-up loads the flight's kernels)
+    assert in_flight == [], in_flight
 
 
 def altitudes_during(gcs: GroundStation, seconds: float, action=None) -> list[float]:
