@@ -74,6 +74,9 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     twin.rotor_limit = ROTOR_LIMIT
     # the rotor-authority check's kernel: it runs only airborne, which the twin's samples never are
     twin.commander.authority._miss(np.zeros(4), ROTOR_LIMIT)
+    # the EKF's tilt gap to the attitude filter (QP_ATT_SRC 1, `Navigation.tell_tilt`): its Euler
+    # angles, taken only once the EKF is initialised, which the twin's samples never make it
+    _roll_pitch_yaw = twin.navigation.ekf.euler_ned
     # SERVO_OUTPUT_RAW's motor outputs in the air (`mixing.rotor_speeds` into a plain array)
     st = twin.status
     st.armed, st.flying = True, True

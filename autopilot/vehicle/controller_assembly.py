@@ -63,6 +63,18 @@ __all__ = ["FILTERED_GAINS", "LMI_FILTERED_GAINS", "LMI_MEASURED_GAINS", "MEASUR
            "ControllerAssembly", "controller_key",
            "default_inner_loop_factory", "gains_from_parameters", "parameter_gains"]
 
+def _load_kernel(inner) -> None:
+    """Run the compiled step of `inner` (`InnerLoop.cascade_kernel`) once on copies of its arrays:
+    numba loads it now, at the build, not at the first step in the air (`FlightController.step`
+    calls it only while flying; QP_TUNING 3's predictor kernel loaded there cost a split vehicle's
+    take-off 20-40 ms of one boundary: the fused loops compile it in, the split host does not)."""
+    step, args = inner.cascade_kernel()
+    if not all(isinstance(a, np.ndarray) for a in args):
+        return  # a Python step on the loop itself (`python_inner_step`): nothing to load, its state not touched
+    step(np.zeros(len(SENSOR_FIELDS)), np.zeros(len(SETPOINT_FIELDS)), np.zeros(len(COMMAND_FIELDS)),
+         *(a.copy() for a in args))
+
+
 MEASURED_ANGLES_TUNING = {("ekf_lqr", 3): 1, ("lmi", 3): 1}
 """(inner-loop kind, QP_TUNING) -> the QP_TUNING whose loop of that kind flies while the vehicle
 flies the measured angles (a failed gyro, `ControllerAssembly.fly_measured_angles`): QP_TUNING 3's
@@ -214,6 +226,7 @@ class ControllerAssembly:
             self.error = f"{kind} cascade unstable: retune QP gains ({report.describe()})"
             return False
         hover = self.quad.m * self.quad.g
+        _load_kernel(inner)
         measured = self._measured_loop(kind, prefilter, tuning, rotor_limit, gains)
         if isinstance(measured, str):
             self.error = measured
@@ -243,9 +256,7 @@ class ControllerAssembly:
         report = check_cascade(*linear, gains)
         if not report.stable:
             return f"{kind} cascade unstable: retune QP gains (measured angles: {report.describe()})"
-        step, args = inner.cascade_kernel()
-        step(np.zeros(len(SENSOR_FIELDS)), np.zeros(len(SETPOINT_FIELDS)), np.zeros(len(COMMAND_FIELDS)),
-             *(a.copy() for a in args))
+        _load_kernel(inner)
         return inner, linear
 
     def fly_measured_angles(self, measured: bool) -> str:

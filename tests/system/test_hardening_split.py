@@ -54,7 +54,8 @@ def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> floa
     raise AssertionError(f"did not settle at {alt} m")
 
 
-def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn):
+@pytest.mark.parametrize("tuning", [1, 3])
+def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn, tuning):
     """What stalled the real-time hovers above ("did not settle at 10.0 m"): the split autopilot's
     first logged boundary after arming loaded from numba's cache the flight log's kernels for the
     plant's truth rows, which `quadwire.wire.decode_truth` gives read-only, a type of their own to
@@ -64,11 +65,17 @@ def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn):
     time (0.1 s): the thrust cut, "Failsafe: sensor data lost, landing", and the vehicle landed
     where it stood (since the warm-up's take-off with writable truth rows, b4c0a13).
     The first SERVO_OUTPUT_RAW in the air loaded `mixing.rotor_speeds` for a plain array the same way.
+    TUNING_3 loaded two more: the EKF's Euler angles for its tilt gap to the attitude filter
+    (`Navigation.tell_tilt`, once the EKF is initialised: never in the twin) and its predictor
+    inner loop's kernel (`FlightController.step` runs it only in the air; now at the build).
     In lockstep (5x) nothing stalls, so the loads are counted: numba's cache log of the
-    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 5 m and a LAND."""
+    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 5 m and a LAND,
+    with TUNING_1 and TUNING_3 (`gcs_tools.fault_delay`)."""
+    from gcs_tools.fault_delay import TUNING_1, TUNING_3
     gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
     gcs = GroundStation(gcs_port)
-    argv = [a for a in sitl_up_realtime(gcs_port, api_port, port) if a != "--realtime"] + ["--speed", "5"]
+    params = [a for p, v in (TUNING_3 if tuning == 3 else TUNING_1).items() for a in ("--param", f"{p}={v:g}")]
+    argv = [a for a in sitl_up_realtime(gcs_port, api_port, port) if a != "--realtime"] + ["--speed", "5", *params]
     up = spawn(argv, dict(os.environ, NUMBA_DEBUG_CACHE="1"))
     try:
         gcs.connect()
