@@ -41,13 +41,16 @@ def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> floa
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    end = time.monotonic() + timeout
+    t0 = time.monotonic()
+    end = t0 + timeout
     settled_since = None
     while time.monotonic() < end:
         m = gcs.recv("LOCAL_POSITION_NED", timeout=5)
         if abs(-m.z - alt) < 0.2 and abs(m.vz) < 0.2:
             settled_since = settled_since or time.monotonic()
             if time.monotonic() - settled_since > 2.0:
+                print(f"hover: settled at {-m.z:.3f} m (vz {m.vz:.3f} m/s) {settled_since - t0:.1f} s after the "
+                      f"take-off command, held 2 s")
                 return -m.z
         else:
             settled_since = None
@@ -69,7 +72,8 @@ def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn, tun
     (`Navigation.tell_tilt`, once the EKF is initialised: never in the twin) and its predictor
     inner loop's kernel (`FlightController.step` runs it only in the air; now at the build).
     In lockstep (5x) nothing stalls, so the loads are counted: numba's cache log of the
-    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 5 m and a LAND,
+    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 10 m, 5 s of hover
+    and a LAND,
     with TUNING_1 and TUNING_3 (`gcs_tools.fault_delay`)."""
     from gcs_tools.fault_delay import TUNING_1, TUNING_3
     gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
@@ -81,9 +85,10 @@ def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn, tun
         gcs.connect()
         gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
         assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-        ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + 5.0)
+        ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + HOVER)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z > 4.5, 30)
+        m = gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z > HOVER - 0.2, 60)
+        gcs.recv("LOCAL_POSITION_NED", lambda n: n.time_boot_ms > m.time_boot_ms + 5000, 30)  # the hover, 5 s
         gcs.recv("SERVO_OUTPUT_RAW", timeout=5)
         assert gcs.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result \
             == M.MAV_RESULT_ACCEPTED
@@ -165,6 +170,12 @@ def _nan_sample(run, k):
 # the handshake, a warm-up twin before READY) and it passes on a quiet machine (session 8 clean clone:
 # XPASS); on a loaded one the 1 kHz loop falls behind (25-50 ms wall boundaries for 1-3 ms CPU). The same
 # attacks in lockstep stay in the default suite (test_hardening_bus_*); bench/fuzz.py runs them in real time.
+# Session 20: since the warm-up (b4c0a13) they failed on an idle host too, the first logged boundary loading
+# kernels in flight (test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight); after that fix, at
+# load 3-5 they settle 8.9-9.7 s after the take-off command (TUNING_1 and TUNING_3); what still fails under
+# load: an autopilot more than 32 steps behind its plant (the SAMPLE ring holds 128) finds no SENSORS of a step
+# before its own in the 32-deep rings (VehicleShell._take_sensor_messages, ImuFeed.offer): the EKF and the
+# attitude filter freeze (1.5-3.9 s measured) and the vehicle climbs away or flips.
 @pytest.mark.slow
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
