@@ -26,6 +26,9 @@ USED, OTHER, OLDER = 1, 0, -1
 """`raw_before`: copied; not the one (another run or step, or not a checked SENSORS); a checked
 SENSORS of this run older than the step sought (none of it further back in arrival order)."""
 _SENSORS = int(wire.MsgType.SENSORS)
+_HEADER_K, _OFF_K = wire.HEADER_K, wire.OFF_K
+_FOUND = 2
+"""`ImuFeed.offer`: SENSORS(k - 1) found where it is when the steps came one each."""
 COMPILED_FOR_WIRE_VERSION = 8
 """The wire version `raw_before` was last edited for: numba freezes `wire.WIRE_VERSION` and the
 offsets into its machine code and keys its cache on this file only (`quadwire.step_sync`'s
@@ -89,10 +92,18 @@ class ImuFeed:
                 break
             held.append(buf)
         got = OTHER
-        for buf in reversed(held):   # newest first
-            got = check(np.frombuffer(buf, np.uint8), run_id, k - 1)
-            if got != OTHER:
-                break
-        else:
-            got = check(np.frombuffer(self.routed, np.uint8), run_id, k - 1)
-        self.attitude.offer(got == USED)
+        n = len(held)
+        if n > 1 and len(held[-1]) >= wire.HEADER_SIZE:
+            # Where SENSORS(k - 1) is when the plant's steps came one each since it (an autopilot
+            # behind its plant holds up to SENSORS_CAPACITY: the scan below costs 3 us a message)
+            i = n - 1 - (_HEADER_K.unpack_from(held[-1], _OFF_K)[0] - (k - 1))
+            if 0 <= i < n - 1 and check(np.frombuffer(held[i], np.uint8), run_id, k - 1) == USED:
+                got = _FOUND
+        if got != _FOUND:
+            for buf in reversed(held):   # newest first
+                got = check(np.frombuffer(buf, np.uint8), run_id, k - 1)
+                if got != OTHER:
+                    break
+            else:
+                got = check(np.frombuffer(self.routed, np.uint8), run_id, k - 1)
+        self.attitude.offer(got == USED or got == _FOUND)

@@ -69,8 +69,13 @@ of wall time; parameters and missions answered) and refuses every command TEMPOR
 since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
-SENSORS_CAPACITY = 32
-"""Depth of the ring of raw-sensor messages (1 kHz; taken every boundary, 10 steps)."""
+SENSORS_CAPACITY = transport.INBOX_CAPACITY + 32
+"""Depth of the ring of raw-sensor messages and of the messages held for the boundaries (1 kHz;
+taken every boundary, 10 steps): the SAMPLE ring's depth and more, so that an autopilot behind its
+plant by as many steps as it still answers in order (up to transport.INBOX_CAPACITY - 1) finds the
+SENSORS of the step before its sample. With 32, one more than 32 behind (a real-time split on a
+loaded host, a flood) found none: the navigation EKF and the attitude filter froze (1.5-3.9 s
+measured) and the vehicle climbed away or flipped."""
 
 
 

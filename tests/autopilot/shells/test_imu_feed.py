@@ -15,7 +15,7 @@ from autopilot.parameters import ParameterRegistry
 from autopilot.shells import imu_feed
 from autopilot.shells.imu_feed import OLDER, OTHER, USED, ImuFeed, raw_before
 from autopilot.vehicle.vehicle import Vehicle
-from quadwire import mac, wire
+from quadwire import mac, transport, wire
 from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_ACCEL, VALID_GYRO
 
 RUN = 0x5EED
@@ -96,3 +96,33 @@ def test_a_checked_older_message_ends_the_search():
 @pytest.mark.parametrize("module", [imu_feed])
 def test_the_compiled_check_was_edited_for_this_wire_version(module):
     assert module.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
+
+
+@pytest.mark.parametrize("behind", [40, transport.INBOX_CAPACITY - 1])
+def test_an_autopilot_behind_its_plant_still_finds_the_sensors_of_the_step_before(behind):
+    """Real time on a loaded host: the autopilot answers SAMPLE(k) while the plant already published
+    SAMPLE and SENSORS up to k + `behind` (the SAMPLE ring holds transport.INBOX_CAPACITY, 128, so it
+    answers them in order up to 127 steps behind). The SENSORS rings held 32: more than 32 behind, no
+    SENSORS of a step before k was left, the boundaries routed none and the feed offered none, the
+    navigation EKF and the attitude filter froze for as long (1.5 s and 3.9 s measured in the
+    real-time split hovers at load 5, the vehicle climbing away on the frozen estimate or flipping).
+    The rings hold the SAMPLE ring's depth and a boundary's more (vehicle_shell.SENSORS_CAPACITY)."""
+    import types
+
+    from autopilot.shells.vehicle_shell import SENSORS_CAPACITY, VehicleShell
+
+    k = 1000
+    ring = collections.deque((sensors(j) for j in range(k + behind + 1)), maxlen=SENSORS_CAPACITY)  # drops the oldest
+    take = lambda: ring.popleft() if ring else None   # noqa: E731  (the zenoh ring's try_recv)
+    held = collections.deque(maxlen=SENSORS_CAPACITY)
+    vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
+    vehicle.attitude.expect_imu_before()
+    feed = ImuFeed(take, held, vehicle.attitude, KEY.words, SENSORS_CAPACITY)
+    routed = []
+    shell = types.SimpleNamespace(_take_sensors=take, _sensors_held=held, imu_feed=feed, _sensors_now=False,
+                                  keys=types.SimpleNamespace(sensors="sensors"),
+                                  _route=lambda buf, _key, _routed: routed.append(wire.decode_sensors(buf)[1]))
+    VehicleShell._take_sensor_messages(shell, k)   # the boundary before step k
+    assert routed == [k - 1]
+    feed.offer(k + 1, RUN)                          # then SAMPLE(k + 1): SENSORS(k) waits in `held`
+    assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(k).tobytes()
