@@ -172,10 +172,11 @@ def _nan_sample(run, k):
 # attacks in lockstep stay in the default suite (test_hardening_bus_*); bench/fuzz.py runs them in real time.
 # Session 20: since the warm-up (b4c0a13) they failed on an idle host too, the first logged boundary loading
 # kernels in flight (test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight); after that fix, at
-# load 3-5 they settle 8.9-9.7 s after the take-off command (TUNING_1 and TUNING_3); what still fails under
-# load: an autopilot more than 32 steps behind its plant (the SAMPLE ring holds 128) finds no SENSORS of a step
-# before its own in the 32-deep rings (VehicleShell._take_sensor_messages, ImuFeed.offer): the EKF and the
-# attitude filter freeze (1.5-3.9 s measured) and the vehicle climbs away or flips.
+# load 2-7 they settle 8.8-9.7 s after the take-off command (TUNING_1 9.2-9.7 s, TUNING_3 8.8-8.9 s). An
+# autopilot more than 32 steps behind its plant fused no SENSORS (the EKF froze 0.9-3.9 s, the vehicle climbed
+# away or flipped: fixed, vehicle_shell.SENSORS_CAPACITY). What still fails at load 5 and more: the autopilot
+# answering a backlog of up to 127 samples in order (commands that late are beyond the delay margin; after a
+# stall it resynchronises every ~130 ms, silent past the hold time each time), and the 200k flood's thrust cuts.
 @pytest.mark.slow
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
