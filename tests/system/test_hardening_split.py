@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import socket
 import sys
@@ -40,17 +41,68 @@ def hover(gcs: GroundStation, alt: float = HOVER, timeout: float = 60.0) -> floa
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    end = time.monotonic() + timeout
+    t0 = time.monotonic()
+    end = t0 + timeout
     settled_since = None
     while time.monotonic() < end:
         m = gcs.recv("LOCAL_POSITION_NED", timeout=5)
         if abs(-m.z - alt) < 0.2 and abs(m.vz) < 0.2:
             settled_since = settled_since or time.monotonic()
             if time.monotonic() - settled_since > 2.0:
+                print(f"hover: settled at {-m.z:.3f} m (vz {m.vz:.3f} m/s) {settled_since - t0:.1f} s after the "
+                      f"take-off command, held 2 s")
                 return -m.z
         else:
             settled_since = None
     raise AssertionError(f"did not settle at {alt} m")
+
+
+@pytest.mark.parametrize("tuning", [1, 3])
+def test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight(spawn, tuning):
+    """What stalled the real-time hovers above ("did not settle at 10.0 m"): the split autopilot's
+    first logged boundary after arming loaded from numba's cache the flight log's kernels for the
+    plant's truth rows, which `quadwire.wire.decode_truth` gives read-only, a type of their own to
+    numba (the warm-up twin had logged writable rows): `ulog._on_grid`, `_fill_position`,
+    `_fill_attitude`, `_fill_rates`, `_fill_matrix`, 15-35 ms each (measured at load 4: 0.14 s in
+    the arming's boundaries; 3.7 s where they were not cached yet, compiled), past the plant's hold
+    time (0.1 s): the thrust cut, "Failsafe: sensor data lost, landing", and the vehicle landed
+    where it stood (since the warm-up's take-off with writable truth rows, b4c0a13).
+    The first SERVO_OUTPUT_RAW in the air loaded `mixing.rotor_speeds` for a plain array the same way.
+    TUNING_3 loaded two more: the EKF's Euler angles for its tilt gap to the attitude filter
+    (`Navigation.tell_tilt`, once the EKF is initialised: never in the twin) and its predictor
+    inner loop's kernel (`FlightController.step` runs it only in the air; now at the build).
+    In lockstep (5x) nothing stalls, so the loads are counted: numba's cache log of the
+    autopilot (NUMBA_DEBUG_CACHE) after the warm-up, over an arming, a take-off to 10 m, 5 s of hover
+    and a LAND,
+    with TUNING_1 and TUNING_3 (`gcs_tools.fault_delay`)."""
+    from gcs_tools.fault_delay import TUNING_1, TUNING_3
+    gcs_port, api_port, port = free_port(), free_port(), free_port_pair()
+    gcs = GroundStation(gcs_port)
+    params = [a for p, v in (TUNING_3 if tuning == 3 else TUNING_1).items() for a in ("--param", f"{p}={v:g}")]
+    argv = [a for a in sitl_up_realtime(gcs_port, api_port, port) if a != "--realtime"] + ["--speed", "5", *params]
+    up = spawn(argv, dict(os.environ, NUMBA_DEBUG_CACHE="1"))
+    try:
+        gcs.connect()
+        gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + HOVER)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        m = gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z > HOVER - 0.2, 60)
+        gcs.recv("LOCAL_POSITION_NED", lambda n: n.time_boot_ms > m.time_boot_ms + 5000, 30)  # the hover, 5 s
+        gcs.recv("SERVO_OUTPUT_RAW", timeout=5)
+        assert gcs.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result \
+            == M.MAV_RESULT_ACCEPTED
+        gcs.recv("LOCAL_POSITION_NED", lambda m: -m.z < 3.0, 30)
+    finally:
+        gcs.close()
+    lines = [line for _, line in up.lines if line.startswith("[autopilot] ")]
+    ready = next(i for i, line in enumerate(lines) if line.startswith("[autopilot] plant world:"))
+    warm = [line for line in lines[:ready] if "[cache] data loaded" in line]
+    in_flight = [re.sub(r".*\[cache\] (.*) (?:from|to) '.*/(.*)'", r"\1 \2", line) for line in lines[ready:]
+                 if "[cache]" in line]
+    print(f"split first flight: {len(warm)} kernels loaded before READY, {len(in_flight)} cache lines after")
+    assert len(warm) > 10  # numba's cache log is on (the warm-up loads the flight's kernels)
+    assert in_flight == [], in_flight
 
 
 def altitudes_during(gcs: GroundStation, seconds: float, action=None) -> list[float]:
@@ -118,6 +170,13 @@ def _nan_sample(run, k):
 # the handshake, a warm-up twin before READY) and it passes on a quiet machine (session 8 clean clone:
 # XPASS); on a loaded one the 1 kHz loop falls behind (25-50 ms wall boundaries for 1-3 ms CPU). The same
 # attacks in lockstep stay in the default suite (test_hardening_bus_*); bench/fuzz.py runs them in real time.
+# Session 20: since the warm-up (b4c0a13) they failed on an idle host too, the first logged boundary loading
+# kernels in flight (test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight); after that fix, at
+# load 2-7 they settle 8.8-9.7 s after the take-off command (TUNING_1 9.2-9.7 s, TUNING_3 8.8-8.9 s). An
+# autopilot more than 32 steps behind its plant fused no SENSORS (the EKF froze 0.9-3.9 s, the vehicle climbed
+# away or flipped: fixed, vehicle_shell.SENSORS_CAPACITY). What still fails at load 5 and more: the autopilot
+# answering a backlog of up to 127 samples in order (commands that late are beyond the delay margin; after a
+# stall it resynchronises every ~130 ms, silent past the hold time each time), and the 200k flood's thrust cuts.
 @pytest.mark.slow
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
