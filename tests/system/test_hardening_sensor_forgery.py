@@ -1,0 +1,134 @@
+"""Issue 13 (nothing from outside is trusted), the raw-sensor key: a third Zenoh session
+publishes one forged SENSORS message on ``sitl/sensors`` during a lockstep split vehicle's
+flight (QP_NAV_SRC 1: the navigation EKF fuses those messages at every boundary). Its step
+number is far ahead (2^31, 2^63 - 1, a million steps on): it must not be held in front of the
+real ones (that froze the EKF). Unsigned, of another run, truncated, or signed with the run key
+(a key holder) but for a step outside the window: refused, counted, said once, and the
+vehicle's estimate equals the one-process vehicle's at every time, to the bit."""
+from __future__ import annotations
+
+import socket
+import sys
+import time
+
+import numpy as np
+import pytest
+from sitl_process import free_port
+from test_hardening_split import Attacker
+from test_split import START_TIMEOUT, spawn  # noqa: F401  (the fixture: launched processes, always killed)
+
+from autopilot.mavlink.dialect import mavlink2 as M
+from gcs_tools.fault_delay import TUNING_3
+from gcs_tools.standalone import make_simulation
+from quadwire import mac, transport, wire
+
+SEED, DURATION, AT_K = 5, 3.0, 1000
+
+
+def _positions(msgs) -> dict[int, tuple]:
+    """time_boot_ms -> the float32 fields (as on the wire) of each LOCAL_POSITION_NED."""
+    return {m.time_boot_ms: tuple(np.float32(v) for v in (m.x, m.y, m.z, m.vx, m.vy, m.vz))
+            for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+
+
+def _forgery(kind: str, run: int, k: int, key: mac.BusKey) -> bytes:
+    raw = np.zeros(wire.N_RAW_SENSOR)
+    raw[0] = k * 1e-3  # t_imu: a valid-looking message
+    if kind == "unsigned 2^63-1":
+        return wire.encode_sensors(run, 2**63 - 1, raw)
+    if kind == "unsigned 2^31":
+        return wire.encode_sensors(run, 2**31, raw)
+    if kind == "other run":
+        return mac.BusKey(b"\x01" * 16).sign(wire.encode_sensors(run ^ 0x5A5A5A5A, 2**62, raw))
+    if kind == "truncated":
+        return wire.encode_sensors(run, 2**62, raw)[:wire.HEADER_SIZE + 8]
+    if kind == "key holder, k + 10^6":
+        return key.sign(wire.encode_sensors(run, k + 10**6, raw))
+    raise ValueError(kind)
+
+
+KINDS = ["unsigned 2^63-1", "unsigned 2^31", "other run", "truncated", "key holder, k + 10^6"]
+
+
+def _fly(spawn, params: dict, kind: str | None):
+    """The split lockstep vehicle at rest for DURATION s; `kind` forged once at step AT_K.
+    Returns (LOCAL_POSITION_NED by time, the launcher's output, the autopilot's dropped count)."""
+    port, gcs = transport.free_port_pair(), free_port()
+    vehicle = f"f{port}"
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", gcs))
+    rx.settimeout(0.05)
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    got = []
+    argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--port", str(port),
+            "--vehicle", vehicle, "--seed", str(SEED), "--duration", str(DURATION), "--gcs", f"127.0.0.1:{gcs}",
+            "--api", f"127.0.0.1:{free_port()}", "--no-log",
+            *[a for p, v in params.items() for a in ("--param", f"{p}={v:g}")]]
+    up = spawn(argv)
+    att = Attacker(port, vehicle, up.bus_key())
+    pub = att.session.declare_publisher(att.keys.sensors)
+    sent = None
+    try:
+        end = time.monotonic() + START_TIMEOUT + 60
+        while up.proc.poll() is None and time.monotonic() < end:
+            if kind is not None and sent is None and att.run and att.k >= AT_K:
+                sent = att.k
+                pub.put(_forgery(kind, att.run, att.k, up.bus_key()))  # signed (or not) as made
+            try:
+                got.extend(parser.parse_buffer(rx.recv(65536)) or [])
+            except TimeoutError:
+                pass
+        assert up.wait(30) == 0, up.output
+        dropped = att.fc_status[-1].dropped if att.fc_status else None
+    finally:
+        rx.close()
+        att.close()
+    assert kind is None or sent is not None, "the forgery was not sent"
+    return _positions(got), up.output, dropped, sent
+
+
+def _one_process(params: dict) -> dict[int, tuple]:
+    from autopilot.parameters import ParameterRegistry
+    sim = make_simulation(ParameterRegistry(overrides=params), seed=SEED)
+    local = []
+    while sim.t < DURATION - 1e-9:
+        sim.run_steps(10)
+        local.extend(m for _link, m in sim.poll(sim.t))
+    return _positions(local)
+
+
+def _check(spawn, params, kind):
+    split, out, dropped, sent = _fly(spawn, params, kind)
+    one = _one_process(params)
+    common = sorted(set(split) & set(one))
+    after = [t for t in common if t > sent]
+    assert len(common) > 20 and len(after) > 10, (len(split), len(one), len(after), sent)
+    diff = [t for t in common if split[t] != one[t]]
+    frozen = [t for t in after if split[t] == split[after[0]]]
+    print(f"{kind}: sent at step {sent}; {len(diff)} of {len(common)} LOCAL_POSITION_NED differ "
+          f"(first {diff[:1]} ms, last {diff[-1:]} ms), {len(frozen)} of {len(after)} after it equal to the first "
+          f"after it ({frozen[:1]}..{frozen[-1:]} ms)")
+    if diff:
+        t = diff[-1]
+        print(f"  at {t} ms: split x, y, z {split[t][:3]} vx, vy, vz {split[t][3:]}; one process {one[t]}")
+    assert diff == [], [(t, split[t], one[t]) for t in diff[:3]]
+    lines = [line for line in out.splitlines() if "[autopilot] dropped a bad message on" in line
+             and "/sitl/sensors (" in line]
+    assert len(lines) == 1, out
+    print(lines[0])
+    assert dropped is not None and dropped >= 1
+    return lines[0]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_forged_sensors_message_far_ahead_leaves_the_estimate_bit_identical(spawn, kind):
+    line = _check(spawn, {"QP_NAV_SRC": 1}, kind)
+    reason = {"unsigned 2^63-1": "tag", "unsigned 2^31": "tag", "other run": "tag", "truncated": "size",
+              "key holder, k + 10^6": "step"}[kind]
+    assert f"({reason}:" in line, line
+
+
+def test_a_forged_sensors_message_far_ahead_with_tuning_3(spawn):
+    """TUNING_3 (QP_ATT_SRC 1: the attitude filter takes SENSORS(k - 1) before every sample)."""
+    _check(spawn, {**TUNING_3, "QP_NAV_SRC": 1}, "unsigned 2^63-1")
