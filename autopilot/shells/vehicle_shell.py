@@ -425,16 +425,27 @@ class VehicleShell(FcShell):
         k: the newest of a step before k is checked and handed to the vehicle (it keeps only the
         newest), as `gcs_tools.standalone` hands it the sensors of step k - 1; one of step k or
         later (the plant publishes SENSORS(k) right after SAMPLE(k)) waits for the next
-        boundary, so the navigation EKF sees the same windows in both hosts."""
+        boundary, so the navigation EKF sees the same windows in both hosts.
+
+        Each is checked (`_sensor_step`) before its step orders anything: one not of this run,
+        not signed, malformed or of a step past the window is refused and counted (issue 13); it
+        used to be held in front of the real ones, and one forged SENSORS of step 2^63 - 1 froze
+        the EKF for the rest of the flight."""
         take, newest, held = self._take_sensors, None, self._sensors_held
+        later = []
         for _ in range(SENSORS_CAPACITY):
             buf = held.popleft() if held else take()
             if buf is None:
                 break
-            if len(buf) >= wire.HEADER_SIZE and wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0] >= k:
-                held.appendleft(buf)  # and all after it: checked when their boundary comes
-                break
-            newest = buf
+            step = self._sensor_step(buf, k)
+            if step is None:
+                continue
+            if step >= k:
+                later.append(buf)  # checked again when its boundary comes
+            else:
+                newest = buf
+        if later:
+            held.extendleft(reversed(later))  # in front of what is still held, in order
         if newest is not None:
             self.imu_feed.routed = newest  # SENSORS(k - 1): the attitude filter's at step k
             self._sensors_now = True
@@ -442,6 +453,25 @@ class VehicleShell(FcShell):
                 self._route(newest, self.keys.sensors, True)
             finally:
                 self._sensors_now = False
+
+    def _sensor_step(self, buf, k: int) -> int | None:
+        """The step of SENSORS message `buf` if it is one of this run's, signed under the run
+        key, well formed, and of a step before k + SENSORS_CAPACITY (an autopilot behind its
+        plant by up to transport.INBOX_CAPACITY - 1 steps holds the messages of those steps);
+        else None, refused: counted and said once per reason."""
+        try:
+            run, step, _raw = wire.decode_sensors(buf)
+            if not self.key.check(buf):
+                raise wire.WireError("tag", "SENSORS not signed with this run's key")
+            if run != self.run_id:
+                raise wire.WireError("run", f"SENSORS of run {run:08x}, not this run's")
+            if step >= k + SENSORS_CAPACITY:
+                raise wire.WireError("step", f"SENSORS of step {step} at the boundary before step {k} "
+                                             f"(more than {SENSORS_CAPACITY} ahead)")
+        except wire.WireError as e:
+            self._note_bad(self.keys.sensors, e)
+            return None
+        return step
 
     def _sensors_in(self, buf) -> None:
         """A SENSORS message of this run: its values to the vehicle (`Vehicle.take_sensors`) at a
