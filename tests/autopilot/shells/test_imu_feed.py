@@ -98,6 +98,52 @@ def test_the_compiled_check_was_edited_for_this_wire_version(module):
     assert module.COMPILED_FOR_WIRE_VERSION == wire.WIRE_VERSION
 
 
+def _boundary_shell(take, held, feed, routed: list, refused: list):
+    """What `VehicleShell._take_sensor_messages` uses of a shell: the routed SENSORS' steps in
+    `routed`, the refusals' reasons in `refused`."""
+    import types
+
+    from autopilot.shells.vehicle_shell import VehicleShell
+
+    shell = types.SimpleNamespace(_take_sensors=take, _sensors_held=held, imu_feed=feed, _sensors_now=False,
+                                  keys=types.SimpleNamespace(sensors="sensors"), key=KEY, run_id=RUN,
+                                  _note_bad=lambda _key, e: refused.append(e.reason),
+                                  _route=lambda buf, _key, _routed: routed.append(wire.decode_sensors(buf)[1]))
+    shell._sensor_step = lambda buf, k: VehicleShell._sensor_step(shell, buf, k)
+    return shell
+
+
+def test_a_forged_sensors_message_far_ahead_does_not_hold_up_the_real_ones():
+    """Issue 13: the boundary read a SENSORS message's step before checking it, so one unsigned
+    SENSORS of step 2^63 - 1 in front of the real ones was held there, and every boundary after
+    stopped at it: the navigation EKF fused nothing more (tests/system/test_hardening_sensor_forgery.py:
+    the split vehicle's estimate off the one-process one's from then on). Each is now checked
+    before its step orders anything: refused, counted by reason; a key holder's of a step
+    within the window (k + 50) is held, in order, and does not hold up the real ones behind it."""
+    from autopilot.shells.vehicle_shell import SENSORS_CAPACITY, VehicleShell
+
+    other = mac.BusKey(os.urandom(mac.KEY_SIZE))
+    forged = [wire.encode_sensors(RUN, 2**63 - 1, raw_of(0)),          # unsigned
+              other.sign(wire.encode_sensors(RUN ^ 1, 2**62, raw_of(0))),  # another run's key
+              sensors(2**62)[:wire.HEADER_SIZE + 8],                     # truncated
+              sensors(990 + 10**6),                                      # a key holder's, far ahead
+              sensors(990, run=RUN ^ 1),                                 # a key holder's, another run
+              sensors(990 + 50)]                                         # a key holder's, in the window
+    ring = collections.deque(forged, maxlen=SENSORS_CAPACITY)
+    take = lambda: ring.popleft() if ring else None   # noqa: E731
+    held = collections.deque(maxlen=SENSORS_CAPACITY)
+    vehicle = Vehicle(ParameterRegistry())
+    feed = ImuFeed(take, held, vehicle.attitude, KEY.words, SENSORS_CAPACITY)
+    routed, refused = [], []
+    shell = _boundary_shell(take, held, feed, routed, refused)
+    for k in range(1000, 1100, 10):
+        ring.extend(sensors(j) for j in range(k - 10, k + 1))  # up to SENSORS(k), as in lockstep
+        VehicleShell._take_sensor_messages(shell, k)
+    assert routed == list(range(999, 1099, 10))
+    assert refused == ["tag", "tag", "size", "step", "run"]
+    assert len(held) == 1 and wire.decode_sensors(held[0])[1] == 1090  # SENSORS(k): the forged 1040 was routed over
+
+
 @pytest.mark.parametrize("behind", [40, transport.INBOX_CAPACITY - 1])
 def test_an_autopilot_behind_its_plant_still_finds_the_sensors_of_the_step_before(behind):
     """Real time on a loaded host: the autopilot answers SAMPLE(k) while the plant already published
@@ -107,8 +153,6 @@ def test_an_autopilot_behind_its_plant_still_finds_the_sensors_of_the_step_befor
     navigation EKF and the attitude filter froze for as long (1.5 s and 3.9 s measured in the
     real-time split hovers at load 5, the vehicle climbing away on the frozen estimate or flipping).
     The rings hold the SAMPLE ring's depth and a boundary's more (vehicle_shell.SENSORS_CAPACITY)."""
-    import types
-
     from autopilot.shells.vehicle_shell import SENSORS_CAPACITY, VehicleShell
 
     k = 1000
@@ -119,9 +163,7 @@ def test_an_autopilot_behind_its_plant_still_finds_the_sensors_of_the_step_befor
     vehicle.attitude.expect_imu_before()
     feed = ImuFeed(take, held, vehicle.attitude, KEY.words, SENSORS_CAPACITY)
     routed = []
-    shell = types.SimpleNamespace(_take_sensors=take, _sensors_held=held, imu_feed=feed, _sensors_now=False,
-                                  keys=types.SimpleNamespace(sensors="sensors"),
-                                  _route=lambda buf, _key, _routed: routed.append(wire.decode_sensors(buf)[1]))
+    shell = _boundary_shell(take, held, feed, routed, [])
     VehicleShell._take_sensor_messages(shell, k)   # the boundary before step k
     assert routed == [k - 1]
     feed.offer(k + 1, RUN)                          # then SAMPLE(k + 1): SENSORS(k) waits in `held`
