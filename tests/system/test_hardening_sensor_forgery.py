@@ -4,7 +4,13 @@ flight (QP_NAV_SRC 1: the navigation EKF fuses those messages at every boundary)
 number is far ahead (2^31, 2^63 - 1, a million steps on): it must not be held in front of the
 real ones (that froze the EKF). Unsigned, of another run, truncated, or signed with the run key
 (a key holder) but for a step outside the window: refused, counted, said once, and the
-vehicle's estimate equals the one-process vehicle's at every time, to the bit."""
+vehicle's estimate equals the one-process vehicle's at every time, to the bit.
+
+Before the fix (65f1ae6) each kind here, published once at step 1000, was held in front: the
+boundaries routed no SENSORS for 0.25 s (26 boundaries, TUNING_1; 0.14 s with TUNING_3, whose
+1 kHz feed fills the held queue sooner), until the held queue's depth pushed it out, and every
+LOCAL_POSITION_NED after 1.1 s differed from the one-process one; one forgery every 0.1 s kept
+the EKF without SENSORS at 180 of the 200 boundaries from 1 s to the end (90 %)."""
 from __future__ import annotations
 
 import socket
@@ -47,7 +53,9 @@ def _forgery(kind: str, run: int, k: int, key: mac.BusKey) -> bytes:
     raise ValueError(kind)
 
 
-KINDS = ["unsigned 2^63-1", "unsigned 2^31", "other run", "truncated", "key holder, k + 10^6"]
+KINDS = ["unsigned 2^63-1", "key holder, k + 10^6",
+         # slow: the same path (refused before its step is read); tests/autopilot/shells/test_imu_feed.py has them all
+         *(pytest.param(k, marks=pytest.mark.slow) for k in ("unsigned 2^31", "other run", "truncated"))]
 
 
 def _fly(spawn, params: dict, kind: str | None):
