@@ -428,9 +428,12 @@ class VehicleShell(FcShell):
         boundary, so the navigation EKF sees the same windows in both hosts.
 
         Each is checked (`_sensor_step`) before its step orders anything: one not of this run,
-        not signed, malformed or of a step past the window is refused and counted (issue 13); it
-        used to be held in front of the real ones, and one forged SENSORS of step 2^63 - 1 froze
-        the EKF for the rest of the flight."""
+        not signed, malformed or of a step past the window is refused and counted (issue 13). It
+        used to be held in front of the real ones: one unsigned SENSORS of step 2^63 - 1 left the
+        EKF without SENSORS for 0.14-0.25 s (until the held queue's depth pushed it out), one
+        every 0.1 s for 90 % of the boundaries (tests/system/test_hardening_sensor_forgery.py).
+        Those of step k or later no longer stop the scan: a key holder's within the window
+        waits, in order, without holding up the real ones behind it."""
         take, newest, held = self._take_sensors, None, self._sensors_held
         later = []
         for _ in range(SENSORS_CAPACITY):
