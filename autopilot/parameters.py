@@ -187,11 +187,11 @@ QP_PREFILTER = _declare("QP_PREFILTER", 1, 0, 1, "",
                         "Inner-loop set-point matrix: 0 the paper's selector M, 1 exact pre-filter M* (applied when "
                         "arming)",
                         INT32)
-QP_TUNING = _declare("QP_TUNING", 1, 0, 3, "",
-                     "Inner-loop design and default outer gains: 0 the paper's, 1 the vehicle's, delay-tolerant "
-                     "(25 ms of command delay in hover), 2 both with the delay in their model (delay line, 30 ms "
-                     "checked and flown), 3 as 2 with faster fault estimates for the filtered angles of QP_ATT_SRC "
-                     "1 (30 ms flown with it); applied when arming", INT32)
+QP_TUNING = _declare("QP_TUNING", 3, 0, 3, "",
+                     "Inner-loop design and default outer gains: 0 the paper's, 1 delay-tolerant (25 ms of command "
+                     "delay in hover), 2 both with the delay in their model (delay line, 30 ms checked and flown), "
+                     "3 (the vehicle's) as 2 with faster fault estimates for the filtered angles of QP_ATT_SRC 1 "
+                     "(30 ms flown with it, the paper's full fault at 24-25 deg); applied when arming", INT32)
 # -- outer gains (issue 20: PX4's MPC_XY_P / MPC_Z_P, per-axis position gains) ---------------
 # k_p1, k_p2 (x, y), k_p2 (z), k_i2 of eqs. (11)-(12); defaults: the vehicle's gains
 # (`autopilot.control.gains.VEHICLE_GAINS`), kept in double precision (exact) so the default
@@ -435,7 +435,7 @@ FLW_TGT_RS = _declare("FLW_TGT_RS", 0.1, 0.0, 1.0, "norm",
 QP_NAV_SRC = _declare("QP_NAV_SRC", 1, 0, 1, "",
                       "Position and velocity the outer loops fly on: 0 the plant's exact ones (the paper's "
                       "measurement), 1 the EKF on the raw sensors (needs a plant with sensors; else 0)", INT32)
-QP_ATT_SRC = _declare("QP_ATT_SRC", 0, 0, 1, "",
+QP_ATT_SRC = _declare("QP_ATT_SRC", 1, 0, 1, "",
                       "Angles the inner loop flies on: 0 the plant's measured ones (the paper's, 0.34 deg noise), 1 "
                       "a complementary filter of the 1 kHz gyro and them (needs a plant with sensors; else 0, said "
                       "when arming)", INT32)

@@ -2,7 +2,7 @@
 
     python bench/fault_delay.py [--tuning 1] [--skip-surveillance]
 
-Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the vehicle's 1):
+Per controller (QP_CTRL 0 LMI, 1 EKF-LQR) of the tuning (QP_TUNING, default the vehicle's 3):
 
 - the paper's full fault (-6 N, -10 N m pitch, -13 N m yaw; rotors unlimited, the paper's
   plant) switched on in a 10 m hold: peak tilt, largest distance from the hold point, failsafe;
@@ -30,18 +30,25 @@ import argparse
 
 from autopilot.control.cascade import delay_margin
 from autopilot.vehicle.controller_assembly import default_inner_loop_factory
-from gcs_tools.fault_delay import TUNING_2, TUNING_3, hover_delay, hover_fault, surveillance_fault, tuning_gains
+from gcs_tools.fault_delay import (
+    TUNING_1,
+    TUNING_2,
+    TUNING_3,
+    hover_delay,
+    hover_fault,
+    surveillance_fault,
+    tuning_gains,
+)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tuning", type=int, default=1, choices=(0, 1, 2, 3), help="QP_TUNING (default 1)")
+    parser.add_argument("--tuning", type=int, default=3, choices=(0, 1, 2, 3), help="QP_TUNING (default 3)")
     parser.add_argument("--skip-surveillance", action="store_true", help="leave out the surveillance flights")
     args = parser.parse_args(argv)
     rows = []
     for ctrl, kind in ((0, "lmi"), (1, "ekf_lqr")):
-        params = dict(TUNING_2) if args.tuning == 2 else dict(TUNING_3) if args.tuning == 3 else \
-            {"QP_TUNING": args.tuning}
+        params = {1: TUNING_1, 2: TUNING_2, 3: TUNING_3}.get(args.tuning, {"QP_TUNING": args.tuning, "QP_ATT_SRC": 0})
         inner = default_inner_loop_factory(kind, True, args.tuning)
         margin = delay_margin(inner.linearization(), inner.K, tuning_gains(kind, args.tuning, params))
         steps = int(round(margin / 1e-3))

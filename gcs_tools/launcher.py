@@ -2,7 +2,7 @@
 
     sitl up                         # the MAVLink vehicle, lockstep paced to 1x (GCS link
                                     # 127.0.0.1:14550, API link 127.0.0.1:14540), until Ctrl-C
-    sitl up --realtime              # the same, free-running real time (delay margin 25 ms)
+    sitl up --realtime              # the same, free-running real time (delay margin 30 ms)
     sitl up --speed 10              # lockstep paced to 10x real time
     sitl up --lockstep              # lockstep, as fast as possible
     sitl up --controller ekf-lqr --scenario lemniscate   # a scenario flight, then exit
@@ -277,13 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the CPU to pin both to (implies --pin; default: the last one)")
     up.add_argument("--realtime", action="store_true",
                     help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
-                         "(as PX4 SITL); commands later than the delay margin (default tuning: 25 ms for both "
-                         "inner loops, LMI certified for 0..20 ms, constant delays 0..22 ms over the rate box; "
-                         "QP_TUNING=2, the delay line in both inner loops' models: 30 ms for both, certified "
-                         "per constant delay; QP_TUNING=3 with QP_ATT_SRC=1, the gyro-filtered angles: 30 ms "
-                         "flown for both and certified per constant delay for yaw rates up to pi rad/s, the "
-                         "paper's full fault at 24-25 deg; paper's tuning QP_TUNING=0: 17 ms LMI, "
-                         "12 ms EKF-LQR) make the vehicle oscillate or flip")
+                         "(as PX4 SITL); commands later than the delay margin (default tuning QP_TUNING=3 on "
+                         "the gyro-filtered angles of QP_ATT_SRC=1: 30 ms flown for both inner loops (linear "
+                         "margin LMI 32 ms, EKF-LQR 30), certified per constant delay for yaw rates up to pi "
+                         "rad/s, the paper's full fault at 24-25 deg; QP_TUNING=1 on the measured angles: 25 ms "
+                         "for both, LMI certified for 0..20 ms; QP_TUNING=2: 30 ms for both, certified per "
+                         "constant delay; paper's tuning QP_TUNING=0: 17 ms LMI, 12 ms EKF-LQR) make the "
+                         "vehicle oscillate or flip")
     up.add_argument("--grace", type=cli.number(0.1, 60, unit="s"), default=2.0, metavar="S",
                     help="seconds the survivor gets to stop by itself, and between stop signals (default 2)")
     g = up.add_argument_group("zenoh")

@@ -67,13 +67,17 @@ PAPER_GAINS = {
 }
 """The outer gains published in the paper, by controller and scenario."""
 
+_SURVEILLANCE = PAPER_GAINS["ekf_lqr_surveillance"]
 VEHICLE_GAINS = {
-    "lmi": PAPER_GAINS["ekf_lqr_surveillance"],
-    "ekf_lqr": PAPER_GAINS["ekf_lqr_surveillance"],
+    "lmi": OuterGains(_SURVEILLANCE.k_p1, _SURVEILLANCE.k_p2, _SURVEILLANCE.k_i2, k_p2_z=5.0),
+    "ekf_lqr": OuterGains(_SURVEILLANCE.k_p1, _SURVEILLANCE.k_p2, _SURVEILLANCE.k_i2, k_p2_z=5.0),
 }
-"""The MAVLink vehicle's default outer gains with its delay-tolerant inner loops (QP_TUNING = 1,
-`autopilot.vehicle.controller_assembly`): for both controllers the paper's surveillance gains of the
-EKF-LQR. The LMI loop's (k_p1 18.7 1/s) do not fit the vehicle's LMI design (cascade
+"""The MAVLink vehicle's default outer gains (QP_TUNING 1-3, the parameters QP_VEL_P, MPC_XY_P,
+MPC_Z_P, QP_POS_I; `autopilot.vehicle.controller_assembly`): for both controllers the paper's
+surveillance gains of the EKF-LQR, with a vertical position gain of 5 1/s (issue 22: it holds
+the paper's -6 N thrust loss within 0.85 m instead of 1.07 m; the vehicle's QP_TUNING 3, docs/
+fault_tilt.md; QP_TUNING 1 flew MPC_Z_P = MPC_XY_P, 3.6 1/s: `gcs_tools.fault_delay.TUNING_1`).
+The LMI loop's published gains (k_p1 18.7 1/s) do not fit the vehicle's LMI designs (cascade
 unstable), and on the rotor-limited vehicle they hold a 20 deg kick or an 80 ms stall in hover
 in a +-30 deg oscillation at the tilt limit (the velocity loop is too fast for the rotors'
 torque: a large-signal limit cycle the linear check does not see)."""

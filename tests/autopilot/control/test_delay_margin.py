@@ -137,8 +137,8 @@ def _delayed(answer, steps):
     return answer_late
 
 
-@pytest.mark.parametrize("tuning, kind", [pytest.param(t, k, marks=[pytest.mark.slow] if t == "tuning3" else [])
-                                          for t, k in CASES])   # the default vehicle's (TUNING_1) in the default suite
+@pytest.mark.parametrize("tuning, kind", [pytest.param(t, k, marks=[pytest.mark.slow] if t == "tuning1" else [])
+                                          for t, k in CASES])   # the default vehicle's (TUNING_3) in the default suite
 def test_flights_at_the_reported_margin_hold_and_2_ms_past_it_do_not(tuning, kind):
     """A 10 m hold (rotor limits on) for 20 s with the command the reported margin late stays
     under 5 deg; 2 ms more, the linear instability grows: the margin is tight. QP_TUNING 1: LMI

@@ -16,12 +16,12 @@ from autopilot.control.ekf_predictor import (
     tuning2_ekf_lqr,
     verify_tuning2_constant,
 )
-from autopilot.control.outer_loop import VEHICLE_GAINS, OuterGains
+from autopilot.control.outer_loop import PAPER_GAINS, OuterGains
 from autopilot.vehicle.controller_assembly import default_inner_loop_factory
 from quadwire.signals import S_ANGLES, S_T, SENSOR_FIELDS
 
 MODEL = AttitudeModel.from_params()
-GAINS = VEHICLE_GAINS["ekf_lqr"]
+GAINS = PAPER_GAINS["ekf_lqr_surveillance"]   # TUNING_1's outer gains (MPC_Z_P = MPC_XY_P)
 GAINS_Z5 = OuterGains(GAINS.k_p1, GAINS.k_p2, GAINS.k_i2, 5.0)
 """The outer gains of issue 22's vehicle tuning (MPC_Z_P 5, gcs_tools.fault_delay.TUNING_2)."""
 
