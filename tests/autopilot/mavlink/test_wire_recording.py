@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "add392d70d7ef33e87ead97037299cecfe78d783687604b8f280ec4a08c2c4bc"
+REFERENCE_SHA256 = "7bea3215590c5ebd087be6e82bd8ccba6a02d4b7c68f557a58b83c32d2183ed7"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -49,7 +49,11 @@ those events instead of the RESET flag; the 10,765 other messages are the same);
 session 18 by the landing's hold from touchdown (issue 22: the loops held on the ground from
 the land detector's ground-contact condition, not its verdict 0.33 s later; decoded before and
 after: the frames to touchdown at 21.11 s are the same, 1,553 of the 10,785 differ from it to
-the end, ATTITUDE's rates 0 on the ground; "Landing detected" at 22.13 s in both)."""
+the end, ATTITUDE's rates 0 on the ground; "Landing detected" at 22.13 s in both); moved in
+session 20 by the default vehicle becoming TUNING_3 (issue 22: QP_TUNING 3 on the filtered
+angles, QP_ATT_SRC 1, MPC_Z_P 5: other dynamics from the take-off on, the parameters' defaults
+in PARAM_VALUE; the same STATUSTEXTs, "Landing detected" and "Mission finished" at 21.98 s
+instead of 22.13, the auto-disarm at 23.98 instead of 24.13)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
