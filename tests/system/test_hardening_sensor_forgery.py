@@ -21,20 +21,14 @@ import numpy as np
 import pytest
 from sitl_process import free_port
 from test_hardening_split import Attacker
+from test_sensor_stream import local_positions, one_process_positions
 from test_split import START_TIMEOUT, spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
 from autopilot.mavlink.dialect import mavlink2 as M
 from gcs_tools.fault_delay import TUNING_3
-from gcs_tools.standalone import make_simulation
 from quadwire import mac, transport, wire
 
 SEED, DURATION, AT_K = 5, 3.0, 1000
-
-
-def _positions(msgs) -> dict[int, tuple]:
-    """time_boot_ms -> the float32 fields (as on the wire) of each LOCAL_POSITION_NED."""
-    return {m.time_boot_ms: tuple(np.float32(v) for v in (m.x, m.y, m.z, m.vx, m.vy, m.vz))
-            for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
 
 
 def _forgery(kind: str, run: int, k: int, key: mac.BusKey) -> bytes:
@@ -93,22 +87,12 @@ def _fly(spawn, params: dict, kind: str | None):
         rx.close()
         att.close()
     assert kind is None or sent is not None, "the forgery was not sent"
-    return _positions(got), up.output, dropped, sent
-
-
-def _one_process(params: dict) -> dict[int, tuple]:
-    from autopilot.parameters import ParameterRegistry
-    sim = make_simulation(ParameterRegistry(overrides=params), seed=SEED)
-    local = []
-    while sim.t < DURATION - 1e-9:
-        sim.run_steps(10)
-        local.extend(m for _link, m in sim.poll(sim.t))
-    return _positions(local)
+    return local_positions(got), up.output, dropped, sent
 
 
 def _check(spawn, params, kind):
     split, out, dropped, sent = _fly(spawn, params, kind)
-    one = _one_process(params)
+    one = one_process_positions(params, SEED, DURATION)
     common = sorted(set(split) & set(one))
     after = [t for t in common if t > sent]
     assert len(common) > 20 and len(after) > 10, (len(split), len(one), len(after), sent)

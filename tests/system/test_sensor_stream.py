@@ -65,10 +65,21 @@ def test_split_and_one_process_publish_the_same_sensor_stream(spawn):
     print(f"{same} SENSORS messages of {n} steps checked to the bit")
 
 
-def _local_positions(msgs) -> dict[int, tuple]:
+def local_positions(msgs) -> dict[int, tuple]:
     """time_boot_ms -> the float32 fields (as on the wire) of each LOCAL_POSITION_NED."""
     return {m.time_boot_ms: tuple(np.float32(v) for v in (m.x, m.y, m.z, m.vx, m.vy, m.vz))
             for m in msgs if m.get_type() == "LOCAL_POSITION_NED"}
+
+
+def one_process_positions(params: dict, seed: int, duration: float) -> dict[int, tuple]:
+    """`local_positions` of the one-process vehicle (`make_simulation`) at rest for `duration` s."""
+    from autopilot.parameters import ParameterRegistry
+    sim = make_simulation(ParameterRegistry(overrides=params), seed=seed)
+    local = []
+    while sim.t < duration - 1e-9:
+        sim.run_steps(10)
+        local.extend(m for _link, m in sim.poll(sim.t))
+    return local_positions(local)
 
 
 def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
@@ -97,14 +108,8 @@ def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
             pass
     rx.close()
     assert up.wait(30) == 0, up.output
-    split = _local_positions(got)
-    from autopilot.parameters import ParameterRegistry
-    sim = make_simulation(ParameterRegistry(overrides={"QP_NAV_SRC": 1}), seed=SEED)
-    local = []
-    while sim.t < 3.0 - 1e-9:
-        sim.run_steps(10)
-        local.extend(m for _link, m in sim.poll(sim.t))
-    one = _local_positions(local)
+    split = local_positions(got)
+    one = one_process_positions({"QP_NAV_SRC": 1}, SEED, 3.0)
     common = sorted(set(split) & set(one))
     assert len(common) > 20, (len(split), len(one))
     assert all(split[t] == one[t] for t in common), [(t, split[t], one[t]) for t in common if split[t] != one[t]][:3]
