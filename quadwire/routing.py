@@ -19,9 +19,11 @@ inbox only through `quadwire.transport.Inbox`'s methods (no zenoh import, no clo
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
-from quadwire import wire
+from quadwire import mac, wire
+from quadwire.compiled import entry_point
 
 
 class InboxRouting:
@@ -81,12 +83,47 @@ class InboxRouting:
 
     def _bad_tag(self, msg) -> None:
         """A message of the hot type not signed under the run key (the fast path said so):
-        dropped, counted, reported once."""
+        dropped, counted, reported once. After the first, only counted: a dictionary increment
+        (~0.3 us), not an origin string, an error and a report (6-7 us: under a flood of
+        unsigned samples, 40 a millisecond, that was a quarter of the autopilot's CPU)."""
+        counts = self.bad.counts
+        kind = (self.inbox.key, "tag")
+        if kind in counts:
+            counts[kind] += 1
+            return
         self._note_bad(self.inbox.origin(msg), wire.WireError(
             "tag", f"{self.HOT_TYPE.name} not signed with this run's key"))
+
+    def _take_routed(self, buf: bytes, origin: str) -> None:
+        """A message of a forwarded ring that the shell takes at every step (faults, sensor
+        faults), as `_route`; one not signed under the run key, after the first of its key,
+        only counted, at the cost of its tag check (compiled, ~0.7 us), not of a refusal."""
+        if not self._tag_ok(buf):
+            counts = self.bad.counts
+            kind = (origin, "tag")
+            if kind in counts:
+                counts[kind] += 1
+                return
+        self._route(buf, origin, True)
+
+    @functools.cached_property
+    def _tag_ok(self) -> Callable[[bytes], bool]:
+        """``ok(buf)``: whether `buf` carries its tag under the run key (`mac.BusKey.check`)
+        through the compiled check's entry point (~0.7 us; 1.2 us through numba's dispatcher)."""
+        return tag_checker(self.key)
 
     def _note_bad(self, origin: str, error: wire.WireError) -> None:
         """Count a refused message from `origin`; say the first of its kind."""
         line = self.bad.note(origin, error)
         if line:
             self.say(line)
+
+
+def tag_checker(key: mac.BusKey) -> Callable[[bytes], bool]:
+    """``ok(buf)``: `key.check(buf)` (`mac.tag_ok_bytes`) through its compiled entry point; always
+    True without a key."""
+    if not key.authenticated:
+        return lambda _buf: True
+    words = key.words
+    ok = entry_point(mac.tag_ok_bytes, bytes(wire.HEADER_SIZE), words)
+    return lambda buf: ok(buf, words)

@@ -53,7 +53,7 @@ class FlightLoops:
         def send(k: int) -> None:
             while (fault := take()) is not None:  # one sent before this step's command came first
                 self._k = k
-                self._route(fault, self.keys.sensor_fault, True)
+                self._take_routed(fault, self.keys.sensor_fault)
             update(state, k)
             set_k(msg, wire.OFF_K, k)
             sign(msg)

@@ -248,8 +248,9 @@ class PlantShell(FlightLoops, routing.InboxRouting):
     # ----------------------------------------------------------------- messages other than commands
 
     def _fault_in(self, buf) -> None:
-        """A FAULT taken at a step (`_take_fault`)."""
-        self._route(buf, self.keys.fault, True)
+        """A FAULT taken at a step (`_take_fault`); an unsigned one only counted after the first
+        (`routing.InboxRouting._take_routed`: a flood on the fault key costs its tag checks)."""
+        self._take_routed(buf, self.keys.fault)
 
     def _fault(self, buf) -> None:
         """A FAULT (signed): applied if it is addressed to this run (or to any, run 0)."""

@@ -46,6 +46,10 @@ TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
+REALTIME_SLACK = 2 * step_sync.WINDOW + 10
+"""Real time: steps a signed SAMPLE may be past the step of the last tick of progress plus the
+wall time since before it is refused as beyond the window (`FcShell._future_plausible`): the
+window twice and a tick's 10 steps (the sample the tick saw may have been behind its plant)."""
 
 
 
@@ -154,6 +158,8 @@ class FcShell(routing.InboxRouting):
         """Real time: wall seconds without a new sample counted while this process ran
         (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
+        self.realtime_jumps = 0
+        """Real time: signed samples beyond the window taken at once (`_future_plausible`)."""
         self._plant_claim = None
         """(state, text, the status's step) of a plant end status not yet confirmed by the plant's
         liveliness token vanishing: a status alone never stops this process."""
@@ -295,6 +301,16 @@ class FcShell(routing.InboxRouting):
         sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected,
                                       self.key.words)
         k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+        if sync == step_sync.FUTURE and self._future_plausible(k):
+            self._future_n = 0
+            self.missing += k + 1 - expected
+            self.expected = k + 1
+            self._resynced(k + 1)
+            self.realtime_jumps += 1
+            if self.realtime_jumps == 1:
+                self.say(f"real time: on to step {k + 1} after {k + 1 - expected} steps lost (the plant's clock "
+                         f"allows it; further jumps are counted, not reported)")
+            return True
         if sync == step_sync.FUTURE:
             self._future_n = self._future_n + 1 if k == self._future_k + 1 else 1
             self._future_k = k
@@ -315,6 +331,20 @@ class FcShell(routing.InboxRouting):
 
     def _resynced(self, k: int) -> None:
         """After a resynchronisation to step k (the vehicle shell moves its boundary)."""
+
+    def _future_plausible(self, k: int) -> bool:
+        """Real time: whether a signed SAMPLE of step k beyond `step_sync.WINDOW` is one the plant
+        can have reached: at most REALTIME_SLACK steps past the step this shell had at its last
+        tick of progress plus the wall time since, in steps (a real-time plant never runs ahead of
+        the wall clock). Such a sample is answered at once: samples lost in a stall or pushed out
+        of the ring by a flood are not a forgery, and the RESYNC_AFTER consecutive ones the rule
+        of lockstep waits for never came while a flood scattered the real ones (each one before
+        them refused: silences of 0.1 s and more, the plant cut the thrust). A key holder's
+        step beyond it is refused as before; one within it moves this shell at most
+        REALTIME_SLACK steps past the plant. Lockstep: never (the plant waits for each answer)."""
+        if self.clock != Clock.REALTIME or self.run_id == 0:
+            return False
+        return k - self._seen_expected <= (time.perf_counter() - self._progress_wall) / self.Ts + REALTIME_SLACK
 
     def _plant_status(self, st: wire.Status) -> None:
         if st.source != Source.PLANT:

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from quadwire import mac, wire
-from quadwire.compiled import bound
+from quadwire.compiled import bound, entry_point
 from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_GYRO
 
 __all__ = ["ImuFeed", "raw_before", "USED", "OTHER", "OLDER"]
@@ -75,22 +75,36 @@ class ImuFeed:
         The run key's words (`mac.BusKey.words`).
     capacity : int
         Most messages taken from the ring a step.
+    refuse : callable, optional
+        ``refuse(buf)``: a message taken that is not signed under `key`, never held (the shell
+        counts it). `held` is as deep as the ring: unchecked, a flood of unsigned SENSORS moved
+        into it pushed the real ones out (a SENSORS(k - 1) and its successors behind 200
+        unsigned ones were gone from a `held` of 160; tests/autopilot/shells/test_imu_feed.py).
     """
 
-    def __init__(self, take, held, attitude, key: np.ndarray, capacity: int = 32):
+    def __init__(self, take, held, attitude, key: np.ndarray, capacity: int = 32, refuse=None):
         self.take, self.held, self.attitude, self.capacity = take, held, attitude, capacity
+        self.refuse = refuse or (lambda _buf: None)
+        if len(key) == 2:
+            signed = entry_point(mac.tag_ok_bytes, bytes(wire.HEADER_SIZE), key)
+            self._signed = lambda buf: signed(buf, key)
+        else:  # unauthenticated: nothing to check
+            self._signed = lambda _buf: True
         self.routed = b""
         """The SENSORS message the last boundary routed (`VehicleShell._take_sensor_messages`)."""
         empty = np.frombuffer(b"", np.uint8)
         self._check = bound(raw_before, key, attitude.before, then=(empty, 0, 0))
 
     def offer(self, k: int, run_id: int) -> None:
-        take, held, check = self.take, self.held, self._check
+        take, held, check, signed = self.take, self.held, self._check, self._signed
         for _ in range(self.capacity):
             buf = take()
             if buf is None:
                 break
-            held.append(buf)
+            if signed(buf):
+                held.append(buf)
+            else:
+                self.refuse(buf)
         got = OTHER
         n = len(held)
         if n > 1 and len(held[-1]) >= wire.HEADER_SIZE:

@@ -35,7 +35,7 @@ from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.plant_config import PlantConfig, PlantConfigError
 from quadwire.transport import Interrupted
-from quadwire.wire import PlantMode, State
+from quadwire.wire import Clock, PlantMode, State
 
 MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
 MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = mavlink2.MAV_SEVERITY_WARNING, mavlink2.MAV_SEVERITY_INFO
@@ -69,6 +69,21 @@ of wall time; parameters and missions answered) and refuses every command TEMPOR
 since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
+NEWEST_SCAN = transport.INBOX_CAPACITY
+"""Real time: most messages the look for the newest sample takes from the hot ring before an
+answer (the ring's depth: bounded under a flood).
+
+An autopilot behind its plant (a stall, a loaded host, a flood) answered every sample waiting
+in order, each with a step of the vehicle, so its answers came 32-199 steps late (the plant
+holds the newest command it hears: a delay far past the cascade's 30 ms margin) and each cost
+more than a step's time (a boundary at almost every answer, the scans of the SENSORS held):
+it never caught up. Now, as PX4's controllers run on the newest sensor data, a real-time
+answer takes every signed sample of this run that follows the one received, each within
+`step_sync.WINDOW` steps of the one before it or a step the plant's clock allows
+(`FcShell._future_plausible`), and answers the newest (the steps between counted missing, as
+a jump ahead always was). What else it took (a tick, a refusal to report) waits in
+`_waiting`, at most this many, handled right after the answer. Lockstep never has a second
+sample waiting and never looks."""
 SENSORS_CAPACITY = transport.INBOX_CAPACITY + 32
 """Depth of the ring of raw-sensor messages and of the messages held for the boundaries (1 kHz;
 taken every boundary, 10 steps): the SAMPLE ring's depth and more, so that an autopilot behind its
@@ -127,7 +142,7 @@ class VehicleShell(FcShell):
         self._sensors_now = False
         """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
         self.imu_feed = ImuFeed(self._take_sensors, self._sensors_held, vehicle.attitude, self.key.words,
-                                SENSORS_CAPACITY)
+                                SENSORS_CAPACITY, self._sensors_unsigned)
         """QP_ATT_SRC 1: the raw sensors of SENSORS(k - 1) to the attitude filter before SAMPLE(k)."""
         self._gyro_held_said = False
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
@@ -158,6 +173,10 @@ class VehicleShell(FcShell):
         self._paused_beat, self._paused_told = -math.inf, False
         self.paused_refused = 0
         """Commands refused while the plant was paused."""
+        self._waiting: collections.deque = collections.deque()
+        """Real time: what the look for the newest sample took from the hot ring that is not a
+        sample of the chain (a tick, a message of another type, a refused sample): handled after
+        the answer, in order, by the same branches as a received message."""
 
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant: the latest to the vehicle (HIL_STATE_QUATERNION;
@@ -190,6 +209,9 @@ class VehicleShell(FcShell):
         isfinite, fsum = math.isfinite, math.fsum
         log_row = None  # the open log's row adder (`_log_rows`), from each boundary
         gyro_feed = self._gyro_feed
+        try_recv, bad_tag, BAD_TAG = self.inbox.try_recv, self._bad_tag, step_sync.BAD_TAG
+        FUTURE, plausible, k_of, off_k = step_sync.FUTURE, self._future_plausible, wire.HEADER_K.unpack_from, wire.OFF_K
+        waiting = self._waiting
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -197,14 +219,30 @@ class VehicleShell(FcShell):
                 run_id, expected = self.run_id, self.expected
                 next_boundary = self._next_boundary
                 gyro = gyro_feed()  # what a message may have changed (QP_ATT_SRC, the plant's offer)
+                newest = self.clock == Clock.REALTIME
                 while True:
-                    m = recv()
+                    m = waiting.popleft() if waiting else recv()
                     buf = m.payload.to_bytes()
                     sync = sync_of(buf, kind, size, run_id, expected, key)
                     if sync >= 0:
-                        if sync:
-                            self.missing += sync
                         k = expected + sync
+                        if newest:  # real time: on to the newest sample waiting (NEWEST_SCAN)
+                            for _ in range(NEWEST_SCAN):
+                                m = try_recv()
+                                if m is None:
+                                    break
+                                later = m.payload.to_bytes()
+                                ahead = sync_of(later, kind, size, run_id, k + 1, key)
+                                if ahead >= 0:
+                                    buf, k = later, k + 1 + ahead
+                                elif ahead == BAD_TAG:
+                                    bad_tag(m)
+                                elif ahead == FUTURE and plausible(k_of(later, off_k)[0]):
+                                    buf, k = later, k_of(later, off_k)[0]
+                                else:  # a tick, a refusal to report: after the answer
+                                    waiting.append(m)
+                        if k > expected:
+                            self.missing += k - expected
                         if k >= next_boundary:
                             self.expected = k
                             log_row = boundary(k * Ts, sample)  # the sample buffer still holds step k - 1
@@ -475,6 +513,15 @@ class VehicleShell(FcShell):
             self._note_bad(self.keys.sensors, e)
             return None
         return step
+
+    def _sensors_unsigned(self, _buf) -> None:
+        """A SENSORS message not signed under the run key, taken by the gyro feed: never held,
+        counted as the boundary counts one (said the first time, then only counted)."""
+        counts, kind = self.bad.counts, (self.keys.sensors, "tag")
+        if kind in counts:
+            counts[kind] += 1
+        else:
+            self._note_bad(self.keys.sensors, wire.WireError("tag", "SENSORS not signed with this run's key"))
 
     def _sensors_in(self, buf) -> None:
         """A SENSORS message of this run: its values to the vehicle (`Vehicle.take_sensors`) at a

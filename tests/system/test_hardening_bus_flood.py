@@ -15,6 +15,7 @@ process) on the vehicle's bus, as any local process can be:
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import re
@@ -23,13 +24,14 @@ import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
 import zenoh
 from test_split import START_TIMEOUT, assert_bit_identical, reference, spawn  # noqa: F401  (fixture)
 
-from quadwire import step_sync, transport, wire
+from quadwire import mac, routing, step_sync, transport, wire
 from quadwire.transport import free_port_pair
 from quadwire.wire import Source, State
 
@@ -127,6 +129,73 @@ def test_inbox_rings_drop_and_drain_a_bounded_number():
     finally:
         a.close()
         b.close()
+
+
+def _routing_shell():
+    """An `InboxRouting` shell without a session: a hot key, a run key, its counts and what it said."""
+    class Shell(routing.InboxRouting):
+        HOT_TYPE = wire.MsgType.SAMPLE
+
+    shell = Shell()
+    shell.inbox = types.SimpleNamespace(key="t/hot", origin=lambda _m: "t/hot")
+    shell.key, shell.bad, shell.said, shell.applied = mac.BusKey(os.urandom(16)), wire.BadMessages(), [], []
+    shell.say = shell.said.append
+    shell.routes = {wire.MsgType.FAULT: shell.applied.append}
+    return shell
+
+
+def _cpu_each(fn, n: int = 20000) -> float:
+    """CPU seconds of this thread a call of fn() (the best of 3 rounds)."""
+    best = math.inf
+    for _ in range(3):
+        t0 = time.thread_time()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.thread_time() - t0) / n)
+    return best
+
+
+def test_an_unsigned_message_after_the_first_costs_a_count_not_a_refusal():
+    """Issue 22, the real-time flood at its cause: an unsigned message on a hot key (SAMPLE,
+    COMMAND) or on a key taken at every step (FAULT, SENSOR_FAULT) was refused in full each time:
+    an origin string, an error, a report looked up (this harness at load 8.5: 5.1 us a hot-key
+    message, 14.7 us a FAULT; with the recv and the sync, 12 us a hot-key message: 40 a
+    millisecond of a 200k flood on each key were half of a core in each process, on top of the
+    1 kHz loop). After the first of its key, only counted: a dictionary increment (1.25 us
+    measured the same way) or the compiled tag check and the increment (3.0 us); the counts still
+    add up, the first of each key is still said, a signed FAULT still acts."""
+    shell = _routing_shell()
+    shell._bad_tag(None)
+    assert len(shell.said) == 1 and "dropped a bad message on t/hot (tag" in shell.said[0]
+    hot = _cpu_each(lambda: shell._bad_tag(None))
+    unsigned = wire.encode_fault(wire.FaultCommand(immediate=True, d_thrust=-5.0), 1, 7)
+    shell._take_routed(unsigned, "t/fault")
+    taken = _cpu_each(lambda: shell._take_routed(unsigned, "t/fault"))
+    print(f"refusal after the first: hot key {hot * 1e6:.2f} us, taken key {taken * 1e6:.2f} us a message")
+    assert shell.bad.counts == {("t/hot", "tag"): 1 + 3 * 20000, ("t/fault", "tag"): 1 + 3 * 20000}
+    assert len(shell.said) == 2 and shell.applied == []
+    signed = shell.key.sign(unsigned)
+    shell._take_routed(signed, "t/fault")
+    assert shell.applied == [signed]
+    assert hot < 2.5e-6 and taken < 6e-6  # half of the full refusal's, measured at load 8.5
+
+
+def test_real_time_takes_a_signed_sample_the_plants_clock_allows():
+    """Issue 22: in real time a signed SAMPLE beyond the window (20 steps) is answered at once if
+    the plant's wall clock can have reached it since this shell's last tick of progress
+    (`FcShell._future_plausible`): a flood pushed the real samples out of the ring, and the
+    RESYNC_AFTER consecutive ones lockstep's rule waits for never came (the ones before refused:
+    the plant cut the thrust). A step past it, a key holder's 2^63 - 1, or any in lockstep: no."""
+    from autopilot.shells.fc_shell import REALTIME_SLACK, FcShell
+
+    shell = types.SimpleNamespace(clock=wire.Clock.REALTIME, run_id=1, _seen_expected=1000, Ts=1e-3,
+                                  _progress_wall=time.perf_counter() - 0.2)
+    plausible = functools.partial(FcShell._future_plausible, shell)
+    assert plausible(1000 + 150) and plausible(1000 + 200 + REALTIME_SLACK - 10)
+    assert not plausible(1000 + 200 + REALTIME_SLACK + 50)
+    assert not plausible(2**63 - 1)
+    shell.clock = wire.Clock.LOCKSTEP
+    assert not plausible(1000 + 25)
 
 
 def test_status_freshness_rule():

@@ -58,20 +58,24 @@ def test_only_a_checked_sensors_message_of_the_step_before_is_copied():
     assert check(bytes(garbage), 41) == OTHER
 
 
-def _feed(ring: list):
+def _feed(ring: list, refused: list | None = None, capacity: int = 32):
     vehicle = Vehicle(ParameterRegistry(overrides={P.QP_ATT_SRC: 1}))
     vehicle.attitude.expect_imu_before()
-    held = collections.deque(maxlen=32)
+    held = collections.deque(maxlen=capacity)
     ring = collections.deque(ring)
-    return ImuFeed(lambda: ring.popleft() if ring else None, held, vehicle.attitude, KEY.words), held, vehicle
+    refuse = None if refused is None else refused.append
+    feed = ImuFeed(lambda: ring.popleft() if ring else None, held, vehicle.attitude, KEY.words, capacity, refuse)
+    return feed, held, vehicle
 
 
 def test_the_feed_offers_step_k_minus_1_and_leaves_the_boundaries_their_messages():
     forged = mac.BusKey(os.urandom(16))
     msgs = [sensors(8), sensors(9), sensors(10), sensors(9, key=forged)]   # SENSORS(10) came, and a forgery
-    feed, held, vehicle = _feed(msgs)
+    refused = []
+    feed, held, vehicle = _feed(msgs, refused)
     feed.offer(10, RUN)
-    assert list(held) == msgs                                   # all moved, in order, for the boundary
+    assert list(held) == msgs[:3]                               # moved, in order, for the boundary
+    assert refused == msgs[3:]                                  # the forgery: never held, for the shell to count
     assert vehicle.attitude._have
     assert vehicle.attitude.before.tobytes() == raw_of(9).tobytes()
     feed.offer(11, RUN)                                          # SENSORS(10) had come early
@@ -84,6 +88,24 @@ def test_the_feed_offers_step_k_minus_1_and_leaves_the_boundaries_their_messages
     feed.routed = sensors(19)
     feed.offer(20, RUN)
     assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(19).tobytes()
+
+
+def test_a_flood_of_unsigned_sensors_does_not_push_the_real_ones_out():
+    """Issue 22: the feed moved every message of the SENSORS ring into the messages held for the
+    boundaries unchecked, and those hold as many as the ring (SENSORS_CAPACITY, 160), the oldest
+    dropped: 200 unsigned SENSORS (a flood on sitl/sensors, 1 in 5 of a round-robin flood's
+    40,000) behind the real SENSORS(k - 1) pushed it and every real one out, the gyro of the step
+    before was not found and the boundary had nothing to route. Unsigned ones are now refused as
+    they are taken: the real ones stay, the flood is counted."""
+    from autopilot.shells.vehicle_shell import SENSORS_CAPACITY
+
+    unsigned = wire.encode_sensors(RUN, 999, raw_of(999))
+    refused = []
+    feed, held, vehicle = _feed([sensors(998), sensors(999)] + [unsigned] * 200, refused, SENSORS_CAPACITY)
+    feed.offer(1000, RUN)
+    feed.offer(1000, RUN)   # the ring is taken SENSORS_CAPACITY a step: the rest of the flood next
+    assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(999).tobytes()
+    assert [wire.decode_sensors(b)[1] for b in held] == [998, 999] and len(refused) == 200
 
 
 def test_a_checked_older_message_ends_the_search():
