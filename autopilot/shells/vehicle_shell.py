@@ -34,6 +34,7 @@ from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.plant_config import PlantConfig, PlantConfigError
+from quadwire.signals import IMU_INTEG_STEPS
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, PlantMode, State
 
@@ -472,8 +473,8 @@ class VehicleShell(FcShell):
         every 0.1 s for 90 % of the boundaries (tests/system/test_hardening_sensor_forgery.py).
         Those of step k or later no longer stop the scan: a key holder's within the window
         waits, in order, without holding up the real ones behind it."""
-        take, newest, held = self._take_sensors, None, self._sensors_held
-        later = []
+        take, newest, newest_step, held = self._take_sensors, None, -1, self._sensors_held
+        later, window_ends = [], []
         for _ in range(SENSORS_CAPACITY):
             buf = held.popleft() if held else take()
             if buf is None:
@@ -484,13 +485,20 @@ class VehicleShell(FcShell):
             if step >= k:
                 later.append(buf)  # checked again when its boundary comes
             else:
-                newest = buf
+                if newest is not None and (newest_step + 1) % IMU_INTEG_STEPS == 0:
+                    window_ends.append(newest)
+                newest, newest_step = buf, step
         if later:
             held.extendleft(reversed(later))  # in front of what is still held, in order
         if newest is not None:
             self.imu_feed.routed = newest  # SENSORS(k - 1): the attitude filter's at step k
             self._sensors_now = True
             try:
+                for buf in window_ends:
+                    # boundaries skipped (real time jumped to the newest sample): the EKF predicts
+                    # only at the end of an IMU window, so each window ended since goes first, in
+                    # order, as the boundaries on the grid would have routed them
+                    self._route(buf, self.keys.sensors, True)
                 self._route(newest, self.keys.sensors, True)
             finally:
                 self._sensors_now = False

@@ -187,6 +187,9 @@ def test_an_autopilot_behind_its_plant_still_finds_the_sensors_of_the_step_befor
     routed = []
     shell = _boundary_shell(take, held, feed, routed, [])
     VehicleShell._take_sensor_messages(shell, k)   # the boundary before step k
-    assert routed == [k - 1]
+    # SENSORS(k - 1), after the end of each IMU window still in the ring (the boundaries it
+    # missed would have routed them: the EKF predicts at window ends only; issue 22)
+    first = k - 1 - 10 * ((SENSORS_CAPACITY - behind - 1) // 10)
+    assert routed == list(range(first, k, 10))
     feed.offer(k + 1, RUN)                          # then SAMPLE(k + 1): SENSORS(k) waits in `held`
     assert vehicle.attitude._have and vehicle.attitude.before.tobytes() == raw_of(k).tobytes()
