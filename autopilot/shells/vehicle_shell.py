@@ -210,9 +210,7 @@ class VehicleShell(FcShell):
         isfinite, fsum = math.isfinite, math.fsum
         log_row = None  # the open log's row adder (`_log_rows`), from each boundary
         gyro_feed = self._gyro_feed
-        try_recv, bad_tag, BAD_TAG = self.inbox.try_recv, self._bad_tag, step_sync.BAD_TAG
-        FUTURE, plausible, k_of, off_k = step_sync.FUTURE, self._future_plausible, wire.HEADER_K.unpack_from, wire.OFF_K
-        waiting = self._waiting
+        waiting, on_to_newest = self._waiting, self._on_to_newest
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -227,21 +225,8 @@ class VehicleShell(FcShell):
                     sync = sync_of(buf, kind, size, run_id, expected, key)
                     if sync >= 0:
                         k = expected + sync
-                        if newest:  # real time: on to the newest sample waiting (NEWEST_SCAN)
-                            for _ in range(NEWEST_SCAN):
-                                m = try_recv()
-                                if m is None:
-                                    break
-                                later = m.payload.to_bytes()
-                                ahead = sync_of(later, kind, size, run_id, k + 1, key)
-                                if ahead >= 0:
-                                    buf, k = later, k + 1 + ahead
-                                elif ahead == BAD_TAG:
-                                    bad_tag(m)
-                                elif ahead == FUTURE and plausible(k_of(later, off_k)[0]):
-                                    buf, k = later, k_of(later, off_k)[0]
-                                else:  # a tick, a refusal to report: after the answer
-                                    waiting.append(m)
+                        if newest:  # real time: on to the newest sample waiting
+                            buf, k = on_to_newest(buf, k, run_id)
                         if k > expected:
                             self.missing += k - expected
                         if k >= next_boundary:
@@ -293,6 +278,30 @@ class VehicleShell(FcShell):
 
     def _resynced(self, k: int) -> None:
         self._next_boundary = k  # a boundary at once, then on the grid
+
+    def _on_to_newest(self, buf: bytes, k: int, run_id: int) -> tuple[bytes, int]:
+        """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting
+        behind it, (its bytes, its step) (NEWEST_SCAN): each taken if within `step_sync.WINDOW`
+        steps after the one before or a step the plant's clock allows (`_future_plausible`);
+        an unsigned message only counted (`_bad_tag`); anything else (a tick, a sample to
+        refuse) left in `_waiting` for the loop, after the answer."""
+        try_recv, sync_of, key, waiting = self.inbox.try_recv, step_sync.message_sync, self.key.words, self._waiting
+        kind, size, k_of, off_k = wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, wire.HEADER_K.unpack_from, wire.OFF_K
+        for _ in range(NEWEST_SCAN):
+            m = try_recv()
+            if m is None:
+                break
+            later = m.payload.to_bytes()
+            ahead = sync_of(later, kind, size, run_id, k + 1, key)
+            if ahead >= 0:
+                buf, k = later, k + 1 + ahead
+            elif ahead == step_sync.BAD_TAG:
+                self._bad_tag(m)
+            elif ahead == step_sync.FUTURE and self._future_plausible(k_of(later, off_k)[0]):
+                buf, k = later, k_of(later, off_k)[0]
+            else:
+                waiting.append(m)
+        return buf, k
 
     def _log_rows(self, sample: np.ndarray):
         """The open log's compiled row adder for this sample, the answer's command and the

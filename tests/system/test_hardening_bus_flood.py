@@ -14,6 +14,7 @@ process) on the vehicle's bus, as any local process can be:
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import math
@@ -196,6 +197,47 @@ def test_real_time_takes_a_signed_sample_the_plants_clock_allows():
     assert not plausible(2**63 - 1)
     shell.clock = wire.Clock.LOCKSTEP
     assert not plausible(1000 + 25)
+
+
+def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
+    """Issue 22: behind its plant (a stall, a loaded host, a flood), the real-time autopilot
+    answered every sample waiting in order, 130-160 ms late (the plant holds the newest command
+    it hears: far past the cascade's 30 ms margin), and never caught up. `_on_to_newest` takes
+    the ring behind SAMPLE(k) at once: the newest signed sample of the chain (each within the
+    window of the one before) is the one answered, the unsigned flood in between is counted,
+    a tick and a key holder's far step are left for the loop; a gap past the window is jumped
+    only where the plant's clock allows it."""
+    from autopilot.shells.vehicle_shell import VehicleShell
+
+    run, k = 0x5EED, 5000
+    key = mac.BusKey(os.urandom(16))
+    signed = [key.sign(wire.encode_sample(run, j, np.full(wire.N_SENSOR, float(j)))) for j in range(k, k + 60)]
+    unsigned = wire.encode_sample(run, k + 5, np.zeros(wire.N_SENSOR))
+    tick, far = wire.encode_wake(wire.WAKE_TICK), key.sign(wire.encode_sample(run, 2**62, np.zeros(wire.N_SENSOR)))
+
+    def message(b):
+        return types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda: b))
+
+    def shell_with(ring, allowed=lambda _k: False):
+        shell = _routing_shell()
+        ring = collections.deque(message(b) for b in ring)
+        shell.key, shell._waiting, shell._future_plausible = key, collections.deque(), allowed
+        shell.inbox.try_recv = lambda: ring.popleft() if ring else None
+        return shell, ring
+
+    flood = [unsigned] * 20
+    shell, ring = shell_with([*flood, signed[1], *flood, signed[2], tick, signed[4], far, *flood, signed[5]])
+    buf, got = VehicleShell._on_to_newest(shell, signed[0], k, run)
+    assert (got, buf) == (k + 5, signed[5]) and not ring
+    assert shell.bad.counts == {("t/hot", "tag"): 60}
+    assert [m.payload.to_bytes() for m in shell._waiting] == [tick, far]
+    # a gap past the window (the ring lost 30 steps): only where the plant's clock allows it
+    for allowed, want in ((lambda _k: False, k + 2), (lambda j: j < k + 100, k + 33)):
+        shell, ring = shell_with([signed[1], signed[2], signed[33]], allowed)
+        assert VehicleShell._on_to_newest(shell, signed[0], k, run)[1] == want
+    shell, ring = shell_with([unsigned] * 300)
+    VehicleShell._on_to_newest(shell, signed[0], k, run)
+    assert len(ring) == 300 - transport.INBOX_CAPACITY   # a bounded look: at most the ring's depth
 
 
 def test_status_freshness_rule():
