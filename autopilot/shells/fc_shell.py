@@ -46,10 +46,10 @@ TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
-REALTIME_SLACK = 2 * step_sync.WINDOW + 10
-"""Real time: steps a signed SAMPLE may be past the step of the last tick of progress plus the
-wall time since before it is refused as beyond the window (`FcShell._future_plausible`): the
-window twice and a tick's 10 steps (the sample the tick saw may have been behind its plant)."""
+REALTIME_SLACK = 50
+"""Real time: steps a signed SAMPLE may be past the wall time since the handshake (in steps)
+before it is refused as beyond the window (`FcShell._future_plausible`): the clock reads' and
+the plant's catch-up (it sleeps to each deadline, so at most a step) with margin."""
 
 
 
@@ -159,6 +159,9 @@ class FcShell(routing.InboxRouting):
         (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
         self.realtime_jumps = 0
+        self._run_wall: float | None = None
+        """time.perf_counter() when this run's handshake was first heard: the plant's step 0 and
+        its real-time clock start after it (`_future_plausible`)."""
         """Real time: signed samples beyond the window taken at once (`_future_plausible`)."""
         self._plant_claim = None
         """(state, text, the status's step) of a plant end status not yet confirmed by the plant's
@@ -334,17 +337,20 @@ class FcShell(routing.InboxRouting):
 
     def _future_plausible(self, k: int) -> bool:
         """Real time: whether a signed SAMPLE of step k beyond `step_sync.WINDOW` is one the plant
-        can have reached: at most REALTIME_SLACK steps past the step this shell had at its last
-        tick of progress plus the wall time since, in steps (a real-time plant never runs ahead of
-        the wall clock). Such a sample is answered at once: samples lost in a stall or pushed out
-        of the ring by a flood are not a forgery, and the RESYNC_AFTER consecutive ones the rule
-        of lockstep waits for never came while a flood scattered the real ones (each one before
-        them refused: silences of 0.1 s and more, the plant cut the thrust). A key holder's
-        step beyond it is refused as before; one within it moves this shell at most
-        REALTIME_SLACK steps past the plant. Lockstep: never (the plant waits for each answer)."""
-        if self.clock != Clock.REALTIME or self.run_id == 0:
+        can have reached: at most the wall time since this run's handshake, in steps, and
+        REALTIME_SLACK more (a real-time plant starts its step 0 after the handshake and never
+        runs ahead of the wall clock: it sleeps to each step's deadline, and after a stall it
+        only falls behind). Such a sample is answered at once: samples lost in a stall or pushed
+        out of the ring by a flood are not a forgery, and the RESYNC_AFTER consecutive ones the
+        rule of lockstep waits for never came while a flood scattered the real ones (each one
+        before them refused: silences of 0.1 s and more, the plant cut the thrust). A key
+        holder's step beyond it is refused as before; one within it moves this shell past the
+        plant by at most what the plant lost to its own stalls, plus REALTIME_SLACK. (A bound
+        from this shell's own last step was tried: an autopilot 400 steps behind its plant found
+        the plant's samples implausible.) Lockstep: never (the plant waits for each answer)."""
+        if self.clock != Clock.REALTIME or self._run_wall is None:
             return False
-        return k - self._seen_expected <= (time.perf_counter() - self._progress_wall) / self.Ts + REALTIME_SLACK
+        return k <= (time.perf_counter() - self._run_wall) / self.Ts + REALTIME_SLACK
 
     def _plant_status(self, st: wire.Status) -> None:
         if st.source != Source.PLANT:
@@ -352,6 +358,7 @@ class FcShell(routing.InboxRouting):
         if st.state == State.HANDSHAKE:
             if self.run_id == 0:
                 self.run_id, self.clock = st.run, st.clock
+                self._run_wall = time.perf_counter()  # before the plant's step 0 (`_future_plausible`)
                 self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
                 steps = f"{st.n_steps} steps" if st.n_steps else "until stopped"
                 limits = f"rotor limits {st.omega_max:g} rad/s" if st.rotor_limits else "no rotor limits"

@@ -283,8 +283,11 @@ class VehicleShell(FcShell):
         """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting
         behind it, (its bytes, its step) (NEWEST_SCAN): each taken if within `step_sync.WINDOW`
         steps after the one before or a step the plant's clock allows (`_future_plausible`);
-        an unsigned message only counted (`_bad_tag`); anything else (a tick, a sample to
-        refuse) left in `_waiting` for the loop, after the answer."""
+        an unsigned message only counted (`_bad_tag`), a signed one to refuse refused here; only
+        what is not a sample (a tick, another type) is left in `_waiting`, for the loop after the
+        answer. (Leaving the samples to refuse there too made it an unbounded queue: one beyond the
+        window deferred the newer ones behind it, which were answered from it in order, and the
+        autopilot fell 10 s behind its plant.)"""
         try_recv, sync_of, key, waiting = self.inbox.try_recv, step_sync.message_sync, self.key.words, self._waiting
         kind, size, k_of, off_k = wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, wire.HEADER_K.unpack_from, wire.OFF_K
         for _ in range(NEWEST_SCAN):
@@ -297,10 +300,16 @@ class VehicleShell(FcShell):
                 buf, k = later, k + 1 + ahead
             elif ahead == step_sync.BAD_TAG:
                 self._bad_tag(m)
+            elif ahead == step_sync.NOT_THIS_TYPE:
+                waiting.append(m)  # a tick, another type: after the answer
             elif ahead == step_sync.FUTURE and self._future_plausible(k_of(later, off_k)[0]):
                 buf, k = later, k_of(later, off_k)[0]
-            else:
-                waiting.append(m)
+            elif ahead == step_sync.FUTURE or ahead == step_sync.INVALID:
+                self._note_bad(self.inbox.origin(m), wire.WireError(
+                    "future" if ahead == step_sync.FUTURE else "invalid",
+                    f"SAMPLE of step {k_of(later, off_k)[0]} beyond the plant's clock or with a value out of range"))
+            else:  # a stale or foreign sample, a repeat: nothing to answer
+                self.stale += 1
         return buf, k
 
     def _log_rows(self, sample: np.ndarray):

@@ -183,20 +183,20 @@ def test_an_unsigned_message_after_the_first_costs_a_count_not_a_refusal():
 
 def test_real_time_takes_a_signed_sample_the_plants_clock_allows():
     """Issue 22: in real time a signed SAMPLE beyond the window (20 steps) is answered at once if
-    the plant's wall clock can have reached it since this shell's last tick of progress
-    (`FcShell._future_plausible`): a flood pushed the real samples out of the ring, and the
-    RESYNC_AFTER consecutive ones lockstep's rule waits for never came (the ones before refused:
-    the plant cut the thrust). A step past it, a key holder's 2^63 - 1, or any in lockstep: no."""
+    the plant's wall clock can have reached it since the run's handshake (`FcShell._future_plausible`:
+    a real-time plant starts after it and never runs ahead of the wall clock): a flood pushed the
+    real samples out of the ring, and the RESYNC_AFTER consecutive ones lockstep's rule waits for
+    never came (the ones before refused: the plant cut the thrust). A step past it, a key
+    holder's 2^63 - 1, or any in lockstep: no."""
     from autopilot.shells.fc_shell import REALTIME_SLACK, FcShell
 
-    shell = types.SimpleNamespace(clock=wire.Clock.REALTIME, run_id=1, _seen_expected=1000, Ts=1e-3,
-                                  _progress_wall=time.perf_counter() - 0.2)
+    shell = types.SimpleNamespace(clock=wire.Clock.REALTIME, Ts=1e-3, _run_wall=time.perf_counter() - 2.0)
     plausible = functools.partial(FcShell._future_plausible, shell)
-    assert plausible(1000 + 150) and plausible(1000 + 200 + REALTIME_SLACK - 10)
-    assert not plausible(1000 + 200 + REALTIME_SLACK + 50)
+    assert plausible(1500) and plausible(2000 + REALTIME_SLACK - 10)
+    assert not plausible(2000 + REALTIME_SLACK + 50)
     assert not plausible(2**63 - 1)
     shell.clock = wire.Clock.LOCKSTEP
-    assert not plausible(1000 + 25)
+    assert not plausible(25)
 
 
 def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
@@ -205,8 +205,9 @@ def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
     it hears: far past the cascade's 30 ms margin), and never caught up. `_on_to_newest` takes
     the ring behind SAMPLE(k) at once: the newest signed sample of the chain (each within the
     window of the one before) is the one answered, the unsigned flood in between is counted,
-    a tick and a key holder's far step are left for the loop; a gap past the window is jumped
-    only where the plant's clock allows it."""
+    a tick is left for the loop, a key holder's far step refused; a gap past the window is
+    jumped only where the plant's clock allows it. (Signed samples to refuse were left for the
+    loop too at first: a queue without bound, answered in order, 10 s behind the plant.)"""
     from autopilot.shells.vehicle_shell import VehicleShell
 
     run, k = 0x5EED, 5000
@@ -221,7 +222,7 @@ def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
     def shell_with(ring, allowed=lambda _k: False):
         shell = _routing_shell()
         ring = collections.deque(message(b) for b in ring)
-        shell.key, shell._waiting, shell._future_plausible = key, collections.deque(), allowed
+        shell.key, shell._waiting, shell._future_plausible, shell.stale = key, collections.deque(), allowed, 0
         shell.inbox.try_recv = lambda: ring.popleft() if ring else None
         return shell, ring
 
@@ -229,8 +230,8 @@ def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
     shell, ring = shell_with([*flood, signed[1], *flood, signed[2], tick, signed[4], far, *flood, signed[5]])
     buf, got = VehicleShell._on_to_newest(shell, signed[0], k, run)
     assert (got, buf) == (k + 5, signed[5]) and not ring
-    assert shell.bad.counts == {("t/hot", "tag"): 60}
-    assert [m.payload.to_bytes() for m in shell._waiting] == [tick, far]
+    assert shell.bad.counts == {("t/hot", "tag"): 60, ("t/hot", "future"): 1}
+    assert [m.payload.to_bytes() for m in shell._waiting] == [tick]
     # a gap past the window (the ring lost 30 steps): only where the plant's clock allows it
     for allowed, want in ((lambda _k: False, k + 2), (lambda j: j < k + 100, k + 33)):
         shell, ring = shell_with([signed[1], signed[2], signed[33]], allowed)
