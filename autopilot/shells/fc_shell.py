@@ -46,6 +46,10 @@ TICK_LOCKSTEP = 0.05
 """Wall seconds between liveness checks in lockstep [s]."""
 TICK_REALTIME = 0.01
 """Wall seconds between liveness checks in real time [s] (bounds the failsafe latency)."""
+REALTIME_SLACK = 50
+"""Real time: steps a signed SAMPLE may be past the wall time since the handshake (in steps)
+before it is refused as beyond the window (`FcShell._future_plausible`): the clock reads' and
+the plant's catch-up (it sleeps to each deadline, so at most a step) with margin."""
 
 
 
@@ -154,6 +158,11 @@ class FcShell(routing.InboxRouting):
         """Real time: wall seconds without a new sample counted while this process ran
         (`_tick`), and when the last tick was: what declares the plant lost (PLANT_LOST_S)."""
         self._future_k, self._future_n = -2, 0
+        self.realtime_jumps = 0
+        self._run_wall: float | None = None
+        """time.perf_counter() when this run's handshake was first heard: the plant's step 0 and
+        its real-time clock start after it (`_future_plausible`)."""
+        """Real time: signed samples beyond the window taken at once (`_future_plausible`)."""
         self._plant_claim = None
         """(state, text, the status's step) of a plant end status not yet confirmed by the plant's
         liveliness token vanishing: a status alone never stops this process."""
@@ -295,6 +304,16 @@ class FcShell(routing.InboxRouting):
         sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected,
                                       self.key.words)
         k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+        if sync == step_sync.FUTURE and self._future_plausible(k):
+            self._future_n = 0
+            self.missing += k + 1 - expected
+            self.expected = k + 1
+            self._resynced(k + 1)
+            self.realtime_jumps += 1
+            if self.realtime_jumps == 1:
+                self.say(f"real time: on to step {k + 1} after {k + 1 - expected} steps lost (the plant's clock "
+                         f"allows it; further jumps are counted, not reported)")
+            return True
         if sync == step_sync.FUTURE:
             self._future_n = self._future_n + 1 if k == self._future_k + 1 else 1
             self._future_k = k
@@ -316,12 +335,30 @@ class FcShell(routing.InboxRouting):
     def _resynced(self, k: int) -> None:
         """After a resynchronisation to step k (the vehicle shell moves its boundary)."""
 
+    def _future_plausible(self, k: int) -> bool:
+        """Real time: whether a signed SAMPLE of step k beyond `step_sync.WINDOW` is one the plant
+        can have reached: at most the wall time since this run's handshake, in steps, and
+        REALTIME_SLACK more (a real-time plant starts its step 0 after the handshake and never
+        runs ahead of the wall clock: it sleeps to each step's deadline, and after a stall it
+        only falls behind). Such a sample is answered at once: samples lost in a stall or pushed
+        out of the ring by a flood are not a forgery, and the RESYNC_AFTER consecutive ones the
+        rule of lockstep waits for never came while a flood scattered the real ones (each one
+        before them refused: silences of 0.1 s and more, the plant cut the thrust). A key
+        holder's step beyond it is refused as before; one within it moves this shell past the
+        plant by at most what the plant lost to its own stalls, plus REALTIME_SLACK. (A bound
+        from this shell's own last step was tried: an autopilot 400 steps behind its plant found
+        the plant's samples implausible.) Lockstep: never (the plant waits for each answer)."""
+        if self.clock != Clock.REALTIME or self._run_wall is None:
+            return False
+        return k <= (time.perf_counter() - self._run_wall) / self.Ts + REALTIME_SLACK
+
     def _plant_status(self, st: wire.Status) -> None:
         if st.source != Source.PLANT:
             return
         if st.state == State.HANDSHAKE:
             if self.run_id == 0:
                 self.run_id, self.clock = st.run, st.clock
+                self._run_wall = time.perf_counter()  # before the plant's step 0 (`_future_plausible`)
                 self.inbox.tick_period = TICK_REALTIME if self.clock == Clock.REALTIME else TICK_LOCKSTEP
                 steps = f"{st.n_steps} steps" if st.n_steps else "until stopped"
                 limits = f"rotor limits {st.omega_max:g} rad/s" if st.rotor_limits else "no rotor limits"

@@ -34,8 +34,9 @@ from autopilot.vehicle.failsafes import SHELL_ALERT_S
 from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.plant_config import PlantConfig, PlantConfigError
+from quadwire.signals import IMU_INTEG_STEPS
 from quadwire.transport import Interrupted
-from quadwire.wire import PlantMode, State
+from quadwire.wire import Clock, PlantMode, State
 
 MAV_SEVERITY_EMERGENCY, MAV_SEVERITY_CRITICAL = mavlink2.MAV_SEVERITY_EMERGENCY, mavlink2.MAV_SEVERITY_CRITICAL
 MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = mavlink2.MAV_SEVERITY_WARNING, mavlink2.MAV_SEVERITY_INFO
@@ -69,6 +70,21 @@ of wall time; parameters and missions answered) and refuses every command TEMPOR
 since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
+NEWEST_SCAN = transport.INBOX_CAPACITY
+"""Real time: most messages the look for the newest sample takes from the hot ring before an
+answer (the ring's depth: bounded under a flood).
+
+An autopilot behind its plant (a stall, a loaded host, a flood) answered every sample waiting
+in order, each with a step of the vehicle, so its answers came 32-199 steps late (the plant
+holds the newest command it hears: a delay far past the cascade's 30 ms margin) and each cost
+more than a step's time (a boundary at almost every answer, the scans of the SENSORS held):
+it never caught up. Now, as PX4's controllers run on the newest sensor data, a real-time
+answer takes every signed sample of this run that follows the one received, each within
+`step_sync.WINDOW` steps of the one before it or a step the plant's clock allows
+(`FcShell._future_plausible`), and answers the newest (the steps between counted missing, as
+a jump ahead always was). What else it took (a tick, a refusal to report) waits in
+`_waiting`, at most this many, handled right after the answer. Lockstep never has a second
+sample waiting and never looks."""
 SENSORS_CAPACITY = transport.INBOX_CAPACITY + 32
 """Depth of the ring of raw-sensor messages and of the messages held for the boundaries (1 kHz;
 taken every boundary, 10 steps): the SAMPLE ring's depth and more, so that an autopilot behind its
@@ -127,7 +143,7 @@ class VehicleShell(FcShell):
         self._sensors_now = False
         """A boundary is routing its SENSORS message (`_take_sensor_messages`)."""
         self.imu_feed = ImuFeed(self._take_sensors, self._sensors_held, vehicle.attitude, self.key.words,
-                                SENSORS_CAPACITY)
+                                SENSORS_CAPACITY, self._sensors_unsigned)
         """QP_ATT_SRC 1: the raw sensors of SENSORS(k - 1) to the attitude filter before SAMPLE(k)."""
         self._gyro_held_said = False
         self.pub_sensor_fault = transport.control_publisher(session, keys.sensor_fault)
@@ -158,6 +174,10 @@ class VehicleShell(FcShell):
         self._paused_beat, self._paused_told = -math.inf, False
         self.paused_refused = 0
         """Commands refused while the plant was paused."""
+        self._waiting: collections.deque = collections.deque()
+        """Real time: what the look for the newest sample took from the hot ring that is not a
+        sample of the chain (a tick, a message of another type, a refused sample): handled after
+        the answer, in order, by the same branches as a received message."""
 
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant: the latest to the vehicle (HIL_STATE_QUATERNION;
@@ -190,6 +210,7 @@ class VehicleShell(FcShell):
         isfinite, fsum = math.isfinite, math.fsum
         log_row = None  # the open log's row adder (`_log_rows`), from each boundary
         gyro_feed = self._gyro_feed
+        waiting, on_to_newest = self._waiting, self._on_to_newest
         gc.collect()
         gc.freeze()  # the garbage collector stays on: boundaries allocate messages freely
         try:
@@ -197,14 +218,17 @@ class VehicleShell(FcShell):
                 run_id, expected = self.run_id, self.expected
                 next_boundary = self._next_boundary
                 gyro = gyro_feed()  # what a message may have changed (QP_ATT_SRC, the plant's offer)
+                newest = self.clock == Clock.REALTIME
                 while True:
-                    m = recv()
+                    m = waiting.popleft() if waiting else recv()
                     buf = m.payload.to_bytes()
                     sync = sync_of(buf, kind, size, run_id, expected, key)
                     if sync >= 0:
-                        if sync:
-                            self.missing += sync
                         k = expected + sync
+                        if newest:  # real time: on to the newest sample waiting
+                            buf, k = on_to_newest(buf, k, run_id)
+                        if k > expected:
+                            self.missing += k - expected
                         if k >= next_boundary:
                             self.expected = k
                             log_row = boundary(k * Ts, sample)  # the sample buffer still holds step k - 1
@@ -254,6 +278,39 @@ class VehicleShell(FcShell):
 
     def _resynced(self, k: int) -> None:
         self._next_boundary = k  # a boundary at once, then on the grid
+
+    def _on_to_newest(self, buf: bytes, k: int, run_id: int) -> tuple[bytes, int]:
+        """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting
+        behind it, (its bytes, its step) (NEWEST_SCAN): each taken if within `step_sync.WINDOW`
+        steps after the one before or a step the plant's clock allows (`_future_plausible`);
+        an unsigned message only counted (`_bad_tag`), a signed one to refuse refused here; only
+        what is not a sample (a tick, another type) is left in `_waiting`, for the loop after the
+        answer. (Leaving the samples to refuse there too made it an unbounded queue: one beyond the
+        window deferred the newer ones behind it, which were answered from it in order, and the
+        autopilot fell 10 s behind its plant.)"""
+        try_recv, sync_of, key, waiting = self.inbox.try_recv, step_sync.message_sync, self.key.words, self._waiting
+        kind, size, k_of, off_k = wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, wire.HEADER_K.unpack_from, wire.OFF_K
+        for _ in range(NEWEST_SCAN):
+            m = try_recv()
+            if m is None:
+                break
+            later = m.payload.to_bytes()
+            ahead = sync_of(later, kind, size, run_id, k + 1, key)
+            if ahead >= 0:
+                buf, k = later, k + 1 + ahead
+            elif ahead == step_sync.BAD_TAG:
+                self._bad_tag(m)
+            elif ahead == step_sync.NOT_THIS_TYPE:
+                waiting.append(m)  # a tick, another type: after the answer
+            elif ahead == step_sync.FUTURE and self._future_plausible(k_of(later, off_k)[0]):
+                buf, k = later, k_of(later, off_k)[0]
+            elif ahead == step_sync.FUTURE or ahead == step_sync.INVALID:
+                self._note_bad(self.inbox.origin(m), wire.WireError(
+                    "future" if ahead == step_sync.FUTURE else "invalid",
+                    f"SAMPLE of step {k_of(later, off_k)[0]} beyond the plant's clock or with a value out of range"))
+            else:  # a stale or foreign sample, a repeat: nothing to answer
+                self.stale += 1
+        return buf, k
 
     def _log_rows(self, sample: np.ndarray):
         """The open log's compiled row adder for this sample, the answer's command and the
@@ -434,8 +491,8 @@ class VehicleShell(FcShell):
         every 0.1 s for 90 % of the boundaries (tests/system/test_hardening_sensor_forgery.py).
         Those of step k or later no longer stop the scan: a key holder's within the window
         waits, in order, without holding up the real ones behind it."""
-        take, newest, held = self._take_sensors, None, self._sensors_held
-        later = []
+        take, newest, newest_step, held = self._take_sensors, None, -1, self._sensors_held
+        later, window_ends = [], []
         for _ in range(SENSORS_CAPACITY):
             buf = held.popleft() if held else take()
             if buf is None:
@@ -446,13 +503,20 @@ class VehicleShell(FcShell):
             if step >= k:
                 later.append(buf)  # checked again when its boundary comes
             else:
-                newest = buf
+                if newest is not None and (newest_step + 1) % IMU_INTEG_STEPS == 0:
+                    window_ends.append(newest)
+                newest, newest_step = buf, step
         if later:
             held.extendleft(reversed(later))  # in front of what is still held, in order
         if newest is not None:
             self.imu_feed.routed = newest  # SENSORS(k - 1): the attitude filter's at step k
             self._sensors_now = True
             try:
+                for buf in window_ends:
+                    # boundaries skipped (real time jumped to the newest sample): the EKF predicts
+                    # only at the end of an IMU window, so each window ended since goes first, in
+                    # order, as the boundaries on the grid would have routed them
+                    self._route(buf, self.keys.sensors, True)
                 self._route(newest, self.keys.sensors, True)
             finally:
                 self._sensors_now = False
@@ -475,6 +539,15 @@ class VehicleShell(FcShell):
             self._note_bad(self.keys.sensors, e)
             return None
         return step
+
+    def _sensors_unsigned(self, _buf) -> None:
+        """A SENSORS message not signed under the run key, taken by the gyro feed: never held,
+        counted as the boundary counts one (said the first time, then only counted)."""
+        counts, kind = self.bad.counts, (self.keys.sensors, "tag")
+        if kind in counts:
+            counts[kind] += 1
+        else:
+            self._note_bad(self.keys.sensors, wire.WireError("tag", "SENSORS not signed with this run's key"))
 
     def _sensors_in(self, buf) -> None:
         """A SENSORS message of this run: its values to the vehicle (`Vehicle.take_sensors`) at a
