@@ -3,9 +3,12 @@
     python bench/named_state.py --against-rev ef6723a     # the commit before the records
     python bench/named_state.py --against-rev ef6723a --rounds 9
 
+    python bench/named_state.py --against-rev 858f9e3 --only ekf_lqr   # the EKF-LQR's records alone
+
 For the attitude filter (`autopilot.estimation.attitude_filter`), the sensor model
-(`sitl.sensors`), the environment with the plant (`sitl.environment`, `sitl.plant`) and the
-navigation EKF's configuration (`autopilot.estimation.ekf`), that
+(`sitl.sensors`), the environment with the plant (`sitl.environment`, `sitl.plant`), the
+navigation EKF's configuration (`autopilot.estimation.ekf`) and the EKF-LQR's buffer and
+constants (`autopilot.control.ekf_lqr`, `ekf_predictor`, with `autopilot.control.flight_controller`), that
 commit's module (`git show REV:path`, loaded under another name in this process) and this tree's
 run the same inputs:
 
@@ -13,9 +16,13 @@ run the same inputs:
    unit x failure (and the satellites 10 -> 3 -> 9) over 30,000 steps each; the air
    (`sample_air`) and 20,000 plant steps of four environments, with the plant's memory bytes;
    the EKF's arrays over 20,000 steps of the plant's sensors (healthy; GNSS WRONG at half way);
+   the EKF-LQR's torques, buffer and constants over 20,000 steps with 4 stalls (the paper's
+   loop, "acting" omega_d with rotor limits, QP_TUNING 3's delay line), and
+   `FlightController.step`'s command on QP_TUNING 3's;
 2. the kernel's cost in a compiled loop (no dispatch: numba calls the kernel passed in), and
    the Python-facing call where the project calls it from Python (the EKF's window through
-   its bound entry point, as `NavigationEkf`), in alternating rounds (the host's swings hit
+   its bound entry point, as `NavigationEkf`; `EkfLqr.step`; `FlightController.step`, the
+   split vehicle's Python cascade), in alternating rounds (the host's swings hit
    both alike): the best of each, and this tree / that commit.
 
 Printed: one line per check, one per kernel "old ... ns, new ... ns, new/old ...".
@@ -268,14 +275,131 @@ def navigation_ekf(old, rounds: int) -> None:
                 lambda: run(new, streams[0])[0], rounds, n // 10)
 
 
+@numba.njit
+def _drive_inner(fn, samples, setpoints, command, buf, cst, reps):
+    for _ in range(reps):
+        for k in range(samples.shape[0]):
+            fn(samples[k], setpoints, command, buf, cst)
+
+
+@numba.njit
+def _drive_inner_line(fn, samples, setpoints, command, buf, cst, line, law, reps):
+    for _ in range(reps):
+        for k in range(samples.shape[0]):
+            fn(samples[k], setpoints, command, buf, cst, line, law)
+
+
+def ekf_lqr(old_lqr, old_predictor, old_fc, rounds: int) -> None:
+    """The EKF-LQR (`autopilot.control.ekf_lqr`) and its delay-line form (`ekf_predictor`);
+    `old_fc` that commit's `autopilot.control.flight_controller` (the split vehicle's Python
+    cascade, `FlightController.step`, timed with each commit's)."""
+    from autopilot.control import ekf_lqr as new_lqr
+    from autopilot.control import ekf_predictor as new_predictor
+    from quadwire.airframe import TABLE2
+    from quadwire.signals import S_ANGLES, S_T, SENSOR_FIELDS
+    n = 20_000
+    rng = np.random.default_rng(11)
+    samples = np.zeros((n, len(SENSOR_FIELDS)))
+    t = np.arange(n) * 1e-3
+    for at in (2_000, 7_000, 7_010, 15_000):   # stalls: samples missed, predicted through held commands
+        t[at:] += 0.006
+    samples[:, S_T] = t
+    samples[:, S_ANGLES:S_ANGLES + 3] = 0.05 * np.sin(np.outer(t, [1.3, 0.7, 0.4])) \
+        + rng.normal(0, 6e-3, (n, 3))
+    sp = np.array([0.02, -0.01, 0.1])
+    thrust = TABLE2.m * TABLE2.g
+
+    def loops(lqr, predictor):
+        made = {"paper": lqr.EkfLqr(),
+                "acting, rotor limits": lqr.EkfLqr(omega_d_source="acting", omega_max=900.0),
+                "tuning 3 delay line": predictor.tuning3_ekf_lqr(prefilter=True, omega_d_source="acting")}
+        made["acting, rotor limits"].set_rotor_limits(TABLE2, 900.0)
+        made["tuning 3 delay line"].set_rotor_limits(TABLE2, 900.0)
+        return made
+
+    def flight(loop):
+        u = np.zeros(3)
+        out = np.empty((n, 3))
+        for k in range(n):
+            loop.step(samples[k], sp, thrust, u)
+            out[k] = u
+        line = getattr(loop, "_line", np.zeros(0))
+        return out.tobytes() + loop._buf.tobytes() + line.tobytes(), loop._cst.tobytes()
+
+    old, new = loops(old_lqr, old_predictor), loops(new_lqr, new_predictor)
+    for name in old:
+        (a, ca), (b, cb) = flight(old[name]), flight(new[name])
+        assert ca == cb, f"EKF-LQR {name}: constants not the same bytes"
+        assert a == b, f"EKF-LQR {name}: not bit-identical"
+        print(f"EKF-LQR, {name}: {n} steps (4 stalls) bit-identical: torques, buffer, constants")
+    setpoints, command = np.zeros(8), np.zeros(4)
+    setpoints[0:3], command[0] = sp, thrust
+
+    def kernel(lqr, predictor, which):
+        loop = loops(lqr, predictor)[which]
+        step, args = loop.cascade_kernel()
+        drive = _drive_inner_line if len(args) == 4 else _drive_inner
+        drive(step, samples[:10], setpoints, command, *args, 1)
+        t0 = time.perf_counter()
+        drive(step, samples, setpoints, command, *args, 3)
+        return time.perf_counter() - t0
+
+    def python_step(lqr):
+        loop = lqr.EkfLqr()
+        u = np.zeros(3)
+        loop.step(samples[0], sp, thrust, u)
+        t0 = time.perf_counter()
+        for k in range(1, n):
+            loop.step(samples[k], sp, thrust, u)
+        return time.perf_counter() - t0
+
+    _best_ratio("_ekf_inner_step (paper), compiled loop", lambda: kernel(old_lqr, old_predictor, "paper"),
+                lambda: kernel(new_lqr, new_predictor, "paper"), rounds, 3 * n)
+    _best_ratio("ekf_predictor_inner_step (tuning 3), compiled loop",
+                lambda: kernel(old_lqr, old_predictor, "tuning 3 delay line"),
+                lambda: kernel(new_lqr, new_predictor, "tuning 3 delay line"), rounds, 3 * n)
+    _best_ratio("EkfLqr.step (from Python)", lambda: python_step(old_lqr), lambda: python_step(new_lqr), rounds, n - 1)
+
+    from autopilot.control import flight_controller as new_fc
+    from autopilot.control.gains import OuterGains
+
+    def controller(fc_mod, lqr, predictor):
+        fc = fc_mod.FlightController(loops(lqr, predictor)["tuning 3 delay line"], OuterGains(2.0, 1.0, 0.1))
+        sample = samples[0].copy()   # one sample array, refilled, as the vehicle's shells do
+        fc.step(sample)
+        t0 = time.perf_counter()
+        for k in range(1, n):
+            sample[:] = samples[k]
+            fc.step(sample)
+        return time.perf_counter() - t0, fc.command.tobytes() + fc.inner._buf.tobytes()
+
+    assert controller(old_fc, old_lqr, old_predictor)[1] == controller(new_fc, new_lqr, new_predictor)[1], \
+        "FlightController.step (tuning 3 EKF-LQR): not bit-identical"
+    _best_ratio("FlightController.step, tuning 3 EKF-LQR (the split vehicle's Python cascade)",
+                lambda: controller(old_fc, old_lqr, old_predictor)[0],
+                lambda: controller(new_fc, new_lqr, new_predictor)[0], rounds, n - 1)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--against-rev", required=True, metavar="REV", help="the commit to compare with")
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--only", choices=("ekf_lqr", "ekf"), help="one check: the EKF-LQR's, or the navigation EKF's")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="named_state_") as d:
         tmp = Path(d)
         rev = args.against_rev
+        if args.only is None or args.only == "ekf_lqr":
+            old_lqr = _load(rev, "autopilot/control/ekf_lqr.py", "old_ekf_lqr", tmp)
+            old_predictor = _load(rev, "autopilot/control/ekf_predictor.py", "old_ekf_predictor", tmp,
+                                  {"autopilot.control.ekf_lqr": old_lqr})
+            old_fc = _load(rev, "autopilot/control/flight_controller.py", "old_flight_controller", tmp)
+            ekf_lqr(old_lqr, old_predictor, old_fc, args.rounds)
+        if args.only == "ekf_lqr":
+            return
+        if args.only == "ekf":
+            navigation_ekf(_load(rev, "autopilot/estimation/ekf.py", "old_ekf", tmp), args.rounds)
+            return
         attitude_filter(_load(rev, "autopilot/estimation/attitude_filter.py", "old_attitude_filter", tmp),
                         args.rounds)
         sensors(_load(rev, "sitl/sensors.py", "old_sensors", tmp), args.rounds)

@@ -118,7 +118,7 @@ def _compile_ekf_update() -> None:
     from gcs_tools.paper_flights import load_scenario
     from quadwire.signals import SENSOR_FIELDS
     _, (buf, cst) = load_scenario("surveillance").inner_factory("ekf_lqr")().cascade_kernel()
-    _ekf_update(buf, cst, np.zeros(len(SENSOR_FIELDS)))
+    _ekf_update(buf[0], cst[0], np.zeros(len(SENSOR_FIELDS)))
 
 
 def _compile_inner(controller: str) -> None:

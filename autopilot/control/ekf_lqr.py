@@ -47,8 +47,10 @@ numba kernel updates in place, so the 1 kHz path calls filterpy's own methods ne
 allocates nothing. filterpy's update()/predict() allocate a dozen arrays and invert S with
 scipy, about 70 us a step; the kernel does the same arithmetic (Joseph-form covariance update
 included) in about 0.5 us inside the fused loop, 1.5 us called from Python (numba's call overhead;
-`python -m autopilot.control.ekf_lqr`). Its matrices are read at constant offsets of the buffer
-(`_ekf_update`), which halved the kernel against reshaped views (issue 23).
+`python -m autopilot.control.ekf_lqr`). The buffer and the constants are records read by name
+(EKF_LQR_BUFFER, EKF_LQR_CONSTANTS: `b.P`, `c.omega_max`); its matrices are read at constant
+indices of the buffer's fields (`_ekf_update`), which halved the kernel against reshaped views
+(issue 23).
 `EkfLqr(backend="filterpy")` runs filterpy's own update() and predict() instead, as the
 reference the tests compare the kernel with.
 """
@@ -98,78 +100,94 @@ DEFAULT_SIGMA_OMEGA = 1.0
 
 OMEGA_D_SOURCES = ("command", "acting", "zero")
 
-# --- layout of the constant vector `cst` read by the kernels -------------------------------
-_C_LAW = 0          # [K | M], 3x9 row-major: K (3x6) then M (3x3) in each row, as `control_law` reads it
-_C_R = 27           # R, 3x3
-_C_TS = 36
-_C_I1, _C_I2, _C_I3 = 37, 38, 39
-_C_JRX, _C_JRY = 40, 41          # J_R/I_x, J_R/I_y [1/s... per rad/s]
-_C_LX, _C_LY, _C_LZ = 42, 43, 44  # l/I_x, l/I_y, l/I_z [1/(kg m)]
-_C_B, _C_D = 45, 46
-_C_OMEGA_MAX = 47
-_C_QX, _C_QD, _C_SIG2 = 48, 49, 50
-_C_SOURCE = 51     # 0 command, 1 acting, 2 zero
-_C_ROTORS = 52     # (b, d, omega_max) the plant realises the command with; omega_max inf: as given
-_C_QD_PSI = 55     # q_d of the yaw fault (the others: _C_QD)
-_N_CST = 56
+EKF_LQR_CONSTANTS = np.dtype([
+    ("law", np.float64, (3, 9)),   # [K | M], the law (7) as `control_law` reads it: K (3x6) then M (3x3) in each row
+    ("R", np.float64, (3, 3)),     # R = sigma_v^2 I3, the measurement noise covariance [rad^2]
+    ("Ts", np.float64),            # the filter's step [s]
+    ("I1", np.float64),            # (I_y - I_z) / I_x, eq. (1)'s roll coupling [1]
+    ("I2", np.float64),            # (I_z - I_x) / I_y, the pitch coupling [1]
+    ("I3", np.float64),            # (I_x - I_y) / I_z, the yaw coupling [1]
+    ("jr_x", np.float64),          # J_R / I_x, the gyroscopic term of roll [1]
+    ("jr_y", np.float64),          # J_R / I_y, of pitch [1]
+    ("l_x", np.float64),           # l / I_x [1/(kg m)]
+    ("l_y", np.float64),           # l / I_y [1/(kg m)]
+    ("l_z", np.float64),           # l / I_z [1/(kg m)]
+    ("b", np.float64),             # rotor thrust factor of eq. (4) for omega_d [kg m]
+    ("d", np.float64),             # rotor drag factor [kg m^2]
+    ("omega_max", np.float64),     # rotor speed limit of eq. (4) for omega_d [rad/s] (inf: the paper's)
+    ("q_x", np.float64),           # process noise per step of each attitude state [rad^2, rad^2/s^2]
+    ("q_d", np.float64),           # of the roll and pitch faults [(N m)^2]
+    ("sigma2", np.float64),        # sigma_omega^2, of omega_d in G_p G_p^T [rad^2/s^2]
+    ("source", np.float64),        # omega_d from: 0 the command, 1 the acting torques, 2 zero (OMEGA_D_SOURCES)
+    ("rotors", np.float64, (3,)),  # (b, d, omega_max) the plant realises the command with; omega_max inf: as given
+    ("q_d_psi", np.float64),       # q_d of the yaw fault [(N m)^2]
+], align=True)
+"""The kernels' constants (`cst`), one record (a one-element array; `EkfLqr`), read by name
+(`c.omega_max`). float64 throughout, so its bytes are those of the flat vector it replaced."""
 
-# --- layout of the state buffer `buf` (filterpy's arrays are views into it) -----------------
-_B_Z = 0            # z^_{k+1|k} (prior), ekf.x
-_B_ZP = 9           # z^_{k|k} (posterior), ekf.x_post
-_B_P = 18           # P_{k+1|k}, ekf.P
-_B_PP = 99          # P_{k|k}, ekf.P_post
-_B_F = 180          # Jacobian of the last prediction, ekf.F
-_B_Q = 261          # Q of the last prediction, ekf.Q
-_B_L = 342          # Kalman gain 9x3, ekf.K
-_B_NU = 369         # innovation, ekf.y
-_B_S = 372          # innovation covariance, ekf.S
-_B_SI = 381         # its inverse, ekf.SI
-_B_W1 = 390         # 9x9 scratch
-_B_W2 = 471         # 9x9 scratch
-_B_ROT = 552        # rotor speeds of the last prediction [rad/s]
-_B_OMEGA_D = 556    # omega_d of the last prediction [rad/s]
-_B_T_LAST = 557     # time of the last sample answered [s] (NaN after a reset)
-_B_U_LAST = 558     # the last command (F_t [N], torques [N m]): what the plant holds in a stall
-_B_U_ACT = 562      # the torques it realises (`acting_torques`) [N m]
-_B_SCR = 565        # scratch of `acting_torques` (8)
-_N_BUF = 573
+EKF_LQR_BUFFER = np.dtype([
+    ("z", np.float64, (N_Z,)),        # z^_{k+1|k}, the prior (ekf.x) [rad, rad/s, rad, rad/s, rad, rad/s, N m x3]
+    ("zp", np.float64, (N_Z,)),       # z^_{k|k}, the posterior (ekf.x_post), same units
+    ("P", np.float64, (N_Z * N_Z,)),  # P_{k+1|k} (ekf.P), 9x9 row-major: P(i, j) at 9 i + j
+    ("PP", np.float64, (N_Z * N_Z,)),  # P_{k|k} (ekf.P_post), 9x9 row-major
+    ("F", np.float64, (N_Z * N_Z,)),  # the Jacobian of the last prediction (ekf.F), 9x9 row-major
+    ("Q", np.float64, (N_Z * N_Z,)),  # Q of the last prediction (ekf.Q), 9x9 row-major
+    ("L", np.float64, (N_Z * N_Y,)),  # the Kalman gain (ekf.K), 9x3 row-major
+    ("nu", np.float64, (N_Y,)),       # the innovation (ekf.y) [rad]
+    ("S", np.float64, (N_Y * N_Y,)),  # the innovation covariance (ekf.S), 3x3 row-major [rad^2]
+    ("SI", np.float64, (N_Y * N_Y,)),  # its inverse (ekf.SI) [1/rad^2]
+    ("W1", np.float64, (N_Z * N_Z,)),  # scratch, 9x9 row-major
+    ("W2", np.float64, (N_Z * N_Z,)),  # scratch (L R, 9x3 in its first 27)
+    ("rot", np.float64, (4,)),        # the rotor speeds of the last prediction [rad/s]
+    ("omega_d", np.float64),          # omega_d of the last prediction [rad/s]
+    ("t_last", np.float64),           # the time of the last sample answered [s] (NaN after a reset)
+    ("thrust_last", np.float64),      # the last command's thrust [N]: what the plant holds in a stall
+    ("u_last", np.float64, (N_U,)),   # the last command's torques [N m]
+    ("u_act", np.float64, (N_U,)),    # the torques the plant realises of them (`acting_torques`) [N m]
+    ("scr", np.float64, (8,)),        # scratch of `acting_torques`
+], align=True)
+"""The filter's state (`buf`), one record (a one-element array; filterpy's arrays are views of
+its fields), read by name in the kernels (`b.P[9 * i + j]`: a record's sub-array at a constant
+index is the constant-offset load of the flat buffer it replaced, the same bytes in the same
+order). The 9x9 matrices stay row-major vectors: the kernels index them with constants
+(`_covariance_predict`), as filterpy's views reshape them."""
 
 
 @numba.njit(cache=True)
-def _omega_d(thrust, u, d_hat, cst, rot):
+def _omega_d(thrust, u, d_hat, c, rot):
     """omega_d for the prediction [rad/s], by the configured source (see module docstring)."""
-    src = cst[_C_SOURCE]
+    src = c.source
     if src == 2.0:
         return 0.0
     if src == 1.0:
         return rotor_speeds(thrust, u[0] + d_hat[0], u[1] + d_hat[1], u[2] + d_hat[2],
-                            cst[_C_B], cst[_C_D], cst[_C_OMEGA_MAX], rot)
-    return rotor_speeds(thrust, u[0], u[1], u[2], cst[_C_B], cst[_C_D], cst[_C_OMEGA_MAX], rot)
+                            c.b, c.d, c.omega_max, rot)
+    return rotor_speeds(thrust, u[0], u[1], u[2], c.b, c.d, c.omega_max, rot)
 
 
 @numba.njit(cache=True)
-def _predict_state(z, u, omega_d, cst, out):
+def _predict_state(z, u, omega_d, c, out):
     """out = f(z, u): Euler step of eq. (1) with the fault integrator (out may not alias z)."""
-    Ts = cst[_C_TS]
+    Ts = c.Ts
     phi_dot, theta_dot, psi_dot = z[1], z[3], z[5]
     out[0] = z[0] + Ts * phi_dot
-    out[1] = z[1] + Ts * (cst[_C_I1] * theta_dot * psi_dot - cst[_C_JRX] * theta_dot * omega_d
-                          + cst[_C_LX] * (u[0] + z[6]))
+    out[1] = z[1] + Ts * (c.I1 * theta_dot * psi_dot - c.jr_x * theta_dot * omega_d
+                          + c.l_x * (u[0] + z[6]))
     out[2] = z[2] + Ts * theta_dot
-    out[3] = z[3] + Ts * (cst[_C_I2] * phi_dot * psi_dot + cst[_C_JRY] * phi_dot * omega_d
-                          + cst[_C_LY] * (u[1] + z[7]))
+    out[3] = z[3] + Ts * (c.I2 * phi_dot * psi_dot + c.jr_y * phi_dot * omega_d
+                          + c.l_y * (u[1] + z[7]))
     out[4] = z[4] + Ts * psi_dot
-    out[5] = z[5] + Ts * (cst[_C_I3] * phi_dot * theta_dot + cst[_C_LZ] * (u[2] + z[8]))
+    out[5] = z[5] + Ts * (c.I3 * phi_dot * theta_dot + c.l_z * (u[2] + z[8]))
     out[6] = z[6]
     out[7] = z[7]
     out[8] = z[8]
 
 
 @numba.njit(cache=True)
-def _jacobian(z, omega_d, cst, F):
+def _jacobian(z, omega_d, c, F):
     """F = df/dz at z for a given omega_d (method.md section 8), written into F (81,: the 9x9
     matrix row-major, F(i, j) at 9 i + j)."""
-    Ts = cst[_C_TS]
+    Ts = c.Ts
     phi_dot, theta_dot, psi_dot = z[1], z[3], z[5]
     for i in range(81):
         F[i] = 0.0
@@ -178,32 +196,32 @@ def _jacobian(z, omega_d, cst, F):
     F[1] = Ts                                                  # (0, 1)
     F[21] = Ts                                                 # (2, 3)
     F[41] = Ts                                                 # (4, 5)
-    F[12] = Ts * (cst[_C_I1] * psi_dot - cst[_C_JRX] * omega_d)  # (1, 3)
-    F[14] = Ts * cst[_C_I1] * theta_dot                        # (1, 5)
-    F[28] = Ts * (cst[_C_I2] * psi_dot + cst[_C_JRY] * omega_d)  # (3, 1)
-    F[32] = Ts * cst[_C_I2] * phi_dot                          # (3, 5)
-    F[46] = Ts * cst[_C_I3] * theta_dot                        # (5, 1)
-    F[48] = Ts * cst[_C_I3] * phi_dot                          # (5, 3)
-    F[15] = Ts * cst[_C_LX]                                    # (1, 6)
-    F[34] = Ts * cst[_C_LY]                                    # (3, 7)
-    F[53] = Ts * cst[_C_LZ]                                    # (5, 8)
+    F[12] = Ts * (c.I1 * psi_dot - c.jr_x * omega_d)  # (1, 3)
+    F[14] = Ts * c.I1 * theta_dot                        # (1, 5)
+    F[28] = Ts * (c.I2 * psi_dot + c.jr_y * omega_d)  # (3, 1)
+    F[32] = Ts * c.I2 * phi_dot                          # (3, 5)
+    F[46] = Ts * c.I3 * theta_dot                        # (5, 1)
+    F[48] = Ts * c.I3 * phi_dot                          # (5, 3)
+    F[15] = Ts * c.l_x                                    # (1, 6)
+    F[34] = Ts * c.l_y                                    # (3, 7)
+    F[53] = Ts * c.l_z                                    # (5, 8)
 
 
 @numba.njit(cache=True)
-def _process_noise(z, cst, Q):
+def _process_noise(z, c, Q):
     """Q(z) = blockdiag(q_x I6 + sigma_omega^2 G_p G_p^T, q_d I3), G_p of eq. (5), written into
     Q (81,: row-major, Q(i, j) at 9 i + j)."""
-    Ts = cst[_C_TS]
+    Ts = c.Ts
     for i in range(81):
         Q[i] = 0.0
     for i in range(6):
-        Q[10 * i] = cst[_C_QX]
-    Q[60] = cst[_C_QD]
-    Q[70] = cst[_C_QD]
-    Q[80] = cst[_C_QD_PSI]
-    g1 = -Ts * cst[_C_JRX] * z[3]   # G_p[1] = -Ts (J_R/I_x) theta_dot
-    g3 = Ts * cst[_C_JRY] * z[1]    # G_p[3] =  Ts (J_R/I_y) phi_dot
-    s2 = cst[_C_SIG2]
+        Q[10 * i] = c.q_x
+    Q[60] = c.q_d
+    Q[70] = c.q_d
+    Q[80] = c.q_d_psi
+    g1 = -Ts * c.jr_x * z[3]   # G_p[1] = -Ts (J_R/I_x) theta_dot
+    g3 = Ts * c.jr_y * z[1]    # G_p[3] =  Ts (J_R/I_y) phi_dot
+    s2 = c.sigma2
     Q[10] += s2 * g1 * g1           # (1, 1)
     Q[12] += s2 * g1 * g3           # (1, 3)
     Q[28] += s2 * g1 * g3           # (3, 1)
@@ -218,9 +236,10 @@ _F_COUNT = np.array([2, 4, 2, 4, 2, 4, 1, 1, 1])
 
 
 @numba.njit(cache=True)
-def _covariance_predict(buf, src, dst):
-    """P_out = F P_in F^T + Q in `buf`: F at _B_F, Q at _B_Q, P_in at offset src, P_out at dst
-    (may be src), all 9x9 row-major; W1 (_B_W1) is scratch.
+def _covariance_predict(b, src, dst):
+    """P_out = F P_in F^T + Q: F and Q of the buffer record b (EKF_LQR_BUFFER), P_in the 9x9
+    row-major `src`, P_out `dst` (may be src: the product reads all of its source before it
+    writes), W1 of b scratch.
 
     Each sum runs over the entries of F that `_jacobian` may set (`_F_COLUMNS`) in ascending
     order, the dense sum's order: a structural zero of F adds an exact +-0 to a sum that
@@ -228,131 +247,133 @@ def _covariance_predict(buf, src, dst):
     bit at a third of its cost (tests/autopilot/control/test_ekf_lqr.py compares both). The
     structure is written out rather than looked up, so that the compiler sees constant offsets.
     """
-    f00, f01 = buf[_B_F + 0], buf[_B_F + 1]
-    f11, f13, f15, f16 = buf[_B_F + 10], buf[_B_F + 12], buf[_B_F + 14], buf[_B_F + 15]
-    f22, f23 = buf[_B_F + 20], buf[_B_F + 21]
-    f31, f33, f35, f37 = buf[_B_F + 28], buf[_B_F + 30], buf[_B_F + 32], buf[_B_F + 34]
-    f44, f45 = buf[_B_F + 40], buf[_B_F + 41]
-    f51, f53, f55, f58 = buf[_B_F + 46], buf[_B_F + 48], buf[_B_F + 50], buf[_B_F + 53]
-    f66, f77, f88 = buf[_B_F + 60], buf[_B_F + 70], buf[_B_F + 80]
+    f00, f01 = b.F[0], b.F[1]
+    f11, f13, f15, f16 = b.F[10], b.F[12], b.F[14], b.F[15]
+    f22, f23 = b.F[20], b.F[21]
+    f31, f33, f35, f37 = b.F[28], b.F[30], b.F[32], b.F[34]
+    f44, f45 = b.F[40], b.F[41]
+    f51, f53, f55, f58 = b.F[46], b.F[48], b.F[50], b.F[53]
+    f66, f77, f88 = b.F[60], b.F[70], b.F[80]
     # W1 = F P_in, column by column: W1(i, j) = 0 + sum over m of F(i, m) P(m, j)
     for j in range(9):
-        p0, p1, p2 = buf[src + j], buf[src + 9 + j], buf[src + 18 + j]
-        p3, p4, p5 = buf[src + 27 + j], buf[src + 36 + j], buf[src + 45 + j]
-        p6, p7, p8 = buf[src + 54 + j], buf[src + 63 + j], buf[src + 72 + j]
-        buf[_B_W1 + j] = (0.0 + f00 * p0) + f01 * p1
-        buf[_B_W1 + 9 + j] = (((0.0 + f11 * p1) + f13 * p3) + f15 * p5) + f16 * p6
-        buf[_B_W1 + 18 + j] = (0.0 + f22 * p2) + f23 * p3
-        buf[_B_W1 + 27 + j] = (((0.0 + f31 * p1) + f33 * p3) + f35 * p5) + f37 * p7
-        buf[_B_W1 + 36 + j] = (0.0 + f44 * p4) + f45 * p5
-        buf[_B_W1 + 45 + j] = (((0.0 + f51 * p1) + f53 * p3) + f55 * p5) + f58 * p8
-        buf[_B_W1 + 54 + j] = 0.0 + f66 * p6
-        buf[_B_W1 + 63 + j] = 0.0 + f77 * p7
-        buf[_B_W1 + 72 + j] = 0.0 + f88 * p8
+        p0, p1, p2 = src[j], src[9 + j], src[18 + j]
+        p3, p4, p5 = src[27 + j], src[36 + j], src[45 + j]
+        p6, p7, p8 = src[54 + j], src[63 + j], src[72 + j]
+        b.W1[j] = (0.0 + f00 * p0) + f01 * p1
+        b.W1[9 + j] = (((0.0 + f11 * p1) + f13 * p3) + f15 * p5) + f16 * p6
+        b.W1[18 + j] = (0.0 + f22 * p2) + f23 * p3
+        b.W1[27 + j] = (((0.0 + f31 * p1) + f33 * p3) + f35 * p5) + f37 * p7
+        b.W1[36 + j] = (0.0 + f44 * p4) + f45 * p5
+        b.W1[45 + j] = (((0.0 + f51 * p1) + f53 * p3) + f55 * p5) + f58 * p8
+        b.W1[54 + j] = 0.0 + f66 * p6
+        b.W1[63 + j] = 0.0 + f77 * p7
+        b.W1[72 + j] = 0.0 + f88 * p8
     # P_out = W1 F^T + Q, row by row: P_out(i, j) = Q(i, j) + sum over m of W1(i, m) F(j, m)
+    W, Q = b.W1, b.Q
     for i in range(9):
-        w = _B_W1 + 9 * i
-        w0, w1, w2, w3, w4 = buf[w], buf[w + 1], buf[w + 2], buf[w + 3], buf[w + 4]
-        w5, w6, w7, w8 = buf[w + 5], buf[w + 6], buf[w + 7], buf[w + 8]
-        q, o = _B_Q + 9 * i, dst + 9 * i
-        buf[o] = (buf[q] + w0 * f00) + w1 * f01
-        buf[o + 1] = (((buf[q + 1] + w1 * f11) + w3 * f13) + w5 * f15) + w6 * f16
-        buf[o + 2] = (buf[q + 2] + w2 * f22) + w3 * f23
-        buf[o + 3] = (((buf[q + 3] + w1 * f31) + w3 * f33) + w5 * f35) + w7 * f37
-        buf[o + 4] = (buf[q + 4] + w4 * f44) + w5 * f45
-        buf[o + 5] = (((buf[q + 5] + w1 * f51) + w3 * f53) + w5 * f55) + w8 * f58
-        buf[o + 6] = buf[q + 6] + w6 * f66
-        buf[o + 7] = buf[q + 7] + w7 * f77
-        buf[o + 8] = buf[q + 8] + w8 * f88
+        o = 9 * i
+        w0, w1, w2, w3, w4 = W[o], W[o + 1], W[o + 2], W[o + 3], W[o + 4]
+        w5, w6, w7, w8 = W[o + 5], W[o + 6], W[o + 7], W[o + 8]
+        dst[o] = (Q[o] + w0 * f00) + w1 * f01
+        dst[o + 1] = (((Q[o + 1] + w1 * f11) + w3 * f13) + w5 * f15) + w6 * f16
+        dst[o + 2] = (Q[o + 2] + w2 * f22) + w3 * f23
+        dst[o + 3] = (((Q[o + 3] + w1 * f31) + w3 * f33) + w5 * f35) + w7 * f37
+        dst[o + 4] = (Q[o + 4] + w4 * f44) + w5 * f45
+        dst[o + 5] = (((Q[o + 5] + w1 * f51) + w3 * f53) + w5 * f55) + w8 * f58
+        dst[o + 6] = Q[o + 6] + w6 * f66
+        dst[o + 7] = Q[o + 7] + w7 * f77
+        dst[o + 8] = Q[o + 8] + w8 * f88
 
 
 @numba.njit(cache=True)
-def _predict_held(buf, cst, u_acting):
+def _predict_held(b, c, u_acting):
     """One prediction of the prior through a step whose sample was missed (the plant held the
-    last command, buf[_B_U_LAST], acting with the torques u_acting: buf[_B_U_ACT], or the delay
-    line's oldest in `autopilot.control.ekf_predictor`): z^ = f(z^, u), P = F P F^T + Q at the
-    prior, no update. The posterior slots serve as scratch (the next update rewrites them):
-    P is copied to P_{k|k}'s slot and predicted from there, as `_ekf_predict` does, so that
-    both compile one `_covariance_predict` (numba compiles one per literal offset; the result
+    last command, b.thrust_last and b.u_last, acting with the torques u_acting: b.u_act, or the
+    delay line's oldest in `autopilot.control.ekf_predictor`): z^ = f(z^, u), P = F P F^T + Q at
+    the prior, no update. The posterior slots serve as scratch (the next update rewrites them):
+    P is copied to P_{k|k}'s slot and predicted from there, as `_ekf_predict` does (the result
     is the same to the bit, since the product reads all of its source before it writes).
+    b: an EKF_LQR_BUFFER record, c: an EKF_LQR_CONSTANTS record.
     """
-    z = buf[_B_Z:_B_Z + 9]
-    zs = buf[_B_ZP:_B_ZP + 9]
+    z = b.z
+    zs = b.zp
     for i in range(9):
         zs[i] = z[i]
-    u = buf[_B_U_LAST + 1:_B_U_LAST + 4]
-    omega_d = _omega_d(buf[_B_U_LAST], u, zs[6:9], cst, buf[_B_ROT:_B_ROT + 4])
-    buf[_B_OMEGA_D] = omega_d
-    _predict_state(zs, u_acting, omega_d, cst, z)
-    _jacobian(zs, omega_d, cst, buf[_B_F:_B_F + 81])
-    _process_noise(zs, cst, buf[_B_Q:_B_Q + 81])
+    u = b.u_last
+    omega_d = _omega_d(b.thrust_last, u, zs[6:9], c, b.rot)
+    b.omega_d = omega_d
+    _predict_state(zs, u_acting, omega_d, c, z)
+    _jacobian(zs, omega_d, c, b.F)
+    _process_noise(zs, c, b.Q)
     for i in range(81):
-        buf[_B_PP + i] = buf[_B_P + i]
-    _covariance_predict(buf, _B_PP, _B_P)
+        b.PP[i] = b.P[i]
+    _covariance_predict(b, b.PP, b.P)
 
 
 @numba.njit(cache=True)
 def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
-    """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place).
+    """One step: EKF update with y_k, control law (7), EKF prediction to k+1 (all in place in
+    `buf`, the one-record EKF_LQR_BUFFER array; `cst` the one-record EKF_LQR_CONSTANTS array).
 
     Two additions, neither acting in the paper's flights (there the filter of the module text
     to the bit): samples missed since the last one (`autopilot.control.inner_loop.missed_steps` from
     the sample's time) are first predicted through with the held command (`_predict_held`),
     so the update after a stall corrects a current prediction with the covariance grown over
     the gap; and the prediction uses the torques the rotors realise
-    (`autopilot.control.inner_loop.acting_torques`, cst[_C_ROTORS]), not commanded ones they cannot
+    (`autopilot.control.inner_loop.acting_torques`, c.rotors), not commanded ones they cannot
     give (which the fault estimate would integrate).
     """
-    for _ in range(missed_steps(sample[S_T], buf[_B_T_LAST], cst[_C_TS])):
-        _predict_held(buf, cst, buf[_B_U_ACT:_B_U_ACT + 3])
-    buf[_B_T_LAST] = sample[S_T]
-    _ekf_update(buf, cst, sample)
-    zp = buf[_B_ZP:_B_ZP + 9]
-    law = cst[_C_LAW:_C_LAW + 27].reshape((3, 9))
+    b, c = buf[0], cst[0]
+    for _ in range(missed_steps(sample[S_T], b.t_last, c.Ts)):
+        _predict_held(b, c, b.u_act)
+    b.t_last = sample[S_T]
+    _ekf_update(b, c, sample)
+    zp = b.zp
 
     # --- control law (7) from the filtered estimate
-    control_law(zp, angle_sp, law, u_out)
+    control_law(zp, angle_sp, c.law, u_out)
 
     # --- prediction to k+1 with u_k (as the rotors realise it)
-    omega_d = _omega_d(thrust, u_out, zp[6:9], cst, buf[_B_ROT:_B_ROT + 4])
-    u_act = buf[_B_U_ACT:_B_U_ACT + 3]
-    acting_torques(thrust, u_out, cst[_C_ROTORS:_C_ROTORS + 3], u_act, buf[_B_SCR:_B_SCR + 8])
-    buf[_B_U_LAST] = thrust
+    omega_d = _omega_d(thrust, u_out, zp[6:9], c, b.rot)
+    u_act = b.u_act
+    acting_torques(thrust, u_out, c.rotors, u_act, b.scr)
+    b.thrust_last = thrust
     for i in range(3):
-        buf[_B_U_LAST + 1 + i] = u_out[i]
-    _ekf_predict(buf, cst, u_act, omega_d)
+        b.u_last[i] = u_out[i]
+    _ekf_predict(b, c, u_act, omega_d)
 
 
 @numba.njit(cache=True)
-def _ekf_update(buf, cst, sample):
+def _ekf_update(b, c, sample):
     """The EKF's update with the measured angles of `sample`: z^_{k|k} and P_{k|k} (the
-    posterior slots of buf) from the prior, the Joseph form as filterpy.
+    posterior fields of the EKF_LQR_BUFFER record b) from the prior, the Joseph form as
+    filterpy; c the EKF_LQR_CONSTANTS record.
 
-    Every matrix is read and written in `buf` at the constant offsets _B_* (row-major, P(i, j)
-    at _B_P + 9 i + j), not through reshaped views: the compiler then knows which entries
+    Every matrix is read and written as b's row-major sub-arrays at constant indices (P(i, j)
+    at b.P[9 i + j]), not through reshaped views: the compiler then knows which entries
     are which, keeps them in registers and vectorises the loops (about three times faster
     than the views, the same operations in the same order)."""
-    r00, r01, r02 = cst[_C_R], cst[_C_R + 1], cst[_C_R + 2]
-    r10, r11, r12 = cst[_C_R + 3], cst[_C_R + 4], cst[_C_R + 5]
-    r20, r21, r22 = cst[_C_R + 6], cst[_C_R + 7], cst[_C_R + 8]
+    r00, r01, r02 = c.R[0, 0], c.R[0, 1], c.R[0, 2]
+    r10, r11, r12 = c.R[1, 0], c.R[1, 1], c.R[1, 2]
+    r20, r21, r22 = c.R[2, 0], c.R[2, 1], c.R[2, 2]
     # --- update: C_e picks the angle states (0, 2, 4), so H P and P H^T are index selections
-    nu0 = sample[S_ANGLES] - buf[_B_Z]
-    nu1 = sample[S_ANGLES + 1] - buf[_B_Z + 2]
-    nu2 = sample[S_ANGLES + 2] - buf[_B_Z + 4]
-    buf[_B_NU], buf[_B_NU + 1], buf[_B_NU + 2] = nu0, nu1, nu2
+    nu0 = sample[S_ANGLES] - b.z[0]
+    nu1 = sample[S_ANGLES + 1] - b.z[2]
+    nu2 = sample[S_ANGLES + 2] - b.z[4]
+    b.nu[0], b.nu[1], b.nu[2] = nu0, nu1, nu2
     # S = C P C^T + R
-    s00 = buf[_B_P + 0] + r00
-    s01 = buf[_B_P + 2] + r01
-    s02 = buf[_B_P + 4] + r02
-    s10 = buf[_B_P + 18] + r10
-    s11 = buf[_B_P + 20] + r11
-    s12 = buf[_B_P + 22] + r12
-    s20 = buf[_B_P + 36] + r20
-    s21 = buf[_B_P + 38] + r21
-    s22 = buf[_B_P + 40] + r22
-    buf[_B_S + 0], buf[_B_S + 1], buf[_B_S + 2] = s00, s01, s02
-    buf[_B_S + 3], buf[_B_S + 4], buf[_B_S + 5] = s10, s11, s12
-    buf[_B_S + 6], buf[_B_S + 7], buf[_B_S + 8] = s20, s21, s22
+    s00 = b.P[0] + r00
+    s01 = b.P[2] + r01
+    s02 = b.P[4] + r02
+    s10 = b.P[18] + r10
+    s11 = b.P[20] + r11
+    s12 = b.P[22] + r12
+    s20 = b.P[36] + r20
+    s21 = b.P[38] + r21
+    s22 = b.P[40] + r22
+    b.S[0], b.S[1], b.S[2] = s00, s01, s02
+    b.S[3], b.S[4], b.S[5] = s10, s11, s12
+    b.S[6], b.S[7], b.S[8] = s20, s21, s22
     # explicit 3x3 inverse by cofactors: S = C P C^T + R is symmetric positive definite and
     # well conditioned (R > 0), and this is far cheaper than a LAPACK call
     c00 = s11 * s22 - s12 * s21
@@ -369,48 +390,48 @@ def _ekf_update(buf, cst, sample):
     si02 = (s01 * s12 - s02 * s11) * inv_det
     si12 = (s02 * s10 - s00 * s12) * inv_det
     si22 = (s00 * s11 - s01 * s10) * inv_det
-    buf[_B_SI + 0], buf[_B_SI + 1], buf[_B_SI + 2] = si00, si01, si02
-    buf[_B_SI + 3], buf[_B_SI + 4], buf[_B_SI + 5] = si10, si11, si12
-    buf[_B_SI + 6], buf[_B_SI + 7], buf[_B_SI + 8] = si20, si21, si22
-    # L = P C^T S^-1 (9x3 at _B_L), z^_{k|k} = z^_{k|k-1} + L nu
+    b.SI[0], b.SI[1], b.SI[2] = si00, si01, si02
+    b.SI[3], b.SI[4], b.SI[5] = si10, si11, si12
+    b.SI[6], b.SI[7], b.SI[8] = si20, si21, si22
+    # L = P C^T S^-1 (9x3, b.L), z^_{k|k} = z^_{k|k-1} + L nu
     for i in range(9):
-        p0, p2, p4 = buf[_B_P + 9 * i], buf[_B_P + 9 * i + 2], buf[_B_P + 9 * i + 4]
+        p0, p2, p4 = b.P[9 * i], b.P[9 * i + 2], b.P[9 * i + 4]
         l0 = ((0.0 + p0 * si00) + p2 * si10) + p4 * si20
         l1 = ((0.0 + p0 * si01) + p2 * si11) + p4 * si21
         l2 = ((0.0 + p0 * si02) + p2 * si12) + p4 * si22
-        buf[_B_L + 3 * i], buf[_B_L + 3 * i + 1], buf[_B_L + 3 * i + 2] = l0, l1, l2
-        buf[_B_ZP + i] = buf[_B_Z + i] + l0 * nu0 + l1 * nu1 + l2 * nu2
-        # W2 = L R (9x3, rows of 3 at _B_W2)
-        buf[_B_W2 + 3 * i] = l0 * r00 + l1 * r10 + l2 * r20
-        buf[_B_W2 + 3 * i + 1] = l0 * r01 + l1 * r11 + l2 * r21
-        buf[_B_W2 + 3 * i + 2] = l0 * r02 + l1 * r12 + l2 * r22
+        b.L[3 * i], b.L[3 * i + 1], b.L[3 * i + 2] = l0, l1, l2
+        b.zp[i] = b.z[i] + l0 * nu0 + l1 * nu1 + l2 * nu2
+        # W2 = L R (9x3, rows of 3 in b.W2)
+        b.W2[3 * i] = l0 * r00 + l1 * r10 + l2 * r20
+        b.W2[3 * i + 1] = l0 * r01 + l1 * r11 + l2 * r21
+        b.W2[3 * i + 2] = l0 * r02 + l1 * r12 + l2 * r22
     # Joseph form, as filterpy: P+ = (I - L C) P (I - L C)^T + L R L^T
     # W1 = (I - L C) P = P - L (C P)
     for i in range(9):
-        l0, l1, l2 = buf[_B_L + 3 * i], buf[_B_L + 3 * i + 1], buf[_B_L + 3 * i + 2]
+        l0, l1, l2 = b.L[3 * i], b.L[3 * i + 1], b.L[3 * i + 2]
         for j in range(9):
-            buf[_B_W1 + 9 * i + j] = buf[_B_P + 9 * i + j] - (l0 * buf[_B_P + j] + l1 * buf[_B_P + 18 + j]
-                                                              + l2 * buf[_B_P + 36 + j])
+            b.W1[9 * i + j] = b.P[9 * i + j] - (l0 * b.P[j] + l1 * b.P[18 + j] + l2 * b.P[36 + j])
     # P+ = W1 - (W1 C^T) L^T + (L R) L^T
     for i in range(9):
-        w0, w2, w4 = buf[_B_W1 + 9 * i], buf[_B_W1 + 9 * i + 2], buf[_B_W1 + 9 * i + 4]
-        v0, v1, v2 = buf[_B_W2 + 3 * i], buf[_B_W2 + 3 * i + 1], buf[_B_W2 + 3 * i + 2]
+        w0, w2, w4 = b.W1[9 * i], b.W1[9 * i + 2], b.W1[9 * i + 4]
+        v0, v1, v2 = b.W2[3 * i], b.W2[3 * i + 1], b.W2[3 * i + 2]
         for j in range(9):
-            lj0, lj1, lj2 = buf[_B_L + 3 * j], buf[_B_L + 3 * j + 1], buf[_B_L + 3 * j + 2]
-            buf[_B_PP + 9 * i + j] = (buf[_B_W1 + 9 * i + j] - (w0 * lj0 + w2 * lj1 + w4 * lj2)
-                                      + (v0 * lj0 + v1 * lj1 + v2 * lj2))
+            lj0, lj1, lj2 = b.L[3 * j], b.L[3 * j + 1], b.L[3 * j + 2]
+            b.PP[9 * i + j] = (b.W1[9 * i + j] - (w0 * lj0 + w2 * lj1 + w4 * lj2)
+                               + (v0 * lj0 + v1 * lj1 + v2 * lj2))
 
 
 @numba.njit(cache=True)
-def _ekf_predict(buf, cst, u_acting, omega_d):
+def _ekf_predict(b, c, u_acting, omega_d):
     """The EKF's prediction to k+1 from the posterior with the torques acting over the step
-    [N m] and omega_d [rad/s]: z^_{k+1|k} = f(z^_{k|k}, u), P_{k+1|k} = F P_{k|k} F^T + Q."""
-    zp = buf[_B_ZP:_B_ZP + 9]
-    buf[_B_OMEGA_D] = omega_d
-    _predict_state(zp, u_acting, omega_d, cst, buf[_B_Z:_B_Z + 9])
-    _jacobian(zp, omega_d, cst, buf[_B_F:_B_F + 81])
-    _process_noise(zp, cst, buf[_B_Q:_B_Q + 81])
-    _covariance_predict(buf, _B_PP, _B_P)   # P = F P+ F^T + Q
+    [N m] and omega_d [rad/s]: z^_{k+1|k} = f(z^_{k|k}, u), P_{k+1|k} = F P_{k|k} F^T + Q
+    (b, c: the EKF_LQR_BUFFER and EKF_LQR_CONSTANTS records)."""
+    zp = b.zp
+    b.omega_d = omega_d
+    _predict_state(zp, u_acting, omega_d, c, b.z)
+    _jacobian(zp, omega_d, c, b.F)
+    _process_noise(zp, c, b.Q)
+    _covariance_predict(b, b.PP, b.P)   # P = F P+ F^T + Q
 
 
 @numba.njit(cache=True)
@@ -421,7 +442,8 @@ def _ekf_inner_step(sample, setpoints, command, buf, cst):
 
 
 def attitude_ekf(cst: np.ndarray):
-    """A new `AttitudeEkf` on the kernels' constant vector `cst` (imports filterpy)."""
+    """A new `AttitudeEkf` on the kernels' constants `cst` (the one-record EKF_LQR_CONSTANTS
+    array; imports filterpy)."""
     return _attitude_ekf_class()(cst)
 
 
@@ -444,7 +466,7 @@ def _attitude_ekf_class():
             Parameters
             ----------
             cst : ndarray
-                The kernels' constant vector (built by `EkfLqr`).
+                The kernels' constants, the one-record EKF_LQR_CONSTANTS array (built by `EkfLqr`).
             """
 
             def __init__(self, cst: np.ndarray):
@@ -454,7 +476,7 @@ def _attitude_ekf_class():
 
             def predict_x(self, u=0):
                 torques, omega_d = u
-                _predict_state(self.x[:, 0], np.asarray(torques, dtype=float), float(omega_d), self._cst,
+                _predict_state(self.x[:, 0], np.asarray(torques, dtype=float), float(omega_d), self._cst[0],
                                self._znext)
                 self.x = self._znext.reshape(N_Z, 1).copy()
 
@@ -588,25 +610,27 @@ class EkfLqr(InnerLoop):
         self.P_ss, self.L_ss = steady_state_kalman(self.model, self.Q_hover, self.R)
 
         p = params
-        cst = np.zeros(_N_CST)
-        cst[_C_LAW:_C_LAW + 27] = np.hstack([self._K, self.M]).ravel()
-        cst[_C_R:_C_R + 9] = self.R.ravel()
-        cst[_C_TS] = self.model.Ts
-        cst[_C_I1], cst[_C_I2], cst[_C_I3] = p.I1, p.I2, p.I3
-        cst[_C_JRX], cst[_C_JRY] = p.J_R / p.I_x, p.J_R / p.I_y
-        cst[_C_LX], cst[_C_LY], cst[_C_LZ] = p.l / p.I_x, p.l / p.I_y, p.l / p.I_z
-        cst[_C_B], cst[_C_D] = p.b, p.d
-        cst[_C_OMEGA_MAX] = omega_max
-        cst[_C_QX], cst[_C_QD], cst[_C_SIG2] = self.q_x, self.q_d, self.sigma_omega ** 2
-        cst[_C_QD_PSI] = self.q_d_psi
-        cst[_C_SOURCE] = float(OMEGA_D_SOURCES.index(omega_d_source))
-        cst[_C_ROTORS:_C_ROTORS + 3] = p.b, p.d, math.inf
-        self._cst = cst
-        self._law = cst[_C_LAW:_C_LAW + 27].reshape(3, 9)
-        """[K | M], the law (7) as `control_law` reads it (a view of cst)."""
+        self._cst = np.zeros(1, EKF_LQR_CONSTANTS)
+        c = self._cst[0]
+        c["law"] = np.hstack([self._K, self.M])
+        c["R"] = self.R
+        c["Ts"] = self.model.Ts
+        c["I1"], c["I2"], c["I3"] = p.I1, p.I2, p.I3
+        c["jr_x"], c["jr_y"] = p.J_R / p.I_x, p.J_R / p.I_y
+        c["l_x"], c["l_y"], c["l_z"] = p.l / p.I_x, p.l / p.I_y, p.l / p.I_z
+        c["b"], c["d"] = p.b, p.d
+        c["omega_max"] = omega_max
+        c["q_x"], c["q_d"], c["sigma2"] = self.q_x, self.q_d, self.sigma_omega ** 2
+        c["q_d_psi"] = self.q_d_psi
+        c["source"] = float(OMEGA_D_SOURCES.index(omega_d_source))
+        c["rotors"] = p.b, p.d, math.inf
+        self._law = c["law"]
+        """[K | M], the law (7) as `control_law` reads it (a view of the constants)."""
         self._P0 = self.P_ss.copy() if P0 is None else np.array(P0, dtype=float)
 
-        self._buf = np.zeros(_N_BUF)
+        self._buf = np.zeros(1, EKF_LQR_BUFFER)
+        self._b = self._buf[0]
+        """The buffer's record (a view: `self._b["P"]` is the live P_{k+1|k})."""
         self._u = np.zeros(N_U)
         self._ekf = None
         self.reset()
@@ -622,31 +646,32 @@ class EkfLqr(InnerLoop):
         return self._ekf
 
     # -- filterpy arrays as views of the buffer ---------------------------------------------
-    def _view(self, start: int, shape: tuple[int, ...]) -> np.ndarray:
-        return self._buf[start:start + int(np.prod(shape))].reshape(shape)
+    def _view(self, field: str, shape: tuple[int, ...]) -> np.ndarray:
+        return self._b[field].reshape(shape)
 
     def _bind_views(self) -> None:
         e = self._ekf
-        e.x = e.x_prior = self._view(_B_Z, (N_Z, 1))
-        e.x_post = self._view(_B_ZP, (N_Z, 1))
-        e.P = e.P_prior = self._view(_B_P, (N_Z, N_Z))
-        e.P_post = self._view(_B_PP, (N_Z, N_Z))
-        e.F = self._view(_B_F, (N_Z, N_Z))
-        e.Q = self._view(_B_Q, (N_Z, N_Z))
-        e.K = self._view(_B_L, (N_Z, N_Y))
-        e.y = self._view(_B_NU, (N_Y, 1))
-        e.S = self._view(_B_S, (N_Y, N_Y))
-        e.SI = self._view(_B_SI, (N_Y, N_Y))
+        e.x = e.x_prior = self._view("z", (N_Z, 1))
+        e.x_post = self._view("zp", (N_Z, 1))
+        e.P = e.P_prior = self._view("P", (N_Z, N_Z))
+        e.P_post = self._view("PP", (N_Z, N_Z))
+        e.F = self._view("F", (N_Z, N_Z))
+        e.Q = self._view("Q", (N_Z, N_Z))
+        e.K = self._view("L", (N_Z, N_Y))
+        e.y = self._view("nu", (N_Y, 1))
+        e.S = self._view("S", (N_Y, N_Y))
+        e.SI = self._view("SI", (N_Y, N_Y))
         e.R = self.R.copy()
 
     def reset(self) -> None:
         """Hover, no fault: z^ = 0 and the initial covariance P0."""
-        self._buf[:] = 0.0
-        self._buf[_B_T_LAST] = np.nan
-        self._view(_B_P, (N_Z, N_Z))[:] = self._P0       # ekf.P
-        self._view(_B_PP, (N_Z, N_Z))[:] = self._P0      # ekf.P_post
-        self._view(_B_F, (N_Z, N_Z))[:] = np.eye(N_Z)    # ekf.F
-        self._view(_B_Q, (N_Z, N_Z))[:] = self.Q_hover   # ekf.Q
+        self._buf.view(np.float64)[:] = 0.0
+        b = self._b
+        b["t_last"] = np.nan
+        self._view("P", (N_Z, N_Z))[:] = self._P0       # ekf.P
+        self._view("PP", (N_Z, N_Z))[:] = self._P0      # ekf.P_post
+        self._view("F", (N_Z, N_Z))[:] = np.eye(N_Z)    # ekf.F
+        self._view("Q", (N_Z, N_Z))[:] = self.Q_hover   # ekf.Q
 
     def seed_from(self, other: EkfLqr) -> None:
         """Take over the running estimate of `other` (another EKF-LQR, e.g. the delay-line one
@@ -658,14 +683,11 @@ class EkfLqr(InnerLoop):
         so its gain is the one its cascade check was made with. The next step's torque is then
         what this loop's law asks of the estimate `other` had (no reset, no step from a restart).
         Copies in place (no array allocated)."""
-        src, dst = other._buf, self._buf
-        dst[_B_Z:_B_Z + N_Z] = src[_B_Z:_B_Z + N_Z]
-        dst[_B_ZP:_B_ZP + N_Z] = src[_B_ZP:_B_ZP + N_Z]
-        dst[_B_P:_B_P + N_Z * N_Z] = self._P0.ravel()
-        dst[_B_PP:_B_PP + N_Z * N_Z] = self._P0.ravel()
-        dst[_B_T_LAST] = src[_B_T_LAST]
-        dst[_B_U_LAST:_B_U_LAST + 4] = src[_B_U_LAST:_B_U_LAST + 4]
-        dst[_B_U_ACT:_B_U_ACT + 3] = src[_B_U_ACT:_B_U_ACT + 3]
+        src, dst = other._b, self._b
+        for name in ("z", "zp", "t_last", "thrust_last", "u_last", "u_act"):
+            dst[name] = src[name]
+        dst["P"] = self._P0.ravel()
+        dst["PP"] = self._P0.ravel()
 
     # -- the 1 kHz step --------------------------------------------------------------------
     def step(self, sample, angle_sp, thrust, torque_out):
@@ -677,7 +699,7 @@ class EkfLqr(InnerLoop):
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
         """See `InnerLoop.set_rotor_limits` (the numba kernel; the filterpy reference keeps
         the paper's filter)."""
-        self._cst[_C_ROTORS:_C_ROTORS + 3] = params.b, params.d, omega_max
+        self._cst[0]["rotors"] = params.b, params.d, omega_max
 
     def cascade_kernel(self):
         if self.backend == "numba":
@@ -686,7 +708,7 @@ class EkfLqr(InnerLoop):
 
     def estimate_buffer(self) -> np.ndarray | None:
         """z^_{k|k} in the kernel's buffer (the numba backend; None for filterpy's, which rebinds)."""
-        return self._buf[_B_ZP:_B_ZP + N_Z] if self.backend == "numba" else None
+        return self._b["zp"] if self.backend == "numba" else None
 
     def _step_filterpy(self, sample, angle_sp, thrust, torque_out):
         """The same step with filterpy's own update() and predict() (reference, allocates)."""
@@ -696,11 +718,12 @@ class EkfLqr(InnerLoop):
         zp = e.x[:, 0].copy()
         control_law(zp, np.asarray(angle_sp, dtype=float), self._law, torque_out)
         rot = np.zeros(4)
-        omega_d = _omega_d(thrust, torque_out, zp[6:9], self._cst, rot)
+        c = self._cst[0]
+        omega_d = _omega_d(thrust, torque_out, zp[6:9], c, rot)
         F = np.zeros((N_Z, N_Z))
-        _jacobian(zp, omega_d, self._cst, F.reshape(N_Z * N_Z))
+        _jacobian(zp, omega_d, c, F.reshape(N_Z * N_Z))
         Q = np.zeros((N_Z, N_Z))
-        _process_noise(zp, self._cst, Q.reshape(N_Z * N_Z))
+        _process_noise(zp, c, Q.reshape(N_Z * N_Z))
         e.F, e.Q = F, Q
         e.predict(u=(torque_out.copy(), omega_d))
         # write filterpy's results into the buffer and view it again, so that both backends
@@ -710,8 +733,8 @@ class EkfLqr(InnerLoop):
         self._bind_views()
         for key, value in new.items():
             getattr(e, key)[:] = value
-        self._buf[_B_ROT:_B_ROT + 4] = rot
-        self._buf[_B_OMEGA_D] = omega_d
+        self._b["rot"] = rot
+        self._b["omega_d"] = omega_d
 
     # -- inspection ------------------------------------------------------------------------
     @property
@@ -721,22 +744,22 @@ class EkfLqr(InnerLoop):
         Units: [rad, rad/s, rad, rad/s, rad, rad/s, N m, N m, N m]. (The one-step prediction
         z^_{k+1|k} is `prediction`.)
         """
-        return self._buf[_B_ZP:_B_ZP + N_Z].copy()
+        return self._b["zp"].copy()
 
     @property
     def prediction(self) -> np.ndarray:
         """z^_{k+1|k}, the prior for the next step (a copy)."""
-        return self._buf[_B_Z:_B_Z + N_Z].copy()
+        return self._b["z"].copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """P_{k|k}, the covariance of `estimate` (a copy)."""
-        return self._view(_B_PP, (N_Z, N_Z)).copy()
+        return self._view("PP", (N_Z, N_Z)).copy()
 
     @property
     def omega_d(self) -> float:
         """omega_d used by the last prediction [rad/s]."""
-        return float(self._buf[_B_OMEGA_D])
+        return float(self._b["omega_d"])
 
     @property
     def K(self) -> np.ndarray:

@@ -22,14 +22,6 @@ import numba
 import numpy as np
 
 from autopilot.control.ekf_lqr import (
-    _B_ROT,
-    _B_SCR,
-    _B_T_LAST,
-    _B_U_ACT,
-    _B_U_LAST,
-    _B_ZP,
-    _C_ROTORS,
-    _C_TS,
     EkfLqr,
     _ekf_predict,
     _ekf_update,
@@ -46,23 +38,25 @@ def ekf_predictor_step(buf, cst, line, law, sample, angle_sp, thrust, u_out):
     """Update with y_k, law (D9) on z^_{k|k} and the line, prediction with u_{k-D_m} (D8).
 
     law = [K_z | M | K_l] (3 x (12 + 3 D_m)); line (3 D_m) the acting torques of the last D_m
-    steps, newest first [N m]."""
+    steps, newest first [N m]; buf, cst the EKF-LQR's one-record arrays
+    (`autopilot.control.ekf_lqr.EKF_LQR_BUFFER`, `EKF_LQR_CONSTANTS`)."""
+    b, c = buf[0], cst[0]
     D3 = line.shape[0]
-    u_act = buf[_B_U_ACT:_B_U_ACT + 3]
-    for _ in range(missed_steps(sample[S_T], buf[_B_T_LAST], cst[_C_TS])):
-        _predict_held(buf, cst, line[D3 - 3:D3])
+    u_act = b.u_act
+    for _ in range(missed_steps(sample[S_T], b.t_last, c.Ts)):
+        _predict_held(b, c, line[D3 - 3:D3])
         _line_push(line, u_act)
-    buf[_B_T_LAST] = sample[S_T]
-    _ekf_update(buf, cst, sample)
-    zp = buf[_B_ZP:_B_ZP + 9]
+    b.t_last = sample[S_T]
+    _ekf_update(b, c, sample)
+    zp = b.zp
     predictor_law_step(zp, line, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, cst[_C_ROTORS:_C_ROTORS + 3], u_act, buf[_B_SCR:_B_SCR + 8])
-    buf[_B_U_LAST] = thrust
+    acting_torques(thrust, u_out, c.rotors, u_act, b.scr)
+    b.thrust_last = thrust
     for i in range(3):
-        buf[_B_U_LAST + 1 + i] = u_out[i]
+        b.u_last[i] = u_out[i]
     oldest = line[D3 - 3:D3]
-    omega_d = _omega_d(thrust, oldest, zp[6:9], cst, buf[_B_ROT:_B_ROT + 4])
-    _ekf_predict(buf, cst, oldest, omega_d)
+    omega_d = _omega_d(thrust, oldest, zp[6:9], c, b.rot)
+    _ekf_predict(b, c, oldest, omega_d)
     _line_push(line, u_act)
 
 
@@ -105,7 +99,7 @@ class EkfLqrPredictor(EkfLqr):
         """`EkfLqr.seed_from`, and the delay line (`predictor_loop.seed_line`, on the torques that
         acted at `other`'s last step)."""
         super().seed_from(other)
-        seed_line(self._line, other, other._buf[_B_U_ACT:_B_U_ACT + 3])
+        seed_line(self._line, other, other._b["u_act"])
 
     def step(self, sample, angle_sp, thrust, torque_out):
         ekf_predictor_step(self._buf, self._cst, self._line, self._plaw, sample, angle_sp, float(thrust),

@@ -28,6 +28,7 @@ from autopilot.control.outer_loop import (
 )
 from autopilot.frames import wrap_pi
 from quadwire.airframe import TABLE2, QuadrotorParams
+from quadwire.compiled import _typeof, entry_point
 from quadwire.signals import COMMAND_FIELDS, SETPOINT_FIELDS  # noqa: F401  (SETPOINT_FIELDS: the log row's)
 
 
@@ -183,6 +184,8 @@ class FlightController:
     def inner(self, inner: InnerLoop) -> None:
         self._inner = inner
         self._inner_step, self._inner_args = inner.cascade_kernel()
+        self._inner_call = self._inner_step
+        self._inner_for = self._command_for = self._inner_types = None   # `step` binds anew (`_bind_inner`)
         # psi~_d of x_d so that the yaw axis settles on psi_d and follows its rate: the yaw row
         # of (7) is then K_psi (psi_d - psi^) + K_psidot (psi_dot_d - psi_dot^) (K is per-axis).
         K, M = inner.K, getattr(inner, "M", np.eye(3))
@@ -385,7 +388,29 @@ class FlightController:
             (F_t [N], tau_phi, tau_theta, tau_psi [N m]); the controller's own array,
             overwritten by the next step.
         """
+        inner_call = self._inner_call
+        if self._inner_for is not sample or self._command_for is not self.command:
+            inner_call = self._bind_inner(sample)
         cascade_step(self.k, self.outer_every, sample, self._outer_mem, self._table, self.command, self.setpoints,
-                     self._inner_step, self._inner_args)
+                     inner_call, self._inner_args)
         self.k += 1
         return self.command
+
+    def _bind_inner(self, sample):
+        """The inner step as `step` calls it: its compiled entry point for the types of `sample`,
+        the set-points, the command and the inner loop's arrays (`quadwire.compiled.entry_point`:
+        the same machine code, without numba's dispatcher typing every argument on every call,
+        ~0.7 us a structured array, of which the EKF-LQR passes two), kept while `step` gets the
+        same sample and command arrays (the vehicle's shells and `gcs_tools.simulate.Runner` reuse
+        theirs), or others of the same types; the dispatcher itself for a sample that is no
+        ndarray."""
+        self._inner_for, self._command_for = sample, self.command
+        if type(sample) is not np.ndarray:
+            self._inner_types = None
+            self._inner_call = self._inner_step
+            return self._inner_call
+        types = (_typeof(sample), _typeof(self.command))
+        if types != self._inner_types:
+            self._inner_types = types
+            self._inner_call = entry_point(self._inner_step, sample, self.setpoints, self.command, *self._inner_args)
+        return self._inner_call

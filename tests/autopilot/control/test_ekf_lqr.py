@@ -7,14 +7,10 @@ import pytest
 
 from autopilot.control.attitude_model import AttitudeModel
 from autopilot.control.ekf_lqr import (
-    _B_F,
-    _B_P,
-    _B_PP,
-    _B_Q,
     _F_COLUMNS,
     _F_COUNT,
-    _N_BUF,
     DEFAULT_NOISE_VARIANCE,
+    EKF_LQR_BUFFER,
     EkfLqr,
     _covariance_predict,
     _jacobian,
@@ -144,7 +140,7 @@ def test_prediction_is_the_plants_euler_step(params):
     loop = _ekf_for(params)
     out = np.zeros(9)
     for z, u, omega_d in _random_points(0, 20):
-        _predict_state(z, u, omega_d, loop._cst, out)
+        _predict_state(z, u, omega_d, loop._cst[0], out)
         assert np.allclose(out, _f_plant(z, u, omega_d, params), rtol=1e-13, atol=1e-13)
         if params is TABLE2:
             assert np.allclose(out, _f_eq1(z, u, omega_d), rtol=1e-14, atol=1e-14)
@@ -155,7 +151,7 @@ def test_jacobian_is_the_plants_derivative_and_section8s_closed_form(params):
     loop = _ekf_for(params)
     F = np.zeros((9, 9))
     for z, u, omega_d in _random_points(1, 10):
-        _jacobian(z, omega_d, loop._cst, F.reshape(81))
+        _jacobian(z, omega_d, loop._cst[0], F.reshape(81))
         F_ref = _F_section8(z, omega_d, params)
         # f is at most quadratic in z, so central differences of the plant's f are exact up to
         # rounding (~ eps |f| / h)
@@ -192,19 +188,19 @@ def _dense_covariance_predict(F, P, Q):
 def test_covariance_prediction_is_the_dense_product_to_the_bit(params):
     loop = _ekf_for(params)
     rng = np.random.default_rng(7)
-    buf = np.zeros(_N_BUF)  # the kernel's buffer: F, Q and P_in, P_out at their offsets
-    F, Q = buf[_B_F:_B_F + 81].reshape(9, 9), buf[_B_Q:_B_Q + 81].reshape(9, 9)
-    P_in, P_out = buf[_B_PP:_B_PP + 81].reshape(9, 9), buf[_B_P:_B_P + 81].reshape(9, 9)
+    b = np.zeros(1, EKF_LQR_BUFFER)[0]  # the kernel's buffer record: F, Q and P_in, P_out its fields
+    F, Q = b["F"].reshape(9, 9), b["Q"].reshape(9, 9)
+    P_in, P_out = b["PP"].reshape(9, 9), b["P"].reshape(9, 9)
     for z, u, omega_d in _random_points(5, 10):
-        _jacobian(z, omega_d, loop._cst, F.reshape(81))
-        _process_noise(z, loop._cst, Q.reshape(81))
+        _jacobian(z, omega_d, loop._cst[0], F.reshape(81))
+        _process_noise(z, loop._cst[0], Q.reshape(81))
         A = rng.standard_normal((9, 9))
         P = A @ A.T
         P[0, 6] = P[6, 0] = 0.0  # exact zeros in P as well
         P_in[:] = P
-        _covariance_predict(buf, _B_PP, _B_P)
+        _covariance_predict(b, b["PP"], b["P"])
         assert np.array_equal(P_out, _dense_covariance_predict(F, P, Q))
-        _covariance_predict(buf, _B_P, _B_P)  # in place (a missed sample's prediction)
+        _covariance_predict(b, b["P"], b["P"])  # in place (a missed sample's prediction)
         assert np.array_equal(P_out, _dense_covariance_predict(F, _dense_covariance_predict(F, P, Q), Q))
         covered = np.zeros((9, 9), dtype=bool)
         for i in range(9):
@@ -221,7 +217,7 @@ def test_process_noise_is_section8s_with_Gp_the_plants_omega_d_derivative(params
         G_fd = _fd(lambda w: _f_plant(z, u, w[0], params), [omega_d], 1e-2)[:, 0]
         assert np.allclose(G_fd[:6], _Gp_section2(z, params), rtol=1e-6, atol=1e-15)
         assert np.max(np.abs(G_fd[6:])) == 0.0
-        _process_noise(z, loop._cst, Q.reshape(81))
+        _process_noise(z, loop._cst[0], Q.reshape(81))
         Q_ref = _Q_section8(z, loop.q_x, loop.q_d, loop.sigma_omega, params)
         assert np.allclose(Q, Q_ref, rtol=1e-13, atol=0)
         assert np.array_equal(Q, Q.T)

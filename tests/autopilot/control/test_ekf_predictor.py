@@ -150,7 +150,6 @@ def test_a_seeded_loop_takes_the_running_estimate_over():
     torque is then its law (7) on its steady-state update of that prior (numpy, to 1e-9 N m): no
     step beyond what its gains ask; unseeded (reset), the same step asks another torque. Back,
     QP_TUNING 3's loop takes the estimate and fills its line with the torques that acted last."""
-    from autopilot.control.ekf_lqr import _B_T_LAST, _B_U_ACT
     from autopilot.control.ekf_predictor import tuning3_ekf_lqr
     from quadwire.airframe import PAPER_ANGLE_NOISE_VAR, TABLE2
     rng = np.random.default_rng(0)
@@ -169,8 +168,8 @@ def test_a_seeded_loop_takes_the_running_estimate_over():
     t1.seed_from(t3)
     np.testing.assert_array_equal(t1.prediction, t3.prediction)
     np.testing.assert_array_equal(t1.estimate, t3.estimate)
-    kept = [_B_T_LAST, _B_U_ACT, _B_U_ACT + 1, _B_U_ACT + 2]
-    np.testing.assert_array_equal(t1._buf[kept], t3._buf[kept])
+    for kept in ("t_last", "u_act"):
+        np.testing.assert_array_equal(t1._buf[kept], t3._buf[kept])
     np.testing.assert_array_equal(t1.ekf.P, t1.P_ss)
     prior = t1.prediction
     at(300)
@@ -186,5 +185,5 @@ def test_a_seeded_loop_takes_the_running_estimate_over():
     back = tuning3_ekf_lqr(prefilter=True, omega_d_source="acting")
     back.seed_from(t1)
     np.testing.assert_array_equal(back.prediction, t1.prediction)
-    np.testing.assert_array_equal(back._line, np.tile(t1._buf[_B_U_ACT:_B_U_ACT + 3], back.model_delay))
+    np.testing.assert_array_equal(back._line, np.tile(t1._buf[0]["u_act"], back.model_delay))
     np.testing.assert_array_equal(back.ekf.P, back.P_ss)
