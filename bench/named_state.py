@@ -15,7 +15,9 @@ run the same inputs:
 1. bit for bit: the attitude filter's estimates over 200,000 steps; the raw sensors of every
    unit x failure (and the satellites 10 -> 3 -> 9) over 30,000 steps each; the air
    (`sample_air`) and 20,000 plant steps of four environments, with the plant's memory bytes;
-   the EKF's arrays over 20,000 steps of the plant's sensors (healthy; GNSS WRONG at half way);
+   the EKF's arrays over 20,000 steps of the plant's sensors (healthy; from half way GNSS WRONG,
+   accelerometer GARBAGE, gyro GARBAGE, gyro OFF, GNSS OFF: the noisy IMU's, the coasting's and the
+   fake position's paths);
    the EKF-LQR's torques, buffer and constants over 20,000 steps with 4 stalls (the paper's
    loop, "acting" omega_d with rotor limits, QP_TUNING 3's delay line), and
    `FlightController.step`'s command on QP_TUNING 3's;
@@ -54,8 +56,15 @@ def _load(rev: str, path: str, name: str, tmp: Path, replace: dict | None = None
     file.write_text(src)
     spec = importlib.util.spec_from_file_location(name, file)
     mod = importlib.util.module_from_spec(spec)
+    mod.__rev__, mod.__tmp__ = rev, tmp
     saved = {k: sys.modules.get(k) for k in (replace or {})}
+    # `from package import module` reads the package's attribute: swapped too
+    parents = [(sys.modules.get(k.rpartition(".")[0]), k.rpartition(".")[2]) for k in (replace or {})]
+    attrs = [getattr(p, a, None) if p is not None else None for p, a in parents]
     sys.modules.update(replace or {})
+    for (p, a), m in zip(parents, (replace or {}).values(), strict=True):
+        if p is not None:
+            setattr(p, a, m)
     sys.modules[name] = mod
     try:
         spec.loader.exec_module(mod)
@@ -65,6 +74,9 @@ def _load(rev: str, path: str, name: str, tmp: Path, replace: dict | None = None
                 sys.modules.pop(k, None)
             else:
                 sys.modules[k] = v
+        for (p, a), v in zip(parents, attrs, strict=True):
+            if p is not None and v is not None:
+                setattr(p, a, v)
     return mod
 
 
@@ -243,18 +255,21 @@ def navigation_ekf(old, rounds: int) -> None:
     states[:, 3:6] = np.cumsum(rng.normal(0, 2e-4, (n, 3)), axis=0)   # a slow random walk in velocity
     states[:, 0:3] = np.cumsum(states[:, 3:6], axis=0) * 1e-3
     states[:, 2] += 5.0
-    raws = np.empty((n, 0))
-    for failure in (SensorFailure.OK, SensorFailure.WRONG):
+    failures = ((SensorUnit.BARO, SensorFailure.OK), (SensorUnit.GPS, SensorFailure.WRONG),
+                (SensorUnit.ACCEL, SensorFailure.GARBAGE), (SensorUnit.GYRO, SensorFailure.GARBAGE),
+                (SensorUnit.GYRO, SensorFailure.OFF), (SensorUnit.GPS, SensorFailure.OFF))
+    streams = []
+    for unit, failure in failures:   # healthy; each failure from half way
         sm = SensorModel(SensorConfig(), seed=2)
         rows = []
         for k in range(n):
             if k == n // 2:
-                sm.inject(SensorUnit.GPS if failure else SensorUnit.BARO, failure, k)
+                sm.inject(unit, failure, k)
             rows.append(sm.update(states[k], k).copy())
-        raws = np.concatenate([raws, np.array(rows)], axis=1) if raws.size else np.array(rows)
-    streams = np.split(raws, 2, axis=1)
+        streams.append(np.array(rows))
     values = [float(getattr(EkfConfig(), f)) for f in new.CFG_FIELDS]
-    configs = {old: np.array(values), new: EkfConfig().array()}
+    configs = {old: EkfConfig().array() if hasattr(old, "EKF_CONFIG") else np.array(values),   # flat before e1393e8
+               new: EkfConfig().array()}
 
     def run(mod, stream, reps=1):
         cfg = configs[mod]
@@ -270,7 +285,9 @@ def navigation_ekf(old, rounds: int) -> None:
 
     for i, stream in enumerate(streams):
         assert run(old, stream)[1] == run(new, stream)[1], f"navigation EKF, stream {i}: not bit-identical"
-    print(f"navigation EKF: {n} steps of the plant's sensors (healthy; GNSS WRONG at half way) bit-identical")
+    _navigation_python(old, streams, rounds)
+    print(f"navigation EKF: {n} steps of the plant's sensors (healthy; from half way GNSS WRONG, accelerometer"
+          " GARBAGE, gyro GARBAGE, gyro OFF, GNSS OFF) bit-identical")
     _best_ratio("ekf_window (bound entry point, a window)", lambda: run(old, streams[0])[0],
                 lambda: run(new, streams[0])[0], rounds, n // 10)
 
@@ -378,6 +395,41 @@ def ekf_lqr(old_lqr, old_predictor, old_fc, rounds: int) -> None:
     _best_ratio("FlightController.step, tuning 3 EKF-LQR (the split vehicle's Python cascade)",
                 lambda: controller(old_fc, old_lqr, old_predictor)[0],
                 lambda: controller(new_fc, new_lqr, new_predictor)[0], rounds, n - 1)
+
+
+def _navigation_python(old_ekf, streams, rounds: int) -> None:
+    """`autopilot.vehicle.navigation.Navigation` of that commit (on its EKF and estimator) and of
+    this tree on the same raw sensors: its SENSORS taken each step (the EKF's window every 10th),
+    and at each window the vehicle's boundary reads of the status (validity, rejected bits,
+    ESTIMATOR_STATUS's solution, the tilt gap told): the same answers and output, and their cost."""
+    from autopilot.frames import GeodeticOrigin
+    from autopilot.parameters import ParameterRegistry
+    from autopilot.vehicle import navigation as new_nav
+    from autopilot.vehicle.vehicle_status import VehicleStatus
+    rev, tmp = old_ekf.__rev__, old_ekf.__tmp__
+    old_est = _load(rev, "autopilot/estimation/estimator.py", "old_estimator", tmp,
+                    {"autopilot.estimation.ekf": old_ekf})
+    old_nav = _load(rev, "autopilot/vehicle/navigation.py", "old_navigation", tmp,
+                    {"autopilot.estimation.ekf": old_ekf, "autopilot.estimation.estimator": old_est})
+
+    def fly(mod, stream, n):
+        nav = mod.Navigation(ParameterRegistry(), VehicleStatus(GeodeticOrigin(47.0, 8.0, 400.0)))
+        answers = []
+        t0 = time.perf_counter()
+        for k in range(n):
+            nav.take(k, stream[k])
+            if k % 10 == 9:
+                t = k * 1e-3
+                nav.tell_tilt((0.01, -0.02, 0.0))
+                answers.append((nav.validity(t), nav.rejected(t), nav.solution(t), nav.output.tobytes()))
+        return time.perf_counter() - t0, answers
+
+    n = min(len(s) for s in streams)
+    for i, stream in enumerate(streams):
+        assert fly(old_nav, stream, n)[1] == fly(new_nav, stream, n)[1], f"Navigation, stream {i}: not the same"
+    print(f"Navigation: {len(streams)} streams of {n} steps, the same validity, rejected bits, solution, output")
+    _best_ratio("Navigation.take + the boundary's status reads (a window)", lambda: fly(old_nav, streams[0], n)[0],
+                lambda: fly(new_nav, streams[0], n)[0], rounds, n // 10)
 
 
 def main(argv=None) -> None:

@@ -32,7 +32,7 @@ S = H P H^T + r (Sola 7.2), the error injected into the nominal state (Sola 7.3)
 
 Innovation checks as EKF2's: test ratio nu^2 / (gate^2 S) per axis; horizontal position
 (N, E) and the three velocities are accepted or rejected together, as EKF2 does. A rejected
-measurement is not fused and is reported (`st[ST_REJ_*]`). A source not fused for
+measurement is not fused and is reported (`st.rej_*`). A source not fused for
 EKF2_NOAID_TOUT is reset to its next measurement that passes the quality checks (EKF2's reset
 when aiding starts): that is also how the filter initialises position, height and yaw. A
 height reset after its fusion failed also resets the vertical velocity to the next GNSS fix,
@@ -54,14 +54,15 @@ values flew the vehicle off in a hover, measured).
 An IMU judged noisy (`_imu_sigma`: a GARBAGE failure, a vibrating mount) widens the process
 noise to the noise it shows and freezes its bias states (EKF2's bad-accelerometer answer); a
 noisy accelerometer's window is also combined with the specific force of the thrust the vehicle
-commands (`_thrust_blend`, `st[ST_F_THRUST]`), so the velocity does not random-walk with the junk.
+commands (`_thrust_blend`, `st.f_thrust`), so the velocity does not random-walk with the junk.
 
-The one entry point, `ekf_window(x, P, cfg, st, hist, work, raw, k)`, takes the plant's raw sensors
+The one entry point, `ekf_window(x, P, cfg, status, hist, work, raw, k)`, takes the plant's raw sensors
 in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them
 into FRD / NED through `autopilot.frames`; the output is read from x (NED) and st.
 """
 from __future__ import annotations
 
+import collections
 import math
 
 import numba
@@ -70,7 +71,8 @@ import numpy as np
 from autopilot.frames import enu_to_ned, flu_to_frd
 from quadwire import signals as sig
 
-__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "EKF_CONFIG", "ST_FIELDS"]
+__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "EKF_CONFIG", "EKF_STATUS", "ST_FIELDS",
+           "StatusValues", "status_values"]
 
 N_X, N_ERR = 16, 15
 GNSS_HGT_TIMEOUT = 1.0
@@ -93,56 +95,112 @@ EKF_CONFIG = np.dtype([(name, np.float64) for name in CFG_FIELDS])
 """`cfg` as the kernels read it: one record of CFG_FIELDS (a one-element array; `ekf_window`
 takes the array, the steps it calls its record), read by name (`cfg.gyr_noise`)."""
 
-ST_FIELDS = ("initialised", "t", "k_last", "t_hpos", "t_vpos", "t_vel", "t_hdg", "t_baro_fused",
-             "t_gnss_fused", "t_mag_seen", "t_baro_seen", "t_gnss_seen", "baro_ref", "have_baro_ref",
-             "rej_gps_pos", "rej_gps_vel", "rej_baro", "rej_mag", "rej_gps_quality",
-             "ratio_pos", "ratio_vel", "ratio_hgt", "ratio_mag",
-             "innov_pn", "innov_pe", "innov_pd", "innov_vn", "innov_ve", "innov_vd", "innov_hgt", "innov_hdg",
-             "rate_x", "rate_y", "rate_z", "fsp_x", "fsp_y", "fsp_z", "imu_gap", "hist_head",
-             "resets_pos", "resets_hgt", "resets_yaw", "windows",
-             "gyr_power", "gyr_cross", "gyr_dx", "gyr_dy", "gyr_dz",
-             "acc_power", "acc_cross", "acc_dx", "acc_dy", "acc_dz", "imu_noisy", "t_imu",
-             "fake_pos", "fake_pos_n", "fake_pos_e", "f_thrust", "f_off_x", "f_off_y", "f_off_z",
-             "vert_mean_v", "vert_mean_h", "t_vert_check", "resets_abias", "resets_vel", "vel_d_reset",
-             "t_abias_reset", "horiz_mean_vn", "horiz_mean_ve", "horiz_mean_pn", "horiz_mean_pe",
-             "t_horiz_check", "resets_gbias", "t_gbias_reset", "tilt_gap")
-"""The filter's status (`st`): initialised (0/1); t [s] time of the state (end of the last
-window); k_last the last window's step; t_* [s] the last fusion of horizontal position,
-height, velocity, heading, baro, GNSS (-inf: never); t_*_seen [s] the newest sample taken of
-mag, baro, GNSS; the baro height reference [m]; rej_* 1 when the last check of that
-measurement failed (rej_gps_quality: the fix failed EKF2_REQ_*); the test ratios of the last
-checks and the innovations (NED [m], [m/s], height [m], heading [rad]); the last IMU rate
-[rad/s] and specific force [m/s^2] (FRD, held when the IMU delivers nothing); imu_gap 1 when
-the last window had no gyro or accelerometer sample or one's valid bit was cleared (withheld
-as stale): that window coasted (`_unmeasured`); the history ring's head; reset counts;
-windows predicted; per IMU sensor (gyro, then accelerometer) its noise metrics
-(`_vibration`): the power and the cross product of the changes between windows, and the last
-change; imu_noisy: 1 the gyro, 2 the accelerometer is judged noisy now (`_imu_sigma`); t_imu [s]
-the last window with an IMU (-inf: never); fake_pos 1 while the fake position is fused (no
-horizontal aiding: `_fake_position`), fake_pos_n, fake_pos_e [m] the position it holds (NED);
-f_thrust [m/s^2] the specific force of the collective thrust the vehicle commands (T / m along
-body up), written by the caller before each window (NaN: not known, e.g. on the ground): what
-the prediction leans on while the accelerometer is judged noisy (`_thrust_blend`); f_off_* [m/s^2]
-what the accelerometer reads beyond that thrust model (FRD), learnt while it is not noisy;
-vert_mean_v, vert_mean_h the low-passed normalised vertical GNSS velocity and height innovations
-and t_vert_check [s] the fix they last took (`_vertical_bias_check`); resets_abias the accel bias
-covariance resets it made; resets_vel the vertical velocity resets to GNSS after the height's
-fusion failed, vel_d_reset 1 while one is due at the next fix (`fuse_height`); t_abias_reset [s]
-the last accel bias covariance reset (-inf: never); horiz_mean_* the low-passed normalised North
-and East GNSS velocity and position innovations, t_horiz_check [s] the fix they last took,
-resets_gbias the gyro bias covariance resets they made and t_gbias_reset [s] the last
-(`_gyro_bias_check`); tilt_gap [rad] how far the attitude filter's roll and pitch are from the
-filter's own, written by the vehicle (`Navigation.tell_tilt`; NaN: no attitude filter runs)."""
-(ST_INIT, ST_T, ST_K_LAST, ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN,
- ST_T_BARO_SEEN, ST_T_GNSS_SEEN, ST_BARO_REF, ST_HAVE_BARO_REF, ST_REJ_GPS_POS, ST_REJ_GPS_VEL, ST_REJ_BARO,
- ST_REJ_MAG, ST_REJ_GPS_QUALITY, ST_RATIO_POS, ST_RATIO_VEL, ST_RATIO_HGT, ST_RATIO_MAG, ST_INNOV_PN,
- ST_INNOV_PE, ST_INNOV_PD, ST_INNOV_VN, ST_INNOV_VE, ST_INNOV_VD, ST_INNOV_HGT, ST_INNOV_HDG, ST_RATE,
- _ST_RY, _ST_RZ, ST_FSP, _ST_FY, _ST_FZ, ST_IMU_GAP, ST_HIST_HEAD, ST_RESETS_POS, ST_RESETS_HGT,
- ST_RESETS_YAW, ST_WINDOWS, ST_VIB_GYR, _ST_GC, _ST_GD, _ST_GDY, _ST_GDZ, ST_VIB_ACC, _ST_AC, _ST_AD, _ST_ADY,
- _ST_ADZ, ST_IMU_NOISY, ST_T_IMU, ST_FAKE_POS, ST_FAKE_N, _ST_FAKE_E, ST_F_THRUST, ST_F_OFFSET, _ST_FOY,
- _ST_FOZ, ST_VERT_MEAN_V, ST_VERT_MEAN_H, ST_T_VERT_CHECK, ST_RESETS_ABIAS, ST_RESETS_VEL,
- ST_VEL_D_RESET, ST_T_ABIAS_RESET, ST_HORIZ_MEAN_V, _ST_HMVE, ST_HORIZ_MEAN_P, _ST_HMPE, ST_T_HORIZ_CHECK,
- ST_RESETS_GBIAS, ST_T_GBIAS_RESET, ST_TILT_GAP) = range(len(ST_FIELDS))
+IMU_NOISE_METRICS = np.dtype([
+    ("power", np.float64),      # |d_k|^2 low-passed (`VIB_ALPHA`), d_k the change of the window mean
+                                # [(rad/s)^2 or (m/s^2)^2]
+    ("cross", np.float64),      # d_k . d_{k-1} low-passed, same unit
+    ("d", np.float64, (3,)),    # d_k, kept for the next window's cross product (FRD) [rad/s or m/s^2]
+], align=True)
+"""One IMU sensor's noise metrics (`_vibration`, `_imu_sigma`), a record nested in EKF_STATUS."""
+
+EKF_STATUS = np.dtype([
+    ("initialised", np.float64),     # 1 once aligned (`_align`), else 0
+    ("t", np.float64),               # time of the state, the end of the last window [s] (-inf: none yet)
+    ("k_last", np.float64),          # the last window's step (-1: none)
+    ("t_hpos", np.float64),          # the last fusion (or reset) of horizontal position [s] (-inf: never)
+    ("t_vpos", np.float64),          # of height [s]
+    ("t_vel", np.float64),           # of velocity [s]
+    ("t_hdg", np.float64),           # of heading [s]
+    ("t_baro_fused", np.float64),    # of baro height [s]
+    ("t_gnss_fused", np.float64),    # of GNSS position or velocity [s]
+    ("t_mag_seen", np.float64),      # the newest magnetometer sample taken [s] (-inf: none)
+    ("t_baro_seen", np.float64),     # the newest baro sample taken [s]
+    ("t_gnss_seen", np.float64),     # the newest GNSS fix taken [s]
+    ("baro_ref", np.float64),        # the baro height reference [m] (ISA height at the estimate's height 0)
+    ("have_baro_ref", np.float64),   # 1 once baro_ref is taken
+    ("rej_gps_pos", np.float64),     # 1 when the last check of GNSS horizontal position failed
+    ("rej_gps_vel", np.float64),     # of GNSS velocity
+    ("rej_baro", np.float64),        # of baro height
+    ("rej_mag", np.float64),         # of the heading
+    ("rej_gps_quality", np.float64),  # 1 when the last fix failed EKF2_REQ_* (fix type, satellites, eph)
+    ("ratio_pos", np.float64),       # test ratios of the last checks (nu^2 / (gate^2 S)) [1]: horizontal position
+    ("ratio_vel", np.float64),       # velocity
+    ("ratio_hgt", np.float64),       # height (baro, or GNSS with EKF2_HGT_REF 1)
+    ("ratio_mag", np.float64),       # heading
+    ("innov_p", np.float64, (3,)),   # the last GNSS position innovations (N, E, D) [m]
+    ("innov_v", np.float64, (3,)),   # the last GNSS velocity innovations (N, E, D) [m/s]
+    ("innov_hgt", np.float64),       # the last height innovation (down) [m]
+    ("innov_hdg", np.float64),       # the last heading innovation [rad]
+    ("rate", np.float64, (3,)),      # the last window's mean gyro rate (FRD) [rad/s], held when the gyro gave none
+    ("fsp", np.float64, (3,)),       # its mean specific force (FRD) [m/s^2], likewise
+    ("imu_gap", np.float64),         # 1 when the last window had no gyro or accelerometer sample, or one withheld
+                                     # as stale (its valid bit cleared): that window coasted (`_unmeasured`)
+    ("hist_head", np.float64),       # the history ring's head (the next row written)
+    ("resets_pos", np.float64),      # horizontal position and velocity resets to GNSS
+    ("resets_hgt", np.float64),      # height resets
+    ("resets_yaw", np.float64),      # heading resets
+    ("windows", np.float64),         # windows predicted
+    ("gyr_vib", IMU_NOISE_METRICS),  # the gyro's noise metrics (`_vibration`)
+    ("acc_vib", IMU_NOISE_METRICS),  # the accelerometer's
+    ("imu_noisy", np.float64),       # 1 the gyro, 2 the accelerometer (a sum) judged noisy now (`_imu_sigma`)
+    ("t_imu", np.float64),           # the last window with both IMU sensors [s] (-inf: never)
+    ("fake_pos", np.float64),        # 1 while the fake position is fused (no horizontal aiding: `_fake_position`)
+    ("fake_ne", np.float64, (2,)),   # the position it holds (N, E) [m]
+    ("f_thrust", np.float64),        # the specific force of the collective thrust the vehicle commands (T / m
+                                     # along body up) [m/s^2], written by the caller before each window (NaN:
+                                     # not known, e.g. on the ground): what a noisy accelerometer's window leans on
+                                     # (`_thrust_blend`)
+    ("f_offset", np.float64, (3,)),  # what the accelerometer reads beyond that thrust model (FRD) [m/s^2], learnt
+                                     # while it is not noisy (`_learn_thrust_offset`)
+    ("vert_mean_v", np.float64),     # the low-passed normalised vertical GNSS velocity innovation [1]
+    ("vert_mean_h", np.float64),     # and height innovation [1] (`_vertical_bias_check`)
+    ("t_vert_check", np.float64),    # the fix they last took [s] (-inf: none)
+    ("resets_abias", np.float64),    # the accel bias covariance resets they made
+    ("resets_vel", np.float64),      # the vertical velocity resets to GNSS after the height's fusion failed
+    ("vel_d_reset", np.float64),     # 1 while one is due at the next fix (`fuse_height`)
+    ("t_abias_reset", np.float64),   # the last accel bias covariance reset [s] (-inf: never)
+    ("horiz_mean_v", np.float64, (2,)),  # the low-passed normalised GNSS velocity innovations (N, E) [1]
+    ("horiz_mean_p", np.float64, (2,)),  # and position innovations (N, E) [1] (`_gyro_bias_check`)
+    ("t_horiz_check", np.float64),   # the fix they last took [s] (-inf: none)
+    ("resets_gbias", np.float64),    # the gyro bias covariance resets they made
+    ("t_gbias_reset", np.float64),   # the last [s] (-inf: never)
+    ("tilt_gap", np.float64),        # how far the attitude filter's roll and pitch are from this filter's [rad],
+                                     # written by the vehicle (`Navigation.tell_tilt`; NaN: no attitude filter runs)
+], align=True)
+"""The filter's status (`st`), one record (a one-element array: `ekf_window` takes the array, the
+steps it calls its record), read by name (`st.t_hpos`; from Python `status[0]["t_hpos"]`). float64
+throughout, in the order of the flat vector it replaced (ST_FIELDS), so its bytes are the same.
+The vectors the kernels loop over (rate, specific force, innovations, the IMU noise metrics of
+either sensor, the thrust model's offset, the fake position and the horizontal means) are
+sub-arrays (and the noise metrics a nested record), so one helper serves the gyro and the
+accelerometer alike (`_imu`, `_vibration`, `_imu_sigma`) without an offset argument."""
+ST_FIELDS = EKF_STATUS.names
+"""The status's field names (EKF_STATUS), in order."""
+
+
+def _flat_names(dtype: np.dtype, prefix: str = "") -> list[str]:
+    """The names of a float64 record's numbers in memory order: a sub-array's entries numbered
+    (rate0, rate1, rate2), a nested record's fields prefixed (gyr_vib_power)."""
+    names = []
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        if sub.names:
+            names += _flat_names(sub, f"{prefix}{name}_")
+        elif sub.shape:
+            names += [f"{prefix}{name}{i}" for i in range(int(np.prod(sub.shape)))]
+        else:
+            names.append(prefix + name)
+    return names
+
+
+StatusValues = collections.namedtuple("StatusValues", _flat_names(EKF_STATUS))
+"""The status as Python floats by name (`status_values`; st.rate0 the first of st.rate): what
+the vehicle reads at every boundary, in one conversion rather than a numpy scalar a field."""
+
+
+def status_values(status: np.ndarray) -> StatusValues:
+    """The one-record EKF_STATUS array `status` as a StatusValues (a copy, floats)."""
+    return StatusValues._make(status.view(np.float64).tolist())
 
 GYR_B_LIM, ABL_LIM = 0.15, 0.4
 """Limits of the gyro [rad/s] and accelerometer [m/s^2] bias estimates per axis: PX4's
@@ -193,19 +251,20 @@ lapse rate [K/m], g0 M / (R L)."""
 
 
 def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(x, P, st, hist, work) of a filter that has not initialised (the first window aligns it)."""
+    """(x, P, status, hist, work) of a filter that has not initialised (the first window aligns
+    it); status the one-record EKF_STATUS array."""
     x = np.zeros(N_X)
     x[X_Q] = 1.0
     P = np.zeros((N_ERR, N_ERR))
-    st = np.zeros(len(ST_FIELDS))
-    for i in (ST_T_HPOS, ST_T_VPOS, ST_T_VEL, ST_T_HDG, ST_T_BARO, ST_T_GNSS, ST_T_MAG_SEEN, ST_T_BARO_SEEN,
-              ST_T_GNSS_SEEN, ST_T, ST_T_IMU, ST_T_VERT_CHECK, ST_T_ABIAS_RESET, ST_T_HORIZ_CHECK,
-              ST_T_GBIAS_RESET):
-        st[i] = -math.inf
-    st[ST_TILT_GAP] = math.nan
-    st[ST_K_LAST] = -1.0
+    status = np.zeros(1, EKF_STATUS)
+    st = status[0]
+    for name in ("t_hpos", "t_vpos", "t_vel", "t_hdg", "t_baro_fused", "t_gnss_fused", "t_mag_seen", "t_baro_seen",
+                 "t_gnss_seen", "t", "t_imu", "t_vert_check", "t_abias_reset", "t_horiz_check", "t_gbias_reset"):
+        st[name] = -math.inf
+    st["tilt_gap"] = math.nan
+    st["k_last"] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
-    return x, P, st, hist, np.zeros(N_WORK)
+    return x, P, status, hist, np.zeros(N_WORK)
 
 
 # ----------------------------------------------------------------------------- rotations
@@ -403,7 +462,7 @@ def _fuse(x, P, hist, st, H, nu, r, work):
 def _past(hist, st, t, out):
     """p, v (NED) at time t [s] from the history ring, interpolated, into out (6); False if t
     is older than the ring (or no entry)."""
-    head = int(st[ST_HIST_HEAD])
+    head = int(st.hist_head)
     newer = -1
     for back in range(N_HIST):
         r = (head - 1 - back) % N_HIST
@@ -456,25 +515,25 @@ def _vertical_bias_check(P, cfg, st, nu_vd, s_vd, nu_hd, s_hd, t_meas):
     un-learning at EKF2_ACC_B_NOISE's pace took minutes with the vertical velocity 0.35 m/s off,
     and the landing hovered believing it descended (seed 0, EKF-LQR). Not while the
     accelerometer is judged noisy (its bias states are frozen then)."""
-    a = 1.0 if st[ST_T_VERT_CHECK] == -math.inf else min(1.0, (t_meas - st[ST_T_VERT_CHECK]) / VERT_BIAS_TAU)
-    st[ST_T_VERT_CHECK] = t_meas
-    if int(st[ST_IMU_NOISY]) & 2:
+    a = 1.0 if st.t_vert_check == -math.inf else min(1.0, (t_meas - st.t_vert_check) / VERT_BIAS_TAU)
+    st.t_vert_check = t_meas
+    if int(st.imu_noisy) & 2:
         return
-    st[ST_VERT_MEAN_V] += a * (nu_vd / math.sqrt(s_vd) - st[ST_VERT_MEAN_V])
-    st[ST_VERT_MEAN_H] += a * (nu_hd / math.sqrt(s_hd) - st[ST_VERT_MEAN_H])
-    m_v, m_h = st[ST_VERT_MEAN_V], st[ST_VERT_MEAN_H]
-    if t_meas - st[ST_T_ABIAS_RESET] < VERT_BIAS_TAU:   # one reset at a time: let the bias learn
+    st.vert_mean_v += a * (nu_vd / math.sqrt(s_vd) - st.vert_mean_v)
+    st.vert_mean_h += a * (nu_hd / math.sqrt(s_hd) - st.vert_mean_h)
+    m_v, m_h = st.vert_mean_v, st.vert_mean_h
+    if t_meas - st.t_abias_reset < VERT_BIAS_TAU:   # one reset at a time: let the bias learn
         return
     if abs(m_v) > VERT_BIAS_LIM and abs(m_h) > VERT_BIAS_MIN and m_v * m_h > 0.0:
         _reset_block(P, E_BA, 3, cfg.abias_init ** 2)
         _reset_block(P, E_V + 2, 1, cfg.gps_v_noise ** 2)
-        st[ST_VERT_MEAN_V] = st[ST_VERT_MEAN_H] = 0.0
-        st[ST_T_ABIAS_RESET] = t_meas
-        st[ST_RESETS_ABIAS] += 1
+        st.vert_mean_v = st.vert_mean_h = 0.0
+        st.t_abias_reset = t_meas
+        st.resets_abias += 1
 
 
 TILT_GAP_MIN = math.radians(3.0)
-"""The tilt gap (`ST_TILT_GAP`: the EKF's roll and pitch against the attitude filter's) the gyro
+"""The tilt gap (`st.tilt_gap`: the EKF's roll and pitch against the attitude filter's) the gyro
 bias check needs (`_gyro_bias_check`). One-signed horizontal innovations come from a tilt error
 or from an accelerometer bias alike (an accel DRIFT tripped the check without it and moved
 test_sensor_drift's accel figure); a gyro bias tilts the EKF but not the filter, whose angles the
@@ -505,25 +564,25 @@ def _gyro_bias_check(P, cfg, st, nu_v, s_v, nu_p, s_p, t_meas):
     East) to the initial angle error (the bias alone reset ran to its 0.15 rad/s limit), so the
     fixes correct the tilt and the bias learns again. Not while the gyro is judged noisy (its bias
     states are frozen then), nor unless the attitude filter's tilt disagrees (`TILT_GAP_MIN`)."""
-    a = 1.0 if st[ST_T_HORIZ_CHECK] == -math.inf else min(1.0, (t_meas - st[ST_T_HORIZ_CHECK]) / HORIZ_BIAS_TAU)
-    st[ST_T_HORIZ_CHECK] = t_meas
-    if int(st[ST_IMU_NOISY]) & 1:
+    a = 1.0 if st.t_horiz_check == -math.inf else min(1.0, (t_meas - st.t_horiz_check) / HORIZ_BIAS_TAU)
+    st.t_horiz_check = t_meas
+    if int(st.imu_noisy) & 1:
         return
     trip = False
     for i in range(2):
-        st[ST_HORIZ_MEAN_V + i] += a * (nu_v[i] / math.sqrt(s_v[i]) - st[ST_HORIZ_MEAN_V + i])
-        st[ST_HORIZ_MEAN_P + i] += a * (nu_p[i] / math.sqrt(s_p[i]) - st[ST_HORIZ_MEAN_P + i])
-        m_v, m_p = st[ST_HORIZ_MEAN_V + i], st[ST_HORIZ_MEAN_P + i]
+        st.horiz_mean_v[i] += a * (nu_v[i] / math.sqrt(s_v[i]) - st.horiz_mean_v[i])
+        st.horiz_mean_p[i] += a * (nu_p[i] / math.sqrt(s_p[i]) - st.horiz_mean_p[i])
+        m_v, m_p = st.horiz_mean_v[i], st.horiz_mean_p[i]
         trip = trip or (abs(m_v) > HORIZ_BIAS_LIM and abs(m_p) > HORIZ_BIAS_MIN and m_v * m_p > 0.0)
-    trip = trip and st[ST_TILT_GAP] > TILT_GAP_MIN
-    if not trip or t_meas - st[ST_T_GBIAS_RESET] < HORIZ_BIAS_TAU:   # one reset at a time
+    trip = trip and st.tilt_gap > TILT_GAP_MIN
+    if not trip or t_meas - st.t_gbias_reset < HORIZ_BIAS_TAU:   # one reset at a time
         return
     _reset_block(P, E_BG, 2, cfg.gbias_init ** 2)   # the body x, y axes: the tilt's in a hover (z: the heading's)
     _reset_block(P, E_TH, 2, cfg.angerr_init ** 2)  # the tilt (North, East)
     for i in range(2):
-        st[ST_HORIZ_MEAN_V + i] = st[ST_HORIZ_MEAN_P + i] = 0.0
-    st[ST_T_GBIAS_RESET] = t_meas
-    st[ST_RESETS_GBIAS] += 1
+        st.horiz_mean_v[i] = st.horiz_mean_p[i] = 0.0
+    st.t_gbias_reset = t_meas
+    st.resets_gbias += 1
 
 
 @numba.njit(cache=True)
@@ -536,7 +595,7 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     r_p = cfg.gps_p_noise ** 2
     r_pd = (1.5 * cfg.gps_p_noise) ** 2  # EKF2: vertical GNSS noise 1.5x the horizontal
     r_v = cfg.gps_v_noise ** 2
-    if t_now - st[ST_T_HPOS] > cfg.noaid_tout:  # (re)start of GNSS aiding: reset p_N, p_E, v
+    if t_now - st.t_hpos > cfg.noaid_tout:  # (re)start of GNSS aiding: reset p_N, p_E, v
         for i in range(5):  # x_new = z + (x - x(t_meas)): the fix moved to now; the ring shifted alike
             at, z, was = (X_V + i, z_v[i], past[3 + i]) if i < 3 else (X_P + i - 3, z_p[i - 3], past[i - 3])
             shift = z - was
@@ -545,71 +604,71 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
                 hist[r, 1 + at] += shift
         _reset_block(P, E_P, 2, r_p)
         _reset_block(P, E_V, 3, r_v)
-        st[ST_T_HPOS] = st[ST_T_VEL] = st[ST_T_GNSS] = t_now
-        st[ST_RESETS_POS] += 1
-        st[ST_REJ_GPS_POS] = st[ST_REJ_GPS_VEL] = st[ST_VEL_D_RESET] = 0.0
+        st.t_hpos = st.t_vel = st.t_gnss_fused = t_now
+        st.resets_pos += 1
+        st.rej_gps_pos = st.rej_gps_vel = st.vel_d_reset = 0.0
         return
-    if st[ST_VEL_D_RESET] != 0.0:   # the height was reset after its fusion failed: v_d too
+    if st.vel_d_reset != 0.0:   # the height was reset after its fusion failed: v_d too
         shift = z_v[2] - past[5]
         x[X_V + 2] += shift
         for r in range(N_HIST):
             hist[r, H_V + 2] += shift
         _reset_block(P, E_V + 2, 1, r_v)
         past[5] = z_v[2]
-        st[ST_VEL_D_RESET] = 0.0
-        st[ST_RESETS_VEL] += 1
+        st.vel_d_reset = 0.0
+        st.resets_vel += 1
     H = work[W_H:W_H + N_ERR]
     # the checks first: every component against the state at t_meas
     ratio_pos = 0.0
     for i in range(2):
         nu = z_p[i] - past[i]
-        st[ST_INNOV_PN + i] = nu
+        st.innov_p[i] = nu
         ratio_pos = max(ratio_pos, nu * nu / (cfg.gps_p_gate ** 2 * (P[E_P + i, E_P + i] + r_p)))
     ratio_vel = 0.0
     for i in range(3):
         nu = z_v[i] - past[3 + i]
-        st[ST_INNOV_VN + i] = nu
+        st.innov_v[i] = nu
         ratio_vel = max(ratio_vel, nu * nu / (cfg.gps_v_gate ** 2 * (P[E_V + i, E_V + i] + r_v)))
     nu_d = z_p[2] - past[2]
-    st[ST_INNOV_PD] = nu_d
+    st.innov_p[2] = nu_d
     ratio_hgt = nu_d * nu_d / (cfg.gps_p_gate ** 2 * (P[E_P + 2, E_P + 2] + r_pd))
-    st[ST_RATIO_POS], st[ST_RATIO_VEL] = ratio_pos, ratio_vel
-    _vertical_bias_check(P, cfg, st, st[ST_INNOV_VD], P[E_V + 2, E_V + 2] + r_v, nu_d, P[E_P + 2, E_P + 2] + r_pd,
+    st.ratio_pos, st.ratio_vel = ratio_pos, ratio_vel
+    _vertical_bias_check(P, cfg, st, st.innov_v[2], P[E_V + 2, E_V + 2] + r_v, nu_d, P[E_P + 2, E_P + 2] + r_pd,
                          t_meas)
-    _gyro_bias_check(P, cfg, st, (st[ST_INNOV_VN], st[ST_INNOV_VE]), (P[E_V, E_V] + r_v, P[E_V + 1, E_V + 1] + r_v),
-                     (st[ST_INNOV_PN], st[ST_INNOV_PE]), (P[E_P, E_P] + r_p, P[E_P + 1, E_P + 1] + r_p), t_meas)
+    _gyro_bias_check(P, cfg, st, (st.innov_v[0], st.innov_v[1]), (P[E_V, E_V] + r_v, P[E_V + 1, E_V + 1] + r_v),
+                     (st.innov_p[0], st.innov_p[1]), (P[E_P, E_P] + r_p, P[E_P + 1, E_P + 1] + r_p), t_meas)
     if cfg.hgt_ref == 1.0:
-        st[ST_RATIO_HGT] = ratio_hgt
-    st[ST_REJ_GPS_POS] = 1.0 if ratio_pos > 1.0 else 0.0
-    st[ST_REJ_GPS_VEL] = 1.0 if ratio_vel > 1.0 else 0.0
+        st.ratio_hgt = ratio_hgt
+    st.rej_gps_pos = 1.0 if ratio_pos > 1.0 else 0.0
+    st.rej_gps_vel = 1.0 if ratio_vel > 1.0 else 0.0
     if ratio_vel <= 1.0:
         for i in range(3):
             _past(hist, st, t_meas, past)  # the ring carries the corrections so far
             H[:] = 0.0
             H[E_V + i] = 1.0
             _fuse(x, P, hist, st, H, z_v[i] - past[3 + i], r_v, work)
-        st[ST_T_VEL] = t_now
+        st.t_vel = t_now
     if ratio_pos <= 1.0:
         for i in range(2):
             _past(hist, st, t_meas, past)
             H[:] = 0.0
             H[E_P + i] = 1.0
             _fuse(x, P, hist, st, H, z_p[i] - past[i], r_p, work)
-        st[ST_T_HPOS] = t_now
+        st.t_hpos = t_now
     if ratio_hgt <= 1.0:
         _past(hist, st, t_meas, past)
         H[:] = 0.0
         H[E_P + 2] = 1.0
         _fuse(x, P, hist, st, H, z_p[2] - past[2], r_pd, work)
-        st[ST_T_VPOS] = t_now
+        st.t_vpos = t_now
     if ratio_pos <= 1.0 or ratio_vel <= 1.0:
-        st[ST_T_GNSS] = t_now
+        st.t_gnss_fused = t_now
 
 
 @numba.njit(cache=True)
-def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work):
+def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, work):
     """A height measurement z_d [m] (down, NED) valid at t_meas [s], noise variance r [m^2]:
-    EKF2's check with `gate` (ratio written to st[ratio_at]); a reset when no height was
+    EKF2's check with `gate` (ratio written to st.ratio_hgt); a reset when no height was
     fused for EKF2_NOAID_TOUT. Returns True if fused (or reset).
 
     A reset after the height's fusion had failed (not the first, the initialisation) also asks
@@ -623,26 +682,26 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, ratio_at, work
     if not _past(hist, st, t_meas, past):
         return False
     nu = z_d - past[2]
-    if t_now - st[ST_T_VPOS] > cfg.noaid_tout:
+    if t_now - st.t_vpos > cfg.noaid_tout:
         x[X_P + 2] += nu
         for row in range(N_HIST):
             hist[row, H_P + 2] += nu
         _reset_block(P, E_P + 2, 1, r)
-        st[ST_T_VPOS] = t_now
-        if st[ST_RESETS_HGT] > 0.0:
-            st[ST_VEL_D_RESET] = 1.0
-        st[ST_RESETS_HGT] += 1
+        st.t_vpos = t_now
+        if st.resets_hgt > 0.0:
+            st.vel_d_reset = 1.0
+        st.resets_hgt += 1
         return True
-    st[ST_INNOV_HGT] = nu
+    st.innov_hgt = nu
     ratio = nu * nu / (gate * gate * (P[E_P + 2, E_P + 2] + r))
-    st[ratio_at] = ratio
+    st.ratio_hgt = ratio
     if ratio > 1.0:
         return False
     H = work[W_H:W_H + N_ERR]
     H[:] = 0.0
     H[E_P + 2] = 1.0
     _fuse(x, P, hist, st, H, nu, r, work)
-    st[ST_T_VPOS] = t_now
+    st.t_vpos = t_now
     return True
 
 
@@ -656,17 +715,17 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
     mx = cp * m_frd[0] + sp * sr * m_frd[1] + sp * cr * m_frd[2]
     my = cr * m_frd[1] - sr * m_frd[2]
     if mx * mx + my * my < 1e-8:
-        st[ST_REJ_MAG] = 1.0
+        st.rej_mag = 1.0
         return
     yaw_m = cfg.mag_decl - math.atan2(my, mx)
     nu = _wrap(yaw_m - yaw)
     r = cfg.head_noise ** 2
-    if t_now - st[ST_T_HDG] > cfg.noaid_tout:
+    if t_now - st.t_hdg > cfg.noaid_tout:
         _set_euler(x, roll, pitch, yaw_m)
         _reset_block(P, E_TH + 2, 1, r)
-        st[ST_T_HDG] = t_now
-        st[ST_RESETS_YAW] += 1
-        st[ST_REJ_MAG] = 0.0
+        st.t_hdg = t_now
+        st.resets_yaw += 1
+        st.rej_mag = 0.0
         return
     R = work[W_R:W_R + 9].reshape((3, 3))
     _rot(x[X_Q:X_Q + 4], R)
@@ -677,15 +736,15 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
     H[E_TH + 2] = (R[0, 0] * R[1, 1] - R[1, 0] * R[0, 1]) / den
     S = r + H[E_TH + 1] ** 2 * P[E_TH + 1, E_TH + 1] + H[E_TH + 2] ** 2 * P[E_TH + 2, E_TH + 2] \
         + 2.0 * H[E_TH + 1] * H[E_TH + 2] * P[E_TH + 1, E_TH + 2]
-    st[ST_INNOV_HDG] = nu
+    st.innov_hdg = nu
     ratio = nu * nu / (cfg.hdg_gate ** 2 * S)
-    st[ST_RATIO_MAG] = ratio
+    st.ratio_mag = ratio
     if ratio > 1.0:
-        st[ST_REJ_MAG] = 1.0
+        st.rej_mag = 1.0
         return
-    st[ST_REJ_MAG] = 0.0
+    st.rej_mag = 0.0
     _fuse(x, P, hist, st, H, nu, r, work)
-    st[ST_T_HDG] = t_now
+    st.t_hdg = t_now
 
 
 @numba.njit(cache=True)
@@ -696,40 +755,41 @@ def baro_height(pressure):
 
 # ----------------------------------------------------------------------------- one window
 @numba.njit(cache=True)
-def _imu(raw, st, at_dt, at, rate_at, dt):
-    """The window's mean rate (FRD) of the gyro (at = R_DANG) or accelerometer (R_DVEL), times
-    dt: its delta; held from the last window when the sensor gave no sample (returns False)."""
+def _imu(raw, mean, at_dt, at, dt):
+    """The window's mean rate (FRD) of the gyro (at = R_DANG) or accelerometer (R_DVEL) into
+    `mean` (st.rate, st.fsp), and times dt, its delta; held from the last window when the sensor
+    gave no sample (returns False)."""
     d = raw[at_dt]
     if d > 0.0 and d == d:
         fx, fy, fz = flu_to_frd(raw[at] / d, raw[at + 1] / d, raw[at + 2] / d)
-        st[rate_at], st[rate_at + 1], st[rate_at + 2] = fx, fy, fz
+        mean[0], mean[1], mean[2] = fx, fy, fz
         ok = True
     else:
         ok = False
-    return (st[rate_at] * dt, st[rate_at + 1] * dt, st[rate_at + 2] * dt), ok
+    return (mean[0] * dt, mean[1] * dt, mean[2] * dt), ok
 
 
 @numba.njit(cache=True)
-def _vibration(st, at, mean_at, prev):
-    """Advance the noise metrics st[at:at+5] of one IMU sensor with the change d_k of its window
-    mean (st[mean_at:mean_at+3]) from `prev` (the last window's): the power |d_k|^2 and the cross
-    product d_k . d_{k-1}, both low-passed (`VIB_ALPHA`), and d_k kept for the next window.
+def _vibration(vib, mean, prev):
+    """Advance the noise metrics `vib` (an IMU_NOISE_METRICS record) of one IMU sensor with the
+    change d_k of its window mean (`mean`) from `prev` (the last window's): the power |d_k|^2 and
+    the cross product d_k . d_{k-1}, both low-passed (`VIB_ALPHA`), and d_k kept for the next window.
 
     The form of PX4 vehicle_imu's vibration metrics (the change of the delta angle / velocity
     between samples, low-passed), with the cross product added to tell noise from motion."""
     power = 0.0
     cross = 0.0
     for i in range(3):
-        d = st[mean_at + i] - prev[i]
+        d = mean[i] - prev[i]
         power += d * d
-        cross += d * st[at + 2 + i]
-        st[at + 2 + i] = d
-    st[at] += VIB_ALPHA * (power - st[at])
-    st[at + 1] += VIB_ALPHA * (cross - st[at + 1])
+        cross += d * vib.d[i]
+        vib.d[i] = d
+    vib.power += VIB_ALPHA * (power - vib.power)
+    vib.cross += VIB_ALPHA * (cross - vib.cross)
 
 
 @numba.njit(cache=True)
-def _imu_sigma(configured, st, at):
+def _imu_sigma(configured, vib):
     """The noise [rad/s or m/s^2] the prediction uses for one IMU sensor: EKF2_GYR_NOISE /
     EKF2_ACC_NOISE (`configured`), or, while the sensor is judged noisy (`VIB_NOISY`,
     `VIB_WHITE`), the per-axis noise of a window mean its metrics show (two windows of white
@@ -749,11 +809,11 @@ def _imu_sigma(configured, st, at):
     correction err more the faster the rate changes, and an attitude held too stiffly then
     took a gyro bias (IMU WRONG) for an accelerometer bias and left the vehicle (8-26 m in
     PX4's IMU sequence with EKF2_GYR_NOISE alone; measured, seed 0)."""
-    power = st[at]
+    power = vib.power
     shown = math.sqrt(max(power, 0.0) / 6.0)
     if shown <= configured:
         return configured, False
-    if shown > VIB_NOISY * configured and st[at + 1] < VIB_WHITE * power:
+    if shown > VIB_NOISY * configured and vib.cross < VIB_WHITE * power:
         return shown, True
     return min(shown, VIB_NOISY * configured), False
 
@@ -783,13 +843,13 @@ is judged noisy (a few, whose junk it averages away)."""
 @numba.njit(cache=True)
 def _learn_thrust_offset(st, dt):
     """Low-pass (THRUST_OFFSET_TAU) the accelerometer's window mean (FRD) minus the multirotor's
-    specific-force model (0, 0, -st[ST_F_THRUST]) into st[ST_F_OFFSET:+3]: the accel bias, the
+    specific-force model (0, 0, -st.f_thrust) into st.f_offset: the accel bias, the
     drag of the wind, a thrust curve off the vehicle's; PX4's mc_hover_thrust_estimator learns
     the same relation (thrust against vertical acceleration) for its hover thrust."""
     a = min(1.0, dt / THRUST_OFFSET_TAU)
     for i in range(3):
-        model = -st[ST_F_THRUST] if i == 2 else 0.0
-        st[ST_F_OFFSET + i] += a * (st[ST_FSP + i] - model - st[ST_F_OFFSET + i])
+        model = -st.f_thrust if i == 2 else 0.0
+        st.f_offset[i] += a * (st.fsp[i] - model - st.f_offset[i])
 
 
 @numba.njit(cache=True)
@@ -798,7 +858,7 @@ def _thrust_blend(st, dvel, acc_sigma, dt):
     judged noisy: the inverse-variance combination, per axis, of the accelerometer's window
     (noise acc_sigma, `_imu_sigma`) and the multirotor's specific-force model, the commanded
     collective thrust along body up, no drag, plus the offset learnt while the accelerometer was
-    clean (`_learn_thrust_offset`), f = (0, 0, -st[ST_F_THRUST]) + st[ST_F_OFFSET:+3] (FRD,
+    clean (`_learn_thrust_offset`), f = (0, 0, -st.f_thrust) + st.f_offset (FRD,
     noise s_m = THRUST_MODEL_NOISE):
 
         w = s_m^2 / (s_m^2 + s_a^2),  dv = w dv_acc + (1 - w) f dt,
@@ -814,9 +874,9 @@ def _thrust_blend(st, dvel, acc_sigma, dt):
     s_m2 = THRUST_MODEL_NOISE * THRUST_MODEL_NOISE
     s_a2 = acc_sigma * acc_sigma
     w = s_m2 / (s_m2 + s_a2)
-    f_z = -st[ST_F_THRUST] + st[ST_F_OFFSET + 2]
-    blended = (w * dvel[0] + (1.0 - w) * st[ST_F_OFFSET] * dt,
-               w * dvel[1] + (1.0 - w) * st[ST_F_OFFSET + 1] * dt,
+    f_z = -st.f_thrust + st.f_offset[2]
+    blended = (w * dvel[0] + (1.0 - w) * st.f_offset[0] * dt,
+               w * dvel[1] + (1.0 - w) * st.f_offset[1] * dt,
                w * dvel[2] + (1.0 - w) * f_z * dt)
     return blended, math.sqrt(s_a2 * s_m2 / (s_a2 + s_m2))
 
@@ -836,17 +896,17 @@ def _fake_position(x, P, cfg, st, hist, t_now, work):
     aided starts it EKF2_NOAID_TOUT after its alignment (PX4 at once): a vehicle whose first fix
     comes within that time flies the filter it flew before, to the bit."""
     noaid = cfg.noaid_tout
-    if t_now - st[ST_T_HPOS] <= noaid or st[ST_WINDOWS] * cfg.window * cfg.ts <= noaid:
-        st[ST_FAKE_POS] = 0.0
+    if t_now - st.t_hpos <= noaid or st.windows * cfg.window * cfg.ts <= noaid:
+        st.fake_pos = 0.0
         return
-    if st[ST_FAKE_POS] == 0.0:   # the position when aiding stopped (or at alignment)
-        st[ST_FAKE_POS] = 1.0
-        st[ST_FAKE_N], st[ST_FAKE_N + 1] = x[X_P], x[X_P + 1]
+    if st.fake_pos == 0.0:   # the position when aiding stopped (or at alignment)
+        st.fake_pos = 1.0
+        st.fake_ne[0], st.fake_ne[1] = x[X_P], x[X_P + 1]
     H = work[W_H:W_H + N_ERR]
     for i in range(2):
         H[:] = 0.0
         H[E_P + i] = 1.0
-        _fuse(x, P, hist, st, H, st[ST_FAKE_N + i] - x[X_P + i], NOAID_NOISE ** 2, work)
+        _fuse(x, P, hist, st, H, st.fake_ne[i] - x[X_P + i], NOAID_NOISE ** 2, work)
 
 
 @numba.njit(cache=True)
@@ -870,94 +930,95 @@ def _align(x, P, cfg, st, raw):
         P[E_TH + i, E_TH + i] = cfg.angerr_init ** 2
         P[E_BG + i, E_BG + i] = cfg.gbias_init ** 2
         P[E_BA + i, E_BA + i] = cfg.abias_init ** 2
-    st[ST_FSP], st[ST_FSP + 1], st[ST_FSP + 2] = fx, fy, fz
-    st[ST_INIT] = 1.0
+    st.fsp[0], st.fsp[1], st.fsp[2] = fx, fy, fz
+    st.initialised = 1.0
 
 
 @numba.njit(cache=True)
-def ekf_window(x, P, config, st, hist, work, raw, k):
+def ekf_window(x, P, config, status, hist, work, raw, k):
     """The filter after the IMU window that ends with step k (raw: the SENSORS of step k,
     `quadwire.signals.RAW_SENSOR_FIELDS`, core frame): predict, then fuse what is new
     (heading, baro height, GNSS). A k that is not the end of a window, or not after the last
-    one, is ignored (returns False). config: the one-record EKF_CONFIG array."""
-    cfg = config[0]
+    one, is ignored (returns False). config, status: the one-record EKF_CONFIG and EKF_STATUS
+    arrays."""
+    cfg, st = config[0], status[0]
     window = int(cfg.window)
-    if (k + 1) % window != 0 or k <= st[ST_K_LAST]:
+    if (k + 1) % window != 0 or k <= st.k_last:
         return False
     t_now = k * cfg.ts  # the IMU of step k measured the state of step k: the window ends there
-    dt = (k - st[ST_K_LAST]) * cfg.ts if st[ST_K_LAST] >= 0 else 0.0
-    st[ST_K_LAST] = k
-    if st[ST_INIT] == 0.0:
+    dt = (k - st.k_last) * cfg.ts if st.k_last >= 0 else 0.0
+    st.k_last = k
+    if st.initialised == 0.0:
         _align(x, P, cfg, st, raw)
         dt = 0.0
-    if st[ST_INIT] == 0.0:
+    if st.initialised == 0.0:
         return True
-    prev_g = (st[ST_RATE], st[ST_RATE + 1], st[ST_RATE + 2])
-    prev_a = (st[ST_FSP], st[ST_FSP + 1], st[ST_FSP + 2])
-    dtheta, ok_g = _imu(raw, st, sig.R_DT_ANG, sig.R_DANG, ST_RATE, dt)
-    dvel, ok_a = _imu(raw, st, sig.R_DT_VEL, sig.R_DVEL, ST_FSP, dt)
+    prev_g = (st.rate[0], st.rate[1], st.rate[2])
+    prev_a = (st.fsp[0], st.fsp[1], st.fsp[2])
+    dtheta, ok_g = _imu(raw, st.rate, sig.R_DT_ANG, sig.R_DANG, dt)
+    dvel, ok_a = _imu(raw, st.fsp, sig.R_DT_VEL, sig.R_DVEL, dt)
     valid = int(raw[sig.R_VALID])
     gyro_in = ok_g and valid & sig.VALID_GYRO != 0
     accel_in = ok_a and valid & sig.VALID_ACCEL != 0
-    st[ST_IMU_GAP] = 0.0 if gyro_in and accel_in else 1.0
-    if st[ST_IMU_GAP] == 0.0:
-        st[ST_T_IMU] = t_now
-    if dt > 0.0 and st[ST_IMU_GAP] != 0.0:
+    st.imu_gap = 0.0 if gyro_in and accel_in else 1.0
+    if st.imu_gap == 0.0:
+        st.t_imu = t_now
+    if dt > 0.0 and st.imu_gap != 0.0:
         # no IMU window from a sensor (off, or withheld as stale): coast on what is known
         dtheta, dvel = _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel)
         predict(x, P, cfg, dtheta, dvel, dt, work, cfg.gyr_noise if gyro_in else COAST_GYR_NOISE,
                 cfg.acc_noise if accel_in else COAST_ACC_NOISE)
     elif dt > 0.0:
-        _vibration(st, ST_VIB_GYR, ST_RATE, prev_g)
-        _vibration(st, ST_VIB_ACC, ST_FSP, prev_a)
-        gyr_sigma, gyr_noisy = _imu_sigma(cfg.gyr_noise, st, ST_VIB_GYR)
-        acc_sigma, acc_noisy = _imu_sigma(cfg.acc_noise, st, ST_VIB_ACC)
-        if st[ST_F_THRUST] == st[ST_F_THRUST]:
+        _vibration(st.gyr_vib, st.rate, prev_g)
+        _vibration(st.acc_vib, st.fsp, prev_a)
+        gyr_sigma, gyr_noisy = _imu_sigma(cfg.gyr_noise, st.gyr_vib)
+        acc_sigma, acc_noisy = _imu_sigma(cfg.acc_noise, st.acc_vib)
+        if st.f_thrust == st.f_thrust:
             if acc_noisy:
                 dvel, acc_sigma = _thrust_blend(st, dvel, acc_sigma, dt)
             else:
                 _learn_thrust_offset(st, dt)
         predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma)
-        st[ST_IMU_NOISY] = (1.0 if gyr_noisy else 0.0) + (2.0 if acc_noisy else 0.0)
+        st.imu_noisy = (1.0 if gyr_noisy else 0.0) + (2.0 if acc_noisy else 0.0)
         if gyr_noisy:
             _inhibit_bias(P, E_BG)
         if acc_noisy:
             _inhibit_bias(P, E_BA)
-    st[ST_T] = t_now
-    st[ST_WINDOWS] += 1
-    head = int(st[ST_HIST_HEAD])
+    st.t = t_now
+    st.windows += 1
+    head = int(st.hist_head)
     hist[head % N_HIST, H_T] = t_now
     for i in range(3):
         hist[head % N_HIST, H_P + i] = x[X_P + i]
         hist[head % N_HIST, H_V + i] = x[X_V + i]
-    st[ST_HIST_HEAD] = (head + 1) % N_HIST
+    st.hist_head = (head + 1) % N_HIST
     t_mag = raw[sig.R_T_MAG]
-    if valid & sig.VALID_MAG and t_mag > st[ST_T_MAG_SEEN]:
-        st[ST_T_MAG_SEEN] = t_mag
+    if valid & sig.VALID_MAG and t_mag > st.t_mag_seen:
+        st.t_mag_seen = t_mag
         m = work[W_VEC:W_VEC + 3]
         m[0], m[1], m[2] = flu_to_frd(raw[sig.R_MAG], raw[sig.R_MAG + 1], raw[sig.R_MAG + 2])
         fuse_heading(x, P, cfg, st, hist, m, t_now, work)
     t_baro = raw[sig.R_T_BARO]
-    if valid & sig.VALID_BARO and t_baro > st[ST_T_BARO_SEEN]:
-        st[ST_T_BARO_SEEN] = t_baro
+    if valid & sig.VALID_BARO and t_baro > st.t_baro_seen:
+        st.t_baro_seen = t_baro
         h = baro_height(raw[sig.R_PRESSURE])
-        if st[ST_HAVE_BARO_REF] == 0.0:
-            st[ST_BARO_REF] = h + x[X_P + 2]  # the height now is the estimate's (0 on the ground at start)
-            st[ST_HAVE_BARO_REF] = 1.0
+        if st.have_baro_ref == 0.0:
+            st.baro_ref = h + x[X_P + 2]  # the height now is the estimate's (0 on the ground at start)
+            st.have_baro_ref = 1.0
         # Baro is the height reference (EKF2_HGT_REF 0), or the fallback while the GNSS reference
         # has not been fused for GNSS_HGT_TIMEOUT (EKF2's height-source fallback).
-        if cfg.hgt_ref == 0.0 or t_now - st[ST_T_GNSS] > GNSS_HGT_TIMEOUT:
-            fused = fuse_height(x, P, cfg, st, hist, -(h - st[ST_BARO_REF]), t_baro, t_now,
-                                cfg.baro_noise ** 2, cfg.baro_gate, ST_RATIO_HGT, work)
-            st[ST_REJ_BARO] = 0.0 if fused else 1.0
+        if cfg.hgt_ref == 0.0 or t_now - st.t_gnss_fused > GNSS_HGT_TIMEOUT:
+            fused = fuse_height(x, P, cfg, st, hist, -(h - st.baro_ref), t_baro, t_now,
+                                cfg.baro_noise ** 2, cfg.baro_gate, work)
+            st.rej_baro = 0.0 if fused else 1.0
             if fused:
-                st[ST_T_BARO] = t_now
+                st.t_baro_fused = t_now
     t_gnss = raw[sig.R_T_GNSS]
-    if valid & sig.VALID_GNSS and t_gnss > st[ST_T_GNSS_SEEN]:
-        st[ST_T_GNSS_SEEN] = t_gnss
+    if valid & sig.VALID_GNSS and t_gnss > st.t_gnss_seen:
+        st.t_gnss_seen = t_gnss
         good = (raw[sig.R_FIX_TYPE] >= 3.0 and raw[sig.R_SATELLITES] >= cfg.req_nsats
                 and raw[sig.R_EPH] <= cfg.req_eph)
-        st[ST_REJ_GPS_QUALITY] = 0.0 if good else 1.0
+        st.rej_gps_quality = 0.0 if good else 1.0
         if good:
             zp = work[W_VEC + 3:W_VEC + 6]
             zv = work[W_VEC + 6:W_VEC + 9]

@@ -70,15 +70,25 @@ class NavigationEkf:
         Nominal state (NED, FRD; layout `ekf.X_*`).
     P : ndarray (15, 15)
         Error covariance.
-    st : ndarray
-        Status (layout `ekf.ST_FIELDS`).
+    status : ndarray
+        Status, one EKF_STATUS record (`ekf.EKF_STATUS`).
+    st : numpy.void
+        Its record (a view: st["t_hpos"] reads, st["tilt_gap"] = ... writes the kernels' array);
+        `values()` reads it all as floats at once.
+    fields : dict
+        Each status field by name as a one-element view (fields["imu_gap"][0]): a read or write
+        of one field from Python at a tenth of the record's st["imu_gap"] (a numpy scalar).
     """
 
     def __init__(self, config: EkfConfig = EkfConfig()):
         self.config = config
         self.cfg = config.array()
-        self.x, self.P, self.st, self.hist, self._work = ekf.new_arrays(self.cfg)
-        self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.st, self.hist, self._work,
+        self.x, self.P, self.status, self.hist, self._work = ekf.new_arrays(self.cfg)
+        self.st = self.status[0]
+        self.fields = {name: self.status[name] for name in ekf.EKF_STATUS.names}
+        self._f_thrust, self._initialised = self.fields["f_thrust"], self.fields["initialised"]
+        self._t = self.fields["t"]
+        self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.status, self.hist, self._work,
                              then=(np.zeros(len(RAW_SENSOR_FIELDS)), 0))
 
     def reconfigure(self, config: EkfConfig) -> None:
@@ -91,18 +101,22 @@ class NavigationEkf:
         float64 array); False if k ends no new window (nothing done). `f_thrust` [m/s^2]: the
         specific force of the collective thrust commanded now (T / m; NaN: not known), which the
         prediction leans on while the accelerometer is judged noisy (`ekf._thrust_blend`)."""
-        self.st[ekf.ST_F_THRUST] = f_thrust
+        self._f_thrust[0] = f_thrust
         return self._window(raw, k)
+
+    def values(self) -> ekf.StatusValues:
+        """The status now as Python floats by name (`ekf.status_values`: v.t_hpos, v.rate0)."""
+        return ekf.StatusValues._make(self.status.view(np.float64).tolist())
 
     @property
     def initialised(self) -> bool:
         """Aligned (roll and pitch from the first IMU window)."""
-        return self.st[ekf.ST_INIT] != 0.0
+        return self._initialised[0] != 0.0
 
     @property
     def t(self) -> float:
         """Time of the estimate [s] (-inf before the first window)."""
-        return float(self.st[ekf.ST_T])
+        return float(self._t[0])
 
     @property
     def position(self) -> tuple[float, float, float]:
@@ -119,8 +133,8 @@ class NavigationEkf:
         """Estimated (roll, pitch, yaw) [rad], NED/FRD."""
         return ekf.euler(self.x)
 
-    def since(self, field: int, t: float) -> float:
-        """Seconds from st[field] (a time) to t (inf if never)."""
+    def since(self, field: str, t: float) -> float:
+        """Seconds from the status's time `field` (its name, "t_hpos") to t (inf if never)."""
         v = self.st[field]
         return math.inf if v == -math.inf else t - float(v)
 

@@ -25,6 +25,7 @@ default vehicle's soft loop (QP_TUNING 1) does not: its flights are unchanged.
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -68,9 +69,11 @@ SENS_EN_GNSS0 = 1
 OUTPUT_TAU_S = 0.25
 """Time constant [s] over which the output takes a GNSS fix's correction (`smooths_output`):
 PX4's EKF2_TAU_VEL and EKF2_TAU_POS defaults."""
-_RESET_FIELDS = (ekf.ST_INIT, ekf.ST_RESETS_POS, ekf.ST_RESETS_HGT, ekf.ST_RESETS_YAW, ekf.ST_RESETS_VEL)
+_RESET_FIELDS = ("initialised", "resets_pos", "resets_hgt", "resets_yaw", "resets_vel")
 """EKF status fields whose change makes the output take the state as it is (PX4 applies a reset
 to its output predictor at once)."""
+_resets = operator.attrgetter(*_RESET_FIELDS)
+"""Those fields of an `ekf.StatusValues`, as a tuple."""
 _VERTICAL = [2, 5]
 """The down position and velocity (NED) in the output's six: taken as they are (`_smoothed`)."""
 
@@ -89,9 +92,9 @@ def _validity(xy: bool, z: bool, v_xy: bool, v_z: bool, heading: bool, rejected:
     return v
 
 
-def _since(st: list, field: int, t: float) -> float:
-    """`NavigationEkf.since` on the status as a list: seconds from st[field] to t (inf if never)."""
-    v = st[field]
+def _since(v: float, t: float) -> float:
+    """`NavigationEkf.since` on a time of the status's values (`ekf.StatusValues`): seconds from v
+    to t (inf if never)."""
     return math.inf if v == -math.inf else t - v
 
 
@@ -167,11 +170,11 @@ class Navigation:
             self._reconfigure = False
             self._config = ekf_config(self.params, self.Ts, self.g)
             self.ekf.reconfigure(self._config)
-        smooth = self.smooths_output
+        smooth = self.smooths_output and (k + 1) % self._config.window == 0   # a window ends (`ekf_window`)
         if smooth:
-            st, x = self.ekf.st, self.ekf.x
+            st, x = self.ekf.values(), self.ekf.x
             before = x[ekf.X_P:ekf.X_V + 3].copy()
-            seen = (st[ekf.ST_T_GNSS_SEEN], *(st[i] for i in _RESET_FIELDS))
+            seen = (st.t_gnss_seen, *_resets(st))
         if self.ekf.window(k, self._fusable(readings), f_thrust):
             x = self.ekf.x[ekf.X_P:ekf.X_V + 3]   # position and velocity, NED
             if smooth:
@@ -203,13 +206,13 @@ class Navigation:
         with a fix was spread with it, so the land detector's condition came later and the loops
         flew against the ground (imu_drift_mission: touched down 4.7 deg tilted, levelled by the
         plant's ground unseen by the gyro, and the EKF walked 0.5 m on the ground)."""
-        st = self.ekf.st
-        if (self._smooth is None or not seen[1] or st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0
-                or any(st[i] != v for i, v in zip(_RESET_FIELDS, seen[1:], strict=True))):
+        st = self.ekf.values()
+        if (self._smooth is None or not seen[1] or st.imu_gap or self.imu_missing_s > 0.0
+                or any(now != v for now, v in zip(_resets(st), seen[1:], strict=True))):
             self._smooth = (x.copy(), np.zeros(6))
             return self._smooth[0]
         out, prediction = self._smooth
-        if st[ekf.ST_T_GNSS_SEEN] == seen[0]:
+        if st.t_gnss_seen == seen[0]:
             prediction[:] = x - before
         out += prediction
         out += (self._config.window * self.Ts / OUTPUT_TAU_S) * (x - out)
@@ -221,7 +224,7 @@ class Navigation:
         if not self.ekf.initialised:
             return
         window_s = self._config.window * self.Ts
-        if self.ekf.st[ekf.ST_IMU_GAP]:
+        if self.ekf.fields["imu_gap"][0]:
             self.imu_missing_s += window_s
             self._imu_back_t = None
         elif self.imu_missing_s > 0.0:
@@ -269,60 +272,60 @@ class Navigation:
         """EKF2's flags at time t [s]: a quantity is valid while its aiding was fused within
         EKF2_NOAID_TOUT (PX4 keeps local position valid that long dead reckoning)."""
         tout = self.params[P.EKF2_NOAID_TOUT]
-        st = self.ekf.st.tolist()   # every boundary: the status as floats once, not ~15 numpy scalars
-        if st[ekf.ST_INIT] == 0.0 or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
+        st = self.ekf.values()   # every boundary: the status as floats once, not ~15 numpy scalars
+        if st.initialised == 0.0 or self.imu_missing_s > LPOS_STALE_S:   # no IMU: EKF2 would have stopped
             return _validity(False, False, False, False, False, self._rejected(t, st))
-        hpos = _since(st, ekf.ST_T_HPOS, t) <= tout
-        vel = _since(st, ekf.ST_T_VEL, t) <= tout
-        vpos = _since(st, ekf.ST_T_VPOS, t) <= tout
-        return _validity(hpos, vpos, vel, vel or vpos, _since(st, ekf.ST_T_HDG, t) <= tout, self._rejected(t, st))
+        hpos = _since(st.t_hpos, t) <= tout
+        vel = _since(st.t_vel, t) <= tout
+        vpos = _since(st.t_vpos, t) <= tout
+        return _validity(hpos, vpos, vel, vel or vpos, _since(st.t_hdg, t) <= tout, self._rejected(t, st))
 
     def rejected(self, t: float) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the sensors the EKF rejects now: its last check failed,
         or it was not fused for FUSION_TIMEOUT_S; the IMU (gyro and accelerometer) during an outage:
         from a window without it until it has delivered for IMU_PROBATION_S again."""
-        return self._rejected(t, self.ekf.st.tolist())
+        return self._rejected(t, self.ekf.values())
 
-    def _rejected(self, t: float, st: list) -> int:
-        """`rejected` of the EKF's status `st` (`ekf.st` as a list)."""
+    def _rejected(self, t: float, st: ekf.StatusValues) -> int:
+        """`rejected` of the EKF's status values `st` (`NavigationEkf.values`)."""
         bits = 0
         gps = M.MAV_SYS_STATUS_SENSOR_GPS
-        if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] or st[ekf.ST_REJ_GPS_QUALITY] \
-                or _since(st, ekf.ST_T_GNSS, t) > FUSION_TIMEOUT_S[gps]:
+        if st.rej_gps_pos or st.rej_gps_vel or st.rej_gps_quality or _since(st.t_gnss_fused, t) > FUSION_TIMEOUT_S[gps]:
             bits |= gps
         baro = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-        if self.params.get_int(P.EKF2_HGT_REF) == 0 and (st[ekf.ST_REJ_BARO]
-                                                         or _since(st, ekf.ST_T_BARO, t) > FUSION_TIMEOUT_S[baro]):
+        if self.params.get_int(P.EKF2_HGT_REF) == 0 and (st.rej_baro
+                                                         or _since(st.t_baro_fused, t) > FUSION_TIMEOUT_S[baro]):
             bits |= baro
         mag = M.MAV_SYS_STATUS_SENSOR_3D_MAG
-        if st[ekf.ST_REJ_MAG] or _since(st, ekf.ST_T_HDG, t) > FUSION_TIMEOUT_S[mag]:
+        if st.rej_mag or _since(st.t_hdg, t) > FUSION_TIMEOUT_S[mag]:
             bits |= mag
-        if st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # the IMU out, or not yet back for IMU_PROBATION_S
+        if st.imu_gap or self.imu_missing_s > 0.0:   # the IMU out, or not yet back for IMU_PROBATION_S
             bits |= IMU_BITS
-        return bits | self.imu_noisy_bits()
+        return bits | self.imu_noisy_bits(st.imu_noisy)
 
     def tell_tilt(self, angles) -> None:
         """The attitude filter's angles (phi, theta, psi) [rad] at a boundary, or None when no
         filter runs (QP_ATT_SRC 0, the measured angles flown): the EKF's tilt gap (NaN too while the
         IMU is out or on probation)
-        (`ekf.ST_TILT_GAP`, the roll and pitch between the two), which its gyro bias check needs
+        (the status's tilt_gap, the roll and pitch between the two), which its gyro bias check needs
         (`ekf._gyro_bias_check`): a gyro bias tilts the EKF but not the filter, whose angles the
         accelerometer pulls back within tau_c; an accelerometer bias tilts both alike."""
-        st = self.ekf.st
-        if angles is None or not st[ekf.ST_INIT] or st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # nor the IMU out
-            st[ekf.ST_TILT_GAP] = math.nan
+        f = self.ekf.fields
+        if angles is None or not f["initialised"][0] or f["imu_gap"][0] or self.imu_missing_s > 0.0:   # nor the IMU out
+            f["tilt_gap"][0] = math.nan
             return
         roll, pitch, _ = ekf.euler(self.ekf.x)
-        st[ekf.ST_TILT_GAP] = math.hypot(roll - float(angles[0]), pitch + float(angles[1]))   # theta: of the other sign
+        f["tilt_gap"][0] = math.hypot(roll - float(angles[0]), pitch + float(angles[1]))   # theta: of the other sign
 
-    def imu_noisy_bits(self) -> int:
+    def imu_noisy_bits(self, noisy: float | None = None) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a
         vibrating mount: `ekf._imu_sigma`), whatever the vehicle flies on (the EKF always runs):
         unhealthy in SYS_STATUS, as PX4's health checks clear the bit of an IMU its checks flag.
         Not while armed below the land detector's GROUND_HEIGHT: the ground's jolts at touchdown
         and lift-off look white from window to window (0.7 s of it at a landing), and the EKF
-        rightly widens its noise for them, but they are not a fault of the IMU."""
-        noisy = int(self.ekf.st[ekf.ST_IMU_NOISY])
+        rightly widens its noise for them, but they are not a fault of the IMU. `noisy`: the
+        status's imu_noisy if the caller has read it (`NavigationEkf.values`)."""
+        noisy = int(self.ekf.fields["imu_noisy"][0] if noisy is None else noisy)
         if noisy and self.status.armed and self.status.position[2] < GROUND_HEIGHT:
             return 0
         return ((M.MAV_SYS_STATUS_SENSOR_3D_GYRO if noisy & 1 else 0)
@@ -335,7 +338,7 @@ class Navigation:
         innovation-check failure bits (EKF2's innovation_check_flags: 1 velocity, 2 and 4
         horizontal position, 8 height, 16 heading), resets of position, height and yaw)."""
         e, v = self.ekf, self.validity(t)
-        st = e.st
+        st = e.values()
         flags = M.ESTIMATOR_ATTITUDE if e.initialised and v.heading_valid else 0
         flags |= M.ESTIMATOR_VELOCITY_HORIZ if v.v_xy_valid else 0
         flags |= M.ESTIMATOR_VELOCITY_VERT if v.v_z_valid else 0
@@ -343,17 +346,16 @@ class Navigation:
             flags |= (M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL
                       | M.ESTIMATOR_PRED_POS_HORIZ_ABS)
         flags |= M.ESTIMATOR_POS_VERT_ABS if v.z_valid else 0
-        flags |= M.ESTIMATOR_GPS_GLITCH if st[ekf.ST_REJ_GPS_POS] or st[ekf.ST_REJ_GPS_VEL] else 0
+        flags |= M.ESTIMATOR_GPS_GLITCH if st.rej_gps_pos or st.rej_gps_vel else 0
         # EKF2's fake position (no horizontal aiding): MAVLink's constant position mode
-        flags |= M.ESTIMATOR_CONST_POS_MODE if e.initialised and st[ekf.ST_FAKE_POS] else 0
+        flags |= M.ESTIMATOR_CONST_POS_MODE if e.initialised and st.fake_pos else 0
         # ACCEL_ERROR also while the IMU is judged noisy (EKF2 reports its bad_acc_vertical so),
         # as SYS_STATUS says it (not for a touchdown's jolts: `imu_noisy_bits`)
-        flags |= M.ESTIMATOR_ACCEL_ERROR if st[ekf.ST_IMU_GAP] or self.imu_noisy_bits() else 0
-        checks = ((1 if st[ekf.ST_REJ_GPS_VEL] else 0) | (6 if st[ekf.ST_REJ_GPS_POS] else 0)
-                  | (8 if st[ekf.ST_REJ_BARO] else 0) | (16 if st[ekf.ST_REJ_MAG] else 0))
-        return (flags, float(st[ekf.ST_RATIO_VEL]), float(st[ekf.ST_RATIO_POS]), float(st[ekf.ST_RATIO_HGT]),
-                float(st[ekf.ST_RATIO_MAG]), e.sigma_horizontal(), e.sigma_vertical(), checks,
-                int(st[ekf.ST_RESETS_POS]), int(st[ekf.ST_RESETS_HGT]), int(st[ekf.ST_RESETS_YAW]))
+        flags |= M.ESTIMATOR_ACCEL_ERROR if st.imu_gap or self.imu_noisy_bits(st.imu_noisy) else 0
+        checks = ((1 if st.rej_gps_vel else 0) | (6 if st.rej_gps_pos else 0)
+                  | (8 if st.rej_baro else 0) | (16 if st.rej_mag else 0))
+        return (flags, st.ratio_vel, st.ratio_pos, st.ratio_hgt, st.ratio_mag, e.sigma_horizontal(),
+                e.sigma_vertical(), checks, int(st.resets_pos), int(st.resets_hgt), int(st.resets_yaw))
 
     def prearm_failures(self, t: float) -> list[str]:
         """Why the estimate forbids arming now (PX4's estimator checks), empty if it does not;

@@ -108,7 +108,7 @@ def test_a_vehicle_at_rest_converges_with_the_plants_sensors():
     assert abs(math.degrees(roll)) < 0.6 and abs(math.degrees(pitch)) < 0.6
     assert math.degrees(yaw) == pytest.approx(60.0, abs=2.0)
     assert f.sigma_horizontal() < 0.5 and f.sigma_vertical() < 0.6   # converged from 10 m
-    assert f.st[E.ST_RESETS_POS] == 1 and f.st[E.ST_RESETS_HGT] == 1 and f.st[E.ST_RESETS_YAW] == 1
+    assert f.st["resets_pos"] == 1 and f.st["resets_hgt"] == 1 and f.st["resets_yaw"] == 1
 
 
 def test_known_gyro_biases_and_the_vertical_accel_bias_are_estimated():
@@ -141,16 +141,16 @@ def test_the_gate_rejects_a_50_m_gnss_jump_and_says_so():
     f = fly(src, 10.0)
     src.gnss_offset[1] = 50.0
     ratios = []
-    fly(src, 2.0, f, k0=10000, each=lambda k, f: ratios.append(f.st[E.ST_RATIO_POS]))
-    assert f.st[E.ST_REJ_GPS_POS] == 1.0 and max(ratios) > 100.0
+    fly(src, 2.0, f, k0=10000, each=lambda k, f: ratios.append(f.st["ratio_pos"]))
+    assert f.st["rej_gps_pos"] == 1.0 and max(ratios) > 100.0
     assert np.hypot(*f.position[:2]) < 0.01
-    assert f.since(E.ST_T_HPOS, f.t) > 1.8    # no position fused since the jump
+    assert f.since("t_hpos", f.t) > 1.8    # no position fused since the jump
     src.gnss_offset[1] = 0.0
     fly(src, 1.0, f, k0=12000)
-    assert f.st[E.ST_REJ_GPS_POS] == 0.0 and f.since(E.ST_T_HPOS, f.t) < 0.2
+    assert f.st["rej_gps_pos"] == 0.0 and f.since("t_hpos", f.t) < 0.2
     src.gnss_offset[1] = 50.0
     fly(src, 6.0, f, k0=13000)
-    assert f.st[E.ST_RESETS_POS] == 2 and f.position[1] == pytest.approx(50.0, abs=0.01)
+    assert f.st["resets_pos"] == 2 and f.position[1] == pytest.approx(50.0, abs=0.01)
 
 
 def test_a_wrong_barometer_is_rejected_and_gnss_height_carries_on():
@@ -160,8 +160,8 @@ def test_a_wrong_barometer_is_rejected_and_gnss_height_carries_on():
     f = fly(src, 10.0)
     src.baro_offset_pa = 1200.0
     fly(src, 3.0, f, k0=10000)
-    assert f.st[E.ST_REJ_BARO] == 1.0
-    assert abs(f.position[2]) < 0.05 and f.since(E.ST_T_VPOS, f.t) < 0.2
+    assert f.st["rej_baro"] == 1.0
+    assert abs(f.position[2]) < 0.05 and f.since("t_vpos", f.t) < 0.2
 
 
 def test_one_window_costs_microseconds():
@@ -208,7 +208,7 @@ def test_without_the_imu_the_filter_coasts_at_constant_velocity_and_says_so():
             seen["before"] = (f.P[E.E_V, E.E_V], f.euler_ned)
         if 20.0 <= t < 20.5:
             seen.setdefault("error", []).append(abs(f.position[0] - src.position(t)[0]))
-            seen["during"] = (f.P[E.E_V, E.E_V], f.euler_ned, f.st[E.ST_IMU_GAP], f.st[E.ST_T_IMU])
+            seen["during"] = (f.P[E.E_V, E.E_V], f.euler_ned, f.st["imu_gap"], f.st["t_imu"])
     f = fly(src, 21.5, each=each)
     p_before, euler_before = seen["before"]
     p_during, euler_during, gap, t_imu = seen["during"]
@@ -216,7 +216,7 @@ def test_without_the_imu_the_filter_coasts_at_constant_velocity_and_says_so():
     assert max(seen["error"]) < 0.02
     assert p_during > 5.0 * p_before          # widened by COAST_ACC_NOISE (and GNSS fused meanwhile)
     np.testing.assert_allclose(euler_during, euler_before, atol=1e-3)   # no gyro: held (mag, GNSS fused: < 0.06 deg)
-    assert f.st[E.ST_IMU_GAP] == 0.0 and f.st[E.ST_T_IMU] == pytest.approx(21.499, abs=1e-6)
+    assert f.st["imu_gap"] == 0.0 and f.st["t_imu"] == pytest.approx(21.499, abs=1e-6)
     assert abs(f.position[0] - src.position(21.499)[0]) < 0.02
 
 
@@ -255,7 +255,7 @@ def test_a_noisy_accelerometer_leans_on_the_commanded_thrust(f_thrust, rms_max):
     for k in range(int(round(20.0 / TS))):
         if f.window(k, src.step(k), f_thrust) and k * TS >= 12.0:
             errors.append(f.x[E.X_V + 2])
-            noisy.append(int(f.st[E.ST_IMU_NOISY]) & 2)
+            noisy.append(int(f.st["imu_noisy"]) & 2)
     rms = float(np.sqrt(np.mean(np.square(errors))))
     assert np.mean(noisy) > 0.95
     if rms_max is None:
@@ -263,7 +263,7 @@ def test_a_noisy_accelerometer_leans_on_the_commanded_thrust(f_thrust, rms_max):
     else:
         assert rms < rms_max, rms
     if f_thrust == f_thrust:
-        assert f.st[E.ST_F_OFFSET + 2] == pytest.approx(f_thrust - G, abs=0.05)   # FRD: reads -g, model -f_thrust
+        assert f.st["f_offset"][2] == pytest.approx(f_thrust - G, abs=0.05)   # FRD: reads -g, model -f_thrust
 
 
 def test_a_vertical_velocity_gone_wrong_is_reset_with_the_height():
@@ -278,10 +278,10 @@ def test_a_vertical_velocity_gone_wrong_is_reset_with_the_height():
     f = fly(src, 10.0)
     f.x[E.X_V + 2] += 20.0
     fly(src, 12.0, f, k0=10000)
-    resets = f.st[E.ST_RESETS_HGT], f.st[E.ST_RESETS_VEL]
+    resets = f.st["resets_hgt"], f.st["resets_vel"]
     fly(src, 10.0, f, k0=22000)
     assert abs(f.position[2]) < 0.05 and abs(f.velocity[2]) < 0.01, (f.position, f.velocity)
-    assert resets == (2, 1) and f.st[E.ST_RESETS_HGT] == 2 and f.st[E.ST_REJ_GPS_VEL] == 0.0
+    assert resets == (2, 1) and f.st["resets_hgt"] == 2 and f.st["rej_gps_vel"] == 0.0
 
 
 def test_an_accel_bias_learnt_and_gone_is_unlearnt_within_seconds():
@@ -294,11 +294,11 @@ def test_an_accel_bias_learnt_and_gone_is_unlearnt_within_seconds():
     is learnt under WRONG, un-learnt over minutes)."""
     src = Synthetic()
     f = fly(src, 10.0)
-    assert f.st[E.ST_RESETS_ABIAS] == 0
+    assert f.st["resets_abias"] == 0
     src.ba[2] = 0.4
     fly(src, 20.0, f, k0=10000)
-    assert f.x[E.X_BA + 2] == pytest.approx(-0.4, abs=0.03) and f.st[E.ST_RESETS_ABIAS] == 1
+    assert f.x[E.X_BA + 2] == pytest.approx(-0.4, abs=0.03) and f.st["resets_abias"] == 1
     src.ba[2] = 0.0
     fly(src, 10.0, f, k0=30000)
     assert abs(f.x[E.X_BA + 2]) < 0.03 and abs(f.velocity[2]) < 0.05, (f.x[E.X_BA + 2], f.velocity)
-    assert f.st[E.ST_RESETS_ABIAS] == 2
+    assert f.st["resets_abias"] == 2

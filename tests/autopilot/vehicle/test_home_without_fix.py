@@ -73,7 +73,7 @@ def test_no_fix_at_boot_no_home_and_no_local_position(no_fix):
     assert angle_diff_deg(yaw_ekf, HEADING) < 3.0   # the EKF aligned its yaw on the magnetometer
     # Without a fix the EKF holds its fake position (EKF2's), so it does not run off (it did at tens of m/s)
     assert max(abs(c) for c in d.vehicle.navigation.ekf.velocity) < 0.2
-    assert d.vehicle.navigation.ekf.st[E.ST_FAKE_POS] == 1.0
+    assert d.vehicle.navigation.ekf.st["fake_pos"] == 1.0
     flags = d.of_type("ESTIMATOR_STATUS")[-1].flags
     assert flags & M.ESTIMATOR_CONST_POS_MODE and not flags & M.ESTIMATOR_POS_HORIZ_ABS
 

@@ -47,7 +47,7 @@ def _fly_px4_sequence(unit: int, ctrl: int, params: dict | None = None) -> dict:
         n0, n = len(d.out), 0
         for _ in range(int(round(seconds / 0.01))):
             d.run(0.01)
-            n += int(d.vehicle.navigation.ekf.st[ekf.ST_IMU_NOISY]) & noisy_bit != 0
+            n += int(d.vehicle.navigation.ekf.st["imu_noisy"]) & noisy_bit != 0
             worst["estimate"] = max(worst["estimate"], abs(d.vehicle.position[2] - z_est))
             worst["truth"] = max(worst["truth"], abs(d.true_position[2] - z_true))
         judged.append(n / round(seconds / 0.01))
@@ -129,10 +129,10 @@ def test_tuning_3_learns_a_wrong_gyro(ctrl):
     for _ in range(2000):
         d.run(0.01)
         verr = max(verr, np.hypot(*(np.array(d.vehicle.velocity) - np.array(d.true_velocity))[:2]))
-        noisy += int(e.st[ekf.ST_IMU_NOISY]) & 1
+        noisy += int(e.st["imu_noisy"]) & 1
         assert abs(d.true_position[2] - z0) < 0.5
     bias = e.x[ekf.X_BG:ekf.X_BG + 2]
-    assert e.st[ekf.ST_RESETS_GBIAS] >= 1 and noisy == 0
+    assert e.st["resets_gbias"] >= 1 and noisy == 0
     np.testing.assert_allclose(bias, [0.05, -0.05], atol=0.01)
     assert verr < 2.0, verr
     assert d.vehicle.armed and list(d.vehicle.failsafe_events) == []
@@ -151,8 +151,8 @@ def test_an_accel_drift_does_not_trip_the_gyro_bias_check():
     assert d.command(M.MAV_CMD_INJECT_FAILURE, ACCEL, int(SensorFailure.DRIFT), 1)[0].result == M.MAV_RESULT_ACCEPTED
     for _ in range(200):
         d.run(0.1)
-        gap = max(gap, st[ekf.ST_TILT_GAP])
-    assert st[ekf.ST_RESETS_GBIAS] == 0, np.degrees(gap)
+        gap = max(gap, st["tilt_gap"])
+    assert st["resets_gbias"] == 0, np.degrees(gap)
     assert np.degrees(gap) < 1.0, np.degrees(gap)
 
 
@@ -165,15 +165,15 @@ def test_the_ekf_gets_the_thrust_in_the_air_only():
     d = Driver(params={"QP_CTRL": 1})
     d.run(1.0)
     st = d.vehicle.navigation.ekf.st
-    assert np.isnan(st[ekf.ST_F_THRUST])
+    assert np.isnan(st["f_thrust"])
     hover(d, 5.0)
     d.run(5.0)
-    assert st[ekf.ST_F_THRUST] == pytest.approx(d.vehicle.quad.g, rel=0.03)
-    assert np.all(np.abs(st[ekf.ST_F_OFFSET:ekf.ST_F_OFFSET + 3]) < 0.2), st[ekf.ST_F_OFFSET:ekf.ST_F_OFFSET + 3]
+    assert st["f_thrust"] == pytest.approx(d.vehicle.quad.g, rel=0.03)
+    assert np.all(np.abs(st["f_offset"]) < 0.2), st["f_offset"]
     d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, np.nan, np.nan, np.nan, np.nan)
     d.run_until(lambda: d.vehicle.position[2] < 0.2, 30)
     d.run(0.1)
-    assert np.isnan(st[ekf.ST_F_THRUST])
+    assert np.isnan(st["f_thrust"])
 
 
 LANDED_WITHIN_S = 60.0
@@ -200,7 +200,7 @@ def test_the_vehicle_lands_after_a_wrong_accelerometer_is_cleared(ctrl):
     hover(d, 10.0)
     d.run(5.0)
     st = d.vehicle.navigation.ekf.st
-    assert st[ekf.ST_RESETS_ABIAS] == 0                    # a healthy flight never trips the check
+    assert st["resets_abias"] == 0                    # a healthy flight never trips the check
     for failure in (SensorFailure.WRONG, SensorFailure.OK):
         assert d.command(M.MAV_CMD_INJECT_FAILURE, ACCEL, int(failure), 1)[0].result == M.MAV_RESULT_ACCEPTED
         d.run(DURATION_S if failure == SensorFailure.WRONG else 1.0)
@@ -209,7 +209,7 @@ def test_the_vehicle_lands_after_a_wrong_accelerometer_is_cleared(ctrl):
     while d.vehicle.armed and d.t - t0 < LANDED_WITHIN_S:
         d.run(0.1)
         worst = max(worst, abs(d.vehicle.position[2] - d.true_position[2]))
-    assert not d.vehicle.armed, (d.t - t0, d.vehicle.position[2], d.true_position[2], st[ekf.ST_RESETS_ABIAS])
-    print(f"landed after {d.t - t0:.1f} s, worst height error {worst:.2f} m, resets {st[ekf.ST_RESETS_ABIAS]:.0f}")
+    assert not d.vehicle.armed, (d.t - t0, d.vehicle.position[2], d.true_position[2], st["resets_abias"])
+    print(f"landed after {d.t - t0:.1f} s, worst height error {worst:.2f} m, resets {st['resets_abias']:.0f}")
     assert worst < HEIGHT_ERROR_M, worst
-    assert st[ekf.ST_RESETS_ABIAS] >= 2
+    assert st["resets_abias"] >= 2

@@ -27,7 +27,6 @@ import pytest
 from mavlink_helpers import Driver, hover
 from test_estimate_failsafes import _inject, _run_until_text, _square_mission, _texts_since
 
-from autopilot.estimation import ekf
 from autopilot.mavlink.dialect import Mode
 from autopilot.mavlink.dialect import mavlink2 as M
 from gcs_tools.fault_delay import TUNING_3
@@ -238,7 +237,7 @@ def test_a_touchdown_is_not_an_unhealthy_imu(ctrl):
     while d.vehicle.status.armed:
         d.run(0.01)
         assert d.t < 60.0
-        judged += int(d.vehicle.navigation.ekf.st[ekf.ST_IMU_NOISY]) != 0
+        judged += int(d.vehicle.navigation.ekf.st["imu_noisy"]) != 0
         reported += d.vehicle.navigation.imu_noisy_bits() != 0
     print(f"QP_CTRL {ctrl}: judged noisy {judged * 10} ms, reported {reported * 10} ms")
     assert reported == 0 and _health(d) & BIT[GYRO] and _health(d) & BIT[ACCEL]
