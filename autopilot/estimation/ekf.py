@@ -235,15 +235,23 @@ N_HIST = 64
 DELAYED failure, 0.6 s, fit)."""
 H_T, H_P, H_V = 0, 1, 4
 
-N_WORK = 2 * N_ERR * N_ERR + 3 * 9 + 3 * N_ERR + 6 + 9
-"""Scratch of one window (`work`): F P and (F P) F^T, R, the F blocks, P H^T, H, K, a past
-state, three vectors; preallocated so that a window allocates nothing."""
-W_FP, W_OUT = 0, N_ERR * N_ERR
-W_R = 2 * N_ERR * N_ERR
-W_A, W_C = W_R + 9, W_R + 18
-W_PH, W_H, W_K = W_R + 27, W_R + 27 + N_ERR, W_R + 27 + 2 * N_ERR
-W_PAST = W_K + N_ERR
-W_VEC = W_PAST + 6
+EKF_WORK = np.dtype([
+    ("FP", np.float64, (N_ERR, N_ERR)),   # F P (`predict`)
+    ("out", np.float64, (N_ERR, N_ERR)),  # (F P) F^T
+    ("R", np.float64, (3, 3)),            # the attitude's rotation matrix, body FRD -> NED (`_rot`)
+    ("A", np.float64, (3, 3)),            # F's block dv/dtheta = -R [u]x
+    ("C", np.float64, (3, 3)),            # F's block dtheta/dtheta - I = -[t]x
+    ("PH", np.float64, (N_ERR,)),         # P H^T of a scalar fusion (`_fuse`)
+    ("H", np.float64, (N_ERR,)),          # the measurement's row H
+    ("K", np.float64, (N_ERR,)),          # its gain, then the error it injects
+    ("past", np.float64, (6,)),           # p, v (NED) at a measurement's time of validity (`_past`) [m, m/s]
+    ("mag", np.float64, (3,)),            # the magnetometer's field (FRD) [gauss]
+    ("gnss_p", np.float64, (3,)),         # the GNSS fix's position (NED) [m]
+    ("gnss_v", np.float64, (3,)),         # and velocity (NED) [m/s]
+], align=True)
+"""Scratch of one window (`work`), one record (a one-element array; `ekf_window` passes its
+record on), so that a window allocates nothing; nothing in it lasts from one window to the next.
+float64 in the order of the flat vector it replaced (the W_* offsets)."""
 
 ISA_P0, ISA_T0, ISA_LAPSE, ISA_EXPONENT = 101325.0, 288.15, 0.0065, 9.80665 * 0.0289644 / (8.31432 * 0.0065)
 """ISA troposphere (US Standard Atmosphere 1976): sea-level pressure [Pa] and temperature [K],
@@ -252,7 +260,7 @@ lapse rate [K/m], g0 M / (R L)."""
 
 def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(x, P, status, hist, work) of a filter that has not initialised (the first window aligns
-    it); status the one-record EKF_STATUS array."""
+    it); status and work the one-record EKF_STATUS and EKF_WORK arrays."""
     x = np.zeros(N_X)
     x[X_Q] = 1.0
     P = np.zeros((N_ERR, N_ERR))
@@ -264,7 +272,7 @@ def new_arrays(cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     st["tilt_gap"] = math.nan
     st["k_last"] = -1.0
     hist = np.full((N_HIST, 7), math.nan)
-    return x, P, status, hist, np.zeros(N_WORK)
+    return x, P, status, hist, np.zeros(1, EKF_WORK)
 
 
 # ----------------------------------------------------------------------------- rotations
@@ -332,12 +340,12 @@ def _wrap(a):
 @numba.njit(cache=True)
 def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
     """One window: nominal state and covariance (module docstring), IMU delta angle `dtheta`
-    [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]; `work` (N_WORK) scratch;
+    [rad] and delta velocity `dvel` [m/s] (FRD, 3-tuples) over dt [s]; `work` the EKF_WORK record;
     gyr_sigma [rad/s] and acc_sigma [m/s^2] the IMU noises Q is built with (`_imu_sigma`)."""
     g = cfg.g
     tx, ty, tz = dtheta[0] - x[X_BG] * dt, dtheta[1] - x[X_BG + 1] * dt, dtheta[2] - x[X_BG + 2] * dt
     ux, uy, uz = dvel[0] - x[X_BA] * dt, dvel[1] - x[X_BA + 1] * dt, dvel[2] - x[X_BA + 2] * dt
-    R = work[W_R:W_R + 9].reshape((3, 3))
+    R = work.R
     _rot(x[X_Q:X_Q + 4], R)
     for i in range(3):
         dv = R[i, 0] * ux + R[i, 1] * uy + R[i, 2] * uz + (g * dt if i == 2 else 0.0)
@@ -346,15 +354,15 @@ def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
         x[X_P + i] += (v_old + x[X_V + i]) * 0.5 * dt
     _rotate_by(x, tx, ty, tz)
     # F's blocks (F = I + G): A = -R [u]x (dv/dtheta), B = -R dt (dv/db_a), C = -[t]x (dtheta/dtheta)
-    A = work[W_A:W_A + 9].reshape((3, 3))
+    A = work.A
     for i in range(3):
         A[i, 0] = -(R[i, 1] * uz - R[i, 2] * uy)
         A[i, 1] = -(R[i, 2] * ux - R[i, 0] * uz)
         A[i, 2] = -(R[i, 0] * uy - R[i, 1] * ux)
-    C = work[W_C:W_C + 9].reshape((3, 3))
+    C = work.C
     C[0, 0] = C[1, 1] = C[2, 2] = 0.0
     C[0, 1], C[0, 2], C[1, 0], C[1, 2], C[2, 0], C[2, 1] = tz, -ty, -tz, tx, ty, -tx
-    FP = work[W_FP:W_FP + N_ERR * N_ERR].reshape((N_ERR, N_ERR))  # F P, row by row (G is sparse: rows of p, v, theta)
+    FP = work.FP  # F P, row by row (G is sparse: rows of p, v, theta)
     FP[:, :] = P
     for j in range(N_ERR):
         for i in range(3):
@@ -366,7 +374,7 @@ def predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma):
                 c += C[i, m] * P[E_TH + m, j]
             FP[E_V + i, j] += s
             FP[E_TH + i, j] += c - dt * P[E_BG + i, j]
-    out = work[W_OUT:W_OUT + N_ERR * N_ERR].reshape((N_ERR, N_ERR))  # (F P) F^T, column by column
+    out = work.out  # (F P) F^T, column by column
     out[:, :] = FP
     for i in range(N_ERR):
         for j in range(3):
@@ -403,7 +411,7 @@ def _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel):
     if not gyro_in:
         dtheta = (x[X_BG] * dt, x[X_BG + 1] * dt, x[X_BG + 2] * dt)
     if not accel_in:
-        R = work[W_R:W_R + 9].reshape((3, 3))
+        R = work.R
         _rot(x[X_Q:X_Q + 4], R)
         g = cfg.g
         dvel = ((-g * R[2, 0] + x[X_BA]) * dt, (-g * R[2, 1] + x[X_BA + 1]) * dt, (-g * R[2, 2] + x[X_BA + 2]) * dt)
@@ -430,8 +438,8 @@ def _inject(x, hist, st, dx):
 @numba.njit(cache=True)
 def _fuse(x, P, hist, st, H, nu, r, work):
     """One scalar measurement: innovation nu, row H (15), noise variance r; returns S."""
-    PH = work[W_PH:W_PH + N_ERR]
-    K = work[W_K:W_K + N_ERR]
+    PH = work.PH
+    K = work.K
     S = r
     for i in range(N_ERR):
         s = 0.0
@@ -589,7 +597,7 @@ def _gyro_bias_check(P, cfg, st, nu_v, s_v, nu_p, s_p, t_meas):
 def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
     """GNSS position z_p [m] and velocity z_v [m/s] (NED) valid at t_meas [s]: delayed fusion
     against the state then, EKF2's checks; a reset when horizontal aiding had stopped."""
-    past = work[W_PAST:W_PAST + 6]
+    past = work.past
     if not _past(hist, st, t_meas, past):
         return
     r_p = cfg.gps_p_noise ** 2
@@ -617,7 +625,7 @@ def fuse_gnss(x, P, cfg, st, hist, z_p, z_v, t_meas, t_now, work):
         past[5] = z_v[2]
         st.vel_d_reset = 0.0
         st.resets_vel += 1
-    H = work[W_H:W_H + N_ERR]
+    H = work.H
     # the checks first: every component against the state at t_meas
     ratio_pos = 0.0
     for i in range(2):
@@ -678,7 +686,7 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, work):
     was left by it again (a landing after a cleared accelerometer WRONG, EKF-LQR, seed 0: the
     height reset four times in 30 s, the estimate hundreds of metres off and the vehicle at
     450 m)."""
-    past = work[W_PAST:W_PAST + 6]
+    past = work.past
     if not _past(hist, st, t_meas, past):
         return False
     nu = z_d - past[2]
@@ -697,7 +705,7 @@ def fuse_height(x, P, cfg, st, hist, z_d, t_meas, t_now, r, gate, work):
     st.ratio_hgt = ratio
     if ratio > 1.0:
         return False
-    H = work[W_H:W_H + N_ERR]
+    H = work.H
     H[:] = 0.0
     H[E_P + 2] = 1.0
     _fuse(x, P, hist, st, H, nu, r, work)
@@ -727,10 +735,10 @@ def fuse_heading(x, P, cfg, st, hist, m_frd, t_now, work):
         st.resets_yaw += 1
         st.rej_mag = 0.0
         return
-    R = work[W_R:W_R + 9].reshape((3, 3))
+    R = work.R
     _rot(x[X_Q:X_Q + 4], R)
     den = R[0, 0] * R[0, 0] + R[1, 0] * R[1, 0]
-    H = work[W_H:W_H + N_ERR]
+    H = work.H
     H[:] = 0.0
     H[E_TH + 1] = (R[1, 0] * R[0, 2] - R[0, 0] * R[1, 2]) / den
     H[E_TH + 2] = (R[0, 0] * R[1, 1] - R[1, 0] * R[0, 1]) / den
@@ -902,7 +910,7 @@ def _fake_position(x, P, cfg, st, hist, t_now, work):
     if st.fake_pos == 0.0:   # the position when aiding stopped (or at alignment)
         st.fake_pos = 1.0
         st.fake_ne[0], st.fake_ne[1] = x[X_P], x[X_P + 1]
-    H = work[W_H:W_H + N_ERR]
+    H = work.H
     for i in range(2):
         H[:] = 0.0
         H[E_P + i] = 1.0
@@ -939,9 +947,9 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
     """The filter after the IMU window that ends with step k (raw: the SENSORS of step k,
     `quadwire.signals.RAW_SENSOR_FIELDS`, core frame): predict, then fuse what is new
     (heading, baro height, GNSS). A k that is not the end of a window, or not after the last
-    one, is ignored (returns False). config, status: the one-record EKF_CONFIG and EKF_STATUS
-    arrays."""
-    cfg, st = config[0], status[0]
+    one, is ignored (returns False). config, status, work: the one-record EKF_CONFIG, EKF_STATUS
+    and EKF_WORK arrays."""
+    cfg, st, w = config[0], status[0], work[0]
     window = int(cfg.window)
     if (k + 1) % window != 0 or k <= st.k_last:
         return False
@@ -965,8 +973,8 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
         st.t_imu = t_now
     if dt > 0.0 and st.imu_gap != 0.0:
         # no IMU window from a sensor (off, or withheld as stale): coast on what is known
-        dtheta, dvel = _unmeasured(x, cfg, dt, work, gyro_in, accel_in, dtheta, dvel)
-        predict(x, P, cfg, dtheta, dvel, dt, work, cfg.gyr_noise if gyro_in else COAST_GYR_NOISE,
+        dtheta, dvel = _unmeasured(x, cfg, dt, w, gyro_in, accel_in, dtheta, dvel)
+        predict(x, P, cfg, dtheta, dvel, dt, w, cfg.gyr_noise if gyro_in else COAST_GYR_NOISE,
                 cfg.acc_noise if accel_in else COAST_ACC_NOISE)
     elif dt > 0.0:
         _vibration(st.gyr_vib, st.rate, prev_g)
@@ -978,7 +986,7 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
                 dvel, acc_sigma = _thrust_blend(st, dvel, acc_sigma, dt)
             else:
                 _learn_thrust_offset(st, dt)
-        predict(x, P, cfg, dtheta, dvel, dt, work, gyr_sigma, acc_sigma)
+        predict(x, P, cfg, dtheta, dvel, dt, w, gyr_sigma, acc_sigma)
         st.imu_noisy = (1.0 if gyr_noisy else 0.0) + (2.0 if acc_noisy else 0.0)
         if gyr_noisy:
             _inhibit_bias(P, E_BG)
@@ -995,9 +1003,9 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
     t_mag = raw[sig.R_T_MAG]
     if valid & sig.VALID_MAG and t_mag > st.t_mag_seen:
         st.t_mag_seen = t_mag
-        m = work[W_VEC:W_VEC + 3]
+        m = w.mag
         m[0], m[1], m[2] = flu_to_frd(raw[sig.R_MAG], raw[sig.R_MAG + 1], raw[sig.R_MAG + 2])
-        fuse_heading(x, P, cfg, st, hist, m, t_now, work)
+        fuse_heading(x, P, cfg, st, hist, m, t_now, w)
     t_baro = raw[sig.R_T_BARO]
     if valid & sig.VALID_BARO and t_baro > st.t_baro_seen:
         st.t_baro_seen = t_baro
@@ -1009,7 +1017,7 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
         # has not been fused for GNSS_HGT_TIMEOUT (EKF2's height-source fallback).
         if cfg.hgt_ref == 0.0 or t_now - st.t_gnss_fused > GNSS_HGT_TIMEOUT:
             fused = fuse_height(x, P, cfg, st, hist, -(h - st.baro_ref), t_baro, t_now,
-                                cfg.baro_noise ** 2, cfg.baro_gate, work)
+                                cfg.baro_noise ** 2, cfg.baro_gate, w)
             st.rej_baro = 0.0 if fused else 1.0
             if fused:
                 st.t_baro_fused = t_now
@@ -1020,10 +1028,10 @@ def ekf_window(x, P, config, status, hist, work, raw, k):
                 and raw[sig.R_EPH] <= cfg.req_eph)
         st.rej_gps_quality = 0.0 if good else 1.0
         if good:
-            zp = work[W_VEC + 3:W_VEC + 6]
-            zv = work[W_VEC + 6:W_VEC + 9]
+            zp = w.gnss_p
+            zv = w.gnss_v
             zp[0], zp[1], zp[2] = enu_to_ned(raw[sig.R_GNSS_POS], raw[sig.R_GNSS_POS + 1], raw[sig.R_GNSS_POS + 2])
             zv[0], zv[1], zv[2] = enu_to_ned(raw[sig.R_GNSS_VEL], raw[sig.R_GNSS_VEL + 1], raw[sig.R_GNSS_VEL + 2])
-            fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now, work)
-    _fake_position(x, P, cfg, st, hist, t_now, work)
+            fuse_gnss(x, P, cfg, st, hist, zp, zv, t_gnss, t_now, w)
+    _fake_position(x, P, cfg, st, hist, t_now, w)
     return True
