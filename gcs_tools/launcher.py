@@ -45,7 +45,7 @@ import sys
 import threading
 import time
 
-from autopilot.shells.fc_args import mavlink_argv
+from autopilot.shells.fc_args import PLANT_LOST_LINGER, mavlink_argv, parse_udp_target
 from quadwire import cli, transport
 from quadwire.plant_config import SIM_PARAMETERS, SIM_START_PARAMETERS, PlantConfig
 from quadwire.plant_options import config_from_args
@@ -503,13 +503,19 @@ def _up(args, out, plant_argv, fc_argv, cpu) -> int:
         raise
     on_lost = on_frozen = None
     if args.scenario is None:
-        from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER  # after the spawn: not on the start-up path
-        children[1].linger = PLANT_LOST_LINGER
-        on_lost, on_frozen = _tell_ground_stations(args, out)
+        children[1].linger, on_lost, on_frozen = _vehicle_supervision(args, out)
     for c in children:
         c.start_forwarding()
     out(f"[sitl] plant pid {children[0].pid}, autopilot pid {children[1].pid}")
     return supervise(children, args.grace, out, on_lost, on_frozen)
+
+
+def _vehicle_supervision(args, out):
+    """Vehicle mode: the autopilot's linger (`PLANT_LOST_LINGER`: the survivor's grace grows by
+    it) and `on_lost`, `on_frozen` for `supervise`. Nothing heavy: the launcher runs beside both
+    processes while they start (issue 23 item 4; the vehicle shell's import for the constant
+    was 0.5-0.6 s of numba and scipy beside the autopilot's own start)."""
+    return (PLANT_LOST_LINGER, *_tell_ground_stations(args, out))
 
 
 def _tell_ground_stations(args, out):
@@ -517,18 +523,21 @@ def _tell_ground_stations(args, out):
     cannot say why its heartbeat stopped (a plant's death or hold it reports itself,
     `PLANT_LOST_LINGER`), so the launcher sends a STATUSTEXT in its name (its system id,
     component 1; signed with ``--signing-key`` if given) to the GCS and API link targets:
-    what a GCS saw was heartbeat silence only, "link lost" seconds later."""
+    what a GCS saw was heartbeat silence only, "link lost" seconds later. pymavlink is imported
+    when there is something to tell, not while the vehicle starts."""
     from autopilot import parameters as P
-    from autopilot.mavlink.dialect import mavlink2, statustext
-    from autopilot.shells.mavlink_endpoint import parse_udp_target, read_signing_key
 
     sysid = next((int(float(p.partition("=")[2])) for p in reversed(args.param)
                   if p.partition("=")[0].strip() == P.MAV_SYS_ID), 1)
     targets = [parse_udp_target(t) for t in (args.gcs, args.api) if t]
 
-    def tell(text, severity):
+    def tell(text, emergency: bool):
         import socket
 
+        from autopilot.mavlink.dialect import mavlink2, statustext
+        from autopilot.shells.mavlink_endpoint import read_signing_key
+
+        severity = mavlink2.MAV_SEVERITY_EMERGENCY if emergency else mavlink2.MAV_SEVERITY_NOTICE
         mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
         if args.signing_key:
             mav.signing.secret_key = read_signing_key(args.signing_key)
@@ -547,12 +556,12 @@ def _tell_ground_stations(args, out):
     def on_lost(child, text):
         if child.name != "autopilot" or not targets or child.proc.returncode == EXIT_INTERRUPTED:
             return  # interrupted, it said "Autopilot stopped" itself
-        tell(text, mavlink2.MAV_SEVERITY_EMERGENCY)
+        tell(text, True)
 
     def on_frozen(child, text, frozen):
         if child.name != "autopilot" or not targets:
             return  # a held plant the autopilot reports itself ("Simulation on hold")
-        tell(text, mavlink2.MAV_SEVERITY_EMERGENCY if frozen else mavlink2.MAV_SEVERITY_NOTICE)
+        tell(text, frozen)
 
     return on_lost, on_frozen
 

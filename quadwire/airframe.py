@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,8 @@ class QuadrotorParams:
 
     def as_array(self) -> np.ndarray:
         """Pack as float64 [l, J_R, I_x, I_y, I_z, m, g, d, b] for the compiled kernels."""
+        import numpy as np  # here: `sitl up`'s launcher reads TABLE2 and imports no numpy (issue 23)
+
         return np.array([self.l, self.J_R, self.I_x, self.I_y, self.I_z,
                          self.m, self.g, self.d, self.b], dtype=np.float64)
 

@@ -88,7 +88,10 @@ from dataclasses import dataclass
 
 import zenoh
 
-from quadwire import cli, wire
+from quadwire import cli
+
+# `quadwire.wire` (numpy) is imported where the bus's messages are made: `sitl up`'s launcher uses this
+# module's ports, sockets and options only, and imports no numpy before it starts the processes (issue 23).
 
 DEFAULT_PORT = 7450
 """Base port: the plant listens on TCP loopback here and on the unix socket named after it
@@ -475,6 +478,8 @@ class Inbox:
     """
 
     def __init__(self, session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
+        from quadwire import wire
+
         self.session = session
         self.key = key
         self._sub = ring_subscriber(session, key, capacity)
@@ -502,6 +507,9 @@ class Inbox:
         """Block until the next message; returns a zenoh.Sample (payload, key_expr)."""
         self.try_recv = self._sub.try_recv
         """The next message if one is waiting, else None."""
+        self._wakes = (wire.encode_wake(wire.WAKE_PEER_ALIVE), wire.encode_wake(wire.WAKE_PEER_LOST),
+                       wire.OFF_TYPE, wire.HEADER_SIZE)
+        """`drain`'s WAKE(PEER_ALIVE), WAKE(PEER_LOST), the type byte's offset and the header's size."""
 
     def forward(self, key: str, msg_type: int | None = None, capacity: int = FORWARD_CAPACITY):
         """Also listen to `key`, in a ring of its own (`drain` empties it); with `msg_type`,
@@ -514,6 +522,8 @@ class Inbox:
             ``take()``: the next message's bytes of this key if one is waiting (of the type),
             else None, without blocking: for a shell that takes a key at every step (faults).
         """
+        from quadwire import wire
+
         sub = ring_subscriber(self.session, key, capacity)
         self._rings.append((key, sub, msg_type, False))
         try_recv = sub.try_recv
@@ -542,8 +552,7 @@ class Inbox:
         """What waits in the other keys' rings, at most `budget` messages of each: (key, bytes)
         pairs, in key order; liveliness changes as WAKE messages. Never blocks."""
         out = []
-        alive, lost = wire.encode_wake(wire.WAKE_PEER_ALIVE), wire.encode_wake(wire.WAKE_PEER_LOST)
-        offset, header = wire.OFF_TYPE, wire.HEADER_SIZE
+        alive, lost, offset, header = self._wakes
         for key, sub, msg_type, wakes in self._rings:
             try_recv = sub.try_recv
             for _ in range(budget):
@@ -565,6 +574,8 @@ class Inbox:
 
     def start_ticker(self, period: float) -> None:
         """Deliver WAKE(TICK) every `period` seconds of wall time (receive timeouts)."""
+        from quadwire import wire
+
         tick = wire.encode_wake(wire.WAKE_TICK)
         local = self._local
         secret = self._secret
@@ -598,7 +609,10 @@ class Inbox:
         """The key a message received from the hot ring was published on."""
         return str(sample.key_expr)
 
-    def wake(self, what: int = wire.WAKE_TICK) -> None:
+    def wake(self, what: int = 0) -> None:
+        """Deliver WAKE(`what`) to this inbox (0: `wire.WAKE_TICK`)."""
+        from quadwire import wire
+
         self._local.put(wire.encode_wake(what), attachment=self._secret)
 
     def close(self) -> None:

@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from quadwire import cli, plant_options, wire
+from quadwire import cli, plant_options
 
 __all__ = ["add_plant_arguments"]
+
+
+def _truth_rows(text: str) -> int:
+    """--truth-every's value: 1 to `quadwire.wire.TRUTH_MAX_ROWS` rows (the wire module, and numpy with
+    it, imported only when the option is given: `sitl up`'s launcher imports no numpy, issue 23)."""
+    from quadwire import wire
+
+    return cli.integer(1, wire.TRUTH_MAX_ROWS)(text)
 
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +35,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 0.1)")
     g.add_argument("--retransmit", type=cli.number(0.01, 60, unit="s"), default=0.25, metavar="S",
                    help="lockstep: send a sample again after S wall seconds without answer (default 0.25)")
-    g.add_argument("--truth-every", type=cli.integer(1, wire.TRUTH_MAX_ROWS), default=100, metavar="N",
+    g.add_argument("--truth-every", type=_truth_rows, default=100, metavar="N",
                    help="ground-truth rows per message (default 100)")
     g.add_argument("--await-truth", action="store_true",
                    help="start only once something subscribes to the ground truth")

@@ -1,16 +1,21 @@
 """The autopilot's command-line options (shared by `autopilot` and `sitl up`), apart from the
-autopilot: `sitl up` parses them in a launcher that imports neither numba nor the vehicle."""
+autopilot: `sitl up` parses them in a launcher that imports neither numba nor the vehicle, nor
+numpy and pymavlink (issue 23 item 4: the launcher runs beside both processes as they start)."""
 from __future__ import annotations
 
 import argparse
 import os
 
-from autopilot.shells.mavlink_endpoint import add_link_arguments
 from quadwire import cli
 
-__all__ = ["CONTROLLERS", "add_fc_arguments", "mavlink_argv"]
+__all__ = ["CONTROLLERS", "PLANT_LOST_LINGER", "add_fc_arguments", "add_link_arguments", "mavlink_argv",
+           "parse_udp_target"]
 
 CONTROLLERS = ("lmi", "ekf-lqr")
+PLANT_LOST_LINGER = 3.0
+"""Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
+EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished
+(`autopilot.shells.vehicle_shell`; here for `sitl up`, which gives the autopilot that long)."""
 
 
 def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +34,38 @@ def add_fc_arguments(parser: argparse.ArgumentParser) -> None:
                    help="write a .ulg + .tlog pair per arming into DIR/YYYY-MM-DD/HH_MM_SS.* (UTC), ground truth "
                    "from sitl/truth, and serve DIR over log download (default logs; none or off: no logs)")
     m.add_argument("--no-log", dest="log_dir", action="store_const", const="", help="no flight logs (--log-dir off)")
+
+
+def add_link_arguments(group) -> None:
+    """The MAVLink link and parameter options of every vehicle shell (`autopilot`, standalone)."""
+    group.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT", type=cli.host_port,
+                       help="GCS link target ('' to disable; default 127.0.0.1:14550)")
+    group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT", type=cli.host_port,
+                       help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
+    group.add_argument("--bind", default="127.0.0.1", type=cli.local_address,
+                       help="local address of the links (default 127.0.0.1)")
+    group.add_argument("--tcp", type=cli.port, default=None, metavar="PORT",
+                       help="also serve MAVLink over TCP on this port")
+    group.add_argument("--payload", type=cli.port, default=None, metavar="PORT",
+                       help="also listen on this UDP port for the vehicle's components (a battery, a gimbal), "
+                            "forwarding between them and the other links (PX4 SITL's payload link: 14280; "
+                            "default off)")
+    group.add_argument("--params", default=None, metavar="FILE", type=cli.existing_file,
+                       help="parameter file to load (MAVProxy or QGC format)")
+    group.add_argument("--signing-key", default=None, metavar="FILE", type=cli.existing_file,
+                       help="MAVLink 2 signing: the 32-byte key (64 hex digits, or a passphrase hashed with SHA-256); "
+                            "unsigned and badly signed frames are then refused")
+    group.add_argument("--signing-setup-link", default=None, metavar="LINK", choices=("gcs", "api", "tcp"),
+                       help="the one link on which an unsigned SETUP_SIGNING is accepted (as PX4's USB; default "
+                            "none: only one signed with the current key)")
+    group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=cli.param_assignment,
+                       help="set a parameter (repeatable)")
+
+
+def parse_udp_target(text: str) -> tuple[str, int]:
+    """"host:port" -> (host, port)."""
+    host, _, port = text.rpartition(":")
+    return (host or "127.0.0.1"), int(port)
 
 
 def mavlink_argv(args) -> list[str]:

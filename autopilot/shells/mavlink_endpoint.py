@@ -80,7 +80,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.mavlink.dialect import statustext
-from quadwire import cli
+from autopilot.shells.fc_args import add_link_arguments, parse_udp_target  # noqa: F401  (re-exported)
 
 __all__ = ["LinkConfig", "MavlinkEndpoint", "parse_udp_target", "read_signing_key", "redact_setup_signing",
            "MESSAGES_PER_BOUNDARY", "MAX_TCP_CLIENTS", "MAX_UDP_PEERS", "TCP_IDLE_TIMEOUT_S", "UDP_PEER_TIMEOUT_S"]
@@ -185,12 +185,6 @@ def read_signing_key(path: str) -> bytes:
     if not text:
         raise ValueError(f"{path}: empty signing key file")
     return hashlib.sha256(text).digest()
-
-
-def parse_udp_target(text: str) -> tuple[str, int]:
-    """"host:port" -> (host, port)."""
-    host, _, port = text.rpartition(":")
-    return (host or "127.0.0.1"), int(port)
 
 
 @dataclass
@@ -710,32 +704,6 @@ class MavlinkEndpoint:
         for peers in self._tcp_peers.values():
             for p in peers:
                 p.sock.close()
-
-
-def add_link_arguments(group) -> None:
-    """The MAVLink link and parameter options of every vehicle shell (`autopilot`, standalone)."""
-    group.add_argument("--gcs", default="127.0.0.1:14550", metavar="HOST:PORT", type=cli.host_port,
-                       help="GCS link target ('' to disable; default 127.0.0.1:14550)")
-    group.add_argument("--api", default="127.0.0.1:14540", metavar="HOST:PORT", type=cli.host_port,
-                       help="API (MAVSDK) link target ('' to disable; default 127.0.0.1:14540)")
-    group.add_argument("--bind", default="127.0.0.1", type=cli.local_address,
-                       help="local address of the links (default 127.0.0.1)")
-    group.add_argument("--tcp", type=cli.port, default=None, metavar="PORT",
-                       help="also serve MAVLink over TCP on this port")
-    group.add_argument("--payload", type=cli.port, default=None, metavar="PORT",
-                       help="also listen on this UDP port for the vehicle's components (a battery, a gimbal), "
-                            "forwarding between them and the other links (PX4 SITL's payload link: 14280; "
-                            "default off)")
-    group.add_argument("--params", default=None, metavar="FILE", type=cli.existing_file,
-                       help="parameter file to load (MAVProxy or QGC format)")
-    group.add_argument("--signing-key", default=None, metavar="FILE", type=cli.existing_file,
-                       help="MAVLink 2 signing: the 32-byte key (64 hex digits, or a passphrase hashed with SHA-256); "
-                            "unsigned and badly signed frames are then refused")
-    group.add_argument("--signing-setup-link", default=None, metavar="LINK", choices=("gcs", "api", "tcp"),
-                       help="the one link on which an unsigned SETUP_SIGNING is accepted (as PX4's USB; default "
-                            "none: only one signed with the current key)")
-    group.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", type=cli.param_assignment,
-                       help="set a parameter (repeatable)")
 
 
 def links_from_args(args) -> list:

@@ -26,6 +26,7 @@ import numpy as np
 
 from autopilot.mavlink.dialect import command_ack, mavlink2, statustext
 from autopilot.mavlink.params import ParamListStreams
+from autopilot.shells.fc_args import PLANT_LOST_LINGER
 from autopilot.shells.fc_shell import EXIT_INTERRUPTED, TICK_LOCKSTEP, FcShell
 from autopilot.shells.imu_feed import ImuFeed
 from autopilot.shells.mavlink_endpoint import MESSAGES_PER_BOUNDARY
@@ -59,9 +60,6 @@ autopilot: `gcs_tools.launcher.FROZEN_REPORT_S`)."""
 STALL_ALERT_S = SHELL_ALERT_S
 """Vehicle mode: wall seconds the heartbeat stays CRITICAL after the plant cut the thrust (the
 failsafe room's `SHELL_ALERT_S`)."""
-PLANT_LOST_LINGER = 3.0
-"""Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
-EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished."""
 PAUSED_AFTER_S = 0.5
 """Vehicle mode: no new sample for this long [s, wall clock] and the plant counts as paused
 (stopped, waiting, not started): the vehicle keeps its links (heartbeat and SYS_STATUS at 1 Hz

@@ -50,3 +50,24 @@ def test_sitl_up_parses_its_options_without_numba_scipy_or_either_process():
             f"print(json.dumps([m for m in {list(heavy)!r} if m in sys.modules]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert json.loads(out.strip().splitlines()[-1]) == []
+
+
+def test_sitl_up_spawns_and_supervises_the_vehicle_without_numpy_pymavlink_or_the_shells():
+    """`sitl up`'s launcher runs beside both processes on a 2-core host: what it imports before
+    the spawn delays both, what it imports after competes with them for the CPU (issue 23 item 4:
+    the vehicle shell's import for one constant, 0.5-0.6 s of numba and scipy, beside the
+    autopilot's own start). Its whole start-up path, the supervision of a vehicle included,
+    imports neither numpy nor pymavlink nor the shells (pymavlink only when it tells the ground
+    stations of a dead autopilot)."""
+    heavy = ("numba", "scipy", "numpy", "pymavlink", "autopilot.shells.vehicle_shell", "autopilot.shells.fc_shell",
+             "autopilot.shells.mavlink_endpoint")
+    code = ("import sys, json; from gcs_tools import launcher as L; "
+            "args = L.build_parser().parse_args(['up', '--param', 'MAV_SYS_ID=3', '--no-log']); "
+            "plant, fc, cpu = L.child_commands(args); "
+            "linger, on_lost, on_frozen = L._vehicle_supervision(args, print); "
+            f"print(json.dumps([linger, [m for m in {list(heavy)!r} if m in sys.modules]]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    linger, imported = json.loads(out.strip().splitlines()[-1])
+    assert imported == []
+    from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER
+    assert linger == PLANT_LOST_LINGER == 3.0
