@@ -480,8 +480,23 @@ def up(args, out=None) -> int:
             transport.remove_stale_socket(transport.plant_socket(args.port))
 
 
+ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+"""Thread-pool sizes `sitl up` sets to 1 in its processes unless the user set them: the 1 kHz
+processes do small matrices only, and the pools (numpy's and scipy's OpenBLAS, a thread a core
+each) were idle threads beside them; the test suite's vehicles run so too (tests/conftest.py)."""
+
+
+def child_env(environ) -> dict:
+    """The environment of `sitl up`'s processes: `environ`, unbuffered output, `ONE_THREAD`
+    (read before numpy is imported; an explicit setting is kept)."""
+    env = dict(environ, PYTHONUNBUFFERED="1")
+    for var in ONE_THREAD:
+        env.setdefault(var, "1")
+    return env
+
+
 def _up(args, out, plant_argv, fc_argv, cpu) -> int:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = child_env(os.environ)
     lockstep = args.lockstep or args.speed is not None
     clock = ("lockstep, as fast as possible" if args.speed is None else f"lockstep at {args.speed:g}x") \
         if lockstep else "real time"

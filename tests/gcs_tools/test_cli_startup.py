@@ -71,3 +71,15 @@ def test_sitl_up_spawns_and_supervises_the_vehicle_without_numpy_pymavlink_or_th
     assert imported == []
     from autopilot.shells.vehicle_shell import PLANT_LOST_LINGER
     assert linger == PLANT_LOST_LINGER == 3.0
+
+
+def test_sitl_up_starts_its_processes_with_one_blas_thread_unless_told_otherwise():
+    """As the test suite's vehicles (tests/conftest.py): the 1 kHz processes do small matrices
+    only, and OpenBLAS's pools (numpy's and scipy's, one thread a core each) were idle threads
+    in both; a user's explicit setting is kept."""
+    from gcs_tools import launcher
+
+    env = launcher.child_env({"PATH": "/bin"})
+    assert env["OPENBLAS_NUM_THREADS"] == env["OMP_NUM_THREADS"] == "1" and env["PYTHONUNBUFFERED"] == "1"
+    assert env["PATH"] == "/bin"
+    assert launcher.child_env({"OPENBLAS_NUM_THREADS": "2"})["OPENBLAS_NUM_THREADS"] == "2"
