@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.mavlink import event_messages  # noqa: F401  (EVENT 410-413, COMPONENT_METADATA: registered)
 
-__all__ = ["mavlink2", "Mode", "mode_from_custom", "parse_mode", "mode_key", "MODE_BY_NAME",
+__all__ = ["mavlink2", "Mode", "mode_from_custom", "parse_mode", "mode_key", "MODE_BY_NAME", "heartbeat_message",
            "statustext", "statustext_chunks", "expand_statustexts",
            "command_ack", "LinkTimer", "QP_CMD_ADDITIVE_FAULT", "QP_CMD_LEMNISCATE",
            "MAVLINK_MSG_ID_PROTOCOL_VERSION", "MAVLink_protocol_version_message", "STATUSTEXT_LEN", "ChunkIds"]
@@ -137,6 +137,13 @@ def parse_mode(name: str) -> Mode:
 
 STATUSTEXT_LEN = 50
 """Characters in one STATUSTEXT."""
+
+
+def heartbeat_message(mode: Mode, armed: bool, system_status: int):
+    """HEARTBEAT of a PX4 quadrotor in `mode` (MAVLink 2, mavlink_version 3)."""
+    base = mode.base_mode_flags | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
+                                              mode.custom_mode, system_status, 3)
 
 
 def statustext(severity: int, text: str) -> mavlink2.MAVLink_statustext_message:

@@ -9,9 +9,11 @@ import os
 from quadwire import cli
 
 __all__ = ["CONTROLLERS", "PLANT_LOST_LINGER", "add_fc_arguments", "add_link_arguments", "mavlink_argv",
-           "parse_udp_target"]
+           "parse_udp_target", "EXIT_DONE", "EXIT_ERROR", "EXIT_USAGE", "EXIT_PLANT_LOST", "EXIT_INTERRUPTED"]
 
 CONTROLLERS = ("lmi", "ekf-lqr")
+EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+"""The autopilot process's exit statuses (`autopilot.shells.fc_process`; the shells return them)."""
 PLANT_LOST_LINGER = 3.0
 """Vehicle mode: wall seconds a vehicle whose plant died keeps heartbeating (system_status
 EMERGENCY, a STATUSTEXT first) before the process exits, so a GCS sees why it vanished

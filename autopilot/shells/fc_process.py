@@ -21,6 +21,11 @@ The shells are `autopilot.shells.fc_shell.FcShell` (a bare controller) and
 `autopilot.shells.vehicle_shell.VehicleShell` (the vehicle); this module is the process around
 them: the command line, the Zenoh session, the vehicle's assembly.
 
+The vehicle's links heartbeat from the start (`BootHeartbeat`): building the vehicle is most of
+this process's start (numba's first use, the kernels from its cache, the estimators and loops:
+2-4 s of wall time on 2 cores beside the starting plant), so the modules that need numba are
+imported after the MAVLink endpoint is open and heartbeating system_status BOOT (issue 23 item 4).
+
 Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 interrupted
 (SIGINT/SIGTERM, or the plant was), 2 usage, 1 error.
 """
@@ -28,15 +33,18 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 
-import numpy as np
-
 from autopilot import parameters as P
-from autopilot.shells.fc_args import CONTROLLERS, add_fc_arguments, mavlink_argv  # noqa: F401  (re-exported)
-from autopilot.shells.fc_shell import EXIT_INTERRUPTED, EXIT_USAGE, FcShell
-from autopilot.shells.vehicle_shell import VehicleShell
-from quadwire import cli, transport, wire
+from autopilot.shells.fc_args import (  # noqa: F401  (CONTROLLERS, mavlink_argv: re-exported)
+    CONTROLLERS,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    add_fc_arguments,
+    mavlink_argv,
+)
+from quadwire import cli, transport
 from quadwire.transport import Interrupted
 
 
@@ -47,6 +55,10 @@ class UsageError(ValueError):
 def warm_up(make_controller, Ts: float = 1e-3) -> None:
     """Step a throwaway controller, so that loading the compiled kernels (a few hundred ms)
     does not fall inside the flight."""
+    import numpy as np
+
+    from quadwire import wire
+
     twin = make_controller()
     sample = np.zeros(wire.N_SENSOR)
     for k in range(2 * twin.outer_every):
@@ -67,13 +79,43 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class BootHeartbeat:
+    """HEARTBEAT on every link of `endpoint` once a second, from a thread, while the vehicle is
+    built (`stop` ends it): system_status BOOT, disarmed, a PX4 quadrotor in the vehicle's first
+    mode (AUTO.LOITER), as PX4 and ArduPilot heartbeat while they initialise. Nothing else is
+    sent, nothing read: what a ground station sends meanwhile waits in the sockets and is
+    answered when the vehicle runs (commands refused TEMPORARILY_REJECTED until its plant runs,
+    which is after the warm-up flight: `VehicleShell`)."""
+
+    def __init__(self, endpoint, period: float = 1.0):
+        from autopilot.mavlink.dialect import Mode, heartbeat_message, mavlink2
+
+        self._endpoint, self._period = endpoint, period
+        self._beat = heartbeat_message(Mode.LOITER, False, mavlink2.MAV_STATE_BOOT)
+        self._stop = threading.Event()
+        self.sent = 0
+        self._thread = threading.Thread(target=self._run, name="boot-heartbeat", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self._endpoint.send(None, self._beat)
+            self.sent += 1
+            if self._stop.wait(self._period):
+                return
+
+    def stop(self) -> None:
+        """End the heartbeats (the vehicle's own follow); the endpoint is the caller's again."""
+        self._stop.set()
+        self._thread.join()
+
+
 def _vehicle(args):
     """(Vehicle, MavlinkEndpoint, FlightLogger or None, description) from the command line, as
-    `gcs_tools.standalone` builds them."""
-    from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
+    `gcs_tools.standalone` builds them; the endpoint heartbeats (`BootHeartbeat`) while the
+    vehicle's modules are imported and the vehicle is built."""
     from autopilot.parameters import registry_from_args
     from autopilot.shells.mavlink_endpoint import MavlinkEndpoint, links_from_args, read_signing_key
-    from autopilot.vehicle.vehicle import Vehicle
 
     try:
         params = registry_from_args(args.params, args.param,
@@ -83,14 +125,26 @@ def _vehicle(args):
     if args.controller:
         params.set(P.QP_CTRL, 0 if args.controller == "lmi" else 1)
     links = links_from_args(args)
-    # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
-    vehicle = Vehicle(params)
-    kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
     try:
         key = read_signing_key(args.signing_key) if args.signing_key else None
     except (OSError, ValueError) as e:
         raise UsageError(f"--signing-key: {e}") from None
-    endpoint = MavlinkEndpoint(links, sysid=vehicle.sysid, compid=vehicle.compid, signing_key=key)
+    from autopilot.mavlink.dialect import mavlink2
+
+    # the vehicle's ids (`Vehicle.sysid`, `Vehicle.compid`), before it exists
+    endpoint = MavlinkEndpoint(links, sysid=params.get_int(P.MAV_SYS_ID), compid=mavlink2.MAV_COMP_ID_AUTOPILOT1,
+                               signing_key=key)
+    booting = BootHeartbeat(endpoint)
+    try:
+        from autopilot.logs.log_store import DirectoryLogStore, attach_flight_logs
+        from autopilot.vehicle.vehicle import Vehicle
+
+        # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
+        vehicle = Vehicle(params)
+    finally:
+        booting.stop()
+    assert (vehicle.sysid, vehicle.compid) == (endpoint.sysid, endpoint.compid)
+    kind = "lmi" if params.get_int(P.QP_CTRL) == 0 else "ekf_lqr"
     boot = time.time()
     log_dir = getattr(args, "log_dir", "")
     vehicle.attach_shell(unix_time=boot, links=range(len(links)),  # SYSTEM_TIME, per-link rates, logs
@@ -128,8 +182,13 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(f"autopilot: {e}", file=sys.stderr, flush=True)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # SIGINT while booting (`sitl up` stopped at the first HEARTBEAT)
+        print("autopilot: interrupted (SIGINT) while the vehicle was being built", flush=True)
+        return EXIT_INTERRUPTED
 
     def make_shell(session, keys):
+        from autopilot.shells.vehicle_shell import VehicleShell
+
         return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms, logger=logger,
                             sample_timeout=args.sample_timeout, wait_report=args.wait_report,
                             warm_up=lambda: _warm_up_vehicle(vehicle.params))
@@ -149,6 +208,8 @@ def main(argv=None) -> int:
 def serve_controller(args, make_controller, what: str) -> int:
     """Fly a bare `FlightController` against the plant: ``make_controller()`` builds it (a
     paper flight's, built by its host `gcs_tools.split_paper_flight`)."""
+    from autopilot.shells.fc_shell import FcShell
+
     controller = make_controller()
     warm_up(make_controller)
 
@@ -161,6 +222,9 @@ def serve_controller(args, make_controller, what: str) -> int:
 def serve(args, make_shell, what: str) -> int:
     """Open the Zenoh session of `args`, build the shell (``make_shell(session, keys)``) and
     run it until the flight ends."""
+    from autopilot.shells.vehicle_shell import VehicleShell
+    from quadwire import wire
+
     if args.cpu is not None:
         transport.pin_to_cpu(args.cpu)
     transport.use_one_zenoh_thread()

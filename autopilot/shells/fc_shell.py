@@ -30,12 +30,11 @@ import numba
 import numpy as np
 
 from autopilot.control.flight_controller import observer_cascade_step
+from autopilot.shells.fc_args import EXIT_DONE, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_PLANT_LOST, EXIT_USAGE  # noqa: F401
 from quadwire import mac, routing, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.transport import Interrupted
 from quadwire.wire import Clock, Source, State
-
-EXIT_DONE, EXIT_ERROR, EXIT_USAGE, EXIT_PLANT_LOST, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 PLANT_LOST_S = 1.5
 """Real time: seconds without a sensor sample of this run (only signed ones advance the step)

@@ -20,7 +20,7 @@ import numpy as np
 from autopilot import frames
 from autopilot import parameters as P
 from autopilot.mavlink.component_metadata import component_metadata_message
-from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode
+from autopilot.mavlink.dialect import MAVLink_protocol_version_message, Mode, heartbeat_message  # noqa: F401  (re-exported)
 from autopilot.mavlink.dialect import mavlink2 as M
 from autopilot.mavlink.event_messages import MAVLINK_MSG_ID_COMPONENT_METADATA
 from autopilot.vehicle.batteries import Batteries, own_battery
@@ -118,13 +118,6 @@ _POSITION_ONLY = _IGNORE_VEL | _IGNORE_ACC | M.POSITION_TARGET_TYPEMASK_YAW_IGNO
 
 
 # -- builders from plain values ------------------------------------------------------------------
-def heartbeat_message(mode: Mode, armed: bool, system_status: int):
-    """HEARTBEAT of a PX4 quadrotor in `mode` (MAVLink 2, mavlink_version 3)."""
-    base = mode.base_mode_flags | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-    return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
-                                       mode.custom_mode, system_status, 3)
-
-
 def autopilot_version_message(sysid: int):
     """AUTOPILOT_VERSION: the capabilities ground stations look for, quadpilot's version
     (:data:`FLIGHT_SW_VERSION`, also as middleware version), Python's as the OS version, the

@@ -18,7 +18,7 @@ import pytest
 from sitl_process import GroundStation, M, free_port
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
-from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT
+from autopilot.mavlink.dialect import QP_CMD_ADDITIVE_FAULT, Mode
 from quadwire.transport import free_port_pair
 
 PY = sys.executable
@@ -203,6 +203,37 @@ def test_sitl_up_without_options_heartbeats_to_the_default_gcs_port(spawn):
                          r"api 127\.0\.0\.1:14540\)", up.output), up.output
     finally:
         sock.close()
+    assert _stop(up) == 130, up.output
+
+
+def test_sitl_up_heartbeats_while_the_vehicle_boots_and_refuses_to_arm_until_it_is_warm(spawn, gcs_ports):
+    """Issue 23 item 4: `sitl up`'s first HEARTBEAT comes before the vehicle is built (numba's first
+    use, its kernels from the cache, the estimators and loops: 2-4 s of a 2-core host) and before
+    the warm-up flight at the plant's handshake: system_status BOOT, disarmed, a PX4 quadrotor in
+    its first mode (AUTO.LOITER). An arming sent at once is answered when the vehicle runs, still
+    before its plant does: TEMPORARILY_REJECTED and "Arming denied: simulation paused"; the vehicle
+    then heartbeats STANDBY, passes its pre-arm checks and arms."""
+    gcs_port, api_port = gcs_ports
+    gcs = GroundStation(gcs_port)
+    up = spawn(sitl_up(gcs_port, api_port))
+    try:
+        hb = gcs.connect(START_TIMEOUT)
+        assert hb.system_status == M.MAV_STATE_BOOT and not gcs.armed(hb), up.output
+        assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
+        assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and _px4_main_sub(hb) == Mode.LOITER.value
+        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Arming denied"), 5).text \
+            == "Arming denied: simulation paused"
+        standby = gcs.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.system_status == M.MAV_STATE_STANDBY,
+                           60)
+        assert not gcs.armed(standby) and _px4_main_sub(standby) == Mode.LOITER.value
+        gcs.recv("SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 60)
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        boot = [m for m in gcs.log if m.get_type() == "HEARTBEAT" and m.system_status == M.MAV_STATE_BOOT]
+        print(f"{len(boot)} BOOT heartbeat(s) before the vehicle ran")
+    finally:
+        gcs.close()
     assert _stop(up) == 130, up.output
 
 
