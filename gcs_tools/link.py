@@ -338,7 +338,9 @@ class MavlinkLink(ParamClient, MissionClient, OffboardClient):
             self.pump(min(left, 0.1))
 
     def connect(self, timeout_s: float = 10.0):
-        """Wait for a vehicle's HEARTBEAT and target it; returns the HEARTBEAT.
+        """Wait for a vehicle's HEARTBEAT and target it; returns the HEARTBEAT. A booting vehicle's
+        (system_status BOOT: a split vehicle's while its autopilot builds it) is not yet one: what
+        is sent to it waits unanswered until it runs.
 
         Raises
         ------
@@ -347,7 +349,8 @@ class MavlinkLink(ParamClient, MissionClient, OffboardClient):
         """
         try:
             hb = self.wait_for("HEARTBEAT", lambda m: m.type != M.MAV_TYPE_GCS
-                               and m.autopilot != M.MAV_AUTOPILOT_INVALID, timeout_s)
+                               and m.autopilot != M.MAV_AUTOPILOT_INVALID and m.system_status != M.MAV_STATE_BOOT,
+                               timeout_s)
         except LinkTimeout:
             raise LinkTimeout(f"no vehicle HEARTBEAT on {self.url} within {timeout_s:g} s: is the vehicle "
                               f"running and sending to this address?") from None

@@ -105,8 +105,11 @@ class GroundStation:
                 continue
             return m
 
-    def connect(self, timeout: float = START_TIMEOUT):
-        hb = self.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout)
+    def connect(self, timeout: float = START_TIMEOUT, booting: bool = False):
+        """The vehicle's first HEARTBEAT, targeted; a split vehicle's BOOT ones (heartbeats while
+        the autopilot builds it, `autopilot.shells.fc_process.BootHeartbeat`) only with `booting`."""
+        hb = self.recv("HEARTBEAT", lambda m: m.get_srcComponent() == 1
+                       and (booting or m.system_status != M.MAV_STATE_BOOT), timeout)
         self.conn.target_system, self.conn.target_component = hb.get_srcSystem(), 1
         return hb
 

@@ -217,11 +217,11 @@ def test_sitl_up_heartbeats_while_the_vehicle_boots_and_refuses_to_arm_until_it_
     gcs = GroundStation(gcs_port)
     up = spawn(sitl_up(gcs_port, api_port))
     try:
-        hb = gcs.connect(START_TIMEOUT)
+        hb = gcs.connect(START_TIMEOUT, booting=True)
         assert hb.system_status == M.MAV_STATE_BOOT and not gcs.armed(hb), up.output
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
         assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and _px4_main_sub(hb) == Mode.LOITER.value
-        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=START_TIMEOUT)  # answered when it runs
         assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
         assert gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Arming denied"), 5).text \
             == "Arming denied: simulation paused"
