@@ -35,7 +35,7 @@ is off: the same flight, with the wind's kernels not compiled in (a fresh clone'
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in (the
 plant's, the cascade's, the inner loops') needs a change here or cleared caches (the last: the
-EKF kernels on constant offsets of their buffer, issue 23).
+plant's and the LMI loop's record fields passed to the mixing kernels as arrays, issue 23).
 """
 from __future__ import annotations
 

@@ -50,7 +50,8 @@ sensor model's raw sensors of each step (the split shells' order, `expect_imu_be
 `AttitudeSource.apply` replaced.
 
 numba's on-disk cache checks only this file: a change of a kernel this loop compiles in needs
-a change here or cleared caches.
+a change here or cleared caches (the last: the plant's and the observer loops' record fields passed
+to the mixing kernels as arrays, issue 23).
 """
 from __future__ import annotations
 

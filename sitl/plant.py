@@ -149,8 +149,10 @@ def _plant_step_with(environment, p, command, k):
     x = p.state
     b, d = p.params[8], p.params[7]
     omega_max = p.omega_max
-    omega = p.omega
-    wrench = p.wrench
+    # the record's fields as arrays ([:]): the mixing kernels keep the one signature the inner
+    # loops' calls compile (a NestedArray is another type to numba: each compiled twice)
+    omega = p.omega[:]
+    wrench = p.wrench[:]
     omega_d_cmd = rotor_speeds(command[0], command[1], command[2], command[3], b, d, omega_max, omega)
     if p.rotor_limits:
         efficiency = p.efficiency

@@ -266,7 +266,9 @@ def observer_feedback_step(z, sample, angle_sp, thrust, obs, law, u_out, work):
         observer_predict(z, obs, u_act, w)
     w.t_last = sample[S_T]
     control_law(z, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, w.rotors, u_act, w.acting)
+    # the record's fields as arrays ([:]): acting_torques and the mixing keep the one signature
+    # the EKF-LQR's and the plant's calls compile (a NestedArray is another type to numba)
+    acting_torques(thrust, u_out, w.rotors[:], u_act[:], w.acting[:])
     # innovation y - C_e z^ (C selects the angles)
     nu = w.innovation
     nu[0] = sample[S_ANGLES] - z[0]

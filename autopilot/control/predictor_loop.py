@@ -81,7 +81,7 @@ def predictor_feedback_step(z, line, sample, angle_sp, thrust, obs, law, u_out, 
         _line_push(line, u_act)
     w.t_last = sample[S_T]
     predictor_law_step(z, line, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, w.rotors, u_act, w.acting)
+    acting_torques(thrust, u_out, w.rotors[:], u_act[:], w.acting[:])   # arrays: the paper loop's signature
     nu = w.innovation
     nu[0] = sample[S_ANGLES] - z[0]
     nu[1] = sample[S_ANGLES + 1] - z[2]
