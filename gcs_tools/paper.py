@@ -596,9 +596,10 @@ def paper_tasks(modes, budget: int, progress, sweep: bool, width: bool, out_dir:
             scenario = replace(scenarios["surveillance"], fault=fault)
             rows += [RowTask(scenario, c, gains[(HEADLINE_SET, "surveillance", c)], mode) for c in CONTROLLERS]
         points = []
-        if sweep:  # the full fault's point is that row's flight: it measures both
+        if sweep:  # the full fault's point is that row's flight, the point of none the row's without it:
+            # each measures both
             points = [PointTask(scenarios["surveillance"], c, gains[(gs, "surveillance", c)], mode, s, RATE_BOUND,
-                                row=s == 1.0)
+                                row=s in (0.0, 1.0))
                       for gs in SWEEP_SETS for c in CONTROLLERS for s in SWEEP_SCALES]
         # in the order `_run_paper` asks for them (a controller's flights stay in this order)
         tasks += points + rows if _sweep_first(mode, modes) else rows + points

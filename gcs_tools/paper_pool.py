@@ -206,8 +206,10 @@ class PointTask:
     scale: float
     rate_bound: float
     row: bool = False
-    """Also measure the flight as the Table 3 row of the full fault (`row_task`; scale 1 only: that
-    row's flight to the bit), so that it is flown once for both (`carries`). Not in the key."""
+    """Also measure the flight as a Table 3 row (`row_task`), so that it is flown once for both
+    (`carries`): at scale 1 the row of the full fault, at scale 0 the row without the fault (the
+    fault scaled by 0 adds 0.0 to the wrench from t_on on: that row's flight to the bit, tested).
+    Other scales have no row. Not in the key."""
 
     def key(self) -> tuple:
         return self._key
@@ -218,7 +220,7 @@ class PointTask:
                 float(self.scale), float(self.rate_bound))
 
     def row_task(self) -> RowTask:
-        return RowTask(self.scenario, self.controller, self.gains, self.omega_d_source)
+        return RowTask(self.scenario, self.controller, self.gains, self.omega_d_source, with_fault=self.scale != 0.0)
 
     def carries(self) -> tuple:
         """Keys of the other tasks whose results this one returns too (see `Carried`)."""
@@ -233,10 +235,10 @@ class PointTask:
                 point = sweep_point(self.scenario, self.controller, self.gains, self.scale, self.rate_bound,
                                     inner_factory=factory, omega_d_source=self.omega_d_source)
                 return point, time.perf_counter() - t0
-            if self.scale != 1.0:
-                raise ValueError(f"a sweep point carries the row of the full fault only (scale {self.scale})")
+            if self.scale not in (0.0, 1.0):
+                raise ValueError(f"a sweep point carries the row of no or the full fault only (scale {self.scale})")
             from gcs_tools.paper import fly
-            row, log = fly(self.scenario, self.controller, self.gains, self.omega_d_source)
+            row, log = fly(self.scenario, self.controller, self.gains, self.omega_d_source, self.scale == 1.0)
             point = point_of_flight(self.scenario, self.scale, self.rate_bound, log)
         seconds = time.perf_counter() - t0
         return Carried((point, seconds), {self.row_task().key(): (row, seconds)})

@@ -12,6 +12,7 @@ from test_scenario_dask import cluster  # noqa: F401  (the fixture)
 from gcs_tools import paper, tuning
 from gcs_tools.paper_flights import load_scenario
 from gcs_tools.paper_pool import FlightPool, PlotTask, PointTask, RowTask
+from gcs_tools.simulate import simulate
 
 
 def _refuse_tuning(line):
@@ -80,14 +81,16 @@ def test_paper_tasks_cover_every_flight_of_the_report():
     # decomposition) + 8 of the n_a sweep, of which the scenario file's own width (2 flights) is
     # Table 3's lemniscate with the fault, flown once; with them 2 x 84 sweep points and 4 plot
     # sets more, less the flights measured twice: the 2 x 4 rows of the full fault in the swept
-    # gain sets (their sweep points at scale 1 carry them, one flight for both) and the plot sets'
-    # 8 rows, 4 of them also sweep points (the plots' flights carry them).
+    # gain sets (their sweep points at scale 1 carry them, one flight for both), the 2 x 4 rows
+    # without it (the points at scale 0) and the plot sets' 8 rows, 4 of them also sweep points
+    # (the plots' flights carry them).
     small = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, False, True, None)
     assert len(small) == 2 * 28 + 8 and len({t.key() for t in small}) == len(small) - 2
     full = paper.paper_tasks(paper.OMEGA_D_MODES, paper.TUNE_BUDGET, _refuse_tuning, True, True, "out")
     keys = {t.key() for t in full}
     carried = {k for t in full for k in getattr(t, "carries", tuple)()}
-    assert len(keys) == len(small) - 2 + 2 * 84 + 4 - 8 - 4 - 4 and len(carried) == 16
+    # and the 2 x 4 rows without the fault in the swept gain sets (their sweep points at scale 0)
+    assert len(keys) == len(small) - 2 + 2 * 84 + 4 - 8 - 8 - 4 - 4 and len(carried) == 24
     assert {t.key() for t in small} <= keys | carried and not keys & carried
 
 
@@ -133,6 +136,39 @@ def test_a_sweep_point_of_the_full_fault_carries_its_table3_row(monkeypatch, tmp
     assert pool.flown_here == 0
     with pytest.raises(ValueError, match="full fault"):
         PointTask(sc, "lmi", g, "acting", 0.5, paper.RATE_BOUND, row=True)()
+
+
+def test_the_fault_scaled_by_0_flies_the_flight_without_it(monkeypatch, tmp_path):
+    # the sweep's point at scale 0 carries the Table 3 row without the fault (`paper_tasks`): the
+    # fault's 0.0 added to the wrench from t_on on leaves every logged number as without it, to
+    # the bit, for each controller, omega_d mode and swept gain set the report flies
+    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
+    sc = load_scenario("surveillance")
+    fields = ("t", "state", "sample", "command", "setpoints", "wrench", "omega_d", "estimate")
+    for mode in paper.OMEGA_D_MODES:
+        for gain_set in paper.SWEEP_SETS:
+            for c in paper.CONTROLLERS:
+                g = paper.retuned_gains(sc, c, gain_set, mode, progress=_refuse_tuning)
+                logs = [simulate(sc.plant(seed=0, omega_d_source=mode, **kw),
+                                 sc.flight_controller(c, gains=g, inner=sc.inner_factory(c, mode)()), sc.n_steps())
+                        for kw in ({"with_fault": False}, {"fault_scale": 0.0})]
+                assert not logs[0].diverged and not logs[1].diverged
+                for f in fields:
+                    a, b = getattr(logs[0], f), getattr(logs[1], f)
+                    assert a.tobytes() == b.tobytes(), (mode, gain_set, c, f)
+
+
+def test_a_sweep_point_of_no_fault_carries_the_row_without_it(monkeypatch, tmp_path):
+    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
+    sc = load_scenario("surveillance")
+    g = paper.retuned_gains(sc, "ekf_lqr", "retuned_gains", "command", progress=_refuse_tuning)
+    carrier = PointTask(sc, "ekf_lqr", g, "command", 0.0, paper.RATE_BOUND, row=True)
+    row_task, point_task = carrier.row_task(), PointTask(sc, "ekf_lqr", g, "command", 0.0, paper.RATE_BOUND)
+    assert row_task.key() == RowTask(sc, "ekf_lqr", g, "command", with_fault=False).key()
+    assert carrier.key() == point_task.key() and carrier.carries() == (row_task.key(),)
+    carried = carrier()
+    assert _same(carried.result, point_task()) and _same(carried.others[row_task.key()], row_task())
+    assert carried.others[row_task.key()][0]["max_error"] == carried.result[0].max_error
 
 
 def test_a_plot_set_carries_the_rows_and_points_of_its_flights(monkeypatch, tmp_path):
