@@ -110,6 +110,31 @@ def test_default_vehicle_holds_altitude_through_px4s_imu_sequence(unit, ctrl, pa
     assert r["armed"] and r["events"] == []
 
 
+AUTHORITY_REPORT = "Fault beyond rotor authority"
+
+
+def test_a_garbage_gyro_is_no_fault_beyond_the_rotors():
+    """PX4's GARBAGE gyro (3 s) in the 10 m hover on the default vehicle's EKF-LQR (TUNING_3, rotor
+    limits): no "Fault beyond rotor authority" (`authority_monitor`: a command short for QP_SAT_TTRI
+    with the fault part, -d^ / FAULT_SHARE, unrealisable too). The junk gyro is no actuator fault.
+    Before (seed 0): 4 reports in the 3 s (18 in 20 s; the LMI loop none): the stiff yaw loop and its
+    fast yaw fault estimate flew the leaning attitude filter's junk, d^ yaw up to 0.13 N m against a
+    yaw authority of ~0.2 N m, the rotors saturated (torque std 2.6 / 2.1 / 0.58 N m, the commanded
+    thrust rectified down to 3.1 N on average) and -2 d^ at that thrust was beyond them."""
+    d = Driver(params={"QP_CTRL": 1, "SYS_FAILURE_EN": 1})
+    hover(d, 10.0)
+    d.run_until(lambda: abs(d.vehicle.position[2] - 10.0) <= 0.5, 30)
+    d.run(8.0)
+    n0 = len(d.out)
+    assert d.command(M.MAV_CMD_INJECT_FAILURE, GYRO, int(SensorFailure.GARBAGE), 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.run(WINDOW_S)
+    assert d.command(M.MAV_CMD_INJECT_FAILURE, GYRO, int(SensorFailure.OK), 1)[0].result == M.MAV_RESULT_ACCEPTED
+    d.run(1.0)
+    texts = [m.text for m in d.out[n0:] if m.get_type() == "STATUSTEXT"]
+    assert sum(AUTHORITY_REPORT in t for t in texts) == 0, texts
+    assert d.vehicle.commander.authority.events == 0
+
+
 @pytest.mark.parametrize("ctrl", [pytest.param(0, id="lmi"), pytest.param(1, id="ekf_lqr")])
 def test_tuning_3_learns_a_wrong_gyro(ctrl):
     """PX4's WRONG gyro (0.05 rad/s on every axis, +0.05 / -0.05 / -0.05 FRD) on TUNING_3 in the
