@@ -28,6 +28,7 @@ from autopilot.control.ekf_lqr import (
     _B_U_ACT,
     _B_U_LAST,
     _B_ZP,
+    _C_QD_PSI,
     _C_ROTORS,
     _C_TS,
     EkfLqr,
@@ -37,8 +38,16 @@ from autopilot.control.ekf_lqr import (
     _predict_held,
 )
 from autopilot.control.inner_loop import LinearInnerLoop, acting_torques, missed_steps
-from autopilot.control.predictor_loop import _line_push, predictor_law_step, seed_line
+from autopilot.control.predictor_loop import _line_push, lean_law, predictor_law_step, seed_line
 from quadwire.signals import S_T
+
+LEAN_Q_D_PSI = 0.01
+"""The yaw fault's process noise q_d_psi times this while the gyro is judged noisy (`set_leaning`).
+QP_TUNING 3's fast yaw fault estimate ate the leaning filter's junk: d^ yaw 0.04 N m std, peaks
+0.13 N m against a yaw authority of ~0.2 N m at hover thrust, subtracted in full by law (7). With
+the softened yaw law alone the calm-after-GARBAGE check still failed yaw in seeds 1, 3, 5 (4.6-5.2
+mrad/s against 4.7-4.9); with both it passes seeds 0-5 (3.9-4.0 at most in those three). A real
+yaw fault's onset within the garbage would be estimated 10 times slower (not measured)."""
 
 
 @numba.njit(cache=True)
@@ -96,10 +105,24 @@ class EkfLqrPredictor(EkfLqr):
         super().__init__(**options)
         self.K_z, self.K_l = predictor_law(self._K, self.model_delay, self.model)
         self._plaw = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
+        self._laws = (self._plaw.copy(), lean_law(self._K, self.M, self.model_delay, self.model))
+        """The law as designed and the one flown while the gyro is judged noisy (`set_leaning`)."""
+        self._q_d_psi = (float(self._cst[_C_QD_PSI]), float(self._cst[_C_QD_PSI]) * LEAN_Q_D_PSI)
+        self.leaning = False
 
     def reset(self) -> None:
         super().reset()
         self._line[:] = 0.0
+
+    def set_leaning(self, on: bool) -> None:
+        """While the gyro is judged noisy (`predictor_loop.PredictorStateFeedback.set_leaning`):
+        the yaw-softened law (`predictor_loop.lean_law`) and the yaw fault's process noise times
+        LEAN_Q_D_PSI (its estimate held near what it was), else the designed ones; in place,
+        between two steps."""
+        if on != self.leaning:
+            self.leaning = bool(on)
+            self._plaw[:] = self._laws[1 if on else 0]
+            self._cst[_C_QD_PSI] = self._q_d_psi[1 if on else 0]
 
     def seed_from(self, other: EkfLqr) -> None:
         """`EkfLqr.seed_from`, and the delay line (`predictor_loop.seed_line`, on the torques that

@@ -30,6 +30,31 @@ from autopilot.control.inner_loop import (
 )
 from quadwire.signals import S_ANGLES, S_T
 
+LEAN_YAW = 0.3
+"""The yaw loop's bandwidth while the gyro is judged noisy (`lean_law`): the yaw rows' angle gains
+times LEAN_YAW^2, their rate gains times LEAN_YAW (the yaw double integrator's poles scaled by it,
+its damping kept). A GARBAGE gyro leaves the attitude filter's yaw no better than the measured
+angles' 0.34 deg white noise within the loop's band (attitude_filter (F3): the leaning filter's
+0.10 deg up to ~13 Hz), and QP_TUNING 3's yaw loop flew it at 30-44 mrad/s of true yaw rate
+(healthy 1.4-2.3), the rate the vehicle still had when the gyro came back: PX4's IMU sequence's
+calm-after-GARBAGE check failed on yaw in seeds 1, 3, 5 (docs/fault_tilt.md sec. 6). Measured
+(TUNING_3, seeds 0-5): 0.3 passes the yaw check for the LMI loop; 0.15-0.3 alone do not for the
+EKF-LQR (its yaw fault estimate eats the junk too: `EkfLqrPredictor.set_leaning`)."""
+
+
+def lean_law(K: np.ndarray, M: np.ndarray, model_delay: int, model: AttitudeModel) -> np.ndarray:
+    """The delay-line law [K_z | M | K_l] (`autopilot.control.delay_design.predictor_law`) of K with
+    its yaw row softened (LEAN_YAW) and the set-point matrix M scaled with it (the pre-filter
+    M* = K's angle columns keeps its unit steady-state gain; the plain selector stays)."""
+    from autopilot.control.delay_design import predictor_law
+    K = np.array(K, dtype=float)
+    prefilter = np.array_equal(M, K[:, (0, 2, 4)])
+    K[2, 4] *= LEAN_YAW * LEAN_YAW
+    K[2, 5] *= LEAN_YAW
+    M = K[:, (0, 2, 4)].copy() if prefilter else np.array(M, dtype=float)
+    K_z, K_l = predictor_law(K, model_delay, model)
+    return np.ascontiguousarray(np.hstack([K_z, M, K_l]))
+
 
 @numba.njit(cache=True)
 def _observer_update(z, obs, u_acting, innovation, z_next):
@@ -136,10 +161,22 @@ class PredictorStateFeedback(ObserverLoopBase):
         super().__init__(K, H_e, model, prefilter, name, design_key)
         self.K_z, self.K_l = predictor_law(self._K, self.model_delay, model)
         self._law = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
+        self._laws = (self._law.copy(), lean_law(self._K, self.M, self.model_delay, model))
+        """The law as designed and the one flown while the gyro is judged noisy (`set_leaning`)."""
+        self.leaning = False
 
     def reset(self) -> None:
         super().reset()
         self._line[:] = 0.0
+
+    def set_leaning(self, on: bool) -> None:
+        """While the gyro is judged noisy (the attitude filter leaning on the measured angles,
+        `autopilot.vehicle.attitude`), fly the yaw-softened law (`lean_law`), else the designed one;
+        in place, between two steps (the kernel's arrays are bound). Roll and pitch keep their gains:
+        softened, they lagged the outer loops' set-points and the vehicle caught up after the clear."""
+        if on != self.leaning:
+            self.leaning = bool(on)
+            self._law[:] = self._laws[1 if on else 0]
 
     def seed_from(self, other) -> None:
         """`ObserverLoopBase.seed_from`, and the delay line (`seed_line`)."""

@@ -70,7 +70,7 @@ import numpy as np
 from autopilot.frames import enu_to_ned, flu_to_frd
 from quadwire import signals as sig
 
-__all__ = ["N_X", "N_ERR", "ekf_window", "new_arrays", "CFG_FIELDS", "EKF_CONFIG", "ST_FIELDS"]
+__all__ = ["N_X", "N_ERR", "ekf_window", "fuse_tilt", "new_arrays", "CFG_FIELDS", "EKF_CONFIG", "ST_FIELDS"]
 
 N_X, N_ERR = 16, 15
 GNSS_HGT_TIMEOUT = 1.0
@@ -524,6 +524,64 @@ def _gyro_bias_check(P, cfg, st, nu_v, s_v, nu_p, s_p, t_meas):
         st[ST_HORIZ_MEAN_V + i] = st[ST_HORIZ_MEAN_P + i] = 0.0
     st[ST_T_GBIAS_RESET] = t_meas
     st[ST_RESETS_GBIAS] += 1
+
+
+TILT_NOISE = math.radians(0.2)
+"""Standard deviation [rad] of the attitude filter's tilt as `fuse_tilt` fuses it while the gyro
+is judged noisy: twice the leaning filter's own error (attitude_filter (F3): P* = Ts sigma_gyro
+sigma_angle, 0.10 deg for GARBAGE against the paper's 0.34 deg angles), for the boundary's
+sampling and the error's ~12 ms correlation."""
+TILT_GATE = 5.0
+"""Innovation gate [sigma] of `fuse_tilt` (a filter restarting on the measured angles, a gap
+the leaning filter cannot have, is not fused)."""
+
+
+@numba.njit(cache=True)
+def _down_in_body(x):
+    """The NED down axis in body FRD, R^T e_3, of the attitude in x."""
+    w, a, b, c = x[X_Q], x[X_Q + 1], x[X_Q + 2], x[X_Q + 3]
+    return 2.0 * (a * c - w * b), 2.0 * (b * c + w * a), 1.0 - 2.0 * (a * a + b * b)
+
+
+@numba.njit(cache=True)
+def fuse_tilt(x, P, st, hist, work, roll, pitch):
+    """The attitude filter's roll and pitch [rad] (NED/FRD ZYX) as a measurement of the tilt,
+    while the gyro is judged noisy (the caller decides: `Navigation.tell_tilt`). The measurement
+    is the down axis in the body, z = (-sin pitch, sin roll cos pitch, cos roll cos pitch), against
+    h = R^T e_3; with q_true = q (x) exp(dtheta / 2), h_true = h + [h]x dtheta, so its body x and y
+    components are two scalar updates of rows 0 and 1 of [h]x (TILT_NOISE, TILT_GATE). Yaw is
+    not measured. Returns the number of components fused.
+
+    Why: a GARBAGE gyro (0.5 rad/s a sample) random-walks the EKF's attitude however wide its
+    process noise (1.5-2.4 deg of tilt error after PX4's 3 s, TUNING_3 seed 3), the tilt error
+    drives the horizontal velocity off (0.27 m/s), the GNSS fixes pull it back only over seconds
+    and the outer loops fly that error back after the clear. The leaning attitude filter keeps
+    the tilt within ~0.1 deg on the paper's measured angles; with one IMU, it is the attitude
+    information left (PX4's EKF2 would fail over to a second IMU)."""
+    H = work[W_H:W_H + N_ERR]
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    z = (-sp, math.sin(roll) * cp, math.cos(roll) * cp)
+    r = TILT_NOISE * TILT_NOISE
+    fused = 0
+    for axis in range(2):
+        h0, h1, h2 = _down_in_body(x)
+        H[:] = 0.0
+        if axis == 0:   # row 0 of [h]x: (0, -h2, h1)
+            H[E_TH + 1], H[E_TH + 2] = -h2, h1
+            nu = z[0] - h0
+        else:           # row 1: (h2, 0, -h0)
+            H[E_TH], H[E_TH + 2] = h2, -h0
+            nu = z[1] - h1
+        S = r
+        for i in range(N_ERR):
+            if H[i] != 0.0:
+                for j in range(N_ERR):
+                    S += H[i] * P[i, j] * H[j]
+        if nu * nu > TILT_GATE * TILT_GATE * S:
+            continue
+        _fuse(x, P, hist, st, H, nu, r, work)
+        fused += 1
+    return fused
 
 
 @numba.njit(cache=True)

@@ -80,6 +80,7 @@ class NavigationEkf:
         self.x, self.P, self.st, self.hist, self._work = ekf.new_arrays(self.cfg)
         self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.st, self.hist, self._work,
                              then=(np.zeros(len(RAW_SENSOR_FIELDS)), 0))
+        self._fuse_tilt = bound(ekf.fuse_tilt, self.x, self.P, self.st, self.hist, self._work, then=(0.0, 0.0))
 
     def reconfigure(self, config: EkfConfig) -> None:
         """New noises, gates and timeouts from now on (the state is kept)."""
@@ -93,6 +94,11 @@ class NavigationEkf:
         prediction leans on while the accelerometer is judged noisy (`ekf._thrust_blend`)."""
         self.st[ekf.ST_F_THRUST] = f_thrust
         return self._window(raw, k)
+
+    def fuse_tilt(self, roll: float, pitch: float) -> int:
+        """The attitude filter's roll and pitch [rad] (NED) fused as a tilt measurement
+        (`ekf.fuse_tilt`: while the gyro is judged noisy); the components fused (0-2)."""
+        return self._fuse_tilt(roll, pitch)
 
     @property
     def initialised(self) -> bool:

@@ -77,6 +77,8 @@ def warm_up_vehicle(params: ParameterRegistry, Ts: float = 1e-3, n_steps: int = 
     # the EKF's tilt gap to the attitude filter (QP_ATT_SRC 1, `Navigation.tell_tilt`): its Euler
     # angles, taken only once the EKF is initialised, which the twin's samples never make it
     _roll_pitch_yaw = twin.navigation.ekf.euler_ned
+    # and its tilt fusion while the gyro is judged noisy (`ekf.fuse_tilt`), on the twin's own arrays
+    twin.navigation.ekf.fuse_tilt(0.0, 0.0)
     # SERVO_OUTPUT_RAW's motor outputs in the air (`mixing.rotor_speeds` into a plain array)
     st = twin.status
     st.armed, st.flying = True, True

@@ -152,6 +152,12 @@ class AttitudeSource:
         return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
 
     @property
+    def leaning(self) -> bool:
+        """The filter runs and leans on the measured angles (a gyro judged noisy, `gyro_health`):
+        the inner loop then flies its lean mode (`ControllerAssembly.fly_leaning`)."""
+        return self.active and not self.gyro_failed and bool(self.filter.memory[0]["lean"])
+
+    @property
     def measured(self) -> bool:
         """QP_ATT_SRC 1 flies the measured angles now: without a 1 kHz gyro (`on_arm` says so), or
         with the gyro declared failed (`gyro_health`). QP_ATT_SRC 0: False (not the filter's

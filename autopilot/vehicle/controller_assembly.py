@@ -277,6 +277,16 @@ class ControllerAssembly:
         said = _SAID.get(self._key[0], (MEASURED_GAINS, FILTERED_GAINS))
         return said[0] if measured else said[1]
 
+    def fly_leaning(self, leaning: bool) -> None:
+        """At a boundary, after `fly_measured_angles`: whether the attitude filter leans on the
+        measured angles (`AttitudeSource.leaning`: a gyro judged noisy). The parameters' loop, if
+        it has a lean mode (QP_TUNING 2 and 3's delay-line loops: `set_leaning`, a yaw-softened law,
+        and for the EKF-LQR a held yaw fault estimate), flies it meanwhile; not the measured
+        angles' loop (a failed gyro is not filtered)."""
+        lean = getattr(self._primary, "set_leaning", None)
+        if self.fc is not None and lean is not None:
+            lean(leaning and not self.measured_angles)
+
     # -- outer gains in flight ----------------------------------------------------------------------
     def _built_for(self, key) -> bool:
         """Whether the built controller's inner loop is the one `key` asks for."""

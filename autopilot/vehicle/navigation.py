@@ -143,6 +143,9 @@ class Navigation:
         self.imu_missing_s = 0.0
         """IMU time missing [s] in the current outage (0: none; `IMU_PROBATION_S`)."""
         self._imu_back_t: float | None = None   # start of the IMU's current run without a gap
+        self._tilt_offset: tuple[float, float] | None = None
+        """The EKF's roll and pitch minus the attitude filter's [rad] at the last boundary the gyro
+        was not judged noisy (`tell_tilt`): what the filter's tilt is fused with while it is."""
         self._reconfigure = False
         params.on_change(self._param_changed)
 
@@ -311,9 +314,15 @@ class Navigation:
         st = self.ekf.st
         if angles is None or not st[ekf.ST_INIT] or st[ekf.ST_IMU_GAP] or self.imu_missing_s > 0.0:   # nor the IMU out
             st[ekf.ST_TILT_GAP] = math.nan
+            self._tilt_offset = None
             return
         roll, pitch, _ = ekf.euler(self.ekf.x)
-        st[ekf.ST_TILT_GAP] = math.hypot(roll - float(angles[0]), pitch + float(angles[1]))   # theta: of the other sign
+        roll_f, pitch_f = float(angles[0]), -float(angles[1])   # theta: of the other sign
+        st[ekf.ST_TILT_GAP] = math.hypot(roll - roll_f, pitch - pitch_f)
+        if not self.imu_noisy_bits() & M.MAV_SYS_STATUS_SENSOR_3D_GYRO:
+            self._tilt_offset = (roll - roll_f, pitch - pitch_f)
+        elif self._tilt_offset is not None:
+            self.ekf.fuse_tilt(roll_f + self._tilt_offset[0], pitch_f + self._tilt_offset[1])
 
     def imu_noisy_bits(self) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a

@@ -177,6 +177,7 @@ class Vehicle:
         said = self.controller.fly_measured_angles(self.attitude.measured)
         if said:
             self.status.text(M.MAV_SEVERITY_WARNING, said)
+        self.controller.fly_leaning(self.attitude.leaning)
 
     def _estimator_checks(self, t_sim: float) -> list[str]:
         """The navigation estimate's pre-arm failures and the attitude source's."""
