@@ -79,3 +79,30 @@ def test_its_frozen_loop_is_stable_over_the_pi_box_at_30_ms_and_the_weights_befo
                              model=model, q_d=1.5e-4, q_d_psi=1e-3, q_x=1.44e-6, noise_variance=1e-7, prefilter=True)
     rho_before = np.abs(np.linalg.eigvals(before.line_blocks()(30, np.pi)[0])).max()
     assert rho_before == pytest.approx(1.000616, abs=2e-6)
+
+
+@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
+def test_the_lean_mode_softens_the_yaw_row_only_and_goes_back_to_the_bit(kind):
+    """`set_leaning` (a gyro judged noisy, `ControllerAssembly.fly_leaning`): the delay-line law's
+    yaw row is the one of K with its yaw gains times LEAN_YAW^2 / LEAN_YAW (its angle set-point
+    gain with it: the pre-filter's unit steady-state gain), roll and pitch rows unchanged; the
+    EKF-LQR's yaw fault process noise times LEAN_Q_D_PSI; off again, the designed law and noise to
+    the bit, in the very arrays the kernel is bound to."""
+    from autopilot.control.ekf_lqr import _C_QD_PSI
+    from autopilot.control.predictor_loop import LEAN_YAW
+    inner = default_inner_loop_factory(kind, True, 3)
+    law = inner._law if kind == "lmi" else inner._plaw
+    designed = law.copy()
+    _step, args = inner.cascade_kernel()
+    assert any(a is law for a in args)
+    inner.set_leaning(True)
+    np.testing.assert_array_equal(law[:2], designed[:2])
+    K = inner.K
+    assert law[2, 4] == pytest.approx(designed[2, 4] * LEAN_YAW ** 2, rel=0.05)   # psi, through A^D
+    assert law[2, 9 + 2] == pytest.approx(K[2, 4] * LEAN_YAW ** 2)                # M*'s yaw entry
+    if kind == "ekf_lqr":
+        assert inner._cst[_C_QD_PSI] == pytest.approx(inner.q_d_psi * E.LEAN_Q_D_PSI)
+    inner.set_leaning(False)
+    np.testing.assert_array_equal(law, designed)
+    if kind == "ekf_lqr":
+        assert inner._cst[_C_QD_PSI] == inner.q_d_psi

@@ -302,3 +302,24 @@ def test_an_accel_bias_learnt_and_gone_is_unlearnt_within_seconds():
     fly(src, 10.0, f, k0=30000)
     assert abs(f.x[E.X_BA + 2]) < 0.03 and abs(f.velocity[2]) < 0.05, (f.x[E.X_BA + 2], f.velocity)
     assert f.st[E.ST_RESETS_ABIAS] == 2
+
+
+def test_the_attitude_filters_tilt_is_fused_as_the_down_axis():
+    """`ekf.fuse_tilt` (while the gyro is judged noisy): a level EKF with its initial 0.1 rad angle
+    sigma, told roll 1 deg and pitch -2 deg (NED), moves most of the way there in one fusion
+    (TILT_NOISE 0.2 deg against 5.7 deg), leaves the yaw but for second order, and a measurement 6 sigma of S away is
+    gated (0 components fused). Tilted, the measurement of its own tilt fuses with no innovation."""
+    f = NavigationEkf(EkfConfig())
+    f.x[:] = 0.0
+    f.x[E.X_Q] = 1.0
+    f.P[:] = np.diag(np.r_[np.full(3, 1.0), np.full(3, 0.1), np.full(3, 0.1 ** 2), np.full(3, 1e-4), np.full(3, 1e-2)])
+    assert f.fuse_tilt(math.radians(1.0), math.radians(-2.0)) == 2
+    roll, pitch, yaw = f.euler_ned
+    assert math.degrees(roll) == pytest.approx(1.0, abs=0.01)
+    assert math.degrees(pitch) == pytest.approx(-2.0, abs=0.01)
+    assert abs(yaw) < 1e-3          # second order: a body x / y rotation reaching roll and pitch (0.6 mrad)
+    before = f.x.copy()
+    assert f.fuse_tilt(roll, pitch) == 2
+    np.testing.assert_allclose(f.x, before, atol=1e-12)
+    sigma = math.sqrt(f.P[E.E_TH, E.E_TH] + E.TILT_NOISE ** 2)
+    assert f.fuse_tilt(roll + 6.0 * sigma, pitch) == 1          # the roll component gated, the pitch fused
