@@ -54,7 +54,9 @@ values flew the vehicle off in a hover, measured).
 An IMU judged noisy (`_imu_sigma`: a GARBAGE failure, a vibrating mount) widens the process
 noise to the noise it shows and freezes its bias states (EKF2's bad-accelerometer answer); a
 noisy accelerometer's window is also combined with the specific force of the thrust the vehicle
-commands (`_thrust_blend`, `st[ST_F_THRUST]`), so the velocity does not random-walk with the junk.
+commands (`_thrust_blend`, `st[ST_F_THRUST]`), so the velocity does not random-walk with the junk;
+a noisy gyro's attitude is held to the vehicle's attitude filter's tilt (`fuse_tilt`, called by
+`autopilot.vehicle.navigation.Navigation.tell_tilt`), so the tilt, and the velocity with it, does not.
 
 The one entry point, `ekf_window(x, P, cfg, st, hist, work, raw, k)`, takes the plant's raw sensors
 in the core frame (`quadwire.signals.RAW_SENSOR_FIELDS`: FLU body, ENU world) and turns them

@@ -1,5 +1,6 @@
 """PX4's test_hold_altitude_through_imu_failure on the default vehicle (the EKF flies the outer
-loops, QP_NAV_SRC 1), lockstep (`make_simulation`, seed 0): hover at 10 m, hold the altitude
+loops, QP_NAV_SRC 1), lockstep (`make_simulation`, seed 0; the gyro cases seeds 1-3 too, slow):
+hover at 10 m, hold the altitude
 within PX4's ALTITUDE_TOLERANCE_M (1 m, on the estimate, as PX4's test reads LOCAL_POSITION_NED)
 through a GARBAGE IMU (3 s, with SCALED_IMU's per-axis std over 3 s more than twice the healthy
 one, and back below it once cleared), then WRONG for 20 s, then DRIFT for 20 s, each cleared.
