@@ -90,6 +90,7 @@ class NavigationEkf:
         self._t = self.fields["t"]
         self._window = bound(ekf.ekf_window, self.x, self.P, self.cfg, self.status, self.hist, self._work,
                              then=(np.zeros(len(RAW_SENSOR_FIELDS)), 0))
+        self._fuse_tilt = bound(ekf.fuse_tilt, self.x, self.P, self.status, self.hist, self._work, then=(0.0, 0.0))
 
     def reconfigure(self, config: EkfConfig) -> None:
         """New noises, gates and timeouts from now on (the state is kept)."""
@@ -107,6 +108,11 @@ class NavigationEkf:
     def values(self) -> ekf.StatusValues:
         """The status now as Python floats by name (`ekf.status_values`: v.t_hpos, v.rate0)."""
         return ekf.StatusValues._make(self.status.view(np.float64).tolist())
+
+    def fuse_tilt(self, roll: float, pitch: float) -> int:
+        """The attitude filter's roll and pitch [rad] (NED) fused as a tilt measurement
+        (`ekf.fuse_tilt`: while the gyro is judged noisy); the components fused (0-2)."""
+        return self._fuse_tilt(roll, pitch)
 
     @property
     def initialised(self) -> bool:

@@ -146,6 +146,9 @@ class Navigation:
         self.imu_missing_s = 0.0
         """IMU time missing [s] in the current outage (0: none; `IMU_PROBATION_S`)."""
         self._imu_back_t: float | None = None   # start of the IMU's current run without a gap
+        self._tilt_offset: tuple[float, float] | None = None
+        """The EKF's roll and pitch minus the attitude filter's [rad] at the last boundary the gyro
+        was not judged noisy (`tell_tilt`): what the filter's tilt is fused with while it is."""
         self._reconfigure = False
         params.on_change(self._param_changed)
 
@@ -313,9 +316,15 @@ class Navigation:
         f = self.ekf.fields
         if angles is None or not f["initialised"][0] or f["imu_gap"][0] or self.imu_missing_s > 0.0:   # nor the IMU out
             f["tilt_gap"][0] = math.nan
+            self._tilt_offset = None
             return
         roll, pitch, _ = ekf.euler(self.ekf.x)
-        f["tilt_gap"][0] = math.hypot(roll - float(angles[0]), pitch + float(angles[1]))   # theta: of the other sign
+        roll_f, pitch_f = float(angles[0]), -float(angles[1])   # theta: of the other sign
+        f["tilt_gap"][0] = math.hypot(roll - roll_f, pitch - pitch_f)
+        if not self.imu_noisy_bits() & M.MAV_SYS_STATUS_SENSOR_3D_GYRO:
+            self._tilt_offset = (roll - roll_f, pitch - pitch_f)
+        elif self._tilt_offset is not None:
+            self.ekf.fuse_tilt(roll_f + self._tilt_offset[0], pitch_f + self._tilt_offset[1])
 
     def imu_noisy_bits(self, noisy: float | None = None) -> int:
         """MAV_SYS_STATUS_SENSOR bits of the IMU sensors the EKF judges noisy now (GARBAGE, a
