@@ -404,7 +404,7 @@ def _navigation_python(old_ekf, streams, rounds: int) -> None:
     ESTIMATOR_STATUS's solution, the tilt gap told): the same answers and output, and their cost."""
     from autopilot.frames import GeodeticOrigin
     from autopilot.parameters import ParameterRegistry
-    from autopilot.vehicle import navigation as new_nav
+    import autopilot.vehicle.navigation as new_nav
     from autopilot.vehicle.vehicle_status import VehicleStatus
     rev, tmp = old_ekf.__rev__, old_ekf.__tmp__
     old_est = _load(rev, "autopilot/estimation/estimator.py", "old_estimator", tmp,
