@@ -402,9 +402,9 @@ def _navigation_python(old_ekf, streams, rounds: int) -> None:
     this tree on the same raw sensors: its SENSORS taken each step (the EKF's window every 10th),
     and at each window the vehicle's boundary reads of the status (validity, rejected bits,
     ESTIMATOR_STATUS's solution, the tilt gap told): the same answers and output, and their cost."""
+    import autopilot.vehicle.navigation as new_nav
     from autopilot.frames import GeodeticOrigin
     from autopilot.parameters import ParameterRegistry
-    import autopilot.vehicle.navigation as new_nav
     from autopilot.vehicle.vehicle_status import VehicleStatus
     rev, tmp = old_ekf.__rev__, old_ekf.__tmp__
     old_est = _load(rev, "autopilot/estimation/estimator.py", "old_estimator", tmp,
