@@ -118,17 +118,26 @@ def test_started_flights_are_waited_for_when_asked_and_dropped_at_close(tasks):
     assert pool.flown_here == 0 and len(pool) >= 1
 
 
-def test_a_sweep_point_of_the_full_fault_carries_its_table3_row(monkeypatch, tmp_path):
-    # one flight for both: the row and the point equal those flown apart, to the bit, and a
-    # started pool hands out the row from the point's process (nothing flown here)
+def _carried_point(monkeypatch, tmp_path, ctrl, gain_set, mode, scale):
+    """A sweep point at `scale` carrying its Table 3 row, flown once: (scenario, gains, carrier, the
+    row's task, the point's task, the carrier's result), the carried row and point checked to equal
+    those flown apart, to the bit."""
     monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
     sc = load_scenario("surveillance")
-    g = paper.retuned_gains(sc, "lmi", "fault_free_gains", "acting", progress=_refuse_tuning)
-    carrier = PointTask(sc, "lmi", g, "acting", 1.0, paper.RATE_BOUND, row=True)
-    row_task, point_task = carrier.row_task(), PointTask(sc, "lmi", g, "acting", 1.0, paper.RATE_BOUND)
+    g = paper.retuned_gains(sc, ctrl, gain_set, mode, progress=_refuse_tuning)
+    carrier = PointTask(sc, ctrl, g, mode, scale, paper.RATE_BOUND, row=True)
+    row_task, point_task = carrier.row_task(), PointTask(sc, ctrl, g, mode, scale, paper.RATE_BOUND)
     assert carrier.key() == point_task.key() and carrier.carries() == (row_task.key(),)
     carried = carrier()
     assert _same(carried.result, point_task()) and _same(carried.others[row_task.key()], row_task())
+    return sc, g, carrier, row_task, point_task, carried
+
+
+def test_a_sweep_point_of_the_full_fault_carries_its_table3_row(monkeypatch, tmp_path):
+    # one flight for both: the row and the point equal those flown apart, to the bit, and a
+    # started pool hands out the row from the point's process (nothing flown here)
+    sc, g, carrier, row_task, point_task, carried = _carried_point(monkeypatch, tmp_path, "lmi", "fault_free_gains",
+                                                                   "acting", 1.0)
     pool = FlightPool()
     pool.start([carrier], jobs=2, progress=lambda line: None)
     assert _same(pool.get(row_task), row_task()) and _same(pool.get(point_task), point_task())
@@ -159,15 +168,9 @@ def test_the_fault_scaled_by_0_flies_the_flight_without_it(monkeypatch, tmp_path
 
 
 def test_a_sweep_point_of_no_fault_carries_the_row_without_it(monkeypatch, tmp_path):
-    monkeypatch.setattr(tuning, "USER_CACHE", tmp_path / "user-cache")
-    sc = load_scenario("surveillance")
-    g = paper.retuned_gains(sc, "ekf_lqr", "retuned_gains", "command", progress=_refuse_tuning)
-    carrier = PointTask(sc, "ekf_lqr", g, "command", 0.0, paper.RATE_BOUND, row=True)
-    row_task, point_task = carrier.row_task(), PointTask(sc, "ekf_lqr", g, "command", 0.0, paper.RATE_BOUND)
+    sc, g, _carrier, row_task, _point_task, carried = _carried_point(monkeypatch, tmp_path, "ekf_lqr",
+                                                                     "retuned_gains", "command", 0.0)
     assert row_task.key() == RowTask(sc, "ekf_lqr", g, "command", with_fault=False).key()
-    assert carrier.key() == point_task.key() and carrier.carries() == (row_task.key(),)
-    carried = carrier()
-    assert _same(carried.result, point_task()) and _same(carried.others[row_task.key()], row_task())
     assert carried.others[row_task.key()][0]["max_error"] == carried.result[0].max_error
 
 
