@@ -22,6 +22,8 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 
+import numpy as np
+
 from quadwire import mac, wire
 from quadwire.compiled import entry_point
 
@@ -86,25 +88,26 @@ class InboxRouting:
         dropped, counted, reported once. After the first, only counted: a dictionary increment
         (~0.3 us), not an origin string, an error and a report (6-7 us: under a flood of
         unsigned samples, 40 a millisecond, that was a quarter of the autopilot's CPU)."""
-        counts = self.bad.counts
-        kind = (self.inbox.key, "tag")
-        if kind in counts:
-            counts[kind] += 1
-            return
-        self._note_bad(self.inbox.origin(msg), wire.WireError(
-            "tag", f"{self.HOT_TYPE.name} not signed with this run's key"))
+        if not self._counted_again(self.inbox.key):
+            self._note_bad(self.inbox.origin(msg), wire.WireError(
+                "tag", f"{self.HOT_TYPE.name} not signed with this run's key"))
 
     def _take_routed(self, buf: bytes, origin: str) -> None:
         """A message of a forwarded ring that the shell takes at every step (faults, sensor
         faults), as `_route`; one not signed under the run key, after the first of its key,
         only counted, at the cost of its tag check (compiled, ~0.7 us), not of a refusal."""
-        if not self._tag_ok(buf):
-            counts = self.bad.counts
-            kind = (origin, "tag")
-            if kind in counts:
-                counts[kind] += 1
-                return
+        if not self._tag_ok(buf) and self._counted_again(origin):
+            return
         self._route(buf, origin, True)
+
+    def _counted_again(self, origin: str) -> bool:
+        """An unsigned message from `origin` after the first of its kind: counted (a dictionary
+        increment) and True; False for the first, which the caller refuses in full and reports."""
+        counts, kind = self.bad.counts, (origin, "tag")
+        if kind in counts:
+            counts[kind] += 1
+            return True
+        return False
 
     @functools.cached_property
     def _tag_ok(self) -> Callable[[bytes], bool]:
@@ -119,11 +122,11 @@ class InboxRouting:
             self.say(line)
 
 
-def tag_checker(key: mac.BusKey) -> Callable[[bytes], bool]:
+def tag_checker(key: mac.BusKey | np.ndarray) -> Callable[[bytes], bool]:
     """``ok(buf)``: `key.check(buf)` (`mac.tag_ok_bytes`) through its compiled entry point; always
-    True without a key."""
-    if not key.authenticated:
+    True without a key. `key`: the run key or its words (`mac.BusKey.words`, empty without one)."""
+    words = key.words if isinstance(key, mac.BusKey) else key
+    if len(words) != 2:
         return lambda _buf: True
-    words = key.words
     ok = entry_point(mac.tag_ok_bytes, bytes(wire.HEADER_SIZE), words)
     return lambda buf: ok(buf, words)

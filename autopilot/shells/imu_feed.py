@@ -17,7 +17,8 @@ import numba
 import numpy as np
 
 from quadwire import mac, wire
-from quadwire.compiled import bound, entry_point
+from quadwire.compiled import bound
+from quadwire.routing import tag_checker
 from quadwire.signals import R_GYRO, R_T_IMU, R_VALID, VALID_GYRO
 
 __all__ = ["ImuFeed", "raw_before", "USED", "OTHER", "OLDER"]
@@ -85,11 +86,7 @@ class ImuFeed:
     def __init__(self, take, held, attitude, key: np.ndarray, capacity: int = 32, refuse=None):
         self.take, self.held, self.attitude, self.capacity = take, held, attitude, capacity
         self.refuse = refuse or (lambda _buf: None)
-        if len(key) == 2:
-            signed = entry_point(mac.tag_ok_bytes, bytes(wire.HEADER_SIZE), key)
-            self._signed = lambda buf: signed(buf, key)
-        else:  # unauthenticated: nothing to check
-            self._signed = lambda _buf: True
+        self._signed = tag_checker(key)
         self.routed = b""
         """The SENSORS message the last boundary routed (`VehicleShell._take_sensor_messages`)."""
         empty = np.frombuffer(b"", np.uint8)

@@ -541,10 +541,7 @@ class VehicleShell(FcShell):
     def _sensors_unsigned(self, _buf) -> None:
         """A SENSORS message not signed under the run key, taken by the gyro feed: never held,
         counted as the boundary counts one (said the first time, then only counted)."""
-        counts, kind = self.bad.counts, (self.keys.sensors, "tag")
-        if kind in counts:
-            counts[kind] += 1
-        else:
+        if not self._counted_again(self.keys.sensors):
             self._note_bad(self.keys.sensors, wire.WireError("tag", "SENSORS not signed with this run's key"))
 
     def _sensors_in(self, buf) -> None:
