@@ -27,6 +27,28 @@ START_TIMEOUT = 120.0
 ACK_TIMEOUT = 15.0
 
 
+class MavlinkReceiver:
+    """A bound UDP socket on 127.0.0.1:`port` and a robust MAVLink 2 parser: `poll()` waits up to
+    `timeout` s for one datagram and keeps every message parsed from it in `got`."""
+
+    def __init__(self, port: int, timeout: float):
+        import socket
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(timeout)
+        self.parser = M.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.got: list = []
+
+    def poll(self) -> None:
+        with contextlib.suppress(TimeoutError):
+            self.got.extend(self.parser.parse_buffer(self.sock.recv(65536)) or [])
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 def stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
     """SIGTERM, `grace` seconds to exit, then SIGKILL: no child outlives its test."""
     proc.terminate()

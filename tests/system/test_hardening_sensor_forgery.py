@@ -13,18 +13,16 @@ LOCAL_POSITION_NED after 1.1 s differed from the one-process one; one forgery ev
 the EKF without SENSORS at 180 of the 200 boundaries from 1 s to the end (90 %)."""
 from __future__ import annotations
 
-import socket
 import sys
 import time
 
 import numpy as np
 import pytest
-from sitl_process import free_port
+from sitl_process import MavlinkReceiver, free_port
 from test_hardening_split import Attacker
 from test_sensor_stream import local_positions, one_process_positions
 from test_split import START_TIMEOUT, spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
-from autopilot.mavlink.dialect import mavlink2 as M
 from gcs_tools.fault_delay import TUNING_3
 from quadwire import mac, transport, wire
 
@@ -57,12 +55,7 @@ def _fly(spawn, params: dict, kind: str | None):
     Returns (LOCAL_POSITION_NED by time, the launcher's output, the autopilot's dropped count)."""
     port, gcs = transport.free_port_pair(), free_port()
     vehicle = f"f{port}"
-    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx.bind(("127.0.0.1", gcs))
-    rx.settimeout(0.05)
-    parser = M.MAVLink(None)
-    parser.robust_parsing = True
-    got = []
+    rx = MavlinkReceiver(gcs, 0.05)
     argv = [sys.executable, "-m", "gcs_tools.launcher", "up", "--speed", "1", "--port", str(port),
             "--vehicle", vehicle, "--seed", str(SEED), "--duration", str(DURATION), "--gcs", f"127.0.0.1:{gcs}",
             "--api", f"127.0.0.1:{free_port()}", "--no-log",
@@ -77,17 +70,14 @@ def _fly(spawn, params: dict, kind: str | None):
             if kind is not None and sent is None and att.run and att.k >= AT_K:
                 sent = att.k
                 pub.put(_forgery(kind, att.run, att.k, up.bus_key()))  # signed (or not) as made
-            try:
-                got.extend(parser.parse_buffer(rx.recv(65536)) or [])
-            except TimeoutError:
-                pass
+            rx.poll()
         assert up.wait(30) == 0, up.output
         dropped = att.fc_status[-1].dropped if att.fc_status else None
     finally:
         rx.close()
         att.close()
     assert kind is None or sent is not None, "the forgery was not sent"
-    return local_positions(got), up.output, dropped, sent
+    return local_positions(rx.got), up.output, dropped, sent
 
 
 def _check(spawn, params, kind):

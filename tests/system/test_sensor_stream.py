@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from sitl_process import free_port
+from sitl_process import MavlinkReceiver, free_port
 from test_split import spawn  # noqa: F401  (the fixture: launched processes, always killed)
 
 from gcs_tools.standalone import make_simulation
@@ -86,29 +86,17 @@ def test_split_and_one_process_vehicles_estimate_the_same_to_the_bit(spawn):
     """With QP_NAV_SRC 1 the navigation EKF runs at the same place in both hosts (the boundary before step k
     takes the sensors of step k - 1): the split vehicle's LOCAL_POSITION_NED (its estimate,
     at rest on the ground, noisy sensors) equals the one-process vehicle's at every time."""
-    import socket
-
-    from autopilot.mavlink.dialect import mavlink2 as M
-
     port, gcs = transport.free_port_pair(), free_port()
-    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx.bind(("127.0.0.1", gcs))
-    rx.settimeout(0.2)
-    parser = M.MAVLink(None)
-    parser.robust_parsing = True
-    got = []
+    rx = MavlinkReceiver(gcs, 0.2)
     up = spawn([sys.executable, "-m", "gcs_tools.launcher", "up", "--lockstep", "--port", str(port),
                 "--vehicle", f"e{port}", "--seed", str(SEED), "--duration", "3", "--gcs", f"127.0.0.1:{gcs}",
                 "--api", f"127.0.0.1:{free_port()}", "--no-log", "--param", "QP_NAV_SRC=1"])
     end = time.monotonic() + 120
     while up.proc.poll() is None and time.monotonic() < end:
-        try:
-            got.extend(parser.parse_buffer(rx.recv(65536)) or [])
-        except TimeoutError:
-            pass
+        rx.poll()
     rx.close()
     assert up.wait(30) == 0, up.output
-    split = local_positions(got)
+    split = local_positions(rx.got)
     one = one_process_positions({"QP_NAV_SRC": 1}, SEED, 3.0)
     common = sorted(set(split) & set(one))
     assert len(common) > 20, (len(split), len(one))
