@@ -329,6 +329,29 @@ def certify_constant_delays(blocks: BlockMatrices, delays, rate_bound: float, pr
                                     out["P_yaw"], np.asarray(out["rate_bound"], float), np.asarray(out["solve_s"]))
 
 
+def yaw_recertified(base: ConstantDelayCertificate, blocks: BlockMatrices, base_blocks: BlockMatrices,
+                    rtol: float = 1e-8) -> ConstantDelayCertificate:
+    """(C1) per delay for a loop that differs from `base`'s (of `base_blocks`) in its yaw block
+    only, as the lean modes do (`predictor_loop.lean_gains`: the yaw row of K softened; the
+    EKF-LQR's yaw fault noise with it): base's roll/pitch P_tau and lam_tau kept, the yaw block's
+    P_tau from `certify_yaw` on `blocks`. ValueError where the roll/pitch blocks differ by more
+    than rtol of their largest entry at a stored rate vertex (then that block needs its own
+    SDPs, `certify_constant_delays`). `check_constant_delays` re-checks the result on the whole
+    loop of `blocks`, the blocks' coupling included."""
+    P_yaw, lam_yaw = [], []
+    for tau, r in zip(base.delays, base.rate_bound):
+        for v in (-float(r), 0.0, float(r)):
+            new, old = blocks(int(tau), v)[0], base_blocks(int(tau), v)[0]
+            if new.shape != old.shape or np.abs(new - old).max() > rtol * np.abs(old).max():
+                raise ValueError(f"the roll/pitch block differs from the base loop's at delay {int(tau)}")
+        lam, P = certify_yaw(blocks(int(tau), 0.0)[1])
+        lam_yaw.append(lam)
+        P_yaw.append(P)
+    return ConstantDelayCertificate(base.delays.copy(), base.line.copy(), base.lam_rp.copy(), np.asarray(lam_yaw),
+                                    [P.copy() for P in base.P_rp], P_yaw, base.rate_bound.copy(),
+                                    np.zeros(len(base.delays)))
+
+
 def check_constant_delays(cert: ConstantDelayCertificate, blocks: BlockMatrices) -> np.ndarray:
     """Per stored delay, plain numpy on the full real matrices rebuilt by `blocks` at psi_dot
     = -r, 0, +r (r the delay's stored rate bound): min over both blocks of lam - max_v

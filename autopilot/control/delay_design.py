@@ -692,6 +692,69 @@ def _write_tuning3() -> DelayDesign:
     return design
 
 
+TUNING3_LEAN_FILE = DESIGN_DIR / "delay_tuning3_lean.npz"
+"""QP_TUNING 3's LMI loop in its lean mode (the gyro judged noisy: `predictor_loop.lean_gains`,
+the yaw row softened) certified as the designed law is (TUNING3_DELAY_FILE): per constant delay
+0..30 ms over |psi_dot| <= TUNING3_RATE_BOUND, the yaw block's functional over time-varying
+delays 0..30 ms at the rate vertices; made by ``python -m autopilot.control.delay_design
+--tuning3-lean``, re-checked by `verify_tuning3_lean`."""
+
+
+def lean_axis_gains(yaw: AxisGains) -> AxisGains:
+    """The lean mode's yaw gains of a per-axis design (`predictor_loop.lean_gains`: K's yaw row
+    softened, the observer's gains kept)."""
+    from autopilot.control.predictor_loop import lean_gains
+    K, H = gains_matrices(yaw, yaw)
+    Kl, _ = lean_gains(K, K[:, (0, 2, 4)])
+    return AxisGains(float(Kl[2, 4]), float(Kl[2, 5]), yaw.h_angle, yaw.h_rate, yaw.h_fault)
+
+
+def tuning3_lean_design() -> DelayDesign:
+    """QP_TUNING 3's LMI loop in its lean mode, from the shipped file."""
+    return DelayDesign.load(TUNING3_LEAN_FILE)
+
+
+def _write_tuning3_lean(tol: float = 1e-3, progress=print) -> DelayDesign:
+    """Certify QP_TUNING 3's lean LMI loop: the designed roll/pitch block unchanged (its per-delay
+    P_tau kept, `constant_delay.yaw_recertified`), the softened yaw block per constant delay and by
+    the functional (D6) over delays 0..h at the design's rate vertices (the yaw block has no rate
+    in it: one pair)."""
+    import time
+    from dataclasses import replace
+
+    from autopilot.control.constant_delay import yaw_recertified
+    base = tuning3_delay_design()
+    yaw = lean_axis_gains(base.yaw)
+    model = AttitudeModel.from_params(base.Ts)
+    K0, H0 = base.gains()
+    K, H = gains_matrices(base.rp, yaw)
+    pairs, leak = block_pairs(K, H, base.vertices, model, model_delay=base.model_delay)
+    if leak != 0.0:
+        raise ValueError("the lean loop does not split into roll/pitch and yaw")
+    t0 = time.perf_counter()
+    progress(f"[lean] yaw: {len(pairs['yaw'])} vertex LMIs of size {3 * pairs['yaw'][0][0].shape[0]}, h = {base.h}")
+    lam, mats = certify_block(pairs["yaw"], base.h, tol=tol, progress=progress)
+    if mats is None:
+        raise RuntimeError(f"no functional for the lean yaw block up to {base.h} steps")
+    sec = time.perf_counter() - t0
+    constant = yaw_recertified(base.constant, line_blocks(K, H, base.model_delay, model),
+                               line_blocks(K0, H0, base.model_delay, model))
+    notes = {"yaw_solve_time_s": sec, "designed_yaw": asdict(base.yaw),
+             "designed_decay_yaw": base.decay["yaw"]}
+    return replace(base, yaw=yaw, lkf={"yaw": mats}, decay={"yaw": lam}, notes=notes, constant=constant)
+
+
+def verify_tuning3_lean(design: DelayDesign | None = None, params: QuadrotorParams = TABLE2) -> DelayCertificateReport:
+    """`verify_delay_certificate` of the stored lean design (default: TUNING3_LEAN_FILE); ValueError
+    when its gains are not the lean mode's of QP_TUNING 3's design as the code builds them
+    (`lean_axis_gains`: the certificate is then of another law)."""
+    design = tuning3_lean_design() if design is None else design
+    base = tuning3_delay_design()
+    if (design.rp, design.yaw, design.model_delay) != (base.rp, lean_axis_gains(base.yaw), base.model_delay):
+        raise ValueError("the stored lean certificate is of other gains")
+    return verify_delay_certificate(design, params)
+
+
 # --------------------------------------------------------------------------------------------
 # The vehicle's design (QP_TUNING 1)
 # --------------------------------------------------------------------------------------------
@@ -761,6 +824,9 @@ def _main() -> None:
                              "certificate (docs/fault_tilt.md)")
     parser.add_argument("--ekf-tuning3", action="store_true",
                         help="instead: write only QP_TUNING 3's EKF-LQR per-delay certificate (docs/fault_tilt.md)")
+    parser.add_argument("--tuning3-lean", action="store_true",
+                        help=f"instead: write {TUNING3_LEAN_FILE.name} and the EKF-LQR's lean certificate "
+                             "(QP_TUNING 3's lean modes, the gyro judged noisy)")
     parser.add_argument("--keep-functional", action="store_true",
                         help="keep the stored Lyapunov-Krasovskii functional (same gains) and only redo the "
                              "per-delay certificate (the functional's SDPs take minutes)")
@@ -772,6 +838,16 @@ def _main() -> None:
     if args.ekf_tuning3:
         from autopilot.control import ekf_predictor
         ekf_predictor.certify_tuning3_constant(ekf_predictor.TUNING3_CONSTANT_FILE)
+        return
+    if args.tuning3_lean:
+        design = _write_tuning3_lean()
+        report = verify_tuning3_lean(design)
+        print(report)
+        if not report.ok:
+            raise SystemExit("the lean certificate failed its independent check")
+        design.save(TUNING3_LEAN_FILE)
+        from autopilot.control import ekf_predictor
+        ekf_predictor.certify_tuning3_lean(ekf_predictor.TUNING3_LEAN_FILE)
         return
     if args.tuning3:
         design = _write_tuning3()

@@ -356,3 +356,56 @@ def certify_tuning3_constant(path, progress=print):
 def verify_tuning3_constant(path=TUNING3_CONSTANT_FILE, params=None):
     """`verify_tuning2_constant` for QP_TUNING 3's EKF-LQR."""
     return _verify_constant(path, tuning3_ekf_lqr, params)
+
+
+# --------------------------------------------------------------------------------------------
+# QP_TUNING 3's EKF-LQR in its lean mode (the gyro judged noisy, `EkfLqrPredictor.set_leaning`)
+# --------------------------------------------------------------------------------------------
+TUNING3_LEAN_FILE = Path(__file__).resolve().parent / "designs" / "ekf_tuning3_lean.npz"
+"""The per-delay certificate of QP_TUNING 3's EKF-LQR in its lean mode over the designed law's
+delays 0..TUNING3_H and pi box, made by ``python -m autopilot.control.delay_design --tuning3-lean``."""
+
+
+def tuning3_ekf_lqr_lean(prefilter: bool, **options) -> EkfLqrPredictor:
+    """QP_TUNING 3's EKF-LQR as it flies while the gyro is judged noisy: the yaw row of its K
+    softened (`predictor_loop.lean_gains`) and its yaw fault process noise times LEAN_Q_D_PSI,
+    the filter's steady-state gain that of this noise (the mode held: `set_leaning` switches the
+    EKF's Q, its covariance follows)."""
+    from autopilot.control.predictor_loop import lean_gains
+    base = tuning3_ekf_lqr(prefilter)
+    K, _ = lean_gains(base.K, base.K[:, (0, 2, 4)])
+    return EkfLqrPredictor(TUNING3_MODEL_DELAY, K=K, model=base.model, prefilter=prefilter, q_d=TUNING3_Q_D,
+                           q_d_psi=TUNING3_Q_D_PSI * LEAN_Q_D_PSI, q_x=TUNING3_Q_X,
+                           noise_variance=TUNING3_NOISE_VARIANCE, **options)
+
+
+def certify_tuning3_lean(path, progress=print):
+    """The per-delay certificate (eq. (C1)) of QP_TUNING 3's lean EKF-LQR: the roll/pitch block is
+    the designed one (the lean mode touches yaw only; its P_tau kept from TUNING3_CONSTANT_FILE,
+    `constant_delay.yaw_recertified`: the steady-state gains' roll/pitch entries differ by round-off,
+    ~1e-9 of the block), the yaw block's P_tau new; written with the gains (K_z, K_l, L_ss) and
+    re-checked on the whole lean loop (`verify_tuning3_lean`)."""
+    import json
+    import os
+
+    from autopilot.control.constant_delay import ConstantDelayCertificate, yaw_recertified
+    inner = tuning3_ekf_lqr_lean(prefilter=True)
+    with np.load(TUNING3_CONSTANT_FILE, allow_pickle=False) as f:
+        base = ConstantDelayCertificate.from_arrays({k: f[k] for k in f.files if k.startswith("cd_")})
+    cert = yaw_recertified(base, inner.line_blocks(), tuning3_ekf_lqr(prefilter=True).line_blocks(), rtol=1e-6)
+    arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
+                  rate_bound=np.float64(TUNING3_RATE_BOUND), h=np.int64(TUNING3_H),
+                  notes_json=np.array(json.dumps({"roll_pitch_from": TUNING3_CONSTANT_FILE.name})), **cert.arrays())
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    report = verify_tuning3_lean(path)
+    progress(f"{report}\nwrote {path}")
+    return report
+
+
+def verify_tuning3_lean(path=TUNING3_LEAN_FILE, params=None):
+    """`verify_tuning2_constant` for QP_TUNING 3's lean EKF-LQR (`tuning3_ekf_lqr_lean`):
+    ValueError when the stored gains are not the lean mode's as the code builds them."""
+    return _verify_constant(path, tuning3_ekf_lqr_lean, params)

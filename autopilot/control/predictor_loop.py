@@ -42,16 +42,24 @@ calm-after-GARBAGE check failed on yaw in seeds 1, 3, 5 (docs/fault_tilt.md sec.
 EKF-LQR (its yaw fault estimate eats the junk too: `EkfLqrPredictor.set_leaning`)."""
 
 
-def lean_law(K: np.ndarray, M: np.ndarray, model_delay: int, model: AttitudeModel) -> np.ndarray:
-    """The delay-line law [K_z | M | K_l] (`autopilot.control.delay_design.predictor_law`) of K with
-    its yaw row softened (LEAN_YAW) and the set-point matrix M scaled with it (the pre-filter
-    M* = K's angle columns keeps its unit steady-state gain; the plain selector stays)."""
-    from autopilot.control.delay_design import predictor_law
+def lean_gains(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, M) of the lean mode: K's yaw row softened (angle gain times LEAN_YAW^2, rate gain times
+    LEAN_YAW) and the set-point matrix M scaled with it (the pre-filter M* = K's angle columns keeps
+    its unit steady-state gain; the plain selector stays). The gains the lean certificates are of
+    (`delay_design.tuning3_lean_design`, `ekf_predictor.verify_tuning3_lean`)."""
     K = np.array(K, dtype=float)
     prefilter = np.array_equal(M, K[:, (0, 2, 4)])
     K[2, 4] *= LEAN_YAW * LEAN_YAW
     K[2, 5] *= LEAN_YAW
     M = K[:, (0, 2, 4)].copy() if prefilter else np.array(M, dtype=float)
+    return K, M
+
+
+def lean_law(K: np.ndarray, M: np.ndarray, model_delay: int, model: AttitudeModel) -> np.ndarray:
+    """The delay-line law [K_z | M | K_l] (`autopilot.control.delay_design.predictor_law`) of the
+    lean mode's gains (`lean_gains`)."""
+    from autopilot.control.delay_design import predictor_law
+    K, M = lean_gains(K, M)
     K_z, K_l = predictor_law(K, model_delay, model)
     return np.ascontiguousarray(np.hstack([K_z, M, K_l]))
 

@@ -105,3 +105,91 @@ def test_the_lean_mode_softens_the_yaw_row_only_and_goes_back_to_the_bit(kind):
     np.testing.assert_array_equal(law, designed)
     if kind == "ekf_lqr":
         assert inner._cst[0]["q_d_psi"] == inner.q_d_psi
+
+
+def test_the_lmi_lean_mode_is_certified_as_the_designed_law():
+    """The lean mode (the gyro judged noisy: `predictor_loop.lean_gains`, the yaw row times LEAN_YAW^2 /
+    LEAN_YAW) certified the way the designed law is, re-checked in numpy from the stored matrices
+    (`delay_design.verify_tuning3_lean`): per constant delay 0..30 ms over |psi_dot| <= 1.25 pi
+    (roll/pitch the designed block, lam <= 0.999804; the softened yaw block lam <= 0.997355 against
+    the designed 0.996167), and the yaw block's functional over delays 0..30 ms that change from step
+    to step at the 8 rate vertices; the delay-line loop's spectral radius below 1 at every constant
+    delay and vertex."""
+    from autopilot.control.predictor_loop import LEAN_YAW
+    design = DD.tuning3_lean_design()
+    base = DD.tuning3_delay_design()
+    assert design.rp == base.rp and design.h == base.h == 30 and design.rate_bound == DD.TUNING3_RATE_BOUND
+    assert design.yaw.k_angle == pytest.approx(base.yaw.k_angle * LEAN_YAW ** 2)
+    assert design.yaw.k_rate == pytest.approx(base.yaw.k_rate * LEAN_YAW)
+    report = DD.verify_tuning3_lean()
+    print(report)
+    assert report.ok and report.n_vertices == 8 and report.certified == ("yaw",) and report.lkf_margin > 0
+    assert report.constant.range == (0, 30) and not report.constant.reduced
+    assert report.constant.lam_rp == pytest.approx(0.999804, abs=2e-6)
+    assert report.constant.lam_yaw == pytest.approx(0.997355, abs=2e-6)
+    assert report.decay["yaw"] < 1.0
+    assert report.max_spectral_radius < 0.99981
+
+
+def test_the_ekf_lqr_lean_mode_is_certified_as_the_designed_law():
+    """The EKF-LQR's lean mode (the yaw row softened, the yaw fault's process noise times LEAN_Q_D_PSI,
+    the filter's steady-state gain of that noise) per constant delay 0..30 ms over the pi box, as the
+    designed law (`ekf_predictor.verify_tuning3_lean`): roll/pitch lam <= 0.999981 (the designed
+    block), yaw lam <= 0.996609 (designed: 0.999664, its stiff yaw nearer the 30 ms edge)."""
+    report = E.verify_tuning3_lean()
+    print(report)
+    assert not report.failed and not report.reduced and report.range == (0, 30) and report.covers(E.TUNING3_H)
+    assert report.rate_bound == pytest.approx(np.pi) and report.margin > 0
+    assert report.lam_rp == pytest.approx(0.999981, abs=2e-6)
+    assert report.lam_yaw == pytest.approx(0.996609, abs=2e-6)
+
+
+@pytest.mark.parametrize("kind", ["lmi", "ekf_lqr"])
+def test_the_law_flown_leaning_is_the_certified_one(kind):
+    """The law `set_leaning(True)` puts in the kernel's arrays is the delay-line law of the lean
+    certificate's stored gains (LMI: K of its per-axis gains; EKF-LQR: its stored K_z, K_l)."""
+    inner = default_inner_loop_factory(kind, True, 3)
+    inner.set_leaning(True)
+    law = inner._law if kind == "lmi" else inner._plaw
+    if kind == "lmi":
+        K, _ = DD.tuning3_lean_design().gains()
+        K_z, K_l = DD.predictor_law(K, inner.model_delay, inner.model)
+    else:
+        with np.load(E.TUNING3_LEAN_FILE) as f:
+            K_z, K_l = f["K_z"], f["K_l"]
+    np.testing.assert_allclose(law[:, :9], K_z, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(law[:, 12:], K_l, rtol=1e-12, atol=1e-12)
+
+
+def test_perturbed_lean_gains_fail_their_certificate(monkeypatch):
+    """Other lean gains than the certified ones are refused: LEAN_YAW moved (the code's lean law no
+    longer the stored one: ValueError, both loops; LEAN_Q_D_PSI moved: the EKF's gain another), and
+    the stored matrices checked on a loop with the yaw gains perturbed fail (the designed yaw law:
+    the lean P_tau is no certificate of it, and the lean yaw angle gain x1.5)."""
+    import dataclasses
+
+    from autopilot.control import predictor_loop
+    from autopilot.control.constant_delay import check_constant_delays
+    monkeypatch.setattr(predictor_loop, "LEAN_YAW", 0.31)
+    with pytest.raises(ValueError):
+        DD.verify_tuning3_lean()
+    with pytest.raises(ValueError):
+        E.verify_tuning3_lean()
+    monkeypatch.setattr(predictor_loop, "LEAN_YAW", 0.3)
+    monkeypatch.setattr(E, "LEAN_Q_D_PSI", 0.02)
+    with pytest.raises(ValueError):
+        E.verify_tuning3_lean()
+    monkeypatch.undo()
+    lean = DD.tuning3_lean_design()
+    base = DD.tuning3_delay_design()
+    model = lean.inner_loop().model
+    for yaw in (base.yaw, dataclasses.replace(lean.yaw, k_angle=1.5 * lean.yaw.k_angle)):
+        K, H = DD.gains_matrices(lean.rp, yaw)
+        margins = check_constant_delays(lean.constant, DD.line_blocks(K, H, lean.model_delay, model))
+        assert np.all(margins < 0), margins
+        rep = DD.verify_delay_certificate(dataclasses.replace(lean, yaw=yaw))
+        assert not rep.ok and rep.lkf_margin < 0
+    with np.load(E.TUNING3_LEAN_FILE) as f:
+        from autopilot.control.constant_delay import ConstantDelayCertificate
+        cert = ConstantDelayCertificate.from_arrays({k: f[k] for k in f.files if k.startswith("cd_")})
+    assert np.all(check_constant_delays(cert, E.tuning3_ekf_lqr(True).line_blocks()) < 0)
