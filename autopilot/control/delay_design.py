@@ -694,19 +694,22 @@ def _write_tuning3() -> DelayDesign:
 
 TUNING3_LEAN_FILE = DESIGN_DIR / "delay_tuning3_lean.npz"
 """QP_TUNING 3's LMI loop in its lean mode (the gyro judged noisy: `predictor_loop.lean_gains`,
-the yaw row softened) certified as the designed law is (TUNING3_DELAY_FILE): per constant delay
-0..30 ms over |psi_dot| <= TUNING3_RATE_BOUND, the yaw block's functional over time-varying
-delays 0..30 ms at the rate vertices; made by ``python -m autopilot.control.delay_design
---tuning3-lean``, re-checked by `verify_tuning3_lean`."""
+the yaw row softened; `lean_observer_gain`, the roll / pitch fault observer slowed) certified as
+the designed law is (TUNING3_DELAY_FILE): per constant delay 0..30 ms over |psi_dot| <=
+TUNING3_RATE_BOUND, the yaw block's functional over time-varying delays 0..30 ms at the rate
+vertices; made by ``python -m autopilot.control.delay_design --tuning3-lean``, re-checked by `verify_tuning3_lean`."""
 
 
-def lean_axis_gains(yaw: AxisGains) -> AxisGains:
-    """The lean mode's yaw gains of a per-axis design (`predictor_loop.lean_gains`: K's yaw row
-    softened, the observer's gains kept)."""
-    from autopilot.control.predictor_loop import lean_gains
-    K, H = gains_matrices(yaw, yaw)
+def lean_axis_gains(rp: AxisGains, yaw: AxisGains) -> tuple[AxisGains, AxisGains]:
+    """The lean mode's (roll/pitch, yaw) gains of a per-axis design: K's yaw row softened
+    (`predictor_loop.lean_gains`), the roll / pitch fault observer gains slowed
+    (`predictor_loop.lean_observer_gain`)."""
+    from autopilot.control.predictor_loop import lean_gains, lean_observer_gain
+    K, H = gains_matrices(rp, yaw)
     Kl, _ = lean_gains(K, K[:, (0, 2, 4)])
-    return AxisGains(float(Kl[2, 4]), float(Kl[2, 5]), yaw.h_angle, yaw.h_rate, yaw.h_fault)
+    Hl = lean_observer_gain(H)
+    lean_rp, lean_yaw = axis_gains_of(Kl, Hl)
+    return lean_rp, lean_yaw
 
 
 def tuning3_lean_design() -> DelayDesign:
@@ -714,34 +717,39 @@ def tuning3_lean_design() -> DelayDesign:
     return DelayDesign.load(TUNING3_LEAN_FILE)
 
 
-def _write_tuning3_lean(tol: float = 1e-3, progress=print) -> DelayDesign:
-    """Certify QP_TUNING 3's lean LMI loop: the designed roll/pitch block unchanged (its per-delay
-    P_tau kept, `constant_delay.yaw_recertified`), the softened yaw block per constant delay and by
-    the functional (D6) over delays 0..h at the design's rate vertices (the yaw block has no rate
-    in it: one pair)."""
+def _write_tuning3_lean(tol: float = 1e-3, progress=print, keep_functional: bool = True) -> DelayDesign:
+    """Certify QP_TUNING 3's lean LMI loop as the designed one is: per constant delay over the
+    design's rate box (`constant_certificate`: the roll/pitch SDPs, the yaw block's Lyapunov
+    matrix), and the yaw block's functional (D6) over delays 0..h at the design's rate vertices
+    (the yaw block has no rate in it: one pair), kept from the stored lean file when its yaw gains
+    are these (`keep_functional`: the solve takes minutes; the roll / pitch lean gains do not enter it)."""
     import time
     from dataclasses import replace
-
-    from autopilot.control.constant_delay import yaw_recertified
     base = tuning3_delay_design()
-    yaw = lean_axis_gains(base.yaw)
-    model = AttitudeModel.from_params(base.Ts)
-    K0, H0 = base.gains()
-    K, H = gains_matrices(base.rp, yaw)
-    pairs, leak = block_pairs(K, H, base.vertices, model, model_delay=base.model_delay)
-    if leak != 0.0:
-        raise ValueError("the lean loop does not split into roll/pitch and yaw")
-    t0 = time.perf_counter()
-    progress(f"[lean] yaw: {len(pairs['yaw'])} vertex LMIs of size {3 * pairs['yaw'][0][0].shape[0]}, h = {base.h}")
-    lam, mats = certify_block(pairs["yaw"], base.h, tol=tol, progress=progress)
-    if mats is None:
-        raise RuntimeError(f"no functional for the lean yaw block up to {base.h} steps")
-    sec = time.perf_counter() - t0
-    constant = yaw_recertified(base.constant, line_blocks(K, H, base.model_delay, model),
-                               line_blocks(K0, H0, base.model_delay, model))
-    notes = {"yaw_solve_time_s": sec, "designed_yaw": asdict(base.yaw),
-             "designed_decay_yaw": base.decay["yaw"]}
-    return replace(base, yaw=yaw, lkf={"yaw": mats}, decay={"yaw": lam}, notes=notes, constant=constant)
+    rp, yaw = lean_axis_gains(base.rp, base.yaw)
+    old = DelayDesign.load(TUNING3_LEAN_FILE) if keep_functional and TUNING3_LEAN_FILE.exists() else None
+    notes = {"designed_rp": asdict(base.rp), "designed_yaw": asdict(base.yaw), "designed_decay_yaw": base.decay["yaw"],
+             "rp": line_axis_figures(rp.as_array(), base.model_delay)}
+    if old is not None and old.yaw == yaw and old.model_delay == base.model_delay and "yaw" in old.lkf:
+        lkf, decay = {"yaw": old.lkf["yaw"]}, {"yaw": old.decay["yaw"]}
+        notes["yaw_solve_time_s"] = old.notes.get("yaw_solve_time_s")
+        progress(f"[lean] yaw: the stored functional kept (decay {decay['yaw']:.6f})")
+    else:
+        K, H = gains_matrices(rp, yaw)
+        pairs, leak = block_pairs(K, H, base.vertices, AttitudeModel.from_params(base.Ts), model_delay=base.model_delay)
+        if leak != 0.0:
+            raise ValueError("the lean loop does not split into roll/pitch and yaw")
+        t0 = time.perf_counter()
+        progress(f"[lean] yaw: {len(pairs['yaw'])} vertex LMIs of size {3 * pairs['yaw'][0][0].shape[0]}, h = {base.h}")
+        lam, mats = certify_block(pairs["yaw"], base.h, tol=tol, progress=progress)
+        if mats is None:
+            raise RuntimeError(f"no functional for the lean yaw block up to {base.h} steps")
+        lkf, decay = {"yaw": mats}, {"yaw": lam}
+        notes["yaw_solve_time_s"] = time.perf_counter() - t0
+    design = replace(base, rp=rp, yaw=yaw, lkf=lkf, decay=decay, notes=notes, constant=None)
+    design.constant, sec = constant_certificate(design, range(base.h + 1), progress)
+    design.notes["constant_solve_time_s"] = sec
+    return design
 
 
 def verify_tuning3_lean(design: DelayDesign | None = None, params: QuadrotorParams = TABLE2) -> DelayCertificateReport:
@@ -750,7 +758,7 @@ def verify_tuning3_lean(design: DelayDesign | None = None, params: QuadrotorPara
     (`lean_axis_gains`: the certificate is then of another law)."""
     design = tuning3_lean_design() if design is None else design
     base = tuning3_delay_design()
-    if (design.rp, design.yaw, design.model_delay) != (base.rp, lean_axis_gains(base.yaw), base.model_delay):
+    if (design.rp, design.yaw, design.model_delay) != (*lean_axis_gains(base.rp, base.yaw), base.model_delay):
         raise ValueError("the stored lean certificate is of other gains")
     return verify_delay_certificate(design, params)
 

@@ -42,6 +42,29 @@ calm-after-GARBAGE check failed on yaw in seeds 1, 3, 5 (docs/fault_tilt.md sec.
 EKF-LQR (its yaw fault estimate eats the junk too: `EkfLqrPredictor.set_leaning`)."""
 
 
+LEAN_H_FAULT = 0.5
+"""The LMI loop's roll and pitch fault-observer gains (H_e's d^ rows) times this while the gyro is
+judged noisy (`lean_observer_gain`). Law (7) subtracts d^ in full, and a fast d^ ate the leaning
+filter's junk: QP_TUNING 3's vehicle moved at 88-107 mrad/s of true roll / pitch rate through the
+GARBAGE (healthy 11-33), a motion still there at the OK, which PX4's calm-after-GARBAGE check
+reads in its cleared window's first ~0.1 s (seeds 4, 5: 60-70 % of the excess over the same
+window without garbage, which passes: pitch 22.9 of 26.6 mrad/s, roll 28.4 of 31.1). Measured
+(TUNING_3, LMI, seeds 0-9): 1 -> 0.7 / 0.5 / 0.3 / 0.1 take that motion down 4-6 / 7-10 / 10-14 / 12-16 %
+and seed 4's pitch 26.6 -> 24.3 / 24.0 / 24.3 / 24.4 (limit 26.6), seed 5's roll 33.4 -> 30.5 /
+29.9 / 29.6 / 29.7 (31.1); seeds 0-3, 6-9 pass either way. The cost, a true roll / pitch fault
+that starts while the gyro is junk: its estimate slower, the linear pitch peak after -10 N m
+32.8 -> 45.0 deg (`delay_design.line_axis_figures`; 55.1 at 0.3)."""
+
+
+def lean_observer_gain(H_e: np.ndarray) -> np.ndarray:
+    """H_e of the lean mode: the roll and pitch fault rows' gains times LEAN_H_FAULT (yaw's kept:
+    its law is softened instead, `lean_gains`)."""
+    H = np.array(H_e, dtype=float)
+    H[6, 0] *= LEAN_H_FAULT
+    H[7, 1] *= LEAN_H_FAULT
+    return H
+
+
 def lean_gains(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(K, M) of the lean mode: K's yaw row softened (angle gain times LEAN_YAW^2, rate gain times
     LEAN_YAW) and the set-point matrix M scaled with it (the pre-filter M* = K's angle columns keeps
@@ -171,6 +194,8 @@ class PredictorStateFeedback(ObserverLoopBase):
         self._law = np.ascontiguousarray(np.hstack([self.K_z, self.M, self.K_l]))
         self._laws = (self._law.copy(), lean_law(self._K, self.M, self.model_delay, model))
         """The law as designed and the one flown while the gyro is judged noisy (`set_leaning`)."""
+        self._observers = (self._obs.copy(), np.hstack([model.A_e, model.B_e, lean_observer_gain(self.H_e)]))
+        """The observer [A~_e | B~_e | H_e] as designed and while the gyro is judged noisy."""
         self.leaning = False
 
     def reset(self) -> None:
@@ -179,12 +204,14 @@ class PredictorStateFeedback(ObserverLoopBase):
 
     def set_leaning(self, on: bool) -> None:
         """While the gyro is judged noisy (the attitude filter leaning on the measured angles,
-        `autopilot.vehicle.attitude`), fly the yaw-softened law (`lean_law`), else the designed one;
-        in place, between two steps (the kernel's arrays are bound). Roll and pitch keep their gains:
-        softened, they lagged the outer loops' set-points and the vehicle caught up after the clear."""
+        `autopilot.vehicle.attitude`), fly the yaw-softened law (`lean_law`) and the slower roll /
+        pitch fault observer (`lean_observer_gain`), else the designed ones; in place, between two
+        steps (the kernel's arrays are bound). Roll and pitch keep their feedback gains: softened,
+        they lagged the outer loops' set-points and the vehicle caught up after the clear."""
         if on != self.leaning:
             self.leaning = bool(on)
             self._law[:] = self._laws[1 if on else 0]
+            self._obs[:] = self._observers[1 if on else 0]
 
     def seed_from(self, other) -> None:
         """`ObserverLoopBase.seed_from`, and the delay line (`seed_line`)."""

@@ -12,6 +12,8 @@ in numpy from the stored matrices:
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -86,6 +88,7 @@ def test_the_lean_mode_softens_the_yaw_row_only_and_goes_back_to_the_bit(kind):
     """`set_leaning` (a gyro judged noisy, `ControllerAssembly.fly_leaning`): the delay-line law's
     yaw row is the one of K with its yaw gains times LEAN_YAW^2 / LEAN_YAW (its angle set-point
     gain with it: the pre-filter's unit steady-state gain), roll and pitch rows unchanged; the
+    LMI observer's roll / pitch fault gains times LEAN_H_FAULT, its other gains unchanged; the
     EKF-LQR's yaw fault process noise times LEAN_Q_D_PSI; off again, the designed law and noise to
     the bit, in the very arrays the kernel is bound to."""
     from autopilot.control.predictor_loop import LEAN_YAW
@@ -101,31 +104,48 @@ def test_the_lean_mode_softens_the_yaw_row_only_and_goes_back_to_the_bit(kind):
     assert law[2, 9 + 2] == pytest.approx(K[2, 4] * LEAN_YAW ** 2)                # M*'s yaw entry
     if kind == "ekf_lqr":
         assert inner._cst[0]["q_d_psi"] == pytest.approx(inner.q_d_psi * E.LEAN_Q_D_PSI)
+    if kind == "lmi":                                   # the roll / pitch fault observer slowed
+        from autopilot.control.predictor_loop import LEAN_H_FAULT
+        H = inner._obs[:, 12:]
+        assert any(a is inner._obs for a in args)
+        np.testing.assert_array_equal(np.diag(H[6:8, :2]), inner.H_e[(6, 7), (0, 1)] * LEAN_H_FAULT)
+        H_other = H.copy()
+        H_other[(6, 7), (0, 1)] = inner.H_e[(6, 7), (0, 1)]
+        np.testing.assert_array_equal(H_other, inner.H_e)
     inner.set_leaning(False)
     np.testing.assert_array_equal(law, designed)
+    if kind == "lmi":
+        np.testing.assert_array_equal(inner._obs[:, 12:], inner.H_e)
     if kind == "ekf_lqr":
         assert inner._cst[0]["q_d_psi"] == inner.q_d_psi
 
 
+LAM_RP_LEAN = 0.998502
+"""The lean LMI loop's roll/pitch decay rate over 0..30 ms (its slower fault observer: faster than the
+designed law's 0.999804)."""
+
+
 def test_the_lmi_lean_mode_is_certified_as_the_designed_law():
     """The lean mode (the gyro judged noisy: `predictor_loop.lean_gains`, the yaw row times LEAN_YAW^2 /
-    LEAN_YAW) certified the way the designed law is, re-checked in numpy from the stored matrices
+    LEAN_YAW; `lean_observer_gain`, the roll / pitch fault observer gains times LEAN_H_FAULT) certified
+    the way the designed law is, re-checked in numpy from the stored matrices
     (`delay_design.verify_tuning3_lean`): per constant delay 0..30 ms over |psi_dot| <= 1.25 pi
-    (roll/pitch the designed block, lam <= 0.999804; the softened yaw block lam <= 0.997355 against
-    the designed 0.996167), and the yaw block's functional over delays 0..30 ms that change from step
+    (roll/pitch lam <= LAM_RP_LEAN against the designed 0.999804; the softened yaw block lam <=
+    0.997355 against the designed 0.996167), and the yaw block's functional over delays 0..30 ms that change from step
     to step at the 8 rate vertices; the delay-line loop's spectral radius below 1 at every constant
     delay and vertex."""
-    from autopilot.control.predictor_loop import LEAN_YAW
+    from autopilot.control.predictor_loop import LEAN_H_FAULT, LEAN_YAW
     design = DD.tuning3_lean_design()
     base = DD.tuning3_delay_design()
-    assert design.rp == base.rp and design.h == base.h == 30 and design.rate_bound == DD.TUNING3_RATE_BOUND
+    assert design.rp == dataclasses.replace(base.rp, h_fault=base.rp.h_fault * LEAN_H_FAULT)
+    assert design.h == base.h == 30 and design.rate_bound == DD.TUNING3_RATE_BOUND
     assert design.yaw.k_angle == pytest.approx(base.yaw.k_angle * LEAN_YAW ** 2)
     assert design.yaw.k_rate == pytest.approx(base.yaw.k_rate * LEAN_YAW)
     report = DD.verify_tuning3_lean()
     print(report)
     assert report.ok and report.n_vertices == 8 and report.certified == ("yaw",) and report.lkf_margin > 0
     assert report.constant.range == (0, 30) and not report.constant.reduced
-    assert report.constant.lam_rp == pytest.approx(0.999804, abs=2e-6)
+    assert report.constant.lam_rp == pytest.approx(LAM_RP_LEAN, abs=2e-6)
     assert report.constant.lam_yaw == pytest.approx(0.997355, abs=2e-6)
     assert report.decay["yaw"] < 1.0
     assert report.max_spectral_radius < 0.99981
@@ -159,15 +179,16 @@ def test_the_law_flown_leaning_is_the_certified_one(kind):
             K_z, K_l = f["K_z"], f["K_l"]
     np.testing.assert_allclose(law[:, :9], K_z, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(law[:, 12:], K_l, rtol=1e-12, atol=1e-12)
+    if kind == "lmi":
+        np.testing.assert_array_equal(inner._obs[:, 12:], DD.tuning3_lean_design().gains()[1])
 
 
 def test_perturbed_lean_gains_fail_their_certificate(monkeypatch):
     """Other lean gains than the certified ones are refused: LEAN_YAW moved (the code's lean law no
-    longer the stored one: ValueError, both loops; LEAN_Q_D_PSI moved: the EKF's gain another), and
+    longer the stored one: ValueError, both loops; LEAN_H_FAULT moved: the LMI observer another;
+    LEAN_Q_D_PSI moved: the EKF's gain another), and
     the stored matrices checked on a loop with the yaw gains perturbed fail (the designed yaw law:
     the lean P_tau is no certificate of it, and the lean yaw angle gain x1.5)."""
-    import dataclasses
-
     from autopilot.control import predictor_loop
     from autopilot.control.constant_delay import check_constant_delays
     monkeypatch.setattr(predictor_loop, "LEAN_YAW", 0.31)
@@ -176,6 +197,10 @@ def test_perturbed_lean_gains_fail_their_certificate(monkeypatch):
     with pytest.raises(ValueError):
         E.verify_tuning3_lean()
     monkeypatch.setattr(predictor_loop, "LEAN_YAW", 0.3)
+    monkeypatch.setattr(predictor_loop, "LEAN_H_FAULT", 0.6)
+    with pytest.raises(ValueError):
+        DD.verify_tuning3_lean()
+    monkeypatch.setattr(predictor_loop, "LEAN_H_FAULT", 0.5)
     monkeypatch.setattr(E, "LEAN_Q_D_PSI", 0.02)
     with pytest.raises(ValueError):
         E.verify_tuning3_lean()

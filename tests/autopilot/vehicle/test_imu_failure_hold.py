@@ -1,5 +1,5 @@
 """PX4's test_hold_altitude_through_imu_failure on the default vehicle (the EKF flies the outer
-loops, QP_NAV_SRC 1), lockstep (`make_simulation`, seed 0; the gyro cases seeds 1-3 too, slow):
+loops, QP_NAV_SRC 1), lockstep (`make_simulation`, seed 0; the gyro cases seeds 1-5 too, slow):
 hover at 10 m, hold the altitude
 within PX4's ALTITUDE_TOLERANCE_M (1 m, on the estimate, as PX4's test reads LOCAL_POSITION_NED)
 through a GARBAGE IMU (3 s, with SCALED_IMU's per-axis std over 3 s more than twice the healthy
@@ -92,16 +92,20 @@ CASES = [pytest.param(GYRO, 0, id="gyro-lmi"), pytest.param(ACCEL, 0, id="accel-
 # flies its yaw-softened law, the EKF-LQR with its yaw fault estimate held (`predictor_loop.lean_law`,
 # `EkfLqrPredictor.set_leaning`: the junk flown at 30-44 mrad/s of yaw rate, still there at the OK).
 # Cleared SCALED_IMU std against 2 x healthy (mrad/s, roll / pitch / yaw), LMI / EKF-LQR:
-# seed 0 16.1 15.3 2.4 / 41.5 64.6 3.6, 20.5 16.1 2.9 / 41.4 68.2 4.8; seed 1 18.6 21.5 3.2 /
-# 49.2 39.6 3.3, 18.9 19.9 3.9 / 52.3 43.8 4.7; seed 2 17.7 25.9 1.9 / 29.3 38.0 3.4, 18.0 22.1 2.6
-# / 29.6 41.6 4.8; seed 3 18.0 27.8 3.5 / 28.8 36.7 3.8, 15.0 29.8 4.0 / 29.6 39.3 4.9 (before:
-# seeds 1-3 failed 1-3 axes each, e.g. seed 3 LMI 42.9 60.7 6.9). Seeds 4 and 5 are not flown: the
-# LMI loop fails them on one axis (seed 4 pitch 26.6 against 26.6, seed 5 roll 33.4 against 31.1;
-# without any garbage those windows are 22.9 and 28.4: the seed's own hover sways, the garbage's
-# first ~50 ms add the rest). The yaw margin is thin (seed 1 LMI 3.2 against 3.3).
+# seed 0 15.7 14.9 2.4 / 41.5 64.6 3.6, 20.5 16.1 2.9 / 41.4 68.2 4.8; seed 1 16.9 20.9 3.2 /
+# 49.2 39.6 3.3, 18.9 19.9 3.9 / 52.3 43.8 4.7; seed 2 16.7 20.8 1.9 / 29.3 38.0 3.4, 18.0 22.1 2.6
+# / 29.6 41.6 4.8; seed 3 15.9 27.7 3.5 / 28.8 36.7 3.8, 15.0 29.8 4.0 / 29.6 39.3 4.9; seed 4
+# 23.6 24.0 2.1 / 38.5 26.6 3.2, 21.7 27.9 2.7 / 39.5 28.1 4.5; seed 5 29.9 17.9 2.8 / 31.1 52.1
+# 3.6, 28.9 15.8 3.9 / 32.4 56.8 4.7 (before the tilt fusion and lean mode: seeds 1-5 failed 1-3
+# axes each, e.g. seed 3 LMI 42.9 60.7 6.9). Seeds 4 and 5 failed the LMI loop on one axis until its
+# lean mode slowed the roll / pitch fault observer too (`predictor_loop.LEAN_H_FAULT` 0.5: seed 4
+# pitch 26.6 -> 24.0 against 26.6, seed 5 roll 33.4 -> 29.9 against 31.1; the same windows without
+# any garbage, the same noise draws: 22.9 and 28.4, so a healthy vehicle passes them; the excess was
+# the garbage phase's motion, 88-107 mrad/s of true roll / pitch rate, still there at the OK).
+# Margins stay thin: seed 1 LMI yaw 3.2 against 3.3, seed 4 EKF-LQR pitch 27.9 against 28.1.
 CASES = [pytest.param(*c.values, {}, 0, id=c.id, marks=c.marks) for c in CASES] + [
     pytest.param(GYRO, ctrl, {}, seed, id=f"gyro-{name}-seed{seed}", marks=pytest.mark.slow)
-    for ctrl, name in ((0, "lmi"), (1, "ekf_lqr")) for seed in (1, 2, 3)]
+    for ctrl, name in ((0, "lmi"), (1, "ekf_lqr")) for seed in (1, 2, 3, 4, 5)]
 
 
 @pytest.mark.parametrize("unit, ctrl, params, seed", CASES)
