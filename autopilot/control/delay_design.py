@@ -19,7 +19,8 @@ delays, any rate trajectory in the box; what certifies QP_TUNING 2's roll/pitch 
 
 Shipped: the certificate of the vehicle's LMI loop (`lmi_design.VEHICLE_SPEC`, QP_TUNING 1),
 `VEHICLE_DELAY_FILE`, made by ``python -m autopilot.control.delay_design``; QP_TUNING 2's,
-`PREDICTOR_DELAY_FILE` (``--predictor``); its EKF-LQR's (``--ekf``, `ekf_predictor`). The per-axis
+`PREDICTOR_DELAY_FILE` (``--predictor``); its EKF-LQR's (``--ekf``, `ekf_predictor`); QP_TUNING 3's
+lean modes (a gyro judged noisy), `TUNING3_LEAN_FILE` and the EKF-LQR's (``--tuning3-lean``). The per-axis
 search `search_gains` / `tradeoff` (``--tradeoff``) measures how much fault rejection a delay
 margin costs: the doc's sec. 4, where the targets of issue 22 are shown to conflict.
 """
