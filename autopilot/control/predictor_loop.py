@@ -53,7 +53,8 @@ window without garbage, which passes: pitch 22.9 of 26.6 mrad/s, roll 28.4 of 31
 and seed 4's pitch 26.6 -> 24.3 / 24.0 / 24.3 / 24.4 (limit 26.6), seed 5's roll 33.4 -> 30.5 /
 29.9 / 29.6 / 29.7 (31.1); seeds 0-3, 6-9 pass either way. The cost, a true roll / pitch fault
 that starts while the gyro is junk: its estimate slower, the linear pitch peak after -10 N m
-32.8 -> 45.0 deg (`delay_design.line_axis_figures`; 55.1 at 0.3)."""
+32.8 -> 45.0 deg (`delay_design.line_axis_figures`; 55.1 at 0.3); flown (seed 0, a -1 N m pitch fault 1 s
+into the GARBAGE) 4.33 -> 5.68 deg (a clean gyro: 4.55)."""
 
 
 def lean_observer_gain(H_e: np.ndarray) -> np.ndarray:
