@@ -138,3 +138,27 @@ def test_given_the_raw_sensors_of_the_step_before_it_gives_the_same_estimates_to
         split.step_after(b[k], raws[k - 1], k > 0)
     assert a.tobytes() == b.tobytes()
     assert not np.array_equal(a[:, S_ANGLES:S_ANGLES + 3], samples[:, S_ANGLES:S_ANGLES + 3])
+
+
+def test_steps_missed_between_two_answers_are_predicted_through():
+    """Issue 22, the real-time flood: an autopilot behind its plant answers the newest sample, so
+    its sample times jump (23-32 steps measured under the 200k flood at load 8-9). The filter
+    integrated one Ts of gyro per answer whatever the gap: answering every 25th step of a steady
+    rotation it followed a 25th of the motion and ran degrees behind the true angles, with no
+    failsafe to see it (the inner loop flew those angles). Now, as the inner loops' estimators
+    (`autopilot.control.inner_loop.missed_steps`), it predicts through the missed steps on the
+    newest gyro, and its correction (F2) is the gain of the steps elapsed, 1 - (1 - g)^n: every
+    answer within 0.05 deg of the true angles. Answered every step, the same bits as before."""
+    states = euler_states(3000, lambda k: (0.5, -0.3, 0.2))
+    sample, raw = np.zeros(len(SENSOR_FIELDS)), np.zeros(len(RAW_SENSOR_FIELDS))
+    raw[R_VALID] = VALID_GYRO
+    filt = AttitudeFilter(0.5, TS)
+    errors = []
+    for k in range(0, 3000, 25):
+        sample[0] = k * TS
+        sample[S_ANGLES:S_ANGLES + 3] = states[k, 6:9]
+        raw[R_GYRO:R_GYRO + 3] = body_rates(states[k - 1])
+        filt.step_after(sample, raw, k > 0)
+        errors.append(np.abs(sample[S_ANGLES:S_ANGLES + 3] - states[k, 6:9]).max())
+    print(f"answered every 25th step: largest angle error {math.degrees(max(errors)):.4f} deg")
+    assert math.degrees(max(errors)) < 0.05
