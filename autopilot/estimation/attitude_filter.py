@@ -55,7 +55,7 @@ import numba
 import numpy as np
 
 from quadwire.airframe import PAPER_ANGLE_NOISE_VAR
-from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, VALID_GYRO
+from quadwire.signals import R_GYRO, R_VALID, S_ANGLES, S_T, VALID_GYRO
 
 __all__ = ["AttitudeFilter", "attitude_filter_step", "attitude_filter_step_after", "filtered_noise_std",
            "FILTER_MEMORY", "new_filter_memory"]
@@ -69,6 +69,7 @@ FILTER_MEMORY = np.dtype([
     ("lean", np.bool_),          # a gyro judged noisy: the gain follows its scatter (`_lean_gain`)
     ("scatter", np.float64),     # the gyro's step-to-step change |omega_k - omega_{k-1}|^2, low-passed
     ("sigma_angle", np.float64),  # the measured angles' white noise std [rad]
+    ("t_last", np.float64),      # the time of the last sample filtered [s] (`_missed`)
 ], align=True)
 """The filter's memory, one record (a one-element array; `new_filter_memory`), read by name in
 the kernels (`m.est`: a record field compiles to the flat array's constant-offset load)."""
@@ -101,27 +102,58 @@ def _lean_gain(m):
     return min(max(g, m.gain), LEAN_GAIN_MAX)
 
 
+MAX_MISSED_STEPS = 2000
+"""Most missed steps the filter predicts through (`_missed`): 2 s of samples, as the inner
+loops' estimators (`autopilot.control.inner_loop.MAX_CATCH_UP_STEPS`); a longer gap is taken
+as none."""
+
+
+@numba.njit(cache=True)
+def _missed(t, t_last, Ts):
+    """Samples missed between the last one filtered (time t_last [s]) and this one (t [s]): 0 in
+    every flight that answers each step (one process, lockstep); a real-time autopilot behind its
+    plant answers the newest sample and its times jump. `autopilot.control.inner_loop.missed_steps`'s
+    rule (that room is not this one's to import): round((t - t_last) / Ts) - 1, 0 for NaN, a
+    repeat, time going back or a gap past MAX_MISSED_STEPS."""
+    gap = (t - t_last) / Ts
+    if not gap > 1.5:
+        return 0
+    n = int(gap + 0.5) - 1
+    return n if n <= MAX_MISSED_STEPS else 0
+
+
 @numba.njit(cache=True)
 def _predict_correct(m, sample):
-    """(F1)-(F2) on the filter's memory (its record m), the result written into `sample`'s angles."""
+    """(F1)-(F2) on the filter's memory (its record m), the result written into `sample`'s angles.
+
+    Steps missed since the last sample filtered (`_missed`, from the samples' times) are predicted
+    through on the gyro kept, (F1) once a step, and (F2) corrects with the gain of the steps
+    elapsed, 1 - (1 - g)^(n + 1): the crossover stays tau_c of simulation time. (One (F1) step an
+    answer followed a 25th of a rotation answered every 25th step, and ran degrees behind it.)"""
     est = m.est
+    t = sample[S_T]
     if m.ready:
-        phi, theta = est[0], est[1]
         gyro = m.gyro
         p, q, r = gyro[0], gyro[1], gyro[2]
-        sphi, cphi = math.sin(phi), math.cos(phi)
-        cth = math.cos(theta)
-        s_qr = q * sphi + r * cphi
         Ts = m.Ts
         g = _lean_gain(m) if m.lean else m.gain
-        est[0] += Ts * (p + s_qr * math.sin(theta) / cth)
-        est[1] += Ts * (q * cphi - r * sphi)
-        est[2] += Ts * s_qr / cth
+        n = _missed(t, m.t_last, Ts)
+        for _ in range(n + 1):
+            phi, theta = est[0], est[1]
+            sphi, cphi = math.sin(phi), math.cos(phi)
+            cth = math.cos(theta)
+            s_qr = q * sphi + r * cphi
+            est[0] += Ts * (p + s_qr * math.sin(theta) / cth)
+            est[1] += Ts * (q * cphi - r * sphi)
+            est[2] += Ts * s_qr / cth
+        if n:
+            g = 1.0 - (1.0 - g) ** (n + 1)
         for i in range(3):
             est[i] += g * (sample[S_ANGLES + i] - est[i])
     else:
         for i in range(3):
             est[i] = sample[S_ANGLES + i]
+    m.t_last = t
     for i in range(3):
         sample[S_ANGLES + i] = est[i]
 
