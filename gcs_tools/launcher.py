@@ -340,8 +340,8 @@ def child_commands(args) -> tuple[list[str], list[str], int | None]:
         plant_cmd = [sys.executable, "-m", "sitl.plant_process"]
         fc_cmd = [sys.executable, "-m", "autopilot.shells.fc_process"]
     plant = plant_cmd + common + [
-        "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--retransmit", str(args.retransmit),
-        "--truth-every", str(args.truth_every)]
+        "--seed", str(args.seed), "--hold-time", str(args.hold_time), "--max-lag", str(args.max_lag),
+        "--retransmit", str(args.retransmit), "--truth-every", str(args.truth_every)]
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
     if args.no_fault:

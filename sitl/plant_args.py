@@ -33,6 +33,10 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--hold-time", type=cli.number(0, 10, lo_open=True, unit="s"), default=0.1, metavar="S",
                    help="real time: hold a silent autopilot's last command S wall seconds, then cut thrust "
                         "(default 0.1)")
+    g.add_argument("--max-lag", type=cli.number(0, 10, unit="s"), default=0.003, metavar="S",
+                   help="real time: the plant waits (its clock stretched, as a real-time factor below 1) "
+                        "while the autopilot's newest command is more than S behind it, for at most the "
+                        "hold time; 0: free-running whatever the autopilot's lag (default 0.003)")
     g.add_argument("--retransmit", type=cli.number(0.01, 60, unit="s"), default=0.25, metavar="S",
                    help="lockstep: send a sample again after S wall seconds without answer (default 0.25)")
     g.add_argument("--truth-every", type=_truth_rows, default=100, metavar="N",

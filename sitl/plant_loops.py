@@ -6,8 +6,9 @@ lockstep (`_fly_lockstep`)
     and tag, apply it, integrate, ground, record, measure and sign the next sample).
 real time (`_fly_realtime`)
     publish the sample of step k, sleep to its deadline, take whatever commands came
-    (`_take_commands`), apply the newest one or, after `hold_time` of silence, zero thrust
-    (`_hold_or_cut`), step (`sitl.cycle.plant_cycle`).
+    (`_take_commands`); if the newest is more than `max_lag` behind, wait for a newer one
+    (`_await_answer`: the clock stretched, at most `hold_time`); apply the newest one or, after
+    `hold_time` of silence, zero thrust (`_hold_or_cut`), step (`sitl.cycle.plant_cycle`).
 
 Both publish ground truth in blocks, stop one step after the state left its bounds, and
 leave the unfinished block and the run's figures behind however they end. They use the
@@ -27,6 +28,11 @@ from sitl.cycle import BAD_TAG_COMMAND, REFUSED_COMMAND, STALE_COMMAND, command_
 from sitl.plant import bounds_status, describe_divergence
 
 _F8 = np.dtype("<f8")
+WAIT_TICK = 0.005
+"""Real time with `max_lag`: wall seconds between the inbox's ticks, which wake a wait for the
+autopilot (`FlightLoops._await_answer`): its end past the hold time comes at most this late [s]."""
+WAIT_RETRANSMIT_S = 0.02
+"""Real time, waiting for the autopilot: wall seconds between sends of the awaited step's sample [s]."""
 
 
 class FlightLoops:
@@ -174,6 +180,10 @@ class FlightLoops:
         next_tick = t_start + 0.05
         k = n = 0
         send_sensors = self._sensor_sender()
+        max_lag = round(cfg.max_lag / Ts) if cfg.max_lag else 2**62
+        hold_time = cfg.hold_time
+        if cfg.max_lag:
+            self.inbox.tick_period = WAIT_TICK  # what bounds a wait past the hold time
         try:
             for k in self._steps():
                 plant.k = self._k = k
@@ -197,6 +207,10 @@ class FlightLoops:
                 now = perf()
                 if heard:
                     last_heard = now
+                if k - latest_k > max_lag and latest_k >= 0 and now - last_heard <= hold_time:
+                    latest_k, last_heard, waited = self._await_answer(k, latest_k, last_heard, held_bytes)
+                    t0 += waited  # the clock stretched: the steps after it are not a catch-up burst
+                    now = perf()
                 command = held if hold_or_cut(k, now - last_heard, latest_k) else zero
                 if now >= next_tick:
                     next_tick = now + 0.05
@@ -231,48 +245,103 @@ class FlightLoops:
         latest_k : int
             The step of the newest command held.
         """
-        key, run_id = self.key.words, self.run_id
         heard = on_time = False
         while (fault := self._take_fault()) is not None:
             self._fault_in(fault)
+        take = self._take_command
         while (m := self.inbox.try_recv()) is not None:
-            buf = m.payload.to_bytes()
-            sync = step_sync.message_sync(buf, wire.MsgType.COMMAND, wire.COMMAND_SIZE, run_id, k, key)
-            if sync == step_sync.NOT_THIS_TYPE:
-                self._other(buf, m)
-            elif sync == step_sync.BAD_TAG:
-                self._bad_tag(m)
-            elif sync == step_sync.FOREIGN:
-                self.stale += 1
-            elif sync > 0 or sync == step_sync.INVALID or sync == step_sync.FUTURE:
-                self._refused(buf, m, k)  # a step not sampled yet cannot be answered
-            else:
+            sync, latest_k = take(m, k, latest_k, held_bytes)
+            if sync is not None:
                 heard = True
-                if sync == step_sync.EXPECTED:
-                    on_time = True
-                else:
-                    self.late += 1
-                kc = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
-                if kc > latest_k:  # the newest command is the one to hold
-                    latest_k = kc
-                    held_bytes[:] = memoryview(buf)[wire.OFF_PAYLOAD:]
+                on_time = on_time or sync == step_sync.EXPECTED
         if not on_time:
             self.missing += 1
         return heard, latest_k
+
+    def _take_command(self, m, k: int, latest_k: int, held_bytes) -> tuple[int | None, int]:
+        """Real time: one message of the hot ring at step k (`_take_commands`, `_await_answer`):
+        (its sync if it is a command of this run for a step up to k, else None; the step of the
+        newest command held, whose payload is in `held_bytes`)."""
+        buf = m.payload.to_bytes()
+        sync = step_sync.message_sync(buf, wire.MsgType.COMMAND, wire.COMMAND_SIZE, self.run_id, k, self.key.words)
+        if sync == step_sync.NOT_THIS_TYPE:
+            self._other(buf, m)
+        elif sync == step_sync.BAD_TAG:
+            self._bad_tag(m)
+        elif sync == step_sync.FOREIGN:
+            self.stale += 1
+        elif sync > 0 or sync == step_sync.INVALID or sync == step_sync.FUTURE:
+            self._refused(buf, m, k)  # a step not sampled yet cannot be answered
+        else:
+            if sync != step_sync.EXPECTED:
+                self.late += 1
+            kc = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
+            if kc > latest_k:  # the newest command is the one to hold
+                latest_k = kc
+                held_bytes[:] = memoryview(buf)[wire.OFF_PAYLOAD:]
+            return sync, latest_k
+        return None, latest_k
+
+    def _await_answer(self, k: int, latest_k: int, last_heard: float, held_bytes) -> tuple[int, float, float]:
+        """Real time, step k, the newest command held (of step `latest_k`) more than `max_lag`
+        behind: wait for a newer one, blocked on the hot ring (its ticks, WAIT_TICK, wake it),
+        the sample of step k sent again every WAIT_RETRANSMIT_S (a lost answer is answered
+        again: the autopilot repeats the command of a step it answered); ends when a command
+        within `max_lag` came or the autopilot has been silent `hold_time` (wall: `_hold_or_cut`
+        then cuts the thrust, as without the wait). Returns (latest_k, last_heard, the wall
+        seconds waited).
+
+        Why (issue 22): starved of CPU (a loaded host: the plant's and the autopilot's threads
+        waited 80 % of the wall time on the run queue at load 9; the 200k flood's sender takes a
+        core of the two), the autopilot fell 23-32 steps behind and more, and a free-running plant
+        flew those steps on its last command: a delay past the cascade's 30 ms margin, and the
+        hover fell. PX4's SITL flies lockstep for this reason, Gazebo lowers its real-time factor:
+        here the plant's clock stretches while the autopilot is behind but alive, and a stopped one
+        is cut after the hold time as before."""
+        perf, recv, take = time.perf_counter, self.inbox.recv, self._take_command
+        max_lag = round(self.cfg.max_lag / self.plant.config.Ts)
+        hold = self.cfg.hold_time
+        start = perf()
+        next_retransmit = start + WAIT_RETRANSMIT_S
+        while k - latest_k > max_lag:
+            now = perf()
+            if now - last_heard > hold:
+                break
+            if now >= next_retransmit:
+                next_retransmit = now + WAIT_RETRANSMIT_S
+                self.pub_sample.put(self._retransmit_bytes())
+                self.retransmits += 1
+            sync, latest_k = take(recv(), k, latest_k, held_bytes)
+            if sync is not None:
+                last_heard = perf()
+        waited = perf() - start
+        self.waits += 1
+        self.waited_s += waited
+        return latest_k, last_heard, waited
 
     def _hold_or_cut(self, k: int, silent: float, latest_k: int) -> bool:
         """Real time: whether step k applies the held command (True) or zero thrust: a
         controller silent for more than `hold_time` [s, wall] with no command for step k
         gets its thrust cut until it speaks again; both changes are said and published. Not
         before its first answer: the held command is zero until then (nothing to cut), and a
-        cut said then would only raise the autopilot's stall alarm at the start of the run."""
-        cut = silent > self.cfg.hold_time and 0 <= latest_k < k
+        cut said then would only raise the autopilot's stall alarm at the start of the run.
+
+        With `max_lag` the plant's clock stretches while it waits for the controller, so the
+        silence must pass the hold time on both clocks: wall seconds and simulated ones (the
+        steps since the newest command). A stopped controller is cut after the hold time of wall
+        time (the wait ends there) and as much simulated (the plant then runs on it); a starved
+        one that answers now and then is waited for, never cut at a simulated instant (the 200k
+        flood at load 8-9: silences of 0.1-0.35 s wall, the plant 231 steps on in 5.4 s)."""
+        hold = self.cfg.hold_time
+        simulated = (k - latest_k) * self.plant.config.Ts
+        cut = silent > hold and 0 <= latest_k < k and (not self.cfg.max_lag or simulated > hold)
         if cut != self._cut:
             self._cut = cut
             t = k * self.plant.config.Ts
             if cut:
-                text = (f"autopilot silent for {silent:.3f} s (> hold time {self.cfg.hold_time:g} s): "
-                        f"thrust cut at t = {t:.3f} s")
+                clocks = f" ({silent:.3f} s wall, {simulated:.3f} s simulated)" if self.cfg.max_lag else ""
+                text = (f"autopilot silent for {min(silent, simulated) if self.cfg.max_lag else silent:.3f} s "
+                        f"(> hold time {hold:g} s): thrust cut at t = {t:.3f} s{clocks}")
             else:
                 text = f"autopilot back at t = {t:.3f} s: commands applied again"
             self.say(text)

@@ -13,8 +13,10 @@ lockstep
 real time
     steps on the wall clock; applies the latest command it has, counts the commands that
     came after their step's deadline (late) and the steps whose command did not come in time
-    (missing). A controller silent for longer than `hold_time` gets its last command held,
-    then the thrust cut (all four command entries zero) until it speaks again.
+    (missing). It runs at most `max_lag` ahead of the newest command it has, else waits for
+    one (its clock stretched). A controller silent for longer than `hold_time` (wall and, with
+    `max_lag`, simulated) gets its last command held, then the thrust cut (all four command
+    entries zero) until it speaks again.
 
 Faults (`sitl/fault`) act from their t_on (simulation time), or from the next step when
 marked immediate. Ground truth goes out on `sitl/truth` in blocks of `truth_every` rows.
@@ -85,6 +87,11 @@ class PlantRunConfig:
     hold_time : float
         Real time: wall seconds a silent controller's last command is held before the
         thrust is cut [s].
+    max_lag : float
+        Real time: simulation seconds the plant may run ahead of the newest command it has;
+        further ahead it waits for one (`FlightLoops._await_answer`: its clock stretched, the
+        wait bounded by `hold_time`, after which the silent controller's thrust is cut as
+        before). 0: free-running, however far behind the controller is.
     wait_report : float
         Wall seconds between "still waiting" reports [s].
     retransmit : float
@@ -107,6 +114,7 @@ class PlantRunConfig:
     clock: Clock = Clock.REALTIME
     speed: float = 1.0
     hold_time: float = 0.1
+    max_lag: float = 0.003
     wait_report: float = 3.0
     retransmit: float = 0.25
     truth_every: int = 100
@@ -119,6 +127,8 @@ class PlantRunConfig:
     def __post_init__(self):
         if self.clock not in (Clock.LOCKSTEP, Clock.REALTIME):
             raise ValueError("clock must be LOCKSTEP or REALTIME")
+        if not 0 <= self.max_lag < math.inf:
+            raise ValueError("max_lag must be >= 0 (0: free-running)")
         if self.speed < 0 or not math.isfinite(self.speed):
             raise ValueError("speed must be >= 0 (0: as fast as possible)")
         if not 1 <= self.truth_every <= wire.TRUTH_MAX_ROWS:
@@ -170,6 +180,8 @@ class PlantShell(FlightLoops, routing.InboxRouting):
         self._state_text = ""
         self.bad = wire.BadMessages()
         self.late = self.missing = self.retransmits = self.stale = self.overruns = 0
+        self.waits, self.waited_s = 0, 0.0
+        """Real time: steps the plant waited at for the autopilot (`max_lag`), and the wall time it waited [s]."""
         self.fc_alive = False
         self.fc_seen = False
         self.fc_done = False
@@ -402,6 +414,8 @@ class PlantShell(FlightLoops, routing.InboxRouting):
                  + (f"{self.cfg.n_steps} steps" if self.cfg.n_steps is not None else "until stopped"))
 
     def _describe_clock(self) -> str:
+        if not self.lockstep and self.cfg.max_lag:
+            return f"real time (at most {self.cfg.max_lag * 1e3:g} ms ahead of the autopilot's answers)"
         if not self.lockstep:
             return "real time (free-running)"
         return "lockstep, as fast as possible" if self.cfg.speed == 0 else f"lockstep at {self.cfg.speed:g}x"
@@ -449,6 +463,8 @@ class PlantShell(FlightLoops, routing.InboxRouting):
             text += f"; retransmits {self.retransmits}"
         else:
             text += f"; late {self.late}, missing {self.missing}, overruns {self.overruns}"
+            if self.cfg.max_lag:
+                text += f", waited for the autopilot {self.waits} times ({self.waited_s:.3f} s)"
         cpu = f"; plant CPU {self.cpu_run / self.steps_done * 1e6:.1f} us/step" if self.steps_done else ""
         return text + f"; bad messages {self.bad.total}" + cpu
 
@@ -478,6 +494,7 @@ class PlantShell(FlightLoops, routing.InboxRouting):
                      t_start=self.t_run_start, block_wall=np.array(self.block_wall), wall_s=self.wall_run,
                      cpu_s=self.cpu_run, steps=self.steps_done, late=self.late, missing=self.missing,
                      retransmits=self.retransmits, overruns=self.overruns, bad_messages=self.bad.total,
+                     waits=self.waits, waited_s=self.waited_s,
                      diverged=bool(self.divergence), divergence=self.divergence, run_id=self.run_id)
         os.replace(part, self.log_path)
         os.unlink(self.stream.path)
@@ -571,7 +588,7 @@ def serve(args, plant: Plant, n_steps: int | None, mode: PlantMode, what: str, g
     if args.duration is not None:
         n_steps = int(round(args.duration / Ts))
     clock, speed = clock_from_args(args)
-    cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time,
+    cfg = PlantRunConfig(n_steps=n_steps, clock=clock, speed=speed, hold_time=args.hold_time, max_lag=args.max_lag,
                          wait_report=args.wait_report, retransmit=args.retransmit,
                          truth_every=args.truth_every, await_truth=args.await_truth,
                          ground=ground, mode=PlantMode(mode), what=what)
