@@ -2,7 +2,7 @@
 
     sitl up                         # the MAVLink vehicle, lockstep paced to 1x (GCS link
                                     # 127.0.0.1:14550, API link 127.0.0.1:14540), until Ctrl-C
-    sitl up --realtime              # the same, free-running real time (delay margin 30 ms)
+    sitl up --realtime              # the same, in real time (delay margin 30 ms; --max-lag)
     sitl up --speed 10              # lockstep paced to 10x real time
     sitl up --lockstep              # lockstep, as fast as possible
     sitl up --controller ekf-lqr --scenario lemniscate   # a scenario flight, then exit
@@ -276,7 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--cpu", type=cli.cpu, default=None,
                     help="the CPU to pin both to (implies --pin; default: the last one)")
     up.add_argument("--realtime", action="store_true",
-                    help="vehicle mode: free-running real time instead of the default lockstep paced to 1x "
+                    help="vehicle mode: real time (the plant at most --max-lag ahead of the autopilot's "
+                         "answers, else its clock stretches) instead of the default lockstep paced to 1x "
                          "(as PX4 SITL); commands later than the delay margin (default tuning QP_TUNING=3 on "
                          "the gyro-filtered angles of QP_ATT_SRC=1: 30 ms flown for both inner loops (linear "
                          "margin LMI 32 ms, EKF-LQR 30), certified per constant delay for yaw rates up to pi "
