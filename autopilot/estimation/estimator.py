@@ -85,6 +85,9 @@ class NavigationEkf:
         self.cfg = config.array()
         self.x, self.P, self.status, self.hist, self._work = ekf.new_arrays(self.cfg)
         self.st = self.status[0]
+        self._floats = self.status.view(np.float64)
+        """The status as its float64 numbers (one view made once: `ndarray.view` of a record
+        dtype runs numpy's Python-level safety check, ~2 us a call)."""
         self.fields = {name: self.status[name] for name in ekf.EKF_STATUS.names}
         self._f_thrust, self._initialised = self.fields["f_thrust"], self.fields["initialised"]
         self._t = self.fields["t"]
@@ -107,7 +110,7 @@ class NavigationEkf:
 
     def values(self) -> ekf.StatusValues:
         """The status now as Python floats by name (`ekf.status_values`: v.t_hpos, v.rate0)."""
-        return ekf.StatusValues._make(self.status.view(np.float64).tolist())
+        return ekf.StatusValues._make(self._floats.tolist())
 
     def fuse_tilt(self, roll: float, pitch: float) -> int:
         """The attitude filter's roll and pitch [rad] (NED) fused as a tilt measurement
