@@ -25,7 +25,6 @@ default vehicle's soft loop (QP_TUNING 1) does not: its flights are unchanged.
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
 
@@ -72,8 +71,6 @@ PX4's EKF2_TAU_VEL and EKF2_TAU_POS defaults."""
 _RESET_FIELDS = ("initialised", "resets_pos", "resets_hgt", "resets_yaw", "resets_vel")
 """EKF status fields whose change makes the output take the state as it is (PX4 applies a reset
 to its output predictor at once)."""
-_resets = operator.attrgetter(*_RESET_FIELDS)
-"""Those fields of an `ekf.StatusValues`, as a tuple."""
 _VERTICAL = [2, 5]
 """The down position and velocity (NED) in the output's six: taken as they are (`_smoothed`)."""
 
@@ -137,9 +134,14 @@ class Navigation:
         self._config = ekf_config(params, Ts, g)
         self.ekf = NavigationEkf(self._config)
         self.output = np.zeros(6)
-        self._smooth: tuple[np.ndarray, np.ndarray] | None = None
+        self._smooth: tuple[list, list] | None = None
         """QP_TUNING 3 (`smooths_output`): the output (NED position, velocity) and the EKF's last
-        prediction increment of them (a window without a fix)."""
+        prediction increment of them (a window without a fix), as Python floats (six-element
+        numpy arithmetic cost ~1 us an operation at every boundary)."""
+        self._pv = self.ekf.x[ekf.X_P:ekf.X_V + 3]
+        """The EKF's position and velocity (NED): a view of its state."""
+        self._seen_fields = tuple(self.ekf.fields[name] for name in ("t_gnss_seen",) + _RESET_FIELDS)
+        """The status fields a window's smoothing compares before and after (one-element views)."""
         self._masked = np.zeros(len(sig.RAW_SENSOR_FIELDS))
         self.active = False
         """The samples carry the estimate (QP_NAV_SRC 1 and the plant publishes sensors)."""
@@ -175,17 +177,16 @@ class Navigation:
             self.ekf.reconfigure(self._config)
         smooth = self.smooths_output and (k + 1) % self._config.window == 0   # a window ends (`ekf_window`)
         if smooth:
-            st, x = self.ekf.values(), self.ekf.x
-            before = x[ekf.X_P:ekf.X_V + 3].copy()
-            seen = (st.t_gnss_seen, *_resets(st))
+            before = self._pv.tolist()
+            seen = tuple([v[0] for v in self._seen_fields])
         if self.ekf.window(k, self._fusable(readings), f_thrust):
-            x = self.ekf.x[ekf.X_P:ekf.X_V + 3]   # position and velocity, NED
+            x = self._pv.tolist()   # position and velocity, NED, as floats
             if smooth:
                 x = self._smoothed(x, before, seen)
             else:
                 self._smooth = None
             # e.position and e.velocity (NED -> ENU: east, north, -down) from one list, at every window
-            n, e, d, vn, ve, vd = x.tolist()
+            n, e, d, vn, ve, vd = x
             self.output[:] = (e, n, -d, ve, vn, -vd)
             self._imu_outage(k * self.Ts)
         self.active = self.source == SOURCE_EKF and self.ekf.initialised
@@ -195,7 +196,7 @@ class Navigation:
         """The output spreads a GNSS fix's correction over OUTPUT_TAU_S (QP_TUNING 3; module notes)."""
         return self.params.get_int(P.QP_TUNING) == 3
 
-    def _smoothed(self, x: np.ndarray, before: np.ndarray, seen: tuple) -> np.ndarray:
+    def _smoothed(self, x: list, before: list, seen: tuple) -> list:
         """The output (NED position and velocity) after a window that took the EKF's state from
         `before` to `x`: PX4's output predictor in the EKF's increments. A window without a new
         fix moves the output by the EKF's prediction (x - before); one with a fix by the last
@@ -209,17 +210,20 @@ class Navigation:
         with a fix was spread with it, so the land detector's condition came later and the loops
         flew against the ground (imu_drift_mission: touched down 4.7 deg tilted, levelled by the
         plant's ground unseen by the gyro, and the EKF walked 0.5 m on the ground)."""
-        st = self.ekf.values()
-        if (self._smooth is None or not seen[1] or st.imu_gap or self.imu_missing_s > 0.0
-                or any(now != v for now, v in zip(_resets(st), seen[1:], strict=True))):
-            self._smooth = (x.copy(), np.zeros(6))
-            return self._smooth[0]
+        seen_now = [v[0] for v in self._seen_fields]
+        if (self._smooth is None or not seen[1] or self.ekf.fields["imu_gap"][0] or self.imu_missing_s > 0.0
+                or any(now != v for now, v in zip(seen_now[1:], seen[1:], strict=True))):
+            self._smooth = (x, [0.0] * 6)
+            return x
         out, prediction = self._smooth
-        if st.t_gnss_seen == seen[0]:
-            prediction[:] = x - before
-        out += prediction
-        out += (self._config.window * self.Ts / OUTPUT_TAU_S) * (x - out)
-        out[_VERTICAL] = x[_VERTICAL]
+        if seen_now[0] == seen[0]:
+            prediction[:] = [a - b for a, b in zip(x, before)]
+        gain = self._config.window * self.Ts / OUTPUT_TAU_S
+        for i in range(6):   # the numpy form's operations, element by element: the same floats
+            o = out[i] + prediction[i]
+            out[i] = o + gain * (x[i] - o)
+        for i in _VERTICAL:
+            out[i] = x[i]
         return out
 
     def _imu_outage(self, t: float) -> None:
