@@ -161,6 +161,8 @@ class FlightController:
         self._o = self._outer_mem[0]
         """Its record (a view: o["k_p1"] reads and writes the kernels' array)."""
         self._pi = self._o["pi"]
+        self._ground, self._follow = self._outer_mem["ground"], self._outer_mem["follow"]
+        """Fields read at every boundary, as views of the record (~5x cheaper than self._o's field)."""
         self._table = np.zeros((1, 3))
         self.inner = inner
         self.set_gains(gains)
@@ -341,8 +343,7 @@ class FlightController:
     @property
     def attitude_target(self) -> tuple[float, float, float] | None:
         """(phi_d, theta_d [rad], thrust [N]) of the attitude target flown, None without one."""
-        o = self._o
-        return tuple(float(v) for v in o["att"]) if o["follow"] == FOLLOW_ATTITUDE else None
+        return tuple(float(v) for v in self._o["att"]) if self._follow[0] == FOLLOW_ATTITUDE else None
 
     @property
     def ground_contact(self) -> bool:
@@ -350,11 +351,11 @@ class FlightController:
         on, `autopilot.vehicle.landing`):
         the outer loops command level angles at the thrust floor and hold their integral at
         zero (`outer_step`, PX4's mc_pos_control on ground contact) until it is cleared."""
-        return bool(self._o["ground"])
+        return bool(self._ground[0])
 
     @ground_contact.setter
     def ground_contact(self, contact: bool) -> None:
-        self._o["ground"] = bool(contact)
+        self._ground[0] = bool(contact)
 
     def reset_integrators(self) -> None:
         """Restart the inner loop's estimator (fault estimate included) and the PI integral.

@@ -190,21 +190,41 @@ class AttitudeFilter:
         if not tau_c > Ts:
             raise ValueError(f"tau_c {tau_c} s must exceed the step {Ts} s")
         self.memory = new_filter_memory(tau_c, Ts)
+
+    @property
+    def memory(self) -> np.ndarray:
         """The filter's memory, one FILTER_MEMORY record."""
+        return self._memory
+
+    @memory.setter
+    def memory(self, memory: np.ndarray) -> None:
+        # the fields read at every boundary as views of it, made once: a field of the record
+        # (memory[0]["ready"]) costs ~5x a view's element
+        self._memory = memory
+        self._ready, self._lean, self._est = memory["ready"], memory["lean"], memory["est"][0]
 
     @property
     def ready(self) -> bool:
         """A valid gyro is kept: the next step predicts on it (False: it restarts on the measured angles)."""
-        return bool(self.memory[0]["ready"])
+        return bool(self._ready[0])
 
     @property
     def estimate(self) -> np.ndarray:
         """The filtered angles (phi, theta, psi) [rad] of the last step."""
-        return self.memory[0]["est"]
+        return self._est
+
+    @property
+    def lean(self) -> bool:
+        """The filter leans on the measured angles (a gyro judged noisy: `AttitudeSource.gyro_health`)."""
+        return bool(self._lean[0])
+
+    @lean.setter
+    def lean(self, on: bool) -> None:
+        self._lean[0] = on
 
     def reset(self) -> None:
         """Start again on the next measured angles."""
-        self.memory[0]["ready"] = False
+        self._ready[0] = False
 
     def step(self, sample: np.ndarray, raw: np.ndarray) -> None:
         """The sample's angles replaced by the filtered ones (`attitude_filter_step`)."""

@@ -155,7 +155,7 @@ class AttitudeSource:
     def leaning(self) -> bool:
         """The filter runs and leans on the measured angles (a gyro judged noisy, `gyro_health`):
         the inner loop then flies its lean mode (`ControllerAssembly.fly_leaning`)."""
-        return self.active and not self.gyro_failed and bool(self.filter.memory[0]["lean"])
+        return self.active and not self.gyro_failed and self.filter.lean
 
     @property
     def measured(self) -> bool:
@@ -208,7 +208,7 @@ class AttitudeSource:
         held = noisy and t - self._noisy_since >= GYRO_NOISY_S - 1e-9
         if healthy and not self.gyro_failed:
             # a noisy gyro is filtered on, the filter leaning on the measured angles (F3)
-            self.filter.memory[0]["lean"] = noisy
+            self.filter.lean = noisy
             if noisy:
                 self._quiet_since = None
             elif self._quiet_since is None:
@@ -225,7 +225,7 @@ class AttitudeSource:
             self._healthy_since = None
             if not self.gyro_failed:
                 self.gyro_failed = True
-                self.filter.memory[0]["lean"] = False
+                self.filter.lean = False
                 if self.tell is not None:
                     self.tell(GYRO_FAILED)
             return
