@@ -1,6 +1,7 @@
 """Scenario-test speed (issue 11), in one run.
 
     python bench/scenarios.py [--jobs 2] [--repeat 2] [--no-dask] [--mission-only] [--profile]
+    python bench/scenarios.py --mission-only --against REV_OR_TREE [--rounds 3]
 
 1. The embedded real-time factor of a 3-minute mission (simulated seconds per wall second, best
    of --repeat after a warm-up flight that compiles the kernels and loads the LMI design).
@@ -15,6 +16,13 @@
    processes of one thread), over the serial time.
 
 Every run must pass (a failing run is reported and makes the exit status 1).
+
+--mission-only --against REV (a commit of this repository, unpacked with git archive) or TREE:
+the fused 3-minute mission in this tree and in the other, in turns (--rounds, each a child process
+of this script on the tree's code, after the warm-up flight and one untimed run of the mission):
+CPU and wall microseconds a boundary, of which the 1 kHz steps' CPU, the real-time factors, the
+sha256 of the mission's MAVLink log (the same in both: the same bytes on the wire), the load
+average beside each round, and the ratio of the medians.
 
 --profile: only the 3-minute mission, once more with a timer around each part of the 10 ms
 boundary (`PARTS`): wall microseconds a boundary per part (inclusive, its sub-parts indented
@@ -140,6 +148,7 @@ def measure_parts() -> dict:
     {"boundaries", "t_end", "wall", "us": per part wall us a boundary (None: not in this tree),
     "calls": per part calls a boundary}."""
     import importlib
+    import importlib.util
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
     sc = parse_text(MISSION_3MIN)
     run_scenario(sc, EmbeddedBackend)
@@ -158,6 +167,11 @@ def measure_parts() -> dict:
                 acc[1] += 1
         return timed
     for i, ((_depth, _label, module, cls, attr), acc) in enumerate(zip(PARTS, totals)):
+        top = importlib.import_module(module.split(".")[0])
+        spec = importlib.util.find_spec(module)
+        if spec is None or not str(spec.origin).startswith(os.path.dirname(top.__file__)):
+            missing.add(i)   # a module another tree does not have (not main's, through its editable install)
+            continue
         owner = importlib.import_module(module)
         owner = owner if cls is None else getattr(owner, cls, None)
         if owner is None or attr not in vars(owner):
@@ -219,6 +233,94 @@ def profile_boundary(against=None) -> None:
     print_parts([(str(against), other), ("this tree", measure_parts())])
 
 
+def mission_once() -> dict:
+    """The fused 3-minute mission once, after the warm-up flight and one untimed run (the
+    process's one-offs): wall and CPU seconds, the 1 kHz steps' CPU, boundaries, digest."""
+    from gcs_tools import standalone
+    run_scenario(parse_text(WARMUP), EmbeddedBackend)
+    sc = parse_text(MISSION_3MIN)
+    run_scenario(sc, EmbeddedBackend)
+    steps_cpu = [0.0]
+    run_steps = standalone.Simulation.run_steps
+
+    def timed_steps(sim, n):
+        c = time.process_time()
+        run_steps(sim, n)
+        steps_cpu[0] += time.process_time() - c
+    standalone.Simulation.run_steps = timed_steps
+    try:
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = run_scenario(sc, EmbeddedBackend)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        standalone.Simulation.run_steps = run_steps
+    if not res.passed:
+        raise RuntimeError(f"the benchmark mission failed: {res.failures()}")
+    n = round(res.t_end / 0.01)
+    return {"t_end": res.t_end, "wall": wall, "cpu": cpu, "boundaries": n, "load": load,
+            "wall_us": wall / n * 1e6, "cpu_us": cpu / n * 1e6, "steps_cpu_us": steps_cpu[0] / n * 1e6,
+            "digest": res.digest}
+
+
+def _tree_of(against: str) -> tuple[str, str | None]:
+    """(tree, temporary folder to remove or None): `against` itself if it is a folder, else a
+    commit of this repository unpacked into a temporary folder (git archive)."""
+    if os.path.isdir(against):
+        return against, None
+    import subprocess
+    import tempfile
+    tmp = tempfile.mkdtemp(prefix="scenarios-")
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    archive = subprocess.run(["git", "-C", here, "archive", against], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+    return tmp, tmp
+
+
+def mission_against(against: str, rounds: int) -> int:
+    """`--mission-only --against`: the mission in this tree and `against`, in turns."""
+    import json
+    import shutil
+    import statistics
+    import subprocess
+    tree, tmp = _tree_of(against)
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    trees = [(against, tree), ("this tree", here)]
+    runs = {name: [] for name, _t in trees}
+    try:
+        for r in range(rounds):
+            for name, t in trees:
+                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--mission-json"],
+                                     env=dict(os.environ, PYTHONPATH=t), cwd=t, capture_output=True, text=True,
+                                     check=True).stdout
+                m = json.loads(out.strip().splitlines()[-1])
+                runs[name].append(m)
+                print(f"round {r + 1} {name:>12s}: {m['t_end']:.1f} s simulated in {m['wall']:.2f} s wall, "
+                      f"{m['cpu']:.2f} s CPU: {m['cpu_us']:.0f} us CPU a boundary "
+                      f"(1 kHz steps {m['steps_cpu_us']:.0f}), "
+                      f"{m['wall_us']:.0f} us wall; load {m['load']:.2f}", flush=True)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    med = {name: {k: statistics.median(m[k] for m in ms) for k in ("cpu_us", "wall_us", "steps_cpu_us")}
+           for name, ms in runs.items()}
+    print(f"medians of {rounds} rounds; load average now {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{'':34s}{against[-12:]:>14s}{'this tree':>14s}")
+    for label, key in (("CPU us a boundary", "cpu_us"), ("  of which the 1 kHz steps", "steps_cpu_us"),
+                       ("  the rest (Python around them)", None), ("wall us a boundary", "wall_us")):
+        vals = [m["cpu_us"] - m["steps_cpu_us"] if key is None else m[key] for m in med.values()]
+        print(f"{label:34s}" + "".join(f"{v:14.1f}" for v in vals))
+    for name, m in med.items():
+        print(f"{name:>12s}: {1e4 / m['cpu_us']:.0f}x real time per CPU second "
+              f"(goal {GOAL_X}x: {1e4 / GOAL_X:.0f} us a boundary)")
+    digests = [sorted({m["digest"] for m in ms}) for ms in runs.values()]
+    print(f"mission log sha256: {' / '.join(','.join(d)[:16] for d in digests)}: "
+          f"{'the same bytes on the wire' if digests[0] == digests[1] else 'DIFFERENT bytes'}")
+    a, b = med["this tree"]["cpu_us"], med[against]["cpu_us"]
+    print(f"CPU a boundary, this tree over {against}: {a / b:.3f} ({b / a:.2f}x faster)")
+    return 0 if digests[0] == digests[1] else 1
+
+
 def _warm_up() -> None:
     run_scenario(parse_text(WARMUP), EmbeddedBackend)
 
@@ -237,9 +339,18 @@ def main(argv=None) -> int:
     ap.add_argument("--mission-only", action="store_true", help="only 1. (the 3-minute mission, fused and not)")
     ap.add_argument("--profile", action="store_true", help="only the mission, each part of its boundary timed")
     ap.add_argument("--against", default=None, metavar="TREE",
-                    help="with --profile: another tree's parts first (e.g. a git archive of an older commit)")
+                    help="with --profile: another tree's parts first (e.g. a git archive of an older commit); "
+                    "with --mission-only: a tree or a commit (REV) of this repository, the mission in turns")
+    ap.add_argument("--rounds", type=int, default=3, help="with --mission-only --against: rounds in turns")
     ap.add_argument("--profile-json", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--mission-json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.mission_json:
+        import json
+        print(json.dumps(mission_once()))
+        return 0
+    if args.mission_only and args.against:
+        return mission_against(args.against, args.rounds)
     if args.profile_json:
         import json
         print(json.dumps(measure_parts()))
