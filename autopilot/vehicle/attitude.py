@@ -122,6 +122,8 @@ class AttitudeSource:
         self._quiet_since: float | None = None
         self._told_noisy = False
         self._step_after = self._bound()
+        self._src_filter = params.get_int(P.QP_ATT_SRC) == 1
+        """QP_ATT_SRC is 1 (kept by `_param_changed`: `active` is asked ~7 times a boundary)."""
         params.on_change(self._param_changed)
 
     def _bound(self):
@@ -136,6 +138,7 @@ class AttitudeSource:
             self._step_after = self._bound()
             self._owed = False
         elif name == P.QP_ATT_SRC:
+            self._src_filter = int(value) == 1
             self._restart()   # the gyro kept before the restart is not the one after it
 
     def attach_imu(self, raw: np.ndarray) -> None:
@@ -149,7 +152,7 @@ class AttitudeSource:
     @property
     def active(self) -> bool:
         """QP_ATT_SRC 1 with a 1 kHz IMU (attached or offered)."""
-        return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
+        return (self.imu is not None or self.imu_before) and self._src_filter
 
     @property
     def leaning(self) -> bool:
@@ -162,7 +165,7 @@ class AttitudeSource:
         """QP_ATT_SRC 1 flies the measured angles now: without a 1 kHz gyro (`on_arm` says so), or
         with the gyro declared failed (`gyro_health`). QP_ATT_SRC 0: False (not the filter's
         fallback: the parameter's choice)."""
-        return self.params.get_int(P.QP_ATT_SRC) == 1 and (not self.active or self.gyro_failed)
+        return self._src_filter and (not self.active or self.gyro_failed)
 
     def prearm_failures(self) -> list[str]:
         """Why QP_ATT_SRC forbids arming: never (without a 1 kHz gyro QP_ATT_SRC 1 flies the

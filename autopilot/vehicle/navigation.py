@@ -152,16 +152,22 @@ class Navigation:
         """The EKF's roll and pitch minus the attitude filter's [rad] at the last boundary the gyro
         was not judged noisy (`tell_tilt`): what the filter's tilt is fused with while it is."""
         self._reconfigure = False
+        self._source, self._tuning = params.get_int(P.QP_NAV_SRC), params.get_int(P.QP_TUNING)
+        """QP_NAV_SRC and QP_TUNING, kept by `_param_changed` (asked 3 and 1 times a boundary)."""
         params.on_change(self._param_changed)
 
-    def _param_changed(self, name: str, _value: float) -> None:
+    def _param_changed(self, name: str, value: float) -> None:
         if name.startswith("EKF2_"):
             self._reconfigure = True  # at the next window, in both hosts alike
+        elif name == P.QP_NAV_SRC:
+            self._source = int(value)
+        elif name == P.QP_TUNING:
+            self._tuning = int(value)
 
     @property
     def source(self) -> int:
         """QP_NAV_SRC."""
-        return self.params.get_int(P.QP_NAV_SRC)
+        return self._source
 
     def take(self, k: int, raw, f_thrust: float = math.nan) -> None:
         """The SENSORS of step k (the newest at this boundary): kept (`SensorReadings.take`),
@@ -194,7 +200,7 @@ class Navigation:
     @property
     def smooths_output(self) -> bool:
         """The output spreads a GNSS fix's correction over OUTPUT_TAU_S (QP_TUNING 3; module notes)."""
-        return self.params.get_int(P.QP_TUNING) == 3
+        return self._tuning == 3
 
     def _smoothed(self, x: list, before: list, seen: tuple) -> list:
         """The output (NED position and velocity) after a window that took the EKF's state from
