@@ -122,6 +122,8 @@ class AttitudeSource:
         self._quiet_since: float | None = None
         self._told_noisy = False
         self._step_after = self._bound()
+        self._src_filter = params.get_int(P.QP_ATT_SRC) == 1
+        """QP_ATT_SRC is 1 (kept by `_param_changed`: `active` is asked ~7 times a boundary)."""
         params.on_change(self._param_changed)
 
     def _bound(self):
@@ -136,6 +138,7 @@ class AttitudeSource:
             self._step_after = self._bound()
             self._owed = False
         elif name == P.QP_ATT_SRC:
+            self._src_filter = int(value) == 1
             self._restart()   # the gyro kept before the restart is not the one after it
 
     def attach_imu(self, raw: np.ndarray) -> None:
@@ -149,20 +152,20 @@ class AttitudeSource:
     @property
     def active(self) -> bool:
         """QP_ATT_SRC 1 with a 1 kHz IMU (attached or offered)."""
-        return (self.imu is not None or self.imu_before) and self.params.get_int(P.QP_ATT_SRC) == 1
+        return (self.imu is not None or self.imu_before) and self._src_filter
 
     @property
     def leaning(self) -> bool:
         """The filter runs and leans on the measured angles (a gyro judged noisy, `gyro_health`):
         the inner loop then flies its lean mode (`ControllerAssembly.fly_leaning`)."""
-        return self.active and not self.gyro_failed and bool(self.filter.memory[0]["lean"])
+        return self.active and not self.gyro_failed and self.filter.lean
 
     @property
     def measured(self) -> bool:
         """QP_ATT_SRC 1 flies the measured angles now: without a 1 kHz gyro (`on_arm` says so), or
         with the gyro declared failed (`gyro_health`). QP_ATT_SRC 0: False (not the filter's
         fallback: the parameter's choice)."""
-        return self.params.get_int(P.QP_ATT_SRC) == 1 and (not self.active or self.gyro_failed)
+        return self._src_filter and (not self.active or self.gyro_failed)
 
     def prearm_failures(self) -> list[str]:
         """Why QP_ATT_SRC forbids arming: never (without a 1 kHz gyro QP_ATT_SRC 1 flies the
@@ -208,7 +211,7 @@ class AttitudeSource:
         held = noisy and t - self._noisy_since >= GYRO_NOISY_S - 1e-9
         if healthy and not self.gyro_failed:
             # a noisy gyro is filtered on, the filter leaning on the measured angles (F3)
-            self.filter.memory[0]["lean"] = noisy
+            self.filter.lean = noisy
             if noisy:
                 self._quiet_since = None
             elif self._quiet_since is None:
@@ -225,7 +228,7 @@ class AttitudeSource:
             self._healthy_since = None
             if not self.gyro_failed:
                 self.gyro_failed = True
-                self.filter.memory[0]["lean"] = False
+                self.filter.lean = False
                 if self.tell is not None:
                     self.tell(GYRO_FAILED)
             return
