@@ -299,8 +299,9 @@ def _predict_held(b, c, u_acting):
     zs = b.zp
     for i in range(9):
         zs[i] = z[i]
-    u = b.u_last
-    omega_d = _omega_d(b.thrust_last, u, zs[6:9], c, b.rot)
+    # the record's sub-arrays passed to kernels shared with the LMI loop and the plant as arrays
+    # ([:]): their signature, one compilation instead of a NestedArray one each (issue 23)
+    omega_d = _omega_d(b.thrust_last, b.u_last[:], zs[6:9], c, b.rot[:])
     b.omega_d = omega_d
     _predict_state(zs, u_acting, omega_d, c, z)
     _jacobian(zs, omega_d, c, b.F)
@@ -330,13 +331,13 @@ def _ekf_lqr_step(buf, cst, sample, angle_sp, thrust, u_out):
     _ekf_update(b, c, sample)
     zp = b.zp
 
-    # --- control law (7) from the filtered estimate
-    control_law(zp, angle_sp, c.law, u_out)
+    # --- control law (7) from the filtered estimate (sub-arrays as arrays: see _predict_held)
+    control_law(zp[:], angle_sp, c.law[:], u_out)
 
     # --- prediction to k+1 with u_k (as the rotors realise it)
-    omega_d = _omega_d(thrust, u_out, zp[6:9], c, b.rot)
+    omega_d = _omega_d(thrust, u_out, zp[6:9], c, b.rot[:])
     u_act = b.u_act
-    acting_torques(thrust, u_out, c.rotors, u_act, b.scr)
+    acting_torques(thrust, u_out, c.rotors[:], u_act[:], b.scr[:])
     b.thrust_last = thrust
     for i in range(3):
         b.u_last[i] = u_out[i]

@@ -58,12 +58,12 @@ def ekf_predictor_step(buf, cst, line, law, sample, angle_sp, thrust, u_out):
     _ekf_update(b, c, sample)
     zp = b.zp
     predictor_law_step(zp, line, angle_sp, law, u_out)
-    acting_torques(thrust, u_out, c.rotors, u_act, b.scr)
+    acting_torques(thrust, u_out, c.rotors[:], u_act[:], b.scr[:])
     b.thrust_last = thrust
     for i in range(3):
         b.u_last[i] = u_out[i]
     oldest = line[D3 - 3:D3]
-    omega_d = _omega_d(thrust, oldest, zp[6:9], c, b.rot)
+    omega_d = _omega_d(thrust, oldest, zp[6:9], c, b.rot[:])
     _ekf_predict(b, c, oldest, omega_d)
     _line_push(line, u_act)
 

@@ -188,3 +188,27 @@ def test_a_plot_set_carries_the_rows_and_points_of_its_flights(monkeypatch, tmp_
     assert all(_same(carried.others[t.key()], t()) for t in apart)
     assert [p.name for p in carried.result[0]] == [f"surveillance_fault_free_gains_{k}.png"
                                                    for k in ("positions", "attitude", "inputs", "path3d")]
+
+
+SHARED_KERNELS = {"quadwire.mixing": ("rotor_speeds", "rotor_speeds_squared"),
+                  "autopilot.control.inner_loop": ("acting_torques", "control_law", "missed_steps"),
+                  "autopilot.control.ekf_lqr": ("_omega_d",)}
+"""Kernels the plant, the LMI's and the EKF-LQR's inner steps call (`paper_pool._PARTS`)."""
+
+
+@pytest.mark.slow
+def test_a_fresh_clone_compiles_each_shared_kernel_once(tmp_path):
+    """The paper's parts compiled into an empty numba cache: the kernels the two inner loops
+    and the plant share have one signature each (the EKF-LQR's record fields passed as arrays,
+    not NestedArrays: each of those was a second compilation, ~2-3 s CPU on a fresh clone)."""
+    import json
+    import subprocess
+    import sys
+    code = ("import json, importlib; from gcs_tools import paper_pool as p; p._compile_plant(); "
+            "p._compile_ekf_update(); p._compile_inner('ekf_lqr'); p._compile_inner('lmi'); "
+            f"print(json.dumps({{f'{{m}}.{{n}}': len(getattr(importlib.import_module(m), n).signatures) "
+            f"for m, ns in {SHARED_KERNELS!r}.items() for n in ns}}))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+    counts = json.loads(out.strip().splitlines()[-1])
+    assert counts == {f"{m}.{n}": 1 for m, ns in SHARED_KERNELS.items() for n in ns}
