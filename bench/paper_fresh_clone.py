@@ -74,17 +74,29 @@ def measure(rev: str, extra: list[str], phases: bool = False) -> dict:
         wall, cpu, out, err = run_paper(clone, home, extra, traces[0])
         load1 = os.getloadavg()
         pngs = png_digests(clone / "out" / "paper")  # gcs paper's default --out
+        pixels = pixel_digests(clone / "out" / "paper")
         warm_wall, warm_cpu, warm_out, _ = run_paper(clone, home, extra, traces[1])
         split = [paper_phases.phases(t) for t in traces] if phases else None
     return {"rev": rev, "sha": sha[:10], "load": (load0[0], load1[0]), "wall": wall, "cpu": cpu,
             "tuned": "tuning outer gains" in err, "warm_wall": warm_wall, "warm_cpu": warm_cpu,
-            "json": json.loads(out), "same": json.loads(out) == json.loads(warm_out), "pngs": pngs,
+            "json": json.loads(out), "same": json.loads(out) == json.loads(warm_out), "pngs": pngs, "pixels": pixels,
             "phases": split}
 
 
 def png_digests(folder: Path) -> dict:
     """{file name: SHA-256} of the PNGs in `folder`."""
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.png"))}
+
+
+def pixel_digests(folder: Path) -> dict:
+    """{file name: SHA-256 of its decoded pixels (size, mode, RGBA bytes)} of the PNGs in
+    `folder`: the same picture whatever zlib level wrote it."""
+    from PIL import Image
+    out = {}
+    for p in sorted(folder.glob("*.png")):
+        with Image.open(p) as im:
+            out[p.name] = hashlib.sha256(repr((im.size, im.mode)).encode() + im.tobytes()).hexdigest()
+    return out
 
 
 def phase_line(split: dict) -> str:
@@ -132,7 +144,8 @@ def main(argv=None) -> None:
     if args.against:
         a, b = runs[args.rev], runs[args.against]
         print(f"same JSON from both: {all(m['json'] == b[0]['json'] for m in a + b)}; "
-              f"same PNGs to the byte: {all(m['pngs'] == b[0]['pngs'] for m in a + b)} ({len(b[0]['pngs'])} files)")
+              f"same PNGs to the byte: {all(m['pngs'] == b[0]['pngs'] for m in a + b)}, "
+              f"same pixels: {all(m['pixels'] == b[0]['pixels'] for m in a + b)} ({len(b[0]['pngs'])} files)")
         for key, what in (("wall", "fresh"), ("warm_wall", "warm")):
             best_a, best_b = min(m[key] for m in a), min(m[key] for m in b)
             print(f"best {what} wall: {args.rev} {best_a:.1f} s, {args.against} {best_b:.1f} s "

@@ -24,6 +24,10 @@ def png_data_uri(path) -> str:
     return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
 
 
+PNG_COMPRESS_LEVEL = 1
+"""zlib level of the PNGs `save_png` writes (lossless at every level: only the size changes)."""
+
+
 def save_png(fig, path) -> Path:
     """Lay out, write `fig` as a PNG at `path` and close it."""
     fig.tight_layout()
@@ -31,7 +35,9 @@ def save_png(fig, path) -> Path:
     # once more without rendering (a quarter of a plot's CPU); without an engine it draws once
     # (the same PNG to the byte)
     fig.set_layout_engine(None)
-    fig.savefig(path, dpi=110)
+    # zlib level 1, not Pillow's default 6: the same pixels, files ~10-20 % larger, and the
+    # PNG's compression ~0.2 s of a plot's ~0.7 s CPU less (`gcs paper` writes 19; issue 23)
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)
     return Path(path)
 
