@@ -132,3 +132,12 @@ def test_parameters_are_read_through_their_handles_not_by_string():
     import inspect
     used.update(re.findall(r"value_of\(([A-Z][A-Z0-9_]+)\)", inspect.getsource(P.outer_gains_fly)))
     assert sorted(names - used - fixed) == ["SYS_AUTOSTART"]
+
+
+def test_the_default_vehicle_is_tuning_3():
+    """TUNING_3 (QP_TUNING 3, QP_ATT_SRC 1, MPC_Z_P 5) is the default vehicle since session 20: the
+    tests that fly a TUNING_3 case beside a default one keep the TUNING_3 case `slow` (the same
+    flight; issue 23). Should the defaults move, this fails: bring those cases back to the default suite."""
+    from gcs_tools.fault_delay import TUNING_3
+    defaults = ParameterRegistry()
+    assert {name: defaults[name] for name in TUNING_3} == {name: float(v) for name, v in TUNING_3.items()}

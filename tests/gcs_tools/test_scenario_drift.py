@@ -24,7 +24,9 @@ def _mean(data, field, t0, t1):
     return float(np.mean(data[field][(t >= t0) & (t < t1)]))
 
 
-@pytest.mark.parametrize("tuning", ["defaults", "tuning_3"])
+# slow (tuning_3): TUNING_3 is the default vehicle since session 20 (tests/autopilot/test_parameters.py
+# holds it): the defaults' flight again.
+@pytest.mark.parametrize("tuning", ["defaults", pytest.param("tuning_3", marks=pytest.mark.slow)])
 def test_the_square_flies_through_gyro_and_accel_drift_on_the_ekf(tmp_path, tuning):
     """The shipped file (the defaults), and with issue 22's vehicle (`TUNING_3`): before
     its navigation output spread the GNSS fixes' corrections (`Navigation.smooths_output`), the

@@ -60,9 +60,12 @@ FILTERED = {**TUNING_3, "QP_TUNING": 1}
 TUNING_3's, whose own loops are the delay predictors')."""
 
 
+# slow (the two TUNING_3 cases): TUNING_3 is the default vehicle since session 20
+# (tests/autopilot/test_parameters.py holds it), so they fly the lmi and ekf_lqr cases' flights again.
 @pytest.mark.parametrize("params", [{"QP_CTRL": 0}, {"QP_CTRL": 1}, {"QP_CTRL": 0, "QP_NAV_SRC": 0},
                                     {"QP_CTRL": 0, "QP_TUNING": 2}, {"QP_CTRL": 1, "QP_TUNING": 2},
-                                    {**TUNING_3, "QP_CTRL": 0}, {**TUNING_3, "QP_CTRL": 1},
+                                    pytest.param({**TUNING_3, "QP_CTRL": 0}, marks=pytest.mark.slow),
+                                    pytest.param({**TUNING_3, "QP_CTRL": 1}, marks=pytest.mark.slow),
                                     {**FILTERED, "QP_CTRL": 0}, {**FILTERED, "QP_CTRL": 1}],
                          ids=["lmi", "ekf_lqr", "lmi-truth", "predictor", "ekf_predictor", "lmi-tuning3",
                               "ekf_lqr-tuning3", "lmi-filtered", "ekf_lqr-filtered"])
@@ -211,9 +214,12 @@ def _kept(backends: list):
 
 
 TUNING_3_VEHICLE = "vehicle:\n  params: {" + ", ".join(f"{k}: {v}" for k, v in TUNING_3.items()) + "}\n"
+VEHICLES = [pytest.param("", id="default"), pytest.param(TUNING_3_VEHICLE, id="tuning3", marks=pytest.mark.slow)]
+"""slow (tuning3): TUNING_3 is the default vehicle since session 20 (tests/autopilot/test_parameters.py
+holds it): the same flight as the default case's."""
 
 
-@pytest.mark.parametrize("vehicle", ["", TUNING_3_VEHICLE], ids=["default", "tuning3"])
+@pytest.mark.parametrize("vehicle", VEHICLES)
 def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step, vehicle):
     """The take-off, waypoint and landing (the filter's touchdown restart with TUNING_3)."""
     backends = []
@@ -228,7 +234,7 @@ def test_embedded_runs_send_the_same_bytes_fused_and_per_step(per_step, vehicle)
     assert backends[0].sim.plant.state.tobytes() == backends[1].sim.plant.state.tobytes()
 
 
-@pytest.mark.parametrize("vehicle", ["", TUNING_3_VEHICLE], ids=["default", "tuning3"])
+@pytest.mark.parametrize("vehicle", VEHICLES)
 def test_the_flight_log_of_a_fused_run_is_the_per_step_log_to_the_byte(per_step, tmp_path, monkeypatch, vehicle):
     backends, recording = [], []
     run = vehicle_loop.run

@@ -255,6 +255,8 @@ def test_tuning_3_recovers_from_a_400_ms_stall_and_a_3_s_one_is_detected():
     assert 2.5 < t < 3.0          # during the stall: the held command flipped it (2.74 s measured)
 
 
+# slow: the first flight of test_tuning_3_recovers_from_a_400_ms_stall_... (TUNING_3 is the default vehicle)
+@pytest.mark.slow
 def test_the_lmi_loop_recovers_from_an_80_ms_stall():
     d = _hover(0)
     d.sim.runner.answer = _stalled(d.vehicle.step, 500, 80)

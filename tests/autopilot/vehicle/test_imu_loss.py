@@ -75,14 +75,16 @@ def _lost_then_descend(d, unit, ftype) -> float:
     return t
 
 
-LOST_TUNING_3 = [pytest.param(GYRO, f, id=f"gyro-{n}-tuning_3", marks=() if f == OFF else SLOW_MARK)
+LOST_TUNING_3 = [pytest.param(GYRO, f, id=f"gyro-{n}-tuning_3", marks=SLOW_MARK)
                  for f, n in ((OFF, "off"), (STUCK, "stuck"), (INTERMITTENT, "intermittent"))]
 """Issue 22's vehicle (TUNING_3: QP_TUNING 3 on the filtered angles, MPC_Z_P 5) with its gyro lost:
 the filter drops to the measured angles and its LMI loop to QP_TUNING 1's gains
 (`controller_assembly.MEASURED_ANGLES_TUNING`). On QP_TUNING 3's own LMI gains the measured
 angles' torque noise (0.69 N m RMS against 0.43) saturated the rotors, which rectified the blind
 descent's thrust (4.85-4.88 N realised of 4.755): 19.3 s to the ground after the Descend (OFF,
-seed 0; 21-25 s from the injection), not within the 15 s."""
+seed 0; 21-25 s from the injection), not within the 15 s. All slow: TUNING_3 is the default
+vehicle since session 20 (tests/autopilot/test_parameters.py holds it), so the default cases ({})
+fly it."""
 
 
 @pytest.mark.parametrize("unit, ftype, params", [pytest.param(*p.values, {}, id=p.id, marks=p.marks) for p in LOST]
@@ -197,7 +199,7 @@ def test_imu_slow_during_mission_finishes_it(unit, ctrl):
 
 GARBAGE_CASES = [pytest.param(u, n, {}, id=f"{ni}-{ui}", marks=SLOW_MARK if n == 0 else ())
                  for n, ni in ((1, "ekf"), (0, "exact")) for u, ui in ((GYRO, "gyro"), (ACCEL, "accel"))]
-GARBAGE_CASES.append(pytest.param(GYRO, 1, TUNING_3, id="ekf-gyro-tuning_3"))
+GARBAGE_CASES.append(pytest.param(GYRO, 1, TUNING_3, id="ekf-gyro-tuning_3", marks=SLOW_MARK))   # = ekf-gyro
 
 
 @pytest.mark.parametrize("unit, nav_src, params", GARBAGE_CASES)
