@@ -205,11 +205,15 @@ def _limits(d_params):
 
 FAST = [(c, ph, cmd) for c in CONTROLLERS for ph in PHASES for cmd in COMMANDS]
 """Every cell of the matrix (all of them run with `-m slow`)."""
-DEFAULT = {(CONTROLLERS[(p + c) // 2 % 2], ph, cmd) for p, ph in enumerate(PHASES) for c, cmd in enumerate(COMMANDS)
-           if (p + c) % 2 == 0}
-"""The 18 cells of the default suite (its 10-minute budget): every command in two of the four
-phases, every phase with four or five commands, the inner loop alternating (each loop meets every
-phase); the other 54 cells are slow."""
+DEFAULT = {("lmi", "climbing", "goto"), ("lmi", "climbing", "rtl"), ("ekf_lqr", "climbing", "hold"),
+           ("lmi", "cruising", "posctl"), ("ekf_lqr", "cruising", "land"),
+           ("lmi", "braking", "change_speed"), ("ekf_lqr", "braking", "mission_restart"),
+           ("lmi", "fault", "goto_again"), ("ekf_lqr", "fault", "offboard")}
+"""The 9 cells of the default suite (its 8-minute budget, issue 23): every command once, each inner
+loop in every phase (climbing with three commands, the others two); the other 63 cells are slow.
+Of session 21's 18 (every command in two phases) these are the cheaper cell of each command's
+pair where the phase and loop allowed: the 9 moved to slow flew 256 of the 477 s (load 9) of the
+18, each command's check there the same as in its default cell in another phase."""
 
 
 @pytest.mark.parametrize("controller, phase, command",
