@@ -1,0 +1,40 @@
+"""The dwell time that certifies the switch between QP_TUNING 3's designed loops and their lean
+modes (`autopilot.control.dwell`, issue 22): recomputed from the stored certificates' matrices."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autopilot.control import dwell
+
+
+@pytest.mark.parametrize("pair, shipped", [pytest.param(dwell.LMI_PAIR, dwell.LMI_DWELL_STEPS, id="lmi"),
+                                           pytest.param(dwell.EKF_PAIR, dwell.EKF_DWELL_STEPS, id="ekf_lqr")])
+def test_the_shipped_dwell_is_not_below_the_bound_of_the_stored_certificates(pair, shipped):
+    rows = dwell.dwell_table(*pair)
+    assert {r.delay for r in rows} == set(range(31))                 # delays 0..30 ms, both axes
+    assert all(r.lam < 1.0 and r.mu >= 1.0 - 1e-9 for r in rows)
+    need = dwell.dwell_steps(*pair)
+    assert shipped >= need
+    worst = max(rows, key=lambda r: r.bound)
+    assert worst.mu * worst.lam ** (2 * shipped) < 1.0                 # (W3) at the shipped dwell
+    assert worst.mu * worst.lam ** (2 * (need - 1)) >= 1.0             # and the bound is tight
+
+
+def test_the_dwell_figures():
+    lmi, ekf = dwell.dwell_table(*dwell.LMI_PAIR), dwell.dwell_table(*dwell.EKF_PAIR)
+    by = {(name, r.axis, r.delay): r for name, rows in (("lmi", lmi), ("ekf", ekf)) for r in rows}
+    assert by["lmi", "rp", 30].steps == 3406 and by["lmi", "rp", 30].mu == pytest.approx(3.801, abs=1e-3)
+    assert max(r.steps for r in lmi if r.axis == "yaw") == 671
+    assert max(r.steps for r in ekf if r.axis == "rp") == 0           # the lean mode keeps the block
+    assert by["ekf", "yaw", 30].steps == 19217
+    assert max(r.steps for r in ekf if r.axis == "yaw" and r.delay < 30) == 4584
+
+
+def test_one_lyapunov_matrix_for_both_laws_switches_freely():
+    P = np.diag([1.0, 2.0, 3.0])
+    assert dwell.switch_gain(P, P) == pytest.approx(1.0)
+    assert dwell.DwellRow(0, "rp", dwell.switch_gain(P, P), 0.99, 0.98).steps == 0
+    assert dwell.switch_gain(P, 2.0 * P) == pytest.approx(2.0)
+    row = dwell.DwellRow(0, "rp", 2.0, 0.99, 0.98)                   # ln 2 / (-2 ln 0.99) = 34.5
+    assert row.steps == 35
