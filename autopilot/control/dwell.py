@@ -126,3 +126,28 @@ def _main() -> None:
 
 if __name__ == "__main__":
     _main()
+
+
+class LeanHold:
+    """The dwell enforced: a lean mode entered or left at step k is kept until step k + dwell
+    (`ControllerAssembly.fly_leaning`, on the simulation's steps: the core reads no clock).
+    The first switch is free (the designed law has flown since the loop was built)."""
+
+    def __init__(self, dwell: int):
+        self.dwell = int(dwell)
+        self.since: int | None = None
+        """The step of the last switch (None: none yet)."""
+
+    def __call__(self, want: bool, on: bool, step: int) -> bool:
+        """The mode to fly at `step`: `want` (the verdict) unless that is a switch within the
+        dwell of the last one, then `on` (the mode flown)."""
+        if want == on:
+            return on
+        if self.since is not None and step - self.since < self.dwell:
+            return on
+        self.since = int(step)
+        return want
+
+    def reset(self) -> None:
+        """Forget the last switch (the loop reseeded: a new start)."""
+        self.since = None

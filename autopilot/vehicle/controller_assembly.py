@@ -130,6 +130,15 @@ def default_inner_loop_factory(kind: str, prefilter: bool, tuning: int = 0):
     return make_inner_loop(kind, prefilter=prefilter)
 
 
+def _lean_hold(kind: str, tuning: int):
+    """The certified dwell of QP_TUNING 3's lean modes (`autopilot.control.dwell`); None for the
+    other tunings (QP_TUNING 2's lean mode has no certificate)."""
+    if tuning != 3:
+        return None
+    from autopilot.control import dwell
+    return dwell.LeanHold(dwell.LMI_DWELL_STEPS if kind == "lmi" else dwell.EKF_DWELL_STEPS)
+
+
 OUTER_GAIN_PARAMS = (P.QP_VEL_P, P.MPC_XY_P, P.MPC_Z_P, P.QP_POS_I)
 """The outer gains' parameters: k_p1, k_p2 of x and y, k_p2 of z, k_i2."""
 
@@ -196,6 +205,8 @@ class ControllerAssembly:
         """Whether the built controller flies the gain parameters (not the paper's set)."""
         self._primary = None
         """The inner loop the parameters ask for (the one the controller was built with)."""
+        self._lean_hold = None
+        """QP_TUNING 3's dwell of the lean mode (`dwell.LeanHold`), None for other loops."""
         self._measured = None
         """(inner loop, (linear form, K)) of MEASURED_ANGLES_TUNING for the built controller, or None."""
         self.measured_angles = False
@@ -235,6 +246,7 @@ class ControllerAssembly:
         self._key = key
         self._linear = linear
         self._primary, self._measured, self.measured_angles = inner, measured, False
+        self._lean_hold = _lean_hold(kind, tuning)
         self._gains_are_parameters = gains_from_parameters(self.params.get)
         self.error = ""
         return True
@@ -277,15 +289,27 @@ class ControllerAssembly:
         said = _SAID.get(self._key[0], (MEASURED_GAINS, FILTERED_GAINS))
         return said[0] if measured else said[1]
 
-    def fly_leaning(self, leaning: bool) -> None:
+    def fly_leaning(self, leaning: bool, t: float | None = None) -> None:
         """At a boundary, after `fly_measured_angles`: whether the attitude filter leans on the
         measured angles (`AttitudeSource.leaning`: a gyro judged noisy). The parameters' loop, if
         it has a lean mode (QP_TUNING 2 and 3's delay-line loops: `set_leaning`, a yaw-softened law,
         and for the EKF-LQR a held yaw fault estimate), flies it meanwhile; not the measured
-        angles' loop (a failed gyro is not filtered)."""
+        angles' loop (a failed gyro is not filtered). QP_TUNING 3's modes, once switched, are held
+        for their certified dwell (`dwell.LMI_DWELL_STEPS`, `EKF_DWELL_STEPS`: the switching is
+        then stable, `autopilot.control.dwell`) counted in steps of simulation time `t` [s]
+        (None, at arming: no switch counted); the measured angles' loop flying, the primary is
+        set back at once (it is reseeded when it flies again)."""
         lean = getattr(self._primary, "set_leaning", None)
-        if self.fc is not None and lean is not None:
-            lean(leaning and not self.measured_angles)
+        if self.fc is None or lean is None:
+            return
+        want = leaning and not self.measured_angles
+        hold = self._lean_hold
+        if self.measured_angles or t is None or hold is None:
+            if hold is not None and want != self._primary.leaning:
+                hold.reset()
+            lean(want)
+            return
+        lean(hold(want, self._primary.leaning, int(round(t / self.fc.Ts))))
 
     # -- outer gains in flight ----------------------------------------------------------------------
     def _built_for(self, key) -> bool:

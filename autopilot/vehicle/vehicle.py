@@ -170,14 +170,14 @@ class Vehicle:
         self.attitude.on_arm()
         self._fly_measured_angles()
 
-    def _fly_measured_angles(self) -> None:
+    def _fly_measured_angles(self, t_sim: float | None = None) -> None:
         """The inner loop's gains for the angles flown (`ControllerAssembly.fly_measured_angles`
         with `AttitudeSource.measured`), said once a switch (WARNING): at arming and at each
         boundary after `gyro_health`."""
         said = self.controller.fly_measured_angles(self.attitude.measured)
         if said:
             self.status.text(M.MAV_SEVERITY_WARNING, said)
-        self.controller.fly_leaning(self.attitude.leaning)
+        self.controller.fly_leaning(self.attitude.leaning, t_sim)
 
     def _estimator_checks(self, t_sim: float) -> list[str]:
         """The navigation estimate's pre-arm failures and the attitude source's."""
@@ -344,7 +344,7 @@ class Vehicle:
         if self.attitude.active and status.sensors.present:   # "Gyro #0 fail" (estimate_failsafe)'s rule
             noisy = bool(self.navigation.imu_noisy_bits() & M.MAV_SYS_STATUS_SENSOR_3D_GYRO)
             self.attitude.gyro_health(status.sensors.healthy(VALID_GYRO, t_sim), t_sim, noisy)
-            self._fly_measured_angles()
+            self._fly_measured_angles(t_sim)
         attitude = self.attitude
         self.navigation.tell_tilt(attitude.filter.estimate if attitude.active and not attitude.measured
                                   and attitude.filter.ready else None)

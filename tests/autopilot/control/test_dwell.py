@@ -38,3 +38,17 @@ def test_one_lyapunov_matrix_for_both_laws_switches_freely():
     assert dwell.switch_gain(P, 2.0 * P) == pytest.approx(2.0)
     row = dwell.DwellRow(0, "rp", 2.0, 0.99, 0.98)                   # ln 2 / (-2 ln 0.99) = 34.5
     assert row.steps == 35
+
+
+def test_the_hold_keeps_a_switched_mode_for_the_dwell():
+    hold = dwell.LeanHold(100)
+    on, flown = False, []
+    # the onset's chatter, a verdict every 10 steps: on, off, on, off, on, then on for good
+    for step, want in zip(range(1000, 1200, 10), [1, 0, 1, 0, 1] + [1] * 15):
+        on = hold(bool(want), on, step)
+        flown.append(on)
+    assert all(flown)                                                # entered at 1000, held
+    assert hold.since == 1000
+    assert hold(False, True, 1099) is True and hold(False, True, 1100) is False   # left at the dwell
+    assert hold(True, False, 1150) is False and hold(True, False, 1200) is True   # re-entered after it
+    assert dwell.LeanHold(0)(True, False, 5) is True                 # no dwell: the verdict flies

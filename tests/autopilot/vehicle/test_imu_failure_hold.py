@@ -248,3 +248,35 @@ def test_the_vehicle_lands_after_a_wrong_accelerometer_is_cleared(ctrl):
     print(f"landed after {d.t - t0:.1f} s, worst height error {worst:.2f} m, resets {st['resets_abias']:.0f}")
     assert worst < HEIGHT_ERROR_M, worst
     assert st["resets_abias"] >= 2
+
+
+def _lean_switches(seed: int, seconds: float = 0.5) -> list[float]:
+    """The times [s after the GARBAGE] at which the default vehicle's LMI loop switched its lean
+    mode (`set_leaning`), sampled every 10 ms (a boundary) over the onset's `seconds`; the hover
+    and its timing as `_fly_px4_sequence`'s (the GARBAGE's draws depend on them)."""
+    d = Driver(params={"QP_CTRL": 0, "SYS_FAILURE_EN": 1}, seed=seed)
+    d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SCALED_IMU, 20_000)
+    hover(d, 10.0)
+    d.run_until(lambda: abs(d.vehicle.position[2] - 10.0) <= 0.5, 30)
+    d.run_until(lambda: np.linalg.norm(d.vehicle.velocity) < 1.0, 30)
+    d.run(5.0)
+    for _ in range(int(round(WINDOW_S / 0.01))):
+        d.run(0.01)
+    loop = d.vehicle.controller._primary
+    assert d.command(M.MAV_CMD_INJECT_FAILURE, GYRO, int(SensorFailure.GARBAGE), 1)[0].result == M.MAV_RESULT_ACCEPTED
+    was, switches = loop.leaning, []
+    for k in range(int(round(seconds / 0.01))):
+        d.run(0.01)
+        if loop.leaning != was:
+            was = loop.leaning
+            switches.append(round(0.01 * (k + 1), 2))
+    return switches
+
+
+@pytest.mark.parametrize("seed", [1, 2, 4])
+def test_the_lean_mode_holds_its_dwell_at_the_onset(seed):
+    """The noisy verdict chatters at the GARBAGE's onset (LMI seeds 1, 2, 4: 4-6 switches within
+    0.2 s, 10 ms apart); the lean mode, once entered, holds for the certified dwell
+    (`dwell.LMI_DWELL_STEPS`, 3.4 s: beyond the 0.5 s here), so the loop switches once."""
+    switches = _lean_switches(seed)
+    assert len(switches) == 1, switches
