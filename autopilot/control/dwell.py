@@ -27,12 +27,20 @@ couple in the LMI loop (0) and by ~1e-11 in the EKF-LQR's (`constant_delay.Block
 the per-axis bounds are the loop's.
 
 The stored P_i were found for each law alone (no term in their LMIs asks for a small mu), so N is
-an upper bound of what the two laws need. Measured (24 December 2026 certificates):
+an upper bound of what the two laws need. A pair found for a small mu (offline, cvxpy + Clarabel,
+bisection on mu; l_i at 30 % of each law's spectral gap above its spectral radius):
+
+    M_i^T P_i M_i <= l_i^2 P_i (i = designed, lean),   P_l <= mu P_d,   P_d <= mu P_l    (W4)
+
+replaces the stored pair where it was solved (`EKF_MULTIPLE`: the EKF-LQR's yaw at 30 ms, mu 5.53,
+l 0.999723 / 0.996150, N 3,087 instead of 19,217). Measured (24 December 2026 certificates):
 
 - LMI: roll/pitch N = 3,406 steps at 30 ms (mu 3.80, lam 0.999804: the designed law's slow
   decay at the edge of its box), 268-2,182 for 0..29 ms; yaw N = 671 (mu 47.1 at 14 ms).
 - EKF-LQR: roll/pitch N = 0 (the lean mode leaves the block as designed, same P); yaw N =
-  19,217 steps at 30 ms (mu 4.1e5, designed lam 0.999664), 1,103-4,584 for 0..29 ms.
+  19,217 steps at 30 ms (mu 4.1e5, designed lam 0.999664; 3,087 with (W4)), 1,103-4,584 for
+  0..29 ms: the dwell 4,584 (29 ms). (W4) for the LMI's roll/pitch at 30 ms: Clarabel found no
+  solution at l_i 30, 60, 90 % of the gaps (the designed law's lam is 2.4 % of its gap above rho).
 """
 from __future__ import annotations
 
@@ -51,9 +59,12 @@ EKF_PAIR = (DESIGNS / "ekf_tuning3_constant.npz", DESIGNS / "ekf_tuning3_lean.np
 LMI_DWELL_STEPS = 3406
 """(W3)'s dwell of QP_TUNING 3's LMI loop [steps of 1 ms]: roll/pitch at 30 ms (mu 3.801,
 lam 0.999804 designed, 0.998116 lean; N > 3405.6)."""
-EKF_DWELL_STEPS = 19217
-"""(W3)'s dwell of QP_TUNING 3's EKF-LQR [steps of 1 ms]: yaw at 30 ms (mu 4.10e5, lam
-0.999664 designed, 0.995325 lean; N > 19216.4)."""
+EKF_MULTIPLE = DESIGNS / "dwell_ekf_tuning3.npz"
+"""A pair (P_designed, P_lean) for the EKF-LQR's yaw at 30 ms found for a small mu (W4), with
+its own lam (`multiple_row`); it replaces the stored certificates' pair there."""
+EKF_DWELL_STEPS = 4584
+"""(W3)'s dwell of QP_TUNING 3's EKF-LQR [steps of 1 ms]: yaw at 29 ms (the stored P; at 30 ms
+the stored P gave 19,217, EKF_MULTIPLE's pair 3,087)."""
 
 
 @dataclass(frozen=True)
@@ -92,9 +103,26 @@ def switch_gain(P_a: np.ndarray, P_b: np.ndarray) -> float:
     return float(max(sla.eigh(P_a, P_b, eigvals_only=True).max(), sla.eigh(P_b, P_a, eigvals_only=True).max()))
 
 
-def dwell_table(designed: Path, lean: Path) -> list[DwellRow]:
+def multiple_row(path: Path) -> tuple[DwellRow, np.ndarray, np.ndarray]:
+    """(row, P_designed, P_lean) of a stored (W4) pair (its delay, axis, mu and lam)."""
+    with np.load(path) as f:
+        Pd, Pl = np.array(f["P_designed"]), np.array(f["P_lean"])
+        return (DwellRow(int(f["delay"]), str(f["axis"]), switch_gain(Pd, Pl), float(f["lam_designed"]),
+                         float(f["lam_lean"])), Pd, Pl)
+
+
+def dwell_table(designed: Path, lean: Path, multiple: Path | None = None) -> list[DwellRow]:
     """(W2)-(W3) per stored delay and axis from the two certificates' P and lam (the npz files'
-    cd_* arrays); ValueError when their delays or state sizes differ."""
+    cd_* arrays), the row of a (W4) pair `multiple` in place of theirs (its P checked against the
+    loops by test_dwell.py); ValueError when their delays or state sizes differ."""
+    rows = _stored_rows(designed, lean)
+    if multiple is not None:
+        m = multiple_row(multiple)[0]
+        rows = [m if (r.delay, r.axis) == (m.delay, m.axis) else r for r in rows]
+    return rows
+
+
+def _stored_rows(designed: Path, lean: Path) -> list[DwellRow]:
     with np.load(designed) as a, np.load(lean) as b:
         if not np.array_equal(a["cd_delays"], b["cd_delays"]) or not np.array_equal(a["cd_line"], b["cd_line"]):
             raise ValueError("the two certificates are of other delays or lines")
@@ -109,13 +137,14 @@ def dwell_table(designed: Path, lean: Path) -> list[DwellRow]:
     return rows
 
 
-def dwell_steps(designed: Path, lean: Path) -> int:
+def dwell_steps(designed: Path, lean: Path, multiple: Path | None = None) -> int:
     """The loop's dwell: the largest (W3) over delays and axes [steps]."""
-    return max(r.steps for r in dwell_table(designed, lean))
+    return max(r.steps for r in dwell_table(designed, lean, multiple))
 
 
 def _main() -> None:
-    for name, pair, shipped in (("LMI", LMI_PAIR, LMI_DWELL_STEPS), ("EKF-LQR", EKF_PAIR, EKF_DWELL_STEPS)):
+    for name, pair, shipped in (("LMI", LMI_PAIR + (None,), LMI_DWELL_STEPS),
+                                ("EKF-LQR", EKF_PAIR + (EKF_MULTIPLE,), EKF_DWELL_STEPS)):
         rows = dwell_table(*pair)
         for axis in ("rp", "yaw"):
             worst = max((r for r in rows if r.axis == axis), key=lambda r: r.bound)

@@ -8,8 +8,9 @@ import pytest
 from autopilot.control import dwell
 
 
-@pytest.mark.parametrize("pair, shipped", [pytest.param(dwell.LMI_PAIR, dwell.LMI_DWELL_STEPS, id="lmi"),
-                                           pytest.param(dwell.EKF_PAIR, dwell.EKF_DWELL_STEPS, id="ekf_lqr")])
+@pytest.mark.parametrize("pair, shipped", [
+    pytest.param(dwell.LMI_PAIR + (None,), dwell.LMI_DWELL_STEPS, id="lmi"),
+    pytest.param(dwell.EKF_PAIR + (dwell.EKF_MULTIPLE,), dwell.EKF_DWELL_STEPS, id="ekf_lqr")])
 def test_the_shipped_dwell_is_not_below_the_bound_of_the_stored_certificates(pair, shipped):
     rows = dwell.dwell_table(*pair)
     assert {r.delay for r in rows} == set(range(31))                 # delays 0..30 ms, both axes
@@ -22,12 +23,13 @@ def test_the_shipped_dwell_is_not_below_the_bound_of_the_stored_certificates(pai
 
 
 def test_the_dwell_figures():
-    lmi, ekf = dwell.dwell_table(*dwell.LMI_PAIR), dwell.dwell_table(*dwell.EKF_PAIR)
+    lmi, ekf = dwell.dwell_table(*dwell.LMI_PAIR), dwell.dwell_table(*dwell.EKF_PAIR, dwell.EKF_MULTIPLE)
     by = {(name, r.axis, r.delay): r for name, rows in (("lmi", lmi), ("ekf", ekf)) for r in rows}
     assert by["lmi", "rp", 30].steps == 3406 and by["lmi", "rp", 30].mu == pytest.approx(3.801, abs=1e-3)
     assert max(r.steps for r in lmi if r.axis == "yaw") == 671
     assert max(r.steps for r in ekf if r.axis == "rp") == 0           # the lean mode keeps the block
-    assert by["ekf", "yaw", 30].steps == 19217
+    assert by["ekf", "yaw", 30].steps == 3087                         # the (W4) pair (stored P: 19,217)
+    assert dwell.dwell_table(*dwell.EKF_PAIR)[-1].steps == 19217
     assert max(r.steps for r in ekf if r.axis == "yaw" and r.delay < 30) == 4584
 
 
@@ -52,3 +54,16 @@ def test_the_hold_keeps_a_switched_mode_for_the_dwell():
     assert hold(False, True, 1099) is True and hold(False, True, 1100) is False   # left at the dwell
     assert hold(True, False, 1150) is False and hold(True, False, 1200) is True   # re-entered after it
     assert dwell.LeanHold(0)(True, False, 5) is True                 # no dwell: the verdict flies
+
+
+def test_the_multiple_lyapunov_pair_certifies_both_yaw_laws():
+    """(W4)'s stored pair, checked in numpy on the EKF-LQR's designed and lean loops at its delay
+    (the yaw block has no rate in it; checked at 0 and +-pi anyway): ||M_i||_{P_i} < l_i."""
+    from autopilot.control.constant_delay import p_norm
+    from autopilot.control.ekf_predictor import tuning3_ekf_lqr, tuning3_ekf_lqr_lean
+    row, Pd, Pl = dwell.multiple_row(dwell.EKF_MULTIPLE)
+    assert (row.delay, row.axis) == (30, "yaw")
+    for build, P, lam in ((tuning3_ekf_lqr, Pd, row.lam_designed), (tuning3_ekf_lqr_lean, Pl, row.lam_lean)):
+        blocks = build(prefilter=True).line_blocks()
+        assert max(p_norm(blocks(row.delay, v)[1], P) for v in (-np.pi, 0.0, np.pi)) < lam
+    assert row.mu == pytest.approx(5.526, abs=1e-3) and row.steps == 3087
