@@ -142,21 +142,6 @@ def dwell_steps(designed: Path, lean: Path, multiple: Path | None = None) -> int
     return max(r.steps for r in dwell_table(designed, lean, multiple))
 
 
-def _main() -> None:
-    for name, pair, shipped in (("LMI", LMI_PAIR + (None,), LMI_DWELL_STEPS),
-                                ("EKF-LQR", EKF_PAIR + (EKF_MULTIPLE,), EKF_DWELL_STEPS)):
-        rows = dwell_table(*pair)
-        for axis in ("rp", "yaw"):
-            worst = max((r for r in rows if r.axis == axis), key=lambda r: r.bound)
-            print(f"{name} {axis}: N {worst.steps} steps at {worst.delay} ms (mu {worst.mu:.4g}, "
-                  f"lam {worst.lam_designed:.6f} / {worst.lam_lean:.6f})")
-        print(f"{name}: dwell {max(r.steps for r in rows)} steps (shipped {shipped})")
-
-
-if __name__ == "__main__":
-    _main()
-
-
 class LeanHold:
     """The dwell enforced: a lean mode entered or left at step k is kept until step k + dwell
     (`ControllerAssembly.fly_leaning`, on the simulation's steps: the core reads no clock).
@@ -180,3 +165,18 @@ class LeanHold:
     def reset(self) -> None:
         """Forget the last switch (the loop reseeded: a new start)."""
         self.since = None
+
+
+def _main() -> None:
+    for name, pair, shipped in (("LMI", LMI_PAIR + (None,), LMI_DWELL_STEPS),
+                                ("EKF-LQR", EKF_PAIR + (EKF_MULTIPLE,), EKF_DWELL_STEPS)):
+        rows = dwell_table(*pair)
+        for axis in ("rp", "yaw"):
+            worst = max((r for r in rows if r.axis == axis), key=lambda r: r.bound)
+            print(f"{name} {axis}: N {worst.steps} steps at {worst.delay} ms (mu {worst.mu:.4g}, "
+                  f"lam {worst.lam_designed:.6f} / {worst.lam_lean:.6f})")
+        print(f"{name}: dwell {max(r.steps for r in rows)} steps (shipped {shipped})")
+
+
+if __name__ == "__main__":
+    _main()
