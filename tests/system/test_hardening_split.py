@@ -174,9 +174,11 @@ def _nan_sample(run, k):
 # kernels in flight (test_a_split_vehicle_loads_no_compiled_kernel_in_its_first_flight); after that fix, at
 # load 2-7 they settle 8.8-9.7 s after the take-off command (TUNING_1 9.2-9.7 s, TUNING_3 8.8-8.9 s). An
 # autopilot more than 32 steps behind its plant fused no SENSORS (the EKF froze 0.9-3.9 s, the vehicle climbed
-# away or flipped: fixed, vehicle_shell.SENSORS_CAPACITY). What still fails at load 5 and more: the autopilot
-# answering a backlog of up to 127 samples in order (commands that late are beyond the delay margin; after a
-# stall it resynchronises every ~130 ms, silent past the hold time each time), and the 200k flood's thrust cuts.
+# away or flipped: fixed, vehicle_shell.SENSORS_CAPACITY). Session 21: a real-time autopilot behind its plant
+# answers the newest signed sample (it had answered a backlog of up to 127 in order, beyond the delay margin).
+# Session 22: at load 5 and more the two processes are starved of CPU (80 % of the wall time on the run queue at
+# load 9): the plant runs at most --max-lag (3 ms) ahead of the newest command, its clock stretched, and the
+# attitude filter predicts through the steps an answer skipped; these tests then passed at load 8-13.
 @pytest.mark.slow
 def test_broken_messages_of_a_key_holder_are_refused_during_a_hover(spawn):
     """A third session that has the run key (a broken insider: its messages pass the tag
