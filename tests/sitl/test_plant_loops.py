@@ -89,3 +89,20 @@ def test_a_silent_autopilot_ends_the_wait_after_the_hold_time():
     assert not shell._hold_or_cut(1081, time.perf_counter() - last_heard, latest_k)
     assert shell.said[-1].startswith("autopilot silent for 0.101 s (> hold time 0.1 s): thrust cut at t = 1.081 s (")
     assert shell._hold_or_cut(1082, 0.0, 1081) and "commands applied again" in shell.said[-1]
+
+
+def test_an_autopilot_repeating_an_old_answer_does_not_hold_the_plant_in_its_wait():
+    """Found in the real-time stall test (SIGSTOP 0.3 s in a hover): the autopilot, back, jumped past
+    the sample the plant waited at (`FcShell._refused`: on to the step after it) and answered each of
+    its retransmits with its last answer, of an older step (a REPEAT); each such answer counted as
+    heard, so the wait never passed the hold time and the plant stood at that step until the
+    autopilot gave up on it (FAILSAFE: plant lost). Only a newer command than the one held is
+    progress: the wait ends the hold time after the last one (at most a tick later)."""
+    key = mac.BusKey(os.urandom(16))
+    repeats = [(0.01 * i, _command(key, 980, 5.0)) for i in range(1, 40)]
+    shell = _shell(key, repeats)
+    start = time.perf_counter()
+    latest_k, last_heard, waited = shell._await_answer(1000, 980, start, memoryview(np.zeros(4)).cast("B"))
+    assert latest_k == 980 and last_heard == start
+    assert 0.1 <= waited < 0.12
+    assert shell.late >= 9  # the repeats still counted late
