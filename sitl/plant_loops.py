@@ -260,8 +260,8 @@ class FlightLoops:
 
     def _take_command(self, m, k: int, latest_k: int, held_bytes) -> tuple[int | None, int]:
         """Real time: one message of the hot ring at step k (`_take_commands`, `_await_answer`):
-        (its sync if it is a command of this run for a step up to k, else None; the step of the
-        newest command held, whose payload is in `held_bytes`)."""
+        (its sync if it is a command of this run for a step up to k newer than the one held, else
+        None; the step of the newest command held, whose payload is in `held_bytes`)."""
         buf = m.payload.to_bytes()
         sync = step_sync.message_sync(buf, wire.MsgType.COMMAND, wire.COMMAND_SIZE, self.run_id, k, self.key.words)
         if sync == step_sync.NOT_THIS_TYPE:
@@ -276,10 +276,13 @@ class FlightLoops:
             if sync != step_sync.EXPECTED:
                 self.late += 1
             kc = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
-            if kc > latest_k:  # the newest command is the one to hold
+            if kc > latest_k:  # the newest command is the one to hold, and the autopilot's progress
                 latest_k = kc
                 held_bytes[:] = memoryview(buf)[wire.OFF_PAYLOAD:]
-            return sync, latest_k
+                return sync, latest_k
+            # not newer than the one held (a repeat of an older answer): counted late, not heard,
+            # or an autopilot answering the plant's retransmits with it would keep the plant
+            # waiting past the hold time (`_await_answer`)
         return None, latest_k
 
     def _await_answer(self, k: int, latest_k: int, last_heard: float, held_bytes) -> tuple[int, float, float]:
