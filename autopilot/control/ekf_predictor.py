@@ -263,8 +263,6 @@ def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, pr
     """Per-delay certificate of the EKF-LQR `build(prefilter=True)` over delays 0..checked_h,
     written to path with the gains (K_z, K_l, L_ss), re-checked by `verify(path)`; `retries` to
     `constant_delay.certify_constant_delays`."""
-    import json
-    import os
     import time
 
     from autopilot.control.constant_delay import certify_constant_delays
@@ -272,13 +270,7 @@ def _certify_constant(path, build, checked_h: int, rate_bound: float, h: int, pr
     t0 = time.perf_counter()
     cert = certify_constant_delays(inner.line_blocks(), range(checked_h + 1), rate_bound, progress, retries=retries)
     sec = time.perf_counter() - t0
-    arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
-                  rate_bound=np.float64(rate_bound), h=np.int64(h),
-                  notes_json=np.array(json.dumps({"constant_solve_time_s": sec})), **cert.arrays())
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    _save_certificate(path, inner, rate_bound, h, {"constant_solve_time_s": sec}, cert)
     report = verify(path)
     progress(f"{report}\nwrote {path} ({sec:.0f} s)")
     return report
@@ -379,27 +371,36 @@ def tuning3_ekf_lqr_lean(prefilter: bool, **options) -> EkfLqrPredictor:
                            noise_variance=TUNING3_NOISE_VARIANCE, **options)
 
 
+def _save_certificate(path, inner, rate_bound: float, h: int, notes: dict, cert) -> None:
+    """Write a per-delay certificate `cert` of the EKF-LQR `inner` to path (.npz, atomically: a
+    temporary file replaced) with the gains it is of (K_z, K_l, L_ss), its rate bound [rad/s],
+    h and `notes` (JSON)."""
+    import json
+    import os
+
+    arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
+                  rate_bound=np.float64(rate_bound), h=np.int64(h), notes_json=np.array(json.dumps(notes)),
+                  **cert.arrays())
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
 def certify_tuning3_lean(path, progress=print):
     """The per-delay certificate (eq. (C1)) of QP_TUNING 3's lean EKF-LQR: the roll/pitch block is
     the designed one (the lean mode touches yaw only; its P_tau kept from TUNING3_CONSTANT_FILE,
     `constant_delay.yaw_recertified`: the steady-state gains' roll/pitch entries differ by round-off,
     ~1e-9 of the block), the yaw block's P_tau new; written with the gains (K_z, K_l, L_ss) and
     re-checked on the whole lean loop (`verify_tuning3_lean`)."""
-    import json
-    import os
 
     from autopilot.control.constant_delay import ConstantDelayCertificate, yaw_recertified
     inner = tuning3_ekf_lqr_lean(prefilter=True)
     with np.load(TUNING3_CONSTANT_FILE, allow_pickle=False) as f:
         base = ConstantDelayCertificate.from_arrays({k: f[k] for k in f.files if k.startswith("cd_")})
     cert = yaw_recertified(base, inner.line_blocks(), tuning3_ekf_lqr(prefilter=True).line_blocks(), rtol=1e-6)
-    arrays = dict(K_z=inner.K_z, K_l=inner.K_l, L_ss=inner.L_ss, model_delay=np.int64(inner.model_delay),
-                  rate_bound=np.float64(TUNING3_RATE_BOUND), h=np.int64(TUNING3_H),
-                  notes_json=np.array(json.dumps({"roll_pitch_from": TUNING3_CONSTANT_FILE.name})), **cert.arrays())
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    _save_certificate(path, inner, TUNING3_RATE_BOUND, TUNING3_H, {"roll_pitch_from": TUNING3_CONSTANT_FILE.name},
+                      cert)
     report = verify_tuning3_lean(path)
     progress(f"{report}\nwrote {path}")
     return report
