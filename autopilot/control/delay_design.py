@@ -815,6 +815,16 @@ def _kept_functional(path, rp: AxisGains, yaw: AxisGains, model_delay: int):
     return old.lkf, old.decay, old.notes
 
 
+def _save_checked(design, verify, path: Path) -> None:
+    """Save `design` to path once `verify(design)` (its independent check in numpy) passed;
+    SystemExit, nothing written, when it did not."""
+    report = verify(design)
+    print(report)
+    if not report.ok:
+        raise SystemExit(f"the certificate of {path.name} failed its independent check")
+    design.save(path)
+
+
 def _main() -> None:
     import argparse
     import time
@@ -849,22 +859,12 @@ def _main() -> None:
         ekf_predictor.certify_tuning3_constant(ekf_predictor.TUNING3_CONSTANT_FILE)
         return
     if args.tuning3_lean:
-        design = _write_tuning3_lean()
-        report = verify_tuning3_lean(design)
-        print(report)
-        if not report.ok:
-            raise SystemExit("the lean certificate failed its independent check")
-        design.save(TUNING3_LEAN_FILE)
+        _save_checked(_write_tuning3_lean(), verify_tuning3_lean, TUNING3_LEAN_FILE)
         from autopilot.control import ekf_predictor
         ekf_predictor.certify_tuning3_lean(ekf_predictor.TUNING3_LEAN_FILE)
         return
     if args.tuning3:
-        design = _write_tuning3()
-        report = verify_delay_certificate(design)
-        print(report)
-        if not report.ok:
-            raise SystemExit("the certificate failed its independent check")
-        design.save(TUNING3_DELAY_FILE)
+        _save_checked(_write_tuning3(), verify_delay_certificate, TUNING3_DELAY_FILE)
         from autopilot.control import ekf_predictor
         ekf_predictor.certify_tuning3_constant(ekf_predictor.TUNING3_CONSTANT_FILE)
         return
