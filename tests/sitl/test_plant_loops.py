@@ -4,6 +4,7 @@ behind, and a silent autopilot still gets its thrust cut after the hold time."""
 from __future__ import annotations
 
 import os
+import re
 import time
 import types
 
@@ -87,7 +88,9 @@ def test_a_silent_autopilot_ends_the_wait_after_the_hold_time():
     assert 0.1 <= waited < 0.12
     assert shell._hold_or_cut(1000, time.perf_counter() - last_heard, latest_k)  # 20 steps: not on both clocks
     assert not shell._hold_or_cut(1081, time.perf_counter() - last_heard, latest_k)
-    assert shell.said[-1].startswith("autopilot silent for 0.101 s (> hold time 0.1 s): thrust cut at t = 1.081 s (")
+    # the smaller of the two silences: 0.101 s simulated, or the wall's, just past 0.1 s (0.100 printed)
+    assert re.match(r"autopilot silent for 0\.1\d\d s \(> hold time 0\.1 s\): thrust cut at t = 1\.081 s \(",
+                    shell.said[-1]), shell.said[-1]
     assert shell._hold_or_cut(1082, 0.0, 1081) and "commands applied again" in shell.said[-1]
 
 
