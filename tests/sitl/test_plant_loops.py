@@ -10,7 +10,7 @@ import types
 
 import numpy as np
 
-from quadwire import mac, routing, step_sync, wire
+from quadwire import mac, routing, step_sync, transport, wire
 from sitl.plant_loops import WAIT_RETRANSMIT_S, FlightLoops
 from sitl.plant_process import PlantRunConfig
 
@@ -109,3 +109,57 @@ def test_an_autopilot_repeating_an_old_answer_does_not_hold_the_plant_in_its_wai
     assert latest_k == 980 and last_heard == start
     assert 0.1 <= waited < 0.12
     assert shell.late >= 9  # the repeats still counted late
+
+
+def _endless(message, limit):
+    """A ring that never runs dry (a flood faster than the reader): `message` on every read, and
+    an AssertionError once read more than `limit` times (the reader would never have stopped)."""
+    reads = []
+
+    def try_recv():
+        reads.append(1)
+        assert len(reads) <= limit, f"read {len(reads)} messages in one step"
+        return message
+    return try_recv, reads
+
+
+def test_a_flood_faster_than_the_plant_reads_does_not_hold_its_step():
+    """Noticed in session 22: the real-time step read its hot ring until it ran dry, so a flood
+    faster than the reader (on any key the ring takes) would keep the 1 kHz loop in that read.
+    A step reads at most the ring's depth (`transport.INBOX_CAPACITY`) and flies on; the rest
+    waits for the next step (the ring keeps the newest)."""
+    key = mac.BusKey(os.urandom(16))
+    shell = _shell(key, [])
+    message = types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda: _command(key, 999, 5.0)),
+                                    key_expr="t/command", attachment=None)
+    shell.inbox.try_recv, reads = _endless(message, 10 * transport.INBOX_CAPACITY)
+    shell._take_fault = lambda: None
+    shell.missing = 0
+    held = np.zeros(4)
+    heard, latest_k = shell._take_commands(1000, 998, memoryview(held).cast("B"))
+    assert len(reads) == transport.INBOX_CAPACITY
+    assert heard and latest_k == 999 and held[0] == 5.0
+
+
+def test_a_fault_flood_does_not_hold_the_plant_step():
+    """The same for the fault key: a step takes at most `transport.FORWARD_CAPACITY` faults."""
+    shell = _shell(mac.BusKey(os.urandom(16)), [])
+    taken = []
+    shell._take_fault, _ = _endless(b"fault", 10 * transport.FORWARD_CAPACITY)
+    shell._fault_in = taken.append
+    shell.inbox.try_recv = lambda: None
+    shell.missing = 0
+    shell._take_commands(1000, 998, memoryview(np.zeros(4)).cast("B"))
+    assert len(taken) == transport.FORWARD_CAPACITY
+
+
+def test_a_forwarded_ring_of_other_types_is_read_at_most_its_depth():
+    """`transport.first_of_type` (a forwarded key's `take`): messages of another type are refused
+    and counted, but at most `budget` are read in one call, so a flood of them cannot hold the
+    caller (the 1 kHz loop takes its fault keys at every step)."""
+    wrong = bytearray(wire.HEADER_SIZE)
+    wrong[wire.OFF_TYPE] = wire.MsgType.COMMAND.value
+    message = types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda: bytes(wrong)))
+    try_recv, reads = _endless(message, 100)
+    assert transport.first_of_type(try_recv, wire.MsgType.FAULT.value, 16) == (None, 16)
+    assert len(reads) == 16
