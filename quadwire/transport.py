@@ -459,6 +459,26 @@ def data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
                                      reliability=zenoh.Reliability.RELIABLE)
 
 
+def first_of_type(try_recv, msg_type: int | None, budget: int) -> tuple[bytes | None, int]:
+    """The first waiting message of type `msg_type` (any type if None), reading at most `budget`
+    messages: (its bytes or None, the messages of other types refused on the way). The budget
+    (the ring's depth) keeps a flood faster than the reader from holding the caller, the 1 kHz
+    loop among them; what is left waits for the next call. One too short for a header is
+    returned: the caller's decoder says why it is refused."""
+    from quadwire import wire
+
+    refused = 0
+    for _ in range(budget):
+        m = try_recv()
+        if m is None:
+            break
+        payload = m.payload.to_bytes()
+        if msg_type is None or len(payload) < wire.HEADER_SIZE or payload[wire.OFF_TYPE] == msg_type:
+            return payload, refused
+        refused += 1
+    return None, refused
+
+
 def ring_subscriber(session: zenoh.Session, key: str, capacity: int = INBOX_CAPACITY):
     """A subscriber whose messages wait in a bounded ring (the oldest dropped when full)."""
     return session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
@@ -521,21 +541,16 @@ class Inbox:
         callable
             ``take()``: the next message's bytes of this key if one is waiting (of the type),
             else None, without blocking: for a shell that takes a key at every step (faults).
+            It reads at most `capacity` messages a call (`first_of_type`).
         """
-        from quadwire import wire
-
         sub = ring_subscriber(self.session, key, capacity)
         self._rings.append((key, sub, msg_type, False))
         try_recv = sub.try_recv
-        offset, header = wire.OFF_TYPE, wire.HEADER_SIZE
 
         def take():
-            while (m := try_recv()) is not None:
-                payload = m.payload.to_bytes()
-                if msg_type is None or len(payload) < header or payload[offset] == msg_type:
-                    return payload  # one too short for a header: the shell's decoder says why
-                self.refused += 1
-            return None
+            payload, refused = first_of_type(try_recv, msg_type, capacity)
+            self.refused += refused
+            return payload
 
         return take
 

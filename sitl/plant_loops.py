@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from quadwire import mac, step_sync, wire
+from quadwire import mac, step_sync, transport, wire
 from quadwire.compiled import bound
 from quadwire.wire import State
 from sitl.cycle import BAD_TAG_COMMAND, REFUSED_COMMAND, STALE_COMMAND, command_cycle, plant_cycle
@@ -57,7 +57,9 @@ class FlightLoops:
         take = self._take_sensor_fault
 
         def send(k: int) -> None:
-            while (fault := take()) is not None:  # one sent before this step's command came first
+            for _ in range(transport.FORWARD_CAPACITY):  # one sent before this step's command came first
+                if (fault := take()) is None:
+                    break
                 self._k = k
                 self._take_routed(fault, self.keys.sensor_fault)
             update(state, k)
@@ -246,10 +248,14 @@ class FlightLoops:
             The step of the newest command held.
         """
         heard = on_time = False
-        while (fault := self._take_fault()) is not None:
+        for _ in range(transport.FORWARD_CAPACITY):  # a flood of faults waits for the next step
+            if (fault := self._take_fault()) is None:
+                break
             self._fault_in(fault)
-        take = self._take_command
-        while (m := self.inbox.try_recv()) is not None:
+        take, try_recv = self._take_command, self.inbox.try_recv
+        for _ in range(transport.INBOX_CAPACITY):  # at most the ring's depth: a flood cannot hold the step
+            if (m := try_recv()) is None:
+                break
             sync, latest_k = take(m, k, latest_k, held_bytes)
             if sync is not None:
                 heard = True
