@@ -27,20 +27,40 @@ couple in the LMI loop (0) and by ~1e-11 in the EKF-LQR's (`constant_delay.Block
 the per-axis bounds are the loop's.
 
 The stored P_i were found for each law alone (no term in their LMIs asks for a small mu), so N is
-an upper bound of what the two laws need. A pair found for a small mu (offline, cvxpy + Clarabel,
-bisection on mu; l_i at 30 % of each law's spectral gap above its spectral radius):
+an upper bound of what the two laws need. Since (W3) takes lam = max(lam_i), the faster law may
+be certified at the slower one's lam at no cost to N: keep one law's stored P (it certifies its
+stored lam) and fit the other's at l = lam - FIT_MARGIN for the smallest mu against it (W5,
+`fit_lyapunov`, cvxpy + Clarabel, offline). In the coordinates where the kept P is I (P = C C^T,
+w' = C^T w, M' = C^T M C^-T: well conditioned, where the stored P have condition numbers 1e6-3e9)
+it is the linear SDP
 
-    M_i^T P_i M_i <= l_i^2 P_i (i = designed, lean),   P_l <= mu P_d,   P_d <= mu P_l    (W4)
+    minimise a   s.t.   M'(v)^T Q M'(v) <= l^2 Q - eps I at the rate vertex,   I <= Q <= a I      (W5)
 
-replaces the stored pair where it was solved (`EKF_MULTIPLE`: the EKF-LQR's yaw at 30 ms, mu 5.53,
-l 0.999723 / 0.996150, N 3,087 instead of 19,217). Measured (24 December 2026 certificates):
+and Q scaled by a^-1/2 gives mu = sqrt(a) (roll/pitch: Q = blkdiag(Q_r, Q_r), one vertex, as
+`constant_delay`'s symmetry argument). `fit_pair` tries the lean P fitted to the designed one's
+(forward) and the reverse, keeps the better, then refits the two in turn (each step convex, the
+other P feasible in it, so mu does not rise but for the solver's accuracy) while N is above
+FIT_THRESHOLD and falls by >= 1 % a round. Every pair is re-checked in numpy, not on the
+solver's word (`pair_margin`: ||M_i(v)||_{P_i} < lam_i at psi_dot = -r, 0, +r on the loops
+rebuilt from the code; mu from the generalised eigenvalues), and stored (PAIRS_FILE) for each
+(loop, delay, axis) whose stored pair needs more than FIT_THRESHOLD steps; `loop_table` puts
+them in place of the stored certificates' rows. The joint form (both P free, P_l <= mu P_d <=
+mu^2 P_l, bisection on mu, session 22's (W4)) found nothing for the LMI's roll/pitch at 30 ms
+(Clarabel, the designed lam 2.4 % of its gap above rho).
 
-- LMI: roll/pitch N = 3,406 steps at 30 ms (mu 3.80, lam 0.999804: the designed law's slow
-  decay at the edge of its box), 268-2,182 for 0..29 ms; yaw N = 671 (mu 47.1 at 14 ms).
-- EKF-LQR: roll/pitch N = 0 (the lean mode leaves the block as designed, same P); yaw N =
-  19,217 steps at 30 ms (mu 4.1e5, designed lam 0.999664; 3,087 with (W4)), 1,103-4,584 for
-  0..29 ms: the dwell 4,584 (29 ms). (W4) for the LMI's roll/pitch at 30 ms: Clarabel found no
-  solution at l_i 30, 60, 90 % of the gaps (the designed law's lam is 2.4 % of its gap above rho).
+Measured (the 24 December 2026 certificates; the pairs of 25 December, ``python -m
+autopilot.control.dwell --fit``: 947 s at load 7-10 on 2 cores):
+
+- LMI: the stored pairs' roll/pitch N = 3,406 steps at 30 ms (mu 3.80, lam 0.999804: the designed
+  law's slow decay at the edge of its box), 2,182 at 29, 268-1,686 for 0..28 ms; (W5) forward
+  (P_designed kept) at 29 ms mu 1.643, N 882 and at 30 ms mu 1.729, N 1,397 (the reverse found
+  nothing); yaw N = 671 (mu 47.1 at 14 ms). The dwell: 1,686 steps (roll/pitch at 28 ms, the
+  stored pair: mu 3.246, lam 0.999651 / 0.998182).
+- EKF-LQR: roll/pitch N = 0 (the lean mode leaves the block as designed, same P); yaw: the stored
+  pairs' N = 19,217 at 30 ms (mu 4.1e5, designed lam 0.999664), 4,584 at 29, 2,413 at 28,
+  1,103-1,561 for 0..27 ms; (W5) at 28 ms forward mu 193, N 1,123; at 29 ms one alternating
+  round mu 5.68, N 678; at 30 ms five rounds mu 4.354, N 2,188 (forward alone 8,741; session
+  22's (W4) pair 3,087 at a designed lam 0.999723). The dwell: 2,188 steps (yaw at 30 ms).
 """
 from __future__ import annotations
 
@@ -56,15 +76,22 @@ LMI_PAIR = (DESIGNS / "delay_tuning3.npz", DESIGNS / "delay_tuning3_lean.npz")
 EKF_PAIR = (DESIGNS / "ekf_tuning3_constant.npz", DESIGNS / "ekf_tuning3_lean.npz")
 """QP_TUNING 3's EKF-LQR: the designed law's certificate and the lean mode's."""
 
-LMI_DWELL_STEPS = 3406
-"""(W3)'s dwell of QP_TUNING 3's LMI loop [steps of 1 ms]: roll/pitch at 30 ms (mu 3.801,
-lam 0.999804 designed, 0.998116 lean; N > 3405.6)."""
-EKF_MULTIPLE = DESIGNS / "dwell_ekf_tuning3.npz"
-"""A pair (P_designed, P_lean) for the EKF-LQR's yaw at 30 ms found for a small mu (W4), with
-its own lam (`multiple_row`); it replaces the stored certificates' pair there."""
-EKF_DWELL_STEPS = 4584
-"""(W3)'s dwell of QP_TUNING 3's EKF-LQR [steps of 1 ms]: yaw at 29 ms (the stored P; at 30 ms
-the stored P gave 19,217, EKF_MULTIPLE's pair 3,087)."""
+LMI_DWELL_STEPS = 1686
+"""(W3)'s dwell of QP_TUNING 3's LMI loop [steps of 1 ms]: roll/pitch at 28 ms, the stored pair
+(mu 3.246, lam 0.999651 designed, 0.998182 lean; N > 1685.4); 30 ms's (W5) pair 1,397."""
+EKF_DWELL_STEPS = 2188
+"""(W3)'s dwell of QP_TUNING 3's EKF-LQR [steps of 1 ms]: yaw at 30 ms, the (W5) pair (mu 4.354,
+lam 0.999664 both; N > 2187.1)."""
+PAIRS_FILE = DESIGNS / "dwell_tuning3.npz"
+"""Pairs (P_designed, P_lean) found for a small mu (W5) per (loop, delay, axis) where the stored
+certificates' pair needs more than FIT_THRESHOLD steps, with their lam (`stored_pairs`); each
+replaces the stored certificates' pair there. Made by ``python -m autopilot.control.dwell --fit``."""
+FIT_THRESHOLD = 2000
+"""Rows of (W3) above this many steps get a fitted pair (`fit_pairs`) [steps]."""
+FIT_MARGIN = 2e-6
+"""The fitted decay l sits this far below the quoted lam (the numpy check's margin)."""
+LOOPS = {"lmi": LMI_PAIR, "ekf": EKF_PAIR}
+"""The loops' (designed, lean) certificate files by the pairs file's loop name."""
 
 
 @dataclass(frozen=True)
@@ -103,23 +130,54 @@ def switch_gain(P_a: np.ndarray, P_b: np.ndarray) -> float:
     return float(max(sla.eigh(P_a, P_b, eigvals_only=True).max(), sla.eigh(P_b, P_a, eigvals_only=True).max()))
 
 
-def multiple_row(path: Path) -> tuple[DwellRow, np.ndarray, np.ndarray]:
-    """(row, P_designed, P_lean) of a stored (W4) pair (its delay, axis, mu and lam)."""
-    with np.load(path) as f:
-        Pd, Pl = np.array(f["P_designed"]), np.array(f["P_lean"])
-        return (DwellRow(int(f["delay"]), str(f["axis"]), switch_gain(Pd, Pl), float(f["lam_designed"]),
-                         float(f["lam_lean"])), Pd, Pl)
+@dataclass(frozen=True)
+class StoredPair:
+    """A (W5) pair of one loop at one delay and axis: its row (mu from the matrices) and P_i
+    (roll/pitch: P_r of P = blkdiag(P_r, P_r), `constant_delay.full_P`; yaw: the yaw block's)."""
+
+    loop: str
+    row: DwellRow
+    P_designed: np.ndarray
+    P_lean: np.ndarray
+    method: str = ""
 
 
-def dwell_table(designed: Path, lean: Path, multiple: Path | None = None) -> list[DwellRow]:
+def stored_pairs(path: Path = PAIRS_FILE) -> list[StoredPair]:
+    """The (W5) pairs of the file at path (`save_pairs`), mu recomputed from the matrices."""
+    with np.load(path, allow_pickle=False) as f:
+        out = []
+        for i, (loop, tau, axis) in enumerate(zip(f["loop"], f["delay"], f["axis"])):
+            Pd, Pl = np.array(f[f"P_designed_{i}"]), np.array(f[f"P_lean_{i}"])
+            out.append(StoredPair(str(loop), DwellRow(int(tau), str(axis), switch_gain(Pd, Pl),
+                                                      float(f["lam_designed"][i]), float(f["lam_lean"][i])),
+                                  Pd, Pl, str(f["method"][i])))
+    return out
+
+
+def save_pairs(pairs: list[StoredPair], path: Path = PAIRS_FILE) -> None:
+    """Write the pairs (`stored_pairs` reads them back)."""
+    arrays = {"loop": np.array([p.loop for p in pairs]), "delay": np.array([p.row.delay for p in pairs], np.int64),
+              "axis": np.array([p.row.axis for p in pairs]), "method": np.array([p.method for p in pairs]),
+              "lam_designed": np.array([p.row.lam_designed for p in pairs]),
+              "lam_lean": np.array([p.row.lam_lean for p in pairs])}
+    for i, p in enumerate(pairs):
+        arrays[f"P_designed_{i}"], arrays[f"P_lean_{i}"] = p.P_designed, p.P_lean
+    np.savez(path, **arrays)
+
+
+def dwell_table(designed: Path, lean: Path, pairs=()) -> list[DwellRow]:
     """(W2)-(W3) per stored delay and axis from the two certificates' P and lam (the npz files'
-    cd_* arrays), the row of a (W4) pair `multiple` in place of theirs (its P checked against the
-    loops by test_dwell.py); ValueError when their delays or state sizes differ."""
+    cd_* arrays), the rows `pairs` (DwellRow of (W5) pairs, checked against the loops by
+    `pair_margin`) in place of theirs; ValueError when their delays or state sizes differ."""
     rows = _stored_rows(designed, lean)
-    if multiple is not None:
-        m = multiple_row(multiple)[0]
-        rows = [m if (r.delay, r.axis) == (m.delay, m.axis) else r for r in rows]
-    return rows
+    by = {(m.delay, m.axis): m for m in pairs}
+    return [by.get((r.delay, r.axis), r) for r in rows]
+
+
+def loop_table(loop: str, path: Path | None = PAIRS_FILE) -> list[DwellRow]:
+    """`dwell_table` of a loop ("lmi", "ekf") with its stored (W5) pairs (None: without)."""
+    pairs = [] if path is None else [p.row for p in stored_pairs(path) if p.loop == loop]
+    return dwell_table(*LOOPS[loop], pairs)
 
 
 def _stored_rows(designed: Path, lean: Path) -> list[DwellRow]:
@@ -137,9 +195,188 @@ def _stored_rows(designed: Path, lean: Path) -> list[DwellRow]:
     return rows
 
 
-def dwell_steps(designed: Path, lean: Path, multiple: Path | None = None) -> int:
+def dwell_steps(designed: Path, lean: Path, pairs=()) -> int:
     """The loop's dwell: the largest (W3) over delays and axes [steps]."""
-    return max(r.steps for r in dwell_table(designed, lean, multiple))
+    return max(r.steps for r in dwell_table(designed, lean, pairs))
+
+
+# --------------------------------------------------------------------------------------------
+# (W5): pairs for a small mu, and their check in numpy
+# --------------------------------------------------------------------------------------------
+def loop_blocks(loop: str):
+    """(blocks of the designed law, blocks of the lean law, rate bound per delay [rad/s]) of a
+    loop ("lmi", "ekf"): `constant_delay.BlockMatrices` rebuilt from the code's gains (the LMI's
+    from the two design files, which `delay_design.verify_tuning3_lean` ties to the code's lean law)."""
+    if loop == "lmi":
+        from autopilot.control.attitude_model import AttitudeModel
+        from autopilot.control.delay_design import line_blocks, tuning3_delay_design, tuning3_lean_design
+
+        def blocks(design):
+            K, H = design.gains()
+            return line_blocks(K, H, design.model_delay, AttitudeModel.from_params(design.Ts))
+        bd, bl = blocks(tuning3_delay_design()), blocks(tuning3_lean_design())
+    elif loop == "ekf":
+        from autopilot.control.ekf_predictor import tuning3_ekf_lqr, tuning3_ekf_lqr_lean
+        bd, bl = tuning3_ekf_lqr(prefilter=True).line_blocks(), tuning3_ekf_lqr_lean(prefilter=True).line_blocks()
+    else:
+        raise ValueError(f"no loop {loop!r}")
+    with np.load(LOOPS[loop][0]) as a, np.load(LOOPS[loop][1]) as b:
+        rate = {int(t): min(float(x), float(y))
+                for t, x, y in zip(a["cd_delays"], a["cd_rate_bound"], b["cd_rate_bound"])}
+    return bd, bl, rate
+
+
+def _vertex_blocks(blocks, tau: int, axis: str, rate: float) -> list[np.ndarray]:
+    """The axis's block at psi_dot = -rate, 0, +rate (the yaw block has no rate: the same three)."""
+    k = 0 if axis == "rp" else 1
+    return [blocks(int(tau), v)[k] for v in (-rate, 0.0, rate)]
+
+
+def _full(P: np.ndarray, axis: str, n: int) -> np.ndarray:
+    """The axis block's P from a stored one (roll/pitch: blkdiag(P_r, P_r) in the block's order)."""
+    from autopilot.control.constant_delay import full_P
+    if axis == "rp":
+        return full_P(0.5 * (P + P.T), (n - 10) // 2)
+    return 0.5 * (P + P.T)
+
+
+def pair_margin(pair: StoredPair, blocks_designed, blocks_lean, rate: float) -> float:
+    """min over both laws of lam_i - max_v ||M_i(v)||_{P_i} at psi_dot = -rate, 0, +rate, in
+    numpy on the axis's block rebuilt by `blocks_*` (> 0: (W1) holds for both with the quoted
+    lam; -inf when a P is not positive definite or of the wrong size, or a lam not below 1)."""
+    from autopilot.control.constant_delay import p_norm
+    r = pair.row
+    out = np.inf
+    for blocks, P, lam in ((blocks_designed, pair.P_designed, r.lam_designed), (blocks_lean, pair.P_lean, r.lam_lean)):
+        Ms = _vertex_blocks(blocks, r.delay, r.axis, rate)
+        n = Ms[0].shape[0]
+        if not (lam < 1.0 and np.all(np.isfinite(P))) or (r.axis == "rp") != (P.shape[0] * 2 == n) \
+                or (r.axis == "yaw" and P.shape[0] != n):
+            return -np.inf
+        try:
+            out = min(out, lam - max(p_norm(M, _full(P, r.axis, n)) for M in Ms))
+        except np.linalg.LinAlgError:
+            return -np.inf
+    return float(out)
+
+
+def fit_lyapunov(P_fixed: np.ndarray, Ms: list[np.ndarray], l: float, axis: str, eps: float = 1e-7):
+    """(W5)'s convex step: a P with M^T P M <= l^2 P - eps at every M in Ms (the axis's blocks)
+    whose mu against P_fixed is smallest. In the coordinates where P_fixed = I (P_fixed = C C^T,
+    w' = C^T w, M' = C^T M C^-T, Q = C^-1 P C^-T) mu of (W2) after the best scaling of Q is
+    sqrt(a / b) for b I <= Q <= a I, so: minimise a s.t. I <= Q <= a I, M'^T Q M' <= l^2 Q - eps I
+    (linear in Q, a; cvxpy + Clarabel). Roll/pitch: P = blkdiag(P_r, P_r) as the certificates'
+    (one vertex suffices, `constant_delay`), P_fixed and the result as P_r. (P scaled to the best
+    mu against P_fixed, or None when the solver found nothing.)"""
+    import cvxpy as cp
+
+    from autopilot.control.constant_delay import roll_pitch_order, solved
+    if axis == "rp":
+        m = P_fixed.shape[0]
+        roll, pitch = roll_pitch_order(m - 5)
+        idx = np.concatenate([roll, pitch])
+        Ms = [M[np.ix_(idx, idx)] for M in Ms[-1:]]           # [roll; pitch] order, one vertex
+        C1 = np.linalg.cholesky(0.5 * (P_fixed + P_fixed.T))
+        C = sla.block_diag(C1, C1)
+        Qr = cp.Variable((m, m), symmetric=True)
+        Z = np.zeros((m, m))
+        Q = cp.bmat([[Qr, Z], [Z, Qr]])
+        free = Qr
+    else:
+        m = P_fixed.shape[0]
+        C1 = C = np.linalg.cholesky(0.5 * (P_fixed + P_fixed.T))
+        Q = free = cp.Variable((m, m), symmetric=True)
+    a = cp.Variable()
+    n = C.shape[0]
+    Ct, Cti = C.T, np.linalg.inv(C.T)
+    cons = [free >> np.eye(m), free << a * np.eye(m)]
+    for M in Ms:
+        Mp = Ct @ M @ Cti
+        G = Mp.T @ Q @ Mp - l ** 2 * Q
+        cons.append(0.5 * (G + G.T) << -eps * np.eye(n))
+    prob = cp.Problem(cp.Minimize(a), cons)
+    if not solved(prob) or free.value is None:
+        return None
+    Qv = 0.5 * (free.value + free.value.T)
+    P = C1 @ Qv @ C1.T
+    P = 0.5 * (P + P.T)
+    ev = sla.eigh(P, 0.5 * (P_fixed + P_fixed.T), eigvals_only=True)
+    return P / np.sqrt(ev.max() * ev.min()) if ev.min() > 0 else None
+
+
+def fit_pair(loop: str, row: DwellRow, P_designed: np.ndarray, P_lean: np.ndarray, blocks_designed, blocks_lean,
+             rate: float, rounds: int = 8, threshold: int = FIT_THRESHOLD, progress=print) -> StoredPair | None:
+    """(W5) at one delay and axis from the stored pair (`fit_lyapunov`, module text): both laws
+    quoted at lam = the slower stored one's; first the lean P fitted to the designed law's stored
+    P (forward) and the reverse; the better (smaller N, `pair_margin` > 0) kept, then the two P
+    refitted in turn while its N is above `threshold` and falls by >= 1 % a round (at most
+    `rounds`). None when nothing beat the stored row."""
+    import time
+    lam = row.lam
+    l = lam - FIT_MARGIN
+    Md = _vertex_blocks(blocks_designed, row.delay, row.axis, rate)
+    Ml = _vertex_blocks(blocks_lean, row.delay, row.axis, rate)
+
+    def make(Pd, Pl, method, kept_d=False, kept_l=False):
+        # a kept P keeps its stored lam (it certifies it); a fitted one is quoted at lam
+        p = StoredPair(loop, DwellRow(row.delay, row.axis, switch_gain(Pd, Pl), row.lam_designed if kept_d else lam,
+                                      row.lam_lean if kept_l else lam), Pd, Pl, method)
+        return p if pair_margin(p, blocks_designed, blocks_lean, rate) > 0 else None
+
+    def step(name, P_fixed, Ms):
+        t0 = time.perf_counter()
+        P = fit_lyapunov(P_fixed, Ms, l, row.axis)
+        progress(f"[dwell] {loop} {row.axis} {row.delay} ms: {name} {'solved' if P is not None else 'no solution'} "
+                 f"({time.perf_counter() - t0:.1f} s)")
+        return P
+
+    best = None
+    for name, fixed_is_designed in (("forward (P_designed kept, P_lean fitted)", True),
+                                    ("reverse (P_lean kept, P_designed fitted)", False)):
+        P = step(name, P_designed if fixed_is_designed else P_lean, Ml if fixed_is_designed else Md)
+        cand = (None if P is None else make(P_designed, P, "forward", kept_d=True) if fixed_is_designed
+                else make(P, P_lean, "reverse", kept_l=True))
+        if cand is not None:
+            progress(f"[dwell]   mu {cand.row.mu:.4g}, N {cand.row.steps}")
+            if best is None or cand.row.bound < best.row.bound:
+                best = cand
+    for k in range(rounds):
+        if best is None or best.row.steps <= threshold:
+            break
+        Pd = step(f"round {k + 1}: P_designed", best.P_lean, Md)
+        cand = None if Pd is None else make(Pd, best.P_lean, "alternating")
+        Pl = None if cand is None else step(f"round {k + 1}: P_lean", cand.P_designed, Ml)
+        cand = None if Pl is None else make(cand.P_designed, Pl, "alternating")
+        if cand is None or cand.row.bound > 0.99 * best.row.bound:
+            break
+        best = cand
+        progress(f"[dwell]   mu {cand.row.mu:.4g}, N {cand.row.steps}")
+    if best is None or best.row.bound >= row.bound:
+        return None
+    return best
+
+
+def fit_pairs(threshold: int = FIT_THRESHOLD, progress=print) -> list[StoredPair]:
+    """(W5) pairs for every loop, delay and axis whose stored pair's N is above `threshold`."""
+    out = []
+    for loop, (designed, lean) in LOOPS.items():
+        rows = [r for r in _stored_rows(designed, lean) if r.steps > threshold]
+        if not rows:
+            continue
+        bd, bl, rate = loop_blocks(loop)
+        with np.load(designed) as a, np.load(lean) as b:
+            for r in rows:
+                progress(f"[dwell] {loop} {r.axis} at {r.delay} ms: stored pair N {r.steps} (mu {r.mu:.4g}, "
+                         f"lam {r.lam_designed:.6f} / {r.lam_lean:.6f})")
+                p = fit_pair(loop, r, np.array(a[f"cd_P_{r.axis}_{r.delay}"]), np.array(b[f"cd_P_{r.axis}_{r.delay}"]),
+                             bd, bl, rate[r.delay], threshold=threshold, progress=progress)
+                if p is None:
+                    progress(f"[dwell] {loop} {r.axis} at {r.delay} ms: the stored pair kept")
+                    continue
+                progress(f"[dwell] {loop} {r.axis} at {r.delay} ms: {p.method}, mu {p.row.mu:.4g}, N {p.row.steps} "
+                         f"(lam {p.row.lam_designed:.6f} / {p.row.lam_lean:.6f})")
+                out.append(p)
+    return out
 
 
 class LeanHold:
@@ -168,9 +405,29 @@ class LeanHold:
 
 
 def _main() -> None:
-    for name, pair, shipped in (("LMI", LMI_PAIR + (None,), LMI_DWELL_STEPS),
-                                ("EKF-LQR", EKF_PAIR + (EKF_MULTIPLE,), EKF_DWELL_STEPS)):
-        rows = dwell_table(*pair)
+    import argparse
+    import time
+    ap = argparse.ArgumentParser(prog="python -m autopilot.control.dwell",
+                                 description="(W3)'s dwell of QP_TUNING 3's loops from the stored certificates and "
+                                             "(W5) pairs; --fit: the (W5) pairs found anew and written to "
+                                             f"{PAIRS_FILE.name} (minutes: SDPs of up to 70 states).")
+    ap.add_argument("--fit", action="store_true", help=f"fit (W5) pairs and write {PAIRS_FILE.name}")
+    ap.add_argument("--threshold", type=int, default=FIT_THRESHOLD, help="fit rows above this many steps")
+    args = ap.parse_args()
+    if args.fit:
+        t0 = time.perf_counter()
+        pairs = fit_pairs(args.threshold)
+        for p in pairs:                       # the file's own check, from the loops rebuilt
+            bd, bl, rate = loop_blocks(p.loop)
+            m = pair_margin(p, bd, bl, rate[p.row.delay])
+            print(f"[dwell] check {p.loop} {p.row.axis} {p.row.delay} ms: margin {m:.3e}")
+            if not m > 0:
+                raise SystemExit("a fitted pair failed its check: nothing written")
+        save_pairs(pairs)
+        print(f"wrote {PAIRS_FILE} ({len(pairs)} pairs, {time.perf_counter() - t0:.0f} s)")
+    have = PAIRS_FILE.exists()
+    for name, loop, shipped in (("LMI", "lmi", LMI_DWELL_STEPS), ("EKF-LQR", "ekf", EKF_DWELL_STEPS)):
+        rows = loop_table(loop, PAIRS_FILE if have else None)
         for axis in ("rp", "yaw"):
             worst = max((r for r in rows if r.axis == axis), key=lambda r: r.bound)
             print(f"{name} {axis}: N {worst.steps} steps at {worst.delay} ms (mu {worst.mu:.4g}, "

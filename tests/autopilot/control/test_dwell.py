@@ -1,36 +1,59 @@
 """The dwell time that certifies the switch between QP_TUNING 3's designed loops and their lean
-modes (`autopilot.control.dwell`, issue 22): recomputed from the stored certificates' matrices."""
+modes (`autopilot.control.dwell`, issue 22): recomputed from the stored certificates' matrices and
+the stored (W5) pairs, each pair re-checked in numpy on both laws rebuilt from the code."""
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 from autopilot.control import dwell
 
+GARBAGE_STEPS = 3000
+"""PX4's GARBAGE window (3 s) in steps of 1 ms: the dwells fit inside it."""
 
-@pytest.mark.parametrize("pair, shipped", [
-    pytest.param(dwell.LMI_PAIR + (None,), dwell.LMI_DWELL_STEPS, id="lmi"),
-    pytest.param(dwell.EKF_PAIR + (dwell.EKF_MULTIPLE,), dwell.EKF_DWELL_STEPS, id="ekf_lqr")])
-def test_the_shipped_dwell_is_not_below_the_bound_of_the_stored_certificates(pair, shipped):
-    rows = dwell.dwell_table(*pair)
+
+@pytest.mark.parametrize("loop, shipped", [pytest.param("lmi", dwell.LMI_DWELL_STEPS, id="lmi"),
+                                           pytest.param("ekf", dwell.EKF_DWELL_STEPS, id="ekf_lqr")])
+def test_the_shipped_dwell_is_not_below_the_bound_of_the_stored_certificates(loop, shipped):
+    rows = dwell.loop_table(loop)
     assert {r.delay for r in rows} == set(range(31))                 # delays 0..30 ms, both axes
+    assert len(rows) == 62
     assert all(r.lam < 1.0 and r.mu >= 1.0 - 1e-9 for r in rows)
-    need = dwell.dwell_steps(*pair)
+    need = max(r.steps for r in rows)
     assert shipped >= need
     worst = max(rows, key=lambda r: r.bound)
     assert worst.mu * worst.lam ** (2 * shipped) < 1.0                 # (W3) at the shipped dwell
     assert worst.mu * worst.lam ** (2 * (need - 1)) >= 1.0             # and the bound is tight
+    assert shipped <= GARBAGE_STEPS
 
 
 def test_the_dwell_figures():
-    lmi, ekf = dwell.dwell_table(*dwell.LMI_PAIR), dwell.dwell_table(*dwell.EKF_PAIR, dwell.EKF_MULTIPLE)
+    """The stored certificates' pairs (W2)-(W3) and the (W5) pairs that replace them."""
+    lmi, ekf = dwell.loop_table("lmi", None), dwell.loop_table("ekf", None)
     by = {(name, r.axis, r.delay): r for name, rows in (("lmi", lmi), ("ekf", ekf)) for r in rows}
     assert by["lmi", "rp", 30].steps == 3406 and by["lmi", "rp", 30].mu == pytest.approx(3.801, abs=1e-3)
+    assert by["lmi", "rp", 29].steps == 2182
     assert max(r.steps for r in lmi if r.axis == "yaw") == 671
     assert max(r.steps for r in ekf if r.axis == "rp") == 0           # the lean mode keeps the block
-    assert by["ekf", "yaw", 30].steps == 3087                         # the (W4) pair (stored P: 19,217)
-    assert dwell.dwell_table(*dwell.EKF_PAIR)[-1].steps == 19217
-    assert max(r.steps for r in ekf if r.axis == "yaw" and r.delay < 30) == 4584
+    assert by["ekf", "yaw", 30].steps == 19217 and by["ekf", "yaw", 29].steps == 4584
+    assert by["ekf", "yaw", 28].steps == 2413
+    pairs = {(p.loop, p.row.axis, p.row.delay): p for p in dwell.stored_pairs()}
+    assert set(pairs) == {(loop, axis, tau) for (loop, axis, tau), r in by.items() if r.steps > dwell.FIT_THRESHOLD}
+    got = {k: (p.row.steps, round(p.row.mu, 3)) for k, p in pairs.items()}
+    assert got == FITTED, got
+    lmi, ekf = dwell.loop_table("lmi"), dwell.loop_table("ekf")
+    assert max(r.steps for r in lmi) == dwell.LMI_DWELL_STEPS == LMI_STEPS
+    assert max(r.steps for r in ekf) == dwell.EKF_DWELL_STEPS == EKF_STEPS
+
+
+FITTED = {("lmi", "rp", 29): (882, 1.643), ("lmi", "rp", 30): (1397, 1.729), ("ekf", "yaw", 28): (1123, 192.997),
+          ("ekf", "yaw", 29): (678, 5.68), ("ekf", "yaw", 30): (2188, 4.354)}
+"""(loop, axis, delay) -> ((W3)'s N, mu) of the stored (W5) pairs (stored pairs: 2,182, 3,406,
+2,413, 4,584, 19,217)."""
+LMI_STEPS, EKF_STEPS = 1686, 2188
+"""The loops' dwells: the LMI's roll/pitch at 28 ms (a stored pair), the EKF-LQR's yaw at 30 ms."""
 
 
 def test_one_lyapunov_matrix_for_both_laws_switches_freely():
@@ -56,14 +79,40 @@ def test_the_hold_keeps_a_switched_mode_for_the_dwell():
     assert dwell.LeanHold(0)(True, False, 5) is True                 # no dwell: the verdict flies
 
 
-def test_the_multiple_lyapunov_pair_certifies_both_yaw_laws():
-    """(W4)'s stored pair, checked in numpy on the EKF-LQR's designed and lean loops at its delay
-    (the yaw block has no rate in it; checked at 0 and +-pi anyway): ||M_i||_{P_i} < l_i."""
-    from autopilot.control.constant_delay import p_norm
-    from autopilot.control.ekf_predictor import tuning3_ekf_lqr, tuning3_ekf_lqr_lean
-    row, Pd, Pl = dwell.multiple_row(dwell.EKF_MULTIPLE)
-    assert (row.delay, row.axis) == (30, "yaw")
-    for build, P, lam in ((tuning3_ekf_lqr, Pd, row.lam_designed), (tuning3_ekf_lqr_lean, Pl, row.lam_lean)):
-        blocks = build(prefilter=True).line_blocks()
-        assert max(p_norm(blocks(row.delay, v)[1], P) for v in (-np.pi, 0.0, np.pi)) < lam
-    assert row.mu == pytest.approx(5.526, abs=1e-3) and row.steps == 3087
+@pytest.fixture(scope="module")
+def loops():
+    return {loop: dwell.loop_blocks(loop) for loop in dwell.LOOPS}
+
+
+def test_the_stored_pairs_certify_both_laws(loops):
+    """Each (W5) pair, in numpy on the designed and the lean loop rebuilt from the code at its
+    delay and the rate vertices -r, 0, +r: ||M_i||_{P_i} < lam_i, P_i > 0; a kept matrix is the
+    stored certificate's, a fitted one quoted at the slower law's lam (no lam above it)."""
+    pairs = dwell.stored_pairs()
+    assert pairs
+    for p in pairs:
+        bd, bl, rate = loops[p.loop]
+        m = dwell.pair_margin(p, bd, bl, rate[p.row.delay])
+        assert 0.0 < m < 1e-4, (p.loop, p.row.axis, p.row.delay, m)
+        stored = {r.delay: r for r in dwell.loop_table(p.loop, None) if r.axis == p.row.axis}[p.row.delay]
+        assert p.row.lam == pytest.approx(stored.lam, abs=1e-12)       # the bound's lam: the stored one
+        assert p.row.mu == pytest.approx(dwell.switch_gain(p.P_lean, p.P_designed))
+        assert p.row.steps < stored.steps
+
+
+def test_a_perturbed_pair_fails_its_check(loops):
+    """The check is not vacuous: a pair's lean P moved by 1 % (a fixed symmetric direction), its
+    lam quoted 1e-5 lower, or the designed law's P used for the lean law: each fails."""
+    p = max(dwell.stored_pairs(), key=lambda p: p.row.bound)
+    bd, bl, rate = loops[p.loop]
+    r = rate[p.row.delay]
+    rng = np.random.default_rng(0)
+    n = p.P_lean.shape[0]
+    S = rng.standard_normal((n, n))
+    S = 0.5 * (S + S.T) / np.linalg.norm(S, 2)
+    moved = np.linalg.cholesky(p.P_lean) @ (np.eye(n) + 0.01 * S) @ np.linalg.cholesky(p.P_lean).T
+    for bad in (dataclasses.replace(p, P_lean=moved),
+                dataclasses.replace(p, row=dataclasses.replace(p.row, lam_lean=p.row.lam_lean - 1e-5)),
+                dataclasses.replace(p, P_lean=p.P_designed)):
+        assert dwell.pair_margin(bad, bd, bl, r) < 0
+    assert dwell.pair_margin(p, bd, bl, r) > 0
