@@ -277,6 +277,6 @@ def _lean_switches(seed: int, seconds: float = 0.5) -> list[float]:
 def test_the_lean_mode_holds_its_dwell_at_the_onset(seed):
     """The noisy verdict chatters at the GARBAGE's onset (LMI seeds 1, 2, 4: 4-6 switches within
     0.2 s, 10 ms apart); the lean mode, once entered, holds for the certified dwell
-    (`dwell.LMI_DWELL_STEPS`, 3.4 s: beyond the 0.5 s here), so the loop switches once."""
+    (`dwell.LMI_DWELL_STEPS`, 1.7 s: beyond the 0.5 s here), so the loop switches once."""
     switches = _lean_switches(seed)
     assert len(switches) == 1, switches
