@@ -98,6 +98,13 @@ def test_the_stored_pairs_certify_both_laws(loops):
         assert p.row.lam == pytest.approx(stored.lam, abs=1e-12)       # the bound's lam: the stored one
         assert p.row.mu == pytest.approx(dwell.switch_gain(p.P_lean, p.P_designed))
         assert p.row.steps < stored.steps
+        key = f"cd_P_{p.row.axis}_{p.row.delay}"
+        with np.load(dwell.LOOPS[p.loop][0]) as a, np.load(dwell.LOOPS[p.loop][1]) as b:
+            designed, lean = {key: np.array(a[key])}, {key: np.array(b[key])}
+        if p.method == "forward":                                      # the designed law's stored P kept
+            assert np.array_equal(p.P_designed, designed[key]) and p.row.lam_designed == stored.lam_designed
+        assert p.method in ("forward", "reverse", "alternating")
+        assert p.method != "reverse" or np.array_equal(p.P_lean, lean[key])
 
 
 def test_a_perturbed_pair_fails_its_check(loops):
