@@ -10,8 +10,10 @@ Frames are matched by their step counter (`quadwire.step_sync`, the rule the pla
 too): the expected step is answered and the next one expected; a repeat of the step just
 answered (the plant retransmits in lockstep) gets the same command again without stepping
 the controller; older ones are dropped; a jump ahead (samples lost in real time) is counted
-as missing and answered. What the plant flies (mode, rotor limits, omega_max, Ts) comes as
-fields of its handshake status.
+as missing and answered. In real time the newest sample waiting is the one answered
+(`FcShell._on_to_newest`), and a jump past the window to a step the plant's clock allows, or
+a lockstep resynchronisation, answers the sample it jumped to (`FcShell._refused`). What the
+plant flies (mode, rotor limits, omega_max, Ts) comes as fields of its handshake status.
 
 Liveness (wall clock, about the other process): in a real-time run, no sample for
 `sample_timeout` seconds puts the controller in FAILSAFE, reported on `fc/status`; samples
@@ -23,6 +25,7 @@ Exit status: 0 the plant finished the flight, 3 plant lost (failsafe), 130 inter
 """
 from __future__ import annotations
 
+import collections
 import gc
 import time
 
@@ -49,6 +52,21 @@ REALTIME_SLACK = 50
 """Real time: steps a signed SAMPLE may be past the wall time since the handshake (in steps)
 before it is refused as beyond the window (`FcShell._future_plausible`): the clock reads' and
 the plant's catch-up (it sleeps to each deadline, so at most a step) with margin."""
+NEWEST_SCAN = transport.INBOX_CAPACITY
+"""Real time: most messages the look for the newest sample takes from the hot ring before an
+answer (the ring's depth: bounded under a flood).
+
+An autopilot behind its plant (a stall, a loaded host, a flood) answered every sample waiting
+in order, each with a step of the controller, so its answers came 32-199 steps late (the plant
+holds the newest command it hears: a delay far past the cascade's 30 ms margin) and, in the
+vehicle, each cost more than a step's time (a boundary at almost every answer): it never caught
+up. Now, as PX4's controllers run on the newest sensor data, a real-time answer takes every
+signed sample of this run that follows the one received, each within `step_sync.WINDOW` steps
+of the one before it or a step the plant's clock allows (`FcShell._future_plausible`), and
+answers the newest (the steps between counted missing, as a jump ahead always was): the bare
+shell since session 23, the vehicle since session 21. What else it took (a tick, a message of
+another type) waits in `_waiting`, at most this many, handled right after the answer.
+Lockstep never has a second sample waiting and never looks: each sample is answered in order."""
 
 
 
@@ -169,6 +187,9 @@ class FcShell(routing.InboxRouting):
         """The COMMAND message this shell answers with, rewritten each step; a repeat of the
         step just answered re-sends it."""
         self._answer_command = np.frombuffer(self._answer, "<f8", wire.N_COMMAND, wire.OFF_PAYLOAD)
+        self._waiting: collections.deque = collections.deque()
+        """Real time: what the look for the newest sample took from the hot ring that is not a
+        sample (a tick, a message of another type): handled after the answer, in order."""
         self._seen_expected = 0
         self._progress_wall = time.perf_counter()
         self._reported_wait = 0.0
@@ -203,25 +224,10 @@ class FcShell(routing.InboxRouting):
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
         self.publish_status(State.STARTING, "waiting for a plant")
-        recv = self.inbox.recv
-        put = self.pub_command.put
+        recv, put, answer, fc = self.inbox.recv, self.pub_command.put, self._answer, self.fc
         sample = np.zeros(wire.N_SENSOR)
-        answer = self._answer
-        self.fc.bind_command(self._answer_command)  # the controller writes straight into it
-        fc = self.fc
-        answer_u8 = np.frombuffer(answer, np.uint8)
-        arrays = fc.compiled_step_arrays()
-        each_step = (bytes(wire.SAMPLE_SIZE), 0, 0, 0)  # the types of (message, expected, run_id, k)
-        key = self.key.words
-        sign = bound(mac.sign, answer_u8, key)
-        if arrays is not None:  # the LMI cascade answers (and signs) in one compiled call
-            cycle = bound(_answer_cycle, answer_u8, sample, key, fc.outer_every, *arrays, then=each_step)
-            step = None
-        else:  # others: the sample taken in compiled, the controller stepped in Python
-            cycle = bound(_accept_sample, answer_u8, sample, key, then=each_step)
-            step = fc.step
-        REPEAT, STALE, FOREIGN = step_sync.REPEAT, step_sync.STALE, step_sync.FOREIGN
-        BAD_TAG = step_sync.BAD_TAG
+        cycle, look, step, sign = self._answer_calls(sample)
+        on_to_newest, waiting, not_answered = self._on_to_newest, self._waiting, self._not_answered
         INVALID, FUTURE = step_sync.INVALID, step_sync.FUTURE
         gc.collect()
         gc.freeze()
@@ -229,10 +235,21 @@ class FcShell(routing.InboxRouting):
         try:
             while self.exit_code is None:
                 run_id, expected = self.run_id, self.expected
+                newest = self.clock == Clock.REALTIME
+                first = look if newest else cycle  # real time: looked at, answered once the newest is known
                 while True:
                     m = recv()
                     buf = m.payload.to_bytes()
-                    sync = cycle(buf, expected, run_id, fc.k)
+                    sync = first(buf, expected, run_id, fc.k)
+                    if sync == FUTURE or sync == INVALID:
+                        if not self._refused(buf, m, expected):
+                            continue
+                        expected = self.expected  # resynchronised to its step: it is answered
+                        sync = first(buf, expected, run_id, fc.k)
+                    if sync >= 0 and newest:
+                        buf, k = on_to_newest(buf, expected + sync, run_id)
+                        self.missing += k - expected
+                        expected, sync = k, cycle(buf, k, run_id, fc.k)
                     if sync <= BAD_OUTPUT:  # stepped, but the command is not finite: never sent
                         fc.k += 1
                         expected += BAD_OUTPUT - sync + 1
@@ -249,22 +266,12 @@ class FcShell(routing.InboxRouting):
                         expected += sync + 1
                         if sync:
                             self.missing += sync
-                        continue
-                    if sync == REPEAT:
-                        put(answer)  # still the answer to k: nothing stepped since
-                        self.repeats += 1
-                    elif sync == STALE:
-                        self.stale += 1
-                    elif sync == FOREIGN:
-                        self.foreign += 1
-                    elif sync == BAD_TAG:
-                        self._bad_tag(m)
-                    elif sync == INVALID or sync == FUTURE:
-                        if self._refused(buf, m, expected):
+                        if waiting:  # what the look took that is not a sample, after the answer
+                            self.expected = expected
+                            self._after_the_answer()
                             break
-                    else:  # not a sample
-                        self.expected = expected
-                        self._other(buf, m)
+                        continue
+                    if not_answered(sync, buf, m, expected):
                         break
         except Interrupted as e:
             self.publish_status(State.STOPPED, f"interrupted ({e}) at step {self.expected}")
@@ -273,6 +280,55 @@ class FcShell(routing.InboxRouting):
         finally:
             gc.enable()
         return self.exit_code
+
+    def _answer_calls(self, sample: np.ndarray):
+        """(cycle, look, step, sign), the run loop's calls of ``(message, expected, run_id, k)``.
+
+        `cycle` answers a sample: with the LMI cascade in one compiled call (`_answer_cycle`:
+        checked, stepped, signed; `step` None), for other controllers only checked and read into
+        `sample` (`_accept_sample`; `step` the controller's, then `sign`). `look` only checks and
+        reads: real time looks at a sample first, since the one to answer is the newest waiting
+        (`_on_to_newest`), and steps the controller once, on that one."""
+        fc = self.fc
+        answer_u8 = np.frombuffer(self._answer, np.uint8)
+        self.fc.bind_command(self._answer_command)  # the controller writes straight into it
+        arrays = fc.compiled_step_arrays()
+        each_step = (bytes(wire.SAMPLE_SIZE), 0, 0, 0)  # the types of (message, expected, run_id, k)
+        key = self.key.words
+        look = bound(_accept_sample, answer_u8, sample, key, then=each_step)
+        if arrays is None:
+            return look, look, fc.step, bound(mac.sign, answer_u8, key)
+        return bound(_answer_cycle, answer_u8, sample, key, fc.outer_every, *arrays, then=each_step), look, None, None
+
+    def _not_answered(self, sync: int, buf: bytes, m, expected: int) -> bool:
+        """A message of the hot ring that is not a sample to answer (`step_sync` result `sync`,
+        at step `expected`): a repeat answered again, the rest counted, refused or routed.
+        Returns True when the run loop must reload its state (a message of another type was
+        routed: the run, the clock or the exit may have changed)."""
+        if sync == step_sync.REPEAT:
+            self.pub_command.put(self._answer)  # still the answer to k: nothing stepped since
+            self.repeats += 1
+        elif sync == step_sync.STALE:
+            self.stale += 1
+        elif sync == step_sync.FOREIGN:
+            self.foreign += 1
+        elif sync == step_sync.BAD_TAG:
+            self._bad_tag(m)
+        elif sync == step_sync.INVALID or sync == step_sync.FUTURE:
+            return self._refused(buf, m, expected)
+        else:  # not a sample
+            self.expected = expected
+            self._other(buf, m)
+            return True
+        return False
+
+    def _after_the_answer(self) -> None:
+        """Real time: the messages the look for the newest sample took that are not samples (a
+        tick, a message of another type; `_on_to_newest`), routed in order once the answer is out."""
+        waiting = self._waiting
+        while waiting and self.exit_code is None:
+            m = waiting.popleft()
+            self._other(m.payload.to_bytes(), m)
 
     # ----------------------------------------------------------------- everything else
 
@@ -297,31 +353,25 @@ class FcShell(routing.InboxRouting):
 
     def _refused(self, buf, msg, expected: int) -> bool:
         """A SAMPLE of this run that fails the trust checks (`step_sync`): dropped, counted,
-        reported once per kind; the controller never sees it. Returns True when it resynchronised
-        (`step_sync.RESYNC_AFTER` consecutive steps beyond the window: `self.expected` moved to
-        the next of them; the caller reloads it)."""
+        reported once per kind; the controller never sees it. Except a step beyond the window
+        that is a live plant's (`_future_plausible`, or `step_sync.RESYNC_AFTER` consecutive
+        ones): `_resync` to it, and True (the caller reloads `self.expected` and answers it)."""
         sync = step_sync.message_sync(buf, wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, self.run_id, expected,
                                       self.key.words)
         k = wire.HEADER_K.unpack_from(buf, wire.OFF_K)[0]
         if sync == step_sync.FUTURE and self._future_plausible(k):
-            self._future_n = 0
-            self.missing += k + 1 - expected
-            self.expected = k + 1
-            self._resynced(k + 1)
+            self._resync(k, expected)
             self.realtime_jumps += 1
             if self.realtime_jumps == 1:
-                self.say(f"real time: on to step {k + 1} after {k + 1 - expected} steps lost (the plant's clock "
+                self.say(f"real time: on to step {k} after {k - expected} steps lost (the plant's clock "
                          f"allows it; further jumps are counted, not reported)")
             return True
         if sync == step_sync.FUTURE:
             self._future_n = self._future_n + 1 if k == self._future_k + 1 else 1
             self._future_k = k
             if self._future_n >= step_sync.RESYNC_AFTER:
-                self._future_n = 0
-                self.missing += k + 1 - expected
-                self.expected = k + 1
-                self._resynced(k + 1)
-                self.say(f"resynchronised at step {k + 1} after {k + 1 - expected} steps lost "
+                self._resync(k, expected)
+                self.say(f"resynchronised at step {k} after {k - expected} steps lost "
                          f"({step_sync.RESYNC_AFTER} consecutive samples beyond the window)")
                 return True
             e = wire.WireError("future", f"SAMPLE of step {k}, more than {step_sync.WINDOW} steps after {expected}")
@@ -330,6 +380,54 @@ class FcShell(routing.InboxRouting):
                                           f"{step_sync.VALUE_LIMIT:g}")
         self._note_bad(self.inbox.origin(msg), e)
         return False
+
+    def _resync(self, k: int, expected: int) -> None:
+        """On to SAMPLE(k), the steps from `expected` before it counted missing: it is the one
+        to answer. A real-time plant waits at its newest sample for an answer within its
+        max_lag (`sitl.plant_loops.FlightLoops._await_answer`, that sample sent again every
+        20 ms), a lockstep plant for the answer of the one it sent last; moving on to k + 1
+        instead answered those retransmits with the answer of an older step (a REPEAT), which
+        the plant does not count as heard: it waited a hold time (0.1 s) for nothing, and a
+        lockstep one for ever. A free-running plant takes the answer as a late command, the
+        newest it has."""
+        self._future_n = 0
+        self.missing += k - expected
+        self.expected = k
+        self._resynced(k)
+
+    def _on_to_newest(self, buf: bytes, k: int, run_id: int) -> tuple[bytes, int]:
+        """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting
+        behind it, (its bytes, its step) (NEWEST_SCAN): each taken if within `step_sync.WINDOW`
+        steps after the one before or a step the plant's clock allows (`_future_plausible`);
+        an unsigned message only counted (`_bad_tag`), a signed one to refuse refused here; only
+        what is not a sample (a tick, another type) is left in `_waiting`, for the loop after the
+        answer. (Leaving the samples to refuse there too made it an unbounded queue: one beyond the
+        window deferred the newer ones behind it, which were answered from it in order, and the
+        autopilot fell 10 s behind its plant.)"""
+        try_recv, sync_of, key, waiting = self.inbox.try_recv, step_sync.message_sync, self.key.words, self._waiting
+        kind, size, k_of, off_k = wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, wire.HEADER_K.unpack_from, wire.OFF_K
+        for _ in range(NEWEST_SCAN):
+            m = try_recv()
+            if m is None:
+                break
+            later = m.payload.to_bytes()
+            ahead = sync_of(later, kind, size, run_id, k + 1, key)
+            if ahead >= 0:
+                buf, k = later, k + 1 + ahead
+            elif ahead == step_sync.BAD_TAG:
+                self._bad_tag(m)
+            elif ahead == step_sync.NOT_THIS_TYPE:
+                waiting.append(m)  # a tick, another type: after the answer
+            elif ahead == step_sync.FUTURE and self._future_plausible(far := k_of(later, off_k)[0]) \
+                    and sync_of(later, kind, size, run_id, far, key) == step_sync.EXPECTED:  # its values too
+                buf, k = later, far
+            elif ahead == step_sync.FUTURE or ahead == step_sync.INVALID:
+                self._note_bad(self.inbox.origin(m), wire.WireError(
+                    "future" if ahead == step_sync.FUTURE else "invalid",
+                    f"SAMPLE of step {k_of(later, off_k)[0]} beyond the plant's clock or with a value out of range"))
+            else:  # a stale or foreign sample, a repeat: nothing to answer
+                self.stale += 1
+        return buf, k
 
     def _resynced(self, k: int) -> None:
         """After a resynchronisation to step k (the vehicle shell moves its boundary)."""

@@ -68,21 +68,6 @@ of wall time; parameters and missions answered) and refuses every command TEMPOR
 since nothing it commands could act until the plant runs again."""
 PAUSED_REFUSED = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE")
 """What a paused vehicle refuses (the rest it answers at the frozen simulation time)."""
-NEWEST_SCAN = transport.INBOX_CAPACITY
-"""Real time: most messages the look for the newest sample takes from the hot ring before an
-answer (the ring's depth: bounded under a flood).
-
-An autopilot behind its plant (a stall, a loaded host, a flood) answered every sample waiting
-in order, each with a step of the vehicle, so its answers came 32-199 steps late (the plant
-holds the newest command it hears: a delay far past the cascade's 30 ms margin) and each cost
-more than a step's time (a boundary at almost every answer, the scans of the SENSORS held):
-it never caught up. Now, as PX4's controllers run on the newest sensor data, a real-time
-answer takes every signed sample of this run that follows the one received, each within
-`step_sync.WINDOW` steps of the one before it or a step the plant's clock allows
-(`FcShell._future_plausible`), and answers the newest (the steps between counted missing, as
-a jump ahead always was). What else it took (a tick, a refusal to report) waits in
-`_waiting`, at most this many, handled right after the answer. Lockstep never has a second
-sample waiting and never looks."""
 SENSORS_CAPACITY = transport.INBOX_CAPACITY + 32
 """Depth of the ring of raw-sensor messages and of the messages held for the boundaries (1 kHz;
 taken every boundary, 10 steps): the SAMPLE ring's depth and more, so that an autopilot behind its
@@ -172,10 +157,6 @@ class VehicleShell(FcShell):
         self._paused_beat, self._paused_told = -math.inf, False
         self.paused_refused = 0
         """Commands refused while the plant was paused."""
-        self._waiting: collections.deque = collections.deque()
-        """Real time: what the look for the newest sample took from the hot ring that is not a
-        sample of the chain (a tick, a message of another type, a refused sample): handled after
-        the answer, in order, by the same branches as a received message."""
 
     def _truth(self, buf) -> None:
         """Ground-truth rows of the plant: the latest to the vehicle (HIL_STATE_QUATERNION;
@@ -262,7 +243,8 @@ class VehicleShell(FcShell):
                         continue
                     if sync == step_sync.INVALID or sync == step_sync.FUTURE:
                         if self._refused(buf, m, expected):
-                            break  # resynchronised: expected and the boundary reloaded
+                            waiting.appendleft(m)  # resynchronised to its step: answered next,
+                            break  # after expected and the boundary (at it) are reloaded
                         continue
                     self.expected, self._next_boundary = expected, next_boundary
                     self._other(buf, m)
@@ -276,39 +258,6 @@ class VehicleShell(FcShell):
 
     def _resynced(self, k: int) -> None:
         self._next_boundary = k  # a boundary at once, then on the grid
-
-    def _on_to_newest(self, buf: bytes, k: int, run_id: int) -> tuple[bytes, int]:
-        """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting
-        behind it, (its bytes, its step) (NEWEST_SCAN): each taken if within `step_sync.WINDOW`
-        steps after the one before or a step the plant's clock allows (`_future_plausible`);
-        an unsigned message only counted (`_bad_tag`), a signed one to refuse refused here; only
-        what is not a sample (a tick, another type) is left in `_waiting`, for the loop after the
-        answer. (Leaving the samples to refuse there too made it an unbounded queue: one beyond the
-        window deferred the newer ones behind it, which were answered from it in order, and the
-        autopilot fell 10 s behind its plant.)"""
-        try_recv, sync_of, key, waiting = self.inbox.try_recv, step_sync.message_sync, self.key.words, self._waiting
-        kind, size, k_of, off_k = wire.MsgType.SAMPLE, wire.SAMPLE_SIZE, wire.HEADER_K.unpack_from, wire.OFF_K
-        for _ in range(NEWEST_SCAN):
-            m = try_recv()
-            if m is None:
-                break
-            later = m.payload.to_bytes()
-            ahead = sync_of(later, kind, size, run_id, k + 1, key)
-            if ahead >= 0:
-                buf, k = later, k + 1 + ahead
-            elif ahead == step_sync.BAD_TAG:
-                self._bad_tag(m)
-            elif ahead == step_sync.NOT_THIS_TYPE:
-                waiting.append(m)  # a tick, another type: after the answer
-            elif ahead == step_sync.FUTURE and self._future_plausible(k_of(later, off_k)[0]):
-                buf, k = later, k_of(later, off_k)[0]
-            elif ahead == step_sync.FUTURE or ahead == step_sync.INVALID:
-                self._note_bad(self.inbox.origin(m), wire.WireError(
-                    "future" if ahead == step_sync.FUTURE else "invalid",
-                    f"SAMPLE of step {k_of(later, off_k)[0]} beyond the plant's clock or with a value out of range"))
-            else:  # a stale or foreign sample, a repeat: nothing to answer
-                self.stale += 1
-        return buf, k
 
     def _log_rows(self, sample: np.ndarray):
         """The open log's compiled row adder for this sample, the answer's command and the
