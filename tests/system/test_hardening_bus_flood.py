@@ -241,6 +241,28 @@ def test_a_real_time_autopilot_behind_answers_the_newest_sample_waiting():
     assert len(ring) == 300 - transport.INBOX_CAPACITY   # a bounded look: at most the ring's depth
 
 
+def test_a_plausible_far_sample_with_a_value_out_of_range_is_not_the_one_answered():
+    """Session 23: `_on_to_newest` took a signed sample past the window that the plant's clock
+    allows without its values checked (`step_sync` checks the values only of a step inside the
+    window), so a key holder's SAMPLE with a NaN became the newest, and the vehicle stepped its
+    controller on it. It is refused (counted); the newest good sample is the one answered."""
+    from autopilot.shells.fc_shell import FcShell
+
+    run, k = 0x5EED, 5000
+    key = mac.BusKey(os.urandom(16))
+    bad = np.zeros(wire.N_SENSOR)
+    bad[3] = math.nan
+    ring = collections.deque(types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda b=b: b)) for b in (
+        key.sign(wire.encode_sample(run, k + 1, np.zeros(wire.N_SENSOR))),
+        key.sign(wire.encode_sample(run, k + 40, bad))))
+    shell = _routing_shell()
+    shell.key, shell._waiting, shell._future_plausible, shell.stale = key, collections.deque(), lambda j: j < k + 100, 0
+    shell.inbox.try_recv = lambda: ring.popleft() if ring else None
+    first = key.sign(wire.encode_sample(run, k, np.zeros(wire.N_SENSOR)))
+    assert FcShell._on_to_newest(shell, first, k, run)[1] == k + 1
+    assert sum(shell.bad.counts.values()) == 1
+
+
 def test_status_freshness_rule():
     """Item 8's rule (`step_sync.status_fresh`): not older than the newest taken, within the window."""
     w = step_sync.STATUS_WINDOW
