@@ -171,7 +171,34 @@ def test_after_a_stall_real_time_answers_the_newest_sample_and_lockstep_each_in_
         if clock == Clock.REALTIME:
             assert got == [64], shell.said
             assert (shell.missing, shell.expected) == (59, 65)
-            assert kind == "vehicle" or shell.fc.k == 6  # the controller stepped once on the 60
+            # the controller stepped once on the 60, its clock on to the outer step of 60 among the skipped
+            assert kind == "vehicle" or shell.fc.k == 61
         else:  # stepped 60 times; the burst of 60 answers in a few ms may lose some on its way here
             assert shell.fc.k == 65 and got[-1] == 64 and got == sorted(set(got)), shell.said
             assert (shell.missing, shell.expected) == (0, 65)
+
+
+def test_the_outer_loops_keep_to_the_plants_time_after_skipped_samples():
+    """A real-time answer after n skipped samples (`FcShell._on_to_newest`, a jump) stepped the
+    controller once, its step count (`FlightController.k`, whose multiples of outer_every run the
+    outer loops) up by one: answering every other sample, the outer loops ran every 20 ms of the
+    plant's time, and never if the skips fell on their steps. `FlightController.skip(n)` counts
+    the skipped steps; if an outer step was among them, the next sample runs the outer loops."""
+    fc = load_scenario("surveillance").flight_controller("lmi")
+    sample = np.array(HOVER)
+    for k in range(5):
+        sample[0] = k * 1e-3
+        fc.step(sample)
+    held = fc.setpoints.copy()
+    fc.skip(7)  # steps 5-11 not answered: the outer step of 10 among them
+    sample[0], sample[4] = 12e-3, 1.0  # 1 m off in x: the outer loops answer it
+    fc.step(sample)
+    assert not np.array_equal(fc.setpoints, held)
+    assert fc.k == 11  # on to 10, the outer step's, then stepped
+    fc.skip(3)  # 11-13: no outer step among them
+    held = fc.setpoints.copy()
+    sample[0], sample[4] = 15e-3, 2.0
+    fc.step(sample)
+    assert np.array_equal(fc.setpoints, held) and fc.k == 15
+    fc.skip(0)  # lockstep: nothing
+    assert fc.k == 15
