@@ -380,6 +380,22 @@ class FlightController:
         self.command[:] = 0.0
         self.setpoints[:] = 0.0
 
+    def skip(self, n: int) -> None:
+        """n samples were not answered before the next one (real time: the shell answered a
+        newer sample, `autopilot.shells.fc_shell.FcShell._on_to_newest`, or jumped ahead): the
+        step count advances by them, so that the outer loops keep to outer_every steps of the
+        plant's time, not to as many answers (answering every other sample, they ran every 20 ms;
+        skips falling on their steps, never). If an outer step was among the skipped ones, the
+        count moves to it, so the next sample runs the outer loops at once (their grid then lags
+        the plant's by up to outer_every - 1 steps). The inner loops predict through the gap from
+        the samples' time (`autopilot.control.inner_loop.missed_steps`). n = 0: nothing (lockstep)."""
+        if n <= 0:
+            return
+        every, k = self.outer_every, self.k + n
+        if k // every > (self.k - 1) // every:  # an outer step among self.k .. k
+            k -= k % every
+        self.k = k
+
     def step(self, sample: np.ndarray) -> np.ndarray:
         """Command answering one sensor sample (layout `quadwire.signals.SENSOR_FIELDS`).
 

@@ -249,6 +249,7 @@ class FcShell(routing.InboxRouting):
                     if sync >= 0 and newest:
                         buf, k = on_to_newest(buf, expected + sync, run_id)
                         self.missing += k - expected
+                        self._skip(k - expected)
                         expected, sync = k, cycle(buf, k, run_id, fc.k)
                     if sync <= BAD_OUTPUT:  # stepped, but the command is not finite: never sent
                         fc.k += 1
@@ -392,8 +393,14 @@ class FcShell(routing.InboxRouting):
         newest it has."""
         self._future_n = 0
         self.missing += k - expected
+        self._skip(k - expected)
         self.expected = k
         self._resynced(k)
+
+    def _skip(self, n: int) -> None:
+        """n samples skipped before the one answered next: the controller's clock advances by
+        them (`FlightController.skip`: its outer loops keep to the plant's time)."""
+        self.fc.skip(n)
 
     def _on_to_newest(self, buf: bytes, k: int, run_id: int) -> tuple[bytes, int]:
         """Real time, SAMPLE(k) (`buf`) to answer: the newest signed sample of this run waiting

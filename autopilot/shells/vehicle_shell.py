@@ -259,6 +259,10 @@ class VehicleShell(FcShell):
     def _resynced(self, k: int) -> None:
         self._next_boundary = k  # a boundary at once, then on the grid
 
+    def _skip(self, n: int) -> None:
+        """Not the vehicle's: its controller's step count stays the answers' (its jumps are
+        counted in `missing`; the vehicle's controller is swapped and reset in flight)."""
+
     def _log_rows(self, sample: np.ndarray):
         """The open log's compiled row adder for this sample, the answer's command and the
         controller's set-points (`FlightRecorder.measured_rows`), or None between logs; rebuilt
