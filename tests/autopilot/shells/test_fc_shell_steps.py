@@ -100,7 +100,7 @@ def flying(clock: Clock, kind: str = "fc"):
     plant = Plant(a, keys, key)
     try:
         thread.start()
-        for _ in range(100):  # offered until the shell is ready, as the plant does
+        for _ in range(600):  # offered until the shell is ready, as the plant does (30 s: a cold numba cache)
             plant.status(State.HANDSHAKE, clock, text=wire.PLANT_OFFER)
             if plant.ready.wait(0.05):
                 break
