@@ -28,18 +28,44 @@ PNG_COMPRESS_LEVEL = 1
 """zlib level of the PNGs `save_png` writes (lossless at every level: only the size changes)."""
 
 
-def save_png(fig, path) -> Path:
-    """Lay out, write `fig` as a PNG at `path` and close it."""
-    fig.tight_layout()
-    # tight_layout leaves a placeholder layout engine, for which savefig draws the whole figure
-    # once more without rendering (a quarter of a plot's CPU); without an engine it draws once
-    # (the same PNG to the byte)
-    fig.set_layout_engine(None)
+def save_png(fig, path, margins: dict | None = None) -> Path:
+    """Lay out, write `fig` as a PNG at `path` and close it: with `margins` (inches, see
+    `fixed_layout`) at those, else with matplotlib's tight layout."""
+    if margins is not None:
+        fixed_layout(fig, **margins)
+    else:
+        fig.tight_layout()
+        # tight_layout leaves a placeholder layout engine, for which savefig draws the whole figure
+        # once more without rendering (a quarter of a plot's CPU); without an engine it draws once
+        # (the same PNG to the byte)
+        fig.set_layout_engine(None)
     # zlib level 1, not Pillow's default 6: the same pixels, files ~10-20 % larger, and the
     # PNG's compression ~0.2 s of a plot's ~0.7 s CPU less (`gcs paper` writes 19; issue 23)
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)
     return Path(path)
+
+
+GRID_MARGINS = {"left": 1.15, "right": 0.2, "bottom": 0.62, "top": 0.72, "wgap": 1.15, "hgap": 0.4}
+"""The flight plots' margins and gaps between axes [in] (`_grid`): what matplotlib's tight layout
+chose for the paper's 16 flight plots (at most 1.10, 0.16, 0.59, 0.68, 1.01 and 0.37 in), a
+little wider. A tight layout costs a third of a plot's CPU (it lays out every tick label once
+more before the drawing does; `gcs paper` draws 16 of them, issue 23)."""
+PATH_3D_MARGINS = {"left": 0.16, "right": 0.2, "bottom": 0.27, "top": 0.68, "wgap": 0.0, "hgap": 0.0}
+"""The same for the 3-D paths (`plot_path_3d`; the tight layout's at most 0.16, 0.20, 0.27, 0.68,
+0.0 in)."""
+
+
+def fixed_layout(fig, left: float, right: float, bottom: float, top: float, wgap: float, hgap: float) -> None:
+    """Place `fig`'s grid of subplots with these margins and gaps [in], whatever the figure's size
+    (`save_png`)."""
+    width, height = fig.get_size_inches()
+    gs = fig.axes[0].get_subplotspec().get_gridspec() if fig.axes else None
+    rows, cols = gs.get_geometry() if gs is not None else (1, 1)
+    axes_w = (width - left - right - (cols - 1) * wgap) / cols
+    axes_h = (height - bottom - top - (rows - 1) * hgap) / rows
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=wgap / axes_w, hspace=hgap / axes_h)
 
 
 DRAWN_POINTS = 1500
@@ -87,7 +113,7 @@ def _grid(logs: dict, rows: int, path: Path, title: str, draw, height: float = 3
             ax.grid(alpha=0.3)
             ax.legend(loc="best", fontsize=8)
     fig.suptitle(title)
-    return save_png(fig, path)
+    return save_png(fig, path, GRID_MARGINS)
 
 
 def plot_positions(logs: dict, trajectory, path: Path, title: str) -> Path:
@@ -143,7 +169,7 @@ def plot_path_3d(logs: dict, trajectory, path: Path, title: str) -> Path:
         ax.set_title(LABELS.get(name, name))
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    return save_png(fig, path)
+    return save_png(fig, path, PATH_3D_MARGINS)
 
 
 def plot_sweep(points_by_controller: dict, path: Path, title: str) -> Path:
