@@ -6,10 +6,14 @@ core of this shared machine for the whole --timeout (900 s) and be reported as a
 processes here: a "vehicle" that exits and a "test" that never ends on its own.
 """
 import importlib.util
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink2
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("px4_mavsdk_tests", ROOT / "tools" / "px4_mavsdk_tests.py")
@@ -72,3 +76,48 @@ def test_geofence_cases_start_as_px4_s_vehicle():
         assert runner.case_options(case) == ["--heading-deg", "0", "--param", "MPC_VEL_MANUAL=10",
                                              "--truth-every", "10"]
     assert runner.case_options("test_multicopter_rtl_with_geofence.py::test_return_direct") == []
+
+
+def _fake_vehicle(port: int, script) -> threading.Thread:
+    """A "vehicle" on real UDP: `script` is (wall delay [s], [pymavlink messages in one datagram])."""
+    def run():
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for delay, messages in script:
+                time.sleep(delay)
+                s.sendto(b"".join(m.pack(mav) for m in messages), ("127.0.0.1", port))
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def _heartbeat():
+    return mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+
+
+def _sys_status():
+    return mavlink2.MAVLink_sys_status_message(0, 0, 0, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)
+
+
+def test_a_case_starts_when_the_vehicle_streams_not_at_its_first_heartbeat():
+    """`sitl up` heartbeats (and sends SYS_STATUS) while its vehicle boots and warms up, before it
+    answers a mission or a parameter (session 23: 8 s of wall time at load 7, so PX4's
+    param_validation script's first MISSION_COUNT and the failsafe tests' first PARAM_SET timed
+    out). The runner starts a case once the vehicle streams its attitude (ATTITUDE_QUATERNION,
+    which it sends only while its plant runs), here the second message of a datagram."""
+    port = runner._free_udp_port()
+    quaternion = mavlink2.MAVLink_attitude_quaternion_message(1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    _fake_vehicle(port, [(0.2, [_heartbeat()]), (0.3, [_sys_status()]), (0.5, [_heartbeat()]),
+                         (0.5, [_heartbeat(), quaternion])])
+    t0 = time.monotonic()
+    assert runner.wait_for_vehicle(port, 10.0)
+    waited = time.monotonic() - t0
+    assert 1.4 <= waited < 5.0, waited   # the attitude's 1.5 s, not the first heartbeat's 0.2 s
+
+
+def test_a_vehicle_that_only_heartbeats_is_not_started():
+    port = runner._free_udp_port()
+    _fake_vehicle(port, [(0.1, [_heartbeat()]), (0.3, [_heartbeat(), _sys_status()]), (0.3, [_heartbeat()])])
+    t0 = time.monotonic()
+    assert not runner.wait_for_vehicle(port, 1.5)
+    assert 1.5 <= time.monotonic() - t0 < 4.0

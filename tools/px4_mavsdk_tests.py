@@ -10,7 +10,8 @@ a folder outside the project and point this script at it. They need the native M
 (``mavsdk==4.0.6``, import name ``mavsdk`` like the gRPC 3.x one, so it lives in its own venv:
 ``--python /work/venv-px4/bin/python``). Like PX4's ``mavsdk_test_runner.py``, each test case
 gets its own vehicle: `sitl up` on a free Zenoh port and a free API port, the test connects with
-``--url udpin://0.0.0.0:PORT``, the vehicle is stopped after it. A test case that runs longer
+``--url udpin://0.0.0.0:PORT`` once the vehicle streams (its plant runs; `wait_for_vehicle`), the
+vehicle is stopped after it. A test case that runs longer
 than ``--timeout`` wall seconds is stopped and counted as a timeout. One whose `sitl up` exits
 before it ends (a diverged flight stops the plant, and PX4's tester then waits on a stopped
 autopilot clock) is stopped 30 s later and counted as failed, with the vehicle's reason. A
@@ -122,20 +123,37 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for_heartbeat(port: int, timeout_s: float) -> bool:
-    """Wait for the vehicle's first MAVLink 2 HEARTBEAT on the API port, then free the port
-    for the test. PX4 boots in seconds; a cold `sitl up` (numba compiling) can take longer
-    than the tester's 25 s connection timeout, which would fail every first test."""
+STREAMED_MSGIDS = (30, 31)
+"""ATTITUDE, ATTITUDE_QUATERNION: what the vehicle streams only while its plant runs (while it
+boots, warms up or its plant is paused it sends HEARTBEAT and SYS_STATUS only)."""
+
+
+def mavlink2_msgids(data: bytes) -> list[int]:
+    """The message ids of the MAVLink 2 frames of one datagram (the vehicle may pack several)."""
+    ids, i = [], 0
+    while i + 10 <= len(data) and data[i] == 0xFD:
+        ids.append(int.from_bytes(data[i + 7:i + 10], "little"))
+        i += 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)   # header, payload, CRC, signature
+    return ids
+
+
+def wait_for_vehicle(port: int, timeout_s: float) -> bool:
+    """Wait until the vehicle streams its attitude on the API port (STREAMED_MSGIDS), then free
+    the port for the test. Its first HEARTBEAT is not enough: `sitl up` heartbeats while the
+    vehicle is built (a cold one compiles with numba) and while the warm-up flight at the plant's
+    handshake runs, and it answers no mission or parameter meanwhile (session 23: 8 s of wall
+    time at load 7), so PX4's tests, which send at once, timed out (param_validation's first
+    MISSION_COUNT; the failsafe tests' first PARAM_SET). PX4 heartbeats only once it answers."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("0.0.0.0", port))
         deadline = time.monotonic() + timeout_s
         while (left := deadline - time.monotonic()) > 0:
             s.settimeout(left)
             try:
-                data = s.recv(2048)
+                data = s.recv(65536)
             except TimeoutError:
                 return False
-            if len(data) >= 10 and data[0] == 0xFD and data[7:10] == b"\0\0\0":
+            if any(msgid in STREAMED_MSGIDS for msgid in mavlink2_msgids(data)):
                 return True
     return False
 
@@ -199,9 +217,9 @@ def run_one(test_id: str, args, folder: Path, log_dir: Path) -> tuple[str, str, 
     with open(log_dir / f"{safe}.sitl.log", "w") as sitl_log:
         sitl = subprocess.Popen(sitl_argv, cwd=HERE, env=env, stdout=sitl_log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
-    if not wait_for_heartbeat(api_port, args.boot_timeout):
+    if not wait_for_vehicle(api_port, args.boot_timeout):
         _stop(sitl)
-        return "error", f"no HEARTBEAT from sitl up on the API link in {args.boot_timeout:g} s", 0.0
+        return "error", f"no attitude stream from sitl up on the API link in {args.boot_timeout:g} s", 0.0
     if "::" in test_id:
         argv = [args.python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--tb=short", "-rfE",
                 test_id, "--url", f"udpin://0.0.0.0:{api_port}"]
@@ -284,7 +302,7 @@ def main(argv=None) -> int:
     ap.add_argument("-k", dest="keyword", default=None, help="pytest -k expression of the cases to run")
     ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds per test case (default 900)")
     ap.add_argument("--boot-timeout", type=float, default=180.0,
-                    help="wall seconds for `sitl up` to send its first HEARTBEAT (default 180)")
+                    help="wall seconds for `sitl up` to stream its attitude (its plant running; default 180)")
     ap.add_argument("--speed", type=float, default=None, help="sitl up --speed N (default: 1x)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="sitl up --param NAME=VALUE for every vehicle (repeatable), e.g. QP_NAV_SRC=1")
