@@ -212,16 +212,29 @@ def test_sitl_up_heartbeats_while_the_vehicle_boots_and_refuses_to_arm_until_it_
     the warm-up flight at the plant's handshake: system_status BOOT, disarmed, a PX4 quadrotor in
     its first mode (AUTO.LOITER). An arming sent at once is answered when the vehicle runs, still
     before its plant does: TEMPORARILY_REJECTED and "Arming denied: simulation paused"; the vehicle
-    then heartbeats STANDBY, passes its pre-arm checks and arms."""
+    then heartbeats STANDBY, passes its pre-arm checks and arms.
+
+    The API link (MAVSDK's) gets no BOOT heartbeat (session 23, PX4's MAVSDK tests: MAVSDK takes
+    any HEARTBEAT as the system connected and PX4's tests upload a mission or set a parameter at
+    once, unanswered for the 2-8 s of the build): its first HEARTBEAT is the running vehicle's,
+    and a PARAM_REQUEST_READ sent at it is answered (MAVSDK's parameter timeout ~1.5 s with its
+    retries; the plant's warm-up flight can still hold the answer a moment)."""
     gcs_port, api_port = gcs_ports
-    gcs = GroundStation(gcs_port)
+    gcs, api = GroundStation(gcs_port), GroundStation(api_port)
     up = spawn(sitl_up(gcs_port, api_port))
     try:
         hb = gcs.connect(START_TIMEOUT, booting=True)
         assert hb.system_status == M.MAV_STATE_BOOT and not gcs.armed(hb), up.output
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
         assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and _px4_main_sub(hb) == Mode.LOITER.value
-        ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=START_TIMEOUT)  # answered when it runs
+        gcs.mav.command_long_send(gcs.conn.target_system, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        first = api.connect(START_TIMEOUT, booting=True)
+        assert first.system_status != M.MAV_STATE_BOOT, up.output
+        api.mav.param_request_read_send(api.conn.target_system, 1, b"MPC_XY_VEL_MAX", -1)
+        asked = time.monotonic()
+        assert api.recv("PARAM_VALUE", lambda m: m.param_id == "MPC_XY_VEL_MAX", 10.0).param_value > 0
+        print(f"API link: PARAM_VALUE {time.monotonic() - asked:.2f} s after its first HEARTBEAT")
+        ack = gcs.recv("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM, START_TIMEOUT)
         assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
         assert gcs.recv("STATUSTEXT", lambda m: m.text.startswith("Arming denied"), 5).text \
             == "Arming denied: simulation paused"
@@ -234,6 +247,7 @@ def test_sitl_up_heartbeats_while_the_vehicle_boots_and_refuses_to_arm_until_it_
         print(f"{len(boot)} BOOT heartbeat(s) before the vehicle ran")
     finally:
         gcs.close()
+        api.close()
     assert _stop(up) == 130, up.output
 
 
