@@ -79,18 +79,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+BOOT_LINKS = ("gcs", "tcp")
+"""The links `BootHeartbeat` beats on: the ground stations'. Not the API link (MAVSDK's) nor the
+payload link: MAVSDK takes any HEARTBEAT as the system connected, and PX4's MAVSDK tests then
+upload a mission or set a parameter at once, unanswered while the vehicle is built (2-8 s of
+wall time with the load; session 23's run timed out on 5 of 11 cases). PX4 heartbeats there only
+once its mavlink module answers; so does this vehicle."""
+
+
 class BootHeartbeat:
-    """HEARTBEAT on every link of `endpoint` once a second, from a thread, while the vehicle is
-    built (`stop` ends it): system_status BOOT, disarmed, a PX4 quadrotor in the vehicle's first
-    mode (AUTO.LOITER), as PX4 and ArduPilot heartbeat while they initialise. Nothing else is
-    sent, nothing read: what a ground station sends meanwhile waits in the sockets and is
-    answered when the vehicle runs (commands refused TEMPORARILY_REJECTED until its plant runs,
-    which is after the warm-up flight: `VehicleShell`)."""
+    """HEARTBEAT on the ground stations' links of `endpoint` (BOOT_LINKS) once a second, from a
+    thread, while the vehicle is built (`stop` ends it): system_status BOOT, disarmed, a PX4
+    quadrotor in the vehicle's first mode (AUTO.LOITER), as PX4 and ArduPilot heartbeat while
+    they initialise. Nothing else is sent, nothing read: what a ground station sends meanwhile
+    waits in the sockets and is answered when the vehicle runs (commands refused
+    TEMPORARILY_REJECTED until its plant runs: `VehicleShell`); the warm-up flight flies meanwhile."""
 
     def __init__(self, endpoint, period: float = 1.0):
         from autopilot.mavlink.dialect import Mode, heartbeat_message, mavlink2
 
         self._endpoint, self._period = endpoint, period
+        self._links = [i for i, c in enumerate(endpoint.configs) if c.name in BOOT_LINKS]
         self._beat = heartbeat_message(Mode.LOITER, False, mavlink2.MAV_STATE_BOOT)
         self._stop = threading.Event()
         self.sent = 0
@@ -99,7 +108,8 @@ class BootHeartbeat:
 
     def _run(self) -> None:
         while True:
-            self._endpoint.send(None, self._beat)
+            for link in self._links:
+                self._endpoint.send(link, self._beat)
             self.sent += 1
             if self._stop.wait(self._period):
                 return
@@ -141,6 +151,7 @@ def _vehicle(args):
 
         # Capabilities follow the plant's rotor limits, read from its handshake (VehicleShell).
         vehicle = Vehicle(params)
+        _warm_up_vehicle(vehicle.params)
     finally:
         booting.stop()
     assert (vehicle.sysid, vehicle.compid) == (endpoint.sysid, endpoint.compid)
@@ -161,10 +172,13 @@ def _vehicle(args):
 
 
 def _warm_up_vehicle(params) -> None:
-    """Fly a twin of the vehicle for a moment at the plant's handshake, before READY (`vehicle_warm_up`): the
-    compiled kernels and first-use paths of arming, take-off, logging and landing load now,
-    not inside the first boundaries of a real-time flight, where the plant cuts the thrust
-    of an autopilot silent for 0.1 s."""
+    """Fly a twin of the vehicle for a moment once it is built, while the ground stations' links
+    heartbeat BOOT (`vehicle_warm_up`): the compiled kernels and first-use paths of arming,
+    take-off, logging and landing load now, not inside the first boundaries of a real-time
+    flight, where the plant cuts the thrust of an autopilot silent for 0.1 s. Before the links
+    are served: flown at the plant's handshake (until session 23) it held every answer for 0.7-2 s
+    after the vehicle's first HEARTBEAT on the API link, where MAVSDK's clients send at once
+    (`BOOT_LINKS`); now it also overlaps the plant's own start."""
     from autopilot.shells.vehicle_warm_up import warm_up_vehicle
 
     try:
@@ -190,8 +204,7 @@ def main(argv=None) -> int:
         from autopilot.shells.vehicle_shell import VehicleShell
 
         return VehicleShell(session, keys, vehicle, endpoint, poll_ms=args.poll_ms, logger=logger,
-                            sample_timeout=args.sample_timeout, wait_report=args.wait_report,
-                            warm_up=lambda: _warm_up_vehicle(vehicle.params))
+                            sample_timeout=args.sample_timeout, wait_report=args.wait_report)
     try:
         return serve(args, make_shell, what)
     finally:

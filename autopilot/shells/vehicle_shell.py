@@ -106,11 +106,8 @@ class VehicleShell(FcShell):
     """
 
     def __init__(self, session, keys: wire.Keys, vehicle, endpoint, poll_ms: float = 10.0,
-                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, warm_up=None, **kwargs):
+                 plant_lost_linger: float = PLANT_LOST_LINGER, logger=None, **kwargs):
         super().__init__(session, keys, vehicle, **kwargs)
-        self._warm_up = warm_up
-        """Called once at the plant's handshake, before READY (`autopilot.shells.vehicle_warm_up`):
-        the links heartbeat from the start, the first-use work is done before the flight."""
         self.vehicle = vehicle
         self.endpoint = endpoint
         self.logger = logger
@@ -172,7 +169,7 @@ class VehicleShell(FcShell):
     def run(self) -> int:
         self.inbox.start_ticker(TICK_LOCKSTEP)
         self.publish_status(State.STARTING, "waiting for a plant")
-        self._paused_link()  # the first HEARTBEAT now, before a handshake's warm-up
+        self._paused_link()  # the first HEARTBEAT now (the warm-up flew while it booted: fc_process)
         recv = self.inbox.recv
         put = self.pub_command.put
         step = self.vehicle.step
@@ -588,9 +585,6 @@ class VehicleShell(FcShell):
             self.say(f"fault to the plant: {what}")
 
     def _plant_offer(self, st: wire.Status) -> None:
-        if self._warm_up is not None:
-            warm_up, self._warm_up = self._warm_up, None
-            warm_up()
         scenario = st.mode == PlantMode.SCENARIO
         if scenario:
             what = st.text.partition(": ")[2] or "a scenario"
