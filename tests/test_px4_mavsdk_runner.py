@@ -99,25 +99,21 @@ def _sys_status():
     return mavlink2.MAVLink_sys_status_message(0, 0, 0, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)
 
 
-def test_a_case_starts_when_the_vehicle_streams_not_at_its_first_heartbeat():
-    """`sitl up` heartbeats (and sends SYS_STATUS) while its vehicle boots and warms up, before it
-    answers a mission or a parameter (session 23: 8 s of wall time at load 7, so PX4's
-    param_validation script's first MISSION_COUNT and the failsafe tests' first PARAM_SET timed
-    out). The runner starts a case once the vehicle streams its attitude (ATTITUDE_QUATERNION,
-    which it sends only while its plant runs), here the second message of a datagram."""
+def test_a_case_starts_at_the_first_heartbeat_in_any_frame_of_a_datagram():
+    """The runner starts a case at the vehicle's first HEARTBEAT on the API link (PX4's tests
+    connect so; `sitl up` sends none there before its vehicle answers: fc_process.BOOT_LINKS),
+    here the second frame of a datagram after a SYS_STATUS alone."""
     port = runner._free_udp_port()
-    quaternion = mavlink2.MAVLink_attitude_quaternion_message(1000, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    _fake_vehicle(port, [(0.2, [_heartbeat()]), (0.3, [_sys_status()]), (0.5, [_heartbeat()]),
-                         (0.5, [_heartbeat(), quaternion])])
+    _fake_vehicle(port, [(0.2, [_sys_status()]), (1.0, [_sys_status(), _heartbeat()])])
     t0 = time.monotonic()
     assert runner.wait_for_vehicle(port, 10.0)
     waited = time.monotonic() - t0
-    assert 1.4 <= waited < 5.0, waited   # the attitude's 1.5 s, not the first heartbeat's 0.2 s
+    assert 1.1 <= waited < 5.0, waited   # the heartbeat's 1.2 s, not the SYS_STATUS's 0.2 s
 
 
-def test_a_vehicle_that_only_heartbeats_is_not_started():
+def test_a_vehicle_that_sends_no_heartbeat_is_not_started():
     port = runner._free_udp_port()
-    _fake_vehicle(port, [(0.1, [_heartbeat()]), (0.3, [_heartbeat(), _sys_status()]), (0.3, [_heartbeat()])])
+    _fake_vehicle(port, [(0.1, [_sys_status()]), (0.3, [_sys_status(), _sys_status()])])
     t0 = time.monotonic()
     assert not runner.wait_for_vehicle(port, 1.5)
     assert 1.5 <= time.monotonic() - t0 < 4.0

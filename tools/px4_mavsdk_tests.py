@@ -10,7 +10,7 @@ a folder outside the project and point this script at it. They need the native M
 (``mavsdk==4.0.6``, import name ``mavsdk`` like the gRPC 3.x one, so it lives in its own venv:
 ``--python /work/venv-px4/bin/python``). Like PX4's ``mavsdk_test_runner.py``, each test case
 gets its own vehicle: `sitl up` on a free Zenoh port and a free API port, the test connects with
-``--url udpin://0.0.0.0:PORT`` once the vehicle streams (its plant runs; `wait_for_vehicle`), the
+``--url udpin://0.0.0.0:PORT`` once the vehicle heartbeats there (`wait_for_vehicle`), the
 vehicle is stopped after it. A test case that runs longer
 than ``--timeout`` wall seconds is stopped and counted as a timeout. One whose `sitl up` exits
 before it ends (a diverged flight stops the plant, and PX4's tester then waits on a stopped
@@ -123,9 +123,8 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-STREAMED_MSGIDS = (30, 31)
-"""ATTITUDE, ATTITUDE_QUATERNION: what the vehicle streams only while its plant runs (while it
-boots, warms up or its plant is paused it sends HEARTBEAT and SYS_STATUS only)."""
+START_MSGID = 0
+"""HEARTBEAT: a case starts at the vehicle's first on the API link, as PX4's tests connect."""
 
 
 def mavlink2_msgids(data: bytes) -> list[int]:
@@ -138,12 +137,13 @@ def mavlink2_msgids(data: bytes) -> list[int]:
 
 
 def wait_for_vehicle(port: int, timeout_s: float) -> bool:
-    """Wait until the vehicle streams its attitude on the API port (STREAMED_MSGIDS), then free
-    the port for the test. Its first HEARTBEAT is not enough: `sitl up` heartbeats while the
-    vehicle is built (a cold one compiles with numba) and while the warm-up flight at the plant's
-    handshake runs, and it answers no mission or parameter meanwhile (session 23: 8 s of wall
-    time at load 7), so PX4's tests, which send at once, timed out (param_validation's first
-    MISSION_COUNT; the failsafe tests' first PARAM_SET). PX4 heartbeats only once it answers."""
+    """Wait for the vehicle's first HEARTBEAT on the API port (in any frame of a datagram), then
+    free the port for the test. A cold `sitl up` (numba compiling) can take longer than the
+    tester's 25 s connection timeout, which would fail every first test. The API link's first
+    HEARTBEAT is the running vehicle's (`autopilot.shells.fc_process.BOOT_LINKS`: BOOT heartbeats
+    only on the ground stations' links, the warm-up flown before it), so PX4's tests, which
+    upload a mission or set a parameter at once, are answered (session 23: with BOOT heartbeats
+    there and the warm-up at the plant's handshake, 5 of 11 cases timed out at load 7)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("0.0.0.0", port))
         deadline = time.monotonic() + timeout_s
@@ -153,7 +153,7 @@ def wait_for_vehicle(port: int, timeout_s: float) -> bool:
                 data = s.recv(65536)
             except TimeoutError:
                 return False
-            if any(msgid in STREAMED_MSGIDS for msgid in mavlink2_msgids(data)):
+            if START_MSGID in mavlink2_msgids(data):
                 return True
     return False
 
@@ -219,7 +219,7 @@ def run_one(test_id: str, args, folder: Path, log_dir: Path) -> tuple[str, str, 
                                 start_new_session=True)
     if not wait_for_vehicle(api_port, args.boot_timeout):
         _stop(sitl)
-        return "error", f"no attitude stream from sitl up on the API link in {args.boot_timeout:g} s", 0.0
+        return "error", f"no HEARTBEAT from sitl up on the API link in {args.boot_timeout:g} s", 0.0
     if "::" in test_id:
         argv = [args.python, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--tb=short", "-rfE",
                 test_id, "--url", f"udpin://0.0.0.0:{api_port}"]
@@ -302,7 +302,7 @@ def main(argv=None) -> int:
     ap.add_argument("-k", dest="keyword", default=None, help="pytest -k expression of the cases to run")
     ap.add_argument("--timeout", type=float, default=900.0, help="wall seconds per test case (default 900)")
     ap.add_argument("--boot-timeout", type=float, default=180.0,
-                    help="wall seconds for `sitl up` to stream its attitude (its plant running; default 180)")
+                    help="wall seconds for `sitl up`'s first HEARTBEAT on the API link (default 180)")
     ap.add_argument("--speed", type=float, default=None, help="sitl up --speed N (default: 1x)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="sitl up --param NAME=VALUE for every vehicle (repeatable), e.g. QP_NAV_SRC=1")
