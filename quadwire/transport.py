@@ -459,21 +459,21 @@ def data_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
                                      reliability=zenoh.Reliability.RELIABLE)
 
 
-def first_of_type(try_recv, msg_type: int | None, budget: int) -> tuple[bytes | None, int]:
-    """The first waiting message of type `msg_type` (any type if None), reading at most `budget`
-    messages: (its bytes or None, the messages of other types refused on the way). The budget
-    (the ring's depth) keeps a flood faster than the reader from holding the caller, the 1 kHz
-    loop among them; what is left waits for the next call. One too short for a header is
-    returned: the caller's decoder says why it is refused."""
-    from quadwire import wire
-
+def first_of_type(try_recv, msg_type: int | None, budget: int, header_size: int,
+                  type_offset: int) -> tuple[bytes | None, int]:
+    """The first waiting message of type `msg_type` (any type if None; the type byte at
+    `type_offset` of a `header_size`-byte header), reading at most `budget` messages: (its bytes
+    or None, the messages of other types refused on the way). The budget (the ring's depth) keeps
+    a flood faster than the reader from holding the caller, the 1 kHz loop among them; what is
+    left waits for the next call. One too short for a header is returned: the caller's decoder
+    says why it is refused."""
     refused = 0
     for _ in range(budget):
         m = try_recv()
         if m is None:
             break
         payload = m.payload.to_bytes()
-        if msg_type is None or len(payload) < wire.HEADER_SIZE or payload[wire.OFF_TYPE] == msg_type:
+        if msg_type is None or len(payload) < header_size or payload[type_offset] == msg_type:
             return payload, refused
         refused += 1
     return None, refused
@@ -543,13 +543,16 @@ class Inbox:
             else None, without blocking: for a shell that takes a key at every step (faults).
             It reads at most `capacity` messages a call (`first_of_type`).
         """
+        from quadwire import wire
+
         sub = ring_subscriber(self.session, key, capacity)
         self._rings.append((key, sub, msg_type, False))
-        try_recv = sub.try_recv
+        try_recv, header, offset = sub.try_recv, wire.HEADER_SIZE, wire.OFF_TYPE
 
         def take():
-            payload, refused = first_of_type(try_recv, msg_type, capacity)
-            self.refused += refused
+            payload, refused = first_of_type(try_recv, msg_type, capacity, header, offset)
+            if refused:
+                self.refused += refused
             return payload
 
         return take

@@ -161,5 +161,6 @@ def test_a_forwarded_ring_of_other_types_is_read_at_most_its_depth():
     wrong[wire.OFF_TYPE] = wire.MsgType.COMMAND.value
     message = types.SimpleNamespace(payload=types.SimpleNamespace(to_bytes=lambda: bytes(wrong)))
     try_recv, reads = _endless(message, 100)
-    assert transport.first_of_type(try_recv, wire.MsgType.FAULT.value, 16) == (None, 16)
+    taken = transport.first_of_type(try_recv, wire.MsgType.FAULT.value, 16, wire.HEADER_SIZE, wire.OFF_TYPE)
+    assert taken == (None, 16)
     assert len(reads) == 16
