@@ -1,0 +1,75 @@
+"""The default vehicle's take-off keeps to PX4's takeoff_checks (issue 23; PX4's MAVSDK test
+test_multicopter_basics.py::test_takeoff_and_hold_position): tilt <= 3 deg below 0.1 m, <= 5 deg
+below 0.5 m, horizontal acceleration <= 1 m/s^2 below 0.5 m.
+
+Seed 0, one process (`make_simulation` with the plant's sensors, lockstep), armed and sent a
+10 m take-off at the earliest the vehicle allows and 2 s and 4 s after the plant starts (the
+MAVSDK case arms about 2 s after it). Measured before the fix (true tilt / horizontal
+acceleration below 0.5 m): 16.5 deg / 2.98 m/s^2 armed at 2 s, 6.8 deg / 1.21 armed at 4 s,
+1.3 deg / 0.25 armed at 0.5 s. The cause: on the ground between spool-up and lift-off the inner
+loop's estimator (QP_TUNING 3's fast fault estimates) integrates the ground's reaction to the
+torques it commands (the set-points' small tilt from the outer loops) as a fault, its rate and
+fault estimates running away (1.4 rad/s, 2.2 N m in 0.4 s armed at 2 s); the vehicle lifts off
+tilting, touches back, and the ground levels it in a step its gyro never sees, so the attitude
+filter keeps 8-10 deg of tilt it does not have.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.mavlink.dialect import mavlink2 as M
+from autopilot.parameters import ParameterRegistry
+from gcs_tools.fault_delay import _Station, tilt_deg
+from gcs_tools.standalone import make_simulation
+
+LOW_M, GROUND_M = 0.5, 0.1
+"""takeoff_checks' heights [m]: "below 0.5 m" and "on the ground (below 0.1 m)"."""
+TILT_GROUND_DEG, TILT_LOW_DEG, ACCEL_LOW = 3.0, 5.0, 1.0
+"""Its limits: tilt on the ground, tilt below LOW_M [deg], horizontal acceleration below LOW_M [m/s^2]."""
+SAMPLE_S = 0.02
+"""takeoff_checks' recording rate (50 Hz): the acceleration is the velocity's change over it."""
+
+
+def take_off(t_arm: float | None, seed: int = 0) -> dict:
+    """Peak true tilt below 0.1 m and 0.5 m [deg], peak horizontal acceleration below 0.5 m
+    [m/s^2] of a 10 m take-off armed at `t_arm` [s] (None: at the first boundary it allows)."""
+    sim = make_simulation(ParameterRegistry(), seed=seed)
+    st = _Station(sim)
+    if t_arm is None:
+        while sim.vehicle.commander.prearm_failures(sim.t):
+            st.run(0.01)
+    else:
+        st.run(t_arm)
+    ack = st.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack[0].result == M.MAV_RESULT_ACCEPTED
+    t_armed = sim.t
+    st.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 10.0)
+    out = {"t_armed": t_armed, "ground": 0.0, "low": 0.0, "accel": 0.0}
+    v_prev = sim.plant.state[3:5].copy()
+    while sim.plant.state[2] < LOW_M:
+        assert sim.t - t_armed < 10.0, "no lift-off in 10 s"
+        st.run(SAMPLE_S)
+        s = sim.plant.state
+        if s[2] < LOW_M:
+            tilt = tilt_deg(s)
+            out["low"] = max(out["low"], tilt)
+            out["accel"] = max(out["accel"], float(np.hypot(*(s[3:5] - v_prev))) / SAMPLE_S)
+            if s[2] < GROUND_M:
+                out["ground"] = max(out["ground"], tilt)
+        v_prev = s[3:5].copy()
+    return out
+
+
+@pytest.mark.xfail(strict=True, reason="issue 23: the inner loop integrates on the ground before lift-off "
+                   "(armed at 2 s: 16.5 deg, 2.97 m/s^2; at 4 s: 6.8 deg, 1.21 m/s^2; earliest 0.23 s: 5.22 m/s^2)")
+@pytest.mark.parametrize("t_arm", [None, 2.0, 4.0])
+def test_the_take_off_keeps_to_px4s_takeoff_checks(t_arm):
+    f = take_off(t_arm)
+    print(f"armed at {f['t_armed']:.2f} s: tilt below 0.1 m {f['ground']:.2f} deg, below 0.5 m {f['low']:.2f} deg, "
+          f"horizontal acceleration {f['accel']:.2f} m/s^2")
+    assert f["ground"] <= TILT_GROUND_DEG
+    assert f["low"] <= TILT_LOW_DEG
+    assert f["accel"] <= ACCEL_LOW
