@@ -674,6 +674,13 @@ class EkfLqr(InnerLoop):
         self._view("F", (N_Z, N_Z))[:] = np.eye(N_Z)    # ekf.F
         self._view("Q", (N_Z, N_Z))[:] = self.Q_hover   # ekf.Q
 
+    def clear_faults(self) -> None:
+        """Zero the fault estimate d^ of the prior and the posterior (angles, rates and the
+        covariance kept)."""
+        b = self._b
+        b["z"][6:9] = 0.0
+        b["zp"][6:9] = 0.0
+
     def seed_from(self, other: EkfLqr) -> None:
         """Take over the running estimate of `other` (another EKF-LQR, e.g. the delay-line one
         of `autopilot.control.ekf_predictor`) between two steps, for a switch of gains in flight

@@ -371,6 +371,15 @@ class FlightController:
         self._seed_psi(psi)
         self._pi[:] = 0.0
 
+    def hold_before_liftoff(self) -> None:
+        """Zero the inner loop's fault estimate and the PI integral (the attitude and rate
+        estimates kept): the vehicle on the ground before lift-off, where the ground's reaction
+        to the torques commanded would integrate as a fault (`autopilot.vehicle.landing`). Not
+        `reset_integrators`: restarting the whole estimate each boundary kicked the vehicle
+        (up to 26 N m commanded in the first 0.4 s of a take-off; issue 23)."""
+        self.inner.clear_faults()
+        self._pi[:] = 0.0
+
     def reset(self) -> None:
         self.k = 0
         self.inner.reset()

@@ -85,6 +85,11 @@ class InnerLoop(abc.ABC):
             Written with (tau_phi, tau_theta, tau_psi) [N m].
         """
 
+    def clear_faults(self) -> None:  # noqa: B027 - optional: a loop without a fault estimate has none
+        """Zero the fault estimate d^ (the rest of the estimate is kept), between two steps:
+        the vehicle on the ground before lift-off (`autopilot.vehicle.landing`). A loop without
+        one has nothing to clear."""
+
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
         """Predict with the torques the rotors realise (`acting_torques`): the plant saturates
         the rotor speeds to [0, omega_max] [rad/s] (b, d from `params`). inf: the commanded
@@ -320,6 +325,9 @@ class ObserverLoopBase(InnerLoop):
         w = self._work[0]
         w["t_last"] = np.nan
         w["u_act"] = 0.0
+
+    def clear_faults(self) -> None:
+        self._z[6:9] = 0.0
 
     def set_rotor_limits(self, params: QuadrotorParams, omega_max: float) -> None:
         self._work[0]["rotors"] = params.b, params.d, omega_max

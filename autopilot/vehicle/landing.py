@@ -23,6 +23,9 @@ DESCENT_VZ = 0.1
 """A reference sinking faster than this [m/s] commands a descent (the land detector's)."""
 DESCENT_DZ = 0.1
 """... as does a reference this far [m] below the vehicle (a landing leg's end under the ground)."""
+LIFTOFF_DZ = 0.05
+"""A take-off has lifted off once the vehicle is this far [m] above where it left the ground
+from (`Landing._hold_before_liftoff`); below, the loops are held as on the ground."""
 
 
 class Landing:
@@ -59,8 +62,32 @@ class Landing:
 
     def update(self, t: float) -> None:
         """One boundary in the air at `t` [s]: the detector, then the landed state."""
+        self._hold_before_liftoff(t)
         self._detect_landing(t)
         self._update_landed_state()
+
+    def _hold_before_liftoff(self, t: float) -> None:
+        """Between spool-up and lift-off the ground holds the vehicle level whatever torque is
+        commanded, and the inner loop's estimator (QP_TUNING 3's fault estimates in 0.1-0.3 s)
+        integrates that reaction as a fault: armed 2 s after the plant started (seed 0), its
+        rate estimates ran to 1.4 rad/s and its roll/pitch faults to 2.2 N m in the 0.4 s to
+        lift-off, and the vehicle left the ground tilting 16 deg (issue 23). So, as PX4 holds
+        its rate integrator while landed, the fault estimate and the PI integral are zeroed each
+        boundary (`FlightController.hold_before_liftoff`; the attitude and rate estimates kept:
+        restarting them each boundary, as at touchdown, kicked the vehicle, 10-21 deg) until the
+        vehicle is LIFTOFF_DZ above the height it left the ground from (`Navigator.liftoff_z`),
+        or flies an attitude target (offboard: PX4's attitude control has no take-off), or
+        descends again."""
+        nav = self.navigator
+        z0 = nav.liftoff_z
+        if z0 is None:
+            return
+        fc = self.controller.fc
+        z = self.status.position[2]
+        if z >= z0 + LIFTOFF_DZ or fc.attitude_target is not None or self.descending(t, z):
+            nav.liftoff_z = None
+            return
+        fc.hold_before_liftoff()
 
     def crash_update(self, t: float) -> None:
         """After a flight termination, until landed: on the ground once at rest."""

@@ -186,6 +186,9 @@ class Navigator:
         self.missions = MissionSequencer(params, status, self)
         self.t_left_ground: float | None = None
         """When the vehicle last left the ground [s] while its take-off tilt ramp runs, else None."""
+        self.liftoff_z: float | None = None
+        """The height [m] the vehicle left the ground from, until it has lifted off (the loops
+        are held until then: `autopilot.vehicle.landing.Landing._hold_before_liftoff`)."""
 
     # -- reference and legs ---------------------------------------------------------------------
     def ref(self, t: float) -> tuple[float, float, float]:
@@ -482,6 +485,7 @@ class Navigator:
         controller.fc.start_heading(psi, math.radians(p[P.MPC_YAWRAUTO_MAX]), math.radians(p[P.MPC_YAWRAUTO_ACC]))
         x, y, z = self.status.position
         self.hold_point = (x, y, max(z, 0.0))
+        self.liftoff_z = z
         self.traj = None
         controller.fc.hold(self.hold_point)
         self.status.flying = True

@@ -30,12 +30,15 @@ LOW_M, GROUND_M = 0.5, 0.1
 TILT_GROUND_DEG, TILT_LOW_DEG, ACCEL_LOW = 3.0, 5.0, 1.0
 """Its limits: tilt on the ground, tilt below LOW_M [deg], horizontal acceleration below LOW_M [m/s^2]."""
 SAMPLE_S = 0.02
-"""takeoff_checks' recording rate (50 Hz): the acceleration is the velocity's change over it."""
+"""takeoff_checks' recording rate (50 Hz): the acceleration is the velocity's change over it, of
+the velocity the vehicle reports (its estimate, as MAVSDK's telemetry gives it to PX4's test: the
+true velocity stops in one step where the plant's ground catches a skimming vehicle)."""
 
 
 def take_off(t_arm: float | None, seed: int = 0) -> dict:
-    """Peak true tilt below 0.1 m and 0.5 m [deg], peak horizontal acceleration below 0.5 m
-    [m/s^2] of a 10 m take-off armed at `t_arm` [s] (None: at the first boundary it allows)."""
+    """Peak tilt below 0.1 m and 0.5 m [deg] (true: "ground", "low"; the angles the vehicle flies
+    on: "ground_est", "low_est"), peak horizontal acceleration below 0.5 m [m/s^2] ("accel") of
+    a 10 m take-off armed at `t_arm` [s] (None: at the first boundary it allows); heights true."""
     sim = make_simulation(ParameterRegistry(), seed=seed)
     st = _Station(sim)
     if t_arm is None:
@@ -47,29 +50,41 @@ def take_off(t_arm: float | None, seed: int = 0) -> dict:
     assert ack[0].result == M.MAV_RESULT_ACCEPTED
     t_armed = sim.t
     st.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 10.0)
-    out = {"t_armed": t_armed, "ground": 0.0, "low": 0.0, "accel": 0.0}
-    v_prev = sim.plant.state[3:5].copy()
+    out = dict.fromkeys(("ground", "low", "ground_est", "low_est", "accel"), 0.0)
+    out["t_armed"] = t_armed
+    v_prev = np.array(sim.vehicle.status.velocity[:2])
+    est = np.zeros(12)
     while sim.plant.state[2] < LOW_M:
         assert sim.t - t_armed < 10.0, "no lift-off in 10 s"
         st.run(SAMPLE_S)
         s = sim.plant.state
+        v = np.array(sim.vehicle.status.velocity[:2])
         if s[2] < LOW_M:
-            tilt = tilt_deg(s)
-            out["low"] = max(out["low"], tilt)
-            out["accel"] = max(out["accel"], float(np.hypot(*(s[3:5] - v_prev))) / SAMPLE_S)
-            if s[2] < GROUND_M:
-                out["ground"] = max(out["ground"], tilt)
-        v_prev = s[3:5].copy()
+            est[6:8] = sim.sample[1:3]    # the angles flown on (QP_ATT_SRC 1: the attitude filter's)
+            for key, tilt in (("", tilt_deg(s)), ("_est", tilt_deg(est))):
+                out["low" + key] = max(out["low" + key], tilt)
+                if s[2] < GROUND_M:
+                    out["ground" + key] = max(out["ground" + key], tilt)
+            out["accel"] = max(out["accel"], float(np.hypot(*(v - v_prev))) / SAMPLE_S)
+        v_prev = v
     return out
 
 
-@pytest.mark.xfail(strict=True, reason="issue 23: the inner loop integrates on the ground before lift-off "
-                   "(armed at 2 s: 16.5 deg, 2.97 m/s^2; at 4 s: 6.8 deg, 1.21 m/s^2; earliest 0.23 s: 5.22 m/s^2)")
-@pytest.mark.parametrize("t_arm", [None, 2.0, 4.0])
+@pytest.mark.parametrize("t_arm", [1.0, 2.0, 3.0, 4.0, 6.0, 8.0])
 def test_the_take_off_keeps_to_px4s_takeoff_checks(t_arm):
     f = take_off(t_arm)
-    print(f"armed at {f['t_armed']:.2f} s: tilt below 0.1 m {f['ground']:.2f} deg, below 0.5 m {f['low']:.2f} deg, "
-          f"horizontal acceleration {f['accel']:.2f} m/s^2")
-    assert f["ground"] <= TILT_GROUND_DEG
-    assert f["low"] <= TILT_LOW_DEG
+    print(f"armed at {f['t_armed']:.2f} s: tilt below 0.1 m {f['ground']:.2f} deg (flown on {f['ground_est']:.2f}), "
+          f"below 0.5 m {f['low']:.2f} ({f['low_est']:.2f}), horizontal acceleration {f['accel']:.2f} m/s^2")
+    assert max(f["ground"], f["ground_est"]) <= TILT_GROUND_DEG
+    assert max(f["low"], f["low_est"]) <= TILT_LOW_DEG
+    assert f["accel"] <= ACCEL_LOW
+
+
+@pytest.mark.xfail(strict=True, reason="issue 23, not fixed: armed at the earliest boundary the vehicle allows "
+                   "(0.23 s) its EKF has not settled (height estimate -0.11 to +0.31 m in the first 0.5 s); the "
+                   "vehicle skims and the ground stops it at 0.77 s: 5.0 m/s^2 (PX4 would not arm so soon)")
+def test_the_earliest_take_off_keeps_to_px4s_takeoff_checks():
+    f = take_off(None)
+    assert max(f["ground"], f["ground_est"]) <= TILT_GROUND_DEG
+    assert max(f["low"], f["low_est"]) <= TILT_LOW_DEG
     assert f["accel"] <= ACCEL_LOW
