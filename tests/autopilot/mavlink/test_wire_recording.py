@@ -26,7 +26,7 @@ from gcs_tools.scenario_tests.embedded import EmbeddedBackend
 from gcs_tools.scenario_tests.ground import GroundStation, M
 from gcs_tools.scenario_tests.schema import parse_text
 
-REFERENCE_SHA256 = "7bea3215590c5ebd087be6e82bd8ccba6a02d4b7c68f557a58b83c32d2183ed7"
+REFERENCE_SHA256 = "fb001cd7b3346d161654e2c6a2a8949e844be1c448893dcb53300c30f37d3f59"
 """sha256 of the session's .tlog. Made on main at 333bc9c before the boundary work (d2fb9fa6...),
 which kept it; moved on purpose after the boundary merge by the estimator and its failsafes
 (ESTIMATOR_STATUS, SYS_STATUS's estimate bits, the IMU windows in SENSORS), the geofence
@@ -53,7 +53,12 @@ the end, ATTITUDE's rates 0 on the ground; "Landing detected" at 22.13 s in both
 session 20 by the default vehicle becoming TUNING_3 (issue 22: QP_TUNING 3 on the filtered
 angles, QP_ATT_SRC 1, MPC_Z_P 5: other dynamics from the take-off on, the parameters' defaults
 in PARAM_VALUE; the same STATUSTEXTs, "Landing detected" and "Mission finished" at 21.98 s
-instead of 22.13, the auto-disarm at 23.98 instead of 24.13)."""
+instead of 22.13, the auto-disarm at 23.98 instead of 24.13); moved in session 23 by the hold
+before lift-off (issue 23: the inner loop's fault estimate and the PI integral zeroed each
+boundary from the take-off until 0.05 m up; decoded before and after: the same 10,563 frames in
+count and kind, the same bytes to the take-off at 1.1 s, 7,431 differ from the first ATTITUDE
+after it (1.12 s) on: other dynamics; the same STATUSTEXTs at the same times, "Landing detected"
+at 21.98 s, the auto-disarm at 23.98; true tilt below 0.5 m 1.15 deg instead of 1.23)."""
 
 SESSION = ("name: wire_recording\nduration: 40\n"
            "mission: {items: [{takeoff: {alt: 5}}, {waypoint: {north: 8, east: 3, alt: 6}}, land]}\n"
