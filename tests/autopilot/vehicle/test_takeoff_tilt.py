@@ -88,3 +88,31 @@ def test_the_earliest_take_off_keeps_to_px4s_takeoff_checks():
     assert max(f["ground"], f["ground_est"]) <= TILT_GROUND_DEG
     assert max(f["low"], f["low_est"]) <= TILT_LOW_DEG
     assert f["accel"] <= ACCEL_LOW
+
+
+@pytest.mark.parametrize("controller", [0, 1])
+def test_until_lift_off_the_fault_estimate_and_the_integral_are_held_at_zero(controller):
+    """Both inner loops (QP_CTRL 0 LMI, 1 EKF-LQR): from the take-off until LIFTOFF_DZ up, each
+    boundary leaves the fault estimate and the PI integral at zero (the attitude and rate
+    estimates kept); then they run."""
+    from autopilot import parameters as P
+    from autopilot.vehicle.landing import LIFTOFF_DZ
+    sim = make_simulation(ParameterRegistry(overrides={P.QP_CTRL: controller}), seed=0)
+    st = _Station(sim)
+    st.run(2.0)
+    st.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    st.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488.0 + 10.0)
+    nav, fc = sim.vehicle.navigator, sim.vehicle.controller.fc
+    z0 = nav.liftoff_z
+    assert z0 is not None
+    held = 0
+    while nav.liftoff_z is not None:
+        assert sim.t < 6.0, "no lift-off"
+        st.run(0.01)
+        if nav.liftoff_z is not None:
+            held += 1
+            assert np.all(fc.inner.estimate[6:9] == 0.0) and np.all(fc._pi == 0.0)
+    assert held > 10                                            # the vehicle sat on the ground a while
+    assert sim.vehicle.status.position[2] >= z0 + LIFTOFF_DZ
+    st.run(1.0)
+    assert np.any(fc.inner.estimate[6:9] != 0.0)                 # released: the estimator runs
