@@ -6,7 +6,10 @@ the height, the velocity, the thrust and whether a descent is commanded; this pa
 each boundary in the air, acts on its verdict (from touchdown, the ground-contact condition, no
 corrections, the integrals held at 0, the attitude filter restarted; landed: on the ground,
 "Landing detected", the navigator told) and keeps EXTENDED_SYS_STATE's landed state to the leg
-flown (TAKEOFF and LANDING only during their legs). After a flight termination the vehicle
+flown (TAKEOFF and LANDING only during their legs). From a take-off until the vehicle is
+LIFTOFF_DZ up, the inner loop's fault estimate and the integral are held at 0 (issue 23:
+the ground's reaction integrated as a fault tipped the default vehicle 16 deg as it lifted
+off). After a flight termination the vehicle
 falls unpowered: the crash landing is detected at rest (`crash_update`).
 """
 from __future__ import annotations
